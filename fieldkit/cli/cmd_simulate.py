@@ -1,0 +1,68 @@
+"""``fieldkit simulate``: a closed-loop run under a scenario, optionally written as a bag."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fieldkit.cli.app import app
+
+FORMATS = ("rosbag2-mcap", "rosbag2-sqlite3", "ros1", "mcap")
+
+
+@app.command()
+def simulate(
+    scenario: str = typer.Option("paper", help="paper | excitation | calm"),
+    controller: str = typer.Option("baseline", help="Controller to run (see `fieldkit simulate --help`)."),
+    disturbance_scale: Optional[float] = typer.Option(None, help="Non-dimensional disturbance scale "
+                                                      "(default: the scenario's; paper 1.0, excitation 0.3)."),
+    seed: int = typer.Option(0, help="Seed of the disturbances (and the odometry noise)."),
+    duration: Optional[float] = typer.Option(None, help="Run length [s] (default: the scenario's)."),
+    params: Optional[Path] = typer.Option(None, help="Vessel parameters TOML ([vessel] table)."),
+    out: Optional[Path] = typer.Option(None, help="Write the run as a recording here."),
+    format: str = typer.Option("rosbag2-mcap", "--format", help="rosbag2-mcap | rosbag2-sqlite3 | ros1 | mcap"),
+    odom_noise: bool = typer.Option(True, help="SLAM-like noise on the logged odometry."),
+    solver: str = typer.Option("rti", help="NMPC solver: rti | converged."),
+    json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+) -> None:
+    """Simulate a river run of the vessel and report MAE and control effort."""
+    from fieldkit.cli.common import check_writable, print_json, progress_after
+    from fieldkit.control.registry import make_controller
+    from fieldkit.errors import ConfigError
+    from fieldkit.metrics import tracking_metrics
+    from fieldkit.model.params import VesselParams
+    from fieldkit.sim import get_scenario, simulate as run_simulation
+
+    sc = get_scenario(scenario, disturbance_scale)
+    if duration is not None and not duration > 0:
+        raise ConfigError(f"--duration must be positive, got {duration}")
+    if format not in FORMATS:
+        raise ConfigError(f"unknown --format {format!r}; choose one of: {', '.join(FORMATS)}")
+    if out is not None:
+        check_writable(out)
+    vessel = VesselParams.load(params) if params else VesselParams()
+    if sc.excitation:
+        from fieldkit.sim.excitation import ExcitationController
+
+        ctrl = ExcitationController(duration or sc.duration_s, seed=seed, params=vessel)
+    else:
+        ctrl = make_controller(controller, vessel, solver=solver)
+    with progress_after(f"simulating {sc.name}", enabled=not json_out) as progress:
+        rec = run_simulation(ctrl, sc, duration_s=duration, seed=seed, params=vessel, progress=progress)
+    metrics = tracking_metrics(rec)
+    path = None
+    if out is not None:
+        from fieldkit.io.writers import write_recording
+
+        path = str(write_recording(rec, out, format=format, odom_noise=odom_noise, seed=seed))
+    summary = {"path": path, "controller": ctrl.name, "scenario": sc.name, "scale": sc.scale, "seed": seed,
+               "metrics": {k: v for k, v in metrics.to_dict().items() if k != "t_start_s"}}
+    if json_out:
+        print_json(summary)
+    else:
+        m = metrics
+        typer.echo(f"{ctrl.name} on {sc.name} (scale {sc.scale:g}, seed {seed}): MAE {m.mae_m:.4f} m, "
+                   f"effort {m.effort_n:.2f} N over {m.samples} samples at {m.rate_hz:.0f} Hz"
+                   + (f"; wrote {path}" if path else ""))

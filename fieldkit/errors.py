@@ -1,0 +1,46 @@
+"""One error family for fieldkit.
+
+Every error a user can meet derives from :class:`FieldkitError` and carries a
+message that says what went wrong and what to do about it. The CLI prints the
+message on one line and exits non-zero, without a traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "FieldkitError",
+    "ConfigError",
+    "RecordingError",
+    "ModelError",
+    "SimulationError",
+    "ControllerError",
+    "SysidError",
+]
+
+
+class FieldkitError(Exception):
+    """Base class of every error fieldkit raises on purpose."""
+
+
+class ConfigError(FieldkitError):
+    """A settings, parameter or mapping file (or a CLI option) is invalid."""
+
+
+class RecordingError(FieldkitError):
+    """A recording cannot be read, written or interpreted."""
+
+
+class ModelError(FieldkitError):
+    """The vessel model was given inconsistent parameters or states."""
+
+
+class SimulationError(FieldkitError):
+    """A simulation could not be set up or diverged."""
+
+
+class ControllerError(FieldkitError):
+    """A controller was misconfigured or fed invalid input."""
+
+
+class SysidError(FieldkitError):
+    """System identification cannot run on the given data."""

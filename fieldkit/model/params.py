@@ -1,0 +1,113 @@
+"""Vessel parameters: the paper's identified values, geometry and limits."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from fieldkit.errors import ConfigError
+
+__all__ = ["VesselParams", "PARAM_NAMES", "HYDRO_NAMES"]
+
+#: Order of :meth:`VesselParams.to_vector`.
+PARAM_NAMES: tuple[str, ...] = ("m11", "m22", "m33", "d11", "d22", "d33", "a_d", "b_d", "f_max")
+#: The six hydrodynamic parameters the paper identifies.
+HYDRO_NAMES: tuple[str, ...] = PARAM_NAMES[:6]
+
+
+@dataclass(frozen=True)
+class VesselParams:
+    """3-DOF vessel parameters (DESIGN §3), SI units.
+
+    Attributes:
+        m11: Surge mass incl. added mass [kg].
+        m22: Sway mass incl. added mass [kg].
+        m33: Yaw inertia incl. added inertia [kg m^2].
+        d11: Linear surge damping [kg/s].
+        d22: Linear sway damping [kg/s].
+        d33: Linear yaw damping [kg m^2/s].
+        a_d: Lateral distance between the left and right thrusters [m].
+        b_d: Longitudinal distance between the anterior and rear thrusters [m].
+        f_max: Thrust bound of every thruster, |f_i| <= f_max [N].
+    """
+
+    m11: float = 12.0
+    m22: float = 24.0
+    m33: float = 1.5
+    d11: float = 6.0
+    d22: float = 8.0
+    d33: float = 1.35
+    a_d: float = 0.45
+    b_d: float = 0.90
+    f_max: float = 6.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"vessel parameter {f.name} must be a finite number, got {value!r}")
+            if value <= 0:
+                raise ConfigError(f"vessel parameter {f.name} must be positive, got {value}")
+            object.__setattr__(self, f.name, float(value))
+
+    def to_vector(self) -> np.ndarray:
+        """Parameters as a float vector in :data:`PARAM_NAMES` order."""
+        return np.array([getattr(self, n) for n in PARAM_NAMES], dtype=float)
+
+    @classmethod
+    def from_vector(cls, vector: np.ndarray, names: tuple[str, ...] = PARAM_NAMES,
+                    base: VesselParams | None = None) -> VesselParams:
+        """Build parameters from ``vector`` whose entries are named by ``names``.
+
+        Entries not named are taken from ``base`` (default: the paper's values).
+        """
+        vector = np.asarray(vector, dtype=float).ravel()
+        if vector.size != len(names):
+            raise ConfigError(f"expected {len(names)} parameter values ({', '.join(names)}), got {vector.size}")
+        unknown = set(names) - set(PARAM_NAMES)
+        if unknown:
+            raise ConfigError(f"unknown vessel parameter(s): {', '.join(sorted(unknown))}")
+        return replace(base or cls(), **{n: float(v) for n, v in zip(names, vector)})
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    @classmethod
+    def load(cls, path: str | Path) -> VesselParams:
+        """Load the ``[vessel]`` table of a TOML file; missing keys keep the paper's values."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"parameter file {path} does not exist") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise ConfigError(f"cannot read parameter file {path}: {err}") from err
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"parameter file {path} is not valid TOML: {err}") from err
+        table = data.get("vessel")
+        if not isinstance(table, dict):
+            raise ConfigError(f"parameter file {path} has no [vessel] table")
+        unknown = set(table) - set(PARAM_NAMES)
+        if unknown:
+            raise ConfigError(
+                f"parameter file {path}: unknown key(s) {', '.join(sorted(unknown))} in [vessel]; "
+                f"allowed: {', '.join(PARAM_NAMES)}")
+        return cls(**table)
+
+    def to_toml(self, comment: str | None = None) -> str:
+        lines = [f"# {line}" for line in (comment or "").splitlines()]
+        lines.append("[vessel]")
+        lines += [f"{n} = {getattr(self, n)!r}" for n in PARAM_NAMES]
+        return "\n".join(lines) + "\n"
+
+    def save(self, path: str | Path, comment: str | None = None) -> Path:
+        path = Path(path)
+        try:
+            path.write_text(self.to_toml(comment))
+        except OSError as err:
+            raise ConfigError(f"cannot write parameter file {path}: {err.strerror or err}") from err
+        return path

@@ -1,0 +1,197 @@
+"""Wave, wind and current disturbances (DESIGN §5, paper §IV-A).
+
+Settings are frozen dataclasses; :class:`DisturbanceProcess` is the running,
+seeded realisation of one scenario for one run. All processes are integrated
+by Euler–Maruyama with the noise scaled by √dt, so their statistics do not
+depend on the plant step. The non-dimensional ``scale`` multiplies every
+force linearly (wave noise gain and drift bound, wind force) and the current
+speed (mean, noise and clamp).
+
+Conventions (internal frame, DESIGN §2): every direction angle is the
+direction the disturbance *pushes towards*, measured like ψ (from x/north,
+clockwise). ``beta = pi/2`` therefore pushes a boat heading north (ψ = 0)
+to starboard (+Y). Forces are returned in the body frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fieldkit.errors import ConfigError
+
+__all__ = ["WaveSettings", "WindSettings", "CurrentSettings", "DisturbanceProcess", "wind_force", "GRAVITY"]
+
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class WaveSettings:
+    """Second-order wave filter (eqs. 25–29), force and yaw channels.
+
+    ``K_w = 0.64`` is the paper's gain; ``sigma`` is the intensity of the
+    driving white noise, tuned so that the default force has a standard
+    deviation ≈ K_w·σ/√(4λω0) ≈ 0.34 N and peaks of about 1 N, as in the
+    paper's study. The authors' ±5 N drift clamp is far above the paper's
+    figure; we keep the drift small (±0.1 N) so that waves stay oscillatory.
+    """
+
+    omega0: float = 0.8
+    damping: float = 0.1
+    gain: float = 0.64
+    sigma: float = 0.3
+    sigma_yaw: float = 0.03
+    drift_sigma: float = 0.01
+    drift_max: float = 0.1
+    drift_max_yaw: float = 0.01
+    direction: float = math.pi / 2
+
+
+@dataclass(frozen=True)
+class WindSettings:
+    """Constant wind with Blendermann-type coefficients (eq. 30)."""
+
+    speed: float = 2.05
+    direction: float = math.pi / 2
+    rho_air: float = 1.225
+    area_frontal: float = 0.045
+    area_lateral: float = 0.09
+    length: float = 0.9
+    cdl_bow: float = 0.55
+    cdl_stern: float = 0.6
+    cdt: float = 0.9
+    delta: float = 0.6
+
+
+@dataclass(frozen=True)
+class CurrentSettings:
+    """Gauss–Markov current speed (eq. 31) with a fixed direction.
+
+    V̇ = −μ (V − V̄) + σ w, clamped to [0, v_max]. The paper's process has no
+    mean; without one a clamped zero-mean process sits at 0 half of the time,
+    so we let it revert to V̄ = 0.1 m/s (half the clamp).
+    """
+
+    mu: float = 0.9
+    mean: float = 0.1
+    sigma: float = 0.08
+    v_max: float = 0.2
+    direction: float = math.pi / 2
+
+
+def wind_force(settings: WindSettings, psi: float, u: float, v: float) -> tuple[float, float, float]:
+    """Body-frame wind force and moment ``(X, Y, N)`` at heading ψ and body velocity (u, v).
+
+    The relative wind angle γ = −atan2(v_rw, u_rw) is 0 for a head wind
+    (wind from the bow) and +π/2 for a wind from port pushing to starboard.
+    """
+    rel = settings.direction - psi
+    u_rw = u - settings.speed * math.cos(rel)
+    v_rw = v - settings.speed * math.sin(rel)
+    vrw2 = u_rw * u_rw + v_rw * v_rw
+    if vrw2 == 0.0:
+        return 0.0, 0.0, 0.0
+    gamma = -math.atan2(v_rw, u_rw)
+    cdl = settings.cdl_bow if abs(gamma) <= math.pi / 2 else settings.cdl_stern
+    cdl_lateral = cdl * settings.area_frontal / settings.area_lateral
+    den = 1.0 - 0.5 * settings.delta * (1.0 - cdl_lateral / settings.cdt) * math.sin(2.0 * gamma) ** 2
+    cx = -cdl * math.cos(gamma) / den
+    cy = settings.cdt * math.sin(gamma) / den
+    cn = -0.18 * (gamma - math.copysign(math.pi / 2, gamma)) * cy
+    q = 0.5 * settings.rho_air * vrw2
+    return (q * cx * settings.area_frontal, q * cy * settings.area_lateral,
+            q * cn * settings.area_lateral * settings.length)
+
+
+class DisturbanceProcess:
+    """A seeded realisation of waves + wind + current for one run.
+
+    Call :meth:`step` once per plant step with the current state; it returns
+    the body-frame current velocity ``nu_c`` and environmental force
+    ``tau_env`` to hold over that step, then advances the processes by ``dt``.
+    """
+
+    def __init__(self, waves: WaveSettings | None, wind: WindSettings | None,
+                 current: CurrentSettings | None, scale: float = 1.0, seed: int = 0) -> None:
+        if not math.isfinite(scale) or scale < 0:
+            raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
+        self.waves, self.wind, self.current, self.scale = waves, wind, current, float(scale)
+        self._rng = np.random.default_rng(seed)
+        # wave filter states [x, xdot] for force and yaw, drifts, current speed
+        self._wf = [0.0, 0.0]
+        self._wn = [0.0, 0.0]
+        self._drift = [0.0, 0.0]
+        self._vc = self.scale * current.mean if current else 0.0
+        self._noise = np.empty((0, 5))
+        self._k = 0
+
+    def _draw(self) -> np.ndarray:
+        if self._k >= len(self._noise):
+            self._noise = self._rng.standard_normal((4096, 5))
+            self._k = 0
+        row = self._noise[self._k]
+        self._k += 1
+        return row
+
+    def wave_force_magnitude(self) -> tuple[float, float]:
+        """Current wave force F and moment N (before projection on the body axes)."""
+        return self._wf[1] + self._drift[0], self._wn[1] + self._drift[1]
+
+    def current_inertial(self) -> tuple[float, float]:
+        """Current velocity in the inertial frame (x, y)."""
+        if not self.current:
+            return 0.0, 0.0
+        return self._vc * math.cos(self.current.direction), self._vc * math.sin(self.current.direction)
+
+    def step(self, dt: float, psi: float, u: float, v: float) -> tuple[tuple[float, float, float],
+                                                                      tuple[float, float, float]]:
+        s = self.scale
+        X = Y = N = 0.0
+        nu_c = (0.0, 0.0, 0.0)
+        c = self.current
+        if c:
+            rel = c.direction - psi
+            nu_c = (self._vc * math.cos(rel), self._vc * math.sin(rel), 0.0)
+        w = self.waves
+        if w and s > 0:
+            F, Nw = self.wave_force_magnitude()
+            rel = w.direction - psi
+            X += F * math.cos(rel)
+            Y += F * math.sin(rel)
+            N += Nw
+        wd = self.wind
+        if wd and s > 0:
+            fx, fy, fn = wind_force(wd, psi, u, v)
+            X += s * fx
+            Y += s * fy
+            N += s * fn
+        tau = (X, Y, N)
+        self._advance(dt, psi, u, v)
+        return nu_c, tau
+
+    def _advance(self, dt: float, psi: float, u: float, v: float) -> None:
+        s = self.scale
+        xi = self._draw()
+        sq = math.sqrt(dt)
+        w = self.waves
+        if w and s > 0:
+            speed = math.hypot(u, v)
+            heading_of_travel = psi + math.atan2(v, u) if speed > 0 else psi
+            omega_e = abs(w.omega0 - w.omega0**2 / GRAVITY * speed * math.cos(w.direction - heading_of_travel))
+            omega_e = max(omega_e, 1e-3)
+            for state, sigma, k in ((self._wf, w.sigma, 0), (self._wn, w.sigma_yaw, 1)):
+                x, xd = state
+                xdd = -omega_e**2 * x - 2.0 * w.damping * omega_e * xd
+                state[0] = x + dt * xd
+                state[1] = xd + dt * xdd + s * w.gain * sigma * sq * xi[k]
+            dmax = (s * w.drift_max, s * w.drift_max_yaw)
+            for k in (0, 1):
+                scale_k = 1.0 if k == 0 else w.drift_max_yaw / w.drift_max
+                d = self._drift[k] + s * w.drift_sigma * scale_k * sq * xi[2 + k]
+                self._drift[k] = min(max(d, -dmax[k]), dmax[k])
+        c = self.current
+        if c:
+            vc = self._vc + dt * (-c.mu * (self._vc - s * c.mean)) + s * c.sigma * sq * xi[4]
+            self._vc = min(max(vc, 0.0), s * c.v_max)

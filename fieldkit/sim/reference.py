@@ -1,0 +1,149 @@
+"""Reference trajectories: the paper's sine, waypoint paths and logged tables.
+
+A reference is sampled at arbitrary times: ``state(t)`` returns the reference
+state ``[x, y, psi, u, v, r]`` of shape ``(n, 6)`` and ``velocity(t)`` the
+inertial velocity ``[xdot, ydot]`` of the reference point (used for feed-forward).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from fieldkit.errors import ConfigError
+from fieldkit.model.frames import wrap_angle
+
+__all__ = ["Reference", "SineReference", "WaypointReference", "TableReference"]
+
+
+@runtime_checkable
+class Reference(Protocol):
+    name: str
+
+    def state(self, t) -> np.ndarray: ...
+
+    def velocity(self, t) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class SineReference:
+    """The paper's path: x_r = speed·t, y_r = amplitude·sin(omega·t).
+
+    ``heading="paper"`` reproduces the authors' reference state (position only;
+    psi_r = u_r = v_r = r_r = 0), ``"tangent"`` gives the consistent heading,
+    body velocities and yaw rate of a boat pointing along the path.
+    """
+
+    speed: float = 0.2
+    amplitude: float = 1.0
+    omega: float = 0.2
+    heading: str = "paper"
+    name: str = "sine"
+
+    def __post_init__(self) -> None:
+        if self.heading not in ("paper", "tangent"):
+            raise ConfigError(f"sine reference heading must be 'paper' or 'tangent', got {self.heading!r}")
+
+    def velocity(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, float))
+        return np.stack([np.full_like(t, self.speed), self.amplitude * self.omega * np.cos(self.omega * t)], axis=1)
+
+    def state(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, float))
+        out = np.zeros((t.size, 6))
+        out[:, 0] = self.speed * t
+        out[:, 1] = self.amplitude * np.sin(self.omega * t)
+        if self.heading == "tangent":
+            vel = self.velocity(t)
+            ydd = -self.amplitude * self.omega**2 * np.sin(self.omega * t)
+            out[:, 2] = np.arctan2(vel[:, 1], vel[:, 0])
+            out[:, 3] = np.hypot(vel[:, 0], vel[:, 1])
+            out[:, 5] = self.speed * ydd / (vel[:, 0] ** 2 + vel[:, 1] ** 2)
+        return out
+
+    def path_residual(self, ca, x, y):
+        """h(x, y) = y - A sin(omega x / speed): zero on the path (casadi or numpy ``ca``)."""
+        return y - self.amplitude * ca.sin(self.omega / self.speed * x)
+
+
+@dataclass(frozen=True)
+class WaypointReference:
+    """Piecewise-linear path through waypoints travelled at constant speed, heading along each leg."""
+
+    waypoints: tuple[tuple[float, float], ...] = ((0.0, 0.0), (10.0, 0.0), (10.0, 5.0), (20.0, 5.0))
+    speed: float = 0.2
+    name: str = "waypoints"
+
+    def __post_init__(self) -> None:
+        wp = np.asarray(self.waypoints, float)
+        if wp.ndim != 2 or wp.shape[1] != 2 or len(wp) < 2:
+            raise ConfigError("a waypoint reference needs at least two (x, y) waypoints")
+        if self.speed <= 0:
+            raise ConfigError(f"waypoint speed must be positive, got {self.speed}")
+        if np.any(np.hypot(*np.diff(wp, axis=0).T) == 0):
+            raise ConfigError("consecutive waypoints must differ")
+
+    def _legs(self):
+        wp = np.asarray(self.waypoints, float)
+        seg = np.diff(wp, axis=0)
+        length = np.hypot(seg[:, 0], seg[:, 1])
+        t_knots = np.concatenate([[0.0], np.cumsum(length) / self.speed])
+        return wp, seg, length, t_knots
+
+    def velocity(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, float))
+        wp, seg, length, t_knots = self._legs()
+        leg = np.clip(np.searchsorted(t_knots, t, side="right") - 1, 0, len(seg) - 1)
+        vel = seg[leg] / length[leg, None] * self.speed
+        vel[t >= t_knots[-1]] = 0.0
+        return vel
+
+    def state(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, float))
+        wp, seg, length, t_knots = self._legs()
+        tc = np.clip(t, 0.0, t_knots[-1])
+        out = np.zeros((t.size, 6))
+        out[:, 0] = np.interp(tc, t_knots, wp[:, 0])
+        out[:, 1] = np.interp(tc, t_knots, wp[:, 1])
+        leg = np.clip(np.searchsorted(t_knots, tc, side="right") - 1, 0, len(seg) - 1)
+        out[:, 2] = np.arctan2(seg[leg, 1], seg[leg, 0])
+        out[:, 3] = np.where(t < t_knots[-1], self.speed, 0.0)
+        return out
+
+
+@dataclass(frozen=True)
+class TableReference:
+    """A reference given as samples (e.g. the ``reference`` table of a logged run)."""
+
+    t_s: tuple[float, ...]
+    states: tuple[tuple[float, ...], ...]
+    name: str = "table"
+
+    @classmethod
+    def from_arrays(cls, t_s, states, name: str = "table") -> TableReference:
+        t_s = np.asarray(t_s, float)
+        states = np.asarray(states, float)
+        if states.ndim != 2 or states.shape != (t_s.size, 6) or t_s.size < 2:
+            raise ConfigError("a table reference needs >= 2 samples of 6 states")
+        if np.any(np.diff(t_s) <= 0):
+            raise ConfigError("reference sample times must increase strictly")
+        return cls(tuple(t_s.tolist()), tuple(map(tuple, states.tolist())), name)
+
+    def state(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, float))
+        ts = np.asarray(self.t_s)
+        st = np.asarray(self.states)
+        out = np.empty((t.size, 6))
+        for j in range(6):
+            col = np.unwrap(st[:, j]) if j == 2 else st[:, j]
+            out[:, j] = np.interp(t, ts, col)
+        out[:, 2] = wrap_angle(out[:, 2])
+        return out
+
+    def velocity(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, float))
+        ts = np.asarray(self.t_s)
+        st = np.asarray(self.states)
+        return np.stack([np.interp(t, ts, np.gradient(st[:, k], ts)) for k in (0, 1)], axis=1)

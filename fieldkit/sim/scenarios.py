@@ -1,0 +1,75 @@
+"""Named scenarios: disturbance settings, default scale, reference and duration."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from fieldkit.errors import ConfigError
+from fieldkit.sim.disturbances import CurrentSettings, DisturbanceProcess, WaveSettings, WindSettings
+from fieldkit.sim.reference import SineReference
+
+__all__ = ["Scenario", "SCENARIO_NAMES", "get_scenario"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What the water does and what the boat is asked to do.
+
+    Attributes:
+        name: Scenario name.
+        waves, wind, current: Disturbance settings (``None`` = absent).
+        scale: Non-dimensional disturbance scale (the paper sweeps 0.7–2.5).
+        duration_s: Default run length.
+        reference: The reference trajectory.
+        x0: Initial state.
+        excitation: Open-loop identification excitation instead of tracking.
+    """
+
+    name: str
+    waves: WaveSettings | None = None
+    wind: WindSettings | None = None
+    current: CurrentSettings | None = None
+    scale: float = 1.0
+    duration_s: float = 100.0
+    reference: SineReference = field(default_factory=SineReference)
+    x0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    excitation: bool = False
+
+    def with_scale(self, scale: float | None) -> Scenario:
+        if scale is None:
+            return self
+        if not math.isfinite(scale) or scale < 0:
+            raise ConfigError(f"--disturbance-scale must be a finite number >= 0, got {scale}")
+        return replace(self, scale=float(scale))
+
+    def disturbance(self, seed: int) -> DisturbanceProcess:
+        """A fresh seeded realisation of this scenario's disturbances."""
+        return DisturbanceProcess(self.waves, self.wind, self.current, self.scale, seed)
+
+
+def _paper() -> Scenario:
+    # beam-on: waves, wind and current all push to +y (starboard of a boat heading along x)
+    return Scenario("paper", WaveSettings(), WindSettings(), CurrentSettings(), scale=1.0, duration_s=100.0)
+
+
+def _excitation() -> Scenario:
+    return Scenario("excitation", WaveSettings(), WindSettings(), CurrentSettings(), scale=0.3,
+                    duration_s=600.0, excitation=True)
+
+
+def _calm() -> Scenario:
+    return Scenario("calm", scale=0.0, duration_s=100.0)
+
+
+_FACTORIES = {"paper": _paper, "excitation": _excitation, "calm": _calm}
+SCENARIO_NAMES: tuple[str, ...] = tuple(_FACTORIES)
+
+
+def get_scenario(name: str, scale: float | None = None) -> Scenario:
+    """The named scenario, optionally with another disturbance scale."""
+    try:
+        factory = _FACTORIES[name]
+    except KeyError:
+        raise ConfigError(f"unknown scenario {name!r}; choose one of: {', '.join(SCENARIO_NAMES)}") from None
+    return factory().with_scale(scale)
