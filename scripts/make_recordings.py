@@ -36,10 +36,7 @@ def main() -> None:
     params = VesselParams()
 
     paper = get_scenario("paper")
-    try:
-        ctrl = make_controller(args.controller, params)
-    except Exception:  # noqa: BLE001 - the MPC may not be available in an older checkout
-        ctrl = make_controller("baseline", params)
+    ctrl = make_controller(args.controller, params)
     rec = simulate(ctrl, paper, seed=PAPER_SEED, params=params)
     target = out / "paper_run"
     if target.exists():
