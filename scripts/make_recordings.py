@@ -2,7 +2,8 @@
 """Regenerate the sample recordings in recordings/ (reproducible: fixed seeds).
 
 - recordings/paper_run/        rosbag2 (MCAP storage): the paper scenario, 100 s, disturbance scale 1
-- recordings/excitation_run.bag ROS1 bag: the identification excitation, 600 s, calm-day scale 0.3
+- recordings/excitation_run.mcap bare MCAP (ROS2 profile, zstd chunks): the identification excitation,
+  600 s, calm-day disturbance scale 0.3
 
 Both carry SLAM-like odometry noise (seeded) and the ground-truth disturbance.
 Run: `make recordings` (or `python scripts/make_recordings.py [--out DIR]`).
@@ -49,9 +50,9 @@ def main() -> None:
     exc = get_scenario("excitation", EXCITATION_SCALE)
     rec = simulate(ExcitationController(exc.duration_s, seed=EXCITATION_SEED, params=params), exc,
                    seed=EXCITATION_SEED, params=params)
-    target = out / "excitation_run.bag"
+    target = out / "excitation_run.mcap"
     target.unlink(missing_ok=True)
-    write_recording(rec, target, format="ros1", odom_noise=True, seed=EXCITATION_SEED)
+    write_recording(rec, target, format="mcap", odom_noise=True, seed=EXCITATION_SEED)
     print(f"{target}: excitation scenario scale {EXCITATION_SCALE}, seed {EXCITATION_SEED}, "
           f"{exc.duration_s:.0f} s")
     total = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
