@@ -139,6 +139,12 @@ class Recording:
         return replace(self, tables={r: df[(df.index >= lo) & (df.index <= hi)] for r, df in self.tables.items()})
 
     # -- tables ---------------------------------------------------------------
+    def aligned(self, rate_hz: float | None = None, max_gap_s: float | None = None) -> pd.DataFrame:
+        """State, thrust and reference on one uniform timebase, holes flagged (see :mod:`fieldkit.io.align`)."""
+        from fieldkit.io.align import aligned
+
+        return aligned(self, rate_hz, max_gap_s)
+
     def to_pandas(self) -> pd.DataFrame:
         """All roles joined on the state timebase (columns prefixed by role except state/thrust).
 

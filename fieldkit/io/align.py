@@ -1,0 +1,146 @@
+"""One table on a uniform timebase: :meth:`Recording.aligned`.
+
+Signals arrive at their own rates and with their own holes. The aligned
+table resamples the state (``x, y, psi, u, v, r``), the thrust (``f1..f4``)
+and, when present, the reference (``ref_x ... ref_r``) onto
+``t = t_start + k / rate_hz``:
+
+* states and references are interpolated linearly; headings are unwrapped
+  first and wrapped again after, so a crossing of ±π is not a spin;
+* thrusts are commands, held until the next one (zero-order hold);
+* nothing is bridged across a hole longer than ``max_gap_s`` or extrapolated
+  past a signal's ends: those rows get NaN for that signal and
+  ``valid = False``. Samples that are NaN/Inf count as holes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from fieldkit.errors import RecordingError
+from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
+from fieldkit.model.frames import wrap_angle
+
+__all__ = ["aligned", "resample", "default_max_gap", "median_rate"]
+
+MIN_GAP_S = 0.5
+
+
+def median_rate(t_s: np.ndarray) -> float:
+    """1 / the median positive sample interval (0 when undefined)."""
+    dt = np.diff(np.asarray(t_s, float))
+    dt = dt[dt > 0]
+    return float(1.0 / np.median(dt)) if len(dt) else 0.0
+
+
+def default_max_gap(t_s: np.ndarray) -> float:
+    """The default hole limit of a signal: 3 median sample intervals, at least 0.5 s."""
+    rate = median_rate(t_s)
+    return max(MIN_GAP_S, 3.0 / rate) if rate > 0 else MIN_GAP_S
+
+
+def resample(t_src: np.ndarray, values: np.ndarray, t_new: np.ndarray, max_gap_s: float, *,
+             method: str = "linear", angle: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Values of one column at ``t_new`` and a mask of where they are backed by data.
+
+    Args:
+        t_src: Sample times (increasing; duplicates keep the last sample).
+        values: Samples; non-finite ones are treated as missing.
+        t_new: Target times.
+        max_gap_s: Holes longer than this are not bridged.
+        method: ``"linear"`` or ``"previous"`` (zero-order hold).
+        angle: Unwrap before interpolating and wrap after (radians).
+    """
+    t_src = np.asarray(t_src, float)
+    values = np.asarray(values, float)
+    keep = np.isfinite(values) & np.isfinite(t_src)
+    t_src, values = t_src[keep], values[keep]
+    if len(t_src) > 1:
+        last = np.r_[np.diff(t_src) > 0, True]  # of equal stamps keep the last
+        t_src, values = t_src[last], values[last]
+    out = np.full(len(t_new), np.nan)
+    ok = np.zeros(len(t_new), dtype=bool)
+    if len(t_src) == 0:
+        return out, ok
+    if angle:
+        values = np.unwrap(values)
+    i = np.searchsorted(t_src, t_new, side="right") - 1
+    inside = i >= 0
+    ii = np.clip(i, 0, len(t_src) - 1)
+    if method == "previous":
+        ok = inside & (t_new - t_src[ii] <= max_gap_s)
+        out[ok] = values[ii[ok]]
+    elif method == "linear":
+        exact = inside & (t_new == t_src[ii])
+        nxt = np.clip(ii + 1, 0, len(t_src) - 1)
+        bridged = inside & (ii + 1 < len(t_src)) & (t_src[nxt] - t_src[ii] <= max_gap_s)
+        ok = exact | bridged
+        out[ok] = np.interp(t_new[ok], t_src, values)
+    else:
+        raise ValueError(f"unknown resampling method {method!r}")
+    if angle:
+        out[ok] = wrap_angle(out[ok])
+    return out, ok
+
+
+def _block(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_new: np.ndarray, max_gap: float | None,
+           method: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    t_src = df.index.to_numpy(dtype=float)
+    gap = default_max_gap(t_src) if max_gap is None else max_gap
+    cols, ok_all = {}, np.ones(len(t_new), dtype=bool)
+    for c in columns:
+        if c not in df:
+            continue
+        vals, ok = resample(t_src, df[c].to_numpy(dtype=float), t_new, gap, method=method, angle=(c == "psi"))
+        cols[prefix + c] = vals
+        ok_all &= ok
+    return cols, ok_all
+
+
+def aligned(rec: Recording, rate_hz: float | None = None, max_gap_s: float | None = None) -> pd.DataFrame:
+    """The state, thrust and reference of ``rec`` on one uniform timebase.
+
+    Args:
+        rec: A recording with a ``state`` table.
+        rate_hz: Output rate (default: the state's median rate).
+        max_gap_s: Longest hole bridged by interpolation or hold (default per
+            signal: 3 median sample intervals, at least 0.5 s).
+
+    Returns:
+        A DataFrame indexed by ``t_s`` (from the first state sample) with
+        ``x, y, psi, u, v, r``, ``f1..f4`` when a thrust table exists,
+        ``ref_*`` columns when a reference exists, and a boolean ``valid``
+        column (every included signal backed by data within the limit).
+    """
+    if not rec.has("state"):
+        raise RecordingError("cannot align a recording without a state table (map an odometry or pose topic)")
+    state = rec.table("state")
+    t_state = state.index.to_numpy(dtype=float)
+    if rate_hz is None:
+        rate_hz = median_rate(t_state)
+        if rate_hz <= 0:
+            raise RecordingError("cannot infer an output rate from a state table with fewer than 2 samples; "
+                                 "give rate_hz")
+        rate_hz = float(f"{rate_hz:.6g}")
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise RecordingError(f"rate_hz must be a positive number, got {rate_hz!r}")
+    if max_gap_s is not None and not (math.isfinite(max_gap_s) and max_gap_s >= 0):
+        raise RecordingError(f"max_gap_s must be a number >= 0, got {max_gap_s!r}")
+    start, end = float(t_state[0]), float(t_state[-1])
+    n = int(math.floor((end - start) * rate_hz + 1e-6)) + 1
+    t_new = start + np.arange(n) / rate_hz
+    cols, valid = _block(state, STATE_COLUMNS, "", t_new, max_gap_s, "linear")
+    if rec.has("thrust"):
+        more, ok = _block(rec.table("thrust"), THRUST_COLUMNS, "", t_new, max_gap_s, "previous")
+        cols.update(more)
+        valid &= ok
+    if rec.has("reference"):
+        more, ok = _block(rec.table("reference"), STATE_COLUMNS, "ref_", t_new, max_gap_s, "linear")
+        cols.update(more)
+        valid &= ok
+    out = pd.DataFrame(cols, index=pd.Index(t_new, name="t_s"))
+    out["valid"] = valid
+    return out

@@ -1,0 +1,183 @@
+"""Data-quality audit of a recording's topics.
+
+For every topic: message count and rate, holes (``dropout`` when a few
+messages are missing, ``gap`` when the topic is silent for a long time),
+duplicate and non-monotonic stamps, NaN/Inf values, clock jumps (header
+stamps that leap while the log clock does not), the offset of header stamps
+from log times, and empty topics. Every problem becomes a
+:class:`~fieldkit.io.recording.Finding` with a severity (``info``,
+``warning``, ``error``); the numbers are kept in :class:`TopicStats`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from fieldkit.io.recording import Finding
+
+__all__ = ["TopicStats", "AuditReport", "audit_topic", "audit_counts", "AuditLimits"]
+
+
+@dataclass(frozen=True)
+class AuditLimits:
+    """Thresholds of the audit.
+
+    Attributes:
+        hole_factor: A sample interval longer than this many median intervals is a hole.
+        gap_s: A hole at least this long is a ``gap`` (warning), shorter ones are ``dropout``.
+        dropout_warn_fraction: Dropouts above this fraction of the expected messages warn.
+        clock_jump_s: Header and log clocks disagreeing on one interval by more than this is a jump.
+        offset_info_s, offset_warn_s: |median(log - header)| reported as info / warning above these.
+    """
+
+    hole_factor: float = 1.5
+    gap_s: float = 1.0
+    dropout_warn_fraction: float = 0.01
+    clock_jump_s: float = 1.0
+    offset_info_s: float = 0.05
+    offset_warn_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class TopicStats:
+    """Numbers the audit measured on one topic (times in s, rates in Hz)."""
+
+    topic: str
+    msgtype: str
+    count: int
+    duration_s: float
+    rate_hz: float
+    nominal_rate_hz: float
+    dropouts: int = 0
+    gaps: int = 0
+    longest_hole_s: float = 0.0
+    duplicates: int = 0
+    non_monotonic: int = 0
+    nonfinite_rows: int = 0
+    clock_jumps: int = 0
+    header_offset_s: float | None = None
+    time_source: str = "log"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class AuditReport:
+    """Per-topic stats and all findings."""
+
+    topics: tuple[TopicStats, ...]
+    findings: tuple[Finding, ...]
+
+    def to_dict(self) -> dict:
+        return {"topics": [t.to_dict() for t in self.topics], "findings": [f.to_dict() for f in self.findings]}
+
+
+def _nonfinite(columns: Mapping[str, np.ndarray], n: int) -> tuple[int, list[str]]:
+    bad_rows = np.zeros(n, dtype=bool)
+    names = []
+    for name, col in columns.items():
+        arr = np.asarray(col)
+        if arr.dtype.kind != "f" or len(arr) != n:
+            continue
+        bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1)
+        if bad.any():
+            bad_rows |= bad
+            names.append(name)
+    return int(bad_rows.sum()), names
+
+
+def audit_topic(topic: str, msgtype: str, log_ns: np.ndarray, header_ns: np.ndarray | None = None,
+                columns: Mapping[str, np.ndarray] | None = None,
+                limits: AuditLimits = AuditLimits()) -> tuple[TopicStats, list[Finding]]:
+    """Audit one topic from its log times, header stamps (if any) and decoded numeric columns."""
+    log_ns = np.asarray(log_ns, dtype=np.int64)
+    n = len(log_ns)
+    findings: list[Finding] = []
+    if n == 0:
+        findings.append(Finding("warning", "empty-topic", topic, f"{msgtype} topic has no messages"))
+        return TopicStats(topic, msgtype, 0, 0.0, 0.0, 0.0), findings
+    has_header = header_ns is not None and len(header_ns) == n and bool(np.any(np.asarray(header_ns) != 0))
+    stamps = np.asarray(header_ns, dtype=np.int64) if has_header else log_ns
+    source = "header" if has_header else "log"
+
+    d_raw = np.diff(stamps)
+    non_mono = int((d_raw < 0).sum())
+    if non_mono:
+        findings.append(Finding("warning", "non-monotonic", topic,
+                                f"{non_mono} {source} stamps go backwards in log-time order"))
+    ordered = np.sort(stamps)
+    dt = np.diff(ordered) * 1e-9
+    dups = int((dt == 0).sum())
+    if dups:
+        findings.append(Finding("warning", "duplicate-stamps", topic, f"{dups} messages repeat the previous "
+                                f"{source} stamp"))
+    span = (ordered[-1] - ordered[0]) * 1e-9
+    pos = dt[dt > 0]
+    period = float(np.median(pos)) if len(pos) else 0.0
+    rate = (n - 1) / span if span > 0 else 0.0
+    nominal = 1.0 / period if period > 0 else 0.0
+    stats = dict(topic=topic, msgtype=msgtype, count=n, duration_s=float(span), rate_hz=float(rate),
+                 nominal_rate_hz=float(nominal), duplicates=dups, non_monotonic=non_mono, time_source=source)
+
+    if period > 0:
+        hole = dt > limits.hole_factor * period
+        if hole.any():
+            lengths = dt[hole]
+            missing = np.maximum(np.rint(lengths / period).astype(int) - 1, 1)
+            is_gap = lengths >= limits.gap_s
+            stats.update(dropouts=int(missing[~is_gap].sum()), gaps=int(is_gap.sum()),
+                         longest_hole_s=float(lengths.max()))
+            if (~is_gap).any():
+                frac = missing[~is_gap].sum() / max(n, 1)
+                sev = "warning" if frac > limits.dropout_warn_fraction else "info"
+                findings.append(Finding(sev, "dropout", topic,
+                                        f"about {int(missing[~is_gap].sum())} messages missing in "
+                                        f"{int((~is_gap).sum())} holes ({100 * frac:.1f} %) at nominal "
+                                        f"{nominal:.3g} Hz; longest {lengths[~is_gap].max():.3f} s"))
+            if is_gap.any():
+                k = int(np.argmax(np.where(is_gap, lengths, 0)))
+                at = (ordered[np.flatnonzero(hole)[k]] - ordered[0]) * 1e-9
+                findings.append(Finding("warning", "gap", topic,
+                                        f"{int(is_gap.sum())} gap(s) of at least {limits.gap_s:g} s; "
+                                        f"longest {lengths[k]:.2f} s from t = {at:.2f} s"))
+
+    if has_header:
+        jumps = np.abs(np.diff(stamps) - np.diff(log_ns)) * 1e-9 > limits.clock_jump_s
+        if jumps.any():
+            big = float(np.max(np.abs(np.diff(stamps) - np.diff(log_ns)))) * 1e-9
+            stats["clock_jumps"] = int(jumps.sum())
+            findings.append(Finding("error", "clock-jump", topic,
+                                    f"{int(jumps.sum())} header-stamp jumps not seen by the log clock "
+                                    f"(largest {big:.3g} s)"))
+        offset = float(np.median((log_ns - stamps) * 1e-9))
+        stats["header_offset_s"] = offset
+        if abs(offset) > limits.offset_info_s:
+            sev = "warning" if abs(offset) > limits.offset_warn_s else "info"
+            findings.append(Finding(sev, "header-offset", topic,
+                                    f"log time is {offset:+.3f} s after the header stamp (median)"))
+
+    if columns:
+        bad, names = _nonfinite(columns, n)
+        stats["nonfinite_rows"] = bad
+        if bad:
+            shown = ", ".join(names[:5]) + (" ..." if len(names) > 5 else "")
+            findings.append(Finding("warning", "nonfinite", topic, f"{bad} of {n} messages hold NaN/Inf ({shown})"))
+    findings.insert(0, Finding("info", "rate", topic, f"{rate:.3f} Hz ({n} messages over {span:.3f} s; "
+                                                       f"nominal {nominal:.3g} Hz, {source} time)"))
+    return TopicStats(**stats), findings
+
+
+def audit_counts(channels: Iterable, start_ns: int, end_ns: int) -> tuple[list[TopicStats], list[Finding]]:
+    """Cheap audit of unread topics: counts and mean rates over the recording, empty topics."""
+    span = max(0, end_ns - start_ns) * 1e-9
+    stats, findings = [], []
+    for ch in channels:
+        rate = (ch.count - 1) / span if ch.count > 1 and span > 0 else 0.0
+        stats.append(TopicStats(ch.topic, ch.msgtype, int(ch.count), span if ch.count else 0.0, rate, rate))
+        if ch.count == 0:
+            findings.append(Finding("warning", "empty-topic", ch.topic, f"{ch.msgtype} topic has no messages"))
+    return stats, findings

@@ -1,0 +1,368 @@
+"""Topic mapping: which topic and field of a recording feeds which role.
+
+A mapping is a TOML file with one table per role, plus defaults for the frame
+convention and the time source::
+
+    frame = "enu"          # "enu" (REP-103: map ENU, base_link FLU; default) or "ned" (= internal frame)
+    time = "header"        # "header" (default; log time when a message has no header) or "log"
+
+    [odom]                 # nav_msgs/Odometry; or [pose] + [twist], or [gps]
+    topic = "/vessel/odom"
+
+    [thrust]
+    topic = "/mavros/rc/out"           # mavros_msgs/RCOut
+    field = "channels"                 # the array field (default: "data" / "channels")
+    channels = [0, 1, 2, 3]            # array index of f1, f2, f3, f4
+    pwm = [[1100, -6.0], [1500, 0.0], [1900, 6.0]]   # PWM -> force [N]; one table or one per channel
+    # or: scale = [1, 1, 1, 1]; offset = 0.0      (f = scale * value + offset)
+
+Roles: ``odom`` (pose + body twist), ``pose``, ``twist`` (``velocity_frame =
+"body"`` or ``"world"``), ``gps`` (NavSatFix, converted to a local plane),
+``thrust``, ``reference``, ``imu``, ``disturbance`` (WrenchStamped, body),
+``current`` (TwistStamped, world) and ``controller`` (DiagnosticArray). Any
+role can override field paths with ``fields = {x = "...", yaw = "..."}``
+(names per kind below; ``yaw`` may name a quaternion or an angle in rad), and
+set its own ``frame`` and ``time``.
+
+Without a mapping, :func:`guess_mapping` picks roles from the message types
+(and topic names) and says what it guessed.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from fieldkit.errors import ConfigError
+from fieldkit.io import layout
+
+__all__ = ["ROLES", "RoleSpec", "TopicMapping", "load_mapping", "guess_mapping", "default_fields",
+           "FIELD_NAMES"]
+
+ROLES: tuple[str, ...] = ("odom", "pose", "twist", "gps", "thrust", "reference", "imu", "disturbance",
+                          "current", "controller")
+FRAMES = ("enu", "ned")
+TIME_SOURCES = ("header", "log")
+
+_POSE = {"x": "position.x", "y": "position.y", "yaw": "orientation"}
+_TWIST = {"u": "linear.x", "v": "linear.y", "r": "angular.z"}
+
+
+def _pre(prefix: str, fields_: Mapping[str, str]) -> dict[str, str]:
+    return {k: f"{prefix}{v}" for k, v in fields_.items()}
+
+
+#: Default field paths per message type (keys: canonical field names of the role kind).
+_TYPE_FIELDS: dict[str, dict[str, str]] = {
+    "nav_msgs/msg/Odometry": {**_pre("pose.pose.", _POSE), **_pre("twist.twist.", _TWIST)},
+    "geometry_msgs/msg/PoseStamped": _pre("pose.", _POSE),
+    "geometry_msgs/msg/PoseWithCovarianceStamped": _pre("pose.pose.", _POSE),
+    "geometry_msgs/msg/Pose": dict(_POSE),
+    "geometry_msgs/msg/Pose2D": {"x": "x", "y": "y", "yaw": "theta"},
+    "geometry_msgs/msg/TwistStamped": _pre("twist.", _TWIST),
+    "geometry_msgs/msg/TwistWithCovarianceStamped": _pre("twist.twist.", _TWIST),
+    "geometry_msgs/msg/Twist": dict(_TWIST),
+    "sensor_msgs/msg/Imu": {"yaw": "orientation", "wz": "angular_velocity.z", "ax": "linear_acceleration.x",
+                            "ay": "linear_acceleration.y"},
+    "sensor_msgs/msg/NavSatFix": {"lat": "latitude", "lon": "longitude", "status": "status.status"},
+    "geometry_msgs/msg/WrenchStamped": {"fx": "wrench.force.x", "fy": "wrench.force.y", "tz": "wrench.torque.z"},
+    "geometry_msgs/msg/Wrench": {"fx": "force.x", "fy": "force.y", "tz": "torque.z"},
+    "std_msgs/msg/Float32MultiArray": {"array": "data"},
+    "std_msgs/msg/Float64MultiArray": {"array": "data"},
+    "mavros_msgs/msg/RCOut": {"array": "channels"},
+    "mavros_msgs/msg/ActuatorControl": {"array": "controls"},
+    "diagnostic_msgs/msg/DiagnosticArray": {"status": "status"},
+}
+
+#: Canonical field names each role needs.
+FIELD_NAMES: dict[str, tuple[str, ...]] = {
+    "odom": ("x", "y", "yaw", "u", "v", "r"),
+    "reference": ("x", "y", "yaw", "u", "v", "r"),
+    "pose": ("x", "y", "yaw"),
+    "twist": ("u", "v", "r"),
+    "gps": ("lat", "lon"),
+    "imu": ("wz", "ax", "ay"),
+    "disturbance": ("fx", "fy", "tz"),
+    "current": ("u", "v"),
+    "thrust": ("array",),
+    "controller": ("status",),
+}
+
+_KEYS = {"topic", "frame", "time", "fields", "velocity_frame", "field", "channels", "scale", "offset", "pwm"}
+_THRUST_ONLY = {"field", "channels", "scale", "offset", "pwm"}
+
+
+def default_fields(msgtype: str) -> dict[str, str]:
+    """Default field paths for ``msgtype`` (empty when the type is unknown)."""
+    return dict(_TYPE_FIELDS.get(msgtype, {}))
+
+
+def _floats4(value: Any, name: str, role: str) -> tuple[float, ...]:
+    vals = [value] * 4 if isinstance(value, (int, float)) else value
+    if not isinstance(vals, list) or len(vals) != 4 or not all(isinstance(v, (int, float)) for v in vals):
+        raise ConfigError(f"[{role}] {name} must be a number or a list of 4 numbers (f1..f4), got {value!r}")
+    if not all(math.isfinite(v) for v in vals):
+        raise ConfigError(f"[{role}] {name} must be finite, got {value!r}")
+    return tuple(float(v) for v in vals)
+
+
+def _pwm_table(table: Any, role: str) -> tuple[tuple[float, float], ...]:
+    ok = isinstance(table, list) and len(table) >= 2 and all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(v, (int, float)) for v in p) for p in table)
+    if not ok:
+        raise ConfigError(f"[{role}] pwm must be a list of at least 2 [pwm, force] pairs "
+                          f"(or 4 such lists, one per thruster), got {table!r}")
+    pairs = tuple((float(a), float(b)) for a, b in table)
+    xs = [p[0] for p in pairs]
+    if any(b <= a for a, b in zip(xs, xs[1:])):
+        raise ConfigError(f"[{role}] pwm values must increase strictly, got {xs}")
+    return pairs
+
+
+@dataclass(frozen=True)
+class RoleSpec:
+    """Where one role comes from.
+
+    Attributes:
+        role: One of :data:`ROLES`.
+        topic: Topic name.
+        frame: ``"enu"`` (ENU world / FLU body) or ``"ned"`` (the internal frame).
+        time: ``"header"`` (header stamp, log time if the message has none) or ``"log"``.
+        fields: Field-path overrides by canonical name (see :data:`FIELD_NAMES`).
+        velocity_frame: For ``twist``: ``"body"`` or ``"world"`` velocities.
+        channels: For ``thrust``: array index of f1..f4.
+        scale, offset: For ``thrust``: ``f = scale * value + offset`` per channel.
+        pwm: For ``thrust``: per-channel PWM -> force tables (interpolated
+            linearly, clamped at the ends), or ``None``.
+        msgtype: Message type, when known (filled from the recording).
+        guessed: Whether :func:`guess_mapping` chose this role.
+    """
+
+    role: str
+    topic: str
+    frame: str = "enu"
+    time: str = "header"
+    fields: Mapping[str, str] = field(default_factory=dict)
+    velocity_frame: str = "body"
+    channels: tuple[int, ...] = (0, 1, 2, 3)
+    scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    offset: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    pwm: tuple[tuple[tuple[float, float], ...], ...] | None = None
+    msgtype: str = ""
+    guessed: bool = False
+
+    def __post_init__(self) -> None:
+        if self.role not in ROLES:
+            raise ConfigError(f"unknown role {self.role!r}; choose one of: {', '.join(ROLES)}")
+        if not isinstance(self.topic, str) or not self.topic:
+            raise ConfigError(f"[{self.role}] topic must be a non-empty string")
+        if self.frame not in FRAMES:
+            raise ConfigError(f"[{self.role}] frame must be one of {', '.join(FRAMES)}, got {self.frame!r}")
+        if self.time not in TIME_SOURCES:
+            raise ConfigError(f"[{self.role}] time must be one of {', '.join(TIME_SOURCES)}, got {self.time!r}")
+        if self.velocity_frame not in ("body", "world"):
+            raise ConfigError(f"[{self.role}] velocity_frame must be 'body' or 'world', got {self.velocity_frame!r}")
+        if len(self.channels) != 4 or not all(isinstance(c, int) and c >= 0 for c in self.channels):
+            raise ConfigError(f"[{self.role}] channels must be 4 array indices >= 0, got {list(self.channels)}")
+        object.__setattr__(self, "fields", MappingProxyType(dict(self.fields)))
+
+    def field_paths(self) -> dict[str, str]:
+        """Canonical name -> field path: type defaults overridden by :attr:`fields`."""
+        return {**default_fields(self.msgtype), **self.fields}
+
+    def describe(self) -> str:
+        how = "guessed" if self.guessed else "mapped"
+        extra = f", {self.frame}" + (", pwm table" if self.pwm else "")
+        return f"{self.role:<11} <- {self.topic} ({self.msgtype or 'type unknown'}{extra}; {how})"
+
+
+def _role_from_dict(role: str, d: Mapping[str, Any], frame: str, time: str) -> RoleSpec:
+    if isinstance(d, str):
+        d = {"topic": d}
+    if not isinstance(d, Mapping):
+        raise ConfigError(f"[{role}] must be a table with at least 'topic'")
+    unknown = set(d) - _KEYS
+    if unknown:
+        raise ConfigError(f"[{role}] unknown key(s) {', '.join(sorted(unknown))}; allowed: {', '.join(sorted(_KEYS))}")
+    if role != "thrust" and set(d) & _THRUST_ONLY:
+        raise ConfigError(f"[{role}] keys {', '.join(sorted(set(d) & _THRUST_ONLY))} only apply to [thrust]")
+    if "topic" not in d:
+        raise ConfigError(f"[{role}] needs a 'topic'")
+    fields_ = dict(d.get("fields", {}))
+    if not all(isinstance(k, str) and isinstance(v, str) for k, v in fields_.items()):
+        raise ConfigError(f"[{role}] fields must map names to field paths (strings)")
+    allowed = set(FIELD_NAMES[role]) | {"yaw"}
+    if set(fields_) - allowed:
+        raise ConfigError(f"[{role}] unknown field name(s) {', '.join(sorted(set(fields_) - allowed))}; "
+                          f"allowed: {', '.join(sorted(allowed))}")
+    kw: dict[str, Any] = {}
+    if role == "thrust":
+        if "field" in d:
+            fields_["array"] = str(d["field"])
+        if "channels" in d:
+            ch = d["channels"]
+            if not isinstance(ch, list):
+                raise ConfigError(f"[thrust] channels must be a list of 4 indices, got {ch!r}")
+            kw["channels"] = tuple(ch)
+        kw["scale"] = _floats4(d.get("scale", 1.0), "scale", role)
+        kw["offset"] = _floats4(d.get("offset", 0.0), "offset", role)
+        if "pwm" in d:
+            pwm = d["pwm"]
+            # one table [[pwm, force], ...] for all thrusters, or 4 of them (one more level of nesting)
+            per_channel = (isinstance(pwm, list) and bool(pwm) and isinstance(pwm[0], list) and bool(pwm[0])
+                           and isinstance(pwm[0][0], list))
+            tables = [_pwm_table(t, role) for t in pwm] if per_channel else [_pwm_table(pwm, role)] * 4
+            if len(tables) != 4:
+                raise ConfigError(f"[thrust] pwm needs one table or 4 tables (f1..f4), got {len(tables)}")
+            kw["pwm"] = tuple(tables)
+    return RoleSpec(role=role, topic=str(d["topic"]), frame=str(d.get("frame", frame)), time=str(d.get("time", time)),
+                    fields=fields_, velocity_frame=str(d.get("velocity_frame", "body")), **kw)
+
+
+@dataclass(frozen=True)
+class TopicMapping:
+    """Role -> :class:`RoleSpec`, plus the file-wide defaults and notes from guessing."""
+
+    roles: Mapping[str, RoleSpec] = field(default_factory=dict)
+    frame: str = "enu"
+    time: str = "header"
+    notes: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.frame not in FRAMES:
+            raise ConfigError(f"mapping frame must be one of {', '.join(FRAMES)}, got {self.frame!r}")
+        if self.time not in TIME_SOURCES:
+            raise ConfigError(f"mapping time must be one of {', '.join(TIME_SOURCES)}, got {self.time!r}")
+        object.__setattr__(self, "roles", MappingProxyType(dict(self.roles)))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TopicMapping:
+        """Build from the parsed TOML (see the module docstring)."""
+        frame, time = str(data.get("frame", "enu")), str(data.get("time", "header"))
+        unknown = set(data) - set(ROLES) - {"frame", "time"}
+        if unknown:
+            raise ConfigError(f"mapping: unknown table(s) or key(s) {', '.join(sorted(unknown))}; "
+                              f"roles are: {', '.join(ROLES)}")
+        roles = {r: _role_from_dict(r, data[r], frame, time) for r in ROLES if r in data}
+        return cls(roles, frame=frame, time=time)
+
+    def get(self, role: str) -> RoleSpec | None:
+        return self.roles.get(role)
+
+    def topics(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(s.topic for s in self.roles.values()))
+
+    def with_role(self, role: str, topic: str | RoleSpec, *, clear: Iterable[str] = ()) -> TopicMapping:
+        """A mapping with ``role`` set (a topic name keeps this mapping's defaults); roles in ``clear`` dropped."""
+        spec = topic if isinstance(topic, RoleSpec) else RoleSpec(role, topic, frame=self.frame, time=self.time)
+        roles = {r: s for r, s in self.roles.items() if r not in set(clear)}
+        roles[role] = spec
+        return replace(self, roles=roles)
+
+    def with_types(self, types: Mapping[str, str]) -> TopicMapping:
+        """Fill each role's ``msgtype`` from ``types`` (topic -> type)."""
+        return replace(self, roles={r: replace(s, msgtype=types.get(s.topic, s.msgtype))
+                                    for r, s in self.roles.items()})
+
+    def describe(self) -> list[str]:
+        return [s.describe() for s in self.roles.values()] + list(self.notes)
+
+
+def load_mapping(path: str | Path) -> TopicMapping:
+    """Read a mapping TOML file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"mapping file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"cannot read mapping file {path}: {err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"mapping file {path} is not valid TOML: {err}") from None
+    return TopicMapping.from_dict(data)
+
+
+# -- guessing --------------------------------------------------------------------------------------
+_ODOM_TYPES = ("nav_msgs/msg/Odometry",)
+_POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped")
+_TWIST_TYPES = ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/TwistWithCovarianceStamped")
+_ARRAY_TYPES = ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray")
+_REF_WORDS = ("reference", "ref", "setpoint", "target", "goal", "desired", "plan")
+_THRUST_WORDS = ("thrust", "motor", "actuator", "propeller", "esc", "cmd", "command")
+
+
+def _words(topic: str) -> set[str]:
+    return set(topic.lower().replace("-", "_").replace("/", "_").split("_")) - {""}
+
+
+def _pick(cands: list[tuple[str, str, int]], prefer: str, words: tuple[str, ...] = ()) -> tuple[str, str] | None:
+    """The best (topic, type): the DESIGN §8 topic, then a name with ``words``, then the most messages."""
+    if not cands:
+        return None
+    def score(c: tuple[str, str, int]) -> tuple:
+        return (c[0] == prefer, bool(_words(c[0]) & set(words)), c[2] > 0, c[2], c[0])
+    best = max(cands, key=score)
+    return best[0], best[1]
+
+
+def guess_mapping(channels: Iterable[Any], base: TopicMapping | None = None) -> TopicMapping:
+    """Guess roles from message types and topic names of ``channels`` (objects with topic, msgtype, count).
+
+    Roles already in ``base`` (a mapping file or CLI flags) are kept. Each
+    guess is marked ``guessed=True``; :meth:`TopicMapping.describe` lists them,
+    and ``notes`` says what could not be guessed.
+    """
+    base = base or TopicMapping()
+    chans = [(c.topic, c.msgtype, int(c.count)) for c in channels]
+    taken = set(base.topics())
+    free = [c for c in chans if c[0] not in taken]
+    roles = dict(base.roles)
+    notes: list[str] = list(base.notes)
+
+    def of(types: tuple[str, ...], ref: bool | None = None) -> list[tuple[str, str, int]]:
+        out = [c for c in free if c[1] in types and c[0] not in {s.topic for s in roles.values()}]
+        if ref is not None:
+            out = [c for c in out if bool(_words(c[0]) & set(_REF_WORDS)) == ref]
+        return out
+
+    def put(role: str, got: tuple[str, str] | None) -> None:
+        if got is not None and role not in roles:
+            roles[role] = RoleSpec(role, got[0], frame=base.frame, time=base.time, msgtype=got[1], guessed=True)
+
+    if "reference" not in roles:
+        put("reference", _pick(of(_ODOM_TYPES + _POSE_TYPES, ref=True), layout.REFERENCE_TOPIC, _REF_WORDS))
+    have_state = any(r in roles for r in ("odom", "pose", "gps"))
+    if not have_state:
+        put("odom", _pick(of(_ODOM_TYPES, ref=False), layout.ODOM_TOPIC, ("odom", "odometry", "vessel")))
+    if "odom" not in roles and "pose" not in roles and "gps" not in roles:
+        put("pose", _pick(of(_POSE_TYPES, ref=False), "", ("pose", "local", "position")))
+    if "odom" not in roles and "twist" not in roles:
+        twist = _pick(of(_TWIST_TYPES), "", ("velocity", "vel", "twist", "body"))
+        if twist is not None and "current" not in _words(twist[0]):
+            world = bool(_words(twist[0]) & {"local", "world", "map", "enu", "ned"})
+            roles["twist"] = RoleSpec("twist", twist[0], frame=base.frame, time=base.time, msgtype=twist[1],
+                                      velocity_frame="world" if world else "body", guessed=True)
+    if not any(r in roles for r in ("odom", "pose")):
+        put("gps", _pick(of(("sensor_msgs/msg/NavSatFix",)), "", ("fix", "gps", "gnss")))
+    put("imu", _pick(of(("sensor_msgs/msg/Imu",)), layout.IMU_TOPIC, ("imu", "data")))
+    put("thrust", _pick(of(_ARRAY_TYPES), layout.THRUST_TOPIC, _THRUST_WORDS))
+    put("disturbance", _pick(of(("geometry_msgs/msg/WrenchStamped",)), layout.DISTURBANCE_TOPIC,
+                             ("disturbance", "wrench", "env")))
+    cur = [c for c in of(_TWIST_TYPES) if "current" in _words(c[0])]
+    put("current", _pick(cur, layout.CURRENT_TOPIC, ("current",)))
+    put("controller", _pick([c for c in of(("diagnostic_msgs/msg/DiagnosticArray",))
+                             if _words(c[0]) & {"controller", "control", "mpc"}], layout.CONTROLLER_TOPIC))
+    if "thrust" not in roles:
+        rc = [c[0] for c in free if c[1] in ("mavros_msgs/msg/RCOut", "mavros_msgs/msg/ActuatorControl")]
+        if rc:
+            notes.append(f"thrust: found {', '.join(rc)} but PWM/actuator values need a [thrust] table with a "
+                         "pwm curve or scale/offset in a mapping file")
+    if not any(r in roles for r in ("odom", "pose", "gps")):
+        notes.append("state: no nav_msgs/Odometry, PoseStamped, PoseWithCovarianceStamped or NavSatFix topic "
+                     "found; map one with --odom/--pose or a mapping file")
+    return replace(base, roles=roles, notes=tuple(notes))
