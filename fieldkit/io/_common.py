@@ -1,0 +1,71 @@
+"""Helpers shared by the format readers of :mod:`fieldkit.io.raw`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fieldkit.io.raw import Channel, normalize_msgtype
+from fieldkit.io.recording import Finding
+
+__all__ = ["ConnInfo", "merge_channels", "collect"]
+
+
+@dataclass(frozen=True)
+class ConnInfo:
+    """One connection (ROS1) or channel (MCAP) before merging by topic."""
+
+    key: object
+    topic: str
+    msgtype: str
+    encoding: str
+    msgdef: str
+    msgdef_format: str
+    count: int
+
+
+def merge_channels(conns: Sequence[ConnInfo]) -> tuple[tuple[Channel, ...], dict[str, list[object]], list[Finding]]:
+    """One channel per topic; the connection keys that feed each topic; type-conflict findings.
+
+    When connections of one topic disagree on the type, the type with the most
+    messages wins and the others are dropped with a finding.
+    """
+    by_topic: dict[str, list[ConnInfo]] = {}
+    for c in conns:
+        by_topic.setdefault(c.topic, []).append(c)
+    channels: list[Channel] = []
+    keys: dict[str, list[object]] = {}
+    findings: list[Finding] = []
+    for topic, group in sorted(by_topic.items()):
+        counts: dict[str, int] = {}
+        for c in group:
+            t = normalize_msgtype(c.msgtype)
+            counts[t] = counts.get(t, 0) + c.count
+        best = max(counts, key=lambda t: (counts[t], t))
+        kept = [c for c in group if normalize_msgtype(c.msgtype) == best]
+        if len(counts) > 1:
+            others = ", ".join(f"{t} ({n} msgs)" for t, n in counts.items() if t != best)
+            findings.append(Finding("warning", "type_conflict", topic,
+                                    f"topic carries several types; kept {best} ({counts[best]} msgs), dropped {others}"))
+        first = next((c for c in kept if c.msgdef), kept[0])
+        channels.append(Channel(topic=topic, msgtype=best, encoding=first.encoding, msgdef=first.msgdef,
+                                count=sum(c.count for c in kept), msgdef_format=first.msgdef_format if first.msgdef else ""))
+        keys[topic] = [c.key for c in kept]
+    return tuple(channels), keys, findings
+
+
+def collect(parts: dict[str, list[tuple[np.ndarray, list]]]) -> dict[str, tuple[np.ndarray, list]]:
+    """Concatenate per-topic parts (times, payloads) read from several files or chunks."""
+    out: dict[str, tuple[np.ndarray, list]] = {}
+    for topic, chunks in parts.items():
+        if not chunks:
+            out[topic] = (np.zeros(0, np.int64), [])
+        elif len(chunks) == 1:
+            out[topic] = (np.asarray(chunks[0][0], np.int64), list(chunks[0][1]))
+        else:
+            times = np.concatenate([np.asarray(t, np.int64) for t, _ in chunks])
+            payloads = [p for _, ps in chunks for p in ps]
+            out[topic] = (times, payloads)
+    return out

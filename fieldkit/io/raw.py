@@ -1,0 +1,251 @@
+"""Raw access to recordings: channels, log times and serialized payloads.
+
+:func:`open_raw` detects the format of one recording (a ROS1 ``.bag`` or
+several split ones, a rosbag2 directory with MCAP or sqlite3 storage, a bare
+``.mcap`` file) and returns a :class:`RawSource`. ``RawSource.read(topics)``
+returns the serialized messages of just those topics as :class:`RawTopic`
+objects, which :func:`fieldkit.io.decode.decode_topic` turns into columns.
+
+Nothing here deserializes a message: this layer only finds bytes, so a large
+LiDAR topic that nobody asked for costs little more than skipping it.
+
+Damaged files are read as far as they are intact (see
+:mod:`fieldkit.io.salvage`); what was lost is reported in
+``RawSource.findings``. Paths that are not recordings raise
+:class:`~fieldkit.errors.RecordingError` with a one-line message.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from fieldkit.errors import RecordingError
+from fieldkit.io.recording import Finding
+
+__all__ = [
+    "Channel",
+    "RawTopic",
+    "RawSource",
+    "open_raw",
+    "normalize_msgtype",
+    "FORMATS",
+    "EXPECTED",
+]
+
+FORMATS: tuple[str, ...] = ("ros1", "rosbag2-mcap", "rosbag2-sqlite3", "mcap")
+EXPECTED = ("fieldkit expected a ROS1 .bag file (or several split ones), a rosbag2 directory "
+            "with metadata.yaml, a .db3 file, or an .mcap file")
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_ROS1_MAGIC = b"#ROSBAG V2.0\n"
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def normalize_msgtype(msgtype: str) -> str:
+    """ROS2-style type name: ``nav_msgs/Odometry`` -> ``nav_msgs/msg/Odometry``."""
+    parts = msgtype.strip().split("/")
+    if len(parts) == 2 and all(parts):
+        return f"{parts[0]}/msg/{parts[1]}"
+    return msgtype.strip()
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One topic of a recording.
+
+    ``msgdef_format`` tells how ``msgdef`` is written: ``"msg"`` (ROS .msg
+    text, dependencies separated by ``====`` lines), ``"idl"``,
+    ``"jsonschema"`` or ``""`` when the recording carries no definition.
+    """
+
+    topic: str
+    msgtype: str
+    encoding: str
+    msgdef: str
+    count: int
+    msgdef_format: str = "msg"
+
+
+@dataclass(frozen=True)
+class RawTopic:
+    """The serialized messages of one topic, sorted by log time."""
+
+    channel: Channel
+    log_time_ns: np.ndarray
+    payloads: list[bytes] | list[memoryview]
+
+    def __len__(self) -> int:
+        return len(self.payloads)
+
+
+class _Backend(Protocol):
+    """What a format reader provides to :class:`RawSource`."""
+
+    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list]]:
+        """Log times (int64 ns) and payloads of ``topics`` (any order)."""
+
+
+@dataclass(frozen=True)
+class RawSource:
+    """An opened recording: its channels and a way to read their bytes."""
+
+    format: str
+    paths: tuple[Path, ...]
+    channels: tuple[Channel, ...]
+    start_ns: int
+    end_ns: int
+    findings: tuple[Finding, ...] = ()
+    _backend: _Backend | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        return tuple(c.topic for c in self.channels)
+
+    @property
+    def message_count(self) -> int:
+        return sum(c.count for c in self.channels)
+
+    @property
+    def duration_s(self) -> float:
+        return max(0, self.end_ns - self.start_ns) * 1e-9
+
+    def channel(self, topic: str) -> Channel:
+        """The channel of ``topic``; a clear error if the recording has none."""
+        for chan in self.channels:
+            if chan.topic == topic:
+                return chan
+        have = ", ".join(self.topics) or "none"
+        raise RecordingError(f"{_describe(self.paths)} has no topic {topic!r} (it has: {have})")
+
+    def read(self, topics: Iterable[str]) -> dict[str, RawTopic]:
+        """Serialized messages of ``topics`` only, each sorted by log time."""
+        wanted = list(dict.fromkeys(topics))
+        chans = {t: self.channel(t) for t in wanted}
+        if not wanted:
+            return {}
+        if self._backend is None:
+            raise RecordingError(f"{_describe(self.paths)} was not opened with open_raw()")
+        got = self._backend.read(wanted)
+        out: dict[str, RawTopic] = {}
+        for topic in wanted:
+            times, payloads = got.get(topic, (np.zeros(0, np.int64), []))
+            times = np.asarray(times, dtype=np.int64)
+            if len(times) > 1 and np.any(np.diff(times) < 0):
+                order = np.argsort(times, kind="stable")
+                times = times[order]
+                payloads = [payloads[i] for i in order]
+            out[topic] = RawTopic(chans[topic], times, payloads)
+        return out
+
+
+def _describe(paths: Sequence[Path]) -> str:
+    return str(paths[0]) if len(paths) == 1 else f"{paths[0]} (+{len(paths) - 1} more)"
+
+
+def _head(path: Path, n: int = 16) -> bytes:
+    try:
+        with path.open("rb") as fh:
+            return fh.read(n)
+    except OSError as err:
+        raise RecordingError(f"{path}: cannot be read ({err.strerror}); {EXPECTED}") from err
+
+
+def _check_file(path: Path, magic: bytes, what: str) -> None:
+    if path.stat().st_size == 0:
+        raise RecordingError(f"{path} is empty (0 bytes); {EXPECTED}")
+    if _head(path, len(magic)) != magic:
+        raise RecordingError(f"{path} is not {what} (it does not start with the {what} magic bytes); {EXPECTED}")
+
+
+def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
+    """Format name and the normalised list of paths."""
+    for p in paths:
+        if not p.exists():
+            raise RecordingError(f"{p} does not exist; {EXPECTED}")
+    if len(paths) == 1 and paths[0].is_dir():
+        d = paths[0]
+        meta = d / "metadata.yaml"
+        if meta.is_file():
+            from fieldkit.io.rosbag2dir import storage_of
+
+            return f"rosbag2-{storage_of(d)}", [d]
+        mcaps = sorted(d.glob("*.mcap"))
+        dbs = sorted(d.glob("*.db3"))
+        if mcaps and not dbs:
+            return "rosbag2-mcap", [d]
+        if dbs and not mcaps:
+            return "rosbag2-sqlite3", [d]
+        raise RecordingError(f"{d} is a directory but not a rosbag2 recording (no metadata.yaml and no "
+                             f"single kind of .mcap/.db3 storage files in it); {EXPECTED}")
+    if any(p.is_dir() for p in paths):
+        raise RecordingError(f"{_describe(paths)}: give one rosbag2 directory, or one or more files, not both; {EXPECTED}")
+    if len(paths) == 1 and paths[0].name == "metadata.yaml":
+        return _detect([paths[0].parent])
+    suffixes = {p.suffix.lower() for p in paths}
+    if len(suffixes) > 1:
+        kinds = ", ".join(sorted(s or "(none)" for s in suffixes))
+        raise RecordingError(f"{_describe(paths)}: mixed formats ({kinds}); one recording is either ROS1 .bag "
+                             f"files, one rosbag2 directory or .mcap files")
+    suffix = suffixes.pop()
+    if suffix == ".bag":
+        for p in paths:
+            _check_file(p, _ROS1_MAGIC, "a ROS1 bag (format 2.0)")
+        return "ros1", paths
+    if suffix == ".mcap":
+        for p in paths:
+            _check_file(p, _MCAP_MAGIC, "an MCAP file")
+        if len(paths) == 1 and (paths[0].parent / "metadata.yaml").is_file():
+            return _detect([paths[0].parent])
+        return "mcap", paths
+    if suffix == ".db3":
+        for p in paths:
+            _check_file(p, _SQLITE_MAGIC, "a rosbag2 sqlite3 database")
+        if len(paths) == 1 and (paths[0].parent / "metadata.yaml").is_file():
+            return _detect([paths[0].parent])
+        return "rosbag2-sqlite3", paths
+    # Unknown suffix: sniff the content.
+    head = _head(paths[0])
+    if not head:
+        raise RecordingError(f"{paths[0]} is empty (0 bytes); {EXPECTED}")
+    raise RecordingError(f"{paths[0]}: unknown recording suffix {suffix or '(none)'!r}; {EXPECTED}")
+
+
+def open_raw(paths: str | Path | Sequence[str | Path]) -> RawSource:
+    """Open one recording for raw reading; the format is detected from the path(s).
+
+    ``paths`` is a ROS1 ``.bag`` (or several, read as one split recording
+    merged in time order), a rosbag2 directory (MCAP or sqlite3 storage), a
+    ``.db3`` file or one or more bare ``.mcap`` files.
+
+    Raises:
+        RecordingError: the path does not exist, is empty, is not a recording
+            or mixes formats (one-line message naming the path).
+    """
+    if isinstance(paths, (str, Path)):
+        plist = [Path(paths)]
+    else:
+        plist = [Path(p) for p in paths]
+    if not plist:
+        raise RecordingError(f"no recording path given; {EXPECTED}")
+    fmt, plist = _detect(plist)
+    if fmt == "ros1":
+        from fieldkit.io.ros1file import open_ros1 as opener
+    elif fmt == "mcap":
+        from fieldkit.io.mcapfile import open_mcap as opener
+    else:
+        from functools import partial
+
+        from fieldkit.io.rosbag2dir import open_rosbag2
+
+        opener = partial(open_rosbag2, fmt=fmt)
+    src = opener(plist)
+    from dataclasses import replace
+
+    from fieldkit.io.typestores import definition_findings
+
+    return replace(src, findings=src.findings + tuple(definition_findings(src.channels)))

@@ -1,0 +1,142 @@
+"""Message type definitions for decoding: rosbags typestores per channel.
+
+A channel's type is resolved from the definition the recording carries
+(``Channel.msgdef``) and, when that is missing, incomplete or wrong, from
+rosbags' bundled definitions (ROS1 Noetic for ``ros1`` payloads, ROS 2 Humble
+for ``cdr``). :func:`candidate_stores` lists the usable typestores, best
+first; the decoder keeps the first one that deserializes the topic's
+messages. Typestores are cached per (encoding, type, definition): building one
+generates Python code, which is too slow to repeat per call.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
+from fieldkit.errors import RecordingError
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+    from fieldkit.io.raw import Channel
+    from fieldkit.io.recording import Finding
+
+__all__ = ["DecodeError", "candidate_stores", "definition_findings", "default_store"]
+
+
+class DecodeError(RecordingError):
+    """A topic's messages cannot be decoded (unknown type, missing or wrong definition, damaged payload)."""
+
+
+def default_store(encoding: str) -> Typestore:
+    """rosbags' bundled typestore for ``encoding`` ("ros1" -> Noetic, else Humble)."""
+    return _default_store(encoding)
+
+
+@lru_cache(maxsize=4)
+def _default_store(encoding: str) -> Typestore:
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS1_NOETIC if encoding == "ros1" else Stores.ROS2_HUMBLE)
+
+
+def _parse(msgtype: str, msgdef: str, fmt: str) -> dict:
+    from rosbags.typesys import get_types_from_idl, get_types_from_msg
+
+    if fmt == "idl":
+        sep = "=" * 80 + "\n"
+        if msgdef.startswith(f"{sep}IDL: "):
+            typs: dict = {}
+            for part in msgdef.split(sep)[1:]:
+                _hdr, idl = part.split("\n", 1)
+                typs.update(get_types_from_idl(idl))
+            return typs
+        return get_types_from_idl(msgdef)
+    return get_types_from_msg(msgdef, msgtype)
+
+
+def _complete(store: Typestore, msgtype: str) -> bool:
+    from rosbags.interfaces import Nodetype
+
+    todo, seen = [msgtype], set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        if name not in store.fielddefs:
+            return False
+        for _fname, desc in store.fielddefs[name][1]:
+            if desc[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+                desc = desc[1][0]
+            if desc[0] == Nodetype.NAME:
+                todo.append(desc[1])
+    return True
+
+
+@lru_cache(maxsize=256)
+def _candidates(encoding: str, msgtype: str, msgdef: str, fmt: str) -> tuple[tuple[Typestore, str], ...]:
+    from rosbags.typesys import Stores, get_typestore
+
+    out: list[tuple[Typestore, str]] = []
+    base = _default_store(encoding)
+    bundled = "ROS1 Noetic" if encoding == "ros1" else "ROS 2 Humble"
+    if msgdef.strip() and fmt in ("msg", "idl"):
+        try:
+            typs = _parse(msgtype, msgdef, fmt)
+        except Exception:  # rosbags raises several error types for bad text
+            typs = None
+        if typs:
+            own = get_typestore(Stores.EMPTY)
+            try:
+                own.register(typs)
+                if _complete(own, msgtype):
+                    out.append((own, "recording"))
+            except Exception:
+                pass
+            if not out:
+                mixed = get_typestore(Stores.ROS1_NOETIC if encoding == "ros1" else Stores.ROS2_HUMBLE)
+                extra = {k: v for k, v in typs.items() if k not in mixed.fielddefs}
+                try:
+                    mixed.register(extra)
+                    if extra and _complete(mixed, msgtype):
+                        out.append((mixed, f"recording + {bundled}"))
+                except Exception:
+                    pass
+    if msgtype in base.fielddefs:
+        out.append((base, bundled))
+    return tuple(out)
+
+
+def candidate_stores(channel: Channel) -> tuple[tuple[Typestore, str], ...]:
+    """Typestores that define ``channel.msgtype``, best first, each with a label saying where it came from."""
+    if channel.encoding not in ("cdr", "ros1"):
+        return ()
+    return _candidates(channel.encoding, channel.msgtype, channel.msgdef, channel.msgdef_format)
+
+
+def definition_findings(channels: tuple[Channel, ...]) -> list[Finding]:
+    """Findings for channels whose type cannot be resolved (``missing_definition``) or only from rosbags' bundle."""
+    from fieldkit.io.recording import Finding
+
+    out = []
+    for ch in channels:
+        if ch.encoding == "json":
+            continue
+        if ch.encoding not in ("cdr", "ros1"):
+            out.append(Finding("warning", "unsupported_encoding", ch.topic,
+                               f"{ch.msgtype}: message encoding {ch.encoding!r} cannot be decoded "
+                               "(fieldkit decodes cdr, ros1 and json)"))
+            continue
+        stores = candidate_stores(ch)
+        if not stores:
+            why = "the recording carries no definition" if not ch.msgdef.strip() else "its definition cannot be parsed"
+            out.append(Finding("warning", "missing_definition", ch.topic,
+                               f"{ch.msgtype}: {why} and rosbags does not bundle this type; "
+                               "the topic's messages cannot be decoded"))
+        elif ch.msgdef.strip() and stores[0][1] != "recording":
+            out.append(Finding("info", "definition_fallback", ch.topic,
+                               f"{ch.msgtype}: the recording's definition is incomplete or unparseable; "
+                               f"using {stores[0][1]}"))
+    return out
