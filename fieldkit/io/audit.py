@@ -18,7 +18,7 @@ import numpy as np
 
 from fieldkit.io.recording import Finding
 
-__all__ = ["TopicStats", "AuditReport", "audit_topic", "audit_counts", "AuditLimits"]
+__all__ = ["TopicStats", "AuditReport", "AuditLimits", "audit_topic", "audit_counts", "inspect_recording", "BULKY_TYPES"]
 
 
 @dataclass(frozen=True)
@@ -181,3 +181,56 @@ def audit_counts(channels: Iterable, start_ns: int, end_ns: int) -> tuple[list[T
         if ch.count == 0:
             findings.append(Finding("warning", "empty-topic", ch.topic, f"{ch.msgtype} topic has no messages"))
     return stats, findings
+
+
+# -- whole-recording inspection ----------------------------------------------------------------------
+#: Types never read by ``inspect`` (their counts come from the index): big sensor payloads.
+BULKY_TYPES: frozenset[str] = frozenset({
+    "sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/PointCloud", "sensor_msgs/msg/Image",
+    "sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/LaserScan", "velodyne_msgs/msg/VelodyneScan",
+    "ouster_msgs/msg/PacketMsg", "theora_image_transport/msg/Packet", "audio_common_msgs/msg/AudioData",
+})
+_DECODE_LIMIT = 200_000  # messages; longer generic topics are audited on log times only
+
+
+def inspect_recording(paths, limits: AuditLimits = AuditLimits()) -> dict:
+    """Summary and audit of every topic of a recording (the ``fieldkit inspect`` JSON).
+
+    Topics of :data:`BULKY_TYPES` are not read (counts and mean rates come
+    from the index); other topics are read and, when decodable, their header
+    stamps and values audited too.
+
+    Returns:
+        ``{"format", "paths", "duration_s", "message_count", "topics": [{"name",
+        "type", "count", "rate_hz"}], "findings": [...]}``.
+    """
+    from fieldkit.errors import RecordingError
+    from fieldkit.io.decode import BULK_TYPES, decode_topic
+    from fieldkit.io.raw import open_raw
+
+    source = open_raw(paths)
+    findings: list[Finding] = list(source.findings)
+    stats: dict[str, TopicStats] = {}
+    skipped = [c for c in source.channels if c.msgtype in BULKY_TYPES or c.count == 0]
+    for st in audit_counts(skipped, source.start_ns, source.end_ns)[0]:
+        stats[st.topic] = st
+    findings.extend(audit_counts(skipped, source.start_ns, source.end_ns)[1])
+    wanted = [c.topic for c in source.channels if c not in skipped]
+    raw = source.read(wanted) if wanted else {}
+    for topic, rt in raw.items():
+        cols: Mapping[str, np.ndarray] = {}
+        if rt.channel.msgtype in BULK_TYPES or len(rt) <= _DECODE_LIMIT:
+            try:
+                cols = decode_topic(rt)
+            except RecordingError as err:
+                findings.append(Finding("warning", "undecodable", topic, f"{err}; audited on log times only"))
+        st, fs = audit_topic(topic, rt.channel.msgtype, rt.log_time_ns, cols.get("header.stamp"), cols, limits)
+        stats[topic] = st
+        findings.extend(fs)
+    order = {c.topic: i for i, c in enumerate(source.channels)}
+    topics = sorted(stats.values(), key=lambda s: order.get(s.topic, len(order)))
+    return {"format": source.format, "paths": [str(p) for p in source.paths], "duration_s": source.duration_s,
+            "message_count": source.message_count,
+            "topics": [{"name": s.topic, "type": s.msgtype, "count": s.count, "rate_hz": round(s.rate_hz, 6)}
+                       for s in topics],
+            "findings": [f.to_dict() for f in findings]}

@@ -264,6 +264,18 @@ class TopicMapping:
         roles[role] = spec
         return replace(self, roles=roles)
 
+    def with_overrides(self, **topics: str | None) -> TopicMapping:
+        """Set single roles to topics (the CLI's ``--odom``, ``--pose``, ... flags); ``None`` values are ignored.
+
+        ``odom`` replaces a mapped ``pose``/``gps``; ``pose`` replaces ``odom``/``gps``.
+        """
+        clears = {"odom": ("pose", "gps"), "pose": ("odom", "gps"), "gps": ("odom", "pose")}
+        out = self
+        for role, topic in topics.items():
+            if topic is not None:
+                out = out.with_role(role, topic, clear=clears.get(role, ()))
+        return out
+
     def with_types(self, types: Mapping[str, str]) -> TopicMapping:
         """Fill each role's ``msgtype`` from ``types`` (topic -> type)."""
         return replace(self, roles={r: replace(s, msgtype=types.get(s.topic, s.msgtype))
@@ -365,4 +377,5 @@ def guess_mapping(channels: Iterable[Any], base: TopicMapping | None = None) -> 
     if not any(r in roles for r in ("odom", "pose", "gps")):
         notes.append("state: no nav_msgs/Odometry, PoseStamped, PoseWithCovarianceStamped or NavSatFix topic "
                      "found; map one with --odom/--pose or a mapping file")
-    return replace(base, roles=roles, notes=tuple(notes))
+    ordered = {r: roles[r] for r in ROLES if r in roles}
+    return replace(base, roles=ordered, notes=tuple(notes))

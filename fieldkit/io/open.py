@@ -1,0 +1,226 @@
+"""``open_recording``: a ROS1 bag, rosbag2 directory or bare MCAP -> :class:`Recording`.
+
+Pipeline: :func:`~fieldkit.io.raw.open_raw` finds the bytes, the topic
+mapping (given, guessed from message types, or both) says which topics feed
+which role, only those topics are read and decoded
+(:func:`~fieldkit.io.decode.decode_topic`), :mod:`fieldkit.io.roles`
+converts them to the internal frame, and :mod:`fieldkit.io.audit` checks
+them. Damage and surprises become findings on the recording; only input that
+cannot mean anything (not a recording, a mapped topic that does not exist, a
+mapped field that is not there) raises.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from fieldkit.errors import RecordingError
+from fieldkit.io.align import default_max_gap, resample
+from fieldkit.io.audit import audit_counts, audit_topic
+from fieldkit.io.mapping import TopicMapping, guess_mapping, load_mapping
+from fieldkit.io.recording import STATE_COLUMNS, Finding, Recording
+from fieldkit.io.roles import Signal, extract_signal, world_to_body
+from fieldkit.model.frames import wrap_angle
+
+__all__ = ["open_recording", "resolve_mapping"]
+
+_CLOCK_MISMATCH_S = 1.0
+
+
+def _as_mapping(mapping: TopicMapping | Mapping[str, Any] | str | Path | None) -> TopicMapping:
+    if mapping is None:
+        return TopicMapping()
+    if isinstance(mapping, TopicMapping):
+        return mapping
+    if isinstance(mapping, (str, Path)):
+        return load_mapping(mapping)
+    return TopicMapping.from_dict(mapping)
+
+
+def resolve_mapping(source: Any, mapping: TopicMapping | Mapping[str, Any] | str | Path | None = None,
+                    guess: bool = True) -> TopicMapping:
+    """The mapping used for ``source`` (a RawSource): given roles, guesses for the rest, types filled in."""
+    base = _as_mapping(mapping)
+    types = {c.topic: c.msgtype for c in source.channels}
+    missing = sorted({s.topic for s in base.roles.values() if s.topic not in types})
+    if missing:
+        have = ", ".join(sorted(types)) or "none"
+        raise RecordingError(f"mapped topic(s) {', '.join(missing)} not in the recording (it has: {have})")
+    resolved = guess_mapping(source.channels, base) if guess else base
+    return resolved.with_types(types)
+
+
+def _reconcile_clocks(signals: dict[str, Signal], log_times: Mapping[str, np.ndarray],
+                      findings: list[Finding]) -> dict[str, Signal]:
+    """Use log time everywhere when header-stamped and log-timed signals run on different clocks."""
+    logged = [s for s in signals.values() if s.time_source == "log"]
+    offsets = {s.topic: float(np.median(log_times[s.topic] - s.t_ns)) * 1e-9
+               for s in signals.values() if s.time_source == "header" and len(s.t_ns)}
+    far = {t: o for t, o in offsets.items() if abs(o) > _CLOCK_MISMATCH_S}
+    if not logged or not far:
+        return signals
+    worst = max(far, key=lambda t: abs(far[t]))
+    findings.append(Finding("warning", "clock-mismatch", worst,
+                            f"header stamps differ from log time by {far[worst]:+.3f} s while "
+                            f"{', '.join(sorted({s.topic for s in logged}))} only has log time; "
+                            "every signal uses log time"))
+    from dataclasses import replace
+
+    return {r: replace(s, t_ns=np.asarray(log_times[s.topic], np.int64), time_source="log")
+            for r, s in signals.items()}
+
+
+def _derive_velocity(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray) -> dict[str, np.ndarray]:
+    """Body velocities and yaw rate by central differences of the pose (for sources without a twist)."""
+    if len(t_s) < 3:
+        nan = np.full(len(t_s), np.nan)
+        return {"u": nan, "v": nan.copy(), "r": nan.copy()}
+    vn, ve = np.gradient(x, t_s), np.gradient(y, t_s)
+    u, v = world_to_body(vn, ve, psi)
+    return {"u": u, "v": v, "r": np.gradient(np.unwrap(psi), t_s)}
+
+
+def _frame(sig: Signal, t0_ns: int, columns: Sequence[str] | None = None) -> pd.DataFrame:
+    cols = {k: v for k, v in sig.columns.items() if columns is None or k in columns}
+    return pd.DataFrame(cols, index=pd.Index((sig.t_ns - t0_ns) * 1e-9, name="t_s"))
+
+
+def _state(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
+           twist_mapped: bool = False) -> pd.DataFrame | None:
+    base = next((signals[r] for r in ("odom", "pose", "gps") if r in signals), None)
+    if base is None:
+        return None
+    t = (base.t_ns - t0_ns) * 1e-9
+    cols = {k: np.asarray(v, float) for k, v in base.columns.items() if k in STATE_COLUMNS}
+    if base.role == "gps":
+        imu = signals.get("imu")
+        if imu is not None and "psi" in imu.columns:
+            t_imu = (imu.t_ns - t0_ns) * 1e-9
+            cols["psi"], _ = resample(t_imu, imu.columns["psi"], t, default_max_gap(t_imu), angle=True)
+            findings.append(Finding("info", "state-from-gps", base.topic,
+                                    f"position from GPS, heading from the IMU orientation ({imu.topic})"))
+        else:
+            cols["psi"] = np.full(len(t), np.nan)
+            findings.append(Finding("warning", "state-from-gps", base.topic,
+                                    "position from GPS; no IMU orientation, so the heading is unknown (NaN)"))
+    twist = signals.get("twist")
+    if twist is not None and (base.role != "odom" or twist_mapped):  # a mapped twist overrides the odometry's
+        t_tw = (twist.t_ns - t0_ns) * 1e-9
+        gap = default_max_gap(t_tw)
+        got = {k: resample(t_tw, np.asarray(v, float), t, gap)[0] for k, v in twist.columns.items()}
+        if "vn" in got:
+            got["u"], got["v"] = world_to_body(got.pop("vn"), got.pop("ve"), cols["psi"])
+        cols.update(got)
+    if not all(k in cols for k in ("u", "v", "r")):
+        derived = _derive_velocity(t, cols["x"], cols["y"], cols["psi"])
+        lacking = [k for k in ("u", "v", "r") if k not in cols]
+        cols.update({k: derived[k] for k in lacking})
+        findings.append(Finding("info", "derived-velocity", base.topic,
+                                f"{', '.join(lacking)} derived by differentiating the pose (no twist mapped)"))
+    return pd.DataFrame({k: cols[k] for k in STATE_COLUMNS}, index=pd.Index(t, name="t_s"))
+
+
+def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
+            twist_mapped: bool) -> dict[str, pd.DataFrame]:
+    tables: dict[str, pd.DataFrame] = {}
+    state = _state(signals, t0_ns, findings, twist_mapped)
+    if state is not None:
+        tables["state"] = state
+    if "reference" in signals:
+        tables["reference"] = _frame(signals["reference"], t0_ns, STATE_COLUMNS)
+    for role in ("thrust", "imu", "controller", "gps"):
+        if role in signals:
+            tables[role] = _frame(signals[role], t0_ns)
+    dist = [_frame(signals[r], t0_ns) for r in ("disturbance", "current") if r in signals]
+    if dist:
+        merged = dist[0] if len(dist) == 1 else dist[0].join(dist[1], how="outer")
+        tables["disturbance"] = merged
+    return tables
+
+
+def open_recording(paths: str | Path | Sequence[str | Path],
+                   mapping: TopicMapping | Mapping[str, Any] | str | Path | None = None, *,
+                   guess: bool = True) -> Recording:
+    """Import a recording: per-role tables in the internal frame, audit findings and metadata.
+
+    Args:
+        paths: A ROS1 ``.bag`` (or several split ones), a rosbag2 directory
+            (MCAP or sqlite3), or bare ``.mcap`` file(s); the format is detected.
+        mapping: A :class:`TopicMapping`, a mapping TOML path, its parsed dict,
+            or ``None``.
+        guess: Guess the roles the mapping does not give from message types.
+
+    Returns:
+        A :class:`Recording` with the tables that could be built (``state``,
+        ``thrust``, ``reference``, ``imu``, ``disturbance``, ``controller``,
+        ``gps``), ``meta`` (format, paths, ``t0_ns``, the mapping used, per-topic
+        audit numbers) and every finding. ``t_s`` counts from the earliest sample
+        of the mapped topics.
+
+    Raises:
+        RecordingError: Not a recording, a mapped topic missing, a mapped field missing.
+        ConfigError: An invalid mapping.
+    """
+    from fieldkit.io.decode import DecodeError, decode_topic
+    from fieldkit.io.raw import open_raw
+
+    source = open_raw(paths)
+    used = resolve_mapping(source, mapping, guess)
+    findings: list[Finding] = list(source.findings)
+    raw = source.read(used.topics()) if used.roles else {}
+    decoded: dict[str, Any] = {}
+    signals: dict[str, Signal] = {}
+    for role, spec in used.roles.items():
+        if spec.topic not in decoded:
+            try:
+                decoded[spec.topic] = decode_topic(raw[spec.topic])
+            except DecodeError as err:
+                decoded[spec.topic] = None
+                findings.append(Finding("error", "decode-failed", spec.topic, f"{err}; role {role} skipped"))
+        cols = decoded[spec.topic]
+        if cols is None or len(raw[spec.topic]) == 0:
+            continue
+        try:
+            sig = extract_signal(cols, raw[spec.topic].log_time_ns, spec)
+        except RecordingError as err:
+            if not spec.guessed:
+                raise
+            findings.append(Finding("warning", "role-skipped", spec.topic, f"guessed role {role}: {err}"))
+            continue
+        signals[role] = sig
+        findings.extend(sig.findings)
+    signals = _reconcile_clocks(signals, {t: r.log_time_ns for t, r in raw.items()}, findings)
+
+    stats = []
+    for topic, rt in raw.items():
+        cols = decoded.get(topic) or {}
+        st, fs = audit_topic(topic, rt.channel.msgtype, rt.log_time_ns, cols.get("header.stamp"), cols)
+        stats.append(st)
+        findings.extend(fs)
+    unread = [c for c in source.channels if c.topic not in raw]
+    more, fs = audit_counts(unread, source.start_ns, source.end_ns)
+    stats.extend(more)
+    findings.extend(fs)
+
+    starts = [int(s.t_ns.min()) for s in signals.values() if len(s.t_ns)]
+    t0_ns = min(starts) if starts else int(source.start_ns)
+    twist_spec = used.get("twist")
+    tables = _tables(signals, t0_ns, findings, twist_spec is not None and not twist_spec.guessed)
+    if "state" not in tables:
+        findings.append(Finding("error", "no-state", None, "no state could be built: " + (
+            "; ".join(n for n in used.notes if n.startswith("state")) or "the state topic could not be decoded")))
+    meta = {"source": "import", "format": source.format, "paths": [str(p) for p in source.paths],
+            "t0_ns": t0_ns, "duration_s": source.duration_s, "message_count": source.message_count,
+            "mapping": {r: {"topic": s.topic, "msgtype": s.msgtype, "frame": s.frame, "time": s.time,
+                            "guessed": s.guessed} for r, s in used.roles.items()},
+            "mapping_notes": list(used.notes), "mapping_description": used.describe(),
+            "time_sources": {r: s.time_source for r, s in signals.items()},
+            "topics": [s.to_dict() for s in stats]}
+    if "controller" in signals and len(signals["controller"].columns["controller"]):
+        meta["controller"] = str(signals["controller"].columns["controller"][0])
+    return Recording(tables, meta, tuple(findings))
