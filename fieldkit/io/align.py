@@ -27,6 +27,7 @@ from fieldkit.model.frames import wrap_angle
 __all__ = ["aligned", "resample", "default_max_gap", "median_rate"]
 
 MIN_GAP_S = 0.5
+_TIME_EPS_S = 1e-9  # stamps are integer ns: targets within 1 ns of a sample are that sample
 
 
 def median_rate(t_s: np.ndarray) -> float:
@@ -67,16 +68,16 @@ def resample(t_src: np.ndarray, values: np.ndarray, t_new: np.ndarray, max_gap_s
         return out, ok
     if angle:
         values = np.unwrap(values)
-    i = np.searchsorted(t_src, t_new, side="right") - 1
+    i = np.searchsorted(t_src, t_new + _TIME_EPS_S, side="right") - 1
     inside = i >= 0
     ii = np.clip(i, 0, len(t_src) - 1)
     if method == "previous":
-        ok = inside & (t_new - t_src[ii] <= max_gap_s)
+        ok = inside & (t_new - t_src[ii] <= max_gap_s + _TIME_EPS_S)
         out[ok] = values[ii[ok]]
     elif method == "linear":
-        exact = inside & (t_new == t_src[ii])
+        exact = inside & (np.abs(t_new - t_src[ii]) <= _TIME_EPS_S)
         nxt = np.clip(ii + 1, 0, len(t_src) - 1)
-        bridged = inside & (ii + 1 < len(t_src)) & (t_src[nxt] - t_src[ii] <= max_gap_s)
+        bridged = inside & (ii + 1 < len(t_src)) & (t_src[nxt] - t_src[ii] <= max_gap_s + _TIME_EPS_S)
         ok = exact | bridged
         out[ok] = np.interp(t_new[ok], t_src, values)
     else:

@@ -177,7 +177,8 @@ class RoleSpec:
 
     def describe(self) -> str:
         how = "guessed" if self.guessed else "mapped"
-        extra = f", {self.frame}" + (", pwm table" if self.pwm else "")
+        extra = "" if self.role in ("thrust", "controller") else f", {self.frame}"
+        extra += ", pwm table" if self.pwm else ""
         return f"{self.role:<11} <- {self.topic} ({self.msgtype or 'type unknown'}{extra}; {how})"
 
 

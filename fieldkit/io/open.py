@@ -213,7 +213,8 @@ def open_recording(paths: str | Path | Sequence[str | Path],
     tables = _tables(signals, t0_ns, findings, twist_spec is not None and not twist_spec.guessed)
     if "state" not in tables:
         findings.append(Finding("error", "no-state", None, "no state could be built: " + (
-            "; ".join(n for n in used.notes if n.startswith("state")) or "the state topic could not be decoded")))
+            "; ".join(n.split(": ", 1)[1] for n in used.notes if n.startswith("state: "))
+            or "the state topic could not be decoded")))
     meta = {"source": "import", "format": source.format, "paths": [str(p) for p in source.paths],
             "t0_ns": t0_ns, "duration_s": source.duration_s, "message_count": source.message_count,
             "mapping": {r: {"topic": s.topic, "msgtype": s.msgtype, "frame": s.frame, "time": s.time,
