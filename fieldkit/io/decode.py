@@ -24,13 +24,35 @@ from typing import Any
 
 import numpy as np
 
+from fieldkit.io.decode_bulk import BulkMismatch, bulk_supported, decode_bulk
 from fieldkit.io.decode_generic import flatten_messages, stack_arrays
 from fieldkit.io.raw import RawTopic
 from fieldkit.io.typestores import DecodeError, candidate_stores
 
 __all__ = ["BULK_TYPES", "decode_topic", "decode_generic", "DecodeError"]
 
-BULK_TYPES: frozenset[str] = frozenset()
+#: Analysis types whose bulk decoding is validated field by field against rosbags in the tests.
+#: (The bulk decoder reads any type built from primitives, strings, arrays and nested messages;
+#: these are the ones fieldkit relies on.)
+BULK_TYPES: frozenset[str] = frozenset({
+    "nav_msgs/msg/Odometry",
+    "sensor_msgs/msg/Imu",
+    "sensor_msgs/msg/NavSatFix",
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "geometry_msgs/msg/TwistStamped",
+    "geometry_msgs/msg/TwistWithCovarianceStamped",
+    "geometry_msgs/msg/WrenchStamped",
+    "geometry_msgs/msg/AccelStamped",
+    "geometry_msgs/msg/PointStamped",
+    "geometry_msgs/msg/Vector3Stamped",
+    "geometry_msgs/msg/QuaternionStamped",
+    "std_msgs/msg/Float32MultiArray",
+    "std_msgs/msg/Float64MultiArray",
+    "std_msgs/msg/Float32",
+    "std_msgs/msg/Float64",
+    "diagnostic_msgs/msg/DiagnosticArray",
+})
 
 
 def _deserializer(store: Any, encoding: str):
@@ -88,6 +110,16 @@ def decode_topic(raw: RawTopic) -> dict[str, np.ndarray]:
     if ch.encoding not in ("cdr", "ros1", "json"):
         raise DecodeError(f"topic {ch.topic!r}: message encoding {ch.encoding!r} is not supported "
                           "(fieldkit decodes cdr, ros1 and json)")
+    if ch.encoding == "json":
+        return decode_json(raw)
+    if not raw.payloads:
+        return decode_generic(raw)
+    store = _choose_store(raw)
+    if bulk_supported(store, ch.msgtype):
+        try:
+            return decode_bulk(store, ch.msgtype, ch.encoding, raw.payloads)
+        except BulkMismatch:
+            pass  # rosbags names the damaged message (or decodes what the layout missed)
     return decode_generic(raw)
 
 

@@ -1,0 +1,352 @@
+"""Bulk decoding of a whole topic with numpy, straight from the serialized bytes.
+
+The field list of a type (its :class:`~fieldkit.io.decode_generic.Leaf`
+columns) is interpreted once per group of messages instead of once per
+message. Messages are grouped by payload length (and CDR byte order) and
+copied into one ``(k, L)`` byte matrix per group; a cursor array holds each
+message's read position. A field at the same position in every message of
+the group is a column slice of the matrix viewed as its dtype, so a topic
+whose strings (``frame_id``) never change length costs one copy of its bytes
+plus one strided copy per column. Where positions differ (strings of
+different lengths), rows are split by position.
+
+Layouts (rosbags' rules, checked field by field against its deserializer in
+the tests):
+
+* CDR: 4-byte encapsulation header (``00 01`` little endian, ``00 00`` big
+  endian), every primitive aligned to its size (at most 8) counted from the
+  end of the header, string = uint32 length including the NUL + bytes,
+  sequence = uint32 count then elements (aligned only when the count > 0).
+* ROS1: packed (no alignment), string = uint32 length + bytes (no NUL),
+  ``time``/``duration`` = two 32-bit integers.
+
+Any inconsistency (a length running past the payload, bytes left over) raises
+:class:`BulkMismatch`; :func:`fieldkit.io.decode.decode_topic` then decodes the
+topic with rosbags, which names the damaged message.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from fieldkit.io.decode_generic import Leaf, leaves
+
+__all__ = ["BulkMismatch", "decode_bulk", "bulk_supported"]
+
+_CHUNK_BYTES = 32 << 20
+_SIZES = {"bool": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2, "int32": 4, "uint32": 4,
+          "int64": 8, "uint64": 8, "float32": 4, "float64": 8}
+
+
+class BulkMismatch(Exception):
+    """The bytes do not fit the layout (damaged payload or a definition that does not match)."""
+
+
+def bulk_supported(store: Any, msgtype: str) -> bool:
+    """Whether every field of ``msgtype`` has a bulk layout (not wstring, float128, ...)."""
+    try:
+        cols = leaves(store, msgtype)
+    except KeyError:
+        return False
+    for leaf in cols:
+        if leaf.kind in ("scalar", "array") and leaf.dtype not in _SIZES:
+            return False
+        if leaf.kind == "messages" and not bulk_supported(store, leaf.msgtype):
+            return False
+    return True
+
+
+class _Group:
+    """Messages of one length and byte order: matrix ``m`` (k, L), read cursor ``pos``."""
+
+    def __init__(self, m: np.ndarray, pos: int | np.ndarray, cdr: bool, order: str) -> None:
+        self.m = m
+        self.pos: int | np.ndarray = pos
+        self.cdr = cdr
+        self.order = order
+
+    @property
+    def k(self) -> int:
+        return self.m.shape[0]
+
+    def align(self, size: int, only: np.ndarray | None = None) -> None:
+        if not self.cdr or size == 1:
+            return
+        pos = self.pos
+        aligned = (pos - 4 + size - 1) // size * size + 4
+        self.pos = aligned if only is None else np.where(only, aligned, pos)
+        self._settle()
+
+    def _settle(self) -> None:
+        pos = self.pos
+        if isinstance(pos, np.ndarray):
+            if pos.size and np.all(pos == pos[0]):
+                self.pos = int(pos[0])
+            elif not pos.size:
+                self.pos = 0
+
+    def take(self, size: int | np.ndarray) -> np.ndarray:
+        """Bytes ``[pos, pos + size)`` of every row as a ``(k, size)`` matrix (``size`` uniform)."""
+        m, pos = self.m, self.pos
+        width = m.shape[1]
+        if isinstance(pos, int):
+            if pos + size > width:
+                raise BulkMismatch(f"field at byte {pos} runs past the {width}-byte payload")
+            return m[:, pos:pos + size]
+        if np.any(pos + size > width):
+            raise BulkMismatch(f"field runs past the {width}-byte payload")
+        starts = np.unique(pos)
+        if size <= 16 or len(starts) > 32:
+            return m[np.arange(self.k)[:, None], pos[:, None] + np.arange(size)]
+        out = np.empty((self.k, size), np.uint8)
+        for p in starts:
+            rows = pos == p
+            out[rows] = m[rows, p:p + size]
+        return out
+
+    def advance(self, n: int | np.ndarray) -> None:
+        self.pos = self.pos + n
+        self._settle()
+
+    def values(self, dtype: str, count: int) -> np.ndarray:
+        """``count`` elements of ``dtype`` at the cursor of every row, as a native ``(k, count)`` array."""
+        size = _SIZES[dtype]
+        full = self.order + np.dtype(dtype).str[1:]
+        m, pos = self.m, self.pos
+        if isinstance(pos, int) and m.flags.c_contiguous and m.size:
+            if pos + count * size > m.shape[1]:
+                raise BulkMismatch(f"field at byte {pos} runs past the {m.shape[1]}-byte payload")
+            view = np.ndarray((self.k, count), dtype=full, buffer=m, offset=pos, strides=(m.shape[1], size))
+        else:
+            view = np.ascontiguousarray(self.take(count * size)).view(full).reshape(self.k, count)
+        self.advance(count * size)
+        return view.astype(dtype)
+
+    def scalar(self, dtype: str) -> np.ndarray:
+        self.align(_SIZES[dtype])
+        return self.values(dtype, 1)[:, 0]
+
+    def count(self) -> np.ndarray:
+        return self.scalar("uint32").astype(np.int64)
+
+    def subset(self, rows: np.ndarray) -> _Group:
+        pos = self.pos if isinstance(self.pos, int) else self.pos[rows]
+        return _Group(self.m[rows], pos, self.cdr, self.order)
+
+
+def _decode_str(raw: np.ndarray) -> np.ndarray:
+    """Rows of bytes (k, w) -> str array."""
+    k, w = raw.shape
+    if w == 0:
+        return np.full(k, "", dtype="<U1")
+    if k and np.array_equal(raw, np.broadcast_to(raw[0], raw.shape)):
+        return np.full(k, bytes(raw[0]).decode(), dtype=f"<U{w}")
+    if not np.any(raw >= 0x80) and not np.any(raw == 0):
+        return np.ascontiguousarray(raw).view(f"S{w}")[:, 0].astype(f"<U{w}")
+    return np.array([bytes(r).decode() for r in raw], dtype=str)
+
+
+def _strings(g: _Group) -> np.ndarray:
+    """Read one string per row."""
+    g.align(4)
+    n = g.count()
+    if g.cdr:
+        if np.any(n < 1):
+            raise BulkMismatch("CDR string without its terminating NUL")
+        chars = n - 1
+    else:
+        chars = n
+    pos = g.pos
+    if isinstance(g.pos, int) and np.all(chars == chars[0]):
+        c = int(chars[0]) if len(chars) else 0
+        out = _decode_str(g.take(c))
+    else:
+        out = np.empty(g.k, dtype=object)
+        width = g.m.shape[1]
+        starts = pos if isinstance(pos, np.ndarray) else np.full(g.k, pos)
+        if np.any(starts + chars > width):
+            raise BulkMismatch("string runs past the payload")
+        for key in np.unique(np.stack([starts, chars], axis=1), axis=0):
+            rows = (starts == key[0]) & (chars == key[1])
+            out[rows] = list(_decode_str(g.m[rows, key[0]:key[0] + key[1]]))
+        out = out.astype(str) if g.k else np.zeros(0, dtype="<U1")
+    g.advance(n)
+    return out
+
+
+def _array(g: _Group, dtype: str, n: np.ndarray | int) -> np.ndarray:
+    """``n`` elements of ``dtype`` per row; (k, n) when uniform, else object array of 1-D arrays."""
+    size = _SIZES[dtype]
+    full = g.order + np.dtype(dtype).str[1:]
+    if isinstance(n, int) or np.all(n == n[0]):
+        return g.values(dtype, n if isinstance(n, int) else (int(n[0]) if len(n) else 0))
+    out = np.empty(g.k, dtype=object)
+    pos = g.pos if isinstance(g.pos, np.ndarray) else np.full(g.k, g.pos)
+    ends = pos + n * size
+    if np.any(ends > g.m.shape[1]):
+        raise BulkMismatch("sequence runs past the payload")
+    for i in range(g.k):
+        out[i] = g.m[i, pos[i]:ends[i]].copy().view(full).astype(dtype, copy=False)
+    g.advance(n * size)
+    return out
+
+
+def _elements(g: _Group, n: np.ndarray | int, read) -> np.ndarray:
+    """Object array of tuples: ``read(sub)`` for each element index over the rows that have it."""
+    counts = np.full(g.k, n) if isinstance(n, int) else n
+    values: list[list[Any]] = [[] for _ in range(g.k)]
+    for j in range(int(counts.max()) if g.k else 0):
+        active = counts > j
+        sub = g if active.all() else g.subset(active)
+        got = read(sub)
+        for r, v in zip(np.flatnonzero(active), got):
+            values[r].append(v)
+        if sub is not g:
+            pos = g.pos if isinstance(g.pos, np.ndarray) else np.full(g.k, g.pos)
+            pos = pos.copy()
+            pos[active] = sub.pos
+            g.pos = pos
+            g._settle()
+    out = np.empty(g.k, dtype=object)
+    for i, v in enumerate(values):
+        out[i] = tuple(v)
+    return out
+
+
+def _read_string_list(sub: _Group) -> list[str]:
+    return list(_strings(sub))
+
+
+def _read_messages(store: Any, msgtype: str):
+    sub_leaves = leaves(store, msgtype)
+
+    def read(sub: _Group) -> list[dict[str, Any]]:
+        cols = _run(store, sub_leaves, sub)
+        return [{name: col[i] for name, col in cols.items()} for i in range(sub.k)]
+
+    return read
+
+
+def _run(store: Any, cols: Sequence[Leaf], g: _Group) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    for leaf in cols:
+        if leaf.kind == "scalar":
+            out[leaf.name] = g.scalar(leaf.dtype)
+        elif leaf.kind == "time":
+            g.align(4)
+            sec = g.values("int32", 1)[:, 0].astype(np.int64)
+            out[leaf.name] = sec * 1_000_000_000 + g.values("uint32", 1)[:, 0]
+        elif leaf.kind == "string":
+            out[leaf.name] = _strings(g)
+        elif leaf.kind == "array":
+            if leaf.size:
+                g.align(_SIZES[leaf.dtype])
+                out[leaf.name] = _array(g, leaf.dtype, leaf.size)
+            else:
+                g.align(4)
+                n = g.count()
+                g.align(_SIZES[leaf.dtype], only=n > 0)
+                out[leaf.name] = _array(g, leaf.dtype, n)
+        else:
+            if leaf.size:
+                n: int | np.ndarray = leaf.size
+            else:
+                g.align(4)
+                n = g.count()
+            if leaf.kind == "strings":
+                out[leaf.name] = _elements(g, n, _read_string_list)
+            else:
+                out[leaf.name] = _elements(g, n, _read_messages(store, leaf.msgtype))
+    return out
+
+
+def _merge(parts: list[tuple[np.ndarray | slice, dict[str, np.ndarray]]], n: int) -> dict[str, np.ndarray]:
+    if len(parts) == 1:
+        return parts[0][1]
+    out: dict[str, np.ndarray] = {}
+    for name in parts[0][1]:
+        arrays = [cols[name] for _, cols in parts]
+        tails = {a.shape[1:] for a in arrays}
+        kinds = {a.dtype.kind for a in arrays}
+        if len(tails) == 1 and "O" not in kinds:
+            if kinds == {"U"}:
+                dtype = max((a.dtype for a in arrays), key=lambda d: d.itemsize)
+            else:
+                dtype = np.result_type(*arrays)
+            keys = [p[0] for p in parts]
+            if all(isinstance(kk, slice) for kk in keys) and all(
+                    a.stop == b.start for a, b in zip(keys, keys[1:])) and keys[0].start == 0 and keys[-1].stop == n:
+                col = np.concatenate(arrays).astype(dtype, copy=False)
+            else:
+                col = np.empty((n, *tails.pop()), dtype=dtype)
+                for idx, a in zip(keys, arrays):
+                    col[idx] = a
+        else:
+            col = np.empty(n, dtype=object)
+            for idx, a in zip((p[0] for p in parts), arrays):
+                rows = range(n)[idx] if isinstance(idx, slice) else idx
+                for i, row in zip(rows, a):
+                    col[i] = row
+        out[name] = col
+    return out
+
+
+def decode_bulk(store: Any, msgtype: str, encoding: str, payloads: Sequence[bytes | memoryview]) -> dict[str, np.ndarray]:
+    """Columns of ``payloads`` (all of type ``msgtype`` in ``encoding`` "cdr"/"ros1").
+
+    Raises:
+        BulkMismatch: a payload does not fit the layout.
+    """
+    cols = leaves(store, msgtype)
+    n = len(payloads)
+    cdr = encoding == "cdr"
+    start = 4 if cdr else 0
+    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    if n == 0:
+        groups = [(np.zeros(0, np.int64), np.zeros((0, 8), np.uint8))]
+    elif np.all(lengths == lengths[0]):
+        groups = [(np.arange(n), np.frombuffer(b"".join(payloads), np.uint8).reshape(n, int(lengths[0])))]
+    else:
+        order = np.argsort(lengths, kind="stable")
+        bounds = np.flatnonzero(np.diff(lengths[order])) + 1
+        groups = []
+        for idx in np.split(order, bounds):
+            length = int(lengths[idx[0]])
+            buf = b"".join([payloads[i] for i in idx])
+            groups.append((idx, np.frombuffer(buf, np.uint8).reshape(len(idx), length)))
+    parts = []
+    for idx, m in groups:
+        if cdr and len(idx):
+            if m.shape[1] < 4 or np.any(m[:, 0] != 0) or np.any(m[:, 1] > 1):
+                raise BulkMismatch("not a plain CDR encapsulation header")
+            little = m[:, 1] == 1
+            if not little.all():
+                parts.extend(_run_rows(store, cols, idx[little], m[little], True, "<"))
+                parts.extend(_run_rows(store, cols, idx[~little], m[~little], True, ">"))
+                continue
+        parts.extend(_run_rows(store, cols, idx, m, cdr, "<"))
+    return _merge(parts, n)
+
+
+def _run_rows(store: Any, cols: Sequence[Leaf], idx: np.ndarray, m: np.ndarray, cdr: bool,
+              order: str) -> list[tuple[np.ndarray | slice, dict[str, np.ndarray]]]:
+    """Decode rows ``m`` (original indices ``idx``) in cache-sized chunks."""
+    if not len(idx):
+        return []
+    width = m.shape[1]
+    step = max(64, _CHUNK_BYTES // max(width, 1))
+    contiguous = len(idx) > 1 and bool(np.all(np.diff(idx) == 1))
+    out = []
+    for lo in range(0, len(idx), step):
+        hi = min(len(idx), lo + step)
+        g = _Group(m[lo:hi], 4 if cdr else 0, cdr, order)
+        part = _run(store, cols, g)
+        end = g.pos
+        if np.any(end > width) or np.any(end < (width - 3 if cdr else width)):
+            raise BulkMismatch(f"{width}-byte payload does not match the layout (fields end at byte {end})")
+        key = slice(int(idx[lo]), int(idx[hi - 1]) + 1) if contiguous else idx[lo:hi]
+        out.append((key, part))
+    return out
