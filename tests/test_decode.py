@@ -51,3 +51,129 @@ def test_talker_strings_and_log(name):
     assert log["msg"][3] == "Publishing: 'Hello, world! 3'"
     empty = decode_topic(raw["/parameter_events"])
     assert all(len(v) == 0 for v in empty.values()) and "node" in empty
+
+
+# -- bulk decoder == rosbags, field by field, on random messages of every bundled type ----------------
+
+from tests.conftest import random_message, same_column  # noqa: E402
+
+from fieldkit.io.decode import BULK_TYPES, decode_generic  # noqa: E402
+from fieldkit.io.decode_bulk import bulk_supported  # noqa: E402
+from fieldkit.io.raw import Channel, RawTopic  # noqa: E402
+from fieldkit.io.typestores import default_store  # noqa: E402
+
+PACKAGES = ("std_msgs", "geometry_msgs", "sensor_msgs", "nav_msgs", "diagnostic_msgs", "builtin_interfaces",
+            "shape_msgs", "trajectory_msgs", "visualization_msgs", "tf2_msgs", "rosgraph_msgs", "stereo_msgs")
+
+
+def _serialize(store, msg, msgtype: str, encoding: str, little: bool = True) -> bytes:
+    if encoding == "ros1":
+        return bytes(store.serialize_ros1(msg, msgtype))
+    return bytes(store.serialize_cdr(msg, msgtype, little_endian=little))
+
+
+def _compare(raw: RawTopic) -> None:
+    """decode_bulk itself (no fallback) must equal rosbags; decode_topic must return the same."""
+    from fieldkit.io.decode_bulk import decode_bulk
+
+    store = default_store(raw.channel.encoding)
+    got = decode_bulk(store, raw.channel.msgtype, raw.channel.encoding, raw.payloads)
+    want = decode_generic(raw)
+    topic = decode_topic(raw)
+    assert all(same_column(topic[k], got[k]) for k in got)
+    assert list(got) == list(want)
+    bad = [name for name in want if not same_column(got[name], want[name])]
+    assert not bad, f"{raw.channel.msgtype}: bulk columns differ from rosbags: {bad}"
+
+
+def _raw(msgtype: str, encoding: str, payloads: list[bytes]) -> RawTopic:
+    chan = Channel(topic="/t", msgtype=msgtype, encoding=encoding, msgdef="", count=len(payloads), msgdef_format="")
+    return RawTopic(chan, np.arange(len(payloads), dtype=np.int64), payloads)
+
+
+@pytest.mark.parametrize("encoding", ["cdr", "ros1"])
+def test_bulk_equals_rosbags_on_every_bundled_type(encoding):
+    store = default_store(encoding)
+    rng = np.random.default_rng(7)
+    types = sorted(t for t in store.fielddefs if t.split("/")[0] in PACKAGES)
+    checked = 0
+    for msgtype in types:
+        if not bulk_supported(store, msgtype):
+            continue
+        msgs = [random_message(store, msgtype, rng) for _ in range(9)]
+        payloads = [_serialize(store, m, msgtype, encoding) for m in msgs]
+        _compare(_raw(msgtype, encoding, payloads))
+        checked += 1
+    assert checked > 80
+
+
+@pytest.mark.parametrize("encoding", ["cdr", "ros1"])
+@pytest.mark.parametrize("msgtype", sorted(BULK_TYPES))
+def test_bulk_analysis_types_many_layouts(encoding, msgtype):
+    """Uniform frame_ids (the fast path), varying lengths, and equal lengths with different string splits."""
+    store = default_store(encoding)
+    rng = np.random.default_rng(11)
+    msgs = [random_message(store, msgtype, rng, max_len=2) for _ in range(40)]
+    payloads = [_serialize(store, m, msgtype, encoding) for m in msgs]
+    _compare(_raw(msgtype, encoding, payloads))
+    same_frame = []
+    for i, m in enumerate(msgs[:30]):
+        if hasattr(m, "header"):
+            m.header.frame_id = ["map", "ab", "odom_frame"][i // 10]
+        same_frame.append(_serialize(store, m, msgtype, encoding))
+    _compare(_raw(msgtype, encoding, same_frame))
+
+
+def test_bulk_equal_lengths_different_string_splits():
+    store = default_store("cdr")
+    rng = np.random.default_rng(3)
+    payloads = []
+    for frame, child in [("ab", "c"), ("a", "bc"), ("abc", ""), ("", "abc")] * 5:
+        m = random_message(store, "nav_msgs/msg/Odometry", rng)
+        m.header.frame_id, m.child_frame_id = frame, child
+        payloads.append(_serialize(store, m, "nav_msgs/msg/Odometry", "cdr"))
+    assert len({len(p) for p in payloads}) == 1
+    _compare(_raw("nav_msgs/msg/Odometry", "cdr", payloads))
+
+
+def test_big_endian_cdr_is_decoded():
+    store = default_store("cdr")
+    rng = np.random.default_rng(5)
+    for msgtype in ("nav_msgs/msg/Odometry", "sensor_msgs/msg/Imu", "std_msgs/msg/Float32MultiArray"):
+        msgs = [random_message(store, msgtype, rng) for _ in range(10)]
+        payloads = [_serialize(store, m, msgtype, "cdr", little=(i % 3 != 0)) for i, m in enumerate(msgs)]
+        assert any(p[1] == 0 for p in payloads) and any(p[1] == 1 for p in payloads)
+        _compare(_raw(msgtype, "cdr", payloads))
+        cols = decode_topic(_raw(msgtype, "cdr", payloads))
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs] if hasattr(msgs[0], "header") else None
+        if stamps:
+            np.testing.assert_array_equal(cols["header.stamp"], stamps)
+
+
+def test_multiarray_data_shapes():
+    store = default_store("cdr")
+    cls = store.types["std_msgs/msg/Float32MultiArray"]
+    layout = store.types["std_msgs/msg/MultiArrayLayout"]
+    dim = store.types["std_msgs/msg/MultiArrayDimension"]
+    def ser(values, dims=()):
+        msg = cls(layout([dim(*d) for d in dims], 0), np.array(values, np.float32))
+        return bytes(store.serialize_cdr(msg, "std_msgs/msg/Float32MultiArray"))
+    four = decode_topic(_raw("std_msgs/msg/Float32MultiArray", "cdr",
+                             [ser([1, 2, 3, 4]), ser([5, 6, 7, 8], [("thrusters", 4, 4)])]))
+    assert four["data"].shape == (2, 4) and four["data"].dtype == np.float32
+    np.testing.assert_array_equal(four["data"][1], [5, 6, 7, 8])
+    assert four["layout.dim"][0] == () and four["layout.dim"][1][0]["label"] == "thrusters"
+    ragged = decode_topic(_raw("std_msgs/msg/Float32MultiArray", "cdr", [ser([1, 2]), ser([1, 2, 3])]))
+    assert ragged["data"].dtype == object and [len(a) for a in ragged["data"]] == [2, 3]
+
+
+def test_damaged_payload_raises_decode_error():
+    from fieldkit.io.typestores import DecodeError
+
+    store = default_store("cdr")
+    rng = np.random.default_rng(1)
+    good = [_serialize(store, random_message(store, "nav_msgs/msg/Odometry", rng), "nav_msgs/msg/Odometry", "cdr")
+            for _ in range(5)]
+    bad = good[:2] + [good[2][:40]] + good[3:]
+    with pytest.raises(DecodeError, match="message 2 of 5"):
+        decode_topic(_raw("nav_msgs/msg/Odometry", "cdr", bad))

@@ -37,6 +37,7 @@ from fieldkit.io.decode_generic import Leaf, leaves
 __all__ = ["BulkMismatch", "decode_bulk", "bulk_supported"]
 
 _CHUNK_BYTES = 32 << 20
+_EMPTY_MEMBER = "structure_needs_at_least_one_member"  # rosbags' placeholder field of empty messages
 _SIZES = {"bool": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2, "int32": 4, "uint32": 4,
           "int64": 8, "uint64": 8, "float32": 4, "float64": 8}
 
@@ -233,7 +234,9 @@ def _read_messages(store: Any, msgtype: str):
 def _run(store: Any, cols: Sequence[Leaf], g: _Group) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for leaf in cols:
-        if leaf.kind == "scalar":
+        if leaf.path[-1] == _EMPTY_MEMBER and not g.cdr:
+            out[leaf.name] = np.zeros(g.k, leaf.dtype)  # ROS1 serializes empty messages as 0 bytes
+        elif leaf.kind == "scalar":
             out[leaf.name] = g.scalar(leaf.dtype)
         elif leaf.kind == "time":
             g.align(4)

@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 __all__ = ["Leaf", "leaves", "flatten_messages", "assemble", "DTYPES", "TIME_TYPES"]
 
 DTYPES: dict[str, str] = {
-    "bool": "bool", "byte": "uint8", "char": "uint8", "int8": "int8", "uint8": "uint8",
+    "bool": "bool", "byte": "int8", "char": "uint8", "int8": "int8", "uint8": "uint8",
     "int16": "int16", "uint16": "uint16", "int32": "int32", "uint32": "uint32",
     "int64": "int64", "uint64": "uint64", "float32": "float32", "float64": "float64",
 }
