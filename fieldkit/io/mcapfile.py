@@ -1,7 +1,22 @@
-"""Bare MCAP reader for :mod:`fieldkit.io.raw` (profiles ros2, ros1, json)."""
+"""MCAP files (bare, or the storage of a rosbag2 directory) for :mod:`fieldkit.io.raw`.
+
+Profiles ``ros2`` (cdr + ros2msg/ros2idl schemas), ``ros1`` (ros1 +
+ros1msg) and JSON channels (``json`` + jsonschema) are read; other message
+encodings are listed with a finding and cannot be decoded.
+
+Indexed files are read through their summary: only chunks holding a wanted
+channel are visited, messages are located through the chunk's message
+indexes and handed out as memoryviews of a memory map, so uncompressed bytes
+of other topics are never read. Files without a usable summary (a recorder
+that died, a streaming writer) are walked record by record
+(:func:`fieldkit.io.mcap_records.scan_records`) and read up to the last
+complete chunk, with a ``truncated`` finding; a chunk whose CRC or
+compression is bad is skipped with a ``corrupt_chunk`` finding.
+"""
 
 from __future__ import annotations
 
+import mmap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -9,81 +24,135 @@ import numpy as np
 
 from fieldkit.errors import RecordingError
 from fieldkit.io._common import ConnInfo, collect, merge_channels
-from fieldkit.io.raw import RawSource
+from fieldkit.io.mcap_records import (
+    MAGIC,
+    McapFormatError,
+    Summary,
+    chunk_records,
+    indexed_messages,
+    read_summary,
+    scan_records,
+)
+from fieldkit.io.raw import EXPECTED, RawSource
+from fieldkit.io.recording import Finding
 
-__all__ = ["open_mcap", "mcap_conns"]
+__all__ = ["open_mcap"]
 
 _SCHEMA_FORMATS = {"ros2msg": "msg", "ros1msg": "msg", "ros2idl": "idl", "jsonschema": "jsonschema"}
 
 
 def _encoding(enc: str) -> str:
-    return {"cdr": "cdr", "ros1": "ros1", "json": "json"}.get(enc.lower(), enc.lower())
+    return enc.lower()
 
 
-def mcap_conns(path: Path, index: int) -> tuple[list[ConnInfo], int, int]:
-    """Connections and time span of one MCAP file."""
-    from mcap.reader import make_reader
+def _map(path: Path) -> memoryview:
+    try:
+        with path.open("rb") as fh:
+            if fh.seek(0, 2) == 0:
+                raise RecordingError(f"{path} is empty (0 bytes); {EXPECTED}")
+            mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    except OSError as err:
+        raise RecordingError(f"{path}: cannot be read ({err.strerror}); {EXPECTED}") from None
+    buf = memoryview(mm)
+    if bytes(buf[:8]) != MAGIC:
+        raise RecordingError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes); {EXPECTED}")
+    return buf
 
-    with path.open("rb") as fh:
-        try:
-            reader = make_reader(fh)
-            summary = reader.get_summary()
-        except Exception as err:  # mcap raises many types for bad files
-            raise RecordingError(f"{path}: cannot read MCAP: {err}") from None
-        if summary is None:
-            raise RecordingError(f"{path}: MCAP file has no summary section")
-        counts = summary.statistics.channel_message_counts if summary.statistics else {}
-        conns = []
-        for cid, ch in summary.channels.items():
-            schema = summary.schemas.get(ch.schema_id)
-            text = schema.data.decode("utf-8", "replace") if schema else ""
-            fmt = _SCHEMA_FORMATS.get(schema.encoding, schema.encoding) if schema else ""
-            conns.append(ConnInfo((index, cid), ch.topic, schema.name if schema else "", _encoding(ch.message_encoding),
-                                  text, fmt, int(counts.get(cid, 0))))
-        stats = summary.statistics
-        start = stats.message_start_time if stats and stats.message_count else 0
-        end = stats.message_end_time if stats and stats.message_count else 0
-    return conns, start, end
+
+def _index(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
+    """The file's summary, read from its index or, when that is missing or damaged, by walking its records."""
+    summary = None
+    try:
+        summary = read_summary(buf)
+    except Exception:  # a damaged summary section: walk the records instead
+        summary = None
+    if summary is not None:
+        return summary, []
+    scan = scan_records(buf)
+    findings = [Finding("warning", kind, None, f"{path.name}: {detail}") for kind, detail in scan.problems]
+    size = len(buf)
+    if not scan.complete:
+        ends_ok = size >= 16 and bytes(buf[size - 8:]) == MAGIC
+        kind = "corrupt_record" if ends_ok else "truncated"
+        chunks = len(scan.summary.chunks)
+        t_end = f"{scan.last_time / 1e9:.3f} s" if scan.messages else "no message"
+        findings.append(Finding("warning", kind, None,
+                                f"{path.name}: {'damaged record' if ends_ok else 'file ends'} at byte {scan.end_offset} "
+                                f"of {size} (file cut short: no summary/footer); recovered {scan.messages} messages "
+                                f"in {chunks} complete chunks (last log time {t_end}); "
+                                f"{size - scan.end_offset} bytes after that could not be read"))
+    return scan.summary, findings
 
 
 class _McapBackend:
-    def __init__(self, paths: Sequence[Path], keys: dict[str, list[object]]) -> None:
+    def __init__(self, paths: Sequence[Path], summaries: list[Summary], keys: dict[str, list[object]]) -> None:
         self.paths = list(paths)
+        self.summaries = summaries
         self.keys = keys
 
-    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list]]:
-        from mcap.reader import make_reader
-
+    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
         parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
-        wanted = {k: t for t in topics for k in self.keys[t]}
-        for i, path in enumerate(self.paths):
-            ids = {cid for (fi, cid) in wanted if fi == i}
-            if not ids:
+        findings: dict[str, list[Finding]] = {t: [] for t in topics}
+        for i, (path, summ) in enumerate(zip(self.paths, self.summaries)):
+            topic_of = {cid: t for t in topics for (fi, cid) in self.keys[t] if fi == i}
+            if not topic_of:
                 continue
-            acc: dict[str, tuple[list[int], list[bytes]]] = {}
-            with path.open("rb") as fh:
-                reader = make_reader(fh)
-                for _schema, channel, message in reader.iter_messages(
-                        topics=[t for (fi, cid), t in wanted.items() if fi == i], log_time_order=False):
-                    ts, ps = acc.setdefault(wanted[(i, channel.id)], ([], []))
-                    ts.append(message.log_time)
-                    ps.append(message.data)
-            for topic, (ts, ps) in acc.items():
-                parts[topic].append((np.asarray(ts, np.int64), ps))
-        return collect(parts)
+            buf = _map(path)
+            for chunk in summ.chunks:
+                ids = chunk.channel_ids & topic_of.keys()
+                if not ids:
+                    continue
+                try:
+                    records = chunk_records(buf, chunk, verify=True)
+                    view = memoryview(records)
+                    for cid in sorted(ids):
+                        if chunk.table is not None:
+                            sel = chunk.table[0] == cid
+                            times, offs, lens = chunk.table[1][sel], chunk.table[2][sel], chunk.table[3][sel]
+                        else:
+                            times, offs, lens = indexed_messages(buf, records, chunk, cid)
+                        payloads = [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]
+                        parts[topic_of[cid]].append((times, payloads))
+                except McapFormatError as err:
+                    for cid in ids:
+                        findings[topic_of[cid]].append(Finding(
+                            "warning", "corrupt_chunk", topic_of[cid],
+                            f"{path.name}: chunk at byte {chunk.records_offset} (log time {chunk.start_time}.."
+                            f"{chunk.end_time} ns) skipped: {err}"))
+            if summ.loose is not None:
+                cids, times, offs, lens = summ.loose
+                for cid, topic in topic_of.items():
+                    sel = cids == cid
+                    if sel.any():
+                        parts[topic].append((times[sel], [buf[o:o + n] for o, n in
+                                                          zip(offs[sel].tolist(), lens[sel].tolist())]))
+        got = collect(parts)
+        return {t: (*got[t], findings[t]) for t in topics}
 
 
 def open_mcap(paths: Sequence[Path], fmt: str = "mcap") -> RawSource:
-    """Open one or several bare MCAP files as one recording."""
+    """Open one or several MCAP files as one recording (``fmt`` "mcap" or "rosbag2-mcap")."""
     conns: list[ConnInfo] = []
+    summaries: list[Summary] = []
+    findings: list[Finding] = []
     starts, ends = [], []
     for i, path in enumerate(paths):
-        c, s, e = mcap_conns(path, i)
-        conns.extend(c)
-        if s or e:
-            starts.append(s)
-            ends.append(e)
-    channels, keys, findings = merge_channels(conns)
+        buf = _map(path)
+        summ, more = _index(path, buf)
+        findings.extend(more)
+        summaries.append(summ)
+        for cid, ch in summ.channels.items():
+            schema = summ.schemas.get(ch.schema_id)
+            text = schema.data.decode("utf-8", "replace") if schema else ""
+            sfmt = _SCHEMA_FORMATS.get(schema.encoding, schema.encoding) if schema else ""
+            name = schema.name if schema else ""
+            conns.append(ConnInfo((i, cid), ch.topic, name, _encoding(ch.message_encoding), text, sfmt,
+                                  int(summ.counts.get(cid, 0))))
+        if sum(summ.counts.values()):
+            starts.append(summ.start_time)
+            ends.append(summ.end_time)
+        del buf
+    channels, keys, more = merge_channels(conns)
     return RawSource(format=fmt, paths=tuple(paths), channels=channels,
                      start_ns=min(starts, default=0), end_ns=max(ends, default=0),
-                     findings=tuple(findings), _backend=_McapBackend(paths, keys))
+                     findings=tuple(findings + more), _backend=_McapBackend(paths, summaries, keys))

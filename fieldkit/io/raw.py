@@ -73,11 +73,17 @@ class Channel:
 
 @dataclass(frozen=True)
 class RawTopic:
-    """The serialized messages of one topic, sorted by log time."""
+    """The serialized messages of one topic, sorted by log time.
+
+    ``findings`` holds what went wrong while reading this topic's bytes (a
+    chunk skipped because its CRC or compression is bad): problems that are
+    only seen when the bytes are read, unlike ``RawSource.findings``.
+    """
 
     channel: Channel
     log_time_ns: np.ndarray
     payloads: list[bytes] | list[memoryview]
+    findings: tuple[Finding, ...] = ()
 
     def __len__(self) -> int:
         return len(self.payloads)
@@ -86,8 +92,8 @@ class RawTopic:
 class _Backend(Protocol):
     """What a format reader provides to :class:`RawSource`."""
 
-    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list]]:
-        """Log times (int64 ns) and payloads of ``topics`` (any order)."""
+    def read(self, topics: Sequence[str]) -> dict[str, tuple]:
+        """Per topic: log times (int64 ns, any order), payloads, and optionally a list of read findings."""
 
 
 @dataclass(frozen=True)
@@ -133,13 +139,14 @@ class RawSource:
         got = self._backend.read(wanted)
         out: dict[str, RawTopic] = {}
         for topic in wanted:
-            times, payloads = got.get(topic, (np.zeros(0, np.int64), []))
+            times, payloads, *rest = got.get(topic, (np.zeros(0, np.int64), []))
+            findings = tuple(rest[0]) if rest else ()
             times = np.asarray(times, dtype=np.int64)
             if len(times) > 1 and np.any(np.diff(times) < 0):
                 order = np.argsort(times, kind="stable")
                 times = times[order]
                 payloads = [payloads[i] for i in order]
-            out[topic] = RawTopic(chans[topic], times, payloads)
+            out[topic] = RawTopic(chans[topic], times, payloads, findings)
         return out
 
 

@@ -1,0 +1,380 @@
+"""MCAP record layer: parse the summary, walk records, locate messages in chunks.
+
+A small, dependency-free reader of the MCAP container (https://mcap.dev/spec)
+used by :mod:`fieldkit.io.mcapfile`. It works on a memory map, so the bytes of
+messages nobody asked for (a large LiDAR topic in uncompressed chunks) are
+never read from disk: only the pages holding wanted messages are touched.
+
+Two ways in:
+
+* :func:`read_summary` — the indexed way: footer -> summary section ->
+  schemas, channels, statistics and chunk indexes (with each chunk's message
+  index offsets).
+* :func:`scan_records` — the salvage way, for files without a (valid) summary:
+  walk the data section record by record up to the last complete record.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError",
+           "read_summary", "scan_records", "chunk_records", "messages_in", "Scan"]
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_DATA_END = 0x07, 0x08, 0x0B, 0x0F
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_REC = struct.Struct("<BQ")
+_MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
+
+
+class McapFormatError(Exception):
+    """The bytes are not valid MCAP where they should be."""
+
+
+@dataclass(frozen=True)
+class Schema:
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class ChannelRec:
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+
+
+@dataclass
+class ChunkRef:
+    """Where a chunk's records are and what they hold.
+
+    ``index_offsets`` maps channel id -> file offset of its MessageIndex
+    record (indexed files); salvaged chunks instead carry their message table
+    (``table``: channel ids, log times, record offsets, data lengths).
+    """
+
+    records_offset: int
+    compressed_size: int
+    uncompressed_size: int
+    compression: str
+    crc: int
+    start_time: int
+    end_time: int
+    index_offsets: dict[int, int] = field(default_factory=dict)
+    table: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @property
+    def channel_ids(self) -> set[int]:
+        if self.table is not None:
+            return set(np.unique(self.table[0]).tolist())
+        return set(self.index_offsets)
+
+
+@dataclass
+class Summary:
+    schemas: dict[int, Schema]
+    channels: dict[int, ChannelRec]
+    chunks: list[ChunkRef]
+    counts: dict[int, int]
+    start_time: int
+    end_time: int
+    loose: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # messages outside chunks
+
+
+class _Cursor:
+    def __init__(self, buf: memoryview | bytes, pos: int = 0, end: int | None = None) -> None:
+        self.buf, self.pos = buf, pos
+        self.end = len(buf) if end is None else end
+
+    def _need(self, n: int) -> None:
+        if self.pos + n > self.end:
+            raise McapFormatError(f"record field runs past its record at byte {self.pos}")
+
+    def u16(self) -> int:
+        self._need(2)
+        v = _U16.unpack_from(self.buf, self.pos)[0]
+        self.pos += 2
+        return v
+
+    def u32(self) -> int:
+        self._need(4)
+        v = _U32.unpack_from(self.buf, self.pos)[0]
+        self.pos += 4
+        return v
+
+    def u64(self) -> int:
+        self._need(8)
+        v = _U64.unpack_from(self.buf, self.pos)[0]
+        self.pos += 8
+        return v
+
+    def raw(self, n: int) -> bytes:
+        self._need(n)
+        v = bytes(self.buf[self.pos:self.pos + n])
+        self.pos += n
+        return v
+
+    def string(self) -> str:
+        return self.raw(self.u32()).decode("utf-8", "replace")
+
+
+def _schema(c: _Cursor) -> Schema:
+    sid = c.u16()
+    name, enc = c.string(), c.string()
+    return Schema(sid, name, enc, c.raw(c.u32()))
+
+
+def _channel(c: _Cursor) -> ChannelRec:
+    cid, sid = c.u16(), c.u16()
+    return ChannelRec(cid, sid, c.string(), c.string())
+
+
+def _chunk_header(c: _Cursor) -> tuple[int, int, int, int, str, int]:
+    start, end, usize, crc = c.u64(), c.u64(), c.u64(), c.u32()
+    comp = c.string()
+    return start, end, usize, crc, comp, c.u64()
+
+
+def read_summary(buf: memoryview) -> Summary | None:
+    """Schemas, channels, statistics and chunk indexes from the summary section; None if there is none."""
+    size = len(buf)
+    if size < 8 + 9 + 20 + 8 or bytes(buf[size - 8:]) != MAGIC:
+        return None
+    op, length = _REC.unpack_from(buf, size - 8 - 29)
+    if op != OP_FOOTER or length != 20:
+        return None
+    summary_start = _U64.unpack_from(buf, size - 8 - 20)[0]
+    if not 8 <= summary_start <= size - 37:
+        return None
+    out = Summary({}, {}, [], {}, 0, 0)
+    has_stats = has_chunk_index = False
+    pos, stop = summary_start, size - 8 - 29
+    while pos < stop:
+        op, length = _REC.unpack_from(buf, pos)
+        body = pos + 9
+        if body + length > stop:
+            return None
+        c = _Cursor(buf, body, body + length)
+        if op == OP_SCHEMA:
+            s = _schema(c)
+            out.schemas[s.id] = s
+        elif op == OP_CHANNEL:
+            ch = _channel(c)
+            out.channels[ch.id] = ch
+        elif op == OP_CHUNK_INDEX:
+            start, end, cstart, _clen = c.u64(), c.u64(), c.u64(), c.u64()
+            n = c.u32()
+            offsets = {}
+            stop_map = c.pos + n
+            while c.pos < stop_map:
+                cid = c.u16()
+                offsets[cid] = c.u64()
+            _mi_len = c.u64()
+            comp = c.string()
+            csize, usize = c.u64(), c.u64()
+            records_offset = cstart + 9 + 8 + 8 + 8 + 4 + 4 + len(comp.encode()) + 8
+            crc = _U32.unpack_from(buf, cstart + 9 + 24)[0] if cstart + 9 + 28 <= size else 0
+            out.chunks.append(ChunkRef(records_offset, csize, usize, comp, crc, start, end, offsets))
+            has_chunk_index = True
+        elif op == OP_STATISTICS:
+            count = c.u64()
+            c.u16(), c.u32(), c.u32(), c.u32(), c.u32()
+            out.start_time, out.end_time = c.u64(), c.u64()
+            n = c.u32()
+            stop_map = c.pos + n
+            while c.pos < stop_map:
+                cid = c.u16()
+                out.counts[cid] = c.u64()
+            has_stats = count >= 0
+        pos = body + length
+    if not out.channels or not has_stats or not has_chunk_index and sum(out.counts.values()):
+        return None  # a summary without what we need: scan the data section instead
+    out.chunks.sort(key=lambda ch: ch.records_offset)
+    return out
+
+
+def decompress(chunk: ChunkRef, data: memoryview) -> bytes | memoryview:
+    """The chunk's uncompressed records (raises McapFormatError on bad compression or CRC)."""
+    comp = chunk.compression
+    try:
+        if comp == "":
+            out: bytes | memoryview = data
+        elif comp == "zstd":
+            import zstandard
+
+            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=chunk.uncompressed_size)
+        elif comp == "lz4":
+            import lz4.frame
+
+            out = lz4.frame.decompress(bytes(data))
+        else:
+            raise McapFormatError(f"unsupported chunk compression {comp!r}")
+    except McapFormatError:
+        raise
+    except Exception as err:  # zstd/lz4 raise their own error types
+        raise McapFormatError(f"{comp} decompression failed ({err})") from None
+    if len(out) != chunk.uncompressed_size:
+        raise McapFormatError(f"chunk holds {len(out)} bytes, its header says {chunk.uncompressed_size}")
+    return out
+
+
+def check_crc(chunk: ChunkRef, records: bytes | memoryview) -> None:
+    if chunk.crc and zlib.crc32(records) != chunk.crc:
+        raise McapFormatError("chunk CRC mismatch")
+
+
+def chunk_records(buf: memoryview, chunk: ChunkRef, verify: bool) -> bytes | memoryview:
+    """Uncompressed records of ``chunk`` (CRC checked when ``verify``)."""
+    end = chunk.records_offset + chunk.compressed_size
+    if end > len(buf):
+        raise McapFormatError("chunk runs past the end of the file")
+    records = decompress(chunk, buf[chunk.records_offset:end])
+    if verify or chunk.compression:
+        check_crc(chunk, records)
+    return records
+
+
+def messages_in(records: bytes | memoryview) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                                                      list[Schema], list[ChannelRec]]:
+    """Walk the records of one chunk: (channel ids, log times, record offsets, data lengths), schemas, channels."""
+    cids, times, offs, lens = [], [], [], []
+    schemas, channels = [], []
+    pos, size = 0, len(records)
+    while pos + 9 <= size:
+        op, length = _REC.unpack_from(records, pos)
+        body = pos + 9
+        if body + length > size:
+            raise McapFormatError(f"record at byte {pos} of the chunk runs past the chunk")
+        if op == OP_MESSAGE:
+            if length < 22:
+                raise McapFormatError(f"message record at byte {pos} is too short")
+            cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(records, body)
+            cids.append(cid)
+            times.append(log_time)
+            offs.append(body + 22)
+            lens.append(length - 22)
+        elif op == OP_SCHEMA:
+            schemas.append(_schema(_Cursor(records, body, body + length)))
+        elif op == OP_CHANNEL:
+            channels.append(_channel(_Cursor(records, body, body + length)))
+        pos = body + length
+    if pos != size:
+        raise McapFormatError("chunk ends inside a record header")
+    table = (np.asarray(cids, np.int64), np.asarray(times, np.int64), np.asarray(offs, np.int64),
+             np.asarray(lens, np.int64))
+    return table, schemas, channels
+
+
+def indexed_messages(buf: memoryview, records: bytes | memoryview, chunk: ChunkRef,
+                     cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Log times, data offsets and lengths of channel ``cid`` in an indexed chunk (from its MessageIndex)."""
+    at = chunk.index_offsets[cid]
+    op, length = _REC.unpack_from(buf, at)
+    if op != OP_MESSAGE_INDEX:
+        raise McapFormatError(f"no message index record at byte {at}")
+    n = _U32.unpack_from(buf, at + 9 + 2)[0]
+    entries = np.frombuffer(buf, dtype="<u8", count=n // 8, offset=at + 9 + 6).reshape(-1, 2)
+    times = entries[:, 0].astype(np.int64)
+    rec = entries[:, 1].astype(np.int64)
+    if len(rec) == 0:
+        return times, rec, rec
+    arr = np.frombuffer(records, dtype=np.uint8)
+    if rec.max() + 9 + 22 > len(arr):
+        raise McapFormatError("message index points past the chunk")
+    ops = arr[rec]
+    head = arr[(rec + 1)[:, None] + np.arange(8)].copy().view("<u8")[:, 0].astype(np.int64)
+    chans = arr[(rec + 9)[:, None] + np.arange(2)].copy().view("<u2")[:, 0]
+    if np.any(ops != OP_MESSAGE) or np.any(chans != cid) or np.any(head < 22) or np.any(rec + 9 + head > len(arr)):
+        raise McapFormatError("message index does not match the chunk's records")
+    return times, rec + 9 + 22, head - 22
+
+
+@dataclass
+class Scan:
+    """What a record-by-record walk of the data section found."""
+
+    summary: Summary
+    end_offset: int  # where the walk stopped
+    complete: bool  # reached DataEnd/Footer (not cut short)
+    problems: list[tuple[str, str]]  # (kind, detail) for corrupt chunks / truncation
+    messages: int = 0
+    last_time: int = 0
+
+
+def scan_records(buf: memoryview, verify: bool = True) -> Scan:
+    """Walk the data section record by record, keeping every complete, intact chunk."""
+    size = len(buf)
+    summ = Summary({}, {}, [], {}, 0, 0)
+    loose: list[tuple[int, int, int, int]] = []
+    problems: list[tuple[str, str]] = []
+    pos = 8
+    complete = False
+    while True:
+        if pos + 9 > size:
+            break
+        op, length = _REC.unpack_from(buf, pos)
+        body = pos + 9
+        if body + length > size:
+            break
+        c = _Cursor(buf, body, body + length)
+        try:
+            if op == OP_SCHEMA:
+                s = _schema(c)
+                summ.schemas[s.id] = s
+            elif op == OP_CHANNEL:
+                ch = _channel(c)
+                summ.channels[ch.id] = ch
+            elif op == OP_MESSAGE:
+                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(buf, body)
+                loose.append((cid, log_time, body + 22, length - 22))
+            elif op == OP_CHUNK:
+                start, end, usize, crc, comp, rlen = _chunk_header(c)
+                chunk = ChunkRef(c.pos, rlen, usize, comp, crc, start, end)
+                try:
+                    records = chunk_records(buf, chunk, verify=True)
+                    table, schemas, channels = messages_in(records)
+                except McapFormatError as err:
+                    problems.append(("corrupt_chunk", f"chunk at byte {pos} ({length} bytes, log time "
+                                     f"{start}..{end} ns) skipped: {err}"))
+                else:
+                    summ.schemas.update({s.id: s for s in schemas})
+                    summ.channels.update({ch.id: ch for ch in channels})
+                    chunk.table = table
+                    summ.chunks.append(chunk)
+            elif op in (OP_DATA_END, OP_FOOTER):
+                complete = True
+                pos = body + length
+                break
+            elif op == 0:
+                problems.append(("corrupt_record", f"invalid record opcode 0x00 at byte {pos}; "
+                                 "the rest of the file was not read"))
+                break
+        except (McapFormatError, struct.error) as err:
+            problems.append(("corrupt_record", f"record 0x{op:02x} at byte {pos} is damaged ({err}); skipped"))
+        pos = body + length
+    if loose:
+        arr = np.asarray(loose, dtype=np.int64)
+        summ.loose = (arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3])
+    counts: dict[int, int] = {}
+    times = [ch.table[1] for ch in summ.chunks if ch.table is not None and len(ch.table[1])]
+    ids = [ch.table[0] for ch in summ.chunks if ch.table is not None]
+    if summ.loose is not None:
+        times.append(summ.loose[1])
+        ids.append(summ.loose[0])
+    if ids:
+        u, n = np.unique(np.concatenate(ids), return_counts=True)
+        counts = dict(zip(u.tolist(), n.tolist()))
+    summ.counts = counts
+    if times:
+        allt = np.concatenate(times)
+        summ.start_time, summ.end_time = int(allt.min()), int(allt.max())
+    return Scan(summ, pos, complete, problems, sum(counts.values()), summ.end_time)
