@@ -218,6 +218,7 @@ def inspect_recording(paths, limits: AuditLimits = AuditLimits()) -> dict:
     wanted = [c.topic for c in source.channels if c not in skipped]
     raw = source.read(wanted) if wanted else {}
     for topic, rt in raw.items():
+        findings.extend(getattr(rt, "findings", ()))
         cols: Mapping[str, np.ndarray] = {}
         if rt.channel.msgtype in BULK_TYPES or len(rt) <= _DECODE_LIMIT:
             try:
@@ -233,4 +234,4 @@ def inspect_recording(paths, limits: AuditLimits = AuditLimits()) -> dict:
             "message_count": source.message_count,
             "topics": [{"name": s.topic, "type": s.msgtype, "count": s.count, "rate_hz": round(s.rate_hz, 6)}
                        for s in topics],
-            "findings": [f.to_dict() for f in findings]}
+            "findings": [f.to_dict() for f in dict.fromkeys(findings)]}

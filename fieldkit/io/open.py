@@ -173,6 +173,8 @@ def open_recording(paths: str | Path | Sequence[str | Path],
     used = resolve_mapping(source, mapping, guess)
     findings: list[Finding] = list(source.findings)
     raw = source.read(used.topics()) if used.roles else {}
+    for rt in raw.values():
+        findings.extend(getattr(rt, "findings", ()))  # damage met while reading the bytes (salvage)
     decoded: dict[str, Any] = {}
     signals: dict[str, Signal] = {}
     for role, spec in used.roles.items():
@@ -224,4 +226,4 @@ def open_recording(paths: str | Path | Sequence[str | Path],
             "topics": [s.to_dict() for s in stats]}
     if "controller" in signals and len(signals["controller"].columns["controller"]):
         meta["controller"] = str(signals["controller"].columns["controller"][0])
-    return Recording(tables, meta, tuple(findings))
+    return Recording(tables, meta, tuple(dict.fromkeys(findings)))  # one finding per distinct problem
