@@ -169,6 +169,14 @@ def _check_file(path: Path, magic: bytes, what: str) -> None:
         raise RecordingError(f"{path} is not {what} (it does not start with the {what} magic bytes); {EXPECTED}")
 
 
+def _suffix(path: Path) -> str:
+    """Lower-case suffix; ``x.bag.active`` (a ROS1 recorder that never closed the bag) counts as ``.bag``."""
+    suffixes = [s.lower() for s in path.suffixes]
+    if suffixes[-2:] == [".bag", ".active"]:
+        return ".bag"
+    return path.suffix.lower()
+
+
 def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
     """Format name and the normalised list of paths."""
     for p in paths:
@@ -193,7 +201,7 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
         raise RecordingError(f"{_describe(paths)}: give one rosbag2 directory, or one or more files, not both; {EXPECTED}")
     if len(paths) == 1 and paths[0].name == "metadata.yaml":
         return _detect([paths[0].parent])
-    suffixes = {p.suffix.lower() for p in paths}
+    suffixes = {_suffix(p) for p in paths}
     if len(suffixes) > 1:
         kinds = ", ".join(sorted(s or "(none)" for s in suffixes))
         raise RecordingError(f"{_describe(paths)}: mixed formats ({kinds}); one recording is either ROS1 .bag "
