@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -191,3 +192,31 @@ def test_aligned_heading_across_pi():
     assert al["valid"].all()
     with pytest.raises(Exception, match="rate_hz must be a positive number"):
         Recording({"state": state}).aligned(-1.0)
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "mcap"])
+def test_truncated_recording_imports_what_survives(tmp_path, fmt, capsys):
+    from fieldkit.cli import main
+
+    rec = simulate(make_controller("baseline"), get_scenario("calm"), duration_s=40.0, seed=1)
+    full = write_recording(rec, tmp_path / "full", format=fmt, odom_noise=False).read_bytes()
+    cut = tmp_path / f"cut{'.bag' if fmt == 'ros1' else '.mcap'}"
+    cut.write_bytes(full[: int(len(full) * 0.8)])  # the battery died
+    got = open_recording(cut)
+    n = len(got.state)
+    assert 0 < n < len(rec.state)
+    assert_table_close(got.state, rec.state.iloc[:n])  # a clean prefix, nothing invented
+    assert any(f.kind == "truncated" and f.severity in ("warning", "error") for f in got.findings)
+    assert main(["import", str(cut), "--out", str(tmp_path / "o"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["rows"] == n and any(f["kind"] == "truncated" for f in summary["findings"])
+
+
+def test_split_ros1_bags_import_as_one(runs, tmp_path):
+    rec = runs["paper"].with_meta(t0_ns=T0)
+    first = write_recording(rec.window(None, 2.45), tmp_path / "run_0.bag", format="ros1", odom_noise=False)
+    second = write_recording(rec.window(2.45, None), tmp_path / "run_1.bag", format="ros1", odom_noise=False)
+    got = open_recording([first, second])
+    assert got.meta["paths"] == [str(first), str(second)]
+    for role in ("state", "thrust", "reference", "imu"):
+        assert_table_close(got.table(role), rec.table(role))

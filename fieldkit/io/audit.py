@@ -212,9 +212,9 @@ def inspect_recording(paths, limits: AuditLimits = AuditLimits()) -> dict:
     findings: list[Finding] = list(source.findings)
     stats: dict[str, TopicStats] = {}
     skipped = [c for c in source.channels if c.msgtype in BULKY_TYPES or c.count == 0]
-    for st in audit_counts(skipped, source.start_ns, source.end_ns)[0]:
-        stats[st.topic] = st
-    findings.extend(audit_counts(skipped, source.start_ns, source.end_ns)[1])
+    counted, empty = audit_counts(skipped, source.start_ns, source.end_ns)
+    stats.update((st.topic, st) for st in counted)
+    findings.extend(empty)
     wanted = [c.topic for c in source.channels if c not in skipped]
     raw = source.read(wanted) if wanted else {}
     for topic, rt in raw.items():

@@ -13,6 +13,7 @@ mapped field that is not there) raises.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -69,8 +70,6 @@ def _reconcile_clocks(signals: dict[str, Signal], log_times: Mapping[str, np.nda
                             f"header stamps differ from log time by {far[worst]:+.3f} s while "
                             f"{', '.join(sorted({s.topic for s in logged}))} only has log time; "
                             "every signal uses log time"))
-    from dataclasses import replace
-
     return {r: replace(s, t_ns=np.asarray(log_times[s.topic], np.int64), time_source="log")
             for r, s in signals.items()}
 
