@@ -214,6 +214,8 @@ def test_output_path_rules(runs, tmp_path):
         write_recording(rec, tmp_path / "full", format="rosbag2-mcap")
     (tmp_path / "empty").mkdir()
     assert (write_recording(rec, tmp_path / "empty", format="rosbag2-sqlite3") / "metadata.yaml").is_file()
+    with pytest.raises(ConfigError, match="writes a rosbag2 directory"):
+        write_recording(rec, tmp_path / "r.bag", format="rosbag2-mcap")
     with pytest.raises(ConfigError, match="writes a .bag file"):
         write_recording(rec, tmp_path / "x.mcap", format="ros1")
     write_recording(rec, tmp_path / "y.bag", format="ros1")

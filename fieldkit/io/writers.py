@@ -51,6 +51,9 @@ def _target(path: Path, fmt: str) -> Path:
         if path.exists():
             raise ConfigError(f"cannot write {path}: it exists already (remove it or choose another path)")
     else:
+        if path.suffix.lower() in (".bag", ".mcap", ".db3"):
+            raise ConfigError(f"format {fmt!r} writes a rosbag2 directory; {path} looks like a file name "
+                              f"(drop the {path.suffix} suffix, or choose --format ros1 / mcap)")
         if path.exists() and not path.is_dir():
             raise ConfigError(f"cannot write {path}: {fmt} creates a directory and a file of that name exists")
         if path.is_dir() and any(path.iterdir()):
