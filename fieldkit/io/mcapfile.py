@@ -73,15 +73,21 @@ def _index(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
     size = len(buf)
     if not scan.complete:
         ends_ok = size >= 16 and bytes(buf[size - 8:]) == MAGIC
-        kind = "corrupt_record" if ends_ok else "truncated"
-        chunks = len(scan.summary.chunks)
-        t_end = f"{scan.last_time / 1e9:.3f} s" if scan.messages else "no message"
-        findings.append(Finding("warning", kind, None,
-                                f"{path.name}: {'damaged record' if ends_ok else 'file ends'} at byte {scan.end_offset} "
-                                f"of {size} (file cut short: no summary/footer); recovered {scan.messages} messages "
-                                f"in {chunks} complete chunks (last log time {t_end}); "
-                                f"{size - scan.end_offset} bytes after that could not be read"))
+        what = (f"a damaged record at byte {scan.end_offset} stops the walk" if ends_ok else
+                f"file ends at byte {size} inside a record (cut short: no summary/footer); "
+                f"the last complete record ends at byte {scan.end_offset}")
+        findings.append(Finding("warning", "corrupt_record" if ends_ok else "truncated", None,
+                                f"{path.name}: {what}; recovered {scan.messages} messages in "
+                                f"{len(scan.summary.chunks)} complete chunks{_span(scan.summary)}; "
+                                f"{size - scan.end_offset} bytes could not be read"))
     return scan.summary, findings
+
+
+def _span(summ: Summary) -> str:
+    if not sum(summ.counts.values()):
+        return ""
+    return (f", log time {summ.start_time}..{summ.end_time} ns "
+            f"({(summ.end_time - summ.start_time) / 1e9:.3f} s)")
 
 
 class _McapBackend:

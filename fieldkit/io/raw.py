@@ -165,7 +165,11 @@ def _head(path: Path, n: int = 16) -> bytes:
 def _check_file(path: Path, magic: bytes, what: str) -> None:
     if path.stat().st_size == 0:
         raise RecordingError(f"{path} is empty (0 bytes); {EXPECTED}")
-    if _head(path, len(magic)) != magic:
+    head = _head(path, len(magic))
+    if len(head) < len(magic) and magic.startswith(head):
+        raise RecordingError(f"{path} is cut short ({len(head)} bytes, inside the {what} file magic); "
+                             "no message can be recovered")
+    if head != magic:
         raise RecordingError(f"{path} is not {what} (it does not start with the {what} magic bytes); {EXPECTED}")
 
 

@@ -258,12 +258,15 @@ def _scan(path: Path, buf: memoryview, start: int) -> _Bag:
         pos = end
     if not complete:
         n = sum(len(c.table[0]) for c in chunks if c.table is not None)
-        last = max((c.end for c in chunks), default=0)
+        span = ""
+        if n:
+            lo, hi = min(c.start for c in chunks), max(c.end for c in chunks)
+            span = f", log time {lo}..{hi} ns ({(hi - lo) / 1e9:.3f} s)"
         findings.append(Finding("warning", "truncated", None,
-                                f"{path.name}: file ends at byte {size} inside a record (last complete record ends "
-                                f"at byte {pos}); no index (the recorder did not close the bag); recovered {n} "
-                                f"messages in {len(chunks)} complete chunks, last log time {last / 1e9:.3f} s; "
-                                f"{size - pos} bytes after that could not be read"))
+                                f"{path.name}: file ends at byte {size} inside a record (cut short: no index, the "
+                                f"recorder did not close the bag); the last complete record ends at byte {pos}; "
+                                f"recovered {n} messages in {len(chunks)} complete chunks{span}; "
+                                f"{size - pos} bytes could not be read"))
     return _Bag(path, conns, chunks, findings)
 
 

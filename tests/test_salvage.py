@@ -1,0 +1,245 @@
+"""Salvage: truncated and corrupted MCAP / ROS1 files are read as far as they are intact, with findings.
+
+Expected contents are computed independently of fieldkit: chunk boundaries and the messages each
+chunk holds come from the mcap library (StreamReader over each chunk's bytes) and from rosbags'
+ROS1 reader (chunk infos and index) on the intact file.
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fieldkit.errors import RecordingError
+from fieldkit.io.decode import decode_topic
+from fieldkit.io.raw import open_raw
+from fieldkit.io.typestores import default_store
+from tests.bags import float32_array, odom_stream, write_mcap, write_ros1, write_rosbag2
+
+T0 = 1_700_000_000 * 10**9
+
+
+def _streams(store, n: int = 120) -> list:
+    thr = ("/vessel/thrusters", "std_msgs/msg/Float32MultiArray",
+           [(T0 + i * 10**8 + 5, float32_array(store, [i, -i, 0.5 * i, 1.0])) for i in range(n)])
+    return [odom_stream(store, n=n, t0=T0), thr]
+
+
+def _mcap_chunks(path: Path) -> list[tuple[int, int, dict[str, list[int]]]]:
+    """(start offset, end offset, {topic: log times}) of every chunk, read with the mcap library."""
+    from mcap.exceptions import EndOfFile
+    from mcap.reader import make_reader
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    data = path.read_bytes()
+    with path.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    topics = {cid: ch.topic for cid, ch in summary.channels.items()}
+    out = []
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        start, end = ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length
+        times: dict[str, list[int]] = {}
+        reader = StreamReader(io.BytesIO(data[start:end]), skip_magic=True).records
+        try:
+            for rec in reader:
+                if isinstance(rec, Message):
+                    times.setdefault(topics[rec.channel_id], []).append(rec.log_time)
+        except EndOfFile:
+            pass  # the stream reader reads past the one chunk it was given
+        out.append((start, end, times))
+    return out
+
+
+def _expected(chunks, cut: int, skip: set[int] = frozenset()) -> dict[str, list[int]]:
+    want: dict[str, list[int]] = {}
+    for i, (_start, end, times) in enumerate(chunks):
+        if end <= cut and i not in skip:
+            for topic, ts in times.items():
+                want.setdefault(topic, []).extend(ts)
+    return {t: sorted(v) for t, v in want.items()}
+
+
+def _read_all(src) -> dict[str, list[int]]:
+    raw = src.read(src.topics)
+    return {t: r.log_time_ns.tolist() for t, r in raw.items() if len(r.payloads)}
+
+
+def _kinds(findings) -> set[str]:
+    return {f.kind for f in findings}
+
+
+@pytest.fixture(scope="module")
+def mcap_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("mcap") / "run.mcap"
+    return write_mcap(path, _streams(default_store("cdr")), compression="zstd", chunk_size=3000)
+
+
+@pytest.mark.parametrize("where", ["header", "first_chunk", "mid_chunk", "chunk_end", "before_summary"])
+def test_truncated_mcap_recovers_complete_chunks(mcap_file, tmp_path, where):
+    chunks = _mcap_chunks(mcap_file)
+    assert len(chunks) >= 6
+    data = mcap_file.read_bytes()
+    k = len(chunks) // 2
+    cut = {"header": 20, "first_chunk": chunks[0][0] + 40, "mid_chunk": (chunks[k][0] + chunks[k][1]) // 2,
+           "chunk_end": chunks[k][1], "before_summary": chunks[-1][1] + 5}[where]
+    path = tmp_path / "cut.mcap"
+    path.write_bytes(data[:cut])
+    src = open_raw(path)
+    want = _expected(chunks, cut)
+    assert _read_all(src) == want
+    trunc = [f for f in src.findings if f.kind == "truncated"]
+    assert len(trunc) == 1 and trunc[0].severity == "warning"
+    n = sum(len(v) for v in want.values())
+    assert f"recovered {n} messages" in trunc[0].detail and f"ends at byte {cut} " in trunc[0].detail
+    assert {c.topic: c.count for c in src.channels if c.count} == {t: len(v) for t, v in want.items()}
+    if want:
+        odom = decode_topic(src.read(["/vessel/odom"])["/vessel/odom"])
+        np.testing.assert_array_equal(odom["header.stamp"], np.asarray(want["/vessel/odom"]) + 7)
+        np.testing.assert_allclose(odom["pose.pose.position.x"], 0.5 * np.arange(len(want["/vessel/odom"])))
+
+
+def test_truncated_inside_magic_is_a_clear_error(mcap_file, tmp_path):
+    path = tmp_path / "tiny.mcap"
+    path.write_bytes(mcap_file.read_bytes()[:5])
+    with pytest.raises(RecordingError, match="cut short"):
+        open_raw(path)
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
+def test_corrupt_mcap_chunk_is_skipped(tmp_path, compression):
+    path = write_mcap(tmp_path / "run.mcap", _streams(default_store("cdr")), compression=compression,
+                      chunk_size=3000)
+    chunks = _mcap_chunks(path)
+    data = bytearray(path.read_bytes())
+    k = 2
+    mid = (chunks[k][0] + chunks[k][1]) // 2 + 40
+    data[mid:mid + 16] = bytes(16)  # zero 16 bytes inside the chunk's (compressed) records
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    src = open_raw(bad)
+    raw = src.read(src.topics)
+    got = {t: r.log_time_ns.tolist() for t, r in raw.items()}
+    assert got == _expected(chunks, len(data), skip={k})
+    found = [f for r in raw.values() for f in r.findings]
+    assert _kinds(found) == {"corrupt_chunk"} and all(f.severity == "warning" for f in found)
+    # cut the same file before its summary: the damaged chunk is found while walking the records
+    cut = tmp_path / "bad_cut.mcap"
+    cut.write_bytes(bytes(data[:chunks[-1][1]]))
+    src = open_raw(cut)
+    assert _read_all(src) == _expected(chunks, chunks[-1][1], skip={k})
+    assert _kinds(src.findings) == {"corrupt_chunk", "truncated"}
+
+
+def test_rosbag2_mcap_directory_with_truncated_storage(tmp_path):
+    bag = write_rosbag2(tmp_path / "r2", _streams(default_store("cdr"), n=400), storage="mcap")
+    storage = next(bag.glob("*.mcap"))
+    full = open_raw(bag)
+    all_times = _read_all(full)
+    data = storage.read_bytes()
+    storage.write_bytes(data[: len(data) * 2 // 3])
+    src = open_raw(bag)
+    assert src.format == "rosbag2-mcap" and "truncated" in _kinds(src.findings)
+    got = _read_all(src)
+    for topic, times in got.items():
+        assert 0 < len(times) < len(all_times[topic])
+        assert times == all_times[topic][: len(times)]
+    # the recorder died before writing metadata.yaml: the directory is still read
+    (bag / "metadata.yaml").unlink()
+    src = open_raw(bag)
+    assert {"missing_metadata", "truncated"} <= _kinds(src.findings)
+    assert _read_all(src) == got
+
+
+# -- ROS1 ---------------------------------------------------------------------------------------------
+
+def _ros1_chunks(path: Path) -> list[tuple[int, int, dict[str, list[int]]]]:
+    """(chunk record offset, end of chunk data, {topic: log times}) per chunk, from rosbags' reader."""
+    from rosbags.rosbag1 import Reader
+
+    with Reader(path) as reader:
+        topic = {c.id: c.topic for c in reader.connections}
+        out = []
+        for info in reader.chunk_infos:
+            chunk = reader.chunks[info.pos]
+            times: dict[str, list[int]] = {}
+            for cid, entries in reader.indexes.items():
+                times.setdefault(topic[cid], []).extend(e.time for e in entries if e.chunk_pos == info.pos)
+            out.append((info.pos, chunk.datapos + chunk.datasize, {t: v for t, v in times.items() if v}))
+    return sorted(out)
+
+
+@pytest.mark.parametrize("compression", [None, "bz2", "lz4"])
+@pytest.mark.parametrize("where", ["bag_header", "mid_chunk", "chunk_end", "before_index"])
+def test_truncated_ros1_recovers_complete_chunks(tmp_path, compression, where):
+    path = write_ros1(tmp_path / "run.bag", _streams(default_store("ros1")), compression=compression,
+                      chunk_threshold=3000)
+    chunks = _ros1_chunks(path)
+    assert len(chunks) >= 5
+    k = len(chunks) // 2
+    cut = {"bag_header": 30, "mid_chunk": (chunks[k][0] + chunks[k][1]) // 2, "chunk_end": chunks[k][1],
+           "before_index": chunks[-1][1]}[where]
+    cutpath = tmp_path / "cut.bag"
+    cutpath.write_bytes(path.read_bytes()[:cut])
+    src = open_raw(cutpath)
+    want = _expected(chunks, cut)
+    assert _read_all(src) == want
+    trunc = [f for f in src.findings if f.kind == "truncated"]
+    assert len(trunc) == 1 and trunc[0].severity == "warning"
+    n = sum(len(v) for v in want.values())
+    if where != "bag_header":
+        assert f"recovered {n} messages" in trunc[0].detail
+    if want:
+        thr = decode_topic(src.read(["/vessel/thrusters"])["/vessel/thrusters"])
+        m = len(want["/vessel/thrusters"])
+        np.testing.assert_array_equal(thr["data"][:, 0], np.arange(m, dtype=np.float32))
+
+
+def test_ros1_bag_active_without_index(tmp_path):
+    """A recorder killed mid-run leaves `name.bag.active` with index_pos = 0."""
+    path = write_ros1(tmp_path / "run.bag", _streams(default_store("ros1")), chunk_threshold=3000)
+    chunks = _ros1_chunks(path)
+    data = bytearray(path.read_bytes()[: chunks[-2][1]])
+    pos = data.index(b"index_pos=") + len(b"index_pos=")
+    data[pos:pos + 8] = bytes(8)
+    active = tmp_path / "run_2024.bag.active"
+    active.write_bytes(bytes(data))
+    src = open_raw(active)
+    assert src.format == "ros1"
+    assert _read_all(src) == _expected(chunks, len(data))
+    assert "truncated" in _kinds(src.findings)
+
+
+@pytest.mark.parametrize("compression", ["bz2", "lz4"])
+def test_corrupt_ros1_chunk_is_skipped(tmp_path, compression):
+    path = write_ros1(tmp_path / "run.bag", _streams(default_store("ros1")), compression=compression,
+                      chunk_threshold=3000)
+    chunks = _ros1_chunks(path)
+    data = bytearray(path.read_bytes())
+    k = 1
+    mid = (chunks[k][0] + chunks[k][1]) // 2
+    data[mid:mid + 32] = b"\xff" * 32
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(bytes(data))
+    src = open_raw(bad)
+    raw = src.read(src.topics)
+    assert {t: r.log_time_ns.tolist() for t, r in raw.items()} == _expected(chunks, len(data), skip={k})
+    assert _kinds(f for r in raw.values() for f in r.findings) == {"corrupt_chunk"}
+
+
+def test_split_ros1_bags_merge_in_time_order(tmp_path):
+    store = default_store("ros1")
+    first = write_ros1(tmp_path / "run_0.bag", [odom_stream(store, n=30, t0=T0)])
+    second = write_ros1(tmp_path / "run_1.bag", [odom_stream(store, n=30, t0=T0 + 30 * 10**8)])
+    src = open_raw([second, first])
+    assert src.format == "ros1" and len(src.paths) == 2
+    assert [(c.topic, c.count) for c in src.channels] == [("/vessel/odom", 60)]
+    odom = src.read(["/vessel/odom"])["/vessel/odom"]
+    np.testing.assert_array_equal(odom.log_time_ns, T0 + np.arange(60) * 10**8)
+    cols = decode_topic(odom)
+    np.testing.assert_allclose(cols["pose.pose.position.x"], np.r_[0.5 * np.arange(30), 0.5 * np.arange(30)])
+    shutil.copy(first, tmp_path / "copy.bag")
