@@ -1,0 +1,164 @@
+"""MCAP files (bare, or the storage of a rosbag2 directory) for :mod:`fieldkit.io.raw`.
+
+Profiles ``ros2`` (cdr + ros2msg/ros2idl schemas), ``ros1`` (ros1 +
+ros1msg) and JSON channels (``json`` + jsonschema) are read; other message
+encodings are listed with a finding and cannot be decoded.
+
+Indexed files are read through their summary: only chunks holding a wanted
+channel are visited, messages are located through the chunk's message
+indexes and handed out as memoryviews of a memory map, so uncompressed bytes
+of other topics are never read. Files without a usable summary (a recorder
+that died, a streaming writer) are walked record by record
+(:func:`fieldkit.io.mcap_records.scan_records`) and read up to the last
+complete chunk, with a ``truncated`` finding; a chunk whose CRC or
+compression is bad is skipped with a ``corrupt_chunk`` finding.
+"""
+
+from __future__ import annotations
+
+import mmap
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from fieldkit.errors import RecordingError
+from fieldkit.io._common import ConnInfo, collect, merge_channels
+from fieldkit.io.mcap_records import (
+    MAGIC,
+    McapFormatError,
+    Summary,
+    chunk_records,
+    indexed_messages,
+    read_summary,
+    scan_records,
+)
+from fieldkit.io.raw import EXPECTED, RawSource
+from fieldkit.io.recording import Finding
+
+__all__ = ["open_mcap"]
+
+_SCHEMA_FORMATS = {"ros2msg": "msg", "ros1msg": "msg", "ros2idl": "idl", "jsonschema": "jsonschema"}
+
+
+def _encoding(enc: str) -> str:
+    return enc.lower()
+
+
+def _map(path: Path) -> memoryview:
+    try:
+        with path.open("rb") as fh:
+            if fh.seek(0, 2) == 0:
+                raise RecordingError(f"{path} is empty (0 bytes); {EXPECTED}")
+            mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    except OSError as err:
+        raise RecordingError(f"{path}: cannot be read ({err.strerror}); {EXPECTED}") from None
+    buf = memoryview(mm)
+    if bytes(buf[:8]) != MAGIC:
+        raise RecordingError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes); {EXPECTED}")
+    return buf
+
+
+def _index(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
+    """The file's summary, read from its index or, when that is missing or damaged, by walking its records."""
+    summary = None
+    try:
+        summary = read_summary(buf)
+    except Exception:  # a damaged summary section: walk the records instead
+        summary = None
+    if summary is not None:
+        return summary, []
+    scan = scan_records(buf)
+    findings = [Finding("warning", kind, None, f"{path.name}: {detail}") for kind, detail in scan.problems]
+    size = len(buf)
+    if not scan.complete:
+        ends_ok = size >= 16 and bytes(buf[size - 8:]) == MAGIC
+        what = (f"a damaged record at byte {scan.end_offset} stops the walk" if ends_ok else
+                f"file ends at byte {size} inside a record (cut short: no summary/footer); "
+                f"the last complete record ends at byte {scan.end_offset}")
+        findings.append(Finding("warning", "corrupt_record" if ends_ok else "truncated", None,
+                                f"{path.name}: {what}; recovered {scan.messages} messages in "
+                                f"{len(scan.summary.chunks)} complete chunks{_span(scan.summary)}; "
+                                f"{size - scan.end_offset} bytes could not be read"))
+    return scan.summary, findings
+
+
+def _span(summ: Summary) -> str:
+    if not sum(summ.counts.values()):
+        return ""
+    return (f", log time {summ.start_time}..{summ.end_time} ns "
+            f"({(summ.end_time - summ.start_time) / 1e9:.3f} s)")
+
+
+class _McapBackend:
+    def __init__(self, paths: Sequence[Path], summaries: list[Summary], keys: dict[str, list[object]]) -> None:
+        self.paths = list(paths)
+        self.summaries = summaries
+        self.keys = keys
+
+    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
+        parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
+        findings: dict[str, list[Finding]] = {t: [] for t in topics}
+        for i, (path, summ) in enumerate(zip(self.paths, self.summaries)):
+            topic_of = {cid: t for t in topics for (fi, cid) in self.keys[t] if fi == i}
+            if not topic_of:
+                continue
+            buf = _map(path)
+            for chunk in summ.chunks:
+                ids = chunk.channel_ids & topic_of.keys()
+                if not ids:
+                    continue
+                try:
+                    records = chunk_records(buf, chunk, verify=True)
+                    view = memoryview(records)
+                    for cid in sorted(ids):
+                        if chunk.table is not None:
+                            sel = chunk.table[0] == cid
+                            times, offs, lens = chunk.table[1][sel], chunk.table[2][sel], chunk.table[3][sel]
+                        else:
+                            times, offs, lens = indexed_messages(buf, records, chunk, cid)
+                        payloads = [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]
+                        parts[topic_of[cid]].append((times, payloads))
+                except McapFormatError as err:
+                    for cid in ids:
+                        findings[topic_of[cid]].append(Finding(
+                            "warning", "corrupt_chunk", topic_of[cid],
+                            f"{path.name}: chunk at byte {chunk.records_offset} (log time {chunk.start_time}.."
+                            f"{chunk.end_time} ns) skipped: {err}"))
+            if summ.loose is not None:
+                cids, times, offs, lens = summ.loose
+                for cid, topic in topic_of.items():
+                    sel = cids == cid
+                    if sel.any():
+                        parts[topic].append((times[sel], [buf[o:o + n] for o, n in
+                                                          zip(offs[sel].tolist(), lens[sel].tolist())]))
+        got = collect(parts)
+        return {t: (*got[t], findings[t]) for t in topics}
+
+
+def open_mcap(paths: Sequence[Path], fmt: str = "mcap") -> RawSource:
+    """Open one or several MCAP files as one recording (``fmt`` "mcap" or "rosbag2-mcap")."""
+    conns: list[ConnInfo] = []
+    summaries: list[Summary] = []
+    findings: list[Finding] = []
+    starts, ends = [], []
+    for i, path in enumerate(paths):
+        buf = _map(path)
+        summ, more = _index(path, buf)
+        findings.extend(more)
+        summaries.append(summ)
+        for cid, ch in summ.channels.items():
+            schema = summ.schemas.get(ch.schema_id)
+            text = schema.data.decode("utf-8", "replace") if schema else ""
+            sfmt = _SCHEMA_FORMATS.get(schema.encoding, schema.encoding) if schema else ""
+            name = schema.name if schema else ""
+            conns.append(ConnInfo((i, cid), ch.topic, name, _encoding(ch.message_encoding), text, sfmt,
+                                  int(summ.counts.get(cid, 0))))
+        if sum(summ.counts.values()):
+            starts.append(summ.start_time)
+            ends.append(summ.end_time)
+        del buf
+    channels, keys, more = merge_channels(conns)
+    return RawSource(format=fmt, paths=tuple(paths), channels=channels,
+                     start_ns=min(starts, default=0), end_ns=max(ends, default=0),
+                     findings=tuple(findings + more), _backend=_McapBackend(paths, summaries, keys))
