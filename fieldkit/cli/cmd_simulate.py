@@ -15,7 +15,7 @@ FORMATS = ("rosbag2-mcap", "rosbag2-sqlite3", "ros1", "mcap")
 @app.command()
 def simulate(
     scenario: str = typer.Option("paper", help="paper | excitation | calm"),
-    controller: str = typer.Option("baseline", help="Controller to run (see `fieldkit simulate --help`)."),
+    controller: str = typer.Option("baseline", help="baseline | mpc | mpc-stiff | mpc-cbf | mpc-cbf-weighted"),
     disturbance_scale: Optional[float] = typer.Option(None, help="Non-dimensional disturbance scale "
                                                       "(default: the scenario's; paper 1.0, excitation 0.3)."),
     seed: int = typer.Option(0, help="Seed of the disturbances (and the odometry noise)."),
@@ -24,12 +24,12 @@ def simulate(
     out: Optional[Path] = typer.Option(None, help="Write the run as a recording here."),
     format: str = typer.Option("rosbag2-mcap", "--format", help="rosbag2-mcap | rosbag2-sqlite3 | ros1 | mcap"),
     odom_noise: bool = typer.Option(True, help="SLAM-like noise on the logged odometry."),
-    solver: str = typer.Option("rti", help="NMPC solver: rti | converged."),
+    solver: str = typer.Option("rti", help="NMPC solver: rti (real-time iteration) | converged (IPOPT)."),
+    controller_config: Optional[Path] = typer.Option(None, help="TOML with [nmpc] and/or [cbf] settings."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """Simulate a river run of the vessel and report MAE and control effort."""
     from fieldkit.cli.common import check_writable, print_json, progress_after
-    from fieldkit.control.registry import make_controller
     from fieldkit.errors import ConfigError
     from fieldkit.metrics import tracking_metrics
     from fieldkit.model.params import VesselParams
@@ -48,7 +48,7 @@ def simulate(
 
         ctrl = ExcitationController(duration or sc.duration_s, seed=seed, params=vessel)
     else:
-        ctrl = make_controller(controller, vessel, solver=solver)
+        ctrl = _make(controller, vessel, solver, controller_config, sc)
     with progress_after(f"simulating {sc.name}", enabled=not json_out) as progress:
         rec = run_simulation(ctrl, sc, duration_s=duration, seed=seed, params=vessel, progress=progress)
     metrics = tracking_metrics(rec)
@@ -58,11 +58,53 @@ def simulate(
 
         path = str(write_recording(rec, out, format=format, odom_noise=odom_noise, seed=seed))
     summary = {"path": path, "controller": ctrl.name, "scenario": sc.name, "scale": sc.scale, "seed": seed,
-               "metrics": {k: v for k, v in metrics.to_dict().items() if k != "t_start_s"}}
+               "metrics": {k: v for k, v in metrics.to_dict().items() if k != "t_start_s"},
+               **controller_summary(rec)}
     if json_out:
         print_json(summary)
     else:
         m = metrics
+        extra = ""
+        if "relaxed_steps" in summary:
+            extra = f", {summary['relaxed_steps']} relaxed step(s) ({100 * summary['relaxed_fraction']:.1f} %)"
+            if summary["relaxed_flag"]:
+                extra += " — more than 1 % of the steps were not CBF steps"
         typer.echo(f"{ctrl.name} on {sc.name} (scale {sc.scale:g}, seed {seed}): MAE {m.mae_m:.4f} m, "
-                   f"effort {m.effort_n:.2f} N over {m.samples} samples at {m.rate_hz:.0f} Hz"
-                   + (f"; wrote {path}" if path else ""))
+                   f"effort {m.effort_n:.2f} N over {m.samples} samples at {m.rate_hz:.0f} Hz; solve "
+                   f"{summary['solve_ms']['median']:.3f} ms median{extra}" + (f"; wrote {path}" if path else ""))
+
+
+def _make(name, vessel, solver, config, scenario):
+    """The controller of ``--controller``/``--solver``/``--controller-config`` for ``scenario``."""
+    from fieldkit.control.nmpc_settings import SOLVERS
+    from fieldkit.control.registry import make_controller
+    from fieldkit.errors import ConfigError
+
+    if solver not in SOLVERS:
+        raise ConfigError(f"unknown --solver {solver!r}; choose one of: {', '.join(SOLVERS)}")
+    bound = None
+    if "cbf" in name:
+        from fieldkit.sim.bounds import disturbance_bound
+
+        bound = disturbance_bound(scenario, vessel)
+    nmpc = name not in ("baseline",)
+    return make_controller(name, vessel, solver=solver if nmpc else None, config=config if nmpc else None,
+                           disturbance_bound=bound)
+
+
+def controller_summary(rec) -> dict:
+    """Solve-time statistics and, for a CBF filter, the relaxed steps, from the controller table."""
+    import numpy as np
+
+    table = rec.table("controller")
+    ms = table["solve_ms"].to_numpy(dtype=float)
+    ms = ms[np.isfinite(ms)]
+    status = table["status"].astype(str)
+    out = {"solve_ms": {"median": float(np.median(ms)) if ms.size else None,
+                        "p95": float(np.percentile(ms, 95)) if ms.size else None},
+           "failed_solves": int(status.str.contains("fallback").sum())}
+    if "cbf" in str(rec.meta.get("controller", "")):
+        relaxed = int(status.str.contains("relaxed").sum())
+        fraction = relaxed / len(status) if len(status) else 0.0
+        out.update({"relaxed_steps": relaxed, "relaxed_fraction": fraction, "relaxed_flag": fraction > 0.01})
+    return out

@@ -1,0 +1,233 @@
+"""The robust HOCBF tube filter (DESIGN §4, paper eqs. 20–24) around any controller.
+
+``CBFFilter(inner=mpc)`` asks the inner controller for its thrust f_in and
+returns the thrust closest to it that keeps the boat in the tube |h| ≤ c
+around the reference path::
+
+    min ½‖f − f_in‖²_W + ρ·Σδ_i + ½ε‖δ‖²
+    s.t. a_i(x) + G_i(x) f + δ_i ≥ margin_i(x),  δ_i ≥ 0,  −f_max ≤ f ≤ f_max   (i = 1, 2)
+
+with the two HOCBF constraints of :mod:`fieldkit.control.barriers` (rows
+scaled to unit ‖G_i‖, so δ is in newtons). The slack makes every step
+feasible; ρ is an exact penalty (larger than any multiplier the box allows),
+so δ = 0 whenever the hard QP is feasible. A step with δ > ``relax_tol`` is
+*relaxed*: it is not a CBF step (the filter then acts as a hard cross-track
+controller whose output ignores c and w̄); every one is counted and its
+status is ``"relaxed"``, and results with more than 1 % relaxed steps are
+flagged by the CLI. The QP lives in OSQP, set up once and updated each step.
+
+W is the identity (the paper, default) or, with ``norm = "acceleration"``,
+diag(1/m11², 1/m11², 1/m22², 1/m22²) normalised to a smallest entry of 1 —
+diag(4, 4, 1, 1) for the paper's boat — which penalises the acceleration each
+thruster's correction produces equally: surge is twice as light as sway, so
+an unweighted correction leaks into surge.
+
+Defaults (not in the paper; DESIGN §4, README "Controllers"): c = 0.2 m,
+k₁ = k₂ = 2 1/s (ψ₁ and b decay no faster than e^{−2t}, well inside the
+controller's 10 Hz), w̄ = the paper scenario's largest disturbance
+acceleration at scale 1 (:func:`fieldkit.sim.bounds.disturbance_bound`; the
+CLI derives it for the scenario and scale being run). The robust tube is
+feasible while ‖∂ψ₁/∂ν‖·w̄ ≤ k₁k₂c = 0.8 m/s²; with ‖∂ψ₁/∂ν‖ ≤ √2 on the sine
+that holds up to scale ≈ 2.6.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fieldkit.control.base import check_state
+from fieldkit.errors import ConfigError
+from fieldkit.model.params import VesselParams
+
+__all__ = ["CBFSettings", "CBFFilter", "CBF_NORMS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
+
+CBF_NORMS: tuple[str, ...] = ("unweighted", "acceleration")
+#: w̄ of the paper scenario at scale 1 [m/s²] and its yaw counterpart [rad/s²]
+#: (= fieldkit.sim.bounds.disturbance_bound(get_scenario("paper")); a test keeps them equal).
+PAPER_W_BAR = 0.2113
+PAPER_W_BAR_YAW = 0.0904
+
+
+@dataclass(frozen=True)
+class CBFSettings:
+    """Tuning of the tube filter.
+
+    Attributes:
+        c: Tube half-width [m].
+        k: Gains of the linear class-K functions α_i(s) = k_i s, one per relative degree [1/s].
+        w_bar: Bound of the translational disturbance acceleration [m/s²] (robust margin, eq. 21).
+        w_bar_yaw: Bound of the yaw disturbance acceleration [rad/s²] (used only by barriers on the heading).
+        norm: ``"unweighted"`` (the paper) or ``"acceleration"`` (see the module docstring).
+        weights: Explicit QP weights W on f1..f4 (overrides ``norm``).
+        slack_penalty: Factor on the smallest exact penalty bound ρ₀ = max(W)·4·f_max.
+        relax_tol: Slack [N] above which a step counts as relaxed.
+        eps: OSQP absolute/relative tolerance.
+        compile: ``"auto"``, ``"always"`` or ``"never"`` (compile the barrier function with gcc).
+    """
+
+    c: float = 0.2
+    k: tuple[float, ...] = (2.0, 2.0)
+    w_bar: float = PAPER_W_BAR
+    w_bar_yaw: float = PAPER_W_BAR_YAW
+    norm: str = "unweighted"
+    weights: tuple[float, ...] | None = None
+    slack_penalty: float = 10.0
+    relax_tol: float = 1e-5
+    eps: float = 1e-7
+    compile: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name in ("c", "slack_penalty", "relax_tol", "eps"):
+            if not _positive(getattr(self, name)):
+                raise ConfigError(f"cbf setting {name} must be a positive number, got {getattr(self, name)!r}")
+        for name in ("w_bar", "w_bar_yaw"):
+            value = getattr(self, name)
+            if not _number(value) or value < 0:
+                raise ConfigError(f"cbf setting {name} must be a number >= 0, got {value!r}")
+        k = _tuple(self.k, "k")
+        if not 1 <= len(k) <= 4 or not all(_positive(v) for v in k):
+            raise ConfigError(f"cbf setting k must hold 1 to 4 positive gains, got {list(k)}")
+        object.__setattr__(self, "k", tuple(float(v) for v in k))
+        if self.norm not in CBF_NORMS:
+            raise ConfigError(f"cbf setting norm must be one of {', '.join(CBF_NORMS)}, got {self.norm!r}")
+        if self.weights is not None:
+            w = _tuple(self.weights, "weights")
+            if len(w) != 4 or not all(_positive(v) for v in w):
+                raise ConfigError(f"cbf setting weights must be 4 positive numbers, got {list(w)}")
+            object.__setattr__(self, "weights", tuple(float(v) for v in w))
+        if self.compile not in ("auto", "always", "never"):
+            raise ConfigError(f"cbf setting compile must be auto, always or never, got {self.compile!r}")
+
+    def feasible_margin(self) -> float:
+        """k₁·…·k_m·c: the largest robust margin both tube constraints can absorb at once."""
+        return float(np.prod(self.k) * self.c)
+
+    def qp_weights(self, params: VesselParams) -> np.ndarray:
+        if self.weights is not None:
+            return np.asarray(self.weights)
+        if self.norm == "unweighted":
+            return np.ones(4)
+        w = np.array([1 / params.m11**2, 1 / params.m11**2, 1 / params.m22**2, 1 / params.m22**2])
+        return w / w.min()
+
+    def replace(self, **changes: Any) -> CBFSettings:
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            raise ConfigError(f"unknown cbf setting(s): {', '.join(sorted(unknown))}")
+        return replace(self, **changes)
+
+    @classmethod
+    def from_mapping(cls, table: dict, base: CBFSettings | None = None, source: str = "settings") -> CBFSettings:
+        allowed = {f.name for f in fields(cls)}
+        unknown = set(table) - allowed
+        if unknown:
+            raise ConfigError(f"{source}: unknown key(s) {', '.join(sorted(unknown))} in [cbf]; "
+                              f"allowed: {', '.join(sorted(allowed))}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+        try:
+            return replace(base or cls(), **values)
+        except ConfigError as err:
+            raise ConfigError(f"{source}: {err}") from None
+
+    @classmethod
+    def load(cls, path: str | Path, base: CBFSettings | None = None) -> CBFSettings:
+        """The ``[cbf]`` table of a TOML file (absent: ``base``)."""
+        from fieldkit.control.nmpc_settings import load_toml_table
+
+        return cls.from_mapping(load_toml_table(path, "cbf") or {}, base, source=str(path))
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _positive(v) -> bool:
+    return _number(v) and v > 0
+
+
+def _tuple(value, name: str) -> tuple:
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ConfigError(f"cbf setting {name} must be a list of numbers, got {value!r}") from None
+    if not all(_number(v) for v in items):
+        raise ConfigError(f"cbf setting {name} must be a list of finite numbers, got {list(items)}")
+    return items
+
+
+class CBFFilter:
+    """Robust HOCBF tube filter around ``inner`` (any controller).
+
+    The barrier follows the reference of the first step (the exact path
+    function of a :class:`~fieldkit.sim.reference.SineReference`, else the
+    cross-track error); pass ``barrier`` to choose. ``info`` of a step: the
+    inner controller's, plus ``status`` ("ok", "relaxed" or the inner
+    status), ``solve_ms`` (inner + filter), ``inner_ms``, ``qp_ms`` (barrier
+    evaluation + QP), ``relaxed``, ``slack`` [N], ``barrier`` (min(b₁, b₂) at
+    the sampled state [m]), ``correction`` ‖f − f_in‖ [N], ``relaxed_steps``.
+    """
+
+    def __init__(self, inner, params: VesselParams | None = None, settings: CBFSettings | None = None,
+                 barrier=None, name: str | None = None, cache_dir=None) -> None:
+        self.inner = inner
+        self.params = params or getattr(inner, "params", None) or VesselParams()
+        self.settings = settings or CBFSettings()
+        self.name = name or f"{inner.name}-cbf"
+        self._barrier_given = barrier
+        self._cache_dir = cache_dir
+        self._qp = None
+        self._ref = None
+        self.reset()
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.steps = 0
+        self.relaxed_steps = 0
+        if self._qp is not None:
+            self._qp.reset()
+
+    @property
+    def relaxed_fraction(self) -> float:
+        return self.relaxed_steps / self.steps if self.steps else 0.0
+
+    def prepare(self, ref) -> None:
+        """Build (or load from the cache) the barrier function and the QP for ``ref``."""
+        from fieldkit.control.cbf_qp import TubeQP
+
+        barrier = self._barrier_given or _barrier_for(ref)
+        self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir)
+        self._ref = ref
+        self.barrier = barrier
+        self.relative_degree = self._qp.relative_degree
+
+    def step(self, t: float, x, ref) -> tuple[np.ndarray, dict]:
+        start = time.perf_counter()
+        x = check_state(x)
+        if self._qp is None or ref is not self._ref:
+            self.prepare(ref)
+        inner_start = time.perf_counter()
+        f_in, info = self.inner.step(t, x, ref)
+        inner_ms = (time.perf_counter() - inner_start) * 1e3
+        qp_start = time.perf_counter()
+        f, out = self._qp.filter(t, x, ref, np.asarray(f_in, dtype=float))
+        qp_ms = (time.perf_counter() - qp_start) * 1e3
+        self.steps += 1
+        if out["relaxed"]:
+            self.relaxed_steps += 1
+        inner_status = str(info.get("status", "ok"))
+        parts = [p for p in (("relaxed" if out["relaxed"] else ""), ("" if inner_status == "ok" else inner_status))
+                 if p]
+        return f, {**info, **out, "status": "; ".join(parts) or "ok", "inner_ms": inner_ms, "qp_ms": qp_ms,
+                   "solve_ms": (time.perf_counter() - start) * 1e3, "relaxed_steps": self.relaxed_steps}
+
+
+def _barrier_for(ref):
+    from fieldkit.control.barriers import barrier_for
+
+    return barrier_for(ref)

@@ -1,0 +1,154 @@
+"""The tube filter's QP (paper eq. 24) in OSQP: set up once, updated every step.
+
+Two OSQP problems share the constraint rows; both are set up once (the
+relaxed one on first need) and only their values change:
+
+- the hard QP, ``z = f``: min ½‖f − f_in‖²_W s.t. the two barrier rows and
+  the thrust bounds — the filter of the paper, solved every step;
+- the relaxed QP, ``z = [f, δ₁, δ₂]``: the same with slacks on the barrier
+  rows at the exact-penalty price ρ·Σδ_i (ρ larger than any multiplier the
+  thrust box allows, so δ = 0 whenever the hard QP is feasible), solved only
+  when the hard one is not. Its steps are *relaxed* steps.
+
+The barrier rows are scaled to unit ‖G_i‖, so the slack is in newtons.
+Always the solver status is checked; a QP that fails outright never crashes
+a run: the saturated inner thrust passes and the step counts as relaxed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fieldkit.control.barriers import N_CBF_CONST, build_hocbf
+from fieldkit.control.codecache import numeric_function
+from fieldkit.errors import ControllerError
+
+__all__ = ["TubeQP"]
+
+_INF = np.inf
+_SOLVED = (1, 2)  # OSQP_SOLVED, OSQP_SOLVED_INACCURATE
+
+
+def _rows(sp, n_slack: int):
+    """Constraint pattern: rows 0-1 barrier (dense in f, identity in δ), 2-5 thrust bounds, then δ >= 0."""
+    A = np.zeros((6 + n_slack, 4 + n_slack))
+    A[0:2, :4] = 1.0  # pattern only; values set each step
+    A[2:6, :4] = np.eye(4)
+    if n_slack:
+        A[0, 4] = A[1, 5] = 1.0
+        A[6:8, 4:6] = np.eye(2)
+    A_csc = sp.csc_matrix(A)
+    g_idx = np.array([A_csc.indptr[j] + i for j in range(4) for i in range(2)])  # order (j, i)
+    return A_csc, g_idx
+
+
+class TubeQP:
+    """Barrier evaluation (compiled casadi) and the hard/relaxed QPs (OSQP)."""
+
+    def __init__(self, barrier, params, settings, cache_dir=None) -> None:
+        import osqp
+        import scipy.sparse as sp
+
+        fn, degree = build_hocbf(barrier, params, n_gains=len(settings.k))
+        self.relative_degree = degree
+        self.barrier, self.settings = barrier, settings
+        gains = list(settings.k) + [settings.k[-1]] * (4 - len(settings.k))
+        self._const = np.concatenate([[settings.c, settings.w_bar, settings.w_bar_yaw], gains, params.to_vector()])
+        if self._const.size != N_CBF_CONST:
+            raise ControllerError("internal: HOCBF constant layout mismatch")
+        self._x, self._theta = np.zeros(6), np.zeros(barrier.n_theta)
+        self._a, self._G, self._margin, self._b = np.zeros(2), np.zeros((4, 2)), np.zeros(2), np.zeros(2)
+        self._fn = numeric_function(fn, [self._x, self._theta, self._const],
+                                    [self._a, self._G, self._margin, self._b], settings.compile, cache_dir)
+        self.f_max = fm = params.f_max
+        w = settings.qp_weights(params)
+        self._w, self._w_list = w, w.tolist()
+        self._rho = settings.slack_penalty * float(w.max()) * 4.0 * fm
+        self._osqp, self._sp = osqp, sp
+        A, self._g_idx = _rows(sp, 0)
+        self._Ax = A.data.copy()
+        self._q = np.zeros(4)
+        self._l = np.array([0.0, 0.0, *([-fm] * 4)])
+        self._u = np.array([_INF, _INF, *([fm] * 4)])
+        # no polishing on the hard QP: OSQP prints a line when polishing finds no active set, the usual case
+        self._hard = osqp.OSQP()
+        self._hard.setup(sp.diags(w).tocsc(), self._q, A, self._l, self._u, verbose=False, eps_abs=settings.eps,
+                         eps_rel=settings.eps, polishing=False, warm_starting=True, max_iter=2000,
+                         check_termination=1)
+        self._soft = None
+
+    def _setup_soft(self) -> None:
+        sp, fm = self._sp, self.f_max
+        A, self._g_idx_soft = _rows(sp, 2)
+        self._Ax_soft = A.data.copy()
+        self._q_soft = np.concatenate([np.zeros(4), [self._rho, self._rho]])
+        self._l_soft = np.array([0.0, 0.0, *([-fm] * 4), 0.0, 0.0])
+        self._u_soft = np.array([_INF, _INF, *([fm] * 4), _INF, _INF])
+        eps_slack = 1e-3 * float(self._w.min())
+        P = sp.diags(np.concatenate([self._w, [eps_slack, eps_slack]])).tocsc()
+        self._soft = self._osqp.OSQP()
+        self._soft.setup(P, self._q_soft, A, self._l_soft, self._u_soft, verbose=False, eps_abs=self.settings.eps,
+                         eps_rel=self.settings.eps, polishing=True, warm_starting=True, max_iter=4000,
+                         check_termination=1)
+
+    def reset(self) -> None:
+        self._hard.warm_start(x=np.zeros(4), y=np.zeros(6))
+
+    def filter(self, t: float, x: np.ndarray, ref, f_in: np.ndarray) -> tuple[np.ndarray, dict]:
+        """The filtered thrust for state ``x`` and inner thrust ``f_in``, and what the step did.
+
+        Scalar work is done on Python floats: with 4-vectors NumPy's per-call
+        overhead would dominate the QP itself.
+        """
+        self._x[:] = x
+        if self._theta.size:
+            self._theta[:] = self.barrier.parameters(t, x, ref)
+        if self._fn() != 0:
+            raise ControllerError("evaluating the tube barrier failed")
+        G = self._G.tolist()  # [j][i] = ∂(constraint i)/∂f_j
+        a, margin = self._a.tolist(), self._margin.tolist()
+        rows, lows = [], []
+        for i in (0, 1):
+            norm = math.sqrt(sum(G[j][i] ** 2 for j in range(4)))
+            inv = 1.0 / norm if norm > 1e-9 else 0.0
+            lows.append((margin[i] - a[i]) * (inv if norm > 1e-9 else 1.0))
+            rows.append([G[j][i] * inv for j in range(4)])
+        g_vals = [rows[i][j] for j in range(4) for i in (0, 1)]
+        fm = self.f_max
+        f_list = f_in.tolist()
+        f_ref = [min(max(v, -fm), fm) for v in f_list] if math.isfinite(sum(f_list)) else [0.0] * 4
+        q = [-w * v for w, v in zip(self._w_list, f_ref)]
+        barrier = min(self._b.tolist())
+        self._l[:2] = lows
+        self._Ax[self._g_idx] = g_vals
+        self._q[:] = q
+        self._hard.update(q=self._q, l=self._l, Ax=self._Ax)
+        res = self._hard.solve(raise_error=False)
+        relaxed, slack = False, 0.0
+        if res.info.status_val in _SOLVED and res.x is not None and math.isfinite(float(res.x.sum())):
+            z = res.x.tolist()
+        else:
+            z, slack, status = self._solve_soft(q, lows, g_vals)
+            if z is None:  # never a crash, never NaN: the saturated inner thrust, counted as relaxed
+                return np.array(f_ref), {"relaxed": True, "slack": float("nan"), "barrier": barrier,
+                                         "correction": 0.0, "qp_status": status}
+            relaxed = slack > self.settings.relax_tol
+        f = [min(max(v, -fm), fm) for v in z[:4]]
+        correction = math.sqrt(sum((u - v) ** 2 for u, v in zip(f, f_ref)))
+        return np.array(f), {"relaxed": relaxed, "slack": slack, "barrier": barrier, "correction": correction,
+                             "qp_status": "relaxed" if relaxed else res.info.status}
+
+    def _solve_soft(self, q, lows, g_vals):
+        if self._soft is None:
+            self._setup_soft()
+        self._q_soft[:4] = q
+        self._l_soft[:2] = lows
+        self._Ax_soft[self._g_idx_soft] = g_vals
+        self._soft.update(q=self._q_soft, l=self._l_soft, Ax=self._Ax_soft)
+        res = self._soft.solve(raise_error=False)
+        if res.info.status_val not in _SOLVED or res.x is None or not math.isfinite(float(res.x.sum())):
+            return None, float("nan"), str(res.info.status)
+        z = res.x.tolist()
+        return z, max(z[4], z[5], 0.0), str(res.info.status)

@@ -1,0 +1,208 @@
+"""Compiled casadi functions, cached on disk, called without per-call conversions.
+
+casadi generates C for a :class:`casadi.Function`; gcc turns it into a shared
+library (a few seconds). The library is cached under a key that hashes the
+function's serialised expression graph, the casadi version and the compiler
+command, so the second construction of the same controller loads it in
+milliseconds. The code is compiled for the host CPU (``-march=native``,
+~20 % faster here), so the key also holds the CPU's instruction-set flags: a
+cache shared between different machines keeps one library per CPU type. The cache directory is, in order: ``$FIELDKIT_CACHE_DIR``,
+``$XDG_CACHE_HOME/fieldkit``, ``~/.cache/fieldkit``.
+
+:class:`NumericFunction` binds NumPy buffers to the function's inputs and
+outputs once; every call then costs one ctypes call (a few µs), instead of
+the ~0.5 ms casadi spends converting NumPy arrays to ``DM`` per call. Without
+a compiler it falls back to casadi's virtual machine behind the same
+interface (slower, same numbers).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from fieldkit.errors import ControllerError
+
+__all__ = ["cache_dir", "compile_function", "numeric_function", "NumericFunction", "CompiledFunction",
+           "VirtualMachineFunction", "CODEGEN_VERSION"]
+
+#: Bump when the generated code or its calling convention changes.
+CODEGEN_VERSION = "1"
+_CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
+
+
+def cache_dir() -> Path:
+    """Where compiled functions live (created on first use)."""
+    env = os.environ.get("FIELDKIT_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    return base / "fieldkit"
+
+
+def _compiler() -> str | None:
+    return shutil.which(os.environ.get("CC", "gcc"))
+
+
+def _machine() -> str:
+    """What ``-march=native`` depends on: the architecture and the CPU's instruction-set flags."""
+    flags = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith(("flags", "Features")):
+                    flags = line
+                    break
+    except OSError:
+        pass
+    return f"{platform.machine()}|{platform.processor()}|{flags}"
+
+
+def _cache_key(fn, compiler: str) -> str:
+    import casadi as ca
+
+    h = hashlib.sha256()
+    for part in (CODEGEN_VERSION, ca.__version__, compiler, " ".join(_CFLAGS), _machine(), fn.serialize()):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:20]
+
+
+def compile_function(fn, directory: Path | None = None) -> Path:
+    """The shared library of ``fn`` (a casadi Function): from the cache, or generated and compiled now.
+
+    Raises :class:`ControllerError` when no C compiler is found or compilation fails.
+    """
+    compiler = _compiler()
+    if compiler is None:
+        raise ControllerError("no C compiler found (set CC or install gcc) to compile the NMPC solver")
+    directory = Path(directory) if directory is not None else cache_dir()
+    key = _cache_key(fn, compiler)
+    target = directory / f"{fn.name()}-{key}.so"
+    if target.exists():
+        return target
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ControllerError(f"cannot create the code cache {directory}: {err.strerror or err}; "
+                              "set FIELDKIT_CACHE_DIR to a writable directory") from err
+    import casadi as ca
+
+    with tempfile.TemporaryDirectory(dir=directory, prefix=".build-") as tmp:
+        stem = f"fk_{fn.name()}"
+        gen = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
+        gen.add(fn)
+        gen.generate(tmp + os.sep)
+        lib = Path(tmp) / f"{stem}.so"
+        cmd = [compiler, *_CFLAGS, str(Path(tmp) / f"{stem}.c"), "-o", str(lib), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise ControllerError(f"compiling {fn.name()} failed: {proc.stderr.strip()[:500]}")
+        os.replace(lib, target)  # atomic: concurrent builders cannot leave a half-written library
+    return target
+
+
+def _dense_size(sp) -> int:
+    if sp.nnz() != sp.numel():
+        raise ControllerError("compiled functions must have dense inputs and outputs")
+    return sp.numel()
+
+
+class NumericFunction:
+    """A casadi function evaluated on bound NumPy buffers.
+
+    ``inputs``/``outputs`` are C-contiguous float arrays whose sizes equal the
+    function's input/output sizes; a ``(rows, cols)`` casadi matrix (column
+    major) is a NumPy array of shape ``(cols, rows)``. :meth:`__call__`
+    reads the inputs and overwrites the outputs in place.
+    """
+
+    compiled: bool = False
+
+    def __init__(self, fn, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
+        if len(inputs) != fn.n_in() or len(outputs) != fn.n_out():
+            raise ControllerError(f"{fn.name()}: expected {fn.n_in()} inputs and {fn.n_out()} outputs")
+        for i, buf in enumerate(inputs):
+            self._check(buf, _dense_size(fn.sparsity_in(i)), f"input {fn.name_in(i)}")
+        for i, buf in enumerate(outputs):
+            self._check(buf, _dense_size(fn.sparsity_out(i)), f"output {fn.name_out(i)}")
+        self.fn, self.inputs, self.outputs = fn, inputs, outputs
+
+    @staticmethod
+    def _check(buf: np.ndarray, size: int, what: str) -> None:
+        if buf.dtype != np.float64 or not buf.flags.c_contiguous or buf.size != size:
+            raise ControllerError(f"{what}: need a C-contiguous float64 buffer of {size} values")
+
+    def __call__(self) -> int:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+class CompiledFunction(NumericFunction):
+    """The compiled library of a casadi function, called through ctypes."""
+
+    compiled = True
+
+    def __init__(self, fn, library: Path, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
+        super().__init__(fn, inputs, outputs)
+        self._lib = ctypes.CDLL(str(library))
+        name = fn.name()
+        cint = ctypes.c_longlong
+        sizes = [cint() for _ in range(4)]
+        getattr(self._lib, f"{name}_work")(*[ctypes.byref(s) for s in sizes])
+        n_arg, n_res, n_iw, n_w = (max(int(s.value), 1) for s in sizes)
+        dptr = ctypes.POINTER(ctypes.c_double)
+        self._arg = (dptr * n_arg)()
+        self._res = (dptr * n_res)()
+        self._iw = (cint * n_iw)()
+        self._w = (ctypes.c_double * n_w)()
+        for i, buf in enumerate(inputs):
+            self._arg[i] = buf.ctypes.data_as(dptr)
+        for i, buf in enumerate(outputs):
+            self._res[i] = buf.ctypes.data_as(dptr)
+        entry = getattr(self._lib, name)
+        entry.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        entry.restype = ctypes.c_int
+        self._entry = entry
+        self._ptrs = (ctypes.addressof(self._arg), ctypes.addressof(self._res), ctypes.addressof(self._iw),
+                      ctypes.addressof(self._w))
+
+    def __call__(self) -> int:
+        a, r, iw, w = self._ptrs
+        return self._entry(a, r, iw, w, 0)
+
+
+class VirtualMachineFunction(NumericFunction):
+    """The same interface on casadi's virtual machine (no compiler needed; slower)."""
+
+    def __call__(self) -> int:
+        out = self.fn.call([self._as_dm(b, self.fn.sparsity_in(i)) for i, b in enumerate(self.inputs)])
+        for buf, value in zip(self.outputs, out):
+            buf.reshape(-1)[:] = np.asarray(value).ravel(order="F")
+        return 0
+
+    @staticmethod
+    def _as_dm(buf: np.ndarray, sp):
+        return np.asarray(buf).reshape(-1).reshape((sp.size1(), sp.size2()), order="F")
+
+
+def numeric_function(fn, inputs: list[np.ndarray], outputs: list[np.ndarray], compile: str = "auto",
+                     directory: Path | None = None) -> NumericFunction:
+    """Bind ``fn`` to buffers; ``compile`` is ``"auto"`` (compile, else VM), ``"always"`` or ``"never"``."""
+    if compile == "never":
+        return VirtualMachineFunction(fn, inputs, outputs)
+    try:
+        return CompiledFunction(fn, compile_function(fn, directory), inputs, outputs)
+    except (ControllerError, OSError) as err:
+        if compile == "always":
+            raise ControllerError(f"cannot compile {fn.name()}: {err}") from err
+        return VirtualMachineFunction(fn, inputs, outputs)
+

@@ -1,0 +1,64 @@
+"""What an NMPC needs from a reference over its horizon, and plan bookkeeping.
+
+The NMPC samples ``ref.state`` at ``t + k·dt``, k = 0..N. Headings are
+continuous within a plan: the reference heading at each node is moved by
+whole turns to lie within π of the predicted heading, so the cost on the
+wrapped heading error stays smooth (no jump at ±π).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fieldkit.errors import ControllerError
+
+__all__ = ["reference_window", "align_angles", "shift_plan"]
+
+_TWO_PI = 2.0 * math.pi
+
+
+def reference_window(ref, t: float, horizon: int, dt: float) -> np.ndarray:
+    """The reference states at ``t + k·dt`` for k = 0..horizon, shape ``(horizon + 1, 6)``.
+
+    A reference given as samples (``t_s`` attribute, e.g. a logged run) must
+    span at least one horizon; past its end it is held at its last sample.
+    """
+    span = _span(ref)
+    if span is not None and span[1] - span[0] < horizon * dt - 1e-9:
+        raise ControllerError(
+            f"reference {getattr(ref, 'name', type(ref).__name__)!r} covers {span[1] - span[0]:.2f} s but the "
+            f"NMPC horizon needs {horizon * dt:.2f} s ({horizon} x {dt:g} s); use a longer reference or a "
+            "shorter horizon")
+    try:
+        states = np.asarray(ref.state(t + dt * np.arange(horizon + 1)), dtype=float)
+    except AttributeError as err:
+        raise ControllerError(f"the reference must provide state(t) -> (n, 6) states: {err}") from None
+    if states.shape != (horizon + 1, 6):
+        raise ControllerError(f"reference.state returned shape {states.shape}, expected ({horizon + 1}, 6)")
+    if not np.all(np.isfinite(states)):
+        raise ControllerError(f"reference contains NaN or Inf between t = {t:.2f} s and t = "
+                              f"{t + horizon * dt:.2f} s")
+    return states
+
+
+def _span(ref) -> tuple[float, float] | None:
+    t_s = getattr(ref, "t_s", None)
+    if t_s is None:
+        return None
+    t_s = np.asarray(t_s, dtype=float)
+    return (float(t_s[0]), float(t_s[-1])) if t_s.size else (0.0, 0.0)
+
+
+def align_angles(angles: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``angles`` moved by whole turns to lie within π of ``target`` (element-wise)."""
+    return angles + _TWO_PI * np.round((target - angles) / _TWO_PI)
+
+
+def shift_plan(plan: np.ndarray) -> np.ndarray:
+    """A plan of shape ``(n, m)`` advanced one step, its last row repeated."""
+    out = np.empty_like(plan)
+    out[:-1] = plan[1:]
+    out[-1] = plan[-1]
+    return out

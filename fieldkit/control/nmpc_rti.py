@@ -1,0 +1,261 @@
+"""Real-time-iteration NMPC: one Gauss-Newton QP per step, solved by a Riccati recursion.
+
+The QP of one RTI step (multiple shooting, linearised at the shifted previous
+plan x̄, ū) is an LQ problem with affine dynamics and box bounds on the thrust::
+
+    min Σ ½‖x_k − x_ref,k‖²_Wq + ½‖u_k − u_ref‖²_Wu + ½‖x_N − x_ref,N‖²_WN
+    s.t. x_0 = x̂,  x_{k+1} = A_k x_k + B_k u_k + c_k,  −f_max ≤ u_k ≤ f_max
+
+with A_k, B_k the casadi Jacobians of the one RK4 model (``casadi_rk4``) and
+c_k = F(x̄_k, ū_k) − A_k x̄_k − B_k ū_k (the multiple-shooting gaps). The
+Gauss-Newton Hessian is the (constant, positive definite) weight matrix, so
+the QP is strictly convex.
+
+It is solved exactly by a primal-dual active-set method on the thrust bounds
+(Hintermüller–Ito–Kunisch): each iteration fixes the currently active bounds
+and solves the equality-constrained LQ problem by one backward Riccati sweep
+and one forward sweep (O(N), a casadi ``mapaccum`` compiled to C), which also
+returns the bound multipliers; the active set is updated from them until it
+repeats (usually at once: the previous, shifted active set is the dual warm
+start). If it does not settle in ``active_set_iter`` iterations, the same QP
+goes to OSQP in sparse form, whose status is checked.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fieldkit.control.codecache import numeric_function
+from fieldkit.control.horizon import align_angles
+from fieldkit.control.nmpc_settings import NMPCSettings
+from fieldkit.errors import ControllerError
+from fieldkit.model.params import VesselParams
+
+__all__ = ["build_rti_function", "RTISolver"]
+
+NX, NU, NP = 6, 4, 9
+#: Layout of the constant input: vessel params, q, q_terminal, r, lower and upper thrust bound.
+_CONST = {"p": (0, 9), "q": (9, 15), "qN": (15, 21), "r": (21, 25), "lb": (25, 29), "ub": (29, 33)}
+N_CONST = 33
+_TWO_PI = 2.0 * math.pi
+_TOL = 1e-9  # [N] slack of the bound tests of the active-set loop
+
+
+def _chol_solve(ca, H, R):
+    """Solve H X = R for a small symmetric positive definite SX matrix H by an unrolled Cholesky."""
+    n, m = H.shape[0], R.shape[1]
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = ca.sqrt(H[j, j] - sum(L[j][k] ** 2 for k in range(j)))
+        for i in range(j + 1, n):
+            L[i][j] = (H[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    cols = []
+    for c in range(m):
+        y = [None] * n
+        for i in range(n):
+            y[i] = (R[i, c] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
+        x = [None] * n
+        for i in reversed(range(n)):
+            x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+        cols.append(ca.vertcat(*x))
+    return ca.horzcat(*cols)
+
+
+def _stage_functions(ca, dt: float):
+    """Backward (linearise + Riccati) and forward (rollout + multipliers) stage functions."""
+    from fieldkit.model.dynamics import casadi_rk4
+
+    SX = ca.SX
+    cst = SX.sym("cst", N_CONST)
+    p, q, r = cst[0:9], cst[9:15], cst[21:25]
+    lb, ub = cst[25:29], cst[29:33]
+    P_vec, s = SX.sym("P", NX * NX), SX.sym("s", NX)
+    xb, ubar = SX.sym("xb", NX), SX.sym("ubar", NU)
+    xr, ur = SX.sym("xr", NX), SX.sym("ur", NU)
+    mlo, mhi = SX.sym("mlo", NU), SX.sym("mhi", NU)
+    x_next = casadi_rk4()(xb, ubar, p, SX.zeros(3), SX.zeros(3), dt)
+    A = ca.jacobian(x_next, xb)
+    B = ca.jacobian(x_next, ubar)
+    c = x_next - A @ xb - B @ ubar
+    P = ca.reshape(P_vec, NX, NX)
+    PA, PB, sp = P @ A, P @ B, P @ c + s
+    Quu = ca.diag(r) + B.T @ PB
+    Qux = B.T @ PA
+    Qxx = ca.diag(q) + A.T @ PA
+    qu = -r * ur + B.T @ sp
+    qx = -q * xr + A.T @ sp
+    # bounds fixed by the active set: u_i = bound_i; the free block is solved, the fixed one is identity
+    fixed = mlo + mhi
+    free = 1 - fixed
+    bound = mlo * lb + mhi * ub
+    H = ca.diag(free) @ Quu @ ca.diag(free) + ca.diag(fixed)
+    sol = _chol_solve(ca, H, ca.horzcat(ca.diag(free) @ Qux, free * (qu + Quu @ (fixed * bound))))
+    K = -sol[:, :NX]
+    k = -sol[:, NX] + fixed * bound
+    # value function of the policy u = K x + k (the fixed rows of K vanish, the free ones are stationary)
+    P_new = Qxx + Qux.T @ K
+    P_new = 0.5 * (P_new + P_new.T)
+    s_new = qx + Qux.T @ k
+    backward = ca.Function("rti_backward", [P_vec, s, xb, ubar, cst, xr, ur, mlo, mhi],
+                           [ca.vec(P_new), s_new, ca.vec(K), k, ca.vec(A), ca.vec(B), c])
+    xk, K_vec, kk = SX.sym("x", NX), SX.sym("K", NU * NX), SX.sym("k", NU)
+    A_vec, B_vec, ck = SX.sym("A", NX * NX), SX.sym("B", NX * NU), SX.sym("c", NX)
+    P1, s1 = SX.sym("P1", NX * NX), SX.sym("s1", NX)
+    uk = ca.reshape(K_vec, NU, NX) @ xk + kk
+    B2 = ca.reshape(B_vec, NX, NU)
+    x1 = ca.reshape(A_vec, NX, NX) @ xk + B2 @ uk + ck
+    grad = r * (uk - ur) + B2.T @ (ca.reshape(P1, NX, NX) @ x1 + s1)  # ∂L/∂u_k; costate = ∇V_{k+1}
+    forward = ca.Function("rti_forward", [xk, K_vec, kk, A_vec, B_vec, ck, P1, s1, ur, cst], [x1, uk, grad])
+    return backward, forward
+
+
+def build_rti_function(horizon: int, dt: float):
+    """``rti_qp(x0, Xbar, Ubar, const, Xref, Uref, mask_lo, mask_hi) -> (X, U, G, A, B, C)``.
+
+    Matrices are column-per-node: ``Xbar`` is 6 x (N+1), ``Ubar`` 4 x N. ``G``
+    is the gradient of the Lagrangian w.r.t. the thrust (zero on free entries,
+    minus the bound multiplier on fixed ones); ``A, B, C`` the linearisation.
+    """
+    import casadi as ca
+
+    N = horizon
+    backward, forward = _stage_functions(ca, dt)
+    MX = ca.MX
+    x0, cst = MX.sym("x0", NX), MX.sym("const", N_CONST)
+    Xb, Ub = MX.sym("Xbar", NX, N + 1), MX.sym("Ubar", NU, N)
+    XR, UR = MX.sym("Xref", NX, N + 1), MX.sym("Uref", NU, N)
+    MLO, MHI = MX.sym("mask_lo", NU, N), MX.sym("mask_hi", NU, N)
+    qN = cst[15:21]
+    rev = list(range(N - 1, -1, -1))
+    P_N = ca.vec(ca.diag(qN))
+    s_N = -qN * XR[:, N]
+    sweep = backward.mapaccum("rti_backward_sweep", N, [0, 1], [0, 1])
+    Ps, ss, Ks, ks, As, Bs, Cs = sweep(P_N, s_N, Xb[:, rev], Ub[:, rev], ca.repmat(cst, 1, N), XR[:, rev],
+                                       UR[:, rev], MLO[:, rev], MHI[:, rev])
+    P_next = ca.horzcat(Ps[:, rev[1:]], P_N)  # P_{k+1} for k = 0..N-1
+    s_next = ca.horzcat(ss[:, rev[1:]], s_N)
+    As, Bs, Cs = As[:, rev], Bs[:, rev], Cs[:, rev]
+    roll = forward.mapaccum("rti_forward_sweep", N)
+    Xs, Us, Gs = roll(x0, Ks[:, rev], ks[:, rev], As, Bs, Cs, P_next, s_next, UR, ca.repmat(cst, 1, N))
+    outs = [ca.horzcat(x0, Xs), Us, Gs, As, Bs, Cs]
+    return ca.Function(f"fk_rti_qp_n{N}", [x0, Xb, Ub, cst, XR, UR, MLO, MHI], [ca.densify(o) for o in outs],
+                       ["x0", "Xbar", "Ubar", "const", "Xref", "Uref", "mask_lo", "mask_hi"],
+                       ["X", "U", "G", "A", "B", "C"])
+
+
+class RTISolver:
+    """Buffers, warm start and the active-set loop around the compiled RTI QP function.
+
+    :meth:`solve` returns ``(U, X, info)`` for the measured state and the
+    reference window; it never raises on a numerical failure (``info["ok"]``
+    is False instead). ``compiled`` tells whether the C library is in use.
+    """
+
+    def __init__(self, params: VesselParams, settings: NMPCSettings, cache_dir=None) -> None:
+        N = settings.horizon
+        self.N, self.settings = N, settings
+        f_max = settings.thrust_bound(params.f_max)
+        self._lb, self._ub = -f_max, f_max
+        self._x0 = np.zeros(NX)
+        self._Xb, self._Ub = np.zeros((N + 1, NX)), np.zeros((N, NU))
+        self._const = np.concatenate([params.to_vector(), settings.q, settings.q_terminal, settings.r,
+                                      np.full(NU, -f_max), np.full(NU, f_max)])
+        self._XR, self._UR = np.zeros((N + 1, NX)), np.tile(np.asarray(settings.u_ref), (N, 1))
+        self._mlo, self._mhi = np.zeros((N, NU)), np.zeros((N, NU))
+        self._X, self._U, self._G = np.zeros((N + 1, NX)), np.zeros((N, NU)), np.zeros((N, NU))
+        self._A, self._B, self._C = np.zeros((N, NX * NX)), np.zeros((N, NX * NU)), np.zeros((N, NX))
+        fn = build_rti_function(N, settings.dt)
+        self._fn = numeric_function(
+            fn, [self._x0, self._Xb, self._Ub, self._const, self._XR, self._UR, self._mlo, self._mhi],
+            [self._X, self._U, self._G, self._A, self._B, self._C], settings.compile, cache_dir)
+        self.compiled = self._fn.compiled
+        self._inv_r = 1.0 / np.asarray(settings.r)
+        self._n_active = 0
+        self._fallback_qp = None
+        self._warm = False
+
+    def reset(self) -> None:
+        self._warm = False
+
+    def solve(self, x0: np.ndarray, xref: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+        """One RTI step from the measured state ``x0`` towards ``xref`` (shape (N+1, 6))."""
+        self._x0[:] = x0
+        iterations = 1
+        if not self._warm:
+            self._Xb[:] = x0
+            self._Ub[:] = self._UR
+            self._mlo[:] = 0.0
+            self._mhi[:] = 0.0
+            self._n_active = 0
+            iterations = self.settings.warmup_iter
+        else:  # the previous plan, shifted, made continuous in heading with the measurement
+            turns = round((x0[2] - self._Xb[0, 2]) / _TWO_PI)
+            if turns:
+                self._Xb[:, 2] += turns * _TWO_PI
+        info = {"qp_iter": 0, "qp": "riccati"}
+        for it in range(iterations):
+            self._XR[:] = xref
+            self._XR[:, 2] = align_angles(xref[:, 2], self._Xb[:, 2])
+            ok, reason = self._solve_qp(info)
+            if not ok:
+                self._warm = False
+                return self._U, self._X, {**info, "ok": False, "reason": reason}
+            if it + 1 < iterations:
+                self._Xb[:] = self._X
+                self._Ub[:] = self._U
+        # shifted warm start: primal (states, thrusts) and dual (the active set of the thrust bounds)
+        self._Xb[:-1] = self._X[1:]
+        self._Xb[-1] = self._X[-1]
+        self._Ub[:-1] = self._U[1:]
+        self._Ub[-1] = self._U[-1]
+        if self._n_active:
+            self._mlo[:-1] = self._mlo[1:]
+            self._mhi[:-1] = self._mhi[1:]
+            self._n_active = int(self._mlo.sum() + self._mhi.sum())
+        self._warm = True
+        info["active_bounds"] = self._n_active
+        return self._U, self._X, {**info, "ok": True}
+
+    def _solve_qp(self, info: dict) -> tuple[bool, str]:
+        lb, ub = self._lb, self._ub
+        for _ in range(self.settings.active_set_iter):
+            info["qp_iter"] += 1
+            if self._fn() != 0:
+                return False, "QP evaluation failed"
+            u_max, u_min = self._U.max(), self._U.min()
+            # x_N depends on every earlier node: a NaN anywhere reaches it
+            if not (math.isfinite(u_max) and math.isfinite(u_min) and math.isfinite(self._X[-1].sum())):
+                return False, "QP returned non-finite values"
+            if self._n_active == 0:
+                # no bound fixed: the multipliers are zero, the active set changes iff a bound is violated
+                if u_max <= ub + _TOL and u_min >= lb - _TOL:
+                    if u_max > ub or u_min < lb:
+                        np.clip(self._U, lb, ub, out=self._U)
+                    return True, ""
+                hi, lo = self._U > ub + _TOL, self._U < lb - _TOL
+            else:
+                trial = self._U - self._G * self._inv_r
+                hi, lo = trial > ub + _TOL, trial < lb - _TOL
+                if np.array_equal(hi, self._mhi > 0.5) and np.array_equal(lo, self._mlo > 0.5):
+                    np.clip(self._U, lb, ub, out=self._U)
+                    return True, ""
+            self._mhi[:] = hi
+            self._mlo[:] = lo
+            self._n_active = int(hi.sum() + lo.sum())
+        return self._solve_fallback_qp(info)
+
+    def _solve_fallback_qp(self, info: dict) -> tuple[bool, str]:
+        from fieldkit.control.nmpc_fallback import SparseLQ
+
+        if self._fallback_qp is None:
+            self._fallback_qp = SparseLQ(self.N, self._const, self.settings)
+        info["qp"] = "osqp"
+        ok, reason, X, U = self._fallback_qp.solve(self._x0, self._XR, self._UR, self._A, self._B, self._C)
+        if ok:
+            self._X[:], self._U[:] = X, U
+            self._mhi[:] = U >= self._ub - 1e-6
+            self._mlo[:] = U <= self._lb + 1e-6
+            self._n_active = int(self._mlo.sum() + self._mhi.sum())
+        return ok, reason

@@ -1,0 +1,183 @@
+"""NMPC settings (DESIGN §4, paper eqs. 15–19): a frozen, validated, TOML-loadable dataclass.
+
+A settings file holds an ``[nmpc]`` table with any of the fields below, e.g.::
+
+    [nmpc]
+    q = [100, 100, 10, 10, 10, 10]
+    solver = "converged"
+
+Missing keys keep the defaults (the paper's); unknown keys, wrong lengths,
+negative weights and inconsistent values raise :class:`ConfigError`.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from fieldkit.errors import ConfigError
+
+__all__ = ["NMPCSettings", "NMPC_PRESETS", "nmpc_preset", "SOLVERS", "load_toml_table"]
+
+SOLVERS: tuple[str, ...] = ("rti", "converged")
+_NLP_SOLVERS = ("ipopt", "fatrop")
+_COMPILE = ("auto", "always", "never")
+
+
+@dataclass(frozen=True)
+class NMPCSettings:
+    """Multiple-shooting NMPC over the vessel model of DESIGN §3.
+
+    Attributes:
+        horizon: Number of shooting intervals N_c (paper: 40).
+        dt: Length of one interval [s] (paper: 0.1, the controller period).
+        q: Stage weights Wq on [x, y, psi, u, v, r] (paper: 20, 20, 10, 10, 10, 10).
+        q_terminal: Terminal weights WN (paper: 100, 100, 50, 50, 50, 50).
+        r: Input weights Wu on f1..f4 (paper: identity). Must be > 0.
+        u_ref: Input reference [N] (paper: 0).
+        f_max: Thrust bound [N]; ``None`` takes the vessel's ``f_max`` (paper: 6).
+        solver: ``"rti"`` (one Gauss-Newton QP per step) or ``"converged"`` (IPOPT to tolerance).
+        nlp_solver: NLP solver of the converged mode: ``"ipopt"`` or ``"fatrop"``.
+        tol: Convergence tolerance of the converged solver.
+        max_iter: Iteration limit of the converged solver.
+        active_set_iter: Iteration limit of the RTI's active-set loop on the thrust bounds.
+        warmup_iter: RTI iterations on the first step (cold start) before the first thrust.
+        compile: ``"auto"`` (compile with gcc and cache, else casadi's VM), ``"always"`` or ``"never"``.
+    """
+
+    horizon: int = 40
+    dt: float = 0.1
+    q: tuple[float, ...] = (20.0, 20.0, 10.0, 10.0, 10.0, 10.0)
+    q_terminal: tuple[float, ...] = (100.0, 100.0, 50.0, 50.0, 50.0, 50.0)
+    r: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    u_ref: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    f_max: float | None = None
+    solver: str = "rti"
+    nlp_solver: str = "ipopt"
+    tol: float = 1e-8
+    max_iter: int = 200
+    active_set_iter: int = 20
+    warmup_iter: int = 5
+    compile: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name, size, positive in (("q", 6, False), ("q_terminal", 6, False), ("r", 4, True),
+                                     ("u_ref", 4, None)):
+            object.__setattr__(self, name, _vector(name, getattr(self, name), size, positive))
+        for name in ("horizon", "max_iter", "active_set_iter", "warmup_iter"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"nmpc setting {name} must be a positive integer, got {value!r}")
+        if self.horizon > 1000:
+            raise ConfigError(f"nmpc horizon {self.horizon} is unreasonably long (max 1000 intervals)")
+        for name in ("dt", "tol"):
+            value = getattr(self, name)
+            if not _is_number(value) or not value > 0:
+                raise ConfigError(f"nmpc setting {name} must be a positive number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if self.f_max is not None:
+            if not _is_number(self.f_max) or not self.f_max > 0:
+                raise ConfigError(f"nmpc setting f_max must be a positive number, got {self.f_max!r}")
+            object.__setattr__(self, "f_max", float(self.f_max))
+            if max(abs(u) for u in self.u_ref) > self.f_max:
+                raise ConfigError(f"nmpc u_ref {list(self.u_ref)} lies outside the thrust bound ±{self.f_max} N")
+        for name, allowed in (("solver", SOLVERS), ("nlp_solver", _NLP_SOLVERS), ("compile", _COMPILE)):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"nmpc setting {name} must be one of {', '.join(allowed)}, "
+                                  f"got {getattr(self, name)!r}")
+        if not any(self.q[:2]) and not any(self.q_terminal[:2]):
+            raise ConfigError("nmpc weights q and q_terminal are zero on x and y: the controller would not track "
+                              "the position")
+
+    @property
+    def horizon_s(self) -> float:
+        """Length of the prediction horizon [s]."""
+        return self.horizon * self.dt
+
+    def thrust_bound(self, vessel_f_max: float) -> float:
+        bound = vessel_f_max if self.f_max is None else self.f_max
+        if max(abs(u) for u in self.u_ref) > bound:
+            raise ConfigError(f"nmpc u_ref {list(self.u_ref)} lies outside the thrust bound ±{bound} N")
+        return bound
+
+    def replace(self, **changes: Any) -> NMPCSettings:
+        """A copy with some fields changed (validated again)."""
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            raise ConfigError(f"unknown nmpc setting(s): {', '.join(sorted(unknown))}")
+        return replace(self, **changes)
+
+    @classmethod
+    def from_mapping(cls, table: dict, base: NMPCSettings | None = None, source: str = "settings") -> NMPCSettings:
+        """Settings from a mapping (e.g. a TOML table); missing keys come from ``base``."""
+        allowed = {f.name for f in fields(cls)}
+        unknown = set(table) - allowed
+        if unknown:
+            raise ConfigError(f"{source}: unknown key(s) {', '.join(sorted(unknown))} in [nmpc]; "
+                              f"allowed: {', '.join(sorted(allowed))}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+        try:
+            return replace(base or cls(), **values)
+        except ConfigError as err:
+            raise ConfigError(f"{source}: {err}") from None
+
+    @classmethod
+    def load(cls, path: str | Path, base: NMPCSettings | None = None) -> NMPCSettings:
+        """The ``[nmpc]`` table of a TOML file (an absent table keeps ``base``)."""
+        table = load_toml_table(path, "nmpc")
+        return cls.from_mapping(table or {}, base, source=str(path))
+
+
+def load_toml_table(path: str | Path, name: str) -> dict | None:
+    """Table ``name`` of the TOML file ``path`` (``None`` when absent); file errors as :class:`ConfigError`."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"settings file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"cannot read settings file {path}: {err}") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"settings file {path} is not valid TOML: {err}") from err
+    table = data.get(name)
+    if table is not None and not isinstance(table, dict):
+        raise ConfigError(f"settings file {path}: [{name}] must be a table")
+    return table
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _vector(name: str, value, size: int, positive: bool | None) -> tuple[float, ...]:
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ConfigError(f"nmpc setting {name} must be a list of {size} numbers, got {value!r}") from None
+    if len(items) != size or not all(_is_number(v) for v in items):
+        raise ConfigError(f"nmpc setting {name} must be a list of {size} finite numbers, got {list(items)}")
+    if positive is True and not all(v > 0 for v in items):
+        raise ConfigError(f"nmpc setting {name} must be positive (the QP needs it), got {list(items)}")
+    if positive is False and not all(v >= 0 for v in items):
+        raise ConfigError(f"nmpc setting {name} must be non-negative, got {list(items)}")
+    return tuple(float(v) for v in items)
+
+
+#: Names of the NMPC presets, see :func:`nmpc_preset`.
+NMPC_PRESETS: tuple[str, ...] = ("mpc", "mpc-stiff")
+
+
+def nmpc_preset(name: str) -> NMPCSettings:
+    """The paper's weights (``"mpc"``) or the stiff-position variant (``"mpc-stiff"``: Wq on x, y = 100).
+
+    The stiff variant keeps every other weight of the paper (the terminal
+    position weight is already 100).
+    """
+    if name == "mpc":
+        return NMPCSettings()
+    if name == "mpc-stiff":
+        return NMPCSettings(q=(100.0, 100.0, 10.0, 10.0, 10.0, 10.0))
+    raise ConfigError(f"unknown NMPC preset {name!r}; choose one of: {', '.join(NMPC_PRESETS)}")
