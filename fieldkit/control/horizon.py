@@ -14,7 +14,7 @@ import numpy as np
 
 from fieldkit.errors import ControllerError
 
-__all__ = ["reference_window", "align_angles", "shift_plan"]
+__all__ = ["reference_window", "align_angles", "shift_plan", "FeedForward"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -62,3 +62,38 @@ def shift_plan(plan: np.ndarray) -> np.ndarray:
     out[:-1] = plan[1:]
     out[-1] = plan[-1]
     return out
+
+
+class FeedForward:
+    """Thrust that realises a reference motion: f = B_ν⁺ (ν̇_ref − a(x_ref)), clipped to ±f_max.
+
+    With the model ν̇ = a(x) + B_ν f (the velocity rows of ``casadi_ode``,
+    affine in f), ``a`` is the model at zero thrust (evaluated element-wise
+    over the horizon by the model's NumPy translation) and ``B_ν`` its
+    Jacobian in f (casadi AD, constant for this model). ν̇_ref is the
+    finite difference of the reference's body velocities over the horizon.
+    """
+
+    def __init__(self, params, f_max: float, dt: float) -> None:
+        import casadi as ca
+
+        from fieldkit.model.codegen import to_python
+        from fieldkit.model.dynamics import casadi_ode
+
+        ode = casadi_ode()
+        self._ode = to_python(ode, "numpy")
+        x, f = ca.SX.sym("x", 6), ca.SX.sym("f", 4)
+        jac = ca.Function("jf", [x, f], [ca.jacobian(ode(x, f, params.to_vector(), ca.DM.zeros(3),
+                                                             ca.DM.zeros(3)), f)])
+        self._B_pinv = np.linalg.pinv(np.asarray(jac(np.zeros(6), np.zeros(4)))[3:6])
+        self._p = params.to_vector().tolist()
+        self._f_max, self._dt = f_max, dt
+
+    def thrust(self, xref: np.ndarray) -> np.ndarray:
+        """Feed-forward thrust at the first ``len(xref) - 1`` nodes, shape ``(n - 1, 4)``."""
+        nu = xref[:, 3:6]
+        nu_dot = np.gradient(nu, self._dt, axis=0)[:-1]
+        cols = [xref[:-1, j] for j in range(6)]
+        a = np.stack(np.broadcast_arrays(*self._ode(cols, [0.0] * 4, self._p, [0.0] * 3, [0.0] * 3)[0][3:6]),
+                     axis=1)
+        return np.clip((nu_dot - a) @ self._B_pinv.T, -self._f_max, self._f_max)

@@ -65,6 +65,12 @@ class NMPCController:
 
             self._solver = ConvergedSolver(self.params, self.settings)
         self.compiled = self._solver.compiled
+        self._feedforward = None
+        if self.settings.feedforward:
+            from fieldkit.control.horizon import FeedForward
+
+            self._feedforward = FeedForward(self.params, self.settings.thrust_bound(self.params.f_max),
+                                            self.settings.dt)
         self.reset()
 
     def reset(self) -> None:
@@ -87,7 +93,8 @@ class NMPCController:
         s = self.settings
         xref = reference_window(ref, float(t), s.horizon, s.dt)
         self.steps += 1
-        U, X, info = self._solver.solve(x, xref)
+        uref = self._feedforward.thrust(xref) if self._feedforward is not None else None
+        U, X, info = self._solver.solve(x, xref, uref)
         if info["ok"]:
             f = U[0].copy()
             self._plan_u, self._plan_x, self._plan_age = U.copy(), X.copy(), 0

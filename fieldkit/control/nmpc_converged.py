@@ -36,12 +36,11 @@ class ConvergedSolver:
         pv = ca.DM(params.to_vector())
         X = [ca.SX.sym(f"x{k}", NX) for k in range(N + 1)]
         U = [ca.SX.sym(f"u{k}", NU) for k in range(N)]
-        x0, XR = ca.SX.sym("x0", NX), ca.SX.sym("xref", NX, N + 1)
+        x0, XR, UR = ca.SX.sym("x0", NX), ca.SX.sym("xref", NX, N + 1), ca.SX.sym("uref", NU, N)
         q, qN, r = (ca.DM(v) for v in (settings.q, settings.q_terminal, settings.r))
-        u_ref = ca.DM(settings.u_ref)
         cost, g = 0, [X[0] - x0]
         for k in range(N):
-            ex, eu = X[k] - XR[:, k], U[k] - u_ref
+            ex, eu = X[k] - XR[:, k], U[k] - UR[:, k]
             cost += 0.5 * (ca.dot(q * ex, ex) + ca.dot(r * eu, eu))
             g.append(X[k + 1] - rk4(X[k], U[k], pv, ca.DM.zeros(3), ca.DM.zeros(3), settings.dt))
         ex = X[N] - XR[:, N]
@@ -50,14 +49,15 @@ class ConvergedSolver:
         for k in range(N):
             w += [X[k], U[k]]
         w.append(X[N])
-        nlp = {"x": ca.vertcat(*w), "p": ca.vertcat(x0, ca.vec(XR)), "f": cost, "g": ca.vertcat(*g)}
+        nlp = {"x": ca.vertcat(*w), "p": ca.vertcat(x0, ca.vec(XR), ca.vec(UR)), "f": cost, "g": ca.vertcat(*g)}
         if settings.nlp_solver == "ipopt":
             opts = {"ipopt": {"print_level": 0, "sb": "yes", "tol": settings.tol, "max_iter": settings.max_iter,
                               "warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
                               "warm_start_mult_bound_push": 1e-9, "mu_init": 1e-3},
                     "print_time": False, "expand": True}
         else:
-            opts = {"structure_detection": "auto", "expand": True, "print_time": False,
+            opts = {"structure_detection": "auto", "equality": [True] * (NX * (N + 1)), "expand": True,
+                    "print_time": False,
                     "fatrop": {"print_level": 0, "tol": settings.tol, "max_iter": settings.max_iter}}
         self._solver = ca.nlpsol("nmpc", settings.nlp_solver, nlp, opts)
         nw = NX * (N + 1) + NU * N
@@ -76,8 +76,11 @@ class ConvergedSolver:
         self._lam_g = None
         self._lam_x = None
 
-    def solve(self, x0: np.ndarray, xref: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    def solve(self, x0: np.ndarray, xref: np.ndarray, uref: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, dict]:
         N = self.N
+        if uref is None:
+            uref = np.tile(self._u_ref, (N, 1))
         if self._w is None:
             w = np.zeros(self._nw)
             w[self._x_idx] = np.tile(x0, N + 1)
@@ -91,7 +94,7 @@ class ConvergedSolver:
         Xg = w[self._x_idx].reshape(N + 1, NX)
         xr = xref.copy()
         xr[:, 2] = align_angles(xref[:, 2], Xg[:, 2])
-        p = np.concatenate([x0, xr.ravel()])
+        p = np.concatenate([x0, xr.ravel(), np.asarray(uref, float).ravel()])
         sol = self._solver(x0=w, p=p, lbx=self._lbw, ubx=self._ubw, lbg=0.0, ubg=0.0, lam_g0=lam_g, lam_x0=lam_x)
         stats = self._solver.stats()
         wopt = np.asarray(sol["x"]).ravel()

@@ -179,9 +179,12 @@ class RTISolver:
     def reset(self) -> None:
         self._warm = False
 
-    def solve(self, x0: np.ndarray, xref: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
-        """One RTI step from the measured state ``x0`` towards ``xref`` (shape (N+1, 6))."""
+    def solve(self, x0: np.ndarray, xref: np.ndarray, uref: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, dict]:
+        """One RTI step from the measured state ``x0`` towards ``xref`` (N+1, 6) and ``uref`` (N, 4)."""
         self._x0[:] = x0
+        if uref is not None:
+            self._UR[:] = uref
         iterations = 1
         if not self._warm:
             self._Xb[:] = x0

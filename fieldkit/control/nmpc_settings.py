@@ -38,6 +38,9 @@ class NMPCSettings:
         q_terminal: Terminal weights WN (paper: 100, 100, 50, 50, 50, 50).
         r: Input weights Wu on f1..f4 (paper: identity). Must be > 0.
         u_ref: Input reference [N] (paper: 0).
+        feedforward: Replace ``u_ref`` by the thrust that realises the reference motion (inverse
+            model along the reference's body velocities, finite-differenced over the horizon).
+            Not in the paper; needs a reference with consistent velocities (``heading="tangent"``).
         f_max: Thrust bound [N]; ``None`` takes the vessel's ``f_max`` (paper: 6).
         solver: ``"rti"`` (one Gauss-Newton QP per step) or ``"converged"`` (IPOPT to tolerance).
         nlp_solver: NLP solver of the converged mode: ``"ipopt"`` or ``"fatrop"``.
@@ -54,6 +57,7 @@ class NMPCSettings:
     q_terminal: tuple[float, ...] = (100.0, 100.0, 50.0, 50.0, 50.0, 50.0)
     r: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
     u_ref: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    feedforward: bool = False
     f_max: float | None = None
     solver: str = "rti"
     nlp_solver: str = "ipopt"
@@ -84,6 +88,8 @@ class NMPCSettings:
             object.__setattr__(self, "f_max", float(self.f_max))
             if max(abs(u) for u in self.u_ref) > self.f_max:
                 raise ConfigError(f"nmpc u_ref {list(self.u_ref)} lies outside the thrust bound ±{self.f_max} N")
+        if not isinstance(self.feedforward, bool):
+            raise ConfigError(f"nmpc setting feedforward must be true or false, got {self.feedforward!r}")
         for name, allowed in (("solver", SOLVERS), ("nlp_solver", _NLP_SOLVERS), ("compile", _COMPILE)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"nmpc setting {name} must be one of {', '.join(allowed)}, "

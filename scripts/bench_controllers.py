@@ -1,0 +1,111 @@
+"""Benchmark of the controllers on the paper scenario, all in one process.
+
+Prints, per controller, the per-step solve time (median, p95) and the closed
+loop MAE and effort over a full run, the ratio converged/RTI, and the CBF QP
+alone (barrier evaluation + OSQP, from the filter's ``qp_ms``). The RTI
+solver is first built in an empty cache (code generation + gcc) and then
+again (loaded from the cache). Usage::
+
+    python scripts/bench_controllers.py [--duration 100] [--seed 0] [--scales 1.0 1.5 2.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import numpy as np
+
+
+class Recorder:
+    """Keeps every ``info`` of the wrapped controller."""
+
+    def __init__(self, inner):
+        self.inner, self.name, self.infos = inner, inner.name, []
+
+    def reset(self):
+        self.inner.reset()
+        self.infos = []
+
+    def step(self, t, x, ref):
+        f, info = self.inner.step(t, x, ref)
+        self.infos.append(info)
+        return f, info
+
+
+def _stats(values) -> tuple[float, float]:
+    v = np.asarray(values, float)[1:]  # the first step includes warm-up / set-up
+    return float(np.median(v)), float(np.percentile(v, 95))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=100.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--scales", type=float, nargs="*", default=[1.0, 1.5, 2.5])
+    parser.add_argument("--fatrop", action="store_true", help="also run the converged NMPC with fatrop")
+    args = parser.parse_args()
+
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["FIELDKIT_CACHE_DIR"] = cache
+        from fieldkit.control.cbf import CBFFilter
+        from fieldkit.control.nmpc import NMPCController
+        from fieldkit.control.nmpc_settings import NMPCSettings
+        from fieldkit.control.registry import make_controller
+        from fieldkit.metrics import tracking_metrics
+        from fieldkit.sim import get_scenario, simulate
+        from fieldkit.sim.bounds import disturbance_bound
+
+        start = time.perf_counter()
+        NMPCController()
+        first = time.perf_counter() - start
+        start = time.perf_counter()
+        NMPCController()
+        second = time.perf_counter() - start
+        print(f"RTI construction: {first:.2f} s in an empty cache (codegen + gcc), {second * 1e3:.0f} ms cached\n")
+
+        base = get_scenario("paper", args.scales[0] if args.scales else 1.0)
+        runs = [("mpc converged (IPOPT)", "mpc", {"solver": "converged"}),
+                ("mpc rti", "mpc", {}),
+                ("mpc-stiff rti", "mpc-stiff", {}),
+                ("mpc-cbf rti", "mpc-cbf", {}),
+                ("mpc-cbf-weighted rti", "mpc-cbf-weighted", {})]
+        if args.fatrop:
+            runs.insert(1, ("mpc converged (fatrop)", "mpc", {
+                "nmpc_settings": NMPCSettings(solver="converged", nlp_solver="fatrop")}))
+        header = (f"{'controller':24s} {'scale':>5s} {'median ms':>10s} {'p95 ms':>8s} {'MAE m':>8s} "
+                  f"{'effort N':>9s} {'relaxed':>7s}")
+        print(f"paper scenario, {args.duration:g} s, seed {args.seed}, 10 Hz controller, effort over all samples")
+        print(header)
+        print("-" * len(header))
+        times: dict[str, float] = {}
+        qp_times: list[float] = []
+        for scale in args.scales:
+            scenario = get_scenario("paper", scale)
+            bound = disturbance_bound(scenario)
+            for label, name, kw in runs:
+                if "converged" in label and scale != base.scale:
+                    continue
+                ctrl = Recorder(make_controller(name, disturbance_bound=bound, **kw))
+                rec = simulate(ctrl, scenario, duration_s=args.duration, seed=args.seed)
+                med, p95 = _stats([i["solve_ms"] for i in ctrl.infos])
+                m = tracking_metrics(rec)
+                relaxed = str(ctrl.inner.relaxed_steps) if isinstance(ctrl.inner, CBFFilter) else "-"
+                print(f"{label:24s} {scale:5.2g} {med:10.3f} {p95:8.3f} {m.mae_m:8.4f} {m.effort_n:9.2f} {relaxed:>7s}")
+                if scale == base.scale:
+                    times[label] = med
+                    if name == "mpc-cbf":
+                        qp_times = [i["qp_ms"] for i in ctrl.infos]
+        print()
+        if qp_times:
+            med, p95 = _stats(qp_times)
+            print(f"CBF QP alone (barrier + OSQP, scale {base.scale:g}): median {med:.3f} ms, p95 {p95:.3f} ms")
+        conv, rti = times.get("mpc converged (IPOPT)"), times.get("mpc rti")
+        if conv and rti:
+            print(f"converged / RTI median solve time: {conv / rti:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
