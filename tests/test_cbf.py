@@ -212,3 +212,19 @@ def test_cli_json_reports_solve_times_and_relaxed_steps(code_cache):
     assert out["controller"] == "mpc-cbf"
     assert set(out["solve_ms"]) == {"median", "p95"} and out["solve_ms"]["median"] > 0
     assert out["relaxed_steps"] == 0 and out["relaxed_flag"] is False and out["failed_solves"] == 0
+
+
+def test_direct_osqp_calls_match_public_wrapper(monkeypatch):
+    import fieldkit.control.cbf_qp as cbf_qp
+
+    f_in = np.array([0.8, 0.6, -0.3, 0.2])
+    ref = SineReference()
+    states = [np.array([2.0, np.sin(2.0) + 0.19, 0.0, 0.0, 0.3, 0.0]), np.array([np.pi / 2, 1.0, 0.0, 0.2, 0.0, 0.0])]
+    outputs = {}
+    for fast in (True, False):
+        monkeypatch.setattr(cbf_qp, "_FAST_OSQP", fast)
+        filt = CBFFilter(HeldController([0.0], [f_in]))
+        outputs[fast] = [filt.step(0.0, x, ref)[0] for x in states]
+    for a, b in zip(outputs[True], outputs[False]):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    assert np.abs(outputs[True][0] - f_in).max() > 0.1  # the first state is an active one

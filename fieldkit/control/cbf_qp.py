@@ -29,6 +29,7 @@ __all__ = ["TubeQP"]
 
 _INF = np.inf
 _SOLVED = (1, 2)  # OSQP_SOLVED, OSQP_SOLVED_INACCURATE
+_FAST_OSQP = True  # call the compiled solver object directly when the wrapper exposes it (see _update_solve)
 
 
 def _rows(sp, n_slack: int):
@@ -69,12 +70,11 @@ class TubeQP:
         self._osqp, self._sp = osqp, sp
         A, self._g_idx = _rows(sp, 0)
         self._Ax = A.data.copy()
-        self._q = np.zeros(4)
-        self._l = np.array([0.0, 0.0, *([-fm] * 4)])
-        self._u = np.array([_INF, _INF, *([fm] * 4)])
+        self._l_box = [-fm] * 4
+        l, u = np.array([0.0, 0.0, *self._l_box]), np.array([_INF, _INF, *([fm] * 4)])
         # no polishing on the hard QP: OSQP prints a line when polishing finds no active set, the usual case
         self._hard = osqp.OSQP()
-        self._hard.setup(sp.diags(w).tocsc(), self._q, A, self._l, self._u, verbose=False, eps_abs=settings.eps,
+        self._hard.setup(sp.diags(w).tocsc(), np.zeros(4), A, l, u, verbose=False, eps_abs=settings.eps,
                          eps_rel=settings.eps, polishing=False, warm_starting=True, max_iter=2000,
                          check_termination=1)
         self._soft = None
@@ -83,13 +83,13 @@ class TubeQP:
         sp, fm = self._sp, self.f_max
         A, self._g_idx_soft = _rows(sp, 2)
         self._Ax_soft = A.data.copy()
-        self._q_soft = np.concatenate([np.zeros(4), [self._rho, self._rho]])
-        self._l_soft = np.array([0.0, 0.0, *([-fm] * 4), 0.0, 0.0])
-        self._u_soft = np.array([_INF, _INF, *([fm] * 4), _INF, _INF])
+        q = np.concatenate([np.zeros(4), [self._rho, self._rho]])
+        l = np.array([0.0, 0.0, *([-fm] * 4), 0.0, 0.0])
+        u = np.array([_INF, _INF, *([fm] * 4), _INF, _INF])
         eps_slack = 1e-3 * float(self._w.min())
         P = sp.diags(np.concatenate([self._w, [eps_slack, eps_slack]])).tocsc()
         self._soft = self._osqp.OSQP()
-        self._soft.setup(P, self._q_soft, A, self._l_soft, self._u_soft, verbose=False, eps_abs=self.settings.eps,
+        self._soft.setup(P, q, A, l, u, verbose=False, eps_abs=self.settings.eps,
                          eps_rel=self.settings.eps, polishing=True, warm_starting=True, max_iter=4000,
                          check_termination=1)
 
@@ -109,46 +109,61 @@ class TubeQP:
             raise ControllerError("evaluating the tube barrier failed")
         G = self._G.tolist()  # [j][i] = ∂(constraint i)/∂f_j
         a, margin = self._a.tolist(), self._margin.tolist()
-        rows, lows = [], []
+        inv, lows = [0.0, 0.0], [0.0, 0.0]
         for i in (0, 1):
-            norm = math.sqrt(sum(G[j][i] ** 2 for j in range(4)))
-            inv = 1.0 / norm if norm > 1e-9 else 0.0
-            lows.append((margin[i] - a[i]) * (inv if norm > 1e-9 else 1.0))
-            rows.append([G[j][i] * inv for j in range(4)])
-        g_vals = [rows[i][j] for j in range(4) for i in (0, 1)]
+            norm = math.sqrt(G[0][i] ** 2 + G[1][i] ** 2 + G[2][i] ** 2 + G[3][i] ** 2)
+            inv[i] = 1.0 / norm if norm > 1e-9 else 0.0
+            lows[i] = (margin[i] - a[i]) * (inv[i] if norm > 1e-9 else 1.0)
+        g_vals = [G[j][i] * inv[i] for j in range(4) for i in (0, 1)]
         fm = self.f_max
         f_list = f_in.tolist()
         f_ref = [min(max(v, -fm), fm) for v in f_list] if math.isfinite(sum(f_list)) else [0.0] * 4
         q = [-w * v for w, v in zip(self._w_list, f_ref)]
         barrier = min(self._b.tolist())
-        self._l[:2] = lows
         self._Ax[self._g_idx] = g_vals
-        self._q[:] = q
-        self._hard.update(q=self._q, l=self._l, Ax=self._Ax)
-        res = self._hard.solve(raise_error=False)
+        status, z = _update_solve(self._hard, np.array(q), np.array(lows + self._l_box), self._Ax)
         relaxed, slack = False, 0.0
-        if res.info.status_val in _SOLVED and res.x is not None and math.isfinite(float(res.x.sum())):
-            z = res.x.tolist()
+        if status in _SOLVED and z is not None and math.isfinite(sum(z)):
+            qp_status = "solved"
         else:
-            z, slack, status = self._solve_soft(q, lows, g_vals)
+            z, slack, qp_status = self._solve_soft(q, lows, g_vals)
             if z is None:  # never a crash, never NaN: the saturated inner thrust, counted as relaxed
                 return np.array(f_ref), {"relaxed": True, "slack": float("nan"), "barrier": barrier,
-                                         "correction": 0.0, "qp_status": status}
+                                         "correction": 0.0, "qp_status": qp_status}
             relaxed = slack > self.settings.relax_tol
         f = [min(max(v, -fm), fm) for v in z[:4]]
         correction = math.sqrt(sum((u - v) ** 2 for u, v in zip(f, f_ref)))
         return np.array(f), {"relaxed": relaxed, "slack": slack, "barrier": barrier, "correction": correction,
-                             "qp_status": "relaxed" if relaxed else res.info.status}
+                             "qp_status": qp_status}
 
     def _solve_soft(self, q, lows, g_vals):
         if self._soft is None:
             self._setup_soft()
-        self._q_soft[:4] = q
-        self._l_soft[:2] = lows
         self._Ax_soft[self._g_idx_soft] = g_vals
-        self._soft.update(q=self._q_soft, l=self._l_soft, Ax=self._Ax_soft)
-        res = self._soft.solve(raise_error=False)
-        if res.info.status_val not in _SOLVED or res.x is None or not math.isfinite(float(res.x.sum())):
-            return None, float("nan"), str(res.info.status)
-        z = res.x.tolist()
-        return z, max(z[4], z[5], 0.0), str(res.info.status)
+        status, z = _update_solve(self._soft, np.array(q + [self._rho, self._rho]),
+                                  np.array(lows + self._l_box + [0.0, 0.0]), self._Ax_soft)
+        if status not in _SOLVED or z is None or not math.isfinite(sum(z)):
+            return None, float("nan"), f"OSQP status {status}"
+        return z, max(z[4], z[5], 0.0), "relaxed"
+
+
+def _update_solve(solver, q: np.ndarray, l: np.ndarray, Ax: np.ndarray) -> tuple[int, list | None]:
+    """Update q, l and the values of A, solve, return (status value, solution as a list).
+
+    OSQP's Python wrapper spends ~40 µs per update + solve on bookkeeping for
+    derivatives and on copying its info into a namespace; for this 4-variable
+    QP that is 3x the solve itself. When the wrapper exposes its compiled
+    solver object (osqp 1.x: ``OSQP._solver``) the same calls the wrapper
+    makes are made directly; otherwise the public ``update``/``solve``.
+    tests/test_cbf.py checks that both give the same solution.
+    """
+    ext = getattr(solver, "_solver", None)
+    if ext is not None and _FAST_OSQP:
+        ext.update_data_vec(q=q, l=l, u=None)
+        ext.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
+        ext.solve()
+        x = ext.solution.x
+        return int(ext.info.status_val), (x.tolist() if x is not None else None)
+    solver.update(q=q, l=l, Ax=Ax)
+    res = solver.solve(raise_error=False)
+    return int(res.info.status_val), (res.x.tolist() if res.x is not None else None)
