@@ -183,6 +183,8 @@ class CBFFilter:
         self._cache_dir = cache_dir
         self._qp = None
         self._ref = None
+        self.barrier = None
+        self.relative_degree = None
         self.reset()
 
     def reset(self) -> None:
@@ -197,19 +199,25 @@ class CBFFilter:
         return self.relaxed_steps / self.steps if self.steps else 0.0
 
     def prepare(self, ref) -> None:
-        """Build (or load from the cache) the barrier function and the QP for ``ref``."""
+        """Build (or load from the cache) the barrier function and the QP for ``ref``.
+
+        Called by the first :meth:`step`; again only when a new reference
+        needs another barrier (the sine's constants are part of its function).
+        """
         from fieldkit.control.cbf_qp import TubeQP
 
-        barrier = self._barrier_given or _barrier_for(ref)
-        self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir)
         self._ref = ref
+        barrier = self._barrier_given or _barrier_for(ref)
+        if self._qp is not None and barrier == self.barrier:
+            return
+        self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir)
         self.barrier = barrier
         self.relative_degree = self._qp.relative_degree
 
     def step(self, t: float, x, ref) -> tuple[np.ndarray, dict]:
         start = time.perf_counter()
         x = check_state(x)
-        if self._qp is None or ref is not self._ref:
+        if ref is not self._ref:
             self.prepare(ref)
         inner_start = time.perf_counter()
         f_in, info = self.inner.step(t, x, ref)
