@@ -2,8 +2,10 @@
 
 The paper-scale comparisons are full 100 s runs of the paper scenario, run
 once per session (module fixtures). Figures measured when this was written
-(seed 0): scale 1 — MPC-CBF keeps |h| ≤ 0.17 m < c with no relaxed step;
-scale 1.5 — MAE MPC 0.26 m, MPC-CBF 0.23 m, MPC-CBF weighted 0.16 m.
+(seed 0, 100 s): scale 1 — MPC MAE 0.202 m with |h| up to 0.38 m, MPC-CBF
+0.181 m keeping |h| ≤ 0.165 m < c = 0.2 m, no relaxed step; scale 1.5 — MAE
+(effort) MPC 0.297 m (99.8 N), MPC-CBF 0.252 m (104.7 N, −15 %, +5 %),
+MPC-CBF weighted 0.176 m (103.6 N), |h| ≤ 0.15 m.
 """
 
 from __future__ import annotations

@@ -30,7 +30,6 @@ import numpy as np
 from fieldkit.control.codecache import numeric_function
 from fieldkit.control.horizon import align_angles
 from fieldkit.control.nmpc_settings import NMPCSettings
-from fieldkit.errors import ControllerError
 from fieldkit.model.params import VesselParams
 
 __all__ = ["build_rti_function", "RTISolver", "SparseLQ"]
