@@ -131,6 +131,15 @@ def test_compiled_cache_second_construction_is_fast(code_cache):
     np.testing.assert_allclose(f_c, f_v, atol=1e-9)
 
 
+def test_without_compiler_auto_falls_back_to_vm_and_always_fails(tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.warns(RuntimeWarning, match="virtual machine"):
+        ctrl = NMPCController(cache_dir=tmp_path / "empty")
+    assert not ctrl.compiled
+    with pytest.raises(ControllerError, match="no C compiler found"):
+        NMPCController(settings=NMPCSettings(compile="always"), cache_dir=tmp_path / "empty")
+
+
 def test_failed_solve_falls_back_to_shifted_plan():
     ctrl = NMPCController()
     ref = SineReference()

@@ -88,6 +88,8 @@ def _make(name, vessel, solver, config, scenario):
 
         bound = disturbance_bound(scenario, vessel)
     nmpc = name not in ("baseline",)
+    if config is not None and not nmpc:
+        raise ConfigError(f"--controller-config applies to the NMPC controllers, not to {name!r}")
     return make_controller(name, vessel, solver=solver if nmpc else None, config=config if nmpc else None,
                            disturbance_bound=bound)
 

@@ -5,7 +5,7 @@ library (a few seconds). The library is cached under a key that hashes the
 function's serialised expression graph, the casadi version and the compiler
 command, so the second construction of the same controller loads it in
 milliseconds. The code is compiled for the host CPU (``-march=native``,
-~20 % faster here), so the key also holds the CPU's instruction-set flags: a
+~20 % faster here, portable flags when the compiler refuses it), so the key also holds the CPU's instruction-set flags: a
 cache shared between different machines keeps one library per CPU type. The cache directory is, in order: ``$FIELDKIT_CACHE_DIR``,
 ``$XDG_CACHE_HOME/fieldkit``, ``~/.cache/fieldkit``.
 
@@ -25,6 +25,7 @@ import platform
 import shutil
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,8 @@ __all__ = ["cache_dir", "compile_function", "numeric_function", "NumericFunction
 
 #: Bump when the generated code or its calling convention changes.
 CODEGEN_VERSION = "1"
-_CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
+#: Compiler flags, tried in order: tuned for the host CPU, then portable (a compiler without -march=native).
+_FLAG_SETS = (("-O3", "-march=native", "-fPIC", "-shared"), ("-O3", "-fPIC", "-shared"))
 
 
 def cache_dir() -> Path:
@@ -67,11 +69,11 @@ def _machine() -> str:
     return f"{platform.machine()}|{platform.processor()}|{flags}"
 
 
-def _cache_key(fn, compiler: str) -> str:
+def _cache_key(graph: str, compiler: str, flags: tuple[str, ...]) -> str:
     import casadi as ca
 
     h = hashlib.sha256()
-    for part in (CODEGEN_VERSION, ca.__version__, compiler, " ".join(_CFLAGS), _machine(), fn.serialize()):
+    for part in (CODEGEN_VERSION, ca.__version__, compiler, " ".join(flags), _machine(), graph):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:20]
@@ -86,10 +88,11 @@ def compile_function(fn, directory: Path | None = None) -> Path:
     if compiler is None:
         raise ControllerError("no C compiler found (set CC or install gcc) to compile the NMPC solver")
     directory = Path(directory) if directory is not None else cache_dir()
-    key = _cache_key(fn, compiler)
-    target = directory / f"{fn.name()}-{key}.so"
-    if target.exists():
-        return target
+    graph = fn.serialize()
+    targets = [directory / f"{fn.name()}-{_cache_key(graph, compiler, flags)}.so" for flags in _FLAG_SETS]
+    for target in targets:
+        if target.exists():
+            return target
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -97,18 +100,21 @@ def compile_function(fn, directory: Path | None = None) -> Path:
                               "set FIELDKIT_CACHE_DIR to a writable directory") from err
     import casadi as ca
 
+    errors = []
     with tempfile.TemporaryDirectory(dir=directory, prefix=".build-") as tmp:
         stem = f"fk_{fn.name()}"
         gen = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
         gen.add(fn)
         gen.generate(tmp + os.sep)
         lib = Path(tmp) / f"{stem}.so"
-        cmd = [compiler, *_CFLAGS, str(Path(tmp) / f"{stem}.c"), "-o", str(lib), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise ControllerError(f"compiling {fn.name()} failed: {proc.stderr.strip()[:500]}")
-        os.replace(lib, target)  # atomic: concurrent builders cannot leave a half-written library
-    return target
+        for flags, target in zip(_FLAG_SETS, targets):
+            cmd = [compiler, *flags, str(Path(tmp) / f"{stem}.c"), "-o", str(lib), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode == 0:
+                os.replace(lib, target)  # atomic: concurrent builders cannot leave a half-written library
+                return target
+            errors.append(proc.stderr.strip()[:300])
+    raise ControllerError(f"compiling {fn.name()} failed: {' | '.join(errors)}")
 
 
 def _dense_size(sp) -> int:
@@ -204,5 +210,7 @@ def numeric_function(fn, inputs: list[np.ndarray], outputs: list[np.ndarray], co
     except (ControllerError, OSError) as err:
         if compile == "always":
             raise ControllerError(f"cannot compile {fn.name()}: {err}") from err
+        warnings.warn(f"{fn.name()} runs on casadi's virtual machine (about 10x slower): {err}", RuntimeWarning,
+                      stacklevel=3)
         return VirtualMachineFunction(fn, inputs, outputs)
 
