@@ -204,6 +204,8 @@ def test_cross_track_filter_on_waypoints_keeps_tube():
     assert isinstance(ctrl.barrier, CrossTrackBarrier)
     y = rec.table("state")["y"]
     assert np.abs(y).max() <= ctrl.settings.c and ctrl.relaxed_steps == 0
+    plain = simulate(make_controller("mpc"), scenario, duration_s=40.0, reference=wp, seed=1)
+    assert np.abs(plain.table("state")["y"]).max() > ctrl.settings.c  # without the filter the boat leaves it
 
 
 def test_cli_json_reports_solve_times_and_relaxed_steps(code_cache):
