@@ -122,6 +122,14 @@ def test_bulk_analysis_types_many_layouts(encoding, msgtype):
             m.header.frame_id = ["map", "ab", "odom_frame"][i // 10]
         same_frame.append(_serialize(store, m, msgtype, encoding))
     _compare(_raw(msgtype, encoding, same_frame))
+    # many messages of one layout: the block (transposed) path of the bulk decoder
+    many = [random_message(store, msgtype, rng, max_len=2) for _ in range(300)]
+    for i, m in enumerate(many):
+        if hasattr(m, "header"):
+            m.header.frame_id = "map" if i < 200 else "odom"
+        if hasattr(m, "child_frame_id"):
+            m.child_frame_id = "base_link"
+    _compare(_raw(msgtype, encoding, [_serialize(store, m, msgtype, encoding) for m in many]))
 
 
 def test_bulk_equal_lengths_different_string_splits():

@@ -121,12 +121,14 @@ def test_corrupt_mcap_chunk_is_skipped(tmp_path, compression):
     data[mid:mid + 16] = bytes(16)  # zero 16 bytes inside the chunk's (compressed) records
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    src = open_raw(bad)
+    src = open_raw(bad, verify_crc=True)  # uncompressed chunks are CRC-checked only on request
     raw = src.read(src.topics)
     got = {t: r.log_time_ns.tolist() for t, r in raw.items()}
     assert got == _expected(chunks, len(data), skip={k})
     found = [f for r in raw.values() for f in r.findings]
     assert _kinds(found) == {"corrupt_chunk"} and all(f.severity == "warning" for f in found)
+    if compression:
+        assert _read_all(open_raw(bad)) == got  # compressed chunks are always checked
     # cut the same file before its summary: the damaged chunk is found while walking the records
     cut = tmp_path / "bad_cut.mcap"
     cut.write_bytes(bytes(data[:chunks[-1][1]]))

@@ -36,7 +36,7 @@ from fieldkit.io.decode_generic import Leaf, leaves
 
 __all__ = ["BulkMismatch", "decode_bulk", "bulk_supported"]
 
-_CHUNK_BYTES = 32 << 20
+_CHUNK_BYTES = 256 << 20
 _EMPTY_MEMBER = "structure_needs_at_least_one_member"  # rosbags' placeholder field of empty messages
 _SIZES = {"bool": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2, "int32": 4, "uint32": 4,
           "int64": 8, "uint64": 8, "float32": 4, "float64": 8}
@@ -120,11 +120,27 @@ class _Group:
         if isinstance(pos, int) and m.flags.c_contiguous and m.size:
             if pos + count * size > m.shape[1]:
                 raise BulkMismatch(f"field at byte {pos} runs past the {m.shape[1]}-byte payload")
+            if count > 1:  # numpy copies byte rows much faster than strided multi-byte elements
+                raw = np.empty((self.k, count * size), np.uint8)
+                raw[...] = m[:, pos:pos + count * size]
+                self.advance(count * size)
+                return raw.view(full).astype(dtype, copy=False)
             view = np.ndarray((self.k, count), dtype=full, buffer=m, offset=pos, strides=(m.shape[1], size))
         else:
             view = np.ascontiguousarray(self.take(count * size)).view(full).reshape(self.k, count)
         self.advance(count * size)
         return view.astype(dtype)
+
+    def strided(self, dtype: str, count: int) -> np.ndarray | None:
+        """A ``(k, count)`` view of ``dtype`` elements at the (uniform) cursor, native byte order only; else None."""
+        m, pos = self.m, self.pos
+        if not isinstance(pos, int) or not m.flags.c_contiguous or not m.size or self.order != "<":
+            return None
+        size = _SIZES[dtype]
+        if pos + count * size > m.shape[1]:
+            raise BulkMismatch(f"field at byte {pos} runs past the {m.shape[1]}-byte payload")
+        return np.ndarray((self.k, count), dtype=np.dtype(dtype).newbyteorder("<"), buffer=m, offset=pos,
+                          strides=(m.shape[1], size))
 
     def scalar(self, dtype: str) -> np.ndarray:
         self.align(_SIZES[dtype])
@@ -231,9 +247,62 @@ def _read_messages(store: Any, msgtype: str):
     return read
 
 
+def _fixed(leaf: Leaf, cdr: bool) -> bool:
+    return (leaf.kind == "scalar" or leaf.kind == "array" and leaf.size > 0) and leaf.dtype in _SIZES and (
+        cdr or leaf.path[-1] != _EMPTY_MEMBER)
+
+
+def _block(cols: Sequence[Leaf], i: int, g: _Group, out: dict[str, np.ndarray]) -> int:
+    """Read the run of same-dtype fixed fields starting at ``cols[i]`` as one block; return the next index.
+
+    The run is viewed as a ``(k, m)`` array over the byte matrix and transposed in
+    cache-sized row chunks, so each scalar column is a contiguous row of one ``(m, k)``
+    array and the bytes are read once instead of once per column.
+    """
+    dtype = cols[i].dtype
+    j = i
+    while j < len(cols) and _fixed(cols[j], g.cdr) and cols[j].dtype == dtype:
+        j += 1
+    run = cols[i:j]
+    widths = [leaf.size or 1 for leaf in run]
+    g.align(_SIZES[dtype])
+    block = g.strided(dtype, sum(widths))
+    if block is None:
+        return i
+    k = g.k
+    scalars = [c for c, leaf in enumerate(run) if leaf.kind == "scalar"]
+    starts = np.cumsum([0, *widths[:-1]])
+    if scalars:
+        rows = np.empty((len(scalars), k), dtype=dtype)
+        cols_at = starts[scalars]
+        step = 2048
+        for lo in range(0, k, step):
+            rows[:, lo:lo + step] = block[lo:lo + step, cols_at].T
+    row_of = {c: r for r, c in enumerate(scalars)}
+    base, size = g.pos, _SIZES[dtype]
+    for c, leaf in enumerate(run):  # in field order
+        if leaf.kind == "scalar":
+            out[leaf.name] = rows[row_of[c]]
+        else:
+            g.pos = base + int(starts[c]) * size
+            out[leaf.name] = g.values(dtype, widths[c])
+    g.pos = base
+    g.advance(sum(widths) * size)
+    return j
+
+
 def _run(store: Any, cols: Sequence[Leaf], g: _Group) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
-    for leaf in cols:
+    i = 0
+    while i < len(cols):
+        leaf = cols[i]
+        if isinstance(g.pos, int) and g.k > 64 and _fixed(leaf, g.cdr) and i + 1 < len(cols) and _fixed(
+                cols[i + 1], g.cdr) and cols[i + 1].dtype == leaf.dtype:
+            nxt = _block(cols, i, g, out)
+            if nxt > i:
+                i = nxt
+                continue
+        i += 1
         if leaf.path[-1] == _EMPTY_MEMBER and not g.cdr:
             out[leaf.name] = np.zeros(g.k, leaf.dtype)  # ROS1 serializes empty messages as 0 bytes
         elif leaf.kind == "scalar":

@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError",
-           "read_summary", "scan_records", "chunk_records", "messages_in", "Scan"]
+__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "Scan",
+           "read_summary", "scan_records", "chunk_records", "messages_in", "index_entries", "locate"]
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
@@ -274,28 +274,33 @@ def messages_in(records: bytes | memoryview) -> tuple[tuple[np.ndarray, np.ndarr
     return table, schemas, channels
 
 
-def indexed_messages(buf: memoryview, records: bytes | memoryview, chunk: ChunkRef,
-                     cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Log times, data offsets and lengths of channel ``cid`` in an indexed chunk (from its MessageIndex)."""
+def index_entries(buf: memoryview, chunk: ChunkRef, cid: int) -> tuple[np.ndarray, np.ndarray]:
+    """Log times and record offsets (within the chunk's records) of channel ``cid``, from its MessageIndex."""
     at = chunk.index_offsets[cid]
-    op, length = _REC.unpack_from(buf, at)
-    if op != OP_MESSAGE_INDEX:
-        raise McapFormatError(f"no message index record at byte {at}")
-    n = _U32.unpack_from(buf, at + 9 + 2)[0]
-    entries = np.frombuffer(buf, dtype="<u8", count=n // 8, offset=at + 9 + 6).reshape(-1, 2)
-    times = entries[:, 0].astype(np.int64)
-    rec = entries[:, 1].astype(np.int64)
+    if at + 15 > len(buf):
+        raise McapFormatError(f"message index at byte {at} is past the end of the file")
+    op, _length = _REC.unpack_from(buf, at)
+    if op != OP_MESSAGE_INDEX or _U16.unpack_from(buf, at + 9)[0] != cid:
+        raise McapFormatError(f"no message index record of channel {cid} at byte {at}")
+    n = _U32.unpack_from(buf, at + 11)[0]
+    if at + 15 + n > len(buf):
+        raise McapFormatError(f"message index at byte {at} runs past the end of the file")
+    entries = np.frombuffer(buf, dtype="<u8", count=n // 8, offset=at + 15).reshape(-1, 2)
+    return entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
+
+
+def locate(arr: np.ndarray, rec: np.ndarray, cid: int, ends: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
+    """Data offsets and lengths of the message records at ``rec`` in ``arr`` (each must end before ``ends``)."""
     if len(rec) == 0:
-        return times, rec, rec
-    arr = np.frombuffer(records, dtype=np.uint8)
-    if rec.max() + 9 + 22 > len(arr):
+        return rec, rec
+    if np.any(rec + 9 + 22 > ends):
         raise McapFormatError("message index points past the chunk")
     ops = arr[rec]
     head = arr[(rec + 1)[:, None] + np.arange(8)].copy().view("<u8")[:, 0].astype(np.int64)
     chans = arr[(rec + 9)[:, None] + np.arange(2)].copy().view("<u2")[:, 0]
-    if np.any(ops != OP_MESSAGE) or np.any(chans != cid) or np.any(head < 22) or np.any(rec + 9 + head > len(arr)):
+    if np.any(ops != OP_MESSAGE) or np.any(chans != cid) or np.any(head < 22) or np.any(rec + 9 + head > ends):
         raise McapFormatError("message index does not match the chunk's records")
-    return times, rec + 9 + 22, head - 22
+    return rec + 9 + 22, head - 22
 
 
 @dataclass

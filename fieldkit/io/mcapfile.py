@@ -26,10 +26,12 @@ from fieldkit.errors import RecordingError
 from fieldkit.io._common import ConnInfo, collect, merge_channels
 from fieldkit.io.mcap_records import (
     MAGIC,
+    ChunkRef,
     McapFormatError,
     Summary,
     chunk_records,
-    indexed_messages,
+    index_entries,
+    locate,
     read_summary,
     scan_records,
 )
@@ -91,53 +93,108 @@ def _span(summ: Summary) -> str:
 
 
 class _McapBackend:
-    def __init__(self, paths: Sequence[Path], summaries: list[Summary], keys: dict[str, list[object]]) -> None:
+    def __init__(self, paths: Sequence[Path], summaries: list[Summary], keys: dict[str, list[object]],
+                 verify_crc: bool) -> None:
         self.paths = list(paths)
         self.summaries = summaries
         self.keys = keys
+        self.verify_crc = verify_crc
 
     def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
         parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
         findings: dict[str, list[Finding]] = {t: [] for t in topics}
         for i, (path, summ) in enumerate(zip(self.paths, self.summaries)):
             topic_of = {cid: t for t in topics for (fi, cid) in self.keys[t] if fi == i}
-            if not topic_of:
-                continue
-            buf = _map(path)
-            for chunk in summ.chunks:
-                ids = chunk.channel_ids & topic_of.keys()
-                if not ids:
-                    continue
-                try:
-                    records = chunk_records(buf, chunk, verify=True)
-                    view = memoryview(records)
-                    for cid in sorted(ids):
-                        if chunk.table is not None:
-                            sel = chunk.table[0] == cid
-                            times, offs, lens = chunk.table[1][sel], chunk.table[2][sel], chunk.table[3][sel]
-                        else:
-                            times, offs, lens = indexed_messages(buf, records, chunk, cid)
-                        payloads = [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]
-                        parts[topic_of[cid]].append((times, payloads))
-                except McapFormatError as err:
-                    for cid in ids:
-                        findings[topic_of[cid]].append(Finding(
-                            "warning", "corrupt_chunk", topic_of[cid],
-                            f"{path.name}: chunk at byte {chunk.records_offset} (log time {chunk.start_time}.."
-                            f"{chunk.end_time} ns) skipped: {err}"))
-            if summ.loose is not None:
-                cids, times, offs, lens = summ.loose
-                for cid, topic in topic_of.items():
-                    sel = cids == cid
-                    if sel.any():
-                        parts[topic].append((times[sel], [buf[o:o + n] for o, n in
-                                                          zip(offs[sel].tolist(), lens[sel].tolist())]))
+            if topic_of:
+                _read_file(path, summ, topic_of, self.verify_crc, parts, findings)
         got = collect(parts)
         return {t: (*got[t], findings[t]) for t in topics}
 
 
-def open_mcap(paths: Sequence[Path], fmt: str = "mcap") -> RawSource:
-    """Open one or several MCAP files as one recording (``fmt`` "mcap" or "rosbag2-mcap")."""
+def _skip(findings: dict[str, list[Finding]], topic: str, path: Path, chunk: ChunkRef, err: Exception) -> None:
+    findings[topic].append(Finding("warning", "corrupt_chunk", topic,
+                                   f"{path.name}: chunk at byte {chunk.records_offset} (log time {chunk.start_time}.."
+                                   f"{chunk.end_time} ns) skipped: {err}"))
+
+
+def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: bool,
+               parts: dict[str, list], findings: dict[str, list[Finding]]) -> None:
+    """Append the wanted channels' (times, payloads) of one file to ``parts``.
+
+    Compressed chunks are decompressed (and CRC-checked) one by one. Messages in
+    uncompressed indexed chunks are located for the whole file at once, as offsets
+    into the memory map, so their chunks' other bytes are never touched (their CRC is
+    checked only with ``verify_crc``, which reads every byte of those chunks).
+    """
+    buf = _map(path)
+    arr = np.frombuffer(buf, np.uint8)
+    mapped: dict[int, list[tuple[ChunkRef, np.ndarray, np.ndarray]]] = {cid: [] for cid in topic_of}
+    for chunk in summ.chunks:
+        ids = sorted(chunk.channel_ids & topic_of.keys())
+        if not ids:
+            continue
+        try:
+            if not chunk.compression and chunk.table is None:
+                if chunk.records_offset + chunk.compressed_size > len(buf):
+                    raise McapFormatError("chunk runs past the end of the file")
+                if verify_crc:
+                    chunk_records(buf, chunk, verify=True)
+                for cid in ids:
+                    if cid in chunk.index_offsets:
+                        times, rec = index_entries(buf, chunk, cid)
+                        mapped[cid].append((chunk, times, rec + chunk.records_offset))
+                continue
+            records = chunk_records(buf, chunk, verify=True)
+            view, carr = memoryview(records), np.frombuffer(records, np.uint8)
+            for cid in ids:
+                if chunk.table is not None:
+                    sel = chunk.table[0] == cid
+                    times, offs, lens = chunk.table[1][sel], chunk.table[2][sel], chunk.table[3][sel]
+                else:
+                    times, rec = index_entries(buf, chunk, cid)
+                    offs, lens = locate(carr, rec, cid, len(carr))
+                parts[topic_of[cid]].append((times, [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+        except McapFormatError as err:
+            for cid in ids:
+                _skip(findings, topic_of[cid], path, chunk, err)
+    for cid, entries in mapped.items():
+        if not entries:
+            continue
+        good = entries
+        times = np.concatenate([e[1] for e in good])
+        rec = np.concatenate([e[2] for e in good])
+        ends = np.concatenate([np.full(len(e[2]), e[0].records_offset + e[0].compressed_size) for e in good])
+        try:
+            offs, lens = locate(arr, rec, cid, ends)
+        except McapFormatError:
+            good = []
+            for chunk, t, r in entries:  # find the damaged chunk(s)
+                try:
+                    locate(arr, r, cid, chunk.records_offset + chunk.compressed_size)
+                    good.append((chunk, t, r))
+                except McapFormatError as err:
+                    _skip(findings, topic_of[cid], path, chunk, err)
+            if not good:
+                continue
+            times = np.concatenate([e[1] for e in good])
+            rec = np.concatenate([e[2] for e in good])
+            ends = np.concatenate([np.full(len(e[2]), e[0].records_offset + e[0].compressed_size) for e in good])
+            offs, lens = locate(arr, rec, cid, ends)
+        parts[topic_of[cid]].append((times, [buf[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+    if summ.loose is not None:
+        cids, times, offs, lens = summ.loose
+        for cid, topic in topic_of.items():
+            sel = cids == cid
+            if sel.any():
+                parts[topic].append((times[sel], [buf[o:o + n] for o, n in zip(offs[sel].tolist(), lens[sel].tolist())]))
+
+
+def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False) -> RawSource:
+    """Open one or several MCAP files as one recording (``fmt`` "mcap" or "rosbag2-mcap").
+
+    ``verify_crc`` also checks the CRC of uncompressed indexed chunks, which reads all
+    their bytes (compressed chunks and walked files are always checked).
+    """
     conns: list[ConnInfo] = []
     summaries: list[Summary] = []
     findings: list[Finding] = []
@@ -161,4 +218,4 @@ def open_mcap(paths: Sequence[Path], fmt: str = "mcap") -> RawSource:
     channels, keys, more = merge_channels(conns)
     return RawSource(format=fmt, paths=tuple(paths), channels=channels,
                      start_ns=min(starts, default=0), end_ns=max(ends, default=0),
-                     findings=tuple(findings + more), _backend=_McapBackend(paths, summaries, keys))
+                     findings=tuple(findings + more), _backend=_McapBackend(paths, summaries, keys, verify_crc))

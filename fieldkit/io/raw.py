@@ -234,12 +234,19 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
     raise RecordingError(f"{paths[0]}: unknown recording suffix {suffix or '(none)'!r}; {EXPECTED}")
 
 
-def open_raw(paths: str | Path | Sequence[str | Path]) -> RawSource:
+def open_raw(paths: str | Path | Sequence[str | Path], *, verify_crc: bool = False) -> RawSource:
     """Open one recording for raw reading; the format is detected from the path(s).
 
     ``paths`` is a ROS1 ``.bag`` (or several, read as one split recording
     merged in time order), a rosbag2 directory (MCAP or sqlite3 storage), a
     ``.db3`` file or one or more bare ``.mcap`` files.
+
+    MCAP chunk CRCs are checked whenever a chunk's bytes are read anyway
+    (compressed chunks, files walked because their summary is missing).
+    Uncompressed chunks of an indexed file are only checked for structure
+    (every indexed message record has the right opcode, channel and length)
+    unless ``verify_crc`` is true: a CRC reads every byte of the chunk, which
+    would make an unwanted LiDAR topic cost a full read.
 
     Raises:
         RecordingError: the path does not exist, is empty, is not a recording
@@ -253,16 +260,17 @@ def open_raw(paths: str | Path | Sequence[str | Path]) -> RawSource:
         raise RecordingError(f"no recording path given; {EXPECTED}")
     fmt, plist = _detect(plist)
     if fmt == "ros1":
-        from fieldkit.io.ros1file import open_ros1 as opener
-    elif fmt == "mcap":
-        from fieldkit.io.mcapfile import open_mcap as opener
-    else:
-        from functools import partial
+        from fieldkit.io.ros1file import open_ros1
 
+        src = open_ros1(plist)
+    elif fmt == "mcap":
+        from fieldkit.io.mcapfile import open_mcap
+
+        src = open_mcap(plist, verify_crc=verify_crc)
+    else:
         from fieldkit.io.rosbag2dir import open_rosbag2
 
-        opener = partial(open_rosbag2, fmt=fmt)
-    src = opener(plist)
+        src = open_rosbag2(plist, fmt, verify_crc=verify_crc)
     from dataclasses import replace
 
     from fieldkit.io.typestores import definition_findings

@@ -106,7 +106,7 @@ class _Chunk:
     counts: dict[int, int]
     start: int
     end: int
-    index: dict[int, tuple[np.ndarray, np.ndarray]] | None = None  # conn -> (times, offsets in chunk)
+    index: dict[int, tuple[int, int]] | None = None  # conn -> (file offset of its index entries, count)
     table: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # salvaged: conn, time, off, len
 
 
@@ -213,8 +213,9 @@ def _read_index(buf: memoryview, index_pos: int) -> tuple[dict[int, _Conn], list
             if _op(header) != OP_INDEX:
                 raise _BagError(f"chunk at byte {ch.pos} is not followed by its index records")
             n = _u32(header, "count")
-            entries = np.frombuffer(buf, "<u4", count=3 * n, offset=data).reshape(n, 3).astype(np.int64)
-            index[_u32(header, "conn")] = (entries[:, 0] * 1_000_000_000 + entries[:, 1], entries[:, 2])
+            if 12 * n > dl:
+                raise _BagError(f"index record at byte {pos} is shorter than its count")
+            index[_u32(header, "conn")] = (data, n)
         ch.index = index
     return conns, chunks
 
@@ -300,48 +301,91 @@ class _Ros1Backend:
         findings: dict[str, list[Finding]] = {t: [] for t in topics}
         for i, bag in enumerate(self.bags):
             topic_of = {cid: t for t in topics for (fi, cid) in self.keys[t] if fi == i}
-            if not topic_of:
-                continue
-            buf = _map(bag.path)
-            for ch in bag.chunks:
-                ids = sorted(set(ch.counts) & topic_of.keys())
-                if not ids:
-                    continue
-                try:
-                    records = _decompress(buf, ch)
-                    view = memoryview(records)
-                    arr = np.frombuffer(records, np.uint8)
-                    for cid in ids:
-                        if ch.table is not None:
-                            sel = ch.table[0] == cid
-                            times, offs, lens = ch.table[1][sel], ch.table[2][sel], ch.table[3][sel]
-                        else:
-                            times, rec = ch.index[cid]
-                            offs, lens = _locate(arr, rec)
-                        parts[topic_of[cid]].append(
-                            (times, [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
-                except (_BagError, KeyError) as err:
-                    for cid in ids:
-                        findings[topic_of[cid]].append(Finding(
-                            "warning", "corrupt_chunk", topic_of[cid],
-                            f"{bag.path.name}: chunk at byte {ch.pos} skipped: {err}"))
+            if topic_of:
+                _read_bag(bag, topic_of, parts, findings)
         got = collect(parts)
         return {t: (*got[t], findings[t]) for t in topics}
 
 
-def _locate(arr: np.ndarray, rec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Data offsets and lengths of the message records starting at ``rec`` (vectorised)."""
+def _entries(buf: memoryview, at: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Times and record offsets of one index data record's ``n`` entries."""
+    e = np.frombuffer(buf, "<u4", count=3 * n, offset=at).reshape(n, 3).astype(np.int64)
+    return e[:, 0] * 1_000_000_000 + e[:, 1], e[:, 2]
+
+
+def _skip(findings: dict[str, list[Finding]], topic: str, bag: _Bag, ch: _Chunk, err: Exception) -> None:
+    findings[topic].append(Finding("warning", "corrupt_chunk", topic,
+                                   f"{bag.path.name}: chunk at byte {ch.pos} skipped: {err}"))
+
+
+def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findings: dict[str, list[Finding]]) -> None:
+    """Append the wanted connections' (times, payloads) of one bag to ``parts``.
+
+    Compressed chunks are decompressed one by one; messages of uncompressed chunks are
+    located for the whole bag at once as offsets into the memory map, so the other
+    topics' bytes are never touched.
+    """
+    buf = _map(bag.path)
+    arr = np.frombuffer(buf, np.uint8)
+    mapped: dict[int, list[tuple[_Chunk, np.ndarray, np.ndarray]]] = {cid: [] for cid in topic_of}
+    for ch in bag.chunks:
+        ids = sorted(set(ch.counts) & topic_of.keys())
+        if not ids:
+            continue
+        if ch.compression == "none" and ch.table is None:
+            for cid in ids:
+                if cid in ch.index:
+                    times, rec = _entries(buf, *ch.index[cid])
+                    mapped[cid].append((ch, times, rec + ch.data))
+            continue
+        try:
+            records = _decompress(buf, ch)
+            view, carr = memoryview(records), np.frombuffer(records, np.uint8)
+            for cid in ids:
+                if ch.table is not None:
+                    sel = ch.table[0] == cid
+                    times, offs, lens = ch.table[1][sel], ch.table[2][sel], ch.table[3][sel]
+                else:
+                    times, rec = _entries(buf, *ch.index[cid])
+                    offs, lens = _locate(carr, rec, len(carr))
+                parts[topic_of[cid]].append((times, [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+        except (_BagError, KeyError) as err:
+            for cid in ids:
+                _skip(findings, topic_of[cid], bag, ch, err)
+    for cid, entries in mapped.items():
+        good = entries
+        while good:
+            times = np.concatenate([e[1] for e in good])
+            rec = np.concatenate([e[2] for e in good])
+            ends = np.concatenate([np.full(len(e[2]), e[0].data + e[0].length) for e in good])
+            try:
+                offs, lens = _locate(arr, rec, ends)
+            except _BagError:
+                kept = []
+                for ch, t, r in good:  # find the damaged chunk(s)
+                    try:
+                        _locate(arr, r, ch.data + ch.length)
+                        kept.append((ch, t, r))
+                    except _BagError as err:
+                        _skip(findings, topic_of[cid], bag, ch, err)
+                good = kept
+                continue
+            parts[topic_of[cid]].append((times, [buf[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+            break
+
+
+def _locate(arr: np.ndarray, rec: np.ndarray, ends: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
+    """Data offsets and lengths of the message records starting at ``rec`` (each must end before ``ends``)."""
     if not len(rec):
         return rec, rec
-    size = len(arr)
-    if rec.max() + 4 > size:
+    if np.any(rec + 8 > ends):
         raise _BagError("index points past the chunk")
     hl = arr[rec[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
     dpos = rec + 4 + hl
-    if np.any(dpos + 4 > size):
+    if np.any(dpos + 4 > ends):
         raise _BagError("message record runs past the chunk")
     dl = arr[dpos[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
-    if np.any(dpos + 4 + dl > size):
+    if np.any(dpos + 4 + dl > ends):
         raise _BagError("message data runs past the chunk")
     return dpos + 4, dl
 

@@ -140,7 +140,7 @@ def _storage_files(directory: Path, storage: str) -> tuple[list[Path], list[Find
     return files, findings
 
 
-def open_rosbag2(paths: Sequence[Path], fmt: str) -> RawSource:
+def open_rosbag2(paths: Sequence[Path], fmt: str, verify_crc: bool = False) -> RawSource:
     """Open a rosbag2 directory (or bare ``.db3`` files when ``paths`` are files)."""
     storage = fmt.removeprefix("rosbag2-")
     if len(paths) == 1 and paths[0].is_dir():
@@ -152,7 +152,7 @@ def open_rosbag2(paths: Sequence[Path], fmt: str) -> RawSource:
     if storage == "mcap":
         from fieldkit.io.mcapfile import open_mcap
 
-        src = open_mcap(files, fmt=fmt)
+        src = open_mcap(files, fmt=fmt, verify_crc=verify_crc)
         return RawSource(format=fmt, paths=shown, channels=src.channels, start_ns=src.start_ns, end_ns=src.end_ns,
                          findings=tuple(findings) + src.findings, _backend=src._backend)
     conns: list[ConnInfo] = []

@@ -1,0 +1,227 @@
+#!/usr/bin/env python
+"""Benchmark reading + decoding the analysis topics of a large recording (issue 4 item 7).
+
+Generates (unless already there) a rosbag2-MCAP directory and a ROS1 bag with 10 min of the
+sample topics — /vessel/odom (nav_msgs/Odometry, 100 Hz), /imu/data (sensor_msgs/Imu, 100 Hz),
+/vessel/thrusters (std_msgs/Float32MultiArray, 10 Hz), /vessel/reference (nav_msgs/Odometry,
+10 Hz) — plus a synthetic sensor_msgs/PointCloud2 LiDAR topic at 10 Hz sized so each file reaches
+``--size-mb`` (default 1024). Files are written with rosbags' writers under ``bench_data/``
+(gitignored), then, in one run and on the same hot page cache, it prints:
+
+* raw read: bytes/s of reading the file once (plain ``read`` in 8 MB blocks);
+* rosbags: ``AnyReader`` + ``deserialize`` loop over the analysis topics (msgs/s, wall time);
+* fieldkit: ``open_raw`` + ``read`` + ``decode_topic`` of the same topics (msgs/s, wall time),
+  the ratio to rosbags, and the ratio to the raw read;
+* decode only: per topic, rosbags' deserializer over in-memory payloads vs ``decode_topic``.
+
+Targets (issue 4): decoding >= 10x faster than the rosbags loop (>= 1 M msg/s for Odometry);
+whole read of the analysis topics <= 2x the time to read the file's bytes once.
+
+    python scripts/bench_import.py                 # ~1 GB files, full run
+    python scripts/bench_import.py --size-mb 100   # quick run
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fieldkit.io.decode import decode_topic  # noqa: E402
+from fieldkit.io.raw import open_raw  # noqa: E402
+from fieldkit.io.typestores import default_store  # noqa: E402
+
+ANALYSIS = ("/vessel/odom", "/imu/data", "/vessel/thrusters", "/vessel/reference")
+RATES = {"/vessel/odom": 100, "/imu/data": 100, "/vessel/thrusters": 10, "/vessel/reference": 10,
+         "/lidar/points": 10}
+TYPES = {"/vessel/odom": "nav_msgs/msg/Odometry", "/imu/data": "sensor_msgs/msg/Imu",
+         "/vessel/thrusters": "std_msgs/msg/Float32MultiArray", "/vessel/reference": "nav_msgs/msg/Odometry",
+         "/lidar/points": "sensor_msgs/msg/PointCloud2"}
+T0 = 1_700_000_000 * 10**9
+
+
+def _messages(store, duration_s: float, cloud_bytes: int, rng: np.random.Generator):
+    """(t_ns, topic, message) in time order: a boat on a sine path, noisy IMU, thrusts, a LiDAR cloud."""
+    T = store.types
+    ros1 = "seq" in dict(store.fielddefs["std_msgs/msg/Header"][1])
+
+    def header(t: int, frame: str):
+        stamp = T["builtin_interfaces/msg/Time"](t // 10**9, t % 10**9)
+        return T["std_msgs/msg/Header"](0, stamp, frame) if ros1 else T["std_msgs/msg/Header"](stamp, frame)
+
+    vec, cov = T["geometry_msgs/msg/Vector3"], np.eye(6).ravel() * 0.01
+
+    def odom(t: int, s: float):
+        x, y, yaw = 0.2 * s, np.sin(0.2 * s), np.arctan2(0.2 * np.cos(0.2 * s), 0.2)
+        pose = T["geometry_msgs/msg/Pose"](T["geometry_msgs/msg/Point"](x, y, 0.0),
+                                           T["geometry_msgs/msg/Quaternion"](0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)))
+        twist = T["geometry_msgs/msg/Twist"](vec(0.2, 0.01, 0.0), vec(0.0, 0.0, 0.05))
+        return T["nav_msgs/msg/Odometry"](header(t, "map"), "base_link",
+                                          T["geometry_msgs/msg/PoseWithCovariance"](pose, cov),
+                                          T["geometry_msgs/msg/TwistWithCovariance"](twist, cov))
+
+    def imu(t: int):
+        q = T["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.0, 1.0)
+        return T["sensor_msgs/msg/Imu"](header(t, "imu_link"), q, np.zeros(9), vec(0.0, 0.0, rng.normal(0, 0.01)),
+                                        np.zeros(9), vec(rng.normal(), rng.normal(), 9.81), np.zeros(9))
+
+    def thrust(s: float):
+        layout = T["std_msgs/msg/MultiArrayLayout"]([], 0)
+        return T["std_msgs/msg/Float32MultiArray"](layout, np.array([1 + np.sin(s), 1 - np.sin(s), 0.1, -0.1],
+                                                                    np.float32))
+
+    field = T["sensor_msgs/msg/PointField"]
+    fields = [field("x", 0, 7, 1), field("y", 4, 7, 1), field("z", 8, 7, 1), field("intensity", 12, 7, 1)]
+    points = max(1, cloud_bytes // 16)
+    cloud_data = rng.integers(0, 255, points * 16, dtype=np.uint8)
+
+    def cloud(t: int):
+        return T["sensor_msgs/msg/PointCloud2"](header(t, "lidar"), 1, points, fields, False, 16, 16 * points,
+                                                cloud_data, True)
+
+    events = []
+    for topic, rate in RATES.items():
+        n = int(duration_s * rate)
+        events.extend((T0 + int(i * 1e9 / rate) + zlib.crc32(topic.encode()) % 1000, topic) for i in range(n))
+    events.sort()
+    for t, topic in events:
+        s = (t - T0) / 1e9
+        if topic in ("/vessel/odom", "/vessel/reference"):
+            yield t, topic, odom(t, s)
+        elif topic == "/imu/data":
+            yield t, topic, imu(t)
+        elif topic == "/vessel/thrusters":
+            yield t, topic, thrust(s)
+        else:
+            yield t, topic, cloud(t)
+
+
+def _cloud_bytes(size_mb: float, duration_s: float) -> int:
+    small = 700 * (RATES["/vessel/odom"] + RATES["/vessel/reference"]) + 330 * RATES["/imu/data"] + 60 * 10
+    per_s = size_mb * 2**20 / duration_s - small
+    return max(1024, int(per_s / RATES["/lidar/points"]))
+
+
+def generate(out: Path, size_mb: float, duration_s: float) -> tuple[Path, Path]:
+    """Write bench_data/rosbag2_mcap/ and bench_data/run.bag (rosbags writers); reuse them when present."""
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
+
+    tag = f"{int(size_mb)}mb_{int(duration_s)}s"
+    r2, r1 = out / f"rosbag2_mcap_{tag}", out / f"run_{tag}.bag"
+    cloud = _cloud_bytes(size_mb, duration_s)
+    if not r2.exists():
+        store = default_store("cdr")
+        t = time.perf_counter()
+        with Writer2(r2, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+            conns = {tp: w.add_connection(tp, ty, typestore=store) for tp, ty in TYPES.items()}
+            for ts, tp, msg in _messages(store, duration_s, cloud, np.random.default_rng(0)):
+                w.write(conns[tp], ts, store.serialize_cdr(msg, TYPES[tp]))
+        print(f"wrote {r2} in {time.perf_counter() - t:.1f} s")
+    if not r1.exists():
+        store = default_store("ros1")
+        t = time.perf_counter()
+        with Writer1(r1) as w:
+            conns = {tp: w.add_connection(tp, ty, typestore=store) for tp, ty in TYPES.items()}
+            for ts, tp, msg in _messages(store, duration_s, cloud, np.random.default_rng(0)):
+                w.write(conns[tp], ts, store.serialize_ros1(msg, TYPES[tp]))
+        print(f"wrote {r1} in {time.perf_counter() - t:.1f} s")
+    return r2, r1
+
+
+def _files(path: Path) -> list[Path]:
+    return sorted(path.glob("*.mcap")) if path.is_dir() else [path]
+
+
+def raw_read(path: Path) -> tuple[float, int]:
+    """Seconds to read every byte of the recording once (8 MB blocks) and the byte count."""
+    total, t = 0, time.perf_counter()
+    for f in _files(path):
+        with f.open("rb", buffering=0) as fh:
+            while block := fh.read(8 << 20):
+                total += len(block)
+    return time.perf_counter() - t, total
+
+
+def rosbags_loop(path: Path) -> tuple[float, int]:
+    from rosbags.highlevel import AnyReader
+
+    t, n = time.perf_counter(), 0
+    with AnyReader([path], default_typestore=default_store("cdr")) as reader:
+        conns = [c for c in reader.connections if c.topic in ANALYSIS]
+        for conn, _ts, raw in reader.messages(connections=conns):
+            reader.deserialize(raw, conn.msgtype)
+            n += 1
+    return time.perf_counter() - t, n
+
+
+def fieldkit_read(path: Path) -> tuple[float, int, dict]:
+    t = time.perf_counter()
+    src = open_raw(path)
+    raw = src.read(ANALYSIS)
+    cols = {topic: decode_topic(r) for topic, r in raw.items()}
+    return time.perf_counter() - t, sum(len(r.payloads) for r in raw.values()), cols
+
+
+def decode_only(path: Path) -> list[tuple[str, int, float, float]]:
+    """Per topic: messages, rosbags deserializer seconds, decode_topic seconds (payloads in memory)."""
+    src = open_raw(path)
+    raw = src.read(ANALYSIS)
+    enc = src.channels[0].encoding
+    store = default_store(enc)
+    des = store.deserialize_ros1 if enc == "ros1" else store.deserialize_cdr
+    rows = []
+    for topic, r in raw.items():
+        decode_topic(r)  # warm the typestore cache
+        payloads = [bytes(p) for p in r.payloads]
+        t = time.perf_counter()
+        for p in payloads:
+            des(p, r.channel.msgtype)
+        t_ros = time.perf_counter() - t
+        t = time.perf_counter()
+        decode_topic(r)
+        rows.append((topic, len(payloads), t_ros, time.perf_counter() - t))
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size-mb", type=float, default=1024, help="target size of each file (default 1024)")
+    ap.add_argument("--duration", type=float, default=600, help="seconds of recording (default 600)")
+    ap.add_argument("--dir", type=Path, default=Path(__file__).resolve().parents[1] / "bench_data")
+    ap.add_argument("--clean", action="store_true", help="delete the generated files afterwards")
+    args = ap.parse_args()
+    args.dir.mkdir(parents=True, exist_ok=True)
+    r2, r1 = generate(args.dir, args.size_mb, args.duration)
+    print(f"\n{'file':34s} {'MB':>7s} {'raw read':>17s} {'rosbags loop':>22s} {'fieldkit read+decode':>24s}"
+          f" {'vs rosbags':>10s} {'vs raw':>7s}")
+    for path in (r2, r1):
+        raw_read(path)  # warm the page cache so every reader sees the same hot cache
+        t_raw, nbytes = raw_read(path)
+        t_ros, n_ros = rosbags_loop(path)
+        fieldkit_read(path)  # warm typestores
+        t_fk, n_fk, _cols = fieldkit_read(path)
+        assert n_fk == n_ros, (n_fk, n_ros)
+        print(f"{path.name:34s} {nbytes / 2**20:7.0f} {t_raw:6.2f} s {nbytes / t_raw / 2**30:5.2f} GB/s "
+              f"{t_ros:6.2f} s {n_ros / t_ros / 1e3:7.0f} kmsg/s {t_fk:6.2f} s {n_fk / t_fk / 1e3:8.0f} kmsg/s "
+              f"{t_ros / t_fk:9.1f}x {t_fk / t_raw:6.2f}x")
+    print(f"\n{'decode only (payloads in memory)':34s} {'topic':20s} {'msgs':>7s} {'rosbags':>14s} "
+          f"{'fieldkit':>14s} {'speed-up':>9s}")
+    for path in (r2, r1):
+        for topic, n, t_ros, t_fk in decode_only(path):
+            print(f"{path.name:34s} {topic:20s} {n:7d} {n / t_ros / 1e3:8.0f} kmsg/s {n / t_fk / 1e3:8.0f} kmsg/s "
+                  f"{t_ros / t_fk:8.1f}x")
+    if args.clean:
+        shutil.rmtree(r2)
+        r1.unlink()
+
+
+if __name__ == "__main__":
+    main()
