@@ -19,6 +19,7 @@ whole read of the analysis topics <= 2x the time to read the file's bytes once.
 
     python scripts/bench_import.py                 # ~1 GB files, full run
     python scripts/bench_import.py --size-mb 100   # quick run
+    python scripts/bench_import.py --cold          # also with the files evicted from the page cache
 """
 
 from __future__ import annotations
@@ -170,8 +171,8 @@ def fieldkit_read(path: Path) -> tuple[float, int, dict]:
     return time.perf_counter() - t, sum(len(r.payloads) for r in raw.values()), cols
 
 
-def decode_only(path: Path) -> list[tuple[str, int, float, float]]:
-    """Per topic: messages, rosbags deserializer seconds, decode_topic seconds (payloads in memory)."""
+def decode_only(path: Path, repeat: int) -> list[tuple[str, int, float, float]]:
+    """Per topic: messages, rosbags deserializer seconds, decode_topic seconds (payloads in memory, best of N)."""
     src = open_raw(path)
     raw = src.read(ANALYSIS)
     enc = src.channels[0].encoding
@@ -181,14 +182,40 @@ def decode_only(path: Path) -> list[tuple[str, int, float, float]]:
     for topic, r in raw.items():
         decode_topic(r)  # warm the typestore cache
         payloads = [bytes(p) for p in r.payloads]
-        t = time.perf_counter()
-        for p in payloads:
-            des(p, r.channel.msgtype)
-        t_ros = time.perf_counter() - t
-        t = time.perf_counter()
-        decode_topic(r)
-        rows.append((topic, len(payloads), t_ros, time.perf_counter() - t))
+        t_ros = t_fk = float("inf")
+        for _ in range(repeat):
+            t = time.perf_counter()
+            for p in payloads:
+                des(p, r.channel.msgtype)
+            t_ros = min(t_ros, time.perf_counter() - t)
+            t = time.perf_counter()
+            decode_topic(r)
+            t_fk = min(t_fk, time.perf_counter() - t)
+        rows.append((topic, len(payloads), t_ros, t_fk))
     return rows
+
+
+def evict(path: Path) -> None:
+    """Drop the recording's pages from the page cache (posix_fadvise DONTNEED; no root needed)."""
+    import os
+
+    for f in _files(path):
+        fd = os.open(f, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+            os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+        finally:
+            os.close(fd)
+
+
+def best(fn, path: Path, repeat: int, cold: bool):
+    """Run ``fn(path)`` ``repeat`` times (evicting the page cache first when ``cold``); the fastest result."""
+    results = []
+    for _ in range(repeat):
+        if cold:
+            evict(path)
+        results.append(fn(path))
+    return min(results, key=lambda r: r[0])
 
 
 def main() -> None:
@@ -196,26 +223,32 @@ def main() -> None:
     ap.add_argument("--size-mb", type=float, default=1024, help="target size of each file (default 1024)")
     ap.add_argument("--duration", type=float, default=600, help="seconds of recording (default 600)")
     ap.add_argument("--dir", type=Path, default=Path(__file__).resolve().parents[1] / "bench_data")
+    ap.add_argument("--repeat", type=int, default=3, help="best of N runs for every measurement (default 3)")
+    ap.add_argument("--cold", action="store_true", help="also measure with the files evicted from the page cache")
     ap.add_argument("--clean", action="store_true", help="delete the generated files afterwards")
     args = ap.parse_args()
     args.dir.mkdir(parents=True, exist_ok=True)
     r2, r1 = generate(args.dir, args.size_mb, args.duration)
-    print(f"\n{'file':34s} {'MB':>7s} {'raw read':>17s} {'rosbags loop':>22s} {'fieldkit read+decode':>24s}"
+    modes = [False, True] if args.cold else [False]
+    print(f"\nbest of {args.repeat}; analysis topics: {', '.join(ANALYSIS)}")
+    print(f"{'file':34s} {'cache':5s} {'MB':>6s} {'raw read':>17s} {'rosbags loop':>22s} {'fieldkit read+decode':>24s}"
           f" {'vs rosbags':>10s} {'vs raw':>7s}")
     for path in (r2, r1):
-        raw_read(path)  # warm the page cache so every reader sees the same hot cache
-        t_raw, nbytes = raw_read(path)
-        t_ros, n_ros = rosbags_loop(path)
-        fieldkit_read(path)  # warm typestores
-        t_fk, n_fk, _cols = fieldkit_read(path)
-        assert n_fk == n_ros, (n_fk, n_ros)
-        print(f"{path.name:34s} {nbytes / 2**20:7.0f} {t_raw:6.2f} s {nbytes / t_raw / 2**30:5.2f} GB/s "
-              f"{t_ros:6.2f} s {n_ros / t_ros / 1e3:7.0f} kmsg/s {t_fk:6.2f} s {n_fk / t_fk / 1e3:8.0f} kmsg/s "
-              f"{t_ros / t_fk:9.1f}x {t_fk / t_raw:6.2f}x")
+        for cold in modes:
+            raw_read(path)
+            t_raw, nbytes = best(raw_read, path, args.repeat, cold)
+            t_ros, n_ros = best(rosbags_loop, path, 1 if cold else args.repeat, cold)
+            fieldkit_read(path)  # warm the typestore cache (one-off code generation)
+            t_fk, n_fk, _cols = best(fieldkit_read, path, args.repeat, cold)
+            if n_fk != n_ros:
+                raise SystemExit(f"message counts differ: fieldkit {n_fk}, rosbags {n_ros}")
+            print(f"{path.name:34s} {'cold' if cold else 'hot':5s} {nbytes / 2**20:6.0f} {t_raw:6.2f} s "
+                  f"{nbytes / t_raw / 2**30:5.2f} GB/s {t_ros:6.2f} s {n_ros / t_ros / 1e3:7.0f} kmsg/s "
+                  f"{t_fk:6.2f} s {n_fk / t_fk / 1e3:8.0f} kmsg/s {t_ros / t_fk:9.1f}x {t_fk / t_raw:6.2f}x")
     print(f"\n{'decode only (payloads in memory)':34s} {'topic':20s} {'msgs':>7s} {'rosbags':>14s} "
           f"{'fieldkit':>14s} {'speed-up':>9s}")
     for path in (r2, r1):
-        for topic, n, t_ros, t_fk in decode_only(path):
+        for topic, n, t_ros, t_fk in decode_only(path, args.repeat):
             print(f"{path.name:34s} {topic:20s} {n:7d} {n / t_ros / 1e3:8.0f} kmsg/s {n / t_fk / 1e3:8.0f} kmsg/s "
                   f"{t_ros / t_fk:8.1f}x")
     if args.clean:

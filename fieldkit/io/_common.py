@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import gc
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,7 +12,7 @@ import numpy as np
 from fieldkit.io.raw import Channel, normalize_msgtype
 from fieldkit.io.recording import Finding
 
-__all__ = ["ConnInfo", "merge_channels", "collect"]
+__all__ = ["ConnInfo", "merge_channels", "collect", "gather_spans", "no_gc"]
 
 
 @dataclass(frozen=True)
@@ -69,3 +71,32 @@ def collect(parts: dict[str, list[tuple[np.ndarray, list]]]) -> dict[str, tuple[
             payloads = [p for _, ps in chunks for p in ps]
             out[topic] = (times, payloads)
     return out
+
+
+def gather_spans(arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Concatenated bytes ``arr[s:s+n]`` for every (s, n), in one vectorised gather (for small spans)."""
+    starts = np.asarray(starts, np.int64)
+    lengths = np.asarray(lengths, np.int64)
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, np.uint8)
+    first = np.cumsum(lengths) - lengths
+    idx = np.repeat(starts - first, lengths) + np.arange(total)
+    return arr[idx]
+
+
+@contextmanager
+def no_gc() -> Iterator[None]:
+    """Pause the cyclic garbage collector while creating many small acyclic objects (payload views).
+
+    Hundreds of thousands of memoryviews trigger repeated collections that scan
+    every live object (about a third of the read time); they form no cycles, so
+    pausing is safe. The previous state is restored on exit.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()

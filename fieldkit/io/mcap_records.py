@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "Scan",
-           "read_summary", "scan_records", "chunk_records", "messages_in", "index_entries", "locate"]
+           "read_summary", "scan_records", "chunk_records", "messages_in", "index_entries", "batch_index",
+           "locate"]
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
@@ -287,6 +288,26 @@ def index_entries(buf: memoryview, chunk: ChunkRef, cid: int) -> tuple[np.ndarra
         raise McapFormatError(f"message index at byte {at} runs past the end of the file")
     entries = np.frombuffer(buf, dtype="<u8", count=n // 8, offset=at + 15).reshape(-1, 2)
     return entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
+
+
+def batch_index(arr: np.ndarray, chunks: list[ChunkRef], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Log times, absolute record offsets and chunk ends of channel ``cid`` in many uncompressed chunks at once."""
+    from fieldkit.io._common import gather_spans
+
+    ats = np.asarray([c.index_offsets[cid] for c in chunks], np.int64)
+    if np.any(ats + 15 > len(arr)):
+        raise McapFormatError("message index past the end of the file")
+    ops = arr[ats]
+    chans = gather_spans(arr, ats + 9, np.full(len(ats), 2)).view("<u2")
+    nbytes = gather_spans(arr, ats + 11, np.full(len(ats), 4)).view("<u4").astype(np.int64)
+    if np.any(ops != OP_MESSAGE_INDEX) or np.any(chans != cid) or np.any(nbytes % 16) or np.any(
+            ats + 15 + nbytes > len(arr)):
+        raise McapFormatError("message index records do not match the chunk index")
+    entries = gather_spans(arr, ats + 15, nbytes).view("<u8").reshape(-1, 2).astype(np.int64)
+    counts = nbytes // 16
+    base = np.repeat(np.asarray([c.records_offset for c in chunks], np.int64), counts)
+    ends = np.repeat(np.asarray([c.records_offset + c.compressed_size for c in chunks], np.int64), counts)
+    return entries[:, 0], entries[:, 1] + base, ends
 
 
 def locate(arr: np.ndarray, rec: np.ndarray, cid: int, ends: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:

@@ -29,6 +29,7 @@ from fieldkit.io.mcap_records import (
     ChunkRef,
     McapFormatError,
     Summary,
+    batch_index,
     chunk_records,
     index_entries,
     locate,
@@ -128,7 +129,7 @@ def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: 
     """
     buf = _map(path)
     arr = np.frombuffer(buf, np.uint8)
-    mapped: dict[int, list[tuple[ChunkRef, np.ndarray, np.ndarray]]] = {cid: [] for cid in topic_of}
+    mapped: dict[int, list[ChunkRef]] = {cid: [] for cid in topic_of}
     for chunk in summ.chunks:
         ids = sorted(chunk.channel_ids & topic_of.keys())
         if not ids:
@@ -141,8 +142,7 @@ def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: 
                     chunk_records(buf, chunk, verify=True)
                 for cid in ids:
                     if cid in chunk.index_offsets:
-                        times, rec = index_entries(buf, chunk, cid)
-                        mapped[cid].append((chunk, times, rec + chunk.records_offset))
+                        mapped[cid].append(chunk)
                 continue
             records = chunk_records(buf, chunk, verify=True)
             view, carr = memoryview(records), np.frombuffer(records, np.uint8)
@@ -157,30 +157,28 @@ def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: 
         except McapFormatError as err:
             for cid in ids:
                 _skip(findings, topic_of[cid], path, chunk, err)
-    for cid, entries in mapped.items():
-        if not entries:
-            continue
-        good = entries
-        times = np.concatenate([e[1] for e in good])
-        rec = np.concatenate([e[2] for e in good])
-        ends = np.concatenate([np.full(len(e[2]), e[0].records_offset + e[0].compressed_size) for e in good])
-        try:
-            offs, lens = locate(arr, rec, cid, ends)
-        except McapFormatError:
-            good = []
-            for chunk, t, r in entries:  # find the damaged chunk(s)
-                try:
-                    locate(arr, r, cid, chunk.records_offset + chunk.compressed_size)
-                    good.append((chunk, t, r))
-                except McapFormatError as err:
-                    _skip(findings, topic_of[cid], path, chunk, err)
-            if not good:
+    for cid, chunks in mapped.items():
+        while chunks:
+            try:
+                times, rec, ends = batch_index(arr, chunks, cid)
+                offs, lens = locate(arr, rec, cid, ends)
+            except McapFormatError:
+                kept = []
+                for chunk in chunks:  # find the damaged chunk(s)
+                    try:
+                        times, rec = index_entries(buf, chunk, cid)
+                        locate(arr, rec + chunk.records_offset, cid, chunk.records_offset + chunk.compressed_size)
+                        kept.append(chunk)
+                    except McapFormatError as err:
+                        _skip(findings, topic_of[cid], path, chunk, err)
+                if len(kept) == len(chunks):  # no single chunk is at fault: report instead of guessing
+                    for chunk in chunks:
+                        _skip(findings, topic_of[cid], path, chunk, McapFormatError("inconsistent message index"))
+                    break
+                chunks = kept
                 continue
-            times = np.concatenate([e[1] for e in good])
-            rec = np.concatenate([e[2] for e in good])
-            ends = np.concatenate([np.full(len(e[2]), e[0].records_offset + e[0].compressed_size) for e in good])
-            offs, lens = locate(arr, rec, cid, ends)
-        parts[topic_of[cid]].append((times, [buf[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+            parts[topic_of[cid]].append((times, [buf[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+            break
     if summ.loose is not None:
         cids, times, offs, lens = summ.loose
         for cid, topic in topic_of.items():

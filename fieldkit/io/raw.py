@@ -136,7 +136,10 @@ class RawSource:
             return {}
         if self._backend is None:
             raise RecordingError(f"{_describe(self.paths)} was not opened with open_raw()")
-        got = self._backend.read(wanted)
+        from fieldkit.io._common import no_gc
+
+        with no_gc():
+            got = self._backend.read(wanted)
         out: dict[str, RawTopic] = {}
         for topic in wanted:
             times, payloads, *rest = got.get(topic, (np.zeros(0, np.int64), []))

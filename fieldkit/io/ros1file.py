@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io._common import ConnInfo, collect, merge_channels
+from fieldkit.io._common import ConnInfo, collect, gather_spans, merge_channels
 from fieldkit.io.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
 
@@ -327,7 +327,7 @@ def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findi
     """
     buf = _map(bag.path)
     arr = np.frombuffer(buf, np.uint8)
-    mapped: dict[int, list[tuple[_Chunk, np.ndarray, np.ndarray]]] = {cid: [] for cid in topic_of}
+    mapped: dict[int, list[_Chunk]] = {cid: [] for cid in topic_of}
     for ch in bag.chunks:
         ids = sorted(set(ch.counts) & topic_of.keys())
         if not ids:
@@ -335,8 +335,7 @@ def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findi
         if ch.compression == "none" and ch.table is None:
             for cid in ids:
                 if cid in ch.index:
-                    times, rec = _entries(buf, *ch.index[cid])
-                    mapped[cid].append((ch, times, rec + ch.data))
+                    mapped[cid].append(ch)
             continue
         try:
             records = _decompress(buf, ch)
@@ -352,26 +351,33 @@ def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findi
         except (_BagError, KeyError) as err:
             for cid in ids:
                 _skip(findings, topic_of[cid], bag, ch, err)
-    for cid, entries in mapped.items():
-        good = entries
-        while good:
-            times = np.concatenate([e[1] for e in good])
-            rec = np.concatenate([e[2] for e in good])
-            ends = np.concatenate([np.full(len(e[2]), e[0].data + e[0].length) for e in good])
+    for cid, chunks in mapped.items():
+        while chunks:
+            times, rec, ends = _batch_entries(arr, chunks, cid)
             try:
                 offs, lens = _locate(arr, rec, ends)
             except _BagError:
                 kept = []
-                for ch, t, r in good:  # find the damaged chunk(s)
+                for ch in chunks:  # find the damaged chunk(s)
                     try:
-                        _locate(arr, r, ch.data + ch.length)
-                        kept.append((ch, t, r))
+                        _locate(arr, _entries(buf, *ch.index[cid])[1] + ch.data, ch.data + ch.length)
+                        kept.append(ch)
                     except _BagError as err:
                         _skip(findings, topic_of[cid], bag, ch, err)
-                good = kept
+                chunks = kept
                 continue
             parts[topic_of[cid]].append((times, [buf[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
             break
+
+
+def _batch_entries(arr: np.ndarray, chunks: list[_Chunk], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times, absolute record offsets and chunk ends of connection ``cid`` over many uncompressed chunks."""
+    at = np.asarray([ch.index[cid][0] for ch in chunks], np.int64)
+    n = np.asarray([ch.index[cid][1] for ch in chunks], np.int64)
+    e = gather_spans(arr, at, 12 * n).view("<u4").reshape(-1, 3).astype(np.int64)
+    base = np.repeat(np.asarray([ch.data for ch in chunks], np.int64), n)
+    ends = np.repeat(np.asarray([ch.data + ch.length for ch in chunks], np.int64), n)
+    return e[:, 0] * 1_000_000_000 + e[:, 1], e[:, 2] + base, ends
 
 
 def _locate(arr: np.ndarray, rec: np.ndarray, ends: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
