@@ -12,7 +12,7 @@ import numpy as np
 from fieldkit.io.raw import Channel, normalize_msgtype
 from fieldkit.io.recording import Finding
 
-__all__ = ["ConnInfo", "merge_channels", "collect", "gather_spans", "no_gc"]
+__all__ = ["ConnInfo", "merge_channels", "collect", "gather_spans", "no_gc", "prefetch"]
 
 
 @dataclass(frozen=True)
@@ -100,3 +100,30 @@ def no_gc() -> Iterator[None]:
     finally:
         if was:
             gc.enable()
+
+
+def prefetch(buf: memoryview, ranges: Sequence[tuple[int, int]]) -> None:
+    """Ask the kernel to read ``[start, end)`` byte ranges of a memory-mapped file ahead (MADV_WILLNEED).
+
+    On a cold page cache this turns the page faults of scattered message reads into
+    large asynchronous reads of just the chunks that hold wanted messages. Adjacent
+    ranges are merged; platforms without madvise are left alone.
+    """
+    import mmap
+
+    mm = buf.obj
+    if not isinstance(mm, mmap.mmap) or not hasattr(mm, "madvise") or not ranges:
+        return
+    page = mmap.PAGESIZE
+    merged: list[list[int]] = []
+    for start, end in sorted(ranges):
+        start -= start % page
+        if merged and start <= merged[-1][1] + page:
+            merged[-1][1] = max(merged[-1][1], end)
+        else:
+            merged.append([start, end])
+    for start, end in merged:
+        try:
+            mm.madvise(mmap.MADV_WILLNEED, start, min(end, len(mm)) - start)
+        except (OSError, ValueError):
+            return

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io._common import ConnInfo, collect, merge_channels
+from fieldkit.io._common import ConnInfo, collect, merge_channels, prefetch
 from fieldkit.io.mcap_records import (
     MAGIC,
     ChunkRef,
@@ -129,6 +129,8 @@ def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: 
     """
     buf = _map(path)
     arr = np.frombuffer(buf, np.uint8)
+    prefetch(buf, [(c.records_offset, c.records_offset + c.compressed_size) for c in summ.chunks
+                   if c.channel_ids & topic_of.keys()])
     mapped: dict[int, list[ChunkRef]] = {cid: [] for cid in topic_of}
     for chunk in summ.chunks:
         ids = sorted(chunk.channel_ids & topic_of.keys())

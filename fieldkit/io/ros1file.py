@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io._common import ConnInfo, collect, gather_spans, merge_channels
+from fieldkit.io._common import ConnInfo, collect, gather_spans, merge_channels, prefetch
 from fieldkit.io.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
 
@@ -327,6 +327,7 @@ def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findi
     """
     buf = _map(bag.path)
     arr = np.frombuffer(buf, np.uint8)
+    prefetch(buf, [(ch.data, ch.data + ch.length) for ch in bag.chunks if set(ch.counts) & topic_of.keys()])
     mapped: dict[int, list[_Chunk]] = {cid: [] for cid in topic_of}
     for ch in bag.chunks:
         ids = sorted(set(ch.counts) & topic_of.keys())
