@@ -113,7 +113,8 @@ def _cloud_bytes(size_mb: float, duration_s: float) -> int:
 def generate(out: Path, size_mb: float, duration_s: float) -> tuple[Path, Path]:
     """Write bench_data/rosbag2_mcap/ and bench_data/run.bag (rosbags writers); reuse them when present."""
     from rosbags.rosbag1 import Writer as Writer1
-    from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
 
     tag = f"{int(size_mb)}mb_{int(duration_s)}s"
     r2, r1 = out / f"rosbag2_mcap_{tag}", out / f"run_{tag}.bag"

@@ -55,12 +55,11 @@ def test_talker_strings_and_log(name):
 
 # -- bulk decoder == rosbags, field by field, on random messages of every bundled type ----------------
 
-from tests.conftest import random_message, same_column  # noqa: E402
-
 from fieldkit.io.decode import BULK_TYPES, decode_generic  # noqa: E402
 from fieldkit.io.decode_bulk import bulk_supported  # noqa: E402
 from fieldkit.io.raw import Channel, RawTopic  # noqa: E402
 from fieldkit.io.typestores import default_store  # noqa: E402
+from tests.conftest import random_message, same_column  # noqa: E402
 
 PACKAGES = ("std_msgs", "geometry_msgs", "sensor_msgs", "nav_msgs", "diagnostic_msgs", "builtin_interfaces",
             "shape_msgs", "trajectory_msgs", "visualization_msgs", "tf2_msgs", "rosgraph_msgs", "stereo_msgs")

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.decode_generic import Leaf, leaves
+from fieldkit.io.decode_generic import Leaf, leaves, merge_parts
 
 __all__ = ["BulkMismatch", "decode_bulk", "bulk_supported"]
 
@@ -335,37 +335,6 @@ def _run(store: Any, cols: Sequence[Leaf], g: _Group) -> dict[str, np.ndarray]:
     return out
 
 
-def _merge(parts: list[tuple[np.ndarray | slice, dict[str, np.ndarray]]], n: int) -> dict[str, np.ndarray]:
-    if len(parts) == 1:
-        return parts[0][1]
-    out: dict[str, np.ndarray] = {}
-    for name in parts[0][1]:
-        arrays = [cols[name] for _, cols in parts]
-        tails = {a.shape[1:] for a in arrays}
-        kinds = {a.dtype.kind for a in arrays}
-        if len(tails) == 1 and "O" not in kinds:
-            if kinds == {"U"}:
-                dtype = max((a.dtype for a in arrays), key=lambda d: d.itemsize)
-            else:
-                dtype = np.result_type(*arrays)
-            keys = [p[0] for p in parts]
-            if all(isinstance(kk, slice) for kk in keys) and all(
-                    a.stop == b.start for a, b in zip(keys, keys[1:])) and keys[0].start == 0 and keys[-1].stop == n:
-                col = np.concatenate(arrays).astype(dtype, copy=False)
-            else:
-                col = np.empty((n, *tails.pop()), dtype=dtype)
-                for idx, a in zip(keys, arrays):
-                    col[idx] = a
-        else:
-            col = np.empty(n, dtype=object)
-            for idx, a in zip((p[0] for p in parts), arrays):
-                rows = range(n)[idx] if isinstance(idx, slice) else idx
-                for i, row in zip(rows, a):
-                    col[i] = row
-        out[name] = col
-    return out
-
-
 def decode_bulk(store: Any, msgtype: str, encoding: str, payloads: Sequence[bytes | memoryview]) -> dict[str, np.ndarray]:
     """Columns of ``payloads`` (all of type ``msgtype`` in ``encoding`` "cdr"/"ros1").
 
@@ -375,7 +344,6 @@ def decode_bulk(store: Any, msgtype: str, encoding: str, payloads: Sequence[byte
     cols = leaves(store, msgtype)
     n = len(payloads)
     cdr = encoding == "cdr"
-    start = 4 if cdr else 0
     lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
     if n == 0:
         groups = [(np.zeros(0, np.int64), np.zeros((0, 8), np.uint8))]
@@ -400,7 +368,7 @@ def decode_bulk(store: Any, msgtype: str, encoding: str, payloads: Sequence[byte
                 parts.extend(_run_rows(store, cols, idx[~little], m[~little], True, ">"))
                 continue
         parts.extend(_run_rows(store, cols, idx, m, cdr, "<"))
-    return _merge(parts, n)
+    return merge_parts(parts, n)
 
 
 def _run_rows(store: Any, cols: Sequence[Leaf], idx: np.ndarray, m: np.ndarray, cdr: bool,

@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 
     from rosbags.typesys.store import Typestore
 
-__all__ = ["Leaf", "leaves", "flatten_messages", "assemble", "DTYPES", "TIME_TYPES"]
+__all__ = ["Leaf", "leaves", "flatten_messages", "assemble", "stack_arrays", "merge_parts", "DTYPES", "TIME_TYPES"]
 
 DTYPES: dict[str, str] = {
     "bool": "bool", "byte": "int8", "char": "uint8", "int8": "int8", "uint8": "uint8",
@@ -156,3 +156,39 @@ def flatten_messages(store: Typestore, msgtype: str, messages: Sequence[Any]) ->
             values = [_get(msg, leaf.path) for msg in messages]
         cols[leaf.name] = assemble(leaf, values)
     return cols
+
+
+def merge_parts(parts: list[tuple[np.ndarray | slice, dict[str, np.ndarray]]], n: int) -> dict[str, np.ndarray]:
+    """Columns of ``n`` rows from parts decoded separately (row indices or slices -> columns).
+
+    Numeric parts of one shape are scattered into one array; otherwise (ragged
+    sequences, object columns) the result is an object array of per-row values.
+    """
+    if len(parts) == 1:
+        return parts[0][1]
+    out: dict[str, np.ndarray] = {}
+    for name in parts[0][1]:
+        arrays = [cols[name] for _, cols in parts]
+        tails = {a.shape[1:] for a in arrays}
+        kinds = {a.dtype.kind for a in arrays}
+        if len(tails) == 1 and "O" not in kinds:
+            if kinds == {"U"}:
+                dtype = max((a.dtype for a in arrays), key=lambda d: d.itemsize)
+            else:
+                dtype = np.result_type(*arrays)
+            keys = [p[0] for p in parts]
+            if all(isinstance(kk, slice) for kk in keys) and all(
+                    a.stop == b.start for a, b in zip(keys, keys[1:])) and keys[0].start == 0 and keys[-1].stop == n:
+                col = np.concatenate(arrays).astype(dtype, copy=False)
+            else:
+                col = np.empty((n, *tails.pop()), dtype=dtype)
+                for idx, a in zip(keys, arrays):
+                    col[idx] = a
+        else:
+            col = np.empty(n, dtype=object)
+            for idx, a in zip((p[0] for p in parts), arrays):
+                rows = range(n)[idx] if isinstance(idx, slice) else idx
+                for i, row in zip(rows, a):
+                    col[i] = row
+        out[name] = col
+    return out

@@ -10,8 +10,9 @@ Two ways in:
 * :func:`read_summary` — the indexed way: footer -> summary section ->
   schemas, channels, statistics and chunk indexes (with each chunk's message
   index offsets).
-* :func:`scan_records` — the salvage way, for files without a (valid) summary:
-  walk the data section record by record up to the last complete record.
+* :func:`fieldkit.io.salvage.scan_mcap` — the salvage way, for files without a
+  (valid) summary: walk the data section record by record up to the last
+  complete record, with the chunk helpers defined here.
 """
 
 from __future__ import annotations
@@ -22,16 +23,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "Scan",
-           "read_summary", "scan_records", "chunk_records", "messages_in", "index_entries", "batch_index",
-           "locate"]
+__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary",
+           "chunk_records", "messages_in", "index_entries", "batch_index", "locate", "parse_schema",
+           "parse_channel", "parse_chunk_header", "Cursor", "MSG_HEAD", "REC", "OP_SCHEMA", "OP_CHANNEL",
+           "OP_MESSAGE", "OP_CHUNK", "OP_DATA_END", "OP_FOOTER"]
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_DATA_END = 0x07, 0x08, 0x0B, 0x0F
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
-_REC = struct.Struct("<BQ")
-_MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
+REC = struct.Struct("<BQ")
+MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
 
 
 class McapFormatError(Exception):
@@ -91,7 +93,7 @@ class Summary:
     loose: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # messages outside chunks
 
 
-class _Cursor:
+class Cursor:
     def __init__(self, buf: memoryview | bytes, pos: int = 0, end: int | None = None) -> None:
         self.buf, self.pos = buf, pos
         self.end = len(buf) if end is None else end
@@ -128,18 +130,18 @@ class _Cursor:
         return self.raw(self.u32()).decode("utf-8", "replace")
 
 
-def _schema(c: _Cursor) -> Schema:
+def parse_schema(c: Cursor) -> Schema:
     sid = c.u16()
     name, enc = c.string(), c.string()
     return Schema(sid, name, enc, c.raw(c.u32()))
 
 
-def _channel(c: _Cursor) -> ChannelRec:
+def parse_channel(c: Cursor) -> ChannelRec:
     cid, sid = c.u16(), c.u16()
     return ChannelRec(cid, sid, c.string(), c.string())
 
 
-def _chunk_header(c: _Cursor) -> tuple[int, int, int, int, str, int]:
+def parse_chunk_header(c: Cursor) -> tuple[int, int, int, int, str, int]:
     start, end, usize, crc = c.u64(), c.u64(), c.u64(), c.u32()
     comp = c.string()
     return start, end, usize, crc, comp, c.u64()
@@ -150,7 +152,7 @@ def read_summary(buf: memoryview) -> Summary | None:
     size = len(buf)
     if size < 8 + 9 + 20 + 8 or bytes(buf[size - 8:]) != MAGIC:
         return None
-    op, length = _REC.unpack_from(buf, size - 8 - 29)
+    op, length = REC.unpack_from(buf, size - 8 - 29)
     if op != OP_FOOTER or length != 20:
         return None
     summary_start = _U64.unpack_from(buf, size - 8 - 20)[0]
@@ -160,16 +162,16 @@ def read_summary(buf: memoryview) -> Summary | None:
     has_stats = has_chunk_index = False
     pos, stop = summary_start, size - 8 - 29
     while pos < stop:
-        op, length = _REC.unpack_from(buf, pos)
+        op, length = REC.unpack_from(buf, pos)
         body = pos + 9
         if body + length > stop:
             return None
-        c = _Cursor(buf, body, body + length)
+        c = Cursor(buf, body, body + length)
         if op == OP_SCHEMA:
-            s = _schema(c)
+            s = parse_schema(c)
             out.schemas[s.id] = s
         elif op == OP_CHANNEL:
-            ch = _channel(c)
+            ch = parse_channel(c)
             out.channels[ch.id] = ch
         elif op == OP_CHUNK_INDEX:
             start, end, cstart, _clen = c.u64(), c.u64(), c.u64(), c.u64()
@@ -251,22 +253,22 @@ def messages_in(records: bytes | memoryview) -> tuple[tuple[np.ndarray, np.ndarr
     schemas, channels = [], []
     pos, size = 0, len(records)
     while pos + 9 <= size:
-        op, length = _REC.unpack_from(records, pos)
+        op, length = REC.unpack_from(records, pos)
         body = pos + 9
         if body + length > size:
             raise McapFormatError(f"record at byte {pos} of the chunk runs past the chunk")
         if op == OP_MESSAGE:
             if length < 22:
                 raise McapFormatError(f"message record at byte {pos} is too short")
-            cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(records, body)
+            cid, _seq, log_time, _pub = MSG_HEAD.unpack_from(records, body)
             cids.append(cid)
             times.append(log_time)
             offs.append(body + 22)
             lens.append(length - 22)
         elif op == OP_SCHEMA:
-            schemas.append(_schema(_Cursor(records, body, body + length)))
+            schemas.append(parse_schema(Cursor(records, body, body + length)))
         elif op == OP_CHANNEL:
-            channels.append(_channel(_Cursor(records, body, body + length)))
+            channels.append(parse_channel(Cursor(records, body, body + length)))
         pos = body + length
     if pos != size:
         raise McapFormatError("chunk ends inside a record header")
@@ -280,7 +282,7 @@ def index_entries(buf: memoryview, chunk: ChunkRef, cid: int) -> tuple[np.ndarra
     at = chunk.index_offsets[cid]
     if at + 15 > len(buf):
         raise McapFormatError(f"message index at byte {at} is past the end of the file")
-    op, _length = _REC.unpack_from(buf, at)
+    op, _length = REC.unpack_from(buf, at)
     if op != OP_MESSAGE_INDEX or _U16.unpack_from(buf, at + 9)[0] != cid:
         raise McapFormatError(f"no message index record of channel {cid} at byte {at}")
     n = _U32.unpack_from(buf, at + 11)[0]
@@ -322,85 +324,3 @@ def locate(arr: np.ndarray, rec: np.ndarray, cid: int, ends: np.ndarray | int) -
     if np.any(ops != OP_MESSAGE) or np.any(chans != cid) or np.any(head < 22) or np.any(rec + 9 + head > ends):
         raise McapFormatError("message index does not match the chunk's records")
     return rec + 9 + 22, head - 22
-
-
-@dataclass
-class Scan:
-    """What a record-by-record walk of the data section found."""
-
-    summary: Summary
-    end_offset: int  # where the walk stopped
-    complete: bool  # reached DataEnd/Footer (not cut short)
-    problems: list[tuple[str, str]]  # (kind, detail) for corrupt chunks / truncation
-    messages: int = 0
-    last_time: int = 0
-
-
-def scan_records(buf: memoryview, verify: bool = True) -> Scan:
-    """Walk the data section record by record, keeping every complete, intact chunk."""
-    size = len(buf)
-    summ = Summary({}, {}, [], {}, 0, 0)
-    loose: list[tuple[int, int, int, int]] = []
-    problems: list[tuple[str, str]] = []
-    pos = 8
-    complete = False
-    while True:
-        if pos + 9 > size:
-            break
-        op, length = _REC.unpack_from(buf, pos)
-        body = pos + 9
-        if body + length > size:
-            break
-        c = _Cursor(buf, body, body + length)
-        try:
-            if op == OP_SCHEMA:
-                s = _schema(c)
-                summ.schemas[s.id] = s
-            elif op == OP_CHANNEL:
-                ch = _channel(c)
-                summ.channels[ch.id] = ch
-            elif op == OP_MESSAGE:
-                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(buf, body)
-                loose.append((cid, log_time, body + 22, length - 22))
-            elif op == OP_CHUNK:
-                start, end, usize, crc, comp, rlen = _chunk_header(c)
-                chunk = ChunkRef(c.pos, rlen, usize, comp, crc, start, end)
-                try:
-                    records = chunk_records(buf, chunk, verify=True)
-                    table, schemas, channels = messages_in(records)
-                except McapFormatError as err:
-                    problems.append(("corrupt_chunk", f"chunk at byte {pos} ({length} bytes, log time "
-                                     f"{start}..{end} ns) skipped: {err}"))
-                else:
-                    summ.schemas.update({s.id: s for s in schemas})
-                    summ.channels.update({ch.id: ch for ch in channels})
-                    chunk.table = table
-                    summ.chunks.append(chunk)
-            elif op in (OP_DATA_END, OP_FOOTER):
-                complete = True
-                pos = body + length
-                break
-            elif op == 0:
-                problems.append(("corrupt_record", f"invalid record opcode 0x00 at byte {pos}; "
-                                 "the rest of the file was not read"))
-                break
-        except (McapFormatError, struct.error) as err:
-            problems.append(("corrupt_record", f"record 0x{op:02x} at byte {pos} is damaged ({err}); skipped"))
-        pos = body + length
-    if loose:
-        arr = np.asarray(loose, dtype=np.int64)
-        summ.loose = (arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3])
-    counts: dict[int, int] = {}
-    times = [ch.table[1] for ch in summ.chunks if ch.table is not None and len(ch.table[1])]
-    ids = [ch.table[0] for ch in summ.chunks if ch.table is not None]
-    if summ.loose is not None:
-        times.append(summ.loose[1])
-        ids.append(summ.loose[0])
-    if ids:
-        u, n = np.unique(np.concatenate(ids), return_counts=True)
-        counts = dict(zip(u.tolist(), n.tolist()))
-    summ.counts = counts
-    if times:
-        allt = np.concatenate(times)
-        summ.start_time, summ.end_time = int(allt.min()), int(allt.max())
-    return Scan(summ, pos, complete, problems, sum(counts.values()), summ.end_time)

@@ -9,7 +9,7 @@ channel are visited, messages are located through the chunk's message
 indexes and handed out as memoryviews of a memory map, so uncompressed bytes
 of other topics are never read. Files without a usable summary (a recorder
 that died, a streaming writer) are walked record by record
-(:func:`fieldkit.io.mcap_records.scan_records`) and read up to the last
+(:func:`fieldkit.io.salvage.scan_mcap`) and read up to the last
 complete chunk, with a ``truncated`` finding; a chunk whose CRC or
 compression is bad is skipped with a ``corrupt_chunk`` finding.
 """
@@ -33,11 +33,10 @@ from fieldkit.io.mcap_records import (
     chunk_records,
     index_entries,
     locate,
-    read_summary,
-    scan_records,
 )
 from fieldkit.io.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
+from fieldkit.io.salvage import index_mcap
 
 __all__ = ["open_mcap"]
 
@@ -60,37 +59,6 @@ def _map(path: Path) -> memoryview:
     if bytes(buf[:8]) != MAGIC:
         raise RecordingError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes); {EXPECTED}")
     return buf
-
-
-def _index(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
-    """The file's summary, read from its index or, when that is missing or damaged, by walking its records."""
-    summary = None
-    try:
-        summary = read_summary(buf)
-    except Exception:  # a damaged summary section: walk the records instead
-        summary = None
-    if summary is not None:
-        return summary, []
-    scan = scan_records(buf)
-    findings = [Finding("warning", kind, None, f"{path.name}: {detail}") for kind, detail in scan.problems]
-    size = len(buf)
-    if not scan.complete:
-        ends_ok = size >= 16 and bytes(buf[size - 8:]) == MAGIC
-        what = (f"a damaged record at byte {scan.end_offset} stops the walk" if ends_ok else
-                f"file ends at byte {size} inside a record (cut short: no summary/footer); "
-                f"the last complete record ends at byte {scan.end_offset}")
-        findings.append(Finding("warning", "corrupt_record" if ends_ok else "truncated", None,
-                                f"{path.name}: {what}; recovered {scan.messages} messages in "
-                                f"{len(scan.summary.chunks)} complete chunks{_span(scan.summary)}; "
-                                f"{size - scan.end_offset} bytes could not be read"))
-    return scan.summary, findings
-
-
-def _span(summ: Summary) -> str:
-    if not sum(summ.counts.values()):
-        return ""
-    return (f", log time {summ.start_time}..{summ.end_time} ns "
-            f"({(summ.end_time - summ.start_time) / 1e9:.3f} s)")
 
 
 class _McapBackend:
@@ -201,7 +169,7 @@ def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False
     starts, ends = [], []
     for i, path in enumerate(paths):
         buf = _map(path)
-        summ, more = _index(path, buf)
+        summ, more = index_mcap(path, buf)
         findings.extend(more)
         summaries.append(summ)
         for cid, ch in summ.channels.items():

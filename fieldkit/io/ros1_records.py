@@ -1,0 +1,173 @@
+"""ROS1 bag (format 2.0) record layer: record headers, connections, chunks, message location.
+
+Shared by the indexed reader (:mod:`fieldkit.io.ros1file`) and the record walk
+of damaged bags (:mod:`fieldkit.io.salvage`). A record is ``header_len u32,
+header (fields "name=value", each u32-length-prefixed), data_len u32, data``.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["MAGIC", "BagError", "Conn", "Chunk", "read_fields", "read_record", "record_op", "u32_field",
+           "time_field", "read_connection", "decompress_chunk", "chunk_messages", "locate_messages",
+           "index_entries", "OP_MSG", "OP_BAG_HEADER", "OP_INDEX", "OP_CHUNK", "OP_CHUNK_INFO", "OP_CONNECTION"]
+
+MAGIC = b"#ROSBAG V2.0\n"
+OP_MSG, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
+_U32 = struct.Struct("<I")
+_TIME = struct.Struct("<II")
+
+
+class BagError(Exception):
+    """Bytes that are not a valid ROS1 record where one should be."""
+
+
+def read_fields(buf: memoryview | bytes, pos: int, end: int) -> dict[str, bytes]:
+    out = {}
+    while pos < end:
+        if pos + 4 > end:
+            raise BagError(f"record header field at byte {pos} is cut")
+        n = _U32.unpack_from(buf, pos)[0]
+        pos += 4
+        if pos + n > end:
+            raise BagError(f"record header field at byte {pos} runs past its header")
+        name, sep, value = bytes(buf[pos:pos + n]).partition(b"=")
+        if not sep:
+            raise BagError(f"record header field at byte {pos} has no '='")
+        out[name.decode("ascii", "replace")] = value
+        pos += n
+    return out
+
+
+def read_record(buf: memoryview | bytes, pos: int) -> tuple[dict[str, bytes], int, int, int]:
+    """Header fields, data start, data length and end of the record at ``pos``."""
+    size = len(buf)
+    if pos + 4 > size:
+        raise EOFError
+    hl = _U32.unpack_from(buf, pos)[0]
+    if pos + 8 + hl > size:
+        raise EOFError
+    header = read_fields(buf, pos + 4, pos + 4 + hl)
+    dl = _U32.unpack_from(buf, pos + 4 + hl)[0]
+    data = pos + 8 + hl
+    if data + dl > size:
+        raise EOFError
+    return header, data, dl, data + dl
+
+
+def record_op(header: dict[str, bytes]) -> int:
+    op = header.get("op", b"")
+    if len(op) != 1:
+        raise BagError("record without a valid 'op' field")
+    return op[0]
+
+
+def u32_field(header: dict[str, bytes], name: str) -> int:
+    return _U32.unpack_from(header[name])[0]
+
+
+def time_field(raw: bytes) -> int:
+    sec, nsec = _TIME.unpack_from(raw)
+    return sec * 1_000_000_000 + nsec
+
+
+@dataclass
+class Conn:
+    id: int
+    topic: str
+    msgtype: str
+    msgdef: str
+
+
+@dataclass
+class Chunk:
+    pos: int  # file offset of the chunk record
+    compression: str
+    size: int  # uncompressed size
+    data: int  # file offset of the (compressed) records
+    length: int
+    counts: dict[int, int]
+    start: int
+    end: int
+    index: dict[int, tuple[int, int]] | None = None  # conn -> (file offset of its index entries, count)
+    table: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # salvaged: conn, time, off, len
+
+
+def read_connection(buf: memoryview | bytes, header: dict[str, bytes], data: int, dl: int) -> Conn:
+    info = read_fields(buf, data, data + dl)
+    return Conn(u32_field(header, "conn"), header.get("topic", info.get("topic", b"")).decode(),
+                 info.get("type", b"").decode(), info.get("message_definition", b"").decode("utf-8", "replace"))
+
+
+def decompress_chunk(buf: memoryview, chunk: Chunk) -> bytes | memoryview:
+    raw = buf[chunk.data:chunk.data + chunk.length]
+    try:
+        if chunk.compression == "none":
+            out: bytes | memoryview = raw
+        elif chunk.compression == "bz2":
+            import bz2
+
+            out = bz2.decompress(raw)
+        elif chunk.compression == "lz4":
+            import lz4.frame
+
+            out = lz4.frame.decompress(bytes(raw))
+        else:
+            raise BagError(f"unsupported chunk compression {chunk.compression!r}")
+    except BagError:
+        raise
+    except Exception as err:  # bz2/lz4 raise OSError, RuntimeError, ...
+        raise BagError(f"{chunk.compression} decompression failed ({err})") from None
+    if len(out) != chunk.size:
+        raise BagError(f"chunk holds {len(out)} bytes, its header says {chunk.size}")
+    return out
+
+
+def chunk_messages(records: bytes | memoryview, conns: dict[int, Conn] | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Walk a chunk's records: (conn ids, times, data offsets, data lengths); adds connection records to ``conns``."""
+    ids, times, offs, lens = [], [], [], []
+    pos, size = 0, len(records)
+    while pos < size:
+        try:
+            header, data, dl, end = read_record(records, pos)
+        except EOFError:
+            raise BagError(f"record at byte {pos} of the chunk runs past the chunk") from None
+        op = record_op(header)
+        if op == OP_MSG:
+            ids.append(u32_field(header, "conn"))
+            times.append(time_field(header["time"]))
+            offs.append(data)
+            lens.append(dl)
+        elif op == OP_CONNECTION and conns is not None:
+            c = read_connection(records, header, data, dl)
+            conns.setdefault(c.id, c)
+        pos = end
+    return (np.asarray(ids, np.int64), np.asarray(times, np.int64), np.asarray(offs, np.int64),
+            np.asarray(lens, np.int64))
+
+
+def index_entries(buf: memoryview, at: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Times and record offsets of one index data record's ``n`` entries."""
+    e = np.frombuffer(buf, "<u4", count=3 * n, offset=at).reshape(n, 3).astype(np.int64)
+    return e[:, 0] * 1_000_000_000 + e[:, 1], e[:, 2]
+
+
+def locate_messages(arr: np.ndarray, rec: np.ndarray, ends: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
+    """Data offsets and lengths of the message records starting at ``rec`` (each must end before ``ends``)."""
+    if not len(rec):
+        return rec, rec
+    if np.any(rec + 8 > ends):
+        raise BagError("index points past the chunk")
+    hl = arr[rec[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
+    dpos = rec + 4 + hl
+    if np.any(dpos + 4 > ends):
+        raise BagError("message record runs past the chunk")
+    dl = arr[dpos[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
+    if np.any(dpos + 4 + dl > ends):
+        raise BagError("message data runs past the chunk")
+    return dpos + 4, dl
