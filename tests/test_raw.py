@@ -101,3 +101,141 @@ def test_errors_for_paths_that_are_not_recordings(tmp_path):
     with pytest.raises(RecordingError) as err:
         open_raw([])
     _one_line(err)
+
+
+# -- bags written here -------------------------------------------------------------------------------
+
+from fieldkit.io.decode import decode_topic  # noqa: E402
+from fieldkit.io.typestores import DecodeError, default_store  # noqa: E402
+from tests.bags import float32_array, odom_stream, write_mcap, write_ros1, write_rosbag2  # noqa: E402
+
+
+def _schema_mcap(path: Path, name: str, encoding: str, schema: bytes, msg_encoding: str, payloads: list[bytes]):
+    from mcap.writer import Writer
+
+    with path.open("wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema(name, encoding, schema)
+        cid = w.register_channel("/custom", msg_encoding, sid)
+        good = w.register_schema("std_msgs/msg/Float32MultiArray", "ros2msg",
+                                 default_store("cdr").generate_msgdef("std_msgs/msg/Float32MultiArray", 2)[0].encode())
+        gid = w.register_channel("/thrusters", "cdr", good)
+        for i, p in enumerate(payloads):
+            w.add_message(cid, log_time=i, data=p, publish_time=i)
+            w.add_message(gid, log_time=i, data=bytes(default_store("cdr").serialize_cdr(
+                float32_array(default_store("cdr"), [i, 0, 0, 0]), "std_msgs/msg/Float32MultiArray")),
+                publish_time=i)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize("schema", [b"", b"this is ( not a message definition"])
+def test_missing_or_broken_definition_is_a_finding(tmp_path, schema):
+    path = _schema_mcap(tmp_path / "x.mcap", "acme_msgs/msg/Thing", "ros2msg", schema, "cdr", [b"\x00\x01\x00\x00abcd"] * 3)
+    src = open_raw(path)
+    found = [f for f in src.findings if f.kind == "missing_definition"]
+    assert len(found) == 1 and found[0].topic == "/custom" and "acme_msgs/msg/Thing" in found[0].detail
+    raw = src.read(["/custom", "/thrusters"])
+    with pytest.raises(DecodeError) as err:
+        decode_topic(raw["/custom"])
+    assert isinstance(err.value, RecordingError) and "\n" not in str(err.value)
+    np.testing.assert_array_equal(decode_topic(raw["/thrusters"])["data"][:, 0], [0, 1, 2])
+
+
+def test_unsupported_encoding_is_a_finding(tmp_path):
+    path = _schema_mcap(tmp_path / "p.mcap", "acme.Thing", "protobuf", b"\x0a\x00", "protobuf", [b"\x08\x01"] * 2)
+    src = open_raw(path)
+    assert [f.kind for f in src.findings if f.topic == "/custom"] == ["unsupported_encoding"]
+    with pytest.raises(DecodeError, match="protobuf"):
+        decode_topic(src.read(["/custom"])["/custom"])
+
+
+def test_custom_type_decoded_from_the_recordings_definition(tmp_path):
+    """A vendor message (not in rosbags' bundle) decodes from the definition the ROS1 bag carries."""
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+    text = "Header header\nuint16[8] channels\nstring label\nfloat32[] gains\n"
+    store = get_typestore(Stores.ROS1_NOETIC)
+    store.register(get_types_from_msg(text, "acme_msgs/msg/Pwm"))
+    cls = store.types["acme_msgs/msg/Pwm"]
+    T = store.types
+    msgs = [cls(T["std_msgs/msg/Header"](i, T["builtin_interfaces/msg/Time"](100 + i, 5), "base"),
+                np.arange(8, dtype=np.uint16) + i, f"run{i % 3}", np.full(i % 4, 0.5, np.float32)) for i in range(100)]
+    from rosbags.rosbag1 import Writer
+
+    path = tmp_path / "pwm.bag"
+    with Writer(path) as w:
+        conn = w.add_connection("/pwm", "acme_msgs/msg/Pwm", typestore=store)
+        for i, m in enumerate(msgs):
+            w.write(conn, 10**9 + i, store.serialize_ros1(m, "acme_msgs/msg/Pwm"))
+    src = open_raw(path)
+    assert src.findings == ()
+    cols = decode_topic(src.read(["/pwm"])["/pwm"])
+    np.testing.assert_array_equal(cols["channels"], np.stack([m.channels for m in msgs]))
+    assert cols["channels"].dtype == np.uint16
+    assert list(cols["label"][:4]) == ["run0", "run1", "run2", "run0"]
+    np.testing.assert_array_equal(cols["header.stamp"], [(100 + i) * 10**9 + 5 for i in range(100)])
+    assert [len(g) for g in cols["gains"][:5]] == [0, 1, 2, 3, 0]
+
+
+def test_rosbag2_sqlite_without_metadata_and_db3_alone(tmp_path):
+    store = default_store("cdr")
+    bag = write_rosbag2(tmp_path / "r2", [odom_stream(store, n=25)], storage="sqlite3")
+    db3 = next(bag.glob("*.db3"))
+    src = open_raw(db3)
+    assert src.format == "rosbag2-sqlite3" and src.paths == (bag,)
+    assert [(c.topic, c.count) for c in src.channels] == [("/vessel/odom", 25)]
+    (bag / "metadata.yaml").unlink()
+    src = open_raw(bag)
+    assert [f.kind for f in src.findings] == ["missing_metadata"]
+    cols = decode_topic(src.read(["/vessel/odom"])["/vessel/odom"])
+    np.testing.assert_allclose(cols["pose.pose.position.x"], 0.5 * np.arange(25))
+    alone = open_raw(db3)
+    assert alone.format == "rosbag2-sqlite3" and alone.paths == (db3,)
+
+
+def test_broken_metadata_yaml_is_a_one_line_error(tmp_path):
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [this, is: not: right\n")
+    with pytest.raises(RecordingError) as err:
+        open_raw(bag)
+    assert "metadata.yaml is not rosbag2 metadata" in _one_line(err)
+
+
+def test_several_bare_mcap_files_and_profiles(tmp_path):
+    ros1, cdr = default_store("ros1"), default_store("cdr")
+    a = write_mcap(tmp_path / "a.mcap", [odom_stream(cdr, n=20, t0=10**18)], compression="lz4")
+    b = write_mcap(tmp_path / "b.mcap", [odom_stream(cdr, n=20, t0=10**18 + 2 * 10**9)], compression="")
+    src = open_raw([b, a])
+    assert src.format == "mcap" and [(c.topic, c.count) for c in src.channels] == [("/vessel/odom", 40)]
+    cols = decode_topic(src.read(["/vessel/odom"])["/vessel/odom"])
+    np.testing.assert_array_equal(cols["header.stamp"], 10**18 + np.arange(40) * 10**8 + 7)
+    r1 = write_mcap(tmp_path / "r1.mcap", [odom_stream(ros1, n=10)], profile="ros1")
+    chan = open_raw(r1).channels[0]
+    assert (chan.encoding, chan.msgtype) == ("ros1", "nav_msgs/msg/Odometry")
+    r1cols = decode_topic(open_raw(r1).read(["/vessel/odom"])["/vessel/odom"])
+    assert "header.seq" in r1cols and r1cols["child_frame_id"][0] == "base_link"
+
+
+def test_json_channels_are_flattened(tmp_path):
+    msgs = [(10**9 + i, {"header": {"stamp": {"sec": 5, "nanosec": i}, "frame_id": "gps"}, "fix": {"lat": 48.1 + i,
+             "lon": 11.5}, "sats": [1, 2, i], "ok": i % 2 == 0}) for i in range(6)]
+    path = write_mcap(tmp_path / "j.mcap", [("/gps", "acme/Fix", msgs)], profile="json")
+    src = open_raw(path)
+    assert src.channels[0].encoding == "json" and src.findings == ()
+    cols = decode_topic(src.read(["/gps"])["/gps"])
+    np.testing.assert_array_equal(cols["header.stamp"], 5 * 10**9 + np.arange(6))
+    np.testing.assert_allclose(cols["fix.lat"], 48.1 + np.arange(6))
+    assert cols["sats"].shape == (6, 3) and list(cols["ok"]) == [True, False] * 3
+    assert list(cols["header.frame_id"]) == ["gps"] * 6
+
+
+def test_only_requested_topics_are_read(tmp_path):
+    store = default_store("ros1")
+    thr = ("/vessel/thrusters", "std_msgs/msg/Float32MultiArray",
+           [(10**18 + i * 10**8 + 1, float32_array(store, [i, 0, 0, 0])) for i in range(30)])
+    path = write_ros1(tmp_path / "two.bag", [odom_stream(store, n=30, t0=10**18), thr], chunk_threshold=2000)
+    raw = open_raw(path).read(["/vessel/thrusters"])
+    assert list(raw) == ["/vessel/thrusters"] and len(raw["/vessel/thrusters"].payloads) == 30

@@ -77,7 +77,7 @@ def _choose_store(raw: RawTopic) -> Any:
                 des(p, ch.msgtype)
             return store
         except Exception as err:  # rosbags raises SerdeError, struct.error, ...
-            errors.append(f"{label}: {err}")
+            errors.append(f"{label}: {' '.join(str(err).split())}")
     raise DecodeError(f"topic {ch.topic!r}: {ch.msgtype} messages do not match any known definition ("
                       + "; ".join(errors) + ")")
 
@@ -95,7 +95,7 @@ def decode_generic(raw: RawTopic) -> dict[str, np.ndarray]:
             msgs.append(des(p, ch.msgtype))
         except Exception as err:
             raise DecodeError(f"topic {ch.topic!r}: message {i} of {len(raw.payloads)} cannot be decoded "
-                              f"as {ch.msgtype}: {err}") from None
+                              f"as {ch.msgtype}: {' '.join(str(err).split())}") from None
     return flatten_messages(store, ch.msgtype, msgs)
 
 

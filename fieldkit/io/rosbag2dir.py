@@ -36,7 +36,8 @@ def read_metadata(directory: Path) -> dict[str, Any]:
         if not isinstance(info, dict):
             raise TypeError("not a mapping")
     except Exception as err:
-        raise RecordingError(f"{path} is not rosbag2 metadata ({type(err).__name__}: {err}); {EXPECTED}") from None
+        why = " ".join(str(err).split())[:200]
+        raise RecordingError(f"{path} is not rosbag2 metadata ({type(err).__name__}: {why}); {EXPECTED}") from None
     return info
 
 
