@@ -245,3 +245,41 @@ def test_split_ros1_bags_merge_in_time_order(tmp_path):
     cols = decode_topic(odom)
     np.testing.assert_allclose(cols["pose.pose.position.x"], np.r_[0.5 * np.arange(30), 0.5 * np.arange(30)])
     shutil.copy(first, tmp_path / "copy.bag")
+
+
+def test_random_damage_never_raises_anything_but_recording_errors(tmp_path):
+    """Seeded random byte flips, truncations and zeroed ranges: findings or RecordingError, never a traceback."""
+    from fieldkit.errors import RecordingError as Err
+
+    cdr, ros1 = default_store("cdr"), default_store("ros1")
+    files = [write_mcap(tmp_path / "z.mcap", _streams(cdr, 40), compression="zstd", chunk_size=1500),
+             write_mcap(tmp_path / "n.mcap", _streams(cdr, 40), compression="", chunk_size=1500),
+             write_ros1(tmp_path / "n.bag", _streams(ros1, 40), chunk_threshold=1500),
+             write_ros1(tmp_path / "b.bag", _streams(ros1, 40), compression="bz2", chunk_threshold=1500)]
+    rng = np.random.default_rng(2024)
+    outcomes = {"ok": 0, "error": 0}
+    for it in range(120):
+        data = bytearray(files[it % len(files)].read_bytes())
+        mode = it % 3
+        if mode == 0:
+            for _ in range(int(rng.integers(1, 12))):
+                data[int(rng.integers(len(data)))] = int(rng.integers(256))
+        elif mode == 1:
+            data = data[: int(rng.integers(len(data)))]
+        else:
+            at = int(rng.integers(len(data)))
+            data[at:at + 64] = bytes(len(data[at:at + 64]))
+        path = tmp_path / f"damaged{files[it % len(files)].suffix}"
+        path.write_bytes(bytes(data))
+        try:
+            src = open_raw(path)
+            for raw in src.read(src.topics).values():
+                try:
+                    decode_topic(raw)
+                except Err as err:
+                    assert "\n" not in str(err)
+            outcomes["ok"] += 1
+        except Err as err:
+            assert "\n" not in str(err)
+            outcomes["error"] += 1
+    assert outcomes["ok"] > 80

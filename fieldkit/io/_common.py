@@ -116,7 +116,8 @@ def prefetch(buf: memoryview, ranges: Sequence[tuple[int, int]]) -> None:
         return
     page = mmap.PAGESIZE
     merged: list[list[int]] = []
-    for start, end in sorted(ranges):
+    size = len(mm)
+    for start, end in sorted((max(0, s), min(e, size)) for s, e in ranges if 0 <= s < size):
         start -= start % page
         if merged and start <= merged[-1][1] + page:
             merged[-1][1] = max(merged[-1][1], end)
@@ -124,6 +125,6 @@ def prefetch(buf: memoryview, ranges: Sequence[tuple[int, int]]) -> None:
             merged.append([start, end])
     for start, end in merged:
         try:
-            mm.madvise(mmap.MADV_WILLNEED, start, min(end, len(mm)) - start)
-        except (OSError, ValueError):
+            mm.madvise(mmap.MADV_WILLNEED, start, end - start)
+        except (OSError, ValueError, OverflowError):
             return

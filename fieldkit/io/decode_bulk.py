@@ -160,10 +160,16 @@ def _decode_str(raw: np.ndarray) -> np.ndarray:
     if w == 0:
         return np.full(k, "", dtype="<U1")
     if k and np.array_equal(raw, np.broadcast_to(raw[0], raw.shape)):
-        return np.full(k, bytes(raw[0]).decode(), dtype=f"<U{w}")
+        try:
+            return np.full(k, bytes(raw[0]).decode(), dtype=f"<U{w}")
+        except UnicodeDecodeError as err:
+            raise BulkMismatch(f"string is not UTF-8 ({err})") from None
     if not np.any(raw >= 0x80) and not np.any(raw == 0):
         return np.ascontiguousarray(raw).view(f"S{w}")[:, 0].astype(f"<U{w}")
-    return np.array([bytes(r).decode() for r in raw], dtype=str)
+    try:
+        return np.array([bytes(r).decode() for r in raw], dtype=str)
+    except UnicodeDecodeError as err:
+        raise BulkMismatch(f"string is not UTF-8 ({err})") from None
 
 
 def _strings(g: _Group) -> np.ndarray:

@@ -185,6 +185,8 @@ def read_summary(buf: memoryview) -> Summary | None:
             comp = c.string()
             csize, usize = c.u64(), c.u64()
             records_offset = cstart + 9 + 8 + 8 + 8 + 4 + 4 + len(comp.encode()) + 8
+            if records_offset + csize > size or any(not 0 < v < size for v in offsets.values()):
+                return None  # a damaged chunk index: walk the records instead
             crc = _U32.unpack_from(buf, cstart + 9 + 24)[0] if cstart + 9 + 28 <= size else 0
             out.chunks.append(ChunkRef(records_offset, csize, usize, comp, crc, start, end, offsets))
             has_chunk_index = True
@@ -286,7 +288,7 @@ def index_entries(buf: memoryview, chunk: ChunkRef, cid: int) -> tuple[np.ndarra
     if op != OP_MESSAGE_INDEX or _U16.unpack_from(buf, at + 9)[0] != cid:
         raise McapFormatError(f"no message index record of channel {cid} at byte {at}")
     n = _U32.unpack_from(buf, at + 11)[0]
-    if at + 15 + n > len(buf):
+    if n % 16 or at + 15 + n > len(buf):
         raise McapFormatError(f"message index at byte {at} runs past the end of the file")
     entries = np.frombuffer(buf, dtype="<u8", count=n // 8, offset=at + 15).reshape(-1, 2)
     return entries[:, 0].astype(np.int64), entries[:, 1].astype(np.int64)
@@ -316,7 +318,7 @@ def locate(arr: np.ndarray, rec: np.ndarray, cid: int, ends: np.ndarray | int) -
     """Data offsets and lengths of the message records at ``rec`` in ``arr`` (each must end before ``ends``)."""
     if len(rec) == 0:
         return rec, rec
-    if np.any(rec + 9 + 22 > ends):
+    if np.any(rec < 0) or np.any(rec + 9 + 22 > ends):
         raise McapFormatError("message index points past the chunk")
     ops = arr[rec]
     head = arr[(rec + 1)[:, None] + np.arange(8)].copy().view("<u8")[:, 0].astype(np.int64)

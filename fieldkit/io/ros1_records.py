@@ -99,8 +99,13 @@ class Chunk:
 
 def read_connection(buf: memoryview | bytes, header: dict[str, bytes], data: int, dl: int) -> Conn:
     info = read_fields(buf, data, data + dl)
-    return Conn(u32_field(header, "conn"), header.get("topic", info.get("topic", b"")).decode(),
-                 info.get("type", b"").decode(), info.get("message_definition", b"").decode("utf-8", "replace"))
+    try:
+        cid = u32_field(header, "conn")
+    except (KeyError, struct.error):
+        raise BagError("connection record without a valid 'conn' field") from None
+    return Conn(cid, header.get("topic", info.get("topic", b"")).decode("utf-8", "replace"),
+                info.get("type", b"").decode("utf-8", "replace"),
+                info.get("message_definition", b"").decode("utf-8", "replace"))
 
 
 def decompress_chunk(buf: memoryview, chunk: Chunk) -> bytes | memoryview:
@@ -161,7 +166,7 @@ def locate_messages(arr: np.ndarray, rec: np.ndarray, ends: np.ndarray | int) ->
     """Data offsets and lengths of the message records starting at ``rec`` (each must end before ``ends``)."""
     if not len(rec):
         return rec, rec
-    if np.any(rec + 8 > ends):
+    if np.any(rec < 0) or np.any(rec + 8 > ends):
         raise BagError("index points past the chunk")
     hl = arr[rec[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
     dpos = rec + 4 + hl

@@ -91,6 +91,8 @@ def _sqlite_read(path: Path, ids: dict[int, str]) -> dict[str, tuple[np.ndarray,
         marks = ",".join("?" * len(ids))
         rows = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) "
                            "ORDER BY timestamp", list(ids)).fetchall()
+    except sqlite3.DatabaseError as err:
+        raise RecordingError(f"{path}: damaged rosbag2 sqlite3 database ({err})") from None
     finally:
         con.close()
     acc: dict[str, tuple[list[int], list[bytes]]] = {t: ([], []) for t in ids.values()}

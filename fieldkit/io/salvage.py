@@ -198,10 +198,11 @@ def scan_ros1(path: Path, buf: memoryview, start: int) -> tuple[dict[int, Conn],
             complete = True
             break
         if op == ROS1_CHUNK:
-            ch = Chunk(pos, header.get("compression", b"none").decode(), u32_field(header, "size"), data, dl, {}, 0, 0)
             try:
+                comp = header.get("compression", b"none").decode("ascii", "replace")
+                ch = Chunk(pos, comp, u32_field(header, "size"), data, dl, {}, 0, 0)
                 table = chunk_messages(decompress_chunk(buf, ch), conns)
-            except (BagError, KeyError, struct.error) as err:
+            except (BagError, KeyError, struct.error, ValueError) as err:
                 findings.append(Finding("warning", "corrupt_chunk", None,
                                         f"{path.name}: chunk at byte {pos} ({dl} bytes) skipped: {err}"))
             else:
@@ -211,8 +212,12 @@ def scan_ros1(path: Path, buf: memoryview, start: int) -> tuple[dict[int, Conn],
                 ch.counts = dict(zip(*np.unique(table[0], return_counts=True)))
                 chunks.append(ch)
         elif op == OP_CONNECTION:
-            c = read_connection(buf, header, data, dl)
-            conns.setdefault(c.id, c)
+            try:
+                c = read_connection(buf, header, data, dl)
+                conns.setdefault(c.id, c)
+            except BagError as err:
+                findings.append(Finding("warning", "corrupt_record", None,
+                                        f"{path.name}: connection record at byte {pos} skipped: {err}"))
         elif op == OP_CHUNK_INFO:
             complete = True  # reached the index section
             break
