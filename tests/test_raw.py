@@ -92,7 +92,7 @@ def test_errors_for_paths_that_are_not_recordings(tmp_path):
     (plain / "readme.txt").write_text("x")
     with pytest.raises(RecordingError) as err:
         open_raw(plain)
-    assert "not a rosbag2 recording" in _one_line(err)
+    assert "not a recording" in _one_line(err)
 
     with pytest.raises(RecordingError) as err:
         open_raw([JACKAL, REAL / "rosbag2_talker_mcap" / "talker.mcap"])

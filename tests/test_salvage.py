@@ -8,7 +8,6 @@ ROS1 reader (chunk infos and index) on the intact file.
 from __future__ import annotations
 
 import io
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -244,7 +243,8 @@ def test_split_ros1_bags_merge_in_time_order(tmp_path):
     np.testing.assert_array_equal(odom.log_time_ns, T0 + np.arange(60) * 10**8)
     cols = decode_topic(odom)
     np.testing.assert_allclose(cols["pose.pose.position.x"], np.r_[0.5 * np.arange(30), 0.5 * np.arange(30)])
-    shutil.copy(first, tmp_path / "copy.bag")
+    as_dir = open_raw(tmp_path)  # a directory holding the split bags
+    assert as_dir.format == "ros1" and [(c.topic, c.count) for c in as_dir.channels] == [("/vessel/odom", 60)]
 
 
 def test_random_damage_never_raises_anything_but_recording_errors(tmp_path):

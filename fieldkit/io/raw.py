@@ -98,7 +98,15 @@ class _Backend(Protocol):
 
 @dataclass(frozen=True)
 class RawSource:
-    """An opened recording: its channels and a way to read their bytes."""
+    """An opened recording: its channels and a way to read their bytes.
+
+    ``start_ns``/``end_ns`` are the log times of the first and last message (0
+    for a recording without messages). ``findings`` are what opening found:
+    salvage (``truncated``, ``corrupt_chunk``, ``corrupt_record``,
+    ``missing_metadata``), definitions (``missing_definition``,
+    ``definition_fallback``, ``unsupported_encoding``) and ``type_conflict``.
+    Damage only seen while reading bytes is in :attr:`RawTopic.findings`.
+    """
 
     format: str
     paths: tuple[Path, ...]
@@ -198,12 +206,15 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
             return f"rosbag2-{storage_of(d)}", [d]
         mcaps = sorted(d.glob("*.mcap"))
         dbs = sorted(d.glob("*.db3"))
-        if mcaps and not dbs:
+        bags = sorted(p for p in d.iterdir() if p.is_file() and _suffix(p) == ".bag")
+        if mcaps and not dbs and not bags:
             return "rosbag2-mcap", [d]
-        if dbs and not mcaps:
+        if dbs and not mcaps and not bags:
             return "rosbag2-sqlite3", [d]
-        raise RecordingError(f"{d} is a directory but not a rosbag2 recording (no metadata.yaml and no "
-                             f"single kind of .mcap/.db3 storage files in it); {EXPECTED}")
+        if bags and not mcaps and not dbs:
+            return _detect(bags)  # a directory of split ROS1 bags
+        raise RecordingError(f"{d} is a directory but not a recording (no metadata.yaml, and not one kind of "
+                             f".mcap/.db3/.bag files in it); {EXPECTED}")
     if any(p.is_dir() for p in paths):
         raise RecordingError(f"{_describe(paths)}: give one rosbag2 directory, or one or more files, not both; {EXPECTED}")
     if len(paths) == 1 and paths[0].name == "metadata.yaml":
