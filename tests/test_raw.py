@@ -239,3 +239,20 @@ def test_only_requested_topics_are_read(tmp_path):
     path = write_ros1(tmp_path / "two.bag", [odom_stream(store, n=30, t0=10**18), thr], chunk_threshold=2000)
     raw = open_raw(path).read(["/vessel/thrusters"])
     assert list(raw) == ["/vessel/thrusters"] and len(raw["/vessel/thrusters"].payloads) == 30
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_rosbag2_zstd_message_compression(tmp_path, storage):
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+    store = default_store("cdr")
+    _topic, msgtype, msgs = odom_stream(store, n=30)
+    path = tmp_path / "zbag"
+    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
+    writer.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+    with writer:
+        conn = writer.add_connection("/vessel/odom", msgtype, typestore=store)
+        for t, m in msgs:
+            writer.write(conn, t, store.serialize_cdr(m, msgtype))
+    cols = decode_topic(open_raw(path).read(["/vessel/odom"])["/vessel/odom"])
+    np.testing.assert_allclose(cols["pose.pose.position.x"], 0.5 * np.arange(30))

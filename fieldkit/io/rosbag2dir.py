@@ -134,17 +134,59 @@ def _storage_files(directory: Path, storage: str) -> tuple[list[Path], list[Find
         findings.append(Finding("warning", "missing_file", None,
                                 "storage files listed in metadata.yaml are missing: " + ", ".join(f.name for f in missing)))
         files = [f for f in files if f.exists()]
-    if str(info.get("compression_mode", "") or "").lower() not in ("", "none"):
+    mode = str(info.get("compression_mode", "") or "").lower()
+    if mode not in ("", "none", "message") or mode == "message" and info.get("compression_format") != "zstd":
         raise RecordingError(f"{directory}: compressed rosbag2 recordings "
-                             f"({info.get('compression_mode')}/{info.get('compression_format')}) are not supported; "
+                             f"({info.get('compression_mode')}/{info.get('compression_format')}) are not supported "
+                             "(fieldkit reads uncompressed and zstd message-compressed ones); "
                              "decompress with `ros2 bag convert` first")
     if not files:
         raise RecordingError(f"{directory}: rosbag2 recording without any {suffix} storage file")
     return files, findings
 
 
+class _Unzstd:
+    """Backend wrapper for zstd message compression (``compression_mode: message``)."""
+
+    def __init__(self, inner: object) -> None:
+        self.inner = inner
+
+    def read(self, topics: Sequence[str]) -> dict[str, tuple]:
+        import zstandard
+
+        out = {}
+        dec = zstandard.ZstdDecompressor()
+        for topic, (times, payloads, *rest) in self.inner.read(topics).items():
+            findings = list(rest[0]) if rest else []
+            plain, keep = [], []
+            for i, p in enumerate(payloads):
+                try:
+                    plain.append(dec.decompress(p))
+                    keep.append(i)
+                except zstandard.ZstdError as err:
+                    findings.append(Finding("warning", "corrupt_message", topic,
+                                            f"message at log time {times[i]} ns does not decompress ({err}); skipped"))
+            out[topic] = (np.asarray(times)[keep], plain, findings)
+        return out
+
+
+def _message_compressed(directory: Path | None) -> bool:
+    if directory is None or not (directory / "metadata.yaml").is_file():
+        return False
+    return str(read_metadata(directory).get("compression_mode", "") or "").lower() == "message"
+
+
 def open_rosbag2(paths: Sequence[Path], fmt: str, verify_crc: bool = False) -> RawSource:
     """Open a rosbag2 directory (or bare ``.db3`` files when ``paths`` are files)."""
+    from dataclasses import replace
+
+    src = _open_storage(paths, fmt, verify_crc)
+    if _message_compressed(paths[0] if paths[0].is_dir() else None):
+        src = replace(src, _backend=_Unzstd(src._backend))
+    return src
+
+
+def _open_storage(paths: Sequence[Path], fmt: str, verify_crc: bool) -> RawSource:
     storage = fmt.removeprefix("rosbag2-")
     if len(paths) == 1 and paths[0].is_dir():
         directory = paths[0]
