@@ -256,3 +256,16 @@ def test_rosbag2_zstd_message_compression(tmp_path, storage):
             writer.write(conn, t, store.serialize_cdr(m, msgtype))
     cols = decode_topic(open_raw(path).read(["/vessel/odom"])["/vessel/odom"])
     np.testing.assert_allclose(cols["pose.pose.position.x"], 0.5 * np.arange(30))
+
+
+def test_renamed_files_are_recognised_by_content(tmp_path):
+    import shutil
+
+    shutil.copy(JACKAL, tmp_path / "jackal_run")
+    assert open_raw(tmp_path / "jackal_run").format == "ros1"
+    shutil.copy(REAL / "rosbag2_talker_mcap" / "talker.mcap", tmp_path / "talker.mcap.bak")
+    src = open_raw(tmp_path / "talker.mcap.bak")
+    assert src.format == "mcap" and src.message_count == 20
+    (tmp_path / "notes.txt").write_text("not a recording")
+    with pytest.raises(RecordingError, match="content is not a ROS1 bag, MCAP or sqlite3 file"):
+        open_raw(tmp_path / "notes.txt")

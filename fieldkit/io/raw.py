@@ -241,11 +241,21 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
         if len(paths) == 1 and (paths[0].parent / "metadata.yaml").is_file():
             return _detect([paths[0].parent])
         return "rosbag2-sqlite3", paths
-    # Unknown suffix: sniff the content.
-    head = _head(paths[0])
-    if not head:
-        raise RecordingError(f"{paths[0]} is empty (0 bytes); {EXPECTED}")
-    raise RecordingError(f"{paths[0]}: unknown recording suffix {suffix or '(none)'!r}; {EXPECTED}")
+    # Unknown suffix (a renamed or suffix-less file): sniff the content.
+    kinds = set()
+    for p in paths:
+        head = _head(p)
+        if not head:
+            raise RecordingError(f"{p} is empty (0 bytes); {EXPECTED}")
+        kind = next((k for k, magic in ((".bag", _ROS1_MAGIC), (".mcap", _MCAP_MAGIC), (".db3", _SQLITE_MAGIC))
+                     if head.startswith(magic[:16])), None)
+        if kind is None:
+            raise RecordingError(f"{p}: unknown recording suffix {suffix or '(none)'!r} and its content is not a "
+                                 f"ROS1 bag, MCAP or sqlite3 file; {EXPECTED}")
+        kinds.add(kind)
+    if len(kinds) > 1:
+        raise RecordingError(f"{_describe(paths)}: mixed formats ({', '.join(sorted(kinds))} content)")
+    return {".bag": "ros1", ".mcap": "mcap", ".db3": "rosbag2-sqlite3"}[kinds.pop()], paths
 
 
 def open_raw(paths: str | Path | Sequence[str | Path], *, verify_crc: bool = False) -> RawSource:
