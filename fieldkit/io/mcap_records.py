@@ -34,6 +34,8 @@ OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_DATA_END = 0x07, 0x08, 0x0B,
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 REC = struct.Struct("<BQ")
 MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
+_CHUNK_INDEX_HEAD = struct.Struct("<QQQQI")  # start, end, chunk offset, chunk length, map byte length
+_MAP_ENTRY = struct.Struct("<HQ")  # channel id -> message index offset (packed, 10 bytes)
 
 
 class McapFormatError(Exception):
@@ -174,14 +176,13 @@ def read_summary(buf: memoryview) -> Summary | None:
             ch = parse_channel(c)
             out.channels[ch.id] = ch
         elif op == OP_CHUNK_INDEX:
-            start, end, cstart, _clen = c.u64(), c.u64(), c.u64(), c.u64()
-            n = c.u32()
-            offsets = {}
-            stop_map = c.pos + n
-            while c.pos < stop_map:
-                cid = c.u16()
-                offsets[cid] = c.u64()
-            _mi_len = c.u64()
+            if length < 36:
+                return None
+            start, end, cstart, _clen, n = _CHUNK_INDEX_HEAD.unpack_from(buf, body)
+            if n % 10 or body + 36 + n + 12 > body + length:
+                return None
+            offsets = dict(_MAP_ENTRY.iter_unpack(buf[body + 36:body + 36 + n]))
+            c.pos = body + 36 + n + 8  # skip message_index_length
             comp = c.string()
             csize, usize = c.u64(), c.u64()
             records_offset = cstart + 9 + 8 + 8 + 8 + 4 + 4 + len(comp.encode()) + 8

@@ -42,8 +42,17 @@ def read_metadata(directory: Path) -> dict[str, Any]:
 
 
 def storage_of(directory: Path) -> str:
-    """Storage plugin named in ``metadata.yaml`` ("mcap" or "sqlite3")."""
-    storage = str(read_metadata(directory).get("storage_identifier", "")).strip()
+    """Storage plugin named in ``metadata.yaml`` ("mcap" or "sqlite3").
+
+    A cheap text search first (the YAML is parsed once, when the recording is opened).
+    """
+    import re
+
+    try:
+        found = re.search(r"^\s*storage_identifier:\s*['\"]?(\w+)", (directory / "metadata.yaml").read_text(), re.M)
+    except (OSError, UnicodeDecodeError):
+        found = None
+    storage = found.group(1) if found else str(read_metadata(directory).get("storage_identifier", "")).strip()
     if storage not in ("mcap", "sqlite3"):
         raise RecordingError(f"{directory}: rosbag2 storage {storage!r} is not supported (fieldkit reads mcap and sqlite3)")
     return storage
@@ -118,15 +127,13 @@ class _SqliteBackend:
         return collect(parts)
 
 
-def _storage_files(directory: Path, storage: str) -> tuple[list[Path], list[Finding]]:
+def _storage_files(directory: Path, storage: str, info: dict[str, Any] | None) -> tuple[list[Path], list[Finding]]:
     suffix = ".mcap" if storage == "mcap" else ".db3"
-    meta = directory / "metadata.yaml"
-    if not meta.is_file():
+    if info is None:
         files = sorted(directory.glob(f"*{suffix}"))
         return files, [Finding("warning", "missing_metadata", None,
                                f"{directory} has no metadata.yaml (the recorder probably did not close cleanly); "
                                f"read {len(files)} {suffix} file(s) directly")]
-    info = read_metadata(directory)
     names = [PurePath(str(x)).name for x in info.get("relative_file_paths", [])]
     files = [directory / n for n in names]
     findings = []
@@ -170,27 +177,23 @@ class _Unzstd:
         return out
 
 
-def _message_compressed(directory: Path | None) -> bool:
-    if directory is None or not (directory / "metadata.yaml").is_file():
-        return False
-    return str(read_metadata(directory).get("compression_mode", "") or "").lower() == "message"
-
-
 def open_rosbag2(paths: Sequence[Path], fmt: str, verify_crc: bool = False) -> RawSource:
     """Open a rosbag2 directory (or bare ``.db3`` files when ``paths`` are files)."""
     from dataclasses import replace
 
-    src = _open_storage(paths, fmt, verify_crc)
-    if _message_compressed(paths[0] if paths[0].is_dir() else None):
+    directory = paths[0] if len(paths) == 1 and paths[0].is_dir() else None
+    info = read_metadata(directory) if directory and (directory / "metadata.yaml").is_file() else None
+    src = _open_storage(paths, fmt, verify_crc, info)
+    if info and str(info.get("compression_mode", "") or "").lower() == "message":
         src = replace(src, _backend=_Unzstd(src._backend))
     return src
 
 
-def _open_storage(paths: Sequence[Path], fmt: str, verify_crc: bool) -> RawSource:
+def _open_storage(paths: Sequence[Path], fmt: str, verify_crc: bool, info: dict[str, Any] | None) -> RawSource:
     storage = fmt.removeprefix("rosbag2-")
     if len(paths) == 1 and paths[0].is_dir():
         directory = paths[0]
-        files, findings = _storage_files(directory, storage)
+        files, findings = _storage_files(directory, storage, info)
         shown: tuple[Path, ...] = (directory,)
     else:
         files, findings, shown = list(paths), [], tuple(paths)

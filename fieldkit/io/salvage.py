@@ -154,7 +154,7 @@ def index_mcap(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
     summary = None
     try:
         summary = read_summary(buf)
-    except Exception:  # a damaged summary section: walk the records instead
+    except (McapFormatError, struct.error, ValueError, IndexError, OverflowError):  # damaged summary: walk instead
         summary = None
     if summary is not None:
         return summary, []
