@@ -27,19 +27,22 @@ class BagError(Exception):
 
 
 def read_fields(buf: memoryview | bytes, pos: int, end: int) -> dict[str, bytes]:
+    """The ``name=value`` fields of a record header at ``[pos, end)``."""
+    hdr = bytes(buf[pos:end])
     out = {}
-    while pos < end:
-        if pos + 4 > end:
-            raise BagError(f"record header field at byte {pos} is cut")
-        n = _U32.unpack_from(buf, pos)[0]
-        pos += 4
-        if pos + n > end:
-            raise BagError(f"record header field at byte {pos} runs past its header")
-        name, sep, value = bytes(buf[pos:pos + n]).partition(b"=")
-        if not sep:
-            raise BagError(f"record header field at byte {pos} has no '='")
-        out[name.decode("ascii", "replace")] = value
-        pos += n
+    p, size, unpack = 0, len(hdr), _U32.unpack_from
+    while p < size:
+        if p + 4 > size:
+            raise BagError(f"record header field at byte {pos + p} is cut")
+        n = unpack(hdr, p)[0]
+        p += 4
+        if p + n > size:
+            raise BagError(f"record header field at byte {pos + p} runs past its header")
+        eq = hdr.find(b"=", p, p + n)
+        if eq < 0:
+            raise BagError(f"record header field at byte {pos + p} has no '='")
+        out[hdr[p:eq].decode("ascii", "replace")] = hdr[eq + 1:p + n]
+        p += n
     return out
 
 
