@@ -131,7 +131,7 @@ def _bad_inputs(tmp_path: Path) -> list[tuple[Path, str]]:
     (tmp_path / "notabag" / "notes.txt").write_text("field notes")
     (tmp_path / "empty.bag").write_bytes(b"")
     (tmp_path / "text.mcap").write_text("this is not an mcap file\n")
-    return [(tmp_path / "notabag", "not a rosbag2 recording"), (tmp_path / "empty.bag", "is empty"),
+    return [(tmp_path / "notabag", "is a directory but not a recording"), (tmp_path / "empty.bag", "is empty"),
             (tmp_path / "text.mcap", "is not an MCAP file")]
 
 

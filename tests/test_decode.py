@@ -55,12 +55,11 @@ def test_talker_strings_and_log(name):
 
 # -- bulk decoder == rosbags, field by field, on random messages of every bundled type ----------------
 
-from tests.conftest import random_message, same_column  # noqa: E402
-
 from fieldkit.io.decode import BULK_TYPES, decode_generic  # noqa: E402
 from fieldkit.io.decode_bulk import bulk_supported  # noqa: E402
 from fieldkit.io.raw import Channel, RawTopic  # noqa: E402
 from fieldkit.io.typestores import default_store  # noqa: E402
+from tests.conftest import random_message, same_column  # noqa: E402
 
 PACKAGES = ("std_msgs", "geometry_msgs", "sensor_msgs", "nav_msgs", "diagnostic_msgs", "builtin_interfaces",
             "shape_msgs", "trajectory_msgs", "visualization_msgs", "tf2_msgs", "rosgraph_msgs", "stereo_msgs")
@@ -122,6 +121,14 @@ def test_bulk_analysis_types_many_layouts(encoding, msgtype):
             m.header.frame_id = ["map", "ab", "odom_frame"][i // 10]
         same_frame.append(_serialize(store, m, msgtype, encoding))
     _compare(_raw(msgtype, encoding, same_frame))
+    # many messages of one layout: the block (transposed) path of the bulk decoder
+    many = [random_message(store, msgtype, rng, max_len=2) for _ in range(300)]
+    for i, m in enumerate(many):
+        if hasattr(m, "header"):
+            m.header.frame_id = "map" if i < 200 else "odom"
+        if hasattr(m, "child_frame_id"):
+            m.child_frame_id = "base_link"
+    _compare(_raw(msgtype, encoding, [_serialize(store, m, msgtype, encoding) for m in many]))
 
 
 def test_bulk_equal_lengths_different_string_splits():

@@ -8,7 +8,6 @@ ROS1 reader (chunk infos and index) on the intact file.
 from __future__ import annotations
 
 import io
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -121,12 +120,14 @@ def test_corrupt_mcap_chunk_is_skipped(tmp_path, compression):
     data[mid:mid + 16] = bytes(16)  # zero 16 bytes inside the chunk's (compressed) records
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    src = open_raw(bad)
+    src = open_raw(bad, verify_crc=True)  # uncompressed chunks are CRC-checked only on request
     raw = src.read(src.topics)
     got = {t: r.log_time_ns.tolist() for t, r in raw.items()}
     assert got == _expected(chunks, len(data), skip={k})
     found = [f for r in raw.values() for f in r.findings]
     assert _kinds(found) == {"corrupt_chunk"} and all(f.severity == "warning" for f in found)
+    if compression:
+        assert _read_all(open_raw(bad)) == got  # compressed chunks are always checked
     # cut the same file before its summary: the damaged chunk is found while walking the records
     cut = tmp_path / "bad_cut.mcap"
     cut.write_bytes(bytes(data[:chunks[-1][1]]))
@@ -242,4 +243,43 @@ def test_split_ros1_bags_merge_in_time_order(tmp_path):
     np.testing.assert_array_equal(odom.log_time_ns, T0 + np.arange(60) * 10**8)
     cols = decode_topic(odom)
     np.testing.assert_allclose(cols["pose.pose.position.x"], np.r_[0.5 * np.arange(30), 0.5 * np.arange(30)])
-    shutil.copy(first, tmp_path / "copy.bag")
+    as_dir = open_raw(tmp_path)  # a directory holding the split bags
+    assert as_dir.format == "ros1" and [(c.topic, c.count) for c in as_dir.channels] == [("/vessel/odom", 60)]
+
+
+def test_random_damage_never_raises_anything_but_recording_errors(tmp_path):
+    """Seeded random byte flips, truncations and zeroed ranges: findings or RecordingError, never a traceback."""
+    from fieldkit.errors import RecordingError as Err
+
+    cdr, ros1 = default_store("cdr"), default_store("ros1")
+    files = [write_mcap(tmp_path / "z.mcap", _streams(cdr, 40), compression="zstd", chunk_size=1500),
+             write_mcap(tmp_path / "n.mcap", _streams(cdr, 40), compression="", chunk_size=1500),
+             write_ros1(tmp_path / "n.bag", _streams(ros1, 40), chunk_threshold=1500),
+             write_ros1(tmp_path / "b.bag", _streams(ros1, 40), compression="bz2", chunk_threshold=1500)]
+    rng = np.random.default_rng(2024)
+    outcomes = {"ok": 0, "error": 0}
+    for it in range(120):
+        data = bytearray(files[it % len(files)].read_bytes())
+        mode = it % 3
+        if mode == 0:
+            for _ in range(int(rng.integers(1, 12))):
+                data[int(rng.integers(len(data)))] = int(rng.integers(256))
+        elif mode == 1:
+            data = data[: int(rng.integers(len(data)))]
+        else:
+            at = int(rng.integers(len(data)))
+            data[at:at + 64] = bytes(len(data[at:at + 64]))
+        path = tmp_path / f"damaged{files[it % len(files)].suffix}"
+        path.write_bytes(bytes(data))
+        try:
+            src = open_raw(path)
+            for raw in src.read(src.topics).values():
+                try:
+                    decode_topic(raw)
+                except Err as err:
+                    assert "\n" not in str(err)
+            outcomes["ok"] += 1
+        except Err as err:
+            assert "\n" not in str(err)
+            outcomes["error"] += 1
+    assert outcomes["ok"] > 80

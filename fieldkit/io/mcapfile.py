@@ -9,7 +9,7 @@ channel are visited, messages are located through the chunk's message
 indexes and handed out as memoryviews of a memory map, so uncompressed bytes
 of other topics are never read. Files without a usable summary (a recorder
 that died, a streaming writer) are walked record by record
-(:func:`fieldkit.io.mcap_records.scan_records`) and read up to the last
+(:func:`fieldkit.io.salvage.scan_mcap`) and read up to the last
 complete chunk, with a ``truncated`` finding; a chunk whose CRC or
 compression is bad is skipped with a ``corrupt_chunk`` finding.
 """
@@ -23,18 +23,20 @@ from pathlib import Path
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io._common import ConnInfo, collect, merge_channels
+from fieldkit.io._common import ConnInfo, collect, merge_channels, prefetch
 from fieldkit.io.mcap_records import (
     MAGIC,
+    ChunkRef,
     McapFormatError,
     Summary,
+    batch_index,
     chunk_records,
-    indexed_messages,
-    read_summary,
-    scan_records,
+    index_entries,
+    locate,
 )
 from fieldkit.io.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
+from fieldkit.io.salvage import index_mcap
 
 __all__ = ["open_mcap"]
 
@@ -59,92 +61,115 @@ def _map(path: Path) -> memoryview:
     return buf
 
 
-def _index(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
-    """The file's summary, read from its index or, when that is missing or damaged, by walking its records."""
-    summary = None
-    try:
-        summary = read_summary(buf)
-    except Exception:  # a damaged summary section: walk the records instead
-        summary = None
-    if summary is not None:
-        return summary, []
-    scan = scan_records(buf)
-    findings = [Finding("warning", kind, None, f"{path.name}: {detail}") for kind, detail in scan.problems]
-    size = len(buf)
-    if not scan.complete:
-        ends_ok = size >= 16 and bytes(buf[size - 8:]) == MAGIC
-        what = (f"a damaged record at byte {scan.end_offset} stops the walk" if ends_ok else
-                f"file ends at byte {size} inside a record (cut short: no summary/footer); "
-                f"the last complete record ends at byte {scan.end_offset}")
-        findings.append(Finding("warning", "corrupt_record" if ends_ok else "truncated", None,
-                                f"{path.name}: {what}; recovered {scan.messages} messages in "
-                                f"{len(scan.summary.chunks)} complete chunks{_span(scan.summary)}; "
-                                f"{size - scan.end_offset} bytes could not be read"))
-    return scan.summary, findings
-
-
-def _span(summ: Summary) -> str:
-    if not sum(summ.counts.values()):
-        return ""
-    return (f", log time {summ.start_time}..{summ.end_time} ns "
-            f"({(summ.end_time - summ.start_time) / 1e9:.3f} s)")
-
-
 class _McapBackend:
-    def __init__(self, paths: Sequence[Path], summaries: list[Summary], keys: dict[str, list[object]]) -> None:
+    def __init__(self, paths: Sequence[Path], summaries: list[Summary], keys: dict[str, list[object]],
+                 verify_crc: bool) -> None:
         self.paths = list(paths)
         self.summaries = summaries
         self.keys = keys
+        self.verify_crc = verify_crc
 
     def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
         parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
         findings: dict[str, list[Finding]] = {t: [] for t in topics}
         for i, (path, summ) in enumerate(zip(self.paths, self.summaries)):
             topic_of = {cid: t for t in topics for (fi, cid) in self.keys[t] if fi == i}
-            if not topic_of:
-                continue
-            buf = _map(path)
-            for chunk in summ.chunks:
-                ids = chunk.channel_ids & topic_of.keys()
-                if not ids:
-                    continue
-                try:
-                    records = chunk_records(buf, chunk, verify=True)
-                    view = memoryview(records)
-                    for cid in sorted(ids):
-                        if chunk.table is not None:
-                            sel = chunk.table[0] == cid
-                            times, offs, lens = chunk.table[1][sel], chunk.table[2][sel], chunk.table[3][sel]
-                        else:
-                            times, offs, lens = indexed_messages(buf, records, chunk, cid)
-                        payloads = [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]
-                        parts[topic_of[cid]].append((times, payloads))
-                except McapFormatError as err:
-                    for cid in ids:
-                        findings[topic_of[cid]].append(Finding(
-                            "warning", "corrupt_chunk", topic_of[cid],
-                            f"{path.name}: chunk at byte {chunk.records_offset} (log time {chunk.start_time}.."
-                            f"{chunk.end_time} ns) skipped: {err}"))
-            if summ.loose is not None:
-                cids, times, offs, lens = summ.loose
-                for cid, topic in topic_of.items():
-                    sel = cids == cid
-                    if sel.any():
-                        parts[topic].append((times[sel], [buf[o:o + n] for o, n in
-                                                          zip(offs[sel].tolist(), lens[sel].tolist())]))
+            if topic_of:
+                _read_file(path, summ, topic_of, self.verify_crc, parts, findings)
         got = collect(parts)
         return {t: (*got[t], findings[t]) for t in topics}
 
 
-def open_mcap(paths: Sequence[Path], fmt: str = "mcap") -> RawSource:
-    """Open one or several MCAP files as one recording (``fmt`` "mcap" or "rosbag2-mcap")."""
+def _skip(findings: dict[str, list[Finding]], topic: str, path: Path, chunk: ChunkRef, err: Exception) -> None:
+    findings[topic].append(Finding("warning", "corrupt_chunk", topic,
+                                   f"{path.name}: chunk at byte {chunk.records_offset} (log time {chunk.start_time}.."
+                                   f"{chunk.end_time} ns) skipped: {err}"))
+
+
+def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: bool,
+               parts: dict[str, list], findings: dict[str, list[Finding]]) -> None:
+    """Append the wanted channels' (times, payloads) of one file to ``parts``.
+
+    Compressed chunks are decompressed (and CRC-checked) one by one. Messages in
+    uncompressed indexed chunks are located for the whole file at once, as offsets
+    into the memory map, so their chunks' other bytes are never touched (their CRC is
+    checked only with ``verify_crc``, which reads every byte of those chunks).
+    """
+    buf = _map(path)
+    arr = np.frombuffer(buf, np.uint8)
+    prefetch(buf, [(c.records_offset, c.records_offset + c.compressed_size) for c in summ.chunks
+                   if c.channel_ids & topic_of.keys()])
+    mapped: dict[int, list[ChunkRef]] = {cid: [] for cid in topic_of}
+    for chunk in summ.chunks:
+        ids = sorted(chunk.channel_ids & topic_of.keys())
+        if not ids:
+            continue
+        try:
+            if not chunk.compression and chunk.table is None:
+                if chunk.records_offset + chunk.compressed_size > len(buf):
+                    raise McapFormatError("chunk runs past the end of the file")
+                if verify_crc:
+                    chunk_records(buf, chunk, verify=True)
+                for cid in ids:
+                    if cid in chunk.index_offsets:
+                        mapped[cid].append(chunk)
+                continue
+            records = chunk_records(buf, chunk, verify=True)
+            view, carr = memoryview(records), np.frombuffer(records, np.uint8)
+            for cid in ids:
+                if chunk.table is not None:
+                    sel = chunk.table[0] == cid
+                    times, offs, lens = chunk.table[1][sel], chunk.table[2][sel], chunk.table[3][sel]
+                else:
+                    times, rec = index_entries(buf, chunk, cid)
+                    offs, lens = locate(carr, rec, cid, len(carr))
+                parts[topic_of[cid]].append((times, [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+        except McapFormatError as err:
+            for cid in ids:
+                _skip(findings, topic_of[cid], path, chunk, err)
+    for cid, chunks in mapped.items():
+        while chunks:
+            try:
+                times, rec, ends = batch_index(arr, chunks, cid)
+                offs, lens = locate(arr, rec, cid, ends)
+            except McapFormatError:
+                kept = []
+                for chunk in chunks:  # find the damaged chunk(s)
+                    try:
+                        times, rec = index_entries(buf, chunk, cid)
+                        locate(arr, rec + chunk.records_offset, cid, chunk.records_offset + chunk.compressed_size)
+                        kept.append(chunk)
+                    except McapFormatError as err:
+                        _skip(findings, topic_of[cid], path, chunk, err)
+                if len(kept) == len(chunks):  # no single chunk is at fault: report instead of guessing
+                    for chunk in chunks:
+                        _skip(findings, topic_of[cid], path, chunk, McapFormatError("inconsistent message index"))
+                    break
+                chunks = kept
+                continue
+            parts[topic_of[cid]].append((times, [buf[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+            break
+    if summ.loose is not None:
+        cids, times, offs, lens = summ.loose
+        for cid, topic in topic_of.items():
+            sel = cids == cid
+            if sel.any():
+                parts[topic].append((times[sel], [buf[o:o + n] for o, n in zip(offs[sel].tolist(), lens[sel].tolist())]))
+
+
+def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False) -> RawSource:
+    """Open one or several MCAP files as one recording (``fmt`` "mcap" or "rosbag2-mcap").
+
+    ``verify_crc`` also checks the CRC of uncompressed indexed chunks, which reads all
+    their bytes (compressed chunks and walked files are always checked).
+    """
     conns: list[ConnInfo] = []
     summaries: list[Summary] = []
     findings: list[Finding] = []
     starts, ends = [], []
     for i, path in enumerate(paths):
         buf = _map(path)
-        summ, more = _index(path, buf)
+        summ, more = index_mcap(path, buf)
         findings.extend(more)
         summaries.append(summ)
         for cid, ch in summ.channels.items():
@@ -161,4 +186,4 @@ def open_mcap(paths: Sequence[Path], fmt: str = "mcap") -> RawSource:
     channels, keys, more = merge_channels(conns)
     return RawSource(format=fmt, paths=tuple(paths), channels=channels,
                      start_ns=min(starts, default=0), end_ns=max(ends, default=0),
-                     findings=tuple(findings + more), _backend=_McapBackend(paths, summaries, keys))
+                     findings=tuple(findings + more), _backend=_McapBackend(paths, summaries, keys, verify_crc))

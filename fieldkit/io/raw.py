@@ -98,7 +98,15 @@ class _Backend(Protocol):
 
 @dataclass(frozen=True)
 class RawSource:
-    """An opened recording: its channels and a way to read their bytes."""
+    """An opened recording: its channels and a way to read their bytes.
+
+    ``start_ns``/``end_ns`` are the log times of the first and last message (0
+    for a recording without messages). ``findings`` are what opening found:
+    salvage (``truncated``, ``corrupt_chunk``, ``corrupt_record``,
+    ``missing_metadata``), definitions (``missing_definition``,
+    ``definition_fallback``, ``unsupported_encoding``) and ``type_conflict``.
+    Damage only seen while reading bytes is in :attr:`RawTopic.findings`.
+    """
 
     format: str
     paths: tuple[Path, ...]
@@ -136,7 +144,10 @@ class RawSource:
             return {}
         if self._backend is None:
             raise RecordingError(f"{_describe(self.paths)} was not opened with open_raw()")
-        got = self._backend.read(wanted)
+        from fieldkit.io._common import no_gc
+
+        with no_gc():
+            got = self._backend.read(wanted)
         out: dict[str, RawTopic] = {}
         for topic in wanted:
             times, payloads, *rest = got.get(topic, (np.zeros(0, np.int64), []))
@@ -195,12 +206,15 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
             return f"rosbag2-{storage_of(d)}", [d]
         mcaps = sorted(d.glob("*.mcap"))
         dbs = sorted(d.glob("*.db3"))
-        if mcaps and not dbs:
+        bags = sorted(p for p in d.iterdir() if p.is_file() and _suffix(p) == ".bag")
+        if mcaps and not dbs and not bags:
             return "rosbag2-mcap", [d]
-        if dbs and not mcaps:
+        if dbs and not mcaps and not bags:
             return "rosbag2-sqlite3", [d]
-        raise RecordingError(f"{d} is a directory but not a rosbag2 recording (no metadata.yaml and no "
-                             f"single kind of .mcap/.db3 storage files in it); {EXPECTED}")
+        if bags and not mcaps and not dbs:
+            return _detect(bags)  # a directory of split ROS1 bags
+        raise RecordingError(f"{d} is a directory but not a recording (no metadata.yaml, and not one kind of "
+                             f".mcap/.db3/.bag files in it); {EXPECTED}")
     if any(p.is_dir() for p in paths):
         raise RecordingError(f"{_describe(paths)}: give one rosbag2 directory, or one or more files, not both; {EXPECTED}")
     if len(paths) == 1 and paths[0].name == "metadata.yaml":
@@ -227,19 +241,36 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
         if len(paths) == 1 and (paths[0].parent / "metadata.yaml").is_file():
             return _detect([paths[0].parent])
         return "rosbag2-sqlite3", paths
-    # Unknown suffix: sniff the content.
-    head = _head(paths[0])
-    if not head:
-        raise RecordingError(f"{paths[0]} is empty (0 bytes); {EXPECTED}")
-    raise RecordingError(f"{paths[0]}: unknown recording suffix {suffix or '(none)'!r}; {EXPECTED}")
+    # Unknown suffix (a renamed or suffix-less file): sniff the content.
+    kinds = set()
+    for p in paths:
+        head = _head(p)
+        if not head:
+            raise RecordingError(f"{p} is empty (0 bytes); {EXPECTED}")
+        kind = next((k for k, magic in ((".bag", _ROS1_MAGIC), (".mcap", _MCAP_MAGIC), (".db3", _SQLITE_MAGIC))
+                     if head.startswith(magic[:16])), None)
+        if kind is None:
+            raise RecordingError(f"{p}: unknown recording suffix {suffix or '(none)'!r} and its content is not a "
+                                 f"ROS1 bag, MCAP or sqlite3 file; {EXPECTED}")
+        kinds.add(kind)
+    if len(kinds) > 1:
+        raise RecordingError(f"{_describe(paths)}: mixed formats ({', '.join(sorted(kinds))} content)")
+    return {".bag": "ros1", ".mcap": "mcap", ".db3": "rosbag2-sqlite3"}[kinds.pop()], paths
 
 
-def open_raw(paths: str | Path | Sequence[str | Path]) -> RawSource:
+def open_raw(paths: str | Path | Sequence[str | Path], *, verify_crc: bool = False) -> RawSource:
     """Open one recording for raw reading; the format is detected from the path(s).
 
     ``paths`` is a ROS1 ``.bag`` (or several, read as one split recording
     merged in time order), a rosbag2 directory (MCAP or sqlite3 storage), a
     ``.db3`` file or one or more bare ``.mcap`` files.
+
+    MCAP chunk CRCs are checked whenever a chunk's bytes are read anyway
+    (compressed chunks, files walked because their summary is missing).
+    Uncompressed chunks of an indexed file are only checked for structure
+    (every indexed message record has the right opcode, channel and length)
+    unless ``verify_crc`` is true: a CRC reads every byte of the chunk, which
+    would make an unwanted LiDAR topic cost a full read.
 
     Raises:
         RecordingError: the path does not exist, is empty, is not a recording
@@ -253,16 +284,17 @@ def open_raw(paths: str | Path | Sequence[str | Path]) -> RawSource:
         raise RecordingError(f"no recording path given; {EXPECTED}")
     fmt, plist = _detect(plist)
     if fmt == "ros1":
-        from fieldkit.io.ros1file import open_ros1 as opener
-    elif fmt == "mcap":
-        from fieldkit.io.mcapfile import open_mcap as opener
-    else:
-        from functools import partial
+        from fieldkit.io.ros1file import open_ros1
 
+        src = open_ros1(plist)
+    elif fmt == "mcap":
+        from fieldkit.io.mcapfile import open_mcap
+
+        src = open_mcap(plist, verify_crc=verify_crc)
+    else:
         from fieldkit.io.rosbag2dir import open_rosbag2
 
-        opener = partial(open_rosbag2, fmt=fmt)
-    src = opener(plist)
+        src = open_rosbag2(plist, fmt, verify_crc=verify_crc)
     from dataclasses import replace
 
     from fieldkit.io.typestores import definition_findings

@@ -36,13 +36,23 @@ def read_metadata(directory: Path) -> dict[str, Any]:
         if not isinstance(info, dict):
             raise TypeError("not a mapping")
     except Exception as err:
-        raise RecordingError(f"{path} is not rosbag2 metadata ({type(err).__name__}: {err}); {EXPECTED}") from None
+        why = " ".join(str(err).split())[:200]
+        raise RecordingError(f"{path} is not rosbag2 metadata ({type(err).__name__}: {why}); {EXPECTED}") from None
     return info
 
 
 def storage_of(directory: Path) -> str:
-    """Storage plugin named in ``metadata.yaml`` ("mcap" or "sqlite3")."""
-    storage = str(read_metadata(directory).get("storage_identifier", "")).strip()
+    """Storage plugin named in ``metadata.yaml`` ("mcap" or "sqlite3").
+
+    A cheap text search first (the YAML is parsed once, when the recording is opened).
+    """
+    import re
+
+    try:
+        found = re.search(r"^\s*storage_identifier:\s*['\"]?(\w+)", (directory / "metadata.yaml").read_text(), re.M)
+    except (OSError, UnicodeDecodeError):
+        found = None
+    storage = found.group(1) if found else str(read_metadata(directory).get("storage_identifier", "")).strip()
     if storage not in ("mcap", "sqlite3"):
         raise RecordingError(f"{directory}: rosbag2 storage {storage!r} is not supported (fieldkit reads mcap and sqlite3)")
     return storage
@@ -90,6 +100,8 @@ def _sqlite_read(path: Path, ids: dict[int, str]) -> dict[str, tuple[np.ndarray,
         marks = ",".join("?" * len(ids))
         rows = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) "
                            "ORDER BY timestamp", list(ids)).fetchall()
+    except sqlite3.DatabaseError as err:
+        raise RecordingError(f"{path}: damaged rosbag2 sqlite3 database ({err})") from None
     finally:
         con.close()
     acc: dict[str, tuple[list[int], list[bytes]]] = {t: ([], []) for t in ids.values()}
@@ -115,15 +127,13 @@ class _SqliteBackend:
         return collect(parts)
 
 
-def _storage_files(directory: Path, storage: str) -> tuple[list[Path], list[Finding]]:
+def _storage_files(directory: Path, storage: str, info: dict[str, Any] | None) -> tuple[list[Path], list[Finding]]:
     suffix = ".mcap" if storage == "mcap" else ".db3"
-    meta = directory / "metadata.yaml"
-    if not meta.is_file():
+    if info is None:
         files = sorted(directory.glob(f"*{suffix}"))
         return files, [Finding("warning", "missing_metadata", None,
                                f"{directory} has no metadata.yaml (the recorder probably did not close cleanly); "
                                f"read {len(files)} {suffix} file(s) directly")]
-    info = read_metadata(directory)
     names = [PurePath(str(x)).name for x in info.get("relative_file_paths", [])]
     files = [directory / n for n in names]
     findings = []
@@ -131,28 +141,66 @@ def _storage_files(directory: Path, storage: str) -> tuple[list[Path], list[Find
         findings.append(Finding("warning", "missing_file", None,
                                 "storage files listed in metadata.yaml are missing: " + ", ".join(f.name for f in missing)))
         files = [f for f in files if f.exists()]
-    if str(info.get("compression_mode", "") or "").lower() not in ("", "none"):
+    mode = str(info.get("compression_mode", "") or "").lower()
+    if mode not in ("", "none", "message") or mode == "message" and info.get("compression_format") != "zstd":
         raise RecordingError(f"{directory}: compressed rosbag2 recordings "
-                             f"({info.get('compression_mode')}/{info.get('compression_format')}) are not supported; "
+                             f"({info.get('compression_mode')}/{info.get('compression_format')}) are not supported "
+                             "(fieldkit reads uncompressed and zstd message-compressed ones); "
                              "decompress with `ros2 bag convert` first")
     if not files:
         raise RecordingError(f"{directory}: rosbag2 recording without any {suffix} storage file")
     return files, findings
 
 
-def open_rosbag2(paths: Sequence[Path], fmt: str) -> RawSource:
+class _Unzstd:
+    """Backend wrapper for zstd message compression (``compression_mode: message``)."""
+
+    def __init__(self, inner: object) -> None:
+        self.inner = inner
+
+    def read(self, topics: Sequence[str]) -> dict[str, tuple]:
+        import zstandard
+
+        out = {}
+        dec = zstandard.ZstdDecompressor()
+        for topic, (times, payloads, *rest) in self.inner.read(topics).items():
+            findings = list(rest[0]) if rest else []
+            plain, keep = [], []
+            for i, p in enumerate(payloads):
+                try:
+                    plain.append(dec.decompress(p))
+                    keep.append(i)
+                except zstandard.ZstdError as err:
+                    findings.append(Finding("warning", "corrupt_message", topic,
+                                            f"message at log time {times[i]} ns does not decompress ({err}); skipped"))
+            out[topic] = (np.asarray(times)[keep], plain, findings)
+        return out
+
+
+def open_rosbag2(paths: Sequence[Path], fmt: str, verify_crc: bool = False) -> RawSource:
     """Open a rosbag2 directory (or bare ``.db3`` files when ``paths`` are files)."""
+    from dataclasses import replace
+
+    directory = paths[0] if len(paths) == 1 and paths[0].is_dir() else None
+    info = read_metadata(directory) if directory and (directory / "metadata.yaml").is_file() else None
+    src = _open_storage(paths, fmt, verify_crc, info)
+    if info and str(info.get("compression_mode", "") or "").lower() == "message":
+        src = replace(src, _backend=_Unzstd(src._backend))
+    return src
+
+
+def _open_storage(paths: Sequence[Path], fmt: str, verify_crc: bool, info: dict[str, Any] | None) -> RawSource:
     storage = fmt.removeprefix("rosbag2-")
     if len(paths) == 1 and paths[0].is_dir():
         directory = paths[0]
-        files, findings = _storage_files(directory, storage)
+        files, findings = _storage_files(directory, storage, info)
         shown: tuple[Path, ...] = (directory,)
     else:
         files, findings, shown = list(paths), [], tuple(paths)
     if storage == "mcap":
         from fieldkit.io.mcapfile import open_mcap
 
-        src = open_mcap(files, fmt=fmt)
+        src = open_mcap(files, fmt=fmt, verify_crc=verify_crc)
         return RawSource(format=fmt, paths=shown, channels=src.channels, start_ns=src.start_ns, end_ns=src.end_ns,
                          findings=tuple(findings) + src.findings, _backend=src._backend)
     conns: list[ConnInfo] = []
