@@ -10,12 +10,16 @@ sample topics — /vessel/odom (nav_msgs/Odometry, 100 Hz), /imu/data (sensor_ms
 
 * raw read: bytes/s of reading the file once (plain ``read`` in 8 MB blocks);
 * rosbags: ``AnyReader`` + ``deserialize`` loop over the analysis topics (msgs/s, wall time);
-* fieldkit: ``open_raw`` + ``read`` + ``decode_topic`` of the same topics (msgs/s, wall time),
-  the ratio to rosbags, and the ratio to the raw read;
+* fieldkit read+decode: ``open_raw`` + ``read`` + ``decode_topic`` of the same topics (msgs/s,
+  wall time), its ratio to the rosbags loop and to the raw read;
+* fieldkit import: the whole ``fieldkit import`` pipeline of the same topics —
+  ``open_recording(path)`` (guessed mapping, frames, audit) + ``rec.aligned()`` — with the same
+  ratios, and, timed separately, writing its parquet/JSON outputs (``export_tables``);
 * decode only: per topic, rosbags' deserializer over in-memory payloads vs ``decode_topic``.
 
 Targets (issue 4): decoding >= 10x faster than the rosbags loop (>= 1 M msg/s for Odometry);
-whole read of the analysis topics <= 2x the time to read the file's bytes once.
+whole import <= 2x the time to read the file's bytes once. With ``--cold`` every measurement is
+also made with the recording evicted from the page cache first (``posix_fadvise DONTNEED``).
 
     python scripts/bench_import.py                 # ~1 GB files, full run
     python scripts/bench_import.py --size-mb 100   # quick run
@@ -35,6 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from fieldkit.io import open_recording  # noqa: E402
 from fieldkit.io.decode import decode_topic  # noqa: E402
 from fieldkit.io.raw import open_raw  # noqa: E402
 from fieldkit.io.typestores import default_store  # noqa: E402
@@ -172,6 +177,23 @@ def fieldkit_read(path: Path) -> tuple[float, int, dict]:
     return time.perf_counter() - t, sum(len(r.payloads) for r in raw.values()), cols
 
 
+def fieldkit_import(path: Path) -> tuple[float, int, object]:
+    """What ``fieldkit import`` computes: open_recording (guessed mapping) + the aligned table."""
+    t = time.perf_counter()
+    rec = open_recording(path)
+    table = rec.aligned()
+    return time.perf_counter() - t, sum(s["count"] for s in rec.meta["topics"] if s["topic"] in ANALYSIS), (rec, table)
+
+
+def export(rec, out: Path) -> float:
+    """Seconds to write the import's outputs (aligned + role parquets, audit.json)."""
+    from fieldkit.io.export import export_tables
+
+    t = time.perf_counter()
+    export_tables(rec, out)
+    return time.perf_counter() - t
+
+
 def decode_only(path: Path, repeat: int) -> list[tuple[str, int, float, float]]:
     """Per topic: messages, rosbags deserializer seconds, decode_topic seconds (payloads in memory, best of N)."""
     src = open_raw(path)
@@ -231,9 +253,14 @@ def main() -> None:
     args.dir.mkdir(parents=True, exist_ok=True)
     r2, r1 = generate(args.dir, args.size_mb, args.duration)
     modes = [False, True] if args.cold else [False]
-    print(f"\nbest of {args.repeat}; analysis topics: {', '.join(ANALYSIS)}")
-    print(f"{'file':34s} {'cache':5s} {'MB':>6s} {'raw read':>17s} {'rosbags loop':>22s} {'fieldkit read+decode':>24s}"
-          f" {'vs rosbags':>10s} {'vs raw':>7s}")
+    print(f"\nbest of {args.repeat} (cold rosbags loop: 1 run); analysis topics: {', '.join(ANALYSIS)}")
+    head = (f"{'file':26s} {'cache':5s} {'MB':>5s} | {'raw read':>16s} | {'rosbags loop':>20s} | "
+            f"{'fieldkit read+decode':>33s} | {'fieldkit import (open_recording+aligned)':>42s} | {'parquet':>7s}")
+    print(head)
+    print(f"{'':26s} {'':5s} {'':5s} | {'s':>6s} {'GB/s':>9s} | {'s':>6s} {'kmsg/s':>13s} | {'s':>6s} "
+          f"{'kmsg/s':>10s} {'/rosbags':>8s} {'/raw':>6s} | {'s':>6s} {'kmsg/s':>10s} {'/rosbags':>8s} "
+          f"{'/raw':>6s}       | {'s':>7s}")
+    out = args.dir / "import_out"
     for path in (r2, r1):
         for cold in modes:
             raw_read(path)
@@ -241,11 +268,16 @@ def main() -> None:
             t_ros, n_ros = best(rosbags_loop, path, 1 if cold else args.repeat, cold)
             fieldkit_read(path)  # warm the typestore cache (one-off code generation)
             t_fk, n_fk, _cols = best(fieldkit_read, path, args.repeat, cold)
-            if n_fk != n_ros:
-                raise SystemExit(f"message counts differ: fieldkit {n_fk}, rosbags {n_ros}")
-            print(f"{path.name:34s} {'cold' if cold else 'hot':5s} {nbytes / 2**20:6.0f} {t_raw:6.2f} s "
-                  f"{nbytes / t_raw / 2**30:5.2f} GB/s {t_ros:6.2f} s {n_ros / t_ros / 1e3:7.0f} kmsg/s "
-                  f"{t_fk:6.2f} s {n_fk / t_fk / 1e3:8.0f} kmsg/s {t_ros / t_fk:9.1f}x {t_fk / t_raw:6.2f}x")
+            fieldkit_import(path)
+            t_imp, n_imp, (rec, _table) = best(fieldkit_import, path, args.repeat, cold)
+            if not n_fk == n_ros == n_imp:
+                raise SystemExit(f"message counts differ: fieldkit {n_fk}, import {n_imp}, rosbags {n_ros}")
+            t_out = min(export(rec, out) for _ in range(args.repeat))
+            print(f"{path.name:26s} {'cold' if cold else 'warm':5s} {nbytes / 2**20:5.0f} | {t_raw:6.3f} "
+                  f"{nbytes / t_raw / 1e9:9.2f} | {t_ros:6.2f} {n_ros / t_ros / 1e3:13.0f} | {t_fk:6.3f} "
+                  f"{n_fk / t_fk / 1e3:10.0f} {t_ros / t_fk:7.1f}x {t_fk / t_raw:5.2f}x | {t_imp:6.3f} "
+                  f"{n_imp / t_imp / 1e3:10.0f} {t_ros / t_imp:7.1f}x {t_imp / t_raw:5.2f}x       | {t_out:7.3f}")
+    shutil.rmtree(out, ignore_errors=True)
     print(f"\n{'decode only (payloads in memory)':34s} {'topic':20s} {'msgs':>7s} {'rosbags':>14s} "
           f"{'fieldkit':>14s} {'speed-up':>9s}")
     for path in (r2, r1):
