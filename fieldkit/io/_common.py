@@ -58,18 +58,27 @@ def merge_channels(conns: Sequence[ConnInfo]) -> tuple[tuple[Channel, ...], dict
     return tuple(channels), keys, findings
 
 
-def collect(parts: dict[str, list[tuple[np.ndarray, list]]]) -> dict[str, tuple[np.ndarray, list]]:
-    """Concatenate per-topic parts (times, payloads) read from several files or chunks."""
-    out: dict[str, tuple[np.ndarray, list]] = {}
+def collect(parts: dict[str, list[tuple[np.ndarray, Sequence]]]) -> dict[str, tuple[np.ndarray, Sequence]]:
+    """Concatenate per-topic parts (times, payloads) read from several files or chunks.
+
+    Parts whose payloads are all :class:`~fieldkit.io.payloads.Payloads` stay one
+    ``Payloads``; anything else becomes a list.
+    """
+    from fieldkit.io.payloads import Payloads
+
+    out: dict[str, tuple[np.ndarray, Sequence]] = {}
     for topic, chunks in parts.items():
         if not chunks:
             out[topic] = (np.zeros(0, np.int64), [])
         elif len(chunks) == 1:
-            out[topic] = (np.asarray(chunks[0][0], np.int64), list(chunks[0][1]))
+            ps = chunks[0][1]
+            out[topic] = (np.asarray(chunks[0][0], np.int64), ps if isinstance(ps, Payloads) else list(ps))
         else:
             times = np.concatenate([np.asarray(t, np.int64) for t, _ in chunks])
-            payloads = [p for _, ps in chunks for p in ps]
-            out[topic] = (times, payloads)
+            if all(isinstance(ps, Payloads) for _, ps in chunks):
+                out[topic] = (times, Payloads.concat([ps for _, ps in chunks]))
+            else:
+                out[topic] = (times, [p for _, ps in chunks for p in ps])
     return out
 
 

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from fieldkit.io.decode_generic import Leaf, leaves, merge_parts
+from fieldkit.io.payloads import payload_lengths, payload_rows
 
 __all__ = ["BulkMismatch", "decode_bulk", "bulk_supported"]
 
@@ -350,19 +351,15 @@ def decode_bulk(store: Any, msgtype: str, encoding: str, payloads: Sequence[byte
     cols = leaves(store, msgtype)
     n = len(payloads)
     cdr = encoding == "cdr"
-    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    lengths = payload_lengths(payloads)
     if n == 0:
         groups = [(np.zeros(0, np.int64), np.zeros((0, 8), np.uint8))]
     elif np.all(lengths == lengths[0]):
-        groups = [(np.arange(n), np.frombuffer(b"".join(payloads), np.uint8).reshape(n, int(lengths[0])))]
+        groups = [(np.arange(n), payload_rows(payloads, np.arange(n), int(lengths[0])))]
     else:
         order = np.argsort(lengths, kind="stable")
         bounds = np.flatnonzero(np.diff(lengths[order])) + 1
-        groups = []
-        for idx in np.split(order, bounds):
-            length = int(lengths[idx[0]])
-            buf = b"".join([payloads[i] for i in idx])
-            groups.append((idx, np.frombuffer(buf, np.uint8).reshape(len(idx), length)))
+        groups = [(idx, payload_rows(payloads, idx, int(lengths[idx[0]]))) for idx in np.split(order, bounds)]
     parts = []
     for idx, m in groups:
         if cdr and len(idx):

@@ -71,11 +71,12 @@ class ChunkRef:
     compressed_size: int
     uncompressed_size: int
     compression: str
-    crc: int
+    crc: int | None
     start_time: int
     end_time: int
     index_offsets: dict[int, int] = field(default_factory=dict)
     table: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    crc_offset: int = -1
 
     @property
     def channel_ids(self) -> set[int]:
@@ -188,8 +189,8 @@ def read_summary(buf: memoryview) -> Summary | None:
             records_offset = cstart + 9 + 8 + 8 + 8 + 4 + 4 + len(comp.encode()) + 8
             if records_offset + csize > size or any(not 0 < v < size for v in offsets.values()):
                 return None  # a damaged chunk index: walk the records instead
-            crc = _U32.unpack_from(buf, cstart + 9 + 24)[0] if cstart + 9 + 28 <= size else 0
-            out.chunks.append(ChunkRef(records_offset, csize, usize, comp, crc, start, end, offsets))
+            out.chunks.append(ChunkRef(records_offset, csize, usize, comp, None, start, end, offsets,
+                                       crc_offset=cstart + 9 + 24))
             has_chunk_index = True
         elif op == OP_STATISTICS:
             count = c.u64()
@@ -245,6 +246,9 @@ def chunk_records(buf: memoryview, chunk: ChunkRef, verify: bool) -> bytes | mem
         raise McapFormatError("chunk runs past the end of the file")
     records = decompress(chunk, buf[chunk.records_offset:end])
     if verify or chunk.compression:
+        if chunk.crc is None:  # read lazily from the chunk header (see ChunkRef)
+            at = chunk.crc_offset
+            chunk.crc = _U32.unpack_from(buf, at)[0] if 0 <= at and at + 4 <= len(buf) else 0
         check_crc(chunk, records)
     return records
 

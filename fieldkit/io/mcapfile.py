@@ -34,6 +34,7 @@ from fieldkit.io.mcap_records import (
     index_entries,
     locate,
 )
+from fieldkit.io.payloads import Payloads
 from fieldkit.io.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
 from fieldkit.io.salvage import index_mcap
@@ -123,7 +124,7 @@ def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: 
                 else:
                     times, rec = index_entries(buf, chunk, cid)
                     offs, lens = locate(carr, rec, cid, len(carr))
-                parts[topic_of[cid]].append((times, [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+                parts[topic_of[cid]].append((times, Payloads.spans(view, offs, lens)))
         except McapFormatError as err:
             for cid in ids:
                 _skip(findings, topic_of[cid], path, chunk, err)
@@ -147,14 +148,14 @@ def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: 
                     break
                 chunks = kept
                 continue
-            parts[topic_of[cid]].append((times, [buf[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+            parts[topic_of[cid]].append((times, Payloads.spans(buf, offs, lens)))
             break
     if summ.loose is not None:
         cids, times, offs, lens = summ.loose
         for cid, topic in topic_of.items():
             sel = cids == cid
             if sel.any():
-                parts[topic].append((times[sel], [buf[o:o + n] for o, n in zip(offs[sel].tolist(), lens[sel].tolist())]))
+                parts[topic].append((times[sel], Payloads.spans(buf, offs[sel], lens[sel])))
 
 
 def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False) -> RawSource:

@@ -165,6 +165,14 @@ def open_recording(paths: str | Path | Sequence[str | Path],
         RecordingError: Not a recording, a mapped topic missing, a mapped field missing.
         ConfigError: An invalid mapping.
     """
+    from fieldkit.io._common import no_gc
+
+    with no_gc():  # hundreds of thousands of acyclic payload views: collections would only rescan them
+        return _open_recording(paths, mapping, guess)
+
+
+def _open_recording(paths: str | Path | Sequence[str | Path],
+                    mapping: TopicMapping | Mapping[str, Any] | str | Path | None, guess: bool) -> Recording:
     from fieldkit.io.decode import DecodeError, decode_topic
     from fieldkit.io.raw import open_raw
 

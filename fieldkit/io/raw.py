@@ -75,6 +75,10 @@ class Channel:
 class RawTopic:
     """The serialized messages of one topic, sorted by log time.
 
+    ``payloads`` is a sequence of ``bytes``/``memoryview`` objects: a list, or (for
+    memory-mapped and chunked files) a :class:`~fieldkit.io.payloads.Payloads` that
+    stores them as spans of a few buffers and makes each memoryview on access.
+
     ``findings`` holds what went wrong while reading this topic's bytes (a
     chunk skipped because its CRC or compression is bad): problems that are
     only seen when the bytes are read, unlike ``RawSource.findings``.
@@ -82,7 +86,7 @@ class RawTopic:
 
     channel: Channel
     log_time_ns: np.ndarray
-    payloads: list[bytes] | list[memoryview]
+    payloads: Sequence[bytes | memoryview]
     findings: tuple[Finding, ...] = ()
 
     def __len__(self) -> int:
@@ -156,7 +160,7 @@ class RawSource:
             if len(times) > 1 and np.any(np.diff(times) < 0):
                 order = np.argsort(times, kind="stable")
                 times = times[order]
-                payloads = [payloads[i] for i in order]
+                payloads = payloads.take(order) if hasattr(payloads, "take") else [payloads[i] for i in order]
             out[topic] = RawTopic(chans[topic], times, payloads, findings)
         return out
 

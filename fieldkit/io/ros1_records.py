@@ -14,7 +14,7 @@ import numpy as np
 
 __all__ = ["MAGIC", "BagError", "Conn", "Chunk", "read_fields", "read_record", "record_op", "u32_field",
            "time_field", "read_connection", "decompress_chunk", "chunk_messages", "locate_messages",
-           "index_entries", "OP_MSG", "OP_BAG_HEADER", "OP_INDEX", "OP_CHUNK", "OP_CHUNK_INFO", "OP_CONNECTION"]
+           "index_entries", "same_layout_fields", "gather_u32", "OP_MSG", "OP_BAG_HEADER", "OP_INDEX", "OP_CHUNK", "OP_CHUNK_INFO", "OP_CONNECTION"]
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MSG, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
@@ -179,3 +179,49 @@ def locate_messages(arr: np.ndarray, rec: np.ndarray, ends: np.ndarray | int) ->
     if np.any(dpos + 4 + dl > ends):
         raise BagError("message data runs past the chunk")
     return dpos + 4, dl
+
+
+def same_layout_fields(arr: np.ndarray, starts: np.ndarray) -> dict[str, np.ndarray] | None:
+    """Header fields of many records at once, when they all share one header layout.
+
+    ``starts`` are record offsets in ``arr`` (the bag's bytes). Writers emit the
+    chunk and index-data records of a bag with one field order and fixed-size
+    values, so their headers differ only in the value bytes. The first header is
+    parsed; every other header must carry the same length prefixes, names and
+    ``=`` bytes at the same places (checked byte for byte). Returns ``name ->
+    (n, value length) uint8`` values, or None when the headers differ in layout
+    (the caller then parses them one by one).
+    """
+    n = len(starts)
+    if not n or np.any(starts + 8 > len(arr)):
+        return None
+    hl = gather_u32(arr, starts)
+    if np.any(hl != hl[0]) or np.any(starts + 8 + hl > len(arr)):
+        return None
+    width = int(hl[0])
+    heads = arr[(starts + 4)[:, None] + np.arange(width)]
+    first = heads[0].tobytes()
+    fixed = np.ones(width, bool)
+    spans: dict[str, tuple[int, int]] = {}
+    p = 0
+    while p < width:  # walk the first header's fields in order
+        if p + 4 > width:
+            return None
+        size = _U32.unpack_from(first, p)[0]
+        eq = first.find(b"=", p + 4, p + 4 + size)
+        if eq < 0 or p + 4 + size > width:
+            return None
+        name = first[p + 4:eq].decode("ascii", "replace")
+        if name in spans:
+            return None
+        spans[name] = (eq + 1, p + 4 + size)
+        fixed[eq + 1:p + 4 + size] = False
+        p += 4 + size
+    if np.any(heads[:, fixed] != heads[0, fixed]):
+        return None
+    return {name: heads[:, a:b] for name, (a, b) in spans.items()}
+
+
+def gather_u32(arr: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Little-endian uint32 at every offset ``at`` of ``arr`` (as int64)."""
+    return arr[np.asarray(at, np.int64)[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)

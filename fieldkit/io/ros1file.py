@@ -30,6 +30,7 @@ from fieldkit.io._common import (
     merge_channels,
     prefetch,
 )
+from fieldkit.io.payloads import Payloads
 from fieldkit.io.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
 from fieldkit.io.ros1_records import (
@@ -43,11 +44,13 @@ from fieldkit.io.ros1_records import (
     Chunk,
     Conn,
     decompress_chunk,
+    gather_u32,
     index_entries,
     locate_messages,
     read_connection,
     read_record,
     record_op,
+    same_layout_fields,
     time_field,
     u32_field,
 )
@@ -92,23 +95,81 @@ def _read_index(buf: memoryview, index_pos: int) -> tuple[dict[int, Conn], list[
             cpos = struct.unpack_from("<Q", header["chunk_pos"])[0]
             chunks.append(Chunk(cpos, "", 0, 0, 0, counts, time_field(header["start_time"]), time_field(header["end_time"])))
         pos = end
-    for ch in chunks:
-        header, data, dl, end = read_record(buf, ch.pos)
-        if record_op(header) != OP_CHUNK:
-            raise BagError(f"no chunk record at byte {ch.pos}")
-        ch.compression, ch.size, ch.data, ch.length = header["compression"].decode(), u32_field(header, "size"), data, dl
-        index: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        pos = end
-        for _ in range(len(ch.counts)):
-            header, data, dl, pos = read_record(buf, pos)
-            if record_op(header) != OP_INDEX:
-                raise BagError(f"chunk at byte {ch.pos} is not followed by its index records")
-            n = u32_field(header, "count")
-            if 12 * n > dl:
-                raise BagError(f"index record at byte {pos} is shorter than its count")
-            index[u32_field(header, "conn")] = (data, n)
-        ch.index = index
+    if not _chunk_layouts_fast(np.frombuffer(buf, np.uint8), chunks):
+        for ch in chunks:
+            _chunk_layout(buf, ch)
     return conns, chunks
+
+
+def _chunk_layout(buf: memoryview, ch: Chunk) -> None:
+    """Fill in a chunk's compression, sizes and per-connection index (record by record)."""
+    header, data, dl, end = read_record(buf, ch.pos)
+    if record_op(header) != OP_CHUNK:
+        raise BagError(f"no chunk record at byte {ch.pos}")
+    ch.compression, ch.size, ch.data, ch.length = header["compression"].decode(), u32_field(header, "size"), data, dl
+    index: dict[int, tuple[int, int]] = {}
+    pos = end
+    for _ in range(len(ch.counts)):
+        header, data, dl, pos = read_record(buf, pos)
+        if record_op(header) != OP_INDEX:
+            raise BagError(f"chunk at byte {ch.pos} is not followed by its index records")
+        n = u32_field(header, "count")
+        if 12 * n > dl:
+            raise BagError(f"index record at byte {pos} is shorter than its count")
+        index[u32_field(header, "conn")] = (data, n)
+    ch.index = index
+
+
+def _u32s(values: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(values).view("<u4")[:, 0].astype(np.int64)
+
+
+def _chunk_layouts_fast(arr: np.ndarray, chunks: list[Chunk]) -> bool:
+    """:func:`_chunk_layout` for all chunks at once, vectorised over chunks that share header layouts.
+
+    Returns False (nothing changed) when the headers differ in layout or do not fit; the
+    caller then reads them record by record, which also names what is wrong.
+    """
+    if not chunks:
+        return True
+    size = len(arr)
+    pos = np.asarray([ch.pos for ch in chunks], np.int64)
+    f = same_layout_fields(arr, pos)
+    if f is None or not {"op", "compression", "size"} <= f.keys() or f["op"].shape[1] != 1 \
+            or f["size"].shape[1] != 4 or np.any(f["op"][:, 0] != OP_CHUNK):
+        return False
+    comps = f["compression"]
+    if np.any(comps != comps[0]):
+        return False
+    compression = comps[0].tobytes().decode("ascii", "replace")
+    hl = gather_u32(arr, pos)
+    data = pos + 8 + hl
+    dl = gather_u32(arr, pos + 4 + hl)
+    if np.any(data + dl > size):
+        return False
+    usize = _u32s(f["size"])
+    nconn = np.asarray([len(ch.counts) for ch in chunks])
+    at = data + dl
+    index: list[dict[int, tuple[int, int]]] = [{} for _ in chunks]
+    for j in range(int(nconn.max())):
+        act = np.flatnonzero(nconn > j)
+        q = at[act]
+        g = same_layout_fields(arr, q)
+        if g is None or not {"op", "conn", "count"} <= g.keys() or g["op"].shape[1] != 1 \
+                or g["conn"].shape[1] != 4 or g["count"].shape[1] != 4 or np.any(g["op"][:, 0] != OP_INDEX):
+            return False
+        ihl = gather_u32(arr, q)
+        idata = q + 8 + ihl
+        idl = gather_u32(arr, q + 4 + ihl)
+        conn, count = _u32s(g["conn"]), _u32s(g["count"])
+        if np.any(12 * count > idl) or np.any(idata + idl > size):
+            return False
+        for a, c, n, d in zip(act.tolist(), conn.tolist(), count.tolist(), idata.tolist()):
+            index[a][c] = (d, n)
+        at[act] = idata + idl
+    for ch, d, length, us, idx in zip(chunks, data.tolist(), dl.tolist(), usize.tolist(), index):
+        ch.compression, ch.size, ch.data, ch.length, ch.index = compression, us, d, length, idx
+    return True
 
 
 def _open_bag(path: Path) -> _Bag:
@@ -182,7 +243,7 @@ def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findi
                 else:
                     times, rec = index_entries(buf, *ch.index[cid])
                     offs, lens = locate_messages(carr, rec, len(carr))
-                parts[topic_of[cid]].append((times, [view[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+                parts[topic_of[cid]].append((times, Payloads.spans(view, offs, lens)))
         except (BagError, KeyError) as err:
             for cid in ids:
                 _skip(findings, topic_of[cid], bag, ch, err)
@@ -201,7 +262,7 @@ def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findi
                         _skip(findings, topic_of[cid], bag, ch, err)
                 chunks = kept
                 continue
-            parts[topic_of[cid]].append((times, [buf[o:o + n] for o, n in zip(offs.tolist(), lens.tolist())]))
+            parts[topic_of[cid]].append((times, Payloads.spans(buf, offs, lens)))
             break
 
 
