@@ -111,28 +111,35 @@ def no_gc() -> Iterator[None]:
             gc.enable()
 
 
-def prefetch(buf: memoryview, ranges: Sequence[tuple[int, int]]) -> None:
-    """Ask the kernel to read ``[start, end)`` byte ranges of a memory-mapped file ahead (MADV_WILLNEED).
+def prefetch(buf: memoryview, starts: Sequence[int] | np.ndarray, ends: Sequence[int] | np.ndarray,
+             gap: int = 0) -> None:
+    """Ask the kernel to read the byte ranges ``[starts[i], ends[i])`` of a memory-mapped file ahead.
 
-    On a cold page cache this turns the page faults of scattered message reads into
-    large asynchronous reads of just the chunks that hold wanted messages. Adjacent
-    ranges are merged; platforms without madvise are left alone.
+    ``MADV_WILLNEED`` starts asynchronous reads of just those pages, so on a cold page
+    cache the bytes that will be touched arrive in parallel instead of one synchronous
+    page fault (and its read-around window) at a time. Ranges closer than ``gap``
+    bytes (at least one page) are merged into one request. Platforms without madvise,
+    and buffers that are not memory maps, are left alone.
     """
     import mmap
 
     mm = buf.obj
-    if not isinstance(mm, mmap.mmap) or not hasattr(mm, "madvise") or not ranges:
+    if not isinstance(mm, mmap.mmap) or not hasattr(mm, "madvise") or not len(starts):
         return
     page = mmap.PAGESIZE
-    merged: list[list[int]] = []
     size = len(mm)
-    for start, end in sorted((max(0, s), min(e, size)) for s, e in ranges if 0 <= s < size):
-        start -= start % page
-        if merged and start <= merged[-1][1] + page:
-            merged[-1][1] = max(merged[-1][1], end)
-        else:
-            merged.append([start, end])
-    for start, end in merged:
+    lo = np.clip(np.asarray(starts, np.int64), 0, size)
+    hi = np.clip(np.asarray(ends, np.int64), 0, size)
+    keep = hi > lo
+    if not keep.any():
+        return
+    order = np.argsort(lo[keep], kind="stable")
+    lo, hi = lo[keep][order] // page * page, hi[keep][order]
+    reach = np.maximum.accumulate(hi)
+    new = np.r_[True, lo[1:] > reach[:-1] + max(gap, page)]
+    first = np.flatnonzero(new)
+    last = np.r_[first[1:], len(lo)] - 1
+    for start, end in zip(lo[first].tolist(), reach[last].tolist()):
         try:
             mm.madvise(mmap.MADV_WILLNEED, start, end - start)
         except (OSError, ValueError, OverflowError):

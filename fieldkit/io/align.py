@@ -43,6 +43,49 @@ def default_max_gap(t_s: np.ndarray) -> float:
     return max(MIN_GAP_S, 3.0 / rate) if rate > 0 else MIN_GAP_S
 
 
+class _Plan:
+    """Where target times fall among finite, de-duplicated source samples (shared by columns)."""
+
+    def __init__(self, t_src: np.ndarray, keep: np.ndarray, t_new: np.ndarray, max_gap_s: float, method: str) -> None:
+        if method not in ("linear", "previous"):
+            raise ValueError(f"unknown resampling method {method!r}")
+        t = t_src[keep]
+        sel = np.flatnonzero(keep)
+        if len(t) > 1:
+            last = np.r_[np.diff(t) > 0, True]  # of equal stamps keep the last
+            t, sel = t[last], sel[last]
+        self.t, self.sel, self.method, self.t_new = t, sel, method, t_new
+        if len(t) == 0:
+            self.ok = np.zeros(len(t_new), dtype=bool)
+            return
+        i = np.searchsorted(t, t_new + _TIME_EPS_S, side="right") - 1
+        inside = i >= 0
+        ii = np.clip(i, 0, len(t) - 1)
+        if method == "previous":
+            self.ok = inside & (t_new - t[ii] <= max_gap_s + _TIME_EPS_S)
+            self.ii = ii
+        else:
+            exact = inside & (np.abs(t_new - t[ii]) <= _TIME_EPS_S)
+            nxt = np.clip(ii + 1, 0, len(t) - 1)
+            self.ok = exact | (inside & (ii + 1 < len(t)) & (t[nxt] - t[ii] <= max_gap_s + _TIME_EPS_S))
+
+    def apply(self, values: np.ndarray, angle: bool) -> np.ndarray:
+        out = np.full(len(self.t_new), np.nan)
+        if len(self.t) == 0:
+            return out
+        v = values[self.sel]
+        if angle:
+            v = np.unwrap(v)
+        ok = self.ok
+        if self.method == "previous":
+            out[ok] = v[self.ii[ok]]
+        else:
+            out[ok] = np.interp(self.t_new[ok], self.t, v)
+        if angle:
+            out[ok] = wrap_angle(out[ok])
+        return out
+
+
 def resample(t_src: np.ndarray, values: np.ndarray, t_new: np.ndarray, max_gap_s: float, *,
              method: str = "linear", angle: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Values of one column at ``t_new`` and a mask of where they are backed by data.
@@ -57,34 +100,9 @@ def resample(t_src: np.ndarray, values: np.ndarray, t_new: np.ndarray, max_gap_s
     """
     t_src = np.asarray(t_src, float)
     values = np.asarray(values, float)
-    keep = np.isfinite(values) & np.isfinite(t_src)
-    t_src, values = t_src[keep], values[keep]
-    if len(t_src) > 1:
-        last = np.r_[np.diff(t_src) > 0, True]  # of equal stamps keep the last
-        t_src, values = t_src[last], values[last]
-    out = np.full(len(t_new), np.nan)
-    ok = np.zeros(len(t_new), dtype=bool)
-    if len(t_src) == 0:
-        return out, ok
-    if angle:
-        values = np.unwrap(values)
-    i = np.searchsorted(t_src, t_new + _TIME_EPS_S, side="right") - 1
-    inside = i >= 0
-    ii = np.clip(i, 0, len(t_src) - 1)
-    if method == "previous":
-        ok = inside & (t_new - t_src[ii] <= max_gap_s + _TIME_EPS_S)
-        out[ok] = values[ii[ok]]
-    elif method == "linear":
-        exact = inside & (np.abs(t_new - t_src[ii]) <= _TIME_EPS_S)
-        nxt = np.clip(ii + 1, 0, len(t_src) - 1)
-        bridged = inside & (ii + 1 < len(t_src)) & (t_src[nxt] - t_src[ii] <= max_gap_s + _TIME_EPS_S)
-        ok = exact | bridged
-        out[ok] = np.interp(t_new[ok], t_src, values)
-    else:
-        raise ValueError(f"unknown resampling method {method!r}")
-    if angle:
-        out[ok] = wrap_angle(out[ok])
-    return out, ok
+    t_new = np.asarray(t_new, float)
+    plan = _Plan(t_src, np.isfinite(values) & np.isfinite(t_src), t_new, max_gap_s, method)
+    return plan.apply(values, angle), plan.ok
 
 
 def _block(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_new: np.ndarray, max_gap: float | None,
@@ -92,10 +110,18 @@ def _block(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_new: np.nd
     t_src = df.index.to_numpy(dtype=float)
     gap = default_max_gap(t_src) if max_gap is None else max_gap
     cols, ok_all = {}, np.ones(len(t_new), dtype=bool)
+    shared: _Plan | None = None  # columns without NaN/Inf share one plan
     for c in columns:
         if c not in df:
             continue
-        vals, ok = resample(t_src, df[c].to_numpy(dtype=float), t_new, gap, method=method, angle=(c == "psi"))
+        values = df[c].to_numpy(dtype=float)
+        finite = np.isfinite(values)
+        if finite.all():
+            if shared is None:
+                shared = _Plan(t_src, np.isfinite(t_src), t_new, gap, method)
+            vals, ok = shared.apply(values, c == "psi"), shared.ok
+        else:
+            vals, ok = resample(t_src, values, t_new, gap, method=method, angle=(c == "psi"))
         cols[prefix + c] = vals
         ok_all &= ok
     return cols, ok_all

@@ -41,6 +41,8 @@ from fieldkit.io.salvage import index_mcap
 
 __all__ = ["open_mcap"]
 
+_PAGE = 4096  # bytes read ahead from the start of a wanted message record (most analysis messages are smaller)
+_MERGE_GAP = 32 << 10  # read-ahead requests closer than this are merged
 _SCHEMA_FORMATS = {"ros2msg": "msg", "ros1msg": "msg", "ros2idl": "idl", "jsonschema": "jsonschema"}
 
 
@@ -98,8 +100,12 @@ def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: 
     """
     buf = _map(path)
     arr = np.frombuffer(buf, np.uint8)
-    prefetch(buf, [(c.records_offset, c.records_offset + c.compressed_size) for c in summ.chunks
-                   if c.channel_ids & topic_of.keys()])
+    wanted = [c for c in summ.chunks if c.channel_ids & topic_of.keys()]
+    whole = [c for c in wanted if c.compression or c.table is not None or verify_crc]
+    prefetch(buf, [c.records_offset for c in whole], [c.records_offset + c.compressed_size for c in whole])
+    at = np.asarray([c.index_offsets[cid] for c in wanted if not (c.compression or c.table is not None)
+                     for cid in topic_of if cid in c.index_offsets], np.int64)
+    prefetch(buf, at, at + _PAGE)  # message index records first: they say which pages hold the messages
     mapped: dict[int, list[ChunkRef]] = {cid: [] for cid in topic_of}
     for chunk in summ.chunks:
         ids = sorted(chunk.channel_ids & topic_of.keys())
@@ -128,10 +134,20 @@ def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: 
         except McapFormatError as err:
             for cid in ids:
                 _skip(findings, topic_of[cid], path, chunk, err)
+    first: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for cid, chunks in mapped.items():
+        if chunks:
+            try:
+                first[cid] = batch_index(arr, chunks, cid)
+            except McapFormatError:
+                pass  # found and reported chunk by chunk below
+    if first:
+        rec = np.concatenate([f[1] for f in first.values()])
+        prefetch(buf, rec, rec + _PAGE, gap=_MERGE_GAP)  # only the pages of the wanted messages
     for cid, chunks in mapped.items():
         while chunks:
             try:
-                times, rec, ends = batch_index(arr, chunks, cid)
+                times, rec, ends = first.pop(cid) if cid in first else batch_index(arr, chunks, cid)
                 offs, lens = locate(arr, rec, cid, ends)
             except McapFormatError:
                 kept = []

@@ -58,6 +58,10 @@ from fieldkit.io.salvage import scan_ros1
 
 __all__ = ["open_ros1", "MAGIC"]
 
+_U32 = struct.Struct("<I")
+_PAGE = 4096  # bytes read ahead from the start of a wanted message record (most analysis messages are smaller)
+_MERGE_GAP = 32 << 10  # read-ahead requests closer than this are merged
+
 @dataclass
 class _Bag:
     path: Path
@@ -80,22 +84,59 @@ def _map(path: Path) -> memoryview:
     return buf
 
 
+def _record_starts(buf: memoryview, pos: int) -> list[int]:
+    """Offsets of the records from ``pos`` to the end of the file (EOFError if one is cut)."""
+    starts, size, unpack = [], len(buf), _U32.unpack_from
+    while pos < size:
+        if pos + 4 > size:
+            raise EOFError
+        hl = unpack(buf, pos)[0]
+        if pos + 8 + hl > size:
+            raise EOFError
+        end = pos + 8 + hl + unpack(buf, pos + 4 + hl)[0]
+        if end > size:
+            raise EOFError
+        starts.append(pos)
+        pos = end
+    return starts
+
+
+def _chunk_infos_fast(buf: memoryview, starts: list[int]) -> list[Chunk] | None:
+    """Chunk-info records at ``starts``, vectorised when they share one header layout; else None."""
+    arr = np.frombuffer(buf, np.uint8)
+    at = np.asarray(starts, np.int64)
+    f = same_layout_fields(arr, at)
+    if f is None or not {"op", "chunk_pos", "start_time", "end_time"} <= f.keys() or f["op"].shape[1] != 1 \
+            or np.any(f["op"][:, 0] != OP_CHUNK_INFO) or any(f[k].shape[1] != 8 for k in ("chunk_pos", "start_time",
+                                                                                          "end_time")):
+        return None
+    cpos = np.ascontiguousarray(f["chunk_pos"]).view("<u8")[:, 0].tolist()
+    times = [np.ascontiguousarray(f[k]).view("<u4").astype(np.int64) for k in ("start_time", "end_time")]
+    start, end = ((t[:, 0] * 1_000_000_000 + t[:, 1]).tolist() for t in times)
+    hl = gather_u32(arr, at)
+    data, dl = at + 8 + hl, gather_u32(arr, at + 4 + hl)
+    return [Chunk(p, "", 0, 0, 0, dict(np.frombuffer(buf, "<u4", count=n // 4, offset=d).reshape(-1, 2).tolist()),
+                  a, b) for p, d, n, a, b in zip(cpos, data.tolist(), dl.tolist(), start, end)]
+
+
 def _read_index(buf: memoryview, index_pos: int) -> tuple[dict[int, Conn], list[Chunk]]:
     conns: dict[int, Conn] = {}
     chunks: list[Chunk] = []
-    pos = index_pos
-    while pos < len(buf):
+    starts = _record_starts(buf, index_pos)
+    for i, pos in enumerate(starts):
         header, data, dl, end = read_record(buf, pos)
         op = record_op(header)
         if op == OP_CONNECTION:
             c = read_connection(buf, header, data, dl)
             conns[c.id] = c
         elif op == OP_CHUNK_INFO:
+            if not chunks and (fast := _chunk_infos_fast(buf, starts[i:])) is not None:
+                chunks = fast  # the rest of the index: chunk infos of one layout
+                break
             counts = dict(np.frombuffer(buf, "<u4", count=dl // 4, offset=data).reshape(-1, 2).tolist())
             cpos = struct.unpack_from("<Q", header["chunk_pos"])[0]
             chunks.append(Chunk(cpos, "", 0, 0, 0, counts, time_field(header["start_time"]), time_field(header["end_time"])))
-        pos = end
-    if not _chunk_layouts_fast(np.frombuffer(buf, np.uint8), chunks):
+    if not _chunk_layouts_fast(buf, chunks):
         for ch in chunks:
             _chunk_layout(buf, ch)
     return conns, chunks
@@ -124,7 +165,7 @@ def _u32s(values: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(values).view("<u4")[:, 0].astype(np.int64)
 
 
-def _chunk_layouts_fast(arr: np.ndarray, chunks: list[Chunk]) -> bool:
+def _chunk_layouts_fast(buf: memoryview, chunks: list[Chunk]) -> bool:
     """:func:`_chunk_layout` for all chunks at once, vectorised over chunks that share header layouts.
 
     Returns False (nothing changed) when the headers differ in layout or do not fit; the
@@ -132,8 +173,10 @@ def _chunk_layouts_fast(arr: np.ndarray, chunks: list[Chunk]) -> bool:
     """
     if not chunks:
         return True
+    arr = np.frombuffer(buf, np.uint8)
     size = len(arr)
     pos = np.asarray([ch.pos for ch in chunks], np.int64)
+    prefetch(buf, pos, pos + _PAGE)  # one page per chunk header, read in parallel
     f = same_layout_fields(arr, pos)
     if f is None or not {"op", "compression", "size"} <= f.keys() or f["op"].shape[1] != 1 \
             or f["size"].shape[1] != 4 or np.any(f["op"][:, 0] != OP_CHUNK):
@@ -150,6 +193,8 @@ def _chunk_layouts_fast(arr: np.ndarray, chunks: list[Chunk]) -> bool:
     usize = _u32s(f["size"])
     nconn = np.asarray([len(ch.counts) for ch in chunks])
     at = data + dl
+    span = np.asarray([sum(12 * int(n) + 64 for n in ch.counts.values()) for ch in chunks], np.int64)
+    prefetch(buf, at, at + span)  # the index data records that follow every chunk
     index: list[dict[int, tuple[int, int]]] = [{} for _ in chunks]
     for j in range(int(nconn.max())):
         act = np.flatnonzero(nconn > j)
@@ -222,7 +267,9 @@ def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findi
     """
     buf = _map(bag.path)
     arr = np.frombuffer(buf, np.uint8)
-    prefetch(buf, [(ch.data, ch.data + ch.length) for ch in bag.chunks if set(ch.counts) & topic_of.keys()])
+    whole = [ch for ch in bag.chunks if set(ch.counts) & topic_of.keys() and (ch.compression != "none"
+                                                                              or ch.table is not None)]
+    prefetch(buf, [ch.data for ch in whole], [ch.data + ch.length for ch in whole])
     mapped: dict[int, list[Chunk]] = {cid: [] for cid in topic_of}
     for ch in bag.chunks:
         ids = sorted(set(ch.counts) & topic_of.keys())
@@ -247,9 +294,13 @@ def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findi
         except (BagError, KeyError) as err:
             for cid in ids:
                 _skip(findings, topic_of[cid], bag, ch, err)
+    first = {cid: _batch_entries(arr, chunks, cid) for cid, chunks in mapped.items() if chunks}
+    if first:
+        rec = np.concatenate([f[1] for f in first.values()])
+        prefetch(buf, rec, rec + _PAGE, gap=_MERGE_GAP)  # only the pages of the wanted messages
     for cid, chunks in mapped.items():
         while chunks:
-            times, rec, ends = _batch_entries(arr, chunks, cid)
+            times, rec, ends = first.pop(cid) if cid in first else _batch_entries(arr, chunks, cid)
             try:
                 offs, lens = locate_messages(arr, rec, ends)
             except BagError:

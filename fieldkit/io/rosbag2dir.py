@@ -26,13 +26,24 @@ from fieldkit.io.recording import Finding
 __all__ = ["open_rosbag2", "storage_of", "read_metadata"]
 
 
+def _load_yaml(text: str) -> Any:
+    """Parse YAML with PyYAML's C loader (about 20x faster than ruamel's pure-Python one), else ruamel."""
+    try:
+        import yaml
+
+        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+    except ImportError:  # pragma: no cover - PyYAML comes with mcap-ros1-support
+        from ruamel.yaml import YAML
+
+        return YAML(typ="safe").load(text)
+    return yaml.load(text, Loader=loader)
+
+
 def read_metadata(directory: Path) -> dict[str, Any]:
     """The ``rosbag2_bagfile_information`` mapping of ``metadata.yaml``."""
-    from ruamel.yaml import YAML
-
     path = directory / "metadata.yaml"
     try:
-        info = YAML(typ="safe").load(path.read_text())["rosbag2_bagfile_information"]
+        info = _load_yaml(path.read_text())["rosbag2_bagfile_information"]
         if not isinstance(info, dict):
             raise TypeError("not a mapping")
     except Exception as err:
