@@ -283,3 +283,87 @@ def test_random_damage_never_raises_anything_but_recording_errors(tmp_path):
             assert "\n" not in str(err)
             outcomes["error"] += 1
     assert outcomes["ok"] > 80
+
+
+# -- cut after the data section: summary / footer / index missing -------------------------------------
+
+def _mcap_summary_start(data: bytes) -> int:
+    """summary_start of an intact MCAP file, read from its footer with struct (MCAP spec), and a sanity check."""
+    import struct
+
+    assert data[-8:] == b"\x89MCAP0\r\n" and data[-37] == 0x02  # footer record, then the magic
+    start = struct.unpack_from("<Q", data, len(data) - 28)[0]
+    assert data[start - 13] == 0x0F  # the DataEnd record (op, u64 length = 4, u32 crc) ends the data section
+    return start
+
+
+@pytest.mark.parametrize("kind", ["mcap", "rosbag2"])
+@pytest.mark.parametrize("where", ["summary_start", "mid_summary", "99%", "99.99%", "footer", "magic"])
+def test_mcap_cut_inside_summary_or_footer_is_a_truncated_finding(tmp_path, kind, where):
+    """Every chunk is intact, only the summary/footer is cut: all messages are read, with a `truncated` warning."""
+    n_each = 300 if kind == "mcap" else 100  # rosbags writes one big chunk: fewer messages keep 99 % in the summary
+    streams = _streams(default_store("cdr"), n=n_each)
+    if kind == "mcap":
+        path = write_mcap(tmp_path / "run.mcap", streams, compression="zstd", chunk_size=3000)
+    else:
+        path = next(write_rosbag2(tmp_path / "r2", streams, storage="mcap").glob("*.mcap"))
+    data = path.read_bytes()
+    start = _mcap_summary_start(data)
+    size = len(data)
+    cut = {"summary_start": start + 1, "mid_summary": (start + size) // 2, "99%": int(size * 0.99),
+           "99.99%": int(size * 0.9999), "footer": size - 20, "magic": size - 3}[where]
+    assert start < cut < size  # the cut is after the data section
+    intact = _read_all(open_raw(path))
+    path.write_bytes(data[:cut])
+    src = open_raw(path.parent if kind == "rosbag2" else path)
+    assert _read_all(src) == intact
+    trunc = [f for f in src.findings if f.kind == "truncated"]
+    assert len(trunc) == 1 and trunc[0].severity == "warning", src.findings
+    n = sum(len(v) for v in intact.values())
+    assert n == 2 * n_each
+    detail = trunc[0].detail
+    assert f"ends at byte {cut} inside its summary section or footer" in detail
+    assert "summary and footer are missing" in detail and f"recovered {n} messages" in detail
+    assert f"data section, which ends at byte {start}" in detail
+
+
+def _ros1_index_pos(data: bytes) -> int:
+    """index_pos from the bag header (ROS bag 2.0 format), read with struct."""
+    import struct
+
+    at = data.index(b"index_pos=") + len(b"index_pos=")
+    return struct.unpack_from("<Q", data, at)[0]
+
+
+@pytest.mark.parametrize("where", ["index_start", "connections", "chunk_infos", "chunk_info_boundary", "last_byte"])
+def test_ros1_cut_inside_index_section_is_a_truncated_finding(tmp_path, where):
+    path = write_ros1(tmp_path / "run.bag", _streams(default_store("ros1"), n=300), chunk_threshold=3000)
+    chunks = _ros1_chunks(path)
+    data = path.read_bytes()
+    index_pos = _ros1_index_pos(data)
+    assert index_pos > chunks[-1][1]  # the index section follows the last chunk (and its index data records)
+    cut = {"index_start": index_pos + 3, "connections": index_pos + 40,
+           "chunk_infos": (index_pos + len(data)) // 2 + 1, "last_byte": len(data) - 1}.get(where)
+    if where == "chunk_info_boundary":  # a cut exactly after the third chunk-info record: no record is incomplete
+        import struct
+
+        pos, seen = index_pos, 0
+        while True:  # walk whole records of the index section (ROS bag 2.0: u32 header len, header, u32 data len)
+            hl = struct.unpack_from("<I", data, pos)[0]
+            dl = struct.unpack_from("<I", data, pos + 4 + hl)[0]
+            is_info = b"op=\x06" in data[pos + 4:pos + 4 + hl]
+            pos += 8 + hl + dl
+            seen += is_info
+            if seen == 3:
+                cut = pos
+                break
+    intact = _read_all(open_raw(path))
+    cutpath = tmp_path / "cut.bag"
+    cutpath.write_bytes(data[:cut])
+    src = open_raw(cutpath)
+    assert _read_all(src) == intact
+    trunc = [f for f in src.findings if f.kind == "truncated"]
+    assert len(trunc) == 1 and trunc[0].severity == "warning", src.findings
+    n = sum(len(v) for v in intact.values())
+    assert f"file ends at byte {cut}" in trunc[0].detail and "index section" in trunc[0].detail
+    assert f"recovered {n} messages in {len(chunks)} complete chunks" in trunc[0].detail

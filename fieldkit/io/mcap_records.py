@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary",
+__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary", "footer_summary_start",
            "chunk_records", "messages_in", "index_entries", "batch_index", "locate", "parse_schema",
            "parse_channel", "parse_chunk_header", "Cursor", "MSG_HEAD", "REC", "OP_SCHEMA", "OP_CHANNEL",
            "OP_MESSAGE", "OP_CHUNK", "OP_DATA_END", "OP_FOOTER"]
@@ -150,17 +150,30 @@ def parse_chunk_header(c: Cursor) -> tuple[int, int, int, int, str, int]:
     return start, end, usize, crc, comp, c.u64()
 
 
-def read_summary(buf: memoryview) -> Summary | None:
-    """Schemas, channels, statistics and chunk indexes from the summary section; None if there is none."""
+def footer_summary_start(buf: memoryview) -> int | None:
+    """``summary_start`` of the file's footer (0: no summary section); None without a valid footer + magic."""
     size = len(buf)
     if size < 8 + 9 + 20 + 8 or bytes(buf[size - 8:]) != MAGIC:
         return None
     op, length = REC.unpack_from(buf, size - 8 - 29)
     if op != OP_FOOTER or length != 20:
         return None
-    summary_start = _U64.unpack_from(buf, size - 8 - 20)[0]
-    if not 8 <= summary_start <= size - 37:
+    return _U64.unpack_from(buf, size - 8 - 20)[0]
+
+
+def read_summary(buf: memoryview) -> Summary | None:
+    """Schemas, channels, statistics and chunk indexes from the summary section.
+
+    Returns None when there is no usable summary (no footer, no summary section,
+    or one without statistics or chunk indexes); raises :class:`McapFormatError`
+    when the summary section is there but damaged.
+    """
+    size = len(buf)
+    summary_start = footer_summary_start(buf)
+    if not summary_start:
         return None
+    if not 8 <= summary_start <= size - 37:
+        raise McapFormatError(f"the footer's summary offset {summary_start} is outside the file")
     out = Summary({}, {}, [], {}, 0, 0)
     has_stats = has_chunk_index = False
     pos, stop = summary_start, size - 8 - 29
@@ -168,7 +181,7 @@ def read_summary(buf: memoryview) -> Summary | None:
         op, length = REC.unpack_from(buf, pos)
         body = pos + 9
         if body + length > stop:
-            return None
+            raise McapFormatError(f"summary record at byte {pos} runs past the footer")
         c = Cursor(buf, body, body + length)
         if op == OP_SCHEMA:
             s = parse_schema(c)
@@ -178,17 +191,17 @@ def read_summary(buf: memoryview) -> Summary | None:
             out.channels[ch.id] = ch
         elif op == OP_CHUNK_INDEX:
             if length < 36:
-                return None
+                raise McapFormatError(f"chunk index at byte {pos} is too short")
             start, end, cstart, _clen, n = _CHUNK_INDEX_HEAD.unpack_from(buf, body)
             if n % 10 or body + 36 + n + 12 > body + length:
-                return None
+                raise McapFormatError(f"chunk index at byte {pos} has an inconsistent length")
             offsets = dict(_MAP_ENTRY.iter_unpack(buf[body + 36:body + 36 + n]))
             c.pos = body + 36 + n + 8  # skip message_index_length
             comp = c.string()
             csize, usize = c.u64(), c.u64()
             records_offset = cstart + 9 + 8 + 8 + 8 + 4 + 4 + len(comp.encode()) + 8
             if records_offset + csize > size or any(not 0 < v < size for v in offsets.values()):
-                return None  # a damaged chunk index: walk the records instead
+                raise McapFormatError(f"chunk index at byte {pos} points outside the file")
             out.chunks.append(ChunkRef(records_offset, csize, usize, comp, None, start, end, offsets,
                                        crc_offset=cstart + 9 + 24))
             has_chunk_index = True

@@ -54,7 +54,7 @@ from fieldkit.io.ros1_records import (
     time_field,
     u32_field,
 )
-from fieldkit.io.salvage import scan_ros1
+from fieldkit.io.salvage import ros1_recovered, scan_ros1
 
 __all__ = ["open_ros1", "MAGIC"]
 
@@ -224,17 +224,33 @@ def _open_bag(path: Path) -> _Bag:
         if record_op(header) != OP_BAG_HEADER:
             raise BagError("first record is not the bag header")
         index_pos = struct.unpack_from("<Q", header["index_pos"])[0]
+        chunk_count = u32_field(header, "chunk_count") if "chunk_count" in header else None
     except (EOFError, BagError, KeyError, struct.error):
         return _Bag(path, {}, [], [Finding("warning", "truncated", None,
                                            f"{path.name}: file ends inside the bag header ({len(buf)} bytes); "
                                            "no message could be recovered")])
+    problem = None
     if index_pos and index_pos < len(buf):
         try:
             conns, chunks = _read_index(buf, index_pos)
-            return _Bag(path, conns, chunks, [])
-        except (EOFError, BagError, KeyError, struct.error, ValueError):
-            pass  # damaged index: walk the records instead
-    return _Bag(path, *scan_ros1(path, buf, end))
+            if chunk_count is None or len(chunks) >= chunk_count:
+                return _Bag(path, conns, chunks, [])
+            problem = ("truncated", f"file ends at byte {len(buf)}, inside the index section that starts at byte "
+                                    f"{index_pos}: it lists {len(chunks)} of the {chunk_count} chunks (cut short "
+                                    "after the last chunk), so the chunks were walked")
+        except EOFError:
+            problem = ("truncated", f"file ends at byte {len(buf)} inside the index section that starts at byte "
+                                    f"{index_pos} (cut short after the last chunk: the index is incomplete, so the "
+                                    "chunks were walked)")
+        except (BagError, KeyError, struct.error, ValueError) as err:
+            problem = ("corrupt_record", f"the index section at byte {index_pos} is damaged "
+                                         f"({' '.join(str(err).split()) or type(err).__name__}); the chunks were "
+                                         "walked instead")
+    conns, chunks, findings = scan_ros1(path, buf, end, index_pos)
+    if problem and not any(f.kind == "truncated" for f in findings):
+        findings.append(Finding("warning", problem[0], None,
+                                f"{path.name}: {problem[1]}; {ros1_recovered(chunks)}"))
+    return _Bag(path, conns, chunks, findings)
 
 
 class _Ros1Backend:

@@ -42,6 +42,7 @@ from fieldkit.io.mcap_records import (
     McapFormatError,
     Summary,
     chunk_records,
+    footer_summary_start,
     messages_in,
     parse_channel,
     parse_chunk_header,
@@ -64,7 +65,7 @@ from fieldkit.io.ros1_records import (
     u32_field,
 )
 
-__all__ = ["McapScan", "scan_mcap", "index_mcap", "scan_ros1"]
+__all__ = ["McapScan", "scan_mcap", "index_mcap", "scan_ros1", "ros1_recovered"]
 
 
 @dataclass
@@ -150,26 +151,45 @@ def scan_mcap(buf: memoryview) -> McapScan:
 
 
 def index_mcap(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
-    """The file's summary, read from its index or, when that is missing or damaged, by walking its records."""
-    summary = None
+    """The file's summary, read from its index or, when that is missing or damaged, by walking its records.
+
+    Findings say why the records were walked: the file is cut short (in the data
+    section, or after it, inside the summary section or footer: ``truncated``), its
+    summary is damaged (``corrupt_record``), or it simply has none (``unindexed``, info).
+    """
+    damage = ""
     try:
         summary = read_summary(buf)
-    except (McapFormatError, struct.error, ValueError, IndexError, OverflowError):  # damaged summary: walk instead
-        summary = None
+    except (McapFormatError, struct.error, ValueError, IndexError, OverflowError) as err:  # damaged: walk instead
+        summary, damage = None, " ".join(str(err).split()) or type(err).__name__
     if summary is not None:
         return summary, []
     scan = scan_mcap(buf)
     findings = [Finding("warning", kind, None, f"{path.name}: {detail}") for kind, detail in scan.problems]
     size = len(buf)
+    got = (f"recovered {scan.messages} messages in {len(scan.summary.chunks)} complete chunks"
+           f"{_span(scan.summary)}")
+    footer = footer_summary_start(buf)
     if not scan.complete:
-        ends_ok = size >= 16 and bytes(buf[size - 8:]) == MAGIC
-        what = (f"a damaged record at byte {scan.end_offset} stops the walk" if ends_ok else
+        what = (f"a damaged record at byte {scan.end_offset} stops the walk" if footer is not None else
                 f"file ends at byte {size} inside a record (cut short: no summary/footer); "
                 f"the last complete record ends at byte {scan.end_offset}")
-        findings.append(Finding("warning", "corrupt_record" if ends_ok else "truncated", None,
-                                f"{path.name}: {what}; recovered {scan.messages} messages in "
-                                f"{len(scan.summary.chunks)} complete chunks{_span(scan.summary)}; "
-                                f"{size - scan.end_offset} bytes could not be read"))
+        findings.append(Finding("warning", "corrupt_record" if footer is not None else "truncated", None,
+                                f"{path.name}: {what}; {got}; {size - scan.end_offset} bytes could not be read"))
+    elif footer is None:
+        findings.append(Finding("warning", "truncated", None,
+                                f"{path.name}: file ends at byte {size} inside its summary section or footer (cut "
+                                f"short after the data section, which ends at byte {scan.end_offset}): the summary "
+                                f"and footer are missing, so the data section was walked; {got}; the last "
+                                f"{size - scan.end_offset} bytes (part of the index) could not be used"))
+    elif damage:
+        findings.append(Finding("warning", "corrupt_record", None,
+                                f"{path.name}: summary section damaged ({damage}); the data section was walked "
+                                f"instead; {got}"))
+    else:
+        findings.append(Finding("info", "unindexed", None,
+                                f"{path.name}: no usable summary index (a streaming writer, or no statistics/chunk "
+                                f"indexes); the data section was walked: {got}"))
     return scan.summary, findings
 
 
@@ -180,8 +200,23 @@ def _span(summ: Summary) -> str:
             f"({(summ.end_time - summ.start_time) / 1e9:.3f} s)")
 
 
-def scan_ros1(path: Path, buf: memoryview, start: int) -> tuple[dict[int, Conn], list[Chunk], list[Finding]]:
-    """Record-by-record walk (unindexed or damaged bag): every complete, intact chunk."""
+def ros1_recovered(chunks: list[Chunk]) -> str:
+    """'recovered N messages in K complete chunks, log time a..b ns (d s)' for walked ROS1 chunks."""
+    n = sum(len(c.table[0]) for c in chunks if c.table is not None)
+    span = ""
+    if n:
+        lo, hi = min(c.start for c in chunks), max(c.end for c in chunks)
+        span = f", log time {lo}..{hi} ns ({(hi - lo) / 1e9:.3f} s)"
+    return f"recovered {n} messages in {len(chunks)} complete chunks{span}"
+
+
+def scan_ros1(path: Path, buf: memoryview, start: int, index_pos: int = 0
+              ) -> tuple[dict[int, Conn], list[Chunk], list[Finding]]:
+    """Record-by-record walk (unindexed or damaged bag): every complete, intact chunk.
+
+    ``index_pos`` is where the bag header says the index starts (0: never written,
+    the recorder did not close the bag); it only shapes the ``truncated`` message.
+    """
     conns: dict[int, Conn] = {}
     chunks: list[Chunk] = []
     findings: list[Finding] = []
@@ -223,14 +258,14 @@ def scan_ros1(path: Path, buf: memoryview, start: int) -> tuple[dict[int, Conn],
             break
         pos = end
     if not complete:
-        n = sum(len(c.table[0]) for c in chunks if c.table is not None)
-        span = ""
-        if n:
-            lo, hi = min(c.start for c in chunks), max(c.end for c in chunks)
-            span = f", log time {lo}..{hi} ns ({(hi - lo) / 1e9:.3f} s)"
+        if index_pos and pos >= index_pos:
+            where = (f"inside the index section that starts at byte {index_pos} (cut short after the last chunk: "
+                     "the index is incomplete, so the chunks were walked)")
+        elif index_pos:
+            where = f"inside a record, before the index that should start at byte {index_pos} (cut short)"
+        else:
+            where = "inside a record (cut short: no index, the recorder did not close the bag)"
         findings.append(Finding("warning", "truncated", None,
-                                f"{path.name}: file ends at byte {size} inside a record (cut short: no index, the "
-                                f"recorder did not close the bag); the last complete record ends at byte {pos}; "
-                                f"recovered {n} messages in {len(chunks)} complete chunks{span}; "
-                                f"{size - pos} bytes could not be read"))
+                                f"{path.name}: file ends at byte {size} {where}; the last complete record ends at "
+                                f"byte {pos}; {ros1_recovered(chunks)}; {size - pos} bytes could not be read"))
     return conns, chunks, findings
