@@ -25,13 +25,40 @@ def test_jackal_ros1_channels_and_times():
     assert chans["/imu/data"].count == 3061
     assert all(c.encoding == "ros1" and "MSG: std_msgs/Header" in c.msgdef for c in chans.values())
     assert src.message_count == 6121
-    assert (src.end_ns - src.start_ns) == pytest.approx(61.201e9, abs=1.1e6)
+    assert (src.start_ns, src.end_ns) == (47_580_000_000, 108_781_000_000)  # first and last log time, exactly
+    assert src.duration_s == 61.201
     raw = src.read(["/jackal_velocity_controller/odom"])
     assert list(raw) == ["/jackal_velocity_controller/odom"]
     odom = raw["/jackal_velocity_controller/odom"]
     assert len(odom.payloads) == 3060 and odom.log_time_ns.dtype == np.int64
     assert np.all(np.diff(odom.log_time_ns) >= 0)
     assert odom.log_time_ns[0] >= src.start_ns and odom.log_time_ns[-1] <= src.end_ns
+
+
+def test_jackal_time_span_is_first_to_last_message_on_every_path(tmp_path):
+    """start/end are the first and last log times (rosbags' reader reports end + 1 ns: an exclusive bound)."""
+    from rosbags.rosbag1 import Reader
+
+    with Reader(JACKAL) as reader:
+        stamps = [t for _c, t, _d in reader.messages()]
+        assert reader.end_time == max(stamps) + 1
+    want = (min(stamps), max(stamps))
+    indexed = open_raw(JACKAL)
+    data = bytearray(JACKAL.read_bytes())
+    at = data.index(b"index_pos=") + len(b"index_pos=")
+    data[at:at + 8] = bytes(8)  # as left by a recorder that died: no index, every chunk walked
+    walked_path = tmp_path / "jackal.bag.active"
+    walked_path.write_bytes(bytes(data))
+    walked = open_raw(walked_path)
+    assert "truncated" not in {f.kind for f in indexed.findings}
+    for src in (indexed, walked):
+        assert (src.start_ns, src.end_ns) == want and src.duration_s == 61.201
+        raw = src.read(src.topics)
+        assert max(int(r.log_time_ns[-1]) for r in raw.values()) == want[1]
+    from fieldkit.io import open_recording
+
+    rec = open_recording(JACKAL)
+    assert rec.meta["duration_s"] == 61.201
 
 
 @pytest.mark.parametrize("path", TALKERS + [REAL / "rosbag2_talker_mcap" / "talker.mcap",

@@ -367,3 +367,120 @@ def test_ros1_cut_inside_index_section_is_a_truncated_finding(tmp_path, where):
     n = sum(len(v) for v in intact.values())
     assert f"file ends at byte {cut}" in trunc[0].detail and "index section" in trunc[0].detail
     assert f"recovered {n} messages in {len(chunks)} complete chunks" in trunc[0].detail
+
+
+# -- rosbag2 sqlite3 ------------------------------------------------------------------------------------
+
+def _sqlite_rows(db: Path) -> list[tuple[int, str, int, bytes]]:
+    """(rowid, topic, timestamp, data) of every message of an intact .db3, read with the sqlite3 module."""
+    import sqlite3
+
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        return con.execute("SELECT m.rowid, t.name, m.timestamp, m.data FROM messages m "
+                           "JOIN topics t ON t.id = m.topic_id ORDER BY m.rowid").fetchall()
+    finally:
+        con.close()
+
+
+def _rows_in_pages_before(db: Path, cut: int) -> int | None:
+    """Rows of the messages table stored in leaf pages that end before byte ``cut`` (None without dbstat)."""
+    import sqlite3
+
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        page = con.execute("PRAGMA page_size").fetchone()[0]
+        leaves = con.execute("SELECT pageno, ncell FROM dbstat WHERE name = 'messages' AND pagetype = 'leaf'").fetchall()
+    except sqlite3.OperationalError:
+        return None
+    finally:
+        con.close()
+    return sum(ncell for pageno, ncell in leaves if pageno * page <= cut)
+
+
+@pytest.fixture(scope="module")
+def sqlite_bag(tmp_path_factory) -> Path:
+    return write_rosbag2(tmp_path_factory.mktemp("sq") / "r2", _streams(default_store("cdr"), n=600),
+                         storage="sqlite3")
+
+
+def _got_rows(src) -> dict[str, list[tuple[int, bytes]]]:
+    return {t: list(zip(r.log_time_ns.tolist(), map(bytes, r.payloads))) for t, r in src.read(src.topics).items()}
+
+
+def _want_rows(rows, n: int) -> dict[str, list[tuple[int, bytes]]]:
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    for _rowid, topic, stamp, data in rows[:n]:
+        out.setdefault(topic, []).append((stamp, data))
+    return {t: sorted(v) for t, v in out.items()}
+
+
+@pytest.mark.parametrize("frac", [0.3, 0.7, 0.99, "page"])
+def test_truncated_sqlite_recovers_the_rows_before_the_cut(sqlite_bag, tmp_path, frac):
+    """A .db3 cut short (sqlite itself refuses it) is read up to the missing pages, with a truncated finding."""
+    import shutil
+    import sqlite3
+
+    db = next(sqlite_bag.glob("*.db3"))
+    rows = _sqlite_rows(db)
+    assert len(rows) == 1200
+    data = db.read_bytes()
+    cut = 40 * 4096 if frac == "page" else int(len(data) * frac)
+    bag = tmp_path / "r2"
+    shutil.copytree(sqlite_bag, bag)
+    (bag / db.name).write_bytes(data[:cut])
+    with pytest.raises(sqlite3.DatabaseError, match="malformed"):  # what plain sqlite makes of it
+        _sqlite_rows(bag / db.name)
+    src = open_raw(bag)
+    trunc = [f for f in src.findings if f.kind == "truncated"]
+    assert len(trunc) == 1 and trunc[0].severity == "warning"
+    got = _got_rows(src)
+    n = sum(len(v) for v in got.values())
+    assert f"file ends at byte {cut} but its sqlite3 header says {len(data)} bytes" in trunc[0].detail
+    assert f"recovered {n} messages (rows 1..{n})" in trunc[0].detail
+    assert got == _want_rows(rows, n)  # exactly the first n rows, bytes intact
+    whole = _rows_in_pages_before(db, cut)
+    if whole is not None:  # sqlite's dbstat table says which rows sit in pages wholly before the cut
+        assert n == whole
+    else:
+        assert 0.7 * cut / len(data) * 1200 - 20 <= n <= cut / len(data) * 1200
+    assert {c.topic: c.count for c in src.channels} == {t: len(v) for t, v in got.items()}
+    odom = decode_topic(src.read(["/vessel/odom"])["/vessel/odom"])
+    np.testing.assert_allclose(odom["pose.pose.position.x"], 0.5 * np.arange(len(got["/vessel/odom"])))
+
+
+def test_damaged_sqlite_page_is_skipped(sqlite_bag, tmp_path):
+    import shutil
+
+    db = next(sqlite_bag.glob("*.db3"))
+    rows = _sqlite_rows(db)
+    bag = tmp_path / "r2"
+    shutil.copytree(sqlite_bag, bag)
+    data = bytearray(db.read_bytes())
+    page = 4096
+    data[60 * page:61 * page] = b"\xff" * page  # one page in the middle of the messages table
+    (bag / db.name).write_bytes(bytes(data))
+    src = open_raw(bag)
+    bad = [f for f in src.findings if f.kind == "corrupt_record"]
+    assert len(bad) == 1 and "damaged sqlite3 database" in bad[0].detail
+    got = _got_rows(src)
+    n = sum(len(v) for v in got.values())
+    assert 1200 - 40 <= n < 1200 and f"{1200 - n} rows in between unreadable" in bad[0].detail
+    want = _want_rows(rows, 1200)
+    for topic, msgs in got.items():  # every message kept is intact and in order
+        assert set(msgs) <= set(want[topic]) and msgs == sorted(msgs)
+
+
+def test_sqlite_with_damaged_schema_is_a_one_line_error(sqlite_bag, tmp_path):
+    import shutil
+
+    db = next(sqlite_bag.glob("*.db3"))
+    bag = tmp_path / "r2"
+    shutil.copytree(sqlite_bag, bag)
+    data = bytearray(db.read_bytes())
+    data[100:4096] = b"\xff" * (4096 - 100)  # page 1 (sqlite_master) after the file header
+    (bag / db.name).write_bytes(bytes(data))
+    with pytest.raises(RecordingError) as err:
+        open_raw(bag)
+    assert "\n" not in str(err.value) and "damaged sqlite3 database" in str(err.value)
+    assert f"{bag / db.name}" in str(err.value)

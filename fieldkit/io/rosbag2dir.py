@@ -2,7 +2,8 @@
 
 ``metadata.yaml`` names the storage plugin and files; the storage files
 themselves are read directly (MCAP through :mod:`fieldkit.io.mcapfile`,
-sqlite3 with the standard library), because the definitions and QoS stored
+sqlite3 through :mod:`fieldkit.io.rosbag2_sqlite`, which also salvages
+truncated and damaged ``.db3`` files), because the definitions and QoS stored
 in them do not always agree with the metadata (real bags made by
 ``ros2 bag record`` differ in QoS defaults). A directory whose
 ``metadata.yaml`` is missing — a recorder that never closed cleanly — is read
@@ -11,7 +12,6 @@ from its storage files with a finding.
 
 from __future__ import annotations
 
-import sqlite3
 from collections.abc import Sequence
 from pathlib import Path, PurePath
 from typing import Any
@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io._common import ConnInfo, collect, merge_channels
+from fieldkit.io._common import ConnInfo, merge_channels
 from fieldkit.io.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
 
@@ -67,75 +67,6 @@ def storage_of(directory: Path) -> str:
     if storage not in ("mcap", "sqlite3"):
         raise RecordingError(f"{directory}: rosbag2 storage {storage!r} is not supported (fieldkit reads mcap and sqlite3)")
     return storage
-
-
-def _connect(path: Path) -> sqlite3.Connection:
-    try:
-        con = sqlite3.connect(f"file:{path}?mode=ro&immutable=1", uri=True)
-        con.execute("SELECT count(*) FROM sqlite_master").fetchone()
-        return con
-    except sqlite3.DatabaseError as err:
-        raise RecordingError(f"{path}: not a readable rosbag2 sqlite3 database ({err}); {EXPECTED}") from None
-
-
-def sqlite_conns(path: Path, index: int) -> tuple[list[ConnInfo], int, int]:
-    """Topics and time span of one rosbag2 ``.db3`` file."""
-    con = _connect(path)
-    try:
-        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-        if not {"topics", "messages"} <= tables:
-            raise RecordingError(f"{path}: sqlite3 database without rosbag2 'topics'/'messages' tables; {EXPECTED}")
-        defs: dict[str, tuple[str, str]] = {}
-        if "message_definitions" in tables:
-            for typ, enc, text in con.execute(
-                    "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"):
-                fmt = {"ros2msg": "msg", "ros2idl": "idl"}.get(enc, "")
-                if fmt and text:
-                    defs[typ] = (text, fmt)
-        counts = dict(con.execute("SELECT topic_id, count(*) FROM messages GROUP BY topic_id").fetchall())
-        conns = []
-        for tid, name, typ, ser in con.execute("SELECT id, name, type, serialization_format FROM topics"):
-            text, fmt = defs.get(typ, ("", ""))
-            conns.append(ConnInfo((index, tid), name, typ, ser.lower(), text, fmt, int(counts.get(tid, 0))))
-        lo, hi = con.execute("SELECT min(timestamp), max(timestamp) FROM messages").fetchone()
-    except sqlite3.DatabaseError as err:
-        raise RecordingError(f"{path}: damaged rosbag2 sqlite3 database ({err})") from None
-    finally:
-        con.close()
-    return conns, int(lo or 0), int(hi or 0)
-
-
-def _sqlite_read(path: Path, ids: dict[int, str]) -> dict[str, tuple[np.ndarray, list]]:
-    con = _connect(path)
-    try:
-        marks = ",".join("?" * len(ids))
-        rows = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) "
-                           "ORDER BY timestamp", list(ids)).fetchall()
-    except sqlite3.DatabaseError as err:
-        raise RecordingError(f"{path}: damaged rosbag2 sqlite3 database ({err})") from None
-    finally:
-        con.close()
-    acc: dict[str, tuple[list[int], list[bytes]]] = {t: ([], []) for t in ids.values()}
-    for tid, stamp, data in rows:
-        ts, ps = acc[ids[tid]]
-        ts.append(stamp)
-        ps.append(data)
-    return {t: (np.asarray(ts, np.int64), ps) for t, (ts, ps) in acc.items()}
-
-
-class _SqliteBackend:
-    def __init__(self, paths: Sequence[Path], keys: dict[str, list[object]]) -> None:
-        self.paths = list(paths)
-        self.keys = keys
-
-    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list]]:
-        parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
-        for i, path in enumerate(self.paths):
-            ids = {tid: t for t in topics for (fi, tid) in self.keys[t] if fi == i}
-            if ids:
-                for topic, part in _sqlite_read(path, ids).items():
-                    parts[topic].append(part)
-        return collect(parts)
 
 
 def _storage_files(directory: Path, storage: str, info: dict[str, Any] | None) -> tuple[list[Path], list[Finding]]:
@@ -214,15 +145,20 @@ def _open_storage(paths: Sequence[Path], fmt: str, verify_crc: bool, info: dict[
         src = open_mcap(files, fmt=fmt, verify_crc=verify_crc)
         return RawSource(format=fmt, paths=shown, channels=src.channels, start_ns=src.start_ns, end_ns=src.end_ns,
                          findings=tuple(findings) + src.findings, _backend=src._backend)
+    from fieldkit.io.rosbag2_sqlite import SqliteBackend, open_db
+
     conns: list[ConnInfo] = []
+    dbs = []
     starts, ends = [], []
     for i, path in enumerate(files):
-        c, lo, hi = sqlite_conns(path, i)
+        db, c, lo, hi, more = open_db(path, i)
+        dbs.append(db)
         conns.extend(c)
+        findings.extend(more)
         if any(x.count for x in c):
             starts.append(lo)
             ends.append(hi)
     channels, keys, more = merge_channels(conns)
     return RawSource(format=fmt, paths=shown, channels=channels, start_ns=min(starts, default=0),
                      end_ns=max(ends, default=0), findings=tuple(findings + more),
-                     _backend=_SqliteBackend(files, keys))
+                     _backend=SqliteBackend(dbs, keys))

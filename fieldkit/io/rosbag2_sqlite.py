@@ -1,0 +1,272 @@
+"""rosbag2 sqlite3 storage (``.db3``) for :mod:`fieldkit.io.rosbag2dir`, with salvage of damaged files.
+
+An intact database is read with plain SQL (``topics``, ``messages``,
+``message_definitions``), opened read-only and ``immutable`` so that nothing
+is written next to the recording.
+
+A recorder that dies leaves a file shorter than its own header says (the
+in-header page count, offsets 28–31, is valid when the change counter matches
+the version-valid-for number); sqlite then refuses the whole file ("database
+disk image is malformed"). fieldkit reads such a file through a temporary,
+zero-padded copy (sparse: the missing tail costs no disk space) and walks the
+``messages`` table in row order until the first page that is missing or
+damaged, resuming after damaged rows where the B-tree still leads past them.
+Every message read this way is intact (sqlite checks each page it reads); the
+recording gets a ``truncated`` finding (or ``corrupt_record`` for damage
+inside the file) saying where the file ends and what was recovered. A file
+whose schema or ``topics`` table cannot be read is a one-line
+:class:`~fieldkit.errors.RecordingError`.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sqlite3
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fieldkit.errors import RecordingError
+from fieldkit.io._common import ConnInfo, collect
+from fieldkit.io.raw import EXPECTED
+from fieldkit.io.recording import Finding
+
+__all__ = ["DbFile", "open_db", "SqliteBackend"]
+
+_MAGIC = b"SQLite format 3\x00"
+_MAX_PROBES = 17  # after a damaged row, restart 1, 2, 4, ... 2**16 rows further on
+
+
+@dataclass
+class DbFile:
+    """One opened ``.db3``: what sqlite reads and how.
+
+    ``read_path`` is the file itself, or a zero-padded temporary copy of a
+    truncated one (kept alive by ``_keep``). ``salvage`` rows are read in row
+    order around damaged pages; ``rowids`` are the rows found readable.
+    """
+
+    path: Path
+    read_path: Path
+    salvage: bool = False
+    rowids: np.ndarray | None = None
+    rowid_topics: np.ndarray | None = None
+    _keep: Any = field(default=None, repr=False)
+
+
+def _connect(path: Path, shown: Path) -> sqlite3.Connection:
+    with path.open("rb") as fh:
+        if fh.read(16) not in (_MAGIC, b""):
+            raise RecordingError(f"{shown} is not an sqlite3 database (no sqlite magic bytes); {EXPECTED}")
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro&immutable=1", uri=True)
+        con.execute("SELECT count(*) FROM sqlite_master").fetchone()
+        return con
+    except sqlite3.DatabaseError as err:  # the file starts with the sqlite magic
+        raise RecordingError(f"{shown}: damaged sqlite3 database: sqlite cannot read its schema on page 1 ({err}); "
+                             "no message can be recovered") from None
+
+
+def _geometry(path: Path) -> tuple[int, int | None]:
+    """Page size and the file size the sqlite header promises (None when the header does not record it)."""
+    with path.open("rb") as fh:
+        head = fh.read(100)
+    if len(head) < 100:
+        return 4096, None
+    page = int.from_bytes(head[16:18], "big")
+    page = 65536 if page == 1 else page
+    pages = int.from_bytes(head[28:32], "big")
+    if page < 512 or page & (page - 1):
+        return 4096, None
+    if not pages or head[24:28] != head[92:96]:
+        return page, None
+    return page, page * pages
+
+
+def _padded_copy(path: Path, size: int, page: int) -> tuple[Path, tempfile.TemporaryDirectory]:
+    """A copy of the whole pages of ``path``, zero-filled (sparse) up to ``size``.
+
+    The page the cut runs through is zeroed too: its cell pointers would
+    otherwise lead into the missing bytes and read as rows of zeros, while an
+    all-zero page is rejected by sqlite as damaged.
+    """
+    keep = tempfile.TemporaryDirectory(prefix="fieldkit-salvage-")
+    copy = Path(keep.name) / path.name
+    try:
+        shutil.copyfile(path, copy)
+        os.truncate(copy, path.stat().st_size // page * page)
+        os.truncate(copy, size)  # sparse zeros where the file was cut
+    except OSError as err:
+        keep.cleanup()
+        raise RecordingError(f"{path}: truncated sqlite3 database, and no temporary copy could be made to salvage "
+                             f"it ({err.strerror or err})") from None
+    return copy, keep
+
+
+def _walk(con: sqlite3.Connection, sql: str, args: Sequence[Any]) -> tuple[list[tuple], int, str]:
+    """Rows of ``sql`` (its first column the rowid, ``rowid > ?`` its first parameter) in rowid order.
+
+    Reads up to a damaged page, then restarts further on (1, 2, 4, ... rows past the
+    last good one). Python's cursor steps one row ahead and drops the row it holds
+    when that step fails, so after an error rows are fetched one at a time (``LIMIT
+    1`` stops before the damage) until the damage is reached. Returns the rows, how
+    many restarts found nothing, and the first error.
+    """
+    rows: list[tuple] = []
+    last, first_error, failed = 0, "", 0
+    probe = 0
+    one = sql + " LIMIT 1"
+    while probe < _MAX_PROBES:
+        start = last + (1 << probe) - 1 if probe else last
+        got = 0
+        try:
+            for row in con.execute(sql, (start, *args)):
+                rows.append(row)
+                last = row[0]
+                got += 1
+        except sqlite3.DatabaseError as err:
+            first_error = first_error or " ".join(str(err).split())
+            try:  # the rows between the last one returned and the damage, one by one
+                while (row := con.execute(one, (start if not got else last, *args)).fetchone()) is not None:
+                    rows.append(row)
+                    start = last = row[0]
+                    got += 1
+            except sqlite3.DatabaseError:
+                pass
+            probe = 1 if got else probe + 1
+            failed += not got
+            continue
+        break
+    return rows, failed, first_error
+
+
+def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, list[Finding]]:
+    """Topics, time span and findings of one rosbag2 ``.db3`` file (salvaged when damaged)."""
+    size = path.stat().st_size
+    page, expected = _geometry(path)
+    db = DbFile(path, path)
+    if expected is not None and size < expected:
+        db.read_path, db._keep = _padded_copy(path, expected, page)
+    con = _connect(db.read_path, path)
+    try:
+        try:
+            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            if not {"topics", "messages"} <= tables:
+                raise RecordingError(f"{path}: sqlite3 database without rosbag2 'topics'/'messages' tables; {EXPECTED}")
+            defs: dict[str, tuple[str, str]] = {}
+            if "message_definitions" in tables:
+                for typ, enc, text in con.execute(
+                        "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"):
+                    fmt = {"ros2msg": "msg", "ros2idl": "idl"}.get(enc, "")
+                    if fmt and text:
+                        defs[typ] = (text, fmt)
+            topics = con.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
+        except sqlite3.DatabaseError as err:
+            raise RecordingError(f"{path}: damaged rosbag2 sqlite3 database: its schema or topics table cannot be "
+                                 f"read ({err}); no message can be recovered") from None
+        damage = ""
+        if db.read_path == path:
+            try:
+                counts = dict(con.execute("SELECT topic_id, count(*) FROM messages GROUP BY topic_id").fetchall())
+                lo, hi = con.execute("SELECT min(timestamp), max(timestamp) FROM messages").fetchone()
+            except sqlite3.DatabaseError as err:
+                damage = " ".join(str(err).split())
+        findings: list[Finding] = []
+        if db.read_path != path or damage:
+            rows, _failed, err = _walk(con, "SELECT rowid, topic_id, timestamp, length(data) FROM messages "
+                                            "WHERE rowid > ? ORDER BY rowid", ())
+            arr = np.asarray([r for r in rows if None not in r], np.int64).reshape(-1, 4)
+            if db.read_path != path and len(arr) and arr[-1, 3] > page - 35:
+                # the newest row has overflow pages: its last one may be the zeroed page at the cut, which sqlite
+                # cannot tell from a short final page -- do not trust it
+                arr = arr[:-1]
+            arr = arr[:, :3]
+            db.salvage, db.rowids, db.rowid_topics = True, arr[:, 0], arr[:, 1]
+            u, n = np.unique(arr[:, 1], return_counts=True)
+            counts = dict(zip(u.tolist(), n.tolist()))
+            lo, hi = (int(arr[:, 2].min()), int(arr[:, 2].max())) if len(arr) else (0, 0)
+            got = f"recovered {len(arr)} messages"
+            if len(arr):
+                holes = int(arr[-1, 0] - arr[0, 0] + 1) - len(arr)
+                got += (f" (rows {int(arr[0, 0])}..{int(arr[-1, 0])}"
+                        + (f", {holes} rows in between unreadable" if holes else "")
+                        + f"), log time {lo}..{hi} ns ({(hi - lo) / 1e9:.3f} s)")
+            if db.read_path != path:
+                findings.append(Finding("warning", "truncated", None,
+                                        f"{path.name}: file ends at byte {size} but its sqlite3 header says "
+                                        f"{expected} bytes (cut short: {expected - size} bytes missing); read in "
+                                        f"storage order up to the missing pages: {got}"))
+            else:
+                findings.append(Finding("warning", "corrupt_record", None,
+                                        f"{path.name}: damaged sqlite3 database ({damage or err}); read in storage "
+                                        f"order around the damage: {got}"))
+        conns = []
+        for tid, name, typ, ser in topics:
+            text, fmt = defs.get(typ, ("", ""))
+            conns.append(ConnInfo((index, tid), name, typ, ser.lower(), text, fmt, int(counts.get(tid, 0))))
+    finally:
+        con.close()
+    if Path(f"{path}-wal").is_file():
+        findings.append(Finding("warning", "unmerged_wal", None,
+                                f"{path.name}-wal holds writes sqlite never merged into {path.name} (the recorder did "
+                                "not close the database); fieldkit reads the database file only"))
+    return db, conns, int(lo or 0), int(hi or 0), findings
+
+
+def _read(db: DbFile, ids: dict[int, str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
+    con = _connect(db.read_path, db.path)
+    marks = ",".join("?" * len(ids))
+    findings: dict[str, list[Finding]] = {t: [] for t in ids.values()}
+    try:
+        if db.salvage:
+            rows, _failed, err = _walk(con, f"SELECT rowid, topic_id, timestamp, data FROM messages WHERE rowid > ? "
+                                            f"AND topic_id IN ({marks}) ORDER BY rowid", list(ids))
+            known = set(db.rowids.tolist())
+            rows = [r[1:] for r in rows if r[0] in known and None not in r]
+            seen: dict[int, int] = {}
+            for tid, _t, _d in rows:
+                seen[tid] = seen.get(tid, 0) + 1
+            for tid, topic in ids.items():
+                lost = int(np.sum(db.rowid_topics == tid)) - seen.get(tid, 0)
+                if lost > 0:
+                    findings[topic].append(Finding("warning", "corrupt_message", topic,
+                                                   f"{db.path.name}: {lost} messages listed in the damaged database "
+                                                   f"could not be read ({err or 'damaged page'}); skipped"))
+        else:
+            rows = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) "
+                               "ORDER BY timestamp", list(ids)).fetchall()
+    except sqlite3.DatabaseError as err:
+        raise RecordingError(f"{db.path}: damaged rosbag2 sqlite3 database ({err})") from None
+    finally:
+        con.close()
+    acc: dict[str, tuple[list[int], list[bytes]]] = {t: ([], []) for t in ids.values()}
+    for tid, stamp, data in rows:
+        ts, ps = acc[ids[tid]]
+        ts.append(stamp)
+        ps.append(data)
+    return {t: (np.asarray(ts, np.int64), ps, findings[t]) for t, (ts, ps) in acc.items()}
+
+
+class SqliteBackend:
+    """:class:`~fieldkit.io.raw.RawSource` backend over one or several ``.db3`` files."""
+
+    def __init__(self, dbs: Sequence[DbFile], keys: dict[str, list[object]]) -> None:
+        self.dbs = list(dbs)
+        self.keys = keys
+
+    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
+        parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
+        findings: dict[str, list[Finding]] = {t: [] for t in topics}
+        for i, db in enumerate(self.dbs):
+            ids = {tid: t for t in topics for (fi, tid) in self.keys[t] if fi == i}
+            if ids:
+                for topic, (times, payloads, more) in _read(db, ids).items():
+                    parts[topic].append((times, payloads))
+                    findings[topic].extend(more)
+        got = collect(parts)
+        return {t: (*got[t], findings[t]) for t in topics}
