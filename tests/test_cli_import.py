@@ -162,3 +162,75 @@ def test_import_errors(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert err[-1].startswith("fieldkit: error: ") and message in err[-1], err
     assert (tmp_path / "t" / "audit.json").is_file()  # partial results are kept
+
+
+# -- every real fixture, intact and damaged: documented JSON or one line, never a traceback ------------
+
+_INSPECT_KEYS = {"format", "paths", "duration_s", "message_count", "topics", "findings"}
+_IMPORT_KEYS = {"rows", "columns", "duration_s", "findings"}
+
+
+def _check_findings(findings: list) -> None:
+    for f in findings:
+        assert set(f) == {"severity", "kind", "topic", "detail"} and f["severity"] in ("info", "warning", "error")
+        assert isinstance(f["kind"], str) and isinstance(f["detail"], str) and "\n" not in f["detail"]
+        assert f["topic"] is None or isinstance(f["topic"], str)
+
+
+def _damaged_copy(src: Path, dst: Path, variant: str, rng: np.random.Generator) -> Path:
+    import shutil
+
+    if src.is_dir():
+        shutil.copytree(src, dst)
+        storage = next(p for p in sorted(dst.iterdir()) if p.suffix in (".mcap", ".db3"))
+    else:
+        dst = dst.with_name(dst.name + src.suffix)
+        shutil.copyfile(src, dst)
+        storage = dst
+    data = bytearray(storage.read_bytes())
+    if variant.startswith("cut"):
+        data = data[:int(len(data) * float(variant[3:]))]
+    elif variant == "flip":
+        for at in rng.integers(0, len(data), 8):
+            data[int(at)] ^= 0xFF
+    elif variant == "zero":
+        at = int(rng.integers(len(data)))
+        data[at:at + 512] = bytes(len(data[at:at + 512]))
+    storage.write_bytes(bytes(data))
+    return dst
+
+
+@pytest.mark.parametrize("fixture", ["robot_localization_jackal_test2.bag", "rosbag2_talker_mcap",
+                                     "rosbag2_talker_sqlite3", "rosbag2_talker_mcap/talker.mcap",
+                                     "rosbag2_talker_sqlite3/talker.db3"])
+def test_cli_on_intact_and_damaged_real_fixtures(tmp_path, capsys, fixture):
+    rng = np.random.default_rng(len(fixture))
+    for variant in ("intact", "cut0.3", "cut0.99", "cut0.9999", "flip", "zero"):
+        path = _damaged_copy(REAL / fixture, tmp_path / f"{variant}_{Path(fixture).stem}", variant, rng)
+        for command in ("inspect", "import"):
+            out = tmp_path / f"out_{variant}"
+            args = [command, str(path), "--json"] + (["--out", str(out)] if command == "import" else [])
+            code = main(args)  # any exception other than a FieldkitError would escape here
+            res = capsys.readouterr()
+            if code == 0:
+                doc = json.loads(res.out)
+                assert set(doc) == (_INSPECT_KEYS if command == "inspect" else _IMPORT_KEYS), (variant, doc.keys())
+                _check_findings(doc["findings"])
+                if command == "inspect":
+                    assert isinstance(doc["message_count"], int) and doc["duration_s"] >= 0
+                    for t in doc["topics"]:
+                        assert set(t) == {"name", "type", "count", "rate_hz"} and t["count"] >= 0
+                    if variant == "intact":
+                        assert not [f for f in doc["findings"] if f["kind"] in ("truncated", "corrupt_chunk")]
+                    elif variant.startswith("cut"):  # a cut file always says so
+                        assert any(f["kind"] == "truncated" for f in doc["findings"]), (fixture, variant)
+                else:
+                    assert doc["rows"] > 0 and doc["columns"][-1] == "valid"
+                    assert (out / "audit.json").is_file() and (out / "aligned.parquet").is_file()
+            else:
+                lines = res.err.strip().splitlines()
+                assert code == 2 and lines and lines[-1].startswith("fieldkit: error: "), (variant, res.err)
+                assert "Traceback" not in res.err
+            if variant == "intact":
+                expect_ok = command == "inspect" or fixture.startswith("robot")
+                assert (code == 0) == expect_ok, (command, res.err)

@@ -184,3 +184,70 @@ def test_damaged_payload_raises_decode_error():
     bad = good[:2] + [good[2][:40]] + good[3:]
     with pytest.raises(DecodeError, match="message 2 of 5"):
         decode_topic(_raw("nav_msgs/msg/Odometry", "cdr", bad))
+
+
+# -- damaged payloads: skipped and counted, the valid messages kept -----------------------------------
+
+from fieldkit.io.decode import decode_valid  # noqa: E402
+from fieldkit.io.typestores import DecodeError  # noqa: E402
+
+
+def _damage(payloads: list[bytes], encoding: str, msgtype: str) -> dict[int, bytes]:
+    """Damaged copies of a few payloads: cut short, a length field running past the end, empty, garbage."""
+    n = len(payloads)
+    cdr = 4 if encoding == "cdr" else 0
+    # header.frame_id length (after the CDR header, ROS1 seq and the stamp), or MultiArray's dim count
+    at = cdr + (0 if "MultiArray" in msgtype else 8 + (4 if encoding == "ros1" else 0))
+    big = bytearray(payloads[n // 3])
+    big[at:at + 4] = (10**6).to_bytes(4, "little")  # a million elements: runs past the payload
+    return {0: payloads[0][:-5], n // 3: bytes(big), n // 2: b"", n - 1: bytes(range(7)) * 3}
+
+
+@pytest.mark.parametrize("encoding", ["cdr", "ros1"])
+@pytest.mark.parametrize("msgtype", ["nav_msgs/msg/Odometry", "sensor_msgs/msg/Imu",
+                                     "std_msgs/msg/Float32MultiArray"])
+def test_damaged_messages_are_skipped_and_counted(encoding, msgtype):
+    """First, last and two middle messages damaged (including the probes used to pick the definition)."""
+    store = default_store(encoding)
+    rng = np.random.default_rng(11)
+    msgs = [random_message(store, msgtype, rng, max_len=2) for _ in range(300)]
+    payloads = [_serialize(store, m, msgtype, encoding) for m in msgs]
+    damaged = _damage(payloads, encoding, msgtype)
+    for i, p in damaged.items():
+        payloads[i] = p
+    raw = _raw(msgtype, encoding, payloads)
+    raw = RawTopic(raw.channel, 1_000 + 10 * np.arange(300, dtype=np.int64), payloads)
+    got = decode_valid(raw)
+    bad = sorted(damaged)
+    np.testing.assert_array_equal(got.skipped, bad)
+    keep = [i for i in range(300) if i not in damaged]
+    np.testing.assert_array_equal(got.raw.log_time_ns, raw.log_time_ns[keep])
+    want = decode_generic(_raw(msgtype, encoding, [payloads[i] for i in keep]))  # rosbags on the valid ones
+    assert list(got.columns) == list(want)
+    assert not [k for k in want if not same_column(got.columns[k], want[k])]
+    (finding,) = got.findings
+    assert (finding.severity, finding.kind, finding.topic) == ("warning", "corrupt_message", "/t")
+    assert finding.detail.startswith(f"4 of 300 messages cannot be decoded as {msgtype} and were skipped "
+                                     "(first: message 0 at log time 1000 ns")
+    assert "the other 296 are kept" in finding.detail
+    with pytest.raises(DecodeError, match="message 0 of 300"):  # the strict form names the first one
+        decode_topic(raw)
+
+
+def test_all_messages_damaged_is_a_decode_error():
+    store = default_store("cdr")
+    good = _serialize(store, random_message(store, "nav_msgs/msg/Odometry", np.random.default_rng(1)),
+                      "nav_msgs/msg/Odometry", "cdr")
+    with pytest.raises(DecodeError, match="messages do not match any known definition") as err:
+        decode_valid(_raw("nav_msgs/msg/Odometry", "cdr", [good[:30]] * 50))
+    assert "\n" not in str(err.value)
+
+
+def test_damaged_json_messages_are_skipped():
+    chan = Channel(topic="/j", msgtype="Thing", encoding="json", msgdef="", count=4, msgdef_format="jsonschema")
+    raw = RawTopic(chan, np.array([5, 6, 7, 8]), [b'{"x": 1.5}', b'{"x": 2', b'{"x": 3.5}', b"\xff\xfe"])
+    got = decode_valid(raw)
+    np.testing.assert_array_equal(got.columns["x"], [1.5, 3.5])
+    np.testing.assert_array_equal(got.raw.log_time_ns, [5, 7])
+    assert got.findings[0].kind == "corrupt_message" and "2 of 4 messages" in got.findings[0].detail
+    assert "log time 6 ns" in got.findings[0].detail

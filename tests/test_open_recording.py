@@ -220,3 +220,40 @@ def test_split_ros1_bags_import_as_one(runs, tmp_path):
     assert got.meta["paths"] == [str(first), str(second)]
     for role in ("state", "thrust", "reference", "imu"):
         assert_table_close(got.table(role), rec.table(role))
+
+
+@pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "rosbag2"])
+def test_damaged_odometry_messages_are_skipped_with_a_finding(tmp_path, ros1):
+    """Two cut-short odometry payloads in a real bag: the other 48 states import, one corrupt_message finding."""
+    ts = store(ros1)
+    mk = Msgs(ts, ros1)
+    path = tmp_path / ("bad.bag" if ros1 else "bad")
+    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+    if ros1:
+        from rosbags.rosbag1 import Writer
+
+        writer = Writer(path)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    with writer as w:
+        odom = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ts)
+        for k in range(50):
+            t = T0 + k * 100_000_000
+            data = bytes(ser(mk.odometry(t, 0.1 * k, 0, 0, 1, 0, 0), "nav_msgs/msg/Odometry"))
+            w.write(odom, t, data[:50] if k in (7, 31) else data)
+    rec = open_recording(path)
+    state = rec.state
+    assert len(state) == 48
+    kept = [k for k in range(50) if k not in (7, 31)]
+    np.testing.assert_allclose(state.index.to_numpy(), 0.1 * np.array(kept), atol=1e-9)
+    np.testing.assert_allclose(state["y"].to_numpy(), 0.1 * np.array(kept), atol=1e-12)  # y_int = x_enu
+    bad = [f for f in rec.findings if f.kind == "corrupt_message"]
+    assert len(bad) == 1 and bad[0].topic == "/odom" and bad[0].severity == "warning"
+    assert bad[0].detail.startswith("2 of 50 messages cannot be decoded as nav_msgs/msg/Odometry and were "
+                                    f"skipped (first: message 7 at log time {T0 + 7 * 100_000_000} ns")
+    rate = next(s for s in rec.meta["topics"] if s["topic"] == "/odom")
+    assert rate["count"] == 48 and rate["dropouts"] == 2  # the audit sees the two holes they leave
+    al = rec.aligned(10.0)
+    assert len(al) == 50 and al["valid"].all()  # 0.2 s holes are bridged (limit 0.5 s)

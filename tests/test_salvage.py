@@ -484,3 +484,35 @@ def test_sqlite_with_damaged_schema_is_a_one_line_error(sqlite_bag, tmp_path):
         open_raw(bag)
     assert "\n" not in str(err.value) and "damaged sqlite3 database" in str(err.value)
     assert f"{bag / db.name}" in str(err.value)
+
+
+def test_sqlite_write_ahead_log_of_an_unclosed_recorder_is_read(sqlite_bag, tmp_path):
+    """A recorder in WAL mode that died: the last writes are only in `x.db3-wal`; they are read too."""
+    import shutil
+    import sqlite3
+
+    live = tmp_path / "live"
+    shutil.copytree(sqlite_bag, live)
+    db = next(live.glob("*.db3"))
+    con = sqlite3.connect(db)
+    con.execute("PRAGMA journal_mode=WAL")
+    con.execute("PRAGMA wal_autocheckpoint=0")
+    last = con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id DESC LIMIT 30").fetchall()
+    con.executemany("INSERT INTO messages(topic_id, timestamp, data) VALUES (?, ?, ?)",
+                    [(tid, ts + 10**12, data) for tid, ts, data in last])
+    con.commit()
+    crashed = tmp_path / "crashed"  # what the disk holds while the recorder still has the database open
+    crashed.mkdir()
+    for f in live.iterdir():
+        shutil.copyfile(f, crashed / f.name)
+    con.close()
+    before = {f.name: f.read_bytes() for f in crashed.iterdir()}
+    wal = crashed / f"{db.name}-wal"
+    assert wal.stat().st_size > 32
+    src = open_raw(crashed)
+    assert src.message_count == 1230
+    found = [f for f in src.findings if f.kind == "unmerged_wal"]
+    assert len(found) == 1 and found[0].severity == "info" and f"{wal.stat().st_size} bytes" in found[0].detail
+    got = _got_rows(src)
+    assert sum(len(v) for v in got.values()) == 1230
+    assert {f.name: f.read_bytes() for f in crashed.iterdir()} == before  # the recording is left untouched

@@ -205,7 +205,7 @@ def inspect_recording(paths, limits: AuditLimits = AuditLimits()) -> dict:
         "type", "count", "rate_hz"}], "findings": [...]}``.
     """
     from fieldkit.errors import RecordingError
-    from fieldkit.io.decode import BULK_TYPES, decode_topic
+    from fieldkit.io.decode import BULK_TYPES, decode_valid
     from fieldkit.io.raw import open_raw
 
     source = open_raw(paths)
@@ -222,7 +222,9 @@ def inspect_recording(paths, limits: AuditLimits = AuditLimits()) -> dict:
         cols: Mapping[str, np.ndarray] = {}
         if rt.channel.msgtype in BULK_TYPES or len(rt) <= _DECODE_LIMIT:
             try:
-                cols = decode_topic(rt)
+                got = decode_valid(rt)  # damaged messages are skipped, with a corrupt_message finding
+                cols, rt = got.columns, got.raw
+                findings.extend(got.findings)
             except RecordingError as err:
                 findings.append(Finding("warning", "undecodable", topic, f"{err}; audited on log times only"))
         st, fs = audit_topic(topic, rt.channel.msgtype, rt.log_time_ns, cols.get("header.stamp"), cols, limits)

@@ -11,25 +11,35 @@ Types in :data:`BULK_TYPES` are decoded in bulk from the raw bytes with numpy
 (:mod:`fieldkit.io.decode_bulk`), every other type message by message through
 rosbags' deserializer; JSON-encoded MCAP channels are parsed with ``json``.
 
+Damaged payloads: :func:`decode_valid` keeps every message that decodes and
+skips the others, with a ``corrupt_message`` finding (how many, the first one's
+log time and why); a damaged message is isolated by bisecting the bulk decoder's
+input, so a few bad messages cost about one more pass. :func:`decode_topic` is
+the strict form: it raises :class:`DecodeError` naming the first damaged message.
+
 Missing definitions: :func:`fieldkit.io.raw.open_raw` reports a channel whose
 type cannot be resolved as a ``missing_definition`` finding (no error), and
-:func:`decode_topic` raises :class:`DecodeError` (a ``RecordingError``) when
-asked to decode it — callers turn that into a finding for the topic.
+decoding it raises :class:`DecodeError` (a ``RecordingError``) — callers turn
+that into a finding for the topic.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from fieldkit.io.decode_bulk import BulkMismatch, bulk_supported, decode_bulk
-from fieldkit.io.decode_generic import flatten_messages, stack_arrays
+from fieldkit.io.decode_generic import flatten_messages, merge_parts, stack_arrays
+from fieldkit.io.payloads import Payloads
 from fieldkit.io.raw import RawTopic
+from fieldkit.io.recording import Finding
 from fieldkit.io.typestores import DecodeError, candidate_stores
 
-__all__ = ["BULK_TYPES", "decode_topic", "decode_generic", "DecodeError"]
+__all__ = ["BULK_TYPES", "DecodedTopic", "decode_valid", "decode_topic", "decode_generic", "DecodeError"]
 
 #: Analysis types whose bulk decoding is validated field by field against rosbags in the tests.
 #: (The bulk decoder reads any type built from primitives, strings, arrays and nested messages;
@@ -55,35 +65,192 @@ BULK_TYPES: frozenset[str] = frozenset({
 })
 
 
+_LEAF = 32  # bisection stops at this many messages; rosbags then checks them one by one
+_PROBES = 5  # messages tried on each candidate definition before a topic is decoded
+
+
+@dataclass(frozen=True)
+class DecodedTopic:
+    """The messages of one topic that could be decoded.
+
+    Attributes:
+        raw: The input topic restricted to those messages (``raw.log_time_ns``
+            is aligned with the columns).
+        columns: The columns (see the module docstring).
+        skipped: Indices, into the input topic, of the messages that could not be
+            decoded (damaged payloads).
+        findings: A ``corrupt_message`` finding when messages were skipped.
+        first_error: Why the first skipped message could not be decoded.
+    """
+
+    raw: RawTopic
+    columns: dict[str, np.ndarray]
+    skipped: np.ndarray
+    findings: tuple[Finding, ...] = ()
+    first_error: str = ""
+
+
 def _deserializer(store: Any, encoding: str):
     return store.deserialize_ros1 if encoding == "ros1" else store.deserialize_cdr
 
 
+def _why(err: Exception) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
 def _choose_store(raw: RawTopic) -> Any:
-    """The first candidate typestore that deserializes the first and last message."""
+    """The candidate typestore that deserializes most of a few probe messages (first, last, a few between).
+
+    The first candidate that deserializes every probe wins at once; a damaged
+    probe message therefore does not rule out the right definition.
+    """
     ch = raw.channel
     stores = candidate_stores(ch)
     if not stores:
         why = "no usable definition in the recording" if ch.msgdef.strip() else "no definition in the recording"
         raise DecodeError(f"topic {ch.topic!r}: cannot decode {ch.msgtype} ({why}, and rosbags does not bundle it)")
-    if not raw.payloads:
+    n = len(raw.payloads)
+    if not n:
         return stores[0][0]
-    probe = [raw.payloads[0], raw.payloads[-1]]
-    errors = []
+    probe = sorted({0, n - 1, *np.linspace(0, n - 1, _PROBES).astype(int).tolist()})
+    errors, best, best_ok = [], None, 0
     for store, label in stores:
         des = _deserializer(store, ch.encoding)
-        try:
-            for p in probe:
-                des(p, ch.msgtype)
+        ok, first = 0, ""
+        for i in probe:
+            try:
+                des(raw.payloads[i], ch.msgtype)
+                ok += 1
+            except Exception as err:  # rosbags raises SerdeError, struct.error, ...
+                first = first or _why(err)
+        if ok == len(probe):
             return store
-        except Exception as err:  # rosbags raises SerdeError, struct.error, ...
-            errors.append(f"{label}: {' '.join(str(err).split())}")
+        if ok > best_ok:
+            best, best_ok = store, ok
+        errors.append(f"{label}: {first}")
+    if best is not None:
+        return best
     raise DecodeError(f"topic {ch.topic!r}: {ch.msgtype} messages do not match any known definition ("
                       + "; ".join(errors) + ")")
 
 
+def _subset(payloads: Sequence, idx: np.ndarray) -> Sequence:
+    return payloads.take(idx) if isinstance(payloads, Payloads) else [payloads[i] for i in idx.tolist()]
+
+
+def _generic_rows(store: Any, raw: RawTopic, idx: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray],
+                                                                        np.ndarray, str]:
+    """rosbags over messages ``idx``: (kept indices, their columns, skipped indices, first error)."""
+    ch = raw.channel
+    des = _deserializer(store, ch.encoding)
+    msgs, kept, bad, first = [], [], [], ""
+    for i in idx.tolist():
+        try:
+            msgs.append(des(raw.payloads[i], ch.msgtype))
+            kept.append(i)
+        except Exception as err:
+            bad.append(i)
+            first = first or _why(err)
+    return (np.asarray(kept, np.int64), flatten_messages(store, ch.msgtype, msgs), np.asarray(bad, np.int64), first)
+
+
+def _bulk_rows(store: Any, raw: RawTopic) -> tuple[list[tuple[np.ndarray, dict]], np.ndarray, str]:
+    """Bulk decoding that isolates damaged messages by bisection: (parts, skipped indices, first error).
+
+    A damaged message makes the bulk decoder reject the whole set it is in, so
+    rejected sets are halved until they are small; rosbags then decodes those
+    messages one by one and names the damage. Costs about two bulk passes for a
+    few damaged messages.
+    """
+    ch = raw.channel
+    n = len(raw.payloads)
+    try:
+        return [(np.arange(n), decode_bulk(store, ch.msgtype, ch.encoding, raw.payloads))], np.zeros(0, np.int64), ""
+    except BulkMismatch:
+        pass
+    head = np.arange(min(n, 16))
+    try:
+        decode_bulk(store, ch.msgtype, ch.encoding, _subset(raw.payloads, head))
+    except BulkMismatch:
+        kept, _cols, bad, _ = _generic_rows(store, raw, head)
+        if not len(bad):  # rosbags reads what the bulk layout rejects: not damage, a layout bulk does not cover
+            kept, cols, bad, first = _generic_rows(store, raw, np.arange(n))
+            return [(kept, cols)], bad, first
+    parts: list[tuple[np.ndarray, dict]] = []
+    skipped: list[np.ndarray] = []
+    first = ""
+    stack = [np.arange(n)]
+    while stack:
+        idx = stack.pop()
+        if len(idx) <= _LEAF:
+            kept, cols, bad, why = _generic_rows(store, raw, idx)
+            if len(kept):
+                parts.append((kept, cols))
+            if len(bad):
+                skipped.append(bad)
+                first = first or why  # leaves come in index order: the first error is the earliest
+            continue
+        try:
+            parts.append((idx, decode_bulk(store, ch.msgtype, ch.encoding, _subset(raw.payloads, idx))))
+        except BulkMismatch:
+            half = len(idx) // 2
+            stack.extend([idx[half:], idx[:half]])  # first half on top: errors found in index order
+    bad = np.sort(np.concatenate(skipped)) if skipped else np.zeros(0, np.int64)
+    return parts, bad, first
+
+
+def _assemble(raw: RawTopic, parts: list[tuple[np.ndarray, dict]], skipped: np.ndarray, first: str) -> DecodedTopic:
+    n = len(raw.payloads)
+    ch = raw.channel
+    if not len(skipped):
+        cols = parts[0][1] if len(parts) == 1 else merge_parts(parts, n)
+        return DecodedTopic(raw, cols, skipped)
+    keep = np.ones(n, bool)
+    keep[skipped] = False
+    kept = np.flatnonzero(keep)
+    if not len(kept):
+        raise DecodeError(f"topic {ch.topic!r}: none of its {n} messages can be decoded as {ch.msgtype} "
+                          f"(message 0: {first})")
+    parts = [(np.searchsorted(kept, idx), cols) for idx, cols in parts if len(idx)]
+    cols = parts[0][1] if len(parts) == 1 else merge_parts(parts, len(kept))
+    sub = RawTopic(ch, raw.log_time_ns[kept], _subset(raw.payloads, kept), raw.findings)
+    i = int(skipped[0])
+    k = len(skipped)
+    finding = Finding("error" if 2 * k > n else "warning", "corrupt_message", ch.topic,
+                      f"{k} of {n} messages cannot be decoded as {ch.msgtype} and were skipped (first: message {i} "
+                      f"at log time {int(raw.log_time_ns[i])} ns: {first}); the other {n - k} are kept")
+    return DecodedTopic(sub, cols, skipped, (finding,), first)
+
+
+def decode_valid(raw: RawTopic) -> DecodedTopic:
+    """Decode every message of ``raw`` that can be decoded; skip and count the damaged ones.
+
+    Raises:
+        DecodeError: the type has no usable definition, the encoding is not
+            cdr/ros1/json, or not a single message can be decoded.
+    """
+    ch = raw.channel
+    if ch.encoding not in ("cdr", "ros1", "json"):
+        raise DecodeError(f"topic {ch.topic!r}: message encoding {ch.encoding!r} is not supported "
+                          "(fieldkit decodes cdr, ros1 and json)")
+    n = len(raw.payloads)
+    if ch.encoding == "json":
+        rows, bad, first = _json_rows(raw)
+        kept = np.setdiff1d(np.arange(n), bad)
+        return _assemble(raw, [(kept, _json_columns(rows))], bad, first)
+    if not n:
+        return DecodedTopic(raw, decode_generic(raw), np.zeros(0, np.int64))
+    store = _choose_store(raw)
+    if bulk_supported(store, ch.msgtype):
+        parts, bad, first = _bulk_rows(store, raw)
+    else:
+        kept, cols, bad, first = _generic_rows(store, raw, np.arange(n))
+        parts = [(kept, cols)]
+    return _assemble(raw, parts, bad, first)
+
+
 def decode_generic(raw: RawTopic) -> dict[str, np.ndarray]:
-    """Decode message by message with rosbags (the reference for the bulk decoders)."""
+    """Decode message by message with rosbags (the reference for the bulk decoders); strict."""
     ch = raw.channel
     if ch.encoding == "json":
         return decode_json(raw)
@@ -95,32 +262,25 @@ def decode_generic(raw: RawTopic) -> dict[str, np.ndarray]:
             msgs.append(des(p, ch.msgtype))
         except Exception as err:
             raise DecodeError(f"topic {ch.topic!r}: message {i} of {len(raw.payloads)} cannot be decoded "
-                              f"as {ch.msgtype}: {' '.join(str(err).split())}") from None
+                              f"as {ch.msgtype}: {_why(err)}") from None
     return flatten_messages(store, ch.msgtype, msgs)
 
 
 def decode_topic(raw: RawTopic) -> dict[str, np.ndarray]:
-    """Columns of one topic (see the module docstring for names and dtypes).
+    """Columns of every message of one topic (see the module docstring for names and dtypes); strict.
+
+    Use :func:`decode_valid` to keep the valid messages of a topic with damaged ones.
 
     Raises:
         DecodeError: the type has no usable definition, the encoding is not
-            cdr/ros1/json, or a payload is damaged.
+            cdr/ros1/json, or a payload is damaged (the first one is named).
     """
-    ch = raw.channel
-    if ch.encoding not in ("cdr", "ros1", "json"):
-        raise DecodeError(f"topic {ch.topic!r}: message encoding {ch.encoding!r} is not supported "
-                          "(fieldkit decodes cdr, ros1 and json)")
-    if ch.encoding == "json":
-        return decode_json(raw)
-    if not raw.payloads:
-        return decode_generic(raw)
-    store = _choose_store(raw)
-    if bulk_supported(store, ch.msgtype):
-        try:
-            return decode_bulk(store, ch.msgtype, ch.encoding, raw.payloads)
-        except BulkMismatch:
-            pass  # rosbags names the damaged message (or decodes what the layout missed)
-    return decode_generic(raw)
+    got = decode_valid(raw)
+    if len(got.skipped):
+        i = int(got.skipped[0])
+        raise DecodeError(f"topic {raw.channel.topic!r}: message {i} of {len(raw.payloads)} cannot be decoded as "
+                          f"{raw.channel.msgtype}: {got.first_error}")
+    return got.columns
 
 
 # -- JSON ---------------------------------------------------------------------
@@ -158,18 +318,33 @@ def _json_column(values: list[Any]) -> np.ndarray:
     return out
 
 
-def decode_json(raw: RawTopic) -> dict[str, np.ndarray]:
-    """Columns of a JSON-encoded topic: objects flattened with dotted keys, ``{sec, nanosec}`` as int64 ns."""
+def _json_rows(raw: RawTopic) -> tuple[list[dict[str, Any]], np.ndarray, str]:
+    """Flattened rows of the messages that parse as JSON, indices of those that do not, the first error."""
     rows: list[dict[str, Any]] = []
+    bad, first = [], ""
     for i, p in enumerate(raw.payloads):
         try:
             obj = json.loads(bytes(p))
         except (ValueError, UnicodeDecodeError) as err:
-            raise DecodeError(f"topic {raw.channel.topic!r}: message {i} is not valid JSON: {err}") from None
+            bad.append(i)
+            first = first or f"not valid JSON: {err}"
+            continue
         flat: dict[str, Any] = {}
         _flatten_json(obj, "", flat) if isinstance(obj, dict) else flat.update({"data": obj})
         rows.append(flat)
+    return rows, np.asarray(bad, np.int64), first
+
+
+def _json_columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     names: dict[str, None] = {}
     for row in rows:
         names.update(dict.fromkeys(row))
     return {name: _json_column([row.get(name) for row in rows]) for name in names}
+
+
+def decode_json(raw: RawTopic) -> dict[str, np.ndarray]:
+    """Columns of a JSON-encoded topic: objects flattened with dotted keys, ``{sec, nanosec}`` as int64 ns; strict."""
+    rows, bad, first = _json_rows(raw)
+    if len(bad):
+        raise DecodeError(f"topic {raw.channel.topic!r}: message {int(bad[0])} is {first}")
+    return _json_columns(rows)

@@ -3,7 +3,8 @@
 Pipeline: :func:`~fieldkit.io.raw.open_raw` finds the bytes, the topic
 mapping (given, guessed from message types, or both) says which topics feed
 which role, only those topics are read and decoded
-(:func:`~fieldkit.io.decode.decode_topic`), :mod:`fieldkit.io.roles`
+(:func:`~fieldkit.io.decode.decode_valid`: damaged messages are skipped
+with a ``corrupt_message`` finding), :mod:`fieldkit.io.roles`
 converts them to the internal frame, and :mod:`fieldkit.io.audit` checks
 them. Damage and surprises become findings on the recording; only input that
 cannot mean anything (not a recording, a mapped topic that does not exist, a
@@ -142,6 +143,26 @@ def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
     return tables
 
 
+def _why_no_state(used: TopicMapping, raw: Mapping[str, Any], decoded: Mapping[str, Any],
+                  findings: Sequence[Finding]) -> str:
+    """Why the mapped state topic(s) gave no state: not decodable, no readable message, or a bad field."""
+    why = []
+    for role in ("odom", "pose", "gps"):
+        spec = used.get(role)
+        if spec is None:
+            continue
+        if decoded.get(spec.topic) is None:
+            why.append(f"{spec.topic} could not be decoded")
+        elif len(raw[spec.topic]) == 0:
+            damage = sorted({f.kind for f in findings if f.kind in ("corrupt_chunk", "corrupt_message", "truncated")
+                             and f.topic in (spec.topic, None)})
+            why.append(f"{spec.topic} has no readable message" + (f" (see the {', '.join(damage)} findings)"
+                                                                  if damage else ""))
+        else:
+            why.append(f"{spec.topic} gave no usable {role} samples (see the role-skipped findings)")
+    return "; ".join(why) or "no state topic"
+
+
 def open_recording(paths: str | Path | Sequence[str | Path],
                    mapping: TopicMapping | Mapping[str, Any] | str | Path | None = None, *,
                    guess: bool = True) -> Recording:
@@ -173,7 +194,7 @@ def open_recording(paths: str | Path | Sequence[str | Path],
 
 def _open_recording(paths: str | Path | Sequence[str | Path],
                     mapping: TopicMapping | Mapping[str, Any] | str | Path | None, guess: bool) -> Recording:
-    from fieldkit.io.decode import DecodeError, decode_topic
+    from fieldkit.io.decode import DecodeError, decode_valid
     from fieldkit.io.raw import open_raw
 
     source = open_raw(paths)
@@ -187,7 +208,10 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
     for role, spec in used.roles.items():
         if spec.topic not in decoded:
             try:
-                decoded[spec.topic] = decode_topic(raw[spec.topic])
+                got = decode_valid(raw[spec.topic])  # damaged messages are skipped, with a finding
+                decoded[spec.topic] = got.columns
+                raw[spec.topic] = got.raw  # log times of the decoded messages only
+                findings.extend(got.findings)
             except DecodeError as err:
                 decoded[spec.topic] = None
                 findings.append(Finding("error", "decode-failed", spec.topic, f"{err}; role {role} skipped"))
@@ -223,7 +247,7 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
     if "state" not in tables:
         findings.append(Finding("error", "no-state", None, "no state could be built: " + (
             "; ".join(n.split(": ", 1)[1] for n in used.notes if n.startswith("state: "))
-            or "the state topic could not be decoded")))
+            or _why_no_state(used, raw, decoded, findings))))
     meta = {"source": "import", "format": source.format, "paths": [str(p) for p in source.paths],
             "t0_ns": t0_ns, "duration_s": source.duration_s, "message_count": source.message_count,
             "mapping": {r: {"topic": s.topic, "msgtype": s.msgtype, "frame": s.frame, "time": s.time,

@@ -39,6 +39,7 @@ from fieldkit.io.recording import Finding
 __all__ = ["DbFile", "open_db", "SqliteBackend"]
 
 _MAGIC = b"SQLite format 3\x00"
+_WAL_HEADER = 32  # a write-ahead log this short holds no frames
 _MAX_PROBES = 17  # after a damaged row, restart 1, 2, 4, ... 2**16 rows further on
 
 
@@ -46,25 +47,28 @@ _MAX_PROBES = 17  # after a damaged row, restart 1, 2, 4, ... 2**16 rows further
 class DbFile:
     """One opened ``.db3``: what sqlite reads and how.
 
-    ``read_path`` is the file itself, or a zero-padded temporary copy of a
-    truncated one (kept alive by ``_keep``). ``salvage`` rows are read in row
+    ``read_path`` is the file itself, or a temporary copy (kept alive by
+    ``_keep``) of a truncated one (zero-padded) or of one with an unmerged
+    write-ahead log (``wal``: the log is copied along and read). ``salvage`` rows are read in row
     order around damaged pages; ``rowids`` are the rows found readable.
     """
 
     path: Path
     read_path: Path
     salvage: bool = False
+    wal: bool = False
     rowids: np.ndarray | None = None
     rowid_topics: np.ndarray | None = None
     _keep: Any = field(default=None, repr=False)
 
 
-def _connect(path: Path, shown: Path) -> sqlite3.Connection:
+def _connect(path: Path, shown: Path, wal: bool = False) -> sqlite3.Connection:
+    """Read-only connection; ``immutable`` unless ``wal`` (a private copy whose write-ahead log must be read)."""
     with path.open("rb") as fh:
         if fh.read(16) not in (_MAGIC, b""):
             raise RecordingError(f"{shown} is not an sqlite3 database (no sqlite magic bytes); {EXPECTED}")
     try:
-        con = sqlite3.connect(f"file:{path}?mode=ro&immutable=1", uri=True)
+        con = sqlite3.connect(f"file:{path}" if wal else f"file:{path}?mode=ro&immutable=1", uri=True)
         con.execute("SELECT count(*) FROM sqlite_master").fetchone()
         return con
     except sqlite3.DatabaseError as err:  # the file starts with the sqlite magic
@@ -88,23 +92,29 @@ def _geometry(path: Path) -> tuple[int, int | None]:
     return page, page * pages
 
 
-def _padded_copy(path: Path, size: int, page: int) -> tuple[Path, tempfile.TemporaryDirectory]:
-    """A copy of the whole pages of ``path``, zero-filled (sparse) up to ``size``.
+def _private_copy(path: Path, size: int | None, page: int, wal: Path | None) -> tuple[Path, tempfile.TemporaryDirectory]:
+    """A temporary copy of ``path`` that sqlite can read: zero-padded to ``size``, with its write-ahead log.
 
-    The page the cut runs through is zeroed too: its cell pointers would
-    otherwise lead into the missing bytes and read as rows of zeros, while an
-    all-zero page is rejected by sqlite as damaged.
+    Padding (sparse: the missing tail costs no disk space) keeps the whole pages of a
+    truncated file; the page the cut runs through is zeroed too, because its cell
+    pointers would otherwise lead into the missing bytes and read as rows of zeros,
+    while an all-zero page is rejected by sqlite as damaged. The write-ahead log of
+    a recorder that did not close the database is copied next to it, so sqlite reads
+    the writes it holds (the recording itself is never opened for writing).
     """
     keep = tempfile.TemporaryDirectory(prefix="fieldkit-salvage-")
     copy = Path(keep.name) / path.name
     try:
         shutil.copyfile(path, copy)
-        os.truncate(copy, path.stat().st_size // page * page)
-        os.truncate(copy, size)  # sparse zeros where the file was cut
+        if size is not None:
+            os.truncate(copy, path.stat().st_size // page * page)
+            os.truncate(copy, size)
+        if wal is not None:
+            shutil.copyfile(wal, Path(f"{copy}-wal"))
     except OSError as err:
         keep.cleanup()
-        raise RecordingError(f"{path}: truncated sqlite3 database, and no temporary copy could be made to salvage "
-                             f"it ({err.strerror or err})") from None
+        raise RecordingError(f"{path}: damaged or unclosed sqlite3 database, and no temporary copy could be made to "
+                             f"salvage it ({err.strerror or err})") from None
     return copy, keep
 
 
@@ -145,14 +155,45 @@ def _walk(con: sqlite3.Connection, sql: str, args: Sequence[Any]) -> tuple[list[
     return rows, failed, first_error
 
 
+def _scan(con: sqlite3.Connection, db: DbFile, page: int, truncated: bool = False
+          ) -> tuple[dict[int, int], int, int, str, str]:
+    """Salvage scan of the messages table: which rows are readable (kept on ``db``), counts, span, summary, error."""
+    rows, _failed, err = _walk(con, "SELECT rowid, topic_id, timestamp, length(data) FROM messages "
+                                    "WHERE rowid > ? ORDER BY rowid", ())
+    arr = np.asarray([r for r in rows if None not in r], np.int64).reshape(-1, 4)
+    if truncated and len(arr) and arr[-1, 3] > page - 35:
+        # the newest row has overflow pages: its last one may be the zeroed page at the cut, which sqlite
+        # cannot tell from a short final page -- do not trust it
+        arr = arr[:-1]
+    db.salvage, db.rowids, db.rowid_topics = True, arr[:, 0], arr[:, 1]
+    u, n = np.unique(arr[:, 1], return_counts=True)
+    lo, hi = (int(arr[:, 2].min()), int(arr[:, 2].max())) if len(arr) else (0, 0)
+    got = f"recovered {len(arr)} messages"
+    if len(arr):
+        holes = int(arr[-1, 0] - arr[0, 0] + 1) - len(arr)
+        got += (f" (rows {int(arr[0, 0])}..{int(arr[-1, 0])}" + (f", {holes} rows in between unreadable" if holes
+                                                                 else "")
+                + f"), log time {lo}..{hi} ns ({(hi - lo) / 1e9:.3f} s)")
+    return dict(zip(u.tolist(), n.tolist())), lo, hi, got, err
+
+
 def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, list[Finding]]:
     """Topics, time span and findings of one rosbag2 ``.db3`` file (salvaged when damaged)."""
     size = path.stat().st_size
     page, expected = _geometry(path)
     db = DbFile(path, path)
+    cut = ""
     if expected is not None and size < expected:
-        db.read_path, db._keep = _padded_copy(path, expected, page)
-    con = _connect(db.read_path, path)
+        cut = f"the file is cut short at byte {size} of {expected}"
+        if size < page:
+            raise RecordingError(f"{path}: truncated sqlite3 database: {cut}, inside its first page (the schema); "
+                                 "no message can be recovered")
+    wal = Path(f"{path}-wal")
+    wal = wal if wal.is_file() and wal.stat().st_size > _WAL_HEADER else None
+    if cut or wal:
+        db.read_path, db._keep = _private_copy(path, expected if cut else None, page, wal)
+        db.wal = wal is not None
+    con = _connect(db.read_path, path, db.wal)
     try:
         try:
             tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
@@ -168,35 +209,18 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
             topics = con.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
         except sqlite3.DatabaseError as err:
             raise RecordingError(f"{path}: damaged rosbag2 sqlite3 database: its schema or topics table cannot be "
-                                 f"read ({err}); no message can be recovered") from None
+                                 f"read ({err}{'; ' + cut if cut else ''}); no message can be recovered") from None
         damage = ""
-        if db.read_path == path:
+        if not cut:
             try:
                 counts = dict(con.execute("SELECT topic_id, count(*) FROM messages GROUP BY topic_id").fetchall())
                 lo, hi = con.execute("SELECT min(timestamp), max(timestamp) FROM messages").fetchone()
             except sqlite3.DatabaseError as err:
                 damage = " ".join(str(err).split())
         findings: list[Finding] = []
-        if db.read_path != path or damage:
-            rows, _failed, err = _walk(con, "SELECT rowid, topic_id, timestamp, length(data) FROM messages "
-                                            "WHERE rowid > ? ORDER BY rowid", ())
-            arr = np.asarray([r for r in rows if None not in r], np.int64).reshape(-1, 4)
-            if db.read_path != path and len(arr) and arr[-1, 3] > page - 35:
-                # the newest row has overflow pages: its last one may be the zeroed page at the cut, which sqlite
-                # cannot tell from a short final page -- do not trust it
-                arr = arr[:-1]
-            arr = arr[:, :3]
-            db.salvage, db.rowids, db.rowid_topics = True, arr[:, 0], arr[:, 1]
-            u, n = np.unique(arr[:, 1], return_counts=True)
-            counts = dict(zip(u.tolist(), n.tolist()))
-            lo, hi = (int(arr[:, 2].min()), int(arr[:, 2].max())) if len(arr) else (0, 0)
-            got = f"recovered {len(arr)} messages"
-            if len(arr):
-                holes = int(arr[-1, 0] - arr[0, 0] + 1) - len(arr)
-                got += (f" (rows {int(arr[0, 0])}..{int(arr[-1, 0])}"
-                        + (f", {holes} rows in between unreadable" if holes else "")
-                        + f"), log time {lo}..{hi} ns ({(hi - lo) / 1e9:.3f} s)")
-            if db.read_path != path:
+        if cut or damage:
+            counts, lo, hi, got, err = _scan(con, db, page, bool(cut))
+            if cut:
                 findings.append(Finding("warning", "truncated", None,
                                         f"{path.name}: file ends at byte {size} but its sqlite3 header says "
                                         f"{expected} bytes (cut short: {expected - size} bytes missing); read in "
@@ -211,35 +235,49 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
             conns.append(ConnInfo((index, tid), name, typ, ser.lower(), text, fmt, int(counts.get(tid, 0))))
     finally:
         con.close()
-    if Path(f"{path}-wal").is_file():
-        findings.append(Finding("warning", "unmerged_wal", None,
-                                f"{path.name}-wal holds writes sqlite never merged into {path.name} (the recorder did "
-                                "not close the database); fieldkit reads the database file only"))
+    if wal is not None:
+        findings.append(Finding("info", "unmerged_wal", None,
+                                f"{wal.name} holds {wal.stat().st_size} bytes of writes never merged into {path.name} "
+                                "(the recorder did not close the database); read through a temporary copy"))
     return db, conns, int(lo or 0), int(hi or 0), findings
 
 
+def _salvage_read(con: sqlite3.Connection, db: DbFile, ids: dict[int, str], marks: str,
+                  findings: dict[str, list[Finding]]) -> list[tuple]:
+    rows, _failed, err = _walk(con, f"SELECT rowid, topic_id, timestamp, data FROM messages WHERE rowid > ? "
+                                    f"AND topic_id IN ({marks}) ORDER BY rowid", list(ids))
+    known = set(db.rowids.tolist())
+    rows = [r[1:] for r in rows if r[0] in known and None not in r]
+    seen: dict[int, int] = {}
+    for tid, _t, _d in rows:
+        seen[tid] = seen.get(tid, 0) + 1
+    for tid, topic in ids.items():
+        lost = int(np.sum(db.rowid_topics == tid)) - seen.get(tid, 0)
+        if lost > 0:
+            findings[topic].append(Finding("warning", "corrupt_message", topic,
+                                           f"{db.path.name}: {lost} messages listed in the damaged database could "
+                                           f"not be read ({err or 'damaged page'}); skipped"))
+    return rows
+
+
 def _read(db: DbFile, ids: dict[int, str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
-    con = _connect(db.read_path, db.path)
+    """Messages of topic ids ``ids`` in storage (rowid) order; RawSource sorts them by log time."""
+    con = _connect(db.read_path, db.path, db.wal)
     marks = ",".join("?" * len(ids))
     findings: dict[str, list[Finding]] = {t: [] for t in ids.values()}
     try:
+        if not db.salvage:
+            try:  # storage order: a sequential walk of the table, no detour through the timestamp index
+                rows = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks})",
+                                   list(ids)).fetchall()
+            except sqlite3.DatabaseError as err:  # damage the counting queries did not touch (e.g. blob overflow)
+                _counts, _lo, _hi, got, _err = _scan(con, db, _geometry(db.path)[0])
+                for topic in ids.values():
+                    findings[topic].append(Finding("warning", "corrupt_record", topic,
+                                                   f"{db.path.name}: damaged sqlite3 database ({' '.join(str(err).split())}); "
+                                                   f"read in storage order around the damage: {got}"))
         if db.salvage:
-            rows, _failed, err = _walk(con, f"SELECT rowid, topic_id, timestamp, data FROM messages WHERE rowid > ? "
-                                            f"AND topic_id IN ({marks}) ORDER BY rowid", list(ids))
-            known = set(db.rowids.tolist())
-            rows = [r[1:] for r in rows if r[0] in known and None not in r]
-            seen: dict[int, int] = {}
-            for tid, _t, _d in rows:
-                seen[tid] = seen.get(tid, 0) + 1
-            for tid, topic in ids.items():
-                lost = int(np.sum(db.rowid_topics == tid)) - seen.get(tid, 0)
-                if lost > 0:
-                    findings[topic].append(Finding("warning", "corrupt_message", topic,
-                                                   f"{db.path.name}: {lost} messages listed in the damaged database "
-                                                   f"could not be read ({err or 'damaged page'}); skipped"))
-        else:
-            rows = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) "
-                               "ORDER BY timestamp", list(ids)).fetchall()
+            rows = _salvage_read(con, db, ids, marks, findings)
     except sqlite3.DatabaseError as err:
         raise RecordingError(f"{db.path}: damaged rosbag2 sqlite3 database ({err})") from None
     finally:
