@@ -296,3 +296,27 @@ def test_renamed_files_are_recognised_by_content(tmp_path):
     (tmp_path / "notes.txt").write_text("not a recording")
     with pytest.raises(RecordingError, match="content is not a ROS1 bag, MCAP or sqlite3 file"):
         open_raw(tmp_path / "notes.txt")
+
+
+def test_payloads_behave_like_a_list_of_views():
+    """Payloads (spans of a few buffers): indexing, iteration, take, concat and the bulk row gather."""
+    from fieldkit.io.payloads import Payloads, payload_rows
+
+    rng = np.random.default_rng(3)
+    bufs = [rng.integers(0, 256, 4000, dtype=np.uint8).tobytes() for _ in range(3)]
+    which = rng.integers(0, 3, 400)
+    lengths = rng.integers(0, 3, 400) * 4 + 8  # three message lengths
+    offsets = np.array([rng.integers(0, 4000 - n) for n in lengths])
+    p = Payloads(bufs, which, offsets, lengths)
+    want = [bufs[w][o:o + n] for w, o, n in zip(which, offsets, lengths)]
+    assert len(p) == 400 and [bytes(x) for x in p] == want and bytes(p[-1]) == want[-1]
+    order = rng.permutation(400)
+    assert [bytes(x) for x in p.take(order)] == [want[i] for i in order]
+    assert [bytes(x) for x in p[10:20]] == want[10:20]
+    both = Payloads.concat([p, Payloads.spans(bufs[0], [0, 5], [3, 3])])
+    assert [bytes(x) for x in both] == want + [bufs[0][:3], bufs[0][5:8]]
+    for n in (8, 12, 16):
+        idx = np.flatnonzero(lengths == n)[::-1]
+        m = p.rows(idx, n)
+        assert m.shape == (len(idx), n) and [bytes(r) for r in m] == [want[i] for i in idx]
+        assert np.array_equal(payload_rows([bytes(x) for x in p], idx, n), m)  # the list path agrees

@@ -110,15 +110,18 @@ class Payloads(Sequence):
             return out
         which = self._which[index]
         offsets = self._offsets[index]
-        for w in np.unique(which).tolist():
-            sel = which == w
-            arr = self._array(w)
+        if len(self._buffers) == 1 or np.all(which == which[0]):
+            rows, bounds = None, [(0, len(index))]
+        else:  # messages grouped by buffer (e.g. one decompressed chunk each)
+            rows = np.argsort(which, kind="stable")
+            cuts = np.flatnonzero(np.diff(which[rows])) + 1
+            bounds = list(zip(np.r_[0, cuts].tolist(), np.r_[cuts, len(rows)].tolist()))
+        for lo, hi in bounds:
+            sel = slice(lo, hi) if rows is None else rows[lo:hi]
+            arr = self._array(int(which[sel][0]))
             # row o of the window is arr[o:o + length]: one gather copies every wanted row
             window = np.lib.stride_tricks.as_strided(arr, (len(arr) - length + 1, length), (1, 1), writeable=False)
-            if sel.all():
-                out[...] = window[offsets]
-            else:
-                out[sel] = window[offsets[sel]]
+            out[sel] = window[offsets[sel]]
         return out
 
 
