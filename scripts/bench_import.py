@@ -15,7 +15,8 @@ sample topics — /vessel/odom (nav_msgs/Odometry, 100 Hz), /imu/data (sensor_ms
 * fieldkit import: the whole ``fieldkit import`` pipeline of the same topics —
   ``open_recording(path)`` (guessed mapping, frames, audit) + ``rec.aligned()`` — with the same
   ratios, and, timed separately, writing its parquet/JSON outputs (``export_tables``);
-* decode only: per topic, rosbags' deserializer over in-memory payloads vs ``decode_topic``.
+* decode only: per topic, rosbags' deserializer over in-memory payloads vs ``decode_topic`` over the
+  same messages (their bytes in the page cache).
 
 Targets (issue 4): decoding >= 10x faster than the rosbags loop (>= 1 M msg/s for Odometry);
 whole import <= 2x the time to read the file's bytes once. With ``--cold`` every measurement is
@@ -195,7 +196,7 @@ def export(rec, out: Path) -> float:
 
 
 def decode_only(path: Path, repeat: int) -> list[tuple[str, int, float, float]]:
-    """Per topic: messages, rosbags deserializer seconds, decode_topic seconds (payloads in memory, best of N)."""
+    """Per topic: messages, rosbags deserializer seconds, decode_topic seconds (bytes in page cache, best of N)."""
     src = open_raw(path)
     raw = src.read(ANALYSIS)
     enc = src.channels[0].encoding
@@ -278,7 +279,7 @@ def main() -> None:
                   f"{n_fk / t_fk / 1e3:10.0f} {t_ros / t_fk:7.1f}x {t_fk / t_raw:5.2f}x | {t_imp:6.3f} "
                   f"{n_imp / t_imp / 1e3:10.0f} {t_ros / t_imp:7.1f}x {t_imp / t_raw:5.2f}x       | {t_out:7.3f}")
     shutil.rmtree(out, ignore_errors=True)
-    print(f"\n{'decode only (payloads in memory)':34s} {'topic':20s} {'msgs':>7s} {'rosbags':>14s} "
+    print(f"\n{'decode only (bytes in page cache)':34s} {'topic':20s} {'msgs':>7s} {'rosbags':>14s} "
           f"{'fieldkit':>14s} {'speed-up':>9s}")
     for path in (r2, r1):
         for topic, n, t_ros, t_fk in decode_only(path, args.repeat):

@@ -390,7 +390,8 @@ def _rows_in_pages_before(db: Path, cut: int) -> int | None:
     con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
     try:
         page = con.execute("PRAGMA page_size").fetchone()[0]
-        leaves = con.execute("SELECT pageno, ncell FROM dbstat WHERE name = 'messages' AND pagetype = 'leaf'").fetchall()
+        leaves = con.execute("SELECT pageno, ncell FROM dbstat WHERE name = 'messages' AND pagetype = 'leaf'"
+                             ).fetchall()
     except sqlite3.OperationalError:
         return None
     finally:

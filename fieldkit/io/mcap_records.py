@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary", "footer_summary_start",
+__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary",
+           "footer_summary_start",
            "chunk_records", "messages_in", "index_entries", "batch_index", "locate", "parse_schema",
            "parse_channel", "parse_chunk_header", "Cursor", "MSG_HEAD", "REC", "OP_SCHEMA", "OP_CHANNEL",
            "OP_MESSAGE", "OP_CHUNK", "OP_DATA_END", "OP_FOOTER"]

@@ -14,7 +14,8 @@ import numpy as np
 
 __all__ = ["MAGIC", "BagError", "Conn", "Chunk", "read_fields", "read_record", "record_op", "u32_field",
            "time_field", "read_connection", "decompress_chunk", "chunk_messages", "locate_messages",
-           "index_entries", "same_layout_fields", "gather_u32", "OP_MSG", "OP_BAG_HEADER", "OP_INDEX", "OP_CHUNK", "OP_CHUNK_INFO", "OP_CONNECTION"]
+           "index_entries", "same_layout_fields", "gather_u32", "OP_MSG", "OP_BAG_HEADER", "OP_INDEX", "OP_CHUNK",
+           "OP_CHUNK_INFO", "OP_CONNECTION"]
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MSG, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07

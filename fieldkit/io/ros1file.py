@@ -135,7 +135,8 @@ def _read_index(buf: memoryview, index_pos: int) -> tuple[dict[int, Conn], list[
                 break
             counts = dict(np.frombuffer(buf, "<u4", count=dl // 4, offset=data).reshape(-1, 2).tolist())
             cpos = struct.unpack_from("<Q", header["chunk_pos"])[0]
-            chunks.append(Chunk(cpos, "", 0, 0, 0, counts, time_field(header["start_time"]), time_field(header["end_time"])))
+            chunks.append(Chunk(cpos, "", 0, 0, 0, counts, time_field(header["start_time"]),
+                                time_field(header["end_time"])))
     if not _chunk_layouts_fast(buf, chunks):
         for ch in chunks:
             _chunk_layout(buf, ch)

@@ -92,7 +92,8 @@ def _geometry(path: Path) -> tuple[int, int | None]:
     return page, page * pages
 
 
-def _private_copy(path: Path, size: int | None, page: int, wal: Path | None) -> tuple[Path, tempfile.TemporaryDirectory]:
+def _private_copy(path: Path, size: int | None, page: int,
+                  wal: Path | None) -> tuple[Path, tempfile.TemporaryDirectory]:
     """A temporary copy of ``path`` that sqlite can read: zero-padded to ``size``, with its write-ahead log.
 
     Padding (sparse: the missing tail costs no disk space) keeps the whole pages of a
@@ -272,10 +273,11 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, tuple[np.ndarray, list, 
                                    list(ids)).fetchall()
             except sqlite3.DatabaseError as err:  # damage the counting queries did not touch (e.g. blob overflow)
                 _counts, _lo, _hi, got, _err = _scan(con, db, _geometry(db.path)[0])
+                why = " ".join(str(err).split())
                 for topic in ids.values():
                     findings[topic].append(Finding("warning", "corrupt_record", topic,
-                                                   f"{db.path.name}: damaged sqlite3 database ({' '.join(str(err).split())}); "
-                                                   f"read in storage order around the damage: {got}"))
+                                                   f"{db.path.name}: damaged sqlite3 database ({why}); read in "
+                                                   f"storage order around the damage: {got}"))
         if db.salvage:
             rows = _salvage_read(con, db, ids, marks, findings)
     except sqlite3.DatabaseError as err:

@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 
 from fieldkit.io.mcap_records import (
-    MAGIC,
     MSG_HEAD,
     OP_CHANNEL,
     OP_CHUNK,
