@@ -35,13 +35,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, fields, replace
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from fieldkit.control.base import check_state
+from fieldkit.config import TomlSettings
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
 
@@ -55,7 +55,7 @@ PAPER_W_BAR_YAW = 0.0904
 
 
 @dataclass(frozen=True)
-class CBFSettings:
+class CBFSettings(TomlSettings):
     """Tuning of the tube filter.
 
     Attributes:
@@ -70,6 +70,8 @@ class CBFSettings:
         eps: OSQP absolute/relative tolerance.
         compile: ``"auto"``, ``"always"`` or ``"never"`` (compile the barrier function with gcc).
     """
+
+    TOML_TABLE: ClassVar[str] = "cbf"
 
     c: float = 0.2
     k: tuple[float, ...] = (2.0, 2.0)
@@ -115,32 +117,6 @@ class CBFSettings:
             return np.ones(4)
         w = np.array([1 / params.m11**2, 1 / params.m11**2, 1 / params.m22**2, 1 / params.m22**2])
         return w / w.min()
-
-    def replace(self, **changes: Any) -> CBFSettings:
-        unknown = set(changes) - {f.name for f in fields(self)}
-        if unknown:
-            raise ConfigError(f"unknown cbf setting(s): {', '.join(sorted(unknown))}")
-        return replace(self, **changes)
-
-    @classmethod
-    def from_mapping(cls, table: dict, base: CBFSettings | None = None, source: str = "settings") -> CBFSettings:
-        allowed = {f.name for f in fields(cls)}
-        unknown = set(table) - allowed
-        if unknown:
-            raise ConfigError(f"{source}: unknown key(s) {', '.join(sorted(unknown))} in [cbf]; "
-                              f"allowed: {', '.join(sorted(allowed))}")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
-        try:
-            return replace(base or cls(), **values)
-        except ConfigError as err:
-            raise ConfigError(f"{source}: {err}") from None
-
-    @classmethod
-    def load(cls, path: str | Path, base: CBFSettings | None = None) -> CBFSettings:
-        """The ``[cbf]`` table of a TOML file (absent: ``base``)."""
-        from fieldkit.control.nmpc_settings import load_toml_table
-
-        return cls.from_mapping(load_toml_table(path, "cbf") or {}, base, source=str(path))
 
 
 def _number(v) -> bool:

@@ -13,14 +13,13 @@ negative weights and inconsistent values raise :class:`ConfigError`.
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass, fields, replace
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
+from typing import ClassVar
 
+from fieldkit.config import TomlSettings
 from fieldkit.errors import ConfigError
 
-__all__ = ["NMPCSettings", "NMPC_PRESETS", "nmpc_preset", "SOLVERS", "load_toml_table"]
+__all__ = ["NMPCSettings", "NMPC_PRESETS", "nmpc_preset", "SOLVERS"]
 
 SOLVERS: tuple[str, ...] = ("rti", "converged")
 _NLP_SOLVERS = ("ipopt", "fatrop")
@@ -28,7 +27,7 @@ _COMPILE = ("auto", "always", "never")
 
 
 @dataclass(frozen=True)
-class NMPCSettings:
+class NMPCSettings(TomlSettings):
     """Multiple-shooting NMPC over the vessel model of DESIGN §3.
 
     Attributes:
@@ -50,6 +49,8 @@ class NMPCSettings:
         warmup_iter: RTI iterations on the first step (cold start) before the first thrust.
         compile: ``"auto"`` (compile with gcc and cache, else casadi's VM), ``"always"`` or ``"never"``.
     """
+
+    TOML_TABLE: ClassVar[str] = "nmpc"
 
     horizon: int = 40
     dt: float = 0.1
@@ -108,50 +109,6 @@ class NMPCSettings:
         if max(abs(u) for u in self.u_ref) > bound:
             raise ConfigError(f"nmpc u_ref {list(self.u_ref)} lies outside the thrust bound ±{bound} N")
         return bound
-
-    def replace(self, **changes: Any) -> NMPCSettings:
-        """A copy with some fields changed (validated again)."""
-        unknown = set(changes) - {f.name for f in fields(self)}
-        if unknown:
-            raise ConfigError(f"unknown nmpc setting(s): {', '.join(sorted(unknown))}")
-        return replace(self, **changes)
-
-    @classmethod
-    def from_mapping(cls, table: dict, base: NMPCSettings | None = None, source: str = "settings") -> NMPCSettings:
-        """Settings from a mapping (e.g. a TOML table); missing keys come from ``base``."""
-        allowed = {f.name for f in fields(cls)}
-        unknown = set(table) - allowed
-        if unknown:
-            raise ConfigError(f"{source}: unknown key(s) {', '.join(sorted(unknown))} in [nmpc]; "
-                              f"allowed: {', '.join(sorted(allowed))}")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
-        try:
-            return replace(base or cls(), **values)
-        except ConfigError as err:
-            raise ConfigError(f"{source}: {err}") from None
-
-    @classmethod
-    def load(cls, path: str | Path, base: NMPCSettings | None = None) -> NMPCSettings:
-        """The ``[nmpc]`` table of a TOML file (an absent table keeps ``base``)."""
-        table = load_toml_table(path, "nmpc")
-        return cls.from_mapping(table or {}, base, source=str(path))
-
-
-def load_toml_table(path: str | Path, name: str) -> dict | None:
-    """Table ``name`` of the TOML file ``path`` (``None`` when absent); file errors as :class:`ConfigError`."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"settings file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"cannot read settings file {path}: {err}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"settings file {path} is not valid TOML: {err}") from err
-    table = data.get(name)
-    if table is not None and not isinstance(table, dict):
-        raise ConfigError(f"settings file {path}: [{name}] must be a table")
-    return table
 
 
 def _is_number(value) -> bool:

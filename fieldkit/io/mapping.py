@@ -31,13 +31,13 @@ Without a mapping, :func:`guess_mapping` picks roles from the message types
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from fieldkit.config import read_toml
 from fieldkit.errors import ConfigError
 from fieldkit.io import layout
 
@@ -288,15 +288,7 @@ class TopicMapping:
 
 def load_mapping(path: str | Path) -> TopicMapping:
     """Read a mapping TOML file."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"mapping file {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"cannot read mapping file {path}: {err}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"mapping file {path} is not valid TOML: {err}") from None
+    data = read_toml(path, "mapping file")
     return TopicMapping.from_dict(data)
 
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
 
+from fieldkit.config import read_toml
 from fieldkit.errors import ConfigError
 
 __all__ = ["VesselParams", "PARAM_NAMES", "HYDRO_NAMES"]
@@ -79,15 +79,7 @@ class VesselParams:
     @classmethod
     def load(cls, path: str | Path) -> VesselParams:
         """Load the ``[vessel]`` table of a TOML file; missing keys keep the paper's values."""
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"parameter file {path} does not exist") from None
-        except (OSError, UnicodeDecodeError) as err:
-            raise ConfigError(f"cannot read parameter file {path}: {err}") from err
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"parameter file {path} is not valid TOML: {err}") from err
+        data = read_toml(path, "parameter file")
         table = data.get("vessel")
         if not isinstance(table, dict):
             raise ConfigError(f"parameter file {path} has no [vessel] table")
