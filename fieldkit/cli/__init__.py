@@ -10,6 +10,7 @@ import sys
 
 from fieldkit.cli.app import app
 from fieldkit.cli import cmd_simulate  # noqa: F401  (registers commands)
+from fieldkit.cli import cmd_identify  # noqa: F401
 
 __all__ = ["app", "main"]
 

@@ -1,0 +1,168 @@
+"""The frozen result of :func:`fieldkit.sysid.identify`."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from fieldkit.errors import ConfigError
+from fieldkit.model.params import VesselParams
+from fieldkit.sysid.validate import Validation
+
+__all__ = ["ParamEstimate", "FitResult"]
+
+
+@dataclass(frozen=True)
+class ParamEstimate:
+    """One fitted parameter.
+
+    Attributes:
+        name: Parameter name (``m11`` … ``d33``, ``a_d``, ``b_d``, ``g2`` … ``g4``).
+        value: Estimate.
+        std: Standard error (Newey–West segment sandwich).
+        ci95: 95 % confidence interval (Student t, segments − 1 dof).
+        initial: Equation-error (or prior) starting value.
+        std_iid: Textbook white-residual standard error, for comparison.
+        at_bound: The estimate sits on its lower bound.
+    """
+
+    name: str
+    value: float
+    std: float
+    ci95: tuple[float, float]
+    initial: float
+    std_iid: float
+    at_bound: bool = False
+
+    @property
+    def rel_std(self) -> float:
+        return self.std / abs(self.value) if self.value else math.inf
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"value": _json(self.value), "std": _json(self.std), "ci95": [_json(self.ci95[0]), _json(self.ci95[1])]}
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float, copy=True)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Identified parameters with uncertainty, validation and warnings.
+
+    Attributes:
+        params: The identified :class:`VesselParams` (unfitted entries from the base parameters).
+        estimates: One :class:`ParamEstimate` per fitted parameter.
+        cov: Covariance of the fitted parameters (read-only array).
+        corr: Correlation matrix (read-only array).
+        thrust_gains: Delivered/commanded gain of f1..f4 (all 1 unless fitted; g1 is the reference).
+        validation: Metrics on the held-back part of the run, or None.
+        warnings: What a user should know before trusting the numbers.
+        poorly_identifiable: Parameters this run cannot pin down (weak excitation,
+            ill-conditioning or a large relative standard error).
+        info: Fit diagnostics (segments, samples, evaluations, timing, backend, …).
+    """
+
+    params: VesselParams
+    estimates: tuple[ParamEstimate, ...]
+    cov: np.ndarray
+    corr: np.ndarray
+    thrust_gains: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    validation: Validation | None = None
+    warnings: tuple[str, ...] = ()
+    poorly_identifiable: tuple[str, ...] = ()
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cov", _readonly(self.cov))
+        object.__setattr__(self, "corr", _readonly(self.corr))
+        object.__setattr__(self, "estimates", tuple(self.estimates))
+        object.__setattr__(self, "warnings", tuple(self.warnings))
+        object.__setattr__(self, "poorly_identifiable", tuple(self.poorly_identifiable))
+        object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(e.name for e in self.estimates)
+
+    def estimate(self, name: str) -> ParamEstimate:
+        for e in self.estimates:
+            if e.name == name:
+                return e
+        raise KeyError(f"{name!r} was not fitted (fitted: {', '.join(self.names)})")
+
+    def __getitem__(self, name: str) -> ParamEstimate:
+        return self.estimate(name)
+
+    def to_pandas(self):
+        """One row per fitted parameter: value, std, ci95_lo, ci95_hi, rel_std, initial, std_iid, at_bound."""
+        import pandas as pd
+
+        rows = [{"value": e.value, "std": e.std, "ci95_lo": e.ci95[0], "ci95_hi": e.ci95[1], "rel_std": e.rel_std,
+                 "initial": e.initial, "std_iid": e.std_iid, "at_bound": e.at_bound} for e in self.estimates]
+        return pd.DataFrame(rows, index=pd.Index(self.names, name="param"))
+
+    def correlation_frame(self):
+        """The correlation matrix as a labelled DataFrame."""
+        import pandas as pd
+
+        return pd.DataFrame(np.array(self.corr), index=list(self.names), columns=list(self.names))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON summary of ``fieldkit identify --json``."""
+        validation = None
+        if self.validation is not None:
+            validation = {k: ({c: _json(x) for c, x in v.items()} if isinstance(v, dict) else _json(v))
+                          for k, v in self.validation.to_dict().items()}
+        return {"params": {e.name: e.to_dict() for e in self.estimates},
+                "validation": validation,
+                "warnings": list(self.warnings),
+                "poorly_identifiable": list(self.poorly_identifiable),
+                "thrust_gains": [_json(g) for g in self.thrust_gains],
+                "fit": {k: _json(v) for k, v in self.info.items() if isinstance(v, (int, float, str, bool))}}
+
+    def to_toml(self, source: str | None = None) -> str:
+        """``[vessel]`` table (loadable by :meth:`VesselParams.load`) plus a ``[sysid]`` table of uncertainties."""
+        head = "identified by fieldkit sysid" + (f" from {source}" if source else "")
+        lines = [self.params.to_toml(head).rstrip("\n"), "", "[sysid]"]
+        lines.append(f"segments = {int(self.info.get('segments', 0))}")
+        lines.append(f"thrust_gains = [{', '.join(repr(float(g)) for g in self.thrust_gains)}]")
+        lines.append("warnings = [" + ", ".join(_toml_str(w) for w in self.warnings) + "]")
+        lines.append("poorly_identifiable = [" + ", ".join(_toml_str(n) for n in self.poorly_identifiable) + "]")
+        lines += ["", "[sysid.std]"] + [f"{e.name} = {e.std!r}" for e in self.estimates]
+        lines += ["", "[sysid.ci95]"] + [f"{e.name} = [{e.ci95[0]!r}, {e.ci95[1]!r}]" for e in self.estimates]
+        if self.validation is not None:
+            v = self.validation
+            lines += ["", "[sysid.validation]", f"sim_mae_m = {v.sim_mae_m!r}",
+                      f"baseline_sim_mae_m = {v.baseline_sim_mae_m!r}"]
+            lines += [f"nrmse_{k} = {x!r}" for k, x in v.nrmse.items()]
+        return "\n".join(lines) + "\n"  # repr() of nan/inf is valid TOML
+
+    def save(self, path: str | Path, source: str | None = None) -> Path:
+        """Write :meth:`to_toml` to ``path``; ``simulate --params path`` then uses these parameters."""
+        path = Path(path)
+        try:
+            path.write_text(self.to_toml(source))
+        except OSError as err:
+            raise ConfigError(f"cannot write parameter file {path}: {err.strerror or err}") from err
+        return path
+
+
+def _json(x):
+    """JSON has no NaN/Infinity: non-finite numbers become null."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _toml_str(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
+
