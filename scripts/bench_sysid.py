@@ -10,6 +10,13 @@ plain ``least_squares`` output-error fit (TRF, finite-difference Jacobian,
 initial states fixed to the measured ones, no bias, textbook s²(JᵀJ)⁻¹
 intervals) on the same segments from the same equation-error start.
 
+Columns: ``cover95`` against the simulator's hydrodynamic truth; ``eff cover``
+against the effective damping (truth + the heading-averaged air drag of the
+wind, which a model without wind cannot tell apart from d11, d22); ``NW0``
+with the segment-clustered sandwich without Newey–West lag; ``iid`` with the
+textbook s²(JᵀJ)⁻¹; ``z RMS`` = RMS of (estimate − truth) / std (≈ 1.05 when
+calibrated). ``--no-wind`` removes the wind (diagnosis).
+
 With ``--perturb P`` each run's true m/d parameters are drawn uniformly
 within ±P of the paper's (default 0.1), so a fit cannot profit from starting
 near the paper's values.
@@ -38,6 +45,26 @@ from fieldkit.sysid.equation_error import equation_error  # noqa: E402
 from fieldkit.sysid.prepare import prepare  # noqa: E402
 from fieldkit.sysid.segment_sim import SegmentBatch, SegmentSimulator  # noqa: E402
 from fieldkit.sysid.synthetic import simulate_excitation_batch  # noqa: E402
+
+
+def air_drag_damping(scenario) -> np.ndarray:
+    """Linear damping the wind adds (heading-averaged −∂X/∂u, −∂Y/∂v at rest) for the six parameters.
+
+    The plant's wind force depends on the boat's velocity through the relative wind, so a fit without a wind
+    model identifies d11, d22 *plus* this air drag: the effective damping of the boat in that wind.
+    """
+    from fieldkit.sim.disturbances import wind_force
+
+    out = np.zeros(6)
+    if scenario.wind is None or scenario.scale == 0:
+        return out
+    e, s = 1e-5, scenario.scale
+    psis = np.linspace(-np.pi, np.pi, 361)[:-1]
+    out[3] = -np.mean([wind_force(scenario.wind, p, e, 0)[0] - wind_force(scenario.wind, p, -e, 0)[0]
+                       for p in psis]) / (2 * e) * s
+    out[4] = -np.mean([wind_force(scenario.wind, p, 0, e)[1] - wind_force(scenario.wind, p, 0, -e)[1]
+                       for p in psis]) / (2 * e) * s
+    return out
 
 
 def naive_fit(rec, segment_s: float = 20.0, holdout: float = 0.2):
@@ -98,7 +125,9 @@ def main(argv=None) -> int:
     print(f"bench_sysid: {args.runs} excitation runs of {args.duration:g} s at 10 Hz, disturbance scale "
           f"{args.scale:g}, odometry noise on, true m/d within ±{100 * args.perturb:g} % of the paper's")
     identify(simulate_excitation_batch([0], scale=args.scale, duration_s=60.0)[0])  # compile/load once
-    ours = {"err": [], "cover": [], "cover_iid": [], "rel_std": [], "z": [], "time": [], "warn": 0}
+    drag = air_drag_damping(scenario)
+    ours = {"err": [], "cover": [], "cover_iid": [], "cover_lag0": [], "cover_eff": [], "rel_std": [], "z": [],
+            "time": [], "warn": 0}
     naive = {"err": [], "cover": [], "time": []}
     sim_time = 0.0
     for b0 in range(0, args.runs, args.batch):
@@ -117,6 +146,9 @@ def main(argv=None) -> int:
             val = df["value"].to_numpy()
             ours["err"].append(val / true - 1)
             ours["cover"].append((df["ci95_lo"].to_numpy() <= true) & (true <= df["ci95_hi"].to_numpy()))
+            ours["cover_eff"].append((df["ci95_lo"].to_numpy() <= true + drag) & (true + drag <= df["ci95_hi"].to_numpy()))
+            half0 = np.array(res.info["std_nw_lag0"][:6]) * np.array(res.info["t95_nw_lag0"][:6])
+            ours["cover_lag0"].append(np.abs(val - true) <= half0)
             half_iid = (df["ci95_hi"] - df["ci95_lo"]).to_numpy() / 2 * df["std_iid"].to_numpy() / df["std"].to_numpy()
             ours["cover_iid"].append(np.abs(val - true) <= half_iid)
             ours["rel_std"].append(df["rel_std"].to_numpy())
@@ -135,7 +167,7 @@ def main(argv=None) -> int:
         print(f"\n{name}")
         head = f"{'param':>6} {'bias %':>8} {'RMS %':>8} {'cover95 %':>10}"
         if extra:
-            head += f" {'iid cover %':>12} {'mean std %':>11} {'z RMS':>6}"
+            head += f" {'eff cover %':>12} {'NW0 cover %':>12} {'iid cover %':>12} {'mean std %':>11} {'z RMS':>6}"
         print(head)
         rows = {}
         for j, n in enumerate(HYDRO_NAMES):
@@ -146,8 +178,11 @@ def main(argv=None) -> int:
                 ci = np.array(d["cover_iid"]).mean(axis=0)[j] * 100
                 rs = np.array(d["rel_std"]).mean(axis=0)[j] * 100
                 zr = float(np.sqrt(np.mean(np.array(d["z"])[:, j] ** 2)))
-                line += f" {ci:12.1f} {rs:11.3f} {zr:6.2f}"
-                rows[n].update(iid_coverage_pct=float(ci), mean_rel_std_pct=float(rs), z_rms=zr)
+                ce = np.array(d["cover_eff"]).mean(axis=0)[j] * 100
+                c0 = np.array(d["cover_lag0"]).mean(axis=0)[j] * 100
+                line += f" {ce:12.1f} {c0:12.1f} {ci:12.1f} {rs:11.3f} {zr:6.2f}"
+                rows[n].update(effective_truth_coverage_pct=float(ce), nw_lag0_coverage_pct=float(c0),
+                               iid_coverage_pct=float(ci), mean_rel_std_pct=float(rs), z_rms=zr)
             print(line)
         tm = np.array(d["time"])
         pooled = float(np.array(d["cover"]).mean() * 100)
@@ -160,7 +195,11 @@ def main(argv=None) -> int:
            "wind": not args.no_wind,
            "simulation_time_s": sim_time}
     print(f"\nsimulated {args.runs} runs in {sim_time:.1f} s (batched)")
-    out["fieldkit"] = table("fieldkit.sysid.identify (VP output error, per-segment z0 + bias, NW sandwich)", ours)
+    print("air drag of the wind (added to d11, d22 in 'eff cover'): "
+          f"{drag[3]:.4f} ({100 * drag[3] / paper.d11:.2f} % of d11), {drag[4]:.4f} kg/s ({100 * drag[4] / paper.d22:.2f} % of d22)")
+    out["air_drag_damping"] = drag.tolist()
+    out["fieldkit"] = table("fieldkit.sysid.identify (VP output error; per-segment u0 v0 r0, bias, current; "
+                            "segment sandwich, NW lag 1)", ours)
     print(f"runs with warnings: {ours['warn']}")
     if not args.no_naive:
         out["naive"] = table("naive baseline (plain least_squares, FD Jacobian, measured z0, s2 (J'J)^-1)", naive,

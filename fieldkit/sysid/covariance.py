@@ -18,8 +18,16 @@ cluster-robust errors ignore). It is evaluated in the p-dimensional range of
     cov = H⁻¹ Ω H⁻¹,   Ω = Σ_s g_s g_sᵀ + Σ_{l=1..L} (1 − l/(L+1)) Σ_s (g_s g_{s−l}ᵀ + g_{s−l} g_sᵀ)
 
 with Newey–West weights across neighbouring segments of the same contiguous
-run (the correlation that crosses segment boundaries), and the 95 % interval
-uses Student's t with G − 1 degrees of freedom (G segments).
+run (the correlation that crosses segment boundaries). The 95 % interval of
+parameter j uses Student's t with ``ν_j − 1`` degrees of freedom, ``ν_j`` the
+effective number of segments (Satterthwaite, design-based: with
+``w_sj = [H⁻¹ A_s A_sᵀ H⁻¹]_jj``, ``ν_j = (Σ_s w_sj)² / Σ_s w_sj²``; G when every
+segment informs the parameter alike, fewer when a few segments carry it).
+
+Measured (scripts/bench_sysid.py, 20 s segments): coverage ≈ 94 % with the
+segment as cluster; Newey–West lag 1 costs ≈ 1.5 points in simulation, where
+the per-segment nuisances absorb what is slow, but guards against slow
+disturbances that outlive a segment in real data, so it is the default.
 """
 
 from __future__ import annotations
@@ -39,15 +47,15 @@ class Covariance:
         cov: Newey–West segment sandwich (CR2 small-sample correction).
         cov_iid: Textbook ``s² H⁻¹`` (white-residual assumption), for comparison.
         hessian: Gauss–Newton matrix ``H``.
-        dof: Degrees of freedom for the t quantile (segments − 1).
-        t95: Two-sided 95 % t quantile.
+        dof: Degrees of freedom of each parameter's t quantile (effective segments − 1).
+        t95: Two-sided 95 % t quantile of each parameter.
     """
 
     cov: np.ndarray
     cov_iid: np.ndarray
     hessian: np.ndarray
-    dof: int
-    t95: float
+    dof: np.ndarray
+    t95: np.ndarray
 
     @property
     def std(self) -> np.ndarray:
@@ -106,8 +114,11 @@ def sandwich_covariance(jac: np.ndarray, residual: np.ndarray, follows: np.ndarr
     cov = Hinv @ omega @ Hinv
     cov = 0.5 * (cov + cov.T)
     s2 = float(np.sum(r**2)) / max(n_res - k, 1)
-    dof = max(G - 1, 1)
-    return Covariance(cov=cov, cov_iid=s2 * Hinv, hessian=H, dof=dof, t95=float(student_t.ppf(0.975, dof)))
+    info = np.einsum("spm,sqm->spq", A, A)
+    w = np.einsum("jp,spq,qj->sj", Hinv, info, Hinv)
+    nu = np.sum(w, axis=0) ** 2 / np.maximum(np.sum(w**2, axis=0), 1e-300)
+    dof = np.clip(nu - 1.0, 1.0, max(G - 1, 1))
+    return Covariance(cov=cov, cov_iid=s2 * Hinv, hessian=H, dof=dof, t95=student_t.ppf(0.975, dof))
 
 
 def identifiability_warnings(names: tuple[str, ...], values: np.ndarray, cov: Covariance, *,

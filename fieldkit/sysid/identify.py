@@ -107,6 +107,8 @@ def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 
     cov = sandwich_covariance(fit.jac, fit.residual, seg.follows, weights=None if loss == "linear" else fit.irls,
                               n_nuisance=N_NUISANCE * seg.count, n_obs=3 * seg.samples, lags=nw_lags)
     std = cov.std
+    cluster = sandwich_covariance(fit.jac, fit.residual, seg.follows, weights=None if loss == "linear" else fit.irls,
+                                  n_nuisance=N_NUISANCE * seg.count, n_obs=3 * seg.samples, lags=0)
     at_bound = (fit.active != 0) | (fit.theta <= lower * (1 + 1e-6))
     for n, hit in zip(names, at_bound):
         if hit:
@@ -119,9 +121,9 @@ def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 
     if fit.status <= 0:
         warnings.append(f"the output-error fit stopped before converging: {fit.message}")
     estimates = tuple(
-        ParamEstimate(name=n, value=float(v), std=float(s), ci95=(float(v - cov.t95 * s), float(v + cov.t95 * s)),
-                      initial=float(t0), std_iid=float(si), at_bound=bool(b))
-        for n, v, s, t0, si, b in zip(names, fit.theta, std, theta0, cov.std_iid, at_bound))
+        ParamEstimate(name=n, value=float(v), std=float(s), ci95=(float(v - q * s), float(v + q * s)),
+                      initial=float(t0), std_iid=float(si), at_bound=bool(b), dof=float(d))
+        for n, v, s, q, t0, si, b, d in zip(names, fit.theta, std, cov.t95, theta0, cov.std_iid, at_bound, cov.dof))
     p_hat = p_full.copy()
     p_hat[list(free)] = fit.theta
     params = VesselParams.from_vector(p_hat[:8], names=FULL_NAMES[:8], base=base)
@@ -134,7 +136,8 @@ def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 
     info = {"segments": seg.count, "samples": seg.samples, "fit_duration_s": seg.duration_s,
             "holdout_windows": prep.holdout.count if prep.holdout is not None else 0, "loss": loss,
             "nfev": fit.nfev, "njev": fit.njev, "segment_simulations": fit.inner_sims, "status": fit.status,
-            "message": fit.message, "substeps": substeps, "backend": fit.backend, "dof": cov.dof,
+            "message": fit.message, "substeps": substeps, "backend": fit.backend,
+            "std_nw_lag0": tuple(float(x) for x in cluster.std), "t95_nw_lag0": tuple(float(x) for x in cluster.t95),
             "fit_time_s": time.perf_counter() - t_start}
     return FitResult(params=params, estimates=estimates, cov=cov.cov, corr=cov.corr, thrust_gains=gains,
                      validation=validation, warnings=tuple(warnings),

@@ -26,10 +26,11 @@ class ParamEstimate:
         name: Parameter name (``m11`` … ``d33``, ``a_d``, ``b_d``, ``g2`` … ``g4``).
         value: Estimate.
         std: Standard error (Newey–West segment sandwich).
-        ci95: 95 % confidence interval (Student t, segments − 1 dof).
+        ci95: 95 % confidence interval (Student t, ``dof`` degrees of freedom).
         initial: Equation-error (or prior) starting value.
         std_iid: Textbook white-residual standard error, for comparison.
         at_bound: The estimate sits on its lower bound.
+        dof: Degrees of freedom of the interval's t quantile.
     """
 
     name: str
@@ -39,6 +40,7 @@ class ParamEstimate:
     initial: float
     std_iid: float
     at_bound: bool = False
+    dof: float = math.inf
 
     @property
     def rel_std(self) -> float:
@@ -103,11 +105,12 @@ class FitResult:
         return self.estimate(name)
 
     def to_pandas(self):
-        """One row per fitted parameter: value, std, ci95_lo, ci95_hi, rel_std, initial, std_iid, at_bound."""
+        """One row per fitted parameter: value, std, ci95_lo, ci95_hi, rel_std, initial, std_iid, at_bound, dof."""
         import pandas as pd
 
         rows = [{"value": e.value, "std": e.std, "ci95_lo": e.ci95[0], "ci95_hi": e.ci95[1], "rel_std": e.rel_std,
-                 "initial": e.initial, "std_iid": e.std_iid, "at_bound": e.at_bound} for e in self.estimates]
+                 "initial": e.initial, "std_iid": e.std_iid, "at_bound": e.at_bound, "dof": e.dof}
+                for e in self.estimates]
         return pd.DataFrame(rows, index=pd.Index(self.names, name="param"))
 
     def correlation_frame(self):
