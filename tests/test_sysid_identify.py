@@ -149,3 +149,19 @@ def test_sample_excitation_recording_identifies_within_two_percent():
     res = identify(open_recording([str(candidates[0])]))
     for name, true in zip(HYDRO_NAMES, TRUE):
         assert abs(res[name].value / true - 1) < 0.02, (name, res[name])
+
+
+def test_ill_conditioning_names_the_parameters_it_cannot_separate():
+    from fieldkit.sysid.covariance import identifiability_warnings, sandwich_covariance
+
+    rng = np.random.default_rng(0)
+    G, M = 12, 90
+    base = rng.normal(size=(G, 3, M))
+    # the third parameter's sensitivity is the first one's: only their sum is determined
+    jac = np.concatenate([base, base[:, :1] * (1 + 1e-7)], axis=1)
+    res = rng.normal(size=(G, M))
+    cov = sandwich_covariance(jac, res, np.array([False] + [True] * (G - 1)))
+    warnings, weak = identifiability_warnings(("a", "b", "c", "d"), np.ones(4), cov)
+    assert {"a", "d"} <= weak and "b" not in weak and "c" not in weak
+    assert any("ill-conditioned" in w and "a, d" in w for w in warnings)
+    assert np.all(cov.dof >= 1) and np.all(cov.dof <= G - 1)

@@ -97,3 +97,15 @@ def test_equation_error_is_a_close_start_on_a_calm_run(calm_run):
     true = np.array([12.0, 24.0, 1.5, 6.0, 8.0, 1.35])
     assert np.all(np.abs(ee.theta / true - 1) < 0.1)
     assert np.all(np.abs(ee.bias) < 0.2)  # no disturbance: biases near zero
+
+
+def test_savitzky_golay_matches_scipy():
+    from scipy.signal import savgol_filter
+
+    from fieldkit.sysid.prepare import savgol_smooth
+
+    y = np.random.default_rng(0).normal(size=(3, 41, 3))
+    np.testing.assert_allclose(savgol_smooth(y, 11, 3), savgol_filter(y, 11, 3, axis=1), atol=1e-12)
+    t = np.linspace(0, 1, 41)
+    cubic = np.stack([1 + t - 2 * t**2 + 0.5 * t**3] * 3, axis=-1)[None]
+    np.testing.assert_allclose(savgol_smooth(cubic, 9, 3), cubic, atol=1e-12)  # exact on its own degree

@@ -87,7 +87,7 @@ def sandwich_covariance(jac: np.ndarray, residual: np.ndarray, follows: np.ndarr
         n_obs: Number of valid residuals N (default: all entries).
         lags: Newey–West lags (in segments).
     """
-    from scipy.stats import t as student_t
+    from scipy.special import stdtrit  # Student t quantile (scipy.stats costs a second to import)
 
     G, p, _ = jac.shape
     sw = np.ones_like(residual) if weights is None else np.sqrt(weights)
@@ -118,7 +118,7 @@ def sandwich_covariance(jac: np.ndarray, residual: np.ndarray, follows: np.ndarr
     w = np.einsum("jp,spq,qj->sj", Hinv, info, Hinv)
     nu = np.sum(w, axis=0) ** 2 / np.maximum(np.sum(w**2, axis=0), 1e-300)
     dof = np.clip(nu - 1.0, 1.0, max(G - 1, 1))
-    return Covariance(cov=cov, cov_iid=s2 * Hinv, hessian=H, dof=dof, t95=student_t.ppf(0.975, dof))
+    return Covariance(cov=cov, cov_iid=s2 * Hinv, hessian=H, dof=dof, t95=stdtrit(dof, 0.975))
 
 
 def identifiability_warnings(names: tuple[str, ...], values: np.ndarray, cov: Covariance, *,

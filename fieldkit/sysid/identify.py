@@ -5,7 +5,7 @@
 2. :func:`~fieldkit.sysid.equation_error.equation_error`: linear starting
    estimate of the six hydrodynamic parameters and of the segment biases.
 3. :func:`~fieldkit.sysid.output_error.fit_output_error`: TRF output-error
-   fit with per-segment initial states and biases projected out.
+   fit with per-segment initial states, biases and currents projected out.
 4. :func:`~fieldkit.sysid.covariance.sandwich_covariance`: standard errors,
    95 % intervals and correlations valid for autocorrelated residuals;
    bound, conditioning and identifiability warnings.
@@ -51,7 +51,7 @@ def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 
         recording: A logged or simulated run with ``state`` (u, v, r; x, y, psi
             for validation) and ``thrust`` (f1..f4, commanded) tables.
         segment_s: Length of the fit segments [s]; each has its own initial
-            velocity and constant body-frame bias force/moment.
+            velocity, constant body-frame bias force/moment and inertial current.
         holdout: Fraction of the run (at its end) kept for validation.
         loss: ``least_squares`` loss: linear, soft_l1, huber, cauchy, arctan.
         f_scale: Robust-loss scale, in units of the residual RMS at the start.

@@ -1,22 +1,29 @@
 """Output-error refinement by trust-region-reflective least squares with variable projection.
 
-Every fit segment ``s`` is simulated from its own initial velocity ``z0_s``
-under the logged thrust and its own constant body-frame bias ``b_s`` (force,
-force, moment: the mean wind/current/wave load of that stretch); the residual
-is the weighted difference between simulated and measured ``u, v, r``. The
-per-segment nuisances ``n_s = (z0_s, b_s)`` (6 per segment, 144 for a
-10-minute log) are eliminated inside the residual function (variable
-projection): for a trial θ each segment's nuisance problem is solved by a
-few damped Gauss–Newton steps (all segments at once, warm-started from a
+Every fit segment ``s`` is simulated from its own initial velocity under the
+logged thrust and its own constant environment: a body-frame bias force and
+moment ``b_s`` (mean wind/wave load) and an inertial current ``c_s`` (which
+acts through the current-relative velocity, as in the plant); the residual is
+the weighted difference between simulated and measured ``u, v, r``. The
+per-segment nuisances ``n_s = (u0, v0, r0, b_s, c_s)`` (8 per segment, 192 for
+a 10-minute log) are eliminated inside the residual function (variable
+projection): for a trial θ each segment's nuisance problem is solved by a few
+damped Gauss–Newton steps (all segments at once, warm-started from a
 first-order prediction), and the residual and Jacobian handed to
 :func:`scipy.optimize.least_squares` are the projected ones,
 
-    r̃ = r − J_n (J_nᵀ W J_n)⁻¹ J_nᵀ W r,    J̃ = J_θ − J_n (J_nᵀ W J_n)⁻¹ J_nᵀ W J_θ
+    r̃ = r − J_n (J_nᵀ W J_n)⁺ J_nᵀ W r,    J̃ = J_θ − J_n (J_nᵀ W J_n)⁺ J_nᵀ W J_θ
 
 (``W`` = robust-loss weights, identity for the linear loss; the Jacobian is
 Kaufman's approximation, exact to first order). TRF then works on θ alone
-(6–12 unknowns) with positivity bounds and ``x_scale="jac"``. Jacobians are
+(6–11 unknowns) with positivity bounds and ``x_scale="jac"``. Jacobians are
 exact forward sensitivities from casadi AD (:mod:`fieldkit.sysid.segment_sim`).
+
+Why these nuisances (measured on the excitation scenario, 10-minute logs):
+initial states fixed to noisy measurements bias every parameter; without a
+per-segment bias the mean wind/wave load does; without the current the
+heading-dependent drag of the current through ``D (ν − ν_c)`` biased m22, d22
+by 5–9 % on a run without sway thrust and the masses by ≈ 2 % on a full one.
 
 Residual channels are weighted by the inverse RMS of their residual at the
 starting point, so u, v and r count alike whatever their units.

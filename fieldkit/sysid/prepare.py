@@ -31,7 +31,7 @@ import numpy as np
 from fieldkit.errors import RecordingError, SysidError
 from fieldkit.io.recording import Recording
 
-__all__ = ["Segments", "Prepared", "prepare", "smooth_and_differentiate", "interval_thrust"]
+__all__ = ["Segments", "Prepared", "prepare", "smooth_and_differentiate", "savgol_smooth", "interval_thrust"]
 
 _VEL = ("u", "v", "r")
 _POSE = ("x", "y", "psi")
@@ -251,6 +251,23 @@ def _segments(t, vel, pose, valid, F, runs, segment_s, notes, what) -> Segments 
     return Segments(T, Y, P, M, Fs, Hs, n, follows)
 
 
+def savgol_smooth(y: np.ndarray, window: int, order: int) -> np.ndarray:
+    """Savitzky–Golay smoothing along axis 1 of ``y`` (odd ``window``; the edges from the polynomial
+    fitted to the first/last window, like scipy's ``mode="interp"``)."""
+    half = window // 2
+    x = np.arange(-half, half + 1, dtype=float)
+    V = np.vander(x, order + 1, increasing=True)
+    P = np.linalg.pinv(V)  # (order + 1, window): polynomial coefficients from a window of samples
+    windows = np.lib.stride_tricks.sliding_window_view(y, window, axis=1)  # (..., n - window + 1, ..., window)
+    out = np.empty_like(y)
+    out[:, half:y.shape[1] - half] = windows @ P[0]
+    head = np.einsum("cw,swk->sck", P, y[:, :window])
+    tail = np.einsum("cw,swk->sck", P, y[:, -window:])
+    out[:, :half] = np.einsum("ic,sck->sik", V[:half], head)
+    out[:, y.shape[1] - half:] = np.einsum("ic,sck->sik", V[half + 1:], tail)
+    return out
+
+
 def smooth_and_differentiate(seg: Segments, window_s: float = 1.0, polyorder: int = 3):
     """Smoothed midpoint velocities, midpoint accelerations and a validity mask.
 
@@ -260,8 +277,6 @@ def smooth_and_differentiate(seg: Segments, window_s: float = 1.0, polyorder: in
     were measured. Missing samples are bridged by linear interpolation before
     smoothing (their intervals are then marked not ok).
     """
-    from scipy.signal import savgol_filter
-
     filled = seg.y.copy()
     for s in np.flatnonzero(~np.all(seg.mask | (np.arange(seg.mask.shape[1])[None, :] >= seg.n[:, None]), axis=1)):
         m, mk = int(seg.n[s]), seg.mask[s, :int(seg.n[s])]
@@ -275,7 +290,7 @@ def smooth_and_differentiate(seg: Segments, window_s: float = 1.0, polyorder: in
         rows = np.flatnonzero(seg.n == m)
         win = min(int(round(window_s / dt)) | 1, m if m % 2 else m - 1)
         block = filled[rows, :m]
-        smooth[rows, :m] = savgol_filter(block, win, polyorder, axis=1) if win > polyorder else block
+        smooth[rows, :m] = savgol_smooth(block, win, polyorder) if win > polyorder else block
     h = seg.H
     with np.errstate(invalid="ignore", divide="ignore"):
         nudot = np.diff(smooth, axis=1) / h[..., None]
