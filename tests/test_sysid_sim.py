@@ -7,7 +7,7 @@ from fieldkit.model.dynamics import VesselModel
 from fieldkit.model.params import VesselParams
 from fieldkit.sim import get_scenario, simulate
 from fieldkit.sim.excitation import ExcitationController
-from fieldkit.sysid import OdomNoise, add_odometry_noise
+from fieldkit.io.noise import OdomNoise, add_odometry_noise
 from fieldkit.sysid.segment_sim import FULL_NAMES, N_NUISANCE, SegmentBatch, SegmentSimulator
 from fieldkit.sysid.synthetic import simulate_excitation_batch
 
@@ -115,8 +115,8 @@ def test_odometry_noise_is_seeded_and_has_the_stated_spread():
     np.testing.assert_array_equal(a.table("state").to_numpy(), b.table("state").to_numpy())
     assert not np.allclose(a.table("state")["u"], c.table("state")["u"])
     d = a.table("state") - rec.table("state")
-    assert abs(d["u"].std() / noise.velocity_white_mps - 1) < 0.1
-    assert abs(d["r"].std() / noise.yaw_rate_white_radps - 1) < 0.1
+    assert abs(d["u"].std() / noise.velocity_std_mps - 1) < 0.1
+    assert abs(d["r"].std() / noise.yaw_rate_std_rads - 1) < 0.1
     assert np.all(np.abs(a.table("state")["psi"]) <= np.pi)
     # position: white + random walk, so the error grows but stays at the cm level over two minutes
     assert 0.01 < np.abs(d["x"]).mean() < 0.2

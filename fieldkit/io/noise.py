@@ -17,7 +17,7 @@ import pandas as pd
 from fieldkit.errors import ConfigError
 from fieldkit.model.frames import wrap_angle
 
-__all__ = ["OdomNoise", "noisy_states", "pose_variance"]
+__all__ = ["OdomNoise", "noisy_states", "pose_variance", "add_odometry_noise"]
 
 _NOISE_STREAM = 0x6F646F6D  # "odom": keeps this stream independent of the disturbance seeds
 
@@ -85,3 +85,16 @@ def pose_variance(t_s: np.ndarray, noise: OdomNoise) -> tuple[np.ndarray, np.nda
     elapsed = np.clip(np.asarray(t_s, float) - (t_s[0] if len(t_s) else 0.0), 0.0, None)
     return (noise.position_std_m ** 2 + noise.position_walk_m ** 2 * elapsed,
             noise.heading_std_rad ** 2 + noise.heading_walk_rad ** 2 * elapsed)
+
+
+def add_odometry_noise(recording, seed: int = 0, noise: OdomNoise | None = None):
+    """A new :class:`~fieldkit.io.recording.Recording` whose ``state`` table carries the odometry noise.
+
+    The same noise the writers put on ``/vessel/odom`` (same seed, same draws),
+    for tests and benchmarks that need a noisy run without writing a bag.
+    """
+    from dataclasses import asdict
+
+    noise = noise or OdomNoise()
+    state = noisy_states(recording.table("state"), noise, seed)
+    return recording.with_tables(state=state).with_meta(odom_noise={**asdict(noise), "seed": int(seed)})

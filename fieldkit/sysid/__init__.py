@@ -7,8 +7,7 @@ validation on a held-back part of the run. See :mod:`fieldkit.sysid.identify`.
 """
 
 from fieldkit.sysid.identify import identify
-from fieldkit.sysid.noise import OdomNoise, add_odometry_noise
 from fieldkit.sysid.result import FitResult, ParamEstimate
 from fieldkit.sysid.validate import Validation
 
-__all__ = ["identify", "FitResult", "ParamEstimate", "Validation", "OdomNoise", "add_odometry_noise"]
+__all__ = ["identify", "FitResult", "ParamEstimate", "Validation"]
