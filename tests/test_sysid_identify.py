@@ -139,17 +139,15 @@ def test_result_tables_json_and_parameter_file(calm, tmp_path):
 
 
 def test_sample_excitation_recording_identifies_within_two_percent():
-    candidates = sorted((REPO / "recordings").glob("*excitation*")) if (REPO / "recordings").is_dir() else []
-    if not candidates:
-        pytest.skip("recordings/ has no excitation recording yet (scripts/make_recordings.py makes it once the "
-                    "bag writers land)")
-    try:
-        from fieldkit.io import open_recording
-    except ImportError:
-        pytest.skip("fieldkit.io.open_recording is not available yet to read the sample recording")
-    res = identify(open_recording([str(candidates[0])]))
+    """The bundled excitation run (simulated with the paper's parameters) identifies to within 2 %."""
+    from fieldkit.io import open_recording
+
+    rec = open_recording(REPO / "recordings" / "excitation_run.mcap")
+    res = identify(rec)
     for name, true in zip(HYDRO_NAMES, TRUE):
         assert abs(res[name].value / true - 1) < 0.02, (name, res[name])
+        lo, hi = res[name].ci95
+        assert lo < res[name].value < hi
 
 
 def test_ill_conditioning_names_the_parameters_it_cannot_separate():
