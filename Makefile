@@ -13,8 +13,20 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
+DEMO := reports/demo
+
+# The main job on the bundled recordings: audit the logged paper run, import it,
+# re-identify the boat from the excitation run, then run the paper's comparison
+# (NMPC, stiff NMPC, NMPC + CBF tube, weighted CBF) with the identified model.
 demo: venv
-	$(BIN)/fieldkit simulate --scenario paper --controller baseline --seed 1 --out reports/demo_paper.mcap --format mcap
+	mkdir -p $(DEMO)
+	$(BIN)/fieldkit inspect recordings/paper_run
+	$(BIN)/fieldkit import recordings/paper_run --out $(DEMO)/paper_run
+	$(BIN)/fieldkit identify recordings/excitation_run.mcap --out $(DEMO)/identified.toml
+	@for c in mpc mpc-stiff mpc-cbf mpc-cbf-weighted; do \
+	  $(BIN)/fieldkit simulate --scenario paper --disturbance-scale 1.5 --seed 2024 --controller $$c \
+	    --params $(DEMO)/identified.toml --out $(DEMO)/paper_$$c --format rosbag2-mcap || exit 1; \
+	done
 
 test: venv
 	$(BIN)/python -m pytest -q
