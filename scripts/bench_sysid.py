@@ -45,7 +45,7 @@ from fieldkit.sysid import identify  # noqa: E402
 from fieldkit.sysid.equation_error import equation_error  # noqa: E402
 from fieldkit.sysid.prepare import prepare  # noqa: E402
 from fieldkit.sysid.segment_sim import SegmentBatch, SegmentSimulator  # noqa: E402
-from fieldkit.sysid.synthetic import simulate_excitation_batch  # noqa: E402
+from fieldkit.sim.batch import simulate_excitation_batch  # noqa: E402
 
 
 def air_drag_damping(scenario) -> np.ndarray:

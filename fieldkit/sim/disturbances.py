@@ -16,7 +16,9 @@ to starboard (+Y). Forces are returned in the body frame.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -81,106 +83,134 @@ class CurrentSettings:
     direction: float = math.pi / 2
 
 
-def wind_force(settings: WindSettings, psi: float, u: float, v: float) -> tuple[float, float, float]:
+class _Ops(NamedTuple):
+    """The few functions the disturbance models need, for floats (math) or arrays (numpy)."""
+
+    cos: Callable
+    sin: Callable
+    atan2: Callable
+    hypot: Callable
+    fabs: Callable
+    copysign: Callable
+    clip: Callable
+    where: Callable
+
+
+_SCALAR = _Ops(math.cos, math.sin, math.atan2, math.hypot, abs, math.copysign,
+               lambda x, lo, hi: min(max(x, lo), hi), lambda c, a, b: a if c else b)
+_ARRAY = _Ops(np.cos, np.sin, np.arctan2, np.hypot, np.abs, np.copysign, np.clip, np.where)
+
+
+def wind_force(settings: WindSettings, psi, u, v, ops: _Ops = _SCALAR):
     """Body-frame wind force and moment ``(X, Y, N)`` at heading ψ and body velocity (u, v).
 
     The relative wind angle γ = −atan2(v_rw, u_rw) is 0 for a head wind
     (wind from the bow) and +π/2 for a wind from port pushing to starboard.
+    Works on floats, or on arrays with ``ops=_ARRAY``.
     """
     rel = settings.direction - psi
-    u_rw = u - settings.speed * math.cos(rel)
-    v_rw = v - settings.speed * math.sin(rel)
+    u_rw = u - settings.speed * ops.cos(rel)
+    v_rw = v - settings.speed * ops.sin(rel)
     vrw2 = u_rw * u_rw + v_rw * v_rw
-    if vrw2 == 0.0:
-        return 0.0, 0.0, 0.0
-    gamma = -math.atan2(v_rw, u_rw)
-    cdl = settings.cdl_bow if abs(gamma) <= math.pi / 2 else settings.cdl_stern
+    gamma = -ops.atan2(v_rw, u_rw)
+    cdl = ops.where(ops.fabs(gamma) <= math.pi / 2, settings.cdl_bow, settings.cdl_stern)
     cdl_lateral = cdl * settings.area_frontal / settings.area_lateral
-    den = 1.0 - 0.5 * settings.delta * (1.0 - cdl_lateral / settings.cdt) * math.sin(2.0 * gamma) ** 2
-    cx = -cdl * math.cos(gamma) / den
-    cy = settings.cdt * math.sin(gamma) / den
-    cn = -0.18 * (gamma - math.copysign(math.pi / 2, gamma)) * cy
+    den = 1.0 - 0.5 * settings.delta * (1.0 - cdl_lateral / settings.cdt) * ops.sin(2.0 * gamma) ** 2
+    cx = -cdl * ops.cos(gamma) / den
+    cy = settings.cdt * ops.sin(gamma) / den
+    cn = -0.18 * (gamma - ops.copysign(math.pi / 2, gamma)) * cy
     q = 0.5 * settings.rho_air * vrw2
     return (q * cx * settings.area_frontal, q * cy * settings.area_lateral,
             q * cn * settings.area_lateral * settings.length)
 
 
 class DisturbanceProcess:
-    """A seeded realisation of waves + wind + current for one run.
+    """A seeded realisation of waves + wind + current, for one run or many at once.
 
-    Call :meth:`step` once per plant step with the current state; it returns
-    the body-frame current velocity ``nu_c`` and environmental force
-    ``tau_env`` to hold over that step, then advances the processes by ``dt``.
+    With ``seed`` an integer the process works on floats (one run, a few µs a
+    step); with a sequence of seeds it advances ``len(seed)`` independent runs
+    together on numpy arrays, run ``j`` drawing exactly the noise a single
+    process seeded ``seed[j]`` draws. Call :meth:`step` once per plant step
+    with the current state (floats, or arrays of one entry per run); it
+    returns the body-frame current velocity ``nu_c`` and environmental force
+    ``tau_env`` (tuples of three) to hold over that step, then advances the
+    processes by ``dt``.
     """
 
     def __init__(self, waves: WaveSettings | None, wind: WindSettings | None,
-                 current: CurrentSettings | None, scale: float = 1.0, seed: int = 0) -> None:
+                 current: CurrentSettings | None, scale: float = 1.0, seed: int | Sequence[int] = 0) -> None:
         if not math.isfinite(scale) or scale < 0:
             raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
         self.waves, self.wind, self.current, self.scale = waves, wind, current, float(scale)
-        self._rng = np.random.default_rng(seed)
+        self.batch = not isinstance(seed, (int, np.integer))
+        seeds = [int(s) for s in seed] if self.batch else [int(seed)]
+        self._rngs = [np.random.default_rng(s) for s in seeds]
+        self._ops = _ARRAY if self.batch else _SCALAR
+        zero = np.zeros(len(seeds)) if self.batch else 0.0
+        self._zero = zero
         # wave filter states [x, xdot] for force and yaw, drifts, current speed
-        self._wf = [0.0, 0.0]
-        self._wn = [0.0, 0.0]
-        self._drift = [0.0, 0.0]
-        self._vc = self.scale * current.mean if current else 0.0
+        self._wf = [zero, zero]
+        self._wn = [zero, zero]
+        self._drift = [zero, zero]
+        self._vc = zero + (self.scale * current.mean if current else 0.0)
         self._noise = np.empty((0, 5))
         self._k = 0
 
     def _draw(self) -> np.ndarray:
+        """Five standard normals (one row; per run in batch mode: shape (5, n))."""
         if self._k >= len(self._noise):
-            self._noise = self._rng.standard_normal((4096, 5))
+            blocks = [rng.standard_normal((4096, 5)) for rng in self._rngs]
+            self._noise = np.stack(blocks, axis=-1) if self.batch else blocks[0]
             self._k = 0
         row = self._noise[self._k]
         self._k += 1
         return row
 
-    def wave_force_magnitude(self) -> tuple[float, float]:
+    def wave_force_magnitude(self):
         """Current wave force F and moment N (before projection on the body axes)."""
         return self._wf[1] + self._drift[0], self._wn[1] + self._drift[1]
 
-    def current_inertial(self) -> tuple[float, float]:
+    def current_inertial(self):
         """Current velocity in the inertial frame (x, y)."""
         if not self.current:
-            return 0.0, 0.0
+            return self._zero, self._zero
         return self._vc * math.cos(self.current.direction), self._vc * math.sin(self.current.direction)
 
-    def step(self, dt: float, psi: float, u: float, v: float) -> tuple[tuple[float, float, float],
-                                                                      tuple[float, float, float]]:
-        s = self.scale
-        X = Y = N = 0.0
-        nu_c = (0.0, 0.0, 0.0)
+    def step(self, dt: float, psi, u, v):
+        s, ops, zero = self.scale, self._ops, self._zero
+        X = Y = N = zero
+        nu_c = (zero, zero, zero)
         c = self.current
         if c:
             rel = c.direction - psi
-            nu_c = (self._vc * math.cos(rel), self._vc * math.sin(rel), 0.0)
+            nu_c = (self._vc * ops.cos(rel), self._vc * ops.sin(rel), zero)
         w = self.waves
         if w and s > 0:
             F, Nw = self.wave_force_magnitude()
             rel = w.direction - psi
-            X += F * math.cos(rel)
-            Y += F * math.sin(rel)
-            N += Nw
+            X = X + F * ops.cos(rel)
+            Y = Y + F * ops.sin(rel)
+            N = N + Nw
         wd = self.wind
         if wd and s > 0:
-            fx, fy, fn = wind_force(wd, psi, u, v)
-            X += s * fx
-            Y += s * fy
-            N += s * fn
+            fx, fy, fn = wind_force(wd, psi, u, v, ops)
+            X = X + s * fx
+            Y = Y + s * fy
+            N = N + s * fn
         tau = (X, Y, N)
         self._advance(dt, psi, u, v)
         return nu_c, tau
 
-    def _advance(self, dt: float, psi: float, u: float, v: float) -> None:
-        s = self.scale
+    def _advance(self, dt: float, psi, u, v) -> None:
+        s, ops = self.scale, self._ops
         xi = self._draw()
         sq = math.sqrt(dt)
         w = self.waves
         if w and s > 0:
-            speed = math.hypot(u, v)
-            heading_of_travel = psi + math.atan2(v, u) if speed > 0 else psi
-            omega_e = abs(w.omega0 - w.omega0**2 / GRAVITY * speed * math.cos(w.direction - heading_of_travel))
-            omega_e = max(omega_e, 1e-3)
+            speed = ops.hypot(u, v)
+            heading_of_travel = psi + ops.atan2(v, u)  # atan2(0, 0) = 0: at rest, the heading
+            omega_e = ops.fabs(w.omega0 - w.omega0**2 / GRAVITY * speed * ops.cos(w.direction - heading_of_travel))
+            omega_e = ops.clip(omega_e, 1e-3, math.inf)
             for state, sigma, k in ((self._wf, w.sigma, 0), (self._wn, w.sigma_yaw, 1)):
                 x, xd = state
                 xdd = -omega_e**2 * x - 2.0 * w.damping * omega_e * xd
@@ -190,8 +220,8 @@ class DisturbanceProcess:
             for k in (0, 1):
                 scale_k = 1.0 if k == 0 else w.drift_max_yaw / w.drift_max
                 d = self._drift[k] + s * w.drift_sigma * scale_k * sq * xi[2 + k]
-                self._drift[k] = min(max(d, -dmax[k]), dmax[k])
+                self._drift[k] = ops.clip(d, -dmax[k], dmax[k])
         c = self.current
         if c:
             vc = self._vc + dt * (-c.mu * (self._vc - s * c.mean)) + s * c.sigma * sq * xi[4]
-            self._vc = min(max(vc, 0.0), s * c.v_max)
+            self._vc = ops.clip(vc, 0.0, s * c.v_max)

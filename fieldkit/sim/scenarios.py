@@ -43,8 +43,8 @@ class Scenario:
             raise ConfigError(f"--disturbance-scale must be a finite number >= 0, got {scale}")
         return replace(self, scale=float(scale))
 
-    def disturbance(self, seed: int) -> DisturbanceProcess:
-        """A fresh seeded realisation of this scenario's disturbances."""
+    def disturbance(self, seed) -> DisturbanceProcess:
+        """A fresh seeded realisation of this scenario's disturbances (a sequence of seeds: one per run)."""
         return DisturbanceProcess(self.waves, self.wind, self.current, self.scale, seed)
 
 
