@@ -6,7 +6,7 @@ duration_s=duration, seed=seed, params=params)`` returns (state, thrust and
 disturbance tables; to ~1e-12, the only differences being numpy's and
 math's last-bit rounding), but advances all runs together: one vectorised
 RK4 step (the casadi-generated code of :class:`~fieldkit.model.VesselModel`,
-with one parameter set per run) and one :class:`DisturbanceProcess` in batch
+with one parameter set per run) and one :class:`~fieldkit.sim.disturbances.DisturbanceProcess` in batch
 mode, which draws each run's noise from its own seeded generator in the same
 order as a single run. 200 ten-minute runs take about two minutes instead of
 a few minutes each.
@@ -22,7 +22,6 @@ import pandas as pd
 from fieldkit.errors import SimulationError
 from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.model.params import VesselParams
-from fieldkit.sim.disturbances import DisturbanceProcess
 from fieldkit.sim.excitation import excitation_signal
 from fieldkit.sim.scenarios import Scenario, get_scenario
 
