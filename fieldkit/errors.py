@@ -15,6 +15,7 @@ __all__ = [
     "SimulationError",
     "ControllerError",
     "SysidError",
+    "CompileError",
 ]
 
 
@@ -44,3 +45,7 @@ class ControllerError(FieldkitError):
 
 class SysidError(FieldkitError):
     """System identification cannot run on the given data."""
+
+
+class CompileError(FieldkitError):
+    """A casadi function could not be compiled to C (no compiler, or the compiler failed)."""

@@ -16,7 +16,7 @@ import pytest
 from fieldkit.control.nmpc import NMPCController
 from fieldkit.control.nmpc_settings import NMPCSettings, nmpc_preset
 from fieldkit.control.registry import make_controller
-from fieldkit.errors import ConfigError, ControllerError
+from fieldkit.errors import CompileError, ConfigError, ControllerError
 from fieldkit.metrics import tracking_metrics
 from fieldkit.sim import get_scenario, simulate
 from fieldkit.sim.reference import SineReference, TableReference, WaypointReference
@@ -136,7 +136,7 @@ def test_without_compiler_auto_falls_back_to_vm_and_always_fails(tmp_path, monke
     with pytest.warns(RuntimeWarning, match="virtual machine"):
         ctrl = NMPCController(cache_dir=tmp_path / "empty")
     assert not ctrl.compiled
-    with pytest.raises(ControllerError, match="no C compiler found"):
+    with pytest.raises(CompileError, match="no C compiler found"):
         NMPCController(settings=NMPCSettings(compile="always"), cache_dir=tmp_path / "empty")
 
 

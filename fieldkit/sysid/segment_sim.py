@@ -22,10 +22,10 @@ Speed (measured here, 24 segments x 200 steps, 12 sensitivity columns):
 casadi's interpreter ≈ 50 ms per simulation; the same function generated as
 C and compiled ≈ 2.6 ms; DM conversions cost more than the arithmetic, so
 arguments go through a zero-copy :meth:`casadi.Function.buffer`. The compiled
-library is cached on disk (``$FIELDKIT_CACHE_DIR`` or ``~/.cache/fieldkit``),
-keyed by a hash of its C source, so only the first fit on a machine pays the
-≈ 0.5 s compile; without a C compiler the interpreter is used (slower, same
-numbers).
+library lives in the code cache the controllers use
+(:mod:`fieldkit.model.codecache`), keyed by a hash of the expression graph,
+compiler flags and CPU, so only the first fit on a machine pays the compile;
+without a C compiler the interpreter is used (slower, same numbers).
 
 Parameter vector ``p`` (:data:`FULL_NAMES`): the six hydrodynamic parameters,
 the thruster geometry and the four thrust gains (delivered = gain x commanded).
@@ -33,14 +33,8 @@ the thruster geometry and the four thrust gains (delivered = gain x commanded).
 
 from __future__ import annotations
 
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
@@ -124,50 +118,19 @@ def _build(spec: _Spec):
     return chunk.map(tag, "serial", LANES, [3], [])
 
 
-def _cache_dir() -> Path | None:
-    for candidate in (os.environ.get("FIELDKIT_CACHE_DIR"), Path.home() / ".cache" / "fieldkit"):
-        if not candidate:
-            continue
-        path = Path(candidate) / "sysid"
-        try:
-            path.mkdir(parents=True, exist_ok=True)
-        except OSError:
-            continue
-        if os.access(path, os.W_OK):
-            return path
-    return None
-
-
 def _compile(fn) -> tuple[object, str]:
-    """Compile ``fn`` to a shared library (cached on disk); fall back to the interpreter."""
+    """Compile ``fn`` to a shared library (the shared on-disk cache); fall back to the interpreter."""
     import casadi as ca
 
-    compiler = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
-    if compiler is None:
-        return fn, "casadi interpreter (no C compiler found)"
-    with tempfile.TemporaryDirectory(prefix="fieldkit_sysid_") as tmp:
-        name = fn.name()
-        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        gen.add(fn)
-        gen.generate(tmp + os.sep)
-        source = Path(tmp, f"{name}.c").read_text()
-        flags = ["-O2", "-fPIC", "-shared"]
-        key = hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:16]
-        cache = _cache_dir() or Path(tmp)
-        lib = cache / f"{name}_{key}.so"
-        if not lib.exists():
-            partial = cache / f".{name}_{key}.{os.getpid()}.so"
-            try:
-                subprocess.run([compiler, *flags, str(Path(tmp, f"{name}.c")), "-o", str(partial)], check=True,
-                               capture_output=True, timeout=120)
-                os.replace(partial, lib)
-            except (OSError, subprocess.SubprocessError):
-                partial.unlink(missing_ok=True)
-                return fn, "casadi interpreter (C compilation failed)"
-        try:
-            return ca.external(name, str(lib)), "compiled C"
-        except RuntimeError:
-            return fn, "casadi interpreter (loading the compiled library failed)"
+    from fieldkit.errors import CompileError
+    from fieldkit.model.codecache import QUICK_FLAGS, compile_function
+
+    try:
+        return ca.external(fn.name(), str(compile_function(fn, flag_sets=QUICK_FLAGS))), "compiled C"
+    except CompileError as err:
+        return fn, f"casadi interpreter ({err})"
+    except RuntimeError:
+        return fn, "casadi interpreter (loading the compiled library failed)"
 
 
 @lru_cache(maxsize=None)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldkit.errors import ControllerError
+from fieldkit.errors import CompileError
 
 __all__ = ["cache_dir", "compile_function", "numeric_function", "NumericFunction", "CompiledFunction",
            "VirtualMachineFunction", "CODEGEN_VERSION"]
@@ -38,7 +38,9 @@ __all__ = ["cache_dir", "compile_function", "numeric_function", "NumericFunction
 #: Bump when the generated code or its calling convention changes.
 CODEGEN_VERSION = "1"
 #: Compiler flags, tried in order: tuned for the host CPU, then portable (a compiler without -march=native).
-_FLAG_SETS = (("-O3", "-march=native", "-fPIC", "-shared"), ("-O3", "-fPIC", "-shared"))
+FAST_FLAGS = (("-O3", "-march=native", "-fPIC", "-shared"), ("-O3", "-fPIC", "-shared"))
+#: For large generated functions where -O3 compiles several times longer for little gain.
+QUICK_FLAGS = (("-O2", "-fPIC", "-shared"),)
 
 
 def cache_dir() -> Path:
@@ -79,24 +81,24 @@ def _cache_key(graph: str, compiler: str, flags: tuple[str, ...]) -> str:
     return h.hexdigest()[:20]
 
 
-def compile_function(fn, directory: Path | None = None) -> Path:
+def compile_function(fn, directory: Path | None = None, flag_sets=FAST_FLAGS) -> Path:
     """The shared library of ``fn`` (a casadi Function): from the cache, or generated and compiled now.
 
-    Raises :class:`ControllerError` when no C compiler is found or compilation fails.
+    Raises :class:`CompileError` when no C compiler is found or compilation fails.
     """
     compiler = _compiler()
     if compiler is None:
-        raise ControllerError("no C compiler found (set CC or install gcc) to compile the NMPC solver")
+        raise CompileError(f"no C compiler found (set CC or install gcc) to compile {fn.name()}")
     directory = Path(directory) if directory is not None else cache_dir()
     graph = fn.serialize()
-    targets = [directory / f"{fn.name()}-{_cache_key(graph, compiler, flags)}.so" for flags in _FLAG_SETS]
+    targets = [directory / f"{fn.name()}-{_cache_key(graph, compiler, flags)}.so" for flags in flag_sets]
     for target in targets:
         if target.exists():
             return target
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise ControllerError(f"cannot create the code cache {directory}: {err.strerror or err}; "
+        raise CompileError(f"cannot create the code cache {directory}: {err.strerror or err}; "
                               "set FIELDKIT_CACHE_DIR to a writable directory") from err
     import casadi as ca
 
@@ -107,19 +109,19 @@ def compile_function(fn, directory: Path | None = None) -> Path:
         gen.add(fn)
         gen.generate(tmp + os.sep)
         lib = Path(tmp) / f"{stem}.so"
-        for flags, target in zip(_FLAG_SETS, targets):
+        for flags, target in zip(flag_sets, targets):
             cmd = [compiler, *flags, str(Path(tmp) / f"{stem}.c"), "-o", str(lib), "-lm"]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode == 0:
                 os.replace(lib, target)  # atomic: concurrent builders cannot leave a half-written library
                 return target
             errors.append(proc.stderr.strip()[:300])
-    raise ControllerError(f"compiling {fn.name()} failed: {' | '.join(errors)}")
+    raise CompileError(f"compiling {fn.name()} failed: {' | '.join(errors)}")
 
 
 def _dense_size(sp) -> int:
     if sp.nnz() != sp.numel():
-        raise ControllerError("compiled functions must have dense inputs and outputs")
+        raise CompileError("compiled functions must have dense inputs and outputs")
     return sp.numel()
 
 
@@ -136,7 +138,7 @@ class NumericFunction:
 
     def __init__(self, fn, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
         if len(inputs) != fn.n_in() or len(outputs) != fn.n_out():
-            raise ControllerError(f"{fn.name()}: expected {fn.n_in()} inputs and {fn.n_out()} outputs")
+            raise CompileError(f"{fn.name()}: expected {fn.n_in()} inputs and {fn.n_out()} outputs")
         for i, buf in enumerate(inputs):
             self._check(buf, _dense_size(fn.sparsity_in(i)), f"input {fn.name_in(i)}")
         for i, buf in enumerate(outputs):
@@ -146,7 +148,7 @@ class NumericFunction:
     @staticmethod
     def _check(buf: np.ndarray, size: int, what: str) -> None:
         if buf.dtype != np.float64 or not buf.flags.c_contiguous or buf.size != size:
-            raise ControllerError(f"{what}: need a C-contiguous float64 buffer of {size} values")
+            raise CompileError(f"{what}: need a C-contiguous float64 buffer of {size} values")
 
     def __call__(self) -> int:  # pragma: no cover - overridden
         raise NotImplementedError
@@ -207,9 +209,9 @@ def numeric_function(fn, inputs: list[np.ndarray], outputs: list[np.ndarray], co
         return VirtualMachineFunction(fn, inputs, outputs)
     try:
         return CompiledFunction(fn, compile_function(fn, directory), inputs, outputs)
-    except (ControllerError, OSError) as err:
+    except (CompileError, OSError) as err:
         if compile == "always":
-            raise ControllerError(f"cannot compile {fn.name()}: {err}") from err
+            raise CompileError(f"cannot compile {fn.name()}: {err}") from err
         warnings.warn(f"{fn.name()} runs on casadi's virtual machine (about 10x slower): {err}", RuntimeWarning,
                       stacklevel=3)
         return VirtualMachineFunction(fn, inputs, outputs)
