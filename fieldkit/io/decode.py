@@ -34,7 +34,7 @@ import numpy as np
 
 from fieldkit.io.decode_bulk import BulkMismatch, bulk_supported, decode_bulk
 from fieldkit.io.decode_generic import flatten_messages, merge_parts, stack_arrays
-from fieldkit.io.payloads import Payloads
+from fieldkit.io.payloads import Payloads, payload_lengths
 from fieldkit.io.raw import RawTopic
 from fieldkit.io.recording import Finding
 from fieldkit.io.typestores import DecodeError, candidate_stores
@@ -66,6 +66,7 @@ BULK_TYPES: frozenset[str] = frozenset({
 
 
 _LEAF = 32  # bisection stops at this many messages; rosbags then checks them one by one
+_MAX_GROUPS = 64  # damaged topics with at most this many payload lengths are first checked length by length
 _PROBES = 5  # messages tried on each candidate definition before a topic is decoded
 
 
@@ -158,9 +159,10 @@ def _bulk_rows(store: Any, raw: RawTopic) -> tuple[list[tuple[np.ndarray, dict]]
     """Bulk decoding that isolates damaged messages by bisection: (parts, skipped indices, first error).
 
     A damaged message makes the bulk decoder reject the whole set it is in, so
-    rejected sets are halved until they are small; rosbags then decodes those
-    messages one by one and names the damage. Costs about two bulk passes for a
-    few damaged messages.
+    sets are tried per payload length first (a message cut short has a length of
+    its own), and rejected sets are halved until they are small; rosbags then
+    decodes those messages one by one and names the damage. Costs about two bulk
+    passes for a few damaged messages.
     """
     ch = raw.channel
     n = len(raw.payloads)
@@ -179,7 +181,13 @@ def _bulk_rows(store: Any, raw: RawTopic) -> tuple[list[tuple[np.ndarray, dict]]
     parts: list[tuple[np.ndarray, dict]] = []
     skipped: list[np.ndarray] = []
     first = ""
-    stack = [np.arange(n)]
+    first_at = n
+    lengths = payload_lengths(raw.payloads)
+    sizes = np.unique(lengths)
+    if 1 < len(sizes) <= _MAX_GROUPS:  # a payload cut short has a length of its own: try length groups first
+        stack = [np.flatnonzero(lengths == size) for size in sizes[::-1]]
+    else:
+        stack = [np.arange(n)]
     while stack:
         idx = stack.pop()
         if len(idx) <= _LEAF:
@@ -188,13 +196,14 @@ def _bulk_rows(store: Any, raw: RawTopic) -> tuple[list[tuple[np.ndarray, dict]]
                 parts.append((kept, cols))
             if len(bad):
                 skipped.append(bad)
-                first = first or why  # leaves come in index order: the first error is the earliest
+                if bad[0] < first_at:  # the reason given is the earliest damaged message's
+                    first_at, first = int(bad[0]), why
             continue
         try:
             parts.append((idx, decode_bulk(store, ch.msgtype, ch.encoding, _subset(raw.payloads, idx))))
         except BulkMismatch:
             half = len(idx) // 2
-            stack.extend([idx[half:], idx[:half]])  # first half on top: errors found in index order
+            stack.extend([idx[half:], idx[:half]])
     bad = np.sort(np.concatenate(skipped)) if skipped else np.zeros(0, np.int64)
     return parts, bad, first
 

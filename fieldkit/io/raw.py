@@ -107,9 +107,12 @@ class RawSource:
     ``start_ns``/``end_ns`` are the log times of the first and last message (0
     for a recording without messages). ``findings`` are what opening found:
     salvage (``truncated``, ``corrupt_chunk``, ``corrupt_record``,
-    ``missing_metadata``), definitions (``missing_definition``,
-    ``definition_fallback``, ``unsupported_encoding``) and ``type_conflict``.
-    Damage only seen while reading bytes is in :attr:`RawTopic.findings`.
+    ``missing_metadata``, ``missing_file``; info: ``unindexed`` for an MCAP file
+    without a usable summary, ``unmerged_wal`` for a sqlite write-ahead log that
+    was read), definitions (``missing_definition``, ``definition_fallback``,
+    ``unsupported_encoding``) and ``type_conflict``. Damage only seen while
+    reading bytes is in :attr:`RawTopic.findings` (``corrupt_chunk``,
+    ``corrupt_record``, ``corrupt_message``).
     """
 
     format: str
