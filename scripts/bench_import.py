@@ -41,9 +41,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fieldkit.io import open_recording  # noqa: E402
-from fieldkit.io.decode import decode_topic  # noqa: E402
-from fieldkit.io.raw import open_raw  # noqa: E402
-from fieldkit.io.typestores import default_store  # noqa: E402
+from fieldkit.io.decode.topic import decode_topic  # noqa: E402
+from fieldkit.io.readers.raw import open_raw  # noqa: E402
+from fieldkit.io.readers.typestores import default_store  # noqa: E402
 
 ANALYSIS = ("/vessel/odom", "/imu/data", "/vessel/thrusters", "/vessel/reference")
 RATES = {"/vessel/odom": 100, "/imu/data": 100, "/vessel/thrusters": 10, "/vessel/reference": 10,

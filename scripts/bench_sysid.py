@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fieldkit.model.params import HYDRO_NAMES, VesselParams  # noqa: E402
 from fieldkit.sim.scenarios import get_scenario  # noqa: E402
-from fieldkit.io.noise import add_odometry_noise  # noqa: E402
+from fieldkit.io.writers.noise import add_odometry_noise  # noqa: E402
 from fieldkit.sysid import identify  # noqa: E402
 from fieldkit.sysid.equation_error import equation_error  # noqa: E402
 from fieldkit.sysid.prepare import prepare  # noqa: E402

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.typestores import default_store
+from fieldkit.io.readers.typestores import default_store
 
 Stream = tuple[str, str, list[tuple[int, Any]]]
 

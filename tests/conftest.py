@@ -36,7 +36,7 @@ def random_message(store: Any, msgtype: str, rng: np.random.Generator, max_len: 
     """A message of ``msgtype`` with random values, random string lengths and sequence lengths 0..max_len."""
     from rosbags.interfaces import Nodetype
 
-    from fieldkit.io.decode_generic import DTYPES
+    from fieldkit.io.decode.generic import DTYPES
 
     def base(name: str) -> Any:
         if name == "bool":

@@ -15,7 +15,7 @@ from bagkit import Msgs, store, write_bag
 from fieldkit.cli import main
 from fieldkit.control.registry import make_controller
 from fieldkit.io import write_recording
-from fieldkit.io.writers import FORMATS
+from fieldkit.io.writers.bags import FORMATS
 from fieldkit.model.frames import wrap_angle
 from fieldkit.sim import get_scenario, simulate
 

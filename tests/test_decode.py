@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fieldkit.io.decode import decode_topic
-from fieldkit.io.raw import open_raw
+from fieldkit.io.decode.topic import decode_topic
+from fieldkit.io.readers.raw import open_raw
 
 REAL = Path(__file__).parent / "data" / "real"
 JACKAL = REAL / "robot_localization_jackal_test2.bag"
@@ -55,10 +55,10 @@ def test_talker_strings_and_log(name):
 
 # -- bulk decoder == rosbags, field by field, on random messages of every bundled type ----------------
 
-from fieldkit.io.decode import BULK_TYPES, decode_generic  # noqa: E402
-from fieldkit.io.decode_bulk import bulk_supported  # noqa: E402
-from fieldkit.io.raw import Channel, RawTopic  # noqa: E402
-from fieldkit.io.typestores import default_store  # noqa: E402
+from fieldkit.io.decode.topic import BULK_TYPES, decode_generic  # noqa: E402
+from fieldkit.io.decode.bulk import bulk_supported  # noqa: E402
+from fieldkit.io.readers.raw import Channel, RawTopic  # noqa: E402
+from fieldkit.io.readers.typestores import default_store  # noqa: E402
 from tests.conftest import random_message, same_column  # noqa: E402
 
 PACKAGES = ("std_msgs", "geometry_msgs", "sensor_msgs", "nav_msgs", "diagnostic_msgs", "builtin_interfaces",
@@ -73,7 +73,7 @@ def _serialize(store, msg, msgtype: str, encoding: str, little: bool = True) -> 
 
 def _compare(raw: RawTopic) -> None:
     """decode_bulk itself (no fallback) must equal rosbags; decode_topic must return the same."""
-    from fieldkit.io.decode_bulk import decode_bulk
+    from fieldkit.io.decode.bulk import decode_bulk
 
     store = default_store(raw.channel.encoding)
     got = decode_bulk(store, raw.channel.msgtype, raw.channel.encoding, raw.payloads)
@@ -175,7 +175,7 @@ def test_multiarray_data_shapes():
 
 
 def test_damaged_payload_raises_decode_error():
-    from fieldkit.io.typestores import DecodeError
+    from fieldkit.io.readers.typestores import DecodeError
 
     store = default_store("cdr")
     rng = np.random.default_rng(1)
@@ -188,8 +188,8 @@ def test_damaged_payload_raises_decode_error():
 
 # -- damaged payloads: skipped and counted, the valid messages kept -----------------------------------
 
-from fieldkit.io.decode import decode_valid  # noqa: E402
-from fieldkit.io.typestores import DecodeError  # noqa: E402
+from fieldkit.io.decode.topic import decode_valid  # noqa: E402
+from fieldkit.io.readers.typestores import DecodeError  # noqa: E402
 
 
 def _damage(payloads: list[bytes], encoding: str, msgtype: str) -> dict[int, bytes]:

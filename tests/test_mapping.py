@@ -11,7 +11,7 @@ from bagkit import RCOUT_MSG, Msgs, store, write_bag
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io import open_recording
 from fieldkit.io.mapping import RoleSpec, TopicMapping, guess_mapping, load_mapping
-from fieldkit.io.raw import Channel
+from fieldkit.io.readers.raw import Channel
 from fieldkit.io.roles import local_plane
 from fieldkit.model.frames import wrap_angle
 

@@ -12,7 +12,7 @@ from bagkit import Msgs, store, write_bag
 
 from fieldkit.control.registry import make_controller
 from fieldkit.io import Recording, open_recording, write_recording
-from fieldkit.io.writers import FORMATS
+from fieldkit.io.writers.bags import FORMATS
 from fieldkit.model.frames import wrap_angle
 from fieldkit.sim import get_scenario, simulate
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.raw import open_raw
+from fieldkit.io.readers.raw import open_raw
 
 REAL = Path(__file__).parent / "data" / "real"
 JACKAL = REAL / "robot_localization_jackal_test2.bag"
@@ -132,8 +132,8 @@ def test_errors_for_paths_that_are_not_recordings(tmp_path):
 
 # -- bags written here -------------------------------------------------------------------------------
 
-from fieldkit.io.decode import decode_topic  # noqa: E402
-from fieldkit.io.typestores import DecodeError, default_store  # noqa: E402
+from fieldkit.io.decode.topic import decode_topic  # noqa: E402
+from fieldkit.io.readers.typestores import DecodeError, default_store  # noqa: E402
 from tests.bags import float32_array, odom_stream, write_mcap, write_ros1, write_rosbag2  # noqa: E402
 
 
@@ -300,7 +300,7 @@ def test_renamed_files_are_recognised_by_content(tmp_path):
 
 def test_payloads_behave_like_a_list_of_views():
     """Payloads (spans of a few buffers): indexing, iteration, take, concat and the bulk row gather."""
-    from fieldkit.io.payloads import Payloads, payload_rows
+    from fieldkit.io.readers.payloads import Payloads, payload_rows
 
     rng = np.random.default_rng(3)
     bufs = [rng.integers(0, 256, 4000, dtype=np.uint8).tobytes() for _ in range(3)]

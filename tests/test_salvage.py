@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.decode import decode_topic
-from fieldkit.io.raw import open_raw
-from fieldkit.io.typestores import default_store
+from fieldkit.io.decode.topic import decode_topic
+from fieldkit.io.readers.raw import open_raw
+from fieldkit.io.readers.typestores import default_store
 from tests.bags import float32_array, odom_stream, write_mcap, write_ros1, write_rosbag2
 
 T0 = 1_700_000_000 * 10**9

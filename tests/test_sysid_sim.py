@@ -7,7 +7,7 @@ from fieldkit.model.dynamics import VesselModel
 from fieldkit.model.params import VesselParams
 from fieldkit.sim import get_scenario, simulate
 from fieldkit.sim.excitation import ExcitationController
-from fieldkit.io.noise import OdomNoise, add_odometry_noise
+from fieldkit.io.writers.noise import OdomNoise, add_odometry_noise
 from fieldkit.sysid.segment_sim import FULL_NAMES, N_NUISANCE, SegmentBatch, SegmentSimulator
 from fieldkit.sim.batch import simulate_excitation_batch
 

@@ -205,8 +205,8 @@ def inspect_recording(paths, limits: AuditLimits = AuditLimits()) -> dict:
         "type", "count", "rate_hz"}], "findings": [...]}``.
     """
     from fieldkit.errors import RecordingError
-    from fieldkit.io.decode import BULK_TYPES, decode_valid
-    from fieldkit.io.raw import open_raw
+    from fieldkit.io.decode.topic import BULK_TYPES, decode_valid
+    from fieldkit.io.readers.raw import open_raw
 
     source = open_raw(paths)
     findings: list[Finding] = list(source.findings)

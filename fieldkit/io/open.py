@@ -1,6 +1,6 @@
 """``open_recording``: a ROS1 bag, rosbag2 directory or bare MCAP -> :class:`Recording`.
 
-Pipeline: :func:`~fieldkit.io.raw.open_raw` finds the bytes, the topic
+Pipeline: :func:`~fieldkit.io.readers.raw.open_raw` finds the bytes, the topic
 mapping (given, guessed from message types, or both) says which topics feed
 which role, only those topics are read and decoded
 (:func:`~fieldkit.io.decode.decode_valid`: damaged messages are skipped
@@ -185,7 +185,7 @@ def open_recording(paths: str | Path | Sequence[str | Path],
         RecordingError: Not a recording, a mapped topic missing, a mapped field missing.
         ConfigError: An invalid mapping.
     """
-    from fieldkit.io._common import no_gc
+    from fieldkit.io.readers._common import no_gc
 
     with no_gc():  # hundreds of thousands of acyclic payload views: collections would only rescan them
         return _open_recording(paths, mapping, guess)
@@ -193,8 +193,8 @@ def open_recording(paths: str | Path | Sequence[str | Path],
 
 def _open_recording(paths: str | Path | Sequence[str | Path],
                     mapping: TopicMapping | Mapping[str, Any] | str | Path | None, guess: bool) -> Recording:
-    from fieldkit.io.decode import DecodeError, decode_valid
-    from fieldkit.io.raw import open_raw
+    from fieldkit.io.decode.topic import DecodeError, decode_valid
+    from fieldkit.io.readers.raw import open_raw
 
     source = open_raw(paths)
     used = resolve_mapping(source, mapping, guess)

@@ -1,7 +1,7 @@
 """ROS1 bag (format 2.0) record layer: record headers, connections, chunks, message location.
 
-Shared by the indexed reader (:mod:`fieldkit.io.ros1file`) and the record walk
-of damaged bags (:mod:`fieldkit.io.salvage`). A record is ``header_len u32,
+Shared by the indexed reader (:mod:`fieldkit.io.readers.ros1file`) and the record walk
+of damaged bags (:mod:`fieldkit.io.readers.salvage`). A record is ``header_len u32,
 header (fields "name=value", each u32-length-prefixed), data_len u32, data``.
 """
 

@@ -19,7 +19,7 @@ from fieldkit.errors import RecordingError
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
-    from fieldkit.io.raw import Channel
+    from fieldkit.io.readers.raw import Channel
     from fieldkit.io.recording import Finding
 
 __all__ = ["DecodeError", "candidate_stores", "definition_findings", "default_store"]

@@ -1,4 +1,4 @@
-"""ROS1 bags (format 2.0) for :mod:`fieldkit.io.raw`, one file or several split ones.
+"""ROS1 bags (format 2.0) for :mod:`fieldkit.io.readers.raw`, one file or several split ones.
 
 The bag is read over a memory map. Indexed bags are read through their index
 (connection records and chunk infos at ``index_pos``): only chunks holding a
@@ -23,17 +23,17 @@ from pathlib import Path
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io._common import (
+from fieldkit.io.readers._common import (
     ConnInfo,
     collect,
     gather_spans,
     merge_channels,
     prefetch,
 )
-from fieldkit.io.payloads import Payloads
-from fieldkit.io.raw import EXPECTED, RawSource
+from fieldkit.io.readers.payloads import Payloads
+from fieldkit.io.readers.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
-from fieldkit.io.ros1_records import (
+from fieldkit.io.readers.ros1_records import (
     MAGIC,
     OP_BAG_HEADER,
     OP_CHUNK,
@@ -54,7 +54,7 @@ from fieldkit.io.ros1_records import (
     time_field,
     u32_field,
 )
-from fieldkit.io.salvage import ros1_recovered, scan_ros1
+from fieldkit.io.readers.salvage import ros1_recovered, scan_ros1
 
 __all__ = ["open_ros1", "MAGIC"]
 

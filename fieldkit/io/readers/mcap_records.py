@@ -1,7 +1,7 @@
 """MCAP record layer: parse the summary, walk records, locate messages in chunks.
 
 A small, dependency-free reader of the MCAP container (https://mcap.dev/spec)
-used by :mod:`fieldkit.io.mcapfile`. It works on a memory map, so the bytes of
+used by :mod:`fieldkit.io.readers.mcapfile`. It works on a memory map, so the bytes of
 messages nobody asked for (a large LiDAR topic in uncompressed chunks) are
 never read from disk: only the pages holding wanted messages are touched.
 
@@ -10,7 +10,7 @@ Two ways in:
 * :func:`read_summary` — the indexed way: footer -> summary section ->
   schemas, channels, statistics and chunk indexes (with each chunk's message
   index offsets).
-* :func:`fieldkit.io.salvage.scan_mcap` — the salvage way, for files without a
+* :func:`fieldkit.io.readers.salvage.scan_mcap` — the salvage way, for files without a
   (valid) summary: walk the data section record by record up to the last
   complete record, with the chunk helpers defined here.
 """
@@ -315,7 +315,7 @@ def index_entries(buf: memoryview, chunk: ChunkRef, cid: int) -> tuple[np.ndarra
 
 def batch_index(arr: np.ndarray, chunks: list[ChunkRef], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Log times, absolute record offsets and chunk ends of channel ``cid`` in many uncompressed chunks at once."""
-    from fieldkit.io._common import gather_spans
+    from fieldkit.io.readers._common import gather_spans
 
     ats = np.asarray([c.index_offsets[cid] for c in chunks], np.int64)
     if np.any(ats + 15 > len(arr)):

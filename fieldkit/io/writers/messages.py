@@ -3,7 +3,7 @@
 One builder serves every format: it creates rosbags message objects from
 the recording's tables (converted from the internal frame to ENU/FLU) and
 serializes them as CDR (ROS 2) or ROS 1 bytes. The back ends in
-:mod:`fieldkit.io.writers` only store the bytes.
+:mod:`fieldkit.io.writers.bags` only store the bytes.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import pandas as pd
 
 from fieldkit.errors import RecordingError
 from fieldkit.io import layout
-from fieldkit.io.noise import OdomNoise, noisy_states, pose_variance
+from fieldkit.io.writers.noise import OdomNoise, noisy_states, pose_variance
 from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.model.frames import internal_to_enu, quaternion_from_yaw
 

@@ -2,7 +2,7 @@
 
 This is the reference the bulk decoders are validated against, and the path
 for every type without a bulk decoder. Column rules (shared with
-:mod:`fieldkit.io.decode_bulk` and the JSON flattener):
+:mod:`fieldkit.io.decode.bulk` and the JSON flattener):
 
 * nested messages are flattened with dotted paths (``pose.pose.position.x``);
 * ``builtin_interfaces/Time``/``Duration`` (ROS1 ``time``/``duration``)

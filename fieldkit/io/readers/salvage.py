@@ -16,7 +16,7 @@ data section record by record and keeps every complete, intact chunk:
   with a ``corrupt_record`` finding.
 
 Chunks that turn out damaged only when an indexed file is read are reported
-per topic in :attr:`fieldkit.io.raw.RawTopic.findings`.
+per topic in :attr:`fieldkit.io.readers.raw.RawTopic.findings`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldkit.io.mcap_records import (
+from fieldkit.io.readers.mcap_records import (
     MSG_HEAD,
     OP_CHANNEL,
     OP_CHUNK,
@@ -49,8 +49,8 @@ from fieldkit.io.mcap_records import (
     read_summary,
 )
 from fieldkit.io.recording import Finding
-from fieldkit.io.ros1_records import OP_CHUNK as ROS1_CHUNK
-from fieldkit.io.ros1_records import (
+from fieldkit.io.readers.ros1_records import OP_CHUNK as ROS1_CHUNK
+from fieldkit.io.readers.ros1_records import (
     OP_CHUNK_INFO,
     OP_CONNECTION,
     BagError,

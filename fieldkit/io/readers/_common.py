@@ -1,4 +1,4 @@
-"""Helpers shared by the format readers of :mod:`fieldkit.io.raw`."""
+"""Helpers shared by the format readers of :mod:`fieldkit.io.readers.raw`."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fieldkit.io.raw import Channel, normalize_msgtype
+from fieldkit.io.readers.raw import Channel, normalize_msgtype
 from fieldkit.io.recording import Finding
 
 __all__ = ["ConnInfo", "merge_channels", "collect", "gather_spans", "no_gc", "prefetch"]
@@ -61,10 +61,10 @@ def merge_channels(conns: Sequence[ConnInfo]) -> tuple[tuple[Channel, ...], dict
 def collect(parts: dict[str, list[tuple[np.ndarray, Sequence]]]) -> dict[str, tuple[np.ndarray, Sequence]]:
     """Concatenate per-topic parts (times, payloads) read from several files or chunks.
 
-    Parts whose payloads are all :class:`~fieldkit.io.payloads.Payloads` stay one
+    Parts whose payloads are all :class:`~fieldkit.io.readers.payloads.Payloads` stay one
     ``Payloads``; anything else becomes a list.
     """
-    from fieldkit.io.payloads import Payloads
+    from fieldkit.io.readers.payloads import Payloads
 
     out: dict[str, tuple[np.ndarray, Sequence]] = {}
     for topic, chunks in parts.items():

@@ -1,6 +1,6 @@
 """Bulk decoding of a whole topic with numpy, straight from the serialized bytes.
 
-The field list of a type (its :class:`~fieldkit.io.decode_generic.Leaf`
+The field list of a type (its :class:`~fieldkit.io.decode.generic.Leaf`
 columns) is interpreted once per group of messages instead of once per
 message. Messages are grouped by payload length (and CDR byte order) and
 copied into one ``(k, L)`` byte matrix per group; a cursor array holds each
@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.decode_generic import Leaf, leaves, merge_parts
-from fieldkit.io.payloads import payload_lengths, payload_rows
+from fieldkit.io.decode.generic import Leaf, leaves, merge_parts
+from fieldkit.io.readers.payloads import payload_lengths, payload_rows
 
 __all__ = ["BulkMismatch", "decode_bulk", "bulk_supported"]
 

@@ -11,7 +11,7 @@ Four formats, all written by the libraries the ROS ecosystem reads with:
 ==================  ==========================================================
 
 Frames on disk follow REP-103/105 (poses in ``map`` ENU, body quantities in
-``base_link`` FLU); :mod:`fieldkit.io.messages` converts from the internal
+``base_link`` FLU); :mod:`fieldkit.io.writers.messages` converts from the internal
 frame. Header stamps and log times are both ``t0 + t_s`` (``t0`` =
 ``meta["t0_ns"]``, or :data:`~fieldkit.io.layout.DEFAULT_T0_NS` when that is
 0), so writes are deterministic: the same recording and seed give the same
@@ -30,8 +30,8 @@ from typing import Any
 
 from fieldkit.errors import ConfigError, FieldkitError, RecordingError
 from fieldkit.io import layout
-from fieldkit.io.messages import TopicData, build_topics
-from fieldkit.io.noise import OdomNoise
+from fieldkit.io.writers.messages import TopicData, build_topics
+from fieldkit.io.writers.noise import OdomNoise
 from fieldkit.io.recording import Recording
 
 __all__ = ["FORMATS", "write_recording", "OdomNoise"]

@@ -1,14 +1,14 @@
 """Decode a topic's serialized messages into columns.
 
-:func:`decode_topic` turns a :class:`~fieldkit.io.raw.RawTopic` into a dict
+:func:`decode_topic` turns a :class:`~fieldkit.io.readers.raw.RawTopic` into a dict
 of numpy columns named by ROS field path with dots (``header.stamp``,
 ``pose.pose.position.x``, ``pose.covariance`` ...). The column rules are in
-:mod:`fieldkit.io.decode_generic`; in short: times are int64 nanoseconds,
+:mod:`fieldkit.io.decode.generic`; in short: times are int64 nanoseconds,
 strings are numpy str arrays, fixed arrays and equal-length sequences are
 ``(n, k)`` arrays.
 
 Types in :data:`BULK_TYPES` are decoded in bulk from the raw bytes with numpy
-(:mod:`fieldkit.io.decode_bulk`), every other type message by message through
+(:mod:`fieldkit.io.decode.bulk`), every other type message by message through
 rosbags' deserializer; JSON-encoded MCAP channels are parsed with ``json``.
 
 Damaged payloads: :func:`decode_valid` keeps every message that decodes and
@@ -17,7 +17,7 @@ log time and why); a damaged message is isolated by bisecting the bulk decoder's
 input, so a few bad messages cost about one more pass. :func:`decode_topic` is
 the strict form: it raises :class:`DecodeError` naming the first damaged message.
 
-Missing definitions: :func:`fieldkit.io.raw.open_raw` reports a channel whose
+Missing definitions: :func:`fieldkit.io.readers.raw.open_raw` reports a channel whose
 type cannot be resolved as a ``missing_definition`` finding (no error), and
 decoding it raises :class:`DecodeError` (a ``RecordingError``) — callers turn
 that into a finding for the topic.
@@ -32,12 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.decode_bulk import BulkMismatch, bulk_supported, decode_bulk
-from fieldkit.io.decode_generic import flatten_messages, merge_parts, stack_arrays
-from fieldkit.io.payloads import Payloads, payload_lengths
-from fieldkit.io.raw import RawTopic
+from fieldkit.io.decode.bulk import BulkMismatch, bulk_supported, decode_bulk
+from fieldkit.io.decode.generic import flatten_messages, merge_parts, stack_arrays
+from fieldkit.io.readers.payloads import Payloads, payload_lengths
+from fieldkit.io.readers.raw import RawTopic
 from fieldkit.io.recording import Finding
-from fieldkit.io.typestores import DecodeError, candidate_stores
+from fieldkit.io.readers.typestores import DecodeError, candidate_stores
 
 __all__ = ["BULK_TYPES", "DecodedTopic", "decode_valid", "decode_topic", "decode_generic", "DecodeError"]
 

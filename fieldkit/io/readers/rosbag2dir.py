@@ -1,8 +1,8 @@
-"""rosbag2 recordings (MCAP or sqlite3 storage) for :mod:`fieldkit.io.raw`.
+"""rosbag2 recordings (MCAP or sqlite3 storage) for :mod:`fieldkit.io.readers.raw`.
 
 ``metadata.yaml`` names the storage plugin and files; the storage files
-themselves are read directly (MCAP through :mod:`fieldkit.io.mcapfile`,
-sqlite3 through :mod:`fieldkit.io.rosbag2_sqlite`, which also salvages
+themselves are read directly (MCAP through :mod:`fieldkit.io.readers.mcapfile`,
+sqlite3 through :mod:`fieldkit.io.readers.rosbag2_sqlite`, which also salvages
 truncated and damaged ``.db3`` files), because the definitions and QoS stored
 in them do not always agree with the metadata (real bags made by
 ``ros2 bag record`` differ in QoS defaults). A directory whose
@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io._common import ConnInfo, merge_channels
-from fieldkit.io.raw import EXPECTED, RawSource
+from fieldkit.io.readers._common import ConnInfo, merge_channels
+from fieldkit.io.readers.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
 
 __all__ = ["open_rosbag2", "storage_of", "read_metadata"]
@@ -140,12 +140,12 @@ def _open_storage(paths: Sequence[Path], fmt: str, verify_crc: bool, info: dict[
     else:
         files, findings, shown = list(paths), [], tuple(paths)
     if storage == "mcap":
-        from fieldkit.io.mcapfile import open_mcap
+        from fieldkit.io.readers.mcapfile import open_mcap
 
         src = open_mcap(files, fmt=fmt, verify_crc=verify_crc)
         return RawSource(format=fmt, paths=shown, channels=src.channels, start_ns=src.start_ns, end_ns=src.end_ns,
                          findings=tuple(findings) + src.findings, _backend=src._backend)
-    from fieldkit.io.rosbag2_sqlite import SqliteBackend, open_db
+    from fieldkit.io.readers.rosbag2_sqlite import SqliteBackend, open_db
 
     conns: list[ConnInfo] = []
     dbs = []

@@ -1,4 +1,4 @@
-"""MCAP files (bare, or the storage of a rosbag2 directory) for :mod:`fieldkit.io.raw`.
+"""MCAP files (bare, or the storage of a rosbag2 directory) for :mod:`fieldkit.io.readers.raw`.
 
 Profiles ``ros2`` (cdr + ros2msg/ros2idl schemas), ``ros1`` (ros1 +
 ros1msg) and JSON channels (``json`` + jsonschema) are read; other message
@@ -9,7 +9,7 @@ channel are visited, messages are located through the chunk's message
 indexes and handed out as memoryviews of a memory map, so uncompressed bytes
 of other topics are never read. Files without a usable summary (a recorder
 that died, a streaming writer) are walked record by record
-(:func:`fieldkit.io.salvage.scan_mcap`) and read up to the last
+(:func:`fieldkit.io.readers.salvage.scan_mcap`) and read up to the last
 complete chunk, with a ``truncated`` finding; a chunk whose CRC or
 compression is bad is skipped with a ``corrupt_chunk`` finding.
 """
@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io._common import ConnInfo, collect, merge_channels, prefetch
-from fieldkit.io.mcap_records import (
+from fieldkit.io.readers._common import ConnInfo, collect, merge_channels, prefetch
+from fieldkit.io.readers.mcap_records import (
     MAGIC,
     ChunkRef,
     McapFormatError,
@@ -34,10 +34,10 @@ from fieldkit.io.mcap_records import (
     index_entries,
     locate,
 )
-from fieldkit.io.payloads import Payloads
-from fieldkit.io.raw import EXPECTED, RawSource
+from fieldkit.io.readers.payloads import Payloads
+from fieldkit.io.readers.raw import EXPECTED, RawSource
 from fieldkit.io.recording import Finding
-from fieldkit.io.salvage import index_mcap
+from fieldkit.io.readers.salvage import index_mcap
 
 __all__ = ["open_mcap"]
 

@@ -10,7 +10,7 @@ Nothing here deserializes a message: this layer only finds bytes, so a large
 LiDAR topic that nobody asked for costs little more than skipping it.
 
 Damaged files are read as far as they are intact (see
-:mod:`fieldkit.io.salvage`); what was lost is reported in
+:mod:`fieldkit.io.readers.salvage`); what was lost is reported in
 ``RawSource.findings``. Paths that are not recordings raise
 :class:`~fieldkit.errors.RecordingError` with a one-line message.
 """
@@ -76,7 +76,7 @@ class RawTopic:
     """The serialized messages of one topic, sorted by log time.
 
     ``payloads`` is a sequence of ``bytes``/``memoryview`` objects: a list, or (for
-    memory-mapped and chunked files) a :class:`~fieldkit.io.payloads.Payloads` that
+    memory-mapped and chunked files) a :class:`~fieldkit.io.readers.payloads.Payloads` that
     stores them as spans of a few buffers and makes each memoryview on access.
 
     ``findings`` holds what went wrong while reading this topic's bytes (a
@@ -151,7 +151,7 @@ class RawSource:
             return {}
         if self._backend is None:
             raise RecordingError(f"{_describe(self.paths)} was not opened with open_raw()")
-        from fieldkit.io._common import no_gc
+        from fieldkit.io.readers._common import no_gc
 
         with no_gc():
             got = self._backend.read(wanted)
@@ -208,7 +208,7 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
         d = paths[0]
         meta = d / "metadata.yaml"
         if meta.is_file():
-            from fieldkit.io.rosbag2dir import storage_of
+            from fieldkit.io.readers.rosbag2dir import storage_of
 
             return f"rosbag2-{storage_of(d)}", [d]
         mcaps = sorted(d.glob("*.mcap"))
@@ -291,19 +291,19 @@ def open_raw(paths: str | Path | Sequence[str | Path], *, verify_crc: bool = Fal
         raise RecordingError(f"no recording path given; {EXPECTED}")
     fmt, plist = _detect(plist)
     if fmt == "ros1":
-        from fieldkit.io.ros1file import open_ros1
+        from fieldkit.io.readers.ros1file import open_ros1
 
         src = open_ros1(plist)
     elif fmt == "mcap":
-        from fieldkit.io.mcapfile import open_mcap
+        from fieldkit.io.readers.mcapfile import open_mcap
 
         src = open_mcap(plist, verify_crc=verify_crc)
     else:
-        from fieldkit.io.rosbag2dir import open_rosbag2
+        from fieldkit.io.readers.rosbag2dir import open_rosbag2
 
         src = open_rosbag2(plist, fmt, verify_crc=verify_crc)
     from dataclasses import replace
 
-    from fieldkit.io.typestores import definition_findings
+    from fieldkit.io.readers.typestores import definition_findings
 
     return replace(src, findings=src.findings + tuple(definition_findings(src.channels)))

@@ -1,4 +1,4 @@
-"""rosbag2 sqlite3 storage (``.db3``) for :mod:`fieldkit.io.rosbag2dir`, with salvage of damaged files.
+"""rosbag2 sqlite3 storage (``.db3``) for :mod:`fieldkit.io.readers.rosbag2dir`, with salvage of damaged files.
 
 An intact database is read with plain SQL (``topics``, ``messages``,
 ``message_definitions``), opened read-only and ``immutable`` so that nothing
@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io._common import ConnInfo, collect
-from fieldkit.io.raw import EXPECTED
+from fieldkit.io.readers._common import ConnInfo, collect
+from fieldkit.io.readers.raw import EXPECTED
 from fieldkit.io.recording import Finding
 
 __all__ = ["DbFile", "open_db", "SqliteBackend"]
@@ -293,7 +293,7 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, tuple[np.ndarray, list, 
 
 
 class SqliteBackend:
-    """:class:`~fieldkit.io.raw.RawSource` backend over one or several ``.db3`` files."""
+    """:class:`~fieldkit.io.readers.raw.RawSource` backend over one or several ``.db3`` files."""
 
     def __init__(self, dbs: Sequence[DbFile], keys: dict[str, list[object]]) -> None:
         self.dbs = list(dbs)
