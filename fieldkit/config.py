@@ -15,7 +15,7 @@ from typing import Any, ClassVar, TypeVar
 
 from fieldkit.errors import ConfigError
 
-__all__ = ["read_toml", "TomlSettings"]
+__all__ = ["read_toml", "write_text", "TomlSettings"]
 
 S = TypeVar("S", bound="TomlSettings")
 
@@ -31,6 +31,16 @@ def read_toml(path: str | Path, kind: str = "settings file") -> dict[str, Any]:
         raise ConfigError(f"cannot read {kind} {path}: {err}") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{kind} {path} is not valid TOML: {err}") from None
+
+
+def write_text(path: str | Path, text: str, kind: str = "settings file") -> Path:
+    """Write ``text`` to ``path``; an OS error becomes a one-line :class:`ConfigError` naming the ``kind``."""
+    path = Path(path)
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"cannot write {kind} {path}: {err.strerror or err}") from err
+    return path
 
 
 class TomlSettings:

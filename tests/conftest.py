@@ -5,6 +5,17 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def code_cache(tmp_path_factory):
+    """One compiled-code cache for the whole session, never the user's ~/.cache/fieldkit:
+    every casadi function compiles at most once per test run (and the cold path is exercised)."""
+    path = tmp_path_factory.mktemp("fieldkit-cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("FIELDKIT_CACHE_DIR", str(path))
+        yield path
 
 
 def same_column(a: np.ndarray, b: np.ndarray) -> bool:

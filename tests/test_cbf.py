@@ -31,14 +31,6 @@ from fieldkit.sim.bounds import disturbance_bound
 from fieldkit.sim.reference import SineReference, WaypointReference
 
 
-@pytest.fixture(scope="module", autouse=True)
-def code_cache(tmp_path_factory):
-    path = tmp_path_factory.getbasetemp() / "fieldkit-cache"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("FIELDKIT_CACHE_DIR", str(path))
-        yield path
-
-
 def _run(name: str, scale: float, seed: int = 0, **kw):
     scenario = get_scenario("paper", scale)
     ctrl = make_controller(name, disturbance_bound=disturbance_bound(scenario), **kw)

@@ -22,15 +22,6 @@ from fieldkit.sim import get_scenario, simulate
 from fieldkit.sim.reference import SineReference, TableReference, WaypointReference
 
 
-@pytest.fixture(scope="module", autouse=True)
-def code_cache(tmp_path_factory):
-    """One cache directory for the whole session: the RTI solver compiles at most once."""
-    path = tmp_path_factory.getbasetemp() / "fieldkit-cache"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("FIELDKIT_CACHE_DIR", str(path))
-        yield path
-
-
 class Recorder:
     """Passes a controller through and keeps what it returned (raw thrust and info)."""
 

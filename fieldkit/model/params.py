@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldkit.config import read_toml
+from fieldkit.config import read_toml, write_text
 from fieldkit.errors import ConfigError
 
 __all__ = ["VesselParams", "PARAM_NAMES", "HYDRO_NAMES"]
@@ -97,9 +97,4 @@ class VesselParams:
         return "\n".join(lines) + "\n"
 
     def save(self, path: str | Path, comment: str | None = None) -> Path:
-        path = Path(path)
-        try:
-            path.write_text(self.to_toml(comment))
-        except OSError as err:
-            raise ConfigError(f"cannot write parameter file {path}: {err.strerror or err}") from err
-        return path
+        return write_text(path, self.to_toml(comment), "parameter file")

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
 from fieldkit.sysid.validate import Validation
 
@@ -151,12 +150,9 @@ class FitResult:
 
     def save(self, path: str | Path, source: str | None = None) -> Path:
         """Write :meth:`to_toml` to ``path``; ``simulate --params path`` then uses these parameters."""
-        path = Path(path)
-        try:
-            path.write_text(self.to_toml(source))
-        except OSError as err:
-            raise ConfigError(f"cannot write parameter file {path}: {err.strerror or err}") from err
-        return path
+        from fieldkit.config import write_text
+
+        return write_text(path, self.to_toml(source), "parameter file")
 
 
 def _json(x):
