@@ -34,7 +34,11 @@ def print_json(obj) -> None:
 
 @contextmanager
 def progress_after(description: str, delay_s: float = 1.0, enabled: bool = True):
-    """Yield a ``callback(fraction)`` that shows a progress bar once work has taken ``delay_s``."""
+    """Yield a ``callback(fraction)`` that shows a progress bar once work has taken ``delay_s``.
+
+    Only on an interactive terminal: piped or logged output stays clean.
+    """
+    enabled = enabled and sys.stderr.isatty()
     start = time.perf_counter()
     state: dict = {}
 
