@@ -164,3 +164,14 @@ def test_ill_conditioning_names_the_parameters_it_cannot_separate():
     assert {"a", "d"} <= weak and "b" not in weak and "c" not in weak
     assert any("ill-conditioned" in w and "a, d" in w for w in warnings)
     assert np.all(cov.dof >= 1) and np.all(cov.dof <= G - 1)
+
+
+def test_closed_loop_tracking_run_warns_instead_of_failing():
+    """The bundled paper run (NMPC tracking, barely any surge excitation) must not end in a diverged fit:
+    it returns estimates with the non-identifiable parameters named."""
+    from fieldkit.io import open_recording
+
+    res = identify(open_recording(REPO / "recordings" / "paper_run"))
+    assert {"m11", "d11"} <= set(res.poorly_identifiable)
+    assert any("surge axis is hardly excited" in w for w in res.warnings)
+    assert all(np.isfinite(res[name].value) for name in HYDRO_NAMES)

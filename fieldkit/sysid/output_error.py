@@ -130,6 +130,7 @@ class _Projected:
         self.psi0 = np.nan_to_num(seg.pose[:, 0, 2])  # an offset only turns the fitted current
         self.set_weights(np.ones(3))
         self.nuis = np.asarray(nuisance0, float).copy()
+        self.nuis_initial = self.nuis.copy()
         self.ref: tuple[np.ndarray, np.ndarray] | None = None  # (theta, dn/dtheta) for warm starts
         self.cache: dict[bytes, tuple] = {}
         self.sims = 0
@@ -156,8 +157,9 @@ class _Projected:
         R = (Z[..., 1:].reshape(nseg, -1) - self.y) * self.wm
         J = S[..., 1:].transpose(0, 2, 1, 3).reshape(nseg, ncol, -1)
         J *= self.wm[:, None, :]
-        z = (R / self.f_scale) ** 2
-        cost = 0.5 * np.sum(_rho(self.loss, z), axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged trial is rejected by its cost
+            z = (R / self.f_scale) ** 2
+            cost = 0.5 * np.sum(_rho(self.loss, z), axis=1)
         return R, J, cost, z
 
     def _normal(self, R, J, z):
@@ -209,12 +211,16 @@ class _Projected:
         key = np.asarray(theta, float).tobytes()
         if key in self.cache:
             return self.cache[key]
-        nuis0 = self.nuis
+        # warm starts, best first: extrapolated along dn/dθ, the last good nuisances, the initial ones
+        starts = [self.nuis, self.nuis_initial]
         if self.ref is not None:
             theta_ref, dn = self.ref
-            nuis0 = self.nuis + dn @ (theta - theta_ref)
-        nuis = self.solve_nuisance(theta, nuis0)
-        R, J, _, z = self._simulate(theta, nuis, full=True)
+            starts.insert(0, self.nuis + dn @ (theta - theta_ref))
+        for nuis0 in starts:
+            nuis = self.solve_nuisance(theta, nuis0)
+            R, J, _, z = self._simulate(theta, nuis, full=True)
+            if np.all(np.isfinite(R)) and np.all(np.isfinite(J)):
+                break
         out = None
         if np.all(np.isfinite(R)) and np.all(np.isfinite(J)):
             A, g, Jw = self._normal(R, J, z)
