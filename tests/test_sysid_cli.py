@@ -57,3 +57,22 @@ def test_identify_bad_input_is_one_line(tmp_path):
     res = run_cli("identify", str(tmp_path / "x.bag"), "--out", str(tmp_path / "nodir" / "p.toml"))
     assert res.returncode == 2 and "does not exist" in res.stderr
 
+
+
+def test_identify_reads_a_bag_with_role_flags(tmp_path):
+    """`identify` reads a bag with the thrust role given by `--thrust`; a topic the bag lacks is one line."""
+    from fieldkit.io import write_recording
+    from fieldkit.io.layout import THRUST_TOPIC
+
+    truth = VesselParams(m22=20.0)
+    rec = simulate(ExcitationController(240.0, seed=3, params=truth), get_scenario("calm"), duration_s=240.0,
+                   seed=3, params=truth)
+    bag = write_recording(rec, tmp_path / "run", format="mcap", odom_noise=False)
+    out = tmp_path / "params.toml"
+    res = run_cli("identify", str(bag), "--out", str(out), "--thrust", THRUST_TOPIC, "--json")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["params"]["m22"]["value"] == pytest.approx(20.0, rel=2e-3)
+    res = run_cli("identify", str(bag), "--out", str(out), "--thrust", "/motors/cmd")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "mapped topic(s) /motors/cmd not in the recording" in lines[0]

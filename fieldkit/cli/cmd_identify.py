@@ -10,7 +10,7 @@ import typer
 from fieldkit.cli.app import app
 
 
-def read_for_identification(paths: list[Path], mapping: Path | None = None):
+def read_for_identification(paths: list[Path], mapping=None):
     """A :class:`~fieldkit.io.recording.Recording` from bag(s), or from the ``aligned.parquet`` of ``fieldkit import``."""
     from fieldkit.errors import RecordingError
 
@@ -58,6 +58,10 @@ def identify(
     out: Path = typer.Option(..., "--out", help="Write the identified parameters here (TOML, [vessel] table; "
                                                 "`fieldkit simulate --params` loads it)."),
     mapping: Optional[Path] = typer.Option(None, help="Topic mapping TOML for reading bags."),
+    odom: Optional[str] = typer.Option(None, "--odom", help="nav_msgs/Odometry topic of the vessel state."),
+    pose: Optional[str] = typer.Option(None, "--pose", help="PoseStamped / PoseWithCovarianceStamped topic."),
+    twist: Optional[str] = typer.Option(None, "--twist", help="TwistStamped topic (body-frame velocities)."),
+    thrust: Optional[str] = typer.Option(None, "--thrust", help="Float32/Float64MultiArray topic of f1..f4 [N]."),
     segment_s: float = typer.Option(20.0, help="Fit segment length [s] (own initial state and bias each)."),
     holdout: float = typer.Option(0.2, help="Fraction of the run kept (at its end) for validation."),
     loss: str = typer.Option("linear", help="linear | soft_l1 | huber | cauchy | arctan"),
@@ -68,13 +72,14 @@ def identify(
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """Identify m11, m22, m33, d11, d22, d33 with 95 % intervals and validate on the end of the run."""
-    from fieldkit.cli.common import check_writable, print_json
+    from fieldkit.cli.common import check_writable, print_json, topic_mapping
     from fieldkit.model.params import VesselParams
     from fieldkit.sysid import identify as run_identify
 
     check_writable(out)
     base = VesselParams.load(params) if params else VesselParams()
-    rec = read_for_identification(list(paths), mapping)
+    roles = topic_mapping(mapping, odom=odom, pose=pose, twist=twist, thrust=thrust)
+    rec = read_for_identification(list(paths), roles)
     result = run_identify(rec, segment_s=segment_s, holdout=holdout, loss=loss, fit_geometry=fit_geometry,
                           fit_thrust_gains=fit_thrust_gains, base=base)
     result.save(out, source=", ".join(str(p) for p in paths))

@@ -28,17 +28,15 @@ def import_(
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """Import a recording into aligned tables (internal frame) with a data-quality audit."""
-    from fieldkit.cli.common import print_json
+    from fieldkit.cli.common import print_json, topic_mapping
     from fieldkit.errors import ConfigError
     from fieldkit.io.export import export_tables
-    from fieldkit.io.mapping import TopicMapping, load_mapping
     from fieldkit.io.open import open_recording
 
     if rate is not None and not rate > 0:
         raise ConfigError(f"--rate must be positive, got {rate}")
-    base = load_mapping(mapping) if mapping else TopicMapping()
-    base = base.with_overrides(odom=odom, pose=pose, twist=twist, thrust=thrust, reference=reference, imu=imu)
-    rec = open_recording(paths, base)
+    roles = topic_mapping(mapping, odom=odom, pose=pose, twist=twist, thrust=thrust, reference=reference, imu=imu)
+    rec = open_recording(paths, roles)
     for line in rec.meta.get("mapping_description", ()):  # the roles used (guessed or mapped) and notes
         print(f"fieldkit: {line}", file=sys.stderr)
     summary = export_tables(rec, out, rate, max_gap)

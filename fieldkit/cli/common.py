@@ -11,7 +11,7 @@ from pathlib import Path
 
 from fieldkit.errors import ConfigError
 
-__all__ = ["check_writable", "print_json", "progress_after"]
+__all__ = ["check_writable", "print_json", "progress_after", "topic_mapping"]
 
 
 def check_writable(path: Path) -> Path:
@@ -62,3 +62,11 @@ def progress_after(description: str, delay_s: float = 1.0, enabled: bool = True)
     finally:
         if "bar" in state:
             state["bar"].stop()
+
+
+def topic_mapping(path: Path | None = None, **roles: str | None):
+    """The mapping file at ``path`` (or none) with single roles overridden by CLI flags (``odom=...``)."""
+    from fieldkit.io.mapping import TopicMapping, load_mapping
+
+    base = load_mapping(path) if path else TopicMapping()
+    return base.with_overrides(**roles)
