@@ -31,7 +31,7 @@ def simulate(
     """Simulate a river run of the vessel and report MAE and control effort."""
     from fieldkit.cli.common import check_writable, print_json, progress_after
     from fieldkit.errors import ConfigError
-    from fieldkit.metrics import tracking_metrics
+    from fieldkit.metrics import controller_summary, tracking_metrics
     from fieldkit.model.params import VesselParams
     from fieldkit.sim import get_scenario, simulate as run_simulation
 
@@ -95,18 +95,7 @@ def _make(name, vessel, solver, config, scenario):
 
 
 def controller_summary(rec) -> dict:
-    """Solve-time statistics and, for a CBF filter, the relaxed steps, from the controller table."""
-    import numpy as np
+    """Moved to :func:`fieldkit.metrics.controller_summary`; kept here for old imports."""
+    from fieldkit.metrics import controller_summary as summary
 
-    table = rec.table("controller")
-    ms = table["solve_ms"].to_numpy(dtype=float)
-    ms = ms[np.isfinite(ms)]
-    status = table["status"].astype(str)
-    out = {"solve_ms": {"median": float(np.median(ms)) if ms.size else None,
-                        "p95": float(np.percentile(ms, 95)) if ms.size else None},
-           "failed_solves": int(status.str.contains("fallback").sum())}
-    if "cbf" in str(rec.meta.get("controller", "")):
-        relaxed = int(status.str.contains("relaxed").sum())
-        fraction = relaxed / len(status) if len(status) else 0.0
-        out.update({"relaxed_steps": relaxed, "relaxed_fraction": fraction, "relaxed_flag": fraction > 0.01})
-    return out
+    return summary(rec)

@@ -56,7 +56,7 @@ def simulate(controller: Controller, scenario: Scenario, *, duration_s: float | 
         if not np.all(np.isfinite(f)):
             raise SimulationError(f"controller {controller.name!r} returned non-finite thrust at t={t:.2f} s")
         thrusts[k] = f
-        infos.append((info.get("solve_ms", np.nan), str(info.get("status", "ok"))))
+        infos.append((info.get("solve_ms", np.nan), str(info.get("status", "ok")), info.get("relaxed")))
         acc = np.zeros(5)
         for j in range(substeps):
             xl = x.tolist()
@@ -84,7 +84,9 @@ def simulate(controller: Controller, scenario: Scenario, *, duration_s: float | 
         "disturbance": pd.DataFrame(dist_rows, index=t_s, columns=["X", "Y", "N", "uc", "vc"]),
         "imu": pd.DataFrame({"wz": -imu[:, 1], "ax": imu[:, 2], "ay": imu[:, 3]},
                             index=pd.Index(imu[:, 0], name="t_s")),
-        "controller": pd.DataFrame({"solve_ms": [i[0] for i in infos], "status": [i[1] for i in infos]},
+        "controller": pd.DataFrame({"solve_ms": [i[0] for i in infos], "status": [i[1] for i in infos],
+                                    **({"relaxed": [bool(i[2]) for i in infos]}
+                                       if infos and all(i[2] is not None for i in infos) else {})},
                                    index=t_s),
     }
     meta = {"source": "simulation", "scenario": scenario.name, "scale": scenario.scale, "seed": seed,
