@@ -30,7 +30,7 @@ from typing import Any
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.jsonutil import dumps
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_parquet", "replace_dir", "save_recording",
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target", "replace_dir", "save_recording",
            "load_recording", "write_result", "read_result", "RESULT_FILE", "RESULT_KINDS", "TMP_MARK"]
 
 RESULT_FILE = "result.json"
@@ -89,6 +89,29 @@ def atomic_parquet(df, path: str | Path) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+@contextmanager
+def atomic_target(path: str | Path, suffix: str = "") -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` for a library that writes files itself; rename on success.
+
+    For writers that take a file name (Rerun's ``save``, matplotlib's
+    ``savefig``): if the block raises or is interrupted, the temporary file is
+    removed and ``path`` keeps its previous content.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"cannot write {path}: it is a directory")
+    tmp = _tmp_sibling(path, suffix)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 @contextmanager

@@ -1,0 +1,215 @@
+"""Runs as a Rerun recording (``.rrd``) to scrub through: map on the left, time series on the right.
+
+Everything is logged on one ``bag_time`` timeline (the recording's clock:
+an absolute timestamp when the recording knows its start time, seconds from
+the start otherwise), whole columns at a time with ``send_columns``. Every
+function takes an explicit :class:`rerun.RecordingStream`; nothing here
+touches Rerun's global recording.
+
+Entity tree (``<run>`` is the run's name: ``logged``, ``closure``, ``mpc-cbf`` …):
+
+- ``map/reference`` and ``map/tube/{left,right}``: the reference path and the
+  CBF tube boundaries (static line strips);
+- ``map/<run>/path``: the run's whole trajectory (static line strip);
+- ``map/<run>/vessel``: the pose over time (a transform: translation x, y and
+  a rotation by ψ about the down axis), with ``hull`` (an oriented box of the
+  hull's size), ``heading`` (an arrow along the surge axis) and ``thrusters``
+  (four arrows at the thruster positions, length ∝ force) in its body frame;
+- ``series/error/<run>``, ``series/cross_track/<run>``: position and signed
+  cross-track error [m];
+- ``series/thrust/<run>/f1`` … ``f4`` [N];
+- ``series/disturbance/{X,Y,N}/{reconstructed,true}`` [N, N·m].
+
+The map shows the internal frame (x north, y east) with Rerun's 2-D axes
+(x right, y down): a rotation of the usual chart, not a mirror, so headings
+and turns read the right way round.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fieldkit.io.recording import THRUST_COLUMNS, Recording
+from fieldkit.metrics import cross_track_error
+
+__all__ = ["TIMELINE", "log_reference", "log_run", "log_disturbance", "blueprint", "write_rrd",
+           "thruster_positions", "HULL_HALF_SIZE_M", "ARROW_M_PER_N"]
+
+TIMELINE = "bag_time"
+#: Half length and half beam of the hull box (the paper's 0.90 × 0.45 m boat).
+HULL_HALF_SIZE_M = (0.45, 0.225)
+#: Length of a thrust arrow per newton.
+ARROW_M_PER_N = 0.05
+_PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (148, 103, 189), (140, 86, 75),
+            (227, 119, 194), (127, 127, 127)]
+_THRUST_DIR = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])
+
+
+def thruster_positions(a_d: float = 0.45, b_d: float = 0.90) -> np.ndarray:
+    """Body-frame positions of f1 (left), f2 (right), f3 (anterior), f4 (rear), as the thrust matrix B implies.
+
+    N = a_d/2 (f1 − f2) + b_d/2 (f3 − f4) with N = x F_y − y F_x: the surge
+    thrusters sit at y = ∓a_d/2, the sway thrusters at x = ±b_d/2.
+    """
+    return np.array([[0.0, -a_d / 2], [0.0, a_d / 2], [b_d / 2, 0.0], [-b_d / 2, 0.0]])
+
+
+def _times(t_s: np.ndarray, t0_ns: int):
+    import rerun as rr
+
+    if t0_ns:
+        return rr.TimeColumn(TIMELINE, timestamp=(np.int64(t0_ns) + np.round(t_s * 1e9).astype(np.int64))
+                             .astype("datetime64[ns]"))
+    return rr.TimeColumn(TIMELINE, duration=np.asarray(t_s, float))
+
+
+def _scalars(stream: Any, path: str, t_s: np.ndarray, values: np.ndarray, t0_ns: int) -> None:
+    import rerun as rr
+
+    values = np.asarray(values, float)
+    keep = np.isfinite(values)
+    if keep.any():
+        stream.send_columns(path, indexes=[_times(t_s[keep], t0_ns)], columns=rr.Scalars.columns(scalars=values[keep]))
+
+
+def _color(i: int) -> tuple[int, int, int]:
+    return _PALETTE[i % len(_PALETTE)]
+
+
+def log_reference(stream: Any, reference: Recording | Any, c: float | None = 0.2) -> None:
+    """The reference path and, with ``c``, the tube boundaries at ±c along the path's normal (static)."""
+    import rerun as rr
+
+    ref = reference.table("reference") if isinstance(reference, Recording) else reference
+    x, y = ref["x"].to_numpy(float), ref["y"].to_numpy(float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    stream.log("map/reference", rr.LineStrips2D([np.c_[x, y]], colors=[(60, 60, 60)], radii=[0.01],
+                                                labels=["reference"]), static=True)
+    if c and len(x) > 1:
+        tx, ty = np.gradient(x), np.gradient(y)
+        norm = np.hypot(tx, ty)
+        norm[norm == 0] = 1.0
+        nx, ny = -ty / norm, tx / norm  # +y side of a path along +x (the sign of the cross-track error)
+        for name, s in (("left", -1.0), ("right", 1.0)):
+            stream.log(f"map/tube/{name}", rr.LineStrips2D([np.c_[x + s * c * nx, y + s * c * ny]],
+                                                           colors=[(150, 150, 150)], radii=[0.005]), static=True)
+
+
+def log_run(stream: Any, name: str, rec: Recording, *, color_index: int = 0, t0_ns: int = 0,
+            vessel: Mapping[str, float] | None = None) -> int:
+    """Log one run: path, moving vessel with thrust arrows, error and thrust series. Returns its state rows."""
+    import rerun as rr
+
+    color = _color(color_index)
+    st = rec.table("state")
+    t = st.index.to_numpy(float)
+    x, y, psi = (st[c].to_numpy(float) for c in ("x", "y", "psi"))
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(psi)
+    base = f"map/{name}"
+    stream.log(f"{base}/path", rr.LineStrips2D([np.c_[x[ok], y[ok]]], colors=[color], radii=[0.012],
+                                               labels=[name]), static=True)
+    tt = t[ok]
+    stream.send_columns(f"{base}/vessel", indexes=[_times(tt, t0_ns)], columns=rr.Transform3D.columns(
+        translation=np.c_[x[ok], y[ok], np.zeros(ok.sum())],
+        rotation_axis_angle=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=float(p)) for p in psi[ok]]))
+    stream.log(f"{base}/vessel/hull", rr.Boxes2D(half_sizes=[HULL_HALF_SIZE_M], colors=[color], labels=[name]),
+               static=True)
+    stream.log(f"{base}/vessel/heading", rr.Arrows2D(origins=[(0.0, 0.0)], vectors=[(0.7, 0.0)], colors=[color]),
+               static=True)
+    geometry = dict(vessel or rec.meta.get("params") or {})
+    pos = thruster_positions(float(geometry.get("a_d", 0.45)), float(geometry.get("b_d", 0.90)))
+    if rec.has("thrust"):
+        th = rec.table("thrust")
+        tf = th.index.to_numpy(float)
+        f = th[list(THRUST_COLUMNS)].to_numpy(float)
+        fin = np.all(np.isfinite(f), axis=1)
+        if fin.any():
+            n = int(fin.sum())
+            vectors = (f[fin, :, None] * _THRUST_DIR[None] * ARROW_M_PER_N).reshape(-1, 2)
+            stream.send_columns(f"{base}/vessel/thrusters", indexes=[_times(tf[fin], t0_ns)],
+                                columns=rr.Arrows2D.columns(vectors=vectors, origins=np.tile(pos, (n, 1)))
+                                .partition([4] * n))
+            stream.log(f"{base}/vessel/thrusters", rr.Arrows2D.from_fields(
+                colors=[(230, 120, 0)], labels=list(THRUST_COLUMNS)), static=True)
+        for i, col in enumerate(THRUST_COLUMNS):
+            _scalars(stream, f"series/thrust/{name}/{col}", tf, f[:, i], t0_ns)
+    if rec.has("reference"):
+        ref = rec.table("reference")
+        rx = np.interp(t, ref.index.to_numpy(float), ref["x"].to_numpy(float))
+        ry = np.interp(t, ref.index.to_numpy(float), ref["y"].to_numpy(float))
+        _scalars(stream, f"series/error/{name}", t, np.hypot(x - rx, y - ry), t0_ns)
+        if ok.sum() > 0 and len(ref) > 1:
+            xte = np.full(t.shape, np.nan)
+            xte[ok] = cross_track_error(x[ok], y[ok], ref["x"], ref["y"])
+            _scalars(stream, f"series/cross_track/{name}", t, xte, t0_ns)
+        stream.log(f"series/error/{name}", rr.SeriesLines.from_fields(colors=[color], names=[name]), static=True)
+    return int(ok.sum())
+
+
+def log_disturbance(stream: Any, table: Any, t0_ns: int = 0) -> None:
+    """Series of a disturbance table (index ``t_s``): columns X, Y, N and, when known, X_true, Y_true, N_true."""
+    t = table.index.to_numpy(float)
+    for axis in ("X", "Y", "N"):
+        if axis in table:
+            _scalars(stream, f"series/disturbance/{axis}/reconstructed", t, table[axis].to_numpy(float), t0_ns)
+        if f"{axis}_true" in table:
+            _scalars(stream, f"series/disturbance/{axis}/true", t, table[f"{axis}_true"].to_numpy(float), t0_ns)
+
+
+def blueprint(run_names: list[str], disturbance: bool = False) -> Any:
+    """The layout the file opens on: the map on the left, error / thrust / disturbance plots on the right."""
+    import rerun.blueprint as rrb
+
+    plots = [rrb.TimeSeriesView(origin="series/error", name="position error [m]"),
+             rrb.TimeSeriesView(origin="series/cross_track", name="cross-track error [m]"),
+             rrb.TimeSeriesView(origin="series/thrust", name="thrust [N]")]
+    if disturbance:
+        plots.append(rrb.TimeSeriesView(origin="series/disturbance", name="disturbance [N, N·m]"))
+    return rrb.Blueprint(rrb.Horizontal(rrb.Spatial2DView(origin="map", name="map"), rrb.Vertical(*plots),
+                                        column_shares=[3, 2]), collapse_panels=False)
+
+
+def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Recording | None = None,
+              disturbance: Any = None, c: float | None = 0.2, application_id: str = "fieldkit",
+              t0_ns: int | None = None) -> Path:
+    """Write ``runs`` (name → recording) as one ``.rrd`` file, atomically.
+
+    Args:
+        path: Output file; an interrupted write leaves a previous file intact.
+        runs: The runs to show; their names label the map and the series.
+        reference: Recording whose reference table is drawn (default: the first run with one).
+        disturbance: Optional table of reconstructed (and true) disturbance.
+        c: Tube half-width to draw [m]; None draws no tube.
+        application_id: Rerun application id.
+        t0_ns: Start of ``bag_time`` (default: the first run's ``meta["t0_ns"]``).
+    """
+    import rerun as rr
+
+    from fieldkit.io.store import atomic_target
+
+    runs = dict(runs)
+    first = next(iter(runs.values()), None)
+    if t0_ns is None:
+        t0_ns = int((first.meta.get("t0_ns") if first is not None else 0) or 0)
+    if reference is None:
+        reference = next((r for r in runs.values() if r.has("reference")), None)
+    path = Path(path)
+    with atomic_target(path, ".rrd") as tmp:
+        stream = rr.RecordingStream(application_id, send_properties=False)
+        stream.set_log_time_enabled(False)
+        stream.set_log_tick_enabled(False)
+        stream.save(tmp, default_blueprint=blueprint(list(runs), disturbance is not None))
+        if reference is not None:
+            log_reference(stream, reference, c)
+        for i, (name, rec) in enumerate(runs.items()):
+            log_run(stream, name, rec, color_index=i, t0_ns=t0_ns)
+        if disturbance is not None:
+            log_disturbance(stream, disturbance, t0_ns)
+        stream.flush()
+        stream.disconnect()
+    return path
