@@ -1,0 +1,188 @@
+"""Reports of fieldkit results: one HTML page, the same as Markdown with figure files, and JSON.
+
+:func:`build_report` recognises what a path holds — an ``import`` folder, an
+identification (a parameter TOML with ``[sysid]``), or a result folder whose
+``result.json`` says ``replay``, ``sweep``, ``reproduce`` or ``demo`` — and
+returns a :class:`LoadedResult` (the report plus the runs it shows);
+:func:`render_report` writes the report folder and, optionally, the ``.rrd``.
+Only this package imports matplotlib, lazily.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fieldkit.errors import ConfigError, RecordingError
+from fieldkit.report.model import Figure, Number, Report, ReportBuilder, Section, Table
+
+__all__ = ["build_report", "render_report", "write_report", "LoadedResult", "ReportFiles", "Report", "Section",
+           "Table", "Figure", "Number", "ReportBuilder"]
+
+
+@dataclass(frozen=True)
+class LoadedResult:
+    """A result as the report sees it: its kind, the report, and the runs to put in a Rerun recording."""
+
+    kind: str
+    report: Report
+    runs: dict[str, Any] = field(default_factory=dict)
+    disturbance: Any = None
+
+
+@dataclass(frozen=True)
+class ReportFiles:
+    """What :func:`render_report` wrote."""
+
+    kind: str
+    folder: Path
+    html: Path
+    markdown: Path
+    json: Path
+    figures: tuple[Path, ...]
+    rrd: Path | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "folder": str(self.folder), "html": str(self.html), "markdown": str(self.markdown),
+                "json": str(self.json), "figures": [str(p) for p in self.figures],
+                "rrd": None if self.rrd is None else str(self.rrd)}
+
+
+def _titles(kind: str, source: str) -> str:
+    return {"import": "Recording", "identify": "System identification", "replay": "Counterfactual replay",
+            "sweep": "Disturbance sweep", "reproduce": "Reproduction of the paper",
+            "demo": "The day after the trial"}.get(kind, kind) + f": {Path(source).name}"
+
+
+def build_report(path: str | Path, recording: Any = None, t_start_s: float | None = None) -> LoadedResult:
+    """The report of the result at ``path``.
+
+    Args:
+        path: An import folder, a parameter TOML written by identify, or a result folder with ``result.json``.
+        recording: For an identification, the recording it was fitted on (a ``Recording``), to add the
+            validation simulation and residuals.
+        t_start_s: Start of the metrics window (default: the result's, else the paper's field window 15 s).
+
+    Raises:
+        RecordingError: the path holds nothing fieldkit can report on.
+    """
+    from fieldkit.report import recording_report as rr_
+    from fieldkit.report import result_report as res_
+
+    path = Path(path)
+    if not path.exists():
+        raise RecordingError(f"{path} does not exist")
+    window = rr_.FIELD_WINDOW_S if t_start_s is None else float(t_start_s)
+    if path.is_file():
+        if path.suffix != ".toml":
+            raise RecordingError(f"{path} is not a fieldkit result: give a result folder or the parameter TOML "
+                                 "written by identify")
+        from fieldkit.config import read_toml
+
+        table = read_toml(path, "parameter file")
+        if "sysid" not in table:
+            raise RecordingError(f"{path} has no [sysid] table: it is not a parameter file written by identify")
+        b = ReportBuilder(_titles("identify", str(path)), "identify", str(path))
+        for s in rr_.identify_sections(b, path, table, recording):
+            b.add(s)
+        return LoadedResult("identify", b.build(), {"logged": recording} if recording is not None else {})
+    if (path / "result.json").is_file():
+        from fieldkit.io.store import read_result
+
+        result = read_result(path)
+        kind = str(result["kind"])
+    elif (path / "audit.json").is_file():
+        result, kind = {}, "import"
+    else:
+        raise RecordingError(f"{path} is not a fieldkit result folder (no result.json, and no audit.json of an import)")
+    b = ReportBuilder(_titles(kind, str(path)), kind, str(path))
+    b.data["result"] = result
+    runs: dict[str, Any] = {}
+    disturbance = None
+    if kind == "import":
+        sections, rec = rr_.import_sections(b, path, window)
+        runs = {"logged": rec}
+        disturbance = rec.table("disturbance")[["X", "Y", "N"]] if rec.has("disturbance") else None
+    elif kind == "replay":
+        sections = res_.replay_sections(b, path, result)
+        runs = res_.load_runs(path / "runs", ["logged", "closure", *list(result.get("controllers") or [])])
+        if (path / "disturbance.parquet").is_file():
+            import pandas as pd
+
+            disturbance = pd.read_parquet(path / "disturbance.parquet")
+    elif kind == "sweep":
+        sections = res_.sweep_sections(b, path, result)
+    elif kind == "reproduce":
+        sections = res_.reproduce_sections(b, path, result)
+        runs = res_.load_runs(path / "single", list((result.get("single") or {}).keys()))
+    elif kind == "demo":
+        sections, runs, disturbance = _demo_sections(b, path, result, window)
+    else:
+        raise RecordingError(f"{path}: fieldkit cannot report on a {kind!r} result yet")
+    for s in sections:
+        b.add(s)
+    return LoadedResult(kind, b.build(), runs, disturbance)
+
+
+def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window: float):
+    """A demo folder: its import, identification and replay, one after the other."""
+    from fieldkit.report import recording_report as rr_
+
+    parts = dict(result.get("parts") or {})
+    sections: list[Section] = []
+    runs: dict[str, Any] = {}
+    disturbance = None
+    steps = [(str(k), str(v)) for k, v in parts.items()]
+    sections.append(Section("What was done", items=tuple((f"{k}: ", v) for k, v in steps)))
+    if "import" in parts:
+        s, rec = rr_.import_sections(b, path / parts["import"], window)
+        sections += s
+    if "identify" in parts:
+        from fieldkit.config import read_toml
+
+        sections += rr_.identify_sections(b, path / parts["identify"], read_toml(path / parts["identify"],
+                                                                                  "parameter file"))
+    if "replay" in parts:
+        sub = build_report(path / parts["replay"], t_start_s=window)
+        for k, v in sub.report.numbers.items():
+            b.num(f"replay.{k}", v)
+        sections += [Section(f"Replay · {s.title}", _prefixed(s.paragraphs), _prefixed_tables(s.tables), s.figures,
+                             _prefixed(s.items)) for s in sub.report.sections]
+        runs, disturbance = sub.runs, sub.disturbance
+    return sections, runs, disturbance
+
+
+def _prefix_cell(c: Any) -> Any:
+    return Number(f"replay.{c.key}", c.value, c.digits, c.unit, c.signed) if isinstance(c, Number) else c
+
+
+def _prefixed(rows: tuple) -> tuple:
+    return tuple(tuple(_prefix_cell(c) for c in r) for r in rows)
+
+
+def _prefixed_tables(tables: tuple) -> tuple:
+    return tuple(Table(t.title, t.columns, _prefixed(t.rows), t.note) for t in tables)
+
+
+def write_report(report: Report, out: str | Path) -> Path:
+    """Write ``report`` into the folder ``out`` (see :mod:`fieldkit.report.render`)."""
+    from fieldkit.report.render import write_report as _write
+
+    return _write(report, out)
+
+
+def render_report(path: str | Path, out: str | Path, rrd: str | Path | None = None, recording: Any = None,
+                  t_start_s: float | None = None) -> ReportFiles:
+    """Report the result at ``path`` into the folder ``out`` and, with ``rrd``, write a Rerun recording of its runs."""
+    loaded = build_report(path, recording, t_start_s)
+    rrd_path = None
+    if rrd is not None:
+        if not loaded.runs:
+            raise ConfigError(f"a {loaded.kind} result holds no trajectories to put in a Rerun recording")
+        from fieldkit.viz import write_rrd
+
+        rrd_path = write_rrd(rrd, loaded.runs, disturbance=loaded.disturbance)
+    folder = write_report(loaded.report, out)
+    return ReportFiles(loaded.kind, folder, folder / "report.html", folder / "report.md", folder / "report.json",
+                       tuple(folder / "figures" / f.name for f in loaded.report.figures), rrd_path)
