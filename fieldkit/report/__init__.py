@@ -136,20 +136,35 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
     steps = [(str(k), str(v)) for k, v in parts.items()]
     sections.append(Section("What was done", items=tuple((f"{k}: ", v) for k, v in steps)))
     if "import" in parts:
-        s, rec = rr_.import_sections(b, path / parts["import"], window)
+        s, rec = rr_.import_sections(b, path / parts["import"], window, tag="import_")
         sections += s
     if "identify" in parts:
         from fieldkit.config import read_toml
 
+        fitted_on = None
+        if result.get("identify_recording") and Path(result["identify_recording"]).exists():
+            from fieldkit.io.open import open_recording
+
+            fitted_on = open_recording([result["identify_recording"]])
         sections += rr_.identify_sections(b, path / parts["identify"], read_toml(path / parts["identify"],
-                                                                                  "parameter file"))
+                                                                                  "parameter file"), fitted_on)
     if "replay" in parts:
-        sub = build_report(path / parts["replay"], t_start_s=window)
-        for k, v in sub.report.numbers.items():
+        from fieldkit.io.store import read_result
+        from fieldkit.report import result_report as res_
+
+        folder = path / parts["replay"]
+        sub = ReportBuilder("", "replay", str(folder))
+        replay = res_.replay_sections(sub, folder, read_result(folder), tag="replay_")
+        for k, v in sub.numbers.items():
             b.num(f"replay.{k}", v)
         sections += [Section(f"Replay · {s.title}", _prefixed(s.paragraphs), _prefixed_tables(s.tables), s.figures,
-                             _prefixed(s.items)) for s in sub.report.sections]
-        runs, disturbance = sub.runs, sub.disturbance
+                             _prefixed(s.items)) for s in replay]
+        result_r = read_result(folder)
+        runs = res_.load_runs(folder / "runs", ["logged", "closure", *list(result_r.get("controllers") or [])])
+        if (folder / "disturbance.parquet").is_file():
+            import pandas as pd
+
+            disturbance = pd.read_parquet(folder / "disturbance.parquet")
     return sections, runs, disturbance
 
 

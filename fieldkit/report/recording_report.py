@@ -130,14 +130,14 @@ def run_sections(b: ReportBuilder, runs: Mapping[str, Recording], *, prefix: str
     return sections
 
 
-def import_sections(b: ReportBuilder, path: Path, t_start_s: float) -> tuple[list[Section], Recording]:
+def import_sections(b: ReportBuilder, path: Path, t_start_s: float, tag: str = "") -> tuple[list[Section], Recording]:
     rec, audit = read_import_dir(path)
     b.data["audit"] = audit
     sections = [audit_section(b, audit)]
     dist = rec.table("disturbance")[["X", "Y", "N"]] if rec.has("disturbance") else None
     if rec.has("reference"):
         sections += run_sections(b, {"logged": rec}, prefix="runs", t_start_s=t_start_s, disturbance=dist,
-                                 disturbance_frame="body frame (logged ground truth of a simulated run)")
+                                 disturbance_frame="body frame (logged ground truth of a simulated run)", tag=tag)
     if rec.has("controller"):
         from fieldkit.metrics import controller_summary
 

@@ -79,7 +79,7 @@ def _run_metric_rows(b: ReportBuilder, result: Mapping[str, Any]) -> Table | Non
                  f"Window t ≥ {float(result.get('t_start_s') or 0):g} s.")
 
 
-def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]) -> list[Section]:
+def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], tag: str = "") -> list[Section]:
     import pandas as pd
 
     t_start = float(result.get("t_start_s") or 0.0)
@@ -92,6 +92,9 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]) -
                         str(result.get("logged_controller") or "unknown"), ", parameters ",
                         str(result.get("params") or "the paper's"),
                         f", ensemble of {result['ensemble']} parameter draws" if result.get("ensemble") else "", "."]
+    if result.get("stand_in"):
+        head += [" Stand-in replay: the runs were re-simulated under the recording's own generated disturbance "
+                 "(seed known), not under a disturbance reconstructed from the log."]
     sections = [Section("Replay", paragraphs=(tuple(head),))]
     if mode == "open-loop":
         rows = []
@@ -103,7 +106,7 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]) -
         commands = {n: r.table("thrust") for n, r in runs.items() if n != "logged"}
         figures = ()
         if "logged" in runs and commands:
-            figures = (figs.openloop_figure(runs["logged"].table("thrust"), commands),)
+            figures = (figs.openloop_figure(runs["logged"].table("thrust"), commands, name=f"{tag}openloop.png"),)
         sections.append(Section("Open loop: commands at the logged states", tables=(Table(
             "RMS difference to the logged commands", ("controller", "f1 [N]", "f2 [N]", "f3 [N]", "f4 [N]",
                                                       "effort [N]", "logged effort [N]"), tuple(rows)),),
@@ -117,10 +120,11 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]) -
         lines.append(("Reconstructed disturbance against the truth (simulated recording): RMS error ",
                       *[x for i, (k, v) in enumerate(rms.items())
                         for x in ((", " if i else ""), f"{k} ", b.num(f"disturbance_rms_error.{k}", v, 3))], "."))
-    sections[0] = Section("Replay", paragraphs=(tuple(head), *lines), tables=(diff_table,) if diff_table.rows else ())
+    sections[0] = Section("Counterfactuals", paragraphs=(tuple(head), *lines), tables=(diff_table,) if diff_table.rows else ())
     metrics = _run_metric_rows(b, result)
     sections += run_sections(b, runs, prefix="runs", t_start_s=t_start, baseline="logged" if "logged" in runs else None,
-                             disturbance=dist, disturbance_frame="inertial frame (reconstructed τ̂ from the log)")
+                             disturbance=dist, disturbance_frame="inertial frame (reconstructed τ̂ from the log)",
+                             tag=tag)
     if metrics is not None:
         sections[1] = Section(sections[1].title, sections[1].paragraphs, sections[1].tables + (metrics,),
                               sections[1].figures)
@@ -130,7 +134,7 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]) -
         sections.append(Section("Parameter uncertainty", paragraphs=((
             "Every controller replayed with ", b.num("ensemble.members", int(df["member"].nunique())),
             " parameter sets drawn from the identification's covariance."),),
-            figures=(figs.ensemble_figure(df),)))
+            figures=(figs.ensemble_figure(df, name=f"{tag}ensemble.png"),)))
     return sections
 
 

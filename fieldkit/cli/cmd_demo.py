@@ -1,0 +1,32 @@
+"""``fieldkit demo``: the day after a trial, end to end on the bundled recordings."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fieldkit.cli.app import app
+
+
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("reports/demo"), "--out", help="Output folder (replaced when the demo completes)."),
+    recordings: Optional[Path] = typer.Option(None, help="Folder with paper_run/ and excitation_run.mcap "
+                                                         "(default: the bundled recordings)."),
+    json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
+) -> None:
+    """Inspect, import, identify, replay MPC vs MPC-CBF, report and write a Rerun recording."""
+    from fieldkit.cli.common import print_json
+    from fieldkit.demo import run_demo
+
+    def progress(step: int, steps: int, what: str) -> None:
+        if not json_out:
+            typer.echo(f"[{step}/{steps}] {what}", err=True)
+
+    result = run_demo(out, recordings, progress=progress)
+    if json_out:
+        print_json(result.to_dict())
+        return
+    typer.echo(f"report: {result.report}\nRerun recording: {result.rrd} (fieldkit view {result.rrd})")

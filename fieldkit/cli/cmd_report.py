@@ -1,0 +1,39 @@
+"""``fieldkit report``: one HTML page (plus Markdown and JSON, and optionally a Rerun .rrd) of a result."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fieldkit.cli.app import app
+
+
+@app.command()
+def report(
+    path: Path = typer.Argument(..., help="A result: an import folder, a params TOML from identify, or a replay / "
+                                          "sweep / reproduce / demo folder."),
+    out: Path = typer.Option(..., "--out", help="Report folder (report.html, report.md, report.json, figures/)."),
+    rrd: Optional[Path] = typer.Option(None, "--rrd", help="Also write the runs as a Rerun recording here (.rrd)."),
+    recording: Optional[Path] = typer.Option(None, "--recording", help="For an identification: the recording it was "
+                                             "fitted on (adds the validation simulation and residuals)."),
+    t_start: Optional[float] = typer.Option(None, "--t-start", help="Start of the metrics window [s] (default: the "
+                                            "result's, else 15 s as in the paper's field numbers)."),
+    json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
+) -> None:
+    """Render a result as a self-contained HTML report, Markdown with figures, JSON and an optional .rrd."""
+    from fieldkit.cli.common import print_json
+    from fieldkit.report import render_report
+
+    rec = None
+    if recording is not None:
+        from fieldkit.cli.cmd_identify import read_for_identification
+
+        rec = read_for_identification([recording])
+    files = render_report(path, out, rrd=rrd, recording=rec, t_start_s=t_start)
+    if json_out:
+        print_json(files.to_dict())
+        return
+    typer.echo(f"{files.kind} report: {files.html} (+ report.md, report.json, {len(files.figures)} figures)"
+               + (f"; Rerun recording: {files.rrd} (fieldkit view {files.rrd})" if files.rrd else ""))
