@@ -18,6 +18,14 @@ def code_cache(tmp_path_factory):
         yield path
 
 
+@pytest.fixture(scope="session", autouse=True)
+def no_rerun_analytics():
+    """Rerun's usage analytics off for every process the tests start (rerun-sdk skips them when CI is set)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("CI", "1")
+        yield
+
+
 def same_column(a: np.ndarray, b: np.ndarray) -> bool:
     """Exactly equal columns (dtype, shape, values; NaN == NaN); object columns compared element-wise."""
     if a.dtype == object or b.dtype == object:

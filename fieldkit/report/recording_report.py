@@ -85,13 +85,50 @@ def metrics_table(b: ReportBuilder, prefix: str, runs: Mapping[str, Recording], 
     return Table(title, tuple(cols), tuple(rows), note)
 
 
+def topic_frames(paths: list[str], topics: list[str]) -> dict[str, str]:
+    """The header frame ids (and Odometry child frames) of each topic, read from the recording if it is there.
+
+    The audit does not keep them; a user checking a mapping wants to see them
+    (``map`` → ``base_link``). Unreadable or missing recordings give no frames.
+    """
+    import numpy as np
+
+    from fieldkit.errors import FieldkitError
+
+    if not paths or not all(Path(p).exists() for p in paths):
+        return {}
+    try:
+        from fieldkit.io.decode import decode_valid
+        from fieldkit.io.readers import open_raw
+
+        src = open_raw([str(p) for p in paths])
+        raw = src.read(list(topics))
+    except (FieldkitError, OSError):
+        return {}
+    out = {}
+    for topic, data in raw.items():
+        try:
+            cols = decode_valid(data).columns
+        except (FieldkitError, ValueError, KeyError):
+            continue
+        names = []
+        for key in ("header.frame_id", "child_frame_id"):
+            if key in cols:
+                names.append(", ".join(str(v) for v in list(dict.fromkeys(np.asarray(cols[key]).tolist()))[:3]))
+        if names:
+            out[topic] = " → ".join(names)
+    return out
+
+
 def audit_section(b: ReportBuilder, audit: Mapping[str, Any], title: str = "Recording audit") -> Section:
-    """Topics with their rates, and the findings worst first."""
+    """Topics with their rates and frames, and the findings worst first."""
     topics = audit.get("topics") or []
+    frames = topic_frames(list(audit.get("paths") or []), [str(t.get("topic")) for t in topics])
     trows = tuple((str(t.get("topic")), str(t.get("msgtype")), b.num(f"audit.{t.get('topic')}.count", t.get("count")),
                    b.num(f"audit.{t.get('topic')}.rate_hz", t.get("rate_hz"), 2),
                    b.num(f"audit.{t.get('topic')}.gaps", t.get("gaps")),
-                   b.num(f"audit.{t.get('topic')}.dropouts", t.get("dropouts"))) for t in topics)
+                   b.num(f"audit.{t.get('topic')}.dropouts", t.get("dropouts")),
+                   frames.get(str(t.get("topic")), "")) for t in topics)
     findings = sorted(audit.get("findings") or [], key=lambda f: SEVERITY_ORDER.get(f.get("severity"), 3))
     frows = tuple((str(f.get("severity")), str(f.get("kind")), str(f.get("topic") or ""), str(f.get("detail")))
                   for f in findings)
@@ -102,7 +139,7 @@ def audit_section(b: ReportBuilder, audit: Mapping[str, Any], title: str = "Reco
             " s, ", b.num("audit.message_count", audit.get("message_count")), " messages.")
     tables = [Table("Findings, worst first", ("severity", "kind", "topic", "detail"), frows)]
     if trows:
-        tables.insert(0, Table("Topics", ("topic", "type", "messages", "rate [Hz]", "gaps", "dropouts"), trows))
+        tables.insert(0, Table("Topics", ("topic", "type", "messages", "rate [Hz]", "gaps", "dropouts", "frames"), trows))
     return Section(title, paragraphs=(para,), tables=tuple(tables))
 
 
@@ -138,6 +175,10 @@ def import_sections(b: ReportBuilder, path: Path, t_start_s: float, tag: str = "
     if rec.has("reference"):
         sections += run_sections(b, {"logged": rec}, prefix="runs", t_start_s=t_start_s, disturbance=dist,
                                  disturbance_frame="body frame (logged ground truth of a simulated run)", tag=tag)
+    else:
+        sections.append(Section("Trajectory", paragraphs=(("No reference in this recording: no tracking metrics.",),),
+                                figures=(figs.trajectory_figure({"logged": rec}, None, name=f"{tag}trajectory.png",
+                                                                title="Trajectory"),)))
     if rec.has("controller"):
         from fieldkit.metrics import controller_summary
 
