@@ -1,0 +1,31 @@
+"""``fieldkit demo`` on the bundled recordings produces the report and the Rerun recording."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from fieldkit.cli import main
+from fieldkit.demo import default_recordings_dir
+
+
+def test_demo_end_to_end(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert f"report: {out / 'report' / 'report.html'}" in captured.out
+    assert f"Rerun recording: {out / 'demo.rrd'}" in captured.out
+    assert "[5/5]" in captured.err                                   # progress, step by step
+    result = json.loads((out / "result.json").read_text())
+    assert result["kind"] == "demo" and set(result["parts"]) == {"import", "identify", "replay"}
+    report = json.loads((out / "report" / "report.json").read_text())
+    n = report["numbers"]
+    assert n["replay.closure_error_m"] == result["replay"]["closure_error_m"]
+    assert "replay.differences.mpc-cbf.mae_pct" in n and abs(n["params.m11.value"] - 12.0) < 0.5
+    html = (out / "report" / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == len(list((out / "report" / "figures").iterdir())) >= 8
+    rerun = Path(sys.executable).with_name("rerun")
+    assert subprocess.run([str(rerun), "rrd", "verify", str(out / "demo.rrd")], capture_output=True).returncode == 0
+    assert (default_recordings_dir() / "paper_run").is_dir()
