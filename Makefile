@@ -3,7 +3,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test bench recordings clean
+.PHONY: venv demo reports test bench recordings clean
+
+# Rerun's usage analytics stay off in everything make runs (rerun-sdk skips them when CI is set).
+export CI ?= 1
 
 venv: $(STAMP)
 
@@ -14,19 +17,29 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 DEMO := reports/demo
+REPRODUCE := build/reproduce
 
-# The main job on the bundled recordings: audit the logged paper run, import it,
-# re-identify the boat from the excitation run, then run the paper's comparison
-# (NMPC, stiff NMPC, NMPC + CBF tube, weighted CBF) with the identified model.
+# The day after a trial on the bundled recordings: inspect and import the logged paper run, re-identify the
+# boat from the excitation run, replay the run with MPC and MPC-CBF (closure error), report and .rrd.
 demo: venv
-	mkdir -p $(DEMO)
-	$(BIN)/fieldkit inspect recordings/paper_run
-	$(BIN)/fieldkit import recordings/paper_run --out $(DEMO)/paper_run
-	$(BIN)/fieldkit identify recordings/excitation_run.mcap --out $(DEMO)/identified.toml
-	@for c in mpc mpc-stiff mpc-cbf mpc-cbf-weighted; do \
-	  $(BIN)/fieldkit simulate --scenario paper --disturbance-scale 1.5 --seed 2024 --controller $$c \
-	    --params $(DEMO)/identified.toml --out $(DEMO)/paper_$$c --format rosbag2-mcap || exit 1; \
-	done
+	$(BIN)/fieldkit demo --out $(DEMO)
+
+# The committed reproduction of the paper (reports/reproduce): Markdown + figures + JSON (+ the HTML page),
+# and reports/README.md saying which commit and command made it.
+reports: venv
+	rm -rf $(REPRODUCE)
+	mkdir -p $(dir $(REPRODUCE))
+	$(BIN)/fieldkit reproduce --out $(REPRODUCE)
+	$(BIN)/fieldkit report $(REPRODUCE) --out reports/reproduce
+	@{ echo "# Reproduction of the paper"; echo; \
+	  echo "[reproduce/report.md](reproduce/report.md) (figures in [reproduce/figures](reproduce/figures), numbers in"; \
+	  echo "[reproduce/report.json](reproduce/report.json), the same as one page in reproduce/report.html) is the"; \
+	  echo "outcome of \`fieldkit reproduce\`: the paper's single run and sweep, side by side with its numbers."; echo; \
+	  echo "- commit: $$(git rev-parse HEAD 2>/dev/null || echo unknown)$$(git diff --quiet HEAD -- fieldkit 2>/dev/null || echo ' (with uncommitted changes in fieldkit/)')"; \
+	  echo "- command: \`make reports\` (\`fieldkit reproduce --out $(REPRODUCE)\` then \`fieldkit report $(REPRODUCE) --out reports/reproduce\`)"; \
+	  echo "- made: $$(date -u +%Y-%m-%dT%H:%M:%SZ) on $$(uname -m), fieldkit $$($(BIN)/python -c 'import fieldkit; print(fieldkit.__version__)')"; \
+	} > reports/README.md
+	@echo "wrote reports/reproduce and reports/README.md"
 
 test: venv
 	$(BIN)/python -m pytest -q
