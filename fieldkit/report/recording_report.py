@@ -135,11 +135,13 @@ def audit_section(b: ReportBuilder, audit: Mapping[str, Any], title: str = "Reco
     counts = {s: sum(f.get("severity") == s for f in findings) for s in ("error", "warning", "info")}
     para = ("Findings: ", b.num("audit.errors", counts["error"]), " error(s), ",
             b.num("audit.warnings", counts["warning"]), " warning(s), ", b.num("audit.infos", counts["info"]),
-            " info. Format ", str(audit.get("format") or "?"), ", ", b.num("audit.duration_s", audit.get("duration_s"), 1),
+            " info. Format ", str(audit.get("format") or "?"), ", ",
+            b.num("audit.duration_s", audit.get("duration_s"), 1),
             " s, ", b.num("audit.message_count", audit.get("message_count")), " messages.")
     tables = [Table("Findings, worst first", ("severity", "kind", "topic", "detail"), frows)]
     if trows:
-        tables.insert(0, Table("Topics", ("topic", "type", "messages", "rate [Hz]", "gaps", "dropouts", "frames"), trows))
+        tables.insert(0, Table("Topics", ("topic", "type", "messages", "rate [Hz]", "gaps", "dropouts", "frames"),
+                               trows))
     return Section(title, paragraphs=(para,), tables=tuple(tables))
 
 

@@ -53,13 +53,15 @@ _HTML = """<!DOCTYPE html>
 <h2>{{ s.title }}</h2>
 {% for p in s.paragraphs %}<p>{% for c in p %}{{ cell(c) }}{% endfor %}</p>
 {% endfor %}
-{% if s.items %}<ul>{% for it in s.items %}<li>{% for c in it %}{{ cell(c) }}{% endfor %}</li>{% endfor %}</ul>{% endif %}
+{% if s.items %}<ul>{% for it in s.items %}<li>{% for c in it %}{{ cell(c) }}{% endfor %}</li>{% endfor %}</ul>
+{% endif %}
 {% for t in s.tables %}
 <h3>{{ t.title }}</h3>
 <table>
 <thead><tr>{% for c in t.columns %}<th>{{ c }}</th>{% endfor %}</tr></thead>
 <tbody>
-{% for r in t.rows %}<tr>{% for c in r %}<td{% if c is number_cell %} class="n"{% endif %}>{{ cell(c) }}</td>{% endfor %}</tr>
+{% for r in t.rows %}<tr>{% for c in r %}<td{% if c is number_cell %} class="n"{% endif %}>{{ cell(c) }}</td>
+{% endfor %}</tr>
 {% endfor %}</tbody>
 </table>
 {% if t.note %}<p class="note">{{ t.note }}</p>{% endif %}

@@ -120,7 +120,8 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
         lines.append(("Reconstructed disturbance against the truth (simulated recording): RMS error ",
                       *[x for i, (k, v) in enumerate(rms.items())
                         for x in ((", " if i else ""), f"{k} ", b.num(f"disturbance_rms_error.{k}", v, 3))], "."))
-    sections[0] = Section("Counterfactuals", paragraphs=(tuple(head), *lines), tables=(diff_table,) if diff_table.rows else ())
+    sections[0] = Section("Counterfactuals", paragraphs=(tuple(head), *lines),
+                          tables=(diff_table,) if diff_table.rows else ())
     metrics = _run_metric_rows(b, result)
     sections += run_sections(b, runs, prefix="runs", t_start_s=t_start, baseline="logged" if "logged" in runs else None,
                              disturbance=dist, disturbance_frame="inertial frame (reconstructed τ̂ from the log)",
@@ -150,7 +151,8 @@ def sweep_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], pr
             " scale(s) × ", b.num(f"{prefix}.seeds", df["seed"].nunique()), " seed(s) × ",
             b.num(f"{prefix}.controllers", df["controller"].nunique()), " controller(s), ",
             b.num(f"{prefix}.duration_s", result.get("duration_s"), 0), " s per run. MPC-CBF against MPC: mean MAE "
-            "reduction ", b.num(f"{prefix}.mean_mae_reduction_pct", summary.get("mean_mae_reduction_pct"), 2), " %, mean "
+            "reduction ", b.num(f"{prefix}.mean_mae_reduction_pct", summary.get("mean_mae_reduction_pct"), 2),
+            " %, mean "
             "effort increase ", b.num(f"{prefix}.mean_effort_increase_pct", summary.get("mean_effort_increase_pct"), 2),
             " %, MPC-CBF better in ", b.num(f"{prefix}.fraction_cbf_better_pct",
                                              100 * summary["fraction_cbf_better"]
@@ -174,7 +176,8 @@ def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]
     rows = []
     for i, r in enumerate(table):
         q = str(r.get("quantity"))
-        rows.append((q, b.num(f"table.{i}.paper", r.get("paper"), 2), b.num(f"table.{i}.fieldkit", r.get("fieldkit"), 2),
+        rows.append((q, b.num(f"table.{i}.paper", r.get("paper"), 2),
+                     b.num(f"table.{i}.fieldkit", r.get("fieldkit"), 2),
                      str(r.get("unit") or "")))
     sections = [Section("The paper against fieldkit", tables=(Table(
         "Paper (DESIGN §6) and this reproduction", ("quantity", "paper", "fieldkit", "unit"), tuple(rows),
