@@ -157,3 +157,24 @@ def test_cli_report_json(tmp_path, capsys):
     assert main(["report", str(folder), "--out", str(tmp_path / "rep"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["kind"] == "sweep" and out["html"].endswith("report.html") and out["rrd"] is None
+
+
+def test_open_loop_replay_report(tmp_path):
+    folder = tmp_path / "openloop"
+    (folder / "runs").mkdir(parents=True)
+    from fieldkit.io.store import save_recording, write_result
+
+    logged = reportkit.sim(1, duration=5.0)
+    commanded = logged.with_tables(thrust=logged.table("thrust") * 0.9)
+    save_recording(logged, folder / "runs" / "logged")
+    save_recording(commanded, folder / "runs" / "mpc")
+    rms = np.sqrt(np.mean((0.1 * logged.table("thrust").to_numpy()) ** 2, axis=0))
+    write_result(folder, "replay", {"mode": "open-loop", "source": "run.bag", "logged_controller": "mpc",
+                                    "controllers": ["mpc"], "params": None, "ensemble": None, "t_start_s": 0.0,
+                                    "runs": {"mpc": {"rms_diff_n": rms.tolist(), "effort_n": 9.0,
+                                                     "logged_effort_n": 10.0}}})
+    files = render_report(folder, tmp_path / "rep")
+    data = json.loads(files.json.read_text())
+    assert data["numbers"]["result.runs.mpc.rms_diff_n.f3"] == pytest.approx(rms[2])
+    assert data["numbers"]["result.runs.mpc.logged_effort_n"] == 10.0
+    assert [p.name for p in files.figures] == ["openloop.png"]

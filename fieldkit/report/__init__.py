@@ -116,6 +116,11 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
     elif kind == "reproduce":
         sections = res_.reproduce_sections(b, path, result)
         runs = res_.load_runs(path / "single", list((result.get("single") or {}).keys()))
+    elif kind == "identify":  # a folder holding the parameter file identify wrote
+        toml = path / str(result.get("params") or "params.toml")
+        if not toml.is_file():
+            raise RecordingError(f"{path}: the identify result names no parameter file that exists ({toml})")
+        return build_report(toml, recording, t_start_s)
     elif kind == "demo":
         sections, runs, disturbance = _demo_sections(b, path, result, window)
     else:
