@@ -34,7 +34,7 @@ def _figure(width: float, height: float, nrows: int = 1, ncols: int = 1, **kw: A
     from matplotlib.figure import Figure as MplFigure
 
     style = dict(STYLE, **{"axes.prop_cycle": cycler(color=_COLORS)})
-    ctx = matplotlib.rc_context(style)
+    ctx = matplotlib.rc_context(style)  # type: ignore[arg-type]
     ctx.__enter__()
     fig = MplFigure(figsize=(width, height), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False, **kw)

@@ -236,7 +236,7 @@ def identify_sections(b: ReportBuilder, path: Path, table: Mapping[str, Any],
                                            "vs paper [%]", "paper inside 95 %"), tuple(rows),
         "Intervals: segment-clustered sandwich (see README, System identification)."),), figures=tuple(figures)))
     val = dict(sysid.get("validation") or {})
-    vparas = []
+    vparas: list[tuple[Cell, ...]] = []
     if val:
         vparas.append(("Held-back data, free simulation: position MAE ", b.num("validation.sim_mae_m",
                                                                               val.get("sim_mae_m"), 3),

@@ -99,12 +99,13 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
     if mode == "open-loop":
         rows = []
         for name, m in (result.get("runs") or {}).items():
-            rms = list(m.get("rms_diff_n") or [None] * 4)
-            rows.append((name, *[b.num(f"result.runs.{name}.rms_diff_n.f{i + 1}", v, 3) for i, v in enumerate(rms)],
+            diff_n = list(m.get("rms_diff_n") or [None] * 4)
+            rows.append((name, *[b.num(f"result.runs.{name}.rms_diff_n.f{i + 1}", v, 3)
+                                 for i, v in enumerate(diff_n)],
                          b.num(f"result.runs.{name}.effort_n", m.get("effort_n"), 2),
                          b.num(f"result.runs.{name}.logged_effort_n", m.get("logged_effort_n"), 2)))
         commands = {n: r.table("thrust") for n, r in runs.items() if n != "logged"}
-        figures = ()
+        figures: tuple[figs.Figure, ...] = ()
         if "logged" in runs and commands:
             figures = (figs.openloop_figure(runs["logged"].table("thrust"), commands, name=f"{tag}openloop.png"),)
         sections.append(Section("Open loop: commands at the logged states", tables=(Table(
