@@ -73,6 +73,9 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
             raise ConfigError(f"the demo needs the bundled recording {p} (run it from a fieldkit checkout, or "
                               "regenerate the recordings with scripts/make_recordings.py)")
     out_dir = Path(out_dir)
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not _is_demo(out_dir):
+        raise ConfigError(f"cannot write the demo into {out_dir}: it is a non-empty folder that holds no earlier "
+                          "demo; choose a new or empty folder")
     say = progress or (lambda step, steps, what: None)
     timings: dict[str, float] = {}
 
@@ -103,6 +106,16 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
               lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd"))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
                       out_dir / "replay", replay, timings)
+
+
+def _is_demo(path: Path) -> bool:
+    from fieldkit.errors import RecordingError
+    from fieldkit.io.store import read_result
+
+    try:
+        return read_result(path).get("kind") == "demo"
+    except RecordingError:
+        return False
 
 
 def _replay(source: Path, logged: Any, params: Any, out: Path) -> dict[str, Any]:

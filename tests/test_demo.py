@@ -29,3 +29,10 @@ def test_demo_end_to_end(tmp_path, capsys):
     rerun = Path(sys.executable).with_name("rerun")
     assert subprocess.run([str(rerun), "rrd", "verify", str(out / "demo.rrd")], capture_output=True).returncode == 0
     assert (default_recordings_dir() / "paper_run").is_dir()
+
+
+def test_demo_never_replaces_a_foreign_folder(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["demo", "--out", str(tmp_path)]) == 2
+    assert "holds no earlier demo" in capsys.readouterr().err
+    assert (tmp_path / "notes.txt").read_text() == "mine"

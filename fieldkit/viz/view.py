@@ -45,7 +45,7 @@ def open_viewer(path: str | Path, spawn: bool = True) -> ViewResult:
     """
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{path} does not exist (write one with fieldkit report ... --rrd or fieldkit demo)")
+        raise ConfigError(f"{path} does not exist (fieldkit report and fieldkit demo write .rrd recordings)")
     if path.suffix != ".rrd":
         raise ConfigError(f"{path} is not a Rerun recording (.rrd)")
     exe = rerun_executable()
