@@ -46,7 +46,7 @@ def test_import_every_written_format(run, tmp_path, capsys, fmt):
     assert set(summary) == {"rows", "columns", "duration_s", "findings"}
     assert summary["rows"] == 40 and summary["duration_s"] == pytest.approx(3.9)
     assert summary["columns"][:10] == ["x", "y", "psi", "u", "v", "r", "f1", "f2", "f3", "f4"]
-    assert "ref_x" in summary["columns"] and summary["columns"][-1] == "valid"
+    assert "reference_x" in summary["columns"] and summary["columns"][-1] == "valid"
     out = tmp_path / "out"
     assert sorted(p.name for p in out.iterdir()) == sorted(
         ["aligned.parquet", "audit.json", "state.parquet", "thrust.parquet", "reference.parquet", "imu.parquet",

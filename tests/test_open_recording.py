@@ -62,7 +62,7 @@ def test_writer_output_imports_back(runs, tmp_path, fmt, scenario):
     for c in ("x", "y", "u", "v", "r", "f1", "f2", "f3", "f4"):
         np.testing.assert_allclose(al[c], want[c], atol=1e-6)
     np.testing.assert_allclose(wrap_angle(al["psi"].to_numpy() - want["psi"].to_numpy()), 0, atol=1e-6)
-    np.testing.assert_allclose(al["ref_y"], rec.reference["y"], atol=1e-6)
+    np.testing.assert_allclose(al["reference_y"], rec.reference["y"], atol=1e-6)
 
 
 def test_noisy_odometry_imports_as_noisy(runs, tmp_path):

@@ -2,7 +2,8 @@
 
 Signals arrive at their own rates and with their own holes. The aligned
 table resamples the state (``x, y, psi, u, v, r``), the thrust (``f1..f4``)
-and, when present, the reference (``ref_x ... ref_r``) onto
+and, when present, the reference (``reference_x ... reference_r``, the names of
+:meth:`Recording.to_pandas`) onto
 ``t = t_start + k / rate_hz``:
 
 * states and references are interpolated linearly; headings are unwrapped
@@ -16,13 +17,17 @@ and, when present, the reference (``ref_x ... ref_r``) onto
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
+from fieldkit.io.columns import REFERENCE_PREFIX, STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.model.frames import wrap_angle
+
+if TYPE_CHECKING:  # the recording calls this module (Recording.aligned), never the other way round
+    from fieldkit.io.recording import Recording
 
 __all__ = ["aligned", "resample", "default_max_gap", "median_rate"]
 
@@ -139,7 +144,7 @@ def aligned(rec: Recording, rate_hz: float | None = None, max_gap_s: float | Non
     Returns:
         A DataFrame indexed by ``t_s`` (from the first state sample) with
         ``x, y, psi, u, v, r``, ``f1..f4`` when a thrust table exists,
-        ``ref_*`` columns when a reference exists, and a boolean ``valid``
+        ``reference_*`` columns when a reference exists, and a boolean ``valid``
         column (every included signal backed by data within the limit).
     """
     if not rec.has("state"):
@@ -165,7 +170,7 @@ def aligned(rec: Recording, rate_hz: float | None = None, max_gap_s: float | Non
         cols.update(more)
         valid &= ok
     if rec.has("reference"):
-        more, ok = _block(rec.table("reference"), STATE_COLUMNS, "ref_", t_new, max_gap_s, "linear")
+        more, ok = _block(rec.table("reference"), STATE_COLUMNS, REFERENCE_PREFIX, t_new, max_gap_s, "linear")
         cols.update(more)
         valid &= ok
     out = pd.DataFrame(cols, index=pd.Index(t_new, name="t_s"))

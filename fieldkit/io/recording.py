@@ -31,29 +31,10 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.errors import RecordingError
+from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
+from fieldkit.io.findings import SEVERITIES, Finding
 
 __all__ = ["Recording", "Finding", "STATE_COLUMNS", "THRUST_COLUMNS", "SEVERITIES"]
-
-STATE_COLUMNS: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
-THRUST_COLUMNS: tuple[str, ...] = ("f1", "f2", "f3", "f4")
-SEVERITIES: tuple[str, ...] = ("info", "warning", "error")
-
-
-@dataclass(frozen=True)
-class Finding:
-    """One audit or salvage finding about a recording."""
-
-    severity: str
-    kind: str
-    topic: str | None
-    detail: str
-
-    def __post_init__(self) -> None:
-        if self.severity not in SEVERITIES:
-            raise ValueError(f"severity must be one of {SEVERITIES}, got {self.severity!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"severity": self.severity, "kind": self.kind, "topic": self.topic, "detail": self.detail}
 
 
 def _frozen_table(df: pd.DataFrame, role: str) -> pd.DataFrame:

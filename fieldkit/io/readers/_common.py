@@ -1,16 +1,17 @@
-"""Helpers shared by the format readers of :mod:`fieldkit.io.readers.raw`."""
+"""Helpers shared by the format readers of :mod:`fieldkit.io.readers.raw`.
+
+``no_gc`` lives in :mod:`.source` (``RawSource.read`` uses it) and is re-exported here.
+"""
 
 from __future__ import annotations
 
-import gc
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from fieldkit.io.readers.raw import Channel, normalize_msgtype
-from fieldkit.io.recording import Finding
+from fieldkit.io.readers.source import Channel, TopicData, no_gc, normalize_msgtype
+from fieldkit.io.findings import Finding
 
 __all__ = ["ConnInfo", "merge_channels", "collect", "gather_spans", "no_gc", "prefetch"]
 
@@ -58,7 +59,7 @@ def merge_channels(conns: Sequence[ConnInfo]) -> tuple[tuple[Channel, ...], dict
     return tuple(channels), keys, findings
 
 
-def collect(parts: dict[str, list[tuple[np.ndarray, Sequence]]]) -> dict[str, tuple[np.ndarray, Sequence]]:
+def collect(parts: dict[str, list[tuple[np.ndarray, Sequence]]]) -> dict[str, TopicData]:
     """Concatenate per-topic parts (times, payloads) read from several files or chunks.
 
     Parts whose payloads are all :class:`~fieldkit.io.readers.payloads.Payloads` stay one
@@ -66,19 +67,19 @@ def collect(parts: dict[str, list[tuple[np.ndarray, Sequence]]]) -> dict[str, tu
     """
     from fieldkit.io.readers.payloads import Payloads
 
-    out: dict[str, tuple[np.ndarray, Sequence]] = {}
+    out: dict[str, TopicData] = {}
     for topic, chunks in parts.items():
         if not chunks:
-            out[topic] = (np.zeros(0, np.int64), [])
+            out[topic] = TopicData.empty()
         elif len(chunks) == 1:
             ps = chunks[0][1]
-            out[topic] = (np.asarray(chunks[0][0], np.int64), ps if isinstance(ps, Payloads) else list(ps))
+            out[topic] = TopicData(np.asarray(chunks[0][0], np.int64), ps if isinstance(ps, Payloads) else list(ps))
         else:
             times = np.concatenate([np.asarray(t, np.int64) for t, _ in chunks])
             if all(isinstance(ps, Payloads) for _, ps in chunks):
-                out[topic] = (times, Payloads.concat([ps for _, ps in chunks]))
+                out[topic] = TopicData(times, Payloads.concat([ps for _, ps in chunks]))
             else:
-                out[topic] = (times, [p for _, ps in chunks for p in ps])
+                out[topic] = TopicData(times, [p for _, ps in chunks for p in ps])
     return out
 
 
@@ -92,23 +93,6 @@ def gather_spans(arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np
     first = np.cumsum(lengths) - lengths
     idx = np.repeat(starts - first, lengths) + np.arange(total)
     return arr[idx]
-
-
-@contextmanager
-def no_gc() -> Iterator[None]:
-    """Pause the cyclic garbage collector while creating many small acyclic objects (payload views).
-
-    Hundreds of thousands of memoryviews trigger repeated collections that scan
-    every live object (about a third of the read time); they form no cycles, so
-    pausing is safe. The previous state is restored on exit.
-    """
-    was = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was:
-            gc.enable()
 
 
 def prefetch(buf: memoryview, starts: Sequence[int] | np.ndarray, ends: Sequence[int] | np.ndarray,

@@ -35,8 +35,8 @@ from fieldkit.io.readers.mcap_records import (
     locate,
 )
 from fieldkit.io.readers.payloads import Payloads
-from fieldkit.io.readers.raw import EXPECTED, RawSource
-from fieldkit.io.recording import Finding
+from fieldkit.io.readers.source import EXPECTED, RawSource, TopicData
+from fieldkit.io.findings import Finding
 from fieldkit.io.readers.salvage import index_mcap
 
 __all__ = ["open_mcap"]
@@ -72,7 +72,7 @@ class _McapBackend:
         self.keys = keys
         self.verify_crc = verify_crc
 
-    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
+    def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
         parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
         findings: dict[str, list[Finding]] = {t: [] for t in topics}
         for i, (path, summ) in enumerate(zip(self.paths, self.summaries)):
@@ -80,7 +80,7 @@ class _McapBackend:
             if topic_of:
                 _read_file(path, summ, topic_of, self.verify_crc, parts, findings)
         got = collect(parts)
-        return {t: (*got[t], findings[t]) for t in topics}
+        return {t: got[t]._replace(findings=findings[t]) for t in topics}
 
 
 def _skip(findings: dict[str, list[Finding]], topic: str, path: Path, chunk: ChunkRef, err: Exception) -> None:

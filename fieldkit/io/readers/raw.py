@@ -17,161 +17,49 @@ Damaged files are read as far as they are intact (see
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
-from typing import Protocol
-
-import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.recording import Finding
+from fieldkit.io.readers.mcapfile import open_mcap
+from fieldkit.io.readers.ros1file import open_ros1
+from fieldkit.io.readers.rosbag2dir import open_rosbag2, storage_of
+from fieldkit.io.readers.source import (
+    EXPECTED,
+    FORMATS,
+    Channel,
+    RawSource,
+    RawTopic,
+    TopicData,
+    describe_paths,
+    normalize_msgtype,
+)
+from fieldkit.io.readers.typestores import definition_findings
 
 __all__ = [
     "Channel",
     "RawTopic",
     "RawSource",
+    "TopicData",
     "open_raw",
     "normalize_msgtype",
     "FORMATS",
     "EXPECTED",
+    "OPENERS",
 ]
-
-FORMATS: tuple[str, ...] = ("ros1", "rosbag2-mcap", "rosbag2-sqlite3", "mcap")
-EXPECTED = ("fieldkit expected a ROS1 .bag file (or several split ones), a rosbag2 directory "
-            "with metadata.yaml, a .db3 file, or an .mcap file")
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 
-
-def normalize_msgtype(msgtype: str) -> str:
-    """ROS2-style type name: ``nav_msgs/Odometry`` -> ``nav_msgs/msg/Odometry``."""
-    parts = msgtype.strip().split("/")
-    if len(parts) == 2 and all(parts):
-        return f"{parts[0]}/msg/{parts[1]}"
-    return msgtype.strip()
-
-
-@dataclass(frozen=True)
-class Channel:
-    """One topic of a recording.
-
-    ``msgdef_format`` tells how ``msgdef`` is written: ``"msg"`` (ROS .msg
-    text, dependencies separated by ``====`` lines), ``"idl"``,
-    ``"jsonschema"`` or ``""`` when the recording carries no definition.
-    """
-
-    topic: str
-    msgtype: str
-    encoding: str
-    msgdef: str
-    count: int
-    msgdef_format: str = "msg"
-
-
-@dataclass(frozen=True)
-class RawTopic:
-    """The serialized messages of one topic, sorted by log time.
-
-    ``payloads`` is a sequence of ``bytes``/``memoryview`` objects: a list, or (for
-    memory-mapped and chunked files) a :class:`~fieldkit.io.readers.payloads.Payloads` that
-    stores them as spans of a few buffers and makes each memoryview on access.
-
-    ``findings`` holds what went wrong while reading this topic's bytes (a
-    chunk skipped because its CRC or compression is bad): problems that are
-    only seen when the bytes are read, unlike ``RawSource.findings``.
-    """
-
-    channel: Channel
-    log_time_ns: np.ndarray
-    payloads: Sequence[bytes | memoryview]
-    findings: tuple[Finding, ...] = ()
-
-    def __len__(self) -> int:
-        return len(self.payloads)
-
-
-class _Backend(Protocol):
-    """What a format reader provides to :class:`RawSource`."""
-
-    def read(self, topics: Sequence[str]) -> dict[str, tuple]:
-        """Per topic: log times (int64 ns, any order), payloads, and optionally a list of read findings."""
-
-
-@dataclass(frozen=True)
-class RawSource:
-    """An opened recording: its channels and a way to read their bytes.
-
-    ``start_ns``/``end_ns`` are the log times of the first and last message (0
-    for a recording without messages). ``findings`` are what opening found:
-    salvage (``truncated``, ``corrupt_chunk``, ``corrupt_record``,
-    ``missing_metadata``, ``missing_file``; info: ``unindexed`` for an MCAP file
-    without a usable summary, ``unmerged_wal`` for a sqlite write-ahead log that
-    was read), definitions (``missing_definition``, ``definition_fallback``,
-    ``unsupported_encoding``) and ``type_conflict``. Damage only seen while
-    reading bytes is in :attr:`RawTopic.findings` (``corrupt_chunk``,
-    ``corrupt_record``, ``corrupt_message``).
-    """
-
-    format: str
-    paths: tuple[Path, ...]
-    channels: tuple[Channel, ...]
-    start_ns: int
-    end_ns: int
-    findings: tuple[Finding, ...] = ()
-    _backend: _Backend | None = field(default=None, repr=False, compare=False)
-
-    @property
-    def topics(self) -> tuple[str, ...]:
-        return tuple(c.topic for c in self.channels)
-
-    @property
-    def message_count(self) -> int:
-        return sum(c.count for c in self.channels)
-
-    @property
-    def duration_s(self) -> float:
-        return max(0, self.end_ns - self.start_ns) * 1e-9
-
-    def channel(self, topic: str) -> Channel:
-        """The channel of ``topic``; a clear error if the recording has none."""
-        for chan in self.channels:
-            if chan.topic == topic:
-                return chan
-        have = ", ".join(self.topics) or "none"
-        raise RecordingError(f"{_describe(self.paths)} has no topic {topic!r} (it has: {have})")
-
-    def read(self, topics: Iterable[str]) -> dict[str, RawTopic]:
-        """Serialized messages of ``topics`` only, each sorted by log time."""
-        wanted = list(dict.fromkeys(topics))
-        chans = {t: self.channel(t) for t in wanted}
-        if not wanted:
-            return {}
-        if self._backend is None:
-            raise RecordingError(f"{_describe(self.paths)} was not opened with open_raw()")
-        from fieldkit.io.readers._common import no_gc
-
-        with no_gc():
-            got = self._backend.read(wanted)
-        out: dict[str, RawTopic] = {}
-        for topic in wanted:
-            times, payloads, *rest = got.get(topic, (np.zeros(0, np.int64), []))
-            findings = tuple(rest[0]) if rest else ()
-            times = np.asarray(times, dtype=np.int64)
-            if len(times) > 1 and np.any(np.diff(times) < 0):
-                order = np.argsort(times, kind="stable")
-                times = times[order]
-                payloads = payloads.take(order) if hasattr(payloads, "take") else [payloads[i] for i in order]
-            out[topic] = RawTopic(chans[topic], times, payloads, findings)
-        return out
-
-
-def _describe(paths: Sequence[Path]) -> str:
-    return str(paths[0]) if len(paths) == 1 else f"{paths[0]} (+{len(paths) - 1} more)"
-
-
+#: format -> opener ``(paths, format, verify_crc) -> RawSource``; one entry per name in ``FORMATS``.
+OPENERS: dict[str, Callable[[Sequence[Path], str, bool], RawSource]] = {
+    "ros1": open_ros1,
+    "rosbag2-mcap": open_rosbag2,
+    "rosbag2-sqlite3": open_rosbag2,
+    "mcap": open_mcap,
+}
 def _head(path: Path, n: int = 16) -> bytes:
     try:
         with path.open("rb") as fh:
@@ -208,8 +96,6 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
         d = paths[0]
         meta = d / "metadata.yaml"
         if meta.is_file():
-            from fieldkit.io.readers.rosbag2dir import storage_of
-
             return f"rosbag2-{storage_of(d)}", [d]
         mcaps = sorted(d.glob("*.mcap"))
         dbs = sorted(d.glob("*.db3"))
@@ -223,13 +109,13 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
         raise RecordingError(f"{d} is a directory but not a recording (no metadata.yaml, and not one kind of "
                              f".mcap/.db3/.bag files in it); {EXPECTED}")
     if any(p.is_dir() for p in paths):
-        raise RecordingError(f"{_describe(paths)}: give one rosbag2 directory, or one or more files, not both; {EXPECTED}")
+        raise RecordingError(f"{describe_paths(paths)}: give one rosbag2 directory, or one or more files, not both; {EXPECTED}")
     if len(paths) == 1 and paths[0].name == "metadata.yaml":
         return _detect([paths[0].parent])
     suffixes = {_suffix(p) for p in paths}
     if len(suffixes) > 1:
         kinds = ", ".join(sorted(s or "(none)" for s in suffixes))
-        raise RecordingError(f"{_describe(paths)}: mixed formats ({kinds}); one recording is either ROS1 .bag "
+        raise RecordingError(f"{describe_paths(paths)}: mixed formats ({kinds}); one recording is either ROS1 .bag "
                              f"files, one rosbag2 directory or .mcap files")
     suffix = suffixes.pop()
     if suffix == ".bag":
@@ -261,7 +147,7 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
                                  f"ROS1 bag, MCAP or sqlite3 file; {EXPECTED}")
         kinds.add(kind)
     if len(kinds) > 1:
-        raise RecordingError(f"{_describe(paths)}: mixed formats ({', '.join(sorted(kinds))} content)")
+        raise RecordingError(f"{describe_paths(paths)}: mixed formats ({', '.join(sorted(kinds))} content)")
     return {".bag": "ros1", ".mcap": "mcap", ".db3": "rosbag2-sqlite3"}[kinds.pop()], paths
 
 
@@ -290,20 +176,5 @@ def open_raw(paths: str | Path | Sequence[str | Path], *, verify_crc: bool = Fal
     if not plist:
         raise RecordingError(f"no recording path given; {EXPECTED}")
     fmt, plist = _detect(plist)
-    if fmt == "ros1":
-        from fieldkit.io.readers.ros1file import open_ros1
-
-        src = open_ros1(plist)
-    elif fmt == "mcap":
-        from fieldkit.io.readers.mcapfile import open_mcap
-
-        src = open_mcap(plist, verify_crc=verify_crc)
-    else:
-        from fieldkit.io.readers.rosbag2dir import open_rosbag2
-
-        src = open_rosbag2(plist, fmt, verify_crc=verify_crc)
-    from dataclasses import replace
-
-    from fieldkit.io.readers.typestores import definition_findings
-
+    src = OPENERS[fmt](plist, fmt, verify_crc)
     return replace(src, findings=src.findings + tuple(definition_findings(src.channels)))

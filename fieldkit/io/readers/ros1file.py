@@ -31,8 +31,8 @@ from fieldkit.io.readers._common import (
     prefetch,
 )
 from fieldkit.io.readers.payloads import Payloads
-from fieldkit.io.readers.raw import EXPECTED, RawSource
-from fieldkit.io.recording import Finding
+from fieldkit.io.readers.source import EXPECTED, RawSource, TopicData
+from fieldkit.io.findings import Finding
 from fieldkit.io.readers.ros1_records import (
     MAGIC,
     OP_BAG_HEADER,
@@ -259,7 +259,7 @@ class _Ros1Backend:
         self.bags = bags
         self.keys = keys
 
-    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
+    def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
         parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
         findings: dict[str, list[Finding]] = {t: [] for t in topics}
         for i, bag in enumerate(self.bags):
@@ -267,7 +267,7 @@ class _Ros1Backend:
             if topic_of:
                 _read_bag(bag, topic_of, parts, findings)
         got = collect(parts)
-        return {t: (*got[t], findings[t]) for t in topics}
+        return {t: got[t]._replace(findings=findings[t]) for t in topics}
 
 
 def _skip(findings: dict[str, list[Finding]], topic: str, bag: _Bag, ch: Chunk, err: Exception) -> None:
@@ -344,8 +344,12 @@ def _batch_entries(arr: np.ndarray, chunks: list[Chunk], cid: int) -> tuple[np.n
     return e[:, 0] * 1_000_000_000 + e[:, 1], e[:, 2] + base, ends
 
 
-def open_ros1(paths: Sequence[Path]) -> RawSource:
-    """Open one or several (split) ROS1 bags as one recording."""
+def open_ros1(paths: Sequence[Path], fmt: str = "ros1", verify_crc: bool = False) -> RawSource:
+    """Open one or several (split) ROS1 bags as one recording.
+
+    ``fmt`` and ``verify_crc`` complete the opener signature of :data:`fieldkit.io.readers.raw.OPENERS`:
+    a ROS1 bag has one format and carries no checksums.
+    """
     bags = [_open_bag(p) for p in paths]
     conns: list[ConnInfo] = []
     starts, ends = [], []

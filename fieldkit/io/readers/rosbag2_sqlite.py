@@ -33,8 +33,8 @@ import numpy as np
 
 from fieldkit.errors import RecordingError
 from fieldkit.io.readers._common import ConnInfo, collect
-from fieldkit.io.readers.raw import EXPECTED
-from fieldkit.io.recording import Finding
+from fieldkit.io.readers.source import EXPECTED, TopicData
+from fieldkit.io.findings import Finding
 
 __all__ = ["DbFile", "open_db", "SqliteBackend"]
 
@@ -261,7 +261,7 @@ def _salvage_read(con: sqlite3.Connection, db: DbFile, ids: dict[int, str], mark
     return rows
 
 
-def _read(db: DbFile, ids: dict[int, str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
+def _read(db: DbFile, ids: dict[int, str]) -> dict[str, TopicData]:
     """Messages of topic ids ``ids`` in storage (rowid) order; RawSource sorts them by log time."""
     con = _connect(db.read_path, db.path, db.wal)
     marks = ",".join("?" * len(ids))
@@ -289,7 +289,7 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, tuple[np.ndarray, list, 
         ts, ps = acc[ids[tid]]
         ts.append(stamp)
         ps.append(data)
-    return {t: (np.asarray(ts, np.int64), ps, findings[t]) for t, (ts, ps) in acc.items()}
+    return {t: TopicData(np.asarray(ts, np.int64), ps, findings[t]) for t, (ts, ps) in acc.items()}
 
 
 class SqliteBackend:
@@ -299,7 +299,7 @@ class SqliteBackend:
         self.dbs = list(dbs)
         self.keys = keys
 
-    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
+    def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
         parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
         findings: dict[str, list[Finding]] = {t: [] for t in topics}
         for i, db in enumerate(self.dbs):
@@ -309,4 +309,4 @@ class SqliteBackend:
                     parts[topic].append((times, payloads))
                     findings[topic].extend(more)
         got = collect(parts)
-        return {t: (*got[t], findings[t]) for t in topics}
+        return {t: got[t]._replace(findings=findings[t]) for t in topics}

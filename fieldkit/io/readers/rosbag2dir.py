@@ -20,8 +20,8 @@ import numpy as np
 
 from fieldkit.errors import RecordingError
 from fieldkit.io.readers._common import ConnInfo, merge_channels
-from fieldkit.io.readers.raw import EXPECTED, RawSource
-from fieldkit.io.recording import Finding
+from fieldkit.io.readers.source import EXPECTED, RawSource, TopicData
+from fieldkit.io.findings import Finding
 
 __all__ = ["open_rosbag2", "storage_of", "read_metadata"]
 
@@ -100,13 +100,13 @@ class _Unzstd:
     def __init__(self, inner: object) -> None:
         self.inner = inner
 
-    def read(self, topics: Sequence[str]) -> dict[str, tuple]:
+    def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
         import zstandard
 
         out = {}
         dec = zstandard.ZstdDecompressor()
-        for topic, (times, payloads, *rest) in self.inner.read(topics).items():
-            findings = list(rest[0]) if rest else []
+        for topic, (times, payloads, found) in self.inner.read(topics).items():
+            findings = list(found)
             plain, keep = [], []
             for i, p in enumerate(payloads):
                 try:
@@ -115,7 +115,7 @@ class _Unzstd:
                 except zstandard.ZstdError as err:
                     findings.append(Finding("warning", "corrupt_message", topic,
                                             f"message at log time {times[i]} ns does not decompress ({err}); skipped"))
-            out[topic] = (np.asarray(times)[keep], plain, findings)
+            out[topic] = TopicData(np.asarray(times)[keep], plain, findings)
         return out
 
 

@@ -48,7 +48,7 @@ from fieldkit.io.readers.mcap_records import (
     parse_schema,
     read_summary,
 )
-from fieldkit.io.recording import Finding
+from fieldkit.io.findings import Finding
 from fieldkit.io.readers.ros1_records import OP_CHUNK as ROS1_CHUNK
 from fieldkit.io.readers.ros1_records import (
     OP_CHUNK_INFO,
