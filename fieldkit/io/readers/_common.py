@@ -1,19 +1,49 @@
-"""Helpers shared by the format readers of :mod:`fieldkit.io.readers.raw`.
+"""The parts shared by the format readers of :mod:`fieldkit.io.readers.raw`.
 
-``no_gc`` lives in :mod:`.source` (``RawSource.read`` uses it) and is re-exported here.
+One skeleton for indexed containers (:class:`IndexedFormat` + :func:`read_indexed`),
+one back end over the files of a recording (:class:`FileBackend`), and the merging of
+connections into channels. ``no_gc`` (from :mod:`.source`) and the byte helpers of
+:mod:`._buffers` are re-exported here.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from fieldkit.io.readers.source import Channel, TopicData, no_gc, normalize_msgtype
 from fieldkit.io.findings import Finding
+from fieldkit.io.readers._buffers import MERGE_GAP, READ_AHEAD, gather_spans, map_file, prefetch, spread
+from fieldkit.io.readers.payloads import Payloads
+from fieldkit.io.readers.source import (
+    Backend,
+    Channel,
+    RawSource,
+    TopicData,
+    no_gc,
+    normalize_msgtype,
+)
 
-__all__ = ["ConnInfo", "merge_channels", "collect", "gather_spans", "no_gc", "prefetch"]
+__all__ = [
+    "ConnInfo",
+    "merge_channels",
+    "collect",
+    "gather_spans",
+    "no_gc",
+    "prefetch",
+    "map_file",
+    "spread",
+    "IndexedFormat",
+    "read_indexed",
+    "FileBackend",
+    "make_source",
+    "READ_AHEAD",
+    "MERGE_GAP",
+]
 
 
 @dataclass(frozen=True)
@@ -65,8 +95,6 @@ def collect(parts: dict[str, list[tuple[np.ndarray, Sequence]]]) -> dict[str, To
     Parts whose payloads are all :class:`~fieldkit.io.readers.payloads.Payloads` stay one
     ``Payloads``; anything else becomes a list.
     """
-    from fieldkit.io.readers.payloads import Payloads
-
     out: dict[str, TopicData] = {}
     for topic, chunks in parts.items():
         if not chunks:
@@ -83,48 +111,186 @@ def collect(parts: dict[str, list[tuple[np.ndarray, Sequence]]]) -> dict[str, To
     return out
 
 
-def gather_spans(arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Concatenated bytes ``arr[s:s+n]`` for every (s, n), in one vectorised gather (for small spans)."""
-    starts = np.asarray(starts, np.int64)
-    lengths = np.asarray(lengths, np.int64)
-    total = int(lengths.sum())
-    if total == 0:
-        return np.zeros(0, np.uint8)
-    first = np.cumsum(lengths) - lengths
-    idx = np.repeat(starts - first, lengths) + np.arange(total)
-    return arr[idx]
 
 
-def prefetch(buf: memoryview, starts: Sequence[int] | np.ndarray, ends: Sequence[int] | np.ndarray,
-             gap: int = 0) -> None:
-    """Ask the kernel to read the byte ranges ``[starts[i], ends[i])`` of a memory-mapped file ahead.
+# -- the skeleton of an indexed container (MCAP file, ROS1 bag) ----------------------------------------------
 
-    ``MADV_WILLNEED`` starts asynchronous reads of just those pages, so on a cold page
-    cache the bytes that will be touched arrive in parallel instead of one synchronous
-    page fault (and its read-around window) at a time. Ranges closer than ``gap``
-    bytes (at least one page) are merged into one request. Platforms without madvise,
-    and buffers that are not memory maps, are left alone.
+class IndexedFormat(ABC):
+    """The format-specific steps of reading an indexed container, for :func:`read_indexed`.
+
+    A container is a list of chunks; a chunk is either *mapped* (uncompressed, with a
+    per-channel message index, so its messages are handed out as spans of the file's
+    memory map without touching the other bytes) or *whole* (compressed, or salvaged
+    with a message ``table``: its records are decompressed and read as one buffer).
+    Chunks carry ``table`` (None, or channel ids, log times, record offsets, data lengths).
     """
-    import mmap
 
-    mm = buf.obj
-    if not isinstance(mm, mmap.mmap) or not hasattr(mm, "madvise") or not len(starts):
-        return
-    page = mmap.PAGESIZE
-    size = len(mm)
-    lo = np.clip(np.asarray(starts, np.int64), 0, size)
-    hi = np.clip(np.asarray(ends, np.int64), 0, size)
-    keep = hi > lo
-    if not keep.any():
-        return
-    order = np.argsort(lo[keep], kind="stable")
-    lo, hi = lo[keep][order] // page * page, hi[keep][order]
-    reach = np.maximum.accumulate(hi)
-    new = np.r_[True, lo[1:] > reach[:-1] + max(gap, page)]
-    first = np.flatnonzero(new)
-    last = np.r_[first[1:], len(lo)] - 1
-    for start, end in zip(lo[first].tolist(), reach[last].tolist()):
+    #: what a damaged chunk raises while being read
+    errors: tuple[type[Exception], ...] = ()
+
+    @abstractmethod
+    def ids(self, chunk: Any) -> set[int]:
+        """The channel / connection ids with messages in ``chunk``."""
+
+    @abstractmethod
+    def is_mapped(self, chunk: Any) -> bool:
+        """Whether ``chunk`` is read through its message index as spans of the memory map."""
+
+    @abstractmethod
+    def indexes(self, chunk: Any, cid: int) -> bool:
+        """Whether a mapped ``chunk`` has a message index for ``cid``."""
+
+    @abstractmethod
+    def span(self, chunk: Any) -> tuple[int, int]:
+        """File offsets of the start and end of the chunk's (compressed) records."""
+
+    @abstractmethod
+    def where(self, chunk: Any) -> str:
+        """The chunk in a finding (``"chunk at byte ..."``)."""
+
+    @abstractmethod
+    def records(self, buf: memoryview, chunk: Any) -> bytes | memoryview:
+        """The decompressed (and checked) records of a whole chunk."""
+
+    @abstractmethod
+    def entries(self, buf: memoryview, chunk: Any, cid: int) -> tuple[np.ndarray, np.ndarray]:
+        """Log times and record offsets (within the chunk's records) of ``cid``, from its message index."""
+
+    @abstractmethod
+    def batch(self, arr: np.ndarray, chunks: list[Any], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Log times, absolute record offsets and chunk ends of ``cid`` over many mapped chunks at once."""
+
+    @abstractmethod
+    def locate(self, arr: np.ndarray, rec: np.ndarray, cid: int, ends: np.ndarray | int
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Data offsets and lengths of the message records at ``rec`` (each ending before ``ends``)."""
+
+    def whole_read(self, chunk: Any) -> bool:
+        """Whether all of the chunk's bytes are read (worth asking the kernel for them ahead)."""
+        return not self.is_mapped(chunk)
+
+    def check_mapped(self, buf: memoryview, chunk: Any) -> None:
+        """Raise one of :attr:`errors` when a mapped chunk cannot be used (default: nothing to check)."""
+
+    def prefetch_index(self, buf: memoryview, chunks: list[Any], topic_of: dict[int, str]) -> None:
+        """Read ahead the message index records of the mapped ``chunks`` (default: nothing)."""
+
+
+def _skip(fmt: IndexedFormat, findings: dict[str, list[Finding]], topic: str, name: str, chunk: Any,
+          err: Exception) -> None:
+    findings[topic].append(Finding("warning", "corrupt_chunk", topic, f"{name}: {fmt.where(chunk)} skipped: {err}"))
+
+
+def read_indexed(fmt: IndexedFormat, buf: memoryview, chunks: Sequence[Any], topic_of: dict[int, str], name: str,
+                 parts: dict[str, list], findings: dict[str, list[Finding]]) -> None:
+    """Append the wanted channels' (times, payloads) of one container to ``parts``.
+
+    Whole chunks are decompressed (and checked) one by one. Messages in mapped
+    chunks are located for the whole file at once, as offsets into the memory map,
+    so their chunks' other bytes are never touched. A damaged chunk is skipped with
+    a ``corrupt_chunk`` finding in ``findings`` (``name`` is the file's name).
+    """
+    arr = np.frombuffer(buf, np.uint8)
+    wanted = [c for c in chunks if fmt.ids(c) & topic_of.keys()]
+    whole = [fmt.span(c) for c in wanted if fmt.whole_read(c)]
+    prefetch(buf, [s for s, _ in whole], [e for _, e in whole])
+    fmt.prefetch_index(buf, [c for c in wanted if fmt.is_mapped(c)], topic_of)
+    mapped: dict[int, list[Any]] = {cid: [] for cid in topic_of}
+    for chunk in wanted:
+        ids = sorted(fmt.ids(chunk) & topic_of.keys())
         try:
-            mm.madvise(mmap.MADV_WILLNEED, start, end - start)
-        except (OSError, ValueError, OverflowError):
-            return
+            if fmt.is_mapped(chunk):
+                fmt.check_mapped(buf, chunk)
+                for cid in ids:
+                    if fmt.indexes(chunk, cid):
+                        mapped[cid].append(chunk)
+                continue
+            records = fmt.records(buf, chunk)
+            view, carr = memoryview(records), np.frombuffer(records, np.uint8)
+            for cid in ids:
+                if chunk.table is not None:
+                    sel = chunk.table[0] == cid
+                    times, offs, lens = chunk.table[1][sel], chunk.table[2][sel], chunk.table[3][sel]
+                else:
+                    times, rec = fmt.entries(buf, chunk, cid)
+                    offs, lens = fmt.locate(carr, rec, cid, len(carr))
+                parts[topic_of[cid]].append((times, Payloads.spans(view, offs, lens)))
+        except fmt.errors as err:
+            for cid in ids:
+                _skip(fmt, findings, topic_of[cid], name, chunk, err)
+    _read_mapped(fmt, buf, arr, mapped, topic_of, name, parts, findings)
+
+
+def _read_mapped(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray, mapped: dict[int, list[Any]],
+                 topic_of: dict[int, str], name: str, parts: dict[str, list],
+                 findings: dict[str, list[Finding]]) -> None:
+    """The messages of the mapped chunks, one batch per channel; on damage, find and skip the bad chunks."""
+    first: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for cid, chunks in mapped.items():
+        if chunks:
+            try:
+                first[cid] = fmt.batch(arr, chunks, cid)
+            except fmt.errors:
+                pass  # found and reported chunk by chunk below
+    if first:
+        rec = np.concatenate([f[1] for f in first.values()])
+        prefetch(buf, rec, rec + READ_AHEAD, gap=MERGE_GAP)  # only the pages of the wanted messages
+    for cid, chunks in mapped.items():
+        while chunks:
+            try:
+                times, rec, ends = first.pop(cid) if cid in first else fmt.batch(arr, chunks, cid)
+                offs, lens = fmt.locate(arr, rec, cid, ends)
+            except fmt.errors:
+                kept = []
+                for chunk in chunks:  # find the damaged chunk(s)
+                    try:
+                        start, end = fmt.span(chunk)
+                        fmt.locate(arr, fmt.entries(buf, chunk, cid)[1] + start, cid, end)
+                        kept.append(chunk)
+                    except fmt.errors as err:
+                        _skip(fmt, findings, topic_of[cid], name, chunk, err)
+                if len(kept) == len(chunks):  # no single chunk is at fault: report instead of guessing
+                    for chunk in chunks:
+                        _skip(fmt, findings, topic_of[cid], name, chunk, fmt.errors[0]("inconsistent message index"))
+                    break
+                chunks = kept
+                continue
+            parts[topic_of[cid]].append((times, Payloads.spans(buf, offs, lens)))
+            break
+
+
+class FileBackend(ABC):
+    """A :class:`~fieldkit.io.readers.source.RawSource` back end over the files of one recording.
+
+    ``keys`` maps each topic to the ``(file index, channel id)`` pairs that feed it
+    (from :func:`merge_channels`); a subclass reads the wanted channels of one file.
+    """
+
+    def __init__(self, files: Sequence[Any], keys: dict[str, list[Any]]) -> None:
+        self.files = list(files)
+        self.keys = keys
+
+    @abstractmethod
+    def read_file(self, file: Any, topic_of: dict[int, str], parts: dict[str, list],
+                  findings: dict[str, list[Finding]]) -> None:
+        """Append ``(times, payloads)`` of the channels ``topic_of`` of ``file`` to ``parts``."""
+
+    def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
+        parts: dict[str, list[tuple[np.ndarray, Sequence]]] = {t: [] for t in topics}
+        findings: dict[str, list[Finding]] = {t: [] for t in topics}
+        for i, file in enumerate(self.files):
+            topic_of = {cid: t for t in topics for (fi, cid) in self.keys[t] if fi == i}
+            if topic_of:
+                self.read_file(file, topic_of, parts, findings)
+        got = collect(parts)
+        return {t: got[t]._replace(findings=findings[t]) for t in topics}
+
+
+def make_source(fmt: str, paths: Sequence[Path], conns: Sequence[ConnInfo], spans: Sequence[tuple[int, int]],
+                findings: Sequence[Finding], backend: Callable[[dict[str, list[Any]]], Backend]) -> RawSource:
+    """The :class:`RawSource` of merged connections: ``spans`` are the (start, end) log times of non-empty files,
+    ``backend(keys)`` builds the back end from the connection keys of every topic."""
+    channels, keys, more = merge_channels(conns)
+    return RawSource(format=fmt, paths=tuple(paths), channels=channels,
+                     start_ns=min((s for s, _ in spans), default=0), end_ns=max((e for _, e in spans), default=0),
+                     findings=tuple(findings) + tuple(more), _backend=backend(keys))

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fieldkit.io.readers._buffers import gather_spans, spread
+
 __all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary",
            "footer_summary_start",
            "chunk_records", "messages_in", "index_entries", "batch_index", "locate", "parse_schema",
@@ -315,8 +317,6 @@ def index_entries(buf: memoryview, chunk: ChunkRef, cid: int) -> tuple[np.ndarra
 
 def batch_index(arr: np.ndarray, chunks: list[ChunkRef], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Log times, absolute record offsets and chunk ends of channel ``cid`` in many uncompressed chunks at once."""
-    from fieldkit.io.readers._common import gather_spans
-
     ats = np.asarray([c.index_offsets[cid] for c in chunks], np.int64)
     if np.any(ats + 15 > len(arr)):
         raise McapFormatError("message index past the end of the file")
@@ -328,8 +328,8 @@ def batch_index(arr: np.ndarray, chunks: list[ChunkRef], cid: int) -> tuple[np.n
         raise McapFormatError("message index records do not match the chunk index")
     entries = gather_spans(arr, ats + 15, nbytes).view("<u8").reshape(-1, 2).astype(np.int64)
     counts = nbytes // 16
-    base = np.repeat(np.asarray([c.records_offset for c in chunks], np.int64), counts)
-    ends = np.repeat(np.asarray([c.records_offset + c.compressed_size for c in chunks], np.int64), counts)
+    base = spread([c.records_offset for c in chunks], counts)
+    ends = spread([c.records_offset + c.compressed_size for c in chunks], counts)
     return entries[:, 0], entries[:, 1] + base, ends
 
 

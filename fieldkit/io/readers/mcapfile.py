@@ -16,14 +16,14 @@ compression is bad is skipped with a ``corrupt_chunk`` finding.
 
 from __future__ import annotations
 
-import mmap
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from fieldkit.errors import RecordingError
-from fieldkit.io.readers._common import ConnInfo, collect, merge_channels, prefetch
+from fieldkit.io.findings import Finding
+from fieldkit.io.readers._buffers import READ_AHEAD, map_file, prefetch
+from fieldkit.io.readers._common import ConnInfo, FileBackend, IndexedFormat, make_source, read_indexed
 from fieldkit.io.readers.mcap_records import (
     MAGIC,
     ChunkRef,
@@ -35,143 +35,90 @@ from fieldkit.io.readers.mcap_records import (
     locate,
 )
 from fieldkit.io.readers.payloads import Payloads
-from fieldkit.io.readers.source import EXPECTED, RawSource, TopicData
-from fieldkit.io.findings import Finding
 from fieldkit.io.readers.salvage import index_mcap
+from fieldkit.io.readers.source import RawSource
 
 __all__ = ["open_mcap"]
 
-_PAGE = 4096  # bytes read ahead from the start of a wanted message record (most analysis messages are smaller)
-_MERGE_GAP = 32 << 10  # read-ahead requests closer than this are merged
 _SCHEMA_FORMATS = {"ros2msg": "msg", "ros1msg": "msg", "ros2idl": "idl", "jsonschema": "jsonschema"}
 
 
-def _encoding(enc: str) -> str:
-    return enc.lower()
-
-
 def _map(path: Path) -> memoryview:
-    try:
-        with path.open("rb") as fh:
-            if fh.seek(0, 2) == 0:
-                raise RecordingError(f"{path} is empty (0 bytes); {EXPECTED}")
-            mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
-    except OSError as err:
-        raise RecordingError(f"{path}: cannot be read ({err.strerror}); {EXPECTED}") from None
-    buf = memoryview(mm)
-    if bytes(buf[:8]) != MAGIC:
-        raise RecordingError(f"{path} is not an MCAP file (it does not start with the MCAP magic bytes); {EXPECTED}")
-    return buf
+    return map_file(path, MAGIC, "is not an MCAP file (it does not start with the MCAP magic bytes)")
 
 
-class _McapBackend:
-    def __init__(self, paths: Sequence[Path], summaries: list[Summary], keys: dict[str, list[object]],
-                 verify_crc: bool) -> None:
-        self.paths = list(paths)
-        self.summaries = summaries
-        self.keys = keys
+class _McapChunks(IndexedFormat):
+    """MCAP chunks for :func:`~fieldkit.io.readers._common.read_indexed`.
+
+    Compressed chunks are decompressed and CRC-checked one by one; the CRC of an
+    uncompressed indexed chunk is checked only with ``verify_crc``, which reads every
+    byte of those chunks.
+    """
+
+    errors = (McapFormatError,)
+
+    def __init__(self, verify_crc: bool) -> None:
         self.verify_crc = verify_crc
 
-    def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
-        parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
-        findings: dict[str, list[Finding]] = {t: [] for t in topics}
-        for i, (path, summ) in enumerate(zip(self.paths, self.summaries)):
-            topic_of = {cid: t for t in topics for (fi, cid) in self.keys[t] if fi == i}
-            if topic_of:
-                _read_file(path, summ, topic_of, self.verify_crc, parts, findings)
-        got = collect(parts)
-        return {t: got[t]._replace(findings=findings[t]) for t in topics}
+    def ids(self, chunk: ChunkRef) -> set[int]:
+        return chunk.channel_ids
+
+    def is_mapped(self, chunk: ChunkRef) -> bool:
+        return not chunk.compression and chunk.table is None
+
+    def indexes(self, chunk: ChunkRef, cid: int) -> bool:
+        return cid in chunk.index_offsets
+
+    def span(self, chunk: ChunkRef) -> tuple[int, int]:
+        return chunk.records_offset, chunk.records_offset + chunk.compressed_size
+
+    def where(self, chunk: ChunkRef) -> str:
+        return f"chunk at byte {chunk.records_offset} (log time {chunk.start_time}..{chunk.end_time} ns)"
+
+    def records(self, buf: memoryview, chunk: ChunkRef) -> bytes | memoryview:
+        return chunk_records(buf, chunk, verify=True)
+
+    def entries(self, buf: memoryview, chunk: ChunkRef, cid: int) -> tuple[np.ndarray, np.ndarray]:
+        return index_entries(buf, chunk, cid)
+
+    def batch(self, arr: np.ndarray, chunks: list[ChunkRef], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return batch_index(arr, chunks, cid)
+
+    def locate(self, arr: np.ndarray, rec: np.ndarray, cid: int, ends: np.ndarray | int
+               ) -> tuple[np.ndarray, np.ndarray]:
+        return locate(arr, rec, cid, ends)
+
+    def whole_read(self, chunk: ChunkRef) -> bool:
+        return self.verify_crc or not self.is_mapped(chunk)
+
+    def check_mapped(self, buf: memoryview, chunk: ChunkRef) -> None:
+        if chunk.records_offset + chunk.compressed_size > len(buf):
+            raise McapFormatError("chunk runs past the end of the file")
+        if self.verify_crc:
+            chunk_records(buf, chunk, verify=True)
+
+    def prefetch_index(self, buf: memoryview, chunks: list[ChunkRef], topic_of: dict[int, str]) -> None:
+        at = np.asarray([c.index_offsets[cid] for c in chunks for cid in topic_of if cid in c.index_offsets], np.int64)
+        prefetch(buf, at, at + READ_AHEAD)  # message index records first: they say which pages hold the messages
 
 
-def _skip(findings: dict[str, list[Finding]], topic: str, path: Path, chunk: ChunkRef, err: Exception) -> None:
-    findings[topic].append(Finding("warning", "corrupt_chunk", topic,
-                                   f"{path.name}: chunk at byte {chunk.records_offset} (log time {chunk.start_time}.."
-                                   f"{chunk.end_time} ns) skipped: {err}"))
+class _McapBackend(FileBackend):
+    def __init__(self, paths: Sequence[Path], summaries: list[Summary], keys: dict[str, list[object]],
+                 verify_crc: bool) -> None:
+        super().__init__(list(zip(paths, summaries)), keys)
+        self.chunks = _McapChunks(verify_crc)
 
-
-def _read_file(path: Path, summ: Summary, topic_of: dict[int, str], verify_crc: bool,
-               parts: dict[str, list], findings: dict[str, list[Finding]]) -> None:
-    """Append the wanted channels' (times, payloads) of one file to ``parts``.
-
-    Compressed chunks are decompressed (and CRC-checked) one by one. Messages in
-    uncompressed indexed chunks are located for the whole file at once, as offsets
-    into the memory map, so their chunks' other bytes are never touched (their CRC is
-    checked only with ``verify_crc``, which reads every byte of those chunks).
-    """
-    buf = _map(path)
-    arr = np.frombuffer(buf, np.uint8)
-    wanted = [c for c in summ.chunks if c.channel_ids & topic_of.keys()]
-    whole = [c for c in wanted if c.compression or c.table is not None or verify_crc]
-    prefetch(buf, [c.records_offset for c in whole], [c.records_offset + c.compressed_size for c in whole])
-    at = np.asarray([c.index_offsets[cid] for c in wanted if not (c.compression or c.table is not None)
-                     for cid in topic_of if cid in c.index_offsets], np.int64)
-    prefetch(buf, at, at + _PAGE)  # message index records first: they say which pages hold the messages
-    mapped: dict[int, list[ChunkRef]] = {cid: [] for cid in topic_of}
-    for chunk in summ.chunks:
-        ids = sorted(chunk.channel_ids & topic_of.keys())
-        if not ids:
-            continue
-        try:
-            if not chunk.compression and chunk.table is None:
-                if chunk.records_offset + chunk.compressed_size > len(buf):
-                    raise McapFormatError("chunk runs past the end of the file")
-                if verify_crc:
-                    chunk_records(buf, chunk, verify=True)
-                for cid in ids:
-                    if cid in chunk.index_offsets:
-                        mapped[cid].append(chunk)
-                continue
-            records = chunk_records(buf, chunk, verify=True)
-            view, carr = memoryview(records), np.frombuffer(records, np.uint8)
-            for cid in ids:
-                if chunk.table is not None:
-                    sel = chunk.table[0] == cid
-                    times, offs, lens = chunk.table[1][sel], chunk.table[2][sel], chunk.table[3][sel]
-                else:
-                    times, rec = index_entries(buf, chunk, cid)
-                    offs, lens = locate(carr, rec, cid, len(carr))
-                parts[topic_of[cid]].append((times, Payloads.spans(view, offs, lens)))
-        except McapFormatError as err:
-            for cid in ids:
-                _skip(findings, topic_of[cid], path, chunk, err)
-    first: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    for cid, chunks in mapped.items():
-        if chunks:
-            try:
-                first[cid] = batch_index(arr, chunks, cid)
-            except McapFormatError:
-                pass  # found and reported chunk by chunk below
-    if first:
-        rec = np.concatenate([f[1] for f in first.values()])
-        prefetch(buf, rec, rec + _PAGE, gap=_MERGE_GAP)  # only the pages of the wanted messages
-    for cid, chunks in mapped.items():
-        while chunks:
-            try:
-                times, rec, ends = first.pop(cid) if cid in first else batch_index(arr, chunks, cid)
-                offs, lens = locate(arr, rec, cid, ends)
-            except McapFormatError:
-                kept = []
-                for chunk in chunks:  # find the damaged chunk(s)
-                    try:
-                        times, rec = index_entries(buf, chunk, cid)
-                        locate(arr, rec + chunk.records_offset, cid, chunk.records_offset + chunk.compressed_size)
-                        kept.append(chunk)
-                    except McapFormatError as err:
-                        _skip(findings, topic_of[cid], path, chunk, err)
-                if len(kept) == len(chunks):  # no single chunk is at fault: report instead of guessing
-                    for chunk in chunks:
-                        _skip(findings, topic_of[cid], path, chunk, McapFormatError("inconsistent message index"))
-                    break
-                chunks = kept
-                continue
-            parts[topic_of[cid]].append((times, Payloads.spans(buf, offs, lens)))
-            break
-    if summ.loose is not None:
-        cids, times, offs, lens = summ.loose
-        for cid, topic in topic_of.items():
-            sel = cids == cid
-            if sel.any():
-                parts[topic].append((times[sel], Payloads.spans(buf, offs[sel], lens[sel])))
+    def read_file(self, file: tuple[Path, Summary], topic_of: dict[int, str], parts: dict[str, list],
+                  findings: dict[str, list[Finding]]) -> None:
+        path, summ = file
+        buf = _map(path)
+        read_indexed(self.chunks, buf, summ.chunks, topic_of, path.name, parts, findings)
+        if summ.loose is not None:
+            cids, times, offs, lens = summ.loose
+            for cid, topic in topic_of.items():
+                sel = cids == cid
+                if sel.any():
+                    parts[topic].append((times[sel], Payloads.spans(buf, offs[sel], lens[sel])))
 
 
 def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False) -> RawSource:
@@ -183,7 +130,7 @@ def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False
     conns: list[ConnInfo] = []
     summaries: list[Summary] = []
     findings: list[Finding] = []
-    starts, ends = [], []
+    spans: list[tuple[int, int]] = []
     for i, path in enumerate(paths):
         buf = _map(path)
         summ, more = index_mcap(path, buf)
@@ -194,13 +141,10 @@ def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False
             text = schema.data.decode("utf-8", "replace") if schema else ""
             sfmt = _SCHEMA_FORMATS.get(schema.encoding, schema.encoding) if schema else ""
             name = schema.name if schema else ""
-            conns.append(ConnInfo((i, cid), ch.topic, name, _encoding(ch.message_encoding), text, sfmt,
+            conns.append(ConnInfo((i, cid), ch.topic, name, ch.message_encoding.lower(), text, sfmt,
                                   int(summ.counts.get(cid, 0))))
         if sum(summ.counts.values()):
-            starts.append(summ.start_time)
-            ends.append(summ.end_time)
+            spans.append((summ.start_time, summ.end_time))
         del buf
-    channels, keys, more = merge_channels(conns)
-    return RawSource(format=fmt, paths=tuple(paths), channels=channels,
-                     start_ns=min(starts, default=0), end_ns=max(ends, default=0),
-                     findings=tuple(findings + more), _backend=_McapBackend(paths, summaries, keys, verify_crc))
+    return make_source(fmt, paths, conns, spans, findings,
+                       lambda keys: _McapBackend(paths, summaries, keys, verify_crc))

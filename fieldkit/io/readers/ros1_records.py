@@ -12,10 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fieldkit.io.readers._buffers import gather_spans, spread
+
 __all__ = ["MAGIC", "BagError", "Conn", "Chunk", "read_fields", "read_record", "record_op", "u32_field",
            "time_field", "read_connection", "decompress_chunk", "chunk_messages", "locate_messages",
            "index_entries", "same_layout_fields", "gather_u32", "OP_MSG", "OP_BAG_HEADER", "OP_INDEX", "OP_CHUNK",
-           "OP_CHUNK_INFO", "OP_CONNECTION"]
+           "OP_CHUNK_INFO", "OP_CONNECTION", "batch_entries"]
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MSG, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
@@ -226,3 +228,13 @@ def same_layout_fields(arr: np.ndarray, starts: np.ndarray) -> dict[str, np.ndar
 def gather_u32(arr: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Little-endian uint32 at every offset ``at`` of ``arr`` (as int64)."""
     return arr[np.asarray(at, np.int64)[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
+
+
+def batch_entries(arr: np.ndarray, chunks: list[Chunk], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times, absolute record offsets and chunk ends of connection ``cid`` over many uncompressed chunks."""
+    at = np.asarray([ch.index[cid][0] for ch in chunks], np.int64)
+    n = np.asarray([ch.index[cid][1] for ch in chunks], np.int64)
+    e = gather_spans(arr, at, 12 * n).view("<u4").reshape(-1, 3).astype(np.int64)
+    base = spread([ch.data for ch in chunks], n)
+    ends = spread([ch.data + ch.length for ch in chunks], n)
+    return e[:, 0] * 1_000_000_000 + e[:, 1], e[:, 2] + base, ends

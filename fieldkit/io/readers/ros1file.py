@@ -14,7 +14,6 @@ skipped with a ``corrupt_chunk`` finding.
 
 from __future__ import annotations
 
-import mmap
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -22,17 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldkit.errors import RecordingError
-from fieldkit.io.readers._common import (
-    ConnInfo,
-    collect,
-    gather_spans,
-    merge_channels,
-    prefetch,
-)
-from fieldkit.io.readers.payloads import Payloads
-from fieldkit.io.readers.source import EXPECTED, RawSource, TopicData
 from fieldkit.io.findings import Finding
+from fieldkit.io.readers._buffers import READ_AHEAD, map_file, prefetch
+from fieldkit.io.readers._common import ConnInfo, FileBackend, IndexedFormat, make_source, read_indexed
 from fieldkit.io.readers.ros1_records import (
     MAGIC,
     OP_BAG_HEADER,
@@ -42,6 +33,7 @@ from fieldkit.io.readers.ros1_records import (
     OP_INDEX,
     BagError,
     Chunk,
+    batch_entries,
     Conn,
     decompress_chunk,
     gather_u32,
@@ -55,12 +47,11 @@ from fieldkit.io.readers.ros1_records import (
     u32_field,
 )
 from fieldkit.io.readers.salvage import ros1_recovered, scan_ros1
+from fieldkit.io.readers.source import RawSource
 
 __all__ = ["open_ros1", "MAGIC"]
 
 _U32 = struct.Struct("<I")
-_PAGE = 4096  # bytes read ahead from the start of a wanted message record (most analysis messages are smaller)
-_MERGE_GAP = 32 << 10  # read-ahead requests closer than this are merged
 
 @dataclass
 class _Bag:
@@ -71,17 +62,7 @@ class _Bag:
 
 
 def _map(path: Path) -> memoryview:
-    try:
-        with path.open("rb") as fh:
-            if fh.seek(0, 2) == 0:
-                raise RecordingError(f"{path} is empty (0 bytes); {EXPECTED}")
-            buf = memoryview(mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ))
-    except OSError as err:
-        raise RecordingError(f"{path}: cannot be read ({err.strerror}); {EXPECTED}") from None
-    if bytes(buf[:len(MAGIC)]) != MAGIC:
-        raise RecordingError(f"{path} is not a ROS1 bag (format 2.0) (it does not start with '#ROSBAG V2.0'); "
-                             f"{EXPECTED}")
-    return buf
+    return map_file(path, MAGIC, "is not a ROS1 bag (format 2.0) (it does not start with '#ROSBAG V2.0')")
 
 
 def _record_starts(buf: memoryview, pos: int) -> list[int]:
@@ -177,7 +158,7 @@ def _chunk_layouts_fast(buf: memoryview, chunks: list[Chunk]) -> bool:
     arr = np.frombuffer(buf, np.uint8)
     size = len(arr)
     pos = np.asarray([ch.pos for ch in chunks], np.int64)
-    prefetch(buf, pos, pos + _PAGE)  # one page per chunk header, read in parallel
+    prefetch(buf, pos, pos + READ_AHEAD)  # one page per chunk header, read in parallel
     f = same_layout_fields(arr, pos)
     if f is None or not {"op", "compression", "size"} <= f.keys() or f["op"].shape[1] != 1 \
             or f["size"].shape[1] != 4 or np.any(f["op"][:, 0] != OP_CHUNK):
@@ -254,94 +235,46 @@ def _open_bag(path: Path) -> _Bag:
     return _Bag(path, conns, chunks, findings)
 
 
-class _Ros1Backend:
-    def __init__(self, bags: list[_Bag], keys: dict[str, list[object]]) -> None:
-        self.bags = bags
-        self.keys = keys
+class _Ros1Chunks(IndexedFormat):
+    """ROS1 chunks for :func:`~fieldkit.io.readers._common.read_indexed` (bz2/lz4 chunks are read whole)."""
 
-    def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
-        parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
-        findings: dict[str, list[Finding]] = {t: [] for t in topics}
-        for i, bag in enumerate(self.bags):
-            topic_of = {cid: t for t in topics for (fi, cid) in self.keys[t] if fi == i}
-            if topic_of:
-                _read_bag(bag, topic_of, parts, findings)
-        got = collect(parts)
-        return {t: got[t]._replace(findings=findings[t]) for t in topics}
+    errors = (BagError, KeyError)
 
+    def ids(self, chunk: Chunk) -> set[int]:
+        return set(chunk.counts)
 
-def _skip(findings: dict[str, list[Finding]], topic: str, bag: _Bag, ch: Chunk, err: Exception) -> None:
-    findings[topic].append(Finding("warning", "corrupt_chunk", topic,
-                                   f"{bag.path.name}: chunk at byte {ch.pos} skipped: {err}"))
+    def is_mapped(self, chunk: Chunk) -> bool:
+        return chunk.compression == "none" and chunk.table is None
 
+    def indexes(self, chunk: Chunk, cid: int) -> bool:
+        return cid in chunk.index
 
-def _read_bag(bag: _Bag, topic_of: dict[int, str], parts: dict[str, list], findings: dict[str, list[Finding]]) -> None:
-    """Append the wanted connections' (times, payloads) of one bag to ``parts``.
+    def span(self, chunk: Chunk) -> tuple[int, int]:
+        return chunk.data, chunk.data + chunk.length
 
-    Compressed chunks are decompressed one by one; messages of uncompressed chunks are
-    located for the whole bag at once as offsets into the memory map, so the other
-    topics' bytes are never touched.
-    """
-    buf = _map(bag.path)
-    arr = np.frombuffer(buf, np.uint8)
-    whole = [ch for ch in bag.chunks if set(ch.counts) & topic_of.keys() and (ch.compression != "none"
-                                                                              or ch.table is not None)]
-    prefetch(buf, [ch.data for ch in whole], [ch.data + ch.length for ch in whole])
-    mapped: dict[int, list[Chunk]] = {cid: [] for cid in topic_of}
-    for ch in bag.chunks:
-        ids = sorted(set(ch.counts) & topic_of.keys())
-        if not ids:
-            continue
-        if ch.compression == "none" and ch.table is None:
-            for cid in ids:
-                if cid in ch.index:
-                    mapped[cid].append(ch)
-            continue
-        try:
-            records = decompress_chunk(buf, ch)
-            view, carr = memoryview(records), np.frombuffer(records, np.uint8)
-            for cid in ids:
-                if ch.table is not None:
-                    sel = ch.table[0] == cid
-                    times, offs, lens = ch.table[1][sel], ch.table[2][sel], ch.table[3][sel]
-                else:
-                    times, rec = index_entries(buf, *ch.index[cid])
-                    offs, lens = locate_messages(carr, rec, len(carr))
-                parts[topic_of[cid]].append((times, Payloads.spans(view, offs, lens)))
-        except (BagError, KeyError) as err:
-            for cid in ids:
-                _skip(findings, topic_of[cid], bag, ch, err)
-    first = {cid: _batch_entries(arr, chunks, cid) for cid, chunks in mapped.items() if chunks}
-    if first:
-        rec = np.concatenate([f[1] for f in first.values()])
-        prefetch(buf, rec, rec + _PAGE, gap=_MERGE_GAP)  # only the pages of the wanted messages
-    for cid, chunks in mapped.items():
-        while chunks:
-            times, rec, ends = first.pop(cid) if cid in first else _batch_entries(arr, chunks, cid)
-            try:
-                offs, lens = locate_messages(arr, rec, ends)
-            except BagError:
-                kept = []
-                for ch in chunks:  # find the damaged chunk(s)
-                    try:
-                        locate_messages(arr, index_entries(buf, *ch.index[cid])[1] + ch.data, ch.data + ch.length)
-                        kept.append(ch)
-                    except BagError as err:
-                        _skip(findings, topic_of[cid], bag, ch, err)
-                chunks = kept
-                continue
-            parts[topic_of[cid]].append((times, Payloads.spans(buf, offs, lens)))
-            break
+    def where(self, chunk: Chunk) -> str:
+        return f"chunk at byte {chunk.pos}"
+
+    def records(self, buf: memoryview, chunk: Chunk) -> bytes | memoryview:
+        return decompress_chunk(buf, chunk)
+
+    def entries(self, buf: memoryview, chunk: Chunk, cid: int) -> tuple[np.ndarray, np.ndarray]:
+        return index_entries(buf, *chunk.index[cid])
+
+    def batch(self, arr: np.ndarray, chunks: list[Chunk], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return batch_entries(arr, chunks, cid)
+
+    def locate(self, arr: np.ndarray, rec: np.ndarray, cid: int, ends: np.ndarray | int
+               ) -> tuple[np.ndarray, np.ndarray]:
+        return locate_messages(arr, rec, ends)
 
 
-def _batch_entries(arr: np.ndarray, chunks: list[Chunk], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Times, absolute record offsets and chunk ends of connection ``cid`` over many uncompressed chunks."""
-    at = np.asarray([ch.index[cid][0] for ch in chunks], np.int64)
-    n = np.asarray([ch.index[cid][1] for ch in chunks], np.int64)
-    e = gather_spans(arr, at, 12 * n).view("<u4").reshape(-1, 3).astype(np.int64)
-    base = np.repeat(np.asarray([ch.data for ch in chunks], np.int64), n)
-    ends = np.repeat(np.asarray([ch.data + ch.length for ch in chunks], np.int64), n)
-    return e[:, 0] * 1_000_000_000 + e[:, 1], e[:, 2] + base, ends
+class _Ros1Backend(FileBackend):
+    _chunks = _Ros1Chunks()
+
+    def read_file(self, file: _Bag, topic_of: dict[int, str], parts: dict[str, list],
+                  findings: dict[str, list[Finding]]) -> None:
+        read_indexed(self._chunks, _map(file.path), file.chunks, topic_of, file.path.name, parts, findings)
 
 
 def open_ros1(paths: Sequence[Path], fmt: str = "ros1", verify_crc: bool = False) -> RawSource:
@@ -352,7 +285,7 @@ def open_ros1(paths: Sequence[Path], fmt: str = "ros1", verify_crc: bool = False
     """
     bags = [_open_bag(p) for p in paths]
     conns: list[ConnInfo] = []
-    starts, ends = [], []
+    spans: list[tuple[int, int]] = []
     findings: list[Finding] = []
     for i, bag in enumerate(bags):
         findings.extend(bag.findings)
@@ -364,8 +297,5 @@ def open_ros1(paths: Sequence[Path], fmt: str = "ros1", verify_crc: bool = False
             conns.append(ConnInfo((i, c.id), c.topic, c.msgtype, "ros1", c.msgdef, "msg" if c.msgdef else "",
                                   counts.get(c.id, 0)))
         if bag.chunks:
-            starts.append(min(ch.start for ch in bag.chunks))
-            ends.append(max(ch.end for ch in bag.chunks))
-    channels, keys, more = merge_channels(conns)
-    return RawSource(format="ros1", paths=tuple(paths), channels=channels, start_ns=min(starts, default=0),
-                     end_ns=max(ends, default=0), findings=tuple(findings + more), _backend=_Ros1Backend(bags, keys))
+            spans.append((min(ch.start for ch in bag.chunks), max(ch.end for ch in bag.chunks)))
+    return make_source("ros1", paths, conns, spans, findings, lambda keys: _Ros1Backend(bags, keys))

@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.readers._common import ConnInfo, collect
-from fieldkit.io.readers.source import EXPECTED, TopicData
 from fieldkit.io.findings import Finding
+from fieldkit.io.readers._common import ConnInfo, FileBackend
+from fieldkit.io.readers.source import EXPECTED, TopicData
 
 __all__ = ["DbFile", "open_db", "SqliteBackend"]
 
@@ -292,21 +292,11 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, TopicData]:
     return {t: TopicData(np.asarray(ts, np.int64), ps, findings[t]) for t, (ts, ps) in acc.items()}
 
 
-class SqliteBackend:
-    """:class:`~fieldkit.io.readers.raw.RawSource` backend over one or several ``.db3`` files."""
+class SqliteBackend(FileBackend):
+    """:class:`~fieldkit.io.readers.source.RawSource` backend over one or several ``.db3`` files."""
 
-    def __init__(self, dbs: Sequence[DbFile], keys: dict[str, list[object]]) -> None:
-        self.dbs = list(dbs)
-        self.keys = keys
-
-    def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
-        parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
-        findings: dict[str, list[Finding]] = {t: [] for t in topics}
-        for i, db in enumerate(self.dbs):
-            ids = {tid: t for t in topics for (fi, tid) in self.keys[t] if fi == i}
-            if ids:
-                for topic, (times, payloads, more) in _read(db, ids).items():
-                    parts[topic].append((times, payloads))
-                    findings[topic].extend(more)
-        got = collect(parts)
-        return {t: got[t]._replace(findings=findings[t]) for t in topics}
+    def read_file(self, file: DbFile, topic_of: dict[int, str], parts: dict[str, list],
+                  findings: dict[str, list[Finding]]) -> None:
+        for topic, (times, payloads, more) in _read(file, topic_of).items():
+            parts[topic].append((times, payloads))
+            findings[topic].extend(more)

@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.readers._common import ConnInfo, merge_channels
-from fieldkit.io.readers.source import EXPECTED, RawSource, TopicData
 from fieldkit.io.findings import Finding
+from fieldkit.io.readers._common import ConnInfo, make_source
+from fieldkit.io.readers.source import EXPECTED, RawSource, TopicData
 
 __all__ = ["open_rosbag2", "storage_of", "read_metadata"]
 
@@ -149,16 +149,12 @@ def _open_storage(paths: Sequence[Path], fmt: str, verify_crc: bool, info: dict[
 
     conns: list[ConnInfo] = []
     dbs = []
-    starts, ends = [], []
+    spans: list[tuple[int, int]] = []
     for i, path in enumerate(files):
         db, c, lo, hi, more = open_db(path, i)
         dbs.append(db)
         conns.extend(c)
         findings.extend(more)
         if any(x.count for x in c):
-            starts.append(lo)
-            ends.append(hi)
-    channels, keys, more = merge_channels(conns)
-    return RawSource(format=fmt, paths=shown, channels=channels, start_ns=min(starts, default=0),
-                     end_ns=max(ends, default=0), findings=tuple(findings + more),
-                     _backend=SqliteBackend(dbs, keys))
+            spans.append((lo, hi))
+    return make_source(fmt, shown, conns, spans, findings, lambda keys: SqliteBackend(dbs, keys))
