@@ -9,23 +9,20 @@ from typing import Optional
 import typer
 
 from fieldkit.cli.app import app
+from fieldkit.cli.common import role_options
 
 
 @app.command("import")
+@role_options("odom", "pose", "twist", "thrust", "reference", "imu")
 def import_(
     paths: list[Path] = typer.Argument(..., help="A ROS1 .bag (or split parts), a rosbag2 directory or .mcap file(s)."),
     out: Path = typer.Option(..., "--out", help="Output directory (created; may hold an earlier import only)."),
     mapping: Optional[Path] = typer.Option(None, "--mapping", help="Topic mapping TOML (see README)."),
-    odom: Optional[str] = typer.Option(None, "--odom", help="nav_msgs/Odometry topic of the vessel state."),
-    pose: Optional[str] = typer.Option(None, "--pose", help="PoseStamped / PoseWithCovarianceStamped topic."),
-    twist: Optional[str] = typer.Option(None, "--twist", help="TwistStamped topic (body-frame velocities)."),
-    thrust: Optional[str] = typer.Option(None, "--thrust", help="Float32/Float64MultiArray topic of f1..f4 [N]."),
-    reference: Optional[str] = typer.Option(None, "--reference", help="Reference Odometry / PoseStamped topic."),
-    imu: Optional[str] = typer.Option(None, "--imu", help="sensor_msgs/Imu topic."),
     rate: Optional[float] = typer.Option(None, "--rate", help="Rate of aligned.parquet [Hz] (default: the state's)."),
     max_gap: Optional[float] = typer.Option(None, "--max-gap", help="Longest hole bridged in aligned.parquet [s] "
                                             "(default: 3 sample intervals, at least 0.5 s)."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+    roles: dict[str, str | None] | None = None,
 ) -> None:
     """Import a recording into aligned tables (internal frame) with a data-quality audit."""
     from fieldkit.cli.common import print_json, topic_mapping
@@ -35,8 +32,7 @@ def import_(
 
     if rate is not None and not rate > 0:
         raise ConfigError(f"--rate must be positive, got {rate}")
-    roles = topic_mapping(mapping, odom=odom, pose=pose, twist=twist, thrust=thrust, reference=reference, imu=imu)
-    rec = open_recording(paths, roles)
+    rec = open_recording(paths, topic_mapping(mapping, **(roles or {})))
     for line in rec.meta.get("mapping_description", ()):  # the roles used (guessed or mapped) and notes
         print(f"fieldkit: {line}", file=sys.stderr)
     summary = export_tables(rec, out, rate, max_gap)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Optional
 
@@ -9,7 +10,7 @@ import typer
 
 from fieldkit.cli.app import app
 
-FORMATS = ("rosbag2-mcap", "rosbag2-sqlite3", "ros1", "mcap")
+from fieldkit.io.layout import FORMATS
 
 
 @app.command()
@@ -22,7 +23,7 @@ def simulate(
     duration: Optional[float] = typer.Option(None, help="Run length [s] (default: the scenario's)."),
     params: Optional[Path] = typer.Option(None, help="Vessel parameters TOML ([vessel] table)."),
     out: Optional[Path] = typer.Option(None, help="Write the run as a recording here."),
-    format: str = typer.Option("rosbag2-mcap", "--format", help="rosbag2-mcap | rosbag2-sqlite3 | ros1 | mcap"),
+    format: str = typer.Option("rosbag2-mcap", "--format", help=" | ".join(FORMATS)),
     odom_noise: bool = typer.Option(True, help="SLAM-like noise on the logged odometry."),
     solver: str = typer.Option("rti", help="NMPC solver: rti (real-time iteration) | converged (IPOPT)."),
     controller_config: Optional[Path] = typer.Option(None, help="TOML with [nmpc] and/or [cbf] settings."),
@@ -30,11 +31,14 @@ def simulate(
 ) -> None:
     """Simulate a river run of the vessel and report MAE and control effort."""
     from fieldkit.cli.common import check_writable, print_json, progress_after
+    from fieldkit.control.registry import make_controller
     from fieldkit.errors import ConfigError
     from fieldkit.metrics import tracking_metrics
     from fieldkit.model.params import VesselParams
     from fieldkit.sim import get_scenario, simulate as run_simulation
 
+    if disturbance_scale is not None and not (math.isfinite(disturbance_scale) and disturbance_scale >= 0):
+        raise ConfigError(f"--disturbance-scale must be a finite number >= 0, got {disturbance_scale}")
     sc = get_scenario(scenario, disturbance_scale)
     if duration is not None and not duration > 0:
         raise ConfigError(f"--duration must be positive, got {duration}")
@@ -43,10 +47,8 @@ def simulate(
     if out is not None:
         check_writable(out)
     vessel = VesselParams.load(params) if params else VesselParams()
-    if sc.excitation:
-        from fieldkit.sim.excitation import ExcitationController
-
-        ctrl = ExcitationController(duration or sc.duration_s, seed=seed, params=vessel)
+    if sc.controller is not None:  # an open-loop scenario plays its own registered program
+        ctrl = make_controller(sc.controller, vessel, duration_s=duration or sc.duration_s, seed=seed)
     else:
         ctrl = _make(controller, vessel, solver, controller_config, sc)
     with progress_after(f"simulating {sc.name}", enabled=not json_out) as progress:

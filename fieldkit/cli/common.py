@@ -1,17 +1,37 @@
-"""Helpers shared by the commands: output checks, JSON printing, progress."""
+"""Helpers shared by the commands: output checks, JSON printing, progress, the role flags."""
 
 from __future__ import annotations
 
-import json
+import functools
+import inspect
 import os
 import sys
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import typer
 
 from fieldkit.errors import ConfigError
 
-__all__ = ["check_writable", "print_json", "progress_after", "topic_mapping"]
+if TYPE_CHECKING:
+    from fieldkit.io.mapping import TopicMapping
+
+__all__ = ["check_writable", "print_json", "progress_after", "topic_mapping", "role_options", "ROLE_FLAGS"]
+
+#: The role flags of the commands that read a recording: role -> help text (``--odom TOPIC`` ...).
+ROLE_FLAGS: dict[str, str] = {
+    "odom": "nav_msgs/Odometry topic of the vessel state.",
+    "pose": "PoseStamped / PoseWithCovarianceStamped topic.",
+    "twist": "TwistStamped topic (body-frame velocities).",
+    "thrust": "Float32/Float64MultiArray topic of f1..f4 [N].",
+    "reference": "Reference Odometry / PoseStamped topic.",
+    "imu": "sensor_msgs/Imu topic.",
+}
+
+_F = TypeVar("_F", bound=Callable[..., Any])
 
 
 def check_writable(path: Path) -> Path:
@@ -27,20 +47,22 @@ def check_writable(path: Path) -> Path:
     return path
 
 
-def print_json(obj) -> None:
-    json.dump(obj, sys.stdout, indent=2, allow_nan=False, default=float)
-    sys.stdout.write("\n")
+def print_json(obj: Any) -> None:
+    """Print ``obj`` as strict JSON (NaN/Inf as null, see :mod:`fieldkit.jsonutil`)."""
+    from fieldkit.jsonutil import dumps
+
+    sys.stdout.write(dumps(obj))
 
 
 @contextmanager
-def progress_after(description: str, delay_s: float = 1.0, enabled: bool = True):
+def progress_after(description: str, delay_s: float = 1.0, enabled: bool = True) -> Iterator[Callable[[float], None]]:
     """Yield a ``callback(fraction)`` that shows a progress bar once work has taken ``delay_s``.
 
     Only on an interactive terminal: piped or logged output stays clean.
     """
     enabled = enabled and sys.stderr.isatty()
     start = time.perf_counter()
-    state: dict = {}
+    state: dict[str, Any] = {}
 
     def callback(fraction: float) -> None:
         if not enabled:
@@ -64,9 +86,40 @@ def progress_after(description: str, delay_s: float = 1.0, enabled: bool = True)
             state["bar"].stop()
 
 
-def topic_mapping(path: Path | None = None, **roles: str | None):
+def topic_mapping(path: Path | None = None, **roles: str | None) -> TopicMapping:
     """The mapping file at ``path`` (or none) with single roles overridden by CLI flags (``odom=...``)."""
     from fieldkit.io.mapping import TopicMapping, load_mapping
 
     base = load_mapping(path) if path else TopicMapping()
     return base.with_overrides(**roles)
+
+
+def role_options(*roles: str) -> Callable[[_F], _F]:
+    """Add the ``--<role> TOPIC`` flags of :data:`ROLE_FLAGS` to a command, after its ``mapping`` option.
+
+    The decorated command takes a ``roles`` argument instead: ``{role: topic or None}``,
+    ready for :func:`topic_mapping`. One list of flags serves every command that reads a
+    recording, so their names and help stay the same.
+    """
+    unknown = [r for r in roles if r not in ROLE_FLAGS]
+    if unknown:
+        raise ValueError(f"no role flag for {unknown}")
+
+    def decorate(command: _F) -> _F:
+        sig = inspect.signature(command)
+        params = [p for p in sig.parameters.values() if p.name != "roles"]
+        flags = [inspect.Parameter(r, inspect.Parameter.KEYWORD_ONLY, annotation=str | None,
+                                   default=typer.Option(None, f"--{r}", help=ROLE_FLAGS[r])) for r in roles]
+        at = next((i + 1 for i, p in enumerate(params) if p.name == "mapping"), len(params))
+        params = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in params[:at]] + flags + [
+            p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in params[at:]]
+
+        @functools.wraps(command)
+        def wrapper(**kwargs: Any) -> Any:
+            picked = {r: kwargs.pop(r) for r in roles}
+            return command(**kwargs, roles=picked)
+
+        wrapper.__signature__ = sig.replace(parameters=params)  # type: ignore[attr-defined]
+        return wrapper  # type: ignore[return-value]
+
+    return decorate

@@ -6,20 +6,28 @@
 ``mpc-stiff``          the NMPC with position weights 100 (a strong, honest baseline)
 ``mpc-cbf``            ``mpc`` inside the robust HOCBF tube filter, unweighted QP norm (the paper)
 ``mpc-cbf-weighted``   the same filter with the acceleration-weighted norm, W ≈ diag(4, 4, 1, 1)
+``excitation``         open-loop identification excitation (options ``duration_s``, ``seed``)
 =====================  ==========================================================
+
+``excitation`` is not a tracking controller, so it is listed in :data:`OPEN_LOOP_NAMES`,
+not in :data:`CONTROLLER_NAMES` (the controllers a comparison runs).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from fieldkit.control.base import Controller
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
 
-__all__ = ["CONTROLLER_NAMES", "make_controller"]
+__all__ = ["CONTROLLER_NAMES", "OPEN_LOOP_NAMES", "make_controller"]
 
 CONTROLLER_NAMES: tuple[str, ...] = ("baseline", "mpc", "mpc-stiff", "mpc-cbf", "mpc-cbf-weighted")
+#: Registered controllers that ignore the state: thrust programs played open loop.
+OPEN_LOOP_NAMES: tuple[str, ...] = ("excitation",)
+_OPTIONS = {"cbf_norm": ("mpc-cbf", "mpc-cbf-weighted"), "duration_s": ("excitation",), "seed": ("excitation",)}
 
 
 def make_controller(name: str, params: VesselParams | None = None, *, solver: str | None = None,
@@ -36,18 +44,22 @@ def make_controller(name: str, params: VesselParams | None = None, *, solver: st
             ``w_bar`` and ``w_bar_yaw``): the robust margin of the scenario being run. Without
             it the CBF keeps its settings' w̄ (the paper scenario at scale 1).
         cache_dir: Cache of compiled solvers.
-        options: ``cbf_norm="unweighted"|"acceleration"`` for the CBF controllers.
+        options: ``cbf_norm="unweighted"|"acceleration"`` for the CBF controllers;
+            ``duration_s`` (required) and ``seed`` for ``excitation``.
     """
     params = params or VesselParams()
-    unknown = set(options) - {"cbf_norm"}
+    unknown = set(options) - set(_OPTIONS)
     if unknown:
         raise ConfigError(f"unknown controller option(s): {', '.join(sorted(unknown))}")
+    if name in OPEN_LOOP_NAMES:
+        return _open_loop(name, params, options)
     if name == "baseline":
         from fieldkit.control.baseline import BaselineController
 
         return BaselineController(params)
     if name not in CONTROLLER_NAMES:
-        raise ConfigError(f"unknown controller {name!r}; choose one of: {', '.join(CONTROLLER_NAMES)}")
+        raise ConfigError(f"unknown controller {name!r}; choose one of: "
+                          f"{', '.join(CONTROLLER_NAMES + OPEN_LOOP_NAMES)}")
     from fieldkit.control.cbf import CBFFilter, CBFSettings
     from fieldkit.control.nmpc import NMPCController
     from fieldkit.control.nmpc_settings import NMPCSettings, nmpc_preset
@@ -69,3 +81,16 @@ def make_controller(name: str, params: VesselParams | None = None, *, solver: st
     if "cbf_norm" in options:
         cbf = cbf.replace(norm=options["cbf_norm"])
     return CBFFilter(inner, params, cbf, name=name, cache_dir=cache_dir)
+
+
+def _open_loop(name: str, params: VesselParams, options: dict[str, Any]) -> Controller:
+    """The thrust program ``name`` (only ``excitation`` today) over ``duration_s`` seconds."""
+    from fieldkit.control.excitation import ExcitationController
+
+    wrong = sorted(k for k in options if name not in _OPTIONS[k])
+    if wrong:
+        raise ConfigError(f"controller option(s) {', '.join(wrong)} do not apply to {name!r}")
+    duration = options.get("duration_s")
+    if duration is None or not float(duration) > 0:
+        raise ConfigError(f"the {name!r} controller needs a positive duration_s, got {duration!r}")
+    return ExcitationController(float(duration), seed=int(options.get("seed", 0)), params=params)

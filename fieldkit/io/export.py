@@ -1,22 +1,29 @@
-"""Write an imported recording as analysis tables: the ``fieldkit import`` output.
+"""Write an imported recording as analysis tables (the ``fieldkit import`` output), and read them back.
 
 ``DIR/aligned.parquet`` (:meth:`Recording.aligned`), one parquet per role
 table (``state.parquet``, ``thrust.parquet``, ...; index ``t_s``), and
 ``DIR/audit.json`` (format, mapping used, per-topic audit numbers, findings).
+:func:`read_aligned` turns an aligned table back into a :class:`Recording`,
+and :func:`open_recording_or_aligned` accepts either a recording or an import.
 """
 
 from __future__ import annotations
 
-import json
-import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fieldkit.errors import ConfigError, RecordingError
+from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.io.recording import Recording
+from fieldkit.io.store import atomic_parquet, atomic_write_text
+from fieldkit.jsonutil import dumps
 
-__all__ = ["ExportSummary", "export_tables", "OUTPUT_FILES"]
+if TYPE_CHECKING:
+    from fieldkit.io.mapping import TopicMapping
+
+__all__ = ["ExportSummary", "export_tables", "read_aligned", "open_recording_or_aligned", "OUTPUT_FILES"]
 
 _ROLE_FILES = ("state", "thrust", "reference", "imu", "disturbance", "controller", "gps")
 OUTPUT_FILES: tuple[str, ...] = ("aligned.parquet", "audit.json") + tuple(f"{r}.parquet" for r in _ROLE_FILES)
@@ -57,16 +64,6 @@ def _prepare(out_dir: Path) -> None:
         raise ConfigError(f"cannot create {out_dir}: {err.strerror or err}") from None
 
 
-def _json_safe(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj
-
-
 def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = None,
                   max_gap_s: float | None = None) -> ExportSummary:
     """Write the aligned table, the role tables and the audit of ``rec`` into ``out_dir``.
@@ -81,19 +78,63 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     files = []
     for role in _ROLE_FILES:
         if rec.has(role):
-            rec.table(role).to_parquet(out_dir / f"{role}.parquet")
+            atomic_parquet(rec.table(role), out_dir / f"{role}.parquet")
             files.append(f"{role}.parquet")
     findings = tuple(f.to_dict() for f in rec.findings)
     audit = {k: rec.meta.get(k) for k in ("format", "paths", "t0_ns", "duration_s", "message_count", "mapping",
                                           "mapping_notes", "time_sources", "topics")}
     audit["findings"] = list(findings)
-    (out_dir / "audit.json").write_text(json.dumps(_json_safe(audit), indent=2) + "\n", encoding="utf-8")
+    atomic_write_text(out_dir / "audit.json", dumps(audit))
     files.append("audit.json")
     if not rec.has("state"):
         why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
         raise RecordingError(f"{why} (role tables and the audit are in {out_dir})")
     table = rec.aligned(rate_hz, max_gap_s)
-    table.to_parquet(out_dir / "aligned.parquet")
+    atomic_parquet(table, out_dir / "aligned.parquet")
     files.insert(0, "aligned.parquet")
     duration = float(table.index[-1] - table.index[0]) if len(table) > 1 else 0.0
     return ExportSummary(out_dir, len(table), tuple(table.columns), duration, tuple(files), findings)
+
+
+def read_aligned(path: str | Path) -> Recording:
+    """An aligned table (``t_s`` index or column; ``x, y, psi, u, v, r, f1..f4``) as a :class:`Recording`.
+
+    The position columns are optional (identification needs only velocities and thrusts).
+
+    Raises:
+        RecordingError: the file cannot be read or lacks a velocity or thrust column.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    try:
+        df = pd.read_parquet(path)
+    except (OSError, ValueError) as err:
+        raise RecordingError(f"cannot read {path}: {err}") from err
+    if "t_s" in df.columns:
+        df = df.set_index("t_s")
+    missing = [c for c in (*STATE_COLUMNS[3:], *THRUST_COLUMNS) if c not in df.columns]
+    if missing:
+        raise RecordingError(f"{path} lacks column(s) {', '.join(missing)} needed for identification")
+    state_cols = [c for c in STATE_COLUMNS if c in df.columns]
+    return Recording({"state": df[state_cols], "thrust": df[list(THRUST_COLUMNS)]},
+                     {"source": str(path), "t0_ns": 0})
+
+
+def open_recording_or_aligned(paths: Sequence[str | Path], mapping: TopicMapping | None = None) -> Recording:
+    """A recording from bag(s) (:func:`~fieldkit.io.open_recording`), or from an import's ``aligned.parquet``.
+
+    One path that is an ``aligned.parquet`` file, or a directory holding one (an import
+    folder), is read with :func:`read_aligned`; anything else is opened as a recording.
+    """
+    from fieldkit.io.open import open_recording
+
+    plist = [Path(p) for p in paths]
+    if len(plist) == 1:
+        aligned = plist[0] / "aligned.parquet" if plist[0].is_dir() else plist[0]
+        if aligned.suffix == ".parquet" and aligned.is_file():
+            return read_aligned(aligned)
+    missing = [str(p) for p in plist if not p.exists()]
+    if missing:
+        raise RecordingError(f"recording not found: {', '.join(missing)}")
+    return open_recording([str(p) for p in plist], mapping=mapping)

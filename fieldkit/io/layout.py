@@ -20,6 +20,7 @@ topic                     type                             content
 from __future__ import annotations
 
 __all__ = [
+    "FORMATS",
     "TOPICS",
     "ODOM_TOPIC",
     "THRUST_TOPIC",
@@ -33,6 +34,10 @@ __all__ = [
     "DEFAULT_T0_NS",
     "GRAVITY",
 ]
+
+#: The recording formats fieldkit writes (:func:`fieldkit.io.write_recording`) and reads
+#: (:func:`fieldkit.io.readers.open_raw`), in the writers' order; the first is the default.
+FORMATS: tuple[str, ...] = ("rosbag2-mcap", "rosbag2-sqlite3", "ros1", "mcap")
 
 ODOM_TOPIC = "/vessel/odom"
 THRUST_TOPIC = "/vessel/thrusters"

@@ -369,6 +369,6 @@ def guess_mapping(channels: Iterable[Any], base: TopicMapping | None = None) -> 
                          "pwm curve or scale/offset in a mapping file")
     if not any(r in roles for r in ("odom", "pose", "gps")):
         notes.append("state: no nav_msgs/Odometry, PoseStamped, PoseWithCovarianceStamped or NavSatFix topic "
-                     "found; map one with --odom/--pose or a mapping file")
+                     "found; map one to the odom or pose role (or in a mapping file)")
     ordered = {r: roles[r] for r in ROLES if r in roles}
     return replace(base, roles=ordered, notes=tuple(notes))

@@ -23,7 +23,9 @@ class Scenario:
         duration_s: Default run length.
         reference: The reference trajectory.
         x0: Initial state.
-        excitation: Open-loop identification excitation instead of tracking.
+        controller: The registered controller this scenario always runs, whatever controller
+            is asked for (``"excitation"``: open-loop identification excitation instead of
+            tracking); ``None`` for a tracking scenario.
     """
 
     name: str
@@ -34,13 +36,18 @@ class Scenario:
     duration_s: float = 100.0
     reference: SineReference = field(default_factory=SineReference)
     x0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    excitation: bool = False
+    controller: str | None = None
+
+    @property
+    def excitation(self) -> bool:
+        """Whether the scenario plays the open-loop identification excitation."""
+        return self.controller == "excitation"
 
     def with_scale(self, scale: float | None) -> Scenario:
         if scale is None:
             return self
         if not math.isfinite(scale) or scale < 0:
-            raise ConfigError(f"--disturbance-scale must be a finite number >= 0, got {scale}")
+            raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
         return replace(self, scale=float(scale))
 
     def disturbance(self, seed) -> DisturbanceProcess:
@@ -55,7 +62,7 @@ def _paper() -> Scenario:
 
 def _excitation() -> Scenario:
     return Scenario("excitation", WaveSettings(), WindSettings(), CurrentSettings(), scale=0.3,
-                    duration_s=600.0, excitation=True)
+                    duration_s=600.0, controller="excitation")
 
 
 def _calm() -> Scenario:

@@ -118,7 +118,7 @@ def _state_arrays(rec: Recording):
         raise SysidError(f"the state table lacks column(s) {', '.join(missing)}; identification needs u, v, r")
     if not rec.has("thrust"):
         raise SysidError("the recording has no thrust: identification needs the commanded thruster forces "
-                         "f1..f4 (map the thrust topic with --mapping or a role flag)")
+                         "f1..f4 (map the thrust topic in the topic mapping)")
     thrust = rec.table("thrust")
     missing = [c for c in _THRUST if c not in thrust.columns]
     if missing:

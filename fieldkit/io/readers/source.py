@@ -19,6 +19,7 @@ import numpy as np
 
 from fieldkit.errors import RecordingError
 from fieldkit.io.findings import Finding
+from fieldkit.io.layout import FORMATS
 
 __all__ = [
     "Channel",
@@ -33,8 +34,6 @@ __all__ = [
     "EXPECTED",
 ]
 
-#: The recording formats :func:`fieldkit.io.readers.raw.open_raw` detects.
-FORMATS: tuple[str, ...] = ("ros1", "rosbag2-mcap", "rosbag2-sqlite3", "mcap")
 EXPECTED = ("fieldkit expected a ROS1 .bag file (or several split ones), a rosbag2 directory "
             "with metadata.yaml, a .db3 file, or an .mcap file")
 

@@ -30,13 +30,13 @@ from typing import Any
 
 from fieldkit.errors import ConfigError, FieldkitError, RecordingError
 from fieldkit.io import layout
+from fieldkit.io.layout import FORMATS
 from fieldkit.io.writers.messages import TopicData, build_topics
 from fieldkit.io.writers.noise import OdomNoise
 from fieldkit.io.recording import Recording
 
 __all__ = ["FORMATS", "write_recording", "OdomNoise"]
 
-FORMATS: tuple[str, ...] = ("rosbag2-mcap", "rosbag2-sqlite3", "ros1", "mcap")
 _SUFFIX = {"ros1": ".bag", "mcap": ".mcap"}
 
 
@@ -53,7 +53,7 @@ def _target(path: Path, fmt: str) -> Path:
     else:
         if path.suffix.lower() in (".bag", ".mcap", ".db3"):
             raise ConfigError(f"format {fmt!r} writes a rosbag2 directory; {path} looks like a file name "
-                              f"(drop the {path.suffix} suffix, or choose --format ros1 / mcap)")
+                              f"(drop the {path.suffix} suffix, or write the ros1 or mcap format)")
         if path.exists() and not path.is_dir():
             raise ConfigError(f"cannot write {path}: {fmt} creates a directory and a file of that name exists")
         if path.is_dir() and any(path.iterdir()):
