@@ -3,21 +3,28 @@
 :func:`read_toml` turns every file problem into a one-line
 :class:`~fieldkit.errors.ConfigError`; :class:`TomlSettings` gives a frozen
 settings dataclass ``replace`` (validated again), ``from_mapping`` (unknown
-keys rejected, TOML lists become tuples) and ``load`` of its own table.
+keys rejected, TOML lists become tuples) and ``load`` of its own table;
+:class:`SettingsCheck` is the one validator their ``__post_init__`` uses, so
+every settings error reads ``"<table> setting <name> must ..., got ..."``.
 """
 
 from __future__ import annotations
 
+import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import fields, replace
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, NoReturn, TypeVar
 
 from fieldkit.errors import ConfigError
 
-__all__ = ["read_toml", "write_text", "TomlSettings"]
+__all__ = ["read_toml", "write_text", "TomlSettings", "SettingsCheck", "is_number", "COMPILE_MODES"]
 
 S = TypeVar("S", bound="TomlSettings")
+
+#: How a settings object may build its casadi functions: compile with gcc when it can, always, or never.
+COMPILE_MODES: tuple[str, ...] = ("auto", "always", "never")
 
 
 def read_toml(path: str | Path, kind: str = "settings file") -> dict[str, Any]:
@@ -76,3 +83,91 @@ class TomlSettings:
         if table is not None and not isinstance(table, dict):
             raise ConfigError(f"settings file {path}: [{cls.TOML_TABLE}] must be a table")
         return cls.from_mapping(table or {}, base, source=str(path))
+
+
+def is_number(value: Any) -> bool:
+    """A finite int or float (``True``/``False`` are not numbers here)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+class SettingsCheck:
+    """Checks and normalises the fields of a frozen settings dataclass, in its ``__post_init__``.
+
+    Every check stores the normalised value (floats, tuples of floats) back on the
+    object and raises :class:`ConfigError` as ``"<table> setting <name> must <what>,
+    got <value>"``.
+
+    Args:
+        settings: The (frozen) settings object being validated.
+        table: Its TOML table name, first word of every message.
+    """
+
+    def __init__(self, settings: object, table: str) -> None:
+        self.settings = settings
+        self.table = table
+
+    def fail(self, name: str, must: str, value: Any) -> NoReturn:
+        raise ConfigError(f"{self.table} setting {name} must {must}, got {value!r}")
+
+    def _set(self, name: str, value: Any) -> None:
+        object.__setattr__(self.settings, name, value)
+
+    def positive(self, *names: str) -> None:
+        """Finite numbers > 0, stored as floats."""
+        for name in names:
+            value = getattr(self.settings, name)
+            if not is_number(value) or not value > 0:
+                self.fail(name, "be a positive number", value)
+            self._set(name, float(value))
+
+    def non_negative(self, *names: str) -> None:
+        """Finite numbers >= 0, stored as floats."""
+        for name in names:
+            value = getattr(self.settings, name)
+            if not is_number(value) or value < 0:
+                self.fail(name, "be a number >= 0", value)
+            self._set(name, float(value))
+
+    def count(self, *names: str) -> None:
+        """Integers >= 1."""
+        for name in names:
+            value = getattr(self.settings, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                self.fail(name, "be a positive integer", value)
+
+    def flag(self, *names: str) -> None:
+        """Booleans."""
+        for name in names:
+            value = getattr(self.settings, name)
+            if not isinstance(value, bool):
+                self.fail(name, "be true or false", value)
+
+    def choice(self, name: str, allowed: Sequence[str]) -> None:
+        """One of ``allowed``."""
+        value = getattr(self.settings, name)
+        if value not in allowed:
+            self.fail(name, f"be one of {', '.join(allowed)}", value)
+
+    def vector(self, name: str, sizes: int | range, sign: str | None = None, must: str | None = None) -> None:
+        """A list of finite numbers of a length in ``sizes``, stored as a tuple of floats.
+
+        Args:
+            name: The field.
+            sizes: The allowed length (or lengths).
+            sign: ``"positive"`` (every entry > 0), ``"non-negative"`` or None.
+            must: One description for every failure (default: one per kind of failure).
+        """
+        value = getattr(self.settings, name)
+        allowed = sizes if isinstance(sizes, range) else range(sizes, sizes + 1)
+        length = f"{allowed[0]}" if len(allowed) == 1 else f"{allowed[0]} to {allowed[-1]}"
+        try:
+            items = tuple(value)
+        except TypeError:
+            self.fail(name, must or f"be a list of {length} numbers", value)
+        if len(items) not in allowed or not all(is_number(v) for v in items):
+            self.fail(name, must or f"be a list of {length} finite numbers", list(items))
+        if sign == "positive" and not all(v > 0 for v in items):
+            self.fail(name, must or "be positive (the QP needs it)", list(items))
+        if sign == "non-negative" and not all(v >= 0 for v in items):
+            self.fail(name, must or "be non-negative", list(items))
+        self._set(name, tuple(float(v) for v in items))

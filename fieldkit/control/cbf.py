@@ -41,7 +41,7 @@ from typing import ClassVar
 import numpy as np
 
 from fieldkit.control.base import check_state
-from fieldkit.config import TomlSettings
+from fieldkit.config import COMPILE_MODES, SettingsCheck, TomlSettings
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
 
@@ -85,26 +85,14 @@ class CBFSettings(TomlSettings):
     compile: str = "auto"
 
     def __post_init__(self) -> None:
-        for name in ("c", "slack_penalty", "relax_tol", "eps"):
-            if not _positive(getattr(self, name)):
-                raise ConfigError(f"cbf setting {name} must be a positive number, got {getattr(self, name)!r}")
-        for name in ("w_bar", "w_bar_yaw"):
-            value = getattr(self, name)
-            if not _number(value) or value < 0:
-                raise ConfigError(f"cbf setting {name} must be a number >= 0, got {value!r}")
-        k = _tuple(self.k, "k")
-        if not 1 <= len(k) <= 4 or not all(_positive(v) for v in k):
-            raise ConfigError(f"cbf setting k must hold 1 to 4 positive gains, got {list(k)}")
-        object.__setattr__(self, "k", tuple(float(v) for v in k))
-        if self.norm not in CBF_NORMS:
-            raise ConfigError(f"cbf setting norm must be one of {', '.join(CBF_NORMS)}, got {self.norm!r}")
+        check = SettingsCheck(self, "cbf")
+        check.positive("c", "slack_penalty", "relax_tol", "eps")
+        check.non_negative("w_bar", "w_bar_yaw")
+        check.vector("k", range(1, 5), "positive", must="hold 1 to 4 positive gains")
+        check.choice("norm", CBF_NORMS)
         if self.weights is not None:
-            w = _tuple(self.weights, "weights")
-            if len(w) != 4 or not all(_positive(v) for v in w):
-                raise ConfigError(f"cbf setting weights must be 4 positive numbers, got {list(w)}")
-            object.__setattr__(self, "weights", tuple(float(v) for v in w))
-        if self.compile not in ("auto", "always", "never"):
-            raise ConfigError(f"cbf setting compile must be auto, always or never, got {self.compile!r}")
+            check.vector("weights", 4, "positive", must="be 4 positive numbers")
+        check.choice("compile", COMPILE_MODES)
 
     def feasible_margin(self) -> float:
         """k₁·…·k_m·c: the largest robust margin both tube constraints can absorb at once."""
@@ -117,24 +105,6 @@ class CBFSettings(TomlSettings):
             return np.ones(4)
         w = np.array([1 / params.m11**2, 1 / params.m11**2, 1 / params.m22**2, 1 / params.m22**2])
         return w / w.min()
-
-
-def _number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _positive(v) -> bool:
-    return _number(v) and v > 0
-
-
-def _tuple(value, name: str) -> tuple:
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ConfigError(f"cbf setting {name} must be a list of numbers, got {value!r}") from None
-    if not all(_number(v) for v in items):
-        raise ConfigError(f"cbf setting {name} must be a list of finite numbers, got {list(items)}")
-    return items
 
 
 class CBFFilter:

@@ -12,18 +12,16 @@ negative weights and inconsistent values raise :class:`ConfigError`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from fieldkit.config import TomlSettings
+from fieldkit.config import COMPILE_MODES, SettingsCheck, TomlSettings
 from fieldkit.errors import ConfigError
 
 __all__ = ["NMPCSettings", "NMPC_PRESETS", "nmpc_preset", "SOLVERS"]
 
 SOLVERS: tuple[str, ...] = ("rti", "converged")
 _NLP_SOLVERS = ("ipopt", "fatrop")
-_COMPILE = ("auto", "always", "never")
 
 
 @dataclass(frozen=True)
@@ -69,32 +67,22 @@ class NMPCSettings(TomlSettings):
     compile: str = "auto"
 
     def __post_init__(self) -> None:
-        for name, size, positive in (("q", 6, False), ("q_terminal", 6, False), ("r", 4, True),
-                                     ("u_ref", 4, None)):
-            object.__setattr__(self, name, _vector(name, getattr(self, name), size, positive))
-        for name in ("horizon", "max_iter", "active_set_iter", "warmup_iter"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"nmpc setting {name} must be a positive integer, got {value!r}")
+        check = SettingsCheck(self, "nmpc")
+        check.vector("q", 6, "non-negative")
+        check.vector("q_terminal", 6, "non-negative")
+        check.vector("r", 4, "positive")
+        check.vector("u_ref", 4)
+        check.count("horizon", "max_iter", "active_set_iter", "warmup_iter")
         if self.horizon > 1000:
             raise ConfigError(f"nmpc horizon {self.horizon} is unreasonably long (max 1000 intervals)")
-        for name in ("dt", "tol"):
-            value = getattr(self, name)
-            if not _is_number(value) or not value > 0:
-                raise ConfigError(f"nmpc setting {name} must be a positive number, got {value!r}")
-            object.__setattr__(self, name, float(value))
+        check.positive("dt", "tol")
         if self.f_max is not None:
-            if not _is_number(self.f_max) or not self.f_max > 0:
-                raise ConfigError(f"nmpc setting f_max must be a positive number, got {self.f_max!r}")
-            object.__setattr__(self, "f_max", float(self.f_max))
-            if max(abs(u) for u in self.u_ref) > self.f_max:
-                raise ConfigError(f"nmpc u_ref {list(self.u_ref)} lies outside the thrust bound ±{self.f_max} N")
-        if not isinstance(self.feedforward, bool):
-            raise ConfigError(f"nmpc setting feedforward must be true or false, got {self.feedforward!r}")
-        for name, allowed in (("solver", SOLVERS), ("nlp_solver", _NLP_SOLVERS), ("compile", _COMPILE)):
-            if getattr(self, name) not in allowed:
-                raise ConfigError(f"nmpc setting {name} must be one of {', '.join(allowed)}, "
-                                  f"got {getattr(self, name)!r}")
+            check.positive("f_max")
+            self.thrust_bound(self.f_max)
+        check.flag("feedforward")
+        check.choice("solver", SOLVERS)
+        check.choice("nlp_solver", _NLP_SOLVERS)
+        check.choice("compile", COMPILE_MODES)
         if not any(self.q[:2]) and not any(self.q_terminal[:2]):
             raise ConfigError("nmpc weights q and q_terminal are zero on x and y: the controller would not track "
                               "the position")
@@ -105,28 +93,11 @@ class NMPCSettings(TomlSettings):
         return self.horizon * self.dt
 
     def thrust_bound(self, vessel_f_max: float) -> float:
+        """The thrust bound the NMPC uses (its ``f_max``, else the vessel's); ``u_ref`` must lie inside it."""
         bound = vessel_f_max if self.f_max is None else self.f_max
         if max(abs(u) for u in self.u_ref) > bound:
             raise ConfigError(f"nmpc u_ref {list(self.u_ref)} lies outside the thrust bound ±{bound} N")
         return bound
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _vector(name: str, value, size: int, positive: bool | None) -> tuple[float, ...]:
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ConfigError(f"nmpc setting {name} must be a list of {size} numbers, got {value!r}") from None
-    if len(items) != size or not all(_is_number(v) for v in items):
-        raise ConfigError(f"nmpc setting {name} must be a list of {size} finite numbers, got {list(items)}")
-    if positive is True and not all(v > 0 for v in items):
-        raise ConfigError(f"nmpc setting {name} must be positive (the QP needs it), got {list(items)}")
-    if positive is False and not all(v >= 0 for v in items):
-        raise ConfigError(f"nmpc setting {name} must be non-negative, got {list(items)}")
-    return tuple(float(v) for v in items)
 
 
 #: Names of the NMPC presets, see :func:`nmpc_preset`.

@@ -19,6 +19,8 @@ topic                     type                             content
 
 from __future__ import annotations
 
+from fieldkit.model.constants import GRAVITY  # a resting IMU reads +GRAVITY on its z axis (REP-145)
+
 __all__ = [
     "FORMATS",
     "TOPICS",
@@ -65,5 +67,3 @@ BASE_FRAME = "base_link"
 #: 2026-06-15T08:00:00Z, a morning on the river.
 DEFAULT_T0_NS = 1_781_510_400 * 1_000_000_000
 
-#: Standard gravity [m/s²]; a resting IMU reads +GRAVITY on its z axis (REP-145).
-GRAVITY = 9.80665

@@ -23,10 +23,9 @@ from typing import NamedTuple
 import numpy as np
 
 from fieldkit.errors import ConfigError
+from fieldkit.model.constants import GRAVITY
 
 __all__ = ["WaveSettings", "WindSettings", "CurrentSettings", "DisturbanceProcess", "wind_force", "GRAVITY"]
-
-GRAVITY = 9.81
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,9 @@
+"""Physical constants, defined once for the model, the simulator and the writers."""
+
+from __future__ import annotations
+
+__all__ = ["GRAVITY"]
+
+#: Standard gravity [m/s²] (ISO 80000-3): the wave dispersion relation of the simulator and the
+#: +z reading of a resting IMU (REP-145) use the same value.
+GRAVITY = 9.80665
