@@ -28,7 +28,7 @@ def import_(
     from fieldkit.cli.common import print_json, topic_mapping
     from fieldkit.errors import ConfigError
     from fieldkit.io.export import export_tables
-    from fieldkit.io.open import open_recording
+    from fieldkit.io.importer import open_recording
 
     if rate is not None and not rate > 0:
         raise ConfigError(f"--rate must be positive, got {rate}")

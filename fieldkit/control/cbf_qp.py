@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from fieldkit.control.barriers import N_CBF_CONST, build_hocbf
-from fieldkit.model.codecache import numeric_function
+from fieldkit.compile.codecache import numeric_function
 from fieldkit.errors import ControllerError
 
 __all__ = ["TubeQP"]

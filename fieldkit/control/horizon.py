@@ -77,7 +77,7 @@ class FeedForward:
     def __init__(self, params, f_max: float, dt: float) -> None:
         import casadi as ca
 
-        from fieldkit.model.codegen import to_python
+        from fieldkit.compile.codegen import to_python
         from fieldkit.model.dynamics import casadi_ode
 
         ode = casadi_ode()

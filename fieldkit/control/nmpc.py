@@ -44,7 +44,7 @@ class NMPCController:
         settings: Weights, horizon and solver (default: the paper's, RTI).
         name: Controller name in recordings (default ``"mpc"``).
         cache_dir: Where the compiled RTI solver is cached (default: see
-            :func:`fieldkit.model.codecache.cache_dir`).
+            :func:`fieldkit.compile.codecache.cache_dir`).
 
     ``info`` of a step: ``status`` ("ok" or "fallback: ..."), ``solve_ms``,
     ``solver``, ``qp_iter`` (active-set or NLP iterations), ``failures``

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from fieldkit.model.codecache import numeric_function
+from fieldkit.compile.codecache import numeric_function
 from fieldkit.control.horizon import align_angles
 from fieldkit.control.nmpc_settings import NMPCSettings
 from fieldkit.model.params import VesselParams

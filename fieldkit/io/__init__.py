@@ -5,7 +5,7 @@
   :mod:`.findings` — the column names and :class:`Finding`, free of pandas;
 - :mod:`.readers` — raw, indexed access to ROS1 / rosbag2 / MCAP files, with salvage;
 - :mod:`.decode` — whole topics into NumPy columns;
-- :mod:`.mapping`, :mod:`.roles`, :mod:`.open` — topic mapping and :func:`open_recording`;
+- :mod:`.mapping`, :mod:`.roles`, :mod:`.importer` — topic mapping and :func:`open_recording`;
 - :mod:`.audit` — data-quality findings; :mod:`.export` — parquet tables;
 - :mod:`.writers` — a recording as a real bag; :mod:`.layout` — the DESIGN §8 topics.
 
@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
     from fieldkit.io.findings import Finding
-    from fieldkit.io.open import open_recording
+    from fieldkit.io.importer import open_recording
     from fieldkit.io.recording import Recording
     from fieldkit.io.writers import OdomNoise, write_recording
 
@@ -34,7 +34,7 @@ _WHERE = {
     "Finding": "fieldkit.io.findings",
     "STATE_COLUMNS": "fieldkit.io.columns",
     "THRUST_COLUMNS": "fieldkit.io.columns",
-    "open_recording": "fieldkit.io.open",
+    "open_recording": "fieldkit.io.importer",
     "write_recording": "fieldkit.io.writers",
     "OdomNoise": "fieldkit.io.writers",
 }

@@ -110,8 +110,9 @@ def resample(t_src: np.ndarray, values: np.ndarray, t_new: np.ndarray, max_gap_s
     return plan.apply(values, angle), plan.ok
 
 
-def _block(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_new: np.ndarray, max_gap: float | None,
-           method: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def _resample_table(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_new: np.ndarray,
+                    max_gap: float | None, method: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """``columns`` of ``df`` resampled at ``t_new`` (named ``prefix + column``) and where all of them are valid."""
     t_src = df.index.to_numpy(dtype=float)
     gap = default_max_gap(t_src) if max_gap is None else max_gap
     cols, ok_all = {}, np.ones(len(t_new), dtype=bool)
@@ -164,13 +165,14 @@ def aligned(rec: Recording, rate_hz: float | None = None, max_gap_s: float | Non
     start, end = float(t_state[0]), float(t_state[-1])
     n = int(math.floor((end - start) * rate_hz + 1e-6)) + 1
     t_new = start + np.arange(n) / rate_hz
-    cols, valid = _block(state, STATE_COLUMNS, "", t_new, max_gap_s, "linear")
+    cols, valid = _resample_table(state, STATE_COLUMNS, "", t_new, max_gap_s, "linear")
     if rec.has("thrust"):
-        more, ok = _block(rec.table("thrust"), THRUST_COLUMNS, "", t_new, max_gap_s, "previous")
+        more, ok = _resample_table(rec.table("thrust"), THRUST_COLUMNS, "", t_new, max_gap_s, "previous")
         cols.update(more)
         valid &= ok
     if rec.has("reference"):
-        more, ok = _block(rec.table("reference"), STATE_COLUMNS, REFERENCE_PREFIX, t_new, max_gap_s, "linear")
+        more, ok = _resample_table(rec.table("reference"), STATE_COLUMNS, REFERENCE_PREFIX, t_new, max_gap_s,
+                                   "linear")
         cols.update(more)
         valid &= ok
     out = pd.DataFrame(cols, index=pd.Index(t_new, name="t_s"))

@@ -127,7 +127,7 @@ def open_recording_or_aligned(paths: Sequence[str | Path], mapping: TopicMapping
     One path that is an ``aligned.parquet`` file, or a directory holding one (an import
     folder), is read with :func:`read_aligned`; anything else is opened as a recording.
     """
-    from fieldkit.io.open import open_recording
+    from fieldkit.io.importer import open_recording
 
     plist = [Path(p) for p in paths]
     if len(plist) == 1:

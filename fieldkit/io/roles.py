@@ -17,14 +17,12 @@ import numpy as np
 from fieldkit.errors import RecordingError
 from fieldkit.io.mapping import RoleSpec
 from fieldkit.io.recording import Finding
-from fieldkit.model.frames import wrap_angle, yaw_from_quaternion
+from fieldkit.model.frames import local_plane, world_to_body, wrap_angle, yaw_from_quaternion
 
 __all__ = ["Signal", "extract_signal", "topic_times", "local_plane"]
 
 Columns = Mapping[str, np.ndarray]
 
-_WGS84_A = 6_378_137.0
-_WGS84_E2 = 6.694_379_990_14e-3
 
 
 @dataclass(frozen=True)
@@ -108,12 +106,6 @@ def _body_twist(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
     return {"u": u, "v": sign * v, "r": sign * r}
 
 
-def world_to_body(vn: np.ndarray, ve: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inertial (north, east) velocity -> body (surge, sway) for heading ``psi`` (internal frame)."""
-    c, s = np.cos(psi), np.sin(psi)
-    return c * vn + s * ve, -s * vn + c * ve
-
-
 def _world_twist(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
     """World-frame velocity, kept as (vn, ve) and r; rotated to the body frame once the heading is known."""
     p = _paths(spec, ("u", "v", "r"))
@@ -121,17 +113,6 @@ def _world_twist(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
     if spec.frame == "enu":
         return {"vn": vy, "ve": vx, "r": -wz}
     return {"vn": vx, "ve": vy, "r": wz}
-
-
-def local_plane(lat_deg: np.ndarray, lon_deg: np.ndarray, lat0: float, lon0: float) -> tuple[np.ndarray, np.ndarray]:
-    """(north, east) metres of WGS-84 fixes relative to (lat0, lon0): local tangent plane, fine for a few km."""
-    phi0 = np.radians(lat0)
-    w = 1.0 - _WGS84_E2 * np.sin(phi0) ** 2
-    r_meridian = _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5
-    r_normal = _WGS84_A / np.sqrt(w)
-    north = np.radians(np.asarray(lat_deg, float) - lat0) * r_meridian
-    east = np.radians(np.asarray(lon_deg, float) - lon0) * r_normal * np.cos(phi0)
-    return north, east
 
 
 def _gps(cols: Columns, spec: RoleSpec) -> tuple[dict[str, np.ndarray], list[Finding]]:

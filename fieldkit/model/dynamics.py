@@ -3,7 +3,7 @@
 Everything else derives from :func:`casadi_ode`: the controllers' prediction
 model and Jacobians (casadi AD), and the fast numeric plant step used by the
 simulator and the identification (translated to Python by
-:mod:`fieldkit.model.codegen`).
+:mod:`fieldkit.compile.codegen`).
 
 State ``x = [x, y, psi, u, v, r]`` (internal frame), input ``f = [f1, f2, f3, f4]``,
 parameter vector ``p`` in :data:`~fieldkit.model.params.PARAM_NAMES` order,
@@ -79,7 +79,7 @@ def casadi_rk4():
 
 @lru_cache(maxsize=None)
 def _python_functions(backend: str):
-    from fieldkit.model.codegen import to_python
+    from fieldkit.compile.codegen import to_python
 
     return to_python(casadi_ode(), backend), to_python(casadi_rk4(), backend)
 

@@ -1,10 +1,18 @@
-"""Angle wrapping and the ENU/FLU <-> internal (NED-style/FRD) conversions (DESIGN §2)."""
+"""Frames (DESIGN §2): angle wrapping and the conversions between them.
+
+ENU/FLU <-> internal (NED-style/FRD) poses and twists, inertial -> body
+velocities, and WGS-84 fixes onto a local tangent plane (north, east).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["wrap_angle", "enu_to_internal", "internal_to_enu", "yaw_from_quaternion", "quaternion_from_yaw"]
+__all__ = ["wrap_angle", "enu_to_internal", "internal_to_enu", "yaw_from_quaternion", "quaternion_from_yaw",
+           "world_to_body", "local_plane"]
+
+_WGS84_A = 6_378_137.0
+_WGS84_E2 = 6.694_379_990_14e-3
 
 
 def wrap_angle(angle):
@@ -39,3 +47,20 @@ def quaternion_from_yaw(yaw):
     yaw = np.asarray(yaw, float)
     zero = np.zeros_like(yaw)
     return zero, zero, np.sin(yaw / 2.0), np.cos(yaw / 2.0)
+
+
+def world_to_body(vn: np.ndarray, ve: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inertial (north, east) velocity -> body (surge, sway) for heading ``psi`` (internal frame)."""
+    c, s = np.cos(psi), np.sin(psi)
+    return c * vn + s * ve, -s * vn + c * ve
+
+
+def local_plane(lat_deg: np.ndarray, lon_deg: np.ndarray, lat0: float, lon0: float) -> tuple[np.ndarray, np.ndarray]:
+    """(north, east) metres of WGS-84 fixes relative to (lat0, lon0): local tangent plane, fine for a few km."""
+    phi0 = np.radians(lat0)
+    w = 1.0 - _WGS84_E2 * np.sin(phi0) ** 2
+    r_meridian = _WGS84_A * (1.0 - _WGS84_E2) / w ** 1.5
+    r_normal = _WGS84_A / np.sqrt(w)
+    north = np.radians(np.asarray(lat_deg, float) - lat0) * r_meridian
+    east = np.radians(np.asarray(lon_deg, float) - lon0) * r_normal * np.cos(phi0)
+    return north, east

@@ -36,7 +36,7 @@ def simulate_held_batch(thrust: np.ndarray, scenario: Scenario, seeds: Sequence[
     Run ``j`` uses seed ``seeds[j]`` and parameters ``params[j]``; returns
     recordings with ``state``, ``thrust`` and ``disturbance`` tables.
     """
-    from fieldkit.model.codegen import to_python
+    from fieldkit.compile.codegen import to_python
     from fieldkit.model.dynamics import casadi_rk4
 
     seeds = [int(s) for s in seeds]

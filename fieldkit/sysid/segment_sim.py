@@ -23,7 +23,7 @@ casadi's interpreter ≈ 50 ms per simulation; the same function generated as
 C and compiled ≈ 2.6 ms; DM conversions cost more than the arithmetic, so
 arguments go through a zero-copy :meth:`casadi.Function.buffer`. The compiled
 library lives in the code cache the controllers use
-(:mod:`fieldkit.model.codecache`), keyed by a hash of the expression graph,
+(:mod:`fieldkit.compile.codecache`), keyed by a hash of the expression graph,
 compiler flags and CPU, so only the first fit on a machine pays the compile;
 without a C compiler the interpreter is used (slower, same numbers).
 
@@ -123,7 +123,7 @@ def _compile(fn) -> tuple[object, str]:
     import casadi as ca
 
     from fieldkit.errors import CompileError
-    from fieldkit.model.codecache import QUICK_FLAGS, compile_function
+    from fieldkit.compile.codecache import QUICK_FLAGS, compile_function
 
     try:
         return ca.external(fn.name(), str(compile_function(fn, flag_sets=QUICK_FLAGS))), "compiled C"

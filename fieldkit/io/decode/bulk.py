@@ -259,7 +259,7 @@ def _fixed(leaf: Leaf, cdr: bool) -> bool:
         cdr or leaf.path[-1] != _EMPTY_MEMBER)
 
 
-def _block(cols: Sequence[Leaf], i: int, g: _Group, out: dict[str, np.ndarray]) -> int:
+def _read_fixed_run(cols: Sequence[Leaf], i: int, g: _Group, out: dict[str, np.ndarray]) -> int:
     """Read the run of same-dtype fixed fields starting at ``cols[i]`` as one block; return the next index.
 
     The run is viewed as a ``(k, m)`` array over the byte matrix and transposed in
@@ -305,7 +305,7 @@ def _run(store: Any, cols: Sequence[Leaf], g: _Group) -> dict[str, np.ndarray]:
         leaf = cols[i]
         if isinstance(g.pos, int) and g.k > 64 and _fixed(leaf, g.cdr) and i + 1 < len(cols) and _fixed(
                 cols[i + 1], g.cdr) and cols[i + 1].dtype == leaf.dtype:
-            nxt = _block(cols, i, g, out)
+            nxt = _read_fixed_run(cols, i, g, out)
             if nxt > i:
                 i = nxt
                 continue

@@ -26,7 +26,8 @@ from fieldkit.io.align import default_max_gap, resample
 from fieldkit.io.audit import audit_counts, audit_topic
 from fieldkit.io.mapping import TopicMapping, guess_mapping, load_mapping
 from fieldkit.io.recording import STATE_COLUMNS, Finding, Recording
-from fieldkit.io.roles import Signal, extract_signal, world_to_body
+from fieldkit.io.roles import Signal, extract_signal
+from fieldkit.model.frames import world_to_body
 
 __all__ = ["open_recording", "resolve_mapping"]
 
