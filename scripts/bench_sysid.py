@@ -38,14 +38,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fieldkit.model.params import HYDRO_NAMES, VesselParams  # noqa: E402
-from fieldkit.sim.scenarios import get_scenario  # noqa: E402
 from fieldkit.io.writers.noise import add_odometry_noise  # noqa: E402
+from fieldkit.model.params import HYDRO_NAMES, VesselParams  # noqa: E402
+from fieldkit.sim.batch import simulate_excitation_batch  # noqa: E402
+from fieldkit.sim.scenarios import get_scenario  # noqa: E402
 from fieldkit.sysid import identify  # noqa: E402
 from fieldkit.sysid.equation_error import equation_error  # noqa: E402
 from fieldkit.sysid.prepare import prepare  # noqa: E402
 from fieldkit.sysid.segment_sim import SegmentBatch, SegmentSimulator  # noqa: E402
-from fieldkit.sim.batch import simulate_excitation_batch  # noqa: E402
 
 
 def air_drag_damping(scenario) -> np.ndarray:

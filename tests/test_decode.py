@@ -55,8 +55,8 @@ def test_talker_strings_and_log(name):
 
 # -- bulk decoder == rosbags, field by field, on random messages of every bundled type ----------------
 
-from fieldkit.io.decode.topic import BULK_TYPES, decode_generic  # noqa: E402
 from fieldkit.io.decode.bulk import bulk_supported  # noqa: E402
+from fieldkit.io.decode.topic import BULK_TYPES, decode_generic  # noqa: E402
 from fieldkit.io.readers.raw import Channel, RawTopic  # noqa: E402
 from fieldkit.io.readers.typestores import default_store  # noqa: E402
 from tests.conftest import random_message, same_column  # noqa: E402

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from fieldkit.errors import ConfigError
-from fieldkit.sim.disturbances import (CurrentSettings, DisturbanceProcess, WaveSettings, WindSettings,
-                                       wind_force)
+from fieldkit.sim.disturbances import CurrentSettings, DisturbanceProcess, WaveSettings, WindSettings, wind_force
 
 
 def wave_series(scale=1.0, seed=0, seconds=2000.0, dt=0.01):

@@ -180,7 +180,7 @@ def test_unsupported_encoding_is_a_finding(tmp_path):
 
 def test_custom_type_decoded_from_the_recordings_definition(tmp_path):
     """A vendor message (not in rosbags' bundle) decodes from the definition the ROS1 bag carries."""
-    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     text = "Header header\nuint16[8] channels\nstring label\nfloat32[] gains\n"
     store = get_typestore(Stores.ROS1_NOETIC)

@@ -9,8 +9,15 @@ import pytest
 
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io.recording import Finding, Recording
-from fieldkit.io.store import (TMP_MARK, atomic_write_text, load_recording, read_result, replace_dir,
-                               save_recording, write_result)
+from fieldkit.io.store import (
+    TMP_MARK,
+    atomic_write_text,
+    load_recording,
+    read_result,
+    replace_dir,
+    save_recording,
+    write_result,
+)
 from fieldkit.jsonutil import dumps, json_safe
 
 

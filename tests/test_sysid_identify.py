@@ -10,10 +10,10 @@ import pytest
 from fieldkit.control.base import HeldController
 from fieldkit.errors import SysidError
 from fieldkit.io.recording import Recording
+from fieldkit.io.writers.noise import add_odometry_noise
 from fieldkit.model.params import HYDRO_NAMES, VesselParams
 from fieldkit.sim import get_scenario, simulate
 from fieldkit.sim.excitation import ExcitationController, excitation_signal
-from fieldkit.io.writers.noise import add_odometry_noise
 from fieldkit.sysid import FitResult, identify
 
 TRUE = VesselParams().to_vector()[:6]

@@ -6,10 +6,10 @@ import pytest
 
 from fieldkit.errors import SysidError
 from fieldkit.io.recording import Recording
-from fieldkit.sysid.equation_error import equation_error
-from fieldkit.sysid.prepare import interval_thrust, prepare, smooth_and_differentiate
 from fieldkit.sim import get_scenario, simulate
 from fieldkit.sim.excitation import ExcitationController
+from fieldkit.sysid.equation_error import equation_error
+from fieldkit.sysid.prepare import interval_thrust, prepare, smooth_and_differentiate
 
 
 @pytest.fixture(scope="module")

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
+from fieldkit.io.writers.noise import OdomNoise, add_odometry_noise
 from fieldkit.model.dynamics import VesselModel
 from fieldkit.model.params import VesselParams
 from fieldkit.sim import get_scenario, simulate
-from fieldkit.sim.excitation import ExcitationController
-from fieldkit.io.writers.noise import OdomNoise, add_odometry_noise
-from fieldkit.sysid.segment_sim import FULL_NAMES, N_NUISANCE, SegmentBatch, SegmentSimulator
 from fieldkit.sim.batch import simulate_excitation_batch
+from fieldkit.sim.excitation import ExcitationController
+from fieldkit.sysid.segment_sim import FULL_NAMES, N_NUISANCE, SegmentBatch, SegmentSimulator
 
 P_FULL = np.array([12.0, 24.0, 1.5, 6.0, 8.0, 1.35, 0.45, 0.9, 1.0, 1.0, 1.0, 1.0])
 

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import sys
 
+from fieldkit.cli import cmd_identify, cmd_import, cmd_inspect, cmd_simulate  # noqa: F401  (register commands)
 from fieldkit.cli.app import app
-from fieldkit.cli import cmd_simulate  # noqa: F401  (registers commands)
-from fieldkit.cli import cmd_identify, cmd_import, cmd_inspect  # noqa: F401
 
 __all__ = ["app", "main"]
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -18,14 +17,14 @@ def identify(
                                                  "(or its directory) written by `fieldkit import`."),
     out: Path = typer.Option(..., "--out", help="Write the identified parameters here (TOML, [vessel] table; "
                                                 "`fieldkit simulate --params` loads it)."),
-    mapping: Optional[Path] = typer.Option(None, help="Topic mapping TOML for reading bags."),
+    mapping: Path | None = typer.Option(None, help="Topic mapping TOML for reading bags."),
     segment_s: float = typer.Option(20.0, help="Fit segment length [s] (own initial state and bias each)."),
     holdout: float = typer.Option(0.2, help="Fraction of the run kept (at its end) for validation."),
     loss: str = typer.Option("linear", help="linear | soft_l1 | huber | cauchy | arctan"),
     fit_geometry: bool = typer.Option(False, help="Also fit the thruster lever arms a_d, b_d."),
     fit_thrust_gains: bool = typer.Option(False, help="Also fit the gains of f2..f4 relative to f1."),
-    params: Optional[Path] = typer.Option(None, help="Prior parameters TOML (unfitted values, thrust bound, "
-                                                     "validation baseline; default: the paper's)."),
+    params: Path | None = typer.Option(None, help="Prior parameters TOML (unfitted values, thrust bound, "
+                                                  "validation baseline; default: the paper's)."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
     roles: dict[str, str | None] | None = None,
 ) -> None:

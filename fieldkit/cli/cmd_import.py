@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -17,9 +16,9 @@ from fieldkit.cli.common import role_options
 def import_(
     paths: list[Path] = typer.Argument(..., help="A ROS1 .bag (or split parts), a rosbag2 directory or .mcap file(s)."),
     out: Path = typer.Option(..., "--out", help="Output directory (created; may hold an earlier import only)."),
-    mapping: Optional[Path] = typer.Option(None, "--mapping", help="Topic mapping TOML (see README)."),
-    rate: Optional[float] = typer.Option(None, "--rate", help="Rate of aligned.parquet [Hz] (default: the state's)."),
-    max_gap: Optional[float] = typer.Option(None, "--max-gap", help="Longest hole bridged in aligned.parquet [s] "
+    mapping: Path | None = typer.Option(None, "--mapping", help="Topic mapping TOML (see README)."),
+    rate: float | None = typer.Option(None, "--rate", help="Rate of aligned.parquet [Hz] (default: the state's)."),
+    max_gap: float | None = typer.Option(None, "--max-gap", help="Longest hole bridged in aligned.parquet [s] "
                                             "(default: 3 sample intervals, at least 0.5 s)."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
     roles: dict[str, str | None] | None = None,

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 from fieldkit.cli.app import app
-
 from fieldkit.io.layout import FORMATS
 
 
@@ -17,16 +15,16 @@ from fieldkit.io.layout import FORMATS
 def simulate(
     scenario: str = typer.Option("paper", help="paper | excitation | calm"),
     controller: str = typer.Option("baseline", help="baseline | mpc | mpc-stiff | mpc-cbf | mpc-cbf-weighted"),
-    disturbance_scale: Optional[float] = typer.Option(None, help="Non-dimensional disturbance scale "
+    disturbance_scale: float | None = typer.Option(None, help="Non-dimensional disturbance scale "
                                                       "(default: the scenario's; paper 1.0, excitation 0.3)."),
     seed: int = typer.Option(0, help="Seed of the disturbances (and the odometry noise)."),
-    duration: Optional[float] = typer.Option(None, help="Run length [s] (default: the scenario's)."),
-    params: Optional[Path] = typer.Option(None, help="Vessel parameters TOML ([vessel] table)."),
-    out: Optional[Path] = typer.Option(None, help="Write the run as a recording here."),
+    duration: float | None = typer.Option(None, help="Run length [s] (default: the scenario's)."),
+    params: Path | None = typer.Option(None, help="Vessel parameters TOML ([vessel] table)."),
+    out: Path | None = typer.Option(None, help="Write the run as a recording here."),
     format: str = typer.Option("rosbag2-mcap", "--format", help=" | ".join(FORMATS)),
     odom_noise: bool = typer.Option(True, help="SLAM-like noise on the logged odometry."),
     solver: str = typer.Option("rti", help="NMPC solver: rti (real-time iteration) | converged (IPOPT)."),
-    controller_config: Optional[Path] = typer.Option(None, help="TOML with [nmpc] and/or [cbf] settings."),
+    controller_config: Path | None = typer.Option(None, help="TOML with [nmpc] and/or [cbf] settings."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """Simulate a river run of the vessel and report MAE and control effort."""
@@ -35,7 +33,8 @@ def simulate(
     from fieldkit.errors import ConfigError
     from fieldkit.metrics import tracking_metrics
     from fieldkit.model.params import VesselParams
-    from fieldkit.sim import get_scenario, simulate as run_simulation
+    from fieldkit.sim import get_scenario
+    from fieldkit.sim import simulate as run_simulation
 
     if disturbance_scale is not None and not (math.isfinite(disturbance_scale) and disturbance_scale >= 0):
         raise ConfigError(f"--disturbance-scale must be a finite number >= 0, got {disturbance_scale}")

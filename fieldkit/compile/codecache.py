@@ -27,6 +27,7 @@ import subprocess
 import tempfile
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -81,7 +82,8 @@ def _cache_key(graph: str, compiler: str, flags: tuple[str, ...]) -> str:
     return h.hexdigest()[:20]
 
 
-def compile_function(fn, directory: Path | None = None, flag_sets=FAST_FLAGS) -> Path:
+def compile_function(fn: Any, directory: Path | None = None,
+                     flag_sets: tuple[tuple[str, ...], ...] = FAST_FLAGS) -> Path:
     """The shared library of ``fn`` (a casadi Function): from the cache, or generated and compiled now.
 
     Raises :class:`CompileError` when no C compiler is found or compilation fails.
@@ -119,7 +121,7 @@ def compile_function(fn, directory: Path | None = None, flag_sets=FAST_FLAGS) ->
     raise CompileError(f"compiling {fn.name()} failed: {' | '.join(errors)}")
 
 
-def _dense_size(sp) -> int:
+def _dense_size(sp: Any) -> int:
     if sp.nnz() != sp.numel():
         raise CompileError("compiled functions must have dense inputs and outputs")
     return sp.numel()
@@ -136,7 +138,7 @@ class NumericFunction:
 
     compiled: bool = False
 
-    def __init__(self, fn, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
+    def __init__(self, fn: Any, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
         if len(inputs) != fn.n_in() or len(outputs) != fn.n_out():
             raise CompileError(f"{fn.name()}: expected {fn.n_in()} inputs and {fn.n_out()} outputs")
         for i, buf in enumerate(inputs):
@@ -159,7 +161,7 @@ class CompiledFunction(NumericFunction):
 
     compiled = True
 
-    def __init__(self, fn, library: Path, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
+    def __init__(self, fn: Any, library: Path, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
         super().__init__(fn, inputs, outputs)
         self._lib = ctypes.CDLL(str(library))
         name = fn.name()
@@ -198,11 +200,11 @@ class VirtualMachineFunction(NumericFunction):
         return 0
 
     @staticmethod
-    def _as_dm(buf: np.ndarray, sp):
+    def _as_dm(buf: np.ndarray, sp: Any) -> np.ndarray:
         return np.asarray(buf).reshape(-1).reshape((sp.size1(), sp.size2()), order="F")
 
 
-def numeric_function(fn, inputs: list[np.ndarray], outputs: list[np.ndarray], compile: str = "auto",
+def numeric_function(fn: Any, inputs: list[np.ndarray], outputs: list[np.ndarray], compile: str = "auto",
                      directory: Path | None = None) -> NumericFunction:
     """Bind ``fn`` to buffers; ``compile`` is ``"auto"`` (compile, else VM), ``"always"`` or ``"never"``."""
     if compile == "never":

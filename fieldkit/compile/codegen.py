@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -47,7 +48,7 @@ def _sign(a: float) -> float:
     return (a > 0) - (a < 0)
 
 
-def to_python(fn, backend: str = "math") -> Callable:
+def to_python(fn: Any, backend: str = "math") -> Callable[..., Any]:
     """Return a Python callable evaluating the casadi ``SX`` function ``fn``.
 
     The callable takes one sequence per casadi input (dense, column-major
@@ -92,4 +93,5 @@ def to_python(fn, backend: str = "math") -> Callable:
     lines.append(f"    return ({', '.join(f'o{i}' for i in range(n_out))},)")
     namespace = {"math": math, "np": np, "_sign": _sign}
     exec(compile("\n".join(lines), f"<casadi {fn.name()}>", "exec"), namespace)  # noqa: S102 - generated from our own graph
-    return namespace[f"{fn.name()}_py"]
+    out: Callable[..., Any] = namespace[f"{fn.name()}_py"]
+    return out

@@ -4,6 +4,8 @@ The NMPC and the CBF filter pull in casadi and osqp, so they are imported on
 first access (``fieldkit.control.NMPCController``), not with this package.
 """
 
+from typing import Any
+
 from fieldkit.control.base import Controller, HeldController, allocate
 from fieldkit.control.baseline import BaselineController, BaselineSettings
 from fieldkit.control.registry import CONTROLLER_NAMES, make_controller
@@ -15,7 +17,7 @@ _LAZY = {"NMPCController": "fieldkit.control.nmpc", "NMPCSettings": "fieldkit.co
          "CBFFilter": "fieldkit.control.cbf", "CBFSettings": "fieldkit.control.cbf"}
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib
 

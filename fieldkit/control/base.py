@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fieldkit.errors import ControllerError
 from fieldkit.model.dynamics import thrust_matrix
@@ -31,7 +32,7 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
 
-def check_state(x) -> np.ndarray:
+def check_state(x: ArrayLike) -> np.ndarray:
     """The state as a float array of 6, or a :class:`ControllerError` for a bad one."""
     x = np.asarray(x, dtype=float).ravel()
     if x.size != 6:
@@ -41,7 +42,7 @@ def check_state(x) -> np.ndarray:
     return x
 
 
-def allocate(tau, params: VesselParams) -> np.ndarray:
+def allocate(tau: ArrayLike, params: VesselParams) -> np.ndarray:
     """Thrust that realises the body force/moment ``tau`` (least-norm), saturated to ±f_max.
 
     Saturation is applied by scaling the whole vector, which keeps the
@@ -57,14 +58,14 @@ def allocate(tau, params: VesselParams) -> np.ndarray:
 class HeldController:
     """Replays a fixed thrust table (zero-order hold), e.g. logged commands or an excitation signal."""
 
-    def __init__(self, t_s, thrust, name: str = "held") -> None:
+    def __init__(self, t_s: ArrayLike, thrust: ArrayLike, name: str = "held") -> None:
         self.name = name
         self._t = np.asarray(t_s, float)
         self._f = np.asarray(thrust, float)
         if self._f.shape != (self._t.size, 4):
             raise ControllerError("held thrust table must have shape (n, 4) matching its times")
 
-    def step(self, t, x, ref):
+    def step(self, t: float, x: np.ndarray, ref: Any) -> tuple[np.ndarray, dict[str, Any]]:
         k = int(np.clip(np.searchsorted(self._t, t + 1e-9, side="right") - 1, 0, self._t.size - 1))
         return self._f[k].copy(), {"status": "ok", "solve_ms": 0.0}
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +42,7 @@ class BaselineController:
     def reset(self) -> None:
         pass
 
-    def step(self, t, x, ref):
+    def step(self, t: float, x: np.ndarray, ref: Any) -> tuple[np.ndarray, dict[str, Any]]:
         start = time.perf_counter()
         x = check_state(x)
         p, s = self.params, self.settings

@@ -33,16 +33,14 @@ that holds up to scale ≈ 2.6.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from fieldkit.control.base import check_state
 from fieldkit.config import COMPILE_MODES, SettingsCheck, TomlSettings
-from fieldkit.errors import ConfigError
+from fieldkit.control.base import check_state
 from fieldkit.model.params import VesselParams
 
 __all__ = ["CBFSettings", "CBFFilter", "CBF_NORMS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]

@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 
-from fieldkit.control.barriers import N_CBF_CONST, build_hocbf
 from fieldkit.compile.codecache import numeric_function
+from fieldkit.control.barriers import N_CBF_CONST, build_hocbf
 from fieldkit.errors import ControllerError
 
 __all__ = ["TubeQP"]

@@ -35,7 +35,7 @@ class ExcitationSettings:
     prbs_period_s: float = 0.3
 
 
-def _steps(rng, n, dt, amp, hold_min, hold_max):
+def _steps(rng: np.random.Generator, n: int, dt: float, amp: float, hold_min: float, hold_max: float) -> np.ndarray:
     out = np.empty(n)
     k = 0
     while k < n:
@@ -45,7 +45,7 @@ def _steps(rng, n, dt, amp, hold_min, hold_max):
     return out
 
 
-def _prbs(rng, n, dt, amp, period):
+def _prbs(rng: np.random.Generator, n: int, dt: float, amp: float, period: float) -> np.ndarray:
     hold = max(1, int(round(period / dt)))
     bits = rng.integers(0, 2, size=n // hold + 1) * 2 - 1
     return amp * np.repeat(bits, hold)[:n]

@@ -17,7 +17,7 @@ import numpy as np
 from fieldkit.errors import RecordingError
 from fieldkit.io.mapping import RoleSpec
 from fieldkit.io.recording import Finding
-from fieldkit.model.frames import local_plane, world_to_body, wrap_angle, yaw_from_quaternion
+from fieldkit.model.frames import local_plane, wrap_angle, yaw_from_quaternion
 
 __all__ = ["Signal", "extract_signal", "topic_times", "local_plane"]
 

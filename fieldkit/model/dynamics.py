@@ -14,7 +14,7 @@ body frame.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -50,7 +50,7 @@ def _ode_expr(ca, x, f, p, nu_c, tau):
     )
 
 
-@lru_cache(maxsize=None)
+@cache
 def casadi_ode():
     """``vessel_ode(x[6], f[4], p[9], nu_c[3], tau_env[3]) -> xdot[6]`` as a casadi SX function."""
     import casadi as ca
@@ -61,7 +61,7 @@ def casadi_ode():
                        ["x", "f", "p", "nu_c", "tau_env"], ["xdot"])
 
 
-@lru_cache(maxsize=None)
+@cache
 def casadi_rk4():
     """``vessel_rk4(x, f, p, nu_c, tau_env, h) -> x_next``: one RK4 step of length ``h``, inputs held."""
     import casadi as ca
@@ -77,7 +77,7 @@ def casadi_rk4():
                        ["x", "f", "p", "nu_c", "tau_env", "h"], ["x_next"])
 
 
-@lru_cache(maxsize=None)
+@cache
 def _python_functions(backend: str):
     from fieldkit.compile.codegen import to_python
 

@@ -34,7 +34,7 @@ the thruster geometry and the four thrust gains (delivered = gain x commanded).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -122,8 +122,8 @@ def _compile(fn) -> tuple[object, str]:
     """Compile ``fn`` to a shared library (the shared on-disk cache); fall back to the interpreter."""
     import casadi as ca
 
-    from fieldkit.errors import CompileError
     from fieldkit.compile.codecache import QUICK_FLAGS, compile_function
+    from fieldkit.errors import CompileError
 
     try:
         return ca.external(fn.name(), str(compile_function(fn, flag_sets=QUICK_FLAGS))), "compiled C"
@@ -133,7 +133,7 @@ def _compile(fn) -> tuple[object, str]:
         return fn, "casadi interpreter (loading the compiled library failed)"
 
 
-@lru_cache(maxsize=None)
+@cache
 def _function(spec: _Spec):
     return _compile(_build(spec))
 

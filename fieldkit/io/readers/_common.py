@@ -171,9 +171,11 @@ class IndexedFormat(ABC):
 
     def check_mapped(self, buf: memoryview, chunk: Any) -> None:
         """Raise one of :attr:`errors` when a mapped chunk cannot be used (default: nothing to check)."""
+        return None
 
     def prefetch_index(self, buf: memoryview, chunks: list[Any], topic_of: dict[int, str]) -> None:
         """Read ahead the message index records of the mapped ``chunks`` (default: nothing)."""
+        return None
 
 
 def _skip(fmt: IndexedFormat, findings: dict[str, list[Finding]], topic: str, name: str, chunk: Any,

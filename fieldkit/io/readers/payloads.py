@@ -18,6 +18,7 @@ loop over the messages.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -75,7 +76,7 @@ class Payloads(Sequence):
     def __len__(self) -> int:
         return len(self._lengths)
 
-    def __getitem__(self, key):  # type: ignore[override]
+    def __getitem__(self, key: Any) -> Any:
         if isinstance(key, (int, np.integer)):
             i = int(key)
             if i < 0:

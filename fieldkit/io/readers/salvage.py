@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fieldkit.io.findings import Finding
 from fieldkit.io.readers.mcap_records import (
     MSG_HEAD,
     OP_CHANNEL,
@@ -48,7 +49,6 @@ from fieldkit.io.readers.mcap_records import (
     parse_schema,
     read_summary,
 )
-from fieldkit.io.findings import Finding
 from fieldkit.io.readers.ros1_records import OP_CHUNK as ROS1_CHUNK
 from fieldkit.io.readers.ros1_records import (
     OP_CHUNK_INFO,

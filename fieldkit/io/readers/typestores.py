@@ -19,8 +19,8 @@ from fieldkit.errors import RecordingError
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
-    from fieldkit.io.readers.source import Channel
     from fieldkit.io.findings import Finding
+    from fieldkit.io.readers.source import Channel
 
 __all__ = ["DecodeError", "candidate_stores", "definition_findings", "default_store"]
 

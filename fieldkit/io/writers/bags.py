@@ -25,15 +25,16 @@ import heapq
 import json
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from fieldkit.errors import ConfigError, FieldkitError, RecordingError
 from fieldkit.io import layout
 from fieldkit.io.layout import FORMATS
+from fieldkit.io.recording import Recording
 from fieldkit.io.writers.messages import TopicData, build_topics
 from fieldkit.io.writers.noise import OdomNoise
-from fieldkit.io.recording import Recording
 
 __all__ = ["FORMATS", "write_recording", "OdomNoise"]
 
@@ -64,7 +65,7 @@ def _target(path: Path, fmt: str) -> Path:
     return path
 
 
-def _ordered(topics: list[TopicData]):
+def _ordered(topics: list[TopicData]) -> Iterator[tuple[int, int, Any]]:
     """All messages as (stamp, topic index, payload), in log-time order (stable across topics)."""
     streams = [[(t, i, p) for t, p in zip(td.stamps_ns, td.payloads)] for i, td in enumerate(topics)]
     return heapq.merge(*streams, key=lambda m: (m[0], m[1]))

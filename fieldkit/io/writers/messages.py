@@ -16,8 +16,8 @@ import pandas as pd
 
 from fieldkit.errors import RecordingError
 from fieldkit.io import layout
-from fieldkit.io.writers.noise import OdomNoise, noisy_states, pose_variance
 from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
+from fieldkit.io.writers.noise import OdomNoise, noisy_states, pose_variance
 from fieldkit.model.frames import internal_to_enu, quaternion_from_yaw
 
 __all__ = ["TopicData", "build_topics", "stamps_ns"]

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.errors import ConfigError
+from fieldkit.io.recording import Recording
 from fieldkit.model.frames import wrap_angle
 
 __all__ = ["OdomNoise", "noisy_states", "pose_variance", "add_odometry_noise"]
@@ -87,7 +88,7 @@ def pose_variance(t_s: np.ndarray, noise: OdomNoise) -> tuple[np.ndarray, np.nda
             noise.heading_std_rad ** 2 + noise.heading_walk_rad ** 2 * elapsed)
 
 
-def add_odometry_noise(recording, seed: int = 0, noise: OdomNoise | None = None):
+def add_odometry_noise(recording: Recording, seed: int = 0, noise: OdomNoise | None = None) -> Recording:
     """A new :class:`~fieldkit.io.recording.Recording` whose ``state`` table carries the odometry noise.
 
     The same noise the writers put on ``/vessel/odom`` (same seed, same draws),
