@@ -40,6 +40,11 @@ def _stats(values) -> tuple[float, float]:
     return float(np.median(v)), float(np.percentile(v, 95))
 
 
+def _fast_path_used(ctrl: Recorder) -> bool:
+    qp = getattr(ctrl.inner, "_qp", None)
+    return bool(getattr(qp, "_fast", False))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=100.0)
@@ -100,8 +105,20 @@ def main() -> None:
                         qp_times = [i["qp_ms"] for i in ctrl.infos]
         print()
         if qp_times:
+            import fieldkit.control.cbf_qp as cbf_qp
+
             med, p95 = _stats(qp_times)
-            print(f"CBF QP alone (barrier + OSQP, scale {base.scale:g}): median {med:.3f} ms, p95 {p95:.3f} ms")
+            path = "direct calls" if _fast_path_used(ctrl) else "public API"
+            print(f"CBF QP alone (barrier + OSQP {path}, scale {base.scale:g}): median {med:.3f} ms, p95 {p95:.3f} ms")
+            cbf_qp._FAST_OSQP = False  # the same run through OSQP's public update/solve
+            try:
+                ctrl = Recorder(make_controller("mpc-cbf", disturbance_bound=disturbance_bound(base)))
+                simulate(ctrl, base, duration_s=args.duration, seed=args.seed)
+            finally:
+                cbf_qp._FAST_OSQP = True
+            pub, pub95 = _stats([i["qp_ms"] for i in ctrl.infos])
+            print(f"CBF QP alone (barrier + OSQP public API, scale {base.scale:g}): median {pub:.3f} ms, "
+                  f"p95 {pub95:.3f} ms; public / fast path {pub / med:.2f}x")
         conv, rti = times.get("mpc converged (IPOPT)"), times.get("mpc rti")
         if conv and rti:
             print(f"converged / RTI median solve time: {conv / rti:.1f}x")

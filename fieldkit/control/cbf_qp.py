@@ -18,6 +18,7 @@ a run: the saturated inner thrust passes and the step counts as relaxed.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,14 +26,39 @@ from fieldkit.compile.codecache import numeric_function
 from fieldkit.control.barriers import N_CBF_CONST, build_hocbf
 from fieldkit.errors import ControllerError
 
-__all__ = ["TubeQP"]
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from fieldkit.control.cbf import CBFSettings
+    from fieldkit.model.params import VesselParams
+
+__all__ = ["TubeQP", "FAST_PATH_OSQP", "fast_path_supported"]
 
 _INF = np.inf
 _SOLVED = (1, 2)  # OSQP_SOLVED, OSQP_SOLVED_INACCURATE
-_FAST_OSQP = True  # call the compiled solver object directly when the wrapper exposes it (see _update_solve)
+#: OSQP releases (major.minor) whose private compiled solver object ``OSQP._solver`` the fast path of
+#: :func:`_update_solve` was checked against (tests/test_cbf.py, tests/test_structure.py). Any other
+#: release uses the public ``update``/``solve``; a test fails until the new release is checked and added.
+FAST_PATH_OSQP: tuple[str, ...] = ("1.0", "1.1")
+_FAST_OSQP = True  # False forces the public API (tests compare both paths)
+_FAST_METHODS = ("update_data_vec", "update_data_mat", "solve")
 
 
-def _rows(sp, n_slack: int):
+def fast_path_supported(solver: Any) -> bool:
+    """Whether ``solver`` (a set-up ``osqp.OSQP``) is from a checked release and exposes the private solver.
+
+    Checks the installed OSQP version against :data:`FAST_PATH_OSQP` and the private
+    object's methods, so an OSQP release that changes its internals falls back to the
+    public API instead of failing.
+    """
+    import osqp
+
+    version = ".".join(str(getattr(osqp, "__version__", "")).split(".")[:2])
+    ext = getattr(solver, "_solver", None)
+    return version in FAST_PATH_OSQP and ext is not None and all(hasattr(ext, m) for m in _FAST_METHODS)
+
+
+def _rows(sp: Any, n_slack: int) -> tuple[Any, np.ndarray]:
     """Constraint pattern: rows 0-1 barrier (dense in f, identity in δ), 2-5 thrust bounds, then δ >= 0."""
     A = np.zeros((6 + n_slack, 4 + n_slack))
     A[0:2, :4] = 1.0  # pattern only; values set each step
@@ -48,7 +74,8 @@ def _rows(sp, n_slack: int):
 class TubeQP:
     """Barrier evaluation (compiled casadi) and the hard/relaxed QPs (OSQP)."""
 
-    def __init__(self, barrier, params, settings, cache_dir=None) -> None:
+    def __init__(self, barrier: Any, params: VesselParams, settings: CBFSettings, cache_dir: Path | None = None
+                 ) -> None:
         import osqp
         import scipy.sparse as sp
 
@@ -77,7 +104,8 @@ class TubeQP:
         self._hard.setup(sp.diags(w).tocsc(), np.zeros(4), A, l, u, verbose=False, eps_abs=settings.eps,
                          eps_rel=settings.eps, polishing=False, warm_starting=True, max_iter=2000,
                          check_termination=1)
-        self._soft = None
+        self._fast = _FAST_OSQP and fast_path_supported(self._hard)
+        self._soft: Any = None
 
     def _setup_soft(self) -> None:
         sp, fm = self._sp, self.f_max
@@ -96,7 +124,7 @@ class TubeQP:
     def reset(self) -> None:
         self._hard.warm_start(x=np.zeros(4), y=np.zeros(6))
 
-    def filter(self, t: float, x: np.ndarray, ref, f_in: np.ndarray) -> tuple[np.ndarray, dict]:
+    def filter(self, t: float, x: np.ndarray, ref: Any, f_in: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         """The filtered thrust for state ``x`` and inner thrust ``f_in``, and what the step did.
 
         Scalar work is done on Python floats: with 4-vectors NumPy's per-call
@@ -121,7 +149,7 @@ class TubeQP:
         q = [-w * v for w, v in zip(self._w_list, f_ref)]
         barrier = min(self._b.tolist())
         self._Ax[self._g_idx] = g_vals
-        status, z = _update_solve(self._hard, np.array(q), np.array(lows + self._l_box), self._Ax)
+        status, z = _update_solve(self._hard, np.array(q), np.array(lows + self._l_box), self._Ax, self._fast)
         relaxed, slack = False, 0.0
         if status in _SOLVED and z is not None and math.isfinite(sum(z)):
             qp_status = "solved"
@@ -136,29 +164,31 @@ class TubeQP:
         return np.array(f), {"relaxed": relaxed, "slack": slack, "barrier": barrier, "correction": correction,
                              "qp_status": qp_status}
 
-    def _solve_soft(self, q, lows, g_vals):
+    def _solve_soft(self, q: list[float], lows: list[float], g_vals: list[float]
+                    ) -> tuple[list[float] | None, float, str]:
         if self._soft is None:
             self._setup_soft()
         self._Ax_soft[self._g_idx_soft] = g_vals
         status, z = _update_solve(self._soft, np.array(q + [self._rho, self._rho]),
-                                  np.array(lows + self._l_box + [0.0, 0.0]), self._Ax_soft)
+                                  np.array(lows + self._l_box + [0.0, 0.0]), self._Ax_soft, self._fast)
         if status not in _SOLVED or z is None or not math.isfinite(sum(z)):
             return None, float("nan"), f"OSQP status {status}"
         return z, max(z[4], z[5], 0.0), "relaxed"
 
 
-def _update_solve(solver, q: np.ndarray, l: np.ndarray, Ax: np.ndarray) -> tuple[int, list | None]:
+def _update_solve(solver: Any, q: np.ndarray, l: np.ndarray, Ax: np.ndarray, fast: bool = False
+                  ) -> tuple[int, list[float] | None]:
     """Update q, l and the values of A, solve, return (status value, solution as a list).
 
-    OSQP's Python wrapper spends ~40 µs per update + solve on bookkeeping for
-    derivatives and on copying its info into a namespace; for this 4-variable
-    QP that is 3x the solve itself. When the wrapper exposes its compiled
-    solver object (osqp 1.x: ``OSQP._solver``) the same calls the wrapper
-    makes are made directly; otherwise the public ``update``/``solve``.
-    tests/test_cbf.py checks that both give the same solution.
+    The public ``update``/``solve`` by default. OSQP's Python wrapper spends much of
+    each call on bookkeeping for derivatives and on copying its info into a namespace,
+    which for this 4-variable QP outweighs the solve; with ``fast`` (only for the
+    releases :func:`fast_path_supported` accepts) the calls the wrapper makes are made
+    directly on its compiled solver object. tests/test_cbf.py checks that both paths
+    give the same solution; ``scripts/bench_controllers.py`` times both.
     """
-    ext = getattr(solver, "_solver", None)
-    if ext is not None and _FAST_OSQP:
+    if fast:
+        ext = solver._solver
         ext.update_data_vec(q=q, l=l, u=None)
         ext.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
         ext.solve()
