@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test bench recordings clean
+.PHONY: venv demo test lint bench recordings clean
 
 venv: $(STAMP)
 
@@ -30,6 +30,11 @@ demo: venv
 
 test: venv
 	$(BIN)/python -m pytest -q
+
+# Style the CI checks: ruff (pyflakes, isort, pyupgrade, bugbear) and mypy, configured in pyproject.toml.
+lint: venv
+	$(BIN)/ruff check fieldkit tests scripts
+	$(BIN)/mypy
 
 bench: venv
 	@for s in scripts/bench_*.py; do echo "== $$s"; $(BIN)/python $$s || exit 1; done

@@ -15,7 +15,7 @@ import tomllib
 from collections.abc import Sequence
 from dataclasses import fields, replace
 from pathlib import Path
-from typing import Any, ClassVar, NoReturn, TypeVar
+from typing import Any, ClassVar, NoReturn, TypeVar, cast
 
 from fieldkit.errors import ConfigError
 
@@ -57,22 +57,22 @@ class TomlSettings:
 
     def replace(self: S, **changes: Any) -> S:
         """A copy with some fields changed (validated again)."""
-        unknown = set(changes) - {f.name for f in fields(self)}
+        unknown = set(changes) - {f.name for f in fields(cast(Any, self))}
         if unknown:
             raise ConfigError(f"unknown {self.TOML_TABLE} setting(s): {', '.join(sorted(unknown))}")
-        return replace(self, **changes)
+        return cast(S, replace(cast(Any, self), **changes))
 
     @classmethod
-    def from_mapping(cls: type[S], table: dict, base: S | None = None, source: str = "settings") -> S:
+    def from_mapping(cls: type[S], table: dict[str, Any], base: S | None = None, source: str = "settings") -> S:
         """Settings from a mapping (e.g. a TOML table); missing keys come from ``base``."""
-        allowed = {f.name for f in fields(cls)}
+        allowed = {f.name for f in fields(cast(Any, cls))}
         unknown = set(table) - allowed
         if unknown:
             raise ConfigError(f"{source}: unknown key(s) {', '.join(sorted(unknown))} in [{cls.TOML_TABLE}]; "
                               f"allowed: {', '.join(sorted(allowed))}")
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
         try:
-            return replace(base or cls(), **values)
+            return cast(S, replace(cast(Any, base or cls()), **values))
         except ConfigError as err:
             raise ConfigError(f"{source}: {err}") from None
 

@@ -67,3 +67,27 @@ def test_read_aligned_rebuilds_state_and_thrust(tmp_path) -> None:
     df.drop(columns=["f2"]).to_parquet(tmp_path / "bad.parquet")
     with pytest.raises(RecordingError, match="lacks column"):
         read_aligned(tmp_path / "bad.parquet")
+
+
+def test_osqp_fast_path_is_checked_for_the_installed_release() -> None:
+    """Fails loudly when OSQP changes: a new release must be checked against the private API and listed."""
+    import osqp
+    import scipy.sparse as sp
+
+    from fieldkit.control import cbf_qp
+
+    version = ".".join(osqp.__version__.split(".")[:2])
+    assert version in cbf_qp.FAST_PATH_OSQP, (
+        f"OSQP {osqp.__version__} is not in fieldkit.control.cbf_qp.FAST_PATH_OSQP: check that OSQP._solver still "
+        "has update_data_vec/update_data_mat/solve/solution/info with the same meaning (tests/test_cbf.py "
+        "compares both paths), then add the release")
+    solver = osqp.OSQP()
+    solver.setup(sp.eye(2, format="csc"), np.zeros(2), sp.eye(2, format="csc"), -np.ones(2), np.ones(2),
+                 verbose=False, eps_abs=1e-9, eps_rel=1e-9, polishing=True)
+    assert cbf_qp.fast_path_supported(solver)
+    # the fast path on a tiny QP with a known answer: min ½|z|² - z·(2, 0.5) s.t. |z_i| <= 1 -> z = (1, 0.5)
+    status, z = cbf_qp._update_solve(solver, np.array([-2.0, -0.5]), -np.ones(2), np.ones(2), fast=True)
+    assert status == 1 and z is not None
+    np.testing.assert_allclose(z, [1.0, 0.5], atol=1e-6)
+    status, z = cbf_qp._update_solve(solver, np.array([-2.0, -0.5]), -np.ones(2), np.ones(2), fast=False)
+    np.testing.assert_allclose(z, [1.0, 0.5], atol=1e-6)

@@ -1,17 +1,18 @@
 """Compiled casadi functions, cached on disk, called without per-call conversions.
 
 casadi generates C for a :class:`casadi.Function`; gcc turns it into a shared
-library (a few seconds). The library is cached under a key that hashes the
+library (seconds). The library is cached under a key that hashes the
 function's serialised expression graph, the casadi version and the compiler
-command, so the second construction of the same controller loads it in
-milliseconds. The code is compiled for the host CPU (``-march=native``,
-~20 % faster here, portable flags when the compiler refuses it), so the key also holds the CPU's instruction-set flags: a
-cache shared between different machines keeps one library per CPU type. The cache directory is, in order: ``$FIELDKIT_CACHE_DIR``,
+command, so the second construction of the same controller loads it from
+disk. The code is compiled for the host CPU (``-march=native``, portable
+flags when the compiler refuses it), so the key also holds the CPU's
+instruction-set flags: a cache shared between different machines keeps one
+library per CPU type. The cache directory is, in order: ``$FIELDKIT_CACHE_DIR``,
 ``$XDG_CACHE_HOME/fieldkit``, ``~/.cache/fieldkit``.
 
 :class:`NumericFunction` binds NumPy buffers to the function's inputs and
-outputs once; every call then costs one ctypes call (a few µs), instead of
-the ~0.5 ms casadi spends converting NumPy arrays to ``DM`` per call. Without
+outputs once; every call then costs one ctypes call instead of casadi's
+conversion of NumPy arrays to ``DM`` on every call. Without
 a compiler it falls back to casadi's virtual machine behind the same
 interface (slower, same numbers).
 """
@@ -76,7 +77,7 @@ def _cache_key(graph: str, compiler: str, flags: tuple[str, ...]) -> str:
     import casadi as ca
 
     h = hashlib.sha256()
-    for part in (CODEGEN_VERSION, ca.__version__, compiler, " ".join(flags), _machine(), graph):
+    for part in (CODEGEN_VERSION, str(getattr(ca, "__version__", "")), compiler, " ".join(flags), _machine(), graph):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:20]
@@ -214,7 +215,7 @@ def numeric_function(fn: Any, inputs: list[np.ndarray], outputs: list[np.ndarray
     except (CompileError, OSError) as err:
         if compile == "always":
             raise CompileError(f"cannot compile {fn.name()}: {err}") from err
-        warnings.warn(f"{fn.name()} runs on casadi's virtual machine (about 10x slower): {err}", RuntimeWarning,
+        warnings.warn(f"{fn.name()} runs on casadi's virtual machine (much slower than compiled code): {err}", RuntimeWarning,
                       stacklevel=3)
         return VirtualMachineFunction(fn, inputs, outputs)
 

@@ -1,10 +1,10 @@
 """Translate a casadi ``SX`` function into plain Python source.
 
 The vessel model is defined once, symbolically, in casadi. Calling a casadi
-function from Python costs ~100 µs of argument conversion, far more than the
+function from Python spends far more on argument conversion than on the
 arithmetic of one RK4 step, so the simulator and the identification run the
 same expression graph translated into straight-line Python: with the ``math``
-backend it evaluates scalars (a plant step in a few µs), with the ``numpy``
+backend it evaluates scalars (one plant step), with the ``numpy``
 backend the very same code evaluates whole arrays element-wise (a batch of
 boats, or every sample of a recording, in one call).
 """
@@ -91,7 +91,7 @@ def to_python(fn: Any, backend: str = "math") -> Callable[..., Any]:
         else:
             raise NotImplementedError(f"casadi operation {op} is not supported by the Python translator")
     lines.append(f"    return ({', '.join(f'o{i}' for i in range(n_out))},)")
-    namespace = {"math": math, "np": np, "_sign": _sign}
+    namespace: dict[str, Any] = {"math": math, "np": np, "_sign": _sign}
     exec(compile("\n".join(lines), f"<casadi {fn.name()}>", "exec"), namespace)  # noqa: S102 - generated from our own graph
     out: Callable[..., Any] = namespace[f"{fn.name()}_py"]
     return out

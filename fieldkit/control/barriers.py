@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -45,14 +46,14 @@ _MAX_ORDER = 4
 class SinePathBarrier:
     """h = y − A sin(ω x / v): the paper's path, for a reference with ``path_residual(ca, x, y)``."""
 
-    reference: object
+    reference: Any
     name: str = "sine-path"
     n_theta: int = 0
 
-    def residual(self, ca, x, theta):
+    def residual(self, ca: Any, x: Any, theta: Any) -> Any:
         return self.reference.path_residual(ca, x[0], x[1])
 
-    def parameters(self, t: float, x: np.ndarray, ref) -> np.ndarray:
+    def parameters(self, t: float, x: np.ndarray, ref: Any) -> np.ndarray:
         return np.zeros(0)
 
 
@@ -73,13 +74,13 @@ class CrossTrackBarrier:
     name: str = "cross-track"
     n_theta: int = 4
 
-    def residual(self, ca, x, theta):
+    def residual(self, ca: Any, x: Any, theta: Any) -> Any:
         dx, dy = x[0] - theta[0], x[1] - theta[1]
         c, s = ca.cos(theta[2]), ca.sin(theta[2])
         along = c * dx + s * dy
         return -s * dx + c * dy - 0.5 * theta[3] * along**2
 
-    def parameters(self, t: float, x: np.ndarray, ref) -> np.ndarray:
+    def parameters(self, t: float, x: np.ndarray, ref: Any) -> np.ndarray:
         taus = t + np.arange(-self.window_s, self.window_s + 1e-9, self.resolution_s)
         taus = taus[taus >= 0.0] if np.any(taus >= 0.0) else taus
         pos = np.asarray(ref.state(taus), float)[:, :2]
@@ -98,14 +99,14 @@ class CrossTrackBarrier:
         return np.array([pos[k, 0], pos[k, 1], theta, kappa])
 
 
-def barrier_for(ref):
+def barrier_for(ref: Any) -> SinePathBarrier | CrossTrackBarrier:
     """The tube barrier for a reference: the exact path function when it has one, else cross-track."""
     if hasattr(ref, "path_residual"):
         return SinePathBarrier(ref)
     return CrossTrackBarrier()
 
 
-def _depends_on(ca, expr, inputs, var, points) -> bool:
+def _depends_on(ca: Any, expr: Any, inputs: list[Any], var: Any, points: list[Any]) -> bool:
     """Whether ``expr`` depends on ``var``: structurally, and numerically at the sample points."""
     jac = ca.jacobian(expr, var)
     if jac.nnz() == 0:
@@ -114,7 +115,7 @@ def _depends_on(ca, expr, inputs, var, points) -> bool:
     return any(float(np.max(np.abs(np.asarray(fn(*point))))) > 1e-12 for point in points)
 
 
-def build_hocbf(barrier, params: VesselParams, n_gains: int = 2):
+def build_hocbf(barrier: Any, params: VesselParams, n_gains: int = 2) -> tuple[Any, int]:
     """``hocbf(x[6], theta, const[16]) -> (a[2], G[2x4], margin[2], b[2])`` and the relative degree.
 
     ``const`` = [c, w̄, w̄_r, k_1, k_2, k_3, k_4, vessel params (9)]. Raises
@@ -137,13 +138,13 @@ def build_hocbf(barrier, params: VesselParams, n_gains: int = 2):
                [: barrier.n_theta], rng.uniform(-6, 6, 4)) for _ in range(5)]
     typical = ca.vertcat(0.2, 0.2, 0.0, 2.0, 2.0, 2.0, 2.0, pv)
     a_rows, g_rows, margins, values = [], [], [], []
-    degree = None
+    degree = 0  # set by the first barrier, checked against by the second
     for b in (c - h, c + h):
         psi = b
         for order in range(1, _MAX_ORDER + 1):
             dpsi = ca.jacobian(psi, x) @ xdot
             if _depends_on(ca, ca.substitute(dpsi, cst, typical), [x, theta], f, points):
-                if degree is not None and degree != order:
+                if degree and degree != order:
                     raise ControllerError("the two tube barriers have different relative degrees")
                 degree = order
                 if order > n_gains:

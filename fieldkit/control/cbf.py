@@ -35,13 +35,19 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fieldkit.config import COMPILE_MODES, SettingsCheck, TomlSettings
 from fieldkit.control.base import check_state
 from fieldkit.model.params import VesselParams
+
+if TYPE_CHECKING:
+    from fieldkit.control.base import Controller
+    from fieldkit.control.cbf_qp import TubeQP
 
 __all__ = ["CBFSettings", "CBFFilter", "CBF_NORMS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
 
@@ -117,18 +123,18 @@ class CBFFilter:
     the sampled state [m]), ``correction`` ‖f − f_in‖ [N], ``relaxed_steps``.
     """
 
-    def __init__(self, inner, params: VesselParams | None = None, settings: CBFSettings | None = None,
-                 barrier=None, name: str | None = None, cache_dir=None) -> None:
+    def __init__(self, inner: Controller, params: VesselParams | None = None, settings: CBFSettings | None = None,
+                 barrier: Any = None, name: str | None = None, cache_dir: Path | None = None) -> None:
         self.inner = inner
         self.params = params or getattr(inner, "params", None) or VesselParams()
         self.settings = settings or CBFSettings()
         self.name = name or f"{inner.name}-cbf"
         self._barrier_given = barrier
         self._cache_dir = cache_dir
-        self._qp = None
-        self._ref = None
-        self.barrier = None
-        self.relative_degree = None
+        self._qp: TubeQP | None = None
+        self._ref: Any = None
+        self.barrier: Any = None
+        self.relative_degree: int | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -142,7 +148,7 @@ class CBFFilter:
     def relaxed_fraction(self) -> float:
         return self.relaxed_steps / self.steps if self.steps else 0.0
 
-    def prepare(self, ref) -> None:
+    def prepare(self, ref: Any) -> TubeQP:
         """Build (or load from the cache) the barrier function and the QP for ``ref``.
 
         Called by the first :meth:`step`; again only when a new reference
@@ -153,21 +159,21 @@ class CBFFilter:
         self._ref = ref
         barrier = self._barrier_given or _barrier_for(ref)
         if self._qp is not None and barrier == self.barrier:
-            return
+            return self._qp
         self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir)
         self.barrier = barrier
         self.relative_degree = self._qp.relative_degree
+        return self._qp
 
-    def step(self, t: float, x, ref) -> tuple[np.ndarray, dict]:
+    def step(self, t: float, x: ArrayLike, ref: Any) -> tuple[np.ndarray, dict[str, Any]]:
         start = time.perf_counter()
         x = check_state(x)
-        if ref is not self._ref:
-            self.prepare(ref)
+        qp = self.prepare(ref) if ref is not self._ref or self._qp is None else self._qp
         inner_start = time.perf_counter()
         f_in, info = self.inner.step(t, x, ref)
         inner_ms = (time.perf_counter() - inner_start) * 1e3
         qp_start = time.perf_counter()
-        f, out = self._qp.filter(t, x, ref, np.asarray(f_in, dtype=float))
+        f, out = qp.filter(t, x, ref, np.asarray(f_in, dtype=float))
         qp_ms = (time.perf_counter() - qp_start) * 1e3
         self.steps += 1
         if out["relaxed"]:
@@ -179,7 +185,7 @@ class CBFFilter:
                    "solve_ms": (time.perf_counter() - start) * 1e3, "relaxed_steps": self.relaxed_steps}
 
 
-def _barrier_for(ref):
+def _barrier_for(ref: Any) -> Any:
     from fieldkit.control.barriers import barrier_for
 
     return barrier_for(ref)

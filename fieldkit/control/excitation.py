@@ -6,7 +6,7 @@ the thrusters through B, plus an independent PRBS on every thruster so each
 thruster's gain is excited on its own. Holds long enough for the velocity to
 settle (τ_surge = m11/d11 = 2 s, τ_sway = 3 s, τ_yaw = 1.1 s) make the
 damping identifiable; the strong yaw channel makes m33 and d33 identifiable.
-The run is open loop: the zero-mean signal keeps speeds below ~1 m/s.
+The run is open loop: the zero-mean signal keeps the speeds low.
 """
 
 from __future__ import annotations

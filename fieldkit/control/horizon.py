@@ -9,17 +9,21 @@ wrapped heading error stays smooth (no jump at ±π).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fieldkit.errors import ControllerError
+
+if TYPE_CHECKING:
+    from fieldkit.model.params import VesselParams
 
 __all__ = ["reference_window", "align_angles", "shift_plan", "FeedForward"]
 
 _TWO_PI = 2.0 * math.pi
 
 
-def reference_window(ref, t: float, horizon: int, dt: float) -> np.ndarray:
+def reference_window(ref: Any, t: float, horizon: int, dt: float) -> np.ndarray:
     """The reference states at ``t + k·dt`` for k = 0..horizon, shape ``(horizon + 1, 6)``.
 
     A reference given as samples (``t_s`` attribute, e.g. a logged run) must
@@ -43,7 +47,7 @@ def reference_window(ref, t: float, horizon: int, dt: float) -> np.ndarray:
     return states
 
 
-def _span(ref) -> tuple[float, float] | None:
+def _span(ref: Any) -> tuple[float, float] | None:
     t_s = getattr(ref, "t_s", None)
     if t_s is None:
         return None
@@ -74,7 +78,7 @@ class FeedForward:
     finite difference of the reference's body velocities over the horizon.
     """
 
-    def __init__(self, params, f_max: float, dt: float) -> None:
+    def __init__(self, params: VesselParams, f_max: float, dt: float) -> None:
         import casadi as ca
 
         from fieldkit.compile.codegen import to_python

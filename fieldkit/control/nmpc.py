@@ -13,8 +13,7 @@ The reference is sampled at ``t + k·0.1`` s. With the paper's sine reference
 (``heading="paper"``) the reference heading, surge, sway and yaw rate are
 all zero — the authors' code — so Wq's 10s on ψ, u, v, r pull the boat
 towards standing still, pointing north: the boat lags the reference point
-(calm-water MAE ≈ 10 cm with the paper's weights, against ≈ 2 cm with
-``heading="tangent"``). fieldkit keeps the paper's choice as the default for
+(a calm-water MAE several times that of ``heading="tangent"``). fieldkit keeps the paper's choice as the default for
 reproduction; ``SineReference(heading="tangent")`` gives the consistent one.
 
 A failed solve never returns NaN thrust: the controller applies the next
@@ -25,8 +24,11 @@ reports ``status = "fallback: <reason>"``.
 from __future__ import annotations
 
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fieldkit.control.base import check_state
 from fieldkit.control.horizon import reference_window
@@ -52,14 +54,14 @@ class NMPCController:
     """
 
     def __init__(self, params: VesselParams | None = None, settings: NMPCSettings | None = None,
-                 name: str = "mpc", cache_dir=None) -> None:
+                 name: str = "mpc", cache_dir: Path | None = None) -> None:
         self.params = params or VesselParams()
         self.settings = settings or NMPCSettings()
         self.name = name
         if self.settings.solver == "rti":
             from fieldkit.control.nmpc_rti import RTISolver
 
-            self._solver = RTISolver(self.params, self.settings, cache_dir)
+            self._solver: Any = RTISolver(self.params, self.settings, cache_dir)
         else:
             from fieldkit.control.nmpc_converged import ConvergedSolver
 
@@ -87,7 +89,7 @@ class NMPCController:
         """The last successful plan: predicted states (N+1, 6) and thrusts (N, 4)."""
         return self._plan_x, self._plan_u
 
-    def step(self, t: float, x, ref) -> tuple[np.ndarray, dict]:
+    def step(self, t: float, x: ArrayLike, ref: Any) -> tuple[np.ndarray, dict[str, Any]]:
         start = time.perf_counter()
         x = check_state(x)
         s = self.settings

@@ -8,6 +8,8 @@ dual solution.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from fieldkit.control.horizon import align_angles, shift_plan
@@ -38,7 +40,8 @@ class ConvergedSolver:
         U = [ca.SX.sym(f"u{k}", NU) for k in range(N)]
         x0, XR, UR = ca.SX.sym("x0", NX), ca.SX.sym("xref", NX, N + 1), ca.SX.sym("uref", NU, N)
         q, qN, r = (ca.DM(v) for v in (settings.q, settings.q_terminal, settings.r))
-        cost, g = 0, [X[0] - x0]
+        cost: Any = 0
+        g = [X[0] - x0]
         for k in range(N):
             ex, eu = X[k] - XR[:, k], U[k] - UR[:, k]
             cost += 0.5 * (ca.dot(q * ex, ex) + ca.dot(r * eu, eu))
@@ -49,9 +52,9 @@ class ConvergedSolver:
         for k in range(N):
             w += [X[k], U[k]]
         w.append(X[N])
-        nlp = {"x": ca.vertcat(*w), "p": ca.vertcat(x0, ca.vec(XR), ca.vec(UR)), "f": cost, "g": ca.vertcat(*g)}
+        nlp: dict[str, Any] = {"x": ca.vertcat(*w), "p": ca.vertcat(x0, ca.vec(XR), ca.vec(UR)), "f": cost, "g": ca.vertcat(*g)}
         if settings.nlp_solver == "ipopt":
-            opts = {"ipopt": {"print_level": 0, "sb": "yes", "tol": settings.tol, "max_iter": settings.max_iter,
+            opts: dict[str, Any] = {"ipopt": {"print_level": 0, "sb": "yes", "tol": settings.tol, "max_iter": settings.max_iter,
                               "warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
                               "warm_start_mult_bound_push": 1e-9, "mu_init": 1e-3},
                     "print_time": False, "expand": True}
@@ -72,12 +75,12 @@ class ConvergedSolver:
         self.reset()
 
     def reset(self) -> None:
-        self._w = None
-        self._lam_g = None
-        self._lam_x = None
+        self._w: np.ndarray | None = None
+        self._lam_g: np.ndarray | None = None
+        self._lam_x: np.ndarray | None = None
 
     def solve(self, x0: np.ndarray, xref: np.ndarray, uref: np.ndarray | None = None
-              ) -> tuple[np.ndarray, np.ndarray, dict]:
+              ) -> tuple[np.ndarray | None, np.ndarray | None, dict[str, Any]]:
         N = self.N
         if uref is None:
             uref = np.tile(self._u_ref, (N, 1))
@@ -87,7 +90,9 @@ class ConvergedSolver:
             w[self._u_idx] = np.tile(self._u_ref, N)
             lam_g, lam_x = np.zeros(NX * (N + 1)), np.zeros(self._nw)
         else:
-            w, lam_g, lam_x = self._w, self._lam_g, self._lam_x
+            w = self._w
+            lam_g = self._lam_g if self._lam_g is not None else np.zeros(NX * (N + 1))
+            lam_x = self._lam_x if self._lam_x is not None else np.zeros(self._nw)
             Xg = w[self._x_idx].reshape(N + 1, NX)
             Xg[:, 2] = align_angles(Xg[:, 2], np.full(N + 1, x0[2]))
             w[self._x_idx] = Xg.ravel()

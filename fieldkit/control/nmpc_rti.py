@@ -24,6 +24,8 @@ goes to OSQP in sparse form, whose status is checked.
 from __future__ import annotations
 
 import math
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -42,27 +44,27 @@ _TWO_PI = 2.0 * math.pi
 _TOL = 1e-9  # [N] slack of the bound tests of the active-set loop
 
 
-def _chol_solve(ca, H, R):
+def _chol_solve(ca: Any, H: Any, R: Any) -> Any:
     """Solve H X = R for a small symmetric positive definite SX matrix H by an unrolled Cholesky."""
     n, m = H.shape[0], R.shape[1]
-    L = [[None] * n for _ in range(n)]
+    L: list[list[Any]] = [[None] * n for _ in range(n)]
     for j in range(n):
         L[j][j] = ca.sqrt(H[j, j] - sum(L[j][k] ** 2 for k in range(j)))
         for i in range(j + 1, n):
             L[i][j] = (H[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
     cols = []
     for c in range(m):
-        y = [None] * n
+        y: list[Any] = [None] * n
         for i in range(n):
             y[i] = (R[i, c] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
-        x = [None] * n
+        x: list[Any] = [None] * n
         for i in reversed(range(n)):
             x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
         cols.append(ca.vertcat(*x))
     return ca.horzcat(*cols)
 
 
-def _stage_functions(ca, dt: float):
+def _stage_functions(ca: Any, dt: float) -> tuple[Any, Any]:
     """Backward (linearise + Riccati) and forward (rollout + multipliers) stage functions."""
     from fieldkit.model.dynamics import casadi_rk4
 
@@ -110,7 +112,7 @@ def _stage_functions(ca, dt: float):
     return backward, forward
 
 
-def build_rti_function(horizon: int, dt: float):
+def build_rti_function(horizon: int, dt: float) -> Any:
     """``rti_qp(x0, Xbar, Ubar, const, Xref, Uref, mask_lo, mask_hi) -> (X, U, G, A, B, C)``.
 
     Matrices are column-per-node: ``Xbar`` is 6 x (N+1), ``Ubar`` 4 x N. ``G``
@@ -152,7 +154,7 @@ class RTISolver:
     is False instead). ``compiled`` tells whether the C library is in use.
     """
 
-    def __init__(self, params: VesselParams, settings: NMPCSettings, cache_dir=None) -> None:
+    def __init__(self, params: VesselParams, settings: NMPCSettings, cache_dir: Path | None = None) -> None:
         N = settings.horizon
         self.N, self.settings = N, settings
         f_max = settings.thrust_bound(params.f_max)
@@ -172,7 +174,7 @@ class RTISolver:
         self.compiled = self._fn.compiled
         self._inv_r = 1.0 / np.asarray(settings.r)
         self._n_active = 0
-        self._fallback_qp = None
+        self._fallback_qp: SparseLQ | None = None
         self._warm = False
 
     def reset(self) -> None:
@@ -253,7 +255,7 @@ class RTISolver:
             self._fallback_qp = SparseLQ(self.N, self._const, self.settings)
         info["qp"] = "osqp"
         ok, reason, X, U = self._fallback_qp.solve(self._x0, self._XR, self._UR, self._A, self._B, self._C)
-        if ok:
+        if ok and X is not None and U is not None:
             self._X[:], self._U[:] = X, U
             self._mhi[:] = U >= self._ub - 1e-6
             self._mlo[:] = U <= self._lb + 1e-6
@@ -282,20 +284,18 @@ class SparseLQ:
         q, qN, r = const[9:15], const[15:21], const[21:25]
         self._lb, self._ub = const[25:29], const[29:33]
         self._w = np.concatenate([np.tile(q, N), qN, np.tile(r, N)])
-        rows, cols, tags = [], [], []  # tag: -1 constant +1, -2 constant -1 (unused), >= 0 index into values
-        for i in range(NX):  # x_0 = x0
-            rows.append(i), cols.append(i), tags.append(-1)
+        # (row, column, tag); tag: -1 constant +1, >= 0 index into the value vector
+        entries: list[tuple[int, int, int]] = [(i, i, -1) for i in range(NX)]  # x_0 = x0
         for k in range(N):
             base = NX * (k + 1)
             for i in range(NX):
-                rows.append(base + i), cols.append(NX * (k + 1) + i), tags.append(-1)
+                entries.append((base + i, NX * (k + 1) + i, -1))
                 for j in range(NX):  # -A_k[i, j], column major in the value vector
-                    rows.append(base + i), cols.append(NX * k + j), tags.append(k * NX * NX + j * NX + i)
+                    entries.append((base + i, NX * k + j, k * NX * NX + j * NX + i))
                 for j in range(NU):
-                    rows.append(base + i), cols.append(n_x + NU * k + j)
-                    tags.append(N * NX * NX + k * NX * NU + j * NX + i)
-        for j in range(n_u):
-            rows.append(n_x + j), cols.append(n_x + j), tags.append(-1)
+                    entries.append((base + i, n_x + NU * k + j, N * NX * NX + k * NX * NU + j * NX + i))
+        entries += [(n_x + j, n_x + j, -1) for j in range(n_u)]
+        rows, cols, tags = (list(c) for c in zip(*entries))
         n_rows = n_x + n_u
         order = sp.csc_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=(n_rows, n_x + n_u))
         perm = order.data.astype(int) - 1
@@ -316,7 +316,8 @@ class SparseLQ:
         Ax[idx] = -self._values[self._tags[idx]]
         return Ax
 
-    def solve(self, x0, XR, UR, A, B, C) -> tuple[bool, str, np.ndarray, np.ndarray]:
+    def solve(self, x0: np.ndarray, XR: np.ndarray, UR: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray
+              ) -> tuple[bool, str, np.ndarray | None, np.ndarray | None]:
         """Solve with the linearisation ``A`` (N, 36), ``B`` (N, 24), ``C`` (N, 6); returns (ok, reason, X, U)."""
         N, n_x = self.N, self._n_x
         self._values[: N * NX * NX] = A.ravel()

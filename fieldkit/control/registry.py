@@ -16,11 +16,15 @@ not in :data:`CONTROLLER_NAMES` (the controllers a comparison runs).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fieldkit.control.base import Controller
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
+
+if TYPE_CHECKING:
+    from fieldkit.control.cbf import CBFSettings
+    from fieldkit.control.nmpc_settings import NMPCSettings
 
 __all__ = ["CONTROLLER_NAMES", "OPEN_LOOP_NAMES", "make_controller"]
 
@@ -31,8 +35,9 @@ _OPTIONS = {"cbf_norm": ("mpc-cbf", "mpc-cbf-weighted"), "duration_s": ("excitat
 
 
 def make_controller(name: str, params: VesselParams | None = None, *, solver: str | None = None,
-                    config: str | Path | None = None, nmpc_settings=None, cbf_settings=None,
-                    disturbance_bound=None, cache_dir=None, **options) -> Controller:
+                    config: str | Path | None = None, nmpc_settings: NMPCSettings | None = None,
+                    cbf_settings: CBFSettings | None = None, disturbance_bound: Any = None,
+                    cache_dir: Path | None = None, **options: Any) -> Controller:
     """Build the controller called ``name`` (see :data:`CONTROLLER_NAMES`).
 
     Args:

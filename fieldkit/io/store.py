@@ -25,10 +25,15 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.jsonutil import dumps
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from fieldkit.io.recording import Recording
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_parquet", "replace_dir", "save_recording",
            "load_recording", "write_result", "read_result", "RESULT_FILE", "RESULT_KINDS", "TMP_MARK"]
@@ -75,7 +80,7 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def atomic_parquet(df, path: str | Path) -> Path:
+def atomic_parquet(df: pd.DataFrame, path: str | Path) -> Path:
     """Write a DataFrame as parquet to ``path`` through a temporary file and a rename."""
     path = Path(path)
     tmp = _tmp_sibling(path, ".parquet")
@@ -124,7 +129,7 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
         raise
 
 
-def save_recording(rec, out_dir: str | Path) -> Path:
+def save_recording(rec: Recording, out_dir: str | Path) -> Path:
     """Store ``rec`` as ``out_dir/<role>.parquet`` (index ``t_s``) plus ``meta.json``; atomic as a folder."""
     out_dir = Path(out_dir)
     with replace_dir(out_dir) as tmp:
@@ -149,7 +154,7 @@ def _plain(obj: Any) -> Any:
     return str(obj)
 
 
-def load_recording(path: str | Path):
+def load_recording(path: str | Path) -> Recording:
     """The :class:`Recording` stored by :func:`save_recording` in folder ``path``."""
     import pandas as pd
 

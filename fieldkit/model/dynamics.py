@@ -14,9 +14,12 @@ body frame.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from functools import cache
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fieldkit.errors import ModelError
 from fieldkit.model.params import VesselParams
@@ -27,7 +30,7 @@ N_STATE = 6
 N_INPUT = 4
 
 
-def _ode_expr(ca, x, f, p, nu_c, tau):
+def _ode_expr(ca: Any, x: Any, f: Any, p: Any, nu_c: Any, tau: Any) -> Any:
     m11, m22, m33, d11, d22, d33, a_d, b_d = (p[i] for i in range(8))
     psi = x[2]
     u, v, r = x[3], x[4], x[5]
@@ -51,7 +54,7 @@ def _ode_expr(ca, x, f, p, nu_c, tau):
 
 
 @cache
-def casadi_ode():
+def casadi_ode() -> Any:
     """``vessel_ode(x[6], f[4], p[9], nu_c[3], tau_env[3]) -> xdot[6]`` as a casadi SX function."""
     import casadi as ca
 
@@ -62,7 +65,7 @@ def casadi_ode():
 
 
 @cache
-def casadi_rk4():
+def casadi_rk4() -> Any:
     """``vessel_rk4(x, f, p, nu_c, tau_env, h) -> x_next``: one RK4 step of length ``h``, inputs held."""
     import casadi as ca
 
@@ -78,7 +81,7 @@ def casadi_rk4():
 
 
 @cache
-def _python_functions(backend: str):
+def _python_functions(backend: str) -> tuple[Callable[..., Any], Callable[..., Any]]:
     from fieldkit.compile.codegen import to_python
 
     return to_python(casadi_ode(), backend), to_python(casadi_rk4(), backend)
@@ -93,15 +96,15 @@ def thrust_matrix(params: VesselParams) -> np.ndarray:
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
-def _floats(a):
-    """Plain Python floats: numpy scalars make the generated scalar code ~3x slower."""
+def _floats(a: Any) -> Any:
+    """Plain Python floats: numpy scalars make the generated scalar code several times slower."""
     return a.tolist() if isinstance(a, np.ndarray) else a
 
 
 class VesselModel:
     """Numeric evaluation of the model for one parameter set.
 
-    ``step`` works on one state (floats, a few µs); ``step_batch`` on arrays of
+    ``step`` works on one state (plain floats, no NumPy overhead); ``step_batch`` on arrays of
     shape ``(n, 6)`` (many boats or samples at once). Thrust is saturated to
     ``±f_max`` before it enters the model.
     """
@@ -113,24 +116,27 @@ class VesselModel:
         self._ode_m, self._rk4_m = _python_functions("math")
         self._ode_n, self._rk4_n = _python_functions("numpy")
 
-    def saturate(self, f) -> np.ndarray:
+    def saturate(self, f: ArrayLike) -> np.ndarray:
         return np.clip(np.asarray(f, dtype=float), -self._f_max, self._f_max)
 
-    def ode(self, x, f, nu_c=_ZERO3, tau_env=_ZERO3) -> np.ndarray:
+    def ode(self, x: ArrayLike, f: ArrayLike, nu_c: ArrayLike = _ZERO3, tau_env: ArrayLike = _ZERO3) -> np.ndarray:
         """State derivative (thrust saturated)."""
         f = self.saturate(f)
         return np.array(self._ode_m(x, f, self._p, nu_c, tau_env)[0])
 
-    def step(self, x, f, h: float, nu_c=_ZERO3, tau_env=_ZERO3) -> np.ndarray:
+    def step(self, x: ArrayLike, f: ArrayLike, h: float, nu_c: ArrayLike = _ZERO3,
+             tau_env: ArrayLike = _ZERO3) -> np.ndarray:
         """One RK4 step of length ``h`` with thrust, current and forces held."""
         fm = self._f_max
         fs = [min(max(fi, -fm), fm) for fi in _floats(f)]
         out = self._rk4_m(_floats(x), fs, self._p, _floats(nu_c), _floats(tau_env), (h,))[0]
         if not math.isfinite(sum(out)):
-            raise ModelError(f"vessel state became non-finite after a step from x={list(np.round(x, 4))}, f={fs}")
+            raise ModelError(f"vessel state became non-finite after a step from x={np.round(np.asarray(x, float), 4).tolist()}, "
+                             f"f={fs}")
         return np.array(out)
 
-    def step_batch(self, x, f, h: float, nu_c=None, tau_env=None) -> np.ndarray:
+    def step_batch(self, x: ArrayLike, f: ArrayLike, h: float, nu_c: ArrayLike | None = None,
+                   tau_env: ArrayLike | None = None) -> np.ndarray:
         """RK4 step of ``n`` states at once: ``x`` (n, 6), ``f`` (n, 4), ``nu_c``/``tau_env`` (n, 3)."""
         x = np.asarray(x, float)
         n = x.shape[0]

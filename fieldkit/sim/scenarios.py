@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 from fieldkit.errors import ConfigError
@@ -50,7 +51,7 @@ class Scenario:
             raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
         return replace(self, scale=float(scale))
 
-    def disturbance(self, seed) -> DisturbanceProcess:
+    def disturbance(self, seed: int | Sequence[int]) -> DisturbanceProcess:
         """A fresh seeded realisation of this scenario's disturbances (a sequence of seeds: one per run)."""
         return DisturbanceProcess(self.waves, self.wind, self.current, self.scale, seed)
 

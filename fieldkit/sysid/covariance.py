@@ -24,10 +24,10 @@ effective number of segments (Satterthwaite, design-based: with
 ``w_sj = [H⁻¹ A_s A_sᵀ H⁻¹]_jj``, ``ν_j = (Σ_s w_sj)² / Σ_s w_sj²``; G when every
 segment informs the parameter alike, fewer when a few segments carry it).
 
-Measured (scripts/bench_sysid.py, 20 s segments): coverage ≈ 94 % with the
-segment as cluster; Newey–West lag 1 costs ≈ 1.5 points in simulation, where
-the per-segment nuisances absorb what is slow, but guards against slow
-disturbances that outlive a segment in real data, so it is the default.
+Newey–West lag 1 costs a little coverage in simulation, where the per-segment
+nuisances absorb what is slow, but guards against slow disturbances that
+outlive a segment in real data, so it is the default; ``scripts/bench_sysid.py``
+measures the coverage of both.
 """
 
 from __future__ import annotations

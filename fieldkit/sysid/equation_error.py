@@ -18,6 +18,7 @@ variables, smoothing across thrust steps): it only starts the output-error fit.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +38,7 @@ class EquationErrorEstimate:
     rows: int
 
 
-def _design(nu, nudot):
+def _design(nu: np.ndarray, nudot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
     ud, vd, rd = nudot[:, 0], nudot[:, 1], nudot[:, 2]
     z = np.zeros_like(u)
@@ -47,7 +48,7 @@ def _design(nu, nudot):
     return surge, sway, yaw
 
 
-def equation_error(seg: Segments, a_d: float, b_d: float, gains=(1.0, 1.0, 1.0, 1.0),
+def equation_error(seg: Segments, a_d: float, b_d: float, gains: Sequence[float] = (1.0, 1.0, 1.0, 1.0),
                    window_s: float = 1.0) -> EquationErrorEstimate:
     """Equation-error estimate of θ on the fit segments (see the module docstring)."""
     nu, nudot, ok = smooth_and_differentiate(seg, window_s)
@@ -61,7 +62,7 @@ def equation_error(seg: Segments, a_d: float, b_d: float, gains=(1.0, 1.0, 1.0, 
     counts = np.bincount(seg_id, minlength=seg.count).astype(float)
     safe = np.maximum(counts, 1.0)
 
-    def demean(x):
+    def demean(x: np.ndarray) -> np.ndarray:
         sums = np.zeros((seg.count,) + x.shape[1:])
         np.add.at(sums, seg_id, x)
         return x - (sums / (safe.reshape((-1,) + (1,) * (x.ndim - 1))))[seg_id]

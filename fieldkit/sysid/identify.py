@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from fieldkit.sysid.prepare import prepare
 from fieldkit.sysid.result import FitResult, ParamEstimate
 from fieldkit.sysid.segment_sim import FULL_NAMES, N_NUISANCE
 from fieldkit.sysid.validate import validate
+
+if TYPE_CHECKING:
+    from fieldkit.sysid.prepare import Segments
 
 __all__ = ["identify"]
 
@@ -127,7 +131,8 @@ def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 
     p_hat = p_full.copy()
     p_hat[list(free)] = fit.theta
     params = VesselParams.from_vector(p_hat[:8], names=FULL_NAMES[:8], base=base)
-    gains = tuple(float(g) for g in p_hat[8:12])
+    g1, g2, g3, g4 = (float(g) for g in p_hat[8:12])
+    gains = (g1, g2, g3, g4)
     validation = None
     if prep.holdout is not None:
         validation = validate(prep.holdout, params, gains, baseline=base)
@@ -144,7 +149,7 @@ def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 
                      poorly_identifiable=tuple(n for n in names if n in weak), info=info)
 
 
-def excitation_warnings(seg, base: VesselParams, limit: float = 0.02) -> tuple[list[str], set[str]]:
+def excitation_warnings(seg: Segments, base: VesselParams, limit: float = 0.02) -> tuple[list[str], set[str]]:
     """Warn about axes the thrusters hardly excite, naming the parameters that then rest on indirect evidence.
 
     The spread of the generalised thrust force of each axis (X = f1 + f2, Y = f3 + f4,
@@ -157,7 +162,8 @@ def excitation_warnings(seg, base: VesselParams, limit: float = 0.02) -> tuple[l
     tau = f @ thrust_matrix(base).T
     ranges = np.array([2 * base.f_max, 2 * base.f_max, (base.a_d + base.b_d) * base.f_max])
     spread = tau.std(axis=0) if len(tau) else np.zeros(3)
-    warnings, weak = [], set()
+    warnings: list[str] = []
+    weak: set[str] = set()
     for axis, thrusters, params, sd, rng in zip(("surge", "sway", "yaw"), ("f1 + f2", "f3 + f4", "the yaw moment"),
                                                 (("m11", "d11"), ("m22", "d22"), ("m33", "d33")), spread, ranges):
         if sd < limit * rng:

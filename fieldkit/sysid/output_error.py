@@ -19,11 +19,11 @@ Kaufman's approximation, exact to first order). TRF then works on θ alone
 (6–11 unknowns) with positivity bounds and ``x_scale="jac"``. Jacobians are
 exact forward sensitivities from casadi AD (:mod:`fieldkit.sysid.segment_sim`).
 
-Why these nuisances (measured on the excitation scenario, 10-minute logs):
-initial states fixed to noisy measurements bias every parameter; without a
-per-segment bias the mean wind/wave load does; without the current the
-heading-dependent drag of the current through ``D (ν − ν_c)`` biased m22, d22
-by 5–9 % on a run without sway thrust and the masses by ≈ 2 % on a full one.
+Why these nuisances (seen on the excitation scenario): initial states fixed to
+noisy measurements bias every parameter; without a per-segment bias the mean
+wind/wave load does; without the current the heading-dependent drag of the
+current through ``D (ν − ν_c)`` biases m22 and d22 (most on a run without sway
+thrust) and the masses. ``scripts/bench_sysid.py`` measures the recovery.
 
 Residual channels are weighted by the inverse RMS of their residual at the
 starting point, so u, v and r count alike whatever their units.
@@ -132,7 +132,7 @@ class _Projected:
         self.nuis = np.asarray(nuisance0, float).copy()
         self.nuis_initial = self.nuis.copy()
         self.ref: tuple[np.ndarray, np.ndarray] | None = None  # (theta, dn/dtheta) for warm starts
-        self.cache: dict[bytes, tuple] = {}
+        self.cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray] | None] = {}
         self.sims = 0
 
     def set_weights(self, w: np.ndarray) -> None:
@@ -145,7 +145,8 @@ class _Projected:
         p[list(self.free)] = theta
         return p
 
-    def _simulate(self, theta, nuis, full: bool = False):
+    def _simulate(self, theta: np.ndarray, nuis: np.ndarray, full: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Residuals ``R (nseg, M)``, sensitivities ``J (nseg, ncol, M)`` (M = 3 (L + 1)), cost per segment.
 
         ``full`` adds the sensitivities to θ (else only to the nuisances).
@@ -162,7 +163,7 @@ class _Projected:
             cost = 0.5 * np.sum(_rho(self.loss, z), axis=1)
         return R, J, cost, z
 
-    def _normal(self, R, J, z):
+    def _normal(self, R: np.ndarray, J: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per-segment normal matrices of the nuisances and the IRLS-weighted ``J_n``."""
         Jn = J[:, :N_NUISANCE]
         Jw = Jn if self.loss == "linear" else Jn * loss_weights(self.loss, z)[:, None, :]
@@ -170,7 +171,8 @@ class _Projected:
         g = (Jw @ R[..., None])[..., 0]
         return A, g, Jw
 
-    def solve_nuisance(self, theta, nuis, max_iter: int = 20, rtol: float = 1e-9):
+    def solve_nuisance(self, theta: np.ndarray, nuis: np.ndarray, max_iter: int = 20, rtol: float = 1e-9
+                       ) -> np.ndarray:
         """Damped Gauss–Newton on every segment's nuisances (segments are independent).
 
         Stops when the predicted cost decrease of a full step is below ``rtol``
@@ -203,7 +205,7 @@ class _Projected:
                 alpha[todo] *= 0.25
         return nuis
 
-    def evaluate(self, theta):
+    def evaluate(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``(Rp, Jp, omega)`` at θ: projected residual ``(nseg, M)``, Jacobian ``(nseg, ntheta, M)``, IRLS weights.
 
         ``None`` when the model cannot be simulated at θ.
@@ -235,7 +237,7 @@ class _Projected:
         self.cache = {key: out}
         return out
 
-    def for_scipy(self, theta):
+    def for_scipy(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Residual vector and Jacobian handed to ``least_squares``.
 
         For the linear loss the projected system is first reduced by a QR
@@ -278,9 +280,9 @@ def fit_output_error(seg: Segments, theta0: np.ndarray, free: tuple[int, ...], p
     prob.nuis = nuis
     prob.set_weights(1.0 / np.maximum(rms, 1e-9 * max(rms.max(), 1e-12)))
     prob.loss = loss
-    cache: dict[bytes, tuple] = {}
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray | None]] = {}
 
-    def scipy_pair(theta):
+    def scipy_pair(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         key = np.asarray(theta, float).tobytes()
         if key not in cache:
             cache.clear()

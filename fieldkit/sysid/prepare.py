@@ -25,11 +25,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fieldkit.errors import RecordingError, SysidError
 from fieldkit.io.recording import Recording
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["Segments", "Prepared", "prepare", "smooth_and_differentiate", "savgol_smooth", "interval_thrust"]
 
@@ -86,7 +90,8 @@ class Prepared:
     dt_s: float
 
 
-def interval_thrust(t: np.ndarray, thrust_t: np.ndarray, thrust: np.ndarray, max_gap_s: float):
+def interval_thrust(t: np.ndarray, thrust_t: np.ndarray, thrust: np.ndarray, max_gap_s: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """Mean zero-order-held thrust over each interval of ``t`` and whether it is known.
 
     Returns ``(F, ok)`` with ``F`` of shape ``(len(t) - 1, 4)``; ``ok`` is False
@@ -96,7 +101,7 @@ def interval_thrust(t: np.ndarray, thrust_t: np.ndarray, thrust: np.ndarray, max
     # running integral of the ZOH thrust at the thrust sample times
     cum = np.vstack([np.zeros((1, thrust.shape[1])), np.cumsum(thrust[:-1] * np.diff(thrust_t)[:, None], axis=0)])
 
-    def integral(tq):
+    def integral(tq: np.ndarray) -> np.ndarray:
         k = np.clip(np.searchsorted(thrust_t, tq, side="right") - 1, 0, len(thrust_t) - 1)
         return cum[k] + thrust[k] * np.maximum(tq - thrust_t[k], 0.0)[:, None]
 
@@ -109,7 +114,7 @@ def interval_thrust(t: np.ndarray, thrust_t: np.ndarray, thrust: np.ndarray, max
     return np.where(ok[:, None], F, 0.0), ok
 
 
-def _state_arrays(rec: Recording):
+def _state_arrays(rec: Recording) -> tuple[pd.DataFrame, pd.DataFrame]:
     if not rec.has("state"):
         raise SysidError("the recording has no state samples (x, y, psi, u, v, r); identification needs them")
     state = rec.table("state")
@@ -126,7 +131,7 @@ def _state_arrays(rec: Recording):
     return state, thrust
 
 
-def _clean_times(df, what: str, notes: list[str]):
+def _clean_times(df: pd.DataFrame, what: str, notes: list[str]) -> tuple[pd.DataFrame, np.ndarray]:
     t = np.asarray(df.index, dtype=float)
     keep = np.isfinite(t)
     keep[1:] &= np.diff(t) > 0  # index is sorted: drop repeated stamps
@@ -212,7 +217,8 @@ def prepare(rec: Recording, *, segment_s: float = 20.0, holdout: float = 0.2, ma
     return Prepared(fit, hold, tuple(notes), dt)
 
 
-def _segments(t, vel, pose, valid, F, runs, segment_s, notes, what) -> Segments | None:
+def _segments(t: np.ndarray, vel: np.ndarray, pose: np.ndarray, valid: np.ndarray, F: np.ndarray,
+              runs: list[tuple[int, int]], segment_s: float, notes: list[str], what: str) -> Segments | None:
     pieces: list[tuple[int, int, bool]] = []
     dropped = 0.0
     for a, b in runs:
@@ -237,10 +243,10 @@ def _segments(t, vel, pose, valid, F, runs, segment_s, notes, what) -> Segments 
     M = np.zeros((nseg, L + 1), bool)
     Fs = np.zeros((nseg, L, 4))
     Hs = np.zeros((nseg, L))
-    n = np.zeros(nseg, int)
+    lengths = np.zeros(nseg, int)
     for s, (a, b, _) in enumerate(pieces):
         m = b - a + 1
-        n[s] = m
+        lengths[s] = m
         T[s, :m], T[s, m:] = t[a:b + 1], t[b]
         Y[s, :m] = np.where(valid[a:b + 1, None], vel[a:b + 1], 0.0)
         P[s, :m] = pose[a:b + 1]
@@ -248,7 +254,7 @@ def _segments(t, vel, pose, valid, F, runs, segment_s, notes, what) -> Segments 
         Fs[s, :m - 1] = F[a:b]
         Hs[s, :m - 1] = np.diff(t[a:b + 1])
     follows = np.array([f for _, _, f in pieces], bool)
-    return Segments(T, Y, P, M, Fs, Hs, n, follows)
+    return Segments(T, Y, P, M, Fs, Hs, lengths, follows)
 
 
 def savgol_smooth(y: np.ndarray, window: int, order: int) -> np.ndarray:
@@ -268,7 +274,8 @@ def savgol_smooth(y: np.ndarray, window: int, order: int) -> np.ndarray:
     return out
 
 
-def smooth_and_differentiate(seg: Segments, window_s: float = 1.0, polyorder: int = 3):
+def smooth_and_differentiate(seg: Segments, window_s: float = 1.0, polyorder: int = 3
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Smoothed midpoint velocities, midpoint accelerations and a validity mask.
 
     Returns ``(nu_mid, nudot_mid, ok)`` of shapes ``(nseg, L, 3)``, ``(nseg, L, 3)``

@@ -18,10 +18,10 @@ differentiated by casadi (exact AD), the sensitivity recursion
 symbolically, accumulated over ``CHUNK`` steps (``mapaccum``) and mapped over
 ``LANES`` segments at once.
 
-Speed (measured here, 24 segments x 200 steps, 12 sensitivity columns):
-casadi's interpreter ≈ 50 ms per simulation; the same function generated as
-C and compiled ≈ 2.6 ms; DM conversions cost more than the arithmetic, so
-arguments go through a zero-copy :meth:`casadi.Function.buffer`. The compiled
+Speed: the same function generated as C and compiled runs an order of
+magnitude faster than casadi's interpreter, and DM conversions cost more than
+the arithmetic, so arguments go through a zero-copy
+:meth:`casadi.Function.buffer` (``scripts/bench_sysid.py`` times a fit). The compiled
 library lives in the code cache the controllers use
 (:mod:`fieldkit.compile.codecache`), keyed by a hash of the expression graph,
 compiler flags and CPU, so only the first fit on a machine pays the compile;
@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache
+from typing import Any
 
 import numpy as np
 
@@ -72,7 +73,7 @@ class _Spec:
         return self.nz + self.nz * self.ncol
 
 
-def _build(spec: _Spec):
+def _build(spec: _Spec) -> Any:
     """The casadi function ``(zs0[nx x K], F[4 x T K], H[1 x T K], p[12], env[5 x K]) -> zs[nx x T K]``."""
     import casadi as ca
 
@@ -92,7 +93,7 @@ def _build(spec: _Spec):
         psi = x[2] + hs / 2 * x[5]
         nu_c = ca.vertcat(cx * ca.cos(psi) + cy * ca.sin(psi), -cx * ca.sin(psi) + cy * ca.cos(psi), 0)
 
-        def xdot(xs, nu_c=nu_c):
+        def xdot(xs: Any, nu_c: Any = nu_c) -> Any:
             return ode(xs, f_delivered, p9, nu_c, bias)
 
         k1 = xdot(x)
@@ -118,7 +119,7 @@ def _build(spec: _Spec):
     return chunk.map(tag, "serial", LANES, [3], [])
 
 
-def _compile(fn) -> tuple[object, str]:
+def _compile(fn: Any) -> tuple[Any, str]:
     """Compile ``fn`` to a shared library (the shared on-disk cache); fall back to the interpreter."""
     import casadi as ca
 
@@ -134,7 +135,7 @@ def _compile(fn) -> tuple[object, str]:
 
 
 @cache
-def _function(spec: _Spec):
+def _function(spec: _Spec) -> tuple[Any, str]:
     return _compile(_build(spec))
 
 
@@ -179,7 +180,8 @@ class SegmentSimulator:
         """Sensitivity columns: ``[u0, v0, r0, b (3), c (2), theta_free]``."""
         return self.spec.ncol
 
-    def run(self, z0: np.ndarray, env: np.ndarray, batch: SegmentBatch, p: np.ndarray):
+    def run(self, z0: np.ndarray, env: np.ndarray, batch: SegmentBatch, p: np.ndarray
+            ) -> Any:
         """Simulate.
 
         Args:
@@ -209,13 +211,13 @@ class SegmentSimulator:
         pp = np.ascontiguousarray(p, dtype=float)
         out = np.empty((G, C, LANES, CHUNK, nx))
         buf = self._buf
-        buf.set_arg(3, memoryview(pp))
+        buf.set_arg(3, memoryview(pp))  # type: ignore[arg-type]  # numpy arrays are buffers
         for g in range(G):
             start = np.ascontiguousarray(x0[g])
             eg = np.ascontiguousarray(ep[g])
-            buf.set_arg(4, memoryview(eg))
+            buf.set_arg(4, memoryview(eg))  # type: ignore[arg-type]
             for c in range(C):
-                buf.set_arg(0, memoryview(start))
+                buf.set_arg(0, memoryview(start))  # type: ignore[arg-type]
                 buf.set_arg(1, memoryview(batch.F[g, c]))
                 buf.set_arg(2, memoryview(batch.H[g, c]))
                 buf.set_res(0, memoryview(out[g, c]))

@@ -18,6 +18,7 @@ user sees whether re-identifying was worth it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -50,7 +51,8 @@ class Validation:
                 "windows": self.windows, "duration_s": self.duration_s}
 
 
-def simulate_windows(seg: Segments, params: VesselParams, gains=(1.0, 1.0, 1.0, 1.0)):
+def simulate_windows(seg: Segments, params: VesselParams, gains: Sequence[float] = (1.0, 1.0, 1.0, 1.0)
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Free simulation of every window from its first fully valid sample.
 
     Returns ``(X, start)``: simulated states ``(nseg, L + 1, 6)`` and the
@@ -69,7 +71,7 @@ def simulate_windows(seg: Segments, params: VesselParams, gains=(1.0, 1.0, 1.0, 
     return X, start
 
 
-def _metrics(seg: Segments, X: np.ndarray, start: np.ndarray):
+def _metrics(seg: Segments, X: np.ndarray, start: np.ndarray) -> tuple[dict[str, float], float]:
     k = np.arange(seg.H.shape[1] + 1)
     after = (k[None, :] > start[:, None]) & (start[:, None] >= 0)
     vel_ok = seg.mask & after
@@ -85,7 +87,7 @@ def _metrics(seg: Segments, X: np.ndarray, start: np.ndarray):
     return nrmse, mae
 
 
-def validate(seg: Segments, params: VesselParams, gains=(1.0, 1.0, 1.0, 1.0),
+def validate(seg: Segments, params: VesselParams, gains: Sequence[float] = (1.0, 1.0, 1.0, 1.0),
              baseline: VesselParams | None = None) -> Validation:
     """Validate ``params`` (and the baseline, default: the paper's values) on the windows ``seg``."""
     X, start = simulate_windows(seg, params, gains)

@@ -105,7 +105,7 @@ def collect(parts: dict[str, list[tuple[np.ndarray, Sequence]]]) -> dict[str, To
         else:
             times = np.concatenate([np.asarray(t, np.int64) for t, _ in chunks])
             if all(isinstance(ps, Payloads) for _, ps in chunks):
-                out[topic] = TopicData(times, Payloads.concat([ps for _, ps in chunks]))
+                out[topic] = TopicData(times, Payloads.concat([ps for _, ps in chunks if isinstance(ps, Payloads)]))
             else:
                 out[topic] = TopicData(times, [p for _, ps in chunks for p in ps])
     return out

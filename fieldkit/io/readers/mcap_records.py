@@ -219,7 +219,7 @@ def read_summary(buf: memoryview) -> Summary | None:
                 out.counts[cid] = c.u64()
             has_stats = count >= 0
         pos = body + length
-    if not out.channels or not has_stats or not has_chunk_index and sum(out.counts.values()):
+    if not out.channels or not has_stats or not has_chunk_index and any(out.counts.values()):
         return None  # a summary without what we need: scan the data section instead
     out.chunks.sort(key=lambda ch: ch.records_offset)
     return out

@@ -135,7 +135,7 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
             return _detect([paths[0].parent])
         return "rosbag2-sqlite3", paths
     # Unknown suffix (a renamed or suffix-less file): sniff the content.
-    kinds = set()
+    sniffed: set[str] = set()
     for p in paths:
         head = _head(p)
         if not head:
@@ -145,10 +145,10 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
         if kind is None:
             raise RecordingError(f"{p}: unknown recording suffix {suffix or '(none)'!r} and its content is not a "
                                  f"ROS1 bag, MCAP or sqlite3 file; {EXPECTED}")
-        kinds.add(kind)
-    if len(kinds) > 1:
-        raise RecordingError(f"{describe_paths(paths)}: mixed formats ({', '.join(sorted(kinds))} content)")
-    return {".bag": "ros1", ".mcap": "mcap", ".db3": "rosbag2-sqlite3"}[kinds.pop()], paths
+        sniffed.add(kind)
+    if len(sniffed) > 1:
+        raise RecordingError(f"{describe_paths(paths)}: mixed formats ({', '.join(sorted(sniffed))} content)")
+    return {".bag": "ros1", ".mcap": "mcap", ".db3": "rosbag2-sqlite3"}[sniffed.pop()], paths
 
 
 def open_raw(paths: str | Path | Sequence[str | Path], *, verify_crc: bool = False) -> RawSource:

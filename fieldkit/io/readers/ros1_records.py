@@ -232,8 +232,8 @@ def gather_u32(arr: np.ndarray, at: np.ndarray) -> np.ndarray:
 
 def batch_entries(arr: np.ndarray, chunks: list[Chunk], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Times, absolute record offsets and chunk ends of connection ``cid`` over many uncompressed chunks."""
-    at = np.asarray([ch.index[cid][0] for ch in chunks], np.int64)
-    n = np.asarray([ch.index[cid][1] for ch in chunks], np.int64)
+    at = np.asarray([(ch.index or {})[cid][0] for ch in chunks], np.int64)
+    n = np.asarray([(ch.index or {})[cid][1] for ch in chunks], np.int64)
     e = gather_spans(arr, at, 12 * n).view("<u4").reshape(-1, 3).astype(np.int64)
     base = spread([ch.data for ch in chunks], n)
     ends = spread([ch.data + ch.length for ch in chunks], n)

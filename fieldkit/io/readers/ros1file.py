@@ -247,7 +247,7 @@ class _Ros1Chunks(IndexedFormat):
         return chunk.compression == "none" and chunk.table is None
 
     def indexes(self, chunk: Chunk, cid: int) -> bool:
-        return cid in chunk.index
+        return cid in (chunk.index or {})
 
     def span(self, chunk: Chunk) -> tuple[int, int]:
         return chunk.data, chunk.data + chunk.length
@@ -259,7 +259,7 @@ class _Ros1Chunks(IndexedFormat):
         return decompress_chunk(buf, chunk)
 
     def entries(self, buf: memoryview, chunk: Chunk, cid: int) -> tuple[np.ndarray, np.ndarray]:
-        return index_entries(buf, *chunk.index[cid])
+        return index_entries(buf, *(chunk.index or {})[cid])
 
     def batch(self, arr: np.ndarray, chunks: list[Chunk], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return batch_entries(arr, chunks, cid)

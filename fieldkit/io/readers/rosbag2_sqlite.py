@@ -189,8 +189,8 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
         if size < page:
             raise RecordingError(f"{path}: truncated sqlite3 database: {cut}, inside its first page (the schema); "
                                  "no message can be recovered")
-    wal = Path(f"{path}-wal")
-    wal = wal if wal.is_file() and wal.stat().st_size > _WAL_HEADER else None
+    wal_path = Path(f"{path}-wal")
+    wal = wal_path if wal_path.is_file() and wal_path.stat().st_size > _WAL_HEADER else None
     if cut or wal:
         db.read_path, db._keep = _private_copy(path, expected if cut else None, page, wal)
         db.wal = wal is not None
@@ -220,15 +220,15 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
                 damage = " ".join(str(err).split())
         findings: list[Finding] = []
         if cut or damage:
-            counts, lo, hi, got, err = _scan(con, db, page, bool(cut))
+            counts, lo, hi, got, scan_err = _scan(con, db, page, bool(cut))
             if cut:
                 findings.append(Finding("warning", "truncated", None,
                                         f"{path.name}: file ends at byte {size} but its sqlite3 header says "
-                                        f"{expected} bytes (cut short: {expected - size} bytes missing); read in "
+                                        f"{expected} bytes (cut short: {(expected or size) - size} bytes missing); read in "
                                         f"storage order up to the missing pages: {got}"))
             else:
                 findings.append(Finding("warning", "corrupt_record", None,
-                                        f"{path.name}: damaged sqlite3 database ({damage or err}); read in storage "
+                                        f"{path.name}: damaged sqlite3 database ({damage or scan_err}); read in storage "
                                         f"order around the damage: {got}"))
         conns = []
         for tid, name, typ, ser in topics:
@@ -247,7 +247,7 @@ def _salvage_read(con: sqlite3.Connection, db: DbFile, ids: dict[int, str], mark
                   findings: dict[str, list[Finding]]) -> list[tuple]:
     rows, _failed, err = _walk(con, f"SELECT rowid, topic_id, timestamp, data FROM messages WHERE rowid > ? "
                                     f"AND topic_id IN ({marks}) ORDER BY rowid", list(ids))
-    known = set(db.rowids.tolist())
+    known = set(db.rowids.tolist()) if db.rowids is not None else set()
     rows = [r[1:] for r in rows if r[0] in known and None not in r]
     seen: dict[int, int] = {}
     for tid, _t, _d in rows:

@@ -21,13 +21,13 @@ import numpy as np
 from fieldkit.errors import RecordingError
 from fieldkit.io.findings import Finding
 from fieldkit.io.readers._common import ConnInfo, make_source
-from fieldkit.io.readers.source import EXPECTED, RawSource, TopicData
+from fieldkit.io.readers.source import EXPECTED, Backend, RawSource, TopicData
 
 __all__ = ["open_rosbag2", "storage_of", "read_metadata"]
 
 
 def _load_yaml(text: str) -> Any:
-    """Parse YAML with PyYAML's C loader (about 20x faster than ruamel's pure-Python one), else ruamel."""
+    """Parse YAML with PyYAML's C loader (much faster than ruamel's pure-Python one), else ruamel."""
     try:
         import yaml
 
@@ -97,7 +97,7 @@ def _storage_files(directory: Path, storage: str, info: dict[str, Any] | None) -
 class _Unzstd:
     """Backend wrapper for zstd message compression (``compression_mode: message``)."""
 
-    def __init__(self, inner: object) -> None:
+    def __init__(self, inner: Backend) -> None:
         self.inner = inner
 
     def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
@@ -126,7 +126,7 @@ def open_rosbag2(paths: Sequence[Path], fmt: str, verify_crc: bool = False) -> R
     directory = paths[0] if len(paths) == 1 and paths[0].is_dir() else None
     info = read_metadata(directory) if directory and (directory / "metadata.yaml").is_file() else None
     src = _open_storage(paths, fmt, verify_crc, info)
-    if info and str(info.get("compression_mode", "") or "").lower() == "message":
+    if info and str(info.get("compression_mode", "") or "").lower() == "message" and src._backend is not None:
         src = replace(src, _backend=_Unzstd(src._backend))
     return src
 

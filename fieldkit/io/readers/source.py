@@ -181,11 +181,13 @@ class RawSource:
             got = self._backend.read(wanted)
         out: dict[str, RawTopic] = {}
         for topic in wanted:
-            times, payloads, findings = got.get(topic, TopicData.empty())
-            times = np.asarray(times, dtype=np.int64)
+            data = got.get(topic) or TopicData.empty()
+            times = np.asarray(data.times, dtype=np.int64)
+            payloads: Sequence[bytes | memoryview] = data.payloads
             if len(times) > 1 and np.any(np.diff(times) < 0):
                 order = np.argsort(times, kind="stable")
                 times = times[order]
-                payloads = payloads.take(order) if hasattr(payloads, "take") else [payloads[i] for i in order]
-            out[topic] = RawTopic(chans[topic], times, payloads, tuple(findings))
+                take = getattr(payloads, "take", None)
+                payloads = take(order) if take is not None else [payloads[i] for i in order]
+            out[topic] = RawTopic(chans[topic], times, payloads, tuple(data.findings))
         return out
