@@ -122,6 +122,14 @@ def test_package_imports_have_no_cycle() -> None:
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 
+def test_cli_imports_no_heavy_library() -> None:
+    """``fieldkit --help`` stays instant: the commands import numpy, pandas, casadi ... only when they run."""
+    heavy = ("numpy", "pandas", "casadi", "osqp", "scipy", "rerun", "matplotlib", "rosbags", "mcap", "dask")
+    code = f"import sys, fieldkit.cli; print(sorted(m for m in {heavy!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
 @pytest.mark.parametrize("module", ["fieldkit.io.layout", "fieldkit.io.readers.raw", "fieldkit.io.findings",
                                     "fieldkit.io.decode"])
 def test_light_modules_do_not_import_pandas(module: str) -> None:

@@ -19,7 +19,7 @@ topic                     type                             content
 
 from __future__ import annotations
 
-from fieldkit.model.constants import GRAVITY  # a resting IMU reads +GRAVITY on its z axis (REP-145)
+from fieldkit.constants import GRAVITY  # a resting IMU reads +GRAVITY on its z axis (REP-145)
 
 __all__ = [
     "FORMATS",

@@ -22,8 +22,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fieldkit.constants import GRAVITY
 from fieldkit.errors import ConfigError
-from fieldkit.model.constants import GRAVITY
 
 __all__ = ["WaveSettings", "WindSettings", "CurrentSettings", "DisturbanceProcess", "wind_force", "GRAVITY"]
 

@@ -1,4 +1,4 @@
-"""Physical constants, defined once for the model, the simulator and the writers."""
+"""Physical constants (floor 0, like :mod:`fieldkit.errors`), defined once for the simulator and the writers."""
 
 from __future__ import annotations
 
