@@ -20,7 +20,7 @@ from fieldkit.io.writers import write_recording
 from fieldkit.metrics import tracking_metrics
 from fieldkit.model.params import VesselParams
 from fieldkit.sim import get_scenario, simulate
-from fieldkit.sim.excitation import ExcitationController
+from fieldkit.control.excitation import ExcitationController
 
 PAPER_SEED = 2024
 EXCITATION_SEED = 7
