@@ -15,12 +15,12 @@ import argparse
 import shutil
 from pathlib import Path
 
+from fieldkit.control.excitation import ExcitationController
 from fieldkit.control.registry import make_controller
 from fieldkit.io.writers import write_recording
 from fieldkit.metrics import tracking_metrics
 from fieldkit.model.params import VesselParams
 from fieldkit.sim import get_scenario, simulate
-from fieldkit.control.excitation import ExcitationController
 
 PAPER_SEED = 2024
 EXCITATION_SEED = 7
