@@ -5,14 +5,11 @@ used by :mod:`fieldkit.io.readers.mcapfile`. It works on a memory map, so the by
 messages nobody asked for (a large LiDAR topic in uncompressed chunks) are
 never read from disk: only the pages holding wanted messages are touched.
 
-Two ways in:
-
-* :func:`read_summary` — the indexed way: footer -> summary section ->
-  schemas, channels, statistics and chunk indexes (with each chunk's message
-  index offsets).
-* :func:`fieldkit.io.readers.salvage.scan_mcap` — the salvage way, for files without a
-  (valid) summary: walk the data section record by record up to the last
-  complete record, with the chunk helpers defined here.
+Two ways in: :func:`read_summary`, the indexed way (footer -> summary section ->
+schemas, channels, statistics and chunk indexes with each chunk's message index
+offsets), and :func:`fieldkit.io.readers.salvage.scan_mcap`, the salvage way for
+files without a (valid) summary (walk the data section record by record up to the
+last complete record, with the chunk helpers defined here).
 """
 
 from __future__ import annotations
@@ -26,14 +23,14 @@ import numpy as np
 from fieldkit.io.readers._buffers import gather_spans, spread
 
 __all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary",
-           "footer_summary_start",
-           "chunk_records", "messages_in", "index_entries", "batch_index", "locate", "parse_schema",
-           "parse_channel", "parse_chunk_header", "Cursor", "MSG_HEAD", "REC", "OP_SCHEMA", "OP_CHANNEL",
-           "OP_MESSAGE", "OP_CHUNK", "OP_DATA_END", "OP_FOOTER"]
+           "footer_summary_start", "chunk_records", "messages_in", "index_entries", "batch_index", "locate",
+           "parse_schema", "parse_channel", "parse_chunk_header", "Cursor", "MSG_HEAD", "REC", "OP_SCHEMA",
+           "OP_CHANNEL", "OP_MESSAGE", "OP_CHUNK", "OP_DATA_END", "OP_FOOTER", "DEFINITION_OPS"]
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_DATA_END = 0x07, 0x08, 0x0B, 0x0F
+DEFINITION_OPS = (OP_SCHEMA, OP_CHANNEL)
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 REC = struct.Struct("<BQ")
 MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
@@ -97,6 +94,15 @@ class Summary:
     start_time: int
     end_time: int
     loose: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # messages outside chunks
+
+    def add_definition(self, op: int, c: Cursor) -> None:
+        """Store the Schema (``OP_SCHEMA``) or Channel (``OP_CHANNEL``) record that ``c`` reads."""
+        if op == OP_SCHEMA:
+            schema = parse_schema(c)
+            self.schemas[schema.id] = schema
+        else:
+            channel = parse_channel(c)
+            self.channels[channel.id] = channel
 
 
 class Cursor:
@@ -186,12 +192,8 @@ def read_summary(buf: memoryview) -> Summary | None:
         if body + length > stop:
             raise McapFormatError(f"summary record at byte {pos} runs past the footer")
         c = Cursor(buf, body, body + length)
-        if op == OP_SCHEMA:
-            s = parse_schema(c)
-            out.schemas[s.id] = s
-        elif op == OP_CHANNEL:
-            ch = parse_channel(c)
-            out.channels[ch.id] = ch
+        if op in DEFINITION_OPS:
+            out.add_definition(op, c)
         elif op == OP_CHUNK_INDEX:
             if length < 36:
                 raise McapFormatError(f"chunk index at byte {pos} is too short")

@@ -221,10 +221,11 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
         findings: list[Finding] = []
         if cut or damage:
             counts, lo, hi, got, scan_err = _scan(con, db, page, bool(cut))
+            missing = (expected or size) - size
             if cut:
                 findings.append(Finding("warning", "truncated", None,
                                         f"{path.name}: file ends at byte {size} but its sqlite3 header says "
-                                        f"{expected} bytes (cut short: {(expected or size) - size} bytes missing); read in "
+                                        f"{expected} bytes (cut short: {missing} bytes missing); read in "
                                         f"storage order up to the missing pages: {got}"))
             else:
                 findings.append(Finding("warning", "corrupt_record", None,

@@ -29,13 +29,12 @@ import numpy as np
 
 from fieldkit.io.findings import Finding
 from fieldkit.io.readers.mcap_records import (
+    DEFINITION_OPS,
     MSG_HEAD,
-    OP_CHANNEL,
     OP_CHUNK,
     OP_DATA_END,
     OP_FOOTER,
     OP_MESSAGE,
-    OP_SCHEMA,
     REC,
     ChunkRef,
     Cursor,
@@ -44,9 +43,7 @@ from fieldkit.io.readers.mcap_records import (
     chunk_records,
     footer_summary_start,
     messages_in,
-    parse_channel,
     parse_chunk_header,
-    parse_schema,
     read_summary,
 )
 from fieldkit.io.readers.ros1_records import OP_CHUNK as ROS1_CHUNK
@@ -96,12 +93,8 @@ def scan_mcap(buf: memoryview) -> McapScan:
             break
         c = Cursor(buf, body, body + length)
         try:
-            if op == OP_SCHEMA:
-                s = parse_schema(c)
-                summ.schemas[s.id] = s
-            elif op == OP_CHANNEL:
-                ch = parse_channel(c)
-                summ.channels[ch.id] = ch
+            if op in DEFINITION_OPS:
+                summ.add_definition(op, c)
             elif op == OP_MESSAGE:
                 cid, _seq, log_time, _pub = MSG_HEAD.unpack_from(buf, body)
                 loose.append((cid, log_time, body + 22, length - 22))
