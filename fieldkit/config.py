@@ -94,30 +94,29 @@ class SettingsCheck:
     """Checks and normalises the fields of a frozen settings dataclass, in its ``__post_init__``.
 
     Every check stores the normalised value (floats, tuples of floats) back on the
-    object and raises :class:`ConfigError` as ``"<table> setting <name> must <what>,
-    got <value>"``.
+    object and raises :class:`ConfigError` as ``"<kind> <name> must <what>, got <value>"``.
 
     Args:
         settings: The (frozen) settings object being validated.
-        table: Its TOML table name, first word of every message.
+        kind: What its fields are called in messages (``"nmpc setting"``, ``"vessel parameter"``).
     """
 
-    def __init__(self, settings: object, table: str) -> None:
+    def __init__(self, settings: object, kind: str) -> None:
         self.settings = settings
-        self.table = table
+        self.kind = kind
 
     def fail(self, name: str, must: str, value: Any) -> NoReturn:
-        raise ConfigError(f"{self.table} setting {name} must {must}, got {value!r}")
+        raise ConfigError(f"{self.kind} {name} must {must}, got {value!r}")
 
     def _set(self, name: str, value: Any) -> None:
         object.__setattr__(self.settings, name, value)
 
-    def positive(self, *names: str) -> None:
+    def positive(self, *names: str, must: str = "be a positive number") -> None:
         """Finite numbers > 0, stored as floats."""
         for name in names:
             value = getattr(self.settings, name)
             if not is_number(value) or not value > 0:
-                self.fail(name, "be a positive number", value)
+                self.fail(name, must, value)
             self._set(name, float(value))
 
     def non_negative(self, *names: str) -> None:

@@ -89,7 +89,7 @@ class CBFSettings(TomlSettings):
     compile: str = "auto"
 
     def __post_init__(self) -> None:
-        check = SettingsCheck(self, "cbf")
+        check = SettingsCheck(self, "cbf setting")
         check.positive("c", "slack_penalty", "relax_tol", "eps")
         check.non_negative("w_bar", "w_bar_yaw")
         check.vector("k", range(1, 5), "positive", must="hold 1 to 4 positive gains")

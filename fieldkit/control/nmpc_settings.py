@@ -67,7 +67,7 @@ class NMPCSettings(TomlSettings):
     compile: str = "auto"
 
     def __post_init__(self) -> None:
-        check = SettingsCheck(self, "nmpc")
+        check = SettingsCheck(self, "nmpc setting")
         check.vector("q", 6, "non-negative")
         check.vector("q_terminal", 6, "non-negative")
         check.vector("r", 4, "positive")

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
 
-from fieldkit.config import read_toml, write_text
+from fieldkit.config import SettingsCheck, read_toml, write_text
 from fieldkit.errors import ConfigError
 
 __all__ = ["VesselParams", "PARAM_NAMES", "HYDRO_NAMES"]
@@ -46,13 +45,8 @@ class VesselParams:
     f_max: float = 6.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ConfigError(f"vessel parameter {f.name} must be a finite number, got {value!r}")
-            if value <= 0:
-                raise ConfigError(f"vessel parameter {f.name} must be positive, got {value}")
-            object.__setattr__(self, f.name, float(value))
+        SettingsCheck(self, "vessel parameter").positive(*(f.name for f in fields(self)),
+                                                         must="be positive (a finite number > 0)")
 
     def to_vector(self) -> np.ndarray:
         """Parameters as a float vector in :data:`PARAM_NAMES` order."""

@@ -8,13 +8,12 @@ generator, so the same recording and seed always give the same noise.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
 import pandas as pd
 
-from fieldkit.errors import ConfigError
+from fieldkit.config import SettingsCheck
 from fieldkit.io.recording import Recording
 from fieldkit.model.frames import wrap_angle
 
@@ -45,10 +44,7 @@ class OdomNoise:
     yaw_rate_std_rads: float = 0.005
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ConfigError(f"OdomNoise.{f.name} must be a finite number >= 0, got {value!r}")
+        SettingsCheck(self, "odometry noise setting").non_negative(*(f.name for f in fields(self)))
 
 
 def _walk(rng_normals: np.ndarray, dt: np.ndarray, sigma: float) -> np.ndarray:
