@@ -54,17 +54,15 @@ def _tmp_sibling(path: Path, suffix: str = "") -> Path:
     return Path(name)
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigError(f"cannot write {path}: it is a directory")
-    tmp = _tmp_sibling(path)
+@contextmanager
+def _replacing(path: Path, suffix: str = "") -> Iterator[Path]:
+    """Yield a temporary sibling of ``path`` to write; renamed onto ``path`` when the block succeeds.
+
+    On any error the temporary file is removed; an OS error becomes a :class:`ConfigError`.
+    """
+    tmp = _tmp_sibling(path, suffix)
     try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        yield tmp
         os.replace(tmp, path)
     except OSError as err:
         tmp.unlink(missing_ok=True)
@@ -72,6 +70,17 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"cannot write {path}: it is a directory")
+    with _replacing(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
     return path
 
 
@@ -83,16 +92,8 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 def atomic_parquet(df: pd.DataFrame, path: str | Path) -> Path:
     """Write a DataFrame as parquet to ``path`` through a temporary file and a rename."""
     path = Path(path)
-    tmp = _tmp_sibling(path, ".parquet")
-    try:
+    with _replacing(path, ".parquet") as tmp:
         df.to_parquet(tmp)
-        os.replace(tmp, path)
-    except OSError as err:
-        tmp.unlink(missing_ok=True)
-        raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 
