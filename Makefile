@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo reports test bench recordings clean
+.PHONY: venv demo reports test lint bench recordings clean
 
 # Rerun's usage analytics stay off in everything make runs (rerun-sdk skips them when CI is set).
 export CI ?= 1
@@ -43,6 +43,11 @@ reports: venv
 
 test: venv
 	$(BIN)/python -m pytest -q
+
+# Style the CI checks: ruff (pyflakes, isort, pyupgrade, bugbear) and mypy, configured in pyproject.toml.
+lint: venv
+	$(BIN)/ruff check fieldkit tests scripts
+	$(BIN)/mypy
 
 bench: venv
 	@for s in scripts/bench_*.py; do echo "== $$s"; $(BIN)/python $$s || exit 1; done

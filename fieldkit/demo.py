@@ -59,9 +59,9 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         recordings: Folder with ``paper_run/`` and ``excitation_run.mcap`` (default: the bundled ones).
         progress: Called as ``progress(step, steps, what)`` before each step.
     """
+    from fieldkit.io import open_recording
     from fieldkit.io.audit import inspect_recording
     from fieldkit.io.export import export_tables
-    from fieldkit.io.open import open_recording
     from fieldkit.io.store import replace_dir, write_result
     from fieldkit.report import render_report
     from fieldkit.sysid import identify

@@ -147,8 +147,8 @@ def hostile_import(root: Path) -> Path:
     """An import folder of a bag whose topic and frame id are HTML."""
     from bags import odom_stream, write_rosbag2
 
+    from fieldkit.io import open_recording
     from fieldkit.io.export import export_tables
-    from fieldkit.io.open import open_recording
     from fieldkit.io.readers.typestores import default_store
 
     bag = root / "hostile_bag"

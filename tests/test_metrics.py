@@ -10,8 +10,17 @@ import pytest
 
 from fieldkit.errors import RecordingError
 from fieldkit.io.recording import Recording
-from fieldkit.metrics import (compare_runs, control_effort, controller_summary, cross_track_error, pct_change,
-                              position_mae, run_metrics, thruster_effort, tracking_metrics)
+from fieldkit.metrics import (
+    compare_runs,
+    control_effort,
+    controller_summary,
+    cross_track_error,
+    pct_change,
+    position_mae,
+    run_metrics,
+    thruster_effort,
+    tracking_metrics,
+)
 
 
 def _rec(state_xy, ref_xy, thrust, t=None, controller=None, f_max=6.0):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -13,7 +12,7 @@ from fieldkit.cli.app import app
 @app.command()
 def demo(
     out: Path = typer.Option(Path("reports/demo"), "--out", help="Output folder (replaced when the demo completes)."),
-    recordings: Optional[Path] = typer.Option(None, help="Folder with paper_run/ and excitation_run.mcap "
+    recordings: Path | None = typer.Option(None, help="Folder with paper_run/ and excitation_run.mcap "
                                                          "(default: the bundled recordings)."),
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
 ) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -15,10 +14,10 @@ def report(
     path: Path = typer.Argument(..., help="A result: an import folder, a params TOML from identify, or a replay / "
                                           "sweep / reproduce / demo folder."),
     out: Path = typer.Option(..., "--out", help="Report folder (report.html, report.md, report.json, figures/)."),
-    rrd: Optional[Path] = typer.Option(None, "--rrd", help="Also write the runs as a Rerun recording here (.rrd)."),
-    recording: Optional[Path] = typer.Option(None, "--recording", help="For an identification: the recording it was "
+    rrd: Path | None = typer.Option(None, "--rrd", help="Also write the runs as a Rerun recording here (.rrd)."),
+    recording: Path | None = typer.Option(None, "--recording", help="For an identification: the recording it was "
                                              "fitted on (adds the validation simulation and residuals)."),
-    t_start: Optional[float] = typer.Option(None, "--t-start", help="Start of the metrics window [s] (default: the "
+    t_start: float | None = typer.Option(None, "--t-start", help="Start of the metrics window [s] (default: the "
                                             "result's, else 15 s as in the paper's field numbers)."),
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
 ) -> None:

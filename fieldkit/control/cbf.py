@@ -33,17 +33,21 @@ that holds up to scale ≈ 2.6.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from fieldkit.config import COMPILE_MODES, SettingsCheck, TomlSettings
 from fieldkit.control.base import check_state
-from fieldkit.config import TomlSettings
-from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
+
+if TYPE_CHECKING:
+    from fieldkit.control.base import Controller
+    from fieldkit.control.cbf_qp import TubeQP
 
 __all__ = ["CBFSettings", "CBFFilter", "CBF_NORMS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
 
@@ -85,26 +89,14 @@ class CBFSettings(TomlSettings):
     compile: str = "auto"
 
     def __post_init__(self) -> None:
-        for name in ("c", "slack_penalty", "relax_tol", "eps"):
-            if not _positive(getattr(self, name)):
-                raise ConfigError(f"cbf setting {name} must be a positive number, got {getattr(self, name)!r}")
-        for name in ("w_bar", "w_bar_yaw"):
-            value = getattr(self, name)
-            if not _number(value) or value < 0:
-                raise ConfigError(f"cbf setting {name} must be a number >= 0, got {value!r}")
-        k = _tuple(self.k, "k")
-        if not 1 <= len(k) <= 4 or not all(_positive(v) for v in k):
-            raise ConfigError(f"cbf setting k must hold 1 to 4 positive gains, got {list(k)}")
-        object.__setattr__(self, "k", tuple(float(v) for v in k))
-        if self.norm not in CBF_NORMS:
-            raise ConfigError(f"cbf setting norm must be one of {', '.join(CBF_NORMS)}, got {self.norm!r}")
+        check = SettingsCheck(self, "cbf setting")
+        check.positive("c", "slack_penalty", "relax_tol", "eps")
+        check.non_negative("w_bar", "w_bar_yaw")
+        check.vector("k", range(1, 5), "positive", must="hold 1 to 4 positive gains")
+        check.choice("norm", CBF_NORMS)
         if self.weights is not None:
-            w = _tuple(self.weights, "weights")
-            if len(w) != 4 or not all(_positive(v) for v in w):
-                raise ConfigError(f"cbf setting weights must be 4 positive numbers, got {list(w)}")
-            object.__setattr__(self, "weights", tuple(float(v) for v in w))
-        if self.compile not in ("auto", "always", "never"):
-            raise ConfigError(f"cbf setting compile must be auto, always or never, got {self.compile!r}")
+            check.vector("weights", 4, "positive", must="be 4 positive numbers")
+        check.choice("compile", COMPILE_MODES)
 
     def feasible_margin(self) -> float:
         """k₁·…·k_m·c: the largest robust margin both tube constraints can absorb at once."""
@@ -119,24 +111,6 @@ class CBFSettings(TomlSettings):
         return w / w.min()
 
 
-def _number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _positive(v) -> bool:
-    return _number(v) and v > 0
-
-
-def _tuple(value, name: str) -> tuple:
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ConfigError(f"cbf setting {name} must be a list of numbers, got {value!r}") from None
-    if not all(_number(v) for v in items):
-        raise ConfigError(f"cbf setting {name} must be a list of finite numbers, got {list(items)}")
-    return items
-
-
 class CBFFilter:
     """Robust HOCBF tube filter around ``inner`` (any controller).
 
@@ -149,18 +123,18 @@ class CBFFilter:
     the sampled state [m]), ``correction`` ‖f − f_in‖ [N], ``relaxed_steps``.
     """
 
-    def __init__(self, inner, params: VesselParams | None = None, settings: CBFSettings | None = None,
-                 barrier=None, name: str | None = None, cache_dir=None) -> None:
+    def __init__(self, inner: Controller, params: VesselParams | None = None, settings: CBFSettings | None = None,
+                 barrier: Any = None, name: str | None = None, cache_dir: Path | None = None) -> None:
         self.inner = inner
         self.params = params or getattr(inner, "params", None) or VesselParams()
         self.settings = settings or CBFSettings()
         self.name = name or f"{inner.name}-cbf"
         self._barrier_given = barrier
         self._cache_dir = cache_dir
-        self._qp = None
-        self._ref = None
-        self.barrier = None
-        self.relative_degree = None
+        self._qp: TubeQP | None = None
+        self._ref: Any = None
+        self.barrier: Any = None
+        self.relative_degree: int | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -174,7 +148,7 @@ class CBFFilter:
     def relaxed_fraction(self) -> float:
         return self.relaxed_steps / self.steps if self.steps else 0.0
 
-    def prepare(self, ref) -> None:
+    def prepare(self, ref: Any) -> TubeQP:
         """Build (or load from the cache) the barrier function and the QP for ``ref``.
 
         Called by the first :meth:`step`; again only when a new reference
@@ -185,21 +159,21 @@ class CBFFilter:
         self._ref = ref
         barrier = self._barrier_given or _barrier_for(ref)
         if self._qp is not None and barrier == self.barrier:
-            return
+            return self._qp
         self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir)
         self.barrier = barrier
         self.relative_degree = self._qp.relative_degree
+        return self._qp
 
-    def step(self, t: float, x, ref) -> tuple[np.ndarray, dict]:
+    def step(self, t: float, x: ArrayLike, ref: Any) -> tuple[np.ndarray, dict[str, Any]]:
         start = time.perf_counter()
         x = check_state(x)
-        if ref is not self._ref:
-            self.prepare(ref)
+        qp = self.prepare(ref) if ref is not self._ref or self._qp is None else self._qp
         inner_start = time.perf_counter()
         f_in, info = self.inner.step(t, x, ref)
         inner_ms = (time.perf_counter() - inner_start) * 1e3
         qp_start = time.perf_counter()
-        f, out = self._qp.filter(t, x, ref, np.asarray(f_in, dtype=float))
+        f, out = qp.filter(t, x, ref, np.asarray(f_in, dtype=float))
         qp_ms = (time.perf_counter() - qp_start) * 1e3
         self.steps += 1
         if out["relaxed"]:
@@ -211,7 +185,7 @@ class CBFFilter:
                    "solve_ms": (time.perf_counter() - start) * 1e3, "relaxed_steps": self.relaxed_steps}
 
 
-def _barrier_for(ref):
+def _barrier_for(ref: Any) -> Any:
     from fieldkit.control.barriers import barrier_for
 
     return barrier_for(ref)

@@ -2,7 +2,8 @@
 
 Signals arrive at their own rates and with their own holes. The aligned
 table resamples the state (``x, y, psi, u, v, r``), the thrust (``f1..f4``)
-and, when present, the reference (``ref_x ... ref_r``) onto
+and, when present, the reference (``reference_x ... reference_r``, the names of
+:meth:`Recording.to_pandas`) onto
 ``t = t_start + k / rate_hz``:
 
 * states and references are interpolated linearly; headings are unwrapped
@@ -16,13 +17,17 @@ and, when present, the reference (``ref_x ... ref_r``) onto
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
+from fieldkit.io.columns import REFERENCE_PREFIX, STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.model.frames import wrap_angle
+
+if TYPE_CHECKING:  # the recording calls this module (Recording.aligned), never the other way round
+    from fieldkit.io.recording import Recording
 
 __all__ = ["aligned", "resample", "default_max_gap", "median_rate"]
 
@@ -105,8 +110,9 @@ def resample(t_src: np.ndarray, values: np.ndarray, t_new: np.ndarray, max_gap_s
     return plan.apply(values, angle), plan.ok
 
 
-def _block(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_new: np.ndarray, max_gap: float | None,
-           method: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def _resample_table(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_new: np.ndarray,
+                    max_gap: float | None, method: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """``columns`` of ``df`` resampled at ``t_new`` (named ``prefix + column``) and where all of them are valid."""
     t_src = df.index.to_numpy(dtype=float)
     gap = default_max_gap(t_src) if max_gap is None else max_gap
     cols, ok_all = {}, np.ones(len(t_new), dtype=bool)
@@ -139,7 +145,7 @@ def aligned(rec: Recording, rate_hz: float | None = None, max_gap_s: float | Non
     Returns:
         A DataFrame indexed by ``t_s`` (from the first state sample) with
         ``x, y, psi, u, v, r``, ``f1..f4`` when a thrust table exists,
-        ``ref_*`` columns when a reference exists, and a boolean ``valid``
+        ``reference_*`` columns when a reference exists, and a boolean ``valid``
         column (every included signal backed by data within the limit).
     """
     if not rec.has("state"):
@@ -159,13 +165,14 @@ def aligned(rec: Recording, rate_hz: float | None = None, max_gap_s: float | Non
     start, end = float(t_state[0]), float(t_state[-1])
     n = int(math.floor((end - start) * rate_hz + 1e-6)) + 1
     t_new = start + np.arange(n) / rate_hz
-    cols, valid = _block(state, STATE_COLUMNS, "", t_new, max_gap_s, "linear")
+    cols, valid = _resample_table(state, STATE_COLUMNS, "", t_new, max_gap_s, "linear")
     if rec.has("thrust"):
-        more, ok = _block(rec.table("thrust"), THRUST_COLUMNS, "", t_new, max_gap_s, "previous")
+        more, ok = _resample_table(rec.table("thrust"), THRUST_COLUMNS, "", t_new, max_gap_s, "previous")
         cols.update(more)
         valid &= ok
     if rec.has("reference"):
-        more, ok = _block(rec.table("reference"), STATE_COLUMNS, "ref_", t_new, max_gap_s, "linear")
+        more, ok = _resample_table(rec.table("reference"), STATE_COLUMNS, REFERENCE_PREFIX, t_new, max_gap_s,
+                                   "linear")
         cols.update(more)
         valid &= ok
     out = pd.DataFrame(cols, index=pd.Index(t_new, name="t_s"))

@@ -19,7 +19,10 @@ topic                     type                             content
 
 from __future__ import annotations
 
+from fieldkit.constants import GRAVITY  # a resting IMU reads +GRAVITY on its z axis (REP-145)
+
 __all__ = [
+    "FORMATS",
     "TOPICS",
     "ODOM_TOPIC",
     "THRUST_TOPIC",
@@ -33,6 +36,10 @@ __all__ = [
     "DEFAULT_T0_NS",
     "GRAVITY",
 ]
+
+#: The recording formats fieldkit writes (:func:`fieldkit.io.write_recording`) and reads
+#: (:func:`fieldkit.io.readers.open_raw`), in the writers' order; the first is the default.
+FORMATS: tuple[str, ...] = ("rosbag2-mcap", "rosbag2-sqlite3", "ros1", "mcap")
 
 ODOM_TOPIC = "/vessel/odom"
 THRUST_TOPIC = "/vessel/thrusters"
@@ -60,5 +67,3 @@ BASE_FRAME = "base_link"
 #: 2026-06-15T08:00:00Z, a morning on the river.
 DEFAULT_T0_NS = 1_781_510_400 * 1_000_000_000
 
-#: Standard gravity [m/s²]; a resting IMU reads +GRAVITY on its z axis (REP-145).
-GRAVITY = 9.80665

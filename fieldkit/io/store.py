@@ -25,12 +25,18 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.jsonutil import dumps
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target", "replace_dir", "save_recording",
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from fieldkit.io.recording import Recording
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target",
+           "replace_dir", "save_recording",
            "load_recording", "write_result", "read_result", "RESULT_FILE", "RESULT_KINDS", "TMP_MARK"]
 
 RESULT_FILE = "result.json"
@@ -49,17 +55,15 @@ def _tmp_sibling(path: Path, suffix: str = "") -> Path:
     return Path(name)
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigError(f"cannot write {path}: it is a directory")
-    tmp = _tmp_sibling(path)
+@contextmanager
+def _replacing(path: Path, suffix: str = "") -> Iterator[Path]:
+    """Yield a temporary sibling of ``path`` to write; renamed onto ``path`` when the block succeeds.
+
+    On any error the temporary file is removed; an OS error becomes a :class:`ConfigError`.
+    """
+    tmp = _tmp_sibling(path, suffix)
     try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        yield tmp
         os.replace(tmp, path)
     except OSError as err:
         tmp.unlink(missing_ok=True)
@@ -67,6 +71,17 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"cannot write {path}: it is a directory")
+    with _replacing(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
     return path
 
 
@@ -75,19 +90,11 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def atomic_parquet(df, path: str | Path) -> Path:
+def atomic_parquet(df: pd.DataFrame, path: str | Path) -> Path:
     """Write a DataFrame as parquet to ``path`` through a temporary file and a rename."""
     path = Path(path)
-    tmp = _tmp_sibling(path, ".parquet")
-    try:
+    with _replacing(path, ".parquet") as tmp:
         df.to_parquet(tmp)
-        os.replace(tmp, path)
-    except OSError as err:
-        tmp.unlink(missing_ok=True)
-        raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 
@@ -102,16 +109,8 @@ def atomic_target(path: str | Path, suffix: str = "") -> Iterator[Path]:
     path = Path(path)
     if path.is_dir():
         raise ConfigError(f"cannot write {path}: it is a directory")
-    tmp = _tmp_sibling(path, suffix)
-    try:
+    with _replacing(path, suffix) as tmp:
         yield tmp
-        os.replace(tmp, path)
-    except OSError as err:
-        tmp.unlink(missing_ok=True)
-        raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 @contextmanager
@@ -147,7 +146,7 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
         raise
 
 
-def save_recording(rec, out_dir: str | Path) -> Path:
+def save_recording(rec: Recording, out_dir: str | Path) -> Path:
     """Store ``rec`` as ``out_dir/<role>.parquet`` (index ``t_s``) plus ``meta.json``; atomic as a folder."""
     out_dir = Path(out_dir)
     with replace_dir(out_dir) as tmp:
@@ -172,7 +171,7 @@ def _plain(obj: Any) -> Any:
     return str(obj)
 
 
-def load_recording(path: str | Path):
+def load_recording(path: str | Path) -> Recording:
     """The :class:`Recording` stored by :func:`save_recording` in folder ``path``."""
     import pandas as pd
 

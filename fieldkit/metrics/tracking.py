@@ -16,12 +16,15 @@ bound.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fieldkit.errors import RecordingError
 from fieldkit.io.recording import THRUST_COLUMNS, Recording
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["TrackingMetrics", "RunMetrics", "tracking_metrics", "run_metrics", "position_mae", "position_rmse",
            "control_effort", "thruster_effort", "cross_track_error", "position_errors"]
@@ -157,7 +160,8 @@ class RunMetrics:
         return f"t ≥ {self.t_start_s:g}{end} s, N = {self.samples} at {self.rate_hz:.3g} Hz"
 
 
-def _windowed(rec: Recording, t_start_s: float, t_end_s: float | None):
+def _windowed(rec: Recording, t_start_s: float,
+              t_end_s: float | None) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
     if not rec.has("reference"):
         raise RecordingError("tracking metrics need a reference table (map a reference topic)")
     hi = np.inf if t_end_s is None else t_end_s
@@ -169,7 +173,8 @@ def _windowed(rec: Recording, t_start_s: float, t_end_s: float | None):
     return st, ref, th
 
 
-def position_errors(rec: Recording, t_start_s: float = 0.0, t_end_s: float | None = None):
+def position_errors(rec: Recording, t_start_s: float = 0.0,
+                    t_end_s: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(t_s, ex, ey)``: state minus reference (interpolated to the state times) over the window."""
     st, ref, _ = _windowed(rec, t_start_s, t_end_s)
     t = st.index.to_numpy()

@@ -148,7 +148,7 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
 
         fitted_on = None
         if result.get("identify_recording") and Path(result["identify_recording"]).exists():
-            from fieldkit.io.open import open_recording
+            from fieldkit.io import open_recording
 
             fitted_on = open_recording([result["identify_recording"]])
         sections += rr_.identify_sections(b, path / parts["identify"], read_toml(path / parts["identify"],

@@ -223,7 +223,7 @@ def ensemble_figure(df: Any, name: str = "ensemble.png") -> Figure:
 def openloop_figure(logged: Any, commands: Mapping[str, Any], name: str = "openloop.png") -> Figure:
     """Open loop: logged thrust against each controller's command at the logged states, per thruster."""
     with _figure(7.5, 5.0, 4, 1, sharex=True) as (fig, axes):
-        for j, (ax, col) in enumerate(zip(axes[:, 0], THRUST_COLUMNS)):
+        for ax, col in zip(axes[:, 0], THRUST_COLUMNS):
             ax.plot(logged.index, logged[col], color="0.3", lw=1.0, label="logged")
             for i, (ctrl, th) in enumerate(commands.items()):
                 ax.plot(th.index, th[col], color=_COLORS[(i + 1) % len(_COLORS)], lw=0.9, label=ctrl)

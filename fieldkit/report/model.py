@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any
 
 __all__ = ["Number", "Table", "Figure", "Section", "Report", "ReportBuilder", "Cell"]
 
@@ -36,7 +36,7 @@ class Number:
         return f"{self.value:+.{self.digits}f}" if self.signed else f"{self.value:.{self.digits}f}"
 
 
-Cell = Union[str, Number, None]
+Cell = str | Number | None
 
 
 @dataclass(frozen=True)

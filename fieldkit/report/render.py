@@ -131,10 +131,9 @@ def render_markdown(report: Report) -> str:
 
 def write_report(report: Report, out: str | Path) -> Path:
     """Write ``out/report.{html,md,json}`` and ``out/figures/``; the folder is swapped in only when complete."""
+    from fieldkit.errors import ConfigError
     from fieldkit.io.store import replace_dir
     from fieldkit.jsonutil import dumps
-
-    from fieldkit.errors import ConfigError
 
     out = Path(out)
     if out.is_dir() and any(out.iterdir()) and not (out / "report.json").is_file():

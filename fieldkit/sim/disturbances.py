@@ -22,11 +22,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fieldkit.constants import GRAVITY
 from fieldkit.errors import ConfigError
 
 __all__ = ["WaveSettings", "WindSettings", "CurrentSettings", "DisturbanceProcess", "wind_force", "GRAVITY"]
-
-GRAVITY = 9.81
 
 
 @dataclass(frozen=True)

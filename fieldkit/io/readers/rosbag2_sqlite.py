@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.readers._common import ConnInfo, collect
-from fieldkit.io.readers.raw import EXPECTED
-from fieldkit.io.recording import Finding
+from fieldkit.io.findings import Finding
+from fieldkit.io.readers._common import ConnInfo, FileBackend
+from fieldkit.io.readers.source import EXPECTED, TopicData
 
 __all__ = ["DbFile", "open_db", "SqliteBackend"]
 
@@ -189,8 +189,8 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
         if size < page:
             raise RecordingError(f"{path}: truncated sqlite3 database: {cut}, inside its first page (the schema); "
                                  "no message can be recovered")
-    wal = Path(f"{path}-wal")
-    wal = wal if wal.is_file() and wal.stat().st_size > _WAL_HEADER else None
+    wal_path = Path(f"{path}-wal")
+    wal = wal_path if wal_path.is_file() and wal_path.stat().st_size > _WAL_HEADER else None
     if cut or wal:
         db.read_path, db._keep = _private_copy(path, expected if cut else None, page, wal)
         db.wal = wal is not None
@@ -220,15 +220,16 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
                 damage = " ".join(str(err).split())
         findings: list[Finding] = []
         if cut or damage:
-            counts, lo, hi, got, err = _scan(con, db, page, bool(cut))
+            counts, lo, hi, got, scan_err = _scan(con, db, page, bool(cut))
+            missing = (expected or size) - size
             if cut:
                 findings.append(Finding("warning", "truncated", None,
                                         f"{path.name}: file ends at byte {size} but its sqlite3 header says "
-                                        f"{expected} bytes (cut short: {expected - size} bytes missing); read in "
+                                        f"{expected} bytes (cut short: {missing} bytes missing); read in "
                                         f"storage order up to the missing pages: {got}"))
             else:
                 findings.append(Finding("warning", "corrupt_record", None,
-                                        f"{path.name}: damaged sqlite3 database ({damage or err}); read in storage "
+                                        f"{path.name}: damaged sqlite3 database ({damage or scan_err}); read in storage "
                                         f"order around the damage: {got}"))
         conns = []
         for tid, name, typ, ser in topics:
@@ -247,7 +248,7 @@ def _salvage_read(con: sqlite3.Connection, db: DbFile, ids: dict[int, str], mark
                   findings: dict[str, list[Finding]]) -> list[tuple]:
     rows, _failed, err = _walk(con, f"SELECT rowid, topic_id, timestamp, data FROM messages WHERE rowid > ? "
                                     f"AND topic_id IN ({marks}) ORDER BY rowid", list(ids))
-    known = set(db.rowids.tolist())
+    known = set(db.rowids.tolist()) if db.rowids is not None else set()
     rows = [r[1:] for r in rows if r[0] in known and None not in r]
     seen: dict[int, int] = {}
     for tid, _t, _d in rows:
@@ -261,7 +262,7 @@ def _salvage_read(con: sqlite3.Connection, db: DbFile, ids: dict[int, str], mark
     return rows
 
 
-def _read(db: DbFile, ids: dict[int, str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
+def _read(db: DbFile, ids: dict[int, str]) -> dict[str, TopicData]:
     """Messages of topic ids ``ids`` in storage (rowid) order; RawSource sorts them by log time."""
     con = _connect(db.read_path, db.path, db.wal)
     marks = ",".join("?" * len(ids))
@@ -289,24 +290,14 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, tuple[np.ndarray, list, 
         ts, ps = acc[ids[tid]]
         ts.append(stamp)
         ps.append(data)
-    return {t: (np.asarray(ts, np.int64), ps, findings[t]) for t, (ts, ps) in acc.items()}
+    return {t: TopicData(np.asarray(ts, np.int64), ps, findings[t]) for t, (ts, ps) in acc.items()}
 
 
-class SqliteBackend:
-    """:class:`~fieldkit.io.readers.raw.RawSource` backend over one or several ``.db3`` files."""
+class SqliteBackend(FileBackend):
+    """:class:`~fieldkit.io.readers.source.RawSource` backend over one or several ``.db3`` files."""
 
-    def __init__(self, dbs: Sequence[DbFile], keys: dict[str, list[object]]) -> None:
-        self.dbs = list(dbs)
-        self.keys = keys
-
-    def read(self, topics: Sequence[str]) -> dict[str, tuple[np.ndarray, list, list[Finding]]]:
-        parts: dict[str, list[tuple[np.ndarray, list]]] = {t: [] for t in topics}
-        findings: dict[str, list[Finding]] = {t: [] for t in topics}
-        for i, db in enumerate(self.dbs):
-            ids = {tid: t for t in topics for (fi, tid) in self.keys[t] if fi == i}
-            if ids:
-                for topic, (times, payloads, more) in _read(db, ids).items():
-                    parts[topic].append((times, payloads))
-                    findings[topic].extend(more)
-        got = collect(parts)
-        return {t: (*got[t], findings[t]) for t in topics}
+    def read_file(self, file: DbFile, topic_of: dict[int, str], parts: dict[str, list],
+                  findings: dict[str, list[Finding]]) -> None:
+        for topic, (times, payloads, more) in _read(file, topic_of).items():
+            parts[topic].append((times, payloads))
+            findings[topic].extend(more)

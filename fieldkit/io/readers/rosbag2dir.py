@@ -19,15 +19,15 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.readers._common import ConnInfo, merge_channels
-from fieldkit.io.readers.raw import EXPECTED, RawSource
-from fieldkit.io.recording import Finding
+from fieldkit.io.findings import Finding
+from fieldkit.io.readers._common import ConnInfo, make_source
+from fieldkit.io.readers.source import EXPECTED, Backend, RawSource, TopicData
 
 __all__ = ["open_rosbag2", "storage_of", "read_metadata"]
 
 
 def _load_yaml(text: str) -> Any:
-    """Parse YAML with PyYAML's C loader (about 20x faster than ruamel's pure-Python one), else ruamel."""
+    """Parse YAML with PyYAML's C loader (much faster than ruamel's pure-Python one), else ruamel."""
     try:
         import yaml
 
@@ -97,16 +97,16 @@ def _storage_files(directory: Path, storage: str, info: dict[str, Any] | None) -
 class _Unzstd:
     """Backend wrapper for zstd message compression (``compression_mode: message``)."""
 
-    def __init__(self, inner: object) -> None:
+    def __init__(self, inner: Backend) -> None:
         self.inner = inner
 
-    def read(self, topics: Sequence[str]) -> dict[str, tuple]:
+    def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
         import zstandard
 
         out = {}
         dec = zstandard.ZstdDecompressor()
-        for topic, (times, payloads, *rest) in self.inner.read(topics).items():
-            findings = list(rest[0]) if rest else []
+        for topic, (times, payloads, found) in self.inner.read(topics).items():
+            findings = list(found)
             plain, keep = [], []
             for i, p in enumerate(payloads):
                 try:
@@ -115,7 +115,7 @@ class _Unzstd:
                 except zstandard.ZstdError as err:
                     findings.append(Finding("warning", "corrupt_message", topic,
                                             f"message at log time {times[i]} ns does not decompress ({err}); skipped"))
-            out[topic] = (np.asarray(times)[keep], plain, findings)
+            out[topic] = TopicData(np.asarray(times)[keep], plain, findings)
         return out
 
 
@@ -126,7 +126,7 @@ def open_rosbag2(paths: Sequence[Path], fmt: str, verify_crc: bool = False) -> R
     directory = paths[0] if len(paths) == 1 and paths[0].is_dir() else None
     info = read_metadata(directory) if directory and (directory / "metadata.yaml").is_file() else None
     src = _open_storage(paths, fmt, verify_crc, info)
-    if info and str(info.get("compression_mode", "") or "").lower() == "message":
+    if info and str(info.get("compression_mode", "") or "").lower() == "message" and src._backend is not None:
         src = replace(src, _backend=_Unzstd(src._backend))
     return src
 
@@ -149,16 +149,12 @@ def _open_storage(paths: Sequence[Path], fmt: str, verify_crc: bool, info: dict[
 
     conns: list[ConnInfo] = []
     dbs = []
-    starts, ends = [], []
+    spans: list[tuple[int, int]] = []
     for i, path in enumerate(files):
         db, c, lo, hi, more = open_db(path, i)
         dbs.append(db)
         conns.extend(c)
         findings.extend(more)
         if any(x.count for x in c):
-            starts.append(lo)
-            ends.append(hi)
-    channels, keys, more = merge_channels(conns)
-    return RawSource(format=fmt, paths=shown, channels=channels, start_ns=min(starts, default=0),
-                     end_ns=max(ends, default=0), findings=tuple(findings + more),
-                     _backend=SqliteBackend(dbs, keys))
+            spans.append((lo, hi))
+    return make_source(fmt, shown, conns, spans, findings, lambda keys: SqliteBackend(dbs, keys))

@@ -25,18 +25,19 @@ import heapq
 import json
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from fieldkit.errors import ConfigError, FieldkitError, RecordingError
 from fieldkit.io import layout
+from fieldkit.io.layout import FORMATS
+from fieldkit.io.recording import Recording
 from fieldkit.io.writers.messages import TopicData, build_topics
 from fieldkit.io.writers.noise import OdomNoise
-from fieldkit.io.recording import Recording
 
 __all__ = ["FORMATS", "write_recording", "OdomNoise"]
 
-FORMATS: tuple[str, ...] = ("rosbag2-mcap", "rosbag2-sqlite3", "ros1", "mcap")
 _SUFFIX = {"ros1": ".bag", "mcap": ".mcap"}
 
 
@@ -53,7 +54,7 @@ def _target(path: Path, fmt: str) -> Path:
     else:
         if path.suffix.lower() in (".bag", ".mcap", ".db3"):
             raise ConfigError(f"format {fmt!r} writes a rosbag2 directory; {path} looks like a file name "
-                              f"(drop the {path.suffix} suffix, or choose --format ros1 / mcap)")
+                              f"(drop the {path.suffix} suffix, or write the ros1 or mcap format)")
         if path.exists() and not path.is_dir():
             raise ConfigError(f"cannot write {path}: {fmt} creates a directory and a file of that name exists")
         if path.is_dir() and any(path.iterdir()):
@@ -64,7 +65,7 @@ def _target(path: Path, fmt: str) -> Path:
     return path
 
 
-def _ordered(topics: list[TopicData]):
+def _ordered(topics: list[TopicData]) -> Iterator[tuple[int, int, Any]]:
     """All messages as (stamp, topic index, payload), in log-time order (stable across topics)."""
     streams = [[(t, i, p) for t, p in zip(td.stamps_ns, td.payloads)] for i, td in enumerate(topics)]
     return heapq.merge(*streams, key=lambda m: (m[0], m[1]))

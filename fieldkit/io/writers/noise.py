@@ -8,13 +8,13 @@ generator, so the same recording and seed always give the same noise.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
 import pandas as pd
 
-from fieldkit.errors import ConfigError
+from fieldkit.config import SettingsCheck
+from fieldkit.io.recording import Recording
 from fieldkit.model.frames import wrap_angle
 
 __all__ = ["OdomNoise", "noisy_states", "pose_variance", "add_odometry_noise"]
@@ -44,10 +44,7 @@ class OdomNoise:
     yaw_rate_std_rads: float = 0.005
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ConfigError(f"OdomNoise.{f.name} must be a finite number >= 0, got {value!r}")
+        SettingsCheck(self, "odometry noise setting").non_negative(*(f.name for f in fields(self)))
 
 
 def _walk(rng_normals: np.ndarray, dt: np.ndarray, sigma: float) -> np.ndarray:
@@ -87,7 +84,7 @@ def pose_variance(t_s: np.ndarray, noise: OdomNoise) -> tuple[np.ndarray, np.nda
             noise.heading_std_rad ** 2 + noise.heading_walk_rad ** 2 * elapsed)
 
 
-def add_odometry_noise(recording, seed: int = 0, noise: OdomNoise | None = None):
+def add_odometry_noise(recording: Recording, seed: int = 0, noise: OdomNoise | None = None) -> Recording:
     """A new :class:`~fieldkit.io.recording.Recording` whose ``state`` table carries the odometry noise.
 
     The same noise the writers put on ``/vessel/odom`` (same seed, same draws),

@@ -1,17 +1,18 @@
 """Compiled casadi functions, cached on disk, called without per-call conversions.
 
 casadi generates C for a :class:`casadi.Function`; gcc turns it into a shared
-library (a few seconds). The library is cached under a key that hashes the
+library (seconds). The library is cached under a key that hashes the
 function's serialised expression graph, the casadi version and the compiler
-command, so the second construction of the same controller loads it in
-milliseconds. The code is compiled for the host CPU (``-march=native``,
-~20 % faster here, portable flags when the compiler refuses it), so the key also holds the CPU's instruction-set flags: a
-cache shared between different machines keeps one library per CPU type. The cache directory is, in order: ``$FIELDKIT_CACHE_DIR``,
+command, so the second construction of the same controller loads it from
+disk. The code is compiled for the host CPU (``-march=native``, portable
+flags when the compiler refuses it), so the key also holds the CPU's
+instruction-set flags: a cache shared between different machines keeps one
+library per CPU type. The cache directory is, in order: ``$FIELDKIT_CACHE_DIR``,
 ``$XDG_CACHE_HOME/fieldkit``, ``~/.cache/fieldkit``.
 
 :class:`NumericFunction` binds NumPy buffers to the function's inputs and
-outputs once; every call then costs one ctypes call (a few µs), instead of
-the ~0.5 ms casadi spends converting NumPy arrays to ``DM`` per call. Without
+outputs once; every call then costs one ctypes call instead of casadi's
+conversion of NumPy arrays to ``DM`` on every call. Without
 a compiler it falls back to casadi's virtual machine behind the same
 interface (slower, same numbers).
 """
@@ -27,6 +28,7 @@ import subprocess
 import tempfile
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -75,13 +77,14 @@ def _cache_key(graph: str, compiler: str, flags: tuple[str, ...]) -> str:
     import casadi as ca
 
     h = hashlib.sha256()
-    for part in (CODEGEN_VERSION, ca.__version__, compiler, " ".join(flags), _machine(), graph):
+    for part in (CODEGEN_VERSION, str(getattr(ca, "__version__", "")), compiler, " ".join(flags), _machine(), graph):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:20]
 
 
-def compile_function(fn, directory: Path | None = None, flag_sets=FAST_FLAGS) -> Path:
+def compile_function(fn: Any, directory: Path | None = None,
+                     flag_sets: tuple[tuple[str, ...], ...] = FAST_FLAGS) -> Path:
     """The shared library of ``fn`` (a casadi Function): from the cache, or generated and compiled now.
 
     Raises :class:`CompileError` when no C compiler is found or compilation fails.
@@ -119,7 +122,7 @@ def compile_function(fn, directory: Path | None = None, flag_sets=FAST_FLAGS) ->
     raise CompileError(f"compiling {fn.name()} failed: {' | '.join(errors)}")
 
 
-def _dense_size(sp) -> int:
+def _dense_size(sp: Any) -> int:
     if sp.nnz() != sp.numel():
         raise CompileError("compiled functions must have dense inputs and outputs")
     return sp.numel()
@@ -136,7 +139,7 @@ class NumericFunction:
 
     compiled: bool = False
 
-    def __init__(self, fn, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
+    def __init__(self, fn: Any, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
         if len(inputs) != fn.n_in() or len(outputs) != fn.n_out():
             raise CompileError(f"{fn.name()}: expected {fn.n_in()} inputs and {fn.n_out()} outputs")
         for i, buf in enumerate(inputs):
@@ -159,7 +162,7 @@ class CompiledFunction(NumericFunction):
 
     compiled = True
 
-    def __init__(self, fn, library: Path, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
+    def __init__(self, fn: Any, library: Path, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
         super().__init__(fn, inputs, outputs)
         self._lib = ctypes.CDLL(str(library))
         name = fn.name()
@@ -198,11 +201,11 @@ class VirtualMachineFunction(NumericFunction):
         return 0
 
     @staticmethod
-    def _as_dm(buf: np.ndarray, sp):
+    def _as_dm(buf: np.ndarray, sp: Any) -> np.ndarray:
         return np.asarray(buf).reshape(-1).reshape((sp.size1(), sp.size2()), order="F")
 
 
-def numeric_function(fn, inputs: list[np.ndarray], outputs: list[np.ndarray], compile: str = "auto",
+def numeric_function(fn: Any, inputs: list[np.ndarray], outputs: list[np.ndarray], compile: str = "auto",
                      directory: Path | None = None) -> NumericFunction:
     """Bind ``fn`` to buffers; ``compile`` is ``"auto"`` (compile, else VM), ``"always"`` or ``"never"``."""
     if compile == "never":
@@ -212,7 +215,7 @@ def numeric_function(fn, inputs: list[np.ndarray], outputs: list[np.ndarray], co
     except (CompileError, OSError) as err:
         if compile == "always":
             raise CompileError(f"cannot compile {fn.name()}: {err}") from err
-        warnings.warn(f"{fn.name()} runs on casadi's virtual machine (about 10x slower): {err}", RuntimeWarning,
+        warnings.warn(f"{fn.name()} runs on casadi's virtual machine (much slower than compiled code): {err}", RuntimeWarning,
                       stacklevel=3)
         return VirtualMachineFunction(fn, inputs, outputs)
 
