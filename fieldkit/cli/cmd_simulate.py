@@ -33,7 +33,7 @@ def simulate(
     from fieldkit.errors import ConfigError
     from fieldkit.metrics import tracking_metrics
     from fieldkit.model.params import VesselParams
-    from fieldkit.sim import get_scenario, simulate as run_simulation
+    from fieldkit.sim import get_scenario, scenario_controller, simulate as run_simulation
 
     sc = get_scenario(scenario, disturbance_scale)
     if duration is not None and not duration > 0:
@@ -42,15 +42,23 @@ def simulate(
         raise ConfigError(f"unknown --format {format!r}; choose one of: {', '.join(FORMATS)}")
     if out is not None:
         check_writable(out)
-    vessel = VesselParams.load(params) if params else VesselParams()
+    gains = None
+    if params:
+        from fieldkit.sysid.paramfile import load_parameter_file
+
+        loaded = load_parameter_file(params)
+        vessel, gains = loaded.params, loaded.thrust_gains
+    else:
+        vessel = VesselParams()
     if sc.excitation:
         from fieldkit.sim.excitation import ExcitationController
 
         ctrl = ExcitationController(duration or sc.duration_s, seed=seed, params=vessel)
     else:
-        ctrl = _make(controller, vessel, solver, controller_config, sc)
+        ctrl = scenario_controller(controller, vessel, sc, solver=solver, config=controller_config)
     with progress_after(f"simulating {sc.name}", enabled=not json_out) as progress:
-        rec = run_simulation(ctrl, sc, duration_s=duration, seed=seed, params=vessel, progress=progress)
+        rec = run_simulation(ctrl, sc, duration_s=duration, seed=seed, params=vessel, progress=progress,
+                             thrust_gains=gains)
     metrics = tracking_metrics(rec)
     path = None
     if out is not None:
@@ -74,39 +82,8 @@ def simulate(
                    f"{summary['solve_ms']['median']:.3f} ms median{extra}" + (f"; wrote {path}" if path else ""))
 
 
-def _make(name, vessel, solver, config, scenario):
-    """The controller of ``--controller``/``--solver``/``--controller-config`` for ``scenario``."""
-    from fieldkit.control.nmpc_settings import SOLVERS
-    from fieldkit.control.registry import make_controller
-    from fieldkit.errors import ConfigError
-
-    if solver not in SOLVERS:
-        raise ConfigError(f"unknown --solver {solver!r}; choose one of: {', '.join(SOLVERS)}")
-    bound = None
-    if "cbf" in name:
-        from fieldkit.sim.bounds import disturbance_bound
-
-        bound = disturbance_bound(scenario, vessel)
-    nmpc = name not in ("baseline",)
-    if config is not None and not nmpc:
-        raise ConfigError(f"--controller-config applies to the NMPC controllers, not to {name!r}")
-    return make_controller(name, vessel, solver=solver if nmpc else None, config=config if nmpc else None,
-                           disturbance_bound=bound)
-
-
 def controller_summary(rec) -> dict:
-    """Solve-time statistics and, for a CBF filter, the relaxed steps, from the controller table."""
-    import numpy as np
+    """See :func:`fieldkit.sim.controller_summary` (kept here for existing callers)."""
+    from fieldkit.sim.simulate import controller_summary as summary
 
-    table = rec.table("controller")
-    ms = table["solve_ms"].to_numpy(dtype=float)
-    ms = ms[np.isfinite(ms)]
-    status = table["status"].astype(str)
-    out = {"solve_ms": {"median": float(np.median(ms)) if ms.size else None,
-                        "p95": float(np.percentile(ms, 95)) if ms.size else None},
-           "failed_solves": int(status.str.contains("fallback").sum())}
-    if "cbf" in str(rec.meta.get("controller", "")):
-        relaxed = int(status.str.contains("relaxed").sum())
-        fraction = relaxed / len(status) if len(status) else 0.0
-        out.update({"relaxed_steps": relaxed, "relaxed_fraction": fraction, "relaxed_flag": fraction > 0.01})
-    return out
+    return summary(rec)

@@ -8,8 +8,9 @@ math's last-bit rounding), but advances all runs together: one vectorised
 RK4 step (the casadi-generated code of :class:`~fieldkit.model.VesselModel`,
 with one parameter set per run) and one :class:`~fieldkit.sim.disturbances.DisturbanceProcess` in batch
 mode, which draws each run's noise from its own seeded generator in the same
-order as a single run. 200 ten-minute runs take about two minutes instead of
-a few minutes each.
+order as a single run (the closed-loop core of :mod:`fieldkit.sim.loop` with
+held commands). 200 ten-minute runs take about two minutes instead of a few
+minutes each.
 """
 
 from __future__ import annotations
@@ -17,12 +18,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import pandas as pd
 
 from fieldkit.errors import SimulationError
-from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
+from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
 from fieldkit.sim.excitation import excitation_signal
+from fieldkit.sim.loop import GeneratedDisturbance, HeldThrust, Plant, build_recording, run_closed_loop
 from fieldkit.sim.scenarios import Scenario, get_scenario
 
 __all__ = ["simulate_held_batch", "simulate_excitation_batch"]
@@ -36,46 +37,24 @@ def simulate_held_batch(thrust: np.ndarray, scenario: Scenario, seeds: Sequence[
     Run ``j`` uses seed ``seeds[j]`` and parameters ``params[j]``; returns
     recordings with ``state``, ``thrust`` and ``disturbance`` tables.
     """
-    from fieldkit.model.codegen import to_python
-    from fieldkit.model.dynamics import casadi_rk4
-
     seeds = [int(s) for s in seeds]
     R = len(seeds)
+    thrust = np.asarray(thrust, float)
     if len(params) != R or thrust.shape[0] != R:
         raise SimulationError(f"got {len(params)} parameter sets and {thrust.shape[0]} thrust tables for {R} seeds")
-    substeps = int(round(dt_control / dt_plant))
     n = thrust.shape[1]
     fmax = np.array([p.f_max for p in params])[:, None, None]
     thrust = np.clip(thrust, -fmax, fmax)
-    p_cols = tuple(np.array([p.to_vector()[i] for p in params]) for i in range(9))
-    rk4 = to_python(casadi_rk4(), "numpy")
-    dist = scenario.disturbance(seeds)
-    x = np.tile(np.asarray(scenario.x0, float), (R, 1)).T.copy()  # (6, R)
-    states, dist_rows = np.zeros((R, n, 6)), np.zeros((R, n, 5))
-    h = (dt_plant,)
-    for k in range(n):
-        states[:, k] = x.T
-        f = thrust[:, k].T
-        acc = np.zeros((5, R))
-        for _ in range(substeps):
-            nu_c, tau = dist.step(dt_plant, x[2], x[3], x[4])
-            x = np.array(rk4(x, f, p_cols, nu_c, tau, h)[0])
-            acc[:3] += tau
-            acc[3:] += dist.current_inertial()
-        if not np.all(np.isfinite(x)):
-            raise SimulationError(f"batched simulation diverged at t={k * dt_control:.1f} s")
-        dist_rows[:, k] = (acc / substeps).T
-        x[2] = (x[2] + np.pi) % (2.0 * np.pi) - np.pi
-    t_s = pd.Index(np.arange(n) * dt_control, name="t_s")
+    plants = [Plant(p) for p in params]
+    dist = GeneratedDisturbance(scenario.disturbance(seeds))
+    traces = run_closed_loop(plants, HeldThrust(thrust), dist, None, np.asarray(scenario.x0, float), n,
+                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=None)
     out = []
-    for j, (seed, p) in enumerate(zip(seeds, params)):
-        tables = {"state": pd.DataFrame(states[j], index=t_s, columns=list(STATE_COLUMNS)),
-                  "thrust": pd.DataFrame(thrust[j], index=t_s, columns=list(THRUST_COLUMNS)),
-                  "disturbance": pd.DataFrame(dist_rows[j], index=t_s, columns=["X", "Y", "N", "uc", "vc"])}
+    for trace, seed, p in zip(traces, seeds, params):
         meta = {"source": "simulation", "scenario": scenario.name, "scale": scenario.scale, "seed": seed,
                 "controller": controller, "params": p.as_dict(), "dt_plant": dt_plant,
                 "dt_control": dt_control, "t0_ns": 0}
-        out.append(Recording(tables, meta))
+        out.append(build_recording(trace, dt_control, meta, controller_table=False))
     return out
 
 

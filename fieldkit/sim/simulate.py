@@ -1,93 +1,158 @@
-"""Closed-loop simulation: plant at 100 Hz, controller at 10 Hz with zero-order hold."""
+"""Closed-loop simulation under a scenario: plant at 100 Hz, controller at 10 Hz with zero-order hold.
+
+:func:`simulate` runs one controller, :func:`simulate_many` many runs in
+lockstep (one controller and seed per run, the plants stepped together), both
+through the core of :mod:`fieldkit.sim.loop`. :func:`scenario_controller`
+builds a registered controller for a scenario (the CBF filters get the
+scenario's disturbance bound), :func:`controller_summary` reads solve times
+and relaxed CBF steps back from a run's controller table.
+"""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from fieldkit.control.base import Controller
-from fieldkit.errors import ModelError, SimulationError
-from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
-from fieldkit.model.dynamics import VesselModel
-from fieldkit.model.frames import wrap_angle
+from fieldkit.errors import ConfigError, SimulationError
+from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
+from fieldkit.sim.loop import GeneratedDisturbance, Plant, build_recording, run_closed_loop
 from fieldkit.sim.scenarios import Scenario
 
-__all__ = ["simulate"]
+__all__ = ["simulate", "simulate_many", "scenario_controller", "controller_summary"]
 
 
-def simulate(controller: Controller, scenario: Scenario, *, duration_s: float | None = None,
-             seed: int = 0, params: VesselParams | None = None, reference=None, x0=None,
-             dt_plant: float = 0.01, dt_control: float = 0.1, imu_rate_hz: float = 50.0,
-             progress: Callable[[float], None] | None = None) -> Recording:
-    """Simulate ``controller`` on ``scenario`` and return the run as a :class:`Recording`.
-
-    The controller is sampled every ``dt_control`` seconds and its thrust held
-    (saturated to ±f_max) over the plant steps of ``dt_plant``. Tables: state,
-    thrust (as applied), reference, disturbance (ground truth, mean over each
-    control period), imu and controller info. ``progress`` is called with the
-    fraction done.
-    """
+def _steps(scenario: Scenario, duration_s: float | None, dt_plant: float, dt_control: float) -> tuple[float, int]:
     duration_s = scenario.duration_s if duration_s is None else float(duration_s)
     if not math.isfinite(duration_s) or duration_s <= 0:
         raise SimulationError(f"duration must be a positive number of seconds, got {duration_s}")
     ratio = dt_control / dt_plant
     if dt_plant <= 0 or abs(ratio - round(ratio)) > 1e-9:
         raise SimulationError("the control period must be a whole multiple of the plant step")
-    substeps = int(round(ratio))
-    imu_every = max(1, int(round(1.0 / (imu_rate_hz * dt_plant))))
-    params = params or VesselParams()
-    model = VesselModel(params)
-    reference = reference or scenario.reference
-    dist = scenario.disturbance(seed)
-    n = int(round(duration_s / dt_control))
-    x = np.asarray(scenario.x0 if x0 is None else x0, float).copy()
-    states, thrusts, dist_rows, infos, imu_rows = (np.zeros((n, 6)), np.zeros((n, 4)), np.zeros((n, 5)),
-                                                   [], [])
-    controller.reset()
-    for k in range(n):
-        t = k * dt_control
-        states[k] = x
-        f, info = controller.step(t, x.copy(), reference)
-        f = model.saturate(f)
-        if not np.all(np.isfinite(f)):
-            raise SimulationError(f"controller {controller.name!r} returned non-finite thrust at t={t:.2f} s")
-        thrusts[k] = f
-        infos.append((info.get("solve_ms", np.nan), str(info.get("status", "ok"))))
-        acc = np.zeros(5)
-        for j in range(substeps):
-            xl = x.tolist()
-            nu_c, tau = dist.step(dt_plant, xl[2], xl[3], xl[4])
-            if j % imu_every == 0:
-                xdot = model.ode(x, f, nu_c, tau)
-                imu_rows.append((t + j * dt_plant, -x[5], xdot[3] - x[5] * x[4], xdot[4] + x[5] * x[3]))
-            try:
-                x = model.step(xl, f, dt_plant, nu_c, tau)
-            except ModelError as err:
-                raise SimulationError(f"simulation diverged at t={t + j * dt_plant:.2f} s: {err}") from err
-            acc += (*tau, *dist.current_inertial())
-        dist_rows[k] = acc / substeps
-        x[2] = float(wrap_angle(x[2]))
-        if progress is not None and k % 50 == 0:
-            progress(k / n)
-    if progress is not None:
-        progress(1.0)
-    t_s = pd.Index(np.arange(n) * dt_control, name="t_s")
-    imu = np.asarray(imu_rows)
-    tables = {
-        "state": pd.DataFrame(states, index=t_s, columns=list(STATE_COLUMNS)),
-        "thrust": pd.DataFrame(thrusts, index=t_s, columns=list(THRUST_COLUMNS)),
-        "reference": pd.DataFrame(reference.state(t_s.to_numpy()), index=t_s, columns=list(STATE_COLUMNS)),
-        "disturbance": pd.DataFrame(dist_rows, index=t_s, columns=["X", "Y", "N", "uc", "vc"]),
-        "imu": pd.DataFrame({"wz": -imu[:, 1], "ax": imu[:, 2], "ay": imu[:, 3]},
-                            index=pd.Index(imu[:, 0], name="t_s")),
-        "controller": pd.DataFrame({"solve_ms": [i[0] for i in infos], "status": [i[1] for i in infos]},
-                                   index=t_s),
-    }
+    return duration_s, int(round(duration_s / dt_control))
+
+
+def _meta(scenario: Scenario, seed: int, controller: Controller, reference: Any, plant: Plant,
+          dt_plant: float, dt_control: float) -> dict[str, Any]:
     meta = {"source": "simulation", "scenario": scenario.name, "scale": scenario.scale, "seed": seed,
-            "controller": controller.name, "reference": reference.name, "params": params.as_dict(),
+            "controller": controller.name, "reference": reference.name, "params": plant.params.as_dict(),
             "dt_plant": dt_plant, "dt_control": dt_control, "t0_ns": 0}
-    return Recording(tables, meta)
+    if plant.thrust_gains != (1.0, 1.0, 1.0, 1.0):
+        meta["thrust_gains"] = list(plant.thrust_gains)
+    return meta
+
+
+def simulate(controller: Controller, scenario: Scenario, *, duration_s: float | None = None,
+             seed: int = 0, params: VesselParams | None = None, reference: Any = None,
+             x0: Sequence[float] | None = None, dt_plant: float = 0.01, dt_control: float = 0.1,
+             imu_rate_hz: float = 50.0, progress: Callable[[float], None] | None = None,
+             thrust_gains: Sequence[float] | None = None) -> Recording:
+    """Simulate ``controller`` on ``scenario`` and return the run as a :class:`Recording`.
+
+    The controller is sampled every ``dt_control`` seconds and its thrust held
+    (saturated to ±f_max) over the plant steps of ``dt_plant``. Tables: state,
+    thrust (as commanded, saturated), reference, disturbance (ground truth,
+    mean over each control period), imu and controller info. ``thrust_gains``
+    (delivered/commanded, e.g. identified by ``fieldkit identify``) scale the
+    force the plant receives. ``progress`` is called with the fraction done.
+    """
+    duration_s, n = _steps(scenario, duration_s, dt_plant, dt_control)
+    plant = Plant(params or VesselParams(), tuple(thrust_gains) if thrust_gains is not None else (1.0,) * 4)
+    reference = reference or scenario.reference
+    x0 = np.asarray(scenario.x0 if x0 is None else x0, float)
+    trace = run_closed_loop([plant], [controller], GeneratedDisturbance(scenario.disturbance(int(seed))), reference,
+                            x0, n, dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate_hz,
+                            progress=progress)[0]
+    return build_recording(trace, dt_control, _meta(scenario, seed, controller, reference, plant, dt_plant,
+                                                    dt_control), reference)
+
+
+def simulate_many(controllers: Sequence[Controller], scenario: Scenario, seeds: Sequence[int], *,
+                  params: VesselParams | Sequence[VesselParams] | None = None, duration_s: float | None = None,
+                  reference: Any = None, x0: Sequence[float] | None = None, dt_plant: float = 0.01,
+                  dt_control: float = 0.1, imu_rate_hz: float | None = 50.0,
+                  thrust_gains: Sequence[float] | None = None,
+                  progress: Callable[[float], None] | None = None) -> list[Recording]:
+    """Run ``controllers[j]`` with seed ``seeds[j]`` for every ``j``, all plants advancing in lockstep.
+
+    Equals ``[simulate(c, scenario, seed=s, ...) for c, s in zip(controllers, seeds)]``
+    run for run (to rounding: the plants are stepped as arrays) but steps the
+    plants and the disturbances of all runs together, so the cost per run is
+    mostly the controllers'. Every controller must be its own object (each
+    keeps its warm start). ``params`` is one parameter set or one per run.
+    """
+    seeds = [int(s) for s in seeds]
+    controllers = list(controllers)
+    if len(controllers) != len(seeds):
+        raise SimulationError(f"got {len(controllers)} controllers for {len(seeds)} seeds")
+    if len({id(c) for c in controllers}) != len(controllers):
+        raise SimulationError("simulate_many needs one controller object per run (each keeps its warm start)")
+    if not seeds:
+        return []
+    plist = list(params) if isinstance(params, Sequence) else [params or VesselParams()] * len(seeds)
+    if len(plist) != len(seeds):
+        raise SimulationError(f"got {len(plist)} parameter sets for {len(seeds)} seeds")
+    duration_s, n = _steps(scenario, duration_s, dt_plant, dt_control)
+    gains = tuple(thrust_gains) if thrust_gains is not None else (1.0,) * 4
+    plants = [Plant(p, gains) for p in plist]
+    reference = reference or scenario.reference
+    x0 = np.asarray(scenario.x0 if x0 is None else x0, float)
+    process = scenario.disturbance(seeds[0] if len(seeds) == 1 else seeds)
+    traces = run_closed_loop(plants, controllers, GeneratedDisturbance(process), reference, x0, n,
+                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate_hz, progress=progress)
+    return [build_recording(tr, dt_control, _meta(scenario, s, c, reference, pl, dt_plant, dt_control), reference)
+            for tr, s, c, pl in zip(traces, seeds, controllers, plants)]
+
+
+def scenario_controller(name: str, params: VesselParams | None = None, scenario: Scenario | None = None,
+                        solver: str | None = None, config: str | Path | None = None,
+                        disturbance_bound: Any = None) -> Controller:
+    """The registered controller ``name`` set up for ``scenario``.
+
+    A CBF filter gets the robust margin w̄ of the scenario being run
+    (:func:`fieldkit.sim.bounds.disturbance_bound`), or ``disturbance_bound``
+    when given (anything with ``w_bar`` and ``w_bar_yaw``, e.g. a bound derived
+    from a reconstructed disturbance); ``solver`` and ``config`` (a TOML file
+    with ``[nmpc]``/``[cbf]`` tables) apply to the NMPC-based controllers.
+
+    Raises:
+        ConfigError: Unknown controller or solver, or settings for a controller without an NMPC.
+    """
+    from fieldkit.control.nmpc import NMPCController
+    from fieldkit.control.nmpc_settings import SOLVERS
+    from fieldkit.control.registry import make_controller
+
+    if solver is not None and solver not in SOLVERS:
+        raise ConfigError(f"unknown NMPC solver {solver!r}; choose one of: {', '.join(SOLVERS)}")
+    params = params or VesselParams()
+    bound = disturbance_bound
+    if bound is None and scenario is not None:
+        from fieldkit.sim.bounds import disturbance_bound as scenario_bound
+
+        bound = scenario_bound(scenario, params)
+    ctrl = make_controller(name, params, solver=solver, config=config, disturbance_bound=bound)
+    inner = getattr(ctrl, "inner", ctrl)
+    if config is not None and not isinstance(inner, NMPCController):
+        raise ConfigError(f"controller settings apply to the NMPC controllers, not to {name!r}")
+    return ctrl
+
+
+def controller_summary(rec: Recording) -> dict[str, Any]:
+    """Solve-time statistics and, for a CBF filter (a ``relaxed`` column), the relaxed steps."""
+    table = rec.table("controller")
+    ms = table["solve_ms"].to_numpy(dtype=float)
+    ms = ms[np.isfinite(ms)]
+    status = table["status"].astype(str)
+    out: dict[str, Any] = {"solve_ms": {"median": float(np.median(ms)) if ms.size else None,
+                                        "p95": float(np.percentile(ms, 95)) if ms.size else None},
+                           "failed_solves": int(status.str.contains("fallback").sum())}
+    if "relaxed" in table.columns:
+        relaxed = int(table["relaxed"].astype(bool).sum())
+        fraction = relaxed / len(table) if len(table) else 0.0
+        out.update({"relaxed_steps": relaxed, "relaxed_fraction": fraction, "relaxed_flag": fraction > 0.01})
+    return out

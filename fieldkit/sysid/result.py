@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from fieldkit.jsonutil import json_safe
 from fieldkit.model.params import VesselParams
 from fieldkit.sysid.validate import Validation
 
@@ -46,7 +47,7 @@ class ParamEstimate:
         return self.std / abs(self.value) if self.value else math.inf
 
     def to_dict(self) -> dict[str, Any]:
-        return {"value": _json(self.value), "std": _json(self.std), "ci95": [_json(self.ci95[0]), _json(self.ci95[1])]}
+        return json_safe({"value": self.value, "std": self.std, "ci95": list(self.ci95)})
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -122,46 +123,44 @@ class FitResult:
         """The JSON summary of ``fieldkit identify --json``."""
         validation = None
         if self.validation is not None:
-            validation = {k: ({c: _json(x) for c, x in v.items()} if isinstance(v, dict) else _json(v))
+            validation = {k: ({c: json_safe(x) for c, x in v.items()} if isinstance(v, dict) else json_safe(v))
                           for k, v in self.validation.to_dict().items()}
         return {"params": {e.name: e.to_dict() for e in self.estimates},
                 "validation": validation,
                 "warnings": list(self.warnings),
                 "poorly_identifiable": list(self.poorly_identifiable),
-                "thrust_gains": [_json(g) for g in self.thrust_gains],
-                "fit": {k: _json(v) for k, v in self.info.items() if isinstance(v, (int, float, str, bool))}}
+                "thrust_gains": [json_safe(g) for g in self.thrust_gains],
+                "fit": {k: json_safe(v) for k, v in self.info.items() if isinstance(v, (int, float, str, bool))}}
 
     def to_toml(self, source: str | None = None) -> str:
-        """``[vessel]`` table (loadable by :meth:`VesselParams.load`) plus a ``[sysid]`` table of uncertainties."""
+        """``[vessel]`` table (loadable by :meth:`VesselParams.load`) plus a ``[sysid]`` table of uncertainties.
+
+        ``[sysid.covariance]`` holds the full covariance of the fitted
+        parameters (``names`` in fit order, ``matrix``), from which
+        ``fieldkit replay --ensemble`` draws parameter sets; thrust gains
+        (delivered/commanded) are ``[sysid] thrust_gains``.
+        """
+        import tomli_w
+
         head = "identified by fieldkit sysid" + (f" from {source}" if source else "")
-        lines = [self.params.to_toml(head).rstrip("\n"), "", "[sysid]"]
-        lines.append(f"segments = {int(self.info.get('segments', 0))}")
-        lines.append(f"thrust_gains = [{', '.join(repr(float(g)) for g in self.thrust_gains)}]")
-        lines.append("warnings = [" + ", ".join(_toml_str(w) for w in self.warnings) + "]")
-        lines.append("poorly_identifiable = [" + ", ".join(_toml_str(n) for n in self.poorly_identifiable) + "]")
-        lines += ["", "[sysid.std]"] + [f"{e.name} = {e.std!r}" for e in self.estimates]
-        lines += ["", "[sysid.ci95]"] + [f"{e.name} = [{e.ci95[0]!r}, {e.ci95[1]!r}]" for e in self.estimates]
+        sysid: dict[str, Any] = {
+            "segments": int(self.info.get("segments", 0)),
+            "thrust_gains": [float(g) for g in self.thrust_gains],
+            "warnings": [w.replace("\n", " ") for w in self.warnings],
+            "poorly_identifiable": list(self.poorly_identifiable),
+            "std": {e.name: float(e.std) for e in self.estimates},
+            "ci95": {e.name: [float(e.ci95[0]), float(e.ci95[1])] for e in self.estimates},
+            "covariance": {"names": list(self.names), "matrix": np.asarray(self.cov, float).tolist()},
+        }
         if self.validation is not None:
             v = self.validation
-            lines += ["", "[sysid.validation]", f"sim_mae_m = {v.sim_mae_m!r}",
-                      f"baseline_sim_mae_m = {v.baseline_sim_mae_m!r}"]
-            lines += [f"nrmse_{k} = {x!r}" for k, x in v.nrmse.items()]
-        return "\n".join(lines) + "\n"  # repr() of nan/inf is valid TOML
+            sysid["validation"] = {"sim_mae_m": float(v.sim_mae_m), "baseline_sim_mae_m": float(v.baseline_sim_mae_m),
+                                   **{f"nrmse_{k}": float(x) for k, x in v.nrmse.items()}}
+        body = tomli_w.dumps({"vessel": self.params.as_dict(), "sysid": sysid})  # nan/inf are valid TOML
+        return f"# {head}\n" + body
 
     def save(self, path: str | Path, source: str | None = None) -> Path:
         """Write :meth:`to_toml` to ``path``; ``simulate --params path`` then uses these parameters."""
         from fieldkit.config import write_text
 
         return write_text(path, self.to_toml(source), "parameter file")
-
-
-def _json(x):
-    """JSON has no NaN/Infinity: non-finite numbers become null."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-def _toml_str(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
-

@@ -1,0 +1,336 @@
+"""The one closed-loop core: a plant, a disturbance source, a controller per run, one recording builder.
+
+:func:`simulate`, :func:`simulate_many`, :mod:`fieldkit.sim.batch` and the
+counterfactual replay all run :func:`run_closed_loop`:
+
+- a :class:`Plant` per run: the model of DESIGN §3 with its parameters and
+  the thrusters' gains (delivered force = gain x commanded, the commanded
+  force saturated to ±f_max first, as a driver would);
+- a disturbance source: :class:`GeneratedDisturbance` (a seeded
+  :class:`~fieldkit.sim.disturbances.DisturbanceProcess`, one run or many)
+  or :class:`TableDisturbance` (a force table in the inertial frame, e.g. the
+  disturbance reconstructed from a log, interpolated in time and turned into
+  the body frame of the *simulated* heading);
+- the controllers (``step(t, x, ref) -> (f, info)``, one per run), or a
+  table of held commands;
+- :func:`build_recording` turns the arrays of one run into a :class:`Recording`.
+
+With one run the plant is stepped on floats (the casadi model translated to
+scalar Python, a few µs a step); with several runs all plants advance in
+lockstep as arrays (the same translated model on numpy), each run drawing its
+own seeded noise, so run ``j`` of a batch equals the single run to rounding.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Protocol
+
+import numpy as np
+import pandas as pd
+
+from fieldkit.errors import ConfigError, SimulationError
+from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
+from fieldkit.model.params import VesselParams
+from fieldkit.sim.disturbances import DisturbanceProcess
+
+__all__ = ["Plant", "DisturbanceSource", "GeneratedDisturbance", "TableDisturbance", "HeldThrust",
+           "LoopTrace", "run_closed_loop", "build_recording", "DISTURBANCE_COLUMNS"]
+
+#: Columns of the disturbance table of a run: body-frame force and moment, inertial current velocity.
+DISTURBANCE_COLUMNS: tuple[str, ...] = ("X", "Y", "N", "uc", "vc")
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The simulated boat.
+
+    Attributes:
+        params: Vessel parameters of the model.
+        thrust_gains: Delivered/commanded force of f1..f4 (1 = the thruster delivers what is commanded).
+    """
+
+    params: VesselParams = VesselParams()
+    thrust_gains: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        gains = tuple(float(g) for g in self.thrust_gains)
+        if len(gains) != 4 or not all(math.isfinite(g) and g > 0 for g in gains):
+            raise ConfigError(f"thrust gains must be four finite positive numbers, got {list(self.thrust_gains)}")
+        object.__setattr__(self, "thrust_gains", gains)
+
+
+class DisturbanceSource(Protocol):
+    """What the water does to the boat, one plant step at a time (floats, or arrays of one entry per run)."""
+
+    def step(self, k: int, dt: float, psi: Any, u: Any, v: Any) -> tuple[tuple, tuple]:
+        """Body-frame current ``nu_c`` and force ``tau`` to hold over plant step ``k``, then advance."""
+        ...
+
+    def record(self, tau: tuple) -> tuple:
+        """The row of the disturbance table for this step: ``(X, Y, N, uc, vc)``."""
+        ...
+
+
+class GeneratedDisturbance:
+    """A seeded :class:`DisturbanceProcess` (waves, wind, current) as a disturbance source."""
+
+    def __init__(self, process: DisturbanceProcess) -> None:
+        self.process = process
+        self.batch = process.batch
+
+    def step(self, k: int, dt: float, psi: Any, u: Any, v: Any) -> tuple[tuple, tuple]:
+        return self.process.step(dt, psi, u, v)
+
+    def record(self, tau: tuple) -> tuple:
+        return (*tau, *self.process.current_inertial())
+
+
+class TableDisturbance:
+    """A disturbance force given in the inertial frame, re-applied in the body frame of the simulated heading.
+
+    The table (e.g. the reconstruction of :func:`fieldkit.replay.reconstruct_disturbance`,
+    which lumps the current's effect into the force) is interpolated linearly
+    at the plant times and held past its ends; no current is applied.
+
+    Args:
+        t_s: Sample times [s], increasing.
+        forces: Inertial ``X, Y, N`` of shape ``(n, 3)``, or ``(runs, n, 3)`` (one table per run).
+        dt_plant: Plant step the source will be stepped with.
+        n_steps: Number of plant steps.
+    """
+
+    def __init__(self, t_s: np.ndarray, forces: np.ndarray, dt_plant: float, n_steps: int) -> None:
+        t_s = np.asarray(t_s, float)
+        forces = np.asarray(forces, float)
+        if forces.ndim not in (2, 3) or forces.shape[-2:] != (t_s.size, 3):
+            raise SimulationError(f"disturbance table must have shape (n, 3) or (runs, n, 3) for {t_s.size} "
+                                  f"times, got {forces.shape}")
+        if not np.all(np.isfinite(forces)):
+            raise SimulationError("disturbance table contains NaN or Inf")
+        self.batch = forces.ndim == 3
+        t = np.arange(n_steps) * dt_plant
+        f = forces if self.batch else forces[None]
+        grid = np.stack([[np.interp(t, t_s, f[j, :, c]) for c in range(3)] for j in range(f.shape[0])])
+        self._grid = grid if self.batch else grid[0]  # (runs, 3, steps) or (3, steps)
+        self._rows = None if self.batch else grid[0].T.tolist()
+        self._zero = np.zeros(f.shape[0]) if self.batch else 0.0
+
+    def step(self, k: int, dt: float, psi: Any, u: Any, v: Any) -> tuple[tuple, tuple]:
+        if self.batch:
+            X, Y, N = self._grid[:, 0, k], self._grid[:, 1, k], self._grid[:, 2, k]
+            c, s = np.cos(psi), np.sin(psi)
+        else:
+            X, Y, N = self._rows[k]
+            c, s = math.cos(psi), math.sin(psi)
+        z = self._zero
+        return (z, z, z), (c * X + s * Y, -s * X + c * Y, N)
+
+    def record(self, tau: tuple) -> tuple:
+        return (*tau, self._zero, self._zero)
+
+
+class HeldThrust:
+    """Commands of every run given in advance, shape ``(runs, n, 4)``, held over each control period."""
+
+    name = "held"
+
+    def __init__(self, thrust: np.ndarray) -> None:
+        self.thrust = np.asarray(thrust, float)
+
+
+@dataclass(frozen=True)
+class LoopTrace:
+    """The arrays of one run, as the loop produced them (control-rate rows, IMU at its own rate)."""
+
+    states: np.ndarray
+    thrusts: np.ndarray
+    disturbance: np.ndarray
+    infos: tuple[dict[str, Any], ...]
+    imu: np.ndarray | None
+
+
+@lru_cache(maxsize=None)
+def _model_functions(backend: str) -> tuple[Callable, Callable]:
+    from fieldkit.model.codegen import to_python
+    from fieldkit.model.dynamics import casadi_ode, casadi_rk4
+
+    return to_python(casadi_ode(), backend), to_python(casadi_rk4(), backend)
+
+
+_INFO_KEYS = ("solve_ms", "status", "relaxed")
+
+
+def _info_row(info: dict[str, Any]) -> dict[str, Any]:
+    row = {"solve_ms": info.get("solve_ms", np.nan), "status": str(info.get("status", "ok"))}
+    if "relaxed" in info:
+        row["relaxed"] = bool(info["relaxed"])
+    return row
+
+
+def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldThrust,
+                    disturbance: DisturbanceSource, reference: Any, x0: np.ndarray, n_steps: int, *,
+                    dt_plant: float = 0.01, dt_control: float = 0.1, imu_rate_hz: float | None = 50.0,
+                    progress: Callable[[float], None] | None = None) -> list[LoopTrace]:
+    """Run ``len(plants)`` closed loops for ``n_steps`` control periods and return their traces.
+
+    Args:
+        plants: One :class:`Plant` per run.
+        controllers: One controller per run (each is ``reset`` first), or a :class:`HeldThrust`.
+        disturbance: The disturbance source (batch mode when there are several runs).
+        reference: The reference object handed to the controllers.
+        x0: Initial state ``(6,)`` or one per run ``(runs, 6)``.
+        n_steps: Control periods to simulate.
+        dt_plant, dt_control: Plant step and control period [s] (a whole multiple of it).
+        imu_rate_hz: Rate of the simulated IMU table, or ``None`` for none.
+        progress: Called with the fraction done.
+    """
+    ratio = dt_control / dt_plant
+    if dt_plant <= 0 or abs(ratio - round(ratio)) > 1e-9:
+        raise SimulationError("the control period must be a whole multiple of the plant step")
+    runs = len(plants)
+    held = isinstance(controllers, HeldThrust)
+    if not held and len(controllers) != runs:
+        raise SimulationError(f"got {len(controllers)} controllers for {runs} plants")
+    if held and controllers.thrust.shape[:2] != (runs, n_steps):
+        raise SimulationError(f"held thrust has shape {controllers.thrust.shape}, expected ({runs}, {n_steps}, 4)")
+    x0 = np.asarray(x0, float)
+    x0 = np.tile(x0, (runs, 1)) if x0.ndim == 1 else x0
+    if x0.shape != (runs, 6):
+        raise SimulationError(f"initial state must have shape (6,) or ({runs}, 6), got {x0.shape}")
+    if runs > 1 and not getattr(disturbance, "batch", False):
+        raise SimulationError("several runs need a disturbance source in batch mode (one entry per run)")
+    if not held:
+        for c in controllers:
+            c.reset()
+    imu_every = None if imu_rate_hz is None else max(1, int(round(1.0 / (imu_rate_hz * dt_plant))))
+    args = (plants, controllers, disturbance, reference, x0, n_steps, int(round(ratio)), dt_plant, dt_control,
+            imu_every, progress)
+    traces = _loop_one(*args) if runs == 1 and not getattr(disturbance, "batch", False) else _loop_batch(*args)
+    if progress is not None:
+        progress(1.0)
+    return traces
+
+
+def _loop_one(plants, controllers, dist, reference, x0, n, substeps, dt_plant, dt_control, imu_every, progress):
+    """One run on floats (the scalar translation of the model)."""
+    ode, rk4 = _model_functions("math")
+    plant = plants[0]
+    p = tuple(plant.params.to_vector().tolist())
+    fm = plant.params.f_max
+    gains = plant.thrust_gains
+    held = isinstance(controllers, HeldThrust)
+    ctrl = None if held else controllers[0]
+    x = x0[0].copy()
+    states, thrusts, dist_rows = np.zeros((n, 6)), np.zeros((n, 4)), np.zeros((n, 5))
+    infos, imu_rows = [], []
+    h = (dt_plant,)
+    for k in range(n):
+        t = k * dt_control
+        states[k] = x
+        if held:
+            f, info = controllers.thrust[0, k], {"status": "ok", "solve_ms": 0.0}
+        else:
+            f, info = ctrl.step(t, x.copy(), reference)
+        f = np.clip(np.asarray(f, dtype=float), -fm, fm)
+        if not np.all(np.isfinite(f)):
+            raise SimulationError(f"controller {getattr(ctrl, 'name', 'held')!r} returned non-finite thrust "
+                                  f"at t={t:.2f} s")
+        thrusts[k] = f
+        infos.append(_info_row(info))
+        fd = [g * fi for g, fi in zip(gains, f.tolist())]
+        acc = np.zeros(5)
+        for j in range(substeps):
+            xl = x.tolist()
+            nu_c, tau = dist.step(k * substeps + j, dt_plant, xl[2], xl[3], xl[4])
+            if imu_every is not None and j % imu_every == 0:
+                xdot = ode(xl, fd, p, nu_c, tau)[0]
+                imu_rows.append((t + j * dt_plant, -xl[5], xdot[3] - xl[5] * xl[4], xdot[4] + xl[5] * xl[3]))
+            out = rk4(xl, fd, p, nu_c, tau, h)[0]
+            if not math.isfinite(sum(out)):
+                raise SimulationError(f"simulation diverged at t={t + j * dt_plant:.2f} s: the vessel state "
+                                      f"became non-finite after a step from x={list(np.round(xl, 4))}, f={fd}")
+            x = np.array(out)
+            acc += dist.record(tau)
+        dist_rows[k] = acc / substeps
+        x[2] = (x[2] + np.pi) % (2.0 * np.pi) - np.pi
+        if progress is not None and k % 50 == 0:
+            progress(k / n)
+    imu = np.asarray(imu_rows) if imu_every is not None else None
+    return [LoopTrace(states, thrusts, dist_rows, tuple(infos), imu)]
+
+
+def _loop_batch(plants, controllers, dist, reference, x0, n, substeps, dt_plant, dt_control, imu_every, progress):
+    """All runs in lockstep on arrays of one entry per run."""
+    ode, rk4 = _model_functions("numpy")
+    R = len(plants)
+    vec = np.array([pl.params.to_vector() for pl in plants])
+    p_cols = tuple(vec[:, i].copy() for i in range(9))
+    fmax = vec[:, 8][:, None]
+    gains = np.array([pl.thrust_gains for pl in plants]).T  # (4, R)
+    held = isinstance(controllers, HeldThrust)
+    x = x0.T.copy()  # (6, R)
+    states, thrusts, dist_rows = np.zeros((R, n, 6)), np.zeros((R, n, 4)), np.zeros((R, n, 5))
+    infos: list[list[dict]] = [[] for _ in range(R)]
+    imu_rows: list[np.ndarray] = []
+    h = (dt_plant,)
+    for k in range(n):
+        t = k * dt_control
+        states[:, k] = x.T
+        if held:
+            F = controllers.thrust[:, k]
+            rows = [{"solve_ms": 0.0, "status": "ok"}] * R
+        else:
+            steps = [c.step(t, x[:, j].copy(), reference) for j, c in enumerate(controllers)]
+            F = np.array([np.asarray(f, dtype=float) for f, _ in steps])
+            rows = [_info_row(info) for _, info in steps]
+        F = np.clip(F, -fmax, fmax)
+        if not np.all(np.isfinite(F)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(F), axis=1))[0])
+            raise SimulationError(f"controller of run {bad} returned non-finite thrust at t={t:.2f} s")
+        thrusts[:, k] = F
+        for j in range(R):
+            infos[j].append(rows[j])
+        fd = F.T * gains
+        acc = np.zeros((5, R))
+        for j in range(substeps):
+            nu_c, tau = dist.step(k * substeps + j, dt_plant, x[2], x[3], x[4])
+            if imu_every is not None and j % imu_every == 0:
+                xdot = np.stack(np.broadcast_arrays(*ode(x, fd, p_cols, nu_c, tau)[0]))
+                imu_rows.append(np.stack([np.full(R, t + j * dt_plant), -x[5], xdot[3] - x[5] * x[4],
+                                          xdot[4] + x[5] * x[3]], axis=1))
+            x = np.stack(np.broadcast_arrays(*rk4(x, fd, p_cols, nu_c, tau, h)[0]))
+            acc += np.stack(np.broadcast_arrays(*dist.record(tau), np.zeros(R))[:5])
+        if not np.all(np.isfinite(x)):
+            raise SimulationError(f"batched simulation diverged at t={k * dt_control:.1f} s")
+        dist_rows[:, k] = (acc / substeps).T
+        x[2] = (x[2] + np.pi) % (2.0 * np.pi) - np.pi
+        if progress is not None and k % 50 == 0:
+            progress(k / n)
+    imu = np.stack(imu_rows, axis=1) if imu_rows else None  # (R, m, 4)
+    return [LoopTrace(states[j], thrusts[j], dist_rows[j], tuple(infos[j]), None if imu is None else imu[j])
+            for j in range(R)]
+
+
+def build_recording(trace: LoopTrace, dt_control: float, meta: dict[str, Any], reference: Any = None,
+                    controller_table: bool = True) -> Recording:
+    """The :class:`Recording` of one run: state, thrust (commanded, saturated), disturbance, and when
+    available reference (sampled at the control instants), imu and controller tables."""
+    n = trace.states.shape[0]
+    t_s = pd.Index(np.arange(n) * dt_control, name="t_s")
+    tables = {"state": pd.DataFrame(trace.states, index=t_s, columns=list(STATE_COLUMNS)),
+              "thrust": pd.DataFrame(trace.thrusts, index=t_s, columns=list(THRUST_COLUMNS))}
+    if reference is not None:
+        tables["reference"] = pd.DataFrame(reference.state(t_s.to_numpy()), index=t_s, columns=list(STATE_COLUMNS))
+    tables["disturbance"] = pd.DataFrame(trace.disturbance, index=t_s, columns=list(DISTURBANCE_COLUMNS))
+    if trace.imu is not None and len(trace.imu):
+        imu = trace.imu
+        tables["imu"] = pd.DataFrame({"wz": -imu[:, 1], "ax": imu[:, 2], "ay": imu[:, 3]},
+                                     index=pd.Index(imu[:, 0], name="t_s"))
+    if controller_table:
+        table = pd.DataFrame(list(trace.infos), index=t_s)
+        tables["controller"] = table[[c for c in _INFO_KEYS if c in table.columns]]
+    return Recording(tables, meta)
