@@ -1,0 +1,69 @@
+"""One entry point for both replay modes, from a recording or a path."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from fieldkit.errors import ConfigError
+from fieldkit.io.recording import Recording
+from fieldkit.replay.result import ReplayResult
+
+__all__ = ["replay", "MODES"]
+
+MODES: tuple[str, ...] = ("closed-loop", "open-loop")
+
+
+def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", "mpc-cbf"), *,
+           mode: str = "closed-loop", params: str | Path | None = None, ensemble: int | None = None,
+           logged_controller: str | None = None, seed: int = 0, solver: str | None = None, config: Any = None,
+           t_start_s: float = 0.0, progress: Callable[[float], None] | None = None) -> ReplayResult:
+    """Replay a logged run under ``controllers``.
+
+    Args:
+        source: A :class:`Recording`, or a path opened with :func:`fieldkit.io.open_recording`.
+        controllers: Registered controller names.
+        mode: ``"closed-loop"`` (counterfactual re-simulation) or ``"open-loop"``
+            (commands at the logged states against the logged commands).
+        params: Parameter file (``[vessel]``, ``[sysid]`` thrust gains and covariance); None = the paper's boat.
+        ensemble: Closed loop: number of parameter sets drawn from the file's covariance.
+        logged_controller: The controller that ran (default: from the recording's controller info).
+        seed: Seed of the ensemble draws.
+        solver, config: NMPC solver and settings file.
+        t_start_s: Start of the metrics window [s].
+        progress: Called with the fraction done.
+    """
+    from fieldkit.replay.counterfactual import check_controllers
+    from fieldkit.sysid.paramfile import load_parameter_file
+
+    if mode not in MODES:
+        raise ConfigError(f"unknown replay mode {mode!r}; choose one of: {', '.join(MODES)}")
+    names = check_controllers(controllers)
+    if ensemble is not None and mode != "closed-loop":
+        raise ConfigError("an ensemble needs the closed-loop mode")
+    if ensemble is not None and ensemble < 1:
+        raise ConfigError(f"an ensemble needs at least 1 member, got {ensemble}")
+    pfile = load_parameter_file(params) if params is not None else None
+    if ensemble is not None:
+        from fieldkit.replay.ensemble import draw_parameter_sets
+        from fieldkit.sysid.paramfile import ParameterFile
+        from fieldkit.model.params import VesselParams
+
+        draw_parameter_sets(pfile or ParameterFile(VesselParams()), 1, seed)  # fail before any work
+    name = None
+    if not isinstance(source, Recording):
+        from fieldkit.io import open_recording
+
+        name = str(source)
+        source = open_recording(source)
+    if mode == "open-loop":
+        from fieldkit.replay.openloop import replay_open_loop
+
+        return replay_open_loop(source, names, parameters=pfile, logged_controller=logged_controller,
+                                solver=solver, config=config, t_start_s=t_start_s, source=name, progress=progress)
+    from fieldkit.replay.counterfactual import replay_closed_loop
+
+    return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,
+                              ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
+                              source=name, progress=progress)

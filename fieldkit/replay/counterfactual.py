@@ -1,0 +1,249 @@
+"""Closed-loop counterfactual replay (DESIGN §7): what another controller would have done on the same water.
+
+The disturbance the boat met is reconstructed from the log
+(:mod:`fieldkit.replay.reconstruct`), and the run is re-simulated from the
+logged initial state under each controller, with that disturbance re-applied
+in the body frame of the simulated heading, against the logged reference
+(interpolated, held past its end). The controller that actually ran is
+replayed the same way: its distance to the logged trajectory, the **closure
+error**, says how far to trust the counterfactuals, and the differences
+between controllers are taken against this closure run, so the model's own
+error cancels as far as it can.
+
+With an ensemble, the whole replay (reconstruction included, since τ̂
+depends on the model) is repeated for parameter sets drawn from the
+identification's covariance, every run of every member advancing in one
+lockstep loop, and each number gets a median and a 95 % band.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from fieldkit.errors import ConfigError, RecordingError
+from fieldkit.io.recording import STATE_COLUMNS, Recording
+from fieldkit.metrics import position_mae, tracking_metrics
+from fieldkit.model.params import VesselParams
+from fieldkit.replay.ensemble import Member, band, draw_parameter_sets
+from fieldkit.replay.reconstruct import choose_window, disturbance_rms_error, logged_table, reconstruct_disturbance
+from fieldkit.replay.result import ReplayResult
+from fieldkit.sim.loop import Plant, TableDisturbance, build_recording, run_closed_loop
+from fieldkit.sim.reference import TableReference
+from fieldkit.sim.simulate import controller_summary, scenario_controller
+from fieldkit.sysid.paramfile import ParameterFile
+
+__all__ = ["replay_closed_loop", "ObservedBound", "observed_bound", "logged_reference", "logged_controller_name",
+           "run_metrics", "check_controllers"]
+
+
+@dataclass(frozen=True)
+class ObservedBound:
+    """The robust margin of a CBF filter taken from the reconstructed disturbance [m/s², rad/s²]."""
+
+    w_bar: float
+    w_bar_yaw: float
+
+
+def observed_bound(tau: pd.DataFrame, params: VesselParams) -> ObservedBound:
+    """The largest disturbance acceleration the boat met: max ‖(X, Y)‖ / min(m11, m22) and max |N| / m33."""
+    force = np.hypot(tau["X"].to_numpy(float), tau["Y"].to_numpy(float))
+    return ObservedBound(float(np.max(force)) / min(params.m11, params.m22),
+                         float(np.max(np.abs(tau["N"].to_numpy(float)))) / params.m33)
+
+
+def check_controllers(names: Sequence[str]) -> tuple[str, ...]:
+    """The names, checked against the registry before any work (a clear error for an unknown one)."""
+    from fieldkit.control.registry import CONTROLLER_NAMES
+
+    names = tuple(dict.fromkeys(n.strip() for n in names if n.strip()))
+    if not names:
+        raise ConfigError("no controller to replay; name at least one of: " + ", ".join(CONTROLLER_NAMES))
+    unknown = [n for n in names if n not in CONTROLLER_NAMES]
+    if unknown:
+        raise ConfigError(f"unknown controller {unknown[0]!r}; choose from: {', '.join(CONTROLLER_NAMES)}")
+    return names
+
+
+def logged_reference(rec: Recording, t0: float = 0.0) -> TableReference:
+    """The logged reference as a reference object, times counted from ``t0``.
+
+    Raises:
+        RecordingError: The recording has no (usable) reference table.
+    """
+    if not rec.has("reference"):
+        raise RecordingError("the recording has no reference table: the replay needs the reference the boat "
+                             "was asked to follow (map the reference topic)")
+    ref = rec.table("reference")[list(STATE_COLUMNS)].dropna()
+    if len(ref) < 2:
+        raise RecordingError("the reference table has fewer than two usable samples")
+    return TableReference.from_arrays(ref.index.to_numpy(float) - t0, ref.to_numpy(float), name="logged")
+
+
+def logged_controller_name(rec: Recording, given: str | None = None) -> str:
+    """The controller that ran: ``given``, else the name in the recording's controller info."""
+    name = given or rec.meta.get("controller")
+    if not name:
+        raise RecordingError("the recording does not say which controller ran (no controller info topic); "
+                             "name the logged controller to measure the closure error")
+    return str(name)
+
+
+def run_metrics(rec: Recording, t_start_s: float) -> dict[str, Any]:
+    """Tracking metrics as ``fieldkit simulate`` reports them, plus relaxed CBF steps where known."""
+    m = tracking_metrics(rec, t_start_s=t_start_s).to_dict()
+    m.pop("t_start_s")
+    if rec.has("controller") and "relaxed" in rec.table("controller").columns:
+        m["relaxed_steps"] = controller_summary(rec)["relaxed_steps"]
+    return m
+
+
+def _shift(rec: Recording, t0: float) -> Recording:
+    if t0 == 0.0:
+        return rec
+    tables = {}
+    for role, df in rec.tables.items():
+        df = df.copy()
+        df.index = pd.Index(df.index.to_numpy(float) + t0, name="t_s")
+        tables[role] = df
+    return Recording(tables, rec.meta, rec.findings)
+
+
+def _closure_error(run: Recording, logged: pd.DataFrame, t_start_s: float) -> float:
+    st = run.table("state")
+    st = st[st.index >= t_start_s]
+    t = st.index.to_numpy(float)
+    lx = np.interp(t, logged.index.to_numpy(float), logged["x"].to_numpy(float))
+    ly = np.interp(t, logged.index.to_numpy(float), logged["y"].to_numpy(float))
+    return position_mae(st["x"].to_numpy() - lx, st["y"].to_numpy() - ly)
+
+
+def _pct(a: float, b: float) -> float:
+    return 100.0 * (a - b) / b if b else float("nan")
+
+
+def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc-cbf"), *,
+                       parameters: ParameterFile | None = None, logged_controller: str | None = None,
+                       ensemble: int | None = None, seed: int = 0, disturbance: str = "reconstructed",
+                       window_s: float | None = None, solver: str | None = None, config: Any = None,
+                       t_start_s: float = 0.0, dt_plant: float = 0.01, dt_control: float = 0.1,
+                       source: str | None = None, progress: Callable[[float], None] | None = None) -> ReplayResult:
+    """Re-simulate ``rec`` under each controller with the disturbance it met; see the module docstring.
+
+    Args:
+        rec: A recording with state, thrust and reference.
+        controllers: Registered controller names of the counterfactuals.
+        parameters: The parameter file (model, thrust gains, covariance); None = the paper's boat.
+        logged_controller: The controller that ran (default: named by the recording's controller info).
+        ensemble: Number of parameter sets drawn from the covariance, or None.
+        seed: Seed of the ensemble draws.
+        disturbance: ``"reconstructed"`` (DESIGN §7) or ``"zero"`` (still water, for checks).
+        window_s: Smoothing window of the reconstruction (default: chosen from the data's noise).
+        solver, config: NMPC solver and settings file, as for ``simulate``.
+        t_start_s: Start of the metrics window, in the recording's time [s].
+        dt_plant, dt_control: Plant step and control period [s].
+        source: What to call the recording in the result (default: its path in the metadata).
+        progress: Called with the fraction done.
+
+    Raises:
+        RecordingError: No thrust, no reference, or no named logged controller.
+        ConfigError: Unknown controller, ensemble without covariance or smaller than 1.
+    """
+    names = check_controllers(controllers)
+    logged_name = logged_controller_name(rec, logged_controller)
+    check_controllers([logged_name])
+    if disturbance not in ("reconstructed", "zero"):
+        raise ConfigError(f"disturbance must be 'reconstructed' or 'zero', got {disturbance!r}")
+    pfile = parameters or ParameterFile(VesselParams())
+    members: list[Member] = [Member(pfile.params, pfile.thrust_gains, {})]
+    if ensemble is not None:
+        members += draw_parameter_sets(pfile, ensemble, seed)
+    tab = logged_table(rec)
+    t0 = float(tab.index[0])
+    reference = logged_reference(rec, t0)
+    nominal = pfile.params
+    window = choose_window(tab, nominal) if window_s is None else float(window_s)
+    taus = [reconstruct_disturbance(rec, m.params, m.thrust_gains, window_s=window, table=tab) for m in members]
+    bound = observed_bound(taus[0], nominal)
+    runs_per_member = tuple(dict.fromkeys((logged_name, *names)))
+    n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
+    substeps = int(round(dt_control / dt_plant))
+    forces = np.stack([tau[["X", "Y", "N"]].to_numpy(float) for tau in taus for _ in runs_per_member])
+    if disturbance == "zero":
+        forces = np.zeros_like(forces)
+    t_tab = tab.index.to_numpy(float) - t0
+    source_dist = TableDisturbance(t_tab, forces if len(forces) > 1 else forces[0], dt_plant, n * substeps)
+    plants = [Plant(m.params, m.thrust_gains) for m in members for _ in runs_per_member]
+    ctrls = [scenario_controller(name, nominal, None, solver=solver, config=config, disturbance_bound=bound)
+             for _ in members for name in runs_per_member]
+    x0 = tab[list(STATE_COLUMNS)].to_numpy(float)[0]
+    traces = run_closed_loop(plants, ctrls, source_dist, reference, x0, n, dt_plant=dt_plant,
+                             dt_control=dt_control, imu_rate_hz=None, progress=progress)
+    recs = []
+    for i, trace in enumerate(traces):
+        member, name = divmod(i, len(runs_per_member))
+        meta = {"source": "replay", "controller": runs_per_member[name], "replayed": source or source_name(rec),
+                "params": plants[i].params.as_dict(), "thrust_gains": list(plants[i].thrust_gains),
+                "dt_plant": dt_plant, "dt_control": dt_control, "t0_ns": int(rec.meta.get("t0_ns", 0) or 0),
+                "disturbance": disturbance, "member": member - 1 if member else None}
+        recs.append(_shift(build_recording(trace, dt_control, meta, reference), t0))
+    per_member = [dict(zip(runs_per_member, recs[i * len(runs_per_member):(i + 1) * len(runs_per_member)]))
+                  for i in range(len(members))]
+    return _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
+                      t_start_s, source, {"window_s": window, "w_bar": bound.w_bar, "w_bar_yaw": bound.w_bar_yaw,
+                                          "disturbance": disturbance, "duration_s": float((n - 1) * dt_control)})
+
+
+def source_name(rec: Recording) -> str:
+    paths = rec.meta.get("paths")
+    return str(paths[0]) if paths else str(rec.meta.get("source", "recording"))
+
+
+def _summarise(rec, tab, per_member, members, names, logged_name, tau, pfile, ensemble, seed, t_start_s, source,
+               info) -> ReplayResult:
+    nominal = per_member[0]
+    logged_state = tab[list(STATE_COLUMNS)]
+    runs = {"logged": rec, "closure": nominal[logged_name], **{name: nominal[name] for name in names}}
+    metrics = {name: run_metrics(r, t_start_s) for name, r in runs.items()}
+    closure = _closure_error(nominal[logged_name], logged_state, t_start_s)
+    differences = {}
+    for name in names:
+        if name == logged_name:
+            continue
+        m, c = metrics[name], metrics["closure"]
+        differences[name] = {"mae_pct": _pct(m["mae_m"], c["mae_m"]), "effort_pct": _pct(m["effort_n"], c["effort_n"]),
+                             "band95": None}
+    table = None
+    info = dict(info)
+    if ensemble is not None:
+        rows = []
+        for k, (member, runs_m) in enumerate(zip(members[1:], per_member[1:])):
+            err = _closure_error(runs_m[logged_name], logged_state, t_start_s)
+            for name, r in runs_m.items():
+                mm = tracking_metrics(r, t_start_s=t_start_s)
+                rows.append({"member": k, "controller": name, "mae_m": mm.mae_m, "effort_n": mm.effort_n,
+                             "closure_error_m": err, **member.drawn})
+        table = pd.DataFrame(rows)
+        closure_b = band(table.groupby("member")["closure_error_m"].first())
+        info["closure_error_median_m"], info["closure_error_band95_m"] = closure_b["median"], closure_b["band95"]
+        for name in ("closure", *names):
+            run_name = logged_name if name == "closure" else name
+            sub = table[table["controller"] == run_name]
+            metrics[name] = {**metrics[name], "median": {k: band(sub[k])["median"] for k in ("mae_m", "effort_n")},
+                             "band95": {k: band(sub[k])["band95"] for k in ("mae_m", "effort_n")}}
+        base = table[table["controller"] == logged_name].set_index("member")
+        for name in differences:
+            sub = table[table["controller"] == name].set_index("member")
+            mae = 100.0 * (sub["mae_m"] - base["mae_m"]) / base["mae_m"]
+            eff = 100.0 * (sub["effort_n"] - base["effort_n"]) / base["effort_n"]
+            differences[name]["median"] = {"mae_pct": band(mae)["median"], "effort_pct": band(eff)["median"]}
+            differences[name]["band95"] = {"mae_pct": band(mae)["band95"], "effort_pct": band(eff)["band95"]}
+        info["ensemble_seed"] = seed
+    return ReplayResult(mode="closed-loop", source=source or source_name(rec), logged_controller=logged_name,
+                        controllers=names, runs=runs, metrics=metrics, differences=differences,
+                        closure_error_m=closure, disturbance=tau, disturbance_rms_error=disturbance_rms_error(tau),
+                        ensemble=table, params=pfile.path, t_start_s=t_start_s, info=info)

@@ -1,0 +1,238 @@
+"""The disturbance the boat met, reconstructed from its log (DESIGN §7).
+
+From the logged velocities ν and commanded thrust f, with the (identified)
+model: τ̂ = M ν̇ + C(ν)ν + D ν − B (g ∘ f), ``g`` the thrust gains. ν̇ and the
+smoothed right-hand side come from ``scipy.signal.savgol_filter`` (a local
+polynomial fit: the derivative of noisy velocities without amplifying the
+noise as finite differences do). The same filter smooths every term, so τ̂ is
+the smoothed disturbance, not the disturbance plus the filter's lag against
+the thrust. The thrust command ``f_k`` acts over ``[t_k, t_k + dt)``; at the
+sample instant ``t_k`` the mean of the neighbouring commands is used.
+
+The result is stored in the inertial frame (``X, Y`` towards x/north, y/east,
+``N`` the yaw moment), so a counterfactual boat that heads elsewhere meets
+the same water: :class:`~fieldkit.sim.loop.TableDisturbance` turns it back
+into the body frame of the simulated heading.
+
+**The current is lumped in.** The plant feels the current through the
+current-relative velocity ν_r = ν − ν_c; the reconstruction sees only ν, so
+τ̂ = τ_env + D ν_c + C(ν)ν − C(ν_r)ν_r: the force that, applied to a boat in
+still water, has the same effect. For simulated recordings (a ``disturbance``
+table with the true τ_env and the inertial current ``uc, vc``) the truth is
+put on the same footing (:func:`equivalent_truth`) and the RMS error reported.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from fieldkit.errors import RecordingError
+from fieldkit.io.recording import Recording
+from fieldkit.model.frames import wrap_angle
+from fieldkit.model.params import VesselParams
+
+__all__ = ["logged_table", "reconstruct_disturbance", "choose_window", "velocity_noise", "equivalent_truth",
+           "disturbance_rms_error", "WINDOWS_S", "NOISE_SHARE", "DEFAULT_POLYORDER"]
+
+#: Candidate Savitzky–Golay windows [s] of the automatic choice, shortest (least smoothing bias) first.
+WINDOWS_S: tuple[float, ...] = (0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 4.0)
+#: Largest share of the reconstructed force the differentiator may let through as velocity noise.
+NOISE_SHARE = 0.15
+DEFAULT_POLYORDER = 3
+_F = ["f1", "f2", "f3", "f4"]
+_NU = ["u", "v", "r"]
+
+
+def logged_table(rec: Recording, rate_hz: float | None = None) -> pd.DataFrame:
+    """State and thrust of ``rec`` on one uniform timebase, holes filled by interpolation.
+
+    Raises:
+        RecordingError: No thrust table, or fewer than ten usable samples.
+    """
+    if not rec.has("thrust"):
+        raise RecordingError("the recording has no thrust table: the replay needs the commanded thrust "
+                             "(map the thrust topic)")
+    table = rec.aligned(rate_hz)
+    cols = ["x", "y", "psi", "u", "v", "r", *_F]
+    good = table[cols].notna().all(axis=1).to_numpy()
+    if good.sum() < 10:
+        raise RecordingError(f"only {int(good.sum())} samples have both state and thrust; the replay needs at "
+                             "least 10")
+    first, last = np.flatnonzero(good)[[0, -1]]
+    table = table.iloc[first:last + 1].copy()
+    if not table[cols].notna().all(axis=None):  # short holes inside the run: interpolate (heading unwrapped)
+        psi = table["psi"].to_numpy(float).copy()
+        ok = ~np.isnan(psi)
+        psi[ok] = np.unwrap(psi[ok])
+        table["psi"] = psi
+        table[cols] = table[cols].interpolate(method="index", limit_direction="both")
+        table["psi"] = wrap_angle(table["psi"].to_numpy(float))
+    return table
+
+
+def _coriolis(nu: np.ndarray, p: VesselParams) -> np.ndarray:
+    u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
+    return np.stack([-p.m22 * v * r, p.m11 * u * r, (p.m22 - p.m11) * u * v], axis=1)
+
+
+def _thrust_force(f: np.ndarray, p: VesselParams) -> np.ndarray:
+    a, b = p.a_d / 2, p.b_d / 2
+    return np.stack([f[:, 0] + f[:, 1], f[:, 2] + f[:, 3], a * (f[:, 0] - f[:, 1]) + b * (f[:, 2] - f[:, 3])], axis=1)
+
+
+def _to_inertial(body: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    c, s = np.cos(psi), np.sin(psi)
+    return np.stack([c * body[:, 0] - s * body[:, 1], s * body[:, 0] + c * body[:, 1], body[:, 2]], axis=1)
+
+
+def _window(n: int, dt: float, window_s: float, polyorder: int, strict: bool = True) -> int:
+    w = int(round(window_s / dt)) | 1  # odd
+    w = max(w, polyorder + 2 if (polyorder + 2) % 2 else polyorder + 3)
+    if w > n and not strict:
+        return n if n % 2 else n - 1
+    if w > n:
+        raise RecordingError(f"the recording is too short ({n} samples) for a {window_s} s smoothing window")
+    return w
+
+
+def velocity_noise(table: pd.DataFrame) -> np.ndarray:
+    """White-noise level [m/s, m/s, rad/s] of the logged u, v, r, estimated from the data.
+
+    The residual of a 5-sample quadratic fit is nearly pure noise for signals
+    as smooth as a boat's velocity; its median absolute deviation, corrected
+    for the fit's own share of the noise, estimates the noise std robustly.
+    """
+    from scipy.signal import savgol_coeffs, savgol_filter
+
+    nu = table[_NU].to_numpy(float)
+    if len(nu) < 5:
+        return np.zeros(3)
+    e = nu - savgol_filter(nu, 5, 2, axis=0)
+    h = savgol_coeffs(5, 2)[2]
+    return np.median(np.abs(e - np.median(e, axis=0)), axis=0) / 0.6745 / math.sqrt(1.0 - h)
+
+
+def choose_window(table: pd.DataFrame, params: VesselParams | None = None,
+                  polyorder: int = DEFAULT_POLYORDER) -> float:
+    """The shortest window of :data:`WINDOWS_S` whose noise on M ν̇ stays within :data:`NOISE_SHARE`.
+
+    The noise a Savitzky–Golay differentiator passes is σ·‖c‖ (``c`` its
+    coefficients), known once the velocity noise σ is estimated
+    (:func:`velocity_noise`); its smoothing bias grows with the window. Clean
+    (simulated) velocities get the shortest window, SLAM-like odometry a
+    longer one.
+    """
+    from scipy.signal import savgol_coeffs
+
+    p = params or VesselParams()
+    t = table.index.to_numpy(float)
+    dt = float(np.median(np.diff(t)))
+    sigma = velocity_noise(table)
+    M = np.array([p.m11, p.m22, p.m33])
+    for window in WINDOWS_S:
+        w = _window(len(t), dt, window, polyorder, strict=False)
+        noise = M * sigma * float(np.linalg.norm(savgol_coeffs(w, polyorder, deriv=1, delta=dt)))
+        tau = reconstruct_disturbance(Recording({}), p, window_s=window, polyorder=polyorder, table=table)
+        force = float(np.sqrt(np.mean(tau["X"] ** 2 + tau["Y"] ** 2)))
+        if math.hypot(noise[0], noise[1]) <= NOISE_SHARE * max(force, 1e-9):
+            return window
+    return WINDOWS_S[-1]
+
+
+def reconstruct_disturbance(rec: Recording, params: VesselParams | None = None,
+                            thrust_gains: Sequence[float] = (1.0, 1.0, 1.0, 1.0), *,
+                            window_s: float | None = None, polyorder: int = DEFAULT_POLYORDER,
+                            table: pd.DataFrame | None = None) -> pd.DataFrame:
+    """τ̂ in the inertial frame: a DataFrame indexed by ``t_s`` with ``X, Y`` [N] and ``N`` [N m].
+
+    When ``rec`` is simulated (its ``disturbance`` table has ``X, Y, N, uc, vc``)
+    the columns ``X_true, Y_true, N_true`` hold the truth on the same footing
+    (see :func:`equivalent_truth`).
+
+    Args:
+        rec: A recording with state and thrust.
+        params: Model parameters (default: the paper's).
+        thrust_gains: Delivered/commanded gains of f1..f4.
+        window_s: Savitzky–Golay window [s]; None chooses it from the data (:func:`choose_window`).
+        polyorder: Savitzky–Golay polynomial order.
+        table: The :func:`logged_table` of ``rec`` when already computed.
+    """
+    from scipy.signal import savgol_filter
+
+    p = params or VesselParams()
+    tab = logged_table(rec) if table is None else table
+    if window_s is None:
+        window_s = choose_window(tab, p, polyorder)
+    if not (math.isfinite(window_s) and window_s > 0) or polyorder < 1:
+        raise RecordingError(f"smoothing window must be > 0 s and polyorder >= 1, got {window_s}, {polyorder}")
+    t = tab.index.to_numpy(float)
+    dt = float(np.median(np.diff(t)))
+    w = _window(len(t), dt, window_s, polyorder)
+    nu = tab[_NU].to_numpy(float)
+    f = tab[_F].to_numpy(float) * np.asarray(thrust_gains, float)
+    f_at = 0.5 * (f + np.vstack([f[:1], f[:-1]]))  # f_k acts over [t_k, t_k + dt): the mean at t_k
+    M = np.array([p.m11, p.m22, p.m33])
+    D = np.array([p.d11, p.d22, p.d33])
+    nu_dot = savgol_filter(nu, w, polyorder, deriv=1, delta=dt, axis=0, mode="interp")
+    rest = savgol_filter(_coriolis(nu, p) + D * nu - _thrust_force(f_at, p), w, polyorder, axis=0, mode="interp")
+    psi = np.unwrap(tab["psi"].to_numpy(float))
+    out = pd.DataFrame(_to_inertial(M * nu_dot + rest, psi), index=pd.Index(t, name="t_s"), columns=["X", "Y", "N"])
+    out.attrs["window_s"] = float(window_s)
+    truth = equivalent_truth(rec, p, tab)
+    if truth is not None:
+        out[["X_true", "Y_true", "N_true"]] = truth
+    return out
+
+
+def equivalent_truth(rec: Recording, params: VesselParams, table: pd.DataFrame) -> np.ndarray | None:
+    """The true disturbance as the reconstruction sees it, inertial ``(n, 3)`` at ``table``'s times, or None.
+
+    τ_eq = τ_env + D ν_c + C(ν)ν − C(ν − ν_c)(ν − ν_c), ν_c the current in the
+    body frame: the still-water force with the same effect as waves, wind and
+    current together. The truth rows are means over each control period
+    (``[t_k, t_k + dt)``), so the value at ``t_k`` is the mean of two rows, as
+    for the thrust.
+    """
+    if not rec.has("disturbance"):
+        return None
+    dist = rec.table("disturbance")
+    if not {"X", "Y", "N", "uc", "vc"} <= set(dist.columns) or len(dist) < 2:
+        return None
+    t = table.index.to_numpy(float)
+    raw = np.stack([np.interp(t, dist.index.to_numpy(float), dist[c].to_numpy(float))
+                    for c in ("X", "Y", "N", "uc", "vc")], axis=1)
+    if not np.all(np.isfinite(raw)):
+        return None
+    raw = 0.5 * (raw + np.vstack([raw[:1], raw[:-1]]))
+    psi = np.unwrap(table["psi"].to_numpy(float))
+    nu = table[_NU].to_numpy(float)
+    c, s = np.cos(psi), np.sin(psi)
+    nu_c = np.stack([c * raw[:, 3] + s * raw[:, 4], -s * raw[:, 3] + c * raw[:, 4], np.zeros(len(t))], axis=1)
+    D = np.array([params.d11, params.d22, params.d33])
+    body = raw[:, :3] + D * nu_c + _coriolis(nu, params) - _coriolis(nu - nu_c, params)
+    return _to_inertial(body, psi)
+
+
+def disturbance_rms_error(tau: pd.DataFrame) -> dict[str, float] | None:
+    """RMS error of the reconstruction against the truth, absolute and relative to the truth's RMS.
+
+    ``{"X_n", "Y_n", "N_nm", "force_rel", "X_rel", "Y_rel", "N_rel"}``; ``force_rel``
+    is the RMS of the horizontal force error vector over the RMS of the true
+    horizontal force. None without a truth.
+    """
+    if "X_true" not in tau.columns:
+        return None
+    est = tau[["X", "Y", "N"]].to_numpy(float)
+    true = tau[["X_true", "Y_true", "N_true"]].to_numpy(float)
+    err = est - true
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    ref = np.sqrt(np.mean(true**2, axis=0))
+    force = float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, axis=1))) /
+                  max(np.sqrt(np.mean(np.sum(true[:, :2] ** 2, axis=1))), 1e-12))
+    rel = rms / np.maximum(ref, 1e-12)
+    return {"X_n": float(rms[0]), "Y_n": float(rms[1]), "N_nm": float(rms[2]), "force_rel": force,
+            "X_rel": float(rel[0]), "Y_rel": float(rel[1]), "N_rel": float(rel[2])}

@@ -1,0 +1,101 @@
+"""The frozen result of a replay, its JSON summary and its result folder."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import pandas as pd
+
+from fieldkit.io.recording import Recording
+
+__all__ = ["ReplayResult"]
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """What a replay found, and every run it made.
+
+    Attributes:
+        mode: ``"closed-loop"`` or ``"open-loop"``.
+        source: Path of the replayed recording (or its description).
+        logged_controller: Name of the controller that ran (closure reference), or None.
+        controllers: The counterfactual controllers, by registered name.
+        runs: Recording of every run: ``logged``, ``closure`` (closed loop), one per controller.
+        metrics: Per run, the summary of :meth:`to_dict` ``runs`` (tracking metrics as in
+            ``fieldkit simulate``; open loop: command differences).
+        differences: Per counterfactual controller, MAE and effort change against the
+            closure run [%], with the ensemble's median and 95 % band when there is one.
+        closure_error_m: Position MAE of the closure run against the logged trajectory, or None.
+        disturbance: The reconstructed disturbance (inertial ``X, Y, N``, plus the
+            ``*_true`` columns for simulated recordings), or None.
+        disturbance_rms_error: RMS error of the reconstruction against the truth, or None.
+        ensemble: One row per (member, run) of the ensemble, or None.
+        params: Parameter file used, or None for the paper's parameters.
+        t_start_s: Start of the metrics window [s].
+        info: Further facts (smoothing window, disturbance bound, band of the closure error, ...).
+    """
+
+    mode: str
+    source: str
+    logged_controller: str | None
+    controllers: tuple[str, ...]
+    runs: Mapping[str, Recording]
+    metrics: Mapping[str, Mapping[str, Any]]
+    differences: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    closure_error_m: float | None = None
+    disturbance: pd.DataFrame | None = None
+    disturbance_rms_error: Mapping[str, float] | None = None
+    ensemble: pd.DataFrame | None = None
+    params: str | None = None
+    t_start_s: float = 0.0
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controllers", tuple(self.controllers))
+        for name in ("runs", "metrics", "differences", "info"):
+            object.__setattr__(self, name, MappingProxyType(dict(getattr(self, name))))
+        if self.disturbance is not None:
+            object.__setattr__(self, "disturbance", self.disturbance.copy())
+        if self.ensemble is not None:
+            object.__setattr__(self, "ensemble", self.ensemble.copy())
+
+    @property
+    def ensemble_size(self) -> int | None:
+        return None if self.ensemble is None else int(self.ensemble["member"].nunique())
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON summary (``fieldkit replay --json``; ``result.json`` of the folder)."""
+        return {"closure_error_m": self.closure_error_m,
+                "disturbance_rms_error": None if self.disturbance_rms_error is None else dict(self.disturbance_rms_error),
+                "runs": {k: dict(v) for k, v in self.metrics.items()},
+                "differences": {k: dict(v) for k, v in self.differences.items()},
+                "source": self.source, "mode": self.mode, "logged_controller": self.logged_controller,
+                "controllers": list(self.controllers), "params": self.params, "ensemble": self.ensemble_size,
+                "t_start_s": self.t_start_s, **{k: v for k, v in self.info.items()}}
+
+    def save(self, out_dir: str | Path, bags: bool = True) -> Path:
+        """Write the replay folder: ``result.json``, ``runs/<name>/``, ``disturbance.parquet``,
+        ``ensemble.parquet`` and (``bags``) ``bags/<name>/`` as rosbag2-MCAP; atomic as a folder."""
+        from fieldkit.io.store import atomic_parquet, replace_dir, save_recording, write_result
+
+        out_dir = Path(out_dir)
+        with replace_dir(out_dir) as tmp:
+            (tmp / "runs").mkdir()
+            for name, rec in self.runs.items():
+                save_recording(rec, tmp / "runs" / name)
+            if self.disturbance is not None:
+                atomic_parquet(self.disturbance, tmp / "disturbance.parquet")
+            if self.ensemble is not None:
+                atomic_parquet(self.ensemble, tmp / "ensemble.parquet")
+            if bags:
+                from fieldkit.io.writers import write_recording
+
+                (tmp / "bags").mkdir()
+                for name, rec in self.runs.items():
+                    write_recording(rec, tmp / "bags" / name, format="rosbag2-mcap", odom_noise=False)
+            write_result(tmp, "replay", self.to_dict())
+        return out_dir
