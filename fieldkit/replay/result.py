@@ -77,6 +77,44 @@ class ReplayResult:
                 "controllers": list(self.controllers), "params": self.params, "ensemble": self.ensemble_size,
                 "t_start_s": self.t_start_s, **{k: v for k, v in self.info.items()}}
 
+    def summary_lines(self) -> list[str]:
+        """A few human-readable lines: every run, the closure error and every difference with its band."""
+        lines = []
+        if self.mode == "open-loop":
+            logged = next(iter(self.metrics.values()), {}).get("logged_effort_n")
+            lines.append(f"open-loop replay of {self.source}: logged effort {logged:.2f} N" if logged is not None
+                         else f"open-loop replay of {self.source}")
+            for name, m in self.metrics.items():
+                rms = ", ".join(f"{x:.3f}" for x in m["rms_diff_n"])
+                lines.append(f"  {name:<18} RMS difference to the logged commands f1..f4 [{rms}] N, "
+                             f"effort {m['effort_n']:.2f} N")
+            return lines
+        lines.append(f"closed-loop replay of {self.source} (logged controller {self.logged_controller}, "
+                     f"{self.ensemble_size or 0} ensemble members)")
+        for name, m in self.metrics.items():
+            extra = ""
+            if "band95" in m:
+                lo, hi = m["band95"]["mae_m"]
+                extra = f" (95 % band {lo:.4f}–{hi:.4f})"
+            relaxed = f", {m['relaxed_steps']} relaxed step(s)" if "relaxed_steps" in m else ""
+            lines.append(f"  {name:<18} MAE {m['mae_m']:.4f} m{extra}, effort {m['effort_n']:.2f} N{relaxed}")
+        closure = f"closure error {self.closure_error_m:.4f} m (the logged controller replayed vs the log)"
+        if "closure_error_band95_m" in self.info:
+            lo, hi = self.info["closure_error_band95_m"]
+            closure += f", 95 % band {lo:.4f}–{hi:.4f} m"
+        lines.append(closure)
+        if self.disturbance_rms_error is not None:
+            e = self.disturbance_rms_error
+            lines.append(f"reconstructed disturbance vs truth: RMS error {100 * e['force_rel']:.1f} % of the force "
+                         f"(X {e['X_n']:.3f} N, Y {e['Y_n']:.3f} N, N {e['N_nm']:.3f} N m)")
+        for name, d in self.differences.items():
+            text = f"{name} vs {self.logged_controller}: MAE {d['mae_pct']:+.1f} %, effort {d['effort_pct']:+.1f} %"
+            if d.get("band95"):
+                (a, b), (c, e2) = d["band95"]["mae_pct"], d["band95"]["effort_pct"]
+                text += f" (95 % band MAE {a:+.1f} to {b:+.1f} %, effort {c:+.1f} to {e2:+.1f} %)"
+            lines.append(text)
+        return lines
+
     def save(self, out_dir: str | Path, bags: bool = True) -> Path:
         """Write the replay folder: ``result.json``, ``runs/<name>/``, ``disturbance.parquet``,
         ``ensemble.parquet`` and (``bags``) ``bags/<name>/`` as rosbag2-MCAP; atomic as a folder."""

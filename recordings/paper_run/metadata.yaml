@@ -8,15 +8,15 @@ rosbag2_bagfile_information:
       "sine", "scale": 1.0, "scenario": "paper", "seed": 2024, "source": "simulation",
       "t0_ns": 1781510400000000000}'
   duration:
-    nanoseconds: 99980000000
+    nanoseconds: 99900000000
   files:
   - duration:
-      nanoseconds: 99980000000
-    message_count: 11000
+      nanoseconds: 99900000000
+    message_count: 7000
     path: paper_run.mcap
     starting_time:
       nanoseconds_since_epoch: 1781510400000000000
-  message_count: 11000
+  message_count: 7000
   relative_file_paths:
   - paper_run.mcap
   ros_distro: rosbags
@@ -48,7 +48,7 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Odometry
       type_description_hash: 
         RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-  - message_count: 5000
+  - message_count: 1000
     topic_metadata:
       name: /imu/data
       offered_qos_profiles: []

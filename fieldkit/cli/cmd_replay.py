@@ -1,0 +1,59 @@
+"""``fieldkit replay``: counterfactual replay of a logged run under other controllers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fieldkit.cli.app import app
+
+
+@app.command()
+def replay(
+    path: Path = typer.Argument(..., help="Recording: bag file(s)/directory or bare MCAP."),
+    controllers: str = typer.Option("mpc,mpc-cbf", help="Comma-separated registered controllers to replay."),
+    mode: str = typer.Option("closed-loop", help="closed-loop (re-simulate with the reconstructed disturbance) "
+                                                 "| open-loop (commands at the logged states)."),
+    params: Optional[Path] = typer.Option(None, help="Parameter file ([vessel], [sysid] thrust gains and "
+                                                     "covariance), e.g. from `fieldkit identify`."),
+    ensemble: Optional[int] = typer.Option(None, help="Draw N parameter sets from the file's covariance and "
+                                                      "report medians with 95 % bands."),
+    logged_controller: Optional[str] = typer.Option(None, help="The controller that ran (default: named by "
+                                                                "/controller/info)."),
+    seed: int = typer.Option(0, help="Seed of the ensemble draws."),
+    solver: Optional[str] = typer.Option(None, help="NMPC solver: rti | converged."),
+    controller_config: Optional[Path] = typer.Option(None, help="TOML with [nmpc] and/or [cbf] settings."),
+    t_start: float = typer.Option(0.0, "--t-start", help="Start of the metrics window [s] (the paper's field "
+                                                         "numbers use 15)."),
+    mapping: Optional[Path] = typer.Option(None, help="Topic mapping TOML for reading the recording."),
+    bags: bool = typer.Option(True, help="Also write every run as a rosbag2-MCAP bag under DIR/bags."),
+    out: Path = typer.Option(..., "--out", help="Result folder (result.json, runs/, disturbance.parquet, bags/)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the JSON summary."),
+) -> None:
+    """Replay a logged run under other controllers, with the closure error and (optionally) an ensemble band."""
+    from fieldkit.cli.common import check_writable, print_json, progress_after
+    from fieldkit.errors import ConfigError
+    from fieldkit.jsonutil import json_safe
+    from fieldkit.replay import replay as run_replay
+
+    if ensemble is not None and ensemble < 1:
+        raise ConfigError(f"--ensemble must be at least 1, got {ensemble}")
+    check_writable(out)
+    source = path
+    if mapping is not None:
+        from fieldkit.io import open_recording
+
+        source = open_recording(path, mapping)
+    with progress_after(f"replaying {path.name}", enabled=not json_out) as progress:
+        result = run_replay(source, controllers.split(","), mode=mode, params=params, ensemble=ensemble,
+                            logged_controller=logged_controller, seed=seed, solver=solver,
+                            config=controller_config, t_start_s=t_start, progress=progress)
+    result.save(out, bags=bags)
+    if json_out:
+        print_json(json_safe(result.to_dict()))
+        return
+    for line in result.summary_lines():
+        typer.echo(line)
+    typer.echo(f"wrote {out}")
