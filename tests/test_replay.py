@@ -29,6 +29,11 @@ def mpc_run():
 
 
 @pytest.fixture(scope="module")
+def short_run(mpc_run):
+    return mpc_run.window(0.0, 12.0)
+
+
+@pytest.fixture(scope="module")
 def sample_replay():
     return replay(PAPER_RUN, ["mpc", "mpc-cbf"])
 
@@ -120,10 +125,10 @@ def _pfile(rel_std: float) -> ParameterFile:
     return ParameterFile(p, cov_names=HYDRO_NAMES, cov=np.diag(sd**2))
 
 
-def test_ensemble_band_widens_with_the_covariance_and_collapses_at_zero(mpc_run):
+def test_ensemble_band_widens_with_the_covariance_and_collapses_at_zero(short_run):
     widths = []
     for rel in (0.0, 0.03, 0.15):
-        res = replay_closed_loop(mpc_run, ["mpc", "mpc-cbf"], parameters=_pfile(rel), ensemble=4, seed=1)
+        res = replay_closed_loop(short_run, ["mpc", "mpc-cbf"], parameters=_pfile(rel), ensemble=4, seed=1)
         lo, hi = res.differences["mpc-cbf"]["band95"]["mae_pct"]
         widths.append(hi - lo)
         mlo, mhi = res.metrics["mpc-cbf"]["band95"]["mae_m"]
@@ -136,9 +141,9 @@ def test_ensemble_band_widens_with_the_covariance_and_collapses_at_zero(mpc_run)
     assert widths[0] < 1e-9 < widths[1] < widths[2]
 
 
-def test_ensemble_draws_are_seeded(mpc_run):
-    a = replay_closed_loop(mpc_run, ["mpc"], parameters=_pfile(0.05), ensemble=2, seed=3, logged_controller="mpc")
-    b = replay_closed_loop(mpc_run, ["mpc"], parameters=_pfile(0.05), ensemble=2, seed=3, logged_controller="mpc")
+def test_ensemble_draws_are_seeded(short_run):
+    a = replay_closed_loop(short_run, ["mpc"], parameters=_pfile(0.05), ensemble=2, seed=3, logged_controller="mpc")
+    b = replay_closed_loop(short_run, ["mpc"], parameters=_pfile(0.05), ensemble=2, seed=3, logged_controller="mpc")
     pd.testing.assert_frame_equal(a.ensemble, b.ensemble)
 
 

@@ -7,7 +7,7 @@ inertial velocity ``[xdot, ydot]`` of the reference point (used for feed-forward
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -115,11 +115,23 @@ class WaypointReference:
 
 @dataclass(frozen=True)
 class TableReference:
-    """A reference given as samples (e.g. the ``reference`` table of a logged run)."""
+    """A reference given as samples (e.g. the ``reference`` table of a logged run).
+
+    Interpolated linearly between samples (the heading unwrapped first) and
+    held past both ends.
+    """
 
     t_s: tuple[float, ...]
     states: tuple[tuple[float, ...], ...]
     name: str = "table"
+    _arrays: tuple = field(init=False, repr=False, compare=False, default=())
+
+    def __post_init__(self) -> None:
+        ts = np.asarray(self.t_s, float)
+        st = np.asarray(self.states, float).reshape(len(self.t_s), -1)
+        cols = [np.unwrap(st[:, j]) if j == 2 else st[:, j].copy() for j in range(st.shape[1])]
+        slopes = [np.gradient(st[:, k], ts) for k in (0, 1)] if ts.size >= 2 else []
+        object.__setattr__(self, "_arrays", (ts, cols, slopes))
 
     @classmethod
     def from_arrays(cls, t_s, states, name: str = "table") -> TableReference:
@@ -133,17 +145,14 @@ class TableReference:
 
     def state(self, t) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
-        ts = np.asarray(self.t_s)
-        st = np.asarray(self.states)
+        ts, cols, _ = self._arrays
         out = np.empty((t.size, 6))
         for j in range(6):
-            col = np.unwrap(st[:, j]) if j == 2 else st[:, j]
-            out[:, j] = np.interp(t, ts, col)
+            out[:, j] = np.interp(t, ts, cols[j])
         out[:, 2] = wrap_angle(out[:, 2])
         return out
 
     def velocity(self, t) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
-        ts = np.asarray(self.t_s)
-        st = np.asarray(self.states)
-        return np.stack([np.interp(t, ts, np.gradient(st[:, k], ts)) for k in (0, 1)], axis=1)
+        ts, _, slopes = self._arrays
+        return np.stack([np.interp(t, ts, slopes[k]) for k in (0, 1)], axis=1)
