@@ -17,7 +17,8 @@ DEMO := reports/demo
 
 # The main job on the bundled recordings: audit the logged paper run, import it,
 # re-identify the boat from the excitation run, then run the paper's comparison
-# (NMPC, stiff NMPC, NMPC + CBF tube, weighted CBF) with the identified model.
+# (NMPC, stiff NMPC, NMPC + CBF tube, weighted CBF) with the identified model, and replay the logged
+# MPC run counterfactually under MPC and MPC-CBF on the water it met (closure error, differences).
 demo: venv
 	mkdir -p $(DEMO)
 	$(BIN)/fieldkit inspect recordings/paper_run
@@ -27,6 +28,7 @@ demo: venv
 	  $(BIN)/fieldkit simulate --scenario paper --disturbance-scale 1.5 --seed 2024 --controller $$c \
 	    --params $(DEMO)/identified.toml --out $(DEMO)/paper_$$c --format rosbag2-mcap || exit 1; \
 	done
+	$(BIN)/fieldkit replay recordings/paper_run --controllers mpc,mpc-cbf --params $(DEMO)/identified.toml --out $(DEMO)/replay
 
 test: venv
 	$(BIN)/python -m pytest -q

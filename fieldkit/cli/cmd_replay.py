@@ -33,14 +33,16 @@ def replay(
     json_out: bool = typer.Option(False, "--json", help="Print the JSON summary."),
 ) -> None:
     """Replay a logged run under other controllers, with the closure error and (optionally) an ensemble band."""
-    from fieldkit.cli.common import check_writable, print_json, progress_after
+    from fieldkit.cli.common import print_json, progress_after
     from fieldkit.errors import ConfigError
     from fieldkit.jsonutil import json_safe
     from fieldkit.replay import replay as run_replay
 
     if ensemble is not None and ensemble < 1:
         raise ConfigError(f"--ensemble must be at least 1, got {ensemble}")
-    check_writable(out)
+    from fieldkit.replay.result import check_replaceable
+
+    check_replaceable(out)  # fail before any work; an earlier replay result there is replaced atomically
     source = path
     if mapping is not None:
         from fieldkit.io import open_recording

@@ -12,7 +12,32 @@ import pandas as pd
 
 from fieldkit.io.recording import Recording
 
-__all__ = ["ReplayResult"]
+__all__ = ["ReplayResult", "check_replaceable"]
+
+
+def check_replaceable(out_dir: Path, kind: str = "replay") -> None:
+    """Refuse to replace a folder that is neither empty nor an earlier result of ``kind``.
+
+    Raises:
+        ConfigError: ``out_dir`` holds something else (it would be deleted).
+    """
+    from fieldkit.errors import ConfigError, RecordingError
+    from fieldkit.io.store import read_result
+
+    parent = out_dir.parent if str(out_dir.parent) else Path(".")
+    if not parent.is_dir():
+        raise ConfigError(f"cannot write {out_dir}: directory {parent} does not exist")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"cannot write {out_dir}: it is a file, not a directory")
+    if not out_dir.is_dir() or not any(out_dir.iterdir()):
+        return
+    try:
+        if read_result(out_dir).get("kind") == kind:
+            return
+    except RecordingError:
+        pass
+    raise ConfigError(f"cannot write {out_dir}: it is a non-empty directory that is not a {kind} result "
+                      "(choose another folder or remove it)")
 
 
 @dataclass(frozen=True)
@@ -121,6 +146,7 @@ class ReplayResult:
         from fieldkit.io.store import atomic_parquet, replace_dir, save_recording, write_result
 
         out_dir = Path(out_dir)
+        check_replaceable(out_dir)
         with replace_dir(out_dir) as tmp:
             (tmp / "runs").mkdir()
             for name, rec in self.runs.items():
