@@ -164,6 +164,68 @@ def _model_functions(backend: str) -> tuple[Callable, Callable]:
 _INFO_KEYS = ("solve_ms", "status", "relaxed")
 
 
+class _BatchModel:
+    """RK4 step (and ODE, for the IMU) of ``R`` boats at once, each with its own parameters.
+
+    The casadi model mapped over the runs and compiled to C (cached on disk
+    by :mod:`fieldkit.model.codecache`) costs one ctypes call per step for
+    all runs; without a compiler the same graph runs translated to numpy.
+    """
+
+    def __init__(self, vec: np.ndarray, dt_plant: float, imu: bool) -> None:
+        R = vec.shape[0]
+        self._p = np.ascontiguousarray(vec, dtype=float)
+        self._x, self._f = np.zeros((R, 6)), np.zeros((R, 4))
+        self._nu, self._tau = np.zeros((R, 3)), np.zeros((R, 3))
+        self._out, self._xdot = np.zeros((R, 6)), np.zeros((R, 6))
+        self._p_cols = tuple(self._p[:, i].copy() for i in range(9))
+        self._h = (dt_plant,)
+        self._rk4_c = self._ode_c = None
+        try:
+            from fieldkit.errors import CompileError
+            from fieldkit.model.codecache import CompiledFunction, compile_function
+            from fieldkit.model.dynamics import casadi_ode, casadi_rk4
+
+            try:
+                rk4 = casadi_rk4().map(R)
+                h = np.full((R, 1), dt_plant)
+                self._hbuf = h
+                self._rk4_c = CompiledFunction(rk4, compile_function(rk4),
+                                               [self._x, self._f, self._p, self._nu, self._tau, h], [self._out])
+                if imu:
+                    ode = casadi_ode().map(R)
+                    self._ode_c = CompiledFunction(ode, compile_function(ode),
+                                                   [self._x, self._f, self._p, self._nu, self._tau], [self._xdot])
+            except (CompileError, OSError):
+                self._rk4_c = self._ode_c = None
+        except ImportError:  # pragma: no cover - casadi is a dependency
+            pass
+        self._ode_n, self._rk4_n = _model_functions("numpy")
+
+    def _load(self, x: np.ndarray, f: np.ndarray, nu_c: tuple, tau: tuple) -> None:
+        self._x[:] = x.T
+        self._f[:] = f.T
+        for i in range(3):
+            self._nu[:, i] = nu_c[i]
+            self._tau[:, i] = tau[i]
+
+    def step(self, x: np.ndarray, f: np.ndarray, nu_c: tuple, tau: tuple) -> np.ndarray:
+        """States after one step, ``(6, R)``, from ``x`` ``(6, R)`` and delivered thrust ``f`` ``(4, R)``."""
+        if self._rk4_c is None:
+            return np.stack(np.broadcast_arrays(*self._rk4_n(x, f, self._p_cols, nu_c, tau, self._h)[0]))
+        self._load(x, f, nu_c, tau)
+        self._rk4_c()
+        return self._out.T.copy()
+
+    def xdot(self, x: np.ndarray, f: np.ndarray, nu_c: tuple, tau: tuple) -> np.ndarray:
+        """State derivatives ``(6, R)``."""
+        if self._ode_c is None:
+            return np.stack(np.broadcast_arrays(*self._ode_n(x, f, self._p_cols, nu_c, tau)[0]))
+        self._load(x, f, nu_c, tau)
+        self._ode_c()
+        return self._xdot.T.copy()
+
+
 def _info_row(info: dict[str, Any]) -> dict[str, Any]:
     row = {"solve_ms": info.get("solve_ms", np.nan), "status": str(info.get("status", "ok"))}
     if "relaxed" in info:
@@ -265,10 +327,9 @@ def _loop_one(plants, controllers, dist, reference, x0, n, substeps, dt_plant, d
 
 def _loop_batch(plants, controllers, dist, reference, x0, n, substeps, dt_plant, dt_control, imu_every, progress):
     """All runs in lockstep on arrays of one entry per run."""
-    ode, rk4 = _model_functions("numpy")
     R = len(plants)
     vec = np.array([pl.params.to_vector() for pl in plants])
-    p_cols = tuple(vec[:, i].copy() for i in range(9))
+    model = _BatchModel(vec, dt_plant, imu_every is not None)
     fmax = vec[:, 8][:, None]
     gains = np.array([pl.thrust_gains for pl in plants]).T  # (4, R)
     held = isinstance(controllers, HeldThrust)
@@ -276,7 +337,6 @@ def _loop_batch(plants, controllers, dist, reference, x0, n, substeps, dt_plant,
     states, thrusts, dist_rows = np.zeros((R, n, 6)), np.zeros((R, n, 4)), np.zeros((R, n, 5))
     infos: list[list[dict]] = [[] for _ in range(R)]
     imu_rows: list[np.ndarray] = []
-    h = (dt_plant,)
     for k in range(n):
         t = k * dt_control
         states[:, k] = x.T
@@ -299,10 +359,10 @@ def _loop_batch(plants, controllers, dist, reference, x0, n, substeps, dt_plant,
         for j in range(substeps):
             nu_c, tau = dist.step(k * substeps + j, dt_plant, x[2], x[3], x[4])
             if imu_every is not None and j % imu_every == 0:
-                xdot = np.stack(np.broadcast_arrays(*ode(x, fd, p_cols, nu_c, tau)[0]))
+                xdot = model.xdot(x, fd, nu_c, tau)
                 imu_rows.append(np.stack([np.full(R, t + j * dt_plant), -x[5], xdot[3] - x[5] * x[4],
                                           xdot[4] + x[5] * x[3]], axis=1))
-            x = np.stack(np.broadcast_arrays(*rk4(x, fd, p_cols, nu_c, tau, h)[0]))
+            x = model.step(x, fd, nu_c, tau)
             acc += np.stack(np.broadcast_arrays(*dist.record(tau), np.zeros(R))[:5])
         if not np.all(np.isfinite(x)):
             raise SimulationError(f"batched simulation diverged at t={k * dt_control:.1f} s")
