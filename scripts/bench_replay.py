@@ -38,8 +38,10 @@ def main() -> None:
     rec = open_recording(args.recording)
     for name in args.controllers:  # build (and cache) every solver before timing
         scenario_controller(name, scenario=get_scenario("paper"))
-    print(f"closed-loop replay of {args.recording.name} ({rec.duration_s:.0f} s), one run per controller")
-    print("| controller | wall s | controller steps/s | MAE m | closure error m |")
+    replay_closed_loop(rec, [args.controllers[0]], logged_controller=args.controllers[0])  # warm-up
+    print(f"closed-loop replay of {args.recording.name} ({rec.duration_s:.0f} s), one run per controller "
+          "(wall time includes the reconstruction and the metrics)")
+    print("| controller | wall s | controller steps/s | MAE m | position MAE vs the log m |")
     print("|---|---|---|---|---|")
     for name in args.controllers:
         start = time.perf_counter()
@@ -51,8 +53,8 @@ def main() -> None:
     start = time.perf_counter()
     res = replay_closed_loop(rec, ["mpc", "mpc-cbf"])
     wall = time.perf_counter() - start
-    print(f"| mpc + mpc-cbf (closure run shared) | {wall:.2f} | {2 * res.metrics['mpc']['samples'] / wall:.0f} | "
-          f"– | {res.closure_error_m:.4f} |")
+    print(f"| mpc + mpc-cbf, lockstep (mpc = the closure run) | {wall:.2f} | "
+          f"{2 * res.metrics['mpc']['samples'] / wall:.0f} | – | {res.closure_error_m:.4f} |")
 
     sc = get_scenario("paper")
     print(f"\nlockstep: {args.runs} runs of {args.duration:.0f} s (paper scenario, half mpc, half mpc-cbf)")

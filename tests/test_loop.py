@@ -33,6 +33,22 @@ def test_simulate_many_equals_simulate_run_for_run():
     assert not np.allclose(many[0].states(), many[1].states())  # seeds and parameters really differ per run
 
 
+def test_simulate_many_runs_a_sweep_of_scales_in_lockstep():
+    scales = [0.0, 0.7, 2.5]
+    scenarios = [get_scenario("paper", s) for s in scales]
+    many = simulate_many([BaselineController() for _ in scales], scenarios, [4, 4, 4], duration_s=8.0)
+    for sc, rec in zip(scenarios, many):
+        single = simulate(BaselineController(), sc, seed=4, duration_s=8.0)
+        np.testing.assert_allclose(rec.states(), single.states(), atol=1e-9)
+        np.testing.assert_allclose(rec.table("disturbance").to_numpy(), single.table("disturbance").to_numpy(),
+                                   atol=1e-12)
+        assert rec.meta["scale"] == sc.scale
+    assert np.all(many[0].table("disturbance")[["X", "Y", "N", "uc", "vc"]].to_numpy() == 0.0)
+    with pytest.raises(SimulationError, match="only in the disturbance scale"):
+        simulate_many([BaselineController(), BaselineController()], [get_scenario("paper"), get_scenario("calm")],
+                      [0, 1], duration_s=1.0)
+
+
 def test_simulate_many_rejects_shared_controllers():
     c = BaselineController()
     with pytest.raises(SimulationError, match="one controller object per run"):

@@ -133,10 +133,11 @@ class ReplayResult:
             lines.append(f"reconstructed disturbance vs truth: RMS error {100 * e['force_rel']:.1f} % of the force "
                          f"(X {e['X_n']:.3f} N, Y {e['Y_n']:.3f} N, N {e['N_nm']:.3f} N m)")
         for name, d in self.differences.items():
-            text = f"{name} vs {self.logged_controller}: MAE {d['mae_pct']:+.1f} %, effort {d['effort_pct']:+.1f} %"
+            text = (f"{name} vs {self.logged_controller}: MAE {d['mae_pct']:+.1f} %, effort {d['effort_pct']:+.1f} % "
+                    f"(closure error {100 * self.closure_error_m:.1f} cm)")
             if d.get("band95"):
                 (a, b), (c, e2) = d["band95"]["mae_pct"], d["band95"]["effort_pct"]
-                text += f" (95 % band MAE {a:+.1f} to {b:+.1f} %, effort {c:+.1f} to {e2:+.1f} %)"
+                text += f", 95 % band MAE {a:+.2f} to {b:+.2f} %, effort {c:+.2f} to {e2:+.2f} %"
             lines.append(text)
         return lines
 

@@ -130,7 +130,7 @@ class DisturbanceProcess:
     With ``seed`` an integer the process works on floats (one run, a few µs a
     step); with a sequence of seeds it advances ``len(seed)`` independent runs
     together on numpy arrays, run ``j`` drawing exactly the noise a single
-    process seeded ``seed[j]`` draws. Call :meth:`step` once per plant step
+    process seeded ``seed[j]`` draws; ``scale`` may then be one value per run. Call :meth:`step` once per plant step
     with the current state (floats, or arrays of one entry per run); it
     returns the body-frame current velocity ``nu_c`` and environmental force
     ``tau_env`` (tuples of three) to hold over that step, then advances the
@@ -138,12 +138,24 @@ class DisturbanceProcess:
     """
 
     def __init__(self, waves: WaveSettings | None, wind: WindSettings | None,
-                 current: CurrentSettings | None, scale: float = 1.0, seed: int | Sequence[int] = 0) -> None:
-        if not math.isfinite(scale) or scale < 0:
-            raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
-        self.waves, self.wind, self.current, self.scale = waves, wind, current, float(scale)
+                 current: CurrentSettings | None, scale: float | Sequence[float] = 1.0,
+                 seed: int | Sequence[int] = 0) -> None:
         self.batch = not isinstance(seed, (int, np.integer))
         seeds = [int(s) for s in seed] if self.batch else [int(seed)]
+        if isinstance(scale, (int, float, np.integer, np.floating)):
+            if not math.isfinite(scale) or scale < 0:
+                raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
+            scale = float(scale)
+            self._active = scale > 0
+        else:  # one scale per run (batch mode)
+            scale = np.asarray(scale, dtype=float)
+            if not self.batch or scale.shape != (len(seeds),):
+                raise ConfigError(f"one disturbance scale per run needs one seed per run; got {scale.size} scales "
+                                  f"for {len(seeds)} seed(s)")
+            if not np.all(np.isfinite(scale)) or np.any(scale < 0):
+                raise ConfigError(f"disturbance scales must be finite numbers >= 0, got {scale.tolist()}")
+            self._active = bool(np.any(scale > 0))  # runs at scale 0 compute exact zeros
+        self.waves, self.wind, self.current, self.scale = waves, wind, current, scale
         self._rngs = [np.random.default_rng(s) for s in seeds]
         self._ops = _ARRAY if self.batch else _SCALAR
         zero = np.zeros(len(seeds)) if self.batch else 0.0
@@ -185,14 +197,14 @@ class DisturbanceProcess:
             rel = c.direction - psi
             nu_c = (self._vc * ops.cos(rel), self._vc * ops.sin(rel), zero)
         w = self.waves
-        if w and s > 0:
+        if w and self._active:
             F, Nw = self.wave_force_magnitude()
             rel = w.direction - psi
             X = X + F * ops.cos(rel)
             Y = Y + F * ops.sin(rel)
             N = N + Nw
         wd = self.wind
-        if wd and s > 0:
+        if wd and self._active:
             fx, fy, fn = wind_force(wd, psi, u, v, ops)
             X = X + s * fx
             Y = Y + s * fy
@@ -206,7 +218,7 @@ class DisturbanceProcess:
         xi = self._draw()
         sq = math.sqrt(dt)
         w = self.waves
-        if w and s > 0:
+        if w and self._active:
             speed = ops.hypot(u, v)
             heading_of_travel = psi + ops.atan2(v, u)  # atan2(0, 0) = 0: at rest, the heading
             omega_e = ops.fabs(w.omega0 - w.omega0**2 / GRAVITY * speed * ops.cos(w.direction - heading_of_travel))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from fieldkit.control.base import Controller
 from fieldkit.errors import ConfigError, SimulationError
 from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
+from fieldkit.sim.disturbances import DisturbanceProcess
 from fieldkit.sim.loop import GeneratedDisturbance, Plant, build_recording, run_closed_loop
 from fieldkit.sim.scenarios import Scenario
 
@@ -72,7 +74,7 @@ def simulate(controller: Controller, scenario: Scenario, *, duration_s: float | 
                                                     dt_control), reference)
 
 
-def simulate_many(controllers: Sequence[Controller], scenario: Scenario, seeds: Sequence[int], *,
+def simulate_many(controllers: Sequence[Controller], scenario: Scenario | Sequence[Scenario], seeds: Sequence[int], *,
                   params: VesselParams | Sequence[VesselParams] | None = None, duration_s: float | None = None,
                   reference: Any = None, x0: Sequence[float] | None = None, dt_plant: float = 0.01,
                   dt_control: float = 0.1, imu_rate_hz: float | None = 50.0,
@@ -84,7 +86,9 @@ def simulate_many(controllers: Sequence[Controller], scenario: Scenario, seeds: 
     run for run (to rounding: the plants are stepped as arrays) but steps the
     plants and the disturbances of all runs together, so the cost per run is
     mostly the controllers'. Every controller must be its own object (each
-    keeps its warm start). ``params`` is one parameter set or one per run.
+    keeps its warm start). ``params`` is one parameter set or one per run;
+    ``scenario`` one scenario or one per run, differing only in the
+    disturbance scale (``get_scenario("paper", s)`` for the scales of a sweep).
     """
     seeds = [int(s) for s in seeds]
     controllers = list(controllers)
@@ -97,16 +101,27 @@ def simulate_many(controllers: Sequence[Controller], scenario: Scenario, seeds: 
     plist = list(params) if isinstance(params, Sequence) else [params or VesselParams()] * len(seeds)
     if len(plist) != len(seeds):
         raise SimulationError(f"got {len(plist)} parameter sets for {len(seeds)} seeds")
-    duration_s, n = _steps(scenario, duration_s, dt_plant, dt_control)
+    scenarios = list(scenario) if isinstance(scenario, Sequence) else [scenario] * len(seeds)
+    if len(scenarios) != len(seeds):
+        raise SimulationError(f"got {len(scenarios)} scenarios for {len(seeds)} seeds")
+    first = scenarios[0]
+    if any(replace(sc, scale=first.scale) != first for sc in scenarios):
+        raise SimulationError("the scenarios of one simulate_many call may differ only in the disturbance scale")
+    duration_s, n = _steps(first, duration_s, dt_plant, dt_control)
     gains = tuple(thrust_gains) if thrust_gains is not None else (1.0,) * 4
     plants = [Plant(p, gains) for p in plist]
-    reference = reference or scenario.reference
-    x0 = np.asarray(scenario.x0 if x0 is None else x0, float)
-    process = scenario.disturbance(seeds[0] if len(seeds) == 1 else seeds)
+    reference = reference or first.reference
+    x0 = np.asarray(first.x0 if x0 is None else x0, float)
+    scales = [sc.scale for sc in scenarios]
+    if len(seeds) == 1:
+        process = first.disturbance(seeds[0])
+    else:
+        process = DisturbanceProcess(first.waves, first.wind, first.current,
+                                     first.scale if len(set(scales)) == 1 else scales, seeds)
     traces = run_closed_loop(plants, controllers, GeneratedDisturbance(process), reference, x0, n,
                              dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate_hz, progress=progress)
-    return [build_recording(tr, dt_control, _meta(scenario, s, c, reference, pl, dt_plant, dt_control), reference)
-            for tr, s, c, pl in zip(traces, seeds, controllers, plants)]
+    return [build_recording(tr, dt_control, _meta(sc, s, c, reference, pl, dt_plant, dt_control), reference)
+            for tr, sc, s, c, pl in zip(traces, scenarios, seeds, controllers, plants)]
 
 
 def scenario_controller(name: str, params: VesselParams | None = None, scenario: Scenario | None = None,
