@@ -163,6 +163,8 @@ def test_bad_replay_input(mpc_run):
     unnamed = mpc_run.with_meta(controller=None)
     with pytest.raises(RecordingError, match="which controller ran"):
         replay_closed_loop(unnamed, ["mpc"])
+    with pytest.raises(ConfigError, match="'onboard-pid' is not one fieldkit can replay"):
+        replay_closed_loop(mpc_run.with_meta(controller="onboard-pid"), ["mpc"])
 
 
 def _cli(capsys, *args):

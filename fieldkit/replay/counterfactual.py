@@ -153,9 +153,13 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         RecordingError: No thrust, no reference, or no named logged controller.
         ConfigError: Unknown controller, ensemble without covariance or smaller than 1.
     """
+    from fieldkit.control.registry import CONTROLLER_NAMES
+
     names = check_controllers(controllers)
     logged_name = logged_controller_name(rec, logged_controller)
-    check_controllers([logged_name])
+    if logged_name not in CONTROLLER_NAMES:
+        raise ConfigError(f"the logged controller {logged_name!r} is not one fieldkit can replay; name the "
+                          f"registered controller closest to it as the logged controller ({', '.join(CONTROLLER_NAMES)})")
     if disturbance not in ("reconstructed", "zero"):
         raise ConfigError(f"disturbance must be 'reconstructed' or 'zero', got {disturbance!r}")
     pfile = parameters or ParameterFile(VesselParams())

@@ -16,9 +16,10 @@ counterfactual replay all run :func:`run_closed_loop`:
 - :func:`build_recording` turns the arrays of one run into a :class:`Recording`.
 
 With one run the plant is stepped on floats (the casadi model translated to
-scalar Python, a few µs a step); with several runs all plants advance in
-lockstep as arrays (the same translated model on numpy), each run drawing its
-own seeded noise, so run ``j`` of a batch equals the single run to rounding.
+scalar Python); with several runs all plants advance in lockstep (the same
+model mapped over the runs and compiled, or translated to numpy), each run
+drawing its own seeded noise, so run ``j`` of a batch equals the single run
+to rounding.
 """
 
 from __future__ import annotations
