@@ -47,10 +47,11 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
     pfile = load_parameter_file(params) if params is not None else None
     if ensemble is not None:
         from fieldkit.replay.ensemble import draw_parameter_sets
-        from fieldkit.sysid.paramfile import ParameterFile
-        from fieldkit.model.params import VesselParams
 
-        draw_parameter_sets(pfile or ParameterFile(VesselParams()), 1, seed)  # fail before any work
+        if pfile is None:
+            raise ConfigError("an ensemble draws parameter sets from an identification's covariance, and the "
+                              "paper's parameters have no covariance: give the parameter file an identification wrote")
+        draw_parameter_sets(pfile, 1, seed)  # fail before any work
     name = None
     if not isinstance(source, Recording):
         from fieldkit.io import open_recording
