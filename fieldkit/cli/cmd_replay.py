@@ -43,7 +43,9 @@ def replay(
     from fieldkit.replay.result import check_replaceable
 
     check_replaceable(out)  # fail before any work; an earlier replay result there is replaced atomically
-    source = path
+    from fieldkit.io.recording import Recording
+
+    source: Recording | Path = path
     if mapping is not None:
         from fieldkit.io import open_recording
 

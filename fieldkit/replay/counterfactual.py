@@ -159,7 +159,8 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     logged_name = logged_controller_name(rec, logged_controller)
     if logged_name not in CONTROLLER_NAMES:
         raise ConfigError(f"the logged controller {logged_name!r} is not one fieldkit can replay; name the "
-                          f"registered controller closest to it as the logged controller ({', '.join(CONTROLLER_NAMES)})")
+                          "registered controller closest to it as the logged controller "
+                          f"({', '.join(CONTROLLER_NAMES)})")
     if disturbance not in ("reconstructed", "zero"):
         raise ConfigError(f"disturbance must be 'reconstructed' or 'zero', got {disturbance!r}")
     pfile = parameters or ParameterFile(VesselParams())
@@ -214,7 +215,7 @@ def _summarise(rec, tab, per_member, members, names, logged_name, tau, pfile, en
     runs = {"logged": rec, "closure": nominal[logged_name], **{name: nominal[name] for name in names}}
     metrics = {name: run_metrics(r, t_start_s) for name, r in runs.items()}
     closure = _closure_error(nominal[logged_name], logged_state, t_start_s)
-    differences = {}
+    differences: dict[str, dict[str, Any]] = {}
     for name in names:
         if name == logged_name:
             continue

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -82,7 +83,7 @@ def _value(params: VesselParams, gains: Sequence[float], name: str) -> float:
     return float(getattr(params, name))
 
 
-def band(values: Sequence[float]) -> dict[str, float | list[float]]:
+def band(values: Any) -> dict[str, Any]:
     """``{"median", "band95": [lo, hi]}`` of ``values`` (NaN entries ignored)."""
     v = np.asarray(values, float)
     v = v[np.isfinite(v)]

@@ -94,8 +94,9 @@ class ReplayResult:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON summary (``fieldkit replay --json``; ``result.json`` of the folder)."""
+        rms = self.disturbance_rms_error
         return {"closure_error_m": self.closure_error_m,
-                "disturbance_rms_error": None if self.disturbance_rms_error is None else dict(self.disturbance_rms_error),
+                "disturbance_rms_error": None if rms is None else dict(rms),
                 "runs": {k: dict(v) for k, v in self.metrics.items()},
                 "differences": {k: dict(v) for k, v in self.differences.items()},
                 "source": self.source, "mode": self.mode, "logged_controller": self.logged_controller,
@@ -123,7 +124,8 @@ class ReplayResult:
                 extra = f" (95 % band {lo:.4f}–{hi:.4f})"
             relaxed = f", {m['relaxed_steps']} relaxed step(s)" if "relaxed_steps" in m else ""
             lines.append(f"  {name:<18} MAE {m['mae_m']:.4f} m{extra}, effort {m['effort_n']:.2f} N{relaxed}")
-        closure = f"closure error {self.closure_error_m:.4f} m (the logged controller replayed vs the log)"
+        closure_m = float("nan") if self.closure_error_m is None else self.closure_error_m
+        closure = f"closure error {closure_m:.4f} m (the logged controller replayed vs the log)"
         if "closure_error_band95_m" in self.info:
             lo, hi = self.info["closure_error_band95_m"]
             closure += f", 95 % band {lo:.4f}–{hi:.4f} m"
@@ -134,7 +136,7 @@ class ReplayResult:
                          f"(X {e['X_n']:.3f} N, Y {e['Y_n']:.3f} N, N {e['N_nm']:.3f} N m)")
         for name, d in self.differences.items():
             text = (f"{name} vs {self.logged_controller}: MAE {d['mae_pct']:+.1f} %, effort {d['effort_pct']:+.1f} % "
-                    f"(closure error {100 * self.closure_error_m:.1f} cm)")
+                    f"(closure error {100 * closure_m:.1f} cm)")
             if d.get("band95"):
                 (a, b), (c, e2) = d["band95"]["mae_pct"], d["band95"]["effort_pct"]
                 text += f", 95 % band MAE {a:+.2f} to {b:+.2f} %, effort {c:+.2f} to {e2:+.2f} %"

@@ -117,7 +117,7 @@ class TableDisturbance:
         f = forces if self.batch else forces[None]
         grid = np.stack([[np.interp(t, t_s, f[j, :, c]) for c in range(3)] for j in range(f.shape[0])])
         self._grid = grid if self.batch else grid[0]  # (runs, 3, steps) or (3, steps)
-        self._rows = None if self.batch else grid[0].T.tolist()
+        self._rows: list[list[float]] = [] if self.batch else grid[0].T.tolist()
         self._zero = np.zeros(f.shape[0]) if self.batch else 0.0
 
     def step(self, k: int, dt: float, psi: Any, u: Any, v: Any) -> tuple[tuple, tuple]:
@@ -255,20 +255,20 @@ def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldTh
     if dt_plant <= 0 or abs(ratio - round(ratio)) > 1e-9:
         raise SimulationError("the control period must be a whole multiple of the plant step")
     runs = len(plants)
-    held = isinstance(controllers, HeldThrust)
-    if not held and len(controllers) != runs:
-        raise SimulationError(f"got {len(controllers)} controllers for {runs} plants")
-    if held and controllers.thrust.shape[:2] != (runs, n_steps):
-        raise SimulationError(f"held thrust has shape {controllers.thrust.shape}, expected ({runs}, {n_steps}, 4)")
+    if isinstance(controllers, HeldThrust):
+        if controllers.thrust.shape[:2] != (runs, n_steps):
+            raise SimulationError(f"held thrust has shape {controllers.thrust.shape}, expected ({runs}, {n_steps}, 4)")
+    else:
+        if len(controllers) != runs:
+            raise SimulationError(f"got {len(controllers)} controllers for {runs} plants")
+        for c in controllers:
+            c.reset()
     x0 = np.asarray(x0, float)
     x0 = np.tile(x0, (runs, 1)) if x0.ndim == 1 else x0
     if x0.shape != (runs, 6):
         raise SimulationError(f"initial state must have shape (6,) or ({runs}, 6), got {x0.shape}")
     if runs > 1 and not getattr(disturbance, "batch", False):
         raise SimulationError("several runs need a disturbance source in batch mode (one entry per run)")
-    if not held:
-        for c in controllers:
-            c.reset()
     imu_every = None if imu_rate_hz is None else max(1, int(round(1.0 / (imu_rate_hz * dt_plant))))
     args = (plants, controllers, disturbance, reference, x0, n_steps, int(round(ratio)), dt_plant, dt_control,
             imu_every, progress)

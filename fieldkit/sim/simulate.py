@@ -39,6 +39,13 @@ def _steps(scenario: Scenario, duration_s: float | None, dt_plant: float, dt_con
     return duration_s, int(round(duration_s / dt_control))
 
 
+def _gains(thrust_gains: Sequence[float] | None) -> tuple[float, float, float, float]:
+    g = [1.0] * 4 if thrust_gains is None else [float(x) for x in thrust_gains]
+    if len(g) != 4:
+        raise ConfigError(f"thrust gains must be four numbers (f1..f4), got {len(g)}")
+    return (g[0], g[1], g[2], g[3])
+
+
 def _meta(scenario: Scenario, seed: int, controller: Controller, reference: Any, plant: Plant,
           dt_plant: float, dt_control: float) -> dict[str, Any]:
     meta = {"source": "simulation", "scenario": scenario.name, "scale": scenario.scale, "seed": seed,
@@ -64,11 +71,11 @@ def simulate(controller: Controller, scenario: Scenario, *, duration_s: float | 
     force the plant receives. ``progress`` is called with the fraction done.
     """
     duration_s, n = _steps(scenario, duration_s, dt_plant, dt_control)
-    plant = Plant(params or VesselParams(), tuple(thrust_gains) if thrust_gains is not None else (1.0,) * 4)
+    plant = Plant(params or VesselParams(), _gains(thrust_gains))
     reference = reference or scenario.reference
-    x0 = np.asarray(scenario.x0 if x0 is None else x0, float)
+    x_init = np.asarray(scenario.x0 if x0 is None else x0, float)
     trace = run_closed_loop([plant], [controller], GeneratedDisturbance(scenario.disturbance(int(seed))), reference,
-                            x0, n, dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate_hz,
+                            x_init, n, dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate_hz,
                             progress=progress)[0]
     return build_recording(trace, dt_control, _meta(scenario, seed, controller, reference, plant, dt_plant,
                                                     dt_control), reference)
@@ -108,17 +115,17 @@ def simulate_many(controllers: Sequence[Controller], scenario: Scenario | Sequen
     if any(replace(sc, scale=first.scale) != first for sc in scenarios):
         raise SimulationError("the scenarios of one simulate_many call may differ only in the disturbance scale")
     duration_s, n = _steps(first, duration_s, dt_plant, dt_control)
-    gains = tuple(thrust_gains) if thrust_gains is not None else (1.0,) * 4
+    gains = _gains(thrust_gains)
     plants = [Plant(p, gains) for p in plist]
     reference = reference or first.reference
-    x0 = np.asarray(first.x0 if x0 is None else x0, float)
+    x_init = np.asarray(first.x0 if x0 is None else x0, float)
     scales = [sc.scale for sc in scenarios]
     if len(seeds) == 1:
         process = first.disturbance(seeds[0])
     else:
         process = DisturbanceProcess(first.waves, first.wind, first.current,
                                      first.scale if len(set(scales)) == 1 else scales, seeds)
-    traces = run_closed_loop(plants, controllers, GeneratedDisturbance(process), reference, x0, n,
+    traces = run_closed_loop(plants, controllers, GeneratedDisturbance(process), reference, x_init, n,
                              dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate_hz, progress=progress)
     return [build_recording(tr, dt_control, _meta(sc, s, c, reference, pl, dt_plant, dt_control), reference)
             for tr, sc, s, c, pl in zip(traces, scenarios, seeds, controllers, plants)]

@@ -72,7 +72,8 @@ def load_parameter_file(path: str | Path) -> ParameterFile:
     table = sysid.get("covariance")
     if table is not None:
         names, cov = _covariance(path, table)
-    return ParameterFile(params, tuple(float(g) for g in gains), names, cov, str(path))
+    g = [float(x) for x in gains]
+    return ParameterFile(params, (g[0], g[1], g[2], g[3]), names, cov, str(path))
 
 
 def _covariance(path: str | Path, table: object) -> tuple[tuple[str, ...], np.ndarray]:
