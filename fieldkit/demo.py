@@ -23,6 +23,8 @@ __all__ = ["DemoResult", "run_demo", "default_recordings_dir", "DEMO_CONTROLLERS
 
 #: The counterfactual controllers of the demo's replay.
 DEMO_CONTROLLERS = ("mpc", "mpc-cbf")
+#: Start of the metrics window of the demo's replay, as in the paper's field numbers [s].
+DEMO_T_START_S = 15.0
 _STEPS = 5
 
 
@@ -94,7 +96,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                     lambda: identify(open_recording([excitation])))
         fit.save(tmp / "identified.toml", source=str(excitation))
         replay = timed("replay", 4, "replay the logged run with " + " and ".join(DEMO_CONTROLLERS),
-                       lambda: _replay(paper, logged, fit.params, tmp / "replay"))
+                       lambda: _replay(logged, tmp / "identified.toml", tmp / "replay"))
         write_result(tmp, "demo", {"parts": {"import": "paper_run", "identify": "identified.toml",
                                              "replay": "replay"},
                                    "identify_recording": str(excitation),
@@ -118,68 +120,15 @@ def _is_demo(path: Path) -> bool:
         return False
 
 
-def _replay(source: Path, logged: Any, params: Any, out: Path) -> dict[str, Any]:
-    """Closed-loop replay of the logged run under :data:`DEMO_CONTROLLERS`; returns the replay's summary.
+def _replay(logged: Any, params_file: Path, out: Path) -> dict[str, Any]:
+    """Closed-loop replay of the logged run under :data:`DEMO_CONTROLLERS` with the identified parameters.
 
-    TODO(lead): at merge, replace the body with the replay library of issue 8, e.g.
-    ``fieldkit.replay.replay(logged, controllers=DEMO_CONTROLLERS, params=params, out=out)`` (it reconstructs
-    the disturbance from the log and writes the same result folder). Until then this stand-in re-simulates
-    the paper scenario with the seed the bundled recording was made with (the generated disturbance, not a
-    reconstructed one) and writes the result folder of the contract with ``"stand_in": true``.
+    The disturbance the boat met is reconstructed from the log; the logged
+    controller replayed the same way gives the closure error. Writes the
+    replay result folder ``out`` and returns its summary.
     """
-    try:  # the replay library, when it is installed (issue 8)
-        from fieldkit import replay as replay_lib  # type: ignore[attr-defined]
-    except ImportError:
-        replay_lib = None
-    if replay_lib is not None and hasattr(replay_lib, "replay_to_folder"):  # pragma: no cover - after the merge
-        return dict(replay_lib.replay_to_folder(source, out, controllers=DEMO_CONTROLLERS, params=params))
-    return _simulated_replay(source, logged, params, out)
+    from fieldkit.replay import replay
 
-
-def _simulated_replay(source: Path, logged: Any, params: Any, out: Path) -> dict[str, Any]:
-    from fieldkit.control.registry import make_controller
-    from fieldkit.io.store import replace_dir, save_recording, write_result
-    from fieldkit.metrics import compare_runs, position_mae, tracking_metrics
-    from fieldkit.sim import get_scenario, simulate
-    from fieldkit.sim.bounds import disturbance_bound
-
-    t_start = 15.0
-    scale = float(logged.meta.get("scale") or 1.0) if hasattr(logged, "meta") else 1.0
-    scenario = get_scenario("paper", scale)
-    seed = 2024  # the seed of recordings/paper_run (scripts/make_recordings.py)
-    logged_ctrl = str(_logged_controller(logged) or "mpc")
-    runs = {"logged": logged}
-    bound = disturbance_bound(scenario, params)
-    for name in dict.fromkeys([logged_ctrl, *DEMO_CONTROLLERS]):
-        ctrl = make_controller(name, params, disturbance_bound=bound)  # used by the CBF filters only
-        rec = simulate(ctrl, scenario, seed=seed, params=params)
-        runs["closure" if name == logged_ctrl else name] = rec
-        if name == logged_ctrl and name in DEMO_CONTROLLERS:
-            runs[name] = rec
-    metrics = {n: tracking_metrics(r, t_start) for n, r in runs.items()}
-    st_log, st_cl = logged.table("state"), runs["closure"].table("state")
-    import numpy as np
-
-    cx = np.interp(st_log.index, st_cl.index, st_cl["x"])
-    cy = np.interp(st_log.index, st_cl.index, st_cl["y"])
-    closure = position_mae(st_log["x"] - cx, st_log["y"] - cy)
-    diffs = compare_runs({n: m.to_dict() for n, m in metrics.items()}, "logged", keys=("mae_m", "effort_n"))
-    summary = {"closure_error_m": closure, "disturbance_rms_error": None,
-               "runs": {n: {k: v for k, v in m.to_dict().items() if k != "t_start_s"} for n, m in metrics.items()},
-               "differences": {n: {"mae_pct": d["mae_m_pct"], "effort_pct": d["effort_n_pct"], "band95": None}
-                               for n, d in diffs.items() if n in DEMO_CONTROLLERS},
-               "source": str(source), "mode": "closed-loop", "logged_controller": logged_ctrl,
-               "controllers": list(DEMO_CONTROLLERS), "params": "identified.toml", "ensemble": None,
-               "t_start_s": t_start, "stand_in": True}
-    with replace_dir(out) as tmp:
-        (tmp / "runs").mkdir()
-        for n, r in runs.items():
-            save_recording(r, tmp / "runs" / n)
-        write_result(tmp, "replay", summary)
-    return summary
-
-
-def _logged_controller(rec: Any) -> str | None:
-    """The controller name the recording's ``/controller/info`` carries (``meta["controller"]``), if any."""
-    name = rec.meta.get("controller") if hasattr(rec, "meta") else None
-    return str(name) if name else None
+    result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S)
+    result.save(out)
+    return dict(result.to_dict())

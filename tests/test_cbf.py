@@ -17,13 +17,12 @@ import sys
 import numpy as np
 import pytest
 
-from fieldkit.cli.cmd_simulate import controller_summary
 from fieldkit.control.barriers import CrossTrackBarrier, SinePathBarrier, build_hocbf
 from fieldkit.control.base import HeldController
 from fieldkit.control.cbf import PAPER_W_BAR, PAPER_W_BAR_YAW, CBFFilter, CBFSettings
 from fieldkit.control.registry import make_controller
 from fieldkit.errors import ConfigError
-from fieldkit.metrics import tracking_metrics
+from fieldkit.metrics import controller_summary, tracking_metrics
 from fieldkit.model.dynamics import VesselModel
 from fieldkit.model.params import VesselParams
 from fieldkit.sim import get_scenario, simulate

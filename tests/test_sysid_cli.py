@@ -6,9 +6,9 @@ import sys
 
 import pytest
 
+from fieldkit.control.excitation import ExcitationController
 from fieldkit.model.params import HYDRO_NAMES, VesselParams
 from fieldkit.sim import get_scenario, simulate
-from fieldkit.sim.excitation import ExcitationController
 
 
 def run_cli(*args):

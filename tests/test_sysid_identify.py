@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from fieldkit.control.base import HeldController
+from fieldkit.control.excitation import ExcitationController, excitation_signal
 from fieldkit.errors import SysidError
 from fieldkit.io.recording import Recording
 from fieldkit.io.writers.noise import add_odometry_noise
 from fieldkit.model.params import HYDRO_NAMES, VesselParams
 from fieldkit.sim import get_scenario, simulate
-from fieldkit.sim.excitation import ExcitationController, excitation_signal
 from fieldkit.sysid import FitResult, identify
 
 TRUE = VesselParams().to_vector()[:6]

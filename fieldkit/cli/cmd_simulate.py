@@ -33,7 +33,7 @@ def simulate(
     from fieldkit.errors import ConfigError
     from fieldkit.metrics import controller_summary, tracking_metrics
     from fieldkit.model.params import VesselParams
-    from fieldkit.sim import get_scenario
+    from fieldkit.sim import get_scenario, scenario_controller
     from fieldkit.sim import simulate as run_simulation
 
     if disturbance_scale is not None and not (math.isfinite(disturbance_scale) and disturbance_scale >= 0):
@@ -45,13 +45,21 @@ def simulate(
         raise ConfigError(f"unknown --format {format!r}; choose one of: {', '.join(FORMATS)}")
     if out is not None:
         check_writable(out)
-    vessel = VesselParams.load(params) if params else VesselParams()
+    gains = None
+    if params:
+        from fieldkit.sysid.paramfile import load_parameter_file
+
+        loaded = load_parameter_file(params)
+        vessel, gains = loaded.params, loaded.thrust_gains
+    else:
+        vessel = VesselParams()
     if sc.controller is not None:  # an open-loop scenario plays its own registered program
         ctrl = make_controller(sc.controller, vessel, duration_s=duration or sc.duration_s, seed=seed)
     else:
-        ctrl = _make(controller, vessel, solver, controller_config, sc)
+        ctrl = scenario_controller(controller, vessel, sc, solver=solver, config=controller_config)
     with progress_after(f"simulating {sc.name}", enabled=not json_out) as progress:
-        rec = run_simulation(ctrl, sc, duration_s=duration, seed=seed, params=vessel, progress=progress)
+        rec = run_simulation(ctrl, sc, duration_s=duration, seed=seed, params=vessel, progress=progress,
+                             thrust_gains=gains)
     metrics = tracking_metrics(rec)
     path = None
     if out is not None:
@@ -73,30 +81,3 @@ def simulate(
         typer.echo(f"{ctrl.name} on {sc.name} (scale {sc.scale:g}, seed {seed}): MAE {m.mae_m:.4f} m, "
                    f"effort {m.effort_n:.2f} N over {m.samples} samples at {m.rate_hz:.0f} Hz; solve "
                    f"{summary['solve_ms']['median']:.3f} ms median{extra}" + (f"; wrote {path}" if path else ""))
-
-
-def _make(name, vessel, solver, config, scenario):
-    """The controller of ``--controller``/``--solver``/``--controller-config`` for ``scenario``."""
-    from fieldkit.control.nmpc_settings import SOLVERS
-    from fieldkit.control.registry import make_controller
-    from fieldkit.errors import ConfigError
-
-    if solver not in SOLVERS:
-        raise ConfigError(f"unknown --solver {solver!r}; choose one of: {', '.join(SOLVERS)}")
-    bound = None
-    if "cbf" in name:
-        from fieldkit.sim.bounds import disturbance_bound
-
-        bound = disturbance_bound(scenario, vessel)
-    nmpc = name not in ("baseline",)
-    if config is not None and not nmpc:
-        raise ConfigError(f"--controller-config applies to the NMPC controllers, not to {name!r}")
-    return make_controller(name, vessel, solver=solver if nmpc else None, config=config if nmpc else None,
-                           disturbance_bound=bound)
-
-
-def controller_summary(rec) -> dict:
-    """Moved to :func:`fieldkit.metrics.controller_summary`; kept here for old imports."""
-    from fieldkit.metrics import controller_summary as summary
-
-    return summary(rec)

@@ -1,0 +1,168 @@
+"""The frozen result of a replay, its JSON summary and its result folder."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import pandas as pd
+
+from fieldkit.io.recording import Recording
+
+__all__ = ["ReplayResult", "check_replaceable"]
+
+
+def check_replaceable(out_dir: Path, kind: str = "replay") -> None:
+    """Refuse to replace a folder that is neither empty nor an earlier result of ``kind``.
+
+    Raises:
+        ConfigError: ``out_dir`` holds something else (it would be deleted).
+    """
+    from fieldkit.errors import ConfigError, RecordingError
+    from fieldkit.io.store import read_result
+
+    parent = out_dir.parent if str(out_dir.parent) else Path(".")
+    if not parent.is_dir():
+        raise ConfigError(f"cannot write {out_dir}: directory {parent} does not exist")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"cannot write {out_dir}: it is a file, not a directory")
+    if not out_dir.is_dir() or not any(out_dir.iterdir()):
+        return
+    try:
+        if read_result(out_dir).get("kind") == kind:
+            return
+    except RecordingError:
+        pass
+    raise ConfigError(f"cannot write {out_dir}: it is a non-empty directory that is not a {kind} result "
+                      "(choose another folder or remove it)")
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """What a replay found, and every run it made.
+
+    Attributes:
+        mode: ``"closed-loop"`` or ``"open-loop"``.
+        source: Path of the replayed recording (or its description).
+        logged_controller: Name of the controller that ran (closure reference), or None.
+        controllers: The counterfactual controllers, by registered name.
+        runs: Recording of every run: ``logged``, ``closure`` (closed loop), one per controller.
+        metrics: Per run, the summary of :meth:`to_dict` ``runs`` (tracking metrics as in
+            ``fieldkit simulate``; open loop: command differences).
+        differences: Per counterfactual controller, MAE and effort change against the
+            closure run [%], with the ensemble's median and 95 % band when there is one.
+        closure_error_m: Position MAE of the closure run against the logged trajectory, or None.
+        disturbance: The reconstructed disturbance (inertial ``X, Y, N``, plus the
+            ``*_true`` columns for simulated recordings), or None.
+        disturbance_rms_error: RMS error of the reconstruction against the truth, or None.
+        ensemble: One row per (member, run) of the ensemble, or None.
+        params: Parameter file used, or None for the paper's parameters.
+        t_start_s: Start of the metrics window [s].
+        info: Further facts (smoothing window, disturbance bound, band of the closure error, ...).
+    """
+
+    mode: str
+    source: str
+    logged_controller: str | None
+    controllers: tuple[str, ...]
+    runs: Mapping[str, Recording]
+    metrics: Mapping[str, Mapping[str, Any]]
+    differences: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    closure_error_m: float | None = None
+    disturbance: pd.DataFrame | None = None
+    disturbance_rms_error: Mapping[str, float] | None = None
+    ensemble: pd.DataFrame | None = None
+    params: str | None = None
+    t_start_s: float = 0.0
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controllers", tuple(self.controllers))
+        for name in ("runs", "metrics", "differences", "info"):
+            object.__setattr__(self, name, MappingProxyType(dict(getattr(self, name))))
+        if self.disturbance is not None:
+            object.__setattr__(self, "disturbance", self.disturbance.copy())
+        if self.ensemble is not None:
+            object.__setattr__(self, "ensemble", self.ensemble.copy())
+
+    @property
+    def ensemble_size(self) -> int | None:
+        return None if self.ensemble is None else int(self.ensemble["member"].nunique())
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON summary (``fieldkit replay --json``; ``result.json`` of the folder)."""
+        rms = self.disturbance_rms_error
+        return {"closure_error_m": self.closure_error_m,
+                "disturbance_rms_error": None if rms is None else dict(rms),
+                "runs": {k: dict(v) for k, v in self.metrics.items()},
+                "differences": {k: dict(v) for k, v in self.differences.items()},
+                "source": self.source, "mode": self.mode, "logged_controller": self.logged_controller,
+                "controllers": list(self.controllers), "params": self.params, "ensemble": self.ensemble_size,
+                "t_start_s": self.t_start_s, **{k: v for k, v in self.info.items()}}
+
+    def summary_lines(self) -> list[str]:
+        """A few human-readable lines: every run, the closure error and every difference with its band."""
+        lines = []
+        if self.mode == "open-loop":
+            logged = next(iter(self.metrics.values()), {}).get("logged_effort_n")
+            lines.append(f"open-loop replay of {self.source}: logged effort {logged:.2f} N" if logged is not None
+                         else f"open-loop replay of {self.source}")
+            for name, m in self.metrics.items():
+                rms = ", ".join(f"{x:.3f}" for x in m["rms_diff_n"])
+                lines.append(f"  {name:<18} RMS difference to the logged commands f1..f4 [{rms}] N, "
+                             f"effort {m['effort_n']:.2f} N")
+            return lines
+        lines.append(f"closed-loop replay of {self.source} (logged controller {self.logged_controller}, "
+                     f"{self.ensemble_size or 0} ensemble members)")
+        for name, m in self.metrics.items():
+            extra = ""
+            if "band95" in m:
+                lo, hi = m["band95"]["mae_m"]
+                extra = f" (95 % band {lo:.4f}–{hi:.4f})"
+            relaxed = f", {m['relaxed_steps']} relaxed step(s)" if "relaxed_steps" in m else ""
+            lines.append(f"  {name:<18} MAE {m['mae_m']:.4f} m{extra}, effort {m['effort_n']:.2f} N{relaxed}")
+        closure_m = float("nan") if self.closure_error_m is None else self.closure_error_m
+        closure = f"closure error {closure_m:.4f} m (the logged controller replayed vs the log)"
+        if "closure_error_band95_m" in self.info:
+            lo, hi = self.info["closure_error_band95_m"]
+            closure += f", 95 % band {lo:.4f}–{hi:.4f} m"
+        lines.append(closure)
+        if self.disturbance_rms_error is not None:
+            e = self.disturbance_rms_error
+            lines.append(f"reconstructed disturbance vs truth: RMS error {100 * e['force_rel']:.1f} % of the force "
+                         f"(X {e['X_n']:.3f} N, Y {e['Y_n']:.3f} N, N {e['N_nm']:.3f} N m)")
+        for name, d in self.differences.items():
+            text = (f"{name} vs {self.logged_controller}: MAE {d['mae_pct']:+.1f} %, effort {d['effort_pct']:+.1f} % "
+                    f"(closure error {100 * closure_m:.1f} cm)")
+            if d.get("band95"):
+                (a, b), (c, e2) = d["band95"]["mae_pct"], d["band95"]["effort_pct"]
+                text += f", 95 % band MAE {a:+.2f} to {b:+.2f} %, effort {c:+.2f} to {e2:+.2f} %"
+            lines.append(text)
+        return lines
+
+    def save(self, out_dir: str | Path, bags: bool = True) -> Path:
+        """Write the replay folder: ``result.json``, ``runs/<name>/``, ``disturbance.parquet``,
+        ``ensemble.parquet`` and (``bags``) ``bags/<name>/`` as rosbag2-MCAP; atomic as a folder."""
+        from fieldkit.io.store import atomic_parquet, replace_dir, save_recording, write_result
+
+        out_dir = Path(out_dir)
+        check_replaceable(out_dir)
+        with replace_dir(out_dir) as tmp:
+            (tmp / "runs").mkdir()
+            for name, rec in self.runs.items():
+                save_recording(rec, tmp / "runs" / name)
+            if self.disturbance is not None:
+                atomic_parquet(self.disturbance, tmp / "disturbance.parquet")
+            if self.ensemble is not None:
+                atomic_parquet(self.ensemble, tmp / "ensemble.parquet")
+            if bags:
+                from fieldkit.io.writers import write_recording
+
+                (tmp / "bags").mkdir()
+                for name, rec in self.runs.items():
+                    write_recording(rec, tmp / "bags" / name, format="rosbag2-mcap", odom_noise=False)
+            write_result(tmp, "replay", self.to_dict())
+        return out_dir
