@@ -18,7 +18,22 @@ import numpy as np
 
 from fieldkit.io.recording import Finding
 
-__all__ = ["TopicStats", "AuditReport", "AuditLimits", "audit_topic", "audit_counts", "inspect_recording", "BULKY_TYPES"]
+__all__ = ["TopicStats", "AuditReport", "AuditLimits", "audit_topic", "audit_counts", "inspect_recording",
+           "BULKY_TYPES", "rate_kind", "dominant_interval", "EVENT_TYPES", "MULTI_FRAME_TYPES"]
+
+#: Types published on events (log lines, parameter changes, mission items, state changes), not at a rate.
+EVENT_TYPES: frozenset[str] = frozenset({
+    "rcl_interfaces/msg/Log", "rosgraph_msgs/msg/Log", "rcl_interfaces/msg/ParameterEvent",
+    "mavros_msgs/msg/WaypointList", "mavros_msgs/msg/WaypointReached", "mavros_msgs/msg/StatusText",
+    "mavros_msgs/msg/Waypoint", "mavros_msgs/msg/HomePosition", "mavros_msgs/msg/ExtendedState",
+    "mavros_msgs/msg/State", "lifecycle_msgs/msg/TransitionEvent", "rosgraph_msgs/msg/TopicStatistics",
+    "action_msgs/msg/GoalStatusArray", "actionlib_msgs/msg/GoalStatusArray",
+})
+#: Types that carry several frames per message, published by several nodes at their own rates.
+MULTI_FRAME_TYPES: frozenset[str] = frozenset({"tf2_msgs/msg/TFMessage", "tf/msg/tfMessage"})
+_EVENT_WORDS = frozenset({"rosout", "rosout_agg", "parameter_events", "events", "event", "mission", "waypoints",
+                          "statustext", "state", "status", "log", "transition_event"})
+_LATCHED_WORDS = frozenset({"tf_static", "robot_description", "map_metadata", "static"})
 
 
 @dataclass(frozen=True)
@@ -60,6 +75,7 @@ class TopicStats:
     clock_jumps: int = 0
     header_offset_s: float | None = None
     time_source: str = "log"
+    rate_kind: str = "periodic"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -74,6 +90,68 @@ class AuditReport:
 
     def to_dict(self) -> dict:
         return {"topics": [t.to_dict() for t in self.topics], "findings": [f.to_dict() for f in self.findings]}
+
+
+def _words(topic: str) -> set[str]:
+    name = topic.lower().strip("/")
+    return set(name.replace("-", "_").split("/")) | set(name.replace("/", "_").replace("-", "_").split("_"))
+
+
+def rate_kind(topic: str, msgtype: str, stamps_ns: np.ndarray) -> tuple[str, str]:
+    """How a topic is published: ``periodic`` or one without a dropout figure (and why).
+
+    ``multi-frame`` (tf: several transforms per message from several nodes),
+    ``latched`` (sent once or on connection: tf_static, descriptions, or at
+    most 3 messages), ``event`` (log output, parameter events, mission items,
+    state changes) and ``irregular`` (no interval holds most of the time).
+    ``bursty`` is decided later, from the arrivals, by :func:`audit_topic`.
+    """
+    words = _words(topic)
+    n = len(stamps_ns)
+    if words & _LATCHED_WORDS or n <= 3:
+        return "latched", (f"latched/static topic ({n} message{'s' if n != 1 else ''})" if n > 3 or words &
+                           _LATCHED_WORDS else f"only {n} message{'s' if n != 1 else ''}")
+    if msgtype in MULTI_FRAME_TYPES:
+        return "multi-frame", "several frames per message from several publishers"
+    if msgtype in EVENT_TYPES or words & _EVENT_WORDS and not msgtype.startswith(("nav_msgs/", "sensor_msgs/",
+                                                                                 "geometry_msgs/")):
+        return "event", f"event topic ({msgtype or 'unknown type'}): published when something happens"
+    dt = np.diff(np.sort(np.asarray(stamps_ns, np.int64))) * 1e-9
+    period = dominant_interval(dt)
+    if period > 0:
+        near = (dt > period / 1.5) & (dt < period * 1.5)
+        small = dt < period / 1.5
+        if near.sum() + small.sum() < 0.5 * len(dt):  # most intervals longer than the dominant one: no rate
+            return "irregular", f"irregular intervals (no interval dominates; median {np.median(dt):.3g} s)"
+    return "periodic", ""
+
+
+def dominant_interval(dt_s: np.ndarray, by_time: bool = True) -> float:
+    """The most common interval [s]: of the time (robust to bursts of back-to-back messages) or of the count.
+
+    Intervals are binned on a log scale (10 bins per decade). ``by_time``
+    weights them by their length, so a thousand 10-µs intervals inside bursts
+    do not outweigh the 0.1 s between the bursts; by count (for intervals
+    between bursts) heavy dropouts do not pass for a lower rate. The result is
+    the median interval of the heaviest bin; 0 when there is no positive interval.
+    """
+    pos = np.asarray(dt_s, float)
+    pos = pos[pos > 0]
+    if not len(pos):
+        return 0.0
+    logs = np.floor(np.log10(pos) * 10).astype(np.int64)
+    bins, inverse = np.unique(logs, return_inverse=True)
+    weight = np.bincount(inverse, weights=pos if by_time else None)
+    best = int(np.argmax(weight))
+    return float(np.median(pos[inverse == best]))
+
+
+def _burst_starts(ordered_ns: np.ndarray, period_s: float) -> np.ndarray:
+    """First stamp of each burst: messages closer than a quarter period to the previous one join its burst."""
+    if len(ordered_ns) < 2:
+        return ordered_ns
+    gap = np.diff(ordered_ns) * 1e-9 >= 0.25 * period_s
+    return ordered_ns[np.concatenate(([True], gap))]
 
 
 def _nonfinite(columns: Mapping[str, np.ndarray], n: int) -> tuple[int, list[str]]:
@@ -112,18 +190,29 @@ def audit_topic(topic: str, msgtype: str, log_ns: np.ndarray, header_ns: np.ndar
     ordered = np.sort(stamps)
     dt = np.diff(ordered) * 1e-9
     dups = int((dt == 0).sum())
-    if dups:
+    kind, why = rate_kind(topic, msgtype, ordered)
+    if dups and kind == "periodic":  # a multi-frame or bursty topic repeats stamps by design
         findings.append(Finding("warning", "duplicate-stamps", topic, f"{dups} messages repeat the previous "
                                 f"{source} stamp"))
     span = (ordered[-1] - ordered[0]) * 1e-9
-    pos = dt[dt > 0]
-    period = float(np.median(pos)) if len(pos) else 0.0
+    period = dominant_interval(dt)
+    arrivals = _burst_starts(ordered, period) if period > 0 else ordered
+    if kind == "periodic" and len(arrivals) > 2:
+        period = dominant_interval(np.diff(arrivals) * 1e-9, by_time=False)
     rate = (n - 1) / span if span > 0 else 0.0
     nominal = 1.0 / period if period > 0 else 0.0
     stats = dict(topic=topic, msgtype=msgtype, count=n, duration_s=float(span), rate_hz=float(rate),
-                 nominal_rate_hz=float(nominal), duplicates=dups, non_monotonic=non_mono, time_source=source)
-
-    if period > 0:
+                 nominal_rate_hz=float(nominal), duplicates=dups, non_monotonic=non_mono, time_source=source,
+                 rate_kind=kind)
+    if kind == "periodic" and period > 0:
+        if len(arrivals) < 0.7 * n:
+            kind, why = "bursty", (f"messages arrive in bursts ({n} messages in {len(arrivals)} bursts "
+                                   f"{period:.3g} s apart)")
+            stats["rate_kind"] = kind
+        dt = np.diff(arrivals) * 1e-9
+    if kind != "periodic":
+        findings.append(Finding("info", "rate-irregular", topic, f"{why}; no dropout figure"))
+    elif period > 0:
         hole = dt > limits.hole_factor * period
         if hole.any():
             lengths = dt[hole]
@@ -132,15 +221,17 @@ def audit_topic(topic: str, msgtype: str, log_ns: np.ndarray, header_ns: np.ndar
             stats.update(dropouts=int(missing[~is_gap].sum()), gaps=int(is_gap.sum()),
                          longest_hole_s=float(lengths.max()))
             if (~is_gap).any():
-                frac = missing[~is_gap].sum() / max(n, 1)
+                lost = int(missing[~is_gap].sum())
+                frac = lost / (len(dt) + 1 + lost)  # of the messages expected: never above 100 %
                 sev = "warning" if frac > limits.dropout_warn_fraction else "info"
                 findings.append(Finding(sev, "dropout", topic,
-                                        f"about {int(missing[~is_gap].sum())} messages missing in "
+                                        f"about {lost} messages missing in "
                                         f"{int((~is_gap).sum())} holes ({100 * frac:.1f} %) at nominal "
                                         f"{nominal:.3g} Hz; longest {lengths[~is_gap].max():.3f} s"))
             if is_gap.any():
                 k = int(np.argmax(np.where(is_gap, lengths, 0)))
-                at = (ordered[np.flatnonzero(hole)[k]] - ordered[0]) * 1e-9
+                first = np.flatnonzero(hole)[k]
+                at = float(np.sum(dt[:first]))
                 findings.append(Finding("warning", "gap", topic,
                                         f"{int(is_gap.sum())} gap(s) of at least {limits.gap_s:g} s; "
                                         f"longest {lengths[k]:.2f} s from t = {at:.2f} s"))

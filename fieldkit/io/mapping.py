@@ -18,11 +18,15 @@ convention and the time source::
 
 Roles: ``odom`` (pose + body twist), ``pose``, ``twist`` (``velocity_frame =
 "body"`` or ``"world"``), ``gps`` (NavSatFix, converted to a local plane),
-``thrust``, ``reference``, ``imu``, ``disturbance`` (WrenchStamped, body),
+``heading`` (a compass Float64 in degrees clockwise from north by default,
+``unit = "rad"``, ``frame = "enu"`` for a counter-clockwise yaw; or a
+QuaternionStamped), ``thrust``, ``reference``, ``imu``, ``disturbance`` (WrenchStamped, body),
 ``current`` (TwistStamped, world) and ``controller`` (DiagnosticArray). Any
 role can override field paths with ``fields = {x = "...", yaw = "..."}``
 (names per kind below; ``yaw`` may name a quaternion or an angle in rad), and
-set its own ``frame`` and ``time``.
+set its own ``frame`` and ``time``. State roles take ``position =
+"geodetic"`` (a pose holding longitude/latitude in degrees), ``velocity =
+"auto" | "twist" | "pose"`` (where u, v, r come from) and ``yaw_offset_deg``.
 
 Without a mapping, :func:`guess_mapping` picks roles from the message types
 (and topic names) and says what it guessed.
@@ -44,8 +48,10 @@ from fieldkit.io import layout
 __all__ = ["ROLES", "RoleSpec", "TopicMapping", "load_mapping", "guess_mapping", "default_fields",
            "FIELD_NAMES"]
 
-ROLES: tuple[str, ...] = ("odom", "pose", "twist", "gps", "thrust", "reference", "imu", "disturbance",
-                          "current", "controller")
+ROLES: tuple[str, ...] = ("odom", "pose", "twist", "gps", "heading", "thrust", "reference", "imu",
+                          "disturbance", "current", "controller")
+POSITIONS = ("metric", "geodetic")
+VELOCITIES = ("auto", "twist", "pose")
 FRAMES = ("enu", "ned")
 TIME_SOURCES = ("header", "log")
 
@@ -64,6 +70,12 @@ _TYPE_FIELDS: dict[str, dict[str, str]] = {
     "geometry_msgs/msg/PoseWithCovarianceStamped": _pre("pose.pose.", _POSE),
     "geometry_msgs/msg/Pose": dict(_POSE),
     "geometry_msgs/msg/Pose2D": {"x": "x", "y": "y", "yaw": "theta"},
+    "foxglove.PoseInFrame": {"x": "pose.position.x", "y": "pose.position.y", "yaw": "pose.orientation"},
+    "foxglove.PosesInFrame": {"x": "poses.0.position.x", "y": "poses.0.position.y", "yaw": "poses.0.orientation"},
+    "foxglove.LocationFix": {"lat": "latitude", "lon": "longitude"},
+    "std_msgs/msg/Float64": {"yaw": "data"},
+    "std_msgs/msg/Float32": {"yaw": "data"},
+    "geometry_msgs/msg/QuaternionStamped": {"yaw": "quaternion"},
     "geometry_msgs/msg/TwistStamped": _pre("twist.", _TWIST),
     "geometry_msgs/msg/TwistWithCovarianceStamped": _pre("twist.twist.", _TWIST),
     "geometry_msgs/msg/Twist": dict(_TWIST),
@@ -86,6 +98,7 @@ FIELD_NAMES: dict[str, tuple[str, ...]] = {
     "pose": ("x", "y", "yaw"),
     "twist": ("u", "v", "r"),
     "gps": ("lat", "lon"),
+    "heading": ("yaw",),
     "imu": ("wz", "ax", "ay"),
     "disturbance": ("fx", "fy", "tz"),
     "current": ("u", "v"),
@@ -93,8 +106,11 @@ FIELD_NAMES: dict[str, tuple[str, ...]] = {
     "controller": ("status",),
 }
 
-_KEYS = {"topic", "frame", "time", "fields", "velocity_frame", "field", "channels", "scale", "offset", "pwm"}
+_KEYS = {"topic", "frame", "time", "fields", "velocity_frame", "field", "channels", "scale", "offset", "pwm",
+         "position", "velocity", "yaw_offset_deg", "unit"}
 _THRUST_ONLY = {"field", "channels", "scale", "offset", "pwm"}
+_ONLY = {"position": ("odom", "pose", "reference"), "velocity": ("odom", "pose", "gps", "twist"),
+         "yaw_offset_deg": ("odom", "pose", "reference", "heading", "imu"), "unit": ("heading",)}
 
 
 def default_fields(msgtype: str) -> dict[str, str]:
@@ -139,6 +155,16 @@ class RoleSpec:
         scale, offset: For ``thrust``: ``f = scale * value + offset`` per channel.
         pwm: For ``thrust``: per-channel PWM -> force tables (interpolated
             linearly, clamped at the ends), or ``None``.
+        position: For ``odom``/``pose``/``reference``: ``"metric"`` (metres) or
+            ``"geodetic"`` (x = longitude, y = latitude in degrees for ENU, the
+            reverse for NED; converted to the local plane at the first fix).
+        velocity: For the state role (and ``twist``): where u, v, r come from —
+            ``"auto"`` (the twist, unless it is zero/constant/NaN while the pose
+            moves, then the pose), ``"twist"`` (always the twist) or ``"pose"``
+            (always differentiate the pose).
+        yaw_offset_deg: Added to the heading after the frame conversion
+            (clockwise, degrees), for a sensor mounted rotated.
+        unit: For ``heading``: ``"deg"`` (default) or ``"rad"``.
         msgtype: Message type, when known (filled from the recording).
         guessed: Whether :func:`guess_mapping` chose this role.
     """
@@ -153,6 +179,10 @@ class RoleSpec:
     scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
     offset: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     pwm: tuple[tuple[tuple[float, float], ...], ...] | None = None
+    position: str = "metric"
+    velocity: str = "auto"
+    yaw_offset_deg: float = 0.0
+    unit: str = "deg"
     msgtype: str = ""
     guessed: bool = False
 
@@ -167,6 +197,16 @@ class RoleSpec:
             raise ConfigError(f"[{self.role}] time must be one of {', '.join(TIME_SOURCES)}, got {self.time!r}")
         if self.velocity_frame not in ("body", "world"):
             raise ConfigError(f"[{self.role}] velocity_frame must be 'body' or 'world', got {self.velocity_frame!r}")
+        if self.position not in POSITIONS:
+            raise ConfigError(f"[{self.role}] position must be one of {', '.join(POSITIONS)}, got {self.position!r}")
+        if self.velocity not in VELOCITIES:
+            raise ConfigError(f"[{self.role}] velocity must be one of {', '.join(VELOCITIES)}, got {self.velocity!r}")
+        if self.unit not in ("deg", "rad"):
+            raise ConfigError(f"[{self.role}] unit must be 'deg' or 'rad', got {self.unit!r}")
+        off = self.yaw_offset_deg
+        if isinstance(off, bool) or not isinstance(off, (int, float)) or not math.isfinite(off):
+            raise ConfigError(f"[{self.role}] yaw_offset_deg must be a finite number of degrees, got {off!r}")
+        object.__setattr__(self, "yaw_offset_deg", float(off))
         if len(self.channels) != 4 or not all(isinstance(c, int) and c >= 0 for c in self.channels):
             raise ConfigError(f"[{self.role}] channels must be 4 array indices >= 0, got {list(self.channels)}")
         object.__setattr__(self, "fields", MappingProxyType(dict(self.fields)))
@@ -179,6 +219,9 @@ class RoleSpec:
         how = "guessed" if self.guessed else "mapped"
         extra = "" if self.role in ("thrust", "controller") else f", {self.frame}"
         extra += ", pwm table" if self.pwm else ""
+        extra += ", geodetic" if self.position == "geodetic" else ""
+        extra += f", velocity from {self.velocity}" if self.velocity != "auto" else ""
+        extra += f", yaw offset {self.yaw_offset_deg:+g}°" if self.yaw_offset_deg else ""
         return f"{self.role:<11} <- {self.topic} ({self.msgtype or 'type unknown'}{extra}; {how})"
 
 
@@ -192,6 +235,9 @@ def _role_from_dict(role: str, d: Mapping[str, Any], frame: str, time: str) -> R
         raise ConfigError(f"[{role}] unknown key(s) {', '.join(sorted(unknown))}; allowed: {', '.join(sorted(_KEYS))}")
     if role != "thrust" and set(d) & _THRUST_ONLY:
         raise ConfigError(f"[{role}] keys {', '.join(sorted(set(d) & _THRUST_ONLY))} only apply to [thrust]")
+    for key, roles_ in _ONLY.items():
+        if key in d and role not in roles_:
+            raise ConfigError(f"[{role}] key {key!r} only applies to [{'], ['.join(roles_)}]")
     if "topic" not in d:
         raise ConfigError(f"[{role}] needs a 'topic'")
     fields_ = dict(d.get("fields", {}))
@@ -221,8 +267,15 @@ def _role_from_dict(role: str, d: Mapping[str, Any], frame: str, time: str) -> R
             if len(tables) != 4:
                 raise ConfigError(f"[thrust] pwm needs one table or 4 tables (f1..f4), got {len(tables)}")
             kw["pwm"] = tuple(tables)
-    return RoleSpec(role=role, topic=str(d["topic"]), frame=str(d.get("frame", frame)), time=str(d.get("time", time)),
-                    fields=fields_, velocity_frame=str(d.get("velocity_frame", "body")), **kw)
+    for key in ("position", "velocity", "unit"):
+        if key in d:
+            kw[key] = str(d[key])
+    if "yaw_offset_deg" in d:
+        kw["yaw_offset_deg"] = d["yaw_offset_deg"]
+    default_frame = "ned" if role == "heading" else frame  # a compass heading: clockwise from north
+    return RoleSpec(role=role, topic=str(d["topic"]), frame=str(d.get("frame", default_frame)),
+                    time=str(d.get("time", time)), fields=fields_, velocity_frame=str(d.get("velocity_frame", "body")),
+                    **kw)
 
 
 @dataclass(frozen=True)
@@ -292,83 +345,9 @@ def load_mapping(path: str | Path) -> TopicMapping:
     return TopicMapping.from_dict(data)
 
 
-# -- guessing --------------------------------------------------------------------------------------
-_ODOM_TYPES = ("nav_msgs/msg/Odometry",)
-_POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped")
-_TWIST_TYPES = ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/TwistWithCovarianceStamped")
-_ARRAY_TYPES = ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray")
-_REF_WORDS = ("reference", "ref", "setpoint", "target", "goal", "desired", "plan")
-_THRUST_WORDS = ("thrust", "motor", "actuator", "propeller", "esc", "cmd", "command")
+def guess_mapping(channels: Iterable[Any], base: TopicMapping | None = None,
+                  assessed: Mapping[str, Any] | None = None) -> TopicMapping:
+    """Guess roles from message types and topic names (see :func:`fieldkit.io.guess.guess_mapping`)."""
+    from fieldkit.io.guess import guess_mapping as guess
 
-
-def _words(topic: str) -> set[str]:
-    return set(topic.lower().replace("-", "_").replace("/", "_").split("_")) - {""}
-
-
-def _pick(cands: list[tuple[str, str, int]], prefer: str, words: tuple[str, ...] = ()) -> tuple[str, str] | None:
-    """The best (topic, type): the DESIGN §8 topic, then a name with ``words``, then the most messages."""
-    if not cands:
-        return None
-    def score(c: tuple[str, str, int]) -> tuple:
-        return (c[0] == prefer, bool(_words(c[0]) & set(words)), c[2] > 0, c[2], c[0])
-    best = max(cands, key=score)
-    return best[0], best[1]
-
-
-def guess_mapping(channels: Iterable[Any], base: TopicMapping | None = None) -> TopicMapping:
-    """Guess roles from message types and topic names of ``channels`` (objects with topic, msgtype, count).
-
-    Roles already in ``base`` (a mapping file or CLI flags) are kept. Each
-    guess is marked ``guessed=True``; :meth:`TopicMapping.describe` lists them,
-    and ``notes`` says what could not be guessed.
-    """
-    base = base or TopicMapping()
-    chans = [(c.topic, c.msgtype, int(c.count)) for c in channels]
-    taken = set(base.topics())
-    free = [c for c in chans if c[0] not in taken]
-    roles = dict(base.roles)
-    notes: list[str] = list(base.notes)
-
-    def of(types: tuple[str, ...], ref: bool | None = None) -> list[tuple[str, str, int]]:
-        out = [c for c in free if c[1] in types and c[0] not in {s.topic for s in roles.values()}]
-        if ref is not None:
-            out = [c for c in out if bool(_words(c[0]) & set(_REF_WORDS)) == ref]
-        return out
-
-    def put(role: str, got: tuple[str, str] | None) -> None:
-        if got is not None and role not in roles:
-            roles[role] = RoleSpec(role, got[0], frame=base.frame, time=base.time, msgtype=got[1], guessed=True)
-
-    if "reference" not in roles:
-        put("reference", _pick(of(_ODOM_TYPES + _POSE_TYPES, ref=True), layout.REFERENCE_TOPIC, _REF_WORDS))
-    have_state = any(r in roles for r in ("odom", "pose", "gps"))
-    if not have_state:
-        put("odom", _pick(of(_ODOM_TYPES, ref=False), layout.ODOM_TOPIC, ("odom", "odometry", "vessel")))
-    if "odom" not in roles and "pose" not in roles and "gps" not in roles:
-        put("pose", _pick(of(_POSE_TYPES, ref=False), "", ("pose", "local", "position")))
-    if "odom" not in roles and "twist" not in roles:
-        twist = _pick(of(_TWIST_TYPES), "", ("velocity", "vel", "twist", "body"))
-        if twist is not None and "current" not in _words(twist[0]):
-            world = bool(_words(twist[0]) & {"local", "world", "map", "enu", "ned"})
-            roles["twist"] = RoleSpec("twist", twist[0], frame=base.frame, time=base.time, msgtype=twist[1],
-                                      velocity_frame="world" if world else "body", guessed=True)
-    if not any(r in roles for r in ("odom", "pose")):
-        put("gps", _pick(of(("sensor_msgs/msg/NavSatFix",)), "", ("fix", "gps", "gnss")))
-    put("imu", _pick(of(("sensor_msgs/msg/Imu",)), layout.IMU_TOPIC, ("imu", "data")))
-    put("thrust", _pick(of(_ARRAY_TYPES), layout.THRUST_TOPIC, _THRUST_WORDS))
-    put("disturbance", _pick(of(("geometry_msgs/msg/WrenchStamped",)), layout.DISTURBANCE_TOPIC,
-                             ("disturbance", "wrench", "env")))
-    cur = [c for c in of(_TWIST_TYPES) if "current" in _words(c[0])]
-    put("current", _pick(cur, layout.CURRENT_TOPIC, ("current",)))
-    put("controller", _pick([c for c in of(("diagnostic_msgs/msg/DiagnosticArray",))
-                             if _words(c[0]) & {"controller", "control", "mpc"}], layout.CONTROLLER_TOPIC))
-    if "thrust" not in roles:
-        rc = [c[0] for c in free if c[1] in ("mavros_msgs/msg/RCOut", "mavros_msgs/msg/ActuatorControl")]
-        if rc:
-            notes.append(f"thrust: found {', '.join(rc)} but PWM/actuator values need a [thrust] table with a "
-                         "pwm curve or scale/offset in a mapping file")
-    if not any(r in roles for r in ("odom", "pose", "gps")):
-        notes.append("state: no nav_msgs/Odometry, PoseStamped, PoseWithCovarianceStamped or NavSatFix topic "
-                     "found; map one with --odom/--pose or a mapping file")
-    ordered = {r: roles[r] for r in ROLES if r in roles}
-    return replace(base, roles=ordered, notes=tuple(notes))
+    return guess(channels, base, assessed)

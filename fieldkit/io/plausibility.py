@@ -1,0 +1,206 @@
+"""Plausibility of a state source: is this really a boat's pose and velocity, in metres, radians, m/s?
+
+A topic can decode perfectly and still mean something else than its type
+says: an Odometry whose ``position`` holds latitude/longitude in degrees, a
+twist that is all zeros while the pose moves, a yaw measured from north in an
+ENU message, velocities in mm/s. Each check here returns the reason in words
+(or ``None``), so the importer can turn it into a finding with the likely fix
+and the guesser can rank candidates with it.
+
+Checks work on plain arrays (metres, radians, seconds) and never raise on bad
+data: a NaN-only input is "not enough data", not an error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Limits", "looks_geodetic", "pose_moves", "twist_unusable", "heading_offset", "implausible_motion",
+           "windowed_velocity", "GEO_FRAME_WORDS"]
+
+#: Frame ids that say "these are geographic coordinates".
+GEO_FRAME_WORDS: tuple[str, ...] = ("wgs84", "wgs_84", "geo", "geodetic", "latlon", "lat_lon", "lla", "gps",
+                                    "navsat", "earth_geo", "global")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a surface vessel does (generous: a fast RIB, not the paper's 0.2 m/s hull).
+
+    Attributes:
+        speed_mps: Sustained speed above this is a unit or frame error.
+        yaw_rate_rps: Sustained yaw rate above this (e.g. deg/s read as rad/s).
+        accel_mps2: Sustained horizontal acceleration above this.
+        moving_mps: Speed over ground above which the boat counts as moving.
+        window_s: Half-width of the displacement window used for speeds and courses.
+    """
+
+    speed_mps: float = 20.0
+    yaw_rate_rps: float = 4.0
+    accel_mps2: float = 5.0
+    moving_mps: float = 0.1
+    window_s: float = 1.0
+
+
+def _finite(*arrays: np.ndarray) -> np.ndarray:
+    ok = np.ones(len(arrays[0]), bool)
+    for a in arrays:
+        ok &= np.isfinite(np.asarray(a, float))
+    return ok
+
+
+def looks_geodetic(x: np.ndarray, y: np.ndarray, frame_id: str = "") -> str | None:
+    """Why ``(x, y)`` look like (longitude, latitude) in degrees rather than metres, or ``None``.
+
+    Degrees when every value lies within ±180/±90 and either the frame id says
+    so, or the track is tiny compared with its distance from the origin: a
+    metric track never moves micrometres while sitting tens of metres off its
+    origin, a geodetic one does (0.2 m of boat motion is 2e-6 degrees).
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = _finite(x, y)
+    if ok.sum() < 2:
+        return None
+    x, y = x[ok], y[ok]
+    in_range = (np.all(np.abs(x) <= 180.0) and np.all(np.abs(y) <= 90.0)) or \
+        (np.all(np.abs(x) <= 90.0) and np.all(np.abs(y) <= 180.0))
+    if not in_range:
+        return None
+    words = set(frame_id.lower().replace("/", "_").replace("-", "_").split("_")) | {frame_id.lower().strip("/")}
+    if words & set(GEO_FRAME_WORDS):
+        return f"frame id {frame_id!r} names geographic coordinates"
+    span = float(max(np.ptp(x), np.ptp(y)))
+    centre = float(max(abs(np.median(x)), abs(np.median(y))))
+    if centre >= 0.1 and span < 1e-3 and centre > 1e3 * max(span, 1e-12):
+        return (f"values sit at ({np.median(x):.6f}, {np.median(y):.6f}) and move at most {span:.2g} "
+                "(as metres a boat would stand still to the micrometre; as degrees that is "
+                f"{span * 111e3:.3g} m of motion)")
+    if centre >= 1.0 and span < 0.05 and centre > 1e3 * span:
+        return (f"values sit at ({np.median(x):.5f}, {np.median(y):.5f}) within ±{span:.2g}: "
+                "latitude/longitude in degrees")
+    return None
+
+
+def windowed_velocity(t_s: np.ndarray, x: np.ndarray, y: np.ndarray,
+                      window_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Inertial velocity (vx, vy) from the displacement over ±``window_s`` (robust to position noise)."""
+    t = np.asarray(t_s, float)
+    n = len(t)
+    if n < 3:
+        return np.full(n, np.nan), np.full(n, np.nan)
+    lo = np.clip(np.searchsorted(t, t - window_s, side="left"), 0, n - 1)
+    hi = np.clip(np.searchsorted(t, t + window_s, side="right") - 1, 0, n - 1)
+    dt = t[hi] - t[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        vx = np.where(dt > 0, (np.asarray(x, float)[hi] - np.asarray(x, float)[lo]) / dt, np.nan)
+        vy = np.where(dt > 0, (np.asarray(y, float)[hi] - np.asarray(y, float)[lo]) / dt, np.nan)
+    return vx, vy
+
+
+def pose_moves(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, limits: Limits = Limits()) -> bool:
+    """Whether the pose travels: at least 0.5 m of extent and moving speed for a tenth of the run."""
+    ok = _finite(x, y)
+    if ok.sum() < 3:
+        return False
+    x, y, t = np.asarray(x, float)[ok], np.asarray(y, float)[ok], np.asarray(t_s, float)[ok]
+    if max(np.ptp(x), np.ptp(y)) < 0.5:
+        return False
+    vx, vy = windowed_velocity(t, x, y, limits.window_s)
+    speed = np.hypot(vx, vy)
+    return bool(np.mean(speed[np.isfinite(speed)] > limits.moving_mps) >= 0.1)
+
+
+def twist_unusable(u: np.ndarray, v: np.ndarray, r: np.ndarray) -> str | None:
+    """Why a twist cannot be the boat's velocity (all NaN, all zero, constant), or ``None``.
+
+    Call it only when the pose moves: a boat at rest has a zero twist.
+    """
+    cols = {"u": np.asarray(u, float), "v": np.asarray(v, float), "r": np.asarray(r, float)}
+    n = len(cols["u"])
+    if n == 0:
+        return None
+    finite = _finite(*cols.values())
+    if finite.mean() < 0.5:
+        return f"{100 * (1 - finite.mean()):.0f} % of its samples are NaN/Inf"
+    vals = {k: c[finite] for k, c in cols.items()}
+    if all(np.all(c == 0) for c in vals.values()):
+        return "it is exactly zero in every message"
+    if all(np.ptp(c) <= 1e-9 for c in vals.values()):
+        return f"it is constant (u, v, r = {vals['u'][0]:g}, {vals['v'][0]:g}, {vals['r'][0]:g}) in every message"
+    return None
+
+
+def heading_offset(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
+                   limits: Limits = Limits()) -> tuple[float, str] | None:
+    """A heading that disagrees with the course over ground while moving: (offset [rad], why) or ``None``.
+
+    The course is the direction of the displacement over ±``window_s``; the
+    offset is the circular mean of course − heading over the moving samples.
+    A consistent offset near ±90° or 180° is a convention mix-up (yaw measured
+    from north in an ENU message, a sensor mounted rotated, a reversed body
+    axis); course + heading being constant instead means the heading turns the
+    other way round (a clockwise compass heading read as a counter-clockwise yaw).
+    """
+    t, x, y, psi = (np.asarray(a, float) for a in (t_s, x, y, psi))
+    vx, vy = windowed_velocity(t, x, y, limits.window_s)
+    speed = np.hypot(vx, vy)
+    moving = np.isfinite(speed) & (speed > limits.moving_mps) & np.isfinite(psi)
+    if moving.sum() < 10 or moving.mean() < 0.1:
+        return None
+    course = np.arctan2(vy[moving], vx[moving])  # internal frame: x north, y east -> clockwise from north
+    diff = np.exp(1j * (course - psi[moving]))
+    mean = diff.mean()
+    offset, consistency = float(np.angle(mean)), float(abs(mean))
+    deg = np.degrees(offset)
+    if consistency >= 0.8 and abs(deg) >= 60.0:
+        snapped = int(90 * round(deg / 90.0)) or 180
+        snapped = 180 if abs(snapped) == 180 else snapped
+        if snapped == 180:
+            why = ("the heading points opposite to the course over ground while moving: a body x axis "
+                   "reversed (sensor mounted backwards) or the yaw of the wrong frame")
+        else:
+            side = "behind" if snapped > 0 else "ahead of"
+            why = (f"the heading is {abs(snapped)}° {side} the course over ground while moving: the yaw looks "
+                   "measured from north instead of east (a NED/compass heading in an ENU message) or the "
+                   "sensor is mounted rotated by 90°")
+        return offset, f"{why} (mean course − heading {deg:+.0f}°, consistency {consistency:.2f})"
+    mirror = abs(np.exp(1j * (course + psi[moving])).mean())
+    spread = float(np.ptp(np.unwrap(course)))
+    if consistency < 0.5 and mirror >= 0.8 and spread > np.radians(45):
+        return float("nan"), ("the heading turns the other way round than the course over ground: a clockwise "
+                              "(NED/compass) heading read as a counter-clockwise ENU yaw, or the reverse")
+    return None
+
+
+def implausible_motion(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, u: np.ndarray | None = None,
+                       r: np.ndarray | None = None, limits: Limits = Limits()) -> list[str]:
+    """Reasons why the motion is beyond a surface vessel's (sustained, 90th percentile), possibly none."""
+    t = np.asarray(t_s, float)
+    out: list[str] = []
+    vx, vy = windowed_velocity(t, x, y, limits.window_s)
+    speed = np.hypot(vx, vy)
+    speed = speed[np.isfinite(speed)]
+    if len(speed) >= 5:
+        p90 = float(np.percentile(speed, 90))
+        if p90 > limits.speed_mps:
+            out.append(f"speed over ground {p90:.3g} m/s (90th percentile) is beyond a surface vessel's "
+                       f"{limits.speed_mps:g} m/s: positions in another unit (mm, cm) or frame")
+        ax, ay = windowed_velocity(t, vx, vy, limits.window_s) if len(vx) >= 3 else (vx, vy)
+        acc = np.hypot(ax, ay)
+        acc = acc[np.isfinite(acc)]
+        if len(acc) >= 5 and float(np.percentile(acc, 90)) > limits.accel_mps2 and p90 <= limits.speed_mps:
+            out.append(f"acceleration {np.percentile(acc, 90):.3g} m/s² (90th percentile) is beyond a surface "
+                       f"vessel's {limits.accel_mps2:g} m/s²: jumping positions or a wrong time base")
+    for name, arr, lim, unit in (("surge u", u, limits.speed_mps, "m/s"), ("yaw rate r", r, limits.yaw_rate_rps,
+                                                                          "rad/s")):
+        if arr is None:
+            continue
+        a = np.abs(np.asarray(arr, float))
+        a = a[np.isfinite(a)]
+        if len(a) >= 5 and float(np.percentile(a, 90)) > lim:
+            hint = "degrees read as radians?" if name.startswith("yaw") else "another unit or frame?"
+            out.append(f"{name} {np.percentile(a, 90):.3g} {unit} (90th percentile) is beyond a surface vessel's "
+                       f"{lim:g} {unit} ({hint})")
+    return out
