@@ -97,7 +97,7 @@ def test_import_with_ned_mapping_file(tmp_path, capsys):
     msgs = [(int(s), mk.odometry(int(s), 1.0 + k, 2.0, 0.5, 0.3, 0.1, -0.2)) for k, s in enumerate(stamps)]
     bag = write_bag(tmp_path / "ned", ts, [("/boat/nav", "nav_msgs/msg/Odometry", msgs)], False)
     mapping = tmp_path / "boat.toml"
-    mapping.write_text('frame = "ned"\n\n[odom]\ntopic = "/boat/nav"\n')
+    mapping.write_text('frame = "ned"\n\n[odom]\ntopic = "/boat/nav"\nvelocity = "twist"\n')  # keep the twist, at odds with the pose
     cli_json(capsys, "import", str(bag), "--out", str(tmp_path / "o"), "--mapping", str(mapping), "--json")
     al = pd.read_parquet(tmp_path / "o" / "aligned.parquet")
     np.testing.assert_allclose(al[["y", "psi", "u", "v", "r"]].iloc[0], [2.0, 0.5, 0.3, 0.1, -0.2], atol=1e-12)

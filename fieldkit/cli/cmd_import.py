@@ -29,6 +29,7 @@ def import_(
 ) -> None:
     """Import a recording into aligned tables (internal frame) with a data-quality audit."""
     from fieldkit.cli.common import print_json, topic_mapping
+    from fieldkit.io.state import state_source_lines
     from fieldkit.errors import ConfigError
     from fieldkit.io.export import export_tables
     from fieldkit.io.open import open_recording
@@ -38,6 +39,8 @@ def import_(
     roles = topic_mapping(mapping, odom=odom, pose=pose, twist=twist, thrust=thrust, reference=reference, imu=imu)
     rec = open_recording(paths, roles)
     for line in rec.meta.get("mapping_description", ()):  # the roles used (guessed or mapped) and notes
+        print(f"fieldkit: {line}", file=sys.stderr)
+    for line in state_source_lines(rec.meta.get("state_sources", {})):
         print(f"fieldkit: {line}", file=sys.stderr)
     summary = export_tables(rec, out, rate, max_gap)
     if json_out:

@@ -85,7 +85,7 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
             files.append(f"{role}.parquet")
     findings = tuple(f.to_dict() for f in rec.findings)
     audit = {k: rec.meta.get(k) for k in ("format", "paths", "t0_ns", "duration_s", "message_count", "mapping",
-                                          "mapping_notes", "time_sources", "topics")}
+                                          "mapping_notes", "time_sources", "state_sources", "topics")}
     audit["findings"] = list(findings)
     (out_dir / "audit.json").write_text(json.dumps(_json_safe(audit), indent=2) + "\n", encoding="utf-8")
     files.append("audit.json")

@@ -50,7 +50,7 @@ __all__ = ["ROLES", "RoleSpec", "TopicMapping", "load_mapping", "guess_mapping",
 
 ROLES: tuple[str, ...] = ("odom", "pose", "twist", "gps", "heading", "thrust", "reference", "imu",
                           "disturbance", "current", "controller")
-POSITIONS = ("metric", "geodetic")
+POSITIONS = ("auto", "metric", "geodetic")
 VELOCITIES = ("auto", "twist", "pose")
 FRAMES = ("enu", "ned")
 TIME_SOURCES = ("header", "log")
@@ -155,9 +155,10 @@ class RoleSpec:
         scale, offset: For ``thrust``: ``f = scale * value + offset`` per channel.
         pwm: For ``thrust``: per-channel PWM -> force tables (interpolated
             linearly, clamped at the ends), or ``None``.
-        position: For ``odom``/``pose``/``reference``: ``"metric"`` (metres) or
+        position: For ``odom``/``pose``/``reference``: ``"metric"`` (metres),
             ``"geodetic"`` (x = longitude, y = latitude in degrees for ENU, the
-            reverse for NED; converted to the local plane at the first fix).
+            reverse for NED; converted to the local plane at the first fix) or
+            ``"auto"`` (geodetic when the values look like degrees, with a finding).
         velocity: For the state role (and ``twist``): where u, v, r come from —
             ``"auto"`` (the twist, unless it is zero/constant/NaN while the pose
             moves, then the pose), ``"twist"`` (always the twist) or ``"pose"``
@@ -179,7 +180,7 @@ class RoleSpec:
     scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
     offset: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     pwm: tuple[tuple[tuple[float, float], ...], ...] | None = None
-    position: str = "metric"
+    position: str = "auto"
     velocity: str = "auto"
     yaw_offset_deg: float = 0.0
     unit: str = "deg"

@@ -22,11 +22,12 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.align import default_max_gap, resample
 from fieldkit.io.audit import audit_counts, audit_topic
+from fieldkit.io.guess import Assessment, state_candidates
 from fieldkit.io.mapping import TopicMapping, guess_mapping, load_mapping
 from fieldkit.io.recording import STATE_COLUMNS, Finding, Recording
-from fieldkit.io.roles import Signal, extract_signal, world_to_body
+from fieldkit.io.roles import Signal, extract_signal
+from fieldkit.io.state import assess_topic, build_state, settle_position
 
 __all__ = ["open_recording", "resolve_mapping"]
 
@@ -44,15 +45,19 @@ def _as_mapping(mapping: TopicMapping | Mapping[str, Any] | str | Path | None) -
 
 
 def resolve_mapping(source: Any, mapping: TopicMapping | Mapping[str, Any] | str | Path | None = None,
-                    guess: bool = True) -> TopicMapping:
-    """The mapping used for ``source`` (a RawSource): given roles, guesses for the rest, types filled in."""
+                    guess: bool = True, assessed: Mapping[str, Assessment] | None = None) -> TopicMapping:
+    """The mapping used for ``source`` (a RawSource): given roles, guesses for the rest, types filled in.
+
+    ``assessed`` (topic -> what its data says) lets the guess rank state
+    candidates by plausibility (see :func:`fieldkit.io.guess.guess_mapping`).
+    """
     base = _as_mapping(mapping)
     types = {c.topic: c.msgtype for c in source.channels}
     missing = sorted({s.topic for s in base.roles.values() if s.topic not in types})
     if missing:
         have = ", ".join(sorted(types)) or "none"
         raise RecordingError(f"mapped topic(s) {', '.join(missing)} not in the recording (it has: {have})")
-    resolved = guess_mapping(source.channels, base) if guess else base
+    resolved = guess_mapping(source.channels, base, assessed) if guess else base
     return resolved.with_types(types)
 
 
@@ -74,60 +79,15 @@ def _reconcile_clocks(signals: dict[str, Signal], log_times: Mapping[str, np.nda
             for r, s in signals.items()}
 
 
-def _derive_velocity(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray) -> dict[str, np.ndarray]:
-    """Body velocities and yaw rate by central differences of the pose (for sources without a twist)."""
-    if len(t_s) < 3:
-        nan = np.full(len(t_s), np.nan)
-        return {"u": nan, "v": nan.copy(), "r": nan.copy()}
-    vn, ve = np.gradient(x, t_s), np.gradient(y, t_s)
-    u, v = world_to_body(vn, ve, psi)
-    return {"u": u, "v": v, "r": np.gradient(np.unwrap(psi), t_s)}
-
-
 def _frame(sig: Signal, t0_ns: int, columns: Sequence[str] | None = None) -> pd.DataFrame:
     cols = {k: v for k, v in sig.columns.items() if columns is None or k in columns}
     return pd.DataFrame(cols, index=pd.Index((sig.t_ns - t0_ns) * 1e-9, name="t_s"))
 
 
-def _state(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
-           twist_mapped: bool = False) -> pd.DataFrame | None:
-    base = next((signals[r] for r in ("odom", "pose", "gps") if r in signals), None)
-    if base is None:
-        return None
-    t = (base.t_ns - t0_ns) * 1e-9
-    cols = {k: np.asarray(v, float) for k, v in base.columns.items() if k in STATE_COLUMNS}
-    if base.role == "gps":
-        imu = signals.get("imu")
-        if imu is not None and "psi" in imu.columns:
-            t_imu = (imu.t_ns - t0_ns) * 1e-9
-            cols["psi"], _ = resample(t_imu, imu.columns["psi"], t, default_max_gap(t_imu), angle=True)
-            findings.append(Finding("info", "state-from-gps", base.topic,
-                                    f"position from GPS, heading from the IMU orientation ({imu.topic})"))
-        else:
-            cols["psi"] = np.full(len(t), np.nan)
-            findings.append(Finding("warning", "state-from-gps", base.topic,
-                                    "position from GPS; no IMU orientation, so the heading is unknown (NaN)"))
-    twist = signals.get("twist")
-    if twist is not None and (base.role != "odom" or twist_mapped):  # a mapped twist overrides the odometry's
-        t_tw = (twist.t_ns - t0_ns) * 1e-9
-        gap = default_max_gap(t_tw)
-        got = {k: resample(t_tw, np.asarray(v, float), t, gap)[0] for k, v in twist.columns.items()}
-        if "vn" in got:
-            got["u"], got["v"] = world_to_body(got.pop("vn"), got.pop("ve"), cols["psi"])
-        cols.update(got)
-    if not all(k in cols for k in ("u", "v", "r")):
-        derived = _derive_velocity(t, cols["x"], cols["y"], cols["psi"])
-        lacking = [k for k in ("u", "v", "r") if k not in cols]
-        cols.update({k: derived[k] for k in lacking})
-        findings.append(Finding("info", "derived-velocity", base.topic,
-                                f"{', '.join(lacking)} derived by differentiating the pose (no twist mapped)"))
-    return pd.DataFrame({k: cols[k] for k in STATE_COLUMNS}, index=pd.Index(t, name="t_s"))
-
-
 def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
-            twist_mapped: bool) -> dict[str, pd.DataFrame]:
+            used: TopicMapping) -> tuple[dict[str, pd.DataFrame], dict[str, str]]:
     tables: dict[str, pd.DataFrame] = {}
-    state = _state(signals, t0_ns, findings, twist_mapped)
+    state, sources = build_state(signals, used, t0_ns, findings)
     if state is not None:
         tables["state"] = state
     if "reference" in signals:
@@ -139,7 +99,7 @@ def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
     if dist:
         merged = dist[0] if len(dist) == 1 else dist[0].join(dist[1], how="outer")
         tables["disturbance"] = merged
-    return tables
+    return tables, sources
 
 
 def _why_no_state(used: TopicMapping, raw: Mapping[str, Any], decoded: Mapping[str, Any],
@@ -197,26 +157,51 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
     from fieldkit.io.readers.raw import open_raw
 
     source = open_raw(paths)
-    used = resolve_mapping(source, mapping, guess)
+    base = _as_mapping(mapping)
+    used = resolve_mapping(source, base, guess)
     findings: list[Finding] = list(source.findings)
-    raw = source.read(used.topics()) if used.roles else {}
+    state_guessed = guess and not any(r in base.roles for r in ("odom", "pose", "gps"))
+    cands = [c[0] for c in state_candidates(source.channels) if c[2] > 0] if state_guessed else []
+    wanted = tuple(dict.fromkeys(used.topics() + tuple(cands)))
+    raw = source.read(wanted) if wanted else {}
     for rt in raw.values():
         findings.extend(getattr(rt, "findings", ()))  # damage met while reading the bytes (salvage)
     decoded: dict[str, Any] = {}
-    signals: dict[str, Signal] = {}
-    for role, spec in used.roles.items():
-        if spec.topic not in decoded:
+
+    def decode(topic: str, role: str) -> Any:
+        if topic not in decoded:
             try:
-                got = decode_valid(raw[spec.topic])  # damaged messages are skipped, with a finding
-                decoded[spec.topic] = got.columns
-                raw[spec.topic] = got.raw  # log times of the decoded messages only
+                got = decode_valid(raw[topic])  # damaged messages are skipped, with a finding
+                decoded[topic] = got.columns
+                raw[topic] = got.raw  # log times of the decoded messages only
                 findings.extend(got.findings)
             except DecodeError as err:
-                decoded[spec.topic] = None
-                findings.append(Finding("error", "decode-failed", spec.topic, f"{err}; role {role} skipped"))
-        cols = decoded[spec.topic]
+                decoded[topic] = None
+                findings.append(Finding("error", "decode-failed", topic, f"{err}; role {role} skipped"))
+        return decoded[topic]
+
+    assessed: dict[str, Assessment] = {}
+    if cands:  # rank the state candidates by what their data says (a metric pose beats degrees)
+        types = {c.topic: c.msgtype for c in source.channels}
+        for topic in cands:
+            cols = decode(topic, "state")
+            if cols is not None and len(raw[topic]):
+                role = "odom" if types[topic] == "nav_msgs/msg/Odometry" else "pose"
+                spec = replace(base.with_role(role, topic).roles[role], msgtype=types[topic])
+                assessed[topic] = assess_topic(cols, raw[topic].log_time_ns, spec)
+        if any(a.geodetic or a.twist for a in assessed.values()):
+            used = resolve_mapping(source, base, guess, assessed)
+            more = [t for t in used.topics() if t not in raw]
+            if more:
+                raw.update(source.read(more))
+    signals: dict[str, Signal] = {}
+    for role, spec in used.roles.items():
+        cols = decode(spec.topic, role)
         if cols is None or len(raw[spec.topic]) == 0:
             continue
+        if role in ("odom", "pose", "reference") and spec.position != "geodetic":
+            known = assessed.get(spec.topic) or assess_topic(cols, raw[spec.topic].log_time_ns, spec)
+            spec = settle_position(spec, known, findings)
         try:
             sig = extract_signal(cols, raw[spec.topic].log_time_ns, spec)
         except RecordingError as err:
@@ -226,12 +211,15 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
             continue
         signals[role] = sig
         findings.extend(sig.findings)
+        if spec is not used.roles[role]:
+            used = used.with_role(role, spec)
     signals = _reconcile_clocks(signals, {t: r.log_time_ns for t, r in raw.items()}, findings)
 
     stats = []
     for topic, rt in raw.items():
         cols = decoded.get(topic) or {}
-        st, fs = audit_topic(topic, rt.channel.msgtype, rt.log_time_ns, cols.get("header.stamp"), cols)
+        st, fs = audit_topic(topic, rt.channel.msgtype, rt.log_time_ns, cols.get("header.stamp", cols.get("timestamp")),
+                             cols)
         stats.append(st)
         findings.extend(fs)
     unread = [c for c in source.channels if c.topic not in raw]
@@ -241,8 +229,7 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
 
     starts = [int(s.t_ns.min()) for s in signals.values() if len(s.t_ns)]
     t0_ns = min(starts) if starts else int(source.start_ns)
-    twist_spec = used.get("twist")
-    tables = _tables(signals, t0_ns, findings, twist_spec is not None and not twist_spec.guessed)
+    tables, velocity_source = _tables(signals, t0_ns, findings, used)
     if "state" not in tables:
         findings.append(Finding("error", "no-state", None, "no state could be built: " + (
             "; ".join(n.split(": ", 1)[1] for n in used.notes if n.startswith("state: "))
@@ -250,7 +237,9 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
     meta = {"source": "import", "format": source.format, "paths": [str(p) for p in source.paths],
             "t0_ns": t0_ns, "duration_s": source.duration_s, "message_count": source.message_count,
             "mapping": {r: {"topic": s.topic, "msgtype": s.msgtype, "frame": s.frame, "time": s.time,
-                            "guessed": s.guessed} for r, s in used.roles.items()},
+                            "guessed": s.guessed, **({"position": s.position} if s.position != "auto" else {})}
+                        for r, s in used.roles.items()},
+            "state_sources": velocity_source,
             "mapping_notes": list(used.notes), "mapping_description": used.describe(),
             "time_sources": {r: s.time_source for r, s in signals.items()},
             "topics": [s.to_dict() for s in stats]}

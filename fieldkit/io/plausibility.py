@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Limits", "looks_geodetic", "pose_moves", "twist_unusable", "heading_offset", "implausible_motion",
-           "windowed_velocity", "GEO_FRAME_WORDS"]
+           "windowed_velocity", "median_speed", "GEO_FRAME_WORDS"]
 
 #: Frame ids that say "these are geographic coordinates".
 GEO_FRAME_WORDS: tuple[str, ...] = ("wgs84", "wgs_84", "geo", "geodetic", "latlon", "lat_lon", "lla", "gps",
@@ -99,6 +99,14 @@ def windowed_velocity(t_s: np.ndarray, x: np.ndarray, y: np.ndarray,
     return vx, vy
 
 
+def median_speed(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float = 1.0) -> float:
+    """Median speed over ground [m/s] (NaN without enough data)."""
+    vx, vy = windowed_velocity(t_s, x, y, window_s)
+    speed = np.hypot(vx, vy)
+    speed = speed[np.isfinite(speed)]
+    return float(np.median(speed)) if len(speed) else float("nan")
+
+
 def pose_moves(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, limits: Limits = Limits()) -> bool:
     """Whether the pose travels: at least 0.5 m of extent and moving speed for a tenth of the run."""
     ok = _finite(x, y)
@@ -112,10 +120,12 @@ def pose_moves(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, limits: Limits = L
     return bool(np.mean(speed[np.isfinite(speed)] > limits.moving_mps) >= 0.1)
 
 
-def twist_unusable(u: np.ndarray, v: np.ndarray, r: np.ndarray) -> str | None:
+def twist_unusable(u: np.ndarray, v: np.ndarray, r: np.ndarray, pose_speed: float | None = None) -> str | None:
     """Why a twist cannot be the boat's velocity (all NaN, all zero, constant), or ``None``.
 
-    Call it only when the pose moves: a boat at rest has a zero twist.
+    Call it only when the pose moves: a boat at rest has a zero twist. A
+    constant twist counts only when it disagrees with ``pose_speed`` (the
+    median speed over ground, when given): a simulated steady run may hold one.
     """
     cols = {"u": np.asarray(u, float), "v": np.asarray(v, float), "r": np.asarray(r, float)}
     n = len(cols["u"])
@@ -128,6 +138,9 @@ def twist_unusable(u: np.ndarray, v: np.ndarray, r: np.ndarray) -> str | None:
     if all(np.all(c == 0) for c in vals.values()):
         return "it is exactly zero in every message"
     if all(np.ptp(c) <= 1e-9 for c in vals.values()):
+        speed = float(np.hypot(vals["u"][0], vals["v"][0]))
+        if pose_speed is not None and abs(speed - pose_speed) <= max(0.05, 0.3 * pose_speed):
+            return None
         return f"it is constant (u, v, r = {vals['u'][0]:g}, {vals['v'][0]:g}, {vals['r'][0]:g}) in every message"
     return None
 

@@ -42,7 +42,7 @@ class Signal:
 def topic_times(cols: Columns, log_ns: np.ndarray, spec: RoleSpec) -> tuple[np.ndarray, str, list[Finding]]:
     """Sample times of a topic: the header stamp, or the log time when asked or when stamps are missing."""
     log_ns = np.asarray(log_ns, dtype=np.int64)
-    stamp = cols.get("header.stamp")
+    stamp = cols.get("header.stamp", cols.get("timestamp"))  # ROS header, or a Foxglove schema's timestamp
     if spec.time == "log":
         return log_ns, "log", []
     if stamp is None:
@@ -60,8 +60,35 @@ def topic_times(cols: Columns, log_ns: np.ndarray, spec: RoleSpec) -> tuple[np.n
     return stamp, "header", []
 
 
+def _element_path(cols: Columns, path: str) -> np.ndarray | None:
+    """``poses.0.position.x``: a field of element 0 of an array-of-messages column (``poses``), NaN where empty."""
+    parts = path.split(".")
+    for k, part in enumerate(parts):
+        if part.isdigit() and ".".join(parts[:k]) in cols:
+            seq, i, rest = cols[".".join(parts[:k])], int(part), parts[k + 1:]
+            out = np.full(len(seq), np.nan)
+            for row, items in enumerate(seq):
+                if items is None or len(items) <= i:
+                    continue
+                v: object = items[i]
+                for j in range(len(rest)):  # flattened dicts (dotted keys) or nested ones (JSON)
+                    if isinstance(v, dict) and ".".join(rest[j:]) in v:
+                        v = v[".".join(rest[j:])]
+                        break
+                    v = v.get(rest[j]) if isinstance(v, dict) else None
+                try:
+                    out[row] = float(v)  # type: ignore[arg-type]
+                except (TypeError, ValueError):
+                    pass
+            return out
+    return None
+
+
 def _col(cols: Columns, path: str, spec: RoleSpec) -> np.ndarray:
     if path not in cols:
+        got = _element_path(cols, path)
+        if got is not None:
+            return got
         near = sorted(c for c in cols if c.split(".")[0] == path.split(".")[0]) or sorted(cols)
         shown = ", ".join(near[:8]) + (" ..." if len(near) > 8 else "")
         raise RecordingError(f"[{spec.role}] topic {spec.topic} ({spec.msgtype or 'unknown type'}) has no field "
@@ -78,10 +105,14 @@ def _float(cols: Columns, path: str, spec: RoleSpec) -> np.ndarray:
 
 def _yaw(cols: Columns, path: str, spec: RoleSpec) -> np.ndarray:
     """Yaw of a quaternion field (``path.x/y/z/w``) or of a scalar angle field [rad]."""
-    if f"{path}.w" in cols:
-        q = [np.asarray(cols[f"{path}.{k}"], float) for k in "xyzw"]
+    if f"{path}.w" in cols or _element_path(cols, f"{path}.w") is not None:
+        q = [_float(cols, f"{path}.{k}", spec) for k in "xyzw"]
         return yaw_from_quaternion(*q)
     return _float(cols, path, spec)
+
+
+def _offset(psi: np.ndarray, spec: RoleSpec) -> np.ndarray:
+    return wrap_angle(psi + np.radians(spec.yaw_offset_deg)) if spec.yaw_offset_deg else psi
 
 
 def _paths(spec: RoleSpec, names: tuple[str, ...]) -> dict[str, str]:
@@ -96,9 +127,27 @@ def _paths(spec: RoleSpec, names: tuple[str, ...]) -> dict[str, str]:
 def _pose(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
     p = _paths(spec, ("x", "y", "yaw"))
     xm, ym, yaw = _float(cols, p["x"], spec), _float(cols, p["y"], spec), _yaw(cols, p["yaw"], spec)
+    if spec.position == "geodetic":  # "auto" is settled by the importer before extraction
+        return _geodetic_pose(xm, ym, yaw, spec)
     if spec.frame == "enu":
-        return {"x": ym, "y": xm, "psi": wrap_angle(np.pi / 2 - yaw)}
-    return {"x": xm, "y": ym, "psi": wrap_angle(yaw)}
+        return {"x": ym, "y": xm, "psi": _offset(wrap_angle(np.pi / 2 - yaw), spec)}
+    return {"x": xm, "y": ym, "psi": _offset(wrap_angle(yaw), spec)}
+
+
+def _geodetic_pose(xm: np.ndarray, ym: np.ndarray, yaw: np.ndarray, spec: RoleSpec) -> dict[str, np.ndarray]:
+    """A pose whose position holds degrees: ENU x = longitude, y = latitude (NED the reverse) -> local plane."""
+    from fieldkit.io.geodesy import first_valid_origin, geodetic_to_local
+
+    lat, lon = (ym, xm) if spec.frame == "enu" else (xm, ym)
+    if np.nanmax(np.abs(lat), initial=0.0) > 90.0 >= np.nanmax(np.abs(lon), initial=0.0):
+        lat, lon = lon, lat  # the larger one can only be the longitude
+    try:
+        lat0, lon0 = first_valid_origin(lat, lon)
+        north, east = geodetic_to_local(lat, lon, lat0, lon0)
+    except RecordingError as err:
+        raise RecordingError(f"[{spec.role}] {spec.topic} (position = 'geodetic'): {err}") from None
+    psi = wrap_angle(np.pi / 2 - yaw) if spec.frame == "enu" else wrap_angle(yaw)
+    return {"x": north, "y": east, "psi": _offset(psi, spec)}
 
 
 def _body_twist(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
@@ -147,13 +196,28 @@ def _gps(cols: Columns, spec: RoleSpec) -> tuple[dict[str, np.ndarray], list[Fin
         ok &= ~nofix
     if not np.any(ok):
         raise RecordingError(f"[gps] topic {spec.topic} has no valid fix")
+    from fieldkit.io.geodesy import geodetic_to_local
+
     first = int(np.argmax(ok))
-    north, east = local_plane(lat, lon, float(lat[first]), float(lon[first]))
+    north, east = geodetic_to_local(np.where(ok, lat, np.nan), np.where(ok, lon, np.nan), float(lat[first]),
+                                    float(lon[first]))
     north[~ok] = np.nan
     east[~ok] = np.nan
     findings.append(Finding("info", "gps-origin", spec.topic,
                             f"local plane origin at lat {lat[first]:.7f}, lon {lon[first]:.7f} (first fix)"))
     return {"x": north, "y": east, "lat": lat, "lon": lon}, findings
+
+
+def _heading(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
+    """A heading source: a scalar angle (compass degrees clockwise from north by default) or a quaternion."""
+    p = _paths(spec, ("yaw",))
+    path = p["yaw"]
+    quat = f"{path}.w" in cols
+    a = _yaw(cols, path, spec)
+    if not quat and spec.unit == "deg":
+        a = np.radians(a)
+    psi = wrap_angle(np.pi / 2 - a) if spec.frame == "enu" else wrap_angle(a)
+    return {"psi": _offset(psi, spec)}
 
 
 def _array(cols: Columns, spec: RoleSpec) -> np.ndarray:
@@ -202,7 +266,7 @@ def _imu(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
         if np.any(norm > 0.5):  # an all-zero quaternion means "no orientation" (REP-145)
             yaw = yaw_from_quaternion(*q.T)
             psi = wrap_angle(np.pi / 2 - yaw) if spec.frame == "enu" else wrap_angle(yaw)
-            out["psi"] = np.where(norm > 0.5, psi, np.nan)
+            out["psi"] = np.where(norm > 0.5, _offset(psi, spec), np.nan)
     return out
 
 
@@ -242,7 +306,7 @@ def extract_signal(cols: Columns, log_ns: np.ndarray, spec: RoleSpec) -> Signal:
 
     ``odom``/``reference`` give x, y, psi (+ u, v, r when present), ``pose``
     x, y, psi, ``twist`` u, v, r (body) or vn, ve, r (world), ``gps`` x, y
-    (local plane), lat, lon, ``thrust`` f1..f4, ``imu`` wz, ax, ay (+ psi),
+    (local plane), lat, lon, ``heading`` psi, ``thrust`` f1..f4, ``imu`` wz, ax, ay (+ psi),
     ``disturbance`` X, Y, N, ``current`` uc, vc, ``controller`` solve_ms,
     status, controller.
     """
@@ -260,6 +324,8 @@ def extract_signal(cols: Columns, log_ns: np.ndarray, spec: RoleSpec) -> Signal:
         out = _body_twist(cols, spec) if spec.velocity_frame == "body" else _world_twist(cols, spec)
     elif role == "gps":
         out, extra = _gps(cols, spec)
+    elif role == "heading":
+        out = _heading(cols, spec)
     elif role == "thrust":
         out, extra = _thrust(cols, spec)
     elif role == "imu":
