@@ -122,3 +122,103 @@ def _merged(streams: Sequence[Stream]) -> list[tuple[int, str, str, Any]]:
     rows = [(t, topic, msgtype, msg) for topic, msgtype, msgs in streams for t, msg in msgs]
     rows.sort(key=lambda r: r[0])
     return rows
+
+
+# -- plausibility traps (issue 11): one boat, written the ways other labs' nodes get it wrong -------------
+FORMATS = ("ros1", "rosbag2-mcap", "rosbag2-sqlite3", "mcap")
+GEO_ORIGIN = (48.1994, -3.0157)  # lat, lon [deg]
+
+
+def boat_truth(n: int = 300, rate: float = 10.0, u: float = 1.0, psi0: float = 0.3, omega: float = 0.05):
+    """A boat turning slowly at constant surge, internal frame: (t_s, x, y, psi, u, r)."""
+    t = np.arange(n) / rate
+    psi = psi0 + omega * t
+    x = u / omega * (np.sin(psi) - np.sin(psi0))
+    y = u / omega * (np.cos(psi0) - np.cos(psi))
+    return t, x, y, psi, np.full(n, u), np.full(n, omega)
+
+
+def _header(store: Any, t_ns: int, frame: str) -> Any:
+    T = store.types
+    stamp = T["builtin_interfaces/msg/Time"](t_ns // 10**9, t_ns % 10**9)
+    ros1 = "seq" in dict(store.fielddefs["std_msgs/msg/Header"][1])
+    return T["std_msgs/msg/Header"](0, stamp, frame) if ros1 else T["std_msgs/msg/Header"](stamp, frame)
+
+
+def enu_odometry(store: Any, t_ns: int, x_enu: float, y_enu: float, yaw_enu: float, u: float, v_flu: float,
+                 r_flu: float, frame: str = "map") -> Any:
+    """A nav_msgs/Odometry as a ROS node writes it (position ENU, twist FLU)."""
+    T = store.types
+    vec = T["geometry_msgs/msg/Vector3"]
+    pose = T["geometry_msgs/msg/Pose"](T["geometry_msgs/msg/Point"](float(x_enu), float(y_enu), 0.0),
+                                       T["geometry_msgs/msg/Quaternion"](0.0, 0.0, float(np.sin(yaw_enu / 2)),
+                                                                         float(np.cos(yaw_enu / 2))))
+    twist = T["geometry_msgs/msg/Twist"](vec(float(u), float(v_flu), 0.0), vec(0.0, 0.0, float(r_flu)))
+    return T["nav_msgs/msg/Odometry"](_header(store, t_ns, frame), "base_link",
+                                      T["geometry_msgs/msg/PoseWithCovariance"](pose, np.zeros(36)),
+                                      T["geometry_msgs/msg/TwistWithCovariance"](twist, np.zeros(36)))
+
+
+def odom_of_truth(store: Any, topic: str, t0: int, truth, *, geodetic: bool = False, zero_twist: bool = False,
+                  yaw_offset: float = 0.0, frame: str = "map") -> Stream:
+    """The truth as an Odometry topic: metric ENU, or lon/lat degrees in position (``geodetic``)."""
+    t, x, y, psi, u, r = truth
+    if geodetic:
+        from fieldkit.io.geodesy import local_to_geodetic
+
+        lat, lon = local_to_geodetic(x, y, *GEO_ORIGIN)
+        px, py = lon, lat
+    else:
+        px, py = y, x
+    yaw = np.pi / 2 - psi + yaw_offset
+    k = 0.0 if zero_twist else 1.0
+    msgs = [(t0 + int(round(ti * 1e9)), enu_odometry(store, t0 + int(round(ti * 1e9)), px[i], py[i], yaw[i],
+                                                     k * u[i], 0.0, -k * r[i], frame)) for i, ti in enumerate(t)]
+    return topic, "nav_msgs/msg/Odometry", msgs
+
+
+def tf_bursts(store: Any, t0: int, n: int = 100, per_burst: int = 3, period_ns: int = 10**8) -> Stream:
+    """A /tf topic: bursts of ``per_burst`` TFMessages 50 µs apart, each with 2 transforms, every period."""
+    T = store.types
+    msgs = []
+    for i in range(n):
+        for j in range(per_burst):
+            t = t0 + i * period_ns + j * 50_000
+            tfs = [T["geometry_msgs/msg/TransformStamped"](
+                _header(store, t, "map"), f"link{j}_{k}",
+                T["geometry_msgs/msg/Transform"](T["geometry_msgs/msg/Vector3"](1.0, 0.0, 0.0),
+                                                 T["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.0, 1.0)))
+                for k in range(2)]
+            msgs.append((t, T["tf2_msgs/msg/TFMessage"](tfs)))
+    return "/tf", "tf2_msgs/msg/TFMessage", msgs
+
+
+def rosout_events(store: Any, t0: int, offsets_s: Sequence[float]) -> Stream:
+    """A /rosout log topic with one line at each offset (irregular, as log output is)."""
+    T = store.types
+    ros1 = "rosgraph_msgs/msg/Log" in store.types
+    out = []
+    for i, off in enumerate(offsets_s):
+        t = t0 + int(off * 1e9)
+        if ros1:
+            msg = T["rosgraph_msgs/msg/Log"](_header(store, t, ""), 2, "/node", f"line {i}", "f.py", "fn", 1, [])
+        else:
+            stamp = T["builtin_interfaces/msg/Time"](t // 10**9, t % 10**9)
+            msg = T["rcl_interfaces/msg/Log"](stamp, 20, "node", f"line {i}", "f.py", "fn", 1)
+        out.append((t, msg))
+    return "/rosout", "rosgraph_msgs/msg/Log" if ros1 else "rcl_interfaces/msg/Log", out
+
+
+def write_any(path: Path, fmt: str, make_streams) -> Path:
+    """Write ``make_streams(store)`` as ``fmt`` (one of :data:`FORMATS`); returns the recording's path."""
+    if fmt == "ros1":  # Noetic's store has no tf2_msgs: register it, as a recording's definitions would
+        from bagkit import store as fresh_store
+        from bagkit import write_bag
+
+        store = fresh_store(True, {"tf2_msgs/msg/TFMessage": "geometry_msgs/TransformStamped[] transforms"})
+        return write_bag(path.with_suffix(".bag"), store, make_streams(store), True)
+    store = default_store("cdr")
+    streams = make_streams(store)
+    if fmt == "mcap":
+        return write_mcap(path.with_suffix(".mcap"), streams)
+    return write_rosbag2(path, streams, storage=fmt.split("-")[1])

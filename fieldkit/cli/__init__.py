@@ -10,7 +10,7 @@ import sys
 
 from fieldkit.cli.app import app
 from fieldkit.cli import cmd_simulate  # noqa: F401  (registers commands)
-from fieldkit.cli import cmd_identify, cmd_import, cmd_inspect  # noqa: F401
+from fieldkit.cli import cmd_identify, cmd_import, cmd_inspect, cmd_map  # noqa: F401
 
 __all__ = ["app", "main"]
 

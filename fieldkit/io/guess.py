@@ -183,8 +183,8 @@ def guess_mapping(channels: Iterable[Any], base: TopicMapping | None = None,
 
     def put(role: str, c: Candidate | None, **kw: Any) -> None:
         if c is not None and role not in roles:
-            roles[role] = RoleSpec(role, c.topic, frame=base.frame, time=base.time, msgtype=c.msgtype, guessed=True,
-                                   **kw)
+            kw = {"frame": base.frame, "time": base.time, **kw}
+            roles[role] = RoleSpec(role, c.topic, msgtype=c.msgtype, guessed=True, **kw)
             used.add(c.topic)
 
     put("reference", best("reference"))
@@ -200,7 +200,7 @@ def guess_mapping(channels: Iterable[Any], base: TopicMapping | None = None,
         if c is not None:
             put("twist", c, velocity_frame="world" if _words(c.topic) & _WORLD_WORDS else "body")
     if "gps" in roles and "heading" not in roles:
-        put("heading", best("heading"))
+        put("heading", best("heading"), **({"frame": "ned"} if base.frame == "enu" else {}))  # compass: clockwise
     for role in ("imu", "thrust", "disturbance", "current", "controller"):
         put(role, best(role))
     if "thrust" not in roles:

@@ -102,6 +102,17 @@ def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
     return tables, sources
 
 
+def _spec_meta(s: Any) -> dict[str, Any]:
+    """What ``audit.json`` (and ``fieldkit map``) needs to say about one role: topic, type, and every non-default."""
+    out = {"topic": s.topic, "msgtype": s.msgtype, "frame": s.frame, "time": s.time, "guessed": s.guessed}
+    extra = {"position": s.position != "auto", "velocity": s.velocity != "auto", "yaw_offset_deg": s.yaw_offset_deg,
+             "velocity_frame": s.role == "twist", "fields": bool(s.fields), "unit": s.role == "heading"}
+    out.update({k: (dict(s.fields) if k == "fields" else getattr(s, k)) for k, on in extra.items() if on})
+    if s.role == "thrust" and s.pwm is None:
+        out.update(channels=list(s.channels), scale=list(s.scale), offset=list(s.offset))
+    return out
+
+
 def _why_no_state(used: TopicMapping, raw: Mapping[str, Any], decoded: Mapping[str, Any],
                   findings: Sequence[Finding]) -> str:
     """Why the mapped state topic(s) gave no state: not decodable, no readable message, or a bad field."""
@@ -199,7 +210,7 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
         cols = decode(spec.topic, role)
         if cols is None or len(raw[spec.topic]) == 0:
             continue
-        if role in ("odom", "pose", "reference") and spec.position != "geodetic":
+        if role in ("odom", "pose", "reference") and (spec.position != "geodetic" or spec.guessed):
             known = assessed.get(spec.topic) or assess_topic(cols, raw[spec.topic].log_time_ns, spec)
             spec = settle_position(spec, known, findings)
         try:
@@ -236,9 +247,8 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
             or _why_no_state(used, raw, decoded, findings))))
     meta = {"source": "import", "format": source.format, "paths": [str(p) for p in source.paths],
             "t0_ns": t0_ns, "duration_s": source.duration_s, "message_count": source.message_count,
-            "mapping": {r: {"topic": s.topic, "msgtype": s.msgtype, "frame": s.frame, "time": s.time,
-                            "guessed": s.guessed, **({"position": s.position} if s.position != "auto" else {})}
-                        for r, s in used.roles.items()},
+            "mapping": {r: _spec_meta(s) for r, s in used.roles.items()},
+            "assessed": {t: {"geodetic": a.geodetic, "twist": a.twist} for t, a in assessed.items()},
             "state_sources": velocity_source,
             "mapping_notes": list(used.notes), "mapping_description": used.describe(),
             "time_sources": {r: s.time_source for r, s in signals.items()},

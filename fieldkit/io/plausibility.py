@@ -181,7 +181,7 @@ def heading_offset(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarra
         return offset, f"{why} (mean course − heading {deg:+.0f}°, consistency {consistency:.2f})"
     mirror = abs(np.exp(1j * (course + psi[moving])).mean())
     spread = float(np.ptp(np.unwrap(course)))
-    if consistency < 0.5 and mirror >= 0.8 and spread > np.radians(45):
+    if consistency < 0.8 and mirror >= 0.9 and spread > np.radians(45):
         return float("nan"), ("the heading turns the other way round than the course over ground: a clockwise "
                               "(NED/compass) heading read as a counter-clockwise ENU yaw, or the reverse")
     return None

@@ -71,7 +71,7 @@ def settle_position(spec: RoleSpec, assessment: Assessment | None, findings: lis
                                 f"mapping says position = \"metric\" for [{spec.role}]; likely fix: position = "
                                 "\"geodetic\", or map a metric odometry"))
         return spec
-    if spec.position == "auto":
+    if spec.position == "auto" or spec.guessed:
         findings.append(Finding("warning", "geodetic-position", spec.topic,
                                 f"positions hold latitude/longitude in degrees, not metres ({assessment.geodetic}); "
                                 "converted through the local plane at the first fix (position = \"geodetic\"). "
@@ -174,7 +174,7 @@ def build_state(signals: Mapping[str, Signal], used: TopicMapping, t0_ns: int,
             "no usable twist" if options else "no twist mapped")
         findings.append(Finding("info", "derived-velocity", base.topic,
                                 f"{', '.join(lacking)} derived by differentiating the pose ({why})"))
-    _plausibility(base.topic, t, cols, findings)
+    _plausibility(base.topic, base.role, t, cols, findings)
     return pd.DataFrame({k: cols[k] for k in STATE_COLUMNS}, index=pd.Index(t, name="t_s")), source
 
 
@@ -187,12 +187,13 @@ def _resampled(twist: Signal, t: np.ndarray, t0_ns: int, psi: np.ndarray) -> dic
     return got
 
 
-def _plausibility(topic: str, t: np.ndarray, cols: Mapping[str, np.ndarray], findings: list[Finding]) -> None:
+def _plausibility(topic: str, role: str, t: np.ndarray, cols: Mapping[str, np.ndarray], findings: list[Finding]) -> None:
     off = pl.heading_offset(t, cols["x"], cols["y"], cols["psi"])
     if off is not None:
         offset, why = off
-        fix = (f"yaw_offset_deg = {int(90 * round(np.degrees(offset) / 90)) or 180} in the state role's table"
-               if np.isfinite(offset) else "frame = \"ned\" (or \"enu\") for the heading's topic")
+        where = "[heading]" if role == "gps" else f"[{role}]"
+        fix = (f"yaw_offset_deg = {int(90 * round(np.degrees(offset) / 90)) or 180} in {where}"
+               if np.isfinite(offset) else f"frame = \"ned\" (or \"enu\") in {where}")
         findings.append(Finding("warning", "heading-offset", topic, f"{why}; likely fix: {fix}"))
     for why in pl.implausible_motion(t, cols["x"], cols["y"], cols.get("u"), cols.get("r")):
         findings.append(Finding("warning", "implausible-motion", topic, why))

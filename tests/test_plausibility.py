@@ -1,0 +1,138 @@
+"""Plausibility of state sources (issue 11): the traps of other labs' bags, in all four formats."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from bags import FORMATS, GEO_ORIGIN, _header, boat_truth, odom_of_truth, rosout_events, tf_bursts, write_any
+
+from fieldkit.io import open_recording
+from fieldkit.io.audit import inspect_recording
+from fieldkit.io.geodesy import local_to_geodetic
+
+T0 = 1_781_510_400 * 10**9
+
+
+def kinds(rec) -> dict[str, object]:
+    return {f.kind: f for f in rec.findings}
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_metric_odometry_beats_geodetic_one_and_bursts_events_get_no_dropout(tmp_path, fmt):
+    truth = boat_truth()
+    path = write_any(tmp_path / "a", fmt, lambda s: [
+        odom_of_truth(s, "/odometry/gps", T0, truth, geodetic=True, zero_twist=True),  # the name is the better one
+        odom_of_truth(s, "/boat/nav", T0, truth), tf_bursts(s, T0),
+        rosout_events(s, T0, [0.1, 0.3, 5.0, 5.01, 12.0, 29.0])])
+    rec = open_recording(path)
+    assert rec.meta["mapping"]["odom"]["topic"] == "/boat/nav"
+    assert rec.meta["assessed"]["/odometry/gps"]["geodetic"] and not rec.meta["assessed"]["/boat/nav"]["geodetic"]
+    np.testing.assert_allclose(rec.state[["x", "y", "psi", "u", "r"]].to_numpy(),
+                               np.column_stack([truth[1], truth[2], truth[3], truth[4], truth[5]]), atol=1e-6)
+    assert rec.meta["state_sources"]["u"] == "/boat/nav (twist)"
+    rep = inspect_recording(path)
+    irregular = {f["topic"]: f["detail"] for f in rep["findings"] if f["kind"] == "rate-irregular"}
+    assert "several frames per message" in irregular["/tf"] and "event topic" in irregular["/rosout"]
+    assert not [f for f in rep["findings"] if f["kind"] == "dropout" and f["topic"] in ("/tf", "/rosout")]
+    for f in rep["findings"]:
+        if f["kind"] == "dropout":
+            assert float(f["detail"].split("(")[1].split(" %")[0]) <= 100.0
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_geodetic_pose_with_zero_twist_alone_is_converted_and_differentiated(tmp_path, fmt):
+    truth = boat_truth()
+    path = write_any(tmp_path / "b", fmt, lambda s: [
+        odom_of_truth(s, "/mavros/global_position/local", T0, truth, geodetic=True, zero_twist=True)])
+    rec = open_recording(path)
+    k = kinds(rec)
+    assert rec.meta["mapping"]["odom"]["position"] == "geodetic"
+    assert k["geodetic-position"].severity == "warning" and "latitude/longitude" in k["geodetic-position"].detail
+    assert "exactly zero" in k["twist-implausible"].detail and "velocity = \"twist\"" in k["twist-implausible"].detail
+    st = rec.state
+    np.testing.assert_allclose(st.x, truth[1] - truth[1][0], atol=1e-3)  # local plane at the first fix, 1 mm
+    np.testing.assert_allclose(st.y, truth[2] - truth[2][0], atol=1e-3)
+    inner = slice(1, -1)  # central differences of the exact track
+    np.testing.assert_allclose(st.u.to_numpy()[inner], 1.0, atol=2e-3)
+    np.testing.assert_allclose(st.r.to_numpy()[inner], 0.05, atol=1e-6)
+    assert rec.meta["state_sources"]["u"] == "/mavros/global_position/local (pose derivative)"
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_zero_twist_kept_when_the_mapping_says_so(tmp_path, fmt):
+    truth = boat_truth(n=100)
+    path = write_any(tmp_path / "c", fmt, lambda s: [odom_of_truth(s, "/nav", T0, truth, zero_twist=True)])
+    rec = open_recording(path)
+    assert "twist-implausible" in kinds(rec) and np.allclose(rec.state.u.to_numpy()[1:-1], 1.0, atol=2e-3)
+    kept = open_recording(path, {"odom": {"topic": "/nav", "velocity": "twist"}})
+    assert "twist-implausible" not in kinds(kept) and np.all(kept.state.u == 0.0)
+    assert kept.meta["state_sources"]["u"] == "/nav (twist)"
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_yaw_offset_of_90_degrees_is_named(tmp_path, fmt):
+    truth = boat_truth()
+    path = write_any(tmp_path / "d", fmt, lambda s: [
+        odom_of_truth(s, "/nav", T0, truth, yaw_offset=-np.pi / 2)])  # yaw measured from north (CCW)
+    rec = open_recording(path)
+    f = kinds(rec)["heading-offset"]
+    assert f.severity == "warning" and "90°" in f.detail and "measured from north" in f.detail
+    assert "likely fix: yaw_offset_deg = -90 in [odom]" in f.detail
+    fixed = open_recording(path, {"odom": {"topic": "/nav", "yaw_offset_deg": -90}})
+    assert "heading-offset" not in kinds(fixed)
+    np.testing.assert_allclose(fixed.state.psi, np.angle(np.exp(1j * truth[3])), atol=1e-9)
+
+
+def test_heading_offset_of_180_and_implausible_speed():
+    from fieldkit.io.plausibility import heading_offset, implausible_motion
+
+    t, x, y, psi, u, r = boat_truth()
+    off = heading_offset(t, x, y, psi + np.pi)
+    assert off is not None and abs(abs(off[0]) - np.pi) < 1e-3 and "opposite" in off[1]
+    assert heading_offset(t, x, y, psi) is None
+    assert heading_offset(t, x, y, np.pi / 2 - psi)[1].startswith("the heading turns the other way")
+    assert implausible_motion(t, x, y, u, r) == []
+    why = implausible_motion(t, 1000 * x, 1000 * y, 1000 * u, r)  # millimetres written as metres
+    assert len(why) == 2 and "speed over ground 1e+03 m/s" in why[0] and "surge u" in why[1]
+    assert "degrees read as radians" in implausible_motion(t, x, y, u, np.degrees(r) * 10)[0]
+
+
+def _gps_streams(store, truth, heading: str):
+    T = store.types
+    t, x, y, psi, _u, _r = truth
+    lat, lon = local_to_geodetic(x, y, *GEO_ORIGIN)
+    fixes, heads = [], []
+    for i, ti in enumerate(t):
+        ns = T0 + int(round(ti * 1e9))
+        fixes.append((ns, T["sensor_msgs/msg/NavSatFix"](
+            _header(store, ns, "gps"), T["sensor_msgs/msg/NavSatStatus"](0, 1), float(lat[i]), float(lon[i]), 30.0,
+            np.zeros(9), 0)))
+        heads.append((ns + 1000, T["std_msgs/msg/Float64"](float(np.degrees(psi[i]) % 360.0))))
+    out = [("/mavros/global_position/global", "sensor_msgs/msg/NavSatFix", fixes)]
+    if heading == "compass":
+        out.append(("/mavros/global_position/compass_hdg", "std_msgs/msg/Float64", heads))
+    return out
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "rosbag2-mcap"])
+def test_gps_only_boat_with_compass_heading(tmp_path, fmt):
+    truth = boat_truth()
+    path = write_any(tmp_path / "g", fmt, lambda s: _gps_streams(s, truth, "compass"))
+    rec = open_recording(path)
+    assert rec.meta["mapping"]["heading"]["topic"] == "/mavros/global_position/compass_hdg"
+    st = rec.state
+    np.testing.assert_allclose(st.x, truth[1] - truth[1][0], atol=1e-3)
+    np.testing.assert_allclose(st.y, truth[2] - truth[2][0], atol=1e-3)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (st.psi.to_numpy()[1:] - truth[3][1:]))), 0.0, atol=1e-4)
+    np.testing.assert_allclose(st.u.to_numpy()[1:-1], 1.0, atol=2e-3)
+    assert rec.meta["state_sources"]["psi"] == "/mavros/global_position/compass_hdg"
+    assert "heading-offset" not in kinds(rec)
+
+
+def test_gps_only_boat_without_heading_uses_the_course(tmp_path):
+    truth = boat_truth()
+    rec = open_recording(write_any(tmp_path / "h", "rosbag2-mcap", lambda s: _gps_streams(s, truth, "none")))
+    f = kinds(rec)["state-from-gps"]
+    assert f.severity == "warning" and "course over ground" in f.detail
+    err = np.angle(np.exp(1j * (rec.state.psi.to_numpy() - truth[3])))
+    assert np.abs(err[15:-15]).max() < 0.01  # the course of a boat without sideslip is its heading
