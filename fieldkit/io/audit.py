@@ -103,8 +103,8 @@ def rate_kind(topic: str, msgtype: str, stamps_ns: np.ndarray) -> tuple[str, str
     ``multi-frame`` (tf: several transforms per message from several nodes),
     ``latched`` (sent once or on connection: tf_static, descriptions, or at
     most 3 messages), ``event`` (log output, parameter events, mission items,
-    state changes) and ``irregular`` (no interval holds most of the time).
-    ``bursty`` is decided later, from the arrivals, by :func:`audit_topic`.
+    state changes). ``bursty`` and ``irregular`` (intervals that are not
+    multiples of one period) are decided from the arrivals by :func:`audit_topic`.
     """
     words = _words(topic)
     n = len(stamps_ns)
@@ -116,13 +116,6 @@ def rate_kind(topic: str, msgtype: str, stamps_ns: np.ndarray) -> tuple[str, str
     if msgtype in EVENT_TYPES or words & _EVENT_WORDS and not msgtype.startswith(("nav_msgs/", "sensor_msgs/",
                                                                                  "geometry_msgs/")):
         return "event", f"event topic ({msgtype or 'unknown type'}): published when something happens"
-    dt = np.diff(np.sort(np.asarray(stamps_ns, np.int64))) * 1e-9
-    period = dominant_interval(dt)
-    if period > 0:
-        near = (dt > period / 1.5) & (dt < period * 1.5)
-        small = dt < period / 1.5
-        if near.sum() + small.sum() < 0.5 * len(dt):  # most intervals longer than the dominant one: no rate
-            return "irregular", f"irregular intervals (no interval dominates; median {np.median(dt):.3g} s)"
     return "periodic", ""
 
 
@@ -205,11 +198,16 @@ def audit_topic(topic: str, msgtype: str, log_ns: np.ndarray, header_ns: np.ndar
                  nominal_rate_hz=float(nominal), duplicates=dups, non_monotonic=non_mono, time_source=source,
                  rate_kind=kind)
     if kind == "periodic" and period > 0:
+        dt = np.diff(arrivals) * 1e-9
+        ratio = dt / period
+        on_grid = float(np.mean(np.abs(ratio - np.maximum(np.rint(ratio), 1)) <= 0.25)) if len(dt) else 1.0
         if len(arrivals) < 0.7 * n:
             kind, why = "bursty", (f"messages arrive in bursts ({n} messages in {len(arrivals)} bursts "
                                    f"{period:.3g} s apart)")
-            stats["rate_kind"] = kind
-        dt = np.diff(arrivals) * 1e-9
+        elif on_grid < 0.7:
+            kind, why = "irregular", (f"irregular intervals (only {100 * on_grid:.0f} % are multiples of the "
+                                      f"dominant {period:.3g} s)")
+        stats["rate_kind"] = kind
     if kind != "periodic":
         findings.append(Finding("info", "rate-irregular", topic, f"{why}; no dropout figure"))
     elif period > 0:
