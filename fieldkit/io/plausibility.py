@@ -75,8 +75,8 @@ def looks_geodetic(x: np.ndarray, y: np.ndarray, frame_id: str = "") -> str | No
     centre = float(max(abs(np.median(x)), abs(np.median(y))))
     if centre >= 0.1 and span < 1e-3 and centre > 1e3 * max(span, 1e-12):
         return (f"values sit at ({np.median(x):.6f}, {np.median(y):.6f}) and move at most {span:.2g} "
-                "(as metres a boat would stand still to the micrometre; as degrees that is "
-                f"{span * 111e3:.3g} m of motion)")
+                f"(as metres the boat would have moved {span * 1e3:.2g} mm in the whole run; as degrees that is "
+                f"{span * 111e3:.3g} m)")
     if centre >= 1.0 and span < 0.05 and centre > 1e3 * span:
         return (f"values sit at ({np.median(x):.5f}, {np.median(y):.5f}) within ±{span:.2g}: "
                 "latitude/longitude in degrees")
@@ -133,15 +133,15 @@ def twist_unusable(u: np.ndarray, v: np.ndarray, r: np.ndarray, pose_speed: floa
         return None
     finite = _finite(*cols.values())
     if finite.mean() < 0.5:
-        return f"{100 * (1 - finite.mean()):.0f} % of its samples are NaN/Inf"
+        return f"is NaN/Inf in {100 * (1 - finite.mean()):.0f} % of the messages"
     vals = {k: c[finite] for k, c in cols.items()}
     if all(np.all(c == 0) for c in vals.values()):
-        return "it is exactly zero in every message"
+        return "is exactly zero in every message"
     if all(np.ptp(c) <= 1e-9 for c in vals.values()):
         speed = float(np.hypot(vals["u"][0], vals["v"][0]))
         if pose_speed is not None and abs(speed - pose_speed) <= max(0.05, 0.3 * pose_speed):
             return None
-        return f"it is constant (u, v, r = {vals['u'][0]:g}, {vals['v'][0]:g}, {vals['r'][0]:g}) in every message"
+        return f"is constant (u, v, r = {vals['u'][0]:g}, {vals['v'][0]:g}, {vals['r'][0]:g}) in every message"
     return None
 
 
