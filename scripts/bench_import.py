@@ -15,6 +15,8 @@ sample topics — /vessel/odom (nav_msgs/Odometry, 100 Hz), /imu/data (sensor_ms
 * fieldkit import: the whole ``fieldkit import`` pipeline of the same topics —
   ``open_recording(path)`` (guessed mapping, frames, audit) + ``rec.aligned()`` — with the same
   ratios, and, timed separately, writing its parquet/JSON outputs (``export_tables``);
+* command: the whole ``fieldkit import PATH --out DIR`` as a new process (best of N, page cache warm
+  unless ``--cold``), next to the rosbags loop;
 * decode only: per topic, rosbags' deserializer over in-memory payloads vs ``decode_topic`` over the
   same messages (their bytes in the page cache).
 
@@ -195,6 +197,16 @@ def export(rec, out: Path) -> float:
     return time.perf_counter() - t
 
 
+def whole_command(path: Path, out: Path) -> tuple[float, int, None]:
+    """Wall time of ``fieldkit import PATH --out OUT`` as a new process (imports, open, audit, parquet writes)."""
+    import subprocess
+
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "fieldkit", "import", str(path), "--out", str(out)], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t, 0, None
+
+
 def decode_only(path: Path, repeat: int) -> list[tuple[str, int, float, float]]:
     """Per topic: messages, rosbags deserializer seconds, decode_topic seconds (bytes in page cache, best of N)."""
     src = open_raw(path)
@@ -256,11 +268,12 @@ def main() -> None:
     modes = [False, True] if args.cold else [False]
     print(f"\nbest of {args.repeat} (cold rosbags loop: 1 run); analysis topics: {', '.join(ANALYSIS)}")
     head = (f"{'file':26s} {'cache':5s} {'MB':>5s} | {'raw read':>16s} | {'rosbags loop':>20s} | "
-            f"{'fieldkit read+decode':>33s} | {'fieldkit import (open_recording+aligned)':>42s} | {'parquet':>7s}")
+            f"{'fieldkit read+decode':>33s} | {'fieldkit import (open_recording+aligned)':>42s} | {'parquet':>7s} | "
+          f"{'command':>16s}")
     print(head)
     print(f"{'':26s} {'':5s} {'':5s} | {'s':>6s} {'GB/s':>9s} | {'s':>6s} {'kmsg/s':>13s} | {'s':>6s} "
           f"{'kmsg/s':>10s} {'/rosbags':>8s} {'/raw':>6s} | {'s':>6s} {'kmsg/s':>10s} {'/rosbags':>8s} "
-          f"{'/raw':>6s}       | {'s':>7s}")
+          f"{'/raw':>6s}       | {'s':>7s} | {'s':>6s} {'/rosbags':>9s}")
     out = args.dir / "import_out"
     for path in (r2, r1):
         for cold in modes:
@@ -274,10 +287,12 @@ def main() -> None:
             if not n_fk == n_ros == n_imp:
                 raise SystemExit(f"message counts differ: fieldkit {n_fk}, import {n_imp}, rosbags {n_ros}")
             t_out = min(export(rec, out) for _ in range(args.repeat))
+            t_cmd = best(lambda p: whole_command(p, out), path, args.repeat, cold)[0]
             print(f"{path.name:26s} {'cold' if cold else 'warm':5s} {nbytes / 2**20:5.0f} | {t_raw:6.3f} "
                   f"{nbytes / t_raw / 1e9:9.2f} | {t_ros:6.2f} {n_ros / t_ros / 1e3:13.0f} | {t_fk:6.3f} "
                   f"{n_fk / t_fk / 1e3:10.0f} {t_ros / t_fk:7.1f}x {t_fk / t_raw:5.2f}x | {t_imp:6.3f} "
-                  f"{n_imp / t_imp / 1e3:10.0f} {t_ros / t_imp:7.1f}x {t_imp / t_raw:5.2f}x       | {t_out:7.3f}")
+                  f"{n_imp / t_imp / 1e3:10.0f} {t_ros / t_imp:7.1f}x {t_imp / t_raw:5.2f}x       | {t_out:7.3f} | "
+                  f"{t_cmd:6.3f} {t_ros / t_cmd:8.1f}x")
     shutil.rmtree(out, ignore_errors=True)
     print(f"\n{'decode only (bytes in page cache)':34s} {'topic':20s} {'msgs':>7s} {'rosbags':>14s} "
           f"{'fieldkit':>14s} {'speed-up':>9s}")
