@@ -136,3 +136,58 @@ def test_gps_only_boat_without_heading_uses_the_course(tmp_path):
     assert f.severity == "warning" and "course over ground" in f.detail
     err = np.angle(np.exp(1j * (rec.state.psi.to_numpy() - truth[3])))
     assert np.abs(err[15:-15]).max() < 0.01  # the course of a boat without sideslip is its heading
+
+
+def _fox_pose(x: float, y: float, psi: float) -> dict:
+    yaw = np.pi / 2 - psi  # ENU yaw of the internal heading
+    return {"position": {"x": float(y), "y": float(x), "z": 0.0},
+            "orientation": {"x": 0.0, "y": 0.0, "z": float(np.sin(yaw / 2)), "w": float(np.cos(yaw / 2))}}
+
+
+def test_foxglove_json_schemas_get_default_fields(tmp_path):
+    from bags import write_mcap
+
+    t, x, y, psi, _u, _r = truth = boat_truth(n=120)
+    ns = [T0 + int(round(ti * 1e9)) for ti in t]
+    stamp = [{"sec": n // 10**9, "nsec": n % 10**9} for n in ns]
+    lat, lon = local_to_geodetic(x, y, *GEO_ORIGIN)
+    path = write_mcap(tmp_path / "fox.mcap", [
+        ("/boat/pose", "foxglove.PoseInFrame",
+         [(n + 3000, {"timestamp": stamp[i], "frame_id": "map", "pose": _fox_pose(x[i], y[i], psi[i])})
+          for i, n in enumerate(ns)]),
+        ("/boat/poses", "foxglove.PosesInFrame",
+         [(n + 5000, {"timestamp": stamp[i], "frame_id": "map",
+                      "poses": [_fox_pose(x[i], y[i], psi[i]), _fox_pose(0, 0, 0)]}) for i, n in enumerate(ns)]),
+        ("/boat/fix", "foxglove.LocationFix",
+         [(n + 7000, {"timestamp": stamp[i], "frame_id": "gps", "latitude": float(lat[i]),
+                      "longitude": float(lon[i]), "altitude": 0.0}) for i, n in enumerate(ns)])], profile="json")
+    rec = open_recording(path)
+    assert rec.meta["mapping"]["pose"]["topic"] == "/boat/pose" and rec.meta["time_sources"]["pose"] == "header"
+    np.testing.assert_allclose(rec.state.index.to_numpy(), t, atol=1e-9)  # the schema's timestamp, not log time
+    for mapping in ({"pose": "/boat/pose"}, {"pose": "/boat/poses"}):  # PosesInFrame: the first pose
+        st = open_recording(path, mapping).state
+        np.testing.assert_allclose(st[["x", "y"]].to_numpy(), np.column_stack([x, y]), atol=1e-12)
+        np.testing.assert_allclose(np.angle(np.exp(1j * (st.psi.to_numpy() - truth[3]))), 0.0, atol=1e-12)
+    gps = open_recording(path, {"gps": "/boat/fix"}).state
+    np.testing.assert_allclose(gps.x, x - x[0], atol=1e-3)
+    np.testing.assert_allclose(gps.y, y - y[0], atol=1e-3)
+
+
+def test_pose2d_is_a_pose_with_default_fields(tmp_path):
+    from bags import write_rosbag2
+
+    def streams(s):
+        t, x, y, psi, _u, _r = boat_truth(n=80)
+        yaw = np.pi / 2 - psi
+        return [("/boat/pose2d", "geometry_msgs/msg/Pose2D",
+                 [(T0 + int(round(ti * 1e9)), s.types["geometry_msgs/msg/Pose2D"](float(y[i]), float(x[i]),
+                                                                                  float(yaw[i])))
+                  for i, ti in enumerate(t)])]
+
+    from fieldkit.io.readers.typestores import default_store
+
+    rec = open_recording(write_rosbag2(tmp_path / "p2d", streams(default_store("cdr"))))
+    t, x, y, psi, _u, _r = boat_truth(n=80)
+    assert rec.meta["mapping"]["pose"]["topic"] == "/boat/pose2d" and rec.meta["time_sources"]["pose"] == "log"
+    np.testing.assert_allclose(rec.state[["x", "y"]].to_numpy(), np.column_stack([x, y]), atol=1e-12)
+    np.testing.assert_allclose(rec.state.u.to_numpy()[1:-1], 1.0, atol=2e-3)
