@@ -197,14 +197,22 @@ def export(rec, out: Path) -> float:
     return time.perf_counter() - t
 
 
-def whole_command(path: Path, out: Path) -> tuple[float, int, None]:
-    """Wall time of ``fieldkit import PATH --out OUT`` as a new process (imports, open, audit, parquet writes)."""
+def whole_command(path: Path, out: Path) -> tuple[float, float, None]:
+    """Wall and CPU (user + sys) seconds of ``fieldkit import PATH --out OUT`` as a new process.
+
+    The CPU time is what the command costs on an idle machine; the wall time
+    also holds the waits for a core when other jobs share the machine.
+    """
+    import resource
     import subprocess
 
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run([sys.executable, "-m", "fieldkit", "import", str(path), "--out", str(out)], check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - t, 0, None
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), None
 
 
 def decode_only(path: Path, repeat: int) -> list[tuple[str, int, float, float]]:
@@ -269,11 +277,11 @@ def main() -> None:
     print(f"\nbest of {args.repeat} (cold rosbags loop: 1 run); analysis topics: {', '.join(ANALYSIS)}")
     head = (f"{'file':26s} {'cache':5s} {'MB':>5s} | {'raw read':>16s} | {'rosbags loop':>20s} | "
             f"{'fieldkit read+decode':>33s} | {'fieldkit import (open_recording+aligned)':>42s} | {'parquet':>7s} | "
-          f"{'command':>16s}")
+          f"{'command (new process)':>24s}")
     print(head)
     print(f"{'':26s} {'':5s} {'':5s} | {'s':>6s} {'GB/s':>9s} | {'s':>6s} {'kmsg/s':>13s} | {'s':>6s} "
           f"{'kmsg/s':>10s} {'/rosbags':>8s} {'/raw':>6s} | {'s':>6s} {'kmsg/s':>10s} {'/rosbags':>8s} "
-          f"{'/raw':>6s}       | {'s':>7s} | {'s':>6s} {'/rosbags':>9s}")
+          f"{'/raw':>6s}       | {'s':>7s} | {'wall s':>6s} {'cpu s':>6s} {'/rosbags':>9s}")
     out = args.dir / "import_out"
     for path in (r2, r1):
         for cold in modes:
@@ -287,12 +295,12 @@ def main() -> None:
             if not n_fk == n_ros == n_imp:
                 raise SystemExit(f"message counts differ: fieldkit {n_fk}, import {n_imp}, rosbags {n_ros}")
             t_out = min(export(rec, out) for _ in range(args.repeat))
-            t_cmd = best(lambda p: whole_command(p, out), path, args.repeat, cold)[0]
+            t_cmd, cpu_cmd, _ = best(lambda p: whole_command(p, out), path, args.repeat, cold)
             print(f"{path.name:26s} {'cold' if cold else 'warm':5s} {nbytes / 2**20:5.0f} | {t_raw:6.3f} "
                   f"{nbytes / t_raw / 1e9:9.2f} | {t_ros:6.2f} {n_ros / t_ros / 1e3:13.0f} | {t_fk:6.3f} "
                   f"{n_fk / t_fk / 1e3:10.0f} {t_ros / t_fk:7.1f}x {t_fk / t_raw:5.2f}x | {t_imp:6.3f} "
                   f"{n_imp / t_imp / 1e3:10.0f} {t_ros / t_imp:7.1f}x {t_imp / t_raw:5.2f}x       | {t_out:7.3f} | "
-                  f"{t_cmd:6.3f} {t_ros / t_cmd:8.1f}x")
+                  f"{t_cmd:6.3f} {cpu_cmd:6.3f} {t_ros / t_cmd:8.1f}x")
     shutil.rmtree(out, ignore_errors=True)
     print(f"\n{'decode only (bytes in page cache)':34s} {'topic':20s} {'msgs':>7s} {'rosbags':>14s} "
           f"{'fieldkit':>14s} {'speed-up':>9s}")

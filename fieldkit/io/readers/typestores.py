@@ -41,6 +41,21 @@ def _default_store(encoding: str) -> Typestore:
     return get_typestore(Stores.ROS1_NOETIC if encoding == "ros1" else Stores.ROS2_HUMBLE)
 
 
+class _BundledStore:
+    """rosbags' bundled typestore, imported on first use.
+
+    Importing it (every ROS distribution's module up to Humble) costs more than
+    decoding a small recording; a channel whose own definition is complete only
+    needs it when its messages turn out not to match that definition.
+    """
+
+    def __init__(self, encoding: str) -> None:
+        self._encoding = encoding
+
+    def __getattr__(self, name: str):
+        return getattr(_default_store(self._encoding), name)
+
+
 def _parse(msgtype: str, msgdef: str, fmt: str) -> dict:
     from rosbags.typesys import get_types_from_idl, get_types_from_msg
 
@@ -80,7 +95,6 @@ def _candidates(encoding: str, msgtype: str, msgdef: str, fmt: str) -> tuple[tup
     from rosbags.typesys import Stores, get_typestore
 
     out: list[tuple[Typestore, str]] = []
-    base = _default_store(encoding)
     bundled = "ROS1 Noetic" if encoding == "ros1" else "ROS 2 Humble"
     if msgdef.strip() and fmt in ("msg", "idl"):
         try:
@@ -104,6 +118,10 @@ def _candidates(encoding: str, msgtype: str, msgdef: str, fmt: str) -> tuple[tup
                         out.append((mixed, f"recording + {bundled}"))
                 except Exception:
                     pass
+    if out and out[0][1] == "recording":  # the bundle is only a fallback: load it if it is ever needed
+        out.append((_BundledStore(encoding), bundled))  # type: ignore[arg-type]
+        return tuple(out)
+    base = _default_store(encoding)
     if msgtype in base.fielddefs:
         out.append((base, bundled))
     return tuple(out)
