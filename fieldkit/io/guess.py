@@ -38,7 +38,7 @@ PWM_TYPES = ("mavros_msgs/msg/RCOut", "mavros_msgs/msg/ActuatorControl")
 _REF_WORDS = ("reference", "ref", "setpoint", "target", "goal", "desired", "plan")
 _THRUST_WORDS = ("thrust", "motor", "actuator", "propeller", "esc", "cmd", "command")
 _HEADING_WORDS = ("compass", "hdg", "heading", "yaw")
-_WORLD_WORDS = {"local", "world", "map", "enu", "ned"}
+_WORLD_WORDS = {"local", "world", "map", "enu", "ned", "global", "gps"}  # gps_vel: ENU velocity
 
 
 @dataclass(frozen=True)
