@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -194,7 +195,7 @@ def audit_topic(topic: str, msgtype: str, log_ns: np.ndarray, header_ns: np.ndar
         period = dominant_interval(np.diff(arrivals) * 1e-9, by_time=False)
     rate = (n - 1) / span if span > 0 else 0.0
     nominal = 1.0 / period if period > 0 else 0.0
-    stats = dict(topic=topic, msgtype=msgtype, count=n, duration_s=float(span), rate_hz=float(rate),
+    stats: dict[str, Any] = dict(topic=topic, msgtype=msgtype, count=n, duration_s=float(span), rate_hz=float(rate),
                  nominal_rate_hz=float(nominal), duplicates=dups, non_monotonic=non_mono, time_source=source,
                  rate_kind=kind)
     if kind == "periodic" and period > 0:

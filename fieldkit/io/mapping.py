@@ -43,7 +43,6 @@ from typing import Any
 
 from fieldkit.config import read_toml
 from fieldkit.errors import ConfigError
-from fieldkit.io import layout
 
 __all__ = ["ROLES", "RoleSpec", "TopicMapping", "load_mapping", "guess_mapping", "default_fields",
            "FIELD_NAMES"]

@@ -202,9 +202,9 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
                 assessed[topic] = assess_topic(cols, raw[topic].log_time_ns, spec)
         if any(a.geodetic or a.twist for a in assessed.values()):
             used = resolve_mapping(source, base, guess, assessed)
-            more = [t for t in used.topics() if t not in raw]
-            if more:
-                raw.update(source.read(more))
+            unread_roles = [t for t in used.topics() if t not in raw]
+            if unread_roles:
+                raw.update(source.read(unread_roles))
     signals: dict[str, Signal] = {}
     for role, spec in used.roles.items():
         cols = decode(spec.topic, role)

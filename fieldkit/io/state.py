@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -139,7 +138,7 @@ def build_state(signals: Mapping[str, Signal], used: TopicMapping, t0_ns: int,
         source["psi"] = _heading(signals, base, t, t0_ns, cols, findings)
     moves = pl.pose_moves(t, cols["x"], cols["y"])
     mode = _mode(used, base)
-    own = {k: cols.pop(k) for k in ("u", "v", "r") if k in cols}
+    own: dict[str, np.ndarray] = {k: cols.pop(k) for k in ("u", "v", "r") if k in cols}
     twist = signals.get("twist")
     twist_spec = used.get("twist")
     options: list[tuple[str, dict[str, np.ndarray]]] = []
@@ -187,7 +186,8 @@ def _resampled(twist: Signal, t: np.ndarray, t0_ns: int, psi: np.ndarray) -> dic
     return got
 
 
-def _plausibility(topic: str, role: str, t: np.ndarray, cols: Mapping[str, np.ndarray], findings: list[Finding]) -> None:
+def _plausibility(topic: str, role: str, t: np.ndarray, cols: Mapping[str, np.ndarray],
+                  findings: list[Finding]) -> None:
     off = pl.heading_offset(t, cols["x"], cols["y"], cols["psi"])
     if off is not None:
         offset, why = off
