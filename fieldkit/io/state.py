@@ -84,9 +84,10 @@ def derive_velocity(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarr
     if len(t_s) < 3:
         nan = np.full(len(t_s), np.nan)
         return {"u": nan, "v": nan.copy(), "r": nan.copy()}
-    vn, ve = np.gradient(x, t_s), np.gradient(y, t_s)
-    u, v = world_to_body(vn, ve, psi)
-    return {"u": u, "v": v, "r": np.gradient(np.unwrap(psi), t_s)}
+    with np.errstate(divide="ignore", invalid="ignore"):  # repeated stamps of a damaged bag give NaN, not noise
+        vn, ve = np.gradient(x, t_s), np.gradient(y, t_s)
+        u, v = world_to_body(vn, ve, psi)
+        return {"u": u, "v": v, "r": np.gradient(np.unwrap(psi), t_s)}
 
 
 def _heading(signals: Mapping[str, Signal], base: Signal, t: np.ndarray, t0_ns: int,
