@@ -17,9 +17,11 @@ def map_(
     json_out: bool = typer.Option(False, "--json", help="Print the roles, every candidate and the warnings as JSON."),
 ) -> None:
     """Propose a mapping TOML: every candidate topic per role with its score and why, plausibility warnings."""
-    from fieldkit.cli.common import print_json
+    from fieldkit.cli.common import check_writable, print_json
     from fieldkit.io.assist import propose_mapping, render_mapping, write_mapping
 
+    if out is not None:
+        check_writable(out)  # before reading the recording
     proposal = propose_mapping(paths)
     if out is not None:
         write_mapping(proposal, out)

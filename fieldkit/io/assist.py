@@ -64,15 +64,17 @@ def propose_mapping(paths: str | Path | Sequence[str | Path]) -> MappingProposal
     Raises:
         RecordingError: Not a recording.
     """
+    from types import SimpleNamespace
+
     from fieldkit.io.open import open_recording
-    from fieldkit.io.readers.raw import open_raw
 
     rec = open_recording(paths)
-    source = open_raw(paths)
+    channels = [SimpleNamespace(topic=t["topic"], msgtype=t["msgtype"], count=t["count"])
+                for t in rec.meta.get("topics", ())]
     assessed = {t: Assessment(**a) for t, a in rec.meta.get("assessed", {}).items()}
     used = {r: s for r, s in rec.meta["mapping"].items() if r in rec.meta.get("time_sources", {})}
     findings = tuple(f for f in rec.findings if f.kind in _PLAUSIBILITY or f.severity == "error")
-    return MappingProposal(tuple(rec.meta["paths"]), used, rank_candidates(source.channels, assessed), findings,
+    return MappingProposal(tuple(rec.meta["paths"]), used, rank_candidates(channels, assessed), findings,
                            tuple(rec.meta.get("mapping_notes", ())), dict(rec.meta.get("state_sources", {})))
 
 
