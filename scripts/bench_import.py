@@ -201,15 +201,18 @@ def whole_command(path: Path, out: Path) -> tuple[float, float, None]:
     """Wall and CPU (user + sys) seconds of ``fieldkit import PATH --out OUT`` as a new process.
 
     The CPU time is what the command costs on an idle machine; the wall time
-    also holds the waits for a core when other jobs share the machine.
+    also holds the waits for a core when other jobs share the machine. Byte-code
+    caching is on (as in a normal install) even when this shell disables it.
     """
+    import os
     import resource
     import subprocess
 
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run([sys.executable, "-m", "fieldkit", "import", str(path), "--out", str(out)], check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), None
@@ -295,6 +298,7 @@ def main() -> None:
             if not n_fk == n_ros == n_imp:
                 raise SystemExit(f"message counts differ: fieldkit {n_fk}, import {n_imp}, rosbags {n_ros}")
             t_out = min(export(rec, out) for _ in range(args.repeat))
+            whole_command(path, out)  # byte-code caches written
             t_cmd, cpu_cmd, _ = best(lambda p: whole_command(p, out), path, args.repeat, cold)
             print(f"{path.name:26s} {'cold' if cold else 'warm':5s} {nbytes / 2**20:5.0f} | {t_raw:6.3f} "
                   f"{nbytes / t_raw / 1e9:9.2f} | {t_ros:6.2f} {n_ros / t_ros / 1e3:13.0f} | {t_fk:6.3f} "
