@@ -231,6 +231,25 @@ def _assemble(raw: RawTopic, parts: list[tuple[np.ndarray, dict]], skipped: np.n
     return DecodedTopic(sub, cols, skipped, (finding,), first)
 
 
+def _own_bulk(raw: RawTopic) -> DecodedTopic | None:
+    """The clean fast path: the recording's own complete definition, every message bulk-decoded at once.
+
+    Skips probing candidate definitions with rosbags (which generates and
+    compiles a deserializer per type: most of a first import's decoding cost).
+    Any mismatch returns ``None`` and the topic takes the careful path (probes,
+    the bundled definitions, damaged-message isolation).
+    """
+    ch = raw.channel
+    stores = candidate_stores(ch)
+    if not stores or stores[0][1] != "recording" or not bulk_supported(stores[0][0], ch.msgtype):
+        return None
+    try:
+        cols = decode_bulk(stores[0][0], ch.msgtype, ch.encoding, raw.payloads)
+    except BulkMismatch:
+        return None
+    return DecodedTopic(raw, cols, np.zeros(0, np.int64))
+
+
 def decode_valid(raw: RawTopic) -> DecodedTopic:
     """Decode every message of ``raw`` that can be decoded; skip and count the damaged ones.
 
@@ -249,6 +268,9 @@ def decode_valid(raw: RawTopic) -> DecodedTopic:
         return _assemble(raw, [(kept, _json_columns(rows))], bad, first)
     if not n:
         return DecodedTopic(raw, decode_generic(raw), np.zeros(0, np.int64))
+    fast = _own_bulk(raw)
+    if fast is not None:
+        return fast
     store = _choose_store(raw)
     if bulk_supported(store, ch.msgtype):
         parts, bad, first = _bulk_rows(store, raw)
