@@ -67,6 +67,11 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
+def _parquet(df: Any, path: Path) -> None:
+    """Parquet without dictionary encoding of float columns (it never pays for measurements, and costs ~7x)."""
+    df.to_parquet(path, use_dictionary=[str(c) for c in df.columns if df[c].dtype.kind != "f"])
+
+
 def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = None,
                   max_gap_s: float | None = None) -> ExportSummary:
     """Write the aligned table, the role tables and the audit of ``rec`` into ``out_dir``.
@@ -81,7 +86,7 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     files = []
     for role in _ROLE_FILES:
         if rec.has(role):
-            rec.table(role).to_parquet(out_dir / f"{role}.parquet")
+            _parquet(rec.table(role), out_dir / f"{role}.parquet")
             files.append(f"{role}.parquet")
     findings = tuple(f.to_dict() for f in rec.findings)
     audit = {k: rec.meta.get(k) for k in ("format", "paths", "t0_ns", "duration_s", "message_count", "mapping",
@@ -93,7 +98,7 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
         why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
         raise RecordingError(f"{why} (role tables and the audit are in {out_dir})")
     table = rec.aligned(rate_hz, max_gap_s)
-    table.to_parquet(out_dir / "aligned.parquet")
+    _parquet(table, out_dir / "aligned.parquet")
     files.insert(0, "aligned.parquet")
     duration = float(table.index[-1] - table.index[0]) if len(table) > 1 else 0.0
     return ExportSummary(out_dir, len(table), tuple(table.columns), duration, tuple(files), findings)
