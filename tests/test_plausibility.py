@@ -84,17 +84,21 @@ def test_yaw_offset_of_90_degrees_is_named(tmp_path, fmt):
 
 
 def test_heading_offset_of_180_and_implausible_speed():
-    from fieldkit.io.plausibility import heading_offset, implausible_motion
+    from fieldkit.io.plausibility import Track, heading_offset, implausible_motion
 
     t, x, y, psi, u, r = boat_truth()
-    off = heading_offset(t, x, y, psi + np.pi)
+    track = Track.of(t, x, y)
+    off = heading_offset(track, psi + np.pi)
     assert off is not None and abs(abs(off[0]) - np.pi) < 1e-3 and "opposite" in off[1]
-    assert heading_offset(t, x, y, psi) is None
-    assert heading_offset(t, x, y, np.pi / 2 - psi)[1].startswith("the heading turns the other way")
-    assert implausible_motion(t, x, y, u, r) == []
-    why = implausible_motion(t, 1000 * x, 1000 * y, 1000 * u, r)  # millimetres written as metres
+    assert heading_offset(track, psi) is None
+    assert heading_offset(track, np.pi / 2 - psi)[1].startswith("the heading turns the other way")
+    assert implausible_motion(track, u, r) == []
+    why = implausible_motion(Track.of(t, 1000 * x, 1000 * y), 1000 * u, r)  # millimetres written as metres
     assert len(why) == 2 and "speed over ground 1e+03 m/s" in why[0] and "surge u" in why[1]
-    assert "degrees read as radians" in implausible_motion(t, x, y, u, np.degrees(r) * 10)[0]
+    assert "degrees read as radians" in implausible_motion(track, u, np.degrees(r) * 10)[0]
+    swinging = x + 10.0 * np.sin(2 * np.pi * 0.2 * t)  # ±10 m every 5 s: 12 m/s, but 16 m/s² sustained
+    why = implausible_motion(Track.of(t, swinging, y))
+    assert len(why) == 1 and why[0].startswith("acceleration") and "jumping positions" in why[0]
 
 
 def _gps_streams(store, truth, heading: str):

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Limits", "looks_geodetic", "pose_moves", "twist_unusable", "heading_offset", "implausible_motion",
+__all__ = ["Limits", "Track", "looks_geodetic", "pose_moves", "twist_unusable", "heading_offset", "implausible_motion",
            "windowed_velocity", "median_speed", "GEO_FRAME_WORDS"]
 
 #: Frame ids that say "these are geographic coordinates".
@@ -34,7 +34,8 @@ class Limits:
         yaw_rate_rps: Sustained yaw rate above this (e.g. deg/s read as rad/s).
         accel_mps2: Sustained horizontal acceleration above this.
         moving_mps: Speed over ground above which the boat counts as moving.
-        window_s: Half-width of the displacement window used for speeds and courses.
+        window_s: Half-width of the displacement window used for speeds and courses
+            (:meth:`Track.of` takes it).
     """
 
     speed_mps: float = 20.0
@@ -83,41 +84,81 @@ def looks_geodetic(x: np.ndarray, y: np.ndarray, frame_id: str = "") -> str | No
     return None
 
 
+def _window(t: np.ndarray, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+    n = len(t)
+    lo = np.clip(np.searchsorted(t, t - window_s, side="left"), 0, n - 1)
+    hi = np.clip(np.searchsorted(t, t + window_s, side="right") - 1, 0, n - 1)
+    return lo, hi
+
+
+def _rate(t: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    dt = t[hi] - t[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(dt > 0, (a[hi] - a[lo]) / dt, np.nan)
+
+
 def windowed_velocity(t_s: np.ndarray, x: np.ndarray, y: np.ndarray,
                       window_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Inertial velocity (vx, vy) from the displacement over ±``window_s`` (robust to position noise)."""
-    t = np.asarray(t_s, float)
-    n = len(t)
-    if n < 3:
-        return np.full(n, np.nan), np.full(n, np.nan)
-    lo = np.clip(np.searchsorted(t, t - window_s, side="left"), 0, n - 1)
-    hi = np.clip(np.searchsorted(t, t + window_s, side="right") - 1, 0, n - 1)
-    dt = t[hi] - t[lo]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        vx = np.where(dt > 0, (np.asarray(x, float)[hi] - np.asarray(x, float)[lo]) / dt, np.nan)
-        vy = np.where(dt > 0, (np.asarray(y, float)[hi] - np.asarray(y, float)[lo]) / dt, np.nan)
-    return vx, vy
+    track = Track.of(t_s, x, y, window_s)
+    return track.vx, track.vy
 
 
-def median_speed(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float = 1.0) -> float:
+@dataclass(frozen=True)
+class Track:
+    """Positions over time with their windowed velocity, computed once for all the checks.
+
+    Attributes:
+        t, x, y: Times [s] (increasing) and internal-frame positions [m].
+        vx, vy: Velocity from the displacement over ±``window_s`` [m/s] (NaN where undefined).
+        lo, hi: Indices of each sample's window ends (for :meth:`rate`).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @classmethod
+    def of(cls, t_s: np.ndarray, x: np.ndarray, y: np.ndarray, window_s: float = 1.0) -> Track:
+        t, x, y = (np.asarray(a, float) for a in (t_s, x, y))
+        n = len(t)
+        if n < 3:
+            nan, idx = np.full(n, np.nan), np.arange(n)
+            return cls(t, x, y, nan, nan.copy(), idx, idx)
+        lo, hi = _window(t, window_s)
+        return cls(t, x, y, _rate(t, x, lo, hi), _rate(t, y, lo, hi), lo, hi)
+
+    @property
+    def speed(self) -> np.ndarray:
+        """Speed over ground [m/s]."""
+        return np.hypot(self.vx, self.vy)
+
+    def rate(self, a: np.ndarray) -> np.ndarray:
+        """Windowed time derivative of ``a`` (same window as the velocity)."""
+        if len(self.t) < 3:
+            return np.full(len(self.t), np.nan)
+        return _rate(self.t, np.asarray(a, float), self.lo, self.hi)
+
+
+def median_speed(track: Track) -> float:
     """Median speed over ground [m/s] (NaN without enough data)."""
-    vx, vy = windowed_velocity(t_s, x, y, window_s)
-    speed = np.hypot(vx, vy)
+    speed = track.speed
     speed = speed[np.isfinite(speed)]
     return float(np.median(speed)) if len(speed) else float("nan")
 
 
-def pose_moves(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, limits: Limits = Limits()) -> bool:
+def pose_moves(track: Track, limits: Limits = Limits()) -> bool:
     """Whether the pose travels: at least 0.5 m of extent and moving speed for a tenth of the run."""
-    ok = _finite(x, y)
-    if ok.sum() < 3:
+    ok = _finite(track.x, track.y)
+    if ok.sum() < 3 or max(np.ptp(track.x[ok]), np.ptp(track.y[ok])) < 0.5:
         return False
-    x, y, t = np.asarray(x, float)[ok], np.asarray(y, float)[ok], np.asarray(t_s, float)[ok]
-    if max(np.ptp(x), np.ptp(y)) < 0.5:
-        return False
-    vx, vy = windowed_velocity(t, x, y, limits.window_s)
-    speed = np.hypot(vx, vy)
-    return bool(np.mean(speed[np.isfinite(speed)] > limits.moving_mps) >= 0.1)
+    speed = track.speed
+    speed = speed[np.isfinite(speed)]
+    return bool(len(speed)) and bool(np.mean(speed > limits.moving_mps) >= 0.1)
 
 
 def twist_unusable(u: np.ndarray, v: np.ndarray, r: np.ndarray, pose_speed: float | None = None) -> str | None:
@@ -145,8 +186,7 @@ def twist_unusable(u: np.ndarray, v: np.ndarray, r: np.ndarray, pose_speed: floa
     return None
 
 
-def heading_offset(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
-                   limits: Limits = Limits()) -> tuple[float, str] | None:
+def heading_offset(track: Track, psi: np.ndarray, limits: Limits = Limits()) -> tuple[float, str] | None:
     """A heading that disagrees with the course over ground while moving: (offset [rad], why) or ``None``.
 
     The course is the direction of the displacement over ±``window_s``; the
@@ -156,9 +196,9 @@ def heading_offset(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarra
     axis); course + heading being constant instead means the heading turns the
     other way round (a clockwise compass heading read as a counter-clockwise yaw).
     """
-    t, x, y, psi = (np.asarray(a, float) for a in (t_s, x, y, psi))
-    vx, vy = windowed_velocity(t, x, y, limits.window_s)
-    speed = np.hypot(vx, vy)
+    psi = np.asarray(psi, float)
+    vx, vy = track.vx, track.vy
+    speed = track.speed
     moving = np.isfinite(speed) & (speed > limits.moving_mps) & np.isfinite(psi)
     if moving.sum() < 10 or moving.mean() < 0.1:
         return None
@@ -187,21 +227,18 @@ def heading_offset(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarra
     return None
 
 
-def implausible_motion(t_s: np.ndarray, x: np.ndarray, y: np.ndarray, u: np.ndarray | None = None,
-                       r: np.ndarray | None = None, limits: Limits = Limits()) -> list[str]:
+def implausible_motion(track: Track, u: np.ndarray | None = None, r: np.ndarray | None = None,
+                       limits: Limits = Limits()) -> list[str]:
     """Reasons why the motion is beyond a surface vessel's (sustained, 90th percentile), possibly none."""
-    t = np.asarray(t_s, float)
     out: list[str] = []
-    vx, vy = windowed_velocity(t, x, y, limits.window_s)
-    speed = np.hypot(vx, vy)
+    speed = track.speed
     speed = speed[np.isfinite(speed)]
     if len(speed) >= 5:
         p90 = float(np.percentile(speed, 90))
         if p90 > limits.speed_mps:
             out.append(f"speed over ground {p90:.3g} m/s (90th percentile) is beyond a surface vessel's "
                        f"{limits.speed_mps:g} m/s: positions in another unit (mm, cm) or frame")
-        ax, ay = windowed_velocity(t, vx, vy, limits.window_s) if len(vx) >= 3 else (vx, vy)
-        acc = np.hypot(ax, ay)
+        acc = np.hypot(track.rate(track.vx), track.rate(track.vy))
         acc = acc[np.isfinite(acc)]
         if len(acc) >= 5 and float(np.percentile(acc, 90)) > limits.accel_mps2 and p90 <= limits.speed_mps:
             out.append(f"acceleration {np.percentile(acc, 90):.3g} m/s² (90th percentile) is beyond a surface "

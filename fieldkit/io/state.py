@@ -54,9 +54,9 @@ def assess_topic(cols: Mapping[str, np.ndarray], log_ns: np.ndarray, spec: RoleS
     twist = None
     if all(k in sig.columns for k in ("u", "v", "r")):
         t = (sig.t_ns - sig.t_ns[0]) * 1e-9 if len(sig.t_ns) else np.zeros(0)
-        if pl.pose_moves(t, sig.columns["x"], sig.columns["y"]):
-            twist = pl.twist_unusable(sig.columns["u"], sig.columns["v"], sig.columns["r"],
-                                      pl.median_speed(t, sig.columns["x"], sig.columns["y"]))
+        track = pl.Track.of(t, sig.columns["x"], sig.columns["y"])
+        if pl.pose_moves(track):
+            twist = pl.twist_unusable(sig.columns["u"], sig.columns["v"], sig.columns["r"], pl.median_speed(track))
     return Assessment(geodetic=geo, twist=twist)
 
 
@@ -137,7 +137,8 @@ def build_state(signals: Mapping[str, Signal], used: TopicMapping, t0_ns: int,
     source = {"x": base.topic, "y": base.topic, "psi": base.topic}
     if base.role == "gps":
         source["psi"] = _heading(signals, base, t, t0_ns, cols, findings)
-    moves = pl.pose_moves(t, cols["x"], cols["y"])
+    track = pl.Track.of(t, cols["x"], cols["y"])
+    moves = pl.pose_moves(track)
     mode = _mode(used, base)
     own: dict[str, np.ndarray] = {k: cols.pop(k) for k in ("u", "v", "r") if k in cols}
     twist = signals.get("twist")
@@ -150,7 +151,7 @@ def build_state(signals: Mapping[str, Signal], used: TopicMapping, t0_ns: int,
     if twist is not None and not (twist_spec is not None and not twist_spec.guessed):
         options.append((f"{twist.topic} (twist)", _resampled(twist, t, t0_ns, cols["psi"])))
     chosen: tuple[str, dict[str, np.ndarray]] | None = None
-    speed = pl.median_speed(t, cols["x"], cols["y"]) if moves else None
+    speed = pl.median_speed(track) if moves else None
     if mode != "pose":
         for name, got in options:
             why = pl.twist_unusable(got.get("u", np.zeros(0)), got.get("v", np.zeros(0)),
@@ -174,7 +175,7 @@ def build_state(signals: Mapping[str, Signal], used: TopicMapping, t0_ns: int,
             "no usable twist" if options else "no twist mapped")
         findings.append(Finding("info", "derived-velocity", base.topic,
                                 f"{', '.join(lacking)} derived by differentiating the pose ({why})"))
-    _plausibility(base.topic, base.role, t, cols, findings)
+    _plausibility(base.topic, base.role, track, cols, findings)
     return pd.DataFrame({k: cols[k] for k in STATE_COLUMNS}, index=pd.Index(t, name="t_s")), source
 
 
@@ -187,16 +188,16 @@ def _resampled(twist: Signal, t: np.ndarray, t0_ns: int, psi: np.ndarray) -> dic
     return got
 
 
-def _plausibility(topic: str, role: str, t: np.ndarray, cols: Mapping[str, np.ndarray],
+def _plausibility(topic: str, role: str, track: pl.Track, cols: Mapping[str, np.ndarray],
                   findings: list[Finding]) -> None:
-    off = pl.heading_offset(t, cols["x"], cols["y"], cols["psi"])
+    off = pl.heading_offset(track, cols["psi"])
     if off is not None:
         offset, why = off
         where = "[heading]" if role == "gps" else f"[{role}]"
         fix = (f"yaw_offset_deg = {int(90 * round(np.degrees(offset) / 90)) or 180} in {where}"
                if np.isfinite(offset) else f"frame = \"ned\" (or \"enu\") in {where}")
         findings.append(Finding("warning", "heading-offset", topic, f"{why}; likely fix: {fix}"))
-    for why in pl.implausible_motion(t, cols["x"], cols["y"], cols.get("u"), cols.get("r")):
+    for why in pl.implausible_motion(track, cols.get("u"), cols.get("r")):
         findings.append(Finding("warning", "implausible-motion", topic, why))
 
 
