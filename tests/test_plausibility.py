@@ -195,3 +195,18 @@ def test_pose2d_is_a_pose_with_default_fields(tmp_path):
     assert rec.meta["mapping"]["pose"]["topic"] == "/boat/pose2d" and rec.meta["time_sources"]["pose"] == "log"
     np.testing.assert_allclose(rec.state[["x", "y"]].to_numpy(), np.column_stack([x, y]), atol=1e-12)
     np.testing.assert_allclose(rec.state.u.to_numpy()[1:-1], 1.0, atol=2e-3)
+
+
+def test_metric_poses_that_could_pass_for_degrees_stay_metric():
+    from fieldkit.io.plausibility import looks_geodetic
+
+    rng = np.random.default_rng(2)
+    t = np.arange(600) * 0.1
+    at_dock = (12.3 + rng.normal(0, 2e-4, 600), 45.6 + rng.normal(0, 2e-4, 600))  # 0.2 mm noise, 46 m out
+    assert looks_geodetic(*at_dock, "map", t) is None  # as degrees that noise would be ~200 m/s
+    assert looks_geodetic(np.full(600, 12.3), np.full(600, 45.6), "map", t) is None  # never moves: cannot tell
+    lat, lon = local_to_geodetic(*boat_truth(n=600)[1:3], *GEO_ORIGIN)
+    assert "latitude/longitude" in looks_geodetic(lon, lat, "map", t) or "as degrees" in looks_geodetic(lon, lat,
+                                                                                                         "map", t)
+    assert looks_geodetic(np.full(3, 7.0), np.full(3, 50.0), "wgs84") == "frame id 'wgs84' names geographic coordinates"
+    assert looks_geodetic(np.array([500.0, 501.0]), np.array([3.0, 3.1]), "wgs84") is None  # out of range

@@ -52,13 +52,17 @@ def _finite(*arrays: np.ndarray) -> np.ndarray:
     return ok
 
 
-def looks_geodetic(x: np.ndarray, y: np.ndarray, frame_id: str = "") -> str | None:
+def looks_geodetic(x: np.ndarray, y: np.ndarray, frame_id: str = "", t_s: np.ndarray | None = None,
+                   limits: Limits = Limits()) -> str | None:
     """Why ``(x, y)`` look like (longitude, latitude) in degrees rather than metres, or ``None``.
 
     Degrees when every value lies within ±180/±90 and either the frame id says
-    so, or the track is tiny compared with its distance from the origin: a
+    so, or the track is tiny compared with its distance from the origin — a
     metric track never moves micrometres while sitting tens of metres off its
-    origin, a geodetic one does (0.2 m of boat motion is 2e-6 degrees).
+    origin, a geodetic one does (0.2 m of boat motion is 2e-6 degrees) — and,
+    read as degrees, it moves like a boat (with ``t_s``: a metric pose at rest
+    whose noise would be hundreds of m/s as degrees stays metric). A pose that
+    never changes cannot tell and stays metric.
     """
     x, y = np.asarray(x, float), np.asarray(y, float)
     ok = _finite(x, y)
@@ -74,7 +78,10 @@ def looks_geodetic(x: np.ndarray, y: np.ndarray, frame_id: str = "") -> str | No
         return f"frame id {frame_id!r} names geographic coordinates"
     span = float(max(np.ptp(x), np.ptp(y)))
     centre = float(max(abs(np.median(x)), abs(np.median(y))))
-    if centre >= 0.1 and span < 1e-3 and centre > 1e3 * max(span, 1e-12):
+    if span <= 0 or not _moves_like_a_boat_in_degrees(x, y, None if t_s is None else np.asarray(t_s, float)[ok],
+                                                      limits):
+        return None
+    if centre >= 0.1 and span < 1e-3 and centre > 1e3 * span:
         return (f"values sit at ({np.median(x):.6f}, {np.median(y):.6f}) and move at most {span:.2g} "
                 f"(as metres the boat would have moved {span * 1e3:.2g} mm in the whole run; as degrees that is "
                 f"{span * 111e3:.3g} m)")
@@ -82,6 +89,23 @@ def looks_geodetic(x: np.ndarray, y: np.ndarray, frame_id: str = "") -> str | No
         return (f"values sit at ({np.median(x):.5f}, {np.median(y):.5f}) within ±{span:.2g}: "
                 "latitude/longitude in degrees")
     return None
+
+
+def _moves_like_a_boat_in_degrees(x: np.ndarray, y: np.ndarray, t: np.ndarray | None, limits: Limits) -> bool:
+    """Read as degrees (either order), is the step-to-step speed a vessel's (90th percentile)?
+
+    Three times the speed limit: GPS jitter between fixes is fast but not 100 m/s.
+    """
+    if t is None or len(t) < 3:
+        return True
+    dt = np.diff(t)
+    good = dt > 0
+    if not good.any():
+        return True
+    lat = y if np.all(np.abs(y) <= 90.0) else x
+    scale = np.array([111_320.0 * max(np.cos(np.radians(float(np.median(lat)))), 1e-3), 111_320.0])
+    speed = np.hypot(np.diff(x)[good] * scale[0], np.diff(y)[good] * scale[1]) / dt[good]
+    return float(np.percentile(speed, 90)) <= 3 * limits.speed_mps
 
 
 def _window(t: np.ndarray, window_s: float) -> tuple[np.ndarray, np.ndarray]:

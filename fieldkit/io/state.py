@@ -41,11 +41,11 @@ def assess_topic(cols: Mapping[str, np.ndarray], log_ns: np.ndarray, spec: RoleS
     metric = replace(spec, position="metric", guessed=True)
     try:
         sig = extract_signal(cols, log_ns, metric)
-    except RecordingError:
+    except (RecordingError, ValueError, TypeError):  # not a pose after all: nothing to say about it
         return Assessment()
     x, y = sig.columns["x"], sig.columns["y"]
     rx, ry = (y, x) if metric.frame == "enu" else (x, y)  # as written in the message
-    geo = pl.looks_geodetic(rx, ry, _frame_id(cols))
+    geo = pl.looks_geodetic(rx, ry, _frame_id(cols), (sig.t_ns - sig.t_ns[0]) * 1e-9 if len(sig.t_ns) else None)
     if geo:
         try:
             sig = extract_signal(cols, log_ns, replace(metric, position="geodetic"))
