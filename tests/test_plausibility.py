@@ -206,7 +206,7 @@ def test_metric_poses_that_could_pass_for_degrees_stay_metric():
     assert looks_geodetic(*at_dock, "map", t) is None  # as degrees that noise would be ~200 m/s
     assert looks_geodetic(np.full(600, 12.3), np.full(600, 45.6), "map", t) is None  # never moves: cannot tell
     lat, lon = local_to_geodetic(*boat_truth(n=600)[1:3], *GEO_ORIGIN)
-    assert "latitude/longitude" in looks_geodetic(lon, lat, "map", t) or "as degrees" in looks_geodetic(lon, lat,
-                                                                                                         "map", t)
+    why = looks_geodetic(lon, lat, "map", t)  # the same boat moving 1 m/s, written in degrees
+    assert why is not None and "as degrees that is" in why
     assert looks_geodetic(np.full(3, 7.0), np.full(3, 50.0), "wgs84") == "frame id 'wgs84' names geographic coordinates"
     assert looks_geodetic(np.array([500.0, 501.0]), np.array([3.0, 3.1]), "wgs84") is None  # out of range
