@@ -37,6 +37,10 @@ def round_trip(capsys, path: Path, tmp: Path) -> str:
     mapped = run(capsys, "import", str(path), "--out", str(tmp / "mapped"), "--mapping", str(mapping))
     assert guessed[0] == mapped[0]
     if guessed[0] == 0:
+        audit = json.loads((tmp / "guess" / "audit.json").read_text())
+        for col in ("u", "v", "r"):  # the summary says which source gave the velocities, as audit.json does
+            assert f"<- {audit['state_sources'][col]}" in next(line for line in guessed[2].splitlines()
+                                                              if line.startswith("fieldkit: state") and col in line)
         pd.testing.assert_frame_equal(pd.read_parquet(tmp / "guess" / "aligned.parquet"),
                                       pd.read_parquet(tmp / "mapped" / "aligned.parquet"))
         for role in ("state", "imu", "thrust"):

@@ -209,8 +209,9 @@ def guess_mapping(channels: Iterable[Any], base: TopicMapping | None = None,
             notes.append(f"thrust: found {', '.join(rc)} but PWM/actuator values need a [thrust] table with a "
                          "pwm curve or scale/offset in a mapping file")
     if not any(r in roles for r in ("odom", "pose", "gps")):
-        notes.append("state: no nav_msgs/Odometry, PoseStamped, PoseWithCovarianceStamped or NavSatFix topic "
-                     "found; map one with --odom/--pose or a mapping file")
+        notes.append("state: no nav_msgs/Odometry, PoseStamped, PoseWithCovarianceStamped, Pose2D, NavSatFix or "
+                     "Foxglove pose/location topic found; map the topic that holds the vessel's position as the "
+                     "odom, pose or gps role")
     from fieldkit.io.mapping import ROLES
 
     ordered = {r: roles[r] for r in ROLES if r in roles}
