@@ -38,9 +38,12 @@ def round_trip(capsys, path: Path, tmp: Path) -> str:
     assert guessed[0] == mapped[0]
     if guessed[0] == 0:
         audit = json.loads((tmp / "guess" / "audit.json").read_text())
-        for col in ("u", "v", "r"):  # the summary says which source gave the velocities, as audit.json does
-            assert f"<- {audit['state_sources'][col]}" in next(line for line in guessed[2].splitlines()
-                                                              if line.startswith("fieldkit: state") and col in line)
+        said = {}  # "fieldkit: state u, v, r <- /topic (twist)" -> {"u": "/topic (twist)", ...}
+        for line in guessed[2].splitlines():
+            if line.startswith("fieldkit: state "):
+                cols, src = line.removeprefix("fieldkit: state ").split(" <- ")
+                said.update({c: src for c in cols.split(", ")})
+        assert said == audit["state_sources"] and set(said) == {"x", "y", "psi", "u", "v", "r"}
         pd.testing.assert_frame_equal(pd.read_parquet(tmp / "guess" / "aligned.parquet"),
                                       pd.read_parquet(tmp / "mapped" / "aligned.parquet"))
         for role in ("state", "imu", "thrust"):
