@@ -210,3 +210,15 @@ def test_metric_poses_that_could_pass_for_degrees_stay_metric():
     assert why is not None and "as degrees that is" in why
     assert looks_geodetic(np.full(3, 7.0), np.full(3, 50.0), "wgs84") == "frame id 'wgs84' names geographic coordinates"
     assert looks_geodetic(np.array([500.0, 501.0]), np.array([3.0, 3.1]), "wgs84") is None  # out of range
+
+
+def test_twist_unusable_reasons():
+    from fieldkit.io.plausibility import twist_unusable
+
+    n = 50
+    ramp = np.linspace(0.5, 1.5, n)
+    assert twist_unusable(ramp, 0 * ramp, 0 * ramp) is None
+    assert twist_unusable(np.full(n, np.nan), ramp, ramp) == "is NaN/Inf in 100 % of the messages"
+    assert twist_unusable(np.zeros(n), np.zeros(n), np.zeros(n)) == "is exactly zero in every message"
+    assert twist_unusable(np.full(n, 0.3), np.zeros(n), np.zeros(n), pose_speed=1.0).startswith("is constant")
+    assert twist_unusable(np.full(n, 1.0), np.zeros(n), np.zeros(n), pose_speed=1.02) is None  # a steady run
