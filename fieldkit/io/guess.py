@@ -33,7 +33,7 @@ POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovari
 GPS_TYPES = ("sensor_msgs/msg/NavSatFix", "foxglove.LocationFix")
 TWIST_TYPES = ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/TwistWithCovarianceStamped")
 ARRAY_TYPES = ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray")
-HEADING_TYPES = ("std_msgs/msg/Float64", "std_msgs/msg/Float32", "geometry_msgs/msg/QuaternionStamped")
+HEADING_TYPES = ("std_msgs/msg/Float64", "std_msgs/msg/Float32")
 PWM_TYPES = ("mavros_msgs/msg/RCOut", "mavros_msgs/msg/ActuatorControl")
 _REF_WORDS = ("reference", "ref", "setpoint", "target", "goal", "desired", "plan")
 _THRUST_WORDS = ("thrust", "motor", "actuator", "propeller", "esc", "cmd", "command")
@@ -136,7 +136,7 @@ def rank_candidates(channels: Iterable[Any],
     out["twist"] = [_candidate("twist", c, "", ("velocity", "vel", "twist", "body"))
                     for c in of(TWIST_TYPES) if "current" not in _words(c[0])]
     out["heading"] = [_candidate("heading", c, "", _HEADING_WORDS) for c in of(HEADING_TYPES)
-                      if _words(c[0]) & set(_HEADING_WORDS) or c[1].endswith("QuaternionStamped")]
+                      if _words(c[0]) & set(_HEADING_WORDS)]
     out["imu"] = [_candidate("imu", c, layout.IMU_TOPIC, ("imu", "data")) for c in of(("sensor_msgs/msg/Imu",))]
     out["thrust"] = [_candidate("thrust", c, layout.THRUST_TOPIC, _THRUST_WORDS) for c in of(ARRAY_TYPES)]
     out["thrust"] += [_candidate("thrust", c, "", _THRUST_WORDS, -10, ["PWM/actuator values: need a pwm curve "

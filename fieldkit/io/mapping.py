@@ -19,8 +19,8 @@ convention and the time source::
 Roles: ``odom`` (pose + body twist), ``pose``, ``twist`` (``velocity_frame =
 "body"`` or ``"world"``), ``gps`` (NavSatFix, converted to a local plane),
 ``heading`` (a compass Float64 in degrees clockwise from north by default,
-``unit = "rad"``, ``frame = "enu"`` for a counter-clockwise yaw; or a
-QuaternionStamped), ``thrust``, ``reference``, ``imu``, ``disturbance`` (WrenchStamped, body),
+``unit = "rad"``, ``frame = "enu"`` for a counter-clockwise yaw from east;
+an orientation comes from the ``imu`` role), ``thrust``, ``reference``, ``imu``, ``disturbance`` (WrenchStamped, body),
 ``current`` (TwistStamped, world) and ``controller`` (DiagnosticArray). Any
 role can override field paths with ``fields = {x = "...", yaw = "..."}``
 (names per kind below; ``yaw`` may name a quaternion or an angle in rad), and
@@ -74,7 +74,6 @@ _TYPE_FIELDS: dict[str, dict[str, str]] = {
     "foxglove.LocationFix": {"lat": "latitude", "lon": "longitude"},
     "std_msgs/msg/Float64": {"yaw": "data"},
     "std_msgs/msg/Float32": {"yaw": "data"},
-    "geometry_msgs/msg/QuaternionStamped": {"yaw": "quaternion"},
     "geometry_msgs/msg/TwistStamped": _pre("twist.", _TWIST),
     "geometry_msgs/msg/TwistWithCovarianceStamped": _pre("twist.twist.", _TWIST),
     "geometry_msgs/msg/Twist": dict(_TWIST),

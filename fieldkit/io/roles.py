@@ -209,7 +209,7 @@ def _gps(cols: Columns, spec: RoleSpec) -> tuple[dict[str, np.ndarray], list[Fin
 
 
 def _heading(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
-    """A heading source: a scalar angle (compass degrees clockwise from north by default) or a quaternion."""
+    """A heading source: a scalar angle (compass degrees clockwise from north by default; a quaternion field too)."""
     p = _paths(spec, ("yaw",))
     path = p["yaw"]
     quat = f"{path}.w" in cols
