@@ -10,9 +10,10 @@ from bagkit import RCOUT_MSG, Msgs, store, write_bag
 
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io import open_recording
-from fieldkit.io.mapping import RoleSpec, TopicMapping, guess_mapping, load_mapping
+from fieldkit.io.geodesy import geodetic_to_local
+from fieldkit.io.guess import guess_mapping
+from fieldkit.io.mapping import RoleSpec, TopicMapping, load_mapping
 from fieldkit.io.readers.raw import Channel
-from fieldkit.io.roles import local_plane
 from fieldkit.model.frames import wrap_angle
 
 T0 = 1_781_510_400 * 10**9
@@ -239,8 +240,8 @@ def test_gps_and_imu_to_local_plane(tmp_path):
     np.testing.assert_allclose(st["u"], speed, rtol=1e-2)  # derived from the fixes, rotated into the body
     np.testing.assert_allclose(st["v"], 0.0, atol=1e-2)
     assert {"gps-origin", "state-from-gps", "derived-velocity"} <= {f.kind for f in rec.findings}
-    n1, e1 = local_plane(np.array([lat0 + 0.001]), np.array([lon0]), lat0, lon0)
-    assert n1[0] == pytest.approx(111.19, rel=2e-3) and e1[0] == 0.0
+    n1, e1 = geodetic_to_local(np.array([lat0 + 0.001]), np.array([lon0]), lat0, lon0)
+    assert n1[0] == pytest.approx(111.19, rel=2e-3) and abs(e1[0]) < 1e-9
 
 
 def test_pose_and_world_twist(tmp_path):

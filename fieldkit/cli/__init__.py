@@ -13,6 +13,7 @@ from fieldkit.cli import (  # noqa: F401  (register commands)
     cmd_identify,
     cmd_import,
     cmd_inspect,
+    cmd_map,
     cmd_replay,
     cmd_report,
     cmd_simulate,

@@ -28,11 +28,14 @@ def import_(
     from fieldkit.errors import ConfigError
     from fieldkit.io.export import export_tables
     from fieldkit.io.importer import open_recording
+    from fieldkit.io.state import state_source_lines
 
     if rate is not None and not rate > 0:
         raise ConfigError(f"--rate must be positive, got {rate}")
     rec = open_recording(paths, topic_mapping(mapping, **(roles or {})))
     for line in rec.meta.get("mapping_description", ()):  # the roles used (guessed or mapped) and notes
+        print(f"fieldkit: {line}", file=sys.stderr)
+    for line in state_source_lines(rec.meta.get("state_sources", {})):
         print(f"fieldkit: {line}", file=sys.stderr)
     summary = export_tables(rec, out, rate, max_gap)
     if json_out:

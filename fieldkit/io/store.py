@@ -94,7 +94,8 @@ def atomic_parquet(df: pd.DataFrame, path: str | Path) -> Path:
     """Write a DataFrame as parquet to ``path`` through a temporary file and a rename."""
     path = Path(path)
     with _replacing(path, ".parquet") as tmp:
-        df.to_parquet(tmp)
+        # no dictionary encoding of float columns: it never pays for measurements and costs several times more
+        df.to_parquet(tmp, use_dictionary=[str(c) for c in df.columns if df[c].dtype.kind != "f"])
     return path
 
 
