@@ -1,0 +1,239 @@
+"""One executor seam for embarrassingly parallel studies: in-process, a local process pool, or Dask.
+
+A study (a sweep, a fleet of replays) is a list of independent work items
+(groups of tasks) and one picklable, top-level function that turns an item
+into a result. :class:`Executor` runs that function over the items and hands
+back ``(index, result)`` pairs *as they finish*, so the caller can store each
+result at once: an interrupted study loses only the items still running.
+
+- :class:`InProcessExecutor` (one worker) runs the items one after the other
+  in this process: no start-up cost, ordinary tracebacks.
+- :class:`ProcessPoolExecutor` runs them in ``N`` local worker processes
+  (``spawn``: a worker never inherits a half-initialised casadi or OSQP).
+- :class:`DaskExecutor` submits them to a Dask distributed scheduler
+  (``tcp://host:port``), or to a ``distributed.LocalCluster`` it starts on
+  127.0.0.1 and shuts down again. Only this class imports dask, lazily.
+
+Compiled controller code is cached on disk (:mod:`fieldkit.model.codecache`,
+``$FIELDKIT_CACHE_DIR``); local workers inherit the environment, so they share
+the caller's cache, and the caller warms it before it submits anything (see
+:func:`fieldkit.replay.sweep.run_sweep`): no worker compiles what another has
+compiled. Workers on other machines use their own cache (one compile per
+machine), or a shared one when ``FIELDKIT_CACHE_DIR`` points to a shared disk.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, Protocol, TypeVar
+from urllib.parse import urlsplit
+
+from fieldkit.errors import FieldkitError
+
+__all__ = ["Executor", "ExecutorError", "InProcessExecutor", "ProcessPoolExecutor", "DaskExecutor",
+           "make_executor", "default_workers", "CONNECT_TIMEOUT_S"]
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+#: How long a connection to a Dask scheduler may take before it counts as unreachable [s].
+CONNECT_TIMEOUT_S = 5.0
+#: How long a LocalCluster may take to start its workers [s].
+CLUSTER_START_TIMEOUT_S = 60.0
+
+
+class ExecutorError(FieldkitError):
+    """Work could not be run: an unreachable scheduler, a worker that died, a cluster that did not start."""
+
+
+class Executor(Protocol):
+    """Runs ``fn`` over work items and yields ``(index, result)`` pairs in the order they finish."""
+
+    workers: int
+    description: str
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]: ...
+
+    def close(self) -> None: ...
+
+
+def default_workers() -> int:
+    """The number of CPUs this process may use (at least 1)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+class _Closing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        pass
+
+
+class InProcessExecutor(_Closing):
+    """Runs every item in this process, in order."""
+
+    workers = 1
+    description = "in-process"
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        for i, item in enumerate(items):
+            yield i, fn(item)
+
+
+class ProcessPoolExecutor(_Closing):
+    """A pool of ``workers`` local processes (``concurrent.futures``, ``spawn`` start method).
+
+    A worker that dies (killed, out of memory) breaks the pool: the items that
+    finished before have been yielded; :class:`ExecutorError` says so and the
+    caller can rerun the rest.
+    """
+
+    def __init__(self, workers: int) -> None:
+        if workers < 1:
+            raise ExecutorError(f"the number of workers must be at least 1, got {workers}")
+        self.workers = int(workers)
+        self.description = f"{self.workers} local worker process(es)"
+        self._pool: Any = None
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        import multiprocessing
+        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures import ProcessPoolExecutor as Pool
+        from concurrent.futures.process import BrokenProcessPool
+
+        if self._pool is None:
+            self._pool = Pool(max_workers=min(self.workers, max(1, len(items))),
+                              mp_context=multiprocessing.get_context("spawn"))
+        pending = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
+        done_count = 0
+        try:
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    i = pending.pop(future)
+                    yield i, future.result()
+                    done_count += 1
+        except BrokenProcessPool:
+            raise ExecutorError(f"a worker process died (killed or out of memory) after {done_count} of "
+                                f"{len(items)} work items had finished") from None
+        finally:
+            for future in pending:
+                future.cancel()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+def _check_address(address: str, timeout_s: float) -> None:
+    """Fail fast (one line) when ``address`` is malformed or nothing listens there."""
+    parts = urlsplit(address)
+    if parts.scheme not in ("tcp", "tls") or not parts.hostname:
+        raise ExecutorError(f"scheduler address {address!r} is not of the form tcp://HOST:PORT (or 'local')")
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if port is None:
+        raise ExecutorError(f"scheduler address {address!r} has no valid port (tcp://HOST:PORT, e.g. :8786)")
+    try:
+        with socket.create_connection((parts.hostname, port), timeout=timeout_s):
+            pass
+    except OSError as err:
+        reason = err.strerror or type(err).__name__
+        raise ExecutorError(f"cannot reach the Dask scheduler at {address}: {reason} (is `dask scheduler` "
+                            "running there, and the port open?)") from None
+
+
+class DaskExecutor(_Closing):
+    """Dask distributed: a running scheduler (``tcp://host:port``) or a LocalCluster (``"local"``).
+
+    ``"local"`` starts ``workers`` single-threaded worker processes and a
+    scheduler on 127.0.0.1 (no dashboard) and shuts them down on :meth:`close`.
+    A worker lost mid-study has its items rerun on another worker by the
+    scheduler; an item that kills workers repeatedly fails with
+    :class:`ExecutorError`.
+    """
+
+    def __init__(self, address: str, workers: int | None = None,
+                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+        self.address = address
+        self._cluster: Any = None
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ExecutorError("Dask is not installed: pip install 'dask[distributed]'") from None
+        if address == "local":
+            n = int(workers or default_workers())
+            if n < 1:
+                raise ExecutorError(f"the number of workers must be at least 1, got {n}")
+            try:
+                self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                             dashboard_address=None, silence_logs=40)
+                self._client = Client(self._cluster, timeout=connect_timeout_s)
+                self._client.wait_for_workers(n, timeout=CLUSTER_START_TIMEOUT_S)
+            except (OSError, TimeoutError) as err:
+                self.close()
+                raise ExecutorError(f"could not start a local Dask cluster of {n} workers: {err}") from None
+            self.description = f"Dask LocalCluster, {n} worker process(es) on 127.0.0.1"
+        else:
+            _check_address(address, connect_timeout_s)
+            try:
+                self._client = Client(address, timeout=connect_timeout_s)
+            except (OSError, TimeoutError) as err:
+                raise ExecutorError(f"cannot connect to the Dask scheduler at {address}: {err}") from None
+            self.description = f"Dask scheduler {address}"
+        self.workers = max(1, sum(self._client.nthreads().values()))
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        from distributed import as_completed
+        from distributed.client import FutureCancelledError
+        from distributed.scheduler import KilledWorker
+
+        futures = self._client.map(fn, list(items), pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        done_count = 0
+        try:
+            for future, result in as_completed(futures, with_results=True):
+                yield index[future.key], result
+                done_count += 1
+        except (KilledWorker, FutureCancelledError) as err:
+            raise ExecutorError(f"Dask could not finish a work item (its workers died repeatedly) after "
+                                f"{done_count} of {len(futures)} had finished: {err}") from None
+        finally:
+            for future in futures:
+                if not future.done():
+                    future.cancel()
+
+    def close(self) -> None:
+        client = getattr(self, "_client", None)
+        if client is not None:
+            client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
+    """The executor for ``workers`` local processes, or for a Dask ``scheduler`` (an address or ``"local"``).
+
+    ``workers = 1`` without a scheduler runs in this process; ``None`` means
+    one worker per CPU.
+    """
+    if workers is not None and workers < 1:
+        raise ExecutorError(f"the number of workers must be at least 1, got {workers}")
+    if scheduler:
+        return DaskExecutor(scheduler, workers)
+    n = default_workers() if workers is None else int(workers)
+    return InProcessExecutor() if n == 1 else ProcessPoolExecutor(n)

@@ -1,0 +1,341 @@
+"""The paper's sweep: disturbance scale × seed × controller, one independent task each, resumable.
+
+A task is (scenario, scale, seed, controller): a closed-loop run of the
+registered controller on the scenario at that scale, with the disturbances
+of that seed, scored with :func:`fieldkit.metrics.tracking_metrics`. The seed
+is used as given at every scale, so every controller at one (scale, seed)
+meets the same water, and a row is reproduced exactly by
+``fieldkit simulate --scenario S --disturbance-scale X --seed K --controller C``.
+CBF controllers get the robust margin w̄ of the scale being run
+(:func:`fieldkit.sim.bounds.disturbance_bound`).
+
+Results are written per task, ``DIR/tasks/<task id>.parquet`` (one row,
+written atomically), as they come back from the executor; a rerun skips every
+task whose file holds a result of the same settings, so an interrupted sweep
+resumes where it stopped. ``DIR/result.json`` (kind ``"sweep"``) gathers the
+rows from those files and the summary of :func:`summarize`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fieldkit.errors import ConfigError, ControllerError, SimulationError
+from fieldkit.model.params import VesselParams
+from fieldkit.replay.executor import Executor, InProcessExecutor
+from fieldkit.replay.sweep_summary import summarize
+
+__all__ = ["SweepSpec", "SweepTask", "DEFAULT_CONTROLLERS", "DEFAULT_SCALES", "parse_scales", "parse_seeds",
+           "parse_controllers", "run_group", "run_sweep", "read_rows", "summarize", "ROW_KEYS"]
+
+#: The paper's pair plus the two honest baselines (stiff NMPC, acceleration-weighted filter).
+DEFAULT_CONTROLLERS: tuple[str, ...] = ("mpc", "mpc-cbf", "mpc-stiff", "mpc-cbf-weighted")
+#: The paper's sweep: 50 scale factors from 0.7 to 2.5.
+DEFAULT_SCALES = "0.7:2.5:50"
+#: Keys of a result row (``result.json`` ``rows`` and the task files).
+ROW_KEYS: tuple[str, ...] = ("scale", "seed", "controller", "mae_m", "effort_n", "relaxed_steps", "steps",
+                             "error")
+#: Bump when a task's result would change for the same settings.
+TASK_FORMAT = 1
+#: Largest number of tasks run as one work item (one executor call, one lockstep batch).
+MAX_GROUP = 8
+
+
+def parse_scales(text: str | Sequence[float]) -> tuple[float, ...]:
+    """Scale factors from ``"start:stop:count"`` (inclusive, evenly spaced), ``"a,b,c"`` or a number."""
+    if not isinstance(text, str):
+        values = [float(v) for v in text]
+    elif ":" in text:
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise ConfigError(f"scale range {text!r} must be start:stop:count, e.g. 0.7:2.5:50")
+        try:
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+        except ValueError:
+            raise ConfigError(f"scale range {text!r} must be start:stop:count with numbers, "
+                              "e.g. 0.7:2.5:50") from None
+        if count < 1:
+            raise ConfigError(f"scale range {text!r} is empty: the count must be at least 1")
+        if count == 1 and start != stop:
+            raise ConfigError(f"scale range {text!r} has one point but start != stop; use {start:g}:{start:g}:1 "
+                              f"or a single number")
+        values = [start + (stop - start) * i / (count - 1) for i in range(count)] if count > 1 else [start]
+    else:
+        try:
+            values = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise ConfigError(f"scales {text!r} must be start:stop:count or a comma-separated list of numbers") \
+                from None
+    if not values:
+        raise ConfigError(f"no scale factors in {text!r}")
+    bad = [v for v in values if not math.isfinite(v) or v < 0]
+    if bad:
+        raise ConfigError(f"scale factors must be finite numbers >= 0, got {bad[0]}")
+    return tuple(round(v, 12) for v in values)
+
+
+def parse_seeds(text: str | int | Sequence[int]) -> tuple[int, ...]:
+    """Seeds from a count ``K`` (seeds 0..K-1) or a comma-separated list ``"3,5,8"``."""
+    if isinstance(text, int):
+        text = str(text)
+    if not isinstance(text, str):
+        return tuple(int(s) for s in text)
+    try:
+        if "," in text:
+            seeds = tuple(int(s) for s in text.split(",") if s.strip())
+        else:
+            count = int(text)
+            if count < 1:
+                raise ConfigError(f"the number of seeds must be at least 1, got {count}")
+            seeds = tuple(range(count))
+    except ValueError:
+        raise ConfigError(f"seeds {text!r} must be a count K (seeds 0..K-1) or a list such as 3,5,8") from None
+    if not seeds or any(s < 0 for s in seeds):
+        raise ConfigError(f"seeds must be integers >= 0, got {text!r}")
+    return seeds
+
+
+def parse_controllers(text: str | Sequence[str]) -> tuple[str, ...]:
+    """Registered controller names from ``"mpc,mpc-cbf"`` (order kept, duplicates dropped)."""
+    from fieldkit.control.registry import CONTROLLER_NAMES
+
+    names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text) if n.strip()]
+    if not names:
+        raise ConfigError("no controllers given; choose from: " + ", ".join(CONTROLLER_NAMES))
+    unknown = [n for n in names if n not in CONTROLLER_NAMES]
+    if unknown:
+        raise ConfigError(f"unknown controller {unknown[0]!r}; choose from: {', '.join(CONTROLLER_NAMES)}")
+    return tuple(dict.fromkeys(names))
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One closed-loop run of the sweep (picklable: it crosses process and machine boundaries)."""
+
+    scenario: str
+    scale: float
+    seed: int
+    controller: str
+    duration_s: float
+    params: VesselParams = field(default_factory=VesselParams)
+    t_start_s: float = 0.0
+
+    @property
+    def task_id(self) -> str:
+        """File-name-safe, unique within a sweep: ``mpc-cbf_scale1.03878_seed0``."""
+        return f"{self.controller}_scale{self.scale:.6g}_seed{self.seed}"
+
+    @property
+    def settings(self) -> str:
+        """Everything besides the id that decides the result; a stored result with other settings is stale."""
+        return json.dumps({"format": TASK_FORMAT, "scenario": self.scenario, "duration_s": self.duration_s,
+                           "t_start_s": self.t_start_s, "params": self.params.as_dict()}, sort_keys=True)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What to sweep. ``duration_s=None`` is the scenario's run length (the paper's 100 s)."""
+
+    scales: tuple[float, ...]
+    seeds: tuple[int, ...] = (0,)
+    controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
+    scenario: str = "paper"
+    duration_s: float | None = None
+    params: VesselParams = field(default_factory=VesselParams)
+    t_start_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        from fieldkit.sim.scenarios import get_scenario
+
+        object.__setattr__(self, "scales", parse_scales(self.scales))
+        object.__setattr__(self, "seeds", parse_seeds(self.seeds))
+        object.__setattr__(self, "controllers", parse_controllers(self.controllers))
+        scenario = get_scenario(self.scenario)
+        if scenario.excitation:
+            raise ConfigError(f"scenario {self.scenario!r} is an open-loop excitation; a sweep compares "
+                              "controllers on a tracking scenario such as 'paper'")
+        duration = scenario.duration_s if self.duration_s is None else float(self.duration_s)
+        if not math.isfinite(duration) or duration <= 0:
+            raise ConfigError(f"the run length must be a positive number of seconds, got {self.duration_s}")
+        object.__setattr__(self, "duration_s", duration)
+        if not math.isfinite(self.t_start_s) or not 0 <= self.t_start_s < duration:
+            raise ConfigError(f"the metrics window start must lie in [0, {duration:g}) s, got {self.t_start_s}")
+        ids = [t.task_id for t in self.tasks()]
+        if len(set(ids)) != len(ids):
+            raise ConfigError("two scale factors agree to 6 significant digits; give distinct scales")
+
+    def tasks(self) -> list[SweepTask]:
+        """Every task, ordered by scale, seed, controller."""
+        return [SweepTask(self.scenario, scale, seed, name, float(self.duration_s or 0.0), self.params,
+                          self.t_start_s)
+                for scale in self.scales for seed in self.seeds for name in self.controllers]
+
+
+def _groups(tasks: Sequence[SweepTask], max_group: int = MAX_GROUP) -> list[tuple[SweepTask, ...]]:
+    """Tasks of one scale (one scenario), in chunks of at most ``max_group``."""
+    by_scale: dict[float, list[SweepTask]] = {}
+    for task in tasks:
+        by_scale.setdefault(task.scale, []).append(task)
+    return [tuple(items[i:i + max_group]) for items in by_scale.values() for i in range(0, len(items), max_group)]
+
+
+def _controller(task: SweepTask, scenario: Any) -> Any:
+    from fieldkit.control.registry import make_controller
+    from fieldkit.sim.bounds import disturbance_bound
+
+    return make_controller(task.controller, task.params, disturbance_bound=disturbance_bound(scenario, task.params))
+
+
+def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
+    """Run tasks that share one scenario and scale; one result row per task, in order.
+
+    This is the worker function of the executor. It simulates the tasks one by
+    one; a lockstep batch of all of them is a one-line change here:
+    ``recs = simulate_many(ctrls, scenario, seeds, params=params, duration_s=duration)``.
+    A run that diverges is a row with its ``error`` (and no metrics), not a
+    failed sweep.
+    """
+    from fieldkit.sim import get_scenario, simulate
+
+    if not tasks:
+        return []
+    first = tasks[0]
+    if any((t.scenario, t.scale, t.duration_s, t.params) != (first.scenario, first.scale, first.duration_s,
+                                                             first.params) for t in tasks):
+        raise ConfigError("a task group must share scenario, scale, run length and parameters")
+    scenario = get_scenario(first.scenario, first.scale)
+    rows = []
+    for task in tasks:
+        try:
+            rec = simulate(_controller(task, scenario), scenario, duration_s=task.duration_s, seed=task.seed,
+                           params=task.params)
+        except (SimulationError, ControllerError) as err:
+            rows.append(_row(task, None, str(err)))
+        else:
+            rows.append(_row(task, rec))
+    return rows
+
+
+def _row(task: SweepTask, rec: Any, error: str | None = None) -> dict[str, Any]:
+    from fieldkit.metrics import tracking_metrics
+
+    row: dict[str, Any] = {"scale": task.scale, "seed": task.seed, "controller": task.controller,
+                           "mae_m": math.nan, "effort_n": math.nan, "relaxed_steps": 0, "steps": 0,
+                           "error": error}
+    if rec is not None:
+        metrics = tracking_metrics(rec, t_start_s=task.t_start_s)
+        status = rec.table("controller")["status"].astype(str)
+        row.update(mae_m=metrics.mae_m, effort_n=metrics.effort_n,
+                   relaxed_steps=int(status.str.contains("relaxed").sum()), steps=int(len(status)))
+    return row
+
+
+def _task_file(out_dir: Path, task: SweepTask) -> Path:
+    return out_dir / "tasks" / f"{task.task_id}.parquet"
+
+
+def _stored_row(path: Path, task: SweepTask) -> dict[str, Any] | None:
+    """The row stored for ``task``, or ``None`` when absent, unreadable or made with other settings."""
+    import pandas as pd
+
+    if not path.is_file():
+        return None
+    try:
+        df = pd.read_parquet(path)
+    except (OSError, ValueError):
+        return None
+    if len(df) != 1 or "settings" not in df or df["settings"].iloc[0] != task.settings:
+        return None
+    rec = df.iloc[0]
+    row = {k: rec[k] for k in ROW_KEYS if k in df}
+    row["scale"], row["seed"] = float(row["scale"]), int(row["seed"])
+    row["relaxed_steps"], row["steps"] = int(row["relaxed_steps"]), int(row["steps"])
+    row["mae_m"], row["effort_n"] = float(row["mae_m"]), float(row["effort_n"])
+    row["error"] = None if row.get("error") is None or pd.isna(row["error"]) else str(row["error"])
+    return row
+
+
+def _store_row(out_dir: Path, task: SweepTask, row: dict[str, Any]) -> None:
+    import pandas as pd
+
+    from fieldkit.io.store import atomic_parquet
+
+    df = pd.DataFrame([{**row, "task_id": task.task_id, "settings": task.settings}])
+    df["error"] = df["error"].astype("string")
+    atomic_parquet(df, _task_file(out_dir, task))
+
+
+def read_rows(spec: SweepSpec, out_dir: str | Path) -> list[dict[str, Any] | None]:
+    """The stored row of every task of ``spec`` (``None`` where a task has not finished)."""
+    out_dir = Path(out_dir)
+    return [_stored_row(_task_file(out_dir, t), t) for t in spec.tasks()]
+
+
+def _warm_code_cache(tasks: Sequence[SweepTask]) -> None:
+    """Build each controller once here, so workers load compiled code instead of compiling it in parallel."""
+    from fieldkit.sim import get_scenario
+
+    seen = set()
+    for task in tasks:
+        if task.controller in seen:
+            continue
+        seen.add(task.controller)
+        scenario = get_scenario(task.scenario, task.scale)
+        _controller(task, scenario).step(0.0, list(scenario.x0), scenario.reference)
+
+
+def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = None,
+              progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """Run every unfinished task of ``spec`` into ``out_dir`` and write ``out_dir/result.json``.
+
+    Returns the summary written to ``result.json`` (without ``kind``):
+    ``rows``, ``summary`` (:func:`summarize`), ``scales``, ``seeds``,
+    ``controllers``, ``duration_s``, ``scenario``, ``t_start_s``, ``params``,
+    ``tasks`` (total) and ``resumed`` (tasks found finished).
+    """
+    from fieldkit.io.store import RESULT_FILE, read_result, write_result
+
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"cannot write the sweep to {out_dir}: it is a file")
+    if out_dir.is_dir() and (out_dir / RESULT_FILE).exists():
+        kind = read_result(out_dir).get("kind")
+        if kind != "sweep":
+            raise ConfigError(f"{out_dir} holds a {kind!r} result, not a sweep; choose another output folder")
+    elif out_dir.is_dir() and any(p.name != "tasks" for p in out_dir.iterdir()):
+        raise ConfigError(f"cannot write the sweep to {out_dir}: it is a non-empty folder that is not a sweep")
+    try:
+        (out_dir / "tasks").mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"cannot create {out_dir / 'tasks'}: {err.strerror or err}") from None
+    tasks = spec.tasks()
+    stored = read_rows(spec, out_dir)
+    todo = [t for t, row in zip(tasks, stored) if row is None]
+    done = len(tasks) - len(todo)
+    if progress is not None:
+        progress(done / len(tasks))
+    if todo:
+        executor = executor or InProcessExecutor()
+        _warm_code_cache(todo)
+        groups = _groups(todo)
+        for i, rows in executor.map_unordered(run_group, groups):
+            for task, row in zip(groups[i], rows):
+                _store_row(out_dir, task, row)
+            done += len(rows)
+            if progress is not None:
+                progress(done / len(tasks))
+    rows = read_rows(spec, out_dir)
+    missing = [t.task_id for t, row in zip(tasks, rows) if row is None]
+    if missing:
+        raise SimulationError(f"{len(missing)} task(s) of the sweep have no stored result (first: {missing[0]})")
+    summary = {"rows": rows, "summary": summarize(rows), "scales": list(spec.scales), "seeds": list(spec.seeds),
+               "controllers": list(spec.controllers), "duration_s": spec.duration_s, "scenario": spec.scenario,
+               "t_start_s": spec.t_start_s, "params": spec.params.as_dict(), "tasks": len(tasks),
+               "resumed": len(tasks) - len(todo)}
+    write_result(out_dir, "sweep", summary)
+    return summary

@@ -1,0 +1,108 @@
+"""The sweep's summary: how a controller compares with the baseline NMPC at the same water.
+
+Controllers are compared *pairwise*: a candidate's run and the baseline's run
+at the same (scale, seed) met the same disturbances, so their difference is
+the controller's doing. Per pair
+
+- MAE reduction  = 100 · (MAE_base − MAE_cand) / MAE_base   [%] (positive: the candidate tracks closer),
+- effort increase = 100 · (E_cand − E_base) / E_base          [%] (positive: it spends more),
+
+and the summary gives their means over all pairs (the paper's "average −17.82 %
+MAE, +7.78 % effort" are these means with the opposite sign convention for
+the MAE) and the fraction of pairs where the candidate's MAE is lower.
+Whether the advantage grows with the disturbance is the Spearman rank
+correlation of the per-scale mean reduction with the scale (monotone, no
+linearity assumed) with its p-value, plus the least-squares slope in
+percentage points per unit of scale. Runs that failed (a stored ``error``)
+or have no finite metrics take part in no pair.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["summarize", "pair_stats", "scale_trend"]
+
+
+def _ok(row: dict[str, Any]) -> bool:
+    return not row.get("error") and all(math.isfinite(float(row.get(k, math.nan))) for k in ("mae_m", "effort_n"))
+
+
+def _pairs(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -> list[tuple[float, dict, dict]]:
+    """(scale, baseline row, candidate row) for every (scale, seed) where both ran without error."""
+    base = {(r["scale"], r["seed"]): r for r in rows if r["controller"] == baseline and _ok(r)}
+    return [(r["scale"], base[(r["scale"], r["seed"])], r) for r in rows
+            if r["controller"] == candidate and _ok(r) and (r["scale"], r["seed"]) in base]
+
+
+def pair_stats(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -> dict[str, Any]:
+    """Mean MAE reduction [%], mean effort increase [%] and fraction better of ``candidate`` vs ``baseline``."""
+    pairs = _pairs(rows, baseline, candidate)
+    if not pairs:
+        return {"pairs": 0, "mean_mae_reduction_pct": None, "mean_effort_increase_pct": None,
+                "fraction_better": None}
+    reduction = np.array([100.0 * (b["mae_m"] - c["mae_m"]) / b["mae_m"] for _, b, c in pairs])
+    increase = np.array([100.0 * (c["effort_n"] - b["effort_n"]) / b["effort_n"] for _, b, c in pairs])
+    better = np.array([c["mae_m"] < b["mae_m"] for _, b, c in pairs])
+    return {"pairs": len(pairs), "mean_mae_reduction_pct": float(reduction.mean()),
+            "mean_effort_increase_pct": float(increase.mean()), "fraction_better": float(better.mean())}
+
+
+def scale_trend(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -> dict[str, Any]:
+    """Does the MAE reduction grow with the scale? Spearman ρ, its p-value and the slope [% per unit scale].
+
+    Seeds are averaged per scale first. Needs at least three distinct scales
+    (else every value is ``None``); ``grows_with_scale`` is ρ > 0 with p < 0.05.
+    """
+    from scipy.stats import spearmanr
+
+    per_scale: dict[float, list[float]] = {}
+    for scale, b, c in _pairs(rows, baseline, candidate):
+        per_scale.setdefault(float(scale), []).append(100.0 * (b["mae_m"] - c["mae_m"]) / b["mae_m"])
+    empty = {"scales": len(per_scale), "spearman_rho": None, "spearman_p": None, "slope_pct_per_scale": None,
+             "grows_with_scale": None}
+    if len(per_scale) < 3:
+        return empty
+    scales = np.array(sorted(per_scale))
+    reduction = np.array([np.mean(per_scale[s]) for s in scales])
+    slope = float(np.polyfit(scales, reduction, 1)[0])
+    if np.ptp(reduction) == 0:
+        return {**empty, "slope_pct_per_scale": slope, "grows_with_scale": False}
+    rho, p = spearmanr(scales, reduction)
+    return {"scales": len(scales), "spearman_rho": float(rho), "spearman_p": float(p), "slope_pct_per_scale": slope,
+            "grows_with_scale": bool(rho > 0 and p < 0.05)}
+
+
+def summarize(rows: Sequence[dict[str, Any]], baseline: str = "mpc", candidate: str = "mpc-cbf") -> dict[str, Any]:
+    """Summary of sweep rows: ``candidate`` vs ``baseline`` where both ran, every controller vs ``baseline``.
+
+    Keys: ``mean_mae_reduction_pct``, ``mean_effort_increase_pct``,
+    ``fraction_cbf_better`` (``None`` when no pair exists), ``pairs``,
+    ``trend`` (:func:`scale_trend`), ``versus_baseline`` {controller:
+    :func:`pair_stats`}, ``controllers`` {controller: runs, failed, mean MAE,
+    mean effort, relaxed steps and their fraction of all steps}.
+    """
+    main = pair_stats(rows, baseline, candidate)
+    names = list(dict.fromkeys(r["controller"] for r in rows))
+    per_controller = {}
+    for name in names:
+        mine = [r for r in rows if r["controller"] == name]
+        good = [r for r in mine if _ok(r)]
+        steps = sum(int(r.get("steps", 0)) for r in mine)
+        relaxed = sum(int(r.get("relaxed_steps", 0)) for r in mine)
+        per_controller[name] = {
+            "runs": len(mine), "failed": len(mine) - len(good),
+            "mean_mae_m": float(np.mean([r["mae_m"] for r in good])) if good else None,
+            "mean_effort_n": float(np.mean([r["effort_n"] for r in good])) if good else None,
+            "relaxed_steps": relaxed, "relaxed_fraction": relaxed / steps if steps else 0.0}
+    return {"baseline": baseline, "candidate": candidate, "pairs": main["pairs"],
+            "mean_mae_reduction_pct": main["mean_mae_reduction_pct"],
+            "mean_effort_increase_pct": main["mean_effort_increase_pct"],
+            "fraction_cbf_better": main["fraction_better"],
+            "trend": scale_trend(rows, baseline, candidate),
+            "versus_baseline": {n: pair_stats(rows, baseline, n) for n in names if n != baseline},
+            "controllers": per_controller}
