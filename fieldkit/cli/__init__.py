@@ -11,6 +11,7 @@ import sys
 from fieldkit.cli.app import app
 from fieldkit.cli import cmd_simulate  # noqa: F401  (registers commands)
 from fieldkit.cli import cmd_identify, cmd_import, cmd_inspect  # noqa: F401
+from fieldkit.cli import cmd_reproduce, cmd_sweep  # noqa: F401
 
 __all__ = ["app", "main"]
 

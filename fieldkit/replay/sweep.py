@@ -31,7 +31,7 @@ from fieldkit.replay.executor import Executor, InProcessExecutor
 from fieldkit.replay.sweep_summary import summarize
 
 __all__ = ["SweepSpec", "SweepTask", "DEFAULT_CONTROLLERS", "DEFAULT_SCALES", "parse_scales", "parse_seeds",
-           "parse_controllers", "run_group", "run_sweep", "read_rows", "summarize", "ROW_KEYS"]
+           "parse_controllers", "task_controller", "run_group", "run_sweep", "read_rows", "summarize", "ROW_KEYS"]
 
 #: The paper's pair plus the two honest baselines (stiff NMPC, acceleration-weighted filter).
 DEFAULT_CONTROLLERS: tuple[str, ...] = ("mpc", "mpc-cbf", "mpc-stiff", "mpc-cbf-weighted")
@@ -184,11 +184,13 @@ def _groups(tasks: Sequence[SweepTask], max_group: int = MAX_GROUP) -> list[tupl
     return [tuple(items[i:i + max_group]) for items in by_scale.values() for i in range(0, len(items), max_group)]
 
 
-def _controller(task: SweepTask, scenario: Any) -> Any:
+def task_controller(task: SweepTask, scenario: Any) -> Any:
+    """The registered controller of ``task``; CBF filters get the robust margin of ``scenario``'s scale."""
     from fieldkit.control.registry import make_controller
     from fieldkit.sim.bounds import disturbance_bound
 
-    return make_controller(task.controller, task.params, disturbance_bound=disturbance_bound(scenario, task.params))
+    bound = disturbance_bound(scenario, task.params)
+    return make_controller(task.controller, task.params, disturbance_bound=bound)
 
 
 def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
@@ -212,7 +214,7 @@ def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
     rows = []
     for task in tasks:
         try:
-            rec = simulate(_controller(task, scenario), scenario, duration_s=task.duration_s, seed=task.seed,
+            rec = simulate(task_controller(task, scenario), scenario, duration_s=task.duration_s, seed=task.seed,
                            params=task.params)
         except (SimulationError, ControllerError) as err:
             rows.append(_row(task, None, str(err)))
@@ -286,7 +288,7 @@ def _warm_code_cache(tasks: Sequence[SweepTask]) -> None:
             continue
         seen.add(task.controller)
         scenario = get_scenario(task.scenario, task.scale)
-        _controller(task, scenario).step(0.0, list(scenario.x0), scenario.reference)
+        task_controller(task, scenario).step(0.0, list(scenario.x0), scenario.reference)
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = None,

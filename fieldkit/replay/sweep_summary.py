@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["summarize", "pair_stats", "scale_trend"]
+__all__ = ["summarize", "pair_stats", "scale_trend", "format_summary"]
 
 
 def _ok(row: dict[str, Any]) -> bool:
@@ -106,3 +106,36 @@ def summarize(rows: Sequence[dict[str, Any]], baseline: str = "mpc", candidate: 
             "trend": scale_trend(rows, baseline, candidate),
             "versus_baseline": {n: pair_stats(rows, baseline, n) for n in names if n != baseline},
             "controllers": per_controller}
+
+
+def _pct(value: float | None) -> str:
+    return "—" if value is None else f"{value:+.1f} %"
+
+
+def format_summary(result: dict[str, Any]) -> str:
+    """A sweep result (what :func:`fieldkit.replay.sweep.run_sweep` returns) as a few lines of text."""
+    s = result["summary"]
+    scales = result["scales"]
+    lines = [f"sweep of {result['scenario']}: {len(scales)} scale(s) {min(scales):g}–{max(scales):g} × "
+             f"{len(result['seeds'])} seed(s) × {len(result['controllers'])} controller(s), "
+             f"{result['duration_s']:g} s runs ({result['tasks']} tasks, {result['resumed']} already done)",
+             f"{'controller':18s} {'runs':>5s} {'failed':>6s} {'mean MAE m':>11s} {'mean effort N':>14s} "
+             f"{'relaxed':>8s}"]
+    for name, c in s["controllers"].items():
+        mae = "—" if c["mean_mae_m"] is None else f"{c['mean_mae_m']:.4f}"
+        effort = "—" if c["mean_effort_n"] is None else f"{c['mean_effort_n']:.2f}"
+        lines.append(f"{name:18s} {c['runs']:5d} {c['failed']:6d} {mae:>11s} {effort:>14s} "
+                     f"{c['relaxed_steps']:8d}")
+    for name, v in s["versus_baseline"].items():
+        if not v["pairs"]:
+            continue
+        reduction = v["mean_mae_reduction_pct"]
+        line = (f"{name} vs {s['baseline']} over {v['pairs']} pair(s): MAE {_pct(-reduction)}, lower in "
+                f"{100 * v['fraction_better']:.0f} % of the pairs; effort {_pct(v['mean_effort_increase_pct'])}")
+        if name == s["candidate"] and s["trend"]["spearman_rho"] is not None:
+            t = s["trend"]
+            line += (f"; reduction vs scale: Spearman rho {t['spearman_rho']:+.2f} (p = {t['spearman_p']:.2g}), "
+                     f"slope {t['slope_pct_per_scale']:+.1f} % per unit scale"
+                     + (" — grows with the scale" if t["grows_with_scale"] else ""))
+        lines.append(line)
+    return "\n".join(lines)

@@ -1,0 +1,34 @@
+"""``fieldkit reproduce``: the paper's single run and sweep, side by side with the paper's numbers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fieldkit.cli.app import app
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(..., help="Result folder: single/<controller>/ recordings, sweep/, result.json."),
+    quick: bool = typer.Option(False, help="Sweep 6 scales instead of 50 (same range and run length)."),
+    seed: int = typer.Option(0, help="Seed of the single run and of the sweep."),
+    workers: Optional[int] = typer.Option(None, help="Local worker processes (default: one per CPU; 1 runs "
+                                                     "in this process), or LocalCluster workers."),
+    scheduler: Optional[str] = typer.Option(None, help="Dask scheduler tcp://HOST:PORT, or 'local'."),
+    json_out: bool = typer.Option(False, "--json", help="Print result.json's content."),
+) -> None:
+    """Reproduce the paper's simulation study (MPC vs MPC-CBF, plus the stiff NMPC and the weighted CBF)."""
+    from fieldkit.cli.cmd_sweep import _executor
+    from fieldkit.cli.common import print_json, progress_after
+    from fieldkit.jsonutil import json_safe
+    from fieldkit.replay.study import format_table, reproduce as run_reproduce
+
+    with _executor(workers, scheduler) as executor, progress_after("reproduce", enabled=not json_out) as progress:
+        result = run_reproduce(out, executor, quick=quick, seed=seed, progress=progress)
+    if json_out:
+        print_json(json_safe({"out": str(out), **result}))
+    else:
+        typer.echo(format_table(result) + f"\nwrote {out}")

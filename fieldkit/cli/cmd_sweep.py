@@ -1,0 +1,61 @@
+"""``fieldkit sweep``: controllers × disturbance scales × seeds, one stored task each, resumable."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fieldkit.cli.app import app
+
+
+@app.command()
+def sweep(
+    out: Path = typer.Option(..., help="Sweep folder: tasks/<id>.parquet per finished run, result.json. "
+                                       "Rerunning into the same folder resumes (finished runs are skipped)."),
+    scales: str = typer.Option("0.7:2.5:50", help="Disturbance scales: start:stop:count (inclusive) or a list "
+                                                   "0.7,1.5,2.5."),
+    seeds: str = typer.Option("1", help="Seeds: a count K (seeds 0..K-1) or a list 3,5,8. A seed is the same "
+                                         "water at every scale and for every controller."),
+    controllers: str = typer.Option("mpc,mpc-cbf,mpc-stiff,mpc-cbf-weighted",
+                                    help="Registered controllers, comma-separated (default: the paper's pair "
+                                         "plus the stiff NMPC and the weighted CBF as honest baselines)."),
+    scenario: str = typer.Option("paper", help="Tracking scenario: paper | calm."),
+    duration: Optional[float] = typer.Option(None, help="Run length [s] (default: the scenario's, 100 s)."),
+    params: Optional[Path] = typer.Option(None, help="Vessel parameters TOML ([vessel] table) of plant and "
+                                                     "controllers."),
+    t_start: float = typer.Option(0.0, help="Score MAE and effort over t >= T [s]."),
+    workers: Optional[int] = typer.Option(None, help="Local worker processes (default: one per CPU; 1 runs "
+                                                     "in this process), or LocalCluster workers."),
+    scheduler: Optional[str] = typer.Option(None, help="Dask scheduler tcp://HOST:PORT, or 'local' to start "
+                                                       "a LocalCluster on 127.0.0.1."),
+    json_out: bool = typer.Option(False, "--json", help="Print the rows and the summary as JSON."),
+) -> None:
+    """Sweep the disturbance scale: how much closer does MPC-CBF track than MPC, for how much effort?"""
+    from fieldkit.cli.common import print_json, progress_after
+    from fieldkit.jsonutil import json_safe
+    from fieldkit.model.params import VesselParams
+    from fieldkit.replay.sweep import SweepSpec, run_sweep
+    from fieldkit.replay.sweep_summary import format_summary
+
+    spec = SweepSpec(scales=scales, seeds=seeds, controllers=controllers, scenario=scenario, duration_s=duration,
+                     params=VesselParams.load(params) if params else VesselParams(), t_start_s=t_start)
+    with _executor(workers, scheduler) as executor, progress_after("sweep", enabled=not json_out) as progress:
+        result = run_sweep(spec, out, executor, progress)
+    if json_out:
+        print_json(json_safe({"out": str(out), **result}))
+    else:
+        typer.echo(format_summary(result) + f"\nwrote {out}")
+
+
+def _executor(workers: Optional[int], scheduler: Optional[str]):
+    """The executor of ``--workers`` / ``--scheduler`` (shared with ``reproduce``)."""
+    from fieldkit.errors import ConfigError
+    from fieldkit.replay.executor import make_executor
+
+    if scheduler and scheduler != "local" and workers is not None:
+        raise ConfigError("--workers sets local processes or LocalCluster workers; a remote scheduler has its own")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be at least 1, got {workers}")
+    return make_executor(workers, scheduler)
