@@ -112,11 +112,14 @@ def paper_table(single: dict[str, dict[str, Any]], sweep_summary: dict[str, Any]
 
 def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: bool = False,
               seed: int = SINGLE_SEED, controllers: Sequence[str] = DEFAULT_CONTROLLERS,
+              scales: str | Sequence[float] | None = None, duration_s: float | None = None,
               progress: Callable[[float], None] | None = None) -> dict[str, Any]:
     """Run the paper's single run and sweep into ``out_dir``; returns what ``result.json`` holds.
 
     ``quick`` sweeps 6 scales instead of 50 (same range and run length), for a
-    first look. ``progress`` receives the fraction of runs done.
+    first look; ``scales`` and ``duration_s`` override the paper's sweep and run
+    length (then the table no longer compares like with like). ``progress``
+    receives the fraction of runs done.
     """
     from fieldkit.io.store import RESULT_FILE, read_result, save_recording, write_result
     from fieldkit.metrics import tracking_metrics
@@ -127,7 +130,9 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     if out_dir.is_dir() and not (out_dir / RESULT_FILE).exists() and \
             any(p.name not in ("single", "sweep") for p in out_dir.iterdir()):
         raise ConfigError(f"cannot write the reproduction to {out_dir}: it is a non-empty folder of something else")
-    spec = SweepSpec(scales=QUICK_SCALES if quick else DEFAULT_SCALES, seeds=(seed,), controllers=tuple(controllers))
+    if scales is None:
+        scales = QUICK_SCALES if quick else DEFAULT_SCALES
+    spec = SweepSpec(scales=scales, seeds=(seed,), controllers=tuple(controllers), duration_s=duration_s)
     singles = [SweepTask(spec.scenario, 1.0, seed, name, float(spec.duration_s or 0.0), spec.params)
                for name in spec.controllers]
     total = len(singles) + len(spec.tasks())

@@ -1,0 +1,253 @@
+"""The sweep: task grid, per-task results, resume, identical results on every executor, summary maths."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fieldkit.cli import main
+from fieldkit.errors import ConfigError
+from fieldkit.io.store import read_result
+from fieldkit.replay.sweep import (DEFAULT_CONTROLLERS, SweepSpec, SweepTask, parse_scales, parse_seeds,
+                                   read_rows, run_sweep, task_controller)
+from fieldkit.replay.sweep_summary import summarize
+
+# the tiny sweep of the executor checks: 2 scales x 1 seed x 2 controllers x 10 s
+TINY = SweepSpec(scales="0.8,2.4", seeds=1, controllers="mpc,mpc-cbf", duration_s=10.0)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """The tiny sweep run in this process (the reference every other executor must match)."""
+    out = tmp_path_factory.mktemp("sweep") / "tiny"
+    return out, run_sweep(TINY, out)
+
+
+# -- grid ---------------------------------------------------------------------------------------------------
+def test_scale_range_is_inclusive_and_evenly_spaced():
+    scales = parse_scales("0.7:2.5:50")
+    assert len(scales) == 50 and scales[0] == 0.7 and scales[-1] == 2.5
+    assert np.allclose(np.diff(scales), 1.8 / 49)
+    assert parse_scales("0.7, 1.5,2.5") == (0.7, 1.5, 2.5)
+    assert parse_scales("1.2:1.2:1") == (1.2,)
+    assert parse_seeds("3") == (0, 1, 2) and parse_seeds("4,9") == (4, 9)
+
+
+@pytest.mark.parametrize("text, words", [("1:2:0", "empty"), ("1:2", "start:stop:count"), ("a:b:3", "numbers"),
+                                         ("1:2:1", "start != stop"), ("-1,2", ">= 0"), ("", "no scale")])
+def test_bad_scales_say_what_is_wrong(text, words):
+    with pytest.raises(ConfigError, match=words):
+        parse_scales(text)
+
+
+def test_mpc_and_cbf_at_one_scale_and_seed_see_the_same_water():
+    tasks = SweepSpec(scales="1.0,2.0", seeds="3,4", controllers="mpc,mpc-cbf").tasks()
+    assert len(tasks) == 8 and len({t.task_id for t in tasks}) == 8
+    for scale in (1.0, 2.0):
+        for seed in (3, 4):
+            same = [t for t in tasks if (t.scale, t.seed) == (scale, seed)]
+            assert [t.controller for t in same] == ["mpc", "mpc-cbf"]
+
+
+# -- results ------------------------------------------------------------------------------------------------
+def test_a_row_is_the_run_fieldkit_simulate_makes(tiny):
+    """Each row equals an independent closed-loop run of that controller, scale and seed."""
+    from fieldkit.metrics import tracking_metrics
+    from fieldkit.sim import get_scenario, simulate
+
+    out, result = tiny
+    row = next(r for r in result["rows"] if r["controller"] == "mpc-cbf" and r["scale"] == 2.4)
+    scenario = get_scenario("paper", 2.4)
+    task = SweepTask("paper", 2.4, 0, "mpc-cbf", 10.0)
+    rec = simulate(task_controller(task, scenario), scenario, duration_s=10.0, seed=0)
+    metrics = tracking_metrics(rec)
+    assert row["mae_m"] == metrics.mae_m and row["effort_n"] == metrics.effort_n
+    assert row["steps"] == 100 and row["error"] is None
+    assert row["relaxed_steps"] == int(rec.table("controller")["status"].str.contains("relaxed").sum())
+    stored = read_result(out)
+    assert stored["kind"] == "sweep" and stored["rows"] == json.loads(json.dumps(result["rows"]))
+    assert stored["scales"] == [0.8, 2.4] and stored["seeds"] == [0] and stored["duration_s"] == 10.0
+    assert sorted(p.name for p in (out / "tasks").iterdir()) == sorted(
+        f"{c}_scale{s:g}_seed0.parquet" for c in ("mpc", "mpc-cbf") for s in (0.8, 2.4))
+
+
+def test_resumed_sweep_equals_fresh_and_skips_finished_tasks(tiny, tmp_path):
+    out, fresh = tiny
+    copy = tmp_path / "resumed"
+    shutil.copytree(out, copy)
+    (copy / "result.json").unlink()
+    removed = sorted((copy / "tasks").iterdir())[:2]
+    kept = {p: p.stat().st_mtime_ns for p in (copy / "tasks").iterdir() if p not in removed}
+    for p in removed:
+        p.unlink()
+    resumed = run_sweep(TINY, copy)
+    assert resumed["rows"] == fresh["rows"] and resumed["summary"] == fresh["summary"]
+    assert resumed["resumed"] == 2
+    assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # finished tasks were not rerun
+
+
+def test_stored_results_of_other_settings_are_not_reused(tiny, tmp_path):
+    out, fresh = tiny
+    copy = tmp_path / "other"
+    shutil.copytree(out, copy)
+    shorter = run_sweep(SweepSpec(scales="0.8,2.4", seeds=1, controllers="mpc,mpc-cbf", duration_s=5.0), copy)
+    assert shorter["resumed"] == 0
+    assert all(r["steps"] == 50 for r in shorter["rows"])
+
+
+def test_local_pool_and_dask_cluster_give_identical_results(tiny, tmp_path):
+    """Two local worker processes, and a real scheduler with two workers on 127.0.0.1 reached over tcp://."""
+    from fieldkit.replay.executor import DaskExecutor, ProcessPoolExecutor
+
+    _, reference = tiny
+    with ProcessPoolExecutor(2) as pool:
+        pooled = run_sweep(TINY, tmp_path / "pool", pool)
+    with DaskExecutor("local", workers=2) as cluster:
+        address = cluster._cluster.scheduler_address
+        assert address.startswith("tcp://127.0.0.1:")
+        with DaskExecutor(address) as remote:
+            assert remote.workers == 2
+            dasked = run_sweep(TINY, tmp_path / "dask", remote)
+    for result in (pooled, dasked):
+        assert result["rows"] == reference["rows"]
+        assert result["summary"] == reference["summary"]
+
+
+def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path):
+    import psutil
+
+    out = tmp_path / "killed"
+    args = ["sweep", "--scales", "0.7:2.5:8", "--controllers", "mpc,mpc-cbf", "--duration", "30", "--out",
+            str(out)]
+    code = "import sys; from fieldkit.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.Popen([sys.executable, "-c", code, *args, "--workers", "2"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "tasks").glob("*.parquet")) and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.02)
+        workers = [p for p in psutil.Process(proc.pid).children(recursive=True)
+                   if "spawn_main" in " ".join(p.cmdline())]
+        assert workers, "no worker process found"
+        workers[0].kill()
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 2
+    assert err.strip().count("\n") == 0 and "worker process died" in err
+    saved = {p.name: p.read_bytes() for p in (out / "tasks").glob("*.parquet")}
+    assert 2 <= len(saved) < 16  # the first group finished before the kill; not everything did
+    assert main([*args, "--workers", "1"]) == 0
+    result = read_result(out)
+    assert len(result["rows"]) == 16 and all(r["error"] is None for r in result["rows"])
+    assert result["resumed"] == len(saved)
+    assert all((out / "tasks" / name).read_bytes() == data for name, data in saved.items())
+
+
+# -- summary maths ------------------------------------------------------------------------------------------
+def _row(scale, controller, mae, effort, seed=0, error=None):
+    return {"scale": scale, "seed": seed, "controller": controller, "mae_m": mae, "effort_n": effort,
+            "relaxed_steps": 0, "steps": 1000, "error": error}
+
+
+def test_summary_compares_pairs_at_the_same_water():
+    rows = [_row(1.0, "mpc", 0.2, 100.0), _row(1.0, "mpc-cbf", 0.18, 110.0),    # -10 % MAE, +10 % effort
+            _row(2.0, "mpc", 0.4, 100.0), _row(2.0, "mpc-cbf", 0.32, 105.0),    # -20 %, +5 %
+            _row(3.0, "mpc", 0.5, 100.0), _row(3.0, "mpc-cbf", 0.35, 100.0),    # -30 %, 0 %
+            _row(4.0, "mpc", 0.5, 100.0), _row(4.0, "mpc-cbf", 0.55, 100.0),    # +10 % (worse), 0 %
+            _row(5.0, "mpc", 0.5, 100.0), _row(5.0, "mpc-cbf", float("nan"), float("nan"), error="diverged"),
+            _row(6.0, "mpc-cbf", 0.1, 100.0),                                   # no mpc run: no pair
+            _row(1.0, "mpc-stiff", 0.1, 150.0)]
+    s = summarize(rows)
+    assert s["pairs"] == 4
+    assert s["mean_mae_reduction_pct"] == pytest.approx((10 + 20 + 30 - 10) / 4)
+    assert s["mean_effort_increase_pct"] == pytest.approx((10 + 5 + 0 + 0) / 4)
+    assert s["fraction_cbf_better"] == 0.75
+    # reductions 10, 20, 30, -10 at scales 1..4: rank differences (-1, -1, -1, 3) -> rho = 1 - 6*12/(4*15)
+    assert s["trend"]["spearman_rho"] == pytest.approx(-0.2)
+    assert s["trend"]["slope_pct_per_scale"] == pytest.approx(-5.0)  # sum dx*dy = -25 over sum dx^2 = 5
+    assert s["trend"]["grows_with_scale"] is False
+    assert s["versus_baseline"]["mpc-stiff"] == {"pairs": 1, "mean_mae_reduction_pct": pytest.approx(50.0),
+                                                 "mean_effort_increase_pct": pytest.approx(50.0),
+                                                 "fraction_better": 1.0}
+    assert s["controllers"]["mpc-cbf"]["failed"] == 1 and s["controllers"]["mpc-cbf"]["runs"] == 6
+
+
+def test_trend_averages_seeds_per_scale_and_needs_three_scales():
+    rows = []
+    for scale, reductions in ((1.0, (5, 15)), (2.0, (20, 20)), (3.0, (25, 35))):
+        for seed, red in enumerate(reductions):
+            rows += [_row(scale, "mpc", 1.0, 10.0, seed), _row(scale, "mpc-cbf", 1.0 - red / 100, 10.0, seed)]
+    t = summarize(rows)["trend"]
+    assert t["spearman_rho"] == pytest.approx(1.0) and t["slope_pct_per_scale"] == pytest.approx(10.0)
+    assert t["grows_with_scale"] is True
+    assert summarize(rows[:8])["trend"]["spearman_rho"] is None  # two scales: no trend
+    assert summarize([_row(1.0, "mpc", 1.0, 1.0)])["mean_mae_reduction_pct"] is None
+
+
+# -- CLI ----------------------------------------------------------------------------------------------------
+def _one_line_error(capsys, argv):
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("fieldkit: error: ") and err.count("\n") == 1
+    return err
+
+
+def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path):
+    out = str(tmp_path / "s")
+    assert "empty" in _one_line_error(capsys, ["sweep", "--scales", "0.7:2.5:0", "--out", out])
+    assert "unknown controller 'lqr'" in _one_line_error(capsys, ["sweep", "--controllers", "mpc,lqr",
+                                                                  "--out", out])
+    start = time.monotonic()
+    err = _one_line_error(capsys, ["sweep", "--scheduler", f"tcp://127.0.0.1:{_free_port()}", "--out", out])
+    assert "cannot reach the Dask scheduler" in err and time.monotonic() - start < 10
+    assert "tcp://HOST:PORT" in _one_line_error(capsys, ["sweep", "--scheduler", "localhost", "--out", out])
+    (tmp_path / "file").write_text("x")
+    assert "not a sweep" in _one_line_error(capsys, ["sweep", "--scales", "1", "--controllers", "mpc",
+                                                     "--duration", "1", "--out", str(tmp_path)])
+    assert not (tmp_path / "s").exists()
+
+
+def test_cli_default_controllers_are_the_library_defaults():
+    import inspect
+
+    from fieldkit.cli import cmd_sweep
+
+    default = inspect.signature(cmd_sweep.sweep).parameters["controllers"].default.default
+    assert default == ",".join(DEFAULT_CONTROLLERS)
+
+
+def test_cli_json_is_the_result_file(capsys, tiny):
+    out, _ = tiny
+    assert main(["sweep", "--scales", "0.8,2.4", "--controllers", "mpc,mpc-cbf", "--duration", "10",
+                 "--workers", "1", "--out", str(out), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    stored = read_result(out)
+    assert printed["rows"] == stored["rows"] and printed["summary"] == stored["summary"]
+    assert printed["resumed"] == 4 and set(printed["summary"]) >= {"mean_mae_reduction_pct",
+                                                                   "mean_effort_increase_pct",
+                                                                   "fraction_cbf_better"}
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_read_rows_gives_the_stored_rows(tiny):
+    out, result = tiny
+    rows = read_rows(TINY, out)
+    assert rows == result["rows"] and os.path.isdir(out / "tasks")
