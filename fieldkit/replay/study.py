@@ -170,12 +170,12 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     return result
 
 
-def _fmt(value: Any) -> str:
+def _fmt(value: Any, unit: str) -> str:
     if value is None:
         return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    return f"{value:+.2f}" if abs(value) >= 10 or value < 0 else f"{value:.3f}"
+    if unit.startswith("%"):
+        return f"{value:+.2f}"
+    return f"{value:.2f}" if abs(value) >= 10 else f"{value:.3f}"
 
 
 def format_table(result: dict[str, Any]) -> str:
@@ -183,7 +183,7 @@ def format_table(result: dict[str, Any]) -> str:
     rows = result["table"]
     width = max(len(r["quantity"]) for r in rows)
     lines = [f"{'quantity':{width}s}  {'paper':>8s}  {'fieldkit':>9s}  unit"]
-    lines += [f"{r['quantity']:{width}s}  {_fmt(r['paper']):>8s}  {_fmt(r['fieldkit']):>9s}  {r['unit']}"
+    lines += [f"{r['quantity']:{width}s}  {_fmt(r['paper'], r['unit']):>8s}  {_fmt(r['fieldkit'], r['unit']):>9s}  {r['unit']}"
               for r in rows]
     s = result["sweep_settings"]
     lines.append(f"sweep: {len(s['scales'])} scales {min(s['scales']):g}–{max(s['scales']):g} × seeds "
