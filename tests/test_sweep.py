@@ -102,22 +102,33 @@ def test_stored_results_of_other_settings_are_not_reused(tiny, tmp_path):
     assert all(r["steps"] == 50 for r in shorter["rows"])
 
 
-def test_local_pool_and_dask_cluster_give_identical_results(tiny, tmp_path):
-    """Two local worker processes, and a real scheduler with two workers on 127.0.0.1 reached over tcp://."""
+def _cache_files(cache):
+    return {p.name: p.stat().st_mtime_ns for p in cache.iterdir()}
+
+
+def test_local_pool_and_dask_cluster_give_identical_results(tiny, tmp_path, code_cache):
+    """Two local worker processes, and a real scheduler with two workers on 127.0.0.1 reached over tcp://.
+
+    The workers share the caller's code cache and compile nothing: no library in it is added or replaced.
+    """
     from fieldkit.replay.executor import DaskExecutor, ProcessPoolExecutor
 
     _, reference = tiny
+    before = _cache_files(code_cache)
     with ProcessPoolExecutor(2) as pool:
         pooled = run_sweep(TINY, tmp_path / "pool", pool)
+        assert dict(pool.map_unordered(os.getenv, ["FIELDKIT_CACHE_DIR"])) == {0: str(code_cache)}
     with DaskExecutor("local", workers=2) as cluster:
         address = cluster._cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
         with DaskExecutor(address) as remote:
             assert remote.workers == 2
             dasked = run_sweep(TINY, tmp_path / "dask", remote)
+            assert dict(remote.map_unordered(os.getenv, ["FIELDKIT_CACHE_DIR"])) == {0: str(code_cache)}
     for result in (pooled, dasked):
         assert result["rows"] == reference["rows"]
         assert result["summary"] == reference["summary"]
+    assert _cache_files(code_cache) == before
 
 
 def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path):

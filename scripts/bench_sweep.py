@@ -1,0 +1,69 @@
+"""Benchmark of the paper sweep on every executor, all measured in this one run.
+
+The full paper sweep (50 scales 0.7–2.5 × 1 seed × mpc, mpc-cbf × 100 s) is
+run in this process (the baseline), on 2 local worker processes and on a
+2-worker Dask LocalCluster, each into a fresh folder with the compiled code
+already cached (the first, cold build is timed on its own). Prints wall time,
+controller steps per second, the speed-up over the in-process run, and
+whether every executor returned the same rows. Usage::
+
+    python scripts/bench_sweep.py [--quick] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="8 scales x 20 s instead of 50 x 100 s")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--controllers", default="mpc,mpc-cbf")
+    args = parser.parse_args()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["FIELDKIT_CACHE_DIR"] = str(Path(tmp) / "cache")
+        from fieldkit.replay.executor import DaskExecutor, InProcessExecutor, ProcessPoolExecutor
+        from fieldkit.replay.sweep import SweepSpec, _warm_code_cache, run_sweep
+
+        spec = SweepSpec(scales="0.7:2.5:8" if args.quick else "0.7:2.5:50", seeds=1,
+                         controllers=args.controllers, duration_s=20.0 if args.quick else 100.0)
+        tasks = spec.tasks()
+        steps = sum(round(t.duration_s / 0.1) for t in tasks)
+        start = time.perf_counter()
+        _warm_code_cache(tasks)
+        cold = time.perf_counter() - start
+        print(f"paper sweep: {len(spec.scales)} scales x {len(spec.seeds)} seed x {', '.join(spec.controllers)} "
+              f"x {spec.duration_s:g} s = {len(tasks)} runs, {steps} controller steps")
+        print(f"compiling the controllers into an empty code cache: {cold:.1f} s (once; every run below loads it)\n")
+
+        n = args.workers
+        runs = [("in-process (1 worker)", InProcessExecutor),
+                (f"process pool, {n} workers", lambda: ProcessPoolExecutor(n)),
+                (f"Dask LocalCluster, {n} workers", lambda: DaskExecutor("local", workers=n))]
+        print(f"{'executor':32s} {'wall s':>8s} {'steps/s':>9s} {'speed-up':>9s} {'same rows':>10s}")
+        base_wall = base_rows = None
+        for i, (label, factory) in enumerate(runs):
+            start = time.perf_counter()
+            with factory() as executor:  # start-up (process spawn, cluster) counts: a user pays it too
+                result = run_sweep(spec, Path(tmp) / f"sweep{i}", executor)
+            wall = time.perf_counter() - start
+            if base_wall is None:
+                base_wall, base_rows = wall, result["rows"]
+            same = "yes" if result["rows"] == base_rows else "NO"
+            print(f"{label:32s} {wall:8.1f} {steps / wall:9.0f} {base_wall / wall:8.2f}x {same:>10s}", flush=True)
+        s = result["summary"]
+        print(f"\nsummary: MPC-CBF vs MPC over {s['pairs']} pairs: MAE reduction {s['mean_mae_reduction_pct']:.1f} %, "
+              f"effort increase {s['mean_effort_increase_pct']:.1f} %, CBF better in "
+              f"{100 * s['fraction_cbf_better']:.0f} %")
+        print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end "
+              "(other processes share these cores)")
+
+
+if __name__ == "__main__":
+    main()
