@@ -164,6 +164,18 @@ def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path
     assert all((out / "tasks" / name).read_bytes() == data for name, data in saved.items())
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_a_diverging_run_is_a_stored_row_with_its_error_not_a_failed_sweep(tmp_path):
+    spec = SweepSpec(scales="1.0,1e6", seeds=1, controllers="mpc", duration_s=1.0)
+    result = run_sweep(spec, tmp_path / "div")
+    ok, bad = result["rows"]
+    assert ok["error"] is None and ok["steps"] == 10
+    assert "diverged" in bad["error"] and np.isnan(bad["mae_m"]) and bad["steps"] == 0
+    assert result["summary"]["controllers"]["mpc"] == {**result["summary"]["controllers"]["mpc"], "runs": 2,
+                                                       "failed": 1, "mean_mae_m": ok["mae_m"]}
+    assert run_sweep(spec, tmp_path / "div")["resumed"] == 2  # a failed run is a result too: not rerun
+
+
 # -- summary maths ------------------------------------------------------------------------------------------
 def _row(scale, controller, mae, effort, seed=0, error=None):
     return {"scale": scale, "seed": seed, "controller": controller, "mae_m": mae, "effort_n": effort,
@@ -187,6 +199,8 @@ def test_summary_compares_pairs_at_the_same_water():
     assert s["trend"]["spearman_rho"] == pytest.approx(-0.2)
     assert s["trend"]["slope_pct_per_scale"] == pytest.approx(-5.0)  # sum dx*dy = -25 over sum dx^2 = 5
     assert s["trend"]["grows_with_scale"] is False
+    assert (s["trend"]["at_smallest_scale_pct"], s["trend"]["at_largest_scale_pct"]) == pytest.approx((10.0, -10.0))
+    assert s["trend"]["largest_pct"] == pytest.approx(30.0) and s["trend"]["scale_of_largest"] == 3.0
     assert s["versus_baseline"]["mpc-stiff"] == {"pairs": 1, "mean_mae_reduction_pct": pytest.approx(50.0),
                                                  "mean_effort_increase_pct": pytest.approx(50.0),
                                                  "fraction_better": 1.0}

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import typer
 
 from fieldkit.cli.app import app
+
+if TYPE_CHECKING:
+    from fieldkit.replay.executor import Executor
 
 
 @app.command()
@@ -49,7 +52,7 @@ def sweep(
         typer.echo(format_summary(result) + f"\nwrote {out}")
 
 
-def _executor(workers: Optional[int], scheduler: Optional[str]):
+def _executor(workers: Optional[int], scheduler: Optional[str]) -> "Executor":
     """The executor of ``--workers`` / ``--scheduler`` (shared with ``reproduce``)."""
     from fieldkit.errors import ConfigError
     from fieldkit.replay.executor import make_executor

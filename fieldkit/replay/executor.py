@@ -58,6 +58,10 @@ class Executor(Protocol):
 
     def close(self) -> None: ...
 
+    def __enter__(self) -> Executor: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
 
 def default_workers() -> int:
     """The number of CPUs this process may use (at least 1)."""
@@ -68,7 +72,9 @@ def default_workers() -> int:
 
 
 class _Closing:
-    def __enter__(self):
+    """Context-manager behaviour shared by the executors: ``with`` closes them."""
+
+    def __enter__(self) -> Any:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -53,6 +53,10 @@ def _single_run(task: SweepTask) -> tuple[dict[str, Any], dict[str, Any], tuple[
     return dict(rec.tables), dict(rec.meta), tuple(rec.findings)
 
 
+def _neg(value: float | None) -> float | None:
+    return None if value is None else -value
+
+
 def _change(new: float | None, old: float | None) -> float | None:
     if new is None or old is None or old == 0:
         return None
@@ -84,13 +88,18 @@ def paper_table(single: dict[str, dict[str, Any]], sweep_summary: dict[str, Any]
     trend = sweep_summary.get("trend") or {}
     rows += [
         ("sweep: mean MAE change, MPC-CBF vs MPC", PAPER["sweep_mae_change"],
-         None if reduction is None else -reduction, "%"),
+         _neg(reduction), "%"),
         ("sweep: mean effort change, MPC-CBF vs MPC", PAPER["sweep_effort_change"],
          sweep_summary.get("mean_effort_increase_pct"), "%"),
         ("sweep: fraction of points where MPC-CBF has the lower MAE", None,
          sweep_summary.get("fraction_cbf_better"), "1"),
         ("sweep: Spearman rho of the MAE reduction vs scale", None, trend.get("spearman_rho"), "1"),
+        ("sweep: p-value of that rho", None, trend.get("spearman_p"), "1"),
         ("sweep: slope of the MAE reduction vs scale", None, trend.get("slope_pct_per_scale"), "% per unit scale"),
+        ("sweep: MAE change at the smallest scale", None, _neg(trend.get("at_smallest_scale_pct")), "%"),
+        ("sweep: MAE change at the largest scale", None, _neg(trend.get("at_largest_scale_pct")), "%"),
+        ("sweep: largest MAE reduction over the scales", None, trend.get("largest_pct"), "%"),
+        ("sweep: scale of the largest MAE reduction", None, trend.get("scale_of_largest"), "1"),
     ]
     for name in single:
         if name in ("mpc", "mpc-cbf"):
@@ -105,7 +114,7 @@ def paper_table(single: dict[str, dict[str, Any]], sweep_summary: dict[str, Any]
             continue
         label = _LABEL.get(name, name)
         red = stats.get("mean_mae_reduction_pct")
-        rows += [(f"sweep: mean MAE change, {label} vs MPC", None, None if red is None else -red, "%"),
+        rows += [(f"sweep: mean MAE change, {label} vs MPC", None, _neg(red), "%"),
                  (f"sweep: mean effort change, {label} vs MPC", None, stats.get("mean_effort_increase_pct"), "%")]
     return [{"quantity": q, "paper": p, "fieldkit": f, "unit": u} for q, p, f, u in rows]
 

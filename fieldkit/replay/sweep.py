@@ -193,34 +193,43 @@ def task_controller(task: SweepTask, scenario: Any) -> Any:
     return make_controller(task.controller, task.params, disturbance_bound=bound)
 
 
-def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
-    """Run tasks that share one scenario and scale; one result row per task, in order.
+def _simulate_tasks(tasks: Sequence[SweepTask], scenario: Any) -> list[Any]:
+    """The recordings of ``tasks`` (one scenario, scale, run length and parameter set), in order."""
+    from fieldkit.sim import simulate
 
-    This is the worker function of the executor. It simulates the tasks one by
-    one; a lockstep batch of all of them is a one-line change here:
-    ``recs = simulate_many(ctrls, scenario, seeds, params=params, duration_s=duration)``.
-    A run that diverges is a row with its ``error`` (and no metrics), not a
-    failed sweep.
+    first = tasks[0]
+    controllers = [task_controller(t, scenario) for t in tasks]
+    # Lockstep batch of the whole group (plants stepped together) is this one line instead of the next:
+    # return simulate_many(controllers, scenario, [t.seed for t in tasks], params=first.params,
+    #                      duration_s=first.duration_s)
+    return [simulate(c, scenario, duration_s=first.duration_s, seed=t.seed, params=first.params)
+            for c, t in zip(controllers, tasks)]
+
+
+def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
+    """Run tasks that share one scenario, scale, run length and parameters; one result row per task, in order.
+
+    This is the worker function of the executor (:func:`_simulate_tasks` runs
+    the group). A run that diverges becomes a row with its ``error`` and no
+    metrics, not a failed sweep: when a group fails, its tasks are rerun one
+    by one so only the failing ones carry the error.
     """
-    from fieldkit.sim import get_scenario, simulate
+    from fieldkit.sim import get_scenario
 
     if not tasks:
         return []
     first = tasks[0]
-    if any((t.scenario, t.scale, t.duration_s, t.params) != (first.scenario, first.scale, first.duration_s,
-                                                             first.params) for t in tasks):
-        raise ConfigError("a task group must share scenario, scale, run length and parameters")
+    key = (first.scenario, first.scale, first.duration_s, first.params, first.t_start_s)
+    if any((t.scenario, t.scale, t.duration_s, t.params, t.t_start_s) != key for t in tasks):
+        raise ConfigError("a task group must share scenario, scale, run length, parameters and metrics window")
     scenario = get_scenario(first.scenario, first.scale)
-    rows = []
-    for task in tasks:
-        try:
-            rec = simulate(task_controller(task, scenario), scenario, duration_s=task.duration_s, seed=task.seed,
-                           params=task.params)
-        except (SimulationError, ControllerError) as err:
-            rows.append(_row(task, None, str(err)))
-        else:
-            rows.append(_row(task, rec))
-    return rows
+    try:
+        recs = _simulate_tasks(tasks, scenario)
+    except (SimulationError, ControllerError) as err:
+        if len(tasks) == 1:
+            return [_row(first, None, str(err))]
+        return [run_group([t])[0] for t in tasks]
+    return [_row(t, rec) for t, rec in zip(tasks, recs)]
 
 
 def _row(task: SweepTask, rec: Any, error: str | None = None) -> dict[str, Any]:

@@ -55,25 +55,34 @@ def pair_stats(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) ->
 def scale_trend(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -> dict[str, Any]:
     """Does the MAE reduction grow with the scale? Spearman ρ, its p-value and the slope [% per unit scale].
 
-    Seeds are averaged per scale first. Needs at least three distinct scales
-    (else every value is ``None``); ``grows_with_scale`` is ρ > 0 with p < 0.05.
+    Seeds are averaged per scale first. ρ, p and the slope need at least
+    three distinct scales (else ``None``); ``grows_with_scale`` is ρ > 0 with
+    p < 0.05. A rank correlation can be positive for a reduction that rises
+    and then falls again, so the reduction at the smallest and the largest
+    scale and the largest one (with its scale) are given too.
     """
     from scipy.stats import spearmanr
 
     per_scale: dict[float, list[float]] = {}
     for scale, b, c in _pairs(rows, baseline, candidate):
         per_scale.setdefault(float(scale), []).append(100.0 * (b["mae_m"] - c["mae_m"]) / b["mae_m"])
-    empty = {"scales": len(per_scale), "spearman_rho": None, "spearman_p": None, "slope_pct_per_scale": None,
-             "grows_with_scale": None}
-    if len(per_scale) < 3:
+    empty: dict[str, Any] = {"scales": len(per_scale), "spearman_rho": None, "spearman_p": None,
+                             "slope_pct_per_scale": None, "grows_with_scale": None, "at_smallest_scale_pct": None,
+                             "at_largest_scale_pct": None, "largest_pct": None, "scale_of_largest": None}
+    if not per_scale:
         return empty
     scales = np.array(sorted(per_scale))
     reduction = np.array([np.mean(per_scale[s]) for s in scales])
+    peak = int(np.argmax(reduction))
+    empty.update(at_smallest_scale_pct=float(reduction[0]), at_largest_scale_pct=float(reduction[-1]),
+                 largest_pct=float(reduction[peak]), scale_of_largest=float(scales[peak]))
+    if len(per_scale) < 3:
+        return empty
     slope = float(np.polyfit(scales, reduction, 1)[0])
     if np.ptp(reduction) == 0:
         return {**empty, "slope_pct_per_scale": slope, "grows_with_scale": False}
     rho, p = spearmanr(scales, reduction)
-    return {"scales": len(scales), "spearman_rho": float(rho), "spearman_p": float(p), "slope_pct_per_scale": slope,
+    return {**empty, "spearman_rho": float(rho), "spearman_p": float(p), "slope_pct_per_scale": slope,
             "grows_with_scale": bool(rho > 0 and p < 0.05)}
 
 
@@ -136,6 +145,9 @@ def format_summary(result: dict[str, Any]) -> str:
             t = s["trend"]
             line += (f"; reduction vs scale: Spearman rho {t['spearman_rho']:+.2f} (p = {t['spearman_p']:.2g}), "
                      f"slope {t['slope_pct_per_scale']:+.1f} % per unit scale"
-                     + (" — grows with the scale" if t["grows_with_scale"] else ""))
+                     + (" — grows with the scale" if t["grows_with_scale"] else "")
+                     + f"; reduction {t['at_smallest_scale_pct']:.1f} % at the smallest scale, "
+                       f"{t['at_largest_scale_pct']:.1f} % at the largest, at most {t['largest_pct']:.1f} % "
+                       f"(scale {t['scale_of_largest']:.3g})")
         lines.append(line)
     return "\n".join(lines)
