@@ -24,6 +24,15 @@ TINY = SweepSpec(scales="0.8,2.4", seeds=1, controllers="mpc,mpc-cbf", duration_
 
 
 @pytest.fixture(scope="module")
+def dask_cluster():
+    """A real Dask scheduler and two worker processes on 127.0.0.1 (LocalCluster), shut down after the module."""
+    from fieldkit.replay.executor import DaskExecutor
+
+    with DaskExecutor("local", workers=2) as cluster:
+        yield cluster
+
+
+@pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """The tiny sweep run in this process (the reference every other executor must match)."""
     out = tmp_path_factory.mktemp("sweep") / "tiny"
@@ -106,7 +115,7 @@ def _cache_files(cache):
     return {p.name: p.stat().st_mtime_ns for p in cache.iterdir()}
 
 
-def test_local_pool_and_dask_cluster_give_identical_results(tiny, tmp_path, code_cache):
+def test_local_pool_and_dask_cluster_give_identical_results(tiny, tmp_path, code_cache, dask_cluster):
     """Two local worker processes, and a real scheduler with two workers on 127.0.0.1 reached over tcp://.
 
     The workers share the caller's code cache and compile nothing: no library in it is added or replaced.
@@ -118,13 +127,12 @@ def test_local_pool_and_dask_cluster_give_identical_results(tiny, tmp_path, code
     with ProcessPoolExecutor(2) as pool:
         pooled = run_sweep(TINY, tmp_path / "pool", pool)
         assert dict(pool.map_unordered(os.getenv, ["FIELDKIT_CACHE_DIR"])) == {0: str(code_cache)}
-    with DaskExecutor("local", workers=2) as cluster:
-        address = cluster._cluster.scheduler_address
-        assert address.startswith("tcp://127.0.0.1:")
-        with DaskExecutor(address) as remote:
-            assert remote.workers == 2
-            dasked = run_sweep(TINY, tmp_path / "dask", remote)
-            assert dict(remote.map_unordered(os.getenv, ["FIELDKIT_CACHE_DIR"])) == {0: str(code_cache)}
+    address = dask_cluster._cluster.scheduler_address
+    assert address.startswith("tcp://127.0.0.1:")
+    with DaskExecutor(address) as remote:
+        assert remote.workers == 2
+        dasked = run_sweep(TINY, tmp_path / "dask", remote)
+        assert dict(remote.map_unordered(os.getenv, ["FIELDKIT_CACHE_DIR"])) == {0: str(code_cache)}
     for result in (pooled, dasked):
         assert result["rows"] == reference["rows"]
         assert result["summary"] == reference["summary"]
@@ -174,6 +182,34 @@ def test_a_diverging_run_is_a_stored_row_with_its_error_not_a_failed_sweep(tmp_p
     assert result["summary"]["controllers"]["mpc"] == {**result["summary"]["controllers"]["mpc"], "runs": 2,
                                                        "failed": 1, "mean_mae_m": ok["mae_m"]}
     assert run_sweep(spec, tmp_path / "div")["resumed"] == 2  # a failed run is a result too: not rerun
+
+
+def test_dask_reruns_the_work_of_a_killed_worker_within_the_same_sweep(tmp_path, dask_cluster):
+    """A Dask worker process killed mid-sweep: the scheduler hands its work to a worker that lives."""
+    import threading
+
+    import psutil
+
+    spec = SweepSpec(scales="0.7:2.5:6", seeds=1, controllers="mpc,mpc-cbf", duration_s=10.0)
+    out = tmp_path / "dask-killed"
+    killed = []
+
+    def kill_one_worker_after_the_first_result():
+        deadline = time.monotonic() + 120
+        while not list((out / "tasks").glob("*.parquet")) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        workers = [p for p in psutil.Process().children(recursive=True) if "spawn_main" in " ".join(p.cmdline())]
+        if workers:
+            workers[0].kill()
+            killed.append(len(list((out / "tasks").glob("*.parquet"))))
+
+    killer = threading.Thread(target=kill_one_worker_after_the_first_result)
+    killer.start()
+    result = run_sweep(spec, out, dask_cluster)
+    killer.join()
+    assert killed and killed[0] < 12  # a worker was killed while tasks were still to run
+    assert len(result["rows"]) == 12 and all(r["error"] is None for r in result["rows"])
+    assert result["rows"] == run_sweep(spec, tmp_path / "reference")["rows"]
 
 
 # -- summary maths ------------------------------------------------------------------------------------------
