@@ -29,14 +29,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["FIELDKIT_CACHE_DIR"] = str(Path(tmp) / "cache")
         from fieldkit.replay.executor import DaskExecutor, InProcessExecutor, ProcessPoolExecutor
-        from fieldkit.replay.sweep import SweepSpec, _warm_code_cache, run_sweep
+        from fieldkit.replay.sweep import SweepSpec, warm_code_cache, run_sweep
 
         spec = SweepSpec(scales="0.7:2.5:8" if args.quick else "0.7:2.5:50", seeds=1,
                          controllers=args.controllers, duration_s=20.0 if args.quick else 100.0)
         tasks = spec.tasks()
         steps = sum(round(t.duration_s / 0.1) for t in tasks)
         start = time.perf_counter()
-        _warm_code_cache(tasks)
+        warm_code_cache(tasks)
         cold = time.perf_counter() - start
         print(f"paper sweep: {len(spec.scales)} scales x {len(spec.seeds)} seed x {', '.join(spec.controllers)} "
               f"x {spec.duration_s:g} s = {len(tasks)} runs, {steps} controller steps")

@@ -143,7 +143,7 @@ def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path
     import psutil
 
     out = tmp_path / "killed"
-    args = ["sweep", "--scales", "0.7:2.5:8", "--controllers", "mpc,mpc-cbf", "--duration", "30", "--out",
+    args = ["sweep", "--scales", "0.7:2.5:8", "--controllers", "mpc,mpc-cbf", "--duration", "15", "--out",
             str(out)]
     code = "import sys; from fieldkit.cli import main; sys.exit(main(sys.argv[1:]))"
     proc = subprocess.Popen([sys.executable, "-c", code, *args, "--workers", "2"], stdout=subprocess.PIPE,
@@ -162,7 +162,7 @@ def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 2
-    assert err.strip().count("\n") == 0 and "worker process died" in err
+    assert err.strip().count("\n") == 0 and "worker process died" in err and "run the same sweep again" in err
     saved = {p.name: p.read_bytes() for p in (out / "tasks").glob("*.parquet")}
     assert 2 <= len(saved) < 16  # the first group finished before the kill; not everything did
     assert main([*args, "--workers", "1"]) == 0

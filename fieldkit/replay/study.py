@@ -192,8 +192,9 @@ def format_table(result: dict[str, Any]) -> str:
     rows = result["table"]
     width = max(len(r["quantity"]) for r in rows)
     lines = [f"{'quantity':{width}s}  {'paper':>8s}  {'fieldkit':>9s}  unit"]
-    lines += [f"{r['quantity']:{width}s}  {_fmt(r['paper'], r['unit']):>8s}  {_fmt(r['fieldkit'], r['unit']):>9s}  {r['unit']}"
-              for r in rows]
+    for r in rows:
+        paper, ours = _fmt(r["paper"], r["unit"]), _fmt(r["fieldkit"], r["unit"])
+        lines.append(f"{r['quantity']:{width}s}  {paper:>8s}  {ours:>9s}  {r['unit']}")
     s = result["sweep_settings"]
     lines.append(f"sweep: {len(s['scales'])} scales {min(s['scales']):g}–{max(s['scales']):g} × seeds "
                  f"{s['seeds']} × {', '.join(s['controllers'])}, {s['duration_s']:g} s runs; single run: "

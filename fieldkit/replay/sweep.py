@@ -27,11 +27,12 @@ from typing import Any
 
 from fieldkit.errors import ConfigError, ControllerError, SimulationError
 from fieldkit.model.params import VesselParams
-from fieldkit.replay.executor import Executor, InProcessExecutor
+from fieldkit.replay.executor import Executor, ExecutorError, InProcessExecutor
 from fieldkit.replay.sweep_summary import summarize
 
-__all__ = ["SweepSpec", "SweepTask", "DEFAULT_CONTROLLERS", "DEFAULT_SCALES", "parse_scales", "parse_seeds",
-           "parse_controllers", "task_controller", "run_group", "run_sweep", "read_rows", "summarize", "ROW_KEYS"]
+__all__ = ["SweepSpec", "SweepTask", "DEFAULT_CONTROLLERS", "DEFAULT_SCALES", "ROW_KEYS", "parse_scales",
+           "parse_seeds", "parse_controllers", "task_controller", "run_group", "warm_code_cache", "run_sweep",
+           "read_rows", "summarize"]
 
 #: The paper's pair plus the two honest baselines (stiff NMPC, acceleration-weighted filter).
 DEFAULT_CONTROLLERS: tuple[str, ...] = ("mpc", "mpc-cbf", "mpc-stiff", "mpc-cbf-weighted")
@@ -287,7 +288,7 @@ def read_rows(spec: SweepSpec, out_dir: str | Path) -> list[dict[str, Any] | Non
     return [_stored_row(_task_file(out_dir, t), t) for t in spec.tasks()]
 
 
-def _warm_code_cache(tasks: Sequence[SweepTask]) -> None:
+def warm_code_cache(tasks: Sequence[SweepTask]) -> None:
     """Build each controller once here, so workers load compiled code instead of compiling it in parallel."""
     from fieldkit.sim import get_scenario
 
@@ -332,14 +333,18 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
         progress(done / len(tasks))
     if todo:
         executor = executor or InProcessExecutor()
-        _warm_code_cache(todo)
+        warm_code_cache(todo)
         groups = _groups(todo)
-        for i, rows in executor.map_unordered(run_group, groups):
-            for task, row in zip(groups[i], rows):
-                _store_row(out_dir, task, row)
-            done += len(rows)
-            if progress is not None:
-                progress(done / len(tasks))
+        try:
+            for i, rows in executor.map_unordered(run_group, groups):
+                for task, row in zip(groups[i], rows):
+                    _store_row(out_dir, task, row)
+                done += len(rows)
+                if progress is not None:
+                    progress(done / len(tasks))
+        except ExecutorError as err:
+            raise ExecutorError(f"{err}; the {done} finished run(s) are stored in {out_dir / 'tasks'}: run the "
+                                "same sweep again to resume") from None
     rows = read_rows(spec, out_dir)
     missing = [t.task_id for t, row in zip(tasks, rows) if row is None]
     if missing:
