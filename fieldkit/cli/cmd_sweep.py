@@ -39,10 +39,11 @@ def sweep(
     from fieldkit.cli.common import print_json, progress_after
     from fieldkit.jsonutil import json_safe
     from fieldkit.model.params import VesselParams
-    from fieldkit.replay.sweep import SweepSpec, run_sweep
+    from fieldkit.replay.sweep import SweepSpec, parse_controllers, parse_scales, parse_seeds, run_sweep
     from fieldkit.replay.sweep_summary import format_summary
 
-    spec = SweepSpec(scales=scales, seeds=seeds, controllers=controllers, scenario=scenario, duration_s=duration,
+    spec = SweepSpec(scales=parse_scales(scales), seeds=parse_seeds(seeds), controllers=parse_controllers(controllers),
+                     scenario=scenario, duration_s=duration,
                      params=VesselParams.load(params) if params else VesselParams(), t_start_s=t_start)
     with _executor(workers, scheduler) as executor, progress_after("sweep", enabled=not json_out) as progress:
         result = run_sweep(spec, out, executor, progress)

@@ -175,6 +175,7 @@ class DaskExecutor(_Closing):
                  connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         self.address = address
         self._cluster: Any = None
+        self._client: Any = None
         try:
             from distributed import Client, LocalCluster
         except ImportError:

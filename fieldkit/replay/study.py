@@ -24,7 +24,8 @@ from typing import Any
 
 from fieldkit.errors import ConfigError
 from fieldkit.replay.executor import Executor, InProcessExecutor
-from fieldkit.replay.sweep import DEFAULT_CONTROLLERS, DEFAULT_SCALES, SweepSpec, SweepTask, run_sweep
+from fieldkit.replay.sweep import (DEFAULT_CONTROLLERS, DEFAULT_SCALES, SweepSpec, SweepTask, parse_controllers,
+                                   parse_scales, run_sweep)
 
 __all__ = ["PAPER", "SINGLE_SEED", "QUICK_SCALES", "reproduce", "paper_table", "format_table"]
 
@@ -74,7 +75,7 @@ def paper_table(single: dict[str, dict[str, Any]], sweep_summary: dict[str, Any]
 
     samples = next((m.get("samples") for m in single.values()), None)
     effort_unit = f"N ({samples} samples)" if samples else "N"
-    rows = [
+    rows: list[tuple[str, float | None, float | None, str]] = [
         ("single run: MAE, MPC", PAPER["single_mae_mpc"], metric("mpc", "mae_m"), "m"),
         ("single run: MAE, MPC-CBF", PAPER["single_mae_cbf"], metric("mpc-cbf", "mae_m"), "m"),
         ("single run: MAE change, MPC-CBF vs MPC", PAPER["single_mae_change"],
@@ -141,7 +142,8 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
         raise ConfigError(f"cannot write the reproduction to {out_dir}: it is a non-empty folder of something else")
     if scales is None:
         scales = QUICK_SCALES if quick else DEFAULT_SCALES
-    spec = SweepSpec(scales=scales, seeds=(seed,), controllers=tuple(controllers), duration_s=duration_s)
+    spec = SweepSpec(scales=parse_scales(scales), seeds=(seed,), controllers=parse_controllers(controllers),
+                     duration_s=duration_s)
     singles = [SweepTask(spec.scenario, 1.0, seed, name, float(spec.duration_s or 0.0), spec.params)
                for name in spec.controllers]
     total = len(singles) + len(spec.tasks())

@@ -345,10 +345,11 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
         except ExecutorError as err:
             raise ExecutorError(f"{err}; the {done} finished run(s) are stored in {out_dir / 'tasks'}: run the "
                                 "same sweep again to resume") from None
-    rows = read_rows(spec, out_dir)
-    missing = [t.task_id for t, row in zip(tasks, rows) if row is None]
+    final = read_rows(spec, out_dir)
+    missing = [t.task_id for t, row in zip(tasks, final) if row is None]
     if missing:
         raise SimulationError(f"{len(missing)} task(s) of the sweep have no stored result (first: {missing[0]})")
+    rows = [row for row in final if row is not None]
     summary = {"rows": rows, "summary": summarize(rows), "scales": list(spec.scales), "seeds": list(spec.seeds),
                "controllers": list(spec.controllers), "duration_s": spec.duration_s, "scenario": spec.scenario,
                "t_start_s": spec.t_start_s, "params": spec.params.as_dict(), "tasks": len(tasks),
