@@ -32,7 +32,10 @@ def _ok(row: dict[str, Any]) -> bool:
     return not row.get("error") and all(math.isfinite(float(row.get(k, math.nan))) for k in ("mae_m", "effort_n"))
 
 
-def _pairs(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -> list[tuple[float, dict[str, Any], dict[str, Any]]]:
+Row = dict[str, Any]
+
+
+def _pairs(rows: Sequence[Row], baseline: str, candidate: str) -> list[tuple[float, Row, Row]]:
     """(scale, baseline row, candidate row) for every (scale, seed) where both ran without error."""
     base = {(r["scale"], r["seed"]): r for r in rows if r["controller"] == baseline and _ok(r)}
     return [(r["scale"], base[(r["scale"], r["seed"])], r) for r in rows
