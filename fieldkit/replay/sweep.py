@@ -12,7 +12,9 @@ CBF controllers get the robust margin w̄ of the scale being run
 Results are written per task, ``DIR/tasks/<task id>.parquet`` (one row,
 written atomically), as they come back from the executor; a rerun skips every
 task whose file holds a result of the same settings, so an interrupted sweep
-resumes where it stopped. ``DIR/result.json`` (kind ``"sweep"``) gathers the
+resumes where it stopped. Tasks of one scale run together as a group (a
+lockstep batch of plants); groups are always cut the same way from the whole
+task list, so a resumed sweep returns the very numbers of an uninterrupted one. ``DIR/result.json`` (kind ``"sweep"``) gathers the
 rows from those files and the summary of :func:`summarize`.
 """
 
@@ -334,12 +336,17 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
     if todo:
         executor = executor or InProcessExecutor()
         warm_code_cache(todo)
-        groups = _groups(todo)
+        # Groups are cut from the whole task list, never from what is left, so a task is always run in the
+        # same company (a lockstep batch rounds alike); a group with any unfinished task runs whole and stores
+        # what was missing.
+        missing = {t.task_id for t in todo}
+        groups = [g for g in _groups(tasks) if any(t.task_id in missing for t in g)]
         try:
             for i, rows in executor.map_unordered(run_group, groups):
                 for task, row in zip(groups[i], rows):
-                    _store_row(out_dir, task, row)
-                done += len(rows)
+                    if task.task_id in missing:
+                        _store_row(out_dir, task, row)
+                        done += 1
                 if progress is not None:
                     progress(done / len(tasks))
         except ExecutorError as err:
