@@ -142,7 +142,17 @@ class SweepTask:
 
 @dataclass(frozen=True)
 class SweepSpec:
-    """What to sweep. ``duration_s=None`` is the scenario's run length (the paper's 100 s)."""
+    """What to sweep: every scale × seed × controller is one task.
+
+    Attributes:
+        scales: Disturbance scale factors (text such as ``"0.7:2.5:50"`` is parsed by :func:`parse_scales`).
+        seeds: Disturbance seeds (a count ``K`` means 0..K-1, see :func:`parse_seeds`).
+        controllers: Registered controller names (:func:`parse_controllers`).
+        scenario: A tracking scenario (``"paper"``, ``"calm"``).
+        duration_s: Run length; ``None`` is the scenario's (the paper's 100 s).
+        params: Vessel parameters of plant and controllers.
+        t_start_s: Metrics window start: MAE and effort over t ≥ t_start_s.
+    """
 
     scales: tuple[float, ...]
     seeds: tuple[int, ...] = (0,)
