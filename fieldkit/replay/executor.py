@@ -117,8 +117,8 @@ class ProcessPoolExecutor(_Closing):
         from concurrent.futures.process import BrokenProcessPool
 
         if self._pool is None:
-            self._pool = Pool(max_workers=min(self.workers, max(1, len(items))),
-                              mp_context=multiprocessing.get_context("spawn"))
+            # processes start on demand, up to ``workers``: a short study does not pay for idle ones
+            self._pool = Pool(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
         pending = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
         done_count = 0
         try:
