@@ -100,7 +100,9 @@ class ProcessPoolExecutor(_Closing):
 
     A worker that dies (killed, out of memory) breaks the pool: the items that
     finished before have been yielded; :class:`ExecutorError` says so and the
-    caller can rerun the rest.
+    caller can rerun the rest. As with any ``spawn`` pool, a script that uses
+    it must keep its top-level code under ``if __name__ == "__main__":`` (the
+    workers import the script's main module); the ``fieldkit`` command does.
     """
 
     def __init__(self, workers: int) -> None:
