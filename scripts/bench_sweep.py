@@ -4,8 +4,9 @@ The full paper sweep (50 scales 0.7–2.5 × 1 seed × mpc, mpc-cbf × 100 s) is
 run in this process (the baseline), on 2 local worker processes and on a
 2-worker Dask LocalCluster, each into a fresh folder with the compiled code
 already cached (the first, cold build is timed on its own). Prints wall time,
-controller steps per second, the speed-up over the in-process run, and
-whether every executor returned the same rows. Usage::
+CPU time (this process and its workers), controller steps per second, the
+speed-up over the in-process run, whether every executor returned the same
+rows, and the machine's load average. Usage::
 
     python scripts/bench_sweep.py [--quick] [--workers 2]
 """
@@ -14,9 +15,16 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import tempfile
 import time
 from pathlib import Path
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its finished (joined) children: the work, whatever the load."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def main() -> None:
@@ -46,23 +54,25 @@ def main() -> None:
         runs = [("in-process (1 worker)", InProcessExecutor),
                 (f"process pool, {n} workers", lambda: ProcessPoolExecutor(n)),
                 (f"Dask LocalCluster, {n} workers", lambda: DaskExecutor("local", workers=n))]
-        print(f"{'executor':32s} {'wall s':>8s} {'steps/s':>9s} {'speed-up':>9s} {'same rows':>10s}")
+        print(f"{'executor':32s} {'wall s':>8s} {'CPU s':>7s} {'steps/s':>9s} {'speed-up':>9s} {'same rows':>10s} "
+              f"{'load':>5s}")
         base_wall = base_rows = None
         for i, (label, factory) in enumerate(runs):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), _cpu_s()
             with factory() as executor:  # start-up (process spawn, cluster) counts: a user pays it too
                 result = run_sweep(spec, Path(tmp) / f"sweep{i}", executor)
-            wall = time.perf_counter() - start
+            wall, cpu = time.perf_counter() - start, _cpu_s() - cpu
             if base_wall is None:
                 base_wall, base_rows = wall, result["rows"]
             same = "yes" if result["rows"] == base_rows else "NO"
-            print(f"{label:32s} {wall:8.1f} {steps / wall:9.0f} {base_wall / wall:8.2f}x {same:>10s}", flush=True)
+            print(f"{label:32s} {wall:8.1f} {cpu:7.1f} {steps / wall:9.0f} {base_wall / wall:8.2f}x {same:>10s} "
+                  f"{os.getloadavg()[0]:5.1f}", flush=True)
         s = result["summary"]
         print(f"\nsummary: MPC-CBF vs MPC over {s['pairs']} pairs: MAE reduction {s['mean_mae_reduction_pct']:.1f} %, "
               f"effort increase {s['mean_effort_increase_pct']:.1f} %, CBF better in "
               f"{100 * s['fraction_cbf_better']:.0f} %")
-        print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end "
-              "(other processes share these cores)")
+        print(f"machine: {os.cpu_count()} CPUs; load = 1-min load average after each row (above the worker "
+              "count, other processes share the cores and the wall times say more about them than about fieldkit)")
 
 
 if __name__ == "__main__":
