@@ -20,7 +20,12 @@ def reproduce(
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler tcp://HOST:PORT, or 'local'."),
     json_out: bool = typer.Option(False, "--json", help="Print result.json's content."),
 ) -> None:
-    """Reproduce the paper's simulation study (MPC vs MPC-CBF, plus the stiff NMPC and the weighted CBF)."""
+    """Reproduce the paper's simulation study: MPC vs MPC-CBF, plus the stiff NMPC and the weighted CBF.
+
+    The single run (paper scenario, scale 1, 100 s) per controller, stored under OUT/single/, and the sweep
+    of 50 scales 0.7-2.5 under OUT/sweep/ (resumable); prints the table of fieldkit's numbers next to the
+    paper's and writes it to OUT/result.json.
+    """
     from fieldkit.cli.cmd_sweep import _executor
     from fieldkit.cli.common import print_json, progress_after
     from fieldkit.jsonutil import json_safe

@@ -25,10 +25,10 @@ def sweep(
                                     help="Registered controllers, comma-separated (default: the paper's pair "
                                          "plus the stiff NMPC and the weighted CBF as honest baselines)."),
     scenario: str = typer.Option("paper", help="Tracking scenario: paper | calm."),
-    duration: Optional[float] = typer.Option(None, help="Run length [s] (default: the scenario's, 100 s)."),
-    params: Optional[Path] = typer.Option(None, help="Vessel parameters TOML ([vessel] table) of plant and "
-                                                     "controllers."),
-    t_start: float = typer.Option(0.0, help="Score MAE and effort over t >= T [s]."),
+    duration: Optional[float] = typer.Option(None, help="Run length in seconds (default: the scenario's, 100 s)."),
+    params: Optional[Path] = typer.Option(None, help="Vessel parameters TOML (its \\[vessel] table), for the "
+                                                     "plant and the controllers."),
+    t_start: float = typer.Option(0.0, help="Score MAE and effort over t >= T (seconds)."),
     workers: Optional[int] = typer.Option(None, help="Local worker processes (default: one per CPU; 1 runs "
                                                      "in this process), or LocalCluster workers."),
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler tcp://HOST:PORT, or 'local' to start "
