@@ -22,9 +22,9 @@ def reproduce(
 ) -> None:
     """Reproduce the paper's simulation study: MPC vs MPC-CBF, plus the stiff NMPC and the weighted CBF.
 
-    The single run (paper scenario, scale 1, 100 s) per controller, stored under OUT/single/, and the sweep
-    of 50 scales 0.7-2.5 under OUT/sweep/ (resumable); prints the table of fieldkit's numbers next to the
-    paper's and writes it to OUT/result.json.
+    Single runs (paper scenario, scale 1, 100 s) go to OUT/single/, the 50-scale sweep to OUT/sweep/ (resumable).
+
+    The table of fieldkit's numbers next to the paper's is printed and written to OUT/result.json.
     """
     from fieldkit.cli.cmd_sweep import _executor
     from fieldkit.cli.common import print_json, progress_after
