@@ -16,7 +16,9 @@ from fieldkit.cli import (  # noqa: F401  (register commands)
     cmd_map,
     cmd_replay,
     cmd_report,
+    cmd_reproduce,
     cmd_simulate,
+    cmd_sweep,
     cmd_view,
 )
 from fieldkit.cli.app import app
