@@ -25,6 +25,8 @@ __all__ = ["DemoResult", "run_demo", "default_recordings_dir", "DEMO_CONTROLLERS
 DEMO_CONTROLLERS = ("mpc", "mpc-cbf")
 #: Start of the metrics window of the demo's replay, as in the paper's field numbers [s].
 DEMO_T_START_S = 15.0
+#: Parameter sets drawn from the identification's covariance for the replay's 95 % bands.
+DEMO_ENSEMBLE = 8
 _STEPS = 5
 
 
@@ -39,11 +41,12 @@ class DemoResult:
     replay: Path
     summary: dict[str, Any] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
+    lines: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {"out_dir": str(self.out_dir), "report": str(self.report), "rrd": str(self.rrd),
                 "params": str(self.params), "replay": str(self.replay), "summary": self.summary,
-                "timings_s": self.timings_s}
+                "timings_s": self.timings_s, "lines": list(self.lines)}
 
 
 def default_recordings_dir() -> Path:
@@ -95,8 +98,9 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         fit = timed("identify", 3, f"identify the boat from {excitation}",
                     lambda: identify(open_recording([excitation])))
         fit.save(tmp / "identified.toml", source=str(excitation))
-        replay = timed("replay", 4, "replay the logged run with " + " and ".join(DEMO_CONTROLLERS),
-                       lambda: _replay(logged, tmp / "identified.toml", tmp / "replay"))
+        replay, lines = timed("replay", 4, "replay the logged run with " + " and ".join(DEMO_CONTROLLERS)
+                              + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance)",
+                              lambda: _replay(logged, tmp / "identified.toml", tmp / "replay"))
         write_result(tmp, "demo", {"parts": {"import": "paper_run", "identify": "identified.toml",
                                              "replay": "replay"},
                                    "identify_recording": str(excitation),
@@ -107,7 +111,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         timed("report", 5, "write the report and the Rerun recording",
               lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd"))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
-                      out_dir / "replay", replay, timings)
+                      out_dir / "replay", replay, timings, tuple(lines))
 
 
 def _is_demo(path: Path) -> bool:
@@ -120,15 +124,17 @@ def _is_demo(path: Path) -> bool:
         return False
 
 
-def _replay(logged: Any, params_file: Path, out: Path) -> dict[str, Any]:
+def _replay(logged: Any, params_file: Path, out: Path) -> tuple[dict[str, Any], list[str]]:
     """Closed-loop replay of the logged run under :data:`DEMO_CONTROLLERS` with the identified parameters.
 
     The disturbance the boat met is reconstructed from the log; the logged
-    controller replayed the same way gives the closure error. Writes the
-    replay result folder ``out`` and returns its summary.
+    controller replayed the same way gives the closure error, and an ensemble
+    of :data:`DEMO_ENSEMBLE` parameter sets drawn from the identification's
+    covariance gives the 95 % bands. Writes the replay result folder ``out``
+    and returns its summary and its human-readable lines.
     """
     from fieldkit.replay import replay
 
-    result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S)
+    result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE)
     result.save(out)
-    return dict(result.to_dict())
+    return dict(result.to_dict()), result.summary_lines()

@@ -28,4 +28,6 @@ def demo(
     if json_out:
         print_json(result.to_dict())
         return
+    for line in result.lines:
+        typer.echo(line)
     typer.echo(f"report: {result.report}\nRerun recording: {result.rrd} (fieldkit view {result.rrd})")
