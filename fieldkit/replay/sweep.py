@@ -45,8 +45,11 @@ ROW_KEYS: tuple[str, ...] = ("scale", "seed", "controller", "mae_m", "effort_n",
                              "error")
 #: Bump when a task's result would change for the same settings.
 TASK_FORMAT = 1
-#: Largest number of tasks run as one work item (one executor call, one lockstep batch).
-MAX_GROUP = 8
+#: Largest number of tasks run as one work item (one executor call, one lockstep batch of plants).
+MAX_GROUP = 16
+#: A sweep is cut into about this many work items (fewer when the groups would exceed MAX_GROUP), so that
+#: a few workers stay busy while every batch is large enough to amortise the per-step cost of the plants.
+TARGET_GROUPS = 8
 
 
 def parse_scales(text: str | Sequence[float]) -> tuple[float, ...]:
@@ -190,11 +193,14 @@ class SweepSpec:
 
 
 def _groups(tasks: Sequence[SweepTask], max_group: int = MAX_GROUP) -> list[tuple[SweepTask, ...]]:
-    """Tasks of one scale (one scenario), in chunks of at most ``max_group``."""
-    by_scale: dict[float, list[SweepTask]] = {}
-    for task in tasks:
-        by_scale.setdefault(task.scale, []).append(task)
-    return [tuple(items[i:i + max_group]) for items in by_scale.values() for i in range(0, len(items), max_group)]
+    """Consecutive tasks of the whole list in chunks of equal size (at most ``max_group``).
+
+    The size depends only on the number of tasks, never on the workers, so a
+    task is always batched in the same company (a lockstep batch rounds alike)
+    whatever the executor.
+    """
+    size = max(1, min(max_group, math.ceil(len(tasks) / TARGET_GROUPS)))
+    return [tuple(tasks[i:i + size]) for i in range(0, len(tasks), size)]
 
 
 def task_controller(task: SweepTask, scenario: Any) -> Any:
@@ -204,35 +210,37 @@ def task_controller(task: SweepTask, scenario: Any) -> Any:
     return scenario_controller(task.controller, task.params, scenario)
 
 
-def _simulate_tasks(tasks: Sequence[SweepTask], scenario: Any) -> list[Any]:
-    """The recordings of ``tasks`` (one scenario, scale, run length and parameter set), in order."""
-    from fieldkit.sim import simulate
+def _simulate_tasks(tasks: Sequence[SweepTask]) -> list[Any]:
+    """The recordings of ``tasks`` (one scenario, run length and parameter set; any scales), in order.
+
+    All runs advance in lockstep (:func:`fieldkit.sim.simulate_many`: the
+    plants and disturbances of the group stepped together as arrays).
+    """
+    from fieldkit.sim import get_scenario, simulate_many
 
     first = tasks[0]
-    controllers = [task_controller(t, scenario) for t in tasks]
-    return [simulate(c, scenario, duration_s=first.duration_s, seed=t.seed, params=first.params)
-            for c, t in zip(controllers, tasks)]
+    scenarios = [get_scenario(t.scenario, t.scale) for t in tasks]
+    controllers = [task_controller(t, sc) for t, sc in zip(tasks, scenarios)]
+    return simulate_many(controllers, scenarios, [t.seed for t in tasks], params=first.params,
+                         duration_s=first.duration_s, imu_rate_hz=None)
 
 
 def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
-    """Run tasks that share one scenario, scale, run length and parameters; one result row per task, in order.
+    """Run tasks that share one scenario, run length and parameters; one result row per task, in order.
 
     This is the worker function of the executor (:func:`_simulate_tasks` runs
     the group). A run that diverges becomes a row with its ``error`` and no
     metrics, not a failed sweep: when a group fails, its tasks are rerun one
     by one so only the failing ones carry the error.
     """
-    from fieldkit.sim import get_scenario
-
     if not tasks:
         return []
     first = tasks[0]
-    key = (first.scenario, first.scale, first.duration_s, first.params, first.t_start_s)
-    if any((t.scenario, t.scale, t.duration_s, t.params, t.t_start_s) != key for t in tasks):
-        raise ConfigError("a task group must share scenario, scale, run length, parameters and metrics window")
-    scenario = get_scenario(first.scenario, first.scale)
+    key = (first.scenario, first.duration_s, first.params, first.t_start_s)
+    if any((t.scenario, t.duration_s, t.params, t.t_start_s) != key for t in tasks):
+        raise ConfigError("a task group must share scenario, run length, parameters and metrics window")
     try:
-        recs = _simulate_tasks(tasks, scenario)
+        recs = _simulate_tasks(tasks)
     except (SimulationError, ControllerError) as err:
         if len(tasks) == 1:
             return [_row(first, None, str(err))]
