@@ -30,7 +30,7 @@ from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.metrics import controller_summary, position_mae, tracking_metrics
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.ensemble import Member, band, draw_parameter_sets
-from fieldkit.replay.reconstruct import choose_window, disturbance_rms_error, logged_table, reconstruct_disturbance
+from fieldkit.replay.reconstruct import disturbance_rms_error, logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
 from fieldkit.sim.loop import Plant, TableDisturbance, build_recording, run_closed_loop
 from fieldkit.sim.reference import TableReference
@@ -129,7 +129,7 @@ def _pct(a: float, b: float) -> float:
 def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc-cbf"), *,
                        parameters: ParameterFile | None = None, logged_controller: str | None = None,
                        ensemble: int | None = None, seed: int = 0, disturbance: str = "reconstructed",
-                       window_s: float | None = None, solver: str | None = None, config: Any = None,
+                       window_s: float | tuple[float, float] | None = None, solver: str | None = None, config: Any = None,
                        t_start_s: float = 0.0, dt_plant: float = 0.01, dt_control: float = 0.1,
                        source: str | None = None, progress: Callable[[float], None] | None = None) -> ReplayResult:
     """Re-simulate ``rec`` under each controller with the disturbance it met; see the module docstring.
@@ -171,8 +171,10 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     t0 = float(tab.index[0])
     reference = logged_reference(rec, t0)
     nominal = pfile.params
-    window = choose_window(tab, nominal) if window_s is None else float(window_s)
-    taus = [reconstruct_disturbance(rec, m.params, m.thrust_gains, window_s=window, table=tab) for m in members]
+    # the nominal model chooses the window (from the data's noise), every ensemble member uses it
+    taus = [reconstruct_disturbance(rec, nominal, pfile.thrust_gains, window_s=window_s, table=tab)]
+    window = taus[0].attrs["window_s"]
+    taus += [reconstruct_disturbance(rec, m.params, m.thrust_gains, window_s=window, table=tab) for m in members[1:]]
     bound = observed_bound(taus[0], nominal)
     runs_per_member = tuple(dict.fromkeys((logged_name, *names)))
     n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
@@ -199,7 +201,8 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     per_member = [dict(zip(runs_per_member, recs[i * len(runs_per_member):(i + 1) * len(runs_per_member)]))
                   for i in range(len(members))]
     return _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
-                      t_start_s, source, {"window_s": window, "w_bar": bound.w_bar, "w_bar_yaw": bound.w_bar_yaw,
+                      t_start_s, source, {"window_s": window, "reconstruction": taus[0].attrs["method"],
+                                          "w_bar": bound.w_bar, "w_bar_yaw": bound.w_bar_yaw,
                                           "disturbance": disturbance, "duration_s": float((n - 1) * dt_control)})
 
 

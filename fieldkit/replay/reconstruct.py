@@ -136,7 +136,8 @@ def choose_window(table: pd.DataFrame, params: VesselParams | None = None,
     for window in WINDOWS_S:
         w = _window(len(t), dt, window, polyorder, strict=False)
         noise = M * sigma * float(np.linalg.norm(savgol_coeffs(w, polyorder, deriv=1, delta=dt)))
-        tau = reconstruct_disturbance(Recording({}), p, window_s=window, polyorder=polyorder, table=table)
+        tau = reconstruct_disturbance(Recording({}), p, window_s=window, polyorder=polyorder, table=table,
+                                      use_imu=False)
         force = float(np.sqrt(np.mean(tau["X"] ** 2 + tau["Y"] ** 2)))
         if math.hypot(noise[0], noise[1]) <= NOISE_SHARE * max(force, 1e-9):
             return window
@@ -145,26 +146,52 @@ def choose_window(table: pd.DataFrame, params: VesselParams | None = None,
 
 def reconstruct_disturbance(rec: Recording, params: VesselParams | None = None,
                             thrust_gains: Sequence[float] = (1.0, 1.0, 1.0, 1.0), *,
-                            window_s: float | None = None, polyorder: int = DEFAULT_POLYORDER,
-                            table: pd.DataFrame | None = None) -> pd.DataFrame:
+                            window_s: float | tuple[float, float] | None = None,
+                            polyorder: int = DEFAULT_POLYORDER, table: pd.DataFrame | None = None,
+                            use_imu: bool = True, lever_arm_m: tuple[float, float] = (0.0, 0.0)) -> pd.DataFrame:
     """τ̂ in the inertial frame: a DataFrame indexed by ``t_s`` with ``X, Y`` [N] and ``N`` [N m].
+
+    With a usable IMU the accelerations are fused with the odometry
+    (:mod:`fieldkit.replay.inertial`); without one (or when it disagrees with
+    the odometry) ν̇ comes from the Savitzky–Golay differentiator alone.
+    ``attrs`` say which: ``method`` (``"imu+odometry"`` or ``"odometry"``),
+    ``window_s``, ``imu_note`` (why the IMU was not used, or what it showed),
+    and with the IMU ``crossover_hz`` and ``imu_bias``.
 
     When ``rec`` is simulated (its ``disturbance`` table has ``X, Y, N, uc, vc``)
     the columns ``X_true, Y_true, N_true`` hold the truth on the same footing
     (see :func:`equivalent_truth`).
 
     Args:
-        rec: A recording with state and thrust.
+        rec: A recording with state and thrust (and, best, an IMU).
         params: Model parameters (default: the paper's).
         thrust_gains: Delivered/commanded gains of f1..f4.
-        window_s: Savitzky–Golay window [s]; None chooses it from the data (:func:`choose_window`).
-        polyorder: Savitzky–Golay polynomial order.
+        window_s: Differentiator window [s]; with the IMU one for all axes or a (surge/sway, yaw) pair, without
+            it the Savitzky–Golay window (a pair: its first entry). None chooses from the data's noise.
+        polyorder: Savitzky–Golay polynomial order of the odometry-only path.
         table: The :func:`logged_table` of ``rec`` when already computed.
+        use_imu: Fuse the IMU when the recording has a usable one.
+        lever_arm_m: IMU position in the body frame (forward, starboard) [m].
     """
     from scipy.signal import savgol_filter
 
     p = params or VesselParams()
     tab = logged_table(rec) if table is None else table
+    note = "IMU not used"
+    if use_imu:
+        from fieldkit.replay.inertial import fuse_imu, imu_samples
+
+        imu, note = imu_samples(rec, float(tab.index[0]), float(tab.index[-1]))
+        if imu is not None:
+            pair = None if window_s is None else (window_s if isinstance(window_s, tuple) else (window_s, window_s))
+            fused = fuse_imu(tab, imu, p, thrust_gains, windows_s=pair, lever_arm_m=lever_arm_m)
+            if not isinstance(fused, str):
+                return _framed(rec, p, tab, fused.tau_body, {
+                    "method": "imu+odometry", "window_s": fused.windows_s, "crossover_hz": fused.crossover_hz,
+                    "imu_rate_hz": fused.imu_rate_hz, "imu_bias": fused.bias, "imu_note": "; ".join(fused.notes)})
+            note = fused
+    if isinstance(window_s, tuple):
+        window_s = window_s[0]
     if window_s is None:
         window_s = choose_window(tab, p, polyorder)
     if not (math.isfinite(window_s) and window_s > 0) or polyorder < 1:
@@ -179,9 +206,17 @@ def reconstruct_disturbance(rec: Recording, params: VesselParams | None = None,
     D = np.array([p.d11, p.d22, p.d33])
     nu_dot = savgol_filter(nu, w, polyorder, deriv=1, delta=dt, axis=0, mode="interp")
     rest = savgol_filter(_coriolis(nu, p) + D * nu - _thrust_force(f_at, p), w, polyorder, axis=0, mode="interp")
+    return _framed(rec, p, tab, M * nu_dot + rest, {"method": "odometry", "window_s": float(window_s),
+                                                    "imu_note": note})
+
+
+def _framed(rec: Recording, p: VesselParams, tab: pd.DataFrame, tau_body: np.ndarray,
+            attrs: dict[str, object]) -> pd.DataFrame:
+    """τ̂ turned to the inertial frame with the truth beside it (when known) and ``attrs`` attached."""
     psi = np.unwrap(tab["psi"].to_numpy(float))
-    out = pd.DataFrame(_to_inertial(M * nu_dot + rest, psi), index=pd.Index(t, name="t_s"), columns=["X", "Y", "N"])
-    out.attrs["window_s"] = float(window_s)
+    out = pd.DataFrame(_to_inertial(tau_body, psi), index=pd.Index(tab.index.to_numpy(float), name="t_s"),
+                       columns=["X", "Y", "N"])
+    out.attrs.update(attrs)
     truth = equivalent_truth(rec, p, tab)
     if truth is not None:
         out[["X_true", "Y_true", "N_true"]] = truth
