@@ -201,7 +201,7 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     per_member = [dict(zip(runs_per_member, recs[i * len(runs_per_member):(i + 1) * len(runs_per_member)]))
                   for i in range(len(members))]
     return _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
-                      t_start_s, source, {"window_s": window, "reconstruction": taus[0].attrs["method"],
+                      t_start_s, source, {"window_s": window, "reconstruction": dict(taus[0].attrs),
                                           "w_bar": bound.w_bar, "w_bar_yaw": bound.w_bar_yaw,
                                           "disturbance": disturbance, "duration_s": float((n - 1) * dt_control)})
 

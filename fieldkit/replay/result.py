@@ -130,6 +130,11 @@ class ReplayResult:
             lo, hi = self.info["closure_error_band95_m"]
             closure += f", 95 % band {lo:.4f}–{hi:.4f} m"
         lines.append(closure)
+        how = self.info.get("reconstruction") or {}
+        if how:
+            note = f": {how['imu_note']}" if how.get("imu_note") else ""
+            source = "the odometry fused with the IMU" if how.get("method") == "imu+odometry" else "the odometry alone"
+            lines.append(f"disturbance reconstructed from {source}{note}")
         if self.disturbance_rms_error is not None:
             e = self.disturbance_rms_error
             lines.append(f"reconstructed disturbance vs truth: RMS error {100 * e['force_rel']:.1f} % of the force "
