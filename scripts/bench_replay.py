@@ -1,5 +1,10 @@
 """Benchmark of the replay and of the lockstep closed loop, all in one process.
 
+0. Reconstruction accuracy: the disturbance reconstructed from the odometry
+   alone (Savitzky–Golay, the baseline) and fused with the IMU, against the
+   simulator's truth, on the sample recordings and on simulated runs (clean,
+   with the sample odometry noise and a 50 Hz IMU, with a noisy and biased
+   IMU); and the closure error of the MPC replay with each.
 1. One closed-loop replay of the sample MPC recording (100 s) per controller:
    wall time (reconstruction + simulation + metrics), controller steps per
    second, closure error.
@@ -10,6 +15,7 @@
 Usage::
 
     python scripts/bench_replay.py [--runs 8] [--duration 100] [--controllers mpc mpc-cbf baseline]
+    python scripts/bench_replay.py --reconstruction-only
 """
 
 from __future__ import annotations
@@ -17,10 +23,68 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def _without_imu(rec: Any) -> Any:
+    from fieldkit.io.recording import Recording
+
+    return Recording({r: df for r, df in rec.tables.items() if r != "imu"}, rec.meta)
+
+
+def reconstruction_table(recording: Path) -> None:
+    """Section 0: reconstruction error against the truth, odometry only vs fused with the IMU."""
+    from fieldkit.io import open_recording
+    from fieldkit.io.writers.noise import OdomNoise, add_odometry_noise
+    from fieldkit.model.params import VesselParams
+    from fieldkit.replay import reconstruct_disturbance, replay_closed_loop
+    from fieldkit.replay.reconstruct import disturbance_rms_error
+    from fieldkit.sim import get_scenario, scenario_controller, simulate
+
+    paper = get_scenario("paper")
+    rtk = OdomNoise(position_std_m=0.01, position_walk_m=0.001, heading_std_rad=0.005, heading_walk_rad=0.001)
+    clean10 = simulate(scenario_controller("mpc", VesselParams(), paper), paper, seed=2024, imu_rate_hz=10.0)
+    clean50 = simulate(scenario_controller("mpc", VesselParams(), paper), paper, seed=2024, imu_rate_hz=50.0)
+    noisy50 = add_odometry_noise(clean50, seed=2024, noise=rtk)
+    imu = noisy50.table("imu").copy()
+    rng = np.random.default_rng(7)
+    imu["ax"] += 0.02 * rng.standard_normal(len(imu)) + 0.10
+    imu["ay"] += 0.02 * rng.standard_normal(len(imu)) - 0.10
+    imu["wz"] += 0.002 * rng.standard_normal(len(imu)) + 0.005
+    cases = [(recording.name, open_recording(recording)),
+             ("paper_run_cbf", open_recording(REPO / "recordings" / "paper_run_cbf")),
+             ("simulator, exact states, IMU 10 Hz", clean10),
+             ("simulator, sample odometry noise, IMU 50 Hz", noisy50),
+             ("same, IMU 0.02 m/s² + 0.002 rad/s noise, 0.1 m/s² bias", noisy50.with_tables(imu=imu))]
+    print("reconstructed disturbance vs the simulator's truth (RMS error; force = horizontal force vector)")
+    print("| run | method | force % | X N | Y N | N N m | ms | notes |")
+    print("|---|---|---|---|---|---|---|---|")
+    for label, rec in cases:
+        for use_imu in (False, True):
+            start = time.perf_counter()
+            tau = reconstruct_disturbance(rec, use_imu=use_imu)
+            ms = 1e3 * (time.perf_counter() - start)
+            e = disturbance_rms_error(tau)
+            if e is None:
+                continue
+            a = tau.attrs
+            extra = (f"window {a['window_s']} s" if a["method"] == "odometry" else
+                     f"windows {a['window_s'][0]}/{a['window_s'][1]} s, crossover {a['crossover_hz']:.3f} Hz, bias ax {a['imu_bias']['ax']:+.3f} "
+                     f"ay {a['imu_bias']['ay']:+.3f} m/s², wz {a['imu_bias']['wz']:+.4f} rad/s")
+            print(f"| {label} | {a['method']} | {100 * e['force_rel']:.1f} | {e['X_n']:.3f} | {e['Y_n']:.3f} | "
+                  f"{e['N_nm']:.3f} | {ms:.0f} | {extra} |")
+    print("\nclosure error of the MPC replay (position MAE vs the log)")
+    print("| recording | odometry only m | odometry + IMU m |")
+    print("|---|---|---|")
+    for label, rec in cases[:2]:
+        plain = replay_closed_loop(_without_imu(rec), ["mpc"]).closure_error_m  # the controller named in the log
+        fused = replay_closed_loop(rec, ["mpc"]).closure_error_m
+        print(f"| {label} | {plain:.4f} | {fused:.4f} |")
+    print()
 
 
 def main() -> None:
@@ -29,7 +93,12 @@ def main() -> None:
     parser.add_argument("--controllers", nargs="+", default=["mpc", "mpc-cbf", "mpc-stiff", "baseline"])
     parser.add_argument("--runs", type=int, default=8, help="runs of the lockstep comparison")
     parser.add_argument("--duration", type=float, default=100.0, help="length of each lockstep run [s]")
+    parser.add_argument("--reconstruction-only", action="store_true", help="only section 0")
     args = parser.parse_args()
+
+    reconstruction_table(args.recording)
+    if args.reconstruction_only:
+        return
 
     from fieldkit.io import open_recording
     from fieldkit.replay import replay_closed_loop

@@ -77,7 +77,7 @@ AGREEMENT_FACTOR = 3.0
 #: Candidate windows of the differentiator [s], shortest first (0.2 s at 10 Hz: the central difference).
 WINDOWS_S: tuple[float, ...] = (0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0)
 #: Largest share of the reconstructed force the differentiator may let through as noise.
-NOISE_SHARE = 0.05
+NOISE_SHARE = 0.10
 
 
 @dataclass(frozen=True)
@@ -189,14 +189,20 @@ def _derivative(h: np.ndarray, dt: float, window_s: float) -> np.ndarray:
     return savgol_filter(h, _samples(window_s, dt, len(h)), 2, deriv=1, delta=dt, axis=0, mode="interp")
 
 
-def _choose(h: np.ndarray, dt: float, scale: np.ndarray, force_rms: float) -> float:
-    """The shortest of :data:`WINDOWS_S` whose noise on ``scale · ḣ`` stays within :data:`NOISE_SHARE` of the force."""
+def _choose(h: np.ndarray, dt: float, scale: np.ndarray, force_rms: float, walk: bool) -> float:
+    """The shortest of :data:`WINDOWS_S` whose noise on ``scale · ḣ`` stays within :data:`NOISE_SHARE` of the force.
+
+    ``walk``: the noise of ``h`` is a random walk (integrated IMU noise), whose
+    per-sample steps are white; else ``h`` carries white noise (a measured rate).
+    """
     from scipy.signal import savgol_coeffs
 
-    sigma = noise_std(h) * scale
+    sigma = float(np.linalg.norm(noise_std(np.diff(h, axis=0) if walk else h) * scale))
     for window in WINDOWS_S:
         w = _samples(window, dt, len(h))
-        noise = float(np.linalg.norm(sigma)) * float(np.linalg.norm(savgol_coeffs(w, 2, deriv=1, delta=dt)))
+        c = savgol_coeffs(w, 2, deriv=1, delta=dt)
+        gain = np.cumsum(c[::-1])[:-1] if walk else c  # a walk's step i enters every later sample
+        noise = sigma * float(np.linalg.norm(gain))
         if noise <= NOISE_SHARE * max(force_rms, 1e-9) or w >= len(h) - 2:
             return window
     return WINDOWS_S[-1]
@@ -282,8 +288,8 @@ def fuse_imu(table: pd.DataFrame, imu: pd.DataFrame, params: VesselParams,
     rest = _period_mean(_coriolis(nu_hat, params) + D * nu_hat)
     if windows_s is None:
         rough = M * np.gradient(h, t, axis=0) + rest
-        windows_s = (_choose(h[:, :2], dt, M[:2], float(np.sqrt(np.mean(np.sum(rough[:, :2] ** 2, axis=1))))),
-                     _choose(h[:, 2:], dt, M[2:], float(np.sqrt(np.mean(rough[:, 2] ** 2)))))
+        windows_s = (_choose(h[:, :2], dt, M[:2], float(np.sqrt(np.mean(np.sum(rough[:, :2] ** 2, axis=1)))), True),
+                     _choose(h[:, 2:], dt, M[2:], float(np.sqrt(np.mean(rough[:, 2] ** 2))), False))
     tau = np.column_stack([M[:2] * _derivative(h[:, :2], dt, windows_s[0]), M[2] * _derivative(h[:, 2], dt,
                                                                                                 windows_s[1])]) + rest
 
