@@ -40,6 +40,7 @@ def reconstruction_table(recording: Path) -> None:
     """Section 0: reconstruction error against the truth, odometry only vs fused with the IMU."""
     from fieldkit.io import open_recording
     from fieldkit.io.writers.noise import OdomNoise, add_odometry_noise
+    from fieldkit.metrics import position_mae
     from fieldkit.model.params import VesselParams
     from fieldkit.replay import reconstruct_disturbance, replay_closed_loop
     from fieldkit.replay.reconstruct import disturbance_rms_error
@@ -77,13 +78,24 @@ def reconstruction_table(recording: Path) -> None:
                      f"ay {a['imu_bias']['ay']:+.3f} m/s², wz {a['imu_bias']['wz']:+.4f} rad/s")
             print(f"| {label} | {a['method']} | {100 * e['force_rel']:.1f} | {e['X_n']:.3f} | {e['Y_n']:.3f} | "
                   f"{e['N_nm']:.3f} | {ms:.0f} | {extra} |")
-    print("\nclosure error of the MPC replay (position MAE vs the log)")
-    print("| recording | odometry only m | odometry + IMU m |")
-    print("|---|---|---|")
+    # the sample recordings are these simulations (scripts/make_recordings.py) with odometry noise added
+    exact = {recording.name: clean10, "paper_run_cbf": simulate(scenario_controller("mpc-cbf", VesselParams(), paper),
+                                                                 paper, seed=2024, imu_rate_hz=10.0)}
+    print("\nclosure of the replay of the logged controller (position MAE against the log, and against the "
+          "exact trajectory the log's odometry noise hides)")
+    print("| recording | method | closure vs log m | closure vs exact m | log vs exact m |")
+    print("|---|---|---|---|---|")
     for label, rec in cases[:2]:
-        plain = replay_closed_loop(_without_imu(rec), ["mpc"]).closure_error_m  # the controller named in the log
-        fused = replay_closed_loop(rec, ["mpc"]).closure_error_m
-        print(f"| {label} | {plain:.4f} | {fused:.4f} |")
+        x = exact[label].states()
+        logged = rec.states()
+        n = min(len(x), len(logged))
+        floor = position_mae(logged[:n, 0] - x[:n, 0], logged[:n, 1] - x[:n, 1])
+        for method, r in (("odometry", _without_imu(rec)), ("imu+odometry", rec)):
+            res = replay_closed_loop(r, ["mpc"])  # the closure run: the controller named in the log
+            c = res.runs["closure"].states()
+            m = min(len(c), len(x))
+            print(f"| {label} | {method} | {res.closure_error_m:.4f} | "
+                  f"{position_mae(c[:m, 0] - x[:m, 0], c[:m, 1] - x[:m, 1]):.4f} | {floor:.4f} |")
     print()
 
 

@@ -3,7 +3,8 @@
 - :func:`replay` — closed loop (re-simulate under each controller with the
   reconstructed disturbance, closure error, optional ensemble) or open loop
   (each controller at every logged state against the logged commands);
-- :func:`reconstruct_disturbance` — τ̂ = M ν̇ + C(ν)ν + Dν − B f, inertial frame;
+- :func:`reconstruct_disturbance` — τ̂ = M ν̇ + C(ν)ν + Dν − B f, inertial frame, ν̇ from the odometry
+  fused with the IMU when there is one (:mod:`fieldkit.replay.inertial`);
 - :class:`ReplayResult` — frozen, ``to_dict()`` and ``save(dir)``.
 """
 

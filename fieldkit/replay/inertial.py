@@ -4,50 +4,55 @@ Differentiating logged velocities amplifies their noise: odometry with 1 cm/s
 of white noise forces a long smoothing window on ν̇, and the window's bias
 then dominates the reconstructed force. A boat's IMU measures the body
 accelerations directly (``ax = u̇ − r v``, ``ay = v̇ + r u`` at the origin of the
-body frame, ``wz = r``), so the fused reconstruction takes ν̇ from the IMU and
-uses the odometry only for what the IMU cannot give: the velocities' low
-frequencies (and with them the IMU's biases).
+body frame, ``wz = r``), so the fused reconstruction takes the fast part of ν
+from the IMU and uses the odometry only for what the IMU cannot give: the
+velocities' slow part, and with it the IMU's offsets.
 
-**Method.** Per axis, with ``g = ν̇ − M⁻¹B f`` the measured acceleration minus
-the part the (known, held) thrust command explains — a continuous signal, since
-the commands' steps cancel:
+**Method.** ``g = ν̇ − M⁻¹B f`` is the measured acceleration minus the part the
+held thrust command explains: τ/M minus the model's damping and Coriolis
+terms, continuous across the commands' steps.
 
-1. the IMU velocity ν_I: ∫ M⁻¹B f dt exactly (zero-order hold) plus the
-   trapezoid integral of ``g`` on the IMU's own samples;
-2. a complementary filter ν̂ = ν_I + LP(ν_odom − ν_I), LP a zero-phase
-   second-order Butterworth low-pass (``scipy.signal.butter`` and
-   ``filtfilt``) around the least-squares line of the difference, so the
-   odometry sets the slow part and the IMU the fast one; the yaw rate is
-   fused the same way from the gyro (r̂ = r_gyro + LP(r_odom − r_gyro));
-3. τ̂ = M (g + d/dt LP(ν_odom − ν_I)) + C(ν̂)ν̂ + D ν̂ in surge and sway — the
-   thrust cancels, so the command's timing does not leak into τ̂; in yaw,
-   where the IMU measures no angular acceleration, r̂ minus the thrust's
-   integral is differentiated with ``scipy.signal.savgol_filter`` (a short
-   window: the gyro is far quieter than the odometry's yaw rate).
-
-The crossover of the filter follows the two noise levels: ω_c = n_a / n_v, the
-ratio of the white-noise densities of the IMU acceleration and the odometry
-velocity (the steady-state bandwidth of the Kalman filter of a random walk),
-each estimated from the data, kept within :data:`CROSSOVER_HZ`.
+1. IMU velocity ν_I: ∫ M⁻¹B f dt exactly (zero-order hold) plus the trapezoid
+   integral of ``g`` over the IMU's own samples;
+2. complementary filter ν̂ = ν_I + LP(ν_odom − ν_I), LP a zero-phase
+   second-order Butterworth low-pass (``scipy.signal.butter``, ``filtfilt``)
+   around the difference's least-squares line, so the odometry sets the slow
+   part and the IMU the fast one. The crossover follows the two noise levels,
+   ω_c = n_a / n_v (white-noise densities of the IMU acceleration and of the
+   odometry velocity, each estimated from the data; the bandwidth of the
+   steady Kalman filter of a random walk), within :data:`CROSSOVER_HZ`. The
+   yaw rate: the gyro with its offset taken from the odometry, then the
+   inverse-variance mean of gyro and odometry;
+3. h = ν̂ − ∫M⁻¹B f is differentiated (``scipy.signal.savgol_filter``,
+   quadratic); over three samples that is the central difference, i.e. the
+   exact mean of ḣ over the two control periods around a sample — the
+   footing of the simulator's truth, which is a mean over each period. The
+   window grows from there only while the noise it lets through (known from
+   the noise estimate: a random walk for the integrated IMU, white for the
+   gyro) exceeds :data:`NOISE_SHARE` of the force;
+4. τ̂ = M ḣ + C(ν̂)ν̂ + D ν̂ (the last two as two-period means). The thrust
+   cancels, so the command's timing does not leak into τ̂; the current stays
+   lumped in, as in :mod:`fieldkit.replay.reconstruct`.
 
 **Assumptions.**
 
 * *Bias*: a constant accelerometer offset (a tilted mount leaks g·sin(tilt)
-  into ``ax, ay``) makes ν_I drift linearly; the low-pass keeps lines exactly,
-  so the drift and the offset it implies are removed and reported
-  (``imu_bias``), flagged in ``imu_note`` above :data:`BIAS_FLAG_MPS2`. A gyro
-  offset is removed the same way. Slowly wandering biases are removed down to
-  the crossover; faster ones are not.
+  into ``ax, ay``) makes ν_I drift along a line, which the low-pass keeps
+  exactly: the offset is removed and reported (``imu_bias``), and noted above
+  :data:`BIAS_FLAG_MPS2`. A gyro offset is removed the same way. Biases that
+  wander are removed down to the crossover, not faster.
 * *Lever arm*: the IMU sits at the body frame's origin, or its offset is given
   (``lever_arm_m``, forward and starboard): then ``ax + ṙ l_y + r² l_x`` and
   ``ay − ṙ l_x + r² l_y`` are the accelerations at the origin.
 * *Rates and clocks*: IMU and odometry share the log's clock; the IMU may run
-  at any rate (its samples are used where they are), but must cover the run
-  without holes longer than :data:`MAX_GAP_S`. A sample stamped at a command
-  instant feels the new command, as a simulated IMU does.
+  at any rate (its samples are used where they are; a point-sampled IMU
+  slower than the disturbance's roughness aliases it, an averaging one does
+  not), but must cover the run without holes longer than :data:`MAX_GAP_S`.
+  A sample stamped at a command instant feels the new command, as a
+  simulated IMU does.
 * *Consistency*: an IMU whose velocities disagree with the odometry beyond
-  its noise (wrong frame, sign or scale) is not used; the reconstruction falls
-  back to the odometry alone and says why in ``imu_note``.
+  its noise (a wrong frame, sign or unit) is not used; the reconstruction
+  falls back to the odometry alone and says why.
 """
 
 from __future__ import annotations
@@ -62,7 +67,7 @@ import pandas as pd
 from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
 
-__all__ = ["InertialFusion", "fuse_imu", "imu_samples", "noise_std", "CROSSOVER_HZ", "MAX_GAP_S",
+__all__ = ["InertialFusion", "fuse_imu", "imu_samples", "noise_std", "coriolis_force", "thrust_force", "CROSSOVER_HZ", "MAX_GAP_S",
            "BIAS_FLAG_MPS2", "AGREEMENT_FACTOR"]
 
 #: Range of the complementary filter's crossover frequency [Hz]; at or above the odometry's Nyquist
@@ -101,6 +106,18 @@ class InertialFusion:
     imu_rate_hz: float
     bias: dict[str, float]
     notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def coriolis_force(nu: np.ndarray, p: VesselParams) -> np.ndarray:
+    """C(ν)ν of DESIGN §3 for rows of ``nu`` ``(n, 3)``."""
+    u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
+    return np.stack([-p.m22 * v * r, p.m11 * u * r, (p.m22 - p.m11) * u * v], axis=1)
+
+
+def thrust_force(f: np.ndarray, p: VesselParams) -> np.ndarray:
+    """B f of DESIGN §3 for rows of delivered thrusts ``f`` ``(n, 4)``."""
+    a, b = p.a_d / 2, p.b_d / 2
+    return np.stack([f[:, 0] + f[:, 1], f[:, 2] + f[:, 3], a * (f[:, 0] - f[:, 1]) + b * (f[:, 2] - f[:, 3])], axis=1)
 
 
 def noise_std(values: np.ndarray) -> np.ndarray:
@@ -233,15 +250,13 @@ def fuse_imu(table: pd.DataFrame, imu: pd.DataFrame, params: VesselParams,
     Returns:
         The fusion, or a string saying why the IMU was not used (it disagrees with the odometry).
     """
-    from fieldkit.replay.reconstruct import _coriolis, _thrust_force
-
     t = table.index.to_numpy(float)
     dt = float(np.median(np.diff(t)))
     nu_odom = table[["u", "v", "r"]].to_numpy(float)
     f = table[["f1", "f2", "f3", "f4"]].to_numpy(float) * np.asarray(thrust_gains, float)
     M = np.array([params.m11, params.m22, params.m33])
     D = np.array([params.d11, params.d22, params.d33])
-    a_f = _thrust_force(f, params) / M  # acceleration of the held command, row k over [t_k, t_k+1)
+    a_f = thrust_force(f, params) / M  # acceleration of the held command, row k over [t_k, t_k+1)
     thrust_int = np.vstack([np.zeros((1, 3)), np.cumsum(a_f[:-1] * np.diff(t)[:, None], axis=0)])
 
     ti = imu.index.to_numpy(float)
@@ -285,7 +300,7 @@ def fuse_imu(table: pd.DataFrame, imu: pd.DataFrame, params: VesselParams,
 
     # h = ν̂ − ∫M⁻¹Bf: its derivative is τ/M minus the model's other terms, continuous across command steps
     h = nu_hat - thrust_int
-    rest = _period_mean(_coriolis(nu_hat, params) + D * nu_hat)
+    rest = _period_mean(coriolis_force(nu_hat, params) + D * nu_hat)
     if windows_s is None:
         rough = M * np.gradient(h, t, axis=0) + rest
         windows_s = (_choose(h[:, :2], dt, M[:2], float(np.sqrt(np.mean(np.sum(rough[:, :2] ** 2, axis=1)))), True),

@@ -1,7 +1,12 @@
 """The disturbance the boat met, reconstructed from its log (DESIGN §7).
 
 From the logged velocities ν and commanded thrust f, with the (identified)
-model: τ̂ = M ν̇ + C(ν)ν + D ν − B (g ∘ f), ``g`` the thrust gains. ν̇ and the
+model: τ̂ = M ν̇ + C(ν)ν + D ν − B (g ∘ f), ``g`` the thrust gains.
+
+**With an IMU** (an ``imu`` table with ``wz, ax, ay``) the measured
+accelerations are fused with the odometry (:mod:`fieldkit.replay.inertial`):
+ν̇ then needs no long smoothing window, and noisy odometry costs little.
+Without one, or when it disagrees with the odometry, ν̇ and the
 smoothed right-hand side come from ``scipy.signal.savgol_filter`` (a local
 polynomial fit: the derivative of noisy velocities without amplifying the
 noise as finite differences do). The same filter smooths every term, so τ̂ is
@@ -34,6 +39,7 @@ from fieldkit.errors import RecordingError
 from fieldkit.io.recording import Recording
 from fieldkit.model.frames import wrap_angle
 from fieldkit.model.params import VesselParams
+from fieldkit.replay.inertial import coriolis_force, fuse_imu, imu_samples, noise_std, thrust_force
 
 __all__ = ["logged_table", "reconstruct_disturbance", "choose_window", "velocity_noise", "equivalent_truth",
            "disturbance_rms_error", "WINDOWS_S", "NOISE_SHARE", "DEFAULT_POLYORDER"]
@@ -74,16 +80,6 @@ def logged_table(rec: Recording, rate_hz: float | None = None) -> pd.DataFrame:
     return table
 
 
-def _coriolis(nu: np.ndarray, p: VesselParams) -> np.ndarray:
-    u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
-    return np.stack([-p.m22 * v * r, p.m11 * u * r, (p.m22 - p.m11) * u * v], axis=1)
-
-
-def _thrust_force(f: np.ndarray, p: VesselParams) -> np.ndarray:
-    a, b = p.a_d / 2, p.b_d / 2
-    return np.stack([f[:, 0] + f[:, 1], f[:, 2] + f[:, 3], a * (f[:, 0] - f[:, 1]) + b * (f[:, 2] - f[:, 3])], axis=1)
-
-
 def _to_inertial(body: np.ndarray, psi: np.ndarray) -> np.ndarray:
     c, s = np.cos(psi), np.sin(psi)
     return np.stack([c * body[:, 0] - s * body[:, 1], s * body[:, 0] + c * body[:, 1], body[:, 2]], axis=1)
@@ -100,20 +96,8 @@ def _window(n: int, dt: float, window_s: float, polyorder: int, strict: bool = T
 
 
 def velocity_noise(table: pd.DataFrame) -> np.ndarray:
-    """White-noise level [m/s, m/s, rad/s] of the logged u, v, r, estimated from the data.
-
-    The residual of a 5-sample quadratic fit is nearly pure noise for signals
-    as smooth as a boat's velocity; its median absolute deviation, corrected
-    for the fit's own share of the noise, estimates the noise std robustly.
-    """
-    from scipy.signal import savgol_coeffs, savgol_filter
-
-    nu = table[_NU].to_numpy(float)
-    if len(nu) < 5:
-        return np.zeros(3)
-    e = nu - savgol_filter(nu, 5, 2, axis=0)
-    h = savgol_coeffs(5, 2)[2]
-    return np.median(np.abs(e - np.median(e, axis=0)), axis=0) / 0.6745 / math.sqrt(1.0 - h)
+    """White-noise level [m/s, m/s, rad/s] of the logged u, v, r, estimated from the data (:func:`noise_std`)."""
+    return noise_std(table[_NU].to_numpy(float))
 
 
 def choose_window(table: pd.DataFrame, params: VesselParams | None = None,
@@ -179,8 +163,6 @@ def reconstruct_disturbance(rec: Recording, params: VesselParams | None = None,
     tab = logged_table(rec) if table is None else table
     note = "IMU not used"
     if use_imu:
-        from fieldkit.replay.inertial import fuse_imu, imu_samples
-
         imu, note = imu_samples(rec, float(tab.index[0]), float(tab.index[-1]))
         if imu is not None:
             pair = None if window_s is None else (window_s if isinstance(window_s, tuple) else (window_s, window_s))
@@ -205,7 +187,7 @@ def reconstruct_disturbance(rec: Recording, params: VesselParams | None = None,
     M = np.array([p.m11, p.m22, p.m33])
     D = np.array([p.d11, p.d22, p.d33])
     nu_dot = savgol_filter(nu, w, polyorder, deriv=1, delta=dt, axis=0, mode="interp")
-    rest = savgol_filter(_coriolis(nu, p) + D * nu - _thrust_force(f_at, p), w, polyorder, axis=0, mode="interp")
+    rest = savgol_filter(coriolis_force(nu, p) + D * nu - thrust_force(f_at, p), w, polyorder, axis=0, mode="interp")
     return _framed(rec, p, tab, M * nu_dot + rest, {"method": "odometry", "window_s": float(window_s),
                                                     "imu_note": note})
 
@@ -248,7 +230,7 @@ def equivalent_truth(rec: Recording, params: VesselParams, table: pd.DataFrame) 
     c, s = np.cos(psi), np.sin(psi)
     nu_c = np.stack([c * raw[:, 3] + s * raw[:, 4], -s * raw[:, 3] + c * raw[:, 4], np.zeros(len(t))], axis=1)
     D = np.array([params.d11, params.d22, params.d33])
-    body = raw[:, :3] + D * nu_c + _coriolis(nu, params) - _coriolis(nu - nu_c, params)
+    body = raw[:, :3] + D * nu_c + coriolis_force(nu, params) - coriolis_force(nu - nu_c, params)
     return _to_inertial(body, psi)
 
 
