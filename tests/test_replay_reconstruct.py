@@ -6,7 +6,7 @@ import pytest
 from fieldkit.control.registry import make_controller
 from fieldkit.io.recording import Recording
 from fieldkit.io.writers.noise import OdomNoise, add_odometry_noise
-from fieldkit.replay import reconstruct_disturbance
+from fieldkit.replay import reconstruct_disturbance, replay_closed_loop
 from fieldkit.replay.inertial import BIAS_FLAG_MPS2, imu_samples
 from fieldkit.replay.reconstruct import disturbance_rms_error
 from fieldkit.sim import get_scenario, simulate
@@ -99,3 +99,13 @@ def test_a_known_lever_arm_is_taken_out(noisy_run):
     err_fixed = np.sqrt(np.mean((fixed["Y"] - base["Y"]) ** 2))
     err_ignored = np.sqrt(np.mean((ignored["Y"] - base["Y"]) ** 2))
     assert err_fixed < 0.3 * err_ignored
+
+
+def test_the_replay_says_how_it_reconstructed(noisy_run):
+    short = noisy_run.window(0.0, 15.0)
+    res = replay_closed_loop(short, ["mpc"])
+    how = res.to_dict()["reconstruction"]
+    assert how["method"] == "imu+odometry" and len(how["window_s"]) == 2
+    assert "disturbance reconstructed from the odometry fused with the IMU" in res.summary_lines()
+    plain = replay_closed_loop(_without(short, "imu"), ["mpc"])
+    assert any(line.endswith("odometry alone: no IMU in the recording") for line in plain.summary_lines())

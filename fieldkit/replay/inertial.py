@@ -72,7 +72,7 @@ __all__ = ["InertialFusion", "fuse_imu", "imu_samples", "noise_std", "coriolis_f
 
 #: Range of the complementary filter's crossover frequency [Hz]; at or above the odometry's Nyquist
 #: frequency the filter passes the odometry unchanged (odometry quieter than the IMU).
-CROSSOVER_HZ: tuple[float, float] = (0.02, math.inf)
+CROSSOVER_HZ: tuple[float, float] = (0.05, math.inf)
 #: Longest hole in the IMU samples the fusion bridges [s].
 MAX_GAP_S = 0.5
 #: Estimated accelerometer bias above which the reconstruction notes it [m/s²].
@@ -296,7 +296,8 @@ def fuse_imu(table: pd.DataFrame, imu: pd.DataFrame, params: VesselParams,
     if np.any(misfit > allowed):
         axis = ["surge", "sway", "yaw"][int(np.argmax(misfit / allowed))]
         return (f"the IMU disagrees with the odometry in {axis} (RMS difference {misfit.max():.3g} against a "
-                f"noise of {float(np.r_[sigma_v, sigma_r].max()):.3g}): check its frame, signs and units")
+                f"noise of {float(np.r_[sigma_v, sigma_r].max()):.3g}): check its frame, signs, units and clock, or its "
+                "bias wanders faster than the fusion follows")
 
     # h = ν̂ − ∫M⁻¹Bf: its derivative is τ/M minus the model's other terms, continuous across command steps
     h = nu_hat - thrust_int
