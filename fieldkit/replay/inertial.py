@@ -67,8 +67,8 @@ import pandas as pd
 from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
 
-__all__ = ["InertialFusion", "fuse_imu", "imu_samples", "noise_std", "coriolis_force", "thrust_force", "CROSSOVER_HZ", "MAX_GAP_S",
-           "BIAS_FLAG_MPS2", "AGREEMENT_FACTOR"]
+__all__ = ["InertialFusion", "fuse_imu", "imu_samples", "noise_std", "coriolis_force", "thrust_force",
+           "CROSSOVER_HZ", "MAX_GAP_S", "BIAS_FLAG_MPS2", "AGREEMENT_FACTOR", "WINDOWS_S", "NOISE_SHARE"]
 
 #: Range of the complementary filter's crossover frequency [Hz]; at or above the odometry's Nyquist
 #: frequency the filter passes the odometry unchanged (odometry quieter than the IMU).
@@ -295,19 +295,21 @@ def fuse_imu(table: pd.DataFrame, imu: pd.DataFrame, params: VesselParams,
     allowed = AGREEMENT_FACTOR * np.r_[sigma_v, sigma_r] + 0.005
     if np.any(misfit > allowed):
         axis = ["surge", "sway", "yaw"][int(np.argmax(misfit / allowed))]
+        noise = float(np.r_[sigma_v, sigma_r].max())
         return (f"the IMU disagrees with the odometry in {axis} (RMS difference {misfit.max():.3g} against a "
-                f"noise of {float(np.r_[sigma_v, sigma_r].max()):.3g}): check its frame, signs, units and clock, or its "
-                "bias wanders faster than the fusion follows")
+                f"noise of {noise:.3g}): check its frame, signs, units and clock, or its bias wanders faster "
+                "than the fusion follows")
 
     # h = ν̂ − ∫M⁻¹Bf: its derivative is τ/M minus the model's other terms, continuous across command steps
     h = nu_hat - thrust_int
     rest = _period_mean(coriolis_force(nu_hat, params) + D * nu_hat)
     if windows_s is None:
-        rough = M * np.gradient(h, t, axis=0) + rest
-        windows_s = (_choose(h[:, :2], dt, M[:2], float(np.sqrt(np.mean(np.sum(rough[:, :2] ** 2, axis=1)))), True),
-                     _choose(h[:, 2:], dt, M[2:], float(np.sqrt(np.mean(rough[:, 2] ** 2))), False))
-    tau = np.column_stack([M[:2] * _derivative(h[:, :2], dt, windows_s[0]), M[2] * _derivative(h[:, 2], dt,
-                                                                                                windows_s[1])]) + rest
+        rough = M * np.gradient(h, t, axis=0) + rest  # the force's size, for the noise share
+        force_xy = float(np.sqrt(np.mean(np.sum(rough[:, :2] ** 2, axis=1))))
+        windows_s = (_choose(h[:, :2], dt, M[:2], force_xy, walk=True),
+                     _choose(h[:, 2:], dt, M[2:], float(np.sqrt(np.mean(rough[:, 2] ** 2))), walk=False))
+    h_dot = np.column_stack([_derivative(h[:, :2], dt, windows_s[0]), _derivative(h[:, 2], dt, windows_s[1])])
+    tau = M * h_dot + rest
 
     span = max(t[-1] - t[0], dt)
     A = np.stack([np.ones_like(t), t - t[0]], axis=1)
