@@ -154,7 +154,7 @@ def test_import_errors(tmp_path, capsys):
         (["import", str(JACKAL), "--out", str(tmp_path / "o"), "--mapping", str(tmp_path / "none.toml")],
          "does not exist"),
         (["import", str(JACKAL), "--out", str(tmp_path / "o"), "--odom", "/nope"], "not in the recording"),
-        (["import", str(JACKAL), "--out", str(tmp_path / "o"), "--rate", "0"], "--rate must be positive"),
+        (["import", str(JACKAL), "--out", str(tmp_path / "o"), "--rate", "0"], "--rate must be in (0, 10000] Hz"),
         (["import", str(REAL / "rosbag2_talker_mcap"), "--out", str(tmp_path / "t")], "no state could be built"),
     ]
     for args, message in cases:

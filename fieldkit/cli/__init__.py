@@ -1,12 +1,22 @@
 """Thin command-line interface: parse, call the library, print.
 
 Heavy libraries (casadi, pandas, rosbags, mcap, rerun) are imported inside
-the commands, so ``fieldkit --help`` answers instantly.
+the commands, so ``fieldkit --help`` answers instantly. :func:`main` is the
+one place where errors meet the terminal: a :class:`FieldkitError` (or a
+usage error, an OS error) is one escaped line on stderr and exit code 2,
+SIGINT and SIGTERM end the run cleanly (exit 130 / 143, temporary outputs
+removed by the writers), and ``fieldkit --debug ...`` shows the traceback.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from types import FrameType
+from typing import Any
 
 from fieldkit.cli import (  # noqa: F401  (register commands)
     cmd_demo,
@@ -20,28 +30,108 @@ from fieldkit.cli import (  # noqa: F401  (register commands)
     cmd_view,
 )
 from fieldkit.cli.app import app
+from fieldkit.safe_text import one_line
 
-__all__ = ["app", "main"]
+__all__ = ["app", "main", "EXIT_ERROR", "EXIT_SIGINT", "EXIT_SIGTERM"]
+
+EXIT_ERROR = 2
+EXIT_SIGINT = 128 + signal.SIGINT
+EXIT_SIGTERM = 128 + signal.SIGTERM
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread on SIGTERM, so it unwinds (and cleans up) exactly like Ctrl-C."""
+
+
+@contextmanager
+def _signals(received: list[int]) -> Iterator[None]:
+    """Turn SIGTERM (and SIGINT) into an exception in the main thread while a command runs."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        received.append(signum)
+        if len(received) == 1:  # a second signal while unwinding must not interrupt the cleanup
+            raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _debug_requested(args: Sequence[str]) -> bool:
+    """Whether ``--debug`` is among the root options (before the command name)."""
+    for arg in args:
+        if arg == "--debug":
+            return True
+        if not arg.startswith("-"):
+            return False
+    return False
+
+
+def _error(message: object) -> int:
+    print(f"fieldkit: error: {one_line(message)}", file=sys.stderr)
+    return EXIT_ERROR
+
+
+def _usage_error(err: Any) -> int:
+    if type(err).__name__ == "NoArgsIsHelpError":  # `fieldkit` or `fieldkit CMD` alone: the help, as before
+        print(err.format_message(), file=sys.stderr)
+        return EXIT_ERROR
+    ctx = getattr(err, "ctx", None)
+    hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+    return _error(f"{err.format_message()}{hint}")
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point: a :class:`FieldkitError` becomes one line on stderr and exit code 2.
+    """Console entry point: run one command and return its exit code.
 
-    Usage errors are reported by typer itself (exit code 2).
+    A :class:`FieldkitError`, a usage error or an OS error becomes one line on
+    stderr (control characters escaped) and exit code 2; an unexpected
+    exception is one line too, with exit code 1 and a hint to rerun with
+    ``--debug``, which re-raises everything with its traceback. SIGINT
+    and SIGTERM end the command as Ctrl-C does (exit 130 and 143).
     """
     from fieldkit.errors import FieldkitError
 
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = _debug_requested(args)
+    received: list[int] = []
     try:
-        app(args=argv, prog_name="fieldkit")
-    except FieldkitError as err:
-        print(f"fieldkit: error: {err}", file=sys.stderr)
-        return 2
+        with _signals(received):
+            code = app(args=args, prog_name="fieldkit", standalone_mode=False)
     except KeyboardInterrupt:
-        print("fieldkit: interrupted", file=sys.stderr)
-        return 130
+        code = EXIT_SIGINT
+    except FieldkitError as err:
+        if debug:
+            raise
+        return _error(err)
     except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    return 0
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except Exception as err:
+        if debug:
+            raise
+        if hasattr(err, "format_message") and hasattr(err, "exit_code"):  # click's UsageError, BadParameter...
+            return _usage_error(err)
+        if type(err).__name__ == "Abort":
+            print("fieldkit: aborted", file=sys.stderr)
+            return 1
+        if isinstance(err, OSError):
+            name = f" {err.filename}" if err.filename else ""
+            return _error(f"cannot access{name}: {err.strerror or err}")
+        print(f"fieldkit: internal error: {type(err).__name__}: {one_line(err)} "
+              "(rerun as `fieldkit --debug ...` for the traceback, and please report it)", file=sys.stderr)
+        return 1
+    if received or code == EXIT_SIGINT:
+        sig = received[0] if received else signal.SIGINT
+        print(f"fieldkit: interrupted by {signal.Signals(sig).name}; finished results are kept, "
+              "unfinished ones were removed", file=sys.stderr)
+        return EXIT_SIGTERM if sig == signal.SIGTERM else EXIT_SIGINT
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -14,5 +14,8 @@ app = typer.Typer(
 
 
 @app.callback()
-def _root() -> None:
+def _root(
+    debug: bool = typer.Option(False, "--debug", help="Show the full traceback of an error (for bug reports)."),
+) -> None:
     """fieldkit: import, audit, identify, replay and report ASV field trials."""
+    # read by fieldkit.cli.main before the command runs; nothing to do here

@@ -24,19 +24,22 @@ def import_(
     roles: dict[str, str | None] | None = None,
 ) -> None:
     """Import a recording into aligned tables (internal frame) with a data-quality audit."""
-    from fieldkit.cli.common import print_json, topic_mapping
-    from fieldkit.errors import ConfigError
-    from fieldkit.io.export import export_tables
+    from fieldkit.cli.cmd_inspect import finding_line
+    from fieldkit.cli.common import check_output, option_in_range, print_json, topic_mapping
+    from fieldkit.safe_text import escape
+    from fieldkit.io.export import MAX_GAP_S, MAX_RATE_HZ, check_export_dir, export_tables
     from fieldkit.io.importer import open_recording
     from fieldkit.io.state import state_source_lines
 
-    if rate is not None and not rate > 0:
-        raise ConfigError(f"--rate must be positive, got {rate}")
+    option_in_range("--rate", rate, 0, MAX_RATE_HZ, "Hz")  # before reading the recording
+    option_in_range("--max-gap", max_gap, 0, MAX_GAP_S, "s")
+    check_output(out, [*paths, mapping])
+    check_export_dir(out)
     rec = open_recording(paths, topic_mapping(mapping, **(roles or {})))
     for line in rec.meta.get("mapping_description", ()):  # the roles used (guessed or mapped) and notes
-        print(f"fieldkit: {line}", file=sys.stderr)
+        print(f"fieldkit: {escape(line)}", file=sys.stderr)
     for line in state_source_lines(rec.meta.get("state_sources", {})):
-        print(f"fieldkit: {line}", file=sys.stderr)
+        print(f"fieldkit: {escape(line)}", file=sys.stderr)
     summary = export_tables(rec, out, rate, max_gap)
     if json_out:
         print_json(summary.to_dict())
@@ -45,4 +48,4 @@ def import_(
     typer.echo(f"wrote {summary.rows} rows x {len(summary.columns)} columns ({summary.duration_s:.2f} s) and "
                f"{len(summary.files) - 1} more files to {out}; {len(worst)} warning/error findings (audit.json)")
     for f in worst:
-        typer.echo(f"  [{f['severity']}] {f['kind']} {f['topic'] or ''}: {f['detail']}")
+        typer.echo(finding_line(f))

@@ -16,16 +16,27 @@ def inspect(
 ) -> None:
     """List topics, types, counts and rates, and audit the data quality."""
     from fieldkit.cli.common import print_json
+    from fieldkit.safe_text import escape
     from fieldkit.io.audit import inspect_recording
 
     report = inspect_recording(paths)
     if json_out:
         print_json(report)
         return
-    typer.echo(f"{report['format']}: {report['message_count']} messages over {report['duration_s']:.3f} s")
-    width = max((len(t["name"]) for t in report["topics"]), default=5)
+    # every string here may come from the file: escaped, so it cannot move the cursor or forge a line
+    typer.echo(f"{escape(report['format'])}: {report['message_count']} messages over {report['duration_s']:.3f} s")
+    names = {t["name"]: escape(t["name"]) for t in report["topics"]}
+    width = max((len(n) for n in names.values()), default=5)
     for t in report["topics"]:
-        typer.echo(f"  {t['name']:<{width}}  {t['type']:<40} {t['count']:>9}  {t['rate_hz']:9.3f} Hz")
+        typer.echo(f"  {names[t['name']]:<{width}}  {escape(t['type']):<40} {t['count']:>9}  {t['rate_hz']:9.3f} Hz")
     for f in report["findings"]:
         if f["kind"] != "rate":
-            typer.echo(f"  [{f['severity']}] {f['kind']} {f['topic'] or ''}: {f['detail']}")
+            typer.echo(finding_line(f))
+
+
+def finding_line(finding: dict) -> str:
+    """A finding as one escaped line ``  [severity] kind topic: detail``."""
+    from fieldkit.safe_text import escape
+
+    return (f"  [{escape(finding['severity'])}] {escape(finding['kind'])} {escape(finding.get('topic') or '')}: "
+            f"{escape(finding['detail'])}")

@@ -19,7 +19,7 @@ from fieldkit.errors import ConfigError
 if TYPE_CHECKING:
     from fieldkit.io.mapping import TopicMapping
 
-__all__ = ["check_writable", "print_json", "progress_after", "topic_mapping", "role_options", "ROLE_FLAGS"]
+__all__ = ["check_output", "check_writable", "print_json", "progress_after", "topic_mapping", "role_options", "ROLE_FLAGS"]
 
 #: The role flags of the commands that read a recording: role -> help text (``--odom TOPIC`` ...).
 ROLE_FLAGS: dict[str, str] = {
@@ -123,3 +123,30 @@ def role_options(*roles: str) -> Callable[[_F], _F]:
         return wrapper  # type: ignore[return-value]
 
     return decorate
+
+
+def check_output(out: Path, inputs: list[Path | None], file: bool = False) -> Path:
+    """Fail before any work if ``out`` overlaps an input; with ``file``, also if it cannot be written.
+
+    Folder outputs are checked by the library function that replaces them.
+    """
+    from fieldkit.io.store import check_not_input
+
+    check_not_input(out, inputs)
+    return check_writable(out) if file else out
+
+
+def option_in_range(flag: str, value: float | None, low: float, high: float, unit: str = "",
+                    low_open: bool = True) -> None:
+    """Refuse ``value`` of option ``flag`` outside ``(low, high]`` (``[low, high]`` unless ``low_open``).
+
+    NaN and infinities are refused too; the message names the flag and the allowed range.
+    """
+    import math
+
+    if value is None:
+        return
+    above = value > low if low_open else value >= low
+    if not (math.isfinite(value) and above and value <= high):
+        span = f"{'(' if low_open else '['}{low:g}, {high:g}]{' ' + unit if unit else ''}"
+        raise ConfigError(f"{flag} must be in {span}, got {value:g}")

@@ -112,6 +112,7 @@ def _why(c: Candidate) -> str:
 def render_mapping(proposal: MappingProposal, frame: str = "enu", time: str = "header") -> str:
     """The proposal as a commented mapping TOML (see the module docstring)."""
     from fieldkit import __version__
+    from fieldkit.safe_text import escape
 
     out = [f"# fieldkit topic mapping proposed for {', '.join(proposal.paths)} (fieldkit {__version__} map).",
            "# Each role lists every candidate topic, best first, with its score and why; the active table is",
@@ -142,7 +143,9 @@ def render_mapping(proposal: MappingProposal, frame: str = "enu", time: str = "h
     if proposal.notes or by_topic.get(None):
         out += ["", "# -- notes"] + [f"# {n}" for n in proposal.notes]
         out += [f"# {f.severity}: {f.kind}: {f.detail}" for f in by_topic.get(None, ())]
-    return "\n".join(out) + "\n"
+    # a comment holding a name from the recording stays one comment line (a newline there would inject TOML)
+    return "\n".join(escape(line) if line.startswith("#") and escape(line) != line.replace("\\", "\\\\")
+                     else line for line in out) + "\n"
 
 
 def _state_lines(sources: Mapping[str, str]) -> list[str]:

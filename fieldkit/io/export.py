@@ -9,6 +9,7 @@ and :func:`open_recording_or_aligned` accepts either a recording or an import.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,13 +18,14 @@ from typing import TYPE_CHECKING, Any
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.io.recording import Recording
-from fieldkit.io.store import atomic_parquet, atomic_write_text
+from fieldkit.io.store import atomic_parquet, atomic_write_text, replace_dir
 from fieldkit.jsonutil import dumps
 
 if TYPE_CHECKING:
     from fieldkit.io.mapping import TopicMapping
 
-__all__ = ["ExportSummary", "export_tables", "read_aligned", "open_recording_or_aligned", "OUTPUT_FILES"]
+__all__ = ["ExportSummary", "export_tables", "read_aligned", "open_recording_or_aligned", "OUTPUT_FILES",
+           "check_export_dir", "check_export_options", "MAX_RATE_HZ", "MAX_GAP_S"]
 
 _ROLE_FILES = ("state", "thrust", "reference", "imu", "disturbance", "controller", "gps")
 OUTPUT_FILES: tuple[str, ...] = ("aligned.parquet", "audit.json") + tuple(f"{r}.parquet" for r in _ROLE_FILES)
@@ -45,53 +47,81 @@ class ExportSummary:
                 "findings": list(self.findings)}
 
 
-def _prepare(out_dir: Path) -> None:
+#: Highest rate of an aligned table [Hz]: beyond it the table only repeats samples (no ASV sensor is faster).
+MAX_RATE_HZ = 10_000.0
+#: Longest hole bridged in an aligned table [s].
+MAX_GAP_S = 86_400.0
+
+
+def check_export_options(rate_hz: float | None, max_gap_s: float | None) -> None:
+    """Refuse an aligned-table rate or gap outside the sensible range, before any work.
+
+    Raises:
+        ConfigError: ``rate_hz`` not in (0, 10 kHz] or ``max_gap_s`` not in (0 s, one day].
+    """
+    if rate_hz is not None and not (isinstance(rate_hz, (int, float)) and 0 < rate_hz <= MAX_RATE_HZ):
+        raise ConfigError(f"the aligned-table rate must be in (0, {MAX_RATE_HZ:g}] Hz, got {rate_hz}")
+    if max_gap_s is not None and not (isinstance(max_gap_s, (int, float)) and 0 < max_gap_s <= MAX_GAP_S):
+        raise ConfigError(f"the longest bridged gap must be in (0, {MAX_GAP_S:g}] s, got {max_gap_s}")
+
+
+def check_export_dir(out_dir: str | Path) -> Path:
+    """Check that ``out_dir`` can receive an import: absent, empty, or holding an earlier import only.
+
+    Raises:
+        ConfigError: ``out_dir`` is a file, holds other files, or its parent is missing.
+    """
+    out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ConfigError(f"cannot write {out_dir}: it is a file, not a directory")
     if out_dir.is_dir():
-        foreign = sorted(p.name for p in out_dir.iterdir() if p.name not in OUTPUT_FILES)
+        try:
+            foreign = sorted(p.name for p in out_dir.iterdir() if p.name not in OUTPUT_FILES)
+        except OSError as err:
+            raise ConfigError(f"cannot read {out_dir}: {err.strerror or err}") from None
         if foreign:
             raise ConfigError(f"cannot write {out_dir}: it holds files fieldkit import did not write "
                               f"({', '.join(foreign[:3])}{' ...' if len(foreign) > 3 else ''}); choose an empty directory")
-        for name in OUTPUT_FILES:  # a re-import replaces every output of the previous one
-            (out_dir / name).unlink(missing_ok=True)
-        return
-    if not out_dir.parent.is_dir():
-        raise ConfigError(f"cannot write {out_dir}: directory {out_dir.parent} does not exist")
-    try:
-        out_dir.mkdir()
-    except OSError as err:
-        raise ConfigError(f"cannot create {out_dir}: {err.strerror or err}") from None
+    parent = out_dir.parent if str(out_dir.parent) else Path(".")
+    if not parent.is_dir():
+        raise ConfigError(f"cannot write {out_dir}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"cannot write {out_dir}: directory {parent} is not writable")
+    return out_dir
 
 
 def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = None,
                   max_gap_s: float | None = None) -> ExportSummary:
     """Write the aligned table, the role tables and the audit of ``rec`` into ``out_dir``.
 
-    The directory is created if needed; an existing one may only hold the
-    outputs of an earlier import (they are replaced). Without a state table
-    the role tables and the audit are still written, then a
-    :class:`RecordingError` says why no aligned table could be made.
+    The folder is built beside ``out_dir`` and swapped in only once complete
+    (:func:`~fieldkit.io.store.replace_dir`): an existing one, which may only
+    hold the outputs of an earlier import, stays intact until then, and an
+    error or an interrupt leaves it as it was. Without a state table the role
+    tables and the audit are still written, then a :class:`RecordingError`
+    says why no aligned table could be made.
     """
-    out_dir = Path(out_dir)
-    _prepare(out_dir)
+    out_dir = check_export_dir(out_dir)
+    check_export_options(rate_hz, max_gap_s)
     files = []
-    for role in _ROLE_FILES:
-        if rec.has(role):
-            atomic_parquet(rec.table(role), out_dir / f"{role}.parquet")
-            files.append(f"{role}.parquet")
     findings = tuple(f.to_dict() for f in rec.findings)
-    audit = {k: rec.meta.get(k) for k in ("format", "paths", "t0_ns", "duration_s", "message_count", "mapping",
-                                          "mapping_notes", "time_sources", "state_sources", "topics")}
-    audit["findings"] = list(findings)
-    atomic_write_text(out_dir / "audit.json", dumps(audit))
-    files.append("audit.json")
-    if not rec.has("state"):
+    table = rec.aligned(rate_hz, max_gap_s) if rec.has("state") else None
+    with replace_dir(out_dir) as tmp:
+        for role in _ROLE_FILES:
+            if rec.has(role):
+                atomic_parquet(rec.table(role), tmp / f"{role}.parquet")
+                files.append(f"{role}.parquet")
+        audit = {k: rec.meta.get(k) for k in ("format", "paths", "t0_ns", "duration_s", "message_count", "mapping",
+                                              "mapping_notes", "time_sources", "state_sources", "topics")}
+        audit["findings"] = list(findings)
+        atomic_write_text(tmp / "audit.json", dumps(audit))
+        files.append("audit.json")
+        if table is not None:
+            atomic_parquet(table, tmp / "aligned.parquet")
+            files.insert(0, "aligned.parquet")
+    if table is None:
         why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
         raise RecordingError(f"{why} (role tables and the audit are in {out_dir})")
-    table = rec.aligned(rate_hz, max_gap_s)
-    atomic_parquet(table, out_dir / "aligned.parquet")
-    files.insert(0, "aligned.parquet")
     duration = float(table.index[-1] - table.index[0]) if len(table) > 1 else 0.0
     return ExportSummary(out_dir, len(table), tuple(table.columns), duration, tuple(files), findings)
 

@@ -22,7 +22,7 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 
     from fieldkit.io.recording import Recording
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target",
+__all__ = ["check_not_input", "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target",
            "replace_dir", "save_recording",
            "load_recording", "write_result", "read_result", "RESULT_FILE", "RESULT_KINDS", "TMP_MARK"]
 
@@ -71,6 +71,32 @@ def _replacing(path: Path, suffix: str = "") -> Iterator[Path]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def check_not_input(out: str | Path, inputs: Sequence[str | Path | None]) -> Path:
+    """Refuse an output path that is one of ``inputs``, lies inside an input folder, or holds an input.
+
+    Writing there would overwrite (or, for a result folder that is
+    replaced, delete) the data being read. Paths are compared after
+    resolving symbolic links, so ``./a/../bag`` and a link to the bag count.
+
+    Raises:
+        ConfigError: ``out`` overlaps an input.
+    """
+    out = Path(out)
+    target = out.resolve()
+    for item in inputs:
+        if item is None:
+            continue
+        src = Path(item).resolve()
+        if target == src:
+            raise ConfigError(f"cannot write {out}: it is one of the inputs ({item}); choose another output path")
+        if src.is_dir() and target.is_relative_to(src):
+            raise ConfigError(f"cannot write {out}: it is inside the input folder {item}; choose a path outside it")
+        if src.is_relative_to(target):
+            raise ConfigError(f"cannot write {out}: the input {item} is inside it and would be replaced; "
+                              "choose another output path")
+    return out
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
