@@ -42,12 +42,13 @@ def read_toml(path: str | Path, kind: str = "settings file") -> dict[str, Any]:
 
 def write_text(path: str | Path, text: str, kind: str = "settings file") -> Path:
     """Write ``text`` to ``path``; an OS error becomes a one-line :class:`ConfigError` naming the ``kind``."""
+    from fieldkit.io.store import atomic_write_text
+
     path = Path(path)
     try:
-        path.write_text(text, encoding="utf-8")
-    except OSError as err:
-        raise ConfigError(f"cannot write {kind} {path}: {err.strerror or err}") from err
-    return path
+        return atomic_write_text(path, text)  # a temporary file renamed into place: never half-written
+    except ConfigError as err:
+        raise ConfigError(f"cannot write {kind} {path}: {str(err).split(': ', 1)[-1]}") from None
 
 
 class TomlSettings:
@@ -86,8 +87,13 @@ class TomlSettings:
 
 
 def is_number(value: Any) -> bool:
-    """A finite int or float (``True``/``False`` are not numbers here)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    """A finite int or float (``True``/``False`` are not numbers here, nor integers too large for a float)."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # a 400-digit integer from a TOML file
+        return False
 
 
 class SettingsCheck:

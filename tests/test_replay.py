@@ -181,7 +181,7 @@ def test_cli_bad_input_is_one_line(capsys, tmp_path, mpc_run):
     cases = [((bag, "--out", tmp_path / "a"), "no thrust"),
              ((PAPER_RUN, "--controllers", "mpc,pid", "--out", tmp_path / "b"), "unknown controller 'pid'"),
              ((PAPER_RUN, "--ensemble", "3", "--out", tmp_path / "c"), "no covariance"),
-             ((PAPER_RUN, "--ensemble", "0", "--out", tmp_path / "d"), "at least 1"),
+             ((PAPER_RUN, "--ensemble", "0", "--out", tmp_path / "d"), "--ensemble must be in [1, 10000]"),
              ((PAPER_RUN, "--mode", "sideways", "--out", tmp_path / "e"), "unknown replay mode")]
     for args, message in cases:
         code, _, err = _cli(capsys, *args)

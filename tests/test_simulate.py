@@ -81,7 +81,7 @@ def test_cli_simulate_json():
 
 @pytest.mark.parametrize("args,message", [
     (("--scenario", "river"), "unknown scenario 'river'"),
-    (("--duration", "-5"), "--duration must be positive"),
+    (("--duration", "-5"), "--duration must be in [0.1, 86400] s"),
     (("--out", "/nonexistent-dir/run.mcap", "--format", "mcap"), "directory /nonexistent-dir does not exist"),
     (("--disturbance-scale", "-1"), "--disturbance-scale must be"),
     (("--params", "/nonexistent.toml"), "parameter file /nonexistent.toml does not exist"),

@@ -227,7 +227,7 @@ def test_output_path_rules(runs, tmp_path):
         write_recording(rec, tmp_path / "w", format="hdf5")
     with pytest.raises(RecordingError, match="without a 'state' table"):
         write_recording(Recording({"thrust": rec.thrust}), tmp_path / "t.mcap", format="mcap")
-    leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(".fieldkit-write-")]
+    leftovers = [p.name for p in tmp_path.iterdir() if ".fieldkit-" in p.name]
     assert leftovers == []
 
 

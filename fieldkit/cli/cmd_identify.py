@@ -29,12 +29,15 @@ def identify(
     roles: dict[str, str | None] | None = None,
 ) -> None:
     """Identify m11, m22, m33, d11, d22, d33 with 95 % intervals and validate on the end of the run."""
-    from fieldkit.cli.common import check_writable, print_json, topic_mapping
+    from fieldkit.cli.common import check_output, print_json, topic_mapping
     from fieldkit.io.export import open_recording_or_aligned
     from fieldkit.model.params import VesselParams
+    from fieldkit.safe_text import escape
     from fieldkit.sysid import identify as run_identify
+    from fieldkit.sysid.result import check_parameter_target
 
-    check_writable(out)
+    check_output(out, [*paths, mapping, params], file=True)  # never over an input, before any work
+    check_parameter_target(out)
     base = VesselParams.load(params) if params else VesselParams()
     rec = open_recording_or_aligned(paths, topic_mapping(mapping, **(roles or {})))
     result = run_identify(rec, segment_s=segment_s, holdout=holdout, loss=loss, fit_geometry=fit_geometry,
@@ -51,5 +54,5 @@ def identify(
                    f"v {v.nrmse['v']:.3f} r {v.nrmse['r']:.3f}; simulated position MAE {v.sim_mae_m:.3f} m "
                    f"(prior parameters {v.baseline_sim_mae_m:.3f} m)")
     for w in result.warnings:
-        typer.echo(f"warning: {w}", err=True)
+        typer.echo(f"warning: {escape(w)}", err=True)
     typer.echo(f"wrote {out}")

@@ -26,10 +26,10 @@ def import_(
     """Import a recording into aligned tables (internal frame) with a data-quality audit."""
     from fieldkit.cli.cmd_inspect import finding_line
     from fieldkit.cli.common import check_output, option_in_range, print_json, topic_mapping
-    from fieldkit.safe_text import escape
     from fieldkit.io.export import MAX_GAP_S, MAX_RATE_HZ, check_export_dir, export_tables
     from fieldkit.io.importer import open_recording
     from fieldkit.io.state import state_source_lines
+    from fieldkit.safe_text import escape
 
     option_in_range("--rate", rate, 0, MAX_RATE_HZ, "Hz")  # before reading the recording
     option_in_range("--max-gap", max_gap, 0, MAX_GAP_S, "s")

@@ -16,8 +16,8 @@ def inspect(
 ) -> None:
     """List topics, types, counts and rates, and audit the data quality."""
     from fieldkit.cli.common import print_json
-    from fieldkit.safe_text import escape
     from fieldkit.io.audit import inspect_recording
+    from fieldkit.safe_text import escape
 
     report = inspect_recording(paths)
     if json_out:

@@ -32,15 +32,17 @@ def replay(
     json_out: bool = typer.Option(False, "--json", help="Print the JSON summary."),
 ) -> None:
     """Replay a logged run under other controllers, with the closure error and (optionally) an ensemble band."""
-    from fieldkit.cli.common import print_json, progress_after
-    from fieldkit.errors import ConfigError
+    from fieldkit.cli.common import check_output, option_in_range, print_json, progress_after
     from fieldkit.jsonutil import json_safe
     from fieldkit.replay import replay as run_replay
-
-    if ensemble is not None and ensemble < 1:
-        raise ConfigError(f"--ensemble must be at least 1, got {ensemble}")
+    from fieldkit.replay.api import MAX_ENSEMBLE
     from fieldkit.replay.result import check_replaceable
+    from fieldkit.validate import MAX_DURATION_S, MAX_SEED
 
+    option_in_range("--ensemble", ensemble, 1, MAX_ENSEMBLE, low_open=False)
+    option_in_range("--seed", seed, 0, MAX_SEED, low_open=False)
+    option_in_range("--t-start", t_start, 0.0, MAX_DURATION_S, "s", low_open=False)
+    check_output(out, [path, params, controller_config, mapping])
     check_replaceable(out)  # fail before any work; an earlier replay result there is replaced atomically
     from fieldkit.io.recording import Recording
 

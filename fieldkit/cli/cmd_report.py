@@ -22,14 +22,18 @@ def report(
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
 ) -> None:
     """Render a result as a self-contained HTML report, Markdown with figures, JSON and an optional .rrd."""
-    from fieldkit.cli.common import print_json
+    from fieldkit.cli.common import check_output, print_json
     from fieldkit.report import render_report
+
+    check_output(out, [path, recording, rrd])
+    if rrd is not None:
+        check_output(rrd, [path, recording], file=True)
 
     rec = None
     if recording is not None:
-        from fieldkit.cli.cmd_identify import read_for_identification
+        from fieldkit.io.export import open_recording_or_aligned
 
-        rec = read_for_identification([recording])
+        rec = open_recording_or_aligned([recording])
     files = render_report(path, out, rrd=rrd, recording=rec, t_start_s=t_start)
     if json_out:
         print_json(files.to_dict())

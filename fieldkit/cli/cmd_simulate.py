@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import typer
 
 from fieldkit.cli.app import app
+from fieldkit.errors import ConfigError
 from fieldkit.io.layout import FORMATS
 
 
@@ -28,23 +28,25 @@ def simulate(
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """Simulate a river run of the vessel and report MAE and control effort."""
-    from fieldkit.cli.common import check_writable, print_json, progress_after
+    from fieldkit.cli.common import check_output, option_in_range, print_json, progress_after
     from fieldkit.control.registry import make_controller
-    from fieldkit.errors import ConfigError
     from fieldkit.metrics import controller_summary, tracking_metrics
     from fieldkit.model.params import VesselParams
     from fieldkit.sim import get_scenario, scenario_controller
     from fieldkit.sim import simulate as run_simulation
+    from fieldkit.validate import MAX_DISTURBANCE_SCALE, MAX_DURATION_S, MAX_SEED
 
-    if disturbance_scale is not None and not (math.isfinite(disturbance_scale) and disturbance_scale >= 0):
-        raise ConfigError(f"--disturbance-scale must be a finite number >= 0, got {disturbance_scale}")
+    option_in_range("--disturbance-scale", disturbance_scale, 0, MAX_DISTURBANCE_SCALE, low_open=False)
+    option_in_range("--duration", duration, 0.1, MAX_DURATION_S, "s (one control period to a day)", low_open=False)
+    option_in_range("--seed", seed, 0, MAX_SEED, low_open=False)
     sc = get_scenario(scenario, disturbance_scale)
-    if duration is not None and not duration > 0:
-        raise ConfigError(f"--duration must be positive, got {duration}")
-    if format not in FORMATS:
-        raise ConfigError(f"unknown --format {format!r}; choose one of: {', '.join(FORMATS)}")
     if out is not None:
-        check_writable(out)
+        from fieldkit.io.writers import output_path
+
+        check_output(out, [params, controller_config])
+        output_path(out, format)  # unknown format, wrong suffix, existing or unwritable target: before the run
+    elif format not in FORMATS:
+        raise ConfigError(f"unknown --format {format!r}; choose one of: {', '.join(FORMATS)}")
     gains = None
     if params:
         from fieldkit.sysid.paramfile import load_parameter_file

@@ -148,5 +148,8 @@ def option_in_range(flag: str, value: float | None, low: float, high: float, uni
         return
     above = value > low if low_open else value >= low
     if not (math.isfinite(value) and above and value <= high):
-        span = f"{'(' if low_open else '['}{low:g}, {high:g}]{' ' + unit if unit else ''}"
-        raise ConfigError(f"{flag} must be in {span}, got {value:g}")
+        def fmt(v: float) -> str:
+            return str(v) if isinstance(v, int) else f"{v:g}"
+
+        span = f"{'(' if low_open else '['}{fmt(low)}, {fmt(high)}]{' ' + unit if unit else ''}"
+        raise ConfigError(f"{flag} must be in {span}, got {fmt(value)}")

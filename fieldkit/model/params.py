@@ -82,7 +82,9 @@ class VesselParams:
             raise ConfigError(
                 f"parameter file {path}: unknown key(s) {', '.join(sorted(unknown))} in [vessel]; "
                 f"allowed: {', '.join(PARAM_NAMES)}")
-        return cls(**table)
+        from fieldkit.validate import check_physical
+
+        return check_physical(cls(**table), f"parameter file {path}")
 
     def to_toml(self, comment: str | None = None) -> str:
         lines = [f"# {line}" for line in (comment or "").splitlines()]

@@ -9,10 +9,13 @@ from typing import Any
 from fieldkit.errors import ConfigError
 from fieldkit.io.recording import Recording
 from fieldkit.replay.result import ReplayResult
+from fieldkit.validate import MAX_DURATION_S, check_number, check_seed
 
-__all__ = ["replay", "MODES"]
+__all__ = ["replay", "MODES", "MAX_ENSEMBLE"]
 
 MODES: tuple[str, ...] = ("closed-loop", "open-loop")
+#: Largest ensemble: every member is a full replay of every controller.
+MAX_ENSEMBLE = 10_000
 
 
 def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", "mpc-cbf"), *,
@@ -42,8 +45,11 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
     names = check_controllers(controllers)
     if ensemble is not None and mode != "closed-loop":
         raise ConfigError("an ensemble needs the closed-loop mode")
-    if ensemble is not None and ensemble < 1:
-        raise ConfigError(f"an ensemble needs at least 1 member, got {ensemble}")
+    if ensemble is not None and (isinstance(ensemble, bool) or not isinstance(ensemble, int)
+                                 or not 1 <= ensemble <= MAX_ENSEMBLE):
+        raise ConfigError(f"an ensemble needs at least 1 and at most {MAX_ENSEMBLE} members, got {ensemble!r}")
+    check_seed(seed)
+    check_number("the start of the metrics window", t_start_s, 0.0, MAX_DURATION_S, "s")
     pfile = load_parameter_file(params) if params is not None else None
     if ensemble is not None:
         from fieldkit.replay.ensemble import draw_parameter_sets

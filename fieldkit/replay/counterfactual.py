@@ -38,7 +38,7 @@ from fieldkit.sim.simulate import scenario_controller
 from fieldkit.sysid.paramfile import ParameterFile
 
 __all__ = ["replay_closed_loop", "ObservedBound", "observed_bound", "logged_reference", "logged_controller_name",
-           "run_metrics", "check_controllers"]
+           "run_metrics", "failed_solves", "check_controllers"]
 
 
 @dataclass(frozen=True)
@@ -93,12 +93,31 @@ def logged_controller_name(rec: Recording, given: str | None = None) -> str:
     return str(name)
 
 
+def failed_solves(rec: Recording) -> int:
+    """Controller steps whose solver failed: an NMPC fallback, or a CBF filter QP that OSQP did not solve.
+
+    Such a step applied a fallback command, not the controller's: a run with
+    any is flagged (``solver_failed``) rather than compared as if it were clean.
+    """
+    if not rec.has("controller"):
+        return 0
+    table = rec.table("controller")
+    failed = np.zeros(len(table), bool)
+    if "status" in table:
+        failed |= table["status"].astype(str).str.contains("fallback").to_numpy()
+    if "qp_status" in table:
+        failed |= table["qp_status"].astype(str).str.startswith("OSQP").to_numpy()
+    return int(failed.sum())
+
+
 def run_metrics(rec: Recording, t_start_s: float) -> dict[str, Any]:
-    """Tracking metrics as ``fieldkit simulate`` reports them, plus relaxed CBF steps where known."""
+    """Tracking metrics as ``fieldkit simulate`` reports them, relaxed CBF steps where known, failed solves."""
     m = tracking_metrics(rec, t_start_s=t_start_s).to_dict()
     m.pop("t_start_s")
     if rec.has("controller") and "relaxed" in rec.table("controller").columns:
         m["relaxed_steps"] = controller_summary(rec)["relaxed_steps"]
+    m["failed_solves"] = failed_solves(rec)
+    m["solver_failed"] = m["failed_solves"] > 0
     return m
 
 
@@ -231,23 +250,28 @@ def _summarise(rec, tab, per_member, members, names, logged_name, tau, pfile, en
             for name, r in runs_m.items():
                 mm = tracking_metrics(r, t_start_s=t_start_s)
                 rows.append({"member": k, "controller": name, "mae_m": mm.mae_m, "effort_n": mm.effort_n,
-                             "closure_error_m": err, **member.drawn})
+                             "closure_error_m": err, "failed_solves": failed_solves(r), **member.drawn})
         table = pd.DataFrame(rows)
-        closure_b = band(table.groupby("member")["closure_error_m"].first())
+        # a member whose runs had failed solves is listed in ensemble.parquet but kept out of every band
+        failed_members = set(table.loc[table["failed_solves"] > 0, "member"])
+        info["ensemble_members_with_failed_solves"] = len(failed_members)
+        clean = table[~table["member"].isin(failed_members)]
+        closure_b = band(clean.groupby("member")["closure_error_m"].first())
         info["closure_error_median_m"], info["closure_error_band95_m"] = closure_b["median"], closure_b["band95"]
         for name in ("closure", *names):
             run_name = logged_name if name == "closure" else name
-            sub = table[table["controller"] == run_name]
+            sub = clean[clean["controller"] == run_name]
             metrics[name] = {**metrics[name], "median": {k: band(sub[k])["median"] for k in ("mae_m", "effort_n")},
                              "band95": {k: band(sub[k])["band95"] for k in ("mae_m", "effort_n")}}
-        base = table[table["controller"] == logged_name].set_index("member")
+        base = clean[clean["controller"] == logged_name].set_index("member")
         for name in differences:
-            sub = table[table["controller"] == name].set_index("member")
+            sub = clean[clean["controller"] == name].set_index("member")
             mae = 100.0 * (sub["mae_m"] - base["mae_m"]) / base["mae_m"]
             eff = 100.0 * (sub["effort_n"] - base["effort_n"]) / base["effort_n"]
             differences[name]["median"] = {"mae_pct": band(mae)["median"], "effort_pct": band(eff)["median"]}
             differences[name]["band95"] = {"mae_pct": band(mae)["band95"], "effort_pct": band(eff)["band95"]}
         info["ensemble_seed"] = seed
+    info["solver_failures"] = {name: m["failed_solves"] for name, m in metrics.items() if m["failed_solves"]}
     return ReplayResult(mode="closed-loop", source=source or source_name(rec), logged_controller=logged_name,
                         controllers=names, runs=runs, metrics=metrics, differences=differences,
                         closure_error_m=closure, disturbance=tau, disturbance_rms_error=disturbance_rms_error(tau),

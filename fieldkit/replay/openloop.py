@@ -19,7 +19,13 @@ import pandas as pd
 from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.metrics import control_effort
 from fieldkit.model.params import VesselParams
-from fieldkit.replay.counterfactual import check_controllers, logged_reference, observed_bound, source_name
+from fieldkit.replay.counterfactual import (
+    check_controllers,
+    failed_solves,
+    logged_reference,
+    observed_bound,
+    source_name,
+)
 from fieldkit.replay.reconstruct import logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
 from fieldkit.sim.simulate import scenario_controller
@@ -83,6 +89,8 @@ def replay_open_loop(rec: Recording, controllers: Sequence[str] = ("mpc",), *,
         metrics[name] = {"rms_diff_n": np.sqrt(np.mean(diff**2, axis=0)).tolist(),
                          "effort_n": control_effort(out[window]), "logged_effort_n": control_effort(logged_f[window]),
                          "samples": int(window.sum())}
+        metrics[name]["failed_solves"] = failed_solves(runs[name])
+        metrics[name]["solver_failed"] = metrics[name]["failed_solves"] > 0
     if progress is not None:
         progress(1.0)
     logged_name = logged_controller or rec.meta.get("controller")

@@ -113,7 +113,7 @@ class ReplayResult:
             for name, m in self.metrics.items():
                 rms = ", ".join(f"{x:.3f}" for x in m["rms_diff_n"])
                 lines.append(f"  {name:<18} RMS difference to the logged commands f1..f4 [{rms}] N, "
-                             f"effort {m['effort_n']:.2f} N")
+                             f"effort {m['effort_n']:.2f} N{_failures(m)}")
             return lines
         lines.append(f"closed-loop replay of {self.source} (logged controller {self.logged_controller}, "
                      f"{self.ensemble_size or 0} ensemble members)")
@@ -123,7 +123,8 @@ class ReplayResult:
                 lo, hi = m["band95"]["mae_m"]
                 extra = f" (95 % band {lo:.4f}–{hi:.4f})"
             relaxed = f", {m['relaxed_steps']} relaxed step(s)" if "relaxed_steps" in m else ""
-            lines.append(f"  {name:<18} MAE {m['mae_m']:.4f} m{extra}, effort {m['effort_n']:.2f} N{relaxed}")
+            lines.append(f"  {name:<18} MAE {m['mae_m']:.4f} m{extra}, effort {m['effort_n']:.2f} N{relaxed}"
+                         f"{_failures(m)}")
         closure_m = float("nan") if self.closure_error_m is None else self.closure_error_m
         closure = f"closure error {closure_m:.4f} m (the logged controller replayed vs the log)"
         if "closure_error_band95_m" in self.info:
@@ -166,3 +167,8 @@ class ReplayResult:
                     write_recording(rec, tmp / "bags" / name, format="rosbag2-mcap", odom_noise=False)
             write_result(tmp, "replay", self.to_dict())
         return out_dir
+
+
+def _failures(m: Mapping[str, Any]) -> str:
+    n = m.get("failed_solves") or 0
+    return f"; {n} FAILED SOLVE(S): fallback commands, not comparable" if n else ""

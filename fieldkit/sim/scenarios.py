@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 from fieldkit.errors import ConfigError
 from fieldkit.sim.disturbances import CurrentSettings, DisturbanceProcess, WaveSettings, WindSettings
 from fieldkit.sim.reference import SineReference
+from fieldkit.validate import MAX_DISTURBANCE_SCALE
 
 __all__ = ["Scenario", "SCENARIO_NAMES", "get_scenario"]
 
@@ -47,8 +48,9 @@ class Scenario:
     def with_scale(self, scale: float | None) -> Scenario:
         if scale is None:
             return self
-        if not math.isfinite(scale) or scale < 0:
-            raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
+        if not (isinstance(scale, (int, float)) and math.isfinite(scale) and 0 <= scale <= MAX_DISTURBANCE_SCALE):
+            raise ConfigError(f"the disturbance scale must be a number in [0, {MAX_DISTURBANCE_SCALE:g}] "
+                              f"(the paper's river is 1), got {scale}")
         return replace(self, scale=float(scale))
 
     def disturbance(self, seed: int | Sequence[int]) -> DisturbanceProcess:

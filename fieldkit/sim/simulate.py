@@ -24,14 +24,16 @@ from fieldkit.model.params import VesselParams
 from fieldkit.sim.disturbances import DisturbanceProcess
 from fieldkit.sim.loop import GeneratedDisturbance, Plant, build_recording, run_closed_loop
 from fieldkit.sim.scenarios import Scenario
+from fieldkit.validate import MAX_DURATION_S, check_seed
 
 __all__ = ["simulate", "simulate_many", "scenario_controller"]
 
 
 def _steps(scenario: Scenario, duration_s: float | None, dt_plant: float, dt_control: float) -> tuple[float, int]:
     duration_s = scenario.duration_s if duration_s is None else float(duration_s)
-    if not math.isfinite(duration_s) or duration_s <= 0:
-        raise SimulationError(f"duration must be a positive number of seconds, got {duration_s}")
+    if not math.isfinite(duration_s) or not dt_control <= duration_s <= MAX_DURATION_S:
+        raise SimulationError(f"the run duration must be in [{dt_control:g}, {MAX_DURATION_S:g}] s (at least one "
+                              f"control period, at most a day), got {duration_s:g}")
     ratio = dt_control / dt_plant
     if dt_plant <= 0 or abs(ratio - round(ratio)) > 1e-9:
         raise SimulationError("the control period must be a whole multiple of the plant step")
@@ -70,6 +72,7 @@ def simulate(controller: Controller, scenario: Scenario, *, duration_s: float | 
     force the plant receives. ``progress`` is called with the fraction done.
     """
     duration_s, n = _steps(scenario, duration_s, dt_plant, dt_control)
+    seed = check_seed(seed)
     plant = Plant(params or VesselParams(), _gains(thrust_gains))
     reference = reference or scenario.reference
     x_init = np.asarray(scenario.x0 if x0 is None else x0, float)
@@ -114,6 +117,7 @@ def simulate_many(controllers: Sequence[Controller], scenario: Scenario | Sequen
     if any(replace(sc, scale=first.scale) != first for sc in scenarios):
         raise SimulationError("the scenarios of one simulate_many call may differ only in the disturbance scale")
     duration_s, n = _steps(first, duration_s, dt_plant, dt_control)
+    seeds = [check_seed(s) for s in seeds]
     gains = _gains(thrust_gains)
     plants = [Plant(p, gains) for p in plist]
     reference = reference or first.reference
@@ -150,6 +154,13 @@ def scenario_controller(name: str, params: VesselParams | None = None, scenario:
 
     if solver is not None and solver not in SOLVERS:
         raise ConfigError(f"unknown NMPC solver {solver!r}; choose one of: {', '.join(SOLVERS)}")
+    if config is not None:
+        from fieldkit.config import read_toml
+
+        unknown = sorted(set(read_toml(config, "controller settings file")) - {"nmpc", "cbf"})
+        if unknown:
+            raise ConfigError(f"controller settings file {config}: unknown table(s) {', '.join(unknown)}; "
+                              "allowed: [nmpc], [cbf]")
     params = params or VesselParams()
     bound = disturbance_bound
     if bound is None and scenario is not None:

@@ -15,7 +15,7 @@ from fieldkit.jsonutil import json_safe
 from fieldkit.model.params import VesselParams
 from fieldkit.sysid.validate import Validation
 
-__all__ = ["ParamEstimate", "FitResult"]
+__all__ = ["ParamEstimate", "FitResult", "check_parameter_target"]
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,9 @@ class FitResult:
         """
         import tomli_w
 
-        head = "identified by fieldkit sysid" + (f" from {source}" if source else "")
+        from fieldkit.safe_text import escape
+
+        head = "identified by fieldkit sysid" + (f" from {escape(source)}" if source else "")  # one comment line
         sysid: dict[str, Any] = {
             "segments": int(self.info.get("segments", 0)),
             "thrust_gains": [float(g) for g in self.thrust_gains],
@@ -160,7 +162,41 @@ class FitResult:
         return f"# {head}\n" + body
 
     def save(self, path: str | Path, source: str | None = None) -> Path:
-        """Write :meth:`to_toml` to ``path``; ``simulate --params path`` then uses these parameters."""
+        """Write :meth:`to_toml` to ``path``; ``simulate --params path`` then uses these parameters.
+
+        The file is written under a temporary name and renamed, so an interrupted
+        save leaves the previous file. An existing file is replaced only if it is
+        a parameter file itself (see :func:`check_parameter_target`).
+        """
         from fieldkit.config import write_text
 
+        check_parameter_target(path)
         return write_text(path, self.to_toml(source), "parameter file")
+
+
+def check_parameter_target(path: str | Path) -> Path:
+    """Check that a parameter file may be written at ``path``: new, or an earlier parameter file.
+
+    A file there that is not a TOML with a ``[vessel]`` table (a recording, an
+    aligned table, someone's notes) is refused rather than overwritten.
+
+    Raises:
+        ConfigError: ``path`` is a directory, or an existing file that is not a parameter file.
+    """
+    import tomllib
+
+    from fieldkit.errors import ConfigError
+
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"cannot write the parameter file {path}: it is a directory")
+    if path.exists():
+        try:
+            with path.open("rb") as fh:
+                is_params = isinstance(tomllib.load(fh).get("vessel"), dict)
+        except (OSError, ValueError, UnicodeDecodeError):
+            is_params = False
+        if not is_params:
+            raise ConfigError(f"cannot write the parameter file {path}: a file that is not a parameter file "
+                              "exists there (remove it or choose another path)")
+    return path

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import heapq
 import json
+import os
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -33,16 +34,26 @@ from fieldkit.errors import ConfigError, FieldkitError, RecordingError
 from fieldkit.io import layout
 from fieldkit.io.layout import FORMATS
 from fieldkit.io.recording import Recording
+from fieldkit.io.store import TMP_MARK
 from fieldkit.io.writers.messages import TopicData, build_topics
 from fieldkit.io.writers.noise import OdomNoise
 
-__all__ = ["FORMATS", "write_recording", "OdomNoise"]
+__all__ = ["FORMATS", "write_recording", "output_path", "OdomNoise"]
 
 _SUFFIX = {"ros1": ".bag", "mcap": ".mcap"}
 
 
-def _target(path: Path, fmt: str) -> Path:
-    """Apply the output-path rules of ``fmt`` and check the target is free."""
+def output_path(path: str | Path, fmt: str) -> Path:
+    """The path :func:`write_recording` writes for ``path`` in format ``fmt``, checked to be free.
+
+    Call it before a long computation to fail early on an unusable output path.
+
+    Raises:
+        ConfigError: unknown format, wrong suffix, an existing target, or a missing or read-only folder.
+    """
+    if fmt not in FORMATS:
+        raise ConfigError(f"unknown format {fmt!r}; choose one of: {', '.join(FORMATS)}")
+    path = Path(path)
     if fmt in _SUFFIX:
         suffix = _SUFFIX[fmt]
         if path.suffix == "":
@@ -62,6 +73,8 @@ def _target(path: Path, fmt: str) -> Path:
     parent = path.parent
     if not parent.is_dir():
         raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"cannot write {path}: directory {parent} is not writable")
     return path
 
 
@@ -160,10 +173,10 @@ def write_recording(rec: Recording, path: str | Path, format: str = "rosbag2-mca
     if format not in FORMATS:
         raise ConfigError(f"unknown format {format!r}; choose one of: {', '.join(FORMATS)}")
     noise = _noise_of(odom_noise)
-    target = _target(Path(path), format)
+    target = output_path(path, format)
     t0_ns = int(rec.meta.get("t0_ns", 0) or 0) or layout.DEFAULT_T0_NS
     try:
-        workdir = Path(tempfile.mkdtemp(prefix=".fieldkit-write-", dir=target.parent))
+        workdir = Path(tempfile.mkdtemp(prefix=f".{target.name}{TMP_MARK}", dir=target.parent))
     except OSError as err:
         raise ConfigError(f"cannot write {target}: {err.strerror or err}") from None
     staged = workdir / target.name
