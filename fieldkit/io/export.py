@@ -134,6 +134,7 @@ def read_aligned(path: str | Path) -> Recording:
     Raises:
         RecordingError: the file cannot be read or lacks a velocity or thrust column.
     """
+    import numpy as np
     import pandas as pd
 
     path = Path(path)
@@ -143,6 +144,12 @@ def read_aligned(path: str | Path) -> Recording:
         raise RecordingError(f"cannot read {path}: {err}") from err
     if "t_s" in df.columns:
         df = df.set_index("t_s")
+    t = df.index.to_numpy(float) if df.index.dtype.kind in "fiu" else None
+    if t is None or not np.all(np.isfinite(t)):
+        raise RecordingError(f"{path} has no finite time column t_s (seconds) as index or column")
+    if np.any(np.diff(t) <= 0):
+        raise RecordingError(f"the time stamps t_s of {path} do not increase (a reversed, shuffled or duplicated "
+                             "table); sort it by time, or import the recording again")
     missing = [c for c in (*STATE_COLUMNS[3:], *THRUST_COLUMNS) if c not in df.columns]
     if missing:
         raise RecordingError(f"{path} lacks column(s) {', '.join(missing)} needed for identification")

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fieldkit.errors import SysidError
 from fieldkit.sysid.prepare import Segments, smooth_and_differentiate
 
 __all__ = ["EquationErrorEstimate", "equation_error"]
@@ -74,7 +75,11 @@ def equation_error(seg: Segments, a_d: float, b_d: float, gains: Sequence[float]
     for _ in range(2):
         lhs = np.vstack([w * a for w, a in zip(weights, Ad)])
         rhs = np.concatenate([w * b for w, b in zip(weights, yd)])
-        theta = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+        try:
+            theta = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+        except np.linalg.LinAlgError as err:
+            raise SysidError(f"the equation-error fit failed ({err}): the data do not determine the "
+                             "parameters (too little excitation or non-finite samples)") from None
         resid = [b - a @ theta for a, b in zip(Ad, yd)]
         spread = np.array([np.std(e) for e in resid])
         weights = 1.0 / np.maximum(spread, 1e-12 * max(spread.max(), 1e-300))

@@ -35,7 +35,7 @@ from fieldkit.sysid.validate import validate
 if TYPE_CHECKING:
     from fieldkit.sysid.prepare import Segments
 
-__all__ = ["identify"]
+__all__ = ["check_identifiable_data", "identify"]
 
 _HYDRO = (0, 1, 2, 3, 4, 5)
 _GEOMETRY = (6, 7)
@@ -43,6 +43,35 @@ _GAINS = (9, 10, 11)  # g1 is the reference: masses, dampings and gains share on
 _LOWER = {"m11": 1e-3, "m22": 1e-3, "m33": 1e-5, "d11": 1e-4, "d22": 1e-4, "d33": 1e-6,
           "a_d": 1e-3, "b_d": 1e-3, "g2": 1e-2, "g3": 1e-2, "g4": 1e-2}
 _MIN_SEGMENTS = 2
+
+
+def check_identifiable_data(recording: Recording) -> None:
+    """Refuse data that cannot determine the parameters, with the reason, before any fit.
+
+    Time running backwards, thrust commands that never change (all zero, or a
+    constant), or velocities that never change leave the least-squares
+    problems without a solution; they would otherwise end in a linear-algebra
+    failure far from the cause.
+
+    Raises:
+        SysidError: says which signal is unusable and what run is needed.
+    """
+    if not recording.has("state") or not recording.has("thrust"):
+        return  # prepare() explains the missing table
+    t = recording.table("state").index.to_numpy(float)
+    if t.size > 1 and np.any(np.diff(t[np.isfinite(t)]) < 0):
+        raise SysidError("the state time stamps go backwards; identification needs a recording in time order "
+                         "(a reversed or shuffled table is not a run)")
+    thrust = recording.table("thrust").to_numpy(float)
+    finite = thrust[np.isfinite(thrust)]
+    if finite.size and np.ptp(finite) <= 1e-9 * max(1.0, float(np.abs(finite).max())):
+        raise SysidError(f"the thrust commands never change (all {finite[0]:g} N): the run does not excite the "
+                         "dynamics; identify needs a run with varying thrust, such as the excitation scenario")
+    state = recording.table("state")
+    nu = state[[c for c in ("u", "v", "r") if c in state]].to_numpy(float)
+    nu = nu[np.all(np.isfinite(nu), axis=1)] if nu.size else nu
+    if nu.size and float(np.ptp(nu, axis=0).max()) <= 1e-9:
+        raise SysidError("the vessel velocities u, v, r never change: the run holds no motion to identify from")
 
 
 def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 0.2, loss: str = "linear",
@@ -81,6 +110,7 @@ def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 
         raise SysidError(f"unknown loss {loss!r}; choose one of: {', '.join(LOSSES)}")
     if not (math.isfinite(f_scale) and f_scale > 0):
         raise SysidError(f"f_scale must be a positive number, got {f_scale}")
+    check_identifiable_data(recording)
     prep = prepare(recording, segment_s=segment_s, holdout=holdout, max_gap_s=max_gap_s, f_max=base.f_max)
     seg = prep.fit
     if seg.count < _MIN_SEGMENTS:
