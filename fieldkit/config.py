@@ -51,6 +51,31 @@ def write_text(path: str | Path, text: str, kind: str = "settings file") -> Path
         raise ConfigError(f"cannot write {kind} {path}: {str(err).split(': ', 1)[-1]}") from None
 
 
+def check_toml_target(path: str | Path, kind: str, table: str | None = None) -> Path:
+    """Check that a ``kind`` TOML may be written at ``path``: a new file, or an earlier file of that kind.
+
+    An existing file that is not TOML (or lacks ``[table]``) is refused rather than
+    overwritten: it is someone's data (a recording, a table, notes).
+
+    Raises:
+        ConfigError: ``path`` is a directory, or an existing file of another kind.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"cannot write the {kind} {path}: it is a directory")
+    if path.exists():
+        try:
+            with path.open("rb") as fh:
+                data = tomllib.load(fh)
+            ok = table is None or isinstance(data.get(table), dict)
+        except (OSError, ValueError, UnicodeDecodeError):
+            ok = False
+        if not ok:
+            raise ConfigError(f"cannot write the {kind} {path}: a file that is not a {kind} exists there "
+                              "(remove it or choose another path)")
+    return path
+
+
 class TomlSettings:
     """Mixin for frozen settings dataclasses stored as one TOML table named ``TOML_TABLE``."""
 

@@ -17,8 +17,10 @@ def demo(
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
 ) -> None:
     """Inspect, import, identify, replay MPC vs MPC-CBF, report and write a Rerun recording."""
-    from fieldkit.cli.common import print_json
-    from fieldkit.demo import run_demo
+    from fieldkit.cli.common import check_output, print_json
+    from fieldkit.demo import default_recordings_dir, run_demo
+
+    check_output(out, [recordings or default_recordings_dir()])
 
     def progress(step: int, steps: int, what: str) -> None:
         if not json_out:

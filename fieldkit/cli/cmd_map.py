@@ -16,11 +16,14 @@ def map_(
     json_out: bool = typer.Option(False, "--json", help="Print the roles, every candidate and the warnings as JSON."),
 ) -> None:
     """Propose a mapping TOML: every candidate topic per role with its score and why, plausibility warnings."""
-    from fieldkit.cli.common import check_writable, print_json
+    from fieldkit.cli.common import check_output, print_json
+    from fieldkit.config import check_toml_target
     from fieldkit.io.assist import propose_mapping, render_mapping, write_mapping
+    from fieldkit.safe_text import escape
 
-    if out is not None:
-        check_writable(out)  # before reading the recording
+    if out is not None:  # before reading the recording
+        check_output(out, list(paths), file=True)
+        check_toml_target(out, "mapping file")
     proposal = propose_mapping(paths)
     if out is not None:
         write_mapping(proposal, out)
@@ -29,4 +32,4 @@ def map_(
     elif out is None:
         typer.echo(render_mapping(proposal), nl=False)
     else:
-        typer.echo(f"wrote {out}: {len(proposal.roles)} roles, {len(proposal.findings)} warnings")
+        typer.echo(f"wrote {escape(out)}: {len(proposal.roles)} roles, {len(proposal.findings)} warnings")

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from fieldkit.cli.app import app
+from fieldkit.errors import ConfigError
 
 
 @app.command()
@@ -28,6 +29,9 @@ def report(
     check_output(out, [path, recording, rrd])
     if rrd is not None:
         check_output(rrd, [path, recording], file=True)
+        if rrd.resolve().is_relative_to(out.resolve()):
+            raise ConfigError(f"--rrd {rrd} lies inside --out {out}, which is replaced by the report folder; "
+                              "write the .rrd beside it")
 
     rec = None
     if recording is not None:

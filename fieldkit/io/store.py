@@ -160,17 +160,30 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
         raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
     try:
         yield tmp
-        old = None
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _swap_in(tmp, path, parent)
+
+
+def _swap_in(tmp: Path, path: Path, parent: Path) -> None:
+    """Rename the complete folder ``tmp`` onto ``path``; an interrupt between the renames restores ``path``."""
+    old = None
+    try:
         if path.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{path.name}{TMP_MARK}old-", dir=parent))
             os.rmdir(old)
             os.replace(path, old)
         os.replace(tmp, path)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
+    except BaseException as err:
+        if old is not None and old.exists() and not path.exists():
+            os.replace(old, path)  # the previous result goes back: nothing is lost
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(err, OSError):
+            raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
         raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def save_recording(rec: Recording, out_dir: str | Path) -> Path:

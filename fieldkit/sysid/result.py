@@ -183,20 +183,6 @@ def check_parameter_target(path: str | Path) -> Path:
     Raises:
         ConfigError: ``path`` is a directory, or an existing file that is not a parameter file.
     """
-    import tomllib
+    from fieldkit.config import check_toml_target
 
-    from fieldkit.errors import ConfigError
-
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigError(f"cannot write the parameter file {path}: it is a directory")
-    if path.exists():
-        try:
-            with path.open("rb") as fh:
-                is_params = isinstance(tomllib.load(fh).get("vessel"), dict)
-        except (OSError, ValueError, UnicodeDecodeError):
-            is_params = False
-        if not is_params:
-            raise ConfigError(f"cannot write the parameter file {path}: a file that is not a parameter file "
-                              "exists there (remove it or choose another path)")
-    return path
+    return check_toml_target(path, "parameter file", "vessel")
