@@ -68,6 +68,13 @@ def _escape_keep_tabs(line: str) -> str:
 
 
 def one_line(text: object) -> str:
-    """An error message as one safe line: line breaks become spaces, other controls are escaped."""
-    joined = " ".join(part.strip() for part in str(text).splitlines() if part.strip())
-    return _escape_keep_tabs(joined.replace("\t", " "))
+    """An error message as one safe line: every control character escaped, newlines too (``\\n``).
+
+    The message may quote a topic name; escaping its newline (rather than
+    turning it into a space) keeps the name recognisable. Backslashes are
+    left alone, so paths and regular expressions in messages read as written.
+    """
+    s = str(text).strip()
+    if not _UNSAFE.search(s):
+        return s
+    return "".join(_code(ch) if ch != "\\" and _is_unsafe(ch) else ch for ch in s)
