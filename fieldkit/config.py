@@ -137,7 +137,9 @@ class SettingsCheck:
         self.kind = kind
 
     def fail(self, name: str, must: str, value: Any) -> NoReturn:
-        raise ConfigError(f"{self.kind} {name} must {must}, got {value!r}")
+        shown = repr(value)
+        shown = shown if len(shown) <= 40 else f"{shown[:20]}...({len(shown)} characters)"
+        raise ConfigError(f"{self.kind} {name} must {must}, got {shown}")
 
     def _set(self, name: str, value: Any) -> None:
         object.__setattr__(self.settings, name, value)

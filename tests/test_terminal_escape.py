@@ -15,8 +15,8 @@ import tomllib
 from pathlib import Path
 
 import pytest
-
 from bags import float32_array, odom_stream, write_mcap
+
 from fieldkit.cli import main
 from fieldkit.io.readers.typestores import default_store
 from fieldkit.safe_text import escape, escape_lines, one_line

@@ -26,12 +26,12 @@ def report(
     from fieldkit.cli.common import check_output, print_json
     from fieldkit.report import render_report
 
-    check_output(out, [path, recording, rrd])
+    check_output(out, [path, recording])
     if rrd is not None:
-        check_output(rrd, [path, recording], file=True)
         if rrd.resolve().is_relative_to(out.resolve()):
             raise ConfigError(f"--rrd {rrd} lies inside --out {out}, which is replaced by the report folder; "
                               "write the .rrd beside it")
+        check_output(rrd, [path, recording], file=True)
 
     rec = None
     if recording is not None:
