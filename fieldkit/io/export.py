@@ -98,14 +98,18 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     (:func:`~fieldkit.io.store.replace_dir`): an existing one, which may only
     hold the outputs of an earlier import, stays intact until then, and an
     error or an interrupt leaves it as it was. Without a state table the role
-    tables and the audit are still written, then a :class:`RecordingError`
-    says why no aligned table could be made.
+    tables and the audit are still written into a new or empty folder (an
+    earlier import is kept instead), then a :class:`RecordingError` says why
+    no aligned table could be made.
     """
     out_dir = check_export_dir(out_dir)
     check_export_options(rate_hz, max_gap_s)
     files = []
     findings = tuple(f.to_dict() for f in rec.findings)
     table = rec.aligned(rate_hz, max_gap_s) if rec.has("state") else None
+    if table is None and (out_dir / "aligned.parquet").is_file():
+        why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
+        raise RecordingError(f"{why}; the earlier import in {out_dir} is kept")
     with replace_dir(out_dir) as tmp:
         for role in _ROLE_FILES:
             if rec.has(role):
