@@ -101,3 +101,13 @@ def test_real_terminal_bytes(hostile_bag):
         assert b"\x1b" not in stream and b"\r" not in stream and b"\x07" not in stream
         assert b"\n[error] fake" not in stream
     assert b"/a\\x1b[2J" in res.stdout
+
+
+def test_json_output_keeps_names_exact_and_escaped(hostile_bag, capsys):
+    """``--json`` is for programs: the names round-trip exactly, and the text itself holds no control byte."""
+    import json
+
+    assert main(["inspect", "--json", str(hostile_bag)]) == 0
+    out = capsys.readouterr().out
+    _assert_safe(out.replace("\n", ""))
+    assert {t["name"] for t in json.loads(out)["topics"]} == {*HOSTILE, THRUST, "/vessel/odom"}

@@ -10,6 +10,7 @@ removed by the writers), and ``fieldkit --debug ...`` shows the traceback.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -112,14 +113,20 @@ def main(argv: list[str] | None = None) -> int:
         return _error(err)
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except BrokenPipeError:  # `fieldkit inspect big.bag | head`: the reader left, nothing to report
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return 1
     except Exception as err:
-        if debug:
-            raise
         if hasattr(err, "format_message") and hasattr(err, "exit_code"):  # click's UsageError, BadParameter...
             return _usage_error(err)
         if type(err).__name__ == "Abort":
             print("fieldkit: aborted", file=sys.stderr)
             return 1
+        if debug:
+            raise
         if isinstance(err, OSError):
             name = f" {err.filename}" if err.filename else ""
             return _error(f"cannot access{name}: {err.strerror or err}")
