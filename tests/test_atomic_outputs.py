@@ -168,3 +168,23 @@ def test_identify_never_replaces_its_input_or_a_foreign_file(tmp_path):
         check_parameter_target(notes)
     VesselParams().save(tmp_path / "p.toml")
     assert check_parameter_target(tmp_path / "p.toml") == tmp_path / "p.toml"  # an earlier file may be replaced
+
+
+def test_only_stale_temporaries_of_the_target_are_removed(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    from fieldkit.io.store import remove_stale_temporaries
+
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = int(done.stdout)
+    old = time.time() - 3600
+    names = {"stale": f".run{TMP_MARK}{dead}-a1", "young": f".run{TMP_MARK}{dead}-b2",
+             "live": f".run{TMP_MARK}{os.getpid()}-c3", "other": f".other{TMP_MARK}{dead}-d4"}
+    for key, name in names.items():
+        (tmp_path / name).mkdir()
+        if key != "young":
+            os.utime(tmp_path / name, (old, old))
+    assert remove_stale_temporaries(tmp_path / "run") == [tmp_path / names["stale"]]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(n for k, n in names.items() if k != "stale")

@@ -139,3 +139,20 @@ def test_sigint_during_replay_keeps_the_previous_result(tmp_path):
     assert reached, "the replay finished before the signal could be sent"
     _assert_clean_exit(code, err, signal.SIGINT)
     assert _snapshot(out) == before and _leftovers(tmp_path) == []
+
+
+def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
+    """SIGKILL cannot be handled: the staging folder stays, but the next write of that target removes it."""
+    bag = tmp_path / "run"
+    proc = _start("simulate", "--duration", "600", "--out", str(bag))
+    reached = _wait_for(proc, _tmp_appears(tmp_path))
+    code, _ = _interrupt(proc, signal.SIGKILL)
+    assert reached and code == -signal.SIGKILL
+    stale = [p for p in tmp_path.iterdir() if TMP_MARK in p.name]
+    assert stale and not bag.exists()
+    for p in stale:  # older than the ten minutes a live temporary on a shared disk is given
+        os.utime(p, (time.time() - 3600, time.time() - 3600))
+    rerun = subprocess.run([sys.executable, "-m", "fieldkit", "simulate", "--duration", "2", "--out", str(bag)],
+                           capture_output=True, text=True, cwd=ROOT)
+    assert rerun.returncode == 0, rerun.stderr
+    assert (bag / "metadata.yaml").is_file() and _leftovers(tmp_path) == []

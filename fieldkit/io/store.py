@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 
     from fieldkit.io.recording import Recording
 
-__all__ = ["check_not_input", "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target",
+__all__ = ["check_not_input", "remove_stale_temporaries", "tmp_prefix", "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target",
            "replace_dir", "save_recording",
            "load_recording", "write_result", "read_result", "RESULT_FILE", "RESULT_KINDS", "TMP_MARK"]
 
@@ -46,11 +46,68 @@ TMP_MARK = ".fieldkit-tmp-"
 _META_FILE = "meta.json"
 
 
+def tmp_prefix(path: Path) -> str:
+    """Prefix of the temporaries made for ``path``: ``.<name>.fieldkit-tmp-<pid>-`` (the pid finds stale ones)."""
+    return f".{path.name}{TMP_MARK}{os.getpid()}-"
+
+
+#: A temporary younger than this is never removed as stale (it may belong to another host on a shared disk).
+_STALE_AFTER_S = 600.0
+
+
+def remove_stale_temporaries(path: str | Path) -> list[Path]:
+    """Remove the temporaries beside ``path`` left by a killed fieldkit process (SIGKILL, power cut).
+
+    A temporary counts as stale when the process named in it no longer runs
+    and it is older than ten minutes. Finished results are never touched:
+    only names carrying :data:`TMP_MARK` for this very target. Returns what
+    was removed.
+    """
+    import time
+
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    head = f".{path.name}{TMP_MARK}"
+    removed: list[Path] = []
+    try:
+        entries = [p for p in parent.iterdir() if p.name.startswith(head)]
+    except OSError:
+        return removed
+    for p in entries:
+        pid_text = p.name[len(head):].split("-", 1)[0]
+        if not pid_text.isdigit() or _alive(int(pid_text)):
+            continue
+        try:
+            if time.time() - p.lstat().st_mtime < _STALE_AFTER_S:
+                continue
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+            removed.append(p)
+        except OSError:
+            continue
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True
+    return True
+
+
 def _tmp_sibling(path: Path, suffix: str = "") -> Path:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}{TMP_MARK}", suffix=suffix, dir=parent)
+    remove_stale_temporaries(path)
+    fd, name = tempfile.mkstemp(prefix=tmp_prefix(path), suffix=suffix, dir=parent)
     os.close(fd)
     return Path(name)
 
@@ -154,8 +211,9 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
+    remove_stale_temporaries(path)
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}{TMP_MARK}", dir=parent))
+        tmp = Path(tempfile.mkdtemp(prefix=tmp_prefix(path), dir=parent))
     except OSError as err:
         raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
     try:
@@ -171,7 +229,7 @@ def _swap_in(tmp: Path, path: Path, parent: Path) -> None:
     old = None
     try:
         if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}{TMP_MARK}old-", dir=parent))
+            old = Path(tempfile.mkdtemp(prefix=f"{tmp_prefix(path)}old-", dir=parent))
             os.rmdir(old)
             os.replace(path, old)
         os.replace(tmp, path)

@@ -34,7 +34,7 @@ from fieldkit.errors import ConfigError, FieldkitError, RecordingError
 from fieldkit.io import layout
 from fieldkit.io.layout import FORMATS
 from fieldkit.io.recording import Recording
-from fieldkit.io.store import TMP_MARK
+from fieldkit.io.store import remove_stale_temporaries, tmp_prefix
 from fieldkit.io.writers.messages import TopicData, build_topics
 from fieldkit.io.writers.noise import OdomNoise
 
@@ -176,7 +176,8 @@ def write_recording(rec: Recording, path: str | Path, format: str = "rosbag2-mca
     target = output_path(path, format)
     t0_ns = int(rec.meta.get("t0_ns", 0) or 0) or layout.DEFAULT_T0_NS
     try:
-        workdir = Path(tempfile.mkdtemp(prefix=f".{target.name}{TMP_MARK}", dir=target.parent))
+        remove_stale_temporaries(target)
+        workdir = Path(tempfile.mkdtemp(prefix=tmp_prefix(target), dir=target.parent))
     except OSError as err:
         raise ConfigError(f"cannot write {target}: {err.strerror or err}") from None
     staged = workdir / target.name
