@@ -55,6 +55,8 @@ def _signals(received: list[int]) -> Iterator[None]:
         received.append(signum)
         if len(received) == 1:  # a second signal while unwinding must not interrupt the cleanup
             raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+        if len(received) >= 3:  # the user insists: leave now (temporaries stay; the next run removes them)
+            os._exit(128 + signum)
 
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
