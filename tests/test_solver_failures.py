@@ -40,3 +40,31 @@ def test_summary_marks_runs_with_failed_solves():
     lines = res.summary_lines()
     assert "4 FAILED SOLVE(S)" in next(line for line in lines if line.strip().startswith("mpc "))
     assert "FAILED" not in next(line for line in lines if line.strip().startswith("closure"))
+
+
+def test_ensemble_member_with_failed_solves_is_left_out_of_the_bands():
+    """Four members; the one whose counterfactual fell back is listed but not in the median or band."""
+    import numpy as np
+
+    from fieldkit.metrics import tracking_metrics
+    from fieldkit.model.params import VesselParams
+    from fieldkit.replay.counterfactual import _summarise
+    from fieldkit.replay.ensemble import Member
+    from fieldkit.replay.reconstruct import logged_table
+    from fieldkit.sysid.paramfile import ParameterFile
+
+    runs = [simulate(BaselineController(), get_scenario("paper"), duration_s=4.0, seed=s) for s in range(5)]
+    rec = runs[0]
+    failing = _with_statuses(runs[3], ["fallback: nan"] * len(runs[3].table("controller")))
+    per_member = [{"baseline": rec, "mpc": runs[1]}, {"baseline": rec, "mpc": runs[1]},
+                  {"baseline": rec, "mpc": runs[2]}, {"baseline": rec, "mpc": failing},
+                  {"baseline": rec, "mpc": runs[4]}]
+    members = [Member(VesselParams(), (1.0, 1.0, 1.0, 1.0), {"m11": float(k)}) for k in range(5)]
+    tau = pd.DataFrame({"X": [0.0], "Y": [0.0], "N": [0.0]})
+    res = _summarise(rec, logged_table(rec), per_member, members, ("mpc",), "baseline", tau,
+                     ParameterFile(VesselParams()), 4, 0, 0.0, "bag", {})
+    mae = {k: tracking_metrics(runs[k]).mae_m for k in (1, 2, 3, 4)}
+    assert len(set(mae.values())) == 4  # the seeds give distinct runs, so the exclusion is visible
+    assert res.metrics["mpc"]["median"]["mae_m"] == np.median([mae[1], mae[2], mae[4]])  # member of run 3 out
+    assert res.info["ensemble_members_with_failed_solves"] == 1
+    assert len(res.ensemble) == 8 and int(res.ensemble["failed_solves"].gt(0).sum()) == 1  # still listed
