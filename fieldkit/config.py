@@ -42,11 +42,37 @@ def read_toml(path: str | Path, kind: str = "settings file") -> dict[str, Any]:
 
 def write_text(path: str | Path, text: str, kind: str = "settings file") -> Path:
     """Write ``text`` to ``path``; an OS error becomes a one-line :class:`ConfigError` naming the ``kind``."""
+    from fieldkit.io.store import atomic_write_text
+
     path = Path(path)
     try:
-        path.write_text(text, encoding="utf-8")
-    except OSError as err:
-        raise ConfigError(f"cannot write {kind} {path}: {err.strerror or err}") from err
+        return atomic_write_text(path, text)  # a temporary file renamed into place: never half-written
+    except ConfigError as err:
+        raise ConfigError(f"cannot write {kind} {path}: {str(err).split(': ', 1)[-1]}") from None
+
+
+def check_toml_target(path: str | Path, kind: str, table: str | None = None) -> Path:
+    """Check that a ``kind`` TOML may be written at ``path``: a new file, or an earlier file of that kind.
+
+    An existing file that is not TOML (or lacks ``[table]``) is refused rather than
+    overwritten: it is someone's data (a recording, a table, notes).
+
+    Raises:
+        ConfigError: ``path`` is a directory, or an existing file of another kind.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"cannot write the {kind} {path}: it is a directory")
+    if path.exists():
+        try:
+            with path.open("rb") as fh:
+                data = tomllib.load(fh)
+            ok = table is None or isinstance(data.get(table), dict)
+        except (OSError, ValueError, UnicodeDecodeError):
+            ok = False
+        if not ok:
+            raise ConfigError(f"cannot write the {kind} {path}: a file that is not a {kind} exists there "
+                              "(remove it or choose another path)")
     return path
 
 
@@ -86,8 +112,13 @@ class TomlSettings:
 
 
 def is_number(value: Any) -> bool:
-    """A finite int or float (``True``/``False`` are not numbers here)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    """A finite int or float (``True``/``False`` are not numbers here, nor integers too large for a float)."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # a 400-digit integer from a TOML file
+        return False
 
 
 class SettingsCheck:
@@ -106,7 +137,9 @@ class SettingsCheck:
         self.kind = kind
 
     def fail(self, name: str, must: str, value: Any) -> NoReturn:
-        raise ConfigError(f"{self.kind} {name} must {must}, got {value!r}")
+        shown = repr(value)
+        shown = shown if len(shown) <= 40 else f"{shown[:20]}...({len(shown)} characters)"
+        raise ConfigError(f"{self.kind} {name} must {must}, got {shown}")
 
     def _set(self, name: str, value: Any) -> None:
         object.__setattr__(self.settings, name, value)

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from fieldkit.cli.app import app
+from fieldkit.errors import ConfigError
 
 
 @app.command()
@@ -22,14 +23,21 @@ def report(
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
 ) -> None:
     """Render a result as a self-contained HTML report, Markdown with figures, JSON and an optional .rrd."""
-    from fieldkit.cli.common import print_json
+    from fieldkit.cli.common import check_output, print_json
     from fieldkit.report import render_report
+
+    check_output(out, [path, recording])
+    if rrd is not None:
+        if rrd.resolve().is_relative_to(out.resolve()):
+            raise ConfigError(f"--rrd {rrd} lies inside --out {out}, which is replaced by the report folder; "
+                              "write the .rrd beside it")
+        check_output(rrd, [path, recording], file=True)
 
     rec = None
     if recording is not None:
-        from fieldkit.cli.cmd_identify import read_for_identification
+        from fieldkit.io.export import open_recording_or_aligned
 
-        rec = read_for_identification([recording])
+        rec = open_recording_or_aligned([recording])
     files = render_report(path, out, rrd=rrd, recording=rec, t_start_s=t_start)
     if json_out:
         print_json(files.to_dict())
