@@ -148,6 +148,21 @@ CASES: list[tuple[str, str, str]] = [
     ("demo-out-foreign", "demo --out {foreign}", "holds no earlier demo"),
     ("demo-out-file", "demo --out {notes_txt}", "file"),
     ("demo-recordings-missing", "demo --out {tmp}/demo --recordings {tmp}/nope", "needs the bundled recording"),
+    # --- sweep
+    ("sweep-empty-range", "sweep --scales 0.7:2.5:0 --out {tmp}/sw", "is empty"),
+    ("sweep-bad-range", "sweep --scales 0.7:2.5 --out {tmp}/sw", "must be start:stop:count"),
+    ("sweep-negative-scale", "sweep --scales=-1,2 --out {tmp}/sw", "finite numbers >= 0"),
+    ("sweep-controller", "sweep --controllers mpc,pid --out {tmp}/sw", "unknown controller 'pid'"),
+    ("sweep-duration", "sweep --duration 1e9 --out {tmp}/sw", "--duration must be in [0.1, 86400] s"),
+    ("sweep-workers", "sweep --workers 0 --out {tmp}/sw", "--workers must be at least 1"),
+    ("sweep-scheduler", "sweep --scheduler tcp://127.0.0.1:1 --out {tmp}/sw", "127.0.0.1:1"),
+    ("sweep-scheduler-bad", "sweep --scheduler http://x --out {tmp}/sw", "http://x"),
+    ("sweep-out-file", "sweep --out {notes_txt}", "it is a file"),
+    ("sweep-out-foreign", "sweep --out {foreign}", "not a sweep"),
+    ("sweep-params-tiny", "sweep --params {tiny_toml} --out {tmp}/sw", "outside the physical range"),
+    # --- reproduce
+    ("reproduce-out-file", "reproduce --out {notes_txt}", "notes.txt"),
+    ("reproduce-workers", "reproduce --workers 0 --out {tmp}/rp", "--workers must be at least 1"),
     # --- root
     ("root-unknown-command", "fly", "No such command 'fly'"),
     ("root-bad-option", "--verbose inspect {excitation}", "No such option: --verbose"),

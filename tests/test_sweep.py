@@ -15,6 +15,7 @@ import pytest
 from fieldkit.cli import main
 from fieldkit.errors import ConfigError
 from fieldkit.io.store import read_result
+from fieldkit.model.params import VesselParams
 from fieldkit.replay.sweep import (
     DEFAULT_CONTROLLERS,
     SweepSpec,
@@ -182,14 +183,22 @@ def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_a_diverging_run_is_a_stored_row_with_its_error_not_a_failed_sweep(tmp_path):
-    spec = SweepSpec(scales="1.0,1e6", seeds=1, controllers="mpc", duration_s=1.0)
+    # a yaw time constant m33/d33 of 1 µs: RK4 at the 10 ms plant step blows up within two steps
+    stiff = VesselParams(m33=1e-3, d33=1e3)
+    spec = SweepSpec(scales="1.0,2.0", seeds=1, controllers="baseline", duration_s=1.0, params=stiff)
     result = run_sweep(spec, tmp_path / "div")
-    ok, bad = result["rows"]
-    assert ok["error"] is None and ok["steps"] == 10
-    assert "diverged" in bad["error"] and np.isnan(bad["mae_m"]) and bad["steps"] == 0
-    assert result["summary"]["controllers"]["mpc"] == {**result["summary"]["controllers"]["mpc"], "runs": 2,
-                                                       "failed": 1, "mean_mae_m": ok["mae_m"]}
+    assert len(result["rows"]) == 2
+    for row in result["rows"]:
+        assert "diverged" in row["error"] and "np.float64" not in row["error"]
+        assert np.isnan(row["mae_m"]) and row["steps"] == 0
+    assert result["summary"]["controllers"]["baseline"]["failed"] == 2
+    assert result["summary"]["controllers"]["baseline"]["mean_mae_m"] is None  # never averaged into a metric
     assert run_sweep(spec, tmp_path / "div")["resumed"] == 2  # a failed run is a result too: not rerun
+
+
+def test_scales_beyond_the_allowed_range_are_refused_up_front():
+    with pytest.raises(ConfigError, match=r"\[0, 100\]"):
+        parse_scales("1.0,1e6")
 
 
 def test_dask_reruns_the_work_of_a_killed_worker_within_the_same_sweep(tmp_path, dask_cluster):

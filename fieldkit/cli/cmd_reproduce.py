@@ -26,11 +26,12 @@ def reproduce(
     The table of fieldkit's numbers next to the paper's is printed and written to OUT/result.json.
     """
     from fieldkit.cli.cmd_sweep import _executor
-    from fieldkit.cli.common import print_json, progress_after
+    from fieldkit.cli.common import check_output, print_json, progress_after
     from fieldkit.jsonutil import json_safe
     from fieldkit.replay.study import format_table
     from fieldkit.replay.study import reproduce as run_reproduce
 
+    check_output(out, [])
     with _executor(workers, scheduler) as executor, progress_after("reproduce", enabled=not json_out) as progress:
         result = run_reproduce(out, executor, quick=quick, seed=seed, progress=progress)
     if json_out:

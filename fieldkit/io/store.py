@@ -21,7 +21,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -113,20 +115,44 @@ def _tmp_sibling(path: Path, suffix: str = "") -> Path:
 
 
 @contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM back while a temporary is created or renamed (main thread, POSIX).
+
+    A signal that arrives meanwhile is delivered when the block ends, so it
+    can never fall between creating a temporary and registering its cleanup,
+    nor between the two renames that swap a result folder.
+    """
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+@contextmanager
 def _replacing(path: Path, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary sibling of ``path`` to write; renamed onto ``path`` when the block succeeds.
 
-    On any error the temporary file is removed; an OS error becomes a :class:`ConfigError`.
+    On any error or interrupt the temporary file is removed; an OS error becomes a :class:`ConfigError`.
     """
-    tmp = _tmp_sibling(path, suffix)
+    tmp: Path | None = None
     try:
+        with _signals_deferred():
+            tmp = _tmp_sibling(path, suffix)
         yield tmp
-        os.replace(tmp, path)
+        with _signals_deferred():
+            os.replace(tmp, path)
+            tmp = None
     except OSError as err:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise
 
 
@@ -212,14 +238,17 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
     if not parent.is_dir():
         raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
     remove_stale_temporaries(path)
+    tmp: Path | None = None
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=tmp_prefix(path), dir=parent))
-    except OSError as err:
-        raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
-    try:
+        with _signals_deferred():
+            try:
+                tmp = Path(tempfile.mkdtemp(prefix=tmp_prefix(path), dir=parent))
+            except OSError as err:
+                raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
         yield tmp
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
     _swap_in(tmp, path, parent)
 
@@ -227,21 +256,22 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
 def _swap_in(tmp: Path, path: Path, parent: Path) -> None:
     """Rename the complete folder ``tmp`` onto ``path``; an interrupt between the renames restores ``path``."""
     old = None
-    try:
-        if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f"{tmp_prefix(path)}old-", dir=parent))
-            os.rmdir(old)
-            os.replace(path, old)
-        os.replace(tmp, path)
-    except BaseException as err:
-        if old is not None and old.exists() and not path.exists():
-            os.replace(old, path)  # the previous result goes back: nothing is lost
-        shutil.rmtree(tmp, ignore_errors=True)
-        if isinstance(err, OSError):
-            raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    with _signals_deferred():  # no interrupt between the renames, nor while the previous folder is removed
+        try:
+            if path.exists():
+                old = Path(tempfile.mkdtemp(prefix=f"{tmp_prefix(path)}old-", dir=parent))
+                os.rmdir(old)
+                os.replace(path, old)
+            os.replace(tmp, path)
+        except BaseException as err:
+            if old is not None and old.exists() and not path.exists():
+                os.replace(old, path)  # the previous result goes back: nothing is lost
+            shutil.rmtree(tmp, ignore_errors=True)
+            if isinstance(err, OSError):
+                raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
+            raise
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def save_recording(rec: Recording, out_dir: str | Path) -> Path:

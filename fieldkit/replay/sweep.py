@@ -82,6 +82,12 @@ def parse_scales(text: str | Sequence[float]) -> tuple[float, ...]:
     bad = [v for v in values if not math.isfinite(v) or v < 0]
     if bad:
         raise ConfigError(f"scale factors must be finite numbers >= 0, got {bad[0]}")
+    from fieldkit.validate import MAX_DISTURBANCE_SCALE
+
+    big = [v for v in values if v > MAX_DISTURBANCE_SCALE]
+    if big:
+        raise ConfigError(f"scale factors must lie in [0, {MAX_DISTURBANCE_SCALE:g}] (the paper's river is 1), "
+                          f"got {big[0]:g}")
     return tuple(round(v, 12) for v in values)
 
 

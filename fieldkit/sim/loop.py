@@ -317,7 +317,7 @@ def _loop_one(plants: Sequence[Plant], controllers: Any, dist: Any, reference: A
             out = rk4(xl, fd, p, nu_c, tau, h)[0]
             if not math.isfinite(sum(out)):
                 raise SimulationError(f"simulation diverged at t={t + j * dt_plant:.2f} s: the vessel state "
-                                      f"became non-finite after a step from x={list(np.round(xl, 4))}, f={fd}")
+                                      f"became non-finite after a step from x={[round(v, 4) for v in xl]}, f={fd}")
             x = np.array(out)
             acc += dist.record(tau)
         dist_rows[k] = acc / substeps
