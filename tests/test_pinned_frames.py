@@ -1,0 +1,80 @@
+"""Frames and geodesy pinned by independent answers.
+
+The GPS local plane (``fieldkit.io.roles.local_plane``, what a NavSatFix
+becomes on import) is checked against pymap3d's exact WGS-84 geodetic -> NED
+conversion, which goes through ECEF and shares no code or constant with
+fieldkit. The ENU/FLU -> internal conversions are checked on cases worked out
+by hand from DESIGN §2 (x_int = y_enu, y_int = x_enu, ψ_int = π/2 − ψ_enu,
+v_int = −v_flu, r_int = −r_flu).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fieldkit.io.roles import local_plane
+from fieldkit.model.frames import (enu_to_internal, internal_to_enu, quaternion_from_yaw, wrap_angle,
+                                   yaw_from_quaternion)
+
+pymap3d = pytest.importorskip("pymap3d")
+
+
+@pytest.mark.parametrize("lat0,lon0", [(0.0, 0.0), (42.36, -71.09), (59.91, 10.75), (-33.87, 151.21)])
+def test_gps_local_plane_matches_pymap3d_within_a_river_trial(lat0, lon0):
+    # fixes up to ~300 m from the origin in every direction (a field run spans tens of metres):
+    # the tangent-plane approximation differs from the exact NED by ~ d²/R = 1.4 cm at 300 m
+    rng = np.random.default_rng(12)
+    dn, de = rng.uniform(-300.0, 300.0, (2, 50))
+    lat = lat0 + np.degrees(dn / 6.37e6)
+    lon = lon0 + np.degrees(de / (6.37e6 * math.cos(math.radians(lat0))))
+    north, east = local_plane(lat, lon, lat0, lon0)
+    n_ref, e_ref, _ = pymap3d.geodetic2ned(lat, lon, 0.0, lat0, lon0, 0.0)
+    np.testing.assert_allclose(north, n_ref, atol=0.02)
+    np.testing.assert_allclose(east, e_ref, atol=0.02)
+
+
+def test_gps_local_plane_one_arcsecond_on_the_ellipsoid():
+    # at 45° N one arc-second of latitude is 30.870 m on WGS-84 (30.922 m on a 6378.137 km sphere),
+    # one arc-second of longitude 21.902 m (21.865 m on that sphere)
+    north, east = local_plane(np.array([45.0 + 1 / 3600, 45.0]), np.array([7.0, 7.0 + 1 / 3600]), 45.0, 7.0)
+    assert north[0] == pytest.approx(30.870, abs=0.002) and east[0] == pytest.approx(0.0, abs=1e-9)
+    assert east[1] == pytest.approx(21.902, abs=0.002) and north[1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_gps_origin_is_zero_and_axes_point_north_and_east():
+    north, east = local_plane(np.array([10.0, 10.001, 10.0]), np.array([20.0, 20.0, 20.001]), 10.0, 20.0)
+    assert north[0] == 0.0 and east[0] == 0.0
+    assert north[1] > 100 and abs(east[1]) < 1e-9  # north of the origin: +x (north)
+    assert east[2] > 100 and abs(north[2]) < 1e-9  # east of the origin: +y (east)
+
+
+def test_enu_to_internal_by_hand():
+    # a boat at ENU (3 east, 4 north) heading east (ψ_enu = 0) drifting to its port side (v_flu = +0.2)
+    # and turning left (r_flu = +0.1): internal x (north) = 4, y (east) = 3, ψ = π/2 (east, clockwise
+    # from north), v = −0.2 (to port = negative starboard), r = −0.1 (anticlockwise)
+    x, y, psi, u, v, r = enu_to_internal(3.0, 4.0, 0.0, 0.5, 0.2, 0.1)
+    assert (float(x), float(y), float(u), float(v), float(r)) == (4.0, 3.0, 0.5, -0.2, -0.1)
+    assert float(psi) == pytest.approx(math.pi / 2)
+    # heading north-west in ENU (3π/4) is 315° = −π/4 in the internal frame
+    assert float(enu_to_internal(0, 0, 3 * math.pi / 4, 0, 0, 0)[2]) == pytest.approx(-math.pi / 4)
+    # and back
+    back = internal_to_enu(4.0, 3.0, math.pi / 2, 0.5, -0.2, -0.1)
+    np.testing.assert_allclose([float(b) for b in back], [3.0, 4.0, 0.0, 0.5, 0.2, 0.1], atol=1e-15)
+
+
+def test_wrap_angle_range_and_quaternion_yaw():
+    angles = np.array([-math.pi, math.pi, 3 * math.pi / 2, -3 * math.pi / 2, 7.0, 0.0])
+    np.testing.assert_allclose(wrap_angle(angles), [-math.pi, -math.pi, -math.pi / 2, math.pi / 2,
+                                                    7.0 - 2 * math.pi, 0.0], atol=1e-12)
+    # yaw 90° about z: q = (0, 0, sin 45°, cos 45°)
+    qx, qy, qz, qw = quaternion_from_yaw(math.pi / 2)
+    np.testing.assert_allclose([qx, qy, qz, qw], [0, 0, math.sqrt(0.5), math.sqrt(0.5)], atol=1e-15)
+    assert float(yaw_from_quaternion(0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5))) == pytest.approx(math.pi / 2)
+    # a quaternion with roll and pitch: yaw of R = Rz(0.7) Ry(0.2) Rx(0.1) is 0.7 (ZYX Euler angles)
+    cr, sr, cp, sp, cy, sy = (f(a / 2) for a in (0.1, 0.2, 0.7) for f in (math.cos, math.sin))
+    q = (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+         cr * cp * cy + sr * sp * sy)
+    assert float(yaw_from_quaternion(*q)) == pytest.approx(0.7, abs=1e-12)
