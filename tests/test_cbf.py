@@ -66,8 +66,11 @@ def test_relative_degree_and_lie_derivatives_match_finite_differences():
     barrier = SinePathBarrier(ref)
     x = np.array([1.3, 0.9, 0.3, 0.25, -0.05, 0.08])
     f = np.array([1.0, -0.5, 2.0, 0.7])
-    degree, lhs, _, b, _ = _hocbf_numbers(barrier, x, np.zeros(0), f, settings, params)
+    degree, lhs, margin, b, _ = _hocbf_numbers(barrier, x, np.zeros(0), f, settings, params)
     assert degree == 2
+    # robust margin ‖w̄ ∂ψ₁/∂(u, v)‖ = w̄ √(1 + cos² x) on h = y − sin x (by hand: ∂ψ₁/∂u = cos x cos ψ − sin ψ,
+    # ∂ψ₁/∂v = −cos x sin ψ − cos ψ), the same for both barriers
+    np.testing.assert_allclose(margin, settings.w_bar * np.sqrt(1 + np.cos(x[0]) ** 2), rtol=1e-12)
 
     def h(s):
         return s[1] - np.sin(s[0])

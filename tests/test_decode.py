@@ -72,17 +72,18 @@ def _serialize(store, msg, msgtype: str, encoding: str, little: bool = True) -> 
 
 
 def _compare(raw: RawTopic) -> None:
-    """decode_bulk itself (no fallback) must equal rosbags; decode_topic must return the same."""
+    """decode_bulk itself (no fallback) and decode_topic (the public entry) must each equal rosbags."""
     from fieldkit.io.decode.bulk import decode_bulk
 
     store = default_store(raw.channel.encoding)
     got = decode_bulk(store, raw.channel.msgtype, raw.channel.encoding, raw.payloads)
-    want = decode_generic(raw)
+    want = decode_generic(raw)  # rosbags' deserializer, message by message
     topic = decode_topic(raw)
-    assert all(same_column(topic[k], got[k]) for k in got)
-    assert list(got) == list(want)
+    assert list(got) == list(want) == list(topic)
     bad = [name for name in want if not same_column(got[name], want[name])]
     assert not bad, f"{raw.channel.msgtype}: bulk columns differ from rosbags: {bad}"
+    bad = [name for name in want if not same_column(topic[name], want[name])]
+    assert not bad, f"{raw.channel.msgtype}: decode_topic columns differ from rosbags: {bad}"
 
 
 def _raw(msgtype: str, encoding: str, payloads: list[bytes]) -> RawTopic:

@@ -87,7 +87,9 @@ def test_ode_matches_matrix_form():
     M = np.diag([p.m11, p.m22, p.m33])
     D = np.diag([p.d11, p.d22, p.d33])
     C = np.array([[0, 0, -p.m22 * v], [0, 0, p.m11 * u], [p.m22 * v, -p.m11 * u, 0]])
-    nu_dot = np.linalg.solve(M, thrust_matrix(p) @ f - C @ x[3:] - D @ x[3:])
+    B = np.array([[1, 1, 0, 0], [0, 0, 1, 1], [p.a_d / 2, -p.a_d / 2, p.b_d / 2, -p.b_d / 2]])
+    nu_dot = np.linalg.solve(M, B @ f - C @ x[3:] - D @ x[3:])
+    np.testing.assert_allclose(thrust_matrix(p), B, rtol=0, atol=0)
     np.testing.assert_allclose(VesselModel(p).ode(x, f)[3:], nu_dot, atol=1e-12)
 
 

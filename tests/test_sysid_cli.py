@@ -34,7 +34,10 @@ def test_identify_json_and_params_file_feed_simulate(aligned, tmp_path):
     assert set(data) >= {"params", "validation", "warnings"}
     for name in HYDRO_NAMES:
         entry = data["params"][name]
-        assert entry["ci95"][0] <= entry["value"] <= entry["ci95"][1]
+        # the interval is value ± t·std with a two-sided 95 % Student-t quantile: t ≥ 1.96 (ν → ∞), ≤ 12.71 (ν = 1)
+        lo, hi = entry["ci95"]
+        assert hi - entry["value"] == pytest.approx(entry["value"] - lo, rel=1e-9, abs=1e-15)
+        assert 1.9599 * entry["std"] <= (hi - lo) / 2 <= 12.7062 * entry["std"] + 1e-15
         assert entry["value"] == pytest.approx(getattr(truth, name), rel=1e-3)
     assert set(data["validation"]["nrmse"]) == {"u", "v", "r"}
     assert data["validation"]["sim_mae_m"] < data["validation"]["baseline_sim_mae_m"]

@@ -57,7 +57,8 @@ def test_noise_free_recording_recovers_all_six_parameters(calm):
     v = res.validation
     assert v.windows == 4 and max(v.nrmse.values()) < 1e-3 and v.sim_mae_m < 1e-3
     assert v.baseline_sim_mae_m > 100 * v.sim_mae_m
-    assert res.info["backend"] in ("compiled C", "casadi interpreter (no C compiler found)") or res.info["backend"]
+    backend = res.info["backend"]
+    assert backend == "compiled C" or backend.startswith("casadi interpreter ("), backend
 
 
 def test_noise_free_recording_with_geometry_and_gains(calm):
