@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -124,12 +125,24 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
         raise
 
 
+_TABLE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+
+
+def _table_file(role: Any) -> str:
+    """``<role>.parquet``, for a role that is a plain file name (a stored name never leaves its folder)."""
+    if not isinstance(role, str) or not _TABLE_NAME.fullmatch(role):
+        raise RecordingError(f"table name {role!r} cannot be stored: a table name is letters, digits, "
+                             "'_', '-' and '.' (not first)")
+    return f"{role}.parquet"
+
+
 def save_recording(rec, out_dir: str | Path) -> Path:
     """Store ``rec`` as ``out_dir/<role>.parquet`` (index ``t_s``) plus ``meta.json``; atomic as a folder."""
     out_dir = Path(out_dir)
+    files = {role: _table_file(role) for role in rec.tables}
     with replace_dir(out_dir) as tmp:
         for role, df in rec.tables.items():
-            df.to_parquet(tmp / f"{role}.parquet")
+            df.to_parquet(tmp / files[role])
         meta = {"meta": dict(rec.meta), "findings": [f.to_dict() for f in rec.findings],
                 "roles": list(rec.tables)}
         (tmp / _META_FILE).write_text(dumps(_plain(meta)), encoding="utf-8")
@@ -162,7 +175,7 @@ def load_recording(path: str | Path):
                              "fieldkit replay, sweep and reproduce")
     try:
         meta = json.loads(meta_file.read_text(encoding="utf-8"))
-        tables = {role: pd.read_parquet(path / f"{role}.parquet") for role in meta["roles"]}
+        tables = {role: pd.read_parquet(path / _table_file(role)) for role in meta["roles"]}
         findings = tuple(Finding(**f) for f in meta.get("findings", ()))
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise RecordingError(f"cannot read the stored recording {path}: {err}") from None
