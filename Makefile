@@ -39,3 +39,12 @@ recordings: venv
 
 clean:
 	rm -rf $(VENV) .pytest_cache
+
+# Mutation testing of the core definitions (metrics, alignment, frames, the CBF constraint, the interval
+# covariance, salvage) against their fast tests; configuration in pyproject.toml [tool.mutmut], results and
+# the equivalent survivors in docs/robustness.md. CPU heavy: run at low priority.
+.PHONY: mutate
+mutate: venv
+	rm -rf mutants
+	nice -n 19 $(BIN)/mutmut run || true
+	$(BIN)/mutmut results

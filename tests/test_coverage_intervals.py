@@ -127,3 +127,96 @@ def test_standard_errors_match_the_spread_of_the_estimates(monte_carlo):
     # and the reported std is close to the empirical spread parameter by parameter
     ratio = np.std(value, axis=0, ddof=1) / np.sqrt(np.mean(std**2, axis=0))
     assert np.all((ratio > 0.6) & (ratio < 1.6)), ratio
+
+
+def _naive_sandwich(jac, res, follows, weights, lags):
+    """The documented estimator written out directly with M x M matrices (scipy's matrix square root)."""
+    from scipy.linalg import sqrtm
+
+    G, p, M = jac.shape
+    A = jac * np.sqrt(weights)[:, None, :]
+    r = res * np.sqrt(weights)
+    H = sum(A[s] @ A[s].T for s in range(G))
+    Hinv = np.linalg.inv(H)
+    g = np.array([A[s] @ np.real(np.linalg.inv(sqrtm(np.eye(M) - A[s].T @ Hinv @ A[s]))) @ r[s] for s in range(G)])
+    omega = sum(np.outer(g[s], g[s]) for s in range(G))
+    for lag in range(1, lags + 1):
+        for s in range(lag, G):
+            if all(follows[s - lag + 1:s + 1]):
+                omega += (1 - lag / (lags + 1)) * (np.outer(g[s], g[s - lag]) + np.outer(g[s - lag], g[s]))
+    w = np.array([[(Hinv @ A[s] @ A[s].T @ Hinv)[j, j] for j in range(p)] for s in range(G)])
+    nu = w.sum(axis=0) ** 2 / (w**2).sum(axis=0)
+    return Hinv @ omega @ Hinv, H, np.clip(nu - 1, 1, G - 1)
+
+
+@pytest.mark.parametrize("lags", [0, 1, 2])
+def test_sandwich_matches_the_formula_written_out_on_a_three_parameter_problem(lags):
+    rng = np.random.default_rng(lags)
+    G, p, M = 6, 3, 5
+    jac = rng.normal(size=(G, p, M)) * np.array([1.0, 3.0, 0.3])[None, :, None]
+    res = rng.normal(size=(G, M))
+    weights = rng.uniform(0.2, 1.0, (G, M))
+    follows = np.array([0, 1, 1, 0, 1, 1])  # two runs of three segments (0/1 from a table, not bool)
+    cov = sandwich_covariance(jac, res, follows, weights=weights, lags=lags, n_nuisance=4, n_obs=29)
+    want_cov, want_h, want_dof = _naive_sandwich(jac, res, follows.astype(bool), weights, lags)
+    np.testing.assert_allclose(cov.hessian, want_h, rtol=1e-12)
+    np.testing.assert_allclose(cov.cov, want_cov, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(cov.dof, want_dof, rtol=1e-12)
+    np.testing.assert_allclose(cov.t95, [_t975(d) for d in want_dof], rtol=1e-9)
+    r = res * np.sqrt(weights)
+    np.testing.assert_allclose(cov.cov_iid, np.sum(r**2) / (29 - 3 - 4) * np.linalg.inv(want_h), rtol=1e-9)
+    np.testing.assert_allclose(cov.std, np.sqrt(np.diag(want_cov)), rtol=1e-9)
+    np.testing.assert_allclose(cov.corr, want_cov / np.outer(cov.std, cov.std), rtol=1e-9)
+
+
+def test_sandwich_defaults_are_least_squares_lag_one_no_nuisance():
+    g = _scores()
+    cov = sandwich_covariance(A, R, np.array([False, True, True]))
+    assert cov.cov[0, 0] == pytest.approx((np.sum(g**2) + g[0] * g[1] + g[1] * g[2]) / 49.0, rel=1e-12)
+    assert cov.cov_iid[0, 0] == pytest.approx(91.3 / 5 / 7, rel=1e-12)
+    # with N − K = 1 the textbook variance divides by exactly 1 (not clipped higher)
+    assert sandwich_covariance(A, R, np.array([False, True, True]), n_obs=2).cov_iid[0, 0] == pytest.approx(
+        91.3 / 1 / 7, rel=1e-12)
+
+
+def test_identifiability_warnings_by_hand():
+    from fieldkit.sysid.covariance import Covariance, identifiability_warnings
+
+    names = ("m11", "d11", "m33")
+    values = np.array([12.0, 6.0, 1.5])
+
+    def cov_of(std, hessian, corr=None):
+        c = np.diag(np.square(std)) if corr is None else corr * np.outer(std, std)
+        return Covariance(cov=c, cov_iid=c, hessian=hessian, dof=np.full(3, 10.0), t95=np.full(3, 2.228))
+
+    good = cov_of(np.array([0.12, 0.06, 0.015]), np.diag([1.0, 2.0, 3.0]))  # 1 % relative errors
+    assert identifiability_warnings(names, values, good) == ([], set())
+    # m33 known to ±20 % (limit 10 %): exactly one warning naming it with its percentage
+    poor = cov_of(np.array([0.12, 0.06, 0.3]), np.diag([1.0, 2.0, 3.0]))
+    warnings, weak = identifiability_warnings(names, values, poor)
+    assert weak == {"m33"} and len(warnings) == 1
+    assert warnings[0].startswith("poorly identifiable from this run: m33 (±20 %); excite")
+    # a limit of 25 % accepts it
+    assert identifiability_warnings(names, values, poor, rel_std_limit=0.25) == ([], set())
+    # an ill-conditioned Gauss-Newton matrix: m11 and d11 move together (eigenvalue 1e-10 of the scaled matrix)
+    H = np.array([[1.0, 1.0 - 1e-10, 0.0], [1.0 - 1e-10, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    warnings, weak = identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]), H))
+    assert weak == {"m11", "d11"}
+    assert warnings[0].startswith("ill-conditioned problem (condition number 2e+10): the run does not excite "
+                                  "d11, m11 independently")
+    # strongly correlated pair (+0.995 > 0.99): a warning naming both with the signed correlation
+    corr = np.array([[1.0, 0.995, 0.0], [0.995, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    warnings, weak = identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]),
+                                                                    np.diag([1.0, 2.0, 3.0]), corr))
+    assert weak == set() and warnings == ["m11 and d11 are strongly correlated (+0.995): the data determine a "
+                                          "combination of them better than each one"]
+    assert identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]), np.diag([1.0, 2.0, 3.0]),
+                                                          corr), corr_limit=0.999) == ([], set())
+    # the matrix is scaled to a unit diagonal first (units do not matter): a diagonal H is never ill-conditioned
+    H_units = np.diag([1e6, 1.0, 1e-6])
+    assert identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]), H_units)) == ([], set())
+    # eigenvalues 1.9999, 1, 1e-4 -> condition number 2e4: fine under the limit 1e8, flagged under 1e3
+    H2 = np.array([[1.0, 0.9999, 0.0], [0.9999, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    assert identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]), H2)) == ([], set())
+    assert identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]), H2),
+                                    cond_limit=1e3)[1] == {"m11", "d11"}

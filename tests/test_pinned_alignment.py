@@ -121,3 +121,100 @@ def test_non_finite_samples_are_holes():
     bridged, ok = resample(t, v, t, max_gap_s=3.0)
     assert ok.all()
     np.testing.assert_allclose(bridged, [0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+
+
+def test_aligned_starts_at_the_first_state_sample_and_ends_at_the_last():
+    # a run logged from t = 100 s to 102 s at 2 Hz: 5 rows 100.0 .. 102.0, index named t_s
+    t = 100.0 + np.arange(5) * 0.5
+    al = Recording({"state": _state(t)}).aligned()
+    np.testing.assert_allclose(al.index.to_numpy(), t)
+    assert al.index.name == "t_s"
+    # the default rate is the state's median rate, also for a 1 Hz state
+    al1 = Recording({"state": _state(np.arange(4.0))}).aligned()
+    assert len(al1) == 4 and al1["valid"].all()
+
+
+def test_aligned_refuses_what_it_cannot_do():
+    from fieldkit.errors import RecordingError
+
+    with pytest.raises(RecordingError, match=r"^cannot align a recording without a state table \(map an odometry "
+                                             r"or pose topic\)$"):
+        Recording({"thrust": _thrust([0.0, 1.0], [0.0, 1.0])}).aligned()
+    with pytest.raises(RecordingError, match=r"^cannot infer an output rate from a state table with fewer than 2 "
+                                             r"samples; give rate_hz$"):
+        Recording({"state": _state([3.0])}).aligned()
+    rec = Recording({"state": _state(np.arange(3.0))})
+    for bad in (0.0, -2.0, float("nan"), float("inf")):
+        with pytest.raises(RecordingError, match=r"^rate_hz must be a positive number, got "):
+            rec.aligned(bad)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(RecordingError, match=r"^max_gap_s must be a number >= 0, got "):
+            rec.aligned(1.0, max_gap_s=bad)
+    assert rec.aligned(1.0, max_gap_s=0.0)["valid"].all()  # 0: only exact samples, every row here is one
+    assert not rec.aligned(2.0, max_gap_s=0.5)["valid"].all()  # 0.5 s rows fall in 1 s holes, not bridged
+
+
+def test_max_gap_applies_to_thrust_and_reference_too():
+    t = np.arange(7.0)
+    keep = np.array([0, 1, 4, 5, 6])  # a 3 s hole in the thrust and the reference
+    rec = Recording({"state": _state(t), "thrust": _thrust(t[keep], t[keep]),
+                     "reference": _state(t[keep])})
+    assert rec.aligned(1.0, max_gap_s=3.5)["valid"].all()
+    al = rec.aligned(1.0, max_gap_s=1.5)
+    np.testing.assert_array_equal(al["valid"].to_numpy(), [True, True, False, False, True, True, True])
+    # in the hole the thrust is held for 1.5 s after its last command (2 s: still 1 N), the reference not at all
+    np.testing.assert_allclose(al["f1"].to_numpy(), [0.0, 1.0, 1.0, np.nan, 4.0, 5.0, 6.0])
+    assert _ref_col(al, "x").iloc[2:4].isna().all()
+
+
+def test_a_nan_in_one_state_column_invalidates_the_row_and_headings_stay_wrapped():
+    # x has a NaN at t = 2 s (the other columns are fine); the heading crosses +π between 1 s and 3 s
+    t = np.arange(5.0)
+    st = _state(t)
+    st["x"] = [0.0, 1.0, np.nan, 3.0, 4.0]
+    st["psi"] = [3.0, 3.1, np.nan, -3.0, -2.9]
+    al = Recording({"state": st}).aligned(1.0, max_gap_s=0.5)
+    np.testing.assert_array_equal(al["valid"].to_numpy(), [True, True, False, True, True])
+    assert np.isnan(al["x"].iloc[2]) and np.isnan(al["psi"].iloc[2])
+    assert al["y"].iloc[2] == pytest.approx(4.0)  # y itself has no hole
+    # bridging the hole: x linear, psi through ±π (3.1 -> -3.0 + 2π = 3.283, midpoint 3.1917), not through 0
+    al = Recording({"state": st}).aligned(1.0, max_gap_s=2.5)
+    assert al["valid"].all()
+    assert al["x"].iloc[2] == pytest.approx(2.0)
+    mid = (3.1 + (-3.0 + 2 * np.pi)) / 2
+    assert al["psi"].iloc[2] == pytest.approx(mid - 2 * np.pi if mid > np.pi else mid)
+
+
+def test_reference_with_only_some_columns():
+    # a reference with x, y and u only (no heading): the columns it has are aligned, the others are absent
+    t = np.arange(4.0)
+    ref = pd.DataFrame({"x": t, "y": 0 * t, "u": 0.5 + 0 * t}, index=t)
+    al = Recording({"state": _state(t), "reference": ref}).aligned(1.0)
+    np.testing.assert_allclose(_ref_col(al, "u").to_numpy(), 0.5)
+    assert not any(c.endswith("_psi") and c != "psi" for c in al.columns)
+
+
+def test_median_rate_and_default_gap_by_hand():
+    from fieldkit.io.align import default_max_gap, median_rate
+
+    # diffs 0, 0, 1, 1 s: duplicates do not count, the median of the positive ones is 1 s
+    assert median_rate(np.array([0, 0, 0, 1, 2])) == 1.0
+    assert median_rate(np.array([1.0])) == 0.0 and median_rate(np.array([2.0, 2.0])) == 0.0
+    assert default_max_gap(np.arange(5.0)) == 3.0  # 3 intervals of 1 s
+    assert default_max_gap(np.arange(50) * 0.1) == 0.5  # 0.3 s, floored at 0.5 s
+    assert default_max_gap(np.array([1.0])) == 0.5  # no rate: the floor
+
+
+def test_resample_single_sample_all_nan_and_bad_method():
+    vals, ok = resample([1.0], [5.0], [0.5, 1.0, 1.2, 2.0], 0.5, method="previous")
+    np.testing.assert_array_equal(ok, [False, True, True, False])
+    np.testing.assert_allclose(vals[ok], [5.0, 5.0])
+    vals, ok = resample([1.0], [5.0], [1.0, 1.2], 0.5)
+    np.testing.assert_array_equal(ok, [True, False])  # linear: exactly the sample, nothing after it
+    vals, ok = resample([0.0, 1.0], [np.nan, np.nan], [0.0, 0.5], 1.0)
+    assert ok.dtype == bool and not ok.any() and np.isnan(vals).all()
+    vals, ok = resample(np.array([0, 1, 2]), np.array([0, 10, 20]), np.array([0, 1]), 1.0)  # integer input
+    assert vals.dtype == float and ok.dtype == bool
+    np.testing.assert_allclose(resample([0, 1], [0, 10], [0.25], 1.0)[0], [2.5])
+    with pytest.raises(ValueError, match=r"^unknown resampling method 'cubic'$"):
+        resample([0.0, 1.0], [0.0, 1.0], [0.5], 1.0, method="cubic")

@@ -165,3 +165,83 @@ def test_heading_barrier_margin_uses_the_yaw_bound():
     rdot = ((p.m11 - p.m22) * 0.2 * 0.0 - p.d33 * 0.1) / p.m33
     want = -rdot - K1 * 0.1 + K2 * (-0.1 + K1 * (C - 0.05))
     assert float(a.ravel()[0]) == pytest.approx(want, rel=1e-12)
+
+
+class _Circle:
+    """x = R sin(ωt), y = R(1 − cos ωt): anticlockwise (to the left) from the origin heading +x; κ = +1/R."""
+
+    R, w = 4.0, 0.05
+
+    def state(self, t):
+        t = np.atleast_1d(np.asarray(t, float))
+        out = np.zeros((t.size, 6))
+        out[:, 0], out[:, 1] = self.R * np.sin(self.w * t), self.R * (1 - np.cos(self.w * t))
+        out[:, 2] = self.w * t
+        return out
+
+    def velocity(self, t):
+        t = np.atleast_1d(np.asarray(t, float))
+        return np.stack([self.R * self.w * np.cos(self.w * t), self.R * self.w * np.sin(self.w * t)], axis=1)
+
+
+def test_cross_track_barrier_on_a_circle_by_hand():
+    import casadi as ca
+
+    from fieldkit.control.barriers import CrossTrackBarrier
+
+    barrier, ref = CrossTrackBarrier(), _Circle()
+    # the boat 0.3 m inside the circle (to the left of the path) at the point reached at t = 10 s
+    t_ref = 10.0
+    p0 = ref.state(t_ref)[0, :2]
+    normal = np.array([-math.sin(ref.w * t_ref), math.cos(ref.w * t_ref)])
+    x = np.array([*(p0 + 0.3 * normal), 0.0, 0.2, 0.0, 0.0])
+    theta = barrier.parameters(12.0, x, ref)  # searched within ±5 s of t = 12 s
+    assert theta[0] == pytest.approx(p0[0], abs=0.01) and theta[1] == pytest.approx(p0[1], abs=0.01)
+    assert theta[2] == pytest.approx(ref.w * t_ref, abs=0.01)  # path heading
+    assert theta[3] == pytest.approx(1.0 / ref.R, rel=1e-3)  # curvature +1/R (a left turn)
+    # h = n·d − ½κ(t·d)²: 0.3 m along the normal, nothing along the tangent -> h = +0.3 (left is positive)
+    h = float(barrier.residual(ca, ca.DM(x), ca.DM(theta)))
+    assert h == pytest.approx(0.3, abs=2e-3)
+    # a point 1 m ahead along the tangent and on the path's second-order approximation has h = 0
+    tan = np.array([math.cos(theta[2]), math.sin(theta[2])])
+    nrm = np.array([-math.sin(theta[2]), math.cos(theta[2])])
+    on = theta[:2] + 1.0 * tan + 0.5 * theta[3] * 1.0**2 * nrm
+    assert float(barrier.residual(ca, ca.DM([*on, 0, 0, 0, 0]), ca.DM(theta))) == pytest.approx(0.0, abs=1e-12)
+    # the curvature is clipped to ±curvature_max
+    tight = CrossTrackBarrier(curvature_max=0.1)
+    assert tight.parameters(12.0, x, ref)[3] == pytest.approx(0.1)
+
+
+def test_cross_track_margin_uses_theta():
+    from fieldkit.control.barriers import CrossTrackBarrier
+
+    fn, degree = build_hocbf(CrossTrackBarrier(), VesselParams())
+    assert degree == 2
+    const = np.concatenate([[C, W_BAR, W_BAR_R, K1, K2, 2.0, 2.0], VesselParams().to_vector()])
+    # straight path (κ = 0) along heading θ: h = n·d, ψ₁ = −ḣ + k₁(c − h) with ḣ = n·(ẋ, ẏ), so
+    # ∂ψ₁/∂(u, v) = −n·R(ψ)e_{u,v}: its norm is 1 for any θ, ψ -> margin = w̄; b = c ∓ h
+    for th in (0.0, 0.7, -2.0):
+        theta = np.array([1.0, 2.0, th, 0.0])
+        x = np.array([1.5, 2.5, 0.4, 0.2, 0.1, 0.0])
+        a, G, margin, b = (np.asarray(v).ravel() for v in fn(x, theta, const))
+        h = -math.sin(th) * 0.5 + math.cos(th) * 0.5
+        np.testing.assert_allclose(b, [C - h, C + h], rtol=1e-12)
+        np.testing.assert_allclose(margin, [W_BAR, W_BAR], rtol=1e-12)
+
+
+def test_build_hocbf_errors_name_the_problem():
+    from fieldkit.errors import ConfigError, ControllerError
+
+    with pytest.raises(ConfigError, match=r"^barrier 'sine-path' has relative degree 2 but only 1 class-K gain\(s\) "
+                                          r"k are set$"):
+        build_hocbf(SinePathBarrier(SineReference()), VesselParams(), n_gains=1)
+
+    class _Constant:
+        name, n_theta = "constant", 0
+
+        def residual(self, ca, x, theta):
+            return 0.0 * x[0] + 1.0
+
+    with pytest.raises(ControllerError, match=r"^barrier 'constant' does not depend on the thrust up to order 4: "
+                                              r"it cannot be enforced$"):
+        build_hocbf(_Constant(), VesselParams())

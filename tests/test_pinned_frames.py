@@ -78,3 +78,11 @@ def test_wrap_angle_range_and_quaternion_yaw():
     q = (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
          cr * cp * cy + sr * sp * sy)
     assert float(yaw_from_quaternion(*q)) == pytest.approx(0.7, abs=1e-12)
+
+
+def test_conversions_return_floats_for_integer_input():
+    # integer positions (e.g. from a hand-written table) must come back as float arrays, so that the negated
+    # velocities and headings are not integer-truncated downstream
+    for out in (enu_to_internal(3, 4, 0, 1, 2, 3), internal_to_enu(3, 4, 0, 1, 2, 3)):
+        assert all(np.asarray(v).dtype == np.float64 for v in out)
+    assert all(np.asarray(q).dtype == np.float64 for q in quaternion_from_yaw(np.array([0, 1])))

@@ -99,3 +99,27 @@ def test_tracking_metrics_refuse_what_they_cannot_measure():
         tracking_metrics(Recording({"state": rec.state, "thrust": rec.thrust}))
     with pytest.raises(FieldkitError, match="fewer than two state samples"):
         tracking_metrics(rec, t_start_s=6.0)
+
+
+def test_tracking_metrics_error_on_both_axes_and_two_samples():
+    # reference on y = 1 + 0.1 t; the boat 0.3 m behind in x and 0.4 m above in y: error 0.5 m at both samples
+    t = np.array([0.0, 0.1])
+    ref = pd.DataFrame({"x": 0.2 * t, "y": 1.0 + 0.1 * t, "psi": 0 * t, "u": 0 * t, "v": 0 * t, "r": 0 * t}, index=t)
+    state = ref.copy()
+    state["x"] = ref["x"] - 0.3
+    state["y"] = ref["y"] + 0.4
+    thrust = pd.DataFrame([[1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 0.0, -2.0]], index=t, columns=["f1", "f2", "f3", "f4"])
+    m = tracking_metrics(Recording({"state": state, "thrust": thrust, "reference": ref}))
+    assert m.samples == 2  # two samples are enough
+    assert m.mae_m == pytest.approx(0.5, abs=1e-12)
+    assert m.effort_n == pytest.approx(math.sqrt(100.0 + 4.0), rel=1e-12)  # Σ|f| = 10, then 2
+    assert m.to_dict() == {"mae_m": m.mae_m, "effort_n": m.effort_n, "samples": 2, "rate_hz": m.rate_hz,
+                           "duration_s": m.duration_s, "t_start_s": 0.0}
+
+
+def test_tracking_metrics_error_messages():
+    rec = _recording()
+    with pytest.raises(FieldkitError, match=r"^tracking metrics need a reference table \(map a reference topic\)$"):
+        tracking_metrics(Recording({"state": rec.state, "thrust": rec.thrust}))
+    with pytest.raises(FieldkitError, match=r"^fewer than two state samples after t = 6.0 s$"):
+        tracking_metrics(rec, t_start_s=6.0)
