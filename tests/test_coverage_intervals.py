@@ -213,10 +213,23 @@ def test_identifiability_warnings_by_hand():
     assert identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]), np.diag([1.0, 2.0, 3.0]),
                                                           corr), corr_limit=0.999) == ([], set())
     # the matrix is scaled to a unit diagonal first (units do not matter): a diagonal H is never ill-conditioned
-    H_units = np.diag([1e6, 1.0, 1e-6])
+    H_units = np.diag([1e6, 1.0, 1e-10])
     assert identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]), H_units)) == ([], set())
     # eigenvalues 1.9999, 1, 1e-4 -> condition number 2e4: fine under the limit 1e8, flagged under 1e3
     H2 = np.array([[1.0, 0.9999, 0.0], [0.9999, 1.0, 0.0], [0.0, 0.0, 1.0]])
     assert identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]), H2)) == ([], set())
     assert identifiability_warnings(names, values, cov_of(np.array([0.12, 0.06, 0.015]), H2),
                                     cond_limit=1e3)[1] == {"m11", "d11"}
+
+
+def test_identifiability_warning_text_for_small_values_and_several_parameters():
+    from fieldkit.sysid.covariance import Covariance, identifiability_warnings
+
+    names, values = ("m11", "d33", "b_d"), np.array([12.0, 0.5, 0.9])
+    std = np.array([0.12, 0.1, 0.81])  # 1 %, 20 % (of a value below 1) and 90 %
+    cov = Covariance(cov=np.diag(std**2), cov_iid=np.diag(std**2), hessian=np.eye(3), dof=np.full(3, 10.0),
+                     t95=np.full(3, 2.228))
+    warnings, weak = identifiability_warnings(names, values, cov)
+    assert weak == {"d33", "b_d"}
+    assert warnings == ["poorly identifiable from this run: d33 (±20 %), b_d (±90 %); excite the corresponding "
+                        "motion more (longer holds, stronger thrust in that axis) before trusting these values"]

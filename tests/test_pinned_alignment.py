@@ -218,3 +218,11 @@ def test_resample_single_sample_all_nan_and_bad_method():
     np.testing.assert_allclose(resample([0, 1], [0, 10], [0.25], 1.0)[0], [2.5])
     with pytest.raises(ValueError, match=r"^unknown resampling method 'cubic'$"):
         resample([0.0, 1.0], [0.0, 1.0], [0.5], 1.0, method="cubic")
+
+
+def test_a_nan_command_is_a_hole_in_the_hold_not_interpolated():
+    # f1 = 0, 1, NaN, 3, 4 at 1 Hz, aligned at 2 Hz with holes up to 3 s bridged: the command is held, so
+    # 0.5 s shows 0 (not 0.5) and 2.5 s still shows the 1 N of t = 1 s
+    t = np.arange(5.0)
+    al = Recording({"state": _state(t), "thrust": _thrust(t, [0.0, 1.0, np.nan, 3.0, 4.0])}).aligned(2.0, max_gap_s=3.0)
+    np.testing.assert_allclose(al["f1"].to_numpy(), [0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 3.0, 3.0, 4.0])

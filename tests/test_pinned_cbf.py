@@ -172,16 +172,20 @@ class _Circle:
 
     R, w = 4.0, 0.05
 
+    def __init__(self, side: float = 1.0) -> None:
+        self.side = side  # −1: the mirror image, a right turn (κ = −1/R)
+
     def state(self, t):
         t = np.atleast_1d(np.asarray(t, float))
         out = np.zeros((t.size, 6))
-        out[:, 0], out[:, 1] = self.R * np.sin(self.w * t), self.R * (1 - np.cos(self.w * t))
-        out[:, 2] = self.w * t
+        out[:, 0], out[:, 1] = self.R * np.sin(self.w * t), self.side * self.R * (1 - np.cos(self.w * t))
+        out[:, 2] = self.side * self.w * t
         return out
 
     def velocity(self, t):
         t = np.atleast_1d(np.asarray(t, float))
-        return np.stack([self.R * self.w * np.cos(self.w * t), self.R * self.w * np.sin(self.w * t)], axis=1)
+        return np.stack([self.R * self.w * np.cos(self.w * t), self.side * self.R * self.w * np.sin(self.w * t)],
+                        axis=1)
 
 
 def test_cross_track_barrier_on_a_circle_by_hand():
@@ -190,14 +194,15 @@ def test_cross_track_barrier_on_a_circle_by_hand():
     from fieldkit.control.barriers import CrossTrackBarrier
 
     barrier, ref = CrossTrackBarrier(), _Circle()
-    # the boat 0.3 m inside the circle (to the left of the path) at the point reached at t = 10 s
-    t_ref = 10.0
+    # the boat 0.3 m inside the circle (to the left of the path) at the point reached at t = 10.3 s, a point of
+    # the 0.05 s search grid around t = 12 s (12 − 34·0.05)
+    t_ref = 10.3
     p0 = ref.state(t_ref)[0, :2]
     normal = np.array([-math.sin(ref.w * t_ref), math.cos(ref.w * t_ref)])
     x = np.array([*(p0 + 0.3 * normal), 0.0, 0.2, 0.0, 0.0])
     theta = barrier.parameters(12.0, x, ref)  # searched within ±5 s of t = 12 s
-    assert theta[0] == pytest.approx(p0[0], abs=0.01) and theta[1] == pytest.approx(p0[1], abs=0.01)
-    assert theta[2] == pytest.approx(ref.w * t_ref, abs=0.01)  # path heading
+    np.testing.assert_allclose(theta[:2], p0, atol=1e-9)
+    assert theta[2] == pytest.approx(ref.w * t_ref, abs=1e-9)  # path heading: the tangent at that point
     assert theta[3] == pytest.approx(1.0 / ref.R, rel=1e-3)  # curvature +1/R (a left turn)
     # h = n·d − ½κ(t·d)²: 0.3 m along the normal, nothing along the tangent -> h = +0.3 (left is positive)
     h = float(barrier.residual(ca, ca.DM(x), ca.DM(theta)))
@@ -205,11 +210,44 @@ def test_cross_track_barrier_on_a_circle_by_hand():
     # a point 1 m ahead along the tangent and on the path's second-order approximation has h = 0
     tan = np.array([math.cos(theta[2]), math.sin(theta[2])])
     nrm = np.array([-math.sin(theta[2]), math.cos(theta[2])])
-    on = theta[:2] + 1.0 * tan + 0.5 * theta[3] * 1.0**2 * nrm
+    on = theta[:2] + 2.0 * tan + 0.5 * theta[3] * 2.0**2 * nrm  # 2 m ahead: the quadratic term is 2κ
     assert float(barrier.residual(ca, ca.DM([*on, 0, 0, 0, 0]), ca.DM(theta))) == pytest.approx(0.0, abs=1e-12)
-    # the curvature is clipped to ±curvature_max
+    # the curvature is clipped to ±curvature_max, on a left and on a right turn
     tight = CrossTrackBarrier(curvature_max=0.1)
     assert tight.parameters(12.0, x, ref)[3] == pytest.approx(0.1)
+    right = _Circle(side=-1.0)  # y = −4(1 − cos ωt): clockwise, κ = −1/4
+    xr = np.array([*right.state(t_ref)[0, :2], 0.0, 0.2, 0.0, 0.0])
+    assert barrier.parameters(12.0, xr, right)[3] == pytest.approx(-0.25, rel=1e-3)
+    assert tight.parameters(12.0, xr, right)[3] == pytest.approx(-0.1)
+
+
+def test_cross_track_search_starts_at_time_zero():
+    from fieldkit.control.barriers import CrossTrackBarrier
+
+    ref = _Circle()
+    # at t = 0.5 s the boat sits where the circle would have been at t = −1 s: the search window is clipped
+    # at 0, so the closest reference point is the start (0, 0) itself, not a point from before the run
+    x = np.array([*ref.state(-1.0)[0, :2], 0.0, 0.2, 0.0, 0.0])
+    theta = CrossTrackBarrier().parameters(0.5, x, ref)
+    # the first grid point at or after t = 0 (x = R sin(ωτ) ≥ 0 only for τ ≥ 0; one 0.05 s step is 0.01 m)
+    assert 0.0 <= theta[0] <= 0.0101 and abs(theta[1]) < 1e-4
+
+
+def test_cross_track_reference_at_rest_uses_its_heading():
+    from fieldkit.control.barriers import CrossTrackBarrier
+
+    class _Still:
+        def state(self, t):
+            t = np.atleast_1d(np.asarray(t, float))
+            out = np.zeros((t.size, 6))
+            out[:, 0], out[:, 1], out[:, 2] = 3.0, -1.0, 0.7
+            return out
+
+        def velocity(self, t):
+            return np.zeros((np.atleast_1d(t).size, 2))
+
+    theta = CrossTrackBarrier().parameters(20.0, np.array([3.5, -1.0, 0.0, 0.0, 0.0, 0.0]), _Still())
+    np.testing.assert_allclose(theta, [3.0, -1.0, 0.7, 0.0], atol=1e-12)  # the line through it along ψ = 0.7
 
 
 def test_cross_track_margin_uses_theta():

@@ -155,7 +155,8 @@ def test_mcap_with_a_damaged_summary_walks_the_data_section(tmp_path):
     src = open_raw(tmp_path / "dmg.mcap")
     assert [(f.severity, f.kind) for f in src.findings] == [("warning", "corrupt_record")]
     detail = src.findings[0].detail
-    assert detail.startswith("dmg.mcap: summary section damaged (") and detail.endswith(
+    assert detail.startswith(f"dmg.mcap: summary section damaged (summary record at byte {data_end} ")
+    assert detail.endswith(
         f"); the data section was walked instead; recovered 100 messages in {len(chunks)} complete chunks"
         f"{_span(times)}")
     assert _read_times(src) == sorted(times)
@@ -210,7 +211,7 @@ def test_ros1_cut_mid_chunk_finding_word_for_word(tmp_path, compression):
     n_chunks = sum(1 for _s, e, _t in chunks if e <= cut)
     last_end = chunks[k - 1][1]  # the chunk's index records follow it; the last complete record ends there or later
     src = open_raw(tmp_path / "cut.bag")
-    [f] = [f for f in src.findings if f.kind == "truncated"]
+    [f] = src.findings  # the only finding
     index_pos = _ros1_index_pos(data)
     prefix = f"cut.bag: file ends at byte {cut} inside a record, before the index that should start at byte " \
              f"{index_pos} (cut short); the last complete record ends at byte "
@@ -230,7 +231,7 @@ def test_ros1_bag_active_finding_says_the_recorder_did_not_close_it(tmp_path):
     data[pos:pos + 8] = bytes(8)
     (tmp_path / "a.bag.active").write_bytes(bytes(data))
     src = open_raw(tmp_path / "a.bag.active")
-    [f] = [f for f in src.findings if f.kind == "truncated"]
+    [f] = src.findings  # the only finding
     assert f"a.bag.active: file ends at byte {len(data)} inside a record (cut short: no index, the recorder did not " \
            "close the bag); the last complete record ends at byte " in f.detail
     want = _expected(chunks, len(data))
@@ -249,10 +250,94 @@ def test_ros1_cut_inside_the_index_section(tmp_path):
     chunks = _ros1_chunks(path)
     times = [t for _s, _e, per in chunks for ts in per.values() for t in ts]
     src = open_raw(tmp_path / "idx.bag")
-    [f] = [f for f in src.findings if f.kind == "truncated"]
+    [f] = src.findings  # the only finding
     assert f.detail.startswith(f"idx.bag: file ends at byte {cut} inside the index section that starts at byte "
                                f"{index_pos} (cut short after the last chunk: the index is incomplete, so the chunks "
                                f"were walked); the last complete record ends at byte ")
     assert f"; recovered {len(times)} messages in {len(chunks)} complete chunks{_span(times)}; " in f.detail
     assert _read_times(src) == sorted(times)
     assert min(times) >= T0
+
+
+def _active(data: bytes) -> bytearray:
+    """The bag as a recorder killed mid-run leaves it: index_pos = 0 in the bag header."""
+    out = bytearray(data)
+    pos = out.index(b"index_pos=") + len(b"index_pos=")
+    out[pos:pos + 8] = bytes(8)
+    return out
+
+
+@pytest.fixture(scope="module")
+def ros1_lz4(tmp_path_factory) -> Path:
+    return write_ros1(tmp_path_factory.mktemp("ros1") / "run.bag", _streams(default_store("ros1")),
+                      compression="lz4", chunk_threshold=3000)
+
+
+def test_ros1_walk_skips_a_corrupt_chunk_and_reaches_the_index(ros1_lz4, tmp_path):
+    chunks = _ros1_chunks(ros1_lz4)
+    k = 2
+    data = _active(ros1_lz4.read_bytes())
+    mid = (chunks[k][0] + chunks[k][1]) // 2
+    data[mid:mid + 32] = b"\xff" * 32
+    (tmp_path / "c.bag.active").write_bytes(bytes(data))
+    start = chunks[k][0]
+    hlen = struct.unpack_from("<I", data, start)[0]
+    dlen = struct.unpack_from("<I", data, start + 4 + hlen)[0]
+    src = open_raw(tmp_path / "c.bag.active")
+    # one finding: the chunk; the walk then goes on to the index section, so nothing is "truncated"
+    [f] = src.findings
+    assert (f.severity, f.kind) == ("warning", "corrupt_chunk")
+    assert f.detail.startswith(f"c.bag.active: chunk at byte {start} ({dlen} bytes) skipped: lz4 ")
+    assert _read_times(src) == sorted(t for v in _expected(chunks, len(data), skip={k}).values() for t in v)
+
+
+def test_ros1_walk_stops_at_a_damaged_record_header(ros1_lz4, tmp_path):
+    chunks = _ros1_chunks(ros1_lz4)
+    k = 2
+    data = _active(ros1_lz4.read_bytes())
+    data[chunks[k][0]:chunks[k][0] + 4] = struct.pack("<I", 7)  # a header length that cuts a field in half
+    (tmp_path / "d.bag").write_bytes(bytes(data))
+    src = open_raw(tmp_path / "d.bag")
+    [f] = src.findings
+    assert (f.severity, f.kind) == ("warning", "corrupt_record")
+    assert f.detail.startswith(f"d.bag: damaged record at byte {chunks[k][0]} (") and f.detail.endswith(
+        "); the rest was not read")
+    assert _read_times(src) == sorted(t for _s, _e, per in chunks[:k] for ts in per.values() for t in ts)
+
+
+def test_mcap_damaged_channel_record_is_skipped_with_its_offset(loose_mcap, tmp_path):
+    data = bytearray(loose_mcap.read_bytes())
+    records = _mcap_records(bytes(data))
+    channel = next(r for r in records if r[0] == 0x04)
+    # channel record body: id u16, schema id u16, topic (u32 length + bytes): a topic length past the record
+    data[channel[1] + 13:channel[1] + 17] = struct.pack("<I", 10**6)
+    messages = [r for r in records if r[0] == 0x05]
+    cut = messages[-1][2] - 3
+    (tmp_path / "ch.mcap").write_bytes(bytes(data[:cut]))
+    src = open_raw(tmp_path / "ch.mcap")
+    damaged = [f for f in src.findings if f.kind == "corrupt_record"]
+    assert len(damaged) == 1 and damaged[0].severity == "warning"
+    assert damaged[0].detail.startswith(f"ch.mcap: record 0x04 at byte {channel[1]} is damaged (")
+    assert damaged[0].detail.endswith("); skipped")
+    assert [f.kind for f in src.findings] == ["corrupt_record", "truncated"]
+
+
+def test_mcap_damaged_summary_and_data_record_stop_the_walk_there(tmp_path):
+    path = write_mcap(tmp_path / "run.mcap", _streams(default_store("cdr"), n=50), compression="zstd",
+                      chunk_size=2500)
+    data = bytearray(path.read_bytes())
+    records = _mcap_records(bytes(data))
+    data_end = next(e for op, s, e in records if op == 0x0F)
+    data[data_end:data_end + 9] = bytes(9)  # damaged summary: the walk is needed
+    chunk_starts = [s for op, s, e in records if op == 0x06]
+    bad = chunk_starts[3]
+    data[bad + 1:bad + 9] = struct.pack("<Q", 2**40)  # the fourth chunk claims a terabyte: it cannot be walked past
+    (tmp_path / "two.mcap").write_bytes(bytes(data))
+    chunks = _mcap_chunks(path)
+    times = [t for _s, _e, per in chunks[:3] for ts in per.values() for t in ts]
+    src = open_raw(tmp_path / "two.mcap")
+    assert [(f.severity, f.kind) for f in src.findings] == [("warning", "corrupt_record")]
+    assert src.findings[0].detail == (f"two.mcap: a damaged record at byte {bad} stops the walk; recovered "
+                                      f"{len(times)} messages in 3 complete chunks{_span(times)}; "
+                                      f"{len(data) - bad} bytes could not be read")
+    assert _read_times(src) == sorted(times)
