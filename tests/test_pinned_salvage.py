@@ -155,7 +155,8 @@ def test_mcap_with_a_damaged_summary_walks_the_data_section(tmp_path):
     src = open_raw(tmp_path / "dmg.mcap")
     assert [(f.severity, f.kind) for f in src.findings] == [("warning", "corrupt_record")]
     detail = src.findings[0].detail
-    assert detail.startswith(f"dmg.mcap: summary section damaged (summary record at byte {data_end} ")
+    # the zeroed 9 bytes read as an empty record; the one after it (the rest of the old first record) is the damage
+    assert detail.startswith(f"dmg.mcap: summary section damaged (summary record at byte {data_end + 9} ")
     assert detail.endswith(
         f"); the data section was walked instead; recovered 100 messages in {len(chunks)} complete chunks"
         f"{_span(times)}")
