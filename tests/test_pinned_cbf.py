@@ -210,7 +210,7 @@ def test_cross_track_barrier_on_a_circle_by_hand():
     # a point 1 m ahead along the tangent and on the path's second-order approximation has h = 0
     tan = np.array([math.cos(theta[2]), math.sin(theta[2])])
     nrm = np.array([-math.sin(theta[2]), math.cos(theta[2])])
-    on = theta[:2] + 2.0 * tan + 0.5 * theta[3] * 2.0**2 * nrm  # 2 m ahead: the quadratic term is 2κ
+    on = theta[:2] + 3.0 * tan + 0.5 * theta[3] * 3.0**2 * nrm  # 3 m ahead: the quadratic term is 4.5κ
     assert float(barrier.residual(ca, ca.DM([*on, 0, 0, 0, 0]), ca.DM(theta))) == pytest.approx(0.0, abs=1e-12)
     # the curvature is clipped to ±curvature_max, on a left and on a right turn
     tight = CrossTrackBarrier(curvature_max=0.1)
@@ -233,6 +233,17 @@ def test_cross_track_search_starts_at_time_zero():
     assert 0.0 <= theta[0] <= 0.0101 and abs(theta[1]) < 1e-4
 
 
+def test_cross_track_search_is_limited_to_five_seconds_either_side():
+    from fieldkit.control.barriers import CrossTrackBarrier
+
+    ref = _Circle()
+    # the boat sits on the point of t = 17.5 s, but at t = 12 s only 7..17 s is searched: the closest point
+    # in the window is its edge, t = 17 s
+    x = np.array([*ref.state(17.5)[0, :2], 0.0, 0.2, 0.0, 0.0])
+    theta = CrossTrackBarrier().parameters(12.0, x, ref)
+    np.testing.assert_allclose(theta[:2], ref.state(17.0)[0, :2], atol=1e-9)
+
+
 def test_cross_track_reference_at_rest_uses_its_heading():
     from fieldkit.control.barriers import CrossTrackBarrier
 
@@ -240,7 +251,7 @@ def test_cross_track_reference_at_rest_uses_its_heading():
         def state(self, t):
             t = np.atleast_1d(np.asarray(t, float))
             out = np.zeros((t.size, 6))
-            out[:, 0], out[:, 1], out[:, 2] = 3.0, -1.0, 0.7
+            out[:, 0], out[:, 1], out[:, 2] = 3.0, -1.0, 0.7 + 0.0 * t  # (NaN if asked at no time)
             return out
 
         def velocity(self, t):

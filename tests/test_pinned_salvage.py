@@ -311,7 +311,7 @@ def test_mcap_damaged_channel_record_is_skipped_with_its_offset(loose_mcap, tmp_
     records = _mcap_records(bytes(data))
     channel = next(r for r in records if r[0] == 0x04)
     # channel record body: id u16, schema id u16, topic (u32 length + bytes): a topic length past the record
-    data[channel[1] + 13:channel[1] + 17] = struct.pack("<I", 10**6)
+    data[channel[1] + 13:channel[1] + 17] = struct.pack("<I", 64)  # past the record, not past the file
     messages = [r for r in records if r[0] == 0x05]
     cut = messages[-1][2] - 3
     (tmp_path / "ch.mcap").write_bytes(bytes(data[:cut]))
@@ -342,3 +342,55 @@ def test_mcap_damaged_summary_and_data_record_stop_the_walk_there(tmp_path):
                                       f"{len(times)} messages in 3 complete chunks{_span(times)}; "
                                       f"{len(data) - bad} bytes could not be read")
     assert _read_times(src) == sorted(times)
+
+
+def test_nothing_recovered_reports_no_time_span(tmp_path, ros1_lz4):
+    path = write_mcap(tmp_path / "run.mcap", _streams(default_store("cdr"), n=50), compression="zstd",
+                      chunk_size=2500)
+    data = path.read_bytes()
+    first = next(s for op, s, e in _mcap_records(data) if op == 0x06)
+    (tmp_path / "none.mcap").write_bytes(data[:first + 40])  # cut inside the first chunk
+    [f] = open_raw(tmp_path / "none.mcap").findings
+    assert f.detail == (f"none.mcap: file ends at byte {first + 40} inside a record (cut short: no summary/footer); "
+                        f"the last complete record ends at byte {first}; recovered 0 messages in 0 complete chunks; "
+                        "40 bytes could not be read")
+    chunks = _ros1_chunks(ros1_lz4)
+    cut = chunks[0][0] + 40
+    (tmp_path / "none.bag").write_bytes(ros1_lz4.read_bytes()[:cut])
+    [f] = open_raw(tmp_path / "none.bag").findings
+    assert f.kind == "truncated" and "; recovered 0 messages in 0 complete chunks; " in f.detail
+
+
+def test_ros1_walk_skips_a_damaged_connection_record(ros1_lz4, tmp_path):
+    raw = ros1_lz4.read_bytes()
+    index_pos = _ros1_index_pos(raw)  # the index section starts with the connection records
+    data = _active(raw)
+    hlen = struct.unpack_from("<I", data, index_pos)[0]
+    body = index_pos + 4 + hlen + 4
+    data[body:body + 4] = struct.pack("<I", 10**6)  # the first field of the connection header runs past it
+    (tmp_path / "conn.bag").write_bytes(bytes(data))
+    chunks = _ros1_chunks(ros1_lz4)
+    src = open_raw(tmp_path / "conn.bag")
+    [f] = src.findings
+    assert (f.severity, f.kind) == ("warning", "corrupt_record")
+    assert f.detail.startswith(f"conn.bag: connection record at byte {index_pos} skipped: ")
+    assert _read_times(src) == sorted(t for _s, _e, per in chunks for ts in per.values() for t in ts)
+
+
+def test_mcap_walk_names_a_corrupt_chunk_with_its_offset_size_and_times(tmp_path):
+    path = write_mcap(tmp_path / "run.mcap", _streams(default_store("cdr"), n=50), compression="zstd",
+                      chunk_size=2500)
+    data = bytearray(path.read_bytes())
+    records = _mcap_records(bytes(data))
+    k = 2
+    op, start, end = [r for r in records if r[0] == 0x06][k]
+    chunks = _mcap_chunks(path)
+    times = [t for ts in chunks[k][2].values() for t in ts]
+    mid = (start + end) // 2
+    data[mid:mid + 16] = bytes(16)
+    data_end = next(e for o, s, e in records if o == 0x0F)
+    (tmp_path / "bad.mcap").write_bytes(bytes(data[:data_end]))  # no summary: the walk meets the damage
+    src = open_raw(tmp_path / "bad.mcap")
+    [bad] = [f for f in src.findings if f.kind == "corrupt_chunk"]
+    assert bad.detail.startswith(f"bad.mcap: chunk at byte {start} ({end - start - 9} bytes, log time "
+                                 f"{min(times)}..{max(times)} ns) skipped: ")
