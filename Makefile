@@ -46,5 +46,5 @@ clean:
 .PHONY: mutate
 mutate: venv
 	rm -rf mutants
-	nice -n 19 $(BIN)/mutmut run || true
+	nice -n 19 $(BIN)/mutmut run
 	$(BIN)/mutmut results
