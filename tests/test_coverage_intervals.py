@@ -233,3 +233,20 @@ def test_identifiability_warning_text_for_small_values_and_several_parameters():
     assert weak == {"d33", "b_d"}
     assert warnings == ["poorly identifiable from this run: d33 (±20 %), b_d (±90 %); excite the corresponding "
                         "motion more (longer holds, stronger thrust in that axis) before trusting these values"]
+
+
+def test_identifiability_several_weak_directions_are_all_named():
+    from fieldkit.sysid.covariance import Covariance, identifiability_warnings
+
+    # four parameters that the data only know as their sum: H = (1 − a) I + a·J with a = 1 − 1e-9 has the
+    # eigenvalue 1 + 3a ≈ 4 once and 1 − a = 1e-9 three times: three weak directions, every parameter in one
+    names, values = ("m11", "m22", "d11", "d22"), np.array([12.0, 24.0, 6.0, 8.0])
+    a = 1.0 - 1e-9
+    H = (1 - a) * np.eye(4) + a * np.ones((4, 4))
+    std = 0.01 * values
+    cov = Covariance(cov=np.diag(std**2), cov_iid=np.diag(std**2), hessian=H, dof=np.full(4, 10.0),
+                     t95=np.full(4, 2.228))
+    warnings, weak = identifiability_warnings(names, values, cov)
+    assert weak == set(names)
+    assert warnings == ["ill-conditioned problem (condition number 4e+09): the run does not excite d11, d22, m11, "
+                        "m22 independently; they are not identifiable from this recording"]
