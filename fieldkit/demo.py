@@ -100,7 +100,8 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         fit.save(tmp / "identified.toml", source=str(excitation))
         replay, lines = timed("replay", 4, "replay the logged run with " + " and ".join(DEMO_CONTROLLERS)
                               + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance)",
-                              lambda: _replay(logged, tmp / "identified.toml", tmp / "replay"))
+                              lambda: _replay(logged, tmp / "identified.toml", tmp / "replay",
+                                              out_dir / "identified.toml"))
         write_result(tmp, "demo", {"parts": {"import": "paper_run", "identify": "identified.toml",
                                              "replay": "replay"},
                                    "identify_recording": str(excitation),
@@ -109,7 +110,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                                                "topics": len(inspection.get("topics") or [])},
                                    "replay": replay})
         timed("report", 5, "write the report and the Rerun recording",
-              lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd"))
+              lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir)))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
                       out_dir / "replay", replay, timings, tuple(lines))
 
@@ -124,17 +125,22 @@ def _is_demo(path: Path) -> bool:
         return False
 
 
-def _replay(logged: Any, params_file: Path, out: Path) -> tuple[dict[str, Any], list[str]]:
+def _replay(logged: Any, params_file: Path, out: Path, final_params: Path) -> tuple[dict[str, Any], list[str]]:
     """Closed-loop replay of the logged run under :data:`DEMO_CONTROLLERS` with the identified parameters.
 
     The disturbance the boat met is reconstructed from the log; the logged
     controller replayed the same way gives the closure error, and an ensemble
     of :data:`DEMO_ENSEMBLE` parameter sets drawn from the identification's
     covariance gives the 95 % bands. Writes the replay result folder ``out``
-    and returns its summary and its human-readable lines.
+    and returns its summary and its human-readable lines. ``final_params`` is
+    where the parameter file will be once the demo folder is in place (the
+    result names it, not the staging copy it was read from).
     """
+    from dataclasses import replace
+
     from fieldkit.replay import replay
 
     result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE)
+    result = replace(result, params=str(final_params))
     result.save(out)
     return dict(result.to_dict()), result.summary_lines()

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from fieldkit.cli import main
 from fieldkit.demo import default_recordings_dir
+from fieldkit.io.store import TMP_MARK
 
 
 def test_demo_end_to_end(tmp_path, capsys):
@@ -25,6 +26,8 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert n["replay.closure_error_m"] == result["replay"]["closure_error_m"]
     assert "replay.differences.mpc-cbf.mae_pct" in n and abs(n["params.m11.value"] - 12.0) < 0.5
     html = (out / "report" / "report.html").read_text()
+    assert "The day after the trial: demo" in html and TMP_MARK not in html  # named by its place, not the staging
+    assert "closure error" in captured.out and "95 % band" in captured.out  # the replay's answer, with its bands
     assert html.count("data:image/png;base64,") == len(list((out / "report" / "figures").iterdir())) >= 8
     rerun = Path(sys.executable).with_name("rerun")
     assert subprocess.run([str(rerun), "rrd", "verify", str(out / "demo.rrd")], capture_output=True).returncode == 0

@@ -55,7 +55,8 @@ def _titles(kind: str, source: str) -> str:
             "demo": "The day after the trial"}.get(kind, kind) + f": {Path(source).name}"
 
 
-def build_report(path: str | Path, recording: Any = None, t_start_s: float | None = None) -> LoadedResult:
+def build_report(path: str | Path, recording: Any = None, t_start_s: float | None = None,
+                 label: str | None = None) -> LoadedResult:
     """The report of the result at ``path``.
 
     Args:
@@ -63,6 +64,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
         recording: For an identification, the recording it was fitted on (a ``Recording``), to add the
             validation simulation and residuals.
         t_start_s: Start of the metrics window (default: the result's, else the paper's field window 15 s).
+        label: How the report names the result (default: ``path``), e.g. its final place when it is
+            rendered from a folder that is still being built.
 
     Raises:
         RecordingError: the path holds nothing fieldkit can report on.
@@ -83,7 +86,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
         table = read_toml(path, "parameter file")
         if "sysid" not in table:
             raise RecordingError(f"{path} has no [sysid] table: it is not a parameter file written by identify")
-        b = ReportBuilder(_titles("identify", str(path)), "identify", str(path))
+        name = label or str(path)
+        b = ReportBuilder(_titles("identify", name), "identify", name)
         for s in rr_.identify_sections(b, path, table, recording):
             b.add(s)
         return LoadedResult("identify", b.build(), {"logged": recording} if recording is not None else {})
@@ -96,7 +100,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
         result, kind = {}, "import"
     else:
         raise RecordingError(f"{path} is not a fieldkit result folder (no result.json, and no audit.json of an import)")
-    b = ReportBuilder(_titles(kind, str(path)), kind, str(path))
+    name = label or str(path)
+    b = ReportBuilder(_titles(kind, name), kind, name)
     b.data["result"] = result
     runs: dict[str, Any] = {}
     disturbance = None
@@ -193,9 +198,12 @@ def write_report(report: Report, out: str | Path) -> Path:
 
 
 def render_report(path: str | Path, out: str | Path, rrd: str | Path | None = None, recording: Any = None,
-                  t_start_s: float | None = None) -> ReportFiles:
-    """Report the result at ``path`` into the folder ``out`` and, with ``rrd``, write a Rerun recording of its runs."""
-    loaded = build_report(path, recording, t_start_s)
+                  t_start_s: float | None = None, label: str | None = None) -> ReportFiles:
+    """Report the result at ``path`` into the folder ``out`` and, with ``rrd``, write a Rerun recording of its runs.
+
+    ``label`` names the result in the report instead of ``path`` (see :func:`build_report`).
+    """
+    loaded = build_report(path, recording, t_start_s, label)
     rrd_path = None
     if rrd is not None:
         if not loaded.runs:
