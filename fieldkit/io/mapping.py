@@ -116,22 +116,36 @@ def default_fields(msgtype: str) -> dict[str, str]:
     return dict(_TYPE_FIELDS.get(msgtype, {}))
 
 
+#: the largest magnitude of a thrust scale, offset or PWM table entry (N per unit, N, PWM units)
+MAX_NUMBER = 1e9
+#: the largest array index of a thrust channel
+MAX_CHANNEL = 1 << 16
+
+
+def _number(v: Any, what: str) -> float:
+    """``v`` as a finite float of magnitude at most :data:`MAX_NUMBER` (``what`` names it in the error)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(f"{what} must be a number, got {v!r}")
+    if isinstance(v, int) and abs(v) > MAX_NUMBER:
+        raise ConfigError(f"{what} must be a finite number within ±{MAX_NUMBER:g}, got an integer of {len(str(abs(v)))} digits")
+    if not math.isfinite(v) or abs(v) > MAX_NUMBER:
+        raise ConfigError(f"{what} must be a finite number within ±{MAX_NUMBER:g}, got {v!r}")
+    return float(v)
+
+
 def _floats4(value: Any, name: str, role: str) -> tuple[float, ...]:
-    vals = [value] * 4 if isinstance(value, (int, float)) else value
-    if not isinstance(vals, list) or len(vals) != 4 or not all(isinstance(v, (int, float)) for v in vals):
-        raise ConfigError(f"[{role}] {name} must be a number or a list of 4 numbers (f1..f4), got {value!r}")
-    if not all(math.isfinite(v) for v in vals):
-        raise ConfigError(f"[{role}] {name} must be finite, got {value!r}")
-    return tuple(float(v) for v in vals)
+    vals = [value] * 4 if isinstance(value, (int, float)) and not isinstance(value, bool) else value
+    if not isinstance(vals, list) or len(vals) != 4:
+        raise ConfigError(f"[{role}] {name} must be a number or a list of 4 numbers (f1..f4), got {str(value)[:80]}")
+    return tuple(_number(v, f"[{role}] {name}") for v in vals)
 
 
 def _pwm_table(table: Any, role: str) -> tuple[tuple[float, float], ...]:
-    ok = isinstance(table, list) and len(table) >= 2 and all(
-        isinstance(p, list) and len(p) == 2 and all(isinstance(v, (int, float)) for v in p) for p in table)
+    ok = isinstance(table, list) and len(table) >= 2 and all(isinstance(p, list) and len(p) == 2 for p in table)
     if not ok:
         raise ConfigError(f"[{role}] pwm must be a list of at least 2 [pwm, force] pairs "
-                          f"(or 4 such lists, one per thruster), got {table!r}")
-    pairs = tuple((float(a), float(b)) for a, b in table)
+                          f"(or 4 such lists, one per thruster), got {str(table)[:80]}")
+    pairs = tuple((_number(a, f"[{role}] pwm value"), _number(b, f"[{role}] pwm force")) for a, b in table)
     xs = [p[0] for p in pairs]
     if any(b <= a for a, b in zip(xs, xs[1:])):
         raise ConfigError(f"[{role}] pwm values must increase strictly, got {xs}")
@@ -206,8 +220,9 @@ class RoleSpec:
         if isinstance(off, bool) or not isinstance(off, (int, float)) or not math.isfinite(off):
             raise ConfigError(f"[{self.role}] yaw_offset_deg must be a finite number of degrees, got {off!r}")
         object.__setattr__(self, "yaw_offset_deg", float(off))
-        if len(self.channels) != 4 or not all(isinstance(c, int) and c >= 0 for c in self.channels):
-            raise ConfigError(f"[{self.role}] channels must be 4 array indices >= 0, got {list(self.channels)}")
+        if len(self.channels) != 4 or not all(type(c) is int and 0 <= c < MAX_CHANNEL for c in self.channels):
+            raise ConfigError(f"[{self.role}] channels must be 4 array indices in 0..{MAX_CHANNEL - 1}, "
+                              f"got {str(list(self.channels))[:80]}")
         object.__setattr__(self, "fields", MappingProxyType(dict(self.fields)))
 
     def field_paths(self) -> dict[str, str]:
@@ -239,9 +254,12 @@ def _role_from_dict(role: str, d: Mapping[str, Any], frame: str, time: str) -> R
             raise ConfigError(f"[{role}] key {key!r} only applies to [{'], ['.join(roles_)}]")
     if "topic" not in d:
         raise ConfigError(f"[{role}] needs a 'topic'")
-    fields_ = dict(d.get("fields", {}))
+    fields_ = d.get("fields", {})
+    if not isinstance(fields_, Mapping):
+        raise ConfigError(f"[{role}] fields must be a table of names to field paths (strings), got {str(fields_)[:80]}")
+    fields_ = dict(fields_)
     if not all(isinstance(k, str) and isinstance(v, str) for k, v in fields_.items()):
-        raise ConfigError(f"[{role}] fields must map names to field paths (strings)")
+        raise ConfigError(f"[{role}] fields must map names to field paths (strings), got {str(fields_)[:80]}")
     allowed = set(FIELD_NAMES[role]) | {"yaw"}
     if set(fields_) - allowed:
         raise ConfigError(f"[{role}] unknown field name(s) {', '.join(sorted(set(fields_) - allowed))}; "
@@ -270,9 +288,13 @@ def _role_from_dict(role: str, d: Mapping[str, Any], frame: str, time: str) -> R
         if key in d:
             kw[key] = str(d[key])
     if "yaw_offset_deg" in d:
-        kw["yaw_offset_deg"] = d["yaw_offset_deg"]
+        off = d["yaw_offset_deg"]
+        if isinstance(off, int) and not isinstance(off, bool) and abs(off) > MAX_NUMBER:
+            raise ConfigError(f"[{role}] yaw_offset_deg must be a finite number of degrees, got an integer of "
+                              f"{len(str(abs(off)))} digits")
+        kw["yaw_offset_deg"] = off
     default_frame = "ned" if role == "heading" else frame  # a compass heading: clockwise from north
-    return RoleSpec(role=role, topic=str(d["topic"]), frame=str(d.get("frame", default_frame)),
+    return RoleSpec(role=role, topic=d["topic"], frame=str(d.get("frame", default_frame)),
                     time=str(d.get("time", time)), fields=fields_, velocity_frame=str(d.get("velocity_frame", "body")),
                     **kw)
 
@@ -339,6 +361,14 @@ class TopicMapping:
 
 
 def load_mapping(path: str | Path) -> TopicMapping:
-    """Read a mapping TOML file."""
-    data = read_toml(path, "mapping file")
+    """Read a mapping TOML file.
+
+    Raises:
+        ConfigError: the path is not a regular file (a pipe or a device would block or never end),
+            is not valid TOML, or holds an invalid mapping (the message names the key).
+    """
+    p = Path(path)
+    if p.exists() and not p.is_file():
+        raise ConfigError(f"mapping file {p} is not a regular file (a directory, pipe or device)")
+    data = read_toml(p, "mapping file")
     return TopicMapping.from_dict(data)

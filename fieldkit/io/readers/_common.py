@@ -18,6 +18,7 @@ import numpy as np
 
 from fieldkit.io.findings import Finding
 from fieldkit.io.readers._buffers import MERGE_GAP, READ_AHEAD, gather_spans, map_file, prefetch, spread
+from fieldkit.io.readers.inflate import budget
 from fieldkit.io.readers.payloads import Payloads
 from fieldkit.io.readers.source import (
     Backend,
@@ -198,6 +199,7 @@ def read_indexed(fmt: IndexedFormat, buf: memoryview, chunks: Sequence[Any], top
     prefetch(buf, [s for s, _ in whole], [e for _, e in whole])
     fmt.prefetch_index(buf, [c for c in wanted if fmt.is_mapped(c)], topic_of)
     mapped: dict[int, list[Any]] = {cid: [] for cid in topic_of}
+    left = budget(len(buf))
     for chunk in wanted:
         ids = sorted(fmt.ids(chunk) & topic_of.keys())
         try:
@@ -208,6 +210,12 @@ def read_indexed(fmt: IndexedFormat, buf: memoryview, chunks: Sequence[Any], top
                         mapped[cid].append(chunk)
                 continue
             records = fmt.records(buf, chunk)
+            if records is not buf and not isinstance(records, memoryview):
+                left -= len(records)
+                if left < 0:
+                    del records
+                    raise fmt.errors[0](f"the file's chunks inflate to more than {budget(len(buf))} bytes in all "
+                                        "(a decompression bomb?); not inflated")
             view, carr = memoryview(records), np.frombuffer(records, np.uint8)
             for cid in ids:
                 if chunk.table is not None:

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fieldkit.io.readers._buffers import gather_spans, spread
+from fieldkit.io.readers.inflate import InflateError, inflate
 
 __all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary",
            "footer_summary_start", "chunk_records", "messages_in", "index_entries", "batch_index", "locate",
@@ -228,28 +229,21 @@ def read_summary(buf: memoryview) -> Summary | None:
 
 
 def decompress(chunk: ChunkRef, data: memoryview) -> bytes | memoryview:
-    """The chunk's uncompressed records (raises McapFormatError on bad compression or CRC)."""
+    """The chunk's uncompressed records (raises McapFormatError on bad compression or CRC).
+
+    The declared uncompressed size bounds the inflation (see :mod:`.inflate`).
+    """
     comp = chunk.compression
+    if comp == "":
+        if len(data) != chunk.uncompressed_size:
+            raise McapFormatError(f"chunk holds {len(data)} bytes, its header says {chunk.uncompressed_size}")
+        return data
+    if comp not in ("zstd", "lz4"):
+        raise McapFormatError(f"unsupported chunk compression {comp!r}")
     try:
-        if comp == "":
-            out: bytes | memoryview = data
-        elif comp == "zstd":
-            import zstandard
-
-            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=chunk.uncompressed_size)
-        elif comp == "lz4":
-            import lz4.frame
-
-            out = lz4.frame.decompress(bytes(data))
-        else:
-            raise McapFormatError(f"unsupported chunk compression {comp!r}")
-    except McapFormatError:
-        raise
-    except Exception as err:  # zstd/lz4 raise their own error types
-        raise McapFormatError(f"{comp} decompression failed ({err})") from None
-    if len(out) != chunk.uncompressed_size:
-        raise McapFormatError(f"chunk holds {len(out)} bytes, its header says {chunk.uncompressed_size}")
-    return out
+        return inflate(comp, data, chunk.uncompressed_size)
+    except InflateError as err:
+        raise McapFormatError(f"{comp} chunk {err}") from None
 
 
 def check_crc(chunk: ChunkRef, records: bytes | memoryview) -> None:

@@ -92,6 +92,8 @@ def _detect(paths: list[Path]) -> tuple[str, list[Path]]:
     for p in paths:
         if not p.exists():
             raise RecordingError(f"{p} does not exist; {EXPECTED}")
+        if not (p.is_dir() or p.is_file()):  # a FIFO, a device (/dev/zero), a socket: would block or never end
+            raise RecordingError(f"{p} is not a regular file or a directory (a pipe, device or socket); {EXPECTED}")
     if len(paths) == 1 and paths[0].is_dir():
         d = paths[0]
         meta = d / "metadata.yaml"

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fieldkit.io.readers._buffers import gather_spans, spread
+from fieldkit.io.readers.inflate import InflateError, inflate
 
 __all__ = ["MAGIC", "BagError", "Conn", "Chunk", "read_fields", "read_record", "record_op", "u32_field",
            "time_field", "read_connection", "decompress_chunk", "chunk_messages", "locate_messages",
@@ -115,27 +116,18 @@ def read_connection(buf: memoryview | bytes, header: dict[str, bytes], data: int
 
 
 def decompress_chunk(buf: memoryview, chunk: Chunk) -> bytes | memoryview:
+    """The chunk's records; its declared ``size`` bounds the inflation (see :mod:`.inflate`)."""
     raw = buf[chunk.data:chunk.data + chunk.length]
+    if chunk.compression == "none":
+        if len(raw) != chunk.size:
+            raise BagError(f"chunk holds {len(raw)} bytes, its header says {chunk.size}")
+        return raw
+    if chunk.compression not in ("bz2", "lz4"):
+        raise BagError(f"unsupported chunk compression {chunk.compression!r}")
     try:
-        if chunk.compression == "none":
-            out: bytes | memoryview = raw
-        elif chunk.compression == "bz2":
-            import bz2
-
-            out = bz2.decompress(raw)
-        elif chunk.compression == "lz4":
-            import lz4.frame
-
-            out = lz4.frame.decompress(bytes(raw))
-        else:
-            raise BagError(f"unsupported chunk compression {chunk.compression!r}")
-    except BagError:
-        raise
-    except Exception as err:  # bz2/lz4 raise OSError, RuntimeError, ...
-        raise BagError(f"{chunk.compression} decompression failed ({err})") from None
-    if len(out) != chunk.size:
-        raise BagError(f"chunk holds {len(out)} bytes, its header says {chunk.size}")
-    return out
+        return inflate(chunk.compression, raw, chunk.size)
+    except InflateError as err:
+        raise BagError(f"{chunk.compression} chunk {err}") from None
 
 
 def chunk_messages(records: bytes | memoryview, conns: dict[int, Conn] | None = None

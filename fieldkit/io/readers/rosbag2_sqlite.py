@@ -137,6 +137,8 @@ def _walk(con: sqlite3.Connection, sql: str, args: Sequence[Any]) -> tuple[list[
         got = 0
         try:
             for row in con.execute(sql, (start, *args)):
+                if row[0] <= last and (got or probe):  # a page range repeated in the B-tree: rowids step back
+                    raise sqlite3.DatabaseError("rowids out of order (a repeated page range)")
                 rows.append(row)
                 last = row[0]
                 got += 1
@@ -144,6 +146,8 @@ def _walk(con: sqlite3.Connection, sql: str, args: Sequence[Any]) -> tuple[list[
             first_error = first_error or " ".join(str(err).split())
             try:  # the rows between the last one returned and the damage, one by one
                 while (row := con.execute(one, (start if not got else last, *args)).fetchone()) is not None:
+                    if row[0] <= last and (got or probe):
+                        break
                     rows.append(row)
                     start = last = row[0]
                     got += 1
@@ -161,7 +165,7 @@ def _scan(con: sqlite3.Connection, db: DbFile, page: int, truncated: bool = Fals
     """Salvage scan of the messages table: which rows are readable (kept on ``db``), counts, span, summary, error."""
     rows, _failed, err = _walk(con, "SELECT rowid, topic_id, timestamp, length(data) FROM messages "
                                     "WHERE rowid > ? ORDER BY rowid", ())
-    arr = np.asarray([r for r in rows if None not in r], np.int64).reshape(-1, 4)
+    arr = np.asarray([r for r in rows if all(type(v) is int for v in r)], np.int64).reshape(-1, 4)
     if truncated and len(arr) and arr[-1, 3] > page - 35:
         # the newest row has overflow pages: its last one may be the zeroed page at the cut, which sqlite
         # cannot tell from a short final page -- do not trust it
@@ -214,8 +218,9 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
         damage = ""
         if not cut:
             try:
-                counts = dict(con.execute("SELECT topic_id, count(*) FROM messages GROUP BY topic_id").fetchall())
-                lo, hi = con.execute("SELECT min(timestamp), max(timestamp) FROM messages").fetchone()
+                counts = dict(con.execute(f"SELECT topic_id, count(*) FROM messages WHERE {_VALID} "
+                                          "GROUP BY topic_id").fetchall())
+                lo, hi = con.execute(f"SELECT min(timestamp), max(timestamp) FROM messages WHERE {_VALID}").fetchone()
             except sqlite3.DatabaseError as err:
                 damage = " ".join(str(err).split())
         findings: list[Finding] = []
@@ -233,6 +238,12 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
                                         f"order around the damage: {got}"))
         conns = []
         for tid, name, typ, ser in topics:
+            if not (isinstance(tid, int) and all(isinstance(v, str) and v for v in (name, typ, ser))):
+                findings.append(Finding("warning", "corrupt_record", None,
+                                        f"{path.name}: topics row {_cells(tid, name, typ, ser)} has cells of the "
+                                        "wrong type (id must be an integer; name, type and serialization format "
+                                        "non-empty text); its messages are skipped"))
+                continue
             text, fmt = defs.get(typ, ("", ""))
             conns.append(ConnInfo((index, tid), name, typ, ser.lower(), text, fmt, int(counts.get(tid, 0))))
     finally:
@@ -242,6 +253,29 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
                                 f"{wal.name} holds {wal.stat().st_size} bytes of writes never merged into {path.name} "
                                 "(the recorder did not close the database); read through a temporary copy"))
     return db, conns, int(lo or 0), int(hi or 0), findings
+
+
+#: rows whose cells have the types rosbag2 writes (others are skipped, with a finding)
+_VALID = "typeof(timestamp) = 'integer' AND typeof(data) = 'blob'"
+
+
+def _cells(*values: object) -> str:
+    return "(" + ", ".join(f"{type(v).__name__} {str(v)[:20]!r}" for v in values) + ")"
+
+
+def _typed_rows(rows: list[tuple], ids: dict[int, str], name: str, findings: dict[str, list[Finding]]) -> list[tuple]:
+    """The rows whose timestamp is an integer and whose data is a blob; a finding per topic for the others."""
+    good = [r for r in rows if type(r[1]) is int and isinstance(r[2], bytes)]
+    if len(good) < len(rows):
+        bad: dict[int, int] = {}
+        for r in rows:
+            if not (type(r[1]) is int and isinstance(r[2], bytes)):
+                bad[r[0]] = bad.get(r[0], 0) + 1
+        for tid, n in bad.items():
+            findings[ids[tid]].append(Finding("warning", "corrupt_message", ids[tid],
+                                              f"{name}: {n} messages have a timestamp that is not an integer or "
+                                              "data that is not a blob; skipped"))
+    return good
 
 
 def _salvage_read(con: sqlite3.Connection, db: DbFile, ids: dict[int, str], marks: str,
@@ -272,6 +306,7 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, TopicData]:
             try:  # storage order: a sequential walk of the table, no detour through the timestamp index
                 rows = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks})",
                                    list(ids)).fetchall()
+                rows = _typed_rows(rows, ids, db.path.name, findings)
             except sqlite3.DatabaseError as err:  # damage the counting queries did not touch (e.g. blob overflow)
                 _counts, _lo, _hi, got, _err = _scan(con, db, _geometry(db.path)[0])
                 why = " ".join(str(err).split())
@@ -280,7 +315,7 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, TopicData]:
                                                    f"{db.path.name}: damaged sqlite3 database ({why}); read in "
                                                    f"storage order around the damage: {got}"))
         if db.salvage:
-            rows = _salvage_read(con, db, ids, marks, findings)
+            rows = _typed_rows(_salvage_read(con, db, ids, marks, findings), ids, db.path.name, findings)
     except sqlite3.DatabaseError as err:
         raise RecordingError(f"{db.path}: damaged rosbag2 sqlite3 database ({err})") from None
     finally:

@@ -21,6 +21,7 @@ import numpy as np
 from fieldkit.errors import RecordingError
 from fieldkit.io.findings import Finding
 from fieldkit.io.readers._common import ConnInfo, make_source
+from fieldkit.io.readers.inflate import InflateError, inflate
 from fieldkit.io.readers.source import EXPECTED, Backend, RawSource, TopicData
 
 __all__ = ["open_rosbag2", "storage_of", "read_metadata"]
@@ -72,17 +73,24 @@ def storage_of(directory: Path) -> str:
 def _storage_files(directory: Path, storage: str, info: dict[str, Any] | None) -> tuple[list[Path], list[Finding]]:
     suffix = ".mcap" if storage == "mcap" else ".db3"
     if info is None:
-        files = sorted(directory.glob(f"*{suffix}"))
+        files = sorted(p for p in directory.glob(f"*{suffix}") if p.is_file())
         return files, [Finding("warning", "missing_metadata", None,
                                f"{directory} has no metadata.yaml (the recorder probably did not close cleanly); "
                                f"read {len(files)} {suffix} file(s) directly")]
-    names = [PurePath(str(x)).name for x in info.get("relative_file_paths", [])]
-    files = [directory / n for n in names]
+    listed = info.get("relative_file_paths", [])
+    if not isinstance(listed, list) or not all(isinstance(x, str) and x for x in listed):
+        raise RecordingError(f"{directory / 'metadata.yaml'}: relative_file_paths must be a list of file names, "
+                             f"got {str(listed)[:80]!r}; {EXPECTED}")
+    files = [directory / PurePath(x).name for x in listed]
     findings = []
     if missing := [f for f in files if not f.exists()]:
         findings.append(Finding("warning", "missing_file", None,
                                 "storage files listed in metadata.yaml are missing: " + ", ".join(f.name for f in missing)))
         files = [f for f in files if f.exists()]
+    if odd := [f for f in files if not f.is_file()]:
+        findings.append(Finding("warning", "missing_file", None, "storage files listed in metadata.yaml are not "
+                                "regular files (a directory, pipe or device): " + ", ".join(f.name for f in odd)))
+        files = [f for f in files if f.is_file()]
     mode = str(info.get("compression_mode", "") or "").lower()
     if mode not in ("", "none", "message") or mode == "message" and info.get("compression_format") != "zstd":
         raise RecordingError(f"{directory}: compressed rosbag2 recordings "
@@ -101,18 +109,15 @@ class _Unzstd:
         self.inner = inner
 
     def read(self, topics: Sequence[str]) -> dict[str, TopicData]:
-        import zstandard
-
         out = {}
-        dec = zstandard.ZstdDecompressor()
         for topic, (times, payloads, found) in self.inner.read(topics).items():
             findings = list(found)
             plain, keep = [], []
             for i, p in enumerate(payloads):
                 try:
-                    plain.append(dec.decompress(p))
+                    plain.append(inflate("zstd", p, None))
                     keep.append(i)
-                except zstandard.ZstdError as err:
+                except InflateError as err:
                     findings.append(Finding("warning", "corrupt_message", topic,
                                             f"message at log time {times[i]} ns does not decompress ({err}); skipped"))
             out[topic] = TopicData(np.asarray(times)[keep], plain, findings)
