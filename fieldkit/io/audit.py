@@ -322,8 +322,31 @@ def inspect_recording(paths, limits: AuditLimits = AuditLimits()) -> dict:
         findings.extend(fs)
     order = {c.topic: i for i, c in enumerate(source.channels)}
     topics = sorted(stats.values(), key=lambda s: order.get(s.topic, len(order)))
-    return {"format": source.format, "paths": [str(p) for p in source.paths], "duration_s": source.duration_s,
-            "message_count": source.message_count,
+    count, duration = _summary(source, skipped, raw, findings)
+    return {"format": source.format, "paths": [str(p) for p in source.paths], "duration_s": duration,
+            "message_count": count,
             "topics": [{"name": s.topic, "type": s.msgtype, "count": s.count, "rate_hz": round(s.rate_hz, 6)}
                        for s in topics],
             "findings": [f.to_dict() for f in dict.fromkeys(findings)]}
+
+
+def _summary(source, skipped: list, raw: Mapping, findings: list[Finding]) -> tuple[int, float]:
+    """Message count and duration that agree with the per-topic rows: read topics count what was read.
+
+    The index of a damaged (or forged) file can claim more messages or a longer span than its
+    topics hold; the difference becomes an ``index_mismatch`` finding instead of the summary.
+    """
+    count = sum(int(c.count) for c in skipped) + sum(len(rt) for rt in raw.values())
+    times = [np.asarray(rt.log_time_ns, np.int64) for rt in raw.values() if len(rt)]
+    lo = [int(t.min()) for t in times] + ([source.start_ns] if any(c.count for c in skipped) else [])
+    hi = [int(t.max()) for t in times] + ([source.end_ns] if any(c.count for c in skipped) else [])
+    duration = max(0, max(hi) - min(lo)) * 1e-9 if lo else 0.0
+    if count != source.message_count:
+        findings.append(Finding("warning", "index_mismatch", None,
+                                f"the recording's index lists {source.message_count} messages but {count} were "
+                                "found; the counts shown are the messages found"))
+    if abs(duration - source.duration_s) > 1.0:
+        findings.append(Finding("warning", "index_mismatch", None,
+                                f"the recording's index spans {source.duration_s:.3f} s but its messages span "
+                                f"{duration:.3f} s; the duration shown is the messages'"))
+    return count, duration

@@ -25,6 +25,7 @@ from fieldkit.errors import RecordingError
 from fieldkit.io.audit import audit_counts, audit_topic
 from fieldkit.io.guess import Assessment, guess_mapping, state_candidates
 from fieldkit.io.mapping import TopicMapping, load_mapping
+from fieldkit.io.readers.source import shown
 from fieldkit.io.recording import STATE_COLUMNS, Finding, Recording
 from fieldkit.io.roles import Signal, extract_signal
 from fieldkit.io.state import assess_topic, build_state, settle_position
@@ -55,8 +56,9 @@ def resolve_mapping(source: Any, mapping: TopicMapping | Mapping[str, Any] | str
     types = {c.topic: c.msgtype for c in source.channels}
     missing = sorted({s.topic for s in base.roles.values() if s.topic not in types})
     if missing:
-        have = ", ".join(sorted(types)) or "none"
-        raise RecordingError(f"mapped topic(s) {', '.join(missing)} not in the recording (it has: {have})")
+        have = ", ".join(shown(t) for t in sorted(types)) or "none"
+        raise RecordingError(f"mapped topic(s) {', '.join(shown(t) for t in missing)} not in the recording "
+                             f"(it has: {have})")
     resolved = guess_mapping(source.channels, base, assessed) if guess else base
     return resolved.with_types(types)
 

@@ -35,6 +35,7 @@ from fieldkit.io.readers.ros1_records import (
     Chunk,
     Conn,
     batch_entries,
+    chunk_messages,
     decompress_chunk,
     gather_u32,
     index_entries,
@@ -199,6 +200,36 @@ def _chunk_layouts_fast(buf: memoryview, chunks: list[Chunk]) -> bool:
     return True
 
 
+def _recount(buf: memoryview, chunks: list[Chunk], name: str) -> list[Finding]:
+    """Walk the chunks whose index records disagree with their chunk-info counts; say so.
+
+    A short index count would otherwise drop the messages it does not list, with nothing
+    worse than a ``gap`` in the audit. A walked chunk is read from its records (``table``)
+    and its counts are the messages found.
+    """
+    findings = []
+    for ch in chunks:
+        index = ch.index or {}
+        if all(index.get(cid, (0, -1))[1] == n for cid, n in ch.counts.items()):
+            continue
+        listed = {cid: index.get(cid, (0, 0))[1] for cid in ch.counts}
+        try:
+            table = chunk_messages(decompress_chunk(buf, ch))
+        except (BagError, KeyError, struct.error) as err:
+            findings.append(Finding("warning", "corrupt_chunk", None, f"{name}: chunk at byte {ch.pos}: its index "
+                                    f"disagrees with its chunk info and its records cannot be walked ({err})"))
+            continue
+        info = sum(int(n) for n in ch.counts.values())
+        ch.table = table
+        found = dict(zip(*np.unique(table[0], return_counts=True)))
+        ch.counts = {int(c): int(n) for c, n in found.items()}
+        findings.append(Finding("warning", "index_mismatch", None,
+                                f"{name}: chunk at byte {ch.pos}: its index lists {sum(listed.values())} messages, "
+                                f"its chunk info {info}, its records hold "
+                                f"{len(table[0])}; read from the records"))
+    return findings
+
+
 def _open_bag(path: Path) -> _Bag:
     buf = _map(path)
     try:
@@ -216,7 +247,7 @@ def _open_bag(path: Path) -> _Bag:
         try:
             conns, chunks = _read_index(buf, index_pos)
             if chunk_count is None or len(chunks) >= chunk_count:
-                return _Bag(path, conns, chunks, [])
+                return _Bag(path, conns, chunks, _recount(buf, chunks, path.name))
             problem = ("truncated", f"file ends at byte {len(buf)}, inside the index section that starts at byte "
                                     f"{index_pos}: it lists {len(chunks)} of the {chunk_count} chunks (cut short "
                                     "after the last chunk), so the chunks were walked")

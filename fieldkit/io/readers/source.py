@@ -26,6 +26,7 @@ __all__ = [
     "RawTopic",
     "RawSource",
     "TopicData",
+    "shown",
     "Backend",
     "normalize_msgtype",
     "describe_paths",
@@ -67,6 +68,16 @@ def no_gc() -> Iterator[None]:
         if was:
             gc.enable()
 
+
+
+def shown(text: str, limit: int = 200) -> str:
+    """``text`` (a topic, type or frame name from a recording) safe inside a one-line message.
+
+    Control characters (newlines, ANSI escapes) are written as Python escapes, so a name
+    cannot forge a line or move a terminal's cursor; overlong names are cut at ``limit``.
+    """
+    out = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text[:limit])
+    return out + ("…" if len(text) > limit else "")
 
 @dataclass(frozen=True)
 class Channel:
@@ -166,7 +177,7 @@ class RawSource:
         for chan in self.channels:
             if chan.topic == topic:
                 return chan
-        have = ", ".join(self.topics) or "none"
+        have = ", ".join(shown(t) for t in self.topics) or "none"
         raise RecordingError(f"{describe_paths(self.paths)} has no topic {topic!r} (it has: {have})")
 
     def read(self, topics: Iterable[str]) -> dict[str, RawTopic]:
