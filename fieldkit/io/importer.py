@@ -101,7 +101,35 @@ def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
     if dist:
         merged = dist[0] if len(dist) == 1 else dist[0].join(dist[1], how="outer")
         tables["disturbance"] = merged
-    return tables, sources
+    return {role: _finite(role, df, findings) for role, df in tables.items()}, sources
+
+
+#: a converted sample beyond this magnitude (m, m/s, rad, N, ...) is no measurement (1e308 overflows anyway)
+MAX_MAGNITUDE = 1e12
+
+
+def _finite(role: str, df: pd.DataFrame, findings: list[Finding]) -> pd.DataFrame:
+    """``df`` with NaN for every value that is NaN/Inf or beyond :data:`MAX_MAGNITUDE` after conversion.
+
+    Such values are never passed on as samples (the alignment treats NaN as missing), and the
+    role gets a ``nonfinite`` finding naming the columns, so a 1e308 that a frame conversion
+    turned into Inf, or a NaN thrust, cannot reach identification or a solver as data.
+    """
+    num = df.select_dtypes("number")
+    if num.empty:
+        return df
+    vals = num.to_numpy(float)
+    bad = ~(np.abs(vals) <= MAX_MAGNITUDE)
+    if not bad.any():
+        return df
+    rows = int(bad.any(axis=1).sum())
+    cols = [c for c, b in zip(num.columns, bad.any(axis=0)) if b]
+    findings.append(Finding("warning", "nonfinite", None,
+                            f"{role}: {rows} of {len(df)} samples hold NaN/Inf or values beyond {MAX_MAGNITUDE:g} "
+                            f"({', '.join(map(str, cols))}); those values are treated as missing"))
+    out = df.copy()
+    out[list(num.columns)] = np.where(bad, np.nan, vals)
+    return out
 
 
 def _spec_meta(s: Any) -> dict[str, Any]:
