@@ -349,19 +349,28 @@ def _json_column(values: list[Any]) -> np.ndarray:
     return out
 
 
+def _json_int(text: str) -> int | float:
+    """A JSON integer; one beyond int64 becomes a float (Inf when huge), never a 400-digit Python int."""
+    return int(text) if len(text) <= 18 else float(text)
+
+
 def _json_rows(raw: RawTopic) -> tuple[list[dict[str, Any]], np.ndarray, str]:
     """Flattened rows of the messages that parse as JSON, indices of those that do not, the first error."""
     rows: list[dict[str, Any]] = []
     bad, first = [], ""
     for i, p in enumerate(raw.payloads):
+        flat: dict[str, Any] = {}
         try:
-            obj = json.loads(bytes(p))
+            obj = json.loads(bytes(p), parse_int=_json_int)
+            _flatten_json(obj, "", flat) if isinstance(obj, dict) else flat.update({"data": obj})
         except (ValueError, UnicodeDecodeError) as err:
             bad.append(i)
             first = first or f"not valid JSON: {err}"
             continue
-        flat: dict[str, Any] = {}
-        _flatten_json(obj, "", flat) if isinstance(obj, dict) else flat.update({"data": obj})
+        except RecursionError:
+            bad.append(i)
+            first = first or "JSON nested too deep"
+            continue
         rows.append(flat)
     return rows, np.asarray(bad, np.int64), first
 

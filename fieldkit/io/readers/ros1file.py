@@ -67,12 +67,18 @@ def _map(path: Path) -> memoryview:
 
 
 def _record_starts(buf: memoryview, pos: int) -> list[int]:
-    """Offsets of the records from ``pos`` to the end of the file (EOFError if one is cut)."""
+    """Offsets of the records from ``pos`` to the end of the file (EOFError if one is cut).
+
+    A record with an empty header (no ``op``) ends the walk: zeros appended to a bag (a
+    pre-allocated or padded file) are not hundreds of millions of 8-byte records.
+    """
     starts, size, unpack = [], len(buf), _U32.unpack_from
     while pos < size:
         if pos + 4 > size:
             raise EOFError
         hl = unpack(buf, pos)[0]
+        if hl == 0:
+            break
         if pos + 8 + hl > size:
             raise EOFError
         end = pos + 8 + hl + unpack(buf, pos + 4 + hl)[0]
