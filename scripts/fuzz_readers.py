@@ -124,6 +124,44 @@ def mcap_bomb(path: Path, compression: str, inflated: int, declared: int | None 
     return path
 
 
+def json_mcap(path: Path, payload: bytes, n: int = 5) -> Path:
+    """A bare MCAP with one JSON channel whose ``n`` messages are ``payload``."""
+    from mcap.writer import Writer
+
+    with path.open("wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="fuzz")
+        cid = w.register_channel("/json", "json", w.register_schema("S", "jsonschema", b"{}"))
+        for i in range(n):
+            w.add_message(cid, log_time=10**9 + i * 10**8, data=payload, publish_time=0)
+        w.finish()
+    return path
+
+
+def empty_sequence_mcap(path: Path, count: int = 2**32 - 1) -> Path:
+    """A ROS1-profile MCAP whose messages hold a sequence of ``count`` empty messages (four bytes each)."""
+    from mcap.writer import Writer
+
+    with path.open("wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros1", library="fuzz")
+        sid = w.register_schema("pkg/L", "ros1msg", b"pkg/E[] items\n" + b"=" * 80 + b"\nMSG: pkg/E\n")
+        cid = w.register_channel("/empties", "ros1", sid)
+        for i in range(3):
+            w.add_message(cid, log_time=10**9 + i * 10**8, data=struct.pack("<I", count), publish_time=0)
+        w.finish()
+    return path
+
+
+def padded(path: Path, zeros: int) -> Path:
+    """``path`` with ``zeros`` zero bytes appended (written in 1 MiB blocks)."""
+    block = bytes(1 << 20)
+    with path.open("ab") as fh:
+        for i in range(0, zeros, len(block)):
+            fh.write(block[:min(len(block), zeros - i)])
+    return path
+
+
 def _ros1_record(fields: dict[str, bytes], data: bytes) -> bytes:
     head = b"".join(struct.pack("<I", len(k) + 1 + len(v)) + k.encode() + b"=" + v for k, v in fields.items())
     return struct.pack("<I", len(head)) + head + struct.pack("<I", len(data)) + data
@@ -359,6 +397,11 @@ def special_cases(work: Path) -> list[tuple[str, Callable[[], tuple[Path, Path |
         ("lz4-bomb", lambda: (mcap_bomb(work / "bomb.mcap", "lz4", big), None)),
         ("bz2-bomb", lambda: (ros1_bomb(work / "bomb.bag", "bz2", 1 << 28), None)),
         ("lz4-ros1-bomb", lambda: (ros1_bomb(work / "bomb.bag", "lz4", big), None)),
+        ("json-deep", lambda: (json_mcap(work / "deep.mcap", b"[" * 100_000 + b"]" * 100_000), None)),
+        ("json-400-digits", lambda: (json_mcap(work / "digits.mcap", b'{"x": ' + b"1" * 400 + b"}"), None)),
+        ("empty-sequence", lambda: (empty_sequence_mcap(work / "empty.mcap"), None)),
+        ("ros1-zero-padding", lambda: (padded(_seed_copy(work, _SEEDS[0]), 300 << 20), None)),
+        ("mcap-zero-padding", lambda: (padded(_seed_copy(work, _SEEDS[5]), 300 << 20), None)),
     ]
 
 

@@ -238,3 +238,39 @@ def test_nonfinite_and_absurd_samples_are_findings_not_data(tmp_path):
     details = [f.detail for f in rec.findings if f.kind == "nonfinite" and f.topic is None]
     assert any(d.startswith("state: 3 of 40 samples hold NaN/Inf or values beyond 1e+12") for d in details)
     assert any(d.startswith("thrust: 1 of 40 samples hold NaN/Inf") for d in details)
+
+
+def test_sequence_of_empty_messages_with_a_huge_count(tmp_path):
+    """2**32 - 1 empty ROS1 messages fit in four bytes: refused by type, not looped over for hours."""
+    path = fz.empty_sequence_mcap(tmp_path / "empty.mcap")
+    details = _findings(inspect_recording(path), "undecodable")
+    assert any("a sequence of empty messages (items[]) whose length cannot be checked; not decoded" in d
+               for d in details)
+
+
+@pytest.mark.parametrize(("payload", "kind", "detail"), [
+    (b"[" * 100_000 + b"]" * 100_000, "undecodable", "JSON nested too deep"),
+    (b'{"x": ' + b"1" * 400 + b"}", "nonfinite", "5 of 5 messages hold NaN/Inf (x)"),
+])
+def test_hostile_json_messages(tmp_path, payload, kind, detail):
+    details = _findings(inspect_recording(fz.json_mcap(tmp_path / "j.mcap", payload)), kind)
+    assert any(detail in d for d in details)
+
+
+def test_zero_padding_after_a_ros1_bag_costs_no_memory(tmp_path):
+    """64 MiB of zeros after a closed bag: the index is read as usual, the zeros are not walked as records."""
+    import tracemalloc
+
+    from bags import write_ros1
+
+    path = write_ros1(tmp_path / "p.bag", fz._streams(default_store("ros1")))
+    clean = inspect_recording(path)["findings"]
+    fz.padded(path, 64 << 20)
+    tracemalloc.start()
+    try:
+        report = inspect_recording(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert report["message_count"] == 80 and report["findings"] == clean
+    assert peak < 16 << 20  # bytes allocated: far below the 64 MiB of padding

@@ -221,6 +221,8 @@ def _array(g: _Group, dtype: str, n: np.ndarray | int) -> np.ndarray:
 def _elements(g: _Group, n: np.ndarray | int, read) -> np.ndarray:
     """Object array of tuples: ``read(sub)`` for each element index over the rows that have it."""
     counts = np.full(g.k, n) if isinstance(n, int) else n
+    if g.k and int(counts.max()) > g.m.shape[1]:  # every element takes a byte at least (empty ones: refused)
+        raise BulkMismatch(f"sequence of {int(counts.max())} elements in a payload of {g.m.shape[1]} bytes")
     values: list[list[Any]] = [[] for _ in range(g.k)]
     for j in range(int(counts.max()) if g.k else 0):
         active = counts > j
