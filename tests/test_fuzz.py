@@ -274,3 +274,17 @@ def test_zero_padding_after_a_ros1_bag_costs_no_memory(tmp_path):
         tracemalloc.stop()
     assert report["message_count"] == 80 and report["findings"] == clean
     assert peak < 16 << 20  # bytes allocated: far below the 64 MiB of padding
+
+
+def test_time_reversed_recording_is_an_error_finding(tmp_path):
+    from bags import float32_array, odometry, write_mcap
+
+    store, t0, dt, n = default_store("cdr"), 10**18, 10**8, 40
+    odom = [(t0 + i * dt, odometry(store, t0 + (n - i) * dt, 0.5 * i)) for i in range(n)]  # header clock backwards
+    thrust = [(t0 + i * dt + 3, float32_array(store, [1.0] * 4)) for i in range(n)]
+    path = write_mcap(tmp_path / "rev.mcap", [("/o", "nav_msgs/msg/Odometry", odom),
+                                              ("/t", "std_msgs/msg/Float32MultiArray", thrust)])
+    rec = open_recording(path, {"odom": "/o", "thrust": "/t"})
+    reversed_ = [f for f in rec.findings if f.kind == "time-reversed"]
+    assert [(f.severity, f.topic) for f in reversed_] == [("error", "/o")]
+    assert reversed_[0].detail.startswith("39 of 39 header stamps go backwards in log-time order")

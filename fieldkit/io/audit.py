@@ -178,7 +178,12 @@ def audit_topic(topic: str, msgtype: str, log_ns: np.ndarray, header_ns: np.ndar
 
     d_raw = np.diff(stamps)
     non_mono = int((d_raw < 0).sum())
-    if non_mono:
+    if non_mono and n > 2 and non_mono > (n - 1) // 2:
+        findings.append(Finding("error", "time-reversed", topic,
+                                f"{non_mono} of {n - 1} {source} stamps go backwards in log-time order: the "
+                                f"{source} clock runs backwards against the recorder's, so its tables and any "
+                                f"identification from them run in reverse (check the clock, or map time = \"log\")"))
+    elif non_mono:
         findings.append(Finding("warning", "non-monotonic", topic,
                                 f"{non_mono} {source} stamps go backwards in log-time order"))
     ordered = np.sort(stamps)

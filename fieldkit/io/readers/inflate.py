@@ -11,6 +11,8 @@ into a ``corrupt_chunk`` finding.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 __all__ = ["InflateError", "MAX_RATIO", "SLACK", "MAX_MESSAGE", "inflate", "declared_ok", "budget"]
 
 #: the most a chunk's declared size may exceed its compressed size (real ROS data compresses far less)
@@ -107,7 +109,7 @@ def _inflate(codec: str, data: bytes | memoryview, cap: int) -> bytes:
     raise InflateError(f"unsupported compression {codec!r}")
 
 
-def _drain(read, cap: int) -> bytes:
+def _drain(read: Callable[[int], bytes], cap: int) -> bytes:
     parts, got = [], 0
     while got < cap:
         piece = read(cap - got)
