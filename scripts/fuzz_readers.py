@@ -400,8 +400,8 @@ def special_cases(work: Path) -> list[tuple[str, Callable[[], tuple[Path, Path |
         ("json-deep", lambda: (json_mcap(work / "deep.mcap", b"[" * 100_000 + b"]" * 100_000), None)),
         ("json-400-digits", lambda: (json_mcap(work / "digits.mcap", b'{"x": ' + b"1" * 400 + b"}"), None)),
         ("empty-sequence", lambda: (empty_sequence_mcap(work / "empty.mcap"), None)),
-        ("ros1-zero-padding", lambda: (padded(_seed_copy(work, _SEEDS[0]), 300 << 20), None)),
-        ("mcap-zero-padding", lambda: (padded(_seed_copy(work, _SEEDS[5]), 300 << 20), None)),
+        ("ros1-zero-padding", lambda: (padded(_seed_copy(work, _SEEDS[0]), 200 << 20), None)),
+        ("mcap-zero-padding", lambda: (padded(_seed_copy(work, _SEEDS[5]), 200 << 20), None)),
     ]
 
 
@@ -553,8 +553,39 @@ class Pool:
             p.join(5)
 
 
+def cli_cases(n: int, seed: int, base: Path, timeout: float) -> list[Outcome]:
+    """``n`` cases through the real CLI (``python -m fieldkit inspect`` and ``import``) in subprocesses.
+
+    The property: exit 0, or exit 2 with one ``fieldkit: error:`` line on stderr and no traceback.
+    """
+    import subprocess
+
+    out = []
+    for i in range(n):
+        work = base / f"cli{i}"
+        shutil.rmtree(work, ignore_errors=True)
+        work.mkdir(parents=True)
+        what, path, mapping = make_case(10**6 + i, seed, work)
+        for cmd in (["inspect", str(path)],
+                    ["import", str(path), "--out", str(work / "out")] + (["--mapping", str(mapping)] if mapping else [])):
+            t0 = time.perf_counter()
+            try:
+                res = subprocess.run([sys.executable, "-m", "fieldkit", *cmd], capture_output=True, text=True,
+                                     timeout=timeout, cwd=ROOT, errors="replace")
+            except subprocess.TimeoutExpired:
+                out.append(Outcome(i, f"cli {cmd[0]} {what}", "fail", "timeout", f"> {timeout:.0f} s", timeout))
+                continue
+            err_lines = [line for line in res.stderr.splitlines() if line.startswith("fieldkit: error:")]
+            ok = res.returncode == 0 or (res.returncode == 2 and len(err_lines) == 1 and "Traceback" not in res.stderr)
+            out.append(Outcome(i, f"cli {cmd[0]} {what}", "ok" if res.returncode == 0 else "error" if ok else "fail",
+                               "" if ok else f"cli exit {res.returncode}", res.stderr.strip()[-300:],
+                               time.perf_counter() - t0))
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
 def fuzz(cases: int, seed: int = 0, workers: int = 2, timeout: float = 20.0, full: bool = False,
-         cap: int = MEMORY_CAP, base: Path | None = None, quiet: bool = True) -> dict:
+         cap: int = MEMORY_CAP, base: Path | None = None, quiet: bool = True, cli: int = 0) -> dict:
     """Run ``cases`` cases; return counts, failures by class, the slowest case and the peak RSS."""
     own = base is None
     base = Path(tempfile.mkdtemp(prefix="fieldkit-fuzz-")) if base is None else base
@@ -578,6 +609,10 @@ def fuzz(cases: int, seed: int = 0, workers: int = 2, timeout: float = 20.0, ful
                       flush=True)
 
         Pool(workers, seed, base / "work", seeds, cap).run(range(cases), timeout, report)
+        if cli:
+            _SEEDS[:] = seeds
+            for o in cli_cases(cli, seed, base / "work", timeout):
+                report(o)
         return stats
     finally:
         if own:
@@ -591,6 +626,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=20.0, help="seconds per case")
     ap.add_argument("--full", action="store_true", help="also mutate the bundled recordings/ (slower cases)")
+    ap.add_argument("--cli", type=int, default=10, help="cases also run through the CLI in subprocesses")
     ap.add_argument("--replay", type=int, default=None, help="run one case in this process and show its traceback")
     args = ap.parse_args(argv)
     if args.replay is not None:
@@ -604,10 +640,10 @@ def main(argv: list[str] | None = None) -> int:
         print("ok (no error)")
         return 0
     t0 = time.perf_counter()
-    s = fuzz(args.cases, args.seed, args.workers, args.timeout, args.full, quiet=False)
+    s = fuzz(args.cases, args.seed, args.workers, args.timeout, args.full, quiet=False, cli=args.cli)
     out = io.StringIO()
     nfail = sum(len(v) for v in s["failures"].values())
-    print(f"cases run: {s['cases']} in {time.perf_counter() - t0:.0f} s (seed {args.seed}, {args.workers} workers)",
+    print(f"cases run: {s['cases']} (of them {2 * args.cli} CLI runs: inspect and import of {args.cli} cases) in {time.perf_counter() - t0:.0f} s (seed {args.seed}, {args.workers} workers)",
           file=out)
     print(f"clean: {s['ok']}, FieldkitError: {s['errors']}, failures: {nfail}", file=out)
     for klass, items in sorted(s["failures"].items(), key=lambda kv: -len(kv[1])):

@@ -30,9 +30,9 @@ from fieldkit.io.readers.typestores import default_store  # noqa: E402
 
 
 def test_fuzz_budget(tmp_path):
-    """2 000 seeded cases: no traceback, no hang, peak worker memory under 1 GB."""
-    stats = fz.fuzz(2000, seed=12, workers=2, timeout=30.0, base=tmp_path)
-    assert stats["cases"] == 2000
+    """2 000 seeded cases (3 more through the CLI): no traceback, no hang, peak worker memory under 1 GB."""
+    stats = fz.fuzz(2000, seed=12, workers=2, timeout=30.0, base=tmp_path, cli=3)
+    assert stats["cases"] == 2006  # each CLI case runs inspect and import
     assert stats["failures"] == {}, {k: v[:3] for k, v in stats["failures"].items()}
     assert stats["errors"] > 100 and stats["ok"] > 100  # the mutations both break files and leave some readable
     assert stats["peak_rss_mb"] < 1024
