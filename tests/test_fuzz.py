@@ -114,6 +114,15 @@ def test_sqlite_topic_cells_of_the_wrong_type_are_reported(sqlite_bag):
                "text); its messages are skipped" in f.detail for f in src.findings)
 
 
+def test_sqlite_text_that_is_not_utf8_is_read(sqlite_bag):
+    """A damaged definition text (invalid UTF-8, a newline) neither fails the file nor breaks the message line."""
+    db = next(sqlite_bag.glob("*.db3"))
+    with sqlite3.connect(db) as con:
+        con.execute("UPDATE message_definitions SET encoded_message_definition = CAST(X'ff0a41' AS TEXT)")
+    src = open_raw(sqlite_bag)
+    assert {c.topic: c.count for c in src.channels} == {"/thrusters": 40, "/vessel/odom": 40}
+
+
 @pytest.mark.parametrize("value", ["7", "'file.db3'", "[1, 2]"])
 def test_metadata_file_list_of_the_wrong_type(sqlite_bag, value):
     meta = sqlite_bag / "metadata.yaml"

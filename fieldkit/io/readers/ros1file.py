@@ -223,7 +223,7 @@ def _recount(buf: memoryview, chunks: list[Chunk], name: str) -> list[Finding]:
             table = chunk_messages(decompress_chunk(buf, ch))
         except (BagError, KeyError, struct.error) as err:
             findings.append(Finding("warning", "corrupt_chunk", None, f"{name}: chunk at byte {ch.pos}: its index "
-                                    f"disagrees with its chunk info and its records cannot be walked ({err})"))
+                                    f"disagrees with its chunk info and its records cannot be walked ({' '.join(str(err).split())})"))
             continue
         info = sum(int(n) for n in ch.counts.values())
         ch.table = table

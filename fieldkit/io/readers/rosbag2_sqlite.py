@@ -62,6 +62,16 @@ class DbFile:
     _keep: Any = field(default=None, repr=False)
 
 
+def _text(raw: bytes) -> str:
+    return raw.decode("utf-8", "replace")
+
+
+def _one_line(err: Exception) -> str:
+    """An sqlite error on one line (its text can quote a damaged cell), at most 200 characters."""
+    text = " ".join(str(err).split())
+    return text[:200] + ("…" if len(text) > 200 else "")
+
+
 def _connect(path: Path, shown: Path, wal: bool = False) -> sqlite3.Connection:
     """Read-only connection; ``immutable`` unless ``wal`` (a private copy whose write-ahead log must be read)."""
     with path.open("rb") as fh:
@@ -69,10 +79,11 @@ def _connect(path: Path, shown: Path, wal: bool = False) -> sqlite3.Connection:
             raise RecordingError(f"{shown} is not an sqlite3 database (no sqlite magic bytes); {EXPECTED}")
     try:
         con = sqlite3.connect(f"file:{path}" if wal else f"file:{path}?mode=ro&immutable=1", uri=True)
+        con.text_factory = _text  # damaged text cells become replacement characters, not a failed query
         con.execute("SELECT count(*) FROM sqlite_master").fetchone()
         return con
     except sqlite3.DatabaseError as err:  # the file starts with the sqlite magic
-        raise RecordingError(f"{shown}: damaged sqlite3 database: sqlite cannot read its schema on page 1 ({err}); "
+        raise RecordingError(f"{shown}: damaged sqlite3 database: sqlite cannot read its schema on page 1 ({_one_line(err)}); "
                              "no message can be recovered") from None
 
 
@@ -214,7 +225,7 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
             topics = con.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
         except sqlite3.DatabaseError as err:
             raise RecordingError(f"{path}: damaged rosbag2 sqlite3 database: its schema or topics table cannot be "
-                                 f"read ({err}{'; ' + cut if cut else ''}); no message can be recovered") from None
+                                 f"read ({_one_line(err)}{'; ' + cut if cut else ''}); no message can be recovered") from None
         damage = ""
         if not cut:
             try:
@@ -317,7 +328,7 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, TopicData]:
         if db.salvage:
             rows = _typed_rows(_salvage_read(con, db, ids, marks, findings), ids, db.path.name, findings)
     except sqlite3.DatabaseError as err:
-        raise RecordingError(f"{db.path}: damaged rosbag2 sqlite3 database ({err})") from None
+        raise RecordingError(f"{db.path}: damaged rosbag2 sqlite3 database ({_one_line(err)})") from None
     finally:
         con.close()
     acc: dict[str, tuple[list[int], list[bytes]]] = {t: ([], []) for t in ids.values()}
