@@ -297,3 +297,19 @@ def test_time_reversed_recording_is_an_error_finding(tmp_path):
     reversed_ = [f for f in rec.findings if f.kind == "time-reversed"]
     assert [(f.severity, f.topic) for f in reversed_] == [("error", "/o")]
     assert reversed_[0].detail.startswith("39 of 39 header stamps go backwards in log-time order")
+
+
+@pytest.mark.parametrize("offset", [2**63, 2**64 - 1])
+def test_mcap_summary_offsets_beyond_the_file(tmp_path, offset):
+    """A footer pointing 2**63 bytes in: the data section is read instead, with a finding."""
+    import struct
+
+    from bags import write_mcap
+
+    path = write_mcap(tmp_path / "o.mcap", fz._streams(default_store("cdr")), compression="")
+    data = bytearray(path.read_bytes())
+    struct.pack_into("<Q", data, len(data) - 8 - 20, offset)  # the footer's summary_start
+    path.write_bytes(bytes(data))
+    report = inspect_recording(path)
+    assert {t["name"]: t["count"] for t in report["topics"]} == {"/thrusters": 40, "/vessel/odom": 40}
+    assert _findings(report, "corrupt_record")
