@@ -88,7 +88,7 @@ def _inflate(codec: str, data: bytes | memoryview, cap: int) -> bytes:
         while got < cap and not dec.eof:
             piece = dec.decompress(buf, max_length=cap - got)
             buf = b""
-            if not piece and dec.needs_input:
+            if not piece:
                 break
             parts.append(piece)
             got += len(piece)
@@ -101,7 +101,7 @@ def _inflate(codec: str, data: bytes | memoryview, cap: int) -> bytes:
         while got < cap and not bdec.eof:
             piece = bdec.decompress(buf, max_length=cap - got)
             buf = b""
-            if not piece and bdec.needs_input:
+            if not piece:
                 break
             parts.append(piece)
             got += len(piece)
