@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from fieldkit.io.decode.bulk import BulkMismatch, bulk_supported, decode_bulk
+from fieldkit.io.decode.emptyseq import empty_sequence
 from fieldkit.io.decode.generic import flatten_messages, merge_parts, stack_arrays
 from fieldkit.io.findings import Finding
 from fieldkit.io.readers.payloads import Payloads, payload_lengths
@@ -99,54 +100,6 @@ def _why(err: Exception) -> str:
     return " ".join(str(err).split()) or type(err).__name__
 
 
-_PLACEHOLDER = "structure_needs_at_least_one_member"
-
-
-def _zero_size(store: Any, msgtype: str, seen: frozenset[str] = frozenset()) -> bool:
-    """Whether a ROS1 ``msgtype`` message serializes to no bytes at all (an empty message, say)."""
-    from rosbags.interfaces import Nodetype
-
-    if msgtype in seen or msgtype not in store.fielddefs:
-        return False
-    for name, desc in store.fielddefs[msgtype][1]:
-        node = desc[0]
-        if name == _PLACEHOLDER:  # rosbags' stand-in member of an empty message: no bytes in ROS1
-            continue
-        if node == Nodetype.NAME and _zero_size(store, desc[1], seen | {msgtype}):
-            continue
-        if node == Nodetype.ARRAY and (desc[1][1] == 0 or desc[1][0][0] == Nodetype.NAME
-                                       and _zero_size(store, desc[1][0][1], seen | {msgtype})):
-            continue
-        return False
-    return True
-
-
-def _empty_sequence(store: Any, msgtype: str, seen: frozenset[str] = frozenset()) -> str:
-    """The field path of a sequence of zero-size messages in ``msgtype`` ("" if none).
-
-    Its length field is the only bound on the loop that deserializes it: 2**32 - 1 empty
-    elements fit in four bytes, and would keep a reader busy for hours.
-    """
-    from rosbags.interfaces import Nodetype
-
-    if msgtype in seen or msgtype not in store.fielddefs:
-        return ""
-    for name, desc in store.fielddefs[msgtype][1]:
-        node = desc[0]
-        if node == Nodetype.NAME:
-            sub = _empty_sequence(store, desc[1], seen | {msgtype})
-            if sub:
-                return f"{name}.{sub}"
-        elif node in (Nodetype.SEQUENCE, Nodetype.ARRAY) and desc[1][0][0] == Nodetype.NAME:
-            elem = desc[1][0][1]
-            if node == Nodetype.SEQUENCE and _zero_size(store, elem, seen | {msgtype}):
-                return f"{name}[]"
-            sub = _empty_sequence(store, elem, seen | {msgtype})
-            if sub:
-                return f"{name}[].{sub}"
-    return ""
-
-
 def _choose_store(raw: RawTopic) -> Any:
     """The candidate typestore that deserializes most of a few probe messages (first, last, a few between).
 
@@ -159,7 +112,7 @@ def _choose_store(raw: RawTopic) -> Any:
         why = "no usable definition in the recording" if ch.msgdef.strip() else "no definition in the recording"
         raise DecodeError(f"topic {ch.topic!r}: cannot decode {ch.msgtype} ({why}, and rosbags does not bundle it)")
     unsafe = [(store, label, path) for store, label in stores
-              if ch.encoding == "ros1" and (path := _empty_sequence(store, ch.msgtype))]
+              if ch.encoding == "ros1" and (path := empty_sequence(store, ch.msgtype))]
     if len(unsafe) == len(stores):
         raise DecodeError(f"topic {ch.topic!r}: {ch.msgtype} has a sequence of empty messages ({unsafe[0][2]}): its "
                           "length cannot be checked against the message size, so it is not decoded")
