@@ -313,3 +313,21 @@ def test_mcap_summary_offsets_beyond_the_file(tmp_path, offset):
     report = inspect_recording(path)
     assert {t["name"]: t["count"] for t in report["topics"]} == {"/thrusters": 40, "/vessel/odom": 40}
     assert _findings(report, "corrupt_record")
+
+
+@pytest.mark.parametrize("offset", [2**63, 2**64 - 1, 0])
+def test_ros1_chunk_offsets_beyond_the_file(tmp_path, offset):
+    """A chunk info pointing 2**63 bytes in (or to byte 0): the index is distrusted and the chunks walked."""
+    import struct
+
+    from bags import write_ros1
+
+    path = write_ros1(tmp_path / "o.bag", fz._streams(default_store("ros1")))
+    data = bytearray(path.read_bytes())
+    at = data.rfind(b"\x12\x00\x00\x00chunk_pos=") + 14
+    struct.pack_into("<Q", data, at, offset)
+    path.write_bytes(bytes(data))
+    report = inspect_recording(path)
+    assert {t["name"]: t["count"] for t in report["topics"]} == {"/thrusters": 40, "/vessel/odom": 40}
+    assert any(f"a chunk info points to byte {offset}, past the end of the file" in d
+               for d in _findings(report, "corrupt_record"))

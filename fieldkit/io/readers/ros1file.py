@@ -125,6 +125,8 @@ def _read_index(buf: memoryview, index_pos: int) -> tuple[dict[int, Conn], list[
             cpos = struct.unpack_from("<Q", header["chunk_pos"])[0]
             chunks.append(Chunk(cpos, "", 0, 0, 0, counts, time_field(header["start_time"]),
                                 time_field(header["end_time"])))
+    if (bad := next((ch.pos for ch in chunks if not 0 < ch.pos < len(buf)), None)) is not None:  # e.g. >= 2**63
+        raise BagError(f"a chunk info points to byte {bad}, past the end of the file ({len(buf)} bytes)")
     if not _chunk_layouts_fast(buf, chunks):
         for ch in chunks:
             _chunk_layout(buf, ch)
