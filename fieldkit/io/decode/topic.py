@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from fieldkit.io.decode.bulk import BulkMismatch, bulk_supported, decode_bulk
+from fieldkit.io.decode.emptyseq import empty_sequence
 from fieldkit.io.decode.generic import flatten_messages, merge_parts, stack_arrays
 from fieldkit.io.findings import Finding
 from fieldkit.io.readers.payloads import Payloads, payload_lengths
@@ -110,11 +111,19 @@ def _choose_store(raw: RawTopic) -> Any:
     if not stores:
         why = "no usable definition in the recording" if ch.msgdef.strip() else "no definition in the recording"
         raise DecodeError(f"topic {ch.topic!r}: cannot decode {ch.msgtype} ({why}, and rosbags does not bundle it)")
+    unsafe = [(store, label, path) for store, label in stores
+              if ch.encoding == "ros1" and (path := empty_sequence(store, ch.msgtype))]
+    if len(unsafe) == len(stores):
+        raise DecodeError(f"topic {ch.topic!r}: {ch.msgtype} has a sequence of empty messages ({unsafe[0][2]}): its "
+                          "length cannot be checked against the message size, so it is not decoded")
+    stores = [(store, label) for store, label in stores if not any(store is u[0] for u in unsafe)]
     n = len(raw.payloads)
     if not n:
         return stores[0][0]
     probe = sorted({0, n - 1, *np.linspace(0, n - 1, _PROBES).astype(int).tolist()})
-    errors, best, best_ok = [], None, 0
+    errors = [f"{label}: a sequence of empty messages ({path}) whose length cannot be checked; not decoded"
+              for _store, label, path in unsafe]
+    best, best_ok = None, 0
     for store, label in stores:
         des = _deserializer(store, ch.encoding)
         ok, first = 0, ""
@@ -349,19 +358,28 @@ def _json_column(values: list[Any]) -> np.ndarray:
     return out
 
 
+def _json_int(text: str) -> int | float:
+    """A JSON integer; one beyond int64 becomes a float (Inf when huge), never a 400-digit Python int."""
+    return int(text) if len(text) <= 18 else float(text)
+
+
 def _json_rows(raw: RawTopic) -> tuple[list[dict[str, Any]], np.ndarray, str]:
     """Flattened rows of the messages that parse as JSON, indices of those that do not, the first error."""
     rows: list[dict[str, Any]] = []
     bad, first = [], ""
     for i, p in enumerate(raw.payloads):
+        flat: dict[str, Any] = {}
         try:
-            obj = json.loads(bytes(p))
+            obj = json.loads(bytes(p), parse_int=_json_int)
+            _flatten_json(obj, "", flat) if isinstance(obj, dict) else flat.update({"data": obj})
         except (ValueError, UnicodeDecodeError) as err:
             bad.append(i)
             first = first or f"not valid JSON: {err}"
             continue
-        flat: dict[str, Any] = {}
-        _flatten_json(obj, "", flat) if isinstance(obj, dict) else flat.update({"data": obj})
+        except RecursionError:
+            bad.append(i)
+            first = first or "JSON nested too deep"
+            continue
         rows.append(flat)
     return rows, np.asarray(bad, np.int64), first
 
