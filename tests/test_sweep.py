@@ -210,14 +210,16 @@ def test_dask_reruns_the_work_of_a_killed_worker_within_the_same_sweep(tmp_path,
     spec = SweepSpec(scales="0.7:2.5:6", seeds=1, controllers="mpc,mpc-cbf", duration_s=10.0)
     out = tmp_path / "dask-killed"
     killed = []
+    worker_pids = dask_cluster._client.run(os.getpid)  # {worker address: pid}
+    assert len(worker_pids) == 2
 
     def kill_one_worker_after_the_first_result():
         deadline = time.monotonic() + 120
         while not list((out / "tasks").glob("*.parquet")) and time.monotonic() < deadline:
             time.sleep(0.02)
-        workers = [p for p in psutil.Process().children(recursive=True) if "spawn_main" in " ".join(p.cmdline())]
+        workers = sorted(worker_pids.values())  # asked of the cluster: process titles differ with setproctitle
         if workers:
-            workers[0].kill()
+            psutil.Process(workers[0]).kill()
             killed.append(len(list((out / "tasks").glob("*.parquet"))))
 
     killer = threading.Thread(target=kill_one_worker_after_the_first_result)
