@@ -11,8 +11,9 @@ from log times, and empty topics. Every problem becomes a
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -283,7 +284,7 @@ BULKY_TYPES: frozenset[str] = frozenset({
 _DECODE_LIMIT = 200_000  # messages; longer generic topics are audited on log times only
 
 
-def inspect_recording(paths, limits: AuditLimits = AuditLimits()) -> dict:
+def inspect_recording(paths: str | Path | Sequence[str | Path], limits: AuditLimits = AuditLimits()) -> dict[str, Any]:
     """Summary and audit of every topic of a recording (the ``fieldkit inspect`` JSON).
 
     Topics of :data:`BULKY_TYPES` are not read (counts and mean rates come

@@ -230,8 +230,10 @@ def source_name(rec: Recording) -> str:
     return str(paths[0]) if paths else str(rec.meta.get("source", "recording"))
 
 
-def _summarise(rec, tab, per_member, members, names, logged_name, tau, pfile, ensemble, seed, t_start_s, source,
-               info) -> ReplayResult:
+def _summarise(rec: Recording, tab: pd.DataFrame, per_member: list[dict[str, Recording]], members: list[Member],
+               names: tuple[str, ...], logged_name: str, tau: pd.DataFrame, pfile: ParameterFile,
+               ensemble: int | None, seed: int, t_start_s: float, source: str | None,
+               info: dict[str, Any]) -> ReplayResult:
     nominal = per_member[0]
     logged_state = tab[list(STATE_COLUMNS)]
     runs = {"logged": rec, "closure": nominal[logged_name], **{name: nominal[name] for name in names}}

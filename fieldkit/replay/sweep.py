@@ -372,9 +372,9 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
             raise ExecutorError(f"{err}; the {done} finished run(s) are stored in {out_dir / 'tasks'}: run the "
                                 "same sweep again to resume") from None
     final = read_rows(spec, out_dir)
-    missing = [t.task_id for t, row in zip(tasks, final) if row is None]
-    if missing:
-        raise SimulationError(f"{len(missing)} task(s) of the sweep have no stored result (first: {missing[0]})")
+    unstored = [t.task_id for t, row in zip(tasks, final) if row is None]
+    if unstored:
+        raise SimulationError(f"{len(unstored)} task(s) of the sweep have no stored result (first: {unstored[0]})")
     rows = [row for row in final if row is not None]
     summary = {"rows": rows, "summary": summarize(rows), "scales": list(spec.scales), "seeds": list(spec.seeds),
                "controllers": list(spec.controllers), "duration_s": spec.duration_s, "scenario": spec.scenario,

@@ -12,10 +12,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.report.model import Figure, Number, Report, ReportBuilder, Section, Table
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["build_report", "render_report", "write_report", "LoadedResult", "ReportFiles", "Report", "Section",
            "Table", "Figure", "Number", "ReportBuilder"]
@@ -130,7 +133,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
     return LoadedResult(kind, b.build(), runs, disturbance)
 
 
-def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window: float):
+def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window: float
+                   ) -> tuple[list[Section], dict[str, Any], pd.DataFrame | None]:
     """A demo folder: its import, identification and replay, one after the other."""
     from fieldkit.report import recording_report as rr_
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, TypeAlias
 
 import numpy as np
 
@@ -26,6 +26,9 @@ from fieldkit.constants import GRAVITY
 from fieldkit.errors import ConfigError
 
 __all__ = ["WaveSettings", "WindSettings", "CurrentSettings", "DisturbanceProcess", "wind_force", "GRAVITY"]
+
+#: One value (a single run, floats) or one value per run (batch mode, numpy arrays).
+FloatOrArray: TypeAlias = float | np.ndarray
 
 
 @dataclass(frozen=True)
@@ -100,7 +103,8 @@ _SCALAR = _Ops(math.cos, math.sin, math.atan2, math.hypot, abs, math.copysign,
 _ARRAY = _Ops(np.cos, np.sin, np.arctan2, np.hypot, np.abs, np.copysign, np.clip, np.where)
 
 
-def wind_force(settings: WindSettings, psi, u, v, ops: _Ops = _SCALAR):
+def wind_force(settings: WindSettings, psi: FloatOrArray, u: FloatOrArray, v: FloatOrArray,
+               ops: _Ops = _SCALAR) -> tuple[FloatOrArray, FloatOrArray, FloatOrArray]:
     """Body-frame wind force and moment ``(X, Y, N)`` at heading ψ and body velocity (u, v).
 
     The relative wind angle γ = −atan2(v_rw, u_rw) is 0 for a head wind
@@ -139,31 +143,38 @@ class DisturbanceProcess:
     def __init__(self, waves: WaveSettings | None, wind: WindSettings | None,
                  current: CurrentSettings | None, scale: float | Sequence[float] = 1.0,
                  seed: int | Sequence[int] = 0) -> None:
-        self.batch = not isinstance(seed, (int, np.integer))
-        seeds = [int(s) for s in seed] if self.batch else [int(seed)]
+        if isinstance(seed, (int, np.integer)):
+            self.batch = False
+            seeds = [int(seed)]
+        else:
+            self.batch = True
+            seeds = [int(s) for s in seed]
+        scale_value: FloatOrArray
         if isinstance(scale, (int, float, np.integer, np.floating)):
             if not math.isfinite(scale) or scale < 0:
                 raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
-            scale = float(scale)
-            self._active = scale > 0
+            scale_value = float(scale)
+            self._active = scale_value > 0
         else:  # one scale per run (batch mode)
-            scale = np.asarray(scale, dtype=float)
-            if not self.batch or scale.shape != (len(seeds),):
-                raise ConfigError(f"one disturbance scale per run needs one seed per run; got {scale.size} scales "
+            scales = np.asarray(scale, dtype=float)
+            if not self.batch or scales.shape != (len(seeds),):
+                raise ConfigError(f"one disturbance scale per run needs one seed per run; got {scales.size} scales "
                                   f"for {len(seeds)} seed(s)")
-            if not np.all(np.isfinite(scale)) or np.any(scale < 0):
-                raise ConfigError(f"disturbance scales must be finite numbers >= 0, got {scale.tolist()}")
-            self._active = bool(np.any(scale > 0))  # runs at scale 0 compute exact zeros
-        self.waves, self.wind, self.current, self.scale = waves, wind, current, scale
+            if not np.all(np.isfinite(scales)) or np.any(scales < 0):
+                raise ConfigError(f"disturbance scales must be finite numbers >= 0, got {scales.tolist()}")
+            self._active = bool(np.any(scales > 0))  # runs at scale 0 compute exact zeros
+            scale_value = scales
+        self.waves, self.wind, self.current = waves, wind, current
+        self.scale: FloatOrArray = scale_value
         self._rngs = [np.random.default_rng(s) for s in seeds]
         self._ops = _ARRAY if self.batch else _SCALAR
-        zero = np.zeros(len(seeds)) if self.batch else 0.0
+        zero: FloatOrArray = np.zeros(len(seeds)) if self.batch else 0.0
         self._zero = zero
         # wave filter states [x, xdot] for force and yaw, drifts, current speed
-        self._wf = [zero, zero]
-        self._wn = [zero, zero]
-        self._drift = [zero, zero]
-        self._vc = zero + (self.scale * current.mean if current else 0.0)
+        self._wf: list[FloatOrArray] = [zero, zero]
+        self._wn: list[FloatOrArray] = [zero, zero]
+        self._drift: list[FloatOrArray] = [zero, zero]
+        self._vc: FloatOrArray = zero + (self.scale * current.mean if current else 0.0)
         self._noise = np.empty((0, 5))
         self._k = 0
 
@@ -177,17 +188,18 @@ class DisturbanceProcess:
         self._k += 1
         return row
 
-    def wave_force_magnitude(self):
+    def wave_force_magnitude(self) -> tuple[FloatOrArray, FloatOrArray]:
         """Current wave force F and moment N (before projection on the body axes)."""
         return self._wf[1] + self._drift[0], self._wn[1] + self._drift[1]
 
-    def current_inertial(self):
+    def current_inertial(self) -> tuple[FloatOrArray, FloatOrArray]:
         """Current velocity in the inertial frame (x, y)."""
         if not self.current:
             return self._zero, self._zero
         return self._vc * math.cos(self.current.direction), self._vc * math.sin(self.current.direction)
 
-    def step(self, dt: float, psi, u, v):
+    def step(self, dt: float, psi: FloatOrArray, u: FloatOrArray, v: FloatOrArray
+             ) -> tuple[tuple[FloatOrArray, FloatOrArray, FloatOrArray], tuple[FloatOrArray, FloatOrArray, FloatOrArray]]:
         s, ops, zero = self.scale, self._ops, self._zero
         X = Y = N = zero
         nu_c = (zero, zero, zero)
@@ -212,7 +224,7 @@ class DisturbanceProcess:
         self._advance(dt, psi, u, v)
         return nu_c, tau
 
-    def _advance(self, dt: float, psi, u, v) -> None:
+    def _advance(self, dt: float, psi: FloatOrArray, u: FloatOrArray, v: FloatOrArray) -> None:
         s, ops = self.scale, self._ops
         xi = self._draw()
         sq = math.sqrt(dt)

@@ -8,9 +8,10 @@ inertial velocity ``[xdot, ydot]`` of the reference point (used for feed-forward
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fieldkit.errors import ConfigError
 from fieldkit.model.frames import wrap_angle
@@ -22,9 +23,9 @@ __all__ = ["Reference", "SineReference", "WaypointReference", "TableReference"]
 class Reference(Protocol):
     name: str
 
-    def state(self, t) -> np.ndarray: ...
+    def state(self, t: ArrayLike) -> np.ndarray: ...
 
-    def velocity(self, t) -> np.ndarray: ...
+    def velocity(self, t: ArrayLike) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -46,11 +47,11 @@ class SineReference:
         if self.heading not in ("paper", "tangent"):
             raise ConfigError(f"sine reference heading must be 'paper' or 'tangent', got {self.heading!r}")
 
-    def velocity(self, t) -> np.ndarray:
+    def velocity(self, t: ArrayLike) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
         return np.stack([np.full_like(t, self.speed), self.amplitude * self.omega * np.cos(self.omega * t)], axis=1)
 
-    def state(self, t) -> np.ndarray:
+    def state(self, t: ArrayLike) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
         out = np.zeros((t.size, 6))
         out[:, 0] = self.speed * t
@@ -63,7 +64,7 @@ class SineReference:
             out[:, 5] = self.speed * ydd / (vel[:, 0] ** 2 + vel[:, 1] ** 2)
         return out
 
-    def path_residual(self, ca, x, y):
+    def path_residual(self, ca: Any, x: Any, y: Any) -> Any:
         """h(x, y) = y - A sin(omega x / speed): zero on the path (casadi or numpy ``ca``)."""
         return y - self.amplitude * ca.sin(self.omega / self.speed * x)
 
@@ -85,14 +86,14 @@ class WaypointReference:
         if np.any(np.hypot(*np.diff(wp, axis=0).T) == 0):
             raise ConfigError("consecutive waypoints must differ")
 
-    def _legs(self):
+    def _legs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         wp = np.asarray(self.waypoints, float)
         seg = np.diff(wp, axis=0)
         length = np.hypot(seg[:, 0], seg[:, 1])
         t_knots = np.concatenate([[0.0], np.cumsum(length) / self.speed])
         return wp, seg, length, t_knots
 
-    def velocity(self, t) -> np.ndarray:
+    def velocity(self, t: ArrayLike) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
         wp, seg, length, t_knots = self._legs()
         leg = np.clip(np.searchsorted(t_knots, t, side="right") - 1, 0, len(seg) - 1)
@@ -100,7 +101,7 @@ class WaypointReference:
         vel[t >= t_knots[-1]] = 0.0
         return vel
 
-    def state(self, t) -> np.ndarray:
+    def state(self, t: ArrayLike) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
         wp, seg, length, t_knots = self._legs()
         tc = np.clip(t, 0.0, t_knots[-1])
@@ -134,7 +135,7 @@ class TableReference:
         object.__setattr__(self, "_arrays", (ts, cols, slopes))
 
     @classmethod
-    def from_arrays(cls, t_s, states, name: str = "table") -> TableReference:
+    def from_arrays(cls, t_s: ArrayLike, states: ArrayLike, name: str = "table") -> TableReference:
         t_s = np.asarray(t_s, float)
         states = np.asarray(states, float)
         if states.ndim != 2 or states.shape != (t_s.size, 6) or t_s.size < 2:
@@ -143,7 +144,7 @@ class TableReference:
             raise ConfigError("reference sample times must increase strictly")
         return cls(tuple(t_s.tolist()), tuple(map(tuple, states.tolist())), name)
 
-    def state(self, t) -> np.ndarray:
+    def state(self, t: ArrayLike) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
         ts, cols, _ = self._arrays
         out = np.empty((t.size, 6))
@@ -152,7 +153,7 @@ class TableReference:
         out[:, 2] = wrap_angle(out[:, 2])
         return out
 
-    def velocity(self, t) -> np.ndarray:
+    def velocity(self, t: ArrayLike) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
         ts, _, slopes = self._arrays
         return np.stack([np.interp(t, ts, slopes[k]) for k in (0, 1)], axis=1)

@@ -7,13 +7,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fieldkit.jsonutil import json_safe
 from fieldkit.model.params import VesselParams
 from fieldkit.sysid.validate import Validation
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["ParamEstimate", "FitResult", "check_parameter_target"]
 
@@ -104,7 +107,7 @@ class FitResult:
     def __getitem__(self, name: str) -> ParamEstimate:
         return self.estimate(name)
 
-    def to_pandas(self):
+    def to_pandas(self) -> pd.DataFrame:
         """One row per fitted parameter: value, std, ci95_lo, ci95_hi, rel_std, initial, std_iid, at_bound, dof."""
         import pandas as pd
 
@@ -113,7 +116,7 @@ class FitResult:
                 for e in self.estimates]
         return pd.DataFrame(rows, index=pd.Index(self.names, name="param"))
 
-    def correlation_frame(self):
+    def correlation_frame(self) -> pd.DataFrame:
         """The correlation matrix as a labelled DataFrame."""
         import pandas as pd
 

@@ -29,12 +29,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fieldkit.io.recording import THRUST_COLUMNS, Recording
 from fieldkit.metrics import cross_track_error
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 __all__ = ["TIMELINE", "log_reference", "log_run", "log_disturbance", "blueprint", "write_rrd",
            "thruster_positions", "HULL_HALF_SIZE_M", "ARROW_M_PER_N"]
@@ -58,7 +61,7 @@ def thruster_positions(a_d: float = 0.45, b_d: float = 0.90) -> np.ndarray:
     return np.array([[0.0, -a_d / 2], [0.0, a_d / 2], [b_d / 2, 0.0], [-b_d / 2, 0.0]])
 
 
-def _times(t_s: np.ndarray, t0_ns: int):
+def _times(t_s: np.ndarray, t0_ns: int) -> rr.TimeColumn:
     import rerun as rr
 
     if t0_ns:

@@ -27,7 +27,7 @@ topic with rosbags, which names the damaged message.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -90,7 +90,7 @@ class _Group:
             elif not pos.size:
                 self.pos = 0
 
-    def take(self, size: int | np.ndarray) -> np.ndarray:
+    def take(self, size: int) -> np.ndarray:
         """Bytes ``[pos, pos + size)`` of every row as a ``(k, size)`` matrix (``size`` uniform)."""
         m, pos = self.m, self.pos
         width = m.shape[1]
@@ -218,7 +218,7 @@ def _array(g: _Group, dtype: str, n: np.ndarray | int) -> np.ndarray:
     return out
 
 
-def _elements(g: _Group, n: np.ndarray | int, read) -> np.ndarray:
+def _elements(g: _Group, n: np.ndarray | int, read: Callable[[_Group], Sequence[Any]]) -> np.ndarray:
     """Object array of tuples: ``read(sub)`` for each element index over the rows that have it."""
     counts = np.full(g.k, n) if isinstance(n, int) else n
     values: list[list[Any]] = [[] for _ in range(g.k)]
@@ -244,7 +244,7 @@ def _read_string_list(sub: _Group) -> list[str]:
     return list(_strings(sub))
 
 
-def _read_messages(store: Any, msgtype: str):
+def _read_messages(store: Any, msgtype: str) -> Callable[[_Group], list[dict[str, Any]]]:
     sub_leaves = leaves(store, msgtype)
 
     def read(sub: _Group) -> list[dict[str, Any]]:
@@ -300,6 +300,7 @@ def _read_fixed_run(cols: Sequence[Leaf], i: int, g: _Group, out: dict[str, np.n
 
 def _run(store: Any, cols: Sequence[Leaf], g: _Group) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
+    n: int | np.ndarray  # elements of an array or sequence field: one count, or one per row
     i = 0
     while i < len(cols):
         leaf = cols[i]
@@ -331,7 +332,7 @@ def _run(store: Any, cols: Sequence[Leaf], g: _Group) -> dict[str, np.ndarray]:
                 out[leaf.name] = _array(g, leaf.dtype, n)
         else:
             if leaf.size:
-                n: int | np.ndarray = leaf.size
+                n = leaf.size
             else:
                 g.align(4)
                 n = g.count()

@@ -66,10 +66,10 @@ def leaves(store: Typestore, msgtype: str, prefix: tuple[str, ...] = ()) -> list
     for fname, desc in store.fielddefs[msgtype][1]:
         path = (*prefix, fname)
         node = desc[0]
-        if node == Nodetype.BASE:
+        if desc[0] == Nodetype.BASE:  # indexing desc itself lets the type checker narrow it
             base = desc[1][0]
             out.append(Leaf(path, "string") if base in ("string", "wstring") else Leaf(path, "scalar", DTYPES[base]))
-        elif node == Nodetype.NAME:
+        elif desc[0] == Nodetype.NAME:
             sub = desc[1]
             if sub in TIME_TYPES:
                 out.append(Leaf(path, "time"))
@@ -158,7 +158,7 @@ def flatten_messages(store: Typestore, msgtype: str, messages: Sequence[Any]) ->
     return cols
 
 
-def merge_parts(parts: list[tuple[np.ndarray | slice, dict[str, np.ndarray]]], n: int) -> dict[str, np.ndarray]:
+def merge_parts(parts: Sequence[tuple[np.ndarray | slice, dict[str, np.ndarray]]], n: int) -> dict[str, np.ndarray]:
     """Columns of ``n`` rows from parts decoded separately (row indices or slices -> columns).
 
     Numeric parts of one shape are scattered into one array; otherwise (ragged
@@ -177,8 +177,9 @@ def merge_parts(parts: list[tuple[np.ndarray | slice, dict[str, np.ndarray]]], n
             else:
                 dtype = np.result_type(*arrays)
             keys = [p[0] for p in parts]
-            if all(isinstance(kk, slice) for kk in keys) and all(
-                    a.stop == b.start for a, b in zip(keys, keys[1:])) and keys[0].start == 0 and keys[-1].stop == n:
+            slices = [kk for kk in keys if isinstance(kk, slice)]
+            if len(slices) == len(keys) and all(
+                    a.stop == b.start for a, b in zip(slices, slices[1:])) and slices[0].start == 0 and slices[-1].stop == n:
                 col = np.concatenate(arrays).astype(dtype, copy=False)
             else:
                 col = np.empty((n, *tails.pop()), dtype=dtype)

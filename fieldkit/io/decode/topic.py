@@ -26,7 +26,7 @@ that into a finding for the topic.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -91,7 +91,8 @@ class DecodedTopic:
     first_error: str = ""
 
 
-def _deserializer(store: Any, encoding: str):
+def _deserializer(store: Any, encoding: str) -> Callable[[bytes | memoryview, str], Any]:
+    # a message is an instance of a class rosbags generates for its type: dynamic, hence Any
     return store.deserialize_ros1 if encoding == "ros1" else store.deserialize_cdr
 
 
@@ -320,7 +321,8 @@ def _flatten_json(obj: Any, prefix: str, out: dict[str, Any]) -> None:
     if isinstance(obj, dict):
         keys = set(obj)
         if keys in ({"sec", "nanosec"}, {"sec", "nsec"}) and all(isinstance(v, int) for v in obj.values()):
-            out[prefix] = int(obj["sec"]) * 1_000_000_000 + int(obj.get("nanosec", obj.get("nsec", 0)))
+            stamp: dict[str, int] = obj
+            out[prefix] = int(stamp["sec"]) * 1_000_000_000 + int(stamp.get("nanosec", stamp.get("nsec", 0)))
             return
         for k, v in obj.items():
             _flatten_json(v, f"{prefix}.{k}" if prefix else str(k), out)
