@@ -336,7 +336,7 @@ def inspect_recording(paths: str | Path | Sequence[str | Path], limits: AuditLim
             "findings": [f.to_dict() for f in dict.fromkeys(findings)]}
 
 
-def _summary(source, skipped: list, raw: Mapping, findings: list[Finding]) -> tuple[int, float]:
+def _summary(source: Any, skipped: list, raw: Mapping, findings: list[Finding]) -> tuple[int, float]:
     """Message count and duration that agree with the per-topic rows: read topics count what was read.
 
     The index of a damaged (or forged) file can claim more messages or a longer span than its

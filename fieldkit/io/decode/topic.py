@@ -117,7 +117,7 @@ def _choose_store(raw: RawTopic) -> Any:
     if len(unsafe) == len(stores):
         raise DecodeError(f"topic {ch.topic!r}: {ch.msgtype} has a sequence of empty messages ({unsafe[0][2]}): its "
                           "length cannot be checked against the message size, so it is not decoded")
-    stores = [(store, label) for store, label in stores if not any(store is u[0] for u in unsafe)]
+    stores = tuple((store, label) for store, label in stores if not any(store is u[0] for u in unsafe))
     n = len(raw.payloads)
     if not n:
         return stores[0][0]
