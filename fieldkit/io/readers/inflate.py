@@ -12,6 +12,7 @@ into a ``corrupt_chunk`` finding.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 __all__ = ["InflateError", "MAX_RATIO", "SLACK", "MAX_MESSAGE", "inflate", "declared_ok", "budget"]
 
@@ -83,30 +84,27 @@ def _inflate(codec: str, data: bytes | memoryview, cap: int) -> bytes:
     if codec == "lz4":
         import lz4.frame
 
-        dec = lz4.frame.LZ4FrameDecompressor()
-        parts, got, buf = [], 0, bytes(data)
-        while got < cap and not dec.eof:
-            piece = dec.decompress(buf, max_length=cap - got)
-            buf = b""
-            if not piece:
-                break
-            parts.append(piece)
-            got += len(piece)
-        return b"".join(parts)
+        return _drain_decompressor(lz4.frame.LZ4FrameDecompressor(), data, cap)
     if codec == "bz2":
         import bz2
 
-        bdec = bz2.BZ2Decompressor()
-        parts, got, buf = [], 0, bytes(data)
-        while got < cap and not bdec.eof:
-            piece = bdec.decompress(buf, max_length=cap - got)
-            buf = b""
-            if not piece:
-                break
-            parts.append(piece)
-            got += len(piece)
-        return b"".join(parts)
+        return _drain_decompressor(bz2.BZ2Decompressor(), data, cap)
     raise InflateError(f"unsupported compression {codec!r}")
+
+
+def _drain_decompressor(dec: Any, data: bytes | memoryview, cap: int) -> bytes:
+    """At most ``cap`` bytes from an incremental decompressor with ``decompress(buf, max_length)`` and ``eof``
+    (lz4.frame and bz2 share that interface): the input is fed once, then drained in bounded pieces."""
+    parts: list[bytes] = []
+    got, buf = 0, bytes(data)
+    while got < cap and not dec.eof:
+        piece = dec.decompress(buf, max_length=cap - got)
+        buf = b""
+        if not piece:
+            break
+        parts.append(piece)
+        got += len(piece)
+    return b"".join(parts)
 
 
 def _drain(read: Callable[[int], bytes], cap: int) -> bytes:
