@@ -255,16 +255,16 @@ def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
 
 
 def _row(task: SweepTask, rec: Any, error: str | None = None) -> dict[str, Any]:
-    from fieldkit.metrics import tracking_metrics
+    from fieldkit.metrics import controller_summary, tracking_metrics
 
     row: dict[str, Any] = {"scale": task.scale, "seed": task.seed, "controller": task.controller,
                            "mae_m": math.nan, "effort_n": math.nan, "relaxed_steps": 0, "steps": 0,
                            "error": error}
     if rec is not None:
         metrics = tracking_metrics(rec, t_start_s=task.t_start_s)
-        status = rec.table("controller")["status"].astype(str)
         row.update(mae_m=metrics.mae_m, effort_n=metrics.effort_n,
-                   relaxed_steps=int(status.str.contains("relaxed").sum()), steps=int(len(status)))
+                   relaxed_steps=int(controller_summary(rec).get("relaxed_steps", 0)),
+                   steps=len(rec.table("controller")))
     return row
 
 
