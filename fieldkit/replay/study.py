@@ -138,7 +138,7 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     receives the fraction of runs done.
     """
     from fieldkit.io.store import RESULT_FILE, read_result, save_recording, write_result
-    from fieldkit.metrics import tracking_metrics
+    from fieldkit.metrics import controller_summary, tracking_metrics
 
     out_dir = Path(out_dir)
     if (out_dir / RESULT_FILE).exists() and read_result(out_dir).get("kind") != "reproduce":
@@ -165,9 +165,8 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
         name = singles[i].controller
         rec = Recording(tables, meta, findings)
         save_recording(rec, out_dir / "single" / name)
-        status = rec.table("controller")["status"].astype(str)
         single[name] = {k: v for k, v in tracking_metrics(rec).to_dict().items() if k != "t_start_s"}
-        single[name]["relaxed_steps"] = int(status.str.contains("relaxed").sum())
+        single[name]["relaxed_steps"] = int(controller_summary(rec).get("relaxed_steps", 0))
         if progress is not None:
             progress(len(single) / total)
     single = {name: single[name] for name in spec.controllers}
