@@ -1,18 +1,23 @@
 """SIGINT / SIGTERM during real ``import``, ``simulate`` and ``replay`` subprocesses: nothing lost, nothing half-written.
 
-Each case starts the real CLI, waits for a point in its work (its first
-progress line on stderr, the temporary output folder appearing, or a seeded
-random delay after start-up), sends the signal and then checks what a user
-relies on: exit 130 (SIGINT) or 143 (SIGTERM) with one line on stderr, the
+Each case starts the real CLI, waits for a point in its work, sends the
+signal and then checks what a user relies on: exit 130 (SIGINT) or 143 (SIGTERM) with one line on stderr, the
 previous result byte for byte intact, no temporary file or folder left, and
 a rerun that completes.
+
+The point is reached by a handshake, never a sleep: with
+``FIELDKIT_FAILPOINT=<name>:<dir>`` the store stops at the named point
+(``store.tmp_created``: a temporary exists and its cleanup is not registered
+yet; ``store.between_renames``: the previous result is hidden and the new one
+not yet in place), creates ``<dir>/<name>.reached`` and waits for
+``<dir>/<name>.go``. The signal is sent while the process stands there, so
+each case lands in the same window every run, however loaded the machine.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -31,8 +36,11 @@ PAPER_RUN = ROOT / "recordings" / "paper_run"
 EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
-def _start(*args: str) -> subprocess.Popen:
+def _start(*args: str, failpoint: tuple[str, Path] | None = None) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env.pop("FIELDKIT_FAILPOINT", None)
+    if failpoint is not None:
+        env["FIELDKIT_FAILPOINT"] = f"{failpoint[0]}:{failpoint[1]}"
     return subprocess.Popen([sys.executable, "-m", "fieldkit", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
 
@@ -53,6 +61,18 @@ def _wait_for(proc: subprocess.Popen, ready, timeout_s: float = 60.0) -> bool:
     raise AssertionError("the command neither reached the trigger point nor finished")
 
 
+def _signal_at(proc: subprocess.Popen, name: str, folder: Path, sig: int) -> tuple[int, str]:
+    """Wait until the process stands at failpoint ``name``, send ``sig``, let it go on; its exit code and stderr."""
+    reached = _wait_for(proc, (folder / f"{name}.reached").exists)
+    if not reached:
+        _, err = proc.communicate(timeout=120)
+        raise AssertionError(f"the command ended before failpoint {name}: {err}")
+    proc.send_signal(sig)
+    (folder / f"{name}.go").touch()
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err
+
+
 def _interrupt(proc: subprocess.Popen, sig: int) -> tuple[int, str]:
     if proc.poll() is None:
         proc.send_signal(sig)
@@ -70,10 +90,6 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def _tmp_appears(parent: Path):
-    return lambda: any(TMP_MARK in p.name for p in parent.iterdir())
-
-
 @pytest.fixture(scope="module")
 def previous_import(tmp_path_factory):
     """An earlier import at 2 Hz (the new one is at the state rate, so the two are told apart)."""
@@ -84,42 +100,77 @@ def previous_import(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("trigger,sig", [("stderr", signal.SIGINT), ("tmp", signal.SIGINT),
-                                         ("tmp", signal.SIGTERM), ("random", signal.SIGTERM)])
-def test_interrupted_import_keeps_the_previous_one(tmp_path, previous_import, trigger, sig):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_import_keeps_the_previous_one(tmp_path, previous_import, sig):
+    """A signal while the import's first temporary is being created: the previous import stays, byte for byte.
+
+    This is the window that made the test flaky: blocking the signal in the
+    main thread alone let pyarrow's threads take it, and the handler then ran
+    inside the block and left the temporary folder behind.
+    """
+    out, hooks = tmp_path / "trial", tmp_path / "hooks"
+    hooks.mkdir()
+    shutil.copytree(previous_import, out)
+    before = _snapshot(out)
+    proc = _start("import", str(EXCITATION), "--out", str(out), failpoint=("store.tmp_created", hooks))
+    code, err = _signal_at(proc, "store.tmp_created", hooks, sig)
+    _assert_clean_exit(code, err, sig)
+    assert _snapshot(out) == before  # the previous import, every file byte for byte
+    assert _leftovers(tmp_path) == []
+    _assert_rerun_imports(out, tmp_path, len(pd.read_parquet(out / "aligned.parquet")))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_between_the_renames_of_a_swap_completes_it(tmp_path, previous_import, sig):
+    """A signal between the two renames of the folder swap is held until the new import is in place."""
+    out, hooks = tmp_path / "trial", tmp_path / "hooks"
+    hooks.mkdir()
+    shutil.copytree(previous_import, out)
+    rows_before = len(pd.read_parquet(out / "aligned.parquet"))
+    proc = _start("import", str(EXCITATION), "--out", str(out), failpoint=("store.between_renames", hooks))
+    code, err = _signal_at(proc, "store.between_renames", hooks, sig)
+    _assert_clean_exit(code, err, sig)
+    assert len(pd.read_parquet(out / "aligned.parquet")) > rows_before  # the complete new import, not a mix
+    assert (out / "audit.json").is_file()
+    assert _leftovers(tmp_path) == []
+
+
+def test_sigint_after_the_first_progress_line_of_an_import(tmp_path, previous_import):
+    """Wherever a signal lands after start-up: the previous import or the complete new one, nothing else."""
     out = tmp_path / "trial"
     shutil.copytree(previous_import, out)
     before = _snapshot(out)
     rows_before = len(pd.read_parquet(out / "aligned.parquet"))
     proc = _start("import", str(EXCITATION), "--out", str(out))
-    if trigger == "stderr":  # the mapping lines come just before the tables are built and written
-        assert proc.stderr is not None
-        proc.stderr.readline()
-    elif trigger == "tmp":
-        _wait_for(proc, _tmp_appears(tmp_path))
-    else:
-        assert proc.stderr is not None
-        proc.stderr.readline()
-        time.sleep(random.Random(12).uniform(0.0, 0.08))
-    code, err = _interrupt(proc, sig)
+    assert proc.stderr is not None
+    proc.stderr.readline()  # the mapping lines come just before the tables are built and written
+    code, err = _interrupt(proc, signal.SIGINT)
     assert _leftovers(tmp_path) == []
-    if code in (0, -sig):  # finished before the signal landed (or it hit the exiting interpreter): the new import
+    if code in (0, -signal.SIGINT):  # finished before the signal landed: the new import
         assert len(pd.read_parquet(out / "aligned.parquet")) > rows_before
     else:
-        _assert_clean_exit(code, err, sig)
-        assert _snapshot(out) == before  # the previous import, every file byte for byte
+        _assert_clean_exit(code, err, signal.SIGINT)
+        now = _snapshot(out)
+        assert now == before or len(pd.read_parquet(out / "aligned.parquet")) > rows_before
+    _assert_rerun_imports(out, tmp_path, rows_before)
+
+
+def _assert_rerun_imports(out: Path, parent: Path, rows_before: int) -> None:
     rerun = subprocess.run([sys.executable, "-m", "fieldkit", "import", str(EXCITATION), "--out", str(out)],
-                           capture_output=True, text=True, cwd=ROOT)
+                           capture_output=True, text=True, cwd=ROOT, env=_plain_env())
     assert rerun.returncode == 0, rerun.stderr
-    assert len(pd.read_parquet(out / "aligned.parquet")) > rows_before and _leftovers(tmp_path) == []
+    assert len(pd.read_parquet(out / "aligned.parquet")) > rows_before and _leftovers(parent) == []
+
+
+def _plain_env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k != "FIELDKIT_FAILPOINT"}
 
 
 def test_sigterm_during_simulate_leaves_no_partial_bag(tmp_path):
-    bag = tmp_path / "run"
-    proc = _start("simulate", "--duration", "600", "--out", str(bag))
-    reached = _wait_for(proc, _tmp_appears(tmp_path))
-    code, err = _interrupt(proc, signal.SIGTERM)
-    assert reached, "the bag was written before the signal could be sent"
+    bag, hooks = tmp_path / "run", tmp_path / "hooks"
+    hooks.mkdir()
+    proc = _start("simulate", "--duration", "600", "--out", str(bag), failpoint=("store.tmp_created", hooks))
+    code, err = _signal_at(proc, "store.tmp_created", hooks, signal.SIGTERM)
     _assert_clean_exit(code, err, signal.SIGTERM)
     assert not bag.exists() and _leftovers(tmp_path) == []
     rerun = subprocess.run([sys.executable, "-m", "fieldkit", "simulate", "--duration", "5", "--out", str(bag)],
@@ -134,21 +185,21 @@ def test_sigint_during_replay_keeps_the_previous_result(tmp_path):
     first = subprocess.run([sys.executable, "-m", "fieldkit", *args], capture_output=True, text=True, cwd=ROOT)
     assert first.returncode == 0, first.stderr
     before = _snapshot(out)
-    proc = _start(*args, "--t-start", "15")
-    reached = _wait_for(proc, _tmp_appears(tmp_path))
-    code, err = _interrupt(proc, signal.SIGINT)
-    assert reached, "the replay finished before the signal could be sent"
+    hooks = tmp_path / "hooks"
+    hooks.mkdir()
+    proc = _start(*args, "--t-start", "15", failpoint=("store.tmp_created", hooks))
+    code, err = _signal_at(proc, "store.tmp_created", hooks, signal.SIGINT)
     _assert_clean_exit(code, err, signal.SIGINT)
     assert _snapshot(out) == before and _leftovers(tmp_path) == []
 
 
 def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
     """SIGKILL cannot be handled: the staging folder stays, but the next write of that target removes it."""
-    bag = tmp_path / "run"
-    proc = _start("simulate", "--duration", "600", "--out", str(bag))
-    reached = _wait_for(proc, _tmp_appears(tmp_path))
-    code, _ = _interrupt(proc, signal.SIGKILL)
-    assert reached and code == -signal.SIGKILL
+    bag, hooks = tmp_path / "run", tmp_path / "hooks"
+    hooks.mkdir()
+    proc = _start("simulate", "--duration", "600", "--out", str(bag), failpoint=("store.tmp_created", hooks))
+    code, _ = _signal_at(proc, "store.tmp_created", hooks, signal.SIGKILL)
+    assert code == -signal.SIGKILL
     stale = [p for p in tmp_path.iterdir() if TMP_MARK in p.name]
     assert stale and not bag.exists()
     for p in stale:  # older than the ten minutes a live temporary on a shared disk is given

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 
     from fieldkit.io.recording import Recording
 
-__all__ = ["check_not_input", "remove_stale_temporaries", "tmp_prefix", "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target",
+__all__ = ["check_not_input", "remove_stale_temporaries", "staging_dir", "tmp_prefix", "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target",
            "replace_dir", "save_recording",
            "load_recording", "write_result", "read_result", "RESULT_FILE", "RESULT_KINDS", "TMP_MARK"]
 
@@ -112,7 +112,11 @@ def _tmp_sibling(path: Path, suffix: str = "") -> Path:
     remove_stale_temporaries(path)
     fd, name = tempfile.mkstemp(prefix=tmp_prefix(path), suffix=suffix, dir=parent)
     os.close(fd)
+    _failpoint("store.tmp_created")  # the temporary exists, its cleanup is not registered yet
     return Path(name)
+
+
+_HELD = (signal.SIGINT, signal.SIGTERM)
 
 
 @contextmanager
@@ -122,15 +126,53 @@ def _signals_deferred() -> Iterator[None]:
     A signal that arrives meanwhile is delivered when the block ends, so it
     can never fall between creating a temporary and registering its cleanup,
     nor between the two renames that swap a result folder.
+
+    Blocking the signals in the main thread alone is not enough: the kernel
+    then hands a process-directed signal to another thread (pyarrow's and
+    BLAS's pools), and CPython runs the Python handler in the main thread at
+    its next bytecode, inside the block. So the Python handlers are swapped
+    for one that only records the signal, and what it recorded is raised
+    again once the real handlers are back.
     """
     if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    pending: list[int] = []
+
+    def hold(signum: int, frame: object) -> None:
+        pending.append(signum)
+
+    previous = {s: signal.signal(s, hold) for s in _HELD}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, set(_HELD))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for held, handler in previous.items():
+            signal.signal(held, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a signal still queued for this thread lands here
+        for signum in dict.fromkeys(pending):
+            signal.raise_signal(signum)
+
+
+def _failpoint(name: str) -> None:
+    """Pause at a named point when ``FIELDKIT_FAILPOINT=name:DIR`` is set (the signal tests' handshake).
+
+    Creates ``DIR/name.reached`` and waits until ``DIR/name.go`` exists, so a
+    test can send a signal while the process is known to stand at ``name``,
+    with no sleep and no race. Does nothing (one dictionary lookup) otherwise.
+    """
+    spec = os.environ.get("FIELDKIT_FAILPOINT")
+    if not spec or not spec.startswith(f"{name}:"):
+        return
+    import time
+
+    folder = Path(spec[len(name) + 1:])
+    reached, go = folder / f"{name}.reached", folder / f"{name}.go"
+    if reached.exists():  # only the first time the point is passed
+        return
+    reached.touch()
+    while not go.exists():
+        time.sleep(0.005)
 
 
 @contextmanager
@@ -225,6 +267,32 @@ def atomic_target(path: str | Path, suffix: str = "") -> Iterator[Path]:
 
 
 @contextmanager
+def staging_dir(target: str | Path) -> Iterator[Path]:
+    """Yield an empty temporary folder beside ``target``, removed when the block ends, however it ends.
+
+    For writers that stage their output and move it into place themselves
+    (the bag writers): the folder is created and its cleanup registered with
+    SIGINT/SIGTERM held back, so an interrupt never leaves it behind.
+    """
+    target = Path(target)
+    parent = target.parent if str(target.parent) else Path(".")
+    remove_stale_temporaries(target)
+    work: Path | None = None
+    try:
+        with _signals_deferred():
+            try:
+                made = Path(tempfile.mkdtemp(prefix=tmp_prefix(target), dir=parent))
+            except OSError as err:
+                raise ConfigError(f"cannot write {target}: {err.strerror or err}") from None
+            _failpoint("store.tmp_created")
+            work = made
+        yield work
+    finally:
+        if work is not None:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+@contextmanager
 def replace_dir(path: str | Path) -> Iterator[Path]:
     """Yield an empty temporary folder beside ``path``; on success it replaces ``path``.
 
@@ -243,9 +311,11 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
     try:
         with _signals_deferred():
             try:
-                tmp = Path(tempfile.mkdtemp(prefix=tmp_prefix(path), dir=parent))
+                made = Path(tempfile.mkdtemp(prefix=tmp_prefix(path), dir=parent))
             except OSError as err:
                 raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
+            _failpoint("store.tmp_created")  # the folder exists, its cleanup is not registered yet
+            tmp = made
         yield tmp
     except BaseException:
         if tmp is not None:
@@ -263,6 +333,7 @@ def _swap_in(tmp: Path, path: Path, parent: Path) -> None:
                 old = Path(tempfile.mkdtemp(prefix=f"{tmp_prefix(path)}old-", dir=parent))
                 os.rmdir(old)
                 os.replace(path, old)
+                _failpoint("store.between_renames")  # the previous result is hidden, the new one not yet in
             os.replace(tmp, path)
         except BaseException as err:
             if old is not None and old.exists() and not path.exists():

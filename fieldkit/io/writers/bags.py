@@ -24,8 +24,6 @@ from __future__ import annotations
 import heapq
 import json
 import os
-import shutil
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -34,7 +32,7 @@ from fieldkit.errors import ConfigError, FieldkitError, RecordingError
 from fieldkit.io import layout
 from fieldkit.io.layout import FORMATS
 from fieldkit.io.recording import Recording
-from fieldkit.io.store import remove_stale_temporaries, tmp_prefix
+from fieldkit.io.store import staging_dir
 from fieldkit.io.writers.messages import TopicData, build_topics
 from fieldkit.io.writers.noise import OdomNoise
 
@@ -175,28 +173,22 @@ def write_recording(rec: Recording, path: str | Path, format: str = "rosbag2-mca
     noise = _noise_of(odom_noise)
     target = output_path(path, format)
     t0_ns = int(rec.meta.get("t0_ns", 0) or 0) or layout.DEFAULT_T0_NS
-    try:
-        remove_stale_temporaries(target)
-        workdir = Path(tempfile.mkdtemp(prefix=tmp_prefix(target), dir=target.parent))
-    except OSError as err:
-        raise ConfigError(f"cannot write {target}: {err.strerror or err}") from None
-    staged = workdir / target.name
-    try:
-        if format == "ros1":
-            _write_ros1(staged, rec, t0_ns, noise, seed)
-        elif format == "mcap":
-            _write_mcap(staged, rec, t0_ns, noise, seed)
-        else:
-            _write_rosbag2(staged, rec, t0_ns, format.split("-", 1)[1], noise, seed)
-        if target.is_dir():
-            target.rmdir()  # empty (checked above): replaced by the bag directory
-        staged.rename(target)
-    except FieldkitError:
-        raise
-    except Exception as err:  # OSError and the rosbags / mcap writer errors (no common base class)
-        raise RecordingError(f"writing {target} failed: {_one_line(err)}") from err
-    finally:
-        shutil.rmtree(workdir, ignore_errors=True)
+    with staging_dir(target) as workdir:
+        staged = workdir / target.name
+        try:
+            if format == "ros1":
+                _write_ros1(staged, rec, t0_ns, noise, seed)
+            elif format == "mcap":
+                _write_mcap(staged, rec, t0_ns, noise, seed)
+            else:
+                _write_rosbag2(staged, rec, t0_ns, format.split("-", 1)[1], noise, seed)
+            if target.is_dir():
+                target.rmdir()  # empty (checked above): replaced by the bag directory
+            staged.rename(target)
+        except FieldkitError:
+            raise
+        except Exception as err:  # OSError and the rosbags / mcap writer errors (no common base class)
+            raise RecordingError(f"writing {target} failed: {_one_line(err)}") from err
     return target
 
 
