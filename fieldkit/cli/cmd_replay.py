@@ -21,7 +21,13 @@ def replay(
                                                       "report medians with 95 % bands."),
     logged_controller: str | None = typer.Option(None, help="The controller that ran (default: named by "
                                                                 "/controller/info)."),
-    seed: int = typer.Option(0, help="Seed of the ensemble draws."),
+    seed: int = typer.Option(0, help="Seed of the ensemble draws and of the calibration twins."),
+    calibrate: int = typer.Option(0, help="Twin calibration: simulate K synthetic twins of the trial, run the "
+                                          "replay on each where the truth is known, and widen the 95 % band by "
+                                          "its own errors (0 = off; 12 takes about 30 s for a 100 s run)."),
+    w_bar: str = typer.Option("deployed", "--w-bar", help="CBF robust margin: deployed (from the controller "
+                                                          "config, the controller info or the defaults) | observed "
+                                                          "(fitted to the reconstructed disturbance)."),
     solver: str | None = typer.Option(None, help="NMPC solver: rti | converged."),
     controller_config: Path | None = typer.Option(None, help="TOML with \\[nmpc] and/or \\[cbf] settings."),
     t_start: float = typer.Option(0.0, "--t-start", help="Start of the metrics window \\[s] (the paper's field "
@@ -41,6 +47,10 @@ def replay(
 
     option_in_range("--ensemble", ensemble, 1, MAX_ENSEMBLE, low_open=False)
     option_in_range("--seed", seed, 0, MAX_SEED, low_open=False)
+    if calibrate:
+        from fieldkit.replay.calibrate import MAX_TWINS
+
+        option_in_range("--calibrate", calibrate, 2, MAX_TWINS, low_open=False)
     option_in_range("--t-start", t_start, 0.0, MAX_DURATION_S, "s", low_open=False)
     check_output(out, [path, params, controller_config, mapping])
     check_replaceable(out)  # fail before any work; an earlier replay result there is replaced atomically
@@ -54,7 +64,8 @@ def replay(
     with progress_after(f"replaying {path.name}", enabled=not json_out) as progress:
         result = run_replay(source, controllers.split(","), mode=mode, params=params, ensemble=ensemble,
                             logged_controller=logged_controller, seed=seed, solver=solver,
-                            config=controller_config, t_start_s=t_start, progress=progress)
+                            config=controller_config, t_start_s=t_start, progress=progress,
+                            calibrate=calibrate or None, w_bar=w_bar)
     result.save(out, bags=bags)
     if json_out:
         print_json(json_safe(result.to_dict()))

@@ -35,7 +35,7 @@ import numpy as np
 from fieldkit.errors import ConfigError, ControllerError
 from fieldkit.model.params import VesselParams
 
-__all__ = ["SinePathBarrier", "CrossTrackBarrier", "build_hocbf", "barrier_for", "N_CBF_CONST"]
+__all__ = ["SinePathBarrier", "CrossTrackBarrier", "build_hocbf", "barrier_for", "BARRIER_KINDS", "N_CBF_CONST"]
 
 #: Constant input of the HOCBF function: c, w̄ (translational), w̄_r (yaw), gains k_1..k_4, vessel params (9).
 N_CBF_CONST = 16
@@ -99,10 +99,30 @@ class CrossTrackBarrier:
         return np.array([pos[k, 0], pos[k, 1], theta, kappa])
 
 
-def barrier_for(ref: Any) -> SinePathBarrier | CrossTrackBarrier:
-    """The tube barrier for a reference: the exact path function when it has one, else cross-track."""
+#: The ``[cbf] barrier`` choices: ``auto`` takes the exact path function when the reference has one.
+BARRIER_KINDS: tuple[str, ...] = ("auto", "sine-path", "cross-track")
+
+
+def barrier_for(ref: Any, kind: str = "auto") -> SinePathBarrier | CrossTrackBarrier:
+    """The tube barrier for a reference: ``kind`` of :data:`BARRIER_KINDS`.
+
+    ``auto``: the exact path function when the reference has one (a sine),
+    else the cross-track error. ``sine-path`` needs a reference with a path
+    function (:class:`~fieldkit.sim.reference.SineReference`, or a logged one
+    fitted by :func:`~fieldkit.sim.reference.fit_sine_path`).
+
+    Raises:
+        ConfigError: ``sine-path`` for a reference without a path function, or an unknown kind.
+    """
+    if kind not in BARRIER_KINDS:
+        raise ConfigError(f"unknown barrier {kind!r}; choose one of: {', '.join(BARRIER_KINDS)}")
+    if kind == "cross-track":
+        return CrossTrackBarrier()
     if hasattr(ref, "path_residual"):
         return SinePathBarrier(ref)
+    if kind == "sine-path":
+        raise ConfigError("the sine-path barrier needs a reference whose path is a sine (y = A sin(k x + phi)); "
+                          "this reference is not one: use barrier = \"cross-track\" (or \"auto\")")
     return CrossTrackBarrier()
 
 

@@ -73,6 +73,8 @@ class CBFSettings(TomlSettings):
         relax_tol: Slack [N] above which a step counts as relaxed.
         eps: OSQP absolute/relative tolerance.
         compile: ``"auto"``, ``"always"`` or ``"never"`` (compile the barrier function with gcc).
+        barrier: ``"auto"`` (the reference's exact path function when it has one, else the cross-track
+            error), ``"sine-path"`` or ``"cross-track"``.
     """
 
     TOML_TABLE: ClassVar[str] = "cbf"
@@ -87,6 +89,7 @@ class CBFSettings(TomlSettings):
     relax_tol: float = 1e-5
     eps: float = 1e-7
     compile: str = "auto"
+    barrier: str = "auto"
 
     def __post_init__(self) -> None:
         check = SettingsCheck(self, "cbf setting")
@@ -97,6 +100,7 @@ class CBFSettings(TomlSettings):
         if self.weights is not None:
             check.vector("weights", 4, "positive", must="be 4 positive numbers")
         check.choice("compile", COMPILE_MODES)
+        check.choice("barrier", ("auto", "sine-path", "cross-track"))
 
     def feasible_margin(self) -> float:
         """k₁·…·k_m·c: the largest robust margin both tube constraints can absorb at once."""
@@ -157,7 +161,7 @@ class CBFFilter:
         from fieldkit.control.cbf_qp import TubeQP
 
         self._ref = ref
-        barrier = self._barrier_given or _barrier_for(ref)
+        barrier = self._barrier_given or _barrier_for(ref, self.settings.barrier)
         if self._qp is not None and barrier == self.barrier:
             return self._qp
         self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir)
@@ -185,7 +189,7 @@ class CBFFilter:
                    "solve_ms": (time.perf_counter() - start) * 1e3, "relaxed_steps": self.relaxed_steps}
 
 
-def _barrier_for(ref: Any) -> Any:
+def _barrier_for(ref: Any, kind: str) -> Any:
     from fieldkit.control.barriers import barrier_for
 
-    return barrier_for(ref)
+    return barrier_for(ref, kind)

@@ -21,7 +21,8 @@ MAX_ENSEMBLE = 10_000
 def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", "mpc-cbf"), *,
            mode: str = "closed-loop", params: str | Path | None = None, ensemble: int | None = None,
            logged_controller: str | None = None, seed: int = 0, solver: str | None = None, config: Any = None,
-           t_start_s: float = 0.0, progress: Callable[[float], None] | None = None) -> ReplayResult:
+           t_start_s: float = 0.0, progress: Callable[[float], None] | None = None, calibrate: int | None = None,
+           w_bar: str = "deployed") -> ReplayResult:
     """Replay a logged run under ``controllers``.
 
     Args:
@@ -34,8 +35,11 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         logged_controller: The controller that ran (default: from the recording's controller info).
         seed: Seed of the ensemble draws.
         solver, config: NMPC solver and settings file.
-        t_start_s: Start of the metrics window [s].
+        t_start_s: Start of the metrics window [s] (the closure error too).
         progress: Called with the fraction done.
+        calibrate: Closed loop: number of synthetic twins of the twin-calibrated band
+            (:mod:`fieldkit.replay.calibrate`), or None.
+        w_bar: A CBF's robust margin: ``"deployed"`` (its settings) or ``"observed"`` (fitted to the water).
     """
     from fieldkit.replay.counterfactual import check_controllers
     from fieldkit.sysid.paramfile import load_parameter_file
@@ -45,6 +49,12 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
     names = check_controllers(controllers)
     if ensemble is not None and mode != "closed-loop":
         raise ConfigError("an ensemble needs the closed-loop mode")
+    if calibrate is not None and mode != "closed-loop":
+        raise ConfigError("a twin calibration needs the closed-loop mode")
+    from fieldkit.replay.deployed import W_BAR_MODES
+
+    if w_bar not in W_BAR_MODES:
+        raise ConfigError(f"unknown --w-bar {w_bar!r}; choose one of: {', '.join(W_BAR_MODES)}")
     if ensemble is not None and (isinstance(ensemble, bool) or not isinstance(ensemble, int)
                                  or not 1 <= ensemble <= MAX_ENSEMBLE):
         raise ConfigError(f"an ensemble needs at least 1 and at most {MAX_ENSEMBLE} members, got {ensemble!r}")
@@ -68,9 +78,10 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         from fieldkit.replay.openloop import replay_open_loop
 
         return replay_open_loop(source, names, parameters=pfile, logged_controller=logged_controller,
-                                solver=solver, config=config, t_start_s=t_start_s, source=name, progress=progress)
+                                solver=solver, config=config, t_start_s=t_start_s, source=name, progress=progress,
+                                w_bar=w_bar)
     from fieldkit.replay.counterfactual import replay_closed_loop
 
     return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,
                               ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
-                              source=name, progress=progress)
+                              source=name, progress=progress, calibrate=calibrate, w_bar=w_bar)

@@ -29,31 +29,36 @@ from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.metrics import controller_summary, position_mae, tracking_metrics
 from fieldkit.model.params import VesselParams
+from fieldkit.replay.deployed import DeployedController, ObservedBound, deployed_controllers, observed_bound
 from fieldkit.replay.ensemble import Member, band, draw_parameter_sets
 from fieldkit.replay.reconstruct import disturbance_rms_error, logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
-from fieldkit.sim.loop import Plant, TableDisturbance, build_recording, run_closed_loop
-from fieldkit.sim.reference import TableReference
-from fieldkit.sim.simulate import scenario_controller
+from fieldkit.sim.loop import GeneratedDisturbance, Plant, TableDisturbance, build_recording, run_closed_loop
+from fieldkit.sim.reference import SinePathTable, TableReference, fit_sine_path
 from fieldkit.sysid.paramfile import ParameterFile
 
 __all__ = ["replay_closed_loop", "ObservedBound", "observed_bound", "logged_reference", "logged_controller_name",
-           "run_metrics", "failed_solves", "check_controllers"]
+           "run_metrics", "failed_solves", "check_controllers", "TrueWater", "build_controller"]
 
 
 @dataclass(frozen=True)
-class ObservedBound:
-    """The robust margin of a CBF filter taken from the reconstructed disturbance [m/s², rad/s²]."""
+class TrueWater:
+    """The seeded disturbance process of a simulated trial (waves, wind, current), for twin checks.
 
-    w_bar: float
-    w_bar_yaw: float
+    Given as ``disturbance`` to :func:`replay_closed_loop`, every run meets
+    this very water (the current as a velocity), so with the true parameters a
+    replay equals ``simulate`` of the other controller: the pipeline's own error.
+    """
+
+    scenario: Any
+    seed: int
 
 
-def observed_bound(tau: pd.DataFrame, params: VesselParams) -> ObservedBound:
-    """The largest disturbance acceleration the boat met: max ‖(X, Y)‖ / min(m11, m22) and max |N| / m33."""
-    force = np.hypot(tau["X"].to_numpy(float), tau["Y"].to_numpy(float))
-    return ObservedBound(float(np.max(force)) / min(params.m11, params.m22),
-                         float(np.max(np.abs(tau["N"].to_numpy(float)))) / params.m33)
+def build_controller(deployed: DeployedController, params: VesselParams) -> Any:
+    """The controller ``deployed`` describes, its model ``params`` (the identified boat)."""
+    from fieldkit.control.registry import make_controller
+
+    return make_controller(deployed.name, params, nmpc_settings=deployed.nmpc, cbf_settings=deployed.cbf)
 
 
 def check_controllers(names: Sequence[str]) -> tuple[str, ...]:
@@ -147,10 +152,12 @@ def _pct(a: float, b: float) -> float:
 
 def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc-cbf"), *,
                        parameters: ParameterFile | None = None, logged_controller: str | None = None,
-                       ensemble: int | None = None, seed: int = 0, disturbance: str = "reconstructed",
+                       ensemble: int | None = None, seed: int = 0, disturbance: Any = "reconstructed",
                        window_s: float | tuple[float, float] | None = None, solver: str | None = None, config: Any = None,
                        t_start_s: float = 0.0, dt_plant: float = 0.01, dt_control: float = 0.1,
-                       source: str | None = None, progress: Callable[[float], None] | None = None) -> ReplayResult:
+                       source: str | None = None, progress: Callable[[float], None] | None = None,
+                       w_bar: str = "deployed", calibrate: int | None = None, x0: Sequence[float] | None = None,
+                       closure_limit_m: float | None = None, scheduler: Any = None) -> ReplayResult:
     """Re-simulate ``rec`` under each controller with the disturbance it met; see the module docstring.
 
     Args:
@@ -159,20 +166,29 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         parameters: The parameter file (model, thrust gains, covariance); None = the paper's boat.
         logged_controller: The controller that ran (default: named by the recording's controller info).
         ensemble: Number of parameter sets drawn from the covariance, or None.
-        seed: Seed of the ensemble draws.
-        disturbance: ``"reconstructed"`` (DESIGN §7) or ``"zero"`` (still water, for checks).
+        seed: Seed of the ensemble draws and of the calibration twins.
+        disturbance: ``"reconstructed"`` (DESIGN §7), ``"zero"`` (still water, for checks), an inertial
+            force table (DataFrame with ``X, Y, N`` indexed by the recording's time), or a :class:`TrueWater`.
         window_s: Smoothing window of the reconstruction (default: chosen from the data's noise).
-        solver, config: NMPC solver and settings file, as for ``simulate``.
-        t_start_s: Start of the metrics window, in the recording's time [s].
+        solver, config: NMPC solver and controller settings file (``[nmpc]``, ``[cbf]``).
+        t_start_s: Start of the metrics window, in the recording's time [s]; the closure error too.
         dt_plant, dt_control: Plant step and control period [s].
         source: What to call the recording in the result (default: its path in the metadata).
         progress: Called with the fraction done.
+        w_bar: ``"deployed"`` (the CBF's configured robust margin) or ``"observed"`` (fitted to τ̂).
+        calibrate: Number of synthetic twins of the trial for the twin-calibrated band
+            (:mod:`fieldkit.replay.calibrate`), or None.
+        x0: Initial state of every run (default: the first logged state).
+        closure_limit_m: Closure error above which differences are *not trustworthy*
+            (default :data:`fieldkit.replay.trust.CLOSURE_LIMIT_M`).
+        scheduler: An executor (:mod:`fieldkit.replay.executor`) the calibration twins run on.
 
     Raises:
         RecordingError: No thrust, no reference, or no named logged controller.
         ConfigError: Unknown controller, ensemble without covariance or smaller than 1.
     """
     from fieldkit.control.registry import CONTROLLER_NAMES
+    from fieldkit.replay import trust
 
     names = check_controllers(controllers)
     logged_name = logged_controller_name(rec, logged_controller)
@@ -180,15 +196,14 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         raise ConfigError(f"the logged controller {logged_name!r} is not one fieldkit can replay; name the "
                           "registered controller closest to it as the logged controller "
                           f"({', '.join(CONTROLLER_NAMES)})")
-    if disturbance not in ("reconstructed", "zero"):
-        raise ConfigError(f"disturbance must be 'reconstructed' or 'zero', got {disturbance!r}")
+    if not (isinstance(disturbance, (pd.DataFrame, TrueWater)) or disturbance in ("reconstructed", "zero")):
+        raise ConfigError(f"disturbance must be 'reconstructed', 'zero', a force table or TrueWater, got {disturbance!r}")
     pfile = parameters or ParameterFile(VesselParams())
     members: list[Member] = [Member(pfile.params, pfile.thrust_gains, {})]
     if ensemble is not None:
         members += draw_parameter_sets(pfile, ensemble, seed)
     tab = logged_table(rec)
     t0 = float(tab.index[0])
-    reference = logged_reference(rec, t0)
     nominal = pfile.params
     # the nominal model chooses the window (from the data's noise), every ensemble member uses it
     taus = [reconstruct_disturbance(rec, nominal, pfile.thrust_gains, window_s=window_s, table=tab)]
@@ -196,18 +211,31 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     taus += [reconstruct_disturbance(rec, m.params, m.thrust_gains, window_s=window, table=tab) for m in members[1:]]
     bound = observed_bound(taus[0], nominal)
     runs_per_member = tuple(dict.fromkeys((logged_name, *names)))
+    deployed = deployed_controllers(runs_per_member, rec, config, solver, w_bar, bound)
+    reference = _reference_for(logged_reference(rec, t0), deployed.values())
     n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
     substeps = int(round(dt_control / dt_plant))
-    forces = np.stack([tau[["X", "Y", "N"]].to_numpy(float) for tau in taus for _ in runs_per_member])
-    if disturbance == "zero":
-        forces = np.zeros_like(forces)
+    n_runs = len(members) * len(runs_per_member)
     t_tab = tab.index.to_numpy(float) - t0
-    source_dist = TableDisturbance(t_tab, forces if len(forces) > 1 else forces[0], dt_plant, n * substeps)
+    if isinstance(disturbance, TrueWater):
+        process = disturbance.scenario.disturbance(int(disturbance.seed) if n_runs == 1 else
+                                                   [int(disturbance.seed)] * n_runs)
+        source_dist: Any = GeneratedDisturbance(process)
+    else:
+        if isinstance(disturbance, pd.DataFrame):
+            given = disturbance[["X", "Y", "N"]].astype(float)
+            table = np.stack([np.interp(tab.index.to_numpy(float), given.index.to_numpy(float), given[c].to_numpy())
+                              for c in ("X", "Y", "N")], axis=1)
+            forces = np.stack([table for _ in range(n_runs)])
+        else:
+            forces = np.stack([tau[["X", "Y", "N"]].to_numpy(float) for tau in taus for _ in runs_per_member])
+        if disturbance == "zero":
+            forces = np.zeros_like(forces)
+        source_dist = TableDisturbance(t_tab, forces if len(forces) > 1 else forces[0], dt_plant, n * substeps)
     plants = [Plant(m.params, m.thrust_gains) for m in members for _ in runs_per_member]
-    ctrls = [scenario_controller(name, nominal, None, solver=solver, config=config, disturbance_bound=bound)
-             for _ in members for name in runs_per_member]
-    x0 = tab[list(STATE_COLUMNS)].to_numpy(float)[0]
-    traces = run_closed_loop(plants, ctrls, source_dist, reference, x0, n, dt_plant=dt_plant,
+    ctrls = [build_controller(deployed[name], nominal) for _ in members for name in runs_per_member]
+    start = tab[list(STATE_COLUMNS)].to_numpy(float)[0] if x0 is None else np.asarray(x0, float)
+    traces = run_closed_loop(plants, ctrls, source_dist, reference, start, n, dt_plant=dt_plant,
                              dt_control=dt_control, imu_rate_hz=None, progress=progress)
     recs = []
     for i, trace in enumerate(traces):
@@ -215,14 +243,46 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         meta = {"source": "replay", "controller": runs_per_member[name], "replayed": source or source_name(rec),
                 "params": plants[i].params.as_dict(), "thrust_gains": list(plants[i].thrust_gains),
                 "dt_plant": dt_plant, "dt_control": dt_control, "t0_ns": int(rec.meta.get("t0_ns", 0) or 0),
-                "disturbance": disturbance, "member": member - 1 if member else None}
+                "disturbance": _water_name(disturbance), "member": member - 1 if member else None}
         recs.append(_shift(build_recording(trace, dt_control, meta, reference), t0))
     per_member = [dict(zip(runs_per_member, recs[i * len(runs_per_member):(i + 1) * len(runs_per_member)]))
                   for i in range(len(members))]
-    return _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
-                      t_start_s, source, {"window_s": window, "reconstruction": dict(taus[0].attrs),
-                                          "w_bar": bound.w_bar, "w_bar_yaw": bound.w_bar_yaw,
-                                          "disturbance": disturbance, "duration_s": float((n - 1) * dt_control)})
+    info = {"window_s": window, "reconstruction": dict(taus[0].attrs), "w_bar_mode": w_bar,
+            "observed_w_bar": bound.w_bar, "observed_w_bar_yaw": bound.w_bar_yaw,
+            "controller_settings": {k: d.to_dict() for k, d in deployed.items()},
+            "barrier_reference": getattr(reference, "name", "logged"),
+            "disturbance": _water_name(disturbance), "duration_s": float((n - 1) * dt_control)}
+    result = _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
+                        t_start_s, source, info)
+    calibration = None
+    if calibrate:
+        from fieldkit.replay.calibrate import twin_calibration
+
+        calibration = twin_calibration(rec, result, parameters=pfile, controllers=names, logged_controller=logged_name,
+                                       k=calibrate, seed=seed, config=config, solver=solver, w_bar=w_bar,
+                                       t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control,
+                                       executor=scheduler)
+    return trust.with_verdicts(result, calibration, closure_limit_m)
+
+
+def _reference_for(ref: TableReference, deployed: Any) -> TableReference | SinePathTable:
+    """The logged reference, with its sine path function when a deployed CBF's barrier asks for one."""
+    kinds = {d.cbf.barrier for d in deployed if d.cbf is not None}
+    if not kinds & {"auto", "sine-path"}:
+        return ref
+    fitted = fit_sine_path(ref)
+    if fitted is None and "sine-path" in kinds:
+        raise RecordingError("the deployed CBF's barrier is 'sine-path', but the logged reference is not a sine "
+                             "(y = A sin(k x + phi) within 1 mm): set [cbf] barrier = \"cross-track\"")
+    return fitted or ref
+
+
+def _water_name(disturbance: Any) -> str:
+    if isinstance(disturbance, TrueWater):
+        return f"true process (seed {disturbance.seed})"
+    if isinstance(disturbance, pd.DataFrame):
+        return "given force table"
+    return str(disturbance)
 
 
 def source_name(rec: Recording) -> str:
@@ -238,16 +298,20 @@ def _summarise(rec: Recording, tab: pd.DataFrame, per_member: list[dict[str, Rec
     logged_state = tab[list(STATE_COLUMNS)]
     runs = {"logged": rec, "closure": nominal[logged_name], **{name: nominal[name] for name in names}}
     metrics = {name: run_metrics(r, t_start_s) for name, r in runs.items()}
-    closure = _closure_error(nominal[logged_name], logged_state, t_start_s)
+    from fieldkit.replay.trust import closure_errors
+
+    info = dict(info)
+    info.update(closure_errors(nominal[logged_name], logged_state, t_start_s))
+    closure = info["closure_error_m"]
     differences: dict[str, dict[str, Any]] = {}
     for name in names:
         if name == logged_name:
             continue
-        m, c = metrics[name], metrics["closure"]
+        m, c, lg = metrics[name], metrics["closure"], metrics["logged"]
         differences[name] = {"mae_pct": _pct(m["mae_m"], c["mae_m"]), "effort_pct": _pct(m["effort_n"], c["effort_n"]),
-                             "band95": None}
+                             "mae_pct_vs_logged": _pct(m["mae_m"], lg["mae_m"]),
+                             "effort_pct_vs_logged": _pct(m["effort_n"], lg["effort_n"]), "band95": None}
     table = None
-    info = dict(info)
     if ensemble is not None:
         rows = []
         for k, (member, runs_m) in enumerate(zip(members[1:], per_member[1:])):

@@ -20,15 +20,17 @@ from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.metrics import control_effort
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.counterfactual import (
+    _reference_for,
+    build_controller,
     check_controllers,
     failed_solves,
     logged_reference,
     observed_bound,
     source_name,
 )
+from fieldkit.replay.deployed import deployed_controllers
 from fieldkit.replay.reconstruct import logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
-from fieldkit.sim.simulate import scenario_controller
 from fieldkit.sysid.paramfile import ParameterFile
 
 __all__ = ["replay_open_loop"]
@@ -37,7 +39,8 @@ __all__ = ["replay_open_loop"]
 def replay_open_loop(rec: Recording, controllers: Sequence[str] = ("mpc",), *,
                      parameters: ParameterFile | None = None, logged_controller: str | None = None,
                      solver: str | None = None, config: Any = None, t_start_s: float = 0.0,
-                     source: str | None = None, progress: Callable[[float], None] | None = None) -> ReplayResult:
+                     source: str | None = None, progress: Callable[[float], None] | None = None,
+                     w_bar: str = "deployed") -> ReplayResult:
     """Step each controller at the logged states and compare its commands with the logged ones.
 
     Returns a :class:`ReplayResult` whose ``runs`` hold the logged state with
@@ -52,9 +55,10 @@ def replay_open_loop(rec: Recording, controllers: Sequence[str] = ("mpc",), *,
     pfile = parameters or ParameterFile(VesselParams())
     tab = logged_table(rec)
     t0 = float(tab.index[0])
-    reference = logged_reference(rec, t0)
     tau = reconstruct_disturbance(rec, pfile.params, pfile.thrust_gains, table=tab)
     bound = observed_bound(tau, pfile.params)
+    deployed = deployed_controllers(names, rec, config, solver, w_bar, bound)
+    reference = _reference_for(logged_reference(rec, t0), deployed.values())
     t = tab.index.to_numpy(float)
     states = tab[list(STATE_COLUMNS)].to_numpy(float)
     logged_f = tab[list(THRUST_COLUMNS)].to_numpy(float)
@@ -65,7 +69,7 @@ def replay_open_loop(rec: Recording, controllers: Sequence[str] = ("mpc",), *,
     metrics: dict[str, dict[str, Any]] = {}
     total = len(names) * len(t)
     for i, name in enumerate(names):
-        ctrl = scenario_controller(name, pfile.params, None, solver=solver, config=config, disturbance_bound=bound)
+        ctrl = build_controller(deployed[name], pfile.params)
         ctrl.reset()
         f_max = pfile.params.f_max
         out = np.zeros_like(logged_f)
@@ -97,4 +101,5 @@ def replay_open_loop(rec: Recording, controllers: Sequence[str] = ("mpc",), *,
     return ReplayResult(mode="open-loop", source=source or source_name(rec),
                         logged_controller=str(logged_name) if logged_name else None, controllers=names, runs=runs,
                         metrics=metrics, params=pfile.path, t_start_s=t_start_s,
-                        info={"w_bar": bound.w_bar, "w_bar_yaw": bound.w_bar_yaw})
+                        info={"w_bar_mode": w_bar, "observed_w_bar": bound.w_bar, "observed_w_bar_yaw": bound.w_bar_yaw,
+                              "controller_settings": {k: d.to_dict() for k, d in deployed.items()}})

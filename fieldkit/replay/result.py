@@ -126,7 +126,13 @@ class ReplayResult:
             lines.append(f"  {name:<18} MAE {m['mae_m']:.4f} m{extra}, effort {m['effort_n']:.2f} N{relaxed}"
                          f"{_failures(m)}")
         closure_m = float("nan") if self.closure_error_m is None else self.closure_error_m
-        closure = f"closure error {closure_m:.4f} m (the logged controller replayed vs the log)"
+        trust = self.info.get("trust") or {}
+        if "noise_floor_m" in trust:
+            closure = (f"closure error {closure_m:.4f} m (the logged controller replayed vs the best estimate of the "
+                       f"true track; the log's own noise floor {trust['noise_floor_m']:.4f} m, vs the raw log "
+                       f"{trust['closure_error_vs_log_m']:.4f} m)")
+        else:
+            closure = f"closure error {closure_m:.4f} m (the logged controller replayed vs the log)"
         if "closure_error_band95_m" in self.info:
             lo, hi = self.info["closure_error_band95_m"]
             closure += f", 95 % band {lo:.4f}–{hi:.4f} m"
@@ -141,12 +147,28 @@ class ReplayResult:
             lines.append(f"reconstructed disturbance vs truth: RMS error {100 * e['force_rel']:.1f} % of the force "
                          f"(X {e['X_n']:.3f} N, Y {e['Y_n']:.3f} N, N {e['N_nm']:.3f} N m)")
         for name, d in self.differences.items():
-            text = (f"{name} vs {self.logged_controller}: MAE {d['mae_pct']:+.1f} %, effort {d['effort_pct']:+.1f} % "
+            text = (f"{name} vs {self.logged_controller} (closure replay): MAE {d['mae_pct']:+.1f} %, effort {d['effort_pct']:+.1f} % "
                     f"(closure error {100 * closure_m:.1f} cm)")
             if d.get("band95"):
                 (a, b), (c, e2) = d["band95"]["mae_pct"], d["band95"]["effort_pct"]
-                text += f", 95 % band MAE {a:+.2f} to {b:+.2f} %, effort {c:+.2f} to {e2:+.2f} %"
+                how = f" ({d['band_method']})" if d.get("band_method") else ""
+                text += f", 95 % band{how} MAE {a:+.2f} to {b:+.2f} %, effort {c:+.2f} to {e2:+.2f} %"
+            if d.get("verdict"):
+                text += f" -> MAE: {d['verdict'].upper()}, effort: {d['verdict_effort'].upper()}"
             lines.append(text)
+            if d.get("verdict_reason"):
+                lines.append(f"  ({d['verdict_reason']})")
+        for name, d in self.differences.items():
+            if d.get("mae_pct_vs_logged") is not None:
+                lines.append(f"{name} vs the raw log: MAE {d['mae_pct_vs_logged']:+.1f} %, effort "
+                             f"{d['effort_pct_vs_logged']:+.1f} % (includes the model's closure error)")
+        settings = self.info.get("controller_settings") or {}
+        for name, s in settings.items():
+            cbf = s.get("cbf")
+            if cbf:
+                src = s["sources"].get("cbf.w_bar", "?")
+                lines.append(f"{name} replayed with c {cbf['c']} m, k {cbf['k']}, w_bar {cbf['w_bar']:.4g} m/s^2, "
+                             f"barrier {cbf['barrier']} (w_bar from: {src})")
         return lines
 
     def save(self, out_dir: str | Path, bags: bool = True) -> Path:

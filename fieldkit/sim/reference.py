@@ -7,6 +7,7 @@ inertial velocity ``[xdot, ydot]`` of the reference point (used for feed-forward
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -16,7 +17,7 @@ from numpy.typing import ArrayLike
 from fieldkit.errors import ConfigError
 from fieldkit.model.frames import wrap_angle
 
-__all__ = ["Reference", "SineReference", "WaypointReference", "TableReference"]
+__all__ = ["Reference", "SineReference", "WaypointReference", "TableReference", "SinePathTable", "fit_sine_path"]
 
 
 @runtime_checkable
@@ -157,3 +158,74 @@ class TableReference:
         t = np.atleast_1d(np.asarray(t, float))
         ts, _, slopes = self._arrays
         return np.stack([np.interp(t, ts, slopes[k]) for k in (0, 1)], axis=1)
+
+
+@dataclass(frozen=True)
+class SinePathTable:
+    """A sampled reference whose path is a sine, y = A sin(k x + φ) + y₀, with that exact path function.
+
+    Samples, interpolation and velocities are the table's; ``path_residual``
+    gives a CBF filter the same barrier a filter following a
+    :class:`SineReference` uses (the paper's h = y − sin x), so a replay of a
+    logged sine run can run the filter that flew. Made by :func:`fit_sine_path`.
+    """
+
+    table: TableReference
+    amplitude: float
+    wavenumber: float
+    phase: float = 0.0
+    offset: float = 0.0
+    name: str = "logged-sine"
+
+    def state(self, t: ArrayLike) -> np.ndarray:
+        return self.table.state(t)
+
+    def velocity(self, t: ArrayLike) -> np.ndarray:
+        return self.table.velocity(t)
+
+    def path_residual(self, ca: Any, x: Any, y: Any) -> Any:
+        """h(x, y) = y − A sin(k x + φ) − y₀ (casadi or numpy ``ca``)."""
+        return y - self.amplitude * ca.sin(self.wavenumber * x + self.phase) - self.offset
+
+
+#: Largest RMS distance [m] of the samples from a fitted sine for the path to count as one.
+SINE_FIT_TOL_M = 1e-3
+
+
+def fit_sine_path(ref: TableReference, tol_m: float = SINE_FIT_TOL_M) -> SinePathTable | None:
+    """The sine y = A sin(k x + φ) + y₀ through the reference's positions, or None when the path is not one.
+
+    Least squares (``scipy.optimize.least_squares``) from a start read off the
+    samples' zero crossings; the fit must pass within ``tol_m`` (RMS) of every
+    sample and x must advance monotonically (a path that turns back is no graph
+    y(x)).
+    """
+    from scipy.optimize import least_squares
+
+    ts, cols, _ = ref._arrays
+    x, y = np.asarray(cols[0], float), np.asarray(cols[1], float)
+    if x.size < 8 or not (np.all(np.diff(x) > 0) or np.all(np.diff(x) < 0)):
+        return None
+    y0 = float(np.mean(y))
+    amp = float(np.max(np.abs(y - y0)))
+    if amp < 10 * tol_m:  # a straight line is no sine
+        return None
+    crossings = np.flatnonzero(np.diff(np.sign(y - y0)) != 0)
+    span = abs(float(x[-1] - x[0]))
+    k0 = math.pi * max(len(crossings), 1) / span
+    best = None
+    for k_start in (k0, 0.5 * k0, 2 * k0):
+        for phase in (0.0, math.pi / 2, math.pi, -math.pi / 2):
+            fit = least_squares(lambda p: p[0] * np.sin(p[1] * x + p[2]) + p[3] - y,
+                                [amp, k_start, phase, y0], method="lm")
+            if best is None or fit.cost < best.cost:
+                best = fit
+    assert best is not None
+    a, k, phi, off = (float(v) for v in best.x)
+    rms = math.sqrt(2 * best.cost / x.size)
+    if not rms <= tol_m:
+        return None
+    if a < 0:
+        a, phi = -a, phi + math.pi
+    phi = float(wrap_angle(phi))
+    return SinePathTable(ref, a, k, phi if abs(phi) > 1e-9 else 0.0, off if abs(off) > 1e-9 else 0.0)

@@ -1,0 +1,288 @@
+"""Twin calibration: the replay measures its own error on synthetic twins of the trial (DESIGN §7).
+
+A band drawn from the parameter covariance alone holds the truth only when the
+parameters are the only error; they rarely are. So the tool makes ``K``
+synthetic **twins** of the trial where the truth is known, runs its own
+pipeline on each, and widens the band by the spread of its own errors:
+
+1. **The boat**: each twin's true boat is drawn from the identification's
+   covariance (:func:`~fieldkit.replay.ensemble.draw_parameter_sets`, the
+   covariance inflated by :data:`COV_INFLATION` because identification
+   intervals are optimistic on windy days); without a covariance, the
+   identified boat with every parameter perturbed by :data:`DEFAULT_REL_STD`.
+2. **The water**: the trial's reconstructed inertial disturbance, circularly
+   shifted by a random lag and, for every other twin, reversed in time: the
+   same statistics (spectrum, level, slow part), another realisation.
+3. **The log**: the twin is run under the logged controller (the deployed
+   settings, the identified model inside the controller, as on the water) and
+   every other controller on the same water — the twin's truth — and the
+   logged-controller run gets white odometry noise at the level estimated from
+   the trial's own log.
+4. **The pipeline** (:func:`~fieldkit.replay.counterfactual.replay_closed_loop`,
+   the same settings, no ensemble) replays the twin log; its error is
+   e_k = predicted − true change, per controller, for MAE and effort.
+
+The calibrated estimate is the replay's change minus the twins' mean error,
+and the 95 % band its t-prediction interval: ± t₀.₉₇₅,K−1 · s_e · √(1 + 1/K) ·
+κ, with κ = max(1, closure error of the trial / median closure error of the
+twins): a trial the model reproduces worse than its twins gets a wider band.
+
+**Assumptions**: the model structure is right (the twins use the same
+model); the disturbance of the trial is statistically like its own
+reconstruction; odometry noise is white (a slow drift is not simulated); the
+twins differ from the trial only in what is drawn. What they cannot see (an
+unmodelled effect) shows up as a closure error and through κ, and above
+:data:`~fieldkit.replay.trust.CLOSURE_RATIO_MAX` the verdict is *not
+trustworthy*.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from fieldkit.io.recording import STATE_COLUMNS, Recording
+from fieldkit.model.params import PARAM_NAMES, VesselParams
+from fieldkit.sysid.paramfile import ParameterFile
+
+__all__ = ["TwinCalibration", "twin_calibration", "COV_INFLATION", "DEFAULT_REL_STD", "MAX_TWINS"]
+
+#: Factor on the identification's covariance for the twins' boats (variance; 4 = twice the standard deviation).
+COV_INFLATION = 4.0
+#: Relative standard deviation of every parameter of a twin's boat when the parameter file has no covariance.
+DEFAULT_REL_STD = 0.05
+#: Most twins one calibration makes.
+MAX_TWINS = 1000
+_METRICS = ("mae_pct", "effort_pct")
+
+
+@dataclass(frozen=True)
+class TwinCalibration:
+    """The twins' errors and the calibrated bands.
+
+    Attributes:
+        k: Number of twins used (twins with failed solves are left out).
+        errors: One row per (twin, controller): predicted and true changes [%] and their error.
+        differences: Per controller and metric: ``{"median", "band95", "bias", "spread"}`` [%].
+        closure_ratio: The trial's closure error over the twins' median closure error.
+        twin_closure_m: Median closure error of the twins [m].
+    """
+
+    k: int
+    errors: pd.DataFrame
+    differences: dict[str, dict[str, dict[str, Any]]]
+    closure_ratio: float
+    twin_closure_m: float
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"twins": self.k, "closure_ratio": self.closure_ratio, "twin_closure_error_m": self.twin_closure_m,
+                "method": "twin calibration (t-prediction interval of the pipeline's own errors)",
+                "cov_inflation": COV_INFLATION, "notes": list(self.notes),
+                "differences": {n: {m: dict(v) for m, v in d.items()} for n, d in self.differences.items()}}
+
+
+def _boats(pfile: ParameterFile, k: int, rng: np.random.Generator) -> list[tuple[VesselParams, tuple]]:
+    from fieldkit.replay.ensemble import draw_parameter_sets
+
+    if pfile.cov is not None and pfile.cov_names:
+        wide = replace(pfile, cov=np.asarray(pfile.cov, float) * COV_INFLATION)
+        return [(m.params, m.thrust_gains) for m in draw_parameter_sets(wide, k, int(rng.integers(2**31)))]
+    base = pfile.params
+    out = []
+    for _ in range(k):
+        scale = np.exp(DEFAULT_REL_STD * rng.standard_normal(len(PARAM_NAMES)))
+        out.append((replace(base, **{n: getattr(base, n) * float(f) for n, f in zip(PARAM_NAMES, scale)}),
+                    pfile.thrust_gains))
+    return out
+
+
+def _water(tau: pd.DataFrame, k: int, rng: np.random.Generator) -> list[np.ndarray]:
+    forces = tau[["X", "Y", "N"]].to_numpy(float)
+    n = len(forces)
+    out = []
+    for j in range(k):
+        lag = int(rng.integers(n // 5, max(n // 5 + 1, 4 * n // 5)))
+        f = np.roll(forces, lag, axis=0)
+        out.append(f[::-1].copy() if j % 2 else f)
+    return out
+
+
+def _noisy(state: pd.DataFrame, std: np.ndarray, rng: np.random.Generator) -> pd.DataFrame:
+    from fieldkit.model.frames import wrap_angle
+
+    out = state.copy()
+    cols = list(STATE_COLUMNS)
+    out[cols] = state[cols].to_numpy(float) + rng.standard_normal((len(state), 6)) * std
+    out["psi"] = wrap_angle(out["psi"].to_numpy(float))
+    return out
+
+
+def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, controllers: Sequence[str],
+                     logged_controller: str, k: int, seed: int = 0, config: Any = None, solver: str | None = None,
+                     w_bar: str = "deployed", t_start_s: float = 0.0, dt_plant: float = 0.01,
+                     dt_control: float = 0.1, executor: Any = None) -> TwinCalibration:
+    """Calibrate the replay ``result`` of ``rec`` on ``k`` twins (see the module docstring).
+
+    Raises:
+        ConfigError: ``k`` outside [2, :data:`MAX_TWINS`].
+    """
+    from scipy.stats import t as student_t
+
+    from fieldkit.errors import ConfigError
+    from fieldkit.metrics import tracking_metrics
+    from fieldkit.replay.counterfactual import (
+        build_controller,
+        failed_solves,
+        logged_reference,
+        replay_closed_loop,
+    )
+    from fieldkit.replay.deployed import deployed_controllers
+    from fieldkit.replay.inertial import noise_std
+    from fieldkit.replay.reconstruct import logged_table
+    from fieldkit.sim.loop import Plant, TableDisturbance, build_recording, run_closed_loop
+
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 2 <= k <= MAX_TWINS:
+        raise ConfigError(f"a calibration needs at least 2 and at most {MAX_TWINS} twins, got {k!r}")
+    rng = np.random.default_rng([int(seed), 20261220])
+    tab = logged_table(rec)
+    t0 = float(tab.index[0])
+    names = tuple(dict.fromkeys((logged_controller, *controllers)))
+    compared = [c for c in controllers if c != logged_controller]
+    deployed = deployed_controllers(names, rec, config, solver, "deployed")
+    from fieldkit.replay.counterfactual import _reference_for
+
+    reference = _reference_for(logged_reference(rec, t0), deployed.values())
+    n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
+    substeps = int(round(dt_control / dt_plant))
+    t_tab = tab.index.to_numpy(float) - t0
+    boats = _boats(parameters, k, rng)
+    waters = _water(result.disturbance, k, rng)
+    plants = [Plant(p, g) for p, g in boats for _ in names]
+    forces = np.stack([w for w in waters for _ in names])
+    ctrls = [build_controller(deployed[name], parameters.params) for _ in boats for name in names]
+    x0 = tab[list(STATE_COLUMNS)].to_numpy(float)[0]
+    imu_rate = None
+    if rec.has("imu") and len(rec.table("imu")) > 2:
+        imu_t = rec.table("imu").index.to_numpy(float)
+        imu_rate = float(round(1.0 / float(np.median(np.diff(imu_t))), 3))
+    traces = run_closed_loop(plants, ctrls, TableDisturbance(t_tab, forces, dt_plant, n * substeps), reference, x0, n,
+                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate)
+    std = noise_std(tab[list(STATE_COLUMNS)].to_numpy(float))
+    slow = _slow_residual(result, tab)
+    rows, notes, closures = [], [], []
+    for j in range(k):
+        truth = {}
+        bad = False
+        for i, name in enumerate(names):
+            r = build_recording(traces[j * len(names) + i], dt_control, {"controller": name, "source": "twin"},
+                                reference)
+            truth[name] = r
+            bad |= failed_solves(r) > 0
+        if bad:
+            notes.append(f"twin {j} left out: failed solves in its truth runs")
+            continue
+        logged = truth[logged_controller]
+        tables = {role: df for role, df in logged.tables.items() if role in ("thrust", "reference", "imu")}
+        lag = int(rng.integers(len(slow)))
+        drift = np.roll(slow, lag, axis=0)
+        tables["state"] = _noisy(_drifted(logged.table("state"), drift), std, rng)
+        # the other controllers' logs: the same sensor error (a twin run on the same day) or its own
+        drift_b = drift if j % 2 == 0 else np.roll(slow, int(rng.integers(len(slow))), axis=0)
+        shifted = {}
+        for role, df in tables.items():
+            df = df.copy()
+            df.index = pd.Index(df.index.to_numpy(float) + t0, name="t_s")
+            shifted[role] = df
+        twin_log = Recording(shifted, {"controller": logged_controller, "source": "twin"})
+        pred = replay_closed_loop(twin_log, compared, parameters=replace(parameters, cov=None, cov_names=()),
+                                  logged_controller=logged_controller, config=config, solver=solver, w_bar=w_bar,
+                                  t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control)
+        closures.append(pred.info["closure_error_m"])
+        base = tracking_metrics(_at(logged, t0), t_start_s=t_start_s)
+        seen = tracking_metrics(_at(twin_log, 0.0), t_start_s=t_start_s)  # as the lab's odometry saw it
+        for name in compared:
+            tm = tracking_metrics(_at(truth[name], t0), t_start_s=t_start_s)
+            b_log = replace_state(truth[name], _drifted(truth[name].table("state"), drift_b))
+            tm_seen = tracking_metrics(_at(b_log, t0), t_start_s=t_start_s)
+            true = {"mae_pct": 100 * (tm.mae_m - base.mae_m) / base.mae_m,
+                    "effort_pct": 100 * (tm.effort_n - base.effort_n) / base.effort_n}
+            measured = {"mae_pct": 100 * (tm_seen.mae_m - seen.mae_m) / seen.mae_m, "effort_pct": true["effort_pct"]}
+            d = pred.differences[name]
+            rows.append({"twin": j, "controller": name, **{f"{m}_pred": d[m] for m in _METRICS},
+                         **{f"{m}_true": true[m] for m in _METRICS},
+                         **{f"{m}_measured": measured[m] for m in _METRICS},
+                         **{f"{m}_error": d[m] - true[m] for m in _METRICS},
+                         **{f"{m}_error_measured": d[m] - measured[m] for m in _METRICS}})
+    errors = pd.DataFrame(rows)
+    used = int(errors["twin"].nunique()) if len(errors) else 0
+    twin_closure = float(np.median(closures)) if closures else float("nan")
+    trial_closure = float(result.info.get("closure_error_m", float("nan")))
+    ratio = trial_closure / twin_closure if twin_closure > 0 else float("nan")
+    kappa = max(1.0, ratio) if math.isfinite(ratio) else 1.0
+    differences: dict[str, dict[str, dict[str, Any]]] = {}
+    for name in compared:
+        sub = errors[errors["controller"] == name] if len(errors) else errors
+        out: dict[str, dict[str, Any]] = {}
+        for m in _METRICS:
+            point = float(result.differences[name][m])
+            # the band holds the true change and the change the log's sensors would show: both errors count
+            e = (np.r_[sub[f"{m}_error"].to_numpy(float), sub[f"{m}_error_measured"].to_numpy(float)]
+                 if len(sub) else np.zeros(0))
+            if len(e) < 2:
+                out[m] = {"median": point, "band95": [float("nan"), float("nan")], "bias": float("nan"),
+                          "spread": float("nan")}
+                continue
+            bias, spread = float(np.mean(e)), float(np.std(e, ddof=1))
+            dof = max(used - 1, 1)  # the two errors of a twin are not independent: count twins, not errors
+            half = float(student_t.ppf(0.975, dof)) * spread * math.sqrt(1 + 1 / max(used, 1)) * kappa
+            centre = point - bias
+            out[m] = {"median": centre, "band95": [centre - half, centre + half], "bias": bias, "spread": spread,
+                      "kappa": kappa}
+        differences[name] = out
+    return TwinCalibration(used, errors, differences, ratio, twin_closure, tuple(notes))
+
+
+def _slow_residual(result: Any, tab: pd.DataFrame) -> np.ndarray:
+    """The slow part of log − closure replay in x, y [m] at the log's times: drift plus model error.
+
+    What the closure error reveals, kept as a time series so the twins' logs
+    carry an error of the same size and spectrum (shifted in time).
+    """
+    from scipy.signal import savgol_filter
+
+    closure = result.runs["closure"].table("state")
+    t = tab.index.to_numpy(float)
+    res = np.stack([tab[c].to_numpy(float) - np.interp(t, closure.index.to_numpy(float), closure[c].to_numpy(float))
+                    for c in ("x", "y")], axis=1)
+    dt = float(np.median(np.diff(t)))
+    w = int(round(5.0 / dt)) | 1
+    return savgol_filter(res, w, 2, axis=0, mode="interp") if len(res) > w else np.zeros_like(res)
+
+
+def _drifted(state: pd.DataFrame, drift: np.ndarray) -> pd.DataFrame:
+    out = state.copy()
+    n = min(len(out), len(drift))
+    out.iloc[:n, out.columns.get_loc("x")] += drift[:n, 0]
+    out.iloc[:n, out.columns.get_loc("y")] += drift[:n, 1]
+    return out
+
+
+def replace_state(rec: Recording, state: pd.DataFrame) -> Recording:
+    tables = dict(rec.tables)
+    tables["state"] = state
+    return Recording(tables, rec.meta, rec.findings)
+
+
+def _at(rec: Recording, t0: float) -> Recording:
+    tables = {}
+    for role, df in rec.tables.items():
+        df = df.copy()
+        df.index = pd.Index(df.index.to_numpy(float) + t0, name="t_s")
+        tables[role] = df
+    return Recording(tables, rec.meta, rec.findings)
