@@ -10,9 +10,10 @@ pipeline on each, and widens the band by the spread of its own errors:
    covariance inflated by :data:`COV_INFLATION` because identification
    intervals are optimistic on windy days); without a covariance, the
    identified boat with every parameter perturbed by :data:`DEFAULT_REL_STD`.
-2. **The water**: the trial's reconstructed inertial disturbance, circularly
-   shifted by a random lag and, for every other twin, reversed in time: the
-   same statistics (spectrum, level, slow part), another realisation.
+2. **The water**: the trial's reconstructed water — the residual inertial
+   force and the current velocity (:mod:`fieldkit.replay.current`) —
+   circularly shifted by a random lag and, for every other twin, reversed in
+   time: the same statistics (spectrum, level, slow part), another realisation.
 3. **The log**: the twin is run under the logged controller (the deployed
    settings, the identified model inside the controller, as on the water) and
    every other controller on the same water — the twin's truth — and the
@@ -22,10 +23,17 @@ pipeline on each, and widens the band by the spread of its own errors:
    the same settings, no ensemble) replays the twin log; its error is
    e_k = predicted − true change, per controller, for MAE and effort.
 
-The calibrated estimate is the replay's change minus the twins' mean error,
-and the 95 % band its t-prediction interval: ± t₀.₉₇₅,K−1 · s_e · √(1 + 1/K) ·
-κ, with κ = max(1, closure error of the trial / median closure error of the
-twins): a trial the model reproduces worse than its twins gets a wider band.
+The estimate stays the replay's own change; the 95 % band around it is a
+t-prediction interval of the twins' errors: ± t₀.₉₇₅,K−1 · RMS(e) · √(1 + 1/K)
+· κ, with κ = max(1, closure error of the trial / median closure error of
+the twins): a trial the model reproduces worse than its twins gets a wider
+band. The RMS holds the twins' mean error too: a bias is widened over, not
+subtracted (subtracting a mean of K errors adds its own noise; the twin
+study in ``scripts/bench_counterfactual.py`` found the point prediction
+better than the bias-corrected one). The errors are taken against the true
+change and against the change the log's sensors would show (the slow part of
+log − closure replay, the drift plus the model error the closure reveals,
+is added to every twin log), so the band holds both.
 
 **Assumptions**: the model structure is right (the twins use the same
 model); the disturbance of the trial is statistically like its own
@@ -103,12 +111,14 @@ def _boats(pfile: ParameterFile, k: int, rng: np.random.Generator) -> list[tuple
 
 
 def _water(tau: pd.DataFrame, k: int, rng: np.random.Generator) -> list[np.ndarray]:
-    forces = tau[["X", "Y", "N"]].to_numpy(float)
-    n = len(forces)
+    """``k`` waters ``(n, 3)`` force or ``(n, 5)`` force + current: the trial's, shifted (and reversed)."""
+    cols = ["X_res", "Y_res", "N_res", "uc", "vc"] if "X_res" in tau.columns else ["X", "Y", "N"]
+    water = tau[cols].to_numpy(float)
+    n = len(water)
     out = []
     for j in range(k):
         lag = int(rng.integers(n // 5, max(n // 5 + 1, 4 * n // 5)))
-        f = np.roll(forces, lag, axis=0)
+        f = np.roll(water, lag, axis=0)
         out.append(f[::-1].copy() if j % 2 else f)
     return out
 
@@ -164,14 +174,16 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     boats = _boats(parameters, k, rng)
     waters = _water(result.disturbance, k, rng)
     plants = [Plant(p, g) for p, g in boats for _ in names]
-    forces = np.stack([w for w in waters for _ in names])
+    water = np.stack([w for w in waters for _ in names])
+    forces, currents = water[:, :, :3], (water[:, :, 3:] if water.shape[2] == 5 else None)
     ctrls = [build_controller(deployed[name], parameters.params) for _ in boats for name in names]
     x0 = tab[list(STATE_COLUMNS)].to_numpy(float)[0]
     imu_rate = None
     if rec.has("imu") and len(rec.table("imu")) > 2:
         imu_t = rec.table("imu").index.to_numpy(float)
         imu_rate = float(round(1.0 / float(np.median(np.diff(imu_t))), 3))
-    traces = run_closed_loop(plants, ctrls, TableDisturbance(t_tab, forces, dt_plant, n * substeps), reference, x0, n,
+    traces = run_closed_loop(plants, ctrls, TableDisturbance(t_tab, forces, dt_plant, n * substeps, currents),
+                             reference, x0, n,
                              dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate)
     std = noise_std(tab[list(STATE_COLUMNS)].to_numpy(float))
     slow = _slow_residual(result, tab)
@@ -239,9 +251,10 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
                           "spread": float("nan")}
                 continue
             bias, spread = float(np.mean(e)), float(np.std(e, ddof=1))
+            rms = float(np.sqrt(np.mean(e**2)))  # bias and spread together: a bias is widened over, not subtracted
             dof = max(used - 1, 1)  # the two errors of a twin are not independent: count twins, not errors
-            half = float(student_t.ppf(0.975, dof)) * spread * math.sqrt(1 + 1 / max(used, 1)) * kappa
-            centre = point - bias
+            half = float(student_t.ppf(0.975, dof)) * rms * math.sqrt(1 + 1 / max(used, 1)) * kappa
+            centre = point
             out[m] = {"median": centre, "band95": [centre - half, centre + half], "bias": bias, "spread": spread,
                       "kappa": kappa}
         differences[name] = out

@@ -157,7 +157,8 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
                        t_start_s: float = 0.0, dt_plant: float = 0.01, dt_control: float = 0.1,
                        source: str | None = None, progress: Callable[[float], None] | None = None,
                        w_bar: str = "deployed", calibrate: int | None = None, x0: Sequence[float] | None = None,
-                       closure_limit_m: float | None = None, scheduler: Any = None) -> ReplayResult:
+                       closure_limit_m: float | None = None, scheduler: Any = None,
+                       current: str = "estimated") -> ReplayResult:
     """Re-simulate ``rec`` under each controller with the disturbance it met; see the module docstring.
 
     Args:
@@ -182,6 +183,8 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         closure_limit_m: Closure error above which differences are *not trustworthy*
             (default :data:`fieldkit.replay.trust.CLOSURE_LIMIT_M`).
         scheduler: An executor (:mod:`fieldkit.replay.executor`) the calibration twins run on.
+        current: ``"estimated"``: the current is split from τ̂ as a velocity (:mod:`fieldkit.replay.current`)
+            and acts through ν_r; ``"lumped"``: the whole τ̂ is applied as a force.
 
     Raises:
         RecordingError: No thrust, no reference, or no named logged controller.
@@ -196,7 +199,10 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         raise ConfigError(f"the logged controller {logged_name!r} is not one fieldkit can replay; name the "
                           "registered controller closest to it as the logged controller "
                           f"({', '.join(CONTROLLER_NAMES)})")
-    if not (isinstance(disturbance, (pd.DataFrame, TrueWater)) or disturbance in ("reconstructed", "zero")):
+    if current not in ("estimated", "lumped"):
+        raise ConfigError(f"current must be 'estimated' or 'lumped', got {current!r}")
+    if not (isinstance(disturbance, (pd.DataFrame, TrueWater)) or
+            (isinstance(disturbance, str) and disturbance in ("reconstructed", "zero"))):
         raise ConfigError(f"disturbance must be 'reconstructed', 'zero', a force table or TrueWater, got {disturbance!r}")
     pfile = parameters or ParameterFile(VesselParams())
     members: list[Member] = [Member(pfile.params, pfile.thrust_gains, {})]
@@ -227,11 +233,26 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
             table = np.stack([np.interp(tab.index.to_numpy(float), given.index.to_numpy(float), given[c].to_numpy())
                               for c in ("X", "Y", "N")], axis=1)
             forces = np.stack([table for _ in range(n_runs)])
+        currents = None
+        if isinstance(disturbance, pd.DataFrame):
+            if {"uc", "vc"} <= set(disturbance.columns):  # a current given as a velocity
+                cur = np.stack([np.interp(tab.index.to_numpy(float), given.index.to_numpy(float),
+                                          disturbance[c].to_numpy(float)) for c in ("uc", "vc")], axis=1)
+                currents = np.stack([cur for _ in range(n_runs)])
+        elif current == "estimated":
+            from fieldkit.replay.current import split_current
+
+            splits = [split_current(tau, tab, m.params) for tau, m in zip(taus, members)]
+            forces = np.stack([sp[["X", "Y", "N"]].to_numpy(float) for sp in splits for _ in runs_per_member])
+            currents = np.stack([sp[["uc", "vc"]].to_numpy(float) for sp in splits for _ in runs_per_member])
+            taus[0] = _with_current(taus[0], splits[0], rec, tab)
         else:
             forces = np.stack([tau[["X", "Y", "N"]].to_numpy(float) for tau in taus for _ in runs_per_member])
-        if disturbance == "zero":
-            forces = np.zeros_like(forces)
-        source_dist = TableDisturbance(t_tab, forces if len(forces) > 1 else forces[0], dt_plant, n * substeps)
+        if isinstance(disturbance, str) and disturbance == "zero":
+            forces, currents = np.zeros_like(forces), None
+        one = len(forces) == 1
+        source_dist = TableDisturbance(t_tab, forces[0] if one else forces, dt_plant, n * substeps,
+                                       None if currents is None else (currents[0] if one else currents))
     plants = [Plant(m.params, m.thrust_gains) for m in members for _ in runs_per_member]
     ctrls = [build_controller(deployed[name], nominal) for _ in members for name in runs_per_member]
     start = tab[list(STATE_COLUMNS)].to_numpy(float)[0] if x0 is None else np.asarray(x0, float)
@@ -251,7 +272,10 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
             "observed_w_bar": bound.w_bar, "observed_w_bar_yaw": bound.w_bar_yaw,
             "controller_settings": {k: d.to_dict() for k, d in deployed.items()},
             "barrier_reference": getattr(reference, "name", "logged"),
-            "disturbance": _water_name(disturbance), "duration_s": float((n - 1) * dt_control)}
+            "disturbance": _water_name(disturbance), "current": current,
+            "duration_s": float((n - 1) * dt_control)}
+    if "uc" in taus[0].columns:
+        info["current_estimate"] = _current_summary(taus[0])
     result = _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
                         t_start_s, source, info)
     calibration = None
@@ -275,6 +299,35 @@ def _reference_for(ref: TableReference, deployed: Any) -> TableReference | SineP
         raise RecordingError("the deployed CBF's barrier is 'sine-path', but the logged reference is not a sine "
                              "(y = A sin(k x + phi) within 1 mm): set [cbf] barrier = \"cross-track\"")
     return fitted or ref
+
+
+def _with_current(tau: pd.DataFrame, split: pd.DataFrame, rec: Recording, tab: pd.DataFrame) -> pd.DataFrame:
+    """The lumped τ̂ with the current estimate (``uc, vc``), the residual force and, when known, the true current."""
+    out = tau.copy()
+    out[["uc", "vc", "uc_std", "vc_std"]] = split[["uc", "vc", "uc_std", "vc_std"]].to_numpy()
+    out[["X_res", "Y_res", "N_res"]] = split[["X", "Y", "N"]].to_numpy()
+    if rec.has("disturbance") and {"uc", "vc"} <= set(rec.table("disturbance").columns):
+        d = rec.table("disturbance")
+        t = tab.index.to_numpy(float)
+        for c in ("uc", "vc"):
+            out[f"{c}_true"] = np.interp(t, d.index.to_numpy(float), d[c].to_numpy(float))
+    out.attrs.update(tau.attrs)
+    out.attrs.update(split.attrs)
+    return out
+
+
+def _current_summary(tau: pd.DataFrame) -> dict[str, Any]:
+    """Mean estimated current and, against a known one, the RMS error after the first 20 s."""
+    out: dict[str, Any] = {"mean_mps": [float(tau["uc"].mean()), float(tau["vc"].mean())],
+                           "time_constant_s": tau.attrs.get("current_time_constant_s")}
+    if "uc_true" in tau.columns:
+        keep = tau.index.to_numpy(float) >= float(tau.index[0]) + 20.0
+        err = np.hypot(tau["uc"] - tau["uc_true"], tau["vc"] - tau["vc_true"]).to_numpy()[keep]
+        ref = np.hypot(tau["uc_true"], tau["vc_true"]).to_numpy()[keep]
+        if keep.any():
+            out["rms_error_mps"] = float(np.sqrt(np.mean(err**2)))
+            out["rms_error_rel"] = float(np.sqrt(np.mean(err**2)) / max(np.sqrt(np.mean(ref**2)), 1e-12))
+    return out
 
 
 def _water_name(disturbance: Any) -> str:

@@ -1,0 +1,128 @@
+"""The current as a velocity: a slowly varying current and a residual force, split from the lumped τ̂.
+
+The plant feels the current through the current-relative velocity
+ν_r = ν − ν_c (DESIGN §3), so a counterfactual boat that moves differently
+feels it differently: as a velocity, not as the force the logged boat felt.
+The lumped reconstruction (:mod:`fieldkit.replay.reconstruct`) sees
+
+    τ̂ = τ_res + D ν_c + C(ν)ν − C(ν − ν_c)(ν − ν_c),   ν_c = R(ψ)ᵀ V_c,
+
+with V_c the inertial current and τ_res the waves and wind. Linearised in
+ν_c, the current enters τ̂ through H(ψ, ν) V_c, H = (D + ∂(C(ν)ν)/∂ν)[:, :2]
+R(ψ)ᵀ — known at every sample from the log. V_c is estimated by a linear
+Kalman filter and Rauch–Tung–Striebel smoother (a few lines of numpy: two
+states, the surge and sway force per sample, so no library is needed) with V_c a
+random walk whose process noise gives the estimate a time constant of
+:data:`TIME_CONSTANT_S`, and the wave and gust part of τ̂ as measurement
+noise (its level estimated from τ̂'s fast part). The residual force is then
+taken **exactly** (not linearised): τ_res = τ̂ − [D ν_c + C(ν)ν −
+C(ν − ν_c)(ν − ν_c)] at the smoothed V_c, so a replay of the logged
+controller along the logged track meets exactly the force it met.
+
+**What it cannot do.** A steady wind and a steady current push the same
+way; they are told apart only by how their effect turns with the heading,
+weakly on a path that turns by ±45°. The slow part of τ̂ is therefore
+attributed to the current ("current-equivalent"): for the counterfactual the
+split matters only at second order (the Coriolis coupling and the heading
+dependence of D ν_c), and the replay along the logged track is exact either
+way. A current that changes faster than the time constant stays in the
+residual force.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from fieldkit.model.params import VesselParams
+from fieldkit.replay.inertial import coriolis_force
+
+__all__ = ["split_current", "TIME_CONSTANT_S", "PRIOR_SPEED_MPS"]
+
+#: Time constant of the smoothed current estimate [s].
+TIME_CONSTANT_S = 20.0
+#: Prior standard deviation of the current speed per axis [m/s].
+PRIOR_SPEED_MPS = 0.3
+
+
+def _h_matrices(nu: np.ndarray, psi: np.ndarray, p: VesselParams) -> np.ndarray:
+    """H_k (n, 3, 2): how an inertial current (uc, vc) enters the lumped body-frame force, to first order."""
+    u, v, r = nu[:, 0], nu[:, 1], nu[:, 2]
+    n = len(u)
+    jac = np.zeros((n, 3, 2))  # (D + dC(nu)nu/dnu)[:, :2]
+    jac[:, 0, 0] = p.d11
+    jac[:, 0, 1] = -p.m22 * r
+    jac[:, 1, 0] = p.m11 * r
+    jac[:, 1, 1] = p.d22
+    jac[:, 2, 0] = (p.m22 - p.m11) * v
+    jac[:, 2, 1] = (p.m22 - p.m11) * u
+    c, s = np.cos(psi), np.sin(psi)
+    rot_t = np.stack([np.stack([c, s], axis=1), np.stack([-s, c], axis=1)], axis=1)  # R(psi)^T, (n, 2, 2)
+    return np.einsum("nij,njk->nik", jac, rot_t)
+
+
+def split_current(tau: pd.DataFrame, table: pd.DataFrame, params: VesselParams,
+                  time_constant_s: float = TIME_CONSTANT_S) -> pd.DataFrame:
+    """The lumped inertial τ̂ split into an inertial current ``uc, vc`` [m/s] and a residual ``X, Y, N``.
+
+    Args:
+        tau: The lumped reconstruction (inertial ``X, Y, N``, indexed like ``table``).
+        table: The logged table (``psi, u, v, r``) the reconstruction was made from.
+        params: The model the reconstruction used.
+        time_constant_s: Time constant of the current estimate [s].
+
+    Returns:
+        A DataFrame with ``X, Y, N`` (residual force, inertial), ``uc, vc`` and their
+        posterior standard deviations ``uc_std, vc_std``; ``attrs`` carry the mean current.
+    """
+    from scipy.signal import savgol_filter
+
+    psi = np.unwrap(table["psi"].to_numpy(float))
+    nu = table[["u", "v", "r"]].to_numpy(float)
+    t = table.index.to_numpy(float)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.1
+    c, s = np.cos(psi), np.sin(psi)
+    inertial = tau[["X", "Y", "N"]].to_numpy(float)
+    body = np.stack([c * inertial[:, 0] + s * inertial[:, 1], -s * inertial[:, 0] + c * inertial[:, 1],
+                     inertial[:, 2]], axis=1)
+    # surge and sway only: in yaw the current enters through (m22 - m11)(u v_c + v u_c - u_c v_c), whose
+    # quadratic term is not small against the linear one at river speeds (it biased the estimate by 30 %)
+    H = _h_matrices(nu, psi, params)[:, :2, :]
+    w = int(round(4.0 / dt)) | 1
+    fast = body - (savgol_filter(body, w, 2, axis=0) if len(body) > w else body.mean(axis=0))
+    R = np.diag(np.maximum(np.var(fast[:, :2], axis=0), 1e-6))
+    gain = max(params.d11, params.d22)
+    steps = max(time_constant_s / dt, 1.0)
+    q = float(np.mean(np.diag(R))) / (gain * steps) ** 2
+    Q = q * np.eye(2)
+    n = len(t)
+    xf, Pf = np.zeros((n, 2)), np.zeros((n, 2, 2))
+    x, P = np.zeros(2), PRIOR_SPEED_MPS**2 * np.eye(2)
+    eye = np.eye(2)
+    for k in range(n):  # Kalman filter: V_c a random walk, tau_body = H V_c + (waves, gusts)
+        if k:
+            P = P + Q
+        Hk = H[k]
+        S = Hk @ P @ Hk.T + R
+        K = np.linalg.solve(S, Hk @ P).T
+        x = x + K @ (body[k, :2] - Hk @ x)
+        P = (eye - K @ Hk) @ P
+        xf[k], Pf[k] = x, P
+    xs, Ps = xf.copy(), Pf.copy()
+    for k in range(n - 2, -1, -1):  # Rauch-Tung-Striebel smoother
+        pred = Pf[k] + Q
+        G = Pf[k] @ np.linalg.inv(pred)
+        xs[k] = xf[k] + G @ (xs[k + 1] - xf[k])
+        Ps[k] = Pf[k] + G @ (Ps[k + 1] - pred) @ G.T
+    nu_c = np.stack([c * xs[:, 0] + s * xs[:, 1], -s * xs[:, 0] + c * xs[:, 1], np.zeros(n)], axis=1)
+    D = np.array([params.d11, params.d22, params.d33])
+    current_force = D * nu_c + coriolis_force(nu, params) - coriolis_force(nu - nu_c, params)
+    res = body - current_force
+    out = pd.DataFrame({"X": c * res[:, 0] - s * res[:, 1], "Y": s * res[:, 0] + c * res[:, 1], "N": res[:, 2],
+                        "uc": xs[:, 0], "vc": xs[:, 1], "uc_std": np.sqrt(Ps[:, 0, 0]),
+                        "vc_std": np.sqrt(Ps[:, 1, 1])}, index=tau.index)
+    speed = np.hypot(xs[:, 0], xs[:, 1])
+    out.attrs.update({"current_time_constant_s": float(time_constant_s),
+                      "current_mean_mps": [float(np.mean(xs[:, 0])), float(np.mean(xs[:, 1]))],
+                      "current_mean_speed_mps": float(np.mean(speed))})
+    return out
