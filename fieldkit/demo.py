@@ -27,6 +27,8 @@ DEMO_CONTROLLERS = ("mpc", "mpc-cbf")
 DEMO_T_START_S = 15.0
 #: Parameter sets drawn from the identification's covariance for the replay's 95 % bands.
 DEMO_ENSEMBLE = 8
+#: Synthetic twins of the twin-calibrated band (about 10 s of a 100 s run on one core).
+DEMO_TWINS = 8
 _STEPS = 5
 
 
@@ -99,7 +101,8 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                     lambda: identify(open_recording([excitation])))
         fit.save(tmp / "identified.toml", source=str(excitation))
         replay, lines = timed("replay", 4, "replay the logged run with " + " and ".join(DEMO_CONTROLLERS)
-                              + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance)",
+                              + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance, "
+                              f"{DEMO_TWINS} calibration twins)",
                               lambda: _replay(logged, tmp / "identified.toml", tmp / "replay",
                                               out_dir / "identified.toml"))
         write_result(tmp, "demo", {"parts": {"import": "paper_run", "identify": "identified.toml",
@@ -131,7 +134,8 @@ def _replay(logged: Any, params_file: Path, out: Path, final_params: Path) -> tu
     The disturbance the boat met is reconstructed from the log; the logged
     controller replayed the same way gives the closure error, and an ensemble
     of :data:`DEMO_ENSEMBLE` parameter sets drawn from the identification's
-    covariance gives the 95 % bands. Writes the replay result folder ``out``
+    covariance gives the parameter bands; :data:`DEMO_TWINS` calibration twins give the 95 % band of each
+    difference and its verdict. Writes the replay result folder ``out``
     and returns its summary and its human-readable lines. ``final_params`` is
     where the parameter file will be once the demo folder is in place (the
     result names it, not the staging copy it was read from).
@@ -140,7 +144,8 @@ def _replay(logged: Any, params_file: Path, out: Path, final_params: Path) -> tu
 
     from fieldkit.replay import replay
 
-    result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE)
+    result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE,
+                    calibrate=DEMO_TWINS)
     result = replace(result, params=str(final_params))
     result.save(out)
     return dict(result.to_dict()), result.summary_lines()

@@ -174,3 +174,31 @@ def test_the_band_holds_the_truth_in_most_twin_trials():
         widths.append(hi - lo)
     assert covered >= 16, (covered, widths)
     assert float(np.median(widths)) <= 10.0
+
+
+def test_a_known_steady_current_is_reconstructed_within_twenty_percent():
+    """Waves and a steady 0.15 m/s current at 60 degrees: the estimate is within 20 % (RMS) after 20 s."""
+    import math
+
+    from fieldkit.sim.disturbances import CurrentSettings
+
+    scen = replace(get_scenario("paper"), wind=None, duration_s=60.0,
+                   current=CurrentSettings(sigma=0.0, mean=0.15, direction=math.pi / 3))
+    rec = simulate(make_controller("mpc"), scen, seed=4)
+    res = replay_closed_loop(_log(rec, "mpc", RTK, 4), ("mpc",))
+    est = res.info["current_estimate"]
+    assert est["rms_error_rel"] <= 0.20, est
+    tau = res.disturbance
+    late = tau[tau.index >= 20.0]
+    # the truth, computed here from the scenario, not read back through the code under test
+    assert float(late["uc"].mean()) == pytest.approx(0.15 * math.cos(math.pi / 3), abs=0.03)
+    assert float(late["vc"].mean()) == pytest.approx(0.15 * math.sin(math.pi / 3), abs=0.03)
+
+
+def test_the_split_current_leaves_the_closure_along_the_logged_track_unchanged():
+    """Current as a velocity plus the exact residual force: the logged controller still closes as tightly."""
+    rec = open_recording(PAPER_RUN).window(0.0, 30.0)
+    split = replay_closed_loop(rec, ("mpc",), current="estimated")
+    lumped = replay_closed_loop(rec, ("mpc",), current="lumped")
+    assert split.closure_error_m == pytest.approx(lumped.closure_error_m, abs=0.003)
+    assert {"uc", "vc", "X_res", "Y_res", "N_res"} <= set(split.disturbance.columns)

@@ -25,6 +25,11 @@ def replay(
     calibrate: int = typer.Option(0, help="Twin calibration: simulate K synthetic twins of the trial, run the "
                                           "replay on each where the truth is known, and widen the 95 % band by "
                                           "its own errors (0 = off; 12 takes about 30 s for a 100 s run)."),
+    current: str = typer.Option("estimated", help="estimated (the current split off the disturbance and applied "
+                                                  "as a velocity) | lumped (the whole disturbance as a force)."),
+    workers: int = typer.Option(1, help="Processes for the calibration twins' replays."),
+    scheduler: str | None = typer.Option(None, help="Dask scheduler (tcp://host:8786, or local) for the "
+                                                   "calibration twins' replays."),
     w_bar: str = typer.Option("deployed", "--w-bar", help="CBF robust margin: deployed (from the controller "
                                                           "config, the controller info or the defaults) | observed "
                                                           "(fitted to the reconstructed disturbance)."),
@@ -47,6 +52,7 @@ def replay(
 
     option_in_range("--ensemble", ensemble, 1, MAX_ENSEMBLE, low_open=False)
     option_in_range("--seed", seed, 0, MAX_SEED, low_open=False)
+    option_in_range("--workers", workers, 1, 256, low_open=False)
     if calibrate:
         from fieldkit.replay.calibrate import MAX_TWINS
 
@@ -65,7 +71,8 @@ def replay(
         result = run_replay(source, controllers.split(","), mode=mode, params=params, ensemble=ensemble,
                             logged_controller=logged_controller, seed=seed, solver=solver,
                             config=controller_config, t_start_s=t_start, progress=progress,
-                            calibrate=calibrate or None, w_bar=w_bar)
+                            calibrate=calibrate or None, w_bar=w_bar, current=current, workers=workers,
+                            scheduler=scheduler)
     result.save(out, bags=bags)
     if json_out:
         print_json(json_safe(result.to_dict()))

@@ -15,6 +15,7 @@ not in :data:`CONTROLLER_NAMES` (the controllers a comparison runs).
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,7 +27,12 @@ if TYPE_CHECKING:
     from fieldkit.control.cbf import CBFSettings
     from fieldkit.control.nmpc_settings import NMPCSettings
 
-__all__ = ["CONTROLLER_NAMES", "OPEN_LOOP_NAMES", "make_controller"]
+__all__ = ["CONTROLLER_NAMES", "OPEN_LOOP_NAMES", "make_controller", "controller_settings_of", "REPORTED_NMPC",
+           "REPORTED_CBF"]
+
+#: The settings a controller's info reports (and a replay can take back): NMPC and CBF fields.
+REPORTED_NMPC: tuple[str, ...] = ("horizon", "dt", "q", "q_terminal", "r", "u_ref", "f_max", "solver")
+REPORTED_CBF: tuple[str, ...] = ("c", "k", "w_bar", "w_bar_yaw", "norm", "weights", "barrier")
 
 CONTROLLER_NAMES: tuple[str, ...] = ("baseline", "mpc", "mpc-stiff", "mpc-cbf", "mpc-cbf-weighted")
 #: Registered controllers that ignore the state: thrust programs played open loop.
@@ -99,3 +105,16 @@ def _open_loop(name: str, params: VesselParams, options: dict[str, Any]) -> Cont
     if duration is None or not float(duration) > 0:
         raise ConfigError(f"the {name!r} controller needs a positive duration_s, got {duration!r}")
     return ExcitationController(float(duration), seed=int(options.get("seed", 0)), params=params)
+
+
+def controller_settings_of(controller: Any) -> dict[str, dict[str, Any]]:
+    """The settings a controller object runs with, as its controller info logs them (``nmpc``/``cbf`` tables)."""
+    out: dict[str, dict[str, Any]] = {}
+    cbf = getattr(controller, "settings", None) if hasattr(controller, "inner") else None
+    inner = getattr(controller, "inner", controller)
+    nmpc = getattr(inner, "settings", None)
+    if nmpc is not None and hasattr(nmpc, "q"):
+        out["nmpc"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(nmpc).items() if k in REPORTED_NMPC and v is not None}
+    if cbf is not None and hasattr(cbf, "w_bar"):
+        out["cbf"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cbf).items() if k in REPORTED_CBF and v is not None}
+    return out

@@ -86,6 +86,21 @@ def _frame(sig: Signal, t0_ns: int, columns: Sequence[str] | None = None) -> pd.
     return pd.DataFrame(cols, index=pd.Index((sig.t_ns - t0_ns) * 1e-9, name="t_s"))
 
 
+def _logged_settings(sig: Signal, findings: list[Finding]) -> dict[str, Any]:
+    """The controller's settings its info topic carries (the first message that has them), checked."""
+    from fieldkit.errors import ConfigError
+    from fieldkit.io.controller_info import parse_controller_settings
+
+    text = next((str(v) for v in sig.columns.get("settings", ()) if v), "")
+    if not text:
+        return {}
+    try:
+        return parse_controller_settings(text)
+    except ConfigError as err:
+        findings.append(Finding("warning", "controller-settings", sig.topic, str(err)))
+        return {}
+
+
 def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
             used: TopicMapping) -> tuple[dict[str, pd.DataFrame], dict[str, str]]:
     tables: dict[str, pd.DataFrame] = {}
@@ -95,8 +110,8 @@ def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
     if "reference" in signals:
         tables["reference"] = _frame(signals["reference"], t0_ns, STATE_COLUMNS)
     for role in ("thrust", "imu", "controller", "gps"):
-        if role in signals:
-            tables[role] = _frame(signals[role], t0_ns)
+        if role in signals:  # the controller's logged settings go to the metadata, not into its table
+            tables[role] = _frame(signals[role], t0_ns, [c for c in signals[role].columns if c != "settings"])
     dist = [_frame(signals[r], t0_ns) for r in ("disturbance", "current") if r in signals]
     if dist:
         merged = dist[0] if len(dist) == 1 else dist[0].join(dist[1], how="outer")
@@ -285,4 +300,7 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
             "topics": [s.to_dict() for s in stats]}
     if "controller" in signals and len(signals["controller"].columns["controller"]):
         meta["controller"] = str(signals["controller"].columns["controller"][0])
+        logged = _logged_settings(signals["controller"], findings)
+        if logged:
+            meta["controller_settings"] = logged
     return Recording(tables, meta, tuple(dict.fromkeys(findings)))  # one finding per distinct problem

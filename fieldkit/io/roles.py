@@ -268,7 +268,7 @@ def _controller(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
     """First DiagnosticStatus of each message: solve time [ms], status text and controller name."""
     p = _paths(spec, ("status",))
     statuses = _col(cols, p["status"], spec)
-    solve, status, name = [], [], []
+    solve, status, name, settings = [], [], [], []
     for entry in statuses:
         first = entry[0] if len(entry) else {}
         values = {kv.get("key"): kv.get("value") for kv in first.get("values", ())}
@@ -278,8 +278,9 @@ def _controller(cols: Columns, spec: RoleSpec) -> dict[str, np.ndarray]:
             solve.append(np.nan)
         status.append(str(values.get("status", first.get("message", ""))))
         name.append(str(values.get("controller", first.get("hardware_id", ""))))
+        settings.append(str(values.get("settings", "") or ""))
     return {"solve_ms": np.asarray(solve, float), "status": np.asarray(status, dtype=object),
-            "controller": np.asarray(name, dtype=object)}
+            "controller": np.asarray(name, dtype=object), "settings": np.asarray(settings, dtype=object)}
 
 
 def extract_signal(cols: Columns, log_ns: np.ndarray, spec: RoleSpec) -> Signal:

@@ -22,7 +22,8 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
            mode: str = "closed-loop", params: str | Path | None = None, ensemble: int | None = None,
            logged_controller: str | None = None, seed: int = 0, solver: str | None = None, config: Any = None,
            t_start_s: float = 0.0, progress: Callable[[float], None] | None = None, calibrate: int | None = None,
-           w_bar: str = "deployed") -> ReplayResult:
+           w_bar: str = "deployed", current: str = "estimated", workers: int | None = None,
+           scheduler: str | None = None) -> ReplayResult:
     """Replay a logged run under ``controllers``.
 
     Args:
@@ -40,6 +41,8 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         calibrate: Closed loop: number of synthetic twins of the twin-calibrated band
             (:mod:`fieldkit.replay.calibrate`), or None.
         w_bar: A CBF's robust margin: ``"deployed"`` (its settings) or ``"observed"`` (fitted to the water).
+        current: ``"estimated"`` (split off τ̂ and applied as a velocity) or ``"lumped"`` (τ̂ as a force).
+        workers, scheduler: Where the calibration twins' replays run: local processes, or a Dask scheduler.
     """
     from fieldkit.replay.counterfactual import check_controllers
     from fieldkit.sysid.paramfile import load_parameter_file
@@ -82,6 +85,14 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
                                 w_bar=w_bar)
     from fieldkit.replay.counterfactual import replay_closed_loop
 
-    return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,
-                              ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
-                              source=name, progress=progress, calibrate=calibrate, w_bar=w_bar)
+    if not calibrate or (workers in (None, 1) and not scheduler):
+        return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,
+                                  ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
+                                  source=name, progress=progress, calibrate=calibrate, w_bar=w_bar, current=current)
+    from fieldkit.replay.executor import make_executor
+
+    with make_executor(workers, scheduler) as executor:  # the calibration twins' replays run there
+        return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,
+                                  ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
+                                  source=name, progress=progress, calibrate=calibrate, w_bar=w_bar, current=current,
+                                  scheduler=executor)

@@ -136,8 +136,12 @@ def _noisy(state: pd.DataFrame, std: np.ndarray, rng: np.random.Generator) -> pd
 def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, controllers: Sequence[str],
                      logged_controller: str, k: int, seed: int = 0, config: Any = None, solver: str | None = None,
                      w_bar: str = "deployed", t_start_s: float = 0.0, dt_plant: float = 0.01,
-                     dt_control: float = 0.1, executor: Any = None) -> TwinCalibration:
+                     dt_control: float = 0.1, executor: Any = None, replay: Any = None) -> TwinCalibration:
     """Calibrate the replay ``result`` of ``rec`` on ``k`` twins (see the module docstring).
+
+    ``replay`` is the pipeline run on each twin log (the caller's
+    :func:`~fieldkit.replay.counterfactual.replay_closed_loop`, passed in so
+    this module stays below it).
 
     Raises:
         ConfigError: ``k`` outside [2, :data:`MAX_TWINS`].
@@ -146,14 +150,9 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
 
     from fieldkit.errors import ConfigError
     from fieldkit.metrics import tracking_metrics
-    from fieldkit.replay.counterfactual import (
-        build_controller,
-        failed_solves,
-        logged_reference,
-        replay_closed_loop,
-    )
-    from fieldkit.replay.deployed import deployed_controllers
+    from fieldkit.replay.deployed import build_controller, deployed_controllers
     from fieldkit.replay.inertial import noise_std
+    from fieldkit.replay.logged import failed_solves, logged_reference, reference_for
     from fieldkit.replay.reconstruct import logged_table
     from fieldkit.sim.loop import Plant, TableDisturbance, build_recording, run_closed_loop
 
@@ -165,9 +164,7 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     names = tuple(dict.fromkeys((logged_controller, *controllers)))
     compared = [c for c in controllers if c != logged_controller]
     deployed = deployed_controllers(names, rec, config, solver, "deployed")
-    from fieldkit.replay.counterfactual import _reference_for
-
-    reference = _reference_for(logged_reference(rec, t0), deployed.values())
+    reference = reference_for(logged_reference(rec, t0), deployed.values())
     n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
     substeps = int(round(dt_control / dt_plant))
     t_tab = tab.index.to_numpy(float) - t0
@@ -187,7 +184,8 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
                              dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate)
     std = noise_std(tab[list(STATE_COLUMNS)].to_numpy(float))
     slow = _slow_residual(result, tab)
-    rows, notes, closures = [], [], []
+    notes: list[str] = []
+    jobs, truths = [], []
     for j in range(k):
         truth = {}
         bad = False
@@ -201,23 +199,25 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
             continue
         logged = truth[logged_controller]
         tables = {role: df for role, df in logged.tables.items() if role in ("thrust", "reference", "imu")}
-        lag = int(rng.integers(len(slow)))
-        drift = np.roll(slow, lag, axis=0)
+        drift = np.roll(slow, int(rng.integers(len(slow))), axis=0)
         tables["state"] = _noisy(_drifted(logged.table("state"), drift), std, rng)
         # the other controllers' logs: the same sensor error (a twin run on the same day) or its own
         drift_b = drift if j % 2 == 0 else np.roll(slow, int(rng.integers(len(slow))), axis=0)
-        shifted = {}
-        for role, df in tables.items():
-            df = df.copy()
-            df.index = pd.Index(df.index.to_numpy(float) + t0, name="t_s")
-            shifted[role] = df
-        twin_log = Recording(shifted, {"controller": logged_controller, "source": "twin"})
-        pred = replay_closed_loop(twin_log, compared, parameters=replace(parameters, cov=None, cov_names=()),
-                                  logged_controller=logged_controller, config=config, solver=solver, w_bar=w_bar,
-                                  t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control)
-        closures.append(pred.info["closure_error_m"])
+        twin_log = _at(Recording(tables, {"controller": logged_controller, "source": "twin"}), t0)
+        jobs.append(_TwinJob(replay, twin_log, tuple(compared), replace(parameters, cov=None, cov_names=()),
+                             logged_controller, config, solver, w_bar, t_start_s, dt_plant, dt_control))
+        truths.append((j, truth, twin_log, drift_b))
+    from fieldkit.replay.executor import InProcessExecutor
+
+    predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = dict(
+        (executor or InProcessExecutor()).map_unordered(_replay_twin, jobs))
+    rows, closures = [], []
+    for pos, (j, truth, twin_log, drift_b) in enumerate(truths):
+        closure, pred = predictions[pos]
+        closures.append(closure)
+        logged = truth[logged_controller]
         base = tracking_metrics(_at(logged, t0), t_start_s=t_start_s)
-        seen = tracking_metrics(_at(twin_log, 0.0), t_start_s=t_start_s)  # as the lab's odometry saw it
+        seen = tracking_metrics(twin_log, t_start_s=t_start_s)  # as the lab's odometry saw it
         for name in compared:
             tm = tracking_metrics(_at(truth[name], t0), t_start_s=t_start_s)
             b_log = replace_state(truth[name], _drifted(truth[name].table("state"), drift_b))
@@ -225,7 +225,7 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
             true = {"mae_pct": 100 * (tm.mae_m - base.mae_m) / base.mae_m,
                     "effort_pct": 100 * (tm.effort_n - base.effort_n) / base.effort_n}
             measured = {"mae_pct": 100 * (tm_seen.mae_m - seen.mae_m) / seen.mae_m, "effort_pct": true["effort_pct"]}
-            d = pred.differences[name]
+            d = pred[name]
             rows.append({"twin": j, "controller": name, **{f"{m}_pred": d[m] for m in _METRICS},
                          **{f"{m}_true": true[m] for m in _METRICS},
                          **{f"{m}_measured": measured[m] for m in _METRICS},
@@ -259,6 +259,33 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
                       "kappa": kappa}
         differences[name] = out
     return TwinCalibration(used, errors, differences, ratio, twin_closure, tuple(notes))
+
+
+@dataclass(frozen=True)
+class _TwinJob:
+    """One twin's replay, as a task an executor (a process pool, a Dask cluster) can run anywhere."""
+
+    replay: Any
+    log: Recording
+    controllers: tuple[str, ...]
+    parameters: ParameterFile
+    logged_controller: str
+    config: Any
+    solver: str | None
+    w_bar: str
+    t_start_s: float
+    dt_plant: float
+    dt_control: float
+
+
+def _replay_twin(job: _TwinJob) -> tuple[float, dict[str, dict[str, float]]]:
+    """The pipeline on one twin log: its closure error and its predicted changes."""
+    pred = job.replay(job.log, job.controllers, parameters=job.parameters,
+                              logged_controller=job.logged_controller, config=job.config, solver=job.solver,
+                              w_bar=job.w_bar, t_start_s=job.t_start_s, dt_plant=job.dt_plant,
+                              dt_control=job.dt_control)
+    return (float(pred.info["closure_error_m"]),
+            {n: {m: float(pred.differences[n][m]) for m in _METRICS} for n in job.controllers})
 
 
 def _slow_residual(result: Any, tab: pd.DataFrame) -> np.ndarray:

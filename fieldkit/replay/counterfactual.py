@@ -25,16 +25,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fieldkit.errors import ConfigError, RecordingError
+from fieldkit.errors import ConfigError
 from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.metrics import controller_summary, position_mae, tracking_metrics
 from fieldkit.model.params import VesselParams
-from fieldkit.replay.deployed import DeployedController, ObservedBound, deployed_controllers, observed_bound
+from fieldkit.replay.deployed import ObservedBound, build_controller, deployed_controllers, observed_bound
 from fieldkit.replay.ensemble import Member, band, draw_parameter_sets
+from fieldkit.replay.logged import failed_solves, logged_controller_name, logged_reference, reference_for
 from fieldkit.replay.reconstruct import disturbance_rms_error, logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
 from fieldkit.sim.loop import GeneratedDisturbance, Plant, TableDisturbance, build_recording, run_closed_loop
-from fieldkit.sim.reference import SinePathTable, TableReference, fit_sine_path
 from fieldkit.sysid.paramfile import ParameterFile
 
 __all__ = ["replay_closed_loop", "ObservedBound", "observed_bound", "logged_reference", "logged_controller_name",
@@ -54,13 +54,6 @@ class TrueWater:
     seed: int
 
 
-def build_controller(deployed: DeployedController, params: VesselParams) -> Any:
-    """The controller ``deployed`` describes, its model ``params`` (the identified boat)."""
-    from fieldkit.control.registry import make_controller
-
-    return make_controller(deployed.name, params, nmpc_settings=deployed.nmpc, cbf_settings=deployed.cbf)
-
-
 def check_controllers(names: Sequence[str]) -> tuple[str, ...]:
     """The names, checked against the registry before any work (a clear error for an unknown one)."""
     from fieldkit.control.registry import CONTROLLER_NAMES
@@ -72,47 +65,6 @@ def check_controllers(names: Sequence[str]) -> tuple[str, ...]:
     if unknown:
         raise ConfigError(f"unknown controller {unknown[0]!r}; choose from: {', '.join(CONTROLLER_NAMES)}")
     return names
-
-
-def logged_reference(rec: Recording, t0: float = 0.0) -> TableReference:
-    """The logged reference as a reference object, times counted from ``t0``.
-
-    Raises:
-        RecordingError: The recording has no (usable) reference table.
-    """
-    if not rec.has("reference"):
-        raise RecordingError("the recording has no reference table: the replay needs the reference the boat "
-                             "was asked to follow (map the reference topic)")
-    ref = rec.table("reference")[list(STATE_COLUMNS)].dropna()
-    if len(ref) < 2:
-        raise RecordingError("the reference table has fewer than two usable samples")
-    return TableReference.from_arrays(ref.index.to_numpy(float) - t0, ref.to_numpy(float), name="logged")
-
-
-def logged_controller_name(rec: Recording, given: str | None = None) -> str:
-    """The controller that ran: ``given``, else the name in the recording's controller info."""
-    name = given or rec.meta.get("controller")
-    if not name:
-        raise RecordingError("the recording does not say which controller ran (no controller info topic); "
-                             "name the logged controller to measure the closure error")
-    return str(name)
-
-
-def failed_solves(rec: Recording) -> int:
-    """Controller steps whose solver failed: an NMPC fallback, or a CBF filter QP that OSQP did not solve.
-
-    Such a step applied a fallback command, not the controller's: a run with
-    any is flagged (``solver_failed``) rather than compared as if it were clean.
-    """
-    if not rec.has("controller"):
-        return 0
-    table = rec.table("controller")
-    failed = np.zeros(len(table), bool)
-    if "status" in table:
-        failed |= table["status"].astype(str).str.contains("fallback").to_numpy()
-    if "qp_status" in table:
-        failed |= table["qp_status"].astype(str).str.startswith("OSQP").to_numpy()
-    return int(failed.sum())
 
 
 def run_metrics(rec: Recording, t_start_s: float) -> dict[str, Any]:
@@ -218,7 +170,7 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     bound = observed_bound(taus[0], nominal)
     runs_per_member = tuple(dict.fromkeys((logged_name, *names)))
     deployed = deployed_controllers(runs_per_member, rec, config, solver, w_bar, bound)
-    reference = _reference_for(logged_reference(rec, t0), deployed.values())
+    reference = reference_for(logged_reference(rec, t0), deployed.values())
     n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
     substeps = int(round(dt_control / dt_plant))
     n_runs = len(members) * len(runs_per_member)
@@ -285,20 +237,8 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         calibration = twin_calibration(rec, result, parameters=pfile, controllers=names, logged_controller=logged_name,
                                        k=calibrate, seed=seed, config=config, solver=solver, w_bar=w_bar,
                                        t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control,
-                                       executor=scheduler)
+                                       executor=scheduler, replay=replay_closed_loop)
     return trust.with_verdicts(result, calibration, closure_limit_m)
-
-
-def _reference_for(ref: TableReference, deployed: Any) -> TableReference | SinePathTable:
-    """The logged reference, with its sine path function when a deployed CBF's barrier asks for one."""
-    kinds = {d.cbf.barrier for d in deployed if d.cbf is not None}
-    if not kinds & {"auto", "sine-path"}:
-        return ref
-    fitted = fit_sine_path(ref)
-    if fitted is None and "sine-path" in kinds:
-        raise RecordingError("the deployed CBF's barrier is 'sine-path', but the logged reference is not a sine "
-                             "(y = A sin(k x + phi) within 1 mm): set [cbf] barrier = \"cross-track\"")
-    return fitted or ref
 
 
 def _with_current(tau: pd.DataFrame, split: pd.DataFrame, rec: Recording, tab: pd.DataFrame) -> pd.DataFrame:

@@ -22,7 +22,6 @@ does on the paper's path, else the cross-track error.
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -30,12 +29,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from fieldkit.control.registry import REPORTED_CBF as _REPORTED_CBF
+from fieldkit.control.registry import REPORTED_NMPC as _REPORTED_NMPC
+from fieldkit.control.registry import controller_settings_of
 from fieldkit.errors import ConfigError
+from fieldkit.io.controller_info import parse_controller_settings
 from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
 
 __all__ = ["ObservedBound", "observed_bound", "DeployedController", "deployed_controllers", "W_BAR_MODES",
-           "parse_controller_settings"]
+           "parse_controller_settings", "controller_settings_of", "build_controller"]
 
 #: How a CBF's robust margin is chosen: the deployed setting, or fitted to the reconstructed disturbance.
 W_BAR_MODES: tuple[str, ...] = ("deployed", "observed")
@@ -75,28 +78,8 @@ class DeployedController:
         return out
 
 
-_REPORTED_NMPC = ("horizon", "dt", "q", "q_terminal", "r", "u_ref", "f_max", "solver")
-_REPORTED_CBF = ("c", "k", "w_bar", "w_bar_yaw", "norm", "weights", "barrier")
-
-
 def _plain(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
-
-
-def parse_controller_settings(text: str) -> dict[str, dict[str, Any]]:
-    """The ``settings`` entry of a controller-info message: ``{"nmpc": {...}, "cbf": {...}}`` (checked).
-
-    Raises:
-        ConfigError: Not a JSON object of those tables.
-    """
-    try:
-        data = json.loads(text) if len(text) <= 65536 else None
-    except (ValueError, RecursionError):
-        data = None
-    if not isinstance(data, dict) or not set(data) <= set(_TABLES) or \
-            not all(isinstance(v, dict) for v in data.values()):
-        raise ConfigError("the recording's controller settings are not a JSON object with [nmpc]/[cbf] tables")
-    return {k: dict(v) for k, v in data.items()}
 
 
 def deployed_controllers(names: tuple[str, ...], rec: Recording, config: str | Path | None,
@@ -122,22 +105,27 @@ def deployed_controllers(names: tuple[str, ...], rec: Recording, config: str | P
                               "allowed: [nmpc], [cbf]")
         layers.append((f"controller config {config}", {k: dict(table[k]) for k in _TABLES if k in table}))
     logged = rec.meta.get("controller_settings")
+    info: dict[str, dict[str, Any]] = {}
     if isinstance(logged, dict) and logged:
-        layers.append(("recording's controller info", {k: dict(v) for k, v in logged.items()
-                                                       if k in _TABLES and isinstance(v, dict)}))
+        info = {k: dict(v) for k, v in logged.items() if k in _TABLES and isinstance(v, dict)}
+    ran = str(rec.meta.get("controller") or "")
     out: dict[str, DeployedController] = {}
     for name in names:
         sources: dict[str, str] = {}
         nmpc = cbf = None
+        # the logged settings describe the controller that ran: its NMPC weights carry over to controllers built
+        # on the same NMPC preset (an mpc-cbf around the mpc that flew), never to another preset (mpc-stiff)
+        own = {k: v for k, v in info.items() if k == "cbf" or _preset(name) == _preset(ran)}
+        name_layers = layers + ([("recording's controller info", own)] if own else [])
         if name not in ("baseline",):
-            nmpc = nmpc_preset("mpc-stiff" if name == "mpc-stiff" else "mpc")
-            nmpc, sources = _layered(NMPCSettings, nmpc, "nmpc", layers, sources)
+            nmpc = nmpc_preset(_preset(name))
+            nmpc, sources = _layered(NMPCSettings, nmpc, "nmpc", name_layers, sources)
             if solver is not None:
                 nmpc = nmpc.replace(solver=solver)
                 sources["nmpc.solver"] = "command line"
         if name in ("mpc-cbf", "mpc-cbf-weighted"):
             cbf = CBFSettings(norm="acceleration" if name == "mpc-cbf-weighted" else "unweighted")
-            cbf, sources = _layered(CBFSettings, cbf, "cbf", layers, sources)
+            cbf, sources = _layered(CBFSettings, cbf, "cbf", name_layers, sources)
             if w_bar == "observed":
                 if observed is None:
                     raise ConfigError("w_bar='observed' needs the reconstructed disturbance")
@@ -145,6 +133,10 @@ def deployed_controllers(names: tuple[str, ...], rec: Recording, config: str | P
                 sources["cbf.w_bar"] = sources["cbf.w_bar_yaw"] = "observed (fitted to the reconstructed disturbance)"
         out[name] = DeployedController(name, nmpc, cbf, sources)
     return out
+
+
+def _preset(name: str) -> str:
+    return "mpc-stiff" if name == "mpc-stiff" else "mpc"
 
 
 def _layered(cls: Any, base: Any, table: str, layers: list[tuple[str, dict[str, dict[str, Any]]]],
@@ -164,3 +156,10 @@ def _layered(cls: Any, base: Any, table: str, layers: list[tuple[str, dict[str, 
         for key in values:
             sources[f"{table}.{key}"] = label
     return settings, sources
+
+
+def build_controller(deployed: DeployedController, params: VesselParams) -> Any:
+    """The controller ``deployed`` describes, its model ``params`` (the identified boat)."""
+    from fieldkit.control.registry import make_controller
+
+    return make_controller(deployed.name, params, nmpc_settings=deployed.nmpc, cbf_settings=deployed.cbf)

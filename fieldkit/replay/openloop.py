@@ -19,16 +19,9 @@ import pandas as pd
 from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.metrics import control_effort
 from fieldkit.model.params import VesselParams
-from fieldkit.replay.counterfactual import (
-    _reference_for,
-    build_controller,
-    check_controllers,
-    failed_solves,
-    logged_reference,
-    observed_bound,
-    source_name,
-)
-from fieldkit.replay.deployed import deployed_controllers
+from fieldkit.replay.counterfactual import check_controllers, source_name
+from fieldkit.replay.deployed import build_controller, deployed_controllers, observed_bound
+from fieldkit.replay.logged import failed_solves, logged_reference, reference_for
 from fieldkit.replay.reconstruct import logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
 from fieldkit.sysid.paramfile import ParameterFile
@@ -58,7 +51,7 @@ def replay_open_loop(rec: Recording, controllers: Sequence[str] = ("mpc",), *,
     tau = reconstruct_disturbance(rec, pfile.params, pfile.thrust_gains, table=tab)
     bound = observed_bound(tau, pfile.params)
     deployed = deployed_controllers(names, rec, config, solver, w_bar, bound)
-    reference = _reference_for(logged_reference(rec, t0), deployed.values())
+    reference = reference_for(logged_reference(rec, t0), deployed.values())
     t = tab.index.to_numpy(float)
     states = tab[list(STATE_COLUMNS)].to_numpy(float)
     logged_f = tab[list(THRUST_COLUMNS)].to_numpy(float)

@@ -54,6 +54,11 @@ def _meta(scenario: Scenario, seed: int, controller: Controller, reference: Any,
             "dt_plant": dt_plant, "dt_control": dt_control, "t0_ns": 0}
     if plant.thrust_gains != (1.0, 1.0, 1.0, 1.0):
         meta["thrust_gains"] = list(plant.thrust_gains)
+    from fieldkit.control.registry import controller_settings_of
+
+    settings = controller_settings_of(controller)
+    if settings:
+        meta["controller_settings"] = settings  # logged on /controller/info: a replay runs what flew
     return meta
 
 

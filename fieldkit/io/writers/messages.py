@@ -8,6 +8,7 @@ serializes them as CDR (ROS 2) or ROS 1 bytes. The back ends in
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -175,7 +176,9 @@ def _status_level(status: str) -> int:
     return 2 if s in _ERROR_STATUS else 1
 
 
-def _controller_topic(b: _Builder, table: pd.DataFrame, t0_ns: int, name: str) -> TopicData:
+def _controller_topic(b: _Builder, table: pd.DataFrame, t0_ns: int, name: str,
+                      settings: str = "") -> TopicData:
+    """The controller info; the first message also carries the controller's settings (JSON, ``settings``)."""
     T = b.T
     mtype = layout.TOPICS[layout.CONTROLLER_TOPIC]
     stamps = stamps_ns(table.index.to_numpy(dtype=float), t0_ns).tolist()
@@ -187,7 +190,8 @@ def _controller_topic(b: _Builder, table: pd.DataFrame, t0_ns: int, name: str) -
         st = T["diagnostic_msgs/msg/DiagnosticStatus"](
             level=_status_level(status[k]), name="controller", message=status[k], hardware_id=name,
             values=[kv(key="controller", value=name), kv(key="solve_ms", value=repr(float(solve[k]))),
-                    kv(key="status", value=status[k])])
+                    kv(key="status", value=status[k]), *([kv(key="settings", value=settings)] if settings and not k
+                                                          else [])])
         payloads.append(b.serialize(T[mtype](header=b.header(t_ns, "", k), status=[st]), mtype))
     return TopicData(layout.CONTROLLER_TOPIC, mtype, tuple(stamps), tuple(payloads))
 
@@ -216,5 +220,7 @@ def build_topics(rec: Recording, t0_ns: int, typestore: Any, *, ros1: bool, nois
     if rec.has("disturbance"):
         topics.extend(_disturbance_topics(b, rec.table("disturbance"), t0_ns))
     if rec.has("controller"):
-        topics.append(_controller_topic(b, rec.table("controller"), t0_ns, str(rec.meta.get("controller", ""))))
+        settings = rec.meta.get("controller_settings")
+        topics.append(_controller_topic(b, rec.table("controller"), t0_ns, str(rec.meta.get("controller", "")),
+                                        json.dumps(settings, sort_keys=True) if isinstance(settings, dict) else ""))
     return topics

@@ -1,0 +1,70 @@
+"""What a log says about its run: the reference it followed, the controller that flew, its failed solves.
+
+Shared by the counterfactual replay, the open-loop replay and the twin
+calibration (:mod:`fieldkit.replay.calibrate`), below all three.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from fieldkit.errors import RecordingError
+from fieldkit.io.recording import STATE_COLUMNS, Recording
+from fieldkit.sim.reference import SinePathTable, TableReference, fit_sine_path
+
+__all__ = ["logged_reference", "logged_controller_name", "failed_solves", "reference_for"]
+
+
+def logged_reference(rec: Recording, t0: float = 0.0) -> TableReference:
+    """The logged reference as a reference object, times counted from ``t0``.
+
+    Raises:
+        RecordingError: The recording has no (usable) reference table.
+    """
+    if not rec.has("reference"):
+        raise RecordingError("the recording has no reference table: the replay needs the reference the boat "
+                             "was asked to follow (map the reference topic)")
+    ref = rec.table("reference")[list(STATE_COLUMNS)].dropna()
+    if len(ref) < 2:
+        raise RecordingError("the reference table has fewer than two usable samples")
+    return TableReference.from_arrays(ref.index.to_numpy(float) - t0, ref.to_numpy(float), name="logged")
+
+
+def logged_controller_name(rec: Recording, given: str | None = None) -> str:
+    """The controller that ran: ``given``, else the name in the recording's controller info."""
+    name = given or rec.meta.get("controller")
+    if not name:
+        raise RecordingError("the recording does not say which controller ran (no controller info topic); "
+                             "name the logged controller to measure the closure error")
+    return str(name)
+
+
+def failed_solves(rec: Recording) -> int:
+    """Controller steps whose solver failed: an NMPC fallback, or a CBF filter QP that OSQP did not solve.
+
+    Such a step applied a fallback command, not the controller's: a run with
+    any is flagged (``solver_failed``) rather than compared as if it were clean.
+    """
+    if not rec.has("controller"):
+        return 0
+    table = rec.table("controller")
+    failed = np.zeros(len(table), bool)
+    if "status" in table:
+        failed |= table["status"].astype(str).str.contains("fallback").to_numpy()
+    if "qp_status" in table:
+        failed |= table["qp_status"].astype(str).str.startswith("OSQP").to_numpy()
+    return int(failed.sum())
+
+
+def reference_for(ref: TableReference, deployed: Any) -> TableReference | SinePathTable:
+    """The logged reference, with its sine path function when a deployed CBF's barrier asks for one."""
+    kinds = {d.cbf.barrier for d in deployed if d.cbf is not None}
+    if not kinds & {"auto", "sine-path"}:
+        return ref
+    fitted = fit_sine_path(ref)
+    if fitted is None and "sine-path" in kinds:
+        raise RecordingError("the deployed CBF's barrier is 'sine-path', but the logged reference is not a sine "
+                             "(y = A sin(k x + phi) within 1 mm): set [cbf] barrier = \"cross-track\"")
+    return fitted or ref
