@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -72,19 +73,46 @@ def test_mpc_and_cbf_at_one_scale_and_seed_see_the_same_water():
         for seed in (3, 4):
             same = [t for t in tasks if (t.scale, t.seed) == (scale, seed)]
             assert [t.controller for t in same] == ["mpc", "mpc-cbf"]
+            assert same[0].disturbance_seed == same[1].disturbance_seed  # paired: the same water
+    # and every (scale, seed) pair its own realisation
+    assert len({t.disturbance_seed for t in tasks}) == 4
+
+
+def _wave_and_wind_force(task, steps=6000):
+    """The sway force of ``task``'s water on a boat held at rest heading north, divided by the scale [N]."""
+    from fieldkit.sim import get_scenario
+
+    process = get_scenario(task.scenario, task.scale).disturbance(task.disturbance_seed)
+    return np.array([process.step(0.01, 0.0, 0.0, 0.0)[1][1] for _ in range(steps)]) / task.scale
+
+
+def test_two_scales_draw_independent_water_and_a_seed_changes_it():
+    """Not one seed's noise scaled: the normalised forces at two scales are not proportional."""
+    one, two, other_seed = (SweepTask("paper", scale, seed, "mpc", 100.0)
+                            for scale, seed in ((1.0, 0), (2.0, 0), (1.0, 1)))
+    f1, f2, f1b = _wave_and_wind_force(one), _wave_and_wind_force(two), _wave_and_wind_force(other_seed)
+    # the mean is the wind (the same steady push per unit scale); the fluctuation is the seeded waves
+    w1, w2, w1b = f1 - f1.mean(), f2 - f2.mean(), f1b - f1b.mean()
+    assert np.std(w1) > 0.1 and np.std(w2) > 0.1
+    # a scaled copy of one realisation would give w2 == w1 (correlation 1); independent water ~0 (60 s: ±0.3)
+    assert abs(np.corrcoef(w1, w2)[0, 1]) < 0.5
+    assert abs(np.corrcoef(w1, w1b)[0, 1]) < 0.5
+    # the same task twice is the same water, bit for bit
+    np.testing.assert_array_equal(f1, _wave_and_wind_force(SweepTask("paper", 1.0, 0, "mpc-cbf", 100.0)))
 
 
 # -- results ------------------------------------------------------------------------------------------------
 def test_a_row_is_the_run_fieldkit_simulate_makes(tiny):
     """Each row equals an independent closed-loop run of that controller, scale and seed."""
     from fieldkit.metrics import tracking_metrics
-    from fieldkit.sim import get_scenario, simulate
+    from fieldkit.sim import get_scenario, realisation_seed, simulate
 
     out, result = tiny
     row = next(r for r in result["rows"] if r["controller"] == "mpc-cbf" and r["scale"] == 2.4)
     scenario = get_scenario("paper", 2.4)
     task = SweepTask("paper", 2.4, 0, "mpc-cbf", 10.0)
-    rec = simulate(task_controller(task, scenario), scenario, duration_s=10.0, seed=0)
+    assert row["disturbance_seed"] == realisation_seed(0, 2.4) == task.disturbance_seed
+    rec = simulate(task_controller(task, scenario), scenario, duration_s=10.0, seed=row["disturbance_seed"])
     metrics = tracking_metrics(rec)
     assert row["mae_m"] == metrics.mae_m and row["effort_n"] == metrics.effort_n
     assert row["steps"] == 100 and row["error"] is None
@@ -118,6 +146,25 @@ def test_stored_results_of_other_settings_are_not_reused(tiny, tmp_path):
     shorter = run_sweep(SweepSpec(scales="0.8,2.4", seeds=1, controllers="mpc,mpc-cbf", duration_s=5.0), copy)
     assert shorter["resumed"] == 0
     assert all(r["steps"] == 50 for r in shorter["rows"])
+
+
+def test_task_files_of_the_shared_noise_seeding_are_recomputed(tiny, tmp_path):
+    """A task file written before the independent seeding (format 1: seed K's noise at every scale) is stale."""
+    import pandas as pd
+
+    out, fresh = tiny
+    copy = tmp_path / "old-seeding"
+    shutil.copytree(out, copy)
+    (copy / "result.json").unlink()
+    path = copy / "tasks" / "mpc-cbf_scale2.4_seed0.parquet"
+    df = pd.read_parquet(path)
+    task = SweepTask("paper", 2.4, 0, "mpc-cbf", 10.0)
+    df["settings"] = json.dumps({"format": 1, "scenario": "paper", "duration_s": 10.0, "t_start_s": 0.0,
+                                 "params": task.params.as_dict()}, sort_keys=True)
+    df["mae_m"] = 123.0
+    df.to_parquet(path)
+    resumed = run_sweep(TINY, copy)
+    assert resumed["resumed"] == 3 and resumed["rows"] == fresh["rows"]
 
 
 def _cache_files(cache):
@@ -256,9 +303,16 @@ def test_summary_compares_pairs_at_the_same_water():
     assert s["trend"]["grows_with_scale"] is False
     assert (s["trend"]["at_smallest_scale_pct"], s["trend"]["at_largest_scale_pct"]) == pytest.approx((10.0, -10.0))
     assert s["trend"]["largest_pct"] == pytest.approx(30.0) and s["trend"]["scale_of_largest"] == 3.0
-    assert s["versus_baseline"]["mpc-stiff"] == {"pairs": 1, "mean_mae_reduction_pct": pytest.approx(50.0),
-                                                 "mean_effort_increase_pct": pytest.approx(50.0),
-                                                 "fraction_better": 1.0}
+    stiff = s["versus_baseline"]["mpc-stiff"]
+    assert (stiff["pairs"], stiff["better"], stiff["fraction_better"]) == (1, 1, 1.0)
+    assert (stiff["mean_mae_reduction_pct"], stiff["mean_effort_increase_pct"]) == pytest.approx((50.0, 50.0))
+    assert stiff["mae_reduction"]["ci95"] is None  # one pair: no interval
+    # lower MAE in 3 of 4 independent pairs: two-sided sign test 2 * P(X >= 3 | n = 4, 1/2) = 2 * 5/16
+    assert (s["better"], s["pairs"]) == (3, 4) and s["sign_test_p"] == pytest.approx(0.625)
+    # reductions 10, 20, 30, -10: mean 12.5, sample sd sqrt(875/3), t(0.975, 3) = 3.182446305
+    half = 3.182446305284263 * math.sqrt(875 / 3) / 2
+    assert s["mae_reduction"]["ci95"] == pytest.approx([12.5 - half, 12.5 + half])
+    assert (s["mae_reduction"]["min"], s["mae_reduction"]["max"]) == pytest.approx((-10.0, 30.0))
     assert s["controllers"]["mpc-cbf"]["failed"] == 1 and s["controllers"]["mpc-cbf"]["runs"] == 6
 
 
@@ -272,6 +326,25 @@ def test_trend_averages_seeds_per_scale_and_needs_three_scales():
     assert t["grows_with_scale"] is True
     assert summarize(rows[:8])["trend"]["spearman_rho"] is None  # two scales: no trend
     assert summarize([_row(1.0, "mpc", 1.0, 1.0)])["mean_mae_reduction_pct"] is None
+
+
+def test_every_figure_has_its_spread_over_the_seeds():
+    rows = []
+    for scale, reductions in ((1.0, (5, 15)), (2.0, (20, 20)), (3.0, (25, 35))):
+        for seed, red in enumerate(reductions):
+            rows += [_row(scale, "mpc", 1.0, 10.0, seed), _row(scale, "mpc-cbf", 1.0 - red / 100, 11.0, seed)]
+    sp = summarize(rows)["seed_spread"]
+    assert sp["seeds"] == 2
+    # seed 0 alone: reductions 5, 20, 25 (mean 50/3); seed 1: 15, 20, 35 (mean 70/3)
+    red = sp["mean_mae_reduction_pct"]
+    assert (red["n"], red["min"], red["max"], red["mean"]) == pytest.approx((2, 50 / 3, 70 / 3, 20.0))
+    # two values 50/3 and 70/3: sd = 10 sqrt(2) / 3, t(0.975, 1) = 12.7062047
+    half = 12.706204736174698 * (10 * math.sqrt(2) / 3) / math.sqrt(2)
+    assert red["ci95"] == pytest.approx([20.0 - half, 20.0 + half])
+    assert sp["mean_effort_increase_pct"]["min"] == pytest.approx(10.0)
+    # seed 0: slope of 5, 20, 25 over scales 1, 2, 3 is 10; seed 1: 15, 20, 35 -> 10; rho 1 both
+    assert (sp["slope_pct_per_scale"]["min"], sp["slope_pct_per_scale"]["max"]) == pytest.approx((10.0, 10.0))
+    assert sp["spearman_rho"]["mean"] == pytest.approx(1.0)
 
 
 # -- CLI ----------------------------------------------------------------------------------------------------

@@ -12,8 +12,10 @@ from fieldkit.cli.app import app
 @app.command()
 def reproduce(
     out: Path = typer.Option(..., help="Result folder: single/<controller>/ recordings, sweep/, result.json."),
-    quick: bool = typer.Option(False, help="Sweep 6 scales instead of 50 (same range and run length)."),
-    seed: int = typer.Option(0, help="Seed of the single run and of the sweep."),
+    quick: bool = typer.Option(False, help="Sweep 3 scales instead of 10 (same range, run length and seeds)."),
+    seed: int = typer.Option(0, help="First seed of the single runs and of the sweep."),
+    seeds: int = typer.Option(5, help="Number of seeds (SEED … SEED+K-1): every figure is given with its "
+                                      "spread over them."),
     workers: int | None = typer.Option(None, help="Local worker processes (default: one per CPU; 1 runs "
                                                      "in this process), or LocalCluster workers."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler tcp://HOST:PORT, or 'local'."),
@@ -21,7 +23,8 @@ def reproduce(
 ) -> None:
     """Reproduce the paper's simulation study: MPC vs MPC-CBF, plus the stiff NMPC and the weighted CBF.
 
-    Single runs (paper scenario, scale 1, 100 s) go to OUT/single/, the 50-scale sweep to OUT/sweep/ (resumable).
+    Single runs (paper scenario, scale 1, 100 s, 5 seeds; the first seed's stored in OUT/single/) and the sweep
+    (10 scales x 5 seeds, an independent realisation each) in OUT/sweep/ (resumable).
 
     The table of fieldkit's numbers next to the paper's is printed and written to OUT/result.json.
     """
@@ -33,7 +36,8 @@ def reproduce(
 
     check_output(out, [])
     with _executor(workers, scheduler) as executor, progress_after("reproduce", enabled=not json_out) as progress:
-        result = run_reproduce(out, executor, quick=quick, seed=seed, progress=progress)
+        result = run_reproduce(out, executor, quick=quick, seed=seed, seeds=seeds,
+                               progress=progress)
     if json_out:
         print_json(json_safe({"out": str(out), **result}))
     else:

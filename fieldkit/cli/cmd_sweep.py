@@ -19,8 +19,8 @@ def sweep(
                                        "Rerunning into the same folder resumes (finished runs are skipped)."),
     scales: str = typer.Option("0.7:2.5:50", help="Disturbance scales: start:stop:count (inclusive) or a list "
                                                    "0.7,1.5,2.5."),
-    seeds: str = typer.Option("1", help="Seeds: a count K (seeds 0..K-1) or a list 3,5,8. A seed is the same "
-                                         "water at every scale and for every controller."),
+    seeds: str = typer.Option("1", help="Seeds: a count K (seeds 0..K-1) or a list 3,5,8. Every (scale, seed) "
+                                         "draws its own water; every controller meets the same water there."),
     controllers: str = typer.Option("mpc,mpc-cbf,mpc-stiff,mpc-cbf-weighted",
                                     help="Registered controllers, comma-separated (default: the paper's pair "
                                          "plus the stiff NMPC and the weighted CBF as honest baselines)."),

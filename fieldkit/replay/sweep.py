@@ -1,18 +1,24 @@
 """The paper's sweep: disturbance scale × seed × controller, one independent task each, resumable.
 
 A task is (scenario, scale, seed, controller): a closed-loop run of the
-registered controller on the scenario at that scale, with the disturbances
-of that seed, scored with :func:`fieldkit.metrics.tracking_metrics`. The seed
-is used as given at every scale, so every controller at one (scale, seed)
-meets the same water, and a row is reproduced exactly by
-``fieldkit simulate --scenario S --disturbance-scale X --seed K --controller C``.
+registered controller on the scenario at that scale, scored with
+:func:`fieldkit.metrics.tracking_metrics`. Every (scale, seed) pair draws its
+own, independent disturbance realisation: its seed is
+:func:`fieldkit.sim.realisation_seed` ``(seed, scale)`` (numpy's
+``SeedSequence`` of the pair), so two scales do not see one noise sequence
+scaled up, and the pairs of a sweep are independent samples (the summary's
+counts and p-values rest on that). Every controller at one (scale, seed) meets
+the same water (a paired comparison), and a row, which stores that
+``disturbance_seed``, is reproduced exactly by
+``fieldkit simulate --scenario S --disturbance-scale X --seed <disturbance_seed> --controller C``.
 CBF controllers get the robust margin w̄ of the scale being run
 (:func:`fieldkit.sim.bounds.disturbance_bound`).
 
 Results are written per task, ``DIR/tasks/<task id>.parquet`` (one row,
 written atomically), as they come back from the executor; a rerun skips every
-task whose file holds a result of the same settings, so an interrupted sweep
-resumes where it stopped. Tasks of one scale run together as a group (a
+task whose file holds a result of the same settings (the seeding included:
+task files of the earlier, shared-noise sweeps are recomputed), so an
+interrupted sweep resumes where it stopped. Tasks run together in groups (a
 lockstep batch of plants); groups are always cut the same way from the whole
 task list, so a resumed sweep returns the very numbers of an uninterrupted one. ``DIR/result.json`` (kind ``"sweep"``) gathers the
 rows from those files and the summary of :func:`summarize`.
@@ -33,7 +39,7 @@ from fieldkit.replay.executor import Executor, ExecutorError, InProcessExecutor
 from fieldkit.replay.sweep_summary import summarize
 
 __all__ = ["SweepSpec", "SweepTask", "DEFAULT_CONTROLLERS", "DEFAULT_SCALES", "ROW_KEYS", "parse_scales",
-           "parse_seeds", "parse_controllers", "task_controller", "run_group", "warm_code_cache", "run_sweep",
+           "parse_seeds", "parse_controllers", "SEEDING", "task_controller", "run_group", "warm_code_cache", "run_sweep",
            "read_rows", "summarize"]
 
 #: The paper's pair plus the two honest baselines (stiff NMPC, acceleration-weighted filter).
@@ -41,10 +47,13 @@ DEFAULT_CONTROLLERS: tuple[str, ...] = ("mpc", "mpc-cbf", "mpc-stiff", "mpc-cbf-
 #: The paper's sweep: 50 scale factors from 0.7 to 2.5.
 DEFAULT_SCALES = "0.7:2.5:50"
 #: Keys of a result row (``result.json`` ``rows`` and the task files).
-ROW_KEYS: tuple[str, ...] = ("scale", "seed", "controller", "mae_m", "effort_n", "relaxed_steps", "steps",
-                             "error")
-#: Bump when a task's result would change for the same settings.
-TASK_FORMAT = 1
+ROW_KEYS: tuple[str, ...] = ("scale", "seed", "disturbance_seed", "controller", "mae_m", "effort_n",
+                             "relaxed_steps", "steps", "error")
+#: Bump when a task's result would change for the same settings (2: an independent realisation per
+#: (scale, seed) instead of one seed's noise at every scale).
+TASK_FORMAT = 2
+#: How a task's disturbance seed is made (part of a stored task's settings).
+SEEDING = "SeedSequence([seed, round(scale / 1e-6)]) -> 63-bit seed"
 #: Largest number of tasks run as one work item (one executor call, one lockstep batch of plants).
 MAX_GROUP = 16
 #: A sweep is cut into about this many work items (fewer when the groups would exceed MAX_GROUP), so that
@@ -143,10 +152,18 @@ class SweepTask:
         return f"{self.controller}_scale{self.scale:.6g}_seed{self.seed}"
 
     @property
+    def disturbance_seed(self) -> int:
+        """The seed of this task's water: independent per (scale, seed), shared by the controllers."""
+        from fieldkit.sim import realisation_seed
+
+        return realisation_seed(self.seed, self.scale)
+
+    @property
     def settings(self) -> str:
         """Everything besides the id that decides the result; a stored result with other settings is stale."""
         return json.dumps({"format": TASK_FORMAT, "scenario": self.scenario, "duration_s": self.duration_s,
-                           "t_start_s": self.t_start_s, "params": self.params.as_dict()}, sort_keys=True)
+                           "t_start_s": self.t_start_s, "params": self.params.as_dict(), "seeding": SEEDING,
+                           "disturbance_seed": self.disturbance_seed}, sort_keys=True)
 
 
 @dataclass(frozen=True)
@@ -227,7 +244,7 @@ def _simulate_tasks(tasks: Sequence[SweepTask]) -> list[Any]:
     first = tasks[0]
     scenarios = [get_scenario(t.scenario, t.scale) for t in tasks]
     controllers = [task_controller(t, sc) for t, sc in zip(tasks, scenarios)]
-    return simulate_many(controllers, scenarios, [t.seed for t in tasks], params=first.params,
+    return simulate_many(controllers, scenarios, [t.disturbance_seed for t in tasks], params=first.params,
                          duration_s=first.duration_s, imu_rate_hz=None)
 
 
@@ -257,7 +274,8 @@ def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
 def _row(task: SweepTask, rec: Any, error: str | None = None) -> dict[str, Any]:
     from fieldkit.metrics import controller_summary, tracking_metrics
 
-    row: dict[str, Any] = {"scale": task.scale, "seed": task.seed, "controller": task.controller,
+    row: dict[str, Any] = {"scale": task.scale, "seed": task.seed, "disturbance_seed": task.disturbance_seed,
+                           "controller": task.controller,
                            "mae_m": math.nan, "effort_n": math.nan, "relaxed_steps": 0, "steps": 0,
                            "error": error}
     if rec is not None:
@@ -287,6 +305,7 @@ def _stored_row(path: Path, task: SweepTask) -> dict[str, Any] | None:
     rec = df.iloc[0]
     row = {k: rec[k] for k in ROW_KEYS if k in df}
     row["scale"], row["seed"] = float(row["scale"]), int(row["seed"])
+    row["disturbance_seed"] = int(row["disturbance_seed"])
     row["relaxed_steps"], row["steps"] = int(row["relaxed_steps"]), int(row["steps"])
     row["mae_m"], row["effort_n"] = float(row["mae_m"]), float(row["effort_n"])
     row["error"] = None if row.get("error") is None or pd.isna(row["error"]) else str(row["error"])

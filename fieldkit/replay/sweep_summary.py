@@ -10,6 +10,15 @@ the controller's doing. Per pair
 and the summary gives their means over all pairs (the paper's "average −17.82 %
 MAE, +7.78 % effort" are these means with the opposite sign convention for
 the MAE) and the fraction of pairs where the candidate's MAE is lower.
+
+Every (scale, seed) pair of a sweep is its own disturbance realisation
+(:func:`fieldkit.sim.realisation_seed`), so the pairs are independent samples
+and the summary can say how sure it is: the count "lower MAE in k of n pairs"
+with the two-sided sign-test p-value (binomial, p = ½ under "no
+difference"), the 95 % t-interval of each mean over the n pairs and their
+range, and, per seed (each seed its own sweep over the scales), the spread of
+every figure over the seeds (:func:`spread`: mean, min, max, 95 % interval of
+the mean).
 Whether the advantage grows with the disturbance is the Spearman rank
 correlation of the per-scale mean reduction with the scale (monotone, no
 linearity assumed) with its p-value, plus the least-squares slope in
@@ -25,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["summarize", "pair_stats", "scale_trend", "format_summary"]
+__all__ = ["summarize", "pair_stats", "scale_trend", "spread", "sign_test_p", "format_summary"]
 
 
 def _ok(row: dict[str, Any]) -> bool:
@@ -42,17 +51,69 @@ def _pairs(rows: Sequence[Row], baseline: str, candidate: str) -> list[tuple[flo
             if r["controller"] == candidate and _ok(r) and (r["scale"], r["seed"]) in base]
 
 
+def spread(values: Sequence[float]) -> dict[str, Any]:
+    """``n``, ``mean``, ``min``, ``max`` and the 95 % t-interval ``ci95`` of the mean of independent values.
+
+    ``ci95`` is ``None`` below two values; with all values equal it is the point itself.
+    """
+    from scipy.stats import t as student_t
+
+    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], float)
+    if not x.size:
+        return {"n": 0, "mean": None, "min": None, "max": None, "ci95": None}
+    mean = float(x.mean())
+    ci = None
+    if x.size >= 2:
+        half = float(student_t.ppf(0.975, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+        ci = [mean - half, mean + half]
+    return {"n": int(x.size), "mean": mean, "min": float(x.min()), "max": float(x.max()), "ci95": ci}
+
+
+def sign_test_p(better: int, worse: int) -> float | None:
+    """Two-sided sign-test p-value of ``better`` wins against ``worse`` losses (ties left out), exact binomial."""
+    from scipy.stats import binomtest
+
+    n = better + worse
+    return float(binomtest(better, n, 0.5).pvalue) if n else None
+
+
 def pair_stats(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -> dict[str, Any]:
-    """Mean MAE reduction [%], mean effort increase [%] and fraction better of ``candidate`` vs ``baseline``."""
+    """``candidate`` vs ``baseline`` over the independent pairs: means, their 95 % intervals, k of n, sign test.
+
+    Keys: ``pairs``, ``mean_mae_reduction_pct``, ``mean_effort_increase_pct``,
+    ``fraction_better``, ``better`` (pairs with the lower MAE), ``sign_test_p``,
+    ``mae_reduction`` and ``effort_increase`` (:func:`spread` over the pairs).
+    """
     pairs = _pairs(rows, baseline, candidate)
     if not pairs:
         return {"pairs": 0, "mean_mae_reduction_pct": None, "mean_effort_increase_pct": None,
-                "fraction_better": None}
+                "fraction_better": None, "better": 0, "sign_test_p": None, "mae_reduction": spread([]),
+                "effort_increase": spread([])}
     reduction = np.array([100.0 * (b["mae_m"] - c["mae_m"]) / b["mae_m"] for _, b, c in pairs])
     increase = np.array([100.0 * (c["effort_n"] - b["effort_n"]) / b["effort_n"] for _, b, c in pairs])
-    better = np.array([c["mae_m"] < b["mae_m"] for _, b, c in pairs])
+    better = int(sum(c["mae_m"] < b["mae_m"] for _, b, c in pairs))
+    worse = int(sum(c["mae_m"] > b["mae_m"] for _, b, c in pairs))
     return {"pairs": len(pairs), "mean_mae_reduction_pct": float(reduction.mean()),
-            "mean_effort_increase_pct": float(increase.mean()), "fraction_better": float(better.mean())}
+            "mean_effort_increase_pct": float(increase.mean()), "fraction_better": better / len(pairs),
+            "better": better, "sign_test_p": sign_test_p(better, worse),
+            "mae_reduction": spread(reduction.tolist()), "effort_increase": spread(increase.tolist())}
+
+
+#: Figures of the summary whose spread over the seeds is reported (``seed_spread``).
+SEED_FIGURES: tuple[str, ...] = ("mean_mae_reduction_pct", "mean_effort_increase_pct", "fraction_better",
+                                 "spearman_rho", "slope_pct_per_scale")
+
+
+def seed_spread(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -> dict[str, Any]:
+    """Each seed's sweep over the scales summarised alone; :func:`spread` of each figure over the seeds."""
+    seeds = sorted({int(r["seed"]) for r in rows})
+    per_seed = []
+    for seed in seeds:
+        mine = [r for r in rows if int(r["seed"]) == seed]
+        stats, trend = pair_stats(mine, baseline, candidate), scale_trend(mine, baseline, candidate)
+        if stats["pairs"]:
+            per_seed.append({**{k: stats[k] for k in SEED_FIGURES[:3]}, **{k: trend[k] for k in SEED_FIGURES[3:]}})
+    return {"seeds": len(per_seed), **{k: spread([s[k] for s in per_seed]) for k in SEED_FIGURES}}
 
 
 def scale_trend(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -> dict[str, Any]:
@@ -94,6 +155,9 @@ def summarize(rows: Sequence[dict[str, Any]], baseline: str = "mpc", candidate: 
 
     Keys: ``mean_mae_reduction_pct``, ``mean_effort_increase_pct``,
     ``fraction_cbf_better`` (``None`` when no pair exists), ``pairs``,
+    ``better`` and ``sign_test_p`` (lower MAE in k of the n independent pairs),
+    ``mae_reduction`` and ``effort_increase`` (:func:`spread` over the pairs),
+    ``seed_spread`` (:func:`seed_spread`: every figure per seed, its spread),
     ``trend`` (:func:`scale_trend`), ``versus_baseline`` {controller:
     :func:`pair_stats`}, ``controllers`` {controller: runs, failed, mean MAE,
     mean effort, relaxed steps and their fraction of all steps}.
@@ -114,9 +178,13 @@ def summarize(rows: Sequence[dict[str, Any]], baseline: str = "mpc", candidate: 
     return {"baseline": baseline, "candidate": candidate, "pairs": main["pairs"],
             "mean_mae_reduction_pct": main["mean_mae_reduction_pct"],
             "mean_effort_increase_pct": main["mean_effort_increase_pct"],
-            "fraction_cbf_better": main["fraction_better"],
+            "fraction_cbf_better": main["fraction_better"], "better": main["better"],
+            "sign_test_p": main["sign_test_p"], "mae_reduction": main["mae_reduction"],
+            "effort_increase": main["effort_increase"],
+            "seed_spread": seed_spread(rows, baseline, candidate),
             "trend": scale_trend(rows, baseline, candidate),
-            "versus_baseline": {n: pair_stats(rows, baseline, n) for n in names if n != baseline},
+            "versus_baseline": {n: {**pair_stats(rows, baseline, n), "seed_spread": seed_spread(rows, baseline, n)}
+                                for n in names if n != baseline},
             "controllers": per_controller}
 
 
@@ -142,8 +210,12 @@ def format_summary(result: dict[str, Any]) -> str:
         if not v["pairs"]:
             continue
         reduction = v["mean_mae_reduction_pct"]
-        line = (f"{name} vs {s['baseline']} over {v['pairs']} pair(s): MAE {_pct(-reduction)}, lower in "
-                f"{100 * v['fraction_better']:.0f} % of the pairs; effort {_pct(v['mean_effort_increase_pct'])}")
+        ci = v["mae_reduction"]["ci95"]
+        line = (f"{name} vs {s['baseline']} over {v['pairs']} independent (scale, seed) pair(s): MAE "
+                f"{_pct(-reduction)}" + (f" (95 % interval {-ci[1]:+.1f} … {-ci[0]:+.1f} %)" if ci else "")
+                + f", lower in {v['better']} of {v['pairs']}"
+                + (f" (sign test p = {v['sign_test_p']:.2g})" if v["sign_test_p"] is not None else "")
+                + f"; effort {_pct(v['mean_effort_increase_pct'])}")
         if name == s["candidate"] and s["trend"]["spearman_rho"] is not None:
             t = s["trend"]
             line += (f"; reduction vs scale: Spearman rho {t['spearman_rho']:+.2f} (p = {t['spearman_p']:.2g}), "
@@ -153,4 +225,10 @@ def format_summary(result: dict[str, Any]) -> str:
                        f"{t['at_largest_scale_pct']:.1f} % at the largest, at most {t['largest_pct']:.1f} % "
                        f"(scale {t['scale_of_largest']:.3g})")
         lines.append(line)
+    sp = s.get("seed_spread") or {}
+    red, inc = sp.get("mean_mae_reduction_pct") or {}, sp.get("mean_effort_increase_pct") or {}
+    if sp.get("seeds", 0) >= 2 and red.get("n") and inc.get("n"):
+        lines.append(f"{s['candidate']} vs {s['baseline']}, each seed's sweep alone ({sp['seeds']} seeds): MAE "
+                     f"change {-red['max']:+.1f} … {-red['min']:+.1f} %, effort change {inc['min']:+.1f} … "
+                     f"{inc['max']:+.1f} %")
     return "\n".join(lines)

@@ -179,10 +179,16 @@ def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]
         q = str(r.get("quantity"))
         rows.append((q, b.num(f"table.{i}.paper", r.get("paper"), 2),
                      b.num(f"table.{i}.fieldkit", r.get("fieldkit"), 2),
+                     b.num(f"table.{i}.min", r.get("min"), 2), b.num(f"table.{i}.max", r.get("max"), 2),
                      str(r.get("unit") or "")))
+    seeds = (result.get("single_settings") or {}).get("seeds") or []
     sections = [Section("The paper against fieldkit", tables=(Table(
-        "Paper (DESIGN §6) and this reproduction", ("quantity", "paper", "fieldkit", "unit"), tuple(rows),
-        "Sim single run and sweep of the paper's scenario; stiff NMPC and weighted-QP filter as extra rows."),))]
+        "Paper (DESIGN §6) and this reproduction", ("quantity", "paper", "fieldkit", "min over seeds",
+                                                    "max over seeds", "unit"), tuple(rows),
+        f"Sim single runs and sweep of the paper's scenario over {len(seeds) or 1} seed(s): fieldkit is the mean "
+        "over the seeds (single runs) or over every (scale, seed) pair (sweep), min and max its range over the "
+        "seeds; every (scale, seed) is an independent realisation. Stiff NMPC and weighted-QP filter as extra "
+        "rows."),))]
     single = load_runs(folder / "single", list((result.get("single") or {}).keys()))
     if single:
         sections += run_sections(b, single, prefix="single", t_start_s=float(result.get("t_start_s") or 0.0),

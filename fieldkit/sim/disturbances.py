@@ -25,7 +25,29 @@ import numpy as np
 from fieldkit.constants import GRAVITY
 from fieldkit.errors import ConfigError
 
-__all__ = ["WaveSettings", "WindSettings", "CurrentSettings", "DisturbanceProcess", "wind_force", "GRAVITY"]
+__all__ = ["WaveSettings", "WindSettings", "CurrentSettings", "DisturbanceProcess", "wind_force", "GRAVITY",
+           "SCALE_QUANTUM", "realisation_seed"]
+
+#: Scales are told apart to this resolution when a realisation's seed is derived from them (a sweep refuses
+#: two scales that agree to 6 significant digits, so distinct scales of one sweep never share a seed).
+SCALE_QUANTUM = 1e-6
+
+
+def realisation_seed(seed: int, scale: float) -> int:
+    """The disturbance seed of the realisation ``(seed, scale)`` of a study: independent water per pair.
+
+    ``numpy.random.SeedSequence`` of the entropy ``(seed, round(scale / SCALE_QUANTUM))`` gives the
+    63-bit integer seed of one :class:`DisturbanceProcess` (a valid ``fieldkit simulate --seed``). Two
+    scales, or two seeds, draw unrelated noise (not a scaled copy of one realisation); every controller
+    run at one ``(seed, scale)`` meets the same water. The scale's value, not its index in a grid, enters,
+    so the same (seed, scale) has the same water in any sweep that contains it.
+    """
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ConfigError(f"a study seed must be an integer >= 0, got {seed!r}")
+    if not math.isfinite(scale) or scale < 0:
+        raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
+    state = np.random.SeedSequence([int(seed), int(round(scale / SCALE_QUANTUM))]).generate_state(1, np.uint64)
+    return int(state[0]) >> 1
 
 #: One value (a single run, floats) or one value per run (batch mode, numpy arrays).
 FloatOrArray: TypeAlias = float | np.ndarray
