@@ -31,25 +31,66 @@ def test_paper_column_holds_the_papers_numbers_and_changes_are_signed():
     for quantity, (paper, fieldkit) in expected.items():
         assert table[quantity]["paper"] == paper
         assert table[quantity]["fieldkit"] == pytest.approx(fieldkit)
+        assert table[quantity]["min"] is None  # one run: no spread to show
     assert table["single run: effort, MPC"]["unit"] == "N (1000 samples)"
 
 
+def test_single_run_figures_are_means_over_the_seeds_with_their_range():
+    single = {"mpc": {"mae_m": 0.30, "effort_n": 50.0, "samples": 1000},
+              "mpc-cbf": {"mae_m": 0.24, "effort_n": 55.0, "samples": 1000}}
+    seeds = {"mpc": [{"seed": 0, "mae_m": 0.30, "effort_n": 50.0}, {"seed": 1, "mae_m": 0.20, "effort_n": 40.0}],
+             "mpc-cbf": [{"seed": 0, "mae_m": 0.24, "effort_n": 55.0}, {"seed": 1, "mae_m": 0.19, "effort_n": 46.0}]}
+    summary = {"mean_mae_reduction_pct": 18.0, "pairs": 10, "better": 9, "sign_test_p": 0.0215,
+               "mae_reduction": {"ci95": [12.0, 24.0]},
+               "seed_spread": {"mean_mae_reduction_pct": {"n": 2, "mean": 18.0, "min": 15.0, "max": 21.0}}}
+    table = {r["quantity"]: r for r in paper_table(single, summary, seeds)}
+    mae = table["single run: MAE, MPC"]
+    assert (mae["fieldkit"], mae["min"], mae["max"], mae["n"]) == pytest.approx((0.25, 0.20, 0.30, 2))
+    # the change is paired per seed: -20 % (seed 0) and -5 % (seed 1), mean -12.5 %
+    change = table["single run: MAE change, MPC-CBF vs MPC"]
+    assert (change["fieldkit"], change["min"], change["max"]) == pytest.approx((-12.5, -20.0, -5.0))
+    effort = table["single run: effort change, MPC-CBF vs MPC"]
+    assert (effort["min"], effort["max"]) == pytest.approx((10.0, 15.0))
+    # a sweep reduction of 15 … 21 % over the seeds is a change of -21 … -15 %
+    sweep = table["sweep: mean MAE change, MPC-CBF vs MPC"]
+    assert (sweep["fieldkit"], sweep["min"], sweep["max"]) == pytest.approx((-18.0, -21.0, -15.0))
+    assert table["sweep: 95 % interval of that mean over the pairs, low"]["fieldkit"] == -24.0
+    pairs = table["sweep: independent (scale, seed) pairs where MPC-CBF has the lower MAE"]
+    assert (pairs["fieldkit"], pairs["unit"]) == (9.0, "of 10 pairs")
+    assert table["sweep: sign-test p-value of that count"]["fieldkit"] == 0.0215
+
+
 def test_reproduce_stores_single_runs_sweep_and_table(tmp_path):
+    from fieldkit.replay.sweep import SweepTask, task_controller
+    from fieldkit.sim import get_scenario, simulate
+
     out = tmp_path / "repro"
-    result = reproduce(out, controllers=("mpc", "mpc-cbf"), scales="0.8,2.4", duration_s=10.0)
+    result = reproduce(out, controllers=("mpc", "mpc-cbf"), scales="0.8,1.6,2.4", duration_s=10.0)
     stored = read_result(out)
     assert stored["kind"] == "reproduce" and stored["table"] == result["table"]
-    assert read_result(out / "sweep")["kind"] == "sweep"
-    table = {r["quantity"]: r["fieldkit"] for r in result["table"]}
+    sweep = read_result(out / "sweep")
+    assert sweep["kind"] == "sweep" and sweep["seeds"] == [0, 1, 2, 3, 4]
+    assert result["single_settings"]["seeds"] == [0, 1, 2, 3, 4]
+    table = {r["quantity"]: r for r in result["table"]}
+    scenario = get_scenario("paper", 1.0)
     for name, label in (("mpc", "MPC"), ("mpc-cbf", "MPC-CBF")):
         rec = load_recording(out / "single" / name)
         assert rec.meta["controller"] == name and rec.meta["scale"] == 1.0 and rec.meta["seed"] == 0
-        metrics = tracking_metrics(rec)
-        assert table[f"single run: MAE, {label}"] == metrics.mae_m
-        assert table[f"single run: effort, {label}"] == metrics.effort_n
-    assert table["sweep: mean MAE change, MPC-CBF vs MPC"] == -result["sweep"]["mean_mae_reduction_pct"]
+        assert result["single"][name]["mae_m"] == tracking_metrics(rec).mae_m
+        # the table's figure: the mean of five single runs, each `fieldkit simulate --seed k`
+        maes = [tracking_metrics(simulate(task_controller(SweepTask("paper", 1.0, k, name, 10.0), scenario),
+                                          scenario, duration_s=10.0, seed=k)).mae_m for k in range(5)]
+        assert len(set(maes)) == 5  # five different waters
+        row = table[f"single run: MAE, {label}"]
+        assert row["fieldkit"] == pytest.approx(sum(maes) / 5, rel=1e-12)
+        assert (row["min"], row["max"], row["n"]) == (min(maes), max(maes), 5)
+    summary = result["sweep"]
+    assert summary["pairs"] == 15  # 3 scales x 5 seeds, each an independent (scale, seed) realisation
+    assert table["sweep: mean MAE change, MPC-CBF vs MPC"]["fieldkit"] == -summary["mean_mae_reduction_pct"]
+    count = table["sweep: independent (scale, seed) pairs where MPC-CBF has the lower MAE"]
+    assert count["fieldkit"] == summary["better"] and count["unit"] == "of 15 pairs"
     text = format_table(result)
-    assert "single run: MAE, MPC-CBF" in text and "0.270" in text and "-17.82" in text
+    assert "single run: MAE, MPC-CBF" in text and "0.270" in text and "-17.82" in text and "seeds [0, 1, 2, 3, 4]" in text
 
 
 def test_reproduce_refuses_a_folder_of_another_kind(tmp_path, capsys):
