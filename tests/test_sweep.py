@@ -324,6 +324,9 @@ def test_trend_averages_seeds_per_scale_and_needs_three_scales():
     t = summarize(rows)["trend"]
     assert t["spearman_rho"] == pytest.approx(1.0) and t["slope_pct_per_scale"] == pytest.approx(10.0)
     assert t["grows_with_scale"] is True
+    # over the six independent pairs (ties in the scale): Pearson correlation of the mid-ranks
+    scale_ranks, reduction_ranks = np.array([1.5, 1.5, 3.5, 3.5, 5.5, 5.5]), np.array([1, 2, 3.5, 3.5, 5, 6])
+    assert t["pairs"] == 6 and t["pairs_spearman_rho"] == pytest.approx(np.corrcoef(scale_ranks, reduction_ranks)[0, 1])
     assert summarize(rows[:8])["trend"]["spearman_rho"] is None  # two scales: no trend
     assert summarize([_row(1.0, "mpc", 1.0, 1.0)])["mean_mae_reduction_pct"] is None
 

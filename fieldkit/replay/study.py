@@ -159,9 +159,13 @@ def paper_table(single: dict[str, dict[str, Any]], sweep_summary: dict[str, Any]
         ("sweep: independent (scale, seed) pairs where MPC-CBF has the lower MAE", None,
          None if better is None else float(better), f"of {pairs} pairs", None),
         ("sweep: sign-test p-value of that count", None, sweep_summary.get("sign_test_p"), "1", None),
-        ("sweep: Spearman rho of the MAE reduction vs scale", None, trend.get("spearman_rho"), "1",
+        ("sweep: Spearman rho of the MAE reduction vs scale (means per scale)", None, trend.get("spearman_rho"),
+         f"1 ({trend.get('scales')} scales)",
          over_seeds("spearman_rho")),
         ("sweep: p-value of that rho", None, trend.get("spearman_p"), "1", None),
+        ("sweep: Spearman rho over every independent pair", None, trend.get("pairs_spearman_rho"),
+         f"1 ({trend.get('pairs')} pairs)", None),
+        ("sweep: p-value of that rho over every pair", None, trend.get("pairs_spearman_p"), "1", None),
         ("sweep: slope of the MAE reduction vs scale", None, trend.get("slope_pct_per_scale"), "% per unit scale",
          over_seeds("slope_pct_per_scale")),
         ("sweep: MAE change at the smallest scale", None, _neg(trend.get("at_smallest_scale_pct")), "%", None),
@@ -276,9 +280,13 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     return result
 
 
-def _fmt(value: Any, unit: str) -> str:
+def _fmt(value: Any, unit: str, quantity: str = "") -> str:
     if value is None:
         return "—"
+    if "p-value" in quantity:
+        return f"{value:.2g}"
+    if unit.startswith("of "):
+        return f"{value:.0f}"
     if unit.startswith("%"):
         return f"{value:+.2f}"
     return f"{value:.2f}" if abs(value) >= 10 else f"{value:.3f}"
@@ -290,9 +298,10 @@ def format_table(result: dict[str, Any]) -> str:
     width = max(len(r["quantity"]) for r in rows)
     lines = [f"{'quantity':{width}s}  {'paper':>8s}  {'fieldkit':>9s}  {'over seeds (min … max)':>22s}  unit"]
     for r in rows:
-        paper, ours = _fmt(r["paper"], r["unit"]), _fmt(r["fieldkit"], r["unit"])
+        paper, ours = _fmt(r["paper"], r["unit"]), _fmt(r["fieldkit"], r["unit"], r["quantity"])
         low, high = r.get("min"), r.get("max")
-        span = "" if low is None or high is None else f"{_fmt(low, r['unit'])} … {_fmt(high, r['unit'])}"
+        span = "" if low is None or high is None else \
+            f"{_fmt(low, r['unit'], r['quantity'])} … {_fmt(high, r['unit'], r['quantity'])}"
         lines.append(f"{r['quantity']:{width}s}  {paper:>8s}  {ours:>9s}  {span:>22s}  {r['unit']}")
     s = result["sweep_settings"]
     single = result["single_settings"]

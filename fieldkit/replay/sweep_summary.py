@@ -121,7 +121,9 @@ def scale_trend(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -
 
     Seeds are averaged per scale first. ρ, p and the slope need at least
     three distinct scales (else ``None``); ``grows_with_scale`` is ρ > 0 with
-    p < 0.05. A rank correlation can be positive for a reduction that rises
+    p < 0.05. ``pairs_spearman_rho`` and ``pairs_spearman_p`` are the same
+    test over every independent (scale, seed) pair (``pairs`` of them), the
+    more powerful one when several seeds were run. A rank correlation can be positive for a reduction that rises
     and then falls again, so the reduction at the smallest and the largest
     scale and the largest one (with its scale) are given too.
     """
@@ -130,7 +132,9 @@ def scale_trend(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -
     per_scale: dict[float, list[float]] = {}
     for scale, b, c in _pairs(rows, baseline, candidate):
         per_scale.setdefault(float(scale), []).append(100.0 * (b["mae_m"] - c["mae_m"]) / b["mae_m"])
-    empty: dict[str, Any] = {"scales": len(per_scale), "spearman_rho": None, "spearman_p": None,
+    empty: dict[str, Any] = {"scales": len(per_scale), "pairs": sum(len(v) for v in per_scale.values()),
+                             "pairs_spearman_rho": None, "pairs_spearman_p": None,
+                             "spearman_rho": None, "spearman_p": None,
                              "slope_pct_per_scale": None, "grows_with_scale": None, "at_smallest_scale_pct": None,
                              "at_largest_scale_pct": None, "largest_pct": None, "scale_of_largest": None}
     if not per_scale:
@@ -145,6 +149,11 @@ def scale_trend(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -
     slope = float(np.polyfit(scales, reduction, 1)[0])
     if np.ptp(reduction) == 0:
         return {**empty, "slope_pct_per_scale": slope, "grows_with_scale": False}
+    every_scale = [scale for scale in scales for _ in per_scale[scale]]
+    every_reduction = [red for scale in scales for red in per_scale[scale]]
+    if len(every_reduction) > len(scales) and np.ptp(every_reduction) > 0:
+        rho_all, p_all = spearmanr(every_scale, every_reduction)
+        empty.update(pairs_spearman_rho=float(rho_all), pairs_spearman_p=float(p_all))
     rho, p = spearmanr(scales, reduction)
     return {**empty, "spearman_rho": float(rho), "spearman_p": float(p), "slope_pct_per_scale": slope,
             "grows_with_scale": bool(rho > 0 and p < 0.05)}
