@@ -10,7 +10,15 @@ is twice too wide. Two checks pin the width instead:
   ``scipy.stats``, not from fieldkit);
 * a seeded batch of short identification runs (the simulator's truth known):
   the 95 % intervals cover the truth in 90–98 % of the cases, and the
-  estimates' spread around the truth matches the reported standard errors.
+  estimates' spread around the truth matches the reported standard errors;
+* the same on windy runs. The wind force depends on the boat's velocity
+  through the air-relative velocity, so a boat moving in wind feels the air's
+  linear damping on top of the water's (∂X/∂u, ∂Y/∂v of the wind model, about
+  0.016 and 0.05 kg/s at the calm-day scale 0.3); a fit from motion alone
+  measures the sum (no fit can tell two forces linear in ν apart), and that
+  sum, computed here from the simulator's wind model along each run, is the
+  truth the intervals must hold. Against the water damping alone d22 reads
+  high by the air's part (about 0.8 σ), which the last test pins.
 """
 
 from __future__ import annotations
@@ -105,6 +113,70 @@ def monte_carlo():
         hi.append(df["ci95_hi"].to_numpy())
         std.append(df["std"].to_numpy())
     return truth, np.array(value), np.array(lo), np.array(hi), np.array(std)
+
+
+def _air_damping(wind, scale, rec, h=1e-5):
+    """Mean air damping −∂X/∂u, −∂Y/∂v of the wind model along the run's states (central differences)."""
+    from fieldkit.sim.disturbances import _ARRAY, wind_force
+
+    st = rec.table("state")
+    psi, u, v = (st[c].to_numpy() for c in ("psi", "u", "v"))
+    dxdu = (wind_force(wind, psi, u + h, v, _ARRAY)[0] - wind_force(wind, psi, u - h, v, _ARRAY)[0]) / (2 * h)
+    dydv = (wind_force(wind, psi, u, v + h, _ARRAY)[1] - wind_force(wind, psi, u, v - h, _ARRAY)[1]) / (2 * h)
+    return -scale * float(dxdu.mean()), -scale * float(dydv.mean())
+
+
+@pytest.fixture(scope="module")
+def windy_monte_carlo():
+    """32 seeded 10-minute excitation runs with the wind; the truth is the water's damping plus the air's."""
+    from fieldkit.io.writers.noise import add_odometry_noise
+    from fieldkit.model.params import HYDRO_NAMES, VesselParams
+    from fieldkit.sim.batch import simulate_excitation_batch
+    from fieldkit.sim.scenarios import get_scenario
+    from fieldkit.sysid import identify
+
+    scenario = get_scenario("excitation", 0.3)
+    assert scenario.wind is not None and scenario.wind.speed > 2.0
+    seeds = list(range(100, 132))
+    water = VesselParams().to_vector()[:6]
+    truth, value, lo, hi, std = [], [], [], [], []
+    for seed, rec in zip(seeds, simulate_excitation_batch(seeds, duration_s=600.0, scenario=scenario)):
+        air_d11, air_d22 = _air_damping(scenario.wind, scenario.scale, rec)
+        truth.append(water + np.array([0.0, 0.0, 0.0, air_d11, air_d22, 0.0]))
+        df = identify(add_odometry_noise(rec, seed=seed + 5000)).to_pandas().loc[list(HYDRO_NAMES)]
+        value.append(df["value"].to_numpy())
+        lo.append(df["ci95_lo"].to_numpy())
+        hi.append(df["ci95_hi"].to_numpy())
+        std.append(df["std"].to_numpy())
+    return water, np.array(truth), np.array(value), np.array(lo), np.array(hi), np.array(std)
+
+
+def test_windy_intervals_cover_the_water_plus_air_damping_90_to_98_percent(windy_monte_carlo):
+    _, truth, value, lo, hi, std = windy_monte_carlo
+    inside = (lo <= truth) & (truth <= hi)
+    coverage = 100.0 * inside.mean()
+    z = (value - truth) / std
+    rms = float(np.sqrt(np.mean(z**2)))
+    print(f"windy: pooled 95 % interval coverage over {inside.size} intervals: {coverage:.1f} %; "
+          f"RMS of (estimate - truth) / std: {rms:.3f}")
+    assert 90.0 <= coverage <= 98.0
+    assert inside.mean(axis=0).min() >= 0.75
+    assert 0.8 <= rms <= 1.35
+    # no parameter is biased against this truth: the mean z over 32 runs has a standard error of ~0.2
+    assert np.all(np.abs(z.mean(axis=0)) < 0.45), z.mean(axis=0)
+
+
+def test_windy_sway_damping_is_high_by_the_air_damping_of_the_wind_model(windy_monte_carlo):
+    water, truth, value, _, _, std = windy_monte_carlo
+    air_d22 = truth[:, 4] - water[4]
+    assert np.all((air_d22 > 0.03) & (air_d22 < 0.08))  # ρ A_L c_y V ~ 0.05 kg/s at scale 0.3
+    offset = value[:, 4] - water[4]
+    se = offset.std(ddof=1) / math.sqrt(len(offset))
+    print(f"windy d22 - water d22: {offset.mean():+.4f} ± {se:.4f} kg/s; air damping {air_d22.mean():.4f} kg/s; "
+          f"bias against the water alone {np.mean(offset / std[:, 4]):+.2f} σ, against water + air "
+          f"{np.mean((value[:, 4] - truth[:, 4]) / std[:, 4]):+.2f} σ")
+    assert abs(offset.mean() - air_d22.mean()) < 3 * se  # the offset is the air's damping
+    assert offset.mean() > 2 * se                         # and it is there: the water-only truth is not the target
 
 
 def test_intervals_cover_the_truth_90_to_98_percent(monte_carlo):
