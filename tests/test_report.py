@@ -73,9 +73,11 @@ def test_reproduce_report_has_the_paper_table(tmp_path):
     files = render_report(folder, tmp_path / "rep", rrd=tmp_path / "r.rrd")
     html, md, data = _read(files)
     table = data["sections"][0]["tables"][0]
-    assert table["columns"] == ["quantity", "paper", "fieldkit", "unit"]
-    assert table["rows"][0] == ["single run MAE, MPC", 0.27, 0.2018, "m"]
-    assert "| single run MAE, MPC | 0.27 | 0.20 | m |" in md
+    assert table["columns"] == ["quantity", "paper", "fieldkit", "min over seeds", "max over seeds", "unit"]
+    assert table["rows"][0] == ["single run MAE, MPC", 0.27, 0.2018, 0.1861, 0.2191, "m"]
+    assert table["rows"][1][3:5] == [None, None]  # a row without a spread (older results) shows none
+    assert "| single run MAE, MPC | 0.27 | 0.20 | 0.19 | 0.22 | m |" in md
+    assert "over 5 seed(s)" in md
     assert {"single_trajectory.png", "sweep.png"} <= {p.name for p in files.figures}
     assert data["numbers"]["single.t0.mpc-cbf.mae_m"] == pytest.approx(result["single"]["mpc-cbf"]["mae_m"])
 

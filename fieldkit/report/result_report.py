@@ -148,7 +148,8 @@ def sweep_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], pr
         raise RecordingError(f"{folder}: the sweep result holds no rows")
     summary = dict(result.get("summary") or {})
     df = pd.DataFrame(rows)
-    para = ("Scenario ", str(result.get("scenario") or "?"), ", ", b.num(f"{prefix}.scales", df["scale"].nunique()),
+    para: tuple[Cell, ...] = ("Scenario ", str(result.get("scenario") or "?"), ", ",
+                              b.num(f"{prefix}.scales", df["scale"].nunique()),
             " scale(s) × ", b.num(f"{prefix}.seeds", df["seed"].nunique()), " seed(s) × ",
             b.num(f"{prefix}.controllers", df["controller"].nunique()), " controller(s), ",
             b.num(f"{prefix}.duration_s", result.get("duration_s"), 0), " s per run. MPC-CBF against MPC: mean MAE "
@@ -159,6 +160,10 @@ def sweep_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], pr
                                              100 * summary["fraction_cbf_better"]
                                              if summary.get("fraction_cbf_better") is not None else None, 0),
             " % of the points.")
+    if summary.get("sign_test_p") is not None:
+        para += (" Lower MAE in ", b.num(f"{prefix}.better", int(summary["better"])), " of ",
+                 b.num(f"{prefix}.pairs", int(summary["pairs"])), " independent (scale, seed) pairs (two-sided sign "
+                 f"test p = {summary['sign_test_p']:.2g}).")
     means = df.groupby(["controller", "scale"], sort=False).agg(mae_m=("mae_m", "mean"), effort_n=("effort_n", "mean"),
                                                                 relaxed=("relaxed_steps", "sum")).reset_index()
     trows = tuple((str(r.controller), b.num(f"{prefix}.mean.{r.controller}.{r.scale:g}.scale", r.scale, 2),
@@ -177,8 +182,13 @@ def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]
     rows = []
     for i, r in enumerate(table):
         q = str(r.get("quantity"))
-        rows.append((q, b.num(f"table.{i}.paper", r.get("paper"), 2),
-                     b.num(f"table.{i}.fieldkit", r.get("fieldkit"), 2),
+        value = r.get("fieldkit")
+        ours: Cell = b.num(f"table.{i}.fieldkit", value, 2)
+        if value is not None and "p-value" in q:  # small p-values in significant digits, not as 0.00
+            ours = f"{value:.2g}"
+        elif value is not None and str(r.get("unit") or "").startswith("of "):  # a count of pairs
+            ours = b.num(f"table.{i}.count", int(value))
+        rows.append((q, b.num(f"table.{i}.paper", r.get("paper"), 2), ours,
                      b.num(f"table.{i}.min", r.get("min"), 2), b.num(f"table.{i}.max", r.get("max"), 2),
                      str(r.get("unit") or "")))
     seeds = (result.get("single_settings") or {}).get("seeds") or []
