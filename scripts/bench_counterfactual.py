@@ -110,8 +110,8 @@ def trial(spec: dict) -> dict:
     # error sources: each switched off (or, for the old settings, on) in turn; point predictions, no band
     variants = {
         "true parameters": dict(parameters=ParameterFile(true)),
-        "true disturbance (force)": dict(disturbance=full.disturbance.rename(
-            columns={"X": "Xr", "Y": "Yr", "N": "Nr", "X_true": "X", "Y_true": "Y", "N_true": "N"})),
+        "true disturbance (force)": dict(disturbance=full.disturbance[["X_true", "Y_true", "N_true"]].rename(
+            columns={"X_true": "X", "Y_true": "Y", "N_true": "N"})),
         "true process (current as velocity), true params": dict(parameters=ParameterFile(true),
                                                                  disturbance=TrueWater(scen, spec["seed"])),
         "noise-free log": dict(rec=log_of(truth[a], noisy=False)),
@@ -150,13 +150,24 @@ def main() -> None:
     for boat in BOATS:  # identify each boat once, before the pool forks
         identified(boat, folder)
     start = time.perf_counter()
+    rows = []
+
+    def done(row: dict) -> None:  # one line per finished trial, so a long run shows where it is
+        rows.append(row)
+        print(f"[{len(rows)}/{len(specs)}] {row['boat']} {row['logged']} scale {row['scale']} imu {row['imu']} "
+              f"noise {row['noise']}x: true {row['true_change']:+.2f} %, predicted {row['pred_change']:+.2f} %, "
+              f"band {row['lo']:+.2f} .. {row['hi']:+.2f} ({'in' if row['covered'] else 'OUT'}), "
+              f"{row['seconds']:.0f} s", flush=True)
+
     if args.workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(args.workers) as pool:
-            rows = list(pool.map(trial, specs))
+            for row in pool.map(trial, specs):
+                done(row)
     else:
-        rows = [trial(s) for s in specs]
+        for spec in specs:
+            done(trial(spec))
     wall = time.perf_counter() - start
     import pandas as pd
 

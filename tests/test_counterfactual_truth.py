@@ -60,10 +60,9 @@ def test_with_the_true_boat_and_the_true_water_the_replay_is_the_simulation(tmp_
     truth = simulate(make_controller("mpc-cbf", cbf_settings=cbf), scen, seed=3)
     res = replay_closed_loop(_log(logged, "mpc", None, 0), ("mpc-cbf",), parameters=ParameterFile(VesselParams()),
                              disturbance=TrueWater(scen, 3), x0=scen.x0, config=config)
-    # until the NMPC's 4 s horizon reaches past the log's last reference sample (a log holds no later one)
-    covered = logged.table("state").index <= 20.0 - 4.0 + 1e-9
-    np.testing.assert_allclose(res.runs["closure"].states()[covered], logged.states()[covered], atol=1e-7)
-    np.testing.assert_allclose(res.runs["mpc-cbf"].states()[covered], truth.states()[covered], atol=1e-7)
+    # to the end: past the log's last reference sample the logged sine path continues, as the real one did
+    np.testing.assert_allclose(res.runs["closure"].states(), logged.states(), atol=1e-7)
+    np.testing.assert_allclose(res.runs["mpc-cbf"].states(), truth.states(), atol=1e-7)
     assert res.info["barrier_reference"] == "logged-sine"  # the filter that flew: h = y - sin(x)
 
 
@@ -141,18 +140,30 @@ def excitation_params(tmp_path_factory):
 
 
 def test_the_bundled_pair_is_predicted_inside_its_band(excitation_params, tmp_path):
-    """paper_run replayed with the MPC-CBF that flew in paper_run_cbf: the measured change lies in the band."""
+    """paper_run replayed with the MPC-CBF that flew in paper_run_cbf: the true change lies in the band.
+
+    Both bundled runs are the paper scenario at scale 1 on seed 2024 (scripts/make_recordings.py), so the
+    true change is re-simulated here from the scenario, independently of the replay. The two logs' own MAE
+    change differs from it (they share one odometry drift); it is checked to be on the same side of zero.
+    """
+    from fieldkit.sim.simulate import scenario_controller
     from fieldkit.sysid.paramfile import load_parameter_file
 
-    config = _cbf_config(tmp_path, c=0.2, k=[2.0, 2.0], w_bar=disturbance_bound(get_scenario("paper")).w_bar,
-                         w_bar_yaw=disturbance_bound(get_scenario("paper")).w_bar_yaw, barrier="sine-path")
+    paper = get_scenario("paper")
+    bound = disturbance_bound(paper)
+    config = _cbf_config(tmp_path, c=0.2, k=[2.0, 2.0], w_bar=bound.w_bar, w_bar_yaw=bound.w_bar_yaw,
+                         barrier="sine-path")
+    true_mae = {c: tracking_metrics(simulate(scenario_controller(c, None, paper), paper, seed=2024,
+                                             imu_rate_hz=10.0)).mae_m for c in ("mpc", "mpc-cbf")}
+    true_change = 100 * (true_mae["mpc-cbf"] - true_mae["mpc"]) / true_mae["mpc"]
     logged, flown = open_recording(PAPER_RUN), open_recording(PAPER_RUN_CBF)
     measured = 100 * (tracking_metrics(flown).mae_m - tracking_metrics(logged).mae_m) / tracking_metrics(logged).mae_m
     res = replay_closed_loop(logged, ("mpc-cbf",), parameters=load_parameter_file(excitation_params),
                              config=config, calibrate=8, seed=1)
     d = res.differences["mpc-cbf"]
     lo, hi = d["band95"]["mae_pct"]
-    assert lo <= measured <= hi, (measured, lo, hi)
+    assert lo <= true_change <= hi, (true_change, lo, hi)
+    assert abs(d["mae_pct"] - true_change) <= 1.5 and measured < 0 and hi < 0
     assert hi - lo <= 5.0 and d["verdict"] == "resolved" and d["band_method"] == "twin calibration"
 
 
@@ -202,3 +213,35 @@ def test_the_split_current_leaves_the_closure_along_the_logged_track_unchanged()
     lumped = replay_closed_loop(rec, ("mpc",), current="lumped")
     assert split.closure_error_m == pytest.approx(lumped.closure_error_m, abs=0.003)
     assert {"uc", "vc", "X_res", "Y_res", "N_res"} <= set(split.disturbance.columns)
+
+
+def test_settings_logged_on_the_controller_info_are_the_ones_replayed(tmp_path):
+    """A run flown with a non-default filter: its bag's /controller/info carries the settings, the replay runs them."""
+    from fieldkit.io.writers import write_recording
+
+    scen = replace(get_scenario("paper"), duration_s=8.0)
+    flown = CBFSettings(c=0.25, k=(1.5, 2.5), w_bar=0.15, w_bar_yaw=0.07, barrier="cross-track")
+    rec = simulate(make_controller("mpc-cbf", cbf_settings=flown), scen, seed=2)
+    bag = write_recording(rec, tmp_path / "flown", format="rosbag2-mcap", odom_noise=False)
+    imported = open_recording(bag)
+    assert imported.meta["controller_settings"]["cbf"]["c"] == 0.25
+    assert "settings" not in imported.table("controller").columns  # metadata, not a column of the table
+    res = replay_closed_loop(imported, ("mpc-cbf", "mpc-stiff"))
+    s = res.info["controller_settings"]
+    assert s["mpc-cbf"]["cbf"]["c"] == 0.25 and s["mpc-cbf"]["cbf"]["k"] == [1.5, 2.5]
+    assert s["mpc-cbf"]["cbf"]["barrier"] == "cross-track"
+    assert s["mpc-cbf"]["sources"]["cbf.w_bar"] == "recording's controller info"
+    assert s["mpc-stiff"]["nmpc"]["q"][0] == 100.0  # the logged NMPC weights do not turn mpc-stiff into mpc
+    # the closure run is the filter that flew, so it reproduces the clean log
+    assert res.info["trust"]["closure_error_m"] < 0.005
+
+
+def test_the_twins_give_the_same_band_on_a_process_pool():
+    """The calibration twins' replays run on the executor seam: two worker processes give the same band."""
+    from fieldkit.replay import replay
+
+    rec = open_recording(PAPER_RUN).window(0.0, 12.0)
+    here = replay(rec, ["mpc-cbf"], calibrate=3, seed=5)
+    pooled = replay(rec, ["mpc-cbf"], calibrate=3, seed=5, workers=2)
+    assert pooled.differences["mpc-cbf"]["band95"] == here.differences["mpc-cbf"]["band95"]
+    assert pooled.info["calibration"]["twins"] == 3

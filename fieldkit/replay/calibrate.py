@@ -31,9 +31,13 @@ band. The RMS holds the twins' mean error too: a bias is widened over, not
 subtracted (subtracting a mean of K errors adds its own noise; the twin
 study in ``scripts/bench_counterfactual.py`` found the point prediction
 better than the bias-corrected one). The errors are taken against the true
-change and against the change the log's sensors would show (the slow part of
-log − closure replay, the drift plus the model error the closure reveals,
-is added to every twin log), so the band holds both.
+change — what the boat would have done. Every twin log carries the slow part
+of the trial's own log − closure residual (the odometry's drift plus the model
+error the closure reveals), so the pipeline meets a log as imperfect as the
+trial's. The change two *logs* would show (each with its sensors' error) is
+kept beside it in ``errors`` (``*_measured``): on the bundled pair the two
+logs share one odometry drift, and their own MAE change (−9.0 %) differs from
+the true one (−10.2 %) by more than the replay's error.
 
 **Assumptions**: the model structure is right (the twins use the same
 model); the disturbance of the trial is statistically like its own
@@ -243,16 +247,16 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
         out: dict[str, dict[str, Any]] = {}
         for m in _METRICS:
             point = float(result.differences[name][m])
-            # the band holds the true change and the change the log's sensors would show: both errors count
-            e = (np.r_[sub[f"{m}_error"].to_numpy(float), sub[f"{m}_error_measured"].to_numpy(float)]
-                 if len(sub) else np.zeros(0))
+            # against the true change (what the boat would have done); the change two logs would show also
+            # carries their sensors' error and is kept in ``errors`` for reference, not in the band
+            e = sub[f"{m}_error"].to_numpy(float) if len(sub) else np.zeros(0)
             if len(e) < 2:
                 out[m] = {"median": point, "band95": [float("nan"), float("nan")], "bias": float("nan"),
                           "spread": float("nan")}
                 continue
             bias, spread = float(np.mean(e)), float(np.std(e, ddof=1))
             rms = float(np.sqrt(np.mean(e**2)))  # bias and spread together: a bias is widened over, not subtracted
-            dof = max(used - 1, 1)  # the two errors of a twin are not independent: count twins, not errors
+            dof = max(used - 1, 1)
             half = float(student_t.ppf(0.975, dof)) * rms * math.sqrt(1 + 1 / max(used, 1)) * kappa
             centre = point
             out[m] = {"median": centre, "band95": [centre - half, centre + half], "bias": bias, "spread": spread,

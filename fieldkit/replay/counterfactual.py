@@ -27,7 +27,7 @@ import pandas as pd
 
 from fieldkit.errors import ConfigError
 from fieldkit.io.recording import STATE_COLUMNS, Recording
-from fieldkit.metrics import controller_summary, position_mae, tracking_metrics
+from fieldkit.metrics import controller_summary, tracking_metrics
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.deployed import ObservedBound, build_controller, deployed_controllers, observed_bound
 from fieldkit.replay.ensemble import Member, band, draw_parameter_sets
@@ -87,15 +87,6 @@ def _shift(rec: Recording, t0: float) -> Recording:
         df.index = pd.Index(df.index.to_numpy(float) + t0, name="t_s")
         tables[role] = df
     return Recording(tables, rec.meta, rec.findings)
-
-
-def _closure_error(run: Recording, logged: pd.DataFrame, t_start_s: float) -> float:
-    st = run.table("state")
-    st = st[st.index >= t_start_s]
-    t = st.index.to_numpy(float)
-    lx = np.interp(t, logged.index.to_numpy(float), logged["x"].to_numpy(float))
-    ly = np.interp(t, logged.index.to_numpy(float), logged["y"].to_numpy(float))
-    return position_mae(st["x"].to_numpy() - lx, st["y"].to_numpy() - ly)
 
 
 def _pct(a: float, b: float) -> float:
@@ -222,6 +213,7 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
                   for i in range(len(members))]
     info = {"window_s": window, "reconstruction": dict(taus[0].attrs), "w_bar_mode": w_bar,
             "observed_w_bar": bound.w_bar, "observed_w_bar_yaw": bound.w_bar_yaw,
+            **_cbf_bound(deployed.values(), bound),
             "controller_settings": {k: d.to_dict() for k, d in deployed.items()},
             "barrier_reference": getattr(reference, "name", "logged"),
             "disturbance": _water_name(disturbance), "current": current,
@@ -270,6 +262,14 @@ def _current_summary(tau: pd.DataFrame) -> dict[str, Any]:
     return out
 
 
+def _cbf_bound(deployed: Any, observed: ObservedBound) -> dict[str, float]:
+    """``w_bar``, ``w_bar_yaw``: the robust margin the replayed CBF ran with (the observed one without a CBF)."""
+    cbf = next((d.cbf for d in deployed if d.cbf is not None), None)
+    if cbf is None:
+        return {"w_bar": observed.w_bar, "w_bar_yaw": observed.w_bar_yaw}
+    return {"w_bar": float(cbf.w_bar), "w_bar_yaw": float(cbf.w_bar_yaw)}
+
+
 def _water_name(disturbance: Any) -> str:
     if isinstance(disturbance, TrueWater):
         return f"true process (seed {disturbance.seed})"
@@ -308,7 +308,7 @@ def _summarise(rec: Recording, tab: pd.DataFrame, per_member: list[dict[str, Rec
     if ensemble is not None:
         rows = []
         for k, (member, runs_m) in enumerate(zip(members[1:], per_member[1:])):
-            err = _closure_error(runs_m[logged_name], logged_state, t_start_s)
+            err = closure_errors(runs_m[logged_name], logged_state, t_start_s)["closure_error_m"]
             for name, r in runs_m.items():
                 mm = tracking_metrics(r, t_start_s=t_start_s)
                 rows.append({"member": k, "controller": name, "mae_m": mm.mae_m, "effort_n": mm.effort_n,

@@ -20,6 +20,10 @@ __all__ = ["logged_reference", "logged_controller_name", "failed_solves", "refer
 def logged_reference(rec: Recording, t0: float = 0.0) -> TableReference:
     """The logged reference as a reference object, times counted from ``t0``.
 
+    Past its last sample the path continues at its last velocity (along the
+    sine, for a sine path): the log ends, the mission did not, and an NMPC's
+    4 s horizon at the end of a replay would otherwise see a boat asked to stop.
+
     Raises:
         RecordingError: The recording has no (usable) reference table.
     """
@@ -29,7 +33,8 @@ def logged_reference(rec: Recording, t0: float = 0.0) -> TableReference:
     ref = rec.table("reference")[list(STATE_COLUMNS)].dropna()
     if len(ref) < 2:
         raise RecordingError("the reference table has fewer than two usable samples")
-    return TableReference.from_arrays(ref.index.to_numpy(float) - t0, ref.to_numpy(float), name="logged")
+    return TableReference.from_arrays(ref.index.to_numpy(float) - t0, ref.to_numpy(float), name="logged",
+                                      end="continue")
 
 
 def logged_controller_name(rec: Recording, given: str | None = None) -> str:

@@ -94,5 +94,5 @@ def replay_open_loop(rec: Recording, controllers: Sequence[str] = ("mpc",), *,
     return ReplayResult(mode="open-loop", source=source or source_name(rec),
                         logged_controller=str(logged_name) if logged_name else None, controllers=names, runs=runs,
                         metrics=metrics, params=pfile.path, t_start_s=t_start_s,
-                        info={"w_bar_mode": w_bar, "observed_w_bar": bound.w_bar, "observed_w_bar_yaw": bound.w_bar_yaw,
+                        info={"w_bar": bound.w_bar, "w_bar_yaw": bound.w_bar_yaw, "w_bar_mode": w_bar, "observed_w_bar": bound.w_bar, "observed_w_bar_yaw": bound.w_bar_yaw,
                               "controller_settings": {k: d.to_dict() for k, d in deployed.items()}})

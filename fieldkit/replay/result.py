@@ -53,15 +53,21 @@ class ReplayResult:
         metrics: Per run, the summary of :meth:`to_dict` ``runs`` (tracking metrics as in
             ``fieldkit simulate``; open loop: command differences).
         differences: Per counterfactual controller, MAE and effort change against the
-            closure run [%], with the ensemble's median and 95 % band when there is one.
-        closure_error_m: Position MAE of the closure run against the logged trajectory, or None.
+            closure run [%] (``mae_pct``, ``effort_pct``; against the raw log: ``*_vs_logged``),
+            the median and 95 % band (``band95``: twin-calibrated with ``calibrate``, else the
+            parameter ensemble's; ``band95_parameters``), ``verdict``, ``verdict_effort`` and
+            ``verdict_reason`` (:mod:`fieldkit.replay.trust`).
+        closure_error_m: Position MAE of the closure run against the best estimate of the true
+            trajectory (``info["trust"]`` has the noise floor and the error against the raw log), or None.
         disturbance: The reconstructed disturbance (inertial ``X, Y, N``, plus the
             ``*_true`` columns for simulated recordings), or None.
         disturbance_rms_error: RMS error of the reconstruction against the truth, or None.
         ensemble: One row per (member, run) of the ensemble, or None.
         params: Parameter file used, or None for the paper's parameters.
         t_start_s: Start of the metrics window [s].
-        info: Further facts (smoothing window, disturbance bound, band of the closure error, ...).
+        info: Further facts: ``trust`` (closure error, noise floor, limit, reasons), ``calibration``
+            (the twins), ``controller_settings`` (what ran and where each setting came from),
+            ``current_estimate``, the smoothing window, the CBF's w̄, the band of the closure error.
     """
 
     mode: str

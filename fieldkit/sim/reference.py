@@ -120,12 +120,16 @@ class TableReference:
     """A reference given as samples (e.g. the ``reference`` table of a logged run).
 
     Interpolated linearly between samples (the heading unwrapped first) and
-    held past both ends.
+    held before the first. Past the last sample it is held (``end="hold"``) or
+    its position continues at the last sampled velocity (``end="continue"``:
+    a log stops when the recording stops, not the mission, so a controller
+    whose horizon looks past the end sees the path go on).
     """
 
     t_s: tuple[float, ...]
     states: tuple[tuple[float, ...], ...]
     name: str = "table"
+    end: str = "hold"
     _arrays: tuple = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self) -> None:
@@ -136,21 +140,27 @@ class TableReference:
         object.__setattr__(self, "_arrays", (ts, cols, slopes))
 
     @classmethod
-    def from_arrays(cls, t_s: ArrayLike, states: ArrayLike, name: str = "table") -> TableReference:
+    def from_arrays(cls, t_s: ArrayLike, states: ArrayLike, name: str = "table", end: str = "hold") -> TableReference:
         t_s = np.asarray(t_s, float)
         states = np.asarray(states, float)
         if states.ndim != 2 or states.shape != (t_s.size, 6) or t_s.size < 2:
             raise ConfigError("a table reference needs >= 2 samples of 6 states")
         if np.any(np.diff(t_s) <= 0):
             raise ConfigError("reference sample times must increase strictly")
-        return cls(tuple(t_s.tolist()), tuple(map(tuple, states.tolist())), name)
+        if end not in ("hold", "continue"):
+            raise ConfigError(f"a table reference ends with 'hold' or 'continue', got {end!r}")
+        return cls(tuple(t_s.tolist()), tuple(map(tuple, states.tolist())), name, end)
 
     def state(self, t: ArrayLike) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
-        ts, cols, _ = self._arrays
+        ts, cols, slopes = self._arrays
         out = np.empty((t.size, 6))
         for j in range(6):
             out[:, j] = np.interp(t, ts, cols[j])
+        if self.end == "continue" and ts.size >= 2:
+            past = np.clip(t - ts[-1], 0.0, None)
+            out[:, 0] += slopes[0][-1] * past
+            out[:, 1] += slopes[1][-1] * past
         out[:, 2] = wrap_angle(out[:, 2])
         return out
 
@@ -178,10 +188,31 @@ class SinePathTable:
     name: str = "logged-sine"
 
     def state(self, t: ArrayLike) -> np.ndarray:
-        return self.table.state(t)
+        """The table's samples; past the last one (``end="continue"``) the path goes on along the sine."""
+        t = np.atleast_1d(np.asarray(t, float))
+        out = self.table.state(t)
+        ts, cols, _ = self.table._arrays
+        if self.table.end == "continue" and ts.size >= 2:
+            past = t > ts[-1]
+            if np.any(past):
+                vx = float((cols[0][-1] - cols[0][-2]) / (ts[-1] - ts[-2]))
+                x = cols[0][-1] + vx * (t[past] - ts[-1])
+                out[past, 0] = x
+                out[past, 1] = self.amplitude * np.sin(self.wavenumber * x + self.phase) + self.offset
+        return out
 
     def velocity(self, t: ArrayLike) -> np.ndarray:
-        return self.table.velocity(t)
+        t = np.atleast_1d(np.asarray(t, float))
+        out = self.table.velocity(t)
+        ts, cols, _ = self.table._arrays
+        if self.table.end == "continue" and ts.size >= 2:
+            past = t > ts[-1]
+            if np.any(past):
+                vx = float((cols[0][-1] - cols[0][-2]) / (ts[-1] - ts[-2]))
+                x = cols[0][-1] + vx * (t[past] - ts[-1])
+                out[past, 0] = vx
+                out[past, 1] = self.amplitude * self.wavenumber * vx * np.cos(self.wavenumber * x + self.phase)
+        return out
 
     def path_residual(self, ca: Any, x: Any, y: Any) -> Any:
         """h(x, y) = y − A sin(k x + φ) − y₀ (casadi or numpy ``ca``)."""
