@@ -41,39 +41,46 @@ def read_toml(path: str | Path, kind: str = "settings file") -> dict[str, Any]:
 
 
 def write_text(path: str | Path, text: str, kind: str = "settings file") -> Path:
-    """Write ``text`` to ``path``; an OS error becomes a one-line :class:`ConfigError` naming the ``kind``."""
+    """Write the TOML ``text`` to ``path`` under the first line ``# written by fieldkit <kind>``.
+
+    An existing file is replaced only if it is a ``kind`` fieldkit wrote
+    (:func:`check_toml_target`); the write is atomic. An OS error becomes a
+    one-line :class:`ConfigError` naming the ``kind``.
+    """
+    from fieldkit.io.owner import is_own_toml, toml_header
     from fieldkit.io.store import atomic_write_text
 
     path = Path(path)
-    try:
-        return atomic_write_text(path, text)  # a temporary file renamed into place: never half-written
+    header = toml_header(kind)
+    if not text.startswith(header + "\n"):
+        text = f"{header}\n{text}"
+    check_toml_target(path, kind)
+    try:  # a temporary file renamed into place: never half-written
+        return atomic_write_text(path, text, kind=kind, is_own=is_own_toml(kind))
     except ConfigError as err:
         raise ConfigError(f"cannot write {kind} {path}: {str(err).split(': ', 1)[-1]}") from None
 
 
 def check_toml_target(path: str | Path, kind: str, table: str | None = None) -> Path:
-    """Check that a ``kind`` TOML may be written at ``path``: a new file, or an earlier file of that kind.
+    """Check that a ``kind`` TOML may be written at ``path``: a new file, or an earlier one fieldkit wrote.
 
-    An existing file that is not TOML (or lacks ``[table]``) is refused rather than
-    overwritten: it is someone's data (a recording, a table, notes).
+    Only a file whose first line is ``# written by fieldkit <kind>`` (or the
+    first line fieldkit wrote before that header) is replaced: any other file
+    — a ``pyproject.toml``, a hand-written parameter file, a recording,
+    notes — and any link, folder or device is refused, before any work
+    (:mod:`fieldkit.io.owner`). ``table`` is kept for callers of the old signature.
 
     Raises:
-        ConfigError: ``path`` is a directory, or an existing file of another kind.
+        ConfigError: ``path`` exists and is not a ``kind`` fieldkit wrote.
     """
+    from fieldkit.io.owner import check_file, is_own_toml
+
+    del table
     path = Path(path)
-    if path.is_dir():
-        raise ConfigError(f"cannot write the {kind} {path}: it is a directory")
-    if path.exists():
-        try:
-            with path.open("rb") as fh:
-                data = tomllib.load(fh)
-            ok = table is None or isinstance(data.get(table), dict)
-        except (OSError, ValueError, UnicodeDecodeError):
-            ok = False
-        if not ok:
-            raise ConfigError(f"cannot write the {kind} {path}: a file that is not a {kind} exists there "
-                              "(remove it or choose another path)")
-    return path
+    try:
+        return check_file(path, kind, is_own_toml(kind))
+    except ConfigError as err:
+        raise ConfigError(f"cannot write the {kind} {str(err).removeprefix('cannot write ')}") from None
 
 
 class TomlSettings:

@@ -67,7 +67,8 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
     from fieldkit.io import open_recording
     from fieldkit.io.audit import inspect_recording
     from fieldkit.io.export import export_tables
-    from fieldkit.io.store import replace_dir, write_result
+    from fieldkit.io.owner import check_folder
+    from fieldkit.io.store import recover_hidden, replace_dir, write_result
     from fieldkit.report import render_report
     from fieldkit.sysid import identify
 
@@ -78,9 +79,8 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
             raise ConfigError(f"the demo needs the bundled recording {p} (run it from a fieldkit checkout, or "
                               "regenerate the recordings with scripts/make_recordings.py)")
     out_dir = Path(out_dir)
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not _is_demo(out_dir):
-        raise ConfigError(f"cannot write the demo into {out_dir}: it is a non-empty folder that holds no earlier "
-                          "demo; choose a new or empty folder")
+    recover_hidden(out_dir)
+    check_folder(out_dir, "demo")  # only an earlier demo fieldkit wrote, holding nothing else, is replaced
     say = progress or (lambda step, steps, what: None)
     timings: dict[str, float] = {}
 
@@ -91,7 +91,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         timings[name] = round(time.perf_counter() - start, 3)
         return value
 
-    with replace_dir(out_dir) as tmp:
+    with replace_dir(out_dir, "demo") as tmp:
         inspection = timed("inspect", 1, f"inspect {paper}", lambda: inspect_recording([paper]))
         logged = timed("import", 2, f"import {paper}", lambda: open_recording([paper]))
         export_tables(logged, tmp / "paper_run")
@@ -113,16 +113,6 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
               lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir)))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
                       out_dir / "replay", replay, timings, tuple(lines))
-
-
-def _is_demo(path: Path) -> bool:
-    from fieldkit.errors import RecordingError
-    from fieldkit.io.store import read_result
-
-    try:
-        return read_result(path).get("kind") == "demo"
-    except RecordingError:
-        return False
 
 
 def _replay(logged: Any, params_file: Path, out: Path, final_params: Path) -> tuple[dict[str, Any], list[str]]:

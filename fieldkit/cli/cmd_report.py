@@ -24,14 +24,19 @@ def report(
 ) -> None:
     """Render a result as a self-contained HTML report, Markdown with figures, JSON and an optional .rrd."""
     from fieldkit.cli.common import check_output, print_json
+    from fieldkit.io.owner import check_file, check_folder
     from fieldkit.report import render_report
 
     check_output(out, [path, recording])
+    check_folder(out, "report")  # before any work: only an earlier report fieldkit wrote is replaced
     if rrd is not None:
         if rrd.resolve().is_relative_to(out.resolve()):
             raise ConfigError(f"--rrd {rrd} lies inside --out {out}, which is replaced by the report folder; "
                               "write the .rrd beside it")
         check_output(rrd, [path, recording], file=True)
+        from fieldkit.viz.rrdfile import is_fieldkit_rrd
+
+        check_file(rrd, "rrd", is_fieldkit_rrd)  # only an .rrd fieldkit wrote is replaced
 
     rec = None
     if recording is not None:

@@ -165,7 +165,7 @@ def _template(group: str, best: Candidate) -> list[str]:
 
 
 def write_mapping(proposal: MappingProposal, path: str | Path) -> Path:
-    """Write :func:`render_mapping` of ``proposal`` to ``path`` (atomically)."""
-    from fieldkit.io.store import atomic_write_text
+    """Write :func:`render_mapping` of ``proposal`` to ``path`` (atomically; only over a mapping fieldkit wrote)."""
+    from fieldkit.config import write_text
 
-    return atomic_write_text(path, render_mapping(proposal))
+    return write_text(path, render_mapping(proposal), "mapping file")

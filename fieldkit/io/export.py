@@ -17,8 +17,9 @@ from typing import TYPE_CHECKING, Any
 
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
+from fieldkit.io.owner import check_folder
 from fieldkit.io.recording import Recording
-from fieldkit.io.store import atomic_parquet, atomic_write_text, replace_dir
+from fieldkit.io.store import atomic_parquet, atomic_write_text, recover_hidden, replace_dir
 from fieldkit.jsonutil import dumps
 
 if TYPE_CHECKING:
@@ -72,16 +73,8 @@ def check_export_dir(out_dir: str | Path) -> Path:
         ConfigError: ``out_dir`` is a file, holds other files, or its parent is missing.
     """
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ConfigError(f"cannot write {out_dir}: it is a file, not a directory")
-    if out_dir.is_dir():
-        try:
-            foreign = sorted(p.name for p in out_dir.iterdir() if p.name not in OUTPUT_FILES)
-        except OSError as err:
-            raise ConfigError(f"cannot read {out_dir}: {err.strerror or err}") from None
-        if foreign:
-            raise ConfigError(f"cannot write {out_dir}: it holds files fieldkit import did not write "
-                              f"({', '.join(foreign[:3])}{' ...' if len(foreign) > 3 else ''}); choose an empty directory")
+    recover_hidden(out_dir)
+    check_folder(out_dir, "import")  # new, empty, or an earlier import holding nothing else
     parent = out_dir.parent if str(out_dir.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(f"cannot write {out_dir}: directory {parent} does not exist")
@@ -110,7 +103,7 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     if table is None and (out_dir / "aligned.parquet").is_file():
         why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
         raise RecordingError(f"{why}; the earlier import in {out_dir} is kept")
-    with replace_dir(out_dir) as tmp:
+    with replace_dir(out_dir, "import") as tmp:
         for role in _ROLE_FILES:
             if rec.has(role):
                 atomic_parquet(rec.table(role), tmp / f"{role}.parquet")

@@ -25,12 +25,14 @@ import shutil
 import signal
 import tempfile
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fieldkit.errors import ConfigError, RecordingError
+from fieldkit.io import fsops
+from fieldkit.io.owner import MARKER_FILE, check_file, check_folder, marker_text
 from fieldkit.jsonutil import dumps
 
 if TYPE_CHECKING:
@@ -38,9 +40,10 @@ if TYPE_CHECKING:
 
     from fieldkit.io.recording import Recording
 
-__all__ = ["check_not_input", "remove_stale_temporaries", "staging_dir", "tmp_prefix", "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target",
-           "replace_dir", "save_recording",
-           "load_recording", "write_result", "read_result", "RESULT_FILE", "RESULT_KINDS", "TMP_MARK"]
+__all__ = ["check_not_input", "remove_stale_temporaries", "recover_hidden", "staging_dir", "tmp_prefix",
+           "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target", "replace_dir", "mark_folder",
+           "save_recording", "load_recording", "write_result", "read_result", "result_path", "RESULT_FILE", "RESULT_KINDS",
+           "TMP_MARK"]
 
 RESULT_FILE = "result.json"
 RESULT_KINDS: tuple[str, ...] = ("import", "identify", "replay", "sweep", "reproduce", "demo")
@@ -63,22 +66,17 @@ def remove_stale_temporaries(path: str | Path) -> list[Path]:
 
     A temporary counts as stale when the process named in it no longer runs
     and it is older than ten minutes. Finished results are never touched:
-    only names carrying :data:`TMP_MARK` for this very target. Returns what
-    was removed.
+    only names carrying :data:`TMP_MARK` for this very target; a previous
+    result hidden by a swap that was killed is first put back when ``path``
+    is missing (:func:`recover_hidden`). Returns what was removed.
     """
     import time
 
     path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    head = f".{path.name}{TMP_MARK}"
+    recover_hidden(path)
     removed: list[Path] = []
-    try:
-        entries = [p for p in parent.iterdir() if p.name.startswith(head)]
-    except OSError:
-        return removed
-    for p in entries:
-        pid_text = p.name[len(head):].split("-", 1)[0]
-        if not pid_text.isdigit() or _alive(int(pid_text)):
+    for p, pid in _temporaries(path):
+        if _alive(pid):
             continue
         try:
             if time.time() - p.lstat().st_mtime < _STALE_AFTER_S:
@@ -91,6 +89,44 @@ def remove_stale_temporaries(path: str | Path) -> list[Path]:
         except OSError:
             continue
     return removed
+
+
+def _temporaries(path: Path) -> list[tuple[Path, int]]:
+    """The temporaries beside ``path`` with the pid in their name."""
+    parent = path.parent if str(path.parent) else Path(".")
+    head = f".{path.name}{TMP_MARK}"
+    try:
+        entries = [p for p in parent.iterdir() if p.name.startswith(head)]
+    except OSError:
+        return []
+    out = []
+    for p in entries:
+        pid_text = p.name[len(head):].split("-", 1)[0]
+        if pid_text.isdigit():
+            out.append((p, int(pid_text)))
+    return out
+
+
+def recover_hidden(path: str | Path) -> Path | None:
+    """Put back the previous result that a killed swap left hidden, when nothing is at ``path``.
+
+    Where the platform cannot exchange two folders atomically, a swap renames
+    the previous result to ``.<name>.fieldkit-tmp-<pid>-old-*`` before it
+    renames the new one in; a SIGKILL between the two leaves nothing at
+    ``path``. The next write (or read) of ``path`` renames the newest such
+    folder of a process that no longer runs back into place. Returns it, or None.
+    """
+    path = Path(path)
+    if os.path.lexists(path):
+        return None
+    hidden = [(p, pid) for p, pid in _temporaries(path) if "-old-" in p.name and p.is_dir() and not _alive(pid)]
+    for p, _ in sorted(hidden, key=lambda item: item[0].lstat().st_mtime, reverse=True):
+        try:
+            os.rename(p, path)
+        except OSError:
+            continue
+        return path
+    return None
 
 
 def _alive(pid: int) -> bool:
@@ -176,19 +212,30 @@ def _failpoint(name: str) -> None:
 
 
 @contextmanager
-def _replacing(path: Path, suffix: str = "") -> Iterator[Path]:
+def _replacing(path: Path, suffix: str = "", kind: str | None = None,
+               is_own: Callable[[Path], bool] | None = None) -> Iterator[Path]:
     """Yield a temporary sibling of ``path`` to write; renamed onto ``path`` when the block succeeds.
 
-    On any error or interrupt the temporary file is removed; an OS error becomes a :class:`ConfigError`.
+    With ``kind`` (an output the user named), ``path`` must be new or an earlier
+    file of that kind that ``is_own`` recognises (:func:`fieldkit.io.owner.check_file`);
+    without it (a file inside a result folder being written) it must not be a
+    link, a folder or a device. The temporary gets the mode the umask asks for
+    and is flushed to the disk before the rename; the folder after it. On any
+    error or interrupt the temporary file is removed; an OS error becomes a
+    :class:`ConfigError`.
     """
+    check_file(path, kind or "output", is_own) if kind is not None else _check_plain(path)
     tmp: Path | None = None
     try:
         with _signals_deferred():
             tmp = _tmp_sibling(path, suffix)
         yield tmp
+        os.chmod(tmp, fsops.umask_mode())
+        fsops.fsync_file(tmp)
         with _signals_deferred():
             os.replace(tmp, path)
             tmp = None
+        fsops.fsync_dir(path.parent if str(path.parent) else Path("."))
     except OSError as err:
         if tmp is not None:
             tmp.unlink(missing_ok=True)
@@ -197,6 +244,20 @@ def _replacing(path: Path, suffix: str = "") -> Iterator[Path]:
         if tmp is not None:
             tmp.unlink(missing_ok=True)
         raise
+
+
+def _check_plain(path: Path) -> None:
+    """A file inside a result folder: never through a link, onto a folder or onto a device."""
+    import stat
+
+    try:
+        st = path.lstat()
+    except OSError:
+        return
+    if stat.S_ISDIR(st.st_mode):
+        raise ConfigError(f"cannot write {path}: it is a directory")
+    if not stat.S_ISREG(st.st_mode):
+        check_file(path, "output")  # a link or a device: the one message for it
 
 
 def check_not_input(out: str | Path, inputs: Sequence[str | Path | None]) -> Path:
@@ -225,25 +286,24 @@ def check_not_input(out: str | Path, inputs: Sequence[str | Path | None]) -> Pat
     return out
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
+def atomic_write_bytes(path: str | Path, data: bytes, kind: str | None = None,
+                       is_own: Callable[[Path], bool] | None = None) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename (``kind``, ``is_own``: see :func:`_replacing`)."""
     path = Path(path)
-    if path.is_dir():
-        raise ConfigError(f"cannot write {path}: it is a directory")
-    with _replacing(path) as tmp, open(tmp, "wb") as fh:
+    with _replacing(path, kind=kind, is_own=is_own) as tmp, open(tmp, "wb") as fh:
         fh.write(data)
         fh.flush()
-        os.fsync(fh.fileno())
     return path
 
 
-def atomic_write_text(path: str | Path, text: str) -> Path:
+def atomic_write_text(path: str | Path, text: str, kind: str | None = None,
+                      is_own: Callable[[Path], bool] | None = None) -> Path:
     """Write ``text`` (UTF-8) to ``path`` through a temporary file and a rename."""
-    return atomic_write_bytes(path, text.encode("utf-8"))
+    return atomic_write_bytes(path, text.encode("utf-8"), kind, is_own)
 
 
 def atomic_parquet(df: pd.DataFrame, path: str | Path) -> Path:
-    """Write a DataFrame as parquet to ``path`` through a temporary file and a rename."""
+    """Write a DataFrame as parquet to ``path`` (a file of a result folder) through a temporary file and a rename."""
     path = Path(path)
     with _replacing(path, ".parquet") as tmp:
         # no dictionary encoding of float columns: it never pays for measurements and costs several times more
@@ -252,17 +312,15 @@ def atomic_parquet(df: pd.DataFrame, path: str | Path) -> Path:
 
 
 @contextmanager
-def atomic_target(path: str | Path, suffix: str = "") -> Iterator[Path]:
+def atomic_target(path: str | Path, suffix: str = "", kind: str | None = None,
+                  is_own: Callable[[Path], bool] | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` for a library that writes files itself; rename on success.
 
-    For writers that take a file name (Rerun's ``save``, matplotlib's
-    ``savefig``): if the block raises or is interrupted, the temporary file is
-    removed and ``path`` keeps its previous content.
+    For writers that take a file name (matplotlib's ``savefig``): if the block
+    raises or is interrupted, the temporary file is removed and ``path``
+    keeps its previous content. ``kind``/``is_own``: see :func:`_replacing`.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigError(f"cannot write {path}: it is a directory")
-    with _replacing(path, suffix) as tmp:
+    with _replacing(Path(path), suffix, kind, is_own) as tmp:
         yield tmp
 
 
@@ -293,20 +351,23 @@ def staging_dir(target: str | Path) -> Iterator[Path]:
 
 
 @contextmanager
-def replace_dir(path: str | Path) -> Iterator[Path]:
+def replace_dir(path: str | Path, kind: str) -> Iterator[Path]:
     """Yield an empty temporary folder beside ``path``; on success it replaces ``path``.
 
-    An existing ``path`` is kept untouched until the new folder is complete,
-    then swapped out and deleted; if the block raises (or is interrupted) the
-    temporary folder is removed and ``path`` is as it was.
+    ``path`` must be new, empty, or an earlier folder of ``kind`` that
+    fieldkit wrote (:func:`fieldkit.io.owner.check_folder`); the new folder
+    gets its :data:`~fieldkit.io.owner.MARKER_FILE`, the mode the umask asks
+    for, and is flushed to the disk before it is swapped in. An existing
+    ``path`` is kept untouched until the new folder is complete; if the block
+    raises (or is interrupted) the temporary folder is removed and ``path`` is
+    as it was.
     """
     path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise ConfigError(f"cannot write {path}: it is a file, not a directory")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
-    remove_stale_temporaries(path)
+    remove_stale_temporaries(path)  # puts back a previous result a killed swap left hidden
+    check_folder(path, kind)
     tmp: Path | None = None
     try:
         with _signals_deferred():
@@ -317,6 +378,12 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
             _failpoint("store.tmp_created")  # the folder exists, its cleanup is not registered yet
             tmp = made
         yield tmp
+        try:
+            (tmp / MARKER_FILE).write_text(marker_text(kind), encoding="utf-8")
+            os.chmod(tmp, fsops.umask_mode(folder=True))
+            fsops.fsync_tree(tmp)
+        except OSError as err:
+            raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
     except BaseException:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -324,21 +391,40 @@ def replace_dir(path: str | Path) -> Iterator[Path]:
     _swap_in(tmp, path, parent)
 
 
+def mark_folder(path: str | Path, kind: str) -> Path:
+    """Write the :data:`~fieldkit.io.owner.MARKER_FILE` of a result folder built in place (sweep, reproduce)."""
+    return atomic_write_text(Path(path) / MARKER_FILE, marker_text(kind))
+
+
 def _swap_in(tmp: Path, path: Path, parent: Path) -> None:
-    """Rename the complete folder ``tmp`` onto ``path``; an interrupt between the renames restores ``path``."""
+    """Put the complete folder ``tmp`` at ``path``: the old or the new result is there at every instant.
+
+    With an existing ``path`` the two are exchanged in one system call
+    (:func:`fieldkit.io.fsops.exchange`) and the old one, now at ``tmp``, is
+    removed. Where the platform cannot exchange, the old result is renamed to
+    a hidden ``...-old-*`` name first; an interrupt between the two renames
+    puts it back, and after a SIGKILL there the next write or read of
+    ``path`` does (:func:`recover_hidden`).
+    """
     old = None
     with _signals_deferred():  # no interrupt between the renames, nor while the previous folder is removed
         try:
-            if path.exists():
-                old = Path(tempfile.mkdtemp(prefix=f"{tmp_prefix(path)}old-", dir=parent))
-                os.rmdir(old)
-                os.replace(path, old)
-                _failpoint("store.between_renames")  # the previous result is hidden, the new one not yet in
-            os.replace(tmp, path)
+            if os.path.lexists(path) and fsops.exchange(tmp, path):
+                old, tmp = tmp, path
+                _failpoint("store.between_renames")  # the new result is in, the old one not yet removed
+            else:
+                if os.path.lexists(path):
+                    old = Path(tempfile.mkdtemp(prefix=f"{tmp_prefix(path)}old-", dir=parent))
+                    os.rmdir(old)
+                    os.replace(path, old)
+                    _failpoint("store.between_renames")  # the previous result is hidden, the new one not yet in
+                os.replace(tmp, path)
+            fsops.fsync_dir(parent)
         except BaseException as err:
-            if old is not None and old.exists() and not path.exists():
+            if old is not None and old.exists() and not os.path.lexists(path):
                 os.replace(old, path)  # the previous result goes back: nothing is lost
-            shutil.rmtree(tmp, ignore_errors=True)
+            if tmp != path:
+                shutil.rmtree(tmp, ignore_errors=True)
             if isinstance(err, OSError):
                 raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
             raise
@@ -361,7 +447,7 @@ def save_recording(rec: Recording, out_dir: str | Path) -> Path:
     """Store ``rec`` as ``out_dir/<role>.parquet`` (index ``t_s``) plus ``meta.json``; atomic as a folder."""
     out_dir = Path(out_dir)
     files = {role: _table_file(role) for role in rec.tables}
-    with replace_dir(out_dir) as tmp:
+    with replace_dir(out_dir, "recording") as tmp:
         for role, df in rec.tables.items():
             df.to_parquet(tmp / files[role])
         meta = {"meta": dict(rec.meta), "findings": [f.to_dict() for f in rec.findings],
@@ -416,6 +502,7 @@ def write_result(out_dir: str | Path, kind: str, summary: dict[str, Any]) -> Pat
 def read_result(path: str | Path) -> dict[str, Any]:
     """The ``result.json`` of a result folder (or the file itself), with its ``kind`` checked."""
     path = Path(path)
+    recover_hidden(path)  # a previous result a killed swap left hidden
     file = path / RESULT_FILE if path.is_dir() else path
     try:
         data = json.loads(file.read_text(encoding="utf-8"))
@@ -426,3 +513,31 @@ def read_result(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict) or data.get("kind") not in RESULT_KINDS:
         raise RecordingError(f"{file} does not say which fieldkit command wrote it (no valid \"kind\")")
     return data
+
+
+def result_path(folder: str | Path, name: Any, what: str) -> Path:
+    """``folder / name`` for a path that a result file names, refused unless it stays inside ``folder``.
+
+    Paths inside a result are relative: an absolute path, a ``..`` step, or a
+    link that leads out of the folder would make a reader of the result
+    (``report``) read whatever file the result names (``/etc/passwd``).
+
+    Raises:
+        RecordingError: ``name`` is not a relative path that stays inside ``folder``.
+    """
+    folder = Path(folder)
+    bad = not isinstance(name, str) or not name or "\x00" in name
+    if not bad:
+        rel = Path(name)
+        bad = rel.is_absolute() or ".." in rel.parts
+        if not bad:
+            try:
+                bad = not (folder / rel).resolve().is_relative_to(folder.resolve())
+            except (OSError, RuntimeError):
+                bad = True
+    if bad:
+        from fieldkit.safe_text import escape
+
+        raise RecordingError(f"{folder}/{RESULT_FILE} names {what} {escape(repr(name))}, which is not a relative "
+                             "path inside the folder; a result names only its own files (was it edited?)")
+    return folder / name

@@ -16,28 +16,21 @@ __all__ = ["ReplayResult", "check_replaceable"]
 
 
 def check_replaceable(out_dir: Path, kind: str = "replay") -> None:
-    """Refuse to replace a folder that is neither empty nor an earlier result of ``kind``.
+    """Refuse to replace a folder that is neither new, empty nor an earlier ``kind`` result fieldkit wrote.
 
     Raises:
-        ConfigError: ``out_dir`` holds something else (it would be deleted).
+        ConfigError: the parent is missing, or ``out_dir`` holds something else (see
+            :func:`fieldkit.io.owner.check_folder`).
     """
-    from fieldkit.errors import ConfigError, RecordingError
-    from fieldkit.io.store import read_result
+    from fieldkit.errors import ConfigError
+    from fieldkit.io.owner import check_folder
+    from fieldkit.io.store import recover_hidden
 
     parent = out_dir.parent if str(out_dir.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(f"cannot write {out_dir}: directory {parent} does not exist")
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ConfigError(f"cannot write {out_dir}: it is a file, not a directory")
-    if not out_dir.is_dir() or not any(out_dir.iterdir()):
-        return
-    try:
-        if read_result(out_dir).get("kind") == kind:
-            return
-    except RecordingError:
-        pass
-    raise ConfigError(f"cannot write {out_dir}: it is a non-empty directory that is not a {kind} result "
-                      "(choose another folder or remove it)")
+    recover_hidden(out_dir)
+    check_folder(out_dir, kind)
 
 
 @dataclass(frozen=True)
@@ -156,7 +149,7 @@ class ReplayResult:
 
         out_dir = Path(out_dir)
         check_replaceable(out_dir)
-        with replace_dir(out_dir) as tmp:
+        with replace_dir(out_dir, "replay") as tmp:
             (tmp / "runs").mkdir()
             for name, rec in self.runs.items():
                 save_recording(rec, tmp / "runs" / name)

@@ -137,15 +137,14 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     length (then the table no longer compares like with like). ``progress``
     receives the fraction of runs done.
     """
-    from fieldkit.io.store import RESULT_FILE, read_result, save_recording, write_result
+    from fieldkit.io.owner import check_folder
+    from fieldkit.io.store import mark_folder, save_recording, write_result
     from fieldkit.metrics import controller_summary, tracking_metrics
 
     out_dir = Path(out_dir)
-    if (out_dir / RESULT_FILE).exists() and read_result(out_dir).get("kind") != "reproduce":
-        raise ConfigError(f"{out_dir} holds another kind of result; choose another output folder")
-    if out_dir.is_dir() and not (out_dir / RESULT_FILE).exists() and \
-            any(p.name not in ("single", "sweep") for p in out_dir.iterdir()):
-        raise ConfigError(f"cannot write the reproduction to {out_dir}: it is a non-empty folder of something else")
+    check_folder(out_dir, "reproduce")  # new, empty, or an earlier reproduction fieldkit wrote, holding nothing else
+    if (out_dir / "sweep").is_dir():
+        check_folder(out_dir / "sweep", "sweep")
     if scales is None:
         scales = QUICK_SCALES if quick else DEFAULT_SCALES
     spec = SweepSpec(scales=parse_scales(scales), seeds=(seed,), controllers=parse_controllers(controllers),
@@ -157,6 +156,7 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
         (out_dir / "single").mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise ConfigError(f"cannot create {out_dir / 'single'}: {err.strerror or err}") from None
+    mark_folder(out_dir, "reproduce")
     executor = executor or InProcessExecutor()
     single: dict[str, dict[str, Any]] = {}
     from fieldkit.io.recording import Recording

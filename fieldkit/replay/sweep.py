@@ -331,21 +331,16 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
     ``controllers``, ``duration_s``, ``scenario``, ``t_start_s``, ``params``,
     ``tasks`` (total) and ``resumed`` (tasks found finished).
     """
-    from fieldkit.io.store import RESULT_FILE, read_result, write_result
+    from fieldkit.io.owner import check_folder
+    from fieldkit.io.store import mark_folder, write_result
 
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ConfigError(f"cannot write the sweep to {out_dir}: it is a file")
-    if out_dir.is_dir() and (out_dir / RESULT_FILE).exists():
-        kind = read_result(out_dir).get("kind")
-        if kind != "sweep":
-            raise ConfigError(f"{out_dir} holds a {kind!r} result, not a sweep; choose another output folder")
-    elif out_dir.is_dir() and any(p.name != "tasks" for p in out_dir.iterdir()):
-        raise ConfigError(f"cannot write the sweep to {out_dir}: it is a non-empty folder that is not a sweep")
+    check_folder(out_dir, "sweep")  # new, empty, or an earlier sweep fieldkit wrote (resumed), holding nothing else
     try:
         (out_dir / "tasks").mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise ConfigError(f"cannot create {out_dir / 'tasks'}: {err.strerror or err}") from None
+    mark_folder(out_dir, "sweep")
     tasks = spec.tasks()
     stored = read_rows(spec, out_dir)
     todo = [t for t, row in zip(tasks, stored) if row is None]

@@ -125,7 +125,9 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
         sections = res_.reproduce_sections(b, path, result)
         runs = res_.load_runs(path / "single", list((result.get("single") or {}).keys()))
     elif kind == "identify":  # a folder holding the parameter file identify wrote
-        toml = path / str(result.get("params") or "params.toml")
+        from fieldkit.io.store import result_path
+
+        toml = result_path(path, result.get("params") or "params.toml", "its parameter file")
         if not toml.is_file():
             raise RecordingError(f"{path}: the identify result names no parameter file that exists ({toml})")
         return build_report(toml, recording, t_start_s)
@@ -141,16 +143,17 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
 def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window: float
                    ) -> tuple[list[Section], dict[str, Any], pd.DataFrame | None]:
     """A demo folder: its import, identification and replay, one after the other."""
+    from fieldkit.io.store import result_path
     from fieldkit.report import recording_report as rr_
 
-    parts = dict(result.get("parts") or {})
+    parts = {k: result_path(path, v, f"its {k} part") for k, v in dict(result.get("parts") or {}).items()}
     sections: list[Section] = []
     runs: dict[str, Any] = {}
     disturbance = None
-    steps = [(str(k), str(v)) for k, v in parts.items()]
+    steps = [(str(k), str(v.relative_to(path))) for k, v in parts.items()]
     sections.append(Section("What was done", items=tuple((f"{k}: ", v) for k, v in steps)))
     if "import" in parts:
-        s, rec = rr_.import_sections(b, path / parts["import"], window, tag="import_")
+        s, rec = rr_.import_sections(b, parts["import"], window, tag="import_")
         sections += s
     if "identify" in parts:
         from fieldkit.config import read_toml
@@ -160,13 +163,13 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
             from fieldkit.io import open_recording
 
             fitted_on = open_recording([result["identify_recording"]])
-        sections += rr_.identify_sections(b, path / parts["identify"], read_toml(path / parts["identify"],
-                                                                                  "parameter file"), fitted_on)
+        sections += rr_.identify_sections(b, parts["identify"], read_toml(parts["identify"], "parameter file"),
+                                          fitted_on)
     if "replay" in parts:
         from fieldkit.io.store import read_result
         from fieldkit.report import result_report as res_
 
-        folder = path / parts["replay"]
+        folder = parts["replay"]
         sub = ReportBuilder("", "replay", str(folder))
         replay = res_.replay_sections(sub, folder, read_result(folder), tag="replay_")
         for k, v in sub.numbers.items():

@@ -131,18 +131,16 @@ def render_markdown(report: Report) -> str:
 
 def write_report(report: Report, out: str | Path) -> Path:
     """Write ``out/report.{html,md,json}`` and ``out/figures/``; the folder is swapped in only when complete."""
-    from fieldkit.errors import ConfigError
+    from fieldkit.io.owner import check_folder
     from fieldkit.io.store import replace_dir
     from fieldkit.jsonutil import dumps
 
     out = Path(out)
-    if out.is_dir() and any(out.iterdir()) and not (out / "report.json").is_file():
-        raise ConfigError(f"cannot write the report into {out}: it is a non-empty folder that holds no earlier "
-                          "report; choose a new or empty folder")
+    check_folder(out, "report")  # only an earlier report fieldkit wrote, holding nothing else, is replaced
     names = [f.name for f in report.figures]
     if len(set(names)) != len(names):
         raise ValueError(f"two figures share a file name: {names}")
-    with replace_dir(out) as tmp:
+    with replace_dir(out, "report") as tmp:
         (tmp / "figures").mkdir()
         for f in report.figures:
             (tmp / "figures" / f.name).write_bytes(f.png)

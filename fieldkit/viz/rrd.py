@@ -193,7 +193,11 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
     """
     import rerun as rr
 
-    from fieldkit.io.store import atomic_target
+    from fieldkit import __version__
+    from fieldkit.errors import RecordingError
+    from fieldkit.io.owner import check_file
+    from fieldkit.io.store import atomic_write_bytes
+    from fieldkit.viz.rrdfile import MARK_PROPERTY, is_fieldkit_rrd
 
     runs = dict(runs)
     first = next(iter(runs.values()), None)
@@ -202,17 +206,24 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
     if reference is None:
         reference = next((r for r in runs.values() if r.has("reference")), None)
     path = Path(path)
-    with atomic_target(path, ".rrd") as tmp:
-        stream = rr.RecordingStream(application_id, send_properties=False)
-        stream.set_log_time_enabled(False)
-        stream.set_log_tick_enabled(False)
-        stream.save(tmp, default_blueprint=blueprint(list(runs), disturbance is not None))
-        if reference is not None:
-            log_reference(stream, reference, c)
-        for i, (name, rec) in enumerate(runs.items()):
-            log_run(stream, name, rec, color_index=i, t0_ns=t0_ns)
-        if disturbance is not None:
-            log_disturbance(stream, disturbance, t0_ns)
-        stream.flush()
-        stream.disconnect()
+    check_file(path, "rrd", is_fieldkit_rrd)  # before the work; the store checks again at the rename
+    # encoded in memory and written by the store: a full disk is an error (not a truncated file with exit 0),
+    # the write is atomic, and an existing file is replaced only if it is an .rrd fieldkit wrote
+    stream = rr.RecordingStream(application_id, send_properties=False)
+    stream.set_log_time_enabled(False)
+    stream.set_log_tick_enabled(False)
+    encoded = rr.binary_stream(stream)
+    stream.send_blueprint(blueprint(list(runs), disturbance is not None), make_active=False, make_default=True)
+    stream.send_property(MARK_PROPERTY, rr.AnyValues(written_by="fieldkit", fieldkit_version=__version__))
+    if reference is not None:
+        log_reference(stream, reference, c)
+    for i, (name, rec) in enumerate(runs.items()):
+        log_run(stream, name, rec, color_index=i, t0_ns=t0_ns)
+    if disturbance is not None:
+        log_disturbance(stream, disturbance, t0_ns)
+    data = encoded.read(flush=True)
+    stream.disconnect()
+    if not data:
+        raise RecordingError(f"cannot write {path}: Rerun encoded no data")
+    atomic_write_bytes(path, data, kind="rrd", is_own=is_fieldkit_rrd)
     return path

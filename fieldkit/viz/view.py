@@ -32,9 +32,51 @@ def rerun_executable() -> str | None:
 
 
 def _has_display() -> bool:
+    """Whether a display server answers here: the X11 or Wayland socket the environment names accepts a connection.
+
+    ``DISPLAY`` alone proves nothing (a stale ``:99`` from a closed session, an
+    ssh session without forwarding): the viewer would start, fail, and the
+    user would be told it opened.
+    """
     if sys.platform in ("darwin", "win32"):
         return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return _wayland_answers(os.environ.get("WAYLAND_DISPLAY")) or _x11_answers(os.environ.get("DISPLAY"))
+
+
+def _connects(family: int, address: str | tuple[str, int]) -> bool:
+    import socket
+
+    try:
+        with socket.socket(family, socket.SOCK_STREAM) as sock:
+            sock.settimeout(2.0)
+            sock.connect(address)
+        return True
+    except (OSError, ValueError):
+        return False
+
+
+def _wayland_answers(name: str | None) -> bool:
+    import socket
+
+    if not name:
+        return False
+    path = Path(name) if name.startswith("/") else Path(os.environ.get("XDG_RUNTIME_DIR") or "/nonexistent") / name
+    return _connects(socket.AF_UNIX, str(path))
+
+
+def _x11_answers(display: str | None) -> bool:
+    """``[host]:N[.S]``: the local socket ``/tmp/.X11-unix/XN`` (or its abstract twin), or TCP port 6000 + N."""
+    import re
+    import socket
+
+    match = re.fullmatch(r"(?:unix)?(?P<host>[^:/]*)(?:/unix)?:(?P<n>\d+)(?:\.\d+)?", display or "")
+    if not match:
+        return False
+    host, n = match["host"], int(match["n"])
+    if host in ("", "unix", "localhost") and (_connects(socket.AF_UNIX, f"/tmp/.X11-unix/X{n}")
+                                               or _connects(socket.AF_UNIX, f"\0/tmp/.X11-unix/X{n}")):
+        return True
+    return bool(host) and n < 64000 and _connects(socket.AF_INET, (host, 6000 + n))
 
 
 def open_viewer(path: str | Path, spawn: bool = True) -> ViewResult:
@@ -46,8 +88,11 @@ def open_viewer(path: str | Path, spawn: bool = True) -> ViewResult:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path} does not exist (fieldkit report and fieldkit demo write .rrd recordings)")
-    if path.suffix != ".rrd":
-        raise ConfigError(f"{path} is not a Rerun recording (.rrd)")
+    from fieldkit.viz.rrdfile import looks_like_rrd
+
+    if path.suffix != ".rrd" or not looks_like_rrd(path):
+        raise ConfigError(f"{path} is not a Rerun recording (a .rrd file starts with the bytes RRF2; "
+                          "fieldkit report --rrd and fieldkit demo write them)")
     exe = rerun_executable()
     how = (f"open it with `rerun {path}` on a machine with a display, or drag it into the web viewer "
            "(https://rerun.io/viewer, version 0.41)")
@@ -56,7 +101,8 @@ def open_viewer(path: str | Path, spawn: bool = True) -> ViewResult:
     if exe is None:
         return ViewResult(False, f"the Rerun viewer is not installed here (pip install rerun-sdk); {how}")
     if not _has_display():
-        return ViewResult(False, f"no display for the Rerun viewer here; {how}")
+        return ViewResult(False, f"no display server answers here (DISPLAY / WAYLAND_DISPLAY), so no viewer was "
+                                 f"started; {how}")
     proc = subprocess.Popen([exe, str(path)], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     return ViewResult(True, f"opened {path} in the Rerun viewer (pid {proc.pid})", proc.pid)

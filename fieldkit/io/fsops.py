@@ -1,0 +1,112 @@
+"""File-system steps of a safe output: an atomic folder exchange, fsync, and the modes the umask asks for.
+
+- :func:`exchange` swaps two paths in one system call (Linux ``renameat2``
+  with ``RENAME_EXCHANGE``), so the old or the new result is at the path at
+  every instant, even under SIGKILL or a power cut;
+- :func:`fsync_file` / :func:`fsync_tree` / :func:`fsync_dir` make the bytes
+  and the names durable before a rename publishes them (a crash after the
+  rename then never shows a renamed but empty file);
+- :func:`umask_mode` gives ``0o666 & ~umask`` (files) or ``0o777 & ~umask``
+  (folders): ``mkstemp``/``mkdtemp`` make their temporaries 0600/0700, which
+  are chmod-ed to these before they are renamed into place.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import errno
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["exchange", "fsync_file", "fsync_tree", "fsync_dir", "umask_mode", "current_umask"]
+
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2
+#: errno values that mean "this kernel or file system cannot exchange": fall back to two renames.
+_NO_EXCHANGE = {errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV}
+
+
+def _renameat2() -> object | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        func = libc.renameat2
+    except (OSError, AttributeError):  # no libc, or a libc older than glibc 2.28
+        return None
+    func.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    func.restype = ctypes.c_int
+    return func
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap the paths ``a`` and ``b`` (both must exist) atomically; False where the platform cannot.
+
+    Raises:
+        OSError: the exchange was possible but failed (permissions, a missing path, ...).
+    """
+    func = _renameat2()
+    if func is None:
+        return False
+    rc = func(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE)  # type: ignore[operator]
+    if rc == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in _NO_EXCHANGE:
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def fsync_file(path: Path) -> None:
+    """Flush a regular file's bytes to the disk."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def fsync_dir(path: Path) -> None:
+    """Flush a folder's entries (a rename into it) to the disk; a no-op where folders cannot be opened."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError as err:  # some file systems refuse fsync on a folder; the rename is still atomic
+        if err.errno not in (errno.EINVAL, errno.EBADF, errno.ENOTSUP):
+            raise
+    finally:
+        os.close(fd)
+
+
+def fsync_tree(root: Path) -> None:
+    """fsync every regular file below ``root`` and every folder (``root`` included), deepest first."""
+    for folder, _dirs, files in os.walk(root, topdown=False):
+        for name in files:
+            p = Path(folder) / name
+            if p.is_file() and not p.is_symlink():
+                fsync_file(p)
+        fsync_dir(Path(folder))
+
+
+def current_umask() -> int:
+    """The process's umask, read without changing it where the kernel reports it (Linux ≥ 4.7)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)  # elsewhere the only way to read it is to set it (and put it back at once)
+    os.umask(mask)
+    return mask
+
+
+def umask_mode(folder: bool = False) -> int:
+    """The mode a newly created file (``0o666``) or folder (``0o777``) gets under the current umask."""
+    return (0o777 if folder else 0o666) & ~current_umask()

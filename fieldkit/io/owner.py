@@ -1,0 +1,222 @@
+"""What an output may replace: only an earlier output of the same kind that fieldkit wrote.
+
+One rule for every output path (a result folder, a TOML, an ``.rrd``):
+
+- a missing path, or an empty folder for a folder output, is written;
+- a symbolic link, a device node, a FIFO or a socket is never written
+  (nor replaced): an output path must name the file or folder itself;
+- an existing folder is replaced only if fieldkit wrote it as that kind —
+  its :data:`MARKER_FILE` says so (results written before the marker
+  existed are recognised by their ``result.json`` / ``report.json`` /
+  ``meta.json``) — and it holds nothing but what that kind writes (a
+  ``thesis.tex`` put beside a report keeps the report folder from being
+  replaced);
+- an existing file is replaced only if it carries the kind's own mark: the
+  first line ``# written by fieldkit <kind>`` of a TOML (:func:`toml_header`),
+  the recording property of an ``.rrd`` (:mod:`fieldkit.viz.rrdfile`).
+
+Anything else is a :class:`~fieldkit.errors.ConfigError`, raised before any
+work: "``PATH`` exists and was not written by fieldkit KIND; choose another
+path or remove it".
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import os
+import stat
+from collections.abc import Callable
+from pathlib import Path
+
+from fieldkit.errors import ConfigError
+
+__all__ = ["MARKER_FILE", "FOLDER_KINDS", "check_folder", "check_file", "read_head", "marker_text", "toml_header",
+           "is_own_toml", "refuse"]
+
+#: The file fieldkit writes into every result folder it makes: which command (kind) wrote the folder.
+MARKER_FILE = ".fieldkit"
+_TMP_MARK = ".fieldkit-tmp-"  # the same as fieldkit.io.store.TMP_MARK (store imports this module)
+
+#: Per folder kind, the names (fnmatch patterns) of what it writes at its top level, and the entries whose
+#: presence identifies a folder written before the marker (a ``result.json`` must name the kind too).
+FOLDER_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "import": (("aligned.parquet", "audit.json", "state.parquet", "thrust.parquet", "reference.parquet",
+                "imu.parquet", "disturbance.parquet", "controller.parquet", "gps.parquet"),
+               ("audit.json", "aligned.parquet")),
+    "replay": (("result.json", "runs", "bags", "disturbance.parquet", "ensemble.parquet"), ("result.json",)),
+    "report": (("report.html", "report.md", "report.json", "figures"), ("report.json",)),
+    "demo": (("result.json", "paper_run", "identified.toml", "replay", "report", "demo.rrd"), ("result.json",)),
+    "sweep": (("result.json", "tasks"), ("result.json", "tasks")),
+    "reproduce": (("result.json", "single", "sweep"), ("result.json", "single")),
+    "recording": (("meta.json", "*.parquet"), ("meta.json",)),
+}
+
+_HEAD_BYTES = 4096
+
+
+def refuse(path: Path, kind: str, why: str = "") -> ConfigError:
+    """The one error of this module: ``path`` is not an earlier output of ``kind``."""
+    detail = f" ({why})" if why else ""
+    return ConfigError(f"cannot write {path}: it exists and was not written by fieldkit {kind}{detail}; "
+                       "choose another path or remove it")
+
+
+def _lstat(path: Path) -> os.stat_result | None:
+    try:
+        return path.lstat()
+    except FileNotFoundError:
+        return None
+    except OSError as err:
+        raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
+
+
+def _not_a_plain_path(path: Path, st: os.stat_result) -> ConfigError | None:
+    if stat.S_ISLNK(st.st_mode):
+        try:
+            to = os.readlink(path)
+        except OSError:
+            to = "?"
+        return ConfigError(f"cannot write {path}: it is a symbolic link (to {to}); fieldkit never writes through "
+                           "or replaces a link: give the real path or remove the link")
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):
+        return ConfigError(f"cannot write {path}: it is a device, FIFO or socket, not a file or folder; "
+                           "choose another path")
+    return None
+
+
+def marker_text(kind: str) -> str:
+    """The content of :data:`MARKER_FILE` for a folder of ``kind``."""
+    from fieldkit import __version__
+
+    return json.dumps({"written_by": "fieldkit", "kind": kind, "fieldkit_version": __version__}) + "\n"
+
+
+def read_head(path: Path, size: int = _HEAD_BYTES) -> bytes | None:
+    """The first ``size`` bytes of the regular file ``path`` (not following a link, never blocking), or None."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+    except OSError:
+        return None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return None
+        return os.read(fd, size)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
+def _marked_kind(folder: Path) -> str | None:
+    head = read_head(folder / MARKER_FILE)
+    if head is None:
+        return None
+    try:
+        data = json.loads(head.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        return None
+    if isinstance(data, dict) and data.get("written_by") == "fieldkit" and isinstance(data.get("kind"), str):
+        return str(data["kind"])
+    return None
+
+
+def _legacy(folder: Path, kind: str, evidence: tuple[str, ...]) -> bool:
+    """A folder written before the marker: an identifying entry is there, and a result.json names ``kind``."""
+    if "result.json" in evidence and os.path.lexists(folder / "result.json"):
+        head = read_head(folder / "result.json", 1 << 22)
+        try:
+            data = json.loads((head or b"").decode("utf-8"))
+        except (UnicodeDecodeError, ValueError, RecursionError):
+            return False
+        return isinstance(data, dict) and data.get("kind") == kind and "fieldkit_version" in data
+    return any(os.path.lexists(folder / name) for name in evidence if name != "result.json")
+
+
+def check_folder(path: str | Path, kind: str) -> Path:
+    """Check that a result folder of ``kind`` may be written at ``path`` (see the module docstring).
+
+    Raises:
+        ConfigError: ``path`` is a link, a file, a device, or a folder fieldkit did not write as ``kind``.
+    """
+    path = Path(path)
+    if kind not in FOLDER_KINDS:
+        raise ValueError(f"unknown folder kind {kind!r}")
+    st = _lstat(path)
+    if st is None:
+        return path
+    bad = _not_a_plain_path(path, st)
+    if bad is not None:
+        raise bad
+    if not stat.S_ISDIR(st.st_mode):
+        raise ConfigError(f"cannot write {path}: it is a file, not a directory; choose another path")
+    try:
+        names = sorted(p.name for p in path.iterdir())
+    except OSError as err:
+        raise ConfigError(f"cannot read {path}: {err.strerror or err}") from None
+    if not names:
+        return path
+    patterns, evidence = FOLDER_KINDS[kind]
+    foreign = [n for n in names if n != MARKER_FILE and _TMP_MARK not in n
+               and not any(fnmatch.fnmatchcase(n, p) for p in patterns)]
+    marked = _marked_kind(path)
+    if marked is not None and marked != kind:
+        raise refuse(path, kind, f"it is a fieldkit {marked} result")
+    if marked is None and not _legacy(path, kind, evidence):
+        raise refuse(path, kind, f"no {MARKER_FILE} marker; it holds {_listing(names)}")
+    if foreign:
+        raise ConfigError(f"cannot write {path}: it holds files fieldkit {kind} did not write ({_listing(foreign)}), "
+                          "which replacing it would delete; move them out or choose another path")
+    return path
+
+
+def _listing(names: list[str]) -> str:
+    return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+
+
+def check_file(path: str | Path, kind: str, is_own: Callable[[Path], bool] | None = None) -> Path:
+    """Check that a file output of ``kind`` may be written at ``path``: new, or an earlier one ``is_own`` accepts.
+
+    With ``is_own`` None only a new path passes (an existing regular file is
+    accepted only inside a result folder being written, where callers pass
+    no kind at all and this check is not made).
+
+    Raises:
+        ConfigError: ``path`` is a link, a folder, a device, or a file that is not fieldkit's ``kind``.
+    """
+    path = Path(path)
+    st = _lstat(path)
+    if st is None:
+        return path
+    bad = _not_a_plain_path(path, st)
+    if bad is not None:
+        raise bad
+    if stat.S_ISDIR(st.st_mode):
+        raise ConfigError(f"cannot write {path}: it is a directory")
+    if is_own is None or not is_own(path):
+        raise refuse(path, kind)
+    return path
+
+
+def toml_header(kind: str) -> str:
+    """The first line of every TOML of ``kind`` fieldkit writes (``# written by fieldkit mapping file``)."""
+    return f"# written by fieldkit {kind}"
+
+
+#: First lines of TOML files written before the header existed, by kind.
+_LEGACY_TOML = {"mapping file": ("# fieldkit topic mapping proposed for",),
+                "parameter file": ("# identified by fieldkit sysid",)}
+
+
+def is_own_toml(kind: str) -> Callable[[Path], bool]:
+    """A recogniser of the TOML files of ``kind`` fieldkit wrote: by their first line."""
+    starts = (toml_header(kind),) + _LEGACY_TOML.get(kind, ())
+
+    def recognise(path: Path) -> bool:
+        head = read_head(path, 512)
+        if head is None:
+            return False
+        first = head.split(b"\n", 1)[0].decode("utf-8", "replace").rstrip("\r")
+        return any(first == s or first.startswith(s + " ") for s in starts)
+
+    return recognise
