@@ -41,7 +41,7 @@ def read_toml(path: str | Path, kind: str = "settings file") -> dict[str, Any]:
 
 
 def write_text(path: str | Path, text: str, kind: str = "settings file") -> Path:
-    """Write the TOML ``text`` to ``path`` under the first line ``# written by fieldkit <kind>``.
+    """Write the TOML ``text`` to ``path`` under the first line ``# <kind> written by fieldkit``.
 
     An existing file is replaced only if it is a ``kind`` fieldkit wrote
     (:func:`check_toml_target`); the write is atomic. An OS error becomes a
@@ -64,7 +64,7 @@ def write_text(path: str | Path, text: str, kind: str = "settings file") -> Path
 def check_toml_target(path: str | Path, kind: str, table: str | None = None) -> Path:
     """Check that a ``kind`` TOML may be written at ``path``: a new file, or an earlier one fieldkit wrote.
 
-    Only a file whose first line is ``# written by fieldkit <kind>`` (or the
+    Only a file whose first line is ``# <kind> written by fieldkit`` (or the
     first line fieldkit wrote before that header) is replaced: any other file
     — a ``pyproject.toml``, a hand-written parameter file, a recording,
     notes — and any link, folder or device is refused, before any work

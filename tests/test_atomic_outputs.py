@@ -49,12 +49,27 @@ def _temporaries(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.rglob("*") if TMP_MARK in p.name)
 
 
-def _fail_when_renamed_onto(monkeypatch, target: Path, exc: BaseException) -> None:
-    """Make the first rename of a finished temporary onto ``target`` raise ``exc`` (os.replace and os.rename).
+def _fail_when_renamed_onto(monkeypatch, target: Path, exc: BaseException, exchange: bool = True) -> None:
+    """Make the first rename of a finished temporary onto ``target`` raise ``exc`` (os.replace, os.rename and
+    the atomic exchange of folders, :func:`fieldkit.io.fsops.exchange`).
 
     Only the first: the CLI turns one signal into one exception, and a restoring rename must be allowed.
+    Without ``exchange`` the platform is made one that cannot exchange (the swap's two renames are used).
     """
+    from fieldkit.io import fsops
+
     fired: list[bool] = []
+    real_exchange = fsops.exchange
+
+    def exchange_hooked(a, b):
+        if not exchange:
+            return False
+        if not fired and Path(b).resolve() == target.resolve():
+            fired.append(True)
+            raise exc
+        return real_exchange(a, b)
+
+    monkeypatch.setattr(fsops, "exchange", exchange_hooked)
     for name in ("replace", "rename"):
         real = getattr(os, name)
 
@@ -95,17 +110,18 @@ def _writers(run) -> dict[str, tuple[str, Callable[[Path, int], object]]]:
 KINDS = ["text", "parquet", "result", "params", "rrd", "recording", "import"]
 
 
+@pytest.mark.parametrize("swap", ["exchange", "two-renames"])
 @pytest.mark.parametrize("exc", [KeyboardInterrupt(), OSError(28, "No space left on device")],
                          ids=["interrupt", "disk-full"])
 @pytest.mark.parametrize("kind", KINDS)
-def test_failed_rewrite_keeps_the_previous_output(kind, exc, run, tmp_path, monkeypatch):
+def test_failed_rewrite_keeps_the_previous_output(kind, exc, swap, run, tmp_path, monkeypatch):
     name, write = _writers(run)[kind]
     target = tmp_path / name
     write(target, 1)
     before = _snapshot(target)
     rename_target = target / "result.json" if kind == "result" else target
     with monkeypatch.context() as m:
-        _fail_when_renamed_onto(m, rename_target, exc)
+        _fail_when_renamed_onto(m, rename_target, exc, exchange=swap == "exchange")
         with pytest.raises((KeyboardInterrupt, ConfigError, OSError)):
             write(target, 2)
     assert _snapshot(target) == before
@@ -156,7 +172,7 @@ def test_failed_reimport_keeps_the_previous_import(run, tmp_path):
     assert _snapshot(out) == before and _temporaries(tmp_path) == []
     with pytest.raises(RecordingError, match="role tables and the audit are in"):  # a new folder gets them
         export_tables(no_state, tmp_path / "fresh")
-    assert sorted(p.name for p in (tmp_path / "fresh").iterdir()) == ["audit.json", "thrust.parquet"]
+    assert sorted(p.name for p in (tmp_path / "fresh").iterdir()) == [".fieldkit", "audit.json", "thrust.parquet"]
 
 
 def test_identify_never_replaces_its_input_or_a_foreign_file(tmp_path):

@@ -46,18 +46,19 @@ def test_load_recording_of_a_plain_folder_names_the_problem(tmp_path):
 
 def test_replace_dir_keeps_the_old_folder_when_the_new_one_fails(tmp_path):
     target = tmp_path / "out"
-    target.mkdir()
-    (target / "old.txt").write_text("previous")
+    with replace_dir(target, "recording") as tmp:
+        (tmp / "meta.json").write_text("previous")
     with pytest.raises(RuntimeError):
-        with replace_dir(target) as tmp:
-            (tmp / "new.txt").write_text("half")
+        with replace_dir(target, "recording") as tmp:
+            (tmp / "meta.json").write_text("half")
+            (tmp / "state.parquet").write_text("half")
             raise RuntimeError("interrupted")
-    assert (target / "old.txt").read_text() == "previous"
-    assert not (target / "new.txt").exists()
+    assert (target / "meta.json").read_text() == "previous"
+    assert not (target / "state.parquet").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary folder left behind
-    with replace_dir(target) as tmp:
-        (tmp / "new.txt").write_text("complete")
-    assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
+    with replace_dir(target, "recording") as tmp:
+        (tmp / "state.parquet").write_text("complete")
+    assert sorted(p.name for p in target.iterdir()) == [".fieldkit", "state.parquet"]
     assert not any(TMP_MARK in p.name for p in tmp_path.iterdir())
 
 

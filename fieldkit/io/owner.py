@@ -12,11 +12,11 @@ One rule for every output path (a result folder, a TOML, an ``.rrd``):
   ``thesis.tex`` put beside a report keeps the report folder from being
   replaced);
 - an existing file is replaced only if it carries the kind's own mark: the
-  first line ``# written by fieldkit <kind>`` of a TOML (:func:`toml_header`),
+  first line ``# <kind> written by fieldkit`` of a TOML (:func:`toml_header`),
   the recording property of an ``.rrd`` (:mod:`fieldkit.viz.rrdfile`).
 
 Anything else is a :class:`~fieldkit.errors.ConfigError`, raised before any
-work: "``PATH`` exists and was not written by fieldkit KIND; choose another
+work: "``PATH`` exists and is not a KIND written by fieldkit; choose another
 path or remove it".
 """
 
@@ -55,11 +55,17 @@ FOLDER_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 _HEAD_BYTES = 4096
 
 
+#: How messages name an output of each kind.
+_LABELS = {"import": "import folder", "replay": "replay result", "report": "report folder", "demo": "demo folder",
+           "sweep": "sweep folder", "reproduce": "reproduction folder", "recording": "stored recording",
+           "rrd": ".rrd recording"}
+
+
 def refuse(path: Path, kind: str, why: str = "") -> ConfigError:
-    """The one error of this module: ``path`` is not an earlier output of ``kind``."""
+    """The one error of this module: ``path`` exists and is not an earlier output of ``kind``."""
     detail = f" ({why})" if why else ""
-    return ConfigError(f"cannot write {path}: it exists and was not written by fieldkit {kind}{detail}; "
-                       "choose another path or remove it")
+    return ConfigError(f"cannot write {path}: it exists and is not a {_LABELS.get(kind, kind)} written by "
+                       f"fieldkit{detail}; choose another path or remove it")
 
 
 def _lstat(path: Path) -> os.stat_result | None:
@@ -199,8 +205,8 @@ def check_file(path: str | Path, kind: str, is_own: Callable[[Path], bool] | Non
 
 
 def toml_header(kind: str) -> str:
-    """The first line of every TOML of ``kind`` fieldkit writes (``# written by fieldkit mapping file``)."""
-    return f"# written by fieldkit {kind}"
+    """The first line of every TOML of ``kind`` fieldkit writes (``# mapping file written by fieldkit``)."""
+    return f"# {kind} written by fieldkit"
 
 
 #: First lines of TOML files written before the header existed, by kind.
