@@ -73,7 +73,7 @@ CASES: list[tuple[str, str, str]] = [
     ("import-out-no-parent", "import {excitation} --out {tmp}/no/such/imp", "does not exist"),
     ("import-out-is-input", "import {excitation} --out {excitation}", "one of the inputs"),
     ("import-out-in-input", "import {paper} --out {paper}/imp", "inside the input folder"),
-    ("import-out-foreign", "import {excitation} --out {foreign}", "did not write"),
+    ("import-out-foreign", "import {excitation} --out {foreign}", "is not an import folder written by fieldkit"),
     ("import-out-unwritable", "import {excitation} --out /proc/self/fieldkit-imp", "cannot write"),
     ("import-rate-huge", "import {excitation} --out {tmp}/imp --rate 1e300", "--rate must be in (0, 10000] Hz"),
     ("import-rate-zero", "import {excitation} --out {tmp}/imp --rate 0", "--rate must be in (0, 10000] Hz"),
@@ -145,7 +145,7 @@ CASES: list[tuple[str, str, str]] = [
     ("view-missing", "view {tmp}/nope.rrd --no-spawn", "does not exist"),
     ("view-not-rrd", "view {notes_txt} --no-spawn", "not a Rerun recording"),
     # --- demo
-    ("demo-out-foreign", "demo --out {foreign}", "holds no earlier demo"),
+    ("demo-out-foreign", "demo --out {foreign}", "is not a demo folder written by fieldkit"),
     ("demo-out-file", "demo --out {notes_txt}", "file"),
     ("demo-recordings-missing", "demo --out {tmp}/demo --recordings {tmp}/nope", "needs the bundled recording"),
     # --- sweep

@@ -143,7 +143,7 @@ def test_errors_are_one_line(tmp_path, capsys):
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
-    with pytest.raises(ConfigError, match="holds no earlier report"):
+    with pytest.raises(ConfigError, match="not a report folder written by fieldkit"):
         render_report(folder, foreign)
     assert (foreign / "notes.txt").read_text() == "mine"
     assert main(["report", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2

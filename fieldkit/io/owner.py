@@ -58,13 +58,15 @@ _HEAD_BYTES = 4096
 #: How messages name an output of each kind.
 _LABELS = {"import": "import folder", "replay": "replay result", "report": "report folder", "demo": "demo folder",
            "sweep": "sweep folder", "reproduce": "reproduction folder", "recording": "stored recording",
-           "rrd": ".rrd recording"}
+           "rrd": "Rerun recording (.rrd)"}
 
 
 def refuse(path: Path, kind: str, why: str = "") -> ConfigError:
     """The one error of this module: ``path`` exists and is not an earlier output of ``kind``."""
     detail = f" ({why})" if why else ""
-    return ConfigError(f"cannot write {path}: it exists and is not a {_LABELS.get(kind, kind)} written by "
+    label = _LABELS.get(kind, kind)
+    article = "an" if label[0] in "aeiou" else "a"
+    return ConfigError(f"cannot write {path}: it exists and is not {article} {label} written by "
                        f"fieldkit{detail}; choose another path or remove it")
 
 

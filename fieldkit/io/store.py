@@ -377,12 +377,12 @@ def replace_dir(path: str | Path, kind: str) -> Iterator[Path]:
                 raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
             _failpoint("store.tmp_created")  # the folder exists, its cleanup is not registered yet
             tmp = made
-        yield tmp
         try:
+            yield tmp
             (tmp / MARKER_FILE).write_text(marker_text(kind), encoding="utf-8")
             os.chmod(tmp, fsops.umask_mode(folder=True))
             fsops.fsync_tree(tmp)
-        except OSError as err:
+        except OSError as err:  # a full disk (ENOSPC, EFBIG) while the folder is written: the old one stays
             raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
     except BaseException:
         if tmp is not None:

@@ -51,6 +51,9 @@ MAX_GROUP = 16
 #: a few workers stay busy while every batch is large enough to amortise the per-step cost of the plants.
 TARGET_GROUPS = 8
 
+#: Control period of every sweep run [s] (the simulator's default, as in the paper).
+_DT_CONTROL_S = 0.1
+
 
 def parse_scales(text: str | Sequence[float]) -> tuple[float, ...]:
     """Scale factors from ``"start:stop:count"`` (inclusive, evenly spaced), ``"a,b,c"`` or a number."""
@@ -187,6 +190,11 @@ class SweepSpec:
         object.__setattr__(self, "duration_s", duration)
         if not math.isfinite(self.t_start_s) or not 0 <= self.t_start_s < duration:
             raise ConfigError(f"the metrics window start must lie in [0, {duration:g}) s, got {self.t_start_s}")
+        scored = int(round(duration / _DT_CONTROL_S)) - math.ceil(self.t_start_s / _DT_CONTROL_S - 1e-9)
+        if scored < 2:  # the metrics need two states in the window: refuse before any run, not after the first
+            raise ConfigError(f"a {duration:g} s run scored from t ≥ {self.t_start_s:g} s holds {max(scored, 0)} "
+                              f"control step(s) of {_DT_CONTROL_S:g} s in its window, and the metrics need two: "
+                              f"give a run length of at least {self.t_start_s + 2 * _DT_CONTROL_S:g} s")
         ids = [t.task_id for t in self.tasks()]
         if len(set(ids)) != len(ids):
             raise ConfigError("two scale factors agree to 6 significant digits; give distinct scales")

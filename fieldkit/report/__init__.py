@@ -76,7 +76,10 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
     from fieldkit.report import recording_report as rr_
     from fieldkit.report import result_report as res_
 
+    from fieldkit.io.store import recover_hidden
+
     path = Path(path)
+    recover_hidden(path)  # a result a killed swap left hidden is put back first
     if not path.exists():
         raise RecordingError(f"{path} does not exist")
     window = rr_.FIELD_WINDOW_S if t_start_s is None else float(t_start_s)
