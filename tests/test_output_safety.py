@@ -24,8 +24,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 import reportkit
+
 from fieldkit.cli import main
 from fieldkit.io.store import TMP_MARK
 

@@ -73,10 +73,9 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
     Raises:
         RecordingError: the path holds nothing fieldkit can report on.
     """
+    from fieldkit.io.store import recover_hidden
     from fieldkit.report import recording_report as rr_
     from fieldkit.report import result_report as res_
-
-    from fieldkit.io.store import recover_hidden
 
     path = Path(path)
     recover_hidden(path)  # a result a killed swap left hidden is put back first

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from fieldkit.errors import ConfigError, FieldkitError, RecordingError
-from fieldkit.io import layout
+from fieldkit.io import fsops, layout
 from fieldkit.io.layout import FORMATS
 from fieldkit.io.recording import Recording
 from fieldkit.io.store import staging_dir
@@ -182,6 +182,10 @@ def write_recording(rec: Recording, path: str | Path, format: str = "rosbag2-mca
                 _write_mcap(staged, rec, t0_ns, noise, seed)
             else:
                 _write_rosbag2(staged, rec, t0_ns, format.split("-", 1)[1], noise, seed)
+            if staged.is_dir():
+                fsops.fsync_tree(staged)  # the bytes on the disk before the rename publishes them
+            else:
+                fsops.fsync_file(staged)
             if target.is_dir():
                 target.rmdir()  # empty (checked above): replaced by the bag directory
             staged.rename(target)
