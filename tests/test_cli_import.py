@@ -49,7 +49,7 @@ def test_import_every_written_format(run, tmp_path, capsys, fmt):
     assert "reference_x" in summary["columns"] and summary["columns"][-1] == "valid"
     out = tmp_path / "out"
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        ["aligned.parquet", "audit.json", "state.parquet", "thrust.parquet", "reference.parquet", "imu.parquet",
+        [".fieldkit", "aligned.parquet", "audit.json", "state.parquet", "thrust.parquet", "reference.parquet", "imu.parquet",
          "disturbance.parquet", "controller.parquet"])
     al = pd.read_parquet(out / "aligned.parquet")
     want = run.states()
@@ -150,7 +150,7 @@ def test_import_errors(tmp_path, capsys):
     (tmp_path / "busy").mkdir()
     (tmp_path / "busy" / "thesis.pdf").write_text("x")
     cases = [
-        (["import", str(JACKAL), "--out", str(tmp_path / "busy")], "holds files fieldkit import did not write"),
+        (["import", str(JACKAL), "--out", str(tmp_path / "busy")], "is not an import folder written by fieldkit"),
         (["import", str(JACKAL), "--out", str(tmp_path / "o"), "--mapping", str(tmp_path / "none.toml")],
          "does not exist"),
         (["import", str(JACKAL), "--out", str(tmp_path / "o"), "--odom", "/nope"], "not in the recording"),

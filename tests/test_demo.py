@@ -37,5 +37,5 @@ def test_demo_end_to_end(tmp_path, capsys):
 def test_demo_never_replaces_a_foreign_folder(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("mine")
     assert main(["demo", "--out", str(tmp_path)]) == 2
-    assert "holds no earlier demo" in capsys.readouterr().err
+    assert "not a demo folder written by fieldkit" in capsys.readouterr().err
     assert (tmp_path / "notes.txt").read_text() == "mine"

@@ -56,4 +56,4 @@ def test_reproduce_refuses_a_folder_of_another_kind(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("field notes")
     assert main(["reproduce", "--out", str(tmp_path), "--workers", "1", "--quick"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("fieldkit: error: ") and "non-empty folder" in err and err.count("\n") == 1
+    assert err.startswith("fieldkit: error: ") and "not a reproduction folder written by fieldkit" in err and err.count("\n") == 1
