@@ -232,8 +232,9 @@ def test_outputs_honour_the_umask(replay_result, tmp_path, umask, file_mode, dir
 
 def _import_killed_between_renames(out: Path, hooks: Path, exchange: bool) -> None:
     """Run `import` into ``out``, SIGKILL it at the failpoint between the swap's renames."""
-    code = ("import sys\nimport fieldkit.io.fsops as f\n"
-            + ("" if exchange else "f.exchange = lambda a, b: False  # a platform without renameat2\n")
+    code = ("import sys\n"
+            + ("" if exchange else "import fieldkit.io.fsops as f\n"
+                                   "f.exchange = lambda a, b: False  # a platform without renameat2\n")
             + "from fieldkit.cli import main\nsys.exit(main(sys.argv[1:]))\n")
     env = {**os.environ, "FIELDKIT_FAILPOINT": f"store.between_renames:{hooks}"}
     proc = subprocess.Popen([sys.executable, "-c", code, "import", str(EXCITATION), "--out", str(out)],
