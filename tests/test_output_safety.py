@@ -188,7 +188,7 @@ def test_identify_out_never_overwrites_a_hand_written_parameter_file(tmp_path, c
     assert _tree(tmp_path) == before
 
 
-@pytest.mark.parametrize("what", ["folder", "file"])
+@pytest.mark.parametrize("what", ["folder", "file", "bag"])
 def test_an_output_that_is_a_symbolic_link_is_refused_and_left_alone(replay_result, tmp_path, capsys, what):
     """Documented rule: fieldkit never writes through or replaces a link named as an output."""
     real = tmp_path / "real"
@@ -197,6 +197,9 @@ def test_an_output_that_is_a_symbolic_link_is_refused_and_left_alone(replay_resu
     if what == "folder":
         link.symlink_to(real, target_is_directory=True)
         args = ["report", replay_result, "--out", link]
+    elif what == "bag":  # a rosbag2 directory through a link to an empty folder
+        link.symlink_to(real, target_is_directory=True)
+        args = ["simulate", "--duration", "1", "--out", link]
     else:
         target = real / "mapping.toml"
         target.write_text("# mapping file written by fieldkit\n")

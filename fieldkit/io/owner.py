@@ -31,7 +31,7 @@ from pathlib import Path
 
 from fieldkit.errors import ConfigError
 
-__all__ = ["MARKER_FILE", "FOLDER_KINDS", "check_folder", "check_file", "read_head", "marker_text", "toml_header",
+__all__ = ["MARKER_FILE", "FOLDER_KINDS", "check_folder", "check_file", "check_plain", "read_head", "marker_text", "toml_header",
            "is_own_toml", "refuse"]
 
 #: The file fieldkit writes into every result folder it makes: which command (kind) wrote the folder.
@@ -91,6 +91,20 @@ def _not_a_plain_path(path: Path, st: os.stat_result) -> ConfigError | None:
         return ConfigError(f"cannot write {path}: it is a device, FIFO or socket, not a file or folder; "
                            "choose another path")
     return None
+
+
+def check_plain(path: str | Path) -> Path:
+    """Refuse an output path that is a symbolic link (even a dangling one), a device, a FIFO or a socket.
+
+    Raises:
+        ConfigError: ``path`` is one of those.
+    """
+    path = Path(path)
+    st = _lstat(path)
+    bad = None if st is None else _not_a_plain_path(path, st)
+    if bad is not None:
+        raise bad
+    return path
 
 
 def marker_text(kind: str) -> str:

@@ -31,6 +31,7 @@ from typing import Any
 from fieldkit.errors import ConfigError, FieldkitError, RecordingError
 from fieldkit.io import fsops, layout
 from fieldkit.io.layout import FORMATS
+from fieldkit.io.owner import check_plain
 from fieldkit.io.recording import Recording
 from fieldkit.io.store import staging_dir
 from fieldkit.io.writers.messages import TopicData, build_topics
@@ -52,6 +53,9 @@ def output_path(path: str | Path, fmt: str) -> Path:
     if fmt not in FORMATS:
         raise ConfigError(f"unknown format {fmt!r}; choose one of: {', '.join(FORMATS)}")
     path = Path(path)
+    if fmt in _SUFFIX and path.suffix == "":
+        check_plain(path.with_suffix(_SUFFIX[fmt]))
+    check_plain(path)  # a link (never written through or replaced), a device, a FIFO
     if fmt in _SUFFIX:
         suffix = _SUFFIX[fmt]
         if path.suffix == "":
