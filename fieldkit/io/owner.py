@@ -73,7 +73,7 @@ def refuse(path: Path, kind: str, why: str = "") -> ConfigError:
 def _lstat(path: Path) -> os.stat_result | None:
     try:
         return path.lstat()
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # nothing there (the caller says why it cannot be made)
         return None
     except OSError as err:
         raise ConfigError(f"cannot write {path}: {err.strerror or err}") from None
