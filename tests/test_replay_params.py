@@ -28,7 +28,7 @@ def test_identified_file_round_trips_gains_and_covariance(tmp_path):
     fit = _fit()
     path = fit.save(tmp_path / "params.toml", source="unit test")
     text = path.read_text()
-    assert text.startswith("# identified by fieldkit sysid from unit test")
+    assert text.startswith("# parameter file written by fieldkit\n# identified by fieldkit sysid from unit test\n")
     data = tomllib.loads(text)
     assert data["sysid"]["covariance"]["names"] == list(NAMES)
     assert data["sysid"]["warnings"] == ['a "quoted" warning'] and data["sysid"]["segments"] == 7
