@@ -25,35 +25,33 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fieldkit.errors import ConfigError, RecordingError
+from fieldkit.errors import ConfigError
 from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.metrics import controller_summary, position_mae, tracking_metrics
 from fieldkit.model.params import VesselParams
+from fieldkit.replay.deployed import ObservedBound, build_controller, deployed_controllers, observed_bound
 from fieldkit.replay.ensemble import Member, band, draw_parameter_sets
+from fieldkit.replay.logged import failed_solves, logged_controller_name, logged_reference, reference_for
 from fieldkit.replay.reconstruct import disturbance_rms_error, logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
-from fieldkit.sim.loop import Plant, TableDisturbance, build_recording, run_closed_loop
-from fieldkit.sim.reference import TableReference
-from fieldkit.sim.simulate import scenario_controller
+from fieldkit.sim.loop import GeneratedDisturbance, Plant, TableDisturbance, build_recording, run_closed_loop
 from fieldkit.sysid.paramfile import ParameterFile
 
 __all__ = ["replay_closed_loop", "ObservedBound", "observed_bound", "logged_reference", "logged_controller_name",
-           "run_metrics", "failed_solves", "check_controllers"]
+           "run_metrics", "failed_solves", "check_controllers", "TrueWater", "build_controller"]
 
 
 @dataclass(frozen=True)
-class ObservedBound:
-    """The robust margin of a CBF filter taken from the reconstructed disturbance [m/s², rad/s²]."""
+class TrueWater:
+    """The seeded disturbance process of a simulated trial (waves, wind, current), for twin checks.
 
-    w_bar: float
-    w_bar_yaw: float
+    Given as ``disturbance`` to :func:`replay_closed_loop`, every run meets
+    this very water (the current as a velocity), so with the true parameters a
+    replay equals ``simulate`` of the other controller: the pipeline's own error.
+    """
 
-
-def observed_bound(tau: pd.DataFrame, params: VesselParams) -> ObservedBound:
-    """The largest disturbance acceleration the boat met: max ‖(X, Y)‖ / min(m11, m22) and max |N| / m33."""
-    force = np.hypot(tau["X"].to_numpy(float), tau["Y"].to_numpy(float))
-    return ObservedBound(float(np.max(force)) / min(params.m11, params.m22),
-                         float(np.max(np.abs(tau["N"].to_numpy(float)))) / params.m33)
+    scenario: Any
+    seed: int
 
 
 def check_controllers(names: Sequence[str]) -> tuple[str, ...]:
@@ -67,47 +65,6 @@ def check_controllers(names: Sequence[str]) -> tuple[str, ...]:
     if unknown:
         raise ConfigError(f"unknown controller {unknown[0]!r}; choose from: {', '.join(CONTROLLER_NAMES)}")
     return names
-
-
-def logged_reference(rec: Recording, t0: float = 0.0) -> TableReference:
-    """The logged reference as a reference object, times counted from ``t0``.
-
-    Raises:
-        RecordingError: The recording has no (usable) reference table.
-    """
-    if not rec.has("reference"):
-        raise RecordingError("the recording has no reference table: the replay needs the reference the boat "
-                             "was asked to follow (map the reference topic)")
-    ref = rec.table("reference")[list(STATE_COLUMNS)].dropna()
-    if len(ref) < 2:
-        raise RecordingError("the reference table has fewer than two usable samples")
-    return TableReference.from_arrays(ref.index.to_numpy(float) - t0, ref.to_numpy(float), name="logged")
-
-
-def logged_controller_name(rec: Recording, given: str | None = None) -> str:
-    """The controller that ran: ``given``, else the name in the recording's controller info."""
-    name = given or rec.meta.get("controller")
-    if not name:
-        raise RecordingError("the recording does not say which controller ran (no controller info topic); "
-                             "name the logged controller to measure the closure error")
-    return str(name)
-
-
-def failed_solves(rec: Recording) -> int:
-    """Controller steps whose solver failed: an NMPC fallback, or a CBF filter QP that OSQP did not solve.
-
-    Such a step applied a fallback command, not the controller's: a run with
-    any is flagged (``solver_failed``) rather than compared as if it were clean.
-    """
-    if not rec.has("controller"):
-        return 0
-    table = rec.table("controller")
-    failed = np.zeros(len(table), bool)
-    if "status" in table:
-        failed |= table["status"].astype(str).str.contains("fallback").to_numpy()
-    if "qp_status" in table:
-        failed |= table["qp_status"].astype(str).str.startswith("OSQP").to_numpy()
-    return int(failed.sum())
 
 
 def run_metrics(rec: Recording, t_start_s: float) -> dict[str, Any]:
@@ -147,10 +104,13 @@ def _pct(a: float, b: float) -> float:
 
 def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc-cbf"), *,
                        parameters: ParameterFile | None = None, logged_controller: str | None = None,
-                       ensemble: int | None = None, seed: int = 0, disturbance: str = "reconstructed",
+                       ensemble: int | None = None, seed: int = 0, disturbance: Any = "reconstructed",
                        window_s: float | tuple[float, float] | None = None, solver: str | None = None, config: Any = None,
                        t_start_s: float = 0.0, dt_plant: float = 0.01, dt_control: float = 0.1,
-                       source: str | None = None, progress: Callable[[float], None] | None = None) -> ReplayResult:
+                       source: str | None = None, progress: Callable[[float], None] | None = None,
+                       w_bar: str = "deployed", calibrate: int | None = None, x0: Sequence[float] | None = None,
+                       closure_limit_m: float | None = None, scheduler: Any = None,
+                       current: str = "estimated") -> ReplayResult:
     """Re-simulate ``rec`` under each controller with the disturbance it met; see the module docstring.
 
     Args:
@@ -159,20 +119,31 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         parameters: The parameter file (model, thrust gains, covariance); None = the paper's boat.
         logged_controller: The controller that ran (default: named by the recording's controller info).
         ensemble: Number of parameter sets drawn from the covariance, or None.
-        seed: Seed of the ensemble draws.
-        disturbance: ``"reconstructed"`` (DESIGN §7) or ``"zero"`` (still water, for checks).
+        seed: Seed of the ensemble draws and of the calibration twins.
+        disturbance: ``"reconstructed"`` (DESIGN §7), ``"zero"`` (still water, for checks), an inertial
+            force table (DataFrame with ``X, Y, N`` indexed by the recording's time), or a :class:`TrueWater`.
         window_s: Smoothing window of the reconstruction (default: chosen from the data's noise).
-        solver, config: NMPC solver and settings file, as for ``simulate``.
-        t_start_s: Start of the metrics window, in the recording's time [s].
+        solver, config: NMPC solver and controller settings file (``[nmpc]``, ``[cbf]``).
+        t_start_s: Start of the metrics window, in the recording's time [s]; the closure error too.
         dt_plant, dt_control: Plant step and control period [s].
         source: What to call the recording in the result (default: its path in the metadata).
         progress: Called with the fraction done.
+        w_bar: ``"deployed"`` (the CBF's configured robust margin) or ``"observed"`` (fitted to τ̂).
+        calibrate: Number of synthetic twins of the trial for the twin-calibrated band
+            (:mod:`fieldkit.replay.calibrate`), or None.
+        x0: Initial state of every run (default: the first logged state).
+        closure_limit_m: Closure error above which differences are *not trustworthy*
+            (default :data:`fieldkit.replay.trust.CLOSURE_LIMIT_M`).
+        scheduler: An executor (:mod:`fieldkit.replay.executor`) the calibration twins run on.
+        current: ``"estimated"``: the current is split from τ̂ as a velocity (:mod:`fieldkit.replay.current`)
+            and acts through ν_r; ``"lumped"``: the whole τ̂ is applied as a force.
 
     Raises:
         RecordingError: No thrust, no reference, or no named logged controller.
         ConfigError: Unknown controller, ensemble without covariance or smaller than 1.
     """
     from fieldkit.control.registry import CONTROLLER_NAMES
+    from fieldkit.replay import trust
 
     names = check_controllers(controllers)
     logged_name = logged_controller_name(rec, logged_controller)
@@ -180,15 +151,17 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         raise ConfigError(f"the logged controller {logged_name!r} is not one fieldkit can replay; name the "
                           "registered controller closest to it as the logged controller "
                           f"({', '.join(CONTROLLER_NAMES)})")
-    if disturbance not in ("reconstructed", "zero"):
-        raise ConfigError(f"disturbance must be 'reconstructed' or 'zero', got {disturbance!r}")
+    if current not in ("estimated", "lumped"):
+        raise ConfigError(f"current must be 'estimated' or 'lumped', got {current!r}")
+    if not (isinstance(disturbance, (pd.DataFrame, TrueWater)) or
+            (isinstance(disturbance, str) and disturbance in ("reconstructed", "zero"))):
+        raise ConfigError(f"disturbance must be 'reconstructed', 'zero', a force table or TrueWater, got {disturbance!r}")
     pfile = parameters or ParameterFile(VesselParams())
     members: list[Member] = [Member(pfile.params, pfile.thrust_gains, {})]
     if ensemble is not None:
         members += draw_parameter_sets(pfile, ensemble, seed)
     tab = logged_table(rec)
     t0 = float(tab.index[0])
-    reference = logged_reference(rec, t0)
     nominal = pfile.params
     # the nominal model chooses the window (from the data's noise), every ensemble member uses it
     taus = [reconstruct_disturbance(rec, nominal, pfile.thrust_gains, window_s=window_s, table=tab)]
@@ -196,18 +169,46 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     taus += [reconstruct_disturbance(rec, m.params, m.thrust_gains, window_s=window, table=tab) for m in members[1:]]
     bound = observed_bound(taus[0], nominal)
     runs_per_member = tuple(dict.fromkeys((logged_name, *names)))
+    deployed = deployed_controllers(runs_per_member, rec, config, solver, w_bar, bound)
+    reference = reference_for(logged_reference(rec, t0), deployed.values())
     n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
     substeps = int(round(dt_control / dt_plant))
-    forces = np.stack([tau[["X", "Y", "N"]].to_numpy(float) for tau in taus for _ in runs_per_member])
-    if disturbance == "zero":
-        forces = np.zeros_like(forces)
+    n_runs = len(members) * len(runs_per_member)
     t_tab = tab.index.to_numpy(float) - t0
-    source_dist = TableDisturbance(t_tab, forces if len(forces) > 1 else forces[0], dt_plant, n * substeps)
+    if isinstance(disturbance, TrueWater):
+        process = disturbance.scenario.disturbance(int(disturbance.seed) if n_runs == 1 else
+                                                   [int(disturbance.seed)] * n_runs)
+        source_dist: Any = GeneratedDisturbance(process)
+    else:
+        if isinstance(disturbance, pd.DataFrame):
+            given = disturbance[["X", "Y", "N"]].astype(float)
+            table = np.stack([np.interp(tab.index.to_numpy(float), given.index.to_numpy(float), given[c].to_numpy())
+                              for c in ("X", "Y", "N")], axis=1)
+            forces = np.stack([table for _ in range(n_runs)])
+        currents = None
+        if isinstance(disturbance, pd.DataFrame):
+            if {"uc", "vc"} <= set(disturbance.columns):  # a current given as a velocity
+                cur = np.stack([np.interp(tab.index.to_numpy(float), given.index.to_numpy(float),
+                                          disturbance[c].to_numpy(float)) for c in ("uc", "vc")], axis=1)
+                currents = np.stack([cur for _ in range(n_runs)])
+        elif current == "estimated":
+            from fieldkit.replay.current import split_current
+
+            splits = [split_current(tau, tab, m.params) for tau, m in zip(taus, members)]
+            forces = np.stack([sp[["X", "Y", "N"]].to_numpy(float) for sp in splits for _ in runs_per_member])
+            currents = np.stack([sp[["uc", "vc"]].to_numpy(float) for sp in splits for _ in runs_per_member])
+            taus[0] = _with_current(taus[0], splits[0], rec, tab)
+        else:
+            forces = np.stack([tau[["X", "Y", "N"]].to_numpy(float) for tau in taus for _ in runs_per_member])
+        if isinstance(disturbance, str) and disturbance == "zero":
+            forces, currents = np.zeros_like(forces), None
+        one = len(forces) == 1
+        source_dist = TableDisturbance(t_tab, forces[0] if one else forces, dt_plant, n * substeps,
+                                       None if currents is None else (currents[0] if one else currents))
     plants = [Plant(m.params, m.thrust_gains) for m in members for _ in runs_per_member]
-    ctrls = [scenario_controller(name, nominal, None, solver=solver, config=config, disturbance_bound=bound)
-             for _ in members for name in runs_per_member]
-    x0 = tab[list(STATE_COLUMNS)].to_numpy(float)[0]
-    traces = run_closed_loop(plants, ctrls, source_dist, reference, x0, n, dt_plant=dt_plant,
+    ctrls = [build_controller(deployed[name], nominal) for _ in members for name in runs_per_member]
+    start = tab[list(STATE_COLUMNS)].to_numpy(float)[0] if x0 is None else np.asarray(x0, float)
+    traces = run_closed_loop(plants, ctrls, source_dist, reference, start, n, dt_plant=dt_plant,
                              dt_control=dt_control, imu_rate_hz=None, progress=progress)
     recs = []
     for i, trace in enumerate(traces):
@@ -215,14 +216,66 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         meta = {"source": "replay", "controller": runs_per_member[name], "replayed": source or source_name(rec),
                 "params": plants[i].params.as_dict(), "thrust_gains": list(plants[i].thrust_gains),
                 "dt_plant": dt_plant, "dt_control": dt_control, "t0_ns": int(rec.meta.get("t0_ns", 0) or 0),
-                "disturbance": disturbance, "member": member - 1 if member else None}
+                "disturbance": _water_name(disturbance), "member": member - 1 if member else None}
         recs.append(_shift(build_recording(trace, dt_control, meta, reference), t0))
     per_member = [dict(zip(runs_per_member, recs[i * len(runs_per_member):(i + 1) * len(runs_per_member)]))
                   for i in range(len(members))]
-    return _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
-                      t_start_s, source, {"window_s": window, "reconstruction": dict(taus[0].attrs),
-                                          "w_bar": bound.w_bar, "w_bar_yaw": bound.w_bar_yaw,
-                                          "disturbance": disturbance, "duration_s": float((n - 1) * dt_control)})
+    info = {"window_s": window, "reconstruction": dict(taus[0].attrs), "w_bar_mode": w_bar,
+            "observed_w_bar": bound.w_bar, "observed_w_bar_yaw": bound.w_bar_yaw,
+            "controller_settings": {k: d.to_dict() for k, d in deployed.items()},
+            "barrier_reference": getattr(reference, "name", "logged"),
+            "disturbance": _water_name(disturbance), "current": current,
+            "duration_s": float((n - 1) * dt_control)}
+    if "uc" in taus[0].columns:
+        info["current_estimate"] = _current_summary(taus[0])
+    result = _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
+                        t_start_s, source, info)
+    calibration = None
+    if calibrate:
+        from fieldkit.replay.calibrate import twin_calibration
+
+        calibration = twin_calibration(rec, result, parameters=pfile, controllers=names, logged_controller=logged_name,
+                                       k=calibrate, seed=seed, config=config, solver=solver, w_bar=w_bar,
+                                       t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control,
+                                       executor=scheduler, replay=replay_closed_loop)
+    return trust.with_verdicts(result, calibration, closure_limit_m)
+
+
+def _with_current(tau: pd.DataFrame, split: pd.DataFrame, rec: Recording, tab: pd.DataFrame) -> pd.DataFrame:
+    """The lumped τ̂ with the current estimate (``uc, vc``), the residual force and, when known, the true current."""
+    out = tau.copy()
+    out[["uc", "vc", "uc_std", "vc_std"]] = split[["uc", "vc", "uc_std", "vc_std"]].to_numpy()
+    out[["X_res", "Y_res", "N_res"]] = split[["X", "Y", "N"]].to_numpy()
+    if rec.has("disturbance") and {"uc", "vc"} <= set(rec.table("disturbance").columns):
+        d = rec.table("disturbance")
+        t = tab.index.to_numpy(float)
+        for c in ("uc", "vc"):
+            out[f"{c}_true"] = np.interp(t, d.index.to_numpy(float), d[c].to_numpy(float))
+    out.attrs.update(tau.attrs)
+    out.attrs.update(split.attrs)
+    return out
+
+
+def _current_summary(tau: pd.DataFrame) -> dict[str, Any]:
+    """Mean estimated current and, against a known one, the RMS error after the first 20 s."""
+    out: dict[str, Any] = {"mean_mps": [float(tau["uc"].mean()), float(tau["vc"].mean())],
+                           "time_constant_s": tau.attrs.get("current_time_constant_s")}
+    if "uc_true" in tau.columns:
+        keep = tau.index.to_numpy(float) >= float(tau.index[0]) + 20.0
+        err = np.hypot(tau["uc"] - tau["uc_true"], tau["vc"] - tau["vc_true"]).to_numpy()[keep]
+        ref = np.hypot(tau["uc_true"], tau["vc_true"]).to_numpy()[keep]
+        if keep.any():
+            out["rms_error_mps"] = float(np.sqrt(np.mean(err**2)))
+            out["rms_error_rel"] = float(np.sqrt(np.mean(err**2)) / max(np.sqrt(np.mean(ref**2)), 1e-12))
+    return out
+
+
+def _water_name(disturbance: Any) -> str:
+    if isinstance(disturbance, TrueWater):
+        return f"true process (seed {disturbance.seed})"
+    if isinstance(disturbance, pd.DataFrame):
+        return "given force table"
+    return str(disturbance)
 
 
 def source_name(rec: Recording) -> str:
@@ -238,16 +291,20 @@ def _summarise(rec: Recording, tab: pd.DataFrame, per_member: list[dict[str, Rec
     logged_state = tab[list(STATE_COLUMNS)]
     runs = {"logged": rec, "closure": nominal[logged_name], **{name: nominal[name] for name in names}}
     metrics = {name: run_metrics(r, t_start_s) for name, r in runs.items()}
-    closure = _closure_error(nominal[logged_name], logged_state, t_start_s)
+    from fieldkit.replay.trust import closure_errors
+
+    info = dict(info)
+    info.update(closure_errors(nominal[logged_name], logged_state, t_start_s))
+    closure = info["closure_error_m"]
     differences: dict[str, dict[str, Any]] = {}
     for name in names:
         if name == logged_name:
             continue
-        m, c = metrics[name], metrics["closure"]
+        m, c, lg = metrics[name], metrics["closure"], metrics["logged"]
         differences[name] = {"mae_pct": _pct(m["mae_m"], c["mae_m"]), "effort_pct": _pct(m["effort_n"], c["effort_n"]),
-                             "band95": None}
+                             "mae_pct_vs_logged": _pct(m["mae_m"], lg["mae_m"]),
+                             "effort_pct_vs_logged": _pct(m["effort_n"], lg["effort_n"]), "band95": None}
     table = None
-    info = dict(info)
     if ensemble is not None:
         rows = []
         for k, (member, runs_m) in enumerate(zip(members[1:], per_member[1:])):
