@@ -220,15 +220,14 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     summary, :func:`fieldkit.replay.sweep_summary.summarize`),
     ``sweep_settings``, ``table`` (:func:`paper_table`) and ``quick``.
     """
-    from fieldkit.io.store import RESULT_FILE, read_result, save_recording, write_result
+    from fieldkit.io.owner import check_folder
+    from fieldkit.io.store import mark_folder, save_recording, write_result
     from fieldkit.metrics import controller_summary, tracking_metrics
 
     out_dir = Path(out_dir)
-    if (out_dir / RESULT_FILE).exists() and read_result(out_dir).get("kind") != "reproduce":
-        raise ConfigError(f"{out_dir} holds another kind of result; choose another output folder")
-    if out_dir.is_dir() and not (out_dir / RESULT_FILE).exists() and \
-            any(p.name not in ("single", "sweep") for p in out_dir.iterdir()):
-        raise ConfigError(f"cannot write the reproduction to {out_dir}: it is a non-empty folder of something else")
+    check_folder(out_dir, "reproduce")  # new, empty, or an earlier reproduction fieldkit wrote, holding nothing else
+    if (out_dir / "sweep").is_dir():
+        check_folder(out_dir / "sweep", "sweep")
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"the number of seeds must be an integer of at least 1, got {seeds!r}")
     if scales is None:
@@ -243,6 +242,7 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
         (out_dir / "single").mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise ConfigError(f"cannot create {out_dir / 'single'}: {err.strerror or err}") from None
+    mark_folder(out_dir, "reproduce")
     executor = executor or InProcessExecutor()
     single: dict[str, dict[str, Any]] = {}
     per_seed: dict[tuple[str, int], dict[str, Any]] = {}

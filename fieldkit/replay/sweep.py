@@ -60,6 +60,9 @@ MAX_GROUP = 16
 #: a few workers stay busy while every batch is large enough to amortise the per-step cost of the plants.
 TARGET_GROUPS = 8
 
+#: Control period of every sweep run [s] (the simulator's default, as in the paper).
+_DT_CONTROL_S = 0.1
+
 
 def parse_scales(text: str | Sequence[float]) -> tuple[float, ...]:
     """Scale factors from ``"start:stop:count"`` (inclusive, evenly spaced), ``"a,b,c"`` or a number."""
@@ -204,6 +207,11 @@ class SweepSpec:
         object.__setattr__(self, "duration_s", duration)
         if not math.isfinite(self.t_start_s) or not 0 <= self.t_start_s < duration:
             raise ConfigError(f"the metrics window start must lie in [0, {duration:g}) s, got {self.t_start_s}")
+        scored = int(round(duration / _DT_CONTROL_S)) - math.ceil(self.t_start_s / _DT_CONTROL_S - 1e-9)
+        if scored < 2:  # the metrics need two states in the window: refuse before any run, not after the first
+            raise ConfigError(f"a {duration:g} s run scored from t ≥ {self.t_start_s:g} s holds {max(scored, 0)} "
+                              f"control step(s) of {_DT_CONTROL_S:g} s in its window, and the metrics need two: "
+                              f"give a run length of at least {self.t_start_s + 2 * _DT_CONTROL_S:g} s")
         ids = [t.task_id for t in self.tasks()]
         if len(set(ids)) != len(ids):
             raise ConfigError("two scale factors agree to 6 significant digits; give distinct scales")
@@ -350,21 +358,16 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
     ``controllers``, ``duration_s``, ``scenario``, ``t_start_s``, ``params``,
     ``tasks`` (total) and ``resumed`` (tasks found finished).
     """
-    from fieldkit.io.store import RESULT_FILE, read_result, write_result
+    from fieldkit.io.owner import check_folder
+    from fieldkit.io.store import mark_folder, write_result
 
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ConfigError(f"cannot write the sweep to {out_dir}: it is a file")
-    if out_dir.is_dir() and (out_dir / RESULT_FILE).exists():
-        kind = read_result(out_dir).get("kind")
-        if kind != "sweep":
-            raise ConfigError(f"{out_dir} holds a {kind!r} result, not a sweep; choose another output folder")
-    elif out_dir.is_dir() and any(p.name != "tasks" for p in out_dir.iterdir()):
-        raise ConfigError(f"cannot write the sweep to {out_dir}: it is a non-empty folder that is not a sweep")
+    check_folder(out_dir, "sweep")  # new, empty, or an earlier sweep fieldkit wrote (resumed), holding nothing else
     try:
         (out_dir / "tasks").mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise ConfigError(f"cannot create {out_dir / 'tasks'}: {err.strerror or err}") from None
+    mark_folder(out_dir, "sweep")
     tasks = spec.tasks()
     stored = read_rows(spec, out_dir)
     todo = [t for t, row in zip(tasks, stored) if row is None]
