@@ -10,11 +10,16 @@ export CI ?= 1
 
 venv: $(STAMP)
 
+# The first install takes a few minutes (casadi, pandas, pyarrow, rerun-sdk, matplotlib ...: the venv is about 1.7 GB):
+# say so, and let pip show each package as it comes, so no step is silent.
 $(STAMP): pyproject.toml
+	@echo "== make: installing fieldkit and its dependencies into $(VENV) (first time only: about 3 minutes and"
+	@echo "   ~1.7 GB: casadi, osqp, pandas, pyarrow, rosbags, mcap, rerun-sdk, matplotlib, dask; later runs skip this)"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install --progress-bar off --upgrade pip
+	$(BIN)/python -m pip install --progress-bar off -e '.[dev]'
 	touch $(STAMP)
+	@echo "== make: installed; the demo itself takes about 20-30 s"
 
 DEMO := reports/demo
 REPRODUCE := build/reproduce
@@ -22,6 +27,7 @@ REPRODUCE := build/reproduce
 # The day after a trial on the bundled recordings: inspect and import the logged paper run, re-identify the
 # boat from the excitation run, replay the run with MPC and MPC-CBF (closure error), report and .rrd.
 demo: venv
+	@echo "== make: fieldkit demo (inspect, import, identify, replay with an 8-member ensemble, report): about 20-30 s"
 	$(BIN)/fieldkit demo --out $(DEMO)
 
 # The committed reproduction of the paper (reports/reproduce): Markdown + figures + JSON (+ the HTML page),

@@ -15,7 +15,7 @@ def replay(
     controllers: str = typer.Option("mpc,mpc-cbf", help="Comma-separated registered controllers to replay."),
     mode: str = typer.Option("closed-loop", help="closed-loop (re-simulate with the reconstructed disturbance) "
                                                  "| open-loop (commands at the logged states)."),
-    params: Path | None = typer.Option(None, help="Parameter file (\\[vessel], \\[sysid] thrust gains and "
+    params: Path | None = typer.Option(None, help="Parameter file ([vessel], [sysid] thrust gains and "
                                                      "covariance), e.g. from `fieldkit identify`."),
     ensemble: int | None = typer.Option(None, help="Draw N parameter sets from the file's covariance and "
                                                       "report medians with 95 % bands."),
@@ -23,8 +23,8 @@ def replay(
                                                                 "/controller/info)."),
     seed: int = typer.Option(0, help="Seed of the ensemble draws."),
     solver: str | None = typer.Option(None, help="NMPC solver: rti | converged."),
-    controller_config: Path | None = typer.Option(None, help="TOML with \\[nmpc] and/or \\[cbf] settings."),
-    t_start: float = typer.Option(0.0, "--t-start", help="Start of the metrics window \\[s] (the paper's field "
+    controller_config: Path | None = typer.Option(None, help="TOML with [nmpc] and/or [cbf] settings."),
+    t_start: float = typer.Option(0.0, "--t-start", help="Start of the metrics window [s] (the paper's field "
                                                          "numbers use 15)."),
     mapping: Path | None = typer.Option(None, help="Topic mapping TOML for reading the recording."),
     bags: bool = typer.Option(True, help="Also write every run as a rosbag2-MCAP bag under DIR/bags."),

@@ -26,7 +26,7 @@ def sweep(
                                          "plus the stiff NMPC and the weighted CBF as honest baselines)."),
     scenario: str = typer.Option("paper", help="Tracking scenario: paper | calm."),
     duration: float | None = typer.Option(None, help="Run length in seconds (default: the scenario's, 100 s)."),
-    params: Path | None = typer.Option(None, help="Vessel parameters TOML (its \\[vessel] table), for the "
+    params: Path | None = typer.Option(None, help="Vessel parameters TOML (its [vessel] table), for the "
                                                      "plant and the controllers."),
     t_start: float = typer.Option(0.0, help="Score MAE and effort over t >= T (seconds)."),
     workers: int | None = typer.Option(None, help="Local worker processes (default: one per CPU; 1 runs "
