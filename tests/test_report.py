@@ -40,7 +40,7 @@ def test_replay_report_shows_the_results_numbers(tmp_path):
     assert n["closure_error_m"] == result["closure_error_m"]
     assert n["differences.mpc-cbf.mae_pct"] == pytest.approx(result["differences"]["mpc-cbf"]["mae_pct"])
     assert n["differences.mpc-cbf.band95.mae_pct.lo"] == -30.0 and n["differences.mpc-cbf.band95.mae_pct.hi"] == -10.0
-    assert "(95 % band -30.0 to -10.0 %)" in md and "closure error 0.0123 m" in md
+    assert "(95 % band -30.0 to -10.0 %)" in md and "Closure error 0.0123 m" in md
     # metrics over the result's window t >= 5 s, recomputed from the stored runs, equal a direct computation
     rec = pd.read_parquet(folder / "runs" / "mpc-cbf" / "state.parquet")
     ref = pd.read_parquet(folder / "runs" / "mpc-cbf" / "reference.parquet")
@@ -65,7 +65,9 @@ def test_sweep_report_means_over_seeds(tmp_path):
     assert n["sweep.mean.mpc-cbf.2.5.mae_m"] == pytest.approx(want)
     assert n["sweep.mean_mae_reduction_pct"] == 19.5 and n["sweep.fraction_cbf_better_pct"] == 100.0
     assert n["sweep.seeds"] == 2 and n["sweep.scales"] == 3
-    assert data["sections"][0]["figures"] == ["figures/sweep.png"]
+    titles = [s["title"] for s in data["sections"]]
+    assert titles == ["Answer", "Sweep over the disturbance scale"]
+    assert data["sections"][1]["figures"] == ["figures/sweep.png"]
 
 
 def test_reproduce_report_has_the_paper_table(tmp_path):

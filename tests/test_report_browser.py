@@ -55,7 +55,7 @@ def test_replay_report_in_chromium(tmp_path):
     folder, _ = reportkit.replay_folder(tmp_path)
     files = render_report(folder, tmp_path / "rep")
     page = _check(files, tmp_path, "replay.png")
-    assert "closure error 0.0123 m" in page.values["text"]
+    assert "Closure error 0.0123 m" in page.values["text"]
 
 
 def test_hostile_recording_in_chromium(tmp_path):

@@ -55,7 +55,7 @@ def test_rrd_verifies_and_reads_back(tmp_path):
         assert static in col
     # the values survive: the surge thrust series equals the run's f1 at its sample times
     t = df["bag_time"].dt.total_seconds().to_numpy()
-    f1 = df[col["/series/thrust/logged/f1"]].to_numpy()
+    f1 = df["/series/thrust/logged/f1:Scalars:scalars"].to_numpy()
     got = np.array([np.asarray(v).ravel()[0] for v in f1[:60]], float)
     want = np.interp(t[:60], a.table("thrust").index, a.table("thrust")["f1"])
     assert np.allclose(got, want)

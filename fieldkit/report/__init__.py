@@ -140,17 +140,18 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
 
 def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window: float
                    ) -> tuple[list[Section], dict[str, Any], pd.DataFrame | None]:
-    """A demo folder: its import, identification and replay, one after the other."""
+    """A demo folder in the day-after order: the replay's answer and runs, then the import's audit, the
+    identification and what was done (the sections are sorted by role when the report is built)."""
     from fieldkit.report import recording_report as rr_
 
     parts = dict(result.get("parts") or {})
     sections: list[Section] = []
     runs: dict[str, Any] = {}
     disturbance = None
-    steps = [(str(k), str(v)) for k, v in parts.items()]
-    sections.append(Section("What was done", items=tuple((f"{k}: ", v) for k, v in steps)))
+    done: list[tuple[Any, ...]] = [(f"{k}: ", str(v)) for k, v in parts.items()]
     if "import" in parts:
-        s, rec = rr_.import_sections(b, path / parts["import"], window, tag="import_")
+        s, rec = rr_.import_sections(b, path / parts["import"], window, tag="import_", runs=not parts.get("replay"),
+                                     audit_role="audit")
         sections += s
     if "identify" in parts:
         from fieldkit.config import read_toml
@@ -168,17 +169,24 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
 
         folder = path / parts["replay"]
         sub = ReportBuilder("", "replay", str(folder))
-        replay = res_.replay_sections(sub, folder, read_result(folder), tag="replay_")
+        result_r = read_result(folder)
+        replay = res_.replay_sections(sub, folder, result_r, tag="replay_")
         for k, v in sub.numbers.items():
             b.num(f"replay.{k}", v)
-        sections += [Section(f"Replay · {s.title}", _prefixed(s.paragraphs), _prefixed_tables(s.tables), s.figures,
-                             _prefixed(s.items)) for s in replay]
-        result_r = read_result(folder)
+        for s_ in replay:
+            s_ = Section(s_.title, _prefixed(s_.paragraphs), _prefixed_tables(s_.tables), s_.figures,
+                         _prefixed(s_.items), s_.role)
+            if s_.role == "provenance":
+                s_ = Section(s_.title, s_.paragraphs, s_.tables, s_.figures, tuple(done) + s_.items, s_.role)
+                done = []
+            sections.append(s_)
         runs = res_.load_runs(folder / "runs", ["logged", "closure", *list(result_r.get("controllers") or [])])
         if (folder / "disturbance.parquet").is_file():
             import pandas as pd
 
             disturbance = pd.read_parquet(folder / "disturbance.parquet")
+    if done:
+        sections.append(Section("Provenance", items=tuple(done), role="provenance"))
     return sections, runs, disturbance
 
 
@@ -191,21 +199,25 @@ def _prefixed(rows: tuple) -> tuple:
 
 
 def _prefixed_tables(tables: tuple) -> tuple:
+    """``tables`` with every number's key under ``replay.``."""
     return tuple(Table(t.title, t.columns, _prefixed(t.rows), t.note) for t in tables)
 
 
-def write_report(report: Report, out: str | Path) -> Path:
+def write_report(report: Report, out: str | Path, figures: tuple[str, ...] = ("png",)) -> Path:
     """Write ``report`` into the folder ``out`` (see :mod:`fieldkit.report.render`)."""
     from fieldkit.report.render import write_report as _write
 
-    return _write(report, out)
+    return _write(report, out, figures)
 
 
 def render_report(path: str | Path, out: str | Path, rrd: str | Path | None = None, recording: Any = None,
-                  t_start_s: float | None = None, label: str | None = None) -> ReportFiles:
+                  t_start_s: float | None = None, label: str | None = None, figures: tuple[str, ...] = ("png",),
+                  command: str | None = None) -> ReportFiles:
     """Report the result at ``path`` into the folder ``out`` and, with ``rrd``, write a Rerun recording of its runs.
 
-    ``label`` names the result in the report instead of ``path`` (see :func:`build_report`).
+    ``label`` names the result in the report instead of ``path`` (see :func:`build_report`); ``figures``
+    are the file formats of the figures (``png``, ``svg``, ``pdf``); ``command`` is kept in the ``.rrd``'s
+    properties as the command that made it.
     """
     loaded = build_report(path, recording, t_start_s, label)
     rrd_path = None
@@ -214,7 +226,12 @@ def render_report(path: str | Path, out: str | Path, rrd: str | Path | None = No
             raise ConfigError(f"a {loaded.kind} result holds no trajectories to put in a Rerun recording")
         from fieldkit.viz import write_rrd
 
-        rrd_path = write_rrd(rrd, loaded.runs, disturbance=loaded.disturbance)
-    folder = write_report(loaded.report, out)
+        frame = "body frame (logged)" if loaded.kind == "import" else "inertial frame"
+        rrd_path = write_rrd(rrd, loaded.runs, disturbance=loaded.disturbance, source=loaded.report.source,
+                             name=Path(loaded.report.source).name or None, command=command,
+                             disturbance_frame=frame)
+    folder = write_report(loaded.report, out, figures)
+    formats = tuple(dict.fromkeys(("png", *figures)))
+    names = [f.name if fmt == "png" else f"{f.stem}.{fmt}" for f in loaded.report.figures for fmt in formats]
     return ReportFiles(loaded.kind, folder, folder / "report.html", folder / "report.md", folder / "report.json",
-                       tuple(folder / "figures" / f.name for f in loaded.report.figures), rrd_path)
+                       tuple(folder / "figures" / n for n in names), rrd_path)

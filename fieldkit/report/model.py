@@ -9,10 +9,12 @@ the numbers in the JSON: every number shown is a :class:`Number` with a key
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Number", "Table", "Figure", "Section", "Report", "ReportBuilder", "Cell"]
+__all__ = ["Number", "Table", "Figure", "Section", "Report", "ReportBuilder", "Cell", "FIGURE_FORMATS", "DAY_AFTER",
+           "day_after_order"]
 
 
 @dataclass(frozen=True)
@@ -49,14 +51,37 @@ class Table:
     note: str = ""
 
 
+#: The figure file formats a report can write (``report --figures png,svg,pdf``).
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
 @dataclass(frozen=True)
 class Figure:
-    """A rendered figure: PNG bytes plus the file name it gets beside the Markdown."""
+    """A rendered figure: PNG bytes (what the page embeds) plus the file name it gets beside the Markdown.
+
+    ``render`` (when the figure was drawn by :mod:`fieldkit.report.figures`) draws it again as
+    ``"png"``, ``"svg"`` or ``"pdf"``; without it only the PNG exists.
+    """
 
     name: str
     title: str
     png: bytes
     caption: str = ""
+    render: Callable[[str], bytes] | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def stem(self) -> str:
+        return self.name.rsplit(".", 1)[0]
+
+    def file(self, fmt: str) -> tuple[str, bytes]:
+        """The file name and bytes of this figure as ``fmt`` (one of :data:`FIGURE_FORMATS`)."""
+        if fmt not in FIGURE_FORMATS:
+            raise ValueError(f"figure format {fmt!r}: choose among {', '.join(FIGURE_FORMATS)}")
+        if fmt == "png":
+            return self.name, self.png
+        if self.render is None:
+            raise ValueError(f"figure {self.name} exists only as PNG")
+        return f"{self.stem}.{fmt}", self.render(fmt)
 
 
 @dataclass(frozen=True)
@@ -68,6 +93,19 @@ class Section:
     tables: tuple[Table, ...] = ()
     figures: tuple[Figure, ...] = ()
     items: tuple[tuple[Cell, ...], ...] = ()   # a bullet list (warnings, findings)
+    role: str = ""   # its place in the day-after order (:data:`DAY_AFTER`); "" sorts with "study"
+
+
+#: The order a report's sections take, the order a lab reads them the day after a trial: the answer first,
+#: then what the runs did, then where the data and the model came from.
+DAY_AFTER = ("answer", "trajectories", "errors", "thrust", "disturbance", "study", "audit", "controller",
+             "identification", "validation", "provenance")
+
+
+def day_after_order(sections: list[Section] | tuple[Section, ...]) -> tuple[Section, ...]:
+    """``sections`` in :data:`DAY_AFTER` order (stable: sections of one role keep their order)."""
+    rank = {r: i for i, r in enumerate(DAY_AFTER)}
+    return tuple(sorted(sections, key=lambda s: rank.get(s.role or "study", rank["study"])))
 
 
 @dataclass(frozen=True)
@@ -120,7 +158,8 @@ class ReportBuilder:
         self.sections.append(section)
 
     def build(self) -> Report:
-        return Report(self.title, self.kind, self.source, tuple(self.sections), dict(self.numbers), dict(self.data))
+        return Report(self.title, self.kind, self.source, day_after_order(self.sections), dict(self.numbers),
+                      dict(self.data))
 
 
 def _same(a: Any, b: Any) -> bool:

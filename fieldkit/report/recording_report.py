@@ -15,7 +15,7 @@ from fieldkit.report import figures as figs
 from fieldkit.report.model import Cell, ReportBuilder, Section, Table
 
 __all__ = ["read_import_dir", "import_sections", "identify_sections", "run_sections", "metrics_table",
-           "audit_section", "SEVERITY_ORDER", "FIELD_WINDOW_S"]
+           "audit_section", "SEVERITY_ORDER", "FIELD_WINDOW_S", "VS_LABELS"]
 
 SEVERITY_ORDER = {"error": 0, "warning": 1, "info": 2}
 #: Start of the window the paper's field numbers use (DESIGN §6).
@@ -44,9 +44,14 @@ def read_import_dir(path: Path) -> tuple[Recording, dict[str, Any]]:
     return Recording(tables, {"t0_ns": audit.get("t0_ns") or 0, "source": ", ".join(audit.get("paths") or [])}), audit
 
 
+#: How a baseline run is named in a column header: the counterfactual's "vs" is the closure replay.
+VS_LABELS = {"closure": "vs closure replay", "logged": "vs log"}
+
+
 def metrics_table(b: ReportBuilder, prefix: str, runs: Mapping[str, Recording], t_start_s: float,
-                  title: str, c: float = 0.2, baseline: str | None = None) -> Table | None:
-    """One row per run with the metrics over ``t ≥ t_start_s`` and, with ``baseline``, the % change."""
+                  title: str, c: float = 0.2, baselines: tuple[str, ...] = ()) -> Table | None:
+    """One row per run with the metrics over ``t ≥ t_start_s`` and, per baseline, the % change against it
+    (keys ``<run>.mae_pct_vs_<baseline>``; columns "MAE vs closure replay [%]", "MAE vs log [%]" ...)."""
     from fieldkit.metrics import pct_change, run_metrics
 
     rows: list[tuple[Cell, ...]] = []
@@ -61,7 +66,7 @@ def metrics_table(b: ReportBuilder, prefix: str, runs: Mapping[str, Recording], 
         computed[name] = m
     if not computed:
         return None
-    base = computed.get(baseline) if baseline else None
+    bases = {name: computed[name] for name in baselines if name in computed}
     for name, m in computed.items():
         k = f"{prefix}.{name}"
         row: list[Cell] = [name, b.num(f"{k}.mae_m", m.mae_m, 4), b.num(f"{k}.rmse_m", m.rmse_m, 4),
@@ -69,16 +74,17 @@ def metrics_table(b: ReportBuilder, prefix: str, runs: Mapping[str, Recording], 
                            b.num(f"{k}.time_outside_tube_s", m.time_outside_tube_s, 1),
                            b.num(f"{k}.saturation_time_s", m.saturation_time_s, 1),
                            b.num(f"{k}.samples", m.samples), b.num(f"{k}.rate_hz", m.rate_hz, 1)]
-        if base is not None:
-            row += [None if name == baseline else b.num(f"{k}.mae_pct", pct_change(m.mae_m, base.mae_m), 1,
-                                                        signed=True),
-                    None if name == baseline else b.num(f"{k}.effort_pct", pct_change(m.effort_n, base.effort_n), 1,
-                                                        signed=True)]
+        for bname, base in bases.items():
+            row += [None if name == bname else b.num(f"{k}.mae_pct_vs_{bname}", pct_change(m.mae_m, base.mae_m), 1,
+                                                     signed=True),
+                    None if name == bname else b.num(f"{k}.effort_pct_vs_{bname}",
+                                                     pct_change(m.effort_n, base.effort_n), 1, signed=True)]
         rows.append(tuple(row))
     cols = ["run", "MAE [m]", "RMSE [m]", "max error [m]", "effort [N]", f"outside tube c={c:g} m [s]",
             "saturated [s]", "N", "rate [Hz]"]
-    if base is not None:
-        cols += [f"MAE vs {baseline} [%]", f"effort vs {baseline} [%]"]
+    for bname in bases:
+        vs = VS_LABELS.get(bname, f"vs {bname}")
+        cols += [f"MAE {vs} [%]", f"effort {vs} [%]"]
     first = next(iter(computed.values()))
     note = (f"Window t ≥ {t_start_s:g} s ({first.duration_s:.1f} s, N = {first.samples} samples at "
             f"{first.rate_hz:.3g} Hz). MAE and effort as in the paper (DESIGN §6); the effort grows with √N.")
@@ -142,45 +148,52 @@ def audit_section(b: ReportBuilder, audit: Mapping[str, Any], title: str = "Reco
     if trows:
         tables.insert(0, Table("Topics", ("topic", "type", "messages", "rate [Hz]", "gaps", "dropouts", "frames"),
                                trows))
-    return Section(title, paragraphs=(para,), tables=tuple(tables))
+    return Section(title, paragraphs=(para,), tables=tuple(tables), role="audit")
 
 
 def run_sections(b: ReportBuilder, runs: Mapping[str, Recording], *, prefix: str, t_start_s: float,
-                 c: float = 0.2, baseline: str | None = None, disturbance: Any = None,
+                 c: float = 0.2, baselines: tuple[str, ...] = (), disturbance: Any = None,
                  disturbance_frame: str = "inertial frame", lead: tuple[Cell, ...] | None = None,
                  tag: str = "") -> list[Section]:
-    """Trajectory with the tube, metrics, error over time, thrust per run and the disturbance."""
-    sections = []
+    """Trajectories (the chart with the tube), errors (metrics and error over time), thrust per run and the
+    disturbance; sections without data are left out."""
+    sections = [Section("Trajectories", paragraphs=(lead,) if lead else (),
+                        figures=(figs.trajectory_figure(runs, c, name=f"{tag}trajectory.png"),), role="trajectories")]
     tables = []
     windows = sorted({0.0, float(t_start_s)})
     for w in windows:
-        t = metrics_table(b, f"{prefix}.t{w:g}", runs, w, f"Tracking, t ≥ {w:g} s", c, baseline)
+        t = metrics_table(b, f"{prefix}.t{w:g}", runs, w, f"Tracking, t ≥ {w:g} s", c, baselines)
         if t is not None:
             tables.append(t)
+    if tables or any(r.has("reference") for r in runs.values()):
+        sections.append(Section("Errors", tables=tuple(tables),
+                                figures=(figs.error_figure(runs, t_start_s, name=f"{tag}error.png"),), role="errors"))
     f_max = next((float(dict(r.meta.get("params") or {}).get("f_max", 6.0)) for r in runs.values()), 6.0)
-    sections.append(Section("Tracking", paragraphs=(lead,) if lead else (), tables=tuple(tables),
-                            figures=(figs.trajectory_figure(runs, c, name=f"{tag}trajectory.png"),
-                                     figs.error_figure(runs, t_start_s, name=f"{tag}error.png"))))
     if any(r.has("thrust") for r in runs.values()):
-        sections.append(Section("Thrust", figures=(figs.thrust_figure(runs, f_max, name=f"{tag}thrust.png"),)))
+        sections.append(Section("Thrust", figures=(figs.thrust_figure(runs, f_max, name=f"{tag}thrust.png"),),
+                                role="thrust"))
     if disturbance is not None and len(disturbance):
         sections.append(Section("Disturbance", figures=(figs.disturbance_figure(
-            disturbance, name=f"{tag}disturbance.png", frame=disturbance_frame),)))
+            disturbance, name=f"{tag}disturbance.png", frame=disturbance_frame),), role="disturbance"))
     return sections
 
 
-def import_sections(b: ReportBuilder, path: Path, t_start_s: float, tag: str = "") -> tuple[list[Section], Recording]:
+def import_sections(b: ReportBuilder, path: Path, t_start_s: float, tag: str = "",
+                    runs: bool = True, audit_role: str = "answer") -> tuple[list[Section], Recording]:
+    """The audit (the answer of an import report, ``audit_role``), the logged run (without ``runs``: left to a
+    replay that shows it) and the controller."""
     rec, audit = read_import_dir(path)
     b.data["audit"] = audit
-    sections = [audit_section(b, audit)]
+    sec = audit_section(b, audit, "Data audit")
+    sections = [Section(sec.title, sec.paragraphs, sec.tables, sec.figures, sec.items, audit_role)]
     dist = rec.table("disturbance")[["X", "Y", "N"]] if rec.has("disturbance") else None
-    if rec.has("reference"):
+    if runs and rec.has("reference"):
         sections += run_sections(b, {"logged": rec}, prefix="runs", t_start_s=t_start_s, disturbance=dist,
                                  disturbance_frame="body frame (logged ground truth of a simulated run)", tag=tag)
-    else:
+    elif runs:
         sections.append(Section("Trajectory", paragraphs=(("No reference in this recording: no tracking metrics.",),),
                                 figures=(figs.trajectory_figure({"logged": rec}, None, name=f"{tag}trajectory.png",
-                                                                title="Trajectory"),)))
+                                                                title="Trajectory"),), role="trajectories"))
     if rec.has("controller"):
         from fieldkit.metrics import controller_summary
 
@@ -191,7 +204,7 @@ def import_sections(b: ReportBuilder, path: Path, t_start_s: float, tag: str = "
                             b.num("controller.failed_solves", s["failed_solves"]), " failed solve(s)"]
         if "relaxed_steps" in s:
             para += ["; ", b.num("controller.relaxed_steps", s["relaxed_steps"]), " relaxed (non-CBF) step(s)"]
-        sections.append(Section("Controller", paragraphs=(tuple(para + ["."]),)))
+        sections.append(Section("Controller", paragraphs=(tuple(para + ["."]),), role="controller"))
     return sections, rec
 
 
@@ -234,7 +247,8 @@ def identify_sections(b: ReportBuilder, path: Path, table: Mapping[str, Any],
     sections.append(Section("Identified parameters", paragraphs=tuple(paras), tables=(Table(
         "Parameters with 95 % intervals", ("parameter", "value", "std", "95 % low", "95 % high", "paper",
                                            "vs paper [%]", "paper inside 95 %"), tuple(rows),
-        "Intervals: segment-clustered sandwich (see README, System identification)."),), figures=tuple(figures)))
+        "Intervals: segment-clustered sandwich (see README, System identification)."),), figures=tuple(figures),
+        role="identification"))
     val = dict(sysid.get("validation") or {})
     vparas: list[tuple[Cell, ...]] = []
     if val:
@@ -251,7 +265,8 @@ def identify_sections(b: ReportBuilder, path: Path, table: Mapping[str, Any],
                        "simulation and its residuals.",))
     items = tuple((str(w),) for w in sysid.get("warnings") or ())
     items += tuple((f"poorly identifiable: {n}",) for n in sysid.get("poorly_identifiable") or ())
-    sections.append(Section("Validation and warnings", paragraphs=tuple(vparas), figures=vfigs, items=items))
+    sections.append(Section("Validation and warnings", paragraphs=tuple(vparas), figures=vfigs, items=items,
+                            role="validation"))
     return sections
 
 

@@ -2,8 +2,9 @@
 
 The folder holds ``report.html`` (self-contained: figures embedded as
 base64 PNG, no script, no external resource, so it opens from a file with no
-network), ``report.md`` with ``figures/*.png`` beside it, and ``report.json``
-with the same numbers. Templates are jinja2 with autoescape on: every string
+network), ``report.md`` with ``figures/*.png`` beside it (and, on request,
+the same figures as SVG and PDF for a paper), and ``report.json`` with the
+same numbers. Templates are jinja2 with autoescape on: every string
 that came from a recording (topic names, frame ids, metadata) is escaped in
 the HTML; in the Markdown, HTML-significant characters are escaped as
 entities so a Markdown viewer that passes HTML through shows them as text.
@@ -129,12 +130,17 @@ def render_markdown(report: Report) -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
-def write_report(report: Report, out: str | Path) -> Path:
-    """Write ``out/report.{html,md,json}`` and ``out/figures/``; the folder is swapped in only when complete."""
+def write_report(report: Report, out: str | Path, formats: tuple[str, ...] = ("png",)) -> Path:
+    """Write ``out/report.{html,md,json}`` and ``out/figures/`` (each figure in every one of ``formats``:
+    ``png``, ``svg``, ``pdf``); the folder is swapped in only when complete."""
     from fieldkit.errors import ConfigError
     from fieldkit.io.store import replace_dir
     from fieldkit.jsonutil import dumps
+    from fieldkit.report.model import FIGURE_FORMATS
 
+    bad = [f for f in formats if f not in FIGURE_FORMATS]
+    if bad:
+        raise ConfigError(f"figure format(s) {', '.join(map(repr, bad))}: choose among {', '.join(FIGURE_FORMATS)}")
     out = Path(out)
     if out.is_dir() and any(out.iterdir()) and not (out / "report.json").is_file():
         raise ConfigError(f"cannot write the report into {out}: it is a non-empty folder that holds no earlier "
@@ -145,7 +151,9 @@ def write_report(report: Report, out: str | Path) -> Path:
     with replace_dir(out) as tmp:
         (tmp / "figures").mkdir()
         for f in report.figures:
-            (tmp / "figures" / f.name).write_bytes(f.png)
+            for fmt in dict.fromkeys(("png", *formats)):
+                file, data = f.file(fmt)
+                (tmp / "figures" / file).write_bytes(data)
         (tmp / "report.html").write_text(render_html(report), encoding="utf-8")
         (tmp / "report.md").write_text(render_markdown(report), encoding="utf-8")
         (tmp / "report.json").write_text(dumps(report.to_json()), encoding="utf-8")

@@ -9,6 +9,7 @@ from typing import Any
 from fieldkit.errors import RecordingError
 from fieldkit.io.recording import Recording
 from fieldkit.report import figures as figs
+from fieldkit.report.headline import replay_answer, sweep_answer
 from fieldkit.report.model import Cell, ReportBuilder, Section, Table
 from fieldkit.report.recording_report import run_sections
 
@@ -26,48 +27,6 @@ def load_runs(folder: Path, names: list[str] | None = None) -> dict[str, Recordi
     return {n: load_recording(folder / n) for n in order}
 
 
-def _band(band: Any, key: str) -> tuple[float, float] | None:
-    if not isinstance(band, Mapping):
-        return None
-    v = band.get(key)
-    if isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v):
-        return float(v[0]), float(v[1])
-    if isinstance(v, Mapping) and "lo" in v and "hi" in v:
-        return float(v["lo"]), float(v["hi"])
-    return None
-
-
-def _differences(b: ReportBuilder, result: Mapping[str, Any], baseline: str) -> tuple[list[tuple[Cell, ...]], Table]:
-    """The headline: each counterfactual against the logged run, with the closure error and the 95 % band."""
-    closure = result.get("closure_error_m")
-    lines: list[tuple[Cell, ...]] = []
-    rows = []
-    for name, d in (result.get("differences") or {}).items():
-        mae, eff = d.get("mae_pct"), d.get("effort_pct")
-        band = d.get("band95")
-        line: list[Cell] = [f"{name} against the {baseline} run: MAE ", b.num(f"differences.{name}.mae_pct", mae, 1,
-                                                                               "%", signed=True), " %"]
-        mb, eb = _band(band, "mae_pct"), _band(band, "effort_pct")
-        if mb:
-            line += [" (95 % band ", b.num(f"differences.{name}.band95.mae_pct.lo", mb[0], 1, signed=True), " to ",
-                     b.num(f"differences.{name}.band95.mae_pct.hi", mb[1], 1, signed=True), " %)"]
-        line += [", effort ", b.num(f"differences.{name}.effort_pct", eff, 1, "%", signed=True), " %"]
-        if eb:
-            line += [" (95 % band ", b.num(f"differences.{name}.band95.effort_pct.lo", eb[0], 1, signed=True),
-                     " to ", b.num(f"differences.{name}.band95.effort_pct.hi", eb[1], 1, signed=True), " %)"]
-        line += ["; closure error ", b.num("closure_error_m", closure, 4), " m (how far the replay of the logged "
-                 "controller is from the log: trust differences well above it)."]
-        lines.append(tuple(line))
-        rows.append((name, b.num(f"differences.{name}.mae_pct", mae, 1, signed=True),
-                     f"{mb[0]:+.1f} … {mb[1]:+.1f}" if mb else "no ensemble",
-                     b.num(f"differences.{name}.effort_pct", eff, 1, signed=True),
-                     f"{eb[0]:+.1f} … {eb[1]:+.1f}" if eb else "no ensemble"))
-    table = Table("Counterfactuals against the logged run", ("controller", "MAE [%]", "MAE 95 % band",
-                                                             "effort [%]", "effort 95 % band"), tuple(rows),
-                  "Negative MAE change: the controller would have tracked closer.")
-    return lines, table
-
-
 def _run_metric_rows(b: ReportBuilder, result: Mapping[str, Any]) -> Table | None:
     runs = result.get("runs") or {}
     keys = ("mae_m", "effort_n", "samples", "rate_hz")
@@ -79,6 +38,24 @@ def _run_metric_rows(b: ReportBuilder, result: Mapping[str, Any]) -> Table | Non
                  f"Window t ≥ {float(result.get('t_start_s') or 0):g} s.")
 
 
+def _provenance(b: ReportBuilder, result: Mapping[str, Any], mode: str) -> Section:
+    """Where the replay came from: the recording, the logged controller, the parameters, the ensemble."""
+    head: list[Cell] = ["Replay of ", str(result.get("source") or "?"), " (", mode, "), logged controller ",
+                        str(result.get("logged_controller") or "unknown"), ", parameters ",
+                        str(result.get("params") or "the paper's"),
+                        f", ensemble of {result['ensemble']} parameter draws" if result.get("ensemble") else "", "."]
+    if result.get("stand_in"):
+        head += [" Stand-in replay: the runs were re-simulated under the recording's own generated disturbance "
+                 "(seed known), not under a disturbance reconstructed from the log."]
+    paras: list[tuple[Cell, ...]] = [tuple(head)]
+    rms = result.get("disturbance_rms_error")
+    if isinstance(rms, Mapping) and rms:
+        paras.append(("Reconstructed disturbance against the truth (simulated recording): RMS error ",
+                      *[x for i, (k, v) in enumerate(rms.items())
+                        for x in ((", " if i else ""), f"{k} ", b.num(f"disturbance_rms_error.{k}", v, 3))], "."))
+    return Section("Provenance", paragraphs=tuple(paras), role="provenance")
+
+
 def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], tag: str = "") -> list[Section]:
     import pandas as pd
 
@@ -88,14 +65,7 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
     if not runs:
         raise RecordingError(f"{folder} holds no stored runs (runs/<name>/): it is not a complete replay result")
     mode = str(result.get("mode") or "closed-loop")
-    head: list[Cell] = ["Replay of ", str(result.get("source") or "?"), " (", mode, "), logged controller ",
-                        str(result.get("logged_controller") or "unknown"), ", parameters ",
-                        str(result.get("params") or "the paper's"),
-                        f", ensemble of {result['ensemble']} parameter draws" if result.get("ensemble") else "", "."]
-    if result.get("stand_in"):
-        head += [" Stand-in replay: the runs were re-simulated under the recording's own generated disturbance "
-                 "(seed known), not under a disturbance reconstructed from the log."]
-    sections = [Section("Replay", paragraphs=(tuple(head),))]
+    sections = [_provenance(b, result, mode)]
     if mode == "open-loop":
         rows = []
         for name, m in (result.get("runs") or {}).items():
@@ -108,39 +78,46 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
         figures: tuple[figs.Figure, ...] = ()
         if "logged" in runs and commands:
             figures = (figs.openloop_figure(runs["logged"].table("thrust"), commands, name=f"{tag}openloop.png"),)
-        sections.append(Section("Open loop: commands at the logged states", tables=(Table(
+        sections.append(Section("Answer: commands at the logged states (open loop)", paragraphs=((
+            "Question: at the states the boat was in, how far would each controller's commands have been from the "
+            "logged ones? (Open loop: no closure error, the states are the log's.)",),), tables=(Table(
             "RMS difference to the logged commands", ("controller", "f1 [N]", "f2 [N]", "f3 [N]", "f4 [N]",
                                                       "effort [N]", "logged effort [N]"), tuple(rows)),),
-            figures=figures))
+            figures=figures, role="answer"))
         return sections
-    lines, diff_table = _differences(b, result, "logged")
-    dist_file = folder / "disturbance.parquet"
-    dist = pd.read_parquet(dist_file) if dist_file.is_file() else None
-    rms = result.get("disturbance_rms_error")
-    if isinstance(rms, Mapping) and rms:
-        lines.append(("Reconstructed disturbance against the truth (simulated recording): RMS error ",
-                      *[x for i, (k, v) in enumerate(rms.items())
-                        for x in ((", " if i else ""), f"{k} ", b.num(f"disturbance_rms_error.{k}", v, 3))], "."))
-    sections[0] = Section("Counterfactuals", paragraphs=(tuple(head), *lines),
-                          tables=(diff_table,) if diff_table.rows else ())
-    metrics = _run_metric_rows(b, result)
-    sections += run_sections(b, runs, prefix="runs", t_start_s=t_start, baseline="logged" if "logged" in runs else None,
-                             disturbance=dist, disturbance_frame="inertial frame (reconstructed τ̂ from the log)",
-                             tag=tag)
-    if metrics is not None:
-        sections[1] = Section(sections[1].title, sections[1].paragraphs, sections[1].tables + (metrics,),
-                              sections[1].figures)
+    ens_figs: tuple[figs.Figure, ...] = ()
     ens = folder / "ensemble.parquet"
+    members = None
     if ens.is_file():
         df = pd.read_parquet(ens)
-        sections.append(Section("Parameter uncertainty", paragraphs=((
-            "Every controller replayed with ", b.num("ensemble.members", int(df["member"].nunique())),
-            " parameter sets drawn from the identification's covariance."),),
-            figures=(figs.ensemble_figure(df, name=f"{tag}ensemble.png"),)))
-    return sections
+        members = int(df["member"].nunique())
+        baseline = str(result.get("logged_controller") or "closure")
+        if baseline not in set(df["controller"]):
+            baseline = "closure"
+        ens_figs = (figs.ensemble_figure(df, name=f"{tag}ensemble.png", baseline=baseline,
+                                         differences=result.get("differences") or {}),)
+    answer = replay_answer(b, result, ens_figs)
+    if members is not None:
+        answer = Section(answer.title, answer.paragraphs + ((
+            "Bands: every controller replayed with ", b.num("ensemble.members", members),
+            " parameter sets drawn from the identification's covariance (figure: one dot per member)."),),
+            answer.tables, answer.figures, role="answer")
+    sections.insert(0, answer)
+    dist_file = folder / "disturbance.parquet"
+    dist = pd.read_parquet(dist_file) if dist_file.is_file() else None
+    metrics = _run_metric_rows(b, result)
+    runs_s = run_sections(b, runs, prefix="runs", t_start_s=t_start,
+                          baselines=tuple(n for n in ("closure", "logged") if n in runs), disturbance=dist,
+                          disturbance_frame="inertial frame (reconstructed τ̂ from the log)", tag=tag)
+    if metrics is not None:
+        runs_s = [Section(s.title, s.paragraphs, s.tables + (metrics,), s.figures, s.items, s.role)
+                  if s.role == "errors" else s for s in runs_s]
+    return sections + runs_s
 
 
-def sweep_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], prefix: str = "sweep") -> list[Section]:
+def sweep_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], prefix: str = "sweep",
+                   answer: bool = True) -> list[Section]:
+    """The sweep's figure and table and, with ``answer``, its headline block (a sweep on its own)."""
     import pandas as pd
 
     rows = list(result.get("rows") or [])
@@ -166,10 +143,11 @@ def sweep_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], pr
                    b.num(f"{prefix}.mean.{r.controller}.{r.scale:g}.effort_n", r.effort_n, 2),
                    b.num(f"{prefix}.mean.{r.controller}.{r.scale:g}.relaxed", int(r.relaxed)))
                   for r in means.itertuples())
-    return [Section("Sweep over the disturbance scale", paragraphs=(para,),
+    study = Section("Sweep over the disturbance scale", paragraphs=(para,),
                     figures=(figs.sweep_figure(rows, name=f"{prefix}.png"),),
                     tables=(Table("Mean over seeds", ("controller", "scale", "MAE [m]", "effort [N]",
-                                                      "relaxed steps"), trows),))]
+                                                      "relaxed steps"), trows),), role="study")
+    return [study] if not answer else [sweep_answer(b, result, prefix), study]
 
 
 def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]) -> list[Section]:
@@ -180,16 +158,23 @@ def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]
         rows.append((q, b.num(f"table.{i}.paper", r.get("paper"), 2),
                      b.num(f"table.{i}.fieldkit", r.get("fieldkit"), 2),
                      str(r.get("unit") or "")))
-    sections = [Section("The paper against fieldkit", tables=(Table(
+    sections = [Section("Answer", paragraphs=(
+        ("Question: does fieldkit reproduce the paper's simulation study — its single run and its sweep of MPC "
+         "against MPC-CBF (DESIGN §6)?",),
+        ("Answer: the paper's numbers and fieldkit's, side by side (MPC-CBF vs MPC in the same simulated water).",),
+        ("Closure error: not applicable — a simulation, there is no log to close on.",),
+        ("What limits trust: the reproduction uses the paper's model and scenario; it checks fieldkit's controllers "
+         "and metrics, not any real boat.",)), tables=(Table(
         "Paper (DESIGN §6) and this reproduction", ("quantity", "paper", "fieldkit", "unit"), tuple(rows),
-        "Sim single run and sweep of the paper's scenario; stiff NMPC and weighted-QP filter as extra rows."),))]
+        "Sim single run and sweep of the paper's scenario; stiff NMPC and weighted-QP filter as extra rows."),),
+        role="answer")]
     single = load_runs(folder / "single", list((result.get("single") or {}).keys()))
     if single:
         sections += run_sections(b, single, prefix="single", t_start_s=float(result.get("t_start_s") or 0.0),
-                                 baseline="mpc" if "mpc" in single else None, tag="single_")
+                                 baselines=("mpc",) if "mpc" in single else (), tag="single_")
     sweep_dir = folder / "sweep"
     if (sweep_dir / "result.json").is_file():
         from fieldkit.io.store import read_result
 
-        sections += sweep_sections(b, sweep_dir, read_result(sweep_dir))
+        sections += sweep_sections(b, sweep_dir, read_result(sweep_dir), answer=False)
     return sections

@@ -18,11 +18,22 @@ Entity tree (``<run>`` is the run's name: ``logged``, ``closure``, ``mpc-cbf`` �
 - ``series/error/<run>``, ``series/cross_track/<run>``: position and signed
   cross-track error [m];
 - ``series/thrust/<run>/f1`` … ``f4`` [N];
-- ``series/disturbance/{X,Y,N}/{reconstructed,true}`` [N, N·m].
+- ``series/disturbance/{X,Y,N}/{reconstructed,true}`` [N, N·m];
+- ``map/north`` (an arrow pointing north, labelled N) and ``map/scale`` (a
+  scale bar labelled with its length).
 
-The map shows the internal frame (x north, y east) with Rerun's 2-D axes
-(x right, y down): a rotation of the usual chart, not a mirror, so headings
-and turns read the right way round.
+The map is drawn in chart orientation, as the report's figures are: east to
+the right, north up. The internal frame is x north, y east (DESIGN §2) and
+Rerun's 2-D view has x right, y down, so a point (x, y) is logged at
+(east, −north) = (y, −x) and a heading ψ (from north towards east) turns the
+body frame by ψ − 90° in the view: a rotation, not a mirror, so hull,
+thrusters, headings and turns read the right way round. The view opens on
+the run's extent; ``map/north`` is an arrow pointing north and
+``map/scale`` a bar of a round length. Colours and line widths come from
+:mod:`fieldkit.viz.palette` (the figures' colours).
+
+The recording is named after its source and carries the properties
+``fieldkit`` (version, source, command), so the viewer says what it shows.
 """
 
 from __future__ import annotations
@@ -35,20 +46,19 @@ import numpy as np
 
 from fieldkit.io.recording import THRUST_COLUMNS, Recording
 from fieldkit.metrics import cross_track_error
+from fieldkit.viz.palette import REFERENCE, THRUSTER_COLORS, hex_to_rgb, run_style
 
 if TYPE_CHECKING:
     import rerun as rr
 
 __all__ = ["TIMELINE", "log_reference", "log_run", "log_disturbance", "blueprint", "write_rrd",
-           "thruster_positions", "HULL_HALF_SIZE_M", "ARROW_M_PER_N"]
+           "thruster_positions", "to_view", "map_bounds", "HULL_HALF_SIZE_M", "ARROW_M_PER_N"]
 
 TIMELINE = "bag_time"
 #: Half length and half beam of the hull box (the paper's 0.90 × 0.45 m boat).
 HULL_HALF_SIZE_M = (0.45, 0.225)
 #: Length of a thrust arrow per newton.
 ARROW_M_PER_N = 0.05
-_PALETTE = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (148, 103, 189), (140, 86, 75),
-            (227, 119, 194), (127, 127, 127)]
 _THRUST_DIR = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])
 
 
@@ -79,8 +89,49 @@ def _scalars(stream: Any, path: str, t_s: np.ndarray, values: np.ndarray, t0_ns:
         stream.send_columns(path, indexes=[_times(t_s[keep], t0_ns)], columns=rr.Scalars.columns(scalars=values[keep]))
 
 
-def _color(i: int) -> tuple[int, int, int]:
-    return _PALETTE[i % len(_PALETTE)]
+def to_view(x: Any, y: Any) -> np.ndarray:
+    """Internal (x north, y east) → Rerun 2-D view (east right, y down): ``(y, −x)`` as an (n, 2) array."""
+    return np.c_[np.asarray(y, float), -np.asarray(x, float)]
+
+
+def map_bounds(runs: Mapping[str, Recording], reference: Recording | None = None,
+               pad_m: float = 1.0) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The view's x (east) and y (−north) range holding every run's path and the reference, padded."""
+    pts = []
+    for rec in [*runs.values(), *([reference] if reference is not None else [])]:
+        for role in ("state", "reference"):
+            if rec.has(role):
+                t = rec.table(role)
+                pts.append(to_view(t["x"].to_numpy(float), t["y"].to_numpy(float)))
+    if not pts:
+        return None
+    p = np.concatenate(pts)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if not len(p):
+        return None
+    lo, hi = p.min(axis=0) - pad_m, p.max(axis=0) + pad_m
+    return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
+
+
+def _nice_length(span: float) -> float:
+    """A round scale-bar length near a fifth of ``span`` (1, 2 or 5 × 10^k)."""
+    target = max(span / 5.0, 1e-3)
+    k = 10.0 ** np.floor(np.log10(target))
+    return float(min((m * k for m in (1.0, 2.0, 5.0, 10.0)), key=lambda v: abs(v - target)))
+
+
+def log_compass(stream: Any, bounds: tuple[tuple[float, float], tuple[float, float]]) -> None:
+    """A north arrow and a scale bar in the top-right and bottom-right corners of ``bounds`` (static)."""
+    import rerun as rr
+
+    (x0, x1), (y0, y1) = bounds
+    bar = _nice_length(x1 - x0)
+    arrow = 0.12 * (y1 - y0)
+    stream.log("map/north", rr.Arrows2D(origins=[(x1 - 0.06 * (x1 - x0), y0 + 0.04 * (y1 - y0) + arrow)],
+                                        vectors=[(0.0, -arrow)], colors=[(40, 40, 40)], labels=["N"]), static=True)
+    yb = y1 - 0.04 * (y1 - y0)
+    stream.log("map/scale", rr.LineStrips2D([[(x1 - 0.06 * (x1 - x0) - bar, yb), (x1 - 0.06 * (x1 - x0), yb)]],
+                                            colors=[(40, 40, 40)], radii=[0.02], labels=[f"{bar:g} m"]), static=True)
 
 
 def log_reference(stream: Any, reference: Recording | Any, c: float | None = 0.2) -> None:
@@ -91,7 +142,7 @@ def log_reference(stream: Any, reference: Recording | Any, c: float | None = 0.2
     x, y = ref["x"].to_numpy(float), ref["y"].to_numpy(float)
     ok = np.isfinite(x) & np.isfinite(y)
     x, y = x[ok], y[ok]
-    stream.log("map/reference", rr.LineStrips2D([np.c_[x, y]], colors=[(60, 60, 60)], radii=[0.01],
+    stream.log("map/reference", rr.LineStrips2D([to_view(x, y)], colors=[REFERENCE.rgb], radii=[0.01],
                                                 labels=["reference"]), static=True)
     if c and len(x) > 1:
         tx, ty = np.gradient(x), np.gradient(y)
@@ -99,27 +150,31 @@ def log_reference(stream: Any, reference: Recording | Any, c: float | None = 0.2
         norm[norm == 0] = 1.0
         nx, ny = -ty / norm, tx / norm  # +y side of a path along +x (the sign of the cross-track error)
         for name, s in (("left", -1.0), ("right", 1.0)):
-            stream.log(f"map/tube/{name}", rr.LineStrips2D([np.c_[x + s * c * nx, y + s * c * ny]],
+            stream.log(f"map/tube/{name}", rr.LineStrips2D([to_view(x + s * c * nx, y + s * c * ny)],
                                                            colors=[(150, 150, 150)], radii=[0.005]), static=True)
 
 
-def log_run(stream: Any, name: str, rec: Recording, *, color_index: int = 0, t0_ns: int = 0,
+def log_run(stream: Any, name: str, rec: Recording, *, t0_ns: int = 0,
             vessel: Mapping[str, float] | None = None) -> int:
-    """Log one run: path, moving vessel with thrust arrows, error and thrust series. Returns its state rows."""
+    """Log one run: path, moving vessel with thrust arrows, error and thrust series. Returns its state rows.
+
+    The run's colour and line width are :func:`~fieldkit.viz.palette.run_style` of ``name``.
+    """
     import rerun as rr
 
-    color = _color(color_index)
+    style = run_style(name)
+    color = style.rgb
     st = rec.table("state")
     t = st.index.to_numpy(float)
     x, y, psi = (st[c].to_numpy(float) for c in ("x", "y", "psi"))
     ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(psi)
     base = f"map/{name}"
-    stream.log(f"{base}/path", rr.LineStrips2D([np.c_[x[ok], y[ok]]], colors=[color], radii=[0.012],
-                                               labels=[name]), static=True)
+    stream.log(f"{base}/path", rr.LineStrips2D([to_view(x[ok], y[ok])], colors=[color],
+                                               radii=[style.rerun_radius_m], labels=[name]), static=True)
     tt = t[ok]
     stream.send_columns(f"{base}/vessel", indexes=[_times(tt, t0_ns)], columns=rr.Transform3D.columns(
-        translation=np.c_[x[ok], y[ok], np.zeros(ok.sum())],
-        rotation_axis_angle=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=float(p)) for p in psi[ok]]))
+        translation=np.c_[to_view(x[ok], y[ok]), np.zeros(ok.sum())],
+        rotation_axis_angle=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=float(p) - np.pi / 2) for p in psi[ok]]))
     stream.log(f"{base}/vessel/hull", rr.Boxes2D(half_sizes=[HULL_HALF_SIZE_M], colors=[color], labels=[name]),
                static=True)
     stream.log(f"{base}/vessel/heading", rr.Arrows2D(origins=[(0.0, 0.0)], vectors=[(0.7, 0.0)], colors=[color]),
@@ -138,9 +193,11 @@ def log_run(stream: Any, name: str, rec: Recording, *, color_index: int = 0, t0_
                                 columns=rr.Arrows2D.columns(vectors=vectors, origins=np.tile(pos, (n, 1)))
                                 .partition([4] * n))
             stream.log(f"{base}/vessel/thrusters", rr.Arrows2D.from_fields(
-                colors=[(230, 120, 0)], labels=list(THRUST_COLUMNS)), static=True)
+                colors=[hex_to_rgb(c) for c in THRUSTER_COLORS], labels=list(THRUST_COLUMNS)), static=True)
         for i, col in enumerate(THRUST_COLUMNS):
             _scalars(stream, f"series/thrust/{name}/{col}", tf, f[:, i], t0_ns)
+            stream.log(f"series/thrust/{name}/{col}", rr.SeriesLines.from_fields(
+                colors=[hex_to_rgb(THRUSTER_COLORS[i])], names=[f"{name} {col}"]), static=True)
     if rec.has("reference"):
         ref = rec.table("reference")
         rx = np.interp(t, ref.index.to_numpy(float), ref["x"].to_numpy(float))
@@ -151,6 +208,8 @@ def log_run(stream: Any, name: str, rec: Recording, *, color_index: int = 0, t0_
             xte[ok] = cross_track_error(x[ok], y[ok], ref["x"], ref["y"])
             _scalars(stream, f"series/cross_track/{name}", t, xte, t0_ns)
         stream.log(f"series/error/{name}", rr.SeriesLines.from_fields(colors=[color], names=[name]), static=True)
+        stream.log(f"series/cross_track/{name}", rr.SeriesLines.from_fields(colors=[color], names=[name]),
+                   static=True)
     return int(ok.sum())
 
 
@@ -164,22 +223,31 @@ def log_disturbance(stream: Any, table: Any, t0_ns: int = 0) -> None:
             _scalars(stream, f"series/disturbance/{axis}/true", t, table[f"{axis}_true"].to_numpy(float), t0_ns)
 
 
-def blueprint(run_names: list[str], disturbance: bool = False) -> Any:
-    """The layout the file opens on: the map on the left, error / thrust / disturbance plots on the right."""
+def blueprint(run_names: list[str], disturbance: bool = False, *, error: bool = True, thrust: bool = True,
+              disturbance_frame: str = "inertial frame", bounds: tuple[tuple[float, float], tuple[float, float]] | None = None) -> Any:
+    """The layout the file opens on: the map (chart orientation, on the runs' extent) on the left, the plots that
+    have data on the right (error and cross-track with a reference, thrust with thrust, the disturbance)."""
     import rerun.blueprint as rrb
 
-    plots = [rrb.TimeSeriesView(origin="series/error", name="position error [m]"),
-             rrb.TimeSeriesView(origin="series/cross_track", name="cross-track error [m]"),
-             rrb.TimeSeriesView(origin="series/thrust", name="thrust [N]")]
+    plots = []
+    if error:
+        plots += [rrb.TimeSeriesView(origin="series/error", name="position error [m]"),
+                  rrb.TimeSeriesView(origin="series/cross_track", name="cross-track error [m]")]
+    if thrust:
+        plots.append(rrb.TimeSeriesView(origin="series/thrust", name="thrust, body frame [N]"))
     if disturbance:
-        plots.append(rrb.TimeSeriesView(origin="series/disturbance", name="disturbance [N, N·m]"))
-    return rrb.Blueprint(rrb.Horizontal(rrb.Spatial2DView(origin="map", name="map"), rrb.Vertical(*plots),
-                                        column_shares=[3, 2]), collapse_panels=False)
+        plots.append(rrb.TimeSeriesView(origin="series/disturbance", name=f"disturbance, {disturbance_frame} [N, N·m]"))
+    visual = None if bounds is None else rrb.VisualBounds2D(x_range=list(bounds[0]), y_range=list(bounds[1]))
+    chart = rrb.Spatial2DView(origin="map", name="map (east right, north up) [m]", visual_bounds=visual)
+    if not plots:
+        return rrb.Blueprint(chart, collapse_panels=False)
+    return rrb.Blueprint(rrb.Horizontal(chart, rrb.Vertical(*plots), column_shares=[3, 2]), collapse_panels=False)
 
 
 def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Recording | None = None,
               disturbance: Any = None, c: float | None = 0.2, application_id: str = "fieldkit",
-              t0_ns: int | None = None) -> Path:
+              t0_ns: int | None = None, name: str | None = None, source: str | None = None,
+              command: str | None = None, disturbance_frame: str = "inertial frame") -> Path:
     """Write ``runs`` (name → recording) as one ``.rrd`` file, atomically.
 
     Args:
@@ -190,9 +258,14 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
         c: Tube half-width to draw [m]; None draws no tube.
         application_id: Rerun application id.
         t0_ns: Start of ``bag_time`` (default: the first run's ``meta["t0_ns"]``).
+        name: The recording's name in the viewer (default: the source's file name, else the file's).
+        source: What the runs come from (default: the first run's ``meta["source"]``).
+        command: The command that made the file, kept as a property (default: not recorded).
+        disturbance_frame: The frame the disturbance table is in, as the plot's title names it.
     """
     import rerun as rr
 
+    from fieldkit import __version__
     from fieldkit.io.store import atomic_target
 
     runs = dict(runs)
@@ -202,15 +275,27 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
     if reference is None:
         reference = next((r for r in runs.values() if r.has("reference")), None)
     path = Path(path)
+    if source is None:
+        source = str((first.meta.get("source") if first is not None else "") or path)
+    bounds = map_bounds(runs, reference)
+    layout = blueprint(list(runs), disturbance is not None and len(disturbance) > 0,
+                       error=any(r.has("reference") for r in runs.values()),
+                       thrust=any(r.has("thrust") for r in runs.values()), disturbance_frame=disturbance_frame,
+                       bounds=bounds)
     with atomic_target(path, ".rrd") as tmp:
-        stream = rr.RecordingStream(application_id, send_properties=False)
+        stream = rr.RecordingStream(application_id, send_properties=True)
         stream.set_log_time_enabled(False)
         stream.set_log_tick_enabled(False)
-        stream.save(tmp, default_blueprint=blueprint(list(runs), disturbance is not None))
+        stream.save(tmp, default_blueprint=layout)
+        stream.send_recording_name(name or Path(source.split(",")[0].strip()).name or path.stem)
+        stream.send_property("fieldkit", rr.AnyValues(version=__version__, source=source,
+                                                      command=command or "(library call)"))
         if reference is not None:
             log_reference(stream, reference, c)
-        for i, (name, rec) in enumerate(runs.items()):
-            log_run(stream, name, rec, color_index=i, t0_ns=t0_ns)
+        if bounds is not None:
+            log_compass(stream, bounds)
+        for run_name, rec in runs.items():
+            log_run(stream, run_name, rec, t0_ns=t0_ns)
         if disturbance is not None:
             log_disturbance(stream, disturbance, t0_ns)
         stream.flush()
