@@ -110,7 +110,8 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                                                "topics": len(inspection.get("topics") or [])},
                                    "replay": replay})
         timed("report", 5, "write the report and the Rerun recording",
-              lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir)))
+              lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir),
+                                    command=f"fieldkit demo --out {out_dir}"))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
                       out_dir / "replay", replay, timings, tuple(lines))
 

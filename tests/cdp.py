@@ -126,8 +126,13 @@ class _Pipe:
                 pass
 
 
-def load_page(exe: str, url: str, expressions: dict[str, str], settle_s: float = 0.5) -> PageResult:
-    """Open ``url`` in a fresh headless Chromium profile; evaluate ``expressions`` after the load event."""
+def load_page(exe: str, url: str, expressions: dict[str, str], settle_s: float = 0.5,
+              viewport: tuple[int, int] | None = None) -> PageResult:
+    """Open ``url`` in a fresh headless Chromium profile; evaluate ``expressions`` after the load event.
+
+    With ``viewport`` (width, height in CSS px) the page is laid out in a window of that size and the
+    screenshot is that first screen only; otherwise it is the whole page.
+    """
     profile = tempfile.mkdtemp(prefix="fieldkit-chromium-")
     pipe = _Pipe(exe, profile)
     out = PageResult()
@@ -136,13 +141,17 @@ def load_page(exe: str, url: str, expressions: dict[str, str], settle_s: float =
         session = pipe.send("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
         for domain in ("Page", "Runtime", "Log", "Network"):
             pipe.send(f"{domain}.enable", session=session)
+        if viewport is not None:
+            pipe.send("Emulation.setDeviceMetricsOverride", {"width": viewport[0], "height": viewport[1],
+                                                             "deviceScaleFactor": 1, "mobile": False},
+                      session=session)
         pipe.send("Page.navigate", {"url": url}, session=session)
         pipe.wait_event("Page.loadEventFired")
         time.sleep(settle_s)
         for name, expr in expressions.items():
             r = pipe.send("Runtime.evaluate", {"expression": expr, "returnByValue": True}, session=session)
             out.values[name] = r.get("result", {}).get("value")
-        shot = pipe.send("Page.captureScreenshot", {"format": "png", "captureBeyondViewport": True},
+        shot = pipe.send("Page.captureScreenshot", {"format": "png", "captureBeyondViewport": viewport is None},
                          session=session)
         out.screenshot = base64.b64decode(shot["data"])
         for e in pipe.events:

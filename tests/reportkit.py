@@ -157,3 +157,34 @@ def hostile_import(root: Path) -> Path:
     out = root / "hostile_import"
     export_tables(open_recording([bag]), out)
     return out
+
+
+#: What the counterfactual replay adds to ``differences.<ctrl>`` and the top level (issue 18's contract).
+VERDICT_KEYS = {"mae_pct_vs_logged": -8.0, "effort_pct_vs_logged": 1.3,
+                "median": {"mae_pct": -19.0, "effort_pct": 2.4},
+                "verdict": "resolved", "verdict_effort": "not resolved",
+                "verdict_reason": "the MAE band clears zero by more than the closure error; the effort band does not"}
+TRUST = {"closure_error_m": 0.0123, "noise_floor_m": 0.004, "closure_limit_m": 0.05, "trustworthy": True,
+         "reasons": ["closure error 1.2 cm is within the 5 cm limit set by the odometry noise"]}
+
+
+def demo_folder(root: Path, verdicts: bool = True) -> tuple[Path, dict]:
+    """A demo result folder as ``fieldkit demo`` lays it out: an import, an identification and a replay (with the
+    counterfactual verdicts and the trust block when ``verdicts``)."""
+    from fieldkit.io.export import export_tables
+    from fieldkit.io.store import read_result
+
+    out = root / "demo"
+    out.mkdir(parents=True)
+    export_tables(sim(1), out / "paper_run")
+    (out / "identified.toml").write_text(IDENTIFIED_TOML)
+    replay, _ = replay_folder(out, "replay")
+    result = read_result(replay)
+    if verdicts:
+        result["differences"]["mpc-cbf"].update(VERDICT_KEYS)
+        result["trust"] = TRUST
+    write_result(replay, "replay", result)
+    demo = {"parts": {"import": "paper_run", "identify": "identified.toml", "replay": "replay"},
+            "replay": result}
+    write_result(out, "demo", demo)
+    return out, result

@@ -32,6 +32,28 @@ def test_demo_end_to_end(tmp_path, capsys):
     rerun = Path(sys.executable).with_name("rerun")
     assert subprocess.run([str(rerun), "rrd", "verify", str(out / "demo.rrd")], capture_output=True).returncode == 0
     assert (default_recordings_dir() / "paper_run").is_dir()
+    # answer first: the headline before every other section, labelled against the closure replay
+    assert [s["title"] for s in report["sections"]][:2] == ["Answer", "Trajectories"]
+    assert "mpc-cbf vs closure replay" in html and "MAE vs log [%]" in html and "mpc-cbf vs mpc" not in html
+    _first_screen(out / "report" / "report.html", result["replay"], tmp_path)
+
+
+def _first_screen(html: Path, replay: dict, tmp_path: Path) -> None:
+    """In headless Chromium at 1400 x 900, the answer, its band, the closure error (and the verdict once the
+    replay gives one) are on the first screen of the real demo's page."""
+    import pytest
+    from test_report_browser import CHROMIUM, _assert_first_screen
+
+    if CHROMIUM is None:
+        pytest.skip("no Chromium here for the first-screen check (Debian: apt-get install chromium)")
+    d = replay["differences"]["mpc-cbf"]
+    words = ["Question:", "Answer: mpc-cbf vs closure replay", "What limits trust:"]
+    if d.get("verdict"):
+        words.append(str(d["verdict"]))
+    keys = ["replay.differences.mpc-cbf.mae_pct", "replay.closure_error_m"]
+    if d.get("band95"):
+        keys += ["replay.differences.mpc-cbf.band95.mae_pct.lo", "replay.differences.mpc-cbf.band95.mae_pct.hi"]
+    _assert_first_screen(html, keys, words, tmp_path / "demo_first_screen.png")
 
 
 def test_demo_never_replaces_a_foreign_folder(tmp_path, capsys):

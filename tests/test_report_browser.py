@@ -63,3 +63,63 @@ def test_hostile_recording_in_chromium(tmp_path):
     page = _check(files, tmp_path, "hostile.png")
     assert "<script>alert(1)</script>" in page.values["text"]        # shown as text ...
     assert "<img src=x onerror=alert(2)>" in page.values["text"]     # ... never run
+
+
+FIRST_SCREEN = (1400, 900)
+
+
+def _first_screen_probe(keys: list[str], words: list[str]) -> str:
+    """JavaScript: the bottom edge [px] of each number (by key) and of the first occurrence of each word."""
+    return f"""(() => {{
+      const out = {{keys: {{}}, words: {{}}, vh: window.innerHeight, vw: window.innerWidth,
+                   scrollW: document.documentElement.scrollWidth}};
+      for (const k of {json.dumps(keys)}) {{
+        const e = document.querySelector(`[data-key="${{k}}"]`);
+        out.keys[k] = e ? e.getBoundingClientRect().bottom : null;
+      }}
+      for (const word of {json.dumps(words)}) {{
+        const w = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
+        let n; out.words[word] = null;
+        while ((n = w.nextNode())) {{
+          const i = n.textContent.indexOf(word);
+          if (i >= 0) {{ const r = document.createRange(); r.setStart(n, i); r.setEnd(n, i + word.length);
+                        out.words[word] = r.getBoundingClientRect().bottom; break; }}
+        }}
+      }}
+      return out; }})()"""
+
+
+def _assert_first_screen(html, keys, words, shot):
+    page = load_page(CHROMIUM, html.resolve().as_uri(), {"pos": _first_screen_probe(keys, words)},
+                     viewport=FIRST_SCREEN)
+    save(shot, page.screenshot)
+    pos = page.values["pos"]
+    assert (pos["vw"], pos["vh"]) == FIRST_SCREEN and pos["scrollW"] <= FIRST_SCREEN[0]  # no sideways scroll
+    for what, bottom in [*pos["keys"].items(), *pos["words"].items()]:
+        assert bottom is not None, f"{what} is not on the page"
+        assert 0 < bottom <= FIRST_SCREEN[1], f"{what} is below the first screen (at {bottom:.0f} px)"
+    return page
+
+
+def test_demo_first_screen_holds_answer_band_verdict_and_closure_error(tmp_path):
+    folder, result = reportkit.demo_folder(tmp_path)
+    files = render_report(folder, tmp_path / "rep")
+    keys = ["replay.differences.mpc-cbf.mae_pct", "replay.differences.mpc-cbf.band95.mae_pct.lo",
+            "replay.differences.mpc-cbf.band95.mae_pct.hi", "replay.closure_error_m"]
+    page = _assert_first_screen(files.html, keys, ["Question:", "Answer: mpc-cbf vs closure replay", "resolved",
+                                                   "What limits trust:", "MAE vs log [%]"],
+                                tmp_path / "first_screen.png")
+    text = page.values.get("pos")
+    assert text is not None
+    html = files.html.read_text()
+    assert html.index("Answer") < html.index("Trajectories") < html.index("Data audit") < html.index("Provenance")
+    assert "closure error 1.2 cm is within the 5 cm limit" in html            # the trust block's reason
+
+
+def test_answer_without_verdicts_still_first_and_flags_a_difference_below_the_closure_error(tmp_path):
+    folder, result = reportkit.demo_folder(tmp_path, verdicts=False)
+    files = render_report(folder, tmp_path / "rep")
+    _assert_first_screen(files.html, ["replay.differences.mpc-cbf.mae_pct", "replay.closure_error_m",
+                                      "replay.differences.mpc-cbf.band95.mae_pct.lo"],
+                         ["Answer: mpc-cbf vs closure replay", "smaller than the closure error"],
+                         tmp_path / "first_screen.png")

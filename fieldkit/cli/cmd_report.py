@@ -20,12 +20,21 @@ def report(
                                              "fitted on (adds the validation simulation and residuals)."),
     t_start: float | None = typer.Option(None, "--t-start", help="Start of the metrics window [s] (default: the "
                                             "result's, else 15 s as in the paper's field numbers)."),
+    figures: str = typer.Option("png", "--figures", help="Figure file formats, comma-separated: png (200 dpi, "
+                                                         "always written), svg, pdf (vector, for a paper)."),
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
 ) -> None:
     """Render a result as a self-contained HTML report, Markdown with figures, JSON and an optional .rrd."""
-    from fieldkit.cli.common import check_output, print_json
-    from fieldkit.report import render_report
+    import shlex
+    import sys
 
+    from fieldkit.cli.common import check_output, print_json
+    from fieldkit.report import FIGURE_FORMATS, render_report
+
+    formats = tuple(dict.fromkeys(f.strip().lower() for f in figures.split(",") if f.strip()))
+    bad = [f for f in formats if f not in FIGURE_FORMATS]
+    if bad or not formats:
+        raise ConfigError(f"--figures {figures!r}: give one or more of {', '.join(FIGURE_FORMATS)}, comma-separated")
     check_output(out, [path, recording])
     if rrd is not None:
         if rrd.resolve().is_relative_to(out.resolve()):
@@ -38,9 +47,10 @@ def report(
         from fieldkit.io.export import open_recording_or_aligned
 
         rec = open_recording_or_aligned([recording])
-    files = render_report(path, out, rrd=rrd, recording=rec, t_start_s=t_start)
+    files = render_report(path, out, rrd=rrd, recording=rec, t_start_s=t_start, figures=formats,
+                          command=shlex.join(["fieldkit", *sys.argv[1:]]))
     if json_out:
         print_json(files.to_dict())
         return
-    typer.echo(f"{files.kind} report: {files.html} (+ report.md, report.json, {len(files.figures)} figures)"
+    typer.echo(f"{files.kind} report: {files.html} (+ report.md, report.json, {len(files.figures)} figure files)"
                + (f"; Rerun recording: {files.rrd} (fieldkit view {files.rrd})" if files.rrd else ""))

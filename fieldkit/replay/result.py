@@ -141,7 +141,8 @@ class ReplayResult:
             lines.append(f"reconstructed disturbance vs truth: RMS error {100 * e['force_rel']:.1f} % of the force "
                          f"(X {e['X_n']:.3f} N, Y {e['Y_n']:.3f} N, N {e['N_nm']:.3f} N m)")
         for name, d in self.differences.items():
-            text = (f"{name} vs {self.logged_controller}: MAE {d['mae_pct']:+.1f} %, effort {d['effort_pct']:+.1f} % "
+            text = (f"{name} vs closure replay ({self.logged_controller} replayed in the same water): "
+                    f"MAE {d['mae_pct']:+.1f} %, effort {d['effort_pct']:+.1f} % "
                     f"(closure error {100 * closure_m:.1f} cm)")
             if d.get("band95"):
                 (a, b), (c, e2) = d["band95"]["mae_pct"], d["band95"]["effort_pct"]

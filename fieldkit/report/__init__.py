@@ -15,13 +15,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fieldkit.errors import ConfigError, RecordingError
-from fieldkit.report.model import Figure, Number, Report, ReportBuilder, Section, Table
+from fieldkit.report.model import FIGURE_FORMATS, Figure, Number, Report, ReportBuilder, Section, Table
 
 if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = ["build_report", "render_report", "write_report", "LoadedResult", "ReportFiles", "Report", "Section",
-           "Table", "Figure", "Number", "ReportBuilder"]
+           "Table", "Figure", "Number", "ReportBuilder", "FIGURE_FORMATS"]
 
 
 @dataclass(frozen=True)
@@ -227,8 +227,7 @@ def render_report(path: str | Path, out: str | Path, rrd: str | Path | None = No
         from fieldkit.viz import write_rrd
 
         frame = "body frame (logged)" if loaded.kind == "import" else "inertial frame"
-        rrd_path = write_rrd(rrd, loaded.runs, disturbance=loaded.disturbance, source=loaded.report.source,
-                             name=Path(loaded.report.source).name or None, command=command,
+        rrd_path = write_rrd(rrd, loaded.runs, disturbance=loaded.disturbance, command=command,
                              disturbance_frame=frame)
     folder = write_report(loaded.report, out, figures)
     formats = tuple(dict.fromkeys(("png", *figures)))

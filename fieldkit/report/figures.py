@@ -82,8 +82,9 @@ def _nice_length(span: float) -> float:
     return float(min((m * k for m in (1.0, 2.0, 5.0, 10.0)), key=lambda v: abs(v - target)))
 
 
-def _chart(ax: Any, east_span: float) -> None:
-    """Chart orientation: axes east/north [m], equal aspect, a north arrow and a scale bar."""
+def _chart(ax: Any, span: float) -> None:
+    """Chart orientation: axes east/north [m], equal aspect, a north arrow and a scale bar (about a fifth of
+    ``span``, the larger extent of the data: the equal aspect widens the shorter one to it)."""
     from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar  # type: ignore[import-untyped]
 
     ax.set_xlabel("east [m]")
@@ -91,7 +92,7 @@ def _chart(ax: Any, east_span: float) -> None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.annotate("N", xy=(0.04, 0.97), xytext=(0.04, 0.82), xycoords="axes fraction", ha="center", va="center",
                 fontweight="bold", arrowprops={"arrowstyle": "-|>", "color": "0.15", "lw": 1.2})
-    bar = _nice_length(east_span)
+    bar = _nice_length(span)
     ax.add_artist(AnchoredSizeBar(ax.transData, bar, f"{bar:g} m", loc="lower right", frameon=False,
                                   size_vertical=0, pad=0.4, color="0.15"))
 
@@ -131,7 +132,7 @@ def trajectory_figure(runs: Mapping[str, Recording], c: float | None = 0.2, name
         for run, rec in runs.items():
             st = rec.table("state")
             _line(ax, st["y"], st["x"], run, gid=True)
-        _chart(ax, east_span)
+        _chart(ax, max(east_span, north_span))
         ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5))
         return _done(fig, name, title, "Chart orientation: east to the right, north up (internal x north, y east, "
                      "DESIGN §2)" + ("; shaded: the CBF tube around the reference." if c and ref_rec is not None

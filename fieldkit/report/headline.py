@@ -58,13 +58,15 @@ def _band_cells(b: ReportBuilder, key: str, d: Mapping[str, Any], what: str) -> 
     median = (d.get("median") or {}).get(f"{what}_pct") if isinstance(d.get("median"), Mapping) else None
     if bnd is None:
         return [], "no ensemble"
-    lo = b.num(f"{key}.band95.{what}_pct.lo", bnd[0], 1, signed=True)
-    hi = b.num(f"{key}.band95.{what}_pct.hi", bnd[1], 1, signed=True)
+    digits = 2 if abs(bnd[1] - bnd[0]) < 1.0 else 1     # a narrow band keeps its width visible
+    lo = b.num(f"{key}.band95.{what}_pct.lo", bnd[0], digits, signed=True)
+    hi = b.num(f"{key}.band95.{what}_pct.hi", bnd[1], digits, signed=True)
     words: list[Cell] = [" (95 % band ", lo, " to ", hi, " %"]
     if median is not None:
-        words += [", median ", b.num(f"{key}.median.{what}_pct", median, 1, signed=True), " %"]
+        words += [", median ", b.num(f"{key}.median.{what}_pct", median, digits, signed=True), " %"]
     words.append(")")
-    return words, f"{bnd[0]:+.1f} … {bnd[1]:+.1f}" + (f" (median {float(median):+.1f})" if median is not None else "")
+    return words, (f"{bnd[0]:+.{digits}f} … {bnd[1]:+.{digits}f}"
+                   + (f" (median {float(median):+.{digits}f})" if median is not None else ""))
 
 
 def _below_closure(result: Mapping[str, Any], d: Mapping[str, Any]) -> bool:

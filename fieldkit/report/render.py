@@ -32,9 +32,12 @@ margin-top:2rem}h3{font-size:1rem}
 table{border-collapse:collapse;margin:.5rem 0 1rem;font-size:.85rem}
 th,td{border:1px solid #ddd;padding:.25rem .5rem;text-align:left;vertical-align:top}
 th{background:#f4f4f4}td.n{text-align:right;font-variant-numeric:tabular-nums}
-figure{margin:1rem 0}figure img{max-width:100%;height:auto;border:1px solid #eee}
+figure{margin:1rem 0}figure img{max-width:min(100%,48rem);height:auto;border:1px solid #eee}
 figcaption{color:#555;font-size:.85rem}.note{color:#555;font-size:.85rem}
 li.error{color:#a00}li.warning{color:#a60}
+section.answer{background:#f5f8fc;border:1px solid #c9d5e6;border-radius:6px;padding:.2rem 1rem .6rem;margin-top:1rem}
+section.answer h2{border-bottom:none;margin-top:.6rem}section.answer p{margin:.35rem 0}
+section.answer table{font-size:.82rem;background:#fff}
 """
 
 _HTML = """<!DOCTYPE html>
@@ -50,7 +53,7 @@ _HTML = """<!DOCTYPE html>
 <h1>{{ report.title }}</h1>
 <p class="meta">{{ report.kind }} result · {{ report.source }} · fieldkit {{ version }}</p>
 {% for s in report.sections %}
-<section>
+<section{% if s.role %} class="{{ s.role }}"{% endif %}>
 <h2>{{ s.title }}</h2>
 {% for p in s.paragraphs %}<p>{% for c in p %}{{ cell(c) }}{% endfor %}</p>
 {% endfor %}
