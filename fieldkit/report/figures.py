@@ -25,7 +25,7 @@ from fieldkit.viz.palette import REFERENCE, THRUSTER_COLORS, TUBE, run_style
 
 __all__ = ["STYLE", "DPI", "WIDTH_IN", "trajectory_figure", "error_figure", "thrust_figure", "disturbance_figure",
            "sweep_figure", "params_figure", "validation_figure", "ensemble_figure", "openloop_figure",
-           "tube_offsets", "disturbance_labels"]
+           "tube_offsets", "disturbance_labels", "member_differences", "check_units"]
 
 #: Resolution of every PNG [dots per inch].
 DPI = 200
@@ -62,7 +62,20 @@ def _save(fig: Any, fmt: str) -> bytes:
     return buf.getvalue()
 
 
+def check_units(fig: Any) -> None:
+    """Refuse a figure with an axis label that names no unit (``[m]``, ``[N]``, ``[–]`` for a ratio).
+
+    Raises:
+        ValueError: a labelled axis without ``[...]`` (a programming error, caught by the report tests).
+    """
+    for ax in fig.axes:
+        for label in (ax.get_xlabel(), ax.get_ylabel()):
+            if label and not ("[" in label and label.rstrip().endswith("]")):
+                raise ValueError(f"figure axis {label!r} names no unit: end it with [unit] ([–] for a ratio)")
+
+
 def _done(fig: Any, name: str, title: str, caption: str = "") -> Figure:
+    check_units(fig)
     return Figure(name, title, _save(fig, "png"), caption, render=lambda fmt: _save(fig, fmt))
 
 
