@@ -81,13 +81,21 @@ def _below_closure(result: Mapping[str, Any], d: Mapping[str, Any]) -> bool:
 
 def _trust_sentence(result: Mapping[str, Any], diffs: Mapping[str, Mapping[str, Any]]) -> str:
     trust = result.get("trust")
+    method = next((str(d["band_method"]) for d in diffs.values() if d.get("band_method")), None)
     if isinstance(trust, Mapping):
         reasons = [str(r) for r in trust.get("reasons") or []]
         if reasons:
             return "What limits trust: " + reasons[0].rstrip(".") + "."
         if trust.get("trustworthy"):
-            return ("What limits trust: the closure error is within its limit, so the replay reproduces the log; "
-                    "a difference is resolved only when its whole band clears zero.")
+            if method and "parameter" in method:
+                band = ("the 95 % band is from the parameter ensemble only: it covers the identified parameters' "
+                        "uncertainty, not the log's noise or the reconstruction's error")
+            elif method:
+                band = f"the 95 % band is from the {method}"
+            else:
+                band = "a difference is resolved only when its 95 % band excludes zero"
+            return ("What limits trust: the closure error is within its limit, so the replay reproduces the run; "
+                    f"{band}.")
     reason = next((str(d["verdict_reason"]) for d in diffs.values() if d.get("verdict_reason")), None)
     if reason:
         return "What limits trust: " + reason.rstrip(".") + "."
@@ -128,8 +136,12 @@ def replay_answer(b: ReportBuilder, result: Mapping[str, Any], figures: tuple = 
                      eff, eff_cell, str(verdict_e or "–"),
                      b.num(f"{key}.mae_pct_vs_logged", vs_mae, 1, signed=True),
                      b.num(f"{key}.effort_pct_vs_logged", vs_eff, 1, signed=True)))
+    vs_log = trust.get("closure_error_vs_log_m") if trust else None
     closure_line: list[Cell] = ["Closure error ", b.num("closure_error_m", closure, 4, "m"), " m (the logged controller "
-                                "replayed in the reconstructed water, against the log)"]
+                                "replayed in the reconstructed water, against "
+                                + ("the best estimate of the track" if vs_log is not None else "the log") + ")"]
+    if vs_log is not None:
+        closure_line += [", ", b.num("trust.closure_error_vs_log_m", vs_log, 4), " m against the raw log"]
     if trust:
         closure_line += ["; noise floor ", b.num("trust.noise_floor_m", trust.get("noise_floor_m"), 4), " m, limit ",
                          b.num("trust.closure_limit_m", trust.get("closure_limit_m"), 4), " m: ",
