@@ -47,6 +47,12 @@ reports: venv
 	} > reports/README.md
 	@echo "wrote reports/reproduce and reports/README.md"
 
+# The README's pictures and numbers from the demo (reports/demo): reports/demo_report.json, the map, and the
+# first screen of the page and the .rrd in the Rerun web viewer (headless Chromium; about 3 minutes on 2 cores).
+.PHONY: readme-assets
+readme-assets: demo
+	$(BIN)/python scripts/readme_assets.py $(DEMO)
+
 test: venv
 	$(BIN)/python -m pytest -q
 

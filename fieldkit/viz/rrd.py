@@ -259,7 +259,7 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
         application_id: Rerun application id.
         t0_ns: Start of ``bag_time`` (default: the first run's ``meta["t0_ns"]``).
         name: The recording's name in the viewer (default: the source's file name, else the file's).
-        source: What the runs come from (default: the first run's ``meta["source"]``).
+        source: What the runs come from (default: the first run's ``meta["paths"]``, else ``meta["source"]``).
         command: The command that made the file, kept as a property (default: not recorded).
         disturbance_frame: The frame the disturbance table is in, as the plot's title names it.
     """
@@ -276,7 +276,8 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
         reference = next((r for r in runs.values() if r.has("reference")), None)
     path = Path(path)
     if source is None:
-        source = str((first.meta.get("source") if first is not None else "") or path)
+        meta = first.meta if first is not None else {}
+        source = ", ".join(str(p) for p in meta.get("paths") or []) or str(meta.get("source") or path)
     bounds = map_bounds(runs, reference)
     layout = blueprint(list(runs), disturbance is not None and len(disturbance) > 0,
                        error=any(r.has("reference") for r in runs.values()),

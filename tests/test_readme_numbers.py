@@ -1,0 +1,82 @@
+"""The README's front part quotes numbers; each comes from a committed result file under reports/ and this test
+fails when the README and those files disagree (so a re-run that moves a number moves the README with it)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _front() -> str:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    return " ".join(text[:text.index("## Tour of the CLI")].split())   # one line: wrapping does not matter
+
+
+def _signed(v: float, digits: int) -> str:
+    return f"{v:+.{digits}f}".replace("-", "−")
+
+
+def _demo_phrases() -> list[str]:
+    report = json.loads((ROOT / "reports" / "demo_report.json").read_text())
+    n = report["numbers"]
+    replay = report["data"]["result"]["replay"]
+    d = replay["differences"]["mpc-cbf"]
+    k = "replay.differences.mpc-cbf"
+    assert n[f"{k}.mae_pct"] == d["mae_pct"]                     # the page's number is the replay's
+    return [
+        f"the MAE by **{_signed(n[f'{k}.mae_pct'], 1)} %** (95 % band {_signed(n[f'{k}.band95.mae_pct.lo'], 2)} to "
+        f"{_signed(n[f'{k}.band95.mae_pct.hi'], 2)} %), verdict *{d['verdict']}*",
+        f"for **{_signed(n[f'{k}.effort_pct'], 1)} %** effort (band {_signed(n[f'{k}.band95.effort_pct.lo'], 2)} to "
+        f"{_signed(n[f'{k}.band95.effort_pct.hi'], 2)} %), *{d['verdict_effort']}*",
+        f"closure error is **{100 * n['replay.closure_error_m']:.2f} cm** against the best estimate of the track "
+        f"({100 * n['replay.trust.closure_error_vs_log_m']:.2f} cm against the raw log, whose own noise floor is "
+        f"{100 * n['replay.trust.noise_floor_m']:.2f} cm), within the {100 * n['replay.trust.closure_limit_m']:g} cm "
+        "limit",
+        f"against the raw log the MAE change is {_signed(n[f'{k}.mae_pct_vs_logged'], 1)} %",
+        f"{100 * n['replay.disturbance_rms_error.force_rel']:.1f} % RMS from the simulator's truth",
+        "the band comes from the " + str(d["band_method"]),
+        "using the **identified** parameters" if replay.get("params") else "using the paper's parameters",
+    ]
+
+
+def _reproduce_phrases() -> list[str]:
+    report = json.loads((ROOT / "reports" / "reproduce" / "report.json").read_text())
+    table = {row[0]: (row[1], row[2]) for s in report["sections"] for t in s["tables"]
+             if t["columns"] == ["quantity", "paper", "fieldkit", "unit"] for row in t["rows"]}
+
+    def fk(q: str) -> float:
+        return float(table[q][1])
+
+    def paper(q: str) -> float:
+        return float(table[q][0])
+
+    mae, eff = "sweep: mean MAE change, MPC-CBF vs MPC", "sweep: mean effort change, MPC-CBF vs MPC"
+    scales = report["numbers"]["sweep.scales"]
+    every = "at every one of the" if fk("sweep: fraction of points where MPC-CBF has the lower MAE") == 1.0 else "at"
+    extra = (fk("sweep: mean effort change, stiff NMPC vs MPC") + fk("sweep: mean effort change, weighted CBF vs MPC")) / 2
+    return [
+        f"{every} {scales} scales, by {-fk(mae):.1f} % on average (paper: {-paper(mae):.1f} %), for {fk(eff):.1f} % "
+        f"more effort (paper: {paper(eff):.1f} %)",
+        f"peaks at {fk('sweep: largest MAE reduction over the scales'):.1f} % near scale "
+        f"{fk('sweep: scale of the largest MAE reduction'):.1f}",
+        f"the stiff NMPC (position weights 100) {_signed(fk('sweep: mean MAE change, stiff NMPC vs MPC'), 1)} % MAE",
+        f"the acceleration-weighted CBF filter {_signed(fk('sweep: mean MAE change, weighted CBF vs MPC'), 1)} %",
+        f"each for about {extra:.1f} % more effort",
+    ]
+
+
+@pytest.mark.parametrize("phrase", _demo_phrases() + _reproduce_phrases())
+def test_readme_quotes_the_committed_results(phrase: str) -> None:
+    assert phrase in _front(), f"README.md does not say (as reports/ does): {phrase!r}"
+
+
+def test_readme_pictures_exist() -> None:
+    front = (ROOT / "README.md").read_text(encoding="utf-8").split("## Tour of the CLI")[0]
+    pictures = [line.split("](", 1)[1].split(")", 1)[0] for line in front.splitlines() if line.startswith("![")]
+    assert len(pictures) >= 4
+    for p in pictures:
+        assert (ROOT / p).is_file() and (ROOT / p).read_bytes().startswith(b"\x89PNG"), p
