@@ -135,3 +135,29 @@ def test_one_colour_per_run_in_figures_and_rrd(tmp_path):
             packed = int(np.asarray(df[f"/map/{n}/path:LineStrips2D:colors"].dropna().iloc[0]).ravel()[0])
             assert (packed >> 24, (packed >> 16) & 255, (packed >> 8) & 255) == hex_to_rgb(run_style(n).color)
     assert run_style("closure").dash != "-" and run_style("closure").zorder > run_style("logged").zorder
+
+
+def test_sim_time_near_the_epoch_gets_a_relative_timeline(tmp_path):
+    """A recording stamped in sim time (t0 a few seconds after 1970-01-01) is scrubbed in seconds, not dates."""
+    from rerun.chunk import RrdReader
+
+    def timeline(t0_ns: int):
+        rec = _l_shaped_run()
+        path = write_rrd(tmp_path / f"{t0_ns}.rrd", {"mpc-cbf": rec}, t0_ns=t0_ns)
+        return RrdReader(str(path)).stream().collect().reader(index="bag_time").to_pandas()["bag_time"]
+
+    sim = timeline(12 * 10**9)                       # /clock started 12 s after the epoch
+    assert str(sim.dtype).startswith("timedelta") and sim.min().total_seconds() == 0.0
+    wall = timeline(1_781_510_400 * 10**9)           # a real trial, 2026-06-15
+    assert str(wall.dtype).startswith("datetime64") and str(wall.min().date()) == "2026-06-15"
+
+
+def test_report_on_a_raw_recording_says_how_to_make_a_result(tmp_path, capsys):
+    from fieldkit.cli import main
+
+    bag = tmp_path / "trial.mcap"
+    bag.write_bytes(b"\x89MCAP0\r\n")
+    assert main(["report", str(bag), "--out", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err
+    assert "not a fieldkit result" in err and f"fieldkit import {bag} --out trial_import" in err
+    assert "fieldkit replay" in err and err.count("\n") == 1

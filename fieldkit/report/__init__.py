@@ -83,7 +83,7 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
     if path.is_file():
         if path.suffix != ".toml":
             raise RecordingError(f"{path} is not a fieldkit result: give a result folder or the parameter TOML "
-                                 "written by identify")
+                                 "written by identify" + _make_a_result(path))
         from fieldkit.config import read_toml
 
         table = read_toml(path, "parameter file")
@@ -102,7 +102,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
     elif (path / "audit.json").is_file():
         result, kind = {}, "import"
     else:
-        raise RecordingError(f"{path} is not a fieldkit result folder (no result.json, and no audit.json of an import)")
+        raise RecordingError(f"{path} is not a fieldkit result folder (no result.json, and no audit.json of an "
+                             "import)" + _make_a_result(path))
     name = label or str(path)
     b = ReportBuilder(_titles(kind, name), kind, name)
     b.data["result"] = result
@@ -136,6 +137,23 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
     for s in sections:
         b.add(s)
     return LoadedResult(kind, b.build(), runs, disturbance)
+
+
+def _is_raw_recording(path: Path) -> bool:
+    """Whether ``path`` looks like a recording (a ROS1 bag, an MCAP, a rosbag2 folder), not a result."""
+    if path.is_file():
+        return path.suffix.lower() in (".bag", ".mcap", ".db3") or path.name.endswith(".bag.active")
+    return (path / "metadata.yaml").is_file() or any(path.glob("*.mcap")) or any(path.glob("*.bag"))
+
+
+def _make_a_result(path: Path) -> str:
+    """For a raw recording given to ``report``: the commands that make a result of it."""
+    if not _is_raw_recording(path):
+        return ""
+    out = f"{path.name.split('.')[0] or 'run'}_import"
+    return (f"; it looks like a recording: make a result first, e.g. `fieldkit import {path} --out {out}` then "
+            f"`fieldkit report {out} --out report`, or `fieldkit replay {path} --out replay` then "
+            "`fieldkit report replay --out report`")
 
 
 def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window: float

@@ -1,8 +1,9 @@
 """Runs as a Rerun recording (``.rrd``) to scrub through: map on the left, time series on the right.
 
 Everything is logged on one ``bag_time`` timeline (the recording's clock:
-an absolute timestamp when the recording knows its start time, seconds from
-the start otherwise), whole columns at a time with ``send_columns``. Every
+an absolute timestamp when the recording knows a calendar start time, seconds
+from the start otherwise — also for sim-time stamps near the epoch, which
+would read as 1970-01-01), whole columns at a time with ``send_columns``. Every
 function takes an explicit :class:`rerun.RecordingStream`; nothing here
 touches Rerun's global recording.
 
@@ -71,10 +72,15 @@ def thruster_positions(a_d: float = 0.45, b_d: float = 0.90) -> np.ndarray:
     return np.array([[0.0, -a_d / 2], [0.0, a_d / 2], [b_d / 2, 0.0], [-b_d / 2, 0.0]])
 
 
+#: Start times before this (1990-01-01) are sim time counted from the epoch, not a calendar date: such a
+#: recording gets a relative timeline (seconds from its start) instead of a "1970-01-01" one.
+CALENDAR_T0_NS = 631_152_000 * 10**9
+
+
 def _times(t_s: np.ndarray, t0_ns: int) -> rr.TimeColumn:
     import rerun as rr
 
-    if t0_ns:
+    if t0_ns >= CALENDAR_T0_NS:
         return rr.TimeColumn(TIMELINE, timestamp=(np.int64(t0_ns) + np.round(t_s * 1e9).astype(np.int64))
                              .astype("datetime64[ns]"))
     return rr.TimeColumn(TIMELINE, duration=np.asarray(t_s, float))
