@@ -98,10 +98,18 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         fit = timed("identify", 3, f"identify the boat from {excitation}",
                     lambda: identify(open_recording([excitation])))
         fit.save(tmp / "identified.toml", source=str(excitation))
+        quarters = [0]
+
+        def replay_progress(fraction: float) -> None:  # no silent minute: a line at every quarter of the replay
+            q = min(3, int(4 * fraction))
+            if q > quarters[0]:
+                quarters[0] = q
+                say(4, _STEPS, f"replay {25 * q} % done")
+
         replay, lines = timed("replay", 4, "replay the logged run with " + " and ".join(DEMO_CONTROLLERS)
                               + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance)",
                               lambda: _replay(logged, tmp / "identified.toml", tmp / "replay",
-                                              out_dir / "identified.toml"))
+                                              out_dir / "identified.toml", replay_progress))
         write_result(tmp, "demo", {"parts": {"import": "paper_run", "identify": "identified.toml",
                                              "replay": "replay"},
                                    "identify_recording": str(excitation),
@@ -126,7 +134,8 @@ def _is_demo(path: Path) -> bool:
         return False
 
 
-def _replay(logged: Any, params_file: Path, out: Path, final_params: Path) -> tuple[dict[str, Any], list[str]]:
+def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
+            progress: Callable[[float], None] | None = None) -> tuple[dict[str, Any], list[str]]:
     """Closed-loop replay of the logged run under :data:`DEMO_CONTROLLERS` with the identified parameters.
 
     The disturbance the boat met is reconstructed from the log; the logged
@@ -135,13 +144,14 @@ def _replay(logged: Any, params_file: Path, out: Path, final_params: Path) -> tu
     covariance gives the 95 % bands. Writes the replay result folder ``out``
     and returns its summary and its human-readable lines. ``final_params`` is
     where the parameter file will be once the demo folder is in place (the
-    result names it, not the staging copy it was read from).
+    result names it, not the staging copy it was read from); ``progress`` gets the fraction done.
     """
     from dataclasses import replace
 
     from fieldkit.replay import replay
 
-    result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE)
+    result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE,
+                    progress=progress)
     result = replace(result, params=str(final_params))
     result.save(out)
     return dict(result.to_dict()), result.summary_lines()

@@ -19,6 +19,7 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert f"report: {out / 'report' / 'report.html'}" in captured.out
     assert f"Rerun recording: {out / 'demo.rrd'}" in captured.out
     assert "[5/5]" in captured.err                                   # progress, step by step
+    assert "[4/5] replay 50 % done" in captured.err                  # and within the long replay step
     result = json.loads((out / "result.json").read_text())
     assert result["kind"] == "demo" and set(result["parts"]) == {"import", "identify", "replay"}
     report = json.loads((out / "report" / "report.json").read_text())
