@@ -45,27 +45,33 @@ def _demo_phrases() -> list[str]:
 
 def _reproduce_phrases() -> list[str]:
     report = json.loads((ROOT / "reports" / "reproduce" / "report.json").read_text())
-    table = {row[0]: (row[1], row[2]) for s in report["sections"] for t in s["tables"]
-             if t["columns"] == ["quantity", "paper", "fieldkit", "unit"] for row in t["rows"]}
+    table = {row[0]: row[1:] for s in report["sections"] for t in s["tables"]
+             if list(t["columns"][:3]) == ["quantity", "paper", "fieldkit"] for row in t["rows"]}
 
-    def fk(q: str) -> float:
-        return float(table[q][1])
+    def fk(q: str, i: int = 1) -> float:          # 0 paper, 1 fieldkit, 2 min over seeds, 3 max over seeds
+        return float(table[q][i])
 
-    def paper(q: str) -> float:
-        return float(table[q][0])
+    def half(v: float) -> str:                     # to the nearest 0.5, as the README rounds a range
+        return f"{round(2 * v) / 2:g}"
 
     mae, eff = "sweep: mean MAE change, MPC-CBF vs MPC", "sweep: mean effort change, MPC-CBF vs MPC"
-    scales = report["numbers"]["sweep.scales"]
-    every = "at every one of the" if fk("sweep: fraction of points where MPC-CBF has the lower MAE") == 1.0 else "at"
-    extra = (fk("sweep: mean effort change, stiff NMPC vs MPC") + fk("sweep: mean effort change, weighted CBF vs MPC")) / 2
+    n = report["numbers"]
+    pairs = int(fk("sweep: independent (scale, seed) pairs where MPC-CBF has the lower MAE"))
+    efforts = (fk("sweep: mean effort change, stiff NMPC vs MPC"), fk("sweep: mean effort change, weighted CBF vs MPC"))
     return [
-        f"{every} {scales} scales, by {-fk(mae):.1f} % on average (paper: {-paper(mae):.1f} %), for {fk(eff):.1f} % "
-        f"more effort (paper: {paper(eff):.1f} %)",
-        f"peaks at {fk('sweep: largest MAE reduction over the scales'):.1f} % near scale "
-        f"{fk('sweep: scale of the largest MAE reduction'):.1f}",
+        f"over {n['sweep.scales']} disturbance scales × {n['sweep.seeds']} seeds",
+        f"lowers the MAE of the MPC in all {pairs} independent (scale, seed) pairs (sign test p = "
+        f"{fk('sweep: sign-test p-value of that count'):.0e})",
+        f"by {-fk(mae):.1f} % on average (95 % interval "
+        f"{-fk('sweep: 95 % interval of that mean over the pairs, high'):.1f}–"
+        f"{-fk('sweep: 95 % interval of that mean over the pairs, low'):.1f} %; {-fk(mae, 3):.1f}–{-fk(mae, 2):.1f} % "
+        f"for each seed's sweep alone; paper: {-fk(mae, 0):.1f} %)",
+        f"for {fk(eff):.1f} % more effort ({fk(eff, 2):.1f}–{fk(eff, 3):.1f} %; paper: {fk(eff, 0):.1f} %)",
+        f"peaks at about {fk('sweep: largest MAE reduction over the scales'):.0f} % near scale "
+        f"{fk('sweep: scale of the largest MAE reduction'):g}",
         f"the stiff NMPC (position weights 100) {_signed(fk('sweep: mean MAE change, stiff NMPC vs MPC'), 1)} % MAE",
         f"the acceleration-weighted CBF filter {_signed(fk('sweep: mean MAE change, weighted CBF vs MPC'), 1)} %",
-        f"each for about {extra:.1f} % more effort",
+        f"each for about {half(min(efforts))}–{half(max(efforts))} % more effort",
     ]
 
 
