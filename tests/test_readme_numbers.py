@@ -27,11 +27,15 @@ def _demo_phrases() -> list[str]:
     d = replay["differences"]["mpc-cbf"]
     k = "replay.differences.mpc-cbf"
     assert n[f"{k}.mae_pct"] == d["mae_pct"]                     # the page's number is the replay's
+
+    def band(what: str) -> str:                                   # as the page shows it: 2 digits if narrow
+        lo, hi = n[f"{k}.band95.{what}_pct.lo"], n[f"{k}.band95.{what}_pct.hi"]
+        digits = 2 if abs(hi - lo) < 1.0 else 1
+        return f"{_signed(lo, digits)} to {_signed(hi, digits)} %"
+
     return [
-        f"the MAE by **{_signed(n[f'{k}.mae_pct'], 1)} %** (95 % band {_signed(n[f'{k}.band95.mae_pct.lo'], 2)} to "
-        f"{_signed(n[f'{k}.band95.mae_pct.hi'], 2)} %), verdict *{d['verdict']}*",
-        f"for **{_signed(n[f'{k}.effort_pct'], 1)} %** effort (band {_signed(n[f'{k}.band95.effort_pct.lo'], 2)} to "
-        f"{_signed(n[f'{k}.band95.effort_pct.hi'], 2)} %), *{d['verdict_effort']}*",
+        f"the MAE by **{_signed(n[f'{k}.mae_pct'], 1)} %** (95 % band {band('mae')}), verdict *{d['verdict']}*",
+        f"for **{_signed(n[f'{k}.effort_pct'], 1)} %** effort (band {band('effort')}), *{d['verdict_effort']}*",
         f"closure error is **{100 * n['replay.closure_error_m']:.2f} cm** against the best estimate of the track "
         f"({100 * n['replay.trust.closure_error_vs_log_m']:.2f} cm against the raw log, whose own noise floor is "
         f"{100 * n['replay.trust.noise_floor_m']:.2f} cm), within the {100 * n['replay.trust.closure_limit_m']:g} cm "

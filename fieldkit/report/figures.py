@@ -328,8 +328,9 @@ def ensemble_figure(df: Any, name: str = "ensemble.png", baseline: str = "closur
                 band = (d.get("band95") or {}).get(col) if isinstance(d.get("band95"), Mapping) else None
                 lo, hi = (float(band[0]), float(band[1])) if band else (
                     (float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))) if len(v) else (np.nan, np.nan))
+                how = f" ({d['band_method']})" if d.get("band_method") else ""
                 ax.fill_betweenx([i - 0.3, i + 0.3], lo, hi, color=color, alpha=0.18, lw=0,
-                                 label="95 % band" if i == 0 else None)
+                                 label=f"95 % band{how}" if i == 0 else None)
                 offsets = (np.arange(len(v)) % 5 - 2) * 0.06
                 ax.plot(v, i + offsets, "o", ms=3.5, color=color, alpha=0.85, label="members" if i == 0 else None)
                 if len(v):
@@ -342,7 +343,7 @@ def ensemble_figure(df: Any, name: str = "ensemble.png", baseline: str = "closur
             ax.grid(axis="y", visible=False)
         axes[0, 0].set_yticks(range(len(ctrls)), ctrls)
         axes[0, 0].set_ylim(-0.6, len(ctrls) - 0.4)
-        fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncols=4)
+        fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncols=2)
         n = int(df["member"].nunique()) if len(df) else 0
         return _done(fig, name, "Counterfactual differences over the parameter ensemble",
                      f"{n} parameter sets drawn from the identification's covariance; each dot is one member's "

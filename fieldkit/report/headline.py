@@ -90,6 +90,9 @@ def _trust_sentence(result: Mapping[str, Any], diffs: Mapping[str, Mapping[str, 
             if method and "parameter" in method:
                 band = ("the 95 % band is from the parameter ensemble only: it covers the identified parameters' "
                         "uncertainty, not the log's noise or the reconstruction's error")
+            elif method and "twin" in method:
+                band = ("the 95 % band is twin-calibrated: it carries the replay's own error as simulated twins of "
+                        "this run show it, and assumes the real water behaves like theirs")
             elif method:
                 band = f"the 95 % band is from the {method}"
             else:
