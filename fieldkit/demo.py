@@ -100,11 +100,19 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         fit = timed("identify", 3, f"identify the boat from {excitation}",
                     lambda: identify(open_recording([excitation])))
         fit.save(tmp / "identified.toml", source=str(excitation))
+        quarters = [0]
+
+        def replay_progress(fraction: float) -> None:  # no silent minute: a line at every quarter of the replay
+            q = min(3, int(4 * fraction))
+            if q > quarters[0]:
+                quarters[0] = q
+                say(4, _STEPS, f"replay {25 * q} % done")
+
         replay, lines = timed("replay", 4, "replay the logged run with " + " and ".join(DEMO_CONTROLLERS)
                               + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance, "
                               f"{DEMO_TWINS} calibration twins)",
                               lambda: _replay(logged, tmp / "identified.toml", tmp / "replay",
-                                              out_dir / "identified.toml"))
+                                              out_dir / "identified.toml", replay_progress))
         write_result(tmp, "demo", {"parts": {"import": "paper_run", "identify": "identified.toml",
                                              "replay": "replay"},
                                    "identify_recording": str(excitation),
@@ -113,12 +121,14 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                                                "topics": len(inspection.get("topics") or [])},
                                    "replay": replay})
         timed("report", 5, "write the report and the Rerun recording",
-              lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir)))
+              lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir),
+                                    command=f"fieldkit demo --out {out_dir}"))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
                       out_dir / "replay", replay, timings, tuple(lines))
 
 
-def _replay(logged: Any, params_file: Path, out: Path, final_params: Path) -> tuple[dict[str, Any], list[str]]:
+def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
+            progress: Callable[[float], None] | None = None) -> tuple[dict[str, Any], list[str]]:
     """Closed-loop replay of the logged run under :data:`DEMO_CONTROLLERS` with the identified parameters.
 
     The disturbance the boat met is reconstructed from the log; the logged
@@ -128,14 +138,14 @@ def _replay(logged: Any, params_file: Path, out: Path, final_params: Path) -> tu
     difference and its verdict. Writes the replay result folder ``out``
     and returns its summary and its human-readable lines. ``final_params`` is
     where the parameter file will be once the demo folder is in place (the
-    result names it, not the staging copy it was read from).
+    result names it, not the staging copy it was read from); ``progress`` gets the fraction done.
     """
     from dataclasses import replace
 
     from fieldkit.replay import replay
 
     result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE,
-                    calibrate=DEMO_TWINS)
+                    progress=progress, calibrate=DEMO_TWINS)
     result = replace(result, params=str(final_params))
     result.save(out)
     return dict(result.to_dict()), result.summary_lines()

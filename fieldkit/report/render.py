@@ -2,8 +2,9 @@
 
 The folder holds ``report.html`` (self-contained: figures embedded as
 base64 PNG, no script, no external resource, so it opens from a file with no
-network), ``report.md`` with ``figures/*.png`` beside it, and ``report.json``
-with the same numbers. Templates are jinja2 with autoescape on: every string
+network), ``report.md`` with ``figures/*.png`` beside it (and, on request,
+the same figures as SVG and PDF for a paper), and ``report.json`` with the
+same numbers. Templates are jinja2 with autoescape on: every string
 that came from a recording (topic names, frame ids, metadata) is escaped in
 the HTML; in the Markdown, HTML-significant characters are escaped as
 entities so a Markdown viewer that passes HTML through shows them as text.
@@ -31,9 +32,12 @@ margin-top:2rem}h3{font-size:1rem}
 table{border-collapse:collapse;margin:.5rem 0 1rem;font-size:.85rem}
 th,td{border:1px solid #ddd;padding:.25rem .5rem;text-align:left;vertical-align:top}
 th{background:#f4f4f4}td.n{text-align:right;font-variant-numeric:tabular-nums}
-figure{margin:1rem 0}figure img{max-width:100%;height:auto;border:1px solid #eee}
+figure{margin:1rem 0}figure img{max-width:min(100%,48rem);height:auto;border:1px solid #eee}
 figcaption{color:#555;font-size:.85rem}.note{color:#555;font-size:.85rem}
 li.error{color:#a00}li.warning{color:#a60}
+section.answer{background:#f5f8fc;border:1px solid #c9d5e6;border-radius:6px;padding:.2rem 1rem .6rem;margin-top:1rem}
+section.answer h2{border-bottom:none;margin-top:.6rem}section.answer p{margin:.35rem 0}
+section.answer table{font-size:.82rem;background:#fff}
 """
 
 _HTML = """<!DOCTYPE html>
@@ -49,7 +53,7 @@ _HTML = """<!DOCTYPE html>
 <h1>{{ report.title }}</h1>
 <p class="meta">{{ report.kind }} result · {{ report.source }} · fieldkit {{ version }}</p>
 {% for s in report.sections %}
-<section>
+<section{% if s.role %} class="{{ s.role }}"{% endif %}>
 <h2>{{ s.title }}</h2>
 {% for p in s.paragraphs %}<p>{% for c in p %}{{ cell(c) }}{% endfor %}</p>
 {% endfor %}
@@ -129,12 +133,18 @@ def render_markdown(report: Report) -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
-def write_report(report: Report, out: str | Path) -> Path:
-    """Write ``out/report.{html,md,json}`` and ``out/figures/``; the folder is swapped in only when complete."""
+def write_report(report: Report, out: str | Path, formats: tuple[str, ...] = ("png",)) -> Path:
+    """Write ``out/report.{html,md,json}`` and ``out/figures/`` (each figure in every one of ``formats``:
+    ``png``, ``svg``, ``pdf``); the folder is swapped in only when complete."""
+    from fieldkit.errors import ConfigError
     from fieldkit.io.owner import check_folder
     from fieldkit.io.store import replace_dir
     from fieldkit.jsonutil import dumps
+    from fieldkit.report.model import FIGURE_FORMATS
 
+    bad = [f for f in formats if f not in FIGURE_FORMATS]
+    if bad:
+        raise ConfigError(f"figure format(s) {', '.join(map(repr, bad))}: choose among {', '.join(FIGURE_FORMATS)}")
     out = Path(out)
     check_folder(out, "report")  # only an earlier report fieldkit wrote, holding nothing else, is replaced
     names = [f.name for f in report.figures]
@@ -143,7 +153,9 @@ def write_report(report: Report, out: str | Path) -> Path:
     with replace_dir(out, "report") as tmp:
         (tmp / "figures").mkdir()
         for f in report.figures:
-            (tmp / "figures" / f.name).write_bytes(f.png)
+            for fmt in dict.fromkeys(("png", *formats)):
+                file, data = f.file(fmt)
+                (tmp / "figures" / file).write_bytes(data)
         (tmp / "report.html").write_text(render_html(report), encoding="utf-8")
         (tmp / "report.md").write_text(render_markdown(report), encoding="utf-8")
         (tmp / "report.json").write_text(dumps(report.to_json()), encoding="utf-8")
