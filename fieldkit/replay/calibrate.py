@@ -10,10 +10,15 @@ pipeline on each, and widens the band by the spread of its own errors:
    covariance inflated by :data:`COV_INFLATION` because identification
    intervals are optimistic on windy days); without a covariance, the
    identified boat with every parameter perturbed by :data:`DEFAULT_REL_STD`.
-2. **The water**: the trial's reconstructed water — the residual inertial
-   force and the current velocity (:mod:`fieldkit.replay.current`) —
-   circularly shifted by a random lag and, for every other twin, reversed in
-   time: the same statistics (spectrum, level, slow part), another realisation.
+2. **The water** (``water="process"``, the default): fieldkit's disturbance
+   model (DESIGN §5: waves, wind, current as a velocity) with its direction and
+   scale fitted to the reconstruction (:func:`fitted_water`), a fresh seed per
+   twin — water that, like the river's, answers to how the boat moves (the
+   wave encounter frequency, the relative wind, ν_r) and is rougher than any
+   reconstruction of it. ``water="table"``: the trial's reconstructed water
+   itself (residual force and current), circularly shifted and reversed; the
+   twin study found it too kind (the pipeline recovers a smooth table almost
+   exactly, so its bands held the truth in about half the trials).
 3. **The log**: the twin is run under the logged controller (the deployed
    settings, the identified model inside the controller, as on the water) and
    every other controller on the same water — the twin's truth — and the
@@ -62,7 +67,11 @@ from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.model.params import PARAM_NAMES, VesselParams
 from fieldkit.sysid.paramfile import ParameterFile
 
-__all__ = ["TwinCalibration", "twin_calibration", "COV_INFLATION", "DEFAULT_REL_STD", "MAX_TWINS"]
+__all__ = ["TwinCalibration", "twin_calibration", "fitted_water", "COV_INFLATION", "DEFAULT_REL_STD", "MAX_TWINS",
+           "TWIN_WATERS"]
+
+#: The twins' water: fieldkit's disturbance model fitted to the reconstruction, or the reconstruction itself.
+TWIN_WATERS: tuple[str, ...] = ("process", "table")
 
 #: Factor on the identification's covariance for the twins' boats (variance; 4 = twice the standard deviation).
 COV_INFLATION = 4.0
@@ -127,6 +136,42 @@ def _water(tau: pd.DataFrame, k: int, rng: np.random.Generator) -> list[np.ndarr
     return out
 
 
+def fitted_water(tau: pd.DataFrame, table: pd.DataFrame, params: VesselParams, seeds: int = 4) -> Any:
+    """fieldkit's disturbance model (DESIGN §5: waves, wind, current) at the level and direction of ``tau``.
+
+    The direction of all three is that of the mean reconstructed inertial
+    force; the scale makes the model's lumped force, felt along the logged
+    track, as strong (RMS, horizontal) as the reconstructed one (every force
+    and the current speed scale linearly with it).
+    """
+    from fieldkit.replay.inertial import coriolis_force
+    from fieldkit.sim import get_scenario
+    from fieldkit.sim.disturbances import DisturbanceProcess
+
+    base = get_scenario("paper")
+    X, Y = tau["X"].to_numpy(float), tau["Y"].to_numpy(float)
+    direction = float(math.atan2(np.mean(Y), np.mean(X))) if np.hypot(np.mean(X), np.mean(Y)) > 0 else math.pi / 2
+    assert base.waves is not None and base.wind is not None and base.current is not None
+    model = replace(base, waves=replace(base.waves, direction=direction), wind=replace(base.wind, direction=direction),
+                    current=replace(base.current, direction=direction), scale=1.0)
+    psi = table["psi"].to_numpy(float)
+    nu = table[["u", "v", "r"]].to_numpy(float)
+    dt = float(np.median(np.diff(table.index.to_numpy(float))))
+    proc = DisturbanceProcess(model.waves, model.wind, model.current, 1.0, list(range(seeds)))
+    D = np.array([params.d11, params.d22, params.d33])
+    power = []
+    for k in range(len(psi)):
+        nu_c, f = proc.step(dt, np.full(seeds, psi[k]), np.full(seeds, nu[k, 0]), np.full(seeds, nu[k, 1]))
+        nc = np.stack([np.asarray(nu_c[0]), np.asarray(nu_c[1]), np.zeros(seeds)], axis=1)
+        nuk = np.repeat(nu[k][None], seeds, axis=0)
+        lumped = np.stack([np.asarray(f[0]), np.asarray(f[1]), np.asarray(f[2])], axis=1) + D * nc \
+            + coriolis_force(nuk, params) - coriolis_force(nuk - nc, params)
+        power.append(np.sum(lumped[:, :2] ** 2, axis=1))
+    model_rms = float(np.sqrt(np.mean(power)))
+    trial_rms = float(np.sqrt(np.mean(X**2 + Y**2)))
+    return replace(model, scale=trial_rms / model_rms if model_rms > 0 else 0.0)
+
+
 def _noisy(state: pd.DataFrame, std: np.ndarray, rng: np.random.Generator) -> pd.DataFrame:
     from fieldkit.model.frames import wrap_angle
 
@@ -140,7 +185,8 @@ def _noisy(state: pd.DataFrame, std: np.ndarray, rng: np.random.Generator) -> pd
 def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, controllers: Sequence[str],
                      logged_controller: str, k: int, seed: int = 0, config: Any = None, solver: str | None = None,
                      w_bar: str = "deployed", t_start_s: float = 0.0, dt_plant: float = 0.01,
-                     dt_control: float = 0.1, executor: Any = None, replay: Any = None) -> TwinCalibration:
+                     dt_control: float = 0.1, executor: Any = None, replay: Any = None,
+                     water: str = "process") -> TwinCalibration:
     """Calibrate the replay ``result`` of ``rec`` on ``k`` twins (see the module docstring).
 
     ``replay`` is the pipeline run on each twin log (the caller's
@@ -160,6 +206,8 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     from fieldkit.replay.reconstruct import logged_table
     from fieldkit.sim.loop import Plant, TableDisturbance, build_recording, run_closed_loop
 
+    if water not in TWIN_WATERS:
+        raise ConfigError(f"twin water must be one of {', '.join(TWIN_WATERS)}, got {water!r}")
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 2 <= k <= MAX_TWINS:
         raise ConfigError(f"a calibration needs at least 2 and at most {MAX_TWINS} twins, got {k!r}")
     rng = np.random.default_rng([int(seed), 20261220])
@@ -172,23 +220,35 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
     substeps = int(round(dt_control / dt_plant))
     t_tab = tab.index.to_numpy(float) - t0
+    notes: list[str] = []
     boats = _boats(parameters, k, rng)
-    waters = _water(result.disturbance, k, rng)
     plants = [Plant(p, g) for p, g in boats for _ in names]
-    water = np.stack([w for w in waters for _ in names])
-    forces, currents = water[:, :, :3], (water[:, :, 3:] if water.shape[2] == 5 else None)
+    if water == "process":
+        from fieldkit.sim.disturbances import DisturbanceProcess
+        from fieldkit.sim.loop import GeneratedDisturbance
+
+        model = fitted_water(result.disturbance, tab, parameters.params)
+        seeds = [int(x) for x in rng.integers(2**31, size=k)]
+        assert model.waves is not None
+        twin_water: Any = GeneratedDisturbance(DisturbanceProcess(model.waves, model.wind, model.current, model.scale,
+                                                                  [sd for sd in seeds for _ in names]))
+        notes.append(f"twin water: fieldkit's disturbance model at scale {model.scale:.3f}, direction "
+                     f"{math.degrees(model.waves.direction):.0f} deg (fitted to the reconstruction)")
+    else:
+        waters = _water(result.disturbance, k, rng)
+        stacked = np.stack([w for w in waters for _ in names])
+        twin_water = TableDisturbance(t_tab, stacked[:, :, :3], dt_plant, n * substeps,
+                                      stacked[:, :, 3:] if stacked.shape[2] == 5 else None)
     ctrls = [build_controller(deployed[name], parameters.params) for _ in boats for name in names]
     x0 = tab[list(STATE_COLUMNS)].to_numpy(float)[0]
     imu_rate = None
     if rec.has("imu") and len(rec.table("imu")) > 2:
         imu_t = rec.table("imu").index.to_numpy(float)
         imu_rate = float(round(1.0 / float(np.median(np.diff(imu_t))), 3))
-    traces = run_closed_loop(plants, ctrls, TableDisturbance(t_tab, forces, dt_plant, n * substeps, currents),
-                             reference, x0, n,
+    traces = run_closed_loop(plants, ctrls, twin_water, reference, x0, n,
                              dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate)
     std = noise_std(tab[list(STATE_COLUMNS)].to_numpy(float))
     slow = _slow_residual(result, tab)
-    notes: list[str] = []
     jobs, truths = [], []
     for j in range(k):
         truth = {}
