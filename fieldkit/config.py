@@ -28,16 +28,15 @@ COMPILE_MODES: tuple[str, ...] = ("auto", "always", "never")
 
 
 def read_toml(path: str | Path, kind: str = "settings file") -> dict[str, Any]:
-    """The parsed TOML file ``path``; ``kind`` names it in error messages ("mapping file", ...)."""
-    path = Path(path)
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{kind} {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"cannot read {kind} {path}: {err}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{kind} {path} is not valid TOML: {err}") from None
+    """The parsed TOML file ``path``; ``kind`` names it in error messages ("mapping file", ...).
+
+    Read by :func:`fieldkit.inputs.load_toml`: a FIFO or device is refused without
+    blocking, the size is capped, and deep nesting, integers beyond 64 bits and
+    ``nan``/``inf`` are one-line :class:`ConfigError` s.
+    """
+    from fieldkit.inputs import load_toml
+
+    return load_toml(path, kind)
 
 
 def write_text(path: str | Path, text: str, kind: str = "settings file") -> Path:

@@ -139,13 +139,11 @@ def read_aligned(path: str | Path) -> Recording:
         RecordingError: the file cannot be read or lacks a velocity or thrust column.
     """
     import numpy as np
-    import pandas as pd
+
+    from fieldkit.inputs import read_parquet
 
     path = Path(path)
-    try:
-        df = pd.read_parquet(path)
-    except (OSError, ValueError) as err:
-        raise RecordingError(f"cannot read {path}: {err}") from err
+    df = read_parquet(path, "aligned table")  # its row count checked before it is read
     if "t_s" in df.columns:
         df = df.set_index("t_s")
     t = df.index.to_numpy(float) if df.index.dtype.kind in "fiu" else None

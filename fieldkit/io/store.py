@@ -18,7 +18,6 @@ Every output of fieldkit goes through this module:
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import shutil
@@ -385,8 +384,6 @@ def _plain(obj: Any) -> Any:
 
 def load_recording(path: str | Path) -> Recording:
     """The :class:`Recording` stored by :func:`save_recording` in folder ``path``."""
-    import pandas as pd
-
     from fieldkit.io.recording import Finding, Recording
 
     path = Path(path)
@@ -394,11 +391,13 @@ def load_recording(path: str | Path) -> Recording:
     if not meta_file.is_file():
         raise RecordingError(f"{path} is not a stored recording (no {_META_FILE}); it is written by "
                              "fieldkit replay, sweep and reproduce")
+    from fieldkit.inputs import load_json, read_parquet
+
     try:
-        meta = json.loads(meta_file.read_text(encoding="utf-8"))
-        tables = {role: pd.read_parquet(path / _table_file(role)) for role in meta["roles"]}
+        meta = load_json(meta_file, "stored recording's meta file")  # bounded, strict
+        tables = {role: read_parquet(path / _table_file(role), f"stored {role} table") for role in meta["roles"]}
         findings = tuple(Finding(**f) for f in meta.get("findings", ()))
-    except (OSError, ValueError, KeyError, TypeError) as err:
+    except (ConfigError, OSError, ValueError, KeyError, TypeError, AttributeError) as err:
         raise RecordingError(f"cannot read the stored recording {path}: {err}") from None
     return Recording(tables, meta.get("meta", {}), findings)
 
@@ -417,12 +416,14 @@ def read_result(path: str | Path) -> dict[str, Any]:
     """The ``result.json`` of a result folder (or the file itself), with its ``kind`` checked."""
     path = Path(path)
     file = path / RESULT_FILE if path.is_dir() else path
+    if not file.exists():
+        raise RecordingError(f"{path} is not a fieldkit result folder (no {RESULT_FILE})")
+    from fieldkit.inputs import load_json
+
     try:
-        data = json.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RecordingError(f"{path} is not a fieldkit result folder (no {RESULT_FILE})") from None
-    except (OSError, ValueError) as err:
-        raise RecordingError(f"cannot read {file}: {err}") from None
+        data = load_json(file, "result file")  # bounded, strict: no FIFO, no 1 GB number, no NaN
+    except ConfigError as err:
+        raise RecordingError(str(err)) from None
     if not isinstance(data, dict) or data.get("kind") not in RESULT_KINDS:
         raise RecordingError(f"{file} does not say which fieldkit command wrote it (no valid \"kind\")")
     return data

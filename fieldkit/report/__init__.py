@@ -115,10 +115,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
     elif kind == "replay":
         sections = res_.replay_sections(b, path, result)
         runs = res_.load_runs(path / "runs", ["logged", "closure", *list(result.get("controllers") or [])])
-        if (path / "disturbance.parquet").is_file():
-            import pandas as pd
-
-            disturbance = pd.read_parquet(path / "disturbance.parquet")
+        if (path / "disturbance.parquet").exists():
+            disturbance = _disturbance(path / "disturbance.parquet")
     elif kind == "sweep":
         sections = res_.sweep_sections(b, path, result)
     elif kind == "reproduce":
@@ -175,11 +173,17 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
                              _prefixed(s.items)) for s in replay]
         result_r = read_result(folder)
         runs = res_.load_runs(folder / "runs", ["logged", "closure", *list(result_r.get("controllers") or [])])
-        if (folder / "disturbance.parquet").is_file():
-            import pandas as pd
-
-            disturbance = pd.read_parquet(folder / "disturbance.parquet")
+        if (folder / "disturbance.parquet").exists():
+            disturbance = _disturbance(folder / "disturbance.parquet")
     return sections, runs, disturbance
+
+
+def _disturbance(path: Path) -> pd.DataFrame:
+    """A result's ``disturbance.parquet``, checked (row count, numeric X, Y, N) before anything plots it."""
+    from fieldkit.inputs import read_parquet
+    from fieldkit.report.result_report import DISTURBANCE_COLUMNS
+
+    return read_parquet(path, "disturbance table", DISTURBANCE_COLUMNS, numeric=True)
 
 
 def _prefix_cell(c: Any) -> Any:

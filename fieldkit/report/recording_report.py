@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -25,20 +24,20 @@ _ROLES = ("state", "thrust", "reference", "disturbance", "controller", "imu")
 
 def read_import_dir(path: Path) -> tuple[Recording, dict[str, Any]]:
     """The recording and audit of a ``fieldkit import`` folder (role parquets + audit.json)."""
-    import pandas as pd
+    from fieldkit.errors import ConfigError
+    from fieldkit.inputs import load_json, read_parquet
 
     tables = {}
     for role in _ROLES:
         file = path / f"{role}.parquet"
-        if file.is_file():
-            try:
-                tables[role] = pd.read_parquet(file)
-            except (OSError, ValueError) as err:
-                raise RecordingError(f"cannot read {file}: {err}") from None
+        if file.exists():
+            tables[role] = read_parquet(file, f"{role} table")  # row count checked before it is read
     try:
-        audit = json.loads((path / "audit.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError) as err:
-        raise RecordingError(f"cannot read {path / 'audit.json'}: {err}") from None
+        audit = load_json(path / "audit.json", "audit file")  # bounded, strict (no duplicate keys, no NaN)
+    except ConfigError as err:
+        raise RecordingError(str(err)) from None
+    if not isinstance(audit, dict):
+        raise RecordingError(f"audit file {path / 'audit.json'} must hold a JSON object")
     if "state" not in tables:
         raise RecordingError(f"{path} holds no state.parquet: the import found no vessel state to report on")
     return Recording(tables, {"t0_ns": audit.get("t0_ns") or 0, "source": ", ".join(audit.get("paths") or [])}), audit

@@ -7,12 +7,16 @@ from pathlib import Path
 from typing import Any
 
 from fieldkit.errors import RecordingError
+from fieldkit.inputs import read_parquet
 from fieldkit.io.recording import Recording
 from fieldkit.report import figures as figs
 from fieldkit.report.model import Cell, ReportBuilder, Section, Table
 from fieldkit.report.recording_report import run_sections
 
-__all__ = ["replay_sections", "sweep_sections", "reproduce_sections", "load_runs"]
+__all__ = ["replay_sections", "sweep_sections", "reproduce_sections", "load_runs", "DISTURBANCE_COLUMNS"]
+
+#: Columns a replay's ``disturbance.parquet`` must hold (the reconstructed τ̂ in the inertial frame).
+DISTURBANCE_COLUMNS: tuple[str, ...] = ("X", "Y", "N")
 
 
 def load_runs(folder: Path, names: list[str] | None = None) -> dict[str, Recording]:
@@ -80,7 +84,6 @@ def _run_metric_rows(b: ReportBuilder, result: Mapping[str, Any]) -> Table | Non
 
 
 def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], tag: str = "") -> list[Section]:
-    import pandas as pd
 
     t_start = float(result.get("t_start_s") or 0.0)
     names = ["logged", "closure", *list(result.get("controllers") or [])]
@@ -115,7 +118,8 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
         return sections
     lines, diff_table = _differences(b, result, "logged")
     dist_file = folder / "disturbance.parquet"
-    dist = pd.read_parquet(dist_file) if dist_file.is_file() else None
+    dist = read_parquet(dist_file, "disturbance table", DISTURBANCE_COLUMNS, numeric=True) \
+        if dist_file.exists() else None
     rms = result.get("disturbance_rms_error")
     if isinstance(rms, Mapping) and rms:
         lines.append(("Reconstructed disturbance against the truth (simulated recording): RMS error ",
@@ -131,8 +135,8 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
         sections[1] = Section(sections[1].title, sections[1].paragraphs, sections[1].tables + (metrics,),
                               sections[1].figures)
     ens = folder / "ensemble.parquet"
-    if ens.is_file():
-        df = pd.read_parquet(ens)
+    if ens.exists():
+        df = read_parquet(ens, "ensemble table", ("member",))
         sections.append(Section("Parameter uncertainty", paragraphs=((
             "Every controller replayed with ", b.num("ensemble.members", int(df["member"].nunique())),
             " parameter sets drawn from the identification's covariance."),),
