@@ -23,6 +23,8 @@ __all__ = ["read_toml", "write_text", "TomlSettings", "SettingsCheck", "is_numbe
 
 S = TypeVar("S", bound="TomlSettings")
 
+#: Largest value of a float setting without a tighter bound of its own (weights, penalties, tolerances).
+MAX_SETTING = 1e9
 #: How a settings object may build its casadi functions: compile with gcc when it can, always, or never.
 COMPILE_MODES: tuple[str, ...] = ("auto", "always", "never")
 
@@ -143,28 +145,28 @@ class SettingsCheck:
     def _set(self, name: str, value: Any) -> None:
         object.__setattr__(self.settings, name, value)
 
-    def positive(self, *names: str, must: str = "be a positive number") -> None:
-        """Finite numbers > 0, stored as floats."""
+    def positive(self, *names: str, must: str | None = None, high: float = MAX_SETTING) -> None:
+        """Finite numbers in ``(0, high]``, stored as floats."""
         for name in names:
             value = getattr(self.settings, name)
-            if not is_number(value) or not value > 0:
-                self.fail(name, must, value)
+            if not is_number(value) or not 0 < value <= high:
+                self.fail(name, must or f"be a positive number up to {high:g}", value)
             self._set(name, float(value))
 
-    def non_negative(self, *names: str) -> None:
-        """Finite numbers >= 0, stored as floats."""
+    def non_negative(self, *names: str, high: float = MAX_SETTING) -> None:
+        """Finite numbers in ``[0, high]``, stored as floats."""
         for name in names:
             value = getattr(self.settings, name)
-            if not is_number(value) or value < 0:
-                self.fail(name, "be a number >= 0", value)
+            if not is_number(value) or not 0 <= value <= high:
+                self.fail(name, f"be a number in [0, {high:g}]", value)
             self._set(name, float(value))
 
-    def count(self, *names: str) -> None:
-        """Integers >= 1."""
+    def count(self, high: int, *names: str) -> None:
+        """Integers in ``[1, high]``: every count has an upper bound, so no setting asks for a year of work."""
         for name in names:
             value = getattr(self.settings, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                self.fail(name, "be a positive integer", value)
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
+                self.fail(name, f"be an integer in [1, {high}]", value)
 
     def flag(self, *names: str) -> None:
         """Booleans."""
@@ -195,8 +197,8 @@ class SettingsCheck:
             items = tuple(value)
         except TypeError:
             self.fail(name, must or f"be a list of {length} numbers", value)
-        if len(items) not in allowed or not all(is_number(v) for v in items):
-            self.fail(name, must or f"be a list of {length} finite numbers", list(items))
+        if len(items) not in allowed or not all(is_number(v) and abs(v) <= MAX_SETTING for v in items):
+            self.fail(name, must or f"be a list of {length} finite numbers within ±{MAX_SETTING:g}", list(items))
         if sign == "positive" and not all(v > 0 for v in items):
             self.fail(name, must or "be positive (the QP needs it)", list(items))
         if sign == "non-negative" and not all(v >= 0 for v in items):

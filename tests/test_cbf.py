@@ -177,7 +177,8 @@ def test_disturbance_bound_derivation():
     ({"k": []}, "k must hold 1 to 4 positive gains"),
     ({"norm": "l1"}, "norm must be one of"),
     ({"weights": [1, 1, 1]}, "weights must be 4 positive numbers"),
-    ({"w_bar": -1}, "w_bar must be a number >= 0"),
+    ({"w_bar": -1}, r"w_bar must be a number in \[0, 1e\+09\], got -1"),
+    ({"slack_penalty": 1e300}, r"slack_penalty must be a positive number up to 1e\+09, got 1e\+300"),
     ({"tube": 0.2}, "unknown key"),
 ])
 def test_bad_cbf_settings(table, message):

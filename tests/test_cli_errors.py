@@ -100,7 +100,7 @@ CASES: list[tuple[str, str, str]] = [
      "m11 = 1e-300 kg is outside the physical range"),
     ("identify-params-type", "identify {excitation} --out {tmp}/p.toml --params {strmass_toml}", "m11 must be"),
     ("identify-params-key", "identify {excitation} --out {tmp}/p.toml --params {unknown_toml}", "unknown key(s) mass"),
-    ("identify-params-bigint", "identify {excitation} --out {tmp}/p.toml --params {bigint_toml}", "m11 must be"),
+    ("identify-params-bigint", "identify {excitation} --out {tmp}/p.toml --params {bigint_toml}", "the integer at vessel.m11 has 401 digits"),
     ("identify-loss", "identify {excitation} --out {tmp}/p.toml --loss quadratic", "unknown loss 'quadratic'"),
     ("identify-zero-thrust", "identify {zero_thrust} --out {tmp}/p.toml", "thrust commands never change"),
     # --- simulate

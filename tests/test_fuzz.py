@@ -150,14 +150,14 @@ def test_storage_file_that_is_a_directory(sqlite_bag):
 
 
 @pytest.mark.parametrize(("line", "message"), [
-    ("scale = " + "1" * 400, r"\[thrust\] scale must be a finite number within ±1e\+09, got an integer of 400 digits"),
-    ("scale = nan", r"\[thrust\] scale must be a finite number within ±1e\+09, got nan"),
+    ("scale = " + "1" * 400, r"the integer at thrust\.scale has 400 digits; integers must fit in 64 bits"),
+    ("scale = nan", r"the number at thrust\.scale is nan; only finite numbers are allowed"),
     ("offset = [0, 0, 1e308, 0]", r"\[thrust\] offset must be a finite number within ±1e\+09, got 1e\+308"),
-    ("pwm = [[1000, 0], [2000, nan]]", r"\[thrust\] pwm force must be a finite number within ±1e\+09, got nan"),
-    ("pwm = [[1000, 0], [inf, 1]]", r"\[thrust\] pwm value must be a finite number within ±1e\+09, got inf"),
+    ("pwm = [[1000, 0], [2000, nan]]", r"the number at thrust\.pwm\[1\]\[1\] is nan"),
+    ("pwm = [[1000, 0], [inf, 1]]", r"the number at thrust\.pwm\[1\]\[0\] is inf"),
     ("pwm = [[1000, 0], [2000, 1e308]]", r"\[thrust\] pwm force must be a finite number"),
     ("fields = 1", r"\[thrust\] fields must be a table of names to field paths \(strings\), got 1"),
-    ("channels = [0, 1, 2, " + "9" * 400 + "]", r"\[thrust\] channels must be 4 array indices in 0\.\.65535"),
+    ("channels = [0, 1, 2, " + "9" * 400 + "]", r"the integer at thrust\.channels\[3\] has 400 digits"),
     ("scale = true", r"\[thrust\] scale must be a number or a list of 4 numbers"),
 ])
 def test_mapping_numbers_and_types_are_checked(tmp_path, line, message):
@@ -170,8 +170,8 @@ def test_mapping_numbers_and_types_are_checked(tmp_path, line, message):
 def test_yaw_offset_of_400_digits(tmp_path):
     path = tmp_path / "mapping.toml"
     path.write_text('[odom]\ntopic = "/o"\nyaw_offset_deg = ' + "1" * 400 + "\n")
-    with pytest.raises(ConfigError, match=r"\[odom\] yaw_offset_deg must be a finite number of degrees, got an "
-                                          "integer of 400 digits"):
+    with pytest.raises(ConfigError, match=r"the integer at odom\.yaw_offset_deg has 400 "
+                                          "digits"):
         load_mapping(path)
 
 

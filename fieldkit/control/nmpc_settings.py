@@ -21,6 +21,10 @@ from fieldkit.errors import ConfigError
 __all__ = ["NMPCSettings", "NMPC_PRESETS", "nmpc_preset", "SOLVERS"]
 
 SOLVERS: tuple[str, ...] = ("rti", "converged")
+#: Longest prediction horizon [intervals].
+MAX_HORIZON = 1000
+#: Largest iteration limit of any solver loop (the converged solver, the active set, the RTI warm-up).
+MAX_SOLVER_ITER = 10_000
 _NLP_SOLVERS = ("ipopt", "fatrop")
 
 
@@ -72,10 +76,10 @@ class NMPCSettings(TomlSettings):
         check.vector("q_terminal", 6, "non-negative")
         check.vector("r", 4, "positive")
         check.vector("u_ref", 4)
-        check.count("horizon", "max_iter", "active_set_iter", "warmup_iter")
-        if self.horizon > 1000:
-            raise ConfigError(f"nmpc horizon {self.horizon} is unreasonably long (max 1000 intervals)")
-        check.positive("dt", "tol")
+        check.count(MAX_HORIZON, "horizon")
+        check.count(MAX_SOLVER_ITER, "max_iter", "active_set_iter", "warmup_iter")
+        check.positive("dt", high=10.0)
+        check.positive("tol", high=1.0)
         if self.f_max is not None:
             check.positive("f_max")
             self.thrust_bound(self.f_max)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fieldkit.config import is_number
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.io.recording import Recording
@@ -59,9 +60,9 @@ def check_export_options(rate_hz: float | None, max_gap_s: float | None) -> None
     Raises:
         ConfigError: ``rate_hz`` not in (0, 10 kHz] or ``max_gap_s`` not in (0 s, one day].
     """
-    if rate_hz is not None and not (isinstance(rate_hz, (int, float)) and 0 < rate_hz <= MAX_RATE_HZ):
+    if rate_hz is not None and not (is_number(rate_hz) and 0 < rate_hz <= MAX_RATE_HZ):
         raise ConfigError(f"the aligned-table rate must be in (0, {MAX_RATE_HZ:g}] Hz, got {rate_hz}")
-    if max_gap_s is not None and not (isinstance(max_gap_s, (int, float)) and 0 < max_gap_s <= MAX_GAP_S):
+    if max_gap_s is not None and not (is_number(max_gap_s) and 0 < max_gap_s <= MAX_GAP_S):
         raise ConfigError(f"the longest bridged gap must be in (0, {MAX_GAP_S:g}] s, got {max_gap_s}")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
@@ -46,7 +47,8 @@ class VesselParams:
 
     def __post_init__(self) -> None:
         SettingsCheck(self, "vessel parameter").positive(*(f.name for f in fields(self)),
-                                                         must="be positive (a finite number > 0)")
+                                                         must="be positive (a finite number > 0)",
+                                                         high=math.inf)  # files are held to PHYSICAL_RANGES
 
     def to_vector(self) -> np.ndarray:
         """Parameters as a float vector in :data:`PARAM_NAMES` order."""

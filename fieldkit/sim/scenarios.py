@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
+from fieldkit.config import is_number
 from fieldkit.errors import ConfigError
 from fieldkit.sim.disturbances import CurrentSettings, DisturbanceProcess, WaveSettings, WindSettings
 from fieldkit.sim.reference import SineReference
@@ -48,7 +48,7 @@ class Scenario:
     def with_scale(self, scale: float | None) -> Scenario:
         if scale is None:
             return self
-        if not (isinstance(scale, (int, float)) and math.isfinite(scale) and 0 <= scale <= MAX_DISTURBANCE_SCALE):
+        if not (is_number(scale) and 0 <= scale <= MAX_DISTURBANCE_SCALE):
             raise ConfigError(f"the disturbance scale must be a number in [0, {MAX_DISTURBANCE_SCALE:g}] "
                               f"(the paper's river is 1), got {scale}")
         return replace(self, scale=float(scale))

@@ -18,11 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldkit.config import read_toml
+from fieldkit.config import is_number, read_toml
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import PARAM_NAMES, VesselParams
 
-__all__ = ["ParameterFile", "load_parameter_file"]
+__all__ = ["ParameterFile", "load_parameter_file", "MAX_RELATIVE_STD"]
+
+#: Largest standard deviation of a parameter in ``[sysid.covariance]``, as a multiple of its value.
+MAX_RELATIVE_STD = 10.0
 
 
 @dataclass(frozen=True)
@@ -65,15 +68,33 @@ def load_parameter_file(path: str | Path) -> ParameterFile:
         raise ConfigError(f"parameter file {path}: [sysid] must be a table")
     gains = sysid.get("thrust_gains", [1.0, 1.0, 1.0, 1.0])
     if (not isinstance(gains, list) or len(gains) != 4
-            or not all(isinstance(g, (int, float)) and math.isfinite(g) and g > 0 for g in gains)):
-        raise ConfigError(f"parameter file {path}: [sysid] thrust_gains must be four positive numbers, got {gains!r}")
+            or not all(is_number(g) and 0 < g <= 100 for g in gains)):
+        raise ConfigError(f"parameter file {path}: [sysid] thrust_gains must be four positive numbers up to 100, "
+                          f"got {gains!r}")
     names: tuple[str, ...] = ()
     cov = None
     table = sysid.get("covariance")
+    g = [float(x) for x in gains]
     if table is not None:
         names, cov = _covariance(path, table)
-    g = [float(x) for x in gains]
+        _check_spread(path, names, cov, params, g)
     return ParameterFile(params, (g[0], g[1], g[2], g[3]), names, cov, str(path))
+
+
+def _check_spread(path: str | Path, names: tuple[str, ...], cov: np.ndarray, params: VesselParams,
+                  gains: list[float]) -> None:
+    """Refuse a covariance whose standard deviation exceeds :data:`MAX_RELATIVE_STD` times the value.
+
+    Such a covariance says nothing is known about the parameter; drawn from, it
+    gives boats of 1e150 kg whose replays are meaningless bands.
+    """
+    for k, name in enumerate(names):
+        value = gains[int(name[1])] if name in ("g2", "g3", "g4") else float(getattr(params, name))
+        std = math.sqrt(max(float(cov[k, k]), 0.0))
+        if not std <= MAX_RELATIVE_STD * abs(value):
+            raise ConfigError(f"parameter file {path}: [sysid.covariance] gives {name} a standard deviation of "
+                              f"{std:.3g}, more than {MAX_RELATIVE_STD:g} times its value {value:.6g}; such a "
+                              "parameter is not identified (identify it from a richer run, or remove the covariance)")
 
 
 def _covariance(path: str | Path, table: object) -> tuple[tuple[str, ...], np.ndarray]:
@@ -87,9 +108,13 @@ def _covariance(path: str | Path, table: object) -> tuple[tuple[str, ...], np.nd
     unknown = sorted(set(names) - allowed)
     if unknown:
         raise ConfigError(f"{where}: unknown parameter(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
+    matrix = table["matrix"]
+    if not isinstance(matrix, list) or not all(isinstance(row, list) and all(is_number(v) for v in row)
+                                               for row in matrix):
+        raise ConfigError(f"{where}: matrix must be a square table of finite numbers (true/false are not numbers)")
     try:
-        cov = np.asarray(table["matrix"], dtype=float)
-    except (TypeError, ValueError):
+        cov = np.asarray(matrix, dtype=float)
+    except (TypeError, ValueError, OverflowError):
         raise ConfigError(f"{where}: matrix must be a square table of numbers") from None
     n = len(names)
     if cov.shape != (n, n) or not np.all(np.isfinite(cov)):
@@ -98,6 +123,6 @@ def _covariance(path: str | Path, table: object) -> tuple[tuple[str, ...], np.nd
     scale = max(float(np.max(np.abs(cov))), 1e-300)
     if np.max(np.abs(cov - cov.T)) > 1e-9 * scale:
         raise ConfigError(f"{where}: matrix is not symmetric")
-    if n and float(np.min(np.linalg.eigvalsh(0.5 * (cov + cov.T)))) < -1e-9 * scale:
+    if n and float(np.min(np.linalg.eigvalsh((0.5 * cov + 0.5 * cov.T)))) < -1e-9 * scale:
         raise ConfigError(f"{where}: matrix is not positive semi-definite")
-    return tuple(names), 0.5 * (cov + cov.T)
+    return tuple(names), (0.5 * cov + 0.5 * cov.T)
