@@ -123,6 +123,6 @@ def _covariance(path: str | Path, table: object) -> tuple[tuple[str, ...], np.nd
     scale = max(float(np.max(np.abs(cov))), 1e-300)
     if np.max(np.abs(cov - cov.T)) > 1e-9 * scale:
         raise ConfigError(f"{where}: matrix is not symmetric")
-    if n and float(np.min(np.linalg.eigvalsh((0.5 * cov + 0.5 * cov.T)))) < -1e-9 * scale:
+    if n and float(np.min(np.linalg.eigvalsh(0.5 * cov + 0.5 * cov.T))) < -1e-9 * scale:
         raise ConfigError(f"{where}: matrix is not positive semi-definite")
     return tuple(names), (0.5 * cov + 0.5 * cov.T)
