@@ -53,8 +53,13 @@ def sweep(
         result = run_sweep(spec, out, executor, progress)
     if json_out:
         print_json(json_safe({"out": str(out), **result}))
-    else:
-        typer.echo(format_summary(result) + f"\nwrote {out}")
+        return
+    from fieldkit.safe_text import escape
+
+    for bad in result.get("rejected_task_files") or ():
+        typer.echo(f"warning: reran {escape(bad['task_id'])}: its stored task file was unusable "
+                   f"({escape(bad['reason'])})", err=True)
+    typer.echo(format_summary(result) + f"\nwrote {escape(out)}")
 
 
 def _executor(workers: int | None, scheduler: str | None) -> Executor:

@@ -50,6 +50,10 @@ MAX_GROUP = 16
 #: A sweep is cut into about this many work items (fewer when the groups would exceed MAX_GROUP), so that
 #: a few workers stay busy while every batch is large enough to amortise the per-step cost of the plants.
 TARGET_GROUPS = 8
+#: Most scale factors, seeds and tasks one sweep may have: checked before any list of them is built.
+MAX_SCALES = 10_000
+MAX_SEEDS = 10_000
+MAX_TASKS = 100_000
 
 
 def parse_scales(text: str | Sequence[float]) -> tuple[float, ...]:
@@ -67,6 +71,8 @@ def parse_scales(text: str | Sequence[float]) -> tuple[float, ...]:
                               "e.g. 0.7:2.5:50") from None
         if count < 1:
             raise ConfigError(f"scale range {text!r} is empty: the count must be at least 1")
+        if count > MAX_SCALES:
+            raise ConfigError(f"scale range {text!r} asks for {count} scales; a sweep has at most {MAX_SCALES}")
         if count == 1 and start != stop:
             raise ConfigError(f"scale range {text!r} has one point but start != stop; use {start:g}:{start:g}:1 "
                               f"or a single number")
@@ -79,6 +85,8 @@ def parse_scales(text: str | Sequence[float]) -> tuple[float, ...]:
                 from None
     if not values:
         raise ConfigError(f"no scale factors in {text!r}")
+    if len(values) > MAX_SCALES:
+        raise ConfigError(f"{len(values)} scale factors given; a sweep has at most {MAX_SCALES}")
     bad = [v for v in values if not math.isfinite(v) or v < 0]
     if bad:
         raise ConfigError(f"scale factors must be finite numbers >= 0, got {bad[0]}")
@@ -104,12 +112,18 @@ def parse_seeds(text: str | int | Sequence[int]) -> tuple[int, ...]:
             count = int(text)
             if count < 1:
                 raise ConfigError(f"the number of seeds must be at least 1, got {count}")
+            if count > MAX_SEEDS:
+                raise ConfigError(f"{count} seeds asked for; a sweep has at most {MAX_SEEDS}")
             seeds = tuple(range(count))
     except ValueError:
         raise ConfigError(f"seeds {text!r} must be a count K (seeds 0..K-1) or a list such as 3,5,8") from None
     if not seeds or any(s < 0 for s in seeds):
         raise ConfigError(f"seeds must be integers >= 0, got {text!r}")
-    return seeds
+    if len(seeds) > MAX_SEEDS:
+        raise ConfigError(f"{len(seeds)} seeds given; a sweep has at most {MAX_SEEDS}")
+    from fieldkit.validate import check_seed
+
+    return tuple(check_seed(s) for s in seeds)
 
 
 def parse_controllers(text: str | Sequence[str]) -> tuple[str, ...]:
@@ -177,6 +191,10 @@ class SweepSpec:
         object.__setattr__(self, "scales", parse_scales(self.scales))
         object.__setattr__(self, "seeds", parse_seeds(self.seeds))
         object.__setattr__(self, "controllers", parse_controllers(self.controllers))
+        count = len(self.scales) * len(self.seeds) * len(self.controllers)
+        if count > MAX_TASKS:
+            raise ConfigError(f"the sweep has {len(self.scales)} scales x {len(self.seeds)} seeds x "
+                              f"{len(self.controllers)} controllers = {count} tasks; at most {MAX_TASKS} are allowed")
         scenario = get_scenario(self.scenario)
         if scenario.excitation:
             raise ConfigError(f"scenario {self.scenario!r} is an open-loop excitation; a sweep compares "
@@ -269,28 +287,9 @@ def _row(task: SweepTask, rec: Any, error: str | None = None) -> dict[str, Any]:
 
 
 def _task_file(out_dir: Path, task: SweepTask) -> Path:
-    return out_dir / "tasks" / f"{task.task_id}.parquet"
+    from fieldkit.replay.sweep_tasks import task_file
 
-
-def _stored_row(path: Path, task: SweepTask) -> dict[str, Any] | None:
-    """The row stored for ``task``, or ``None`` when absent, unreadable or made with other settings."""
-    import pandas as pd
-
-    if not path.is_file():
-        return None
-    try:
-        df = pd.read_parquet(path)
-    except (OSError, ValueError):
-        return None
-    if len(df) != 1 or "settings" not in df or df["settings"].iloc[0] != task.settings:
-        return None
-    rec = df.iloc[0]
-    row = {k: rec[k] for k in ROW_KEYS if k in df}
-    row["scale"], row["seed"] = float(row["scale"]), int(row["seed"])
-    row["relaxed_steps"], row["steps"] = int(row["relaxed_steps"]), int(row["steps"])
-    row["mae_m"], row["effort_n"] = float(row["mae_m"]), float(row["effort_n"])
-    row["error"] = None if row.get("error") is None or pd.isna(row["error"]) else str(row["error"])
-    return row
+    return task_file(out_dir, task)
 
 
 def _store_row(out_dir: Path, task: SweepTask, row: dict[str, Any]) -> None:
@@ -304,9 +303,22 @@ def _store_row(out_dir: Path, task: SweepTask, row: dict[str, Any]) -> None:
 
 
 def read_rows(spec: SweepSpec, out_dir: str | Path) -> list[dict[str, Any] | None]:
-    """The stored row of every task of ``spec`` (``None`` where a task has not finished)."""
-    out_dir = Path(out_dir)
-    return [_stored_row(_task_file(out_dir, t), t) for t in spec.tasks()]
+    """The stored row of every task of ``spec`` (``None`` where a task has not finished or its file is bad)."""
+    return _checked_rows(spec, Path(out_dir))[0]
+
+
+def _checked_rows(spec: SweepSpec, out_dir: Path) -> tuple[list[dict[str, Any] | None], list[dict[str, str]]]:
+    """The stored rows (see :func:`read_rows`) and the rejected task files ``{"task_id", "reason"}``."""
+    from fieldkit.replay.sweep_tasks import read_task_file
+
+    rows: list[dict[str, Any] | None] = []
+    rejected = []
+    for t in spec.tasks():
+        row, reason = read_task_file(_task_file(out_dir, t), t)
+        rows.append(row)
+        if reason is not None:
+            rejected.append({"task_id": t.task_id, "reason": reason})
+    return rows, rejected
 
 
 def warm_code_cache(tasks: Sequence[SweepTask]) -> None:
@@ -342,12 +354,11 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
             raise ConfigError(f"{out_dir} holds a {kind!r} result, not a sweep; choose another output folder")
     elif out_dir.is_dir() and any(p.name != "tasks" for p in out_dir.iterdir()):
         raise ConfigError(f"cannot write the sweep to {out_dir}: it is a non-empty folder that is not a sweep")
-    try:
-        (out_dir / "tasks").mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ConfigError(f"cannot create {out_dir / 'tasks'}: {err.strerror or err}") from None
+    from fieldkit.replay.sweep_tasks import tasks_dir
+
+    tasks_dir(out_dir)  # a real folder inside out_dir, never a link elsewhere
     tasks = spec.tasks()
-    stored = read_rows(spec, out_dir)
+    stored, rejected = _checked_rows(spec, out_dir)  # a damaged or tampered task file is rerun, with its reason
     todo = [t for t, row in zip(tasks, stored) if row is None]
     done = len(tasks) - len(todo)
     if progress is not None:
@@ -371,7 +382,10 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
         except ExecutorError as err:
             raise ExecutorError(f"{err}; the {done} finished run(s) are stored in {out_dir / 'tasks'}: run the "
                                 "same sweep again to resume") from None
-    final = read_rows(spec, out_dir)
+    final, still_bad = _checked_rows(spec, out_dir)
+    if still_bad:
+        raise SimulationError(f"the task file of {still_bad[0]['task_id']} is still unusable after rerunning it: "
+                              f"{still_bad[0]['reason']}")
     unstored = [t.task_id for t, row in zip(tasks, final) if row is None]
     if unstored:
         raise SimulationError(f"{len(unstored)} task(s) of the sweep have no stored result (first: {unstored[0]})")
@@ -379,6 +393,6 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
     summary = {"rows": rows, "summary": summarize(rows), "scales": list(spec.scales), "seeds": list(spec.seeds),
                "controllers": list(spec.controllers), "duration_s": spec.duration_s, "scenario": spec.scenario,
                "t_start_s": spec.t_start_s, "params": spec.params.as_dict(), "tasks": len(tasks),
-               "resumed": len(tasks) - len(todo)}
+               "resumed": len(tasks) - len(todo), "rejected_task_files": rejected}
     write_result(out_dir, "sweep", summary)
     return summary

@@ -133,7 +133,10 @@ def format_summary(result: dict[str, Any]) -> str:
              f"{result['duration_s']:g} s runs ({result['tasks']} tasks, {result['resumed']} already done)",
              f"{'controller':18s} {'runs':>5s} {'failed':>6s} {'mean MAE m':>11s} {'mean effort N':>14s} "
              f"{'relaxed':>8s}"]
+    from fieldkit.safe_text import escape
+
     for name, c in s["controllers"].items():
+        name = escape(name)  # names come from task files: never raw to a terminal
         mae = "—" if c["mean_mae_m"] is None else f"{c['mean_mae_m']:.4f}"
         effort = "—" if c["mean_effort_n"] is None else f"{c['mean_effort_n']:.2f}"
         lines.append(f"{name:18s} {c['runs']:5d} {c['failed']:6d} {mae:>11s} {effort:>14s} "
@@ -142,7 +145,7 @@ def format_summary(result: dict[str, Any]) -> str:
         if not v["pairs"]:
             continue
         reduction = v["mean_mae_reduction_pct"]
-        line = (f"{name} vs {s['baseline']} over {v['pairs']} pair(s): MAE {_pct(-reduction)}, lower in "
+        line = (f"{escape(name)} vs {escape(s['baseline'])} over {v['pairs']} pair(s): MAE {_pct(-reduction)}, lower in "
                 f"{100 * v['fraction_better']:.0f} % of the pairs; effort {_pct(v['mean_effort_increase_pct'])}")
         if name == s["candidate"] and s["trend"]["spearman_rho"] is not None:
             t = s["trend"]
