@@ -25,7 +25,9 @@ machine), or a shared one when ``FIELDKIT_CACHE_DIR`` points to a shared disk.
 from __future__ import annotations
 
 import os
+import signal
 import socket
+import struct
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, TypeVar
 from urllib.parse import urlsplit
@@ -42,6 +44,8 @@ R = TypeVar("R")
 CONNECT_TIMEOUT_S = 5.0
 #: How long a LocalCluster may take to start its workers [s].
 CLUSTER_START_TIMEOUT_S = 60.0
+#: Largest first frame a Dask scheduler's handshake may announce [bytes] (a real one is about 100 bytes).
+MAX_HANDSHAKE_BYTES = 64 * 1024
 
 
 class ExecutorError(FieldkitError):
@@ -120,8 +124,10 @@ class ProcessPoolExecutor(_Closing):
 
         if self._pool is None:
             # processes start on demand, up to ``workers``: a short study does not pay for idle ones
-            self._pool = Pool(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
-        pending = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
+            self._pool = Pool(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                              initializer=_ignore_sigint)
+        with _sigint_blocked():  # workers are spawned by submit: born with Ctrl-C held back, then ignoring it
+            pending = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
         done_count = 0
         try:
             while pending:
@@ -137,14 +143,91 @@ class ProcessPoolExecutor(_Closing):
             for future in pending:
                 future.cancel()
 
+    def __exit__(self, *exc: object) -> None:
+        if exc and exc[0] is not None and self._pool is not None:  # interrupted or failed: stop the running items now
+            for process in list(getattr(self._pool, "_processes", {}).values()):
+                process.terminate()
+        self.close()
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
 
+def _ignore_sigint() -> None:
+    """Pool worker initializer: Ctrl-C reaches the whole process group, but only the parent handles it.
+
+    A worker that took SIGINT would print its own ``KeyboardInterrupt`` traceback;
+    the parent stops the workers itself (:meth:`ProcessPoolExecutor.__exit__`).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+class _sigint_blocked:
+    """SIGINT held back in this thread while worker processes are spawned (they inherit the mask).
+
+    A Ctrl-C that lands meanwhile is delivered to this process when the block ends, not lost.
+    """
+
+    def __enter__(self) -> None:
+        self._old = None
+        if hasattr(signal, "pthread_sigmask"):
+            self._old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+    def __exit__(self, *exc: object) -> None:
+        if self._old is not None and signal.SIGINT not in self._old:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _recv_exactly(sock: socket.socket, n: int) -> bytes:
+    data = b""
+    while len(data) < n:
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            raise ConnectionResetError("the connection was closed")
+        data += chunk
+    return data
+
+
+def _check_handshake(sock: socket.socket, address: str, timeout_s: float) -> None:
+    """Read the greeting a Dask scheduler sends on every new connection, bounded in time and size.
+
+    A scheduler writes its handshake (one small msgpack frame: compression,
+    Python version, pickle protocol) as soon as it accepts. A listener that
+    says nothing (an HTTP server waits for a request), or announces a frame of
+    gigabytes, or sends something that is not a Dask handshake, is refused
+    here in one line, before Dask's own client (which waits without a limit
+    and logs tracebacks) talks to it.
+    """
+    from distributed.protocol import loads
+    from distributed.protocol.utils import unpack_frames
+
+    sock.settimeout(timeout_s)
+    try:
+        (size,) = struct.unpack("<Q", _recv_exactly(sock, 8))
+        if size > MAX_HANDSHAKE_BYTES:
+            raise ExecutorError(f"the peer at {address} is not a Dask scheduler: its first message announces "
+                                f"{size} bytes (a scheduler's greeting is about 100)")
+        handshake = loads(unpack_frames(_recv_exactly(sock, size)), deserialize=False)
+    except TimeoutError:
+        raise ExecutorError(f"the peer at {address} accepted the connection but sent no Dask greeting within "
+                            f"{timeout_s:g} s: it is not a Dask scheduler (an HTTP or other service?)") from None
+    except OSError as err:
+        raise ExecutorError(f"the peer at {address} closed the connection before greeting like a Dask scheduler: "
+                            f"{err.strerror or err}") from None
+    except ExecutorError:
+        raise
+    except Exception:  # msgpack and frame errors: whatever the peer sent, it is not Dask's protocol
+        handshake = None
+    if not isinstance(handshake, dict) or "pickle-protocol" not in handshake:
+        raise ExecutorError(f"the peer at {address} is not a Dask scheduler: its greeting is not Dask's handshake")
+
+
 def _check_address(address: str, timeout_s: float) -> None:
-    """Fail fast (one line) when ``address`` is malformed or nothing listens there."""
+    """Fail fast (one line) when ``address`` is malformed, nothing listens there, or it is not a scheduler."""
     parts = urlsplit(address)
     if parts.scheme not in ("tcp", "tls") or not parts.hostname:
         raise ExecutorError(f"scheduler address {address!r} is not of the form tcp://HOST:PORT (or 'local')")
@@ -155,12 +238,14 @@ def _check_address(address: str, timeout_s: float) -> None:
     if port is None:
         raise ExecutorError(f"scheduler address {address!r} has no valid port (tcp://HOST:PORT, e.g. :8786)")
     try:
-        with socket.create_connection((parts.hostname, port), timeout=timeout_s):
-            pass
+        sock = socket.create_connection((parts.hostname, port), timeout=timeout_s)
     except OSError as err:
         reason = err.strerror or type(err).__name__
         raise ExecutorError(f"cannot reach the Dask scheduler at {address}: {reason} (is `dask scheduler` "
                             "running there, and the port open?)") from None
+    with sock:
+        if parts.scheme == "tcp":  # a TLS peer greets only after the TLS handshake; Dask's timeout covers it
+            _check_handshake(sock, address, timeout_s)
 
 
 class DaskExecutor(_Closing):
@@ -197,10 +282,14 @@ class DaskExecutor(_Closing):
             self.description = f"Dask LocalCluster, {n} worker process(es) on 127.0.0.1"
         else:
             _check_address(address, connect_timeout_s)
-            try:
-                self._client = Client(address, timeout=connect_timeout_s)
-            except (OSError, TimeoutError) as err:
-                raise ExecutorError(f"cannot connect to the Dask scheduler at {address}: {err}") from None
+            import dask
+
+            try:  # every connection attempt bounded; distributed's own error logs are one line of ours instead
+                with dask.config.set({"distributed.comm.timeouts.connect": f"{connect_timeout_s}s"}), _quiet_dask():
+                    self._client = Client(address, timeout=connect_timeout_s)
+            except (OSError, TimeoutError, ValueError, TypeError) as err:
+                raise ExecutorError(f"cannot connect to the Dask scheduler at {address}: "
+                                    f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
             self.description = f"Dask scheduler {address}"
         self.workers = max(1, sum(self._client.nthreads().values()))
 
@@ -232,6 +321,25 @@ class DaskExecutor(_Closing):
         if self._cluster is not None:
             self._cluster.close()
             self._cluster = None
+
+
+class _quiet_dask:
+    """distributed's loggers silenced while a client connects (a failed attempt logs tracebacks)."""
+
+    _NAMES = ("distributed", "distributed.comm", "distributed.client", "distributed.core", "distributed.protocol")
+
+    def __enter__(self) -> None:
+        import logging
+
+        self._levels = {n: logging.getLogger(n).level for n in self._NAMES}
+        for n in self._NAMES:
+            logging.getLogger(n).setLevel(logging.CRITICAL + 1)
+
+    def __exit__(self, *exc: object) -> None:
+        import logging
+
+        for n, level in self._levels.items():
+            logging.getLogger(n).setLevel(level)
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
