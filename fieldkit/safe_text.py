@@ -8,6 +8,8 @@ line, and a newline forges a line of its own (a fake ``[error]`` finding in
 visible escape (``\\x1b``, ``\\n``, ``\\r``, ``\\u202e``), so one field
 stays one field on one line; :func:`escape_lines` does the same for a block
 of text whose own line breaks are meant (a rendered TOML file, a table).
+:func:`document` is the one edge for reports (HTML and Markdown): every
+string of a report passes through it before the page is written.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from __future__ import annotations
 import re
 import unicodedata
 
-__all__ = ["escape", "escape_lines", "one_line"]
+__all__ = ["escape", "escape_lines", "one_line", "document"]
 
 _NAMED = {"\n": "\\n", "\r": "\\r", "\t": "\\t", "\\": "\\\\"}
 # bidirectional overrides and isolates reorder what follows them on a terminal ("Trojan source")
@@ -75,6 +77,20 @@ def one_line(text: object) -> str:
     left alone, so paths and regular expressions in messages read as written.
     """
     s = str(text).strip()
+    if not _UNSAFE.search(s):
+        return s
+    return "".join(_code(ch) if ch != "\\" and _is_unsafe(ch) else ch for ch in s)
+
+
+def document(text: object) -> str:
+    """``text`` for a report (HTML or Markdown): every control character as a visible escape, nothing else changed.
+
+    A topic name holding ESC, BEL, a CSI sequence, CR or U+202E would otherwise
+    be written raw into ``report.md`` (a terminal ``cat`` runs it, a viewer
+    reorders the line) and ``report.html``. Backslashes stay as written (paths);
+    HTML and Markdown syntax is escaped by the renderer, not here.
+    """
+    s = str(text)
     if not _UNSAFE.search(s):
         return s
     return "".join(_code(ch) if ch != "\\" and _is_unsafe(ch) else ch for ch in s)

@@ -15,6 +15,7 @@ def view(
     spawn: bool = typer.Option(True, help="Start the Rerun viewer when this machine can show one."),
 ) -> None:
     """Open a .rrd in the Rerun viewer (when a display is available), otherwise print how to open it."""
+    from fieldkit.safe_text import one_line
     from fieldkit.viz.view import open_viewer
 
-    typer.echo(open_viewer(path, spawn=spawn).message)
+    typer.echo(one_line(open_viewer(path, spawn=spawn).message))  # the file name may hold escapes

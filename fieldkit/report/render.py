@@ -81,12 +81,17 @@ def _env() -> Any:
     import jinja2
     from markupsafe import Markup, escape
 
-    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined, trim_blocks=False)
+    from fieldkit.safe_text import document
+
+    def visible(value: Any) -> Any:  # every {{ }} of the page: no raw control character from a recording
+        return value if isinstance(value, Markup) or not isinstance(value, str) else document(value)
+
+    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined, trim_blocks=False, finalize=visible)
 
     def cell(c: Any) -> Any:
         if isinstance(c, Number):
-            return Markup('<span class="num" data-key="{}">{}</span>').format(c.key, c.text)
-        return escape("" if c is None else str(c))
+            return Markup('<span class="num" data-key="{}">{}</span>').format(document(c.key), document(c.text))
+        return escape(document("" if c is None else str(c)))
 
     env.globals.update(cell=cell, b64=lambda data: base64.b64encode(data).decode("ascii"))
     env.tests["number_cell"] = lambda c: isinstance(c, Number)
@@ -101,10 +106,12 @@ def render_html(report: Report) -> str:
 
 
 def _md(c: Any) -> str:
+    from fieldkit.safe_text import document
+
     if isinstance(c, Number):
-        return c.text
-    text = "" if c is None else str(c)
-    return html.escape(text, quote=False).replace("|", "\\|").replace("\n", " ")
+        return document(c.text)
+    text = document("" if c is None else str(c))  # control characters (newlines too) visible, never raw
+    return html.escape(text, quote=False).replace("|", "\\|")
 
 
 def render_markdown(report: Report) -> str:
