@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -289,3 +291,39 @@ def test_strict_json_keeps_what_fieldkit_writes(tmp_path: Path) -> None:
     path = tmp_path / "result.json"
     path.write_text(dumps(data))
     assert load_json(path) == json.loads(path.read_text())
+
+
+@pytest.fixture(scope="module")
+def an_import(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("imp") / "imp"
+    assert main(["import", str(EXCITATION), "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize("key, value", [("paths", [1, "a"]), ("duration_s", "x"), ("topics", "x"),
+                                        ("findings", True)])
+def test_wrong_typed_audit_fields_are_one_line_exit_2(an_import: Path, tmp_path: Path, key: str, value: Any,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    imp = tmp_path / "imp"
+    shutil.copytree(an_import, imp)
+    audit = json.loads((imp / "audit.json").read_text())
+    audit[key] = value
+    (imp / "audit.json").write_text(json.dumps(audit))
+    _refused(["report", str(imp), "--out", str(tmp_path / "rep")],
+             "a field of its result.json or audit.json has the wrong type or shape", capsys)
+    assert not (tmp_path / "rep").exists()
+
+
+@pytest.mark.parametrize("write, message", [
+    (lambda p: p.write_bytes(b"PAR1" + b"\x00garbage" * 10 + b"PAR1"), "is not a readable parquet file"),
+    (lambda p: pd.DataFrame({"X": ["a"], "Y": [0.0], "N": [0.0]}).to_parquet(p), "column X must hold numbers"),
+    (lambda p: pd.DataFrame({"X": [0.0], "Y": [0.0]}).to_parquet(p), "lacks the column(s) N"),
+])
+def test_a_garbage_disturbance_table_is_a_recording_error(tmp_path: Path, write: Any, message: str) -> None:
+    from fieldkit.inputs import read_parquet
+    from fieldkit.report.result_report import DISTURBANCE_COLUMNS
+
+    path = tmp_path / "disturbance.parquet"
+    write(path)
+    with pytest.raises(RecordingError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        read_parquet(path, "disturbance table", DISTURBANCE_COLUMNS, numeric=True)

@@ -71,8 +71,22 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
             rendered from a folder that is still being built.
 
     Raises:
-        RecordingError: the path holds nothing fieldkit can report on.
+        RecordingError: the path holds nothing fieldkit can report on, or its ``result.json`` /
+            ``audit.json`` holds a field of the wrong type or shape (a file changed by hand or by
+            another program): one line naming the folder, never an internal error.
     """
+    try:
+        return _build_report(path, recording, t_start_s, label)
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as err:
+        detail = str(err).splitlines()[0][:160] if str(err) else ""
+        raise RecordingError(f"{path}: a field of its result.json or audit.json has the wrong type or shape "
+                             f"({type(err).__name__}: {detail}); was it changed after fieldkit wrote it? Rerun the "
+                             "command that made it") from err
+
+
+def _build_report(path: str | Path, recording: Any = None, t_start_s: float | None = None,
+                  label: str | None = None) -> LoadedResult:
+    """:func:`build_report` without the translation of shape errors."""
     from fieldkit.report import recording_report as rr_
     from fieldkit.report import result_report as res_
 
@@ -126,7 +140,7 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
         toml = path / str(result.get("params") or "params.toml")
         if not toml.is_file():
             raise RecordingError(f"{path}: the identify result names no parameter file that exists ({toml})")
-        return build_report(toml, recording, t_start_s)
+        return _build_report(toml, recording, t_start_s)
     elif kind == "demo":
         sections, runs, disturbance = _demo_sections(b, path, result, window)
     else:
