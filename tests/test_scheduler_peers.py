@@ -132,20 +132,29 @@ def test_a_real_scheduler_still_connects() -> None:
 
 
 def test_ctrl_c_during_a_pool_sweep_prints_no_worker_traceback(tmp_path: Path) -> None:
-    """SIGINT to the whole process group once the first task is stored (the file is the handshake)."""
+    """SIGINT to the whole process group, as a terminal's Ctrl-C, while one worker is idle.
+
+    Three tasks on two workers: once two task files are stored, the third runs on
+    one worker and the other waits in the pool's queue, where an unprotected
+    worker prints ``KeyboardInterrupt`` with its traceback. The stored files are
+    the handshake (no sleep decides anything).
+    """
     out = tmp_path / "sw"
-    proc = subprocess.Popen([sys.executable, "-m", "fieldkit", "sweep", "--scales", "0.7:2.5:16", "--controllers",
-                             "mpc", "--duration", "4", "--workers", "2", "--out", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "fieldkit", "sweep", "--scales", "1,1.5,2", "--controllers",
+                             "mpc", "--duration", "10", "--workers", "2", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
                             start_new_session=True)
-    try:
+
+    def stored() -> int:
         tasks = out / "tasks"
-        while proc.poll() is None and not (tasks.is_dir() and any(p.suffix == ".parquet" and
-                                                                  not p.name.startswith(".")
-                                                                  for p in tasks.iterdir())):
+        return len([p for p in tasks.iterdir() if p.suffix == ".parquet" and not p.name.startswith(".")]) \
+            if tasks.is_dir() else 0
+
+    try:
+        while proc.poll() is None and stored() < 2:
             threading.Event().wait(0.01)
         assert proc.poll() is None, "the sweep finished before the interrupt"
-        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the parent and both workers
+        os.killpg(proc.pid, signal.SIGINT)  # the parent and both workers, as a terminal does
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -153,5 +162,5 @@ def test_ctrl_c_during_a_pool_sweep_prints_no_worker_traceback(tmp_path: Path) -
             proc.wait()
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
-    assert err.strip().splitlines() == [err.strip().splitlines()[-1]]
-    assert err.strip().startswith("fieldkit: interrupted by SIGINT")
+    assert err.strip().splitlines() == ["fieldkit: interrupted by SIGINT; finished results are kept, unfinished "
+                                        "ones were removed"], err
