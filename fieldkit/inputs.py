@@ -212,10 +212,8 @@ def refuse_special(path: str | Path, kind: str = "output") -> Path:
     path = Path(path)
     try:
         mode = os.stat(path).st_mode
-    except FileNotFoundError:
+    except OSError:  # absent, or a parent that is not a folder: the writability check says which
         return path
-    except OSError as err:
-        raise ConfigError(f"cannot use {path} as the {kind}: {err.strerror or err}") from None
     if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
         return path
     what = ("a FIFO" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
