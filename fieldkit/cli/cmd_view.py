@@ -21,13 +21,14 @@ def view(
 ) -> None:
     """Open a .rrd in the Rerun viewer (when a display is available), serve it with --web, or print how to open it."""
     from fieldkit.cli.common import option_in_range
+    from fieldkit.safe_text import one_line
 
     if web:
         from fieldkit.viz.view import serve_web
 
         option_in_range("--web-port", web_port, 1, 65535, low_open=False)
         option_in_range("--grpc-port", grpc_port, 1, 65535, low_open=False)
-        raise typer.Exit(serve_web(path, web_port, grpc_port, announce=lambda line: typer.echo(line)))
+        raise typer.Exit(serve_web(path, web_port, grpc_port, announce=lambda line: typer.echo(one_line(line))))
     from fieldkit.viz.view import open_viewer
 
-    typer.echo(open_viewer(path, spawn=spawn).message)
+    typer.echo(one_line(open_viewer(path, spawn=spawn).message))  # the file name may hold escapes

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fieldkit.config import is_number
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.io.owner import check_folder
@@ -60,9 +61,9 @@ def check_export_options(rate_hz: float | None, max_gap_s: float | None) -> None
     Raises:
         ConfigError: ``rate_hz`` not in (0, 10 kHz] or ``max_gap_s`` not in (0 s, one day].
     """
-    if rate_hz is not None and not (isinstance(rate_hz, (int, float)) and 0 < rate_hz <= MAX_RATE_HZ):
+    if rate_hz is not None and not (is_number(rate_hz) and 0 < rate_hz <= MAX_RATE_HZ):
         raise ConfigError(f"the aligned-table rate must be in (0, {MAX_RATE_HZ:g}] Hz, got {rate_hz}")
-    if max_gap_s is not None and not (isinstance(max_gap_s, (int, float)) and 0 < max_gap_s <= MAX_GAP_S):
+    if max_gap_s is not None and not (is_number(max_gap_s) and 0 < max_gap_s <= MAX_GAP_S):
         raise ConfigError(f"the longest bridged gap must be in (0, {MAX_GAP_S:g}] s, got {max_gap_s}")
 
 
@@ -132,13 +133,11 @@ def read_aligned(path: str | Path) -> Recording:
         RecordingError: the file cannot be read or lacks a velocity or thrust column.
     """
     import numpy as np
-    import pandas as pd
+
+    from fieldkit.inputs import read_parquet
 
     path = Path(path)
-    try:
-        df = pd.read_parquet(path)
-    except (OSError, ValueError) as err:
-        raise RecordingError(f"cannot read {path}: {err}") from err
+    df = read_parquet(path, "aligned table")  # its row count checked before it is read
     if "t_s" in df.columns:
         df = df.set_index("t_s")
     t = df.index.to_numpy(float) if df.index.dtype.kind in "fiu" else None

@@ -210,7 +210,10 @@ def format_summary(result: dict[str, Any]) -> str:
              f"{result['duration_s']:g} s runs ({result['tasks']} tasks, {result['resumed']} already done)",
              f"{'controller':18s} {'runs':>5s} {'failed':>6s} {'mean MAE m':>11s} {'mean effort N':>14s} "
              f"{'relaxed':>8s}"]
+    from fieldkit.safe_text import escape
+
     for name, c in s["controllers"].items():
+        name = escape(name)  # names come from task files: never raw to a terminal
         mae = "—" if c["mean_mae_m"] is None else f"{c['mean_mae_m']:.4f}"
         effort = "—" if c["mean_effort_n"] is None else f"{c['mean_effort_n']:.2f}"
         lines.append(f"{name:18s} {c['runs']:5d} {c['failed']:6d} {mae:>11s} {effort:>14s} "
@@ -220,8 +223,8 @@ def format_summary(result: dict[str, Any]) -> str:
             continue
         reduction = v["mean_mae_reduction_pct"]
         ci = v["mae_reduction"]["ci95"]
-        line = (f"{name} vs {s['baseline']} over {v['pairs']} independent (scale, seed) pair(s): MAE "
-                f"{_pct(-reduction)}" + (f" (95 % interval {-ci[1]:+.1f} … {-ci[0]:+.1f} %)" if ci else "")
+        line = (f"{escape(name)} vs {escape(s['baseline'])} over {v['pairs']} independent (scale, seed) pair(s): "
+                f"MAE {_pct(-reduction)}" + (f" (95 % interval {-ci[1]:+.1f} … {-ci[0]:+.1f} %)" if ci else "")
                 + f", lower in {v['better']} of {v['pairs']}"
                 + (f" (sign test p = {v['sign_test_p']:.2g})" if v["sign_test_p"] is not None else "")
                 + f"; effort {_pct(v['mean_effort_increase_pct'])}")

@@ -71,8 +71,22 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
             rendered from a folder that is still being built.
 
     Raises:
-        RecordingError: the path holds nothing fieldkit can report on.
+        RecordingError: the path holds nothing fieldkit can report on, or its ``result.json`` /
+            ``audit.json`` holds a field of the wrong type or shape (a file changed by hand or by
+            another program): one line naming the folder, never an internal error.
     """
+    try:
+        return _build_report(path, recording, t_start_s, label)
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as err:
+        detail = str(err).splitlines()[0][:160] if str(err) else ""
+        raise RecordingError(f"{path}: a field of its result.json or audit.json has the wrong type or shape "
+                             f"({type(err).__name__}: {detail}); was it changed after fieldkit wrote it? Rerun the "
+                             "command that made it") from err
+
+
+def _build_report(path: str | Path, recording: Any = None, t_start_s: float | None = None,
+                  label: str | None = None) -> LoadedResult:
+    """:func:`build_report` without the translation of shape errors."""
     from fieldkit.io.store import recover_hidden
     from fieldkit.report import recording_report as rr_
     from fieldkit.report import result_report as res_
@@ -118,10 +132,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
     elif kind == "replay":
         sections = res_.replay_sections(b, path, result)
         runs = res_.load_runs(path / "runs", ["logged", "closure", *list(result.get("controllers") or [])])
-        if (path / "disturbance.parquet").is_file():
-            import pandas as pd
-
-            disturbance = pd.read_parquet(path / "disturbance.parquet")
+        if (path / "disturbance.parquet").exists():
+            disturbance = _disturbance(path / "disturbance.parquet")
     elif kind == "sweep":
         sections = res_.sweep_sections(b, path, result)
     elif kind == "reproduce":
@@ -133,7 +145,7 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
         toml = result_path(path, result.get("params") or "params.toml", "its parameter file")
         if not toml.is_file():
             raise RecordingError(f"{path}: the identify result names no parameter file that exists ({toml})")
-        return build_report(toml, recording, t_start_s)
+        return _build_report(toml, recording, t_start_s)
     elif kind == "demo":
         sections, runs, disturbance = _demo_sections(b, path, result, window)
     else:
@@ -205,12 +217,18 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
             sections.append(s_)
         runs = res_.load_runs(folder / "runs", ["logged", "closure", *list(result_r.get("controllers") or [])])
         if (folder / "disturbance.parquet").is_file():
-            import pandas as pd
-
-            disturbance = pd.read_parquet(folder / "disturbance.parquet")
+            disturbance = _disturbance(folder / "disturbance.parquet")
     if done:
         sections.append(Section("Provenance", items=tuple(done), role="provenance"))
     return sections, runs, disturbance
+
+
+def _disturbance(path: Path) -> pd.DataFrame:
+    """A result's ``disturbance.parquet``, checked (row count, numeric X, Y, N) before anything plots it."""
+    from fieldkit.inputs import read_parquet
+    from fieldkit.report.result_report import DISTURBANCE_COLUMNS
+
+    return read_parquet(path, "disturbance table", DISTURBANCE_COLUMNS, numeric=True)
 
 
 def _prefix_cell(c: Any) -> Any:

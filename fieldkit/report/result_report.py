@@ -7,13 +7,17 @@ from pathlib import Path
 from typing import Any
 
 from fieldkit.errors import RecordingError
+from fieldkit.inputs import read_parquet
 from fieldkit.io.recording import Recording
 from fieldkit.report import figures as figs
 from fieldkit.report.headline import replay_answer, sweep_answer
 from fieldkit.report.model import Cell, ReportBuilder, Section, Table
 from fieldkit.report.recording_report import run_sections
 
-__all__ = ["replay_sections", "sweep_sections", "reproduce_sections", "load_runs"]
+__all__ = ["replay_sections", "sweep_sections", "reproduce_sections", "load_runs", "DISTURBANCE_COLUMNS"]
+
+#: Columns a replay's ``disturbance.parquet`` must hold (the reconstructed τ̂ in the inertial frame).
+DISTURBANCE_COLUMNS: tuple[str, ...] = ("X", "Y", "N")
 
 
 def load_runs(folder: Path, names: list[str] | None = None) -> dict[str, Recording]:
@@ -57,7 +61,6 @@ def _provenance(b: ReportBuilder, result: Mapping[str, Any], mode: str) -> Secti
 
 
 def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], tag: str = "") -> list[Section]:
-    import pandas as pd
 
     t_start = float(result.get("t_start_s") or 0.0)
     names = ["logged", "closure", *list(result.get("controllers") or [])]
@@ -89,7 +92,7 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
     ens = folder / "ensemble.parquet"
     members = None
     if ens.is_file():
-        df = pd.read_parquet(ens)
+        df = read_parquet(ens, "ensemble table", ("member",))
         members = int(df["member"].nunique())
         baseline = str(result.get("logged_controller") or "closure")
         if baseline not in set(df["controller"]):
@@ -104,7 +107,8 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
             answer.tables, answer.figures, role="answer")
     sections.insert(0, answer)
     dist_file = folder / "disturbance.parquet"
-    dist = pd.read_parquet(dist_file) if dist_file.is_file() else None
+    dist = read_parquet(dist_file, "disturbance table", DISTURBANCE_COLUMNS, numeric=True) \
+        if dist_file.is_file() else None
     metrics = _run_metric_rows(b, result)
     runs_s = run_sections(b, runs, prefix="runs", t_start_s=t_start,
                           baselines=tuple(n for n in ("closure", "logged") if n in runs), disturbance=dist,
