@@ -18,7 +18,7 @@ configuration, w̄ fitted to τ̂ and a cross-track barrier, switched *on*; a
 noise-free log), and the table says how much of the prediction error each
 explains. Prints coverage, median band width and point errors over the grid.
 
-    python scripts/bench_counterfactual.py [--trials 40] [--twins 8] [--duration 100] [--workers 2]
+    python scripts/bench_counterfactual.py [--trials 40] [--twins 8] [--duration 100] [--workers 2] [--seed-offset S]
 """
 
 from __future__ import annotations
@@ -131,6 +131,8 @@ def main() -> None:
     parser.add_argument("--twins", type=int, default=8)
     parser.add_argument("--duration", type=float, default=100.0)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seed-offset", type=int, default=0,
+                        help="Added to every trial's seed: a held-out grid of other water and other noise")
     args = parser.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="bench-cf-"))
     cross = folder / "cross-track.toml"
@@ -143,7 +145,7 @@ def main() -> None:
                 for seed in (11, 12):
                     specs.append({"folder": str(folder), "boat": boat, "logged": logged,
                                   "other": "mpc-cbf" if logged == "mpc" else "mpc", "scale": scale,
-                                  "seed": seed + 100 * i, "imu": i % 2 == 0, "noise": 1.0 if i % 4 < 2 else 3.0,
+                                  "seed": seed + 100 * i + args.seed_offset, "imu": i % 2 == 0, "noise": 1.0 if i % 4 < 2 else 3.0,
                                   "twins": args.twins, "duration": args.duration, "cross_track": str(cross)})
                     i += 1
     specs = specs[:args.trials]
