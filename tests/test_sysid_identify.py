@@ -140,15 +140,26 @@ def test_result_tables_json_and_parameter_file(calm, tmp_path):
 
 
 def test_sample_excitation_recording_identifies_within_two_percent():
-    """The bundled excitation run (simulated with the paper's parameters) identifies to within 2 %."""
+    """The bundled excitation run (simulated with the paper's parameters) identifies to within 2 %, with
+    standard errors that fit the distance to the truth.
+
+    Checked against the truth, not against themselves (an estimate always lies inside its own interval): the
+    error is a plausible draw from the reported spread, and the interval is narrow enough to say something.
+    One run's 95 % intervals miss the truth now and then (this run's m33 interval, [1.501, 1.533], excludes
+    1.5 at z = 2.25); their coverage is pinned over a seeded Monte Carlo in tests/test_coverage_intervals.py.
+    """
     from fieldkit.io import open_recording
 
     rec = open_recording(REPO / "recordings" / "excitation_run.mcap")
     res = identify(rec)
     for name, true in zip(HYDRO_NAMES, TRUE):
-        assert abs(res[name].value / true - 1) < 0.02, (name, res[name])
-        lo, hi = res[name].ci95
-        assert lo < res[name].value < hi
+        e = res[name]
+        assert abs(e.value / true - 1) < 0.02, (name, e)
+        # six parameters of one run: |z| > 3.5 has a chance of 0.3 % under calibrated errors; an std several
+        # times too small (an uncorrected white-residual error) puts the 1 % errors of this run beyond it
+        assert abs(e.value - true) <= 3.5 * e.std, (name, e, (e.value - true) / e.std)
+        # informative: narrower than the 2 % band the estimate is known to be within, on both sides of it
+        assert e.ci95[1] - e.ci95[0] < 0.04 * true, (name, e)
 
 
 def test_ill_conditioning_names_the_parameters_it_cannot_separate():
