@@ -26,12 +26,35 @@ FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-ne
          "--remote-debugging-pipe")
 
 
+#: Set to 1 (``.ci/run`` does) to make a missing Chromium fail the browser tests instead of skipping them.
+REQUIRE_ENV = "FIELDKIT_REQUIRE_BROWSER"
+NO_CHROMIUM = "no Chromium here (Debian: apt-get install chromium; .ci/run installs it)"
+
+
+#: A Chromium to use instead of the candidates (set but empty, or not executable: none at all).
+CHROMIUM_ENV = "FIELDKIT_CHROMIUM"
+
+
 def find_chromium() -> str | None:
-    for c in CHROMIUM_CANDIDATES:
+    chosen = os.environ.get(CHROMIUM_ENV)
+    for c in CHROMIUM_CANDIDATES if chosen is None else (chosen,) if chosen else ():
         path = c if os.path.isabs(c) else shutil.which(c)
         if path and os.path.isfile(path) and os.access(path, os.X_OK):
             return path
     return None
+
+
+def chromium_or_skip() -> str:
+    """The Chromium executable; without one the calling test skips, saying why, or fails under ``REQUIRE_ENV=1``."""
+    import pytest
+
+    path = find_chromium()
+    if path is not None:
+        return path
+    if os.environ.get(REQUIRE_ENV, "") not in ("", "0"):
+        pytest.fail(f"{NO_CHROMIUM}, and {REQUIRE_ENV}={os.environ[REQUIRE_ENV]} requires the browser tests",
+                    pytrace=False)
+    pytest.skip(f"{NO_CHROMIUM}; set {REQUIRE_ENV}=1 to make this a failure")
 
 
 @dataclass

@@ -8,13 +8,16 @@ import json
 
 import pytest
 import reportkit
-from cdp import find_chromium, load_page, save
+from cdp import chromium_or_skip, load_page, save
 
 from fieldkit.report import render_report
 
-CHROMIUM = find_chromium()
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no Chromium here (Debian: apt-get install chromium; "
-                                                            ".ci/run installs it)")
+
+@pytest.fixture(scope="module")
+def chromium() -> str:
+    """Chromium, or a skip saying why (a failure when FIELDKIT_REQUIRE_BROWSER=1, as .ci/run sets)."""
+    return chromium_or_skip()
+
 
 PROBES = {
     "images": "Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight, i.dataset.figure])",
@@ -25,8 +28,8 @@ PROBES = {
 }
 
 
-def _check(files, tmp_path, shot):
-    page = load_page(CHROMIUM, files.html.resolve().as_uri(), PROBES)
+def _check(chromium, files, tmp_path, shot):
+    page = load_page(chromium, files.html.resolve().as_uri(), PROBES)
     save(tmp_path / shot, page.screenshot)
     assert page.screenshot.startswith(b"\x89PNG")
     errors = [c for c in page.console if c.get("type") in ("error", "warning", "assert")]
@@ -51,15 +54,15 @@ def _check(files, tmp_path, shot):
     return page
 
 
-def test_replay_report_in_chromium(tmp_path):
+def test_replay_report_in_chromium(chromium, tmp_path):
     folder, _ = reportkit.replay_folder(tmp_path)
     files = render_report(folder, tmp_path / "rep")
-    page = _check(files, tmp_path, "replay.png")
+    page = _check(chromium, files, tmp_path, "replay.png")
     assert "closure error 0.0123 m" in page.values["text"]
 
 
-def test_hostile_recording_in_chromium(tmp_path):
+def test_hostile_recording_in_chromium(chromium, tmp_path):
     files = render_report(reportkit.hostile_import(tmp_path), tmp_path / "rep")
-    page = _check(files, tmp_path, "hostile.png")
+    page = _check(chromium, files, tmp_path, "hostile.png")
     assert "<script>alert(1)</script>" in page.values["text"]        # shown as text ...
     assert "<img src=x onerror=alert(2)>" in page.values["text"]     # ... never run
