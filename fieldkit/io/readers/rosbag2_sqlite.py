@@ -315,9 +315,11 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, TopicData]:
     try:
         if not db.salvage:
             try:  # storage order: a sequential walk of the table, no detour through the timestamp index
-                rows = con.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks})",
-                                   list(ids)).fetchall()
-                rows = _typed_rows(rows, ids, db.path.name, findings)
+                rows = con.execute(f"SELECT rowid, topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) "
+                                   "ORDER BY rowid", list(ids)).fetchall()
+                if any(a[0] >= b[0] for a, b in zip(rows, rows[1:])):  # sqlite trusts the B-tree's order
+                    raise sqlite3.DatabaseError("rowids out of order (a repeated page range)")
+                rows = _typed_rows([r[1:] for r in rows], ids, db.path.name, findings)
             except sqlite3.DatabaseError as err:  # damage the counting queries did not touch (e.g. blob overflow)
                 _counts, _lo, _hi, got, _err = _scan(con, db, _geometry(db.path)[0])
                 why = " ".join(str(err).split())
