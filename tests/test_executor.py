@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import socket
-import time
 
 import pytest
 
@@ -43,11 +42,11 @@ def _free_port() -> int:
 
 
 def test_unreachable_scheduler_fails_fast_with_one_clear_message():
+    """Nothing listens: the refused connection is the answer (no wait for a timeout, whatever the load)."""
     address = f"tcp://127.0.0.1:{_free_port()}"
-    start = time.monotonic()
-    with pytest.raises(ExecutorError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:\d+"):
-        DaskExecutor(address, connect_timeout_s=2.0)
-    assert time.monotonic() - start < 5.0
+    with pytest.raises(ExecutorError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0\.1:\d+") as err:
+        DaskExecutor(address, connect_timeout_s=600.0)
+    assert "refused" in str(err.value).lower() and "\n" not in str(err.value)
 
 
 @pytest.mark.parametrize("address, words", [("127.0.0.1:8786", "tcp://HOST:PORT"), ("http://host:80", "tcp://"),

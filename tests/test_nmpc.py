@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -108,11 +107,12 @@ def test_compiled_cache_second_construction_is_fast(code_cache):
     assert first.compiled
     libraries = list(code_cache.glob("fk_rti_qp_n40-*.so"))
     assert len(libraries) == 1
-    start = time.perf_counter()
+    stamp = [(p.stat().st_ino, p.stat().st_mtime_ns) for p in libraries]
     second = NMPCController()
-    assert time.perf_counter() - start < 1.0
     assert second.compiled
-    assert list(code_cache.glob("fk_rti_qp_n40-*.so")) == libraries  # same key, nothing rebuilt
+    # same key, nothing rebuilt: the very library file (not a rebuilt one renamed over it), and no other
+    assert list(code_cache.glob("fk_rti_qp_n40-*.so")) == libraries
+    assert [(p.stat().st_ino, p.stat().st_mtime_ns) for p in libraries] == stamp
     # the VM path (no compiler) gives the same numbers
     vm = NMPCController(settings=NMPCSettings(compile="never"))
     assert not vm.compiled

@@ -212,21 +212,23 @@ def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_sweep_keeps_every_finished_task_and_resumes(tmp_path, sig):
-    out = tmp_path / "sweep"
+    """24 tasks in 8 groups of 3, run in the process: the signal lands as the second group starts
+    (failpoint ``sweep.group_started@2``), so exactly the first group's three runs are stored."""
+    out, hooks = tmp_path / "sweep", tmp_path / "hooks"
+    hooks.mkdir()
     args = ["sweep", "--scales", "0.7:2.5:24", "--controllers", "mpc", "--duration", "5", "--workers", "1",
             "--out", str(out)]
+
     def finished() -> list[Path]:
         return [p for p in (out / "tasks").glob("*.parquet") if TMP_MARK not in p.name] if out.is_dir() else []
 
-    proc = _start(*args)
-    reached = _wait_for(proc, lambda: len(finished()) >= 1)
-    code, err = _interrupt(proc, sig)
-    assert reached, "the sweep finished before the signal could be sent"
+    proc = _start(*args, failpoint=("sweep.group_started@2", hooks))
+    code, err = _signal_at(proc, "sweep.group_started", hooks, sig)
     _assert_clean_exit(code, err, sig)
     saved = {p.name: p.read_bytes() for p in finished()}
-    assert 1 <= len(saved) < 24 and _leftovers(tmp_path) == []
+    assert len(saved) == 3 and _leftovers(tmp_path) == []
     rerun = subprocess.run([sys.executable, "-m", "fieldkit", *args, "--json"], capture_output=True, text=True,
-                           cwd=ROOT)
+                           cwd=ROOT, env=_plain_env())
     assert rerun.returncode == 0, rerun.stderr
     result = json.loads(rerun.stdout)
     assert result["resumed"] == len(saved) and len(result["rows"]) == 24

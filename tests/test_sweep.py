@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -148,32 +150,52 @@ def test_local_pool_and_dask_cluster_give_identical_results(tiny, tmp_path, code
     assert _cache_files(code_cache) == before
 
 
-def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path):
-    import psutil
+def _paused(hooks: Path, name: str = "sweep.group_started") -> list[int]:
+    """Pids of the processes standing at failpoint ``name`` (complete lines of its ``.reached`` file)."""
+    path = hooks / f"{name}.reached"
+    text = path.read_text() if path.exists() else ""
+    return [int(line) for line in text.split("\n")[:-1] if line]
 
-    out = tmp_path / "killed"
+
+def _wait(cond, proc: subprocess.Popen | None = None, timeout_s: float = 120.0) -> None:
+    """Poll ``cond()`` until it holds; fails if ``proc`` ends first (a handshake, not a delay)."""
+    end = time.monotonic() + timeout_s
+    while not cond():
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"the sweep ended before the failpoint: {proc.stderr.read() if proc.stderr else ''}")
+        if time.monotonic() > end:
+            raise AssertionError("the sweep did not reach the failpoint")
+        time.sleep(0.01)
+
+
+def _saved(out: Path) -> list[Path]:
+    return [p for p in (out / "tasks").glob("*.parquet") if ".fieldkit-" not in p.name] if out.is_dir() else []
+
+
+def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path):
+    """16 tasks in 8 groups of 2 on two pool workers; both workers stop as they start their third and fourth
+    group (failpoint ``sweep.group_started@3``), so exactly two groups are finished and stored when one of
+    them is killed."""
+    out, hooks = tmp_path / "killed", tmp_path / "hooks"
+    hooks.mkdir()
     args = ["sweep", "--scales", "0.7:2.5:8", "--controllers", "mpc,mpc-cbf", "--duration", "15", "--out",
             str(out)]
     code = "import sys; from fieldkit.cli import main; sys.exit(main(sys.argv[1:]))"
+    env = {**os.environ, "FIELDKIT_FAILPOINT": f"sweep.group_started@3:{hooks}"}
     proc = subprocess.Popen([sys.executable, "-c", code, *args, "--workers", "2"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, env=env)
     try:
-        deadline = time.monotonic() + 120
-        while not list((out / "tasks").glob("*.parquet")) and time.monotonic() < deadline:
-            assert proc.poll() is None, proc.stderr.read()
-            time.sleep(0.02)
-        workers = [p for p in psutil.Process(proc.pid).children(recursive=True)
-                   if "spawn_main" in " ".join(p.cmdline())]
-        assert workers, "no worker process found"
-        workers[0].kill()
+        _wait(lambda: len(_paused(hooks)) == 2 and len(_saved(out)) == 4, proc)
+        os.kill(_paused(hooks)[0], signal.SIGKILL)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 2
     assert err.strip().count("\n") == 0 and "worker process died" in err and "run the same sweep again" in err
-    saved = {p.name: p.read_bytes() for p in (out / "tasks").glob("*.parquet")}
-    assert 2 <= len(saved) < 16  # the first group finished before the kill; not everything did
+    assert "the 4 finished run(s) are stored" in err
+    saved = {p.name: p.read_bytes() for p in _saved(out)}
+    assert len(saved) == 4  # both finished groups, nothing of the two that stood at the failpoint
     assert main([*args, "--workers", "1"]) == 0
     result = read_result(out)
     assert len(result["rows"]) == 16 and all(r["error"] is None for r in result["rows"])
@@ -202,31 +224,45 @@ def test_scales_beyond_the_allowed_range_are_refused_up_front():
 
 
 def test_dask_reruns_the_work_of_a_killed_worker_within_the_same_sweep(tmp_path, dask_cluster):
-    """A Dask worker process killed mid-sweep: the scheduler hands its work to a worker that lives."""
+    """A Dask worker process killed mid-sweep: the scheduler hands its work to a worker that lives.
+
+    12 tasks in 6 groups of 2; the workers (told through ``client.run``) stop as they start their third group
+    and later ones, so the kill lands with exactly two groups stored and four still to run.
+    """
     import threading
 
-    import psutil
-
     spec = SweepSpec(scales="0.7:2.5:6", seeds=1, controllers="mpc,mpc-cbf", duration_s=10.0)
-    out = tmp_path / "dask-killed"
-    killed = []
-    worker_pids = dask_cluster._client.run(os.getpid)  # {worker address: pid}
-    assert len(worker_pids) == 2
+    out, hooks = tmp_path / "dask-killed", tmp_path / "hooks"
+    hooks.mkdir()
+    client = dask_cluster._client
+    assert len(client.run(os.getpid)) == 2
+    killed: list[int] = []
 
-    def kill_one_worker_after_the_first_result():
-        deadline = time.monotonic() + 120
-        while not list((out / "tasks").glob("*.parquet")) and time.monotonic() < deadline:
-            time.sleep(0.02)
-        workers = sorted(worker_pids.values())  # asked of the cluster: process titles differ with setproctitle
-        if workers:
-            psutil.Process(workers[0]).kill()
-            killed.append(len(list((out / "tasks").glob("*.parquet"))))
+    def kill_a_stopped_worker():
+        try:
+            _wait(lambda: len(_paused(hooks)) >= 1 and len(_saved(out)) == 4)
+            killed.append(len(_saved(out)))
+            os.kill(_paused(hooks)[0], signal.SIGKILL)
+        finally:
+            (hooks / "sweep.group_started.go").touch()  # the others go on (and the one that replaces it)
 
-    killer = threading.Thread(target=kill_one_worker_after_the_first_result)
-    killer.start()
-    result = run_sweep(spec, out, dask_cluster)
-    killer.join()
-    assert killed and killed[0] < 12  # a worker was killed while tasks were still to run
+    def setenv(value: str | None) -> None:  # run in each worker (cloudpickle sends it by value)
+        import os
+
+        if value is None:
+            os.environ.pop("FIELDKIT_FAILPOINT", None)
+        else:
+            os.environ["FIELDKIT_FAILPOINT"] = value
+
+    client.run(setenv, f"sweep.group_started@3:{hooks}")
+    try:
+        killer = threading.Thread(target=kill_a_stopped_worker)
+        killer.start()
+        result = run_sweep(spec, out, dask_cluster)
+        killer.join()
+    finally:
+        client.run(setenv, None)
+    assert killed == [4]  # a worker was killed while 8 of the 12 tasks were still to run
     assert len(result["rows"]) == 12 and all(r["error"] is None for r in result["rows"])
     assert result["rows"] == run_sweep(spec, tmp_path / "reference")["rows"]
 
@@ -288,9 +324,8 @@ def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path):
     assert "empty" in _one_line_error(capsys, ["sweep", "--scales", "0.7:2.5:0", "--out", out])
     assert "unknown controller 'lqr'" in _one_line_error(capsys, ["sweep", "--controllers", "mpc,lqr",
                                                                   "--out", out])
-    start = time.monotonic()
     err = _one_line_error(capsys, ["sweep", "--scheduler", f"tcp://127.0.0.1:{_free_port()}", "--out", out])
-    assert "cannot reach the Dask scheduler" in err and time.monotonic() - start < 10
+    assert "cannot reach the Dask scheduler" in err and "refused" in err.lower()  # refused, not timed out
     assert "tcp://HOST:PORT" in _one_line_error(capsys, ["sweep", "--scheduler", "localhost", "--out", out])
     (tmp_path / "file").write_text("x")
     assert "not a sweep" in _one_line_error(capsys, ["sweep", "--scales", "1", "--controllers", "mpc",

@@ -155,22 +155,41 @@ def _signals_deferred() -> Iterator[None]:
 
 
 def _failpoint(name: str) -> None:
-    """Pause at a named point when ``FIELDKIT_FAILPOINT=name:DIR`` is set (the signal tests' handshake).
+    """Pause at a named point when ``FIELDKIT_FAILPOINT=name[@N]:DIR`` is set (the tests' handshake).
 
-    Creates ``DIR/name.reached`` and waits until ``DIR/name.go`` exists, so a
-    test can send a signal while the process is known to stand at ``name``,
-    with no sleep and no race. Does nothing (one dictionary lookup) otherwise.
+    Every pass of the point, in any process, is counted in ``DIR/name.passes``;
+    from the ``N``-th pass on (default 1) the passing process appends its pid to
+    ``DIR/name.reached`` and waits until ``DIR/name.go`` exists. A test can so
+    send a signal while a process is known to stand at ``name``, or kill a
+    worker while every worker stands still, with no sleep and no race. Does
+    nothing (one dictionary lookup) otherwise. The signal tests, the sweep and
+    ``scripts/stress_tests.sh`` use it; see docs/robustness.md.
     """
     spec = os.environ.get("FIELDKIT_FAILPOINT")
-    if not spec or not spec.startswith(f"{name}:"):
+    if not spec or not spec.startswith(name) or spec[len(name):len(name) + 1] not in (":", "@"):
         return
+    import fcntl
     import time
 
-    folder = Path(spec[len(name) + 1:])
+    rest = spec[len(name):]
+    first = 1
+    if rest.startswith("@"):
+        count, _, rest = rest[1:].partition(":")
+        first = int(count)
+    else:
+        rest = rest[1:]
+    folder = Path(rest)
     reached, go = folder / f"{name}.reached", folder / f"{name}.go"
-    if reached.exists():  # only the first time the point is passed
+    with open(folder / f"{name}.passes", "ab") as fh:  # a pass counter shared by processes: one byte a pass
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        fh.write(b".")
+        fh.flush()
+        passes = os.fstat(fh.fileno()).st_size
+        if passes >= first and not go.exists():
+            with open(reached, "a") as out:
+                out.write(f"{os.getpid()}\n")
+    if passes < first:
         return
-    reached.touch()
     while not go.exists():
         time.sleep(0.005)
 

@@ -239,6 +239,9 @@ def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
     metrics, not a failed sweep: when a group fails, its tasks are rerun one
     by one so only the failing ones carry the error.
     """
+    from fieldkit.io.store import _failpoint
+
+    _failpoint("sweep.group_started")  # the stress and kill tests stop workers here (FIELDKIT_FAILPOINT)
     if not tasks:
         return []
     first = tasks[0]
