@@ -9,7 +9,9 @@ file with wrong types) and runs what ``fieldkit inspect`` and ``fieldkit import`
 process. The property checked for every case:
 
 * only a :class:`fieldkit.errors.FieldkitError` with a non-empty one-line message escapes;
-* the case finishes within ``--timeout`` seconds (a worker that does not answer is killed);
+* the case finishes within ``--timeout`` seconds of CPU time, and within :data:`WALL_FACTOR` times that
+  of wall-clock time (a worker that does not answer is killed): a case that spins is caught by its CPU
+  time however loaded the machine, one that blocks (a FIFO) by the wall clock;
 * the worker's address space is capped (``RLIMIT_AS``), and its peak RSS is reported.
 
 A few fixed cases run first in every budget: a FIFO and ``/dev/zero`` given as a bag and as a
@@ -479,6 +481,20 @@ def run_case(i: int, seed: int, base: Path) -> Outcome:
 
 # -- workers -----------------------------------------------------------------------------------------------------
 
+#: A case may take this many times ``--timeout`` of wall-clock time (blocked, or on a loaded machine).
+WALL_FACTOR = 10.0
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of process ``pid`` [s] (Linux ``/proc``; 0 where it cannot be read)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def _worker(conn: Connection, seed: int, base: str, seeds: list[str], cap: int) -> None:
     import fieldkit.io.audit  # noqa: F401  (imported before the cap is set)
     import fieldkit.io.importer  # noqa: F401
@@ -515,16 +531,16 @@ class Pool:
     def run(self, cases: range, timeout: float, report: Callable[[Outcome], None]) -> None:
         self.workers = [self.spawn() for _ in range(self.n)]
         todo = iter(cases)
-        busy: dict[int, tuple[int, float]] = {}
-        for k, (_, conn) in enumerate(self.workers):
+        busy: dict[int, tuple[int, float, float]] = {}  # worker -> (case, wall clock, CPU time at its start)
+        for k, (p, conn) in enumerate(self.workers):
             i = next(todo, None)
             if i is not None:
                 conn.send(i)
-                busy[k] = (i, time.monotonic())
+                busy[k] = (i, time.monotonic(), _cpu_s(p.pid or 0))
         while busy:
             for k in list(busy):
                 p, conn = self.workers[k]
-                i, started = busy[k]
+                i, started, cpu0 = busy[k]
                 if conn.poll(0.005):
                     try:
                         report(conn.recv())
@@ -532,7 +548,8 @@ class Pool:
                         report(Outcome(i, "?", "fail", f"worker died (exit {p.exitcode})", "", time.monotonic() - started))
                         p.join()
                         self.workers[k] = p, conn = self.spawn()
-                elif not p.is_alive() or time.monotonic() - started > timeout:
+                elif (not p.is_alive() or _cpu_s(p.pid or 0) - cpu0 > timeout
+                      or time.monotonic() - started > WALL_FACTOR * timeout):
                     dead = p.is_alive()
                     p.kill()
                     p.join()
@@ -547,7 +564,7 @@ class Pool:
                     del busy[k]
                 else:
                     conn.send(nxt)
-                    busy[k] = (nxt, time.monotonic())
+                    busy[k] = (nxt, time.monotonic(), _cpu_s(p.pid or 0))
         for p, conn in self.workers:
             conn.send(None)
             p.join(5)
@@ -571,9 +588,10 @@ def cli_cases(n: int, seed: int, base: Path, timeout: float) -> list[Outcome]:
             t0 = time.perf_counter()
             try:
                 res = subprocess.run([sys.executable, "-m", "fieldkit", *cmd], capture_output=True, text=True,
-                                     timeout=timeout, cwd=ROOT, errors="replace")
+                                     timeout=WALL_FACTOR * timeout, cwd=ROOT, errors="replace")
             except subprocess.TimeoutExpired:
-                out.append(Outcome(i, f"cli {cmd[0]} {what}", "fail", "timeout", f"> {timeout:.0f} s", timeout))
+                out.append(Outcome(i, f"cli {cmd[0]} {what}", "fail", "timeout", f"> {WALL_FACTOR * timeout:.0f} s",
+                                   WALL_FACTOR * timeout))
                 continue
             err_lines = [line for line in res.stderr.splitlines() if line.startswith("fieldkit: error:")]
             ok = res.returncode == 0 or (res.returncode == 2 and len(err_lines) == 1 and "Traceback" not in res.stderr)
@@ -624,7 +642,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--timeout", type=float, default=20.0, help="seconds per case")
+    ap.add_argument("--timeout", type=float, default=20.0, help="CPU seconds per case (and 10x that of wall-clock time)")
     ap.add_argument("--full", action="store_true", help="also mutate the bundled recordings/ (slower cases)")
     ap.add_argument("--cli", type=int, default=10, help="cases also run through the CLI in subprocesses")
     ap.add_argument("--replay", type=int, default=None, help="run one case in this process and show its traceback")
