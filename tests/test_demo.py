@@ -42,11 +42,10 @@ def test_demo_end_to_end(tmp_path, capsys):
 def _first_screen(html: Path, replay: dict, tmp_path: Path) -> None:
     """In headless Chromium at 1400 x 900, the answer, its band, the closure error (and the verdict once the
     replay gives one) are on the first screen of the real demo's page."""
-    import pytest
-    from test_report_browser import CHROMIUM, _assert_first_screen
+    from cdp import chromium_or_skip
+    from test_report_browser import _assert_first_screen
 
-    if CHROMIUM is None:
-        pytest.skip("no Chromium here for the first-screen check (Debian: apt-get install chromium)")
+    chromium = chromium_or_skip()
     d = replay["differences"]["mpc-cbf"]
     words = ["Question:", "Answer: mpc-cbf vs closure replay", "What limits trust:"]
     if d.get("verdict"):
@@ -54,7 +53,7 @@ def _first_screen(html: Path, replay: dict, tmp_path: Path) -> None:
     keys = ["replay.differences.mpc-cbf.mae_pct", "replay.closure_error_m"]
     if d.get("band95"):
         keys += ["replay.differences.mpc-cbf.band95.mae_pct.lo", "replay.differences.mpc-cbf.band95.mae_pct.hi"]
-    _assert_first_screen(html, keys, words, tmp_path / "demo_first_screen.png")
+    _assert_first_screen(chromium, html, keys, words, tmp_path / "demo_first_screen.png")
 
 
 def test_demo_never_replaces_a_foreign_folder(tmp_path, capsys):

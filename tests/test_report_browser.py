@@ -8,13 +8,16 @@ import json
 
 import pytest
 import reportkit
-from cdp import find_chromium, load_page, save
+from cdp import chromium_or_skip, load_page, save
 
 from fieldkit.report import render_report
 
-CHROMIUM = find_chromium()
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no Chromium here (Debian: apt-get install chromium; "
-                                                            ".ci/run installs it)")
+
+@pytest.fixture(scope="module")
+def chromium() -> str:
+    """Chromium, or a skip saying why (a failure when FIELDKIT_REQUIRE_BROWSER=1, as .ci/run sets)."""
+    return chromium_or_skip()
+
 
 PROBES = {
     "images": "Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight, i.dataset.figure])",
@@ -25,8 +28,8 @@ PROBES = {
 }
 
 
-def _check(files, tmp_path, shot):
-    page = load_page(CHROMIUM, files.html.resolve().as_uri(), PROBES)
+def _check(chromium, files, tmp_path, shot):
+    page = load_page(chromium, files.html.resolve().as_uri(), PROBES)
     save(tmp_path / shot, page.screenshot)
     assert page.screenshot.startswith(b"\x89PNG")
     errors = [c for c in page.console if c.get("type") in ("error", "warning", "assert")]
@@ -51,16 +54,16 @@ def _check(files, tmp_path, shot):
     return page
 
 
-def test_replay_report_in_chromium(tmp_path):
+def test_replay_report_in_chromium(chromium, tmp_path):
     folder, _ = reportkit.replay_folder(tmp_path)
     files = render_report(folder, tmp_path / "rep")
-    page = _check(files, tmp_path, "replay.png")
+    page = _check(chromium, files, tmp_path, "replay.png")
     assert "Closure error 0.0123 m" in page.values["text"]
 
 
-def test_hostile_recording_in_chromium(tmp_path):
+def test_hostile_recording_in_chromium(chromium, tmp_path):
     files = render_report(reportkit.hostile_import(tmp_path), tmp_path / "rep")
-    page = _check(files, tmp_path, "hostile.png")
+    page = _check(chromium, files, tmp_path, "hostile.png")
     assert "<script>alert(1)</script>" in page.values["text"]        # shown as text ...
     assert "<img src=x onerror=alert(2)>" in page.values["text"]     # ... never run
 
@@ -89,8 +92,8 @@ def _first_screen_probe(keys: list[str], words: list[str]) -> str:
       return out; }})()"""
 
 
-def _assert_first_screen(html, keys, words, shot):
-    page = load_page(CHROMIUM, html.resolve().as_uri(), {"pos": _first_screen_probe(keys, words)},
+def _assert_first_screen(chromium, html, keys, words, shot):
+    page = load_page(chromium, html.resolve().as_uri(), {"pos": _first_screen_probe(keys, words)},
                      viewport=FIRST_SCREEN)
     save(shot, page.screenshot)
     pos = page.values["pos"]
@@ -101,12 +104,12 @@ def _assert_first_screen(html, keys, words, shot):
     return page
 
 
-def test_demo_first_screen_holds_answer_band_verdict_and_closure_error(tmp_path):
+def test_demo_first_screen_holds_answer_band_verdict_and_closure_error(chromium, tmp_path):
     folder, result = reportkit.demo_folder(tmp_path)
     files = render_report(folder, tmp_path / "rep")
     keys = ["replay.differences.mpc-cbf.mae_pct", "replay.differences.mpc-cbf.band95.mae_pct.lo",
             "replay.differences.mpc-cbf.band95.mae_pct.hi", "replay.closure_error_m"]
-    page = _assert_first_screen(files.html, keys, ["Question:", "Answer: mpc-cbf vs closure replay", "resolved",
+    page = _assert_first_screen(chromium, files.html, keys, ["Question:", "Answer: mpc-cbf vs closure replay", "resolved",
                                                    "What limits trust:", "MAE vs log [%]"],
                                 tmp_path / "first_screen.png")
     text = page.values.get("pos")
@@ -116,10 +119,10 @@ def test_demo_first_screen_holds_answer_band_verdict_and_closure_error(tmp_path)
     assert "closure error 1.2 cm is within the 5 cm limit" in html            # the trust block's reason
 
 
-def test_answer_without_verdicts_still_first_and_flags_a_difference_below_the_closure_error(tmp_path):
+def test_answer_without_verdicts_still_first_and_flags_a_difference_below_the_closure_error(chromium, tmp_path):
     folder, result = reportkit.demo_folder(tmp_path, verdicts=False)
     files = render_report(folder, tmp_path / "rep")
-    _assert_first_screen(files.html, ["replay.differences.mpc-cbf.mae_pct", "replay.closure_error_m",
+    _assert_first_screen(chromium, files.html, ["replay.differences.mpc-cbf.mae_pct", "replay.closure_error_m",
                                       "replay.differences.mpc-cbf.band95.mae_pct.lo"],
                          ["Answer: mpc-cbf vs closure replay", "smaller than the closure error"],
                          tmp_path / "first_screen.png")
