@@ -66,6 +66,10 @@ class Recording:
         object.__setattr__(self, "meta", MappingProxyType(dict(self.meta)))
         object.__setattr__(self, "findings", tuple(self.findings))
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickled as its plain parts (the read-only mappings are not picklable): for process pools and Dask."""
+        return (type(self), (dict(self.tables), dict(self.meta), self.findings))
+
     # -- access ---------------------------------------------------------------
     def has(self, role: str) -> bool:
         return role in self.tables and not self.tables[role].empty

@@ -202,7 +202,7 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     from fieldkit.metrics import tracking_metrics
     from fieldkit.replay.deployed import build_controller, deployed_controllers
     from fieldkit.replay.inertial import noise_std
-    from fieldkit.replay.logged import failed_solves, logged_reference, reference_for
+    from fieldkit.replay.logged import failed_solves, logged_reference, reference_for, shifted
     from fieldkit.replay.reconstruct import logged_table
     from fieldkit.sim.loop import Plant, TableDisturbance, build_recording, run_closed_loop
 
@@ -267,7 +267,7 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
         tables["state"] = _noisy(_drifted(logged.table("state"), drift), std, rng)
         # the other controllers' logs: the same sensor error (a twin run on the same day) or its own
         drift_b = drift if j % 2 == 0 else np.roll(slow, int(rng.integers(len(slow))), axis=0)
-        twin_log = _at(Recording(tables, {"controller": logged_controller, "source": "twin"}), t0)
+        twin_log = shifted(Recording(tables, {"controller": logged_controller, "source": "twin"}), t0)
         jobs.append(_TwinJob(replay, twin_log, tuple(compared), replace(parameters, cov=None, cov_names=()),
                              logged_controller, config, solver, w_bar, t_start_s, dt_plant, dt_control))
         truths.append((j, truth, twin_log, drift_b))
@@ -280,12 +280,12 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
         closure, pred = predictions[pos]
         closures.append(closure)
         logged = truth[logged_controller]
-        base = tracking_metrics(_at(logged, t0), t_start_s=t_start_s)
+        base = tracking_metrics(shifted(logged, t0), t_start_s=t_start_s)
         seen = tracking_metrics(twin_log, t_start_s=t_start_s)  # as the lab's odometry saw it
         for name in compared:
-            tm = tracking_metrics(_at(truth[name], t0), t_start_s=t_start_s)
+            tm = tracking_metrics(shifted(truth[name], t0), t_start_s=t_start_s)
             b_log = replace_state(truth[name], _drifted(truth[name].table("state"), drift_b))
-            tm_seen = tracking_metrics(_at(b_log, t0), t_start_s=t_start_s)
+            tm_seen = tracking_metrics(shifted(b_log, t0), t_start_s=t_start_s)
             true = {"mae_pct": 100 * (tm.mae_m - base.mae_m) / base.mae_m,
                     "effort_pct": 100 * (tm.effort_n - base.effort_n) / base.effort_n}
             measured = {"mae_pct": 100 * (tm_seen.mae_m - seen.mae_m) / seen.mae_m, "effort_pct": true["effort_pct"]}
@@ -383,10 +383,3 @@ def replace_state(rec: Recording, state: pd.DataFrame) -> Recording:
     return Recording(tables, rec.meta, rec.findings)
 
 
-def _at(rec: Recording, t0: float) -> Recording:
-    tables = {}
-    for role, df in rec.tables.items():
-        df = df.copy()
-        df.index = pd.Index(df.index.to_numpy(float) + t0, name="t_s")
-        tables[role] = df
-    return Recording(tables, rec.meta, rec.findings)

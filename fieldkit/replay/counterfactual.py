@@ -31,7 +31,7 @@ from fieldkit.metrics import controller_summary, tracking_metrics
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.deployed import ObservedBound, build_controller, deployed_controllers, observed_bound
 from fieldkit.replay.ensemble import Member, band, draw_parameter_sets
-from fieldkit.replay.logged import failed_solves, logged_controller_name, logged_reference, reference_for
+from fieldkit.replay.logged import failed_solves, logged_controller_name, logged_reference, reference_for, shifted
 from fieldkit.replay.reconstruct import disturbance_rms_error, logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
 from fieldkit.sim.loop import GeneratedDisturbance, Plant, TableDisturbance, build_recording, run_closed_loop
@@ -76,17 +76,6 @@ def run_metrics(rec: Recording, t_start_s: float) -> dict[str, Any]:
     m["failed_solves"] = failed_solves(rec)
     m["solver_failed"] = m["failed_solves"] > 0
     return m
-
-
-def _shift(rec: Recording, t0: float) -> Recording:
-    if t0 == 0.0:
-        return rec
-    tables = {}
-    for role, df in rec.tables.items():
-        df = df.copy()
-        df.index = pd.Index(df.index.to_numpy(float) + t0, name="t_s")
-        tables[role] = df
-    return Recording(tables, rec.meta, rec.findings)
 
 
 def _pct(a: float, b: float) -> float:
@@ -208,7 +197,7 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
                 "params": plants[i].params.as_dict(), "thrust_gains": list(plants[i].thrust_gains),
                 "dt_plant": dt_plant, "dt_control": dt_control, "t0_ns": int(rec.meta.get("t0_ns", 0) or 0),
                 "disturbance": _water_name(disturbance), "member": member - 1 if member else None}
-        recs.append(_shift(build_recording(trace, dt_control, meta, reference), t0))
+        recs.append(shifted(build_recording(trace, dt_control, meta, reference), t0))
     per_member = [dict(zip(runs_per_member, recs[i * len(runs_per_member):(i + 1) * len(runs_per_member)]))
                   for i in range(len(members))]
     info = {"window_s": window, "reconstruction": dict(taus[0].attrs), "w_bar_mode": w_bar,

@@ -14,7 +14,7 @@ from fieldkit.errors import RecordingError
 from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.sim.reference import SinePathTable, TableReference, fit_sine_path
 
-__all__ = ["logged_reference", "logged_controller_name", "failed_solves", "reference_for"]
+__all__ = ["logged_reference", "logged_controller_name", "failed_solves", "reference_for", "shifted"]
 
 
 def logged_reference(rec: Recording, t0: float = 0.0) -> TableReference:
@@ -73,3 +73,17 @@ def reference_for(ref: TableReference, deployed: Any) -> TableReference | SinePa
         raise RecordingError("the deployed CBF's barrier is 'sine-path', but the logged reference is not a sine "
                              "(y = A sin(k x + phi) within 1 mm): set [cbf] barrier = \"cross-track\"")
     return fitted or ref
+
+
+def shifted(rec: Recording, t0: float) -> Recording:
+    """``rec`` with every table's times moved by ``t0`` [s] (a run simulated from 0 put on the log's clock)."""
+    import pandas as pd
+
+    if t0 == 0.0:
+        return rec
+    tables = {}
+    for role, df in rec.tables.items():
+        df = df.copy()
+        df.index = pd.Index(df.index.to_numpy(float) + t0, name="t_s")
+        tables[role] = df
+    return Recording(tables, rec.meta, rec.findings)

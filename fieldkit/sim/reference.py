@@ -187,31 +187,34 @@ class SinePathTable:
     offset: float = 0.0
     name: str = "logged-sine"
 
+    def _beyond(self, t: np.ndarray) -> tuple[np.ndarray, float, np.ndarray] | None:
+        """Past the table's end (``end="continue"``): the mask, the x speed and x along the continued sine."""
+        ts, cols, _ = self.table._arrays
+        if self.table.end != "continue" or ts.size < 2 or not np.any(t > ts[-1]):
+            return None
+        past = t > ts[-1]
+        vx = float((cols[0][-1] - cols[0][-2]) / (ts[-1] - ts[-2]))
+        return past, vx, cols[0][-1] + vx * (t[past] - ts[-1])
+
     def state(self, t: ArrayLike) -> np.ndarray:
         """The table's samples; past the last one (``end="continue"``) the path goes on along the sine."""
         t = np.atleast_1d(np.asarray(t, float))
         out = self.table.state(t)
-        ts, cols, _ = self.table._arrays
-        if self.table.end == "continue" and ts.size >= 2:
-            past = t > ts[-1]
-            if np.any(past):
-                vx = float((cols[0][-1] - cols[0][-2]) / (ts[-1] - ts[-2]))
-                x = cols[0][-1] + vx * (t[past] - ts[-1])
-                out[past, 0] = x
-                out[past, 1] = self.amplitude * np.sin(self.wavenumber * x + self.phase) + self.offset
+        beyond = self._beyond(t)
+        if beyond is not None:
+            past, _, x = beyond
+            out[past, 0] = x
+            out[past, 1] = self.amplitude * np.sin(self.wavenumber * x + self.phase) + self.offset
         return out
 
     def velocity(self, t: ArrayLike) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, float))
         out = self.table.velocity(t)
-        ts, cols, _ = self.table._arrays
-        if self.table.end == "continue" and ts.size >= 2:
-            past = t > ts[-1]
-            if np.any(past):
-                vx = float((cols[0][-1] - cols[0][-2]) / (ts[-1] - ts[-2]))
-                x = cols[0][-1] + vx * (t[past] - ts[-1])
-                out[past, 0] = vx
-                out[past, 1] = self.amplitude * self.wavenumber * vx * np.cos(self.wavenumber * x + self.phase)
+        beyond = self._beyond(t)
+        if beyond is not None:
+            past, vx, x = beyond
+            out[past, 0] = vx
+            out[past, 1] = self.amplitude * self.wavenumber * vx * np.cos(self.wavenumber * x + self.phase)
         return out
 
     def path_residual(self, ca: Any, x: Any, y: Any) -> Any:
