@@ -74,13 +74,15 @@ def test_still_water_replay_equals_a_plain_simulation_exactly():
     res = replay_closed_loop(logged, ["mpc"], disturbance="zero")
     ref = logged.table("reference")
     plain = simulate(make_controller("mpc"), get_scenario("calm"), duration_s=15.0,
-                     reference=TableReference.from_arrays(ref.index, ref.to_numpy()))
+                     reference=TableReference.from_arrays(ref.index, ref.to_numpy(), end="continue"))
     np.testing.assert_array_equal(res.runs["closure"].states(), plain.states())
     np.testing.assert_array_equal(res.runs["closure"].thrust.to_numpy(), plain.thrust.to_numpy())
-    # against the log (which followed the exact sine) it differs only where the NMPC's 4 s horizon
-    # reaches past the end of the logged reference, which the replay holds
+    # against the log (which followed the exact sine): equal until the NMPC's 4 s horizon reaches past the
+    # logged reference's last sample, and close after it, where the replay continues the path at its last
+    # velocity (a straight line for the NMPC; along the fitted sine for a CBF) instead of stopping it
     early = res.runs["closure"].state.index < 15.0 - 4.0
     np.testing.assert_allclose(res.runs["closure"].states()[early], logged.states()[early], atol=1e-9)
+    np.testing.assert_allclose(res.runs["closure"].states(), logged.states(), atol=1e-3)
     assert 0.0 < res.closure_error_m < 0.02
 
 
