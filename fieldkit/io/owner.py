@@ -93,6 +93,15 @@ def _not_a_plain_path(path: Path, st: os.stat_result) -> ConfigError | None:
     return None
 
 
+def _plain_stat(path: Path) -> os.stat_result | None:
+    """``lstat`` of an output path, None when nothing is there; a link, device, FIFO or socket is refused."""
+    st = _lstat(path)
+    bad = None if st is None else _not_a_plain_path(path, st)
+    if bad is not None:
+        raise bad
+    return st
+
+
 def check_plain(path: str | Path) -> Path:
     """Refuse an output path that is a symbolic link (even a dangling one), a device, a FIFO or a socket.
 
@@ -100,10 +109,7 @@ def check_plain(path: str | Path) -> Path:
         ConfigError: ``path`` is one of those.
     """
     path = Path(path)
-    st = _lstat(path)
-    bad = None if st is None else _not_a_plain_path(path, st)
-    if bad is not None:
-        raise bad
+    _plain_stat(path)
     return path
 
 
@@ -164,12 +170,9 @@ def check_folder(path: str | Path, kind: str) -> Path:
     path = Path(path)
     if kind not in FOLDER_KINDS:
         raise ValueError(f"unknown folder kind {kind!r}")
-    st = _lstat(path)
+    st = _plain_stat(path)
     if st is None:
         return path
-    bad = _not_a_plain_path(path, st)
-    if bad is not None:
-        raise bad
     if not stat.S_ISDIR(st.st_mode):
         raise ConfigError(f"cannot write {path}: it is a file, not a directory; choose another path")
     try:
@@ -207,12 +210,9 @@ def check_file(path: str | Path, kind: str, is_own: Callable[[Path], bool] | Non
         ConfigError: ``path`` is a link, a folder, a device, or a file that is not fieldkit's ``kind``.
     """
     path = Path(path)
-    st = _lstat(path)
+    st = _plain_stat(path)
     if st is None:
         return path
-    bad = _not_a_plain_path(path, st)
-    if bad is not None:
-        raise bad
     if stat.S_ISDIR(st.st_mode):
         raise ConfigError(f"cannot write {path}: it is a directory")
     if is_own is None or not is_own(path):

@@ -160,28 +160,7 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
                                                    [int(disturbance.seed)] * n_runs)
         source_dist: Any = GeneratedDisturbance(process)
     else:
-        if isinstance(disturbance, pd.DataFrame):
-            given = disturbance[["X", "Y", "N"]].astype(float)
-            table = np.stack([np.interp(tab.index.to_numpy(float), given.index.to_numpy(float), given[c].to_numpy())
-                              for c in ("X", "Y", "N")], axis=1)
-            forces = np.stack([table for _ in range(n_runs)])
-        currents = None
-        if isinstance(disturbance, pd.DataFrame):
-            if {"uc", "vc"} <= set(disturbance.columns):  # a current given as a velocity
-                cur = np.stack([np.interp(tab.index.to_numpy(float), given.index.to_numpy(float),
-                                          disturbance[c].to_numpy(float)) for c in ("uc", "vc")], axis=1)
-                currents = np.stack([cur for _ in range(n_runs)])
-        elif current == "estimated":
-            from fieldkit.replay.current import split_current
-
-            splits = [split_current(tau, tab, m.params) for tau, m in zip(taus, members)]
-            forces = np.stack([sp[["X", "Y", "N"]].to_numpy(float) for sp in splits for _ in runs_per_member])
-            currents = np.stack([sp[["uc", "vc"]].to_numpy(float) for sp in splits for _ in runs_per_member])
-            taus[0] = _with_current(taus[0], splits[0], rec, tab)
-        else:
-            forces = np.stack([tau[["X", "Y", "N"]].to_numpy(float) for tau in taus for _ in runs_per_member])
-        if isinstance(disturbance, str) and disturbance == "zero":
-            forces, currents = np.zeros_like(forces), None
+        forces, currents, taus[0] = _water(disturbance, taus, members, rec, tab, len(runs_per_member), current)
         one = len(forces) == 1
         source_dist = TableDisturbance(t_tab, forces[0] if one else forces, dt_plant, n * substeps,
                                        None if currents is None else (currents[0] if one else currents))
@@ -220,6 +199,36 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
                                        t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control,
                                        executor=scheduler, replay=replay_closed_loop)
     return trust.with_verdicts(result, calibration, closure_limit_m)
+
+
+def _water(disturbance: Any, taus: list[pd.DataFrame], members: list[Member], rec: Recording, tab: pd.DataFrame,
+           per_member: int, current: str) -> tuple[np.ndarray, np.ndarray | None, pd.DataFrame]:
+    """The water of every run, ``per_member`` runs per member: inertial forces ``(runs, n, 3)``, currents
+    ``(runs, n, 2)`` or None, and the nominal τ̂ as the result reports it (with the current estimate)."""
+    t = tab.index.to_numpy(float)
+    runs = len(members) * per_member
+    if isinstance(disturbance, pd.DataFrame):  # a given table; a current in it (uc, vc) acts as a velocity
+        given_t = disturbance.index.to_numpy(float)
+
+        def at(cols: tuple[str, ...]) -> np.ndarray:
+            one = np.stack([np.interp(t, given_t, disturbance[c].to_numpy(float)) for c in cols], axis=1)
+            return np.stack([one] * runs)
+
+        has_current = {"uc", "vc"} <= set(disturbance.columns)
+        return at(("X", "Y", "N")), at(("uc", "vc")) if has_current else None, taus[0]
+    tau0, currents = taus[0], None
+    if current == "estimated":
+        from fieldkit.replay.current import split_current
+
+        splits = [split_current(tau, tab, m.params) for tau, m in zip(taus, members)]
+        forces = np.stack([sp[["X", "Y", "N"]].to_numpy(float) for sp in splits for _ in range(per_member)])
+        currents = np.stack([sp[["uc", "vc"]].to_numpy(float) for sp in splits for _ in range(per_member)])
+        tau0 = _with_current(taus[0], splits[0], rec, tab)
+    else:
+        forces = np.stack([tau[["X", "Y", "N"]].to_numpy(float) for tau in taus for _ in range(per_member)])
+    if disturbance == "zero":  # still water; the result still reports what was reconstructed
+        return np.zeros_like(forces), None, tau0
+    return forces, currents, tau0
 
 
 def _with_current(tau: pd.DataFrame, split: pd.DataFrame, rec: Recording, tab: pd.DataFrame) -> pd.DataFrame:
