@@ -24,7 +24,7 @@ def replay(
     seed: int = typer.Option(0, help="Seed of the ensemble draws and of the calibration twins."),
     calibrate: int = typer.Option(0, help="Twin calibration: simulate K synthetic twins of the trial, run the "
                                           "replay on each where the truth is known, and widen the 95 % band by "
-                                          "its own errors (0 = off; 12 takes about 30 s for a 100 s run)."),
+                                          "its own errors (0 = off; 8 took 20 s for a 100 s run with --ensemble 8)."),
     current: str = typer.Option("estimated", help="estimated (the current split off the disturbance and applied "
                                                   "as a velocity) | lumped (the whole disturbance as a force)."),
     workers: int = typer.Option(1, help="Processes for the calibration twins' replays."),
