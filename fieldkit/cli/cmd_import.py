@@ -25,7 +25,8 @@ def import_(
 ) -> None:
     """Import a recording into aligned tables (internal frame) with a data-quality audit."""
     from fieldkit.cli.cmd_inspect import finding_line
-    from fieldkit.cli.common import check_output, option_in_range, print_json, topic_mapping
+    from fieldkit.cli.common import check_output, option_in_range, print_capabilities, print_json, topic_mapping
+    from fieldkit.io.capability import Capability, CapabilityTable
     from fieldkit.io.export import MAX_GAP_S, MAX_RATE_HZ, check_export_dir, export_tables
     from fieldkit.io.importer import open_recording
     from fieldkit.io.state import state_source_lines
@@ -49,3 +50,4 @@ def import_(
                f"{len(summary.files) - 1} more files to {out}; {len(worst)} warning/error findings (audit.json)")
     for f in worst:
         typer.echo(finding_line(f))
+    print_capabilities(CapabilityTable(tuple(Capability(**c) for c in summary.capabilities)))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -15,13 +16,14 @@ def inspect(
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary."),
 ) -> None:
     """List topics, types, counts and rates, and audit the data quality."""
-    from fieldkit.cli.common import print_json
+    from fieldkit.cli.common import print_capabilities, print_json
     from fieldkit.io.audit import inspect_recording
     from fieldkit.safe_text import escape
 
     report = inspect_recording(paths)
+    capabilities = recording_answers(paths)
     if json_out:
-        print_json(report)
+        print_json({**report, "capabilities": capabilities.to_dict()})
         return
     # every string here may come from the file: escaped, so it cannot move the cursor or forge a line
     typer.echo(f"{escape(report['format'])}: {report['message_count']} messages over {report['duration_s']:.3f} s")
@@ -32,6 +34,23 @@ def inspect(
     for f in report["findings"]:
         if f["kind"] != "rate":
             typer.echo(finding_line(f))
+    print_capabilities(capabilities)
+
+
+def recording_answers(paths: list[Path]) -> Any:
+    """The capability table of a recording opened with guessed roles (all *no* but the audit if that fails)."""
+    from fieldkit.errors import RecordingError
+    from fieldkit.io.capability import Capability, CapabilityTable, recording_capabilities
+    from fieldkit.io.importer import open_recording
+
+    try:
+        return recording_capabilities(open_recording(paths))
+    except RecordingError as err:  # the audit above has said what is wrong with it
+        why = str(err).splitlines()[0][:200]
+        return CapabilityTable((Capability("audit", True, "see the findings above"),
+                                *(Capability(n, False, why, "see the audit") for n in
+                                  ("trajectory metrics", "identification", "open-loop replay", "closed-loop replay",
+                                   "report"))))
 
 
 def finding_line(finding: dict) -> str:

@@ -16,7 +16,7 @@ def map_(
     json_out: bool = typer.Option(False, "--json", help="Print the roles, every candidate and the warnings as JSON."),
 ) -> None:
     """Propose a mapping TOML: every candidate topic per role with its score and why, plausibility warnings."""
-    from fieldkit.cli.common import check_output, print_json
+    from fieldkit.cli.common import check_output, print_capabilities, print_json
     from fieldkit.config import check_toml_target
     from fieldkit.io.assist import propose_mapping, render_mapping, write_mapping
     from fieldkit.safe_text import escape
@@ -33,3 +33,4 @@ def map_(
         typer.echo(render_mapping(proposal), nl=False)
     else:
         typer.echo(f"wrote {escape(out)}: {len(proposal.roles)} roles, {len(proposal.findings)} warnings")
+        print_capabilities(proposal.capabilities)

@@ -19,7 +19,8 @@ from fieldkit.errors import ConfigError
 if TYPE_CHECKING:
     from fieldkit.io.mapping import TopicMapping
 
-__all__ = ["check_output", "check_writable", "print_json", "progress_after", "topic_mapping", "role_options", "ROLE_FLAGS"]
+__all__ = ["check_output", "check_writable", "print_json", "progress_after", "topic_mapping", "role_options", "ROLE_FLAGS",
+           "print_capabilities"]
 
 #: The role flags of the commands that read a recording: role -> help text (``--odom TOPIC`` ...).
 ROLE_FLAGS: dict[str, str] = {
@@ -52,6 +53,29 @@ def print_json(obj: Any) -> None:
     from fieldkit.jsonutil import dumps
 
     sys.stdout.write(dumps(obj))
+
+
+def print_capabilities(rows: Any) -> None:
+    """Print a :class:`~fieldkit.io.capability.CapabilityTable` as a table: each analysis, yes or no, why and the fix.
+
+    Topic names come from the recording: escaped for the terminal and for Rich markup, so a ``[thrust]`` in a
+    fix, or a control character in a topic name, prints as written.
+    """
+    from rich.console import Console
+    from rich.markup import escape as markup_escape
+    from rich.table import Table
+
+    from fieldkit.safe_text import escape
+
+    console = Console(width=None if sys.stdout.isatty() else 120, highlight=False, soft_wrap=False)
+    table = Table(title="What this recording can answer", title_justify="left", show_lines=False)
+    table.add_column("analysis", no_wrap=True)
+    table.add_column("", no_wrap=True)
+    table.add_column("why not, and the fix" if any(not r.ok for r in rows) else "uses")
+    for r in rows:
+        text = r.detail if r.ok else r.detail + (f"; {r.fix}" if r.fix else "")
+        table.add_row(r.name, "[green]yes[/]" if r.ok else "[red]no[/]", markup_escape(escape(text)))
+    console.print(table)
 
 
 @contextmanager

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fieldkit.io.capability import CapabilityTable, recording_capabilities
 from fieldkit.io.guess import PWM_TYPES, Assessment, Candidate, rank_candidates
 from fieldkit.io.recording import Finding
 
@@ -50,12 +51,13 @@ class MappingProposal:
     findings: tuple[Finding, ...] = ()
     notes: tuple[str, ...] = ()
     state_sources: Mapping[str, str] = field(default_factory=dict)
+    capabilities: CapabilityTable = field(default_factory=lambda: CapabilityTable(()))
 
     def to_dict(self) -> dict[str, Any]:
         return {"paths": list(self.paths), "roles": {r: dict(v) for r, v in self.roles.items()},
                 "candidates": {r: [c.to_dict() for c in cs] for r, cs in self.candidates.items()},
                 "findings": [f.to_dict() for f in self.findings], "notes": list(self.notes),
-                "state_sources": dict(self.state_sources)}
+                "state_sources": dict(self.state_sources), "capabilities": self.capabilities.to_dict()}
 
 
 def propose_mapping(paths: str | Path | Sequence[str | Path]) -> MappingProposal:
@@ -75,7 +77,8 @@ def propose_mapping(paths: str | Path | Sequence[str | Path]) -> MappingProposal
     used = {r: s for r, s in rec.meta["mapping"].items() if r in rec.meta.get("time_sources", {})}
     findings = tuple(f for f in rec.findings if f.kind in _PLAUSIBILITY or f.severity == "error")
     return MappingProposal(tuple(rec.meta["paths"]), used, rank_candidates(channels, assessed), findings,
-                           tuple(rec.meta.get("mapping_notes", ())), dict(rec.meta.get("state_sources", {})))
+                           tuple(rec.meta.get("mapping_notes", ())), dict(rec.meta.get("state_sources", {})),
+                           recording_capabilities(rec))
 
 
 def _toml(value: Any) -> str:
@@ -128,6 +131,8 @@ def render_mapping(proposal: MappingProposal, frame: str = "enu", time: str = "h
         cands = proposal.candidates.get(group, ())
         active = [r for r in roles.split("|") if r in proposal.roles]
         if not cands and not active:
+            if group in _STUBS:
+                out += ["", f"# -- {group}: {what}"] + _stub(group)
             continue
         out += ["", f"# -- {group}: {what}"]
         for c in cands:
@@ -143,6 +148,9 @@ def render_mapping(proposal: MappingProposal, frame: str = "enu", time: str = "h
     if proposal.notes or by_topic.get(None):
         out += ["", "# -- notes"] + [f"# {n}" for n in proposal.notes]
         out += [f"# {f.severity}: {f.kind}: {f.detail}" for f in by_topic.get(None, ())]
+    if proposal.capabilities.rows:
+        out += ["", "# -- what this recording can answer with this mapping"]
+        out += [f"# {line}" for line in proposal.capabilities.lines()]
     # a comment holding a name from the recording stays one comment line (a newline there would inject TOML)
     return "\n".join(escape(line) if line.startswith("#") and escape(line) != line.replace("\\", "\\\\")
                      else line for line in out) + "\n"
@@ -152,6 +160,26 @@ def _state_lines(sources: Mapping[str, str]) -> list[str]:
     from fieldkit.io.state import state_source_lines
 
     return [line.split(" ", 1)[1] for line in state_source_lines(sources)]
+
+
+#: Commented stubs for the roles the analyses need, written where the recording has no candidate topic at all.
+_STUBS: dict[str, tuple[str, ...]] = {
+    "state": ("[odom]", 'topic = "/your/odometry"   # nav_msgs/Odometry; or a [pose] table (PoseStamped) with a '
+              "[twist] table, or a [gps] table (NavSatFix) with a [heading] table"),
+    "thrust": ("[thrust]", 'topic = "/your/thrusters"   # Float32/Float64MultiArray of f1..f4 [N], or PWM values '
+               "with a pwm curve", "channels = [0, 1, 2, 3]   # array index of f1 (left), f2 (right), f3 (anterior), "
+               "f4 (rear)"),
+    "reference": ("[reference]", 'topic = "/your/reference"   # nav_msgs/Odometry or PoseStamped: the path the '
+                  "controller tracked"),
+}
+_STUB_NEEDED_BY = {"state": "every analysis but the audit needs one", "thrust": "identification and replay need one",
+                   "reference": "tracking metrics and replay need one"}
+
+
+def _stub(group: str) -> list[str]:
+    """A commented-out table for a role the recording has no topic for: what needs it, and what to fill in."""
+    return [f"# no topic in this recording looks like one; {_STUB_NEEDED_BY[group]}. If it is there under another "
+            "type or name, fill in and uncomment:"] + [f"# {line}" for line in _STUBS[group]]
 
 
 def _template(group: str, best: Candidate) -> list[str]:

@@ -19,14 +19,15 @@ from fieldkit.config import is_number
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.io.owner import check_folder
-from fieldkit.io.recording import Recording
+from fieldkit.io.recording import Finding, Recording
 from fieldkit.io.store import atomic_parquet, atomic_write_text, recover_hidden, replace_dir
 from fieldkit.jsonutil import dumps
 
 if TYPE_CHECKING:
     from fieldkit.io.mapping import TopicMapping
 
-__all__ = ["ExportSummary", "export_tables", "read_aligned", "open_recording_or_aligned", "OUTPUT_FILES",
+__all__ = ["ExportSummary", "export_tables", "read_aligned", "read_import", "is_import_dir", "open_recording_or_aligned",
+           "OUTPUT_FILES",
            "check_export_dir", "check_export_options", "MAX_RATE_HZ", "MAX_GAP_S"]
 
 _ROLE_FILES = ("state", "thrust", "reference", "imu", "disturbance", "controller", "gps")
@@ -43,10 +44,11 @@ class ExportSummary:
     duration_s: float
     files: tuple[str, ...]
     findings: tuple[dict, ...]
+    capabilities: tuple[dict, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {"rows": self.rows, "columns": list(self.columns), "duration_s": self.duration_s,
-                "findings": list(self.findings)}
+                "findings": list(self.findings), "capabilities": list(self.capabilities)}
 
 
 #: Highest rate of an aligned table [Hz]: beyond it the table only repeats samples (no ASV sensor is faster).
@@ -96,10 +98,13 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     earlier import is kept instead), then a :class:`RecordingError` says why
     no aligned table could be made.
     """
+    from fieldkit.io.capability import recording_capabilities
+
     out_dir = check_export_dir(out_dir)
     check_export_options(rate_hz, max_gap_s)
     files = []
     findings = tuple(f.to_dict() for f in rec.findings)
+    capabilities = tuple(recording_capabilities(rec).to_dict())
     table = rec.aligned(rate_hz, max_gap_s) if rec.has("state") else None
     if table is None and (out_dir / "aligned.parquet").is_file():
         why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
@@ -112,6 +117,7 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
         audit = {k: rec.meta.get(k) for k in ("format", "paths", "t0_ns", "duration_s", "message_count", "mapping",
                                               "mapping_notes", "time_sources", "state_sources", "topics")}
         audit["findings"] = list(findings)
+        audit["capabilities"] = list(capabilities)  # what the recording can answer (fieldkit.io.capability)
         atomic_write_text(tmp / "audit.json", dumps(audit))
         files.append("audit.json")
         if table is not None:
@@ -121,7 +127,7 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
         why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
         raise RecordingError(f"{why} (role tables and the audit are in {out_dir})")
     duration = float(table.index[-1] - table.index[0]) if len(table) > 1 else 0.0
-    return ExportSummary(out_dir, len(table), tuple(table.columns), duration, tuple(files), findings)
+    return ExportSummary(out_dir, len(table), tuple(table.columns), duration, tuple(files), findings, capabilities)
 
 
 def read_aligned(path: str | Path) -> Recording:
@@ -152,6 +158,56 @@ def read_aligned(path: str | Path) -> Recording:
     state_cols = [c for c in STATE_COLUMNS if c in df.columns]
     return Recording({"state": df[state_cols], "thrust": df[list(THRUST_COLUMNS)]},
                      {"source": str(path), "t0_ns": 0})
+
+
+def is_import_dir(path: str | Path) -> bool:
+    """Whether ``path`` is a folder ``fieldkit import`` wrote (its ``audit.json``, no ``result.json``)."""
+    path = Path(path)
+    return path.is_dir() and (path / "audit.json").is_file() and not (path / "result.json").exists()
+
+
+def read_import(path: str | Path) -> tuple[Recording, dict[str, Any]]:
+    """The recording (every role table) and the audit of a ``fieldkit import`` folder.
+
+    The recording's ``meta`` carries what the import knew: ``t0_ns``, ``paths``, the mapping, the topics
+    and the controller that flew (from the controller table), so a replay of the folder needs no bag.
+
+    Raises:
+        RecordingError: no ``state.parquet`` (the import found no vessel state), an unreadable table, or an
+            ``audit.json`` that is not a JSON object.
+    """
+    from fieldkit.inputs import load_json, read_parquet
+
+    path = Path(path)
+    tables = {}
+    for role in _ROLE_FILES:
+        file = path / f"{role}.parquet"
+        if file.exists():
+            tables[role] = read_parquet(file, f"{role} table")  # row count checked before it is read
+    try:
+        audit = load_json(path / "audit.json", "audit file")  # bounded, strict (no duplicate keys, no NaN)
+    except ConfigError as err:
+        raise RecordingError(str(err)) from None
+    if not isinstance(audit, dict):
+        raise RecordingError(f"audit file {path / 'audit.json'} must hold a JSON object")
+    if "state" not in tables:
+        raise RecordingError(f"{path} holds no state.parquet: the import found no vessel state")
+    paths = [str(p) for p in audit.get("paths") or []]
+    meta: dict[str, Any] = {"t0_ns": int(audit.get("t0_ns") or 0), "source": ", ".join(paths) or str(path),
+                            "paths": paths, "import_dir": str(path)}
+    for key in ("format", "mapping", "topics", "duration_s", "message_count"):
+        if audit.get(key) is not None:
+            meta[key] = audit[key]
+    controller = tables.get("controller")
+    if controller is not None and "controller" in controller.columns and len(controller):
+        meta["controller"] = str(controller["controller"].iloc[0])
+    findings = []
+    for f in audit.get("findings") or []:
+        try:
+            findings.append(Finding(str(f["severity"]), str(f["kind"]), f.get("topic"), str(f["detail"])))
+        except (KeyError, TypeError, ValueError, AttributeError):
+            continue  # a finding changed by hand is left out of the recording; the audit keeps it
+    return Recording(tables, meta, tuple(findings)), audit
 
 
 def open_recording_or_aligned(paths: Sequence[str | Path], mapping: TopicMapping | None = None) -> Recording:

@@ -19,28 +19,13 @@ __all__ = ["read_import_dir", "import_sections", "identify_sections", "run_secti
 SEVERITY_ORDER = {"error": 0, "warning": 1, "info": 2}
 #: Start of the window the paper's field numbers use (DESIGN §6).
 FIELD_WINDOW_S = 15.0
-_ROLES = ("state", "thrust", "reference", "disturbance", "controller", "imu")
 
 
 def read_import_dir(path: Path) -> tuple[Recording, dict[str, Any]]:
     """The recording and audit of a ``fieldkit import`` folder (role parquets + audit.json)."""
-    from fieldkit.errors import ConfigError
-    from fieldkit.inputs import load_json, read_parquet
+    from fieldkit.io.export import read_import
 
-    tables = {}
-    for role in _ROLES:
-        file = path / f"{role}.parquet"
-        if file.exists():
-            tables[role] = read_parquet(file, f"{role} table")  # row count checked before it is read
-    try:
-        audit = load_json(path / "audit.json", "audit file")  # bounded, strict (no duplicate keys, no NaN)
-    except ConfigError as err:
-        raise RecordingError(str(err)) from None
-    if not isinstance(audit, dict):
-        raise RecordingError(f"audit file {path / 'audit.json'} must hold a JSON object")
-    if "state" not in tables:
-        raise RecordingError(f"{path} holds no state.parquet: the import found no vessel state to report on")
-    return Recording(tables, {"t0_ns": audit.get("t0_ns") or 0, "source": ", ".join(audit.get("paths") or [])}), audit
+    return read_import(path)
 
 
 #: How a baseline run is named in a column header: the counterfactual's "vs" is the closure replay.
