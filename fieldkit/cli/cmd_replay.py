@@ -7,11 +7,13 @@ from pathlib import Path
 import typer
 
 from fieldkit.cli.app import app
+from fieldkit.errors import ConfigError
 
 
 @app.command()
 def replay(
-    path: Path = typer.Argument(..., help="Recording: bag file(s)/directory or bare MCAP."),
+    path: Path = typer.Argument(..., help="Recording: bag file(s)/directory or bare MCAP, or a folder written by "
+                                          "`fieldkit import`."),
     controllers: str = typer.Option("mpc,mpc-cbf", help="Comma-separated registered controllers to replay."),
     mode: str = typer.Option("closed-loop", help="closed-loop (re-simulate with the reconstructed disturbance) "
                                                  "| open-loop (commands at the logged states)."),
@@ -64,6 +66,11 @@ def replay(
 
     source: Recording | Path = path
     if mapping is not None:
+        from fieldkit.io.export import is_import_dir
+
+        if is_import_dir(path):
+            raise ConfigError(f"{path} is an import folder, already mapped: give --mapping to `fieldkit import` "
+                              "and replay the new import, or replay the recording itself with --mapping")
         from fieldkit.io import open_recording
 
         source = open_recording(path, mapping)

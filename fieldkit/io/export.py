@@ -154,7 +154,11 @@ def read_aligned(path: str | Path) -> Recording:
                              "table); sort it by time, or import the recording again")
     missing = [c for c in (*STATE_COLUMNS[3:], *THRUST_COLUMNS) if c not in df.columns]
     if missing:
-        raise RecordingError(f"{path} lacks column(s) {', '.join(missing)} needed for identification")
+        again = ""
+        if set(missing) == set(THRUST_COLUMNS) and (path.parent / "audit.json").is_file():
+            again = ("; the import has no thrust: import again with `--thrust TOPIC`, or a `[thrust]` table in "
+                     "`--mapping` (`fieldkit inspect` shows what the recording can answer)")
+        raise RecordingError(f"{path} lacks column(s) {', '.join(missing)} needed for identification{again}")
     state_cols = [c for c in STATE_COLUMNS if c in df.columns]
     return Recording({"state": df[state_cols], "thrust": df[list(THRUST_COLUMNS)]},
                      {"source": str(path), "t0_ns": 0})

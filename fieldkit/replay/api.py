@@ -27,7 +27,8 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
     """Replay a logged run under ``controllers``.
 
     Args:
-        source: A :class:`Recording`, or a path opened with :func:`fieldkit.io.open_recording`.
+        source: A :class:`Recording`, a ``fieldkit import`` folder, or a path opened with
+            :func:`fieldkit.io.open_recording`.
         controllers: Registered controller names.
         mode: ``"closed-loop"`` (counterfactual re-simulation) or ``"open-loop"``
             (commands at the logged states against the logged commands).
@@ -73,10 +74,15 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         draw_parameter_sets(pfile, 1, seed)  # fail before any work
     name = None
     if not isinstance(source, Recording):
-        from fieldkit.io import open_recording
+        from fieldkit.io.export import is_import_dir, read_import
 
         name = str(source)
-        source = open_recording(source)
+        if is_import_dir(source):  # an import folder, as identify and report accept it
+            source = read_import(source)[0]
+        else:
+            from fieldkit.io import open_recording
+
+            source = open_recording(source)
     if mode == "open-loop":
         from fieldkit.replay.openloop import replay_open_loop
 
