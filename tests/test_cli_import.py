@@ -43,7 +43,7 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
 def test_import_every_written_format(run, tmp_path, capsys, fmt):
     bag = write_recording(run, tmp_path / "run", format=fmt, odom_noise=False)
     summary = cli_json(capsys, "import", str(bag), "--out", str(tmp_path / "out"), "--json")
-    assert set(summary) == {"rows", "columns", "duration_s", "findings"}
+    assert set(summary) == {"rows", "columns", "duration_s", "findings", "capabilities"}
     assert summary["rows"] == 40 and summary["duration_s"] == pytest.approx(3.9)
     assert summary["columns"][:10] == ["x", "y", "psi", "u", "v", "r", "f1", "f2", "f3", "f4"]
     assert "reference_x" in summary["columns"] and summary["columns"][-1] == "valid"
@@ -166,8 +166,8 @@ def test_import_errors(tmp_path, capsys):
 
 # -- every real fixture, intact and damaged: documented JSON or one line, never a traceback ------------
 
-_INSPECT_KEYS = {"format", "paths", "duration_s", "message_count", "topics", "findings"}
-_IMPORT_KEYS = {"rows", "columns", "duration_s", "findings"}
+_INSPECT_KEYS = {"format", "paths", "duration_s", "message_count", "topics", "findings", "capabilities"}
+_IMPORT_KEYS = {"rows", "columns", "duration_s", "findings", "capabilities"}
 
 
 def _check_findings(findings: list) -> None:

@@ -92,8 +92,9 @@ def test_map_json_and_pwm_template(capsys, tmp_path):
     code, text, _ = run(capsys, "map", str(bag))
     assert "# [thrust]\n# topic = \"/mavros/rc/out\"\n# channels = [0, 1, 2, 3]" in text
     assert "# pwm = [[1100, -6.0], [1500, 0.0], [1900, 6.0]]" in text
-    uncommented = "\n".join(line.lstrip("# ") if line.startswith("# [thrust]") or line.startswith("# topic =") or
-                            line.startswith("# channels") or line.startswith("# pwm") else line
-                            for line in text.splitlines())
+    lines = text.splitlines()
+    at = lines.index("# [thrust]")
+    end = next(i for i in range(at, len(lines)) if not lines[i].startswith("# "))  # the thrust block only
+    uncommented = "\n".join(line.lstrip("# ") if at <= i < end else line for i, line in enumerate(lines))
     data = tomllib.loads(uncommented)
     assert data["thrust"]["pwm"] == [[1100, -6.0], [1500, 0.0], [1900, 6.0]]

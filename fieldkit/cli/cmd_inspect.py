@@ -39,13 +39,13 @@ def inspect(
 
 def recording_answers(paths: list[Path]) -> Any:
     """The capability table of a recording opened with guessed roles (all *no* but the audit if that fails)."""
-    from fieldkit.errors import RecordingError
+    from fieldkit.errors import FieldkitError
     from fieldkit.io.capability import Capability, CapabilityTable, recording_capabilities
     from fieldkit.io.importer import open_recording
 
     try:
         return recording_capabilities(open_recording(paths))
-    except RecordingError as err:  # the audit above has said what is wrong with it
+    except FieldkitError as err:  # the audit above has said what is wrong with it
         why = str(err).splitlines()[0][:200]
         return CapabilityTable((Capability("audit", True, "see the findings above"),
                                 *(Capability(n, False, why, "see the audit") for n in
