@@ -132,6 +132,12 @@ def audit_section(b: ReportBuilder, audit: Mapping[str, Any], title: str = "Reco
     if trows:
         tables.insert(0, Table("Topics", ("topic", "type", "messages", "rate [Hz]", "gaps", "dropouts", "frames"),
                                trows))
+    caps = [c for c in audit.get("capabilities") or [] if isinstance(c, Mapping)]
+    if caps:  # an import's table of what the recording can answer (fieldkit.io.capability)
+        tables.append(Table("What this recording can answer", ("analysis", "", "uses / why not, and the fix"),
+                            tuple((str(c.get("name")), "yes" if c.get("ok") is True else "no",
+                                   str(c.get("detail") or "") + (f"; {c['fix']}" if c.get("fix") else ""))
+                                  for c in caps)))
     return Section(title, paragraphs=(para,), tables=tuple(tables), role="audit")
 
 
@@ -178,6 +184,10 @@ def import_sections(b: ReportBuilder, path: Path, t_start_s: float, tag: str = "
         sections.append(Section("Trajectory", paragraphs=(("No reference in this recording: no tracking metrics.",),),
                                 figures=(figs.trajectory_figure({"logged": rec}, None, name=f"{tag}trajectory.png",
                                                                 title="Trajectory"),), role="trajectories"))
+        if rec.has("thrust"):  # a panel only where there is data
+            f_max = float(dict(rec.meta.get("params") or {}).get("f_max", 6.0))
+            sections.append(Section("Thrust", figures=(figs.thrust_figure({"logged": rec}, f_max,
+                                                                          name=f"{tag}thrust.png"),), role="thrust"))
     if rec.has("controller"):
         from fieldkit.metrics import controller_summary
 

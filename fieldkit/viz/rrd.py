@@ -21,7 +21,11 @@ Entity tree (``<run>`` is the run's name: ``logged``, ``closure``, ``mpc-cbf`` �
 - ``series/thrust/<run>/f1`` … ``f4`` [N];
 - ``series/disturbance/{X,Y,N}/{reconstructed,true}`` [N, N·m];
 - ``map/north`` (an arrow pointing north, labelled N) and ``map/scale`` (a
-  scale bar labelled with its length).
+  scale bar labelled with its length);
+- ``geo/<run>/track`` and ``geo/<run>/fix``: where the recording has GPS fixes
+  (a ``gps`` table with ``lat, lon``), the track (static) and the fix over time
+  as ``GeoLineStrings`` / ``GeoPoints``, so Rerun's map view places the run
+  on the globe.
 
 The map is drawn in chart orientation, as the report's figures are: east to
 the right, north up. The internal frame is x north, y east (DESIGN §2) and
@@ -52,7 +56,7 @@ from fieldkit.viz.palette import REFERENCE, THRUSTER_COLORS, hex_to_rgb, run_sty
 if TYPE_CHECKING:
     import rerun as rr
 
-__all__ = ["TIMELINE", "log_reference", "log_run", "log_disturbance", "blueprint", "write_rrd",
+__all__ = ["TIMELINE", "log_reference", "log_run", "log_disturbance", "log_fixes", "has_fixes", "blueprint", "write_rrd",
            "thruster_positions", "to_view", "map_bounds", "HULL_HALF_SIZE_M", "ARROW_M_PER_N"]
 
 TIMELINE = "bag_time"
@@ -219,6 +223,34 @@ def log_run(stream: Any, name: str, rec: Recording, *, t0_ns: int = 0,
     return int(ok.sum())
 
 
+def has_fixes(rec: Recording) -> bool:
+    """Whether ``rec`` holds GPS fixes (a ``gps`` table with finite ``lat, lon``)."""
+    if not rec.has("gps") or not {"lat", "lon"} <= set(rec.table("gps").columns):
+        return False
+    g = rec.table("gps")
+    return bool(np.any(np.isfinite(g["lat"].to_numpy(float)) & np.isfinite(g["lon"].to_numpy(float))))
+
+
+def log_fixes(stream: Any, name: str, rec: Recording, t0_ns: int = 0) -> int:
+    """The run's GPS track (static) and fix over time on the globe (``geo/<name>``). Returns the fixes logged."""
+    import rerun as rr
+
+    if not has_fixes(rec):
+        return 0
+    g = rec.table("gps")
+    lat, lon = g["lat"].to_numpy(float), g["lon"].to_numpy(float)
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    latlon = np.c_[lat[ok], lon[ok]]
+    color = run_style(name).rgb
+    stream.log(f"geo/{name}/track", rr.GeoLineStrings(lat_lon=[latlon], colors=[color], radii=[rr.Radius.ui_points(2.0)]),
+               static=True)
+    stream.send_columns(f"geo/{name}/fix", indexes=[_times(g.index.to_numpy(float)[ok], t0_ns)],
+                        columns=rr.GeoPoints.columns(positions=latlon))
+    stream.log(f"geo/{name}/fix", rr.GeoPoints.from_fields(colors=[color], radii=[rr.Radius.ui_points(6.0)]),
+               static=True)
+    return int(ok.sum())
+
+
 def log_disturbance(stream: Any, table: Any, t0_ns: int = 0) -> None:
     """Series of a disturbance table (index ``t_s``): columns X, Y, N and, when known, X_true, Y_true, N_true."""
     t = table.index.to_numpy(float)
@@ -230,9 +262,11 @@ def log_disturbance(stream: Any, table: Any, t0_ns: int = 0) -> None:
 
 
 def blueprint(run_names: list[str], disturbance: bool = False, *, error: bool = True, thrust: bool = True,
-              disturbance_frame: str = "inertial frame", bounds: tuple[tuple[float, float], tuple[float, float]] | None = None) -> Any:
-    """The layout the file opens on: the map (chart orientation, on the runs' extent) on the left, the plots that
-    have data on the right (error and cross-track with a reference, thrust with thrust, the disturbance)."""
+              disturbance_frame: str = "inertial frame", bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
+              globe: bool = False) -> Any:
+    """The layout the file opens on: the map (chart orientation, on the runs' extent) on the left, with ``globe``
+    Rerun's map view of the GPS track below it, and the plots that have data on the right (error and cross-track
+    with a reference, thrust with thrust, the disturbance); a panel without data is left out."""
     import rerun.blueprint as rrb
 
     plots = []
@@ -244,7 +278,9 @@ def blueprint(run_names: list[str], disturbance: bool = False, *, error: bool = 
     if disturbance:
         plots.append(rrb.TimeSeriesView(origin="series/disturbance", name=f"disturbance, {disturbance_frame} [N, N·m]"))
     visual = None if bounds is None else rrb.VisualBounds2D(x_range=list(bounds[0]), y_range=list(bounds[1]))
-    chart = rrb.Spatial2DView(origin="map", name="map (east right, north up) [m]", visual_bounds=visual)
+    chart: Any = rrb.Spatial2DView(origin="map", name="map (east right, north up) [m]", visual_bounds=visual)
+    if globe:
+        chart = rrb.Vertical(chart, rrb.MapView(origin="geo", name="GPS track on the globe"), row_shares=[3, 2])
     if not plots:
         return rrb.Blueprint(chart, collapse_panels=False)
     return rrb.Blueprint(rrb.Horizontal(chart, rrb.Vertical(*plots), column_shares=[3, 2]), collapse_panels=False)
@@ -292,7 +328,7 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
     layout = blueprint(list(runs), disturbance is not None and len(disturbance) > 0,
                        error=any(r.has("reference") for r in runs.values()),
                        thrust=any(r.has("thrust") for r in runs.values()), disturbance_frame=disturbance_frame,
-                       bounds=bounds)
+                       bounds=bounds, globe=any(has_fixes(r) for r in runs.values()))
     # encoded in memory and written by the store: a full disk is an error (not a truncated file with exit 0),
     # the write is atomic, and an existing file is replaced only if it is an .rrd fieldkit wrote
     stream = rr.RecordingStream(application_id, send_properties=False)
@@ -310,6 +346,7 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
         log_compass(stream, bounds)
     for run_name, rec in runs.items():
         log_run(stream, run_name, rec, t0_ns=t0_ns)
+        log_fixes(stream, run_name, rec, t0_ns)
     if disturbance is not None:
         log_disturbance(stream, disturbance, t0_ns)
     data = encoded.read(flush=True)
