@@ -30,6 +30,8 @@ DEMO_ENSEMBLE = 8
 #: Synthetic twins of the twin-calibrated band (about 10 s of a 100 s run on one core).
 DEMO_TWINS = 8
 _STEPS = 5
+#: Longest the demo stays silent inside a step that reports its progress [s].
+_QUIET_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -91,22 +93,39 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         start = time.perf_counter()
         value = fn()
         timings[name] = round(time.perf_counter() - start, 3)
+        say(step, _STEPS, f"{name} done in {timings[name]:.1f} s")  # every stage says how long it took
         return value
+
+    def import_paper() -> Any:
+        rec = open_recording([paper])
+        export_tables(rec, tmp / "paper_run")
+        return rec
+
+    def identify_boat() -> Any:
+        fitted_on = open_recording([excitation])
+        fit = identify(fitted_on)
+        fit.save(tmp / "identified.toml", source=str(excitation))
+        return fitted_on
 
     with replace_dir(out_dir, "demo") as tmp:
         inspection = timed("inspect", 1, f"inspect {paper}", lambda: inspect_recording([paper]))
-        logged = timed("import", 2, f"import {paper}", lambda: open_recording([paper]))
-        export_tables(logged, tmp / "paper_run")
-        fit = timed("identify", 3, f"identify the boat from {excitation}",
-                    lambda: identify(open_recording([excitation])))
-        fit.save(tmp / "identified.toml", source=str(excitation))
+        logged = timed("import", 2, f"import {paper}", import_paper)
+        fitted_on = timed("identify", 3, f"identify the boat from {excitation}", identify_boat)
         quarters = [0]
+        last = [time.perf_counter(), 0.0]
 
-        def replay_progress(fraction: float) -> None:  # no silent minute: a line at every quarter of the replay
+        def replay_progress(fraction: float) -> None:
+            """No silent step: a line at every quarter of the replay, and one whenever 5 s passed without one."""
             q = min(3, int(4 * fraction))
+            now = time.perf_counter()
             if q > quarters[0]:
                 quarters[0] = q
                 say(4, _STEPS, f"replay {25 * q} % done")
+            elif now - last[0] >= _QUIET_S and fraction > last[1]:
+                say(4, _STEPS, f"replay {100 * fraction:.0f} % done")
+            else:
+                return
+            last[0], last[1] = now, fraction
 
         replay, lines = timed("replay", 4, "replay the logged run with " + " and ".join(DEMO_CONTROLLERS)
                               + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance, "
@@ -122,7 +141,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                                    "replay": replay})
         timed("report", 5, "write the report and the Rerun recording",
               lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir),
-                                    command=f"fieldkit demo --out {out_dir}"))
+                                    recording=fitted_on, command=f"fieldkit demo --out {out_dir}"))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
                       out_dir / "replay", replay, timings, tuple(lines))
 

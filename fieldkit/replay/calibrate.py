@@ -56,7 +56,7 @@ trustworthy*.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -186,12 +186,13 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
                      logged_controller: str, k: int, seed: int = 0, config: Any = None, solver: str | None = None,
                      w_bar: str = "deployed", t_start_s: float = 0.0, dt_plant: float = 0.01,
                      dt_control: float = 0.1, executor: Any = None, replay: Any = None,
-                     water: str = "process") -> TwinCalibration:
+                     water: str = "process", progress: Callable[[float], None] | None = None) -> TwinCalibration:
     """Calibrate the replay ``result`` of ``rec`` on ``k`` twins (see the module docstring).
 
     ``replay`` is the pipeline run on each twin log (the caller's
     :func:`~fieldkit.replay.counterfactual.replay_closed_loop`, passed in so
-    this module stays below it).
+    this module stays below it); ``progress`` is called with the fraction done (the twins' true runs are the
+    first half, their replays the second).
 
     Raises:
         ConfigError: ``k`` outside [2, :data:`MAX_TWINS`].
@@ -246,7 +247,8 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
         imu_t = rec.table("imu").index.to_numpy(float)
         imu_rate = float(round(1.0 / float(np.median(np.diff(imu_t))), 3))
     traces = run_closed_loop(plants, ctrls, twin_water, reference, x0, n,
-                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate)
+                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate,
+                             progress=None if progress is None else (lambda f: progress(0.5 * f)))
     std = noise_std(tab[list(STATE_COLUMNS)].to_numpy(float))
     slow = _slow_residual(result, tab)
     jobs, truths = [], []
@@ -273,8 +275,11 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
         truths.append((j, truth, twin_log, drift_b))
     from fieldkit.replay.executor import InProcessExecutor
 
-    predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = dict(
-        (executor or InProcessExecutor()).map_unordered(_replay_twin, jobs))
+    predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = {}
+    for pos, prediction in (executor or InProcessExecutor()).map_unordered(_replay_twin, jobs):
+        predictions[pos] = prediction
+        if progress is not None:
+            progress(0.5 + 0.5 * len(predictions) / len(jobs))
     rows, closures = [], []
     for pos, (j, truth, twin_log, drift_b) in enumerate(truths):
         closure, pred = predictions[pos]

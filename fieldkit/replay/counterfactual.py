@@ -167,8 +167,11 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     plants = [Plant(m.params, m.thrust_gains) for m in members for _ in runs_per_member]
     ctrls = [build_controller(deployed[name], nominal) for _ in members for name in runs_per_member]
     start = tab[list(STATE_COLUMNS)].to_numpy(float)[0] if x0 is None else np.asarray(x0, float)
+    # with a calibration, the replay itself is the first half of the work and the twins the second
+    share = 0.5 if calibrate and progress is not None else 1.0
     traces = run_closed_loop(plants, ctrls, source_dist, reference, start, n, dt_plant=dt_plant,
-                             dt_control=dt_control, imu_rate_hz=None, progress=progress)
+                             dt_control=dt_control, imu_rate_hz=None,
+                             progress=None if progress is None else (lambda f: progress(share * f)))
     recs = []
     for i, trace in enumerate(traces):
         member, name = divmod(i, len(runs_per_member))
@@ -197,7 +200,8 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         calibration = twin_calibration(rec, result, parameters=pfile, controllers=names, logged_controller=logged_name,
                                        k=calibrate, seed=seed, config=config, solver=solver, w_bar=w_bar,
                                        t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control,
-                                       executor=scheduler, replay=replay_closed_loop)
+                                       executor=scheduler, replay=replay_closed_loop,
+                                       progress=None if progress is None else (lambda f: progress(0.5 + 0.5 * f)))
     return trust.with_verdicts(result, calibration, closure_limit_m)
 
 

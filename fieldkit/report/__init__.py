@@ -64,8 +64,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
 
     Args:
         path: An import folder, a parameter TOML written by identify, or a result folder with ``result.json``.
-        recording: For an identification, the recording it was fitted on (a ``Recording``), to add the
-            validation simulation and residuals.
+        recording: For an identification (or a demo's), the recording it was fitted on (a ``Recording``), to
+            add the validation simulation and residuals.
         t_start_s: Start of the metrics window (default: the result's, else the paper's field window 15 s).
         label: How the report names the result (default: ``path``), e.g. its final place when it is
             rendered from a folder that is still being built.
@@ -147,7 +147,7 @@ def _build_report(path: str | Path, recording: Any = None, t_start_s: float | No
             raise RecordingError(f"{path}: the identify result names no parameter file that exists ({toml})")
         return _build_report(toml, recording, t_start_s)
     elif kind == "demo":
-        sections, runs, disturbance = _demo_sections(b, path, result, window)
+        sections, runs, disturbance = _demo_sections(b, path, result, window, recording)
     else:
         raise RecordingError(f"{path}: fieldkit cannot report on a {kind!r} result yet")
     for s in sections:
@@ -172,10 +172,13 @@ def _make_a_result(path: Path) -> str:
             "`fieldkit report replay --out report`")
 
 
-def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window: float
+def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window: float, fitted_on: Any = None
                    ) -> tuple[list[Section], dict[str, Any], pd.DataFrame | None]:
     """A demo folder in the day-after order: the replay's answer and runs, then the import's audit, the
-    identification and what was done (the sections are sorted by role when the report is built)."""
+    identification and what was done (the sections are sorted by role when the report is built).
+
+    ``fitted_on`` is the recording the identification was fitted on, when the caller has it open (the demo
+    does); otherwise it is read again from the path the result names."""
     from fieldkit.io.store import result_path
     from fieldkit.report import recording_report as rr_
 
@@ -191,8 +194,7 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
     if "identify" in parts:
         from fieldkit.config import read_toml
 
-        fitted_on = None
-        if result.get("identify_recording") and Path(result["identify_recording"]).exists():
+        if fitted_on is None and result.get("identify_recording") and Path(result["identify_recording"]).exists():
             from fieldkit.io import open_recording
 
             fitted_on = open_recording([result["identify_recording"]])
