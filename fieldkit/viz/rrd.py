@@ -241,12 +241,12 @@ def log_fixes(stream: Any, name: str, rec: Recording, t0_ns: int = 0) -> int:
     lat, lon = g["lat"].to_numpy(float), g["lon"].to_numpy(float)
     ok = np.isfinite(lat) & np.isfinite(lon)
     latlon = np.c_[lat[ok], lon[ok]]
-    color = run_style(name).rgb
-    stream.log(f"geo/{name}/track", rr.GeoLineStrings(lat_lon=[latlon], colors=[color], radii=[float(rr.Radius.ui_points(2.0))]),
+    color = run_style(name).rgb  # radii below are negative: UI points (rr.Radius.ui_points), whatever the zoom
+    stream.log(f"geo/{name}/track", rr.GeoLineStrings(lat_lon=[latlon], colors=[color], radii=[-2.0]),
                static=True)
     stream.send_columns(f"geo/{name}/fix", indexes=[_times(g.index.to_numpy(float)[ok], t0_ns)],
                         columns=rr.GeoPoints.columns(positions=latlon))
-    stream.log(f"geo/{name}/fix", rr.GeoPoints.from_fields(colors=[color], radii=[float(rr.Radius.ui_points(6.0))]),
+    stream.log(f"geo/{name}/fix", rr.GeoPoints.from_fields(colors=[color], radii=[-6.0]),
                static=True)
     return int(ok.sum())
 
