@@ -46,11 +46,18 @@ class DemoResult:
     summary: dict[str, Any] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
     lines: tuple[str, ...] = ()
+    cpu_s: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {"out_dir": str(self.out_dir), "report": str(self.report), "rrd": str(self.rrd),
                 "params": str(self.params), "replay": str(self.replay), "summary": self.summary,
-                "timings_s": self.timings_s, "lines": list(self.lines)}
+                "timings_s": self.timings_s, "cpu_s": self.cpu_s, "lines": list(self.lines)}
+
+    def timing_line(self) -> str:
+        """``stage times (wall / CPU): inspect 0.3 / 0.3 s, ...; total 25.1 / 24.0 s``."""
+        parts = ", ".join(f"{k} {v:.1f} / {self.cpu_s.get(k, float('nan')):.1f} s" for k, v in self.timings_s.items())
+        return (f"stage times (wall / CPU): {parts}; total {sum(self.timings_s.values()):.1f} / "
+                f"{sum(self.cpu_s.values()):.1f} s")
 
 
 def default_recordings_dir() -> Path:
@@ -88,12 +95,16 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
     say = progress or (lambda step, steps, what: None)
     timings: dict[str, float] = {}
 
+    cpu: dict[str, float] = {}
+
     def timed(name: str, step: int, what: str, fn: Callable[[], Any]) -> Any:
         say(step, _STEPS, what)
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         value = fn()
         timings[name] = round(time.perf_counter() - start, 3)
-        say(step, _STEPS, f"{name} done in {timings[name]:.1f} s")  # every stage says how long it took
+        cpu[name] = round(time.process_time() - start_cpu, 3)
+        # every stage says how long it took; its CPU time is what it takes on an idle machine (one process)
+        say(step, _STEPS, f"{name} done in {timings[name]:.1f} s (CPU {cpu[name]:.1f} s)")
         return value
 
     def import_paper() -> Any:
@@ -143,7 +154,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
               lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir),
                                     recording=fitted_on, command=f"fieldkit demo --out {out_dir}"))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
-                      out_dir / "replay", replay, timings, tuple(lines))
+                      out_dir / "replay", replay, timings, tuple(lines), cpu)
 
 
 def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,

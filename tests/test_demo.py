@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +21,11 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert f"Rerun recording: {out / 'demo.rrd'}" in captured.out
     assert "[5/5]" in captured.err                                   # progress, step by step
     assert "[4/5] replay 50 % done" in captured.err                  # and within the long replay step
+    assert "[4/5] replay 100 % done" in captured.err                 # the twin calibration, to its end
+    for step, stage in enumerate(("inspect", "import", "identify", "replay", "report"), 1):  # each stage's time
+        assert re.search(rf"\[{step}/5\] {stage} done in \d+\.\d s \(CPU \d+\.\d s\)", captured.err), stage
+    assert re.search(r"stage times \(wall / CPU\): inspect [\d.]+ / [\d.]+ s, .*; total [\d.]+ / [\d.]+ s",
+                     captured.err)
     result = json.loads((out / "result.json").read_text())
     assert result["kind"] == "demo" and set(result["parts"]) == {"import", "identify", "replay"}
     report = json.loads((out / "report" / "report.json").read_text())

@@ -32,6 +32,5 @@ def demo(
         return
     for line in result.lines:
         typer.echo(line)
-    times = ", ".join(f"{k} {v:.1f} s" for k, v in result.timings_s.items())
-    typer.echo(f"stage times: {times}; total {sum(result.timings_s.values()):.1f} s", err=True)
+    typer.echo(result.timing_line(), err=True)
     typer.echo(f"report: {result.report}\nRerun recording: {result.rrd} (fieldkit view {result.rrd})")
