@@ -62,7 +62,10 @@ def test_inspect_escapes_topic_names(hostile_bag, capsys):
     _assert_safe(out + err)
     for name in HOSTILE + [THRUST]:
         assert escape(name) in out
-    assert len(out.splitlines()) == 1 + len(HOSTILE) + 2  # the summary, one line per topic, no forged line
+    listing, table = out.split("What this recording can answer")
+    assert len(listing.splitlines()) == 1 + len(HOSTILE) + 2  # the summary, one line per topic, no forged line
+    body = [ln for ln in table.splitlines()[4:-1]]             # the capability table's rows, between its borders
+    assert body and all(ln.startswith("│") and ln.rstrip().endswith("│") for ln in body), table  # none broken
 
 
 def test_import_escapes_roles_and_findings(hostile_bag, tmp_path, capsys):
