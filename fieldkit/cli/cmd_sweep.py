@@ -37,16 +37,17 @@ def sweep(
 ) -> None:
     """Sweep the disturbance scale: how much closer does MPC-CBF track than MPC, for how much effort?"""
     from fieldkit.cli.common import check_output, option_in_range, print_json, progress_after
+    from fieldkit.control.registry import check_controller_names
     from fieldkit.jsonutil import json_safe
     from fieldkit.model.params import VesselParams
-    from fieldkit.replay.sweep import SweepSpec, parse_controllers, parse_scales, parse_seeds, run_sweep
+    from fieldkit.replay.sweep import SweepSpec, parse_scales, parse_seeds, run_sweep
     from fieldkit.replay.sweep_summary import format_summary
     from fieldkit.validate import MAX_DURATION_S
 
     option_in_range("--duration", duration, 0.1, MAX_DURATION_S, "s (one control period to a day)", low_open=False)
     option_in_range("--t-start", t_start, 0, MAX_DURATION_S, "s", low_open=False)
     check_output(out, [params])
-    spec = SweepSpec(scales=parse_scales(scales), seeds=parse_seeds(seeds), controllers=parse_controllers(controllers),
+    spec = SweepSpec(scales=parse_scales(scales), seeds=parse_seeds(seeds), controllers=check_controller_names(controllers),
                      scenario=scenario, duration_s=duration,
                      params=VesselParams.load(params) if params else VesselParams(), t_start_s=t_start)
     with _executor(workers, scheduler) as executor, progress_after("sweep", enabled=not json_out) as progress:

@@ -125,12 +125,18 @@ class CBFFilter:
     status), ``solve_ms`` (inner + filter), ``inner_ms``, ``qp_ms`` (barrier
     evaluation + QP), ``relaxed``, ``slack`` [N], ``barrier`` (min(b₁, b₂) at
     the sampled state [m]), ``correction`` ‖f − f_in‖ [N], ``relaxed_steps``.
+
+    ``f_max`` is the thrust bound of the QP: the one the registry resolved for
+    the inner NMPC (default: the inner controller's ``f_max``, else the vessel's).
     """
 
     def __init__(self, inner: Controller, params: VesselParams | None = None, settings: CBFSettings | None = None,
-                 barrier: Any = None, name: str | None = None, cache_dir: Path | None = None) -> None:
+                 barrier: Any = None, name: str | None = None, cache_dir: Path | None = None,
+                 f_max: float | None = None) -> None:
         self.inner = inner
         self.params = params or getattr(inner, "params", None) or VesselParams()
+        inner_bound = getattr(inner, "f_max", None)
+        self.f_max = float(f_max if f_max is not None else inner_bound if inner_bound is not None else self.params.f_max)
         self.settings = settings or CBFSettings()
         self.name = name or f"{inner.name}-cbf"
         self._barrier_given = barrier
@@ -164,7 +170,7 @@ class CBFFilter:
         barrier = self._barrier_given or _barrier_for(ref, self.settings.barrier)
         if self._qp is not None and barrier == self.barrier:
             return self._qp
-        self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir)
+        self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir, f_max=self.f_max)
         self.barrier = barrier
         self.relative_degree = self._qp.relative_degree
         return self._qp

@@ -74,8 +74,8 @@ def _rows(sp: Any, n_slack: int) -> tuple[Any, np.ndarray]:
 class TubeQP:
     """Barrier evaluation (compiled casadi) and the hard/relaxed QPs (OSQP)."""
 
-    def __init__(self, barrier: Any, params: VesselParams, settings: CBFSettings, cache_dir: Path | None = None
-                 ) -> None:
+    def __init__(self, barrier: Any, params: VesselParams, settings: CBFSettings, cache_dir: Path | None = None,
+                 f_max: float | None = None) -> None:
         import osqp
         import scipy.sparse as sp
 
@@ -90,7 +90,7 @@ class TubeQP:
         self._a, self._G, self._margin, self._b = np.zeros(2), np.zeros((4, 2)), np.zeros(2), np.zeros(2)
         self._fn = numeric_function(fn, [self._x, self._theta, self._const],
                                     [self._a, self._G, self._margin, self._b], settings.compile, cache_dir)
-        self.f_max = fm = params.f_max
+        self.f_max = fm = params.f_max if f_max is None else float(f_max)
         w = settings.qp_weights(params)
         self._w, self._w_list = w, w.tolist()
         self._rho = settings.slack_penalty * float(w.max()) * 4.0 * fm

@@ -45,6 +45,9 @@ class NMPCController:
         params: Vessel parameters of the prediction model (default: the paper's).
         settings: Weights, horizon and solver (default: the paper's, RTI).
         name: Controller name in recordings (default ``"mpc"``).
+        f_max: The thrust bound [N], resolved by the registry (default:
+            ``settings.thrust_bound(params.f_max)``); a CBF filter around this
+            controller takes the same bound.
         cache_dir: Where the compiled RTI solver is cached (default: see
             :func:`fieldkit.compile.codecache.cache_dir`).
 
@@ -54,25 +57,25 @@ class NMPCController:
     """
 
     def __init__(self, params: VesselParams | None = None, settings: NMPCSettings | None = None,
-                 name: str = "mpc", cache_dir: Path | None = None) -> None:
+                 name: str = "mpc", cache_dir: Path | None = None, f_max: float | None = None) -> None:
         self.params = params or VesselParams()
         self.settings = settings or NMPCSettings()
         self.name = name
+        self.f_max = self.settings.thrust_bound(self.params.f_max) if f_max is None else float(f_max)
         if self.settings.solver == "rti":
             from fieldkit.control.nmpc_rti import RTISolver
 
-            self._solver: Any = RTISolver(self.params, self.settings, cache_dir)
+            self._solver: Any = RTISolver(self.params, self.settings, cache_dir, f_max=self.f_max)
         else:
             from fieldkit.control.nmpc_converged import ConvergedSolver
 
-            self._solver = ConvergedSolver(self.params, self.settings)
+            self._solver = ConvergedSolver(self.params, self.settings, f_max=self.f_max)
         self.compiled = self._solver.compiled
         self._feedforward = None
         if self.settings.feedforward:
             from fieldkit.control.horizon import FeedForward
 
-            self._feedforward = FeedForward(self.params, self.settings.thrust_bound(self.params.f_max),
-                                            self.settings.dt)
+            self._feedforward = FeedForward(self.params, self.f_max, self.settings.dt)
         self.reset()
 
     def reset(self) -> None:

@@ -26,14 +26,13 @@ class ConvergedSolver:
 
     compiled = False
 
-    def __init__(self, params: VesselParams, settings: NMPCSettings) -> None:
+    def __init__(self, params: VesselParams, settings: NMPCSettings, *, f_max: float) -> None:
         import casadi as ca
 
         from fieldkit.model.dynamics import casadi_rk4
 
         N = settings.horizon
         self.N, self.settings = N, settings
-        f_max = settings.thrust_bound(params.f_max)
         rk4 = casadi_rk4()
         pv = ca.DM(params.to_vector())
         X = [ca.SX.sym(f"x{k}", NX) for k in range(N + 1)]

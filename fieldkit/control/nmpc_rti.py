@@ -154,10 +154,10 @@ class RTISolver:
     is False instead). ``compiled`` tells whether the C library is in use.
     """
 
-    def __init__(self, params: VesselParams, settings: NMPCSettings, cache_dir: Path | None = None) -> None:
+    def __init__(self, params: VesselParams, settings: NMPCSettings, cache_dir: Path | None = None, *,
+                 f_max: float) -> None:
         N = settings.horizon
         self.N, self.settings = N, settings
-        f_max = settings.thrust_bound(params.f_max)
         self._lb, self._ub = -f_max, f_max
         self._x0 = np.zeros(NX)
         self._Xb, self._Ub = np.zeros((N + 1, NX)), np.zeros((N, NU))

@@ -11,10 +11,17 @@
 
 ``excitation`` is not a tracking controller, so it is listed in :data:`OPEN_LOOP_NAMES`,
 not in :data:`CONTROLLER_NAMES` (the controllers a comparison runs).
+
+The registry is the one place that builds a controller from its settings:
+:func:`check_controller_names` checks the names a command asks for,
+:func:`read_controller_config` reads a settings file once (its ``[nmpc]`` and
+``[cbf]`` tables), and :func:`make_controller` resolves the NMPC's thrust
+bound once and gives it to the NMPC and to the CBF filter around it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -28,7 +35,7 @@ if TYPE_CHECKING:
     from fieldkit.control.nmpc_settings import NMPCSettings
 
 __all__ = ["CONTROLLER_NAMES", "OPEN_LOOP_NAMES", "make_controller", "controller_settings_of", "REPORTED_NMPC",
-           "REPORTED_CBF"]
+           "REPORTED_CBF", "check_controller_names", "read_controller_config", "SETTINGS_TABLES"]
 
 #: The settings a controller's info reports (and a replay can take back): NMPC and CBF fields.
 REPORTED_NMPC: tuple[str, ...] = ("horizon", "dt", "q", "q_terminal", "r", "u_ref", "f_max", "solver")
@@ -37,11 +44,47 @@ REPORTED_CBF: tuple[str, ...] = ("c", "k", "w_bar", "w_bar_yaw", "norm", "weight
 CONTROLLER_NAMES: tuple[str, ...] = ("baseline", "mpc", "mpc-stiff", "mpc-cbf", "mpc-cbf-weighted")
 #: Registered controllers that ignore the state: thrust programs played open loop.
 OPEN_LOOP_NAMES: tuple[str, ...] = ("excitation",)
+#: The tables of a controller settings file.
+SETTINGS_TABLES: tuple[str, ...] = ("nmpc", "cbf")
 _OPTIONS = {"cbf_norm": ("mpc-cbf", "mpc-cbf-weighted"), "duration_s": ("excitation",), "seed": ("excitation",)}
 
 
+def check_controller_names(names: str | Sequence[str]) -> tuple[str, ...]:
+    """Registered controller names from ``"mpc,mpc-cbf"`` or a list (order kept, duplicates dropped).
+
+    Raises:
+        ConfigError: No name, or a name that is not in :data:`CONTROLLER_NAMES` (before any work).
+    """
+    given = [n.strip() for n in (names.split(",") if isinstance(names, str) else names) if n.strip()]
+    if not given:
+        raise ConfigError("no controller given; choose from: " + ", ".join(CONTROLLER_NAMES))
+    unknown = [n for n in given if n not in CONTROLLER_NAMES]
+    if unknown:
+        raise ConfigError(f"unknown controller {unknown[0]!r}; choose from: {', '.join(CONTROLLER_NAMES)}")
+    return tuple(dict.fromkeys(given))
+
+
+def read_controller_config(path: str | Path) -> dict[str, dict[str, Any]]:
+    """The ``[nmpc]`` and ``[cbf]`` tables of a controller settings file, read once.
+
+    Raises:
+        ConfigError: An unreadable file, a table other than those two, or one that is not a table.
+    """
+    from fieldkit.config import read_toml
+
+    tables = read_toml(path, "controller settings file")
+    unknown = sorted(set(tables) - set(SETTINGS_TABLES))
+    if unknown:
+        raise ConfigError(f"controller settings file {path}: unknown table(s) {', '.join(unknown)}; "
+                          "allowed: [nmpc], [cbf]")
+    for key, table in tables.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"settings file {path}: [{key}] must be a table")
+    return {k: dict(v) for k, v in tables.items()}
+
+
 def make_controller(name: str, params: VesselParams | None = None, *, solver: str | None = None,
-                    config: str | Path | None = None, nmpc_settings: NMPCSettings | None = None,
+                    config: str | Path | Mapping[str, Any] | None = None, nmpc_settings: NMPCSettings | None = None,
                     cbf_settings: CBFSettings | None = None, disturbance_bound: Any = None,
                     cache_dir: Path | None = None, **options: Any) -> Controller:
     """Build the controller called ``name`` (see :data:`CONTROLLER_NAMES`).
@@ -49,7 +92,8 @@ def make_controller(name: str, params: VesselParams | None = None, *, solver: st
     Args:
         params: Vessel parameters of the controller's model.
         solver: NMPC solver, ``"rti"`` or ``"converged"`` (default: the settings').
-        config: TOML file with ``[nmpc]`` and/or ``[cbf]`` tables applied on top of the preset.
+        config: TOML file with ``[nmpc]`` and/or ``[cbf]`` tables applied on top of the preset
+            (or those tables as :func:`read_controller_config` returns them).
         nmpc_settings, cbf_settings: Settings objects (instead of the presets).
         disturbance_bound: A :class:`fieldkit.sim.bounds.DisturbanceBound` (or anything with
             ``w_bar`` and ``w_bar_yaw``): the robust margin of the scenario being run. Without
@@ -62,6 +106,9 @@ def make_controller(name: str, params: VesselParams | None = None, *, solver: st
     unknown = set(options) - set(_OPTIONS)
     if unknown:
         raise ConfigError(f"unknown controller option(s): {', '.join(sorted(unknown))}")
+    tables, source = _config_tables(config)
+    if tables is not None and name not in CONTROLLER_NAMES[1:]:
+        raise ConfigError(f"controller settings apply to the NMPC controllers, not to {name!r}")
     if name in OPEN_LOOP_NAMES:
         return _open_loop(name, params, options)
     if name == "baseline":
@@ -77,21 +124,31 @@ def make_controller(name: str, params: VesselParams | None = None, *, solver: st
 
     preset = "mpc-stiff" if name == "mpc-stiff" else "mpc"
     nmpc = nmpc_settings or nmpc_preset(preset)
-    if config is not None:
-        nmpc = NMPCSettings.load(config, base=nmpc)
+    if tables is not None:
+        nmpc = NMPCSettings.from_mapping(tables.get("nmpc", {}), base=nmpc, source=source)
     if solver is not None:
         nmpc = nmpc.replace(solver=solver)
-    inner = NMPCController(params, nmpc, name=preset, cache_dir=cache_dir)
+    f_max = nmpc.thrust_bound(params.f_max)  # the one thrust bound of the NMPC and of the filter around it
+    inner = NMPCController(params, nmpc, name=preset, cache_dir=cache_dir, f_max=f_max)
     if name in ("mpc", "mpc-stiff"):
         return inner
     cbf = cbf_settings or CBFSettings(norm="acceleration" if name == "mpc-cbf-weighted" else "unweighted")
     if disturbance_bound is not None:  # the scenario's w̄; an explicit [cbf] w_bar in ``config`` still wins
         cbf = cbf.replace(w_bar=float(disturbance_bound.w_bar), w_bar_yaw=float(disturbance_bound.w_bar_yaw))
-    if config is not None:
-        cbf = CBFSettings.load(config, base=cbf)
+    if tables is not None:
+        cbf = CBFSettings.from_mapping(tables.get("cbf", {}), base=cbf, source=source)
     if "cbf_norm" in options:
         cbf = cbf.replace(norm=options["cbf_norm"])
-    return CBFFilter(inner, params, cbf, name=name, cache_dir=cache_dir)
+    return CBFFilter(inner, params, cbf, name=name, cache_dir=cache_dir, f_max=f_max)
+
+
+def _config_tables(config: str | Path | Mapping[str, Any] | None) -> tuple[dict[str, dict[str, Any]] | None, str]:
+    """The settings tables of ``config`` (a file read once, or tables already read) and its name in messages."""
+    if config is None:
+        return None, "settings"
+    if isinstance(config, Mapping):
+        return {k: dict(v) for k, v in config.items()}, "controller settings"
+    return read_controller_config(config), str(config)
 
 
 def _open_loop(name: str, params: VesselParams, options: dict[str, Any]) -> Controller:

@@ -44,12 +44,12 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         current: ``"estimated"`` (split off τ̂ and applied as a velocity) or ``"lumped"`` (τ̂ as a force).
         workers, scheduler: Where the calibration twins' replays run: local processes, or a Dask scheduler.
     """
-    from fieldkit.replay.counterfactual import check_controllers
+    from fieldkit.control.registry import check_controller_names
     from fieldkit.sysid.paramfile import load_parameter_file
 
     if mode not in MODES:
         raise ConfigError(f"unknown replay mode {mode!r}; choose one of: {', '.join(MODES)}")
-    names = check_controllers(controllers)
+    names = check_controller_names(controllers)
     if ensemble is not None and mode != "closed-loop":
         raise ConfigError("an ensemble needs the closed-loop mode")
     if calibrate is not None and mode != "closed-loop":

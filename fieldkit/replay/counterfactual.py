@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from fieldkit.control.registry import check_controller_names
 from fieldkit.errors import ConfigError
 from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.metrics import controller_summary, tracking_metrics
@@ -38,7 +39,7 @@ from fieldkit.sim.loop import GeneratedDisturbance, Plant, TableDisturbance, bui
 from fieldkit.sysid.paramfile import ParameterFile
 
 __all__ = ["replay_closed_loop", "ObservedBound", "observed_bound", "logged_reference", "logged_controller_name",
-           "run_metrics", "failed_solves", "check_controllers", "TrueWater", "build_controller"]
+           "run_metrics", "failed_solves", "TrueWater", "build_controller"]
 
 
 @dataclass(frozen=True)
@@ -52,19 +53,6 @@ class TrueWater:
 
     scenario: Any
     seed: int
-
-
-def check_controllers(names: Sequence[str]) -> tuple[str, ...]:
-    """The names, checked against the registry before any work (a clear error for an unknown one)."""
-    from fieldkit.control.registry import CONTROLLER_NAMES
-
-    names = tuple(dict.fromkeys(n.strip() for n in names if n.strip()))
-    if not names:
-        raise ConfigError("no controller to replay; name at least one of: " + ", ".join(CONTROLLER_NAMES))
-    unknown = [n for n in names if n not in CONTROLLER_NAMES]
-    if unknown:
-        raise ConfigError(f"unknown controller {unknown[0]!r}; choose from: {', '.join(CONTROLLER_NAMES)}")
-    return names
 
 
 def run_metrics(rec: Recording, t_start_s: float) -> dict[str, Any]:
@@ -125,7 +113,7 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     from fieldkit.control.registry import CONTROLLER_NAMES
     from fieldkit.replay import trust
 
-    names = check_controllers(controllers)
+    names = check_controller_names(controllers)
     logged_name = logged_controller_name(rec, logged_controller)
     if logged_name not in CONTROLLER_NAMES:
         raise ConfigError(f"the logged controller {logged_name!r} is not one fieldkit can replay; name the "

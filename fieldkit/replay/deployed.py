@@ -31,7 +31,8 @@ import pandas as pd
 
 from fieldkit.control.registry import REPORTED_CBF as _REPORTED_CBF
 from fieldkit.control.registry import REPORTED_NMPC as _REPORTED_NMPC
-from fieldkit.control.registry import controller_settings_of
+from fieldkit.control.registry import SETTINGS_TABLES as _TABLES
+from fieldkit.control.registry import controller_settings_of, read_controller_config
 from fieldkit.errors import ConfigError
 from fieldkit.io.controller_info import parse_controller_settings
 from fieldkit.io.recording import Recording
@@ -42,7 +43,6 @@ __all__ = ["ObservedBound", "observed_bound", "DeployedController", "deployed_co
 
 #: How a CBF's robust margin is chosen: the deployed setting, or fitted to the reconstructed disturbance.
 W_BAR_MODES: tuple[str, ...] = ("deployed", "observed")
-_TABLES = ("nmpc", "cbf")
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,6 @@ def deployed_controllers(names: tuple[str, ...], rec: Recording, config: str | P
     Raises:
         ConfigError: Unknown ``w_bar`` mode, a bad settings file or bad logged settings.
     """
-    from fieldkit.config import read_toml
     from fieldkit.control.cbf import CBFSettings
     from fieldkit.control.nmpc_settings import NMPCSettings, nmpc_preset
 
@@ -98,12 +97,7 @@ def deployed_controllers(names: tuple[str, ...], rec: Recording, config: str | P
         raise ConfigError(f"unknown w_bar mode {w_bar!r}; choose one of: {', '.join(W_BAR_MODES)}")
     layers: list[tuple[str, dict[str, dict[str, Any]]]] = []
     if config is not None:
-        table = read_toml(config, "controller settings file")
-        unknown = sorted(set(table) - set(_TABLES))
-        if unknown:
-            raise ConfigError(f"controller settings file {config}: unknown table(s) {', '.join(unknown)}; "
-                              "allowed: [nmpc], [cbf]")
-        layers.append((f"controller config {config}", {k: dict(table[k]) for k in _TABLES if k in table}))
+        layers.append((f"controller config {config}", read_controller_config(config)))
     logged = rec.meta.get("controller_settings")
     info: dict[str, dict[str, Any]] = {}
     if isinstance(logged, dict) and logged:

@@ -16,10 +16,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from fieldkit.control.registry import check_controller_names
 from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.metrics import control_effort
 from fieldkit.model.params import VesselParams
-from fieldkit.replay.counterfactual import check_controllers, source_name
+from fieldkit.replay.counterfactual import source_name
 from fieldkit.replay.deployed import build_controller, deployed_controllers, observed_bound
 from fieldkit.replay.logged import failed_solves, logged_reference, reference_for
 from fieldkit.replay.reconstruct import logged_table, reconstruct_disturbance
@@ -44,7 +45,7 @@ def replay_open_loop(rec: Recording, controllers: Sequence[str] = ("mpc",), *,
         RecordingError: No thrust or no reference.
         ConfigError: An unknown controller.
     """
-    names = check_controllers(controllers)
+    names = check_controller_names(controllers)
     pfile = parameters or ParameterFile(VesselParams())
     tab = logged_table(rec)
     t0 = float(tab.index[0])

@@ -31,13 +31,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from fieldkit.control.registry import check_controller_names
 from fieldkit.errors import ConfigError
 from fieldkit.replay.executor import Executor, InProcessExecutor
 from fieldkit.replay.sweep import (
     DEFAULT_CONTROLLERS,
     SweepSpec,
     SweepTask,
-    parse_controllers,
     parse_scales,
     run_sweep,
 )
@@ -233,7 +233,7 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     if scales is None:
         scales = QUICK_SCALES if quick else SCALES
     seed_list = tuple(range(seed, seed + seeds))
-    spec = SweepSpec(scales=parse_scales(scales), seeds=seed_list, controllers=parse_controllers(controllers),
+    spec = SweepSpec(scales=parse_scales(scales), seeds=seed_list, controllers=check_controller_names(controllers),
                      duration_s=duration_s)
     singles = [SweepTask(spec.scenario, 1.0, k, name, float(spec.duration_s or 0.0), spec.params)
                for k in seed_list for name in spec.controllers]

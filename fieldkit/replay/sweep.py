@@ -33,13 +33,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fieldkit.control.registry import check_controller_names
 from fieldkit.errors import ConfigError, ControllerError, SimulationError
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.executor import Executor, ExecutorError, InProcessExecutor
 from fieldkit.replay.sweep_summary import summarize
 
 __all__ = ["SweepSpec", "SweepTask", "DEFAULT_CONTROLLERS", "DEFAULT_SCALES", "ROW_KEYS", "parse_scales",
-           "parse_seeds", "parse_controllers", "SEEDING", "task_controller", "run_group", "warm_code_cache", "run_sweep",
+           "parse_seeds", "SEEDING", "task_controller", "run_group", "warm_code_cache", "run_sweep",
            "read_rows", "summarize"]
 
 #: The paper's pair plus the two honest baselines (stiff NMPC, acceleration-weighted filter).
@@ -138,19 +139,6 @@ def parse_seeds(text: str | int | Sequence[int]) -> tuple[int, ...]:
     return tuple(check_seed(s) for s in seeds)
 
 
-def parse_controllers(text: str | Sequence[str]) -> tuple[str, ...]:
-    """Registered controller names from ``"mpc,mpc-cbf"`` (order kept, duplicates dropped)."""
-    from fieldkit.control.registry import CONTROLLER_NAMES
-
-    names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text) if n.strip()]
-    if not names:
-        raise ConfigError("no controllers given; choose from: " + ", ".join(CONTROLLER_NAMES))
-    unknown = [n for n in names if n not in CONTROLLER_NAMES]
-    if unknown:
-        raise ConfigError(f"unknown controller {unknown[0]!r}; choose from: {', '.join(CONTROLLER_NAMES)}")
-    return tuple(dict.fromkeys(names))
-
-
 @dataclass(frozen=True)
 class SweepTask:
     """One closed-loop run of the sweep (picklable: it crosses process and machine boundaries)."""
@@ -190,7 +178,7 @@ class SweepSpec:
     Attributes:
         scales: Disturbance scale factors (text such as ``"0.7:2.5:50"`` is parsed by :func:`parse_scales`).
         seeds: Disturbance seeds (a count ``K`` means 0..K-1, see :func:`parse_seeds`).
-        controllers: Registered controller names (:func:`parse_controllers`).
+        controllers: Registered controller names (:func:`fieldkit.control.registry.check_controller_names`).
         scenario: A tracking scenario (``"paper"``, ``"calm"``).
         duration_s: Run length; ``None`` is the scenario's (the paper's 100 s).
         params: Vessel parameters of plant and controllers.
@@ -210,7 +198,7 @@ class SweepSpec:
 
         object.__setattr__(self, "scales", parse_scales(self.scales))
         object.__setattr__(self, "seeds", parse_seeds(self.seeds))
-        object.__setattr__(self, "controllers", parse_controllers(self.controllers))
+        object.__setattr__(self, "controllers", check_controller_names(self.controllers))
         count = len(self.scales) * len(self.seeds) * len(self.controllers)
         if count > MAX_TASKS:
             raise ConfigError(f"the sweep has {len(self.scales)} scales x {len(self.seeds)} seeds x "

@@ -153,27 +153,15 @@ def scenario_controller(name: str, params: VesselParams | None = None, scenario:
     Raises:
         ConfigError: Unknown controller or solver, or settings for a controller without an NMPC.
     """
-    from fieldkit.control.nmpc import NMPCController
     from fieldkit.control.nmpc_settings import SOLVERS
     from fieldkit.control.registry import make_controller
 
     if solver is not None and solver not in SOLVERS:
         raise ConfigError(f"unknown NMPC solver {solver!r}; choose one of: {', '.join(SOLVERS)}")
-    if config is not None:
-        from fieldkit.config import read_toml
-
-        unknown = sorted(set(read_toml(config, "controller settings file")) - {"nmpc", "cbf"})
-        if unknown:
-            raise ConfigError(f"controller settings file {config}: unknown table(s) {', '.join(unknown)}; "
-                              "allowed: [nmpc], [cbf]")
     params = params or VesselParams()
     bound = disturbance_bound
     if bound is None and scenario is not None:
         from fieldkit.sim.bounds import disturbance_bound as scenario_bound
 
         bound = scenario_bound(scenario, params)
-    ctrl = make_controller(name, params, solver=solver, config=config, disturbance_bound=bound)
-    inner = getattr(ctrl, "inner", ctrl)
-    if config is not None and not isinstance(inner, NMPCController):
-        raise ConfigError(f"controller settings apply to the NMPC controllers, not to {name!r}")
-    return ctrl
+    return make_controller(name, params, solver=solver, config=config, disturbance_bound=bound)
