@@ -42,10 +42,10 @@ def identified(boat: str, folder: Path):
     """The parameter file of ``boat`` identified from its own calm-day excitation run (cached per process)."""
     from fieldkit.control.excitation import ExcitationController
     from fieldkit.io.writers.noise import OdomNoise, noisy_states
+    from fieldkit.model.paramfile import load_parameter_file
     from fieldkit.model.params import VesselParams
     from fieldkit.sim import get_scenario, simulate
     from fieldkit.sysid import identify
-    from fieldkit.sysid.paramfile import load_parameter_file
 
     path = folder / f"{boat}.toml"
     if not path.exists():
@@ -64,11 +64,11 @@ def trial(spec: dict) -> dict:
     from fieldkit.io.recording import Recording
     from fieldkit.io.writers.noise import OdomNoise, noisy_states
     from fieldkit.metrics import tracking_metrics
+    from fieldkit.model.paramfile import ParameterFile
     from fieldkit.model.params import VesselParams
     from fieldkit.replay.counterfactual import TrueWater, build_controller, replay_closed_loop
     from fieldkit.replay.deployed import deployed_controllers
     from fieldkit.sim import get_scenario, simulate_many
-    from fieldkit.sysid.paramfile import ParameterFile
 
     folder = Path(spec["folder"])
     pfile = identified(spec["boat"], folder)

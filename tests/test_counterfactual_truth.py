@@ -22,13 +22,13 @@ from fieldkit.io import open_recording
 from fieldkit.io.recording import Recording
 from fieldkit.io.writers.noise import OdomNoise, noisy_states
 from fieldkit.metrics import position_mae, tracking_metrics
+from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import VesselParams
 from fieldkit.replay import replay_closed_loop
 from fieldkit.replay.counterfactual import TrueWater
 from fieldkit.replay.trust import best_trajectory, verdict
 from fieldkit.sim import get_scenario, simulate, simulate_many
 from fieldkit.sim.bounds import disturbance_bound
-from fieldkit.sysid.paramfile import ParameterFile
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_RUN = REPO / "recordings" / "paper_run"
@@ -146,8 +146,8 @@ def test_the_bundled_pair_is_predicted_inside_its_band(excitation_params, tmp_pa
     true change is re-simulated here from the scenario, independently of the replay. The two logs' own MAE
     change differs from it (they share one odometry drift); it is checked to be on the same side of zero.
     """
+    from fieldkit.model.paramfile import load_parameter_file
     from fieldkit.sim.simulate import scenario_controller
-    from fieldkit.sysid.paramfile import load_parameter_file
 
     paper = get_scenario("paper")
     bound = disturbance_bound(paper)

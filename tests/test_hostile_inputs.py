@@ -242,14 +242,14 @@ def _params_with_covariance(path: Path, matrix: str, gains: str = "[1.0, 1.0, 1.
     ("[[0.01, 0.0], [0.0, \"x\"]]", "matrix must be a square table of finite numbers"),
 ])
 def test_covariances_that_say_nothing_are_refused(tmp_path: Path, matrix: str, message: str) -> None:
-    from fieldkit.sysid.paramfile import load_parameter_file
+    from fieldkit.model.paramfile import load_parameter_file
 
     with pytest.raises(ConfigError, match=message.replace("+", r"\+").replace("[", r"\[")):
         load_parameter_file(_params_with_covariance(tmp_path / "p.toml", matrix))
 
 
 def test_a_sane_covariance_still_loads(tmp_path: Path) -> None:
-    from fieldkit.sysid.paramfile import load_parameter_file
+    from fieldkit.model.paramfile import load_parameter_file
 
     pfile = load_parameter_file(_params_with_covariance(tmp_path / "p.toml", "[[0.04, 0.01], [0.01, 0.09]]"))
     assert pfile.cov_names == ("m11", "m22") and pfile.cov is not None and pfile.cov[1, 1] == 0.09
@@ -265,7 +265,7 @@ def test_replay_ensemble_from_a_covariance_of_1e300_is_exit_2(tmp_path: Path,
 
 @pytest.mark.parametrize("gains", ["[true, 1.0, 1.0, 1.0]", "[1.0, 1.0, 1.0, 1e300]"])
 def test_thrust_gains_must_be_numbers_in_range(tmp_path: Path, gains: str) -> None:
-    from fieldkit.sysid.paramfile import load_parameter_file
+    from fieldkit.model.paramfile import load_parameter_file
 
     with pytest.raises(ConfigError, match="thrust_gains must be four positive numbers up to 100"):
         load_parameter_file(_params_with_covariance(tmp_path / "p.toml", "[[0.04, 0.0], [0.0, 0.09]]", gains))

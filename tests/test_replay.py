@@ -12,11 +12,11 @@ from fieldkit.control.registry import make_controller
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io import open_recording
 from fieldkit.io.store import load_recording, read_result
+from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import HYDRO_NAMES, VesselParams
 from fieldkit.replay import reconstruct_disturbance, replay, replay_closed_loop, replay_open_loop
 from fieldkit.replay.reconstruct import disturbance_rms_error
 from fieldkit.sim import TableReference, get_scenario, simulate
-from fieldkit.sysid.paramfile import ParameterFile
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_RUN = REPO / "recordings" / "paper_run"

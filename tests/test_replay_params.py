@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from fieldkit.errors import ConfigError
+from fieldkit.model.paramfile import ParameterFile, load_parameter_file
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.ensemble import band, draw_parameter_sets
-from fieldkit.sysid.paramfile import ParameterFile, load_parameter_file
 from fieldkit.sysid.result import FitResult, ParamEstimate
 
 NAMES = ("m11", "d11", "g2")

@@ -49,7 +49,7 @@ def simulate(
         raise ConfigError(f"unknown --format {format!r}; choose one of: {', '.join(FORMATS)}")
     gains = None
     if params:
-        from fieldkit.sysid.paramfile import load_parameter_file
+        from fieldkit.model.paramfile import load_parameter_file
 
         loaded = load_parameter_file(params)
         vessel, gains = loaded.params, loaded.thrust_gains

@@ -45,7 +45,7 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         workers, scheduler: Where the calibration twins' replays run: local processes, or a Dask scheduler.
     """
     from fieldkit.control.registry import check_controller_names
-    from fieldkit.sysid.paramfile import load_parameter_file
+    from fieldkit.model.paramfile import load_parameter_file
 
     if mode not in MODES:
         raise ConfigError(f"unknown replay mode {mode!r}; choose one of: {', '.join(MODES)}")

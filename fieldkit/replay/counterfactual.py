@@ -29,6 +29,7 @@ from fieldkit.control.registry import check_controller_names
 from fieldkit.errors import ConfigError
 from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.metrics import controller_summary, tracking_metrics
+from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.deployed import ObservedBound, build_controller, deployed_controllers, observed_bound
 from fieldkit.replay.ensemble import Member, band, draw_parameter_sets
@@ -36,7 +37,6 @@ from fieldkit.replay.logged import failed_solves, logged_controller_name, logged
 from fieldkit.replay.reconstruct import disturbance_rms_error, logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
 from fieldkit.sim.loop import GeneratedDisturbance, Plant, TableDisturbance, build_recording, run_closed_loop
-from fieldkit.sysid.paramfile import ParameterFile
 
 __all__ = ["replay_closed_loop", "ObservedBound", "observed_bound", "logged_reference", "logged_controller_name",
            "run_metrics", "failed_solves", "TrueWater", "build_controller"]

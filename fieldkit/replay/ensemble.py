@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import ConfigError
+from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import PARAM_NAMES, VesselParams
-from fieldkit.sysid.paramfile import ParameterFile
 
 __all__ = ["Member", "draw_parameter_sets", "band", "BAND_PERCENTILES"]
 
