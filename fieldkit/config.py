@@ -47,8 +47,8 @@ def write_text(path: str | Path, text: str, kind: str = "settings file") -> Path
     (:func:`check_toml_target`); the write is atomic. An OS error becomes a
     one-line :class:`ConfigError` naming the ``kind``.
     """
-    from fieldkit.io.owner import is_own_toml, toml_header
-    from fieldkit.io.store import atomic_write_text
+    from fieldkit.atomic.owner import is_own_toml, toml_header
+    from fieldkit.atomic.store import atomic_write_text
 
     path = Path(path)
     header = toml_header(kind)
@@ -68,12 +68,12 @@ def check_toml_target(path: str | Path, kind: str, table: str | None = None) -> 
     first line fieldkit wrote before that header) is replaced: any other file
     — a ``pyproject.toml``, a hand-written parameter file, a recording,
     notes — and any link, folder or device is refused, before any work
-    (:mod:`fieldkit.io.owner`). ``table`` is kept for callers of the old signature.
+    (:mod:`fieldkit.atomic.owner`). ``table`` is kept for callers of the old signature.
 
     Raises:
         ConfigError: ``path`` exists and is not a ``kind`` fieldkit wrote.
     """
-    from fieldkit.io.owner import check_file, is_own_toml
+    from fieldkit.atomic.owner import check_file, is_own_toml
 
     del table
     path = Path(path)

@@ -66,11 +66,11 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         recordings: Folder with ``paper_run/`` and ``excitation_run.mcap`` (default: the bundled ones).
         progress: Called as ``progress(step, steps, what)`` before each step.
     """
+    from fieldkit.atomic.owner import check_folder
+    from fieldkit.atomic.store import recover_hidden, replace_dir, write_result
     from fieldkit.io import open_recording
     from fieldkit.io.audit import inspect_recording
     from fieldkit.io.export import export_tables
-    from fieldkit.io.owner import check_folder
-    from fieldkit.io.store import recover_hidden, replace_dir, write_result
     from fieldkit.report import render_report
     from fieldkit.sysid import identify
 

@@ -54,18 +54,18 @@ def identified(boat: str, folder: Path):
         rec = simulate(ExcitationController(exc.duration_s, seed=7, params=true), exc, seed=7, params=true)
         tables = dict(rec.tables)
         tables["state"] = noisy_states(rec.table("state"), OdomNoise(), 7)
-        from fieldkit.io.recording import Recording
+        from fieldkit.recording.recording import Recording
 
         identify(Recording(tables, rec.meta)).save(path)
     return load_parameter_file(path)
 
 
 def trial(spec: dict) -> dict:
-    from fieldkit.io.recording import Recording
     from fieldkit.io.writers.noise import OdomNoise, noisy_states
     from fieldkit.metrics import tracking_metrics
     from fieldkit.model.paramfile import ParameterFile
     from fieldkit.model.params import VesselParams
+    from fieldkit.recording.recording import Recording
     from fieldkit.replay.counterfactual import TrueWater, build_controller, replay_closed_loop
     from fieldkit.replay.deployed import deployed_controllers
     from fieldkit.sim import get_scenario, simulate_many

@@ -31,7 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _without_imu(rec: Any) -> Any:
-    from fieldkit.io.recording import Recording
+    from fieldkit.recording.recording import Recording
 
     return Recording({r: df for r, df in rec.tables.items() if r != "imu"}, rec.meta)
 

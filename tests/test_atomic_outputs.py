@@ -19,9 +19,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from fieldkit.control.baseline import BaselineController
-from fieldkit.errors import ConfigError
-from fieldkit.io.store import (
+from fieldkit.atomic.store import (
     TMP_MARK,
     atomic_parquet,
     atomic_write_text,
@@ -30,6 +28,8 @@ from fieldkit.io.store import (
     save_recording,
     write_result,
 )
+from fieldkit.control.baseline import BaselineController
+from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
 from fieldkit.sim import get_scenario, simulate
 
@@ -51,12 +51,12 @@ def _temporaries(folder: Path) -> list[str]:
 
 def _fail_when_renamed_onto(monkeypatch, target: Path, exc: BaseException, exchange: bool = True) -> None:
     """Make the first rename of a finished temporary onto ``target`` raise ``exc`` (os.replace, os.rename and
-    the atomic exchange of folders, :func:`fieldkit.io.fsops.exchange`).
+    the atomic exchange of folders, :func:`fieldkit.atomic.fsops.exchange`).
 
     Only the first: the CLI turns one signal into one exception, and a restoring rename must be allowed.
     Without ``exchange`` the platform is made one that cannot exchange (the swap's two renames are used).
     """
-    from fieldkit.io import fsops
+    from fieldkit.atomic import fsops
 
     fired: list[bool] = []
     real_exchange = fsops.exchange
@@ -159,7 +159,7 @@ def test_failed_reimport_keeps_the_previous_import(run, tmp_path):
     """A re-import that cannot produce an aligned table fails without touching the earlier import."""
     from fieldkit.errors import RecordingError
     from fieldkit.io.export import export_tables
-    from fieldkit.io.recording import Recording
+    from fieldkit.recording.recording import Recording
 
     out = tmp_path / "imp"
     export_tables(run, out)
@@ -191,7 +191,7 @@ def test_only_stale_temporaries_of_the_target_are_removed(tmp_path):
     import sys
     import time
 
-    from fieldkit.io.store import remove_stale_temporaries
+    from fieldkit.atomic.store import remove_stale_temporaries
 
     done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     dead = int(done.stdout)

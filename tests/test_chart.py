@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 from fieldkit.report import figures as figs
 from fieldkit.viz import write_rrd
 from fieldkit.viz.palette import hex_to_rgb, run_style

@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from fieldkit.atomic.store import TMP_MARK
 from fieldkit.cli import main
-from fieldkit.io.store import TMP_MARK
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "recordings" / "paper_run"

@@ -19,11 +19,11 @@ from fieldkit.cli import main
 from fieldkit.control.cbf import CBFSettings
 from fieldkit.control.registry import make_controller
 from fieldkit.io import open_recording
-from fieldkit.io.recording import Recording
 from fieldkit.io.writers.noise import OdomNoise, noisy_states
 from fieldkit.metrics import position_mae, tracking_metrics
 from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
 from fieldkit.replay import replay_closed_loop
 from fieldkit.replay.counterfactual import TrueWater
 from fieldkit.replay.trust import best_trajectory, verdict

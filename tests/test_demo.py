@@ -7,9 +7,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from fieldkit.atomic.store import TMP_MARK
 from fieldkit.cli import main
 from fieldkit.demo import default_recordings_dir
-from fieldkit.io.store import TMP_MARK
 
 
 def test_demo_end_to_end(tmp_path, capsys):

@@ -104,9 +104,9 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_graph_reader_sees_imports_inside_functions() -> None:
     tree = ast.parse("def f():\n    from fieldkit.io import layout\n"
-                     "if TYPE_CHECKING:\n    from fieldkit.io.recording import Recording\n")
+                     "if TYPE_CHECKING:\n    from fieldkit.recording.recording import Recording\n")
     mods = _modules()
-    got = {t for node in _imports(tree) for t in _targets("fieldkit.io.align", node, mods)}
+    got = {t for node in _imports(tree) for t in _targets("fieldkit.recording.align", node, mods)}
     assert got == {"fieldkit.io.layout"}
 
 
@@ -130,19 +130,19 @@ def test_cli_imports_no_heavy_library() -> None:
     assert out.strip() == "[]"
 
 
-@pytest.mark.parametrize("module", ["fieldkit.io.layout", "fieldkit.io.readers.raw", "fieldkit.io.findings",
+@pytest.mark.parametrize("module", ["fieldkit.io.layout", "fieldkit.io.readers.raw", "fieldkit.recording.findings",
                                     "fieldkit.io.decode"])
 def test_light_modules_do_not_import_pandas(module: str) -> None:
     """The layout constants and the byte readers work without pandas (or the writers) loaded."""
     code = (f"import sys, importlib; importlib.import_module({module!r}); "
-            "print(sorted(m for m in ('pandas', 'fieldkit.io.writers', 'fieldkit.io.recording') if m in sys.modules))")
+            "print(sorted(m for m in ('pandas', 'fieldkit.io.writers', 'fieldkit.recording.recording') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 
 
 def test_package_names_still_resolve() -> None:
     from fieldkit.io import STATE_COLUMNS, Finding, Recording, open_recording, write_recording
-    from fieldkit.io.recording import Finding as RecordingFinding
+    from fieldkit.recording.recording import Finding as RecordingFinding
 
     assert Finding is RecordingFinding and STATE_COLUMNS[0] == "x"
     assert callable(open_recording) and callable(write_recording) and Recording.__name__ == "Recording"

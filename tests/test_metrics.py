@@ -9,7 +9,6 @@ import pandas as pd
 import pytest
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.recording import Recording
 from fieldkit.metrics import (
     compare_runs,
     control_effort,
@@ -21,6 +20,7 @@ from fieldkit.metrics import (
     thruster_effort,
     tracking_metrics,
 )
+from fieldkit.recording.recording import Recording
 
 
 def _rec(state_xy, ref_xy, thrust, t=None, controller=None, f_max=6.0):

@@ -216,7 +216,7 @@ def test_import_of_a_bag_with_hostile_topic_names_writes_only_inside_out(tmp_pat
 
 
 def _recording_with_role(role: str):
-    from fieldkit.io.recording import Recording
+    from fieldkit.recording.recording import Recording
 
     t = np.arange(3) * 0.1
     state = pd.DataFrame({c: t for c in ("x", "y", "psi", "u", "v", "r")}, index=t)
@@ -226,7 +226,7 @@ def _recording_with_role(role: str):
 @pytest.mark.parametrize("role", ["../escape", "../../escape", "/tmp/fieldkit_escape_abs", "sub/dir", ".hidden",
                                   "", "a\x00b", "..\\escape"])
 def test_stored_recording_role_names_cannot_escape(tmp_path, role):
-    from fieldkit.io.store import save_recording
+    from fieldkit.atomic.store import save_recording
 
     sandbox = tmp_path / "sandbox"
     sandbox.mkdir()
@@ -238,7 +238,7 @@ def test_stored_recording_role_names_cannot_escape(tmp_path, role):
 
 
 def test_loading_a_stored_recording_with_hostile_role_names_is_refused(tmp_path):
-    from fieldkit.io.store import load_recording, save_recording
+    from fieldkit.atomic.store import load_recording, save_recording
 
     run = save_recording(_recording_with_role("extra"), tmp_path / "run")
     secret = tmp_path / "secret.parquet"

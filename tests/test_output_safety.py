@@ -26,8 +26,8 @@ from pathlib import Path
 import pytest
 import reportkit
 
+from fieldkit.atomic.store import TMP_MARK
 from fieldkit.cli import main
-from fieldkit.io.store import TMP_MARK
 
 ROOT = Path(__file__).resolve().parents[1]
 EXCITATION = ROOT / "recordings" / "excitation_run.mcap"
@@ -215,7 +215,7 @@ def test_an_output_that_is_a_symbolic_link_is_refused_and_left_alone(replay_resu
 
 @pytest.mark.parametrize("umask,file_mode,dir_mode", [(0o022, 0o644, 0o755), (0o077, 0o600, 0o700)])
 def test_outputs_honour_the_umask(replay_result, tmp_path, umask, file_mode, dir_mode):
-    from fieldkit.io.store import atomic_write_text
+    from fieldkit.atomic.store import atomic_write_text
     from fieldkit.report import render_report
 
     old = os.umask(umask)
@@ -236,7 +236,7 @@ def test_outputs_honour_the_umask(replay_result, tmp_path, umask, file_mode, dir
 def _import_killed_between_renames(out: Path, hooks: Path, exchange: bool) -> None:
     """Run `import` into ``out``, SIGKILL it at the failpoint between the swap's renames."""
     code = ("import sys\n"
-            + ("" if exchange else "import fieldkit.io.fsops as f\n"
+            + ("" if exchange else "import fieldkit.atomic.fsops as f\n"
                                    "f.exchange = lambda a, b: False  # a platform without renameat2\n")
             + "from fieldkit.cli import main\nsys.exit(main(sys.argv[1:]))\n")
     env = {**os.environ, "FIELDKIT_FAILPOINT": f"store.between_renames:{hooks}"}

@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fieldkit.io.align import resample
-from fieldkit.io.recording import Recording
+from fieldkit.recording.align import resample
+from fieldkit.recording.recording import Recording
 
 
 def _state(t, x=None) -> pd.DataFrame:
@@ -195,7 +195,7 @@ def test_reference_with_only_some_columns():
 
 
 def test_median_rate_and_default_gap_by_hand():
-    from fieldkit.io.align import default_max_gap, median_rate
+    from fieldkit.recording.align import default_max_gap, median_rate
 
     # diffs 0, 0, 1, 1 s: duplicates do not count, the median of the positive ones is 1 s
     assert median_rate(np.array([0, 0, 0, 1, 2])) == 1.0

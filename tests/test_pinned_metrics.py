@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 from fieldkit.errors import FieldkitError
-from fieldkit.io.recording import Recording
 from fieldkit.metrics import control_effort, position_mae, tracking_metrics
+from fieldkit.recording.recording import Recording
 
 
 def test_position_mae_is_the_mean_euclidean_error():

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 from fieldkit.replay import reconstruct_disturbance
 from fieldkit.sim.loop import TableDisturbance
 

@@ -7,11 +7,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from fieldkit.atomic.store import load_recording, read_result
 from fieldkit.cli import main
 from fieldkit.control.registry import make_controller
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io import open_recording
-from fieldkit.io.store import load_recording, read_result
 from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import HYDRO_NAMES, VesselParams
 from fieldkit.replay import reconstruct_disturbance, replay, replay_closed_loop, replay_open_loop

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from fieldkit.control.registry import make_controller
-from fieldkit.io.recording import Recording
 from fieldkit.io.writers.noise import OdomNoise, add_odometry_noise
+from fieldkit.recording.recording import Recording
 from fieldkit.replay import reconstruct_disturbance, replay_closed_loop
 from fieldkit.replay.inertial import BIAS_FLAG_MPS2, imu_samples
 from fieldkit.replay.reconstruct import disturbance_rms_error

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from fieldkit.atomic.store import load_recording, read_result
 from fieldkit.cli import main
-from fieldkit.io.store import load_recording, read_result
 from fieldkit.metrics import tracking_metrics
 from fieldkit.replay.study import format_table, paper_table, reproduce
 

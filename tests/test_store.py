@@ -1,4 +1,4 @@
-"""Atomic outputs and stored recordings (fieldkit.io.store, fieldkit.jsonutil)."""
+"""Atomic outputs and stored recordings (fieldkit.atomic.store, fieldkit.jsonutil)."""
 
 import json
 import math
@@ -7,9 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fieldkit.errors import ConfigError, RecordingError
-from fieldkit.io.recording import Finding, Recording
-from fieldkit.io.store import (
+from fieldkit.atomic.store import (
     TMP_MARK,
     atomic_write_text,
     load_recording,
@@ -18,7 +16,9 @@ from fieldkit.io.store import (
     save_recording,
     write_result,
 )
+from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.jsonutil import dumps, json_safe
+from fieldkit.recording.recording import Finding, Recording
 
 
 def _rec():

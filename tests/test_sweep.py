@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fieldkit.atomic.store import read_result
 from fieldkit.cli import main
 from fieldkit.errors import ConfigError
-from fieldkit.io.store import read_result
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.sweep import (
     DEFAULT_CONTROLLERS,

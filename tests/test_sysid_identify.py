@@ -10,9 +10,9 @@ import pytest
 from fieldkit.control.base import HeldController
 from fieldkit.control.excitation import ExcitationController, excitation_signal
 from fieldkit.errors import SysidError
-from fieldkit.io.recording import Recording
 from fieldkit.io.writers.noise import add_odometry_noise
 from fieldkit.model.params import HYDRO_NAMES, VesselParams
+from fieldkit.recording.recording import Recording
 from fieldkit.sim import get_scenario, simulate
 from fieldkit.sysid import FitResult, identify
 

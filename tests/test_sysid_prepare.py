@@ -6,7 +6,7 @@ import pytest
 
 from fieldkit.control.excitation import ExcitationController
 from fieldkit.errors import SysidError
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 from fieldkit.sim import get_scenario, simulate
 from fieldkit.sysid.equation_error import equation_error
 from fieldkit.sysid.prepare import interval_thrust, prepare, smooth_and_differentiate

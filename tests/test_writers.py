@@ -14,10 +14,10 @@ import pytest
 from fieldkit.control.registry import make_controller
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io import layout
-from fieldkit.io.recording import Recording
 from fieldkit.io.writers.bags import FORMATS, write_recording
 from fieldkit.io.writers.noise import OdomNoise
 from fieldkit.model.frames import enu_to_internal, wrap_angle, yaw_from_quaternion
+from fieldkit.recording.recording import Recording
 from fieldkit.sim import get_scenario, simulate
 
 EXPECTED_TYPES = {

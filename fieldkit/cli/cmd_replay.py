@@ -60,7 +60,7 @@ def replay(
     option_in_range("--t-start", t_start, 0.0, MAX_DURATION_S, "s", low_open=False)
     check_output(out, [path, params, controller_config, mapping])
     check_replaceable(out)  # fail before any work; an earlier replay result there is replaced atomically
-    from fieldkit.io.recording import Recording
+    from fieldkit.recording.recording import Recording
 
     source: Recording | Path = path
     if mapping is not None:

@@ -28,8 +28,8 @@ def report(
     import shlex
     import sys
 
+    from fieldkit.atomic.owner import check_file, check_folder
     from fieldkit.cli.common import check_output, print_json
-    from fieldkit.io.owner import check_file, check_folder
     from fieldkit.report import FIGURE_FORMATS, render_report
 
     formats = tuple(dict.fromkeys(f.strip().lower() for f in figures.split(",") if f.strip()))

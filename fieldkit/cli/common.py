@@ -130,8 +130,8 @@ def check_output(out: Path, inputs: list[Path | None], file: bool = False) -> Pa
 
     Folder outputs are checked by the library function that replaces them.
     """
+    from fieldkit.atomic.store import check_not_input
     from fieldkit.inputs import refuse_special
-    from fieldkit.io.store import check_not_input
 
     refuse_special(out, "output")  # a FIFO would block whatever opens it, a device must never be replaced
     check_not_input(out, inputs)

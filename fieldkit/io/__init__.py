@@ -1,8 +1,7 @@
 """Recordings in and out (DESIGN §1, floor 2).
 
-- :mod:`.recording` — the :class:`Recording` type every stage shares, and
-  :mod:`.align` (its uniform-timebase view); :mod:`.columns` and
-  :mod:`.findings` — the column names and :class:`Finding`, free of pandas;
+- the shared type is :mod:`fieldkit.recording` (one floor down); ``Recording``,
+  ``Finding`` and the column names are re-exported here for the API's sake;
 - :mod:`.readers` — raw, indexed access to ROS1 / rosbag2 / MCAP files, with salvage;
 - :mod:`.decode` — whole topics into NumPy columns;
 - :mod:`.mapping`, :mod:`.roles`, :mod:`.importer` — topic mapping and :func:`open_recording`;
@@ -19,21 +18,21 @@ from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
-    from fieldkit.io.findings import Finding
     from fieldkit.io.importer import open_recording
-    from fieldkit.io.recording import Recording
     from fieldkit.io.writers import OdomNoise, write_recording
+    from fieldkit.recording.columns import STATE_COLUMNS, THRUST_COLUMNS
+    from fieldkit.recording.findings import Finding
+    from fieldkit.recording.recording import Recording
 
 __all__ = ["Recording", "Finding", "STATE_COLUMNS", "THRUST_COLUMNS", "open_recording", "write_recording",
            "OdomNoise"]
 
 #: public name -> module that defines it
 _WHERE = {
-    "Recording": "fieldkit.io.recording",
-    "Finding": "fieldkit.io.findings",
-    "STATE_COLUMNS": "fieldkit.io.columns",
-    "THRUST_COLUMNS": "fieldkit.io.columns",
+    "Recording": "fieldkit.recording.recording",
+    "Finding": "fieldkit.recording.findings",
+    "STATE_COLUMNS": "fieldkit.recording.columns",
+    "THRUST_COLUMNS": "fieldkit.recording.columns",
     "open_recording": "fieldkit.io.importer",
     "write_recording": "fieldkit.io.writers",
     "OdomNoise": "fieldkit.io.writers",

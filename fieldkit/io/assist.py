@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from fieldkit.io.guess import PWM_TYPES, Assessment, Candidate, rank_candidates
-from fieldkit.io.recording import Finding
+from fieldkit.recording.recording import Finding
 
 __all__ = ["MappingProposal", "propose_mapping", "render_mapping", "write_mapping"]
 

@@ -5,7 +5,7 @@ messages are missing, ``gap`` when the topic is silent for a long time),
 duplicate and non-monotonic stamps, NaN/Inf values, clock jumps (header
 stamps that leap while the log clock does not), the offset of header stamps
 from log times, and empty topics. Every problem becomes a
-:class:`~fieldkit.io.recording.Finding` with a severity (``info``,
+:class:`~fieldkit.recording.recording.Finding` with a severity (``info``,
 ``warning``, ``error``); the numbers are kept in :class:`TopicStats`.
 """
 
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.recording import Finding
+from fieldkit.recording.recording import Finding
 
 __all__ = ["TopicStats", "AuditReport", "AuditLimits", "audit_topic", "audit_counts", "inspect_recording",
            "BULKY_TYPES", "rate_kind", "dominant_interval", "EVENT_TYPES", "MULTI_FRAME_TYPES"]

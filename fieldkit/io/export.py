@@ -15,13 +15,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fieldkit.atomic.owner import check_folder
+from fieldkit.atomic.store import atomic_parquet, atomic_write_text, recover_hidden, replace_dir
 from fieldkit.config import is_number
 from fieldkit.errors import ConfigError, RecordingError
-from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
-from fieldkit.io.owner import check_folder
-from fieldkit.io.recording import Recording
-from fieldkit.io.store import atomic_parquet, atomic_write_text, recover_hidden, replace_dir
 from fieldkit.jsonutil import dumps
+from fieldkit.recording.columns import STATE_COLUMNS, THRUST_COLUMNS
+from fieldkit.recording.recording import Recording
 
 if TYPE_CHECKING:
     from fieldkit.io.mapping import TopicMapping
@@ -89,7 +89,7 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     """Write the aligned table, the role tables and the audit of ``rec`` into ``out_dir``.
 
     The folder is built beside ``out_dir`` and swapped in only once complete
-    (:func:`~fieldkit.io.store.replace_dir`): an existing one, which may only
+    (:func:`~fieldkit.atomic.store.replace_dir`): an existing one, which may only
     hold the outputs of an earlier import, stays intact until then, and an
     error or an interrupt leaves it as it was. Without a state table the role
     tables and the audit are still written into a new or empty folder (an

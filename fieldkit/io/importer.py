@@ -26,9 +26,9 @@ from fieldkit.io.audit import audit_counts, audit_topic
 from fieldkit.io.guess import Assessment, guess_mapping, state_candidates
 from fieldkit.io.mapping import TopicMapping, load_mapping
 from fieldkit.io.readers.source import shown
-from fieldkit.io.recording import STATE_COLUMNS, Finding, Recording
 from fieldkit.io.roles import Signal, extract_signal
 from fieldkit.io.state import assess_topic, build_state, settle_position
+from fieldkit.recording.recording import STATE_COLUMNS, Finding, Recording
 
 __all__ = ["open_recording", "resolve_mapping"]
 

@@ -20,12 +20,12 @@ import pandas as pd
 
 from fieldkit.errors import RecordingError
 from fieldkit.io import plausibility as pl
-from fieldkit.io.align import default_max_gap, resample
 from fieldkit.io.guess import Assessment
 from fieldkit.io.mapping import RoleSpec, TopicMapping
-from fieldkit.io.recording import STATE_COLUMNS, Finding
 from fieldkit.io.roles import Signal, extract_signal
 from fieldkit.model.frames import world_to_body
+from fieldkit.recording.align import default_max_gap, resample
+from fieldkit.recording.recording import STATE_COLUMNS, Finding
 
 __all__ = ["assess_topic", "settle_position", "build_state", "derive_velocity", "state_source_lines"]
 

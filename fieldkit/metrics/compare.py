@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 
 __all__ = ["pct_change", "compare_runs", "controller_summary", "RELAXED_FLAG_FRACTION"]
 

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.recording import THRUST_COLUMNS, Recording
+from fieldkit.recording.recording import THRUST_COLUMNS, Recording
 
 if TYPE_CHECKING:
     import pandas as pd

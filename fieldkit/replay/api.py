@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from fieldkit.errors import ConfigError
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 from fieldkit.replay.result import ReplayResult
 from fieldkit.validate import MAX_DURATION_S, check_number, check_seed
 

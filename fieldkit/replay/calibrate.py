@@ -63,9 +63,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import PARAM_NAMES, VesselParams
+from fieldkit.recording.recording import STATE_COLUMNS, Recording
 
 __all__ = ["TwinCalibration", "twin_calibration", "fitted_water", "COV_INFLATION", "DEFAULT_REL_STD", "MAX_TWINS",
            "TWIN_WATERS"]

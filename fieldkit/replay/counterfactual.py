@@ -27,10 +27,10 @@ import pandas as pd
 
 from fieldkit.control.registry import check_controller_names
 from fieldkit.errors import ConfigError
-from fieldkit.io.recording import STATE_COLUMNS, Recording
 from fieldkit.metrics import controller_summary, tracking_metrics
 from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import STATE_COLUMNS, Recording
 from fieldkit.replay.deployed import ObservedBound, build_controller, deployed_controllers, observed_bound
 from fieldkit.replay.ensemble import Member, band, draw_parameter_sets
 from fieldkit.replay.logged import failed_solves, logged_controller_name, logged_reference, reference_for, shifted

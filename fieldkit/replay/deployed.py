@@ -35,8 +35,8 @@ from fieldkit.control.registry import SETTINGS_TABLES as _TABLES
 from fieldkit.control.registry import controller_settings_of, read_controller_config
 from fieldkit.errors import ConfigError
 from fieldkit.io.controller_info import parse_controller_settings
-from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
 
 __all__ = ["ObservedBound", "observed_bound", "DeployedController", "deployed_controllers", "W_BAR_MODES",
            "parse_controller_settings", "controller_settings_of", "build_controller"]

@@ -64,8 +64,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
 
 __all__ = ["InertialFusion", "fuse_imu", "imu_samples", "noise_std", "coriolis_force", "thrust_force",
            "CROSSOVER_HZ", "MAX_GAP_S", "BIAS_FLAG_MPS2", "AGREEMENT_FACTOR", "WINDOWS_S", "NOISE_SHARE"]

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.recording import STATE_COLUMNS, Recording
+from fieldkit.recording.recording import STATE_COLUMNS, Recording
 from fieldkit.sim.reference import SinePathTable, TableReference, fit_sine_path
 
 __all__ = ["logged_reference", "logged_controller_name", "failed_solves", "reference_for", "shifted"]

@@ -17,10 +17,10 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.control.registry import check_controller_names
-from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.metrics import control_effort
 from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.replay.counterfactual import source_name
 from fieldkit.replay.deployed import build_controller, deployed_controllers, observed_bound
 from fieldkit.replay.logged import failed_solves, logged_reference, reference_for

@@ -36,9 +36,9 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.recording import Recording
 from fieldkit.model.frames import wrap_angle
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
 from fieldkit.replay.inertial import coriolis_force, fuse_imu, imu_samples, noise_std, thrust_force
 
 __all__ = ["logged_table", "reconstruct_disturbance", "choose_window", "velocity_noise", "equivalent_truth",

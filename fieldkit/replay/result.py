@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 
 __all__ = ["ReplayResult", "check_replaceable"]
 
@@ -20,11 +20,11 @@ def check_replaceable(out_dir: Path, kind: str = "replay") -> None:
 
     Raises:
         ConfigError: the parent is missing, or ``out_dir`` holds something else (see
-            :func:`fieldkit.io.owner.check_folder`).
+            :func:`fieldkit.atomic.owner.check_folder`).
     """
+    from fieldkit.atomic.owner import check_folder
+    from fieldkit.atomic.store import recover_hidden
     from fieldkit.errors import ConfigError
-    from fieldkit.io.owner import check_folder
-    from fieldkit.io.store import recover_hidden
 
     parent = out_dir.parent if str(out_dir.parent) else Path(".")
     if not parent.is_dir():
@@ -173,7 +173,7 @@ class ReplayResult:
     def save(self, out_dir: str | Path, bags: bool = True) -> Path:
         """Write the replay folder: ``result.json``, ``runs/<name>/``, ``disturbance.parquet``,
         ``ensemble.parquet`` and (``bags``) ``bags/<name>/`` as rosbag2-MCAP; atomic as a folder."""
-        from fieldkit.io.store import atomic_parquet, replace_dir, save_recording, write_result
+        from fieldkit.atomic.store import atomic_parquet, replace_dir, save_recording, write_result
 
         out_dir = Path(out_dir)
         check_replaceable(out_dir)

@@ -220,8 +220,8 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     summary, :func:`fieldkit.replay.sweep_summary.summarize`),
     ``sweep_settings``, ``table`` (:func:`paper_table`) and ``quick``.
     """
-    from fieldkit.io.owner import check_folder
-    from fieldkit.io.store import mark_folder, save_recording, write_result
+    from fieldkit.atomic.owner import check_folder
+    from fieldkit.atomic.store import mark_folder, save_recording, write_result
     from fieldkit.metrics import controller_summary, tracking_metrics
 
     out_dir = Path(out_dir)
@@ -246,7 +246,7 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     executor = executor or InProcessExecutor()
     single: dict[str, dict[str, Any]] = {}
     per_seed: dict[tuple[str, int], dict[str, Any]] = {}
-    from fieldkit.io.recording import Recording
+    from fieldkit.recording.recording import Recording
 
     for i, (tables, meta, findings) in executor.map_unordered(_single_run, singles):
         task = singles[i]

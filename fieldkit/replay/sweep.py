@@ -270,7 +270,7 @@ def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
     metrics, not a failed sweep: when a group fails, its tasks are rerun one
     by one so only the failing ones carry the error.
     """
-    from fieldkit.io.store import _failpoint
+    from fieldkit.atomic.store import _failpoint
 
     _failpoint("sweep.group_started")  # the stress and kill tests stop workers here (FIELDKIT_FAILPOINT)
     if not tasks:
@@ -312,7 +312,7 @@ def _task_file(out_dir: Path, task: SweepTask) -> Path:
 def _store_row(out_dir: Path, task: SweepTask, row: dict[str, Any]) -> None:
     import pandas as pd
 
-    from fieldkit.io.store import atomic_parquet
+    from fieldkit.atomic.store import atomic_parquet
 
     df = pd.DataFrame([{**row, "task_id": task.task_id, "settings": task.settings}])
     df["error"] = df["error"].astype("string")
@@ -360,8 +360,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
     ``controllers``, ``duration_s``, ``scenario``, ``t_start_s``, ``params``,
     ``tasks`` (total) and ``resumed`` (tasks found finished).
     """
-    from fieldkit.io.owner import check_folder
-    from fieldkit.io.store import mark_folder, write_result
+    from fieldkit.atomic.owner import check_folder
+    from fieldkit.atomic.store import mark_folder, write_result
 
     out_dir = Path(out_dir)
     check_folder(out_dir, "sweep")  # new, empty, or an earlier sweep fieldkit wrote (resumed), holding nothing else

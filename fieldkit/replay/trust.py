@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fieldkit.io.recording import Recording
 from fieldkit.metrics import position_mae
+from fieldkit.recording.recording import Recording
 
 __all__ = ["best_trajectory", "closure_errors", "with_verdicts", "verdict", "CLOSURE_LIMIT_M",
            "CLOSURE_RATIO_MAX", "SMOOTH_S", "VERDICTS"]

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.recording import THRUST_COLUMNS, Recording
+from fieldkit.recording.recording import THRUST_COLUMNS, Recording
 from fieldkit.report.model import Figure
 from fieldkit.viz.palette import REFERENCE, THRUSTER_COLORS, TUBE, run_style
 

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 from fieldkit.report import figures as figs
 from fieldkit.report.model import Cell, ReportBuilder, Section, Table
 

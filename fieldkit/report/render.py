@@ -143,9 +143,9 @@ def render_markdown(report: Report) -> str:
 def write_report(report: Report, out: str | Path, formats: tuple[str, ...] = ("png",)) -> Path:
     """Write ``out/report.{html,md,json}`` and ``out/figures/`` (each figure in every one of ``formats``:
     ``png``, ``svg``, ``pdf``); the folder is swapped in only when complete."""
+    from fieldkit.atomic.owner import check_folder
+    from fieldkit.atomic.store import replace_dir
     from fieldkit.errors import ConfigError
-    from fieldkit.io.owner import check_folder
-    from fieldkit.io.store import replace_dir
     from fieldkit.jsonutil import dumps
     from fieldkit.report.model import FIGURE_FORMATS
 

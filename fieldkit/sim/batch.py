@@ -21,8 +21,8 @@ import numpy as np
 
 from fieldkit.control.excitation import excitation_signal
 from fieldkit.errors import SimulationError
-from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
 from fieldkit.sim.loop import GeneratedDisturbance, HeldThrust, Plant, build_recording, run_closed_loop
 from fieldkit.sim.scenarios import Scenario, get_scenario
 

@@ -34,8 +34,8 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.errors import ConfigError, SimulationError
-from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.sim.disturbances import DisturbanceProcess
 
 __all__ = ["Plant", "DisturbanceSource", "GeneratedDisturbance", "TableDisturbance", "HeldThrust",

@@ -19,8 +19,8 @@ import numpy as np
 
 from fieldkit.control.base import Controller
 from fieldkit.errors import ConfigError, SimulationError
-from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
 from fieldkit.sim.disturbances import DisturbanceProcess
 from fieldkit.sim.loop import GeneratedDisturbance, Plant, build_recording, run_closed_loop
 from fieldkit.sim.scenarios import Scenario

@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fieldkit.errors import SysidError
-from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
 from fieldkit.sysid.covariance import identifiability_warnings, sandwich_covariance
 from fieldkit.sysid.equation_error import equation_error
 from fieldkit.sysid.output_error import LOSSES, fit_output_error

@@ -1,4 +1,4 @@
-"""From a :class:`~fieldkit.io.recording.Recording` to fit-ready segments.
+"""From a :class:`~fieldkit.recording.recording.Recording` to fit-ready segments.
 
 * The simulation timebase is the state table's own (possibly irregular)
   timebase. The thrust applied over each interval ``[t_k, t_k+1)`` is the
@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fieldkit.errors import RecordingError, SysidError
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 
 if TYPE_CHECKING:
     import pandas as pd

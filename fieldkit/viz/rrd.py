@@ -45,8 +45,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fieldkit.io.recording import THRUST_COLUMNS, Recording
 from fieldkit.metrics import cross_track_error
+from fieldkit.recording.recording import THRUST_COLUMNS, Recording
 from fieldkit.viz.palette import REFERENCE, THRUSTER_COLORS, hex_to_rgb, run_style
 
 if TYPE_CHECKING:
@@ -272,9 +272,9 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
     import rerun as rr
 
     from fieldkit import __version__
+    from fieldkit.atomic.owner import check_file
+    from fieldkit.atomic.store import atomic_write_bytes
     from fieldkit.errors import RecordingError
-    from fieldkit.io.owner import check_file
-    from fieldkit.io.store import atomic_write_bytes
     from fieldkit.viz.rrdfile import MARK_PROPERTY, is_fieldkit_rrd
 
     runs = dict(runs)

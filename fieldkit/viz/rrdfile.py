@@ -5,7 +5,7 @@ older releases). fieldkit marks its own recordings with the recording
 property :data:`MARK_PROPERTY` (``written_by = "fieldkit"``); ``.rrd`` files
 fieldkit wrote before the mark are recognised by their application id
 ``fieldkit``. ``report --rrd`` replaces an existing file only if it is one of
-these (:mod:`fieldkit.io.owner`).
+these (:mod:`fieldkit.atomic.owner`).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ APPLICATION_ID = "fieldkit"
 
 def looks_like_rrd(path: str | Path) -> bool:
     """Whether ``path`` is a regular file that starts like a Rerun recording (read without blocking)."""
-    from fieldkit.io.owner import read_head
+    from fieldkit.atomic.owner import read_head
 
     head = read_head(Path(path), 4)
     return head is not None and head in RRD_MAGICS

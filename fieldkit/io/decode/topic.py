@@ -35,10 +35,10 @@ import numpy as np
 from fieldkit.io.decode.bulk import BulkMismatch, bulk_supported, decode_bulk
 from fieldkit.io.decode.emptyseq import empty_sequence
 from fieldkit.io.decode.generic import flatten_messages, merge_parts, stack_arrays
-from fieldkit.io.findings import Finding
 from fieldkit.io.readers.payloads import Payloads, payload_lengths
 from fieldkit.io.readers.source import RawTopic
 from fieldkit.io.readers.typestores import DecodeError, candidate_stores
+from fieldkit.recording.findings import Finding
 
 __all__ = ["BULK_TYPES", "DecodedTopic", "decode_valid", "decode_topic", "decode_generic", "DecodeError"]
 

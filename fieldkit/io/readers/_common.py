@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.findings import Finding
 from fieldkit.io.readers._buffers import MERGE_GAP, READ_AHEAD, gather_spans, map_file, prefetch, spread
 from fieldkit.io.readers.inflate import budget
 from fieldkit.io.readers.payloads import Payloads
@@ -28,6 +27,7 @@ from fieldkit.io.readers.source import (
     no_gc,
     normalize_msgtype,
 )
+from fieldkit.recording.findings import Finding
 
 __all__ = [
     "ConnInfo",

@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldkit.io.findings import Finding
 from fieldkit.io.readers._buffers import READ_AHEAD, map_file, prefetch
 from fieldkit.io.readers._common import ConnInfo, FileBackend, IndexedFormat, make_source, read_indexed
 from fieldkit.io.readers.mcap_records import (
@@ -37,6 +36,7 @@ from fieldkit.io.readers.mcap_records import (
 from fieldkit.io.readers.payloads import Payloads
 from fieldkit.io.readers.salvage import index_mcap
 from fieldkit.io.readers.source import RawSource
+from fieldkit.recording.findings import Finding
 
 __all__ = ["open_mcap"]
 

@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldkit.io.findings import Finding
 from fieldkit.io.readers._buffers import READ_AHEAD, map_file, prefetch
 from fieldkit.io.readers._common import ConnInfo, FileBackend, IndexedFormat, make_source, read_indexed
 from fieldkit.io.readers.ros1_records import (
@@ -49,6 +48,7 @@ from fieldkit.io.readers.ros1_records import (
 )
 from fieldkit.io.readers.salvage import ros1_recovered, scan_ros1
 from fieldkit.io.readers.source import RawSource
+from fieldkit.recording.findings import Finding
 
 __all__ = ["open_ros1", "MAGIC"]
 

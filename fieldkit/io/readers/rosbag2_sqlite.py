@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.findings import Finding
 from fieldkit.io.readers._common import ConnInfo, FileBackend
 from fieldkit.io.readers.source import EXPECTED, TopicData
+from fieldkit.recording.findings import Finding
 
 __all__ = ["DbFile", "open_db", "SqliteBackend"]
 

@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.findings import Finding
 from fieldkit.io.readers._common import ConnInfo, make_source
 from fieldkit.io.readers.inflate import InflateError, inflate
 from fieldkit.io.readers.source import EXPECTED, Backend, RawSource, TopicData
+from fieldkit.recording.findings import Finding
 
 __all__ = ["open_rosbag2", "storage_of", "read_metadata"]
 

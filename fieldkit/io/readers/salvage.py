@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldkit.io.findings import Finding
 from fieldkit.io.readers.mcap_records import (
     DEFINITION_OPS,
     MSG_HEAD,
@@ -60,6 +59,7 @@ from fieldkit.io.readers.ros1_records import (
     record_op,
     u32_field,
 )
+from fieldkit.recording.findings import Finding
 
 __all__ = ["McapScan", "scan_mcap", "index_mcap", "scan_ros1", "ros1_recovered"]
 

@@ -18,8 +18,8 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.findings import Finding
 from fieldkit.io.layout import FORMATS
+from fieldkit.recording.findings import Finding
 
 __all__ = [
     "Channel",

@@ -19,8 +19,8 @@ from fieldkit.errors import RecordingError
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
-    from fieldkit.io.findings import Finding
     from fieldkit.io.readers.source import Channel
+    from fieldkit.recording.findings import Finding
 
 __all__ = ["DecodeError", "candidate_stores", "definition_findings", "default_store"]
 
@@ -136,7 +136,7 @@ def candidate_stores(channel: Channel) -> tuple[tuple[Typestore, str], ...]:
 
 def definition_findings(channels: tuple[Channel, ...]) -> list[Finding]:
     """Findings for channels whose type cannot be resolved (``missing_definition``) or only from rosbags' bundle."""
-    from fieldkit.io.findings import Finding
+    from fieldkit.recording.findings import Finding
 
     out = []
     for ch in channels:

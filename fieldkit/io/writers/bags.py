@@ -28,14 +28,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from fieldkit.atomic import fsops
+from fieldkit.atomic.owner import check_plain
+from fieldkit.atomic.store import staging_dir
 from fieldkit.errors import ConfigError, FieldkitError, RecordingError
-from fieldkit.io import fsops, layout
+from fieldkit.io import layout
 from fieldkit.io.layout import FORMATS
-from fieldkit.io.owner import check_plain
-from fieldkit.io.recording import Recording
-from fieldkit.io.store import staging_dir
 from fieldkit.io.writers.messages import TopicData, build_topics
 from fieldkit.io.writers.noise import OdomNoise
+from fieldkit.recording.recording import Recording
 
 __all__ = ["FORMATS", "write_recording", "output_path", "OdomNoise"]
 

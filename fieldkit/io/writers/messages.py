@@ -17,9 +17,9 @@ import pandas as pd
 
 from fieldkit.errors import RecordingError
 from fieldkit.io import layout
-from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 from fieldkit.io.writers.noise import OdomNoise, noisy_states, pose_variance
 from fieldkit.model.frames import internal_to_enu, quaternion_from_yaw
+from fieldkit.recording.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
 
 __all__ = ["TopicData", "build_topics", "stamps_ns"]
 

@@ -14,8 +14,8 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.config import SettingsCheck
-from fieldkit.io.recording import Recording
 from fieldkit.model.frames import wrap_angle
+from fieldkit.recording.recording import Recording
 
 __all__ = ["OdomNoise", "noisy_states", "pose_variance", "add_odometry_noise"]
 
@@ -85,7 +85,7 @@ def pose_variance(t_s: np.ndarray, noise: OdomNoise) -> tuple[np.ndarray, np.nda
 
 
 def add_odometry_noise(recording: Recording, seed: int = 0, noise: OdomNoise | None = None) -> Recording:
-    """A new :class:`~fieldkit.io.recording.Recording` whose ``state`` table carries the odometry noise.
+    """A new :class:`~fieldkit.recording.recording.Recording` whose ``state`` table carries the odometry noise.
 
     The same noise the writers put on ``/vessel/odom`` (same seed, same draws),
     for tests and benchmarks that need a noisy run without writing a bag.

@@ -23,11 +23,11 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.columns import REFERENCE_PREFIX, STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.model.frames import wrap_angle
+from fieldkit.recording.columns import REFERENCE_PREFIX, STATE_COLUMNS, THRUST_COLUMNS
 
 if TYPE_CHECKING:  # the recording calls this module (Recording.aligned), never the other way round
-    from fieldkit.io.recording import Recording
+    from fieldkit.recording.recording import Recording
 
 __all__ = ["aligned", "resample", "default_max_gap", "median_rate"]
 

@@ -29,15 +29,15 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fieldkit.atomic import fsops
+from fieldkit.atomic.owner import MARKER_FILE, check_file, check_folder, marker_text
 from fieldkit.errors import ConfigError, RecordingError
-from fieldkit.io import fsops
-from fieldkit.io.owner import MARKER_FILE, check_file, check_folder, marker_text
 from fieldkit.jsonutil import dumps
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from fieldkit.io.recording import Recording
+    from fieldkit.recording.recording import Recording
 
 __all__ = ["check_not_input", "remove_stale_temporaries", "recover_hidden", "staging_dir", "tmp_prefix",
            "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target", "replace_dir", "mark_folder",
@@ -235,7 +235,7 @@ def _replacing(path: Path, suffix: str = "", kind: str | None = None,
     """Yield a temporary sibling of ``path`` to write; renamed onto ``path`` when the block succeeds.
 
     With ``kind`` (an output the user named), ``path`` must be new or an earlier
-    file of that kind that ``is_own`` recognises (:func:`fieldkit.io.owner.check_file`);
+    file of that kind that ``is_own`` recognises (:func:`fieldkit.atomic.owner.check_file`);
     without it (a file inside a result folder being written) it must not be a
     link, a folder or a device. The temporary gets the mode the umask asks for
     and is flushed to the disk before the rename; the folder after it. On any
@@ -373,8 +373,8 @@ def replace_dir(path: str | Path, kind: str) -> Iterator[Path]:
     """Yield an empty temporary folder beside ``path``; on success it replaces ``path``.
 
     ``path`` must be new, empty, or an earlier folder of ``kind`` that
-    fieldkit wrote (:func:`fieldkit.io.owner.check_folder`); the new folder
-    gets its :data:`~fieldkit.io.owner.MARKER_FILE`, the mode the umask asks
+    fieldkit wrote (:func:`fieldkit.atomic.owner.check_folder`); the new folder
+    gets its :data:`~fieldkit.atomic.owner.MARKER_FILE`, the mode the umask asks
     for, and is flushed to the disk before it is swapped in. An existing
     ``path`` is kept untouched until the new folder is complete; if the block
     raises (or is interrupted) the temporary folder is removed and ``path`` is
@@ -410,7 +410,7 @@ def replace_dir(path: str | Path, kind: str) -> Iterator[Path]:
 
 
 def mark_folder(path: str | Path, kind: str) -> Path:
-    """Write the :data:`~fieldkit.io.owner.MARKER_FILE` of a result folder built in place (sweep, reproduce)."""
+    """Write the :data:`~fieldkit.atomic.owner.MARKER_FILE` of a result folder built in place (sweep, reproduce)."""
     return atomic_write_text(Path(path) / MARKER_FILE, marker_text(kind))
 
 
@@ -418,7 +418,7 @@ def _swap_in(tmp: Path, path: Path, parent: Path) -> None:
     """Put the complete folder ``tmp`` at ``path``: the old or the new result is there at every instant.
 
     With an existing ``path`` the two are exchanged in one system call
-    (:func:`fieldkit.io.fsops.exchange`) and the old one, now at ``tmp``, is
+    (:func:`fieldkit.atomic.fsops.exchange`) and the old one, now at ``tmp``, is
     removed. Where the platform cannot exchange, the old result is renamed to
     a hidden ``...-old-*`` name first; an interrupt between the two renames
     puts it back, and after a SIGKILL there the next write or read of
@@ -489,7 +489,7 @@ def _plain(obj: Any) -> Any:
 
 def load_recording(path: str | Path) -> Recording:
     """The :class:`Recording` stored by :func:`save_recording` in folder ``path``."""
-    from fieldkit.io.recording import Finding, Recording
+    from fieldkit.recording.recording import Finding, Recording
 
     path = Path(path)
     meta_file = path / _META_FILE

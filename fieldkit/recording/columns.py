@@ -1,6 +1,6 @@
 """Column names of the recording tables (DESIGN §2), shared by every stage.
 
-Kept apart from :mod:`fieldkit.io.recording` so that modules which only need
+Kept apart from :mod:`fieldkit.recording.recording` so that modules which only need
 the names (the aligned view, the writers) do not depend on the table type.
 """
 

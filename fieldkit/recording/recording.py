@@ -31,8 +31,8 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
-from fieldkit.io.findings import SEVERITIES, Finding
+from fieldkit.recording.columns import STATE_COLUMNS, THRUST_COLUMNS
+from fieldkit.recording.findings import SEVERITIES, Finding
 
 __all__ = ["Recording", "Finding", "STATE_COLUMNS", "THRUST_COLUMNS", "SEVERITIES"]
 
@@ -125,8 +125,8 @@ class Recording:
 
     # -- tables ---------------------------------------------------------------
     def aligned(self, rate_hz: float | None = None, max_gap_s: float | None = None) -> pd.DataFrame:
-        """State, thrust and reference on one uniform timebase, holes flagged (see :mod:`fieldkit.io.align`)."""
-        from fieldkit.io.align import aligned
+        """State, thrust and reference on one uniform timebase, holes flagged (see :mod:`fieldkit.recording.align`)."""
+        from fieldkit.recording.align import aligned
 
         return aligned(self, rate_hz, max_gap_s)
 

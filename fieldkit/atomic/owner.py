@@ -36,7 +36,7 @@ __all__ = ["MARKER_FILE", "FOLDER_KINDS", "check_folder", "check_file", "check_p
 
 #: The file fieldkit writes into every result folder it makes: which command (kind) wrote the folder.
 MARKER_FILE = ".fieldkit"
-_TMP_MARK = ".fieldkit-tmp-"  # the same as fieldkit.io.store.TMP_MARK (store imports this module)
+_TMP_MARK = ".fieldkit-tmp-"  # the same as fieldkit.atomic.store.TMP_MARK (store imports this module)
 
 #: Per folder kind, the names (fnmatch patterns) of what it writes at its top level, and the entries whose
 #: presence identifies a folder written before the marker (a ``result.json`` must name the kind too).
