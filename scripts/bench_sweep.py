@@ -36,8 +36,8 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["FIELDKIT_CACHE_DIR"] = str(Path(tmp) / "cache")
-        from fieldkit.replay.executor import DaskExecutor, InProcessExecutor, ProcessPoolExecutor
-        from fieldkit.replay.sweep import SweepSpec, run_sweep, warm_code_cache
+        from fieldkit.study.executor import DaskExecutor, InProcessExecutor, ProcessPoolExecutor
+        from fieldkit.study.sweep import SweepSpec, run_sweep, warm_code_cache
 
         spec = SweepSpec(scales="0.7:2.5:8" if args.quick else "0.7:2.5:50", seeds=1,
                          controllers=args.controllers, duration_s=20.0 if args.quick else 100.0)

@@ -8,8 +8,8 @@ import socket
 import pytest
 
 from fieldkit.errors import ConfigError, FieldkitError
-from fieldkit.replay.executor import DaskExecutor, ExecutorError, InProcessExecutor, ProcessPoolExecutor, make_executor
-from fieldkit.replay.sweep import parse_seeds
+from fieldkit.study.executor import DaskExecutor, ExecutorError, InProcessExecutor, ProcessPoolExecutor, make_executor
+from fieldkit.study.sweep import parse_seeds
 
 
 def test_make_executor_picks_the_seam():

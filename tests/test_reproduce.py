@@ -7,7 +7,7 @@ import pytest
 from fieldkit.atomic.store import load_recording, read_result
 from fieldkit.cli import main
 from fieldkit.metrics import tracking_metrics
-from fieldkit.replay.study import format_table, paper_table, reproduce
+from fieldkit.study.paper import format_table, paper_table, reproduce
 
 
 def test_paper_column_holds_the_papers_numbers_and_changes_are_signed():
@@ -61,8 +61,8 @@ def test_single_run_figures_are_means_over_the_seeds_with_their_range():
 
 
 def test_reproduce_stores_single_runs_sweep_and_table(tmp_path):
-    from fieldkit.replay.sweep import SweepTask, task_controller
     from fieldkit.sim import get_scenario, simulate
+    from fieldkit.study.sweep import SweepTask, task_controller
 
     out = tmp_path / "repro"
     result = reproduce(out, controllers=("mpc", "mpc-cbf"), scales="0.8,1.6,2.4", duration_s=10.0)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from fieldkit.replay.executor import DaskExecutor, ExecutorError
+from fieldkit.study.executor import DaskExecutor, ExecutorError
 
 ROOT = Path(__file__).resolve().parents[1]
 

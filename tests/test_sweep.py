@@ -19,7 +19,7 @@ from fieldkit.atomic.store import read_result
 from fieldkit.cli import main
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
-from fieldkit.replay.sweep import (
+from fieldkit.study.sweep import (
     DEFAULT_CONTROLLERS,
     SweepSpec,
     SweepTask,
@@ -29,7 +29,7 @@ from fieldkit.replay.sweep import (
     run_sweep,
     task_controller,
 )
-from fieldkit.replay.sweep_summary import summarize
+from fieldkit.study.sweep_summary import summarize
 
 # the tiny sweep of the executor checks: 2 scales x 1 seed x 2 controllers x 10 s
 TINY = SweepSpec(scales="0.8,2.4", seeds=1, controllers="mpc,mpc-cbf", duration_s=10.0)
@@ -38,7 +38,7 @@ TINY = SweepSpec(scales="0.8,2.4", seeds=1, controllers="mpc,mpc-cbf", duration_
 @pytest.fixture(scope="module")
 def dask_cluster():
     """A real Dask scheduler and two worker processes on 127.0.0.1 (LocalCluster), shut down after the module."""
-    from fieldkit.replay.executor import DaskExecutor
+    from fieldkit.study.executor import DaskExecutor
 
     with DaskExecutor("local", workers=2) as cluster:
         yield cluster
@@ -178,7 +178,7 @@ def test_local_pool_and_dask_cluster_give_identical_results(tiny, tmp_path, code
 
     The workers share the caller's code cache and compile nothing: no library in it is added or replaced.
     """
-    from fieldkit.replay.executor import DaskExecutor, ProcessPoolExecutor
+    from fieldkit.study.executor import DaskExecutor, ProcessPoolExecutor
 
     _, reference = tiny
     before = _cache_files(code_cache)

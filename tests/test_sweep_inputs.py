@@ -23,7 +23,7 @@ import pytest
 
 from fieldkit.cli import main
 from fieldkit.errors import ConfigError
-from fieldkit.replay.sweep import SweepSpec, parse_scales, parse_seeds, run_sweep
+from fieldkit.study.sweep import SweepSpec, parse_scales, parse_seeds, run_sweep
 
 SPEC = SweepSpec(scales=(1.0, 2.0), seeds=(0,), controllers=("mpc", "mpc-cbf"), duration_s=2.0)
 FILE = "mpc_scale1_seed0.parquet"
@@ -129,7 +129,7 @@ def test_the_terminal_never_sees_a_controller_name_from_a_task_file(finished: tu
 
 
 def test_format_summary_escapes_controller_names() -> None:
-    from fieldkit.replay.sweep_summary import format_summary, summarize
+    from fieldkit.study.sweep_summary import format_summary, summarize
 
     rows = [{"scale": 1.0, "seed": 0, "controller": ESC_NAME, "mae_m": 0.1, "effort_n": 10.0, "relaxed_steps": 0,
              "steps": 20, "error": None}]

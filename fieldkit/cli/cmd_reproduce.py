@@ -31,8 +31,8 @@ def reproduce(
     from fieldkit.cli.cmd_sweep import _executor
     from fieldkit.cli.common import check_output, print_json, progress_after
     from fieldkit.jsonutil import json_safe
-    from fieldkit.replay.study import format_table
-    from fieldkit.replay.study import reproduce as run_reproduce
+    from fieldkit.study.paper import format_table
+    from fieldkit.study.paper import reproduce as run_reproduce
 
     check_output(out, [])
     with _executor(workers, scheduler) as executor, progress_after("reproduce", enabled=not json_out) as progress:

@@ -10,7 +10,7 @@ import typer
 from fieldkit.cli.app import app
 
 if TYPE_CHECKING:
-    from fieldkit.replay.executor import Executor
+    from fieldkit.study.executor import Executor
 
 
 @app.command()
@@ -40,8 +40,8 @@ def sweep(
     from fieldkit.control.registry import check_controller_names
     from fieldkit.jsonutil import json_safe
     from fieldkit.model.params import VesselParams
-    from fieldkit.replay.sweep import SweepSpec, parse_scales, parse_seeds, run_sweep
-    from fieldkit.replay.sweep_summary import format_summary
+    from fieldkit.study.sweep import SweepSpec, parse_scales, parse_seeds, run_sweep
+    from fieldkit.study.sweep_summary import format_summary
     from fieldkit.validate import MAX_DURATION_S
 
     option_in_range("--duration", duration, 0.1, MAX_DURATION_S, "s (one control period to a day)", low_open=False)
@@ -66,7 +66,7 @@ def sweep(
 def _executor(workers: int | None, scheduler: str | None) -> Executor:
     """The executor of ``--workers`` / ``--scheduler`` (shared with ``reproduce``)."""
     from fieldkit.errors import ConfigError
-    from fieldkit.replay.executor import make_executor
+    from fieldkit.study.executor import make_executor
 
     if scheduler and scheduler != "local" and workers is not None:
         raise ConfigError("--workers sets local processes or LocalCluster workers; a remote scheduler has its own")

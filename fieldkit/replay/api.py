@@ -89,7 +89,7 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,
                                   ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
                                   source=name, progress=progress, calibrate=calibrate, w_bar=w_bar, current=current)
-    from fieldkit.replay.executor import make_executor
+    from fieldkit.study.executor import make_executor
 
     with make_executor(workers, scheduler) as executor:  # the calibration twins' replays run there
         return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,

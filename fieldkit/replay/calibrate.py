@@ -271,7 +271,7 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
         jobs.append(_TwinJob(replay, twin_log, tuple(compared), replace(parameters, cov=None, cov_names=()),
                              logged_controller, config, solver, w_bar, t_start_s, dt_plant, dt_control))
         truths.append((j, truth, twin_log, drift_b))
-    from fieldkit.replay.executor import InProcessExecutor
+    from fieldkit.study.executor import InProcessExecutor
 
     predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = dict(
         (executor or InProcessExecutor()).map_unordered(_replay_twin, jobs))

@@ -102,7 +102,7 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         x0: Initial state of every run (default: the first logged state).
         closure_limit_m: Closure error above which differences are *not trustworthy*
             (default :data:`fieldkit.replay.trust.CLOSURE_LIMIT_M`).
-        scheduler: An executor (:mod:`fieldkit.replay.executor`) the calibration twins run on.
+        scheduler: An executor (:mod:`fieldkit.study.executor`) the calibration twins run on.
         current: ``"estimated"``: the current is split from τ̂ as a velocity (:mod:`fieldkit.replay.current`)
             and acts through ν_r; ``"lumped"``: the whole τ̂ is applied as a force.
 

@@ -17,7 +17,7 @@ result at once: an interrupted study loses only the items still running.
 Compiled controller code is cached on disk (:mod:`fieldkit.model.codecache`,
 ``$FIELDKIT_CACHE_DIR``); local workers inherit the environment, so they share
 the caller's cache, and the caller warms it before it submits anything (see
-:func:`fieldkit.replay.sweep.run_sweep`): no worker compiles what another has
+:func:`fieldkit.study.sweep.run_sweep`): no worker compiles what another has
 compiled. Workers on other machines use their own cache (one compile per
 machine), or a shared one when ``FIELDKIT_CACHE_DIR`` points to a shared disk.
 """

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 from fieldkit.errors import ConfigError, RecordingError
 
 if TYPE_CHECKING:
-    from fieldkit.replay.sweep import SweepTask
+    from fieldkit.study.sweep import SweepTask
 
 __all__ = ["TASKS_DIR", "task_file", "tasks_dir", "read_task_file", "MAX_MAE_M", "MAX_EFFORT_N"]
 

@@ -3,7 +3,7 @@
 :func:`reproduce` runs the paper scenario per controller at scale 1 for
 ``seeds`` seeds (default 5: seeds ``seed … seed + 4``, each its own water)
 and stores the first seed's runs as recordings under ``DIR/single/``; runs
-the sweep (:mod:`fieldkit.replay.sweep`: 10 scales 0.7–2.5 × the same seeds,
+the sweep (:mod:`fieldkit.study.sweep`: 10 scales 0.7–2.5 × the same seeds,
 every (scale, seed) an independent realisation) under ``DIR/sweep/``; and
 writes ``DIR/result.json`` (kind ``"reproduce"``) with a table of paper
 number against fieldkit's (DESIGN §6). Every figure of the table is given
@@ -33,8 +33,8 @@ from typing import Any
 
 from fieldkit.control.registry import check_controller_names
 from fieldkit.errors import ConfigError
-from fieldkit.replay.executor import Executor, InProcessExecutor
-from fieldkit.replay.sweep import (
+from fieldkit.study.executor import Executor, InProcessExecutor
+from fieldkit.study.sweep import (
     DEFAULT_CONTROLLERS,
     SweepSpec,
     SweepTask,
@@ -64,8 +64,8 @@ _LABEL = {"mpc": "MPC", "mpc-cbf": "MPC-CBF", "mpc-stiff": "stiff NMPC", "mpc-cb
 def _single_run(task: SweepTask) -> tuple[dict[str, Any], dict[str, Any], tuple[Any, ...]]:
     """Tables, metadata and findings of one single-run task (worker function; a Recording's read-only
     mappings do not pickle, so its parts cross the process boundary)."""
-    from fieldkit.replay.sweep import task_controller
     from fieldkit.sim import get_scenario, simulate
+    from fieldkit.study.sweep import task_controller
 
     scenario = get_scenario(task.scenario, task.scale)
     rec = simulate(task_controller(task, scenario), scenario, duration_s=task.duration_s, seed=task.seed,
@@ -87,7 +87,7 @@ Row = tuple[str, float | None, float | None, str, dict[str, Any] | None]
 
 
 def _spread_of(values: Sequence[float | None]) -> dict[str, Any]:
-    from fieldkit.replay.sweep_summary import spread
+    from fieldkit.study.sweep_summary import spread
 
     return spread([v for v in values if v is not None])
 
@@ -217,7 +217,7 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     Keys of the result: ``single`` (full metrics of the first seed's run per
     controller, stored under ``single/``), ``single_seeds`` (MAE, effort and
     relaxed steps of every seed's run), ``single_settings``, ``sweep`` (the
-    summary, :func:`fieldkit.replay.sweep_summary.summarize`),
+    summary, :func:`fieldkit.study.sweep_summary.summarize`),
     ``sweep_settings``, ``table`` (:func:`paper_table`) and ``quick``.
     """
     from fieldkit.atomic.owner import check_folder

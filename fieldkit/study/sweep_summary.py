@@ -202,7 +202,7 @@ def _pct(value: float | None) -> str:
 
 
 def format_summary(result: dict[str, Any]) -> str:
-    """A sweep result (what :func:`fieldkit.replay.sweep.run_sweep` returns) as a few lines of text."""
+    """A sweep result (what :func:`fieldkit.study.sweep.run_sweep` returns) as a few lines of text."""
     s = result["summary"]
     scales = result["scales"]
     lines = [f"sweep of {result['scenario']}: {len(scales)} scale(s) {min(scales):g}–{max(scales):g} × "

@@ -36,8 +36,8 @@ from typing import Any
 from fieldkit.control.registry import check_controller_names
 from fieldkit.errors import ConfigError, ControllerError, SimulationError
 from fieldkit.model.params import VesselParams
-from fieldkit.replay.executor import Executor, ExecutorError, InProcessExecutor
-from fieldkit.replay.sweep_summary import summarize
+from fieldkit.study.executor import Executor, ExecutorError, InProcessExecutor
+from fieldkit.study.sweep_summary import summarize
 
 __all__ = ["SweepSpec", "SweepTask", "DEFAULT_CONTROLLERS", "DEFAULT_SCALES", "ROW_KEYS", "parse_scales",
            "parse_seeds", "SEEDING", "task_controller", "run_group", "warm_code_cache", "run_sweep",
@@ -304,7 +304,7 @@ def _row(task: SweepTask, rec: Any, error: str | None = None) -> dict[str, Any]:
 
 
 def _task_file(out_dir: Path, task: SweepTask) -> Path:
-    from fieldkit.replay.sweep_tasks import task_file
+    from fieldkit.study.sweep_tasks import task_file
 
     return task_file(out_dir, task)
 
@@ -326,7 +326,7 @@ def read_rows(spec: SweepSpec, out_dir: str | Path) -> list[dict[str, Any] | Non
 
 def _checked_rows(spec: SweepSpec, out_dir: Path) -> tuple[list[dict[str, Any] | None], list[dict[str, str]]]:
     """The stored rows (see :func:`read_rows`) and the rejected task files ``{"task_id", "reason"}``."""
-    from fieldkit.replay.sweep_tasks import read_task_file
+    from fieldkit.study.sweep_tasks import read_task_file
 
     rows: list[dict[str, Any] | None] = []
     rejected = []
@@ -365,7 +365,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
 
     out_dir = Path(out_dir)
     check_folder(out_dir, "sweep")  # new, empty, or an earlier sweep fieldkit wrote (resumed), holding nothing else
-    from fieldkit.replay.sweep_tasks import tasks_dir
+    from fieldkit.study.sweep_tasks import tasks_dir
 
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
