@@ -67,11 +67,12 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         progress: Called as ``progress(step, steps, what)`` before each step.
     """
     from fieldkit.atomic.owner import check_folder
-    from fieldkit.atomic.store import recover_hidden, replace_dir, write_result
+    from fieldkit.atomic.store import recover_hidden, replace_dir
     from fieldkit.io import open_recording
     from fieldkit.io.audit import inspect_recording
     from fieldkit.io.export import export_tables
     from fieldkit.report import render_report
+    from fieldkit.results.files import write_result
     from fieldkit.sysid import identify
 
     rec_dir = Path(recordings) if recordings is not None else default_recordings_dir()

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fieldkit.atomic.store import save_recording, write_result
+from fieldkit.recording.store import save_recording
+from fieldkit.results.files import write_result
 
 T_START = 5.0
 
@@ -173,8 +174,8 @@ TRUST = {"closure_error_m": 0.0123, "noise_floor_m": 0.004, "closure_limit_m": 0
 def demo_folder(root: Path, verdicts: bool = True) -> tuple[Path, dict]:
     """A demo result folder as ``fieldkit demo`` lays it out: an import, an identification and a replay (with the
     counterfactual verdicts and the trust block when ``verdicts``)."""
-    from fieldkit.atomic.store import read_result
     from fieldkit.io.export import export_tables
+    from fieldkit.results.files import read_result
 
     out = root / "demo"
     out.mkdir(parents=True)

@@ -19,18 +19,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from fieldkit.atomic.store import (
-    TMP_MARK,
-    atomic_parquet,
-    atomic_write_text,
-    load_recording,
-    read_result,
-    save_recording,
-    write_result,
-)
+from fieldkit.atomic.store import TMP_MARK, atomic_parquet, atomic_write_text
 from fieldkit.control.baseline import BaselineController
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.store import load_recording, save_recording
+from fieldkit.results.files import read_result, write_result
 from fieldkit.sim import get_scenario, simulate
 
 

@@ -1,8 +1,9 @@
-"""Imports run one way: no cycle among fieldkit's modules, light modules stay light.
+"""Imports run one way: no cycle among fieldkit's modules, no import from a floor above, light modules stay light.
 
 The graph is read from the source with ``ast``, so it includes the imports
-inside functions (which a cycle check at import time would miss) and excludes
-only ``if TYPE_CHECKING:`` blocks, which never run.
+inside functions (which a cycle check at import time would miss) and those in
+``if TYPE_CHECKING:`` blocks: a type-only import that closes a loop is still
+a loop (the shared piece belongs one floor down).
 """
 
 from __future__ import annotations
@@ -27,25 +28,24 @@ def _modules() -> dict[str, Path]:
     return mods
 
 
-def _is_type_checking(node: ast.If) -> bool:
-    test = node.test
-    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+#: The floors of the package, lowest first: a module imports only from its own floor or one below.
+#: ``fieldkit`` is the package's own ``__init__`` (``__version__``).
+FLOORS: dict[str, int] = {
+    **dict.fromkeys(("fieldkit", "errors", "constants", "jsonutil", "safe_text", "inputs", "validate", "atomic",
+                     "config"), 0),
+    **dict.fromkeys(("model", "compile", "recording", "results"), 1),
+    **dict.fromkeys(("control", "io", "metrics", "sysid"), 2),
+    "sim": 3,
+    **dict.fromkeys(("replay", "study", "viz"), 4),
+    "report": 5,
+    "demo": 6,
+    **dict.fromkeys(("cli", "__main__"), 7),
+}
 
 
 def _imports(tree: ast.AST) -> list[ast.Import | ast.ImportFrom]:
-    """Every import statement, at any depth, outside ``if TYPE_CHECKING:`` blocks."""
-    out: list[ast.Import | ast.ImportFrom] = []
-    todo = [tree]
-    while todo:
-        node = todo.pop()
-        if isinstance(node, ast.If) and _is_type_checking(node):
-            todo.extend(node.orelse)
-            continue
-        if isinstance(node, (ast.Import, ast.ImportFrom)):
-            out.append(node)
-        todo.extend(ast.iter_child_nodes(node))
-    return out
+    """Every import statement, at any depth: inside functions and ``if TYPE_CHECKING:`` blocks too."""
+    return [node for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom))]
 
 
 def _targets(module: str, node: ast.Import | ast.ImportFrom, mods: dict[str, Path]) -> set[str]:
@@ -102,12 +102,29 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
-def test_graph_reader_sees_imports_inside_functions() -> None:
+def floor_of(module: str) -> int:
+    """The floor of ``module``: that of its top-level subpackage (or module) in :data:`FLOORS`."""
+    parts = module.split(".")
+    return FLOORS[parts[1] if len(parts) > 1 else parts[0]]
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Every edge ``a -> b`` with ``b`` on a floor above ``a``'s."""
+    return sorted(f"{a} -> {b}" for a, targets in graph.items() for b in targets if floor_of(b) > floor_of(a))
+
+
+def test_graph_reader_sees_imports_inside_functions_and_type_checking_blocks() -> None:
     tree = ast.parse("def f():\n    from fieldkit.io import layout\n"
                      "if TYPE_CHECKING:\n    from fieldkit.recording.recording import Recording\n")
     mods = _modules()
     got = {t for node in _imports(tree) for t in _targets("fieldkit.recording.align", node, mods)}
-    assert got == {"fieldkit.io.layout"}
+    assert got == {"fieldkit.io.layout", "fieldkit.recording.recording"}
+
+
+def test_floor_check_reports_an_import_from_above() -> None:
+    graph = {"fieldkit.config": {"fieldkit.atomic.store"}, "fieldkit.atomic.store": {"fieldkit.io.owner"},
+             "fieldkit.io.owner": {"fieldkit.errors"}, "fieldkit.errors": set()}
+    assert upward_imports(graph) == ["fieldkit.atomic.store -> fieldkit.io.owner"]
 
 
 def test_find_cycle_reports_the_loop() -> None:
@@ -120,6 +137,17 @@ def test_package_imports_have_no_cycle() -> None:
     assert len(graph) > 50 and "fieldkit.io.readers.raw" in graph["fieldkit.io.readers"]
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
+
+
+def test_every_package_has_a_floor_and_no_module_imports_from_above() -> None:
+    graph = import_graph()
+    unplaced = sorted({m.split(".")[1] for m in graph if "." in m} - FLOORS.keys())
+    assert not unplaced, f"give these a floor in FLOORS: {unplaced}"
+    assert upward_imports(graph) == []
+    # the shared type sits below every wing that hands it around
+    for wing in ("io", "sim", "metrics", "sysid", "replay"):
+        assert floor_of(f"fieldkit.{wing}") > floor_of("fieldkit.recording")
+    assert floor_of("fieldkit.atomic") == floor_of("fieldkit.config") == 0
 
 
 def test_cli_imports_no_heavy_library() -> None:

@@ -226,7 +226,7 @@ def _recording_with_role(role: str):
 @pytest.mark.parametrize("role", ["../escape", "../../escape", "/tmp/fieldkit_escape_abs", "sub/dir", ".hidden",
                                   "", "a\x00b", "..\\escape"])
 def test_stored_recording_role_names_cannot_escape(tmp_path, role):
-    from fieldkit.atomic.store import save_recording
+    from fieldkit.recording.store import save_recording
 
     sandbox = tmp_path / "sandbox"
     sandbox.mkdir()
@@ -238,7 +238,7 @@ def test_stored_recording_role_names_cannot_escape(tmp_path, role):
 
 
 def test_loading_a_stored_recording_with_hostile_role_names_is_refused(tmp_path):
-    from fieldkit.atomic.store import load_recording, save_recording
+    from fieldkit.recording.store import load_recording, save_recording
 
     run = save_recording(_recording_with_role("extra"), tmp_path / "run")
     secret = tmp_path / "secret.parquet"

@@ -7,15 +7,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fieldkit.atomic.store import load_recording, read_result
 from fieldkit.cli import main
 from fieldkit.control.registry import make_controller
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.io import open_recording
 from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import HYDRO_NAMES, VesselParams
+from fieldkit.recording.store import load_recording
 from fieldkit.replay import reconstruct_disturbance, replay, replay_closed_loop, replay_open_loop
 from fieldkit.replay.reconstruct import disturbance_rms_error
+from fieldkit.results.files import read_result
 from fieldkit.sim import TableReference, get_scenario, simulate
 
 REPO = Path(__file__).resolve().parents[1]

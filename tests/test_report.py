@@ -166,7 +166,8 @@ def test_cli_report_json(tmp_path, capsys):
 def test_open_loop_replay_report(tmp_path):
     folder = tmp_path / "openloop"
     (folder / "runs").mkdir(parents=True)
-    from fieldkit.atomic.store import save_recording, write_result
+    from fieldkit.recording.store import save_recording
+    from fieldkit.results.files import write_result
 
     logged = reportkit.sim(1, duration=5.0)
     commanded = logged.with_tables(thrust=logged.table("thrust") * 0.9)

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from fieldkit.atomic.store import load_recording, read_result
 from fieldkit.cli import main
 from fieldkit.metrics import tracking_metrics
+from fieldkit.recording.store import load_recording
+from fieldkit.results.files import read_result
 from fieldkit.study.paper import format_table, paper_table, reproduce
 
 

@@ -7,18 +7,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fieldkit.atomic.store import (
-    TMP_MARK,
-    atomic_write_text,
-    load_recording,
-    read_result,
-    replace_dir,
-    save_recording,
-    write_result,
-)
+from fieldkit.atomic.store import TMP_MARK, atomic_write_text, replace_dir
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.jsonutil import dumps, json_safe
 from fieldkit.recording.recording import Finding, Recording
+from fieldkit.recording.store import load_recording, save_recording
+from fieldkit.results.files import read_result, write_result
 
 
 def _rec():

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fieldkit.atomic.store import read_result
 from fieldkit.cli import main
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
+from fieldkit.results.files import read_result
 from fieldkit.study.sweep import (
     DEFAULT_CONTROLLERS,
     SweepSpec,

@@ -61,13 +61,35 @@ _LABELS = {"import": "import folder", "replay": "replay result", "report": "repo
            "rrd": "Rerun recording (.rrd)"}
 
 
+def cannot_write(path: str | Path, why: str) -> ConfigError:
+    """The one message of an output that cannot be written: ``cannot write <path>: <why>``."""
+    return ConfigError(f"cannot write {path}: {why}")
+
+
+def check_parent(path: str | Path, writable: bool = True) -> Path:
+    """The folder ``path`` would be created in, which must exist (and, with ``writable``, be writable).
+
+    The one output-target check every writer makes before any work.
+
+    Raises:
+        ConfigError: ``cannot write <path>: directory <parent> does not exist`` (or ``is not writable``).
+    """
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise cannot_write(path, f"directory {parent} does not exist")
+    if writable and not os.access(parent, os.W_OK | os.X_OK):
+        raise cannot_write(path, f"directory {parent} is not writable")
+    return parent
+
+
 def refuse(path: Path, kind: str, why: str = "") -> ConfigError:
     """The one error of this module: ``path`` exists and is not an earlier output of ``kind``."""
     detail = f" ({why})" if why else ""
     label = _LABELS.get(kind, kind)
     article = "an" if label[0] in "aeiou" else "a"
-    return ConfigError(f"cannot write {path}: it exists and is not {article} {label} written by "
-                       f"fieldkit{detail}; choose another path or remove it")
+    return cannot_write(path, f"it exists and is not {article} {label} written by fieldkit{detail}; "
+                              "choose another path or remove it")
 
 
 def _lstat(path: Path) -> os.stat_result | None:

@@ -1,4 +1,4 @@
-"""Result files that are never half-written, and recordings stored as parquet folders.
+"""Files and folders that are never half-written.
 
 Every output of fieldkit goes through this module:
 
@@ -7,19 +7,15 @@ Every output of fieldkit goes through this module:
   place, so a reader (or an interrupted run) sees the old file or the new
   one, never a partial one;
 - :func:`replace_dir` builds a whole result folder beside the target and
-  swaps it in only once it is complete;
-- :func:`save_recording` / :func:`load_recording` store a :class:`Recording`
-  as one ``<role>.parquet`` per table plus ``meta.json`` (metadata and
-  findings), the run format of replay, sweep and report;
-- :func:`write_result` / :func:`read_result` handle ``result.json``, the file
-  that says which command made a result folder (``"kind"``) and holds its
-  summary.
+  swaps it in only once it is complete.
+
+A stored recording (:mod:`fieldkit.recording.store`) and a result folder's
+``result.json`` (:mod:`fieldkit.results.files`) are written through it.
 """
 
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import signal
 import tempfile
@@ -27,28 +23,21 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from fieldkit.atomic import fsops
-from fieldkit.atomic.owner import MARKER_FILE, check_file, check_folder, marker_text
-from fieldkit.errors import ConfigError, RecordingError
-from fieldkit.jsonutil import dumps
+from fieldkit.atomic.owner import MARKER_FILE, check_file, check_folder, check_parent, marker_text
+from fieldkit.errors import ConfigError
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from fieldkit.recording.recording import Recording
-
 __all__ = ["check_not_input", "remove_stale_temporaries", "recover_hidden", "staging_dir", "tmp_prefix",
            "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target", "replace_dir", "mark_folder",
-           "save_recording", "load_recording", "write_result", "read_result", "result_path", "RESULT_FILE", "RESULT_KINDS",
            "TMP_MARK"]
 
-RESULT_FILE = "result.json"
-RESULT_KINDS: tuple[str, ...] = ("import", "identify", "replay", "sweep", "reproduce", "demo")
 #: Part of the name of every temporary file or folder fieldkit makes next to an output.
 TMP_MARK = ".fieldkit-tmp-"
-_META_FILE = "meta.json"
 
 
 def tmp_prefix(path: Path) -> str:
@@ -141,9 +130,7 @@ def _alive(pid: int) -> bool:
 
 
 def _tmp_sibling(path: Path, suffix: str = "") -> Path:
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
+    parent = check_parent(path, writable=False)
     remove_stale_temporaries(path)
     fd, name = tempfile.mkstemp(prefix=tmp_prefix(path), suffix=suffix, dir=parent)
     os.close(fd)
@@ -381,9 +368,7 @@ def replace_dir(path: str | Path, kind: str) -> Iterator[Path]:
     as it was.
     """
     path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
+    parent = check_parent(path, writable=False)
     remove_stale_temporaries(path)  # puts back a previous result a killed swap left hidden
     check_folder(path, kind)
     tmp: Path | None = None
@@ -448,116 +433,3 @@ def _swap_in(tmp: Path, path: Path, parent: Path) -> None:
             raise
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
-
-
-_TABLE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
-
-
-def _table_file(role: Any) -> str:
-    """``<role>.parquet``, for a role that is a plain file name (a stored name never leaves its folder)."""
-    if not isinstance(role, str) or not _TABLE_NAME.fullmatch(role):
-        raise RecordingError(f"table name {role!r} cannot be stored: a table name is letters, digits, "
-                             "'_', '-' and '.' (not first)")
-    return f"{role}.parquet"
-
-
-def save_recording(rec: Recording, out_dir: str | Path) -> Path:
-    """Store ``rec`` as ``out_dir/<role>.parquet`` (index ``t_s``) plus ``meta.json``; atomic as a folder."""
-    out_dir = Path(out_dir)
-    files = {role: _table_file(role) for role in rec.tables}
-    with replace_dir(out_dir, "recording") as tmp:
-        for role, df in rec.tables.items():
-            df.to_parquet(tmp / files[role])
-        meta = {"meta": dict(rec.meta), "findings": [f.to_dict() for f in rec.findings],
-                "roles": list(rec.tables)}
-        (tmp / _META_FILE).write_text(dumps(_plain(meta)), encoding="utf-8")
-    return out_dir
-
-
-def _plain(obj: Any) -> Any:
-    """Metadata as JSON-able values (unknown objects become their ``str``)."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if obj is None or isinstance(obj, (bool, int, float, str)):
-        return obj
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    return str(obj)
-
-
-def load_recording(path: str | Path) -> Recording:
-    """The :class:`Recording` stored by :func:`save_recording` in folder ``path``."""
-    from fieldkit.recording.recording import Finding, Recording
-
-    path = Path(path)
-    meta_file = path / _META_FILE
-    if not meta_file.is_file():
-        raise RecordingError(f"{path} is not a stored recording (no {_META_FILE}); it is written by "
-                             "fieldkit replay, sweep and reproduce")
-    from fieldkit.inputs import load_json, read_parquet
-
-    try:
-        meta = load_json(meta_file, "stored recording's meta file")  # bounded, strict
-        tables = {role: read_parquet(path / _table_file(role), f"stored {role} table") for role in meta["roles"]}
-        findings = tuple(Finding(**f) for f in meta.get("findings", ()))
-    except (ConfigError, OSError, ValueError, KeyError, TypeError, AttributeError) as err:
-        raise RecordingError(f"cannot read the stored recording {path}: {err}") from None
-    return Recording(tables, meta.get("meta", {}), findings)
-
-
-def write_result(out_dir: str | Path, kind: str, summary: dict[str, Any]) -> Path:
-    """Write ``out_dir/result.json``: ``{"kind", "fieldkit_version", **summary}``."""
-    from fieldkit import __version__
-
-    if kind not in RESULT_KINDS:
-        raise ValueError(f"unknown result kind {kind!r}")
-    return atomic_write_text(Path(out_dir) / RESULT_FILE,
-                             dumps({"kind": kind, "fieldkit_version": __version__, **summary}))
-
-
-def read_result(path: str | Path) -> dict[str, Any]:
-    """The ``result.json`` of a result folder (or the file itself), with its ``kind`` checked."""
-    path = Path(path)
-    recover_hidden(path)  # a previous result a killed swap left hidden
-    file = path / RESULT_FILE if path.is_dir() else path
-    if not file.exists():
-        raise RecordingError(f"{path} is not a fieldkit result folder (no {RESULT_FILE})")
-    from fieldkit.inputs import load_json
-
-    try:
-        data = load_json(file, "result file")  # bounded, strict: no FIFO, no 1 GB number, no NaN
-    except ConfigError as err:
-        raise RecordingError(str(err)) from None
-    if not isinstance(data, dict) or data.get("kind") not in RESULT_KINDS:
-        raise RecordingError(f"{file} does not say which fieldkit command wrote it (no valid \"kind\")")
-    return data
-
-
-def result_path(folder: str | Path, name: Any, what: str) -> Path:
-    """``folder / name`` for a path that a result file names, refused unless it stays inside ``folder``.
-
-    Paths inside a result are relative: an absolute path, a ``..`` step, or a
-    link that leads out of the folder would make a reader of the result
-    (``report``) read whatever file the result names (``/etc/passwd``).
-
-    Raises:
-        RecordingError: ``name`` is not a relative path that stays inside ``folder``.
-    """
-    folder = Path(folder)
-    bad = not isinstance(name, str) or not name or "\x00" in name
-    if not bad:
-        rel = Path(name)
-        bad = rel.is_absolute() or ".." in rel.parts
-        if not bad:
-            try:
-                bad = not (folder / rel).resolve().is_relative_to(folder.resolve())
-            except (OSError, RuntimeError):
-                bad = True
-    if bad:
-        from fieldkit.safe_text import escape
-
-        raise RecordingError(f"{folder}/{RESULT_FILE} names {what} {escape(repr(name))}, which is not a relative "
-                             "path inside the folder; a result names only its own files (was it edited?)")
-    return folder / name

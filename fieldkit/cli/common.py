@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import functools
 import inspect
-import os
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -36,14 +35,12 @@ _F = TypeVar("_F", bound=Callable[..., Any])
 
 def check_writable(path: Path) -> Path:
     """Fail before any work if ``path`` cannot be created."""
+    from fieldkit.atomic.owner import cannot_write, check_parent
+
     path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ConfigError(f"cannot write {path}: directory {parent} is not writable")
+    check_parent(path)
     if path.is_dir() and any(path.iterdir()):
-        raise ConfigError(f"cannot write {path}: it is a non-empty directory")
+        raise cannot_write(path, "it is a non-empty directory")
     return path
 
 

@@ -29,7 +29,7 @@ from fieldkit.errors import ControllerError
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from fieldkit.control.cbf import CBFSettings
+    from fieldkit.control.cbf_settings import CBFSettings
     from fieldkit.model.params import VesselParams
 
 __all__ = ["TubeQP", "FAST_PATH_OSQP", "fast_path_supported"]

@@ -9,13 +9,12 @@ and :func:`open_recording_or_aligned` accepts either a recording or an import.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from fieldkit.atomic.owner import check_folder
+from fieldkit.atomic.owner import check_folder, check_parent
 from fieldkit.atomic.store import atomic_parquet, atomic_write_text, recover_hidden, replace_dir
 from fieldkit.config import is_number
 from fieldkit.errors import ConfigError, RecordingError
@@ -76,11 +75,7 @@ def check_export_dir(out_dir: str | Path) -> Path:
     out_dir = Path(out_dir)
     recover_hidden(out_dir)
     check_folder(out_dir, "import")  # new, empty, or an earlier import holding nothing else
-    parent = out_dir.parent if str(out_dir.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {out_dir}: directory {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"cannot write {out_dir}: directory {parent} is not writable")
+    check_parent(out_dir)
     return out_dir
 
 

@@ -11,12 +11,20 @@ import numpy as np
 from fieldkit.config import SettingsCheck, read_toml, write_text
 from fieldkit.errors import ConfigError
 
-__all__ = ["VesselParams", "PARAM_NAMES", "HYDRO_NAMES"]
+__all__ = ["VesselParams", "PARAM_NAMES", "HYDRO_NAMES", "PHYSICAL_RANGES", "check_physical"]
 
 #: Order of :meth:`VesselParams.to_vector`.
 PARAM_NAMES: tuple[str, ...] = ("m11", "m22", "m33", "d11", "d22", "d33", "a_d", "b_d", "f_max")
 #: The six hydrodynamic parameters the paper identifies.
 HYDRO_NAMES: tuple[str, ...] = PARAM_NAMES[:6]
+
+
+#: Physically plausible range of every vessel parameter, from a model boat to a small ship.
+PHYSICAL_RANGES: dict[str, tuple[float, float, str]] = {
+    "m11": (0.1, 1e6, "kg"), "m22": (0.1, 1e6, "kg"), "m33": (1e-3, 1e7, "kg m^2"),
+    "d11": (1e-3, 1e6, "kg/s"), "d22": (1e-3, 1e6, "kg/s"), "d33": (1e-4, 1e7, "kg m^2/s"),
+    "a_d": (1e-3, 100.0, "m"), "b_d": (1e-3, 100.0, "m"), "f_max": (1e-3, 1e6, "N"),
+}
 
 
 @dataclass(frozen=True)
@@ -84,8 +92,6 @@ class VesselParams:
             raise ConfigError(
                 f"parameter file {path}: unknown key(s) {', '.join(sorted(unknown))} in [vessel]; "
                 f"allowed: {', '.join(PARAM_NAMES)}")
-        from fieldkit.validate import check_physical
-
         return check_physical(cls(**table), f"parameter file {path}")
 
     def to_toml(self, comment: str | None = None) -> str:
@@ -96,3 +102,22 @@ class VesselParams:
 
     def save(self, path: str | Path, comment: str | None = None) -> Path:
         return write_text(path, self.to_toml(comment), "parameter file")
+
+
+def check_physical(params: VesselParams, source: str = "vessel parameters") -> VesselParams:
+    """``params`` if every value lies in :data:`PHYSICAL_RANGES`.
+
+    :class:`~fieldkit.model.params.VesselParams` itself only requires
+    positive values (an optimiser may visit odd ones); a parameter file a user
+    hands in must also describe a boat: a mass of 1e-300 kg makes every
+    solver fail or divide by zero far from where the value came from.
+
+    Raises:
+        ConfigError: names the first parameter out of range, its unit and range.
+    """
+    for name, (low, high, unit) in PHYSICAL_RANGES.items():
+        value = getattr(params, name)
+        if not low <= value <= high:
+            raise ConfigError(f"{source}: {name} = {value:g} {unit} is outside the physical range "
+                              f"[{low:g}, {high:g}] {unit}")
+    return params

@@ -17,7 +17,7 @@ and, when present, the reference (``reference_x ... reference_r``, the names of
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
@@ -25,9 +25,6 @@ import pandas as pd
 from fieldkit.errors import RecordingError
 from fieldkit.model.frames import wrap_angle
 from fieldkit.recording.columns import REFERENCE_PREFIX, STATE_COLUMNS, THRUST_COLUMNS
-
-if TYPE_CHECKING:  # the recording calls this module (Recording.aligned), never the other way round
-    from fieldkit.recording.recording import Recording
 
 __all__ = ["aligned", "resample", "default_max_gap", "median_rate"]
 
@@ -133,11 +130,15 @@ def _resample_table(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_n
     return cols, ok_all
 
 
-def aligned(rec: Recording, rate_hz: float | None = None, max_gap_s: float | None = None) -> pd.DataFrame:
-    """The state, thrust and reference of ``rec`` on one uniform timebase.
+def aligned(tables: Mapping[str, pd.DataFrame], rate_hz: float | None = None,
+            max_gap_s: float | None = None) -> pd.DataFrame:
+    """The state, thrust and reference tables of a recording on one uniform timebase.
+
+    The recording calls this (``Recording.aligned``) with its tables; this
+    module never imports the recording type.
 
     Args:
-        rec: A recording with a ``state`` table.
+        tables: A recording's tables by role, with a non-empty ``state`` table.
         rate_hz: Output rate (default: the state's median rate).
         max_gap_s: Longest hole bridged by interpolation or hold (default per
             signal: 3 median sample intervals, at least 0.5 s).
@@ -148,9 +149,12 @@ def aligned(rec: Recording, rate_hz: float | None = None, max_gap_s: float | Non
         ``reference_*`` columns when a reference exists, and a boolean ``valid``
         column (every included signal backed by data within the limit).
     """
-    if not rec.has("state"):
+    def present(role: str) -> bool:
+        return role in tables and not tables[role].empty
+
+    if not present("state"):
         raise RecordingError("cannot align a recording without a state table (map an odometry or pose topic)")
-    state = rec.table("state")
+    state = tables["state"]
     t_state = state.index.to_numpy(dtype=float)
     if rate_hz is None:
         rate_hz = median_rate(t_state)
@@ -166,12 +170,12 @@ def aligned(rec: Recording, rate_hz: float | None = None, max_gap_s: float | Non
     n = int(math.floor((end - start) * rate_hz + 1e-6)) + 1
     t_new = start + np.arange(n) / rate_hz
     cols, valid = _resample_table(state, STATE_COLUMNS, "", t_new, max_gap_s, "linear")
-    if rec.has("thrust"):
-        more, ok = _resample_table(rec.table("thrust"), THRUST_COLUMNS, "", t_new, max_gap_s, "previous")
+    if present("thrust"):
+        more, ok = _resample_table(tables["thrust"], THRUST_COLUMNS, "", t_new, max_gap_s, "previous")
         cols.update(more)
         valid &= ok
-    if rec.has("reference"):
-        more, ok = _resample_table(rec.table("reference"), STATE_COLUMNS, REFERENCE_PREFIX, t_new, max_gap_s,
+    if present("reference"):
+        more, ok = _resample_table(tables["reference"], STATE_COLUMNS, REFERENCE_PREFIX, t_new, max_gap_s,
                                    "linear")
         cols.update(more)
         valid &= ok

@@ -128,7 +128,7 @@ class Recording:
         """State, thrust and reference on one uniform timebase, holes flagged (see :mod:`fieldkit.recording.align`)."""
         from fieldkit.recording.align import aligned
 
-        return aligned(self, rate_hz, max_gap_s)
+        return aligned(self.tables, rate_hz, max_gap_s)
 
     def to_pandas(self) -> pd.DataFrame:
         """All roles joined on the state timebase (columns prefixed by role except state/thrust).

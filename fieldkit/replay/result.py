@@ -22,13 +22,10 @@ def check_replaceable(out_dir: Path, kind: str = "replay") -> None:
         ConfigError: the parent is missing, or ``out_dir`` holds something else (see
             :func:`fieldkit.atomic.owner.check_folder`).
     """
-    from fieldkit.atomic.owner import check_folder
+    from fieldkit.atomic.owner import check_folder, check_parent
     from fieldkit.atomic.store import recover_hidden
-    from fieldkit.errors import ConfigError
 
-    parent = out_dir.parent if str(out_dir.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {out_dir}: directory {parent} does not exist")
+    check_parent(out_dir, writable=False)
     recover_hidden(out_dir)
     check_folder(out_dir, kind)
 
@@ -173,7 +170,9 @@ class ReplayResult:
     def save(self, out_dir: str | Path, bags: bool = True) -> Path:
         """Write the replay folder: ``result.json``, ``runs/<name>/``, ``disturbance.parquet``,
         ``ensemble.parquet`` and (``bags``) ``bags/<name>/`` as rosbag2-MCAP; atomic as a folder."""
-        from fieldkit.atomic.store import atomic_parquet, replace_dir, save_recording, write_result
+        from fieldkit.atomic.store import atomic_parquet, replace_dir
+        from fieldkit.recording.store import save_recording
+        from fieldkit.results.files import write_result
 
         out_dir = Path(out_dir)
         check_replaceable(out_dir)

@@ -111,7 +111,7 @@ def _build_report(path: str | Path, recording: Any = None, t_start_s: float | No
             b.add(s)
         return LoadedResult("identify", b.build(), {"logged": recording} if recording is not None else {})
     if (path / "result.json").is_file():
-        from fieldkit.atomic.store import read_result
+        from fieldkit.results.files import read_result
 
         result = read_result(path)
         kind = str(result["kind"])
@@ -140,7 +140,7 @@ def _build_report(path: str | Path, recording: Any = None, t_start_s: float | No
         sections = res_.reproduce_sections(b, path, result)
         runs = res_.load_runs(path / "single", list((result.get("single") or {}).keys()))
     elif kind == "identify":  # a folder holding the parameter file identify wrote
-        from fieldkit.atomic.store import result_path
+        from fieldkit.results.files import result_path
 
         toml = result_path(path, result.get("params") or "params.toml", "its parameter file")
         if not toml.is_file():
@@ -176,8 +176,8 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
                    ) -> tuple[list[Section], dict[str, Any], pd.DataFrame | None]:
     """A demo folder in the day-after order: the replay's answer and runs, then the import's audit, the
     identification and what was done (the sections are sorted by role when the report is built)."""
-    from fieldkit.atomic.store import result_path
     from fieldkit.report import recording_report as rr_
+    from fieldkit.results.files import result_path
 
     parts = {k: result_path(path, v, f"its {k} part") for k, v in dict(result.get("parts") or {}).items()}
     sections: list[Section] = []
@@ -199,8 +199,8 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
         sections += rr_.identify_sections(b, parts["identify"], read_toml(parts["identify"], "parameter file"),
                                           fitted_on)
     if "replay" in parts:
-        from fieldkit.atomic.store import read_result
         from fieldkit.report import result_report as res_
+        from fieldkit.results.files import read_result
 
         folder = parts["replay"]
         sub = ReportBuilder("", "replay", str(folder))

@@ -22,7 +22,7 @@ DISTURBANCE_COLUMNS: tuple[str, ...] = ("X", "Y", "N")
 
 def load_runs(folder: Path, names: list[str] | None = None) -> dict[str, Recording]:
     """The stored recordings ``folder/<name>/`` (all of them, or ``names`` in that order when present)."""
-    from fieldkit.atomic.store import load_recording
+    from fieldkit.recording.store import load_recording
 
     if not folder.is_dir():
         return {}
@@ -194,7 +194,7 @@ def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]
                                  baselines=("mpc",) if "mpc" in single else (), tag="single_")
     sweep_dir = folder / "sweep"
     if (sweep_dir / "result.json").is_file():
-        from fieldkit.atomic.store import read_result
+        from fieldkit.results.files import read_result
 
         sections += sweep_sections(b, sweep_dir, read_result(sweep_dir), answer=False)
     return sections

@@ -221,8 +221,10 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     ``sweep_settings``, ``table`` (:func:`paper_table`) and ``quick``.
     """
     from fieldkit.atomic.owner import check_folder
-    from fieldkit.atomic.store import mark_folder, save_recording, write_result
+    from fieldkit.atomic.store import mark_folder
     from fieldkit.metrics import controller_summary, tracking_metrics
+    from fieldkit.recording.store import save_recording
+    from fieldkit.results.files import write_result
 
     out_dir = Path(out_dir)
     check_folder(out_dir, "reproduce")  # new, empty, or an earlier reproduction fieldkit wrote, holding nothing else

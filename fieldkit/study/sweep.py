@@ -26,7 +26,6 @@ rows from those files and the summary of :func:`summarize`.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -38,6 +37,7 @@ from fieldkit.errors import ConfigError, ControllerError, SimulationError
 from fieldkit.model.params import VesselParams
 from fieldkit.study.executor import Executor, ExecutorError, InProcessExecutor
 from fieldkit.study.sweep_summary import summarize
+from fieldkit.study.sweep_tasks import SEEDING, SweepTask
 
 __all__ = ["SweepSpec", "SweepTask", "DEFAULT_CONTROLLERS", "DEFAULT_SCALES", "ROW_KEYS", "parse_scales",
            "parse_seeds", "SEEDING", "task_controller", "run_group", "warm_code_cache", "run_sweep",
@@ -50,11 +50,6 @@ DEFAULT_SCALES = "0.7:2.5:50"
 #: Keys of a result row (``result.json`` ``rows`` and the task files).
 ROW_KEYS: tuple[str, ...] = ("scale", "seed", "disturbance_seed", "controller", "mae_m", "effort_n",
                              "relaxed_steps", "steps", "error")
-#: Bump when a task's result would change for the same settings (2: an independent realisation per
-#: (scale, seed) instead of one seed's noise at every scale).
-TASK_FORMAT = 2
-#: How a task's disturbance seed is made (part of a stored task's settings).
-SEEDING = "SeedSequence([seed, round(scale / 1e-6)]) -> 63-bit seed"
 #: Largest number of tasks run as one work item (one executor call, one lockstep batch of plants).
 MAX_GROUP = 16
 #: A sweep is cut into about this many work items (fewer when the groups would exceed MAX_GROUP), so that
@@ -137,38 +132,6 @@ def parse_seeds(text: str | int | Sequence[int]) -> tuple[int, ...]:
     from fieldkit.validate import check_seed
 
     return tuple(check_seed(s) for s in seeds)
-
-
-@dataclass(frozen=True)
-class SweepTask:
-    """One closed-loop run of the sweep (picklable: it crosses process and machine boundaries)."""
-
-    scenario: str
-    scale: float
-    seed: int
-    controller: str
-    duration_s: float
-    params: VesselParams = field(default_factory=VesselParams)
-    t_start_s: float = 0.0
-
-    @property
-    def task_id(self) -> str:
-        """File-name-safe, unique within a sweep: ``mpc-cbf_scale1.03878_seed0``."""
-        return f"{self.controller}_scale{self.scale:.6g}_seed{self.seed}"
-
-    @property
-    def disturbance_seed(self) -> int:
-        """The seed of this task's water: independent per (scale, seed), shared by the controllers."""
-        from fieldkit.sim import realisation_seed
-
-        return realisation_seed(self.seed, self.scale)
-
-    @property
-    def settings(self) -> str:
-        """Everything besides the id that decides the result; a stored result with other settings is stale."""
-        return json.dumps({"format": TASK_FORMAT, "scenario": self.scenario, "duration_s": self.duration_s,
-                           "t_start_s": self.t_start_s, "params": self.params.as_dict(), "seeding": SEEDING,
-                           "disturbance_seed": self.disturbance_seed}, sort_keys=True)
 
 
 @dataclass(frozen=True)
@@ -361,7 +324,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
     ``tasks`` (total) and ``resumed`` (tasks found finished).
     """
     from fieldkit.atomic.owner import check_folder
-    from fieldkit.atomic.store import mark_folder, write_result
+    from fieldkit.atomic.store import mark_folder
+    from fieldkit.results.files import write_result
 
     out_dir = Path(out_dir)
     check_folder(out_dir, "sweep")  # new, empty, or an earlier sweep fieldkit wrote (resumed), holding nothing else

@@ -1,4 +1,4 @@
-"""A sweep's stored task files, checked against the task they are meant to be before a row is trusted.
+"""A sweep's task (:class:`SweepTask`, one closed-loop run) and its stored task file, checked before it is trusted.
 
 A resumed sweep reads ``DIR/tasks/<task id>.parquet`` instead of running the
 task again, so a task file decides a row of the result. A file another run,
@@ -17,17 +17,24 @@ symbolic link there would send every write elsewhere, so it is refused.
 
 from __future__ import annotations
 
+import json
 import math
 import numbers
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from fieldkit.errors import ConfigError, RecordingError
+from fieldkit.model.params import VesselParams
 
-if TYPE_CHECKING:
-    from fieldkit.study.sweep import SweepTask
+__all__ = ["SweepTask", "TASK_FORMAT", "SEEDING", "TASKS_DIR", "task_file", "tasks_dir", "read_task_file",
+           "MAX_MAE_M", "MAX_EFFORT_N"]
 
-__all__ = ["TASKS_DIR", "task_file", "tasks_dir", "read_task_file", "MAX_MAE_M", "MAX_EFFORT_N"]
+#: Bump when a task's result would change for the same settings (2: an independent realisation per
+#: (scale, seed) instead of one seed's noise at every scale).
+TASK_FORMAT = 2
+#: How a task's disturbance seed is made (part of a stored task's settings).
+SEEDING = "SeedSequence([seed, round(scale / 1e-6)]) -> 63-bit seed"
 
 #: The folder of task files inside a sweep's ``--out``.
 TASKS_DIR = "tasks"
@@ -35,6 +42,38 @@ TASKS_DIR = "tasks"
 MAX_MAE_M = 1e6
 MAX_EFFORT_N = 1e12
 _INT_KEYS = ("seed", "relaxed_steps", "steps")
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One closed-loop run of the sweep (picklable: it crosses process and machine boundaries)."""
+
+    scenario: str
+    scale: float
+    seed: int
+    controller: str
+    duration_s: float
+    params: VesselParams = field(default_factory=VesselParams)
+    t_start_s: float = 0.0
+
+    @property
+    def task_id(self) -> str:
+        """File-name-safe, unique within a sweep: ``mpc-cbf_scale1.03878_seed0``."""
+        return f"{self.controller}_scale{self.scale:.6g}_seed{self.seed}"
+
+    @property
+    def disturbance_seed(self) -> int:
+        """The seed of this task's water: independent per (scale, seed), shared by the controllers."""
+        from fieldkit.sim import realisation_seed
+
+        return realisation_seed(self.seed, self.scale)
+
+    @property
+    def settings(self) -> str:
+        """Everything besides the id that decides the result; a stored result with other settings is stale."""
+        return json.dumps({"format": TASK_FORMAT, "scenario": self.scenario, "duration_s": self.duration_s,
+                           "t_start_s": self.t_start_s, "params": self.params.as_dict(), "seeding": SEEDING,
+                           "disturbance_seed": self.disturbance_seed}, sort_keys=True)
 
 
 def tasks_dir(out_dir: Path) -> Path:

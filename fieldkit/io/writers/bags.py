@@ -23,13 +23,12 @@ from __future__ import annotations
 
 import heapq
 import json
-import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from fieldkit.atomic import fsops
-from fieldkit.atomic.owner import check_plain
+from fieldkit.atomic.owner import check_parent, check_plain
 from fieldkit.atomic.store import staging_dir
 from fieldkit.errors import ConfigError, FieldkitError, RecordingError
 from fieldkit.io import layout
@@ -73,11 +72,7 @@ def output_path(path: str | Path, fmt: str) -> Path:
             raise ConfigError(f"cannot write {path}: {fmt} creates a directory and a file of that name exists")
         if path.is_dir() and any(path.iterdir()):
             raise ConfigError(f"cannot write {path}: it is a non-empty directory")
-    parent = path.parent
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"cannot write {path}: directory {parent} is not writable")
+    check_parent(path)
     return path
 
 
