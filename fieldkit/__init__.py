@@ -2,9 +2,10 @@
 
 Import ROS bags and MCAP files, audit them, re-identify the vessel's
 hydrodynamic parameters, replay NMPC and NMPC + CBF controllers
-counterfactually, and report. Subpackages follow the floors of DESIGN §1:
-``model`` < ``io``, ``control`` < ``sim``, ``sysid``, ``metrics`` < ``replay``,
-``report``, ``viz`` < ``cli``. Nothing heavy is imported here.
+counterfactually, and report. Subpackages follow the floors of DESIGN §1
+(docs/design.md): ``atomic``, ``config`` < ``recording``, ``model`` < ``io``,
+``control``, ``metrics``, ``sysid`` < ``sim`` < ``replay``, ``study``, ``viz`` <
+``report`` < ``cli``. Nothing heavy is imported here.
 """
 
 __version__ = "0.1.0"

@@ -22,7 +22,7 @@ diag(4, 4, 1, 1) for the paper's boat — which penalises the acceleration each
 thruster's correction produces equally: surge is twice as light as sway, so
 an unweighted correction leaks into surge.
 
-Defaults (not in the paper; DESIGN §4, README "Controllers"): c = 0.2 m,
+Defaults (not in the paper; DESIGN §4, docs/controllers.md): c = 0.2 m,
 k₁ = k₂ = 2 1/s (ψ₁ and b decay no faster than e^{−2t}, well inside the
 controller's 10 Hz), w̄ = the paper scenario's largest disturbance
 acceleration at scale 1 (:func:`fieldkit.sim.bounds.disturbance_bound`; the
