@@ -89,10 +89,6 @@ class CBFFilter:
         if self._qp is not None:
             self._qp.reset()
 
-    @property
-    def relaxed_fraction(self) -> float:
-        return self.relaxed_steps / self.steps if self.steps else 0.0
-
     def prepare(self, ref: Any) -> TubeQP:
         """Build (or load from the cache) the barrier function and the QP for ``ref``.
 

@@ -91,11 +91,6 @@ class NMPCSettings(TomlSettings):
             raise ConfigError("nmpc weights q and q_terminal are zero on x and y: the controller would not track "
                               "the position")
 
-    @property
-    def horizon_s(self) -> float:
-        """Length of the prediction horizon [s]."""
-        return self.horizon * self.dt
-
     def thrust_bound(self, vessel_f_max: float) -> float:
         """The thrust bound the NMPC uses (its ``f_max``, else the vessel's); ``u_ref`` must lie inside it."""
         bound = vessel_f_max if self.f_max is None else self.f_max

@@ -114,9 +114,6 @@ class Recording:
     def with_meta(self, **meta: Any) -> Recording:
         return replace(self, meta={**self.meta, **meta})
 
-    def with_findings(self, *findings: Finding) -> Recording:
-        return replace(self, findings=self.findings + tuple(findings))
-
     def window(self, t_start: float | None = None, t_end: float | None = None) -> Recording:
         """Recording restricted to ``t_start <= t_s <= t_end``."""
         lo = -np.inf if t_start is None else t_start

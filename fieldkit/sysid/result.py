@@ -116,12 +116,6 @@ class FitResult:
                 for e in self.estimates]
         return pd.DataFrame(rows, index=pd.Index(self.names, name="param"))
 
-    def correlation_frame(self) -> pd.DataFrame:
-        """The correlation matrix as a labelled DataFrame."""
-        import pandas as pd
-
-        return pd.DataFrame(np.array(self.corr), index=list(self.names), columns=list(self.names))
-
     def to_dict(self) -> dict[str, Any]:
         """The JSON summary of ``fieldkit identify --json``."""
         validation = None

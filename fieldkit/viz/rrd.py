@@ -229,7 +229,7 @@ def log_disturbance(stream: Any, table: Any, t0_ns: int = 0) -> None:
             _scalars(stream, f"series/disturbance/{axis}/true", t, table[f"{axis}_true"].to_numpy(float), t0_ns)
 
 
-def blueprint(run_names: list[str], disturbance: bool = False, *, error: bool = True, thrust: bool = True,
+def blueprint(disturbance: bool = False, *, error: bool = True, thrust: bool = True,
               disturbance_frame: str = "inertial frame", bounds: tuple[tuple[float, float], tuple[float, float]] | None = None) -> Any:
     """The layout the file opens on: the map (chart orientation, on the runs' extent) on the left, the plots that
     have data on the right (error and cross-track with a reference, thrust with thrust, the disturbance)."""
@@ -289,7 +289,7 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
         meta = first.meta if first is not None else {}
         source = ", ".join(str(p) for p in meta.get("paths") or []) or str(meta.get("source") or path)
     bounds = map_bounds(runs, reference)
-    layout = blueprint(list(runs), disturbance is not None and len(disturbance) > 0,
+    layout = blueprint(disturbance is not None and len(disturbance) > 0,
                        error=any(r.has("reference") for r in runs.values()),
                        thrust=any(r.has("thrust") for r in runs.values()), disturbance_frame=disturbance_frame,
                        bounds=bounds)

@@ -73,7 +73,6 @@ class McapScan:
     complete: bool  # reached DataEnd/Footer (not cut short)
     problems: list[tuple[str, str]]  # (kind, detail) for corrupt chunks / truncation
     messages: int = 0
-    last_time: int = 0
 
 
 def scan_mcap(buf: memoryview) -> McapScan:
@@ -139,7 +138,7 @@ def scan_mcap(buf: memoryview) -> McapScan:
     if times:
         allt = np.concatenate(times)
         summ.start_time, summ.end_time = int(allt.min()), int(allt.max())
-    return McapScan(summ, pos, complete, problems, sum(counts.values()), summ.end_time)
+    return McapScan(summ, pos, complete, problems, sum(counts.values()))
 
 
 def index_mcap(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
