@@ -27,18 +27,25 @@ MAX_DURATION_S = 86_400.0
 MAX_DISTURBANCE_SCALE = 100.0
 
 
+def _shown(v: float) -> str:
+    """A bound or value in a message: integers in full (a seed's 2**63 - 1), floats in ``%g``."""
+    return str(v) if isinstance(v, int) else f"{v:g}"
+
+
 def check_number(name: str, value: Any, low: float, high: float, unit: str = "", low_open: bool = False) -> float:
     """``value`` as a float if it is a finite number in ``[low, high]`` (``(low, high]`` with ``low_open``).
+
+    The one range check of the library and of the CLI's options (``name`` is then the flag).
 
     Raises:
         ConfigError: not a number, NaN, infinite or out of range; the message gives the range.
     """
-    span = f"{'(' if low_open else '['}{low:g}, {high:g}]{' ' + unit if unit else ''}"
+    span = f"{'(' if low_open else '['}{_shown(low)}, {_shown(high)}]{' ' + unit if unit else ''}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{name} must be a number in {span}, got {value!r}")
     v = float(value)
     if not (math.isfinite(v) and (v > low if low_open else v >= low) and v <= high):
-        raise ConfigError(f"{name} must be in {span}, got {value!r}")
+        raise ConfigError(f"{name} must be in {span}, got {_shown(value)}")
     return v
 
 

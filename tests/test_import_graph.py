@@ -31,8 +31,8 @@ def _modules() -> dict[str, Path]:
 #: The floors of the package, lowest first: a module imports only from its own floor or one below.
 #: ``fieldkit`` is the package's own ``__init__`` (``__version__``).
 FLOORS: dict[str, int] = {
-    **dict.fromkeys(("fieldkit", "errors", "constants", "jsonutil", "safe_text", "inputs", "validate", "atomic",
-                     "config"), 0),
+    **dict.fromkeys(("fieldkit", "errors", "constants", "jsonutil", "safe_text", "lazy", "inputs", "validate",
+                     "atomic", "config"), 0),
     **dict.fromkeys(("model", "compile", "recording", "results"), 1),
     **dict.fromkeys(("control", "io", "metrics", "sysid"), 2),
     "sim": 3,

@@ -13,8 +13,6 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import typer
 
-from fieldkit.errors import ConfigError
-
 if TYPE_CHECKING:
     from fieldkit.io.mapping import TopicMapping
 
@@ -136,19 +134,12 @@ def check_output(out: Path, inputs: list[Path | None], file: bool = False) -> Pa
 
 
 def option_in_range(flag: str, value: float | None, low: float, high: float, unit: str = "",
-                    low_open: bool = True) -> None:
-    """Refuse ``value`` of option ``flag`` outside ``(low, high]`` (``[low, high]`` unless ``low_open``).
+                    low_open: bool = False) -> None:
+    """Refuse ``value`` of option ``flag`` outside ``[low, high]`` (``(low, high]`` with ``low_open``).
 
-    NaN and infinities are refused too; the message names the flag and the allowed range.
+    :func:`fieldkit.validate.check_number` with the flag as the name (an option left out, None, passes).
     """
-    import math
+    from fieldkit.validate import check_number
 
-    if value is None:
-        return
-    above = value > low if low_open else value >= low
-    if not (math.isfinite(value) and above and value <= high):
-        def fmt(v: float) -> str:
-            return str(v) if isinstance(v, int) else f"{v:g}"
-
-        span = f"{'(' if low_open else '['}{fmt(low)}, {fmt(high)}]{' ' + unit if unit else ''}"
-        raise ConfigError(f"{flag} must be in {span}, got {fmt(value)}")
+    if value is not None:
+        check_number(flag, value, low, high, unit, low_open=low_open)

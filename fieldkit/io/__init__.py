@@ -14,8 +14,9 @@ The names below are loaded on first use, so ``from fieldkit.io import layout``
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from fieldkit.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from fieldkit.io.importer import open_recording
@@ -38,12 +39,4 @@ _WHERE = {
     "OdomNoise": "fieldkit.io.writers",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, globals())
