@@ -19,7 +19,7 @@ from bags import float32_array, odom_stream, write_mcap
 
 from fieldkit.cli import main
 from fieldkit.io.readers.typestores import default_store
-from fieldkit.report.model import Number, Report, Section, Table
+from fieldkit.report.document import Number, Report, Section, Table
 from fieldkit.report.render import render_html, render_markdown
 from fieldkit.safe_text import document
 

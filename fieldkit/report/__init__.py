@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fieldkit.errors import ConfigError, RecordingError
-from fieldkit.report.model import FIGURE_FORMATS, Figure, Number, Report, ReportBuilder, Section, Table
+from fieldkit.report.document import FIGURE_FORMATS, Figure, Number, Report, ReportBuilder, Section, Table
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -1,6 +1,6 @@
 """The report's figures, all in one style (matplotlib, Agg, no pyplot and no global state).
 
-Each function returns a :class:`~fieldkit.report.model.Figure`: a PNG at
+Each function returns a :class:`~fieldkit.report.document.Figure`: a PNG at
 :data:`DPI` (what the page embeds) and a ``render`` that draws the same figure
 as SVG or PDF for a paper. Figures are :data:`WIDTH_IN` wide with fonts that
 stay legible at a column's width, and every axis carries its unit. Maps are in
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from fieldkit.recording.recording import THRUST_COLUMNS, Recording
-from fieldkit.report.model import Figure
+from fieldkit.report.document import Figure
 from fieldkit.viz.palette import REFERENCE, THRUSTER_COLORS, TUBE, run_style
 
 __all__ = ["STYLE", "DPI", "WIDTH_IN", "trajectory_figure", "error_figure", "thrust_figure", "disturbance_figure",

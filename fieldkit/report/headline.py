@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from fieldkit.report.model import Cell, ReportBuilder, Section, Table
+from fieldkit.report.document import Cell, ReportBuilder, Section, Table
 
 __all__ = ["replay_answer", "sweep_answer", "VS_CLOSURE", "VS_LOG", "band_of"]
 

@@ -11,7 +11,7 @@ import numpy as np
 from fieldkit.errors import RecordingError
 from fieldkit.recording.recording import Recording
 from fieldkit.report import figures as figs
-from fieldkit.report.model import Cell, ReportBuilder, Section, Table
+from fieldkit.report.document import Cell, ReportBuilder, Section, Table
 
 __all__ = ["read_import_dir", "import_sections", "identify_sections", "run_sections", "metrics_table",
            "audit_section", "SEVERITY_ORDER", "FIELD_WINDOW_S", "VS_LABELS"]
@@ -273,7 +273,7 @@ def _validation_figures(vessel: Mapping[str, float], gains: Any, rec: Recording)
     """Validation windows of the hold-out simulated with the identified and the paper parameters."""
     from fieldkit.model.params import VesselParams
     from fieldkit.sysid.prepare import prepare
-    from fieldkit.sysid.validate import simulate_windows
+    from fieldkit.sysid.validation import simulate_windows
 
     try:
         prep = prepare(rec)

@@ -1,4 +1,4 @@
-"""Render a :class:`~fieldkit.report.model.Report` as HTML, Markdown and JSON into one folder, atomically.
+"""Render a :class:`~fieldkit.report.document.Report` as HTML, Markdown and JSON into one folder, atomically.
 
 The folder holds ``report.html`` (self-contained: figures embedded as
 base64 PNG, no script, no external resource, so it opens from a file with no
@@ -17,7 +17,7 @@ import html
 from pathlib import Path
 from typing import Any
 
-from fieldkit.report.model import Number, Report
+from fieldkit.report.document import Number, Report
 
 __all__ = ["render_html", "render_markdown", "write_report", "REPORT_FILES"]
 
@@ -147,7 +147,7 @@ def write_report(report: Report, out: str | Path, formats: tuple[str, ...] = ("p
     from fieldkit.atomic.store import replace_dir
     from fieldkit.errors import ConfigError
     from fieldkit.jsonutil import dumps
-    from fieldkit.report.model import FIGURE_FORMATS
+    from fieldkit.report.document import FIGURE_FORMATS
 
     bad = [f for f in formats if f not in FIGURE_FORMATS]
     if bad:

@@ -10,8 +10,8 @@ from fieldkit.errors import RecordingError
 from fieldkit.inputs import read_parquet
 from fieldkit.recording.recording import Recording
 from fieldkit.report import figures as figs
+from fieldkit.report.document import Cell, ReportBuilder, Section, Table
 from fieldkit.report.headline import replay_answer, sweep_answer
-from fieldkit.report.model import Cell, ReportBuilder, Section, Table
 from fieldkit.report.recording_report import run_sections
 
 __all__ = ["replay_sections", "sweep_sections", "reproduce_sections", "load_runs", "DISTURBANCE_COLUMNS"]

@@ -8,6 +8,6 @@ validation on a held-back part of the run. See :mod:`fieldkit.sysid.identify`.
 
 from fieldkit.sysid.identify import identify
 from fieldkit.sysid.result import FitResult, ParamEstimate
-from fieldkit.sysid.validate import Validation
+from fieldkit.sysid.validation import Validation
 
 __all__ = ["identify", "FitResult", "ParamEstimate", "Validation"]

@@ -9,7 +9,7 @@
 4. :func:`~fieldkit.sysid.covariance.sandwich_covariance`: standard errors,
    95 % intervals and correlations valid for autocorrelated residuals;
    bound, conditioning and identifiability warnings.
-5. :func:`~fieldkit.sysid.validate.validate` on the held-back windows,
+5. :func:`~fieldkit.sysid.validation.validate` on the held-back windows,
    against the base (paper) parameters.
 """
 
@@ -30,7 +30,7 @@ from fieldkit.sysid.output_error import LOSSES, fit_output_error
 from fieldkit.sysid.prepare import prepare
 from fieldkit.sysid.result import FitResult, ParamEstimate
 from fieldkit.sysid.segment_sim import FULL_NAMES, N_NUISANCE
-from fieldkit.sysid.validate import validate
+from fieldkit.sysid.validation import validate
 
 if TYPE_CHECKING:
     from fieldkit.sysid.prepare import Segments

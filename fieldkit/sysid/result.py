@@ -13,7 +13,7 @@ import numpy as np
 
 from fieldkit.jsonutil import json_safe
 from fieldkit.model.params import VesselParams
-from fieldkit.sysid.validate import Validation
+from fieldkit.sysid.validation import Validation
 
 if TYPE_CHECKING:
     import pandas as pd
