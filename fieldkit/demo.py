@@ -67,7 +67,8 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         progress: Called as ``progress(step, steps, what)`` before each step.
     """
     from fieldkit.atomic.owner import check_folder
-    from fieldkit.atomic.store import recover_hidden, replace_dir
+    from fieldkit.atomic.store import replace_dir
+    from fieldkit.atomic.temporaries import recover_hidden
     from fieldkit.io import open_recording
     from fieldkit.io.audit import inspect_recording
     from fieldkit.io.export import export_tables

@@ -19,7 +19,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from fieldkit.atomic.store import TMP_MARK, atomic_parquet, atomic_write_text
+from fieldkit.atomic.store import atomic_parquet, atomic_write_text
+from fieldkit.atomic.temporaries import TMP_MARK
 from fieldkit.control.baseline import BaselineController
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
@@ -185,7 +186,7 @@ def test_only_stale_temporaries_of_the_target_are_removed(tmp_path):
     import sys
     import time
 
-    from fieldkit.atomic.store import remove_stale_temporaries
+    from fieldkit.atomic.temporaries import remove_stale_temporaries
 
     done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     dead = int(done.stdout)

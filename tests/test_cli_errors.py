@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fieldkit.atomic.store import TMP_MARK
+from fieldkit.atomic.temporaries import TMP_MARK
 from fieldkit.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]

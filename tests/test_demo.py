@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from fieldkit.atomic.store import TMP_MARK
+from fieldkit.atomic.temporaries import TMP_MARK
 from fieldkit.cli import main
 from fieldkit.demo import default_recordings_dir
 

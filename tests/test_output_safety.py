@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 import reportkit
 
-from fieldkit.atomic.store import TMP_MARK
+from fieldkit.atomic.temporaries import TMP_MARK
 from fieldkit.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -28,7 +28,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from fieldkit.atomic.store import TMP_MARK
+from fieldkit.atomic.temporaries import TMP_MARK
 
 ROOT = Path(__file__).resolve().parents[1]
 EXCITATION = ROOT / "recordings" / "excitation_run.mcap"

@@ -7,7 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fieldkit.atomic.store import TMP_MARK, atomic_write_text, replace_dir
+from fieldkit.atomic.store import atomic_write_text, replace_dir
+from fieldkit.atomic.temporaries import TMP_MARK
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.jsonutil import dumps, json_safe
 from fieldkit.recording.recording import Finding, Recording

@@ -29,6 +29,7 @@ import stat
 from collections.abc import Callable
 from pathlib import Path
 
+from fieldkit.atomic.temporaries import TMP_MARK as _TMP_MARK
 from fieldkit.errors import ConfigError
 
 __all__ = ["MARKER_FILE", "FOLDER_KINDS", "check_folder", "check_file", "check_plain", "read_head", "marker_text", "toml_header",
@@ -36,7 +37,6 @@ __all__ = ["MARKER_FILE", "FOLDER_KINDS", "check_folder", "check_file", "check_p
 
 #: The file fieldkit writes into every result folder it makes: which command (kind) wrote the folder.
 MARKER_FILE = ".fieldkit"
-_TMP_MARK = ".fieldkit-tmp-"  # the same as fieldkit.atomic.store.TMP_MARK (store imports this module)
 
 #: Per folder kind, the names (fnmatch patterns) of what it writes at its top level, and the entries whose
 #: presence identifies a folder written before the marker (a ``result.json`` must name the kind too).

@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fieldkit.atomic.owner import check_folder, check_parent
-from fieldkit.atomic.store import atomic_parquet, atomic_write_text, recover_hidden, replace_dir
+from fieldkit.atomic.store import atomic_parquet, atomic_write_text, replace_dir
+from fieldkit.atomic.temporaries import recover_hidden
 from fieldkit.config import is_number
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.jsonutil import dumps

@@ -23,7 +23,7 @@ def check_replaceable(out_dir: Path, kind: str = "replay") -> None:
             :func:`fieldkit.atomic.owner.check_folder`).
     """
     from fieldkit.atomic.owner import check_folder, check_parent
-    from fieldkit.atomic.store import recover_hidden
+    from fieldkit.atomic.temporaries import recover_hidden
 
     check_parent(out_dir, writable=False)
     recover_hidden(out_dir)

@@ -87,7 +87,7 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
 def _build_report(path: str | Path, recording: Any = None, t_start_s: float | None = None,
                   label: str | None = None) -> LoadedResult:
     """:func:`build_report` without the translation of shape errors."""
-    from fieldkit.atomic.store import recover_hidden
+    from fieldkit.atomic.temporaries import recover_hidden
     from fieldkit.report import recording_report as rr_
     from fieldkit.report import result_report as res_
 

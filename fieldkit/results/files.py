@@ -10,7 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from fieldkit.atomic.store import atomic_write_text, recover_hidden
+from fieldkit.atomic.store import atomic_write_text
+from fieldkit.atomic.temporaries import recover_hidden
 from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.jsonutil import dumps
 
