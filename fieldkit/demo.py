@@ -73,7 +73,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
     from fieldkit.io.audit import inspect_recording
     from fieldkit.io.export import export_tables
     from fieldkit.report import render_report
-    from fieldkit.results.files import write_result
+    from fieldkit.results.types import DemoSummary
     from fieldkit.sysid import identify
 
     rec_dir = Path(recordings) if recordings is not None else default_recordings_dir()
@@ -115,13 +115,11 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                               f"{DEMO_TWINS} calibration twins)",
                               lambda: _replay(logged, tmp / "identified.toml", tmp / "replay",
                                               out_dir / "identified.toml", replay_progress))
-        write_result(tmp, "demo", {"parts": {"import": "paper_run", "identify": "identified.toml",
-                                             "replay": "replay"},
-                                   "identify_recording": str(excitation),
-                                   "inspect": {"format": inspection.get("format"),
-                                               "message_count": inspection.get("message_count"),
-                                               "topics": len(inspection.get("topics") or [])},
-                                   "replay": replay})
+        DemoSummary(parts={"import": "paper_run", "identify": "identified.toml", "replay": "replay"},
+                    identify_recording=str(excitation),
+                    inspect={"format": inspection.get("format"), "message_count": inspection.get("message_count"),
+                             "topics": len(inspection.get("topics") or [])},
+                    replay=replay).save(tmp)
         timed("report", 5, "write the report and the Rerun recording",
               lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir),
                                     command=f"fieldkit demo --out {out_dir}"))

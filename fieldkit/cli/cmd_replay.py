@@ -75,7 +75,9 @@ def replay(
                             scheduler=scheduler)
     result.save(out, bags=bags)
     if json_out:
-        print_json(json_safe(result.to_dict()))
+        from fieldkit.results.types import ReplaySummary
+
+        print_json(json_safe(ReplaySummary.from_dict(result.to_dict()).to_dict()))
         return
     for line in result.summary_lines():
         typer.echo(line)

@@ -39,6 +39,8 @@ def reproduce(
         result = run_reproduce(out, executor, quick=quick, seed=seed, seeds=seeds,
                                progress=progress)
     if json_out:
-        print_json(json_safe({"out": str(out), **result}))
+        from fieldkit.results.types import ReproduceSummary
+
+        print_json(json_safe({"out": str(out), **ReproduceSummary.from_dict(result).to_dict()}))
     else:
         typer.echo(format_table(result) + f"\nwrote {out}")

@@ -53,7 +53,9 @@ def sweep(
     with _executor(workers, scheduler) as executor, progress_after("sweep", enabled=not json_out) as progress:
         result = run_sweep(spec, out, executor, progress)
     if json_out:
-        print_json(json_safe({"out": str(out), **result}))
+        from fieldkit.results.types import SweepSummary
+
+        print_json(json_safe({"out": str(out), **SweepSummary.from_dict(result).to_dict()}))
         return
     from fieldkit.safe_text import escape
 

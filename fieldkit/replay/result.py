@@ -172,7 +172,7 @@ class ReplayResult:
         ``ensemble.parquet`` and (``bags``) ``bags/<name>/`` as rosbag2-MCAP; atomic as a folder."""
         from fieldkit.atomic.store import atomic_parquet, replace_dir
         from fieldkit.recording.store import save_recording
-        from fieldkit.results.files import write_result
+        from fieldkit.results.types import ReplaySummary
 
         out_dir = Path(out_dir)
         check_replaceable(out_dir)
@@ -190,7 +190,7 @@ class ReplayResult:
                 (tmp / "bags").mkdir()
                 for name, rec in self.runs.items():
                     write_recording(rec, tmp / "bags" / name, format="rosbag2-mcap", odom_noise=False)
-            write_result(tmp, "replay", self.to_dict())
+            ReplaySummary.from_dict(self.to_dict()).save(tmp)
         return out_dir
 
 

@@ -20,6 +20,8 @@ from fieldkit.report.document import FIGURE_FORMATS, Figure, Number, Report, Rep
 if TYPE_CHECKING:
     import pandas as pd
 
+    from fieldkit.results.types import DemoSummary
+
 __all__ = ["build_report", "render_report", "write_report", "LoadedResult", "ReportFiles", "Report", "Section",
            "Table", "Figure", "Number", "ReportBuilder", "FIGURE_FORMATS"]
 
@@ -110,46 +112,45 @@ def _build_report(path: str | Path, recording: Any = None, t_start_s: float | No
         for s in rr_.identify_sections(b, path, table, recording):
             b.add(s)
         return LoadedResult("identify", b.build(), {"logged": recording} if recording is not None else {})
-    if (path / "result.json").is_file():
-        from fieldkit.results.files import read_result
-
-        result = read_result(path)
-        kind = str(result["kind"])
-    elif (path / "audit.json").is_file():
-        result, kind = {}, "import"
-    else:
+    if not (path / "result.json").is_file() and not (path / "audit.json").is_file():
         raise RecordingError(f"{path} is not a fieldkit result folder (no result.json, and no audit.json of an "
                              "import)" + _make_a_result(path))
+    from fieldkit.results import types as rt
+
+    typed = rt.load_result(path)
+    kind = typed.KIND
+    result = typed.to_json() if (path / "result.json").is_file() else {}
     name = label or str(path)
     b = ReportBuilder(_titles(kind, name), kind, name)
     b.data["result"] = result
     runs: dict[str, Any] = {}
     disturbance = None
-    if kind == "import":
-        sections, rec = rr_.import_sections(b, path, window)
-        runs = {"logged": rec}
-        disturbance = rec.table("disturbance")[["X", "Y", "N"]] if rec.has("disturbance") else None
-    elif kind == "replay":
-        sections = res_.replay_sections(b, path, result)
-        runs = res_.load_runs(path / "runs", ["logged", "closure", *list(result.get("controllers") or [])])
-        if (path / "disturbance.parquet").exists():
-            disturbance = _disturbance(path / "disturbance.parquet")
-    elif kind == "sweep":
-        sections = res_.sweep_sections(b, path, result)
-    elif kind == "reproduce":
-        sections = res_.reproduce_sections(b, path, result)
-        runs = res_.load_runs(path / "single", list((result.get("single") or {}).keys()))
-    elif kind == "identify":  # a folder holding the parameter file identify wrote
-        from fieldkit.results.files import result_path
+    match typed:
+        case rt.ImportSummary():
+            sections, rec = rr_.import_sections(b, path, window)
+            runs = {"logged": rec}
+            disturbance = rec.table("disturbance")[["X", "Y", "N"]] if rec.has("disturbance") else None
+        case rt.ReplaySummary():
+            sections = res_.replay_sections(b, path, result)
+            runs = res_.load_runs(path / "runs", ["logged", "closure", *list(typed.controllers or [])])
+            if (path / "disturbance.parquet").exists():
+                disturbance = _disturbance(path / "disturbance.parquet")
+        case rt.SweepSummary():
+            sections = res_.sweep_sections(b, path, result)
+        case rt.ReproduceSummary():
+            sections = res_.reproduce_sections(b, path, result)
+            runs = res_.load_runs(path / "single", list((typed.single or {}).keys()))
+        case rt.IdentifySummary():  # a folder holding the parameter file identify wrote
+            from fieldkit.results.files import result_path
 
-        toml = result_path(path, result.get("params") or "params.toml", "its parameter file")
-        if not toml.is_file():
-            raise RecordingError(f"{path}: the identify result names no parameter file that exists ({toml})")
-        return _build_report(toml, recording, t_start_s)
-    elif kind == "demo":
-        sections, runs, disturbance = _demo_sections(b, path, result, window)
-    else:
-        raise RecordingError(f"{path}: fieldkit cannot report on a {kind!r} result yet")
+            toml = result_path(path, typed.params or "params.toml", "its parameter file")
+            if not toml.is_file():
+                raise RecordingError(f"{path}: the identify result names no parameter file that exists ({toml})")
+            return _build_report(toml, recording, t_start_s)
+        case rt.DemoSummary():
+            sections, runs, disturbance = _demo_sections(b, path, typed, window)
+        case _:
+            raise RecordingError(f"{path}: fieldkit cannot report on a {kind!r} result yet")
     for s in sections:
         b.add(s)
     return LoadedResult(kind, b.build(), runs, disturbance)
@@ -172,14 +173,14 @@ def _make_a_result(path: Path) -> str:
             "`fieldkit report replay --out report`")
 
 
-def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window: float
+def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: float
                    ) -> tuple[list[Section], dict[str, Any], pd.DataFrame | None]:
     """A demo folder in the day-after order: the replay's answer and runs, then the import's audit, the
     identification and what was done (the sections are sorted by role when the report is built)."""
     from fieldkit.report import recording_report as rr_
     from fieldkit.results.files import result_path
 
-    parts = {k: result_path(path, v, f"its {k} part") for k, v in dict(result.get("parts") or {}).items()}
+    parts = {k: result_path(path, v, f"its {k} part") for k, v in dict(result.parts or {}).items()}
     sections: list[Section] = []
     runs: dict[str, Any] = {}
     disturbance = None
@@ -192,20 +193,20 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
         from fieldkit.config import read_toml
 
         fitted_on = None
-        if result.get("identify_recording") and Path(result["identify_recording"]).exists():
+        if result.identify_recording and Path(result.identify_recording).exists():
             from fieldkit.io import open_recording
 
-            fitted_on = open_recording([result["identify_recording"]])
+            fitted_on = open_recording([result.identify_recording])
         sections += rr_.identify_sections(b, parts["identify"], read_toml(parts["identify"], "parameter file"),
                                           fitted_on)
     if "replay" in parts:
         from fieldkit.report import result_report as res_
-        from fieldkit.results.files import read_result
+        from fieldkit.results.types import ReplaySummary
 
         folder = parts["replay"]
         sub = ReportBuilder("", "replay", str(folder))
-        result_r = read_result(folder)
-        replay = res_.replay_sections(sub, folder, result_r, tag="replay_")
+        replay_result = ReplaySummary.load(folder)
+        replay = res_.replay_sections(sub, folder, replay_result.to_json(), tag="replay_")
         for k, v in sub.numbers.items():
             b.num(f"replay.{k}", v)
         for s_ in replay:
@@ -215,7 +216,7 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
                 s_ = Section(s_.title, s_.paragraphs, s_.tables, s_.figures, tuple(done) + s_.items, s_.role)
                 done = []
             sections.append(s_)
-        runs = res_.load_runs(folder / "runs", ["logged", "closure", *list(result_r.get("controllers") or [])])
+        runs = res_.load_runs(folder / "runs", ["logged", "closure", *list(replay_result.controllers or [])])
         if (folder / "disturbance.parquet").is_file():
             disturbance = _disturbance(folder / "disturbance.parquet")
     if done:

@@ -194,7 +194,7 @@ def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]
                                  baselines=("mpc",) if "mpc" in single else (), tag="single_")
     sweep_dir = folder / "sweep"
     if (sweep_dir / "result.json").is_file():
-        from fieldkit.results.files import read_result
+        from fieldkit.results.types import SweepSummary
 
-        sections += sweep_sections(b, sweep_dir, read_result(sweep_dir), answer=False)
+        sections += sweep_sections(b, sweep_dir, SweepSummary.load(sweep_dir).to_json(), answer=False)
     return sections

@@ -21,14 +21,18 @@ RESULT_FILE = "result.json"
 RESULT_KINDS: tuple[str, ...] = ("import", "identify", "replay", "sweep", "reproduce", "demo")
 
 
-def write_result(out_dir: str | Path, kind: str, summary: dict[str, Any]) -> Path:
-    """Write ``out_dir/result.json``: ``{"kind", "fieldkit_version", **summary}``."""
-    from fieldkit import __version__
+def write_result(out_dir: str | Path, kind: str, summary: dict[str, Any], fieldkit_version: str | None = None
+                 ) -> Path:
+    """Write ``out_dir/result.json``: ``{"kind", "fieldkit_version", **summary}`` (atomic).
 
+    The typed results (:mod:`fieldkit.results.types`) write through this; their ``save`` is the way in.
+    """
+    if fieldkit_version is None:
+        from fieldkit import __version__ as fieldkit_version
     if kind not in RESULT_KINDS:
         raise ValueError(f"unknown result kind {kind!r}")
     return atomic_write_text(Path(out_dir) / RESULT_FILE,
-                             dumps({"kind": kind, "fieldkit_version": __version__, **summary}))
+                             dumps({"kind": kind, "fieldkit_version": fieldkit_version, **summary}))
 
 
 def read_result(path: str | Path) -> dict[str, Any]:

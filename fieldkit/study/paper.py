@@ -224,7 +224,7 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
     from fieldkit.atomic.store import mark_folder
     from fieldkit.metrics import controller_summary, tracking_metrics
     from fieldkit.recording.store import save_recording
-    from fieldkit.results.files import write_result
+    from fieldkit.results.types import ReproduceSummary
 
     out_dir = Path(out_dir)
     check_folder(out_dir, "reproduce")  # new, empty, or an earlier reproduction fieldkit wrote, holding nothing else
@@ -278,7 +278,7 @@ def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: b
                                                             ("scales", "seeds", "controllers", "duration_s",
                                                              "scenario")},
               "table": paper_table(single, sweep["summary"], single_seeds), "quick": quick}
-    write_result(out_dir, "reproduce", result)
+    ReproduceSummary.from_dict(result).save(out_dir)
     return result
 
 

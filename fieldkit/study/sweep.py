@@ -325,7 +325,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
     """
     from fieldkit.atomic.owner import check_folder
     from fieldkit.atomic.store import mark_folder
-    from fieldkit.results.files import write_result
+    from fieldkit.results.types import SweepSummary
 
     out_dir = Path(out_dir)
     check_folder(out_dir, "sweep")  # new, empty, or an earlier sweep fieldkit wrote (resumed), holding nothing else
@@ -374,5 +374,5 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
                "controllers": list(spec.controllers), "duration_s": spec.duration_s, "scenario": spec.scenario,
                "t_start_s": spec.t_start_s, "params": spec.params.as_dict(), "tasks": len(tasks),
                "resumed": len(tasks) - len(todo), "rejected_task_files": rejected}
-    write_result(out_dir, "sweep", summary)
+    SweepSummary.from_dict(summary).save(out_dir)
     return summary
