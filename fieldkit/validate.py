@@ -16,13 +16,15 @@ from typing import Any
 
 from fieldkit.errors import ConfigError
 
-__all__ = ["MAX_SEED", "MAX_DURATION_S", "MAX_DISTURBANCE_SCALE", "check_seed",
-           "check_number"]
+__all__ = ["MAX_SEED", "MAX_DURATION_S", "MIN_DURATION_S", "MAX_DISTURBANCE_SCALE", "check_seed", "check_number",
+           "check_duration"]
 
 #: Largest seed accepted (numpy's generators take any non-negative integer; 2**63 - 1 keeps it an int64).
 MAX_SEED = 2**63 - 1
 #: Longest simulated run [s]: one day.
 MAX_DURATION_S = 86_400.0
+#: Shortest simulated run [s]: one period of the paper's 10 Hz controller.
+MIN_DURATION_S = 0.1
 #: Largest non-dimensional disturbance scale (the paper's river is 1.0).
 MAX_DISTURBANCE_SCALE = 100.0
 
@@ -47,6 +49,14 @@ def check_number(name: str, value: Any, low: float, high: float, unit: str = "",
     if not (math.isfinite(v) and (v > low if low_open else v >= low) and v <= high):
         raise ConfigError(f"{name} must be in {span}, got {_shown(value)}")
     return v
+
+
+def check_duration(name: str, value: Any, shortest: float = MIN_DURATION_S) -> float:
+    """A run length in ``[shortest, MAX_DURATION_S]`` seconds: at least one control period, at most a day.
+
+    The one duration check of the simulator and of the commands' ``--duration``.
+    """
+    return check_number(name, value, shortest, MAX_DURATION_S, "s (one control period to a day)")
 
 
 def check_seed(seed: Any) -> int:

@@ -34,10 +34,11 @@ def simulate(
     from fieldkit.model.params import VesselParams
     from fieldkit.sim import get_scenario, scenario_controller
     from fieldkit.sim import simulate as run_simulation
-    from fieldkit.validate import MAX_DISTURBANCE_SCALE, MAX_DURATION_S, MAX_SEED
+    from fieldkit.validate import MAX_DISTURBANCE_SCALE, MAX_SEED, check_duration
 
     option_in_range("--disturbance-scale", disturbance_scale, 0, MAX_DISTURBANCE_SCALE, low_open=False)
-    option_in_range("--duration", duration, 0.1, MAX_DURATION_S, "s (one control period to a day)", low_open=False)
+    if duration is not None:
+        check_duration("--duration", duration)
     option_in_range("--seed", seed, 0, MAX_SEED, low_open=False)
     sc = get_scenario(scenario, disturbance_scale)
     if out is not None:

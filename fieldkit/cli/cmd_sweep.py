@@ -42,9 +42,10 @@ def sweep(
     from fieldkit.model.params import VesselParams
     from fieldkit.study.sweep import SweepSpec, parse_scales, parse_seeds, run_sweep
     from fieldkit.study.sweep_summary import format_summary
-    from fieldkit.validate import MAX_DURATION_S
+    from fieldkit.validate import MAX_DURATION_S, check_duration
 
-    option_in_range("--duration", duration, 0.1, MAX_DURATION_S, "s (one control period to a day)", low_open=False)
+    if duration is not None:
+        check_duration("--duration", duration)
     option_in_range("--t-start", t_start, 0, MAX_DURATION_S, "s", low_open=False)
     check_output(out, [params])
     spec = SweepSpec(scales=parse_scales(scales), seeds=parse_seeds(seeds), controllers=check_controller_names(controllers),

@@ -9,7 +9,6 @@ scenario's disturbance bound).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -24,16 +23,17 @@ from fieldkit.recording.recording import Recording
 from fieldkit.sim.disturbances import DisturbanceProcess
 from fieldkit.sim.loop import GeneratedDisturbance, Plant, build_recording, run_closed_loop
 from fieldkit.sim.scenarios import Scenario
-from fieldkit.validate import MAX_DURATION_S, check_seed
+from fieldkit.validate import check_duration, check_seed
 
 __all__ = ["simulate", "simulate_many", "scenario_controller"]
 
 
 def _steps(scenario: Scenario, duration_s: float | None, dt_plant: float, dt_control: float) -> tuple[float, int]:
-    duration_s = scenario.duration_s if duration_s is None else float(duration_s)
-    if not math.isfinite(duration_s) or not dt_control <= duration_s <= MAX_DURATION_S:
-        raise SimulationError(f"the run duration must be in [{dt_control:g}, {MAX_DURATION_S:g}] s (at least one "
-                              f"control period, at most a day), got {duration_s:g}")
+    try:
+        duration_s = check_duration("the run duration",
+                                    float(scenario.duration_s if duration_s is None else duration_s), dt_control)
+    except ConfigError as err:
+        raise SimulationError(str(err)) from None
     ratio = dt_control / dt_plant
     if dt_plant <= 0 or abs(ratio - round(ratio)) > 1e-9:
         raise SimulationError("the control period must be a whole multiple of the plant step")
