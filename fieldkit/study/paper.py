@@ -108,88 +108,11 @@ def paper_table(single: dict[str, dict[str, Any]], sweep_summary: dict[str, Any]
     if single_seeds is None:
         single_seeds = {name: [{"seed": None, "mae_m": m.get("mae_m"), "effort_n": m.get("effort_n")}]
                         for name, m in single.items()}
-    by_seed = {name: {r["seed"]: r for r in runs} for name, runs in single_seeds.items()}
-
-    def metric(name: str, key: str) -> dict[str, Any] | None:
-        runs = single_seeds.get(name)
-        return _spread_of([r.get(key) for r in runs]) if runs else None
-
-    def change(name: str, key: str) -> dict[str, Any] | None:
-        mine, base = by_seed.get(name), by_seed.get("mpc")
-        if not mine or not base:
-            return None
-        return _spread_of([_change(r.get(key), base[k].get(key)) for k, r in mine.items() if k in base])
-
+    runs = _SingleRuns(single_seeds)
     samples = next((m.get("samples") for m in single.values()), None)
     effort_unit = f"N ({samples} samples)" if samples else "N"
-    rows: list[Row] = [
-        ("single run: MAE, MPC", PAPER["single_mae_mpc"], None, "m", metric("mpc", "mae_m")),
-        ("single run: MAE, MPC-CBF", PAPER["single_mae_cbf"], None, "m", metric("mpc-cbf", "mae_m")),
-        ("single run: MAE change, MPC-CBF vs MPC", PAPER["single_mae_change"], None, "%",
-         change("mpc-cbf", "mae_m")),
-        ("single run: effort, MPC", PAPER["single_effort_mpc"], None, effort_unit, metric("mpc", "effort_n")),
-        ("single run: effort, MPC-CBF", PAPER["single_effort_cbf"], None, effort_unit,
-         metric("mpc-cbf", "effort_n")),
-        ("single run: effort change, MPC-CBF vs MPC", PAPER["single_effort_change"], None, "%",
-         change("mpc-cbf", "effort_n")),
-    ]
-    seeds = sweep_summary.get("seed_spread") or {}
-
-    def over_seeds(key: str, negate: bool = False, stats: dict[str, Any] | None = None) -> dict[str, Any] | None:
-        sp = (seeds if stats is None else stats).get(key)
-        if not sp or not sp.get("n"):
-            return None
-        if negate:
-            return {"n": sp["n"], "mean": sp["mean"], "min": -sp["max"], "max": -sp["min"]}
-        return sp
-
-    reduction = sweep_summary.get("mean_mae_reduction_pct")
-    trend = sweep_summary.get("trend") or {}
-    pairs, better = sweep_summary.get("pairs"), sweep_summary.get("better")
-    ci = (sweep_summary.get("mae_reduction") or {}).get("ci95") or [None, None]
-    rows += [
-        ("sweep: mean MAE change, MPC-CBF vs MPC", PAPER["sweep_mae_change"], _neg(reduction), "%",
-         over_seeds("mean_mae_reduction_pct", negate=True)),
-        ("sweep: 95 % interval of that mean over the pairs, low", None, _neg(ci[1]), "%", None),
-        ("sweep: 95 % interval of that mean over the pairs, high", None, _neg(ci[0]), "%", None),
-        ("sweep: mean effort change, MPC-CBF vs MPC", PAPER["sweep_effort_change"],
-         sweep_summary.get("mean_effort_increase_pct"), "%", over_seeds("mean_effort_increase_pct")),
-        ("sweep: fraction of points where MPC-CBF has the lower MAE", None,
-         sweep_summary.get("fraction_cbf_better"), "1", over_seeds("fraction_better")),
-        ("sweep: independent (scale, seed) pairs where MPC-CBF has the lower MAE", None,
-         None if better is None else float(better), f"of {pairs} pairs", None),
-        ("sweep: sign-test p-value of that count", None, sweep_summary.get("sign_test_p"), "1", None),
-        ("sweep: Spearman rho of the MAE reduction vs scale (means per scale)", None, trend.get("spearman_rho"),
-         f"1 ({trend.get('scales')} scales)",
-         over_seeds("spearman_rho")),
-        ("sweep: p-value of that rho", None, trend.get("spearman_p"), "1", None),
-        ("sweep: Spearman rho over every independent pair", None, trend.get("pairs_spearman_rho"),
-         f"1 ({trend.get('pairs')} pairs)", None),
-        ("sweep: p-value of that rho over every pair", None, trend.get("pairs_spearman_p"), "1", None),
-        ("sweep: slope of the MAE reduction vs scale", None, trend.get("slope_pct_per_scale"), "% per unit scale",
-         over_seeds("slope_pct_per_scale")),
-        ("sweep: MAE change at the smallest scale", None, _neg(trend.get("at_smallest_scale_pct")), "%", None),
-        ("sweep: MAE change at the largest scale", None, _neg(trend.get("at_largest_scale_pct")), "%", None),
-        ("sweep: largest MAE reduction over the scales", None, trend.get("largest_pct"), "%", None),
-        ("sweep: scale of the largest MAE reduction", None, trend.get("scale_of_largest"), "1", None),
-    ]
-    for name in single:
-        if name in ("mpc", "mpc-cbf"):
-            continue
-        label = _LABEL.get(name, name)
-        rows += [(f"single run: MAE, {label}", None, None, "m", metric(name, "mae_m")),
-                 (f"single run: effort, {label}", None, None, effort_unit, metric(name, "effort_n")),
-                 (f"single run: MAE change, {label} vs MPC", None, None, "%", change(name, "mae_m"))]
-    for name, stats in (sweep_summary.get("versus_baseline") or {}).items():
-        if name == "mpc-cbf":
-            continue
-        label = _LABEL.get(name, name)
-        red = stats.get("mean_mae_reduction_pct")
-        per_seed = stats.get("seed_spread") or {}
-        rows += [(f"sweep: mean MAE change, {label} vs MPC", None, _neg(red), "%",
-                  over_seeds("mean_mae_reduction_pct", True, per_seed)),
-                 (f"sweep: mean effort change, {label} vs MPC", None, stats.get("mean_effort_increase_pct"), "%",
-                  over_seeds("mean_effort_increase_pct", False, per_seed))]
+    rows = (_single_rows(runs, effort_unit) + _sweep_rows(sweep_summary)
+            + _baseline_rows(list(single), sweep_summary, runs, effort_unit))
     out = []
     for quantity, paper, value, unit, sp in rows:
         if value is None and sp is not None and quantity.startswith("single run"):
@@ -199,6 +122,108 @@ def paper_table(single: dict[str, dict[str, Any]], sweep_summary: dict[str, Any]
                     "min": sp["min"] if many and sp else None, "max": sp["max"] if many and sp else None,
                     "n": int(sp["n"]) if sp and sp.get("n") else None})
     return out
+
+
+class _SingleRuns:
+    """The single runs per controller and seed: a metric's spread over the seeds, and its paired change vs MPC."""
+
+    def __init__(self, single_seeds: dict[str, list[dict[str, Any]]]) -> None:
+        self.runs = single_seeds
+        self.by_seed = {name: {r["seed"]: r for r in runs} for name, runs in single_seeds.items()}
+
+    def metric(self, name: str, key: str) -> dict[str, Any] | None:
+        runs = self.runs.get(name)
+        return _spread_of([r.get(key) for r in runs]) if runs else None
+
+    def change(self, name: str, key: str) -> dict[str, Any] | None:
+        mine, base = self.by_seed.get(name), self.by_seed.get("mpc")
+        if not mine or not base:
+            return None
+        return _spread_of([_change(r.get(key), base[k].get(key)) for k, r in mine.items() if k in base])
+
+
+def _over_seeds(stats: dict[str, Any], key: str, negate: bool = False) -> dict[str, Any] | None:
+    """The spread of ``key`` over the seeds' own sweeps (negated: a reduction shown as a change)."""
+    sp = stats.get(key)
+    if not sp or not sp.get("n"):
+        return None
+    if negate:
+        return {"n": sp["n"], "mean": sp["mean"], "min": -sp["max"], "max": -sp["min"]}
+    return sp
+
+
+def _single_rows(runs: _SingleRuns, effort_unit: str) -> list[Row]:
+    """The paper's single-run figures: MAE and effort of MPC and MPC-CBF, and their changes."""
+    return [
+        ("single run: MAE, MPC", PAPER["single_mae_mpc"], None, "m", runs.metric("mpc", "mae_m")),
+        ("single run: MAE, MPC-CBF", PAPER["single_mae_cbf"], None, "m", runs.metric("mpc-cbf", "mae_m")),
+        ("single run: MAE change, MPC-CBF vs MPC", PAPER["single_mae_change"], None, "%",
+         runs.change("mpc-cbf", "mae_m")),
+        ("single run: effort, MPC", PAPER["single_effort_mpc"], None, effort_unit, runs.metric("mpc", "effort_n")),
+        ("single run: effort, MPC-CBF", PAPER["single_effort_cbf"], None, effort_unit,
+         runs.metric("mpc-cbf", "effort_n")),
+        ("single run: effort change, MPC-CBF vs MPC", PAPER["single_effort_change"], None, "%",
+         runs.change("mpc-cbf", "effort_n")),
+    ]
+
+
+def _sweep_rows(sweep_summary: dict[str, Any]) -> list[Row]:
+    """The sweep's figures: the paper's two means, their intervals, the sign test and the trend over the scale."""
+    seeds = sweep_summary.get("seed_spread") or {}
+    reduction = sweep_summary.get("mean_mae_reduction_pct")
+    trend = sweep_summary.get("trend") or {}
+    pairs, better = sweep_summary.get("pairs"), sweep_summary.get("better")
+    ci = (sweep_summary.get("mae_reduction") or {}).get("ci95") or [None, None]
+    return [
+        ("sweep: mean MAE change, MPC-CBF vs MPC", PAPER["sweep_mae_change"], _neg(reduction), "%",
+         _over_seeds(seeds, "mean_mae_reduction_pct", negate=True)),
+        ("sweep: 95 % interval of that mean over the pairs, low", None, _neg(ci[1]), "%", None),
+        ("sweep: 95 % interval of that mean over the pairs, high", None, _neg(ci[0]), "%", None),
+        ("sweep: mean effort change, MPC-CBF vs MPC", PAPER["sweep_effort_change"],
+         sweep_summary.get("mean_effort_increase_pct"), "%", _over_seeds(seeds, "mean_effort_increase_pct")),
+        ("sweep: fraction of points where MPC-CBF has the lower MAE", None,
+         sweep_summary.get("fraction_cbf_better"), "1", _over_seeds(seeds, "fraction_better")),
+        ("sweep: independent (scale, seed) pairs where MPC-CBF has the lower MAE", None,
+         None if better is None else float(better), f"of {pairs} pairs", None),
+        ("sweep: sign-test p-value of that count", None, sweep_summary.get("sign_test_p"), "1", None),
+        ("sweep: Spearman rho of the MAE reduction vs scale (means per scale)", None, trend.get("spearman_rho"),
+         f"1 ({trend.get('scales')} scales)",
+         _over_seeds(seeds, "spearman_rho")),
+        ("sweep: p-value of that rho", None, trend.get("spearman_p"), "1", None),
+        ("sweep: Spearman rho over every independent pair", None, trend.get("pairs_spearman_rho"),
+         f"1 ({trend.get('pairs')} pairs)", None),
+        ("sweep: p-value of that rho over every pair", None, trend.get("pairs_spearman_p"), "1", None),
+        ("sweep: slope of the MAE reduction vs scale", None, trend.get("slope_pct_per_scale"), "% per unit scale",
+         _over_seeds(seeds, "slope_pct_per_scale")),
+        ("sweep: MAE change at the smallest scale", None, _neg(trend.get("at_smallest_scale_pct")), "%", None),
+        ("sweep: MAE change at the largest scale", None, _neg(trend.get("at_largest_scale_pct")), "%", None),
+        ("sweep: largest MAE reduction over the scales", None, trend.get("largest_pct"), "%", None),
+        ("sweep: scale of the largest MAE reduction", None, trend.get("scale_of_largest"), "1", None),
+    ]
+
+
+def _baseline_rows(names: list[str], sweep_summary: dict[str, Any], runs: _SingleRuns,
+                   effort_unit: str) -> list[Row]:
+    """The honest baselines beyond the paper's pair (stiff NMPC, weighted filter): single runs, then the sweep."""
+    rows: list[Row] = []
+    for name in names:
+        if name in ("mpc", "mpc-cbf"):
+            continue
+        label = _LABEL.get(name, name)
+        rows += [(f"single run: MAE, {label}", None, None, "m", runs.metric(name, "mae_m")),
+                 (f"single run: effort, {label}", None, None, effort_unit, runs.metric(name, "effort_n")),
+                 (f"single run: MAE change, {label} vs MPC", None, None, "%", runs.change(name, "mae_m"))]
+    for name, stats in (sweep_summary.get("versus_baseline") or {}).items():
+        if name == "mpc-cbf":
+            continue
+        label = _LABEL.get(name, name)
+        red = stats.get("mean_mae_reduction_pct")
+        per_seed = stats.get("seed_spread") or {}
+        rows += [(f"sweep: mean MAE change, {label} vs MPC", None, _neg(red), "%",
+                  _over_seeds(per_seed, "mean_mae_reduction_pct", True)),
+                 (f"sweep: mean effort change, {label} vs MPC", None, stats.get("mean_effort_increase_pct"), "%",
+                  _over_seeds(per_seed, "mean_effort_increase_pct", False))]
+    return rows
 
 
 def reproduce(out_dir: str | Path, executor: Executor | None = None, *, quick: bool = False,
