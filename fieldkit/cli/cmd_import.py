@@ -31,8 +31,8 @@ def import_(
     from fieldkit.io.state import state_source_lines
     from fieldkit.safe_text import escape
 
-    option_in_range("--rate", rate, 0, MAX_RATE_HZ, "Hz")  # before reading the recording
-    option_in_range("--max-gap", max_gap, 0, MAX_GAP_S, "s")
+    option_in_range("--rate", rate, 0, MAX_RATE_HZ, "Hz", low_open=True)  # before reading the recording
+    option_in_range("--max-gap", max_gap, 0, MAX_GAP_S, "s", low_open=True)
     check_output(out, [*paths, mapping])
     check_export_dir(out)
     rec = open_recording(paths, topic_mapping(mapping, **(roles or {})))
