@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -124,45 +124,22 @@ def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 
                         "unreliable; record a longer run")
     substeps = substeps or max(1, int(math.ceil(prep.dt_s / 0.1 - 1e-9)))
 
-    ee = equation_error(seg, base.a_d, base.b_d)
-    theta_ee = ee.theta
-    hydro0 = base.to_vector()[:6].copy()
-    bad = [FULL_NAMES[i] for i in _HYDRO if not (np.isfinite(theta_ee[i]) and theta_ee[i] > 0)]
-    hydro0 = np.where(np.isfinite(theta_ee) & (theta_ee > 0), theta_ee, hydro0)
-    if bad:
-        warnings.append(f"the equation-error estimate of {', '.join(bad)} was not positive (poor excitation?): "
-                        "the fit started from the base values")
-    p_full = np.concatenate([hydro0, [base.a_d, base.b_d], np.ones(4)])
+    p_full, nuis0 = _starting_point(seg, base, warnings)
     theta0 = p_full[list(free)]
     lower = np.array([_LOWER[n] for n in names])
-    nuis0 = np.concatenate([seg.y[:, 0], ee.bias, np.zeros((seg.count, 2))], axis=1)
     fit = fit_output_error(seg, theta0, free, p_full, nuis0, lower=lower, loss=loss, f_scale=f_scale,
                            substeps=substeps)
     cov = sandwich_covariance(fit.jac, fit.residual, seg.follows, weights=None if loss == "linear" else fit.irls,
                               n_nuisance=N_NUISANCE * seg.count, n_obs=3 * seg.samples, lags=nw_lags)
-    std = cov.std
     cluster = sandwich_covariance(fit.jac, fit.residual, seg.follows, weights=None if loss == "linear" else fit.irls,
                                   n_nuisance=N_NUISANCE * seg.count, n_obs=3 * seg.samples, lags=0)
     at_bound = (fit.active != 0) | (fit.theta <= lower * (1 + 1e-6))
-    for n, hit in zip(names, at_bound):
-        if hit:
-            warnings.append(f"{n} sits on its lower bound: the data do not support a positive value; "
-                            "its interval is not meaningful")
-    id_warn, weak = identifiability_warnings(names, fit.theta, cov, rel_std_limit=rel_std_limit)
-    ex_warn, weak_axes = excitation_warnings(seg, base)
-    warnings += ex_warn + id_warn
-    weak |= weak_axes
-    if fit.status <= 0:
-        warnings.append(f"the output-error fit stopped before converging: {fit.message}")
-    estimates = tuple(
-        ParamEstimate(name=n, value=float(v), std=float(s), ci95=(float(v - q * s), float(v + q * s)),
-                      initial=float(t0), std_iid=float(si), at_bound=bool(b), dof=float(d))
-        for n, v, s, q, t0, si, b, d in zip(names, fit.theta, std, cov.t95, theta0, cov.std_iid, at_bound, cov.dof))
+    weak = _fit_warnings(names, fit, cov, at_bound, seg, base, rel_std_limit, warnings)
+    estimates = _estimates(names, fit.theta, cov, theta0, at_bound)
     p_hat = p_full.copy()
     p_hat[list(free)] = fit.theta
     params = VesselParams.from_vector(p_hat[:8], names=FULL_NAMES[:8], base=base)
-    g1, g2, g3, g4 = (float(g) for g in p_hat[8:12])
-    gains = (g1, g2, g3, g4)
+    gains = (float(p_hat[8]), float(p_hat[9]), float(p_hat[10]), float(p_hat[11]))
     validation = None
     if prep.holdout is not None:
         validation = validate(prep.holdout, params, gains, baseline=base)
@@ -177,6 +154,51 @@ def identify(recording: Recording, *, segment_s: float = 20.0, holdout: float = 
     return FitResult(params=params, estimates=estimates, cov=cov.cov, corr=cov.corr, thrust_gains=gains,
                      validation=validation, warnings=tuple(warnings),
                      poorly_identifiable=tuple(n for n in names if n in weak), info=info)
+
+
+def _starting_point(seg: Segments, base: VesselParams, warnings: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The full parameter vector and the segments' nuisances the output-error fit starts from.
+
+    Masses and dampings from the equation-error fit (the base values where it
+    is not positive, with a warning), lever arms from ``base``, unit thrust
+    gains; each segment's initial velocity, the equation-error bias, no current.
+    """
+    ee = equation_error(seg, base.a_d, base.b_d)
+    theta_ee = ee.theta
+    hydro0 = base.to_vector()[:6].copy()
+    bad = [FULL_NAMES[i] for i in _HYDRO if not (np.isfinite(theta_ee[i]) and theta_ee[i] > 0)]
+    hydro0 = np.where(np.isfinite(theta_ee) & (theta_ee > 0), theta_ee, hydro0)
+    if bad:
+        warnings.append(f"the equation-error estimate of {', '.join(bad)} was not positive (poor excitation?): "
+                        "the fit started from the base values")
+    p_full = np.concatenate([hydro0, [base.a_d, base.b_d], np.ones(4)])
+    nuis0 = np.concatenate([seg.y[:, 0], ee.bias, np.zeros((seg.count, 2))], axis=1)
+    return p_full, nuis0
+
+
+def _fit_warnings(names: tuple[str, ...], fit: Any, cov: Any, at_bound: np.ndarray, seg: Segments,
+                  base: VesselParams, rel_std_limit: float, warnings: list[str]) -> set[str]:
+    """Add what the fit's user must know to ``warnings`` (bounds hit, excitation, identifiability, convergence);
+    returns the poorly identifiable parameters."""
+    for n, hit in zip(names, at_bound):
+        if hit:
+            warnings.append(f"{n} sits on its lower bound: the data do not support a positive value; "
+                            "its interval is not meaningful")
+    id_warn, weak = identifiability_warnings(names, fit.theta, cov, rel_std_limit=rel_std_limit)
+    ex_warn, weak_axes = excitation_warnings(seg, base)
+    warnings += ex_warn + id_warn
+    if fit.status <= 0:
+        warnings.append(f"the output-error fit stopped before converging: {fit.message}")
+    return set(weak) | set(weak_axes)
+
+
+def _estimates(names: tuple[str, ...], theta: np.ndarray, cov: Any, theta0: np.ndarray,
+               at_bound: np.ndarray) -> tuple[ParamEstimate, ...]:
+    """One estimate per fitted parameter: value, standard error, t-based 95 % interval, start, bound, dof."""
+    return tuple(
+        ParamEstimate(name=n, value=float(v), std=float(s), ci95=(float(v - q * s), float(v + q * s)),
+                      initial=float(t0), std_iid=float(si), at_bound=bool(b), dof=float(d))
+        for n, v, s, q, t0, si, b, d in zip(names, theta, cov.std, cov.t95, theta0, cov.std_iid, at_bound, cov.dof))
 
 
 def excitation_warnings(seg: Segments, base: VesselParams, limit: float = 0.02) -> tuple[list[str], set[str]]:
