@@ -107,7 +107,7 @@ def make_controller(name: str, params: VesselParams | None = None, *, solver: st
     if unknown:
         raise ConfigError(f"unknown controller option(s): {', '.join(sorted(unknown))}")
     tables, source = _config_tables(config)
-    if tables is not None and name not in CONTROLLER_NAMES[1:]:
+    if tables is not None and (name not in CONTROLLER_NAMES or name == "baseline"):
         raise ConfigError(f"controller settings apply to the NMPC controllers, not to {name!r}")
     if name in OPEN_LOOP_NAMES:
         return _open_loop(name, params, options)
