@@ -36,7 +36,8 @@ ALLOWED = {
     ("codegen.py", "to_python", "exec"): "compiles Python translated from fieldkit's own casadi model graph "
                                          "(operation table + float constants); recordings never reach it",
     ("codegen.py", "to_python", "compile"): "same as exec above",
-    ("__init__.py", "__getattr__", "import_module"): "lazy import of a name looked up in a fixed module table",
+    ("lazy.py", "__getattr__", "import_module"): "the one lazy-export helper: a name looked up in the package's "
+                                                 "fixed {name: module} table (code constants, never data)",
 }
 
 
