@@ -75,12 +75,14 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         recordings: Folder with ``paper_run/`` and ``excitation_run.mcap`` (default: the bundled ones).
         progress: Called as ``progress(step, steps, what)`` before each step.
     """
+    from fieldkit.atomic.owner import check_folder
+    from fieldkit.atomic.store import replace_dir
+    from fieldkit.atomic.temporaries import recover_hidden
     from fieldkit.io import open_recording
     from fieldkit.io.audit import inspect_recording
     from fieldkit.io.export import export_tables
-    from fieldkit.io.owner import check_folder
-    from fieldkit.io.store import recover_hidden, replace_dir, write_result
     from fieldkit.report import render_report
+    from fieldkit.results.types import DemoSummary
     from fieldkit.sysid import identify
 
     rec_dir = Path(recordings) if recordings is not None else default_recordings_dir()
@@ -143,13 +145,11 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                               f"{DEMO_TWINS} calibration twins)",
                               lambda: _replay(logged, tmp / "identified.toml", tmp / "replay",
                                               out_dir / "identified.toml", replay_progress))
-        write_result(tmp, "demo", {"parts": {"import": "paper_run", "identify": "identified.toml",
-                                             "replay": "replay"},
-                                   "identify_recording": str(excitation),
-                                   "inspect": {"format": inspection.get("format"),
-                                               "message_count": inspection.get("message_count"),
-                                               "topics": len(inspection.get("topics") or [])},
-                                   "replay": replay})
+        DemoSummary(parts={"import": "paper_run", "identify": "identified.toml", "replay": "replay"},
+                    identify_recording=str(excitation),
+                    inspect={"format": inspection.get("format"), "message_count": inspection.get("message_count"),
+                             "topics": len(inspection.get("topics") or [])},
+                    replay=replay).save(tmp)
         timed("report", 5, "write the report and the Rerun recording",
               lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir),
                                     recording=fitted_on, command=f"fieldkit demo --out {out_dir}"))

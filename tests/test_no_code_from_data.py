@@ -36,7 +36,8 @@ ALLOWED = {
     ("codegen.py", "to_python", "exec"): "compiles Python translated from fieldkit's own casadi model graph "
                                          "(operation table + float constants); recordings never reach it",
     ("codegen.py", "to_python", "compile"): "same as exec above",
-    ("__init__.py", "__getattr__", "import_module"): "lazy import of a name looked up in a fixed module table",
+    ("lazy.py", "__getattr__", "import_module"): "the one lazy-export helper: a name looked up in the package's "
+                                                 "fixed {name: module} table (code constants, never data)",
 }
 
 
@@ -216,7 +217,7 @@ def test_import_of_a_bag_with_hostile_topic_names_writes_only_inside_out(tmp_pat
 
 
 def _recording_with_role(role: str):
-    from fieldkit.io.recording import Recording
+    from fieldkit.recording.recording import Recording
 
     t = np.arange(3) * 0.1
     state = pd.DataFrame({c: t for c in ("x", "y", "psi", "u", "v", "r")}, index=t)
@@ -226,7 +227,7 @@ def _recording_with_role(role: str):
 @pytest.mark.parametrize("role", ["../escape", "../../escape", "/tmp/fieldkit_escape_abs", "sub/dir", ".hidden",
                                   "", "a\x00b", "..\\escape"])
 def test_stored_recording_role_names_cannot_escape(tmp_path, role):
-    from fieldkit.io.store import save_recording
+    from fieldkit.recording.store import save_recording
 
     sandbox = tmp_path / "sandbox"
     sandbox.mkdir()
@@ -238,7 +239,7 @@ def test_stored_recording_role_names_cannot_escape(tmp_path, role):
 
 
 def test_loading_a_stored_recording_with_hostile_role_names_is_refused(tmp_path):
-    from fieldkit.io.store import load_recording, save_recording
+    from fieldkit.recording.store import load_recording, save_recording
 
     run = save_recording(_recording_with_role("extra"), tmp_path / "run")
     secret = tmp_path / "secret.parquet"

@@ -62,7 +62,7 @@ def replay(
     option_in_range("--t-start", t_start, 0.0, MAX_DURATION_S, "s", low_open=False)
     check_output(out, [path, params, controller_config, mapping])
     check_replaceable(out)  # fail before any work; an earlier replay result there is replaced atomically
-    from fieldkit.io.recording import Recording
+    from fieldkit.recording.recording import Recording
 
     source: Recording | Path = path
     if mapping is not None:
@@ -82,7 +82,9 @@ def replay(
                             scheduler=scheduler)
     result.save(out, bags=bags)
     if json_out:
-        print_json(json_safe(result.to_dict()))
+        from fieldkit.results.types import ReplaySummary
+
+        print_json(json_safe(ReplaySummary.from_dict(result.to_dict()).to_dict()))
         return
     for line in result.summary_lines():
         typer.echo(line)

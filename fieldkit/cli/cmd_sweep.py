@@ -10,7 +10,7 @@ import typer
 from fieldkit.cli.app import app
 
 if TYPE_CHECKING:
-    from fieldkit.replay.executor import Executor
+    from fieldkit.study.executor import Executor
 
 
 @app.command()
@@ -37,22 +37,26 @@ def sweep(
 ) -> None:
     """Sweep the disturbance scale: how much closer does MPC-CBF track than MPC, for how much effort?"""
     from fieldkit.cli.common import check_output, option_in_range, print_json, progress_after
+    from fieldkit.control.registry import check_controller_names
     from fieldkit.jsonutil import json_safe
     from fieldkit.model.params import VesselParams
-    from fieldkit.replay.sweep import SweepSpec, parse_controllers, parse_scales, parse_seeds, run_sweep
-    from fieldkit.replay.sweep_summary import format_summary
-    from fieldkit.validate import MAX_DURATION_S
+    from fieldkit.study.sweep import SweepSpec, parse_scales, parse_seeds, run_sweep
+    from fieldkit.study.sweep_summary import format_summary
+    from fieldkit.validate import MAX_DURATION_S, check_duration
 
-    option_in_range("--duration", duration, 0.1, MAX_DURATION_S, "s (one control period to a day)", low_open=False)
+    if duration is not None:
+        check_duration("--duration", duration)
     option_in_range("--t-start", t_start, 0, MAX_DURATION_S, "s", low_open=False)
     check_output(out, [params])
-    spec = SweepSpec(scales=parse_scales(scales), seeds=parse_seeds(seeds), controllers=parse_controllers(controllers),
+    spec = SweepSpec(scales=parse_scales(scales), seeds=parse_seeds(seeds), controllers=check_controller_names(controllers),
                      scenario=scenario, duration_s=duration,
                      params=VesselParams.load(params) if params else VesselParams(), t_start_s=t_start)
     with _executor(workers, scheduler) as executor, progress_after("sweep", enabled=not json_out) as progress:
         result = run_sweep(spec, out, executor, progress)
     if json_out:
-        print_json(json_safe({"out": str(out), **result}))
+        from fieldkit.results.types import SweepSummary
+
+        print_json(json_safe({"out": str(out), **SweepSummary.from_dict(result).to_dict()}))
         return
     from fieldkit.safe_text import escape
 
@@ -65,7 +69,7 @@ def sweep(
 def _executor(workers: int | None, scheduler: str | None) -> Executor:
     """The executor of ``--workers`` / ``--scheduler`` (shared with ``reproduce``)."""
     from fieldkit.errors import ConfigError
-    from fieldkit.replay.executor import make_executor
+    from fieldkit.study.executor import make_executor
 
     if scheduler and scheduler != "local" and workers is not None:
         raise ConfigError("--workers sets local processes or LocalCluster workers; a remote scheduler has its own")

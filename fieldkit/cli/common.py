@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import functools
 import inspect
-import os
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -13,8 +12,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import typer
-
-from fieldkit.errors import ConfigError
 
 if TYPE_CHECKING:
     from fieldkit.io.mapping import TopicMapping
@@ -37,14 +34,12 @@ _F = TypeVar("_F", bound=Callable[..., Any])
 
 def check_writable(path: Path) -> Path:
     """Fail before any work if ``path`` cannot be created."""
+    from fieldkit.atomic.owner import cannot_write, check_parent
+
     path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ConfigError(f"cannot write {path}: directory {parent} is not writable")
+    check_parent(path)
     if path.is_dir() and any(path.iterdir()):
-        raise ConfigError(f"cannot write {path}: it is a non-empty directory")
+        raise cannot_write(path, "it is a non-empty directory")
     return path
 
 
@@ -154,8 +149,8 @@ def check_output(out: Path, inputs: list[Path | None], file: bool = False) -> Pa
 
     Folder outputs are checked by the library function that replaces them.
     """
+    from fieldkit.atomic.store import check_not_input
     from fieldkit.inputs import refuse_special
-    from fieldkit.io.store import check_not_input
 
     refuse_special(out, "output")  # a FIFO would block whatever opens it, a device must never be replaced
     check_not_input(out, inputs)
@@ -163,19 +158,12 @@ def check_output(out: Path, inputs: list[Path | None], file: bool = False) -> Pa
 
 
 def option_in_range(flag: str, value: float | None, low: float, high: float, unit: str = "",
-                    low_open: bool = True) -> None:
-    """Refuse ``value`` of option ``flag`` outside ``(low, high]`` (``[low, high]`` unless ``low_open``).
+                    low_open: bool = False) -> None:
+    """Refuse ``value`` of option ``flag`` outside ``[low, high]`` (``(low, high]`` with ``low_open``).
 
-    NaN and infinities are refused too; the message names the flag and the allowed range.
+    :func:`fieldkit.validate.check_number` with the flag as the name (an option left out, None, passes).
     """
-    import math
+    from fieldkit.validate import check_number
 
-    if value is None:
-        return
-    above = value > low if low_open else value >= low
-    if not (math.isfinite(value) and above and value <= high):
-        def fmt(v: float) -> str:
-            return str(v) if isinstance(v, int) else f"{v:g}"
-
-        span = f"{'(' if low_open else '['}{fmt(low)}, {fmt(high)}]{' ' + unit if unit else ''}"
-        raise ConfigError(f"{flag} must be in {span}, got {fmt(value)}")
+    if value is not None:
+        check_number(flag, value, low, high, unit, low_open=low_open)

@@ -22,7 +22,7 @@ diag(4, 4, 1, 1) for the paper's boat — which penalises the acceleration each
 thruster's correction produces equally: surge is twice as light as sway, so
 an unweighted correction leaks into surge.
 
-Defaults (not in the paper; DESIGN §4, README "Controllers"): c = 0.2 m,
+Defaults (not in the paper; DESIGN §4, docs/controllers.md): c = 0.2 m,
 k₁ = k₂ = 2 1/s (ψ₁ and b decay no faster than e^{−2t}, well inside the
 controller's 10 Hz), w̄ = the paper scenario's largest disturbance
 acceleration at scale 1 (:func:`fieldkit.sim.bounds.disturbance_bound`; the
@@ -34,15 +34,14 @@ that holds up to scale ≈ 2.6.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fieldkit.config import COMPILE_MODES, SettingsCheck, TomlSettings
 from fieldkit.control.base import check_state
+from fieldkit.control.cbf_settings import CBF_NORMS, PAPER_W_BAR, PAPER_W_BAR_YAW, CBFSettings
 from fieldkit.model.params import VesselParams
 
 if TYPE_CHECKING:
@@ -50,70 +49,6 @@ if TYPE_CHECKING:
     from fieldkit.control.cbf_qp import TubeQP
 
 __all__ = ["CBFSettings", "CBFFilter", "CBF_NORMS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
-
-CBF_NORMS: tuple[str, ...] = ("unweighted", "acceleration")
-#: w̄ of the paper scenario at scale 1 [m/s²] and its yaw counterpart [rad/s²]
-#: (= fieldkit.sim.bounds.disturbance_bound(get_scenario("paper")); a test keeps them equal).
-PAPER_W_BAR = 0.2113
-PAPER_W_BAR_YAW = 0.0904
-
-
-@dataclass(frozen=True)
-class CBFSettings(TomlSettings):
-    """Tuning of the tube filter.
-
-    Attributes:
-        c: Tube half-width [m].
-        k: Gains of the linear class-K functions α_i(s) = k_i s, one per relative degree [1/s].
-        w_bar: Bound of the translational disturbance acceleration [m/s²] (robust margin, eq. 21).
-        w_bar_yaw: Bound of the yaw disturbance acceleration [rad/s²] (used only by barriers on the heading).
-        norm: ``"unweighted"`` (the paper) or ``"acceleration"`` (see the module docstring).
-        weights: Explicit QP weights W on f1..f4 (overrides ``norm``).
-        slack_penalty: Factor on the smallest exact penalty bound ρ₀ = max(W)·4·f_max.
-        relax_tol: Slack [N] above which a step counts as relaxed.
-        eps: OSQP absolute/relative tolerance.
-        compile: ``"auto"``, ``"always"`` or ``"never"`` (compile the barrier function with gcc).
-        barrier: ``"auto"`` (the reference's exact path function when it has one, else the cross-track
-            error), ``"sine-path"`` or ``"cross-track"``.
-    """
-
-    TOML_TABLE: ClassVar[str] = "cbf"
-
-    c: float = 0.2
-    k: tuple[float, ...] = (2.0, 2.0)
-    w_bar: float = PAPER_W_BAR
-    w_bar_yaw: float = PAPER_W_BAR_YAW
-    norm: str = "unweighted"
-    weights: tuple[float, ...] | None = None
-    slack_penalty: float = 10.0
-    relax_tol: float = 1e-5
-    eps: float = 1e-7
-    compile: str = "auto"
-    barrier: str = "auto"
-
-    def __post_init__(self) -> None:
-        check = SettingsCheck(self, "cbf setting")
-        check.positive("c", "slack_penalty", "relax_tol", "eps")
-        check.non_negative("w_bar", "w_bar_yaw")
-        check.vector("k", range(1, 5), "positive", must="hold 1 to 4 positive gains")
-        check.choice("norm", CBF_NORMS)
-        if self.weights is not None:
-            check.vector("weights", 4, "positive", must="be 4 positive numbers")
-        check.choice("compile", COMPILE_MODES)
-        check.choice("barrier", ("auto", "sine-path", "cross-track"))
-
-    def feasible_margin(self) -> float:
-        """k₁·…·k_m·c: the largest robust margin both tube constraints can absorb at once."""
-        return float(np.prod(self.k) * self.c)
-
-    def qp_weights(self, params: VesselParams) -> np.ndarray:
-        if self.weights is not None:
-            return np.asarray(self.weights)
-        if self.norm == "unweighted":
-            return np.ones(4)
-        w = np.array([1 / params.m11**2, 1 / params.m11**2, 1 / params.m22**2, 1 / params.m22**2])
-        return w / w.min()
-
 
 class CBFFilter:
     """Robust HOCBF tube filter around ``inner`` (any controller).
@@ -125,12 +60,18 @@ class CBFFilter:
     status), ``solve_ms`` (inner + filter), ``inner_ms``, ``qp_ms`` (barrier
     evaluation + QP), ``relaxed``, ``slack`` [N], ``barrier`` (min(b₁, b₂) at
     the sampled state [m]), ``correction`` ‖f − f_in‖ [N], ``relaxed_steps``.
+
+    ``f_max`` is the thrust bound of the QP: the one the registry resolved for
+    the inner NMPC (default: the inner controller's ``f_max``, else the vessel's).
     """
 
     def __init__(self, inner: Controller, params: VesselParams | None = None, settings: CBFSettings | None = None,
-                 barrier: Any = None, name: str | None = None, cache_dir: Path | None = None) -> None:
+                 barrier: Any = None, name: str | None = None, cache_dir: Path | None = None,
+                 f_max: float | None = None) -> None:
         self.inner = inner
         self.params = params or getattr(inner, "params", None) or VesselParams()
+        inner_bound = getattr(inner, "f_max", None)
+        self.f_max = float(f_max if f_max is not None else inner_bound if inner_bound is not None else self.params.f_max)
         self.settings = settings or CBFSettings()
         self.name = name or f"{inner.name}-cbf"
         self._barrier_given = barrier
@@ -148,10 +89,6 @@ class CBFFilter:
         if self._qp is not None:
             self._qp.reset()
 
-    @property
-    def relaxed_fraction(self) -> float:
-        return self.relaxed_steps / self.steps if self.steps else 0.0
-
     def prepare(self, ref: Any) -> TubeQP:
         """Build (or load from the cache) the barrier function and the QP for ``ref``.
 
@@ -164,7 +101,7 @@ class CBFFilter:
         barrier = self._barrier_given or _barrier_for(ref, self.settings.barrier)
         if self._qp is not None and barrier == self.barrier:
             return self._qp
-        self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir)
+        self._qp = TubeQP(barrier, self.params, self.settings, self._cache_dir, f_max=self.f_max)
         self.barrier = barrier
         self.relative_degree = self._qp.relative_degree
         return self._qp

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 
 __all__ = ["Capability", "CapabilityTable", "recording_capabilities", "CAPABILITIES", "MIN_IDENTIFY_S"]
 

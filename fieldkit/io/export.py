@@ -9,19 +9,20 @@ and :func:`open_recording_or_aligned` accepts either a recording or an import.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fieldkit.atomic.owner import check_folder, check_parent
+from fieldkit.atomic.store import atomic_parquet, atomic_write_text, replace_dir
+from fieldkit.atomic.temporaries import recover_hidden
 from fieldkit.config import is_number
 from fieldkit.errors import ConfigError, RecordingError
-from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
-from fieldkit.io.owner import check_folder
-from fieldkit.io.recording import Finding, Recording
-from fieldkit.io.store import atomic_parquet, atomic_write_text, recover_hidden, replace_dir
 from fieldkit.jsonutil import dumps
+from fieldkit.recording.columns import STATE_COLUMNS, THRUST_COLUMNS
+from fieldkit.recording.findings import Finding
+from fieldkit.recording.recording import Recording
 
 if TYPE_CHECKING:
     from fieldkit.io.mapping import TopicMapping
@@ -78,11 +79,7 @@ def check_export_dir(out_dir: str | Path) -> Path:
     out_dir = Path(out_dir)
     recover_hidden(out_dir)
     check_folder(out_dir, "import")  # new, empty, or an earlier import holding nothing else
-    parent = out_dir.parent if str(out_dir.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {out_dir}: directory {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"cannot write {out_dir}: directory {parent} is not writable")
+    check_parent(out_dir)
     return out_dir
 
 
@@ -91,7 +88,7 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     """Write the aligned table, the role tables and the audit of ``rec`` into ``out_dir``.
 
     The folder is built beside ``out_dir`` and swapped in only once complete
-    (:func:`~fieldkit.io.store.replace_dir`): an existing one, which may only
+    (:func:`~fieldkit.atomic.store.replace_dir`): an existing one, which may only
     hold the outputs of an earlier import, stays intact until then, and an
     error or an interrupt leaves it as it was. Without a state table the role
     tables and the audit are still written into a new or empty folder (an

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from fieldkit.errors import ConfigError
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 from fieldkit.replay.result import ReplayResult
 from fieldkit.validate import MAX_DURATION_S, check_number, check_seed
 
@@ -45,12 +45,12 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         current: ``"estimated"`` (split off τ̂ and applied as a velocity) or ``"lumped"`` (τ̂ as a force).
         workers, scheduler: Where the calibration twins' replays run: local processes, or a Dask scheduler.
     """
-    from fieldkit.replay.counterfactual import check_controllers
-    from fieldkit.sysid.paramfile import load_parameter_file
+    from fieldkit.control.registry import check_controller_names
+    from fieldkit.model.paramfile import load_parameter_file
 
     if mode not in MODES:
         raise ConfigError(f"unknown replay mode {mode!r}; choose one of: {', '.join(MODES)}")
-    names = check_controllers(controllers)
+    names = check_controller_names(controllers)
     if ensemble is not None and mode != "closed-loop":
         raise ConfigError("an ensemble needs the closed-loop mode")
     if calibrate is not None and mode != "closed-loop":
@@ -95,7 +95,7 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,
                                   ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
                                   source=name, progress=progress, calibrate=calibrate, w_bar=w_bar, current=current)
-    from fieldkit.replay.executor import make_executor
+    from fieldkit.study.executor import make_executor
 
     with make_executor(workers, scheduler) as executor:  # the calibration twins' replays run there
         return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,

@@ -63,9 +63,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fieldkit.io.recording import STATE_COLUMNS, Recording
+from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import PARAM_NAMES, VesselParams
-from fieldkit.sysid.paramfile import ParameterFile
+from fieldkit.recording.recording import STATE_COLUMNS, Recording
 
 __all__ = ["TwinCalibration", "twin_calibration", "fitted_water", "COV_INFLATION", "DEFAULT_REL_STD", "MAX_TWINS",
            "TWIN_WATERS"]
@@ -273,7 +273,7 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
         jobs.append(_TwinJob(replay, twin_log, tuple(compared), replace(parameters, cov=None, cov_names=()),
                              logged_controller, config, solver, w_bar, t_start_s, dt_plant, dt_control))
         truths.append((j, truth, twin_log, drift_b))
-    from fieldkit.replay.executor import InProcessExecutor
+    from fieldkit.study.executor import InProcessExecutor
 
     predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = {}
     for pos, prediction in (executor or InProcessExecutor()).map_unordered(_replay_twin, jobs):

@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from fieldkit.io.recording import Recording
+from fieldkit.recording.recording import Recording
 
 __all__ = ["ReplayResult", "check_replaceable"]
 
@@ -20,15 +20,12 @@ def check_replaceable(out_dir: Path, kind: str = "replay") -> None:
 
     Raises:
         ConfigError: the parent is missing, or ``out_dir`` holds something else (see
-            :func:`fieldkit.io.owner.check_folder`).
+            :func:`fieldkit.atomic.owner.check_folder`).
     """
-    from fieldkit.errors import ConfigError
-    from fieldkit.io.owner import check_folder
-    from fieldkit.io.store import recover_hidden
+    from fieldkit.atomic.owner import check_folder, check_parent
+    from fieldkit.atomic.temporaries import recover_hidden
 
-    parent = out_dir.parent if str(out_dir.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {out_dir}: directory {parent} does not exist")
+    check_parent(out_dir, writable=False)
     recover_hidden(out_dir)
     check_folder(out_dir, kind)
 
@@ -173,7 +170,9 @@ class ReplayResult:
     def save(self, out_dir: str | Path, bags: bool = True) -> Path:
         """Write the replay folder: ``result.json``, ``runs/<name>/``, ``disturbance.parquet``,
         ``ensemble.parquet`` and (``bags``) ``bags/<name>/`` as rosbag2-MCAP; atomic as a folder."""
-        from fieldkit.io.store import atomic_parquet, replace_dir, save_recording, write_result
+        from fieldkit.atomic.store import atomic_parquet, replace_dir
+        from fieldkit.recording.store import save_recording
+        from fieldkit.results.types import ReplaySummary
 
         out_dir = Path(out_dir)
         check_replaceable(out_dir)
@@ -191,7 +190,7 @@ class ReplayResult:
                 (tmp / "bags").mkdir()
                 for name, rec in self.runs.items():
                     write_recording(rec, tmp / "bags" / name, format="rosbag2-mcap", odom_noise=False)
-            write_result(tmp, "replay", self.to_dict())
+            ReplaySummary.from_dict(self.to_dict()).save(tmp)
         return out_dir
 
 

@@ -1,4 +1,4 @@
-"""Render a :class:`~fieldkit.report.model.Report` as HTML, Markdown and JSON into one folder, atomically.
+"""Render a :class:`~fieldkit.report.document.Report` as HTML, Markdown and JSON into one folder, atomically.
 
 The folder holds ``report.html`` (self-contained: figures embedded as
 base64 PNG, no script, no external resource, so it opens from a file with no
@@ -17,7 +17,7 @@ import html
 from pathlib import Path
 from typing import Any
 
-from fieldkit.report.model import Number, Report
+from fieldkit.report.document import Number, Report
 
 __all__ = ["render_html", "render_markdown", "write_report", "REPORT_FILES"]
 
@@ -143,11 +143,11 @@ def render_markdown(report: Report) -> str:
 def write_report(report: Report, out: str | Path, formats: tuple[str, ...] = ("png",)) -> Path:
     """Write ``out/report.{html,md,json}`` and ``out/figures/`` (each figure in every one of ``formats``:
     ``png``, ``svg``, ``pdf``); the folder is swapped in only when complete."""
+    from fieldkit.atomic.owner import check_folder
+    from fieldkit.atomic.store import replace_dir
     from fieldkit.errors import ConfigError
-    from fieldkit.io.owner import check_folder
-    from fieldkit.io.store import replace_dir
     from fieldkit.jsonutil import dumps
-    from fieldkit.report.model import FIGURE_FORMATS
+    from fieldkit.report.document import FIGURE_FORMATS
 
     bad = [f for f in formats if f not in FIGURE_FORMATS]
     if bad:

@@ -9,7 +9,6 @@ scenario's disturbance bound).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -19,21 +18,22 @@ import numpy as np
 
 from fieldkit.control.base import Controller
 from fieldkit.errors import ConfigError, SimulationError
-from fieldkit.io.recording import Recording
 from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
 from fieldkit.sim.disturbances import DisturbanceProcess
 from fieldkit.sim.loop import GeneratedDisturbance, Plant, build_recording, run_closed_loop
 from fieldkit.sim.scenarios import Scenario
-from fieldkit.validate import MAX_DURATION_S, check_seed
+from fieldkit.validate import check_duration, check_seed
 
 __all__ = ["simulate", "simulate_many", "scenario_controller"]
 
 
 def _steps(scenario: Scenario, duration_s: float | None, dt_plant: float, dt_control: float) -> tuple[float, int]:
-    duration_s = scenario.duration_s if duration_s is None else float(duration_s)
-    if not math.isfinite(duration_s) or not dt_control <= duration_s <= MAX_DURATION_S:
-        raise SimulationError(f"the run duration must be in [{dt_control:g}, {MAX_DURATION_S:g}] s (at least one "
-                              f"control period, at most a day), got {duration_s:g}")
+    try:
+        duration_s = check_duration("the run duration",
+                                    float(scenario.duration_s if duration_s is None else duration_s), dt_control)
+    except ConfigError as err:
+        raise SimulationError(str(err)) from None
     ratio = dt_control / dt_plant
     if dt_plant <= 0 or abs(ratio - round(ratio)) > 1e-9:
         raise SimulationError("the control period must be a whole multiple of the plant step")
@@ -153,27 +153,15 @@ def scenario_controller(name: str, params: VesselParams | None = None, scenario:
     Raises:
         ConfigError: Unknown controller or solver, or settings for a controller without an NMPC.
     """
-    from fieldkit.control.nmpc import NMPCController
     from fieldkit.control.nmpc_settings import SOLVERS
     from fieldkit.control.registry import make_controller
 
     if solver is not None and solver not in SOLVERS:
         raise ConfigError(f"unknown NMPC solver {solver!r}; choose one of: {', '.join(SOLVERS)}")
-    if config is not None:
-        from fieldkit.config import read_toml
-
-        unknown = sorted(set(read_toml(config, "controller settings file")) - {"nmpc", "cbf"})
-        if unknown:
-            raise ConfigError(f"controller settings file {config}: unknown table(s) {', '.join(unknown)}; "
-                              "allowed: [nmpc], [cbf]")
     params = params or VesselParams()
     bound = disturbance_bound
     if bound is None and scenario is not None:
         from fieldkit.sim.bounds import disturbance_bound as scenario_bound
 
         bound = scenario_bound(scenario, params)
-    ctrl = make_controller(name, params, solver=solver, config=config, disturbance_bound=bound)
-    inner = getattr(ctrl, "inner", ctrl)
-    if config is not None and not isinstance(inner, NMPCController):
-        raise ConfigError(f"controller settings apply to the NMPC controllers, not to {name!r}")
-    return ctrl
+    return make_controller(name, params, solver=solver, config=config, disturbance_bound=bound)

@@ -13,7 +13,7 @@ import numpy as np
 
 from fieldkit.jsonutil import json_safe
 from fieldkit.model.params import VesselParams
-from fieldkit.sysid.validate import Validation
+from fieldkit.sysid.validation import Validation
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -115,12 +115,6 @@ class FitResult:
                  "initial": e.initial, "std_iid": e.std_iid, "at_bound": e.at_bound, "dof": e.dof}
                 for e in self.estimates]
         return pd.DataFrame(rows, index=pd.Index(self.names, name="param"))
-
-    def correlation_frame(self) -> pd.DataFrame:
-        """The correlation matrix as a labelled DataFrame."""
-        import pandas as pd
-
-        return pd.DataFrame(np.array(self.corr), index=list(self.names), columns=list(self.names))
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON summary of ``fieldkit identify --json``."""

@@ -49,8 +49,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fieldkit.io.recording import THRUST_COLUMNS, Recording
 from fieldkit.metrics import cross_track_error
+from fieldkit.recording.recording import THRUST_COLUMNS, Recording
 from fieldkit.viz.palette import REFERENCE, THRUSTER_COLORS, hex_to_rgb, run_style
 
 if TYPE_CHECKING:
@@ -261,7 +261,7 @@ def log_disturbance(stream: Any, table: Any, t0_ns: int = 0) -> None:
             _scalars(stream, f"series/disturbance/{axis}/true", t, table[f"{axis}_true"].to_numpy(float), t0_ns)
 
 
-def blueprint(run_names: list[str], disturbance: bool = False, *, error: bool = True, thrust: bool = True,
+def blueprint(disturbance: bool = False, *, error: bool = True, thrust: bool = True,
               disturbance_frame: str = "inertial frame", bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
               globe: bool = False) -> Any:
     """The layout the file opens on: the map (chart orientation, on the runs' extent) on the left, with ``globe``
@@ -308,9 +308,9 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
     import rerun as rr
 
     from fieldkit import __version__
+    from fieldkit.atomic.owner import check_file
+    from fieldkit.atomic.store import atomic_write_bytes
     from fieldkit.errors import RecordingError
-    from fieldkit.io.owner import check_file
-    from fieldkit.io.store import atomic_write_bytes
     from fieldkit.viz.rrdfile import MARK_PROPERTY, is_fieldkit_rrd
 
     runs = dict(runs)
@@ -325,7 +325,7 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
         meta = first.meta if first is not None else {}
         source = ", ".join(str(p) for p in meta.get("paths") or []) or str(meta.get("source") or path)
     bounds = map_bounds(runs, reference)
-    layout = blueprint(list(runs), disturbance is not None and len(disturbance) > 0,
+    layout = blueprint(disturbance is not None and len(disturbance) > 0,
                        error=any(r.has("reference") for r in runs.values()),
                        thrust=any(r.has("thrust") for r in runs.values()), disturbance_frame=disturbance_frame,
                        bounds=bounds, globe=any(has_fixes(r) for r in runs.values()))

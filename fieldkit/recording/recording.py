@@ -31,8 +31,8 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.columns import STATE_COLUMNS, THRUST_COLUMNS
-from fieldkit.io.findings import SEVERITIES, Finding
+from fieldkit.recording.columns import STATE_COLUMNS, THRUST_COLUMNS
+from fieldkit.recording.findings import SEVERITIES, Finding
 
 __all__ = ["Recording", "Finding", "STATE_COLUMNS", "THRUST_COLUMNS", "SEVERITIES"]
 
@@ -114,9 +114,6 @@ class Recording:
     def with_meta(self, **meta: Any) -> Recording:
         return replace(self, meta={**self.meta, **meta})
 
-    def with_findings(self, *findings: Finding) -> Recording:
-        return replace(self, findings=self.findings + tuple(findings))
-
     def window(self, t_start: float | None = None, t_end: float | None = None) -> Recording:
         """Recording restricted to ``t_start <= t_s <= t_end``."""
         lo = -np.inf if t_start is None else t_start
@@ -125,10 +122,10 @@ class Recording:
 
     # -- tables ---------------------------------------------------------------
     def aligned(self, rate_hz: float | None = None, max_gap_s: float | None = None) -> pd.DataFrame:
-        """State, thrust and reference on one uniform timebase, holes flagged (see :mod:`fieldkit.io.align`)."""
-        from fieldkit.io.align import aligned
+        """State, thrust and reference on one uniform timebase, holes flagged (see :mod:`fieldkit.recording.align`)."""
+        from fieldkit.recording.align import aligned
 
-        return aligned(self, rate_hz, max_gap_s)
+        return aligned(self.tables, rate_hz, max_gap_s)
 
     def to_pandas(self) -> pd.DataFrame:
         """All roles joined on the state timebase (columns prefixed by role except state/thrust).

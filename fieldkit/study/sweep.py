@@ -26,20 +26,21 @@ rows from those files and the summary of :func:`summarize`.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fieldkit.control.registry import check_controller_names
 from fieldkit.errors import ConfigError, ControllerError, SimulationError
 from fieldkit.model.params import VesselParams
-from fieldkit.replay.executor import Executor, ExecutorError, InProcessExecutor
-from fieldkit.replay.sweep_summary import summarize
+from fieldkit.study.executor import Executor, ExecutorError, InProcessExecutor
+from fieldkit.study.sweep_summary import summarize
+from fieldkit.study.sweep_tasks import SEEDING, SweepTask
 
 __all__ = ["SweepSpec", "SweepTask", "DEFAULT_CONTROLLERS", "DEFAULT_SCALES", "ROW_KEYS", "parse_scales",
-           "parse_seeds", "parse_controllers", "SEEDING", "task_controller", "run_group", "warm_code_cache", "run_sweep",
+           "parse_seeds", "SEEDING", "task_controller", "run_group", "warm_code_cache", "run_sweep",
            "read_rows", "summarize"]
 
 #: The paper's pair plus the two honest baselines (stiff NMPC, acceleration-weighted filter).
@@ -49,11 +50,6 @@ DEFAULT_SCALES = "0.7:2.5:50"
 #: Keys of a result row (``result.json`` ``rows`` and the task files).
 ROW_KEYS: tuple[str, ...] = ("scale", "seed", "disturbance_seed", "controller", "mae_m", "effort_n",
                              "relaxed_steps", "steps", "error")
-#: Bump when a task's result would change for the same settings (2: an independent realisation per
-#: (scale, seed) instead of one seed's noise at every scale).
-TASK_FORMAT = 2
-#: How a task's disturbance seed is made (part of a stored task's settings).
-SEEDING = "SeedSequence([seed, round(scale / 1e-6)]) -> 63-bit seed"
 #: Largest number of tasks run as one work item (one executor call, one lockstep batch of plants).
 MAX_GROUP = 16
 #: A sweep is cut into about this many work items (fewer when the groups would exceed MAX_GROUP), so that
@@ -138,51 +134,6 @@ def parse_seeds(text: str | int | Sequence[int]) -> tuple[int, ...]:
     return tuple(check_seed(s) for s in seeds)
 
 
-def parse_controllers(text: str | Sequence[str]) -> tuple[str, ...]:
-    """Registered controller names from ``"mpc,mpc-cbf"`` (order kept, duplicates dropped)."""
-    from fieldkit.control.registry import CONTROLLER_NAMES
-
-    names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text) if n.strip()]
-    if not names:
-        raise ConfigError("no controllers given; choose from: " + ", ".join(CONTROLLER_NAMES))
-    unknown = [n for n in names if n not in CONTROLLER_NAMES]
-    if unknown:
-        raise ConfigError(f"unknown controller {unknown[0]!r}; choose from: {', '.join(CONTROLLER_NAMES)}")
-    return tuple(dict.fromkeys(names))
-
-
-@dataclass(frozen=True)
-class SweepTask:
-    """One closed-loop run of the sweep (picklable: it crosses process and machine boundaries)."""
-
-    scenario: str
-    scale: float
-    seed: int
-    controller: str
-    duration_s: float
-    params: VesselParams = field(default_factory=VesselParams)
-    t_start_s: float = 0.0
-
-    @property
-    def task_id(self) -> str:
-        """File-name-safe, unique within a sweep: ``mpc-cbf_scale1.03878_seed0``."""
-        return f"{self.controller}_scale{self.scale:.6g}_seed{self.seed}"
-
-    @property
-    def disturbance_seed(self) -> int:
-        """The seed of this task's water: independent per (scale, seed), shared by the controllers."""
-        from fieldkit.sim import realisation_seed
-
-        return realisation_seed(self.seed, self.scale)
-
-    @property
-    def settings(self) -> str:
-        """Everything besides the id that decides the result; a stored result with other settings is stale."""
-        return json.dumps({"format": TASK_FORMAT, "scenario": self.scenario, "duration_s": self.duration_s,
-                           "t_start_s": self.t_start_s, "params": self.params.as_dict(), "seeding": SEEDING,
-                           "disturbance_seed": self.disturbance_seed}, sort_keys=True)
-
-
 @dataclass(frozen=True)
 class SweepSpec:
     """What to sweep: every scale × seed × controller is one task.
@@ -190,7 +141,7 @@ class SweepSpec:
     Attributes:
         scales: Disturbance scale factors (text such as ``"0.7:2.5:50"`` is parsed by :func:`parse_scales`).
         seeds: Disturbance seeds (a count ``K`` means 0..K-1, see :func:`parse_seeds`).
-        controllers: Registered controller names (:func:`parse_controllers`).
+        controllers: Registered controller names (:func:`fieldkit.control.registry.check_controller_names`).
         scenario: A tracking scenario (``"paper"``, ``"calm"``).
         duration_s: Run length; ``None`` is the scenario's (the paper's 100 s).
         params: Vessel parameters of plant and controllers.
@@ -210,7 +161,7 @@ class SweepSpec:
 
         object.__setattr__(self, "scales", parse_scales(self.scales))
         object.__setattr__(self, "seeds", parse_seeds(self.seeds))
-        object.__setattr__(self, "controllers", parse_controllers(self.controllers))
+        object.__setattr__(self, "controllers", check_controller_names(self.controllers))
         count = len(self.scales) * len(self.seeds) * len(self.controllers)
         if count > MAX_TASKS:
             raise ConfigError(f"the sweep has {len(self.scales)} scales x {len(self.seeds)} seeds x "
@@ -282,7 +233,7 @@ def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
     metrics, not a failed sweep: when a group fails, its tasks are rerun one
     by one so only the failing ones carry the error.
     """
-    from fieldkit.io.store import _failpoint
+    from fieldkit.atomic.store import _failpoint
 
     _failpoint("sweep.group_started")  # the stress and kill tests stop workers here (FIELDKIT_FAILPOINT)
     if not tasks:
@@ -316,7 +267,7 @@ def _row(task: SweepTask, rec: Any, error: str | None = None) -> dict[str, Any]:
 
 
 def _task_file(out_dir: Path, task: SweepTask) -> Path:
-    from fieldkit.replay.sweep_tasks import task_file
+    from fieldkit.study.sweep_tasks import task_file
 
     return task_file(out_dir, task)
 
@@ -324,7 +275,7 @@ def _task_file(out_dir: Path, task: SweepTask) -> Path:
 def _store_row(out_dir: Path, task: SweepTask, row: dict[str, Any]) -> None:
     import pandas as pd
 
-    from fieldkit.io.store import atomic_parquet
+    from fieldkit.atomic.store import atomic_parquet
 
     df = pd.DataFrame([{**row, "task_id": task.task_id, "settings": task.settings}])
     df["error"] = df["error"].astype("string")
@@ -338,7 +289,7 @@ def read_rows(spec: SweepSpec, out_dir: str | Path) -> list[dict[str, Any] | Non
 
 def _checked_rows(spec: SweepSpec, out_dir: Path) -> tuple[list[dict[str, Any] | None], list[dict[str, str]]]:
     """The stored rows (see :func:`read_rows`) and the rejected task files ``{"task_id", "reason"}``."""
-    from fieldkit.replay.sweep_tasks import read_task_file
+    from fieldkit.study.sweep_tasks import read_task_file
 
     rows: list[dict[str, Any] | None] = []
     rejected = []
@@ -372,12 +323,13 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
     ``controllers``, ``duration_s``, ``scenario``, ``t_start_s``, ``params``,
     ``tasks`` (total) and ``resumed`` (tasks found finished).
     """
-    from fieldkit.io.owner import check_folder
-    from fieldkit.io.store import mark_folder, write_result
+    from fieldkit.atomic.owner import check_folder
+    from fieldkit.atomic.store import mark_folder
+    from fieldkit.results.types import SweepSummary
 
     out_dir = Path(out_dir)
     check_folder(out_dir, "sweep")  # new, empty, or an earlier sweep fieldkit wrote (resumed), holding nothing else
-    from fieldkit.replay.sweep_tasks import tasks_dir
+    from fieldkit.study.sweep_tasks import tasks_dir
 
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -422,5 +374,5 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
                "controllers": list(spec.controllers), "duration_s": spec.duration_s, "scenario": spec.scenario,
                "t_start_s": spec.t_start_s, "params": spec.params.as_dict(), "tasks": len(tasks),
                "resumed": len(tasks) - len(todo), "rejected_task_files": rejected}
-    write_result(out_dir, "sweep", summary)
+    SweepSummary.from_dict(summary).save(out_dir)
     return summary

@@ -1,4 +1,4 @@
-"""Result files that are never half-written, and recordings stored as parquet folders.
+"""Files and folders that are never half-written.
 
 Every output of fieldkit goes through this module:
 
@@ -7,19 +7,15 @@ Every output of fieldkit goes through this module:
   place, so a reader (or an interrupted run) sees the old file or the new
   one, never a partial one;
 - :func:`replace_dir` builds a whole result folder beside the target and
-  swaps it in only once it is complete;
-- :func:`save_recording` / :func:`load_recording` store a :class:`Recording`
-  as one ``<role>.parquet`` per table plus ``meta.json`` (metadata and
-  findings), the run format of replay, sweep and report;
-- :func:`write_result` / :func:`read_result` handle ``result.json``, the file
-  that says which command made a result folder (``"kind"``) and holds its
-  summary.
+  swaps it in only once it is complete.
+
+A stored recording (:mod:`fieldkit.recording.store`) and a result folder's
+``result.json`` (:mod:`fieldkit.results.files`) are written through it.
 """
 
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import signal
 import tempfile
@@ -27,123 +23,21 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-from fieldkit.errors import ConfigError, RecordingError
-from fieldkit.io import fsops
-from fieldkit.io.owner import MARKER_FILE, check_file, check_folder, marker_text
-from fieldkit.jsonutil import dumps
+from fieldkit.atomic import fsops
+from fieldkit.atomic.owner import MARKER_FILE, check_file, check_folder, check_parent, marker_text
+from fieldkit.atomic.temporaries import remove_stale_temporaries, tmp_prefix
+from fieldkit.errors import ConfigError
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from fieldkit.io.recording import Recording
-
-__all__ = ["check_not_input", "remove_stale_temporaries", "recover_hidden", "staging_dir", "tmp_prefix",
-           "atomic_write_bytes", "atomic_write_text", "atomic_parquet", "atomic_target", "replace_dir", "mark_folder",
-           "save_recording", "load_recording", "write_result", "read_result", "result_path", "RESULT_FILE", "RESULT_KINDS",
-           "TMP_MARK"]
-
-RESULT_FILE = "result.json"
-RESULT_KINDS: tuple[str, ...] = ("import", "identify", "replay", "sweep", "reproduce", "demo")
-#: Part of the name of every temporary file or folder fieldkit makes next to an output.
-TMP_MARK = ".fieldkit-tmp-"
-_META_FILE = "meta.json"
-
-
-def tmp_prefix(path: Path) -> str:
-    """Prefix of the temporaries made for ``path``: ``.<name>.fieldkit-tmp-<pid>-`` (the pid finds stale ones)."""
-    return f".{path.name}{TMP_MARK}{os.getpid()}-"
-
-
-#: A temporary younger than this is never removed as stale (it may belong to another host on a shared disk).
-_STALE_AFTER_S = 600.0
-
-
-def remove_stale_temporaries(path: str | Path) -> list[Path]:
-    """Remove the temporaries beside ``path`` left by a killed fieldkit process (SIGKILL, power cut).
-
-    A temporary counts as stale when the process named in it no longer runs
-    and it is older than ten minutes. Finished results are never touched:
-    only names carrying :data:`TMP_MARK` for this very target; a previous
-    result hidden by a swap that was killed is first put back when ``path``
-    is missing (:func:`recover_hidden`). Returns what was removed.
-    """
-    import time
-
-    path = Path(path)
-    recover_hidden(path)
-    removed: list[Path] = []
-    for p, pid in _temporaries(path):
-        if _alive(pid):
-            continue
-        try:
-            if time.time() - p.lstat().st_mtime < _STALE_AFTER_S:
-                continue
-            if p.is_dir() and not p.is_symlink():
-                shutil.rmtree(p)
-            else:
-                p.unlink()
-            removed.append(p)
-        except OSError:
-            continue
-    return removed
-
-
-def _temporaries(path: Path) -> list[tuple[Path, int]]:
-    """The temporaries beside ``path`` with the pid in their name."""
-    parent = path.parent if str(path.parent) else Path(".")
-    head = f".{path.name}{TMP_MARK}"
-    try:
-        entries = [p for p in parent.iterdir() if p.name.startswith(head)]
-    except OSError:
-        return []
-    out = []
-    for p in entries:
-        pid_text = p.name[len(head):].split("-", 1)[0]
-        if pid_text.isdigit():
-            out.append((p, int(pid_text)))
-    return out
-
-
-def recover_hidden(path: str | Path) -> Path | None:
-    """Put back the previous result that a killed swap left hidden, when nothing is at ``path``.
-
-    Where the platform cannot exchange two folders atomically, a swap renames
-    the previous result to ``.<name>.fieldkit-tmp-<pid>-old-*`` before it
-    renames the new one in; a SIGKILL between the two leaves nothing at
-    ``path``. The next write (or read) of ``path`` renames the newest such
-    folder of a process that no longer runs back into place. Returns it, or None.
-    """
-    path = Path(path)
-    if os.path.lexists(path):
-        return None
-    hidden = [(p, pid) for p, pid in _temporaries(path) if "-old-" in p.name and p.is_dir() and not _alive(pid)]
-    for p, _ in sorted(hidden, key=lambda item: item[0].lstat().st_mtime, reverse=True):
-        try:
-            os.rename(p, path)
-        except OSError:
-            continue
-        return path
-    return None
-
-
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except (PermissionError, OverflowError, OSError):
-        return True
-    return True
-
+__all__ = ["check_not_input", "staging_dir", "atomic_write_bytes", "atomic_write_text", "atomic_parquet",
+           "atomic_target", "replace_dir", "mark_folder"]
 
 def _tmp_sibling(path: Path, suffix: str = "") -> Path:
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
+    parent = check_parent(path, writable=False)
     remove_stale_temporaries(path)
     fd, name = tempfile.mkstemp(prefix=tmp_prefix(path), suffix=suffix, dir=parent)
     os.close(fd)
@@ -235,7 +129,7 @@ def _replacing(path: Path, suffix: str = "", kind: str | None = None,
     """Yield a temporary sibling of ``path`` to write; renamed onto ``path`` when the block succeeds.
 
     With ``kind`` (an output the user named), ``path`` must be new or an earlier
-    file of that kind that ``is_own`` recognises (:func:`fieldkit.io.owner.check_file`);
+    file of that kind that ``is_own`` recognises (:func:`fieldkit.atomic.owner.check_file`);
     without it (a file inside a result folder being written) it must not be a
     link, a folder or a device. The temporary gets the mode the umask asks for
     and is flushed to the disk before the rename; the folder after it. On any
@@ -373,17 +267,15 @@ def replace_dir(path: str | Path, kind: str) -> Iterator[Path]:
     """Yield an empty temporary folder beside ``path``; on success it replaces ``path``.
 
     ``path`` must be new, empty, or an earlier folder of ``kind`` that
-    fieldkit wrote (:func:`fieldkit.io.owner.check_folder`); the new folder
-    gets its :data:`~fieldkit.io.owner.MARKER_FILE`, the mode the umask asks
+    fieldkit wrote (:func:`fieldkit.atomic.owner.check_folder`); the new folder
+    gets its :data:`~fieldkit.atomic.owner.MARKER_FILE`, the mode the umask asks
     for, and is flushed to the disk before it is swapped in. An existing
     ``path`` is kept untouched until the new folder is complete; if the block
     raises (or is interrupted) the temporary folder is removed and ``path`` is
     as it was.
     """
     path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"cannot write {path}: directory {parent} does not exist")
+    parent = check_parent(path, writable=False)
     remove_stale_temporaries(path)  # puts back a previous result a killed swap left hidden
     check_folder(path, kind)
     tmp: Path | None = None
@@ -410,7 +302,7 @@ def replace_dir(path: str | Path, kind: str) -> Iterator[Path]:
 
 
 def mark_folder(path: str | Path, kind: str) -> Path:
-    """Write the :data:`~fieldkit.io.owner.MARKER_FILE` of a result folder built in place (sweep, reproduce)."""
+    """Write the :data:`~fieldkit.atomic.owner.MARKER_FILE` of a result folder built in place (sweep, reproduce)."""
     return atomic_write_text(Path(path) / MARKER_FILE, marker_text(kind))
 
 
@@ -418,7 +310,7 @@ def _swap_in(tmp: Path, path: Path, parent: Path) -> None:
     """Put the complete folder ``tmp`` at ``path``: the old or the new result is there at every instant.
 
     With an existing ``path`` the two are exchanged in one system call
-    (:func:`fieldkit.io.fsops.exchange`) and the old one, now at ``tmp``, is
+    (:func:`fieldkit.atomic.fsops.exchange`) and the old one, now at ``tmp``, is
     removed. Where the platform cannot exchange, the old result is renamed to
     a hidden ``...-old-*`` name first; an interrupt between the two renames
     puts it back, and after a SIGKILL there the next write or read of
@@ -448,116 +340,3 @@ def _swap_in(tmp: Path, path: Path, parent: Path) -> None:
             raise
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
-
-
-_TABLE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
-
-
-def _table_file(role: Any) -> str:
-    """``<role>.parquet``, for a role that is a plain file name (a stored name never leaves its folder)."""
-    if not isinstance(role, str) or not _TABLE_NAME.fullmatch(role):
-        raise RecordingError(f"table name {role!r} cannot be stored: a table name is letters, digits, "
-                             "'_', '-' and '.' (not first)")
-    return f"{role}.parquet"
-
-
-def save_recording(rec: Recording, out_dir: str | Path) -> Path:
-    """Store ``rec`` as ``out_dir/<role>.parquet`` (index ``t_s``) plus ``meta.json``; atomic as a folder."""
-    out_dir = Path(out_dir)
-    files = {role: _table_file(role) for role in rec.tables}
-    with replace_dir(out_dir, "recording") as tmp:
-        for role, df in rec.tables.items():
-            df.to_parquet(tmp / files[role])
-        meta = {"meta": dict(rec.meta), "findings": [f.to_dict() for f in rec.findings],
-                "roles": list(rec.tables)}
-        (tmp / _META_FILE).write_text(dumps(_plain(meta)), encoding="utf-8")
-    return out_dir
-
-
-def _plain(obj: Any) -> Any:
-    """Metadata as JSON-able values (unknown objects become their ``str``)."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if obj is None or isinstance(obj, (bool, int, float, str)):
-        return obj
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    return str(obj)
-
-
-def load_recording(path: str | Path) -> Recording:
-    """The :class:`Recording` stored by :func:`save_recording` in folder ``path``."""
-    from fieldkit.io.recording import Finding, Recording
-
-    path = Path(path)
-    meta_file = path / _META_FILE
-    if not meta_file.is_file():
-        raise RecordingError(f"{path} is not a stored recording (no {_META_FILE}); it is written by "
-                             "fieldkit replay, sweep and reproduce")
-    from fieldkit.inputs import load_json, read_parquet
-
-    try:
-        meta = load_json(meta_file, "stored recording's meta file")  # bounded, strict
-        tables = {role: read_parquet(path / _table_file(role), f"stored {role} table") for role in meta["roles"]}
-        findings = tuple(Finding(**f) for f in meta.get("findings", ()))
-    except (ConfigError, OSError, ValueError, KeyError, TypeError, AttributeError) as err:
-        raise RecordingError(f"cannot read the stored recording {path}: {err}") from None
-    return Recording(tables, meta.get("meta", {}), findings)
-
-
-def write_result(out_dir: str | Path, kind: str, summary: dict[str, Any]) -> Path:
-    """Write ``out_dir/result.json``: ``{"kind", "fieldkit_version", **summary}``."""
-    from fieldkit import __version__
-
-    if kind not in RESULT_KINDS:
-        raise ValueError(f"unknown result kind {kind!r}")
-    return atomic_write_text(Path(out_dir) / RESULT_FILE,
-                             dumps({"kind": kind, "fieldkit_version": __version__, **summary}))
-
-
-def read_result(path: str | Path) -> dict[str, Any]:
-    """The ``result.json`` of a result folder (or the file itself), with its ``kind`` checked."""
-    path = Path(path)
-    recover_hidden(path)  # a previous result a killed swap left hidden
-    file = path / RESULT_FILE if path.is_dir() else path
-    if not file.exists():
-        raise RecordingError(f"{path} is not a fieldkit result folder (no {RESULT_FILE})")
-    from fieldkit.inputs import load_json
-
-    try:
-        data = load_json(file, "result file")  # bounded, strict: no FIFO, no 1 GB number, no NaN
-    except ConfigError as err:
-        raise RecordingError(str(err)) from None
-    if not isinstance(data, dict) or data.get("kind") not in RESULT_KINDS:
-        raise RecordingError(f"{file} does not say which fieldkit command wrote it (no valid \"kind\")")
-    return data
-
-
-def result_path(folder: str | Path, name: Any, what: str) -> Path:
-    """``folder / name`` for a path that a result file names, refused unless it stays inside ``folder``.
-
-    Paths inside a result are relative: an absolute path, a ``..`` step, or a
-    link that leads out of the folder would make a reader of the result
-    (``report``) read whatever file the result names (``/etc/passwd``).
-
-    Raises:
-        RecordingError: ``name`` is not a relative path that stays inside ``folder``.
-    """
-    folder = Path(folder)
-    bad = not isinstance(name, str) or not name or "\x00" in name
-    if not bad:
-        rel = Path(name)
-        bad = rel.is_absolute() or ".." in rel.parts
-        if not bad:
-            try:
-                bad = not (folder / rel).resolve().is_relative_to(folder.resolve())
-            except (OSError, RuntimeError):
-                bad = True
-    if bad:
-        from fieldkit.safe_text import escape
-
-        raise RecordingError(f"{folder}/{RESULT_FILE} names {what} {escape(repr(name))}, which is not a relative "
-                             "path inside the folder; a result names only its own files (was it edited?)")
-    return folder / name
