@@ -73,28 +73,30 @@ def _machine() -> str:
     return f"{platform.machine()}|{platform.processor()}|{flags}"
 
 
-def _cache_key(graph: str, compiler: str, flags: tuple[str, ...]) -> str:
+def _cache_key(graph: str, compiler: str, flags: tuple[str, ...], extra_source: str = "") -> str:
     import casadi as ca
 
     h = hashlib.sha256()
-    for part in (CODEGEN_VERSION, str(getattr(ca, "__version__", "")), compiler, " ".join(flags), _machine(), graph):
+    parts = (CODEGEN_VERSION, str(getattr(ca, "__version__", "")), compiler, " ".join(flags), _machine(), graph)
+    for part in parts + ((extra_source,) if extra_source else ()):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:20]
 
 
 def compile_function(fn: Any, directory: Path | None = None,
-                     flag_sets: tuple[tuple[str, ...], ...] = FAST_FLAGS) -> Path:
+                     flag_sets: tuple[tuple[str, ...], ...] = FAST_FLAGS, extra_source: str = "") -> Path:
     """The shared library of ``fn`` (a casadi Function): from the cache, or generated and compiled now.
 
-    Raises :class:`CompileError` when no C compiler is found or compilation fails.
+    ``extra_source`` is C appended to casadi's generated file (it may call ``fn`` by its name); it is part
+    of the cache key. Raises :class:`CompileError` when no C compiler is found or compilation fails.
     """
     compiler = _compiler()
     if compiler is None:
         raise CompileError(f"no C compiler found (set CC or install gcc) to compile {fn.name()}")
     directory = Path(directory) if directory is not None else cache_dir()
     graph = fn.serialize()
-    targets = [directory / f"{fn.name()}-{_cache_key(graph, compiler, flags)}.so" for flags in flag_sets]
+    targets = [directory / f"{fn.name()}-{_cache_key(graph, compiler, flags, extra_source)}.so" for flags in flag_sets]
     for target in targets:
         if target.exists():
             return target
@@ -111,6 +113,9 @@ def compile_function(fn: Any, directory: Path | None = None,
         gen = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
         gen.add(fn)
         gen.generate(tmp + os.sep)
+        if extra_source:
+            with open(Path(tmp) / f"{stem}.c", "a") as fh:
+                fh.write("\n" + extra_source)
         lib = Path(tmp) / f"{stem}.so"
         for flags, target in zip(flag_sets, targets):
             cmd = [compiler, *flags, str(Path(tmp) / f"{stem}.c"), "-o", str(lib), "-lm"]

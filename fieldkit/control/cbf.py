@@ -14,7 +14,8 @@ so δ = 0 whenever the hard QP is feasible. A step with δ > ``relax_tol`` is
 *relaxed*: it is not a CBF step (the filter then acts as a hard cross-track
 controller whose output ignores c and w̄); every one is counted and its
 status is ``"relaxed"``, and results with more than 1 % relaxed steps are
-flagged by the CLI. The QP lives in OSQP, set up once and updated each step.
+flagged by the CLI. The QPs are solved exactly in compiled C with the barrier
+(:mod:`fieldkit.control.cbf_qp`; OSQP the reference and the fallback).
 
 W is the identity (the paper, default) or, with ``norm = "acceleration"``,
 diag(1/m11², 1/m11², 1/m22², 1/m22²) normalised to a smallest entry of 1 —
@@ -49,9 +50,10 @@ if TYPE_CHECKING:
     from fieldkit.control.base import Controller
     from fieldkit.control.cbf_qp import TubeQP
 
-__all__ = ["CBFSettings", "CBFFilter", "CBF_NORMS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
+__all__ = ["CBFSettings", "CBFFilter", "CBF_NORMS", "CBF_QP_SOLVERS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
 
 CBF_NORMS: tuple[str, ...] = ("unweighted", "acceleration")
+CBF_QP_SOLVERS: tuple[str, ...] = ("compiled", "osqp")
 #: w̄ of the paper scenario at scale 1 [m/s²] and its yaw counterpart [rad/s²]
 #: (= fieldkit.sim.bounds.disturbance_bound(get_scenario("paper")); a test keeps them equal).
 PAPER_W_BAR = 0.2113
@@ -73,6 +75,8 @@ class CBFSettings(TomlSettings):
         relax_tol: Slack [N] above which a step counts as relaxed.
         eps: OSQP absolute/relative tolerance.
         compile: ``"auto"``, ``"always"`` or ``"never"`` (compile the barrier function with gcc).
+        qp: ``"compiled"`` (barrier and QPs in one compiled call, exact; OSQP without a compiler or with
+            ``compile = "never"``) or ``"osqp"`` (the reference).
         barrier: ``"auto"`` (the reference's exact path function when it has one, else the cross-track
             error), ``"sine-path"`` or ``"cross-track"``.
     """
@@ -90,6 +94,7 @@ class CBFSettings(TomlSettings):
     eps: float = 1e-7
     compile: str = "auto"
     barrier: str = "auto"
+    qp: str = "compiled"
 
     def __post_init__(self) -> None:
         check = SettingsCheck(self, "cbf setting")
@@ -101,6 +106,7 @@ class CBFSettings(TomlSettings):
             check.vector("weights", 4, "positive", must="be 4 positive numbers")
         check.choice("compile", COMPILE_MODES)
         check.choice("barrier", ("auto", "sine-path", "cross-track"))
+        check.choice("qp", CBF_QP_SOLVERS)
 
     def feasible_margin(self) -> float:
         """k₁·…·k_m·c: the largest robust margin both tube constraints can absorb at once."""

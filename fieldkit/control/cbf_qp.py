@@ -1,4 +1,10 @@
-"""The tube filter's QP (paper eq. 24) in OSQP: set up once, updated every step.
+"""The tube filter's QP (paper eq. 24): compiled, with OSQP as the reference and the fallback.
+
+By default (``[cbf] qp = "compiled"``) barrier, hard QP and relaxed QP run in
+one compiled call that solves them exactly (:mod:`.cbf_kkt`); OSQP solves a
+step when no compiler is found, with ``qp = "osqp"``, and for a step the
+compiled filter finds no KKT point for. tests/test_cbf_compiled.py keeps the
+two within 1e-6 N on recorded states.
 
 Two OSQP problems share the constraint rows; both are set up once (the
 relaxed one on first need) and only their values change:
@@ -18,17 +24,18 @@ a run: the saturated inner thrust passes and the step counts as relaxed.
 from __future__ import annotations
 
 import math
+import warnings
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fieldkit.compile.codecache import numeric_function
 from fieldkit.control.barriers import N_CBF_CONST, build_hocbf
-from fieldkit.errors import ControllerError
+from fieldkit.control.cbf_kkt import HARD, SOFT, TubeFilterC
+from fieldkit.errors import CompileError, ControllerError
 
 if TYPE_CHECKING:
-    from pathlib import Path
-
     from fieldkit.control.cbf import CBFSettings
     from fieldkit.model.params import VesselParams
 
@@ -106,6 +113,25 @@ class TubeQP:
                          check_termination=1)
         self._fast = _FAST_OSQP and fast_path_supported(self._hard)
         self._soft: Any = None
+        self._c_filter = self._compiled_filter(fn, cache_dir) if settings.qp == "compiled" else None
+        self.compiled_qp = self._c_filter is not None
+        self.osqp_steps = 0  # steps the compiled filter left to OSQP (no KKT point found)
+
+    def _compiled_filter(self, fn: Any, cache_dir: Path | None) -> TubeFilterC | None:
+        """Barrier + both QPs in one compiled call (:mod:`.cbf_kkt`); None (OSQP) without a compiler."""
+        if self.settings.compile == "never":
+            return None
+        self._qp_const = np.concatenate([self._w, [self.f_max, self._rho, 1e-3 * float(self._w.min())]])
+        self._f_in, self._f_out, self._out = np.zeros(4), np.zeros(4), np.zeros(4)
+        try:
+            return TubeFilterC(fn, self._x, self._theta, self._const, self._qp_const, self._f_in, self._f_out,
+                               self._out, cache_dir)
+        except (CompileError, OSError) as err:
+            if self.settings.compile == "always":
+                raise CompileError(f"cannot compile the tube filter: {err}") from err
+            warnings.warn(f"the tube filter runs on OSQP (slower than the compiled filter): {err}", RuntimeWarning,
+                          stacklevel=4)
+            return None
 
     def _setup_soft(self) -> None:
         sp, fm = self._sp, self.f_max
@@ -127,9 +153,28 @@ class TubeQP:
     def filter(self, t: float, x: np.ndarray, ref: Any, f_in: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         """The filtered thrust for state ``x`` and inner thrust ``f_in``, and what the step did.
 
-        Scalar work is done on Python floats: with 4-vectors NumPy's per-call
-        overhead would dominate the QP itself.
+        One compiled call (:mod:`.cbf_kkt`) when it is built; OSQP (:meth:`filter_osqp`) otherwise and
+        for a step the compiled filter finds no KKT point for.
         """
+        self._x[:] = x
+        if self._theta.size:
+            self._theta[:] = self.barrier.parameters(t, x, ref)
+        if self._c_filter is not None:
+            self._f_in[:] = f_in
+            if self._c_filter() != 0:
+                raise ControllerError("evaluating the tube barrier failed")
+            status, slack, barrier, correction = self._out.tolist()
+            if status == HARD:
+                return self._f_out.copy(), {"relaxed": False, "slack": 0.0, "barrier": barrier,
+                                            "correction": correction, "qp_status": "solved"}
+            if status == SOFT:
+                return self._f_out.copy(), {"relaxed": slack > self.settings.relax_tol, "slack": slack,
+                                            "barrier": barrier, "correction": correction, "qp_status": "relaxed"}
+            self.osqp_steps += 1
+        return self.filter_osqp(t, x, ref, f_in)
+
+    def filter_osqp(self, t: float, x: np.ndarray, ref: Any, f_in: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        """:meth:`filter` by the barrier function and OSQP: the reference, and the compiled filter's fallback."""
         self._x[:] = x
         if self._theta.size:
             self._theta[:] = self.barrier.parameters(t, x, ref)
