@@ -2,21 +2,29 @@
 
 Prints, per controller, the per-step solve time (median, p95) and the closed
 loop MAE and effort over a full run, the ratio converged/RTI, and the CBF QP
-alone (barrier evaluation + OSQP, from the filter's ``qp_ms``). The RTI
-solver is first built in an empty cache (code generation + gcc) and then
-again (loaded from the cache). Usage::
+alone (from the filter's ``qp_ms``: the compiled filter, and OSQP — the
+reference — by direct calls and by its public API). The RTI solver is first
+built in an empty cache (code generation + gcc) and then again (loaded from
+the cache). The CBF-filtered step against the RTI step alone is measured in
+``--pairs`` interleaved pairs of runs (median of the per-pair ratios), so a
+change of the machine's load between two runs moves both. Usage::
 
-    python scripts/bench_controllers.py [--duration 100] [--seed 0] [--scales 1.0 1.5 2.5]
+    python scripts/bench_controllers.py [--duration 100] [--seed 0] [--scales 1.0 1.5 2.5] [--pairs 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+from summary_table import emit
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout this script is in
 
 
 class Recorder:
@@ -51,11 +59,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--scales", type=float, nargs="*", default=[1.0, 1.5, 2.5])
     parser.add_argument("--fatrop", action="store_true", help="also run the converged NMPC with fatrop")
+    parser.add_argument("--pairs", type=int, default=3, help="interleaved RTI / CBF-filtered run pairs")
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory() as cache:
         os.environ["FIELDKIT_CACHE_DIR"] = cache
-        from fieldkit.control.cbf import CBFFilter
+        from fieldkit.control.cbf import CBFFilter, CBFSettings
         from fieldkit.control.nmpc import NMPCController
         from fieldkit.control.nmpc_settings import NMPCSettings
         from fieldkit.control.registry import make_controller
@@ -76,6 +85,7 @@ def main() -> None:
                 ("mpc rti", "mpc", {}),
                 ("mpc-stiff rti", "mpc-stiff", {}),
                 ("mpc-cbf rti", "mpc-cbf", {}),
+                ("mpc-cbf rti, OSQP filter", "mpc-cbf", {"cbf_settings": CBFSettings(qp="osqp")}),
                 ("mpc-cbf-weighted rti", "mpc-cbf-weighted", {})]
         if args.fatrop:
             runs.insert(1, ("mpc converged (fatrop)", "mpc", {
@@ -87,6 +97,7 @@ def main() -> None:
         print("-" * len(header))
         times: dict[str, float] = {}
         qp_times: list[float] = []
+        osqp_times: list[float] = []
         for scale in args.scales:
             scenario = get_scenario("paper", scale)
             bound = disturbance_bound(scenario)
@@ -101,27 +112,50 @@ def main() -> None:
                 print(f"{label:24s} {scale:5.2g} {med:10.3f} {p95:8.3f} {m.mae_m:8.4f} {m.effort_n:9.2f} {relaxed:>7s}")
                 if scale == base.scale:
                     times[label] = med
-                    if name == "mpc-cbf":
+                    if label == "mpc-cbf rti":
                         qp_times = [i["qp_ms"] for i in ctrl.infos]
+                    elif label == "mpc-cbf rti, OSQP filter":
+                        osqp_times = [i["qp_ms"] for i in ctrl.infos]
         print()
-        if qp_times:
+        if qp_times and osqp_times:
             import fieldkit.control.cbf_qp as cbf_qp
 
             med, p95 = _stats(qp_times)
-            path = "direct calls" if _fast_path_used(ctrl) else "public API"
-            print(f"CBF QP alone (barrier + OSQP {path}, scale {base.scale:g}): median {med:.3f} ms, p95 {p95:.3f} ms")
+            print(f"CBF QP alone (barrier + QP compiled, scale {base.scale:g}): median {med:.3f} ms, p95 {p95:.3f} ms")
+            omed, o95 = _stats(osqp_times)
+            print(f"CBF QP alone (barrier + OSQP direct calls, scale {base.scale:g}): median {omed:.3f} ms, "
+                  f"p95 {o95:.3f} ms; OSQP / compiled {omed / med:.1f}x")
             cbf_qp._FAST_OSQP = False  # the same run through OSQP's public update/solve
             try:
-                ctrl = Recorder(make_controller("mpc-cbf", disturbance_bound=disturbance_bound(base)))
+                ctrl = Recorder(make_controller("mpc-cbf", disturbance_bound=disturbance_bound(base),
+                                                cbf_settings=CBFSettings(qp="osqp")))
                 simulate(ctrl, base, duration_s=args.duration, seed=args.seed)
             finally:
                 cbf_qp._FAST_OSQP = True
             pub, pub95 = _stats([i["qp_ms"] for i in ctrl.infos])
             print(f"CBF QP alone (barrier + OSQP public API, scale {base.scale:g}): median {pub:.3f} ms, "
-                  f"p95 {pub95:.3f} ms; public / fast path {pub / med:.2f}x")
+                  f"p95 {pub95:.3f} ms; public / direct calls {pub / omed:.2f}x")
+        ratios, rti_meds, cbf_meds = [], [], []
+        for _ in range(args.pairs):
+            meds = []
+            for name in ("mpc", "mpc-cbf"):
+                ctrl = Recorder(make_controller(name, disturbance_bound=disturbance_bound(base)))
+                simulate(ctrl, base, duration_s=args.duration, seed=args.seed)
+                meds.append(_stats([i["solve_ms"] for i in ctrl.infos])[0])
+            rti_meds.append(meds[0])
+            cbf_meds.append(meds[1])
+            ratios.append(meds[1] / meds[0])
+        if ratios:
+            ratio = float(np.median(ratios))
+            print(f"CBF-filtered step / RTI step alone, {args.pairs} interleaved pairs: "
+                  f"{', '.join(f'{r:.2f}' for r in ratios)}; median {ratio:.2f}x (target <= 1.3x); "
+                  f"medians {np.median(cbf_meds):.3f} ms / {np.median(rti_meds):.3f} ms")
+            emit("CBF-filtered step (RTI + filter)", f"{np.median(cbf_meds):.3f} ms",
+                 f"RTI step {np.median(rti_meds):.3f} ms", ratio, "<= 1.3x")
         conv, rti = times.get("mpc converged (IPOPT)"), times.get("mpc rti")
         if conv and rti:
             print(f"converged / RTI median solve time: {conv / rti:.1f}x")
+            emit("NMPC step (RTI)", f"{rti:.3f} ms", f"IPOPT converged {conv:.2f} ms", conv / rti, "-")
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -37,7 +38,7 @@ def check_state(x: ArrayLike) -> np.ndarray:
     x = np.asarray(x, dtype=float).ravel()
     if x.size != 6:
         raise ControllerError(f"state must have 6 entries [x, y, psi, u, v, r], got {x.size}")
-    if not np.all(np.isfinite(x)):
+    if not all(map(math.isfinite, x.tolist())):  # on a list: NumPy's per-call cost outweighs six entries
         raise ControllerError(f"state contains NaN or Inf: {x.tolist()}")
     return x
 

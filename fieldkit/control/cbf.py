@@ -181,19 +181,21 @@ class CBFFilter:
         qp = self.prepare(ref) if ref is not self._ref or self._qp is None else self._qp
         inner_start = time.perf_counter()
         f_in, info = self.inner.step(t, x, ref)
-        inner_ms = (time.perf_counter() - inner_start) * 1e3
         qp_start = time.perf_counter()
         f, out = qp.filter(t, x, ref, np.asarray(f_in, dtype=float))
-        qp_ms = (time.perf_counter() - qp_start) * 1e3
+        end = time.perf_counter()
         self.steps += 1
-        if out["relaxed"]:
+        relaxed = out["relaxed"]
+        if relaxed:
             self.relaxed_steps += 1
         inner_status = str(info.get("status", "ok"))
-        parts = [p for p in (("relaxed" if out["relaxed"] else ""), ("" if inner_status == "ok" else inner_status))
-                 if p]
-        return f, {**info, **out, "status": "; ".join(parts) or "ok", "inner_ms": inner_ms, "qp_ms": qp_ms,
-                   "solve_ms": (time.perf_counter() - start) * 1e3, "relaxed_steps": self.relaxed_steps}
-
+        if inner_status == "ok":
+            status = "relaxed" if relaxed else "ok"
+        else:
+            status = f"relaxed; {inner_status}" if relaxed else inner_status
+        return f, {**info, **out, "status": status, "inner_ms": (qp_start - inner_start) * 1e3,
+                   "qp_ms": (end - qp_start) * 1e3, "solve_ms": (end - start) * 1e3,
+                   "relaxed_steps": self.relaxed_steps}
 
 def _barrier_for(ref: Any, kind: str) -> Any:
     from fieldkit.control.barriers import barrier_for
