@@ -61,8 +61,10 @@ lint: venv
 	$(BIN)/ruff check fieldkit tests scripts
 	$(BIN)/mypy
 
+# Every scripts/bench_*.py in turn, then one table: each figure, its baseline measured in the same run, the ratio,
+# the target (scripts/summary_table.py).
 bench: venv
-	@for s in scripts/bench_*.py; do echo "== $$s"; $(BIN)/python $$s || exit 1; done
+	$(BIN)/python scripts/summary_table.py
 
 recordings: venv
 	$(BIN)/python scripts/make_recordings.py

@@ -28,7 +28,6 @@ import json
 import math
 import os
 import stat
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -178,6 +177,8 @@ def parse_toml(text: str, where: str) -> dict[str, Any]:
     Raises:
         ConfigError: ``where`` and the reason, on one line.
     """
+    import tomllib  # here, not at module level: `fieldkit import` of a bag needs no TOML (tests/test_startup_imports.py)
+
     try:
         data = tomllib.loads(text)
     except RecursionError:

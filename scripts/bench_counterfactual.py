@@ -32,6 +32,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from summary_table import emit
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout this script is in
 os.environ.setdefault("CI", "1")
 
 BOATS = {"paper": {}, "heavy": {"m11": 19.0, "m22": 36.0, "m33": 2.4, "d11": 7.5, "d22": 10.0, "d33": 1.8}}
@@ -191,6 +194,8 @@ def main() -> None:
           f"{100 * df['floor_m'].median():.2f} cm; above the floor: median "
           f"{100 * (df['closure_m'] - df['floor_m']).median():.2f} cm, max {100 * (df['closure_m'] - df['floor_m']).max():.2f} cm")
     print(f"median replay + calibration time per trial: {df['seconds'].median():.1f} s")
+    emit("counterfactual, 95 % band coverage", f"{100 * df['covered'].mean():.1f} %",
+         f"{len(df)} twin trials", None, "95 % nominal")
     print("\nerror source                                         median |error| [points]   error removed vs full")
     full = raw.median()
     print(f"  {'full pipeline (uncalibrated point)':<52} {full:8.2f}")

@@ -39,6 +39,7 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+from summary_table import emit
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -305,6 +306,9 @@ def main() -> None:
                   f"{n_fk / t_fk / 1e3:10.0f} {t_ros / t_fk:7.1f}x {t_fk / t_raw:5.2f}x | {t_imp:6.3f} "
                   f"{n_imp / t_imp / 1e3:10.0f} {t_ros / t_imp:7.1f}x {t_imp / t_raw:5.2f}x       | {t_out:7.3f} | "
                   f"{t_cmd:6.3f} {cpu_cmd:6.3f} {t_ros / t_cmd:8.1f}x")
+            if not cold:
+                emit(f"whole fieldkit import, {path.name}", f"{t_cmd:.2f} s wall", f"rosbags loop {t_ros:.2f} s",
+                     t_ros / t_cmd, ">= 4x")
     shutil.rmtree(out, ignore_errors=True)
     print(f"\n{'decode only (bytes in page cache)':34s} {'topic':20s} {'msgs':>7s} {'rosbags':>14s} "
           f"{'fieldkit':>14s} {'speed-up':>9s}")

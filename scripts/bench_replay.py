@@ -21,11 +21,15 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from summary_table import emit
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout this script is in
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -155,6 +159,8 @@ def main() -> None:
     print(f"| loop of simulate (baseline) | {t_loop:.2f} | {steps / t_loop:.0f} | 1.00 |")
     print(f"| simulate_many | {t_many:.2f} | {steps / t_many:.0f} | {t_loop / t_many:.2f} |")
     print(f"largest state difference between the two: {diff:.2e}")
+    emit(f"simulate_many, {args.runs} runs lockstep", f"{steps / t_many:.0f} steps/s",
+         f"loop of simulate {steps / t_loop:.0f} steps/s", t_loop / t_many, "-")
 
 
 if __name__ == "__main__":

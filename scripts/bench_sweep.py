@@ -16,9 +16,14 @@ from __future__ import annotations
 import argparse
 import os
 import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+from summary_table import emit
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout this script is in
 
 
 def _cpu_s() -> float:
@@ -64,6 +69,11 @@ def main() -> None:
             wall, cpu = time.perf_counter() - start, _cpu_s() - cpu
             if base_wall is None:
                 base_wall, base_rows = wall, result["rows"]
+                emit("paper sweep in-process", f"{steps / wall:.0f} steps/s", f"{len(tasks)} runs, {wall:.1f} s",
+                     None, ">= 3x today's steps/s")
+            elif i == 1:
+                emit(f"paper sweep, {label}", f"{wall:.1f} s", f"in-process {base_wall:.1f} s", base_wall / wall,
+                     "<= 10 s (full sweep)")
             same = "yes" if result["rows"] == base_rows else "NO"
             print(f"{label:32s} {wall:8.1f} {cpu:7.1f} {steps / wall:9.0f} {base_wall / wall:8.2f}x {same:>10s} "
                   f"{os.getloadavg()[0]:5.1f}", flush=True)

@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from summary_table import emit
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -207,6 +208,8 @@ def main(argv=None) -> int:
                              extra=False)
         ratio = np.median(naive["time"]) / np.median(ours["time"])
         print(f"\nfit time naive / fieldkit (median): {ratio:.2f}")
+        emit("identify, fit time (median)", f"{np.median(ours['time']):.3f} s",
+             f"naive least_squares {np.median(naive['time']):.3f} s", float(ratio), "-")
         out["time_ratio_naive_over_fieldkit"] = float(ratio)
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))

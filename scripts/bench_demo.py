@@ -1,0 +1,113 @@
+"""Benchmark of ``fieldkit demo``: the whole command with an empty code cache and warm, stage by stage.
+
+Each run is the real command, ``fieldkit demo --out DIR --json``, as a new
+process with ``FIELDKIT_CACHE_DIR`` pointing at a temporary code cache: the
+first run finds it empty (every casadi function generated and compiled by
+gcc), the next ones warm (``--repeat``, default 1). Around the command the
+child process times two library calls the demo makes inside its own stages:
+the twin calibration (inside *replay*) and the ``.rrd`` writer (inside
+*report*). Stages printed: inspect, import, identify, replay (without the
+calibration), calibration, report (without the ``.rrd``), ``.rrd``, and the
+whole command's wall time (with Python's start-up and imports). When the
+demo reports a stage itself (its ``timings_s``), that figure is used.
+
+Target (issue 20): the warm demo <= 15 s, calibration included. Usage::
+
+    python scripts/bench_demo.py [--repeat 1] [--recordings recordings]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from summary_table import emit
+
+ROOT = Path(__file__).resolve().parents[1]
+MARK = "BENCH-DEMO-STAGES "
+STAGES = ("inspect", "import", "identify", "replay", "calibration", "report", "rrd")
+
+#: Run in the child: wrap the two library calls, run the CLI, print their times on stderr.
+_CHILD = f"""
+MARK = {MARK!r}
+import json, sys, time
+import fieldkit.replay.calibrate as calibrate
+import fieldkit.viz as viz
+spent = {{"calibration": 0.0, "rrd": 0.0}}
+def timed(name, fn):
+    def wrapper(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            spent[name] += time.perf_counter() - start
+    return wrapper
+calibrate.twin_calibration = timed("calibration", calibrate.twin_calibration)
+viz.write_rrd = timed("rrd", viz.write_rrd)
+from fieldkit.cli import main
+code = main(sys.argv[1:])
+print(MARK + json.dumps(spent), file=sys.stderr)
+sys.exit(code)
+"""
+
+
+def run_demo(out: Path, cache: Path, recordings: Path | None) -> dict:
+    """One ``fieldkit demo`` in a new process: wall seconds and the seconds of each stage."""
+    env = {**os.environ, "FIELDKIT_CACHE_DIR": str(cache), "CI": "1"}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as in a normal install: byte code cached
+    cmd = [sys.executable, "-c", _CHILD, "demo", "--out", str(out), "--json"]
+    if recordings is not None:
+        cmd += ["--recordings", str(recordings)]
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise SystemExit(f"fieldkit demo failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
+    timings = json.loads(proc.stdout)["timings_s"]
+    inner = next(json.loads(line[len(MARK):]) for line in proc.stderr.splitlines() if line.startswith(MARK))
+    stages = {name: float(timings[name]) for name in STAGES if name in timings}
+    if "calibration" not in timings:  # the demo times replay and report as a whole: take the inner calls out
+        stages["calibration"] = inner["calibration"]
+        stages["replay"] = stages.get("replay", 0.0) - inner["calibration"]
+    if "rrd" not in timings:
+        stages["rrd"] = inner["rrd"]
+        stages["report"] = stages.get("report", 0.0) - inner["rrd"]
+    return {"wall": wall, "stages": stages}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=1, help="warm runs after the empty-cache one (default 1)")
+    parser.add_argument("--recordings", type=Path, default=None, help="folder with paper_run/ and "
+                        "excitation_run.mcap (default: the bundled recordings)")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="fieldkit-bench-demo-") as tmp:
+        cache = Path(tmp) / "cache"
+        runs = [("empty code cache", run_demo(Path(tmp) / "demo", cache, args.recordings))]
+        for i in range(args.repeat):
+            runs.append((f"warm #{i + 1}" if args.repeat > 1 else "warm", run_demo(Path(tmp) / "demo", cache,
+                                                                                  args.recordings)))
+    head = f"{'fieldkit demo':18s}" + "".join(f"{s:>12s}" for s in STAGES) + f"{'stages':>9s}{'command':>9s}"
+    print("seconds per stage (replay without its calibration, report without its .rrd); command = wall time\n"
+          "of the whole process (Python start-up and imports included)")
+    print(head)
+    print("-" * len(head))
+    for label, run in runs:
+        st = run["stages"]
+        print(f"{label:18s}" + "".join(f"{st.get(s, float('nan')):12.2f}" for s in STAGES)
+              + f"{sum(st.values()):9.2f}{run['wall']:9.2f}")
+    cold = runs[0][1]["wall"]
+    warm = min(run["wall"] for _, run in runs[1:])
+    print(f"\nwarm demo {warm:.2f} s (target <= 15 s), empty code cache {cold:.2f} s (compiling: "
+          f"{cold - warm:.2f} s)")
+    emit("fieldkit demo, warm", f"{warm:.2f} s", f"empty code cache {cold:.2f} s", None, "<= 15 s")
+
+
+if __name__ == "__main__":
+    main()
