@@ -1,6 +1,7 @@
 """What the hot commands import, read from ``python -X importtime`` of the real process.
 
-``fieldkit import --help`` must answer without any of the numeric or I/O stacks;
+``fieldkit import --help`` must answer without any of the numeric or I/O stacks
+(nor pydantic, which typer loads to coerce a non-bool option value);
 ``fieldkit import`` of a small bag needs numpy, pandas, pyarrow (the tables and
 their parquet files) and the readers, but none of the solvers, the report, the
 viewer or the cluster. A module listed here that comes back on either path
@@ -21,8 +22,9 @@ from fieldkit.io.readers.typestores import default_store
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Off the path of `fieldkit import --help` (and of every command's help).
-NOT_FOR_HELP = {"numpy", "pandas", "pyarrow", "rosbags", "yaml", "tomllib", "casadi", "scipy", "osqp", "matplotlib",
-                "rerun", "dask", "distributed", "rich", "duckdb", "fieldkit.io.recording", "fieldkit.io.importer"}
+NOT_FOR_HELP = {"numpy", "pandas", "pyarrow", "pydantic", "rosbags", "yaml", "tomllib", "casadi", "scipy", "osqp",
+                "matplotlib", "rerun", "dask", "distributed", "rich", "duckdb", "fieldkit.io.recording",
+                "fieldkit.io.importer"}
 #: Off the path of importing a bag (no mapping file given): solvers, report, viewer, cluster, TOML.
 NOT_FOR_IMPORT = {"casadi", "scipy", "osqp", "matplotlib", "rerun", "dask", "distributed", "rich", "duckdb",
                   "tomllib", "fieldkit.control", "fieldkit.sim", "fieldkit.sysid", "fieldkit.replay",
