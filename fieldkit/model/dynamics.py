@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 from fieldkit.errors import ModelError
 from fieldkit.model.params import VesselParams
 
-__all__ = ["casadi_ode", "casadi_rk4", "thrust_matrix", "VesselModel", "N_STATE", "N_INPUT"]
+__all__ = ["casadi_ode", "casadi_rk4", "python_model_functions", "thrust_matrix", "VesselModel", "N_STATE", "N_INPUT"]
 
 N_STATE = 6
 N_INPUT = 4
@@ -81,7 +81,9 @@ def casadi_rk4() -> Any:
 
 
 @cache
-def _python_functions(backend: str) -> tuple[Callable[..., Any], Callable[..., Any]]:
+def python_model_functions(backend: str) -> tuple[Callable[..., Any], Callable[..., Any]]:
+    """``(ode, rk4)`` of :func:`casadi_ode` / :func:`casadi_rk4` translated to Python (``"math"``: floats,
+    ``"numpy"``: arrays), built once per process: the one translation of the model."""
     from fieldkit.compile.codegen import to_python
 
     return to_python(casadi_ode(), backend), to_python(casadi_rk4(), backend)
@@ -113,8 +115,8 @@ class VesselModel:
         self.params = params or VesselParams()
         self._p = tuple(self.params.to_vector().tolist())
         self._f_max = self.params.f_max
-        self._ode_m, self._rk4_m = _python_functions("math")
-        self._ode_n, self._rk4_n = _python_functions("numpy")
+        self._ode_m, self._rk4_m = python_model_functions("math")
+        self._ode_n, self._rk4_n = python_model_functions("numpy")
 
     def saturate(self, f: ArrayLike) -> np.ndarray:
         return np.clip(np.asarray(f, dtype=float), -self._f_max, self._f_max)

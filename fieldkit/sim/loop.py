@@ -15,11 +15,10 @@ counterfactual replay all run :func:`run_closed_loop`:
   table of held commands;
 - :func:`build_recording` turns the arrays of one run into a :class:`Recording`.
 
-With one run the plant is stepped on floats (the casadi model translated to
-scalar Python); with several runs all plants advance in lockstep (the same
-model mapped over the runs and compiled, or translated to numpy), each run
-drawing its own seeded noise, so run ``j`` of a batch equals the single run
-to rounding.
+One loop for every case: all plants advance in lockstep (the one casadi
+model mapped over the runs and compiled, or translated to numpy), one run
+being a batch of one; each run draws its own seeded noise, so run ``j`` of a
+batch equals the single run to rounding.
 """
 
 from __future__ import annotations
@@ -27,7 +26,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cache
 from typing import Any, Protocol
 
 import numpy as np
@@ -35,6 +33,7 @@ import pandas as pd
 
 from fieldkit.errors import ConfigError, SimulationError
 from fieldkit.io.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
+from fieldkit.model.dynamics import python_model_functions
 from fieldkit.model.params import VesselParams
 from fieldkit.sim.disturbances import DisturbanceProcess
 
@@ -183,14 +182,6 @@ class LoopTrace:
     imu: np.ndarray | None
 
 
-@cache
-def _model_functions(backend: str) -> tuple[Callable, Callable]:
-    from fieldkit.compile.codegen import to_python
-    from fieldkit.model.dynamics import casadi_ode, casadi_rk4
-
-    return to_python(casadi_ode(), backend), to_python(casadi_rk4(), backend)
-
-
 _INFO_KEYS = ("solve_ms", "status", "relaxed")
 
 
@@ -200,14 +191,17 @@ class _BatchModel:
     The casadi model mapped over the runs and compiled to C (cached on disk
     by :mod:`fieldkit.compile.codecache`) costs one ctypes call per step for
     all runs; without a compiler the same graph runs translated to numpy.
+    The state lives in the buffer :attr:`x` (one row per run), the delivered
+    thrust is set once per control period (:meth:`set_thrust`), so a plant
+    step copies nothing but the disturbance in.
     """
 
     def __init__(self, vec: np.ndarray, dt_plant: float, imu: bool) -> None:
         R = vec.shape[0]
         self._p = np.ascontiguousarray(vec, dtype=float)
-        self._x, self._f = np.zeros((R, 6)), np.zeros((R, 4))
+        self.x, self._f = np.zeros((R, 6)), np.zeros((R, 4))
         self._nu, self._tau = np.zeros((R, 3)), np.zeros((R, 3))
-        self._out, self._xdot = np.zeros((R, 6)), np.zeros((R, 6))
+        self._out, self.xdot = np.zeros((R, 6)), np.zeros((R, 6))
         self._p_cols = tuple(self._p[:, i].copy() for i in range(9))
         self._h = (dt_plant,)
         self._rk4_c = self._ode_c = None
@@ -221,39 +215,56 @@ class _BatchModel:
                 h = np.full((R, 1), dt_plant)
                 self._hbuf = h
                 self._rk4_c = CompiledFunction(rk4, compile_function(rk4),
-                                               [self._x, self._f, self._p, self._nu, self._tau, h], [self._out])
+                                               [self.x, self._f, self._p, self._nu, self._tau, h], [self._out])
                 if imu:
                     ode = casadi_ode().map(R)
                     self._ode_c = CompiledFunction(ode, compile_function(ode),
-                                                   [self._x, self._f, self._p, self._nu, self._tau], [self._xdot])
+                                                   [self.x, self._f, self._p, self._nu, self._tau], [self.xdot])
             except (CompileError, OSError):
                 self._rk4_c = self._ode_c = None
         except ImportError:  # pragma: no cover - casadi is a dependency
             pass
-        self._ode_n, self._rk4_n = _model_functions("numpy")
+        self._ode_n, self._rk4_n = python_model_functions("numpy")
 
-    def _load(self, x: np.ndarray, f: np.ndarray, nu_c: tuple, tau: tuple) -> None:
-        self._x[:] = x.T
-        self._f[:] = f.T
-        for i in range(3):
-            self._nu[:, i] = nu_c[i]
-            self._tau[:, i] = tau[i]
+    def set_thrust(self, fd: np.ndarray) -> None:
+        """The delivered thrust ``(R, 4)`` held over the next plant steps."""
+        self._f[:] = fd
 
-    def step(self, x: np.ndarray, f: np.ndarray, nu_c: tuple, tau: tuple) -> np.ndarray:
-        """States after one step, ``(6, R)``, from ``x`` ``(6, R)`` and delivered thrust ``f`` ``(4, R)``."""
-        if self._rk4_c is None:
-            return np.stack(np.broadcast_arrays(*self._rk4_n(x, f, self._p_cols, nu_c, tau, self._h)[0]))
-        self._load(x, f, nu_c, tau)
-        self._rk4_c()
-        return self._out.T.copy()
+    def set_water(self, nu_c: tuple, tau: tuple) -> None:
+        """Body-frame current and force (three arrays of one entry per run) for the next plant step."""
+        self._nu.T[:] = nu_c
+        self._tau.T[:] = tau
 
-    def xdot(self, x: np.ndarray, f: np.ndarray, nu_c: tuple, tau: tuple) -> np.ndarray:
-        """State derivatives ``(6, R)``."""
+    def set_water_one(self, nu_c: tuple, tau: tuple) -> None:
+        """:meth:`set_water` for one run: three floats each."""
+        self._nu[0] = nu_c
+        self._tau[0] = tau
+
+    def _cols(self) -> tuple[Any, ...]:
+        return self.x.T, self._f.T, self._p_cols, self._nu.T, self._tau.T
+
+    def derivative(self) -> np.ndarray:
+        """State derivatives ``(R, 6)`` at the current state, thrust and water (the buffer :attr:`xdot`)."""
         if self._ode_c is None:
-            return np.stack(np.broadcast_arrays(*self._ode_n(x, f, self._p_cols, nu_c, tau)[0]))
-        self._load(x, f, nu_c, tau)
-        self._ode_c()
-        return self._xdot.T.copy()
+            self.xdot[:] = np.stack(np.broadcast_arrays(*self._ode_n(*self._cols())[0]), axis=1)
+        else:
+            self._ode_c()
+        return self.xdot
+
+    def step(self) -> bool:
+        """Advance :attr:`x` by one RK4 step; False (and :attr:`x` unchanged) when a state became non-finite."""
+        if self._rk4_c is None:
+            self._out[:] = np.stack(np.broadcast_arrays(*self._rk4_n(*self._cols(), self._h)[0]), axis=1)
+        else:
+            self._rk4_c()
+        if not math.isfinite(self._out.sum()):
+            return False
+        self.x[:] = self._out
+        return True
+
+    def bad_run(self) -> int:
+        """The first run whose next state is non-finite (after a failed :meth:`step`)."""
+        return int(np.flatnonzero(~np.all(np.isfinite(self._out), axis=1))[0])
 
 
 def _info_row(info: dict[str, Any]) -> dict[str, Any]:
@@ -301,110 +312,85 @@ def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldTh
     imu_every = None if imu_rate_hz is None else max(1, int(round(1.0 / (imu_rate_hz * dt_plant))))
     args = (plants, controllers, disturbance, reference, x0, n_steps, int(round(ratio)), dt_plant, dt_control,
             imu_every, progress)
-    traces = _loop_one(*args) if runs == 1 and not getattr(disturbance, "batch", False) else _loop_batch(*args)
+    traces = _loop(*args)
     if progress is not None:
         progress(1.0)
     return traces
 
 
-def _loop_one(plants: Sequence[Plant], controllers: Any, dist: Any, reference: Any, x0: np.ndarray, n: int,
-              substeps: int, dt_plant: float, dt_control: float, imu_every: int | None,
-              progress: Callable[[float], None] | None) -> list[LoopTrace]:
-    """One run on floats (the scalar translation of the model)."""
-    ode, rk4 = _model_functions("math")
-    plant = plants[0]
-    p = tuple(plant.params.to_vector().tolist())
-    fm = plant.params.f_max
-    gains = plant.thrust_gains
-    held = isinstance(controllers, HeldThrust)
-    ctrl: Any = None if held else controllers[0]
-    x = x0[0].copy()
-    states, thrusts, dist_rows = np.zeros((n, 6)), np.zeros((n, 4)), np.zeros((n, 5))
-    infos, imu_rows = [], []
-    h = (dt_plant,)
-    for k in range(n):
-        t = k * dt_control
-        states[k] = x
-        if held:
-            f, info = controllers.thrust[0, k], {"status": "ok", "solve_ms": 0.0}
-        else:
-            f, info = ctrl.step(t, x.copy(), reference)
-        f = np.clip(np.asarray(f, dtype=float), -fm, fm)
-        if not np.all(np.isfinite(f)):
-            raise SimulationError(f"controller {getattr(ctrl, 'name', 'held')!r} returned non-finite thrust "
-                                  f"at t={t:.2f} s")
-        thrusts[k] = f
-        infos.append(_info_row(info))
-        fd = [g * fi for g, fi in zip(gains, f.tolist())]
-        acc = np.zeros(5)
-        for j in range(substeps):
-            xl = x.tolist()
-            nu_c, tau = dist.step(k * substeps + j, dt_plant, xl[2], xl[3], xl[4])
-            if imu_every is not None and j % imu_every == 0:
-                xdot = ode(xl, fd, p, nu_c, tau)[0]
-                imu_rows.append((t + j * dt_plant, -xl[5], xdot[3] - xl[5] * xl[4], xdot[4] + xl[5] * xl[3]))
-            out = rk4(xl, fd, p, nu_c, tau, h)[0]
-            if not math.isfinite(sum(out)):
-                raise SimulationError(f"simulation diverged at t={t + j * dt_plant:.2f} s: the vessel state "
-                                      f"became non-finite after a step from x={[round(v, 4) for v in xl]}, f={fd}")
-            x = np.array(out)
-            acc += dist.record(tau)
-        dist_rows[k] = acc / substeps
-        x[2] = (x[2] + np.pi) % (2.0 * np.pi) - np.pi
-        if progress is not None and k % 50 == 0:
-            progress(k / n)
-    imu = np.asarray(imu_rows) if imu_every is not None else None
-    return [LoopTrace(states, thrusts, dist_rows, tuple(infos), imu)]
+def _loop(plants: Sequence[Plant], controllers: Any, dist: Any, reference: Any, x0: np.ndarray, n: int,
+          substeps: int, dt_plant: float, dt_control: float, imu_every: int | None,
+          progress: Callable[[float], None] | None) -> list[LoopTrace]:
+    """All runs in lockstep on arrays of one entry per run; one run is a batch of one.
 
-
-def _loop_batch(plants: Sequence[Plant], controllers: Any, dist: Any, reference: Any, x0: np.ndarray, n: int,
-                substeps: int, dt_plant: float, dt_control: float, imu_every: int | None,
-                progress: Callable[[float], None] | None) -> list[LoopTrace]:
-    """All runs in lockstep on arrays of one entry per run."""
+    A disturbance source in batch mode gets arrays of one entry per run; a scalar
+    one (one run) gets that run's floats.
+    """
     R = len(plants)
     vec = np.array([pl.params.to_vector() for pl in plants])
     model = _BatchModel(vec, dt_plant, imu_every is not None)
     fmax = vec[:, 8][:, None]
-    gains = np.array([pl.thrust_gains for pl in plants]).T  # (4, R)
+    gains = np.array([pl.thrust_gains for pl in plants])  # (R, 4)
     held = isinstance(controllers, HeldThrust)
-    x = x0.T.copy()  # (6, R)
+    scalar = not getattr(dist, "batch", False)
+    zeros = np.zeros(R)
+    model.x[:] = x0
+    x = model.x  # (R, 6), advanced in place
     states, thrusts, dist_rows = np.zeros((R, n, 6)), np.zeros((R, n, 4)), np.zeros((R, n, 5))
     infos: list[list[dict]] = [[] for _ in range(R)]
-    imu_rows: list[np.ndarray] = []
+    every = imu_every or 1
+    imu = None if imu_every is None else np.zeros((R, n * len(range(0, substeps, every)), 4))  # t, -r, ax, ay
+    n_imu = 0
     for k in range(n):
         t = k * dt_control
-        states[:, k] = x.T
+        states[:, k] = x
         if held:
             F = controllers.thrust[:, k]
             rows = [{"solve_ms": 0.0, "status": "ok"}] * R
         else:
-            steps = [c.step(t, x[:, j].copy(), reference) for j, c in enumerate(controllers)]
+            steps = [c.step(t, x[j].copy(), reference) for j, c in enumerate(controllers)]
             F = np.array([np.asarray(f, dtype=float) for f, _ in steps])
             rows = [_info_row(info) for _, info in steps]
         F = np.clip(F, -fmax, fmax)
         if not np.all(np.isfinite(F)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(F), axis=1))[0])
-            raise SimulationError(f"controller of run {bad} returned non-finite thrust at t={t:.2f} s")
+            name = "held" if held else getattr(controllers[bad], "name", "?")
+            raise SimulationError(f"controller {name!r}{f' of run {bad}' if R > 1 else ''} returned non-finite "
+                                  f"thrust at t={t:.2f} s")
         thrusts[:, k] = F
         for j in range(R):
             infos[j].append(rows[j])
-        fd = F.T * gains
-        acc = np.zeros((5, R))
+        model.set_thrust(F * gains)
+        acc = [0.0] * 5
         for j in range(substeps):
-            nu_c, tau = dist.step(k * substeps + j, dt_plant, x[2], x[3], x[4])
-            if imu_every is not None and j % imu_every == 0:
-                xdot = model.xdot(x, fd, nu_c, tau)
-                imu_rows.append(np.stack([np.full(R, t + j * dt_plant), -x[5], xdot[3] - x[5] * x[4],
-                                          xdot[4] + x[5] * x[3]], axis=1))
-            x = model.step(x, fd, nu_c, tau)
-            acc += np.stack(np.broadcast_arrays(*dist.record(tau), np.zeros(R))[:5])
-        if not np.all(np.isfinite(x)):
-            raise SimulationError(f"batched simulation diverged at t={k * dt_control:.1f} s")
-        dist_rows[:, k] = (acc / substeps).T
-        x[2] = (x[2] + np.pi) % (2.0 * np.pi) - np.pi
+            if scalar:
+                _, _, psi, u, v, _ = x[0].tolist()
+            else:
+                psi, u, v = x[:, 2], x[:, 3], x[:, 4]
+            nu_c, tau = dist.step(k * substeps + j, dt_plant, psi, u, v)
+            if scalar:
+                model.set_water_one(nu_c, tau)
+            else:
+                model.set_water(nu_c, tau)
+            if imu is not None and j % every == 0:
+                xdot = model.derivative()
+                row = imu[:, n_imu]
+                row[:, 0] = t + j * dt_plant
+                row[:, 1] = -x[:, 5]
+                row[:, 2] = xdot[:, 3] - x[:, 5] * x[:, 4]
+                row[:, 3] = xdot[:, 4] + x[:, 5] * x[:, 3]
+                n_imu += 1
+            if not model.step():
+                bad = model.bad_run()
+                raise SimulationError(
+                    f"simulation diverged at t={t + j * dt_plant:.2f} s{f' in run {bad}' if R > 1 else ''}: the "
+                    f"vessel state became non-finite after a step from x={[round(v, 4) for v in x[bad].tolist()]},"
+                    f" f={(F[bad] * gains[bad]).tolist()}")
+            acc = [a + b for a, b in zip(acc, dist.record(tau))]
+        dist_rows[:, k] = (np.stack(np.broadcast_arrays(*acc, zeros)[:5]) / substeps).T
+        x[:, 2] = (x[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
         if progress is not None and k % 50 == 0:
             progress(k / n)
-    imu = np.stack(imu_rows, axis=1) if imu_rows else None  # (R, m, 4)
     return [LoopTrace(states[j], thrusts[j], dist_rows[j], tuple(infos[j]), None if imu is None else imu[j])
             for j in range(R)]
 
