@@ -113,3 +113,44 @@ def test_table_disturbance_is_interpolated_between_samples():
     assert tau[0] == pytest.approx(2.0)
     with pytest.raises(SimulationError, match="shape"):
         TableDisturbance(t, np.zeros((3, 3)), 0.01, 10)
+
+
+def _by_hand(params: VesselParams, x0: np.ndarray, thrust: np.ndarray, forces: np.ndarray, substeps: int,
+             dt: float) -> np.ndarray:
+    """The same run stepped with the scalar model (VesselModel.step), the body-frame force turned by hand."""
+    from fieldkit.model.dynamics import VesselModel
+
+    model, x, out = VesselModel(params), x0.copy(), []
+    for f in thrust:
+        out.append(x.copy())
+        for _ in range(substeps):
+            c, s = math.cos(x[2]), math.sin(x[2])
+            X, Y, N = forces
+            x = model.step(x, f, dt, tau_env=(c * X + s * Y, -s * X + c * Y, N))
+        x[2] = (x[2] + np.pi) % (2 * np.pi) - np.pi
+    return np.array(out)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_one_run_is_a_batch_of_one_equal_to_the_scalar_model(compiled, monkeypatch):
+    """One plant core: a single run goes through the lockstep loop (compiled C, or the numpy translation
+    without a compiler) and equals the scalar translation of the same model stepped by hand."""
+    if not compiled:
+        import fieldkit.compile.codecache as codecache
+        from fieldkit.errors import CompileError
+
+        def refuse(*args, **kwargs):
+            raise CompileError("no compiler in this test")
+
+        monkeypatch.setattr(codecache, "compile_function", refuse)
+    rng = np.random.default_rng(4)
+    thrust = rng.uniform(-3, 3, (40, 4))
+    forces = np.array([0.4, -0.2, 0.05])
+    x0 = np.array([1.0, -2.0, 0.3, 0.2, 0.0, 0.05])
+    dist = TableDisturbance(np.array([0.0, 10.0]), np.tile(forces, (2, 1)), 0.01, 40 * 10)
+    from fieldkit.sim.loop import HeldThrust
+
+    trace = run_closed_loop([Plant()], HeldThrust(thrust[None]), dist, None, x0, 40, imu_rate_hz=None)[0]
+    np.testing.assert_allclose(trace.states, _by_hand(VesselParams(), x0, thrust, forces, 10, 0.01),
+                               rtol=0, atol=1e-11)
+    assert not np.allclose(trace.states[-1], x0, atol=0.1)  # the boat moved: the comparison is not trivial
