@@ -69,14 +69,15 @@ def main() -> None:
             wall, cpu = time.perf_counter() - start, _cpu_s() - cpu
             if base_wall is None:
                 base_wall, base_rows = wall, result["rows"]
+            same = "yes" if result["rows"] == base_rows else "NO"
+            print(f"{label:32s} {wall:8.1f} {cpu:7.1f} {steps / wall:9.0f} {base_wall / wall:8.2f}x {same:>10s} "
+                  f"{os.getloadavg()[0]:5.1f}", flush=True)
+            if i == 0:
                 emit("paper sweep in-process", f"{steps / wall:.0f} steps/s", f"{len(tasks)} runs, {wall:.1f} s",
                      None, ">= 3x today's steps/s")
             elif i == 1:
                 emit(f"paper sweep, {label}", f"{wall:.1f} s", f"in-process {base_wall:.1f} s", base_wall / wall,
                      "<= 10 s (full sweep)")
-            same = "yes" if result["rows"] == base_rows else "NO"
-            print(f"{label:32s} {wall:8.1f} {cpu:7.1f} {steps / wall:9.0f} {base_wall / wall:8.2f}x {same:>10s} "
-                  f"{os.getloadavg()[0]:5.1f}", flush=True)
         s = result["summary"]
         print(f"\nsummary: MPC-CBF vs MPC over {s['pairs']} pairs: MAE reduction {s['mean_mae_reduction_pct']:.1f} %, "
               f"effort increase {s['mean_effort_increase_pct']:.1f} %, CBF better in "
