@@ -95,8 +95,8 @@ class TubeQP:
             raise ControllerError("internal: HOCBF constant layout mismatch")
         self._x, self._theta = np.zeros(6), np.zeros(barrier.n_theta)
         self._a, self._G, self._margin, self._b = np.zeros(2), np.zeros((4, 2)), np.zeros(2), np.zeros(2)
-        self._fn = numeric_function(fn, [self._x, self._theta, self._const],
-                                    [self._a, self._G, self._margin, self._b], settings.compile, cache_dir)
+        self._hocbf, self._cache_dir = fn, cache_dir
+        self._fn: Any = None  # the barrier alone, for OSQP: bound on first need (one compile less when unused)
         self.f_max = fm = params.f_max
         w = settings.qp_weights(params)
         self._w, self._w_list = w, w.tolist()
@@ -115,7 +115,14 @@ class TubeQP:
         self._soft: Any = None
         self._c_filter = self._compiled_filter(fn, cache_dir) if settings.qp == "compiled" else None
         self.compiled_qp = self._c_filter is not None
+        if self._c_filter is None:
+            self._bind_barrier()
         self.osqp_steps = 0  # steps the compiled filter left to OSQP (no KKT point found)
+
+    def _bind_barrier(self) -> Any:
+        self._fn = numeric_function(self._hocbf, [self._x, self._theta, self._const],
+                                    [self._a, self._G, self._margin, self._b], self.settings.compile, self._cache_dir)
+        return self._fn
 
     def _compiled_filter(self, fn: Any, cache_dir: Path | None) -> TubeFilterC | None:
         """Barrier + both QPs in one compiled call (:mod:`.cbf_kkt`); None (OSQP) without a compiler."""
@@ -178,7 +185,7 @@ class TubeQP:
         self._x[:] = x
         if self._theta.size:
             self._theta[:] = self.barrier.parameters(t, x, ref)
-        if self._fn() != 0:
+        if (self._fn or self._bind_barrier())() != 0:
             raise ControllerError("evaluating the tube barrier failed")
         G = self._G.tolist()  # [j][i] = ∂(constraint i)/∂f_j
         a, margin = self._a.tolist(), self._margin.tolist()
