@@ -14,7 +14,8 @@ so δ = 0 whenever the hard QP is feasible. A step with δ > ``relax_tol`` is
 *relaxed*: it is not a CBF step (the filter then acts as a hard cross-track
 controller whose output ignores c and w̄); every one is counted and its
 status is ``"relaxed"``, and results with more than 1 % relaxed steps are
-flagged by the CLI. The QP lives in OSQP, set up once and updated each step.
+flagged by the CLI. The QPs are solved exactly in compiled C with the barrier
+(:mod:`fieldkit.control.cbf_qp`; OSQP the reference and the fallback).
 
 W is the identity (the paper, default) or, with ``norm = "acceleration"``,
 diag(1/m11², 1/m11², 1/m22², 1/m22²) normalised to a smallest entry of 1 —
@@ -41,14 +42,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fieldkit.control.base import check_state
-from fieldkit.control.cbf_settings import CBF_NORMS, PAPER_W_BAR, PAPER_W_BAR_YAW, CBFSettings
+from fieldkit.control.cbf_settings import CBF_NORMS, CBF_QP_SOLVERS, PAPER_W_BAR, PAPER_W_BAR_YAW, CBFSettings
 from fieldkit.model.params import VesselParams
 
 if TYPE_CHECKING:
     from fieldkit.control.base import Controller
     from fieldkit.control.cbf_qp import TubeQP
 
-__all__ = ["CBFSettings", "CBFFilter", "CBF_NORMS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
+__all__ = ["CBFSettings", "CBFFilter", "CBF_NORMS", "CBF_QP_SOLVERS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
 
 class CBFFilter:
     """Robust HOCBF tube filter around ``inner`` (any controller).
@@ -112,19 +113,21 @@ class CBFFilter:
         qp = self.prepare(ref) if ref is not self._ref or self._qp is None else self._qp
         inner_start = time.perf_counter()
         f_in, info = self.inner.step(t, x, ref)
-        inner_ms = (time.perf_counter() - inner_start) * 1e3
         qp_start = time.perf_counter()
         f, out = qp.filter(t, x, ref, np.asarray(f_in, dtype=float))
-        qp_ms = (time.perf_counter() - qp_start) * 1e3
+        end = time.perf_counter()
         self.steps += 1
-        if out["relaxed"]:
+        relaxed = out["relaxed"]
+        if relaxed:
             self.relaxed_steps += 1
         inner_status = str(info.get("status", "ok"))
-        parts = [p for p in (("relaxed" if out["relaxed"] else ""), ("" if inner_status == "ok" else inner_status))
-                 if p]
-        return f, {**info, **out, "status": "; ".join(parts) or "ok", "inner_ms": inner_ms, "qp_ms": qp_ms,
-                   "solve_ms": (time.perf_counter() - start) * 1e3, "relaxed_steps": self.relaxed_steps}
-
+        if inner_status == "ok":
+            status = "relaxed" if relaxed else "ok"
+        else:
+            status = f"relaxed; {inner_status}" if relaxed else inner_status
+        return f, {**info, **out, "status": status, "inner_ms": (qp_start - inner_start) * 1e3,
+                   "qp_ms": (end - qp_start) * 1e3, "solve_ms": (end - start) * 1e3,
+                   "relaxed_steps": self.relaxed_steps}
 
 def _barrier_for(ref: Any, kind: str) -> Any:
     from fieldkit.control.barriers import barrier_for

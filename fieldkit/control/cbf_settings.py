@@ -16,9 +16,10 @@ import numpy as np
 from fieldkit.config import COMPILE_MODES, SettingsCheck, TomlSettings
 from fieldkit.model.params import VesselParams
 
-__all__ = ["CBFSettings", "CBF_NORMS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
+__all__ = ["CBFSettings", "CBF_NORMS", "CBF_QP_SOLVERS", "PAPER_W_BAR", "PAPER_W_BAR_YAW"]
 
 CBF_NORMS: tuple[str, ...] = ("unweighted", "acceleration")
+CBF_QP_SOLVERS: tuple[str, ...] = ("compiled", "osqp")
 #: w̄ of the paper scenario at scale 1 [m/s²] and its yaw counterpart [rad/s²]
 #: (= fieldkit.sim.bounds.disturbance_bound(get_scenario("paper")); a test keeps them equal).
 PAPER_W_BAR = 0.2113
@@ -40,6 +41,8 @@ class CBFSettings(TomlSettings):
         relax_tol: Slack [N] above which a step counts as relaxed.
         eps: OSQP absolute/relative tolerance.
         compile: ``"auto"``, ``"always"`` or ``"never"`` (compile the barrier function with gcc).
+        qp: ``"compiled"`` (barrier and QPs in one compiled call, exact; OSQP without a compiler or with
+            ``compile = "never"``) or ``"osqp"`` (the reference).
         barrier: ``"auto"`` (the reference's exact path function when it has one, else the cross-track
             error), ``"sine-path"`` or ``"cross-track"``.
     """
@@ -57,6 +60,7 @@ class CBFSettings(TomlSettings):
     eps: float = 1e-7
     compile: str = "auto"
     barrier: str = "auto"
+    qp: str = "compiled"
 
     def __post_init__(self) -> None:
         check = SettingsCheck(self, "cbf setting")
@@ -68,6 +72,7 @@ class CBFSettings(TomlSettings):
             check.vector("weights", 4, "positive", must="be 4 positive numbers")
         check.choice("compile", COMPILE_MODES)
         check.choice("barrier", ("auto", "sine-path", "cross-track"))
+        check.choice("qp", CBF_QP_SOLVERS)
 
     def feasible_margin(self) -> float:
         """k₁·…·k_m·c: the largest robust margin both tube constraints can absorb at once."""
