@@ -128,8 +128,9 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         last = [time.perf_counter(), 0.0]
 
         def replay_progress(fraction: float) -> None:
-            """No silent step: a line at every quarter of the replay, and one whenever 5 s passed without one."""
-            q = min(3, int(4 * fraction))
+            """No silent step: a line at every quarter of the replay (its end included), and one whenever 5 s
+            passed without one."""
+            q = min(4, int(4 * fraction + 1e-9))
             now = time.perf_counter()
             if q > quarters[0]:
                 quarters[0] = q
