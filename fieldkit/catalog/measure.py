@@ -146,13 +146,13 @@ def _metrics(rec: Any, row: dict[str, Any]) -> None:
         if rec.has("thrust"):
             m = run_metrics(rec, start)
             row.update({f"mae{suffix}_m": m.mae_m, f"effort{suffix}_n": m.effort_n, f"rmse{suffix}_m": m.rmse_m,
-                        f"samples{suffix}": m.samples, f"window{suffix}": m.window})
+                        f"samples{suffix}": m.samples, f"window{suffix or '_all'}": m.window})
         else:  # no thrust: the position error is still measured, the effort is not
             t, ex, ey = _position_errors(rec, start)
             rate = 1.0 / float(np.median(np.diff(t)))
             row.update({f"mae{suffix}_m": position_mae(ex, ey), f"rmse{suffix}_m": float(np.sqrt(np.mean(
                 ex**2 + ey**2))), f"samples{suffix}": len(t),
-                f"window{suffix}": f"t ≥ {start:g} s, N = {len(t)} at {rate:.3g} Hz"})
+                f"window{suffix or '_all'}": f"t ≥ {start:g} s, N = {len(t)} at {rate:.3g} Hz"})
 
 
 def _position_errors(rec: Any, start: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
