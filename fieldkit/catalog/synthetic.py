@@ -67,6 +67,7 @@ class CampaignSpec:
         truncate: Cut the end off one bag file.
         split: Write one rosbag2 recording as two storage files.
         formats: The formats cycled through.
+        controllers: The two controllers of the tracking runs (A, B); B is flown more often on rough water.
     """
 
     runs: int = 24
@@ -80,6 +81,7 @@ class CampaignSpec:
     truncate: bool = True
     split: bool = True
     formats: tuple[str, ...] = _FORMATS
+    controllers: tuple[str, str] = ("mpc", "mpc-cbf")
 
     def __post_init__(self) -> None:
         if self.runs < 1 or self.days < 1:
@@ -141,7 +143,7 @@ def plan_campaign(spec: CampaignSpec) -> list[RunPlan]:
             continue
         tracking += 1
         share_cbf = 0.5 if hi == lo else 0.15 + 0.7 * (scale - lo) / (hi - lo)  # rough water: the CBF filter
-        controller = "mpc-cbf" if pick < share_cbf else "mpc"
+        controller = spec.controllers[1] if pick < share_cbf else spec.controllers[0]
         thrust = not (spec.no_thrust_every and tracking % spec.no_thrust_every == 0)
         plans.append(RunPlan(f"run{i:03d}_{controller}", "tracking", controller, fmt, day, t0, scale, seed, d11,
                              thrust=thrust))
@@ -224,7 +226,7 @@ def _field_metrics(rec: Any) -> dict[str, float]:
     return {"mae_m": m.mae_m, "effort_n": m.effort_n}
 
 
-def _simulate(plan: RunPlan, duration_s: float) -> tuple[Any, RunPlan]:
+def _simulate(plan: RunPlan, duration_s: float, names: tuple[str, str]) -> tuple[Any, RunPlan]:
     """The recording that flew, and the plan with its truth (both controllers on this run's water)."""
     from fieldkit.control.excitation import ExcitationController
     from fieldkit.model.params import VesselParams
@@ -237,7 +239,6 @@ def _simulate(plan: RunPlan, duration_s: float) -> tuple[Any, RunPlan]:
                        seed=plan.seed, params=params)
         return rec, plan
     sc = get_scenario("paper", plan.scale)
-    names = ("mpc", "mpc-cbf")
     both = simulate_many([scenario_controller(n, params, sc) for n in names], sc, [plan.seed, plan.seed],
                          params=params, duration_s=duration_s)
     truth = {n: _field_metrics(r) for n, r in zip(names, both)}
@@ -263,7 +264,7 @@ def make_campaign(out: str | Path, spec: CampaignSpec = CampaignSpec(),
     plans = plan_campaign(spec)
     written: list[RunPlan] = []
     for i, plan in enumerate(plans):
-        rec, plan = _simulate(plan, spec.duration_s)
+        rec, plan = _simulate(plan, spec.duration_s, spec.controllers)
         rec = rec.with_meta(t0_ns=plan.t0_ns)
         if not plan.thrust:
             rec = Recording({r: df for r, df in rec.tables.items() if r != "thrust"}, rec.meta, rec.findings)
@@ -283,15 +284,17 @@ def make_campaign(out: str | Path, spec: CampaignSpec = CampaignSpec(),
 
 
 def _manifest(spec: CampaignSpec, plans: Sequence[RunPlan]) -> dict[str, Any]:
+    a, b = spec.controllers
     tracked = [p for p in plans if p.truth]
-    effect = {k: float(np.mean([p.truth["mpc-cbf"][k] - p.truth["mpc"][k] for p in tracked])) if tracked
+    effect = {k: float(np.mean([p.truth[b][k] - p.truth[a][k] for p in tracked])) if tracked
               else None for k in ("mae_m", "effort_n")}
-    flown = {c: [p.truth[c]["mae_m"] for p in tracked if p.controller == c] for c in ("mpc", "mpc-cbf")}
-    naive = (float(np.mean(flown["mpc-cbf"]) - np.mean(flown["mpc"])) if all(flown.values()) else None)
-    return {"spec": {**asdict(spec), "scale_range": list(spec.scale_range), "formats": list(spec.formats)},
+    flown = {c: [p.truth[c]["mae_m"] for p in tracked if p.controller == c] for c in (a, b)}
+    naive = (float(np.mean(flown[b]) - np.mean(flown[a])) if all(flown.values()) else None)
+    return {"spec": {**asdict(spec), "scale_range": list(spec.scale_range), "formats": list(spec.formats),
+                     "controllers": list(spec.controllers)},
             "t0_ns": CAMPAIGN_T0_NS, "window": f"t ≥ {FIELD_WINDOW_S:g} s",
             "true_effect": {"mae_m": effect["mae_m"], "effort_n": effect["effort_n"],
-                            "definition": "mean over tracking runs of (mpc-cbf − mpc), both simulated on each run's "
+                            "definition": f"mean over tracking runs of ({b} − {a}), both simulated on each run's "
                                           "water, t ≥ 15 s"},
             "naive_difference_mae_m": naive,
             "d11": {"base": 6.0, "drift_per_day": spec.d11_drift_per_day,
