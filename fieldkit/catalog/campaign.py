@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,7 +37,7 @@ import numpy as np
 from fieldkit.catalog.measure import PARAMS
 from fieldkit.errors import FieldkitError
 
-__all__ = ["Interval", "bootstrap_difference", "adjusted_difference", "parameter_trend", "compare_campaign",
+__all__ = ["run_campaign", "Interval", "bootstrap_difference", "adjusted_difference", "parameter_trend", "compare_campaign",
            "CampaignResult", "ADJUSTMENT_METHOD", "BOOTSTRAP_REPS"]
 
 BOOTSTRAP_REPS = 4000
@@ -180,7 +181,8 @@ class CampaignResult:
                 "adjusted": {k: v.to_dict() for k, v in self.adjusted.items()},
                 "disturbance_slope": dict(self.level_slope), "verdict": self.verdict, "notes": list(self.notes),
                 "trends": [t.to_dict() for t in self.trends], "findings": list(self.findings),
-                "runs": [dict(r) for r in self.runs]}
+                "runs": [{k: (v.isoformat() if hasattr(v, "isoformat") else v) for k, v in r.items()}
+                         for r in self.runs]}
 
 
 _RUN_FIELDS = ("run_id", "source_path", "start_utc", "controller", "format", "duration_s", "mae_field_m",
@@ -204,18 +206,21 @@ def compare_campaign(rows: Sequence[Mapping[str, Any]], controllers: tuple[str, 
                      where: str | None = None) -> CampaignResult:
     """Compare ``controllers`` (A, B) over ``rows`` (catalog rows); with ``trend``, trend ``all_rows``' parameters."""
     a, b = controllers
-    runs = [{k: r.get(k) for k in _RUN_FIELDS} for r in rows if r.get("controller") in controllers and not r.get(
+    runs: list[dict[str, Any]] = [{k: r.get(k) for k in _RUN_FIELDS} for r in rows if r.get("controller") in controllers and not r.get(
         "error") and r.get("mae_field_m") is not None]
     for name in controllers:
         if not any(r["controller"] == name for r in runs):
-            have = sorted({str(r.get("controller")) for r in rows})
+            there = sorted({str(r.get("controller")) for r in rows})
             raise CampaignError(f"no measured run of controller {name!r} in the selection (controllers there: "
-                                f"{', '.join(have) or 'none'})")
-    unadjusted, adjusted, slopes, notes = {}, {}, {}, []
-    for key, label, unit in _METRICS:
+                                f"{', '.join(there) or 'none'})")
+    unadjusted: dict[str, Interval] = {}
+    adjusted: dict[str, Interval] = {}
+    slopes: dict[str, float] = {}
+    notes: list[str] = []
+    for key, label, _unit in _METRICS:
         have = [r for r in runs if r[key] is not None]
-        xa = [r[key] for r in have if r["controller"] == a]
-        xb = [r[key] for r in have if r["controller"] == b]
+        xa = [float(r[key]) for r in have if r["controller"] == a]
+        xb = [float(r[key]) for r in have if r["controller"] == b]
         try:
             unadjusted[key] = bootstrap_difference(xa, xb, seed=seed)
         except CampaignError as err:
@@ -226,9 +231,9 @@ def compare_campaign(rows: Sequence[Mapping[str, Any]], controllers: tuple[str, 
             notes.append(f"{label}: {len(have) - len(levelled)} of {len(have)} runs have no disturbance level (no "
                          "thrust logged) and are left out of the adjusted difference")
         try:
-            adjusted[key], slopes[key] = adjusted_difference([r[key] for r in levelled],
+            adjusted[key], slopes[key] = adjusted_difference([float(r[key]) for r in levelled],
                                                              [r["controller"] == b for r in levelled],
-                                                             [r["disturbance_rms_n"] for r in levelled])
+                                                             [float(r["disturbance_rms_n"]) for r in levelled])
         except CampaignError as err:
             notes.append(f"{label}: {err}")
     if "mae_field_m" not in unadjusted:
@@ -266,3 +271,35 @@ def _trends(rows: Sequence[Mapping[str, Any]], notes: list[str]) -> tuple[tuple[
                                        f"[{tr.slope_per_day.lo:+.3g}, {tr.slope_per_day.hi:+.3g}], "
                                        f"{tr.slope_per_day.n} runs)"})
     return tuple(trends), tuple(findings)
+
+
+def run_campaign(catalog: str | Path, controllers: tuple[str, str], out: str | Path, *, where: str | None = None,
+                 trend: bool = False, seed: int = 0, truth: Mapping[str, float] | None = None) -> CampaignResult:
+    """Compare ``controllers`` over the catalog's latest runs (filtered by the SQL ``where``) and write ``out``.
+
+    ``out`` receives the report (``report.html``, ``report.md``, ``report.json``,
+    ``figures/``) and ``campaign.rrd``, every run under its own entity path
+    ``map/<controller>/<run_id>``. ``truth`` (a synthetic campaign's true effect)
+    is shown beside the estimates.
+    """
+    from fieldkit.catalog.db import list_runs, run_folder
+    from fieldkit.report.campaign_report import campaign_report
+    from fieldkit.report.recording_report import read_import_dir
+    from fieldkit.report.render import write_report
+    from fieldkit.viz.rrd import write_rrd
+
+    catalog, out = Path(catalog), Path(out)
+    rows = list_runs(catalog, where)
+    result = compare_campaign(rows, controllers, seed=seed, trend=trend, where=where)
+    recs = {}
+    for r in result.runs:
+        folder = run_folder(catalog, r["import_dir"])
+        if folder is not None:
+            recs[r["run_id"]] = read_import_dir(folder)[0]
+    write_report(campaign_report(result, recs, str(catalog), truth), out)
+    controller_of = {r["run_id"]: r["controller"] for r in result.runs}
+    if recs:
+        write_rrd(out / "campaign.rrd", {f"{controller_of[k]}/{k}": v for k, v in recs.items()},
+                  name=f"campaign {controllers[1]} vs {controllers[0]}", source=str(catalog),
+                  command="fieldkit campaign")
+    return result

@@ -42,7 +42,7 @@ from fieldkit.catalog.measure import PARAMS, RunTask, content_hash, is_import_di
 from fieldkit.errors import FieldkitError
 
 __all__ = ["CatalogError", "AddSummary", "COLUMNS", "add_runs", "list_runs", "query", "read_only", "runs_dir",
-           "check_select", "create_schema"]
+           "check_select", "create_schema", "run_folder"]
 
 
 class CatalogError(FieldkitError):
@@ -95,6 +95,12 @@ def _absolute(catalog: Path, rel: str | None) -> str | None:
         return None
     p = Path(rel)
     return str(p if p.is_absolute() else (catalog.resolve().parent / p).resolve())
+
+
+def run_folder(catalog: Path, import_dir: str | None) -> Path | None:
+    """The absolute import folder of a row's ``import_dir`` (stored relative to the catalog's folder)."""
+    full = _absolute(Path(catalog), import_dir)
+    return Path(full) if full is not None else None
 
 
 def _refresh_samples(con: Any, catalog: Path) -> None:

@@ -54,21 +54,20 @@ def _files(path: Path) -> list[Path]:
 
 
 def content_hash(path: str | Path) -> str:
-    """SHA-256 of the recording's bytes: a file, or every file of a folder by relative name (names hashed too).
+    """SHA-256 of the recording's bytes: of a file (what ``sha256sum`` prints), or of a folder's files in name order,
+    each preceded by its relative name.
 
     The same bytes under another name or path give the same hash; any changed
-    byte, added or removed storage file gives another.
+    byte, added, removed or renamed storage file gives another.
     """
     path = Path(path)
     h = hashlib.sha256()
-    root = path if path.is_dir() else path.parent
     for file in _files(path):
         if path.is_dir():
-            h.update(str(file.relative_to(root)).encode("utf-8") + b"\0")
+            h.update(str(file.relative_to(path)).encode("utf-8") + b"\0")
         with open(file, "rb") as fh:
             while chunk := fh.read(_CHUNK):
                 h.update(chunk)
-        h.update(b"\0")
     return h.hexdigest()
 
 
@@ -132,7 +131,8 @@ def _load(task: RunTask) -> tuple[Any, dict[str, Any], Path]:
         return Recording(rec.tables, meta, findings), audit, src
     rec = open_recording(src)
     folder = Path(task.runs_dir) / task.run_id
-    export_tables(rec, folder)
+    if rec.has("state"):  # without a state the row says why (its no-state finding) and keeps the findings
+        export_tables(rec, folder)
     audit = {k: rec.meta.get(k) for k in ("format", "mapping", "duration_s", "t0_ns")}
     return rec, audit, folder
 
@@ -228,6 +228,10 @@ def measure_run(task: RunTask) -> dict[str, Any]:
     row["findings"] = _findings(rec.findings)
     for sev in ("error", "warning", "info"):
         row[f"findings_{sev}"] = sum(1 for f in rec.findings if f.severity == sev)
+    if not rec.has("state"):
+        row["error"] = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
+        row["format"] = audit.get("format")
+        return row
     row.update(format=audit.get("format"), start_utc=_start_utc(rec.meta.get("t0_ns")), duration_s=rec.duration_s,
                vessel=_vessel(audit.get("mapping")), has_thrust=rec.has("thrust"),
                import_dir=_relative(folder, task.runs_dir))

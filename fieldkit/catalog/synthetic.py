@@ -47,6 +47,8 @@ FIELD_WINDOW_S = 15.0
 CAMPAIGN_FILE = "campaign.json"
 _FORMATS = ("rosbag2-mcap", "mcap", "ros1", "rosbag2-sqlite3")
 _SUFFIX = {"ros1": ".bag", "mcap": ".mcap"}
+#: Odometry of an RTK-GNSS/INS-grade boat (as the sample recordings): 1 cm white, 1 mm/sqrt(s) drift.
+ODOM_NOISE = {"position_std_m": 0.01, "position_walk_m": 0.001, "heading_std_rad": 0.005, "heading_walk_rad": 0.001}
 #: 2026-06-15 08:00 UTC, the first morning of the campaign [ns].
 CAMPAIGN_T0_NS = 1_781_510_400 * 1_000_000_000 + 8 * 3600 * 1_000_000_000
 
@@ -169,7 +171,7 @@ def write_split_rosbag2(rec: Any, path: Path, fmt: str = "rosbag2-mcap", parts: 
     """
     import yaml
 
-    from fieldkit.io.writers import write_recording
+    from fieldkit.io.writers import OdomNoise, write_recording
 
     if parts < 2:
         raise ConfigError("a split recording has at least two parts")
@@ -182,7 +184,8 @@ def write_split_rosbag2(rec: Any, path: Path, fmt: str = "rosbag2-mcap", parts: 
     try:
         for k in range(parts):
             hi = edges[k + 1] - (1e-9 if k < parts - 1 else 0.0)
-            part = write_recording(rec.window(edges[k], hi), work / f"part{k}", format=fmt, seed=seed + k)
+            part = write_recording(rec.window(edges[k], hi), work / f"part{k}", format=fmt,
+                                   odom_noise=OdomNoise(**ODOM_NOISE), seed=seed + k)
             metas.append(yaml.safe_load((part / "metadata.yaml").read_text()))
         path.mkdir()
         suffix = ".mcap" if fmt.endswith("mcap") else ".db3"
@@ -254,7 +257,7 @@ def make_campaign(out: str | Path, spec: CampaignSpec = CampaignSpec(),
     """
     from fieldkit.io.recording import Recording
     from fieldkit.io.store import atomic_write_text
-    from fieldkit.io.writers import write_recording
+    from fieldkit.io.writers import OdomNoise, write_recording
     from fieldkit.jsonutil import dumps
 
     out = Path(out)
@@ -272,7 +275,8 @@ def make_campaign(out: str | Path, spec: CampaignSpec = CampaignSpec(),
         if plan.split:
             write_split_rosbag2(rec, target, plan.format, seed=plan.seed)
         else:
-            target = write_recording(rec, target, format=plan.format, seed=plan.seed)
+            target = write_recording(rec, target, format=plan.format, odom_noise=OdomNoise(**ODOM_NOISE),
+                                     seed=plan.seed)
         if plan.truncated:
             _truncate(target)
         written.append(plan)

@@ -20,6 +20,7 @@ from types import FrameType
 from typing import Any
 
 from fieldkit.cli import (  # noqa: F401  (register commands)
+    cmd_catalog,
     cmd_demo,
     cmd_identify,
     cmd_import,

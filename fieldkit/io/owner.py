@@ -45,7 +45,7 @@ FOLDER_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
                 "imu.parquet", "disturbance.parquet", "controller.parquet", "gps.parquet"),
                ("audit.json", "aligned.parquet")),
     "replay": (("result.json", "runs", "bags", "disturbance.parquet", "ensemble.parquet"), ("result.json",)),
-    "report": (("report.html", "report.md", "report.json", "figures"), ("report.json",)),
+    "report": (("report.html", "report.md", "report.json", "figures", "campaign.rrd"), ("report.json",)),
     "demo": (("result.json", "paper_run", "identified.toml", "replay", "report", "demo.rrd"), ("result.json",)),
     "sweep": (("result.json", "tasks"), ("result.json", "tasks")),
     "reproduce": (("result.json", "single", "sweep"), ("result.json", "single")),
