@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import typer
@@ -106,7 +107,8 @@ def _table(rows: list[list[object]], names: list[str], title: str) -> None:
         table.add_column(escape(n), overflow="fold")
     for r in rows:
         table.add_row(*(cell(v) for v in r))
-    Console(markup=False, highlight=False, soft_wrap=False).print(table)
+    # piped or logged output gets a wide table rather than 80 columns of wrapped cells
+    Console(markup=False, highlight=False, width=None if sys.stdout.isatty() else 250).print(table)
 
 
 @app.command()

@@ -29,6 +29,7 @@ __all__ = ["campaign_report", "FIELD_WINDOW_S"]
 
 FIELD_WINDOW_S = 15.0
 _LABELS = {"mae_field_m": ("MAE", "m", 4), "effort_field_n": ("effort", "N", 2)}
+_UNITS = {"m11": "kg", "m22": "kg", "m33": "kg m²", "d11": "kg/s", "d22": "kg/s", "d33": "kg m²/s"}
 
 
 def _map_figure(runs: Mapping[str, Recording], controller_of: Mapping[str, str]) -> Figure:
@@ -154,7 +155,7 @@ def _trend_figure(trends: Sequence[Trend]) -> Figure:
                     ls="-" if sig else "--", lw=1.2)
             ax.set_title(f"{tr.name}: {tr.slope_per_day.estimate:+.3g}/day" + (" (significant)" if sig else ""))
             ax.set_xlabel("days since the first run [d]")
-            ax.set_ylabel(f"{tr.name} [SI]")
+            ax.set_ylabel(f"{tr.name} [{_UNITS.get(tr.name, '–')}]")
         for k in range(n, rows * cols):
             axes[k // cols, k % cols].set_visible(False)
         return _done(fig, "campaign_trend.png", "Identified parameters over the campaign",

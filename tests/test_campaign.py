@@ -1,0 +1,192 @@
+"""``fieldkit campaign``: the statistics against hand-computed and independent answers, and the report's numbers.
+
+The bootstrap, the water-adjusted regression and the trend are pinned on
+small data whose answer is known without the code under test (an exactly
+linear campaign, scipy's ``linregress``, a hand-computed mean difference);
+the report is checked end to end on the seeded in-test campaign: every number
+the HTML and the Markdown show is the number its JSON holds, which is the
+number the comparison computed, and the ``.rrd`` holds every run under its
+own entity path.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import campaignkit
+from fieldkit.catalog.campaign import (
+    CampaignError,
+    adjusted_difference,
+    bootstrap_difference,
+    compare_campaign,
+    parameter_trend,
+    run_campaign,
+)
+from fieldkit.catalog.db import add_runs, list_runs
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bootstrap_is_seeded_and_brackets_the_hand_computed_difference():
+    a, b = [1.0, 2.0, 3.0, 4.0], [2.0, 3.5, 4.0, 6.5]
+    iv = bootstrap_difference(a, b, seed=3)
+    assert iv.estimate == pytest.approx((16.0 - 10.0) / 4)       # mean(b) − mean(a) = 1.5
+    assert iv.lo < 1.5 < iv.hi and iv.n == 8
+    assert bootstrap_difference(a, b, seed=3) == iv and bootstrap_difference(a, b, seed=4) != iv
+    # the interval is no wider than the span of all resampled differences: max(b) − min(a), min(b) − max(a)
+    assert -2.0 <= iv.lo and iv.hi <= 5.5
+    with pytest.raises(CampaignError, match="at least two runs per controller"):
+        bootstrap_difference([1.0], b)
+
+
+def test_adjusted_difference_removes_the_water_that_the_raw_average_mixes_in():
+    """B is 0.05 m better at equal water but flew the rough days: the raw average says B is worse."""
+    level = np.array([0.5, 0.7, 0.9, 1.1, 1.5, 1.8, 2.0, 2.2])
+    is_b = np.array([0, 0, 0, 0, 1, 1, 1, 1], bool)
+    mae = 0.1 + 0.1 * level - 0.05 * is_b                       # exactly linear: the answer is exact
+    adj, slope = adjusted_difference(mae, is_b, level)
+    assert adj.estimate == pytest.approx(-0.05, abs=1e-12) and slope == pytest.approx(0.1, abs=1e-12)
+    assert adj.hi - adj.lo == pytest.approx(0.0, abs=1e-9)      # no residual: a zero-width interval
+    raw = bootstrap_difference(mae[~is_b], mae[is_b], seed=0)
+    assert raw.estimate == pytest.approx(0.1 * (level[is_b].mean() - level[~is_b].mean()) - 0.05)
+    assert raw.estimate > 0 > adj.estimate                      # the sign flips once the water is accounted for
+
+
+def test_adjusted_interval_is_the_hc1_interval_computed_by_hand():
+    rng = np.random.default_rng(5)
+    level = rng.uniform(0.4, 2.0, 12)
+    is_b = np.arange(12) % 2 == 0
+    y = 0.1 + 0.1 * level - 0.03 * is_b + rng.normal(0, 0.01, 12)
+    adj, _ = adjusted_difference(y, is_b, level)
+    X = np.column_stack([np.ones(12), is_b, level])
+    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+    e = y - X @ beta
+    bread = np.linalg.inv(X.T @ X)
+    cov = bread @ (X.T * e**2) @ X @ bread * 12 / 9              # HC1: n / (n − k)
+    from scipy.stats import t
+
+    half = t.ppf(0.975, 9) * np.sqrt(cov[1, 1])
+    assert adj.estimate == pytest.approx(beta[1], rel=1e-10)
+    assert (adj.lo, adj.hi) == pytest.approx((beta[1] - half, beta[1] + half), rel=1e-10)
+
+
+def test_trend_with_equal_weights_is_scipy_linregress():
+    from scipy.stats import linregress, t
+
+    days = np.array([0.0, 0.1, 1.0, 1.1, 2.0, 2.2, 3.0])
+    d11 = 6.0 + 0.6 * days + np.array([0.1, -0.2, 0.05, 0.15, -0.1, 0.0, 0.08])
+    tr = parameter_trend("d11", days, d11, np.full(7, 0.3))
+    ref = linregress(days, d11)
+    assert tr.slope_per_day.estimate == pytest.approx(ref.slope, rel=1e-10)
+    assert tr.intercept == pytest.approx(ref.intercept, rel=1e-10)
+    half = t.ppf(0.975, 5) * ref.stderr
+    assert (tr.slope_per_day.lo, tr.slope_per_day.hi) == pytest.approx((ref.slope - half, ref.slope + half))
+    assert tr.slope_per_day.excludes_zero
+    flat = parameter_trend("d11", days, 6.0 + (d11 - 6.0 - 0.6 * days), np.full(7, 0.3))
+    assert not flat.slope_per_day.excludes_zero
+
+
+def _row(i: int, controller: str, day: float, d11: float | None = None, **kw) -> dict:
+    base = {"run_id": f"r{i:02d}", "controller": controller, "start_utc": datetime(2026, 6, 15, tzinfo=UTC)
+            + timedelta(days=day), "mae_field_m": 0.2 + 0.01 * i, "effort_field_n": 80.0 + i,
+            "disturbance_rms_n": 1.0 + 0.1 * i, "identified": d11 is not None, "error": None}
+    if d11 is not None:
+        for p in ("m11", "m22", "m33", "d11", "d22", "d33"):
+            v = d11 if p == "d11" else 1.0
+            base.update({p: v, f"{p}_std": 0.1, f"{p}_lo": v - 0.2, f"{p}_hi": v + 0.2})
+    return {**base, **kw}
+
+
+def test_a_significant_drift_is_a_finding_that_says_by_how_much_and_why():
+    rows = [_row(i, "mpc" if i % 2 else "mpc-cbf", day=i / 2) for i in range(8)]
+    rows += [_row(10 + k, "excitation", day=k, d11=6.0 * (1 + 0.1 * k) + 0.02 * (-1) ** k) for k in range(4)]
+    res = compare_campaign(rows, ("mpc", "mpc-cbf"), trend=True)
+    (finding,) = res.findings
+    assert finding["topic"] == "d11" and finding["kind"] == "parameter-trend"
+    assert finding["detail"].startswith("d11 rose 30 % over 3.0 days: hull fouling or payload?")
+    assert {t.name for t in res.trends} == {"m11", "m22", "m33", "d11", "d22", "d33"}
+    with pytest.raises(CampaignError, match="no measured run of controller 'baseline'"):
+        compare_campaign(rows, ("mpc", "baseline"))
+
+
+@pytest.fixture(scope="module")
+def campaign_catalog(tmp_path_factory):
+    folder, manifest = campaignkit.write(tmp_path_factory.mktemp("campaign_report"))
+    db = tmp_path_factory.mktemp("cat") / "trials.duckdb"
+    add_runs(campaignkit.run_paths(folder, manifest), db, workers=1)
+    return db, manifest
+
+
+def _shown(text: str) -> dict[str, str]:
+    return dict(re.findall(r'<span class="num" data-key="([^"]+)">([^<]*)</span>', text))
+
+
+def test_the_campaign_report_shows_the_numbers_of_its_json_and_of_the_comparison(campaign_catalog, tmp_path):
+    db, manifest = campaign_catalog
+    out = tmp_path / "report"
+    res = run_campaign(db, ("mpc", "mpc-cbf"), out, truth=manifest["true_effect"])
+    data = json.loads((out / "report.json").read_text())
+    numbers = data["numbers"]
+    adj, raw = res.adjusted["mae_field_m"], res.unadjusted["mae_field_m"]
+    assert numbers["adjusted.mae_field_m.estimate"] == adj.estimate and numbers["adjusted.mae_field_m.lo"] == adj.lo
+    assert numbers["unadjusted.mae_field_m.hi"] == raw.hi and numbers["unadjusted.effort_field_n.n"] == 4
+    assert numbers["truth.mae_m"] == manifest["true_effect"]["mae_m"]
+    assert data["data"]["adjusted"]["mae_field_m"]["estimate"] == adj.estimate
+    per_run = {r["run_id"]: r for r in list_runs(db)}
+    for r in res.runs:
+        assert numbers[f"runs.{r['run_id']}.mae_field_m"] == per_run[r["run_id"]]["mae_field_m"]
+    html = (out / "report.html").read_text()
+    shown = _shown(html)
+    assert set(shown) == set(numbers)
+    digits = {"mae_field_m": 4, "effort_field_n": 2, "disturbance_rms_n": 3, "current_speed_mps": 3, "mae_m": 4,
+              "effort_n": 2}
+    for key, text in shown.items():
+        value = numbers[key]
+        if value is None:
+            assert text == "–"
+        elif isinstance(value, int):
+            assert text == str(value)
+        else:
+            d = digits[next(k for k in digits if f".{k}" in key)] if key.startswith(("runs.", "truth.")) else (
+                4 if "mae" in key else 2)
+            assert float(text) == pytest.approx(value, abs=0.51 * 10 ** -d), key
+    md = (out / "report.md").read_text()
+    assert f"{adj.estimate:+.4f}" in md and f"{raw.estimate:+.4f}" in md and f"{adj.estimate:+.4f}" in html
+    assert sorted(p.name for p in (out / "figures").iterdir()) == [
+        "campaign_effort.png", "campaign_error.png", "campaign_map.png", "campaign_water.png"]
+
+
+def test_the_campaign_rrd_holds_every_run_under_its_own_entity_path(campaign_catalog, tmp_path):
+    from rerun.chunk import RrdReader
+
+    db, _ = campaign_catalog
+    res = run_campaign(db, ("mpc", "mpc-cbf"), tmp_path / "r")
+    df = RrdReader(str(tmp_path / "r" / "campaign.rrd")).stream().collect().reader(index="bag_time").to_pandas()
+    entities = {c.split(":")[0] for c in df.columns}
+    for r in res.runs:
+        assert f"/map/{r['controller']}/{r['run_id']}/vessel" in entities
+    assert len(res.runs) == 5
+
+
+def test_campaign_where_is_read_only_and_a_bad_pair_is_one_line(campaign_catalog, tmp_path):
+    db, _ = campaign_catalog
+    for args, message in ((["--where", "true); DROP TABLE runs; SELECT (1"], "one SQL statement"),
+                          (["--compare", "mpc"], "two different controllers"),
+                          (["--compare", "mpc,baseline"], "no measured run of controller 'baseline'")):
+        res = subprocess.run([sys.executable, "-m", "fieldkit", "campaign", str(db), "--out", str(tmp_path / "o"),
+                              *args], capture_output=True, text=True, cwd=ROOT)
+        assert res.returncode == 2 and message in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert len(list_runs(db)) == 6
+    res = subprocess.run([sys.executable, "-m", "fieldkit", "campaign", str(db), "--out", str(tmp_path / "o"),
+                          "--where", "format <> 'ros1'", "--json"], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout)
+    assert all(r["format"] != "ros1" for r in got["runs"]) and len(got["runs"]) == 4
