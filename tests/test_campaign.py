@@ -18,10 +18,10 @@ import sys
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
+import campaignkit
 import numpy as np
 import pytest
 
-import campaignkit
 from fieldkit.catalog.campaign import (
     CampaignError,
     adjusted_difference,

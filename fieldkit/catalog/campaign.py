@@ -37,7 +37,7 @@ import numpy as np
 from fieldkit.catalog.measure import PARAMS
 from fieldkit.errors import FieldkitError
 
-__all__ = ["run_campaign", "Interval", "bootstrap_difference", "adjusted_difference", "parameter_trend", "compare_campaign",
+__all__ = ["run_campaign", "parameter_trends", "Trend", "Interval", "bootstrap_difference", "adjusted_difference", "parameter_trend", "compare_campaign",
            "CampaignResult", "ADJUSTMENT_METHOD", "BOOTSTRAP_REPS"]
 
 BOOTSTRAP_REPS = 4000
@@ -239,12 +239,18 @@ def compare_campaign(rows: Sequence[Mapping[str, Any]], controllers: tuple[str, 
     if "mae_field_m" not in unadjusted:
         raise CampaignError("; ".join(notes))
     verdict = _verdict(a, b, adjusted.get("mae_field_m"), unadjusted["mae_field_m"])
-    trends, findings = _trends(all_rows if all_rows is not None else rows, notes) if trend else ((), ())
+    trends, findings = parameter_trends(all_rows if all_rows is not None else rows, notes) if trend else ((), ())
     return CampaignResult((a, b), tuple(runs), unadjusted, adjusted, slopes, verdict, tuple(notes), trends,
                           findings, seed, where)
 
 
-def _trends(rows: Sequence[Mapping[str, Any]], notes: list[str]) -> tuple[tuple[Trend, ...], tuple[dict, ...]]:
+def parameter_trends(rows: Sequence[Mapping[str, Any]], notes: list[str] | None = None
+                     ) -> tuple[tuple[Trend, ...], tuple[dict, ...]]:
+    """The trend of every identified parameter over ``rows`` (catalog rows) and a finding per significant one.
+
+    Why a trend could not be made is appended to ``notes``.
+    """
+    notes = [] if notes is None else notes
     ident = [r for r in rows if r.get("identified") and r.get("start_utc") is not None and not r.get("error")]
     if not ident:
         notes.append("trend: no identified run (identification runs excite every axis; tracking runs do not)")

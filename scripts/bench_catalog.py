@@ -1,0 +1,142 @@
+#!/usr/bin/env python3
+"""Benchmark and truth check of the catalog and `fieldkit campaign`, all measured in this one run.
+
+1. `catalog add` of a synthetic campaign (scripts/make_campaign.py; 100-s runs, four formats mixed) into a fresh
+   catalog on one worker (in this process) and on two worker processes: seconds per run and the speed-up;
+   adding one new run to the catalog of the others; re-adding every unchanged run (hash check only).
+2. A query over all samples of all runs (the 95th-percentile position error of every run), best of three.
+3. The comparison against the campaign's truth (both controllers simulated on every run's water): does the
+   water-adjusted 95 % interval hold the true effect, and what does the unadjusted difference say beside it.
+4. The d11 trend: on the campaign (drift +10 %/day) its 95 % interval should exclude zero; on `--null-seeds`
+   campaigns of identification runs without drift it should include zero (the share is printed).
+
+    python scripts/bench_catalog.py --campaign /tmp/campaign          # a campaign written by make_campaign.py
+    python scripts/bench_catalog.py --runs 24 --days 3 --null-seeds 10
+
+The machine's load is printed with the figures: on a shared 2-core machine they move with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fieldkit.catalog.campaign import compare_campaign, parameter_trends  # noqa: E402
+from fieldkit.catalog.db import add_runs, list_runs, query  # noqa: E402
+from fieldkit.catalog.synthetic import CAMPAIGN_FILE, CampaignSpec, make_campaign  # noqa: E402
+
+P95 = ("SELECT run_id, quantile_cont(sqrt((x - reference_x)^2 + (y - reference_y)^2), 0.95) AS p95, count(*) AS n "
+       "FROM samples GROUP BY run_id")
+
+
+def _paths(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.iterdir() if p.name.startswith("run"))
+
+
+def _timed(fn: object, *args: object, **kw: object) -> tuple[object, float]:
+    start = time.perf_counter()
+    out = fn(*args, **kw)  # type: ignore[operator]
+    return out, time.perf_counter() - start
+
+
+def _load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def bench_add(folder: Path, work: Path) -> None:
+    paths = _paths(folder)
+    n = len(paths)
+    one = work / "one" / "trials.duckdb"
+    one.parent.mkdir()
+    _, t_first = _timed(add_runs, paths[:-1], one, workers=1)
+    _, t_new = _timed(add_runs, paths[-1:], one, workers=1)
+    two = work / "two" / "trials.duckdb"
+    two.parent.mkdir()
+    _, t_two = _timed(add_runs, paths, two, workers=2)
+    again, t_again = _timed(add_runs, paths, one, workers=1)
+    assert not again.added  # type: ignore[attr-defined]
+    t_one = t_first + t_new
+    print(f"catalog add, {n} runs ({folder}; load average {_load()}):")
+    print(f"  1 worker (in process):  {t_one:8.1f} s  = {t_one / n:.2f} s per run  (target <= 3 s)")
+    print(f"  2 worker processes:     {t_two:8.1f} s  = {t_two / n:.2f} s per run; speed-up {t_one / t_two:.2f}x "
+          "(target >= 1.7x)")
+    print(f"  adding 1 new run:       {t_new:8.2f} s  (target <= 3 s)")
+    print(f"  re-adding {n} unchanged: {t_again:8.2f} s  (hash check only; target <= 10 s for 200)")
+    best = min(_timed(query, one, P95)[1] for _ in range(3))
+    (_, rows) = query(one, "SELECT count(*) FROM samples")
+    print(f"  p95 error per run over all samples ({rows[0][0]} rows): {best * 1000:.0f} ms (best of 3; target <= 1 s "
+          "for ~200 k rows)")
+    truth(folder, one)
+
+
+def truth(folder: Path, catalog: Path) -> None:
+    manifest = json.loads((folder / CAMPAIGN_FILE).read_text())
+    a, b = manifest["spec"]["controllers"]
+    res = compare_campaign(list_runs(catalog), (a, b), trend=True)
+    true = manifest["true_effect"]
+    print(f"comparison {b} − {a}, t ≥ 15 s (truth: both controllers simulated on every run's water):")
+    for key, tkey in (("mae_field_m", "mae_m"), ("effort_field_n", "effort_n")):
+        adj, raw = res.adjusted.get(key), res.unadjusted.get(key)
+        if adj is None or raw is None:
+            print(f"  {key}: not enough runs ({'; '.join(res.notes)})")
+            continue
+        print(f"  {key}: truth {true[tkey]:+.4f}; adjusted {adj.estimate:+.4f} [{adj.lo:+.4f}, {adj.hi:+.4f}] "
+              f"holds the truth: {adj.holds(true[tkey])}; unadjusted {raw.estimate:+.4f} [{raw.lo:+.4f}, "
+              f"{raw.hi:+.4f}] holds it: {raw.holds(true[tkey])}")
+    d11 = next((t for t in res.trends if t.name == "d11"), None)
+    if d11 is not None:
+        s = d11.slope_per_day
+        print(f"  d11 trend (true slope {manifest['d11']['slope_per_day']:+.3f}/day): {s.estimate:+.3f} "
+              f"[{s.lo:+.3f}, {s.hi:+.3f}]/day over {s.n} identified runs; excludes zero: {s.excludes_zero}")
+
+
+def null_trends(seeds: int, work: Path, duration_s: float) -> None:
+    """Campaigns of identification runs with no drift: how often does the d11 interval hold zero?"""
+    holds = 0
+    for seed in range(seeds):
+        folder = work / f"null{seed}"
+        spec = CampaignSpec(runs=6, days=3, duration_s=duration_s, seed=1000 + seed, d11_drift_per_day=0.0,
+                            ident_every=1, truncate=False, split=False)
+        make_campaign(folder, spec)
+        db = work / f"null{seed}.duckdb"
+        add_runs(_paths(folder), db, workers=2)
+        trend = next(t for t in parameter_trends(list_runs(db))[0] if t.name == "d11")
+        holds += not trend.slope_per_day.excludes_zero
+        s = trend.slope_per_day
+        print(f"  no drift, seed {1000 + seed}: d11 slope {s.estimate:+.3f} [{s.lo:+.3f}, {s.hi:+.3f}]/day")
+        shutil.rmtree(folder)
+    print(f"no-drift d11 trend interval includes zero in {holds} of {seeds} seeds ({100 * holds / seeds:.0f} %; "
+          "target >= 90 %)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--campaign", type=Path, help="an existing campaign folder (else one is written)")
+    parser.add_argument("--runs", type=int, default=24)
+    parser.add_argument("--days", type=int, default=3)
+    parser.add_argument("--duration", type=float, default=100.0)
+    parser.add_argument("--null-seeds", type=int, default=0, help="no-drift campaigns for the trend's coverage")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="fieldkit-bench-catalog-") as tmp:
+        work = Path(tmp)
+        folder = args.campaign
+        if folder is None:
+            folder = work / "campaign"
+            _, t = _timed(make_campaign, folder, CampaignSpec(runs=args.runs, days=args.days,
+                                                              duration_s=args.duration))
+            print(f"wrote a {args.runs}-run campaign in {t:.0f} s")
+        bench_add(folder, work)
+        if args.null_seeds:
+            null_trends(args.null_seeds, work, args.duration)
+
+
+if __name__ == "__main__":
+    main()
