@@ -21,6 +21,39 @@ def write(root: Path) -> tuple[Path, dict]:
     return out, manifest
 
 
+def shared(tmp_path_factory) -> tuple[Path, dict]:
+    """The session's one campaign (written on first use under the session's base folder; ``campaign.json``,
+    written last, marks it complete), shared by the test modules without any module-level state."""
+    import json
+
+    root = tmp_path_factory.getbasetemp() / "shared-campaign"
+    folder = root / "campaign"
+    if not (folder / "campaign.json").is_file():
+        import shutil
+
+        shutil.rmtree(root, ignore_errors=True)
+        root.mkdir()
+        return write(root)
+    return folder, json.loads((folder / "campaign.json").read_text())
+
+
+def shared_catalog(tmp_path_factory) -> Path:
+    """A catalog of the shared campaign, added in this process once per session (a marker file says it is done)."""
+    from fieldkit.catalog.db import add_runs
+
+    folder, manifest = shared(tmp_path_factory)
+    db = folder.parent / "catalog" / "trials.duckdb"
+    done = db.with_suffix(".done")
+    if not done.exists():
+        import shutil
+
+        shutil.rmtree(db.parent, ignore_errors=True)
+        db.parent.mkdir()
+        add_runs(run_paths(folder, manifest), db, workers=1)
+        done.touch()
+    return db
+
+
 def run_paths(folder: Path, manifest: dict) -> list[Path]:
     """The recordings of the campaign, in plan order (a file or a folder each)."""
     paths = []

@@ -30,7 +30,7 @@ from fieldkit.catalog.campaign import (
     parameter_trend,
     run_campaign,
 )
-from fieldkit.catalog.db import add_runs, list_runs
+from fieldkit.catalog.db import list_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -119,10 +119,8 @@ def test_a_significant_drift_is_a_finding_that_says_by_how_much_and_why():
 
 @pytest.fixture(scope="module")
 def campaign_catalog(tmp_path_factory):
-    folder, manifest = campaignkit.write(tmp_path_factory.mktemp("campaign_report"))
-    db = tmp_path_factory.mktemp("cat") / "trials.duckdb"
-    add_runs(campaignkit.run_paths(folder, manifest), db, workers=1)
-    return db, manifest
+    _, manifest = campaignkit.shared(tmp_path_factory)
+    return campaignkit.shared_catalog(tmp_path_factory), manifest
 
 
 def _shown(text: str) -> dict[str, str]:

@@ -29,19 +29,15 @@ from fieldkit.catalog.db import CatalogError, add_runs, list_runs, query
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def campaign(tmp_path_factory):
-    folder, manifest = campaignkit.write(tmp_path_factory.mktemp("campaign"))
+    folder, manifest = campaignkit.shared(tmp_path_factory)
     return folder, manifest, campaignkit.run_paths(folder, manifest)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def catalog(campaign, tmp_path_factory):
-    _, _, paths = campaign
-    db = tmp_path_factory.mktemp("cat") / "trials.duckdb"
-    summary = add_runs(paths, db, workers=1)
-    assert len(summary.added) == len(paths) and not summary.skipped
-    return db
+    return campaignkit.shared_catalog(tmp_path_factory)
 
 
 def _rows(db: Path) -> dict[str, dict]:
@@ -222,3 +218,24 @@ def test_process_pool_and_a_loopback_dask_cluster_give_identical_rows(campaign, 
 
     assert rows(dbs["pool"]) == rows(dbs["dask"])
     assert len(rows(dbs["pool"])) == 3
+
+
+def test_an_import_folder_is_used_where_it_is_and_controller_overrides_the_info(campaign, catalog, tmp_path):
+    from fieldkit.io.export import export_tables
+    from fieldkit.io.importer import open_recording
+
+    _, _, paths = campaign
+    folder = tmp_path / "imported"
+    export_tables(open_recording(paths[1]), folder)
+    db = tmp_path / "c.duckdb"
+    add_runs([folder], db, workers=1, controller="mpc-stiff")
+    (row,) = list_runs(db)
+    from fieldkit.catalog.db import run_folder
+
+    # stored relative to the catalog's folder (it lies beside the catalog), no copy made in c.runs/
+    assert row["import_dir"] == "imported" and run_folder(db, row["import_dir"]) == folder.resolve()
+    assert not (tmp_path / "c.runs").exists()
+    assert row["controller"] == "mpc-stiff" and row["controller_source"] == "--controller"
+    bag_row = _rows(catalog)[str(paths[1].resolve())]
+    for key in ("mae_field_m", "effort_field_n", "samples_field", "disturbance_rms_n", "start_utc"):
+        assert row[key] == pytest.approx(bag_row[key]) if isinstance(row[key], float) else row[key] == bag_row[key]
