@@ -12,6 +12,7 @@
 
     python scripts/bench_catalog.py --campaign /tmp/campaign          # a campaign written by make_campaign.py
     python scripts/bench_catalog.py --runs 24 --days 3 --null-seeds 10
+    python scripts/bench_catalog.py --null-only --null-seeds 10       # the no-drift trend check alone
 
 The machine's load is printed with the figures: on a shared 2-core machine they move with it.
 """
@@ -124,16 +125,18 @@ def main() -> None:
     parser.add_argument("--days", type=int, default=3)
     parser.add_argument("--duration", type=float, default=100.0)
     parser.add_argument("--null-seeds", type=int, default=0, help="no-drift campaigns for the trend's coverage")
+    parser.add_argument("--null-only", action="store_true", help="only the no-drift campaigns")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="fieldkit-bench-catalog-") as tmp:
         work = Path(tmp)
         folder = args.campaign
-        if folder is None:
+        if folder is None and not args.null_only:
             folder = work / "campaign"
             _, t = _timed(make_campaign, folder, CampaignSpec(runs=args.runs, days=args.days,
                                                               duration_s=args.duration))
             print(f"wrote a {args.runs}-run campaign in {t:.0f} s")
-        bench_add(folder, work)
+        if folder is not None:
+            bench_add(folder, work)
         if args.null_seeds:
             null_trends(args.null_seeds, work, args.duration)
 

@@ -28,9 +28,9 @@ from fieldkit.catalog.campaign import (
     bootstrap_difference,
     compare_campaign,
     parameter_trend,
-    run_campaign,
 )
 from fieldkit.catalog.db import list_runs
+from fieldkit.catalog.outputs import run_campaign
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -122,7 +122,7 @@ def campaign(
     json_out: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Compare two controllers over a campaign's runs, adjusted for the water each run met."""
-    from fieldkit.catalog.campaign import run_campaign
+    from fieldkit.catalog.outputs import run_campaign
     from fieldkit.cli.common import check_output, print_json
     from fieldkit.errors import ConfigError
     from fieldkit.jsonutil import json_safe
