@@ -50,7 +50,7 @@ _SUFFIX = {"ros1": ".bag", "mcap": ".mcap"}
 #: Odometry of an RTK-GNSS/INS-grade boat (as the sample recordings): 1 cm white, 1 mm/sqrt(s) drift.
 ODOM_NOISE = {"position_std_m": 0.01, "position_walk_m": 0.001, "heading_std_rad": 0.005, "heading_walk_rad": 0.001}
 #: 2026-06-15 08:00 UTC, the first morning of the campaign [ns].
-CAMPAIGN_T0_NS = 1_781_510_400 * 1_000_000_000 + 8 * 3600 * 1_000_000_000
+CAMPAIGN_T0_NS = 1_781_510_400 * 1_000_000_000
 
 
 @dataclass(frozen=True)
