@@ -78,19 +78,19 @@ def test_adjusted_interval_is_the_hc1_interval_computed_by_hand():
     assert (adj.lo, adj.hi) == pytest.approx((beta[1] - half, beta[1] + half), rel=1e-10)
 
 
-def test_trend_with_equal_weights_is_scipy_linregress():
+def test_trend_is_scipy_linregress():
     from scipy.stats import linregress, t
 
     days = np.array([0.0, 0.1, 1.0, 1.1, 2.0, 2.2, 3.0])
     d11 = 6.0 + 0.6 * days + np.array([0.1, -0.2, 0.05, 0.15, -0.1, 0.0, 0.08])
-    tr = parameter_trend("d11", days, d11, np.full(7, 0.3))
+    tr = parameter_trend("d11", days, d11)
     ref = linregress(days, d11)
     assert tr.slope_per_day.estimate == pytest.approx(ref.slope, rel=1e-10)
     assert tr.intercept == pytest.approx(ref.intercept, rel=1e-10)
     half = t.ppf(0.975, 5) * ref.stderr
     assert (tr.slope_per_day.lo, tr.slope_per_day.hi) == pytest.approx((ref.slope - half, ref.slope + half))
     assert tr.slope_per_day.excludes_zero
-    flat = parameter_trend("d11", days, 6.0 + (d11 - 6.0 - 0.6 * days), np.full(7, 0.3))
+    flat = parameter_trend("d11", days, 6.0 + (d11 - 6.0 - 0.6 * days))
     assert not flat.slope_per_day.excludes_zero
 
 

@@ -17,11 +17,10 @@ thrust logged) take part in the unadjusted difference only; the counts are
 reported.
 
 **Trend.** Each identified parameter against the run's time (days since the
-first run): a weighted least-squares line (weights 1/std², the run's standard
-error) whose slope has a Student t 95 % interval with n − 2 degrees of freedom,
-from the residual-scaled covariance (so estimates that scatter more than their
-own standard errors say widen it). A slope whose interval excludes zero is a
-finding ("d11 rose 18 % over 3 days: hull fouling or payload?").
+first identified run): a least-squares line, every run weighing the same,
+whose slope has a Student t 95 % interval with n − 2 degrees of freedom from
+the residuals' scatter. A slope whose interval excludes zero is a finding
+("d11 rose 18 % over 3 days: hull fouling or payload?").
 """
 
 from __future__ import annotations
@@ -133,25 +132,30 @@ class Trend:
                 "intercept": self.intercept, "change_pct": self.change_pct}
 
 
-def parameter_trend(name: str, days: Sequence[float], values: Sequence[float], stds: Sequence[float],
-                    lo: Sequence[float] = (), hi: Sequence[float] = (), run_ids: Sequence[str] = ()) -> Trend:
-    """Weighted least-squares line of ``values`` against ``days`` (weights 1/std²) with a t interval on the slope."""
+def parameter_trend(name: str, days: Sequence[float], values: Sequence[float], lo: Sequence[float] = (),
+                    hi: Sequence[float] = (), run_ids: Sequence[str] = ()) -> Trend:
+    """Least-squares line of ``values`` against ``days`` with a Student t (n − 2) 95 % interval on the slope.
+
+    Every run weighs the same: the standard errors of short identification runs
+    are themselves unreliable (``identify`` warns of it below 12 segments), and
+    weighting by them let a run with an understated error decide the slope (the
+    no-drift intervals then held zero in 7 of 10 seeds; scripts/bench_catalog.py).
+    The runs' own intervals are kept for the figure.
+    """
     from scipy import stats
 
-    x, y, s = (np.asarray(v, float) for v in (days, values, stds))
+    x, y = np.asarray(days, float), np.asarray(values, float)
     n = len(x)
     if n < 3 or np.ptp(x) <= 0:
         raise CampaignError(f"a trend of {name} needs at least three identified runs at different times, got {n}")
-    w = 1.0 / np.maximum(s, 1e-12) ** 2
     X = np.column_stack([np.ones(n), x])
-    xtwx_inv = np.linalg.inv(X.T @ (X * w[:, None]))
-    beta = xtwx_inv @ X.T @ (w * y)
+    xtx_inv = np.linalg.inv(X.T @ X)
+    beta = xtx_inv @ X.T @ y
     resid = y - X @ beta
-    scale = float(np.sum(w * resid**2) / (n - 2))
-    se = math.sqrt(scale * xtwx_inv[1, 1])
+    se = math.sqrt(float(np.sum(resid**2) / (n - 2)) * xtx_inv[1, 1])
     q = float(stats.t.ppf(0.975, n - 2))
     slope = Interval(float(beta[1]), float(beta[1] - q * se), float(beta[1] + q * se), n,
-                     "weighted least squares (1/std²), residual-scaled, Student t (n − 2)")
+                     "ordinary least squares, Student t (n − 2)")
     return Trend(name, tuple(map(float, x)), tuple(map(float, y)), tuple(map(float, lo)), tuple(map(float, hi)),
                  tuple(run_ids), slope, float(beta[0]))
 
@@ -257,10 +261,10 @@ def parameter_trends(rows: Sequence[Mapping[str, Any]], notes: list[str] | None 
     t0 = min(r["start_utc"] for r in ident)
     trends, findings = [], []
     for p in PARAMS:
-        have = [r for r in ident if r.get(p) is not None and r.get(f"{p}_std") is not None]
+        have = [r for r in ident if r.get(p) is not None]
         try:
             tr = parameter_trend(p, [(r["start_utc"] - t0).total_seconds() / 86400 for r in have],
-                                 [r[p] for r in have], [r[f"{p}_std"] for r in have], [r[f"{p}_lo"] for r in have],
+                                 [r[p] for r in have], [r[f"{p}_lo"] for r in have],
                                  [r[f"{p}_hi"] for r in have], [r["run_id"] for r in have])
         except CampaignError as err:
             notes.append(f"trend: {err}")
