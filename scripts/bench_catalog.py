@@ -126,6 +126,7 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=100.0)
     parser.add_argument("--null-seeds", type=int, default=0, help="no-drift campaigns for the trend's coverage")
     parser.add_argument("--null-only", action="store_true", help="only the no-drift campaigns")
+    parser.add_argument("--catalog", type=Path, help="with --campaign: only the truth check, on this catalog of it")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="fieldkit-bench-catalog-") as tmp:
         work = Path(tmp)
@@ -135,7 +136,9 @@ def main() -> None:
             _, t = _timed(make_campaign, folder, CampaignSpec(runs=args.runs, days=args.days,
                                                               duration_s=args.duration))
             print(f"wrote a {args.runs}-run campaign in {t:.0f} s")
-        if folder is not None:
+        if folder is not None and args.catalog is not None:
+            truth(folder, args.catalog)
+        elif folder is not None:
             bench_add(folder, work)
         if args.null_seeds:
             null_trends(args.null_seeds, work, args.duration)
