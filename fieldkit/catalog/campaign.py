@@ -35,7 +35,7 @@ import numpy as np
 from fieldkit.catalog.measure import PARAMS
 from fieldkit.errors import FieldkitError
 
-__all__ = ["parameter_trends", "Trend", "Interval", "bootstrap_difference", "adjusted_difference", "parameter_trend", "compare_campaign",
+__all__ = ["CampaignError", "parameter_trends", "Trend", "Interval", "bootstrap_difference", "adjusted_difference", "parameter_trend", "compare_campaign",
            "CampaignResult", "ADJUSTMENT_METHOD", "BOOTSTRAP_REPS"]
 
 BOOTSTRAP_REPS = 4000

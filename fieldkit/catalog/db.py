@@ -131,7 +131,7 @@ class AddSummary:
     executor: str
 
 
-def _tasks(paths: Sequence[str | Path], catalog: Path, controller: str | None) -> tuple[list[RunTask], list[str]]:
+def _tasks(paths: Sequence[str | Path], catalog: Path, controller: str | None) -> list[RunTask]:
     from fieldkit.errors import RecordingError
 
     seen: dict[str, RunTask] = {}
@@ -142,7 +142,7 @@ def _tasks(paths: Sequence[str | Path], catalog: Path, controller: str | None) -
         h = content_hash(path)
         if h not in seen:
             seen[h] = RunTask(str(path.resolve()), h, str(runs_dir(catalog).resolve()), controller)
-    return list(seen.values()), [str(p) for p in paths]
+    return list(seen.values())
 
 
 def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int | None = 1,
@@ -164,7 +164,7 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
     catalog = Path(catalog)
     if catalog.exists() and not catalog.is_file():
         raise CatalogError(f"cannot use {catalog} as the catalog: it is not a file")
-    tasks, _ = _tasks(paths, catalog, controller)
+    tasks = _tasks(paths, catalog, controller)
     con = _connect(catalog)
     try:
         create_schema(con)
@@ -173,22 +173,25 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
         skipped = tuple(t.source for t in tasks if t.content_hash in have)
         if any(not is_import_dir(Path(t.source)) for t in todo):
             runs_dir(catalog).mkdir(exist_ok=True)
-        added, failed = [], []
-        with make_executor(workers, scheduler) as ex:
-            description = ex.description
-            for done, (_, row) in enumerate(ex.map_unordered(measure_run, todo), 1):
-                _write_row(con, row)
-                added.append(row["run_id"])
-                if row.get("error"):
-                    failed.append(row["run_id"])
-                _failpoint("catalog.row_committed")
-                if progress is not None:
-                    progress(done, len(todo))
-        with _transaction(con):
-            _refresh_samples(con, catalog)
+        added: list[str] = []
+        failed: list[str] = []
+        description = "nothing to do"
+        if todo:  # no executor (no pool, no cluster) when every run is in the catalog already
+            with make_executor(workers, scheduler) as ex:
+                description = ex.description
+                for done, (_, row) in enumerate(ex.map_unordered(measure_run, todo), 1):
+                    _write_row(con, row)
+                    added.append(row["run_id"])
+                    if row.get("error"):
+                        failed.append(row["run_id"])
+                    _failpoint("catalog.row_committed")
+                    if progress is not None:
+                        progress(done, len(todo))
+            with _transaction(con):
+                _refresh_samples(con, catalog)
     finally:
         con.close()
-    return AddSummary(tuple(added), skipped, tuple(failed), description if todo else "nothing to do")
+    return AddSummary(tuple(added), skipped, tuple(failed), description)
 
 
 @contextmanager
