@@ -144,6 +144,14 @@ CASES: list[tuple[str, str, str]] = [
     # --- view
     ("view-missing", "view {tmp}/nope.rrd --no-spawn", "does not exist"),
     ("view-not-rrd", "view {notes_txt} --no-spawn", "not a Rerun recording"),
+    # --- catalog, campaign
+    ("catalog-add-missing", "catalog add {tmp}/nope.mcap --catalog {tmp}/c.duckdb", "nope.mcap"),
+    ("catalog-list-none", "catalog list --catalog {tmp}/none.duckdb", "no catalog at"),
+    ("catalog-list-not-a-catalog", "catalog list --catalog {notes_txt}", "cannot open the catalog"),
+    ("catalog-query-not-sql", "catalog query DROP --catalog {tmp}/none.duckdb", "not valid SQL"),
+    ("campaign-none", "campaign {tmp}/none.duckdb --out {tmp}/rep", "no catalog at"),
+    ("campaign-bad-pair", "campaign {tmp}/none.duckdb --compare mpc --out {tmp}/rep", "two different controllers"),
+    ("campaign-where-not-sql", "campaign {tmp}/none.duckdb --out {tmp}/rep --where 1);DROP(1", "not valid SQL"),
     # --- demo
     ("demo-out-foreign", "demo --out {foreign}", "is not a demo folder written by fieldkit"),
     ("demo-out-file", "demo --out {notes_txt}", "file"),
