@@ -74,10 +74,11 @@ def _error_figure(runs: Mapping[str, Recording], controller_of: Mapping[str, str
             c = controller_of[run_id]
             ax.plot(t, np.hypot(ex, ey), color=run_style(c).color, lw=0.5, alpha=0.25, zorder=2)
             curves.setdefault(c, []).append((t, np.hypot(ex, ey)))
-        for c, items in curves.items():
-            end = min(float(t[-1]) for t, _ in items)
-            grid = np.linspace(0.0, end, 400)
-            mean = np.mean([np.interp(grid, t, e) for t, e in items], axis=0)
+        for c, items in curves.items():  # the mean at each time over the runs that reached it (a truncated run
+            grid = np.linspace(0.0, max(float(t[-1]) for t, _ in items), 400)  # ends early)
+            stack = np.array([np.where((grid >= t[0]) & (grid <= t[-1]), np.interp(grid, t, e), np.nan)
+                              for t, e in items])
+            mean = np.nanmean(stack, axis=0)
             ax.plot(grid, mean, color=run_style(c).color, lw=2.0, zorder=4, label=f"{c} (mean of {len(items)})")
         ax.axvline(FIELD_WINDOW_S, color="0.4", ls=":", lw=1.0, label=f"window t ≥ {FIELD_WINDOW_S:g} s")
         ax.set_xlabel("t [s]")
