@@ -38,7 +38,7 @@ FLOORS: dict[str, int] = {
     "sim": 3,
     **dict.fromkeys(("replay", "study", "viz"), 4),
     "report": 5,
-    "demo": 6,
+    **dict.fromkeys(("demo", "catalog"), 6),
     **dict.fromkeys(("cli", "__main__"), 7),
 }
 
