@@ -64,8 +64,18 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.model.paramfile import ParameterFile
-from fieldkit.model.params import PARAM_NAMES, VesselParams
 from fieldkit.recording.recording import STATE_COLUMNS, Recording
+from fieldkit.replay.twins import (
+    COV_INFLATION,
+    DEFAULT_REL_STD,
+    _boats,
+    _drifted,
+    _noisy,
+    _slow_residual,
+    _water,
+    fitted_water,
+    replace_state,
+)
 
 __all__ = ["TwinCalibration", "twin_calibration", "fitted_water", "COV_INFLATION", "DEFAULT_REL_STD", "MAX_TWINS",
            "TWIN_WATERS"]
@@ -73,10 +83,6 @@ __all__ = ["TwinCalibration", "twin_calibration", "fitted_water", "COV_INFLATION
 #: The twins' water: fieldkit's disturbance model fitted to the reconstruction, or the reconstruction itself.
 TWIN_WATERS: tuple[str, ...] = ("process", "table")
 
-#: Factor on the identification's covariance for the twins' boats (variance; 4 = twice the standard deviation).
-COV_INFLATION = 4.0
-#: Relative standard deviation of every parameter of a twin's boat when the parameter file has no covariance.
-DEFAULT_REL_STD = 0.05
 #: Most twins one calibration makes.
 MAX_TWINS = 1000
 _METRICS = ("mae_pct", "effort_pct")
@@ -108,80 +114,6 @@ class TwinCalibration:
                 "differences": {n: {m: dict(v) for m, v in d.items()} for n, d in self.differences.items()}}
 
 
-def _boats(pfile: ParameterFile, k: int, rng: np.random.Generator) -> list[tuple[VesselParams, tuple]]:
-    from fieldkit.replay.ensemble import draw_parameter_sets
-
-    if pfile.cov is not None and pfile.cov_names:
-        wide = replace(pfile, cov=np.asarray(pfile.cov, float) * COV_INFLATION)
-        return [(m.params, m.thrust_gains) for m in draw_parameter_sets(wide, k, int(rng.integers(2**31)))]
-    base = pfile.params
-    out = []
-    for _ in range(k):
-        scale = np.exp(DEFAULT_REL_STD * rng.standard_normal(len(PARAM_NAMES)))
-        out.append((replace(base, **{n: getattr(base, n) * float(f) for n, f in zip(PARAM_NAMES, scale)}),
-                    pfile.thrust_gains))
-    return out
-
-
-def _water(tau: pd.DataFrame, k: int, rng: np.random.Generator) -> list[np.ndarray]:
-    """``k`` waters ``(n, 3)`` force or ``(n, 5)`` force + current: the trial's, shifted (and reversed)."""
-    cols = ["X_res", "Y_res", "N_res", "uc", "vc"] if "X_res" in tau.columns else ["X", "Y", "N"]
-    water = tau[cols].to_numpy(float)
-    n = len(water)
-    out = []
-    for j in range(k):
-        lag = int(rng.integers(n // 5, max(n // 5 + 1, 4 * n // 5)))
-        f = np.roll(water, lag, axis=0)
-        out.append(f[::-1].copy() if j % 2 else f)
-    return out
-
-
-def fitted_water(tau: pd.DataFrame, table: pd.DataFrame, params: VesselParams, seeds: int = 4) -> Any:
-    """fieldkit's disturbance model (DESIGN §5: waves, wind, current) at the level and direction of ``tau``.
-
-    The direction of all three is that of the mean reconstructed inertial
-    force; the scale makes the model's lumped force, felt along the logged
-    track, as strong (RMS, horizontal) as the reconstructed one (every force
-    and the current speed scale linearly with it).
-    """
-    from fieldkit.replay.inertial import coriolis_force
-    from fieldkit.sim import get_scenario
-    from fieldkit.sim.disturbances import DisturbanceProcess
-
-    base = get_scenario("paper")
-    X, Y = tau["X"].to_numpy(float), tau["Y"].to_numpy(float)
-    direction = float(math.atan2(np.mean(Y), np.mean(X))) if np.hypot(np.mean(X), np.mean(Y)) > 0 else math.pi / 2
-    assert base.waves is not None and base.wind is not None and base.current is not None
-    model = replace(base, waves=replace(base.waves, direction=direction), wind=replace(base.wind, direction=direction),
-                    current=replace(base.current, direction=direction), scale=1.0)
-    psi = table["psi"].to_numpy(float)
-    nu = table[["u", "v", "r"]].to_numpy(float)
-    dt = float(np.median(np.diff(table.index.to_numpy(float))))
-    proc = DisturbanceProcess(model.waves, model.wind, model.current, 1.0, list(range(seeds)))
-    D = np.array([params.d11, params.d22, params.d33])
-    power = []
-    for k in range(len(psi)):
-        nu_c, f = proc.step(dt, np.full(seeds, psi[k]), np.full(seeds, nu[k, 0]), np.full(seeds, nu[k, 1]))
-        nc = np.stack([np.asarray(nu_c[0]), np.asarray(nu_c[1]), np.zeros(seeds)], axis=1)
-        nuk = np.repeat(nu[k][None], seeds, axis=0)
-        lumped = np.stack([np.asarray(f[0]), np.asarray(f[1]), np.asarray(f[2])], axis=1) + D * nc \
-            + coriolis_force(nuk, params) - coriolis_force(nuk - nc, params)
-        power.append(np.sum(lumped[:, :2] ** 2, axis=1))
-    model_rms = float(np.sqrt(np.mean(power)))
-    trial_rms = float(np.sqrt(np.mean(X**2 + Y**2)))
-    return replace(model, scale=trial_rms / model_rms if model_rms > 0 else 0.0)
-
-
-def _noisy(state: pd.DataFrame, std: np.ndarray, rng: np.random.Generator) -> pd.DataFrame:
-    from fieldkit.model.frames import wrap_angle
-
-    out = state.copy()
-    cols = list(STATE_COLUMNS)
-    out[cols] = state[cols].to_numpy(float) + rng.standard_normal((len(state), 6)) * std
-    out["psi"] = wrap_angle(out["psi"].to_numpy(float))
-    return out
-
-
 def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, controllers: Sequence[str],
                      logged_controller: str, k: int, seed: int = 0, config: Any = None, solver: str | None = None,
                      w_bar: str = "deployed", t_start_s: float = 0.0, dt_plant: float = 0.01,
@@ -197,82 +129,169 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     Raises:
         ConfigError: ``k`` outside [2, :data:`MAX_TWINS`].
     """
-    from scipy.stats import t as student_t
+    from fieldkit.replay.deployed import build_controller
+    from fieldkit.sim.loop import Plant, run_closed_loop
 
+    _check_twin_arguments(water, k)
+    rng = np.random.default_rng([int(seed), 20261220])
+    setup = _twin_setup(rec, controllers, logged_controller, config, solver, dt_plant, dt_control)
+    boats = _boats(parameters, k, rng)
+    plants = [Plant(p, g) for p, g in boats for _ in setup.names]
+    twin_water, water_note = _twin_water(water, result, setup, parameters, k, rng, dt_plant)
+    notes = [] if water_note is None else [water_note]
+    ctrls = [build_controller(setup.deployed[name], parameters.params) for _ in boats for name in setup.names]
+    x0 = setup.tab[list(STATE_COLUMNS)].to_numpy(float)[0]
+    traces = run_closed_loop(plants, ctrls, twin_water, setup.reference, x0, setup.n,
+                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=_imu_rate(rec),
+                             progress=None if progress is None else (lambda f: progress(0.5 * f)))
+    twin_parameters = replace(parameters, cov=None, cov_names=())
+
+    def job_for(twin_log: Recording) -> _TwinJob:
+        return _TwinJob(replay, twin_log, setup.compared, twin_parameters, logged_controller, config, solver, w_bar,
+                        t_start_s, dt_plant, dt_control)
+
+    jobs, truths, left_out = _twin_logs(setup, traces, result, rng, dt_control, job_for)
+    notes.extend(left_out)
+    predictions = _replay_twins(executor, jobs, progress)
+    rows, closures = _error_rows(setup, truths, predictions, t_start_s)
+    errors = pd.DataFrame(rows)
+    used = int(errors["twin"].nunique()) if len(errors) else 0
+    twin_closure = float(np.median(closures)) if closures else float("nan")
+    trial_closure = float(result.info.get("closure_error_m", float("nan")))
+    ratio = trial_closure / twin_closure if twin_closure > 0 else float("nan")
+    kappa = max(1.0, ratio) if math.isfinite(ratio) else 1.0
+    differences = {name: _bands(errors, result, name, used, kappa) for name in setup.compared}
+    return TwinCalibration(used, errors, differences, ratio, twin_closure, tuple(notes))
+
+
+@dataclass(frozen=True)
+class _TwinSetup:
+    """What every stage of one calibration shares: the trial's table, the controllers and the time grid.
+
+    Attributes:
+        tab: The trial's logged table (state, thrust) on its own times [s].
+        t0: Its first time [s]; the twins run from 0.
+        names: The controllers each twin runs, the logged one first.
+        compared: The controllers compared with the logged one.
+        deployed: The deployed settings per controller name.
+        reference: The logged reference the twins follow.
+        n: Control steps per run.
+        substeps: Plant steps per control step.
+    """
+
+    tab: pd.DataFrame
+    t0: float
+    names: tuple[str, ...]
+    compared: tuple[str, ...]
+    deployed: dict[str, Any]
+    reference: Any
+    n: int
+    substeps: int
+
+    @property
+    def logged(self) -> str:
+        return self.names[0]
+
+
+def _check_twin_arguments(water: str, k: Any) -> None:
     from fieldkit.errors import ConfigError
-    from fieldkit.metrics import tracking_metrics
-    from fieldkit.replay.deployed import build_controller, deployed_controllers
-    from fieldkit.replay.inertial import noise_std
-    from fieldkit.replay.logged import failed_solves, logged_reference, reference_for, shifted
-    from fieldkit.replay.reconstruct import logged_table
-    from fieldkit.sim.loop import Plant, TableDisturbance, build_recording, run_closed_loop
 
     if water not in TWIN_WATERS:
         raise ConfigError(f"twin water must be one of {', '.join(TWIN_WATERS)}, got {water!r}")
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 2 <= k <= MAX_TWINS:
         raise ConfigError(f"a calibration needs at least 2 and at most {MAX_TWINS} twins, got {k!r}")
-    rng = np.random.default_rng([int(seed), 20261220])
+
+
+def _twin_setup(rec: Recording, controllers: Sequence[str], logged_controller: str, config: Any,
+                solver: str | None, dt_plant: float, dt_control: float) -> _TwinSetup:
+    from fieldkit.replay.deployed import deployed_controllers
+    from fieldkit.replay.logged import logged_reference, reference_for
+    from fieldkit.replay.reconstruct import logged_table
+
     tab = logged_table(rec)
     t0 = float(tab.index[0])
     names = tuple(dict.fromkeys((logged_controller, *controllers)))
-    compared = [c for c in controllers if c != logged_controller]
+    compared = tuple(c for c in controllers if c != logged_controller)
     deployed = deployed_controllers(names, rec, config, solver, "deployed")
     reference = reference_for(logged_reference(rec, t0), deployed.values())
     n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
     substeps = int(round(dt_control / dt_plant))
-    t_tab = tab.index.to_numpy(float) - t0
-    notes: list[str] = []
-    boats = _boats(parameters, k, rng)
-    plants = [Plant(p, g) for p, g in boats for _ in names]
+    return _TwinSetup(tab, t0, names, compared, deployed, reference, n, substeps)
+
+
+def _twin_water(water: str, result: Any, setup: _TwinSetup, parameters: ParameterFile, k: int,
+                rng: np.random.Generator, dt_plant: float) -> tuple[Any, str | None]:
+    """The twins' water, one per (twin, controller) run, and the note that describes it (if any)."""
+    from fieldkit.sim.loop import TableDisturbance
+
+    names = setup.names
     if water == "process":
         from fieldkit.sim.disturbances import DisturbanceProcess
         from fieldkit.sim.loop import GeneratedDisturbance
 
-        model = fitted_water(result.disturbance, tab, parameters.params)
+        model = fitted_water(result.disturbance, setup.tab, parameters.params)
         seeds = [int(x) for x in rng.integers(2**31, size=k)]
         assert model.waves is not None
-        twin_water: Any = GeneratedDisturbance(DisturbanceProcess(model.waves, model.wind, model.current, model.scale,
-                                                                  [sd for sd in seeds for _ in names]))
-        notes.append(f"twin water: fieldkit's disturbance model at scale {model.scale:.3f}, direction "
-                     f"{math.degrees(model.waves.direction):.0f} deg (fitted to the reconstruction)")
-    else:
-        waters = _water(result.disturbance, k, rng)
-        stacked = np.stack([w for w in waters for _ in names])
-        twin_water = TableDisturbance(t_tab, stacked[:, :, :3], dt_plant, n * substeps,
-                                      stacked[:, :, 3:] if stacked.shape[2] == 5 else None)
-    ctrls = [build_controller(deployed[name], parameters.params) for _ in boats for name in names]
-    x0 = tab[list(STATE_COLUMNS)].to_numpy(float)[0]
-    imu_rate = None
+        process = GeneratedDisturbance(DisturbanceProcess(model.waves, model.wind, model.current, model.scale,
+                                                          [sd for sd in seeds for _ in names]))
+        return process, (f"twin water: fieldkit's disturbance model at scale {model.scale:.3f}, direction "
+                         f"{math.degrees(model.waves.direction):.0f} deg (fitted to the reconstruction)")
+    waters = _water(result.disturbance, k, rng)
+    stacked = np.stack([w for w in waters for _ in names])
+    t_tab = setup.tab.index.to_numpy(float) - setup.t0
+    return TableDisturbance(t_tab, stacked[:, :, :3], dt_plant, setup.n * setup.substeps,
+                            stacked[:, :, 3:] if stacked.shape[2] == 5 else None), None
+
+
+def _imu_rate(rec: Recording) -> float | None:
+    """The trial's IMU rate [Hz] (the twins log one at the same rate), or None without an IMU."""
     if rec.has("imu") and len(rec.table("imu")) > 2:
         imu_t = rec.table("imu").index.to_numpy(float)
-        imu_rate = float(round(1.0 / float(np.median(np.diff(imu_t))), 3))
-    traces = run_closed_loop(plants, ctrls, twin_water, reference, x0, n,
-                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate,
-                             progress=None if progress is None else (lambda f: progress(0.5 * f)))
-    std = noise_std(tab[list(STATE_COLUMNS)].to_numpy(float))
-    slow = _slow_residual(result, tab)
-    jobs, truths = [], []
-    for j in range(k):
+        return float(round(1.0 / float(np.median(np.diff(imu_t))), 3))
+    return None
+
+
+def _twin_logs(setup: _TwinSetup, traces: Sequence[Any], result: Any, rng: np.random.Generator, dt_control: float,
+               job_for: Callable[[Recording], _TwinJob]) -> tuple[list[_TwinJob], list[tuple], list[str]]:
+    """Per twin: its true runs, the log the pipeline replays (with drift and noise) and its replay job.
+
+    Returns the jobs, per job ``(twin, truth runs, twin log, the other controllers' drift)``, and a note per
+    twin left out (failed solves in its truth runs).
+    """
+    from fieldkit.replay.inertial import noise_std
+    from fieldkit.replay.logged import failed_solves, shifted
+    from fieldkit.sim.loop import build_recording
+
+    names = setup.names
+    std = noise_std(setup.tab[list(STATE_COLUMNS)].to_numpy(float))
+    slow = _slow_residual(result, setup.tab)
+    jobs, truths, notes = [], [], []
+    for j in range(len(traces) // len(names)):
         truth = {}
         bad = False
         for i, name in enumerate(names):
             r = build_recording(traces[j * len(names) + i], dt_control, {"controller": name, "source": "twin"},
-                                reference)
+                                setup.reference)
             truth[name] = r
             bad |= failed_solves(r) > 0
         if bad:
             notes.append(f"twin {j} left out: failed solves in its truth runs")
             continue
-        logged = truth[logged_controller]
+        logged = truth[setup.logged]
         tables = {role: df for role, df in logged.tables.items() if role in ("thrust", "reference", "imu")}
         drift = np.roll(slow, int(rng.integers(len(slow))), axis=0)
         tables["state"] = _noisy(_drifted(logged.table("state"), drift), std, rng)
         # the other controllers' logs: the same sensor error (a twin run on the same day) or its own
         drift_b = drift if j % 2 == 0 else np.roll(slow, int(rng.integers(len(slow))), axis=0)
-        twin_log = shifted(Recording(tables, {"controller": logged_controller, "source": "twin"}), t0)
-        jobs.append(_TwinJob(replay, twin_log, tuple(compared), replace(parameters, cov=None, cov_names=()),
-                             logged_controller, config, solver, w_bar, t_start_s, dt_plant, dt_control))
+        twin_log = shifted(Recording(tables, {"controller": setup.logged, "source": "twin"}), setup.t0)
+        jobs.append(job_for(twin_log))
         truths.append((j, truth, twin_log, drift_b))
+    return jobs, truths, notes
+
+
+def _replay_twins(executor: Any, jobs: list[_TwinJob], progress: Callable[[float], None] | None
+                  ) -> dict[int, tuple[float, dict[str, dict[str, float]]]]:
+    """The pipeline on every twin log (in any order), by job position; progress runs over the second half."""
     from fieldkit.study.executor import InProcessExecutor
 
     predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = {}
@@ -280,14 +299,24 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
         predictions[pos] = prediction
         if progress is not None:
             progress(0.5 + 0.5 * len(predictions) / len(jobs))
+    return predictions
+
+
+def _error_rows(setup: _TwinSetup, truths: list[tuple], predictions: dict[int, tuple[float, dict]],
+                t_start_s: float) -> tuple[list[dict[str, Any]], list[float]]:
+    """One row per (twin, controller): predicted, true and measured changes [%] and their errors; the closures."""
+    from fieldkit.metrics import tracking_metrics
+    from fieldkit.replay.logged import shifted
+
+    t0 = setup.t0
     rows, closures = [], []
     for pos, (j, truth, twin_log, drift_b) in enumerate(truths):
         closure, pred = predictions[pos]
         closures.append(closure)
-        logged = truth[logged_controller]
+        logged = truth[setup.logged]
         base = tracking_metrics(shifted(logged, t0), t_start_s=t_start_s)
         seen = tracking_metrics(twin_log, t_start_s=t_start_s)  # as the lab's odometry saw it
-        for name in compared:
+        for name in setup.compared:
             tm = tracking_metrics(shifted(truth[name], t0), t_start_s=t_start_s)
             b_log = replace_state(truth[name], _drifted(truth[name].table("state"), drift_b))
             tm_seen = tracking_metrics(shifted(b_log, t0), t_start_s=t_start_s)
@@ -300,34 +329,32 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
                          **{f"{m}_measured": measured[m] for m in _METRICS},
                          **{f"{m}_error": d[m] - true[m] for m in _METRICS},
                          **{f"{m}_error_measured": d[m] - measured[m] for m in _METRICS}})
-    errors = pd.DataFrame(rows)
-    used = int(errors["twin"].nunique()) if len(errors) else 0
-    twin_closure = float(np.median(closures)) if closures else float("nan")
-    trial_closure = float(result.info.get("closure_error_m", float("nan")))
-    ratio = trial_closure / twin_closure if twin_closure > 0 else float("nan")
-    kappa = max(1.0, ratio) if math.isfinite(ratio) else 1.0
-    differences: dict[str, dict[str, dict[str, Any]]] = {}
-    for name in compared:
-        sub = errors[errors["controller"] == name] if len(errors) else errors
-        out: dict[str, dict[str, Any]] = {}
-        for m in _METRICS:
-            point = float(result.differences[name][m])
-            # against the true change (what the boat would have done); the change two logs would show also
-            # carries their sensors' error and is kept in ``errors`` for reference, not in the band
-            e = sub[f"{m}_error"].to_numpy(float) if len(sub) else np.zeros(0)
-            if len(e) < 2:
-                out[m] = {"median": point, "band95": [float("nan"), float("nan")], "bias": float("nan"),
-                          "spread": float("nan")}
-                continue
-            bias, spread = float(np.mean(e)), float(np.std(e, ddof=1))
-            rms = float(np.sqrt(np.mean(e**2)))  # bias and spread together: a bias is widened over, not subtracted
-            dof = max(used - 1, 1)
-            half = float(student_t.ppf(0.975, dof)) * rms * math.sqrt(1 + 1 / max(used, 1)) * kappa
-            centre = point
-            out[m] = {"median": centre, "band95": [centre - half, centre + half], "bias": bias, "spread": spread,
-                      "kappa": kappa}
-        differences[name] = out
-    return TwinCalibration(used, errors, differences, ratio, twin_closure, tuple(notes))
+    return rows, closures
+
+
+def _bands(errors: pd.DataFrame, result: Any, name: str, used: int, kappa: float) -> dict[str, dict[str, Any]]:
+    """Per metric of controller ``name``: the replay's change with the t-prediction band of the twins' errors."""
+    from scipy.stats import t as student_t
+
+    sub = errors[errors["controller"] == name] if len(errors) else errors
+    out: dict[str, dict[str, Any]] = {}
+    for m in _METRICS:
+        point = float(result.differences[name][m])
+        # against the true change (what the boat would have done); the change two logs would show also
+        # carries their sensors' error and is kept in ``errors`` for reference, not in the band
+        e = sub[f"{m}_error"].to_numpy(float) if len(sub) else np.zeros(0)
+        if len(e) < 2:
+            out[m] = {"median": point, "band95": [float("nan"), float("nan")], "bias": float("nan"),
+                      "spread": float("nan")}
+            continue
+        bias, spread = float(np.mean(e)), float(np.std(e, ddof=1))
+        rms = float(np.sqrt(np.mean(e**2)))  # bias and spread together: a bias is widened over, not subtracted
+        dof = max(used - 1, 1)
+        half = float(student_t.ppf(0.975, dof)) * rms * math.sqrt(1 + 1 / max(used, 1)) * kappa
+        centre = point
+        out[m] = {"median": centre, "band95": [centre - half, centre + half], "bias": bias, "spread": spread,
+                  "kappa": kappa}
+    return out
 
 
 @dataclass(frozen=True)
@@ -355,36 +382,5 @@ def _replay_twin(job: _TwinJob) -> tuple[float, dict[str, dict[str, float]]]:
                               dt_control=job.dt_control)
     return (float(pred.info["closure_error_m"]),
             {n: {m: float(pred.differences[n][m]) for m in _METRICS} for n in job.controllers})
-
-
-def _slow_residual(result: Any, tab: pd.DataFrame) -> np.ndarray:
-    """The slow part of log − closure replay in x, y [m] at the log's times: drift plus model error.
-
-    What the closure error reveals, kept as a time series so the twins' logs
-    carry an error of the same size and spectrum (shifted in time).
-    """
-    from scipy.signal import savgol_filter
-
-    closure = result.runs["closure"].table("state")
-    t = tab.index.to_numpy(float)
-    res = np.stack([tab[c].to_numpy(float) - np.interp(t, closure.index.to_numpy(float), closure[c].to_numpy(float))
-                    for c in ("x", "y")], axis=1)
-    dt = float(np.median(np.diff(t)))
-    w = int(round(5.0 / dt)) | 1
-    return savgol_filter(res, w, 2, axis=0, mode="interp") if len(res) > w else np.zeros_like(res)
-
-
-def _drifted(state: pd.DataFrame, drift: np.ndarray) -> pd.DataFrame:
-    out = state.copy()
-    n = min(len(out), len(drift))
-    out.iloc[:n, out.columns.get_loc("x")] += drift[:n, 0]
-    out.iloc[:n, out.columns.get_loc("y")] += drift[:n, 1]
-    return out
-
-
-def replace_state(rec: Recording, state: pd.DataFrame) -> Recording:
-    tables = dict(rec.tables)
-    tables["state"] = state
-    return Recording(tables, rec.meta, rec.findings)
 
 
