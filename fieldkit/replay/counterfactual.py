@@ -110,8 +110,66 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
         RecordingError: No thrust, no reference, or no named logged controller.
         ConfigError: Unknown controller, ensemble without covariance or smaller than 1.
     """
-    from fieldkit.control.registry import CONTROLLER_NAMES
     from fieldkit.replay import trust
+
+    names, logged_name = _checked_names(rec, controllers, logged_controller, current, disturbance)
+    pfile = parameters or ParameterFile(VesselParams())
+    members: list[Member] = [Member(pfile.params, pfile.thrust_gains, {})]
+    if ensemble is not None:
+        members += draw_parameter_sets(pfile, ensemble, seed)
+    tab = logged_table(rec)
+    t0 = float(tab.index[0])
+    nominal = pfile.params
+    taus = _reconstructions(rec, pfile, members, window_s, tab)
+    window = taus[0].attrs["window_s"]
+    bound = observed_bound(taus[0], nominal)
+    runs_per_member = tuple(dict.fromkeys((logged_name, *names)))
+    deployed = deployed_controllers(runs_per_member, rec, config, solver, w_bar, bound)
+    reference = reference_for(logged_reference(rec, t0), deployed.values())
+    n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
+    substeps = int(round(dt_control / dt_plant))
+    source_dist, taus[0] = _run_water(disturbance, taus, members, rec, tab, len(runs_per_member), current,
+                                      dt_plant, n * substeps)
+    plants = [Plant(m.params, m.thrust_gains) for m in members for _ in runs_per_member]
+    ctrls = [build_controller(deployed[name], nominal) for _ in members for name in runs_per_member]
+    start = tab[list(STATE_COLUMNS)].to_numpy(float)[0] if x0 is None else np.asarray(x0, float)
+    # with a calibration, the replay itself is the first half of the work and the twins the second
+    share = 0.5 if calibrate and progress is not None else 1.0
+    traces = run_closed_loop(plants, ctrls, source_dist, reference, start, n, dt_plant=dt_plant,
+                             dt_control=dt_control, imu_rate_hz=None,
+                             progress=None if progress is None else (lambda f: progress(share * f)))
+    per_member = _member_runs(traces, plants, runs_per_member, reference, t0,
+                              {"replayed": source or source_name(rec), "dt_plant": dt_plant, "dt_control": dt_control,
+                               "t0_ns": int(rec.meta.get("t0_ns", 0) or 0), "disturbance": _water_name(disturbance)})
+    info = _replay_info(window, taus[0], w_bar, bound, deployed, reference, disturbance, current,
+                        float((n - 1) * dt_control))
+    result = _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
+                        t_start_s, source, info)
+    calibration = None
+    if calibrate:
+        calibration = _calibration(rec, result, pfile, names, logged_name, calibrate, seed, config, solver, w_bar,
+                                   t_start_s, dt_plant, dt_control, scheduler, progress)
+    return trust.with_verdicts(result, calibration, closure_limit_m)
+
+
+def _calibration(rec: Recording, result: ReplayResult, pfile: ParameterFile, names: tuple[str, ...],
+                 logged_name: str, k: int, seed: int, config: Any, solver: str | None, w_bar: str, t_start_s: float,
+                 dt_plant: float, dt_control: float, scheduler: Any,
+                 progress: Callable[[float], None] | None) -> Any:
+    """The twin calibration of ``result`` (the second half of the progress): this very pipeline on ``k`` twins."""
+    from fieldkit.replay.calibrate import twin_calibration
+
+    return twin_calibration(rec, result, parameters=pfile, controllers=names, logged_controller=logged_name,
+                            k=k, seed=seed, config=config, solver=solver, w_bar=w_bar,
+                            t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control,
+                            executor=scheduler, replay=replay_closed_loop,
+                            progress=None if progress is None else (lambda f: progress(0.5 + 0.5 * f)))
+
+
+def _checked_names(rec: Recording, controllers: Sequence[str], logged_controller: str | None, current: str,
+                   disturbance: Any) -> tuple[tuple[str, ...], str]:
+    """The counterfactual controllers and the logged one, each checked, and the water and current choices checked."""
+    from fieldkit.control.registry import CONTROLLER_NAMES
 
     names = check_controller_names(controllers)
     logged_name = logged_controller_name(rec, logged_controller)
@@ -124,73 +182,62 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     if not (isinstance(disturbance, (pd.DataFrame, TrueWater)) or
             (isinstance(disturbance, str) and disturbance in ("reconstructed", "zero"))):
         raise ConfigError(f"disturbance must be 'reconstructed', 'zero', a force table or TrueWater, got {disturbance!r}")
-    pfile = parameters or ParameterFile(VesselParams())
-    members: list[Member] = [Member(pfile.params, pfile.thrust_gains, {})]
-    if ensemble is not None:
-        members += draw_parameter_sets(pfile, ensemble, seed)
-    tab = logged_table(rec)
-    t0 = float(tab.index[0])
-    nominal = pfile.params
-    # the nominal model chooses the window (from the data's noise), every ensemble member uses it
-    taus = [reconstruct_disturbance(rec, nominal, pfile.thrust_gains, window_s=window_s, table=tab)]
+    return names, logged_name
+
+
+def _reconstructions(rec: Recording, pfile: ParameterFile, members: list[Member], window_s: Any,
+                     tab: pd.DataFrame) -> list[pd.DataFrame]:
+    """τ̂ per member; the nominal model chooses the window (from the data's noise), every ensemble member uses it."""
+    taus = [reconstruct_disturbance(rec, pfile.params, pfile.thrust_gains, window_s=window_s, table=tab)]
     window = taus[0].attrs["window_s"]
     taus += [reconstruct_disturbance(rec, m.params, m.thrust_gains, window_s=window, table=tab) for m in members[1:]]
-    bound = observed_bound(taus[0], nominal)
-    runs_per_member = tuple(dict.fromkeys((logged_name, *names)))
-    deployed = deployed_controllers(runs_per_member, rec, config, solver, w_bar, bound)
-    reference = reference_for(logged_reference(rec, t0), deployed.values())
-    n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
-    substeps = int(round(dt_control / dt_plant))
-    n_runs = len(members) * len(runs_per_member)
-    t_tab = tab.index.to_numpy(float) - t0
+    return taus
+
+
+def _run_water(disturbance: Any, taus: list[pd.DataFrame], members: list[Member], rec: Recording, tab: pd.DataFrame,
+               per_member: int, current: str, dt_plant: float, plant_steps: int) -> tuple[Any, pd.DataFrame]:
+    """The disturbance every run meets (a seeded process or the reconstructed tables) and the nominal τ̂."""
+    n_runs = len(members) * per_member
     if isinstance(disturbance, TrueWater):
         process = disturbance.scenario.disturbance(int(disturbance.seed) if n_runs == 1 else
                                                    [int(disturbance.seed)] * n_runs)
-        source_dist: Any = GeneratedDisturbance(process)
-    else:
-        forces, currents, taus[0] = _water(disturbance, taus, members, rec, tab, len(runs_per_member), current)
-        one = len(forces) == 1
-        source_dist = TableDisturbance(t_tab, forces[0] if one else forces, dt_plant, n * substeps,
-                                       None if currents is None else (currents[0] if one else currents))
-    plants = [Plant(m.params, m.thrust_gains) for m in members for _ in runs_per_member]
-    ctrls = [build_controller(deployed[name], nominal) for _ in members for name in runs_per_member]
-    start = tab[list(STATE_COLUMNS)].to_numpy(float)[0] if x0 is None else np.asarray(x0, float)
-    # with a calibration, the replay itself is the first half of the work and the twins the second
-    share = 0.5 if calibrate and progress is not None else 1.0
-    traces = run_closed_loop(plants, ctrls, source_dist, reference, start, n, dt_plant=dt_plant,
-                             dt_control=dt_control, imu_rate_hz=None,
-                             progress=None if progress is None else (lambda f: progress(share * f)))
+        return GeneratedDisturbance(process), taus[0]
+    forces, currents, tau = _water(disturbance, taus, members, rec, tab, per_member, current)
+    one = len(forces) == 1
+    t_tab = tab.index.to_numpy(float) - float(tab.index[0])
+    return TableDisturbance(t_tab, forces[0] if one else forces, dt_plant, plant_steps,
+                            None if currents is None else (currents[0] if one else currents)), tau
+
+
+def _member_runs(traces: Sequence[Any], plants: list[Plant], runs_per_member: tuple[str, ...], reference: Any,
+                 t0: float, common: dict[str, Any]) -> list[dict[str, Recording]]:
+    """Per member, its runs by controller name, as recordings on the log's time axis, their metadata naming
+    controller, model and member (``common`` holds the keys every run shares)."""
     recs = []
     for i, trace in enumerate(traces):
         member, name = divmod(i, len(runs_per_member))
-        meta = {"source": "replay", "controller": runs_per_member[name], "replayed": source or source_name(rec),
+        meta = {"source": "replay", "controller": runs_per_member[name], "replayed": common["replayed"],
                 "params": plants[i].params.as_dict(), "thrust_gains": list(plants[i].thrust_gains),
-                "dt_plant": dt_plant, "dt_control": dt_control, "t0_ns": int(rec.meta.get("t0_ns", 0) or 0),
-                "disturbance": _water_name(disturbance), "member": member - 1 if member else None}
-        recs.append(shifted(build_recording(trace, dt_control, meta, reference), t0))
-    per_member = [dict(zip(runs_per_member, recs[i * len(runs_per_member):(i + 1) * len(runs_per_member)]))
-                  for i in range(len(members))]
-    info = {"window_s": window, "reconstruction": dict(taus[0].attrs), "w_bar_mode": w_bar,
+                "dt_plant": common["dt_plant"], "dt_control": common["dt_control"], "t0_ns": common["t0_ns"],
+                "disturbance": common["disturbance"], "member": member - 1 if member else None}
+        recs.append(shifted(build_recording(trace, common["dt_control"], meta, reference), t0))
+    per = len(runs_per_member)
+    return [dict(zip(runs_per_member, recs[i * per:(i + 1) * per])) for i in range(len(recs) // per)]
+
+
+def _replay_info(window: Any, tau: pd.DataFrame, w_bar: str, bound: ObservedBound, deployed: dict[str, Any],
+                 reference: Any, disturbance: Any, current: str, duration_s: float) -> dict[str, Any]:
+    """The result's ``info``: reconstruction, CBF bounds, controller settings, water and duration."""
+    info = {"window_s": window, "reconstruction": dict(tau.attrs), "w_bar_mode": w_bar,
             "observed_w_bar": bound.w_bar, "observed_w_bar_yaw": bound.w_bar_yaw,
             **_cbf_bound(deployed.values(), bound),
             "controller_settings": {k: d.to_dict() for k, d in deployed.items()},
             "barrier_reference": getattr(reference, "name", "logged"),
             "disturbance": _water_name(disturbance), "current": current,
-            "duration_s": float((n - 1) * dt_control)}
-    if "uc" in taus[0].columns:
-        info["current_estimate"] = _current_summary(taus[0])
-    result = _summarise(rec, tab, per_member, members, names, logged_name, taus[0], pfile, ensemble, seed,
-                        t_start_s, source, info)
-    calibration = None
-    if calibrate:
-        from fieldkit.replay.calibrate import twin_calibration
-
-        calibration = twin_calibration(rec, result, parameters=pfile, controllers=names, logged_controller=logged_name,
-                                       k=calibrate, seed=seed, config=config, solver=solver, w_bar=w_bar,
-                                       t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control,
-                                       executor=scheduler, replay=replay_closed_loop,
-                                       progress=None if progress is None else (lambda f: progress(0.5 + 0.5 * f)))
-    return trust.with_verdicts(result, calibration, closure_limit_m)
+            "duration_s": duration_s}
+    if "uc" in tau.columns:
+        info["current_estimate"] = _current_summary(tau)
+    return info
 
 
 def _water(disturbance: Any, taus: list[pd.DataFrame], members: list[Member], rec: Recording, tab: pd.DataFrame,
