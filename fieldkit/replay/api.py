@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fieldkit.errors import ConfigError
 from fieldkit.recording.recording import Recording
 from fieldkit.replay.result import ReplayResult
 from fieldkit.validate import MAX_DURATION_S, check_number, check_seed
+
+if TYPE_CHECKING:
+    from fieldkit.model.paramfile import ParameterFile
 
 __all__ = ["replay", "MODES", "MAX_ENSEMBLE"]
 
@@ -45,44 +48,9 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
         current: ``"estimated"`` (split off τ̂ and applied as a velocity) or ``"lumped"`` (τ̂ as a force).
         workers, scheduler: Where the calibration twins' replays run: local processes, or a Dask scheduler.
     """
-    from fieldkit.control.registry import check_controller_names
-    from fieldkit.model.paramfile import load_parameter_file
-
-    if mode not in MODES:
-        raise ConfigError(f"unknown replay mode {mode!r}; choose one of: {', '.join(MODES)}")
-    names = check_controller_names(controllers)
-    if ensemble is not None and mode != "closed-loop":
-        raise ConfigError("an ensemble needs the closed-loop mode")
-    if calibrate is not None and mode != "closed-loop":
-        raise ConfigError("a twin calibration needs the closed-loop mode")
-    from fieldkit.replay.deployed import W_BAR_MODES
-
-    if w_bar not in W_BAR_MODES:
-        raise ConfigError(f"unknown --w-bar {w_bar!r}; choose one of: {', '.join(W_BAR_MODES)}")
-    if ensemble is not None and (isinstance(ensemble, bool) or not isinstance(ensemble, int)
-                                 or not 1 <= ensemble <= MAX_ENSEMBLE):
-        raise ConfigError(f"an ensemble needs at least 1 and at most {MAX_ENSEMBLE} members, got {ensemble!r}")
-    check_seed(seed)
-    check_number("the start of the metrics window", t_start_s, 0.0, MAX_DURATION_S, "s")
-    pfile = load_parameter_file(params) if params is not None else None
-    if ensemble is not None:
-        from fieldkit.replay.ensemble import draw_parameter_sets
-
-        if pfile is None:
-            raise ConfigError("an ensemble draws parameter sets from an identification's covariance, and the "
-                              "paper's parameters have no covariance: give the parameter file an identification wrote")
-        draw_parameter_sets(pfile, 1, seed)  # fail before any work
-    name = None
-    if not isinstance(source, Recording):
-        from fieldkit.io.export import is_import_dir, read_import
-
-        name = str(source)
-        if is_import_dir(source):  # an import folder, as identify and report accept it
-            source = read_import(source)[0]
-        else:
-            from fieldkit.io import open_recording
-
-            source = open_recording(source)
+    names = _checked_options(mode, controllers, ensemble, calibrate, w_bar, seed, t_start_s)
+    pfile = _parameter_file(params, ensemble, seed)
+    source, name = _opened(source)
     if mode == "open-loop":
         from fieldkit.replay.openloop import replay_open_loop
 
@@ -102,3 +70,55 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
                                   ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
                                   source=name, progress=progress, calibrate=calibrate, w_bar=w_bar, current=current,
                                   scheduler=executor)
+
+
+def _checked_options(mode: str, controllers: Sequence[str], ensemble: int | None, calibrate: int | None,
+                     w_bar: str, seed: int, t_start_s: float) -> tuple[str, ...]:
+    """The checked controller names, after the mode and every option that does not need a file is checked."""
+    from fieldkit.control.registry import check_controller_names
+
+    if mode not in MODES:
+        raise ConfigError(f"unknown replay mode {mode!r}; choose one of: {', '.join(MODES)}")
+    names = check_controller_names(controllers)
+    if ensemble is not None and mode != "closed-loop":
+        raise ConfigError("an ensemble needs the closed-loop mode")
+    if calibrate is not None and mode != "closed-loop":
+        raise ConfigError("a twin calibration needs the closed-loop mode")
+    from fieldkit.replay.deployed import W_BAR_MODES
+
+    if w_bar not in W_BAR_MODES:
+        raise ConfigError(f"unknown --w-bar {w_bar!r}; choose one of: {', '.join(W_BAR_MODES)}")
+    if ensemble is not None and (isinstance(ensemble, bool) or not isinstance(ensemble, int)
+                                 or not 1 <= ensemble <= MAX_ENSEMBLE):
+        raise ConfigError(f"an ensemble needs at least 1 and at most {MAX_ENSEMBLE} members, got {ensemble!r}")
+    check_seed(seed)
+    check_number("the start of the metrics window", t_start_s, 0.0, MAX_DURATION_S, "s")
+    return names
+
+
+def _parameter_file(params: str | Path | None, ensemble: int | None, seed: int) -> ParameterFile | None:
+    """The parameter file (None = the paper's boat); with an ensemble, one that can be drawn from."""
+    from fieldkit.model.paramfile import load_parameter_file
+
+    pfile = load_parameter_file(params) if params is not None else None
+    if ensemble is not None:
+        from fieldkit.replay.ensemble import draw_parameter_sets
+
+        if pfile is None:
+            raise ConfigError("an ensemble draws parameter sets from an identification's covariance, and the "
+                              "paper's parameters have no covariance: give the parameter file an identification wrote")
+        draw_parameter_sets(pfile, 1, seed)  # fail before any work
+    return pfile
+
+
+def _opened(source: Recording | str | Path) -> tuple[Recording, str | None]:
+    """The recording of ``source`` and the name the result gives it (None for a recording passed in)."""
+    if isinstance(source, Recording):
+        return source, None
+    from fieldkit.io.export import is_import_dir, read_import
+
+    if is_import_dir(source):  # an import folder, as identify and report accept it
+        return read_import(source)[0], str(source)
+    from fieldkit.io import open_recording
+
+    return open_recording(source), str(source)

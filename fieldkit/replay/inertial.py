@@ -232,6 +232,64 @@ def _period_mean(x: np.ndarray) -> np.ndarray:
     return out
 
 
+def _fused_yaw_rate(t: np.ndarray, ti: np.ndarray, wz: np.ndarray,
+                    nu_odom: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The yaw rate on the table's times: the gyro without its offset (kept from the odometry below the lowest
+    crossover), then the inverse-variance mean of gyro and odometry.
+
+    Returns ``r̂``, the offset-free gyro, the gyro on the table's times and the odometry's yaw-rate noise.
+    """
+    wz_t = np.interp(t, ti, wz)
+    sigma_r = float(noise_std(nu_odom[:, 2:3])[0])
+    sigma_g = float(noise_std(wz[:, None])[0])
+    r_gyro = wz_t + _lowpass(nu_odom[:, 2:3] - wz_t[:, None], t, CROSSOVER_HZ[0])[:, 0]
+    weight = sigma_r**2 / max(sigma_r**2 + sigma_g**2, 1e-30)
+    return weight * r_gyro + (1.0 - weight) * nu_odom[:, 2], r_gyro, wz_t, sigma_r
+
+
+def _fused_surge_sway(t: np.ndarray, ti: np.ndarray, acc: np.ndarray, a_f: np.ndarray, thrust_int: np.ndarray,
+                      nu_odom: np.ndarray, r_hat: np.ndarray, sigma_v: np.ndarray, crossover_hz: float | None,
+                      rate_imu: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Surge and sway: the integrated accelerometer above the crossover, the odometry below it.
+
+    Returns the fused ``u, v``, the accelerometer's own ``u, v`` and the crossover [Hz].
+    """
+    dt = float(np.median(np.diff(t)))
+    nu_xy = nu_odom
+    fc = CROSSOVER_HZ[0] if crossover_hz is None else float(crossover_hz)
+    for _ in range(2):  # the kinematic terms r v, r u with the odometry first, then with the fused velocities
+        u_i, v_i, r_i = (np.interp(ti, t, c) for c in (nu_xy[:, 0], nu_xy[:, 1], r_hat))
+        g = np.stack([acc[:, 0] + r_i * v_i, acc[:, 1] - r_i * u_i], axis=1) - a_f
+        nu_imu = thrust_int + _integral(ti, g, t)
+        if crossover_hz is None:
+            sigma_a = noise_std(g)
+            fc = max(_crossover(float(sv), 1.0 / dt, float(sa), rate_imu) for sv, sa in zip(sigma_v, sigma_a))
+        nu_xy = nu_imu + _lowpass(nu_odom - nu_imu, t, fc)
+    return nu_xy, nu_imu, fc
+
+
+def _disagreement(nu_odom: np.ndarray, nu_hat: np.ndarray, sigma: np.ndarray) -> str | None:
+    """Why the IMU is not used (the fusion strays from the odometry by more than its noise allows), or None."""
+    misfit = np.sqrt(np.mean((nu_odom - nu_hat) ** 2, axis=0))
+    allowed = AGREEMENT_FACTOR * sigma + 0.005
+    if np.any(misfit > allowed):
+        axis = ["surge", "sway", "yaw"][int(np.argmax(misfit / allowed))]
+        noise = float(sigma.max())
+        return (f"the IMU disagrees with the odometry in {axis} (RMS difference {misfit.max():.3g} against a "
+                f"noise of {noise:.3g}): check its frame, signs, units and clock, or its bias wanders faster "
+                "than the fusion follows")
+    return None
+
+
+def _fusion_windows(h: np.ndarray, t: np.ndarray, dt: float, M: np.ndarray,
+                    rest: np.ndarray) -> tuple[float, float]:
+    """Differentiator windows (surge/sway, yaw) [s] chosen from the noise share of the force's size."""
+    rough = M * np.gradient(h, t, axis=0) + rest  # the force's size, for the noise share
+    force_xy = float(np.sqrt(np.mean(np.sum(rough[:, :2] ** 2, axis=1))))
+    return (_choose(h[:, :2], dt, M[:2], force_xy, walk=True),
+            _choose(h[:, 2:], dt, M[2:], float(np.sqrt(np.mean(rough[:, 2] ** 2))), walk=False))
+
+
 def fuse_imu(table: pd.DataFrame, imu: pd.DataFrame, params: VesselParams,
              thrust_gains: Sequence[float] = (1.0, 1.0, 1.0, 1.0), *,
              windows_s: tuple[float, float] | None = None, crossover_hz: float | None = None,
@@ -264,50 +322,26 @@ def fuse_imu(table: pd.DataFrame, imu: pd.DataFrame, params: VesselParams,
     k = np.clip(np.searchsorted(t, ti + 1e-6, side="right") - 1, 0, len(t) - 1)  # the command in force at ti
     wz = imu["wz"].to_numpy(float)
     acc = imu[["ax", "ay"]].to_numpy(float)
-    # yaw rate: the gyro without its offset (kept from the odometry below the lowest crossover), then the
-    # inverse-variance mean of gyro and odometry
-    wz_t = np.interp(t, ti, wz)
-    sigma_r = float(noise_std(nu_odom[:, 2:3])[0])
-    sigma_g = float(noise_std(wz[:, None])[0])
-    r_gyro = wz_t + _lowpass(nu_odom[:, 2:3] - wz_t[:, None], t, CROSSOVER_HZ[0])[:, 0]
-    weight = sigma_r**2 / max(sigma_r**2 + sigma_g**2, 1e-30)
-    r_hat = weight * r_gyro + (1.0 - weight) * nu_odom[:, 2]
+    r_hat, r_gyro, wz_t, sigma_r = _fused_yaw_rate(t, ti, wz, nu_odom)
     if lever_arm_m[0] or lever_arm_m[1]:
         r_i = np.interp(ti, t, r_hat)
         rdot_i = np.interp(ti, t, np.gradient(r_hat, t))
         lx, ly = lever_arm_m
         acc = acc + np.stack([rdot_i * ly + r_i**2 * lx, -rdot_i * lx + r_i**2 * ly], axis=1)
 
-    nu_xy = nu_odom[:, :2]
     sigma_v = noise_std(nu_odom[:, :2])
-    fc = CROSSOVER_HZ[0] if crossover_hz is None else float(crossover_hz)
-    for _ in range(2):  # the kinematic terms r v, r u with the odometry first, then with the fused velocities
-        u_i, v_i, r_i = (np.interp(ti, t, c) for c in (nu_xy[:, 0], nu_xy[:, 1], r_hat))
-        g = np.stack([acc[:, 0] + r_i * v_i, acc[:, 1] - r_i * u_i], axis=1) - a_f[k, :2]
-        nu_imu = thrust_int[:, :2] + _integral(ti, g, t)
-        if crossover_hz is None:
-            sigma_a = noise_std(g)
-            fc = max(_crossover(float(sv), 1.0 / dt, float(sa), rate_imu) for sv, sa in zip(sigma_v, sigma_a))
-        nu_xy = nu_imu + _lowpass(nu_odom[:, :2] - nu_imu, t, fc)
+    nu_xy, nu_imu, fc = _fused_surge_sway(t, ti, acc, a_f[k, :2], thrust_int[:, :2], nu_odom[:, :2], r_hat,
+                                          sigma_v, crossover_hz, rate_imu)
     nu_hat = np.column_stack([nu_xy, r_hat])
-
-    misfit = np.sqrt(np.mean((nu_odom - nu_hat) ** 2, axis=0))
-    allowed = AGREEMENT_FACTOR * np.r_[sigma_v, sigma_r] + 0.005
-    if np.any(misfit > allowed):
-        axis = ["surge", "sway", "yaw"][int(np.argmax(misfit / allowed))]
-        noise = float(np.r_[sigma_v, sigma_r].max())
-        return (f"the IMU disagrees with the odometry in {axis} (RMS difference {misfit.max():.3g} against a "
-                f"noise of {noise:.3g}): check its frame, signs, units and clock, or its bias wanders faster "
-                "than the fusion follows")
+    disagreement = _disagreement(nu_odom, nu_hat, np.r_[sigma_v, sigma_r])
+    if disagreement is not None:
+        return disagreement
 
     # h = ν̂ − ∫M⁻¹Bf: its derivative is τ/M minus the model's other terms, continuous across command steps
     h = nu_hat - thrust_int
     rest = _period_mean(coriolis_force(nu_hat, params) + D * nu_hat)
     if windows_s is None:
-        rough = M * np.gradient(h, t, axis=0) + rest  # the force's size, for the noise share
-        force_xy = float(np.sqrt(np.mean(np.sum(rough[:, :2] ** 2, axis=1))))
-        windows_s = (_choose(h[:, :2], dt, M[:2], force_xy, walk=True),
-                     _choose(h[:, 2:], dt, M[2:], float(np.sqrt(np.mean(rough[:, 2] ** 2))), walk=False))
+        windows_s = _fusion_windows(h, t, dt, M, rest)
     h_dot = np.column_stack([_derivative(h[:, :2], dt, windows_s[0]), _derivative(h[:, 2], dt, windows_s[1])])
     tau = M * h_dot + rest
 
