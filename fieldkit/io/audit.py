@@ -163,6 +163,80 @@ def _nonfinite(columns: Mapping[str, np.ndarray], n: int) -> tuple[int, list[str
     return int(bad_rows.sum()), names
 
 
+def _order_findings(topic: str, source: str, non_mono: int, n: int) -> list[Finding]:
+    """Stamps that go backwards in log-time order: a few (``non-monotonic``) or most (``time-reversed``)."""
+    if non_mono and n > 2 and non_mono > (n - 1) // 2:
+        return [Finding("error", "time-reversed", topic,
+                        f"{non_mono} of {n - 1} {source} stamps go backwards in log-time order: the "
+                        f"{source} clock runs backwards against the recorder's, so its tables and any "
+                        f"identification from them run in reverse (check the clock, or map time = \"log\")")]
+    if non_mono:
+        return [Finding("warning", "non-monotonic", topic, f"{non_mono} {source} stamps go backwards in log-time order")]
+    return []
+
+
+def _arrival_kind(dt: np.ndarray, period: float, n: int, bursts: int, kind: str, why: str) -> tuple[str, str]:
+    """A periodic-looking topic seen from its arrivals ``dt`` [s]: still periodic, bursty or irregular (and why)."""
+    ratio = dt / period
+    on_grid = float(np.mean(np.abs(ratio - np.maximum(np.rint(ratio), 1)) <= 0.25)) if len(dt) else 1.0
+    if bursts < 0.7 * n:
+        return "bursty", f"messages arrive in bursts ({n} messages in {bursts} bursts {period:.3g} s apart)"
+    if on_grid < 0.7:
+        return "irregular", (f"irregular intervals (only {100 * on_grid:.0f} % are multiples of the "
+                             f"dominant {period:.3g} s)")
+    return kind, why
+
+
+def _hole_findings(topic: str, dt: np.ndarray, period: float, nominal: float, limits: AuditLimits,
+                   stats: dict[str, Any]) -> list[Finding]:
+    """Dropouts (a few messages missing) and gaps (silent for long) of a periodic topic; adds their counts to
+    ``stats`` (the caller's dictionary being built)."""
+    findings: list[Finding] = []
+    hole = dt > limits.hole_factor * period
+    if not hole.any():
+        return findings
+    lengths = dt[hole]
+    missing = np.maximum(np.rint(lengths / period).astype(int) - 1, 1)
+    is_gap = lengths >= limits.gap_s
+    stats.update(dropouts=int(missing[~is_gap].sum()), gaps=int(is_gap.sum()), longest_hole_s=float(lengths.max()))
+    if (~is_gap).any():
+        lost = int(missing[~is_gap].sum())
+        frac = lost / (len(dt) + 1 + lost)  # of the messages expected: never above 100 %
+        sev = "warning" if frac > limits.dropout_warn_fraction else "info"
+        findings.append(Finding(sev, "dropout", topic,
+                                f"about {lost} messages missing in "
+                                f"{int((~is_gap).sum())} holes ({100 * frac:.1f} %) at nominal "
+                                f"{nominal:.3g} Hz; longest {lengths[~is_gap].max():.3f} s"))
+    if is_gap.any():
+        k = int(np.argmax(np.where(is_gap, lengths, 0)))
+        first = np.flatnonzero(hole)[k]
+        at = float(np.sum(dt[:first]))
+        findings.append(Finding("warning", "gap", topic,
+                                f"{int(is_gap.sum())} gap(s) of at least {limits.gap_s:g} s; "
+                                f"longest {lengths[k]:.2f} s from t = {at:.2f} s"))
+    return findings
+
+
+def _header_findings(topic: str, stamps: np.ndarray, log_ns: np.ndarray, limits: AuditLimits,
+                     stats: dict[str, Any]) -> list[Finding]:
+    """Clock jumps of the header stamps and their offset from the log times; adds both to ``stats``."""
+    findings: list[Finding] = []
+    jumps = np.abs(np.diff(stamps) - np.diff(log_ns)) * 1e-9 > limits.clock_jump_s
+    if jumps.any():
+        big = float(np.max(np.abs(np.diff(stamps) - np.diff(log_ns)))) * 1e-9
+        stats["clock_jumps"] = int(jumps.sum())
+        findings.append(Finding("error", "clock-jump", topic,
+                                f"{int(jumps.sum())} header-stamp jumps not seen by the log clock "
+                                f"(largest {big:.3g} s)"))
+    offset = float(np.median((log_ns - stamps) * 1e-9))
+    stats["header_offset_s"] = offset
+    if abs(offset) > limits.offset_info_s:
+        sev = "warning" if abs(offset) > limits.offset_warn_s else "info"
+        findings.append(Finding(sev, "header-offset", topic,
+                                f"log time is {offset:+.3f} s after the header stamp (median)"))
+    return findings
+
+
 def audit_topic(topic: str, msgtype: str, log_ns: np.ndarray, header_ns: np.ndarray | None = None,
                 columns: Mapping[str, np.ndarray] | None = None,
                 limits: AuditLimits = AuditLimits()) -> tuple[TopicStats, list[Finding]]:
@@ -177,16 +251,8 @@ def audit_topic(topic: str, msgtype: str, log_ns: np.ndarray, header_ns: np.ndar
     stamps = np.asarray(header_ns, dtype=np.int64) if has_header else log_ns
     source = "header" if has_header else "log"
 
-    d_raw = np.diff(stamps)
-    non_mono = int((d_raw < 0).sum())
-    if non_mono and n > 2 and non_mono > (n - 1) // 2:
-        findings.append(Finding("error", "time-reversed", topic,
-                                f"{non_mono} of {n - 1} {source} stamps go backwards in log-time order: the "
-                                f"{source} clock runs backwards against the recorder's, so its tables and any "
-                                f"identification from them run in reverse (check the clock, or map time = \"log\")"))
-    elif non_mono:
-        findings.append(Finding("warning", "non-monotonic", topic,
-                                f"{non_mono} {source} stamps go backwards in log-time order"))
+    non_mono = int((np.diff(stamps) < 0).sum())
+    findings += _order_findings(topic, source, non_mono, n)
     ordered = np.sort(stamps)
     dt = np.diff(ordered) * 1e-9
     dups = int((dt == 0).sum())
@@ -206,55 +272,14 @@ def audit_topic(topic: str, msgtype: str, log_ns: np.ndarray, header_ns: np.ndar
                  rate_kind=kind)
     if kind == "periodic" and period > 0:
         dt = np.diff(arrivals) * 1e-9
-        ratio = dt / period
-        on_grid = float(np.mean(np.abs(ratio - np.maximum(np.rint(ratio), 1)) <= 0.25)) if len(dt) else 1.0
-        if len(arrivals) < 0.7 * n:
-            kind, why = "bursty", (f"messages arrive in bursts ({n} messages in {len(arrivals)} bursts "
-                                   f"{period:.3g} s apart)")
-        elif on_grid < 0.7:
-            kind, why = "irregular", (f"irregular intervals (only {100 * on_grid:.0f} % are multiples of the "
-                                      f"dominant {period:.3g} s)")
+        kind, why = _arrival_kind(dt, period, n, len(arrivals), kind, why)
         stats["rate_kind"] = kind
     if kind != "periodic":
         findings.append(Finding("info", "rate-irregular", topic, f"{why}; no dropout figure"))
     elif period > 0:
-        hole = dt > limits.hole_factor * period
-        if hole.any():
-            lengths = dt[hole]
-            missing = np.maximum(np.rint(lengths / period).astype(int) - 1, 1)
-            is_gap = lengths >= limits.gap_s
-            stats.update(dropouts=int(missing[~is_gap].sum()), gaps=int(is_gap.sum()),
-                         longest_hole_s=float(lengths.max()))
-            if (~is_gap).any():
-                lost = int(missing[~is_gap].sum())
-                frac = lost / (len(dt) + 1 + lost)  # of the messages expected: never above 100 %
-                sev = "warning" if frac > limits.dropout_warn_fraction else "info"
-                findings.append(Finding(sev, "dropout", topic,
-                                        f"about {lost} messages missing in "
-                                        f"{int((~is_gap).sum())} holes ({100 * frac:.1f} %) at nominal "
-                                        f"{nominal:.3g} Hz; longest {lengths[~is_gap].max():.3f} s"))
-            if is_gap.any():
-                k = int(np.argmax(np.where(is_gap, lengths, 0)))
-                first = np.flatnonzero(hole)[k]
-                at = float(np.sum(dt[:first]))
-                findings.append(Finding("warning", "gap", topic,
-                                        f"{int(is_gap.sum())} gap(s) of at least {limits.gap_s:g} s; "
-                                        f"longest {lengths[k]:.2f} s from t = {at:.2f} s"))
-
+        findings += _hole_findings(topic, dt, period, nominal, limits, stats)
     if has_header:
-        jumps = np.abs(np.diff(stamps) - np.diff(log_ns)) * 1e-9 > limits.clock_jump_s
-        if jumps.any():
-            big = float(np.max(np.abs(np.diff(stamps) - np.diff(log_ns)))) * 1e-9
-            stats["clock_jumps"] = int(jumps.sum())
-            findings.append(Finding("error", "clock-jump", topic,
-                                    f"{int(jumps.sum())} header-stamp jumps not seen by the log clock "
-                                    f"(largest {big:.3g} s)"))
-        offset = float(np.median((log_ns - stamps) * 1e-9))
-        stats["header_offset_s"] = offset
-        if abs(offset) > limits.offset_info_s:
-            sev = "warning" if abs(offset) > limits.offset_warn_s else "info"
-            findings.append(Finding(sev, "header-offset", topic,
-                                    f"log time is {offset:+.3f} s after the header stamp (median)"))
+        findings += _header_findings(topic, stamps, log_ns, limits, stats)
 
     if columns:
         bad, names = _nonfinite(columns, n)
