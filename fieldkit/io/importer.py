@@ -14,21 +14,24 @@ mapped field that is not there) raises.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.audit import audit_counts, audit_topic
+from fieldkit.io.audit import TopicStats, audit_counts, audit_topic
 from fieldkit.io.guess import Assessment, guess_mapping, state_candidates
 from fieldkit.io.mapping import TopicMapping, load_mapping
 from fieldkit.io.readers.source import shown
 from fieldkit.io.roles import Signal, extract_signal
 from fieldkit.io.state import assess_topic, build_state, settle_position
 from fieldkit.recording.recording import STATE_COLUMNS, Finding, Recording
+
+if TYPE_CHECKING:
+    from fieldkit.io.readers.raw import RawSource
 
 __all__ = ["open_recording", "resolve_mapping"]
 
@@ -209,7 +212,6 @@ def open_recording(paths: str | Path | Sequence[str | Path],
 
 def _open_recording(paths: str | Path | Sequence[str | Path],
                     mapping: TopicMapping | Mapping[str, Any] | str | Path | None, guess: bool) -> Recording:
-    from fieldkit.io.decode.topic import DecodeError, decode_valid
     from fieldkit.io.readers.raw import open_raw
 
     source = open_raw(paths)
@@ -222,37 +224,93 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
     raw = source.read(wanted) if wanted else {}
     for rt in raw.values():
         findings.extend(getattr(rt, "findings", ()))  # damage met while reading the bytes (salvage)
-    decoded: dict[str, Any] = {}
-
-    def decode(topic: str, role: str) -> Any:
-        if topic not in decoded:
-            try:
-                got = decode_valid(raw[topic])  # damaged messages are skipped, with a finding
-                decoded[topic] = got.columns
-                raw[topic] = got.raw  # log times of the decoded messages only
-                findings.extend(got.findings)
-            except DecodeError as err:
-                decoded[topic] = None
-                findings.append(Finding("error", "decode-failed", topic, f"{err}; role {role} skipped"))
-        return decoded[topic]
-
+    topics = _Decoder(raw, {}, findings)
     assessed: dict[str, Assessment] = {}
     if cands:  # rank the state candidates by what their data says (a metric pose beats degrees)
-        types = {c.topic: c.msgtype for c in source.channels}
-        for topic in cands:
-            cols = decode(topic, "state")
-            if cols is not None and len(raw[topic]):
-                role = "odom" if types[topic] == "nav_msgs/msg/Odometry" else "pose"
-                spec = replace(base.with_role(role, topic).roles[role], msgtype=types[topic])
-                assessed[topic] = assess_topic(cols, raw[topic].log_time_ns, spec)
-        if any(a.geodetic or a.twist for a in assessed.values()):
-            used = resolve_mapping(source, base, guess, assessed)
-            unread_roles = [t for t in used.topics() if t not in raw]
-            if unread_roles:
-                raw.update(source.read(unread_roles))
+        used, assessed = _assess_candidates(source, base, guess, used, cands, topics)
+    signals, used = _role_signals(used, topics, assessed)
+    signals = _reconcile_clocks(signals, {t: r.log_time_ns for t, r in raw.items()}, findings)
+    stats = _topic_audits(source, topics)
+    starts = [int(s.t_ns.min()) for s in signals.values() if len(s.t_ns)]
+    t0_ns = min(starts) if starts else int(source.start_ns)
+    tables, velocity_source = _tables(signals, t0_ns, findings, used)
+    if "state" not in tables:
+        findings.append(Finding("error", "no-state", None, "no state could be built: " + (
+            "; ".join(n.split(": ", 1)[1] for n in used.notes if n.startswith("state: "))
+            or _why_no_state(used, raw, topics.decoded, findings))))
+    meta = {"source": "import", "format": source.format, "paths": [str(p) for p in source.paths],
+            "t0_ns": t0_ns, "duration_s": source.duration_s, "message_count": source.message_count,
+            "mapping": {r: _spec_meta(s) for r, s in used.roles.items()},
+            "assessed": {t: {"geodetic": a.geodetic, "twist": a.twist} for t, a in assessed.items()},
+            "state_sources": velocity_source,
+            "mapping_notes": list(used.notes), "mapping_description": used.describe(),
+            "time_sources": {r: s.time_source for r, s in signals.items()},
+            "topics": [s.to_dict() for s in stats]}
+    if "controller" in signals and len(signals["controller"].columns["controller"]):
+        meta["controller"] = str(signals["controller"].columns["controller"][0])
+        logged = _logged_settings(signals["controller"], findings)
+        if logged:
+            meta["controller_settings"] = logged
+    return Recording(tables, meta, tuple(dict.fromkeys(findings)))  # one finding per distinct problem
+
+
+@dataclass
+class _Decoder:
+    """The raw topics read so far, their decoded columns (each topic decoded once) and the findings of both.
+
+    Attributes:
+        raw: Raw topics by name; a decoded topic's entry keeps the log times of its valid messages only.
+        decoded: Columns by topic, None for a topic that failed to decode.
+        findings: The import's findings, appended to.
+    """
+
+    raw: dict[str, Any]
+    decoded: dict[str, Any]
+    findings: list[Finding]
+
+    def decode(self, topic: str, role: str) -> Any:
+        from fieldkit.io.decode.topic import DecodeError, decode_valid
+
+        if topic not in self.decoded:
+            try:
+                got = decode_valid(self.raw[topic])  # damaged messages are skipped, with a finding
+                self.decoded[topic] = got.columns
+                self.raw[topic] = got.raw  # log times of the decoded messages only
+                self.findings.extend(got.findings)
+            except DecodeError as err:
+                self.decoded[topic] = None
+                self.findings.append(Finding("error", "decode-failed", topic, f"{err}; role {role} skipped"))
+        return self.decoded[topic]
+
+
+def _assess_candidates(source: RawSource, base: TopicMapping, guess: bool, used: TopicMapping, cands: list[str],
+                       topics: _Decoder) -> tuple[TopicMapping, dict[str, Assessment]]:
+    """The state candidates assessed by their data, and the mapping resolved again when that settles a choice."""
+    raw = topics.raw
+    assessed: dict[str, Assessment] = {}
+    types = {c.topic: c.msgtype for c in source.channels}
+    for topic in cands:
+        cols = topics.decode(topic, "state")
+        if cols is not None and len(raw[topic]):
+            role = "odom" if types[topic] == "nav_msgs/msg/Odometry" else "pose"
+            spec = replace(base.with_role(role, topic).roles[role], msgtype=types[topic])
+            assessed[topic] = assess_topic(cols, raw[topic].log_time_ns, spec)
+    if any(a.geodetic or a.twist for a in assessed.values()):
+        used = resolve_mapping(source, base, guess, assessed)
+        unread_roles = [t for t in used.topics() if t not in raw]
+        if unread_roles:
+            raw.update(source.read(unread_roles))
+    return used, assessed
+
+
+def _role_signals(used: TopicMapping, topics: _Decoder,
+                  assessed: dict[str, Assessment]) -> tuple[dict[str, Signal], TopicMapping]:
+    """The signal of every mapped role (a guessed role that does not fit is skipped with a finding), and the
+    mapping with each role's position settled."""
+    raw, findings = topics.raw, topics.findings
     signals: dict[str, Signal] = {}
     for role, spec in used.roles.items():
-        cols = decode(spec.topic, role)
+        cols = topics.decode(spec.topic, role)
         if cols is None or len(raw[spec.topic]) == 0:
             continue
         if role in ("odom", "pose", "reference") and (spec.position != "geodetic" or spec.guessed):
@@ -269,38 +327,20 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
         findings.extend(sig.findings)
         if spec is not used.roles[role]:
             used = used.with_role(role, spec)
-    signals = _reconcile_clocks(signals, {t: r.log_time_ns for t, r in raw.items()}, findings)
+    return signals, used
 
+
+def _topic_audits(source: RawSource, topics: _Decoder) -> list[TopicStats]:
+    """The audit of every read topic (with its decoded columns) and the cheap audit of the unread ones."""
     stats = []
-    for topic, rt in raw.items():
-        cols = decoded.get(topic) or {}
+    for topic, rt in topics.raw.items():
+        cols = topics.decoded.get(topic) or {}
         st, fs = audit_topic(topic, rt.channel.msgtype, rt.log_time_ns, cols.get("header.stamp", cols.get("timestamp")),
                              cols)
         stats.append(st)
-        findings.extend(fs)
-    unread = [c for c in source.channels if c.topic not in raw]
+        topics.findings.extend(fs)
+    unread = [c for c in source.channels if c.topic not in topics.raw]
     more, fs = audit_counts(unread, source.start_ns, source.end_ns)
     stats.extend(more)
-    findings.extend(fs)
-
-    starts = [int(s.t_ns.min()) for s in signals.values() if len(s.t_ns)]
-    t0_ns = min(starts) if starts else int(source.start_ns)
-    tables, velocity_source = _tables(signals, t0_ns, findings, used)
-    if "state" not in tables:
-        findings.append(Finding("error", "no-state", None, "no state could be built: " + (
-            "; ".join(n.split(": ", 1)[1] for n in used.notes if n.startswith("state: "))
-            or _why_no_state(used, raw, decoded, findings))))
-    meta = {"source": "import", "format": source.format, "paths": [str(p) for p in source.paths],
-            "t0_ns": t0_ns, "duration_s": source.duration_s, "message_count": source.message_count,
-            "mapping": {r: _spec_meta(s) for r, s in used.roles.items()},
-            "assessed": {t: {"geodetic": a.geodetic, "twist": a.twist} for t, a in assessed.items()},
-            "state_sources": velocity_source,
-            "mapping_notes": list(used.notes), "mapping_description": used.describe(),
-            "time_sources": {r: s.time_source for r, s in signals.items()},
-            "topics": [s.to_dict() for s in stats]}
-    if "controller" in signals and len(signals["controller"].columns["controller"]):
-        meta["controller"] = str(signals["controller"].columns["controller"][0])
-        logged = _logged_settings(signals["controller"], findings)
-        if logged:
-            meta["controller_settings"] = logged
-    return Recording(tables, meta, tuple(dict.fromkeys(findings)))  # one finding per distinct problem
+    topics.findings.extend(fs)
+    return stats
