@@ -85,29 +85,13 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
     from fieldkit.results.types import DemoSummary
     from fieldkit.sysid import identify
 
-    rec_dir = Path(recordings) if recordings is not None else default_recordings_dir()
-    paper, excitation = rec_dir / "paper_run", rec_dir / "excitation_run.mcap"
-    for p in (paper, excitation):
-        if not p.exists():
-            raise ConfigError(f"the demo needs the bundled recording {p} (run it from a fieldkit checkout, or "
-                              "regenerate the recordings with scripts/make_recordings.py)")
+    paper, excitation = _bundled_recordings(recordings)
     out_dir = Path(out_dir)
     recover_hidden(out_dir)
     check_folder(out_dir, "demo")  # only an earlier demo fieldkit wrote, holding nothing else, is replaced
     say = progress or (lambda step, steps, what: None)
-    timings: dict[str, float] = {}
-
-    cpu: dict[str, float] = {}
-
-    def timed(name: str, step: int, what: str, fn: Callable[[], Any]) -> Any:
-        say(step, _STEPS, what)
-        start, start_cpu = time.perf_counter(), time.process_time()
-        value = fn()
-        timings[name] = round(time.perf_counter() - start, 3)
-        cpu[name] = round(time.process_time() - start_cpu, 3)
-        # every stage says how long it took; its CPU time is what it takes on an idle machine (one process)
-        say(step, _STEPS, f"{name} done in {timings[name]:.1f} s (CPU {cpu[name]:.1f} s)")
-        return value
+    clock = _StageClock(say)
+    timed = clock.run
 
     def import_paper() -> Any:
         rec = open_recording([paper])
@@ -124,23 +108,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         inspection = timed("inspect", 1, f"inspect {paper}", lambda: inspect_recording([paper]))
         logged = timed("import", 2, f"import {paper}", import_paper)
         fitted_on = timed("identify", 3, f"identify the boat from {excitation}", identify_boat)
-        quarters = [0]
-        last = [time.perf_counter(), 0.0]
-
-        def replay_progress(fraction: float) -> None:
-            """No silent step: a line at every quarter of the replay (its end included), and one whenever 5 s
-            passed without one."""
-            q = min(4, int(4 * fraction + 1e-9))
-            now = time.perf_counter()
-            if q > quarters[0]:
-                quarters[0] = q
-                say(4, _STEPS, f"replay {25 * q} % done")
-            elif now - last[0] >= _QUIET_S and fraction > last[1]:
-                say(4, _STEPS, f"replay {100 * fraction:.0f} % done")
-            else:
-                return
-            last[0], last[1] = now, fraction
-
+        replay_progress = _replay_progress(say)
         replay, lines = timed("replay", 4, "replay the logged run with " + " and ".join(DEMO_CONTROLLERS)
                               + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance, "
                               f"{DEMO_TWINS} calibration twins)",
@@ -155,7 +123,59 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
               lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir),
                                     recording=fitted_on, command=f"fieldkit demo --out {out_dir}"))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
-                      out_dir / "replay", replay, timings, tuple(lines), cpu)
+                      out_dir / "replay", replay, clock.timings, tuple(lines), clock.cpu)
+
+
+def _bundled_recordings(recordings: str | Path | None) -> tuple[Path, Path]:
+    """The demo's two recordings, ``paper_run/`` and ``excitation_run.mcap``, both checked to exist."""
+    rec_dir = Path(recordings) if recordings is not None else default_recordings_dir()
+    paper, excitation = rec_dir / "paper_run", rec_dir / "excitation_run.mcap"
+    for p in (paper, excitation):
+        if not p.exists():
+            raise ConfigError(f"the demo needs the bundled recording {p} (run it from a fieldkit checkout, or "
+                              "regenerate the recordings with scripts/make_recordings.py)")
+    return paper, excitation
+
+
+@dataclass
+class _StageClock:
+    """Runs the demo's stages, saying what each starts and how long it took; keeps the times by stage [s]."""
+
+    say: Callable[[int, int, str], None]
+    timings: dict[str, float] = field(default_factory=dict)
+    cpu: dict[str, float] = field(default_factory=dict)
+
+    def run(self, name: str, step: int, what: str, fn: Callable[[], Any]) -> Any:
+        self.say(step, _STEPS, what)
+        start, start_cpu = time.perf_counter(), time.process_time()
+        value = fn()
+        self.timings[name] = round(time.perf_counter() - start, 3)
+        self.cpu[name] = round(time.process_time() - start_cpu, 3)
+        # every stage says how long it took; its CPU time is what it takes on an idle machine (one process)
+        self.say(step, _STEPS, f"{name} done in {self.timings[name]:.1f} s (CPU {self.cpu[name]:.1f} s)")
+        return value
+
+
+def _replay_progress(say: Callable[[int, int, str], None]) -> Callable[[float], None]:
+    """The replay's progress callback: no silent step."""
+    quarters = [0]
+    last = [time.perf_counter(), 0.0]
+
+    def replay_progress(fraction: float) -> None:
+        """No silent step: a line at every quarter of the replay (its end included), and one whenever 5 s
+        passed without one."""
+        q = min(4, int(4 * fraction + 1e-9))
+        now = time.perf_counter()
+        if q > quarters[0]:
+            quarters[0] = q
+            say(4, _STEPS, f"replay {25 * q} % done")
+        elif now - last[0] >= _QUIET_S and fraction > last[1]:
+            say(4, _STEPS, f"replay {100 * fraction:.0f} % done")
+        else:
+            return
+        last[0], last[1] = now, fraction
+
+    return replay_progress
 
 
 def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
