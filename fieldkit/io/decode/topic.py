@@ -9,7 +9,7 @@ strings are numpy str arrays, fixed arrays and equal-length sequences are
 
 Types in :data:`BULK_TYPES` are decoded in bulk from the raw bytes with numpy
 (:mod:`fieldkit.io.decode.bulk`), every other type message by message through
-rosbags' deserializer; JSON-encoded MCAP channels are parsed with ``json``.
+rosbags' deserializer; JSON-encoded MCAP channels are parsed with ``json`` (:mod:`fieldkit.io.decode.jsontopic`).
 
 Damaged payloads: :func:`decode_valid` keeps every message that decodes and
 skips the others, with a ``corrupt_message`` finding (how many, the first one's
@@ -25,7 +25,6 @@ that into a finding for the topic.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -34,7 +33,8 @@ import numpy as np
 
 from fieldkit.io.decode.bulk import BulkMismatch, bulk_supported, decode_bulk
 from fieldkit.io.decode.emptyseq import empty_sequence
-from fieldkit.io.decode.generic import flatten_messages, merge_parts, stack_arrays
+from fieldkit.io.decode.generic import flatten_messages, merge_parts
+from fieldkit.io.decode.jsontopic import decode_json, json_columns, json_rows
 from fieldkit.io.readers.payloads import Payloads, payload_lengths
 from fieldkit.io.readers.source import RawTopic
 from fieldkit.io.readers.typestores import DecodeError, candidate_stores
@@ -273,9 +273,9 @@ def decode_valid(raw: RawTopic) -> DecodedTopic:
                           "(fieldkit decodes cdr, ros1 and json)")
     n = len(raw.payloads)
     if ch.encoding == "json":
-        rows, bad, first = _json_rows(raw)
+        rows, bad, first = json_rows(raw)
         kept = np.setdiff1d(np.arange(n), bad)
-        return _assemble(raw, [(kept, _json_columns(rows))], bad, first)
+        return _assemble(raw, [(kept, json_columns(rows))], bad, first)
     if not n:
         return DecodedTopic(raw, decode_generic(raw), np.zeros(0, np.int64))
     fast = _own_bulk(raw)
@@ -322,80 +322,3 @@ def decode_topic(raw: RawTopic) -> dict[str, np.ndarray]:
         raise DecodeError(f"topic {raw.channel.topic!r}: message {i} of {len(raw.payloads)} cannot be decoded as "
                           f"{raw.channel.msgtype}: {got.first_error}")
     return got.columns
-
-
-# -- JSON ---------------------------------------------------------------------
-
-def _flatten_json(obj: Any, prefix: str, out: dict[str, Any]) -> None:
-    if isinstance(obj, dict):
-        keys = set(obj)
-        if keys in ({"sec", "nanosec"}, {"sec", "nsec"}) and all(isinstance(v, int) for v in obj.values()):
-            stamp: dict[str, int] = obj
-            out[prefix] = int(stamp["sec"]) * 1_000_000_000 + int(stamp.get("nanosec", stamp.get("nsec", 0)))
-            return
-        for k, v in obj.items():
-            _flatten_json(v, f"{prefix}.{k}" if prefix else str(k), out)
-    else:
-        out[prefix] = obj
-
-
-def _json_column(values: list[Any]) -> np.ndarray:
-    present = [v for v in values if v is not None]
-    n = len(values)
-    if present and all(isinstance(v, bool) for v in present):
-        if len(present) == n:
-            return np.asarray(values, dtype=bool)
-    if present and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
-        if len(present) == n and all(isinstance(v, int) for v in present):
-            return np.asarray(values, dtype=np.int64)
-        return np.asarray([np.nan if v is None else v for v in values], dtype=np.float64)
-    if present and all(isinstance(v, str) for v in present):
-        return np.asarray(["" if v is None else v for v in values], dtype=str)
-    if present and all(isinstance(v, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
-                       for v in present) and len(present) == n:
-        return stack_arrays([np.asarray(v, dtype=np.float64) for v in values], "float64")
-    out = np.empty(n, dtype=object)
-    for i, v in enumerate(values):
-        out[i] = tuple(v) if isinstance(v, list) else v
-    return out
-
-
-def _json_int(text: str) -> int | float:
-    """A JSON integer; one beyond int64 becomes a float (Inf when huge), never a 400-digit Python int."""
-    return int(text) if len(text) <= 18 else float(text)
-
-
-def _json_rows(raw: RawTopic) -> tuple[list[dict[str, Any]], np.ndarray, str]:
-    """Flattened rows of the messages that parse as JSON, indices of those that do not, the first error."""
-    rows: list[dict[str, Any]] = []
-    bad, first = [], ""
-    for i, p in enumerate(raw.payloads):
-        flat: dict[str, Any] = {}
-        try:
-            obj = json.loads(bytes(p), parse_int=_json_int)
-            _flatten_json(obj, "", flat) if isinstance(obj, dict) else flat.update({"data": obj})
-        except (ValueError, UnicodeDecodeError) as err:
-            bad.append(i)
-            first = first or f"not valid JSON: {err}"
-            continue
-        except RecursionError:
-            bad.append(i)
-            first = first or "JSON nested too deep"
-            continue
-        rows.append(flat)
-    return rows, np.asarray(bad, np.int64), first
-
-
-def _json_columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
-    names: dict[str, None] = {}
-    for row in rows:
-        names.update(dict.fromkeys(row))
-    return {name: _json_column([row.get(name) for row in rows]) for name in names}
-
-
-def decode_json(raw: RawTopic) -> dict[str, np.ndarray]:
-    """Columns of a JSON-encoded topic: objects flattened with dotted keys, ``{sec, nanosec}`` as int64 ns; strict."""
-    rows, bad, first = _json_rows(raw)
-    if len(bad):
-        raise DecodeError(f"topic {raw.channel.topic!r}: message {int(bad[0])} is {first}")
-    return _json_columns(rows)
