@@ -45,7 +45,7 @@ import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing import Pipe, Process
-from multiprocessing.connection import Connection
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -503,6 +503,7 @@ def _worker(conn: Connection, seed: int, base: str, seeds: list[str], cap: int) 
     with open("/proc/self/statm") as fh:
         vm = int(fh.read().split()[0]) * resource.getpagesize()
     resource.setrlimit(resource.RLIMIT_AS, (vm + cap, resource.RLIM_INFINITY))
+    conn.send("ready")  # start-up (imports) is not charged to the first case's time limits
     while True:
         i = conn.recv()
         if i is None:
@@ -526,45 +527,68 @@ class Pool:
         p = Process(target=_worker, args=(b, self.seed, str(self.base), [str(s) for s in self.seeds], self.cap),
                     daemon=True)
         p.start()
+        if not a.poll(120) or a.recv() != "ready":
+            p.kill()
+            raise RuntimeError("a fuzz worker did not start within 120 s")
         return p, a
 
     def run(self, cases: range, timeout: float, report: Callable[[Outcome], None]) -> None:
+        """Feed ``cases`` to the workers; each long-lived worker runs many cases and is replaced only after a
+        failure that kills it or a case over its CPU or wall-clock limit."""
         self.workers = [self.spawn() for _ in range(self.n)]
         todo = iter(cases)
         busy: dict[int, tuple[int, float, float]] = {}  # worker -> (case, wall clock, CPU time at its start)
-        for k, (p, conn) in enumerate(self.workers):
-            i = next(todo, None)
-            if i is not None:
-                conn.send(i)
-                busy[k] = (i, time.monotonic(), _cpu_s(p.pid or 0))
+
+        def feed(k: int) -> None:
+            p, conn = self.workers[k]
+            nxt = next(todo, None)
+            if nxt is None:
+                busy.pop(k, None)
+            else:
+                conn.send(nxt)
+                busy[k] = (nxt, time.monotonic(), _cpu_s(p.pid or 0))
+
+        def replace(k: int) -> None:
+            self.workers[k][0].join()
+            self.workers[k] = self.spawn()
+
+        for k in range(len(self.workers)):
+            feed(k)
+        last_check = time.monotonic()
         while busy:
+            # block until some worker answers (one wait over all pipes), waking now and then for the limits
+            ready = set(wait([self.workers[k][1] for k in busy], timeout=0.05))
             for k in list(busy):
                 p, conn = self.workers[k]
-                i, started, cpu0 = busy[k]
-                if conn.poll(0.005):
+                if conn in ready:
+                    i, started, _ = busy[k]
                     try:
                         report(conn.recv())
                     except EOFError:  # the worker died (killed by the kernel, a crash in C)
-                        report(Outcome(i, "?", "fail", f"worker died (exit {p.exitcode})", "", time.monotonic() - started))
                         p.join()
-                        self.workers[k] = p, conn = self.spawn()
-                elif (not p.is_alive() or _cpu_s(p.pid or 0) - cpu0 > timeout
-                      or time.monotonic() - started > WALL_FACTOR * timeout):
-                    dead = p.is_alive()
-                    p.kill()
-                    p.join()
-                    klass = "timeout" if dead else f"worker died (exit {p.exitcode})"
-                    report(Outcome(i, "?", "fail", klass, f"> {timeout:.0f} s" if dead else "",
-                                   time.monotonic() - started))
-                    self.workers[k] = p, conn = self.spawn()
-                else:
+                        report(Outcome(i, "?", "fail", f"worker died (exit {p.exitcode})", "",
+                                       time.monotonic() - started))
+                        replace(k)
+                    feed(k)
+            now = time.monotonic()
+            if now - last_check < 0.05:
+                continue
+            last_check = now
+            for k in list(busy):
+                p, conn = self.workers[k]
+                i, started, cpu0 = busy[k]
+                if conn.poll(0):
+                    continue  # answered meanwhile: read at the next wait
+                if (p.is_alive() and _cpu_s(p.pid or 0) - cpu0 <= timeout
+                        and now - started <= WALL_FACTOR * timeout):
                     continue
-                nxt = next(todo, None)
-                if nxt is None:
-                    del busy[k]
-                else:
-                    conn.send(nxt)
-                    busy[k] = (nxt, time.monotonic(), _cpu_s(p.pid or 0))
+                dead = p.is_alive()
+                p.kill()
+                p.join()
+                klass = "timeout" if dead else f"worker died (exit {p.exitcode})"
+                report(Outcome(i, "?", "fail", klass, f"> {timeout:.0f} s" if dead else "", now - started))
+                replace(k)
+                feed(k)
         for p, conn in self.workers:
             conn.send(None)
             p.join(5)

@@ -331,3 +331,27 @@ def test_ros1_chunk_offsets_beyond_the_file(tmp_path, offset):
     assert {t["name"]: t["count"] for t in report["topics"]} == {"/thrusters": 40, "/vessel/odom": 40}
     assert any(f"a chunk info points to byte {offset}, past the end of the file" in d
                for d in _findings(report, "corrupt_record"))
+
+
+def _planted_case(i: int, seed: int, base: Path) -> fz.Outcome:
+    """Stands in for ``run_case`` in the (forked) workers: case 1 kills its worker, case 3 spins."""
+    if i == 1:
+        os.kill(os.getpid(), 9)
+    if i == 3:
+        while True:
+            pass
+    return fz.Outcome(i, f"planted{i}", "ok", detail=str(os.getpid()))
+
+
+def test_fuzz_pool_replaces_a_dead_or_spinning_worker_and_runs_every_case(tmp_path, monkeypatch):
+    """The long-lived workers: a worker killed mid-case and one spinning past the CPU limit are each reported
+    as a failure of that case and replaced; every other case is answered, several by one worker."""
+    monkeypatch.setattr(fz, "run_case", _planted_case)  # the workers are forked, so they inherit the plant
+    seen: list[fz.Outcome] = []
+    fz.Pool(2, 0, tmp_path, [], fz.MEMORY_CAP).run(range(8), 2.0, seen.append)
+    by_case = {o.case: o for o in seen}
+    assert sorted(by_case) == list(range(8)) and len(seen) == 8
+    assert by_case[1].status == "fail" and by_case[1].klass == "worker died (exit -9)"
+    assert by_case[3].status == "fail" and by_case[3].klass == "timeout"
+    ok = [o for o in seen if o.status == "ok"]
+    assert len(ok) == 6 and len({o.detail for o in ok}) < 6  # some worker ran more than one case
