@@ -1,0 +1,179 @@
+"""The report's numbers as the page shows them: signs, digits, bands, the vs-log column and the trust line.
+
+Fast, in-process tests of the headline (``report.headline``), the number cells (``report.model.Number``) and the
+result sections' number rows, built from small hand-written result dictionaries whose expected text is written
+out by hand — no simulation, so the mutation run (``make mutate``) can rerun them for every mutant.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from fieldkit.report.headline import band_of, replay_answer, sweep_answer
+from fieldkit.report.model import Number, ReportBuilder, Section
+from fieldkit.report.render import render_markdown
+
+
+def _md(*sections: Section) -> str:
+    b = ReportBuilder("t", "replay", "src")
+    for s in sections:
+        b.add(s)
+    return render_markdown(b.build())
+
+
+def _text(section: Section) -> str:
+    b = ReportBuilder("t", "replay", "src")
+    b.add(section)
+    return render_markdown(b.build())
+
+
+@pytest.mark.parametrize(("value", "digits", "signed", "text"), [
+    (-12.345, 1, True, "-12.3"), (12.345, 1, True, "+12.3"), (-12.345, 2, False, "-12.35"), (0.5, 0, False, "0"),
+    (3, 0, True, "+3"), (-3, 0, True, "-3"), (-3, 0, False, "-3"), (7, 2, False, "7"), (True, 1, False, "yes"),
+    (False, 1, False, "no"), (None, 1, True, "–"), (math.nan, 1, True, "–"), (math.inf, 2, False, "–"),
+    (-0.0004, 3, True, "-0.000"), (1.0, 4, False, "1.0000"),
+])
+def test_a_number_keeps_its_sign_and_digits(value, digits, signed, text):
+    assert Number("k", value, digits, signed=signed).text == text
+
+
+def test_the_builder_stores_full_precision_and_refuses_a_key_with_two_values():
+    b = ReportBuilder("t", "replay", "src")
+    n = b.num("a", -1.23456789, 2, "%", signed=True)
+    assert (n.key, n.value, n.digits, n.unit, n.signed, n.text) == ("a", -1.23456789, 2, "%", True, "-1.23")
+    assert b.num("a", -1.23456789).value == -1.23456789  # the same value again is fine
+    assert b.num("i", 4).value == 4 and isinstance(b.num("i", 4).value, int)
+    assert b.num("nan", math.nan).value != b.num("nan", math.nan).value  # NaN twice is the same number
+    with pytest.raises(ValueError, match="registered twice"):
+        b.num("a", 1.23456789)
+    assert b.build().numbers == {"a": -1.23456789, "i": 4, "nan": pytest.approx(math.nan, nan_ok=True)}
+
+
+def test_band_of_reads_pairs_and_lo_hi_and_nothing_else():
+    assert band_of({"m": [-3, 2.5]}, "m") == (-3.0, 2.5)
+    assert band_of({"m": {"lo": -1, "hi": 4}}, "m") == (-1.0, 4.0)
+    assert band_of({"m": [1, 2, 3]}, "m") is None and band_of({"m": ["a", 1]}, "m") is None
+    assert band_of({"m": {"lo": 1}}, "m") is None and band_of([1, 2], "m") is None and band_of({}, "m") is None
+
+
+def _replay_result(**extra):
+    result = {
+        "logged_controller": "mpc",
+        "closure_error_m": 0.0123,
+        "runs": {"logged": {"mae_m": 0.40, "effort_n": 10.0}, "closure": {"mae_m": 0.50, "effort_n": 12.0},
+                 "mpc-cbf": {"mae_m": 0.30, "effort_n": 15.0}},
+        "differences": {"mpc-cbf": {"mae_pct": -40.0, "effort_pct": 25.0,
+                                    "band95": {"mae_pct": [-52.25, -31.5], "effort_pct": [20.0, 20.5]},
+                                    "median": {"mae_pct": -41.0, "effort_pct": 20.25}}},
+    }
+    result.update(extra)
+    return result
+
+
+def test_the_answer_line_shows_each_number_with_its_sign_and_band():
+    b = ReportBuilder("t", "replay", "src")
+    md = _text(replay_answer(b, _replay_result()))
+    assert ("Answer: mpc-cbf vs closure replay: MAE -40.0 % (95 % band -52.2 to -31.5 %, median -41.0 %); "
+            "effort +25.0 % (95 % band +20.00 to +20.50 %, median +20.25 %).") in md
+    # the vs-log column from the run metrics: 100 (0.30 - 0.40) / 0.40 and 100 (15 - 10) / 10
+    assert b.numbers["differences.mpc-cbf.mae_pct_vs_logged"] == pytest.approx(-25.0)
+    assert b.numbers["differences.mpc-cbf.effort_pct_vs_logged"] == pytest.approx(50.0)
+    assert "| mpc-cbf | -40.0 | -52.2 … -31.5 (median -41.0) | – | +25.0 | +20.00 … +20.50 (median +20.25) | – " \
+           "| -25.0 | +50.0 |" in md
+    assert b.numbers["differences.mpc-cbf.band95.mae_pct.lo"] == -52.25
+    assert b.numbers["differences.mpc-cbf.band95.effort_pct.hi"] == 20.5
+    assert "Closure error 0.0123 m (the logged controller replayed in the reconstructed water, against the log)." in md
+
+
+def test_the_result_key_of_the_vs_log_change_wins_over_the_run_metrics():
+    result = _replay_result()
+    result["differences"]["mpc-cbf"]["mae_pct_vs_logged"] = -7.5
+    b = ReportBuilder("t", "replay", "src")
+    replay_answer(b, result)
+    assert b.numbers["differences.mpc-cbf.mae_pct_vs_logged"] == -7.5
+    assert b.numbers["differences.mpc-cbf.effort_pct_vs_logged"] == pytest.approx(50.0)
+    result["runs"]["logged"]["mae_m"] = 0  # no change against a zero
+    b = ReportBuilder("t", "replay", "src")
+    del result["differences"]["mpc-cbf"]["mae_pct_vs_logged"]
+    replay_answer(b, result)
+    assert b.numbers["differences.mpc-cbf.mae_pct_vs_logged"] is None
+
+
+def test_verdicts_and_the_trust_block_are_shown():
+    trust = {"closure_error_vs_log_m": 0.0456, "noise_floor_m": 0.0078, "closure_limit_m": 0.05, "trustworthy": True,
+             "reasons": []}
+    result = _replay_result(trust=trust)
+    d = result["differences"]["mpc-cbf"]
+    d.update(verdict="resolved", verdict_effort="not resolved", band_method="twin calibration")
+    b = ReportBuilder("t", "replay", "src")
+    md = _text(replay_answer(b, result))
+    assert "MAE -40.0 % (95 % band -52.2 to -31.5 %, median -41.0 %) — resolved; effort +25.0 %" in md
+    assert "median +20.25 %) — not resolved." in md
+    assert ("Closure error 0.0123 m (the logged controller replayed in the reconstructed water, against the best "
+            "estimate of the track), 0.0456 m against the raw log; noise floor 0.0078 m, limit 0.0500 m: "
+            "trustworthy.") in md
+    assert "the 95 % band is twin-calibrated" in md
+    trust.update(trustworthy=False, reasons=["the closure error 9.0 cm exceeds the limit 5.0 cm."])
+    md = _text(replay_answer(ReportBuilder("t", "replay", "src"), result))
+    assert "limit 0.0500 m: not trustworthy." in md
+    assert "What limits trust: the closure error 9.0 cm exceeds the limit 5.0 cm." in md
+
+
+@pytest.mark.parametrize(("method", "words"), [
+    ("parameter ensemble only", "the 95 % band is from the parameter ensemble only"),
+    ("bootstrap", "the 95 % band is from the bootstrap."),
+    (None, "a difference is resolved only when its 95 % band excludes zero."),
+])
+def test_the_trust_sentence_names_the_band_method(method, words):
+    result = _replay_result(trust={"trustworthy": True, "reasons": []})
+    if method:
+        result["differences"]["mpc-cbf"]["band_method"] = method
+    assert words in _text(replay_answer(ReportBuilder("t", "replay", "src"), result))
+
+
+def test_an_older_result_flags_a_difference_smaller_than_the_closure_error():
+    # |−2 %| of the closure run's 0.50 m is 0.010 m < 0.0123 m: within the replay's own error
+    result = _replay_result()
+    result["differences"] = {"mpc-cbf": {"mae_pct": -2.0, "effort_pct": 1.0}}
+    md = _text(replay_answer(ReportBuilder("t", "replay", "src"), result))
+    assert "MAE -2.0 % — smaller than the closure error; effort +1.0 %." in md
+    assert "| below closure error |" in md and "no ensemble" in md
+    # |−3 %| of 0.50 m is 0.015 m > 0.0123 m: not flagged
+    result["differences"]["mpc-cbf"]["mae_pct"] = -3.0
+    md = _text(replay_answer(ReportBuilder("t", "replay", "src"), result))
+    assert "MAE -3.0 %; effort +1.0 %." in md and "below closure error" not in md
+    result["differences"]["mpc-cbf"]["verdict_reason"] = "the band includes 0"
+    assert "What limits trust: the band includes 0." in _text(replay_answer(ReportBuilder("t", "r", "s"), result))
+
+
+def test_the_sweep_answer_shows_the_summary_numbers():
+    b = ReportBuilder("t", "sweep", "src")
+    md = _text(sweep_answer(b, {"summary": {"mean_mae_reduction_pct": 19.456, "mean_effort_increase_pct": -3.214,
+                                            "fraction_cbf_better": 0.875}}))
+    assert "mean MAE reduction 19.46 %, mean effort increase -3.21 %, MPC-CBF better in 88 % of the points" in md
+    assert b.numbers["sweep.fraction_cbf_better_pct"] == 87.5
+
+
+def test_the_sweep_section_means_over_seeds_per_scale(tmp_path: Path):
+    from fieldkit.report.result_report import sweep_sections
+
+    rows = [{"controller": c, "scale": s, "seed": k, "mae_m": m, "effort_n": e, "relaxed_steps": r}
+            for c, s, k, m, e, r in [("mpc", 1.0, 0, 0.2, 10.0, 0), ("mpc", 1.0, 1, 0.4, 12.0, 0),
+                                     ("mpc-cbf", 1.0, 0, 0.1, 11.0, 2), ("mpc-cbf", 1.0, 1, 0.3, 13.0, 3)]]
+    result = {"scenario": "paper", "duration_s": 60, "rows": rows,
+              "summary": {"mean_mae_reduction_pct": 41.7, "mean_effort_increase_pct": 9.1, "fraction_cbf_better": 1.0,
+                          "sign_test_p": 0.5, "better": 2, "pairs": 2}}
+    b = ReportBuilder("t", "sweep", "src")
+    sections = sweep_sections(b, tmp_path, result)
+    n = b.numbers
+    assert n["sweep.mean.mpc.1.scale"] == 1.0
+    assert n["sweep.mean.mpc.1.mae_m"] == pytest.approx(0.3) and n["sweep.mean.mpc-cbf.1.mae_m"] == pytest.approx(0.2)
+    assert n["sweep.mean.mpc.1.effort_n"] == pytest.approx(11.0) and n["sweep.mean.mpc-cbf.1.relaxed"] == 5
+    assert (n["sweep.scales"], n["sweep.seeds"], n["sweep.controllers"], n["sweep.duration_s"]) == (1, 2, 2, 60)
+    assert (n["sweep.better"], n["sweep.pairs"], n["sweep.fraction_cbf_better_pct"]) == (2, 2, 100.0)
+    md = _md(*sections)
+    assert "Lower MAE in 2 of 2 independent (scale, seed) pairs (two-sided sign test p = 0.5)." in md
+    assert "| mpc-cbf | 1.00 | 0.2000 | 12.00 | 5 |" in md
