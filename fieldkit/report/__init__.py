@@ -180,6 +180,9 @@ def _demo_sections(b: ReportBuilder, path: Path, result: dict[str, Any], window:
     from fieldkit.report import recording_report as rr_
 
     parts = {k: result_path(path, v, f"its {k} part") for k, v in dict(result.get("parts") or {}).items()}
+    if not {"import", "identify", "replay"} & set(parts):  # else an empty report with exit 0
+        raise RecordingError(f"{path}: the demo result names none of its parts (import, identify, replay); was "
+                             "result.json changed after fieldkit wrote it? Rerun fieldkit demo")
     sections: list[Section] = []
     runs: dict[str, Any] = {}
     disturbance = None
