@@ -627,8 +627,8 @@ def cli_cases(n: int, seed: int, base: Path, timeout: float) -> list[Outcome]:
 
 
 def fuzz(cases: int, seed: int = 0, workers: int = 2, timeout: float = 20.0, full: bool = False,
-         cap: int = MEMORY_CAP, base: Path | None = None, quiet: bool = True, cli: int = 0) -> dict:
-    """Run ``cases`` cases; return counts, failures by class, the slowest case and the peak RSS."""
+         cap: int = MEMORY_CAP, base: Path | None = None, quiet: bool = True, cli: int = 0, start: int = 0) -> dict:
+    """Run cases ``start`` to ``cases - 1``; return counts, failures by class, the slowest case and the peak RSS."""
     own = base is None
     base = Path(tempfile.mkdtemp(prefix="fieldkit-fuzz-")) if base is None else base
     try:
@@ -650,7 +650,7 @@ def fuzz(cases: int, seed: int = 0, workers: int = 2, timeout: float = 20.0, ful
                 print(f"... {stats['cases']} cases, {sum(len(v) for v in stats['failures'].values())} failures",
                       flush=True)
 
-        Pool(workers, seed, base / "work", seeds, cap).run(range(cases), timeout, report)
+        Pool(workers, seed, base / "work", seeds, cap).run(range(start, cases), timeout, report)
         if cli:
             _SEEDS[:] = seeds
             for o in cli_cases(cli, seed, base / "work", timeout):
@@ -665,6 +665,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--start", type=int, default=0, help="first case (continue a budget that was stopped)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=20.0, help="CPU seconds per case (and 10x that of wall-clock time)")
     ap.add_argument("--full", action="store_true", help="also mutate the bundled recordings/ (slower cases)")
@@ -682,10 +683,11 @@ def main(argv: list[str] | None = None) -> int:
         print("ok (no error)")
         return 0
     t0 = time.perf_counter()
-    s = fuzz(args.cases, args.seed, args.workers, args.timeout, args.full, quiet=False, cli=args.cli)
+    s = fuzz(args.cases, args.seed, args.workers, args.timeout, args.full, quiet=False, cli=args.cli, start=args.start)
     out = io.StringIO()
     nfail = sum(len(v) for v in s["failures"].values())
-    print(f"cases run: {s['cases']} (of them {2 * args.cli} CLI runs: inspect and import of {args.cli} cases) in {time.perf_counter() - t0:.0f} s (seed {args.seed}, {args.workers} workers)",
+    print(f"cases run: {s['cases']} (cases {args.start} to {args.cases - 1}, and {2 * args.cli} CLI runs: inspect and "
+          f"import of {args.cli} cases) in {time.perf_counter() - t0:.0f} s (seed {args.seed}, {args.workers} workers)",
           file=out)
     print(f"clean: {s['ok']}, FieldkitError: {s['errors']}, failures: {nfail}", file=out)
     for klass, items in sorted(s["failures"].items(), key=lambda kv: -len(kv[1])):
