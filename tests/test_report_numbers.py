@@ -177,3 +177,60 @@ def test_the_sweep_section_means_over_seeds_per_scale(tmp_path: Path):
     md = _md(*sections)
     assert "Lower MAE in 2 of 2 independent (scale, seed) pairs (two-sided sign test p = 0.5)." in md
     assert "| mpc-cbf | 1.00 | 0.2000 | 12.00 | 5 |" in md
+
+
+def test_a_registered_number_cannot_change_to_nan_or_from_it():
+    b = ReportBuilder("t", "replay", "src")
+    b.num("a", 1.0)
+    with pytest.raises(ValueError, match="registered twice"):
+        b.num("a", math.nan)
+    b.num("n", math.nan)
+    with pytest.raises(ValueError, match="registered twice"):
+        b.num("n", 1.0)
+
+
+def test_a_number_defaults_to_three_digits_and_no_unit():
+    n = ReportBuilder("t", "replay", "src").num("k", 1.23456)
+    assert (n.text, n.unit, n.signed) == ("1.235", "", False)
+
+
+def test_sections_take_the_day_after_order_and_keep_their_order_within_a_role():
+    from fieldkit.report.model import day_after_order
+
+    roles = ["provenance", "", "errors", "answer", "zzz", "study", "errors", "audit"]
+    sections = [Section(f"s{i}", role=r) for i, r in enumerate(roles)]
+    # "" and a role not in the list rank with "study", stably: s1, s4, s5 in their given order
+    assert [s.title for s in day_after_order(sections)] == ["s3", "s2", "s6", "s1", "s4", "s5", "s7", "s0"]
+
+
+def test_the_built_report_and_its_json_hold_what_the_builder_collected():
+    from fieldkit.report.model import Figure, Table
+
+    b = ReportBuilder("Counterfactual replay: run", "replay", "runs/run")
+    b.data["result"] = {"kind": "replay"}
+    fig = Figure("f.png", "F", b"\x89PNG", render=lambda fmt: f"<{fmt}>".encode())
+    b.add(Section("Provenance", role="provenance"))
+    b.add(Section("Answer", tables=(Table("T", ("a", "b"), (("x", b.num("k", -2.5, 1, signed=True)),)),),
+                  figures=(fig,), role="answer"))
+    report = b.build()
+    assert (report.title, report.kind, report.source) == ("Counterfactual replay: run", "replay", "runs/run")
+    assert report.numbers == {"k": -2.5} and report.data == {"result": {"kind": "replay"}}
+    assert [s.title for s in report.sections] == ["Answer", "Provenance"] and report.figures == (fig,)
+    assert report.to_json() == {
+        "title": "Counterfactual replay: run", "kind": "replay", "source": "runs/run", "numbers": {"k": -2.5},
+        "data": {"result": {"kind": "replay"}},
+        "sections": [{"title": "Answer", "tables": [{"title": "T", "columns": ["a", "b"], "rows": [["x", -2.5]]}],
+                      "figures": ["figures/f.png"]},
+                     {"title": "Provenance", "tables": [], "figures": []}]}
+
+
+def test_a_figure_is_written_in_each_format_it_can_be_drawn_in():
+    from fieldkit.report.model import Figure
+
+    fig = Figure("trajectory.png", "T", b"\x89PNG", render=lambda fmt: f"<{fmt}>".encode())
+    assert fig.file("png") == ("trajectory.png", b"\x89PNG")
+    assert fig.file("svg") == ("trajectory.svg", b"<svg>") and fig.file("pdf") == ("trajectory.pdf", b"<pdf>")
+    with pytest.raises(ValueError, match="figure format 'eps': choose among png, svg, pdf"):
+        fig.file("eps")
+    with pytest.raises(ValueError, match="figure only.png exists only as PNG"):
+        Figure("only.png", "T", b"\x89PNG").file("svg")
