@@ -167,3 +167,32 @@ def test_within_the_limits_the_replay_is_trustworthy():
         trust = with_verdicts(_result(closure, {}), _calibration(ratio), limit).info["trust"]
         assert trust["trustworthy"] is True and trust["reasons"] == [], (closure, ratio, limit)
     assert with_verdicts(_result(0.01, {}), _calibration(math.nan)).info["trust"]["trustworthy"] is True
+
+
+def test_a_log_of_one_window_is_smoothed_and_a_log_of_fewer_samples_kept():
+    rng = np.random.default_rng(2)
+    for n, smoothed in ((21, True), (20, False), (1, False), (0, False)):  # 21 samples: one 2 s window at 10 Hz
+        t = np.arange(n) * 0.1
+        log = pd.DataFrame({"x": rng.standard_normal(n), "y": t}, index=pd.Index(t, name="t_s"))
+        best = best_trajectory(log)
+        assert len(best) == n and list(best.columns) == ["x", "y"]
+        assert (not np.allclose(best["x"], log["x"])) is smoothed, n
+        np.testing.assert_allclose(best["y"], t, atol=1e-9)  # a line is kept either way
+
+
+def test_a_slow_log_is_smoothed_over_five_samples():
+    rng = np.random.default_rng(4)
+    t = np.arange(0.0, 4000.0, 0.5)  # 2 Hz: 2 s are 4 samples, widened to the smallest cubic window, 5
+    noise = rng.standard_normal(len(t))
+    out = best_trajectory(pd.DataFrame({"x": noise, "y": 0.0}, index=pd.Index(t, name="t_s")))["x"].to_numpy()
+    m = 2  # a 5-sample cubic passes 3 (3 m² + 3 m − 1) / ((2m − 1)(2m + 1)(2m + 3)) = 17/35 of the variance
+    vrf = 3 * (3 * m**2 + 3 * m - 1) / ((2 * m - 1) * (2 * m + 1) * (2 * m + 3))
+    assert float(np.std(out[10:-10]) / np.std(noise[10:-10])) == pytest.approx(math.sqrt(vrf), rel=0.03)
+
+
+def test_every_reason_is_given_and_every_failed_controller_named():
+    res = with_verdicts(_result(0.09, {"mpc-cbf": {"mae_pct": -10.0}}, {"mpc-cbf": 2, "mpc": 1}), None)
+    reasons = res.info["trust"]["reasons"]
+    assert reasons == ["the closure error 9.0 cm exceeds the limit 5.0 cm: the model or the reconstructed water "
+                       "does not reproduce the run", "failed solves in mpc-cbf (2), mpc (1)"]
+    assert res.differences["mpc-cbf"]["verdict_reason"] == "; ".join(reasons)
