@@ -234,3 +234,112 @@ def test_a_figure_is_written_in_each_format_it_can_be_drawn_in():
         fig.file("eps")
     with pytest.raises(ValueError, match="figure only.png exists only as PNG"):
         Figure("only.png", "T", b"\x89PNG").file("svg")
+
+
+def test_the_whole_answer_block_of_a_trustworthy_replay():
+    """Every line, header and number key of the answer, for a candidate that tracked worse (+12.5 %)."""
+    result = _replay_result(trust={"closure_error_vs_log_m": 0.0456, "noise_floor_m": 0.0078, "closure_limit_m": 0.05,
+                                   "trustworthy": True, "reasons": []})
+    result["differences"]["mpc-cbf"].update(mae_pct=12.5, verdict="not resolved", verdict_effort="resolved",
+                                            band_method="twin calibration")
+    result["runs"]["mpc-cbf"]["mae_m"] = 0.5  # vs log: 100 (0.5 − 0.4) / 0.4 = +25 %
+    b = ReportBuilder("t", "replay", "src")
+    section = replay_answer(b, result)
+    assert (section.title, section.role, section.tables[0].title) == ("Answer", "answer", "The answer")
+    assert section.tables[0].note == (
+        "vs closure replay: against the logged controller replayed with the same model in the same water (the "
+        "replay's answer); vs log: against the raw log (includes the model's closure error). Negative MAE change: "
+        "the controller would have tracked closer.")
+    md = _text(section)
+    assert ("Question: would mpc-cbf have tracked the reference closer than mpc did, and at what effort, in the same "
+            "water (the disturbance reconstructed from the log)?") in md
+    assert ("Answer: mpc-cbf vs closure replay: MAE +12.5 % (95 % band -52.2 to -31.5 %, median -41.0 %) — not "
+            "resolved; effort +25.0 % (95 % band +20.00 to +20.50 %, median +20.25 %) — resolved.") in md
+    assert ("What limits trust: the closure error is within its limit, so the replay reproduces the run; the 95 % "
+            "band is twin-calibrated: it carries the replay's own error as simulated twins of this run show it, and "
+            "assumes the real water behaves like theirs.") in md
+    assert ("| controller | MAE vs closure replay [%] | 95 % band [%] | verdict | effort vs closure replay [%] | "
+            "95 % band [%] | verdict | MAE vs log [%] | effort vs log [%] |") in md
+    assert ("| mpc-cbf | +12.5 | -52.2 … -31.5 (median -41.0) | not resolved | +25.0 | +20.00 … +20.50 (median "
+            "+20.25) | resolved | +25.0 | +50.0 |") in md
+    assert b.numbers == pytest.approx({
+        "differences.mpc-cbf.mae_pct": 12.5, "differences.mpc-cbf.effort_pct": 25.0,
+        "differences.mpc-cbf.band95.mae_pct.lo": -52.25, "differences.mpc-cbf.band95.mae_pct.hi": -31.5,
+        "differences.mpc-cbf.median.mae_pct": -41.0, "differences.mpc-cbf.band95.effort_pct.lo": 20.0,
+        "differences.mpc-cbf.band95.effort_pct.hi": 20.5, "differences.mpc-cbf.median.effort_pct": 20.25,
+        "differences.mpc-cbf.mae_pct_vs_logged": 25.0, "differences.mpc-cbf.effort_pct_vs_logged": 50.0,
+        "closure_error_m": 0.0123, "trust.closure_error_vs_log_m": 0.0456, "trust.noise_floor_m": 0.0078,
+        "trust.closure_limit_m": 0.05})
+
+
+def test_a_result_without_differences_or_logged_controller_still_asks_its_question():
+    result = {"closure_error_m": 0.01, "trust": "not a table"}
+    b = ReportBuilder("t", "replay", "src")
+    section = replay_answer(b, result)
+    md = _text(section)
+    assert ("Question: would another controller have tracked the reference closer than the logged controller did"
+            in md)
+    assert section.tables == () and "Closure error 0.0100 m" in md and "noise floor" not in md
+    two = _replay_result()
+    two["differences"]["mpc"] = {"mae_pct": 1.0, "effort_pct": 1.0}
+    assert "would mpc-cbf, mpc have tracked" in _text(replay_answer(ReportBuilder("t", "r", "s"), two))
+
+
+@pytest.mark.parametrize(("trust", "method", "reason", "sentence"), [
+    ({"trustworthy": True, "reasons": []}, "parameter ensemble only", None,
+     "What limits trust: the closure error is within its limit, so the replay reproduces the run; the 95 % band is "
+     "from the parameter ensemble only: it covers the identified parameters' uncertainty, not the log's noise or "
+     "the reconstruction's error."),
+    ({"trustworthy": False, "reasons": ["the closure error 9.0 cm exceeds the limit 5.0 cm...", "second"]}, None,
+     None, "What limits trust: the closure error 9.0 cm exceeds the limit 5.0 cm."),
+    (None, None, "the 95 % band includes 0.", "What limits trust: the 95 % band includes 0."),
+    (None, None, None, "What limits trust: the closure error — how far the replayed logged controller ends from the "
+                       "log — bounds what this replay resolves; a tracking difference smaller than it is within the "
+                       "replay's own error."),
+])
+def test_the_trust_sentence_in_full(trust, method, reason, sentence):
+    result = _replay_result()
+    if trust is not None:
+        result["trust"] = trust
+    d = result["differences"]["mpc-cbf"]
+    if method:
+        d["band_method"] = method
+    if reason:
+        d["verdict_reason"] = reason
+    assert f"\n{sentence}\n" in _text(replay_answer(ReportBuilder("t", "replay", "src"), result))
+
+
+@pytest.mark.parametrize(("band", "cell"), [
+    ([2.0, 3.0], "+2.0 … +3.0"),    # a band 1 % wide: one digit
+    ([2.0, 3.5], "+2.0 … +3.5"),
+    ([2.0, 2.99], "+2.00 … +2.99"),  # narrower: two digits, so its width stays visible
+])
+def test_a_narrow_band_keeps_two_digits(band, cell):
+    result = _replay_result()
+    result["differences"]["mpc-cbf"] = {"mae_pct": 2.5, "effort_pct": 1.0, "band95": {"mae_pct": band}}
+    md = _text(replay_answer(ReportBuilder("t", "replay", "src"), result))
+    assert f"| +2.5 | {cell} | – |" in md and "| +1.0 | no ensemble | – |" in md
+
+
+def test_a_median_that_is_not_a_table_is_left_out():
+    result = _replay_result()
+    result["differences"]["mpc-cbf"]["median"] = [1.0, 2.0]
+    md = _text(replay_answer(ReportBuilder("t", "replay", "src"), result))
+    assert "MAE -40.0 % (95 % band -52.2 to -31.5 %); effort" in md and "median" not in md
+
+
+@pytest.mark.parametrize(("pct", "closure", "base", "flagged"), [
+    (-2.48, 0.0123, 0.5, False),   # 2.48 % of 0.5 m is 0.0124 m, just above the closure error
+    (-2.44, 0.0123, 0.5, True),    # 0.0122 m: just below
+    (-2.0, None, 0.5, False),      # no closure error: nothing to compare with
+    (-2.0, 0.0123, None, False),   # no closure run
+])
+def test_the_closure_flag_compares_metres_with_metres(pct, closure, base, flagged):
+    result = _replay_result(closure_error_m=closure)
+    result["differences"] = {"mpc-cbf": {"mae_pct": pct, "effort_pct": 1.0}}
+    if base is None:
+        del result["runs"]["closure"]
+    else:
+        result["runs"]["closure"]["mae_m"] = base
+    md = _text(replay_answer(ReportBuilder("t", "replay", "src"), result))
+    assert ("smaller than the closure error" in md) is flagged
