@@ -85,3 +85,47 @@ def test_draws_follow_the_covariance_and_stay_physical():
 def test_band_is_the_median_and_the_central_95_percent():
     b = band(np.arange(1001.0))  # 0..1000: percentiles are exact
     assert b["median"] == 500.0 and b["band95"] == [25.0, 975.0]
+
+
+def test_a_single_draw_the_default_seed_and_the_file_gains_of_f1():
+    fit = _fit()
+    pfile = ParameterFile(fit.params, (1.3, 1.1, 0.9, 1.0), NAMES, fit.cov)
+    one = draw_parameter_sets(pfile, 1)
+    assert len(one) == 1 and one[0].drawn == draw_parameter_sets(pfile, 2, seed=0)[0].drawn  # seed 0 by default
+    assert one[0].thrust_gains[0] == 1.3 and one[0].thrust_gains[3] == 1.0  # f1 and f4 are never drawn
+
+
+def test_every_member_is_physical_even_when_many_draws_are_not():
+    # m11 = 0.5 ± 0.5: about one draw in six is not a mass and is drawn again, never kept or ending the loop
+    pfile = ParameterFile(VesselParams(m11=0.5), cov_names=("m11",), cov=np.array([[0.25]]))
+    members = draw_parameter_sets(pfile, 200, seed=3)
+    assert len(members) == 200 and all(m.params.m11 > 0 for m in members)
+    assert min(m.params.m11 for m in members) < 0.1  # the lower tail is there, cut at zero
+
+
+def test_a_singular_covariance_draws_along_its_one_direction():
+    # m11 and d11 perfectly correlated: eigenvalues 0.5 and 0 (numerically a little below zero)
+    cov = np.array([[0.25, 0.25], [0.25, 0.25]]) * (1 + 1e-16)
+    members = draw_parameter_sets(ParameterFile(VesselParams(m11=12.0, d11=6.0), cov_names=("m11", "d11"), cov=cov),
+                                  50, seed=1)
+    d = np.array([[m.drawn["m11"] - 12.0, m.drawn["d11"] - 6.0] for m in members])
+    assert np.all(np.isfinite(d)) and np.allclose(d[:, 0], d[:, 1], atol=1e-7)
+
+
+@pytest.mark.parametrize(("cov_names", "cov", "path", "message"), [
+    ((), None, None, "the parameter file has no covariance ([sysid.covariance]); write one with fieldkit identify "
+                     "(or replay without an ensemble)"),
+    (("m11",), None, "boat.toml", "the parameter file boat.toml has no covariance"),
+    ((), np.eye(1), "boat.toml", "the parameter file boat.toml has no covariance"),
+])
+def test_an_ensemble_without_a_covariance_says_which_file(cov_names, cov, path, message):
+    with pytest.raises(ConfigError) as err:
+        draw_parameter_sets(ParameterFile(VesselParams(), cov_names=cov_names, cov=cov, path=path), 3)
+    assert message in str(err.value)
+
+
+def test_the_band_of_nothing_finite_is_nan():
+    for values in ([], [math.nan, math.inf]):
+        b = band(values)
+        assert set(b) == {"median", "band95"} and math.isnan(b["median"]) and all(math.isnan(x) for x in b["band95"])
+    assert band([3.0, math.nan, 1.0, 2.0])["median"] == 2.0
