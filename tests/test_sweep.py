@@ -442,3 +442,37 @@ def test_read_rows_gives_the_stored_rows(tiny):
     out, result = tiny
     rows = read_rows(TINY, out)
     assert rows == result["rows"] and os.path.isdir(out / "tasks")
+
+
+def test_the_printed_summary_of_a_sweep():
+    """The terminal lines of `fieldkit sweep`, checked by hand: means over the runs that did not fail, the MAE
+    change over six pairs (reductions 10, 20, 30 % per seed: mean 20, sample sd √80, t(0.975, 5) = 2.5706), the
+    sign test 2/2⁶ and the trend over the scales."""
+    from fieldkit.replay.sweep_summary import format_summary
+
+    rows = []
+    for seed, k in ((0, 1.0), (1, 1.2)):
+        rows += [_row(1.0, "mpc", 0.2 * k, 100.0, seed), dict(_row(1.0, "mpc-cbf", 0.18 * k, 110.0, seed),
+                                                              relaxed_steps=3),
+                 _row(2.0, "mpc", 0.4 * k, 100.0, seed), _row(2.0, "mpc-cbf", 0.32 * k, 105.0, seed),
+                 _row(3.0, "mpc", 0.5 * k, 100.0, seed), _row(3.0, "mpc-cbf", 0.35 * k, 100.0, seed)]
+    rows.append(_row(3.0, "mpc-cbf", float("nan"), float("nan"), 2, error="diverged"))
+    text = format_summary({"summary": summarize(rows), "scales": [1.0, 2.0, 3.0], "scenario": "paper",
+                           "seeds": [0, 1, 2], "controllers": ["mpc", "mpc-cbf"], "duration_s": 60.0, "tasks": 13,
+                           "resumed": 4})
+    assert text.splitlines() == [
+        "sweep of paper: 3 scale(s) 1–3 × 3 seed(s) × 2 controller(s), 60 s runs (13 tasks, 4 already done)",
+        "controller          runs failed  mean MAE m  mean effort N  relaxed",
+        "mpc                    6      0      0.4033         100.00        0",
+        "mpc-cbf                7      1      0.3117         105.00        6",
+        "mpc-cbf vs mpc over 6 independent (scale, seed) pair(s): MAE -20.0 % (95 % interval -29.4 … -10.6 %), "
+        "lower in 6 of 6 (sign test p = 0.031); effort +5.0 %; reduction vs scale: Spearman rho +1.00 (p = 0), "
+        "slope +10.0 % per unit scale — grows with the scale; reduction 10.0 % at the smallest scale, 30.0 % at "
+        "the largest, at most 30.0 % (scale 3)",
+        "mpc-cbf vs mpc, each seed's sweep alone (2 seeds): MAE change -20.0 … -20.0 %, effort change +5.0 … +5.0 %"]
+    one = format_summary({"summary": summarize([_row(1.0, "mpc", 0.2, 10.0), _row(1.0, "mpc-cbf", float("nan"),
+                                                                                  float("nan"), error="x")]),
+                          "scales": [1.0], "scenario": "s", "seeds": [0], "controllers": ["mpc", "mpc-cbf"],
+                          "duration_s": 5.0, "tasks": 2, "resumed": 0})
+    assert one.splitlines()[3] == "mpc-cbf                1      1           —              —        0"
+    assert len(one.splitlines()) == 4  # no pair, no trend, no spread over seeds
