@@ -98,3 +98,63 @@ def test_reproduce_refuses_a_folder_of_another_kind(tmp_path, capsys):
     assert main(["reproduce", "--out", str(tmp_path), "--workers", "1", "--quick"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("fieldkit: error: ") and "not a reproduction folder written by fieldkit" in err and err.count("\n") == 1
+
+
+def _seeded_table():
+    single = {"mpc": {"mae_m": 0.30, "effort_n": 50.0, "samples": 1000},
+              "mpc-cbf": {"mae_m": 0.24, "effort_n": 55.0, "samples": 1000}}
+    seeds = {"mpc": [{"seed": 0, "mae_m": 0.30, "effort_n": 50.0}, {"seed": 1, "mae_m": 0.20, "effort_n": 40.0}],
+             "mpc-cbf": [{"seed": 0, "mae_m": 0.24, "effort_n": 55.0}, {"seed": 1, "mae_m": 0.19, "effort_n": 46.0}]}
+    summary = {"mean_mae_reduction_pct": 18.0, "mean_effort_increase_pct": 7.0, "pairs": 10, "better": 9,
+               "sign_test_p": 0.0215, "mae_reduction": {"ci95": [12.0, 24.0]},
+               "seed_spread": {"mean_mae_reduction_pct": {"n": 2, "mean": 18.0, "min": 15.0, "max": 21.0}}}
+    return paper_table(single, summary, seeds)
+
+
+def test_the_printed_table_shows_each_kind_of_number_in_its_format():
+    """Metres below 10 with three decimals, newtons with two, changes signed, a count whole, a p-value in two
+    significant digits, a missing value as a dash; the settings line last (checked by hand)."""
+    text = format_table({"table": _seeded_table(), "single_settings": {"seeds": [0, 1]},
+                         "sweep_settings": {"scales": [0.5, 1.0, 3.0], "seeds": [0, 1],
+                                            "controllers": ["mpc", "mpc-cbf"], "duration_s": 100.0}})
+    lines = [" ".join(line.split()) for line in text.splitlines()]
+    assert lines[0] == "quantity paper fieldkit over seeds (min … max) unit"
+    assert lines[1:8] == [
+        "single run: MAE, MPC 0.270 0.250 0.200 … 0.300 m",
+        "single run: MAE, MPC-CBF 0.200 0.215 0.190 … 0.240 m",
+        "single run: MAE change, MPC-CBF vs MPC -25.90 -12.50 -20.00 … -5.00 %",
+        "single run: effort, MPC 48.81 45.00 40.00 … 50.00 N (1000 samples)",
+        "single run: effort, MPC-CBF 54.41 50.50 46.00 … 55.00 N (1000 samples)",
+        "single run: effort change, MPC-CBF vs MPC +11.48 +12.50 +10.00 … +15.00 %",
+        "sweep: mean MAE change, MPC-CBF vs MPC -17.82 -18.00 -21.00 … -15.00 %"]
+    assert "sweep: 95 % interval of that mean over the pairs, low — -24.00 %" in lines
+    assert "sweep: independent (scale, seed) pairs where MPC-CBF has the lower MAE — 9 of 10 pairs" in lines
+    assert "sweep: sign-test p-value of that count — 0.021 1" in lines
+    assert lines[-1] == ("sweep: 3 scales 0.5–3 × seeds [0, 1] (an independent realisation per scale and seed) × mpc, "
+                         "mpc-cbf, 100 s runs; single runs: scale 1, seeds [0, 1] (fieldkit: the mean over the seeds)")
+    old = format_table({"table": _seeded_table()[:1], "single_settings": {"seed": 7},
+                        "sweep_settings": {"scales": [1.0], "seeds": [0], "controllers": ["mpc"], "duration_s": 5.0}})
+    assert old.endswith("single runs: scale 1, seeds [7] (fieldkit: the mean over the seeds)")
+
+
+def test_the_table_lists_every_quantity_with_its_unit():
+    rows = _seeded_table()
+    assert [(r["quantity"], r["unit"]) for r in rows] == [
+        ("single run: MAE, MPC", "m"), ("single run: MAE, MPC-CBF", "m"),
+        ("single run: MAE change, MPC-CBF vs MPC", "%"), ("single run: effort, MPC", "N (1000 samples)"),
+        ("single run: effort, MPC-CBF", "N (1000 samples)"), ("single run: effort change, MPC-CBF vs MPC", "%"),
+        ("sweep: mean MAE change, MPC-CBF vs MPC", "%"),
+        ("sweep: 95 % interval of that mean over the pairs, low", "%"),
+        ("sweep: 95 % interval of that mean over the pairs, high", "%"),
+        ("sweep: mean effort change, MPC-CBF vs MPC", "%"),
+        ("sweep: fraction of points where MPC-CBF has the lower MAE", "1"),
+        ("sweep: independent (scale, seed) pairs where MPC-CBF has the lower MAE", "of 10 pairs"),
+        ("sweep: sign-test p-value of that count", "1"),
+        ("sweep: Spearman rho of the MAE reduction vs scale (means per scale)", "1 (None scales)"),
+        ("sweep: p-value of that rho", "1"), ("sweep: Spearman rho over every independent pair", "1 (None pairs)"),
+        ("sweep: p-value of that rho over every pair", "1"), ("sweep: slope of the MAE reduction vs scale",
+                                                              "% per unit scale"),
+        ("sweep: MAE change at the smallest scale", "%"), ("sweep: MAE change at the largest scale", "%"),
+        ("sweep: largest MAE reduction over the scales", "%"), ("sweep: scale of the largest MAE reduction", "1")]
+    assert [r["paper"] for r in rows[:7]] == [0.27, 0.20, -25.9, 48.81, 54.41, 11.48, -17.82]
+    assert rows[8]["fieldkit"] == -12.0 and rows[9]["paper"] == 7.78 and rows[9]["fieldkit"] == 7.0

@@ -307,6 +307,6 @@ def format_table(result: dict[str, Any]) -> str:
     single = result["single_settings"]
     lines.append(f"sweep: {len(s['scales'])} scales {min(s['scales']):g}–{max(s['scales']):g} × seeds "
                  f"{s['seeds']} (an independent realisation per scale and seed) × {', '.join(s['controllers'])}, "
-                 f"{s['duration_s']:g} s runs; single runs: scale 1, seeds {single.get('seeds', [single['seed']])} "
+                 f"{s['duration_s']:g} s runs; single runs: scale 1, seeds {single['seeds'] if 'seeds' in single else [single['seed']]} "
                  "(fieldkit: the mean over the seeds)")
     return "\n".join(lines)
