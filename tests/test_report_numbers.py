@@ -343,3 +343,36 @@ def test_the_closure_flag_compares_metres_with_metres(pct, closure, base, flagge
         result["runs"]["closure"]["mae_m"] = base
     md = _text(replay_answer(ReportBuilder("t", "replay", "src"), result))
     assert ("smaller than the closure error" in md) is flagged
+
+
+def test_the_whole_answer_block_of_a_sweep():
+    b = ReportBuilder("t", "sweep", "src")
+    section = sweep_answer(b, {"summary": {"mean_mae_reduction_pct": 12.0, "mean_effort_increase_pct": 3.5,
+                                           "fraction_cbf_better": 0.5}}, prefix="study")
+    assert (section.title, section.role) == ("Answer", "answer")
+    md = _text(section)
+    assert "Question: across disturbance scales and seeds, does MPC-CBF track closer than MPC, and at what effort?" in md
+    assert "Closure error: not applicable — a simulated study, both controllers in the same generated water." in md
+    assert ("What limits trust: the study is a simulation of the model; it says how the controllers compare on that "
+            "model's boat, not on the logged one.") in md
+    assert b.numbers == {"study.mean_mae_reduction_pct": 12.0, "study.mean_effort_increase_pct": 3.5,
+                         "study.fraction_cbf_better_pct": 50.0}
+    b = ReportBuilder("t", "sweep", "src")
+    sweep_answer(b, {"summary": {}})  # a summary without numbers: dashes, no crash
+    assert b.numbers == {"sweep.mean_mae_reduction_pct": None, "sweep.mean_effort_increase_pct": None,
+                         "sweep.fraction_cbf_better_pct": None}
+
+
+def test_the_effort_change_against_the_log_is_the_results_own_when_it_has_one():
+    result = _replay_result()
+    result["differences"]["mpc-cbf"]["effort_pct_vs_logged"] = 3.25  # the runs would give +50 %
+    b = ReportBuilder("t", "replay", "src")
+    replay_answer(b, result)
+    assert b.numbers["differences.mpc-cbf.effort_pct_vs_logged"] == 3.25
+
+
+def test_the_answer_carries_its_figures():
+    from fieldkit.report.model import Figure
+
+    fig = Figure("ensemble.png", "E", b"\x89PNG")
+    assert replay_answer(ReportBuilder("t", "replay", "src"), _replay_result(), (fig,)).figures == (fig,)
