@@ -19,11 +19,14 @@ __all__ = ["write_result", "read_result", "result_path", "RESULT_FILE", "RESULT_
 
 RESULT_FILE = "result.json"
 RESULT_KINDS: tuple[str, ...] = ("import", "identify", "replay", "sweep", "reproduce", "demo")
+#: The version of ``result.json`` this fieldkit writes and the newest it reads.
+RESULT_VERSION = 1
 
 
 def write_result(out_dir: str | Path, kind: str, summary: dict[str, Any], fieldkit_version: str | None = None
                  ) -> Path:
-    """Write ``out_dir/result.json``: ``{"kind", "fieldkit_version", **summary}`` (atomic).
+    """Write ``out_dir/result.json``: ``{"kind", "version", "fieldkit_version", **summary}`` (atomic; ``version``
+    is :data:`RESULT_VERSION` unless the summary gives one).
 
     The typed results (:mod:`fieldkit.results.types`) write through this; their ``save`` is the way in.
     """
@@ -32,7 +35,8 @@ def write_result(out_dir: str | Path, kind: str, summary: dict[str, Any], fieldk
     if kind not in RESULT_KINDS:
         raise ValueError(f"unknown result kind {kind!r}")
     return atomic_write_text(Path(out_dir) / RESULT_FILE,
-                             dumps({"kind": kind, "fieldkit_version": fieldkit_version, **summary}))
+                             dumps({"kind": kind, "version": RESULT_VERSION, "fieldkit_version": fieldkit_version,
+                                    **summary}))
 
 
 def read_result(path: str | Path) -> dict[str, Any]:

@@ -30,12 +30,11 @@ from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 from fieldkit.errors import RecordingError
+from fieldkit.results.files import RESULT_VERSION
 
 __all__ = ["RESULT_VERSION", "Result", "ImportSummary", "IdentifySummary", "ReplaySummary", "SweepSummary",
            "ReproduceSummary", "DemoSummary", "RESULT_TYPES", "load_result"]
 
-#: The version of ``result.json`` this fieldkit writes and the newest it reads.
-RESULT_VERSION = 1
 _HEADER = ("kind", "version", "fieldkit_version")
 R = TypeVar("R", bound="Result")
 
