@@ -12,9 +12,20 @@ from pathlib import Path
 
 import pytest
 
+from fieldkit.report import headline
 from fieldkit.report.document import Number, ReportBuilder, Section
-from fieldkit.report.headline import band_of, replay_answer, sweep_answer
+from fieldkit.report.headline import band_of
 from fieldkit.report.render import render_markdown
+from fieldkit.results.types import ReplaySummary, SweepSummary
+
+
+def replay_answer(b: ReportBuilder, result: dict, figures: tuple = ()) -> Section:
+    """The headline of the replay result whose ``result.json`` content is ``result`` (the typed summary of it)."""
+    return headline.replay_answer(b, ReplaySummary.from_dict(result), figures)
+
+
+def sweep_answer(b: ReportBuilder, result: dict, prefix: str = "sweep") -> Section:
+    return headline.sweep_answer(b, SweepSummary.from_dict(result), prefix)
 
 
 def _md(*sections: Section) -> str:
@@ -167,7 +178,7 @@ def test_the_sweep_section_means_over_seeds_per_scale(tmp_path: Path):
               "summary": {"mean_mae_reduction_pct": 41.7, "mean_effort_increase_pct": 9.1, "fraction_cbf_better": 1.0,
                           "sign_test_p": 0.5, "better": 2, "pairs": 2}}
     b = ReportBuilder("t", "sweep", "src")
-    sections = sweep_sections(b, tmp_path, result)
+    sections = sweep_sections(b, tmp_path, SweepSummary.from_dict(result))
     n = b.numbers
     assert n["sweep.mean.mpc.1.scale"] == 1.0
     assert n["sweep.mean.mpc.1.mae_m"] == pytest.approx(0.3) and n["sweep.mean.mpc-cbf.1.mae_m"] == pytest.approx(0.2)

@@ -131,14 +131,14 @@ def _build_report(path: str | Path, recording: Any = None, t_start_s: float | No
             runs = {"logged": rec}
             disturbance = rec.table("disturbance")[["X", "Y", "N"]] if rec.has("disturbance") else None
         case rt.ReplaySummary():
-            sections = res_.replay_sections(b, path, result)
+            sections = res_.replay_sections(b, path, typed)
             runs = res_.load_runs(path / "runs", ["logged", "closure", *list(typed.controllers or [])])
             if (path / "disturbance.parquet").exists():
                 disturbance = _disturbance(path / "disturbance.parquet")
         case rt.SweepSummary():
-            sections = res_.sweep_sections(b, path, result)
+            sections = res_.sweep_sections(b, path, typed)
         case rt.ReproduceSummary():
-            sections = res_.reproduce_sections(b, path, result)
+            sections = res_.reproduce_sections(b, path, typed)
             runs = res_.load_runs(path / "single", list((typed.single or {}).keys()))
         case rt.IdentifySummary():  # a folder holding the parameter file identify wrote
             from fieldkit.results.files import result_path
@@ -211,7 +211,7 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
         folder = parts["replay"]
         sub = ReportBuilder("", "replay", str(folder))
         replay_result = ReplaySummary.load(folder)
-        replay = res_.replay_sections(sub, folder, replay_result.to_json(), tag="replay_")
+        replay = res_.replay_sections(sub, folder, replay_result, tag="replay_")
         for k, v in sub.numbers.items():
             b.num(f"replay.{k}", v)
         for s_ in replay:

@@ -11,14 +11,19 @@ result predates that key). Verdicts (``verdict``, ``verdict_effort``,
 ``verdict_reason``) and the ``trust`` block are shown when the result has
 them; an older result shows its point estimate, median and band without a
 verdict, and flags a tracking difference smaller than the closure error.
+The builders take the typed result (:class:`~fieldkit.results.types.ReplaySummary`, ``SweepSummary``) and read
+its fields as attributes; what those fields hold (per run, per controller) is read as the file has it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fieldkit.report.document import Cell, ReportBuilder, Section, Table
+
+if TYPE_CHECKING:
+    from fieldkit.results.types import ReplaySummary, SweepSummary
 
 __all__ = ["replay_answer", "sweep_answer", "VS_CLOSURE", "VS_LOG", "band_of"]
 
@@ -38,11 +43,11 @@ def band_of(band: Any, key: str) -> tuple[float, float] | None:
     return None
 
 
-def _vs_log(result: Mapping[str, Any], name: str, d: Mapping[str, Any], what: str) -> float | None:
+def _vs_log(result: ReplaySummary, name: str, d: Mapping[str, Any], what: str) -> float | None:
     """The counterfactual's change against the raw log [%]: the result's key, else from its run metrics."""
     if d.get(f"{what}_pct_vs_logged") is not None:
         return float(d[f"{what}_pct_vs_logged"])
-    runs = result.get("runs") or {}
+    runs = result.runs or {}
     col = "mae_m" if what == "mae" else "effort_n"
     a, b = (runs.get(name) or {}).get(col), (runs.get("logged") or {}).get(col)
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and b:
@@ -69,18 +74,18 @@ def _band_cells(b: ReportBuilder, key: str, d: Mapping[str, Any], what: str) -> 
                    + (f" (median {float(median):+.{digits}f})" if median is not None else ""))
 
 
-def _below_closure(result: Mapping[str, Any], d: Mapping[str, Any]) -> bool:
+def _below_closure(result: ReplaySummary, d: Mapping[str, Any]) -> bool:
     """Whether the MAE difference in metres is smaller than the closure error (an older result's only flag)."""
-    closure = result.get("closure_error_m")
-    base = ((result.get("runs") or {}).get("closure") or {}).get("mae_m")
+    closure = result.closure_error_m
+    base = ((result.runs or {}).get("closure") or {}).get("mae_m")
     pct = d.get("mae_pct")
     if not (isinstance(closure, (int, float)) and isinstance(base, (int, float)) and isinstance(pct, (int, float))):
         return False
     return abs(float(pct)) / 100.0 * float(base) < float(closure)
 
 
-def _trust_sentence(result: Mapping[str, Any], diffs: Mapping[str, Mapping[str, Any]]) -> str:
-    trust = result.get("trust")
+def _trust_sentence(result: ReplaySummary, diffs: Mapping[str, Mapping[str, Any]]) -> str:
+    trust = result.trust
     method = next((str(d["band_method"]) for d in diffs.values() if d.get("band_method")), None)
     if isinstance(trust, Mapping):
         reasons = [str(r) for r in trust.get("reasons") or []]
@@ -106,16 +111,16 @@ def _trust_sentence(result: Mapping[str, Any], diffs: Mapping[str, Mapping[str, 
             "what this replay resolves; a tracking difference smaller than it is within the replay's own error.")
 
 
-def replay_answer(b: ReportBuilder, result: Mapping[str, Any], figures: tuple = ()) -> Section:
+def replay_answer(b: ReportBuilder, result: ReplaySummary, figures: tuple = ()) -> Section:
     """The headline of a closed-loop replay: question, answer per controller with band and verdict, closure error,
     trust; then the answer table (vs closure replay first, vs log second) and ``figures`` (the ensemble)."""
-    diffs = {str(k): dict(v) for k, v in (result.get("differences") or {}).items()}
-    logged = str(result.get("logged_controller") or "the logged controller")
+    diffs = {str(k): dict(v) for k, v in (result.differences or {}).items()}
+    logged = str(result.logged_controller or "the logged controller")
     names = ", ".join(diffs) or "another controller"
     question: tuple[Cell, ...] = (f"Question: would {names} have tracked the reference closer than {logged} did, and "
                                   "at what effort, in the same water (the disturbance reconstructed from the log)?",)
-    closure = result.get("closure_error_m")
-    trust = result.get("trust") if isinstance(result.get("trust"), Mapping) else {}
+    closure = result.closure_error_m
+    trust = result.trust if isinstance(result.trust, Mapping) else {}
     lines: list[tuple[Cell, ...]] = [question]
     rows = []
     for name, d in diffs.items():
@@ -160,9 +165,9 @@ def replay_answer(b: ReportBuilder, result: Mapping[str, Any], figures: tuple = 
     return Section("Answer", paragraphs=tuple(lines), tables=(table,) if rows else (), figures=figures, role="answer")
 
 
-def sweep_answer(b: ReportBuilder, result: Mapping[str, Any], prefix: str = "sweep") -> Section:
+def sweep_answer(b: ReportBuilder, result: SweepSummary, prefix: str = "sweep") -> Section:
     """The headline of a disturbance sweep (a simulation: there is no log, hence no closure error)."""
-    summary = dict(result.get("summary") or {})
+    summary = dict(result.summary or {})
     frac = summary.get("fraction_cbf_better")
     return Section("Answer", paragraphs=(
         ("Question: across disturbance scales and seeds, does MPC-CBF track closer than MPC, and at what effort?",),

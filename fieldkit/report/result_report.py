@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from fieldkit.errors import RecordingError
 from fieldkit.inputs import read_parquet
@@ -13,6 +13,9 @@ from fieldkit.report import figures as figs
 from fieldkit.report.document import Cell, ReportBuilder, Section, Table
 from fieldkit.report.headline import replay_answer, sweep_answer
 from fieldkit.report.recording_report import run_sections
+
+if TYPE_CHECKING:
+    from fieldkit.results.types import ReplaySummary, ReproduceSummary, SweepSummary
 
 __all__ = ["replay_sections", "sweep_sections", "reproduce_sections", "load_runs", "DISTURBANCE_COLUMNS"]
 
@@ -31,28 +34,29 @@ def load_runs(folder: Path, names: list[str] | None = None) -> dict[str, Recordi
     return {n: load_recording(folder / n) for n in order}
 
 
-def _run_metric_rows(b: ReportBuilder, result: Mapping[str, Any]) -> Table | None:
-    runs = result.get("runs") or {}
+def _run_metric_rows(b: ReportBuilder, result: ReplaySummary) -> Table | None:
+    runs = result.runs or {}
     keys = ("mae_m", "effort_n", "samples", "rate_hz")
     if not runs or not all(isinstance(m, Mapping) for m in runs.values()):
         return None
-    rows = tuple((name, *[b.num(f"result.runs.{name}.{k}", m.get(k), 4 if k == "mae_m" else 2)
-                          for k in keys]) for name, m in runs.items())
+    rows: tuple[tuple[Cell, ...], ...] = tuple(
+        (name, *[b.num(f"result.runs.{name}.{k}", m.get(k), 4 if k == "mae_m" else 2) for k in keys])
+        for name, m in runs.items())
     return Table("Metrics as computed by the replay", ("run", "MAE [m]", "effort [N]", "N", "rate [Hz]"), rows,
-                 f"Window t ≥ {float(result.get('t_start_s') or 0):g} s.")
+                 f"Window t ≥ {float(result.t_start_s or 0):g} s.")
 
 
-def _provenance(b: ReportBuilder, result: Mapping[str, Any], mode: str) -> Section:
+def _provenance(b: ReportBuilder, result: ReplaySummary, mode: str) -> Section:
     """Where the replay came from: the recording, the logged controller, the parameters, the ensemble."""
-    head: list[Cell] = ["Replay of ", str(result.get("source") or "?"), " (", mode, "), logged controller ",
-                        str(result.get("logged_controller") or "unknown"), ", parameters ",
-                        str(result.get("params") or "the paper's"),
-                        f", ensemble of {result['ensemble']} parameter draws" if result.get("ensemble") else "", "."]
-    if result.get("stand_in"):
+    head: list[Cell] = ["Replay of ", str(result.source or "?"), " (", mode, "), logged controller ",
+                        str(result.logged_controller or "unknown"), ", parameters ",
+                        str(result.params or "the paper's"),
+                        f", ensemble of {result.ensemble} parameter draws" if result.ensemble else "", "."]
+    if result.stand_in:
         head += [" Stand-in replay: the runs were re-simulated under the recording's own generated disturbance "
                  "(seed known), not under a disturbance reconstructed from the log."]
     paras: list[tuple[Cell, ...]] = [tuple(head)]
-    rms = result.get("disturbance_rms_error")
+    rms = result.disturbance_rms_error
     if isinstance(rms, Mapping) and rms:
         paras.append(("Reconstructed disturbance against the truth (simulated recording): RMS error ",
                       *[x for i, (k, v) in enumerate(rms.items())
@@ -60,18 +64,18 @@ def _provenance(b: ReportBuilder, result: Mapping[str, Any], mode: str) -> Secti
     return Section("Provenance", paragraphs=tuple(paras), role="provenance")
 
 
-def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], tag: str = "") -> list[Section]:
-
-    t_start = float(result.get("t_start_s") or 0.0)
-    names = ["logged", "closure", *list(result.get("controllers") or [])]
+def replay_sections(b: ReportBuilder, folder: Path, result: ReplaySummary, tag: str = "") -> list[Section]:
+    """The replay's headline, provenance and run sections (open loop: its command differences instead)."""
+    t_start = float(result.t_start_s or 0.0)
+    names = ["logged", "closure", *list(result.controllers or [])]
     runs = load_runs(folder / "runs", names)
     if not runs:
         raise RecordingError(f"{folder} holds no stored runs (runs/<name>/): it is not a complete replay result")
-    mode = str(result.get("mode") or "closed-loop")
+    mode = str(result.mode or "closed-loop")
     sections = [_provenance(b, result, mode)]
     if mode == "open-loop":
-        rows = []
-        for name, m in (result.get("runs") or {}).items():
+        rows: list[tuple[Cell, ...]] = []
+        for name, m in (result.runs or {}).items():
             diff_n = list(m.get("rms_diff_n") or [None] * 4)
             rows.append((name, *[b.num(f"result.runs.{name}.rms_diff_n.f{i + 1}", v, 3)
                                  for i, v in enumerate(diff_n)],
@@ -94,11 +98,11 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
     if ens.is_file():
         df = read_parquet(ens, "ensemble table", ("member",))
         members = int(df["member"].nunique())
-        baseline = str(result.get("logged_controller") or "closure")
+        baseline = str(result.logged_controller or "closure")
         if baseline not in set(df["controller"]):
             baseline = "closure"
         ens_figs = (figs.ensemble_figure(df, name=f"{tag}ensemble.png", baseline=baseline,
-                                         differences=result.get("differences") or {}),)
+                                         differences=result.differences or {}),)
     answer = replay_answer(b, result, ens_figs)
     if members is not None:
         answer = Section(answer.title, answer.paragraphs + ((
@@ -119,21 +123,21 @@ def replay_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], t
     return sections + runs_s
 
 
-def sweep_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], prefix: str = "sweep",
+def sweep_sections(b: ReportBuilder, folder: Path, result: SweepSummary, prefix: str = "sweep",
                    answer: bool = True) -> list[Section]:
     """The sweep's figure and table and, with ``answer``, its headline block (a sweep on its own)."""
     import pandas as pd
 
-    rows = list(result.get("rows") or [])
+    rows = list(result.rows or [])
     if not rows:
         raise RecordingError(f"{folder}: the sweep result holds no rows")
-    summary = dict(result.get("summary") or {})
+    summary = dict(result.summary or {})
     df = pd.DataFrame(rows)
-    para: tuple[Cell, ...] = ("Scenario ", str(result.get("scenario") or "?"), ", ",
+    para: tuple[Cell, ...] = ("Scenario ", str(result.scenario or "?"), ", ",
                               b.num(f"{prefix}.scales", df["scale"].nunique()),
             " scale(s) × ", b.num(f"{prefix}.seeds", df["seed"].nunique()), " seed(s) × ",
             b.num(f"{prefix}.controllers", df["controller"].nunique()), " controller(s), ",
-            b.num(f"{prefix}.duration_s", result.get("duration_s"), 0), " s per run. MPC-CBF against MPC: mean MAE "
+            b.num(f"{prefix}.duration_s", result.duration_s, 0), " s per run. MPC-CBF against MPC: mean MAE "
             "reduction ", b.num(f"{prefix}.mean_mae_reduction_pct", summary.get("mean_mae_reduction_pct"), 2),
             " %, mean "
             "effort increase ", b.num(f"{prefix}.mean_effort_increase_pct", summary.get("mean_effort_increase_pct"), 2),
@@ -159,8 +163,9 @@ def sweep_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any], pr
     return [study] if not answer else [sweep_answer(b, result, prefix), study]
 
 
-def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]) -> list[Section]:
-    table = list(result.get("table") or [])
+def reproduce_sections(b: ReportBuilder, folder: Path, result: ReproduceSummary) -> list[Section]:
+    """The reproduction's table beside the paper's numbers, its single runs and its sweep."""
+    table = list(result.table or [])
     rows = []
     for i, r in enumerate(table):
         q = str(r.get("quantity"))
@@ -173,7 +178,7 @@ def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]
         rows.append((q, b.num(f"table.{i}.paper", r.get("paper"), 2), ours,
                      b.num(f"table.{i}.min", r.get("min"), 2), b.num(f"table.{i}.max", r.get("max"), 2),
                      str(r.get("unit") or "")))
-    seeds = (result.get("single_settings") or {}).get("seeds") or []
+    seeds = (result.single_settings or {}).get("seeds") or []
     sections = [Section("Answer", paragraphs=(
         ("Question: does fieldkit reproduce the paper's simulation study — its single run and its sweep of MPC "
          "against MPC-CBF (DESIGN §6)?",),
@@ -188,13 +193,13 @@ def reproduce_sections(b: ReportBuilder, folder: Path, result: Mapping[str, Any]
         "over the seeds (single runs) or over every (scale, seed) pair (sweep), min and max its range over the "
         "seeds; every (scale, seed) is an independent realisation. Stiff NMPC and weighted-QP filter as extra "
         "rows."),), role="answer")]
-    single = load_runs(folder / "single", list((result.get("single") or {}).keys()))
+    single = load_runs(folder / "single", list((result.single or {}).keys()))
     if single:
-        sections += run_sections(b, single, prefix="single", t_start_s=float(result.get("t_start_s") or 0.0),
+        sections += run_sections(b, single, prefix="single", t_start_s=float(result.t_start_s or 0.0),
                                  baselines=("mpc",) if "mpc" in single else (), tag="single_")
     sweep_dir = folder / "sweep"
     if (sweep_dir / "result.json").is_file():
         from fieldkit.results.types import SweepSummary
 
-        sections += sweep_sections(b, sweep_dir, SweepSummary.load(sweep_dir).to_json(), answer=False)
+        sections += sweep_sections(b, sweep_dir, SweepSummary.load(sweep_dir), answer=False)
     return sections

@@ -161,6 +161,16 @@ class ReplaySummary(Result):
     ensemble: int | None = None
     t_start_s: float = 0.0
 
+    @property
+    def trust(self) -> Any:
+        """The ``trust`` block (closure error against its limit, reasons), or None; kept in ``extra``."""
+        return self.extra.get("trust")
+
+    @property
+    def stand_in(self) -> Any:
+        """Whether the runs were re-simulated under the recording's own generated water; kept in ``extra``."""
+        return self.extra.get("stand_in")
+
 
 @dataclass(frozen=True, kw_only=True)
 class SweepSummary(Result):
@@ -211,6 +221,11 @@ class ReproduceSummary(Result):
     sweep_settings: dict[str, Any] = field(default_factory=dict)
     table: list[Any] = field(default_factory=list)
     quick: bool = False
+
+    @property
+    def t_start_s(self) -> Any:
+        """Start of the single runs' metrics window [s], or None; kept in ``extra``."""
+        return self.extra.get("t_start_s")
 
 
 @dataclass(frozen=True, kw_only=True)
