@@ -6,7 +6,10 @@ The fields are one list, :data:`FIELDS`, found in the readers: ``report.headline
 parts, the identify folder's parameter file) and ``io.owner`` (an existing ``--out`` folder's ``result.json``);
 :func:`test_the_field_list_is_what_the_report_reads` checks the list against the fields the report actually reads
 (every ``get`` and ``[]`` of the loaded dictionaries is recorded), so a field added to the readers and not to the
-list fails. Every field gets every value of :data:`WRONG` (a string, a list, a boolean, null, the largest 64-bit
+list fails. The report reads a ``result.json`` as its typed result (``fieldkit.results.types``): the typed result
+is made of the loaded dictionary's own values, so the reads inside its fields (``typed.runs[...]``) are recorded
+as before, and its ``from_dict`` reads every top-level key, so every top-level key of a base file is listed (an
+attribute read of the typed result itself is not recorded apart). Every field gets every value of :data:`WRONG` (a string, a list, a boolean, null, the largest 64-bit
 integer, NaN, a list nested 300 deep, an object), a duplicate of its key and its removal; the CLI runs in-process.
 
 By default each field gets one of these in turn (``FIELDKIT_PROBE_ALL=1``: all of them). The matrix replaces only the figures' rasterisation (``figures._save``: the PNG encoding of a drawn figure, the

@@ -74,6 +74,21 @@ def test_to_dict_keeps_the_keys_the_commands_wrote() -> None:
     assert again.extra == {"w_bar_mode": "deployed", "trust": {"closure_limit_m": 0.05, "reasons": []}}
     assert replace(again, fieldkit_version=EXAMPLES["replay"].fieldkit_version) == EXAMPLES["replay"]
 
+
+def test_the_keys_the_report_reads_beyond_the_typed_fields_are_attributes_that_stay_in_extra() -> None:
+    """``trust`` and ``stand_in`` of a replay, ``t_start_s`` of a reproduction: read as attributes by the report,
+    written back exactly as the file had them (no key added when the file has none)."""
+    replay = EXAMPLES["replay"]
+    assert replay.trust == {"closure_limit_m": 0.05, "reasons": []} and replay.stand_in is None
+    bare = ReplaySummary.from_dict({"mode": "open-loop"})
+    assert bare.trust is None and not {"trust", "stand_in"} & set(bare.to_dict())
+    stand_in = ReplaySummary.from_dict({"stand_in": True})
+    assert stand_in.stand_in is True and stand_in.to_dict()["stand_in"] is True
+    reproduce = ReproduceSummary.from_dict({"t_start_s": 15.0})
+    assert reproduce.t_start_s == 15.0 and reproduce.to_dict()["t_start_s"] == 15.0
+    assert ReproduceSummary().t_start_s is None and "t_start_s" not in ReproduceSummary().to_dict()
+
+
 def test_a_result_written_before_versions_is_version_1(tmp_path) -> None:
     write_result(tmp_path, "sweep", {"rows": [ROW], "tasks": 1})
     loaded = load_result(tmp_path)
