@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -67,13 +68,15 @@ def default_recordings_dir() -> Path:
 
 
 def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
-             progress: Callable[[int, int, str], None] | None = None) -> DemoResult:
+             progress: Callable[[int, int, str], None] | None = None, workers: int | None = None) -> DemoResult:
     """Run the whole day-after-the-trial job into ``out_dir`` (replaced as a whole when it completes).
 
     Args:
         out_dir: Output folder; an earlier demo there is replaced only once the new one is complete.
         recordings: Folder with ``paper_run/`` and ``excitation_run.mcap`` (default: the bundled ones).
         progress: Called as ``progress(step, steps, what)`` before each step.
+        workers: Processes for the calibration twins' replays (default :func:`default_workers`: the band is the
+            same whatever the number).
     """
     from fieldkit.atomic.owner import check_folder
     from fieldkit.atomic.store import replace_dir
@@ -113,7 +116,8 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                               + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance, "
                               f"{DEMO_TWINS} calibration twins)",
                               lambda: _replay(logged, tmp / "identified.toml", tmp / "replay",
-                                              out_dir / "identified.toml", replay_progress))
+                                              out_dir / "identified.toml", replay_progress,
+                                              workers or default_workers()))
         DemoSummary(parts={"import": "paper_run", "identify": "identified.toml", "replay": "replay"},
                     identify_recording=str(excitation),
                     inspect={"format": inspection.get("format"), "message_count": inspection.get("message_count"),
@@ -178,8 +182,14 @@ def _replay_progress(say: Callable[[int, int, str], None]) -> Callable[[float], 
     return replay_progress
 
 
+def default_workers() -> int:
+    """Processes the demo's calibration twins run on: two where the machine has two cores or more (it is then
+    about 8 s faster on the bundled recordings), else one."""
+    return min(2, os.cpu_count() or 1)
+
+
 def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
-            progress: Callable[[float], None] | None = None) -> tuple[dict[str, Any], list[str]]:
+            progress: Callable[[float], None] | None = None, workers: int = 1) -> tuple[dict[str, Any], list[str]]:
     """Closed-loop replay of the logged run under :data:`DEMO_CONTROLLERS` with the identified parameters.
 
     The disturbance the boat met is reconstructed from the log; the logged
@@ -196,7 +206,7 @@ def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
     from fieldkit.replay import replay
 
     result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE,
-                    progress=progress, calibrate=DEMO_TWINS)
+                    progress=progress, calibrate=DEMO_TWINS, workers=workers)
     result = replace(result, params=str(final_params))
     result.save(out)
     return dict(result.to_dict()), result.summary_lines()

@@ -15,18 +15,22 @@ def demo(
     recordings: Path | None = typer.Option(None, help="Folder with paper_run/ and excitation_run.mcap "
                                                          "(default: the bundled recordings)."),
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
+    workers: int | None = typer.Option(None, help="Processes for the calibration twins' replays (default: 2, or 1 "
+                                                  "on a one-core machine; the band is the same)."),
 ) -> None:
     """Inspect, import, identify, replay MPC vs MPC-CBF, report and write a Rerun recording."""
-    from fieldkit.cli.common import check_output, print_json
+    from fieldkit.cli.common import check_output, option_in_range, print_json
     from fieldkit.demo import default_recordings_dir, run_demo
 
+    if workers is not None:
+        option_in_range("--workers", workers, 1, 256, low_open=False)
     check_output(out, [recordings or default_recordings_dir()])
 
     def progress(step: int, steps: int, what: str) -> None:
         if not json_out:
             typer.echo(f"[{step}/{steps}] {what}", err=True)
 
-    result = run_demo(out, recordings, progress=progress)
+    result = run_demo(out, recordings, progress=progress, workers=workers)
     if json_out:
         print_json(result.to_dict())
         return
