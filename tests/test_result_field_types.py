@@ -33,6 +33,10 @@ import reportkit
 
 from fieldkit.cli import main
 
+#: A damaged field must give a clear outcome, not a library's deprecation path that a future pandas turns into a
+#: crash (a list of mismatched rows reached ``pd.DataFrame`` with only a Pandas4Warning).
+pytestmark = [pytest.mark.filterwarnings("error::FutureWarning"), pytest.mark.filterwarnings("error::DeprecationWarning")]
+
 #: (base folder, file in it, path of the field in the file); an int in the path is a list index.
 FIELDS: list[tuple[str, str, tuple[str | int, ...]]] = [
     *[("replay", "result.json", p) for p in [

@@ -131,6 +131,10 @@ def sweep_sections(b: ReportBuilder, folder: Path, result: SweepSummary, prefix:
     rows = list(result.rows or [])
     if not rows:
         raise RecordingError(f"{folder}: the sweep result holds no rows")
+    for i, row in enumerate(rows):
+        if not isinstance(row, dict) or not all(k in row for k in ("scale", "seed", "controller")):
+            raise RecordingError(f"{folder}: row {i} of the sweep result is not a run (an object with scale, seed "
+                                 "and controller); rerun the sweep to rewrite its result.json")
     summary = dict(result.summary or {})
     df = pd.DataFrame(rows)
     para: tuple[Cell, ...] = ("Scenario ", str(result.scenario or "?"), ", ",
