@@ -64,15 +64,17 @@ FIELDS: list[tuple[str, str, tuple[str | int, ...]]] = [
         ("rows", 0, "mae_m"), ("rows", 0, "effort_n"), ("rows", 0, "relaxed_steps"), ("summary",),
         ("summary", "mean_mae_reduction_pct"), ("summary", "mean_effort_increase_pct"),
         ("summary", "fraction_cbf_better"), ("summary", "sign_test_p"), ("summary", "better"), ("summary", "pairs"),
-        ("scenario",), ("duration_s",), ("version",), ("controllers",), ("scales",), ("seeds",)]],
+        ("scenario",), ("duration_s",), ("version",), ("controllers",), ("scales",), ("seeds",), ("params",),
+        ("rejected_task_files",), ("resumed",), ("t_start_s",), ("tasks",)]],
     *[("reproduce", "result.json", p) for p in [
         ("kind",), ("table",), ("table", 0), ("table", 0, "quantity"), ("table", 0, "fieldkit"), ("table", 0, "paper"),
         ("table", 0, "min"), ("table", 0, "max"), ("table", 0, "unit"), ("table", 1, "fieldkit"), ("single",),
-        ("single", "mpc"), ("single_settings",), ("single_settings", "seeds"), ("t_start_s",), ("version",), ("sweep",)]],
+        ("single", "mpc"), ("single_settings",), ("single_settings", "seeds"), ("t_start_s",), ("version",), ("sweep",),
+        ("quick",), ("single_seeds",), ("sweep_settings",)]],
     *[("reproduce", "sweep/result.json", p) for p in [("kind",), ("rows",), ("rows", 0, "mae_m"), ("summary",)]],
     *[("demo", "result.json", p) for p in [
         ("kind",), ("parts",), ("parts", "import"), ("parts", "identify"), ("parts", "replay"),
-        ("identify_recording",), ("version",), ("replay",)]],
+        ("identify_recording",), ("version",), ("replay",), ("inspect",)]],
     *[("demo", "replay/result.json", p) for p in [("differences", "mpc-cbf", "mae_pct"), ("trust",), ("controllers",)]],
     *[("identify", "result.json", p) for p in [("kind",), ("params",), ("version",)]],
     *[("import", "audit.json", p) for p in [
@@ -199,6 +201,11 @@ def bases(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     (imp / "audit.json").write_text(json.dumps(audit))
     folders = {"replay": replay, "openloop": openloop, "sweep": sweep, "reproduce": reproduce, "demo": demo,
                "identify": identify, "import": imp}
+    from fieldkit.results.types import load_result
+
+    for folder in (*folders.values(), reproduce / "sweep", demo / "replay"):  # as fieldkit writes it: every typed key
+        if (folder / "result.json").exists():
+            load_result(folder).save(folder)
     for name, folder in folders.items():  # every base is itself a complete report
         assert main(["report", str(folder), "--out", str(root / f"{name}_report")]) == 0, name
     return folders
@@ -381,6 +388,39 @@ def test_the_field_list_is_what_the_report_reads(bases, monkeypatch):
     unlisted = sorted("{}:{}:{}".format(b, f, ".".join(map(str, q))) for b, f, q in reads - listed)
     unread = sorted("{}:{}:{}".format(b, f, ".".join(map(str, q))) for b, f, q in listed - reads)
     assert (unlisted, unread) == ([], [])
+
+
+
+def test_every_typed_attribute_the_report_reads_is_a_listed_field(bases, monkeypatch):
+    """The typed result reads every top-level key when it loads, so the dictionary tracking above sees them all: an
+    attribute the report reads whose key is absent from a base file (it silently gets its default) would escape the
+    matrix. Here the attribute reads themselves are recorded, and each must be a field the matrix damages."""
+    import dataclasses
+
+    import fieldkit.results.types as types
+    from fieldkit.report import build_report
+
+    reads: set[tuple[str, str]] = set()
+    for cls in types.RESULT_TYPES.values():
+        names = {f.name for f in dataclasses.fields(cls)} | {n for n, v in vars(cls).items() if isinstance(v, property)}
+        names -= {"extra", "version", "fieldkit_version"}
+
+        def tracked(self: Any, name: str, _names: frozenset[str] = frozenset(names)) -> Any:
+            if name in _names:
+                reads.add((type(self).KIND, name))
+            return object.__getattribute__(self, name)
+
+        monkeypatch.setattr(cls, "__getattribute__", tracked)
+    for folder in bases.values():
+        build_report(folder)
+    monkeypatch.undo()  # the bookkeeping below reads results unobserved
+
+    def kind(base: str, file: str) -> str:
+        return str(json.loads((bases[base] / file).read_text()).get("kind", ""))
+
+    listed = {(kind(b, f), p[0]) for b, f, p in FIELDS if f.endswith("result.json") and p and isinstance(p[0], str)}
+    assert reads, "no typed attribute was read: the tracking is broken"
+    assert sorted(reads - listed) == []
 
 
 OWNER_CASES = [(p, how) for p in (("kind",), ("fieldkit_version",)) for how in (*WRONG, "missing", "duplicate")]
