@@ -299,7 +299,7 @@ def mutate_sqlite(rng: random.Random, path: Path) -> str:
         where = "" if rng.random() < 0.3 else f" WHERE rowid = {rng.randint(1, 30)}"
         con.execute(f"UPDATE {table} SET {col} = ?{where}", (rng.choice(_CELLS),))
         con.commit()
-    except sqlite3.Error:
+    except (sqlite3.Error, UnicodeDecodeError):  # a file an earlier mutation left unreadable to sqlite3 itself
         pass
     finally:
         con.close()

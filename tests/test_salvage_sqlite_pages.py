@@ -159,3 +159,24 @@ def test_a_repeated_page_in_a_db3_of_full_length_is_read_once_with_a_finding(bag
         details = [f.detail for f in r.findings if f.kind == "corrupt_record"]
         assert len(details) == 1 and "rowids out of order (a repeated page range)" in details[0], (topic, details)
         assert f"{len(lost)} rows in between unreadable" in details[0]
+
+
+def test_a_db3_whose_schema_text_is_not_utf8_is_one_line_exit_2(tmp_path, capsys):
+    """sqlite's parse error quotes the damaged schema text; Python decodes that message before it can raise the
+    DatabaseError, so the reader used to end in a UnicodeDecodeError traceback (fuzz case 70 930)."""
+    from fieldkit.cli import main
+    from fieldkit.errors import RecordingError
+
+    bag = write_rosbag2(tmp_path / "r", [odom_stream(default_store("cdr"), n=20)], storage="sqlite3")
+    db = next(bag.glob("*.db3"))
+    data = bytearray(db.read_bytes())
+    at = data.find(b"CREATE TABLE messages") + len("CREATE TAB")
+    data[at:at + 2] = b"\xea "        # "CREATE TAB\xea messages(": a syntax error near a token that is not UTF-8
+    db.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match="damaged sqlite3 database.*not UTF-8"):
+        open_raw(bag)
+    capsys.readouterr()
+    assert main(["import", str(bag), "--out", str(tmp_path / "imp")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fieldkit: error:") and "damaged sqlite3 database" in err
+    assert not (tmp_path / "imp").exists()

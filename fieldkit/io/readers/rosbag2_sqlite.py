@@ -62,12 +62,19 @@ class DbFile:
     _keep: Any = field(default=None, repr=False)
 
 
+#: What a damaged database raises: sqlite's errors, and a UnicodeDecodeError when sqlite's own message quotes
+#: damaged schema text that is not UTF-8 (Python decodes the message before it can raise the DatabaseError).
+_DB_ERRORS = (sqlite3.DatabaseError, UnicodeDecodeError)
+
+
 def _text(raw: bytes) -> str:
     return raw.decode("utf-8", "replace")
 
 
 def _one_line(err: Exception) -> str:
     """An sqlite error on one line (its text can quote a damaged cell), at most 200 characters."""
+    if isinstance(err, UnicodeDecodeError):
+        return "its error message quotes damaged text that is not UTF-8"
     text = " ".join(str(err).split())
     return text[:200] + ("…" if len(text) > 200 else "")
 
@@ -82,7 +89,7 @@ def _connect(path: Path, shown: Path, wal: bool = False) -> sqlite3.Connection:
         con.text_factory = _text  # damaged text cells become replacement characters, not a failed query
         con.execute("SELECT count(*) FROM sqlite_master").fetchone()
         return con
-    except sqlite3.DatabaseError as err:  # the file starts with the sqlite magic
+    except _DB_ERRORS as err:  # the file starts with the sqlite magic
         raise RecordingError(f"{shown}: damaged sqlite3 database: sqlite cannot read its schema on page 1 ({_one_line(err)}); "
                              "no message can be recovered") from None
 
@@ -153,7 +160,7 @@ def _walk(con: sqlite3.Connection, sql: str, args: Sequence[Any]) -> tuple[list[
                 rows.append(row)
                 last = row[0]
                 got += 1
-        except sqlite3.DatabaseError as err:
+        except _DB_ERRORS as err:
             first_error = first_error or " ".join(str(err).split())
             try:  # the rows between the last one returned and the damage, one by one
                 while (row := con.execute(one, (start if not got else last, *args)).fetchone()) is not None:
@@ -162,7 +169,7 @@ def _walk(con: sqlite3.Connection, sql: str, args: Sequence[Any]) -> tuple[list[
                     rows.append(row)
                     start = last = row[0]
                     got += 1
-            except sqlite3.DatabaseError:
+            except _DB_ERRORS:
                 pass
             probe = 1 if got else probe + 1
             failed += not got
@@ -223,7 +230,7 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
                     if fmt and text:
                         defs[typ] = (text, fmt)
             topics = con.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
-        except sqlite3.DatabaseError as err:
+        except _DB_ERRORS as err:
             raise RecordingError(f"{path}: damaged rosbag2 sqlite3 database: its schema or topics table cannot be "
                                  f"read ({_one_line(err)}{'; ' + cut if cut else ''}); no message can be recovered") from None
         damage = ""
@@ -232,7 +239,7 @@ def open_db(path: Path, index: int) -> tuple[DbFile, list[ConnInfo], int, int, l
                 counts = dict(con.execute(f"SELECT topic_id, count(*) FROM messages WHERE {_VALID} "
                                           "GROUP BY topic_id").fetchall())
                 lo, hi = con.execute(f"SELECT min(timestamp), max(timestamp) FROM messages WHERE {_VALID}").fetchone()
-            except sqlite3.DatabaseError as err:
+            except _DB_ERRORS as err:
                 damage = " ".join(str(err).split())
         findings: list[Finding] = []
         if cut or damage:
@@ -320,7 +327,7 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, TopicData]:
                 if any(a[0] >= b[0] for a, b in zip(rows, rows[1:])):  # sqlite trusts the B-tree's order
                     raise sqlite3.DatabaseError("rowids out of order (a repeated page range)")
                 rows = _typed_rows([r[1:] for r in rows], ids, db.path.name, findings)
-            except sqlite3.DatabaseError as err:  # damage the counting queries did not touch (e.g. blob overflow)
+            except _DB_ERRORS as err:  # damage the counting queries did not touch (e.g. blob overflow)
                 _counts, _lo, _hi, got, _err = _scan(con, db, _geometry(db.path)[0])
                 why = " ".join(str(err).split())
                 for topic in ids.values():
@@ -329,7 +336,7 @@ def _read(db: DbFile, ids: dict[int, str]) -> dict[str, TopicData]:
                                                    f"storage order around the damage: {got}"))
         if db.salvage:
             rows = _typed_rows(_salvage_read(con, db, ids, marks, findings), ids, db.path.name, findings)
-    except sqlite3.DatabaseError as err:
+    except _DB_ERRORS as err:
         raise RecordingError(f"{db.path}: damaged rosbag2 sqlite3 database ({_one_line(err)})") from None
     finally:
         con.close()
