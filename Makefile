@@ -53,8 +53,9 @@ reports: venv
 readme-assets: demo
 	$(BIN)/python scripts/readme_assets.py $(DEMO)
 
+# The 25 slowest tests are listed at the end, so a suite that creeps towards CI's limit shows where.
 test: venv
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=25
 
 # Style the CI checks: ruff (pyflakes, isort, pyupgrade, bugbear) and mypy, configured in pyproject.toml.
 lint: venv
