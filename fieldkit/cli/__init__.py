@@ -1,7 +1,10 @@
 """Thin command-line interface: parse, call the library, print.
 
 Heavy libraries (casadi, pandas, rosbags, mcap, rerun) are imported inside
-the commands, so ``fieldkit --help`` answers instantly. :func:`main` is the
+the commands, so ``fieldkit --help`` answers instantly, and the commands and
+typer themselves are loaded only when a command line needs them: a
+well-formed ``fieldkit import`` is read by :mod:`fieldkit.cli.import_run`
+without them (``app`` is loaded on first use). :func:`main` is the
 one place where errors meet the terminal: a :class:`FieldkitError` (or a
 usage error, an OS error) is one escaped line on stderr and exit code 2,
 SIGINT and SIGTERM end the run cleanly (exit 130 / 143, temporary outputs
@@ -19,21 +22,6 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Any
 
-from fieldkit.cli import (  # noqa: F401  (register commands)
-    cmd_catalog,
-    cmd_demo,
-    cmd_identify,
-    cmd_import,
-    cmd_inspect,
-    cmd_map,
-    cmd_replay,
-    cmd_report,
-    cmd_reproduce,
-    cmd_simulate,
-    cmd_sweep,
-    cmd_view,
-)
-from fieldkit.cli.app import app
 from fieldkit.safe_text import one_line
 
 __all__ = ["app", "main", "EXIT_ERROR", "EXIT_SIGINT", "EXIT_SIGTERM"]
@@ -41,6 +29,20 @@ __all__ = ["app", "main", "EXIT_ERROR", "EXIT_SIGINT", "EXIT_SIGTERM"]
 EXIT_ERROR = 2
 EXIT_SIGINT = 128 + signal.SIGINT
 EXIT_SIGTERM = 128 + signal.SIGTERM
+
+
+def _application() -> Any:
+    """The typer application with every command registered (imported on first use)."""
+    from fieldkit.cli.commands import app
+
+    globals()["app"] = app  # importing the submodule `app` rebound the package's `app` to that module
+    return app
+
+
+def __getattr__(name: str) -> Any:
+    if name == "app":
+        return _application()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class Terminated(KeyboardInterrupt):
@@ -102,14 +104,21 @@ def main(argv: list[str] | None = None) -> int:
     ``--debug``, which re-raises everything with its traceback. SIGINT
     and SIGTERM end the command as Ctrl-C does (exit 130 and 143).
     """
+    from fieldkit.cli.import_run import parse_import
     from fieldkit.errors import FieldkitError
 
     args = list(sys.argv[1:] if argv is None else argv)
+    fast = parse_import(args)  # a well-formed `fieldkit import` runs without typer (see import_run)
     debug = _debug_requested(args)
     received: list[int] = []
     try:
         with _signals(received):
-            code = app(args=args, prog_name="fieldkit", standalone_mode=False)
+            if fast is not None:
+                from fieldkit.cli.import_run import run_import
+
+                code = run_import(**fast)
+            else:
+                code = _application()(args=args, prog_name="fieldkit", standalone_mode=False)
     except KeyboardInterrupt:
         code = EXIT_SIGINT
     except FieldkitError as err:

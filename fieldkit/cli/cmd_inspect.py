@@ -8,6 +8,7 @@ from typing import Any
 import typer
 
 from fieldkit.cli.app import app
+from fieldkit.cli.common import finding_line
 
 
 @app.command()
@@ -51,11 +52,3 @@ def recording_answers(paths: list[Path]) -> Any:
                                 *(Capability(n, False, why, "see the audit") for n in
                                   ("trajectory metrics", "identification", "open-loop replay", "closed-loop replay",
                                    "report"))))
-
-
-def finding_line(finding: dict) -> str:
-    """A finding as one escaped line ``  [severity] kind topic: detail``."""
-    from fieldkit.safe_text import escape
-
-    return (f"  [{escape(finding['severity'])}] {escape(finding['kind'])} {escape(finding.get('topic') or '')}: "
-            f"{escape(finding['detail'])}")

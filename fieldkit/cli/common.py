@@ -11,13 +11,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
-import typer
-
 if TYPE_CHECKING:
     from fieldkit.io.mapping import TopicMapping
 
 __all__ = ["check_output", "check_writable", "print_json", "progress_after", "topic_mapping", "role_options", "ROLE_FLAGS",
-           "print_capabilities"]
+           "print_capabilities", "finding_line"]
 
 #: The role flags of the commands that read a recording: role -> help text (``--odom TOPIC`` ...).
 ROLE_FLAGS: dict[str, str] = {
@@ -50,27 +48,70 @@ def print_json(obj: Any) -> None:
     sys.stdout.write(dumps(obj))
 
 
+def finding_line(finding: dict) -> str:
+    """A finding as one escaped line ``  [severity] kind topic: detail``."""
+    from fieldkit.safe_text import escape
+
+    return (f"  [{escape(finding['severity'])}] {escape(finding['kind'])} {escape(finding.get('topic') or '')}: "
+            f"{escape(finding['detail'])}")
+
+
+_TABLE_TITLE = "What this recording can answer"
+
+
 def print_capabilities(rows: Any) -> None:
     """Print a :class:`~fieldkit.io.capability.CapabilityTable` as a table: each analysis, yes or no, why and the fix.
 
-    Topic names come from the recording: escaped for the terminal and for Rich markup, so a ``[thrust]`` in a
-    fix, or a control character in a topic name, prints as written.
+    Topic names come from the recording: escaped for the terminal (and for Rich markup), so a ``[thrust]`` in a
+    fix, or a control character in a topic name, prints as written. On a terminal Rich draws it (in colour, to
+    the terminal's width); piped or logged, the same box is drawn by :func:`_plain_table` at 120 columns, so a
+    command whose output is read by a program does not import Rich.
     """
+    from fieldkit.safe_text import escape
+
+    last = "why not, and the fix" if any(not r.ok for r in rows) else "uses"
+    cells = [(r.name, "yes" if r.ok else "no", escape(r.detail if r.ok else r.detail + (f"; {r.fix}" if r.fix else "")))
+             for r in rows]
+    if not sys.stdout.isatty():
+        sys.stdout.write(_plain_table(_TABLE_TITLE, ("analysis", "", last), cells, 120))
+        return
     from rich.console import Console
     from rich.markup import escape as markup_escape
     from rich.table import Table
 
-    from fieldkit.safe_text import escape
-
-    console = Console(width=None if sys.stdout.isatty() else 120, highlight=False, soft_wrap=False)
-    table = Table(title="What this recording can answer", title_justify="left", show_lines=False)
+    console = Console(highlight=False, soft_wrap=False)
+    table = Table(title=_TABLE_TITLE, title_justify="left", show_lines=False)
     table.add_column("analysis", no_wrap=True)
     table.add_column("", no_wrap=True)
-    table.add_column("why not, and the fix" if any(not r.ok for r in rows) else "uses")
-    for r in rows:
-        text = r.detail if r.ok else r.detail + (f"; {r.fix}" if r.fix else "")
-        table.add_row(r.name, "[green]yes[/]" if r.ok else "[red]no[/]", markup_escape(escape(text)))
+    table.add_column(last)
+    for name, ok, text in cells:
+        table.add_row(name, "[green]yes[/]" if ok == "yes" else "[red]no[/]", markup_escape(text))
     console.print(table)
+
+
+def _plain_table(title: str, head: tuple[str, str, str], cells: list[tuple[str, str, str]], width: int) -> str:
+    """Rich's heavy-head box as plain text: two fixed columns and a last one word-wrapped to fit ``width``."""
+    import textwrap
+
+    w0 = max(len(c[0]) for c in [head, *cells])
+    w1 = max(len(c[1]) for c in [head, *cells])
+    w2 = min(max(len(c[2]) for c in [head, *cells]), max(10, width - w0 - w1 - 10))
+    widths = (w0, w1, w2)
+
+    def line(left: str, mid: str, right: str, fill: str) -> str:
+        return left + mid.join(fill * (w + 2) for w in widths) + right + "\n"
+
+    def row(cols: tuple[str, str, str], bar: str) -> str:
+        wrapped = textwrap.wrap(cols[2], w2, break_on_hyphens=False) or [""]
+        out = ""
+        for k, text in enumerate(wrapped):
+            first = (cols[0], cols[1]) if k == 0 else ("", "")
+            out += bar + bar.join(f" {t:<{w}} " for t, w in zip((*first, text), widths)) + bar + "\n"
+        return out
+
+    total = sum(widths) + 3 * 2 + 4
+    return (f"{title:<{total}}\n" + line("┏", "┳", "┓", "━") + row(head, "┃") + line("┡", "╇", "┩", "━")
+            + "".join(row(c, "│") for c in cells) + line("└", "┴", "┘", "─"))
 
 
 @contextmanager
@@ -125,6 +166,8 @@ def role_options(*roles: str) -> Callable[[_F], _F]:
         raise ValueError(f"no role flag for {unknown}")
 
     def decorate(command: _F) -> _F:
+        import typer
+
         sig = inspect.signature(command)
         params = [p for p in sig.parameters.values() if p.name != "roles"]
         flags = [inspect.Parameter(r, inspect.Parameter.KEYWORD_ONLY, annotation=str | None,

@@ -20,7 +20,7 @@ from typing import Any
 
 from fieldkit.io.capability import CapabilityTable, recording_capabilities
 from fieldkit.io.guess import PWM_TYPES, Assessment, Candidate, rank_candidates
-from fieldkit.recording.recording import Finding
+from fieldkit.recording.findings import Finding
 
 __all__ = ["MappingProposal", "propose_mapping", "render_mapping", "write_mapping"]
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.recording.recording import Finding
+from fieldkit.recording.findings import Finding
 
 __all__ = ["TopicStats", "AuditReport", "AuditLimits", "audit_topic", "audit_counts", "inspect_recording",
            "BULKY_TYPES", "rate_kind", "dominant_interval", "EVENT_TYPES", "MULTI_FRAME_TYPES"]

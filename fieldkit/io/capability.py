@@ -24,11 +24,15 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fieldkit.recording.recording import Recording
+from fieldkit.recording.table import Columns
+
+if TYPE_CHECKING:
+    from fieldkit.io.imported import ImportedTables
+    from fieldkit.recording.recording import Recording
 
 __all__ = ["Capability", "CapabilityTable", "recording_capabilities", "CAPABILITIES", "MIN_IDENTIFY_S"]
 
@@ -83,7 +87,7 @@ class CapabilityTable:
         return [f"{r.name}: {r.answer}" for r in self.rows]
 
 
-def _candidates(rec: Recording) -> Mapping[str, tuple[Any, ...]]:
+def _candidates(rec: Recording | ImportedTables) -> Mapping[str, tuple[Any, ...]]:
     """Every candidate topic per role group, from what the importer saw (none for a table read from an import)."""
     from types import SimpleNamespace
 
@@ -115,7 +119,7 @@ def _or(items: list[str]) -> str:
 class _Fixes:
     """The fix texts, worded for a bag (map a topic) or for an import folder (import again)."""
 
-    def __init__(self, rec: Recording, imported: bool) -> None:
+    def __init__(self, rec: Recording | ImportedTables, imported: bool) -> None:
         self.candidates = _candidates(rec)
         self.used = {str(s.get("topic")) for s in (rec.meta.get("mapping") or {}).values() if isinstance(s, Mapping)}
         self.imported = imported
@@ -145,12 +149,17 @@ class _Fixes:
                      " tables in `--mapping`")
 
 
-def recording_capabilities(rec: Recording, *, imported: bool = False) -> CapabilityTable:
+def _columns(table: Any) -> Columns:
+    return table if isinstance(table, Columns) else Columns.from_frame(table)
+
+
+def recording_capabilities(rec: Recording | ImportedTables, *, imported: bool = False) -> CapabilityTable:
     """What ``rec`` can answer (see the module docstring).
 
     Args:
         rec: A recording as :func:`~fieldkit.io.open_recording` returns it (its ``meta`` names the mapping
-            and the topics), or as read back from an import folder.
+            and the topics), or as read back from an import folder; or the
+            :class:`~fieldkit.io.imported.ImportedTables` of ``fieldkit import``.
         imported: ``rec`` was read from an import folder: a missing role is fixed by importing again.
     """
     fixes = _Fixes(rec, imported)
@@ -159,9 +168,9 @@ def recording_capabilities(rec: Recording, *, imported: bool = False) -> Capabil
     audit = Capability("audit", True, (f"{topics} topics, " if topics else "")
                        + f"{len(findings)} warning/error finding(s)")
     has_state = rec.has("state")
-    state = rec.table("state") if has_state else None
+    state = _columns(rec.table("state")) if has_state else None
     position = state is not None and {"x", "y"} <= set(state.columns) and int(
-        np.sum(np.isfinite(state["x"].to_numpy(float)) & np.isfinite(state["y"].to_numpy(float)))) >= 2
+        np.sum(np.all(np.isfinite(state.floats("x", "y")), axis=1))) >= 2
     have = {"state": position, "thrust": rec.has("thrust"), "reference": rec.has("reference")}
 
     if not position:
@@ -184,14 +193,14 @@ def recording_capabilities(rec: Recording, *, imported: bool = False) -> Capabil
     return CapabilityTable((audit, metrics, ident, open_loop, closed, report))
 
 
-def _identification(rec: Recording, state: Any, fixes: _Fixes) -> Capability:
+def _identification(rec: Recording | ImportedTables, state: Columns | None, fixes: _Fixes) -> Capability:
     name = "identification"
     if state is None:
         return Capability(name, False, *fixes.missing("state"))
     if not rec.has("thrust"):
         return Capability(name, False, *fixes.missing("thrust"))
     cols = [c for c in ("u", "v", "r") if c in state.columns]
-    nu = state[cols].to_numpy(float) if cols else np.empty((len(state), 0))
+    nu = state.floats(*cols)
     good = np.all(np.isfinite(nu), axis=1) if len(cols) == 3 else np.zeros(len(state), bool)
     if not len(good) or float(good.mean()) < _MIN_FINITE:
         return Capability(name, False, "no usable velocities u, v, r", "map a topic with a twist (`--odom TOPIC`, "
@@ -199,12 +208,13 @@ def _identification(rec: Recording, state: Any, fixes: _Fixes) -> Capability:
     if float(np.ptp(nu[good], axis=0).max()) <= 1e-9:
         return Capability(name, False, "the velocities never change", "identify from a run with motion, such as "
                           "an excitation run")
-    f = rec.table("thrust").to_numpy(float)
+    thrust = _columns(rec.table("thrust"))
+    f = thrust.floats(*thrust.columns)
     f = f[np.isfinite(f)]
     if f.size and float(np.ptp(f)) <= 1e-9 * max(1.0, float(np.abs(f).max())):
         return Capability(name, False, f"the thrust never changes (all {f[0]:g} N)", "identify from a run with "
                           "varying thrust, such as an excitation run")
-    t = state.index.to_numpy(float)
+    t = np.asarray(state.t_s, float)
     span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     if span < MIN_IDENTIFY_S:
         return Capability(name, False, f"the run is {span:.1f} s long; the default fit needs {MIN_IDENTIFY_S:g} s "
@@ -213,7 +223,7 @@ def _identification(rec: Recording, state: Any, fixes: _Fixes) -> Capability:
     return Capability(name, True, f"velocities and thrust over {span:.0f} s")
 
 
-def _closed_loop(rec: Recording) -> Capability:
+def _closed_loop(rec: Recording | ImportedTables) -> Capability:
     from fieldkit.control.registry import CONTROLLER_NAMES
 
     name = "closed-loop replay"

@@ -9,10 +9,12 @@ and :func:`open_recording_or_aligned` accepts either a recording or an import.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from fieldkit.atomic.owner import check_folder, check_parent
 from fieldkit.atomic.store import atomic_parquet, atomic_write_text, replace_dir
@@ -22,12 +24,13 @@ from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.jsonutil import dumps
 from fieldkit.recording.columns import STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.recording.findings import Finding
-from fieldkit.recording.recording import Recording
 
 if TYPE_CHECKING:
+    from fieldkit.io.imported import ImportedTables
     from fieldkit.io.mapping import TopicMapping
+    from fieldkit.recording.recording import Recording
 
-__all__ = ["ExportSummary", "export_tables", "read_aligned", "read_import", "is_import_dir", "open_recording_or_aligned",
+__all__ = ["ExportSummary", "export_tables", "write_import", "read_aligned", "read_import", "is_import_dir", "open_recording_or_aligned",
            "OUTPUT_FILES",
            "check_export_dir", "check_export_options", "MAX_RATE_HZ", "MAX_GAP_S"]
 
@@ -95,6 +98,26 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     earlier import is kept instead), then a :class:`RecordingError` says why
     no aligned table could be made.
     """
+    return _export(rec, out_dir, rate_hz, max_gap_s, atomic_parquet)
+
+
+def write_import(tables: ImportedTables, out_dir: str | Path, rate_hz: float | None = None,
+                 max_gap_s: float | None = None) -> ExportSummary:
+    """:func:`export_tables` of what :func:`~fieldkit.io.importer.read_tables` read: the same files, no pandas."""
+    return _export(tables, out_dir, rate_hz, max_gap_s, _atomic_columns)
+
+
+def _atomic_columns(table: Any, path: Path) -> Path:
+    from fieldkit.atomic.store import atomic_target
+    from fieldkit.recording.table import write_parquet
+
+    with atomic_target(path, ".parquet") as tmp:
+        write_parquet(table, tmp)
+    return path
+
+
+def _export(rec: Any, out_dir: str | Path, rate_hz: float | None, max_gap_s: float | None,
+            write: Callable[[Any, Path], Path]) -> ExportSummary:
     from fieldkit.io.capability import recording_capabilities
 
     out_dir = check_export_dir(out_dir)
@@ -109,7 +132,7 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     with replace_dir(out_dir, "import") as tmp:
         for role in _ROLE_FILES:
             if rec.has(role):
-                atomic_parquet(rec.table(role), tmp / f"{role}.parquet")
+                write(rec.table(role), tmp / f"{role}.parquet")
                 files.append(f"{role}.parquet")
         audit = {k: rec.meta.get(k) for k in ("format", "paths", "t0_ns", "duration_s", "message_count", "mapping",
                                               "mapping_notes", "time_sources", "state_sources", "topics")}
@@ -118,12 +141,13 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
         atomic_write_text(tmp / "audit.json", dumps(audit))
         files.append("audit.json")
         if table is not None:
-            atomic_parquet(table, tmp / "aligned.parquet")
+            write(table, tmp / "aligned.parquet")
             files.insert(0, "aligned.parquet")
     if table is None:
         why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
         raise RecordingError(f"{why} (role tables and the audit are in {out_dir})")
-    duration = float(table.index[-1] - table.index[0]) if len(table) > 1 else 0.0
+    t = np.asarray(table.index if hasattr(table, "index") else table.t_s, float)
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     return ExportSummary(out_dir, len(table), tuple(table.columns), duration, tuple(files), findings, capabilities)
 
 
@@ -135,9 +159,8 @@ def read_aligned(path: str | Path) -> Recording:
     Raises:
         RecordingError: the file cannot be read or lacks a velocity or thrust column.
     """
-    import numpy as np
-
     from fieldkit.inputs import read_parquet
+    from fieldkit.recording.recording import Recording
 
     path = Path(path)
     df = read_parquet(path, "aligned table")  # its row count checked before it is read
@@ -178,6 +201,7 @@ def read_import(path: str | Path) -> tuple[Recording, dict[str, Any]]:
             ``audit.json`` that is not a JSON object.
     """
     from fieldkit.inputs import load_json, read_parquet
+    from fieldkit.recording.recording import Recording
 
     path = Path(path)
     tables = {}

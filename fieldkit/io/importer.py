@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from fieldkit.errors import RecordingError
 from fieldkit.io.audit import TopicStats, audit_counts, audit_topic
@@ -28,12 +27,16 @@ from fieldkit.io.mapping import TopicMapping, load_mapping
 from fieldkit.io.readers.source import shown
 from fieldkit.io.roles import Signal, extract_signal
 from fieldkit.io.state import assess_topic, build_state, settle_position
-from fieldkit.recording.recording import STATE_COLUMNS, Finding, Recording
+from fieldkit.io.imported import ImportedTables, finite_table, outer_join
+from fieldkit.recording.columns import STATE_COLUMNS
+from fieldkit.recording.findings import Finding
+from fieldkit.recording.table import Columns
 
 if TYPE_CHECKING:
     from fieldkit.io.readers.raw import RawSource
+    from fieldkit.recording.recording import Recording
 
-__all__ = ["open_recording", "resolve_mapping"]
+__all__ = ["open_recording", "read_tables", "resolve_mapping"]
 
 _CLOCK_MISMATCH_S = 1.0
 
@@ -84,9 +87,9 @@ def _reconcile_clocks(signals: dict[str, Signal], log_times: Mapping[str, np.nda
             for r, s in signals.items()}
 
 
-def _frame(sig: Signal, t0_ns: int, columns: Sequence[str] | None = None) -> pd.DataFrame:
+def _frame(sig: Signal, t0_ns: int, columns: Sequence[str] | None = None) -> Columns:
     cols = {k: v for k, v in sig.columns.items() if columns is None or k in columns}
-    return pd.DataFrame(cols, index=pd.Index((sig.t_ns - t0_ns) * 1e-9, name="t_s"))
+    return Columns((sig.t_ns - t0_ns) * 1e-9, cols)
 
 
 def _logged_settings(sig: Signal, findings: list[Finding]) -> dict[str, Any]:
@@ -105,8 +108,8 @@ def _logged_settings(sig: Signal, findings: list[Finding]) -> dict[str, Any]:
 
 
 def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
-            used: TopicMapping) -> tuple[dict[str, pd.DataFrame], dict[str, str]]:
-    tables: dict[str, pd.DataFrame] = {}
+            used: TopicMapping) -> tuple[dict[str, Columns], dict[str, str]]:
+    tables: dict[str, Columns] = {}
     state, sources = build_state(signals, used, t0_ns, findings)
     if state is not None:
         tables["state"] = state
@@ -117,37 +120,8 @@ def _tables(signals: dict[str, Signal], t0_ns: int, findings: list[Finding],
             tables[role] = _frame(signals[role], t0_ns, [c for c in signals[role].columns if c != "settings"])
     dist = [_frame(signals[r], t0_ns) for r in ("disturbance", "current") if r in signals]
     if dist:
-        merged = dist[0] if len(dist) == 1 else dist[0].join(dist[1], how="outer")
-        tables["disturbance"] = merged
-    return {role: _finite(role, df, findings) for role, df in tables.items()}, sources
-
-
-#: a converted sample beyond this magnitude (m, m/s, rad, N, ...) is no measurement (1e308 overflows anyway)
-MAX_MAGNITUDE = 1e12
-
-
-def _finite(role: str, df: pd.DataFrame, findings: list[Finding]) -> pd.DataFrame:
-    """``df`` with NaN for every value that is NaN/Inf or beyond :data:`MAX_MAGNITUDE` after conversion.
-
-    Such values are never passed on as samples (the alignment treats NaN as missing), and the
-    role gets a ``nonfinite`` finding naming the columns, so a 1e308 that a frame conversion
-    turned into Inf, or a NaN thrust, cannot reach identification or a solver as data.
-    """
-    num = df.select_dtypes("number")
-    if num.empty:
-        return df
-    vals = num.to_numpy(float)
-    bad = ~(np.abs(vals) <= MAX_MAGNITUDE)
-    if not bad.any():
-        return df
-    rows = int(bad.any(axis=1).sum())
-    cols = [c for c, b in zip(num.columns, bad.any(axis=0)) if b]
-    findings.append(Finding("warning", "nonfinite", None,
-                            f"{role}: {rows} of {len(df)} samples hold NaN/Inf or values beyond {MAX_MAGNITUDE:g} "
-                            f"({', '.join(map(str, cols))}); those values are treated as missing"))
-    out = df.copy()
-    out[list(num.columns)] = np.where(bad, np.nan, vals)
-    return out
+        tables["disturbance"] = dist[0] if len(dist) == 1 else outer_join(dist[0], dist[1])
+    return {role: finite_table(role, df, findings) for role, df in tables.items()}, sources
 
 
 def _spec_meta(s: Any) -> dict[str, Any]:
@@ -204,14 +178,25 @@ def open_recording(paths: str | Path | Sequence[str | Path],
         RecordingError: Not a recording, a mapped topic missing, a mapped field missing.
         ConfigError: An invalid mapping.
     """
+    return read_tables(paths, mapping, guess=guess).to_recording()
+
+
+def read_tables(paths: str | Path | Sequence[str | Path],
+                mapping: TopicMapping | Mapping[str, Any] | str | Path | None = None, *,
+                guess: bool = True) -> ImportedTables:
+    """:func:`open_recording` with its tables as NumPy columns (:class:`~fieldkit.io.imported.ImportedTables`).
+
+    What ``fieldkit import`` reads: the same tables, metadata and findings, without building a DataFrame
+    (nor importing pandas); :meth:`ImportedTables.to_recording` gives the :class:`Recording`.
+    """
     from fieldkit.io.readers._common import no_gc
 
     with no_gc():  # hundreds of thousands of acyclic payload views: collections would only rescan them
-        return _open_recording(paths, mapping, guess)
+        return _read_tables(paths, mapping, guess)
 
 
-def _open_recording(paths: str | Path | Sequence[str | Path],
-                    mapping: TopicMapping | Mapping[str, Any] | str | Path | None, guess: bool) -> Recording:
+def _read_tables(paths: str | Path | Sequence[str | Path],
+                 mapping: TopicMapping | Mapping[str, Any] | str | Path | None, guess: bool) -> ImportedTables:
     from fieldkit.io.readers.raw import open_raw
 
     source = open_raw(paths)
@@ -251,7 +236,7 @@ def _open_recording(paths: str | Path | Sequence[str | Path],
         logged = _logged_settings(signals["controller"], findings)
         if logged:
             meta["controller_settings"] = logged
-    return Recording(tables, meta, tuple(dict.fromkeys(findings)))  # one finding per distinct problem
+    return ImportedTables(tables, meta, tuple(dict.fromkeys(findings)))  # one finding per distinct problem
 
 
 @dataclass

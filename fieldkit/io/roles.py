@@ -17,7 +17,7 @@ import numpy as np
 from fieldkit.errors import RecordingError
 from fieldkit.io.mapping import RoleSpec
 from fieldkit.model.frames import wrap_angle, yaw_from_quaternion
-from fieldkit.recording.recording import Finding
+from fieldkit.recording.findings import Finding
 
 __all__ = ["Signal", "extract_signal", "topic_times"]
 

@@ -16,7 +16,6 @@ from collections.abc import Mapping
 from dataclasses import replace
 
 import numpy as np
-import pandas as pd
 
 from fieldkit.errors import RecordingError
 from fieldkit.io import plausibility as pl
@@ -25,7 +24,9 @@ from fieldkit.io.mapping import RoleSpec, TopicMapping
 from fieldkit.io.roles import Signal, extract_signal
 from fieldkit.model.frames import world_to_body
 from fieldkit.recording.align import default_max_gap, resample
-from fieldkit.recording.recording import STATE_COLUMNS, Finding
+from fieldkit.recording.columns import STATE_COLUMNS
+from fieldkit.recording.findings import Finding
+from fieldkit.recording.table import Columns
 
 __all__ = ["assess_topic", "settle_position", "build_state", "derive_velocity", "state_source_lines"]
 
@@ -128,7 +129,7 @@ def _mode(used: TopicMapping, base: Signal) -> str:
 
 
 def build_state(signals: Mapping[str, Signal], used: TopicMapping, t0_ns: int,
-                findings: list[Finding]) -> tuple[pd.DataFrame | None, dict[str, str]]:
+                findings: list[Finding]) -> tuple[Columns | None, dict[str, str]]:
     """The state table and which source gave each of x, y, psi, u, v, r (topic and how)."""
     base = next((signals[r] for r in _STATE_ROLES if r in signals), None)
     if base is None:
@@ -177,7 +178,7 @@ def build_state(signals: Mapping[str, Signal], used: TopicMapping, t0_ns: int,
         findings.append(Finding("info", "derived-velocity", base.topic,
                                 f"{', '.join(lacking)} derived by differentiating the pose ({why})"))
     _plausibility(base.topic, base.role, track, cols, findings)
-    return pd.DataFrame({k: cols[k] for k in STATE_COLUMNS}, index=pd.Index(t, name="t_s")), source
+    return Columns(t, {k: cols[k] for k in STATE_COLUMNS}), source
 
 
 def _resampled(twist: Signal, t: np.ndarray, t0_ns: int, psi: np.ndarray) -> dict[str, np.ndarray]:

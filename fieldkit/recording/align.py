@@ -18,15 +18,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from fieldkit.errors import RecordingError
 from fieldkit.model.frames import wrap_angle
 from fieldkit.recording.columns import REFERENCE_PREFIX, STATE_COLUMNS, THRUST_COLUMNS
+from fieldkit.recording.table import Columns
 
-__all__ = ["aligned", "resample", "default_max_gap", "median_rate"]
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["aligned", "align_columns", "resample", "default_max_gap", "median_rate"]
 
 MIN_GAP_S = 0.5
 _TIME_EPS_S = 1e-9  # stamps are integer ns: targets within 1 ns of a sample are that sample
@@ -107,17 +111,17 @@ def resample(t_src: np.ndarray, values: np.ndarray, t_new: np.ndarray, max_gap_s
     return plan.apply(values, angle), plan.ok
 
 
-def _resample_table(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_new: np.ndarray,
+def _resample_table(df: Columns, columns: tuple[str, ...], prefix: str, t_new: np.ndarray,
                     max_gap: float | None, method: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """``columns`` of ``df`` resampled at ``t_new`` (named ``prefix + column``) and where all of them are valid."""
-    t_src = df.index.to_numpy(dtype=float)
+    t_src = np.asarray(df.t_s, dtype=float)
     gap = default_max_gap(t_src) if max_gap is None else max_gap
     cols, ok_all = {}, np.ones(len(t_new), dtype=bool)
     shared: _Plan | None = None  # columns without NaN/Inf share one plan
     for c in columns:
         if c not in df:
             continue
-        values = df[c].to_numpy(dtype=float)
+        values = np.asarray(df.data[c], dtype=float)
         finite = np.isfinite(values)
         if finite.all():
             if shared is None:
@@ -132,6 +136,12 @@ def _resample_table(df: pd.DataFrame, columns: tuple[str, ...], prefix: str, t_n
 
 def aligned(tables: Mapping[str, pd.DataFrame], rate_hz: float | None = None,
             max_gap_s: float | None = None) -> pd.DataFrame:
+    """:func:`align_columns` of DataFrames, as a DataFrame (index ``t_s``)."""
+    return align_columns({r: Columns.from_frame(df) for r, df in tables.items()}, rate_hz, max_gap_s).to_frame()
+
+
+def align_columns(tables: Mapping[str, Columns], rate_hz: float | None = None,
+                  max_gap_s: float | None = None) -> Columns:
     """The state, thrust and reference tables of a recording on one uniform timebase.
 
     The recording calls this (``Recording.aligned``) with its tables; this
@@ -144,7 +154,7 @@ def aligned(tables: Mapping[str, pd.DataFrame], rate_hz: float | None = None,
             signal: 3 median sample intervals, at least 0.5 s).
 
     Returns:
-        A DataFrame indexed by ``t_s`` (from the first state sample) with
+        A table indexed by ``t_s`` (from the first state sample) with
         ``x, y, psi, u, v, r``, ``f1..f4`` when a thrust table exists,
         ``reference_*`` columns when a reference exists, and a boolean ``valid``
         column (every included signal backed by data within the limit).
@@ -155,7 +165,7 @@ def aligned(tables: Mapping[str, pd.DataFrame], rate_hz: float | None = None,
     if not present("state"):
         raise RecordingError("cannot align a recording without a state table (map an odometry or pose topic)")
     state = tables["state"]
-    t_state = state.index.to_numpy(dtype=float)
+    t_state = np.asarray(state.t_s, dtype=float)
     if rate_hz is None:
         rate_hz = median_rate(t_state)
         if rate_hz <= 0:
@@ -179,6 +189,5 @@ def aligned(tables: Mapping[str, pd.DataFrame], rate_hz: float | None = None,
                                    "linear")
         cols.update(more)
         valid &= ok
-    out = pd.DataFrame(cols, index=pd.Index(t_new, name="t_s"))
-    out["valid"] = valid
-    return out
+    cols["valid"] = valid
+    return Columns(t_new, cols)
