@@ -2,9 +2,12 @@
 
 ``fieldkit import --help`` must answer without any of the numeric or I/O stacks
 (nor pydantic, which typer loads to coerce a non-bool option value);
-``fieldkit import`` of a small bag needs numpy, pandas, pyarrow (the tables and
-their parquet files) and the readers, but none of the solvers, the report, the
-viewer or the cluster. A module listed here that comes back on either path
+``fieldkit import`` of a small bag needs numpy, pyarrow (its parquet files)
+and the readers, but none of the solvers, the report, the viewer or the
+cluster, and (issue 20) neither pandas (the tables stay NumPy columns and
+pyarrow writes them), nor typer, click or pydantic (a well-formed command
+line is read by fieldkit.cli.import_run), nor rich (a piped capability table
+is drawn as plain text). A module listed here that comes back on either path
 (a module-level import added somewhere below the command) fails the test,
 named. The start-up time itself is measured by scripts/bench_import.py, not here.
 """
@@ -25,11 +28,13 @@ ROOT = Path(__file__).resolve().parents[1]
 NOT_FOR_HELP = {"numpy", "pandas", "pyarrow", "pydantic", "rosbags", "yaml", "tomllib", "casadi", "scipy", "osqp",
                 "matplotlib", "rerun", "dask", "distributed", "rich", "duckdb", "fieldkit.recording.recording",
                 "fieldkit.io.importer"}
-#: Off the path of importing a bag (no mapping file given): solvers, report, viewer, cluster, TOML. (rich is on
-#: it: the import ends with the capability table.)
+#: Off the path of importing a bag (no mapping file given, output piped): solvers, report, viewer, cluster, TOML,
+#: the DataFrame stack, the CLI framework and its validation, the terminal renderer.
 NOT_FOR_IMPORT = {"casadi", "scipy", "osqp", "matplotlib", "rerun", "dask", "distributed", "duckdb",
                   "tomllib", "fieldkit.control", "fieldkit.sim", "fieldkit.sysid", "fieldkit.replay",
-                  "fieldkit.report", "fieldkit.viz", "fieldkit.study"}
+                  "fieldkit.report", "fieldkit.viz", "fieldkit.study",
+                  "pandas", "pyarrow.pandas_compat", "fieldkit.recording.recording", "typer", "click", "pydantic",
+                  "pydantic_core", "fieldkit.cli.app", "fieldkit.cli.commands", "rich", "importlib.metadata"}
 
 
 def _imported(*args: str) -> set[str]:
@@ -52,7 +57,25 @@ def test_import_of_a_small_bag_leaves_solvers_report_and_viewer_out(tmp_path):
     store = default_store("cdr")
     bag = write_mcap(tmp_path / "run.mcap", [odom_stream(store, n=200)])
     names = _imported("import", str(bag), "--out", str(tmp_path / "out"))
-    assert {"pandas", "pyarrow", "fieldkit.io.importer"} <= names  # the path really imported the bag
+    assert {"numpy", "pyarrow", "fieldkit.io.importer", "fieldkit.io.export"} <= names  # it really imported the bag
     assert (tmp_path / "out" / "aligned.parquet").is_file()
     came_back = sorted(NOT_FOR_IMPORT & names)
     assert not came_back, f"`fieldkit import` of a bag imports {came_back}"
+
+
+def test_import_of_a_recording_with_every_role_leaves_pandas_typer_and_rich_out(tmp_path):
+    """The bundled paper run (state, thrust, reference, imu, disturbance + current, controller) with the --json
+    summary and a role flag: every table builder and option of the import, still without pandas or typer."""
+    names = _imported("import", str(ROOT / "recordings" / "paper_run"), "--out", str(tmp_path / "out"),
+                      "--odom", "/vessel/odom", "--json")
+    assert (tmp_path / "out" / "disturbance.parquet").is_file() and (tmp_path / "out" / "controller.parquet").is_file()
+    came_back = sorted((NOT_FOR_IMPORT - {"fieldkit.control"}) & names)  # the capability table names the controllers
+    assert not came_back, f"`fieldkit import` of the paper run imports {came_back}"
+
+
+def test_a_malformed_import_line_still_gets_typers_usage_error(tmp_path):
+    """The hand-read command line hands anything it does not know to typer, which answers as for every command."""
+    env = {**os.environ, "CI": "1"}
+    proc = subprocess.run([sys.executable, "-m", "fieldkit", "import", str(tmp_path / "x.mcap"), "--out",
+                           str(tmp_path / "o"), "--rate", "fast"], capture_output=True, text=True, cwd=ROOT, env=env)
+    assert proc.returncode == 2 and "--rate" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr

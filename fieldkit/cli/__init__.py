@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
             if fast is not None:
                 from fieldkit.cli.import_run import run_import
 
-                code = run_import(**fast)
+                run_import(**fast)
+                code = 0
             else:
                 code = _application()(args=args, prog_name="fieldkit", standalone_mode=False)
     except KeyboardInterrupt:

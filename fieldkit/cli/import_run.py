@@ -22,8 +22,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from fieldkit.cli.common import ROLE_FLAGS
-
 __all__ = ["IMPORT_ROLES", "IMPORT_OPTIONS", "IMPORT_SWITCHES", "parse_import", "run_import"]
 
 #: The role flags of ``import`` (``--odom TOPIC`` ...), in the order the command lists them.

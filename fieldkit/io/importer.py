@@ -23,11 +23,11 @@ import numpy as np
 from fieldkit.errors import RecordingError
 from fieldkit.io.audit import TopicStats, audit_counts, audit_topic
 from fieldkit.io.guess import Assessment, guess_mapping, state_candidates
+from fieldkit.io.imported import ImportedTables, finite_table, outer_join
 from fieldkit.io.mapping import TopicMapping, load_mapping
 from fieldkit.io.readers.source import shown
 from fieldkit.io.roles import Signal, extract_signal
 from fieldkit.io.state import assess_topic, build_state, settle_position
-from fieldkit.io.imported import ImportedTables, finite_table, outer_join
 from fieldkit.recording.columns import STATE_COLUMNS
 from fieldkit.recording.findings import Finding
 from fieldkit.recording.table import Columns

@@ -108,7 +108,7 @@ def _arrow(values: np.ndarray) -> Any:
 
     ``pyarrow.array`` asks pandas whether the object is one of its types, which imports pandas.
     """
-    import pyarrow as pa
+    import pyarrow as pa  # type: ignore[import-untyped]
 
     arr = np.ascontiguousarray(values, dtype=values.dtype.newbyteorder("="))
     if arr.dtype.kind == "b":
