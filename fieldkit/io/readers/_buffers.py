@@ -14,14 +14,18 @@ from pathlib import Path
 import numpy as np
 
 from fieldkit.errors import RecordingError
+from fieldkit.io.readers.payloads import Payloads
 from fieldkit.io.readers.source import EXPECTED
 
-__all__ = ["READ_AHEAD", "MERGE_GAP", "map_file", "spread", "gather_spans", "prefetch"]
+__all__ = ["READ_AHEAD", "MERGE_GAP", "WINDOW", "RUN_GAP", "map_file", "spread", "gather_spans", "prefetch", "release",
+           "copy_runs", "copied"]
 
 #: bytes read ahead from the start of a wanted message record (most analysis messages are smaller)
 READ_AHEAD = 4096
 #: read-ahead requests closer than this are merged
 MERGE_GAP = 32 << 10
+#: bytes of a memory map read between two releases of its pages (the reading's resident-memory bound)
+WINDOW = 32 << 20
 
 
 def map_file(path: Path, magic: bytes, not_this: str) -> memoryview:
@@ -41,6 +45,63 @@ def map_file(path: Path, magic: bytes, not_this: str) -> memoryview:
     if bytes(buf[:len(magic)]) != magic:
         raise RecordingError(f"{path} {not_this}; {EXPECTED}")
     return buf
+
+
+def release(buf: memoryview, start: int, end: int) -> None:
+    """Drop the pages of ``[start, end)`` of a memory-mapped file from this process (``MADV_DONTNEED``).
+
+    The map is read-only and backed by the file, so nothing is lost: the pages stay in the page cache and a
+    later read maps them again. Only the process's resident memory shrinks. Buffers that are not memory maps,
+    and platforms without madvise, are left alone.
+    """
+    mm = buf.obj
+    if not isinstance(mm, mmap.mmap) or not hasattr(mmap, "MADV_DONTNEED"):
+        return
+    lo = max(0, start) // mmap.PAGESIZE * mmap.PAGESIZE
+    hi = min(len(mm), end)
+    if hi > lo:
+        try:
+            mm.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
+        except (OSError, ValueError, OverflowError):
+            return
+
+
+#: wanted messages closer than this in a buffer are copied as one run, with the bytes between them
+RUN_GAP = 1024
+
+
+def copy_runs(buf: memoryview | bytes, spans: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[bytes, list[np.ndarray]]:
+    """The bytes of every ``(offsets, lengths)`` span of ``buf`` copied into one buffer, and their offsets in it.
+
+    Spans are copied in file order as runs (messages less than :data:`RUN_GAP` apart go in one slice, with
+    the record headers between them), so a window of interleaved small messages is a few hundred slices,
+    not one per message.
+    """
+    if not spans or not sum(len(o) for o, _ in spans):
+        return b"", [np.zeros(len(o), np.int64) for o, _ in spans]
+    offs = np.concatenate([np.asarray(o, np.int64) for o, _ in spans])
+    lens = np.concatenate([np.asarray(n, np.int64) for _, n in spans])
+    order = np.argsort(offs, kind="stable")
+    o, n = offs[order], lens[order]
+    end = np.maximum.accumulate(o + n)
+    new_run = np.r_[True, o[1:] > end[:-1] + RUN_GAP]
+    first = np.flatnonzero(new_run)
+    run_lo, run_hi = o[first], end[np.r_[first[1:], len(o)] - 1]
+    run = np.cumsum(new_run) - 1
+    pos = np.zeros(len(first), np.int64)
+    np.cumsum((run_hi - run_lo)[:-1], out=pos[1:])
+    moved = np.empty(len(offs), np.int64)
+    moved[order] = pos[run] + o - run_lo[run]
+    view = memoryview(buf)
+    data = b"".join([view[a:b] for a, b in zip(run_lo.tolist(), run_hi.tolist())])
+    cuts = np.cumsum([len(o) for o, _ in spans])[:-1]
+    return data, np.split(moved, cuts)
+
+
+def copied(buf: memoryview | bytes, offsets: np.ndarray, lengths: np.ndarray) -> Payloads:
+    """The messages at ``offsets`` (``lengths`` bytes each) of ``buf``, copied into a buffer of their own."""
+    data, (moved,) = copy_runs(buf, [(offsets, lengths)])
+    return Payloads.spans(data, moved, np.asarray(lengths, np.int64))
 
 
 def spread(values: Sequence[int], counts: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ connections into channels. ``no_gc`` (from :mod:`.source`) and the byte helpers 
 
 from __future__ import annotations
 
+import mmap
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -16,7 +17,18 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.readers._buffers import MERGE_GAP, READ_AHEAD, gather_spans, map_file, prefetch, spread
+from fieldkit.io.readers._buffers import (
+    MERGE_GAP,
+    READ_AHEAD,
+    WINDOW,
+    copied,
+    copy_runs,
+    gather_spans,
+    map_file,
+    prefetch,
+    release,
+    spread,
+)
 from fieldkit.io.readers.inflate import budget
 from fieldkit.io.readers.payloads import Payloads
 from fieldkit.io.readers.source import (
@@ -224,7 +236,11 @@ def read_indexed(fmt: IndexedFormat, buf: memoryview, chunks: Sequence[Any], top
                 else:
                     times, rec = fmt.entries(buf, chunk, cid)
                     offs, lens = fmt.locate(carr, rec, cid, len(carr))
-                parts[topic_of[cid]].append((times, Payloads.spans(view, offs, lens)))
+                # the wanted messages copied out, so the inflated chunk is freed and its file pages released
+                parts[topic_of[cid]].append((times, copied(view, offs, lens) if records is not buf
+                                             else Payloads.spans(view, offs, lens)))
+            del view, carr, records
+            release(buf, *fmt.span(chunk))
         except fmt.errors as err:
             for cid in ids:
                 _skip(fmt, findings, topic_of[cid], name, chunk, err)
@@ -245,11 +261,15 @@ def _read_mapped(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray, mapped: d
     if first:
         rec = np.concatenate([f[1] for f in first.values()])
         prefetch(buf, rec, rec + READ_AHEAD, gap=MERGE_GAP)  # only the pages of the wanted messages
+    together = _located_together(fmt, buf, arr, first)
     for cid, chunks in mapped.items():
-        while chunks:
+        if cid in together:
+            parts[topic_of[cid]].append(together[cid])
+            continue
+        while chunks:  # not located with the others (damage, or not a memory map): one channel at a time
             try:
                 times, rec, ends = first.pop(cid) if cid in first else fmt.batch(arr, chunks, cid)
-                offs, lens = fmt.locate(arr, rec, cid, ends)
+                payloads = _located(fmt, buf, arr, rec, cid, ends)
             except fmt.errors:
                 kept = []
                 for chunk in chunks:  # find the damaged chunk(s)
@@ -265,8 +285,67 @@ def _read_mapped(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray, mapped: d
                     break
                 chunks = kept
                 continue
-            parts[topic_of[cid]].append((times, Payloads.spans(buf, offs, lens)))
+            parts[topic_of[cid]].append((times, payloads))
             break
+
+
+def _in_file_order(rec: np.ndarray, ends: np.ndarray | int) -> tuple[np.ndarray, np.ndarray | int, np.ndarray | None]:
+    order = None if len(rec) < 2 or bool(np.all(rec[1:] >= rec[:-1])) else np.argsort(rec, kind="stable")
+    if order is None:
+        return rec, ends, None
+    return rec[order], ends if isinstance(ends, int) else ends[order], order
+
+
+def _located_together(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray,
+                      first: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]) -> dict[int, tuple[Any, Payloads]]:
+    """The (times, payloads) of every channel in ``first``, located and copied out one window of the map at a time.
+
+    Touching a mapped page counts it in the process's resident memory until the map is closed (and the
+    kernel maps whole folios around it), so locating the analysis topics across a 1 GB file made the
+    import's peak RSS the file's size. Here the file is read :data:`WINDOW` bytes at a time: the wanted
+    messages of every channel in the window are copied into one buffer (:func:`copy_runs`) and the
+    window's pages released (:func:`release`), so the peak is a window plus the analysis messages, not
+    the file. A channel whose records do not check out is left out (the caller reads it alone and finds
+    the damaged chunks).
+    """
+    if not first or not isinstance(buf.obj, mmap.mmap):
+        return {}
+    ordered = {cid: _in_file_order(rec, ends) for cid, (_t, rec, ends) in first.items()}
+    windows = np.unique(np.concatenate([r // WINDOW for r, _e, _o in ordered.values()])).tolist()
+    pieces: dict[int, list[Payloads]] = {cid: [] for cid in ordered}
+    failed: set[int] = set()
+    for w in windows:
+        got: list[tuple[int, np.ndarray, np.ndarray]] = []
+        for cid, (r, e, _o) in ordered.items():
+            a, b = np.searchsorted(r, [w * WINDOW, (w + 1) * WINDOW]).tolist()
+            if cid in failed or a == b:
+                continue
+            try:
+                offs, lens = fmt.locate(arr, r[a:b], cid, e if isinstance(e, int) else e[a:b])
+            except fmt.errors:
+                failed.add(cid)
+                continue
+            got.append((cid, offs, lens))
+        data, moved = copy_runs(buf, [(offs, lens) for _c, offs, lens in got])
+        for (cid, _offs, lens), at in zip(got, moved):
+            pieces[cid].append(Payloads.spans(data, at, lens))
+        release(buf, w * WINDOW, max([int((offs + lens).max()) for _c, offs, lens in got if len(offs)],
+                                     default=(w + 1) * WINDOW))
+    out = {}
+    for cid, (_r, _e, order) in ordered.items():
+        if cid not in failed:
+            payloads = Payloads.concat(pieces[cid])
+            out[cid] = (first[cid][0], payloads if order is None else payloads.take(np.argsort(order, kind="stable")))
+    return out
+
+
+def _located(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray, rec: np.ndarray, cid: int,
+             ends: np.ndarray | int) -> Payloads:
+    """One channel's messages (see :func:`_located_together`), or spans of ``buf`` when it is no memory map."""
+    got = _located_together(fmt, buf, arr, {cid: (rec, rec, ends)}) if len(rec) else {}
+    if cid in got:
+        return got[cid][1]
+    return Payloads.spans(buf, *fmt.locate(arr, rec, cid, ends))  # raises what the damage is
 
 
 class FileBackend(ABC):
