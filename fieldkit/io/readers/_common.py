@@ -297,7 +297,7 @@ def _in_file_order(rec: np.ndarray, ends: np.ndarray | int) -> tuple[np.ndarray,
 
 
 def _located_together(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray,
-                      first: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]) -> dict[int, tuple[Any, Payloads]]:
+                      first: dict[int, tuple[np.ndarray, np.ndarray, Any]]) -> dict[int, tuple[Any, Payloads]]:
     """The (times, payloads) of every channel in ``first``, located and copied out one window of the map at a time.
 
     Touching a mapped page counts it in the process's resident memory until the map is closed (and the
