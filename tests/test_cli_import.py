@@ -234,3 +234,53 @@ def test_cli_on_intact_and_damaged_real_fixtures(tmp_path, capsys, fixture):
             if variant == "intact":
                 expect_ok = command == "inspect" or fixture.startswith("robot")
                 assert (code == 0) == expect_ok, (command, res.err)
+
+
+# -- the hand-read `import` command line (issue 20: the command starts without typer) ---------------------------
+
+def _typer_import_command():
+    import typer
+
+    from fieldkit.cli import app
+
+    return typer.main.get_command(app).commands["import"]
+
+
+def test_the_hand_read_import_flags_are_the_commands_flags():
+    from fieldkit.cli.import_run import IMPORT_OPTIONS, IMPORT_SWITCHES
+
+    cmd = _typer_import_command()
+    options = {o for p in cmd.params if p.param_type_name == "option" and not p.is_flag for o in p.opts}
+    switches = {o for p in cmd.params if p.param_type_name == "option" and p.is_flag for o in p.opts}
+    assert options == set(IMPORT_OPTIONS) and switches == set(IMPORT_SWITCHES)
+    assert [p.name for p in cmd.params if p.param_type_name == "argument"] == ["paths"]
+
+
+@pytest.mark.parametrize("line", [
+    ["a.bag", "--out", "o"],
+    ["a.bag", "b.bag", "--out=o", "--rate", "10", "--max-gap", "0.5", "--json"],
+    ["--odom", "/x", "d", "--out", "o", "--mapping", "m.toml", "--thrust=/t", "--rate", "1e2"],
+    ["a", "--imu", "/imu", "--reference", "/ref", "--pose", "/p", "--twist", "/tw", "--out", "o", "--max-gap", ".25"],
+])
+def test_the_hand_read_line_gives_what_typer_gives(line):
+    from fieldkit.cli.import_run import IMPORT_ROLES, parse_import
+
+    fast = parse_import(["import", *line])
+    assert fast is not None and parse_import(["--debug", "import", *line]) == fast
+    params = dict(_typer_import_command().make_context("import", list(line)).params)
+    params["paths"] = list(params["paths"])
+    params["roles"] = {r: params.pop(r) for r in IMPORT_ROLES}
+    assert fast == params
+
+
+@pytest.mark.parametrize("line", [
+    ["import", "a", "--out", "o", "--rate", "inf"], ["import", "a", "--out", "o", "--rate", "-1"],
+    ["import", "a", "--out", "o", "--rate", "1_0"], ["import", "--help"], ["import", "a"], ["import", "--out", "o"],
+    ["import", "a", "--out", "o", "--out", "p"], ["import", "a", "--out", "o", "-x"], ["import", "a", "--out"],
+    ["import", "a", "--out", "o", "--"], ["import", "a", "--out", "--json"], ["import", "a", "--out", ""],
+    ["import", "a", "--out", "o", "--json=1"], ["inspect", "a"], [], ["--version"],
+])
+def test_a_line_the_hand_reader_does_not_know_goes_to_typer(line):
+    from fieldkit.cli.import_run import parse_import
+
+    assert parse_import(line) is None

@@ -114,6 +114,11 @@ def _arrow(values: np.ndarray) -> Any:
     if arr.dtype.kind == "b":
         data = pa.py_buffer(np.packbits(arr, bitorder="little").tobytes())
         return pa.Array.from_buffers(pa.bool_(), len(arr), [None, data])
+    nan = np.isnan(arr) if arr.dtype.kind == "f" else None
+    if nan is not None and nan.any():  # NaN is a null, as pandas hands floats to arrow (``from_pandas``)
+        valid = pa.py_buffer(np.packbits(~nan, bitorder="little").tobytes())
+        return pa.Array.from_buffers(pa.from_numpy_dtype(arr.dtype), len(arr), [valid, pa.py_buffer(arr)],
+                                     null_count=int(nan.sum()))
     return pa.Array.from_buffers(pa.from_numpy_dtype(arr.dtype), len(arr), [None, pa.py_buffer(arr)])
 
 
