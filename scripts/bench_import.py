@@ -17,16 +17,22 @@ sample topics — /vessel/odom (nav_msgs/Odometry, 100 Hz), /imu/data (sensor_ms
   ratios, and, timed separately, writing its parquet/JSON outputs (``export_tables``);
 * command: the whole ``fieldkit import PATH --out DIR`` as a new process (best of N, page cache warm
   unless ``--cold``), next to the rosbags loop;
+* paired: ``--pairs`` (default 7) pairs of whole processes, each the rosbags loop in a new Python
+  (its imports included) followed by ``fieldkit import``; the medians of their wall times, of the
+  ratios per pair (against the loop's own time and against its whole process) and the command's peak
+  RSS (``wait4``). ``--command-only`` runs just this part;
 * decode only: per topic, rosbags' deserializer over in-memory payloads vs ``decode_topic`` over the
   same messages (their bytes in the page cache).
 
 Targets (issue 4): decoding >= 10x faster than the rosbags loop (>= 1 M msg/s for Odometry);
-whole import <= 2x the time to read the file's bytes once. With ``--cold`` every measurement is
+whole import <= 2x the time to read the file's bytes once. Issue 20: the whole command >= 4x faster
+than the rosbags loop, median of 7 paired whole-process runs, peak RSS <= 400 MiB. With ``--cold`` every measurement is
 also made with the recording evicted from the page cache first (``posix_fadvise DONTNEED``).
 
     python scripts/bench_import.py                 # ~1 GB files, full run
     python scripts/bench_import.py --size-mb 100   # quick run
     python scripts/bench_import.py --cold          # also with the files evicted from the page cache
+    python scripts/bench_import.py --command-only --dir /tmp/bench   # the 7 paired whole-process runs only
 """
 
 from __future__ import annotations
@@ -48,6 +54,7 @@ from fieldkit.io.decode.topic import decode_topic  # noqa: E402
 from fieldkit.io.readers.raw import open_raw  # noqa: E402
 from fieldkit.io.readers.typestores import default_store  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
 ANALYSIS = ("/vessel/odom", "/imu/data", "/vessel/thrusters", "/vessel/reference")
 RATES = {"/vessel/odom": 100, "/imu/data": 100, "/vessel/thrusters": 10, "/vessel/reference": 10,
          "/lidar/points": 10}
@@ -219,6 +226,47 @@ def whole_command(path: Path, out: Path) -> tuple[float, float, None]:
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), None
 
 
+def _process(args: list[str]) -> tuple[float, float, int, str]:
+    """Wall and CPU seconds, peak RSS (bytes) and stdout of one new process (its own rusage, via ``wait4``)."""
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    t = time.perf_counter()
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, cwd=ROOT, text=True)
+    assert proc.stdout is not None
+    out = proc.stdout.read()
+    _pid, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode:
+        raise SystemExit(f"{' '.join(args)} failed with exit code {proc.returncode}")
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss * 1024, out
+
+
+def paired(path: Path, out: Path, pairs: int) -> dict[str, float]:
+    """``pairs`` x (the rosbags loop as a new process, then ``fieldkit import`` as a new process): medians."""
+    loop_s, base_s, cmd_s, cmd_cpu, rss, by_loop, by_proc, base_cpu = [], [], [], [], [], [], [], []
+    _process([sys.executable, "-m", "fieldkit", "import", str(path), "--out", str(out)])  # byte-code caches written
+    for _ in range(pairs):
+        wall, cpu, _rss, said = _process([sys.executable, str(Path(__file__).resolve()), "--rosbags-loop", str(path)])
+        loop_s.append(float(said.split()[0]))
+        base_s.append(wall)
+        base_cpu.append(cpu)
+        wall, cpu, peak, _ = _process([sys.executable, "-m", "fieldkit", "import", str(path), "--out", str(out)])
+        cmd_s.append(wall)
+        cmd_cpu.append(cpu)
+        rss.append(peak)
+        by_loop.append(loop_s[-1] / wall)
+        by_proc.append(base_s[-1] / wall)
+    med = {k: float(np.median(v)) for k, v in (("loop_s", loop_s), ("base_s", base_s), ("cmd_s", cmd_s),
+                                               ("cmd_cpu", cmd_cpu), ("by_loop", by_loop), ("by_proc", by_proc),
+                                               ("base_cpu", base_cpu))}
+    med["rss_mib"] = max(rss) / 2**20
+    med["min_by_loop"] = min(by_loop)
+    return med
+
+
 def decode_only(path: Path, repeat: int) -> list[tuple[str, int, float, float]]:
     """Per topic: messages, rosbags deserializer seconds, decode_topic seconds (bytes in page cache, best of N)."""
     src = open_raw(path)
@@ -274,9 +322,33 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="best of N runs for every measurement (default 3)")
     ap.add_argument("--cold", action="store_true", help="also measure with the files evicted from the page cache")
     ap.add_argument("--clean", action="store_true", help="delete the generated files afterwards")
+    ap.add_argument("--pairs", type=int, default=7, help="paired whole-process runs (default 7)")
+    ap.add_argument("--command-only", action="store_true", help="run only the paired whole-process runs")
+    ap.add_argument("--rosbags-loop", type=Path, help=argparse.SUPPRESS)  # one baseline process of `paired`
     args = ap.parse_args()
+    if args.rosbags_loop:
+        t_loop, n_loop = rosbags_loop(args.rosbags_loop)
+        print(f"{t_loop:.6f} {n_loop}")
+        return
     args.dir.mkdir(parents=True, exist_ok=True)
     r2, r1 = generate(args.dir, args.size_mb, args.duration)
+    out = args.dir / "import_out"
+    print(f"\n{args.pairs} paired whole-process runs (page cache warm): the rosbags loop in a new process, "
+          "then `fieldkit import` in a new process; medians")
+    print(f"{'file':26s} {'MB':>6s} | {'rosbags loop s':>14s} {'its process s':>13s} | {'import wall s':>13s} "
+          f"{'cpu s':>6s} {'peak RSS':>9s} | {'loop/import':>11s} {'(worst)':>7s} {'process/import':>14s} "
+          f"{'cpu/cpu':>8s}")
+    for path in (r2, r1):
+        m = paired(path, out, args.pairs)
+        size = sum(f.stat().st_size for f in _files(path)) / 2**20
+        print(f"{path.name:26s} {size:6.0f} | {m['loop_s']:14.2f} {m['base_s']:13.2f} | {m['cmd_s']:13.2f} "
+              f"{m['cmd_cpu']:6.2f} {m['rss_mib']:5.0f} MiB | {m['by_loop']:10.1f}x {m['min_by_loop']:6.1f}x "
+              f"{m['by_proc']:13.1f}x {m['base_cpu'] / m['cmd_cpu']:7.1f}x")
+        emit(f"whole fieldkit import, {path.name} (median of {args.pairs} pairs)", f"{m['cmd_s']:.2f} s wall, "
+             f"{m['rss_mib']:.0f} MiB peak", f"rosbags loop {m['loop_s']:.2f} s", m["by_loop"], ">= 4x, <= 400 MiB")
+    if args.command_only:
+        shutil.rmtree(out, ignore_errors=True)
+        return
     modes = [False, True] if args.cold else [False]
     print(f"\nbest of {args.repeat} (cold rosbags loop: 1 run); analysis topics: {', '.join(ANALYSIS)}")
     head = (f"{'file':26s} {'cache':5s} {'MB':>5s} | {'raw read':>16s} | {'rosbags loop':>20s} | "
@@ -286,7 +358,6 @@ def main() -> None:
     print(f"{'':26s} {'':5s} {'':5s} | {'s':>6s} {'GB/s':>9s} | {'s':>6s} {'kmsg/s':>13s} | {'s':>6s} "
           f"{'kmsg/s':>10s} {'/rosbags':>8s} {'/raw':>6s} | {'s':>6s} {'kmsg/s':>10s} {'/rosbags':>8s} "
           f"{'/raw':>6s}       | {'s':>7s} | {'wall s':>6s} {'cpu s':>6s} {'/rosbags':>9s}")
-    out = args.dir / "import_out"
     for path in (r2, r1):
         for cold in modes:
             raw_read(path)

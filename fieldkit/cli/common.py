@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import functools
-import inspect
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -166,6 +164,9 @@ def role_options(*roles: str) -> Callable[[_F], _F]:
         raise ValueError(f"no role flag for {unknown}")
 
     def decorate(command: _F) -> _F:
+        import functools
+        import inspect
+
         import typer
 
         sig = inspect.signature(command)
