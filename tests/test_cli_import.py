@@ -284,3 +284,15 @@ def test_a_line_the_hand_reader_does_not_know_goes_to_typer(line):
     from fieldkit.cli.import_run import parse_import
 
     assert parse_import(line) is None
+
+
+def test_the_packages_app_is_the_typer_application_whatever_was_imported_first():
+    """``fieldkit.cli`` loads its commands on first use; a command module imported first must not leave the
+    submodule ``fieldkit.cli.app`` where ``from fieldkit.cli import app`` looks (the application is callable)."""
+    code = ("import sys, fieldkit.cli.cmd_sweep; from fieldkit.cli import app; import fieldkit.cli as c; "
+            "print(type(app).__name__, type(c.app).__name__, 'typer' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["Typer", "Typer", "True"]
+    lazy = subprocess.run([sys.executable, "-c", "import sys, fieldkit.cli; print('typer' in sys.modules)"],
+                          capture_output=True, text=True, check=True).stdout.split()
+    assert lazy == ["False"]  # importing the package (for main) loads no command and no typer

@@ -19,7 +19,7 @@ import sys
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from types import FrameType
+from types import FrameType, ModuleType
 from typing import Any
 
 from fieldkit.safe_text import one_line
@@ -35,7 +35,7 @@ def _application() -> Any:
     """The typer application with every command registered (imported on first use)."""
     from fieldkit.cli.commands import app
 
-    globals()["app"] = app  # importing the submodule `app` rebound the package's `app` to that module
+    globals()["app"] = app
     return app
 
 
@@ -43,6 +43,23 @@ def __getattr__(name: str) -> Any:
     if name == "app":
         return _application()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+class _Package(ModuleType):
+    """This package, whose ``app`` is the typer application even once the submodule ``app`` is imported.
+
+    Importing ``fieldkit.cli.app`` (every command module does) binds the submodule as the package's
+    attribute ``app``; that binding is dropped, so ``from fieldkit.cli import app`` gives the application
+    however the modules were imported before, as it did when this package imported every command.
+    """
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name == "app" and isinstance(value, ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 class Terminated(KeyboardInterrupt):
