@@ -2,10 +2,14 @@
 
 Every error a user can meet derives from :class:`FieldkitError` and carries a
 message that says what went wrong and what to do about it. The CLI prints the
-message on one line and exits non-zero, without a traceback.
+message on one line and exits non-zero, without a traceback. A message is one
+line whatever it quotes: a topic name, key or value holding a newline or other
+control character reads escaped (``\\n``), in the library as in the CLI.
 """
 
 from __future__ import annotations
+
+from fieldkit.safe_text import one_line
 
 __all__ = [
     "FieldkitError",
@@ -21,6 +25,9 @@ __all__ = [
 
 class FieldkitError(Exception):
     """Base class of every error fieldkit raises on purpose."""
+
+    def __str__(self) -> str:
+        return one_line(super().__str__())
 
 
 class ConfigError(FieldkitError):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
@@ -186,6 +186,8 @@ _role = st.dictionaries(st.sampled_from(["topic", "frame", "time", "fields", "ch
 @settings(max_examples=300, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.dictionaries(st.sampled_from(["odom", "thrust", "heading", "frame", "time", "bogus"]),
                        _role | _values, max_size=3))
+@example({"odom": {"topic": "x", "fields": {"\n": "a"}}})       # a key that is a newline: quoted in the message
+@example({"thrust": {"topic": "x", "channels": ["\x1b[2J"]}})    # a value with an escape sequence
 def test_mapping_dicts_of_any_shape_raise_only_config_errors(data):
     """Any parsed-TOML-like dict either builds a mapping whose numbers are finite, or raises a one-line ConfigError."""
     try:
