@@ -147,6 +147,26 @@ def test_the_95th_percentile_error_per_run_in_one_query_equals_numpy(catalog):
         assert n == len(df) and p95 == pytest.approx(np.quantile(err, 0.95), rel=1e-12)
 
 
+def test_a_moved_catalog_folder_still_reads_its_samples(catalog, tmp_path):
+    """The rows and the view keep paths relative to the catalog's folder: moved, the folder still works, through
+    fieldkit and through DuckDB itself (its file_search_path set to the folder, as a user of the DuckDB shell does)."""
+    import duckdb
+
+    sql = "SELECT run_id, count(*) AS n, max(x) AS x FROM samples GROUP BY run_id ORDER BY run_id"
+    _, before = query(catalog, sql)
+    shutil.copytree(catalog.parent, tmp_path / "first")
+    shutil.move(tmp_path / "first", tmp_path / "second")         # the old place is gone
+    moved = tmp_path / "second" / catalog.name
+    _, after = query(moved, sql)
+    assert after == before and len(after) == 5
+    con = duckdb.connect(str(moved), read_only=True)
+    try:
+        con.execute(f"SET file_search_path = '{moved.parent}'")
+        assert con.execute(sql).fetchall() == before
+    finally:
+        con.close()
+
+
 @pytest.mark.parametrize("sql", ["DROP TABLE runs", "ATTACH 'other.duckdb' AS o",
                                  "COPY (SELECT * FROM runs) TO 'stolen.csv'", "SELECT 1; DROP TABLE runs",
                                  "INSTALL httpfs", "SET enable_external_access = true"])

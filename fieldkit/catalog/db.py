@@ -103,18 +103,38 @@ def run_folder(catalog: Path, import_dir: str | None) -> Path | None:
     return Path(full) if full is not None else None
 
 
-def _refresh_samples(con: Any, catalog: Path) -> None:
-    """(Re)create the ``samples`` view over every latest run's aligned table (absolute paths)."""
-    rows = con.execute("SELECT run_id, aligned_path FROM runs WHERE latest AND aligned_path IS NOT NULL "
-                       "ORDER BY run_id").fetchall()
-    con.execute("DROP VIEW IF EXISTS samples")
+def _samples_sql(rows: Sequence[tuple[str, str]], catalog: Path, absolute: bool) -> str | None:
+    """The ``samples`` query over ``rows`` (run_id, aligned_path as stored): absolute paths resolved from where the
+    catalog is now, or the stored paths (relative to the catalog's folder) for the view kept in the file."""
     if not rows:
-        return
-    files = [_absolute(catalog, p) for _, p in rows]
-    cases = " ".join(f"WHEN {_quote(f)} THEN {_quote(r)}" for (r, _), f in zip(rows, files))
+        return None
+    files = [(_absolute(catalog, p) if absolute else p) or "" for _, p in rows]
+    # read_parquet reports each file's resolved path: a stored relative path is matched as its tail
+    cases = " ".join((f"WHEN filename = {_quote(f)}" if Path(f).is_absolute() else
+                      f"WHEN ends_with(filename, {_quote('/' + f)})") + f" THEN {_quote(r)}"
+                     for (r, _), f in zip(rows, files))
     listing = ", ".join(_quote(f) for f in files)
-    con.execute(f"CREATE VIEW samples AS SELECT CASE filename {cases} END AS run_id, * EXCLUDE (filename) "
-                f"FROM read_parquet([{listing}], filename = true, union_by_name = true)")
+    return (f"SELECT CASE {cases} END AS run_id, * EXCLUDE (filename) "
+            f"FROM read_parquet([{listing}], filename = true, union_by_name = true)")
+
+
+def _samples_rows(con: Any) -> list[tuple[str, str]]:
+    return con.execute("SELECT run_id, aligned_path FROM runs WHERE latest AND aligned_path IS NOT NULL "
+                       "ORDER BY run_id").fetchall()
+
+
+def _refresh_samples(con: Any, catalog: Path) -> None:
+    """(Re)create the ``samples`` view kept in the file, over every latest run's aligned table.
+
+    Its paths are stored relative to the catalog's folder (as the rows' paths), so the view still works when the
+    folder is moved: DuckDB resolves them against ``file_search_path``, which :func:`read_only` sets to the
+    catalog's folder (from the DuckDB shell: ``SET file_search_path = '<folder>'``, or start it in that folder).
+    """
+    con.execute("DROP VIEW IF EXISTS samples")
+    sql = _samples_sql(_samples_rows(con), catalog, absolute=False)
+    if sql is not None:
+        con.execute(f"SET file_search_path = {_quote(str(catalog.resolve().parent))}")
+        con.execute(f"CREATE VIEW samples AS {sql}")
 
 
 def _quote(text: str | None) -> str:
@@ -252,6 +272,11 @@ def read_only(catalog: str | Path) -> Iterator[Any]:
             con.execute(f"SET allowed_directories = [{', '.join(_quote(d) for d in sorted(dirs))}]")
         except Exception as err:  # a file that is not a catalog: duckdb.CatalogException and kin
             raise CatalogError(f"{catalog} is not a fieldkit catalog: {_one_line(err)}") from None
+        # the samples as the catalog is now: a folder that was moved still finds its runs' tables
+        con.execute(f"SET file_search_path = {_quote(str(catalog.resolve().parent))}")
+        sql = _samples_sql(_samples_rows(con), catalog, absolute=True)
+        if sql is not None:
+            con.execute(f"CREATE TEMP VIEW samples AS {sql}")
         con.execute("SET enable_external_access = false")
         con.execute("SET lock_configuration = true")
         yield con
