@@ -36,12 +36,16 @@ from fieldkit.catalog.measure import PARAMS
 from fieldkit.errors import FieldkitError
 
 __all__ = ["CampaignError", "parameter_trends", "Trend", "Interval", "bootstrap_difference", "adjusted_difference", "parameter_trend", "compare_campaign",
-           "CampaignResult", "ADJUSTMENT_METHOD", "BOOTSTRAP_REPS"]
+           "CampaignResult", "ADJUSTMENT_METHOD", "BOOTSTRAP_REPS",
+           "paired_difference", "COMBINED_METHOD"]
 
 BOOTSTRAP_REPS = 4000
 ADJUSTMENT_METHOD = ("OLS of the run's metric (t ≥ 15 s) on an intercept, an indicator of the second controller and "
                      "the run's disturbance level (RMS of the reconstructed horizontal force [N]); the controller's "
                      "coefficient with an HC1-robust Student-t 95 % interval (n − 3 degrees of freedom)")
+COMBINED_METHOD = ("mean over runs of the paired difference: the observed metric (t ≥ 15 s) of the controller that "
+                   "flew and the counterfactual replay of the other one on the run's reconstructed water; Student-t "
+                   "95 % interval (n − 1 degrees of freedom); the replay's own error is not included")
 _METRICS = (("mae_field_m", "MAE", "m"), ("effort_field_n", "effort", "N"))
 
 
@@ -176,12 +180,16 @@ class CampaignResult:
     seed: int = 0
     where: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    combined: dict[str, Interval] = field(default_factory=dict)
+    counterfactuals: tuple[dict[str, Any], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {"controllers": list(self.controllers), "where": self.where, "seed": self.seed,
                 "window": "t ≥ 15 s", "adjustment_method": ADJUSTMENT_METHOD,
                 "unadjusted": {k: v.to_dict() for k, v in self.unadjusted.items()},
                 "adjusted": {k: v.to_dict() for k, v in self.adjusted.items()},
+                "combined": {k: v.to_dict() for k, v in self.combined.items()},
+                "counterfactuals": list(self.counterfactuals),
                 "disturbance_slope": dict(self.level_slope), "verdict": self.verdict, "notes": list(self.notes),
                 "trends": [t.to_dict() for t in self.trends], "findings": list(self.findings),
                 "runs": [{k: (v.isoformat() if hasattr(v, "isoformat") else v) for k, v in r.items()}
@@ -193,9 +201,10 @@ _RUN_FIELDS = ("run_id", "source_path", "start_utc", "controller", "format", "du
                "window_field", "import_dir")
 
 
-def _verdict(a: str, b: str, adj: Interval | None, raw: Interval) -> str:
-    best = adj or raw
-    basis = "at equal disturbance (adjusted)" if adj is not None else "unadjusted (no disturbance levels)"
+def _verdict(a: str, b: str, adj: Interval | None, raw: Interval, combined: Interval | None = None) -> str:
+    best = combined or adj or raw
+    basis = ("on each run's own water (observed and counterfactual replay)" if combined is not None else
+             "at equal disturbance (adjusted)" if adj is not None else "unadjusted (no disturbance levels)")
     if not best.excludes_zero:
         return (f"no clear difference in MAE between {b} and {a} {basis}: {best.estimate:+.4f} m, 95 % interval "
                 f"[{best.lo:+.4f}, {best.hi:+.4f}] m holds zero")
@@ -206,8 +215,14 @@ def _verdict(a: str, b: str, adj: Interval | None, raw: Interval) -> str:
 
 def compare_campaign(rows: Sequence[Mapping[str, Any]], controllers: tuple[str, str], *, seed: int = 0,
                      trend: bool = False, all_rows: Sequence[Mapping[str, Any]] | None = None,
-                     where: str | None = None) -> CampaignResult:
-    """Compare ``controllers`` (A, B) over ``rows`` (catalog rows); with ``trend``, trend ``all_rows``' parameters."""
+                     where: str | None = None, counterfactuals: Sequence[Mapping[str, Any]] | None = None
+                     ) -> CampaignResult:
+    """Compare ``controllers`` (A, B) over ``rows`` (catalog rows); with ``trend``, trend ``all_rows``' parameters.
+
+    ``counterfactuals`` (:func:`fieldkit.catalog.counterfactual.replay_counterfactuals` of these runs) add the
+    combined difference (observed runs paired with their replay of the other controller), which the verdict then
+    reads.
+    """
     a, b = controllers
     runs: list[dict[str, Any]] = [{k: r.get(k) for k in _RUN_FIELDS} for r in rows if r.get("controller") in controllers and not r.get(
         "error") and r.get("mae_field_m") is not None]
@@ -241,10 +256,26 @@ def compare_campaign(rows: Sequence[Mapping[str, Any]], controllers: tuple[str, 
             notes.append(f"{label}: {err}")
     if "mae_field_m" not in unadjusted:
         raise CampaignError("; ".join(notes))
-    verdict = _verdict(a, b, adjusted.get("mae_field_m"), unadjusted["mae_field_m"])
+    combined = _combined(runs, counterfactuals, (a, b), notes) if counterfactuals is not None else {}
+    verdict = _verdict(a, b, adjusted.get("mae_field_m"), unadjusted["mae_field_m"], combined.get("mae_field_m"))
     trends, findings = parameter_trends(all_rows if all_rows is not None else rows, notes) if trend else ((), ())
     return CampaignResult((a, b), tuple(runs), unadjusted, adjusted, slopes, verdict, tuple(notes), trends,
-                          findings, seed, where)
+                          findings, seed, where, combined=combined,
+                          counterfactuals=tuple(dict(c) for c in counterfactuals or ()))
+
+
+def _combined(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
+              controllers: tuple[str, str], notes: list[str]) -> dict[str, Interval]:
+    out: dict[str, Interval] = {}
+    failed = [c for c in counterfactuals if c.get("error")]
+    if failed:
+        notes.append(f"counterfactual: {len(failed)} run(s) could not be replayed ({failed[0]['error']})")
+    for key, label, _unit in _METRICS:
+        try:
+            out[key] = paired_difference(runs, counterfactuals, controllers, key)[0]
+        except CampaignError as err:
+            notes.append(f"{label}: {err}")
+    return out
 
 
 def parameter_trends(rows: Sequence[Mapping[str, Any]], notes: list[str] | None = None
@@ -280,3 +311,27 @@ def parameter_trends(rows: Sequence[Mapping[str, Any]], notes: list[str] | None 
                                        f"[{tr.slope_per_day.lo:+.3g}, {tr.slope_per_day.hi:+.3g}], "
                                        f"{tr.slope_per_day.n} runs)"})
     return tuple(trends), tuple(findings)
+
+
+def paired_difference(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
+                      controllers: tuple[str, str], key: str) -> tuple[Any, tuple[float, ...]]:
+    """B − A of ``key`` over the runs with a counterfactual replay (observed for the controller that flew,
+    replayed for the other): the :class:`Interval` and the per-run paired differences (in the order of ``runs``)."""
+    from scipy import stats
+
+    a, b = controllers
+    cf = {c["run_id"]: c for c in counterfactuals if not c.get("error") and c.get(key) is not None}
+    diffs = []
+    for r in runs:
+        c = cf.get(r["run_id"])
+        if c is None or r.get(key) is None:
+            continue
+        observed, other = float(r[key]), float(c[key])
+        diffs.append(observed - other if r["controller"] == b else other - observed)
+    n = len(diffs)
+    if n < 2:
+        raise CampaignError(f"the combined difference needs at least two runs with a counterfactual replay, got {n}")
+    d = np.asarray(diffs)
+    half = float(stats.t.ppf(0.975, n - 1)) * float(d.std(ddof=1)) / math.sqrt(n)
+    mean = float(d.mean())
+    return Interval(mean, mean - half, mean + half, n, COMBINED_METHOD), tuple(map(float, d))

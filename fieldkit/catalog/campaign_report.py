@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fieldkit.catalog.campaign import COMBINED_METHOD
 from fieldkit.report.document import Cell, Figure, Report, ReportBuilder, Section, Table
 from fieldkit.report.figures import WIDTH_IN, _chart, _done, _figure
 from fieldkit.viz.palette import REFERENCE, run_style
@@ -179,10 +180,12 @@ def campaign_report(result: CampaignResult, runs: Mapping[str, Recording], sourc
     b.data.update(result.to_dict())
     rows: list[tuple[Cell, ...]] = []
     for key, (label, unit, digits) in _LABELS.items():
-        for kind, table in (("adjusted", result.adjusted), ("unadjusted", result.unadjusted)):
+        kinds = (("combined", result.combined),) if result.combined else ()
+        for kind, table in (*kinds, ("adjusted", result.adjusted), ("unadjusted", result.unadjusted)):
             rows.append((f"{label} [{unit}]", kind, *_interval_cells(b, f"{kind}.{key}", table.get(key), digits)))
     answer = Table(f"{bname} − {a}, t ≥ 15 s", ("metric", "difference", "estimate", "95 % lo", "95 % hi", "runs"),
-                   tuple(rows), note="adjusted: " + result.to_dict()["adjustment_method"] + "; unadjusted: "
+                   tuple(rows), note=("combined: " + COMBINED_METHOD + "; " if result.combined else "")
+                   + "adjusted: " + result.to_dict()["adjustment_method"] + "; unadjusted: "
                    + (result.unadjusted["mae_field_m"].method if "mae_field_m" in result.unadjusted else ""))
     paras: list[tuple[Cell, ...]] = [(result.verdict + ".",)]
     if truth:

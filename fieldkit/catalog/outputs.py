@@ -15,13 +15,17 @@ __all__ = ["run_campaign"]
 
 
 def run_campaign(catalog: str | Path, controllers: tuple[str, str], out: str | Path, *, where: str | None = None,
-                 trend: bool = False, seed: int = 0, truth: Mapping[str, float] | None = None) -> CampaignResult:
+                 trend: bool = False, seed: int = 0, truth: Mapping[str, float] | None = None,
+                 counterfactual: bool = False, workers: int | None = 1, scheduler: str | None = None
+                 ) -> CampaignResult:
     """Compare ``controllers`` over the catalog's latest runs (filtered by the SQL ``where``) and write ``out``.
 
     ``out`` receives the report (``report.html``, ``report.md``, ``report.json``,
     ``figures/``) and ``campaign.rrd``, every run under its own entity path
     ``map/<controller>/<run_id>``. ``truth`` (a synthetic campaign's true effect)
-    is shown beside the estimates.
+    is shown beside the estimates. With ``counterfactual``, every compared run that logged thrust is replayed
+    under the other controller (on ``workers`` processes or the Dask ``scheduler``) and the combined difference
+    is added (:mod:`fieldkit.catalog.counterfactual`).
     """
     from fieldkit.catalog.campaign_report import campaign_report
     from fieldkit.catalog.db import list_runs, run_folder
@@ -32,6 +36,11 @@ def run_campaign(catalog: str | Path, controllers: tuple[str, str], out: str | P
     catalog, out = Path(catalog), Path(out)
     rows = list_runs(catalog, where)
     result = compare_campaign(rows, controllers, seed=seed, trend=trend, where=where)
+    if counterfactual:
+        from fieldkit.catalog.counterfactual import replay_counterfactuals
+
+        cf = replay_counterfactuals(result.runs, controllers, catalog, workers=workers, scheduler=scheduler)
+        result = compare_campaign(rows, controllers, seed=seed, trend=trend, where=where, counterfactuals=cf)
     recs = {}
     for r in result.runs:
         folder = run_folder(catalog, r["import_dir"])

@@ -119,6 +119,9 @@ def campaign(
     where: str | None = typer.Option(None, "--where", help="A SQL condition selecting the runs (read-only)."),
     trend: bool = typer.Option(False, "--trend", help="Also trend each identified parameter against date."),
     seed: int = typer.Option(0, help="Seed of the bootstrap."),
+    counterfactual: bool = typer.Option(False, "--counterfactual", help="Also replay each run under the other "
+                                        "controller on its own water and pair it with the observed run."),
+    workers: int = typer.Option(1, "--workers", help="Worker processes of the counterfactual replays."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Compare two controllers over a campaign's runs, adjusted for the water each run met."""
@@ -132,7 +135,8 @@ def campaign(
     if len(pair) != 2 or pair[0] == pair[1]:
         raise ConfigError(f"--compare takes two different controllers A,B (e.g. mpc,mpc-cbf), got {compare!r}")
     check_output(out, [catalog])
-    result = run_campaign(catalog, (pair[0], pair[1]), out, where=where, trend=trend, seed=seed)
+    result = run_campaign(catalog, (pair[0], pair[1]), out, where=where, trend=trend, seed=seed,
+                          counterfactual=counterfactual, workers=workers)
     if json_out:
         print_json(json_safe(result.to_dict()))
         return
@@ -142,6 +146,9 @@ def campaign(
         line = f"{key}: unadjusted {iv.estimate:+.4g} [{iv.lo:+.4g}, {iv.hi:+.4g}] over {iv.n} runs"
         if adj is not None:
             line += f"; adjusted for the water {adj.estimate:+.4g} [{adj.lo:+.4g}, {adj.hi:+.4g}] over {adj.n} runs"
+        comb = result.combined.get(key)
+        if comb is not None:
+            line += f"; observed + counterfactual {comb.estimate:+.4g} [{comb.lo:+.4g}, {comb.hi:+.4g}] over {comb.n} runs"
         typer.echo(line)
     for f in result.findings:
         typer.echo(f"warning: {escape(f['detail'])}")
