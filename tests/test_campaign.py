@@ -188,3 +188,53 @@ def test_campaign_where_is_read_only_and_a_bad_pair_is_one_line(campaign_catalog
     assert res.returncode == 0, res.stderr
     got = json.loads(res.stdout)
     assert all(r["format"] != "ros1" for r in got["runs"]) and len(got["runs"]) == 4
+
+
+def test_paired_difference_is_the_mean_of_observed_minus_replayed_with_a_t_interval():
+    from scipy.stats import t
+
+    from fieldkit.catalog.campaign import paired_difference
+
+    runs = [{"run_id": "a1", "controller": "mpc", "effort_field_n": 80.0},
+            {"run_id": "b1", "controller": "mpc-cbf", "effort_field_n": 95.0},
+            {"run_id": "b2", "controller": "mpc-cbf", "effort_field_n": 90.0},
+            {"run_id": "a2", "controller": "mpc", "effort_field_n": 70.0}]
+    cf = [{"run_id": "a1", "effort_field_n": 83.0}, {"run_id": "b1", "effort_field_n": 91.0},
+          {"run_id": "b2", "effort_field_n": 88.0}, {"run_id": "a2", "effort_field_n": 71.0, "error": None}]
+    iv, diffs = paired_difference(runs, cf, ("mpc", "mpc-cbf"), "effort_field_n")
+    assert diffs == (3.0, 4.0, 2.0, 1.0)              # B − A on each run: replayed − observed for an A run
+    half = t.ppf(0.975, 3) * np.std([3, 4, 2, 1], ddof=1) / 2
+    assert iv.estimate == 2.5 and (iv.lo, iv.hi) == pytest.approx((2.5 - half, 2.5 + half)) and iv.n == 4
+    with pytest.raises(CampaignError, match="at least two runs with a counterfactual"):
+        paired_difference(runs, [{"run_id": "a1", "effort_field_n": 1.0}, {"run_id": "b1", "error": "no thrust"}],
+                          ("mpc", "mpc-cbf"), "effort_field_n")
+
+
+def test_each_runs_counterfactual_is_the_other_controller_on_its_water(campaign_catalog, tmp_path):
+    """The replay of the controller that did not fly, on the run's reconstructed water, against the campaign's
+    truth (that controller simulated on the same water); the combined difference holds the true effect."""
+    from fieldkit.catalog.counterfactual import replay_counterfactuals
+
+    db, manifest = campaign_catalog
+    res = compare_campaign(list_runs(db), ("mpc", "mpc-cbf"))
+    cf = replay_counterfactuals(res.runs, ("mpc", "mpc-cbf"), db, workers=1)
+    truth = {r["name"]: r["truth"] for r in manifest["runs"]}
+    source = {r["run_id"]: Path(r["source_path"]).name.split(".")[0] for r in res.runs}
+    complete = {r["name"] for r in manifest["runs"] if not r["truncated"]}
+    assert len(cf) == 4 and all(c["error"] is None for c in cf)  # every compared run with thrust, none without
+    checked = 0
+    for c in cf:  # 30-s runs: a 15-s window, so the replay is held to 4 % (effort) and 8 % (MAE) of the truth
+        name = source[c["run_id"]]
+        if name not in complete:  # a truncated bag: its window ends early, the truth's does not
+            continue
+        true = truth[name][c["other"]]
+        assert c["effort_field_n"] == pytest.approx(true["effort_n"], rel=0.04), name
+        assert c["mae_field_m"] == pytest.approx(true["mae_m"], rel=0.08), name
+        checked += 1
+    assert checked == sum(source[c["run_id"]] in complete for c in cf) >= 3
+    combined = compare_campaign(list_runs(db), ("mpc", "mpc-cbf"), counterfactuals=cf)
+    assert combined.combined["effort_field_n"].n == 4 and "own water" in combined.verdict
+    out = tmp_path / "r"
+    run_campaign(db, ("mpc", "mpc-cbf"), out, counterfactual=True)
+    numbers = json.loads((out / "report.json").read_text())["numbers"]
+    assert numbers["combined.effort_field_n.estimate"] == combined.combined["effort_field_n"].estimate
