@@ -13,6 +13,13 @@
     python scripts/bench_catalog.py --campaign /tmp/campaign          # a campaign written by make_campaign.py
     python scripts/bench_catalog.py --runs 24 --days 3 --null-seeds 10
     python scripts/bench_catalog.py --null-only --null-seeds 10       # the no-drift trend check alone
+    python scripts/bench_catalog.py --null-direct 100 --null-out tests/data/d11_no_drift.json   # its coverage
+    python scripts/bench_catalog.py --campaign /tmp/campaign --catalog trials.duckdb --counterfactual
+
+`--null-direct N` writes N no-drift campaigns run by run (simulate, write the MCAP with the campaign's odometry
+noise, read it back, identify: the catalog's own steps, without a catalog) and prints how often the d11 trend
+interval holds zero; the per-run estimates go to `--null-out` (the test of the interval's coverage reads them).
+`--counterfactual` adds the combined difference (each run's replay of the other controller, 2 workers).
 
 The machine's load is printed with the figures: on a shared 2-core machine they move with it.
 """
@@ -22,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -31,6 +39,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fieldkit.catalog.campaign import compare_campaign, parameter_trends  # noqa: E402
+from fieldkit.catalog.counterfactual import replay_counterfactuals  # noqa: E402
 from fieldkit.catalog.db import add_runs, list_runs, query  # noqa: E402
 from fieldkit.catalog.synthetic import CAMPAIGN_FILE, CampaignSpec, make_campaign  # noqa: E402
 
@@ -52,36 +61,51 @@ def _load() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def bench_add(folder: Path, work: Path) -> None:
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (the pool's workers, once shut down)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def bench_add(folder: Path, work: Path, counterfactual: bool = False) -> None:
     paths = _paths(folder)
     n = len(paths)
     one = work / "one" / "trials.duckdb"
     one.parent.mkdir()
+    c0 = _cpu()
     _, t_first = _timed(add_runs, paths[:-1], one, workers=1)
     _, t_new = _timed(add_runs, paths[-1:], one, workers=1)
+    c1 = _cpu()
     two = work / "two" / "trials.duckdb"
     two.parent.mkdir()
     _, t_two = _timed(add_runs, paths, two, workers=2)
+    c2 = _cpu()
     again, t_again = _timed(add_runs, paths, one, workers=1)
     assert not again.added  # type: ignore[attr-defined]
     t_one = t_first + t_new
     print(f"catalog add, {n} runs ({folder}; load average {_load()}):")
-    print(f"  1 worker (in process):  {t_one:8.1f} s  = {t_one / n:.2f} s per run  (target <= 3 s)")
+    print(f"  1 worker (in process):  {t_one:8.1f} s  = {t_one / n:.2f} s per run  (target <= 3 s); "
+          f"CPU {c1 - c0:.1f} s = {(c1 - c0) / t_one:.2f} cores busy")
     print(f"  2 worker processes:     {t_two:8.1f} s  = {t_two / n:.2f} s per run; speed-up {t_one / t_two:.2f}x "
-          "(target >= 1.7x)")
+          f"(target >= 1.7x); CPU {c2 - c1:.1f} s = {(c2 - c1) / t_two:.2f} cores busy")
     print(f"  adding 1 new run:       {t_new:8.2f} s  (target <= 3 s)")
     print(f"  re-adding {n} unchanged: {t_again:8.2f} s  (hash check only; target <= 10 s for 200)")
     best = min(_timed(query, one, P95)[1] for _ in range(3))
     (_, rows) = query(one, "SELECT count(*) FROM samples")
     print(f"  p95 error per run over all samples ({rows[0][0]} rows): {best * 1000:.0f} ms (best of 3; target <= 1 s "
           "for ~200 k rows)")
-    truth(folder, one)
+    truth(folder, one, counterfactual)
 
 
-def truth(folder: Path, catalog: Path) -> None:
+def truth(folder: Path, catalog: Path, counterfactual: bool = False) -> None:
     manifest = json.loads((folder / CAMPAIGN_FILE).read_text())
     a, b = manifest["spec"]["controllers"]
     res = compare_campaign(list_runs(catalog), (a, b), trend=True)
+    if counterfactual:
+        cf, t_cf = _timed(replay_counterfactuals, res.runs, (a, b), catalog, workers=2)
+        print(f"  {len(cf)} counterfactual replays (the other controller on each run's water), 2 workers: "  # type: ignore[arg-type]
+              f"{t_cf:.0f} s (load average {_load()})")
+        res = compare_campaign(list_runs(catalog), (a, b), trend=True, counterfactuals=cf)  # type: ignore[arg-type]
     true = manifest["true_effect"]
     print(f"comparison {b} − {a}, t ≥ 15 s (truth: both controllers simulated on every run's water):")
     for key, tkey in (("mae_field_m", "mae_m"), ("effort_field_n", "effort_n")):
@@ -89,6 +113,10 @@ def truth(folder: Path, catalog: Path) -> None:
         if adj is None or raw is None:
             print(f"  {key}: not enough runs ({'; '.join(res.notes)})")
             continue
+        comb = res.combined.get(key)
+        if comb is not None:
+            print(f"  {key}: truth {true[tkey]:+.4f}; observed + counterfactual {comb.estimate:+.4f} [{comb.lo:+.4f}, "
+                  f"{comb.hi:+.4f}] over {comb.n} runs holds the truth: {comb.holds(true[tkey])}")
         print(f"  {key}: truth {true[tkey]:+.4f}; adjusted {adj.estimate:+.4f} [{adj.lo:+.4f}, {adj.hi:+.4f}] "
               f"holds the truth: {adj.holds(true[tkey])}; unadjusted {raw.estimate:+.4f} [{raw.lo:+.4f}, "
               f"{raw.hi:+.4f}] holds it: {raw.holds(true[tkey])}")
@@ -118,6 +146,47 @@ def null_trends(seeds: int, work: Path, duration_s: float) -> None:
           "target >= 90 %)")
 
 
+def null_direct(seeds: int, duration_s: float, out: Path | None) -> None:
+    """No-drift campaigns (six identification runs over three days, d11 fixed at 6.0) run by run: each run
+    simulated, written as an MCAP with the campaign's odometry noise, read back and identified."""
+    from scipy import stats
+
+    from fieldkit.catalog.campaign import parameter_trend
+    from fieldkit.catalog.synthetic import ODOM_NOISE, _simulate, plan_campaign
+    from fieldkit.io.importer import open_recording
+    from fieldkit.io.writers import OdomNoise, write_recording
+    from fieldkit.sysid import identify
+
+    campaigns = []
+    holds = 0
+    with tempfile.TemporaryDirectory(prefix="fieldkit-null-") as tmp:
+        for k in range(seeds):
+            spec = CampaignSpec(runs=6, days=3, duration_s=duration_s, seed=1000 + k, d11_drift_per_day=0.0,
+                                ident_every=1, truncate=False, split=False)
+            days, d11 = [], []
+            for plan in plan_campaign(spec):
+                rec, _ = _simulate(plan, duration_s, spec.controllers)
+                path = write_recording(rec.with_meta(t0_ns=plan.t0_ns), Path(tmp) / f"{plan.name}.mcap",
+                                       format="mcap", odom_noise=OdomNoise(**ODOM_NOISE), seed=plan.seed)
+                est = next(e for e in identify(open_recording(path)).estimates if e.name == "d11")
+                path.unlink()
+                days.append(plan.days_since_start)
+                d11.append(est.value)
+            s = parameter_trend("d11", days, d11).slope_per_day
+            holds += not s.excludes_zero
+            campaigns.append({"seed": 1000 + k, "days": days, "d11": d11})
+            print(f"  no drift, seed {1000 + k}: d11 slope {s.estimate:+.3f} [{s.lo:+.3f}, {s.hi:+.3f}]/day",
+                  flush=True)
+    lo, hi = stats.beta.ppf(0.025, holds, seeds - holds + 1), stats.beta.ppf(0.975, holds + 1, seeds - holds)
+    print(f"no-drift d11 trend interval (run by run) includes zero in {holds} of {seeds} seeds "
+          f"({100 * holds / seeds:.0f} %, Clopper-Pearson 95 % [{100 * lo:.0f}, {100 * (hi if holds < seeds else 1):.0f}] %; "
+          "target >= 90 %)")
+    if out is not None:
+        out.write_text(json.dumps({"what": "d11 estimates of no-drift campaigns (true d11 = 6.0), "
+                                           "scripts/bench_catalog.py --null-direct", "duration_s": duration_s,
+                                   "campaigns": campaigns}, indent=0) + "\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--campaign", type=Path, help="an existing campaign folder (else one is written)")
@@ -127,7 +196,13 @@ def main() -> None:
     parser.add_argument("--null-seeds", type=int, default=0, help="no-drift campaigns for the trend's coverage")
     parser.add_argument("--null-only", action="store_true", help="only the no-drift campaigns")
     parser.add_argument("--catalog", type=Path, help="with --campaign: only the truth check, on this catalog of it")
+    parser.add_argument("--counterfactual", action="store_true", help="also the observed + counterfactual difference")
+    parser.add_argument("--null-direct", type=int, default=0, help="no-drift campaigns run by run (no catalog)")
+    parser.add_argument("--null-out", type=Path, help="with --null-direct: write the per-run estimates here")
     args = parser.parse_args()
+    if args.null_direct:
+        null_direct(args.null_direct, args.duration, args.null_out)
+        return
     with tempfile.TemporaryDirectory(prefix="fieldkit-bench-catalog-") as tmp:
         work = Path(tmp)
         folder = args.campaign
@@ -137,9 +212,9 @@ def main() -> None:
                                                               duration_s=args.duration))
             print(f"wrote a {args.runs}-run campaign in {t:.0f} s")
         if folder is not None and args.catalog is not None:
-            truth(folder, args.catalog)
+            truth(folder, args.catalog, args.counterfactual)
         elif folder is not None:
-            bench_add(folder, work)
+            bench_add(folder, work, args.counterfactual)
         if args.null_seeds:
             null_trends(args.null_seeds, work, args.duration)
 

@@ -238,3 +238,35 @@ def test_each_runs_counterfactual_is_the_other_controller_on_its_water(campaign_
     run_campaign(db, ("mpc", "mpc-cbf"), out, counterfactual=True)
     numbers = json.loads((out / "report.json").read_text())["numbers"]
     assert numbers["combined.effort_field_n.estimate"] == combined.combined["effort_field_n"].estimate
+
+
+def _no_drift() -> list[dict]:
+    """d11 per run of no-drift campaigns (true d11 = 6.0), each run through the catalog's steps
+    (scripts/bench_catalog.py --null-direct: simulated, written as an MCAP with odometry noise, read, identified)."""
+    return json.loads((ROOT / "tests" / "data" / "d11_no_drift.json").read_text())["campaigns"]
+
+
+def test_the_no_drift_trend_interval_holds_zero_in_at_least_90_percent_of_seeds():
+    camps = _no_drift()
+    assert len(camps) >= 50 and all(len(c["d11"]) == 6 for c in camps)
+    held = [not parameter_trend("d11", c["days"], c["d11"]).slope_per_day.excludes_zero for c in camps]
+    assert np.mean(held) >= 0.90
+    # campaigns of six runs drawn (seeded) from all the runs' estimates: the coverage of the nominal 95 %
+    # interval, neither too narrow (a z quantile in place of the t of n − 2 = 4 dof gives 87 % here) nor needlessly wide
+    pool = np.array([v for c in camps for v in c["d11"]])
+    rng = np.random.default_rng(19)
+    days = camps[0]["days"]
+    draws = rng.choice(pool, (2000, 6))
+    cover = np.mean([not parameter_trend("d11", days, y).slope_per_day.excludes_zero for y in draws])
+    assert 0.925 <= cover <= 0.975
+
+
+def test_a_drift_of_ten_percent_a_day_is_found_in_the_same_campaigns():
+    """d11 = 6.0 (1 + 0.10 day), the same runs' estimation errors: the interval excludes zero, above zero."""
+    camps = _no_drift()
+    found = []
+    for c in camps:
+        d11 = [v + 0.6 * d for v, d in zip(c["d11"], c["days"])]
+        s = parameter_trend("d11", c["days"], d11).slope_per_day
+        found.append(s.lo > 0)
+    assert np.mean(found) >= 0.95

@@ -234,9 +234,10 @@ def _write_row(con: Any, row: dict[str, Any]) -> None:
         values = {**row, "version": int(prior) + 1, "latest": True, "added_utc": datetime.now(UTC)}
         con.execute(f"INSERT INTO runs ({', '.join(_NAMES)}) VALUES ({', '.join('?' for _ in _NAMES)})",
                     [values.get(n) for n in _NAMES])
-        if findings:
-            con.executemany("INSERT INTO findings VALUES (?, ?, ?, ?, ?)",
-                            [[row["run_id"], f["severity"], f["kind"], f["topic"], f["detail"]] for f in findings])
+        if findings:  # one statement for all of them (executemany costs a statement per finding)
+            con.execute("INSERT INTO findings VALUES " + ", ".join("(?, ?, ?, ?, ?)" for _ in findings),
+                        [v for f in findings for v in (row["run_id"], f["severity"], f["kind"], f["topic"],
+                                                       f["detail"])])
 
 
 def check_select(sql: str, what: str = "query") -> str:
