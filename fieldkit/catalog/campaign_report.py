@@ -182,9 +182,10 @@ def campaign_report(result: CampaignResult, runs: Mapping[str, Recording], sourc
     for key, (label, unit, digits) in _LABELS.items():
         kinds = (("combined", result.combined),) if result.combined else ()
         for kind, table in (*kinds, ("adjusted", result.adjusted), ("unadjusted", result.unadjusted)):
-            rows.append((f"{label} [{unit}]", kind, *_interval_cells(b, f"{kind}.{key}", table.get(key), digits)))
+            shown = "observed + counterfactual" if kind == "combined" else kind
+            rows.append((f"{label} [{unit}]", shown, *_interval_cells(b, f"{kind}.{key}", table.get(key), digits)))
     answer = Table(f"{bname} − {a}, t ≥ 15 s", ("metric", "difference", "estimate", "95 % lo", "95 % hi", "runs"),
-                   tuple(rows), note=("combined: " + COMBINED_METHOD + "; " if result.combined else "")
+                   tuple(rows), note=("observed + counterfactual: " + COMBINED_METHOD + "; " if result.combined else "")
                    + "adjusted: " + result.to_dict()["adjustment_method"] + "; unadjusted: "
                    + (result.unadjusted["mae_field_m"].method if "mae_field_m" in result.unadjusted else ""))
     paras: list[tuple[Cell, ...]] = [(result.verdict + ".",)]
