@@ -258,8 +258,12 @@ def check_select(sql: str, what: str = "query") -> str:
 
 
 @contextmanager
-def read_only(catalog: str | Path) -> Iterator[Any]:
-    """A read-only connection to ``catalog``, file access limited to the runs' folders, configuration locked."""
+def read_only(catalog: str | Path, samples: bool = True) -> Iterator[Any]:
+    """A read-only connection to ``catalog``, file access limited to the runs' folders, configuration locked.
+
+    With ``samples``, the ``samples`` view is built over the runs' tables where the catalog is now (a moved
+    folder still works); without, the connection does not read the tables' footers (listing the runs).
+    """
     catalog = Path(catalog)
     if not catalog.is_file():
         raise CatalogError(f"no catalog at {catalog} (create it with `fieldkit catalog add PATH... --catalog "
@@ -275,7 +279,7 @@ def read_only(catalog: str | Path) -> Iterator[Any]:
             raise CatalogError(f"{catalog} is not a fieldkit catalog: {_one_line(err)}") from None
         # the samples as the catalog is now: a folder that was moved still finds its runs' tables
         con.execute(f"SET file_search_path = {_quote(str(catalog.resolve().parent))}")
-        sql = _samples_sql(_samples_rows(con), catalog, absolute=True)
+        sql = _samples_sql(_samples_rows(con), catalog, absolute=True) if samples else None
         if sql is not None:
             con.execute(f"CREATE TEMP VIEW samples AS {sql}")
         con.execute("SET enable_external_access = false")
@@ -290,7 +294,7 @@ def query(catalog: str | Path, sql: str) -> tuple[list[str], list[tuple[Any, ...
     import duckdb
 
     check_select(sql)
-    with read_only(catalog) as con:
+    with read_only(catalog, samples="samples" in sql.lower()) as con:
         try:
             cur = con.execute(sql)
             return [d[0] for d in cur.description], cur.fetchall()
@@ -305,7 +309,7 @@ def list_runs(catalog: str | Path, where: str | None = None) -> list[dict[str, A
     sql = "SELECT * FROM runs WHERE latest" + (f" AND ({where})" if where else "") + \
         " ORDER BY start_utc NULLS LAST, source_path"
     check_select(sql, "--where condition")
-    with read_only(catalog) as con:
+    with read_only(catalog, samples="samples" in sql.lower()) as con:
         try:
             cur = con.execute(sql)
         except duckdb.Error as err:
