@@ -187,6 +187,42 @@ def null_direct(seeds: int, duration_s: float, out: Path | None) -> None:
                                    "campaigns": campaigns}, indent=0) + "\n")
 
 
+def null_summary(path: Path) -> None:
+    """The coverage of the d11 trend interval over the no-drift campaigns of ``path`` (``--null-out``)."""
+    from unittest import mock
+
+    import numpy as np
+    from scipy import stats
+
+    from fieldkit.catalog.campaign import parameter_trend
+
+    camps = json.loads(path.read_text())["campaigns"]
+    n = len(camps)
+
+    def held(days: list, d11: list) -> bool:
+        return not parameter_trend("d11", days, d11).slope_per_day.excludes_zero
+
+    k = sum(held(c["days"], c["d11"]) for c in camps)
+    lo, hi = stats.beta.ppf(0.025, k, n - k + 1), stats.beta.ppf(0.975, k + 1, n - k) if k < n else 1.0
+    print(f"no-drift d11 trend interval includes zero in {k} of {n} campaigns ({100 * k / n:.1f} %, Clopper-Pearson "
+          f"95 % [{100 * lo:.1f}, {100 * hi:.1f}] %; target >= 90 %)")
+    err = np.array([c["d11"] for c in camps]) - 6.0
+    same_day = np.corrcoef(err[:, 0::2].ravel(), err[:, 1::2].ravel())[0, 1]
+    print(f"  per-run error: mean {err.mean():+.3f}, sd {err.std(ddof=1):.3f}, Shapiro-Wilk p = "
+          f"{stats.shapiro(err.ravel()).pvalue:.2f}; correlation of the two runs of a day {same_day:+.3f} "
+          f"({err.size // 2} pairs)")
+    drift = sum(parameter_trend("d11", c["days"], [v + 0.6 * d for v, d in zip(c["d11"], c["days"])])
+                .slope_per_day.lo > 0 for c in camps)
+    print(f"  the same campaigns with d11 +10 %/day (+0.6/day added): interval above zero in {drift} of {n}")
+    rng = np.random.default_rng(19)
+    draws = rng.choice(err.ravel() + 6.0, (2000, 6))
+    cover = np.mean([held(camps[0]["days"], list(y)) for y in draws])
+    print(f"  2000 campaigns of six runs drawn from all {err.size} estimates (seed 19): holds zero in {100 * cover:.1f} %")
+    with mock.patch.object(stats.t, "ppf", lambda q, df: stats.norm.ppf(q)):
+        kz = sum(held(c["days"], c["d11"]) for c in camps)
+    print(f"  with a z quantile in place of Student t (n - 2): {kz} of {n}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--campaign", type=Path, help="an existing campaign folder (else one is written)")
@@ -199,7 +235,11 @@ def main() -> None:
     parser.add_argument("--counterfactual", action="store_true", help="also the observed + counterfactual difference")
     parser.add_argument("--null-direct", type=int, default=0, help="no-drift campaigns run by run (no catalog)")
     parser.add_argument("--null-out", type=Path, help="with --null-direct: write the per-run estimates here")
+    parser.add_argument("--null-summary", type=Path, help="the coverage over the estimates of --null-out")
     args = parser.parse_args()
+    if args.null_summary:
+        null_summary(args.null_summary)
+        return
     if args.null_direct:
         null_direct(args.null_direct, args.duration, args.null_out)
         return
