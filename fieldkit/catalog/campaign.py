@@ -16,6 +16,14 @@ Student t with n − 3 degrees of freedom. Runs without a disturbance level (no
 thrust logged) take part in the unadjusted difference only; the counts are
 reported.
 
+**Observed + counterfactual** (with ``counterfactuals``, see
+:mod:`fieldkit.catalog.counterfactual`). Each run that logged thrust paired
+with its replay of the other controller on the run's own reconstructed water:
+the mean over runs of the paired differences B − A, with a Student t 95 %
+interval (n − 1 degrees of freedom). The water is the same on both sides of
+each difference, so nothing about it has to be modelled; the verdict reads
+this interval when there is one.
+
 **Trend.** Each identified parameter against the run's time (days since the
 first identified run): a least-squares line, every run weighing the same,
 whose slope has a Student t 95 % interval with n − 2 degrees of freedom from
@@ -314,7 +322,7 @@ def parameter_trends(rows: Sequence[Mapping[str, Any]], notes: list[str] | None 
 
 
 def paired_difference(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
-                      controllers: tuple[str, str], key: str) -> tuple[Any, tuple[float, ...]]:
+                      controllers: tuple[str, str], key: str) -> tuple[Interval, tuple[float, ...]]:
     """B − A of ``key`` over the runs with a counterfactual replay (observed for the controller that flew,
     replayed for the other): the :class:`Interval` and the per-run paired differences (in the order of ``runs``)."""
     from scipy import stats
