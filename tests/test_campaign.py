@@ -248,7 +248,7 @@ def _no_drift() -> list[dict]:
 
 def test_the_no_drift_trend_interval_holds_zero_in_at_least_90_percent_of_seeds():
     camps = _no_drift()
-    assert len(camps) >= 50 and all(len(c["d11"]) == 6 for c in camps)
+    assert len(camps) == 100 and all(len(c["d11"]) == 6 for c in camps)
     held = [not parameter_trend("d11", c["days"], c["d11"]).slope_per_day.excludes_zero for c in camps]
     assert np.mean(held) >= 0.90
     # campaigns of six runs drawn (seeded) from all the runs' estimates: the coverage of the nominal 95 %
