@@ -20,6 +20,8 @@
 noise, read it back, identify: the catalog's own steps, without a catalog) and prints how often the d11 trend
 interval holds zero; the per-run estimates go to `--null-out` (the test of the interval's coverage reads them).
 `--counterfactual` adds the combined difference (each run's replay of the other controller, 2 workers).
+`--water-check` (with `--campaign`) simulates every tracking run under both controllers on its water: does the level
+depend on the controller, and does a regression on the water recover the true effect from the simulation's metrics?
 
 The machine's load is printed with the figures: on a shared 2-core machine they move with it.
 """
@@ -223,6 +225,56 @@ def null_summary(path: Path) -> None:
     print(f"  with a z quantile in place of Student t (n - 2): {kz} of {n}")
 
 
+def water_check(folder: Path) -> None:
+    """Does the disturbance level depend on the controller that flew, and can a regression on the water recover the
+    true effort effect at all? Every tracking run of the campaign simulated under both controllers on its water."""
+    import numpy as np
+
+    from fieldkit.catalog.campaign import adjusted_difference
+    from fieldkit.model.params import VesselParams
+    from fieldkit.replay.reconstruct import logged_table, reconstruct_disturbance
+    from fieldkit.sim import get_scenario, scenario_controller, simulate_many
+
+    manifest = json.loads((folder / CAMPAIGN_FILE).read_text())
+    a, b = manifest["spec"]["controllers"]
+    plans = [p for p in manifest["runs"] if p["kind"] == "tracking"]
+    levels = []
+    for p in plans:
+        params = VesselParams(d11=p["d11"])
+        sc = get_scenario("paper", p["scale"])
+        both = simulate_many([scenario_controller(n, params, sc) for n in (a, b)], sc, [p["seed"]] * 2,
+                             params=params, duration_s=manifest["spec"]["duration_s"])
+        lv = []
+        for rec in both:
+            tau = reconstruct_disturbance(rec, table=logged_table(rec))
+            lv.append(float(np.sqrt(np.mean(tau["X"].to_numpy(float) ** 2 + tau["Y"].to_numpy(float) ** 2))))
+        levels.append(lv)
+    lev = np.array(levels)
+    scale = np.array([p["scale"] for p in plans])
+    flown_b = np.array([p["controller"] == b for p in plans])
+    rel = np.abs(lev[:, 1] - lev[:, 0]) / lev[:, 0]
+    print(f"level (RMS reconstructed force) of {len(plans)} tracking runs' water under {a} and under {b}: relative "
+          f"difference median {np.median(rel):.1e}, max {rel.max():.1e}")
+    flown = np.where(flown_b, lev[:, 1], lev[:, 0])
+    for name, sel in ((a, ~flown_b), (b, flown_b)):
+        k = np.polyfit(scale[sel], flown[sel], 1)
+        print(f"  runs flown by {name} ({sel.sum()}): level = {k[0]:.2f} x scale {k[1]:+.2f} N")
+    for key in ("effort_n", "mae_m"):
+        ya = np.array([p["truth"][a][key] for p in plans])
+        yb = np.array([p["truth"][b][key] for p in plans])
+        y = np.where(flown_b, yb, ya)
+        true = float(np.mean(yb - ya))
+        k = np.polyfit(scale, yb - ya, 1)
+        resid = ya - np.polyval(np.polyfit(scale, ya, 1), scale)
+        print(f"{key}: true effect {true:+.4f}; {b} − {a} per run = {k[0]:+.3f} x scale {k[1]:+.3f}; {a}'s own "
+              f"residual about its line in the scale: sd {resid.std(ddof=1):.3f}, mean on the runs {b} flew "
+              f"{resid[flown_b].mean():+.3f}, on the runs {a} flew {resid[~flown_b].mean():+.3f}")
+        for label, z in (("true scale", scale), ("level", flown)):
+            iv, _ = adjusted_difference(y.tolist(), flown_b.tolist(), z.tolist())
+            print(f"  regression on the {label}, the simulation's own metrics: {iv.estimate:+.4f} "
+                  f"[{iv.lo:+.4f}, {iv.hi:+.4f}] holds the truth: {iv.holds(true)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--campaign", type=Path, help="an existing campaign folder (else one is written)")
@@ -236,7 +288,12 @@ def main() -> None:
     parser.add_argument("--null-direct", type=int, default=0, help="no-drift campaigns run by run (no catalog)")
     parser.add_argument("--null-out", type=Path, help="with --null-direct: write the per-run estimates here")
     parser.add_argument("--null-summary", type=Path, help="the coverage over the estimates of --null-out")
+    parser.add_argument("--water-check", action="store_true", help="with --campaign: the level under both "
+                        "controllers, and the regression on the simulation's own metrics")
     args = parser.parse_args()
+    if args.water_check:
+        water_check(args.campaign)
+        return
     if args.null_summary:
         null_summary(args.null_summary)
         return
