@@ -116,6 +116,14 @@ class CBFFilter:
         qp_start = time.perf_counter()
         f, out = qp.filter(t, x, ref, np.asarray(f_in, dtype=float))
         end = time.perf_counter()
+        return f, self.record(info, out, qp_start - inner_start, end - qp_start, end - start)
+
+    def record(self, info: dict[str, Any], out: dict[str, Any], inner_s: float, qp_s: float, total_s: float
+               ) -> dict[str, Any]:
+        """Count a filtered step and its ``info`` from the inner controller's and the QP's (times in seconds).
+
+        The one definition of a step's status, for :meth:`step` and the batch (:mod:`.batch`).
+        """
         self.steps += 1
         relaxed = out["relaxed"]
         if relaxed:
@@ -125,9 +133,8 @@ class CBFFilter:
             status = "relaxed" if relaxed else "ok"
         else:
             status = f"relaxed; {inner_status}" if relaxed else inner_status
-        return f, {**info, **out, "status": status, "inner_ms": (qp_start - inner_start) * 1e3,
-                   "qp_ms": (end - qp_start) * 1e3, "solve_ms": (end - start) * 1e3,
-                   "relaxed_steps": self.relaxed_steps}
+        return {**info, **out, "status": status, "inner_ms": inner_s * 1e3, "qp_ms": qp_s * 1e3,
+                "solve_ms": total_s * 1e3, "relaxed_steps": self.relaxed_steps}
 
 def _barrier_for(ref: Any, kind: str) -> Any:
     from fieldkit.control.barriers import barrier_for

@@ -22,7 +22,8 @@ ctypes call. Status :data:`NONE` (no candidate passes, e.g. rounding on a
 nearly singular pair of rows) makes :class:`~fieldkit.control.cbf_qp.TubeQP`
 solve that step with OSQP, the reference and the fallback.
 
-Entry: ``fk_tube_filter(x[6], theta, const[16], qp[7], f_in[4], f[4], out[4])``,
+Entry: ``fk_tube_filter(x[6], theta, const[16], qp[7], f_in[4], f[4], out[4])`` (and
+``fk_tube_filter_batch``, the same over the runs of a batch),
 ``qp = [w_1..w_4, f_max, ρ, ε]``, ``out = [status, slack, barrier, correction]``.
 """
 
@@ -168,6 +169,21 @@ CASADI_SYMBOL_EXPORT int fk_tube_filter(const double* x, const double* theta, co
   out[3] = sqrt(corr);
   return 0;
 }
+
+/* The filter of n runs, one after the other (row j of every array is run j); out[4 j] = -1 where the
+   barrier of run j failed (1 returned). */
+CASADI_SYMBOL_EXPORT int fk_tube_filter_batch(int n, int n_theta, const double* x, const double* theta,
+                                              const double* cst, const double* qp, const double* f_in,
+                                              double* f_out, double* out) {
+  int j, bad = 0;
+  for (j = 0; j < n; ++j)
+    if (fk_tube_filter(x + 6 * j, theta + n_theta * j, cst + 16 * j, qp + 7 * j, f_in + 4 * j, f_out + 4 * j,
+                       out + 4 * j)) {
+      out[4 * j] = -1.0;
+      bad = 1;
+    }
+  return bad;
+}
 """
 
 
@@ -183,6 +199,7 @@ class TubeFilterC:
         name = hocbf.name()
         source = _SOURCE.replace("FK_HOCBF", name)
         library = compile_function(hocbf, cache_dir, extra_source=source)
+        self.library = library
         self._lib = ctypes.CDLL(str(library))
         entry = self._lib.fk_tube_filter
         entry.argtypes = [ctypes.c_void_p] * 7
@@ -193,3 +210,11 @@ class TubeFilterC:
 
     def __call__(self) -> int:
         return int(self._entry(*self._ptrs))
+
+    def batch_entry(self) -> Any:
+        """``fk_tube_filter_batch(n, n_theta, x, theta, const, qp, f_in, f, out)``: the filter over ``n`` runs
+        (arrays of one row per run), the same code per run; 1 when a run's barrier failed (its status -1)."""
+        entry = self._lib.fk_tube_filter_batch
+        entry.argtypes = [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 7
+        entry.restype = ctypes.c_int
+        return entry

@@ -172,15 +172,23 @@ class TubeQP:
             self._f_in[:] = f_in
             if self._c_filter() != 0:
                 raise ControllerError("evaluating the tube barrier failed")
-            status, slack, barrier, correction = self._out.tolist()
-            if status == HARD:
-                return self._f_out.copy(), {"relaxed": False, "slack": 0.0, "barrier": barrier,
-                                            "correction": correction, "qp_status": "solved"}
-            if status == SOFT:
-                return self._f_out.copy(), {"relaxed": slack > self.settings.relax_tol, "slack": slack,
-                                            "barrier": barrier, "correction": correction, "qp_status": "relaxed"}
+            out = self.compiled_info(self._out.tolist())
+            if out is not None:
+                return self._f_out.copy(), out
             self.osqp_steps += 1
         return self.filter_osqp(t, x, ref, f_in)
+
+    def compiled_info(self, out: list[float]) -> dict[str, Any] | None:
+        """What a step of the compiled filter did, from its ``out = [status, slack, barrier, correction]``;
+        None when it found no KKT point (the step goes to OSQP)."""
+        status, slack, barrier, correction = out
+        if status == HARD:
+            return {"relaxed": False, "slack": 0.0, "barrier": barrier, "correction": correction,
+                    "qp_status": "solved"}
+        if status == SOFT:
+            return {"relaxed": slack > self.settings.relax_tol, "slack": slack, "barrier": barrier,
+                    "correction": correction, "qp_status": "relaxed"}
+        return None
 
     def filter_osqp(self, t: float, x: np.ndarray, ref: Any, f_in: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         """:meth:`filter` by the barrier function and OSQP: the reference, and the compiled filter's fallback."""

@@ -157,7 +157,7 @@ class RTISolver:
     def __init__(self, params: VesselParams, settings: NMPCSettings, cache_dir: Path | None = None, *,
                  f_max: float) -> None:
         N = settings.horizon
-        self.N, self.settings = N, settings
+        self.N, self.settings, self.cache_dir = N, settings, cache_dir
         self._lb, self._ub = -f_max, f_max
         self._x0 = np.zeros(NX)
         self._Xb, self._Ub = np.zeros((N + 1, NX)), np.zeros((N, NU))

@@ -16,7 +16,8 @@ The registry is the one place that builds a controller from its settings:
 :func:`check_controller_names` checks the names a command asks for,
 :func:`read_controller_config` reads a settings file once (its ``[nmpc]`` and
 ``[cbf]`` tables), and :func:`make_controller` resolves the NMPC's thrust
-bound once and gives it to the NMPC and to the CBF filter around it.
+bound once and gives it to the NMPC and to the CBF filter around it;
+:func:`batch_controllers` steps the controllers of a lockstep batch together.
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ if TYPE_CHECKING:
     from fieldkit.control.nmpc_settings import NMPCSettings
 
 __all__ = ["CONTROLLER_NAMES", "OPEN_LOOP_NAMES", "make_controller", "controller_settings_of", "REPORTED_NMPC",
-           "REPORTED_CBF", "check_controller_names", "read_controller_config", "SETTINGS_TABLES"]
+           "REPORTED_CBF", "check_controller_names", "read_controller_config", "SETTINGS_TABLES",
+           "batch_controllers"]
 
 #: The settings a controller's info reports (and a replay can take back): NMPC and CBF fields.
 REPORTED_NMPC: tuple[str, ...] = ("horizon", "dt", "q", "q_terminal", "r", "u_ref", "f_max", "solver")
@@ -140,6 +142,18 @@ def make_controller(name: str, params: VesselParams | None = None, *, solver: st
     if "cbf_norm" in options:
         cbf = cbf.replace(norm=options["cbf_norm"])
     return CBFFilter(inner, params, cbf, name=name, cache_dir=cache_dir, f_max=f_max)
+
+
+def batch_controllers(controllers: Sequence[Controller]) -> Any:
+    """The controllers of a lockstep batch (one per run, each from :func:`make_controller`) stepped together.
+
+    Returns a :class:`~fieldkit.control.batch.ControllerBatch`: the runs with one controller kind and
+    the same structural settings share one compiled call per step (per-run parameters, weights and w̄
+    as rows of a constant matrix); every run keeps its own controller as the reference and fallback.
+    """
+    from fieldkit.control.batch import ControllerBatch
+
+    return ControllerBatch(controllers)
 
 
 def _config_tables(config: str | Path | Mapping[str, Any] | None) -> tuple[dict[str, dict[str, Any]] | None, str]:

@@ -129,6 +129,7 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     Raises:
         ConfigError: ``k`` outside [2, :data:`MAX_TWINS`].
     """
+    from fieldkit.control.registry import batch_controllers
     from fieldkit.replay.deployed import build_controller
     from fieldkit.sim.loop import Plant, run_closed_loop
 
@@ -139,7 +140,9 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     plants = [Plant(p, g) for p, g in boats for _ in setup.names]
     twin_water, water_note = _twin_water(water, result, setup, parameters, k, rng, dt_plant)
     notes = [] if water_note is None else [water_note]
-    ctrls = [build_controller(setup.deployed[name], parameters.params) for _ in boats for name in setup.names]
+    # the twins' controllers of one kind step together (one compiled call per step; the tables of the runs alone)
+    ctrls = batch_controllers([build_controller(setup.deployed[name], parameters.params)
+                               for _ in boats for name in setup.names])
     x0 = setup.tab[list(STATE_COLUMNS)].to_numpy(float)[0]
     traces = run_closed_loop(plants, ctrls, twin_water, setup.reference, x0, setup.n,
                              dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=_imu_rate(rec),

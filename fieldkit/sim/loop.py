@@ -12,7 +12,9 @@ counterfactual replay all run :func:`run_closed_loop`:
   disturbance reconstructed from a log, interpolated in time and turned into
   the body frame of the *simulated* heading);
 - the controllers (``step(t, x, ref) -> (f, info)``, one per run), or a
-  table of held commands;
+  :class:`~fieldkit.control.batch.ControllerBatch` of them
+  (``step_batch(t, X, ref) -> (F, infos)``: the runs' controllers in one
+  compiled call per step), or a table of held commands;
 - :func:`build_recording` turns the arrays of one run into a :class:`Recording`.
 
 One loop for every case: all plants advance in lockstep (the one casadi
@@ -26,7 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pandas as pd
@@ -183,7 +185,9 @@ def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldTh
 
     Args:
         plants: One :class:`Plant` per run.
-        controllers: One controller per run (each is ``reset`` first), or a :class:`HeldThrust`.
+        controllers: One controller per run (each is ``reset`` first), or a
+            :class:`~fieldkit.control.batch.ControllerBatch` of them (stepped together by its
+            ``step_batch``), or a :class:`HeldThrust`.
         disturbance: The disturbance source (batch mode when there are several runs).
         reference: The reference object handed to the controllers.
         x0: Initial state ``(6,)`` or one per run ``(runs, 6)``.
@@ -202,8 +206,11 @@ def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldTh
     else:
         if len(controllers) != runs:
             raise SimulationError(f"got {len(controllers)} controllers for {runs} plants")
-        for c in controllers:
-            c.reset()
+        if hasattr(controllers, "step_batch"):  # a ControllerBatch resets its runs and its groups
+            cast(Any, controllers).reset()
+        else:
+            for c in controllers:
+                c.reset()
     x0 = np.asarray(x0, float)
     x0 = np.tile(x0, (runs, 1)) if x0.ndim == 1 else x0
     if x0.shape != (runs, 6):
@@ -214,6 +221,8 @@ def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldTh
     args = (plants, controllers, disturbance, reference, x0, n_steps, int(round(ratio)), dt_plant, dt_control,
             imu_every, progress)
     traces = _loop(*args)
+    if hasattr(controllers, "finish"):
+        controllers.finish()
     if progress is not None:
         progress(1.0)
     return traces
@@ -233,6 +242,7 @@ def _loop(plants: Sequence[Plant], controllers: Any, dist: Any, reference: Any, 
     fmax = vec[:, 8][:, None]
     gains = np.array([pl.thrust_gains for pl in plants])  # (R, 4)
     held = isinstance(controllers, HeldThrust)
+    batch = not held and hasattr(controllers, "step_batch")
     scalar = not getattr(dist, "batch", False)
     zeros = np.zeros(R)
     model.x[:] = x0
@@ -248,6 +258,9 @@ def _loop(plants: Sequence[Plant], controllers: Any, dist: Any, reference: Any, 
         if held:
             F = controllers.thrust[:, k]
             rows = [{"solve_ms": 0.0, "status": "ok"}] * R
+        elif batch:
+            F, batch_infos = controllers.step_batch(t, x.copy(), reference)
+            rows = [_info_row(info) for info in batch_infos]
         else:
             steps = [c.step(t, x[j].copy(), reference) for j, c in enumerate(controllers)]
             F = np.array([np.asarray(f, dtype=float) for f, _ in steps])

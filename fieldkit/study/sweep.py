@@ -210,11 +210,13 @@ def task_controller(task: SweepTask, scenario: Any) -> Any:
     return scenario_controller(task.controller, task.params, scenario)
 
 
-def _simulate_tasks(tasks: Sequence[SweepTask]) -> list[Any]:
+def _simulate_tasks(tasks: Sequence[SweepTask], batch: bool = True) -> list[Any]:
     """The recordings of ``tasks`` (one scenario, run length and parameter set; any scales), in order.
 
     All runs advance in lockstep (:func:`fieldkit.sim.simulate_many`: the
-    plants and disturbances of the group stepped together as arrays).
+    plants and disturbances of the group stepped together as arrays, and with
+    ``batch`` the controllers of one kind too, one compiled call per step; the
+    same rows to rounding, ``batch=False`` is the per-run reference).
     """
     from fieldkit.sim import get_scenario, simulate_many
 
@@ -222,7 +224,7 @@ def _simulate_tasks(tasks: Sequence[SweepTask]) -> list[Any]:
     scenarios = [get_scenario(t.scenario, t.scale) for t in tasks]
     controllers = [task_controller(t, sc) for t, sc in zip(tasks, scenarios)]
     return simulate_many(controllers, scenarios, [t.disturbance_seed for t in tasks], params=first.params,
-                         duration_s=first.duration_s, imu_rate_hz=None)
+                         duration_s=first.duration_s, imu_rate_hz=None, batch=batch)
 
 
 def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
@@ -302,7 +304,11 @@ def _checked_rows(spec: SweepSpec, out_dir: Path) -> tuple[list[dict[str, Any] |
 
 
 def warm_code_cache(tasks: Sequence[SweepTask]) -> None:
-    """Build each controller once here, so workers load compiled code instead of compiling it in parallel."""
+    """Build each controller (alone and as a batch) once here, so workers load compiled code instead of
+    compiling it in parallel."""
+    import numpy as np
+
+    from fieldkit.control.registry import batch_controllers
     from fieldkit.sim import get_scenario
 
     seen = set()
@@ -312,6 +318,9 @@ def warm_code_cache(tasks: Sequence[SweepTask]) -> None:
         seen.add(task.controller)
         scenario = get_scenario(task.scenario, task.scale)
         task_controller(task, scenario).step(0.0, list(scenario.x0), scenario.reference)
+        pair = batch_controllers([task_controller(task, scenario) for _ in range(2)])
+        pair.reset()
+        pair.step_batch(0.0, np.tile(np.asarray(scenario.x0, float), (2, 1)), scenario.reference)
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = None,
