@@ -191,3 +191,35 @@ def test_batch_of_mixed_controllers_and_bad_states():
     X[2, 1] = np.nan
     with pytest.raises(ControllerError, match="NaN"):
         batch.step_batch(0.0, X, SineReference())
+
+
+@pytest.mark.parametrize("iterations", [1, 3])
+def test_active_thrust_bounds_and_the_osqp_fallback_step_for_step(iterations):
+    """Far from the reference the bounds are active and the active set moves: the batch takes the same
+    iterations, and a run whose active set does not settle (at once, with one iteration) goes to OSQP as
+    it does alone."""
+    ref = SineReference(heading="tangent")
+    settings = NMPCSettings(active_set_iter=iterations)
+    params = [VesselParams(), VesselParams(m22=30.0), VesselParams(d11=6.0)]
+
+    def build() -> list:
+        return [make_controller("mpc", p, nmpc_settings=settings) for p in params]
+
+    batch, singles = batch_controllers(build()), build()
+    assert batch.batched_runs == 3
+    batch.reset()
+    X = np.array([[3.0, -2.0, 1.0, 0.0, 0.0, 0.0], [-2.0, 2.5, -1.0, 0.2, 0.0, 0.0], [0.5, 3.0, 2.5, 0.0, 0.1, 0.0]])
+    qps, moved = [], 0
+    for k in range(80):
+        F, infos = batch.step_batch(0.1 * k, X, ref)
+        for j, c in enumerate(singles):
+            f, info = c.step(0.1 * k, X[j], ref)
+            np.testing.assert_allclose(F[j], f, atol=ATOL, rtol=0, err_msg=f"step {k} run {j}")
+            assert {a: v for a, v in infos[j].items() if a not in _TIMES} == {
+                a: v for a, v in info.items() if a not in _TIMES}, f"step {k} run {j}"
+            if k:  # warm steps (the first is the cold start's warm-up, solved alone)
+                qps.append(info["qp"])
+                moved += info["qp_iter"] > 1
+            X[j] = c.plan[0][1]  # the boat goes where the plan says (the same state for both)
+    assert qps.count("riccati") > 100
+    assert qps.count("osqp") > 3 if iterations == 1 else moved > 5
