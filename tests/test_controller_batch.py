@@ -56,6 +56,10 @@ def test_batched_sweep_equals_the_runs_alone():
     ctrls = _controllers()
     batch = batch_controllers(ctrls)
     assert batch.batched_runs == len(RUNS)  # two groups (mpc, mpc-cbf), nothing steps alone
+    alone = []  # evaluations by a run's own solver: the cold starts and the fallbacks, never a warm step
+    for c in ctrls:
+        solver = getattr(c, "inner", c)._solver
+        solver._fn = (lambda fn: lambda: (alone.append(1), fn())[1])(solver._fn)
     plants = [Plant(p) for p in params]
     first = scen[0]
     process = DisturbanceProcess(first.waves, first.wind, first.current, [s for _, s, _ in RUNS], [7] * len(RUNS))
@@ -67,6 +71,7 @@ def test_batched_sweep_equals_the_runs_alone():
         np.testing.assert_allclose(tr.states, s.states(), atol=ATOL, rtol=0, err_msg=f"run {j}")
         np.testing.assert_allclose(tr.thrusts, s.table("thrust").to_numpy(), atol=ATOL, rtol=0, err_msg=f"run {j}")
         assert [i["status"] for i in tr.infos] == list(s.table("controller")["status"])
+    assert len(alone) <= 5 * len(RUNS) + 10  # the warm-ups (5 iterations each) and a few fallbacks
     relaxed = [sum(i["status"] == "relaxed" for i in tr.infos) for tr in traces]
     assert relaxed[4] > 10 and relaxed[1] == relaxed[3] == 0  # the QP is relaxed at 3.5, not at 0.5 / 2.0
     # the runs really differ, and each run's own controller got the batch's counters back
