@@ -32,6 +32,37 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _loop_rows(tasks) -> None:
+    """The sweep's groups in this process, controllers one by one (the loop before issue 20) and batched.
+
+    Both call the sweep's own group function, interleaved twice (one by one, batched, one by one, batched)
+    so a change of the machine's load moves both; prints steps/s, the ratio and the largest state
+    difference between the two (the batch gives the same tables to rounding).
+    """
+    import numpy as np
+
+    from fieldkit.study.sweep import _groups, _simulate_tasks
+
+    steps = sum(round(t.duration_s / 0.1) for t in tasks)
+    walls: dict[bool, list[float]] = {False: [], True: []}
+    states: dict[bool, list] = {}
+    for batch in (False, True, False, True):
+        start = time.perf_counter()
+        recs = [r for g in _groups(tasks) for r in _simulate_tasks(g, batch=batch)]
+        walls[batch].append(time.perf_counter() - start)
+        states[batch] = [r.states() for r in recs]
+    diff = max(float(np.abs(a - b).max()) for a, b in zip(states[False], states[True]))
+    one, many = min(walls[False]), min(walls[True])
+    print(f"{'in-process loop':32s} {'wall s':>8s} {'steps/s':>9s}   (the sweep's groups, no files; best of 2)")
+    print(f"{'  controllers one by one':32s} {one:8.1f} {steps / one:9.0f}   walls {walls[False][0]:.1f}, "
+          f"{walls[False][1]:.1f} s")
+    print(f"{'  controllers batched':32s} {many:8.1f} {steps / many:9.0f}   walls {walls[True][0]:.1f}, "
+          f"{walls[True][1]:.1f} s; {one / many:.2f}x; largest state difference {diff:.1e} m")
+    emit("sweep loop, batched controllers", f"{steps / many:.0f} steps/s", f"one by one {steps / one:.0f} steps/s",
+         one / many, ">= 3x in-process steps/s")
+    print(f"load {os.getloadavg()[0]:.1f}\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="8 scales x 20 s instead of 50 x 100 s")
@@ -55,6 +86,7 @@ def main() -> None:
               f"x {spec.duration_s:g} s = {len(tasks)} runs, {steps} controller steps")
         print(f"compiling the controllers into an empty code cache: {cold:.1f} s (once; every run below loads it)\n")
 
+        _loop_rows(tasks)
         n = args.workers
         runs = [("in-process (1 worker)", InProcessExecutor),
                 (f"process pool, {n} workers", lambda: ProcessPoolExecutor(n)),

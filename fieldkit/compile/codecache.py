@@ -20,6 +20,7 @@ interface (slower, same numbers).
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import platform
@@ -84,6 +85,17 @@ def _cache_key(graph: str, compiler: str, flags: tuple[str, ...], extra_source: 
     return h.hexdigest()[:20]
 
 
+@functools.lru_cache(maxsize=16)
+def _serialized(fn: Any) -> str:
+    """``fn.serialize()`` (the cache key's graph; ~20 ms for the RTI QP), once per Function object.
+
+    A casadi Function is immutable and hashes by identity; the memo holds the object, so its identity
+    cannot be reused while it is cached. The RTI builder is memoised too, so every controller of a
+    sweep finds its library without serialising the graph again.
+    """
+    return str(fn.serialize())
+
+
 def compile_function(fn: Any, directory: Path | None = None,
                      flag_sets: tuple[tuple[str, ...], ...] = FAST_FLAGS, extra_source: str = "") -> Path:
     """The shared library of ``fn`` (a casadi Function): from the cache, or generated and compiled now.
@@ -95,7 +107,7 @@ def compile_function(fn: Any, directory: Path | None = None,
     if compiler is None:
         raise CompileError(f"no C compiler found (set CC or install gcc) to compile {fn.name()}")
     directory = Path(directory) if directory is not None else cache_dir()
-    graph = fn.serialize()
+    graph = _serialized(fn)
     targets = [directory / f"{fn.name()}-{_cache_key(graph, compiler, flags, extra_source)}.so" for flags in flag_sets]
     for target in targets:
         if target.exists():
@@ -211,12 +223,13 @@ class VirtualMachineFunction(NumericFunction):
 
 
 def numeric_function(fn: Any, inputs: list[np.ndarray], outputs: list[np.ndarray], compile: str = "auto",
-                     directory: Path | None = None) -> NumericFunction:
-    """Bind ``fn`` to buffers; ``compile`` is ``"auto"`` (compile, else VM), ``"always"`` or ``"never"``."""
+                     directory: Path | None = None, extra_source: str = "") -> NumericFunction:
+    """Bind ``fn`` to buffers; ``compile`` is ``"auto"`` (compile, else VM), ``"always"`` or ``"never"``;
+    ``extra_source`` is compiled into the same library (:func:`compile_function`)."""
     if compile == "never":
         return VirtualMachineFunction(fn, inputs, outputs)
     try:
-        return CompiledFunction(fn, compile_function(fn, directory), inputs, outputs)
+        return CompiledFunction(fn, compile_function(fn, directory, extra_source=extra_source), inputs, outputs)
     except (CompileError, OSError) as err:
         if compile == "always":
             raise CompileError(f"cannot compile {fn.name()}: {err}") from err

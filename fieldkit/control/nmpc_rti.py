@@ -23,6 +23,7 @@ goes to OSQP in sparse form, whose status is checked.
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -34,7 +35,7 @@ from fieldkit.control.horizon import align_angles
 from fieldkit.control.nmpc_settings import NMPCSettings
 from fieldkit.model.params import VesselParams
 
-__all__ = ["build_rti_function", "RTISolver", "SparseLQ"]
+__all__ = ["build_rti_function", "RTISolver", "SparseLQ", "rti_library_source"]
 
 NX, NU, NP = 6, 4, 9
 #: Layout of the constant input: vessel params, q, q_terminal, r, lower and upper thrust bound.
@@ -112,12 +113,16 @@ def _stage_functions(ca: Any, dt: float) -> tuple[Any, Any]:
     return backward, forward
 
 
+@functools.lru_cache(maxsize=8)
 def build_rti_function(horizon: int, dt: float) -> Any:
     """``rti_qp(x0, Xbar, Ubar, const, Xref, Uref, mask_lo, mask_hi) -> (X, U, G, A, B, C)``.
 
     Matrices are column-per-node: ``Xbar`` is 6 x (N+1), ``Ubar`` 4 x N. ``G``
     is the gradient of the Lagrangian w.r.t. the thrust (zero on free entries,
     minus the bound multiplier on fixed ones); ``A, B, C`` the linearisation.
+    A pure function of its arguments, memoised: building the graph costs ~60 ms,
+    which a sweep would otherwise pay for every run's controller (the casadi
+    Function is immutable; the solvers bind their own buffers to its library).
     """
     import casadi as ca
 
@@ -146,6 +151,42 @@ def build_rti_function(horizon: int, dt: float) -> Any:
                        ["X", "U", "G", "A", "B", "C"])
 
 
+#: C loop over the pending runs of a batch (:mod:`.rti_batch`); FK_RTI is the generated function, FK_N its horizon.
+_BATCH_SOURCE = r"""
+CASADI_SYMBOL_EXPORT int FK_RTI_batch(int n, const int* run, const double* x0, const double* xb, const double* ub,
+                                      const double* cst, const double* xr, const double* ur, const double* mlo,
+                                      const double* mhi, double* X, double* U, double* G, double* A, double* B,
+                                      double* C, int* flag) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  int k, bad = 0;
+  FK_RTI_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  {
+    const casadi_real* arg[sz_arg > 8 ? sz_arg : 8];
+    casadi_real* res[sz_res > 6 ? sz_res : 6];
+    casadi_int iw[sz_iw > 1 ? sz_iw : 1];
+    casadi_real w[sz_w > 1 ? sz_w : 1];
+    for (k = 0; k < n; ++k) {
+      long j = run[k];
+      arg[0] = x0 + 6 * j; arg[1] = xb + 6 * (FK_N + 1) * j; arg[2] = ub + 4 * FK_N * j; arg[3] = cst + 33 * j;
+      arg[4] = xr + 6 * (FK_N + 1) * j; arg[5] = ur + 4 * FK_N * j; arg[6] = mlo + 4 * FK_N * j;
+      arg[7] = mhi + 4 * FK_N * j;
+      res[0] = X + 6 * (FK_N + 1) * j; res[1] = U + 4 * FK_N * j; res[2] = G + 4 * FK_N * j;
+      res[3] = A + 36 * FK_N * j; res[4] = B + 24 * FK_N * j; res[5] = C + 6 * FK_N * j;
+      flag[k] = FK_RTI(arg, res, iw, w, 0);
+      if (flag[k]) bad = 1;
+    }
+  }
+  return bad;
+}
+"""
+
+
+def rti_library_source(fn: Any, horizon: int) -> str:
+    """The C appended to ``fn``'s generated code (``build_rti_function(horizon, dt)``): the batch entry
+    ``<name>_batch``, so the single solver and every batch share one compiled library."""
+    return _BATCH_SOURCE.replace("FK_RTI", fn.name()).replace("FK_N", str(horizon))
+
+
 class RTISolver:
     """Buffers, warm start and the active-set loop around the compiled RTI QP function.
 
@@ -170,7 +211,8 @@ class RTISolver:
         fn = build_rti_function(N, settings.dt)
         self._fn = numeric_function(
             fn, [self._x0, self._Xb, self._Ub, self._const, self._XR, self._UR, self._mlo, self._mhi],
-            [self._X, self._U, self._G, self._A, self._B, self._C], settings.compile, cache_dir)
+            [self._X, self._U, self._G, self._A, self._B, self._C], settings.compile, cache_dir,
+            extra_source=rti_library_source(fn, N))
         self.compiled = self._fn.compiled
         self._inv_r = 1.0 / np.asarray(settings.r)
         self._n_active = 0

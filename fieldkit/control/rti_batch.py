@@ -4,8 +4,8 @@
 row per run (``(R, N+1, 6)`` plans, ``(R, N, 4)`` thrusts and bound masks) and
 solves every run's QP of a control step with one ctypes call: a C loop over
 the runs (appended to casadi's generated code of
-:func:`~fieldkit.control.nmpc_rti.build_rti_function`, so one library serves
-any batch size) that evaluates the Riccati sweep of the runs still pending.
+:func:`~fieldkit.control.nmpc_rti.build_rti_function`: the one library of the
+single solver serves any batch size) that evaluates the Riccati sweep of the runs still pending.
 The active-set loop of :class:`~fieldkit.control.nmpc_rti.RTISolver` runs on
 the arrays: each iteration evaluates only the runs whose active set has not
 settled; the tests of a run are those of the single solver, element for
@@ -30,40 +30,12 @@ import numpy as np
 
 from fieldkit.compile.codecache import compile_function
 from fieldkit.control.horizon import align_angles
-from fieldkit.control.nmpc_rti import _TOL, N_CONST, NU, NX, RTISolver, build_rti_function
+from fieldkit.control.nmpc_rti import _TOL, N_CONST, NU, NX, RTISolver, build_rti_function, rti_library_source
 
 __all__ = ["BatchedRTI", "rti_batch_key"]
 
 _TWO_PI = 2.0 * math.pi
 
-#: C loop over the pending runs of a batch; FK_RTI is the generated function, FK_N its horizon.
-_SOURCE = r"""
-CASADI_SYMBOL_EXPORT int FK_RTI_batch(int n, const int* run, const double* x0, const double* xb, const double* ub,
-                                      const double* cst, const double* xr, const double* ur, const double* mlo,
-                                      const double* mhi, double* X, double* U, double* G, double* A, double* B,
-                                      double* C, int* flag) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  int k, bad = 0;
-  FK_RTI_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  {
-    const casadi_real* arg[sz_arg > 8 ? sz_arg : 8];
-    casadi_real* res[sz_res > 6 ? sz_res : 6];
-    casadi_int iw[sz_iw > 1 ? sz_iw : 1];
-    casadi_real w[sz_w > 1 ? sz_w : 1];
-    for (k = 0; k < n; ++k) {
-      long j = run[k];
-      arg[0] = x0 + 6 * j; arg[1] = xb + 6 * (FK_N + 1) * j; arg[2] = ub + 4 * FK_N * j; arg[3] = cst + 33 * j;
-      arg[4] = xr + 6 * (FK_N + 1) * j; arg[5] = ur + 4 * FK_N * j; arg[6] = mlo + 4 * FK_N * j;
-      arg[7] = mhi + 4 * FK_N * j;
-      res[0] = X + 6 * (FK_N + 1) * j; res[1] = U + 4 * FK_N * j; res[2] = G + 4 * FK_N * j;
-      res[3] = A + 36 * FK_N * j; res[4] = B + 24 * FK_N * j; res[5] = C + 6 * FK_N * j;
-      flag[k] = FK_RTI(arg, res, iw, w, 0);
-      if (flag[k]) bad = 1;
-    }
-  }
-  return bad;
-}
-"""
 
 
 def rti_batch_key(solver: Any) -> tuple | None:
@@ -103,8 +75,7 @@ class BatchedRTI:
         self._run, self._flag = np.zeros(R, dtype=np.intc), np.zeros(R, dtype=np.intc)
         fn = build_rti_function(N, s0.settings.dt)
         name = fn.name()
-        source = _SOURCE.replace("FK_RTI", name).replace("FK_N", str(N))
-        self._lib = ctypes.CDLL(str(compile_function(fn, cache_dir, extra_source=source)))
+        self._lib = ctypes.CDLL(str(compile_function(fn, cache_dir, extra_source=rti_library_source(fn, N))))
         entry = getattr(self._lib, f"{name}_batch")
         entry.argtypes = [ctypes.c_int] + [ctypes.c_void_p] * 16
         entry.restype = ctypes.c_int
