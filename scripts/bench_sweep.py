@@ -35,31 +35,41 @@ def _cpu_s() -> float:
 def _loop_rows(tasks) -> None:
     """The sweep's groups in this process, controllers one by one (the loop before issue 20) and batched.
 
-    Both call the sweep's own group function, interleaved twice (one by one, batched, one by one, batched)
-    so a change of the machine's load moves both; prints steps/s, the ratio and the largest state
-    difference between the two (the batch gives the same tables to rounding).
+    All call the sweep's own group function, interleaved twice (one by one, batched, batched in groups of
+    half the sweep, and again) so a change of the machine's load moves all; prints the best wall and CPU
+    time of each, steps/s on both, the ratios and the largest state difference to the runs one by one
+    (the batch gives the same tables to rounding). Groups of half the sweep are what two workers would
+    each batch if the sweep were cut into two work items (it is cut into about eight, see
+    ``fieldkit.study.sweep.TARGET_GROUPS``).
     """
     import numpy as np
 
     from fieldkit.study.sweep import _groups, _simulate_tasks
 
     steps = sum(round(t.duration_s / 0.1) for t in tasks)
-    walls: dict[bool, list[float]] = {False: [], True: []}
-    states: dict[bool, list] = {}
-    for batch in (False, True, False, True):
-        start = time.perf_counter()
-        recs = [r for g in _groups(tasks) for r in _simulate_tasks(g, batch=batch)]
-        walls[batch].append(time.perf_counter() - start)
-        states[batch] = [r.states() for r in recs]
-    diff = max(float(np.abs(a - b).max()) for a, b in zip(states[False], states[True]))
-    one, many = min(walls[False]), min(walls[True])
-    print(f"{'in-process loop':32s} {'wall s':>8s} {'steps/s':>9s}   (the sweep's groups, no files; best of 2)")
-    print(f"{'  controllers one by one':32s} {one:8.1f} {steps / one:9.0f}   walls {walls[False][0]:.1f}, "
-          f"{walls[False][1]:.1f} s")
-    print(f"{'  controllers batched':32s} {many:8.1f} {steps / many:9.0f}   walls {walls[True][0]:.1f}, "
-          f"{walls[True][1]:.1f} s; {one / many:.2f}x; largest state difference {diff:.1e} m")
-    emit("sweep loop, batched controllers", f"{steps / many:.0f} steps/s", f"one by one {steps / one:.0f} steps/s",
-         one / many, ">= 3x in-process steps/s")
+    half = -(-len(tasks) // 2)
+    ways = {"controllers one by one": (_groups(tasks), False), "controllers batched": (_groups(tasks), True),
+            f"batched, groups of {half}": ([tasks[:half], tasks[half:]], True)}
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in ways}
+    states: dict[str, list] = {}
+    for _ in range(2):
+        for label, (groups, batch) in ways.items():
+            start, cpu = time.perf_counter(), time.process_time()
+            recs = [r for g in groups for r in _simulate_tasks(g, batch=batch)]
+            times[label].append((time.perf_counter() - start, time.process_time() - cpu))
+            states[label] = [r.states() for r in recs]
+    size = len(_groups(tasks)[0])
+    print(f"{'in-process loop (no files)':32s} {'wall s':>8s} {'CPU s':>7s} {'steps/s':>9s} {'CPU steps/s':>12s} "
+          f"{'vs one by one (CPU)':>20s}   best of 2; the sweep's groups: {size} tasks")
+    base_wall, base_cpu = (min(v[i] for v in times["controllers one by one"]) for i in (0, 1))
+    for label, tv in times.items():
+        wall, cpu = min(v[0] for v in tv), min(v[1] for v in tv)
+        diff = max(float(np.abs(a - b).max()) for a, b in zip(states[label], states["controllers one by one"]))
+        print(f"  {label:30s} {wall:8.1f} {cpu:7.1f} {steps / wall:9.0f} {steps / cpu:12.0f} {base_cpu / cpu:19.2f}x"
+              f"   walls {', '.join(f'{v[0]:.1f}' for v in tv)} s; largest state difference {diff:.1e} m")
+    best = min(times["controllers batched"], key=lambda v: v[1])[1]
+    emit("sweep loop, batched controllers (CPU)", f"{steps / best:.0f} steps/s",
+         f"one by one {steps / base_cpu:.0f} steps/s", base_cpu / best, ">= 3x in-process steps/s")
     print(f"load {os.getloadavg()[0]:.1f}\n")
 
 
