@@ -32,6 +32,47 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _loop_rows(tasks) -> None:
+    """The sweep's groups in this process, controllers one by one (the loop before issue 20) and batched.
+
+    All call the sweep's own group function, interleaved twice (one by one, batched, batched in groups of
+    half the sweep, and again) so a change of the machine's load moves all; prints the best wall and CPU
+    time of each, steps/s on both, the ratios and the largest state difference to the runs one by one
+    (the batch gives the same tables to rounding). Groups of half the sweep are what two workers would
+    each batch if the sweep were cut into two work items (it is cut into about eight, see
+    ``fieldkit.study.sweep.TARGET_GROUPS``).
+    """
+    import numpy as np
+
+    from fieldkit.study.sweep import _groups, _simulate_tasks
+
+    steps = sum(round(t.duration_s / 0.1) for t in tasks)
+    half = -(-len(tasks) // 2)
+    ways = {"controllers one by one": (_groups(tasks), False), "controllers batched": (_groups(tasks), True),
+            f"batched, groups of {half}": ([tasks[:half], tasks[half:]], True)}
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in ways}
+    states: dict[str, list] = {}
+    for _ in range(2):
+        for label, (groups, batch) in ways.items():
+            start, cpu = time.perf_counter(), time.process_time()
+            recs = [r for g in groups for r in _simulate_tasks(g, batch=batch)]
+            times[label].append((time.perf_counter() - start, time.process_time() - cpu))
+            states[label] = [r.states() for r in recs]
+    size = len(_groups(tasks)[0])
+    print(f"{'in-process loop (no files)':32s} {'wall s':>8s} {'CPU s':>7s} {'steps/s':>9s} {'CPU steps/s':>12s} "
+          f"{'vs one by one (CPU)':>20s}   best of 2; the sweep's groups: {size} tasks")
+    base_wall, base_cpu = (min(v[i] for v in times["controllers one by one"]) for i in (0, 1))
+    for label, tv in times.items():
+        wall, cpu = min(v[0] for v in tv), min(v[1] for v in tv)
+        diff = max(float(np.abs(a - b).max()) for a, b in zip(states[label], states["controllers one by one"]))
+        print(f"  {label:30s} {wall:8.1f} {cpu:7.1f} {steps / wall:9.0f} {steps / cpu:12.0f} {base_cpu / cpu:19.2f}x"
+              f"   walls {', '.join(f'{v[0]:.1f}' for v in tv)} s; largest state difference {diff:.1e} m")
+    best = min(times["controllers batched"], key=lambda v: v[1])[1]
+    emit("sweep loop, batched controllers (CPU)", f"{steps / best:.0f} steps/s",
+         f"one by one {steps / base_cpu:.0f} steps/s", base_cpu / best, ">= 3x in-process steps/s")
+    print(f"load {os.getloadavg()[0]:.1f}\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="8 scales x 20 s instead of 50 x 100 s")
@@ -55,6 +96,7 @@ def main() -> None:
               f"x {spec.duration_s:g} s = {len(tasks)} runs, {steps} controller steps")
         print(f"compiling the controllers into an empty code cache: {cold:.1f} s (once; every run below loads it)\n")
 
+        _loop_rows(tasks)
         n = args.workers
         runs = [("in-process (1 worker)", InProcessExecutor),
                 (f"process pool, {n} workers", lambda: ProcessPoolExecutor(n)),
