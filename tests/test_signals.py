@@ -212,8 +212,8 @@ def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_sweep_keeps_every_finished_task_and_resumes(tmp_path, sig):
-    """24 tasks in 8 groups of 3, run in the process: the signal lands as the second group starts
-    (failpoint ``sweep.group_started@2``), so exactly the first group's three runs are stored."""
+    """24 tasks in 4 groups of 6, run in the process: the signal lands as the second group starts
+    (failpoint ``sweep.group_started@2``), so exactly the first group's six runs are stored."""
     out, hooks = tmp_path / "sweep", tmp_path / "hooks"
     hooks.mkdir()
     args = ["sweep", "--scales", "0.7:2.5:24", "--controllers", "mpc", "--duration", "5", "--workers", "1",
@@ -226,7 +226,7 @@ def test_interrupted_sweep_keeps_every_finished_task_and_resumes(tmp_path, sig):
     code, err = _signal_at(proc, "sweep.group_started", hooks, sig)
     _assert_clean_exit(code, err, sig)
     saved = {p.name: p.read_bytes() for p in finished()}
-    assert len(saved) == 3 and _leftovers(tmp_path) == []
+    assert len(saved) == 6 and _leftovers(tmp_path) == []
     rerun = subprocess.run([sys.executable, "-m", "fieldkit", *args, "--json"], capture_output=True, text=True,
                            cwd=ROOT, env=_plain_env())
     assert rerun.returncode == 0, rerun.stderr

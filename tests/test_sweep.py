@@ -220,7 +220,7 @@ def _saved(out: Path) -> list[Path]:
 
 
 def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path):
-    """16 tasks in 8 groups of 2 on two pool workers; both workers stop as they start their third and fourth
+    """16 tasks in 4 groups of 4 on two pool workers; both workers stop as they start their third and fourth
     group (failpoint ``sweep.group_started@3``), so exactly two groups are finished and stored when one of
     them is killed."""
     out, hooks = tmp_path / "killed", tmp_path / "hooks"
@@ -232,7 +232,7 @@ def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path
     proc = subprocess.Popen([sys.executable, "-c", code, *args, "--workers", "2"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
     try:
-        _wait(lambda: len(_paused(hooks)) == 2 and len(_saved(out)) == 4, proc)
+        _wait(lambda: len(_paused(hooks)) == 2 and len(_saved(out)) == 8, proc)
         os.kill(_paused(hooks)[0], signal.SIGKILL)
         _, err = proc.communicate(timeout=120)
     finally:
@@ -240,9 +240,9 @@ def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path
             proc.kill()
     assert proc.returncode == 2
     assert err.strip().count("\n") == 0 and "worker process died" in err and "run the same sweep again" in err
-    assert "the 4 finished run(s) are stored" in err
+    assert "the 8 finished run(s) are stored" in err
     saved = {p.name: p.read_bytes() for p in _saved(out)}
-    assert len(saved) == 4  # both finished groups, nothing of the two that stood at the failpoint
+    assert len(saved) == 8  # both finished groups, nothing of the two that stood at the failpoint
     assert main([*args, "--workers", "1"]) == 0
     result = read_result(out)
     assert len(result["rows"]) == 16 and all(r["error"] is None for r in result["rows"])
@@ -273,8 +273,8 @@ def test_scales_beyond_the_allowed_range_are_refused_up_front():
 def test_dask_reruns_the_work_of_a_killed_worker_within_the_same_sweep(tmp_path, dask_cluster):
     """A Dask worker process killed mid-sweep: the scheduler hands its work to a worker that lives.
 
-    12 tasks in 6 groups of 2; the workers (told through ``client.run``) stop as they start their third group
-    and later ones, so the kill lands with exactly two groups stored and four still to run.
+    12 tasks in 4 groups of 3; the workers (told through ``client.run``) stop as they start their third group
+    and later ones, so the kill lands with exactly two groups stored and two still to run.
     """
     import threading
 
@@ -287,7 +287,7 @@ def test_dask_reruns_the_work_of_a_killed_worker_within_the_same_sweep(tmp_path,
 
     def kill_a_stopped_worker():
         try:
-            _wait(lambda: len(_paused(hooks)) >= 1 and len(_saved(out)) == 4)
+            _wait(lambda: len(_paused(hooks)) >= 1 and len(_saved(out)) == 6)
             killed.append(len(_saved(out)))
             os.kill(_paused(hooks)[0], signal.SIGKILL)
         finally:
@@ -309,7 +309,7 @@ def test_dask_reruns_the_work_of_a_killed_worker_within_the_same_sweep(tmp_path,
         killer.join()
     finally:
         client.run(setenv, None)
-    assert killed == [4]  # a worker was killed while 8 of the 12 tasks were still to run
+    assert killed == [6]  # a worker was killed while 6 of the 12 tasks were still to run
     assert len(result["rows"]) == 12 and all(r["error"] is None for r in result["rows"])
     assert result["rows"] == run_sweep(spec, tmp_path / "reference")["rows"]
 

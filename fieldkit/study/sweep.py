@@ -50,11 +50,14 @@ DEFAULT_SCALES = "0.7:2.5:50"
 #: Keys of a result row (``result.json`` ``rows`` and the task files).
 ROW_KEYS: tuple[str, ...] = ("scale", "seed", "disturbance_seed", "controller", "mae_m", "effort_n",
                              "relaxed_steps", "steps", "error")
-#: Largest number of tasks run as one work item (one executor call, one lockstep batch of plants).
-MAX_GROUP = 16
-#: A sweep is cut into about this many work items (fewer when the groups would exceed MAX_GROUP), so that
-#: a few workers stay busy while every batch is large enough to amortise the per-step cost of the plants.
-TARGET_GROUPS = 8
+#: Largest number of tasks run as one work item (one executor call, one lockstep batch of plants and
+#: controllers).
+MAX_GROUP = 32
+#: A sweep is cut into about this many work items (more when the groups would exceed MAX_GROUP), so that two
+#: to four workers stay busy while every batch is large enough to amortise the per-step cost of the loop and
+#: the disturbance process (about 2.3 ms a control step per group against 0.08 ms per run's RTI solve,
+#: docs/benchmarks.md): the paper sweep's 100 tasks are 4 items of 25.
+TARGET_GROUPS = 4
 #: Most scale factors, seeds and tasks one sweep may have: checked before any list of them is built.
 MAX_SCALES = 10_000
 MAX_SEEDS = 10_000
