@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fieldkit.control.registry import check_controller_names
+from fieldkit.control.registry import batch_controllers, check_controller_names
 from fieldkit.errors import ConfigError
 from fieldkit.metrics import controller_summary, tracking_metrics
 from fieldkit.model.paramfile import ParameterFile
@@ -131,7 +131,7 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     source_dist, taus[0] = _run_water(disturbance, taus, members, rec, tab, len(runs_per_member), current,
                                       dt_plant, n * substeps)
     plants = [Plant(m.params, m.thrust_gains) for m in members for _ in runs_per_member]
-    ctrls = [build_controller(deployed[name], nominal) for _ in members for name in runs_per_member]
+    ctrls = batch_controllers([build_controller(deployed[name], nominal) for _ in members for name in runs_per_member])
     start = tab[list(STATE_COLUMNS)].to_numpy(float)[0] if x0 is None else np.asarray(x0, float)
     # with a calibration, the replay itself is the first half of the work and the twins the second
     share = 0.5 if calibrate and progress is not None else 1.0
