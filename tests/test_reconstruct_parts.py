@@ -1,0 +1,268 @@
+"""The odometry reconstruction τ̂ = M ν̇ + C(ν)ν + D ν − B f on tables whose answer is known by hand (fast).
+
+The paper's boat (DESIGN §3) written out: m = (12, 24, 1.5), d = (6, 8, 1.35),
+thrusters at a_d = 0.45 (f1, f2 surge pair) and b_d = 0.9 (f3, f4 sway pair):
+B f = (f1 + f2, f3 + f4, a_d/2 (f1 − f2) + b_d/2 (f3 − f4)); C(ν)ν =
+(−m22 v r, m11 u r, (m22 − m11) u v). Velocities constant or linear in time are
+reproduced exactly by the Savitzky–Golay filter, so the expected τ̂ is exact.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fieldkit.errors import RecordingError
+from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
+from fieldkit.replay import reconstruct as rc
+
+M11, M22, M33, D11, D22, D33, A_D, B_D = 12.0, 24.0, 1.5, 6.0, 8.0, 1.35, 0.45, 0.90
+DT = 0.1
+
+
+def _table(n: int = 60, *, u: object = 0.0, v: object = 0.0, r: object = 0.0, psi: object = 0.0,
+           f: tuple[object, object, object, object] = (0.0, 0.0, 0.0, 0.0)) -> pd.DataFrame:
+    t = np.round(np.arange(n) * DT, 9)
+    cols = {"x": t, "y": np.zeros(n), "psi": psi, "u": u, "v": v, "r": r,
+            "f1": f[0], "f2": f[1], "f3": f[2], "f4": f[3]}
+    return pd.DataFrame({k: np.broadcast_to(np.asarray(c, float), (n,)) for k, c in cols.items()},
+                        index=pd.Index(t, name="t_s"))
+
+
+def _tau(tab: pd.DataFrame, **kw: object) -> pd.DataFrame:
+    kw.setdefault("window_s", 1.0)
+    return rc.reconstruct_disturbance(Recording({}), VesselParams(), table=tab, use_imu=False, **kw)
+
+
+def test_steady_motion_gives_damping_and_coriolis_minus_thrust():
+    tau = _tau(_table(u=0.5, v=0.1, f=(2.0, 0.0, 1.0, 0.0)))
+    # X: d11 u − (f1 + f2) = 3 − 2; Y: d22 v − (f3 + f4) = 0.8 − 1; N: (m22 − m11) u v − (a/2·2 + b/2·1) = 0.6 − 0.9
+    expected = [D11 * 0.5 - 2.0, D22 * 0.1 - 1.0, (M22 - M11) * 0.5 * 0.1 - (A_D / 2 * 2.0 + B_D / 2 * 1.0)]
+    assert tau[["X", "Y", "N"]].to_numpy() == pytest.approx(np.tile(expected, (60, 1)), abs=1e-9)
+    assert list(tau.columns) == ["X", "Y", "N"] and tau.index.name == "t_s"
+    assert tau.attrs == {"method": "odometry", "window_s": 1.0, "imu_note": "IMU not used"}
+
+
+def test_a_turning_boat_feels_the_coriolis_terms():
+    tau = _tau(_table(u=0.4, v=0.2, r=0.3))
+    expected = [D11 * 0.4 - M22 * 0.2 * 0.3, D22 * 0.2 + M11 * 0.4 * 0.3, D33 * 0.3 + (M22 - M11) * 0.4 * 0.2]
+    # heading 0 throughout (the table's psi): body and inertial frames coincide
+    assert tau.iloc[30].to_numpy() == pytest.approx(expected, abs=1e-9)
+
+
+def test_the_body_force_is_stored_in_the_inertial_frame_of_the_heading():
+    body = np.array([D11 * 0.5 - 2.0, D22 * 0.1 - 1.0])  # (1, -0.2) N as above
+    for psi in (math.pi / 2, -math.pi / 2 + 0.3, 3.0):
+        tau = _tau(_table(u=0.5, v=0.1, psi=psi, f=(1.0, 1.0, 1.0, 0.0)))
+        c, s = math.cos(psi), math.sin(psi)
+        assert tau[["X", "Y"]].to_numpy()[20] == pytest.approx([c * body[0] - s * body[1], s * body[0] + c * body[1]])
+        assert tau["N"].iloc[20] == pytest.approx((M22 - M11) * 0.05 - (A_D / 2 * (1.0 - 1.0) + B_D / 2 * (1.0 - 0.0)))
+
+
+def test_an_acceleration_takes_the_mass():
+    t = np.round(np.arange(60) * DT, 9)
+    tau = _tau(_table(u=0.2 + 0.1 * t, v=-0.05 * t))
+    # X: m11 u̇ + d11 u; Y: m22 v̇ + d22 v; N: (m22 − m11) u v
+    assert tau["X"].to_numpy() == pytest.approx(M11 * 0.1 + D11 * (0.2 + 0.1 * t), abs=1e-9)
+    assert tau["Y"].to_numpy() == pytest.approx(M22 * -0.05 + D22 * -0.05 * t, abs=1e-9)
+    assert tau["N"].to_numpy() == pytest.approx((M22 - M11) * (0.2 + 0.1 * t) * (-0.05 * t), abs=1e-9)
+
+
+def test_a_command_acts_over_the_period_after_it_so_the_sample_sees_the_mean_of_two():
+    t = np.round(np.arange(60) * DT, 9)
+    ramp = 1.0 * t  # N, a thrust ramp: f_k acts over [t_k, t_k + dt), its mean at t_k is f(t_k − dt/2)
+    tau = _tau(_table(f=(ramp, ramp, 0.0, 0.0)))
+    inner = slice(10, 50)  # away from the kink of the first row, which has no earlier command
+    assert tau["X"].to_numpy()[inner] == pytest.approx(-2.0 * (t[inner] - DT / 2), abs=1e-9)
+
+
+def test_thrust_gains_scale_the_commands():
+    plain = _tau(_table(f=(2.0, 0.0, 1.0, 0.0)))
+    gained = rc.reconstruct_disturbance(Recording({}), VesselParams(), (2.0, 1.0, 1.0, 1.0),
+                                        table=_table(f=(1.0, 0.0, 1.0, 0.0)), use_imu=False, window_s=1.0)
+    assert gained.to_numpy() == pytest.approx(plain.to_numpy())
+    assert gained["X"].iloc[0] == pytest.approx(-2.0)
+
+
+def test_other_parameters_change_the_answer():
+    p = VesselParams(m11=20.0, d11=2.0, d22=4.0)
+    t = np.round(np.arange(60) * DT, 9)
+    tau = rc.reconstruct_disturbance(Recording({}), p, table=_table(u=0.1 * t, v=0.3), use_imu=False, window_s=1.0)
+    assert tau["X"].to_numpy() == pytest.approx(20.0 * 0.1 + 2.0 * 0.1 * t, abs=1e-9)
+    assert tau["Y"].to_numpy() == pytest.approx(np.full(60, 4.0 * 0.3), abs=1e-9)
+    assert tau["N"].to_numpy() == pytest.approx((M22 - 20.0) * 0.1 * t * 0.3, abs=1e-9)
+
+
+def test_window_and_order_are_checked():
+    tab = _table()
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(RecordingError, match="smoothing window must be > 0 s and polyorder >= 1"):
+            _tau(tab, window_s=bad)
+    with pytest.raises(RecordingError, match="got 1.0, 0"):
+        _tau(tab, polyorder=0)
+    assert _tau(tab, window_s=(0.7, 3.0)).attrs["window_s"] == 0.7  # without an IMU a pair's first entry
+    with pytest.raises(RecordingError, match=r"too short \(60 samples\) for a 7.0 s smoothing window"):
+        _tau(tab, window_s=7.0)
+
+
+def test_the_window_is_odd_and_long_enough_for_its_polynomial():
+    assert rc._window(100, 0.1, 1.0, 3) == 11      # 10 samples, made odd
+    assert rc._window(100, 0.1, 1.2, 3) == 13
+    assert rc._window(100, 0.1, 0.2, 3) == 5       # at least polyorder + 2, odd
+    assert rc._window(100, 0.1, 0.2, 2) == 5       # polyorder + 2 = 4 is even: + 3
+    assert rc._window(100, 0.1, 0.2, 4) == 7
+    assert rc._window(100, 0.1, 0.1, 1) == 3
+    assert rc._window(11, 0.1, 1.0, 3) == 11       # exactly the samples there are
+    with pytest.raises(RecordingError, match=r"too short \(10 samples\) for a 1.0 s"):
+        rc._window(10, 0.1, 1.0, 3)
+    assert rc._window(10, 0.1, 1.0, 3, strict=False) == 9   # not strict: the longest odd window that fits
+    assert rc._window(9, 0.1, 1.0, 3, strict=False) == 9
+
+
+def test_the_noise_of_the_velocities_is_estimated_from_the_data():
+    rng = np.random.default_rng(4)
+    t = np.arange(3000) * DT
+    tab = _table(3000, u=0.5 + 0.2 * np.sin(0.3 * t) + rng.normal(0, 0.01, 3000), v=rng.normal(0, 0.002, 3000),
+                 r=0.1 * np.cos(0.2 * t))
+    sigma = rc.velocity_noise(tab)
+    assert sigma[0] == pytest.approx(0.01, rel=0.1)
+    assert sigma[1] == pytest.approx(0.002, rel=0.1)
+    assert sigma[2] < 1e-4
+
+
+def test_the_window_is_the_shortest_whose_noise_stays_within_its_share():
+    from scipy.signal import savgol_coeffs
+
+    t = np.round(np.arange(600) * DT, 9)
+    assert rc.choose_window(_table(600, u=0.5, f=(1.0, 1.0, 0.0, 0.0))) == rc.WINDOWS_S[0]  # clean: the shortest
+    assert rc.choose_window(_table(600)) == rc.WINDOWS_S[0]  # no noise at all passes even with no force
+    rng = np.random.default_rng(1)
+    quiet = _table(600, u=rng.normal(0, 1e-4, 600), v=rng.normal(0, 1e-4, 600))
+    assert rc.choose_window(quiet) == rc.WINDOWS_S[-1]  # noise and no force: nothing passes, the longest
+    # 5 mm/s of noise on a 3 N force: the first window whose differentiator noise is ≤ 15 % of it
+    noisy = _table(600, u=0.5 + rng.normal(0, 0.005, 600), v=rng.normal(0, 0.005, 600), f=(0.0, 0.0, 0.0, 0.0))
+    sigma = rc.velocity_noise(noisy)
+    force = D11 * 0.5
+
+    def passes(window: float) -> bool:
+        w = int(round(window / DT)) | 1
+        c = float(np.linalg.norm(savgol_coeffs(w, 3, deriv=1, delta=DT)))
+        return math.hypot(M11 * sigma[0] * c, M22 * sigma[1] * c) <= rc.NOISE_SHARE * force
+
+    expected = next(w for w in rc.WINDOWS_S if passes(w))
+    assert expected not in (rc.WINDOWS_S[0], rc.WINDOWS_S[-1])
+    assert rc.choose_window(noisy) == expected
+    assert _tau(noisy, window_s=None).attrs["window_s"] == expected
+    assert t[-1] > 59
+
+
+def test_the_logged_table_needs_thrust_and_ten_samples():
+    t = np.round(np.arange(30) * DT, 9)
+    st = pd.DataFrame({"x": t, "y": 0 * t, "psi": 0 * t, "u": 1 + 0 * t, "v": 0 * t, "r": 0 * t},
+                      index=pd.Index(t, name="t_s"))
+    with pytest.raises(RecordingError, match="no thrust table: the replay needs the commanded thrust"):
+        rc.logged_table(Recording({"state": st}))
+    with pytest.raises(RecordingError, match="no thrust table"):
+        rc.reconstruct_disturbance(Recording({"state": st}))
+    thrust = pd.DataFrame({c: np.ones(9) for c in ("f1", "f2", "f3", "f4")}, index=pd.Index(t[:9], name="t_s"))
+    with pytest.raises(RecordingError, match="only 9 samples have both state and thrust; .* at least 10"):
+        rc.logged_table(Recording({"state": st.iloc[:9], "thrust": thrust}))
+    ten = pd.DataFrame({c: np.ones(10) for c in ("f1", "f2", "f3", "f4")}, index=pd.Index(t[5:15], name="t_s"))
+    tab = rc.logged_table(Recording({"state": st, "thrust": ten}))
+    assert tab.index[0] == pytest.approx(0.5) and len(tab) >= 10  # starts at the first sample with both
+
+
+def test_a_hole_across_the_heading_wrap_is_bridged_on_the_circle():
+    n = 60
+    t = np.round(np.arange(n) * DT, 9)
+    heading = 2.5 + 0.1 * np.arange(n)  # turns through ±π at t ≈ 0.64 s
+    wrapped = (heading + math.pi) % (2 * math.pi) - math.pi
+    st = pd.DataFrame({"x": t, "y": 0 * t, "psi": wrapped, "u": 1 + t, "v": 0 * t, "r": np.full(n, 1.0)},
+                      index=pd.Index(t, name="t_s"))
+    hole = (t > 0.45) & (t < 1.25)
+    thrust = pd.DataFrame({c: np.ones(n) for c in ("f1", "f2", "f3", "f4")}, index=pd.Index(t, name="t_s"))
+    tab = rc.logged_table(Recording({"state": st[~hole], "thrust": thrust}))
+    assert len(tab) == n and not tab[["psi", "u"]].isna().any().any()
+    assert np.cos(tab["psi"]).to_numpy() == pytest.approx(np.cos(heading), abs=1e-9)
+    assert np.sin(tab["psi"]).to_numpy() == pytest.approx(np.sin(heading), abs=1e-9)
+    assert (np.abs(tab["psi"]) <= math.pi).all()
+    assert tab["u"].to_numpy() == pytest.approx(1 + t)
+
+
+def _disturbed(tab: pd.DataFrame, X: float, Y: float, N: float, uc: float, vc: float) -> Recording:
+    n = len(tab)
+    dist = pd.DataFrame({"X": np.full(n, X), "Y": np.full(n, Y), "N": np.full(n, N), "uc": np.full(n, uc),
+                         "vc": np.full(n, vc)}, index=tab.index)
+    return Recording({"disturbance": dist})
+
+
+def test_the_truth_of_still_water_is_the_body_force_turned_to_the_inertial_frame():
+    tab = _table(u=0.3, psi=math.pi / 2)
+    truth = rc.equivalent_truth(_disturbed(tab, 1.0, 0.5, 0.2, 0.0, 0.0), VesselParams(), tab)
+    assert truth == pytest.approx(np.tile([-0.5, 1.0, 0.2], (60, 1)))
+
+
+def test_the_truth_lumps_a_current_in_as_its_damping_and_coriolis_share():
+    tab = _table(u=0.5)  # heading 0, no sway, no turn
+    truth = rc.equivalent_truth(_disturbed(tab, 1.0, 0.0, 0.0, 0.1, -0.2), VesselParams(), tab)
+    # ν_c = (0.1, −0.2, 0); τ_eq = τ + D ν_c + C(ν)ν − C(ν − ν_c)(ν − ν_c), C(ν)ν = (0, 0, (m22 − m11) u v)
+    n_eq = (M22 - M11) * 0.5 * 0.0 - (M22 - M11) * (0.5 - 0.1) * (0.0 + 0.2)
+    assert truth[10] == pytest.approx([1.0 + D11 * 0.1, D22 * -0.2, n_eq])
+    turned = _table(u=0.5, psi=math.pi / 2)  # the current is inertial: heading east, north current is −sway
+    truth = rc.equivalent_truth(_disturbed(turned, 0.0, 0.0, 0.0, 0.1, 0.0), VesselParams(), turned)
+    body = np.array([0.0, D22 * -0.1])
+    assert truth[10][:2] == pytest.approx([-body[1], body[0]])
+    assert truth[10][2] == pytest.approx(-(M22 - M11) * 0.5 * 0.1)
+
+
+def test_the_truth_is_the_mean_of_the_two_control_periods_around_a_sample():
+    tab = _table(5)
+    t = tab.index.to_numpy()
+    dist = pd.DataFrame({"X": 10 * t, "Y": 0 * t, "N": 0 * t, "uc": 0 * t, "vc": 0 * t}, index=tab.index)
+    truth = rc.equivalent_truth(Recording({"disturbance": dist}), VesselParams(), tab)
+    assert truth[:, 0] == pytest.approx([0.0, 0.5, 1.5, 2.5, 3.5])
+
+
+def test_no_truth_without_a_full_finite_disturbance_table():
+    tab = _table(5)
+    p = VesselParams()
+    assert rc.equivalent_truth(Recording({}), p, tab) is None
+    good = {"X": np.zeros(5), "Y": np.zeros(5), "N": np.zeros(5), "uc": np.zeros(5), "vc": np.zeros(5)}
+    no_current = pd.DataFrame({k: v for k, v in good.items() if k != "vc"}, index=tab.index)
+    assert rc.equivalent_truth(Recording({"disturbance": no_current}), p, tab) is None
+    one = pd.DataFrame({k: v[:1] for k, v in good.items()}, index=tab.index[:1])
+    assert rc.equivalent_truth(Recording({"disturbance": one}), p, tab) is None
+    two = pd.DataFrame({k: v[:2] for k, v in good.items()}, index=tab.index[:2])
+    assert rc.equivalent_truth(Recording({"disturbance": two}), p, tab) is not None
+    nan = pd.DataFrame(dict(good, X=np.r_[0.0, np.nan, 0, 0, 0]), index=tab.index)
+    assert rc.equivalent_truth(Recording({"disturbance": nan}), p, tab) is None
+    tau = rc.reconstruct_disturbance(Recording({"disturbance": pd.DataFrame(good, index=tab.index)}), p,
+                                     table=_table(), use_imu=False, window_s=1.0)
+    assert list(tau.columns) == ["X", "Y", "N", "X_true", "Y_true", "N_true"]
+
+
+def test_the_rms_error_against_the_truth_absolute_and_relative():
+    truth = np.array([[3.0, 0.0, 1.0], [-3.0, 4.0, -1.0], [3.0, -4.0, 1.0], [-3.0, 0.0, -1.0]])
+    err = np.array([[1.0, -2.0, 0.5]] * 4)
+    tau = pd.DataFrame(np.hstack([truth + err, truth]), columns=["X", "Y", "N", "X_true", "Y_true", "N_true"])
+    rms = rc.disturbance_rms_error(tau)
+    true_xy = math.sqrt((9 + 25 + 25 + 9) / 4)
+    assert rms == pytest.approx({"X_n": 1.0, "Y_n": 2.0, "N_nm": 0.5, "force_rel": math.sqrt(5) / true_xy,
+                                 "X_rel": 1.0 / 3.0, "Y_rel": 2.0 / math.sqrt(8), "N_rel": 0.5})
+    assert rc.disturbance_rms_error(tau[["X", "Y", "N"]]) is None
+    zero = pd.DataFrame(np.hstack([err, 0 * truth]), columns=tau.columns)
+    assert rc.disturbance_rms_error(zero)["N_rel"] == pytest.approx(0.5 / 1e-12)
+
+
+def test_without_a_usable_imu_the_note_says_why():
+    tab = _table(u=0.5)
+    t = tab.index.to_numpy()
+    assert rc.reconstruct_disturbance(Recording({}), table=tab, window_s=1.0).attrs["imu_note"] == \
+        "no IMU in the recording"
+    imu = pd.DataFrame({"wz": 0 * t, "ax": 0 * t}, index=tab.index)
+    note = rc.reconstruct_disturbance(Recording({"imu": imu}), table=tab, window_s=1.0).attrs["imu_note"]
+    assert note == "the IMU table lacks wz, ax or ay"
