@@ -203,18 +203,24 @@ def test_the_water_and_the_source_are_named():
 def test_the_current_summary_measures_its_error_after_the_first_20_s():
     t = np.arange(31.0)
     early = t < 20.0
-    tau = pd.DataFrame({"uc": np.where(early, 1.0, 0.3), "vc": np.where(early, 0.0, 0.4),
-                        "uc_true": np.full(31, 0.3), "vc_true": np.zeros(31)}, index=t)
+    vc = np.where(early, 0.0, 0.5)
+    vc[20] = 0.9  # at t = 20 s, the first sample kept: an error of 0.8 m/s; after it 0.4 m/s
+    tau = pd.DataFrame({"uc": np.where(early, 1.0, 0.3), "vc": vc,
+                        "uc_true": np.full(31, 0.3), "vc_true": np.full(31, 0.1)}, index=t)
     tau.attrs["current_time_constant_s"] = 20.0
     s = cf._current_summary(tau)
-    assert s["mean_mps"] == pytest.approx([(20 * 1.0 + 11 * 0.3) / 31, 11 * 0.4 / 31])
+    assert s["mean_mps"] == pytest.approx([(20 * 1.0 + 11 * 0.3) / 31, (0.9 + 10 * 0.5) / 31])
     assert s["time_constant_s"] == 20.0
-    assert s["rms_error_mps"] == pytest.approx(0.4)  # only the 11 samples from t = 20 s: error (0, 0.4)
-    assert s["rms_error_rel"] == pytest.approx(0.4 / 0.3)
+    rms = math.sqrt((0.8**2 + 10 * 0.4**2) / 11)  # only the 11 samples from t = 20 s
+    assert s["rms_error_mps"] == pytest.approx(rms)
+    assert s["rms_error_rel"] == pytest.approx(rms / math.hypot(0.3, 0.1))
     short = cf._current_summary(tau.iloc[:15])  # no sample after 20 s: no error figure
     assert "rms_error_mps" not in short and "rms_error_rel" not in short
     without = cf._current_summary(pd.DataFrame({"uc": [0.1, 0.3], "vc": [0.0, 0.0]}, index=[0.0, 1.0]))
     assert without == {"mean_mps": pytest.approx([0.2, 0.0]), "time_constant_s": None}
+    still = tau.assign(uc_true=0.0, vc_true=0.0)
+    assert cf._current_summary(still)["rms_error_rel"] == pytest.approx(cf._current_summary(still)["rms_error_mps"]
+                                                                        / 1e-12)
 
 
 def test_the_cbf_bound_is_the_deployed_filters_else_the_observed_one():
@@ -305,6 +311,14 @@ def test_the_reconstructed_water_per_member_and_the_current_split(run):
     assert tau_c["uc_true"].to_numpy() == pytest.approx(np.interp(tab.index, d.index, d["uc"]))
     assert tau_c["vc_true"].to_numpy() == pytest.approx(np.interp(tab.index, d.index, d["vc"]))
     assert tau_c.attrs["method"] == taus[0].attrs["method"] and "current_time_constant_s" in tau_c.attrs
+    from fieldkit.replay.current import split_current
+
+    sp = split_current(taus[0], tab, VesselParams())
+    assert np.array_equal(tau_c[["uc_std", "vc_std"]].to_numpy(), sp[["uc_std", "vc_std"]].to_numpy())
+    # a log without a known current (no disturbance table) gets the estimate and no truth
+    bare = Recording({k: v for k, v in run.tables.items() if k != "disturbance"}, run.meta)
+    _, _, tau_b = cf._water("reconstructed", taus, members, bare, tab, 1, "estimated")
+    assert "uc" in tau_b.columns and "uc_true" not in tau_b.columns
     still, no_current, _ = cf._water("zero", taus, members, run, tab, 2, "estimated")
     assert still.shape == split.shape and not still.any() and no_current is None
 
