@@ -388,5 +388,31 @@ def test_an_ensemble_replays_every_member_with_its_own_parameters(run):
     assert len(set(table["closure_error_m"])) == 3
     assert res.info["closure_error_band95_m"][0] <= res.info["closure_error_median_m"] <= \
         res.info["closure_error_band95_m"][1]
+    from fieldkit.replay.ensemble import draw_parameter_sets
+
+    assert list(table["m11"]) == [m.drawn["m11"] for m in draw_parameter_sets(pfile, 3, 5)]  # drawn with the seed
+    default = cf.replay_closed_loop(run, ("baseline",), logged_controller="baseline", parameters=pfile, ensemble=2)
+    assert default.info["ensemble_seed"] == 0
+    assert list(default.ensemble["m11"]) == [m.drawn["m11"] for m in draw_parameter_sets(pfile, 2, 0)]
     with pytest.raises(ConfigError, match="covariance"):
         cf.replay_closed_loop(run, ("baseline",), logged_controller="baseline", ensemble=2)
+
+
+def test_the_logged_controller_defaults_to_the_one_the_recording_names(run):
+    assert run.meta["controller"] == "baseline"
+    res = cf.replay_closed_loop(run, ("baseline",))
+    assert res.logged_controller == "baseline" and res.t_start_s == 0.0
+    assert res.runs["closure"].meta["controller"] == "baseline"
+    windowed = cf.replay_closed_loop(run, ("baseline",), window_s=1.5)
+    assert windowed.info["window_s"] == windowed.info["reconstruction"]["window_s"] == (1.5, 1.5)
+
+
+def test_a_log_on_a_later_clock_replays_the_same_and_keeps_its_times(run):
+    late = Recording({k: v.set_axis(v.index + 100.0) for k, v in run.tables.items()}, run.meta)
+    now = cf.replay_closed_loop(run, ("baseline",))
+    then = cf.replay_closed_loop(late, ("baseline",))
+    assert then.closure_error_m == pytest.approx(now.closure_error_m, rel=1e-6, abs=1e-9)
+    st = then.runs["closure"].table("state")
+    assert st.index[0] == pytest.approx(100.0) and st.index[-1] == pytest.approx(105.9)
+    np.testing.assert_allclose(st.to_numpy(), now.runs["closure"].table("state").to_numpy(), atol=1e-9)
+    assert then.runs["closure"].table("reference").index[0] == pytest.approx(100.0)
