@@ -266,3 +266,28 @@ def test_without_a_usable_imu_the_note_says_why():
     imu = pd.DataFrame({"wz": 0 * t, "ax": 0 * t}, index=tab.index)
     note = rc.reconstruct_disturbance(Recording({"imu": imu}), table=tab, window_s=1.0).attrs["imu_note"]
     assert note == "the IMU table lacks wz, ax or ay"
+
+
+def _criterion_window(tab: pd.DataFrame, p: VesselParams) -> float:
+    """The docstring's rule written out: the first window whose M σ ‖c‖ is within NOISE_SHARE of the RMS of (X, Y)."""
+    from scipy.signal import savgol_coeffs
+
+    sigma = rc.velocity_noise(tab)
+    for window in rc.WINDOWS_S:
+        w = min(int(round(window / DT)) | 1, len(tab) if len(tab) % 2 else len(tab) - 1)
+        c = float(np.linalg.norm(savgol_coeffs(w, 3, deriv=1, delta=DT)))
+        tau = rc.reconstruct_disturbance(Recording({}), p, table=tab, use_imu=False, window_s=window)
+        force = math.sqrt(float(np.mean(tau["X"] ** 2 + tau["Y"] ** 2)))
+        if math.hypot(p.m11 * sigma[0] * c, p.m22 * sigma[1] * c) <= rc.NOISE_SHARE * force:
+            return window
+    return rc.WINDOWS_S[-1]
+
+
+def test_the_window_follows_the_size_of_the_whole_horizontal_force_of_the_boat_given():
+    rng = np.random.default_rng(11)
+    # 1.8 cm/s of noise on a boat pushed 3 N in surge and 4 N in sway (|F| = 5 N)
+    tab = _table(600, u=0.5 + rng.normal(0, 0.018, 600), v=0.5 + rng.normal(0, 0.018, 600))
+    assert rc.choose_window(tab) == _criterion_window(tab, VesselParams()) == 1.5
+    stiff = VesselParams(d11=24.0, d22=32.0)  # four times the damping: four times the force, a shorter window
+    assert rc.choose_window(tab, stiff) == _criterion_window(tab, stiff) == 0.7
+
