@@ -164,7 +164,8 @@ def test_the_logged_table_needs_thrust_and_ten_samples():
     t = np.round(np.arange(30) * DT, 9)
     st = pd.DataFrame({"x": t, "y": 0 * t, "psi": 0 * t, "u": 1 + 0 * t, "v": 0 * t, "r": 0 * t},
                       index=pd.Index(t, name="t_s"))
-    with pytest.raises(RecordingError, match="no thrust table: the replay needs the commanded thrust"):
+    with pytest.raises(RecordingError, match=r"^the recording has no thrust table: the replay needs the commanded "
+                                             r"thrust \(map the thrust topic\)$"):
         rc.logged_table(Recording({"state": st}))
     with pytest.raises(RecordingError, match="no thrust table"):
         rc.reconstruct_disturbance(Recording({"state": st}))
@@ -174,6 +175,14 @@ def test_the_logged_table_needs_thrust_and_ten_samples():
     ten = pd.DataFrame({c: np.ones(10) for c in ("f1", "f2", "f3", "f4")}, index=pd.Index(t[5:15], name="t_s"))
     tab = rc.logged_table(Recording({"state": st, "thrust": ten}))
     assert tab.index[0] == pytest.approx(0.5) and len(tab) >= 10  # starts at the first sample with both
+    exactly = rc.logged_table(Recording({"state": st.iloc[:10], "thrust": ten.set_axis(t[:10])}))
+    assert len(exactly) == 10  # ten samples are enough
+    # the state ends at 2.0 s, the thrust goes on: the table ends with the last sample that has both
+    thrust = pd.DataFrame({c: np.ones(30) for c in ("f1", "f2", "f3", "f4")}, index=pd.Index(t, name="t_s"))
+    ends = rc.logged_table(Recording({"state": st.iloc[:21], "thrust": thrust}))
+    assert ends.index[-1] == pytest.approx(2.0) and not ends.isna().any().any()
+    slow = rc.logged_table(Recording({"state": st, "thrust": thrust}), rate_hz=5.0)
+    assert np.diff(slow.index.to_numpy()) == pytest.approx(np.full(len(slow) - 1, 0.2))
 
 
 def test_a_hole_across_the_heading_wrap_is_bridged_on_the_circle():
