@@ -416,3 +416,13 @@ def test_a_log_on_a_later_clock_replays_the_same_and_keeps_its_times(run):
     assert st.index[0] == pytest.approx(100.0) and st.index[-1] == pytest.approx(105.9)
     np.testing.assert_allclose(st.to_numpy(), now.runs["closure"].table("state").to_numpy(), atol=1e-9)
     assert then.runs["closure"].table("reference").index[0] == pytest.approx(100.0)
+
+
+def test_the_thrust_gains_of_the_parameter_file_are_the_replayed_boats(run):
+    weak = ParameterFile(VesselParams(), thrust_gains=(0.5, 0.5, 1.0, 1.0))
+    res = cf.replay_closed_loop(run, ("baseline",), logged_controller="baseline", parameters=weak)
+    assert res.runs["closure"].meta["thrust_gains"] == [0.5, 0.5, 1.0, 1.0]
+    plain = cf.replay_closed_loop(run, ("baseline",), logged_controller="baseline")
+    # the same command pushes half as hard in surge: τ̂ takes up the difference, so the closure stays on the log
+    assert res.disturbance["X"].abs().mean() != pytest.approx(plain.disturbance["X"].abs().mean(), rel=0.05)
+    assert res.closure_error_m < 0.005
