@@ -300,3 +300,54 @@ def test_the_window_follows_the_size_of_the_whole_horizontal_force_of_the_boat_g
     stiff = VesselParams(d11=24.0, d22=32.0)  # four times the damping: four times the force, a shorter window
     assert rc.choose_window(tab, stiff) == _criterion_window(tab, stiff) == 0.7
 
+
+
+def _imu_run(start: float = 0.0, stop: float = 6.0) -> Recording:
+    """u = 0.2 + 0.1 t, v = 0.05 t, r = 0.02 (ψ = 0.02 t), f = (1, 1, 0, 0); the IMU exact at 50 Hz over [start, stop]."""
+    t = np.round(np.arange(61) * DT, 9)
+    ti = np.round(np.arange(301) * 0.02, 9)
+    ti = ti[(ti >= start - 1e-9) & (ti <= stop + 1e-9)]
+    tab = _table(61, u=0.2 + 0.1 * t, v=0.05 * t, r=0.02, psi=0.02 * t, f=(1.0, 1.0, 0.0, 0.0))
+    state = tab[["x", "y", "psi", "u", "v", "r"]]
+    thrust = tab[["f1", "f2", "f3", "f4"]]
+    imu = pd.DataFrame({"wz": np.full(ti.size, 0.02), "ax": 0.1 - 0.02 * 0.05 * ti, "ay": 0.05 + 0.02 * (0.2 + 0.1 * ti)},
+                       index=pd.Index(ti, name="t_s"))
+    return Recording({"state": state, "thrust": thrust, "imu": imu})
+
+
+def test_with_an_imu_the_fused_force_is_the_motions_turned_to_the_inertial_frame():
+    rec = _imu_run()
+    tau = rc.reconstruct_disturbance(rec, window_s=(0.2, 0.4))
+    t = tau.index.to_numpy()
+    u, v, r = 0.2 + 0.1 * t, 0.05 * t, 0.02
+    body = np.column_stack([M11 * 0.1 - M22 * v * r + D11 * u - 2.0, M22 * 0.05 + M11 * u * r + D22 * v,
+                            (M22 - M11) * u * v + D33 * r])
+    c, s = np.cos(0.02 * t), np.sin(0.02 * t)
+    inertial = np.column_stack([c * body[:, 0] - s * body[:, 1], s * body[:, 0] + c * body[:, 1], body[:, 2]])
+    assert tau[["X", "Y", "N"]].to_numpy()[2:-2] == pytest.approx(inertial[2:-2], abs=5e-3)
+    assert tau.attrs["method"] == "imu+odometry" and tau.attrs["window_s"] == (0.2, 0.4)
+    assert tau.attrs["imu_rate_hz"] == pytest.approx(50.0) and tau.attrs["imu_note"] == ""
+    assert set(tau.attrs) == {"method", "window_s", "crossover_hz", "imu_rate_hz", "imu_bias", "imu_note"}
+    assert rc.reconstruct_disturbance(rec, window_s=0.4).attrs["window_s"] == (0.4, 0.4)  # one window for both
+    assert rc.reconstruct_disturbance(rec, use_imu=False, window_s=1.0).attrs["method"] == "odometry"
+    gained = rc.reconstruct_disturbance(rec, thrust_gains=(2.0, 2.0, 1.0, 1.0), window_s=(0.2, 0.4))
+    assert (gained["X"] - tau["X"]).to_numpy()[2:-2] == pytest.approx(-2.0 * np.cos(0.02 * t[2:-2]), abs=5e-3)
+    arm = rc.reconstruct_disturbance(rec, window_s=(0.2, 0.4), lever_arm_m=(1.0, 0.0))
+    # told the IMU sits 1 m forward, the fusion adds r² · 1 m to its reading: the odometry then sees that as an offset
+    assert arm.attrs["imu_bias"]["ax"] - tau.attrs["imu_bias"]["ax"] == pytest.approx(0.02**2, abs=1e-6)
+
+
+def test_an_imu_that_starts_or_stops_more_than_half_a_second_off_the_run_is_not_used():
+    late = rc.reconstruct_disturbance(_imu_run(start=0.56), window_s=1.0)
+    assert late.attrs["method"] == "odometry"
+    assert late.attrs["imu_note"] == "the IMU has a hole of 0.56 s (the fusion bridges at most 0.5 s)"
+    early = rc.reconstruct_disturbance(_imu_run(stop=5.44), window_s=1.0)
+    assert early.attrs["imu_note"] == "the IMU has a hole of 0.56 s (the fusion bridges at most 0.5 s)"
+    assert rc.reconstruct_disturbance(_imu_run(start=0.48, stop=5.52), window_s=1.0).attrs["method"] == "imu+odometry"
+
+
+def test_the_truth_columns_hold_the_equivalent_truth():
+    tab = _table(u=0.3, psi=0.4)
+    rec = _disturbed(tab, 1.0, -0.5, 0.2, 0.05, 0.1)
+    tau = rc.reconstruct_disturbance(rec, table=tab, use_imu=False, window_s=1.0)
+    assert tau[["X_true", "Y_true", "N_true"]].to_numpy() == pytest.approx(rc.equivalent_truth(rec, VesselParams(), tab))
