@@ -126,7 +126,9 @@ def test_each_kind_of_number_has_its_format(value, unit, quantity, text):
 
 def test_the_printed_table_aligns_its_columns_under_the_longest_quantity():
     table = [{"quantity": "a", "paper": 1.0, "fieldkit": 2.0, "unit": "m", "min": None, "max": None},
-             {"quantity": "a longer one", "paper": None, "fieldkit": -3.0, "unit": "%", "min": -4.0, "max": -2.0}]
+             {"quantity": "a longer one", "paper": None, "fieldkit": -3.0, "unit": "%", "min": -4.0, "max": -2.0},
+             {"quantity": "p-value", "paper": None, "fieldkit": 0.000123, "unit": "1", "min": 0.0001, "max": 0.00034},
+             {"quantity": "half", "paper": None, "fieldkit": 1.0, "unit": "m", "min": 0.5, "max": None}]
     text = format_table({"table": table, "single_settings": {"seeds": [3]},
                          "sweep_settings": {"scales": [2.0, 0.5], "seeds": [3], "controllers": ["mpc"],
                                             "duration_s": 12.5}})
@@ -134,7 +136,9 @@ def test_the_printed_table_aligns_its_columns_under_the_longest_quantity():
     assert lines[0] == f"{'quantity':12s}  {'paper':>8s}  {'fieldkit':>9s}  {'over seeds (min … max)':>22s}  unit"
     assert lines[1] == f"{'a':12s}  {'1.000':>8s}  {'2.000':>9s}  {'':>22s}  m"
     assert lines[2] == f"a longer one  {'—':>8s}  {'-3.00':>9s}  {'-4.00 … -2.00':>22s}  %"
-    assert lines[3].startswith("sweep: 2 scales 0.5–2 × seeds [3] ") and ", 12.5 s runs;" in lines[3]
+    assert lines[3] == f"{'p-value':12s}  {'—':>8s}  {'0.00012':>9s}  {'0.0001 … 0.00034':>22s}  1"
+    assert lines[4] == f"{'half':12s}  {'—':>8s}  {'1.000':>9s}  {'':>22s}  m"  # a range needs both ends
+    assert lines[5].startswith("sweep: 2 scales 0.5–2 × seeds [3] ") and ", 12.5 s runs;" in lines[5]
 
 
 SCENARIO = get_scenario("paper")
