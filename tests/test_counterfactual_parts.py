@@ -342,7 +342,7 @@ def test_the_water_of_a_run_starts_at_its_first_sample(run):
 
 def test_the_replay_states_its_settings_and_names_its_runs(run):
     seen: list[float] = []
-    meta = dict(run.meta, paths=["/trials/day1.mcap"])
+    meta = dict(run.meta, paths=["/trials/day1.mcap"], t0_ns=123)
     rec = Recording(dict(run.tables), meta)
     res = cf.replay_closed_loop(rec, ("baseline",), logged_controller="baseline", dt_control=0.2, dt_plant=0.02,
                                 progress=seen.append, current="lumped")
@@ -354,6 +354,9 @@ def test_the_replay_states_its_settings_and_names_its_runs(run):
     assert closure.meta["thrust_gains"] == [1.0, 1.0, 1.0, 1.0] and closure.meta["params"]["m11"] == 12.0
     st = closure.table("state")
     assert len(st) == 30 and st.index[1] - st.index[0] == pytest.approx(0.2)  # floor(5.9 / 0.2) + 1 steps
+    assert closure.meta["t0_ns"] == 123
+    # commands held for 0.2 s still track the log closely: the loop ran at the period it was given
+    assert res.closure_error_m < 0.01
     assert res.info["duration_s"] == pytest.approx(29 * 0.2)
     assert (res.info["current"], res.info["disturbance"], res.info["w_bar_mode"]) == ("lumped", "reconstructed",
                                                                                       "deployed")
