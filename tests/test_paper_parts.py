@@ -116,7 +116,7 @@ def test_a_single_run_change_needs_both_runs_and_a_non_zero_mpc():
 
 
 @pytest.mark.parametrize(("value", "unit", "quantity", "text"), [
-    (None, "m", "", "—"), (0.0123456, "1", "sweep: sign-test p-value of that count", "0.012"),
+    (None, "m", "", "—"), (0.000123456, "1", "sweep: sign-test p-value of that count", "0.00012"), (0.000123456, "1", "", "0.000"),
     (17.0, "of 20 pairs", "", "17"), (-4.0, "%", "", "-4.00"), (4.0, "% per unit scale", "", "+4.00"),
     (12.3456, "N", "", "12.35"), (-12.3456, "N", "", "-12.35"), (9.87654, "N", "", "9.877"), (10.0, "m", "", "10.00"),
     (-0.5, "m", "", "-0.500")])
@@ -183,6 +183,9 @@ def test_quick_sweeps_three_scales_and_the_seeds_must_be_a_count(tmp_path):
     assert quick["sweep_settings"]["scales"] == [0.7, 1.6, 2.5] and quick["quick"] is True
     assert quick["single_settings"]["seeds"] == [0] and quick["sweep_settings"]["seeds"] == [0]
     assert paper.QUICK_SCALES == "0.7:2.5:3" and paper.SCALES == "0.7:2.5:10" and paper.SEEDS == 5
+    full = reproduce(tmp_path / "f", seeds=1, controllers=("baseline",), duration_s=2.0)
+    assert full["sweep_settings"]["scales"] == pytest.approx([0.7 + 0.2 * k for k in range(10)])
+    assert full["quick"] is False
     for bad in (0, -1, True, 2.0, "3"):
         with pytest.raises(ConfigError, match=f"the number of seeds must be an integer of at least 1, got {bad!r}"):
             reproduce(tmp_path / "bad", seeds=bad, controllers=("baseline",), duration_s=2.0)
@@ -198,3 +201,4 @@ def test_a_reproduction_refuses_a_sweep_folder_that_is_not_fieldkits(tmp_path):
     with pytest.raises(ConfigError, match="sweep"):
         reproduce(out, seeds=1, controllers=("baseline",), duration_s=2.0)
     assert (out / "sweep" / "thesis.tex").read_text() == "mine"
+    assert sorted(p.name for p in out.iterdir()) == ["sweep"]  # refused before any run: nothing else written
