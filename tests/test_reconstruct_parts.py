@@ -104,6 +104,7 @@ def test_window_and_order_are_checked():
             _tau(tab, window_s=bad)
     with pytest.raises(RecordingError, match="got 1.0, 0"):
         _tau(tab, polyorder=0)
+    assert _tau(_table(u=0.5), polyorder=1)["X"].to_numpy() == pytest.approx(np.full(60, D11 * 0.5))  # a line fit
     assert _tau(tab, window_s=(0.7, 3.0)).attrs["window_s"] == 0.7  # without an IMU a pair's first entry
     with pytest.raises(RecordingError, match=r"too short \(60 samples\) for a 7.0 s smoothing window"):
         _tau(tab, window_s=7.0)
@@ -299,6 +300,8 @@ def test_the_window_follows_the_size_of_the_whole_horizontal_force_of_the_boat_g
     assert rc.choose_window(tab) == _criterion_window(tab, VesselParams()) == 1.5
     stiff = VesselParams(d11=24.0, d22=32.0)  # four times the damping: four times the force, a shorter window
     assert rc.choose_window(tab, stiff) == _criterion_window(tab, stiff) == 0.7
+    # without a window the reconstruction chooses it for the boat it is given
+    assert rc.reconstruct_disturbance(Recording({}), stiff, table=tab, use_imu=False).attrs["window_s"] == 0.7
 
 
 
@@ -351,3 +354,24 @@ def test_the_truth_columns_hold_the_equivalent_truth():
     rec = _disturbed(tab, 1.0, -0.5, 0.2, 0.05, 0.1)
     tau = rc.reconstruct_disturbance(rec, table=tab, use_imu=False, window_s=1.0)
     assert tau[["X_true", "Y_true", "N_true"]].to_numpy() == pytest.approx(rc.equivalent_truth(rec, VesselParams(), tab))
+
+
+def test_with_an_imu_the_truth_and_a_disagreement_are_reported():
+    rec = _imu_run()
+    tab = rc.logged_table(rec)
+    n = len(tab)
+    dist = pd.DataFrame({"X": np.full(n, 1.0), "Y": np.zeros(n), "N": np.zeros(n), "uc": np.full(n, 0.1),
+                         "vc": np.zeros(n)}, index=tab.index)
+    with_truth = Recording({**rec.tables, "disturbance": dist})
+    p = VesselParams(d11=7.0)
+    tau = rc.reconstruct_disturbance(with_truth, p, window_s=(0.2, 0.4))
+    assert tau.attrs["method"] == "imu+odometry"
+    assert tau[["X_true", "Y_true", "N_true"]].to_numpy() == pytest.approx(rc.equivalent_truth(with_truth, p, tab))
+    imu = rec.table("imu")
+    shaken = imu.assign(ay=imu["ay"] + 0.5 * np.sin(2 * np.pi * 2.0 * imu.index.to_numpy()))
+    rng = np.random.default_rng(8)
+    st = rec.table("state")
+    noisy = st.assign(u=st["u"] + rng.normal(0, 0.002, len(st)), v=st["v"] + rng.normal(0, 0.002, len(st)))
+    refused = rc.reconstruct_disturbance(Recording({**rec.tables, "state": noisy, "imu": shaken}), window_s=1.0)
+    assert refused.attrs["method"] == "odometry"
+    assert refused.attrs["imu_note"].startswith("the IMU disagrees with the odometry in sway")
