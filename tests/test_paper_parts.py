@@ -159,7 +159,10 @@ def test_a_small_reproduction_stores_its_runs_and_its_table(tmp_path):
     # the first seed's run is stored, with its full metrics
     assert result["single"]["baseline"]["mae_m"] == pytest.approx(truth[0].mae_m)
     assert result["single"]["baseline"]["samples"] == truth[0].samples and "t_start_s" not in result["single"]["baseline"]
-    assert tracking_metrics(load_recording(out / "single" / "baseline")).mae_m == pytest.approx(truth[0].mae_m)
+    stored = load_recording(out / "single" / "baseline")
+    assert tracking_metrics(stored).mae_m == pytest.approx(truth[0].mae_m)
+    assert (stored.meta["controller"], stored.meta["seed"], stored.meta["scale"]) == ("baseline", 3, 1.0)
+    assert result["single"]["baseline"]["relaxed_steps"] == 0
     assert sorted(p.name for p in (out / "single").iterdir()) == ["baseline"]
     assert result["single_settings"] == {"scenario": "paper", "scale": 1.0, "seed": 3, "seeds": [3, 4],
                                          "duration_s": 2.0}
@@ -171,8 +174,8 @@ def test_a_small_reproduction_stores_its_runs_and_its_table(tmp_path):
         (sum(m.mae_m for m in truth) / 2, min(m.mae_m for m in truth), max(m.mae_m for m in truth), 2))
     # 2 single runs then 4 sweep runs, each reported once as it ends
     assert seen == pytest.approx([1 / 6, 2 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6, 1.0])
-    stored = json.loads((out / "result.json").read_text())
-    assert stored["kind"] == "reproduce" and stored["single_seeds"] == json.loads(json.dumps(result["single_seeds"]))
+    saved = json.loads((out / "result.json").read_text())
+    assert saved["kind"] == "reproduce" and saved["single_seeds"] == json.loads(json.dumps(result["single_seeds"]))
     assert (out / "sweep" / "result.json").is_file()
     again = reproduce(out, seed=3, seeds=2, controllers=("baseline",), scales="1.0,2.0", duration_s=2.0)
     assert again["single_seeds"] == result["single_seeds"]  # a rerun into its own folder is allowed, same answer
