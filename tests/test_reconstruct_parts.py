@@ -375,3 +375,25 @@ def test_with_an_imu_the_truth_and_a_disagreement_are_reported():
     refused = rc.reconstruct_disturbance(Recording({**rec.tables, "state": noisy, "imu": shaken}), window_s=1.0)
     assert refused.attrs["method"] == "odometry"
     assert refused.attrs["imu_note"].startswith("the IMU disagrees with the odometry in sway")
+
+
+def test_the_truth_of_a_turning_boat_in_a_current_written_out():
+    u, v, r, psi, uc, vc = 0.5, 0.1, 0.05, 0.4, 0.1, 0.2
+    tab = _table(u=u, v=v, r=r, psi=psi)
+    truth = rc.equivalent_truth(_disturbed(tab, 1.0, -0.5, 0.2, uc, vc), VesselParams(), tab)
+
+    def c_nu(a: float, b: float, w: float) -> np.ndarray:  # C(ν)ν of DESIGN §3
+        return np.array([-M22 * b * w, M11 * a * w, (M22 - M11) * a * b])
+
+    c, s = math.cos(psi), math.sin(psi)
+    ucb, vcb = c * uc + s * vc, -s * uc + c * vc  # the inertial current in the body frame
+    body = np.array([1.0, -0.5, 0.2]) + np.array([D11 * ucb, D22 * vcb, 0.0]) + c_nu(u, v, r) - c_nu(u - ucb, v - vcb, r)
+    assert truth[10] == pytest.approx([c * body[0] - s * body[1], s * body[0] + c * body[1], body[2]])
+
+
+def test_the_relative_rms_error_of_a_small_truth():
+    truth = np.array([[0.3, 0.0, 0.1], [-0.3, 0.4, -0.1]])
+    tau = pd.DataFrame(np.hstack([truth + 0.1, truth]), columns=["X", "Y", "N", "X_true", "Y_true", "N_true"])
+    rms = rc.disturbance_rms_error(tau)
+    assert rms["force_rel"] == pytest.approx(math.sqrt(0.02) / math.sqrt((0.09 + 0.25) / 2))
+    assert rms["N_rel"] == pytest.approx(1.0)
