@@ -29,7 +29,7 @@ SUMMARY = {"mean_mae_reduction_pct": 18.0, "mean_effort_increase_pct": 7.5, "fra
                            "mean_effort_increase_pct": {"n": 2, "mean": 7.5, "min": 7.0, "max": 8.0},
                            "fraction_better": {"n": 2, "mean": 0.9, "min": 0.8, "max": 1.0},
                            "spearman_rho": {"n": 2, "mean": 0.8, "min": 0.6, "max": 1.0},
-                           "slope_pct_per_scale": {"n": 0, "mean": None, "min": None, "max": None}},
+                           "slope_pct_per_scale": {"n": 2, "mean": 4.5, "min": 4.0, "max": 5.0}},
            "versus_baseline": {"mpc-cbf": {"mean_mae_reduction_pct": 18.0},
                                "mpc-stiff": {"mean_mae_reduction_pct": 30.0, "mean_effort_increase_pct": 12.0,
                                              "seed_spread": {"mean_mae_reduction_pct":
@@ -69,9 +69,15 @@ def test_the_sweep_rows_show_the_summary_signed_as_changes_with_their_spread_ove
     assert _row(rows, "sweep: Spearman rho over every independent pair") == (None, 0.5, None, None, None,
                                                                              "1 (20 pairs)")
     assert _row(rows, "sweep: p-value of that rho over every pair") == (None, 0.03, None, None, None, "1")
-    # a spread over no seeds is no spread
-    assert _row(rows, "sweep: slope of the MAE reduction vs scale") == (None, 4.5, None, None, None,
-                                                                        "% per unit scale")
+    assert _row(rows, "sweep: slope of the MAE reduction vs scale") == (None, 4.5, 4.0, 5.0, 2, "% per unit scale")
+    # a spread over no seeds is no spread, over one seed no range
+    none = {"slope_pct_per_scale": {"n": 0, "mean": None, "min": None, "max": None},
+            "spearman_rho": {"n": 1, "mean": 0.3, "min": 0.3, "max": 0.3}}
+    few = {r["quantity"]: r for r in paper_table({}, {"trend": {"slope_pct_per_scale": 4.5, "spearman_rho": 0.3},
+                                                      "seed_spread": none}, None)}
+    assert _row(few, "sweep: slope of the MAE reduction vs scale")[1:5] == (4.5, None, None, None)
+    assert _row(few, "sweep: Spearman rho of the MAE reduction vs scale (means per scale)")[1:5] == (0.3, None,
+                                                                                                 None, 1)
     assert _row(rows, "sweep: MAE change at the smallest scale")[1] == -10.0
     assert _row(rows, "sweep: MAE change at the largest scale")[1] == -25.0
     assert _row(rows, "sweep: largest MAE reduction over the scales")[1] == 26.0
@@ -92,8 +98,20 @@ def test_the_extra_controllers_get_their_own_rows_against_mpc():
                    for q in rows)
     assert sum(q.startswith("sweep: mean MAE change") for q in rows) == 2  # MPC-CBF once, stiff NMPC once
     assert not any("single run: MAE, MPC-CBF vs" in q or "single run: MAE, mpc" in q for q in rows)
-    unknown = {r["quantity"] for r in paper_table({**SINGLE, "my-ctrl": {"mae_m": 0.5}}, {}, None)}
+    unknown = {r["quantity"] for r in paper_table({**SINGLE, "my-ctrl": {"mae_m": 0.5}},
+                                                  {"versus_baseline": {"my-ctrl": {"mean_mae_reduction_pct": 1.0}}},
+                                                  None)}
     assert "single run: MAE, my-ctrl" in unknown and "single run: MAE change, my-ctrl vs MPC" in unknown
+    assert "sweep: mean MAE change, my-ctrl vs MPC" in unknown
+    # every extra controller keeps its rows, in the order given
+    assert [q for q in unknown if q.startswith("single run: MAE, ")] and \
+        {"single run: MAE, stiff NMPC", "single run: effort, stiff NMPC", "single run: MAE, my-ctrl"} <= unknown
+
+
+def test_a_change_needs_both_numbers_and_a_non_zero_base():
+    assert paper._change(None, 0.3) is None and paper._change(0.3, None) is None and paper._change(0.3, 0.0) is None
+    assert paper._change(0.3, 0.2) == pytest.approx(50.0)
+    assert paper._neg(None) is None and paper._neg(2.5) == -2.5
 
 
 def test_a_single_run_change_needs_both_runs_and_a_non_zero_mpc():
