@@ -197,6 +197,16 @@ def test_a_small_reproduction_stores_its_runs_and_its_table(tmp_path):
     assert (out / "sweep" / "result.json").is_file()
     again = reproduce(out, seed=3, seeds=2, controllers=("baseline",), scales="1.0,2.0", duration_s=2.0)
     assert again["single_seeds"] == result["single_seeds"]  # a rerun into its own folder is allowed, same answer
+    # an earlier reproduction whose sweep folder is no longer fieldkit's is refused before any run
+    marker = next(p for p in (out / "sweep").iterdir() if p.name.startswith("."))
+    import shutil
+
+    shutil.rmtree(marker) if marker.is_dir() else marker.unlink()
+    (out / "sweep" / "thesis.tex").write_text("mine")
+    before = (out / "single" / "baseline" / "meta.json").stat().st_mtime_ns
+    with pytest.raises(ConfigError, match="sweep"):
+        reproduce(out, seed=3, seeds=2, controllers=("baseline",), scales="1.0,2.0", duration_s=2.0)
+    assert (out / "single" / "baseline" / "meta.json").stat().st_mtime_ns == before
 
 
 def test_quick_sweeps_three_scales_and_the_seeds_must_be_a_count(tmp_path):
