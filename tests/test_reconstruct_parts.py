@@ -161,6 +161,20 @@ def test_the_window_is_the_shortest_whose_noise_stays_within_its_share():
     assert t[-1] > 59
 
 
+def test_a_short_noisy_run_gets_the_longest_window_it_holds_not_a_refusal():
+    """25 samples (2.4 s) of noise and no force: nothing passes the noise test, and the longest window of
+    :data:`WINDOWS_S` (4 s) does not fit: the choice is the longest that fits (2 s = 21 samples), not an error
+    about a 3 s window the user never asked for; a run shorter than every window gets its own length."""
+    rng = np.random.default_rng(2)
+    short = _table(25, u=rng.normal(0, 1e-4, 25), v=rng.normal(0, 1e-4, 25))
+    assert rc.choose_window(short) == 2.0
+    assert _tau(short, window_s=None).attrs["window_s"] == 2.0
+    tiny = _table(4, u=rng.normal(0, 1e-4, 4))  # 0.3 s: shorter than the 0.5 s window
+    assert rc.choose_window(tiny) == pytest.approx(3 * DT)
+    with pytest.raises(RecordingError, match="too short"):  # fewer samples than the polynomial needs
+        _tau(tiny, window_s=None)
+
+
 def test_the_logged_table_needs_thrust_and_ten_samples():
     t = np.round(np.arange(30) * DT, 9)
     st = pd.DataFrame({"x": t, "y": 0 * t, "psi": 0 * t, "u": 1 + 0 * t, "v": 0 * t, "r": 0 * t},

@@ -117,15 +117,19 @@ def choose_window(table: pd.DataFrame, params: VesselParams | None = None,
     dt = float(np.median(np.diff(t)))
     sigma = velocity_noise(table)
     M = np.array([p.m11, p.m22, p.m33])
-    for window in WINDOWS_S:
-        w = _window(len(t), dt, window, polyorder, strict=False)
+    # only windows the run holds: a short run gets the longest window that fits, never one it is refused for
+    fits = [w for w in WINDOWS_S if int(round(w / dt)) | 1 <= len(t)]
+    if not fits:
+        return (len(t) if len(t) % 2 else len(t) - 1) * dt
+    for window in fits:
+        w = _window(len(t), dt, window, polyorder)
         noise = M * sigma * float(np.linalg.norm(savgol_coeffs(w, polyorder, deriv=1, delta=dt)))
         tau = reconstruct_disturbance(Recording({}), p, window_s=window, polyorder=polyorder, table=table,
                                       use_imu=False)
         force = float(np.sqrt(np.mean(tau["X"] ** 2 + tau["Y"] ** 2)))
         if math.hypot(noise[0], noise[1]) <= NOISE_SHARE * max(force, 1e-9):
             return window
-    return WINDOWS_S[-1]
+    return fits[-1]
 
 
 def reconstruct_disturbance(rec: Recording, params: VesselParams | None = None,
