@@ -313,3 +313,12 @@ def test_a_field_of_the_first_element_of_an_array_of_messages():
                          LOG[:2], RoleSpec("pose", "/pp", frame="ned", fields={"yaw": "poses.0.orientation"},
                                            msgtype="foxglove.PosesInFrame"))
     assert np.isnan(out.columns["x"]).all()
+
+
+@pytest.mark.parametrize("empty", [np.zeros((0, 4)), np.zeros(0), np.array([], dtype=object)], ids=["2d", "1d", "object"])
+def test_a_thrust_topic_without_messages_is_an_empty_table_not_a_numpy_error(empty):
+    """Every shape an empty column can have gives four empty thrust columns (a reshape of nothing used to raise
+    numpy's ValueError); the importer then says the run has no thrust, as for a missing topic."""
+    sig = extract_signal({"data": empty}, np.zeros(0, np.int64), RoleSpec("thrust", "/u",
+                                                                         msgtype="std_msgs/msg/Float64MultiArray"))
+    assert {k: np.asarray(v).shape for k, v in sig.columns.items()} == {f"f{i}": (0,) for i in range(1, 5)}

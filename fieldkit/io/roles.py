@@ -211,6 +211,8 @@ def _array(cols: Columns, spec: RoleSpec) -> np.ndarray:
         for i, a in enumerate(arr):
             out[i, :len(a)] = np.asarray(a, float)
         return out
+    if not len(arr):  # a topic without messages: no rows, and no values per row to count
+        return np.zeros((0, 0))
     return arr.reshape(len(arr), -1).astype(float)
 
 
