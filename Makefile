@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --progress-bar off --upgrade pip
 	$(BIN)/python -m pip install --progress-bar off -e '.[dev]'
 	touch $(STAMP)
-	@echo "== make: installed; the demo itself takes about 30 s (50 s the first time: it compiles its solvers once)"
+	@echo "== make: installed; the demo itself takes about 25 s (about 30 s the first time: it compiles its solvers once)"
 
 DEMO := reports/demo
 REPRODUCE := build/reproduce
@@ -27,7 +27,7 @@ REPRODUCE := build/reproduce
 # The day after a trial on the bundled recordings: inspect and import the logged paper run, re-identify the
 # boat from the excitation run, replay the run with MPC and MPC-CBF (closure error), report and .rrd.
 demo: venv
-	@echo "== make: fieldkit demo (inspect, import, identify, replay with an 8-member ensemble, report): about 30 s, 50 s the first time (compiling)"
+	@echo "== make: fieldkit demo (inspect, import, identify, replay with an 8-member ensemble, report): about 25 s, about 30 s the first time (compiling)"
 	$(BIN)/fieldkit demo --out $(DEMO)
 
 # The committed reproduction of the paper (reports/reproduce): Markdown + figures + JSON (+ the HTML page),
