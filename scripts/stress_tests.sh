@@ -35,6 +35,9 @@ SELECTION=(
   "tests/test_cli_errors.py::test_cli_error_table[sweep-scheduler-bad]"
   tests/test_cli_errors.py::test_subprocess_errors_are_one_line
   tests/test_nmpc.py::test_compiled_cache_second_construction_is_fast
+  tests/test_scheduler_peers.py         # fake schedulers, a real one, Ctrl-C during a pool sweep
+  tests/test_catalog.py::test_sigint_mid_add_leaves_a_readable_catalog_and_a_rerun_completes_it
+  tests/test_catalog.py::test_process_pool_and_a_loopback_dask_cluster_give_identical_rows
 )
 
 if [ -n "${STRESS_TESTS:-}" ]; then
