@@ -59,6 +59,10 @@ if TYPE_CHECKING:
 __all__ = ["TIMELINE", "log_reference", "log_run", "log_disturbance", "log_fixes", "has_fixes", "blueprint", "write_rrd",
            "thruster_positions", "to_view", "map_bounds", "HULL_HALF_SIZE_M", "ARROW_M_PER_N"]
 
+#: The one timeline, also for relative (sim-time) recordings, whose values are then durations from the start.
+#: Not renamed to ``time_s`` for those: Rerun 0.41's web viewer then ignores the default blueprint and opens
+#: on its automatic grid (seen in headless Chromium with ``time_s``, ``sim_time`` and ``time_z``;
+#: tests/test_viewer_browser.py fails on it), so the map-and-plots layout would be lost.
 TIMELINE = "bag_time"
 #: Half length and half beam of the hull box (the paper's 0.90 × 0.45 m boat).
 HULL_HALF_SIZE_M = (0.45, 0.225)
