@@ -60,9 +60,9 @@ __all__ = ["TIMELINE", "log_reference", "log_run", "log_disturbance", "log_fixes
            "thruster_positions", "to_view", "map_bounds", "HULL_HALF_SIZE_M", "ARROW_M_PER_N"]
 
 #: The one timeline, also for relative (sim-time) recordings, whose values are then durations from the start.
-#: Not renamed to ``time_s`` for those: Rerun 0.41's web viewer then ignores the default blueprint and opens
-#: on its automatic grid (seen in headless Chromium with ``time_s``, ``sim_time`` and ``time_z``;
-#: tests/test_viewer_browser.py fails on it), so the map-and-plots layout would be lost.
+#: A rename to ``time_s`` for those was tried and reverted: with the blueprint sent only as the default, the
+#: web viewer opened on its automatic grid in 4 of 4 tries (3 of 7 with ``bag_time``); the blueprint is now
+#: also made active (4 of 4 with the layout), and the rename was not retried.
 TIMELINE = "bag_time"
 #: Half length and half beam of the hull box (the paper's 0.90 × 0.45 m boat).
 HULL_HALF_SIZE_M = (0.45, 0.225)
@@ -339,7 +339,8 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
     stream.set_log_time_enabled(False)
     stream.set_log_tick_enabled(False)
     encoded = rr.binary_stream(stream)
-    stream.send_blueprint(layout, make_active=False, make_default=True)
+    # active as well as default: sent only as the default, the web viewer often opened on its own grid first
+    stream.send_blueprint(layout, make_active=True, make_default=True)
     stream.send_property(MARK_PROPERTY, rr.AnyValues(written_by="fieldkit", fieldkit_version=__version__))
     stream.send_recording_name(name or Path(source.split(",")[0].strip()).name or path.stem)
     stream.send_property("fieldkit", rr.AnyValues(version=__version__, source=source,
