@@ -40,7 +40,7 @@ def _svg_points(svg: str, gid: str) -> np.ndarray:
 def _rrd_path(path) -> np.ndarray:
     from rerun.chunk import RrdReader
 
-    df = RrdReader(str(path)).stream().collect().reader(index="bag_time").to_pandas()
+    df = RrdReader(str(path)).stream().collect().reader(index="time_s").to_pandas()
     strip = df["/map/mpc-cbf/path:LineStrips2D:strips"].dropna().iloc[0]
     return np.array([list(p) for p in np.asarray(strip[0])], float)
 
@@ -98,7 +98,7 @@ def test_the_rrd_vessel_turns_with_its_heading(tmp_path):
     from rerun.chunk import RrdReader
 
     rrd = write_rrd(tmp_path / "l.rrd", {"mpc-cbf": _l_shaped_run()})
-    df = RrdReader(str(rrd)).stream().collect().reader(index="bag_time").to_pandas()
+    df = RrdReader(str(rrd)).stream().collect().reader(index="time_s").to_pandas()
     aa = df["/map/mpc-cbf/vessel:Transform3D:rotation_axis_angle"].dropna()
     first, last = (np.asarray(v).ravel()[0] for v in (aa.iloc[0], aa.iloc[-1]))
     # about +z (into the view); ψ = 0 (north) is −90° (view −y is up), ψ = 90° (east) is 0
@@ -130,7 +130,7 @@ def test_one_colour_per_run_in_figures_and_rrd(tmp_path):
             group = re.search(rf'<g id="run-{n}">(.*?)</g>', svg, re.S)
             assert group and f"stroke: {run_style(n).color}" in group.group(1)
         rrd = write_rrd(tmp_path / f"{order[0]}.rrd", runs)
-        df = RrdReader(str(rrd)).stream().collect().reader(index="bag_time").to_pandas()
+        df = RrdReader(str(rrd)).stream().collect().reader(index="time_s").to_pandas()
         for n in order:
             packed = int(np.asarray(df[f"/map/{n}/path:LineStrips2D:colors"].dropna().iloc[0]).ravel()[0])
             assert (packed >> 24, (packed >> 16) & 255, (packed >> 8) & 255) == hex_to_rgb(run_style(n).color)
@@ -144,12 +144,22 @@ def test_sim_time_near_the_epoch_gets_a_relative_timeline(tmp_path):
     def timeline(t0_ns: int):
         rec = _l_shaped_run()
         path = write_rrd(tmp_path / f"{t0_ns}.rrd", {"mpc-cbf": rec}, t0_ns=t0_ns)
-        return RrdReader(str(path)).stream().collect().reader(index="bag_time").to_pandas()["bag_time"]
+        reader = RrdReader(str(path)).stream().collect()
+        names = [n for n in ("bag_time", "time_s") if _has_timeline(reader, n)]
+        assert len(names) == 1, names                # one timeline per recording
+        return names[0], reader.reader(index=names[0]).to_pandas()[names[0]]
 
-    sim = timeline(12 * 10**9)                       # /clock started 12 s after the epoch
-    assert str(sim.dtype).startswith("timedelta") and sim.min().total_seconds() == 0.0
-    wall = timeline(1_781_510_400 * 10**9)           # a real trial, 2026-06-15
-    assert str(wall.dtype).startswith("datetime64") and str(wall.min().date()) == "2026-06-15"
+    name, sim = timeline(12 * 10**9)                 # /clock started 12 s after the epoch
+    assert name == "time_s" and str(sim.dtype).startswith("timedelta") and sim.min().total_seconds() == 0.0
+    name, wall = timeline(1_781_510_400 * 10**9)     # a real trial, 2026-06-15
+    assert name == "bag_time" and str(wall.dtype).startswith("datetime64") and str(wall.min().date()) == "2026-06-15"
+
+
+def _has_timeline(reader, name: str) -> bool:
+    try:
+        return len(reader.reader(index=name).to_pandas()) > 0
+    except Exception:  # the reader refuses an index that is not a timeline of the recording
+        return False
 
 
 def test_report_on_a_raw_recording_says_how_to_make_a_result(tmp_path, capsys):

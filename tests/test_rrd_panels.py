@@ -57,7 +57,7 @@ def test_a_bag_without_thrust_or_reference_opens_on_the_map_alone(capsys, tmp_pa
     rrd, rep = import_and_report(capsys, JACKAL, tmp_path)
     assert views(rrd) == [("2D", "map", "map (east right, north up) [m]")]
     assert not [e for e in entities(rrd) if e.startswith("/series") or e.startswith("/geo")]
-    t = RrdReader(str(rrd)).stream().collect().reader(index="bag_time").to_pandas()["bag_time"]
+    t = RrdReader(str(rrd)).stream().collect().reader(index="time_s").to_pandas()["time_s"]
     assert str(t.dtype).startswith("timedelta") and t.min().total_seconds() == pytest.approx(0.0, abs=0.01)
     assert t.max().total_seconds() == pytest.approx(61.18, abs=0.02)
     page = (rep / "report.md").read_text()

@@ -1,4 +1,4 @@
-"""Rerun recordings: valid .rrd files (rerun rrd verify), the expected entities and rows on bag_time read back with
+"""Rerun recordings: valid .rrd files (rerun rrd verify), the expected entities and rows on time_s read back with
 Rerun's own reader, thrusters where the thrust matrix puts them, and fieldkit view without a display."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ RERUN = Path(sys.executable).with_name("rerun")
 def _read(path):
     from rerun.chunk import RrdReader
 
-    return RrdReader(str(path)).stream().collect().reader(index="bag_time").to_pandas()
+    return RrdReader(str(path)).stream().collect().reader(index="time_s").to_pandas()
 
 
 def test_rrd_verifies_and_reads_back(tmp_path):
@@ -33,9 +33,9 @@ def test_rrd_verifies_and_reads_back(tmp_path):
     path = write_rrd(tmp_path / "runs.rrd", {"logged": a, "mpc-cbf": b}, disturbance=dist)
     assert subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True).returncode == 0
     df = _read(path)
-    assert "bag_time" in df and len(df) == 60            # the union of both runs' 10 Hz samples
+    assert "time_s" in df and len(df) == 60            # the union of both runs' 10 Hz samples
     col = {c.split(":")[0]: c for c in df.columns}
-    counts = {c: int(df[c].notna().sum()) for c in df.columns if c != "bag_time"}
+    counts = {c: int(df[c].notna().sum()) for c in df.columns if c != "time_s"}
 
     def rows(entity, component):
         return counts[f"{entity}:{component}"]
@@ -54,7 +54,7 @@ def test_rrd_verifies_and_reads_back(tmp_path):
                    "/map/logged/vessel/hull", "/map/logged/vessel/heading"):
         assert static in col
     # the values survive: the surge thrust series equals the run's f1 at its sample times
-    t = df["bag_time"].dt.total_seconds().to_numpy()
+    t = df["time_s"].dt.total_seconds().to_numpy()
     f1 = df["/series/thrust/logged/f1:Scalars:scalars"].to_numpy()
     got = np.array([np.asarray(v).ravel()[0] for v in f1[:60]], float)
     want = np.interp(t[:60], a.table("thrust").index, a.table("thrust")["f1"])

@@ -1,9 +1,9 @@
 """Runs as a Rerun recording (``.rrd``) to scrub through: map on the left, time series on the right.
 
-Everything is logged on one ``bag_time`` timeline (the recording's clock:
-an absolute timestamp when the recording knows a calendar start time, seconds
-from the start otherwise — also for sim-time stamps near the epoch, which
-would read as 1970-01-01), whole columns at a time with ``send_columns``. Every
+Everything is logged on one timeline: ``bag_time`` (the recording's clock, an
+absolute timestamp) when the recording knows a calendar start time, and
+``time_s`` (seconds from the start) otherwise — also for sim-time stamps near
+the epoch, which would read as 1970-01-01, whole columns at a time with ``send_columns``. Every
 function takes an explicit :class:`rerun.RecordingStream`; nothing here
 touches Rerun's global recording.
 
@@ -56,7 +56,7 @@ from fieldkit.viz.palette import REFERENCE, THRUSTER_COLORS, hex_to_rgb, run_sty
 if TYPE_CHECKING:
     import rerun as rr
 
-__all__ = ["TIMELINE", "log_reference", "log_run", "log_disturbance", "log_fixes", "has_fixes", "blueprint", "write_rrd",
+__all__ = ["TIMELINE", "RELATIVE_TIMELINE", "timeline_name", "log_reference", "log_run", "log_disturbance", "log_fixes", "has_fixes", "blueprint", "write_rrd",
            "thruster_positions", "to_view", "map_bounds", "HULL_HALF_SIZE_M", "ARROW_M_PER_N"]
 
 #: The one timeline, also for relative (sim-time) recordings, whose values are then durations from the start.
@@ -64,6 +64,8 @@ __all__ = ["TIMELINE", "log_reference", "log_run", "log_disturbance", "log_fixes
 #: web viewer opened on its automatic grid in 4 of 4 tries (3 of 7 with ``bag_time``); the blueprint is now
 #: also made active (4 of 4 with the layout), and the rename was not retried.
 TIMELINE = "bag_time"
+#: The timeline of a recording without a calendar start (sim time, simulations): seconds from its start.
+RELATIVE_TIMELINE = "time_s"
 #: Half length and half beam of the hull box (the paper's 0.90 × 0.45 m boat).
 HULL_HALF_SIZE_M = (0.45, 0.225)
 #: Length of a thrust arrow per newton.
@@ -91,7 +93,12 @@ def _times(t_s: np.ndarray, t0_ns: int) -> rr.TimeColumn:
     if t0_ns >= CALENDAR_T0_NS:
         return rr.TimeColumn(TIMELINE, timestamp=(np.int64(t0_ns) + np.round(t_s * 1e9).astype(np.int64))
                              .astype("datetime64[ns]"))
-    return rr.TimeColumn(TIMELINE, duration=np.asarray(t_s, float))
+    return rr.TimeColumn(RELATIVE_TIMELINE, duration=np.asarray(t_s, float))
+
+
+def timeline_name(t0_ns: int) -> str:
+    """The timeline a recording starting at ``t0_ns`` is logged on: ``bag_time`` (a calendar date) or ``time_s``."""
+    return TIMELINE if t0_ns >= CALENDAR_T0_NS else RELATIVE_TIMELINE
 
 
 def _scalars(stream: Any, path: str, t_s: np.ndarray, values: np.ndarray, t0_ns: int) -> None:
@@ -303,7 +310,7 @@ def write_rrd(path: str | Path, runs: Mapping[str, Recording], *, reference: Rec
         disturbance: Optional table of reconstructed (and true) disturbance.
         c: Tube half-width to draw [m]; None draws no tube.
         application_id: Rerun application id.
-        t0_ns: Start of ``bag_time`` (default: the first run's ``meta["t0_ns"]``).
+        t0_ns: Start of the timeline (default: the first run's ``meta["t0_ns"]``).
         name: The recording's name in the viewer (default: the source's file name, else the file's).
         source: What the runs come from (default: the first run's ``meta["paths"]``, else ``meta["source"]``).
         command: The command that made the file, kept as a property (default: not recorded).
