@@ -59,10 +59,7 @@ if TYPE_CHECKING:
 __all__ = ["TIMELINE", "RELATIVE_TIMELINE", "timeline_name", "log_reference", "log_run", "log_disturbance", "log_fixes", "has_fixes", "blueprint", "write_rrd",
            "thruster_positions", "to_view", "map_bounds", "HULL_HALF_SIZE_M", "ARROW_M_PER_N"]
 
-#: The one timeline, also for relative (sim-time) recordings, whose values are then durations from the start.
-#: A rename to ``time_s`` for those was tried and reverted: with the blueprint sent only as the default, the
-#: web viewer opened on its automatic grid in 4 of 4 tries (3 of 7 with ``bag_time``); the blueprint is now
-#: also made active (4 of 4 with the layout), and the rename was not retried.
+#: The timeline of a recording with a calendar start: timestamps of the recording's clock.
 TIMELINE = "bag_time"
 #: The timeline of a recording without a calendar start (sim time, simulations): seconds from its start.
 RELATIVE_TIMELINE = "time_s"
