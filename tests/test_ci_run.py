@@ -40,7 +40,7 @@ def _run(tmp_path: Path, apt_get: str | None, chromium: Path, *args: str,
     path = f"{bin_dir}:/usr/bin:/bin" if apt_get is not None else str(bin_dir)
     env = {"PATH": path, "HOME": str(tmp_path), "FIELDKIT_CHROMIUM": str(chromium), "LC_ALL": "C"}
     bash = "/bin/bash" if os.path.exists("/bin/bash") else "/usr/bin/bash"
-    return subprocess.run([bash, str(SCRIPT), *args], env=env, capture_output=True, text=True, timeout=60)
+    return subprocess.run([bash, str(SCRIPT), *args], env=env, capture_output=True, text=True, timeout=300)
 
 
 FAILING_APT = 'echo "E: Unable to locate package chromium" >&2; exit 100'

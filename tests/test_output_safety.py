@@ -249,7 +249,7 @@ def _import_killed_between_renames(out: Path, hooks: Path, exchange: bool) -> No
         assert time.monotonic() < end, "the import never reached the swap"
         time.sleep(0.005)
     proc.kill()
-    proc.communicate(timeout=60)
+    proc.communicate(timeout=300)
     assert proc.returncode == -signal.SIGKILL
 
 

@@ -109,7 +109,7 @@ def test_cli_scheduler_at_a_silent_listener_is_exit_2_with_one_line(tmp_path: Pa
     with _serve(_silent) as address:
         res = subprocess.run([sys.executable, "-m", "fieldkit", "sweep", "--scheduler", address, "--scales", "1",
                               "--controllers", "mpc", "--duration", "1", "--out", str(tmp_path / "sw")],
-                             capture_output=True, text=True, cwd=ROOT, timeout=120)
+                             capture_output=True, text=True, cwd=ROOT, timeout=600)
         lines = res.stderr.strip().splitlines()
         assert res.returncode == 2 and len(lines) == 1, res.stderr
         assert "sent no Dask greeting within 5 s" in lines[0] and "Traceback" not in res.stderr
@@ -119,7 +119,7 @@ def test_cli_scheduler_at_an_http_port_is_exit_2(tmp_path: Path) -> None:
     with _serve(_junk) as address:
         res = subprocess.run([sys.executable, "-m", "fieldkit", "sweep", "--scheduler", address, "--scales", "1",
                               "--controllers", "mpc", "--duration", "1", "--out", str(tmp_path / "sw")],
-                             capture_output=True, text=True, cwd=ROOT, timeout=120)
+                             capture_output=True, text=True, cwd=ROOT, timeout=600)
         assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
         assert "is not a Dask scheduler" in res.stderr and "Traceback" not in res.stderr
 
@@ -155,7 +155,7 @@ def test_ctrl_c_during_a_pool_sweep_prints_no_worker_traceback(tmp_path: Path) -
             threading.Event().wait(0.01)
         assert proc.poll() is None, "the sweep finished before the interrupt"
         os.killpg(proc.pid, signal.SIGINT)  # the parent and both workers, as a terminal does
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

@@ -49,7 +49,12 @@ def _leftovers(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.rglob("*") if TMP_MARK in p.name or ".fieldkit-write-" in p.name)
 
 
-def _wait_for(proc: subprocess.Popen, ready, timeout_s: float = 60.0) -> bool:
+#: A guard against a hung command, not a deadline: a 600 s simulation reaches its first temporary after about
+#: 10 s on a quiet machine and took over 60 s at load 17 (the 60 s this guard had failed a stress run there).
+HANG_S = 900.0
+
+
+def _wait_for(proc: subprocess.Popen, ready, timeout_s: float = HANG_S) -> bool:
     """Poll ``ready()`` every 2 ms until it holds (True) or the process ended (False)."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -65,18 +70,18 @@ def _signal_at(proc: subprocess.Popen, name: str, folder: Path, sig: int) -> tup
     """Wait until the process stands at failpoint ``name``, send ``sig``, let it go on; its exit code and stderr."""
     reached = _wait_for(proc, (folder / f"{name}.reached").exists)
     if not reached:
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=HANG_S)
         raise AssertionError(f"the command ended before failpoint {name}: {err}")
     proc.send_signal(sig)
     (folder / f"{name}.go").touch()
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=HANG_S)
     return proc.returncode, err
 
 
 def _interrupt(proc: subprocess.Popen, sig: int) -> tuple[int, str]:
     if proc.poll() is None:
         proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=HANG_S)
     return proc.returncode, err
 
 
@@ -234,3 +239,28 @@ def test_interrupted_sweep_keeps_every_finished_task_and_resumes(tmp_path, sig):
     assert result["resumed"] == len(saved) and len(result["rows"]) == 24
     assert all((out / "tasks" / name).read_bytes() == data for name, data in saved.items())  # not rewritten
     assert _leftovers(tmp_path) == []
+
+
+def test_an_interrupt_that_escaped_generated_code_still_exits_130(tmp_path):
+    """``python -m fieldkit``: Ctrl-C landing inside code run by ``exec`` (a dataclass being created) exits 130.
+
+    CPython remembers such a KeyboardInterrupt and, at the end of ``python -m``,
+    killed the process with SIGINT (status -2) after fieldkit had handled it and
+    asked for 130: the flake of ``test_sigint_after_the_first_progress_line_of_an_import``
+    (1 run in 20 under load). The interrupt is planted, not timed: the command's
+    body raises it from inside ``exec``, where a real signal lands at random.
+    """
+    (tmp_path / "planted_main.py").write_text(
+        "import sys\n"
+        "import fieldkit.cli.import_run as import_run\n"
+        "from fieldkit.cli import main\n"
+        "def body(**kwargs):\n"
+        "    exec('raise KeyboardInterrupt')\n"
+        "import_run.run_import = body\n"
+        f"sys.exit(main(['import', {str(EXCITATION)!r}, '--out', {str(tmp_path / 'trial')!r}]))\n",
+        encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    proc = subprocess.run([sys.executable, "-m", "planted_main"], capture_output=True, text=True, cwd=tmp_path,
+                          env=env, timeout=HANG_S)
+    _assert_clean_exit(proc.returncode, proc.stderr, signal.SIGINT)
+    assert not (tmp_path / "trial").exists()

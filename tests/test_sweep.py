@@ -234,7 +234,7 @@ def test_killed_worker_loses_no_finished_result_and_the_rerun_completes(tmp_path
     try:
         _wait(lambda: len(_paused(hooks)) == 2 and len(_saved(out)) == 8, proc)
         os.kill(_paused(hooks)[0], signal.SIGKILL)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -88,6 +88,21 @@ def _signals(received: list[int]) -> Iterator[None]:
             signal.signal(s, h)
 
 
+def _forget_interrupt() -> None:
+    """Keep ``python -m fieldkit``'s exit status 130 once the interrupt has been handled.
+
+    CPython (3.11, 3.12) remembers a KeyboardInterrupt that escaped code run by
+    ``exec`` of a string (as the ``__init__`` of a dataclass being created is)
+    in a process-wide flag that only the next ``exec`` of a string resets; at the
+    end of ``python -m`` a set flag makes the interpreter kill itself with SIGINT
+    (status -2) whatever ``sys.exit`` was given. A Ctrl-C that lands while such a
+    class is created (about 1 in 20 imports interrupted after their first line)
+    then ended the import cleanly but with the wrong status. An empty ``exec``
+    clears the flag.
+    """
+    exec("")  # an empty module: resets the interpreter's "unhandled KeyboardInterrupt" flag
+
+
 def _debug_requested(args: Sequence[str]) -> bool:
     """Whether ``--debug`` is among the root options (before the command name)."""
     for arg in args:
@@ -169,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         sig = received[0] if received else signal.SIGINT
         print(f"fieldkit: interrupted by {signal.Signals(sig).name}; finished results are kept, "
               "unfinished ones were removed", file=sys.stderr)
+        _forget_interrupt()
         return EXIT_SIGTERM if sig == signal.SIGTERM else EXIT_SIGINT
     return code if isinstance(code, int) else 0
 
