@@ -63,6 +63,8 @@ def _wait_for(proc: subprocess.Popen, ready, timeout_s: float = HANG_S) -> bool:
         if proc.poll() is not None:
             return False
         time.sleep(0.002)
+    proc.kill()  # a hung command must not outlive the test (it would wait at its failpoint for ever)
+    proc.communicate()
     raise AssertionError("the command neither reached the trigger point nor finished")
 
 
