@@ -66,12 +66,15 @@ import pandas as pd
 from fieldkit.model.paramfile import ParameterFile
 from fieldkit.recording.recording import STATE_COLUMNS, Recording
 from fieldkit.replay.twins import (
+    _METRICS,
     COV_INFLATION,
     DEFAULT_REL_STD,
     _boats,
     _drifted,
     _noisy,
+    _replay_twins,
     _slow_residual,
+    _TwinJob,
     _water,
     fitted_water,
     replace_state,
@@ -85,7 +88,6 @@ TWIN_WATERS: tuple[str, ...] = ("process", "table")
 
 #: Most twins one calibration makes.
 MAX_TWINS = 1000
-_METRICS = ("mae_pct", "effort_pct")
 
 
 @dataclass(frozen=True)
@@ -121,9 +123,9 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
                      water: str = "process", progress: Callable[[float], None] | None = None) -> TwinCalibration:
     """Calibrate the replay ``result`` of ``rec`` on ``k`` twins (see the module docstring).
 
-    ``replay`` is the pipeline run on each twin log (the caller's
-    :func:`~fieldkit.replay.counterfactual.replay_closed_loop`, passed in so
-    this module stays below it); ``progress`` is called with the fraction done (the twins' true runs are the
+    ``replay`` is the pipeline run on the twin logs (the caller's
+    :func:`~fieldkit.replay.lockstep.replay_lockstep`: several logs in one lockstep loop, each replayed as
+    :func:`~fieldkit.replay.counterfactual.replay_closed_loop` would; passed in so this module stays below it); ``progress`` is called with the fraction done (the twins' true runs are the
     first half, their replays the second).
 
     Raises:
@@ -292,19 +294,6 @@ def _twin_logs(setup: _TwinSetup, traces: Sequence[Any], result: Any, rng: np.ra
     return jobs, truths, notes
 
 
-def _replay_twins(executor: Any, jobs: list[_TwinJob], progress: Callable[[float], None] | None
-                  ) -> dict[int, tuple[float, dict[str, dict[str, float]]]]:
-    """The pipeline on every twin log (in any order), by job position; progress runs over the second half."""
-    from fieldkit.study.executor import InProcessExecutor
-
-    predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = {}
-    for pos, prediction in (executor or InProcessExecutor()).map_unordered(_replay_twin, jobs):
-        predictions[pos] = prediction
-        if progress is not None:
-            progress(0.5 + 0.5 * len(predictions) / len(jobs))
-    return predictions
-
-
 def _error_rows(setup: _TwinSetup, truths: list[tuple], predictions: dict[int, tuple[float, dict]],
                 t_start_s: float) -> tuple[list[dict[str, Any]], list[float]]:
     """One row per (twin, controller): predicted, true and measured changes [%] and their errors; the closures."""
@@ -358,32 +347,3 @@ def _bands(errors: pd.DataFrame, result: Any, name: str, used: int, kappa: float
         out[m] = {"median": centre, "band95": [centre - half, centre + half], "bias": bias, "spread": spread,
                   "kappa": kappa}
     return out
-
-
-@dataclass(frozen=True)
-class _TwinJob:
-    """One twin's replay, as a task an executor (a process pool, a Dask cluster) can run anywhere."""
-
-    replay: Any
-    log: Recording
-    controllers: tuple[str, ...]
-    parameters: ParameterFile
-    logged_controller: str
-    config: Any
-    solver: str | None
-    w_bar: str
-    t_start_s: float
-    dt_plant: float
-    dt_control: float
-
-
-def _replay_twin(job: _TwinJob) -> tuple[float, dict[str, dict[str, float]]]:
-    """The pipeline on one twin log: its closure error and its predicted changes."""
-    pred = job.replay(job.log, job.controllers, parameters=job.parameters,
-                              logged_controller=job.logged_controller, config=job.config, solver=job.solver,
-                              w_bar=job.w_bar, t_start_s=job.t_start_s, dt_plant=job.dt_plant,
-                              dt_control=job.dt_control)
-    return (float(pred.info["closure_error_m"]),
-            {n: {m: float(pred.differences[n][m]) for m in _METRICS} for n in job.controllers})
-
-

@@ -31,13 +31,15 @@ residual force.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pandas as pd
 
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.inertial import coriolis_force
 
-__all__ = ["split_current", "TIME_CONSTANT_S", "PRIOR_SPEED_MPS"]
+__all__ = ["split_current", "with_current", "current_summary", "TIME_CONSTANT_S", "PRIOR_SPEED_MPS"]
 
 #: Time constant of the smoothed current estimate [s].
 TIME_CONSTANT_S = 20.0
@@ -125,4 +127,33 @@ def split_current(tau: pd.DataFrame, table: pd.DataFrame, params: VesselParams,
     out.attrs.update({"current_time_constant_s": float(time_constant_s),
                       "current_mean_mps": [float(np.mean(xs[:, 0])), float(np.mean(xs[:, 1]))],
                       "current_mean_speed_mps": float(np.mean(speed))})
+    return out
+
+
+def with_current(tau: pd.DataFrame, split: pd.DataFrame, rec: Any, tab: pd.DataFrame) -> pd.DataFrame:
+    """The lumped τ̂ with the current estimate (``uc, vc``), the residual force and, when known, the true current."""
+    out = tau.copy()
+    out[["uc", "vc", "uc_std", "vc_std"]] = split[["uc", "vc", "uc_std", "vc_std"]].to_numpy()
+    out[["X_res", "Y_res", "N_res"]] = split[["X", "Y", "N"]].to_numpy()
+    if rec.has("disturbance") and {"uc", "vc"} <= set(rec.table("disturbance").columns):
+        d = rec.table("disturbance")
+        t = tab.index.to_numpy(float)
+        for c in ("uc", "vc"):
+            out[f"{c}_true"] = np.interp(t, d.index.to_numpy(float), d[c].to_numpy(float))
+    out.attrs.update(tau.attrs)
+    out.attrs.update(split.attrs)
+    return out
+
+
+def current_summary(tau: pd.DataFrame) -> dict[str, Any]:
+    """Mean estimated current and, against a known one, the RMS error after the first 20 s."""
+    out: dict[str, Any] = {"mean_mps": [float(tau["uc"].mean()), float(tau["vc"].mean())],
+                           "time_constant_s": tau.attrs.get("current_time_constant_s")}
+    if "uc_true" in tau.columns:
+        keep = tau.index.to_numpy(float) >= float(tau.index[0]) + 20.0
+        err = np.hypot(tau["uc"] - tau["uc_true"], tau["vc"] - tau["vc_true"]).to_numpy()[keep]
+        ref = np.hypot(tau["uc_true"], tau["vc_true"]).to_numpy()[keep]
+        if keep.any():
+            out["rms_error_mps"] = float(np.sqrt(np.mean(err**2)))
+            out["rms_error_rel"] = float(np.sqrt(np.mean(err**2)) / max(np.sqrt(np.mean(ref**2)), 1e-12))
     return out

@@ -10,13 +10,16 @@ calibration with one seed makes the same twins every time:
   the level and direction of the reconstruction; :func:`_water`
   (``water="table"``): the reconstruction itself, shifted and reversed;
 - :func:`_slow_residual`, :func:`_drifted`, :func:`_noisy`: the slow part of the
-  trial's log − closure residual and white odometry noise laid on a twin's log.
+  trial's log − closure residual and white odometry noise laid on a twin's log;
+- :func:`_replay_twins`: the pipeline on the twin logs, one group of them per worker, each group in one
+  lockstep loop.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -32,6 +35,8 @@ __all__ = ["fitted_water", "replace_state", "COV_INFLATION", "DEFAULT_REL_STD"]
 COV_INFLATION = 4.0
 #: Relative standard deviation of every parameter of a twin's boat when the parameter file has no covariance.
 DEFAULT_REL_STD = 0.05
+#: The differences a twin replay predicts (MAE and effort, in % of the closure run's).
+_METRICS = ("mae_pct", "effort_pct")
 
 
 def _boats(pfile: ParameterFile, k: int, rng: np.random.Generator) -> list[tuple[VesselParams, tuple]]:
@@ -137,3 +142,65 @@ def replace_state(rec: Recording, state: pd.DataFrame) -> Recording:
     tables = dict(rec.tables)
     tables["state"] = state
     return Recording(tables, rec.meta, rec.findings)
+
+
+def _replay_twins(executor: Any, jobs: list[_TwinJob], progress: Callable[[float], None] | None
+                  ) -> dict[int, tuple[float, dict[str, dict[str, float]]]]:
+    """The pipeline on every twin log, by job position; progress runs over the second half.
+
+    The logs are cut into one group per worker of ``executor`` (one group in process); a group's replays
+    run in one lockstep loop (the pipeline passed in is :func:`~fieldkit.replay.lockstep.replay_lockstep`),
+    each as it would alone.
+    """
+    from fieldkit.study.executor import InProcessExecutor
+
+    executor = executor or InProcessExecutor()
+    groups = _groups(len(jobs), int(getattr(executor, "workers", 1) or 1))
+    predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = {}
+    tasks = [_TwinGroup(tuple(jobs[i] for i in group)) for group in groups]
+    for g, group_predictions in executor.map_unordered(_replay_twin_group, tasks):
+        predictions.update(zip(groups[g], group_predictions))
+        if progress is not None:
+            progress(0.5 + 0.5 * len(predictions) / len(jobs))
+    return predictions
+
+
+def _groups(n: int, workers: int) -> list[list[int]]:
+    """``range(n)`` cut into ``min(workers, n)`` contiguous groups whose sizes differ by one at most."""
+    count = max(1, min(workers, n))
+    cuts = [round(i * n / count) for i in range(count + 1)]
+    return [list(range(cuts[i], cuts[i + 1])) for i in range(count) if cuts[i + 1] > cuts[i]]
+
+
+@dataclass(frozen=True)
+class _TwinJob:
+    """One twin's replay (run in a :class:`_TwinGroup`, a task an executor can run anywhere)."""
+
+    replay: Any
+    log: Recording
+    controllers: tuple[str, ...]
+    parameters: ParameterFile
+    logged_controller: str
+    config: Any
+    solver: str | None
+    w_bar: str
+    t_start_s: float
+    dt_plant: float
+    dt_control: float
+
+
+@dataclass(frozen=True)
+class _TwinGroup:
+    """Twin replays run together in one lockstep loop, as one task of an executor."""
+
+    jobs: tuple[_TwinJob, ...]
+
+
+def _replay_twin_group(group: _TwinGroup) -> list[tuple[float, dict[str, dict[str, float]]]]:
+    """The pipeline on the group's twin logs: per log, its closure error and its predicted changes."""
+    job = group.jobs[0]
+    preds = job.replay([j.log for j in group.jobs], job.controllers, parameters=job.parameters,
+                       logged_controller=job.logged_controller, config=job.config, solver=job.solver,
+                       w_bar=job.w_bar, t_start_s=job.t_start_s, dt_plant=job.dt_plant, dt_control=job.dt_control)
+    return [(float(pred.info["closure_error_m"]),
+             {n: {m: float(pred.differences[n][m]) for m in _METRICS} for n in job.controllers}) for pred in preds]
