@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -210,3 +210,100 @@ def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
     result = replace(result, params=str(final_params))
     result.save(out)
     return dict(result.to_dict()), result.summary_lines()
+
+
+#: Seconds of the paper run the precompile step replays: the demo's batches and settings, a short run.
+_PRECOMPILE_WINDOW_S = 10.0
+
+
+@dataclass(frozen=True)
+class PrecompileResult:
+    """What :func:`precompile_demo` found and built in the code cache.
+
+    Attributes:
+        cache: The code cache folder.
+        built: Libraries compiled now (file names).
+        cached: Libraries the cache held before (file names), all of them, not only the demo's.
+        seconds: Wall time of the step [s].
+    """
+
+    cache: Path
+    built: tuple[str, ...]
+    cached: tuple[str, ...]
+    seconds: float
+
+
+def precompile_demo(recordings: str | Path | None = None, workers: int | None = None) -> PrecompileResult:
+    """Build every compiled library ``fieldkit demo`` loads into the code cache, several compilers at once.
+
+    The demo's own stages are run on its recordings with its settings (the identification, and the replay
+    with its ensemble and twins on the first :data:`_PRECOMPILE_WINDOW_S` seconds of the run: the same
+    batches and controllers, a shorter run), as tasks of
+    :func:`~fieldkit.compile.codecache.run_parallel` (``workers`` threads, default one per core), so the
+    compiler processes run side by side; a demo after it compiles nothing. Nothing is written outside the
+    code cache.
+    """
+    from fieldkit.compile.codecache import cache_dir, run_parallel
+
+    paper, excitation = _bundled_recordings(recordings)
+    cache = cache_dir()
+    before = _libraries(cache)
+    start = time.perf_counter()
+    run_parallel([lambda: _replay_skeleton(paper), lambda: _identify_skeleton(excitation), _twin_plants,
+                  lambda: _replay_skeleton(paper, twin=True)], workers)
+    after = _libraries(cache)
+    return PrecompileResult(cache, tuple(sorted(after - before)), tuple(sorted(before)),
+                            round(time.perf_counter() - start, 3))
+
+
+def _libraries(cache: Path) -> set[str]:
+    return {p.name for p in cache.glob("*.so")} if cache.is_dir() else set()
+
+
+def _identify_skeleton(excitation: Path) -> None:
+    """The demo's identification (its segment simulators are compiled on first use)."""
+    from fieldkit.io import open_recording
+    from fieldkit.sysid import identify
+
+    identify(open_recording([excitation]))
+
+
+def _replay_skeleton(paper: Path, twin: bool = False) -> None:
+    """The demo's replay with its ensemble on a short window of the logged run, with the whole reference (the
+    barrier's path is fitted to it and compiled into the filter); with ``twin``, as a twin log of its
+    calibration sees the run (the reference the twins followed, no controller info), which builds the twins'
+    filter. The calibration itself is left out (its plants: :func:`_twin_plants`)."""
+    import numpy as np
+
+    from fieldkit.io import open_recording
+    from fieldkit.model.paramfile import ParameterFile
+    from fieldkit.model.params import VesselParams
+    from fieldkit.recording.recording import Recording
+    from fieldkit.replay.calibrate import twin_log_reference
+    from fieldkit.replay.counterfactual import logged_controller_name, replay_closed_loop
+
+    rec = open_recording([paper])
+    logged = logged_controller_name(rec)
+    t0 = float(rec.table("state").index[0])
+    short = rec.window(t0, t0 + _PRECOMPILE_WINDOW_S)
+    if twin:
+        tables = {**short.tables, "reference": twin_log_reference(rec, DEMO_CONTROLLERS, logged)}
+        short = Recording(tables, {"controller": logged, "source": "twin"})
+    else:
+        short = replace(short, tables={**short.tables, "reference": rec.table("reference")})
+    # a covariance to draw the ensemble from: the libraries do not depend on the parameters' values
+    pfile = ParameterFile(VesselParams(), cov_names=("m11", "d11"), cov=np.diag([1e-4, 1e-4]))
+    replay_closed_loop(short, DEMO_CONTROLLERS, parameters=pfile, logged_controller=logged, ensemble=DEMO_ENSEMBLE)
+
+
+def _twin_plants() -> None:
+    """The calibration twins' plants in their seeded water (one step), built while the replay compiles its
+    controllers."""
+    import numpy as np
+
+    from fieldkit.sim import get_scenario
+    from fieldkit.sim.loop import GeneratedDisturbance, HeldThrust, Plant, run_closed_loop
+
+    runs = DEMO_TWINS * len(DEMO_CONTROLLERS)
+    water = GeneratedDisturbance(get_scenario("paper").disturbance(list(range(runs))))
+    run_closed_loop([Plant()] * runs, HeldThrust(np.zeros((runs, 1, 4))), water, None, np.zeros(6), 1)

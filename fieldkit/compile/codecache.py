@@ -15,10 +15,19 @@ outputs once; every call then costs one ctypes call instead of casadi's
 conversion of NumPy arrays to ``DM`` on every call. Without
 a compiler it falls back to casadi's virtual machine behind the same
 interface (slower, same numbers).
+
+Concurrent builders (threads of :func:`run_parallel`, sweep workers, two
+``fieldkit`` commands) are safe: a library is built in a private temporary
+folder and renamed into place atomically, and the build of one library holds
+a lock file beside it (``flock``), so a second builder of the same library
+waits for the first and loads its result instead of compiling it again.
+:func:`run_parallel` runs build tasks on a small thread pool: the compiler
+runs as a subprocess, so two builds use two cores.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -28,15 +37,19 @@ import shutil
 import subprocess
 import tempfile
 import warnings
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from fieldkit.errors import CompileError
 
 __all__ = ["cache_dir", "compile_function", "numeric_function", "NumericFunction", "CompiledFunction",
-           "VirtualMachineFunction", "CODEGEN_VERSION"]
+           "VirtualMachineFunction", "CODEGEN_VERSION", "run_parallel", "compile_workers"]
+
+T = TypeVar("T")
 
 #: Bump when the generated code or its calling convention changes.
 CODEGEN_VERSION = "1"
@@ -117,6 +130,39 @@ def compile_function(fn: Any, directory: Path | None = None,
     except OSError as err:
         raise CompileError(f"cannot create the code cache {directory}: {err.strerror or err}; "
                               "set FIELDKIT_CACHE_DIR to a writable directory") from err
+    with _build_lock(targets[0]):
+        for target in targets:  # built by another thread or process while this one waited
+            if target.exists():
+                return target
+        return _build(fn, directory, compiler, flag_sets, targets, extra_source)
+
+
+@contextlib.contextmanager
+def _build_lock(target: Path) -> Iterator[None]:
+    """Hold ``<target>.lock`` (``flock``) while the library is built: one builder per library at a time, across
+    threads and processes. Without ``fcntl`` (or on a file system without locks) the build goes unlocked: the
+    atomic rename alone keeps the cache sound, a second builder merely compiles the same library again."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    try:
+        fh = open(target.with_name(target.name + ".lock"), "a")
+    except OSError:
+        yield
+        return
+    with fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        except OSError:
+            pass
+        yield  # closing the file releases the lock
+
+
+def _build(fn: Any, directory: Path, compiler: str, flag_sets: tuple[tuple[str, ...], ...], targets: list[Path],
+           extra_source: str) -> Path:
+    """Generate ``fn``'s C and compile it with the first flag set the compiler accepts, into its target."""
     import casadi as ca
 
     errors = []
@@ -137,6 +183,31 @@ def compile_function(fn: Any, directory: Path | None = None,
                 return target
             errors.append(proc.stderr.strip()[:300])
     raise CompileError(f"compiling {fn.name()} failed: {' | '.join(errors)}")
+
+
+def compile_workers() -> int:
+    """Builds run at once by :func:`run_parallel` by default: the machine's cores, at most 4 (each is one
+    compiler process; ``FIELDKIT_COMPILE_WORKERS`` overrides)."""
+    env = os.environ.get("FIELDKIT_COMPILE_WORKERS", "")
+    if env.strip().isdigit() and int(env) >= 1:
+        return int(env)
+    return max(1, min(4, os.cpu_count() or 1))
+
+
+def run_parallel(tasks: Sequence[Callable[[], T]], workers: int | None = None) -> list[T]:
+    """Run ``tasks`` (each builds libraries through :func:`compile_function`) on a pool of ``workers`` threads
+    (default :func:`compile_workers`); their results in order. The compiler runs as a subprocess outside the
+    interpreter lock, so ``workers`` builds proceed at once; the first task's error is raised after all ran."""
+    workers = max(1, min(workers or compile_workers(), len(tasks) or 1))
+    if workers == 1:
+        return [task() for task in tasks]
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="fieldkit-compile") as pool:
+        futures = [pool.submit(task) for task in tasks]
+        errors = [f.exception() for f in futures]
+    for err in errors:
+        if err is not None:
+            raise err
+    return [f.result() for f in futures]
 
 
 def _dense_size(sp: Any) -> int:

@@ -80,8 +80,8 @@ from fieldkit.replay.twins import (
     replace_state,
 )
 
-__all__ = ["TwinCalibration", "twin_calibration", "fitted_water", "COV_INFLATION", "DEFAULT_REL_STD", "MAX_TWINS",
-           "TWIN_WATERS"]
+__all__ = ["TwinCalibration", "twin_calibration", "twin_log_reference", "fitted_water", "COV_INFLATION",
+           "DEFAULT_REL_STD", "MAX_TWINS", "TWIN_WATERS"]
 
 #: The twins' water: fieldkit's disturbance model fitted to the reconstruction, or the reconstruction itself.
 TWIN_WATERS: tuple[str, ...] = ("process", "table")
@@ -205,6 +205,17 @@ def _check_twin_arguments(water: str, k: Any) -> None:
         raise ConfigError(f"twin water must be one of {', '.join(TWIN_WATERS)}, got {water!r}")
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 2 <= k <= MAX_TWINS:
         raise ConfigError(f"a calibration needs at least 2 and at most {MAX_TWINS} twins, got {k!r}")
+
+
+def twin_log_reference(rec: Recording, controllers: Sequence[str], logged_controller: str, config: Any = None,
+                       solver: str | None = None, dt_control: float = 0.1) -> pd.DataFrame:
+    """The reference table every twin log of ``rec``'s calibration carries, on the trial's clock: the logged
+    reference as the twins followed it, sampled at their control instants (what a twin's replay fits its
+    barrier's path to; :func:`fieldkit.demo.precompile_demo` builds that filter from it)."""
+    setup = _twin_setup(rec, controllers, logged_controller, config, solver, dt_control / 10.0, dt_control)
+    t = np.arange(setup.n) * dt_control
+    return pd.DataFrame(setup.reference.state(t), index=pd.Index(t + setup.t0, name="t_s"),
+                        columns=list(STATE_COLUMNS))
 
 
 def _twin_setup(rec: Recording, controllers: Sequence[str], logged_controller: str, config: Any,
