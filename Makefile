@@ -18,8 +18,10 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --progress-bar off --upgrade pip
 	$(BIN)/python -m pip install --progress-bar off -e '.[dev]'
+	@echo "== make: compiling the demo's solvers once into the code cache (fieldkit compile: about 10-20 s on 2 cores)"
+	$(BIN)/python -m fieldkit compile
 	touch $(STAMP)
-	@echo "== make: installed; the demo itself takes about 25 s (about 30 s the first time: it compiles its solvers once)"
+	@echo "== make: installed; the demo itself takes about 20 s"
 
 DEMO := reports/demo
 REPRODUCE := build/reproduce
@@ -27,7 +29,7 @@ REPRODUCE := build/reproduce
 # The day after a trial on the bundled recordings: inspect and import the logged paper run, re-identify the
 # boat from the excitation run, replay the run with MPC and MPC-CBF (closure error), report and .rrd.
 demo: venv
-	@echo "== make: fieldkit demo (inspect, import, identify, replay with an 8-member ensemble, report): about 25 s, about 30 s the first time (compiling)"
+	@echo "== make: fieldkit demo (inspect, import, identify, replay with an 8-member ensemble and 8 calibration twins, report): about 20 s"
 	$(BIN)/fieldkit demo --out $(DEMO)
 
 # The committed reproduction of the paper (reports/reproduce): Markdown + figures + JSON (+ the HTML page),

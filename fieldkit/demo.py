@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -183,9 +182,11 @@ def _replay_progress(say: Callable[[int, int, str], None]) -> Callable[[float], 
 
 
 def default_workers() -> int:
-    """Processes the demo's calibration twins run on: two where the machine has two cores or more (it is then
-    about 8 s faster on the bundled recordings), else one."""
-    return min(2, os.cpu_count() or 1)
+    """Processes the demo's calibration twins are replayed on: one. The twins' replays run in one lockstep
+    loop (:func:`~fieldkit.replay.lockstep.replay_lockstep`), which on the bundled recordings takes no longer
+    than two worker processes (each starting its interpreter and loading the solvers) and about half the CPU
+    time; the band is the same whatever the number."""
+    return 1
 
 
 def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,

@@ -13,10 +13,21 @@ from fieldkit.cli import main
 from fieldkit.demo import default_recordings_dir
 
 
-def test_demo_end_to_end(tmp_path, capsys):
+def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
+    # in a code cache of its own: ``fieldkit compile`` builds every library the demo loads, the demo none
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("FIELDKIT_CACHE_DIR", str(cache))
+    assert main(["compile"]) == 0
+    compiled = capsys.readouterr()
+    libraries = sorted(p.name for p in cache.glob("*.so"))
+    assert f"{len(libraries)} libraries compiled in" in compiled.out and len(libraries) >= 5
+    assert "compiling the demo's solvers" in compiled.err  # said before the step, not after
+    assert {name.split("-")[0] for name in libraries} >= {"fk_rti_qp_n40", "fk_hocbf_sine_path"}
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out)]) == 0
     captured = capsys.readouterr()
+    assert sorted(p.name for p in cache.glob("*.so")) == libraries  # nothing compiled by the demo
+    assert main(["compile"]) == 0 and capsys.readouterr().out.startswith("0 libraries compiled")
     assert f"report: {out / 'report' / 'report.html'}" in captured.out
     assert f"Rerun recording: {out / 'demo.rrd'}" in captured.out
     assert "[5/5]" in captured.err                                   # progress, step by step

@@ -15,8 +15,8 @@ def demo(
     recordings: Path | None = typer.Option(None, help="Folder with paper_run/ and excitation_run.mcap "
                                                          "(default: the bundled recordings)."),
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
-    workers: int | None = typer.Option(None, help="Processes for the calibration twins' replays (default: 2, or 1 "
-                                                  "on a one-core machine; the band is the same)."),
+    workers: int | None = typer.Option(None, help="Processes for the calibration twins' replays (default: 1, the "
+                                                  "twins in one lockstep loop; the band is the same)."),
 ) -> None:
     """Inspect, import, identify, replay MPC vs MPC-CBF, report and write a Rerun recording."""
     from fieldkit.cli.common import check_output, option_in_range, print_json
@@ -38,3 +38,23 @@ def demo(
         typer.echo(line)
     typer.echo(result.timing_line(), err=True)
     typer.echo(f"report: {result.report}\nRerun recording: {result.rrd} (fieldkit view {result.rrd})")
+
+
+@app.command("compile")
+def compile_(
+    recordings: Path | None = typer.Option(None, help="Folder with paper_run/ and excitation_run.mcap "
+                                                         "(default: the bundled recordings)."),
+    workers: int | None = typer.Option(None, help="Compiler processes at once (default: one per core, at most 4)."),
+) -> None:
+    """Compile the demo's solvers into the code cache once (several at a time), so the demo compiles nothing."""
+    from fieldkit.cli.common import option_in_range
+    from fieldkit.compile.codecache import cache_dir
+    from fieldkit.demo import precompile_demo
+
+    if workers is not None:
+        option_in_range("--workers", workers, 1, 64, low_open=False)
+    typer.echo(f"compiling the demo's solvers (casadi -> C -> gcc) into the code cache {cache_dir()}: about 10 s "
+               "on 2 cores, once; later runs find them there", err=True)
+    result = precompile_demo(recordings, workers=workers)
+    typer.echo(f"{len(result.built)} libraries compiled in {result.seconds:.1f} s, "
+               f"{len(result.cached)} were already in {result.cache}")
