@@ -11,9 +11,14 @@ calibration), calibration, report (without the ``.rrd``), ``.rrd``, and the
 whole command's wall time (with Python's start-up and imports). When the
 demo reports a stage itself (its ``timings_s``), that figure is used.
 
+With ``--precompile`` it also times ``fieldkit compile`` on another empty
+code cache (the step ``make venv`` runs: every library the demo loads, several
+compilers at once) and one demo after it, which must compile nothing: the
+make path of a fresh clone (issue 18: ``make demo`` <= 30 s after installation).
+
 Target (issue 20): the warm demo <= 15 s, calibration included. Usage::
 
-    python scripts/bench_demo.py [--repeat 1] [--recordings recordings]
+    python scripts/bench_demo.py [--repeat 1] [--recordings recordings] [--precompile]
 """
 
 from __future__ import annotations
@@ -81,11 +86,30 @@ def run_demo(out: Path, cache: Path, recordings: Path | None) -> dict:
     return {"wall": wall, "stages": stages}
 
 
+def precompiled(tmp: Path, recordings: Path | None) -> dict:
+    """``fieldkit compile`` on an empty code cache, then one demo: wall seconds and libraries."""
+    cache = tmp / "cache-precompiled"
+    env = {**os.environ, "FIELDKIT_CACHE_DIR": str(cache), "CI": "1"}
+    cmd = [sys.executable, "-m", "fieldkit", "compile"] + ([] if recordings is None else
+                                                           ["--recordings", str(recordings)])
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+    seconds = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise SystemExit(f"fieldkit compile failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
+    libraries = {p.name for p in cache.glob("*.so")}
+    demo = run_demo(tmp / "demo-precompiled", cache, recordings)
+    return {"compile": seconds, "libraries": len(libraries), "demo": demo["wall"],
+            "new": len({p.name for p in cache.glob("*.so")} - libraries)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=1, help="warm runs after the empty-cache one (default 1)")
     parser.add_argument("--recordings", type=Path, default=None, help="folder with paper_run/ and "
                         "excitation_run.mcap (default: the bundled recordings)")
+    parser.add_argument("--precompile", action="store_true", help="also time `fieldkit compile` on an empty code "
+                        "cache and one demo after it")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="fieldkit-bench-demo-") as tmp:
         cache = Path(tmp) / "cache"
@@ -93,6 +117,7 @@ def main() -> None:
         for i in range(args.repeat):
             runs.append((f"warm #{i + 1}" if args.repeat > 1 else "warm", run_demo(Path(tmp) / "demo", cache,
                                                                                   args.recordings)))
+        pre = precompiled(Path(tmp), args.recordings) if args.precompile else None
     head = f"{'fieldkit demo':18s}" + "".join(f"{s:>12s}" for s in STAGES) + f"{'stages':>9s}{'command':>9s}"
     print("seconds per stage (replay without its calibration, report without its .rrd); command = wall time\n"
           "of the whole process (Python start-up and imports included)")
@@ -106,6 +131,9 @@ def main() -> None:
     warm = min(run["wall"] for _, run in runs[1:])
     print(f"\nwarm demo {warm:.2f} s (target <= 15 s), empty code cache {cold:.2f} s (compiling: "
           f"{cold - warm:.2f} s)")
+    if pre is not None:
+        print(f"fieldkit compile on an empty code cache: {pre['compile']:.2f} s wall, {pre['libraries']} libraries; "
+              f"the demo after it {pre['demo']:.2f} s, compiling {pre['new']} more; together {pre['compile'] + pre['demo']:.2f} s")
     emit("fieldkit demo, warm", f"{warm:.2f} s", f"empty code cache {cold:.2f} s", None, "<= 15 s")
 
 
