@@ -69,9 +69,9 @@ def run_demo(out: Path, cache: Path, recordings: Path | None) -> dict:
     cmd = [sys.executable, "-c", _CHILD, "demo", "--out", str(out), "--json"]
     if recordings is not None:
         cmd += ["--recordings", str(recordings)]
-    start = time.perf_counter()
+    start, cpu0 = time.perf_counter(), _children_cpu()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, _children_cpu() - cpu0
     if proc.returncode != 0:
         raise SystemExit(f"fieldkit demo failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
     timings = json.loads(proc.stdout)["timings_s"]
@@ -83,7 +83,15 @@ def run_demo(out: Path, cache: Path, recordings: Path | None) -> dict:
     if "rrd" not in timings:
         stages["rrd"] = inner["rrd"]
         stages["report"] = stages.get("report", 0.0) - inner["rrd"]
-    return {"wall": wall, "stages": stages}
+    return {"wall": wall, "cpu": cpu, "stages": stages}
+
+
+def _children_cpu() -> float:
+    """User + system CPU seconds of every finished child process (the demo and its worker processes)."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def precompiled(tmp: Path, recordings: Path | None) -> dict:
@@ -118,15 +126,17 @@ def main() -> None:
             runs.append((f"warm #{i + 1}" if args.repeat > 1 else "warm", run_demo(Path(tmp) / "demo", cache,
                                                                                   args.recordings)))
         pre = precompiled(Path(tmp), args.recordings) if args.precompile else None
-    head = f"{'fieldkit demo':18s}" + "".join(f"{s:>12s}" for s in STAGES) + f"{'stages':>9s}{'command':>9s}"
+    head = (f"{'fieldkit demo':18s}" + "".join(f"{s:>12s}" for s in STAGES)
+            + f"{'stages':>9s}{'command':>9s}{'CPU':>8s}")
     print("seconds per stage (replay without its calibration, report without its .rrd); command = wall time\n"
-          "of the whole process (Python start-up and imports included)")
+          "of the whole process (Python start-up and imports included); CPU = user + system seconds of the\n"
+          f"command and its worker processes (1-minute load before: {os.getloadavg()[0]:.1f})")
     print(head)
     print("-" * len(head))
     for label, run in runs:
         st = run["stages"]
         print(f"{label:18s}" + "".join(f"{st.get(s, float('nan')):12.2f}" for s in STAGES)
-              + f"{sum(st.values()):9.2f}{run['wall']:9.2f}")
+              + f"{sum(st.values()):9.2f}{run['wall']:9.2f}{run['cpu']:8.2f}")
     cold = runs[0][1]["wall"]
     warm = min(run["wall"] for _, run in runs[1:])
     print(f"\nwarm demo {warm:.2f} s (target <= 15 s), empty code cache {cold:.2f} s (compiling: "
