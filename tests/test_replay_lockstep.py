@@ -44,7 +44,11 @@ def _same(a: object, b: object) -> None:
 
 def test_replays_in_one_loop_equal_the_replays_one_by_one(logs):
     assert logs[0].table("reference").equals(logs[2].table("reference"))  # one path: one loop runs them all
-    together = replay_lockstep(logs, CONTROLLERS, logged_controller="baseline", t_start_s=1.0)
+    seen: list[float] = []
+    together = replay_lockstep(logs, CONTROLLERS, logged_controller="baseline", t_start_s=1.0, progress=seen.append)
+    # no silent stretch: each set-up, the loop's own steps and each result move the progress, up to 1
+    assert seen[-1] == pytest.approx(1.0) and all(b >= a for a, b in zip(seen, seen[1:]))
+    assert seen[:3] == pytest.approx([0.2 / 3, 0.4 / 3, 0.2]) and any(0.2 < f < 0.9 for f in seen)
     alone = [replay_closed_loop(rec, CONTROLLERS, logged_controller="baseline", t_start_s=1.0) for rec in logs]
     assert len(together) == 3
     for a, b in zip(together, alone):

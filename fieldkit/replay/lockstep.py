@@ -148,19 +148,29 @@ def replay_lockstep(recs: Sequence[Recording], controllers: Sequence[str] = ("mp
     calibration; the same arguments), every run of every recording in one lockstep loop.
 
     The recordings must share their time axis and reference (the twin logs of one calibration do); others
-    are replayed one after another, with the same results. The results are in the order of ``recs``.
+    are replayed one after another, with the same results. The results are in the order of ``recs``;
+    ``progress`` is called with the fraction done (set-ups, the loop, the results).
     """
-    setups = [prepare(rec, controllers, parameters, logged_controller, None, 0, disturbance, None, solver, config,
-                      dt_plant, dt_control, w_bar, None, current) for rec in recs]
+    say = progress or (lambda fraction: None)
+    setups = []
+    for i, rec in enumerate(recs):  # the set-ups are the first fifth of the work, the loop most of the rest
+        setups.append(prepare(rec, controllers, parameters, logged_controller, None, 0, disturbance, None, solver,
+                              config, dt_plant, dt_control, w_bar, None, current))
+        say((i + 1) / len(recs) * 0.2)
     if not setups:
         return []
     if not _shareable(setups):
-        return [finish(s, _simulate([s], dt_plant, dt_control, None), t_start_s, None) for s in setups]
-    traces = _simulate(setups, dt_plant, dt_control, progress)
+        out = []
+        for i, s in enumerate(setups):
+            out.append(finish(s, _simulate([s], dt_plant, dt_control, None), t_start_s, None))
+            say(0.2 + 0.8 * (i + 1) / len(setups))
+        return out
+    traces = _simulate(setups, dt_plant, dt_control, lambda f: say(0.2 + 0.7 * f))
     out, first = [], 0
-    for s in setups:
+    for i, s in enumerate(setups):
         out.append(finish(s, traces[first:first + len(s.plants)], t_start_s, None))
         first += len(s.plants)
+        say(0.9 + 0.1 * (i + 1) / len(setups))
     return out
 
 

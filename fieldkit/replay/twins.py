@@ -157,7 +157,10 @@ def _replay_twins(executor: Any, jobs: list[_TwinJob], progress: Callable[[float
     executor = executor or InProcessExecutor()
     groups = _groups(len(jobs), int(getattr(executor, "workers", 1) or 1))
     predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = {}
-    tasks = [_TwinGroup(tuple(jobs[i] for i in group)) for group in groups]
+    # in this process the one group reports its own progress (no silent stretch); elsewhere each group's end
+    local = progress is not None and isinstance(executor, InProcessExecutor) and len(groups) == 1
+    report = None if not local or progress is None else _shifted_progress(progress)
+    tasks = [_TwinGroup(tuple(jobs[i] for i in group), report) for group in groups]
     for g, group_predictions in executor.map_unordered(_replay_twin_group, tasks):
         predictions.update(zip(groups[g], group_predictions))
         if progress is not None:
@@ -191,9 +194,11 @@ class _TwinJob:
 
 @dataclass(frozen=True)
 class _TwinGroup:
-    """Twin replays run together in one lockstep loop, as one task of an executor."""
+    """Twin replays run together in one lockstep loop, as one task of an executor (``progress`` only in
+    process: called with the fraction of the group done)."""
 
     jobs: tuple[_TwinJob, ...]
+    progress: Callable[[float], None] | None = None
 
 
 def _replay_twin_group(group: _TwinGroup) -> list[tuple[float, dict[str, dict[str, float]]]]:
@@ -201,6 +206,12 @@ def _replay_twin_group(group: _TwinGroup) -> list[tuple[float, dict[str, dict[st
     job = group.jobs[0]
     preds = job.replay([j.log for j in group.jobs], job.controllers, parameters=job.parameters,
                        logged_controller=job.logged_controller, config=job.config, solver=job.solver,
-                       w_bar=job.w_bar, t_start_s=job.t_start_s, dt_plant=job.dt_plant, dt_control=job.dt_control)
+                       w_bar=job.w_bar, t_start_s=job.t_start_s, dt_plant=job.dt_plant, dt_control=job.dt_control,
+                       progress=group.progress)
     return [(float(pred.info["closure_error_m"]),
              {n: {m: float(pred.differences[n][m]) for m in _METRICS} for n in job.controllers}) for pred in preds]
+
+
+def _shifted_progress(progress: Callable[[float], None]) -> Callable[[float], None]:
+    """The twins' replays are the second half of a calibration's progress."""
+    return lambda f: progress(0.5 + 0.5 * f)
