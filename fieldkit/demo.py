@@ -234,7 +234,8 @@ class PrecompileResult:
     seconds: float
 
 
-def precompile_demo(recordings: str | Path | None = None, workers: int | None = None) -> PrecompileResult:
+def precompile_demo(recordings: str | Path | None = None, workers: int | None = None,
+                    progress: Callable[[str, float], None] | None = None) -> PrecompileResult:
     """Build every compiled library ``fieldkit demo`` loads into the code cache, several compilers at once.
 
     The demo's own stages are run on its recordings with its settings (the identification, and the replay
@@ -242,7 +243,7 @@ def precompile_demo(recordings: str | Path | None = None, workers: int | None = 
     batches and controllers, a shorter run), as tasks of
     :func:`~fieldkit.compile.codecache.run_parallel` (``workers`` threads, default one per core), so the
     compiler processes run side by side; a demo after it compiles nothing. Nothing is written outside the
-    code cache.
+    code cache. ``progress`` is called as ``progress(what, seconds)`` when each task is done.
     """
     from fieldkit.compile.codecache import cache_dir, run_parallel
 
@@ -250,8 +251,20 @@ def precompile_demo(recordings: str | Path | None = None, workers: int | None = 
     cache = cache_dir()
     before = _libraries(cache)
     start = time.perf_counter()
-    run_parallel([lambda: _replay_skeleton(paper), lambda: _identify_skeleton(excitation), _twin_plants,
-                  lambda: _replay_skeleton(paper, twin=True)], workers)
+    tasks = [("the replay's controllers and plants", lambda: _replay_skeleton(paper)),
+             ("the identification's segment simulators", lambda: _identify_skeleton(excitation)),
+             ("the calibration twins' plants", _twin_plants),
+             ("the calibration twins' filter", lambda: _replay_skeleton(paper, twin=True))]
+
+    def told(what: str, task: Callable[[], None]) -> Callable[[], None]:
+        def run() -> None:
+            begin = time.perf_counter()
+            task()
+            if progress is not None:
+                progress(what, time.perf_counter() - begin)
+        return run
+
+    run_parallel([told(what, task) for what, task in tasks], workers)
     after = _libraries(cache)
     return PrecompileResult(cache, tuple(sorted(after - before)), tuple(sorted(before)),
                             round(time.perf_counter() - start, 3))

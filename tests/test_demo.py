@@ -22,6 +22,7 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     libraries = sorted(p.name for p in cache.glob("*.so"))
     assert f"{len(libraries)} libraries compiled in" in compiled.out and len(libraries) >= 5
     assert "compiling the demo's solvers" in compiled.err  # said before the step, not after
+    assert compiled.err.count(": ready (") == 4  # and each of its four tasks when it is done: no silent minute
     assert {name.split("-")[0] for name in libraries} >= {"fk_rti_qp_n40", "fk_hocbf_sine_path"}
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out)]) == 0

@@ -55,6 +55,7 @@ def compile_(
         option_in_range("--workers", workers, 1, 64, low_open=False)
     typer.echo(f"compiling the demo's solvers (casadi -> C -> gcc) into the code cache {cache_dir()}: about 10 s "
                "on 2 cores, once; later runs find them there", err=True)
-    result = precompile_demo(recordings, workers=workers)
+    result = precompile_demo(recordings, workers=workers,
+                             progress=lambda what, s: typer.echo(f"  {what}: ready ({s:.1f} s)", err=True))
     typer.echo(f"{len(result.built)} libraries compiled in {result.seconds:.1f} s, "
                f"{len(result.cached)} were already in {result.cache}")
