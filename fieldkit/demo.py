@@ -19,7 +19,8 @@ from typing import Any
 
 from fieldkit.errors import ConfigError
 
-__all__ = ["DemoResult", "run_demo", "default_recordings_dir", "DEMO_CONTROLLERS"]
+__all__ = ["DemoResult", "run_demo", "default_recordings_dir", "bundled_recordings", "precompile_demo",
+           "PrecompileResult", "DEMO_CONTROLLERS"]
 
 #: The counterfactual controllers of the demo's replay.
 DEMO_CONTROLLERS = ("mpc", "mpc-cbf")
@@ -87,7 +88,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
     from fieldkit.results.types import DemoSummary
     from fieldkit.sysid import identify
 
-    paper, excitation = _bundled_recordings(recordings)
+    paper, excitation = bundled_recordings(recordings)
     out_dir = Path(out_dir)
     recover_hidden(out_dir)
     check_folder(out_dir, "demo")  # only an earlier demo fieldkit wrote, holding nothing else, is replaced
@@ -129,7 +130,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                       out_dir / "replay", replay, clock.timings, tuple(lines), clock.cpu)
 
 
-def _bundled_recordings(recordings: str | Path | None) -> tuple[Path, Path]:
+def bundled_recordings(recordings: str | Path | None) -> tuple[Path, Path]:
     """The demo's two recordings, ``paper_run/`` and ``excitation_run.mcap``, both checked to exist."""
     rec_dir = Path(recordings) if recordings is not None else default_recordings_dir()
     paper, excitation = rec_dir / "paper_run", rec_dir / "excitation_run.mcap"
@@ -247,7 +248,7 @@ def precompile_demo(recordings: str | Path | None = None, workers: int | None = 
     """
     from fieldkit.compile.codecache import cache_dir, run_parallel
 
-    paper, excitation = _bundled_recordings(recordings)
+    paper, excitation = bundled_recordings(recordings)
     cache = cache_dir()
     before = _libraries(cache)
     start = time.perf_counter()

@@ -156,6 +156,8 @@ CASES: list[tuple[str, str, str]] = [
     ("demo-out-foreign", "demo --out {foreign}", "is not a demo folder written by fieldkit"),
     ("demo-out-file", "demo --out {notes_txt}", "file"),
     ("demo-recordings-missing", "demo --out {tmp}/demo --recordings {tmp}/nope", "needs the bundled recording"),
+    ("compile-recordings-missing", "compile --recordings {tmp}/nope", "needs the bundled recording"),
+    ("compile-workers", "compile --workers 0", "--workers must be in [1, 64], got 0"),
     # --- sweep
     ("sweep-empty-range", "sweep --scales 0.7:2.5:0 --out {tmp}/sw", "is empty"),
     ("sweep-bad-range", "sweep --scales 0.7:2.5 --out {tmp}/sw", "must be start:stop:count"),

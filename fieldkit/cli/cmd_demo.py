@@ -49,10 +49,11 @@ def compile_(
     """Compile the demo's solvers into the code cache once (several at a time), so the demo compiles nothing."""
     from fieldkit.cli.common import option_in_range
     from fieldkit.compile.codecache import cache_dir
-    from fieldkit.demo import precompile_demo
+    from fieldkit.demo import bundled_recordings, precompile_demo
 
     if workers is not None:
         option_in_range("--workers", workers, 1, 64, low_open=False)
+    bundled_recordings(recordings)  # a missing recording is an error before any work is announced
     typer.echo(f"compiling the demo's solvers (casadi -> C -> gcc) into the code cache {cache_dir()}: about 10 s "
                "on 2 cores, once; later runs find them there", err=True)
     result = precompile_demo(recordings, workers=workers,
