@@ -11,9 +11,14 @@ calibration), calibration, report (without the ``.rrd``), ``.rrd``, and the
 whole command's wall time (with Python's start-up and imports). When the
 demo reports a stage itself (its ``timings_s``), that figure is used.
 
+With ``--precompile`` it also times ``fieldkit compile`` on another empty
+code cache (the step ``make venv`` runs: every library the demo loads, several
+compilers at once) and one demo after it, which must compile nothing: the
+make path of a fresh clone (issue 18: ``make demo`` <= 30 s after installation).
+
 Target (issue 20): the warm demo <= 15 s, calibration included. Usage::
 
-    python scripts/bench_demo.py [--repeat 1] [--recordings recordings]
+    python scripts/bench_demo.py [--repeat 1] [--recordings recordings] [--precompile]
 """
 
 from __future__ import annotations
@@ -64,9 +69,9 @@ def run_demo(out: Path, cache: Path, recordings: Path | None) -> dict:
     cmd = [sys.executable, "-c", _CHILD, "demo", "--out", str(out), "--json"]
     if recordings is not None:
         cmd += ["--recordings", str(recordings)]
-    start = time.perf_counter()
+    start, cpu0 = time.perf_counter(), _children_cpu()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, _children_cpu() - cpu0
     if proc.returncode != 0:
         raise SystemExit(f"fieldkit demo failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
     timings = json.loads(proc.stdout)["timings_s"]
@@ -78,7 +83,32 @@ def run_demo(out: Path, cache: Path, recordings: Path | None) -> dict:
     if "rrd" not in timings:
         stages["rrd"] = inner["rrd"]
         stages["report"] = stages.get("report", 0.0) - inner["rrd"]
-    return {"wall": wall, "stages": stages}
+    return {"wall": wall, "cpu": cpu, "stages": stages}
+
+
+def _children_cpu() -> float:
+    """User + system CPU seconds of every finished child process (the demo and its worker processes)."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def precompiled(tmp: Path, recordings: Path | None) -> dict:
+    """``fieldkit compile`` on an empty code cache, then one demo: wall seconds and libraries."""
+    cache = tmp / "cache-precompiled"
+    env = {**os.environ, "FIELDKIT_CACHE_DIR": str(cache), "CI": "1"}
+    cmd = [sys.executable, "-m", "fieldkit", "compile"] + ([] if recordings is None else
+                                                           ["--recordings", str(recordings)])
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+    seconds = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise SystemExit(f"fieldkit compile failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
+    libraries = {p.name for p in cache.glob("*.so")}
+    demo = run_demo(tmp / "demo-precompiled", cache, recordings)
+    return {"compile": seconds, "libraries": len(libraries), "demo": demo["wall"],
+            "new": len({p.name for p in cache.glob("*.so")} - libraries)}
 
 
 def main() -> None:
@@ -86,6 +116,8 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1, help="warm runs after the empty-cache one (default 1)")
     parser.add_argument("--recordings", type=Path, default=None, help="folder with paper_run/ and "
                         "excitation_run.mcap (default: the bundled recordings)")
+    parser.add_argument("--precompile", action="store_true", help="also time `fieldkit compile` on an empty code "
+                        "cache and one demo after it")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="fieldkit-bench-demo-") as tmp:
         cache = Path(tmp) / "cache"
@@ -93,19 +125,25 @@ def main() -> None:
         for i in range(args.repeat):
             runs.append((f"warm #{i + 1}" if args.repeat > 1 else "warm", run_demo(Path(tmp) / "demo", cache,
                                                                                   args.recordings)))
-    head = f"{'fieldkit demo':18s}" + "".join(f"{s:>12s}" for s in STAGES) + f"{'stages':>9s}{'command':>9s}"
+        pre = precompiled(Path(tmp), args.recordings) if args.precompile else None
+    head = (f"{'fieldkit demo':18s}" + "".join(f"{s:>12s}" for s in STAGES)
+            + f"{'stages':>9s}{'command':>9s}{'CPU':>8s}")
     print("seconds per stage (replay without its calibration, report without its .rrd); command = wall time\n"
-          "of the whole process (Python start-up and imports included)")
+          "of the whole process (Python start-up and imports included); CPU = user + system seconds of the\n"
+          f"command and its worker processes (1-minute load before: {os.getloadavg()[0]:.1f})")
     print(head)
     print("-" * len(head))
     for label, run in runs:
         st = run["stages"]
         print(f"{label:18s}" + "".join(f"{st.get(s, float('nan')):12.2f}" for s in STAGES)
-              + f"{sum(st.values()):9.2f}{run['wall']:9.2f}")
+              + f"{sum(st.values()):9.2f}{run['wall']:9.2f}{run['cpu']:8.2f}")
     cold = runs[0][1]["wall"]
     warm = min(run["wall"] for _, run in runs[1:])
     print(f"\nwarm demo {warm:.2f} s (target <= 15 s), empty code cache {cold:.2f} s (compiling: "
           f"{cold - warm:.2f} s)")
+    if pre is not None:
+        print(f"fieldkit compile on an empty code cache: {pre['compile']:.2f} s wall, {pre['libraries']} libraries; "
+              f"the demo after it {pre['demo']:.2f} s, compiling {pre['new']} more; together {pre['compile'] + pre['demo']:.2f} s")
     emit("fieldkit demo, warm", f"{warm:.2f} s", f"empty code cache {cold:.2f} s", None, "<= 15 s")
 
 
