@@ -84,13 +84,60 @@ def fsync_dir(path: Path) -> None:
 
 
 def fsync_tree(root: Path) -> None:
-    """fsync every regular file below ``root`` and every folder (``root`` included), deepest first."""
+    """fsync every regular file below ``root`` and every folder (``root`` included); raise the first error.
+
+    The flushes run side by side (a few threads), not one after the other: each
+    fsync waits for a journal commit, and concurrent ones share a commit, so a
+    folder of seven files is flushed in the time of one or two commits instead
+    of eight. Nothing is published meanwhile (the caller renames ``root`` only
+    after this returns), so the order among them does not matter.
+    """
+    paths: list[tuple[Path, bool]] = []
     for folder, _dirs, files in os.walk(root, topdown=False):
         for name in files:
             p = Path(folder) / name
             if p.is_file() and not p.is_symlink():
-                fsync_file(p)
-        fsync_dir(Path(folder))
+                paths.append((p, False))
+        paths.append((Path(folder), True))
+    _fsync_all(paths)
+
+
+#: most flushes in flight at once (each is a thread waiting on the disk, not a core)
+_FSYNC_THREADS = 8
+
+
+def _fsync_all(paths: list[tuple[Path, bool]]) -> None:
+    """fsync every ``(path, is_folder)`` of ``paths`` with up to :data:`_FSYNC_THREADS` threads."""
+    if len(paths) < 2:
+        for path, folder in paths:
+            (fsync_dir if folder else fsync_file)(path)
+        return
+    import threading
+
+    todo = list(reversed(paths))
+    errors: list[BaseException] = []
+    lock = threading.Lock()
+
+    def work() -> None:
+        while True:
+            with lock:
+                if not todo or errors:
+                    return
+                path, folder = todo.pop()
+            try:
+                (fsync_dir if folder else fsync_file)(path)
+            except BaseException as err:  # handed to the caller's thread
+                with lock:
+                    errors.append(err)
+
+    threads = [threading.Thread(target=work, name="fieldkit-fsync", daemon=True)
+               for _ in range(min(_FSYNC_THREADS, len(paths)))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
 
 
 def current_umask() -> int:

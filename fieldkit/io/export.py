@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fieldkit.atomic.owner import check_folder, check_parent
-from fieldkit.atomic.store import atomic_parquet, atomic_write_text, replace_dir
+from fieldkit.atomic.store import replace_dir
 from fieldkit.atomic.temporaries import recover_hidden
 from fieldkit.config import is_number
 from fieldkit.errors import ConfigError, RecordingError
@@ -98,21 +98,28 @@ def export_tables(rec: Recording, out_dir: str | Path, rate_hz: float | None = N
     earlier import is kept instead), then a :class:`RecordingError` says why
     no aligned table could be made.
     """
-    return _export(rec, out_dir, rate_hz, max_gap_s, atomic_parquet)
+    return _export(rec, out_dir, rate_hz, max_gap_s, _frame_in_place)
 
 
 def write_import(tables: ImportedTables, out_dir: str | Path, rate_hz: float | None = None,
                  max_gap_s: float | None = None) -> ExportSummary:
     """:func:`export_tables` of what :func:`~fieldkit.io.importer.read_tables` read: the same files, no pandas."""
-    return _export(tables, out_dir, rate_hz, max_gap_s, _atomic_columns)
+    return _export(tables, out_dir, rate_hz, max_gap_s, _columns_in_place)
 
 
-def _atomic_columns(table: Any, path: Path) -> Path:
-    from fieldkit.atomic.store import atomic_target
+# The files of an import are written straight into the folder that replace_dir builds: nobody sees that folder
+# before it is complete and flushed (replace_dir fsyncs every file and folder once, then swaps it in), so a
+# temporary name, a rename and two fsyncs per file would only repeat that guarantee.
+
+def _columns_in_place(table: Any, path: Path) -> Path:
     from fieldkit.recording.table import write_parquet
 
-    with atomic_target(path, ".parquet") as tmp:
-        write_parquet(table, tmp)
+    write_parquet(table, path)
+    return path
+
+
+def _frame_in_place(df: Any, path: Path) -> Path:
+    df.to_parquet(path, use_dictionary=[str(c) for c in df.columns if df[c].dtype.kind != "f"])  # as atomic_parquet
     return path
 
 
@@ -138,7 +145,7 @@ def _export(rec: Any, out_dir: str | Path, rate_hz: float | None, max_gap_s: flo
                                               "mapping_notes", "time_sources", "state_sources", "topics")}
         audit["findings"] = list(findings)
         audit["capabilities"] = list(capabilities)  # what the recording can answer (fieldkit.io.capability)
-        atomic_write_text(tmp / "audit.json", dumps(audit))
+        (tmp / "audit.json").write_bytes(dumps(audit).encode("utf-8"))
         files.append("audit.json")
         if table is not None:
             write(table, tmp / "aligned.parquet")
