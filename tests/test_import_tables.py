@@ -108,3 +108,20 @@ def test_outer_join_is_the_dataframe_outer_join(t_right):
     right = Columns(np.array(t_right), {"uc": np.arange(len(t_right), dtype=float)})
     got = outer_join(left, right).to_frame()
     pd.testing.assert_frame_equal(got, left.to_frame().join(right.to_frame(), how="outer"))
+
+
+def test_the_compiled_parquet_writer_writes_what_pyarrow_parquet_writes(tmp_path):
+    """write_parquet skips pyarrow.parquet (and its file systems): the writer it wraps gives the same bytes."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from fieldkit.recording.table import _write_table
+
+    x = np.array([0.5, np.nan, 2.0])
+    table = pa.Table.from_arrays([pa.array(x, from_pandas=True), pa.array(np.arange(3)), pa.array(["a", None, "c"],
+                                                                                                  pa.large_string())],
+                                 names=["x", "k", "s"], metadata={b"pandas": b"{}"})
+    assert _write_table(table, tmp_path / "compiled.parquet", ["k", "s"])  # the fast path is there in this pyarrow
+    pq.write_table(table, tmp_path / "public.parquet", compression="snappy", use_dictionary=["k", "s"])
+    assert (tmp_path / "compiled.parquet").read_bytes() == (tmp_path / "public.parquet").read_bytes()
+    assert pq.read_table(tmp_path / "compiled.parquet").column("x").null_count == 1

@@ -7,7 +7,8 @@ and the readers, but none of the solvers, the report, the viewer or the
 cluster, and (issue 20) neither pandas (the tables stay NumPy columns and
 pyarrow writes them), nor typer, click or pydantic (a well-formed command
 line is read by fieldkit.cli.import_run), nor rich (a piped capability table
-is drawn as plain text). A module listed here that comes back on either path
+is drawn as plain text), nor pyarrow.parquet and its file systems (the
+compiled parquet writer is used directly). A module listed here that comes back on either path
 (a module-level import added somewhere below the command) fails the test,
 named. The start-up time itself is measured by scripts/bench_import.py, not here.
 """
@@ -34,7 +35,8 @@ NOT_FOR_IMPORT = {"casadi", "scipy", "osqp", "matplotlib", "rerun", "dask", "dis
                   "tomllib", "fieldkit.control", "fieldkit.sim", "fieldkit.sysid", "fieldkit.replay",
                   "fieldkit.report", "fieldkit.viz", "fieldkit.study",
                   "pandas", "pyarrow.pandas_compat", "fieldkit.recording.recording", "typer", "click", "pydantic",
-                  "pydantic_core", "fieldkit.cli.app", "fieldkit.cli.commands", "rich", "importlib.metadata"}
+                  "pydantic_core", "fieldkit.cli.app", "fieldkit.cli.commands", "rich", "importlib.metadata",
+                  "pyarrow.parquet", "pyarrow.fs"}
 
 
 def _imported(*args: str) -> set[str]:

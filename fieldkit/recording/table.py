@@ -161,7 +161,6 @@ def write_parquet(table: Columns, path: str | Path) -> None:
         df.to_parquet(path, use_dictionary=[str(c) for c in df.columns if df[c].dtype.kind != "f"])
         return
     import pyarrow as pa
-    import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
     t = np.asarray(table.t_s, dtype=float)
     arrays = [f[0] for f in fields if f is not None] + [_arrow(t)]
@@ -176,4 +175,37 @@ def write_parquet(table: Columns, path: str | Path) -> None:
     names = [*map(str, table.data), "t_s"]
     out = pa.Table.from_arrays(arrays, names=names, metadata={b"pandas": json.dumps(pandas_meta).encode()})
     plain = [n for n, m in zip(names[:-1], meta) if m["numpy_type"] not in ("float64", "float32", "float16")]
-    pq.write_table(out, path, compression="snappy", use_dictionary=plain)
+    if not _write_table(out, path, plain):
+        import pyarrow.parquet as pq  # type: ignore[import-untyped]
+
+        pq.write_table(out, path, compression="snappy", use_dictionary=plain)
+
+
+#: ``pyarrow.parquet.write_table``'s defaults (pyarrow 26), passed to the compiled writer it wraps
+_WRITER = {"version": "2.6", "compression": "snappy", "write_statistics": True, "use_deprecated_int96_timestamps": False,
+           "writer_engine_version": "V2", "data_page_version": "1.0", "use_compliant_nested_type": True,
+           "store_schema": True}
+
+
+def _write_table(table: Any, path: str | Path, plain: list[str]) -> bool:
+    """Write ``table`` as ``pyarrow.parquet.write_table(table, path, compression="snappy", use_dictionary=plain)``
+    does, through the compiled writer that function wraps; False (nothing written) where it is not there.
+
+    ``pyarrow.parquet`` imports pyarrow's file-system layer (S3, GCS, HDFS bindings) to open a local path,
+    a third of pyarrow's import time; the writer itself needs none of it. tests/test_import_tables.py
+    checks the bytes are those of ``DataFrame.to_parquet``.
+    """
+    import pyarrow as pa
+
+    try:
+        from pyarrow._parquet import ParquetWriter  # type: ignore[import-untyped]
+    except ImportError:
+        return False
+    with pa.OSFile(str(path), "wb") as sink:
+        try:
+            writer = ParquetWriter(sink, table.schema, use_dictionary=plain, **_WRITER)
+        except (TypeError, ValueError):  # another pyarrow's writer arguments: the public function writes it
+            return False
+        writer.write_table(table, row_group_size=None)
+        writer.close()
+    return True
