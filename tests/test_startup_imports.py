@@ -8,7 +8,8 @@ cluster, and (issue 20) neither pandas (the tables stay NumPy columns and
 pyarrow writes them), nor typer, click or pydantic (a well-formed command
 line is read by fieldkit.cli.import_run), nor rich (a piped capability table
 is drawn as plain text), nor pyarrow.parquet and its file systems (the
-compiled parquet writer is used directly). A module listed here that comes back on either path
+compiled parquet writer is used directly), nor numpy.ma (np.unique, np.median
+and np.percentile import it; fieldkit.recording.arrays gives their values). A module listed here that comes back on either path
 (a module-level import added somewhere below the command) fails the test,
 named. The start-up time itself is measured by scripts/bench_import.py, not here.
 """
@@ -36,7 +37,7 @@ NOT_FOR_IMPORT = {"casadi", "scipy", "osqp", "matplotlib", "rerun", "dask", "dis
                   "fieldkit.report", "fieldkit.viz", "fieldkit.study",
                   "pandas", "pyarrow.pandas_compat", "fieldkit.recording.recording", "typer", "click", "pydantic",
                   "pydantic_core", "fieldkit.cli.app", "fieldkit.cli.commands", "rich", "importlib.metadata",
-                  "pyarrow.parquet", "pyarrow.fs"}
+                  "pyarrow.parquet", "pyarrow.fs", "numpy.ma"}
 
 
 def _imported(*args: str) -> set[str]:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from fieldkit.recording.arrays import median
 from fieldkit.recording.findings import Finding
 
 __all__ = ["TopicStats", "AuditReport", "AuditLimits", "audit_topic", "audit_counts", "inspect_recording",
@@ -138,7 +139,7 @@ def dominant_interval(dt_s: np.ndarray, by_time: bool = True) -> float:
     bins, inverse = np.unique(logs, return_inverse=True)
     weight = np.bincount(inverse, weights=pos if by_time else None)
     best = int(np.argmax(weight))
-    return float(np.median(pos[inverse == best]))
+    return float(median(pos[inverse == best]))
 
 
 def _burst_starts(ordered_ns: np.ndarray, period_s: float) -> np.ndarray:
@@ -228,7 +229,7 @@ def _header_findings(topic: str, stamps: np.ndarray, log_ns: np.ndarray, limits:
         findings.append(Finding("error", "clock-jump", topic,
                                 f"{int(jumps.sum())} header-stamp jumps not seen by the log clock "
                                 f"(largest {big:.3g} s)"))
-    offset = float(np.median((log_ns - stamps) * 1e-9))
+    offset = float(median((log_ns - stamps) * 1e-9))
     stats["header_offset_s"] = offset
     if abs(offset) > limits.offset_info_s:
         sev = "warning" if abs(offset) > limits.offset_warn_s else "info"

@@ -28,6 +28,7 @@ from fieldkit.io.mapping import TopicMapping, load_mapping
 from fieldkit.io.readers.source import shown
 from fieldkit.io.roles import Signal, extract_signal
 from fieldkit.io.state import assess_topic, build_state, settle_position
+from fieldkit.recording.arrays import median
 from fieldkit.recording.columns import STATE_COLUMNS
 from fieldkit.recording.findings import Finding
 from fieldkit.recording.table import Columns
@@ -73,7 +74,7 @@ def _reconcile_clocks(signals: dict[str, Signal], log_times: Mapping[str, np.nda
                       findings: list[Finding]) -> dict[str, Signal]:
     """Use log time everywhere when header-stamped and log-timed signals run on different clocks."""
     logged = [s for s in signals.values() if s.time_source == "log"]
-    offsets = {s.topic: float(np.median(log_times[s.topic] - s.t_ns)) * 1e-9
+    offsets = {s.topic: float(median(log_times[s.topic] - s.t_ns)) * 1e-9
                for s in signals.values() if s.time_source == "header" and len(s.t_ns)}
     far = {t: o for t, o in offsets.items() if abs(o) > _CLOCK_MISMATCH_S}
     if not logged or not far:

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fieldkit.recording.arrays import median, percentile
+
 __all__ = ["Limits", "Track", "looks_geodetic", "pose_moves", "twist_unusable", "heading_offset", "implausible_motion",
            "windowed_velocity", "median_speed", "GEO_FRAME_WORDS"]
 
@@ -77,16 +79,16 @@ def looks_geodetic(x: np.ndarray, y: np.ndarray, frame_id: str = "", t_s: np.nda
     if words & set(GEO_FRAME_WORDS):
         return f"frame id {frame_id!r} names geographic coordinates"
     span = float(max(np.ptp(x), np.ptp(y)))
-    centre = float(max(abs(np.median(x)), abs(np.median(y))))
+    centre = float(max(abs(median(x)), abs(median(y))))
     if span <= 0 or not _moves_like_a_boat_in_degrees(x, y, None if t_s is None else np.asarray(t_s, float)[ok],
                                                       limits):
         return None
     if centre >= 0.1 and span < 1e-3 and centre > 1e3 * span:
-        return (f"values sit at ({np.median(x):.6f}, {np.median(y):.6f}) and move at most {span:.2g} "
+        return (f"values sit at ({median(x):.6f}, {median(y):.6f}) and move at most {span:.2g} "
                 f"(as metres the boat would have moved {span * 1e3:.2g} mm in the whole run; as degrees that is "
                 f"{span * 111e3:.3g} m)")
     if centre >= 1.0 and span < 0.05 and centre > 1e3 * span:
-        return (f"values sit at ({np.median(x):.5f}, {np.median(y):.5f}) within ±{span:.2g}: "
+        return (f"values sit at ({median(x):.5f}, {median(y):.5f}) within ±{span:.2g}: "
                 "latitude/longitude in degrees")
     return None
 
@@ -103,9 +105,9 @@ def _moves_like_a_boat_in_degrees(x: np.ndarray, y: np.ndarray, t: np.ndarray | 
     if not good.any():
         return True
     lat = y if np.all(np.abs(y) <= 90.0) else x
-    scale = np.array([111_320.0 * max(np.cos(np.radians(float(np.median(lat)))), 1e-3), 111_320.0])
+    scale = np.array([111_320.0 * max(np.cos(np.radians(float(median(lat)))), 1e-3), 111_320.0])
     speed = np.hypot(np.diff(x)[good] * scale[0], np.diff(y)[good] * scale[1]) / dt[good]
-    return float(np.percentile(speed, 90)) <= 3 * limits.speed_mps
+    return float(percentile(speed, 90)) <= 3 * limits.speed_mps
 
 
 def _window(t: np.ndarray, window_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -172,7 +174,7 @@ def median_speed(track: Track) -> float:
     """Median speed over ground [m/s] (NaN without enough data)."""
     speed = track.speed
     speed = speed[np.isfinite(speed)]
-    return float(np.median(speed)) if len(speed) else float("nan")
+    return float(median(speed)) if len(speed) else float("nan")
 
 
 def pose_moves(track: Track, limits: Limits = Limits()) -> bool:
@@ -258,14 +260,14 @@ def implausible_motion(track: Track, u: np.ndarray | None = None, r: np.ndarray 
     speed = track.speed
     speed = speed[np.isfinite(speed)]
     if len(speed) >= 5:
-        p90 = float(np.percentile(speed, 90))
+        p90 = float(percentile(speed, 90))
         if p90 > limits.speed_mps:
             out.append(f"speed over ground {p90:.3g} m/s (90th percentile) is beyond a surface vessel's "
                        f"{limits.speed_mps:g} m/s: positions in another unit (mm, cm) or frame")
         acc = np.hypot(track.rate(track.vx), track.rate(track.vy))
         acc = acc[np.isfinite(acc)]
-        if len(acc) >= 5 and float(np.percentile(acc, 90)) > limits.accel_mps2 and p90 <= limits.speed_mps:
-            out.append(f"acceleration {np.percentile(acc, 90):.3g} m/s² (90th percentile) is beyond a surface "
+        if len(acc) >= 5 and float(percentile(acc, 90)) > limits.accel_mps2 and p90 <= limits.speed_mps:
+            out.append(f"acceleration {percentile(acc, 90):.3g} m/s² (90th percentile) is beyond a surface "
                        f"vessel's {limits.accel_mps2:g} m/s²: jumping positions or a wrong time base")
     for name, arr, lim, unit in (("surge u", u, limits.speed_mps, "m/s"), ("yaw rate r", r, limits.yaw_rate_rps,
                                                                           "rad/s")):
@@ -273,8 +275,8 @@ def implausible_motion(track: Track, u: np.ndarray | None = None, r: np.ndarray 
             continue
         a = np.abs(np.asarray(arr, float))
         a = a[np.isfinite(a)]
-        if len(a) >= 5 and float(np.percentile(a, 90)) > lim:
+        if len(a) >= 5 and float(percentile(a, 90)) > lim:
             hint = "degrees read as radians?" if name.startswith("yaw") else "another unit or frame?"
-            out.append(f"{name} {np.percentile(a, 90):.3g} {unit} (90th percentile) is beyond a surface vessel's "
+            out.append(f"{name} {percentile(a, 90):.3g} {unit} (90th percentile) is beyond a surface vessel's "
                        f"{lim:g} {unit} ({hint})")
     return out

@@ -24,6 +24,7 @@ import numpy as np
 
 from fieldkit.errors import RecordingError
 from fieldkit.model.frames import wrap_angle
+from fieldkit.recording.arrays import median
 from fieldkit.recording.columns import REFERENCE_PREFIX, STATE_COLUMNS, THRUST_COLUMNS
 from fieldkit.recording.table import Columns
 
@@ -40,7 +41,7 @@ def median_rate(t_s: np.ndarray) -> float:
     """1 / the median positive sample interval (0 when undefined)."""
     dt = np.diff(np.asarray(t_s, float))
     dt = dt[dt > 0]
-    return float(1.0 / np.median(dt)) if len(dt) else 0.0
+    return float(1.0 / median(dt)) if len(dt) else 0.0
 
 
 def default_max_gap(t_s: np.ndarray) -> float:

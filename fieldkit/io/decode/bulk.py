@@ -34,6 +34,7 @@ import numpy as np
 
 from fieldkit.io.decode.generic import Leaf, leaves, merge_parts
 from fieldkit.io.readers.payloads import payload_lengths, payload_rows
+from fieldkit.recording.arrays import distinct, distinct_rows
 
 __all__ = ["BulkMismatch", "decode_bulk", "bulk_supported"]
 
@@ -100,7 +101,7 @@ class _Group:
             return m[:, pos:pos + size]
         if np.any(pos + size > width):
             raise BulkMismatch(f"field runs past the {width}-byte payload")
-        starts = np.unique(pos)
+        starts = distinct(pos)
         if size <= 16 or len(starts) > 32:
             return m[np.arange(self.k)[:, None], pos[:, None] + np.arange(size)]
         out = np.empty((self.k, size), np.uint8)
@@ -193,7 +194,7 @@ def _strings(g: _Group) -> np.ndarray:
         starts = pos if isinstance(pos, np.ndarray) else np.full(g.k, pos)
         if np.any(starts + chars > width):
             raise BulkMismatch("string runs past the payload")
-        for key in np.unique(np.stack([starts, chars], axis=1), axis=0):
+        for key in distinct_rows(starts, chars):
             rows = (starts == key[0]) & (chars == key[1])
             out[rows] = list(_decode_str(g.m[rows, key[0]:key[0] + key[1]]))
         out = out.astype(str) if g.k else np.zeros(0, dtype="<U1")

@@ -38,6 +38,7 @@ from fieldkit.io.decode.jsontopic import decode_json, json_columns, json_rows
 from fieldkit.io.readers.payloads import Payloads, payload_lengths
 from fieldkit.io.readers.source import RawTopic
 from fieldkit.io.readers.typestores import DecodeError, candidate_stores
+from fieldkit.recording.arrays import distinct
 from fieldkit.recording.findings import Finding
 
 __all__ = ["BULK_TYPES", "DecodedTopic", "decode_valid", "decode_topic", "decode_generic", "DecodeError"]
@@ -193,7 +194,7 @@ def _bulk_rows(store: Any, raw: RawTopic) -> tuple[list[tuple[np.ndarray, dict]]
     first = ""
     first_at = n
     lengths = payload_lengths(raw.payloads)
-    sizes = np.unique(lengths)
+    sizes = distinct(lengths)
     if 1 < len(sizes) <= _MAX_GROUPS:  # a payload cut short has a length of its own: try length groups first
         stack = [np.flatnonzero(lengths == size) for size in sizes[::-1]]
     else:

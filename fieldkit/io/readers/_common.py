@@ -39,6 +39,7 @@ from fieldkit.io.readers.source import (
     no_gc,
     normalize_msgtype,
 )
+from fieldkit.recording.arrays import distinct
 from fieldkit.recording.findings import Finding
 
 __all__ = [
@@ -311,7 +312,7 @@ def _located_together(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray,
     if not first or not isinstance(buf.obj, mmap.mmap):
         return {}
     ordered = {cid: _in_file_order(rec, ends) for cid, (_t, rec, ends) in first.items()}
-    windows = np.unique(np.concatenate([r // WINDOW for r, _e, _o in ordered.values()])).tolist()
+    windows = distinct(np.concatenate([r // WINDOW for r, _e, _o in ordered.values()])).tolist()
     pieces: dict[int, list[Payloads]] = {cid: [] for cid in ordered}
     failed: set[int] = set()
     for w in windows:

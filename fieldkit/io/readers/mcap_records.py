@@ -82,7 +82,7 @@ class ChunkRef:
     @property
     def channel_ids(self) -> set[int]:
         if self.table is not None:
-            return set(np.unique(self.table[0]).tolist())
+            return set(self.table[0].tolist())
         return set(self.index_offsets)
 
 

@@ -143,3 +143,4 @@ def payload_rows(payloads: Sequence[bytes | memoryview], index: np.ndarray, leng
     else:
         buf = b"".join([payloads[i] for i in index.tolist()])
     return np.frombuffer(buf, np.uint8).reshape(len(index), length)
+
