@@ -92,7 +92,26 @@ def parse_import(args: Sequence[str]) -> dict[str, Any] | None:
 
 def run_import(paths: list[Path], out: Path, mapping: Path | None, rate: float | None, max_gap: float | None,
                json_out: bool, roles: dict[str, str | None] | None) -> None:
-    """Import a recording into ``out``: messages on stderr, the summary (or its JSON) on stdout."""
+    """Import a recording into ``out``: messages on stderr, the summary (or its JSON) on stdout.
+
+    The cyclic garbage collector is paused meanwhile (and its state restored): importing numpy, pyarrow
+    and the readers, then building the tables, allocates enough objects for about seventy collections,
+    which find next to nothing (the tables are arrays; payloads are views) and cost the command about
+    a tenth of its start-up.
+    """
+    import gc
+
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        _run_import(paths, out, mapping, rate, max_gap, json_out, roles)
+    finally:
+        if was:
+            gc.enable()
+
+
+def _run_import(paths: list[Path], out: Path, mapping: Path | None, rate: float | None, max_gap: float | None,
+                json_out: bool, roles: dict[str, str | None] | None) -> None:
     from fieldkit.cli.common import (
         check_output,
         finding_line,
