@@ -296,3 +296,23 @@ def test_the_packages_app_is_the_typer_application_whatever_was_imported_first()
     lazy = subprocess.run([sys.executable, "-c", "import sys, fieldkit.cli; print('typer' in sys.modules)"],
                           capture_output=True, text=True, check=True).stdout.split()
     assert lazy == ["False"]  # importing the package (for main) loads no command and no typer
+
+
+def test_import_pauses_the_garbage_collector_only_while_it_runs(tmp_path, capsys):
+    """run_import pauses the cyclic GC for its imports and tables, and gives it back, after success or error."""
+    import gc
+
+    from fieldkit.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    assert gc.isenabled()
+    assert main(["import", str(root / "recordings" / "excitation_run.mcap"), "--out", str(tmp_path / "ok")]) == 0
+    assert gc.isenabled() and (tmp_path / "ok" / "aligned.parquet").is_file()
+    assert main(["import", str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "bad")]) == 2
+    assert gc.isenabled() and "missing.mcap" in capsys.readouterr().err
+    gc.disable()
+    try:
+        assert main(["import", str(root / "recordings" / "excitation_run.mcap"), "--out", str(tmp_path / "ok")]) == 0
+        assert not gc.isenabled()  # a caller's own pause is kept
+    finally:
+        gc.enable()
