@@ -53,3 +53,19 @@ def test_distinct_is_numpys_unique():
     s, c = rng.integers(0, 4, 40), rng.integers(0, 3, 40)
     np.testing.assert_array_equal(distinct_rows(s, c), np.unique(np.stack([s, c], axis=1), axis=0))
     assert distinct_rows(np.zeros(0, np.int64), np.zeros(0, np.int64)).shape == (0, 2)
+
+
+def test_payload_rows_of_one_buffer_copy_each_message_whole():
+    """Payloads.rows over one buffer (one element per byte offset): every message, the last one ending at the
+    buffer's last byte, read-only input, and no message at all."""
+    from fieldkit.io.readers.payloads import Payloads
+
+    rng = np.random.default_rng(5)
+    buf = rng.integers(0, 256, 1000, dtype=np.uint8).tobytes()  # bytes: read-only
+    offsets = np.array([0, 1, 500, 7, 1000 - 24])
+    p = Payloads.spans(buf, offsets, np.full(5, 24))
+    m = p.rows(np.arange(5), 24)
+    assert m.shape == (5, 24) and m.dtype == np.uint8
+    assert [bytes(r) for r in m] == [buf[o:o + 24] for o in offsets]
+    assert [bytes(r) for r in p.rows(np.array([4, 0]), 24)] == [buf[976:], buf[:24]]
+    assert p.rows(np.zeros(0, np.int64), 24).shape == (0, 24)

@@ -106,24 +106,30 @@ class Payloads(Sequence):
     def rows(self, index: np.ndarray, length: int) -> np.ndarray:
         """The messages at ``index`` — all ``length`` bytes long — as a ``(len(index), length)`` uint8 matrix."""
         index = np.asarray(index, np.int64)
-        out = np.empty((len(index), length), np.uint8)
         if not len(index) or not length:
-            return out
+            return np.empty((len(index), length), np.uint8)
         which = self._which[index]
         offsets = self._offsets[index]
+        item = np.dtype((np.void, length))
         if len(self._buffers) == 1 or np.all(which == which[0]):
-            rows, bounds = None, [(0, len(index))]
-        else:  # messages grouped by buffer (e.g. one decompressed chunk each)
-            rows = np.argsort(which, kind="stable")
-            cuts = np.flatnonzero(np.diff(which[rows])) + 1
-            bounds = list(zip(np.r_[0, cuts].tolist(), np.r_[cuts, len(rows)].tolist()))
-        for lo, hi in bounds:
-            sel = slice(lo, hi) if rows is None else rows[lo:hi]
-            arr = self._array(int(which[sel][0]))
-            # row o of the window is arr[o:o + length]: one gather copies every wanted row
-            window = np.lib.stride_tricks.as_strided(arr, (len(arr) - length + 1, length), (1, 1), writeable=False)
-            out[sel] = window[offsets[sel]]
+            return self._items(int(which[0]), item)[offsets].view(np.uint8).reshape(len(index), length)
+        out = np.empty((len(index), length), np.uint8)
+        out_items = out.view(item).reshape(len(index))
+        rows = np.argsort(which, kind="stable")  # messages grouped by buffer (e.g. one window or chunk each)
+        cuts = np.flatnonzero(np.diff(which[rows])) + 1
+        for lo, hi in zip(np.r_[0, cuts].tolist(), np.r_[cuts, len(rows)].tolist()):
+            sel = rows[lo:hi]
+            out_items[sel] = self._items(int(which[sel[0]]), item)[offsets[sel]]
         return out
+
+    def _items(self, w: int, item: np.dtype) -> np.ndarray:
+        """Buffer ``w`` seen as one ``item``-sized element starting at every byte: element ``o`` is the message at ``o``.
+
+        Indexing it with the message offsets copies each message as one block (a ``memcpy``), where
+        gathering rows of a byte matrix copies byte by byte.
+        """
+        arr = self._array(w)
+        return np.ndarray((len(arr) - item.itemsize + 1,), dtype=item, buffer=arr, strides=(1,))
 
 
 def payload_lengths(payloads: Sequence[bytes | memoryview]) -> np.ndarray:
