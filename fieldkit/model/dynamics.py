@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 from fieldkit.errors import ModelError
 from fieldkit.model.params import VesselParams
 
-__all__ = ["casadi_ode", "casadi_rk4", "python_model_functions", "thrust_matrix", "VesselModel", "N_STATE", "N_INPUT"]
+__all__ = ["casadi_ode", "casadi_rk4", "casadi_plant_step", "python_model_functions", "thrust_matrix", "VesselModel", "N_STATE", "N_INPUT"]
 
 N_STATE = 6
 N_INPUT = 4
@@ -78,6 +78,26 @@ def casadi_rk4() -> Any:
     k4 = ode(x + h * k3, f, p, nu_c, tau)
     return ca.Function("vessel_rk4", [x, f, p, nu_c, tau, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)],
                        ["x", "f", "p", "nu_c", "tau_env", "h"], ["x_next"])
+
+
+@cache
+def casadi_plant_step() -> Any:
+    """``vessel_plant_step(x, f, p, nu_c, tau_env, h) -> (x_next, xdot)``: :func:`casadi_rk4`'s step and the
+    derivative at its start (the simulated IMU's input; RK4's first stage, so it costs nothing more).
+
+    The plant of :mod:`fieldkit.sim.interval` calls it from C once per run and plant step.
+    """
+    import casadi as ca
+
+    ode = casadi_ode()
+    x, f, p = ca.SX.sym("x", 6), ca.SX.sym("f", 4), ca.SX.sym("p", 9)
+    nu_c, tau, h = ca.SX.sym("nu_c", 3), ca.SX.sym("tau_env", 3), ca.SX.sym("h")
+    k1 = ode(x, f, p, nu_c, tau)
+    k2 = ode(x + h / 2 * k1, f, p, nu_c, tau)
+    k3 = ode(x + h / 2 * k2, f, p, nu_c, tau)
+    k4 = ode(x + h * k3, f, p, nu_c, tau)
+    return ca.Function("vessel_plant_step", [x, f, p, nu_c, tau, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), k1],
+                       ["x", "f", "p", "nu_c", "tau_env", "h"], ["x_next", "xdot"])
 
 
 @cache

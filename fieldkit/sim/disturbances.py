@@ -26,7 +26,7 @@ from fieldkit.constants import GRAVITY
 from fieldkit.errors import ConfigError
 
 __all__ = ["WaveSettings", "WindSettings", "CurrentSettings", "DisturbanceProcess", "wind_force", "GRAVITY",
-           "SCALE_QUANTUM", "realisation_seed"]
+           "SCALE_QUANTUM", "realisation_seed", "PACKED_SETTINGS"]
 
 #: Scales are told apart to this resolution when a realisation's seed is derived from them (a sweep refuses
 #: two scales that agree to 6 significant digits, so distinct scales of one sweep never share a seed).
@@ -48,6 +48,15 @@ def realisation_seed(seed: int, scale: float) -> int:
         raise ConfigError(f"disturbance scale must be a finite number >= 0, got {scale}")
     state = np.random.SeedSequence([int(seed), int(round(scale / SCALE_QUANTUM))]).generate_state(1, np.uint64)
     return int(state[0]) >> 1
+
+#: Rows of noise drawn at once per run (a block draw of ``(n, 5)`` gives the numbers of ``n`` draws of 5).
+_BLOCK = 4096
+#: The settings vector of :meth:`DisturbanceProcess.packed` (``flags``: 1 waves, 2 wind, 4 current; the last
+#: two entries are derived constants, computed in Python as the numpy path computes them).
+PACKED_SETTINGS: tuple[str, ...] = (
+    "omega0", "damping", "gain", "sigma", "sigma_yaw", "drift_sigma", "drift_max", "drift_max_yaw", "wave_dir",
+    "wind_speed", "wind_dir", "rho_air", "area_frontal", "area_lateral", "length", "cdl_bow", "cdl_stern", "cdt",
+    "delta", "mu", "mean", "current_sigma", "v_max", "current_dir", "flags", "omega0_sq_over_g", "drift_yaw_ratio")
 
 #: One value (a single run, floats) or one value per run (batch mode, numpy arrays).
 FloatOrArray: TypeAlias = float | np.ndarray
@@ -200,15 +209,62 @@ class DisturbanceProcess:
         self._noise = np.empty((0, 5))
         self._k = 0
 
+    def _refill(self) -> None:
+        """The next 4096 plant steps' noise of every run (one block draw: the same numbers as 4096 draws of 5)."""
+        blocks = [rng.standard_normal((_BLOCK, 5)) for rng in self._rngs]
+        self._noise = np.stack(blocks, axis=-1) if self.batch else blocks[0]
+        self._k = 0
+
     def _draw(self) -> np.ndarray:
         """Five standard normals (one row; per run in batch mode: shape (5, n))."""
         if self._k >= len(self._noise):
-            blocks = [rng.standard_normal((4096, 5)) for rng in self._rngs]
-            self._noise = np.stack(blocks, axis=-1) if self.batch else blocks[0]
-            self._k = 0
+            self._refill()
         row = self._noise[self._k]
         self._k += 1
         return row
+
+    def take_noise(self, n: int) -> np.ndarray:
+        """The noise of the next ``n`` plant steps, shape ``(runs, n, 5)``: what ``n`` calls of :meth:`step`
+        would draw, in the same order (for the compiled plant of :mod:`fieldkit.sim.interval`)."""
+        out = np.empty((len(self._rngs), n, 5))
+        got = 0
+        while got < n:
+            if self._k >= len(self._noise):
+                self._refill()
+            m = min(n - got, len(self._noise) - self._k)
+            chunk = self._noise[self._k:self._k + m]
+            out[:, got:got + m] = chunk.transpose(2, 0, 1) if self.batch else chunk[None]
+            self._k += m
+            got += m
+        return out
+
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(settings, state)`` for the compiled plant: the settings vector of :data:`PACKED_SETTINGS` and the
+        state ``(runs, 8)``: wave filter ``x, xdot`` of force and yaw, the two drifts, current speed, scale."""
+        w, wd, c = self.waves, self.wind, self.current
+        R = len(self._rngs)
+        cfg = np.zeros(len(PACKED_SETTINGS))
+        if w:
+            cfg[0:9] = (w.omega0, w.damping, w.gain, w.sigma, w.sigma_yaw, w.drift_sigma, w.drift_max,
+                        w.drift_max_yaw, w.direction)
+            cfg[25], cfg[26] = w.omega0**2 / GRAVITY, w.drift_max_yaw / w.drift_max
+        if wd:
+            cfg[9:19] = (wd.speed, wd.direction, wd.rho_air, wd.area_frontal, wd.area_lateral, wd.length,
+                         wd.cdl_bow, wd.cdl_stern, wd.cdt, wd.delta)
+        if c:
+            cfg[19:24] = (c.mu, c.mean, c.sigma, c.v_max, c.direction)
+        cfg[24] = (1.0 if w and self._active else 0.0) + (2.0 if wd and self._active else 0.0) + (4.0 if c else 0.0)
+        state = np.zeros((R, 8))
+        for i, value in enumerate((*self._wf, *self._wn, *self._drift, self._vc, self.scale)):
+            state[:, i] = value
+        return cfg, state
+
+    def unpack(self, state: np.ndarray) -> None:
+        """Take the state ``(runs, 8)`` of :meth:`packed` back, after the compiled plant advanced it."""
+        cols: list[FloatOrArray] = ([state[:, i].copy() for i in range(7)] if self.batch
+                                    else [float(v) for v in state[0, :7]])
+        self._wf, self._wn, self._drift = cols[0:2], cols[2:4], cols[4:6]
+        self._vc = cols[6]
 
     def wave_force_magnitude(self) -> tuple[FloatOrArray, FloatOrArray]:
         """Current wave force F and moment N (before projection on the body axes)."""

@@ -34,9 +34,9 @@ import numpy as np
 import pandas as pd
 
 from fieldkit.errors import ConfigError, SimulationError
-from fieldkit.model.dynamics import python_model_functions
 from fieldkit.model.params import VesselParams
 from fieldkit.recording.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
+from fieldkit.sim.interval import make_interval
 from fieldkit.sim.water import DisturbanceSource, GeneratedDisturbance, TableDisturbance
 
 __all__ = ["Plant", "DisturbanceSource", "GeneratedDisturbance", "TableDisturbance", "HeldThrust",
@@ -88,88 +88,6 @@ class LoopTrace:
 _INFO_KEYS = ("solve_ms", "status", "relaxed")
 
 
-class _BatchModel:
-    """RK4 step (and ODE, for the IMU) of ``R`` boats at once, each with its own parameters.
-
-    The casadi model mapped over the runs and compiled to C (cached on disk
-    by :mod:`fieldkit.compile.codecache`) costs one ctypes call per step for
-    all runs; without a compiler the same graph runs translated to numpy.
-    The state lives in the buffer :attr:`x` (one row per run), the delivered
-    thrust is set once per control period (:meth:`set_thrust`), so a plant
-    step copies nothing but the disturbance in.
-    """
-
-    def __init__(self, vec: np.ndarray, dt_plant: float, imu: bool) -> None:
-        R = vec.shape[0]
-        self._p = np.ascontiguousarray(vec, dtype=float)
-        self.x, self._f = np.zeros((R, 6)), np.zeros((R, 4))
-        self._nu, self._tau = np.zeros((R, 3)), np.zeros((R, 3))
-        self._out, self.xdot = np.zeros((R, 6)), np.zeros((R, 6))
-        self._p_cols = tuple(self._p[:, i].copy() for i in range(9))
-        self._h = (dt_plant,)
-        self._rk4_c = self._ode_c = None
-        try:
-            from fieldkit.compile.codecache import CompiledFunction, compile_function
-            from fieldkit.errors import CompileError
-            from fieldkit.model.dynamics import casadi_ode, casadi_rk4
-
-            try:
-                rk4 = casadi_rk4().map(R)
-                h = np.full((R, 1), dt_plant)
-                self._hbuf = h
-                self._rk4_c = CompiledFunction(rk4, compile_function(rk4),
-                                               [self.x, self._f, self._p, self._nu, self._tau, h], [self._out])
-                if imu:
-                    ode = casadi_ode().map(R)
-                    self._ode_c = CompiledFunction(ode, compile_function(ode),
-                                                   [self.x, self._f, self._p, self._nu, self._tau], [self.xdot])
-            except (CompileError, OSError):
-                self._rk4_c = self._ode_c = None
-        except ImportError:  # pragma: no cover - casadi is a dependency
-            pass
-        self._ode_n, self._rk4_n = python_model_functions("numpy")
-
-    def set_thrust(self, fd: np.ndarray) -> None:
-        """The delivered thrust ``(R, 4)`` held over the next plant steps."""
-        self._f[:] = fd
-
-    def set_water(self, nu_c: tuple, tau: tuple) -> None:
-        """Body-frame current and force (three arrays of one entry per run) for the next plant step."""
-        self._nu.T[:] = nu_c
-        self._tau.T[:] = tau
-
-    def set_water_one(self, nu_c: tuple, tau: tuple) -> None:
-        """:meth:`set_water` for one run: three floats each."""
-        self._nu[0] = nu_c
-        self._tau[0] = tau
-
-    def _cols(self) -> tuple[Any, ...]:
-        return self.x.T, self._f.T, self._p_cols, self._nu.T, self._tau.T
-
-    def derivative(self) -> np.ndarray:
-        """State derivatives ``(R, 6)`` at the current state, thrust and water (the buffer :attr:`xdot`)."""
-        if self._ode_c is None:
-            self.xdot[:] = np.stack(np.broadcast_arrays(*self._ode_n(*self._cols())[0]), axis=1)
-        else:
-            self._ode_c()
-        return self.xdot
-
-    def step(self) -> bool:
-        """Advance :attr:`x` by one RK4 step; False (and :attr:`x` unchanged) when a state became non-finite."""
-        if self._rk4_c is None:
-            self._out[:] = np.stack(np.broadcast_arrays(*self._rk4_n(*self._cols(), self._h)[0]), axis=1)
-        else:
-            self._rk4_c()
-        if not math.isfinite(self._out.sum()):
-            return False
-        self.x[:] = self._out
-        return True
-
-    def bad_run(self) -> int:
-        """The first run whose next state is non-finite (after a failed :meth:`step`)."""
-        return int(np.flatnonzero(~np.all(np.isfinite(self._out), axis=1))[0])
-
-
 def _info_row(info: dict[str, Any]) -> dict[str, Any]:
     row = {"solve_ms": info.get("solve_ms", np.nan), "status": str(info.get("status", "ok"))}
     if "relaxed" in info:
@@ -180,7 +98,7 @@ def _info_row(info: dict[str, Any]) -> dict[str, Any]:
 def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldThrust,
                     disturbance: DisturbanceSource, reference: Any, x0: np.ndarray, n_steps: int, *,
                     dt_plant: float = 0.01, dt_control: float = 0.1, imu_rate_hz: float | None = 50.0,
-                    progress: Callable[[float], None] | None = None) -> list[LoopTrace]:
+                    progress: Callable[[float], None] | None = None, plant_code: str = "auto") -> list[LoopTrace]:
     """Run ``len(plants)`` closed loops for ``n_steps`` control periods and return their traces.
 
     Args:
@@ -195,6 +113,9 @@ def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldTh
         dt_plant, dt_control: Plant step and control period [s] (a whole multiple of it).
         imu_rate_hz: Rate of the simulated IMU table, or ``None`` for none.
         progress: Called with the fraction done.
+        plant_code: ``"auto"``: a generated disturbance and the plants in one compiled call per control
+            interval when a C compiler works (:class:`~fieldkit.sim.interval.CompiledInterval`), else numpy;
+            ``"numpy"``: the numpy reference (:class:`~fieldkit.sim.interval.NumpyInterval`).
     """
     ratio = dt_control / dt_plant
     if dt_plant <= 0 or abs(ratio - round(ratio)) > 1e-9:
@@ -219,7 +140,7 @@ def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldTh
         raise SimulationError("several runs need a disturbance source in batch mode (one entry per run)")
     imu_every = None if imu_rate_hz is None else max(1, int(round(1.0 / (imu_rate_hz * dt_plant))))
     args = (plants, controllers, disturbance, reference, x0, n_steps, int(round(ratio)), dt_plant, dt_control,
-            imu_every, progress)
+            imu_every, progress, plant_code)
     traces = _loop(*args)
     if hasattr(controllers, "finish"):
         controllers.finish()
@@ -230,28 +151,23 @@ def run_closed_loop(plants: Sequence[Plant], controllers: Sequence[Any] | HeldTh
 
 def _loop(plants: Sequence[Plant], controllers: Any, dist: Any, reference: Any, x0: np.ndarray, n: int,
           substeps: int, dt_plant: float, dt_control: float, imu_every: int | None,
-          progress: Callable[[float], None] | None) -> list[LoopTrace]:
+          progress: Callable[[float], None] | None, plant_code: str) -> list[LoopTrace]:
     """All runs in lockstep on arrays of one entry per run; one run is a batch of one.
 
-    A disturbance source in batch mode gets arrays of one entry per run; a scalar
-    one (one run) gets that run's floats.
+    The plants and the water advance a control interval at a time (:mod:`fieldkit.sim.interval`):
+    in one compiled call for a generated disturbance, else on numpy arrays (the reference).
     """
     R = len(plants)
     vec = np.array([pl.params.to_vector() for pl in plants])
-    model = _BatchModel(vec, dt_plant, imu_every is not None)
     fmax = vec[:, 8][:, None]
     gains = np.array([pl.thrust_gains for pl in plants])  # (R, 4)
     held = isinstance(controllers, HeldThrust)
     batch = not held and hasattr(controllers, "step_batch")
-    scalar = not getattr(dist, "batch", False)
-    zeros = np.zeros(R)
-    model.x[:] = x0
-    x = model.x  # (R, 6), advanced in place
+    x = np.array(x0, dtype=float, order="C")  # (R, 6), advanced in place
     states, thrusts, dist_rows = np.zeros((R, n, 6)), np.zeros((R, n, 4)), np.zeros((R, n, 5))
     infos: list[list[dict]] = [[] for _ in range(R)]
-    every = imu_every or 1
-    imu = None if imu_every is None else np.zeros((R, n * len(range(0, substeps, every)), 4))  # t, -r, ax, ay
-    n_imu = 0
+    imu = None if imu_every is None else np.zeros((R, n * len(range(0, substeps, imu_every)), 4))  # t, -r, ax, ay
+    plant = make_interval(dist, vec, dt_plant, substeps, x, dist_rows, imu, imu_every, plant_code)
     for k in range(n):
         t = k * dt_control
         states[:, k] = x
@@ -274,37 +190,11 @@ def _loop(plants: Sequence[Plant], controllers: Any, dist: Any, reference: Any, 
         thrusts[:, k] = F
         for j in range(R):
             infos[j].append(rows[j])
-        model.set_thrust(F * gains)
-        acc = [0.0] * 5
-        for j in range(substeps):
-            if scalar:
-                _, _, psi, u, v, _ = x[0].tolist()
-            else:
-                psi, u, v = x[:, 2], x[:, 3], x[:, 4]
-            nu_c, tau = dist.step(k * substeps + j, dt_plant, psi, u, v)
-            if scalar:
-                model.set_water_one(nu_c, tau)
-            else:
-                model.set_water(nu_c, tau)
-            if imu is not None and j % every == 0:
-                xdot = model.derivative()
-                row = imu[:, n_imu]
-                row[:, 0] = t + j * dt_plant
-                row[:, 1] = -x[:, 5]
-                row[:, 2] = xdot[:, 3] - x[:, 5] * x[:, 4]
-                row[:, 3] = xdot[:, 4] + x[:, 5] * x[:, 3]
-                n_imu += 1
-            if not model.step():
-                bad = model.bad_run()
-                raise SimulationError(
-                    f"simulation diverged at t={t + j * dt_plant:.2f} s{f' in run {bad}' if R > 1 else ''}: the "
-                    f"vessel state became non-finite after a step from x={[round(v, 4) for v in x[bad].tolist()]},"
-                    f" f={(F[bad] * gains[bad]).tolist()}")
-            acc = [a + b for a, b in zip(acc, dist.record(tau))]
-        dist_rows[:, k] = (np.stack(np.broadcast_arrays(*acc, zeros)[:5]) / substeps).T
+        plant.advance(k, t, F * gains)
         x[:, 2] = (x[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
         if progress is not None and k % 50 == 0:
             progress(k / n)
+    plant.finish()
     return [LoopTrace(states[j], thrusts[j], dist_rows[j], tuple(infos[j]), None if imu is None else imu[j])
             for j in range(R)]
 
