@@ -187,8 +187,8 @@ class CompiledInterval:
         lib = ctypes.CDLL(str(interval_library()))
         self._entry = lib.vessel_plant_step_interval
         self._entry.restype = ctypes.c_int
-        self._entry.argtypes = ([ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double]
-                                + [ctypes.c_int] * 5 + [ctypes.c_void_p] * 9)
+        argtypes: list[Any] = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double]
+        self._entry.argtypes = argtypes + [ctypes.c_int] * 5 + [ctypes.c_void_p] * 9
         self.process, self.substeps, self.dt = process, substeps, dt_plant
         cfg, state = process.packed()
         R = vec.shape[0]
@@ -269,7 +269,8 @@ class _BatchModel:
         try:
             entry = ctypes.CDLL(str(interval_library())).vessel_plant_step_batch
             entry.restype = ctypes.c_int
-            entry.argtypes = [ctypes.c_int, ctypes.c_double] + [ctypes.c_void_p] * 7
+            argtypes: list[Any] = [ctypes.c_int, ctypes.c_double]
+            entry.argtypes = argtypes + [ctypes.c_void_p] * 7
             ptrs = tuple(a.ctypes.data for a in (x, self._f, self._p, self._nu, self._tau, self._out, self.xdot))
             self._call = lambda: entry(R, dt_plant, *ptrs)
         except (CompileError, OSError):

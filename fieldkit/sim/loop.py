@@ -17,10 +17,12 @@ counterfactual replay all run :func:`run_closed_loop`:
   compiled call per step), or a table of held commands;
 - :func:`build_recording` turns the arrays of one run into a :class:`Recording`.
 
-One loop for every case: all plants advance in lockstep (the one casadi
-model mapped over the runs and compiled, or translated to numpy), one run
-being a batch of one; each run draws its own seeded noise, so run ``j`` of a
-batch equals the single run to rounding.
+One loop for every case: all plants advance in lockstep, a control interval
+at a time (:mod:`fieldkit.sim.interval`: with a generated disturbance the
+water and the RK4 steps of every run in one compiled call, else the water on
+numpy arrays and the plant steps in C or numpy), one run being a batch of
+one; each run draws its own seeded noise, so run ``j`` of a batch equals the
+single run (bit for bit on the compiled path, to rounding on numpy's).
 """
 
 from __future__ import annotations

@@ -1,0 +1,129 @@
+"""The compiled control interval (plants + disturbance process in C) against the numpy reference.
+
+Tolerance: states, disturbance and IMU tables agree to 1e-9 (absolute, SI units) with the numpy path; they
+differ only in the last bits of cos/sin/atan2 (libm against numpy). A run alone and the same run in a batch
+take the same C path and agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fieldkit.control import BaselineController
+from fieldkit.errors import ConfigError, SimulationError
+from fieldkit.model.params import VesselParams
+from fieldkit.sim import TableDisturbance, get_scenario
+from fieldkit.sim.disturbances import CurrentSettings, DisturbanceProcess, WaveSettings, WindSettings
+from fieldkit.sim.interval import CompiledInterval, NumpyInterval, make_interval
+from fieldkit.sim.loop import GeneratedDisturbance, HeldThrust, Plant, run_closed_loop
+
+TOL = 1e-9
+SCALES = [0.0, 0.4, 1.0, 1.8, 2.5]
+SEEDS = [21, 22, 23, 24, 25]
+PLANTS = [Plant(VesselParams(m11=10.0 + j, d11=5.0 + 0.5 * j, m33=1.2 + 0.1 * j),
+                (1.0, 0.9 + 0.05 * j, 1.0, 1.0)) for j in range(5)]
+
+
+def _water(scales=SCALES, seeds=SEEDS, **kw):
+    parts = dict(waves=WaveSettings(), wind=WindSettings(), current=CurrentSettings()) | kw
+    return GeneratedDisturbance(DisturbanceProcess(parts["waves"], parts["wind"], parts["current"], scales, seeds))
+
+
+def _held(n, runs=5, seed=1):
+    return HeldThrust(np.random.default_rng(seed).uniform(-4.0, 6.0, (runs, n, 4)))
+
+
+def _assert_close(a, b, tol=TOL):
+    for ta, tb in zip(a, b):
+        np.testing.assert_allclose(ta.states, tb.states, rtol=0, atol=tol)
+        np.testing.assert_allclose(ta.disturbance, tb.disturbance, rtol=0, atol=tol)
+        if ta.imu is not None:
+            np.testing.assert_allclose(ta.imu, tb.imu, rtol=0, atol=tol)
+
+
+def test_a_block_draw_is_the_sequence_of_draws():
+    """What the compiled path relies on: numpy's Generator gives the same numbers drawn in blocks or one by one."""
+    block = np.random.default_rng(7).standard_normal((250, 5))
+    rng = np.random.default_rng(7)
+    one_by_one = np.array([rng.standard_normal(5) for _ in range(250)])
+    assert np.array_equal(block, one_by_one)
+    # and the process hands out, in blocks that cross its 4096-row refill, the rows its step would draw
+    a, b = get_scenario("paper", 1.0).disturbance([5, 6]), get_scenario("paper", 1.0).disturbance([5, 6])
+    rows = np.stack([a._draw() for _ in range(4100)])  # (4100, 5, 2)
+    taken = np.concatenate([b.take_noise(10) for _ in range(410)], axis=1)  # (2, 4100, 5)
+    assert np.array_equal(taken, rows.transpose(2, 0, 1))
+
+
+def test_compiled_interval_equals_the_numpy_reference_for_a_batch_of_scales_and_params():
+    n = 400
+    ref = run_closed_loop(PLANTS, _held(n), _water(), None, np.zeros(6), n, plant_code="numpy")
+    fast = run_closed_loop(PLANTS, _held(n), _water(), None, np.zeros(6), n)
+    _assert_close(ref, fast)
+    assert np.all(fast[0].disturbance[:, :3] == 0.0)  # scale 0: no force; the runs really differ
+    assert np.abs(fast[4].disturbance[:, 1]).max() > 1.0
+    assert not np.allclose(fast[1].states, fast[2].states)
+
+
+def test_closed_loop_with_controllers_and_one_kind_of_water_missing():
+    """Feedback (the state enters the controllers and the water) and settings without waves or current."""
+    for kw in ({"waves": None}, {"current": None}, {"wind": None}):
+        traces = [run_closed_loop(PLANTS, [BaselineController() for _ in PLANTS], _water(**kw),
+                                  get_scenario("paper").reference, np.zeros(6), 150, plant_code=code)
+                  for code in ("numpy", "auto")]
+        _assert_close(*traces)
+        assert [np.abs(t.thrusts).sum() > 0 for t in traces[1]] == [True] * 5
+
+
+def test_a_single_run_equals_its_run_in_the_batch_bit_for_bit():
+    n = 300
+    batch = run_closed_loop(PLANTS, _held(n), _water(), None, np.zeros(6), n)
+    held = _held(n).thrust
+    for j in (1, 3):
+        d = GeneratedDisturbance(DisturbanceProcess(WaveSettings(), WindSettings(), CurrentSettings(), SCALES[j],
+                                                    SEEDS[j]))
+        alone = run_closed_loop([PLANTS[j]], HeldThrust(held[j:j + 1]), d, None, np.zeros(6), n)[0]
+        assert np.array_equal(alone.states, batch[j].states)
+        assert np.array_equal(alone.disturbance, batch[j].disturbance)  # the seed's water is the same
+        assert np.array_equal(alone.imu, batch[j].imu)
+
+
+def test_the_process_state_is_handed_back():
+    procs = [_water().process, _water().process]
+    for proc, code in zip(procs, ("numpy", "auto")):
+        run_closed_loop(PLANTS, _held(50), GeneratedDisturbance(proc), None, np.zeros(6), 50, plant_code=code)
+    for name in ("_wf", "_wn", "_drift"):
+        np.testing.assert_allclose(getattr(procs[0], name), getattr(procs[1], name), rtol=0, atol=TOL)
+    np.testing.assert_allclose(procs[0]._vc, procs[1]._vc, rtol=0, atol=TOL)
+    assert procs[0]._k == procs[1]._k == 500
+
+
+def test_divergence_names_the_same_run_time_and_state_on_both_paths():
+    plants = [Plant(VesselParams(f_max=1e6)), Plant(VesselParams(f_max=1e308)), Plant(VesselParams())]
+    thrust = np.zeros((3, 20, 4))
+    thrust[1, 5:] = 1e308
+    errors = []
+    for code in ("numpy", "auto"):
+        with pytest.raises(SimulationError, match=r"diverged at t=0\.5\d s in run 1") as err:
+            run_closed_loop(plants, HeldThrust(thrust), _water(SCALES[:3], SEEDS[:3]), None, np.zeros(6), 20,
+                            plant_code=code)
+        errors.append(str(err.value))
+    assert errors[0] == errors[1]
+
+
+def test_one_library_serves_every_batch_size(tmp_path, monkeypatch):
+    monkeypatch.setenv("FIELDKIT_CACHE_DIR", str(tmp_path))
+    for runs in (1, 3, 5):
+        run_closed_loop(PLANTS[:runs], _held(5, runs), _water(SCALES[:runs], SEEDS[:runs]), None, np.zeros(6), 5)
+    libraries = sorted(p.name.split("-")[0] for p in tmp_path.glob("*.so"))
+    assert libraries == ["vessel_plant_step"]
+
+
+def test_tables_take_the_numpy_path_and_an_unknown_plant_code_is_refused():
+    x, rows = np.zeros((1, 6)), np.zeros((1, 4, 5))
+    table = TableDisturbance(np.array([0.0, 1.0]), np.ones((2, 3)), 0.01, 40)
+    vec = VesselParams().to_vector()[None]
+    assert isinstance(make_interval(table, vec, 0.01, 10, x, rows, None, None), NumpyInterval)
+    assert isinstance(make_interval(_water([1.0], [3]), vec, 0.01, 10, x, rows, None, None), CompiledInterval)
+    with pytest.raises(ConfigError, match="plant code must be 'auto' or 'numpy'"):
+        make_interval(table, vec, 0.01, 10, x, rows, None, None, "fast")
