@@ -85,9 +85,6 @@ class TubeQP:
 
     def __init__(self, barrier: Any, params: VesselParams, settings: CBFSettings, cache_dir: Path | None = None,
                  f_max: float | None = None) -> None:
-        import osqp
-        import scipy.sparse as sp
-
         fn, degree = build_hocbf(barrier, params, n_gains=len(settings.k))
         self.relative_degree = degree
         self.barrier, self.settings = barrier, settings
@@ -103,17 +100,11 @@ class TubeQP:
         w = settings.qp_weights(params)
         self._w, self._w_list = w, w.tolist()
         self._rho = settings.slack_penalty * float(w.max()) * 4.0 * fm
-        self._osqp, self._sp = osqp, sp
-        A, self._g_idx = _rows(sp, 0)
-        self._Ax = A.data.copy()
         self._l_box = [-fm] * 4
-        l, u = np.array([0.0, 0.0, *self._l_box]), np.array([_INF, _INF, *([fm] * 4)])
-        # no polishing on the hard QP: OSQP prints a line when polishing finds no active set, the usual case
-        self._hard = osqp.OSQP()
-        self._hard.setup(sp.diags(w).tocsc(), np.zeros(4), A, l, u, verbose=False, eps_abs=settings.eps,
-                         eps_rel=settings.eps, polishing=False, warm_starting=True, max_iter=2000,
-                         check_termination=1)
-        self._fast = _FAST_OSQP and fast_path_supported(self._hard)
+        # OSQP (and scipy.sparse, 0.4 s of a worker's start) is set up on first need: the compiled filter
+        # leaves it few steps or none; a fresh OSQP starts from zero, as reset() puts it
+        self._hard: Any = None
+        self._fast = False
         self._soft: Any = None
         self._c_filter = self._compiled_filter(fn, cache_dir) if settings.qp == "compiled" else None
         self.compiled_qp = self._c_filter is not None
@@ -142,6 +133,22 @@ class TubeQP:
                           stacklevel=4)
             return None
 
+    def _setup_hard(self) -> Any:
+        import osqp
+        import scipy.sparse as sp
+
+        self._osqp, self._sp, fm = osqp, sp, self.f_max
+        A, self._g_idx = _rows(sp, 0)
+        self._Ax = A.data.copy()
+        l, u = np.array([0.0, 0.0, *self._l_box]), np.array([_INF, _INF, *([fm] * 4)])
+        # no polishing on the hard QP: OSQP prints a line when polishing finds no active set, the usual case
+        self._hard = osqp.OSQP()
+        self._hard.setup(sp.diags(self._w).tocsc(), np.zeros(4), A, l, u, verbose=False, eps_abs=self.settings.eps,
+                         eps_rel=self.settings.eps, polishing=False, warm_starting=True, max_iter=2000,
+                         check_termination=1)
+        self._fast = _FAST_OSQP and fast_path_supported(self._hard)
+        return self._hard
+
     def _setup_soft(self) -> None:
         sp, fm = self._sp, self.f_max
         A, self._g_idx_soft = _rows(sp, 2)
@@ -157,7 +164,8 @@ class TubeQP:
                          check_termination=1)
 
     def reset(self) -> None:
-        self._hard.warm_start(x=np.zeros(4), y=np.zeros(6))
+        if self._hard is not None:
+            self._hard.warm_start(x=np.zeros(4), y=np.zeros(6))
 
     def filter(self, t: float, x: np.ndarray, ref: Any, f_in: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         """The filtered thrust for state ``x`` and inner thrust ``f_in``, and what the step did.
@@ -197,6 +205,7 @@ class TubeQP:
             self._theta[:] = self.barrier.parameters(t, x, ref)
         if (self._fn or self._bind_barrier())() != 0:
             raise ControllerError("evaluating the tube barrier failed")
+        hard = self._hard or self._setup_hard()
         G = self._G.tolist()  # [j][i] = ∂(constraint i)/∂f_j
         a, margin = self._a.tolist(), self._margin.tolist()
         inv, lows = [0.0, 0.0], [0.0, 0.0]
@@ -211,7 +220,7 @@ class TubeQP:
         q = [-w * v for w, v in zip(self._w_list, f_ref)]
         barrier = min(self._b.tolist())
         self._Ax[self._g_idx] = g_vals
-        status, z = _update_solve(self._hard, np.array(q), np.array(lows + self._l_box), self._Ax, self._fast)
+        status, z = _update_solve(hard, np.array(q), np.array(lows + self._l_box), self._Ax, self._fast)
         relaxed, slack = False, 0.0
         if status in _SOLVED and z is not None and math.isfinite(sum(z)):
             qp_status = "solved"
