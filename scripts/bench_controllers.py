@@ -10,6 +10,12 @@ the cache). The CBF-filtered step against the RTI step alone is measured in
 change of the machine's load between two runs moves both. Usage::
 
     python scripts/bench_controllers.py [--duration 100] [--seed 0] [--scales 1.0 1.5 2.5] [--pairs 3]
+                                        [--batch 25]
+
+The batched rows step ``--batch`` runs of one kind (scales spread over 0.7–2.5) together, as a sweep
+worker does (:class:`~fieldkit.control.batch.ControllerBatch`: the batch's RTI QPs, and for mpc-cbf its
+filters, in one compiled call per control step), and report the controller time per run and step (the
+group's time / runs) against the same runs one by one, interleaved in the same run (``--batch 0``: skip).
 """
 
 from __future__ import annotations
@@ -53,6 +59,35 @@ def _fast_path_used(ctrl: Recorder) -> bool:
     return bool(getattr(qp, "_fast", False))
 
 
+def _batched_rows(runs: int, duration: float, pairs: int) -> None:
+    """Controller time per run and step, batched vs one by one, for mpc and mpc-cbf (median over steps)."""
+    from fieldkit.sim import get_scenario, scenario_controller, simulate_many
+
+    scales = np.linspace(0.7, 2.5, runs)
+    scenarios = [get_scenario("paper", float(s)) for s in scales]
+    print(f"\nbatched controllers: {runs} runs (scales 0.7-2.5) x {duration:g} s, controller time per run and step"
+          f" (median; a batch's step time is shared by its runs), {pairs} interleaved pairs")
+    for name in ("mpc", "mpc-cbf"):
+        single, batched = [], []
+        for _ in range(pairs):
+            for batch, out in ((False, single), (True, batched)):
+                ctrls = [scenario_controller(name, None, sc) for sc in scenarios]
+                start = time.process_time()
+                recs = simulate_many(ctrls, scenarios, list(range(runs)), duration_s=duration, imu_rate_hz=None,
+                                     batch=batch)
+                cpu = time.process_time() - start
+                per_step = np.concatenate([r.table("controller")["solve_ms"].to_numpy()[1:] for r in recs])
+                out.append((float(np.median(per_step)), cpu))
+        s_ms, b_ms = np.median([v[0] for v in single]), np.median([v[0] for v in batched])
+        s_cpu, b_cpu = min(v[1] for v in single), min(v[1] for v in batched)
+        print(f"  {name:8s} one by one {s_ms:.4f} ms, batched {b_ms:.4f} ms per run and step: {s_ms / b_ms:.2f}x; "
+              f"whole closed loop CPU {s_cpu:.2f} s -> {b_cpu:.2f} s ({s_cpu / b_cpu:.2f}x); "
+              f"pairs {', '.join(f'{a[0]:.4f}/{b[0]:.4f}' for a, b in zip(single, batched))} ms")
+        emit(f"{name} step, batch of {runs} (per run)", f"{b_ms:.4f} ms", f"one by one {s_ms:.4f} ms", s_ms / b_ms,
+             "-")
+    print(f"load {os.getloadavg()[0]:.1f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=100.0)
@@ -60,6 +95,7 @@ def main() -> None:
     parser.add_argument("--scales", type=float, nargs="*", default=[1.0, 1.5, 2.5])
     parser.add_argument("--fatrop", action="store_true", help="also run the converged NMPC with fatrop")
     parser.add_argument("--pairs", type=int, default=3, help="interleaved RTI / CBF-filtered run pairs")
+    parser.add_argument("--batch", type=int, default=25, help="runs of a batched row (0: none)")
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory() as cache:
@@ -156,6 +192,8 @@ def main() -> None:
         if conv and rti:
             print(f"converged / RTI median solve time: {conv / rti:.1f}x")
             emit("NMPC step (RTI)", f"{rti:.3f} ms", f"IPOPT converged {conv:.2f} ms", conv / rti, "-")
+        if args.batch > 1:
+            _batched_rows(args.batch, args.duration, args.pairs)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ CPU time (this process and its workers), controller steps per second, the
 speed-up over the in-process run, whether every executor returned the same
 rows, and the machine's load average. Usage::
 
-    python scripts/bench_sweep.py [--quick] [--workers 2]
+    python scripts/bench_sweep.py [--quick] [--workers 2] [--no-dask]
 """
 
 from __future__ import annotations
@@ -33,13 +33,14 @@ def _cpu_s() -> float:
 
 
 def _loop_rows(tasks) -> None:
-    """The sweep's groups in this process, controllers one by one (the loop before issue 20) and batched.
+    """The sweep's groups in this process: the loop before issue 20 and the loop now, batched or not.
 
-    All call the sweep's own group function, interleaved twice (one by one, batched, batched in groups of
-    half the sweep, and again) so a change of the machine's load moves all; prints the best wall and CPU
-    time of each, steps/s on both, the ratios and the largest state difference to the runs one by one
-    (the batch gives the same tables to rounding). Groups of half the sweep are what two workers would
-    each batch if the sweep were cut into two work items (it is cut into about eight, see
+    All call the sweep's own group function, interleaved twice (each way once, then again) so a change of
+    the machine's load moves all; prints the best wall and CPU time of each, steps/s on both, the ratios to
+    the controllers one by one (the baseline: the same loop, one controller call per run and step) and to
+    the loop before this branch (one by one, the water on numpy, plant step by step), and the largest
+    state difference to the runs one by one (the same tables to rounding). Groups of half the sweep are
+    what two workers would each batch if the sweep were cut into two work items (it is cut into
     ``fieldkit.study.sweep.TARGET_GROUPS``).
     """
     import numpy as np
@@ -48,28 +49,33 @@ def _loop_rows(tasks) -> None:
 
     steps = sum(round(t.duration_s / 0.1) for t in tasks)
     half = -(-len(tasks) // 2)
-    ways = {"controllers one by one": (_groups(tasks), False), "controllers batched": (_groups(tasks), True),
-            f"batched, groups of {half}": ([tasks[:half], tasks[half:]], True)}
+    before, base = "one by one, water on numpy (before)", "controllers one by one"
+    ways = {before: (_groups(tasks), False, "numpy"), base: (_groups(tasks), False, "auto"),
+            "controllers batched": (_groups(tasks), True, "auto"),
+            f"batched, groups of {half}": ([tasks[:half], tasks[half:]], True, "auto")}
     times: dict[str, list[tuple[float, float]]] = {k: [] for k in ways}
     states: dict[str, list] = {}
     for _ in range(2):
-        for label, (groups, batch) in ways.items():
+        for label, (groups, batch, code) in ways.items():
             start, cpu = time.perf_counter(), time.process_time()
-            recs = [r for g in groups for r in _simulate_tasks(g, batch=batch)]
+            recs = [r for g in groups for r in _simulate_tasks(g, batch=batch, plant_code=code)]
             times[label].append((time.perf_counter() - start, time.process_time() - cpu))
             states[label] = [r.states() for r in recs]
     size = len(_groups(tasks)[0])
-    print(f"{'in-process loop (no files)':32s} {'wall s':>8s} {'CPU s':>7s} {'steps/s':>9s} {'CPU steps/s':>12s} "
-          f"{'vs one by one (CPU)':>20s}   best of 2; the sweep's groups: {size} tasks")
-    base_wall, base_cpu = (min(v[i] for v in times["controllers one by one"]) for i in (0, 1))
+    print(f"{'in-process loop (no files)':36s} {'wall s':>7s} {'CPU s':>6s} {'steps/s':>8s} {'CPU steps/s':>11s} "
+          f"{'vs one by one':>13s} {'vs before':>9s}   best of 2 (CPU ratios); the sweep's groups: {size} tasks")
+    base_cpu, before_cpu = (min(v[1] for v in times[k]) for k in (base, before))
     for label, tv in times.items():
         wall, cpu = min(v[0] for v in tv), min(v[1] for v in tv)
-        diff = max(float(np.abs(a - b).max()) for a, b in zip(states[label], states["controllers one by one"]))
-        print(f"  {label:30s} {wall:8.1f} {cpu:7.1f} {steps / wall:9.0f} {steps / cpu:12.0f} {base_cpu / cpu:19.2f}x"
-              f"   walls {', '.join(f'{v[0]:.1f}' for v in tv)} s; largest state difference {diff:.1e} m")
+        diff = max(float(np.abs(a - b).max()) for a, b in zip(states[label], states[base]))
+        print(f"  {label:34s} {wall:7.1f} {cpu:6.1f} {steps / wall:8.0f} {steps / cpu:11.0f} {base_cpu / cpu:12.2f}x"
+              f" {before_cpu / cpu:8.2f}x   walls {', '.join(f'{v[0]:.1f}' for v in tv)} s; largest state "
+              f"difference {diff:.1e} m")
     best = min(times["controllers batched"], key=lambda v: v[1])[1]
     emit("sweep loop, batched controllers (CPU)", f"{steps / best:.0f} steps/s",
          f"one by one {steps / base_cpu:.0f} steps/s", base_cpu / best, ">= 3x in-process steps/s")
+    emit("sweep loop, batched vs the loop before (CPU)", f"{steps / best:.0f} steps/s",
+         f"before {steps / before_cpu:.0f} steps/s", before_cpu / best, ">= 3x in-process steps/s")
     print(f"load {os.getloadavg()[0]:.1f}\n")
 
 
@@ -78,6 +84,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="8 scales x 20 s instead of 50 x 100 s")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--controllers", default="mpc,mpc-cbf")
+    parser.add_argument("--no-dask", action="store_true", help="skip the Dask LocalCluster row")
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -100,7 +107,7 @@ def main() -> None:
         n = args.workers
         runs = [("in-process (1 worker)", InProcessExecutor),
                 (f"process pool, {n} workers", lambda: ProcessPoolExecutor(n)),
-                (f"Dask LocalCluster, {n} workers", lambda: DaskExecutor("local", workers=n))]
+                (f"Dask LocalCluster, {n} workers", lambda: DaskExecutor("local", workers=n))][:2 if args.no_dask else 3]
         print(f"{'executor':32s} {'wall s':>8s} {'CPU s':>7s} {'steps/s':>9s} {'speed-up':>9s} {'same rows':>10s} "
               f"{'load':>5s}")
         base_wall = base_rows = None

@@ -93,7 +93,8 @@ def simulate_many(controllers: Sequence[Controller], scenario: Scenario | Sequen
                   reference: Any = None, x0: Sequence[float] | None = None, dt_plant: float = 0.01,
                   dt_control: float = 0.1, imu_rate_hz: float | None = 50.0,
                   thrust_gains: Sequence[float] | None = None,
-                  progress: Callable[[float], None] | None = None, batch: bool = False) -> list[Recording]:
+                  progress: Callable[[float], None] | None = None, batch: bool = False,
+                  plant_code: str = "auto") -> list[Recording]:
     """Run ``controllers[j]`` with seed ``seeds[j]`` for every ``j``, all plants advancing in lockstep.
 
     Equals ``[simulate(c, scenario, seed=s, ...) for c, s in zip(controllers, seeds)]``
@@ -105,7 +106,8 @@ def simulate_many(controllers: Sequence[Controller], scenario: Scenario | Sequen
     disturbance scale (``get_scenario("paper", s)`` for the scales of a sweep).
     With ``batch`` the controllers are stepped together too
     (:func:`fieldkit.control.registry.batch_controllers`: one compiled call per
-    step for the runs of one controller kind), with the same tables to rounding.
+    step for the runs of one controller kind), with the same tables to rounding. ``plant_code`` is
+    :func:`~fieldkit.sim.loop.run_closed_loop`'s (``"numpy"``: the plants' reference path).
     """
     seeds = [int(s) for s in seeds]
     controllers = list(controllers)
@@ -143,7 +145,8 @@ def simulate_many(controllers: Sequence[Controller], scenario: Scenario | Sequen
     else:
         stepped = controllers
     traces = run_closed_loop(plants, stepped, GeneratedDisturbance(process), reference, x_init, n,
-                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate_hz, progress=progress)
+                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=imu_rate_hz, progress=progress,
+                             plant_code=plant_code)
     return [build_recording(tr, dt_control, _meta(sc, s, c, reference, pl, dt_plant, dt_control), reference)
             for tr, sc, s, c, pl in zip(traces, scenarios, seeds, controllers, plants)]
 

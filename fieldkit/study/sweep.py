@@ -213,13 +213,14 @@ def task_controller(task: SweepTask, scenario: Any) -> Any:
     return scenario_controller(task.controller, task.params, scenario)
 
 
-def _simulate_tasks(tasks: Sequence[SweepTask], batch: bool = True) -> list[Any]:
+def _simulate_tasks(tasks: Sequence[SweepTask], batch: bool = True, plant_code: str = "auto") -> list[Any]:
     """The recordings of ``tasks`` (one scenario, run length and parameter set; any scales), in order.
 
     All runs advance in lockstep (:func:`fieldkit.sim.simulate_many`: the
     plants and disturbances of the group stepped together as arrays, and with
     ``batch`` the controllers of one kind too, one compiled call per step; the
-    same rows to rounding, ``batch=False`` is the per-run reference).
+    same rows to rounding, ``batch=False`` is the per-run reference; ``plant_code="numpy"`` the plants'
+    reference path, :func:`fieldkit.sim.loop.run_closed_loop`).
     """
     from fieldkit.sim import get_scenario, simulate_many
 
@@ -227,7 +228,8 @@ def _simulate_tasks(tasks: Sequence[SweepTask], batch: bool = True) -> list[Any]
     scenarios = [get_scenario(t.scenario, t.scale) for t in tasks]
     controllers = [task_controller(t, sc) for t, sc in zip(tasks, scenarios)]
     return simulate_many(controllers, scenarios, [t.disturbance_seed for t in tasks], params=first.params,
-                         duration_s=first.duration_s, imu_rate_hz=None, batch=batch)
+                         duration_s=first.duration_s, imu_rate_hz=None, batch=batch,
+                         plant_code=plant_code)
 
 
 def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
