@@ -309,12 +309,19 @@ def _checked_rows(spec: SweepSpec, out_dir: Path) -> tuple[list[dict[str, Any] |
 
 
 def warm_code_cache(tasks: Sequence[SweepTask]) -> None:
-    """Build each controller (alone and as a batch) once here, so workers load compiled code instead of
-    compiling it in parallel."""
+    """Build each controller (alone and as a batch) and the plant's library once here, so workers load
+    compiled code instead of compiling it in parallel."""
+    from contextlib import suppress
+
     import numpy as np
 
     from fieldkit.control.registry import batch_controllers
+    from fieldkit.errors import CompileError
     from fieldkit.sim import get_scenario
+    from fieldkit.sim.interval import interval_library
+
+    with suppress(CompileError):  # without a compiler the plants run on numpy
+        interval_library()
 
     seen = set()
     for task in tasks:
