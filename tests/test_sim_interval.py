@@ -127,3 +127,19 @@ def test_tables_take_the_numpy_path_and_an_unknown_plant_code_is_refused():
     assert isinstance(make_interval(_water([1.0], [3]), vec, 0.01, 10, x, rows, None, None), CompiledInterval)
     with pytest.raises(ConfigError, match="plant code must be 'auto' or 'numpy'"):
         make_interval(table, vec, 0.01, 10, x, rows, None, None, "fast")
+
+
+def test_sweep_rows_and_tables_equal_the_numpy_reference():
+    """A small paper sweep's groups (batched mpc and mpc-cbf, four scales): the rows and tables to 1e-9."""
+    from fieldkit.study.sweep import SweepSpec, _row, _simulate_tasks
+
+    tasks = SweepSpec(scales="0.7,1.3,1.9,2.5", seeds=1, controllers="mpc,mpc-cbf", duration_s=12.0).tasks()
+    ref, fast = (_simulate_tasks(tasks, plant_code=code) for code in ("numpy", "auto"))
+    for task, a, b in zip(tasks, ref, fast):
+        for role in ("state", "thrust", "disturbance"):
+            np.testing.assert_allclose(a.table(role).to_numpy(), b.table(role).to_numpy(), rtol=0, atol=TOL)
+        assert list(a.table("controller")["status"]) == list(b.table("controller")["status"])
+        ra, rb = _row(task, a), _row(task, b)
+        assert ra.keys() == rb.keys() and ra["relaxed_steps"] == rb["relaxed_steps"]
+        assert ra["mae_m"] == pytest.approx(rb["mae_m"], rel=1e-9)
+        assert ra["effort_n"] == pytest.approx(rb["effort_n"], rel=1e-9)

@@ -54,9 +54,9 @@ ROW_KEYS: tuple[str, ...] = ("scale", "seed", "disturbance_seed", "controller", 
 #: controllers).
 MAX_GROUP = 32
 #: A sweep is cut into about this many work items (more when the groups would exceed MAX_GROUP), so that two
-#: to four workers stay busy while every batch is large enough to amortise the per-step cost of the loop and
-#: the disturbance process (about 2.3 ms a control step per group against 0.08 ms per run's RTI solve,
-#: docs/benchmarks.md): the paper sweep's 100 tasks are 4 items of 25.
+#: to four workers stay busy; with the water and plants compiled (sim/interval.py) a group's fixed cost per
+#: step is small, and groups of 50 gain only ~13 % CPU over 25 (docs/benchmarks-2026-12-21-h20s.md): the
+#: paper sweep's 100 tasks stay 4 items of 25.
 TARGET_GROUPS = 4
 #: Most scale factors, seeds and tasks one sweep may have: checked before any list of them is built.
 MAX_SCALES = 10_000
