@@ -14,8 +14,8 @@ change of the machine's load between two runs moves both. Usage::
 
 The batched rows step ``--batch`` runs of one kind (scales spread over 0.7–2.5) together, as a sweep
 worker does (:class:`~fieldkit.control.batch.ControllerBatch`: the batch's RTI QPs, and for mpc-cbf its
-filters, in one compiled call per control step), and report the controller time per run and step (the
-group's time / runs) against the same runs one by one, interleaved in the same run (``--batch 0``: skip).
+filters, in one compiled call per control step), and report the controllers' CPU per run and step
+against the same runs one by one, interleaved in the same run (``--batch 0``: skip).
 """
 
 from __future__ import annotations
@@ -59,31 +59,71 @@ def _fast_path_used(ctrl: Recorder) -> bool:
     return bool(getattr(qp, "_fast", False))
 
 
+class _CPUTimed:
+    """The controllers of a closed loop (one by one, or a ControllerBatch) behind ``step_batch``, with the
+    CPU seconds spent in their steps (CPU, not wall: under load a long batched step is preempted more often
+    than a short single one, so per-step wall times are biased against the batch)."""
+
+    def __init__(self, controllers, batched: bool):
+        from fieldkit.control.registry import batch_controllers
+
+        self.runs = list(controllers)
+        self.inner = batch_controllers(self.runs) if batched else None
+        self.cpu = 0.0
+
+    def __len__(self):
+        return len(self.runs)
+
+    def __getitem__(self, j):
+        return self.runs[j]
+
+    def reset(self):
+        if self.inner is not None:
+            self.inner.reset()
+        else:
+            for c in self.runs:
+                c.reset()
+
+    def finish(self):
+        if self.inner is not None and hasattr(self.inner, "finish"):
+            self.inner.finish()
+
+    def step_batch(self, t, X, ref):
+        start = time.process_time()
+        if self.inner is not None:
+            out = self.inner.step_batch(t, X, ref)
+        else:
+            steps = [c.step(t, X[j].copy(), ref) for j, c in enumerate(self.runs)]
+            out = (np.array([np.asarray(f, float) for f, _ in steps]), [i for _, i in steps])
+        self.cpu += time.process_time() - start
+        return out
+
+
 def _batched_rows(runs: int, duration: float, pairs: int) -> None:
-    """Controller time per run and step, batched vs one by one, for mpc and mpc-cbf (median over steps)."""
-    from fieldkit.sim import get_scenario, scenario_controller, simulate_many
+    """Controller CPU per run and step, batched vs one by one, for mpc and mpc-cbf (interleaved pairs)."""
+    from fieldkit.sim import get_scenario, scenario_controller
+    from fieldkit.sim.disturbances import DisturbanceProcess
+    from fieldkit.sim.loop import GeneratedDisturbance, Plant, run_closed_loop
 
     scales = np.linspace(0.7, 2.5, runs)
     scenarios = [get_scenario("paper", float(s)) for s in scales]
-    print(f"\nbatched controllers: {runs} runs (scales 0.7-2.5) x {duration:g} s, controller time per run and step"
-          f" (median; a batch's step time is shared by its runs), {pairs} interleaved pairs")
+    first, n = scenarios[0], int(round(duration / 0.1))
+    print(f"\nbatched controllers: {runs} runs (scales 0.7-2.5) x {duration:g} s; controller CPU per run and step "
+          f"(the CPU of every step call / runs x steps), {pairs} interleaved pairs, best of each")
     for name in ("mpc", "mpc-cbf"):
-        single, batched = [], []
+        cpu: dict[bool, list[float]] = {False: [], True: []}
         for _ in range(pairs):
-            for batch, out in ((False, single), (True, batched)):
-                ctrls = [scenario_controller(name, None, sc) for sc in scenarios]
-                start = time.process_time()
-                recs = simulate_many(ctrls, scenarios, list(range(runs)), duration_s=duration, imu_rate_hz=None,
-                                     batch=batch)
-                cpu = time.process_time() - start
-                per_step = np.concatenate([r.table("controller")["solve_ms"].to_numpy()[1:] for r in recs])
-                out.append((float(np.median(per_step)), cpu))
-        s_ms, b_ms = np.median([v[0] for v in single]), np.median([v[0] for v in batched])
-        s_cpu, b_cpu = min(v[1] for v in single), min(v[1] for v in batched)
-        print(f"  {name:8s} one by one {s_ms:.4f} ms, batched {b_ms:.4f} ms per run and step: {s_ms / b_ms:.2f}x; "
-              f"whole closed loop CPU {s_cpu:.2f} s -> {b_cpu:.2f} s ({s_cpu / b_cpu:.2f}x); "
-              f"pairs {', '.join(f'{a[0]:.4f}/{b[0]:.4f}' for a, b in zip(single, batched))} ms")
-        emit(f"{name} step, batch of {runs} (per run)", f"{b_ms:.4f} ms", f"one by one {s_ms:.4f} ms", s_ms / b_ms,
+            for batched in (False, True):
+                ctrls = _CPUTimed([scenario_controller(name, None, sc) for sc in scenarios], batched)
+                water = GeneratedDisturbance(DisturbanceProcess(first.waves, first.wind, first.current,
+                                                                list(scales), list(range(runs))))
+                run_closed_loop([Plant() for _ in scenarios], ctrls, water, first.reference, np.asarray(first.x0),
+                                n, imu_rate_hz=None)
+                cpu[batched].append(ctrls.cpu * 1e3 / (runs * n))
+        one, many = min(cpu[False]), min(cpu[True])
+        print(f"  {name:8s} one by one {one:.4f} ms, batched {many:.4f} ms per run and step: {one / many:.2f}x; "
+              f"pairs {', '.join(f'{a:.4f}/{b:.4f}' for a, b in zip(cpu[False], cpu[True]))} ms")
+        emit(f"{name} step, batch of {runs} (CPU per run)", f"{many:.4f} ms", f"one by one {one:.4f} ms", one / many,
              "-")
     print(f"load {os.getloadavg()[0]:.1f}")
 
