@@ -170,33 +170,35 @@ def _loop(plants: Sequence[Plant], controllers: Any, dist: Any, reference: Any, 
     infos: list[list[dict]] = [[] for _ in range(R)]
     imu = None if imu_every is None else np.zeros((R, n * len(range(0, substeps, imu_every)), 4))  # t, -r, ax, ay
     plant = make_interval(dist, vec, dt_plant, substeps, x, dist_rows, imu, imu_every, plant_code)
-    for k in range(n):
-        t = k * dt_control
-        states[:, k] = x
-        if held:
-            F = controllers.thrust[:, k]
-            rows = [{"solve_ms": 0.0, "status": "ok"}] * R
-        elif batch:
-            F, batch_infos = controllers.step_batch(t, x.copy(), reference)
-            rows = [_info_row(info) for info in batch_infos]
-        else:
-            steps = [c.step(t, x[j].copy(), reference) for j, c in enumerate(controllers)]
-            F = np.array([np.asarray(f, dtype=float) for f, _ in steps])
-            rows = [_info_row(info) for _, info in steps]
-        F = np.clip(F, -fmax, fmax)
-        if not np.all(np.isfinite(F)):
-            bad = int(np.flatnonzero(~np.all(np.isfinite(F), axis=1))[0])
-            name = "held" if held else getattr(controllers[bad], "name", "?")
-            raise SimulationError(f"controller {name!r}{f' of run {bad}' if R > 1 else ''} returned non-finite "
-                                  f"thrust at t={t:.2f} s")
-        thrusts[:, k] = F
-        for j in range(R):
-            infos[j].append(rows[j])
-        plant.advance(k, t, F * gains)
-        x[:, 2] = (x[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
-        if progress is not None and k % 50 == 0:
-            progress(k / n)
-    plant.finish()
+    try:
+        for k in range(n):
+            t = k * dt_control
+            states[:, k] = x
+            if held:
+                F = controllers.thrust[:, k]
+                rows = [{"solve_ms": 0.0, "status": "ok"}] * R
+            elif batch:
+                F, batch_infos = controllers.step_batch(t, x.copy(), reference)
+                rows = [_info_row(info) for info in batch_infos]
+            else:
+                steps = [c.step(t, x[j].copy(), reference) for j, c in enumerate(controllers)]
+                F = np.array([np.asarray(f, dtype=float) for f, _ in steps])
+                rows = [_info_row(info) for _, info in steps]
+            F = np.clip(F, -fmax, fmax)
+            if not np.all(np.isfinite(F)):
+                bad = int(np.flatnonzero(~np.all(np.isfinite(F), axis=1))[0])
+                name = "held" if held else getattr(controllers[bad], "name", "?")
+                raise SimulationError(f"controller {name!r}{f' of run {bad}' if R > 1 else ''} returned non-finite "
+                                      f"thrust at t={t:.2f} s")
+            thrusts[:, k] = F
+            for j in range(R):
+                infos[j].append(rows[j])
+            plant.advance(k, t, F * gains)
+            x[:, 2] = (x[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
+            if progress is not None and k % 50 == 0:
+                progress(k / n)
+    finally:  # the process keeps the state the runs reached, also after an error
+        plant.finish()
     return [LoopTrace(states[j], thrusts[j], dist_rows[j], tuple(infos[j]), None if imu is None else imu[j])
             for j in range(R)]
 
