@@ -10,6 +10,12 @@ the cache). The CBF-filtered step against the RTI step alone is measured in
 change of the machine's load between two runs moves both. Usage::
 
     python scripts/bench_controllers.py [--duration 100] [--seed 0] [--scales 1.0 1.5 2.5] [--pairs 3]
+                                        [--batch 25]
+
+The batched rows step ``--batch`` runs of one kind (scales spread over 0.7–2.5) together, as a sweep
+worker does (:class:`~fieldkit.control.batch.ControllerBatch`: the batch's RTI QPs, and for mpc-cbf its
+filters, in one compiled call per control step), and report the controllers' CPU per run and step
+against the same runs one by one, interleaved in the same run (``--batch 0``: skip).
 """
 
 from __future__ import annotations
@@ -53,6 +59,75 @@ def _fast_path_used(ctrl: Recorder) -> bool:
     return bool(getattr(qp, "_fast", False))
 
 
+class _CPUTimed:
+    """The controllers of a closed loop (one by one, or a ControllerBatch) behind ``step_batch``, with the
+    CPU seconds spent in their steps (CPU, not wall: under load a long batched step is preempted more often
+    than a short single one, so per-step wall times are biased against the batch)."""
+
+    def __init__(self, controllers, batched: bool):
+        from fieldkit.control.registry import batch_controllers
+
+        self.runs = list(controllers)
+        self.inner = batch_controllers(self.runs) if batched else None
+        self.cpu = 0.0
+
+    def __len__(self):
+        return len(self.runs)
+
+    def __getitem__(self, j):
+        return self.runs[j]
+
+    def reset(self):
+        if self.inner is not None:
+            self.inner.reset()
+        else:
+            for c in self.runs:
+                c.reset()
+
+    def finish(self):
+        if self.inner is not None and hasattr(self.inner, "finish"):
+            self.inner.finish()
+
+    def step_batch(self, t, X, ref):
+        start = time.process_time()
+        if self.inner is not None:
+            out = self.inner.step_batch(t, X, ref)
+        else:
+            steps = [c.step(t, X[j].copy(), ref) for j, c in enumerate(self.runs)]
+            out = (np.array([np.asarray(f, float) for f, _ in steps]), [i for _, i in steps])
+        self.cpu += time.process_time() - start
+        return out
+
+
+def _batched_rows(runs: int, duration: float, pairs: int) -> None:
+    """Controller CPU per run and step, batched vs one by one, for mpc and mpc-cbf (interleaved pairs)."""
+    from fieldkit.sim import get_scenario, scenario_controller
+    from fieldkit.sim.disturbances import DisturbanceProcess
+    from fieldkit.sim.loop import GeneratedDisturbance, Plant, run_closed_loop
+
+    scales = np.linspace(0.7, 2.5, runs)
+    scenarios = [get_scenario("paper", float(s)) for s in scales]
+    first, n = scenarios[0], int(round(duration / 0.1))
+    print(f"\nbatched controllers: {runs} runs (scales 0.7-2.5) x {duration:g} s; controller CPU per run and step "
+          f"(the CPU of every step call / runs x steps), {pairs} interleaved pairs, best of each")
+    for name in ("mpc", "mpc-cbf"):
+        cpu: dict[bool, list[float]] = {False: [], True: []}
+        for _ in range(pairs):
+            for batched in (False, True):
+                ctrls = _CPUTimed([scenario_controller(name, None, sc) for sc in scenarios], batched)
+                water = GeneratedDisturbance(DisturbanceProcess(first.waves, first.wind, first.current,
+                                                                list(scales), list(range(runs))))
+                run_closed_loop([Plant() for _ in scenarios], ctrls, water, first.reference, np.asarray(first.x0),
+                                n, imu_rate_hz=None)
+                cpu[batched].append(ctrls.cpu * 1e3 / (runs * n))
+        one, many = min(cpu[False]), min(cpu[True])
+        print(f"  {name:8s} one by one {one:.4f} ms, batched {many:.4f} ms per run and step: {one / many:.2f}x; "
+              f"pairs {', '.join(f'{a:.4f}/{b:.4f}' for a, b in zip(cpu[False], cpu[True]))} ms")
+        emit(f"{name} step, batch of {runs} (CPU per run)", f"{many:.4f} ms", f"one by one {one:.4f} ms", one / many,
+             "-")
+    print(f"load {os.getloadavg()[0]:.1f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=100.0)
@@ -60,6 +135,7 @@ def main() -> None:
     parser.add_argument("--scales", type=float, nargs="*", default=[1.0, 1.5, 2.5])
     parser.add_argument("--fatrop", action="store_true", help="also run the converged NMPC with fatrop")
     parser.add_argument("--pairs", type=int, default=3, help="interleaved RTI / CBF-filtered run pairs")
+    parser.add_argument("--batch", type=int, default=25, help="runs of a batched row (0: none)")
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory() as cache:
@@ -156,6 +232,8 @@ def main() -> None:
         if conv and rti:
             print(f"converged / RTI median solve time: {conv / rti:.1f}x")
             emit("NMPC step (RTI)", f"{rti:.3f} ms", f"IPOPT converged {conv:.2f} ms", conv / rti, "-")
+        if args.batch > 1:
+            _batched_rows(args.batch, args.duration, args.pairs)
 
 
 if __name__ == "__main__":

@@ -54,9 +54,9 @@ ROW_KEYS: tuple[str, ...] = ("scale", "seed", "disturbance_seed", "controller", 
 #: controllers).
 MAX_GROUP = 32
 #: A sweep is cut into about this many work items (more when the groups would exceed MAX_GROUP), so that two
-#: to four workers stay busy while every batch is large enough to amortise the per-step cost of the loop and
-#: the disturbance process (about 2.3 ms a control step per group against 0.08 ms per run's RTI solve,
-#: docs/benchmarks.md): the paper sweep's 100 tasks are 4 items of 25.
+#: to four workers stay busy; with the water and plants compiled (sim/interval.py) a group's fixed cost per
+#: step is small, and groups of 50 gain only ~13 % CPU over 25 (docs/benchmarks-2026-12-21-h20s.md): the
+#: paper sweep's 100 tasks stay 4 items of 25.
 TARGET_GROUPS = 4
 #: Most scale factors, seeds and tasks one sweep may have: checked before any list of them is built.
 MAX_SCALES = 10_000
@@ -213,13 +213,14 @@ def task_controller(task: SweepTask, scenario: Any) -> Any:
     return scenario_controller(task.controller, task.params, scenario)
 
 
-def _simulate_tasks(tasks: Sequence[SweepTask], batch: bool = True) -> list[Any]:
+def _simulate_tasks(tasks: Sequence[SweepTask], batch: bool = True, plant_code: str = "auto") -> list[Any]:
     """The recordings of ``tasks`` (one scenario, run length and parameter set; any scales), in order.
 
     All runs advance in lockstep (:func:`fieldkit.sim.simulate_many`: the
     plants and disturbances of the group stepped together as arrays, and with
     ``batch`` the controllers of one kind too, one compiled call per step; the
-    same rows to rounding, ``batch=False`` is the per-run reference).
+    same rows to rounding, ``batch=False`` is the per-run reference; ``plant_code="numpy"`` the plants'
+    reference path, :func:`fieldkit.sim.loop.run_closed_loop`).
     """
     from fieldkit.sim import get_scenario, simulate_many
 
@@ -227,7 +228,8 @@ def _simulate_tasks(tasks: Sequence[SweepTask], batch: bool = True) -> list[Any]
     scenarios = [get_scenario(t.scenario, t.scale) for t in tasks]
     controllers = [task_controller(t, sc) for t, sc in zip(tasks, scenarios)]
     return simulate_many(controllers, scenarios, [t.disturbance_seed for t in tasks], params=first.params,
-                         duration_s=first.duration_s, imu_rate_hz=None, batch=batch)
+                         duration_s=first.duration_s, imu_rate_hz=None, batch=batch,
+                         plant_code=plant_code)
 
 
 def run_group(tasks: Sequence[SweepTask]) -> list[dict[str, Any]]:
@@ -307,12 +309,19 @@ def _checked_rows(spec: SweepSpec, out_dir: Path) -> tuple[list[dict[str, Any] |
 
 
 def warm_code_cache(tasks: Sequence[SweepTask]) -> None:
-    """Build each controller (alone and as a batch) once here, so workers load compiled code instead of
-    compiling it in parallel."""
+    """Build each controller (alone and as a batch) and the plant's library once here, so workers load
+    compiled code instead of compiling it in parallel."""
+    from contextlib import suppress
+
     import numpy as np
 
     from fieldkit.control.registry import batch_controllers
+    from fieldkit.errors import CompileError
     from fieldkit.sim import get_scenario
+    from fieldkit.sim.interval import interval_library
+
+    with suppress(CompileError):  # without a compiler the plants run on numpy
+        interval_library()
 
     seen = set()
     for task in tasks:
