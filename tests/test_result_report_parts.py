@@ -233,3 +233,101 @@ def test_the_reproduction_adds_its_single_runs_and_its_sweep(tmp_path):
     assert b.numbers["sweep.scales"] == 2
     md = _md(b, sections)
     assert "| mpc-cbf | 2.00 | 0.3000 | 13.00 | 1 |" in md
+
+
+# --- what a reader sees, word for word (the survivors of the mutation run of result_report.py called for these)
+
+
+def test_the_reproduction_answer_reads_word_for_word(tmp_path):
+    result = ReproduceSummary(table=[{"quantity": "sweep: better", "paper": 15, "fieldkit": 12.0, "unit": None}],
+                              single_settings={"seeds": [0, 1]})
+    s = rr.reproduce_sections(ReportBuilder("t", "reproduce", "s"), tmp_path, result)[0]
+    assert _cells(s) == [
+        "Question: does fieldkit reproduce the paper's simulation study — its single run and its sweep of MPC "
+        "against MPC-CBF (DESIGN §6)?",
+        "Answer: the paper's numbers and fieldkit's, side by side (MPC-CBF vs MPC in the same simulated water), "
+        "with fieldkit's range over the seeds.",
+        "Closure error: not applicable — a simulation, there is no log to close on.",
+        "What limits trust: the reproduction uses the paper's model and scenario; it checks fieldkit's controllers "
+        "and metrics, not any real boat."]
+    t = s.tables[0]
+    assert t.title == "Paper (DESIGN §6) and this reproduction"
+    assert t.note == (
+        "Sim single runs and sweep of the paper's scenario over 2 seed(s): fieldkit is the mean over the seeds "
+        "(single runs) or over every (scale, seed) pair (sweep), min and max its range over the seeds; every "
+        "(scale, seed) is an independent realisation. Stiff NMPC and weighted-QP filter as extra rows.")
+    # a quantity without a unit is not a count: two decimals, and an empty unit cell
+    assert [c if isinstance(c, str) else c.text for c in t.rows[0]] == ["sweep: better", "15", "12.00", "–", "–",
+                                                                       ""]
+
+
+def test_the_open_loop_answer_reads_word_for_word(tmp_path):
+    _store(tmp_path / "runs", logged=_track(0.0, 1.0), mpc=_track(0.0, 2.0))
+    result = ReplaySummary(mode="open-loop", controllers=["mpc"], runs={"mpc": {"rms_diff_n": [1.0, 1.0, 1.0, 1.0]}})
+    answer = rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path, result)[1]
+    assert answer.title == "Answer: commands at the logged states (open loop)"
+    assert _cells(answer) == [
+        "Question: at the states the boat was in, how far would each controller's commands have been from the "
+        "logged ones? (Open loop: no closure error, the states are the log's.)"]
+    assert answer.tables[0].title == "RMS difference to the logged commands"
+    assert [f.name for f in answer.figures] == ["openloop.png"]
+
+
+def _ensemble(tmp_path: Path) -> pd.DataFrame:
+    _store(tmp_path / "runs", logged=_track(0.10), closure=_track(0.12), mpc=_track(0.05, 2.0))
+    ens = pd.DataFrame({"member": [0, 0, 0, 1, 1, 1], "controller": ["closure", "mpc-cbf", "mpc"] * 2,
+                        "mae_m": [0.1, 0.2, 0.05, 0.1, 0.25, 0.04], "effort_n": [30.0, 20.0, 40.0, 31.0, 22.0, 39.0],
+                        "closure_error_m": [0.01] * 6, "failed_solves": [0] * 6})
+    ens.to_parquet(tmp_path / "ensemble.parquet")
+    return ens
+
+
+def test_the_ensemble_figure_is_drawn_against_the_logged_controller_when_the_ensemble_has_it(tmp_path):
+    from fieldkit.report import figures as figs
+
+    ens = _ensemble(tmp_path)
+    runs = {"logged": {"mae_m": 0.1, "effort_n": 25.0}, "mpc": {"mae_m": 0.05, "effort_n": 50.0}}
+    by_log = rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path,
+                                ReplaySummary(logged_controller="mpc-cbf", controllers=["mpc"], runs=runs))
+    drawn = next(f for f in by_log[0].figures if f.name == "ensemble.png")
+    assert drawn.png == figs.ensemble_figure(ens, baseline="mpc-cbf").png
+    other = rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path,
+                               ReplaySummary(logged_controller="pd", controllers=["mpc"], runs=runs))
+    fallback = next(f for f in other[0].figures if f.name == "ensemble.png")
+    assert fallback.png == figs.ensemble_figure(ens, baseline="closure").png != drawn.png
+    assert _cells(other[0])[-1].startswith("Bands: every controller replayed with 2 parameter sets drawn")
+
+
+SIGN = {"mean_mae_reduction_pct": 12.5, "mean_effort_increase_pct": -3.25, "fraction_cbf_better": 0.75,
+        "sign_test_p": 0.03125, "better": 3, "pairs": 4}
+
+
+def test_the_sweep_paragraph_with_its_sign_test_reads_word_for_word(tmp_path):
+    result = SweepSummary(rows=ROWS, scenario="paper", duration_s=12.0, summary=SIGN)
+    b = ReportBuilder("t", "sweep", "s")
+    study = rr.sweep_sections(b, tmp_path, result, answer=False)[0]
+    assert (study.title, study.role) == ("Sweep over the disturbance scale", "study")
+    assert _cells(study) == [
+        "Scenario paper, 2 scale(s) × 1 seed(s) × 2 controller(s), 12 s per run. MPC-CBF against MPC: mean MAE "
+        "reduction 12.50 %, mean effort increase -3.25 %, MPC-CBF better in 75 % of the points. Lower MAE in 3 of "
+        "4 independent (scale, seed) pairs (two-sided sign test p = 0.031)."]
+    assert (b.numbers["sweep.fraction_cbf_better_pct"], b.numbers["sweep.better"], b.numbers["sweep.pairs"]) == \
+        (75.0, 3, 4)
+    assert b.numbers["sweep.seeds"] == 1 and b.numbers["sweep.controllers"] == 2
+    assert b.numbers["sweep.mean.mpc.1.mae_m"] == pytest.approx(0.2)
+    assert study.tables[0].title == "Mean over seeds"
+    unnamed = rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=ROWS, scenario=""),
+                               answer=False)
+    assert _cells(unnamed[0]) == ["Scenario ?, 2 scale(s) × 1 seed(s) × 2 controller(s), – s per run. MPC-CBF against "
+                                  "MPC: mean MAE reduction – %, mean effort increase – %, MPC-CBF better in – % of the "
+                                  "points."]
+
+
+def test_a_sweep_row_that_is_not_a_run_is_refused_by_its_number(tmp_path):
+    bad = [*ROWS[:2], {"scale": 1.0, "seed": 0}]
+    with pytest.raises(RecordingError) as err:
+        rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=bad))
+    assert str(err.value) == (f"{tmp_path}: row 2 of the sweep result is not a run (an object with scale, seed and "
+                              "controller); rerun the sweep to rewrite its result.json")
+    with pytest.raises(RecordingError, match="row 0 of the sweep result is not a run"):
+        rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=[[1.0, 0, "mpc"]]))
