@@ -137,3 +137,86 @@ def test_the_fusion_windows_follow_the_size_of_the_force_per_axis():
     assert ins._choose(h[:, 2:], dt, M[2:], force_n / 2, walk=False) != expected[1]
     assert ins._choose(h[:, 2:], dt, M[2:], force_n * 2, walk=False) != expected[1]
     assert ins._choose(h[:, 2:], dt, M[2:], force_n, walk=True) != expected[1]
+
+
+def _turning(n: int = 61, rate: int = 5, t0: float = 0.0, f1: np.ndarray | None = None,
+             lever: tuple[float, float] = (0.0, 0.0)) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """A 10 Hz table (u = 0.2 + 0.1 t, v = 0.05 t, r = 0.02 + 0.01 t) and its exact IMU at ``rate`` × 10 Hz,
+    read at ``lever`` (forward, starboard) from the origin: a + ṙ × l + r × (r × l)."""
+    t = np.round(t0 + np.arange(n) * 0.1, 9)
+    ti = np.round(t0 + np.arange((n - 1) * rate + 1) * 0.1 / rate, 9)
+    u, v, r = (lambda s: 0.2 + 0.1 * (s - t0)), (lambda s: 0.05 * (s - t0)), (lambda s: 0.02 + 0.01 * (s - t0))
+    rdot, (lx, ly) = 0.01, lever
+    f = np.ones(n) if f1 is None else f1
+    table = pd.DataFrame({"x": t, "y": 0 * t, "psi": 0 * t, "u": u(t), "v": v(t), "r": r(t), "f1": f, "f2": f,
+                          "f3": 0 * t, "f4": 0 * t}, index=t)
+    ax = 0.1 - r(ti) * v(ti) - rdot * ly - r(ti) ** 2 * lx
+    ay = 0.05 + r(ti) * u(ti) + rdot * lx - r(ti) ** 2 * ly
+    return table, pd.DataFrame({"wz": r(ti), "ax": ax, "ay": ay}, index=ti)
+
+
+def test_an_imu_off_the_origin_of_a_boat_whose_turn_rate_changes_is_brought_back_by_its_lever_arm():
+    table, imu = _turning()
+    plain = ins.fuse_imu(table, imu, P, windows_s=(0.2, 0.2), crossover_hz=0.1)
+    for arm in ((0.5, 0.0), (0.0, -0.4), (0.5, -0.4)):  # either offset alone is an offset (ṙ l and r² l)
+        off = _turning(lever=arm)[1]
+        fused = ins.fuse_imu(table, off, P, windows_s=(0.2, 0.2), crossover_hz=0.1, lever_arm_m=arm)
+        assert fused.tau_body == pytest.approx(plain.tau_body, abs=1e-6), arm
+        assert ins.fuse_imu(table, off, P, windows_s=(0.2, 0.2), crossover_hz=0.1).tau_body[1:-1] != \
+            pytest.approx(plain.tau_body[1:-1], abs=1e-3), arm
+
+
+def _force(t: np.ndarray, f1: np.ndarray) -> np.ndarray:
+    """τ at each sample of the turning boat: M ν̇ + C(ν)ν + D ν − B f (f1 = f2, f3 = f4 = 0)."""
+    u, v, r = 0.2 + 0.1 * (t - t[0]), 0.05 * (t - t[0]), 0.02 + 0.01 * (t - t[0])
+    return np.column_stack([M[0] * 0.1 - M[1] * v * r + D[0] * u - 2 * f1, M[1] * 0.05 + M[0] * u * r + D[1] * v,
+                            M[2] * 0.01 + (M[1] - M[0]) * u * v + D[2] * r])
+
+
+def test_a_thrust_step_enters_the_force_at_its_command_instant():
+    n = 61
+    f1 = np.where(np.arange(n) >= 30, 3.0, 1.0)
+    f1[0] = 2.0  # the first command differs as well
+    table, imu = _turning(f1=f1)
+    fused = ins.fuse_imu(table, imu, P, windows_s=(0.2, 0.2), crossover_hz=0.1)
+    t = table.index.to_numpy()
+    held = _force(t, np.r_[f1[0], 0.5 * (f1[:-1] + f1[1:])[:-1], f1[-1]])  # τ̂_k: the mean over t_{k-1}..t_{k+1}
+    # the trapezoid over the IMU samples meets each step within one IMU period: a few hundredths of a newton
+    # of the 4 N step, spread by the low-pass; the samples next to the step hold the step's own spread
+    away = np.r_[3:28, 32:n - 1]
+    assert fused.tau_body[away] == pytest.approx(held[away], abs=0.025)
+    assert fused.tau_body[away, 1:] == pytest.approx(held[away, 1:], abs=5e-3)
+    assert np.abs(fused.tau_body[32:, 0] - _force(t, np.full(n, 1.0))[32:, 0]).min() > 3.9  # the step is there
+
+
+def test_the_windows_are_kept_per_axis_and_the_note_gives_the_runs_length():
+    rng = np.random.default_rng(6)
+    table, imu = _turning(n=67, t0=10.0)
+    noisy = table.assign(u=table["u"] + rng.normal(0, 0.002, len(table)), r=table["r"] + rng.normal(0, 0.002, 67))
+    tilted = imu.assign(ax=imu["ax"] + 0.2, wz=imu["wz"] + rng.normal(0, 0.002, len(imu)))
+    a = ins.fuse_imu(noisy, tilted, P, windows_s=(0.2, 1.0), crossover_hz=0.1)
+    b = ins.fuse_imu(noisy, tilted, P, windows_s=(0.2, 0.2), crossover_hz=0.1)
+    assert a.windows_s == (0.2, 1.0)
+    assert np.array_equal(a.tau_body[:, :2], b.tau_body[:, :2])  # the yaw window leaves surge and sway alone
+    assert np.abs(a.tau_body[:, 2] - b.tau_body[:, 2]).max() > 1e-3
+    assert a.notes == ("the accelerometer reads an offset of (0.200, 0.000) m/s² over 7 s (a tilted mount?); it was "
+                       "estimated from the odometry and removed",)  # 6.6 s from t = 10 s
+
+
+def test_the_chosen_crossover_is_the_ratio_of_the_measured_noise_densities():
+    rng = np.random.default_rng(9)
+    n, rate = 301, 5
+    t = np.round(np.arange(n) * 0.1, 9)
+    ti = np.round(np.arange((n - 1) * rate + 1) * 0.1 / rate, 9)
+    zero = np.zeros(n)
+    table = pd.DataFrame({"u": 0.2 + 0.1 * t + rng.normal(0, 0.01, n), "v": 0.05 * t + rng.normal(0, 0.02, n),
+                          "r": zero, "f1": zero + 1.0, "f2": zero + 1.0, "f3": zero, "f4": zero}, index=t)
+    imu = pd.DataFrame({"wz": np.zeros(ti.size), "ax": 0.1 + rng.normal(0, 0.05, ti.size),
+                        "ay": 0.05 + rng.normal(0, 0.05, ti.size)}, index=ti)
+    fused = ins.fuse_imu(table, imu, P, windows_s=(0.5, 0.5))
+    # no turn: g = a − M⁻¹B f is the accelerometer less a constant, whose noise is the accelerometer's
+    sigma_v = ins.noise_std(table[["u", "v"]].to_numpy())
+    sigma_a = ins.noise_std(imu[["ax", "ay"]].to_numpy())
+    fc = [sa * math.sqrt(2 / (rate * 10)) / (sv * math.sqrt(2 / 10)) / (2 * math.pi) for sv, sa in zip(sigma_v, sigma_a)]
+    assert fused.crossover_hz == pytest.approx(max(max(fc), ins.CROSSOVER_HZ[0]), rel=1e-6)
+    assert max(fc) > ins.CROSSOVER_HZ[0]
