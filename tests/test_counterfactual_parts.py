@@ -429,3 +429,31 @@ def test_the_thrust_gains_of_the_parameter_file_are_the_replayed_boats(run):
     # the same command pushes half as hard in surge: τ̂ takes up the difference, so the closure stays on the log
     assert res.disturbance["X"].abs().mean() != pytest.approx(plain.disturbance["X"].abs().mean(), rel=0.05)
     assert res.closure_error_m < 0.005
+
+
+def test_the_twin_calibration_of_a_replay_is_this_pipeline_on_its_twins(run):
+    """``calibrate=K``: K twins of the trial, each replayed by this very pipeline; the trial's closure error over the
+    twins' median is the calibration ratio. The log is the PD baseline's, named as an NMPC so that the baseline
+    is a counterfactual to band; 6 s at a 0.2 s control period keeps the NMPC's part to a few seconds."""
+    from fieldkit.replay.calibrate import twin_calibration
+
+    seen: list[float] = []
+    kw = {"t_start_s": 1.0, "dt_plant": 0.02, "dt_control": 0.2}
+    res = cf.replay_closed_loop(run, ("baseline",), logged_controller="mpc", calibrate=2, seed=3,
+                                progress=seen.append, **kw)
+    cal = res.info["calibration"]
+    plain = cf.replay_closed_loop(run, ("baseline",), logged_controller="mpc", seed=3, **kw)
+    assert "calibration" not in plain.info and res.closure_error_m == plain.closure_error_m
+    direct = twin_calibration(run, plain, parameters=ParameterFile(VesselParams()), controllers=("baseline",),
+                              logged_controller="mpc", k=2, seed=3, replay=cf.replay_closed_loop, **kw)
+    assert cal == direct.to_dict()
+    assert cal["twins"] == 2
+    assert cal["closure_ratio"] == pytest.approx(res.closure_error_m / cal["twin_closure_error_m"])
+    band = cal["differences"]["baseline"]
+    assert res.differences["baseline"]["band_method"] == "twin calibration"
+    assert res.differences["baseline"]["band95"] == {"mae_pct": band["mae_pct"]["band95"],
+                                                     "effort_pct": band["effort_pct"]["band95"]}
+    # the replay is the first half of the progress, its twins the second; it ends at 1
+    half = seen.index(max(f for f in seen if f <= 0.5 + 1e-12))
+    assert seen[half] == pytest.approx(0.5) and all(0.5 - 1e-12 <= f <= 1.0 + 1e-12 for f in seen[half:])
+    assert seen[-1] == pytest.approx(1.0) and all(b >= a - 1e-12 for a, b in zip(seen, seen[1:]))
