@@ -331,3 +331,39 @@ def test_a_sweep_row_that_is_not_a_run_is_refused_by_its_number(tmp_path):
                               "controller); rerun the sweep to rewrite its result.json")
     with pytest.raises(RecordingError, match="row 0 of the sweep result is not a run"):
         rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=[[1.0, 0, "mpc"]]))
+
+
+def test_the_closed_loop_sections_in_order_with_their_baselines_keys_and_captions(tmp_path):
+    _store(tmp_path / "runs", mpc=_track(0.05, 2.0), closure=_track(0.12), logged=_track(0.10))
+    dist = pd.DataFrame({"X": np.ones(N), "Y": np.zeros(N), "N": np.zeros(N)}, index=pd.Index(T, name="t_s"))
+    dist.to_parquet(tmp_path / "disturbance.parquet")
+    result = ReplaySummary(logged_controller="mpc-cbf", controllers=["mpc"], t_start_s=1.0,
+                           runs={"mpc": {"mae_m": 0.05, "effort_n": 50.0}})
+    b = ReportBuilder("t", "replay", "s")
+    sections = rr.replay_sections(b, tmp_path, result)
+    assert [s.title for s in sections] == ["Answer", "Provenance", "Trajectories", "Errors", "Thrust", "Disturbance"]
+    assert _cells(sections[1])[0].startswith("Replay of ? (closed-loop), logged controller mpc-cbf")
+    errors = sections[3]
+    assert [t.title for t in errors.tables] == ["Tracking, t ≥ 0 s", "Tracking, t ≥ 1 s",
+                                                "Metrics as computed by the replay"]
+    tracking = errors.tables[1]
+    assert [r[0] for r in tracking.rows] == ["logged", "closure", "mpc"]  # the log, its closure, then the others
+    assert {"MAE vs closure replay [%]", "MAE vs log [%]"} <= set(tracking.columns)
+    assert b.numbers["runs.t1.logged.mae_m"] == pytest.approx(0.10)
+    assert b.numbers["runs.t1.mpc.mae_pct_vs_closure"] == pytest.approx((0.05 - 0.12) / 0.12 * 100)
+    assert b.numbers["runs.t1.mpc.mae_pct_vs_logged"] == pytest.approx((0.05 - 0.10) / 0.10 * 100)
+    (fig,) = sections[5].figures
+    assert (fig.name, fig.caption) == ("disturbance.png", "τ_env in the inertial frame (reconstructed τ̂ from the "
+                                                          "log); all three panels in that one frame.")
+    (tmp_path / "disturbance.parquet").unlink()
+    _store(tmp_path / "bare" / "runs", logged=_track(0.10), mpc=_track(0.05, 2.0))
+    b2 = ReportBuilder("t", "replay", "s")
+    bare = rr.replay_sections(b2, tmp_path / "bare", ReplaySummary(controllers=["mpc"]))
+    assert [s.title for s in bare] == ["Answer", "Provenance", "Trajectories", "Errors", "Thrust"]
+    assert "runs.t0.mpc.mae_pct_vs_logged" in b2.numbers and not any("vs_closure" in k for k in b2.numbers)
+
+
+def test_a_replay_folder_without_runs_says_so_in_full(tmp_path):
+    with pytest.raises(RecordingError) as err:
+        rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path, ReplaySummary())
+    assert str(err.value) == f"{tmp_path} holds no stored runs (runs/<name>/): it is not a complete replay result"
