@@ -367,3 +367,13 @@ def test_a_replay_folder_without_runs_says_so_in_full(tmp_path):
     with pytest.raises(RecordingError) as err:
         rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path, ReplaySummary())
     assert str(err.value) == f"{tmp_path} holds no stored runs (runs/<name>/): it is not a complete replay result"
+
+
+def test_the_reproductions_single_runs_keep_the_order_of_its_result(tmp_path):
+    _store(tmp_path / "single", **{"mpc-cbf": _track(0.1), "mpc": _track(0.2), "baseline": _track(0.3)})
+    result = ReproduceSummary(table=[], single={"mpc-cbf": {}, "baseline": {}, "mpc": {}})
+    b = ReportBuilder("t", "reproduce", "s")
+    sections = rr.reproduce_sections(b, tmp_path, result)
+    tracking = next(s for s in sections if s.title == "Errors").tables[0]
+    assert [r[0] for r in tracking.rows] == ["mpc-cbf", "baseline", "mpc"]
+    assert b.numbers["single.t0.mpc-cbf.mae_pct_vs_mpc"] == pytest.approx((0.1 - 0.2) / 0.2 * 100)
