@@ -374,6 +374,8 @@ def test_the_reproductions_single_runs_keep_the_order_of_its_result(tmp_path):
     result = ReproduceSummary(table=[], single={"mpc-cbf": {}, "baseline": {}, "mpc": {}})
     b = ReportBuilder("t", "reproduce", "s")
     sections = rr.reproduce_sections(b, tmp_path, result)
-    tracking = next(s for s in sections if s.title == "Errors").tables[0]
+    errors = next(s for s in sections if s.title == "Errors")
+    assert [t.title for t in errors.tables] == ["Tracking, t ≥ 0 s"]  # no metrics window given: the whole run
+    tracking = errors.tables[0]
     assert [r[0] for r in tracking.rows] == ["mpc-cbf", "baseline", "mpc"]
     assert b.numbers["single.t0.mpc-cbf.mae_pct_vs_mpc"] == pytest.approx((0.1 - 0.2) / 0.2 * 100)
