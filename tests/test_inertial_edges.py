@@ -162,6 +162,7 @@ def test_an_imu_off_the_origin_of_a_boat_whose_turn_rate_changes_is_brought_back
         off = _turning(lever=arm)[1]
         fused = ins.fuse_imu(table, off, P, windows_s=(0.2, 0.2), crossover_hz=0.1, lever_arm_m=arm)
         assert fused.tau_body == pytest.approx(plain.tau_body, abs=1e-6), arm
+        assert [fused.bias[k] for k in ("ax", "ay")] == pytest.approx([plain.bias[k] for k in ("ax", "ay")], abs=1e-9)
         assert ins.fuse_imu(table, off, P, windows_s=(0.2, 0.2), crossover_hz=0.1).tau_body[1:-1] != \
             pytest.approx(plain.tau_body[1:-1], abs=1e-3), arm
 
@@ -187,6 +188,13 @@ def test_a_thrust_step_enters_the_force_at_its_command_instant():
     assert fused.tau_body[away] == pytest.approx(held[away], abs=0.025)
     assert fused.tau_body[away, 1:] == pytest.approx(held[away, 1:], abs=5e-3)
     assert np.abs(fused.tau_body[32:, 0] - _force(t, np.full(n, 1.0))[32:, 0]).min() > 3.9  # the step is there
+    # the IMU sample at a command instant feels the new command, so the trapezoid over the period before it takes
+    # half the step in M⁻¹B f: ∫ is off by ½ Δa dt_imu from that instant on (+½·(2/12)·0.02 at t = 0.1 s,
+    # −½·(4/12)·0.02 at t = 3 s). The odometry's slope of that error is what the fusion reads as an offset.
+    e = 0.5 * (2 / 12) * 0.02 * (t >= 0.1 - 1e-9) - 0.5 * (4 / 12) * 0.02 * (t >= 3.0 - 1e-9)
+    slope = np.linalg.lstsq(np.column_stack([np.ones(n), t]), e, rcond=None)[0][1]
+    assert fused.bias["ax"] == pytest.approx(slope, abs=1e-9)
+    assert np.abs(fused.nu[:, 0] - table["u"].to_numpy()).max() < 3e-3
 
 
 def test_the_windows_are_kept_per_axis_and_the_note_gives_the_runs_length():
@@ -201,6 +209,9 @@ def test_the_windows_are_kept_per_axis_and_the_note_gives_the_runs_length():
     assert np.abs(a.tau_body[:, 2] - b.tau_body[:, 2]).max() > 1e-3
     assert a.notes == ("the accelerometer reads an offset of (0.200, 0.000) m/s² over 7 s (a tilted mount?); it was "
                        "estimated from the odometry and removed",)  # 6.6 s from t = 10 s
+    table0, imu0 = _turning(n=67)
+    at0 = ins.fuse_imu(table0, imu0.assign(ax=imu0["ax"] + 0.2), P, windows_s=(0.2, 0.2), crossover_hz=0.1)
+    assert "m/s² over 7 s (a tilted mount?)" in at0.notes[0]  # 6.6 s from t = 0, not 6.5 s from the second sample
 
 
 def test_the_chosen_crossover_is_the_ratio_of_the_measured_noise_densities():
@@ -220,3 +231,24 @@ def test_the_chosen_crossover_is_the_ratio_of_the_measured_noise_densities():
     fc = [sa * math.sqrt(2 / (rate * 10)) / (sv * math.sqrt(2 / 10)) / (2 * math.pi) for sv, sa in zip(sigma_v, sigma_a)]
     assert fused.crossover_hz == pytest.approx(max(max(fc), ins.CROSSOVER_HZ[0]), rel=1e-6)
     assert max(fc) > ins.CROSSOVER_HZ[0]
+
+
+def test_the_surge_sway_window_is_decided_by_the_surge_sway_force_alone():
+    """The force is set just above one window's need and just below the shorter one's: a force a few per cent
+    larger or smaller (the yaw moment counted in, another power, another sign) picks another window."""
+    rng = np.random.default_rng(12)
+    dt = 0.1
+    t = np.round(np.arange(600) * dt, 9)
+    h = np.column_stack([np.cumsum(rng.normal(0, 0.001, (600, 2)), axis=0), rng.normal(0, 0.004, 600)])
+    g = M * np.gradient(h, t, axis=0)
+    sigma = float(np.linalg.norm(ins.noise_std(np.diff(h[:, :2], axis=0)) * M[:2]))
+    need = [sigma * _walk_gain(ins._samples(w, dt, 600), dt) / ins.NOISE_SHARE for w in ins.WINDOWS_S]
+    k = 4  # 1.0 s
+    for target in (1.02 * need[k], 0.98 * need[k - 1]):
+        m, s2 = float(np.mean(g[:, 0])), float(np.mean(g[:, 0] ** 2) + np.mean(g[:, 1] ** 2))
+        rest_x = -m + math.sqrt(m * m - s2 + target**2)  # mean((g_x + rest_x)² + g_y²) = target²
+        rest = np.column_stack([np.full(600, rest_x), np.zeros(600), np.full(600, 0.6)])
+        assert math.sqrt(np.mean((g[:, 0] + rest_x) ** 2 + g[:, 1] ** 2)) == pytest.approx(target)
+        force_n = float(np.sqrt(np.mean((g[:, 2] + 0.6) ** 2)))
+        assert ins._fusion_windows(h, t, dt, M, rest) == (ins.WINDOWS_S[k],
+                                                          ins._choose(h[:, 2:], dt, M[2:], force_n, walk=False))
