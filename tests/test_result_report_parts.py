@@ -379,3 +379,11 @@ def test_the_reproductions_single_runs_keep_the_order_of_its_result(tmp_path):
     tracking = errors.tables[0]
     assert [r[0] for r in tracking.rows] == ["mpc-cbf", "baseline", "mpc"]
     assert b.numbers["single.t0.mpc-cbf.mae_pct_vs_mpc"] == pytest.approx((0.1 - 0.2) / 0.2 * 100)
+
+
+def test_a_reproduction_whose_sweep_has_no_rows_names_the_sweep_folder(tmp_path):
+    (tmp_path / "sweep").mkdir()
+    SweepSummary(rows=[], scenario="paper", duration_s=30.0, summary={}).save(tmp_path / "sweep")
+    with pytest.raises(RecordingError) as err:
+        rr.reproduce_sections(ReportBuilder("t", "reproduce", "s"), tmp_path, ReproduceSummary(table=[]))
+    assert str(err.value) == f"{tmp_path / 'sweep'}: the sweep result holds no rows"
