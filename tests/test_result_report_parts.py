@@ -314,6 +314,9 @@ def test_the_sweep_paragraph_with_its_sign_test_reads_word_for_word(tmp_path):
     assert (b.numbers["sweep.fraction_cbf_better_pct"], b.numbers["sweep.better"], b.numbers["sweep.pairs"]) == \
         (75.0, 3, 4)
     assert b.numbers["sweep.seeds"] == 1 and b.numbers["sweep.controllers"] == 2
+    assert (b.numbers["sweep.scales"], b.numbers["sweep.duration_s"]) == (2, 12.0)  # report.json's number keys
+    assert (b.numbers["sweep.mean_mae_reduction_pct"], b.numbers["sweep.mean_effort_increase_pct"]) == (12.5, -3.25)
+    assert (b.numbers["sweep.mean.mpc-cbf.2.scale"], b.numbers["sweep.mean.mpc-cbf.2.effort_n"]) == (2.0, 13.0)
     assert b.numbers["sweep.mean.mpc.1.mae_m"] == pytest.approx(0.2)
     assert study.tables[0].title == "Mean over seeds"
     unnamed = rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=ROWS, scenario=""),
