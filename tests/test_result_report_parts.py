@@ -390,3 +390,10 @@ def test_a_reproduction_whose_sweep_has_no_rows_names_the_sweep_folder(tmp_path)
     with pytest.raises(RecordingError) as err:
         rr.reproduce_sections(ReportBuilder("t", "reproduce", "s"), tmp_path, ReproduceSummary(table=[]))
     assert str(err.value) == f"{tmp_path / 'sweep'}: the sweep result holds no rows"
+
+
+def test_the_mean_table_keeps_the_order_of_the_sweeps_rows(tmp_path):
+    rows = [dict(r) for r in reversed(ROWS)]  # mpc-cbf at scale 2 first
+    study = rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=rows), answer=False)[0]
+    assert [[c if isinstance(c, str) else c.text for c in r][:2] for r in study.tables[0].rows] == [
+        ["mpc-cbf", "2.00"], ["mpc-cbf", "1.00"], ["mpc", "2.00"], ["mpc", "1.00"]]
