@@ -233,3 +233,167 @@ def test_the_reproduction_adds_its_single_runs_and_its_sweep(tmp_path):
     assert b.numbers["sweep.scales"] == 2
     md = _md(b, sections)
     assert "| mpc-cbf | 2.00 | 0.3000 | 13.00 | 1 |" in md
+
+
+# --- what a reader sees, word for word (the survivors of the mutation run of result_report.py called for these)
+
+
+def test_the_reproduction_answer_reads_word_for_word(tmp_path):
+    result = ReproduceSummary(table=[{"quantity": "sweep: better", "paper": 15, "fieldkit": 12.0, "unit": None}],
+                              single_settings={"seeds": [0, 1]})
+    s = rr.reproduce_sections(ReportBuilder("t", "reproduce", "s"), tmp_path, result)[0]
+    assert _cells(s) == [
+        "Question: does fieldkit reproduce the paper's simulation study — its single run and its sweep of MPC "
+        "against MPC-CBF (DESIGN §6)?",
+        "Answer: the paper's numbers and fieldkit's, side by side (MPC-CBF vs MPC in the same simulated water), "
+        "with fieldkit's range over the seeds.",
+        "Closure error: not applicable — a simulation, there is no log to close on.",
+        "What limits trust: the reproduction uses the paper's model and scenario; it checks fieldkit's controllers "
+        "and metrics, not any real boat."]
+    t = s.tables[0]
+    assert t.title == "Paper (DESIGN §6) and this reproduction"
+    assert t.note == (
+        "Sim single runs and sweep of the paper's scenario over 2 seed(s): fieldkit is the mean over the seeds "
+        "(single runs) or over every (scale, seed) pair (sweep), min and max its range over the seeds; every "
+        "(scale, seed) is an independent realisation. Stiff NMPC and weighted-QP filter as extra rows.")
+    # a quantity without a unit is not a count: two decimals, and an empty unit cell
+    assert [c if isinstance(c, str) else c.text for c in t.rows[0]] == ["sweep: better", "15", "12.00", "–", "–",
+                                                                       ""]
+
+
+def test_the_open_loop_answer_reads_word_for_word(tmp_path):
+    _store(tmp_path / "runs", logged=_track(0.0, 1.0), mpc=_track(0.0, 2.0))
+    result = ReplaySummary(mode="open-loop", controllers=["mpc"], runs={"mpc": {"rms_diff_n": [1.0, 1.0, 1.0, 1.0]}})
+    answer = rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path, result)[1]
+    assert answer.title == "Answer: commands at the logged states (open loop)"
+    assert _cells(answer) == [
+        "Question: at the states the boat was in, how far would each controller's commands have been from the "
+        "logged ones? (Open loop: no closure error, the states are the log's.)"]
+    assert answer.tables[0].title == "RMS difference to the logged commands"
+    assert [f.name for f in answer.figures] == ["openloop.png"]
+
+
+def _ensemble(tmp_path: Path) -> pd.DataFrame:
+    _store(tmp_path / "runs", logged=_track(0.10), closure=_track(0.12), mpc=_track(0.05, 2.0))
+    ens = pd.DataFrame({"member": [0, 0, 0, 1, 1, 1], "controller": ["closure", "mpc-cbf", "mpc"] * 2,
+                        "mae_m": [0.1, 0.2, 0.05, 0.1, 0.25, 0.04], "effort_n": [30.0, 20.0, 40.0, 31.0, 22.0, 39.0],
+                        "closure_error_m": [0.01] * 6, "failed_solves": [0] * 6})
+    ens.to_parquet(tmp_path / "ensemble.parquet")
+    return ens
+
+
+def test_the_ensemble_figure_is_drawn_against_the_logged_controller_when_the_ensemble_has_it(tmp_path):
+    from fieldkit.report import figures as figs
+
+    ens = _ensemble(tmp_path)
+    runs = {"logged": {"mae_m": 0.1, "effort_n": 25.0}, "mpc": {"mae_m": 0.05, "effort_n": 50.0}}
+    by_log = rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path,
+                                ReplaySummary(logged_controller="mpc-cbf", controllers=["mpc"], runs=runs))
+    drawn = next(f for f in by_log[0].figures if f.name == "ensemble.png")
+    assert drawn.png == figs.ensemble_figure(ens, baseline="mpc-cbf").png
+    other = rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path,
+                               ReplaySummary(logged_controller="pd", controllers=["mpc"], runs=runs))
+    fallback = next(f for f in other[0].figures if f.name == "ensemble.png")
+    assert fallback.png == figs.ensemble_figure(ens, baseline="closure").png != drawn.png
+    assert _cells(other[0])[-1].startswith("Bands: every controller replayed with 2 parameter sets drawn")
+
+
+SIGN = {"mean_mae_reduction_pct": 12.5, "mean_effort_increase_pct": -3.25, "fraction_cbf_better": 0.75,
+        "sign_test_p": 0.03125, "better": 3, "pairs": 4}
+
+
+def test_the_sweep_paragraph_with_its_sign_test_reads_word_for_word(tmp_path):
+    result = SweepSummary(rows=ROWS, scenario="paper", duration_s=12.0, summary=SIGN)
+    b = ReportBuilder("t", "sweep", "s")
+    study = rr.sweep_sections(b, tmp_path, result, answer=False)[0]
+    assert (study.title, study.role) == ("Sweep over the disturbance scale", "study")
+    assert _cells(study) == [
+        "Scenario paper, 2 scale(s) × 1 seed(s) × 2 controller(s), 12 s per run. MPC-CBF against MPC: mean MAE "
+        "reduction 12.50 %, mean effort increase -3.25 %, MPC-CBF better in 75 % of the points. Lower MAE in 3 of "
+        "4 independent (scale, seed) pairs (two-sided sign test p = 0.031)."]
+    assert (b.numbers["sweep.fraction_cbf_better_pct"], b.numbers["sweep.better"], b.numbers["sweep.pairs"]) == \
+        (75.0, 3, 4)
+    assert b.numbers["sweep.seeds"] == 1 and b.numbers["sweep.controllers"] == 2
+    assert (b.numbers["sweep.scales"], b.numbers["sweep.duration_s"]) == (2, 12.0)  # report.json's number keys
+    assert (b.numbers["sweep.mean_mae_reduction_pct"], b.numbers["sweep.mean_effort_increase_pct"]) == (12.5, -3.25)
+    assert (b.numbers["sweep.mean.mpc-cbf.2.scale"], b.numbers["sweep.mean.mpc-cbf.2.effort_n"]) == (2.0, 13.0)
+    assert b.numbers["sweep.mean.mpc.1.mae_m"] == pytest.approx(0.2)
+    assert study.tables[0].title == "Mean over seeds"
+    unnamed = rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=ROWS, scenario=""),
+                               answer=False)
+    assert _cells(unnamed[0]) == ["Scenario ?, 2 scale(s) × 1 seed(s) × 2 controller(s), – s per run. MPC-CBF against "
+                                  "MPC: mean MAE reduction – %, mean effort increase – %, MPC-CBF better in – % of the "
+                                  "points."]
+
+
+def test_a_sweep_row_that_is_not_a_run_is_refused_by_its_number(tmp_path):
+    bad = [*ROWS[:2], {"scale": 1.0, "seed": 0}]
+    with pytest.raises(RecordingError) as err:
+        rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=bad))
+    assert str(err.value) == (f"{tmp_path}: row 2 of the sweep result is not a run (an object with scale, seed and "
+                              "controller); rerun the sweep to rewrite its result.json")
+    with pytest.raises(RecordingError, match="row 0 of the sweep result is not a run"):
+        rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=[[1.0, 0, "mpc"]]))
+
+
+def test_the_closed_loop_sections_in_order_with_their_baselines_keys_and_captions(tmp_path):
+    _store(tmp_path / "runs", mpc=_track(0.05, 2.0), closure=_track(0.12), logged=_track(0.10))
+    dist = pd.DataFrame({"X": np.ones(N), "Y": np.zeros(N), "N": np.zeros(N)}, index=pd.Index(T, name="t_s"))
+    dist.to_parquet(tmp_path / "disturbance.parquet")
+    result = ReplaySummary(logged_controller="mpc-cbf", controllers=["mpc"], t_start_s=1.0,
+                           runs={"mpc": {"mae_m": 0.05, "effort_n": 50.0}})
+    b = ReportBuilder("t", "replay", "s")
+    sections = rr.replay_sections(b, tmp_path, result)
+    assert [s.title for s in sections] == ["Answer", "Provenance", "Trajectories", "Errors", "Thrust", "Disturbance"]
+    assert _cells(sections[1])[0].startswith("Replay of ? (closed-loop), logged controller mpc-cbf")
+    errors = sections[3]
+    assert [t.title for t in errors.tables] == ["Tracking, t ≥ 0 s", "Tracking, t ≥ 1 s",
+                                                "Metrics as computed by the replay"]
+    tracking = errors.tables[1]
+    assert [r[0] for r in tracking.rows] == ["logged", "closure", "mpc"]  # the log, its closure, then the others
+    assert {"MAE vs closure replay [%]", "MAE vs log [%]"} <= set(tracking.columns)
+    assert b.numbers["runs.t1.logged.mae_m"] == pytest.approx(0.10)
+    assert b.numbers["runs.t1.mpc.mae_pct_vs_closure"] == pytest.approx((0.05 - 0.12) / 0.12 * 100)
+    assert b.numbers["runs.t1.mpc.mae_pct_vs_logged"] == pytest.approx((0.05 - 0.10) / 0.10 * 100)
+    (fig,) = sections[5].figures
+    assert (fig.name, fig.caption) == ("disturbance.png", "τ_env in the inertial frame (reconstructed τ̂ from the "
+                                                          "log); all three panels in that one frame.")
+    (tmp_path / "disturbance.parquet").unlink()
+    _store(tmp_path / "bare" / "runs", logged=_track(0.10), mpc=_track(0.05, 2.0))
+    b2 = ReportBuilder("t", "replay", "s")
+    bare = rr.replay_sections(b2, tmp_path / "bare", ReplaySummary(controllers=["mpc"]))
+    assert [s.title for s in bare] == ["Answer", "Provenance", "Trajectories", "Errors", "Thrust"]
+    assert "runs.t0.mpc.mae_pct_vs_logged" in b2.numbers and not any("vs_closure" in k for k in b2.numbers)
+
+
+def test_a_replay_folder_without_runs_says_so_in_full(tmp_path):
+    with pytest.raises(RecordingError) as err:
+        rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path, ReplaySummary())
+    assert str(err.value) == f"{tmp_path} holds no stored runs (runs/<name>/): it is not a complete replay result"
+
+
+def test_the_reproductions_single_runs_keep_the_order_of_its_result(tmp_path):
+    _store(tmp_path / "single", **{"mpc-cbf": _track(0.1), "mpc": _track(0.2), "baseline": _track(0.3)})
+    result = ReproduceSummary(table=[], single={"mpc-cbf": {}, "baseline": {}, "mpc": {}})
+    b = ReportBuilder("t", "reproduce", "s")
+    sections = rr.reproduce_sections(b, tmp_path, result)
+    errors = next(s for s in sections if s.title == "Errors")
+    assert [t.title for t in errors.tables] == ["Tracking, t ≥ 0 s"]  # no metrics window given: the whole run
+    tracking = errors.tables[0]
+    assert [r[0] for r in tracking.rows] == ["mpc-cbf", "baseline", "mpc"]
+    assert b.numbers["single.t0.mpc-cbf.mae_pct_vs_mpc"] == pytest.approx((0.1 - 0.2) / 0.2 * 100)
+
+
+def test_a_reproduction_whose_sweep_has_no_rows_names_the_sweep_folder(tmp_path):
+    (tmp_path / "sweep").mkdir()
+    SweepSummary(rows=[], scenario="paper", duration_s=30.0, summary={}).save(tmp_path / "sweep")
+    with pytest.raises(RecordingError) as err:
+        rr.reproduce_sections(ReportBuilder("t", "reproduce", "s"), tmp_path, ReproduceSummary(table=[]))
+    assert str(err.value) == f"{tmp_path / 'sweep'}: the sweep result holds no rows"
+
+
+def test_the_mean_table_keeps_the_order_of_the_sweeps_rows(tmp_path):
+    rows = [dict(r) for r in reversed(ROWS)]  # mpc-cbf at scale 2 first
+    study = rr.sweep_sections(ReportBuilder("t", "sweep", "s"), tmp_path, SweepSummary(rows=rows), answer=False)[0]
+    assert [[c if isinstance(c, str) else c.text for c in r][:2] for r in study.tables[0].rows] == [
+        ["mpc-cbf", "2.00"], ["mpc-cbf", "1.00"], ["mpc", "2.00"], ["mpc", "1.00"]]
