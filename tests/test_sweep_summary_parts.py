@@ -125,7 +125,6 @@ def test_the_printed_lines_without_interval_sign_test_trend_or_seed_spread():
     assert ss._pct(None) == "—" and ss._pct(-1.25) == "-1.2 %"
 
 
-@pytest.mark.xfail(strict=True, reason="defect: a tie prints 'MAE -0.0 %' (the negated 0.0 reduction keeps its sign)")
 def test_a_tied_pair_prints_no_negative_zero():
     rows = [_row(1.0, "mpc", 0.2, 10.0), _row(1.0, "mpc-cbf", 0.2, 12.0)]
     text = ss.format_summary({"summary": ss.summarize(rows), "scales": [1.0], "scenario": "paper", "seeds": [0],

@@ -197,8 +197,13 @@ def summarize(rows: Sequence[dict[str, Any]], baseline: str = "mpc", candidate: 
             "controllers": per_controller}
 
 
+def _signed(value: float) -> str:
+    """``value`` to one decimal with its sign; what rounds to zero is "+0.0" (a tie never reads "-0.0")."""
+    return f"{round(value, 1) + 0.0:+.1f}"
+
+
 def _pct(value: float | None) -> str:
-    return "—" if value is None else f"{value:+.1f} %"
+    return "—" if value is None else f"{_signed(value)} %"
 
 
 def format_summary(result: dict[str, Any]) -> str:
@@ -224,7 +229,7 @@ def format_summary(result: dict[str, Any]) -> str:
         reduction = v["mean_mae_reduction_pct"]
         ci = v["mae_reduction"]["ci95"]
         line = (f"{escape(name)} vs {escape(s['baseline'])} over {v['pairs']} independent (scale, seed) pair(s): "
-                f"MAE {_pct(-reduction)}" + (f" (95 % interval {-ci[1]:+.1f} … {-ci[0]:+.1f} %)" if ci else "")
+                f"MAE {_pct(-reduction)}" + (f" (95 % interval {_signed(-ci[1])} … {_signed(-ci[0])} %)" if ci else "")
                 + f", lower in {v['better']} of {v['pairs']}"
                 + (f" (sign test p = {v['sign_test_p']:.2g})" if v["sign_test_p"] is not None else "")
                 + f"; effort {_pct(v['mean_effort_increase_pct'])}")
