@@ -19,7 +19,8 @@
 `--null-direct N` writes N no-drift campaigns run by run (simulate, write the MCAP with the campaign's odometry
 noise, read it back, identify: the catalog's own steps, without a catalog) and prints how often the d11 trend
 interval holds zero; the per-run estimates go to `--null-out` (the test of the interval's coverage reads them).
-`--counterfactual` adds the combined difference (each run's replay of the other controller, 2 workers).
+`--counterfactual` adds the paired differences (each run's replay of the other controller against its closure
+replay, and against the observed run; 2 workers).
 `--water-check` (with `--campaign`) simulates every tracking run under both controllers on its water: does the level
 depend on the controller, and does a regression on the water recover the true effect from the simulation's metrics?
 
@@ -40,7 +41,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fieldkit.catalog.campaign import compare_campaign, parameter_trends  # noqa: E402
+from fieldkit.catalog.campaign import PAIRINGS, compare_campaign, parameter_trends  # noqa: E402
 from fieldkit.catalog.counterfactual import replay_counterfactuals  # noqa: E402
 from fieldkit.catalog.db import add_runs, list_runs, query  # noqa: E402
 from fieldkit.catalog.synthetic import CAMPAIGN_FILE, CampaignSpec, make_campaign  # noqa: E402
@@ -115,10 +116,11 @@ def truth(folder: Path, catalog: Path, counterfactual: bool = False) -> None:
         if adj is None or raw is None:
             print(f"  {key}: not enough runs ({'; '.join(res.notes)})")
             continue
-        comb = res.combined.get(key)
-        if comb is not None:
-            print(f"  {key}: truth {true[tkey]:+.4f}; observed + counterfactual {comb.estimate:+.4f} [{comb.lo:+.4f}, "
-                  f"{comb.hi:+.4f}] over {comb.n} runs holds the truth: {comb.holds(true[tkey])}")
+        for kind, (_, label, _method) in PAIRINGS.items():
+            comb = getattr(res, kind).get(key)
+            if comb is not None:
+                print(f"  {key}: truth {true[tkey]:+.4f}; {label} {comb.estimate:+.4f} [{comb.lo:+.4f}, "
+                      f"{comb.hi:+.4f}] over {comb.n} runs holds the truth: {comb.holds(true[tkey])}")
         print(f"  {key}: truth {true[tkey]:+.4f}; adjusted {adj.estimate:+.4f} [{adj.lo:+.4f}, {adj.hi:+.4f}] "
               f"holds the truth: {adj.holds(true[tkey])}; unadjusted {raw.estimate:+.4f} [{raw.lo:+.4f}, "
               f"{raw.hi:+.4f}] holds it: {raw.holds(true[tkey])}")

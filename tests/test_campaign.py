@@ -190,7 +190,8 @@ def test_campaign_where_is_read_only_and_a_bad_pair_is_one_line(campaign_catalog
     assert all(r["format"] != "ros1" for r in got["runs"]) and len(got["runs"]) == 4
 
 
-def test_paired_difference_is_the_mean_of_observed_minus_replayed_with_a_t_interval():
+def test_paired_difference_is_the_other_replay_minus_the_closure_replay_with_a_t_interval():
+    """Issue 18's "vs": both sides replayed (same model, same water); the observed side is the second figure."""
     from scipy.stats import t
 
     from fieldkit.catalog.campaign import paired_difference
@@ -199,20 +200,32 @@ def test_paired_difference_is_the_mean_of_observed_minus_replayed_with_a_t_inter
             {"run_id": "b1", "controller": "mpc-cbf", "effort_field_n": 95.0},
             {"run_id": "b2", "controller": "mpc-cbf", "effort_field_n": 90.0},
             {"run_id": "a2", "controller": "mpc", "effort_field_n": 70.0}]
-    cf = [{"run_id": "a1", "effort_field_n": 83.0}, {"run_id": "b1", "effort_field_n": 91.0},
-          {"run_id": "b2", "effort_field_n": 88.0}, {"run_id": "a2", "effort_field_n": 71.0, "error": None}]
+    # each run's replay of the other controller, and of the one that flew (closure; the log differs by 1-5 N)
+    cf = [{"run_id": "a1", "effort_field_n": 83.0, "closure_effort_field_n": 81.0},
+          {"run_id": "b1", "effort_field_n": 91.0, "closure_effort_field_n": 92.0},
+          {"run_id": "b2", "effort_field_n": 88.0, "closure_effort_field_n": 93.0},
+          {"run_id": "a2", "effort_field_n": 71.0, "closure_effort_field_n": 66.0, "error": None}]
     iv, diffs = paired_difference(runs, cf, ("mpc", "mpc-cbf"), "effort_field_n")
-    assert diffs == (3.0, 4.0, 2.0, 1.0)              # B − A on each run: replayed − observed for an A run
-    half = t.ppf(0.975, 3) * np.std([3, 4, 2, 1], ddof=1) / 2
-    assert iv.estimate == 2.5 and (iv.lo, iv.hi) == pytest.approx((2.5 - half, 2.5 + half)) and iv.n == 4
+    assert diffs == (2.0, 1.0, 5.0, 5.0)              # B − A: 83 − 81, 92 − 91, 93 − 88, 71 − 66
+    half = t.ppf(0.975, 3) * np.std([2, 1, 5, 5], ddof=1) / 2
+    assert iv.estimate == 3.25 and (iv.lo, iv.hi) == pytest.approx((3.25 - half, 3.25 + half)) and iv.n == 4
+    assert "closure replay" in iv.method
+    obs, obs_diffs = paired_difference(runs, cf, ("mpc", "mpc-cbf"), "effort_field_n", "observed")
+    assert obs_diffs == (3.0, 4.0, 2.0, 1.0)           # B − A with the observed side: 83 − 80, 95 − 91, ...
+    assert obs.estimate == 2.5 and "observed" in obs.method
+    no_closure = [{k: v for k, v in c.items() if k != "closure_effort_field_n"} for c in cf[:2]] + cf[2:]
+    assert paired_difference(runs, no_closure, ("mpc", "mpc-cbf"), "effort_field_n")[1] == (5.0, 5.0)
     with pytest.raises(CampaignError, match="at least two runs with a counterfactual"):
-        paired_difference(runs, [{"run_id": "a1", "effort_field_n": 1.0}, {"run_id": "b1", "error": "no thrust"}],
-                          ("mpc", "mpc-cbf"), "effort_field_n")
+        paired_difference(runs, [{"run_id": "a1", "effort_field_n": 1.0, "closure_effort_field_n": 1.0},
+                                 {"run_id": "b1", "error": "no thrust"}], ("mpc", "mpc-cbf"), "effort_field_n")
+    with pytest.raises(CampaignError, match="'closure' or 'observed'"):
+        paired_difference(runs, cf, ("mpc", "mpc-cbf"), "effort_field_n", "logged")
 
 
 def test_each_runs_counterfactual_is_the_other_controller_on_its_water(campaign_catalog, tmp_path):
     """The replay of the controller that did not fly, on the run's reconstructed water, against the campaign's
-    truth (that controller simulated on the same water); the combined difference holds the true effect."""
+    truth (that controller simulated on the same water); the paired differences, vs the closure replay (the
+    verdict's) and vs the observed run, are the report's numbers."""
     from fieldkit.catalog.counterfactual import replay_counterfactuals
 
     db, manifest = campaign_catalog
@@ -232,12 +245,21 @@ def test_each_runs_counterfactual_is_the_other_controller_on_its_water(campaign_
         assert c["mae_field_m"] == pytest.approx(true["mae_m"], rel=0.08), name
         checked += 1
     assert checked == sum(source[c["run_id"]] in complete for c in cf) >= 3
-    combined = compare_campaign(list_runs(db), ("mpc", "mpc-cbf"), counterfactuals=cf)
-    assert combined.combined["effort_field_n"].n == 4 and "own water" in combined.verdict
+    paired = compare_campaign(list_runs(db), ("mpc", "mpc-cbf"), counterfactuals=cf)
+    assert paired.vs_closure["effort_field_n"].n == paired.vs_log["effort_field_n"].n == 4
+    assert "counterfactual vs closure replay" in paired.verdict
+    mae = paired.vs_closure["mae_field_m"]
+    assert f"{mae.estimate:+.4f} m, 95 % interval [{mae.lo:+.4f}, {mae.hi:+.4f}] m" in paired.verdict
+    assert paired.vs_closure["effort_field_n"].holds(manifest["true_effect"]["effort_n"])
+    assert paired.vs_closure["mae_field_m"].holds(manifest["true_effect"]["mae_m"])
     out = tmp_path / "r"
     run_campaign(db, ("mpc", "mpc-cbf"), out, counterfactual=True)
-    numbers = json.loads((out / "report.json").read_text())["numbers"]
-    assert numbers["combined.effort_field_n.estimate"] == combined.combined["effort_field_n"].estimate
+    doc = json.loads((out / "report.json").read_text())
+    numbers = doc["numbers"]
+    for kind in ("vs_closure", "vs_log"):
+        for key in ("effort_field_n", "mae_field_m"):
+            assert numbers[f"{kind}.{key}.estimate"] == getattr(paired, kind)[key].estimate
+            assert doc["data"][kind][key]["estimate"] == getattr(paired, kind)[key].estimate
 
 
 def _no_drift() -> list[dict]:

@@ -16,13 +16,19 @@ Student t with n − 3 degrees of freedom. Runs without a disturbance level (no
 thrust logged) take part in the unadjusted difference only; the counts are
 reported.
 
-**Observed + counterfactual** (with ``counterfactuals``, see
-:mod:`fieldkit.catalog.counterfactual`). Each run that logged thrust paired
-with its replay of the other controller on the run's own reconstructed water:
-the mean over runs of the paired differences B − A, with a Student t 95 %
-interval (n − 1 degrees of freedom). The water is the same on both sides of
-each difference, so nothing about it has to be modelled; the verdict reads
-this interval when there is one.
+**Counterfactual vs closure replay** (with ``counterfactuals``, see
+:mod:`fieldkit.catalog.counterfactual`): issue 18's definition of "vs". Each
+run that logged thrust is replayed twice with the same model on its own
+reconstructed water: the other controller, and the controller that flew (the
+closure replay). The paired difference B − A of a run is the replay of B
+minus the replay of A, one of them the closure replay; the estimate is their
+mean over runs with a Student t 95 % interval (n − 1 degrees of freedom).
+Water and model are the same on both sides of each difference, so the
+model's own error (the closure error) cancels instead of entering the
+difference; the verdict reads this interval when there is one. Beside it,
+labelled **observed vs replay** (``vs_log``), the same pairing with the
+observed metric of the controller that flew in place of its closure replay:
+it carries each run's closure error (replay against log).
 
 **Trend.** Each identified parameter against the run's time (days since the
 first identified run): a least-squares line, every run weighing the same,
@@ -45,15 +51,22 @@ from fieldkit.errors import FieldkitError
 
 __all__ = ["CampaignError", "parameter_trends", "Trend", "Interval", "bootstrap_difference", "adjusted_difference", "parameter_trend", "compare_campaign",
            "CampaignResult", "ADJUSTMENT_METHOD", "BOOTSTRAP_REPS",
-           "paired_difference", "COMBINED_METHOD"]
+           "paired_difference", "COUNTERFACTUAL_METHOD", "OBSERVED_METHOD", "PAIRINGS"]
 
 BOOTSTRAP_REPS = 4000
 ADJUSTMENT_METHOD = ("OLS of the run's metric (t ≥ 15 s) on an intercept, an indicator of the second controller and "
                      "the run's disturbance level (RMS of the reconstructed horizontal force [N]); the controller's "
                      "coefficient with an HC1-robust Student-t 95 % interval (n − 3 degrees of freedom)")
-COMBINED_METHOD = ("mean over runs of the paired difference: the observed metric (t ≥ 15 s) of the controller that "
-                   "flew and the counterfactual replay of the other one on the run's reconstructed water; Student-t "
-                   "95 % interval (n − 1 degrees of freedom); the replay's own error is not included")
+COUNTERFACTUAL_METHOD = ("mean over runs of the paired difference of two replays with the same model on the run's "
+                         "reconstructed water (t ≥ 15 s): the other controller minus the closure replay of the "
+                         "controller that flew, signed B − A; Student-t 95 % interval (n − 1 degrees of freedom)")
+OBSERVED_METHOD = ("mean over runs of the paired difference: the observed metric (t ≥ 15 s) of the controller that "
+                   "flew and the replay of the other one on the run's reconstructed water, signed B − A; Student-t "
+                   "95 % interval (n − 1 degrees of freedom); each pair carries its run's closure error")
+#: The paired differences of :func:`paired_difference`: result key -> (baseline of the flown side, label, method).
+PAIRINGS: dict[str, tuple[str, str, str]] = {
+    "vs_closure": ("closure", "counterfactual vs closure replay", COUNTERFACTUAL_METHOD),
+    "vs_log": ("observed", "observed vs replay", OBSERVED_METHOD)}
 _METRICS = (("mae_field_m", "MAE", "m"), ("effort_field_n", "effort", "N"))
 
 
@@ -188,7 +201,8 @@ class CampaignResult:
     seed: int = 0
     where: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
-    combined: dict[str, Interval] = field(default_factory=dict)
+    vs_closure: dict[str, Interval] = field(default_factory=dict)
+    vs_log: dict[str, Interval] = field(default_factory=dict)
     counterfactuals: tuple[dict[str, Any], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
@@ -196,7 +210,8 @@ class CampaignResult:
                 "window": "t ≥ 15 s", "adjustment_method": ADJUSTMENT_METHOD,
                 "unadjusted": {k: v.to_dict() for k, v in self.unadjusted.items()},
                 "adjusted": {k: v.to_dict() for k, v in self.adjusted.items()},
-                "combined": {k: v.to_dict() for k, v in self.combined.items()},
+                "vs_closure": {k: v.to_dict() for k, v in self.vs_closure.items()},
+                "vs_log": {k: v.to_dict() for k, v in self.vs_log.items()},
                 "counterfactuals": list(self.counterfactuals),
                 "disturbance_slope": dict(self.level_slope), "verdict": self.verdict, "notes": list(self.notes),
                 "trends": [t.to_dict() for t in self.trends], "findings": list(self.findings),
@@ -211,7 +226,7 @@ _RUN_FIELDS = ("run_id", "source_path", "start_utc", "controller", "format", "du
 
 def _verdict(a: str, b: str, adj: Interval | None, raw: Interval, combined: Interval | None = None) -> str:
     best = combined or adj or raw
-    basis = ("on each run's own water (observed and counterfactual replay)" if combined is not None else
+    basis = ("on each run's own water (counterfactual vs closure replay)" if combined is not None else
              "at equal disturbance (adjusted)" if adj is not None else "unadjusted (no disturbance levels)")
     if not best.excludes_zero:
         return (f"no clear difference in MAE between {b} and {a} {basis}: {best.estimate:+.4f} m, 95 % interval "
@@ -228,8 +243,8 @@ def compare_campaign(rows: Sequence[Mapping[str, Any]], controllers: tuple[str, 
     """Compare ``controllers`` (A, B) over ``rows`` (catalog rows); with ``trend``, trend ``all_rows``' parameters.
 
     ``counterfactuals`` (:func:`fieldkit.catalog.counterfactual.replay_counterfactuals` of these runs) add the
-    combined difference (observed runs paired with their replay of the other controller), which the verdict then
-    reads.
+    paired differences of :data:`PAIRINGS`: the counterfactual vs the closure replay, which the verdict then
+    reads, and the observed run vs the replay of the other controller.
     """
     a, b = controllers
     runs: list[dict[str, Any]] = [{k: r.get(k) for k in _RUN_FIELDS} for r in rows if r.get("controller") in controllers and not r.get(
@@ -264,25 +279,27 @@ def compare_campaign(rows: Sequence[Mapping[str, Any]], controllers: tuple[str, 
             notes.append(f"{label}: {err}")
     if "mae_field_m" not in unadjusted:
         raise CampaignError("; ".join(notes))
-    combined = _combined(runs, counterfactuals, (a, b), notes) if counterfactuals is not None else {}
-    verdict = _verdict(a, b, adjusted.get("mae_field_m"), unadjusted["mae_field_m"], combined.get("mae_field_m"))
+    paired = _paired(runs, counterfactuals, (a, b), notes) if counterfactuals is not None else {}
+    vs_closure, vs_log = paired.get("vs_closure", {}), paired.get("vs_log", {})
+    verdict = _verdict(a, b, adjusted.get("mae_field_m"), unadjusted["mae_field_m"], vs_closure.get("mae_field_m"))
     trends, findings = parameter_trends(all_rows if all_rows is not None else rows, notes) if trend else ((), ())
     return CampaignResult((a, b), tuple(runs), unadjusted, adjusted, slopes, verdict, tuple(notes), trends,
-                          findings, seed, where, combined=combined,
+                          findings, seed, where, vs_closure=vs_closure, vs_log=vs_log,
                           counterfactuals=tuple(dict(c) for c in counterfactuals or ()))
 
 
-def _combined(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
-              controllers: tuple[str, str], notes: list[str]) -> dict[str, Interval]:
-    out: dict[str, Interval] = {}
+def _paired(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
+            controllers: tuple[str, str], notes: list[str]) -> dict[str, dict[str, Interval]]:
+    out: dict[str, dict[str, Interval]] = {kind: {} for kind in PAIRINGS}
     failed = [c for c in counterfactuals if c.get("error")]
     if failed:
         notes.append(f"counterfactual: {len(failed)} run(s) could not be replayed ({failed[0]['error']})")
-    for key, label, _unit in _METRICS:
-        try:
-            out[key] = paired_difference(runs, counterfactuals, controllers, key)[0]
-        except CampaignError as err:
-            notes.append(f"{label}: {err}")
+    for kind, (baseline, shown, _method) in PAIRINGS.items():
+        for key, label, _unit in _METRICS:
+            try:
+                out[kind][key] = paired_difference(runs, counterfactuals, controllers, key, baseline)[0]
+            except CampaignError as err:
+                notes.append(f"{label}, {shown}: {err}")
     return out
 
 
@@ -322,24 +339,35 @@ def parameter_trends(rows: Sequence[Mapping[str, Any]], notes: list[str] | None 
 
 
 def paired_difference(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
-                      controllers: tuple[str, str], key: str) -> tuple[Interval, tuple[float, ...]]:
-    """B − A of ``key`` over the runs with a counterfactual replay (observed for the controller that flew,
-    replayed for the other): the :class:`Interval` and the per-run paired differences (in the order of ``runs``)."""
+                      controllers: tuple[str, str], key: str, baseline: str = "closure"
+                      ) -> tuple[Interval, tuple[float, ...]]:
+    """B − A of ``key`` over the runs with a counterfactual replay: the :class:`Interval` and the per-run paired
+    differences (in the order of ``runs``).
+
+    The other controller's side is always its replay (``counterfactual[key]``); the side of the controller that
+    flew is its closure replay (``counterfactual["closure_" + key]``, ``baseline="closure"``: the counterfactual
+    "vs" of issue 18, same model and water on both sides) or the run's observed metric (``"observed"``).
+    """
     from scipy import stats
 
+    if baseline not in ("closure", "observed"):
+        raise CampaignError(f"the baseline of a paired difference is 'closure' or 'observed', got {baseline!r}")
     a, b = controllers
-    cf = {c["run_id"]: c for c in counterfactuals if not c.get("error") and c.get(key) is not None}
+    flown_key = f"closure_{key}" if baseline == "closure" else None
+    cf = {c["run_id"]: c for c in counterfactuals if not c.get("error") and c.get(key) is not None
+          and (flown_key is None or c.get(flown_key) is not None)}
     diffs = []
     for r in runs:
         c = cf.get(r["run_id"])
         if c is None or r.get(key) is None:
             continue
-        observed, other = float(r[key]), float(c[key])
-        diffs.append(observed - other if r["controller"] == b else other - observed)
+        flown, other = float(r[key] if flown_key is None else c[flown_key]), float(c[key])
+        diffs.append(flown - other if r["controller"] == b else other - flown)
     n = len(diffs)
     if n < 2:
-        raise CampaignError(f"the combined difference needs at least two runs with a counterfactual replay, got {n}")
+        raise CampaignError(f"the paired difference needs at least two runs with a counterfactual replay, got {n}")
     d = np.asarray(diffs)
     half = float(stats.t.ppf(0.975, n - 1)) * float(d.std(ddof=1)) / math.sqrt(n)
     mean = float(d.mean())
-    return Interval(mean, mean - half, mean + half, n, COMBINED_METHOD), tuple(map(float, d))
+    method = COUNTERFACTUAL_METHOD if flown_key else OBSERVED_METHOD
+    return Interval(mean, mean - half, mean + half, n, method), tuple(map(float, d))

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fieldkit.catalog.campaign import COMBINED_METHOD
+from fieldkit.catalog.campaign import PAIRINGS
 from fieldkit.report.document import Cell, Figure, Report, ReportBuilder, Section, Table
 from fieldkit.report.figures import WIDTH_IN, _chart, _done, _figure
 from fieldkit.viz.palette import REFERENCE, run_style
@@ -180,13 +180,14 @@ def campaign_report(result: CampaignResult, runs: Mapping[str, Recording], sourc
     b.data.update(result.to_dict())
     rows: list[tuple[Cell, ...]] = []
     for key, (label, unit, digits) in _LABELS.items():
-        kinds = (("combined", result.combined),) if result.combined else ()
-        for kind, table in (*kinds, ("adjusted", result.adjusted), ("unadjusted", result.unadjusted)):
-            shown = "observed + counterfactual" if kind == "combined" else kind
-            rows.append((f"{label} [{unit}]", shown, *_interval_cells(b, f"{kind}.{key}", table.get(key), digits)))
+        paired = ((kind, getattr(result, kind)) for kind in PAIRINGS if getattr(result, kind))
+        for kind, table in (*paired, ("adjusted", result.adjusted), ("unadjusted", result.unadjusted)):
+            name = PAIRINGS[kind][1] if kind in PAIRINGS else kind
+            rows.append((f"{label} [{unit}]", name, *_interval_cells(b, f"{kind}.{key}", table.get(key), digits)))
+    pairing_note = "".join(f"{name}: {method}; " for kind, (_, name, method) in PAIRINGS.items()
+                           if getattr(result, kind))
     answer = Table(f"{bname} − {a}, t ≥ 15 s", ("metric", "difference", "estimate", "95 % lo", "95 % hi", "runs"),
-                   tuple(rows), note=("observed + counterfactual: " + COMBINED_METHOD + "; " if result.combined else "")
-                   + "adjusted: " + result.to_dict()["adjustment_method"] + "; unadjusted: "
+                   tuple(rows), note=pairing_note + "adjusted: " + result.to_dict()["adjustment_method"] + "; unadjusted: "
                    + (result.unadjusted["mae_field_m"].method if "mae_field_m" in result.unadjusted else ""))
     paras: list[tuple[Cell, ...]] = [(result.verdict + ".",)]
     if truth:

@@ -1,4 +1,4 @@
-"""Each run's counterfactual of the other controller, combined with the observed runs into a paired difference.
+"""Each run's counterfactual of the other controller, paired with the closure replay of the one that flew.
 
 Adjusting for the water by a regression on one number (the disturbance level)
 compares runs that met *different* water: two runs of equal level still differ
@@ -9,15 +9,18 @@ even with the generated water's true scale in place of the level and the
 simulation's own metrics in place of the logged ones (scripts/bench_catalog.py).
 
 The counterfactual replay (:func:`fieldkit.replay.counterfactual.replay_closed_loop`,
-DESIGN §7) flies the other controller on each run's own reconstructed water.
-For every run that logged thrust, the paired difference B − A takes the
-observed metric of the controller that flew and the replayed metric of the
-other one (t ≥ 15 s, the paper's field window): the water is then the same on
-both sides of every difference. The estimate is the mean of the paired
-differences over runs, its 95 % interval a Student t with n − 1 degrees of
-freedom from their scatter (:func:`fieldkit.catalog.campaign.paired_difference`). The replay's own error is not in that interval;
-the replay of the controller that flew (the closure run) is kept beside it, so
-a user sees how far the replay is from the log on each run.
+DESIGN §7) flies the other controller on each run's own reconstructed water,
+and with it the controller that flew (the closure replay), with the same model.
+For every run that logged thrust, the paired difference B − A is the replay
+of B minus the replay of A, one of them the closure replay (t ≥ 15 s, the
+paper's field window): issue 18's counterfactual "vs", water and model the
+same on both sides, so the model's closure error cancels. The estimate is the
+mean of the paired differences over runs, its 95 % interval a Student t with
+n − 1 degrees of freedom from their scatter
+(:func:`fieldkit.catalog.campaign.paired_difference`). The same pairing with
+the observed metric of the controller that flew in place of its closure
+replay (observed vs replay) is kept beside it; each of its pairs carries the
+run's closure error.
 """
 
 from __future__ import annotations

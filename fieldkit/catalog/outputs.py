@@ -24,8 +24,8 @@ def run_campaign(catalog: str | Path, controllers: tuple[str, str], out: str | P
     ``figures/``) and ``campaign.rrd``, every run under its own entity path
     ``map/<controller>/<run_id>``. ``truth`` (a synthetic campaign's true effect)
     is shown beside the estimates. With ``counterfactual``, every compared run that logged thrust is replayed
-    under the other controller (on ``workers`` processes or the Dask ``scheduler``) and the combined difference
-    is added (:mod:`fieldkit.catalog.counterfactual`).
+    under the other controller (on ``workers`` processes or the Dask ``scheduler``) and the paired differences
+    are added: counterfactual vs closure replay, and observed vs replay (:mod:`fieldkit.catalog.counterfactual`).
     """
     from fieldkit.catalog.campaign_report import campaign_report
     from fieldkit.catalog.db import list_runs, run_folder

@@ -21,8 +21,11 @@ The truth is computed, not assumed: for every tracking run both controllers
 are simulated on the same water (same seed, scale and parameters; the plants
 stepped together by :func:`~fieldkit.sim.simulate_many`) and both runs'
 metrics over t ≥ 15 s go into ``campaign.json``, with the true effect (the
-mean over runs of the paired difference, mpc-cbf − mpc). Everything is seeded:
-the same arguments write the same bytes.
+mean over runs of the paired difference, mpc-cbf − mpc). The runs of a chunk
+are simulated in lockstep, the controllers of one kind batched into one
+compiled call per step (:func:`~fieldkit.sim.simulate_many` with ``batch``):
+a 200-run campaign is minutes, not the ~20 min of one run at a time.
+Everything is seeded: the same arguments write the same bytes.
 """
 
 from __future__ import annotations
@@ -49,6 +52,8 @@ _FORMATS = ("rosbag2-mcap", "mcap", "ros1", "rosbag2-sqlite3")
 _SUFFIX = {"ros1": ".bag", "mcap": ".mcap"}
 #: Odometry of an RTK-GNSS/INS-grade boat (as the sample recordings): 1 cm white, 1 mm/sqrt(s) drift.
 ODOM_NOISE = {"position_std_m": 0.01, "position_walk_m": 0.001, "heading_std_rad": 0.005, "heading_walk_rad": 0.001}
+#: Runs simulated together in lockstep by :func:`make_campaign` (both controllers of 32 tracking runs: 64 loops).
+CHUNK_RUNS = 32
 #: 2026-06-15 08:00 UTC, the first morning of the campaign [ns].
 CAMPAIGN_T0_NS = 1_781_510_400 * 1_000_000_000
 
@@ -229,62 +234,94 @@ def _field_metrics(rec: Any) -> dict[str, float]:
     return {"mae_m": m.mae_m, "effort_n": m.effort_n}
 
 
-def _simulate(plan: RunPlan, duration_s: float, names: tuple[str, str]) -> tuple[Any, RunPlan]:
-    """The recording that flew, and the plan with its truth (both controllers on this run's water)."""
+def _simulate_chunk(plans: Sequence[RunPlan], duration_s: float, names: tuple[str, str]
+                    ) -> list[tuple[Any, RunPlan]]:
+    """The recordings that flew and the plans with their truth, the runs of ``plans`` simulated in lockstep.
+
+    The tracking runs' loops (both controllers on every run's water) are one :func:`~fieldkit.sim.simulate_many`
+    call with the controllers batched (one compiled call per step and controller kind), the identification runs
+    another; each run keeps its own seed, scale and parameters, so run ``j`` equals its single simulation to
+    rounding.
+    """
     from fieldkit.control.excitation import ExcitationController
     from fieldkit.model.params import VesselParams
-    from fieldkit.sim import get_scenario, scenario_controller, simulate, simulate_many
+    from fieldkit.sim import get_scenario, scenario_controller, simulate_many
 
-    params = VesselParams(d11=plan.d11)
-    if plan.kind == "identification":
-        sc = get_scenario("excitation", plan.scale)
-        rec = simulate(ExcitationController(duration_s, seed=plan.seed, params=params), sc, duration_s=duration_s,
-                       seed=plan.seed, params=params)
-        return rec, plan
-    sc = get_scenario("paper", plan.scale)
-    both = simulate_many([scenario_controller(n, params, sc) for n in names], sc, [plan.seed, plan.seed],
-                         params=params, duration_s=duration_s)
-    truth = {n: _field_metrics(r) for n, r in zip(names, both)}
-    return both[names.index(plan.controller)], replace(plan, truth=truth)
+    out: dict[int, tuple[Any, RunPlan]] = {}
+    ident = [(i, p) for i, p in enumerate(plans) if p.kind == "identification"]
+    if ident:
+        params = [VesselParams(d11=p.d11) for _, p in ident]
+        recs = simulate_many([ExcitationController(duration_s, seed=p.seed, params=pr)
+                              for (_, p), pr in zip(ident, params)],
+                             [get_scenario("excitation", p.scale) for _, p in ident], [p.seed for _, p in ident],
+                             params=params, duration_s=duration_s)
+        out.update({i: (rec, p) for (i, p), rec in zip(ident, recs)})
+    tracking = [(i, p) for i, p in enumerate(plans) if p.kind != "identification"]
+    if tracking:
+        ctrls, scenarios, seeds, params = [], [], [], []
+        for _, p in tracking:
+            pr, sc = VesselParams(d11=p.d11), get_scenario("paper", p.scale)
+            for n in names:
+                ctrls.append(scenario_controller(n, pr, sc))
+                scenarios.append(sc)
+                seeds.append(p.seed)
+                params.append(pr)
+        recs = simulate_many(ctrls, scenarios, seeds, params=params, duration_s=duration_s, batch=True)
+        for k, (i, p) in enumerate(tracking):
+            both = recs[2 * k: 2 * k + 2]
+            truth = {n: _field_metrics(r) for n, r in zip(names, both)}
+            out[i] = (both[names.index(p.controller)], replace(p, truth=truth))
+    return [out[i] for i in range(len(plans))]
 
 
 def make_campaign(out: str | Path, spec: CampaignSpec = CampaignSpec(),
-                  progress: Callable[[int, int, RunPlan], None] | None = None) -> dict[str, Any]:
+                  progress: Callable[[int, int, RunPlan], None] | None = None, chunk: int = CHUNK_RUNS
+                  ) -> dict[str, Any]:
     """Write the campaign of ``spec`` into the new folder ``out`` and return its manifest (also ``campaign.json``).
+
+    The runs are simulated ``chunk`` at a time in lockstep (see :func:`_simulate_chunk`) and written in plan
+    order; the chunk size changes the cost, not the runs (each is seeded on its own).
 
     Raises:
         ConfigError: ``out`` exists and is not empty, or ``spec`` is invalid.
     """
     from fieldkit.atomic.store import atomic_write_text
-    from fieldkit.io.writers import OdomNoise, write_recording
     from fieldkit.jsonutil import dumps
-    from fieldkit.recording.recording import Recording
 
+    if chunk < 1:
+        raise ConfigError(f"the chunk of runs simulated together must be at least 1, got {chunk}")
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ConfigError(f"cannot write the campaign into {out}: it exists and is not an empty folder")
     out.mkdir(parents=True, exist_ok=True)
     plans = plan_campaign(spec)
     written: list[RunPlan] = []
-    for i, plan in enumerate(plans):
-        rec, plan = _simulate(plan, spec.duration_s, spec.controllers)
-        rec = rec.with_meta(t0_ns=plan.t0_ns)
-        if not plan.thrust:
-            rec = Recording({r: df for r, df in rec.tables.items() if r != "thrust"}, rec.meta, rec.findings)
-        target = out / (plan.name + _SUFFIX.get(plan.format, ""))
-        if plan.split:
-            write_split_rosbag2(rec, target, plan.format, seed=plan.seed)
-        else:
-            target = write_recording(rec, target, format=plan.format, odom_noise=OdomNoise(**ODOM_NOISE),
-                                     seed=plan.seed)
-        if plan.truncated:
-            _truncate(target)
-        written.append(plan)
-        if progress is not None:
-            progress(i + 1, len(plans), plan)
+    for first in range(0, len(plans), chunk):
+        for rec, plan in _simulate_chunk(plans[first:first + chunk], spec.duration_s, spec.controllers):
+            _write_run(out, rec, plan)
+            written.append(plan)
+            if progress is not None:
+                progress(len(written), len(plans), plan)
     manifest = _manifest(spec, written)
     atomic_write_text(out / CAMPAIGN_FILE, dumps(manifest))
     return manifest
+
+
+def _write_run(out: Path, rec: Any, plan: RunPlan) -> None:
+    """Write one run's recording in its format (without thrust, split or truncated as planned)."""
+    from fieldkit.io.writers import OdomNoise, write_recording
+    from fieldkit.recording.recording import Recording
+
+    rec = rec.with_meta(t0_ns=plan.t0_ns)
+    if not plan.thrust:
+        rec = Recording({r: df for r, df in rec.tables.items() if r != "thrust"}, rec.meta, rec.findings)
+    target = out / (plan.name + _SUFFIX.get(plan.format, ""))
+    if plan.split:
+        write_split_rosbag2(rec, target, plan.format, seed=plan.seed)
+    else:
+        target = write_recording(rec, target, format=plan.format, odom_noise=OdomNoise(**ODOM_NOISE), seed=plan.seed)
+    if plan.truncated:
+        _truncate(target)
 
 
 def _manifest(spec: CampaignSpec, plans: Sequence[RunPlan]) -> dict[str, Any]:

@@ -120,11 +120,13 @@ def campaign(
     trend: bool = typer.Option(False, "--trend", help="Also trend each identified parameter against date."),
     seed: int = typer.Option(0, help="Seed of the bootstrap."),
     counterfactual: bool = typer.Option(False, "--counterfactual", help="Also replay each run under the other "
-                                        "controller on its own water and pair it with the observed run."),
+                                        "controller and the one that flew on its own water (the counterfactual "
+                                        "vs the closure replay)."),
     workers: int = typer.Option(1, "--workers", help="Worker processes of the counterfactual replays."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Compare two controllers over a campaign's runs, adjusted for the water each run met."""
+    from fieldkit.catalog.campaign import PAIRINGS
     from fieldkit.catalog.outputs import run_campaign
     from fieldkit.cli.common import check_output, print_json
     from fieldkit.errors import ConfigError
@@ -146,9 +148,10 @@ def campaign(
         line = f"{key}: unadjusted {iv.estimate:+.4g} [{iv.lo:+.4g}, {iv.hi:+.4g}] over {iv.n} runs"
         if adj is not None:
             line += f"; adjusted for the water {adj.estimate:+.4g} [{adj.lo:+.4g}, {adj.hi:+.4g}] over {adj.n} runs"
-        comb = result.combined.get(key)
-        if comb is not None:
-            line += f"; observed + counterfactual {comb.estimate:+.4g} [{comb.lo:+.4g}, {comb.hi:+.4g}] over {comb.n} runs"
+        for kind, (_, label, _method) in PAIRINGS.items():
+            iv2 = getattr(result, kind).get(key)
+            if iv2 is not None:
+                line += f"; {label} {iv2.estimate:+.4g} [{iv2.lo:+.4g}, {iv2.hi:+.4g}] over {iv2.n} runs"
         typer.echo(line)
     for f in result.findings:
         typer.echo(f"warning: {escape(f['detail'])}")
