@@ -70,27 +70,63 @@ def _cpu() -> float:
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+class _Arrivals:
+    """When each row of an add was committed (the progress callback), from the call's start."""
+
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+        self.times: list[float] = []
+
+    def __call__(self, done: int, total: int) -> None:
+        self.times.append(time.perf_counter() - self.start)
+
+    def summary(self, wall: float) -> str:
+        t = self.times
+        if len(t) < 10:
+            return f"{len(t)} rows"
+        lo, hi = len(t) // 10, len(t) - len(t) // 10
+        rate = (hi - lo) / (t[hi - 1] - t[lo - 1])
+        return (f"first row {t[0]:.1f} s, second {t[1]:.1f} s; rows {lo}-{hi} at {rate:.2f} rows/s; "
+                f"last {len(t) - hi} rows {t[-1] - t[hi - 1]:.1f} s; after the last row {wall - t[-1]:.1f} s")
+
+
+def _add(paths: list[Path], db: Path, workers: int) -> tuple[float, float, float, _Arrivals]:
+    """One timed add: wall, CPU of this process, CPU of its (finished) children, row arrivals."""
+    me0, kids0 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    arrivals = _Arrivals()
+    add_runs(paths, db, workers=workers, progress=arrivals)
+    wall = time.perf_counter() - arrivals.start
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (wall, me.ru_utime + me.ru_stime - me0.ru_utime - me0.ru_stime,
+            kids.ru_utime + kids.ru_stime - kids0.ru_utime - kids0.ru_stime, arrivals)
+
+
 def bench_add(folder: Path, work: Path, counterfactual: bool = False) -> None:
     paths = _paths(folder)
     n = len(paths)
+    from fieldkit.catalog.measure import content_hash
+
+    _, t_hash = _timed(lambda: [content_hash(p) for p in paths])
     one = work / "one" / "trials.duckdb"
     one.parent.mkdir()
-    c0 = _cpu()
-    _, t_first = _timed(add_runs, paths[:-1], one, workers=1)
+    t_first, me1, kids1, arr1 = _add(paths[:-1], one, 1)
     _, t_new = _timed(add_runs, paths[-1:], one, workers=1)
-    c1 = _cpu()
     two = work / "two" / "trials.duckdb"
     two.parent.mkdir()
-    _, t_two = _timed(add_runs, paths, two, workers=2)
-    c2 = _cpu()
+    t_two, me2, kids2, arr2 = _add(paths, two, 2)
     again, t_again = _timed(add_runs, paths, one, workers=1)
     assert not again.added  # type: ignore[attr-defined]
     t_one = t_first + t_new
+    c1, c2 = me1 + kids1, me2 + kids2
     print(f"catalog add, {n} runs ({folder}; load average {_load()}):")
     print(f"  1 worker (in process):  {t_one:8.1f} s  = {t_one / n:.2f} s per run  (target <= 3 s); "
-          f"CPU {c1 - c0:.1f} s = {(c1 - c0) / t_one:.2f} cores busy")
+          f"CPU {c1:.1f} s = {c1 / t_first:.2f} cores busy")
     print(f"  2 worker processes:     {t_two:8.1f} s  = {t_two / n:.2f} s per run; speed-up {t_one / t_two:.2f}x "
-          f"(target >= 1.7x); CPU {c2 - c1:.1f} s = {(c2 - c1) / t_two:.2f} cores busy")
+          f"(target >= 1.7x); CPU {c2:.1f} s = {c2 / t_two:.2f} cores busy")
+    print(f"  where the time goes: hashing all {n} recordings {t_hash:.2f} s (both adds, in this process); "
+          f"1 worker: {arr1.summary(t_first)}")
+    print(f"    2 workers: {arr2.summary(t_two)}; CPU of this process {me2:.1f} s (hashes, the rows' "
+          f"transactions), of the workers {kids2:.1f} s (1 worker: {c1:.1f} s in all)")
     print(f"  adding 1 new run:       {t_new:8.2f} s  (target <= 3 s)")
     print(f"  re-adding {n} unchanged: {t_again:8.2f} s  (hash check only; target <= 10 s for 200)")
     best = min(_timed(query, one, P95)[1] for _ in range(3))
@@ -292,6 +328,7 @@ def main() -> None:
     parser.add_argument("--null-summary", type=Path, help="the coverage over the estimates of --null-out")
     parser.add_argument("--water-check", action="store_true", help="with --campaign: the level under both "
                         "controllers, and the regression on the simulation's own metrics")
+    parser.add_argument("--work", type=Path, help="a new folder for the catalogs (kept; else a temporary one)")
     args = parser.parse_args()
     if args.water_check:
         water_check(args.campaign)
@@ -303,7 +340,8 @@ def main() -> None:
         null_direct(args.null_direct, args.duration, args.null_out)
         return
     with tempfile.TemporaryDirectory(prefix="fieldkit-bench-catalog-") as tmp:
-        work = Path(tmp)
+        work = Path(tmp) if args.work is None else args.work
+        work.mkdir(parents=True, exist_ok=True)
         folder = args.campaign
         if folder is None and not args.null_only:
             folder = work / "campaign"

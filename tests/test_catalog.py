@@ -108,6 +108,8 @@ def test_re_adding_changes_nothing_and_a_changed_file_is_a_new_version(campaign,
     again = add_runs(paths, catalog, workers=1)
     assert again.added == () and len(again.skipped) == len(paths)
     assert list_runs(catalog) == before                         # not one value touched, added_utc included
+    pooled = add_runs(paths, catalog, workers=2)               # nothing new: no pool is started for it
+    assert pooled.added == () and pooled.executor == "nothing to do"
     db = tmp_path / "c.duckdb"
     mcap = next(p for p in paths if p.suffix == ".mcap")
     bag = tmp_path / "trial.mcap"
@@ -134,6 +136,45 @@ def test_a_run_that_fails_is_a_row_with_its_error_and_the_others_are_complete(ca
     assert rows["junk.mcap"]["mae_field_m"] is None
     good = rows[paths[1].name]
     assert good["error"] is None and good["mae_field_m"] > 0 and good["effort_field_n"] > 0
+
+
+def test_a_missing_recording_after_new_ones_stops_the_add_and_its_started_workers(campaign, tmp_path):
+    """The workers start (and import) at the first new recording, while the rest are hashed: a path that is not
+    there then fails the add in one line, with no row written and no worker process left behind."""
+    import multiprocessing
+
+    from fieldkit.errors import RecordingError
+
+    _, _, paths = campaign
+    db = tmp_path / "c.duckdb"
+    with pytest.raises(RecordingError, match="recording not found: .*nowhere.mcap"):
+        add_runs([paths[1], paths[2], tmp_path / "nowhere.mcap"], db, workers=2)
+    assert multiprocessing.active_children() == []
+    assert list_runs(db) == []
+
+
+def test_after_the_warm_up_measuring_a_run_imports_nothing_more(campaign, tmp_path):
+    """What a worker imports ahead (while the parent hashes) is what measuring a run with thrust needs, in each of
+    the four formats: no package and no fieldkit or scipy module is imported first by the runs."""
+    _, manifest, paths = campaign
+    picked: dict[str, Path] = {}
+    for p, r in zip(paths, manifest["runs"]):
+        if r["thrust"] and not r["truncated"]:
+            picked.setdefault(r["format"], p)
+    assert len(picked) == 4, picked
+    code = ("import sys\n"
+            "from fieldkit.catalog.measure import RunTask, content_hash, measure_run, warm_up\n"
+            "warm_up()\n"
+            "before = set(sys.modules)\n"
+            f"for src in {[str(p) for p in picked.values()]!r}:\n"
+            f"    row = measure_run(RunTask(src, content_hash(src), {str(tmp_path)!r}))\n"
+            "    assert row.get('error') is None and row['disturbance_rms_n'] > 0, row\n"
+            "tops = {m.split('.')[0] for m in before}\n"
+            "print(sorted(m for m in set(sys.modules) - before if m.split('.')[0] not in tops\n"
+            "             or m.split('.')[0] in ('fieldkit', 'scipy')))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=_env())
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]"
 
 
 def test_the_95th_percentile_error_per_run_in_one_query_equals_numpy(catalog):

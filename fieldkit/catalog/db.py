@@ -151,7 +151,10 @@ class AddSummary:
     executor: str
 
 
-def _tasks(paths: Sequence[str | Path], catalog: Path, controller: str | None) -> list[RunTask]:
+def _tasks(paths: Sequence[str | Path], catalog: Path, controller: str | None, have: set[str],
+           on_new: Callable[[], None]) -> list[RunTask]:
+    """The distinct recordings of ``paths`` (by content hash); ``on_new`` is called at each one not in ``have``
+    (the catalog's hashes) as soon as it is hashed."""
     from fieldkit.errors import RecordingError
 
     seen: dict[str, RunTask] = {}
@@ -161,8 +164,54 @@ def _tasks(paths: Sequence[str | Path], catalog: Path, controller: str | None) -
             raise RecordingError(f"recording not found: {path}")
         h = content_hash(path)
         if h not in seen:
+            if h not in have:
+                on_new()
             seen[h] = RunTask(str(path.resolve()), h, str(runs_dir(catalog).resolve()), controller)
     return list(seen.values())
+
+
+class _Workers:
+    """The executor of an add, started in a thread at the first new recording together with its workers' imports
+    (:func:`~fieldkit.catalog.measure.warm_up`), so that they overlap with the hashing of the rest here."""
+
+    def __init__(self, workers: int | None, scheduler: str | None) -> None:
+        self._args = (workers, scheduler)
+        self._thread: Any = None
+        self._ex: Any = None
+        self._error: BaseException | None = None
+
+    def start(self) -> None:
+        import threading
+
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="catalog-workers", daemon=True)
+            self._thread.start()
+
+    def _run(self) -> None:
+        from fieldkit.catalog.measure import warm_up
+        from fieldkit.study.executor import make_executor
+
+        try:
+            self._ex = make_executor(*self._args)
+            for _ in self._ex.map_unordered(warm_up, range(self._ex.workers)):
+                pass
+        except BaseException as err:  # handed to the caller's thread by :meth:`ready`
+            self._error = err
+
+    def ready(self) -> Any:
+        """The started executor (its workers warmed up), or the error that stopped it."""
+        self.start()
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._ex
+
+    def close(self, failed: bool = False) -> None:
+        if self._thread is not None:
+            self._thread.join()
+        if self._ex is not None:
+            self._ex.__exit__(*((RuntimeError, None, None) if failed else (None, None, None)))
+            self._ex = None
 
 
 def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int | None = 1,
@@ -179,16 +228,18 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
         progress: Called with (done, total) after each run is committed.
     """
     from fieldkit.atomic.store import _failpoint
-    from fieldkit.study.executor import make_executor
 
     catalog = Path(catalog)
     if catalog.exists() and not catalog.is_file():
         raise CatalogError(f"cannot use {catalog} as the catalog: it is not a file")
-    tasks = _tasks(paths, catalog, controller)
     con = _connect(catalog)
+    pool = _Workers(workers, scheduler)
+    failed_add = True
     try:
         create_schema(con)
         have = {h for (h,) in con.execute("SELECT content_hash FROM runs").fetchall()}
+        # the executor starts at the first new recording: none (no pool, no cluster) when every run is in already
+        tasks = _tasks(paths, catalog, controller, have, pool.start)
         todo = [t for t in tasks if t.content_hash not in have]
         skipped = tuple(t.source for t in tasks if t.content_hash in have)
         if any(not is_import_dir(Path(t.source)) for t in todo):
@@ -196,20 +247,22 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
         added: list[str] = []
         failed: list[str] = []
         description = "nothing to do"
-        if todo:  # no executor (no pool, no cluster) when every run is in the catalog already
-            with make_executor(workers, scheduler) as ex:
-                description = ex.description
-                for done, (_, row) in enumerate(ex.map_unordered(measure_run, todo), 1):
-                    _write_row(con, row)
-                    added.append(row["run_id"])
-                    if row.get("error"):
-                        failed.append(row["run_id"])
-                    _failpoint("catalog.row_committed")
-                    if progress is not None:
-                        progress(done, len(todo))
+        if todo:
+            ex = pool.ready()
+            description = ex.description
+            for done, (_, row) in enumerate(ex.map_unordered(measure_run, todo), 1):
+                _write_row(con, row)
+                added.append(row["run_id"])
+                if row.get("error"):
+                    failed.append(row["run_id"])
+                _failpoint("catalog.row_committed")
+                if progress is not None:
+                    progress(done, len(todo))
             with _transaction(con):
                 _refresh_samples(con, catalog)
+        failed_add = False
     finally:
+        pool.close(failed_add)  # interrupted or failed: a process pool stops its running items at once
         con.close()
     return AddSummary(tuple(added), skipped, tuple(failed), description)
 

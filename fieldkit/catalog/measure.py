@@ -25,7 +25,7 @@ import numpy as np
 
 from fieldkit.errors import FieldkitError, RecordingError
 
-__all__ = ["RunTask", "measure_run", "content_hash", "is_import_dir", "FIELD_WINDOW_S", "PARAMS", "MEASURE_VERSION"]
+__all__ = ["RunTask", "measure_run", "warm_up", "content_hash", "is_import_dir", "FIELD_WINDOW_S", "PARAMS", "MEASURE_VERSION"]
 
 #: Start of the paper's field window [s] (DESIGN §6: the field numbers are computed over t ≥ 15 s).
 FIELD_WINDOW_S = 15.0
@@ -38,6 +38,30 @@ MEASURE_VERSION = 1
 #: fitting; the identification (excitation) runs spread every axis by 10-25 %.
 IDENT_EXCITATION = 0.06
 _CHUNK = 1 << 20
+#: What measuring a run imports on its first run (scipy.signal alone is about a CPU second): :func:`warm_up`.
+WARM_MODULES: tuple[str, ...] = (
+    "fieldkit.io.importer", "fieldkit.io.export", "fieldkit.io.capability", "fieldkit.io.decode",
+    "fieldkit.io.decode.bulk", "fieldkit.io.decode.emptyseq", "fieldkit.io.decode.generic",
+    "fieldkit.io.decode.jsontopic", "fieldkit.io.decode.topic", "fieldkit.io.readers.rosbag2_sqlite",
+    "fieldkit.metrics", "fieldkit.replay.current", "fieldkit.replay.reconstruct", "fieldkit.sysid",
+    "fieldkit.sysid.identify", "fieldkit.sysid.prepare", "scipy.signal", "scipy.stats", "scipy.optimize",
+    "scipy.interpolate", "pyarrow.parquet", "pyarrow.pandas_compat", "rosbags.serde", "rosbags.typesys",
+    "yaml", "zstandard", "sqlite3", "casadi", "fieldkit.compile.codecache")
+
+
+def warm_up(_: int = 0) -> int:
+    """Import :data:`WARM_MODULES` (a worker does it while the parent hashes the recordings); this process's id.
+
+    A module that is not installed (an optional compression back end) is left to the run that needs it.
+    """
+    import importlib
+
+    for name in WARM_MODULES:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            continue
+    return os.getpid()
 
 
 def is_import_dir(path: Path) -> bool:
