@@ -292,3 +292,28 @@ def test_a_drift_of_ten_percent_a_day_is_found_in_the_same_campaigns():
         s = parameter_trend("d11", c["days"], d11).slope_per_day
         found.append(s.lo > 0)
     assert np.mean(found) >= 0.95
+
+
+def test_runs_simulated_together_equal_the_runs_simulated_one_at_a_time(tmp_path):
+    """make_campaign steps a chunk of runs in lockstep (controllers batched): every run keeps its own seed, water
+    and parameters, so the truth and the recordings equal a campaign simulated one run at a time."""
+    from fieldkit.catalog.synthetic import CampaignSpec, make_campaign
+    from fieldkit.errors import ConfigError
+    from fieldkit.io.importer import open_recording
+
+    spec = CampaignSpec(runs=4, days=2, duration_s=20.0, seed=11, ident_every=3, no_thrust_every=0,
+                        truncate=False, split=False)
+    alone = make_campaign(tmp_path / "alone", spec, chunk=1)
+    together = make_campaign(tmp_path / "together", spec)
+    assert [r["kind"] for r in together["runs"]] == ["identification", "tracking", "tracking", "identification"]
+    for a, b in zip(alone["runs"], together["runs"]):
+        assert (a["name"], a["scale"], a["seed"], a["d11"]) == (b["name"], b["scale"], b["seed"], b["d11"])
+        for name, metrics in a["truth"].items():
+            assert b["truth"][name] == pytest.approx(metrics, rel=1e-9, abs=1e-12), (a["name"], name)
+    for path in sorted((tmp_path / "alone").glob("run*")):
+        x = open_recording(path).table("state")
+        y = open_recording(tmp_path / "together" / path.name).table("state")
+        assert x.index.equals(y.index) and np.allclose(x.to_numpy(), y.to_numpy(), rtol=0, atol=1e-9), path.name
+    assert together["true_effect"]["effort_n"] == pytest.approx(alone["true_effect"]["effort_n"], rel=1e-9)
+    with pytest.raises(ConfigError, match="chunk"):
+        make_campaign(tmp_path / "none", spec, chunk=0)
