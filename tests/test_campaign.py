@@ -222,6 +222,23 @@ def test_paired_difference_is_the_other_replay_minus_the_closure_replay_with_a_t
         paired_difference(runs, cf, ("mpc", "mpc-cbf"), "effort_field_n", "logged")
 
 
+def test_the_closure_replays_distance_from_the_log_is_a_note_beside_the_interval():
+    """The paired intervals are over runs; how far each controller's closure replay is from its log (the replay's
+    own error, which they do not contain) is said beside them."""
+    rows = [{"run_id": f"{c}{i}", "controller": name, "mae_field_m": 0.2 + 0.01 * i, "effort_field_n": e,
+             "disturbance_rms_n": 1.0 + i} for c, name, effs in (("a", "mpc", (80.0, 70.0, 75.0)),
+                                                                 ("b", "mpc-cbf", (95.0, 90.0, 85.0)))
+            for i, e in enumerate(effs)]
+    cf = [{"run_id": r["run_id"], "error": None, "effort_field_n": r["effort_field_n"] + 5.0,
+           "closure_effort_field_n": r["effort_field_n"] - (1.0 if r["controller"] == "mpc" else 3.0),
+           "mae_field_m": r["mae_field_m"], "closure_mae_field_m": r["mae_field_m"]} for r in rows]
+    res = compare_campaign(rows, ("mpc", "mpc-cbf"), counterfactuals=cf)
+    half = (res.vs_closure["effort_field_n"].hi - res.vs_closure["effort_field_n"].lo) / 2
+    assert (f"effort: the closure replay differs from the log by -1 N on mpc's 3 runs, -3 N on mpc-cbf's 3 runs "
+            f"(mean); the counterfactual's 95 % interval (±{half:.3g} N) is over runs") in "\n".join(res.notes)
+    assert any(n.startswith("MAE: the closure replay differs from the log by +0 m on mpc's 3 runs") for n in res.notes)
+
+
 def test_each_runs_counterfactual_is_the_other_controller_on_its_water(campaign_catalog, tmp_path):
     """The replay of the controller that did not fly, on the run's reconstructed water, against the campaign's
     truth (that controller simulated on the same water); the paired differences, vs the closure replay (the

@@ -300,7 +300,28 @@ def _paired(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping
                 out[kind][key] = paired_difference(runs, counterfactuals, controllers, key, baseline)[0]
             except CampaignError as err:
                 notes.append(f"{label}, {shown}: {err}")
+    for key, label, unit in _METRICS:
+        note = _closure_note(runs, counterfactuals, controllers, key, out["vs_closure"].get(key), unit)
+        if note:
+            notes.append(f"{label}: {note}")
     return out
+
+
+def _closure_note(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
+                  controllers: tuple[str, str], key: str, iv: Interval | None, unit: str) -> str | None:
+    """How far each controller's closure replay is from its logged runs (mean), beside the interval's half-width:
+    the replay's own error, which the paired intervals over runs do not contain."""
+    cf = {c["run_id"]: c for c in counterfactuals if not c.get("error") and c.get(f"closure_{key}") is not None}
+    parts = []
+    for name in controllers:
+        errs = [float(cf[r["run_id"]][f"closure_{key}"]) - float(r[key]) for r in runs
+                if r["controller"] == name and r["run_id"] in cf and r.get(key) is not None]
+        if errs:
+            parts.append(f"{float(np.mean(errs)):+.3g} {unit} on {name}'s {len(errs)} runs")
+    if not parts or iv is None:
+        return None
+    return (f"the closure replay differs from the log by {', '.join(parts)} (mean); the counterfactual's 95 % "
+            f"interval (±{(iv.hi - iv.lo) / 2:.3g} {unit}) is over runs and does not contain the replay's own error")
 
 
 def parameter_trends(rows: Sequence[Mapping[str, Any]], notes: list[str] | None = None
