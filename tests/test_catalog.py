@@ -138,9 +138,9 @@ def test_a_run_that_fails_is_a_row_with_its_error_and_the_others_are_complete(ca
     assert good["error"] is None and good["mae_field_m"] > 0 and good["effort_field_n"] > 0
 
 
-def test_a_missing_recording_after_new_ones_stops_the_add_and_its_started_workers(campaign, tmp_path):
-    """The workers start (and import) at the first new recording, while the rest are hashed: a path that is not
-    there then fails the add in one line, with no row written and no worker process left behind."""
+def test_a_missing_recording_fails_the_add_before_a_catalog_or_a_worker_is_started(campaign, tmp_path):
+    """A path that is not there fails the add in one line, before the catalog file is created and before the
+    workers (which start at the first new recording, while the rest are hashed) are started."""
     import multiprocessing
 
     from fieldkit.errors import RecordingError
@@ -149,8 +149,7 @@ def test_a_missing_recording_after_new_ones_stops_the_add_and_its_started_worker
     db = tmp_path / "c.duckdb"
     with pytest.raises(RecordingError, match="recording not found: .*nowhere.mcap"):
         add_runs([paths[1], paths[2], tmp_path / "nowhere.mcap"], db, workers=2)
-    assert multiprocessing.active_children() == []
-    assert list_runs(db) == []
+    assert multiprocessing.active_children() == [] and not db.exists()
 
 
 def test_after_the_warm_up_measuring_a_run_imports_nothing_more(campaign, tmp_path):

@@ -155,13 +155,9 @@ def _tasks(paths: Sequence[str | Path], catalog: Path, controller: str | None, h
            on_new: Callable[[], None]) -> list[RunTask]:
     """The distinct recordings of ``paths`` (by content hash); ``on_new`` is called at each one not in ``have``
     (the catalog's hashes) as soon as it is hashed."""
-    from fieldkit.errors import RecordingError
-
     seen: dict[str, RunTask] = {}
     for p in paths:
         path = Path(p)
-        if not path.exists():
-            raise RecordingError(f"recording not found: {path}")
         h = content_hash(path)
         if h not in seen:
             if h not in have:
@@ -228,10 +224,14 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
         progress: Called with (done, total) after each run is committed.
     """
     from fieldkit.atomic.store import _failpoint
+    from fieldkit.errors import RecordingError
 
     catalog = Path(catalog)
     if catalog.exists() and not catalog.is_file():
         raise CatalogError(f"cannot use {catalog} as the catalog: it is not a file")
+    missing = next((Path(p) for p in paths if not Path(p).exists()), None)
+    if missing is not None:  # before anything is opened or started
+        raise RecordingError(f"recording not found: {missing}")
     con = _connect(catalog)
     pool = _Workers(workers, scheduler)
     failed_add = True
