@@ -3,7 +3,8 @@
 
 1. `catalog add` of a synthetic campaign (scripts/make_campaign.py; 100-s runs, four formats mixed) into a fresh
    catalog on one worker (in this process) and on two worker processes: seconds per run and the speed-up;
-   adding one new run to the catalog of the others; re-adding every unchanged run (hash check only).
+   adding one new run to the catalog of the others; re-adding every unchanged run (hash check only); where the
+   time goes (the hashing, when the rows arrived, the CPU of this process and of the workers).
 2. A query over all samples of all runs (the 95th-percentile position error of every run), best of three.
 3. The comparison against the campaign's truth (both controllers simulated on every run's water): does the
    water-adjusted 95 % interval hold the true effect, and what does the unadjusted difference say beside it.
@@ -15,6 +16,7 @@
     python scripts/bench_catalog.py --null-only --null-seeds 10       # the no-drift trend check alone
     python scripts/bench_catalog.py --null-direct 100 --null-out tests/data/d11_no_drift.json   # its coverage
     python scripts/bench_catalog.py --campaign /tmp/campaign --catalog trials.duckdb --counterfactual
+    python scripts/bench_catalog.py --campaign /tmp/c200 --work /tmp/c200-work   # keep the two catalogs
 
 `--null-direct N` writes N no-drift campaigns run by run (simulate, write the MCAP with the campaign's odometry
 noise, read it back, identify: the catalog's own steps, without a catalog) and prints how often the d11 trend
@@ -322,7 +324,7 @@ def main() -> None:
     parser.add_argument("--null-seeds", type=int, default=0, help="no-drift campaigns for the trend's coverage")
     parser.add_argument("--null-only", action="store_true", help="only the no-drift campaigns")
     parser.add_argument("--catalog", type=Path, help="with --campaign: only the truth check, on this catalog of it")
-    parser.add_argument("--counterfactual", action="store_true", help="also the observed + counterfactual difference")
+    parser.add_argument("--counterfactual", action="store_true", help="also the counterfactual vs closure replay and observed vs replay differences")
     parser.add_argument("--null-direct", type=int, default=0, help="no-drift campaigns run by run (no catalog)")
     parser.add_argument("--null-out", type=Path, help="with --null-direct: write the per-run estimates here")
     parser.add_argument("--null-summary", type=Path, help="the coverage over the estimates of --null-out")
