@@ -38,29 +38,49 @@ MEASURE_VERSION = 1
 #: fitting; the identification (excitation) runs spread every axis by 10-25 %.
 IDENT_EXCITATION = 0.06
 _CHUNK = 1 << 20
-#: What measuring a run imports on its first run (scipy.signal alone is about a CPU second): :func:`warm_up`.
-WARM_MODULES: tuple[str, ...] = (
-    "fieldkit.io.importer", "fieldkit.io.export", "fieldkit.io.capability", "fieldkit.io.decode",
-    "fieldkit.io.decode.bulk", "fieldkit.io.decode.emptyseq", "fieldkit.io.decode.generic",
-    "fieldkit.io.decode.jsontopic", "fieldkit.io.decode.topic", "fieldkit.io.readers.rosbag2_sqlite",
-    "fieldkit.metrics", "fieldkit.replay.current", "fieldkit.replay.reconstruct", "fieldkit.sysid",
-    "fieldkit.sysid.identify", "fieldkit.sysid.prepare", "scipy.signal", "scipy.stats", "scipy.optimize",
-    "scipy.interpolate", "pyarrow.parquet", "pyarrow.pandas_compat", "rosbags.serde", "rosbags.typesys",
-    "yaml", "zstandard", "sqlite3", "casadi", "fieldkit.compile.codecache")
 
 
 def warm_up(_: int = 0) -> int:
-    """Import :data:`WARM_MODULES` (a worker does it while the parent hashes the recordings); this process's id.
+    """Import what measuring a run imports on its first run (a worker does it while the parent hashes the
+    recordings: scipy.signal alone is about a CPU second); this process's id.
 
-    A module that is not installed (an optional compression back end) is left to the run that needs it.
+    The readers and decoders of the four formats, the metrics, the reconstruction, sysid and casadi, and the
+    libraries they import lazily; an optional compression back end that is not installed is left to the run that
+    needs it.
     """
-    import importlib
+    import sqlite3  # noqa: F401
 
-    for name in WARM_MODULES:
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            continue
+    import casadi  # noqa: F401
+    import pyarrow.pandas_compat  # type: ignore[import-untyped]  # noqa: F401
+    import pyarrow.parquet  # type: ignore[import-untyped]  # noqa: F401
+    import rosbags.serde  # noqa: F401
+    import rosbags.typesys  # noqa: F401
+    import scipy.interpolate  # noqa: F401
+    import scipy.optimize  # noqa: F401
+    import scipy.signal  # noqa: F401
+    import scipy.stats  # noqa: F401
+    import yaml  # noqa: F401
+
+    import fieldkit.compile.codecache  # noqa: F401
+    import fieldkit.io.capability  # noqa: F401
+    import fieldkit.io.decode.bulk  # noqa: F401
+    import fieldkit.io.decode.emptyseq  # noqa: F401
+    import fieldkit.io.decode.generic  # noqa: F401
+    import fieldkit.io.decode.jsontopic  # noqa: F401
+    import fieldkit.io.decode.topic  # noqa: F401
+    import fieldkit.io.export  # noqa: F401
+    import fieldkit.io.importer  # noqa: F401
+    import fieldkit.io.readers.rosbag2_sqlite  # noqa: F401
+    import fieldkit.metrics  # noqa: F401
+    import fieldkit.replay.current  # noqa: F401
+    import fieldkit.replay.reconstruct  # noqa: F401
+    import fieldkit.sysid.identify  # noqa: F401
+    import fieldkit.sysid.prepare  # noqa: F401
+
+    try:
+        import zstandard  # noqa: F401
+    except ImportError:
+        pass
     return os.getpid()
 
 
