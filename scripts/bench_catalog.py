@@ -3,7 +3,8 @@
 
 1. `catalog add` of a synthetic campaign (scripts/make_campaign.py; 100-s runs, four formats mixed) into a fresh
    catalog on one worker (in this process) and on two worker processes: seconds per run and the speed-up;
-   adding one new run to the catalog of the others; re-adding every unchanged run (hash check only).
+   adding one new run to the catalog of the others; re-adding every unchanged run (hash check only); where the
+   time goes (the hashing, when the rows arrived, the CPU of this process and of the workers).
 2. A query over all samples of all runs (the 95th-percentile position error of every run), best of three.
 3. The comparison against the campaign's truth (both controllers simulated on every run's water): does the
    water-adjusted 95 % interval hold the true effect, and what does the unadjusted difference say beside it.
@@ -15,11 +16,13 @@
     python scripts/bench_catalog.py --null-only --null-seeds 10       # the no-drift trend check alone
     python scripts/bench_catalog.py --null-direct 100 --null-out tests/data/d11_no_drift.json   # its coverage
     python scripts/bench_catalog.py --campaign /tmp/campaign --catalog trials.duckdb --counterfactual
+    python scripts/bench_catalog.py --campaign /tmp/c200 --work /tmp/c200-work   # keep the two catalogs
 
 `--null-direct N` writes N no-drift campaigns run by run (simulate, write the MCAP with the campaign's odometry
 noise, read it back, identify: the catalog's own steps, without a catalog) and prints how often the d11 trend
 interval holds zero; the per-run estimates go to `--null-out` (the test of the interval's coverage reads them).
-`--counterfactual` adds the combined difference (each run's replay of the other controller, 2 workers).
+`--counterfactual` adds the paired differences (each run's replay of the other controller against its closure
+replay, and against the observed run; 2 workers).
 `--water-check` (with `--campaign`) simulates every tracking run under both controllers on its water: does the level
 depend on the controller, and does a regression on the water recover the true effect from the simulation's metrics?
 
@@ -40,7 +43,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fieldkit.catalog.campaign import compare_campaign, parameter_trends  # noqa: E402
+from fieldkit.catalog.campaign import PAIRINGS, compare_campaign, parameter_trends  # noqa: E402
 from fieldkit.catalog.counterfactual import replay_counterfactuals  # noqa: E402
 from fieldkit.catalog.db import add_runs, list_runs, query  # noqa: E402
 from fieldkit.catalog.synthetic import CAMPAIGN_FILE, CampaignSpec, make_campaign  # noqa: E402
@@ -69,27 +72,63 @@ def _cpu() -> float:
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+class _Arrivals:
+    """When each row of an add was committed (the progress callback), from the call's start."""
+
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+        self.times: list[float] = []
+
+    def __call__(self, done: int, total: int) -> None:
+        self.times.append(time.perf_counter() - self.start)
+
+    def summary(self, wall: float) -> str:
+        t = self.times
+        if len(t) < 10:
+            return f"{len(t)} rows"
+        lo, hi = len(t) // 10, len(t) - len(t) // 10
+        rate = (hi - lo) / (t[hi - 1] - t[lo - 1])
+        return (f"first row {t[0]:.1f} s, second {t[1]:.1f} s; rows {lo}-{hi} at {rate:.2f} rows/s; "
+                f"last {len(t) - hi} rows {t[-1] - t[hi - 1]:.1f} s; after the last row {wall - t[-1]:.1f} s")
+
+
+def _add(paths: list[Path], db: Path, workers: int) -> tuple[float, float, float, _Arrivals]:
+    """One timed add: wall, CPU of this process, CPU of its (finished) children, row arrivals."""
+    me0, kids0 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    arrivals = _Arrivals()
+    add_runs(paths, db, workers=workers, progress=arrivals)
+    wall = time.perf_counter() - arrivals.start
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (wall, me.ru_utime + me.ru_stime - me0.ru_utime - me0.ru_stime,
+            kids.ru_utime + kids.ru_stime - kids0.ru_utime - kids0.ru_stime, arrivals)
+
+
 def bench_add(folder: Path, work: Path, counterfactual: bool = False) -> None:
     paths = _paths(folder)
     n = len(paths)
+    from fieldkit.catalog.measure import content_hash
+
+    _, t_hash = _timed(lambda: [content_hash(p) for p in paths])
     one = work / "one" / "trials.duckdb"
     one.parent.mkdir()
-    c0 = _cpu()
-    _, t_first = _timed(add_runs, paths[:-1], one, workers=1)
+    t_first, me1, kids1, arr1 = _add(paths[:-1], one, 1)
     _, t_new = _timed(add_runs, paths[-1:], one, workers=1)
-    c1 = _cpu()
     two = work / "two" / "trials.duckdb"
     two.parent.mkdir()
-    _, t_two = _timed(add_runs, paths, two, workers=2)
-    c2 = _cpu()
+    t_two, me2, kids2, arr2 = _add(paths, two, 2)
     again, t_again = _timed(add_runs, paths, one, workers=1)
     assert not again.added  # type: ignore[attr-defined]
     t_one = t_first + t_new
+    c1, c2 = me1 + kids1, me2 + kids2
     print(f"catalog add, {n} runs ({folder}; load average {_load()}):")
     print(f"  1 worker (in process):  {t_one:8.1f} s  = {t_one / n:.2f} s per run  (target <= 3 s); "
-          f"CPU {c1 - c0:.1f} s = {(c1 - c0) / t_one:.2f} cores busy")
+          f"CPU {c1:.1f} s = {c1 / t_first:.2f} cores busy")
     print(f"  2 worker processes:     {t_two:8.1f} s  = {t_two / n:.2f} s per run; speed-up {t_one / t_two:.2f}x "
-          f"(target >= 1.7x); CPU {c2 - c1:.1f} s = {(c2 - c1) / t_two:.2f} cores busy")
+          f"(target >= 1.7x); CPU {c2:.1f} s = {c2 / t_two:.2f} cores busy")
+    print(f"  where the time goes: hashing all {n} recordings {t_hash:.2f} s (both adds, in this process); "
+          f"1 worker: {arr1.summary(t_first)}")
+    print(f"    2 workers: {arr2.summary(t_two)}; CPU of this process {me2:.1f} s (hashes, the rows' "
+          f"transactions), of the workers {kids2:.1f} s (1 worker: {c1:.1f} s in all)")
     print(f"  adding 1 new run:       {t_new:8.2f} s  (target <= 3 s)")
     print(f"  re-adding {n} unchanged: {t_again:8.2f} s  (hash check only; target <= 10 s for 200)")
     best = min(_timed(query, one, P95)[1] for _ in range(3))
@@ -115,10 +154,11 @@ def truth(folder: Path, catalog: Path, counterfactual: bool = False) -> None:
         if adj is None or raw is None:
             print(f"  {key}: not enough runs ({'; '.join(res.notes)})")
             continue
-        comb = res.combined.get(key)
-        if comb is not None:
-            print(f"  {key}: truth {true[tkey]:+.4f}; observed + counterfactual {comb.estimate:+.4f} [{comb.lo:+.4f}, "
-                  f"{comb.hi:+.4f}] over {comb.n} runs holds the truth: {comb.holds(true[tkey])}")
+        for kind, (_, label, _method) in PAIRINGS.items():
+            comb = getattr(res, kind).get(key)
+            if comb is not None:
+                print(f"  {key}: truth {true[tkey]:+.4f}; {label} {comb.estimate:+.4f} [{comb.lo:+.4f}, "
+                      f"{comb.hi:+.4f}] over {comb.n} runs holds the truth: {comb.holds(true[tkey])}")
         print(f"  {key}: truth {true[tkey]:+.4f}; adjusted {adj.estimate:+.4f} [{adj.lo:+.4f}, {adj.hi:+.4f}] "
               f"holds the truth: {adj.holds(true[tkey])}; unadjusted {raw.estimate:+.4f} [{raw.lo:+.4f}, "
               f"{raw.hi:+.4f}] holds it: {raw.holds(true[tkey])}")
@@ -284,12 +324,13 @@ def main() -> None:
     parser.add_argument("--null-seeds", type=int, default=0, help="no-drift campaigns for the trend's coverage")
     parser.add_argument("--null-only", action="store_true", help="only the no-drift campaigns")
     parser.add_argument("--catalog", type=Path, help="with --campaign: only the truth check, on this catalog of it")
-    parser.add_argument("--counterfactual", action="store_true", help="also the observed + counterfactual difference")
+    parser.add_argument("--counterfactual", action="store_true", help="also the counterfactual vs closure replay and observed vs replay differences")
     parser.add_argument("--null-direct", type=int, default=0, help="no-drift campaigns run by run (no catalog)")
     parser.add_argument("--null-out", type=Path, help="with --null-direct: write the per-run estimates here")
     parser.add_argument("--null-summary", type=Path, help="the coverage over the estimates of --null-out")
     parser.add_argument("--water-check", action="store_true", help="with --campaign: the level under both "
                         "controllers, and the regression on the simulation's own metrics")
+    parser.add_argument("--work", type=Path, help="a new folder for the catalogs (kept; else a temporary one)")
     args = parser.parse_args()
     if args.water_check:
         water_check(args.campaign)
@@ -301,7 +342,8 @@ def main() -> None:
         null_direct(args.null_direct, args.duration, args.null_out)
         return
     with tempfile.TemporaryDirectory(prefix="fieldkit-bench-catalog-") as tmp:
-        work = Path(tmp)
+        work = Path(tmp) if args.work is None else args.work
+        work.mkdir(parents=True, exist_ok=True)
         folder = args.campaign
         if folder is None and not args.null_only:
             folder = work / "campaign"

@@ -25,7 +25,7 @@ import numpy as np
 
 from fieldkit.errors import FieldkitError, RecordingError
 
-__all__ = ["RunTask", "measure_run", "content_hash", "is_import_dir", "FIELD_WINDOW_S", "PARAMS", "MEASURE_VERSION"]
+__all__ = ["RunTask", "measure_run", "warm_up", "content_hash", "is_import_dir", "FIELD_WINDOW_S", "PARAMS", "MEASURE_VERSION"]
 
 #: Start of the paper's field window [s] (DESIGN §6: the field numbers are computed over t ≥ 15 s).
 FIELD_WINDOW_S = 15.0
@@ -38,6 +38,50 @@ MEASURE_VERSION = 1
 #: fitting; the identification (excitation) runs spread every axis by 10-25 %.
 IDENT_EXCITATION = 0.06
 _CHUNK = 1 << 20
+
+
+def warm_up(_: int = 0) -> int:
+    """Import what measuring a run imports on its first run (a worker does it while the parent hashes the
+    recordings: scipy.signal alone is about a CPU second); this process's id.
+
+    The readers and decoders of the four formats, the metrics, the reconstruction, sysid and casadi, and the
+    libraries they import lazily; an optional compression back end that is not installed is left to the run that
+    needs it.
+    """
+    import sqlite3  # noqa: F401
+
+    import casadi  # noqa: F401
+    import pyarrow.pandas_compat  # type: ignore[import-untyped]  # noqa: F401
+    import pyarrow.parquet  # type: ignore[import-untyped]  # noqa: F401
+    import rosbags.serde  # noqa: F401
+    import rosbags.typesys  # noqa: F401
+    import scipy.interpolate  # noqa: F401
+    import scipy.optimize  # noqa: F401
+    import scipy.signal  # noqa: F401
+    import scipy.stats  # noqa: F401
+    import yaml  # noqa: F401
+
+    import fieldkit.compile.codecache  # noqa: F401
+    import fieldkit.io.capability  # noqa: F401
+    import fieldkit.io.decode.bulk  # noqa: F401
+    import fieldkit.io.decode.emptyseq  # noqa: F401
+    import fieldkit.io.decode.generic  # noqa: F401
+    import fieldkit.io.decode.jsontopic  # noqa: F401
+    import fieldkit.io.decode.topic  # noqa: F401
+    import fieldkit.io.export  # noqa: F401
+    import fieldkit.io.importer  # noqa: F401
+    import fieldkit.io.readers.rosbag2_sqlite  # noqa: F401
+    import fieldkit.metrics  # noqa: F401
+    import fieldkit.replay.current  # noqa: F401
+    import fieldkit.replay.reconstruct  # noqa: F401
+    import fieldkit.sysid.identify  # noqa: F401
+    import fieldkit.sysid.prepare  # noqa: F401
+
+    try:
+        import zstandard  # noqa: F401
+    except ImportError:
+        pass
+    return os.getpid()
 
 
 def is_import_dir(path: Path) -> bool:
