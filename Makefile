@@ -17,11 +17,12 @@ $(STAMP): pyproject.toml
 	@echo "   ~1.7 GB: casadi, osqp, pandas, pyarrow, rosbags, mcap, rerun-sdk, matplotlib, dask; later runs skip this)"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --progress-bar off --upgrade pip
-	$(BIN)/python -m pip install --progress-bar off -e '.[dev]'
-	@echo "== make: compiling the demo's solvers once into the code cache (fieldkit compile: about 10-20 s on 2 cores)"
+	scripts/heartbeat.sh "installing the packages pip collected (pip prints nothing meanwhile)" \
+	  $(BIN)/python -m pip install --progress-bar off -e '.[dev]'
+	@echo "== make: compiling the demo's solvers once into the code cache (fieldkit compile: about 5 s on 2 cores)"
 	$(BIN)/python -m fieldkit compile
 	touch $(STAMP)
-	@echo "== make: installed; the demo itself takes about 20 s"
+	@echo "== make: installed; the demo itself takes about 15 s"
 
 DEMO := reports/demo
 REPRODUCE := build/reproduce
@@ -29,7 +30,7 @@ REPRODUCE := build/reproduce
 # The day after a trial on the bundled recordings: inspect and import the logged paper run, re-identify the
 # boat from the excitation run, replay the run with MPC and MPC-CBF (closure error), report and .rrd.
 demo: venv
-	@echo "== make: fieldkit demo (inspect, import, identify, replay with an 8-member ensemble and 8 calibration twins, report): about 20 s"
+	@echo "== make: fieldkit demo (inspect, import, identify, replay with an 8-member ensemble and 8 calibration twins, report): about 15 s"
 	$(BIN)/fieldkit demo --out $(DEMO)
 
 # The committed reproduction of the paper (reports/reproduce): Markdown + figures + JSON (+ the HTML page),
