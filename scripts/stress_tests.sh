@@ -26,6 +26,7 @@ SELECTION=(
   tests/test_executor.py                # process pool, Dask LocalCluster, unreachable scheduler
   tests/test_ci_run.py                  # .ci/run in bash with stand-in tools
   tests/test_report_browser.py          # headless Chromium over a pipe (waits for the load event)
+  tests/test_viewer_browser.py          # the .rrd in the Rerun web viewer (rerun --serve-web + headless Chromium)
   tests/test_fuzz.py::test_fuzz_budget  # fuzz worker processes with a per-case timeout
   tests/test_sweep.py::test_local_pool_and_dask_cluster_give_identical_results
   tests/test_sweep.py::test_killed_worker_loses_no_finished_result_and_the_rerun_completes

@@ -3,9 +3,11 @@ viewer in headless Chromium (software GL), waited on over the DevTools protocol 
 message, the canvas at full size, two equal screenshots in a row), then checked for the blueprint's views: the
 map on the left and the time series on the right each draw the runs in their palette colours.
 
-Software GL draws the viewer in about two minutes on two busy cores, so the test runs only on request
-(``FIELDKIT_BROWSER_VIEWER=1``) and where Chromium is installed; ``scripts/readme_assets.py`` takes the
-same screenshot for the README."""
+It runs wherever Chromium is installed (30-70 s: software GL on two cores, 67 s at load 7) and, like the
+page tests, fails instead of skipping when ``.ci/run`` sets ``FIELDKIT_REQUIRE_BROWSER=1``;
+``FIELDKIT_BROWSER_VIEWER=0`` leaves it out of a local run. It was opt-in while the viewer opened on its
+automatic grid in 3 of 7 tries; since the blueprint is sent active it passed 14 of 14 (2026-12-20/21).
+``scripts/readme_assets.py`` takes the same screenshot for the README."""
 
 from __future__ import annotations
 
@@ -15,17 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import reportkit
-from cdp import find_chromium
+from cdp import chromium_or_skip
 
 from fieldkit.viz import write_rrd
 from fieldkit.viz.palette import run_style
 
-CHROMIUM = find_chromium()
-pytestmark = [
-    pytest.mark.skipif(CHROMIUM is None, reason="no Chromium here (Debian: apt-get install chromium)"),
-    pytest.mark.skipif(os.environ.get("FIELDKIT_BROWSER_VIEWER") != "1",
-                       reason="the software-GL Rerun web viewer takes minutes: set FIELDKIT_BROWSER_VIEWER=1"),
-]
+pytestmark = pytest.mark.skipif(os.environ.get("FIELDKIT_BROWSER_VIEWER") == "0",
+                                reason="left out on request (FIELDKIT_BROWSER_VIEWER=0)")
 
 
 def _pixels(img: np.ndarray, run: str, x0: int, x1: int) -> int:
@@ -40,8 +38,8 @@ def test_rrd_in_the_rerun_web_viewer(tmp_path, monkeypatch):
 
     runs = {"logged": reportkit.sim(1, duration=30.0), "mpc-cbf": reportkit.sim(2, duration=30.0)}
     rrd = write_rrd(tmp_path / "runs.rrd", runs, command="pytest")
-    assert CHROMIUM is not None
-    shot = viewer_screenshot(rrd, tmp_path / "viewer.png", CHROMIUM)
+    chromium = chromium_or_skip()  # a skip saying why, or a failure under .ci/run
+    shot = viewer_screenshot(rrd, tmp_path / "viewer.png", chromium, timeout_s=900.0)  # a hang guard only
     img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
     assert img.shape[:2] == (900, 1400)
     for run in runs:
