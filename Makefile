@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	@echo "   ~1.7 GB: casadi, osqp, pandas, pyarrow, rosbags, mcap, rerun-sdk, matplotlib, dask; later runs skip this)"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --progress-bar off --upgrade pip
-	scripts/heartbeat.sh "installing the packages pip collected (pip prints nothing meanwhile)" \
+	scripts/heartbeat.sh "installing the packages with pip" \
 	  $(BIN)/python -m pip install --progress-bar off -e '.[dev]'
 	@echo "== make: compiling the demo's solvers once into the code cache (fieldkit compile: about 5 s on 2 cores)"
 	$(BIN)/python -m fieldkit compile
