@@ -64,9 +64,8 @@ def casadi_ode() -> Any:
                        ["x", "f", "p", "nu_c", "tau_env"], ["xdot"])
 
 
-@cache
-def casadi_rk4() -> Any:
-    """``vessel_rk4(x, f, p, nu_c, tau_env, h) -> x_next``: one RK4 step of length ``h``, inputs held."""
+def _rk4_graph() -> tuple[list[Any], Any, Any]:
+    """The inputs ``[x, f, p, nu_c, tau_env, h]``, RK4's next state and its first stage (the derivative)."""
     import casadi as ca
 
     ode = casadi_ode()
@@ -76,8 +75,16 @@ def casadi_rk4() -> Any:
     k2 = ode(x + h / 2 * k1, f, p, nu_c, tau)
     k3 = ode(x + h / 2 * k2, f, p, nu_c, tau)
     k4 = ode(x + h * k3, f, p, nu_c, tau)
-    return ca.Function("vessel_rk4", [x, f, p, nu_c, tau, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)],
-                       ["x", "f", "p", "nu_c", "tau_env", "h"], ["x_next"])
+    return [x, f, p, nu_c, tau, h], x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), k1
+
+
+@cache
+def casadi_rk4() -> Any:
+    """``vessel_rk4(x, f, p, nu_c, tau_env, h) -> x_next``: one RK4 step of length ``h``, inputs held."""
+    import casadi as ca
+
+    inputs, x_next, _ = _rk4_graph()
+    return ca.Function("vessel_rk4", inputs, [x_next], ["x", "f", "p", "nu_c", "tau_env", "h"], ["x_next"])
 
 
 @cache
@@ -89,15 +96,9 @@ def casadi_plant_step() -> Any:
     """
     import casadi as ca
 
-    ode = casadi_ode()
-    x, f, p = ca.SX.sym("x", 6), ca.SX.sym("f", 4), ca.SX.sym("p", 9)
-    nu_c, tau, h = ca.SX.sym("nu_c", 3), ca.SX.sym("tau_env", 3), ca.SX.sym("h")
-    k1 = ode(x, f, p, nu_c, tau)
-    k2 = ode(x + h / 2 * k1, f, p, nu_c, tau)
-    k3 = ode(x + h / 2 * k2, f, p, nu_c, tau)
-    k4 = ode(x + h * k3, f, p, nu_c, tau)
-    return ca.Function("vessel_plant_step", [x, f, p, nu_c, tau, h], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), k1],
-                       ["x", "f", "p", "nu_c", "tau_env", "h"], ["x_next", "xdot"])
+    inputs, x_next, xdot = _rk4_graph()
+    return ca.Function("vessel_plant_step", inputs, [x_next, xdot], ["x", "f", "p", "nu_c", "tau_env", "h"],
+                       ["x_next", "xdot"])
 
 
 @cache
