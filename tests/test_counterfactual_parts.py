@@ -436,6 +436,7 @@ def test_the_twin_calibration_of_a_replay_is_this_pipeline_on_its_twins(run):
     twins' median is the calibration ratio. The log is the PD baseline's, named as an NMPC so that the baseline
     is a counterfactual to band; 6 s at a 0.2 s control period keeps the NMPC's part to a few seconds."""
     from fieldkit.replay.calibrate import twin_calibration
+    from fieldkit.replay.lockstep import replay_lockstep
 
     seen: list[float] = []
     kw = {"t_start_s": 1.0, "dt_plant": 0.02, "dt_control": 0.2}
@@ -445,7 +446,7 @@ def test_the_twin_calibration_of_a_replay_is_this_pipeline_on_its_twins(run):
     plain = cf.replay_closed_loop(run, ("baseline",), logged_controller="mpc", seed=3, **kw)
     assert "calibration" not in plain.info and res.closure_error_m == plain.closure_error_m
     direct = twin_calibration(run, plain, parameters=ParameterFile(VesselParams()), controllers=("baseline",),
-                              logged_controller="mpc", k=2, seed=3, replay=cf.replay_closed_loop, **kw)
+                              logged_controller="mpc", k=2, seed=3, replay=replay_lockstep, **kw)
     assert cal == direct.to_dict()
     assert cal["twins"] == 2
     assert cal["closure_ratio"] == pytest.approx(res.closure_error_m / cal["twin_closure_error_m"])

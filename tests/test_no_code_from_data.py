@@ -36,6 +36,8 @@ ALLOWED = {
     ("codegen.py", "to_python", "exec"): "compiles Python translated from fieldkit's own casadi model graph "
                                          "(operation table + float constants); recordings never reach it",
     ("codegen.py", "to_python", "compile"): "same as exec above",
+    ("__init__.py", "_forget_interrupt", "exec"): "exec of the empty constant string (fieldkit.cli): it clears "
+                                                  "CPython's 'unhandled KeyboardInterrupt' flag; no data reaches it",
     ("lazy.py", "__getattr__", "import_module"): "the one lazy-export helper: a name looked up in the package's "
                                                  "fixed {name: module} table (code constants, never data)",
 }

@@ -134,8 +134,19 @@ def _compile(fn: Any) -> tuple[Any, str]:
         return fn, "casadi interpreter (loading the compiled library failed)"
 
 
-@cache
 def _function(spec: _Spec) -> tuple[Any, str]:
+    """The segment function of ``spec``, loaded once per process and code-cache folder.
+
+    Keyed by the folder too, so a process that points ``FIELDKIT_CACHE_DIR`` elsewhere (``fieldkit compile``
+    into a fresh cache, as the demo's test does) builds there instead of reusing a library of the old one.
+    """
+    from fieldkit.compile.codecache import cache_dir
+
+    return _function_in(spec, str(cache_dir()))
+
+
+@cache
+def _function_in(spec: _Spec, folder: str) -> tuple[Any, str]:
     return _compile(_build(spec))
 
 
