@@ -123,7 +123,7 @@ def main() -> None:
                   f"{os.getloadavg()[0]:5.1f}", flush=True)
             if i == 0:
                 emit("paper sweep in-process", f"{steps / wall:.0f} steps/s", f"{len(tasks)} runs, {wall:.1f} s",
-                     None, ">= 3x today's steps/s")
+                     None, ">= 3x issue 20's steps/s (ratio: bench_baseline)")
             elif i == 1:
                 emit(f"paper sweep, {label}", f"{wall:.1f} s", f"in-process {base_wall:.1f} s", base_wall / wall,
                      "<= 10 s (full sweep)")
