@@ -186,6 +186,10 @@ def main(argv: list[str] | None = None) -> int:
               "unfinished ones were removed", file=sys.stderr)
         _forget_interrupt()
         return EXIT_SIGTERM if sig == signal.SIGTERM else EXIT_SIGINT
+    if fast is not None and argv is None and code == 0:  # this process ran one import: no teardown (import_run)
+        from fieldkit.cli.import_run import leave_now
+
+        leave_now(0)
     return code if isinstance(code, int) else 0
 
 

@@ -11,18 +11,20 @@ goes through typer like every other command, with typer's usage errors. The
 flags are the ones :mod:`fieldkit.cli.cmd_import` declares
 (tests/test_cli_import.py checks both lists are the same).
 
-:func:`run_import` is the command's body, shared by both paths.
+:func:`run_import` is the command's body, shared by both paths. :func:`leave_now` ends a
+process whose import has finished without the interpreter's teardown (see there).
 """
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["IMPORT_ROLES", "IMPORT_OPTIONS", "IMPORT_SWITCHES", "parse_import", "run_import"]
+__all__ = ["IMPORT_ROLES", "IMPORT_OPTIONS", "IMPORT_SWITCHES", "parse_import", "run_import", "leave_now"]
 
 #: The role flags of ``import`` (``--odom TOPIC`` ...), in the order the command lists them.
 IMPORT_ROLES: tuple[str, ...] = ("odom", "pose", "twist", "thrust", "reference", "imu")
@@ -145,3 +147,23 @@ def _run_import(paths: list[Path], out: Path, mapping: Path | None, rate: float 
     for f in worst:
         print(finding_line(f))
     print_capabilities(CapabilityTable(tuple(Capability(**c) for c in summary.capabilities)))
+
+
+def leave_now(code: int) -> None:
+    """End this process with ``code`` at once, once its output is flushed; return if it cannot be flushed.
+
+    For the process that ran one ``fieldkit import`` (the console script or ``python -m fieldkit``), after
+    the command returned: its files are written, flushed to the disk and published (the folder swap), and
+    nothing is left running (the flushing threads are joined). What the interpreter would still do is tear
+    itself down: a last cyclic collection over every object of numpy, pyarrow and rosbags, then freeing
+    each module, array and memory map one by one, about 45 ms of CPU on the 1 GB bench files, a tenth of
+    the command, for memory the kernel takes back at once at exit. ``os._exit`` skips that (and the
+    ``atexit`` handlers: none of fieldkit's import path registers one). If stdout or stderr cannot be
+    flushed (a closed pipe), it returns, and the normal exit reports that as before.
+    """
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    os._exit(code)

@@ -1,0 +1,69 @@
+"""How the process of one `fieldkit import` ends: at once, once its results are written and its output flushed.
+
+The real command runs as a new process (``python -c`` over :func:`fieldkit.cli.main`, as the console script
+calls it). An ``atexit`` handler registered before the command stands for the interpreter's teardown: it
+must not run after a finished import (``os._exit`` skips the teardown), and must still run when the import
+fails, so errors take the normal exit. The files and the printed summary are those of the same import run
+in process (where :func:`~fieldkit.cli.main` is given ``argv`` and returns).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from fieldkit.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+EXCITATION = ROOT / "recordings" / "excitation_run.mcap"
+#: the console script's call, with a stand-in for the interpreter's teardown registered first
+ENTRY = ("import atexit, sys; atexit.register(print, 'teardown ran', file=sys.stderr); "
+         "from fieldkit.cli import main; sys.exit(main())")
+
+
+def _run(args: list[str], stdout: int | object = subprocess.PIPE) -> subprocess.CompletedProcess:
+    env = {**os.environ, "CI": "1"}
+    return subprocess.run([sys.executable, "-c", ENTRY, *args], stdout=stdout, stderr=subprocess.PIPE, text=True,
+                          cwd=ROOT, env=env, timeout=300)
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_a_finished_import_leaves_without_the_teardown_and_writes_what_the_in_process_import_writes(tmp_path, capsys):
+    assert main(["import", str(EXCITATION), "--out", str(tmp_path / "in")]) == 0
+    said = capsys.readouterr().out
+    proc = _run(["import", str(EXCITATION), "--out", str(tmp_path / "new")])
+    assert proc.returncode == 0, proc.stderr
+    assert "teardown ran" not in proc.stderr
+    first = said.splitlines()[0].replace(str(tmp_path / "in"), str(tmp_path / "new"))
+    lines = proc.stdout.splitlines()
+    assert first.startswith("wrote 6000 rows") and lines[0] == first
+    assert "report" in lines[-2] and proc.stdout.endswith("\n")  # the capability table, to its last line
+    got, want = _files(tmp_path / "new"), _files(tmp_path / "in")
+    assert "aligned.parquet" in want and got == want
+
+
+def test_the_json_summary_written_to_a_file_is_complete(tmp_path, capsys):
+    """A file is block-buffered: leaving at once must not lose the summary's last block."""
+    assert main(["import", str(EXCITATION), "--out", str(tmp_path / "in"), "--json"]) == 0
+    want = json.loads(capsys.readouterr().out)
+    with (tmp_path / "summary.json").open("w") as fh:
+        proc = _run(["import", str(EXCITATION), "--out", str(tmp_path / "new"), "--json"], stdout=fh)
+    assert proc.returncode == 0 and "teardown ran" not in proc.stderr, proc.stderr
+    got = json.loads((tmp_path / "summary.json").read_text())
+    assert got == want and got["rows"] == 6000 and got["capabilities"][-1]["name"] == "report"
+
+
+def test_a_failed_import_still_takes_the_normal_exit(tmp_path):
+    bad = tmp_path / "notes.mcap"
+    bad.write_bytes(b"not a recording\n" * 64)
+    proc = _run(["import", str(bad), "--out", str(tmp_path / "o")])
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.startswith("fieldkit: error: ") and "Traceback" not in proc.stderr
+    assert proc.stderr.rstrip().endswith("teardown ran")
+    assert not (tmp_path / "o").exists()
