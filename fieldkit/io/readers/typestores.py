@@ -6,7 +6,9 @@ rosbags' bundled definitions (ROS1 Noetic for ``ros1`` payloads, ROS 2 Humble
 for ``cdr``). :func:`candidate_stores` lists the usable typestores, best
 first; the decoder keeps the first one that deserializes the topic's
 messages. Typestores are cached per (encoding, type, definition): building one
-generates Python code, which is too slow to repeat per call.
+generates Python code, which is too slow to repeat per call; a recording's own
+definitions are registered only when a message-by-message decode needs them
+(:class:`_OwnStore`).
 """
 
 from __future__ import annotations
@@ -56,6 +58,47 @@ class _BundledStore:
         return getattr(_default_store(self._encoding), name)
 
 
+class _OwnStore:
+    """A typestore of the recording's own definitions, registered with rosbags on first use.
+
+    ``fielddefs`` is what ``Typestore.register`` would store for the parsed definitions in rosbags' empty
+    store (which holds ``builtin_interfaces`` Time and Duration): its two types, then each parsed type
+    that is not one of them. A parsed Time or Duration that differs from rosbags' is refused here, as
+    ``register`` refuses it. So checking that a definition is complete, and the bulk decoder, which reads
+    only field definitions, need no registration; registering (rosbags generates, compiles and runs a
+    Python module and a dataclass per type) happens when a message-by-message decode first asks for
+    anything else (``deserialize_cdr``, ``types``...). Topics that are not imported, or are bulk-decoded,
+    cost the parse only.
+    """
+
+    def __init__(self, typs: dict) -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        store = get_typestore(Stores.EMPTY)
+        for name, (_consts, fields) in typs.items():
+            if have := store.fielddefs.get(name):
+                if [(f[0].lower(), f[1]) for f in have[1]] != [(f[0].lower(), f[1]) for f in fields]:
+                    raise DecodeError(f"type {name!r} is already present with a different definition")
+        self.fielddefs = {**store.fielddefs,
+                          **{name: tuple(defs[:2]) for name, defs in typs.items() if name not in store.fielddefs}}
+        self._typs, self._empty = typs, store
+        self._store: Typestore | None = None
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self._registered(), name)
+
+    def _registered(self) -> Typestore:
+        if self._store is None:
+            try:
+                self._empty.register(self._typs)
+            except Exception as err:  # rosbags raises several error types; the parse already accepted the text
+                raise DecodeError(f"the recording's definitions cannot be registered with rosbags: {err}") from None
+            self._store = self._empty
+        return self._store
+
+
 def _parse(msgtype: str, msgdef: str, fmt: str) -> dict:
     from rosbags.typesys import get_types_from_idl, get_types_from_msg
 
@@ -102,11 +145,10 @@ def _candidates(encoding: str, msgtype: str, msgdef: str, fmt: str) -> tuple[tup
         except Exception:  # rosbags raises several error types for bad text
             typs = None
         if typs:
-            own = get_typestore(Stores.EMPTY)
             try:
-                own.register(typs)
-                if _complete(own, msgtype):
-                    out.append((own, "recording"))
+                own = _OwnStore(typs)
+                if _complete(own, msgtype):  # type: ignore[arg-type]
+                    out.append((own, "recording"))  # type: ignore[arg-type]
             except Exception:
                 pass
             if not out:
