@@ -67,3 +67,15 @@ def test_a_failed_import_still_takes_the_normal_exit(tmp_path):
     assert proc.stderr.startswith("fieldkit: error: ") and "Traceback" not in proc.stderr
     assert proc.stderr.rstrip().endswith("teardown ran")
     assert not (tmp_path / "o").exists()
+
+
+def test_a_profiled_import_takes_the_normal_exit_so_the_profile_is_written(tmp_path):
+    env = {**os.environ, "CI": "1"}
+    proc = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(tmp_path / "import.prof"), "-m", "fieldkit",
+                           "import", str(EXCITATION), "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                          cwd=ROOT, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    import pstats
+
+    stats = pstats.Stats(str(tmp_path / "import.prof"))
+    assert any(name == "run_import" for _file, _line, name in stats.stats)  # type: ignore[attr-defined]

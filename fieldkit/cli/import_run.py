@@ -158,9 +158,13 @@ def leave_now(code: int) -> None:
     itself down: a last cyclic collection over every object of numpy, pyarrow and rosbags, then freeing
     each module, array and memory map one by one, about 45 ms of CPU on the 1 GB bench files, a tenth of
     the command, for memory the kernel takes back at once at exit. ``os._exit`` skips that (and the
-    ``atexit`` handlers: none of fieldkit's import path registers one). If stdout or stderr cannot be
-    flushed (a closed pipe), it returns, and the normal exit reports that as before.
+    ``atexit`` handlers: none of fieldkit's import path registers one). It returns, and the normal exit
+    follows, when stdout or stderr cannot be flushed (a closed pipe: the exit reports it as before) and
+    when a profiler, tracer or coverage runs in the process (``python -m cProfile -m fieldkit import``
+    writes its profile at the normal exit).
     """
+    if sys.getprofile() is not None or sys.gettrace() is not None or "coverage" in sys.modules:
+        return
     try:
         sys.stdout.flush()
         sys.stderr.flush()
