@@ -8,8 +8,10 @@ error type, so every reader module can use it.
 from __future__ import annotations
 
 import mmap
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -17,8 +19,8 @@ from fieldkit.errors import RecordingError
 from fieldkit.io.readers.payloads import Payloads
 from fieldkit.io.readers.source import EXPECTED
 
-__all__ = ["READ_AHEAD", "MERGE_GAP", "WINDOW", "RUN_GAP", "map_file", "spread", "gather_spans", "prefetch", "release",
-           "copy_runs", "copied"]
+__all__ = ["READ_AHEAD", "MERGE_GAP", "WINDOW", "RUN_GAP", "CACHED_SAMPLES", "map_file", "spread", "gather_spans",
+           "cached", "prefetch", "release", "copy_runs", "copied"]
 
 #: bytes read ahead from the start of a wanted message record (most analysis messages are smaller)
 READ_AHEAD = 4096
@@ -121,6 +123,46 @@ def gather_spans(arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np
     return arr[idx]
 
 
+#: more merged ranges than this are read ahead only when a sample of them is not in the page cache
+CACHED_SAMPLES = 16
+
+
+@lru_cache(maxsize=1)
+def _mincore() -> Callable[[int, int, Any], int] | None:
+    """libc's ``mincore`` through ctypes (which numpy has imported already), or None where there is none."""
+    try:
+        import ctypes
+
+        fn = ctypes.CDLL(None, use_errno=True).mincore
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_char_p]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+def cached(buf: memoryview, offsets: np.ndarray) -> bool:
+    """Whether the page at every one of ``offsets`` of a memory-mapped file is in the page cache (``mincore``).
+
+    False whenever it cannot tell: no ``mincore`` (another platform), a buffer that is not a memory map,
+    or a kernel that reports only the process's own mapped pages for a file the user may not write
+    (Linux 5.2+); such files are then read ahead as before.
+    """
+    mm = buf.obj
+    fn = _mincore()
+    if fn is None or not isinstance(mm, mmap.mmap) or not len(offsets):
+        return False
+    import ctypes
+
+    base = int(np.frombuffer(mm, np.uint8).__array_interface__["data"][0])
+    vec = ctypes.create_string_buffer(1)
+    page = mmap.PAGESIZE
+    for at in np.asarray(offsets, np.int64).tolist():
+        if not 0 <= at < len(mm) or fn(base + at // page * page, 1, vec) != 0 or not vec.raw[0] & 1:
+            return False
+    return True
+
+
 def prefetch(buf: memoryview, starts: Sequence[int] | np.ndarray, ends: Sequence[int] | np.ndarray,
              gap: int = 0) -> None:
     """Ask the kernel to read the byte ranges ``[starts[i], ends[i])`` of a memory-mapped file ahead.
@@ -129,7 +171,11 @@ def prefetch(buf: memoryview, starts: Sequence[int] | np.ndarray, ends: Sequence
     cache the bytes that will be touched arrive in parallel instead of one synchronous
     page fault (and its read-around window) at a time. Ranges closer than ``gap``
     bytes (at least one page) are merged into one request. Platforms without madvise,
-    and buffers that are not memory maps, are left alone.
+    and buffers that are not memory maps, are left alone. When there are more than
+    :data:`CACHED_SAMPLES` requests and that many of them, spread over the file, are
+    already in the page cache (:func:`cached`: a file just written or read again), none
+    is made: on a warm cache they read nothing and cost a system call each (about
+    7 000 for the analysis topics of the 1 GB bench files, a tenth of reading them).
     """
     mm = buf.obj
     if not isinstance(mm, mmap.mmap) or not hasattr(mm, "madvise") or not len(starts):
@@ -147,6 +193,10 @@ def prefetch(buf: memoryview, starts: Sequence[int] | np.ndarray, ends: Sequence
     new = np.r_[True, lo[1:] > reach[:-1] + max(gap, page)]
     first = np.flatnonzero(new)
     last = np.r_[first[1:], len(lo)] - 1
+    if len(first) > CACHED_SAMPLES:
+        pick = np.linspace(0, len(first) - 1, CACHED_SAMPLES).astype(np.int64)
+        if cached(buf, np.concatenate([lo[first[pick]], reach[last[pick]] - 1])):  # first and last page of each
+            return
     for start, end in zip(lo[first].tolist(), reach[last].tolist()):
         try:
             mm.madvise(mmap.MADV_WILLNEED, start, end - start)
