@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from fieldkit.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,3 +81,28 @@ def test_a_profiled_import_takes_the_normal_exit_so_the_profile_is_written(tmp_p
 
     stats = pstats.Stats(str(tmp_path / "import.prof"))
     assert any(name == "run_import" for _file, _line, name in stats.stats)  # type: ignore[attr-defined]
+
+
+#: allocate and free 64 MiB twice (bytearray zero-fills, so every page is touched); print the page faults of the
+#: second time
+REUSE = ("import resource, sys\n"
+         "from fieldkit.cli.import_run import keep_freed_memory\n"
+         "tuned = keep_freed_memory() if sys.argv[1] == 'tuned' else None\n"
+         "b = bytearray(64 << 20); del b\n"
+         "before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+         "b = bytearray(64 << 20); del b\n"
+         "print(tuned, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)\n")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or os.confstr("CS_GNU_LIBC_VERSION") is None,
+                    reason="glibc's mallopt")
+def test_the_import_process_reuses_the_memory_it_frees():
+    """By default glibc maps a 64 MiB block on its own and unmaps it when freed: the next one faults in anew."""
+    runs = {}
+    for mode in ("tuned", "default"):
+        proc = subprocess.run([sys.executable, "-c", REUSE, mode], capture_output=True, text=True, cwd=ROOT,
+                              timeout=60)
+        assert proc.returncode == 0, proc.stderr
+        runs[mode] = proc.stdout.split()
+    assert runs["tuned"][0] == "True" and int(runs["tuned"][1]) < 100, runs
+    assert int(runs["default"][1]) > 32 * int(runs["tuned"][1]) + 30, runs  # 16 384 pages, or 32 huge ones

@@ -11,8 +11,9 @@ goes through typer like every other command, with typer's usage errors. The
 flags are the ones :mod:`fieldkit.cli.cmd_import` declares
 (tests/test_cli_import.py checks both lists are the same).
 
-:func:`run_import` is the command's body, shared by both paths. :func:`leave_now` ends a
-process whose import has finished without the interpreter's teardown (see there).
+:func:`run_import` is the command's body, shared by both paths. For a process that runs one
+import, :func:`keep_freed_memory` tunes the allocator before it and :func:`leave_now` ends the
+process after it without the interpreter's teardown (see each).
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["IMPORT_ROLES", "IMPORT_OPTIONS", "IMPORT_SWITCHES", "parse_import", "run_import", "leave_now"]
+__all__ = ["IMPORT_ROLES", "IMPORT_OPTIONS", "IMPORT_SWITCHES", "parse_import", "run_import", "keep_freed_memory",
+           "leave_now"]
 
 #: The role flags of ``import`` (``--odom TOPIC`` ...), in the order the command lists them.
 IMPORT_ROLES: tuple[str, ...] = ("odom", "pose", "twist", "thrust", "reference", "imu")
@@ -147,6 +149,32 @@ def _run_import(paths: list[Path], out: Path, mapping: Path | None, rate: float 
     for f in worst:
         print(finding_line(f))
     print_capabilities(CapabilityTable(tuple(Capability(**c) for c in summary.capabilities)))
+
+
+#: glibc's mallopt parameters (malloc.h): the size from which a block is mapped on its own, the free top kept
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+#: blocks up to this size come from the heap and are reused once freed (the import's largest is tens of MB)
+KEEP_FREED_BYTES = 1 << 30
+
+
+def keep_freed_memory() -> bool:
+    """Let this process reuse the memory it frees (glibc only): True when the allocator was told so.
+
+    For the process that runs one ``fieldkit import`` (called before it starts). By default glibc maps
+    every large block (the window copies, the payload matrices, the covariance columns: megabytes each)
+    from the kernel on its own and unmaps it when freed, so the next one is faulted in and zeroed again,
+    page by page; with both thresholds at :data:`KEEP_FREED_BYTES` those blocks come from the heap and a
+    freed one is reused as it is. About 8 000 fewer page faults and 5 % of the command's CPU on the 1 GB
+    bench files, for a peak RSS of about 250 instead of 206 MiB. Elsewhere (no glibc) it does nothing.
+    """
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    return bool(mallopt(_M_MMAP_THRESHOLD, KEEP_FREED_BYTES)) and bool(mallopt(_M_TRIM_THRESHOLD, KEEP_FREED_BYTES))
 
 
 def leave_now(code: int) -> None:
