@@ -106,3 +106,26 @@ def test_the_import_process_reuses_the_memory_it_frees():
         runs[mode] = proc.stdout.split()
     assert runs["tuned"][0] == "True" and int(runs["tuned"][1]) < 100, runs
     assert int(runs["default"][1]) > 32 * int(runs["tuned"][1]) + 30, runs  # 16 384 pages, or 32 huge ones
+
+
+THREADS = ("import os, sys\n"
+           "from fieldkit.cli.import_run import one_blas_thread\n"
+           "took = one_blas_thread() if sys.argv[1] == 'one' else None\n"
+           "import numpy\n"
+           "print(took, len(os.listdir('/proc/self/task')), one_blas_thread())\n")
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir() or (os.cpu_count() or 1) < 2, reason="needs /proc, 2 cores")
+def test_the_import_process_starts_numpy_without_blas_worker_threads():
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                            "GOTO_NUM_THREADS")}
+    runs = {}
+    for mode in ("one", "default"):
+        proc = subprocess.run([sys.executable, "-c", THREADS, mode], capture_output=True, text=True, cwd=ROOT,
+                              env=env, timeout=60)
+        assert proc.returncode == 0, proc.stderr
+        runs[mode] = proc.stdout.split()
+    if int(runs["default"][1]) < 2:
+        pytest.skip(f"this numpy's BLAS starts no worker threads ({runs})")
+    assert runs["one"] == ["True", "1", "False"], runs  # and too late once numpy is imported
+    assert runs["default"][2] == "False"

@@ -146,10 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with _signals(received):
             if fast is not None:
-                from fieldkit.cli.import_run import keep_freed_memory, run_import
+                from fieldkit.cli.import_run import prepare_process, run_import
 
                 if argv is None:  # this process runs one import (see import_run)
-                    keep_freed_memory()
+                    prepare_process()
                 run_import(**fast)
                 code = 0
             else:

@@ -12,8 +12,8 @@ flags are the ones :mod:`fieldkit.cli.cmd_import` declares
 (tests/test_cli_import.py checks both lists are the same).
 
 :func:`run_import` is the command's body, shared by both paths. For a process that runs one
-import, :func:`keep_freed_memory` tunes the allocator before it and :func:`leave_now` ends the
-process after it without the interpreter's teardown (see each).
+import, :func:`prepare_process` tunes the allocator and numpy's BLAS threads before it and
+:func:`leave_now` ends the process after it without the interpreter's teardown (see each).
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["IMPORT_ROLES", "IMPORT_OPTIONS", "IMPORT_SWITCHES", "parse_import", "run_import", "keep_freed_memory",
-           "leave_now"]
+__all__ = ["IMPORT_ROLES", "IMPORT_OPTIONS", "IMPORT_SWITCHES", "parse_import", "run_import", "prepare_process",
+           "keep_freed_memory", "one_blas_thread", "leave_now"]
 
 #: The role flags of ``import`` (``--odom TOPIC`` ...), in the order the command lists them.
 IMPORT_ROLES: tuple[str, ...] = ("odom", "pose", "twist", "thrust", "reference", "imu")
@@ -175,6 +175,26 @@ def keep_freed_memory() -> bool:
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     return bool(mallopt(_M_MMAP_THRESHOLD, KEEP_FREED_BYTES)) and bool(mallopt(_M_TRIM_THRESHOLD, KEEP_FREED_BYTES))
+
+
+def one_blas_thread() -> bool:
+    """Start numpy's BLAS with no worker threads (``OPENBLAS_NUM_THREADS=1`` unless set): True if it took effect.
+
+    For the process that runs one ``fieldkit import``, before numpy is imported (later it changes nothing,
+    and it returns False). The import does no linear algebra, but OpenBLAS starts a worker per further
+    core when numpy is imported, and each spins for a while before it sleeps: CPU taken from the command
+    and whatever else shares the cores (about 5 % of the command's CPU on the 1 GB bench files).
+    """
+    if "numpy" in sys.modules or "OPENBLAS_NUM_THREADS" in os.environ:
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    return True
+
+
+def prepare_process() -> None:
+    """Tune the process that runs one ``fieldkit import`` before it: :func:`keep_freed_memory`, :func:`one_blas_thread`."""
+    keep_freed_memory()
+    one_blas_thread()
 
 
 def leave_now(code: int) -> None:
