@@ -204,8 +204,8 @@ def leave_now(code: int) -> None:
     the command returned: its files are written, flushed to the disk and published (the folder swap), and
     nothing is left running (the flushing threads are joined). What the interpreter would still do is tear
     itself down: a last cyclic collection over every object of numpy, pyarrow and rosbags, then freeing
-    each module, array and memory map one by one, about 45 ms of CPU on the 1 GB bench files, a tenth of
-    the command, for memory the kernel takes back at once at exit. ``os._exit`` skips that (and the
+    each module, array and memory map one by one, about 45 ms of CPU on the 1 GB bench files (6-7 % of
+    the command), for memory the kernel takes back at once at exit. ``os._exit`` skips that (and the
     ``atexit`` handlers: none of fieldkit's import path registers one). It returns, and the normal exit
     follows, when stdout or stderr cannot be flushed (a closed pipe: the exit reports it as before) and
     when a profiler, tracer or coverage runs in the process (``python -m cProfile -m fieldkit import``
