@@ -146,8 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with _signals(received):
             if fast is not None:
-                from fieldkit.cli.import_run import run_import
+                from fieldkit.cli.import_run import prepare_process, run_import
 
+                if argv is None:  # this process runs one import (see import_run)
+                    prepare_process()
                 run_import(**fast)
                 code = 0
             else:
@@ -186,6 +188,10 @@ def main(argv: list[str] | None = None) -> int:
               "unfinished ones were removed", file=sys.stderr)
         _forget_interrupt()
         return EXIT_SIGTERM if sig == signal.SIGTERM else EXIT_SIGINT
+    if fast is not None and argv is None and code == 0:  # this process ran one import: no teardown (import_run)
+        from fieldkit.cli.import_run import leave_now
+
+        leave_now(0)
     return code if isinstance(code, int) else 0
 
 

@@ -11,18 +11,22 @@ goes through typer like every other command, with typer's usage errors. The
 flags are the ones :mod:`fieldkit.cli.cmd_import` declares
 (tests/test_cli_import.py checks both lists are the same).
 
-:func:`run_import` is the command's body, shared by both paths.
+:func:`run_import` is the command's body, shared by both paths. For a process that runs one
+import, :func:`prepare_process` tunes the allocator and numpy's BLAS threads before it and
+:func:`leave_now` ends the process after it without the interpreter's teardown (see each).
 """
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["IMPORT_ROLES", "IMPORT_OPTIONS", "IMPORT_SWITCHES", "parse_import", "run_import"]
+__all__ = ["IMPORT_ROLES", "IMPORT_OPTIONS", "IMPORT_SWITCHES", "parse_import", "run_import", "prepare_process",
+           "keep_freed_memory", "one_blas_thread", "leave_now"]
 
 #: The role flags of ``import`` (``--odom TOPIC`` ...), in the order the command lists them.
 IMPORT_ROLES: tuple[str, ...] = ("odom", "pose", "twist", "thrust", "reference", "imu")
@@ -145,3 +149,73 @@ def _run_import(paths: list[Path], out: Path, mapping: Path | None, rate: float 
     for f in worst:
         print(finding_line(f))
     print_capabilities(CapabilityTable(tuple(Capability(**c) for c in summary.capabilities)))
+
+
+#: glibc's mallopt parameters (malloc.h): the size from which a block is mapped on its own, the free top kept
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+#: blocks up to this size come from the heap and are reused once freed (the import's largest is tens of MB)
+KEEP_FREED_BYTES = 1 << 30
+
+
+def keep_freed_memory() -> bool:
+    """Let this process reuse the memory it frees (glibc only): True when the allocator was told so.
+
+    For the process that runs one ``fieldkit import`` (called before it starts). By default glibc maps
+    every large block (the window copies, the payload matrices, the covariance columns: megabytes each)
+    from the kernel on its own and unmaps it when freed, so the next one is faulted in and zeroed again,
+    page by page; with both thresholds at :data:`KEEP_FREED_BYTES` those blocks come from the heap and a
+    freed one is reused as it is. About 8 000 fewer page faults and 5 % of the command's CPU on the 1 GB
+    bench files, for a peak RSS of about 250 instead of 206 MiB. Elsewhere (no glibc) it does nothing.
+    """
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    return bool(mallopt(_M_MMAP_THRESHOLD, KEEP_FREED_BYTES)) and bool(mallopt(_M_TRIM_THRESHOLD, KEEP_FREED_BYTES))
+
+
+def one_blas_thread() -> bool:
+    """Start numpy's BLAS with no worker threads (``OPENBLAS_NUM_THREADS=1`` unless set): True if it took effect.
+
+    For the process that runs one ``fieldkit import``, before numpy is imported (later it changes nothing,
+    and it returns False). The import does no linear algebra, but OpenBLAS starts a worker per further
+    core when numpy is imported, and each spins for a while before it sleeps: CPU taken from the command
+    and whatever else shares the cores (about 5 % of the command's CPU on the 1 GB bench files).
+    """
+    if "numpy" in sys.modules or "OPENBLAS_NUM_THREADS" in os.environ:
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    return True
+
+
+def prepare_process() -> None:
+    """Tune the process that runs one ``fieldkit import`` before it: :func:`keep_freed_memory`, :func:`one_blas_thread`."""
+    keep_freed_memory()
+    one_blas_thread()
+
+
+def leave_now(code: int) -> None:
+    """End this process with ``code`` at once, once its output is flushed; return if it cannot be flushed.
+
+    For the process that ran one ``fieldkit import`` (the console script or ``python -m fieldkit``), after
+    the command returned: its files are written, flushed to the disk and published (the folder swap), and
+    nothing is left running (the flushing threads are joined). What the interpreter would still do is tear
+    itself down: a last cyclic collection over every object of numpy, pyarrow and rosbags, then freeing
+    each module, array and memory map one by one, about 45 ms of CPU on the 1 GB bench files (6-7 % of
+    the command), for memory the kernel takes back at once at exit. ``os._exit`` skips that (and the
+    ``atexit`` handlers: none of fieldkit's import path registers one). It returns, and the normal exit
+    follows, when stdout or stderr cannot be flushed (a closed pipe: the exit reports it as before) and
+    when a profiler, tracer or coverage runs in the process (``python -m cProfile -m fieldkit import``
+    writes its profile at the normal exit).
+    """
+    if sys.getprofile() is not None or sys.gettrace() is not None or "coverage" in sys.modules:
+        return
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    os._exit(code)
