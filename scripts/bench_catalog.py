@@ -103,7 +103,7 @@ def _add(paths: list[Path], db: Path, workers: int) -> tuple[float, float, float
             kids.ru_utime + kids.ru_stime - kids0.ru_utime - kids0.ru_stime, arrivals)
 
 
-def bench_add(folder: Path, work: Path, counterfactual: bool = False) -> None:
+def bench_add(folder: Path, work: Path, counterfactual: bool = False, saved: Path | None = None) -> None:
     paths = _paths(folder)
     n = len(paths)
     from fieldkit.catalog.measure import content_hash
@@ -135,18 +135,31 @@ def bench_add(folder: Path, work: Path, counterfactual: bool = False) -> None:
     (_, rows) = query(one, "SELECT count(*) FROM samples")
     print(f"  p95 error per run over all samples ({rows[0][0]} rows): {best * 1000:.0f} ms (best of 3; target <= 1 s "
           "for ~200 k rows)")
-    truth(folder, one, counterfactual)
+    truth(folder, one, counterfactual, saved)
 
 
-def truth(folder: Path, catalog: Path, counterfactual: bool = False) -> None:
+def _replays(res: object, controllers: tuple[str, str], catalog: Path, saved: Path | None) -> list[dict]:
+    """Each run's counterfactual replays: read from ``saved`` when it exists, else replayed (2 workers) and written
+    there, so the statistics can be checked again without replaying."""
+    if saved is not None and saved.is_file():
+        cf = json.loads(saved.read_text())["replays"]
+        print(f"  {len(cf)} counterfactual replays read from {saved}")
+        return cf
+    cf, t_cf = _timed(replay_counterfactuals, res.runs, controllers, catalog, workers=2)  # type: ignore[attr-defined]
+    print(f"  {len(cf)} counterfactual replays (the other controller on each run's water), 2 workers: "  # type: ignore[arg-type]
+          f"{t_cf:.0f} s (load average {_load()})")
+    if saved is not None:
+        saved.write_text(json.dumps({"catalog": str(catalog), "replays": cf}, indent=0) + "\n")
+    return cf  # type: ignore[return-value]
+
+
+def truth(folder: Path, catalog: Path, counterfactual: bool = False, saved: Path | None = None) -> None:
     manifest = json.loads((folder / CAMPAIGN_FILE).read_text())
     a, b = manifest["spec"]["controllers"]
     res = compare_campaign(list_runs(catalog), (a, b), trend=True)
     if counterfactual:
-        cf, t_cf = _timed(replay_counterfactuals, res.runs, (a, b), catalog, workers=2)
-        print(f"  {len(cf)} counterfactual replays (the other controller on each run's water), 2 workers: "  # type: ignore[arg-type]
-              f"{t_cf:.0f} s (load average {_load()})")
-        res = compare_campaign(list_runs(catalog), (a, b), trend=True, counterfactuals=cf)  # type: ignore[arg-type]
+        cf = _replays(res, (a, b), catalog, saved)
+        res = compare_campaign(list_runs(catalog), (a, b), trend=True, counterfactuals=cf)
     true = manifest["true_effect"]
     print(f"comparison {b} − {a}, t ≥ 15 s (truth: both controllers simulated on every run's water):")
     for key, tkey in (("mae_field_m", "mae_m"), ("effort_field_n", "effort_n")):
@@ -325,6 +338,8 @@ def main() -> None:
     parser.add_argument("--null-only", action="store_true", help="only the no-drift campaigns")
     parser.add_argument("--catalog", type=Path, help="with --campaign: only the truth check, on this catalog of it")
     parser.add_argument("--counterfactual", action="store_true", help="also the counterfactual vs closure replay and observed vs replay differences")
+    parser.add_argument("--replays", type=Path, help="with --counterfactual: the replays' JSON file (read when it "
+                        "exists, else written)")
     parser.add_argument("--null-direct", type=int, default=0, help="no-drift campaigns run by run (no catalog)")
     parser.add_argument("--null-out", type=Path, help="with --null-direct: write the per-run estimates here")
     parser.add_argument("--null-summary", type=Path, help="the coverage over the estimates of --null-out")
@@ -351,9 +366,9 @@ def main() -> None:
                                                               duration_s=args.duration))
             print(f"wrote a {args.runs}-run campaign in {t:.0f} s")
         if folder is not None and args.catalog is not None:
-            truth(folder, args.catalog, args.counterfactual)
+            truth(folder, args.catalog, args.counterfactual, args.replays)
         elif folder is not None:
-            bench_add(folder, work, args.counterfactual)
+            bench_add(folder, work, args.counterfactual, args.replays)
         if args.null_seeds:
             null_trends(args.null_seeds, work, args.duration)
 

@@ -250,14 +250,15 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
         if todo:
             ex = pool.ready()
             description = ex.description
-            for done, (_, row) in enumerate(ex.map_unordered(measure_run, todo), 1):
-                _write_row(con, row)
-                added.append(row["run_id"])
-                if row.get("error"):
-                    failed.append(row["run_id"])
-                _failpoint("catalog.row_committed")
-                if progress is not None:
-                    progress(done, len(todo))
+            with _one_thread_in_process(ex):
+                for done, (_, row) in enumerate(ex.map_unordered(measure_run, todo), 1):
+                    _write_row(con, row)
+                    added.append(row["run_id"])
+                    if row.get("error"):
+                        failed.append(row["run_id"])
+                    _failpoint("catalog.row_committed")
+                    if progress is not None:
+                        progress(done, len(todo))
             with _transaction(con):
                 _refresh_samples(con, catalog)
         failed_add = False
@@ -265,6 +266,23 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
         pool.close(failed_add)  # interrupted or failed: a process pool stops its running items at once
         con.close()
     return AddSummary(tuple(added), skipped, tuple(failed), description)
+
+
+@contextmanager
+def _one_thread_in_process(ex: Any) -> Iterator[None]:
+    """With one worker (this process), the runs measured on one BLAS thread, as every worker process of a pool is
+    (:func:`fieldkit.study.executor._init_worker`): OpenBLAS's extra thread only spin-waits between the small
+    products of a run (more CPU for the same wall time: scripts/bench_catalog.py), and every executor computes the
+    rows alike."""
+    from fieldkit.study.executor import InProcessExecutor
+
+    if not isinstance(ex, InProcessExecutor):
+        yield
+        return
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        yield
 
 
 @contextmanager

@@ -35,7 +35,7 @@ from urllib.parse import urlsplit
 from fieldkit.errors import FieldkitError
 
 __all__ = ["Executor", "ExecutorError", "InProcessExecutor", "ProcessPoolExecutor", "DaskExecutor",
-           "make_executor", "default_workers", "CONNECT_TIMEOUT_S"]
+           "make_executor", "default_workers", "CONNECT_TIMEOUT_S", "WORKER_THREAD_VARIABLES"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -44,6 +44,8 @@ R = TypeVar("R")
 CONNECT_TIMEOUT_S = 5.0
 #: How long a LocalCluster may take to start its workers [s].
 CLUSTER_START_TIMEOUT_S = 60.0
+#: Set to 1 in every worker process of :class:`ProcessPoolExecutor` (as Dask's nanny sets them in its workers).
+WORKER_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 #: Largest first frame a Dask scheduler's handshake may announce [bytes] (a real one is about 100 bytes).
 MAX_HANDSHAKE_BYTES = 64 * 1024
 
@@ -125,7 +127,7 @@ class ProcessPoolExecutor(_Closing):
         if self._pool is None:
             # processes start on demand, up to ``workers``: a short study does not pay for idle ones
             self._pool = Pool(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                              initializer=_ignore_sigint)
+                              initializer=_init_worker)
         with _sigint_blocked():  # workers are spawned by submit: born with Ctrl-C held back, then ignoring it
             pending = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
         done_count = 0
@@ -155,15 +157,29 @@ class ProcessPoolExecutor(_Closing):
             self._pool = None
 
 
-def _ignore_sigint() -> None:
-    """Pool worker initializer: Ctrl-C reaches the whole process group, but only the parent handles it.
+def _init_worker() -> None:
+    """Pool worker initializer: Ctrl-C left to the parent, and one BLAS/OpenMP thread per worker.
 
-    A worker that took SIGINT would print its own ``KeyboardInterrupt`` traceback;
-    the parent stops the workers itself (:meth:`ProcessPoolExecutor.__exit__`).
+    Ctrl-C reaches the whole process group, but only the parent handles it: a
+    worker that took SIGINT would print its own ``KeyboardInterrupt``
+    traceback; the parent stops the workers itself
+    (:meth:`ProcessPoolExecutor.__exit__`).
+
+    ``N`` workers are ``N`` threads of work, as Dask's nanny makes its workers
+    (``OMP/MKL/OPENBLAS_NUM_THREADS=1``): OpenBLAS otherwise starts a thread
+    per core in every worker, which spin-waits between the small products of a
+    study and takes CPU from the other workers. Libraries loaded later read
+    the worker's environment; those already loaded are limited through
+    threadpoolctl.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    for name in WORKER_THREAD_VARIABLES:
+        os.environ[name] = "1"
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
 
 
 class _sigint_blocked:
