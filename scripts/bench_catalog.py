@@ -175,11 +175,40 @@ def truth(folder: Path, catalog: Path, counterfactual: bool = False, saved: Path
         print(f"  {key}: truth {true[tkey]:+.4f}; adjusted {adj.estimate:+.4f} [{adj.lo:+.4f}, {adj.hi:+.4f}] "
               f"holds the truth: {adj.holds(true[tkey])}; unadjusted {raw.estimate:+.4f} [{raw.lo:+.4f}, "
               f"{raw.hi:+.4f}] holds it: {raw.holds(true[tkey])}")
+    if counterfactual:
+        replay_errors(manifest, res, cf)
     d11 = next((t for t in res.trends if t.name == "d11"), None)
     if d11 is not None:
         s = d11.slope_per_day
         print(f"  d11 trend (true slope {manifest['d11']['slope_per_day']:+.3f}/day): {s.estimate:+.3f} "
               f"[{s.lo:+.3f}, {s.hi:+.3f}]/day over {s.n} identified runs; excludes zero: {s.excludes_zero}")
+
+
+def replay_errors(manifest: dict, res: object, cf: list[dict]) -> None:
+    """The calibration's assumption, checked against the truth: each controller's replay error (replay minus that
+    controller simulated on the run's water) on the runs it flew (its closure replay) and on the runs it did not
+    (the counterfactual), over the complete runs (a truncated bag's window ends early, the truth's does not)."""
+    import numpy as np
+
+    plans = {p["name"]: p for p in manifest["runs"]}
+    name_of = {r["run_id"]: Path(r["source_path"]).name.split(".")[0] for r in res.runs}  # type: ignore[attr-defined]
+    print("  replay error against the truth (replay − that controller simulated on the run's water; complete runs):")
+    for key, tkey in (("mae_field_m", "mae_m"), ("effort_field_n", "effort_n")):
+        for c in manifest["spec"]["controllers"]:
+            own, other = [], []
+            for r in cf:
+                p = plans[name_of[r["run_id"]]]
+                if r.get("error") or p["truncated"] or r.get(key) is None:
+                    continue
+                if r["flown"] == c:
+                    own.append(r[f"closure_{key}"] - p["truth"][c][tkey])
+                else:
+                    other.append(r[key] - p["truth"][c][tkey])
+            if own and other:
+                se = np.hypot(np.std(own, ddof=1) / np.sqrt(len(own)), np.std(other, ddof=1) / np.sqrt(len(other)))
+                print(f"    {key} of {c}: on its {len(own)} runs (closure) {np.mean(own):+.4f}, on the other "
+                      f"{len(other)} (counterfactual) {np.mean(other):+.4f}; difference {np.mean(other) - np.mean(own):+.4f} "
+                      f"(standard error {se:.4f})")
 
 
 def null_trends(seeds: int, work: Path, duration_s: float) -> None:

@@ -31,6 +31,7 @@ from fieldkit.catalog.campaign import (
 )
 from fieldkit.catalog.db import list_runs
 from fieldkit.catalog.outputs import run_campaign
+from fieldkit.catalog.paired import HEADLINE_REASON
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -190,59 +191,10 @@ def test_campaign_where_is_read_only_and_a_bad_pair_is_one_line(campaign_catalog
     assert all(r["format"] != "ros1" for r in got["runs"]) and len(got["runs"]) == 4
 
 
-def test_paired_difference_is_the_other_replay_minus_the_closure_replay_with_a_t_interval():
-    """Issue 18's "vs": both sides replayed (same model, same water); the observed side is the second figure."""
-    from scipy.stats import t
-
-    from fieldkit.catalog.campaign import paired_difference
-
-    runs = [{"run_id": "a1", "controller": "mpc", "effort_field_n": 80.0},
-            {"run_id": "b1", "controller": "mpc-cbf", "effort_field_n": 95.0},
-            {"run_id": "b2", "controller": "mpc-cbf", "effort_field_n": 90.0},
-            {"run_id": "a2", "controller": "mpc", "effort_field_n": 70.0}]
-    # each run's replay of the other controller, and of the one that flew (closure; the log differs by 1-5 N)
-    cf = [{"run_id": "a1", "effort_field_n": 83.0, "closure_effort_field_n": 81.0},
-          {"run_id": "b1", "effort_field_n": 91.0, "closure_effort_field_n": 92.0},
-          {"run_id": "b2", "effort_field_n": 88.0, "closure_effort_field_n": 93.0},
-          {"run_id": "a2", "effort_field_n": 71.0, "closure_effort_field_n": 66.0, "error": None}]
-    iv, diffs = paired_difference(runs, cf, ("mpc", "mpc-cbf"), "effort_field_n")
-    assert diffs == (2.0, 1.0, 5.0, 5.0)              # B − A: 83 − 81, 92 − 91, 93 − 88, 71 − 66
-    half = t.ppf(0.975, 3) * np.std([2, 1, 5, 5], ddof=1) / 2
-    assert iv.estimate == 3.25 and (iv.lo, iv.hi) == pytest.approx((3.25 - half, 3.25 + half)) and iv.n == 4
-    assert "closure replay" in iv.method
-    obs, obs_diffs = paired_difference(runs, cf, ("mpc", "mpc-cbf"), "effort_field_n", "observed")
-    assert obs_diffs == (3.0, 4.0, 2.0, 1.0)           # B − A with the observed side: 83 − 80, 95 − 91, ...
-    assert obs.estimate == 2.5 and "observed" in obs.method
-    no_closure = [{k: v for k, v in c.items() if k != "closure_effort_field_n"} for c in cf[:2]] + cf[2:]
-    assert paired_difference(runs, no_closure, ("mpc", "mpc-cbf"), "effort_field_n")[1] == (5.0, 5.0)
-    with pytest.raises(CampaignError, match="at least two runs with a counterfactual"):
-        paired_difference(runs, [{"run_id": "a1", "effort_field_n": 1.0, "closure_effort_field_n": 1.0},
-                                 {"run_id": "b1", "error": "no thrust"}], ("mpc", "mpc-cbf"), "effort_field_n")
-    with pytest.raises(CampaignError, match="'closure' or 'observed'"):
-        paired_difference(runs, cf, ("mpc", "mpc-cbf"), "effort_field_n", "logged")
-
-
-def test_the_closure_replays_distance_from_the_log_is_a_note_beside_the_interval():
-    """The paired intervals are over runs; how far each controller's closure replay is from its log (the replay's
-    own error, which they do not contain) is said beside them."""
-    rows = [{"run_id": f"{c}{i}", "controller": name, "mae_field_m": 0.2 + 0.01 * i, "effort_field_n": e,
-             "disturbance_rms_n": 1.0 + i} for c, name, effs in (("a", "mpc", (80.0, 70.0, 75.0)),
-                                                                 ("b", "mpc-cbf", (95.0, 90.0, 85.0)))
-            for i, e in enumerate(effs)]
-    cf = [{"run_id": r["run_id"], "error": None, "effort_field_n": r["effort_field_n"] + 5.0,
-           "closure_effort_field_n": r["effort_field_n"] - (1.0 if r["controller"] == "mpc" else 3.0),
-           "mae_field_m": r["mae_field_m"], "closure_mae_field_m": r["mae_field_m"]} for r in rows]
-    res = compare_campaign(rows, ("mpc", "mpc-cbf"), counterfactuals=cf)
-    half = (res.vs_closure["effort_field_n"].hi - res.vs_closure["effort_field_n"].lo) / 2
-    assert (f"effort: the closure replay differs from the log by -1 N on mpc's 3 runs, -3 N on mpc-cbf's 3 runs "
-            f"(mean); the counterfactual's 95 % interval (±{half:.3g} N) is over runs") in "\n".join(res.notes)
-    assert any(n.startswith("MAE: the closure replay differs from the log by +0 m on mpc's 3 runs") for n in res.notes)
-
-
 def test_each_runs_counterfactual_is_the_other_controller_on_its_water(campaign_catalog, tmp_path):
     """The replay of the controller that did not fly, on the run's reconstructed water, against the campaign's
-    truth (that controller simulated on the same water); the paired differences, vs the closure replay (the
-    verdict's) and vs the observed run, are the report's numbers."""
+    truth (that controller simulated on the same water); the paired differences (the calibrated counterfactual,
+    the verdict's, and beside it vs the closure replay and vs the observed run) are the report's numbers."""
     from fieldkit.catalog.counterfactual import replay_counterfactuals
 
     db, manifest = campaign_catalog
@@ -264,19 +216,25 @@ def test_each_runs_counterfactual_is_the_other_controller_on_its_water(campaign_
     assert checked == sum(source[c["run_id"]] in complete for c in cf) >= 3
     paired = compare_campaign(list_runs(db), ("mpc", "mpc-cbf"), counterfactuals=cf)
     assert paired.vs_closure["effort_field_n"].n == paired.vs_log["effort_field_n"].n == 4
-    assert "counterfactual vs closure replay" in paired.verdict
-    mae = paired.vs_closure["mae_field_m"]
+    assert paired.headline == "calibrated" and paired.calibrated["effort_field_n"].n == 4
+    assert "(calibrated counterfactual)" in paired.verdict
+    mae = paired.calibrated["mae_field_m"]
     assert f"{mae.estimate:+.4f} m, 95 % interval [{mae.lo:+.4f}, {mae.hi:+.4f}] m" in paired.verdict
-    assert paired.vs_closure["effort_field_n"].holds(manifest["true_effect"]["effort_n"])
-    assert paired.vs_closure["mae_field_m"].holds(manifest["true_effect"]["mae_m"])
+    for kind in ("calibrated", "vs_closure"):
+        assert getattr(paired, kind)["effort_field_n"].holds(manifest["true_effect"]["effort_n"]), kind
+        assert getattr(paired, kind)["mae_field_m"].holds(manifest["true_effect"]["mae_m"]), kind
     out = tmp_path / "r"
     run_campaign(db, ("mpc", "mpc-cbf"), out, counterfactual=True)
     doc = json.loads((out / "report.json").read_text())
     numbers = doc["numbers"]
-    for kind in ("vs_closure", "vs_log"):
+    for kind in ("calibrated", "vs_closure", "vs_log"):
         for key in ("effort_field_n", "mae_field_m"):
             assert numbers[f"{kind}.{key}.estimate"] == getattr(paired, kind)[key].estimate
             assert doc["data"][kind][key]["estimate"] == getattr(paired, kind)[key].estimate
+    # which difference is the headline, and why, in the JSON and on the page
+    assert doc["data"]["headline"]["kind"] == "calibrated" and doc["data"]["headline"]["why"] == HEADLINE_REASON
+    md = (out / "report.md").read_text()
+    assert "calibrated counterfactual (headline)" in md and HEADLINE_REASON in md
 
 
 def _no_drift() -> list[dict]:

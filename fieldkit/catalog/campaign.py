@@ -16,19 +16,17 @@ Student t with n − 3 degrees of freedom. Runs without a disturbance level (no
 thrust logged) take part in the unadjusted difference only; the counts are
 reported.
 
-**Counterfactual vs closure replay** (with ``counterfactuals``, see
-:mod:`fieldkit.catalog.counterfactual`): issue 18's definition of "vs". Each
-run that logged thrust is replayed twice with the same model on its own
-reconstructed water: the other controller, and the controller that flew (the
-closure replay). The paired difference B − A of a run is the replay of B
-minus the replay of A, one of them the closure replay; the estimate is their
-mean over runs with a Student t 95 % interval (n − 1 degrees of freedom).
-Water and model are the same on both sides of each difference, so the
-model's own error (the closure error) cancels instead of entering the
-difference; the verdict reads this interval when there is one. Beside it,
-labelled **observed vs replay** (``vs_log``), the same pairing with the
-observed metric of the controller that flew in place of its closure replay:
-it carries each run's closure error (replay against log).
+**Counterfactual** (with ``counterfactuals``, see :mod:`fieldkit.catalog.counterfactual` and
+:mod:`fieldkit.catalog.paired`): each run that logged thrust is replayed with
+the same model on its own reconstructed water under the other controller and
+under the one that flew (the closure replay). The headline, which the verdict
+reads, is the **calibrated counterfactual**: each run's observed metric
+against the other controller's replay, that replay corrected by the other
+controller's mean closure error over the runs it flew, with the corrections'
+uncertainty in the interval. Beside it, labelled, **observed vs replay**
+(``vs_log``) and **counterfactual vs closure replay** (``vs_closure``); why the
+headline is the calibrated one is :data:`~fieldkit.catalog.paired.HEADLINE_REASON`,
+in the result and the report.
 
 **Trend.** Each identified parameter against the run's time (days since the
 first identified run): a least-squares line, every run weighing the same,
@@ -41,58 +39,35 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from fieldkit.catalog.interval import CampaignError, Interval
 from fieldkit.catalog.measure import PARAMS
-from fieldkit.errors import FieldkitError
+from fieldkit.catalog.paired import (
+    CALIBRATED_METHOD,
+    COUNTERFACTUAL_METHOD,
+    HEADLINE,
+    HEADLINE_REASON,
+    OBSERVED_METHOD,
+    PAIRINGS,
+    calibrated_difference,
+    paired_difference,
+    paired_differences,
+)
 
 __all__ = ["CampaignError", "parameter_trends", "Trend", "Interval", "bootstrap_difference", "adjusted_difference", "parameter_trend", "compare_campaign",
            "CampaignResult", "ADJUSTMENT_METHOD", "BOOTSTRAP_REPS",
-           "paired_difference", "COUNTERFACTUAL_METHOD", "OBSERVED_METHOD", "PAIRINGS"]
+           "paired_difference", "calibrated_difference", "COUNTERFACTUAL_METHOD", "OBSERVED_METHOD",
+           "CALIBRATED_METHOD", "PAIRINGS", "HEADLINE", "HEADLINE_REASON"]
 
 BOOTSTRAP_REPS = 4000
 ADJUSTMENT_METHOD = ("OLS of the run's metric (t ≥ 15 s) on an intercept, an indicator of the second controller and "
                      "the run's disturbance level (RMS of the reconstructed horizontal force [N]); the controller's "
                      "coefficient with an HC1-robust Student-t 95 % interval (n − 3 degrees of freedom)")
-COUNTERFACTUAL_METHOD = ("mean over runs of the paired difference of two replays with the same model on the run's "
-                         "reconstructed water (t ≥ 15 s): the other controller minus the closure replay of the "
-                         "controller that flew, signed B − A; Student-t 95 % interval (n − 1 degrees of freedom)")
-OBSERVED_METHOD = ("mean over runs of the paired difference: the observed metric (t ≥ 15 s) of the controller that "
-                   "flew and the replay of the other one on the run's reconstructed water, signed B − A; Student-t "
-                   "95 % interval (n − 1 degrees of freedom); each pair carries its run's closure error")
-#: The paired differences of :func:`paired_difference`: result key -> (baseline of the flown side, label, method).
-PAIRINGS: dict[str, tuple[str, str, str]] = {
-    "vs_closure": ("closure", "counterfactual vs closure replay", COUNTERFACTUAL_METHOD),
-    "vs_log": ("observed", "observed vs replay", OBSERVED_METHOD)}
 _METRICS = (("mae_field_m", "MAE", "m"), ("effort_field_n", "effort", "N"))
-
-
-class CampaignError(FieldkitError):
-    """A comparison that cannot be made: a controller without runs, too few runs for an interval."""
-
-
-@dataclass(frozen=True)
-class Interval:
-    """An estimate with its 95 % interval and what it rests on."""
-
-    estimate: float
-    lo: float
-    hi: float
-    n: int
-    method: str
-
-    @property
-    def excludes_zero(self) -> bool:
-        return self.lo > 0 or self.hi < 0
-
-    def holds(self, value: float) -> bool:
-        return self.lo <= value <= self.hi
-
-    def to_dict(self) -> dict[str, Any]:
-        return {**asdict(self), "excludes_zero": self.excludes_zero}
 
 
 def bootstrap_difference(a: Sequence[float], b: Sequence[float], reps: int = BOOTSTRAP_REPS,
@@ -185,9 +160,25 @@ def parameter_trend(name: str, days: Sequence[float], values: Sequence[float], l
                  tuple(run_ids), slope, float(beta[0]))
 
 
+#: What the verdict reads when there is no calibrated counterfactual, in order of preference, and why.
+_FALLBACK_REASONS = {
+    "vs_log": "no calibrated counterfactual (see the notes): observed vs replay, the pairing with one replay in each "
+              "difference, is the headline",
+    "adjusted": "no counterfactual replays (`--counterfactual` adds them): the difference at equal disturbance "
+                "level is the headline",
+    "unadjusted": "no disturbance level: the unadjusted difference is the headline"}
+_BASIS = {"calibrated": "on each run's own water (calibrated counterfactual)",
+          "vs_log": "on each run's own water (observed vs replay)", "adjusted": "at equal disturbance (adjusted)",
+          "unadjusted": "unadjusted (no disturbance levels)"}
+
+
 @dataclass(frozen=True)
 class CampaignResult:
-    """What ``fieldkit campaign`` found: per-run table, the two differences per metric, trends and findings."""
+    """What ``fieldkit campaign`` found: per-run table, the differences per metric, trends and findings.
+
+    ``headline`` names the differences the verdict reads (``calibrated``, ``vs_log``, ``adjusted`` or
+    ``unadjusted``, the first available); :attr:`headline_reason` says why.
+    """
 
     controllers: tuple[str, str]
     runs: tuple[dict[str, Any], ...]
@@ -204,14 +195,26 @@ class CampaignResult:
     vs_closure: dict[str, Interval] = field(default_factory=dict)
     vs_log: dict[str, Interval] = field(default_factory=dict)
     counterfactuals: tuple[dict[str, Any], ...] = ()
+    calibrated: dict[str, Interval] = field(default_factory=dict)
+    headline: str = "unadjusted"
+
+    @property
+    def headline_reason(self) -> str:
+        return HEADLINE_REASON if self.headline == HEADLINE else _FALLBACK_REASONS[self.headline]
+
+    @property
+    def headline_label(self) -> str:
+        return PAIRINGS[self.headline][1] if self.headline in PAIRINGS else self.headline
 
     def to_dict(self) -> dict[str, Any]:
+        head: dict[str, Interval] = getattr(self, self.headline)
         return {"controllers": list(self.controllers), "where": self.where, "seed": self.seed,
                 "window": "t ≥ 15 s", "adjustment_method": ADJUSTMENT_METHOD,
+                "headline": {"kind": self.headline, "label": self.headline_label, "why": self.headline_reason,
+                             **{k: v.to_dict() for k, v in head.items()}},
                 "unadjusted": {k: v.to_dict() for k, v in self.unadjusted.items()},
                 "adjusted": {k: v.to_dict() for k, v in self.adjusted.items()},
-                "vs_closure": {k: v.to_dict() for k, v in self.vs_closure.items()},
-                "vs_log": {k: v.to_dict() for k, v in self.vs_log.items()},
+                **{kind: {k: v.to_dict() for k, v in getattr(self, kind).items()} for kind in PAIRINGS},
                 "counterfactuals": list(self.counterfactuals),
                 "disturbance_slope": dict(self.level_slope), "verdict": self.verdict, "notes": list(self.notes),
                 "trends": [t.to_dict() for t in self.trends], "findings": list(self.findings),
@@ -224,10 +227,8 @@ _RUN_FIELDS = ("run_id", "source_path", "start_utc", "controller", "format", "du
                "window_field", "import_dir")
 
 
-def _verdict(a: str, b: str, adj: Interval | None, raw: Interval, combined: Interval | None = None) -> str:
-    best = combined or adj or raw
-    basis = ("on each run's own water (counterfactual vs closure replay)" if combined is not None else
-             "at equal disturbance (adjusted)" if adj is not None else "unadjusted (no disturbance levels)")
+def _verdict(a: str, b: str, kind: str, best: Interval) -> str:
+    basis = _BASIS[kind]
     if not best.excludes_zero:
         return (f"no clear difference in MAE between {b} and {a} {basis}: {best.estimate:+.4f} m, 95 % interval "
                 f"[{best.lo:+.4f}, {best.hi:+.4f}] m holds zero")
@@ -243,8 +244,8 @@ def compare_campaign(rows: Sequence[Mapping[str, Any]], controllers: tuple[str, 
     """Compare ``controllers`` (A, B) over ``rows`` (catalog rows); with ``trend``, trend ``all_rows``' parameters.
 
     ``counterfactuals`` (:func:`fieldkit.catalog.counterfactual.replay_counterfactuals` of these runs) add the
-    paired differences of :data:`PAIRINGS`: the counterfactual vs the closure replay, which the verdict then
-    reads, and the observed run vs the replay of the other controller.
+    paired differences of :data:`PAIRINGS`: the calibrated counterfactual, which the verdict then reads, and
+    beside it observed vs replay and counterfactual vs closure replay.
     """
     a, b = controllers
     runs: list[dict[str, Any]] = [{k: r.get(k) for k in _RUN_FIELDS} for r in rows if r.get("controller") in controllers and not r.get(
@@ -279,49 +280,15 @@ def compare_campaign(rows: Sequence[Mapping[str, Any]], controllers: tuple[str, 
             notes.append(f"{label}: {err}")
     if "mae_field_m" not in unadjusted:
         raise CampaignError("; ".join(notes))
-    paired = _paired(runs, counterfactuals, (a, b), notes) if counterfactuals is not None else {}
-    vs_closure, vs_log = paired.get("vs_closure", {}), paired.get("vs_log", {})
-    verdict = _verdict(a, b, adjusted.get("mae_field_m"), unadjusted["mae_field_m"], vs_closure.get("mae_field_m"))
+    paired = paired_differences(runs, counterfactuals, (a, b), notes) if counterfactuals is not None else {}
+    tables = {**{kind: paired.get(kind, {}) for kind in PAIRINGS}, "adjusted": adjusted, "unadjusted": unadjusted}
+    headline = next(k for k in (HEADLINE, "vs_log", "adjusted", "unadjusted") if "mae_field_m" in tables[k])
+    verdict = _verdict(a, b, headline, tables[headline]["mae_field_m"])
     trends, findings = parameter_trends(all_rows if all_rows is not None else rows, notes) if trend else ((), ())
     return CampaignResult((a, b), tuple(runs), unadjusted, adjusted, slopes, verdict, tuple(notes), trends,
-                          findings, seed, where, vs_closure=vs_closure, vs_log=vs_log,
-                          counterfactuals=tuple(dict(c) for c in counterfactuals or ()))
-
-
-def _paired(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
-            controllers: tuple[str, str], notes: list[str]) -> dict[str, dict[str, Interval]]:
-    out: dict[str, dict[str, Interval]] = {kind: {} for kind in PAIRINGS}
-    failed = [c for c in counterfactuals if c.get("error")]
-    if failed:
-        notes.append(f"counterfactual: {len(failed)} run(s) could not be replayed ({failed[0]['error']})")
-    for kind, (baseline, shown, _method) in PAIRINGS.items():
-        for key, label, _unit in _METRICS:
-            try:
-                out[kind][key] = paired_difference(runs, counterfactuals, controllers, key, baseline)[0]
-            except CampaignError as err:
-                notes.append(f"{label}, {shown}: {err}")
-    for key, label, unit in _METRICS:
-        note = _closure_note(runs, counterfactuals, controllers, key, out["vs_closure"].get(key), unit)
-        if note:
-            notes.append(f"{label}: {note}")
-    return out
-
-
-def _closure_note(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
-                  controllers: tuple[str, str], key: str, iv: Interval | None, unit: str) -> str | None:
-    """How far each controller's closure replay is from its logged runs (mean), beside the interval's half-width:
-    the replay's own error, which the paired intervals over runs do not contain."""
-    cf = {c["run_id"]: c for c in counterfactuals if not c.get("error") and c.get(f"closure_{key}") is not None}
-    parts = []
-    for name in controllers:
-        errs = [float(cf[r["run_id"]][f"closure_{key}"]) - float(r[key]) for r in runs
-                if r["controller"] == name and r["run_id"] in cf and r.get(key) is not None]
-        if errs:
-            parts.append(f"{float(np.mean(errs)):+.3g} {unit} on {name}'s {len(errs)} runs")
-    if not parts or iv is None:
-        return None
-    return (f"the closure replay differs from the log by {', '.join(parts)} (mean); the counterfactual's 95 % "
-            f"interval (±{(iv.hi - iv.lo) / 2:.3g} {unit}) is over runs and does not contain the replay's own error")
+                          findings, seed, where, vs_closure=tables["vs_closure"], vs_log=tables["vs_log"],
+                          counterfactuals=tuple(dict(c) for c in counterfactuals or ()),
+                          calibrated=tables["calibrated"], headline=headline)
 
 
 def parameter_trends(rows: Sequence[Mapping[str, Any]], notes: list[str] | None = None
@@ -357,38 +324,3 @@ def parameter_trends(rows: Sequence[Mapping[str, Any]], notes: list[str] | None 
                                        f"[{tr.slope_per_day.lo:+.3g}, {tr.slope_per_day.hi:+.3g}], "
                                        f"{tr.slope_per_day.n} runs)"})
     return tuple(trends), tuple(findings)
-
-
-def paired_difference(runs: Sequence[Mapping[str, Any]], counterfactuals: Sequence[Mapping[str, Any]],
-                      controllers: tuple[str, str], key: str, baseline: str = "closure"
-                      ) -> tuple[Interval, tuple[float, ...]]:
-    """B − A of ``key`` over the runs with a counterfactual replay: the :class:`Interval` and the per-run paired
-    differences (in the order of ``runs``).
-
-    The other controller's side is always its replay (``counterfactual[key]``); the side of the controller that
-    flew is its closure replay (``counterfactual["closure_" + key]``, ``baseline="closure"``: the counterfactual
-    "vs" of issue 18, same model and water on both sides) or the run's observed metric (``"observed"``).
-    """
-    from scipy import stats
-
-    if baseline not in ("closure", "observed"):
-        raise CampaignError(f"the baseline of a paired difference is 'closure' or 'observed', got {baseline!r}")
-    a, b = controllers
-    flown_key = f"closure_{key}" if baseline == "closure" else None
-    cf = {c["run_id"]: c for c in counterfactuals if not c.get("error") and c.get(key) is not None
-          and (flown_key is None or c.get(flown_key) is not None)}
-    diffs = []
-    for r in runs:
-        c = cf.get(r["run_id"])
-        if c is None or r.get(key) is None:
-            continue
-        flown, other = float(r[key] if flown_key is None else c[flown_key]), float(c[key])
-        diffs.append(flown - other if r["controller"] == b else other - flown)
-    n = len(diffs)
-    if n < 2:
-        raise CampaignError(f"the paired difference needs at least two runs with a counterfactual replay, got {n}")
-    d = np.asarray(diffs)
-    half = float(stats.t.ppf(0.975, n - 1)) * float(d.std(ddof=1)) / math.sqrt(n)
-    mean = float(d.mean())
-    method = COUNTERFACTUAL_METHOD if flown_key else OBSERVED_METHOD
-    return Interval(mean, mean - half, mean + half, n, method), tuple(map(float, d))

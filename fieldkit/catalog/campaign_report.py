@@ -1,7 +1,9 @@
 """The campaign report: the field comparison across runs (``fieldkit campaign``) as sections, tables and figures.
 
-Sections, in the day-after order: the answer (the difference adjusted for the
-water, with its interval and verdict, and the unadjusted one beside it), every
+Sections, in the day-after order: the answer (the headline difference — the
+calibrated counterfactual with ``--counterfactual``, else the one adjusted for
+the water — with its interval, verdict and why it is the headline, the other
+differences beside it), every
 run's trajectory on one chart-oriented map (east right, north up), the
 position error over time per controller, the effort after t ≥ 15 s per run
 (the paper's Fig. 7), MAE against the disturbance level (why adjusting
@@ -182,14 +184,16 @@ def campaign_report(result: CampaignResult, runs: Mapping[str, Recording], sourc
     for key, (label, unit, digits) in _LABELS.items():
         paired = ((kind, getattr(result, kind)) for kind in PAIRINGS if getattr(result, kind))
         for kind, table in (*paired, ("adjusted", result.adjusted), ("unadjusted", result.unadjusted)):
-            name = PAIRINGS[kind][1] if kind in PAIRINGS else kind
+            name = (PAIRINGS[kind][1] if kind in PAIRINGS else kind) + (" (headline)" if kind == result.headline
+                                                                        else "")
             rows.append((f"{label} [{unit}]", name, *_interval_cells(b, f"{kind}.{key}", table.get(key), digits)))
     pairing_note = "".join(f"{name}: {method}; " for kind, (_, name, method) in PAIRINGS.items()
                            if getattr(result, kind))
     answer = Table(f"{bname} − {a}, t ≥ 15 s", ("metric", "difference", "estimate", "95 % lo", "95 % hi", "runs"),
                    tuple(rows), note=pairing_note + "adjusted: " + result.to_dict()["adjustment_method"] + "; unadjusted: "
                    + (result.unadjusted["mae_field_m"].method if "mae_field_m" in result.unadjusted else ""))
-    paras: list[tuple[Cell, ...]] = [(result.verdict + ".",)]
+    paras: list[tuple[Cell, ...]] = [(result.verdict + ".",), (f"Headline: {result.headline_label}. "
+                                                                 f"{result.headline_reason}",)]
     if truth:
         paras.append(("True effect of this synthetic campaign (both controllers on every run's water): MAE ",
                       b.num("truth.mae_m", truth.get("mae_m"), 4, "m", signed=True), " m, effort ",

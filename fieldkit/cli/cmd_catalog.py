@@ -143,6 +143,7 @@ def campaign(
         print_json(json_safe(result.to_dict()))
         return
     typer.echo(escape(result.verdict))
+    typer.echo(f"headline: {escape(result.headline_label)}")
     for key, iv in result.unadjusted.items():
         adj = result.adjusted.get(key)
         line = f"{key}: unadjusted {iv.estimate:+.4g} [{iv.lo:+.4g}, {iv.hi:+.4g}] over {iv.n} runs"
