@@ -232,12 +232,13 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
     missing = next((Path(p) for p in paths if not Path(p).exists()), None)
     if missing is not None:  # before anything is opened or started
         raise RecordingError(f"recording not found: {missing}")
-    con = _connect(catalog)
+    con = _connect(catalog, config={"threads": 1})  # one writer thread: a row is a few small statements
     pool = _Workers(workers, scheduler)
     failed_add = True
     try:
         create_schema(con)
         have = {h for (h,) in con.execute("SELECT content_hash FROM runs").fetchall()}
+        versions = dict(con.execute("SELECT source_path, count(*) FROM runs GROUP BY source_path").fetchall())
         # the executor starts at the first new recording: none (no pool, no cluster) when every run is in already
         tasks = _tasks(paths, catalog, controller, have, pool.start)
         todo = [t for t in tasks if t.content_hash not in have]
@@ -252,7 +253,7 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
             description = ex.description
             with _one_thread_in_process(ex):
                 for done, (_, row) in enumerate(ex.map_unordered(measure_run, todo), 1):
-                    _write_row(con, row)
+                    _write_row(con, row, versions)
                     added.append(row["run_id"])
                     if row.get("error"):
                         failed.append(row["run_id"])
@@ -296,19 +297,26 @@ def _transaction(con: Any) -> Iterator[None]:
     con.execute("COMMIT")
 
 
-def _write_row(con: Any, row: dict[str, Any]) -> None:
-    """One run's row and findings in one transaction; earlier contents of its source stop being the latest."""
+def _write_row(con: Any, row: dict[str, Any], versions: dict[str, int]) -> None:
+    """One run's row and findings in one transaction; earlier contents of its source stop being the latest.
+
+    ``versions`` (source path -> rows of it in the catalog, read once by the add that holds the catalog's only
+    writable connection) is updated here, so a new source costs no query of its earlier versions.
+    """
     findings = row.get("findings") or []
+    source = row["source_path"]
+    prior = versions.get(source, 0)
     with _transaction(con):
-        (prior,) = con.execute("SELECT count(*) FROM runs WHERE source_path = ?", [row["source_path"]]).fetchone()
-        con.execute("UPDATE runs SET latest = false WHERE source_path = ?", [row["source_path"]])
-        values = {**row, "version": int(prior) + 1, "latest": True, "added_utc": datetime.now(UTC)}
+        if prior:
+            con.execute("UPDATE runs SET latest = false WHERE source_path = ?", [source])
+        values = {**row, "version": prior + 1, "latest": True, "added_utc": datetime.now(UTC)}
         con.execute(f"INSERT INTO runs ({', '.join(_NAMES)}) VALUES ({', '.join('?' for _ in _NAMES)})",
                     [values.get(n) for n in _NAMES])
         if findings:  # one statement for all of them (executemany costs a statement per finding)
             con.execute("INSERT INTO findings VALUES " + ", ".join("(?, ?, ?, ?, ?)" for _ in findings),
                         [v for f in findings for v in (row["run_id"], f["severity"], f["kind"], f["topic"],
                                                        f["detail"])])
+    versions[source] = prior + 1
 
 
 def check_select(sql: str, what: str = "query") -> str:
