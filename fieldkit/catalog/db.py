@@ -271,10 +271,8 @@ def add_runs(paths: Sequence[str | Path], catalog: str | Path, *, workers: int |
 
 @contextmanager
 def _one_thread_in_process(ex: Any) -> Iterator[None]:
-    """With one worker (this process), the runs measured on one BLAS thread, as every worker process of a pool is
-    (:func:`fieldkit.study.executor._init_worker`): OpenBLAS's extra thread only spin-waits between the small
-    products of a run (more CPU for the same wall time: scripts/bench_catalog.py), and every executor computes the
-    rows alike."""
+    """With one worker (this process), the runs measured on one BLAS thread like a pool's workers
+    (:func:`fieldkit.study.executor._init_worker`): OpenBLAS's extra thread only spin-waits on a run's products."""
     from fieldkit.study.executor import InProcessExecutor
 
     if not isinstance(ex, InProcessExecutor):
