@@ -16,7 +16,10 @@ this machine now, so the ratio does not compare two machines' loads:
   (50 scales 0.7-2.5 x 1 seed x mpc, mpc-cbf x 100 s = 100 000 controller
   steps), rows and files included, exactly what the issue's figure timed.
 
-Prints each run's wall and CPU time, the medians, steps/s and their ratio, and
+Prints each run's wall and CPU time, the medians, steps/s and their ratio, the
+median of the pairs' ratios (the headline: each pair ran back to back, so a
+neighbour's load, which on a shared virtual machine can take half the cores
+for minutes, moves both of its sides), and
 the summary of both sides' sweeps (their MAE and effort figures agree to the
 numerics of the two versions). Usage::
 
@@ -112,10 +115,13 @@ def main() -> None:
         (ow, oc), (nw, nc) = med[old_label], med[new_label]
         print(f"\nmedians: {old_label} {ow:.1f} s wall / {oc:.1f} s CPU = {steps / ow:.0f} steps/s; "
               f"this checkout {nw:.1f} s / {nc:.1f} s = {steps / nw:.0f} steps/s")
-        print(f"ratio: {ow / nw:.2f}x by wall time, {oc / nc:.2f}x by CPU time "
-              f"({new[0]['runs']} runs, {steps} controller steps)")
+        pair_wall = statistics.median(o["wall"] / n["wall"] for o, n in zip(old, new))
+        pair_cpu = statistics.median(o["cpu"] / n["cpu"] for o, n in zip(old, new))
+        print(f"ratio of the medians: {ow / nw:.2f}x by wall time, {oc / nc:.2f}x by CPU time; median of the "
+              f"{len(new)} pairs' ratios (each pair run back to back): {pair_wall:.2f}x by wall, {pair_cpu:.2f}x by "
+              f"CPU ({new[0]['runs']} runs, {steps} controller steps)")
         emit("paper sweep in-process vs issue 20's code", f"{steps / nw:.0f} steps/s",
-             f"{args.rev} {steps / ow:.0f} steps/s", ow / nw, ">= 3x in-process steps/s")
+             f"{args.rev} {steps / ow:.0f} steps/s", pair_wall, ">= 3x in-process steps/s")
 
 
 if __name__ == "__main__":
