@@ -72,6 +72,15 @@ print(json.dumps({"wall": wall, "cpu": cpu, "steps": steps, "runs": len(tasks),
 """
 
 
+def _cpu_ticks() -> tuple[int, int]:
+    """(steal, total) jiffies of all CPUs from /proc/stat: the host's share taken from this virtual machine."""
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]]
+    except (OSError, ValueError):
+        return 0, 0
+    return fields[7], sum(fields)
+
+
 def _side(checkout: Path, cache: Path, quick: bool, out: Path, warm: bool = False) -> dict:
     env = {**os.environ, "FIELDKIT_CACHE_DIR": str(cache), "PYTHONDONTWRITEBYTECODE": "1"}
     done = subprocess.run([sys.executable, "-c", CHILD, str(checkout), "1" if quick else "0", str(out),
@@ -98,16 +107,20 @@ def main() -> None:
         for i, checkout in enumerate(sides.values()):
             _side(checkout, Path(tmp) / f"cache{i}", args.quick, Path(tmp) / f"warm{i}", warm=True)
         print(f"in-process paper sweep, {args.pairs} pairs, order swapped each pair; code caches filled first")
-        print(f"{'side':34s} {'wall s':>7s} {'CPU s':>6s} {'steps/s':>8s}  MAE / effort change  load")
+        print(f"{'side':34s} {'wall s':>7s} {'CPU s':>6s} {'steps/s':>8s}  MAE / effort change  load  steal (the "
+              "host's share of the CPUs during the run, /proc/stat)")
         results: dict[str, list[dict]] = {k: [] for k in sides}
         for p in range(args.pairs):
             order = list(sides.items()) if p % 2 == 0 else list(reversed(sides.items()))
             for label, checkout in order:
                 i = list(sides).index(label)
+                steal, total = _cpu_ticks()
                 r = _side(checkout, Path(tmp) / f"cache{i}", args.quick, Path(tmp) / f"run{i}-{p}")
+                steal, total = (a - b for a, b in zip(_cpu_ticks(), (steal, total)))
                 results[label].append(r)
                 print(f"{label:34s} {r['wall']:7.1f} {r['cpu']:6.1f} {r['steps'] / r['wall']:8.0f}  "
-                      f"{r['mae']:+.1f} % / {r['effort']:+.1f} %   {os.getloadavg()[0]:.1f}", flush=True)
+                      f"{r['mae']:+.1f} % / {r['effort']:+.1f} %   {os.getloadavg()[0]:.1f}  "
+                      f"{100 * steal / max(total, 1):.0f} %", flush=True)
         (old_label, old), (new_label, new) = results.items()
         med = {k: (statistics.median(r["wall"] for r in v), statistics.median(r["cpu"] for r in v))
                for k, v in results.items()}
