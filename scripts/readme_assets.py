@@ -59,6 +59,10 @@ def viewer_screenshot(rrd: Path, out: Path, exe: str, timeout_s: float = 240.0) 
     pipe = None
     try:
         deadline = time.monotonic() + timeout_s
+
+        def left() -> float:  # every wait below is bounded by the one deadline: a hang guard, not a speed limit
+            return max(deadline - time.monotonic(), 1.0)
+
         while True:
             try:
                 urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=2).read()
@@ -68,29 +72,30 @@ def viewer_screenshot(rrd: Path, out: Path, exe: str, timeout_s: float = 240.0) 
                     raise RuntimeError("rerun --serve-web did not come up") from None
                 time.sleep(0.2)
         pipe = cdp._Pipe(exe, profile)
-        target = pipe.send("Target.createTarget", {"url": "about:blank"})["targetId"]
-        session = pipe.send("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+        target = pipe.send("Target.createTarget", {"url": "about:blank"}, timeout=left())["targetId"]
+        session = pipe.send("Target.attachToTarget", {"targetId": target, "flatten": True},
+                            timeout=left())["sessionId"]
         for domain in ("Page", "Runtime"):
-            pipe.send(f"{domain}.enable", session=session)
+            pipe.send(f"{domain}.enable", session=session, timeout=left())
         pipe.send("Emulation.setDeviceMetricsOverride", {"width": 1400, "height": 900, "deviceScaleFactor": 1,
-                                                         "mobile": False}, session=session)
+                                                         "mobile": False}, session=session, timeout=left())
         url = (f"http://127.0.0.1:{web}/?url=" + urllib.request.quote(f"rerun+http://127.0.0.1:{grpc}/proxy",
                                                                       safe=""))
-        pipe.send("Page.navigate", {"url": url}, session=session)
-        pipe.wait_event("Page.loadEventFired", timeout=120)
+        pipe.send("Page.navigate", {"url": url}, session=session, timeout=left())
+        pipe.wait_event("Page.loadEventFired", timeout=left())
         while not any(e.get("method") == "Runtime.consoleAPICalled" and "Wasm loaded" in json.dumps(e)
                       for e in pipe.events):
-            pipe.send("Runtime.evaluate", {"expression": "1"}, session=session, timeout=120)  # drains events
+            pipe.send("Runtime.evaluate", {"expression": "1"}, session=session, timeout=left())  # drains events
             if time.monotonic() > deadline:
                 raise RuntimeError("the web viewer never said it loaded")
         last = b""
         while True:
             size = pipe.send("Runtime.evaluate", {"expression": "(() => { const c = document.querySelector("
                                                                 "'canvas'); return c ? c.width : 0; })()",
-                                                  "returnByValue": True}, session=session, timeout=120)
+                                                  "returnByValue": True}, session=session, timeout=left())
             if size.get("result", {}).get("value") == 1400:
                 shot = base64.b64decode(pipe.send("Page.captureScreenshot", {"format": "png"}, session=session,
-                                                  timeout=180)["data"])
+                                                  timeout=left())["data"])
                 if shot == last:
                     return cdp.save(out, shot)
                 last = shot

@@ -28,6 +28,9 @@ FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-ne
 
 #: Set to 1 (``.ci/run`` does) to make a missing Chromium fail the browser tests instead of skipping them.
 REQUIRE_ENV = "FIELDKIT_REQUIRE_BROWSER"
+#: How long one DevTools call or event may take [s]: a hang guard, never a speed limit (a 2-core CI machine
+#: under other load answered a Runtime.evaluate of the Rerun web viewer after more than 120 s).
+HANG_S = 600.0
 NO_CHROMIUM = "no Chromium here (Debian: apt-get install chromium; .ci/run installs it)"
 
 
@@ -89,7 +92,7 @@ class _Pipe:
         self.events: list[dict[str, Any]] = []
 
     def send(self, method: str, params: dict[str, Any] | None = None, session: str | None = None,
-             timeout: float = 30.0) -> dict[str, Any]:
+             timeout: float = HANG_S) -> dict[str, Any]:
         self.next_id += 1
         msg: dict[str, Any] = {"id": self.next_id, "method": method, "params": params or {}}
         if session:
@@ -106,7 +109,7 @@ class _Pipe:
             self.events.append(m)
         raise TimeoutError(method)
 
-    def wait_event(self, method: str, timeout: float = 30.0) -> dict[str, Any]:
+    def wait_event(self, method: str, timeout: float = HANG_S) -> dict[str, Any]:
         for e in self.events:
             if e.get("method") == method:
                 return e
