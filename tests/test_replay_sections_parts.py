@@ -181,6 +181,7 @@ def test_an_empty_mode_is_a_closed_loop_replay(tmp_path):
 def test_the_open_loop_answer_draws_every_controllers_commands_against_the_log(tmp_path):
     runs = _store(tmp_path / "runs", logged=_track(0.0, 1.0), mpc=_track(0.0, 2.0), zeta=_track(0.0, 3.0))
     result = ReplaySummary(mode="open-loop", source="day1.mcap", controllers=["zeta", "mpc"],
+                           disturbance_rms_error={"X": 0.25},
                            runs={"zeta": {"rms_diff_n": [2.0, 2.0, 2.0, 2.0], "effort_n": 60.0,
                                           "logged_effort_n": 20.0},
                                  "mpc": {"effort_n": 40.0}})
@@ -190,14 +191,19 @@ def test_the_open_loop_answer_draws_every_controllers_commands_against_the_log(t
         ("Provenance", "provenance"), ("Answer: commands at the logged states (open loop)", "answer")]
     assert _text(sections[0].paragraphs[0]) == ("Replay of day1.mcap (open-loop), logged controller unknown, "
                                                 "parameters the paper's.")
+    assert _text(sections[0].paragraphs[1]).endswith("RMS error X 0.250.")  # its number is in the report's JSON
     answer = sections[1]
+    assert answer.paragraphs == (("Question: at the states the boat was in, how far would each controller's commands "
+                                  "have been from the logged ones? (Open loop: no closure error, the states are the "
+                                  "log's.)",),)
     (table,) = answer.tables
     assert (table.title, table.note) == ("RMS difference to the logged commands", "")
+    assert table.columns == ("controller", "f1 [N]", "f2 [N]", "f3 [N]", "f4 [N]", "effort [N]", "logged effort [N]")
     assert [_row(r) for r in table.rows] == [["zeta", "2.000", "2.000", "2.000", "2.000", "60.00", "20.00"],
                                              ["mpc", "–", "–", "–", "–", "40.00", "–"]]
     assert set(b.numbers) == {f"result.runs.{n}.{k}" for n in ("zeta", "mpc")
                               for k in ("rms_diff_n.f1", "rms_diff_n.f2", "rms_diff_n.f3", "rms_diff_n.f4",
-                                        "effort_n", "logged_effort_n")}
+                                        "effort_n", "logged_effort_n")} | {"disturbance_rms_error.X"}
     assert b.numbers["result.runs.zeta.rms_diff_n.f4"] == 2.0 and b.numbers["result.runs.mpc.effort_n"] == 40.0
     (fig,) = answer.figures
     commands = {n: runs[n].table("thrust") for n in ("zeta", "mpc")}  # the result's order, the log not among them
@@ -238,3 +244,10 @@ def test_a_disturbance_table_of_text_or_without_its_columns_is_refused_by_name(t
         rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path, ReplaySummary())
     assert str(err.value) == f"disturbance table {path} lacks the column(s) Y, N; was it written by fieldkit?"
 
+
+
+def test_a_folder_without_stored_runs_is_refused_in_full(tmp_path):
+    (tmp_path / "runs" / "mpc").mkdir(parents=True)  # a run folder without its meta.json is no stored run
+    with pytest.raises(RecordingError) as err:
+        rr.replay_sections(ReportBuilder("t", "replay", "s"), tmp_path, ReplaySummary(controllers=["mpc"]))
+    assert str(err.value) == f"{tmp_path} holds no stored runs (runs/<name>/): it is not a complete replay result"
