@@ -15,6 +15,8 @@ import pandas as pd
 import pytest
 
 from fieldkit.control import make_controller
+from fieldkit.model.paramfile import ParameterFile
+from fieldkit.model.params import VesselParams
 from fieldkit.recording.recording import Recording
 from fieldkit.replay import lockstep as ls
 from fieldkit.replay.counterfactual import TrueWater, replay_closed_loop
@@ -88,7 +90,20 @@ def test_logs_that_cannot_share_a_loop_are_replayed_one_by_one_saying_so_in_thei
         for a, rec in zip(together, recs):
             _same(a, replay_closed_loop(rec, ("baseline",), **KW))
     assert ls.replay_lockstep([], ("baseline",)) == []
-    assert len(ls.replay_lockstep(logs[:1], ("baseline",), **KW)) == 1  # no progress callback: none is called
+
+
+def test_the_lockstep_takes_the_replays_defaults_and_its_parameter_file(logs):
+    (plain,) = ls.replay_lockstep(logs[:1], ("baseline",))  # no progress callback, the logged controller named
+    assert plain.t_start_s == 0.0 and plain.logged_controller == "baseline"
+    _same(plain, replay_closed_loop(logs[0], ("baseline",)))
+    renamed = Recording(logs[0].tables, {**logs[0].meta, "controller": "excitation"})  # a log naming another one
+    (named,) = ls.replay_lockstep([renamed], ("baseline",), logged_controller="baseline")
+    assert named.logged_controller == "baseline" and named.runs["closure"].meta["controller"] == "baseline"
+    weak = ParameterFile(VesselParams(), thrust_gains=(0.5, 0.5, 1.0, 1.0))
+    together = ls.replay_lockstep(logs, ("baseline",), parameters=weak, **KW)
+    for a, rec in zip(together, logs):
+        assert a.runs["closure"].meta["thrust_gains"] == [0.5, 0.5, 1.0, 1.0]
+        _same(a, replay_closed_loop(rec, ("baseline",), parameters=weak, **KW))
 
 
 def test_true_water_is_never_shared_and_a_single_log_is_its_own_loop(logs):

@@ -1,0 +1,70 @@
+"""The replay pipeline's water (`fieldkit.replay.pipeline`) on a 4 s PD-baseline run (fast: no NMPC solve).
+
+The water a run meets is a table source built from :func:`_water`'s tables; :func:`_run_water` must hand the
+same forces, currents and nominal τ̂ to the loop for every choice of water and current, and the true water of
+a simulated trial must be the seeded process for one run and for a batch alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fieldkit.control import make_controller
+from fieldkit.model.paramfile import ParameterFile
+from fieldkit.model.params import VesselParams
+from fieldkit.recording.recording import Recording
+from fieldkit.replay import pipeline as pl
+from fieldkit.replay.counterfactual import replay_closed_loop
+from fieldkit.replay.ensemble import Member
+from fieldkit.replay.reconstruct import logged_table, reconstruct_disturbance
+from fieldkit.sim import get_scenario, simulate
+
+SCENARIO = replace(get_scenario("paper"), duration_s=4.0)
+
+
+@pytest.fixture(scope="module")
+def run() -> Recording:
+    return simulate(make_controller("baseline"), SCENARIO, seed=1)
+
+
+def _steps(source: object, ks: tuple[int, ...] = (0, 57, 123, 399)) -> np.ndarray:
+    """Per plant step in ``ks`` (heading 0.3 rad): the body current velocity (u, v, r: 3 × runs values), then the
+    body force (X, Y, N: 3 × runs)."""
+    out = []
+    for k in ks:
+        cur, force = source.step(k, 0.01, 0.3, 0.0, 0.0)
+        out.append(np.concatenate([np.ravel(np.asarray(x, float)) for x in (*cur, *force)]))
+    return np.array(out)
+
+
+def test_the_run_water_is_the_water_table_on_the_log_clock_for_every_choice(run):
+    tab = logged_table(run)
+    p2 = VesselParams(m11=14.0)
+    taus = [reconstruct_disturbance(run, table=tab), reconstruct_disturbance(run, p2, table=tab)]
+    members = [Member(VesselParams(), (1.0, 1.0, 1.0, 1.0), {}), Member(p2, (1.0, 1.0, 1.0, 1.0), {"m11": 14.0})]
+    # (water, current) -> (a current velocity acts, a force acts)
+    expected = {("reconstructed", "estimated"): (True, True), ("reconstructed", "lumped"): (False, True),
+                ("zero", "estimated"): (False, False)}
+    for (water, current), acts in expected.items():
+        source, tau = pl._run_water(water, taus, members, run, tab, 2, current, 0.01, 400)
+        forces, currents, expected_tau = pl._water(water, taus, members, run, tab, 2, current)
+        steps = _steps(source)
+        np.testing.assert_array_equal(steps, _steps(pl._table_source(tab, forces, currents, 0.01, 400)))
+        pd.testing.assert_frame_equal(tau, expected_tau)
+        assert (np.abs(steps[:, :8]).max() > 1e-3, np.abs(steps[:, 12:]).max() > 1e-3) == acts, (water, current)
+        assert ("uc" in tau.columns) == (current == "estimated")  # the current split from τ̂ is reported beside it
+
+def test_the_true_water_drives_a_batch_of_runs_as_it_drives_one(run):
+    pfile = ParameterFile(VesselParams(), cov_names=("m11",), cov=np.diag([1e-12]))  # members: the nominal boat
+    water = pl.TrueWater(SCENARIO, 1)
+    one = replay_closed_loop(run, ("baseline",), logged_controller="baseline", disturbance=water)
+    batch = replay_closed_loop(run, ("baseline",), logged_controller="baseline", disturbance=water, parameters=pfile,
+                               ensemble=2)
+    # three runs (the nominal and two members with the nominal's parameters) in the log's own water: each closes
+    assert one.info["closure_error_vs_log_m"] < 1e-4
+    assert batch.closure_error_m == pytest.approx(one.closure_error_m, rel=1e-6)
+    assert list(batch.ensemble["closure_error_m"]) == pytest.approx([one.closure_error_m] * 2, rel=1e-3)
