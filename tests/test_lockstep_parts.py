@@ -38,8 +38,8 @@ def _moved(rec: Recording, dy: float) -> Recording:
 
 @pytest.fixture(scope="module")
 def logs() -> list[Recording]:
-    runs = [simulate(make_controller("baseline"), SCENARIO, seed=seed) for seed in (1, 2)]
-    return [runs[0], _moved(runs[1], 0.3)]
+    runs = [simulate(make_controller("baseline"), SCENARIO, seed=seed) for seed in (1, 2, 3)]
+    return [runs[0], _moved(runs[1], 0.3), _moved(runs[2], -0.2)]
 
 
 def _same(a: object, b: object) -> None:
@@ -63,16 +63,16 @@ def test_logs_sharing_a_loop_start_each_from_its_own_state_and_equal_their_repla
     seen: list[float] = []
     together = ls.replay_lockstep(logs, ("baseline",), progress=seen.append, **KW)
     alone = [replay_closed_loop(rec, ("baseline",), **KW) for rec in logs]
-    assert len(together) == 2
+    assert len(together) == 3
     for a, b in zip(together, alone):
         _same(a, b)
     first = [r.runs["closure"].table("state")["y"].iloc[0] for r in together]
-    assert first == pytest.approx([logs[0].table("state")["y"].iloc[0], logs[1].table("state")["y"].iloc[0]])
-    assert first[1] - first[0] == pytest.approx(0.3)
+    assert first == pytest.approx([rec.table("state")["y"].iloc[0] for rec in logs])
+    assert (first[1] - first[0], first[2] - first[0]) == pytest.approx((0.3, -0.2))
     # the set-ups are the first fifth, the loop's own steps the next 70 % (41 steps: its start and its end), each
     # result the last tenth
-    assert seen == pytest.approx(SHARED)
-    assert [r.t_start_s for r in together] == [1.0, 1.0] and together[0].source == alone[0].source
+    assert seen == pytest.approx([0.2 / 3, 0.4 / 3, 0.2, 0.2, 0.9, 0.9 + 0.1 / 3, 0.9 + 0.2 / 3, 1.0])
+    assert [r.t_start_s for r in together] == [1.0, 1.0, 1.0] and together[0].source == alone[0].source
 
 
 def test_logs_that_cannot_share_a_loop_are_replayed_one_by_one_saying_so_in_their_progress(logs):
@@ -100,7 +100,7 @@ def test_the_lockstep_takes_the_replays_defaults_and_its_parameter_file(logs):
     (named,) = ls.replay_lockstep([renamed], ("baseline",), logged_controller="baseline")
     assert named.logged_controller == "baseline" and named.runs["closure"].meta["controller"] == "baseline"
     weak = ParameterFile(VesselParams(), thrust_gains=(0.5, 0.5, 1.0, 1.0))
-    together = ls.replay_lockstep(logs, ("baseline",), parameters=weak, **KW)
+    together = ls.replay_lockstep(logs[:2], ("baseline",), parameters=weak, **KW)
     for a, rec in zip(together, logs):
         assert a.runs["closure"].meta["thrust_gains"] == [0.5, 0.5, 1.0, 1.0]
         _same(a, replay_closed_loop(rec, ("baseline",), parameters=weak, **KW))
@@ -109,7 +109,7 @@ def test_the_lockstep_takes_the_replays_defaults_and_its_parameter_file(logs):
 def test_true_water_is_never_shared_and_a_single_log_is_its_own_loop(logs):
     water = TrueWater(SCENARIO, 1)
     seen: list[float] = []
-    together = ls.replay_lockstep(logs, ("baseline",), disturbance=water, progress=seen.append, **KW)
+    together = ls.replay_lockstep(logs[:2], ("baseline",), disturbance=water, progress=seen.append, **KW)
     assert seen == pytest.approx([0.1, 0.2, 0.6, 1.0])
     for a, rec in zip(together, logs):
         _same(a, replay_closed_loop(rec, ("baseline",), disturbance=water, **KW))
@@ -125,7 +125,7 @@ def test_a_given_force_table_and_the_lumped_current_share_one_loop(logs):
     table = pd.DataFrame({"X": np.full(len(t), 2.0), "Y": np.zeros(len(t)), "N": np.zeros(len(t))}, index=t)
     for kw in ({"disturbance": table}, {"current": "lumped"}, {"disturbance": "zero"}):
         seen: list[float] = []
-        together = ls.replay_lockstep(logs, ("baseline",), progress=seen.append, **kw, **KW)
+        together = ls.replay_lockstep(logs[:2], ("baseline",), progress=seen.append, **kw, **KW)
         assert seen == pytest.approx(SHARED)  # one loop
         for a, rec in zip(together, logs):
             _same(a, replay_closed_loop(rec, ("baseline",), **kw, **KW))
@@ -135,7 +135,7 @@ def test_setups_share_a_loop_only_with_the_same_barrier_kinds(logs):
     kw = dict(parameters=None, logged_controller="baseline", ensemble=None, seed=0, disturbance="reconstructed",
               window_s=None, solver=None, config=None, dt_plant=0.01, dt_control=0.1, w_bar="deployed", x0=None,
               current="estimated")
-    a, b = (ls.prepare(rec, ("baseline",), **kw) for rec in logs)
+    a, b = (ls.prepare(rec, ("baseline",), **kw) for rec in logs[:2])
     assert ls._shareable([a, b]) and ls._shareable([a])
     with_cbf = deployed_controllers(("baseline", "mpc-cbf"), logs[1], None, None, "deployed", b.bound)
     assert not ls._shareable([a, replace(b, deployed=with_cbf)])
