@@ -130,3 +130,44 @@ def test_a_tied_pair_prints_no_negative_zero():
     text = ss.format_summary({"summary": ss.summarize(rows), "scales": [1.0], "scenario": "paper", "seeds": [0],
                               "controllers": ["mpc", "mpc-cbf"], "duration_s": 2.5, "tasks": 2, "resumed": 0})
     assert "MAE +0.0 %, lower in 0 of 1;" in text.splitlines()[-1]
+
+
+def test_every_controller_against_the_baseline_has_its_own_spread_over_the_seeds():
+    rows = []
+    for seed, (cbf, stiff) in enumerate(((0.9, 0.5), (0.7, 0.6))):  # MAE reductions 10 %/30 % and 50 %/40 %
+        rows += [_row(1.0, "mpc", 1.0, 10.0, seed), _row(1.0, "mpc-cbf", cbf, 12.0, seed),
+                 _row(1.0, "mpc-stiff", stiff, 10.0 + 5 * seed, seed)]
+    s = ss.summarize(rows)
+    assert s["versus_baseline"]["mpc-cbf"]["seed_spread"] == s["seed_spread"]  # the candidate's is the summary's
+    stiff = s["versus_baseline"]["mpc-stiff"]["seed_spread"]
+    assert stiff["seeds"] == 2
+    red, inc = stiff["mean_mae_reduction_pct"], stiff["mean_effort_increase_pct"]
+    assert (red["min"], red["max"], red["mean"]) == pytest.approx((40.0, 50.0, 45.0))
+    assert (inc["min"], inc["max"]) == pytest.approx((0.0, 50.0))
+    # the summary's spread of the effort increases over the pairs: 20 % in both
+    assert s["effort_increase"] == {"n": 2, "mean": pytest.approx(20.0), "min": pytest.approx(20.0),
+                                    "max": pytest.approx(20.0), "ci95": pytest.approx([20.0, 20.0])}
+
+
+def test_a_signed_change_rounds_once_to_one_decimal():
+    assert (ss._signed(0.049), ss._signed(-0.04), ss._signed(0.051), ss._signed(-0.25)) == \
+        ("+0.0", "+0.0", "+0.1", "-0.2")  # 0.049 is not rounded to 0.05 first; -0.25 is a binary tie, to even
+
+
+def test_a_controller_without_pairs_leaves_out_only_its_own_line():
+    rows = [_row(1.0, "mpc", 0.2, 10.0), _row(1.0, "pd", 0.3, 8.0, error="diverged"), _row(1.0, "mpc-cbf", 0.1, 11.0)]
+    s = ss.summarize(rows)
+    assert list(s["versus_baseline"]) == ["pd", "mpc-cbf"] and s["versus_baseline"]["pd"]["pairs"] == 0
+    lines = ss.format_summary({"summary": s, "scales": [1.0], "scenario": "paper", "seeds": [0],
+                               "controllers": ["mpc", "pd", "mpc-cbf"], "duration_s": 2.5, "tasks": 3,
+                               "resumed": 0}).splitlines()
+    assert lines[-1].startswith("mpc-cbf vs mpc over 1 independent (scale, seed) pair(s): MAE -50.0 %")
+    assert not any(line.startswith("pd vs") for line in lines)
+
+
+def test_a_summary_without_a_seed_spread_prints_without_its_line():
+    s = ss.summarize([_row(1.0, "mpc", 0.2, 10.0), _row(1.0, "mpc-cbf", 0.1, 11.0)])
+    del s["seed_spread"]  # a summary written before the spread over seeds existed
+    text = ss.format_summary({"summary": s, "scales": [1.0], "scenario": "paper", "seeds": [0],
+                              "controllers": ["mpc", "mpc-cbf"], "duration_s": 2.5, "tasks": 2, "resumed": 0})
+    assert text.splitlines()[-1].startswith("mpc-cbf vs mpc over 1 independent") and "each seed" not in text
