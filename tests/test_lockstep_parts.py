@@ -47,6 +47,7 @@ def _same(a: object, b: object) -> None:
     assert a.closure_error_m == pytest.approx(b.closure_error_m, rel=1e-12, abs=1e-15)
     assert a.runs["closure"].meta == b.runs["closure"].meta
     for name in ("closure", "logged"):
+        assert sorted(a.runs[name].tables) == sorted(b.runs[name].tables), name  # no IMU simulated for a replay
         np.testing.assert_allclose(a.runs[name].table("state").to_numpy(), b.runs[name].table("state").to_numpy(),
                                    rtol=0, atol=1e-12)
         np.testing.assert_allclose(a.runs[name].table("thrust").to_numpy(), b.runs[name].table("thrust").to_numpy(),
@@ -104,6 +105,11 @@ def test_the_lockstep_takes_the_replays_defaults_and_its_parameter_file(logs):
     for a, rec in zip(together, logs):
         assert a.runs["closure"].meta["thrust_gains"] == [0.5, 0.5, 1.0, 1.0]
         _same(a, replay_closed_loop(rec, ("baseline",), parameters=weak, **KW))
+
+    slow = {"dt_plant": 0.02, "dt_control": 0.2}  # the periods reach the loop: 20 control periods of 10 steps
+    for a, rec in zip(ls.replay_lockstep(logs[:2], ("baseline",), **slow, **KW), logs):
+        _same(a, replay_closed_loop(rec, ("baseline",), **slow, **KW))
+        assert len(a.runs["closure"].table("state")) == 20 and a.runs["closure"].meta["dt_plant"] == 0.02
 
 
 def test_true_water_is_never_shared_and_a_single_log_is_its_own_loop(logs):
