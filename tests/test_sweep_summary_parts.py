@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
+from scipy.stats import t as student_t
 
 from fieldkit.study import sweep_summary as ss
 
@@ -171,3 +173,26 @@ def test_a_summary_without_a_seed_spread_prints_without_its_line():
     text = ss.format_summary({"summary": s, "scales": [1.0], "scenario": "paper", "seeds": [0],
                               "controllers": ["mpc", "mpc-cbf"], "duration_s": 2.5, "tasks": 2, "resumed": 0})
     assert text.splitlines()[-1].startswith("mpc-cbf vs mpc over 1 independent") and "each seed" not in text
+
+
+def test_a_rank_correlation_that_is_positive_but_not_significant_is_no_growth():
+    rows = [r for s, c in ((1.0, 0.18), (2.0, 0.19), (3.0, 0.16))
+            for r in (_row(s, "mpc", 0.2, 1.0), _row(s, "mpc-cbf", c, 1.0))]  # 10, 5, 20 %
+    t = ss.scale_trend(rows, "mpc", "mpc-cbf")
+    # ranks 2 1 3 against 1 2 3: rho = 1 − 6·2/(3·8) = 0.5; for n = 3 the exact p of |rho| ≥ 0.5 is 4 of 6 orders
+    assert t["spearman_rho"] == pytest.approx(0.5) and t["spearman_p"] > 0.05
+    assert t["grows_with_scale"] is False
+
+
+def test_the_rank_correlation_over_every_pair_with_its_p_value():
+    # two seeds per scale, reductions 5/6, 10/11, 20/21 %: rising with the scale, each seed a little apart
+    rows = [r for s, reds in ((1.0, (5.0, 6.0)), (2.0, (10.0, 10.5)), (3.0, (20.0, 20.5))) for k, red in enumerate(reds)
+            for r in (_row(s, "mpc", 1.0, 1.0, seed=k), _row(s, "mpc-cbf", 1.0 - red / 100, 1.0, seed=k))]
+    t = ss.scale_trend(rows, "mpc", "mpc-cbf")
+    # scale ranks 1.5 1.5 3.5 3.5 5.5 5.5 against reduction ranks 1..6: Pearson's r of the ranks, and its t test
+    sx, sy = np.array([1.5, 1.5, 3.5, 3.5, 5.5, 5.5]), np.arange(1.0, 7.0)
+    r = float(np.corrcoef(sx, sy)[0, 1])
+    p = 2 * student_t.sf(abs(r) * math.sqrt(4 / (1 - r * r)), 4)
+    assert (t["pairs"], t["pairs_spearman_rho"], t["pairs_spearman_p"]) == (6, pytest.approx(r), pytest.approx(p))
+    assert r == pytest.approx(0.95618, abs=1e-5)
+    assert (t["spearman_rho"], t["grows_with_scale"]) == (pytest.approx(1.0), True)  # the three means rise
