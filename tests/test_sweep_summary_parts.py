@@ -185,8 +185,8 @@ def test_a_rank_correlation_that_is_positive_but_not_significant_is_no_growth():
 
 
 def test_the_rank_correlation_over_every_pair_with_its_p_value():
-    # two seeds per scale, reductions 5/6, 10/11, 20/21 %: rising with the scale, each seed a little apart
-    rows = [r for s, reds in ((1.0, (5.0, 6.0)), (2.0, (10.0, 10.5)), (3.0, (20.0, 20.5))) for k, red in enumerate(reds)
+    # two seeds per scale, reductions 0.1/0.2, 0.4/0.45, 0.8/0.85 % (all within one point): rising with the scale
+    rows = [r for s, reds in ((1.0, (0.1, 0.2)), (2.0, (0.4, 0.45)), (3.0, (0.8, 0.85))) for k, red in enumerate(reds)
             for r in (_row(s, "mpc", 1.0, 1.0, seed=k), _row(s, "mpc-cbf", 1.0 - red / 100, 1.0, seed=k))]
     t = ss.scale_trend(rows, "mpc", "mpc-cbf")
     # scale ranks 1.5 1.5 3.5 3.5 5.5 5.5 against reduction ranks 1..6: Pearson's r of the ranks, and its t test
