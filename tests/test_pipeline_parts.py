@@ -68,3 +68,15 @@ def test_the_true_water_drives_a_batch_of_runs_as_it_drives_one(run):
     assert one.info["closure_error_vs_log_m"] < 1e-4
     assert batch.closure_error_m == pytest.approx(one.closure_error_m, rel=1e-6)
     assert list(batch.ensemble["closure_error_m"]) == pytest.approx([one.closure_error_m] * 2, rel=1e-3)
+
+
+def test_the_replay_reports_the_yaw_bound_it_met_and_a_log_without_a_clock_starts_at_0_ns(run):
+    meta = {k: v for k, v in run.meta.items() if k != "t0_ns"}
+    res = replay_closed_loop(Recording(dict(run.tables), meta), ("baseline",), logged_controller="baseline")
+    assert res.runs["closure"].meta["t0_ns"] == 0
+    m33 = VesselParams().m33
+    assert res.info["observed_w_bar_yaw"] == pytest.approx(res.disturbance["N"].abs().max() / m33, rel=1e-12)
+    assert res.info["w_bar_yaw"] == res.info["observed_w_bar_yaw"] > 0  # no CBF among the runs: the observed bound
+    zero = replay_closed_loop(Recording(dict(run.tables), {**meta, "t0_ns": 0}), ("baseline",),
+                              logged_controller="baseline")
+    assert zero.runs["closure"].meta["t0_ns"] == 0
