@@ -77,6 +77,9 @@ def test_the_replay_reports_the_yaw_bound_it_met_and_a_log_without_a_clock_start
     m33 = VesselParams().m33
     assert res.info["observed_w_bar_yaw"] == pytest.approx(res.disturbance["N"].abs().max() / m33, rel=1e-12)
     assert res.info["w_bar_yaw"] == res.info["observed_w_bar_yaw"] > 0  # no CBF among the runs: the observed bound
+    # the PD baseline has no NMPC or CBF settings to report; no CBF asks for a fitted path: the logged reference
+    assert res.info["controller_settings"] == {"baseline": {"sources": {}}}
+    assert res.info["barrier_reference"] == "logged"
     zero = replay_closed_loop(Recording(dict(run.tables), {**meta, "t0_ns": 0}), ("baseline",),
                               logged_controller="baseline")
     assert zero.runs["closure"].meta["t0_ns"] == 0
