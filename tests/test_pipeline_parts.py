@@ -80,6 +80,10 @@ def test_the_replay_reports_the_yaw_bound_it_met_and_a_log_without_a_clock_start
     # the PD baseline has no NMPC or CBF settings to report; no CBF asks for a fitted path: the logged reference
     assert res.info["controller_settings"] == {"baseline": {"sources": {}}}
     assert res.info["barrier_reference"] == "logged"
+    # the current split from τ̂ (the default): its mean is reported, from the nominal τ̂ the result carries
+    est = res.info["current_estimate"]
+    assert est["mean_mps"] == pytest.approx([res.disturbance["uc"].mean(), res.disturbance["vc"].mean()], rel=1e-12)
+    assert est["time_constant_s"] == res.disturbance.attrs["current_time_constant_s"] > 0
     zero = replay_closed_loop(Recording(dict(run.tables), {**meta, "t0_ns": 0}), ("baseline",),
                               logged_controller="baseline")
     assert zero.runs["closure"].meta["t0_ns"] == 0
