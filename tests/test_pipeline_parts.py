@@ -87,3 +87,54 @@ def test_the_replay_reports_the_yaw_bound_it_met_and_a_log_without_a_clock_start
     zero = replay_closed_loop(Recording(dict(run.tables), {**meta, "t0_ns": 0}), ("baseline",),
                               logged_controller="baseline")
     assert zero.runs["closure"].meta["t0_ns"] == 0
+
+
+def test_each_member_is_reconstructed_with_its_own_model_and_gains_in_the_nominal_window(run):
+    tab = logged_table(run)
+    nominal = ParameterFile(VesselParams(m11=13.0), thrust_gains=(0.9, 0.9, 1.0, 1.0))
+    member = Member(VesselParams(m11=15.0), (0.6, 0.6, 1.0, 1.0), {"m11": 15.0})
+    taus = pl._reconstructions(run, nominal, [Member(nominal.params, nominal.thrust_gains, {}), member], None, tab)
+    expected0 = reconstruct_disturbance(run, VesselParams(m11=13.0), (0.9, 0.9, 1.0, 1.0))
+    pd.testing.assert_frame_equal(taus[0], expected0)
+    window = expected0.attrs["window_s"]
+    expected1 = reconstruct_disturbance(run, VesselParams(m11=15.0), (0.6, 0.6, 1.0, 1.0), window_s=window)
+    pd.testing.assert_frame_equal(taus[1], expected1)
+    assert taus[1].attrs["window_s"] == window
+    # a heavier boat with weaker surge thrusters: more of the surge force is the water's
+    assert not np.allclose(taus[1]["X"], taus[0]["X"])
+
+
+def test_an_unknown_logged_controller_is_refused_with_the_names_to_choose_from(run):
+    from fieldkit.errors import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        pl._checked_names(run, ("baseline",), "autopilot", "estimated", "reconstructed")
+    assert str(err.value) == ("the logged controller 'autopilot' is not one fieldkit can replay; name the registered "
+                              "controller closest to it as the logged controller (baseline, mpc, mpc-stiff, mpc-cbf, "
+                              "mpc-cbf-weighted)")
+
+
+def _track(offsets: np.ndarray, status: list[str] | None = None) -> Recording:
+    """Reference x = t, y = 0 on 40 samples at 0.1 s; the state ``offsets`` to the side; thrust 1 N each."""
+    t = np.round(np.arange(40) * 0.1, 9)
+    ref = pd.DataFrame({"x": t, "y": 0.0, "psi": 0.0, "u": 1.0, "v": 0.0, "r": 0.0}, index=t)
+    state = ref.copy()
+    state["y"] = offsets
+    tables = {"state": state, "reference": ref, "thrust": pd.DataFrame(1.0, index=t, columns=["f1", "f2", "f3", "f4"])}
+    if status is not None:
+        tables["controller"] = pd.DataFrame({"solve_ms": 1.0, "status": status}, index=t)
+    return Recording(tables, {"source": "test"})
+
+
+def test_the_ensemble_table_measures_each_member_from_t_start_and_one_failed_solve_flags_a_run():
+    late = np.where(np.arange(40) < 20, 0.1, 0.3)  # 0.1 m off before t = 2 s, 0.3 m after
+    logged = _track(late)
+    tau = pd.DataFrame({"X": np.zeros(40), "Y": np.zeros(40), "N": np.zeros(40)}, index=logged.table("state").index)
+    members = [Member(VesselParams(), (1.0, 1.0, 1.0, 1.0), {}), Member(VesselParams(m11=13.0), (1.0,) * 4,
+                                                                        {"m11": 13.0})]
+    res = pl._summarise(logged, logged.table("state"), [{"baseline": _track(late)}, {"baseline": _track(late)}],
+                        members, ("baseline",), "baseline", tau, ParameterFile(VesselParams()), 1, 7, 2.0, None,
+                        {"window_s": 0.5})
+    assert list(res.ensemble["mae_m"]) == pytest.approx([0.3])  # over t ≥ 2 s only (0.2 m over the whole run)
+    once = pl.run_metrics(_track(np.full(40, 0.1), status=["ok"] * 39 + ["fallback"]), 0.0)
+    assert (once["failed_solves"], once["solver_failed"]) == (1, True)
