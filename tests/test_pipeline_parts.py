@@ -138,3 +138,14 @@ def test_the_ensemble_table_measures_each_member_from_t_start_and_one_failed_sol
     assert list(res.ensemble["mae_m"]) == pytest.approx([0.3])  # over t ≥ 2 s only (0.2 m over the whole run)
     once = pl.run_metrics(_track(np.full(40, 0.1), status=["ok"] * 39 + ["fallback"]), 0.0)
     assert (once["failed_solves"], once["solver_failed"]) == (1, True)
+
+
+def test_the_result_names_its_parameter_file_and_measures_its_reconstruction_against_the_truth(run):
+    named = ParameterFile(VesselParams(), path="/trials/boat.toml")
+    res = replay_closed_loop(run, ("baseline",), logged_controller="baseline", parameters=named)
+    assert res.params == "/trials/boat.toml"
+    # a simulated log knows the water it met: the reconstruction's RMS error against it is reported
+    from fieldkit.replay.reconstruct import disturbance_rms_error
+
+    assert res.disturbance_rms_error == disturbance_rms_error(res.disturbance) is not None
+    assert {"X_n", "Y_n", "N_nm", "force_rel"} <= set(res.disturbance_rms_error)
