@@ -68,6 +68,9 @@ def test_the_true_water_drives_a_batch_of_runs_as_it_drives_one(run):
     assert one.info["closure_error_vs_log_m"] < 1e-4
     assert batch.closure_error_m == pytest.approx(one.closure_error_m, rel=1e-6)
     assert list(batch.ensemble["closure_error_m"]) == pytest.approx([one.closure_error_m] * 2, rel=1e-3)
+    pair = replay_closed_loop(run, ("baseline",), logged_controller="baseline", disturbance=water, parameters=pfile,
+                              ensemble=1)  # two runs: the nominal and one member
+    assert list(pair.ensemble["closure_error_m"]) == pytest.approx([one.closure_error_m], rel=1e-3)
 
 
 def test_the_replay_reports_the_yaw_bound_it_met_and_a_log_without_a_clock_starts_at_0_ns(run):
