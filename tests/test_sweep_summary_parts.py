@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
+from scipy.stats import t as student_t
 
 from fieldkit.study import sweep_summary as ss
 
@@ -130,3 +132,67 @@ def test_a_tied_pair_prints_no_negative_zero():
     text = ss.format_summary({"summary": ss.summarize(rows), "scales": [1.0], "scenario": "paper", "seeds": [0],
                               "controllers": ["mpc", "mpc-cbf"], "duration_s": 2.5, "tasks": 2, "resumed": 0})
     assert "MAE +0.0 %, lower in 0 of 1;" in text.splitlines()[-1]
+
+
+def test_every_controller_against_the_baseline_has_its_own_spread_over_the_seeds():
+    rows = []
+    for seed, (cbf, stiff) in enumerate(((0.9, 0.5), (0.7, 0.6))):  # MAE reductions 10 %/30 % and 50 %/40 %
+        rows += [_row(1.0, "mpc", 1.0, 10.0, seed), _row(1.0, "mpc-cbf", cbf, 12.0, seed),
+                 _row(1.0, "mpc-stiff", stiff, 10.0 + 5 * seed, seed)]
+    s = ss.summarize(rows)
+    assert s["versus_baseline"]["mpc-cbf"]["seed_spread"] == s["seed_spread"]  # the candidate's is the summary's
+    stiff = s["versus_baseline"]["mpc-stiff"]["seed_spread"]
+    assert stiff["seeds"] == 2
+    red, inc = stiff["mean_mae_reduction_pct"], stiff["mean_effort_increase_pct"]
+    assert (red["min"], red["max"], red["mean"]) == pytest.approx((40.0, 50.0, 45.0))
+    assert (inc["min"], inc["max"]) == pytest.approx((0.0, 50.0))
+    # the summary's spread of the effort increases over the pairs: 20 % in both
+    assert s["effort_increase"] == {"n": 2, "mean": pytest.approx(20.0), "min": pytest.approx(20.0),
+                                    "max": pytest.approx(20.0), "ci95": pytest.approx([20.0, 20.0])}
+
+
+def test_a_signed_change_rounds_once_to_one_decimal():
+    assert (ss._signed(0.049), ss._signed(-0.04), ss._signed(0.051), ss._signed(-0.25)) == \
+        ("+0.0", "+0.0", "+0.1", "-0.2")  # 0.049 is not rounded to 0.05 first; -0.25 is a binary tie, to even
+
+
+def test_a_controller_without_pairs_leaves_out_only_its_own_line():
+    rows = [_row(1.0, "mpc", 0.2, 10.0), _row(1.0, "pd", 0.3, 8.0, error="diverged"), _row(1.0, "mpc-cbf", 0.1, 11.0)]
+    s = ss.summarize(rows)
+    assert list(s["versus_baseline"]) == ["pd", "mpc-cbf"] and s["versus_baseline"]["pd"]["pairs"] == 0
+    lines = ss.format_summary({"summary": s, "scales": [1.0], "scenario": "paper", "seeds": [0],
+                               "controllers": ["mpc", "pd", "mpc-cbf"], "duration_s": 2.5, "tasks": 3,
+                               "resumed": 0}).splitlines()
+    assert lines[-1].startswith("mpc-cbf vs mpc over 1 independent (scale, seed) pair(s): MAE -50.0 %")
+    assert not any(line.startswith("pd vs") for line in lines)
+
+
+def test_a_summary_without_a_seed_spread_prints_without_its_line():
+    s = ss.summarize([_row(1.0, "mpc", 0.2, 10.0), _row(1.0, "mpc-cbf", 0.1, 11.0)])
+    del s["seed_spread"]  # a summary written before the spread over seeds existed
+    text = ss.format_summary({"summary": s, "scales": [1.0], "scenario": "paper", "seeds": [0],
+                              "controllers": ["mpc", "mpc-cbf"], "duration_s": 2.5, "tasks": 2, "resumed": 0})
+    assert text.splitlines()[-1].startswith("mpc-cbf vs mpc over 1 independent") and "each seed" not in text
+
+
+def test_a_rank_correlation_that_is_positive_but_not_significant_is_no_growth():
+    rows = [r for s, c in ((1.0, 0.18), (2.0, 0.19), (3.0, 0.16))
+            for r in (_row(s, "mpc", 0.2, 1.0), _row(s, "mpc-cbf", c, 1.0))]  # 10, 5, 20 %
+    t = ss.scale_trend(rows, "mpc", "mpc-cbf")
+    # ranks 2 1 3 against 1 2 3: rho = 1 − 6·2/(3·8) = 0.5; for n = 3 the exact p of |rho| ≥ 0.5 is 4 of 6 orders
+    assert t["spearman_rho"] == pytest.approx(0.5) and t["spearman_p"] > 0.05
+    assert t["grows_with_scale"] is False
+
+
+def test_the_rank_correlation_over_every_pair_with_its_p_value():
+    # two seeds per scale, reductions 0.1/0.2, 0.4/0.45, 0.8/0.85 % (all within one point): rising with the scale
+    rows = [r for s, reds in ((1.0, (0.1, 0.2)), (2.0, (0.4, 0.45)), (3.0, (0.8, 0.85))) for k, red in enumerate(reds)
+            for r in (_row(s, "mpc", 1.0, 1.0, seed=k), _row(s, "mpc-cbf", 1.0 - red / 100, 1.0, seed=k))]
+    t = ss.scale_trend(rows, "mpc", "mpc-cbf")
+    # scale ranks 1.5 1.5 3.5 3.5 5.5 5.5 against reduction ranks 1..6: Pearson's r of the ranks, and its t test
+    sx, sy = np.array([1.5, 1.5, 3.5, 3.5, 5.5, 5.5]), np.arange(1.0, 7.0)
+    r = float(np.corrcoef(sx, sy)[0, 1])
+    p = 2 * student_t.sf(abs(r) * math.sqrt(4 / (1 - r * r)), 4)
+    assert (t["pairs"], t["pairs_spearman_rho"], t["pairs_spearman_p"]) == (6, pytest.approx(r), pytest.approx(p))
+    assert r == pytest.approx(0.95618, abs=1e-5)
+    assert (t["spearman_rho"], t["grows_with_scale"]) == (pytest.approx(1.0), True)  # the three means rise
