@@ -23,6 +23,7 @@ from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import VesselParams
 from fieldkit.recording.recording import Recording
 from fieldkit.replay import counterfactual as cf
+from fieldkit.replay import pipeline as pl
 from fieldkit.replay.deployed import ObservedBound, deployed_controllers
 from fieldkit.replay.ensemble import Member
 from fieldkit.replay.reconstruct import logged_table, reconstruct_disturbance
@@ -62,7 +63,7 @@ def _summarise(logged: Recording, per_member: list[dict[str, Recording]], names:
     tab = logged.table("state")
     tau = pd.DataFrame({"X": np.zeros(N), "Y": np.zeros(N), "N": np.zeros(N)}, index=T)
     members = members or [Member(VesselParams(), (1.0, 1.0, 1.0, 1.0), {})]
-    return cf._summarise(logged, tab, per_member, members, names, logged_name, tau, ParameterFile(VesselParams()),
+    return pl._summarise(logged, tab, per_member, members, names, logged_name, tau, ParameterFile(VesselParams()),
                          ensemble, 7, t_start_s, source, {"window_s": 0.5})
 
 
@@ -176,28 +177,28 @@ def test_the_ensemble_bands_are_paired_per_member_and_leave_out_failed_members()
 def test_controller_and_water_choices_are_checked_with_a_message():
     rec = _track(0.1, 1.0, meta={"controller": "baseline"})
     with pytest.raises(ConfigError, match="unknown controller|not a registered|controller"):
-        cf._checked_names(rec, ("warp-drive",), None, "estimated", "reconstructed")
+        pl._checked_names(rec, ("warp-drive",), None, "estimated", "reconstructed")
     with pytest.raises(ConfigError, match="'autopilot' is not one fieldkit can replay.*baseline, mpc"):
-        cf._checked_names(rec, ("mpc",), "autopilot", "estimated", "reconstructed")
+        pl._checked_names(rec, ("mpc",), "autopilot", "estimated", "reconstructed")
     with pytest.raises(ConfigError, match="current must be 'estimated' or 'lumped', got 'tidal'"):
-        cf._checked_names(rec, ("mpc",), "baseline", "tidal", "reconstructed")
+        pl._checked_names(rec, ("mpc",), "baseline", "tidal", "reconstructed")
     with pytest.raises(ConfigError, match="disturbance must be .* got 'calm'"):
-        cf._checked_names(rec, ("mpc",), "baseline", "lumped", "calm")
+        pl._checked_names(rec, ("mpc",), "baseline", "lumped", "calm")
     with pytest.raises(ConfigError, match="got 3"):
-        cf._checked_names(rec, ("mpc",), "baseline", "lumped", 3)
+        pl._checked_names(rec, ("mpc",), "baseline", "lumped", 3)
     for water in ("reconstructed", "zero", pd.DataFrame({"X": [0.0]}), cf.TrueWater(None, 1)):
         for current in ("estimated", "lumped"):
-            assert cf._checked_names(rec, ("mpc", "baseline"), None, current, water) == (("mpc", "baseline"),
+            assert pl._checked_names(rec, ("mpc", "baseline"), None, current, water) == (("mpc", "baseline"),
                                                                                           "baseline")
 
 
 def test_the_water_and_the_source_are_named():
-    assert cf._water_name(cf.TrueWater(None, 12)) == "true process (seed 12)"
-    assert cf._water_name(pd.DataFrame({"X": [1.0]})) == "given force table"
-    assert cf._water_name("zero") == "zero"
-    assert cf.source_name(Recording({}, {"paths": ["/data/trial.mcap", "/data/b.mcap"]})) == "/data/trial.mcap"
-    assert cf.source_name(Recording({}, {"paths": [], "source": "sim"})) == "sim"
-    assert cf.source_name(Recording({}, {})) == "recording"
+    assert pl._water_name(cf.TrueWater(None, 12)) == "true process (seed 12)"
+    assert pl._water_name(pd.DataFrame({"X": [1.0]})) == "given force table"
+    assert pl._water_name("zero") == "zero"
+    assert pl.source_name(Recording({}, {"paths": ["/data/trial.mcap", "/data/b.mcap"]})) == "/data/trial.mcap"
+    assert pl.source_name(Recording({}, {"paths": [], "source": "sim"})) == "sim"
+    assert pl.source_name(Recording({}, {})) == "recording"
 
 
 def test_the_current_summary_measures_its_error_after_the_first_20_s():
@@ -208,18 +209,18 @@ def test_the_current_summary_measures_its_error_after_the_first_20_s():
     tau = pd.DataFrame({"uc": np.where(early, 1.0, 0.3), "vc": vc,
                         "uc_true": np.full(31, 0.3), "vc_true": np.full(31, 0.1)}, index=t)
     tau.attrs["current_time_constant_s"] = 20.0
-    s = cf._current_summary(tau)
+    s = pl._current_summary(tau)
     assert s["mean_mps"] == pytest.approx([(20 * 1.0 + 11 * 0.3) / 31, (0.9 + 10 * 0.5) / 31])
     assert s["time_constant_s"] == 20.0
     rms = math.sqrt((0.8**2 + 10 * 0.4**2) / 11)  # only the 11 samples from t = 20 s
     assert s["rms_error_mps"] == pytest.approx(rms)
     assert s["rms_error_rel"] == pytest.approx(rms / math.hypot(0.3, 0.1))
-    short = cf._current_summary(tau.iloc[:15])  # no sample after 20 s: no error figure
+    short = pl._current_summary(tau.iloc[:15])  # no sample after 20 s: no error figure
     assert "rms_error_mps" not in short and "rms_error_rel" not in short
-    without = cf._current_summary(pd.DataFrame({"uc": [0.1, 0.3], "vc": [0.0, 0.0]}, index=[0.0, 1.0]))
+    without = pl._current_summary(pd.DataFrame({"uc": [0.1, 0.3], "vc": [0.0, 0.0]}, index=[0.0, 1.0]))
     assert without == {"mean_mps": pytest.approx([0.2, 0.0]), "time_constant_s": None}
     still = tau.assign(uc_true=0.0, vc_true=0.0)
-    assert cf._current_summary(still)["rms_error_rel"] == pytest.approx(cf._current_summary(still)["rms_error_mps"]
+    assert pl._current_summary(still)["rms_error_rel"] == pytest.approx(pl._current_summary(still)["rms_error_mps"]
                                                                         / 1e-12)
 
 
@@ -227,12 +228,12 @@ def test_the_cbf_bound_is_the_deployed_filters_else_the_observed_one():
     rec = _track(0.1, 1.0)
     observed = ObservedBound(0.5, 0.25)
     plain = deployed_controllers(("mpc", "baseline"), rec, None, None, "deployed", observed)
-    assert cf._cbf_bound(plain.values(), observed) == {"w_bar": 0.5, "w_bar_yaw": 0.25}
+    assert pl._cbf_bound(plain.values(), observed) == {"w_bar": 0.5, "w_bar_yaw": 0.25}
     with_cbf = deployed_controllers(("mpc", "mpc-cbf"), rec, None, None, "observed", observed)
-    assert cf._cbf_bound(with_cbf.values(), observed) == {"w_bar": 0.5, "w_bar_yaw": 0.25}
+    assert pl._cbf_bound(with_cbf.values(), observed) == {"w_bar": 0.5, "w_bar_yaw": 0.25}
     deployed = deployed_controllers(("mpc", "mpc-cbf"), rec, None, None, "deployed", observed)
     cbf = deployed["mpc-cbf"].cbf
-    assert cf._cbf_bound(deployed.values(), observed) == {"w_bar": cbf.w_bar, "w_bar_yaw": cbf.w_bar_yaw}
+    assert pl._cbf_bound(deployed.values(), observed) == {"w_bar": cbf.w_bar, "w_bar_yaw": cbf.w_bar_yaw}
     assert (cbf.w_bar, cbf.w_bar_yaw) != (0.5, 0.25)
 
 
@@ -279,14 +280,14 @@ def test_a_given_inertial_force_table_is_interpolated_at_the_log_times(run):
     members = [Member(VesselParams(), (1.0, 1.0, 1.0, 1.0), {})] * 2
     given = pd.DataFrame({"X": [0.0, 6.0], "Y": [1.0, 1.0], "N": [0.0, -3.0], "uc": [0.2, 0.2], "vc": [0.0, 0.6]},
                          index=[0.0, 6.0])
-    forces, currents, nominal = cf._water(given, [tau, tau], members, run, tab, 3, "estimated")
+    forces, currents, nominal = pl._water(given, [tau, tau], members, run, tab, 3, "estimated")
     t = tab.index.to_numpy(float)
     assert forces.shape == (6, len(t), 3) and currents.shape == (6, len(t), 2)
     assert forces[4, :, 0] == pytest.approx(t)           # X = t
     assert forces[0, :, 2] == pytest.approx(-0.5 * t)    # N = -t / 2
     assert currents[5, :, 1] == pytest.approx(0.1 * t)   # vc = t / 10
     assert nominal is tau
-    forces, currents, _ = cf._water(given[["X", "Y", "N"]], [tau, tau], members, run, tab, 1, "estimated")
+    forces, currents, _ = pl._water(given[["X", "Y", "N"]], [tau, tau], members, run, tab, 1, "estimated")
     assert forces.shape == (2, len(t), 3) and currents is None
 
 
@@ -295,12 +296,12 @@ def test_the_reconstructed_water_per_member_and_the_current_split(run):
     p2 = VesselParams(m11=14.0)
     taus = [reconstruct_disturbance(run, table=tab), reconstruct_disturbance(run, p2, table=tab)]
     members = [Member(VesselParams(), (1.0, 1.0, 1.0, 1.0), {}), Member(p2, (1.0, 1.0, 1.0, 1.0), {"m11": 14.0})]
-    lumped, none, tau0 = cf._water("reconstructed", taus, members, run, tab, 2, "lumped")
+    lumped, none, tau0 = pl._water("reconstructed", taus, members, run, tab, 2, "lumped")
     assert none is None and tau0 is taus[0]
     assert lumped.shape == (4, len(tab), 3)
     assert np.array_equal(lumped[0], taus[0][["X", "Y", "N"]].to_numpy()) and np.array_equal(lumped[1], lumped[0])
     assert np.array_equal(lumped[3], taus[1][["X", "Y", "N"]].to_numpy())
-    split, currents, tau_c = cf._water("reconstructed", taus, members, run, tab, 2, "estimated")
+    split, currents, tau_c = pl._water("reconstructed", taus, members, run, tab, 2, "estimated")
     assert currents.shape == (4, len(tab), 2)
     # the split moves the current's share of τ̂ into a velocity: the residual force is what is applied
     assert np.array_equal(split[0], tau_c[["X_res", "Y_res", "N_res"]].to_numpy())
@@ -317,9 +318,9 @@ def test_the_reconstructed_water_per_member_and_the_current_split(run):
     assert np.array_equal(tau_c[["uc_std", "vc_std"]].to_numpy(), sp[["uc_std", "vc_std"]].to_numpy())
     # a log without a known current (no disturbance table) gets the estimate and no truth
     bare = Recording({k: v for k, v in run.tables.items() if k != "disturbance"}, run.meta)
-    _, _, tau_b = cf._water("reconstructed", taus, members, bare, tab, 1, "estimated")
+    _, _, tau_b = pl._water("reconstructed", taus, members, bare, tab, 1, "estimated")
     assert "uc" in tau_b.columns and "uc_true" not in tau_b.columns
-    still, no_current, _ = cf._water("zero", taus, members, run, tab, 2, "estimated")
+    still, no_current, _ = pl._water("zero", taus, members, run, tab, 2, "estimated")
     assert still.shape == split.shape and not still.any() and no_current is None
 
 
@@ -329,12 +330,12 @@ def test_the_water_of_a_run_starts_at_its_first_sample(run):
     members = [Member(VesselParams(), (1.0, 1.0, 1.0, 1.0), {})]
     shifted = tab.copy()
     shifted.index = shifted.index + 100.0
-    source, tau0 = cf._run_water("reconstructed", [tau], members, run, shifted, 1, "lumped", 0.01, 600)
+    source, tau0 = pl._run_water("reconstructed", [tau], members, run, shifted, 1, "lumped", 0.01, 600)
     assert isinstance(source, TableDisturbance) and tau0 is tau
-    true = cf._run_water(cf.TrueWater(get_scenario("paper"), 4), [tau], members, run, tab, 2, "lumped", 0.01, 600)
+    true = pl._run_water(cf.TrueWater(get_scenario("paper"), 4), [tau], members, run, tab, 2, "lumped", 0.01, 600)
     assert isinstance(true[0], GeneratedDisturbance) and true[1] is tau
     # the table starts at t = 0 whatever the log's clock: the same forces at the same step
-    plain, _ = cf._run_water("reconstructed", [tau], members, run, tab, 1, "lumped", 0.01, 600)
+    plain, _ = pl._run_water("reconstructed", [tau], members, run, tab, 1, "lumped", 0.01, 600)
     assert source.step(250, 0.01, 0.0, 0.0, 0.0) == plain.step(250, 0.01, 0.0, 0.0, 0.0)
     # at heading 0 the body frame is the inertial one: the force of the table's row at t0 + 2.5 s
     assert plain.step(250, 0.01, 0.0, 0.0, 0.0)[1] == pytest.approx(tuple(tau[["X", "Y", "N"]].to_numpy()[25]))

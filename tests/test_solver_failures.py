@@ -49,8 +49,8 @@ def test_ensemble_member_with_failed_solves_is_left_out_of_the_bands():
     from fieldkit.metrics import tracking_metrics
     from fieldkit.model.paramfile import ParameterFile
     from fieldkit.model.params import VesselParams
-    from fieldkit.replay.counterfactual import _summarise
     from fieldkit.replay.ensemble import Member
+    from fieldkit.replay.pipeline import _summarise
     from fieldkit.replay.reconstruct import logged_table
 
     runs = [simulate(BaselineController(), get_scenario("paper"), duration_s=4.0, seed=s) for s in range(5)]

@@ -27,23 +27,7 @@ from fieldkit.recording.recording import Recording
 from fieldkit.replay.deployed import ObservedBound, build_controller, observed_bound
 from fieldkit.replay.lockstep import finish, prepare, replay_lockstep
 from fieldkit.replay.logged import failed_solves, logged_controller_name, logged_reference
-from fieldkit.replay.pipeline import (  # noqa: F401 - the pieces, named here as before the split
-    TrueWater,
-    _cbf_bound,
-    _checked_names,
-    _current_summary,
-    _member_runs,
-    _pct,
-    _reconstructions,
-    _replay_info,
-    _run_water,
-    _summarise,
-    _table_source,
-    _water,
-    _water_name,
-    run_metrics,
-    source_name,
-)
+from fieldkit.replay.pipeline import TrueWater, run_metrics
 from fieldkit.replay.result import ReplayResult
 from fieldkit.sim.loop import run_closed_loop
 

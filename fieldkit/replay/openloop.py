@@ -21,9 +21,9 @@ from fieldkit.metrics import control_effort
 from fieldkit.model.paramfile import ParameterFile
 from fieldkit.model.params import VesselParams
 from fieldkit.recording.recording import STATE_COLUMNS, THRUST_COLUMNS, Recording
-from fieldkit.replay.counterfactual import source_name
 from fieldkit.replay.deployed import build_controller, deployed_controllers, observed_bound
 from fieldkit.replay.logged import failed_solves, logged_reference, reference_for
+from fieldkit.replay.pipeline import source_name
 from fieldkit.replay.reconstruct import logged_table, reconstruct_disturbance
 from fieldkit.replay.result import ReplayResult
 
