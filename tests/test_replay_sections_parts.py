@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
+from test_result_report_parts import N, T, _track  # the same hand-made runs
 
 from fieldkit.errors import RecordingError
 from fieldkit.recording.recording import Recording
@@ -26,9 +27,6 @@ from fieldkit.report.document import Number, ReportBuilder
 from fieldkit.report.headline import replay_answer
 from fieldkit.report.recording_report import run_sections
 from fieldkit.results.types import ReplaySummary
-
-N = 40
-T = np.round(np.arange(N) * 0.1, 9)
 
 
 def _plotted(fig: Any, fmt: str) -> bytes:
@@ -45,16 +43,6 @@ def _plotted(fig: Any, fmt: str) -> bytes:
 @pytest.fixture(autouse=True)
 def _no_raster(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(figs, "_save", _plotted)
-
-
-def _track(offset: float, f: float = 1.0) -> Recording:
-    zeros = np.zeros(N)
-    ref = pd.DataFrame({"x": T, "y": zeros, "psi": zeros, "u": np.ones(N), "v": zeros, "r": zeros},
-                       index=pd.Index(T, name="t_s"))
-    state = ref.copy()
-    state["y"] = offset
-    thrust = pd.DataFrame({c: np.full(N, f) for c in ("f1", "f2", "f3", "f4")}, index=pd.Index(T, name="t_s"))
-    return Recording({"state": state, "reference": ref, "thrust": thrust}, {"source": "test"})
 
 
 def _store(folder: Path, **runs: Recording) -> dict[str, Recording]:
