@@ -20,7 +20,7 @@ from fieldkit.io.readers.payloads import Payloads
 from fieldkit.io.readers.source import EXPECTED
 
 __all__ = ["READ_AHEAD", "MERGE_GAP", "WINDOW", "RUN_GAP", "CACHED_SAMPLES", "map_file", "spread", "gather_spans",
-           "cached", "prefetch", "release", "copy_runs", "copied"]
+           "cached", "prefetch", "release", "copy_runs", "copied", "values_at"]
 
 #: bytes read ahead from the start of a wanted message record (most analysis messages are smaller)
 READ_AHEAD = 4096
@@ -104,6 +104,19 @@ def copied(buf: memoryview | bytes, offsets: np.ndarray, lengths: np.ndarray) ->
     """The messages at ``offsets`` (``lengths`` bytes each) of ``buf``, copied into a buffer of their own."""
     data, (moved,) = copy_runs(buf, [(offsets, lengths)])
     return Payloads.spans(data, moved, np.asarray(lengths, np.int64))
+
+
+def values_at(arr: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
+    """The ``dtype`` value (e.g. ``"<u8"``) stored at every byte offset ``at`` of the byte array ``arr``, as int64.
+
+    ``arr`` is seen as one (unaligned) value starting at every byte, so each value is one element copied,
+    not a gather of its bytes through an ``(n, size)`` index. Every ``at`` must leave room for a whole value.
+    """
+    dt = np.dtype(dtype)
+    count = len(arr) - dt.itemsize + 1
+    if count <= 0:
+        return np.zeros(len(at), np.int64)
+    return np.ndarray((count,), dt, buffer=arr, strides=(1,))[at].astype(np.int64)
 
 
 def spread(values: Sequence[int], counts: np.ndarray) -> np.ndarray:

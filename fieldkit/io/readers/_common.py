@@ -8,7 +8,7 @@ connections into channels. ``no_gc`` (from :mod:`.source`) and the byte helpers 
 
 from __future__ import annotations
 
-import mmap
+import os
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -20,9 +20,7 @@ import numpy as np
 from fieldkit.io.readers._buffers import (
     MERGE_GAP,
     READ_AHEAD,
-    WINDOW,
     copied,
-    copy_runs,
     gather_spans,
     map_file,
     prefetch,
@@ -39,7 +37,7 @@ from fieldkit.io.readers.source import (
     no_gc,
     normalize_msgtype,
 )
-from fieldkit.recording.arrays import distinct
+from fieldkit.io.readers.windows import locate_one, read_located
 from fieldkit.recording.findings import Finding
 
 __all__ = [
@@ -191,21 +189,28 @@ class IndexedFormat(ABC):
         """Read ahead the message index records of the mapped ``chunks`` (default: nothing)."""
         return None
 
+    #: ``record_length(arr, at, avail)``: how many bytes each record at ``at`` of ``arr`` needs, read from as
+    #: many of its first bytes as are there (up to ``avail``; a lower bound when its length is not among them).
+    #: With it, mapped chunks are read with ``preadv`` (:mod:`.windows`); None: from the memory map only.
+    record_length: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None
+
 
 def _skip(fmt: IndexedFormat, findings: dict[str, list[Finding]], topic: str, name: str, chunk: Any,
           err: Exception) -> None:
     findings[topic].append(Finding("warning", "corrupt_chunk", topic, f"{name}: {fmt.where(chunk)} skipped: {err}"))
 
 
-def read_indexed(fmt: IndexedFormat, buf: memoryview, chunks: Sequence[Any], topic_of: dict[int, str], name: str,
+def read_indexed(fmt: IndexedFormat, buf: memoryview, chunks: Sequence[Any], topic_of: dict[int, str], path: Path,
                  parts: dict[str, list], findings: dict[str, list[Finding]]) -> None:
-    """Append the wanted channels' (times, payloads) of one container to ``parts``.
+    """Append the wanted channels' (times, payloads) of one container (the file ``path``, mapped as ``buf``) to ``parts``.
 
     Whole chunks are decompressed (and checked) one by one. Messages in mapped
-    chunks are located for the whole file at once, as offsets into the memory map,
-    so their chunks' other bytes are never touched. A damaged chunk is skipped with
-    a ``corrupt_chunk`` finding in ``findings`` (``name`` is the file's name).
+    chunks are located for the whole file at once through their message indexes
+    and read window by window (:mod:`.windows`), so their chunks' other bytes are
+    never touched. A damaged chunk is skipped with a ``corrupt_chunk`` finding in
+    ``findings``, naming the file.
     """
+    name = path.name
     arr = np.frombuffer(buf, np.uint8)
     wanted = [c for c in chunks if fmt.ids(c) & topic_of.keys()]
     whole = [fmt.span(c) for c in wanted if fmt.whole_read(c)]
@@ -245,12 +250,24 @@ def read_indexed(fmt: IndexedFormat, buf: memoryview, chunks: Sequence[Any], top
         except fmt.errors as err:
             for cid in ids:
                 _skip(fmt, findings, topic_of[cid], name, chunk, err)
-    _read_mapped(fmt, buf, arr, mapped, topic_of, name, parts, findings)
+    if not any(mapped.values()):
+        return
+    fd = None
+    if fmt.record_length is not None:
+        try:
+            fd = os.open(path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+        except OSError:
+            fd = None  # read from the map
+    try:
+        _read_mapped(fmt, buf, arr, mapped, topic_of, name, parts, findings, fd)
+    finally:
+        if fd is not None:
+            os.close(fd)
 
 
 def _read_mapped(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray, mapped: dict[int, list[Any]],
                  topic_of: dict[int, str], name: str, parts: dict[str, list],
-                 findings: dict[str, list[Finding]]) -> None:
+                 findings: dict[str, list[Finding]], fd: int | None) -> None:
     """The messages of the mapped chunks, one batch per channel; on damage, find and skip the bad chunks."""
     first: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     for cid, chunks in mapped.items():
@@ -262,7 +279,9 @@ def _read_mapped(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray, mapped: d
     if first:
         rec = np.concatenate([f[1] for f in first.values()])
         prefetch(buf, rec, rec + READ_AHEAD, gap=MERGE_GAP)  # only the pages of the wanted messages
-    together = _located_together(fmt, buf, arr, first)
+        if fd is not None:  # the messages are read, not mapped: the index records' pages are done with
+            release(buf, 0, len(buf))
+    together = read_located(fmt, buf, arr, first, fd)
     for cid, chunks in mapped.items():
         if cid in together:
             parts[topic_of[cid]].append(together[cid])
@@ -270,7 +289,7 @@ def _read_mapped(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray, mapped: d
         while chunks:  # not located with the others (damage, or not a memory map): one channel at a time
             try:
                 times, rec, ends = first.pop(cid) if cid in first else fmt.batch(arr, chunks, cid)
-                payloads = _located(fmt, buf, arr, rec, cid, ends)
+                payloads = locate_one(fmt, buf, arr, rec, cid, ends, fd)
             except fmt.errors:
                 kept = []
                 for chunk in chunks:  # find the damaged chunk(s)
@@ -288,65 +307,6 @@ def _read_mapped(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray, mapped: d
                 continue
             parts[topic_of[cid]].append((times, payloads))
             break
-
-
-def _in_file_order(rec: np.ndarray, ends: np.ndarray | int) -> tuple[np.ndarray, np.ndarray | int, np.ndarray | None]:
-    order = None if len(rec) < 2 or bool(np.all(rec[1:] >= rec[:-1])) else np.argsort(rec, kind="stable")
-    if order is None:
-        return rec, ends, None
-    return rec[order], ends if isinstance(ends, int) else ends[order], order
-
-
-def _located_together(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray,
-                      first: dict[int, tuple[np.ndarray, np.ndarray, Any]]) -> dict[int, tuple[Any, Payloads]]:
-    """The (times, payloads) of every channel in ``first``, located and copied out one window of the map at a time.
-
-    Touching a mapped page counts it in the process's resident memory until the map is closed (and the
-    kernel maps whole folios around it), so locating the analysis topics across a 1 GB file made the
-    import's peak RSS the file's size. Here the file is read :data:`WINDOW` bytes at a time: the wanted
-    messages of every channel in the window are copied into one buffer (:func:`copy_runs`) and the
-    window's pages released (:func:`release`), so the peak is a window plus the analysis messages, not
-    the file. A channel whose records do not check out is left out (the caller reads it alone and finds
-    the damaged chunks).
-    """
-    if not first or not isinstance(buf.obj, mmap.mmap):
-        return {}
-    ordered = {cid: _in_file_order(rec, ends) for cid, (_t, rec, ends) in first.items()}
-    windows = distinct(np.concatenate([r // WINDOW for r, _e, _o in ordered.values()])).tolist()
-    pieces: dict[int, list[Payloads]] = {cid: [] for cid in ordered}
-    failed: set[int] = set()
-    for w in windows:
-        got: list[tuple[int, np.ndarray, np.ndarray]] = []
-        for cid, (r, e, _o) in ordered.items():
-            a, b = np.searchsorted(r, [w * WINDOW, (w + 1) * WINDOW]).tolist()
-            if cid in failed or a == b:
-                continue
-            try:
-                offs, lens = fmt.locate(arr, r[a:b], cid, e if isinstance(e, int) else e[a:b])
-            except fmt.errors:
-                failed.add(cid)
-                continue
-            got.append((cid, offs, lens))
-        data, moved = copy_runs(buf, [(offs, lens) for _c, offs, lens in got])
-        for (cid, _offs, lens), at in zip(got, moved):
-            pieces[cid].append(Payloads.spans(data, at, lens))
-        release(buf, w * WINDOW, max([int((offs + lens).max()) for _c, offs, lens in got if len(offs)],
-                                     default=(w + 1) * WINDOW))
-    out = {}
-    for cid, (_r, _e, order) in ordered.items():
-        if cid not in failed:
-            payloads = Payloads.concat(pieces[cid])
-            out[cid] = (first[cid][0], payloads if order is None else payloads.take(np.argsort(order, kind="stable")))
-    return out
-
-
-def _located(fmt: IndexedFormat, buf: memoryview, arr: np.ndarray, rec: np.ndarray, cid: int,
-             ends: np.ndarray | int) -> Payloads:
-    """One channel's messages (see :func:`_located_together`), or spans of ``buf`` when it is no memory map."""
-    got = _located_together(fmt, buf, arr, {cid: (rec, rec, ends)}) if len(rec) else {}
-    if cid in got:
-        return got[cid][1]
-    return Payloads.spans(buf, *fmt.locate(arr, rec, cid, ends))  # raises what the damage is
 
 
 class FileBackend(ABC):

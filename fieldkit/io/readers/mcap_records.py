@@ -20,11 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fieldkit.io.readers._buffers import gather_spans, spread
+from fieldkit.io.readers._buffers import gather_spans, spread, values_at
 from fieldkit.io.readers.inflate import InflateError, inflate
 
 __all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary",
-           "footer_summary_start", "chunk_records", "messages_in", "index_entries", "batch_index", "locate",
+           "footer_summary_start", "chunk_records", "messages_in", "index_entries", "batch_index", "locate", "record_length",
            "parse_schema", "parse_channel", "parse_chunk_header", "Cursor", "MSG_HEAD", "REC", "OP_SCHEMA",
            "OP_CHANNEL", "OP_MESSAGE", "OP_CHUNK", "OP_DATA_END", "OP_FOOTER", "DEFINITION_OPS"]
 
@@ -336,8 +336,20 @@ def locate(arr: np.ndarray, rec: np.ndarray, cid: int, ends: np.ndarray | int) -
     if np.any(rec < 0) or np.any(rec + 9 + 22 > ends):
         raise McapFormatError("message index points past the chunk")
     ops = arr[rec]
-    head = arr[(rec + 1)[:, None] + np.arange(8)].copy().view("<u8")[:, 0].astype(np.int64)
-    chans = arr[(rec + 9)[:, None] + np.arange(2)].copy().view("<u2")[:, 0]
+    head = values_at(arr, rec + 1, "<u8")
+    chans = values_at(arr, rec + 9, "<u2")
     if np.any(ops != OP_MESSAGE) or np.any(chans != cid) or np.any(head < 22) or np.any(rec + 9 + head > ends):
         raise McapFormatError("message index does not match the chunk's records")
     return rec + 9 + 22, head - 22
+
+
+def record_length(arr: np.ndarray, at: np.ndarray, avail: np.ndarray) -> np.ndarray:
+    """Bytes of every record at ``at`` of ``arr`` (opcode, length, body) whose first bytes end at ``avail``.
+
+    9 (the opcode and length fields) for a record whose length field is not there; a length that does not fit
+    in an int64 comes out negative, which the caller reads as "nothing more to read" (the check fails).
+    """
+    out = np.full(len(at), 9, np.int64)
+    have = at + 9 <= avail
+    out[have] += values_at(arr, at[have] + 1, "<u8")
+    return out

@@ -32,6 +32,7 @@ from fieldkit.io.readers.mcap_records import (
     chunk_records,
     index_entries,
     locate,
+    record_length,
 )
 from fieldkit.io.readers.payloads import Payloads
 from fieldkit.io.readers.salvage import index_mcap
@@ -88,6 +89,8 @@ class _McapChunks(IndexedFormat):
                ) -> tuple[np.ndarray, np.ndarray]:
         return locate(arr, rec, cid, ends)
 
+    record_length = staticmethod(record_length)
+
     def whole_read(self, chunk: ChunkRef) -> bool:
         return self.verify_crc or not self.is_mapped(chunk)
 
@@ -112,7 +115,7 @@ class _McapBackend(FileBackend):
                   findings: dict[str, list[Finding]]) -> None:
         path, summ = file
         buf = _map(path)
-        read_indexed(self.chunks, buf, summ.chunks, topic_of, path.name, parts, findings)
+        read_indexed(self.chunks, buf, summ.chunks, topic_of, path, parts, findings)
         if summ.loose is not None:
             cids, times, offs, lens = summ.loose
             for cid, topic in topic_of.items():

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fieldkit.io.readers._buffers import gather_spans, spread
+from fieldkit.io.readers._buffers import gather_spans, spread, values_at
 from fieldkit.io.readers.inflate import InflateError, inflate
 
 __all__ = ["MAGIC", "BagError", "Conn", "Chunk", "read_fields", "read_record", "record_op", "u32_field",
-           "time_field", "read_connection", "decompress_chunk", "chunk_messages", "locate_messages",
+           "time_field", "read_connection", "decompress_chunk", "chunk_messages", "locate_messages", "record_length",
            "index_entries", "same_layout_fields", "gather_u32", "OP_MSG", "OP_BAG_HEADER", "OP_INDEX", "OP_CHUNK",
            "OP_CHUNK_INFO", "OP_CONNECTION", "batch_entries"]
 
@@ -166,14 +166,26 @@ def locate_messages(arr: np.ndarray, rec: np.ndarray, ends: np.ndarray | int) ->
         return rec, rec
     if np.any(rec < 0) or np.any(rec + 8 > ends):
         raise BagError("index points past the chunk")
-    hl = arr[rec[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
+    hl = gather_u32(arr, rec)
     dpos = rec + 4 + hl
     if np.any(dpos + 4 > ends):
         raise BagError("message record runs past the chunk")
-    dl = arr[dpos[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
+    dl = gather_u32(arr, dpos)
     if np.any(dpos + 4 + dl > ends):
         raise BagError("message data runs past the chunk")
     return dpos + 4, dl
+
+
+def record_length(arr: np.ndarray, at: np.ndarray, avail: np.ndarray) -> np.ndarray:
+    """Bytes of every record at ``at`` of ``arr`` (header length, header, data length, data) whose first bytes end
+    at ``avail``: a lower bound (the fields read so far) where a length field is not among them."""
+    out = np.full(len(at), 4, np.int64)
+    have = at + 4 <= avail
+    hl = gather_u32(arr, at[have])
+    out[have] = 4 + hl + 4
+    both = np.flatnonzero(have)[at[have] + 4 + hl + 4 <= avail[have]]
+    out[both] += gather_u32(arr, at[both] + 4 + out[both] - 8)
+    return out
 
 
 def same_layout_fields(arr: np.ndarray, starts: np.ndarray) -> dict[str, np.ndarray] | None:
@@ -219,7 +231,7 @@ def same_layout_fields(arr: np.ndarray, starts: np.ndarray) -> dict[str, np.ndar
 
 def gather_u32(arr: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Little-endian uint32 at every offset ``at`` of ``arr`` (as int64)."""
-    return arr[np.asarray(at, np.int64)[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
+    return values_at(arr, np.asarray(at, np.int64), "<u4")
 
 
 def batch_entries(arr: np.ndarray, chunks: list[Chunk], cid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -41,6 +41,7 @@ from fieldkit.io.readers.ros1_records import (
     locate_messages,
     read_connection,
     read_record,
+    record_length,
     record_op,
     same_layout_fields,
     time_field,
@@ -307,13 +308,15 @@ class _Ros1Chunks(IndexedFormat):
                ) -> tuple[np.ndarray, np.ndarray]:
         return locate_messages(arr, rec, ends)
 
+    record_length = staticmethod(record_length)
+
 
 class _Ros1Backend(FileBackend):
     _chunks = _Ros1Chunks()
 
     def read_file(self, file: _Bag, topic_of: dict[int, str], parts: dict[str, list],
                   findings: dict[str, list[Finding]]) -> None:
-        read_indexed(self._chunks, _map(file.path), file.chunks, topic_of, file.path.name, parts, findings)
+        read_indexed(self._chunks, _map(file.path), file.chunks, topic_of, file.path, parts, findings)
 
 
 def open_ros1(paths: Sequence[Path], fmt: str = "ros1", verify_crc: bool = False) -> RawSource:
