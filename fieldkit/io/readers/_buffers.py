@@ -124,13 +124,27 @@ def spread(values: Sequence[int], counts: np.ndarray) -> np.ndarray:
     return np.repeat(np.asarray(values, np.int64), counts)
 
 
+#: spans at least this long on average are copied one slice each, not gathered byte by byte
+LONG_SPAN = 64
+
+
 def gather_spans(arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Concatenated bytes ``arr[s:s+n]`` for every (s, n), in one vectorised gather (for small spans)."""
+    """Concatenated bytes ``arr[s:s+n]`` for every (s, n) of the 1-D byte array ``arr``.
+
+    Short spans are gathered in one vectorised index; long ones (a message index of a thousand entries per
+    chunk) are copied a slice each, without an index array of one entry per byte. Raises IndexError for a
+    span outside ``arr``, either way.
+    """
     starts = np.asarray(starts, np.int64)
     lengths = np.asarray(lengths, np.int64)
     total = int(lengths.sum())
     if total == 0:
         return np.zeros(0, np.uint8)
+    if total >= LONG_SPAN * len(starts):
+        if np.any(starts < 0) or np.any(lengths < 0) or np.any(starts + lengths > len(arr)):
+            raise IndexError("span outside the buffer")
+        view = memoryview(arr)
+        return np.frombuffer(b"".join([view[a:a + n] for a, n in zip(starts.tolist(), lengths.tolist())]), np.uint8)
     first = np.cumsum(lengths) - lengths
     idx = np.repeat(starts - first, lengths) + np.arange(total)
     return arr[idx]

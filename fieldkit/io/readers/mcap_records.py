@@ -317,8 +317,8 @@ def batch_index(arr: np.ndarray, chunks: list[ChunkRef], cid: int) -> tuple[np.n
     if np.any(ats + 15 > len(arr)):
         raise McapFormatError("message index past the end of the file")
     ops = arr[ats]
-    chans = gather_spans(arr, ats + 9, np.full(len(ats), 2)).view("<u2")
-    nbytes = gather_spans(arr, ats + 11, np.full(len(ats), 4)).view("<u4").astype(np.int64)
+    chans = values_at(arr, ats + 9, "<u2")
+    nbytes = values_at(arr, ats + 11, "<u4")
     if np.any(ops != OP_MESSAGE_INDEX) or np.any(chans != cid) or np.any(nbytes % 16) or np.any(
             ats + 15 + nbytes > len(arr)):
         raise McapFormatError("message index records do not match the chunk index")
