@@ -75,7 +75,7 @@ def test_read_ahead_gives_the_bytes_of_the_memory_map(recording, monkeypatch):
     path, fmt = recording
     calls = _counted(monkeypatch)
     with monkeypatch.context() as only_pread:  # every record, short or long, comes from the read-ahead path
-        only_pread.setattr(windows, "copy_runs", _never)
+        only_pread.setattr(windows, "release", _never)  # the map path releases each window it read
         only_pread.setattr(_common, "locate_one", _never)
         pread = _read(path)
     assert calls, "the pread path did not run"
@@ -135,3 +135,41 @@ def test_read_ranges_reads_the_ranges_in_order_and_refuses_a_short_read(tmp_path
         assert windows.read_ranges(fd, np.array([-5]), np.array([3])) is None
     finally:
         os.close(fd)
+
+
+def test_a_channel_of_one_message_length_is_one_matrix_the_decoder_takes_without_a_copy(recording):
+    path, _fmt = recording
+    odom = open_raw(path).read(["/vessel/odom"])["/vessel/odom"]
+    length = len(odom.payloads[0])
+    rows = odom.payloads.rows(np.arange(N), length)
+    assert not rows.flags.writeable and not rows.flags.owndata  # a view of the channel's matrix, read-only
+    assert [r.tobytes() for r in rows] == [bytes(p) for p in odom.payloads]
+    again = odom.payloads.rows(np.arange(N)[::-1], length)  # any other selection is a copy
+    assert again.flags.writeable and again[0].tobytes() == rows[-1].tobytes()
+
+
+@pytest.mark.parametrize("fmt_name", ["mcap", "ros1"])
+def test_a_length_that_changes_after_some_windows_keeps_every_message(fmt_name, tmp_path, monkeypatch):
+    store = default_store("ros1" if fmt_name == "ros1" else "cdr")
+    frames = ["map"] * (N // 2) + ["a_much_longer_frame_id"] * (N - N // 2)  # the length changes halfway
+    odom = odom_stream(store, n=N)
+    from bags import odometry
+
+    odom = (odom[0], odom[1], [(t, odometry(store, t + 7, 0.5 * i, frames[i])) for i, (t, _m) in enumerate(odom[2])])
+    streams = [odom, _streams("ros1" if fmt_name == "ros1" else "cdr")[2]]
+    if fmt_name == "ros1":
+        path = write_ros1(tmp_path / "run.bag", streams, chunk_threshold=256 << 10)
+    else:
+        path = write_mcap(tmp_path / "run.mcap", streams, compression="", chunk_size=256 << 10)
+    monkeypatch.setattr(windows, "WINDOW", 512 << 10)  # many windows, the first ones all of one length
+    raw = open_raw(path).read(["/vessel/odom"])["/vessel/odom"]
+    lengths = raw.payloads.lengths
+    assert len(set(lengths[: N // 2].tolist())) == 1 and len(set(lengths.tolist())) == 2
+    got = [bytes(p) for p in raw.payloads]
+    monkeypatch.setattr(_McapChunks if fmt_name == "mcap" else _Ros1Chunks, "record_length", None)
+    assert got == [bytes(p) for p in open_raw(path).read(["/vessel/odom"])["/vessel/odom"].payloads]
+    from fieldkit.io.decode.topic import decode_topic
+
+    cols = decode_topic(raw)
+    assert cols["header.frame_id"].tolist() == frames
+    np.testing.assert_array_equal(cols["pose.pose.position.x"], 0.5 * np.arange(N))

@@ -143,7 +143,7 @@ def gather_spans(arr: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np
     if total >= LONG_SPAN * len(starts):
         if np.any(starts < 0) or np.any(lengths < 0) or np.any(starts + lengths > len(arr)):
             raise IndexError("span outside the buffer")
-        view = memoryview(arr)
+        view = arr.data
         return np.frombuffer(b"".join([view[a:a + n] for a, n in zip(starts.tolist(), lengths.tolist())]), np.uint8)
     first = np.cumsum(lengths) - lengths
     idx = np.repeat(starts - first, lengths) + np.arange(total)

@@ -104,7 +104,11 @@ class Payloads(Sequence):
         return arr
 
     def rows(self, index: np.ndarray, length: int) -> np.ndarray:
-        """The messages at ``index`` — all ``length`` bytes long — as a ``(len(index), length)`` uint8 matrix."""
+        """The messages at ``index`` — all ``length`` bytes long — as a ``(len(index), length)`` uint8 matrix.
+
+        Read-only, and without a copy, when the messages are the whole of one buffer in order (a channel
+        read as one matrix, :mod:`fieldkit.io.readers.windows`); else a copy.
+        """
         index = np.asarray(index, np.int64)
         if not len(index) or not length:
             return np.empty((len(index), length), np.uint8)
@@ -112,6 +116,11 @@ class Payloads(Sequence):
         offsets = self._offsets[index]
         item = np.dtype((np.void, length))
         if len(self._buffers) == 1 or np.all(which == which[0]):
+            arr = self._array(int(which[0]))
+            if len(arr) == len(index) * length and offsets[0] == 0 and bool(np.all(np.diff(offsets) == length)):
+                whole = arr.reshape(len(index), length)  # the buffer is these rows, in this order: no copy
+                whole.flags.writeable = False
+                return whole
             return self._items(int(which[0]), item)[offsets].view(np.uint8).reshape(len(index), length)
         out = np.empty((len(index), length), np.uint8)
         out_items = out.view(item).reshape(len(index))

@@ -9,11 +9,14 @@ never read.
 Two ways to get the bytes, the same result:
 
 * **pread** (the file is open): the records of a window are read with one ``preadv`` per run of
-  nearby records, straight from the page cache into one buffer. The records' lengths are only
-  known once their headers are read, so every record is read with :data:`HEAD_AHEAD` bytes first;
-  the few longer ones are read again whole (the format's ``record_length`` says how long a record
-  is from its first bytes). Nothing of the file is mapped into the process, so there are no page
-  faults to map the file's pages, no ``madvise`` to release them and no second copy.
+  nearby records, straight from the page cache into one buffer that the next window reuses. The
+  records' lengths are only known once their headers are read, so every record is read with
+  :data:`HEAD_AHEAD` bytes first; the few longer ones are read again whole (the format's
+  ``record_length`` says how long a record is from its first bytes). Nothing of the file is mapped
+  into the process, so there are no page faults to map the file's pages and no ``madvise`` to release
+  them. The messages of a channel whose messages all have one length are copied from that buffer into
+  the rows of one ``(n, length)`` matrix, which the bulk decoder takes as it is (one copy of each
+  message in all); the others into a compact buffer per window.
 * **map** (no file descriptor, or a read that fails or comes back short: a file cut while it was
   read): the records are located in the memory map and copied out of it run by run, then the
   window's pages released.
@@ -105,6 +108,66 @@ def _in_file_order(rec: np.ndarray, ends: np.ndarray | int) -> tuple[np.ndarray,
     return rec[order], ends[order], order
 
 
+#: a channel's messages are gathered into one matrix only when it is at most this large (n x length bytes)
+MATRIX_BYTES = 1 << 30
+
+
+class _Collected:
+    """One channel's messages as its windows are read: rows of one ``(n, length)`` matrix while all have one length.
+
+    A channel of fixed-size messages (Odometry with one frame id, Imu) ends as the matrix of its messages'
+    bytes, which :meth:`Payloads.rows` hands to the bulk decoder as it is, instead of copying every
+    message once more. From the first message of another length (or a window read from the map) on,
+    the channel's messages are kept as pieces, each a buffer of its own with the messages' offsets.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.mat: np.ndarray | None = None
+        self.count = 0
+        self.pieces: list[Payloads] = []
+        self.uniform = True
+
+    def rows(self, data: np.ndarray, offs: np.ndarray, lens: np.ndarray) -> None:
+        """Add the messages at ``offs`` (``lens`` bytes each) of ``data``, a buffer about to be reused."""
+        k = len(offs)
+        if not k:
+            return
+        if self.uniform and self.mat is None and self.n * int(lens[0]) <= MATRIX_BYTES:
+            self.mat = np.empty((self.n, int(lens[0])), np.uint8)  # its pages are touched as its rows are filled
+        mat = self.mat
+        if self.uniform and mat is not None and self.count + k <= self.n and bool(np.all(lens == mat.shape[1])):
+            width = mat.shape[1]
+            if width:
+                items = np.ndarray((len(data) - width + 1,), np.dtype((np.void, width)), buffer=data, strides=(1,))
+                mat[self.count:self.count + k] = items[offs].view(np.uint8).reshape(k, width)
+            self.count += k
+            return
+        moved_data, (moved,) = copy_runs(data.data, [(offs, lens)])
+        self.add(Payloads.spans(moved_data, moved, lens))
+
+    def add(self, piece: Payloads) -> None:
+        """Add messages kept in a buffer of their own."""
+        if self.uniform:
+            self._close()
+        self.pieces.append(piece)
+
+    def _close(self) -> None:
+        self.uniform = False
+        if self.mat is not None and self.count:
+            width = self.mat.shape[1]
+            done = self.mat[:self.count]
+            self.pieces.append(Payloads.spans(done.reshape(-1).data, np.arange(self.count, dtype=np.int64) * width,
+                                              np.full(self.count, width, np.int64)))
+        self.mat = None
+
+    def payloads(self) -> Payloads:
+        if self.uniform:
+            self._close()
+        empty = np.zeros(0, np.int64)
+        return Payloads.concat(self.pieces) if self.pieces else Payloads.spans(b"", empty, empty)
+
+
 def read_located(fmt: Any, buf: memoryview, arr: np.ndarray, first: dict[int, tuple[np.ndarray, np.ndarray, Any]],
                  fd: int | None = None) -> dict[int, tuple[Any, Payloads]]:
     """The (times, payloads) of every channel of ``first`` (times, record offsets, chunk ends), window by window.
@@ -120,7 +183,7 @@ def read_located(fmt: Any, buf: memoryview, arr: np.ndarray, first: dict[int, tu
         return {}
     ordered = {cid: _in_file_order(rec, ends) for cid, (_t, rec, ends) in first.items()}
     windows = distinct(np.concatenate([r // WINDOW for r, _e, _o in ordered.values()])).tolist()
-    pieces: dict[int, list[Payloads]] = {cid: [] for cid in ordered}
+    collected = {cid: _Collected(len(r)) for cid, (r, _e, _o) in ordered.items()}
     failed: set[int] = set()
     for w in windows:
         sel = []
@@ -137,7 +200,8 @@ def read_located(fmt: Any, buf: memoryview, arr: np.ndarray, first: dict[int, tu
                 except fmt.errors:
                     failed.add(cid)
                     continue
-                pieces[cid].append(Payloads.spans(data.data, offs, lens))
+                collected[cid].rows(data, offs, lens)
+            del data, read  # the next window's read reuses its memory
             continue
         got: list[tuple[int, np.ndarray, np.ndarray]] = []
         for cid, r, e in sel:
@@ -149,13 +213,13 @@ def read_located(fmt: Any, buf: memoryview, arr: np.ndarray, first: dict[int, tu
             got.append((cid, offs, lens))
         data_b, moved = copy_runs(buf, [(offs, lens) for _c, offs, lens in got])
         for (cid, _offs, lens), at in zip(got, moved):
-            pieces[cid].append(Payloads.spans(data_b, at, lens))
+            collected[cid].add(Payloads.spans(data_b, at, lens))
         release(buf, w * WINDOW, max([int((offs + lens).max()) for _c, offs, lens in got if len(offs)],
                                      default=(w + 1) * WINDOW))
     out = {}
     for cid, (_r, _e, order) in ordered.items():
         if cid not in failed:
-            payloads = Payloads.concat(pieces[cid])
+            payloads = collected[cid].payloads()
             out[cid] = (first[cid][0], payloads if order is None else payloads.take(np.argsort(order, kind="stable")))
     return out
 
