@@ -259,7 +259,8 @@ class _Decoder:
 
         if topic not in self.decoded:
             try:
-                got = decode_valid(self.raw[topic])  # damaged messages are skipped, with a finding
+                got = decode_valid(self.raw[topic], views=True)  # damaged messages skipped, with a finding;
+                # the columns are read-only views of the payloads where they can be: only those read are copied
                 self.decoded[topic] = got.columns
                 self.raw[topic] = got.raw  # log times of the decoded messages only
                 self.findings.extend(got.findings)

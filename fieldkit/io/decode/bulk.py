@@ -27,6 +27,7 @@ topic with rosbags, which names the damaged message.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -39,6 +40,7 @@ from fieldkit.recording.arrays import distinct, distinct_rows
 __all__ = ["BulkMismatch", "decode_bulk", "bulk_supported"]
 
 _CHUNK_BYTES = 256 << 20
+_NATIVE = "<" if sys.byteorder == "little" else ">"
 _EMPTY_MEMBER = "structure_needs_at_least_one_member"  # rosbags' placeholder field of empty messages
 _SIZES = {"bool": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2, "int32": 4, "uint32": 4,
           "int64": 8, "uint64": 8, "float32": 4, "float64": 8}
@@ -65,11 +67,12 @@ def bulk_supported(store: Any, msgtype: str) -> bool:
 class _Group:
     """Messages of one length and byte order: matrix ``m`` (k, L), read cursor ``pos``."""
 
-    def __init__(self, m: np.ndarray, pos: int | np.ndarray, cdr: bool, order: str) -> None:
+    def __init__(self, m: np.ndarray, pos: int | np.ndarray, cdr: bool, order: str, views: bool = False) -> None:
         self.m = m
         self.pos: int | np.ndarray = pos
         self.cdr = cdr
         self.order = order
+        self.views = views and order == _NATIVE
 
     @property
     def k(self) -> int:
@@ -122,6 +125,10 @@ class _Group:
         if isinstance(pos, int) and m.flags.c_contiguous and m.size:
             if pos + count * size > m.shape[1]:
                 raise BulkMismatch(f"field at byte {pos} runs past the {m.shape[1]}-byte payload")
+            if self.views:  # the field where it is in the payload matrix: no copy
+                view = np.ndarray((self.k, count), dtype=full, buffer=m, offset=pos, strides=(m.shape[1], size))
+                self.advance(count * size)
+                return view
             if count > 1:  # numpy copies byte rows much faster than strided multi-byte elements
                 raw = np.empty((self.k, count * size), np.uint8)
                 raw[...] = m[:, pos:pos + count * size]
@@ -153,7 +160,7 @@ class _Group:
 
     def subset(self, rows: np.ndarray) -> _Group:
         pos = self.pos if isinstance(self.pos, int) else self.pos[rows]
-        return _Group(self.m[rows], pos, self.cdr, self.order)
+        return _Group(self.m[rows], pos, self.cdr, self.order, self.views)
 
 
 def _decode_str(raw: np.ndarray) -> np.ndarray:
@@ -282,6 +289,12 @@ def _read_fixed_run(cols: Sequence[Leaf], i: int, g: _Group, out: dict[str, np.n
     k = g.k
     scalars = [c for c, leaf in enumerate(run) if leaf.kind == "scalar"]
     starts = np.cumsum([0, *widths[:-1]])
+    if g.views:  # every field a view of the block (one strided column or sub-matrix each)
+        for c, leaf in enumerate(run):
+            at = int(starts[c])
+            out[leaf.name] = block[:, at] if leaf.kind == "scalar" else block[:, at:at + widths[c]]
+        g.advance(sum(widths) * _SIZES[dtype])
+        return j
     if scalars:
         rows = np.empty((len(scalars), k), dtype=dtype)
         cols_at = starts[scalars]
@@ -346,8 +359,14 @@ def _run(store: Any, cols: Sequence[Leaf], g: _Group) -> dict[str, np.ndarray]:
     return out
 
 
-def decode_bulk(store: Any, msgtype: str, encoding: str, payloads: Sequence[bytes | memoryview]) -> dict[str, np.ndarray]:
+def decode_bulk(store: Any, msgtype: str, encoding: str, payloads: Sequence[bytes | memoryview],
+                views: bool = False) -> dict[str, np.ndarray]:
     """Columns of ``payloads`` (all of type ``msgtype`` in ``encoding`` "cdr"/"ros1").
+
+    With ``views``, a numeric field at the same place in every message of a group, in the machine's byte
+    order, is a read-only strided view of the messages' byte matrix, not a copy: nothing is copied for
+    the fields nobody reads (an Odometry's two covariances are 576 of its 716 bytes), and each column
+    that is read is copied once, by whoever computes with it. The views keep the matrix alive.
 
     Raises:
         BulkMismatch: a payload does not fit the layout.
@@ -371,15 +390,15 @@ def decode_bulk(store: Any, msgtype: str, encoding: str, payloads: Sequence[byte
                 raise BulkMismatch("not a plain CDR encapsulation header")
             little = m[:, 1] == 1
             if not little.all():
-                parts.extend(_run_rows(store, cols, idx[little], m[little], True, "<"))
-                parts.extend(_run_rows(store, cols, idx[~little], m[~little], True, ">"))
+                parts.extend(_run_rows(store, cols, idx[little], m[little], True, "<", views))
+                parts.extend(_run_rows(store, cols, idx[~little], m[~little], True, ">", views))
                 continue
-        parts.extend(_run_rows(store, cols, idx, m, cdr, "<"))
+        parts.extend(_run_rows(store, cols, idx, m, cdr, "<", views))
     return merge_parts(parts, n)
 
 
 def _run_rows(store: Any, cols: Sequence[Leaf], idx: np.ndarray, m: np.ndarray, cdr: bool,
-              order: str) -> list[tuple[np.ndarray | slice, dict[str, np.ndarray]]]:
+              order: str, views: bool = False) -> list[tuple[np.ndarray | slice, dict[str, np.ndarray]]]:
     """Decode rows ``m`` (original indices ``idx``) in cache-sized chunks."""
     if not len(idx):
         return []
@@ -389,7 +408,7 @@ def _run_rows(store: Any, cols: Sequence[Leaf], idx: np.ndarray, m: np.ndarray, 
     out = []
     for lo in range(0, len(idx), step):
         hi = min(len(idx), lo + step)
-        g = _Group(m[lo:hi], 4 if cdr else 0, cdr, order)
+        g = _Group(m[lo:hi], 4 if cdr else 0, cdr, order, views)
         part = _run(store, cols, g)
         end = g.pos
         if np.any(end > width) or np.any(end < (width - 3 if cdr else width)):

@@ -242,7 +242,7 @@ def _assemble(raw: RawTopic, parts: list[tuple[np.ndarray, dict]], skipped: np.n
     return DecodedTopic(sub, cols, skipped, (finding,), first)
 
 
-def _own_bulk(raw: RawTopic) -> DecodedTopic | None:
+def _own_bulk(raw: RawTopic, views: bool = False) -> DecodedTopic | None:
     """The clean fast path: the recording's own complete definition, every message bulk-decoded at once.
 
     Skips probing candidate definitions with rosbags (which generates and
@@ -255,14 +255,18 @@ def _own_bulk(raw: RawTopic) -> DecodedTopic | None:
     if not stores or stores[0][1] != "recording" or not bulk_supported(stores[0][0], ch.msgtype):
         return None
     try:
-        cols = decode_bulk(stores[0][0], ch.msgtype, ch.encoding, raw.payloads)
+        cols = decode_bulk(stores[0][0], ch.msgtype, ch.encoding, raw.payloads, views=views)
     except BulkMismatch:
         return None
     return DecodedTopic(raw, cols, np.zeros(0, np.int64))
 
 
-def decode_valid(raw: RawTopic) -> DecodedTopic:
+def decode_valid(raw: RawTopic, views: bool = False) -> DecodedTopic:
     """Decode every message of ``raw`` that can be decoded; skip and count the damaged ones.
+
+    With ``views``, the numeric columns of a topic bulk-decoded with its own definition may be read-only
+    views of its payloads' bytes (see :func:`~fieldkit.io.decode.bulk.decode_bulk`): for a caller that
+    reads a few of the columns and writes none (``fieldkit import``).
 
     Raises:
         DecodeError: the type has no usable definition, the encoding is not
@@ -279,7 +283,7 @@ def decode_valid(raw: RawTopic) -> DecodedTopic:
         return _assemble(raw, [(kept, json_columns(rows))], bad, first)
     if not n:
         return DecodedTopic(raw, decode_generic(raw), np.zeros(0, np.int64))
-    fast = _own_bulk(raw)
+    fast = _own_bulk(raw, views)
     if fast is not None:
         return fast
     store = _choose_store(raw)
