@@ -27,27 +27,21 @@ topic with rosbags, which names the damaged message.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
+from fieldkit.io.decode.cursor import SIZES as _SIZES
+from fieldkit.io.decode.cursor import BulkMismatch, Group
 from fieldkit.io.decode.generic import Leaf, leaves, merge_parts
 from fieldkit.io.readers.payloads import payload_lengths, payload_rows
-from fieldkit.recording.arrays import distinct, distinct_rows
+from fieldkit.recording.arrays import distinct_rows
 
 __all__ = ["BulkMismatch", "decode_bulk", "bulk_supported"]
 
 _CHUNK_BYTES = 256 << 20
-_NATIVE = "<" if sys.byteorder == "little" else ">"
 _EMPTY_MEMBER = "structure_needs_at_least_one_member"  # rosbags' placeholder field of empty messages
-_SIZES = {"bool": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2, "int32": 4, "uint32": 4,
-          "int64": 8, "uint64": 8, "float32": 4, "float64": 8}
-
-
-class BulkMismatch(Exception):
-    """The bytes do not fit the layout (damaged payload or a definition that does not match)."""
 
 
 def bulk_supported(store: Any, msgtype: str) -> bool:
@@ -62,105 +56,6 @@ def bulk_supported(store: Any, msgtype: str) -> bool:
         if leaf.kind == "messages" and not bulk_supported(store, leaf.msgtype):
             return False
     return True
-
-
-class _Group:
-    """Messages of one length and byte order: matrix ``m`` (k, L), read cursor ``pos``."""
-
-    def __init__(self, m: np.ndarray, pos: int | np.ndarray, cdr: bool, order: str, views: bool = False) -> None:
-        self.m = m
-        self.pos: int | np.ndarray = pos
-        self.cdr = cdr
-        self.order = order
-        self.views = views and order == _NATIVE
-
-    @property
-    def k(self) -> int:
-        return self.m.shape[0]
-
-    def align(self, size: int, only: np.ndarray | None = None) -> None:
-        if not self.cdr or size == 1:
-            return
-        pos = self.pos
-        aligned = (pos - 4 + size - 1) // size * size + 4
-        self.pos = aligned if only is None else np.where(only, aligned, pos)
-        self._settle()
-
-    def _settle(self) -> None:
-        pos = self.pos
-        if isinstance(pos, np.ndarray):
-            if pos.size and np.all(pos == pos[0]):
-                self.pos = int(pos[0])
-            elif not pos.size:
-                self.pos = 0
-
-    def take(self, size: int) -> np.ndarray:
-        """Bytes ``[pos, pos + size)`` of every row as a ``(k, size)`` matrix (``size`` uniform)."""
-        m, pos = self.m, self.pos
-        width = m.shape[1]
-        if isinstance(pos, int):
-            if pos + size > width:
-                raise BulkMismatch(f"field at byte {pos} runs past the {width}-byte payload")
-            return m[:, pos:pos + size]
-        if np.any(pos + size > width):
-            raise BulkMismatch(f"field runs past the {width}-byte payload")
-        starts = distinct(pos)
-        if size <= 16 or len(starts) > 32:
-            return m[np.arange(self.k)[:, None], pos[:, None] + np.arange(size)]
-        out = np.empty((self.k, size), np.uint8)
-        for p in starts:
-            rows = pos == p
-            out[rows] = m[rows, p:p + size]
-        return out
-
-    def advance(self, n: int | np.ndarray) -> None:
-        self.pos = self.pos + n
-        self._settle()
-
-    def values(self, dtype: str, count: int) -> np.ndarray:
-        """``count`` elements of ``dtype`` at the cursor of every row, as a native ``(k, count)`` array."""
-        size = _SIZES[dtype]
-        full = self.order + np.dtype(dtype).str[1:]
-        m, pos = self.m, self.pos
-        if isinstance(pos, int) and m.flags.c_contiguous and m.size:
-            if pos + count * size > m.shape[1]:
-                raise BulkMismatch(f"field at byte {pos} runs past the {m.shape[1]}-byte payload")
-            if self.views:  # the field where it is in the payload matrix: no copy
-                view = np.ndarray((self.k, count), dtype=full, buffer=m, offset=pos, strides=(m.shape[1], size))
-                self.advance(count * size)
-                return view
-            if count > 1:  # numpy copies byte rows much faster than strided multi-byte elements
-                raw = np.empty((self.k, count * size), np.uint8)
-                raw[...] = m[:, pos:pos + count * size]
-                self.advance(count * size)
-                return raw.view(full).astype(dtype, copy=False)
-            view = np.ndarray((self.k, count), dtype=full, buffer=m, offset=pos, strides=(m.shape[1], size))
-        else:
-            view = np.ascontiguousarray(self.take(count * size)).view(full).reshape(self.k, count)
-        self.advance(count * size)
-        return view.astype(dtype)
-
-    def strided(self, dtype: str, count: int) -> np.ndarray | None:
-        """A ``(k, count)`` view of ``dtype`` elements at the (uniform) cursor, native byte order only; else None."""
-        m, pos = self.m, self.pos
-        if not isinstance(pos, int) or not m.flags.c_contiguous or not m.size or self.order != "<":
-            return None
-        size = _SIZES[dtype]
-        if pos + count * size > m.shape[1]:
-            raise BulkMismatch(f"field at byte {pos} runs past the {m.shape[1]}-byte payload")
-        return np.ndarray((self.k, count), dtype=np.dtype(dtype).newbyteorder("<"), buffer=m, offset=pos,
-                          strides=(m.shape[1], size))
-
-    def scalar(self, dtype: str) -> np.ndarray:
-        self.align(_SIZES[dtype])
-        return self.values(dtype, 1)[:, 0]
-
-    def count(self) -> np.ndarray:
-        return self.scalar("uint32").astype(np.int64)
-
-    def subset(self, rows: np.ndarray) -> _Group:
-        pos = self.pos if isinstance(self.pos, int) else self.pos[rows]
-        return _Group(self.m[rows], pos, self.cdr, self.order, self.views)
 
 
 def _decode_str(raw: np.ndarray) -> np.ndarray:
@@ -181,7 +76,7 @@ def _decode_str(raw: np.ndarray) -> np.ndarray:
         raise BulkMismatch(f"string is not UTF-8 ({err})") from None
 
 
-def _strings(g: _Group) -> np.ndarray:
+def _strings(g: Group) -> np.ndarray:
     """Read one string per row."""
     g.align(4)
     n = g.count()
@@ -209,7 +104,7 @@ def _strings(g: _Group) -> np.ndarray:
     return out
 
 
-def _array(g: _Group, dtype: str, n: np.ndarray | int) -> np.ndarray:
+def _array(g: Group, dtype: str, n: np.ndarray | int) -> np.ndarray:
     """``n`` elements of ``dtype`` per row; (k, n) when uniform, else object array of 1-D arrays."""
     size = _SIZES[dtype]
     full = g.order + np.dtype(dtype).str[1:]
@@ -226,7 +121,7 @@ def _array(g: _Group, dtype: str, n: np.ndarray | int) -> np.ndarray:
     return out
 
 
-def _elements(g: _Group, n: np.ndarray | int, read: Callable[[_Group], Sequence[Any]]) -> np.ndarray:
+def _elements(g: Group, n: np.ndarray | int, read: Callable[[Group], Sequence[Any]]) -> np.ndarray:
     """Object array of tuples: ``read(sub)`` for each element index over the rows that have it."""
     counts = np.full(g.k, n) if isinstance(n, int) else n
     if g.k and int(counts.max()) > g.m.shape[1]:  # every element takes a byte at least (empty ones: refused)
@@ -250,14 +145,14 @@ def _elements(g: _Group, n: np.ndarray | int, read: Callable[[_Group], Sequence[
     return out
 
 
-def _read_string_list(sub: _Group) -> list[str]:
+def _read_string_list(sub: Group) -> list[str]:
     return list(_strings(sub))
 
 
-def _read_messages(store: Any, msgtype: str) -> Callable[[_Group], list[dict[str, Any]]]:
+def _read_messages(store: Any, msgtype: str) -> Callable[[Group], list[dict[str, Any]]]:
     sub_leaves = leaves(store, msgtype)
 
-    def read(sub: _Group) -> list[dict[str, Any]]:
+    def read(sub: Group) -> list[dict[str, Any]]:
         cols = _run(store, sub_leaves, sub)
         return [{name: col[i] for name, col in cols.items()} for i in range(sub.k)]
 
@@ -269,7 +164,7 @@ def _fixed(leaf: Leaf, cdr: bool) -> bool:
         cdr or leaf.path[-1] != _EMPTY_MEMBER)
 
 
-def _read_fixed_run(cols: Sequence[Leaf], i: int, g: _Group, out: dict[str, np.ndarray]) -> int:
+def _read_fixed_run(cols: Sequence[Leaf], i: int, g: Group, out: dict[str, np.ndarray]) -> int:
     """Read the run of same-dtype fixed fields starting at ``cols[i]`` as one block; return the next index.
 
     The run is viewed as a ``(k, m)`` array over the byte matrix and transposed in
@@ -314,7 +209,7 @@ def _read_fixed_run(cols: Sequence[Leaf], i: int, g: _Group, out: dict[str, np.n
     return j
 
 
-def _run(store: Any, cols: Sequence[Leaf], g: _Group) -> dict[str, np.ndarray]:
+def _run(store: Any, cols: Sequence[Leaf], g: Group) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     n: int | np.ndarray  # elements of an array or sequence field: one count, or one per row
     i = 0
@@ -408,7 +303,7 @@ def _run_rows(store: Any, cols: Sequence[Leaf], idx: np.ndarray, m: np.ndarray, 
     out = []
     for lo in range(0, len(idx), step):
         hi = min(len(idx), lo + step)
-        g = _Group(m[lo:hi], 4 if cdr else 0, cdr, order, views)
+        g = Group(m[lo:hi], 4 if cdr else 0, cdr, order, views)
         part = _run(store, cols, g)
         end = g.pos
         if np.any(end > width) or np.any(end < (width - 3 if cdr else width)):
