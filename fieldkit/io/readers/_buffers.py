@@ -20,7 +20,7 @@ from fieldkit.io.readers.payloads import Payloads
 from fieldkit.io.readers.source import EXPECTED
 
 __all__ = ["READ_AHEAD", "MERGE_GAP", "WINDOW", "RUN_GAP", "CACHED_SAMPLES", "map_file", "spread", "gather_spans",
-           "cached", "prefetch", "release", "copy_runs", "copied", "values_at"]
+           "cached", "prefetch", "release", "runs", "copy_runs", "copied", "values_at"]
 
 #: bytes read ahead from the start of a wanted message record (most analysis messages are smaller)
 READ_AHEAD = 4096
@@ -72,6 +72,17 @@ def release(buf: memoryview, start: int, end: int) -> None:
 RUN_GAP = 1024
 
 
+def runs(lo: np.ndarray, hi: np.ndarray, gap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Byte ranges ``[lo[i], hi[i])`` (``lo`` sorted) merged into runs where less than ``gap`` bytes apart.
+
+    Returns each run's start and end, and the run of every range.
+    """
+    reach = np.maximum.accumulate(hi)
+    new = np.r_[True, lo[1:] > reach[:-1] + gap]
+    first = np.flatnonzero(new)
+    return lo[first], reach[np.r_[first[1:], len(lo)] - 1], np.cumsum(new) - 1
+
+
 def copy_runs(buf: memoryview | bytes, spans: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[bytes, list[np.ndarray]]:
     """The bytes of every ``(offsets, lengths)`` span of ``buf`` copied into one buffer, and their offsets in it.
 
@@ -85,12 +96,8 @@ def copy_runs(buf: memoryview | bytes, spans: Sequence[tuple[np.ndarray, np.ndar
     lens = np.concatenate([np.asarray(n, np.int64) for _, n in spans])
     order = np.argsort(offs, kind="stable")
     o, n = offs[order], lens[order]
-    end = np.maximum.accumulate(o + n)
-    new_run = np.r_[True, o[1:] > end[:-1] + RUN_GAP]
-    first = np.flatnonzero(new_run)
-    run_lo, run_hi = o[first], end[np.r_[first[1:], len(o)] - 1]
-    run = np.cumsum(new_run) - 1
-    pos = np.zeros(len(first), np.int64)
+    run_lo, run_hi, run = runs(o, o + n, RUN_GAP)
+    pos = np.zeros(len(run_lo), np.int64)
     np.cumsum((run_hi - run_lo)[:-1], out=pos[1:])
     moved = np.empty(len(offs), np.int64)
     moved[order] = pos[run] + o - run_lo[run]
@@ -215,16 +222,12 @@ def prefetch(buf: memoryview, starts: Sequence[int] | np.ndarray, ends: Sequence
     if not keep.any():
         return
     order = np.argsort(lo[keep], kind="stable")
-    lo, hi = lo[keep][order] // page * page, hi[keep][order]
-    reach = np.maximum.accumulate(hi)
-    new = np.r_[True, lo[1:] > reach[:-1] + max(gap, page)]
-    first = np.flatnonzero(new)
-    last = np.r_[first[1:], len(lo)] - 1
-    if len(first) > CACHED_SAMPLES:
-        pick = np.linspace(0, len(first) - 1, CACHED_SAMPLES).astype(np.int64)
-        if cached(buf, np.concatenate([lo[first[pick]], reach[last[pick]] - 1])):  # first and last page of each
+    run_lo, run_hi, _run = runs(lo[keep][order] // page * page, hi[keep][order], max(gap, page))
+    if len(run_lo) > CACHED_SAMPLES:
+        pick = np.linspace(0, len(run_lo) - 1, CACHED_SAMPLES).astype(np.int64)
+        if cached(buf, np.concatenate([run_lo[pick], run_hi[pick] - 1])):  # first and last page of each
             return
-    for start, end in zip(lo[first].tolist(), reach[last].tolist()):
+    for start, end in zip(run_lo.tolist(), run_hi.tolist()):
         try:
             mm.madvise(mmap.MADV_WILLNEED, start, end - start)
         except (OSError, ValueError, OverflowError):

@@ -30,24 +30,16 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.io.readers._buffers import RUN_GAP, WINDOW, copy_runs, release
+from fieldkit.io.readers._buffers import RUN_GAP, WINDOW, copy_runs, release, runs
 from fieldkit.io.readers.payloads import Payloads
 from fieldkit.recording.arrays import distinct
 
-__all__ = ["HEAD_AHEAD", "read_located", "locate_one", "read_ranges", "runs"]
+__all__ = ["HEAD_AHEAD", "read_located", "locate_one", "read_ranges"]
 
 #: bytes read from the start of every wanted record before its length is known (analysis messages are smaller)
 HEAD_AHEAD = 1024
 #: reads of a window before its records are located as far as they were read (then the format's check decides)
 _PASSES = 4
-
-
-def runs(lo: np.ndarray, hi: np.ndarray, gap: int = RUN_GAP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ranges ``[lo[i], hi[i])`` (``lo`` sorted) merged when less than ``gap`` apart: run starts, run ends, run of each."""
-    reach = np.maximum.accumulate(hi)
-    new = np.r_[True, lo[1:] > reach[:-1] + gap]
-    first = np.flatnonzero(new)
-    return lo[first], reach[np.r_[first[1:], len(lo)] - 1], np.cumsum(new) - 1
 
 
 def read_ranges(fd: int, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -81,7 +73,7 @@ def _pread_window(fmt: Any, fd: int, sel: list[tuple[int, np.ndarray, np.ndarray
     rec, ends = rec[order], ends[order]
     want = np.maximum(np.minimum(rec + HEAD_AHEAD, ends), rec)
     for _ in range(_PASSES):
-        run_lo, run_hi, run = runs(rec, want)
+        run_lo, run_hi, run = runs(rec, want, RUN_GAP)
         got = read_ranges(fd, run_lo, run_hi)
         if got is None:
             return None
