@@ -83,13 +83,13 @@ class Group:
         size = SIZES[dtype]
         full = self.order + np.dtype(dtype).str[1:]
         m, pos = self.m, self.pos
+        view = self.strided(dtype, count) if self.views else None
+        if view is not None:  # the field where it is in the payload matrix: no copy
+            self.advance(count * size)
+            return view
         if isinstance(pos, int) and m.flags.c_contiguous and m.size:
             if pos + count * size > m.shape[1]:
                 raise BulkMismatch(f"field at byte {pos} runs past the {m.shape[1]}-byte payload")
-            if self.views:  # the field where it is in the payload matrix: no copy
-                view = np.ndarray((self.k, count), dtype=full, buffer=m, offset=pos, strides=(m.shape[1], size))
-                self.advance(count * size)
-                return view
             if count > 1:  # numpy copies byte rows much faster than strided multi-byte elements
                 raw = np.empty((self.k, count * size), np.uint8)
                 raw[...] = m[:, pos:pos + count * size]
