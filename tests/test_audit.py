@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +74,20 @@ def test_header_offset_nan_and_empty():
     st, fs = audit_topic("/e", "std_msgs/msg/String", np.zeros(0, np.int64))
     assert st.count == 0 and [f.kind for f in fs] == ["empty-topic"]
 
+
+def test_nonfinite_counts_rows_whatever_the_sums_do():
+    """The audit clears a column by its sum; huge finite values whose sum overflows, and +Inf with -Inf
+    (a NaN sum), still give the exact rows and names, with no warning."""
+    log = stamps(6, 10.0)
+    cols = {"big": np.full(6, 1.7e308), "pm": np.r_[np.inf, -np.inf, np.zeros(4)],
+            "f32": np.r_[np.full(5, 3e38), np.nan].astype(np.float32), "fine": np.ones((6, 3)),
+            "strided": np.ones((6, 9))[:, ::3]}
+    cols["strided"][5, 2] = np.nan  # a view's NaN
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        st, fs = audit_topic("/a", "x", log, log, cols)
+    assert st.nonfinite_rows == 3
+    assert kinds(fs)["nonfinite"].detail == "3 of 6 messages hold NaN/Inf (pm, f32, strided)"
 
 def test_audit_of_a_damaged_bag(tmp_path):
     """Defects planted in a real ROS1 bag come out of open_recording's audit."""

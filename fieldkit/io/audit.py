@@ -157,6 +157,9 @@ def _nonfinite(columns: Mapping[str, np.ndarray], n: int) -> tuple[int, list[str
         arr = np.asarray(col)
         if arr.dtype.kind != "f" or len(arr) != n:
             continue
+        with np.errstate(over="ignore", invalid="ignore"):  # a sum that overflows is only checked value by value
+            if np.isfinite(np.add.reduce(arr, axis=None)):  # NaN and +-Inf carry into a sum: a finite one clears all
+                continue
         bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1)
         if bad.any():
             bad_rows |= bad

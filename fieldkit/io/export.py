@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -123,33 +124,80 @@ def _frame_in_place(df: Any, path: Path) -> Path:
     return path
 
 
+def _cells(table: Any) -> int:
+    """Rows x columns of a table (a DataFrame or :class:`~fieldkit.recording.table.Columns`): its writing's cost."""
+    return len(table) * (len(table.columns) + 1)
+
+
+def side_by_side(jobs: Sequence[Callable[[], object]]) -> None:
+    """Run ``jobs`` on this thread and one more, taken in their order (largest first); raise the first error.
+
+    The parquet writer encodes and compresses with the GIL released, so two files are written at once
+    on two cores. Once a job fails or this thread is interrupted, no further job is started; the helper
+    is joined before this returns or raises (nothing writes into the folder after that, so the caller's
+    cleanup finds it complete), even when an interrupt lands while waiting for it. An interrupt is raised
+    before any job's error, and of those, the first job's.
+    """
+    import threading
+
+    todo = list(enumerate(jobs))
+    errors: list[tuple[int, BaseException]] = []
+    lock = threading.Lock()
+
+    def work() -> None:
+        while True:
+            with lock:
+                if errors or not todo:
+                    return
+                i, job = todo.pop(0)
+            try:
+                job()
+            except BaseException as err:  # raised by the calling thread
+                with lock:
+                    errors.append((i, err))
+                return
+
+    helper = threading.Thread(target=work, name="fieldkit-write", daemon=True) if len(todo) > 1 else None
+    if helper is not None:
+        helper.start()
+    try:
+        work()
+    except BaseException as err:  # an interrupt between two jobs
+        with lock:
+            errors.append((-1, err))
+    while helper is not None and helper.is_alive():
+        try:
+            helper.join()
+        except BaseException as err:  # interrupted while waiting: wait on, then raise it
+            with lock:
+                errors.append((-1, err))
+    if errors:
+        raise min(errors, key=lambda e: (isinstance(e[1], Exception), e[0]))[1]
+
+
 def _export(rec: Any, out_dir: str | Path, rate_hz: float | None, max_gap_s: float | None,
             write: Callable[[Any, Path], Path]) -> ExportSummary:
     from fieldkit.io.capability import recording_capabilities
 
     out_dir = check_export_dir(out_dir)
     check_export_options(rate_hz, max_gap_s)
-    files = []
     findings = tuple(f.to_dict() for f in rec.findings)
     capabilities = tuple(recording_capabilities(rec).to_dict())
     table = rec.aligned(rate_hz, max_gap_s) if rec.has("state") else None
     if table is None and (out_dir / "aligned.parquet").is_file():
         why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
         raise RecordingError(f"{why}; the earlier import in {out_dir} is kept")
+    audit = {k: rec.meta.get(k) for k in ("format", "paths", "t0_ns", "duration_s", "message_count", "mapping",
+                                          "mapping_notes", "time_sources", "state_sources", "topics")}
+    audit["findings"] = list(findings)
+    audit["capabilities"] = list(capabilities)  # what the recording can answer (fieldkit.io.capability)
+    tables = [(r, rec.table(r)) for r in _ROLE_FILES if rec.has(r)] + ([("aligned", table)] if table is not None else [])
+    files = (["aligned.parquet"] if table is not None else []) + [f"{r}.parquet" for r in _ROLE_FILES if rec.has(r)]
+    files.append("audit.json")
     with replace_dir(out_dir, "import") as tmp:
-        for role in _ROLE_FILES:
-            if rec.has(role):
-                write(rec.table(role), tmp / f"{role}.parquet")
-                files.append(f"{role}.parquet")
-        audit = {k: rec.meta.get(k) for k in ("format", "paths", "t0_ns", "duration_s", "message_count", "mapping",
-                                              "mapping_notes", "time_sources", "state_sources", "topics")}
-        audit["findings"] = list(findings)
-        audit["capabilities"] = list(capabilities)  # what the recording can answer (fieldkit.io.capability)
-        (tmp / "audit.json").write_bytes(dumps(audit).encode("utf-8"))
-        files.append("audit.json")
-        if table is not None:
-            write(table, tmp / "aligned.parquet")
-            files.insert(0, "aligned.parquet")
+        jobs = [partial(write, t, tmp / f"{name}.parquet") for name, t in sorted(tables, key=lambda nt: -_cells(nt[1]))]
+        jobs.append(partial((tmp / "audit.json").write_bytes, dumps(audit).encode("utf-8")))
+        side_by_side(jobs)
     if table is None:
         why = next((f.detail for f in rec.findings if f.kind == "no-state"), "no state table")
         raise RecordingError(f"{why} (role tables and the audit are in {out_dir})")
