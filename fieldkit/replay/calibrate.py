@@ -337,7 +337,7 @@ def _error_rows(setup: _TwinSetup, truths: list[tuple], predictions: dict[int, t
 
 def _bands(errors: pd.DataFrame, result: Any, name: str, used: int, kappa: float) -> dict[str, dict[str, Any]]:
     """Per metric of controller ``name``: the replay's change with the t-prediction band of the twins' errors."""
-    from scipy.stats import t as student_t
+    from scipy.special import stdtrit  # Student t quantile (scipy.stats costs a second to import)
 
     sub = errors[errors["controller"] == name] if len(errors) else errors
     out: dict[str, dict[str, Any]] = {}
@@ -353,7 +353,7 @@ def _bands(errors: pd.DataFrame, result: Any, name: str, used: int, kappa: float
         bias, spread = float(np.mean(e)), float(np.std(e, ddof=1))
         rms = float(np.sqrt(np.mean(e**2)))  # bias and spread together: a bias is widened over, not subtracted
         dof = max(used - 1, 1)
-        half = float(student_t.ppf(0.975, dof)) * rms * math.sqrt(1 + 1 / max(used, 1)) * kappa
+        half = float(stdtrit(dof, 0.975)) * rms * math.sqrt(1 + 1 / max(used, 1)) * kappa
         centre = point
         out[m] = {"median": centre, "band95": [centre - half, centre + half], "bias": bias, "spread": spread,
                   "kappa": kappa}

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["summarize", "pair_stats", "scale_trend", "spread", "sign_test_p", "format_summary"]
+__all__ = ["summarize", "pair_stats", "scale_trend", "spread", "sign_test_p", "spearman", "format_summary"]
 
 
 def _ok(row: dict[str, Any]) -> bool:
@@ -56,7 +56,7 @@ def spread(values: Sequence[float]) -> dict[str, Any]:
 
     ``ci95`` is ``None`` below two values; with all values equal it is the point itself.
     """
-    from scipy.stats import t as student_t
+    from scipy.special import stdtrit  # Student t quantile (scipy.stats costs a second to import)
 
     x = np.asarray([v for v in values if v is not None and math.isfinite(v)], float)
     if not x.size:
@@ -64,17 +64,53 @@ def spread(values: Sequence[float]) -> dict[str, Any]:
     mean = float(x.mean())
     ci = None
     if x.size >= 2:
-        half = float(student_t.ppf(0.975, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+        half = float(stdtrit(x.size - 1, 0.975) * x.std(ddof=1) / math.sqrt(x.size))
         ci = [mean - half, mean + half]
     return {"n": int(x.size), "mean": mean, "min": float(x.min()), "max": float(x.max()), "ci95": ci}
 
 
 def sign_test_p(better: int, worse: int) -> float | None:
-    """Two-sided sign-test p-value of ``better`` wins against ``worse`` losses (ties left out), exact binomial."""
-    from scipy.stats import binomtest
+    """Two-sided sign-test p-value of ``better`` wins against ``worse`` losses (ties left out), exact binomial.
+
+    ``scipy.stats.binomtest(better, n, 0.5).pvalue``: under p = ½ the distribution is symmetric, so the
+    outcomes at most as likely as the one seen are the two tails beyond it, twice the smaller tail
+    (``scipy.special.bdtr``, the binomial CDF; scipy.stats costs a second to import).
+    """
+    from scipy.special import bdtr
 
     n = better + worse
-    return float(binomtest(better, n, 0.5).pvalue) if n else None
+    return min(1.0, 2.0 * float(bdtr(min(better, worse), n, 0.5))) if n else None
+
+
+def _ranks(x: Sequence[float]) -> np.ndarray:
+    """Ranks 1..n of ``x``, ties given their average rank (``scipy.stats.rankdata``'s default)."""
+    a = np.asarray(x, float)
+    order = np.argsort(a, kind="mergesort")
+    where = np.empty(len(a), np.intp)
+    where[order] = np.arange(len(a))
+    s = a[order]
+    new = np.r_[True, s[1:] != s[:-1]]
+    group = np.cumsum(new)[where]
+    bounds = np.r_[np.flatnonzero(new), len(a)]
+    return 0.5 * (bounds[group] + bounds[group - 1] + 1)
+
+
+def spearman(x: Sequence[float], y: Sequence[float]) -> tuple[float, float]:
+    """Spearman's ρ of ``x`` and ``y`` and its two-sided p-value, as ``scipy.stats.spearmanr`` gives them.
+
+    ρ is the correlation of the ranks; p is that of ``t = ρ √((n − 2) / (1 − ρ²))`` with n − 2 degrees of
+    freedom (``scipy.special.stdtr``). Needs three or more values, neither set all equal.
+    """
+    from scipy.special import stdtr
+
+    rx, ry = _ranks(x), _ranks(y)
+    with np.errstate(invalid="ignore", divide="ignore"):  # a constant side: NaN, answered below
+        rho = float(np.corrcoef(rx, ry)[0, 1])
+    if not math.isfinite(rho):
+        return math.nan, math.nan
+    dof = len(rx) - 2
+    t = rho * math.sqrt(dof / ((rho + 1.0) * (1.0 - rho))) if abs(rho) < 1 else math.inf
+    return rho, float(2.0 * stdtr(dof, -abs(t)))
 
 
 def pair_stats(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -> dict[str, Any]:
@@ -127,8 +163,6 @@ def scale_trend(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -
     and then falls again, so the reduction at the smallest and the largest
     scale and the largest one (with its scale) are given too.
     """
-    from scipy.stats import spearmanr
-
     per_scale: dict[float, list[float]] = {}
     for scale, b, c in _pairs(rows, baseline, candidate):
         per_scale.setdefault(float(scale), []).append(100.0 * (b["mae_m"] - c["mae_m"]) / b["mae_m"])
@@ -152,9 +186,9 @@ def scale_trend(rows: Sequence[dict[str, Any]], baseline: str, candidate: str) -
     every_scale = [scale for scale in scales for _ in per_scale[scale]]
     every_reduction = [red for scale in scales for red in per_scale[scale]]
     if len(every_reduction) > len(scales) and np.ptp(every_reduction) > 0:
-        rho_all, p_all = spearmanr(every_scale, every_reduction)
+        rho_all, p_all = spearman(every_scale, every_reduction)
         empty.update(pairs_spearman_rho=float(rho_all), pairs_spearman_p=float(p_all))
-    rho, p = spearmanr(scales, reduction)
+    rho, p = spearman(scales, reduction)
     return {**empty, "spearman_rho": float(rho), "spearman_p": float(p), "slope_pct_per_scale": slope,
             "grows_with_scale": bool(rho > 0 and p < 0.05)}
 
