@@ -195,7 +195,8 @@ def _export(rec: Any, out_dir: str | Path, rate_hz: float | None, max_gap_s: flo
     files = (["aligned.parquet"] if table is not None else []) + [f"{r}.parquet" for r in _ROLE_FILES if rec.has(r)]
     files.append("audit.json")
     with replace_dir(out_dir, "import") as tmp:
-        jobs = [partial(write, t, tmp / f"{name}.parquet") for name, t in sorted(tables, key=lambda nt: -_cells(nt[1]))]
+        jobs: list[Callable[[], object]] = [partial(write, t, tmp / f"{name}.parquet")
+                                            for name, t in sorted(tables, key=lambda nt: -_cells(nt[1]))]
         jobs.append(partial((tmp / "audit.json").write_bytes, dumps(audit).encode("utf-8")))
         side_by_side(jobs)
     if table is None:

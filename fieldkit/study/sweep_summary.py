@@ -82,7 +82,7 @@ def sign_test_p(better: int, worse: int) -> float | None:
     return min(1.0, 2.0 * float(bdtr(min(better, worse), n, 0.5))) if n else None
 
 
-def _ranks(x: Sequence[float]) -> np.ndarray:
+def _ranks(x: Sequence[float] | np.ndarray) -> np.ndarray:
     """Ranks 1..n of ``x``, ties given their average rank (``scipy.stats.rankdata``'s default)."""
     a = np.asarray(x, float)
     order = np.argsort(a, kind="mergesort")
@@ -95,7 +95,7 @@ def _ranks(x: Sequence[float]) -> np.ndarray:
     return 0.5 * (bounds[group] + bounds[group - 1] + 1)
 
 
-def spearman(x: Sequence[float], y: Sequence[float]) -> tuple[float, float]:
+def spearman(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> tuple[float, float]:
     """Spearman's ρ of ``x`` and ``y`` and its two-sided p-value, as ``scipy.stats.spearmanr`` gives them.
 
     ρ is the correlation of the ranks; p is that of ``t = ρ √((n − 2) / (1 − ρ²))`` with n − 2 degrees of
