@@ -342,8 +342,8 @@ def main() -> None:
         m = paired(path, out, args.pairs)
         size = sum(f.stat().st_size for f in _files(path)) / 2**20
         print(f"{path.name:26s} {size:6.0f} | {m['loop_s']:14.2f} {m['base_s']:13.2f} | {m['cmd_s']:13.2f} "
-              f"{m['cmd_cpu']:6.2f} {m['rss_mib']:5.0f} MiB | {m['by_loop']:10.1f}x {m['min_by_loop']:6.1f}x "
-              f"{m['by_proc']:13.1f}x {m['base_cpu'] / m['cmd_cpu']:7.1f}x")
+              f"{m['cmd_cpu']:6.2f} {m['rss_mib']:5.0f} MiB | {m['by_loop']:10.2f}x {m['min_by_loop']:6.2f}x "
+              f"{m['by_proc']:13.2f}x {m['base_cpu'] / m['cmd_cpu']:7.2f}x")  # two decimals: 3.97 is not 4.0
         emit(f"whole fieldkit import, {path.name} (median of {args.pairs} pairs)", f"{m['cmd_s']:.2f} s wall, "
              f"{m['rss_mib']:.0f} MiB peak", f"rosbags loop {m['loop_s']:.2f} s", m["by_loop"], ">= 4x, <= 400 MiB")
     if args.command_only:
