@@ -1,4 +1,4 @@
-"""The import's files written two at a time (fieldkit.io.export.side_by_side): every job once, errors and
+"""The import's files written two at a time (fieldkit.io.export.side_by_side, on fieldkit.atomic.fsops.run_jobs): every job once, errors and
 interrupts raised in the caller, nothing still writing when it returns."""
 
 from __future__ import annotations

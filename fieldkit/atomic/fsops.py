@@ -18,9 +18,11 @@ import ctypes.util
 import errno
 import os
 import sys
+from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 
-__all__ = ["exchange", "fsync_file", "fsync_tree", "fsync_dir", "umask_mode", "current_umask"]
+__all__ = ["exchange", "fsync_file", "fsync_tree", "fsync_dir", "umask_mode", "current_umask", "run_jobs"]
 
 _AT_FDCWD = -100
 _RENAME_EXCHANGE = 2
@@ -108,36 +110,62 @@ _FSYNC_THREADS = 8
 
 def _fsync_all(paths: list[tuple[Path, bool]]) -> None:
     """fsync every ``(path, is_folder)`` of ``paths`` with up to :data:`_FSYNC_THREADS` threads."""
-    if len(paths) < 2:
-        for path, folder in paths:
-            (fsync_dir if folder else fsync_file)(path)
-        return
+    run_jobs([partial(fsync_dir if folder else fsync_file, path) for path, folder in paths], _FSYNC_THREADS,
+             "fieldkit-fsync", caller_works=False)
+
+
+def run_jobs(jobs: Sequence[Callable[[], object]], threads: int, name: str, caller_works: bool = True) -> None:
+    """Run ``jobs`` on up to ``threads`` threads, taken in their order; raise the first error here.
+
+    With ``caller_works`` this thread takes jobs too (``threads - 1`` helpers); else it only waits for
+    ``threads`` helpers, named ``name``. One job runs here. Once a job fails or this thread is interrupted
+    no further job is started, and every helper is joined before this returns or raises, even when an
+    interrupt lands while waiting for them: nothing the jobs write changes after that. An interrupt (a
+    ``BaseException`` that is no ``Exception``) is raised before any job's error, and of those, the
+    first job's.
+    """
     import threading
 
-    todo = list(reversed(paths))
-    errors: list[BaseException] = []
+    todo = list(enumerate(jobs))
+    errors: list[tuple[int, BaseException]] = []
     lock = threading.Lock()
 
     def work() -> None:
         while True:
             with lock:
-                if not todo or errors:
+                if errors or not todo:
                     return
-                path, folder = todo.pop()
+                i, job = todo.pop(0)
             try:
-                (fsync_dir if folder else fsync_file)(path)
-            except BaseException as err:  # handed to the caller's thread
+                job()
+            except BaseException as err:  # raised by the calling thread
                 with lock:
-                    errors.append(err)
+                    errors.append((i, err))
+                return
 
-    threads = [threading.Thread(target=work, name="fieldkit-fsync", daemon=True)
-               for _ in range(min(_FSYNC_THREADS, len(paths)))]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    if len(todo) < 2:
+        work()
+        helpers = []
+    else:
+        helpers = [threading.Thread(target=work, name=name, daemon=True)
+                   for _ in range(min(threads - 1 if caller_works else threads, len(todo)))]
+        for t in helpers:
+            t.start()
+        try:
+            if caller_works:
+                work()
+        except BaseException as err:  # an interrupt between two jobs
+            with lock:
+                errors.append((-1, err))
+    for t in helpers:
+        while t.is_alive():
+            try:
+                t.join()
+            except BaseException as err:  # interrupted while waiting: wait on, then raise it
+                with lock:
+                    errors.append((-1, err))
     if errors:
-        raise errors[0]
+        raise min(errors, key=lambda e: (isinstance(e[1], Exception), e[0]))[1]
 
 
 def current_umask() -> int:

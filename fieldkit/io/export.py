@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fieldkit.atomic.fsops import run_jobs
 from fieldkit.atomic.owner import check_folder, check_parent
 from fieldkit.atomic.store import replace_dir
 from fieldkit.atomic.temporaries import recover_hidden
@@ -133,46 +134,11 @@ def side_by_side(jobs: Sequence[Callable[[], object]]) -> None:
     """Run ``jobs`` on this thread and one more, taken in their order (largest first); raise the first error.
 
     The parquet writer encodes and compresses with the GIL released, so two files are written at once
-    on two cores. Once a job fails or this thread is interrupted, no further job is started; the helper
-    is joined before this returns or raises (nothing writes into the folder after that, so the caller's
-    cleanup finds it complete), even when an interrupt lands while waiting for it. An interrupt is raised
-    before any job's error, and of those, the first job's.
+    on two cores. :func:`fieldkit.atomic.fsops.run_jobs`: no job starts after one failed or an interrupt,
+    and the helper is joined before this returns or raises (nothing writes into the folder after that, so
+    the caller's cleanup finds it complete); an interrupt is raised before any job's error.
     """
-    import threading
-
-    todo = list(enumerate(jobs))
-    errors: list[tuple[int, BaseException]] = []
-    lock = threading.Lock()
-
-    def work() -> None:
-        while True:
-            with lock:
-                if errors or not todo:
-                    return
-                i, job = todo.pop(0)
-            try:
-                job()
-            except BaseException as err:  # raised by the calling thread
-                with lock:
-                    errors.append((i, err))
-                return
-
-    helper = threading.Thread(target=work, name="fieldkit-write", daemon=True) if len(todo) > 1 else None
-    if helper is not None:
-        helper.start()
-    try:
-        work()
-    except BaseException as err:  # an interrupt between two jobs
-        with lock:
-            errors.append((-1, err))
-    while helper is not None and helper.is_alive():
-        try:
-            helper.join()
-        except BaseException as err:  # interrupted while waiting: wait on, then raise it
-            with lock:
-                errors.append((-1, err))
-    if errors:
-        raise min(errors, key=lambda e: (isinstance(e[1], Exception), e[0]))[1]
+    run_jobs(jobs, 2, "fieldkit-write")
 
 
 def _export(rec: Any, out_dir: str | Path, rate_hz: float | None, max_gap_s: float | None,
@@ -191,9 +157,8 @@ def _export(rec: Any, out_dir: str | Path, rate_hz: float | None, max_gap_s: flo
                                           "mapping_notes", "time_sources", "state_sources", "topics")}
     audit["findings"] = list(findings)
     audit["capabilities"] = list(capabilities)  # what the recording can answer (fieldkit.io.capability)
-    tables = [(r, rec.table(r)) for r in _ROLE_FILES if rec.has(r)] + ([("aligned", table)] if table is not None else [])
-    files = (["aligned.parquet"] if table is not None else []) + [f"{r}.parquet" for r in _ROLE_FILES if rec.has(r)]
-    files.append("audit.json")
+    tables = ([("aligned", table)] if table is not None else []) + [(r, rec.table(r)) for r in _ROLE_FILES if rec.has(r)]
+    files = [f"{name}.parquet" for name, _t in tables] + ["audit.json"]
     with replace_dir(out_dir, "import") as tmp:
         jobs: list[Callable[[], object]] = [partial(write, t, tmp / f"{name}.parquet")
                                             for name, t in sorted(tables, key=lambda nt: -_cells(nt[1]))]
