@@ -9,7 +9,9 @@ pyarrow writes them), nor typer, click or pydantic (a well-formed command
 line is read by fieldkit.cli.import_run), nor rich (a piped capability table
 is drawn as plain text), nor pyarrow.parquet and its file systems (the
 compiled parquet writer is used directly), nor numpy.ma (np.unique, np.median
-and np.percentile import it; fieldkit.recording.arrays gives their values). A module listed here that comes back on either path
+and np.percentile import it; fieldkit.recording.arrays gives their values), nor the controllers and the
+vessel model (the capability table needs the controllers' names only), nor, for an MCAP file, the ROS1
+reader and the salvage of damaged files. A module listed here that comes back on either path
 (a module-level import added somewhere below the command) fails the test,
 named. The start-up time itself is measured by scripts/bench_import.py, not here.
 """
@@ -33,11 +35,17 @@ NOT_FOR_HELP = {"numpy", "pandas", "pyarrow", "pydantic", "rosbags", "yaml", "to
 #: Off the path of importing a bag (no mapping file given, output piped): solvers, report, viewer, cluster, TOML,
 #: the DataFrame stack, the CLI framework and its validation, the terminal renderer.
 NOT_FOR_IMPORT = {"casadi", "scipy", "osqp", "matplotlib", "rerun", "dask", "distributed", "duckdb",
-                  "tomllib", "fieldkit.control", "fieldkit.sim", "fieldkit.sysid", "fieldkit.replay",
+                  "tomllib", "fieldkit.sim", "fieldkit.sysid", "fieldkit.replay",
                   "fieldkit.report", "fieldkit.viz", "fieldkit.study",
                   "pandas", "pyarrow.pandas_compat", "fieldkit.recording.recording", "typer", "click", "pydantic",
                   "pydantic_core", "fieldkit.cli.app", "fieldkit.cli.commands", "rich", "importlib.metadata",
-                  "pyarrow.parquet", "pyarrow.fs", "numpy.ma"}
+                  "pyarrow.parquet", "pyarrow.fs", "numpy.ma"} | {
+    # the controllers and the vessel model: the capability table needs only the controllers' names
+    f"fieldkit.control.{m}" for m in ("base", "baseline", "batch", "cbf", "cbf_qp", "nmpc", "registry", "excitation")
+} | {"fieldkit.model.params", "fieldkit.model.dynamics"}
+#: Off the path of importing an MCAP file with its summary: the ROS1 reader, and the salvage of damaged files.
+NOT_FOR_MCAP = {"fieldkit.io.readers.ros1file", "fieldkit.io.readers.ros1_records", "fieldkit.io.readers.salvage",
+                "fieldkit.io.readers.rosbag2_sqlite"}
 
 
 def _imported(*args: str) -> set[str]:
@@ -62,7 +70,7 @@ def test_import_of_a_small_bag_leaves_solvers_report_and_viewer_out(tmp_path):
     names = _imported("import", str(bag), "--out", str(tmp_path / "out"))
     assert {"numpy", "pyarrow", "fieldkit.io.importer", "fieldkit.io.export"} <= names  # it really imported the bag
     assert (tmp_path / "out" / "aligned.parquet").is_file()
-    came_back = sorted(NOT_FOR_IMPORT & names)
+    came_back = sorted((NOT_FOR_IMPORT | NOT_FOR_MCAP) & names)
     assert not came_back, f"`fieldkit import` of a bag imports {came_back}"
 
 
@@ -72,7 +80,7 @@ def test_import_of_a_recording_with_every_role_leaves_pandas_typer_and_rich_out(
     names = _imported("import", str(ROOT / "recordings" / "paper_run"), "--out", str(tmp_path / "out"),
                       "--odom", "/vessel/odom", "--json")
     assert (tmp_path / "out" / "disturbance.parquet").is_file() and (tmp_path / "out" / "controller.parquet").is_file()
-    came_back = sorted((NOT_FOR_IMPORT - {"fieldkit.control"}) & names)  # the capability table names the controllers
+    came_back = sorted(NOT_FOR_IMPORT & names)
     assert not came_back, f"`fieldkit import` of the paper run imports {came_back}"
 
 

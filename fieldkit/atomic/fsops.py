@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import errno
 import os
 import sys
@@ -34,8 +33,8 @@ def _renameat2() -> object | None:
     if not sys.platform.startswith("linux"):
         return None
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        func = libc.renameat2
+        libc = ctypes.CDLL(None, use_errno=True)  # the C library this process runs on (find_library("c") runs
+        func = libc.renameat2  # `ldconfig -p` in a child process to find its name)
     except (OSError, AttributeError):  # no libc, or a libc older than glibc 2.28
         return None
     func.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]

@@ -70,7 +70,10 @@ def warm_up(_: int = 0) -> int:
     import fieldkit.io.decode.topic  # noqa: F401
     import fieldkit.io.export  # noqa: F401
     import fieldkit.io.importer  # noqa: F401
+    import fieldkit.io.readers.mcapfile  # noqa: F401
+    import fieldkit.io.readers.ros1file  # noqa: F401
     import fieldkit.io.readers.rosbag2_sqlite  # noqa: F401
+    import fieldkit.io.readers.salvage  # noqa: F401
     import fieldkit.metrics  # noqa: F401
     import fieldkit.replay.current  # noqa: F401
     import fieldkit.replay.reconstruct  # noqa: F401

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fieldkit.control.base import Controller
+from fieldkit.control.names import CONTROLLER_NAMES, OPEN_LOOP_NAMES
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
 
@@ -43,9 +44,6 @@ __all__ = ["CONTROLLER_NAMES", "OPEN_LOOP_NAMES", "make_controller", "controller
 REPORTED_NMPC: tuple[str, ...] = ("horizon", "dt", "q", "q_terminal", "r", "u_ref", "f_max", "solver")
 REPORTED_CBF: tuple[str, ...] = ("c", "k", "w_bar", "w_bar_yaw", "norm", "weights", "barrier")
 
-CONTROLLER_NAMES: tuple[str, ...] = ("baseline", "mpc", "mpc-stiff", "mpc-cbf", "mpc-cbf-weighted")
-#: Registered controllers that ignore the state: thrust programs played open loop.
-OPEN_LOOP_NAMES: tuple[str, ...] = ("excitation",)
 #: The tables of a controller settings file.
 SETTINGS_TABLES: tuple[str, ...] = ("nmpc", "cbf")
 _OPTIONS = {"cbf_norm": ("mpc-cbf", "mpc-cbf-weighted"), "duration_s": ("excitation",), "seed": ("excitation",)}

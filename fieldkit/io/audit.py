@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldkit.recording.arrays import median
+from fieldkit.recording.arrays import median, side_by_side_runs
 from fieldkit.recording.findings import Finding
 
 __all__ = ["TopicStats", "AuditReport", "AuditLimits", "audit_topic", "audit_counts", "inspect_recording",
@@ -153,12 +153,17 @@ def _burst_starts(ordered_ns: np.ndarray, period_s: float) -> np.ndarray:
 def _nonfinite(columns: Mapping[str, np.ndarray], n: int) -> tuple[int, list[str]]:
     bad_rows = np.zeros(n, dtype=bool)
     names = []
+    suspect: set[str] = set()
+    with np.errstate(over="ignore", invalid="ignore"):  # a sum that overflows is only checked value by value
+        for run, in_run in side_by_side_runs(columns, n):  # NaN and +-Inf carry into a sum: a finite one
+            if not np.isfinite(np.add.reduce(run, axis=None)):  # clears every column of the run at once
+                suspect.update(in_run)
     for name, col in columns.items():
         arr = np.asarray(col)
-        if arr.dtype.kind != "f" or len(arr) != n:
+        if name not in suspect:
             continue
-        with np.errstate(over="ignore", invalid="ignore"):  # a sum that overflows is only checked value by value
-            if np.isfinite(np.add.reduce(arr, axis=None)):  # NaN and +-Inf carry into a sum: a finite one clears all
+        with np.errstate(over="ignore", invalid="ignore"):
+            if np.isfinite(np.add.reduce(arr, axis=None)):
                 continue
         bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1)
         if bad.any():

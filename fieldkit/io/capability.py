@@ -224,7 +224,7 @@ def _identification(rec: Recording | ImportedTables, state: Columns | None, fixe
 
 
 def _closed_loop(rec: Recording | ImportedTables) -> Capability:
-    from fieldkit.control.registry import CONTROLLER_NAMES
+    from fieldkit.control.names import CONTROLLER_NAMES
 
     name = "closed-loop replay"
     flew = rec.meta.get("controller")

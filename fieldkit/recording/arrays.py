@@ -9,11 +9,12 @@ tests/test_import_arrays.py checks these give NumPy's values, bit for bit.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-__all__ = ["distinct", "distinct_rows", "median", "percentile"]
+__all__ = ["distinct", "distinct_rows", "median", "percentile", "side_by_side_runs"]
 
 
 def distinct(values: Any) -> np.ndarray:
@@ -74,3 +75,49 @@ def percentile(values: Any, q: float) -> np.floating:
     gamma = float(virtual - below)
     diff = hi - lo
     return hi - diff * (1 - gamma) if gamma >= 0.5 else lo + diff * gamma
+
+
+def _root(a: np.ndarray) -> object:
+    while isinstance(a.base, np.ndarray):
+        a = a.base
+    return a if a.base is None else a.base
+
+
+def side_by_side_runs(columns: Mapping[str, Any], n: int) -> list[tuple[np.ndarray, list[str]]]:
+    """The float columns of ``n`` rows grouped into runs that lie side by side in each row of one buffer.
+
+    The columns a decoder hands out as views of one ``(n, message length)`` matrix (an Odometry's pose,
+    covariances and twist: 85 float64 fields in a row) make one run, whose ``(n, fields)`` view is returned
+    with the columns' names in their order: one reduction over it instead of one per column. A column of its
+    own (a copy, another dtype, a gap before it) is a run of one, viewed as ``(n, fields)``.
+    """
+    spans = []
+    for name, col in columns.items():
+        a = np.asarray(col)
+        if a.dtype.kind != "f" or len(a) != n or a.ndim == 0:
+            continue
+        rows = a.reshape(n, -1)
+        width = rows.shape[1] * a.itemsize
+        plain = rows.strides[0] > 0 and (rows.shape[1] < 2 or rows.strides[1] == a.itemsize)
+        start = rows.__array_interface__["data"][0]
+        spans.append((start, width, rows, name, plain))
+    out: list[tuple[np.ndarray, list[str]]] = []
+    spans.sort(key=lambda s: s[0])
+    at = 0
+    while at < len(spans):
+        start, width, rows, name, plain = spans[at]
+        names, end = [name], start + width
+        nxt = at + 1
+        while plain and nxt < len(spans):
+            s2, w2, r2, nm2, p2 = spans[nxt]
+            if not (p2 and s2 == end and r2.dtype == rows.dtype and r2.strides[0] == rows.strides[0]
+                    and end - start + w2 <= rows.strides[0] and _root(r2) is _root(rows)):
+                break
+            names.append(nm2)
+            end += w2
+            nxt += 1
+        view = rows if len(names) == 1 else np.lib.stride_tricks.as_strided(
+            rows, shape=(n, (end - start) // rows.itemsize), strides=(rows.strides[0], rows.itemsize), writeable=False)
+        out.append((view, names))
+        at = nxt
+    return out

@@ -23,7 +23,7 @@ import numpy as np
 from fieldkit.io.readers._buffers import gather_spans, spread, values_at
 from fieldkit.io.readers.inflate import InflateError, inflate
 
-__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "read_summary",
+__all__ = ["MAGIC", "Schema", "ChannelRec", "ChunkRef", "Summary", "McapFormatError", "SUMMARY_ERRORS", "read_summary",
            "footer_summary_start", "chunk_records", "messages_in", "index_entries", "batch_index", "locate", "record_length",
            "parse_schema", "parse_channel", "parse_chunk_header", "Cursor", "MSG_HEAD", "REC", "OP_SCHEMA",
            "OP_CHANNEL", "OP_MESSAGE", "OP_CHUNK", "OP_DATA_END", "OP_FOOTER", "DEFINITION_OPS"]
@@ -41,6 +41,10 @@ _MAP_ENTRY = struct.Struct("<HQ")  # channel id -> message index offset (packed,
 
 class McapFormatError(Exception):
     """The bytes are not valid MCAP where they should be."""
+
+
+#: what :func:`read_summary` raises for a damaged summary section (the file is then walked record by record)
+SUMMARY_ERRORS: tuple[type[Exception], ...] = (McapFormatError, struct.error, ValueError, IndexError, OverflowError)
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from fieldkit.io.readers._buffers import READ_AHEAD, map_file, prefetch
 from fieldkit.io.readers._common import ConnInfo, FileBackend, IndexedFormat, make_source, read_indexed
 from fieldkit.io.readers.mcap_records import (
     MAGIC,
+    SUMMARY_ERRORS,
     ChunkRef,
     McapFormatError,
     Summary,
@@ -32,10 +33,10 @@ from fieldkit.io.readers.mcap_records import (
     chunk_records,
     index_entries,
     locate,
+    read_summary,
     record_length,
 )
 from fieldkit.io.readers.payloads import Payloads
-from fieldkit.io.readers.salvage import index_mcap
 from fieldkit.io.readers.source import RawSource
 from fieldkit.recording.findings import Finding
 
@@ -124,6 +125,20 @@ class _McapBackend(FileBackend):
                     parts[topic].append((times[sel], Payloads.spans(buf, offs[sel], lens[sel])))
 
 
+def _index(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
+    """:func:`~fieldkit.io.readers.salvage.index_mcap`, whose module is imported only for a file without a usable
+    summary section (it walks the records, and reads damaged ROS1 bags too)."""
+    try:
+        summary = read_summary(buf)
+    except SUMMARY_ERRORS:
+        summary = None
+    if summary is not None:
+        return summary, []
+    from fieldkit.io.readers.salvage import index_mcap
+
+    return index_mcap(path, buf)
+
+
 def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False) -> RawSource:
     """Open one or several MCAP files as one recording (``fmt`` "mcap" or "rosbag2-mcap").
 
@@ -136,7 +151,7 @@ def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False
     spans: list[tuple[int, int]] = []
     for i, path in enumerate(paths):
         buf = _map(path)
-        summ, more = index_mcap(path, buf)
+        summ, more = _index(path, buf)
         findings.extend(more)
         summaries.append(summ)
         for cid, ch in summ.channels.items():

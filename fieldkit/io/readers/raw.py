@@ -22,9 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from fieldkit.errors import RecordingError
-from fieldkit.io.readers.mcapfile import open_mcap
-from fieldkit.io.readers.ros1file import open_ros1
-from fieldkit.io.readers.rosbag2dir import open_rosbag2, storage_of
+from fieldkit.io.readers.rosbag2dir import storage_of
 from fieldkit.io.readers.source import (
     EXPECTED,
     FORMATS,
@@ -53,13 +51,36 @@ _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 
+# The openers import their reader when a recording of its format is opened: an MCAP import loads none of the
+# ROS1 reader, nor the salvage that only a damaged file needs.
+
+def _open_ros1(paths: Sequence[Path], fmt: str, verify_crc: bool) -> RawSource:
+    from fieldkit.io.readers.ros1file import open_ros1
+
+    return open_ros1(paths, fmt, verify_crc)
+
+
+def _open_rosbag2(paths: Sequence[Path], fmt: str, verify_crc: bool) -> RawSource:
+    from fieldkit.io.readers.rosbag2dir import open_rosbag2
+
+    return open_rosbag2(paths, fmt, verify_crc)
+
+
+def _open_mcap(paths: Sequence[Path], fmt: str, verify_crc: bool) -> RawSource:
+    from fieldkit.io.readers.mcapfile import open_mcap
+
+    return open_mcap(paths, fmt, verify_crc)
+
+
 #: format -> opener ``(paths, format, verify_crc) -> RawSource``; one entry per name in ``FORMATS``.
 OPENERS: dict[str, Callable[[Sequence[Path], str, bool], RawSource]] = {
-    "ros1": open_ros1,
-    "rosbag2-mcap": open_rosbag2,
-    "rosbag2-sqlite3": open_rosbag2,
-    "mcap": open_mcap,
+    "ros1": _open_ros1,
+    "rosbag2-mcap": _open_rosbag2,
+    "rosbag2-sqlite3": _open_rosbag2,
+    "mcap": _open_mcap,
 }
+
+
 def _head(path: Path, n: int = 16) -> bytes:
     try:
         with path.open("rb") as fh:

@@ -35,6 +35,7 @@ from fieldkit.io.readers.mcap_records import (
     OP_FOOTER,
     OP_MESSAGE,
     REC,
+    SUMMARY_ERRORS,
     ChunkRef,
     Cursor,
     McapFormatError,
@@ -151,7 +152,7 @@ def index_mcap(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
     damage = ""
     try:
         summary = read_summary(buf)
-    except (McapFormatError, struct.error, ValueError, IndexError, OverflowError) as err:  # damaged: walk instead
+    except SUMMARY_ERRORS as err:  # damaged: walk instead
         summary, damage = None, " ".join(str(err).split()) or type(err).__name__
     if summary is not None:
         return summary, []
