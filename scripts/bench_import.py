@@ -20,7 +20,9 @@ sample topics — /vessel/odom (nav_msgs/Odometry, 100 Hz), /imu/data (sensor_ms
 * paired: ``--pairs`` (default 7) pairs of whole processes, each the rosbags loop in a new Python
   (its imports included) followed by ``fieldkit import``; the medians of their wall times, of the
   ratios per pair (against the loop's own time and against its whole process) and the command's peak
-  RSS (``wait4``). ``--command-only`` runs just this part;
+  RSS (``wait4``); each pair also imports once with an empty cache folder, as the first import of the
+  recording's message types on a machine does (their definitions parsed, not read from
+  ``<cache>/msgdefs``). ``--command-only`` runs just this part;
 * decode only: per topic, rosbags' deserializer over in-memory payloads vs ``decode_topic`` over the
   same messages (their bytes in the page cache).
 
@@ -226,12 +228,12 @@ def whole_command(path: Path, out: Path) -> tuple[float, float, None]:
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), None
 
 
-def _process(args: list[str]) -> tuple[float, float, int, str]:
+def _process(args: list[str], extra_env: dict[str, str] | None = None) -> tuple[float, float, int, str]:
     """Wall and CPU seconds, peak RSS (bytes) and stdout of one new process (its own rusage, via ``wait4``)."""
     import os
     import subprocess
 
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"} | (extra_env or {})
     t = time.perf_counter()
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, cwd=ROOT, text=True)
     assert proc.stdout is not None
@@ -245,8 +247,15 @@ def _process(args: list[str]) -> tuple[float, float, int, str]:
 
 
 def paired(path: Path, out: Path, pairs: int) -> dict[str, float]:
-    """``pairs`` x (the rosbags loop as a new process, then ``fieldkit import`` as a new process): medians."""
+    """``pairs`` x (the rosbags loop as a new process, then ``fieldkit import`` as a new process): medians.
+
+    Each pair also runs the import once more with an empty cache folder (``FIELDKIT_CACHE_DIR``): the first
+    import of these message types on a machine, which parses their definitions (fieldkit.io.readers.defcache).
+    """
+    import tempfile
+
     loop_s, base_s, cmd_s, cmd_cpu, rss, by_loop, by_proc, base_cpu = [], [], [], [], [], [], [], []
+    first_s, by_loop_first = [], []
     _process([sys.executable, "-m", "fieldkit", "import", str(path), "--out", str(out)])  # byte-code caches written
     for _ in range(pairs):
         wall, cpu, _rss, said = _process([sys.executable, str(Path(__file__).resolve()), "--rosbags-loop", str(path)])
@@ -259,9 +268,15 @@ def paired(path: Path, out: Path, pairs: int) -> dict[str, float]:
         rss.append(peak)
         by_loop.append(loop_s[-1] / wall)
         by_proc.append(base_s[-1] / wall)
+        with tempfile.TemporaryDirectory() as empty:
+            wall, _cpu, _peak, _ = _process([sys.executable, "-m", "fieldkit", "import", str(path), "--out", str(out)],
+                                            {"FIELDKIT_CACHE_DIR": empty})
+        first_s.append(wall)
+        by_loop_first.append(loop_s[-1] / wall)
     med = {k: float(np.median(v)) for k, v in (("loop_s", loop_s), ("base_s", base_s), ("cmd_s", cmd_s),
                                                ("cmd_cpu", cmd_cpu), ("by_loop", by_loop), ("by_proc", by_proc),
-                                               ("base_cpu", base_cpu))}
+                                               ("base_cpu", base_cpu), ("first_s", first_s),
+                                               ("by_loop_first", by_loop_first))}
     med["rss_mib"] = max(rss) / 2**20
     med["min_by_loop"] = min(by_loop)
     return med
@@ -344,6 +359,8 @@ def main() -> None:
         print(f"{path.name:26s} {size:6.0f} | {m['loop_s']:14.2f} {m['base_s']:13.2f} | {m['cmd_s']:13.2f} "
               f"{m['cmd_cpu']:6.2f} {m['rss_mib']:5.0f} MiB | {m['by_loop']:10.2f}x {m['min_by_loop']:6.2f}x "
               f"{m['by_proc']:13.2f}x {m['base_cpu'] / m['cmd_cpu']:7.2f}x")  # two decimals: 3.97 is not 4.0
+        print(f"{'':26s} {'':6s} | empty cache folder (first import of these types): import {m['first_s']:.2f} s, "
+              f"loop/import {m['by_loop_first']:.2f}x")
         emit(f"whole fieldkit import, {path.name} (median of {args.pairs} pairs)", f"{m['cmd_s']:.2f} s wall, "
              f"{m['rss_mib']:.0f} MiB peak", f"rosbags loop {m['loop_s']:.2f} s", m["by_loop"], ">= 4x, <= 400 MiB")
     if args.command_only:

@@ -32,7 +32,7 @@ def _modules() -> dict[str, Path]:
 #: ``fieldkit`` is the package's own ``__init__`` (``__version__``).
 FLOORS: dict[str, int] = {
     **dict.fromkeys(("fieldkit", "errors", "constants", "jsonutil", "safe_text", "lazy", "inputs", "validate",
-                     "atomic", "config"), 0),
+                     "atomic", "config", "cachedir"), 0),
     **dict.fromkeys(("model", "compile", "recording", "results"), 1),
     **dict.fromkeys(("control", "io", "metrics", "sysid"), 2),
     "sim": 3,

@@ -70,6 +70,7 @@ def warm_up(_: int = 0) -> int:
     import fieldkit.io.decode.topic  # noqa: F401
     import fieldkit.io.export  # noqa: F401
     import fieldkit.io.importer  # noqa: F401
+    import fieldkit.io.readers.defcache  # noqa: F401
     import fieldkit.io.readers.mcapfile  # noqa: F401
     import fieldkit.io.readers.ros1file  # noqa: F401
     import fieldkit.io.readers.rosbag2_sqlite  # noqa: F401

@@ -44,6 +44,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from fieldkit.cachedir import cache_dir
 from fieldkit.errors import CompileError
 
 __all__ = ["cache_dir", "compile_function", "numeric_function", "NumericFunction", "CompiledFunction",
@@ -57,16 +58,6 @@ CODEGEN_VERSION = "1"
 FAST_FLAGS = (("-O3", "-march=native", "-fPIC", "-shared"), ("-O3", "-fPIC", "-shared"))
 #: For large generated functions where -O3 compiles several times longer for little gain.
 QUICK_FLAGS = (("-O2", "-fPIC", "-shared"),)
-
-
-def cache_dir() -> Path:
-    """Where compiled functions live (created on first use)."""
-    env = os.environ.get("FIELDKIT_CACHE_DIR")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
-    return base / "fieldkit"
 
 
 def _compiler() -> str | None:

@@ -8,7 +8,8 @@ first; the decoder keeps the first one that deserializes the topic's
 messages. Typestores are cached per (encoding, type, definition): building one
 generates Python code, which is too slow to repeat per call; a recording's own
 definitions are registered only when a message-by-message decode needs them
-(:class:`_OwnStore`).
+(:class:`_OwnStore`), and a complete one is parsed once per machine: its field
+definitions are cached on disk by their text (:mod:`fieldkit.io.readers.defcache`).
 """
 
 from __future__ import annotations
@@ -68,10 +69,24 @@ class _OwnStore:
     only field definitions, need no registration; registering (rosbags generates, compiles and runs a
     Python module and a dataclass per type) happens when a message-by-message decode first asks for
     anything else (``deserialize_cdr``, ``types``...). Topics that are not imported, or are bulk-decoded,
-    cost the parse only.
+    cost the parse only; a definition parsed by an earlier import not even that: its ``fielddefs`` come from
+    :mod:`fieldkit.io.readers.defcache`, and the text is parsed only if the store is ever registered.
     """
 
-    def __init__(self, typs: dict) -> None:
+    def __init__(self, typs: dict | None, fielddefs: dict | None = None, source: tuple[str, str, str] = ("", "", "")
+                 ) -> None:
+        """From the parsed ``typs``; or from ``fielddefs`` a parse gave before (the definition cache), with the
+        ``(msgtype, msgdef, fmt)`` to parse again if the store is ever registered."""
+        self._typs, self._source = typs, source
+        self._empty: Typestore | None = None
+        self._store: Typestore | None = None
+        if fielddefs is not None:
+            self.fielddefs = fielddefs
+        else:
+            assert typs is not None
+            self._load(typs)
+
+    def _load(self, typs: dict) -> None:
         from rosbags.typesys import Stores, get_typestore
 
         store = get_typestore(Stores.EMPTY)
@@ -82,7 +97,6 @@ class _OwnStore:
         self.fielddefs = {**store.fielddefs,
                           **{name: tuple(defs[:2]) for name, defs in typs.items() if name not in store.fielddefs}}
         self._typs, self._empty = typs, store
-        self._store: Typestore | None = None
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
@@ -91,6 +105,9 @@ class _OwnStore:
 
     def _registered(self) -> Typestore:
         if self._store is None:
+            if self._empty is None:  # made from the definition cache: parse the text now
+                self._load(_parse(*self._source))
+            assert self._empty is not None and self._typs is not None
             try:
                 self._empty.register(self._typs)
             except Exception as err:  # rosbags raises several error types; the parse already accepted the text
@@ -135,11 +152,14 @@ def _complete(store: Typestore, msgtype: str) -> bool:
 
 @lru_cache(maxsize=256)
 def _candidates(encoding: str, msgtype: str, msgdef: str, fmt: str) -> tuple[tuple[Typestore, str], ...]:
-    from rosbags.typesys import Stores, get_typestore
+    from fieldkit.io.readers import defcache
 
     out: list[tuple[Typestore, str]] = []
     bundled = "ROS1 Noetic" if encoding == "ros1" else "ROS 2 Humble"
-    if msgdef.strip() and fmt in ("msg", "idl"):
+    cached = defcache.load_fielddefs(msgtype, msgdef, fmt) if msgdef.strip() and fmt in ("msg", "idl") else None
+    if cached is not None:  # a complete definition parsed before: no parser needed
+        out.append((_OwnStore(None, cached, (msgtype, msgdef, fmt)), "recording"))  # type: ignore[arg-type]
+    elif msgdef.strip() and fmt in ("msg", "idl"):
         try:
             typs = _parse(msgtype, msgdef, fmt)
         except Exception:  # rosbags raises several error types for bad text
@@ -149,9 +169,12 @@ def _candidates(encoding: str, msgtype: str, msgdef: str, fmt: str) -> tuple[tup
                 own = _OwnStore(typs)
                 if _complete(own, msgtype):  # type: ignore[arg-type]
                     out.append((own, "recording"))  # type: ignore[arg-type]
+                    defcache.save_fielddefs(msgtype, msgdef, fmt, own.fielddefs)
             except Exception:
                 pass
             if not out:
+                from rosbags.typesys import Stores, get_typestore
+
                 mixed = get_typestore(Stores.ROS1_NOETIC if encoding == "ros1" else Stores.ROS2_HUMBLE)
                 extra = {k: v for k, v in typs.items() if k not in mixed.fielddefs}
                 try:
