@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from fieldkit.cli import main
-from fieldkit.errors import ConfigError
+from fieldkit.errors import ConfigError, SimulationError
 from fieldkit.model.params import VesselParams
 from fieldkit.results.files import read_result
 from fieldkit.study.sweep import (
@@ -263,6 +263,38 @@ def test_a_diverging_run_is_a_stored_row_with_its_error_not_a_failed_sweep(tmp_p
     assert result["summary"]["controllers"]["baseline"]["failed"] == 2
     assert result["summary"]["controllers"]["baseline"]["mean_mae_m"] is None  # never averaged into a metric
     assert run_sweep(spec, tmp_path / "div")["resumed"] == 2  # a failed run is a result too: not rerun
+    stored = read_rows(spec, tmp_path / "div")  # the rows the sweep summed are the files' rows, NaN included
+    assert [json.dumps(r, sort_keys=True) for r in stored] == [json.dumps(r, sort_keys=True) for r in result["rows"]]
+
+
+def test_the_summary_of_a_fresh_sweep_is_the_summary_of_its_files(tiny, tmp_path):
+    """A fresh sweep sums the rows it has just written without reading the files back; read back (every task
+    resumed), the same rows give the same result file, byte for byte apart from the resumed count."""
+    out, fresh = tiny
+    copy = tmp_path / "again"
+    shutil.copytree(out, copy)
+    (copy / "result.json").unlink()
+    again = run_sweep(TINY, copy)
+    assert again["resumed"] == len(fresh["rows"]) == 4
+    a, b = json.loads((out / "result.json").read_text()), json.loads((copy / "result.json").read_text())
+    assert a.pop("resumed") == 0 and b.pop("resumed") == 4
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def test_a_row_that_fails_the_file_check_fails_the_sweep_as_its_file_would(tmp_path, monkeypatch):
+    import fieldkit.study.sweep as sweep
+
+    real = sweep._row
+
+    def absurd(task, rec, error=None):
+        row = real(task, rec, error)
+        return {**row, "mae_m": 1e9} if task.controller == "mpc-cbf" else row
+
+    monkeypatch.setattr(sweep, "_row", absurd)
+    with pytest.raises(SimulationError, match="mpc-cbf_scale0.8_seed0.*still unusable.*MAE 1000000000.0 m"):
+        run_sweep(TINY, tmp_path / "absurd")
+    rows = read_rows(TINY, tmp_path / "absurd")  # the file says the same: rejected when read back
+    assert sum(r is None for r in rows) == 2
 
 
 def test_scales_beyond_the_allowed_range_are_refused_up_front():

@@ -64,6 +64,7 @@ def _compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "gcc"))
 
 
+@functools.lru_cache(maxsize=1)
 def _machine() -> str:
     """What ``-march=native`` depends on: the architecture and the CPU's instruction-set flags."""
     flags = ""
@@ -78,6 +79,7 @@ def _machine() -> str:
     return f"{platform.machine()}|{platform.processor()}|{flags}"
 
 
+@functools.lru_cache(maxsize=64)  # a sweep builds the same controller a hundred times: hash its graph once
 def _cache_key(graph: str, compiler: str, flags: tuple[str, ...], extra_source: str = "") -> str:
     import casadi as ca
 

@@ -165,6 +165,7 @@ def scenario_controller(name: str, params: VesselParams | None = None, scenario:
     Raises:
         ConfigError: Unknown controller or solver, or settings for a controller without an NMPC.
     """
+    from fieldkit.control.names import CBF_NAMES
     from fieldkit.control.nmpc_settings import SOLVERS
     from fieldkit.control.registry import make_controller
 
@@ -172,7 +173,7 @@ def scenario_controller(name: str, params: VesselParams | None = None, scenario:
         raise ConfigError(f"unknown NMPC solver {solver!r}; choose one of: {', '.join(SOLVERS)}")
     params = params or VesselParams()
     bound = disturbance_bound
-    if bound is None and scenario is not None:
+    if bound is None and scenario is not None and name in CBF_NAMES:  # only a CBF filter takes the margin
         from fieldkit.sim.bounds import disturbance_bound as scenario_bound
 
         bound = scenario_bound(scenario, params)

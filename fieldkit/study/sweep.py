@@ -350,7 +350,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
 
     out_dir = Path(out_dir)
     check_folder(out_dir, "sweep")  # new, empty, or an earlier sweep fieldkit wrote (resumed), holding nothing else
-    from fieldkit.study.sweep_tasks import tasks_dir
+    from fieldkit.study.sweep_tasks import final_rows, tasks_dir
 
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -361,7 +361,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
     tasks = spec.tasks()
     stored, rejected = _checked_rows(spec, out_dir)  # a damaged or tampered task file is rerun, with its reason
     todo = [t for t, row in zip(tasks, stored) if row is None]
-    done = len(tasks) - len(todo)
+    done, written = len(tasks) - len(todo), {}
     if progress is not None:
         progress(done / len(tasks))
     if todo:
@@ -377,13 +377,14 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, executor: Executor | None = 
                 for task, row in zip(groups[i], rows):
                     if task.task_id in missing:
                         _store_row(out_dir, task, row)
+                        written[task.task_id] = row
                         done += 1
                 if progress is not None:
                     progress(done / len(tasks))
         except ExecutorError as err:
             raise ExecutorError(f"{err}; the {done} finished run(s) are stored in {out_dir / 'tasks'}: run the "
                                 "same sweep again to resume") from None
-    final, still_bad = _checked_rows(spec, out_dir)
+    final, still_bad = final_rows(tasks, stored, written)  # the rows read at the start and those just written
     if still_bad:
         raise SimulationError(f"the task file of {still_bad[0]['task_id']} is still unusable after rerunning it: "
                               f"{still_bad[0]['reason']}")

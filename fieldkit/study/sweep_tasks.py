@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import numbers
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from fieldkit.errors import ConfigError, RecordingError
 from fieldkit.model.params import VesselParams
 
 __all__ = ["SweepTask", "TASK_FORMAT", "SEEDING", "TASKS_DIR", "task_file", "tasks_dir", "read_task_file",
-           "MAX_MAE_M", "MAX_EFFORT_N"]
+           "final_rows", "MAX_MAE_M", "MAX_EFFORT_N"]
 
 #: Bump when a task's result would change for the same settings (2: an independent realisation per
 #: (scale, seed) instead of one seed's noise at every scale).
@@ -183,3 +184,23 @@ def read_task_file(path: Path, task: SweepTask) -> tuple[dict[str, Any] | None, 
     if values["settings"] != task.settings:
         return None, None  # written with other settings: stale, not damaged
     return _check(values, task)
+
+
+def final_rows(tasks: Sequence[SweepTask], stored: Sequence[dict[str, Any] | None],
+               written: Mapping[str, dict[str, Any]]) -> tuple[list[dict[str, Any] | None], list[dict[str, str]]]:
+    """Every task's row for the summary, and the rejected ones ``{"task_id", "reason"}``.
+
+    A task found finished keeps the row read from its file at the start (``stored``); a task run now takes the
+    row it just wrote (``written``, by task id), checked as :func:`read_task_file` checks a file, so the same
+    row comes out without reading every file back (a parquet file keeps float64 and int64 exactly).
+    """
+    rows: list[dict[str, Any] | None] = []
+    rejected = []
+    for task, row in zip(tasks, stored):
+        if task.task_id in written:
+            values = {k: (v.item() if hasattr(v, "item") else v) for k, v in written[task.task_id].items()}
+            row, reason = _check({**values, "task_id": task.task_id}, task)
+            if reason is not None:
+                rejected.append({"task_id": task.task_id, "reason": reason})
+        rows.append(row)
+    return rows, rejected
