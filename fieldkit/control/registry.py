@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fieldkit.control.base import Controller
-from fieldkit.control.names import CONTROLLER_NAMES, OPEN_LOOP_NAMES
+from fieldkit.control.names import CBF_NAMES, CONTROLLER_NAMES, OPEN_LOOP_NAMES
 from fieldkit.errors import ConfigError
 from fieldkit.model.params import VesselParams
 
@@ -46,7 +46,7 @@ REPORTED_CBF: tuple[str, ...] = ("c", "k", "w_bar", "w_bar_yaw", "norm", "weight
 
 #: The tables of a controller settings file.
 SETTINGS_TABLES: tuple[str, ...] = ("nmpc", "cbf")
-_OPTIONS = {"cbf_norm": ("mpc-cbf", "mpc-cbf-weighted"), "duration_s": ("excitation",), "seed": ("excitation",)}
+_OPTIONS = {"cbf_norm": CBF_NAMES, "duration_s": ("excitation",), "seed": ("excitation",)}
 
 
 def check_controller_names(names: str | Sequence[str]) -> tuple[str, ...]:

@@ -155,6 +155,12 @@ def _check(values: dict[str, Any], task: SweepTask) -> tuple[dict[str, Any] | No
             "error": error}, None
 
 
+def _python_values(values: Mapping[str, Any], na: object = None) -> dict[str, Any]:
+    """NumPy scalars as Python numbers and ``na`` (pandas' NA, when given) as None: what :func:`_check` reads."""
+    return {k: (None if na is not None and v is na else v.item() if hasattr(v, "item") else v)
+            for k, v in values.items()}
+
+
 def read_task_file(path: Path, task: SweepTask) -> tuple[dict[str, Any] | None, str | None]:
     """``(row, None)`` for a valid stored result of ``task``; ``(None, None)`` when there is none or it is stale
     (other settings); ``(None, reason)`` when the file is damaged or tampered with (the task is rerun)."""
@@ -179,8 +185,7 @@ def read_task_file(path: Path, task: SweepTask) -> tuple[dict[str, Any] | None, 
                            "relaxed_steps", "steps", "error") if k not in df.columns]
     if missing:
         return None, f"it lacks the column(s) {', '.join(missing)}"
-    values = {k: df[k].iloc[0] for k in df.columns}
-    values = {k: (None if v is pd.NA else v.item() if hasattr(v, "item") else v) for k, v in values.items()}
+    values = _python_values({k: df[k].iloc[0] for k in df.columns}, na=pd.NA)
     if values["settings"] != task.settings:
         return None, None  # written with other settings: stale, not damaged
     return _check(values, task)
@@ -198,8 +203,7 @@ def final_rows(tasks: Sequence[SweepTask], stored: Sequence[dict[str, Any] | Non
     rejected = []
     for task, row in zip(tasks, stored):
         if task.task_id in written:
-            values = {k: (v.item() if hasattr(v, "item") else v) for k, v in written[task.task_id].items()}
-            row, reason = _check({**values, "task_id": task.task_id}, task)
+            row, reason = _check({**_python_values(written[task.task_id]), "task_id": task.task_id}, task)
             if reason is not None:
                 rejected.append({"task_id": task.task_id, "reason": reason})
         rows.append(row)

@@ -126,17 +126,17 @@ class _McapBackend(FileBackend):
 
 
 def _index(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
-    """:func:`~fieldkit.io.readers.salvage.index_mcap`, whose module is imported only for a file without a usable
-    summary section (it walks the records, and reads damaged ROS1 bags too)."""
+    """The file's summary, read from its index or, when that is missing or damaged, by walking its records
+    (:func:`~fieldkit.io.readers.salvage.walk_mcap`, whose module is imported only for such a file)."""
     try:
-        summary = read_summary(buf)
-    except SUMMARY_ERRORS:
-        summary = None
+        summary, damage = read_summary(buf), ""
+    except SUMMARY_ERRORS as err:  # damaged: walk instead
+        summary, damage = None, " ".join(str(err).split()) or type(err).__name__
     if summary is not None:
         return summary, []
-    from fieldkit.io.readers.salvage import index_mcap
+    from fieldkit.io.readers.salvage import walk_mcap
 
-    return index_mcap(path, buf)
+    return walk_mcap(path, buf, damage)
 
 
 def open_mcap(paths: Sequence[Path], fmt: str = "mcap", verify_crc: bool = False) -> RawSource:

@@ -35,7 +35,6 @@ from fieldkit.io.readers.mcap_records import (
     OP_FOOTER,
     OP_MESSAGE,
     REC,
-    SUMMARY_ERRORS,
     ChunkRef,
     Cursor,
     McapFormatError,
@@ -44,7 +43,6 @@ from fieldkit.io.readers.mcap_records import (
     footer_summary_start,
     messages_in,
     parse_chunk_header,
-    read_summary,
 )
 from fieldkit.io.readers.ros1_records import OP_CHUNK as ROS1_CHUNK
 from fieldkit.io.readers.ros1_records import (
@@ -62,7 +60,7 @@ from fieldkit.io.readers.ros1_records import (
 )
 from fieldkit.recording.findings import Finding
 
-__all__ = ["McapScan", "scan_mcap", "index_mcap", "scan_ros1", "ros1_recovered"]
+__all__ = ["McapScan", "scan_mcap", "walk_mcap", "scan_ros1", "ros1_recovered"]
 
 
 @dataclass
@@ -142,20 +140,14 @@ def scan_mcap(buf: memoryview) -> McapScan:
     return McapScan(summ, pos, complete, problems, sum(counts.values()))
 
 
-def index_mcap(path: Path, buf: memoryview) -> tuple[Summary, list[Finding]]:
-    """The file's summary, read from its index or, when that is missing or damaged, by walking its records.
+def walk_mcap(path: Path, buf: memoryview, damage: str = "") -> tuple[Summary, list[Finding]]:
+    """The summary of a file without a usable summary section, made by walking its records.
 
-    Findings say why the records were walked: the file is cut short (in the data
-    section, or after it, inside the summary section or footer: ``truncated``), its
-    summary is damaged (``corrupt_record``), or it simply has none (``unindexed``, info).
+    For :func:`fieldkit.io.readers.mcapfile.open_mcap` once ``read_summary`` found no summary or raised
+    (``damage``: why, one line). Findings say why the records were walked: the file is cut short (in the data
+    section, or after it, inside the summary section or footer: ``truncated``), its summary is damaged
+    (``corrupt_record``), or it simply has none (``unindexed``, info).
     """
-    damage = ""
-    try:
-        summary = read_summary(buf)
-    except SUMMARY_ERRORS as err:  # damaged: walk instead
-        summary, damage = None, " ".join(str(err).split()) or type(err).__name__
-    if summary is not None:
-        return summary, []
     scan = scan_mcap(buf)
     findings = [Finding("warning", kind, None, f"{path.name}: {detail}") for kind, detail in scan.problems]
     size = len(buf)
