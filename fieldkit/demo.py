@@ -75,8 +75,9 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         out_dir: Output folder; an earlier demo there is replaced only once the new one is complete.
         recordings: Folder with ``paper_run/`` and ``excitation_run.mcap`` (default: the bundled ones).
         progress: Called as ``progress(step, steps, what)`` before each step.
-        workers: Processes for the calibration twins' replays (default :func:`default_workers`: the band is the
-            same whatever the number).
+        workers: Processes the calibration runs on, this one included (default :func:`default_workers`: the
+            band is the same whatever the number). With 2 or more, the helpers start at once and load their
+            modules while this process inspects, imports and identifies.
     """
     from fieldkit.atomic.owner import check_folder
     from fieldkit.atomic.store import replace_dir
@@ -107,7 +108,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         fit.save(tmp / "identified.toml", source=str(excitation))
         return fitted_on
 
-    with replace_dir(out_dir, "demo") as tmp:
+    with _helpers(workers or default_workers()) as helpers, replace_dir(out_dir, "demo") as tmp:
         inspection = timed("inspect", 1, f"inspect {paper}", lambda: inspect_recording([paper]))
         logged = timed("import", 2, f"import {paper}", import_paper)
         fitted_on = timed("identify", 3, f"identify the boat from {excitation}", identify_boat)
@@ -116,8 +117,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                               + f" ({DEMO_ENSEMBLE} parameter sets from the identification's covariance, "
                               f"{DEMO_TWINS} calibration twins)",
                               lambda: _replay(logged, tmp / "identified.toml", tmp / "replay",
-                                              out_dir / "identified.toml", replay_progress,
-                                              workers or default_workers()))
+                                              out_dir / "identified.toml", replay_progress, helpers))
         DemoSummary(parts={"import": "paper_run", "identify": "identified.toml", "replay": "replay"},
                     identify_recording=str(excitation),
                     inspect={"format": inspection.get("format"), "message_count": inspection.get("message_count"),
@@ -183,15 +183,45 @@ def _replay_progress(say: Callable[[int, int, str], None]) -> Callable[[float], 
 
 
 def default_workers() -> int:
-    """Processes the demo's calibration twins are replayed on: one. The twins' replays run in one lockstep
-    loop (:func:`~fieldkit.replay.lockstep.replay_lockstep`), which on the bundled recordings takes no longer
-    than two worker processes (each starting its interpreter and loading the solvers) and about half the CPU
-    time; the band is the same whatever the number."""
-    return 1
+    """Processes the demo's calibration runs on, this one included: 2 on a machine with two cores or more
+    (one helper: the twins' true runs beside the replay of the trial, then half of the twins' replays),
+    else 1 (everything here, one after the other). The band is the same whatever the number."""
+    from fieldkit.study.executor import default_workers as cores
+
+    return min(2, cores())
+
+
+class _helpers:
+    """``workers - 1`` helper processes for the demo's calibration (None for one worker), started at once
+    with their modules loaded in the background; closed (stopped, when the demo fails) on leaving."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.executor: Any = None
+
+    def __enter__(self) -> Any:
+        if self.workers > 1:
+            from fieldkit.study.beside import Beside
+            from fieldkit.study.executor import ProcessPoolExecutor
+
+            self.executor = ProcessPoolExecutor(self.workers - 1)
+            Beside(self.executor, _warm_up, [None] * (self.workers - 1))  # nothing waits for it
+        return self.executor
+
+    def __exit__(self, *exc: object) -> None:
+        if self.executor is not None:
+            self.executor.__exit__(*exc)
+
+
+def _warm_up(_: Any) -> None:
+    """A helper's first task: load what the calibration's work runs (while the demo inspects and imports)."""
+    import fieldkit.control.registry  # noqa: F401
+    import fieldkit.replay.lockstep  # noqa: F401
+    import fieldkit.replay.twin_truth  # noqa: F401
 
 
 def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
-            progress: Callable[[float], None] | None = None, workers: int = 1) -> tuple[dict[str, Any], list[str]]:
+            progress: Callable[[float], None] | None = None, executor: Any = None) -> tuple[dict[str, Any], list[str]]:
     """Closed-loop replay of the logged run under :data:`DEMO_CONTROLLERS` with the identified parameters.
 
     The disturbance the boat met is reconstructed from the log; the logged
@@ -208,7 +238,7 @@ def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
     from fieldkit.replay import replay
 
     result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE,
-                    progress=progress, calibrate=DEMO_TWINS, workers=workers)
+                    progress=progress, calibrate=DEMO_TWINS, executor=executor)
     result = replace(result, params=str(final_params))
     result.save(out)
     return dict(result.to_dict()), result.summary_lines()

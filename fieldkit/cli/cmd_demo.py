@@ -15,8 +15,9 @@ def demo(
     recordings: Path | None = typer.Option(None, help="Folder with paper_run/ and excitation_run.mcap "
                                                          "(default: the bundled recordings)."),
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
-    workers: int | None = typer.Option(None, help="Processes for the calibration twins' replays (default: 1, the "
-                                                  "twins in one lockstep loop; the band is the same)."),
+    workers: int | None = typer.Option(None, help="Processes the calibration runs on, this one included "
+                                                  "(default: 2 on a machine with two cores or more, else 1; the "
+                                                  "band is the same)."),
 ) -> None:
     """Inspect, import, identify, replay MPC vs MPC-CBF, report and write a Rerun recording."""
     from fieldkit.cli.common import check_output, option_in_range, print_json

@@ -29,7 +29,9 @@ def replay(
                                           "its own errors (0 = off; 8 took 20 s for a 100 s run with --ensemble 8)."),
     current: str = typer.Option("estimated", help="estimated (the current split off the disturbance and applied "
                                                   "as a velocity) | lumped (the whole disturbance as a force)."),
-    workers: int = typer.Option(1, help="Processes for the calibration twins' replays."),
+    workers: int = typer.Option(1, help="Processes the calibration runs on, this one included: with 2 or more, "
+                                        "the twins' true runs run beside the replay of the trial and the twins' "
+                                        "replays are split between the processes (the band is the same)."),
     scheduler: str | None = typer.Option(None, help="Dask scheduler (tcp://host:8786, or local) for the "
                                                    "calibration twins' replays."),
     w_bar: str = typer.Option("deployed", "--w-bar", help="CBF robust margin: deployed (from the controller "

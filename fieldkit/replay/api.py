@@ -26,7 +26,7 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
            logged_controller: str | None = None, seed: int = 0, solver: str | None = None, config: Any = None,
            t_start_s: float = 0.0, progress: Callable[[float], None] | None = None, calibrate: int | None = None,
            w_bar: str = "deployed", current: str = "estimated", workers: int | None = None,
-           scheduler: str | None = None) -> ReplayResult:
+           scheduler: str | None = None, executor: Any = None) -> ReplayResult:
     """Replay a logged run under ``controllers``.
 
     Args:
@@ -46,7 +46,11 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
             (:mod:`fieldkit.replay.calibrate`), or None.
         w_bar: A CBF's robust margin: ``"deployed"`` (its settings) or ``"observed"`` (fitted to the water).
         current: ``"estimated"`` (split off τ̂ and applied as a velocity) or ``"lumped"`` (τ̂ as a force).
-        workers, scheduler: Where the calibration twins' replays run: local processes, or a Dask scheduler.
+        workers, scheduler: Where a calibration runs: ``workers`` local processes, this one included (with 2
+            or more, the twins' true runs run in a helper process while this one replays the trial, and the
+            twins' replays are split between them), or a Dask scheduler (its workers beside this process).
+        executor: An executor already started (:mod:`fieldkit.study.executor`) for the calibration instead of
+            ``workers`` and ``scheduler``; the caller closes it.
     """
     names = _checked_options(mode, controllers, ensemble, calibrate, w_bar, seed, t_start_s)
     pfile = _parameter_file(params, ensemble, seed)
@@ -59,13 +63,16 @@ def replay(source: Recording | str | Path, controllers: Sequence[str] = ("mpc", 
                                 w_bar=w_bar)
     from fieldkit.replay.counterfactual import replay_closed_loop
 
-    if not calibrate or (workers in (None, 1) and not scheduler):
+    if not calibrate or (workers in (None, 1) and not scheduler) or executor is not None:
         return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,
                                   ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
-                                  source=name, progress=progress, calibrate=calibrate, w_bar=w_bar, current=current)
-    from fieldkit.study.executor import make_executor
+                                  source=name, progress=progress, calibrate=calibrate, w_bar=w_bar, current=current,
+                                  scheduler=executor)
+    from fieldkit.study.executor import ProcessPoolExecutor, make_executor
 
-    with make_executor(workers, scheduler) as executor:  # the calibration twins' replays run there
+    # the helpers of this process: workers - 1 local processes, or the Dask scheduler's workers
+    helpers = make_executor(workers, scheduler) if scheduler else ProcessPoolExecutor(int(workers or 2) - 1)
+    with helpers as executor:
         return replay_closed_loop(source, names, parameters=pfile, logged_controller=logged_controller,
                                   ensemble=ensemble, seed=seed, solver=solver, config=config, t_start_s=t_start_s,
                                   source=name, progress=progress, calibrate=calibrate, w_bar=w_bar, current=current,

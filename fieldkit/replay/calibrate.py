@@ -65,29 +65,30 @@ import pandas as pd
 
 from fieldkit.model.paramfile import ParameterFile
 from fieldkit.recording.recording import STATE_COLUMNS, Recording
+from fieldkit.replay.twin_truth import (
+    MAX_TWINS,
+    TWIN_WATERS,
+    TwinPlan,
+    _TwinSetup,
+    plan_twins,
+    twin_log_reference,
+    twin_truths,
+)
 from fieldkit.replay.twins import (
     _METRICS,
     COV_INFLATION,
     DEFAULT_REL_STD,
-    _boats,
     _drifted,
     _noisy,
     _replay_twins,
     _slow_residual,
     _TwinJob,
-    _water,
     fitted_water,
     replace_state,
 )
 
 __all__ = ["TwinCalibration", "twin_calibration", "twin_log_reference", "fitted_water", "COV_INFLATION",
-           "DEFAULT_REL_STD", "MAX_TWINS", "TWIN_WATERS"]
-
-#: The twins' water: fieldkit's disturbance model fitted to the reconstruction, or the reconstruction itself.
-TWIN_WATERS: tuple[str, ...] = ("process", "table")
-
-#: Most twins one calibration makes.
-MAX_TWINS = 1000
+           "DEFAULT_REL_STD", "MAX_TWINS", "TWIN_WATERS", "TwinPlan", "plan_twins", "twin_truths"]
 
 
 @dataclass(frozen=True)
@@ -120,45 +121,41 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
                      logged_controller: str, k: int, seed: int = 0, config: Any = None, solver: str | None = None,
                      w_bar: str = "deployed", t_start_s: float = 0.0, dt_plant: float = 0.01,
                      dt_control: float = 0.1, executor: Any = None, replay: Any = None,
-                     water: str = "process", progress: Callable[[float], None] | None = None) -> TwinCalibration:
+                     water: str = "process", progress: Callable[[float], None] | None = None,
+                     plan: TwinPlan | None = None, truths: Any = None) -> TwinCalibration:
     """Calibrate the replay ``result`` of ``rec`` on ``k`` twins (see the module docstring).
 
     ``replay`` is the pipeline run on the twin logs (the caller's
     :func:`~fieldkit.replay.lockstep.replay_lockstep`: several logs in one lockstep loop, each replayed as
-    :func:`~fieldkit.replay.counterfactual.replay_closed_loop` would; passed in so this module stays below it); ``progress`` is called with the fraction done (the twins' true runs are the
-    first half, their replays the second).
+    :func:`~fieldkit.replay.counterfactual.replay_closed_loop` would; passed in so this module stays below
+    it); ``progress`` is called with the fraction done (the twins' true runs are the first half, their
+    replays the second). ``plan`` and ``truths`` are the twins (:func:`plan_twins`, drawn with these
+    arguments) and their true runs when the caller has started them already (an object whose ``result()``
+    gives :func:`twin_truths` of the plan, e.g. run in another process beside the replay of the trial).
 
     Raises:
         ConfigError: ``k`` outside [2, :data:`MAX_TWINS`].
     """
-    from fieldkit.control.registry import batch_controllers
-    from fieldkit.replay.deployed import build_controller
-    from fieldkit.sim.loop import Plant, run_closed_loop
-
-    _check_twin_arguments(water, k)
-    rng = np.random.default_rng([int(seed), 20261220])
-    setup = _twin_setup(rec, controllers, logged_controller, config, solver, dt_plant, dt_control)
-    boats = _boats(parameters, k, rng)
-    plants = [Plant(p, g) for p, g in boats for _ in setup.names]
-    twin_water, water_note = _twin_water(water, result, setup, parameters, k, rng, dt_plant)
-    notes = [] if water_note is None else [water_note]
-    # the twins' controllers of one kind step together (one compiled call per step; the tables of the runs alone)
-    ctrls = batch_controllers([build_controller(setup.deployed[name], parameters.params)
-                               for _ in boats for name in setup.names])
-    x0 = setup.tab[list(STATE_COLUMNS)].to_numpy(float)[0]
-    traces = run_closed_loop(plants, ctrls, twin_water, setup.reference, x0, setup.n,
-                             dt_plant=dt_plant, dt_control=dt_control, imu_rate_hz=_imu_rate(rec),
-                             progress=None if progress is None else (lambda f: progress(0.5 * f)))
+    if plan is None:
+        plan = plan_twins(rec, result.disturbance, parameters=parameters, controllers=controllers,
+                          logged_controller=logged_controller, k=k, seed=seed, config=config, solver=solver,
+                          dt_plant=dt_plant, dt_control=dt_control, water=water)
+    setup, rng = plan.setup, plan.rng
+    notes = list(plan.notes)
+    if truths is not None:
+        traces = truths.result()
+    else:
+        traces = twin_truths(plan, None if progress is None else (lambda f: progress(0.5 * f)))
     twin_parameters = replace(parameters, cov=None, cov_names=())
 
     def job_for(twin_log: Recording) -> _TwinJob:
         return _TwinJob(replay, twin_log, setup.compared, twin_parameters, logged_controller, config, solver, w_bar,
                         t_start_s, dt_plant, dt_control)
 
-    jobs, truths, left_out = _twin_logs(setup, traces, result, rng, dt_control, job_for)
+    jobs, truth_runs, left_out = _twin_logs(setup, traces, result, rng, dt_control, job_for)
     notes.extend(left_out)
     predictions = _replay_twins(executor, jobs, progress)
-    rows, closures = _error_rows(setup, truths, predictions, t_start_s)
+    rows, closures = _error_rows(setup, truth_runs, predictions, t_start_s)
     errors = pd.DataFrame(rows)
     used = int(errors["twin"].nunique()) if len(errors) else 0
     twin_closure = float(np.median(closures)) if closures else float("nan")
@@ -167,104 +164,6 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     kappa = max(1.0, ratio) if math.isfinite(ratio) else 1.0
     differences = {name: _bands(errors, result, name, used, kappa) for name in setup.compared}
     return TwinCalibration(used, errors, differences, ratio, twin_closure, tuple(notes))
-
-
-@dataclass(frozen=True)
-class _TwinSetup:
-    """What every stage of one calibration shares: the trial's table, the controllers and the time grid.
-
-    Attributes:
-        tab: The trial's logged table (state, thrust) on its own times [s].
-        t0: Its first time [s]; the twins run from 0.
-        names: The controllers each twin runs, the logged one first.
-        compared: The controllers compared with the logged one.
-        deployed: The deployed settings per controller name.
-        reference: The logged reference the twins follow.
-        n: Control steps per run.
-        substeps: Plant steps per control step.
-    """
-
-    tab: pd.DataFrame
-    t0: float
-    names: tuple[str, ...]
-    compared: tuple[str, ...]
-    deployed: dict[str, Any]
-    reference: Any
-    n: int
-    substeps: int
-
-    @property
-    def logged(self) -> str:
-        return self.names[0]
-
-
-def _check_twin_arguments(water: str, k: Any) -> None:
-    from fieldkit.errors import ConfigError
-
-    if water not in TWIN_WATERS:
-        raise ConfigError(f"twin water must be one of {', '.join(TWIN_WATERS)}, got {water!r}")
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 2 <= k <= MAX_TWINS:
-        raise ConfigError(f"a calibration needs at least 2 and at most {MAX_TWINS} twins, got {k!r}")
-
-
-def twin_log_reference(rec: Recording, controllers: Sequence[str], logged_controller: str, config: Any = None,
-                       solver: str | None = None, dt_control: float = 0.1) -> pd.DataFrame:
-    """The reference table every twin log of ``rec``'s calibration carries, on the trial's clock: the logged
-    reference as the twins followed it, sampled at their control instants (what a twin's replay fits its
-    barrier's path to; :func:`fieldkit.demo.precompile_demo` builds that filter from it)."""
-    setup = _twin_setup(rec, controllers, logged_controller, config, solver, dt_control / 10.0, dt_control)
-    t = np.arange(setup.n) * dt_control
-    return pd.DataFrame(setup.reference.state(t), index=pd.Index(t + setup.t0, name="t_s"),
-                        columns=list(STATE_COLUMNS))
-
-
-def _twin_setup(rec: Recording, controllers: Sequence[str], logged_controller: str, config: Any,
-                solver: str | None, dt_plant: float, dt_control: float) -> _TwinSetup:
-    from fieldkit.replay.deployed import deployed_controllers
-    from fieldkit.replay.logged import logged_reference, reference_for
-    from fieldkit.replay.reconstruct import logged_table
-
-    tab = logged_table(rec)
-    t0 = float(tab.index[0])
-    names = tuple(dict.fromkeys((logged_controller, *controllers)))
-    compared = tuple(c for c in controllers if c != logged_controller)
-    deployed = deployed_controllers(names, rec, config, solver, "deployed")
-    reference = reference_for(logged_reference(rec, t0), deployed.values())
-    n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
-    substeps = int(round(dt_control / dt_plant))
-    return _TwinSetup(tab, t0, names, compared, deployed, reference, n, substeps)
-
-
-def _twin_water(water: str, result: Any, setup: _TwinSetup, parameters: ParameterFile, k: int,
-                rng: np.random.Generator, dt_plant: float) -> tuple[Any, str | None]:
-    """The twins' water, one per (twin, controller) run, and the note that describes it (if any)."""
-    from fieldkit.sim.loop import TableDisturbance
-
-    names = setup.names
-    if water == "process":
-        from fieldkit.sim.disturbances import DisturbanceProcess
-        from fieldkit.sim.loop import GeneratedDisturbance
-
-        model = fitted_water(result.disturbance, setup.tab, parameters.params)
-        seeds = [int(x) for x in rng.integers(2**31, size=k)]
-        assert model.waves is not None
-        process = GeneratedDisturbance(DisturbanceProcess(model.waves, model.wind, model.current, model.scale,
-                                                          [sd for sd in seeds for _ in names]))
-        return process, (f"twin water: fieldkit's disturbance model at scale {model.scale:.3f}, direction "
-                         f"{math.degrees(model.waves.direction):.0f} deg (fitted to the reconstruction)")
-    waters = _water(result.disturbance, k, rng)
-    stacked = np.stack([w for w in waters for _ in names])
-    t_tab = setup.tab.index.to_numpy(float) - setup.t0
-    return TableDisturbance(t_tab, stacked[:, :, :3], dt_plant, setup.n * setup.substeps,
-                            stacked[:, :, 3:] if stacked.shape[2] == 5 else None), None
-
-
-def _imu_rate(rec: Recording) -> float | None:
-    """The trial's IMU rate [Hz] (the twins log one at the same rate), or None without an IMU."""
-    if rec.has("imu") and len(rec.table("imu")) > 2:
-        imu_t = rec.table("imu").index.to_numpy(float)
-        return float(round(1.0 / float(np.median(np.diff(imu_t))), 3))
-    return None
 
 
 def _twin_logs(setup: _TwinSetup, traces: Sequence[Any], result: Any, rng: np.random.Generator, dt_control: float,

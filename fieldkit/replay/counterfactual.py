@@ -79,6 +79,9 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
 
     setup = prepare(rec, controllers, parameters, logged_controller, ensemble, seed, disturbance, window_s, solver,
                      config, dt_plant, dt_control, w_bar, x0, current)
+    plan = truths = None
+    if calibrate:  # the twins need the trial's water, not its replay: their true runs can start now, elsewhere
+        plan, truths = _twins(rec, setup, calibrate, seed, config, solver, dt_plant, dt_control, scheduler)
     # with a calibration, the replay itself is the first half of the work and the twins the second
     share = 0.5 if calibrate and progress is not None else 1.0
     traces = run_closed_loop(setup.plants, batch_controllers(setup.controllers), setup.water(), setup.reference,
@@ -88,19 +91,45 @@ def replay_closed_loop(rec: Recording, controllers: Sequence[str] = ("mpc", "mpc
     calibration = None
     if calibrate:
         calibration = _calibration(rec, result, setup.pfile, setup.names, setup.logged_name, calibrate, seed, config,
-                                   solver, w_bar, t_start_s, dt_plant, dt_control, scheduler, progress)
+                                   solver, w_bar, t_start_s, dt_plant, dt_control, scheduler, progress, plan, truths)
     return trust.with_verdicts(result, calibration, closure_limit_m)
 
 
 def _calibration(rec: Recording, result: ReplayResult, pfile: ParameterFile, names: tuple[str, ...],
                  logged_name: str, k: int, seed: int, config: Any, solver: str | None, w_bar: str, t_start_s: float,
                  dt_plant: float, dt_control: float, scheduler: Any,
-                 progress: Callable[[float], None] | None) -> Any:
+                 progress: Callable[[float], None] | None, plan: Any, truths: Any) -> Any:
     """The twin calibration of ``result`` (the second half of the progress): this very pipeline on ``k`` twins."""
     from fieldkit.replay.calibrate import twin_calibration
 
     return twin_calibration(rec, result, parameters=pfile, controllers=names, logged_controller=logged_name,
                             k=k, seed=seed, config=config, solver=solver, w_bar=w_bar,
                             t_start_s=t_start_s, dt_plant=dt_plant, dt_control=dt_control,
-                            executor=scheduler, replay=replay_lockstep,
+                            executor=scheduler, replay=replay_lockstep, plan=plan, truths=truths,
                             progress=None if progress is None else (lambda f: progress(0.5 + 0.5 * f)))
+
+
+def _twins(rec: Recording, setup: Any, k: int, seed: int, config: Any, solver: str | None, dt_plant: float,
+           dt_control: float, scheduler: Any) -> tuple[Any, Any]:
+    """The calibration's twins (:func:`~fieldkit.replay.twin_truth.plan_twins`) and, when ``scheduler`` runs
+    its work in other processes, their true runs started there (else None: they run after the replay)."""
+    from fieldkit.replay.twin_truth import plan_twins, twin_truths
+    from fieldkit.study.beside import Beside, runs_elsewhere
+
+    plan = plan_twins(rec, setup.tau, parameters=setup.pfile, controllers=setup.names,
+                      logged_controller=setup.logged_name, k=k, seed=seed, config=config, solver=solver,
+                      dt_plant=dt_plant, dt_control=dt_control)
+    if not runs_elsewhere(scheduler):
+        return plan, None
+    beside = Beside(scheduler, twin_truths, [plan])
+    return plan, _First(beside)
+
+
+class _First:
+    """The one result of a :class:`~fieldkit.study.beside.Beside` of one item."""
+
+    def __init__(self, beside: Any) -> None:
+        self._beside = beside
+
+    def result(self) -> Any:
+        return self._beside.result()[0]

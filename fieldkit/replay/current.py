@@ -39,7 +39,7 @@ import pandas as pd
 from fieldkit.model.params import VesselParams
 from fieldkit.replay.inertial import coriolis_force
 
-__all__ = ["split_current", "with_current", "current_summary", "TIME_CONSTANT_S", "PRIOR_SPEED_MPS"]
+__all__ = ["split_current", "kalman_rts", "with_current", "current_summary", "TIME_CONSTANT_S", "PRIOR_SPEED_MPS"]
 
 #: Time constant of the smoothed current estimate [s].
 TIME_CONSTANT_S = 20.0
@@ -96,38 +96,78 @@ def split_current(tau: pd.DataFrame, table: pd.DataFrame, params: VesselParams,
     gain = max(params.d11, params.d22)
     steps = max(time_constant_s / dt, 1.0)
     q = float(np.mean(np.diag(R))) / (gain * steps) ** 2
-    Q = q * np.eye(2)
+    xs, ps = kalman_rts(H, body[:, :2], (float(R[0, 0]), float(R[1, 1])), q, PRIOR_SPEED_MPS**2)
     n = len(t)
-    xf, Pf = np.zeros((n, 2)), np.zeros((n, 2, 2))
-    x, P = np.zeros(2), PRIOR_SPEED_MPS**2 * np.eye(2)
-    eye = np.eye(2)
-    for k in range(n):  # Kalman filter: V_c a random walk, tau_body = H V_c + (waves, gusts)
-        if k:
-            P = P + Q
-        Hk = H[k]
-        S = Hk @ P @ Hk.T + R
-        K = np.linalg.solve(S, Hk @ P).T
-        x = x + K @ (body[k, :2] - Hk @ x)
-        P = (eye - K @ Hk) @ P
-        xf[k], Pf[k] = x, P
-    xs, Ps = xf.copy(), Pf.copy()
-    for k in range(n - 2, -1, -1):  # Rauch-Tung-Striebel smoother
-        pred = Pf[k] + Q
-        G = Pf[k] @ np.linalg.inv(pred)
-        xs[k] = xf[k] + G @ (xs[k + 1] - xf[k])
-        Ps[k] = Pf[k] + G @ (Ps[k + 1] - pred) @ G.T
     nu_c = np.stack([c * xs[:, 0] + s * xs[:, 1], -s * xs[:, 0] + c * xs[:, 1], np.zeros(n)], axis=1)
     D = np.array([params.d11, params.d22, params.d33])
     current_force = D * nu_c + coriolis_force(nu, params) - coriolis_force(nu - nu_c, params)
     res = body - current_force
     out = pd.DataFrame({"X": c * res[:, 0] - s * res[:, 1], "Y": s * res[:, 0] + c * res[:, 1], "N": res[:, 2],
-                        "uc": xs[:, 0], "vc": xs[:, 1], "uc_std": np.sqrt(Ps[:, 0, 0]),
-                        "vc_std": np.sqrt(Ps[:, 1, 1])}, index=tau.index)
+                        "uc": xs[:, 0], "vc": xs[:, 1], "uc_std": np.sqrt(ps[:, 0]),
+                        "vc_std": np.sqrt(ps[:, 1])}, index=tau.index)
     speed = np.hypot(xs[:, 0], xs[:, 1])
     out.attrs.update({"current_time_constant_s": float(time_constant_s),
                       "current_mean_mps": [float(np.mean(xs[:, 0])), float(np.mean(xs[:, 1]))],
                       "current_mean_speed_mps": float(np.mean(speed))})
     return out
+
+
+def kalman_rts(H: np.ndarray, y: np.ndarray, r: tuple[float, float], q: float, p0: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman filter and Rauch–Tung–Striebel smoother of a 2-state random walk seen through ``H`` (n, 2, 2).
+
+    x_k = x_{k-1} + w_k, w ~ N(0, q I); y_k = H_k x_k + e_k, e ~ N(0, diag(r)); x_0 ~ N(0, p0 I).
+    Returns the smoothed states (n, 2) and the diagonals of their covariances (n, 2).
+
+    The 2 × 2 algebra is written out in Python floats (a thousand samples in milliseconds: NumPy's call
+    overhead on 2 × 2 arrays made the same recursion ten times slower); ``tests/test_current_filter.py``
+    checks it against the textbook matrix form.
+    """
+    n = len(y)
+    hs, ys = H.reshape(n, 4).tolist(), y.tolist()
+    r0, r1 = r
+    xf: list[tuple[float, float]] = []
+    pf: list[tuple[float, float, float, float]] = []
+    x0 = x1 = 0.0
+    p00, p01, p10, p11 = p0, 0.0, 0.0, p0
+    for k in range(n):  # filter: P <- P + Q; K = P Hᵀ S⁻¹; x <- x + K (y - H x); P <- P - K H P
+        if k:
+            p00 += q
+            p11 += q
+        h00, h01, h10, h11 = hs[k]
+        a00, a01 = h00 * p00 + h01 * p10, h00 * p01 + h01 * p11  # A = H P
+        a10, a11 = h10 * p00 + h11 * p10, h10 * p01 + h11 * p11
+        s00, s01 = a00 * h00 + a01 * h01 + r0, a00 * h10 + a01 * h11  # S = A Hᵀ + R
+        s10, s11 = a10 * h00 + a11 * h01, a10 * h10 + a11 * h11 + r1
+        det = s00 * s11 - s01 * s10
+        k00, k10 = (s11 * a00 - s01 * a10) / det, (s11 * a01 - s01 * a11) / det  # K = (S⁻¹ A)ᵀ
+        k01, k11 = (s00 * a10 - s10 * a00) / det, (s00 * a11 - s10 * a01) / det
+        e0 = ys[k][0] - (h00 * x0 + h01 * x1)
+        e1 = ys[k][1] - (h10 * x0 + h11 * x1)
+        x0, x1 = x0 + k00 * e0 + k01 * e1, x1 + k10 * e0 + k11 * e1
+        p00, p01, p10, p11 = (p00 - (k00 * a00 + k01 * a10), p01 - (k00 * a01 + k01 * a11),
+                              p10 - (k10 * a00 + k11 * a10), p11 - (k10 * a01 + k11 * a11))
+        xf.append((x0, x1))
+        pf.append((p00, p01, p10, p11))
+    xs, ps = [(0.0, 0.0)] * n, [(0.0, 0.0, 0.0, 0.0)] * n
+    xs[-1], ps[-1] = xf[-1], pf[-1]
+    for k in range(n - 2, -1, -1):  # smoother: G = Pf (Pf + Q)⁻¹; x <- xf + G (xs' - xf); P <- Pf + G (Ps' - Pf - Q) Gᵀ
+        f00, f01, f10, f11 = pf[k]
+        d00, d11 = f00 + q, f11 + q
+        det = d00 * d11 - f01 * f10
+        g00, g01 = (f00 * d11 - f01 * f10) / det, (f01 * d00 - f00 * f01) / det
+        g10, g11 = (f10 * d11 - f11 * f10) / det, (f11 * d00 - f10 * f01) / det
+        fx0, fx1 = xf[k]
+        nx0, nx1 = xs[k + 1]
+        xs[k] = (fx0 + g00 * (nx0 - fx0) + g01 * (nx1 - fx1), fx1 + g10 * (nx0 - fx0) + g11 * (nx1 - fx1))
+        n00, n01, n10, n11 = ps[k + 1]
+        b00, b01, b10, b11 = n00 - d00, n01 - f01, n10 - f10, n11 - d11  # Ps' - (Pf + Q)
+        c00, c01 = g00 * b00 + g01 * b10, g00 * b01 + g01 * b11  # C = G B
+        c10, c11 = g10 * b00 + g11 * b10, g10 * b01 + g11 * b11
+        ps[k] = (f00 + c00 * g00 + c01 * g01, f01 + c00 * g10 + c01 * g11,  # Pf + C Gᵀ
+                 f10 + c10 * g00 + c11 * g01, f11 + c10 * g10 + c11 * g11)
+    p_all = np.array(ps, float).reshape(n, 4)
+    return np.array(xs, float).reshape(n, 2), p_all[:, [0, 3]]
 
 
 def with_current(tau: pd.DataFrame, split: pd.DataFrame, rec: Any, tab: pd.DataFrame) -> pd.DataFrame:

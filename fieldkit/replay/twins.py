@@ -148,23 +148,28 @@ def _replay_twins(executor: Any, jobs: list[_TwinJob], progress: Callable[[float
                   ) -> dict[int, tuple[float, dict[str, dict[str, float]]]]:
     """The pipeline on every twin log, by job position; progress runs over the second half.
 
-    The logs are cut into one group per worker of ``executor`` (one group in process); a group's replays
-    run in one lockstep loop (the pipeline passed in is :func:`~fieldkit.replay.lockstep.replay_lockstep`),
-    each as it would alone.
+    The logs are cut into groups; a group's replays run in one lockstep loop (the pipeline passed in is
+    :func:`~fieldkit.replay.lockstep.replay_lockstep`), each as it would alone. In process there is one
+    group, which reports its progress (no silent stretch). With an executor whose workers are other
+    processes, there is one group per worker and one more that this process replays meanwhile (reporting
+    its progress); the results are the same.
     """
-    from fieldkit.study.executor import InProcessExecutor
+    from fieldkit.study.beside import Beside, runs_elsewhere
 
-    executor = executor or InProcessExecutor()
-    groups = _groups(len(jobs), int(getattr(executor, "workers", 1) or 1))
     predictions: dict[int, tuple[float, dict[str, dict[str, float]]]] = {}
-    # in this process the one group reports its own progress (no silent stretch); elsewhere each group's end
-    local = progress is not None and isinstance(executor, InProcessExecutor) and len(groups) == 1
-    report = None if not local or progress is None else _shifted_progress(progress)
-    tasks = [_TwinGroup(tuple(jobs[i] for i in group), report) for group in groups]
-    for g, group_predictions in executor.map_unordered(_replay_twin_group, tasks):
-        predictions.update(zip(groups[g], group_predictions))
-        if progress is not None:
-            progress(0.5 + 0.5 * len(predictions) / len(jobs))
+    if not jobs:
+        return predictions
+    lanes = int(getattr(executor, "workers", 1) or 1) + 1 if runs_elsewhere(executor) else 1
+    groups = _groups(len(jobs), lanes)
+    *remote, local = groups
+    share = len(local) / len(jobs)
+    report = None if progress is None else (lambda f: progress(0.5 + 0.5 * share * f))
+    elsewhere = Beside(executor, _replay_twin_group, [_TwinGroup(tuple(jobs[i] for i in g)) for g in remote])
+    predictions.update(zip(local, _replay_twin_group(_TwinGroup(tuple(jobs[i] for i in local), report))))
+    for group, group_predictions in zip(remote, elsewhere.result()):
+        predictions.update(zip(group, group_predictions))
+    if progress is not None:
+        progress(1.0)
     return predictions
 
 
@@ -211,7 +216,3 @@ def _replay_twin_group(group: _TwinGroup) -> list[tuple[float, dict[str, dict[st
     return [(float(pred.info["closure_error_m"]),
              {n: {m: float(pred.differences[n][m]) for m in _METRICS} for n in job.controllers}) for pred in preds]
 
-
-def _shifted_progress(progress: Callable[[float], None]) -> Callable[[float], None]:
-    """The twins' replays are the second half of a calibration's progress."""
-    return lambda f: progress(0.5 + 0.5 * f)

@@ -5,7 +5,8 @@
   (:mod:`.sweep_summary`: paired differences with bootstrap intervals);
 - :mod:`.paper` — ``fieldkit reproduce``: the paper's single run and sweep, side by side with its numbers;
 - :mod:`.executor` — where the runs go: in process, local processes, or a Dask scheduler
-  (the only module that imports dask).
+  (the only module that imports dask); :mod:`.beside` — work handed to an executor while this process
+  goes on.
 
 Nothing here imports the counterfactual replay (:mod:`fieldkit.replay`), which uses the executor.
 """

@@ -28,6 +28,7 @@ import os
 import signal
 import socket
 import struct
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, TypeVar
 from urllib.parse import urlsplit
@@ -117,6 +118,7 @@ class ProcessPoolExecutor(_Closing):
         self.workers = int(workers)
         self.description = f"{self.workers} local worker process(es)"
         self._pool: Any = None
+        self._lock = threading.Lock()  # one pool, also when two threads submit (:class:`Beside`)
 
     def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
         import multiprocessing
@@ -124,12 +126,14 @@ class ProcessPoolExecutor(_Closing):
         from concurrent.futures import ProcessPoolExecutor as Pool
         from concurrent.futures.process import BrokenProcessPool
 
-        if self._pool is None:
-            # processes start on demand, up to ``workers``: a short study does not pay for idle ones
-            self._pool = Pool(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                              initializer=_init_worker)
+        with self._lock:
+            if self._pool is None:
+                # processes start on demand, up to ``workers``: a short study does not pay for idle ones
+                self._pool = Pool(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                  initializer=_init_worker)
+            pool = self._pool
         with _sigint_blocked():  # workers are spawned by submit: born with Ctrl-C held back, then ignoring it
-            pending = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
+            pending = {pool.submit(fn, item): i for i, item in enumerate(items)}
         done_count = 0
         try:
             while pending:
