@@ -85,7 +85,6 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
     from fieldkit.io import open_recording
     from fieldkit.io.audit import inspect_recording
     from fieldkit.io.export import export_tables
-    from fieldkit.report import render_report
     from fieldkit.results.types import DemoSummary
     from fieldkit.sysid import identify
 
@@ -108,7 +107,8 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
         fit.save(tmp / "identified.toml", source=str(excitation))
         return fitted_on
 
-    with _helpers(workers or default_workers()) as helpers, replace_dir(out_dir, "demo") as tmp:
+    # on a failure the helpers are stopped first, then the staging folder they wrote into is removed
+    with replace_dir(out_dir, "demo") as tmp, _helpers(workers or default_workers()) as helpers:
         inspection = timed("inspect", 1, f"inspect {paper}", lambda: inspect_recording([paper]))
         logged = timed("import", 2, f"import {paper}", import_paper)
         fitted_on = timed("identify", 3, f"identify the boat from {excitation}", identify_boat)
@@ -124,8 +124,7 @@ def run_demo(out_dir: str | Path, recordings: str | Path | None = None,
                              "topics": len(inspection.get("topics") or [])},
                     replay=replay).save(tmp)
         timed("report", 5, "write the report and the Rerun recording",
-              lambda: render_report(tmp, tmp / "report", rrd=tmp / "demo.rrd", label=str(out_dir),
-                                    recording=fitted_on, command=f"fieldkit demo --out {out_dir}"))
+              lambda: _report(tmp, out_dir, fitted_on, helpers))
     return DemoResult(out_dir, out_dir / "report" / "report.html", out_dir / "demo.rrd", out_dir / "identified.toml",
                       out_dir / "replay", replay, clock.timings, tuple(lines), clock.cpu)
 
@@ -214,10 +213,42 @@ class _helpers:
 
 
 def _warm_up(_: Any) -> None:
-    """A helper's first task: load what the calibration's work runs (while the demo inspects and imports)."""
+    """A helper's first task: load what its work runs (while the demo inspects and imports): the
+    calibration's runs, the replay's bags, the ``.rrd``."""
+    import matplotlib.figure  # noqa: F401
+    import rerun  # noqa: F401
+    import rosbags.rosbag2  # noqa: F401
+    import scipy.signal  # noqa: F401  (the twin replays' reconstruction: about a second to import)
+
     import fieldkit.control.registry  # noqa: F401
+    import fieldkit.io.writers.bags  # noqa: F401
+    import fieldkit.replay.current  # noqa: F401
     import fieldkit.replay.lockstep  # noqa: F401
     import fieldkit.replay.twin_truth  # noqa: F401
+    import fieldkit.report.recording_report  # noqa: F401
+    import fieldkit.viz.rrd  # noqa: F401
+
+
+def _report(tmp: Path, out_dir: Path, fitted_on: Any, helpers: Any) -> None:
+    """The report of the demo folder ``tmp`` and its ``.rrd``: with a helper, the ``.rrd`` and the
+    identification's figures are made there (from the folder's files) while this process draws the rest."""
+    from fieldkit.report import render_report
+    from fieldkit.study.beside import Beside, runs_elsewhere
+
+    command = f"fieldkit demo --out {out_dir}"
+    rrd = Beside(helpers, _demo_rrd, [(tmp, command)]) if runs_elsewhere(helpers) else None
+    render_report(tmp, tmp / "report", rrd=None if rrd is not None else tmp / "demo.rrd", label=str(out_dir),
+                  recording=fitted_on, command=command, executor=helpers)
+    if rrd is not None:
+        rrd.result()
+
+
+def _demo_rrd(task: tuple[Path, str]) -> Path:
+    """A helper's task: the demo folder's ``.rrd``, as :func:`fieldkit.report.render_report` writes it."""
+    from fieldkit.report import write_result_rrd
+
+    folder, command = task
+    return write_result_rrd(folder, folder / "demo.rrd", command)
 
 
 def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
@@ -240,7 +271,7 @@ def _replay(logged: Any, params_file: Path, out: Path, final_params: Path,
     result = replay(logged, DEMO_CONTROLLERS, params=params_file, t_start_s=DEMO_T_START_S, ensemble=DEMO_ENSEMBLE,
                     progress=progress, calibrate=DEMO_TWINS, executor=executor)
     result = replace(result, params=str(final_params))
-    result.save(out)
+    result.save(out, executor=executor)
     return dict(result.to_dict()), result.summary_lines()
 
 

@@ -3,13 +3,19 @@
 Each run is the real command, ``fieldkit demo --out DIR --json``, as a new
 process with ``FIELDKIT_CACHE_DIR`` pointing at a temporary code cache: the
 first run finds it empty (every casadi function generated and compiled by
-gcc), the next ones warm (``--repeat``, default 1). Around the command the
-child process times two library calls the demo makes inside its own stages:
-the twin calibration (inside *replay*) and the ``.rrd`` writer (inside
-*report*). Stages printed: inspect, import, identify, replay (without the
-calibration), calibration, report (without the ``.rrd``), ``.rrd``, and the
-whole command's wall time (with Python's start-up and imports). When the
-demo reports a stage itself (its ``timings_s``), that figure is used.
+gcc), the next ones warm (``--repeat``, default 1). Each warm run is paired
+with one of ``fieldkit demo --workers 1`` (everything in one process, one
+piece after the other: the baseline, in the same run), alternated, and the
+ratio is the median of the pairs' ratios. Around the command the
+child process times two library calls the demo makes inside its own stages,
+in the demo's own process: the twin calibration (inside *replay*; with a
+helper, what is left of it here: its true runs ran beside the replay) and the
+``.rrd`` writer (inside *report*; 0 when the helper wrote it). Stages printed:
+inspect, import, identify, replay (without the calibration), calibration,
+report (without the ``.rrd``), ``.rrd``, and the whole command's wall time
+(with Python's start-up and imports); CPU is that of the command and its
+helper. When the demo reports a stage itself (its ``timings_s``), that figure
+is used.
 
 With ``--precompile`` it also times ``fieldkit compile`` on another empty
 code cache (the step ``make venv`` runs: every library the demo loads, several
@@ -26,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -62,11 +69,13 @@ sys.exit(code)
 """
 
 
-def run_demo(out: Path, cache: Path, recordings: Path | None) -> dict:
+def run_demo(out: Path, cache: Path, recordings: Path | None, workers: int | None = None) -> dict:
     """One ``fieldkit demo`` in a new process: wall seconds and the seconds of each stage."""
     env = {**os.environ, "FIELDKIT_CACHE_DIR": str(cache), "CI": "1"}
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # as in a normal install: byte code cached
     cmd = [sys.executable, "-c", _CHILD, "demo", "--out", str(out), "--json"]
+    if workers is not None:
+        cmd += ["--workers", str(workers)]
     if recordings is not None:
         cmd += ["--recordings", str(recordings)]
     start, cpu0 = time.perf_counter(), _children_cpu()
@@ -113,7 +122,8 @@ def precompiled(tmp: Path, recordings: Path | None) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=1, help="warm runs after the empty-cache one (default 1)")
+    parser.add_argument("--repeat", type=int, default=1, help="warm runs after the empty-cache one, each paired "
+                        "with a --workers 1 run (default 1)")
     parser.add_argument("--recordings", type=Path, default=None, help="folder with paper_run/ and "
                         "excitation_run.mcap (default: the bundled recordings)")
     parser.add_argument("--precompile", action="store_true", help="also time `fieldkit compile` on an empty code "
@@ -122,9 +132,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="fieldkit-bench-demo-") as tmp:
         cache = Path(tmp) / "cache"
         runs = [("empty code cache", run_demo(Path(tmp) / "demo", cache, args.recordings))]
-        for i in range(args.repeat):
-            runs.append((f"warm #{i + 1}" if args.repeat > 1 else "warm", run_demo(Path(tmp) / "demo", cache,
-                                                                                  args.recordings)))
+        single = []
+        for i in range(args.repeat):  # alternated, the order swapped every pair: a change of load moves both
+            tag = f" #{i + 1}" if args.repeat > 1 else ""
+            pair = [("warm" + tag, None), ("warm, 1 process" + tag, 1)]
+            for label, workers in (pair if i % 2 == 0 else pair[::-1]):
+                run = run_demo(Path(tmp) / "demo", cache, args.recordings, workers)
+                (single if workers == 1 else runs).append((label, run))
         pre = precompiled(Path(tmp), args.recordings) if args.precompile else None
     head = (f"{'fieldkit demo':18s}" + "".join(f"{s:>12s}" for s in STAGES)
             + f"{'stages':>9s}{'command':>9s}{'CPU':>8s}")
@@ -133,18 +147,22 @@ def main() -> None:
           f"command and its worker processes (1-minute load before: {os.getloadavg()[0]:.1f})")
     print(head)
     print("-" * len(head))
-    for label, run in runs:
+    for label, run in runs + single:
         st = run["stages"]
         print(f"{label:18s}" + "".join(f"{st.get(s, float('nan')):12.2f}" for s in STAGES)
               + f"{sum(st.values()):9.2f}{run['wall']:9.2f}{run['cpu']:8.2f}")
     cold = runs[0][1]["wall"]
-    warm = min(run["wall"] for _, run in runs[1:])
-    print(f"\nwarm demo {warm:.2f} s (target <= 15 s), empty code cache {cold:.2f} s (compiling: "
-          f"{cold - warm:.2f} s)")
+    warms = [run["wall"] for _, run in runs[1:]]
+    ones = [run["wall"] for _, run in single]
+    warm, one = statistics.median(warms), statistics.median(ones)
+    ratio = statistics.median(b / a for a, b in zip(warms, ones))
+    print(f"\nwarm demo {warm:.2f} s median of {len(warms)} (range {min(warms):.2f}-{max(warms):.2f} s; target "
+          f"<= 15 s), in one process (--workers 1) {one:.2f} s ({min(ones):.2f}-{max(ones):.2f} s): {ratio:.2f}x "
+          f"by the median of the pairs; empty code cache {cold:.2f} s (compiling: {cold - min(warms):.2f} s)")
     if pre is not None:
         print(f"fieldkit compile on an empty code cache: {pre['compile']:.2f} s wall, {pre['libraries']} libraries; "
               f"the demo after it {pre['demo']:.2f} s, compiling {pre['new']} more; together {pre['compile'] + pre['demo']:.2f} s")
-    emit("fieldkit demo, warm", f"{warm:.2f} s", f"empty code cache {cold:.2f} s", None, "<= 15 s")
+    emit("fieldkit demo, warm", f"{warm:.2f} s", f"--workers 1 {one:.2f} s", ratio, "<= 15 s")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,10 @@ process. The property checked for every case:
 * the case finishes within ``--timeout`` seconds of CPU time, and within :data:`WALL_FACTOR` times that
   of wall-clock time (a worker that does not answer is killed): a case that spins is caught by its CPU
   time however loaded the machine, one that blocks (a FIFO) by the wall clock;
-* the worker's address space is capped (``RLIMIT_AS``), and its peak RSS is reported.
+* the worker's address space is capped (``RLIMIT_AS``), and its peak RSS is reported: ``VmHWM`` of a
+  worker started with ``spawn``. A forked worker's RSS counts the pages it shares with its parent, and
+  ``ru_maxrss`` keeps the RSS a process had before its exec: both counted the test process's memory (a
+  gigabyte and more after it has run a demo), not what the cases use.
 
 A few fixed cases run first in every budget: a FIFO and ``/dev/zero`` given as a bag and as a
 mapping file, and decompression bombs (zstd, lz4, bz2 chunks that inflate far beyond the size
@@ -31,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import multiprocessing
 import os
 import random
 import resource
@@ -44,9 +48,9 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from multiprocessing import Pipe, Process
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]  # fieldkit, and the small bag writers of the test suite
@@ -475,8 +479,21 @@ def run_case(i: int, seed: int, base: Path) -> Outcome:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     out.seconds = time.perf_counter() - t0
-    out.rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    out.rss_mb = peak_rss_mb()
     return out
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory [MiB]: ``VmHWM`` of its own address space (``ru_maxrss`` would
+    also hold the parent's pages the process had between its fork and its exec)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 # -- workers -----------------------------------------------------------------------------------------------------
@@ -520,11 +537,14 @@ class Pool:
     base: Path
     seeds: list[Path]
     cap: int
-    workers: list[tuple[Process, Connection]] = field(default_factory=list)
+    workers: list[tuple[Any, Connection]] = field(default_factory=list)
+    #: ``spawn``: a worker's memory is its own (see the module docstring); a test forks to plant a case
+    start_method: str = "spawn"
 
-    def spawn(self) -> tuple[Process, Connection]:
-        a, b = Pipe()
-        p = Process(target=_worker, args=(b, self.seed, str(self.base), [str(s) for s in self.seeds], self.cap),
+    def spawn(self) -> tuple[Any, Connection]:
+        ctx = multiprocessing.get_context(self.start_method)
+        a, b = ctx.Pipe()
+        p = ctx.Process(target=_worker, args=(b, self.seed, str(self.base), [str(s) for s in self.seeds], self.cap),
                     daemon=True)
         p.start()
         if not a.poll(120) or a.recv() != "ready":

@@ -8,9 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
+
 from fieldkit.atomic.temporaries import TMP_MARK
 from fieldkit.cli import main
 from fieldkit.demo import default_recordings_dir
+from fieldkit.report import render_report
 
 
 def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
@@ -50,11 +53,20 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     assert html.count("data:image/png;base64,") == len(list((out / "report" / "figures").iterdir())) >= 8
     rerun = Path(sys.executable).with_name("rerun")
     assert subprocess.run([str(rerun), "rrd", "verify", str(out / "demo.rrd")], capture_output=True).returncode == 0
+    # the .rrd a helper process wrote beside the pages is the one the report of the folder writes
+    again = render_report(out, tmp_path / "again", rrd=tmp_path / "again.rrd", command=f"fieldkit demo --out {out}")
+    pd.testing.assert_frame_equal(_rrd_frame(out / "demo.rrd"), _rrd_frame(again.rrd))
     assert (default_recordings_dir() / "paper_run").is_dir()
     # answer first: the headline before every other section, labelled against the closure replay
     assert [s["title"] for s in report["sections"]][:2] == ["Answer", "Trajectories"]
     assert "mpc-cbf vs closure replay" in html and "MAE vs log [%]" in html and "mpc-cbf vs mpc" not in html
     _first_screen(out / "report" / "report.html", result["replay"], tmp_path)
+
+
+def _rrd_frame(path: Path) -> pd.DataFrame:
+    from rerun.chunk import RrdReader
+
+    return RrdReader(str(path)).stream().collect().reader(index="bag_time").to_pandas()
 
 
 def _first_screen(html: Path, replay: dict, tmp_path: Path) -> None:

@@ -348,9 +348,9 @@ def _planted_case(i: int, seed: int, base: Path) -> fz.Outcome:
 def test_fuzz_pool_replaces_a_dead_or_spinning_worker_and_runs_every_case(tmp_path, monkeypatch):
     """The long-lived workers: a worker killed mid-case and one spinning past the CPU limit are each reported
     as a failure of that case and replaced; every other case is answered, several by one worker."""
-    monkeypatch.setattr(fz, "run_case", _planted_case)  # the workers are forked, so they inherit the plant
+    monkeypatch.setattr(fz, "run_case", _planted_case)  # the workers are forked here, so they inherit the plant
     seen: list[fz.Outcome] = []
-    fz.Pool(2, 0, tmp_path, [], fz.MEMORY_CAP).run(range(8), 2.0, seen.append)
+    fz.Pool(2, 0, tmp_path, [], fz.MEMORY_CAP, start_method="fork").run(range(8), 2.0, seen.append)
     by_case = {o.case: o for o in seen}
     assert sorted(by_case) == list(range(8)) and len(seen) == 8
     assert by_case[1].status == "fail" and by_case[1].klass == "worker died (exit -9)"

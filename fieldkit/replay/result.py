@@ -167,16 +167,27 @@ class ReplayResult:
                              f"barrier {cbf['barrier']} (w_bar from: {src})")
         return lines
 
-    def save(self, out_dir: str | Path, bags: bool = True) -> Path:
+    def save(self, out_dir: str | Path, bags: bool = True, executor: Any = None) -> Path:
         """Write the replay folder: ``result.json``, ``runs/<name>/``, ``disturbance.parquet``,
-        ``ensemble.parquet`` and (``bags``) ``bags/<name>/`` as rosbag2-MCAP; atomic as a folder."""
+        ``ensemble.parquet`` and (``bags``) ``bags/<name>/`` as rosbag2-MCAP; atomic as a folder.
+
+        With an ``executor`` whose workers are other processes (:mod:`fieldkit.study.beside`), every other
+        bag is written there while this process writes the rest; the files are the same."""
         from fieldkit.atomic.store import atomic_parquet, replace_dir
         from fieldkit.recording.store import save_recording
         from fieldkit.results.types import ReplaySummary
+        from fieldkit.study.beside import Beside, runs_elsewhere
 
         out_dir = Path(out_dir)
         check_replaceable(out_dir)
         with replace_dir(out_dir, "replay") as tmp:
+            here: list[tuple[Recording, Path]] = []
+            writing = None
+            if bags:
+                (tmp / "bags").mkdir()
+                here = [(rec, tmp / "bags" / name) for name, rec in self.runs.items()]
+                if runs_elsewhere(executor):
+                    writing, here = Beside(executor, _write_bag, here[1::2]), here[0::2]
             (tmp / "runs").mkdir()
             for name, rec in self.runs.items():
                 save_recording(rec, tmp / "runs" / name)
@@ -184,14 +195,20 @@ class ReplayResult:
                 atomic_parquet(self.disturbance, tmp / "disturbance.parquet")
             if self.ensemble is not None:
                 atomic_parquet(self.ensemble, tmp / "ensemble.parquet")
-            if bags:
-                from fieldkit.io.writers import write_recording
-
-                (tmp / "bags").mkdir()
-                for name, rec in self.runs.items():
-                    write_recording(rec, tmp / "bags" / name, format="rosbag2-mcap", odom_noise=False)
+            for job in here:
+                _write_bag(job)
+            if writing is not None:
+                writing.result()
             ReplaySummary.from_dict(self.to_dict()).save(tmp)
         return out_dir
+
+
+def _write_bag(job: tuple[Recording, Path]) -> Path:
+    """One run as a rosbag2-MCAP bag (exact odometry), as the replay folder keeps it."""
+    from fieldkit.io.writers import write_recording
+
+    rec, path = job
+    return write_recording(rec, path, format="rosbag2-mcap", odom_noise=False)
 
 
 def _failures(m: Mapping[str, Any]) -> str:

@@ -22,8 +22,8 @@ if TYPE_CHECKING:
 
     from fieldkit.results.types import DemoSummary
 
-__all__ = ["build_report", "render_report", "write_report", "LoadedResult", "ReportFiles", "Report", "Section",
-           "Table", "Figure", "Number", "ReportBuilder", "FIGURE_FORMATS"]
+__all__ = ["build_report", "render_report", "write_report", "write_result_rrd", "LoadedResult", "ReportFiles",
+           "Report", "Section", "Table", "Figure", "Number", "ReportBuilder", "FIGURE_FORMATS"]
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ def _titles(kind: str, source: str) -> str:
 
 
 def build_report(path: str | Path, recording: Any = None, t_start_s: float | None = None,
-                 label: str | None = None) -> LoadedResult:
+                 label: str | None = None, executor: Any = None) -> LoadedResult:
     """The report of the result at ``path``.
 
     Args:
@@ -71,6 +71,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
         t_start_s: Start of the metrics window (default: the result's, else the paper's field window 15 s).
         label: How the report names the result (default: ``path``), e.g. its final place when it is
             rendered from a folder that is still being built.
+        executor: For a demo folder, an executor whose workers draw the identification's figures (as PNG)
+            while this process draws the rest (:mod:`fieldkit.study.beside`); None draws everything here.
 
     Raises:
         RecordingError: the path holds nothing fieldkit can report on, or its ``result.json`` /
@@ -78,7 +80,7 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
             another program): one line naming the folder, never an internal error.
     """
     try:
-        return _build_report(path, recording, t_start_s, label)
+        return _build_report(path, recording, t_start_s, label, executor)
     except (TypeError, ValueError, KeyError, AttributeError, IndexError) as err:
         detail = str(err).splitlines()[0][:160] if str(err) else ""
         raise RecordingError(f"{path}: a field of its result.json or audit.json has the wrong type or shape "
@@ -87,7 +89,7 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
 
 
 def _build_report(path: str | Path, recording: Any = None, t_start_s: float | None = None,
-                  label: str | None = None) -> LoadedResult:
+                  label: str | None = None, executor: Any = None) -> LoadedResult:
     """:func:`build_report` without the translation of shape errors."""
     from fieldkit.atomic.temporaries import recover_hidden
     from fieldkit.report import recording_report as rr_
@@ -132,9 +134,7 @@ def _build_report(path: str | Path, recording: Any = None, t_start_s: float | No
             disturbance = rec.table("disturbance")[["X", "Y", "N"]] if rec.has("disturbance") else None
         case rt.ReplaySummary():
             sections = res_.replay_sections(b, path, typed)
-            runs = res_.load_runs(path / "runs", ["logged", "closure", *list(typed.controllers or [])])
-            if (path / "disturbance.parquet").exists():
-                disturbance = _disturbance(path / "disturbance.parquet")
+            runs, disturbance = _replay_runs(path, typed)
         case rt.SweepSummary():
             sections = res_.sweep_sections(b, path, typed)
         case rt.ReproduceSummary():
@@ -148,7 +148,7 @@ def _build_report(path: str | Path, recording: Any = None, t_start_s: float | No
                 raise RecordingError(f"{path}: the identify result names no parameter file that exists ({toml})")
             return _build_report(toml, recording, t_start_s)
         case rt.DemoSummary():
-            sections, runs, disturbance = _demo_sections(b, path, typed, window, recording)
+            sections, runs, disturbance = _demo_sections(b, path, typed, window, recording, executor)
         case _:
             raise RecordingError(f"{path}: fieldkit cannot report on a {kind!r} result yet")
     for s in sections:
@@ -173,13 +173,15 @@ def _make_a_result(path: Path) -> str:
             "`fieldkit report replay --out report`")
 
 
-def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: float, fitted_on: Any = None
-                   ) -> tuple[list[Section], dict[str, Any], pd.DataFrame | None]:
+def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: float, fitted_on: Any = None,
+                   executor: Any = None) -> tuple[list[Section], dict[str, Any], pd.DataFrame | None]:
     """A demo folder in the day-after order: the replay's answer and runs, then the import's audit, the
     identification and what was done (the sections are sorted by role when the report is built).
 
     ``fitted_on`` is the recording the identification was fitted on, when the caller has it open (the demo
-    does); otherwise it is read again from the path the result names."""
+    does); otherwise it is read again from the path the result names. With an ``executor`` whose workers
+    are other processes (:mod:`fieldkit.study.beside`), the identification's figures are drawn there (from
+    the files the result names) while this process draws the replay's."""
     from fieldkit.report import recording_report as rr_
     from fieldkit.results.files import result_path
 
@@ -191,20 +193,20 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
     runs: dict[str, Any] = {}
     disturbance = None
     done: list[tuple[Any, ...]] = [(f"{k}: ", str(v.relative_to(path))) for k, v in parts.items()]
+    fitted_path = result.identify_recording if result.identify_recording and Path(result.identify_recording).exists() \
+        else None
+    identify_figures = None
+    if "identify" in parts and fitted_path is not None:
+        from fieldkit.study.beside import Beside, runs_elsewhere
+
+        if runs_elsewhere(executor):
+            identify_figures = Beside(executor, _identify_figures, [(parts["identify"], fitted_path)])
     if "import" in parts:
         s, rec = rr_.import_sections(b, parts["import"], window, tag="import_", runs=not parts.get("replay"),
                                      audit_role="audit")
         sections += s
-    if "identify" in parts:
-        from fieldkit.config import read_toml
-
-        if fitted_on is None and result.identify_recording and Path(result.identify_recording).exists():
-            from fieldkit.io import open_recording
-
-            fitted_on = open_recording([result.identify_recording])
-        sections += rr_.identify_sections(b, parts["identify"], read_toml(parts["identify"], "parameter file"),
-                                          fitted_on)
-    if "replay" in parts:
+    replay: list[Section] = []
+    if "replay" in parts:  # into a builder of its own: its numbers join the report's after the identification's
         from fieldkit.report import result_report as res_
         from fieldkit.results.types import ReplaySummary
 
@@ -212,6 +214,16 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
         sub = ReportBuilder("", "replay", str(folder))
         replay_result = ReplaySummary.load(folder)
         replay = res_.replay_sections(sub, folder, replay_result, tag="replay_")
+    if "identify" in parts:
+        from fieldkit.config import read_toml
+
+        if fitted_on is None and fitted_path is not None:
+            from fieldkit.io import open_recording
+
+            fitted_on = open_recording([fitted_path])
+        sections += rr_.identify_sections(b, parts["identify"], read_toml(parts["identify"], "parameter file"),
+                                          fitted_on, None if identify_figures is None else identify_figures.result()[0])
+    if "replay" in parts:
         for k, v in sub.numbers.items():
             b.num(f"replay.{k}", v)
         for s_ in replay:
@@ -221,12 +233,34 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
                 s_ = Section(s_.title, s_.paragraphs, s_.tables, s_.figures, tuple(done) + s_.items, s_.role)
                 done = []
             sections.append(s_)
-        runs = res_.load_runs(folder / "runs", ["logged", "closure", *list(replay_result.controllers or [])])
-        if (folder / "disturbance.parquet").is_file():
-            disturbance = _disturbance(folder / "disturbance.parquet")
+        runs, disturbance = _replay_runs(folder, replay_result)
     if done:
         sections.append(Section("Provenance", items=tuple(done), role="provenance"))
     return sections, runs, disturbance
+
+
+def _identify_figures(task: tuple[Path, str]) -> tuple[tuple, tuple]:
+    """A helper's task: :func:`~fieldkit.report.recording_report.identify_figures` of a parameter file and the
+    recording it was fitted on, as PNG (a figure drawn elsewhere is not drawn again as SVG or PDF)."""
+    from dataclasses import replace
+
+    from fieldkit.config import read_toml
+    from fieldkit.io import open_recording
+    from fieldkit.report.recording_report import identify_figures
+
+    toml, recording = task
+    drawn = identify_figures(read_toml(toml, "parameter file"), open_recording([recording]))
+    return tuple(tuple(replace(f, render=None) for f in group) for group in drawn)  # type: ignore[return-value]
+
+
+def _replay_runs(folder: Path, result: Any) -> tuple[dict[str, Any], pd.DataFrame | None]:
+    """The runs of a replay folder as the report and its ``.rrd`` show them (logged, closure, the
+    controllers), and its reconstructed disturbance (None without one)."""
+    from fieldkit.report import result_report as res_
+
+    runs = res_.load_runs(folder / "runs", ["logged", "closure", *list(result.controllers or [])])
+    path = folder / "disturbance.parquet"
+    return runs, (_disturbance(path) if path.is_file() else None)
 
 
 def _disturbance(path: Path) -> pd.DataFrame:
@@ -259,25 +293,58 @@ def write_report(report: Report, out: str | Path, figures: tuple[str, ...] = ("p
 
 def render_report(path: str | Path, out: str | Path, rrd: str | Path | None = None, recording: Any = None,
                   t_start_s: float | None = None, label: str | None = None, figures: tuple[str, ...] = ("png",),
-                  command: str | None = None) -> ReportFiles:
+                  command: str | None = None, executor: Any = None) -> ReportFiles:
     """Report the result at ``path`` into the folder ``out`` and, with ``rrd``, write a Rerun recording of its runs.
 
     ``label`` names the result in the report instead of ``path`` (see :func:`build_report`); ``figures``
     are the file formats of the figures (``png``, ``svg``, ``pdf``); ``command`` is kept in the ``.rrd``'s
-    properties as the command that made it.
+    properties as the command that made it; ``executor`` (a PNG-only report of a demo folder) draws the
+    identification's figures in its workers (see :func:`build_report`).
     """
-    loaded = build_report(path, recording, t_start_s, label)
+    beside = executor if tuple(dict.fromkeys(figures)) == ("png",) else None
+    loaded = build_report(path, recording, t_start_s, label, beside)
     rrd_path = None
     if rrd is not None:
-        if not loaded.runs:
-            raise ConfigError(f"a {loaded.kind} result holds no trajectories to put in a Rerun recording")
-        from fieldkit.viz import write_rrd
-
-        frame = "body frame (logged)" if loaded.kind == "import" else "inertial frame"
-        rrd_path = write_rrd(rrd, loaded.runs, disturbance=loaded.disturbance, command=command,
-                             disturbance_frame=frame)
+        rrd_path = _write_rrd(loaded, rrd, command)
     folder = write_report(loaded.report, out, figures)
     formats = tuple(dict.fromkeys(("png", *figures)))
     names = [f.name if fmt == "png" else f"{f.stem}.{fmt}" for f in loaded.report.figures for fmt in formats]
     return ReportFiles(loaded.kind, folder, folder / "report.html", folder / "report.md", folder / "report.json",
                        tuple(folder / "figures" / n for n in names), rrd_path)
+
+
+def write_result_rrd(path: str | Path, rrd: str | Path, command: str | None = None) -> Path:
+    """The ``.rrd`` :func:`render_report` writes for the result at ``path``, without its pages.
+
+    A replay folder, or a demo folder with a replay, has its runs read straight from their files (no figure
+    is drawn), so another process can write the ``.rrd`` while this one draws the pages
+    (:func:`fieldkit.demo.run_demo`); any other result is reported first.
+
+    Raises:
+        ConfigError: the result holds no trajectories.
+    """
+    from fieldkit.results import types as rt
+    from fieldkit.results.files import result_path
+
+    path = Path(path)
+    typed = rt.load_result(path) if (path / "result.json").is_file() else None
+    folder = None
+    if isinstance(typed, rt.ReplaySummary):
+        folder, replay_result = path, typed
+    elif isinstance(typed, rt.DemoSummary) and "replay" in dict(typed.parts or {}):
+        folder = result_path(path, dict(typed.parts or {})["replay"], "its replay part")
+        replay_result = rt.ReplaySummary.load(folder)
+    if folder is None or typed is None:
+        return _write_rrd(build_report(path), rrd, command)
+    runs, disturbance = _replay_runs(folder, replay_result)
+    return _write_rrd(LoadedResult(typed.KIND, Report("", typed.KIND, str(path), ()), runs, disturbance), rrd, command)
+
+
+def _write_rrd(loaded: LoadedResult, rrd: str | Path, command: str | None) -> Path:
+    """The ``.rrd`` of a loaded result's runs (a ConfigError for a result without any)."""
+    if not loaded.runs:
+        raise ConfigError(f"a {loaded.kind} result holds no trajectories to put in a Rerun recording")
+    from fieldkit.viz import write_rrd
+
+    frame = "body frame (logged)" if loaded.kind == "import" else "inertial frame"
+    return write_rrd(rrd, loaded.runs, disturbance=loaded.disturbance, command=command, disturbance_frame=frame)

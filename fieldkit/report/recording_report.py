@@ -13,7 +13,7 @@ from fieldkit.recording.recording import Recording
 from fieldkit.report import figures as figs
 from fieldkit.report.document import Cell, ReportBuilder, Section, Table
 
-__all__ = ["read_import_dir", "import_sections", "identify_sections", "run_sections", "metrics_table",
+__all__ = ["read_import_dir", "import_sections", "identify_sections", "identify_figures", "run_sections", "metrics_table",
            "audit_section", "SEVERITY_ORDER", "FIELD_WINDOW_S", "VS_LABELS"]
 
 SEVERITY_ORDER = {"error": 0, "warning": 1, "info": 2}
@@ -208,10 +208,28 @@ def _paper_params() -> dict[str, float]:
     return VesselParams().as_dict()
 
 
+def identify_figures(table: Mapping[str, Any], recording: Recording | None = None) -> tuple[tuple, tuple]:
+    """The identification's figures: its parameters against the paper's (when every one has a paper value),
+    and, with the recording it was fitted on, the validation simulation and its residuals."""
+    vessel, sysid = dict(table.get("vessel") or {}), dict(table.get("sysid") or {})
+    ci = dict(sysid.get("ci95") or {})
+    paper = _paper_params()
+    names = [n for n in ci if n in vessel]
+    params: tuple = ()
+    if names and all(n in paper for n in names):
+        params = (figs.params_figure(names, [vessel[n] for n in names], [tuple(ci[n]) for n in names],
+                                     [paper[n] for n in names]),)
+    validation = _validation_figures(vessel, sysid.get("thrust_gains"), recording) if recording is not None else ()
+    return params, validation
+
+
 def identify_sections(b: ReportBuilder, path: Path, table: Mapping[str, Any],
-                      recording: Recording | None = None) -> list[Section]:
+                      recording: Recording | None = None, figures: tuple[tuple, tuple] | None = None
+                      ) -> list[Section]:
     """Parameters with 95 % intervals next to the paper's, validation numbers, warnings and, with the
-    recording, a validation simulation and its residuals."""
+    recording, a validation simulation and its residuals (``figures``: :func:`identify_figures` of the same
+    table and recording, when they were drawn already, e.g. in another process)."""
+    params_figs, vfigs = figures if figures is not None else identify_figures(table, recording)
     vessel, sysid = dict(table.get("vessel") or {}), dict(table.get("sysid") or {})
     std, ci = dict(sysid.get("std") or {}), dict(sysid.get("ci95") or {})
     paper = _paper_params()
@@ -228,10 +246,6 @@ def identify_sections(b: ReportBuilder, path: Path, table: Mapping[str, Any],
                      "yes" if prior is not None and lo <= prior <= hi else "no"))
     b.data["params_file"] = {"vessel": vessel, "sysid": sysid}
     sections = []
-    figures = []
-    if names and all(n in paper for n in names):
-        figures.append(figs.params_figure(names, [vessel[n] for n in names], [tuple(ci[n]) for n in names],
-                                          [paper[n] for n in names]))
     paras = []
     gains = sysid.get("thrust_gains")
     if gains:
@@ -241,7 +255,7 @@ def identify_sections(b: ReportBuilder, path: Path, table: Mapping[str, Any],
     sections.append(Section("Identified parameters", paragraphs=tuple(paras), tables=(Table(
         "Parameters with 95 % intervals", ("parameter", "value", "std", "95 % low", "95 % high", "paper",
                                            "vs paper [%]", "paper inside 95 %"), tuple(rows),
-        "Intervals: segment-clustered sandwich (see README, System identification)."),), figures=tuple(figures),
+        "Intervals: segment-clustered sandwich (see README, System identification)."),), figures=tuple(params_figs),
         role="identification"))
     val = dict(sysid.get("validation") or {})
     vparas: list[tuple[Cell, ...]] = []
@@ -253,7 +267,6 @@ def identify_sections(b: ReportBuilder, path: Path, table: Mapping[str, Any],
                        " m with the paper's; NRMSE u ", b.num("validation.nrmse_u", val.get("nrmse_u"), 3),
                        ", v ", b.num("validation.nrmse_v", val.get("nrmse_v"), 3), ", r ",
                        b.num("validation.nrmse_r", val.get("nrmse_r"), 3), " (0 is perfect, 1 as bad as the mean)."))
-    vfigs = _validation_figures(vessel, gains, recording) if recording is not None else ()
     if not vfigs:
         vparas.append(("Give the recording the parameters were identified from to see the validation "
                        "simulation and its residuals.",))
