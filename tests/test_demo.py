@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from fieldkit.atomic.temporaries import TMP_MARK
 from fieldkit.cli import main
@@ -91,3 +93,26 @@ def test_demo_never_replaces_a_foreign_folder(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path)]) == 2
     assert "not a demo folder written by fieldkit" in capsys.readouterr().err
     assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+#: ``fieldkit demo`` through the CLI, with the demo itself replaced by a report of the process's threads.
+_DEMO_THREADS = ("import os, sys\n"
+                 "import fieldkit.demo as demo\n"
+                 "def threads(*args, **kwargs):\n"
+                 "    import numpy\n"
+                 "    print('threads', len(os.listdir('/proc/self/task')), os.environ.get('OPENBLAS_NUM_THREADS'))\n"
+                 "    raise SystemExit(0)\n"
+                 "demo.run_demo = threads\n"
+                 "from fieldkit.cli import main\n"
+                 "sys.exit(main(['demo', '--out', sys.argv[1]]))\n")
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs /proc")
+def test_the_demo_command_starts_numpy_on_one_blas_thread(tmp_path):
+    """Its helper process works on the other core, where a second BLAS thread of this process would spin."""
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                            "GOTO_NUM_THREADS")}
+    proc = subprocess.run([sys.executable, "-c", _DEMO_THREADS, str(tmp_path / "demo")], capture_output=True,
+                          text=True, env=env, timeout=120, cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 0, proc.stderr
+    assert "threads 1 1" in proc.stdout, proc.stdout

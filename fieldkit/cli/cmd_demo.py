@@ -20,6 +20,11 @@ def demo(
                                                   "band is the same)."),
 ) -> None:
     """Inspect, import, identify, replay MPC vs MPC-CBF, report and write a Rerun recording."""
+    from fieldkit.cli.import_run import one_blas_thread
+
+    # before numpy: its small products gain nothing from a second BLAS thread, which spins on the core
+    # the demo's helper process works on (0.5 s of the warm demo's wall time, 1.2 s of its CPU)
+    one_blas_thread()
     from fieldkit.cli.common import check_output, option_in_range, print_json
     from fieldkit.demo import default_recordings_dir, run_demo
 

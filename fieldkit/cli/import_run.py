@@ -180,8 +180,8 @@ def keep_freed_memory() -> bool:
 def one_blas_thread() -> bool:
     """Start numpy's BLAS with no worker threads (``OPENBLAS_NUM_THREADS=1`` unless set): True if it took effect.
 
-    For the process that runs one ``fieldkit import``, before numpy is imported (later it changes nothing,
-    and it returns False). The import does no linear algebra, but OpenBLAS starts a worker per further
+    For the process that runs one ``fieldkit import`` or ``fieldkit demo``, before numpy is imported (later
+    it changes nothing, and it returns False). The import does no linear algebra, but OpenBLAS starts a worker per further
     core when numpy is imported, and each spins for a while before it sleeps: CPU taken from the command
     and whatever else shares the cores (about 5 % of the command's CPU on the 1 GB bench files).
     """
