@@ -75,3 +75,47 @@ def test_a_calibration_on_a_helper_process_equals_the_one_in_process():
     a, b = here.info["calibration"], beside.info["calibration"]
     assert a == b and a["twins"] == 3
     assert beside.differences == here.differences
+
+
+def _leaves_a_mark_at_exit(path: str) -> int:
+    """Runs in the worker: registers an exit handler that would write ``path`` in the worker's teardown."""
+    import atexit
+
+    atexit.register(lambda: Path(path).write_text("teardown"))
+    return os.getpid()
+
+
+def _started_then_waits(paths: tuple[str, str]) -> tuple[int, bool]:
+    Path(paths[0]).write_text("started")
+    return _waits_for(paths[1])
+
+
+def _wait_for_file(path: Path) -> None:
+    deadline = time.monotonic() + _PATIENCE_S
+    while not path.exists():
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.01)
+
+
+def test_closing_an_idle_pool_stops_its_workers_without_their_teardown(tmp_path):
+    mark = tmp_path / "mark"
+    pool = ProcessPoolExecutor(1)
+    [(_, pid)] = list(pool.map_unordered(_leaves_a_mark_at_exit, [str(mark)]))
+    pool.close()
+    assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
+    assert not mark.exists()  # stopped, not torn down: its exit handler never ran
+
+
+def test_closing_a_pool_with_an_unfinished_item_waits_for_it(tmp_path):
+    started, sign = tmp_path / "started", tmp_path / "sign"
+    pool = ProcessPoolExecutor(1)
+    beside = Beside(pool, _started_then_waits, [(str(started), str(sign))])
+    _wait_for_file(started)  # the item runs in the worker
+    import threading
+
+    closing = threading.Thread(target=pool.close)
+    closing.start()
+    sign.write_text("go")
+    closing.join()
+    [(pid, saw)] = beside.result()  # finished, not killed by the close
+    assert saw and pid != os.getpid()

@@ -116,3 +116,27 @@ def test_the_demo_command_starts_numpy_on_one_blas_thread(tmp_path):
                           text=True, env=env, timeout=120, cwd=Path(__file__).resolve().parents[1])
     assert proc.returncode == 0, proc.stderr
     assert "threads 1 1" in proc.stdout, proc.stdout
+
+
+#: ``fieldkit demo`` as the console script runs it (``main()`` reading sys.argv), the demo replaced by a stub
+#: that registers an exit handler: the process must end with its output flushed and without the teardown.
+_DEMO_EXIT = ("import atexit, sys\n"
+              "from pathlib import Path\n"
+              "import fieldkit.demo as demo\n"
+              "from fieldkit.demo import DemoResult\n"
+              "def stub(out, recordings=None, progress=None, workers=None):\n"
+              "    atexit.register(lambda: print('teardown ran', flush=True))\n"
+              "    out = Path(out)\n"
+              "    return DemoResult(out, out / 'r.html', out / 'd.rrd', out / 'p.toml', out / 'replay')\n"
+              "demo.run_demo = stub\n"
+              "from fieldkit.cli import main\n"
+              "sys.argv = ['fieldkit', 'demo', '--out', sys.argv[1]]\n"
+              "sys.exit(main())\n")
+
+
+def test_the_demo_command_ends_without_the_interpreters_teardown(tmp_path):
+    proc = subprocess.run([sys.executable, "-c", _DEMO_EXIT, str(tmp_path / "demo")], capture_output=True,
+                          text=True, timeout=120, cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 0, proc.stderr
+    assert f"report: {tmp_path / 'demo' / 'r.html'}" in proc.stdout  # flushed before the process ended
+    assert "teardown ran" not in proc.stdout

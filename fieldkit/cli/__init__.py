@@ -113,6 +113,11 @@ def _debug_requested(args: Sequence[str]) -> bool:
     return False
 
 
+def _command(args: Sequence[str]) -> str | None:
+    """The command name: the first argument that is not a root option."""
+    return next((arg for arg in args if not arg.startswith("-")), None)
+
+
 def _error(message: object) -> int:
     print(f"fieldkit: error: {one_line(message)}", file=sys.stderr)
     return EXIT_ERROR
@@ -188,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
               "unfinished ones were removed", file=sys.stderr)
         _forget_interrupt()
         return EXIT_SIGTERM if sig == signal.SIGTERM else EXIT_SIGINT
-    if fast is not None and argv is None and code == 0:  # this process ran one import: no teardown (import_run)
+    # this process ran one import, or one demo (its helper already stopped): no teardown (import_run.leave_now)
+    if argv is None and code in (0, None) and (fast is not None or _command(args) == "demo"):
         from fieldkit.cli.import_run import leave_now
 
         leave_now(0)

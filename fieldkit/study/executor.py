@@ -110,6 +110,9 @@ class ProcessPoolExecutor(_Closing):
     caller can rerun the rest. As with any ``spawn`` pool, a script that uses
     it must keep its top-level code under ``if __name__ == "__main__":`` (the
     workers import the script's main module); the ``fieldkit`` command does.
+    Closing a pool whose workers are idle (every item handed to it has
+    finished) stops them at once: their interpreters' teardown (0.4 s for a
+    worker that loaded casadi, matplotlib and rerun) is not waited for.
     """
 
     def __init__(self, workers: int) -> None:
@@ -119,6 +122,7 @@ class ProcessPoolExecutor(_Closing):
         self.description = f"{self.workers} local worker process(es)"
         self._pool: Any = None
         self._lock = threading.Lock()  # one pool, also when two threads submit (:class:`Beside`)
+        self._unfinished = 0  # items handed to the pool whose future is not done (under the lock)
 
     def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
         import multiprocessing
@@ -133,7 +137,7 @@ class ProcessPoolExecutor(_Closing):
                                   initializer=_init_worker)
             pool = self._pool
         with _sigint_blocked():  # workers are spawned by submit: born with Ctrl-C held back, then ignoring it
-            pending = {pool.submit(fn, item): i for i, item in enumerate(items)}
+            pending = {self._submit(pool, fn, item): i for i, item in enumerate(items)}
         done_count = 0
         try:
             while pending:
@@ -149,14 +153,32 @@ class ProcessPoolExecutor(_Closing):
             for future in pending:
                 future.cancel()
 
+    def _submit(self, pool: Any, fn: Callable[[T], R], item: T) -> Any:
+        with self._lock:
+            self._unfinished += 1
+        future = pool.submit(fn, item)
+        future.add_done_callback(self._finished)
+        return future
+
+    def _finished(self, _future: Any) -> None:
+        with self._lock:
+            self._unfinished -= 1
+
     def __exit__(self, *exc: object) -> None:
         if exc and exc[0] is not None and self._pool is not None:  # interrupted or failed: stop the running items now
-            for process in list(getattr(self._pool, "_processes", {}).values()):
-                process.terminate()
+            self._stop_workers()
         self.close()
+
+    def _stop_workers(self) -> None:
+        for process in list(getattr(self._pool, "_processes", {}).values()):
+            process.terminate()
 
     def close(self) -> None:
         if self._pool is not None:
+            with self._lock:
+                idle = self._unfinished == 0
+            if idle:  # nothing of theirs is pending: no need to wait for their teardown
+                self._stop_workers()
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
