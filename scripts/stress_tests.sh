@@ -21,9 +21,11 @@ PYTHON="${PYTHON:-.venv/bin/python}"
 [ -x "$PYTHON" ] || PYTHON="$(command -v python3)"
 
 # What runs: whole files whose every test starts processes, sends signals or waits; single tests elsewhere.
+# (tests/test_signals.py includes Ctrl-C of fieldkit demo while its helper process works.)
 SELECTION=(
   tests/test_signals.py                 # SIGINT/SIGTERM/SIGKILL of real import, simulate, replay, sweep
   tests/test_executor.py                # process pool, Dask LocalCluster, unreachable scheduler
+  tests/test_beside.py                  # work on a helper process while this one goes on; closing a busy pool
   tests/test_ci_run.py                  # .ci/run in bash with stand-in tools
   tests/test_report_browser.py          # headless Chromium over a pipe (waits for the load event)
   tests/test_viewer_browser.py          # the .rrd in the Rerun web viewer (rerun --serve-web + headless Chromium)

@@ -1,4 +1,4 @@
-"""SIGINT / SIGTERM during real ``import``, ``simulate`` and ``replay`` subprocesses: nothing lost, nothing half-written.
+"""SIGINT / SIGTERM during real ``import``, ``simulate``, ``replay`` and ``demo`` subprocesses: nothing lost, nothing half-written.
 
 Each case starts the real CLI, waits for a point in its work, sends the
 signal and then checks what a user relies on: exit 130 (SIGINT) or 143 (SIGTERM) with one line on stderr, the
@@ -266,3 +266,48 @@ def test_an_interrupt_that_escaped_generated_code_still_exits_130(tmp_path):
                           env=env, timeout=HANG_S)
     _assert_clean_exit(proc.returncode, proc.stderr, signal.SIGINT)
     assert not (tmp_path / "trial").exists()
+
+
+def _alive_in_group(pgid: int) -> list[str]:
+    """The processes of group ``pgid`` that still run (an exited one nobody reaped yet does not count)."""
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] not in ("Z", "X"):
+            alive.append(stat.parent.name)
+    return alive
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="needs /proc")
+def test_sigint_while_the_demos_helper_works_keeps_the_previous_demo_and_stops_the_helper(tmp_path):
+    """Ctrl-C in the replay step, while the helper process runs the calibration twins' true runs: exit 130,
+    the earlier demo byte for byte, no temporary, and no process of the command's group left running."""
+    out = tmp_path / "demo"
+    first = subprocess.run([sys.executable, "-m", "fieldkit", "demo", "--out", str(out), "--workers", "2"],
+                           capture_output=True, text=True, cwd=ROOT)
+    assert first.returncode == 0, first.stderr
+    before = _snapshot(out)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "fieldkit", "demo", "--out", str(out), "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
+                            start_new_session=True)
+    lines = []
+    assert proc.stderr is not None
+    for line in proc.stderr:  # the handshake: the replay's first progress line (the helper is at work then)
+        lines.append(line)
+        if "[4/5] replay 25 % done" in line:
+            break
+    else:
+        proc.wait()
+        raise AssertionError(f"the demo ended before its replay reported progress: {''.join(lines)}")
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal sends it: to the whole group
+    rest, err = proc.communicate(timeout=HANG_S)
+    _assert_clean_exit(proc.returncode, "".join(lines) + err, signal.SIGINT)
+    assert _snapshot(out) == before and _leftovers(tmp_path) == []
+    deadline = time.monotonic() + HANG_S  # the helper is stopped by the command before it exits; its reaping
+    while _alive_in_group(proc.pid) and time.monotonic() < deadline:  # by the kernel may trail the exit by a tick
+        time.sleep(0.01)
+    assert _alive_in_group(proc.pid) == []
