@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -190,26 +191,18 @@ def default_workers() -> int:
     return min(2, cores())
 
 
-class _helpers:
-    """``workers - 1`` helper processes for the demo's calibration (None for one worker), started at once
-    with their modules loaded in the background; closed (stopped, when the demo fails) on leaving."""
+def _helpers(workers: int) -> Any:
+    """``workers - 1`` helper processes for the demo's calibration (a context giving None for one worker),
+    started at once with their modules loaded in the background; closed (stopped, when the demo fails) on
+    leaving the ``with``."""
+    if workers < 2:
+        return nullcontext(None)
+    from fieldkit.study.beside import Beside
+    from fieldkit.study.executor import ProcessPoolExecutor
 
-    def __init__(self, workers: int) -> None:
-        self.workers = workers
-        self.executor: Any = None
-
-    def __enter__(self) -> Any:
-        if self.workers > 1:
-            from fieldkit.study.beside import Beside
-            from fieldkit.study.executor import ProcessPoolExecutor
-
-            self.executor = ProcessPoolExecutor(self.workers - 1)
-            Beside(self.executor, _warm_up, [None] * (self.workers - 1))  # nothing waits for it
-        return self.executor
-
-    def __exit__(self, *exc: object) -> None:
-        if self.executor is not None:
-            self.executor.__exit__(*exc)
+    pool = ProcessPoolExecutor(workers - 1)
+    Beside(pool, _warm_up, [None] * (workers - 1))  # nothing waits for it
+    return pool
 
 
 def _warm_up(_: Any) -> None:

@@ -130,8 +130,9 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     :func:`~fieldkit.replay.counterfactual.replay_closed_loop` would; passed in so this module stays below
     it); ``progress`` is called with the fraction done (the twins' true runs are the first half, their
     replays the second). ``plan`` and ``truths`` are the twins (:func:`plan_twins`, drawn with these
-    arguments) and their true runs when the caller has started them already (an object whose ``result()``
-    gives :func:`twin_truths` of the plan, e.g. run in another process beside the replay of the trial).
+    arguments) and their true runs when the caller has started them already (a
+    :class:`~fieldkit.study.beside.Beside` of :func:`twin_truths` over ``[plan]``, e.g. in another process
+    beside the replay of the trial).
 
     Raises:
         ConfigError: ``k`` outside [2, :data:`MAX_TWINS`].
@@ -143,7 +144,7 @@ def twin_calibration(rec: Recording, result: Any, *, parameters: ParameterFile, 
     setup, rng = plan.setup, plan.rng
     notes = list(plan.notes)
     if truths is not None:
-        traces = truths.result()
+        [traces] = truths.result()
     else:
         traces = twin_truths(plan, None if progress is None else (lambda f: progress(0.5 * f)))
     twin_parameters = replace(parameters, cov=None, cov_names=())

@@ -119,17 +119,4 @@ def _twins(rec: Recording, setup: Any, k: int, seed: int, config: Any, solver: s
     plan = plan_twins(rec, setup.tau, parameters=setup.pfile, controllers=setup.names,
                       logged_controller=setup.logged_name, k=k, seed=seed, config=config, solver=solver,
                       dt_plant=dt_plant, dt_control=dt_control)
-    if not runs_elsewhere(scheduler):
-        return plan, None
-    beside = Beside(scheduler, twin_truths, [plan])
-    return plan, _First(beside)
-
-
-class _First:
-    """The one result of a :class:`~fieldkit.study.beside.Beside` of one item."""
-
-    def __init__(self, beside: Any) -> None:
-        self._beside = beside
-
-    def result(self) -> Any:
-        return self._beside.result()[0]
+    return plan, (Beside(scheduler, twin_truths, [plan]) if runs_elsewhere(scheduler) else None)

@@ -90,10 +90,6 @@ class TwinPlan:
     dt_plant: float
     dt_control: float
 
-    @property
-    def k(self) -> int:
-        return len(self.boats)
-
 
 def plan_twins(rec: Recording, tau: pd.DataFrame, *, parameters: ParameterFile, controllers: Sequence[str],
                logged_controller: str, k: int, seed: int = 0, config: Any = None, solver: str | None = None,

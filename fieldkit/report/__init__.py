@@ -193,8 +193,8 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
     runs: dict[str, Any] = {}
     disturbance = None
     done: list[tuple[Any, ...]] = [(f"{k}: ", str(v.relative_to(path))) for k, v in parts.items()]
-    fitted_path = result.identify_recording if result.identify_recording and Path(result.identify_recording).exists() \
-        else None
+    fitted = result.identify_recording
+    fitted_path = fitted if fitted and Path(fitted).exists() else None
     identify_figures = None
     if "identify" in parts and fitted_path is not None:
         from fieldkit.study.beside import Beside, runs_elsewhere
@@ -305,7 +305,7 @@ def render_report(path: str | Path, out: str | Path, rrd: str | Path | None = No
     loaded = build_report(path, recording, t_start_s, label, beside)
     rrd_path = None
     if rrd is not None:
-        rrd_path = _write_rrd(loaded, rrd, command)
+        rrd_path = _write_rrd(loaded.kind, loaded.runs, loaded.disturbance, rrd, command)
     folder = write_report(loaded.report, out, figures)
     formats = tuple(dict.fromkeys(("png", *figures)))
     names = [f.name if fmt == "png" else f"{f.stem}.{fmt}" for f in loaded.report.figures for fmt in formats]
@@ -335,16 +335,17 @@ def write_result_rrd(path: str | Path, rrd: str | Path, command: str | None = No
         folder = result_path(path, dict(typed.parts or {})["replay"], "its replay part")
         replay_result = rt.ReplaySummary.load(folder)
     if folder is None or typed is None:
-        return _write_rrd(build_report(path), rrd, command)
+        loaded = build_report(path)
+        return _write_rrd(loaded.kind, loaded.runs, loaded.disturbance, rrd, command)
     runs, disturbance = _replay_runs(folder, replay_result)
-    return _write_rrd(LoadedResult(typed.KIND, Report("", typed.KIND, str(path), ()), runs, disturbance), rrd, command)
+    return _write_rrd(typed.KIND, runs, disturbance, rrd, command)
 
 
-def _write_rrd(loaded: LoadedResult, rrd: str | Path, command: str | None) -> Path:
-    """The ``.rrd`` of a loaded result's runs (a ConfigError for a result without any)."""
-    if not loaded.runs:
-        raise ConfigError(f"a {loaded.kind} result holds no trajectories to put in a Rerun recording")
+def _write_rrd(kind: str, runs: dict[str, Any], disturbance: Any, rrd: str | Path, command: str | None) -> Path:
+    """The ``.rrd`` of a result's runs (a ConfigError for a result without any)."""
+    if not runs:
+        raise ConfigError(f"a {kind} result holds no trajectories to put in a Rerun recording")
     from fieldkit.viz import write_rrd
 
-    frame = "body frame (logged)" if loaded.kind == "import" else "inertial frame"
-    return write_rrd(rrd, loaded.runs, disturbance=loaded.disturbance, command=command, disturbance_frame=frame)
+    frame = "body frame (logged)" if kind == "import" else "inertial frame"
+    return write_rrd(rrd, runs, disturbance=disturbance, command=command, disturbance_frame=frame)
