@@ -211,7 +211,7 @@ def _warm_up(_: Any) -> None:
     import matplotlib.figure  # noqa: F401
     import rerun  # noqa: F401
     import rosbags.rosbag2  # noqa: F401
-    import scipy.signal  # noqa: F401  (the twin replays' reconstruction: about a second to import)
+    import scipy.linalg.lapack  # noqa: F401  (the twin replays' zero-phase low-pass)
 
     import fieldkit.control.registry  # noqa: F401
     import fieldkit.io.writers.bags  # noqa: F401

@@ -20,6 +20,7 @@ __all__ = [
     "ControllerError",
     "SysidError",
     "CompileError",
+    "ExecutorError",
 ]
 
 
@@ -56,3 +57,7 @@ class SysidError(FieldkitError):
 
 class CompileError(FieldkitError):
     """A casadi function could not be compiled to C (no compiler, or the compiler failed)."""
+
+
+class ExecutorError(FieldkitError):
+    """Work could not be run: an unreachable scheduler, a worker that died, a cluster that did not start."""

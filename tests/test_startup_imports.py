@@ -11,9 +11,9 @@ is drawn as plain text), nor pyarrow.parquet and its file systems (the
 compiled parquet writer is used directly), nor numpy.ma (np.unique, np.median
 and np.percentile import it; fieldkit.recording.arrays gives their values), nor the controllers and the
 vessel model (the capability table needs the controllers' names only), nor, for an MCAP file, the ROS1
-reader and the salvage of damaged files. A module listed here that comes back on either path
-(a module-level import added somewhere below the command) fails the test,
-named. The start-up time itself is measured by scripts/bench_import.py, not here.
+reader and the salvage of damaged files; and a replay imports neither scipy.signal nor
+scipy.integrate. A module listed here that comes back on any path (a module-level import added
+somewhere below the command) fails the test, named. The start-up time itself is measured by scripts/bench_import.py, not here.
 """
 
 from __future__ import annotations
@@ -90,3 +90,19 @@ def test_a_malformed_import_line_still_gets_typers_usage_error(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "fieldkit", "import", str(tmp_path / "x.mcap"), "--out",
                            str(tmp_path / "o"), "--rate", "fast"], capture_output=True, text=True, cwd=ROOT, env=env)
     assert proc.returncode == 2 and "--rate" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+#: Off the path of a replay (issue 20): scipy.signal takes 0.5-0.9 s to import and the replay needed four of its
+#: functions (fieldkit.replay.filters computes them); scipy.integrate and scipy.stats for one function each.
+NOT_FOR_REPLAY = {"scipy.signal", "scipy.integrate", "scipy.stats"}
+
+
+def test_a_replay_with_the_imu_fusion_leaves_scipy_signal_out(tmp_path):
+    """The bundled paper run (IMU fused: Savitzky-Golay derivatives, the zero-phase Butterworth low-pass, the
+    trapezoid integral; the current's smoothing; the closure error's smoothed track) replayed under MPC."""
+    names = _imported("replay", str(ROOT / "recordings" / "paper_run"), "--controllers", "mpc", "--no-bags",
+                      "--out", str(tmp_path / "replay"))
+    assert (tmp_path / "replay" / "result.json").is_file()
+    assert {"fieldkit.replay.inertial", "fieldkit.replay.filters", "scipy.linalg"} <= names  # it fused the IMU
+    came_back = sorted(NOT_FOR_REPLAY & names)
+    assert not came_back, f"`fieldkit replay` imports {came_back}"

@@ -42,7 +42,7 @@ _CHUNK = 1 << 20
 
 def warm_up(_: int = 0) -> int:
     """Import what measuring a run imports on its first run (a worker does it while the parent hashes the
-    recordings: scipy.signal alone is about a CPU second); this process's id.
+    recordings: scipy.optimize and scipy.stats are about a CPU second); this process's id.
 
     The readers and decoders of the four formats, the metrics, the reconstruction, sysid and casadi, and the
     libraries they import lazily; an optional compression back end that is not installed is left to the run that
@@ -57,7 +57,6 @@ def warm_up(_: int = 0) -> int:
     import rosbags.typesys  # noqa: F401
     import scipy.interpolate  # noqa: F401
     import scipy.optimize  # noqa: F401
-    import scipy.signal  # noqa: F401
     import scipy.stats  # noqa: F401
     import yaml  # noqa: F401
 
@@ -77,6 +76,7 @@ def warm_up(_: int = 0) -> int:
     import fieldkit.io.readers.salvage  # noqa: F401
     import fieldkit.metrics  # noqa: F401
     import fieldkit.replay.current  # noqa: F401
+    import fieldkit.replay.filters  # noqa: F401
     import fieldkit.replay.reconstruct  # noqa: F401
     import fieldkit.sysid.identify  # noqa: F401
     import fieldkit.sysid.prepare  # noqa: F401

@@ -77,7 +77,7 @@ def split_current(tau: pd.DataFrame, table: pd.DataFrame, params: VesselParams,
         A DataFrame with ``X, Y, N`` (residual force, inertial), ``uc, vc`` and their
         posterior standard deviations ``uc_std, vc_std``; ``attrs`` carry the mean current.
     """
-    from scipy.signal import savgol_filter
+    from fieldkit.replay.filters import savgol_filter
 
     psi = np.unwrap(table["psi"].to_numpy(float))
     nu = table[["u", "v", "r"]].to_numpy(float)

@@ -15,7 +15,7 @@ terms, continuous across the commands' steps.
 1. IMU velocity ν_I: ∫ M⁻¹B f dt exactly (zero-order hold) plus the trapezoid
    integral of ``g`` over the IMU's own samples;
 2. complementary filter ν̂ = ν_I + LP(ν_odom − ν_I), LP a zero-phase
-   second-order Butterworth low-pass (``scipy.signal.butter``, ``filtfilt``)
+   second-order Butterworth low-pass (:mod:`fieldkit.replay.filters`: scipy's ``butter``, ``filtfilt``)
    around the difference's least-squares line, so the odometry sets the slow
    part and the IMU the fast one. The crossover follows the two noise levels,
    ω_c = n_a / n_v (white-noise densities of the IMU acceleration and of the
@@ -23,7 +23,7 @@ terms, continuous across the commands' steps.
    steady Kalman filter of a random walk), within :data:`CROSSOVER_HZ`. The
    yaw rate: the gyro with its offset taken from the odometry, then the
    inverse-variance mean of gyro and odometry;
-3. h = ν̂ − ∫M⁻¹B f is differentiated (``scipy.signal.savgol_filter``,
+3. h = ν̂ − ∫M⁻¹B f is differentiated (Savitzky–Golay, ``savgol_filter``,
    quadratic); over three samples that is the central difference, i.e. the
    exact mean of ḣ over the two control periods around a sample — the
    footing of the simulator's truth, which is a mean over each period. The
@@ -127,7 +127,7 @@ def noise_std(values: np.ndarray) -> np.ndarray:
     as smooth as a boat's motion; its median absolute deviation, corrected for
     the fit's own share of the noise, estimates the noise std robustly.
     """
-    from scipy.signal import savgol_coeffs, savgol_filter
+    from fieldkit.replay.filters import savgol_coeffs, savgol_filter
 
     x = np.asarray(values, float)
     if len(x) < 5:
@@ -162,7 +162,7 @@ def imu_samples(rec: Recording, t_first: float, t_last: float) -> tuple[pd.DataF
 
 def _lowpass(x: np.ndarray, t: np.ndarray, cutoff_hz: float) -> np.ndarray:
     """Zero-phase 2nd-order Butterworth low-pass of the columns of ``x`` that keeps their least-squares line."""
-    from scipy.signal import butter, filtfilt
+    from fieldkit.replay.filters import butter_lowpass2, filtfilt_gust
 
     A = np.stack([np.ones_like(t), t - t[0]], axis=1)
     coef, *_ = np.linalg.lstsq(A, x, rcond=None)
@@ -171,8 +171,8 @@ def _lowpass(x: np.ndarray, t: np.ndarray, cutoff_hz: float) -> np.ndarray:
     wn = 2.0 * cutoff_hz * dt
     if wn >= 0.99:
         return x.copy()
-    b, a = butter(2, wn)
-    return line + filtfilt(b, a, x - line, axis=0, method="gust")
+    b, a = butter_lowpass2(wn)
+    return line + filtfilt_gust(b, a, x - line)
 
 
 def _crossover(sigma_v: float, rate_v: float, sigma_a: float, rate_a: float) -> float:
@@ -185,11 +185,11 @@ def _crossover(sigma_v: float, rate_v: float, sigma_a: float, rate_a: float) -> 
 
 def _integral(t_imu: np.ndarray, g: np.ndarray, t: np.ndarray) -> np.ndarray:
     """∫ g dt from ``t[0]`` to each ``t`` (trapezoid over the IMU samples and the grid points)."""
-    from scipy.integrate import cumulative_trapezoid
+    from fieldkit.replay.filters import cumulative_trapezoid
 
     times = np.union1d(t, t_imu[(t_imu > t[0]) & (t_imu < t[-1])])
     vals = np.stack([np.interp(times, t_imu, g[:, j]) for j in range(g.shape[1])], axis=1)
-    G = cumulative_trapezoid(vals, times, axis=0, initial=0.0)
+    G = cumulative_trapezoid(vals, times)
     return G[np.searchsorted(times, t)]
 
 
@@ -201,7 +201,7 @@ def _samples(window_s: float, dt: float, n: int) -> int:
 def _derivative(h: np.ndarray, dt: float, window_s: float) -> np.ndarray:
     """Savitzky–Golay derivative (quadratic; over three samples the central difference, i.e. the exact mean
     of the derivative over the two periods around each sample)."""
-    from scipy.signal import savgol_filter
+    from fieldkit.replay.filters import savgol_filter
 
     return savgol_filter(h, _samples(window_s, dt, len(h)), 2, deriv=1, delta=dt, axis=0, mode="interp")
 
@@ -212,7 +212,7 @@ def _choose(h: np.ndarray, dt: float, scale: np.ndarray, force_rms: float, walk:
     ``walk``: the noise of ``h`` is a random walk (integrated IMU noise), whose
     per-sample steps are white; else ``h`` carries white noise (a measured rate).
     """
-    from scipy.signal import savgol_coeffs
+    from fieldkit.replay.filters import savgol_coeffs
 
     sigma = float(np.linalg.norm(noise_std(np.diff(h, axis=0) if walk else h) * scale))
     for window in WINDOWS_S:

@@ -7,8 +7,8 @@ model: τ̂ = M ν̇ + C(ν)ν + D ν − B (g ∘ f), ``g`` the thrust gains.
 accelerations are fused with the odometry (:mod:`fieldkit.replay.inertial`):
 ν̇ then needs no long smoothing window, and noisy odometry costs little.
 Without one, or when it disagrees with the odometry, ν̇ and the
-smoothed right-hand side come from ``scipy.signal.savgol_filter`` (a local
-polynomial fit: the derivative of noisy velocities without amplifying the
+smoothed right-hand side come from a Savitzky–Golay filter (a local
+polynomial fit, :mod:`fieldkit.replay.filters`: the derivative of noisy velocities without amplifying the
 noise as finite differences do). The same filter smooths every term, so τ̂ is
 the smoothed disturbance, not the disturbance plus the filter's lag against
 the thrust. The thrust command ``f_k`` acts over ``[t_k, t_k + dt)``; at the
@@ -110,7 +110,7 @@ def choose_window(table: pd.DataFrame, params: VesselParams | None = None,
     (simulated) velocities get the shortest window, SLAM-like odometry a
     longer one.
     """
-    from scipy.signal import savgol_coeffs
+    from fieldkit.replay.filters import savgol_coeffs
 
     p = params or VesselParams()
     t = table.index.to_numpy(float)
@@ -161,7 +161,7 @@ def reconstruct_disturbance(rec: Recording, params: VesselParams | None = None,
         use_imu: Fuse the IMU when the recording has a usable one.
         lever_arm_m: IMU position in the body frame (forward, starboard) [m].
     """
-    from scipy.signal import savgol_filter
+    from fieldkit.replay.filters import savgol_filter
 
     p = params or VesselParams()
     tab = logged_table(rec) if table is None else table

@@ -3,7 +3,7 @@
 **Closure error.** Replaying the controller that ran must reproduce the run.
 The log itself is noisy, so the closure error is measured against the best
 estimate of the true trajectory — the logged positions smoothed by a
-zero-phase local cubic fit (``scipy.signal.savgol_filter``, :data:`SMOOTH_S`
+zero-phase local cubic fit (Savitzky–Golay, :data:`SMOOTH_S`
 wide), which removes the odometry's white jitter but not its slow drift —
 and the log's own **noise floor** is reported beside it: the position MAE of
 the log against that estimate, the error a perfect replay would still show
@@ -47,7 +47,7 @@ VERDICTS: tuple[str, ...] = ("resolved", "not resolved", "not trustworthy")
 
 def best_trajectory(logged: pd.DataFrame) -> pd.DataFrame:
     """The logged ``x, y`` smoothed (zero-phase cubic Savitzky–Golay over :data:`SMOOTH_S`): the truth's estimate."""
-    from scipy.signal import savgol_filter
+    from fieldkit.replay.filters import savgol_filter
 
     t = logged.index.to_numpy(float)
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.1

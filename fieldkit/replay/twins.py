@@ -119,7 +119,7 @@ def _slow_residual(result: Any, tab: pd.DataFrame) -> np.ndarray:
     What the closure error reveals, kept as a time series so the twins' logs
     carry an error of the same size and spectrum (shifted in time).
     """
-    from scipy.signal import savgol_filter
+    from fieldkit.replay.filters import savgol_filter
 
     closure = result.runs["closure"].table("state")
     t = tab.index.to_numpy(float)

@@ -71,8 +71,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
         t_start_s: Start of the metrics window (default: the result's, else the paper's field window 15 s).
         label: How the report names the result (default: ``path``), e.g. its final place when it is
             rendered from a folder that is still being built.
-        executor: For a demo folder, an executor whose workers draw the identification's figures (as PNG)
-            while this process draws the rest (:mod:`fieldkit.study.beside`); None draws everything here.
+        executor: For a demo folder, an executor whose workers draw the replay's thrust figure and the
+            identification's figures (as PNG) while this process draws the rest (:mod:`fieldkit.study.beside`); None draws everything here.
 
     Raises:
         RecordingError: the path holds nothing fieldkit can report on, or its ``result.json`` /
@@ -180,8 +180,8 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
 
     ``fitted_on`` is the recording the identification was fitted on, when the caller has it open (the demo
     does); otherwise it is read again from the path the result names. With an ``executor`` whose workers
-    are other processes (:mod:`fieldkit.study.beside`), the identification's figures are drawn there (from
-    the files the result names) while this process draws the replay's."""
+    are other processes (:mod:`fieldkit.study.beside`), the replay's thrust figure and the identification's
+    figures are drawn there (from the files the result names) while this process draws the rest."""
     from fieldkit.report import recording_report as rr_
     from fieldkit.results.files import result_path
 
@@ -195,12 +195,16 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
     done: list[tuple[Any, ...]] = [(f"{k}: ", str(v.relative_to(path))) for k, v in parts.items()]
     fitted = result.identify_recording
     fitted_path = fitted if fitted and Path(fitted).exists() else None
-    identify_figures = None
-    if "identify" in parts and fitted_path is not None:
-        from fieldkit.study.beside import Beside, runs_elsewhere
+    from fieldkit.study.beside import Beside, runs_elsewhere
 
-        if runs_elsewhere(executor):
-            identify_figures = Beside(executor, _identify_figures, [(parts["identify"], fitted_path)])
+    identify_figures = thrust = None
+    if runs_elsewhere(executor):  # handed over in the order this process needs them
+        if "replay" in parts:
+            thrust = Beside(executor, _thrust_figure, [(parts["replay"], "replay_")])
+        if "identify" in parts and fitted_path is not None:
+            # the recording this process has open goes along (pickled in a millisecond, opened in 0.2-0.5 s)
+            identify_figures = Beside(executor, _identify_figures,
+                                      [(parts["identify"], fitted_path if fitted_on is None else fitted_on)])
     if "import" in parts:
         s, rec = rr_.import_sections(b, parts["import"], window, tag="import_", runs=not parts.get("replay"),
                                      audit_role="audit")
@@ -213,7 +217,8 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
         folder = parts["replay"]
         sub = ReportBuilder("", "replay", str(folder))
         replay_result = ReplaySummary.load(folder)
-        replay = res_.replay_sections(sub, folder, replay_result, tag="replay_")
+        replay = res_.replay_sections(sub, folder, replay_result, tag="replay_",
+                                      thrust=None if thrust is None else (lambda: thrust.result()[0]))
     if "identify" in parts:
         from fieldkit.config import read_toml
 
@@ -239,18 +244,34 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
     return sections, runs, disturbance
 
 
-def _identify_figures(task: tuple[Path, str]) -> tuple[tuple, tuple]:
+def _identify_figures(task: tuple[Path, Any]) -> tuple[tuple, tuple]:
     """A helper's task: :func:`~fieldkit.report.recording_report.identify_figures` of a parameter file and the
-    recording it was fitted on, as PNG (a figure drawn elsewhere is not drawn again as SVG or PDF)."""
+    recording it was fitted on (a ``Recording``, or its path), as PNG (a figure drawn elsewhere is not drawn
+    again as SVG or PDF)."""
     from dataclasses import replace
 
     from fieldkit.config import read_toml
     from fieldkit.io import open_recording
+    from fieldkit.recording.recording import Recording
     from fieldkit.report.recording_report import identify_figures
 
     toml, recording = task
-    drawn = identify_figures(read_toml(toml, "parameter file"), open_recording([recording]))
+    if not isinstance(recording, Recording):
+        recording = open_recording([recording])
+    drawn = identify_figures(read_toml(toml, "parameter file"), recording)
     return tuple(tuple(replace(f, render=None) for f in group) for group in drawn)  # type: ignore[return-value]
+
+
+def _thrust_figure(task: tuple[Path, str]) -> Any:
+    """A helper's task: the thrust figure of a replay folder's runs (PNG only), as its report draws it."""
+    from dataclasses import replace
+
+    from fieldkit.report.recording_report import thrust_figure
+    from fieldkit.results.types import ReplaySummary
+
+    folder, tag = task
+    drawn = thrust_figure(_replay_runs(folder, ReplaySummary.load(folder))[0], tag)
+    return None if drawn is None else replace(drawn, render=None)
 
 
 def _replay_runs(folder: Path, result: Any) -> tuple[dict[str, Any], pd.DataFrame | None]:
@@ -299,7 +320,7 @@ def render_report(path: str | Path, out: str | Path, rrd: str | Path | None = No
     ``label`` names the result in the report instead of ``path`` (see :func:`build_report`); ``figures``
     are the file formats of the figures (``png``, ``svg``, ``pdf``); ``command`` is kept in the ``.rrd``'s
     properties as the command that made it; ``executor`` (a PNG-only report of a demo folder) draws the
-    identification's figures in its workers (see :func:`build_report`).
+    thrust and identification figures in its workers (see :func:`build_report`).
     """
     beside = executor if tuple(dict.fromkeys(figures)) == ("png",) else None
     loaded = build_report(path, recording, t_start_s, label, beside)

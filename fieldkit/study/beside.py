@@ -30,8 +30,9 @@ def runs_elsewhere(executor: Any) -> bool:
 class Beside:
     """``fn`` over ``items`` started on ``executor`` while the caller goes on; :meth:`result` waits for it.
 
-    On an executor that :func:`runs_elsewhere`, a thread of this process hands the items to it and waits
-    (the work is done in its workers, so this process can do other work meanwhile); otherwise (``None``, in
+    On an executor that :func:`runs_elsewhere`, the items are handed to it at once (the work of two
+    Besides starts in the order they were made) and a thread of this process waits for them (the work is
+    done in its workers, so this process can do other work meanwhile); otherwise (``None``, in
     process) nothing runs until :meth:`result`, which runs the items here, one after the other. Either way
     :meth:`result` gives the results in the order of ``items`` and raises what the work raised.
     """
@@ -42,13 +43,15 @@ class Beside:
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
         if runs_elsewhere(executor):
-            self._thread = threading.Thread(target=self._collect, args=(executor,), name="fieldkit-beside",
+            # handed over here, so that the work of two Besides starts in the order they were made
+            finishing = executor.map_unordered(fn, self._items)
+            self._thread = threading.Thread(target=self._collect, args=(finishing,), name="fieldkit-beside",
                                             daemon=True)
             self._thread.start()
 
-    def _collect(self, executor: Any) -> None:
+    def _collect(self, finishing: Any) -> None:
         try:
-            for i, value in executor.map_unordered(self._fn, self._items):
+            for i, value in finishing:
                 self._results[i] = value
         except BaseException as err:  # handed to the caller by result()
             self._error = err

@@ -26,14 +26,11 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
-import struct
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, TypeVar
-from urllib.parse import urlsplit
 
-from fieldkit.errors import FieldkitError
+from fieldkit.errors import ExecutorError
 
 __all__ = ["Executor", "ExecutorError", "InProcessExecutor", "ProcessPoolExecutor", "DaskExecutor",
            "make_executor", "default_workers", "CONNECT_TIMEOUT_S", "WORKER_THREAD_VARIABLES"]
@@ -47,16 +44,15 @@ CONNECT_TIMEOUT_S = 5.0
 CLUSTER_START_TIMEOUT_S = 60.0
 #: Set to 1 in every worker process of :class:`ProcessPoolExecutor` (as Dask's nanny sets them in its workers).
 WORKER_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-#: Largest first frame a Dask scheduler's handshake may announce [bytes] (a real one is about 100 bytes).
-MAX_HANDSHAKE_BYTES = 64 * 1024
-
-
-class ExecutorError(FieldkitError):
-    """Work could not be run: an unreachable scheduler, a worker that died, a cluster that did not start."""
 
 
 class Executor(Protocol):
-    """Runs ``fn`` over work items and yields ``(index, result)`` pairs in the order they finish."""
+    """Runs ``fn`` over work items and yields ``(index, result)`` pairs in the order they finish.
+
+    An executor whose workers are other processes (a process pool, Dask) hands every item over when
+    :meth:`map_unordered` is called, so the items of two calls start in the order of the calls; in
+    process, each item runs as the iterator reaches it.
+    """
 
     workers: int
     description: str
@@ -125,10 +121,9 @@ class ProcessPoolExecutor(_Closing):
         self._unfinished = 0  # items handed to the pool whose future is not done (under the lock)
 
     def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        """Hand every item to the pool now; the iterator yields ``(index, result)`` as they finish."""
         import multiprocessing
-        from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures import ProcessPoolExecutor as Pool
-        from concurrent.futures.process import BrokenProcessPool
 
         with self._lock:
             if self._pool is None:
@@ -138,6 +133,13 @@ class ProcessPoolExecutor(_Closing):
             pool = self._pool
         with _sigint_blocked():  # workers are spawned by submit: born with Ctrl-C held back, then ignoring it
             pending = {self._submit(pool, fn, item): i for i, item in enumerate(items)}
+        return self._finishing(pending, len(items))
+
+    @staticmethod
+    def _finishing(pending: dict[Any, int], total: int) -> Iterator[tuple[int, Any]]:
+        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
+
         done_count = 0
         try:
             while pending:
@@ -148,7 +150,7 @@ class ProcessPoolExecutor(_Closing):
                     done_count += 1
         except BrokenProcessPool:
             raise ExecutorError(f"a worker process died (killed or out of memory) after {done_count} of "
-                                f"{len(items)} work items had finished") from None
+                                f"{total} work items had finished") from None
         finally:
             for future in pending:
                 future.cancel()
@@ -224,72 +226,6 @@ class _sigint_blocked:
             signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
-def _recv_exactly(sock: socket.socket, n: int) -> bytes:
-    data = b""
-    while len(data) < n:
-        chunk = sock.recv(n - len(data))
-        if not chunk:
-            raise ConnectionResetError("the connection was closed")
-        data += chunk
-    return data
-
-
-def _check_handshake(sock: socket.socket, address: str, timeout_s: float) -> None:
-    """Read the greeting a Dask scheduler sends on every new connection, bounded in time and size.
-
-    A scheduler writes its handshake (one small msgpack frame: compression,
-    Python version, pickle protocol) as soon as it accepts. A listener that
-    says nothing (an HTTP server waits for a request), or announces a frame of
-    gigabytes, or sends something that is not a Dask handshake, is refused
-    here in one line, before Dask's own client (which waits without a limit
-    and logs tracebacks) talks to it.
-    """
-    from distributed.protocol import loads
-    from distributed.protocol.utils import unpack_frames
-
-    sock.settimeout(timeout_s)
-    try:
-        (size,) = struct.unpack("<Q", _recv_exactly(sock, 8))
-        if size > MAX_HANDSHAKE_BYTES:
-            raise ExecutorError(f"the peer at {address} is not a Dask scheduler: its first message announces "
-                                f"{size} bytes (a scheduler's greeting is about 100)")
-        handshake = loads(unpack_frames(_recv_exactly(sock, size)), deserialize=False)
-    except TimeoutError:
-        raise ExecutorError(f"the peer at {address} accepted the connection but sent no Dask greeting within "
-                            f"{timeout_s:g} s: it is not a Dask scheduler (an HTTP or other service?)") from None
-    except OSError as err:
-        raise ExecutorError(f"the peer at {address} closed the connection before greeting like a Dask scheduler: "
-                            f"{err.strerror or err}") from None
-    except ExecutorError:
-        raise
-    except Exception:  # msgpack and frame errors: whatever the peer sent, it is not Dask's protocol
-        handshake = None
-    if not isinstance(handshake, dict) or "pickle-protocol" not in handshake:
-        raise ExecutorError(f"the peer at {address} is not a Dask scheduler: its greeting is not Dask's handshake")
-
-
-def _check_address(address: str, timeout_s: float) -> None:
-    """Fail fast (one line) when ``address`` is malformed, nothing listens there, or it is not a scheduler."""
-    parts = urlsplit(address)
-    if parts.scheme not in ("tcp", "tls") or not parts.hostname:
-        raise ExecutorError(f"scheduler address {address!r} is not of the form tcp://HOST:PORT (or 'local')")
-    try:
-        port = parts.port
-    except ValueError:
-        port = None
-    if port is None:
-        raise ExecutorError(f"scheduler address {address!r} has no valid port (tcp://HOST:PORT, e.g. :8786)")
-    try:
-        sock = socket.create_connection((parts.hostname, port), timeout=timeout_s)
-    except OSError as err:
-        reason = err.strerror or type(err).__name__
-        raise ExecutorError(f"cannot reach the Dask scheduler at {address}: {reason} (is `dask scheduler` "
-                            "running there, and the port open?)") from None
-    with sock:
-        if parts.scheme == "tcp":  # a TLS peer greets only after the TLS handshake; Dask's timeout covers it
-            _check_handshake(sock, address, timeout_s)
-
-
 class DaskExecutor(_Closing):
     """Dask distributed: a running scheduler (``tcp://host:port``) or a LocalCluster (``"local"``).
 
@@ -323,7 +259,9 @@ class DaskExecutor(_Closing):
                 raise ExecutorError(f"could not start a local Dask cluster of {n} workers: {err}") from None
             self.description = f"Dask LocalCluster, {n} worker process(es) on 127.0.0.1"
         else:
-            _check_address(address, connect_timeout_s)
+            from fieldkit.study.scheduler_address import check_address
+
+            check_address(address, connect_timeout_s)
             import dask
 
             try:  # every connection attempt bounded; distributed's own error logs are one line of ours instead
@@ -336,11 +274,15 @@ class DaskExecutor(_Closing):
         self.workers = max(1, sum(self._client.nthreads().values()))
 
     def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        """Hand every item to the cluster now; the iterator yields ``(index, result)`` as they finish."""
+        return self._finishing(self._client.map(fn, list(items), pure=False))
+
+    @staticmethod
+    def _finishing(futures: list[Any]) -> Iterator[tuple[int, Any]]:
         from distributed import as_completed
         from distributed.client import FutureCancelledError
         from distributed.scheduler import KilledWorker
 
-        futures = self._client.map(fn, list(items), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         done_count = 0
         try:
