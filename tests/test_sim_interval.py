@@ -1,4 +1,5 @@
-"""The compiled control interval (plants + disturbance process in C) against the numpy reference.
+"""The compiled control intervals (plants + disturbance process, or plants + disturbance tables, in C) against the
+numpy reference.
 
 Tolerance: states, disturbance and IMU tables agree to 1e-9 (absolute, SI units) with the numpy path; they
 differ only in the last bits of cos/sin/atan2 (libm against numpy). A run alone and the same run in a batch
@@ -119,12 +120,24 @@ def test_one_library_serves_every_batch_size(tmp_path, monkeypatch):
     assert libraries == ["vessel_plant_step"]
 
 
-def test_tables_take_the_numpy_path_and_an_unknown_plant_code_is_refused():
+def test_each_water_takes_its_path_and_an_unknown_plant_code_is_refused():
+    """A table and a generated process run in C; any other source (a class of the user's) on the numpy path."""
+    from fieldkit.sim.interval import TableInterval
+
+    class Calm:
+        def step(self, k, dt, psi, u, v):
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+
+        def record(self, tau):
+            return (*tau, 0.0, 0.0)
+
     x, rows = np.zeros((1, 6)), np.zeros((1, 4, 5))
     table = TableDisturbance(np.array([0.0, 1.0]), np.ones((2, 3)), 0.01, 40)
     vec = VesselParams().to_vector()[None]
-    assert isinstance(make_interval(table, vec, 0.01, 10, x, rows, None, None), NumpyInterval)
+    assert isinstance(make_interval(table, vec, 0.01, 10, x, rows, None, None), TableInterval)
+    assert isinstance(make_interval(table, vec, 0.01, 10, x, rows, None, None, "numpy"), NumpyInterval)
     assert isinstance(make_interval(_water([1.0], [3]), vec, 0.01, 10, x, rows, None, None), CompiledInterval)
+    assert isinstance(make_interval(Calm(), vec, 0.01, 10, x, rows, None, None), NumpyInterval)
     with pytest.raises(ConfigError, match="plant code must be 'auto' or 'numpy'"):
         make_interval(table, vec, 0.01, 10, x, rows, None, None, "fast")
 
@@ -143,3 +156,34 @@ def test_sweep_rows_and_tables_equal_the_numpy_reference():
         assert ra.keys() == rb.keys() and ra["relaxed_steps"] == rb["relaxed_steps"]
         assert ra["mae_m"] == pytest.approx(rb["mae_m"], rel=1e-9)
         assert ra["effort_n"] == pytest.approx(rb["effort_n"], rel=1e-9)
+
+
+def _table_water(runs=5, n=400, currents=True, seed=3):
+    rng = np.random.default_rng(seed)
+    t_s = np.arange(0.0, n * 0.1 + 1.0, 0.05)
+    forces = rng.normal(size=(runs, t_s.size, 3)).cumsum(axis=1) * 0.05
+    cur = rng.normal(size=(runs, t_s.size, 2)).cumsum(axis=1) * 0.01 if currents else None
+    if runs == 1:
+        return lambda: TableDisturbance(t_s, forces[0], 0.01, n * 10, None if cur is None else cur[0])
+    return lambda: TableDisturbance(t_s, forces, 0.01, n * 10, cur)
+
+
+@pytest.mark.parametrize("currents", [True, False])
+def test_the_table_interval_equals_the_numpy_reference(currents):
+    """A replay's water (a reconstructed force table and current, rotated into the simulated heading) in C:
+    states, disturbance table and IMU equal the numpy path's (libm's cos/sin are numpy's here: bit for bit)."""
+    n, water = 400, _table_water(currents=currents)
+    for imu in (None, 50.0):
+        ref = run_closed_loop(PLANTS, _held(n), water(), None, np.zeros(6), n, plant_code="numpy", imu_rate_hz=imu)
+        fast = run_closed_loop(PLANTS, _held(n), water(), None, np.zeros(6), n, imu_rate_hz=imu)
+        _assert_close(ref, fast)
+        assert np.abs(fast[2].disturbance[:, 3:]).max() > 0 if currents else np.all(fast[2].disturbance[:, 3:] == 0)
+    one = _table_water(runs=1, currents=currents)
+    _assert_close(run_closed_loop(PLANTS[:1], _held(n, runs=1), one(), None, np.zeros(6), n, plant_code="numpy"),
+                  run_closed_loop(PLANTS[:1], _held(n, runs=1), one(), None, np.zeros(6), n))
+
+
+def test_a_table_shorter_than_the_run_is_an_error_not_a_read_past_its_end():
+    water = TableDisturbance(np.arange(0.0, 5.0, 0.1), np.zeros((50, 3)), 0.01, 100)  # 1 s of plant steps
+    with pytest.raises(SimulationError, match="covers 100 plant steps"):
+        run_closed_loop(PLANTS[:1], _held(50, runs=1), water, None, np.zeros(6), 50)

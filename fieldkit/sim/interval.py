@@ -30,127 +30,13 @@ import numpy as np
 
 from fieldkit.errors import ConfigError, SimulationError
 from fieldkit.sim.disturbances import DisturbanceProcess
+from fieldkit.sim.interval_source import SOURCE
 
-__all__ = ["CompiledInterval", "NumpyInterval", "make_interval", "interval_library", "diverged_message"]
+__all__ = ["CompiledInterval", "TableInterval", "NumpyInterval", "make_interval", "interval_library", "diverged_message"]
 
 #: The flags of the library: the code cache's, without contracting a*b+c into an FMA (numpy does not).
 _FLAGS = (("-O3", "-march=native", "-ffp-contract=off", "-fPIC", "-shared"),
           ("-O3", "-ffp-contract=off", "-fPIC", "-shared"))
-
-_SOURCE = r"""
-static void fk_wind(const double* c, double s, double psi, double u, double v, double* tau) {
-  double rel = c[10] - psi;
-  double u_rw = u - c[9] * cos(rel), v_rw = v - c[9] * sin(rel);
-  double vrw2 = u_rw * u_rw + v_rw * v_rw;
-  double gamma = -atan2(v_rw, u_rw);
-  double cdl = fabs(gamma) <= 1.5707963267948966 ? c[15] : c[16];
-  double cdl_lateral = cdl * c[12] / c[13];
-  double s2 = sin(2.0 * gamma);
-  double den = 1.0 - 0.5 * c[18] * (1.0 - cdl_lateral / c[17]) * (s2 * s2);
-  double cx = -cdl * cos(gamma) / den, cy = c[17] * sin(gamma) / den;
-  double cn = -0.18 * (gamma - copysign(1.5707963267948966, gamma)) * cy;
-  double q = 0.5 * c[11] * vrw2;
-  tau[0] = tau[0] + s * (q * cx * c[12]);
-  tau[1] = tau[1] + s * (q * cy * c[13]);
-  tau[2] = tau[2] + s * (q * cn * c[13] * c[14]);
-}
-
-static double fk_clip(double x, double lo, double hi) { x = x < lo ? lo : x; return x > hi ? hi : x; }
-
-/* The water of one run and plant step: current nu and force tau at the state, then the process advanced. */
-static void fk_water(const double* c, int flags, double dt, double sq, const double* x, double* S,
-                     const double* xi, double* nu, double* tau) {
-  double psi = x[2], u = x[3], v = x[4], s = S[7];
-  nu[0] = nu[1] = nu[2] = 0.0; tau[0] = tau[1] = tau[2] = 0.0;
-  if (flags & 4) { double rel = c[23] - psi; nu[0] = S[6] * cos(rel); nu[1] = S[6] * sin(rel); }
-  if (flags & 1) {
-    double F = S[1] + S[4], Nw = S[3] + S[5], rel = c[8] - psi;
-    tau[0] = 0.0 + F * cos(rel); tau[1] = 0.0 + F * sin(rel); tau[2] = 0.0 + Nw;
-  }
-  if (flags & 2) fk_wind(c, s, psi, u, v, tau);
-  if (flags & 1) {
-    double speed = hypot(u, v), hot = psi + atan2(v, u);
-    double oe = fk_clip(fabs(c[0] - c[25] * speed * cos(c[8] - hot)), 1e-3, INFINITY);
-    int k;
-    for (k = 0; k < 2; ++k) {
-      double* st = S + 2 * k;
-      double sigma = k == 0 ? c[3] : c[4];
-      double xdd = -(oe * oe) * st[0] - 2.0 * c[1] * oe * st[1];
-      double x0 = st[0];
-      st[0] = x0 + dt * st[1];
-      st[1] = st[1] + dt * xdd + s * c[2] * sigma * sq * xi[k];
-    }
-    for (k = 0; k < 2; ++k) {
-      double scale_k = k == 0 ? 1.0 : c[26];
-      double dmax = s * (k == 0 ? c[6] : c[7]);
-      S[4 + k] = fk_clip(S[4 + k] + s * c[5] * scale_k * sq * xi[2 + k], -dmax, dmax);
-    }
-  }
-  if (flags & 4) {
-    double vc = S[6] + dt * (-c[19] * (S[6] - s * c[20])) + s * c[21] * sq * xi[4];
-    S[6] = fk_clip(vc, 0.0, s * c[22]);
-  }
-}
-
-/* One plant step of R runs (the numpy path's plant): out and xdot (R, 6) from x, f, p, nu, tau. */
-CASADI_SYMBOL_EXPORT int FK_STEP_batch(int R, double h, const double* X, const double* Fd, const double* P,
-    const double* NU, const double* TAU, double* OUT, double* XDOT) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  int j;
-  FK_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  {
-    const casadi_real* arg[sz_arg > 6 ? sz_arg : 6];
-    casadi_real* res[sz_res > 2 ? sz_res : 2];
-    casadi_int iw[sz_iw > 1 ? sz_iw : 1];
-    casadi_real w[sz_w > 1 ? sz_w : 1];
-    for (j = 0; j < R; ++j) {
-      arg[0] = X + 6 * j; arg[1] = Fd + 4 * j; arg[2] = P + 9 * j; arg[3] = NU + 3 * j; arg[4] = TAU + 3 * j;
-      arg[5] = &h; res[0] = OUT + 6 * j; res[1] = XDOT + 6 * j;
-      FK_STEP(arg, res, iw, w, 0);
-    }
-  }
-  return 0;
-}
-
-/* One control interval of R runs: returns -1, or the plant step that made run *bad's state non-finite. */
-CASADI_SYMBOL_EXPORT int FK_STEP_interval(int R, int substeps, double dt, double t0, int imu_every,
-    int imu_stride, int imu_row0, int dist_stride, int dist_row, const double* c, const double* P,
-    const double* Fd, double* X, double* S, const double* noise, double* dist, double* imu, int* bad) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  int i, j, m, flags = (int)c[24];
-  double sq = sqrt(dt), h = dt, cd = cos(c[23]), sd = sin(c[23]);
-  FK_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  for (j = 0; j < R; ++j) for (m = 0; m < 5; ++m) dist[(j * dist_stride + dist_row) * 5 + m] = 0.0;
-  {
-    const casadi_real* arg[sz_arg > 6 ? sz_arg : 6];
-    casadi_real* res[sz_res > 2 ? sz_res : 2];
-    casadi_int iw[sz_iw > 1 ? sz_iw : 1];
-    casadi_real w[sz_w > 1 ? sz_w : 1];
-    double nu[3], tau[3], out[6], xdot[6];
-    for (i = 0; i < substeps; ++i) {
-      for (j = 0; j < R; ++j) {
-        double* x = X + 6 * j;
-        double* row = dist + (j * dist_stride + dist_row) * 5;
-        fk_water(c, flags, dt, sq, x, S + 8 * j, noise + (j * substeps + i) * 5, nu, tau);
-        arg[0] = x; arg[1] = Fd + 4 * j; arg[2] = P + 9 * j; arg[3] = nu; arg[4] = tau; arg[5] = &h;
-        res[0] = out; res[1] = xdot;
-        FK_STEP(arg, res, iw, w, 0);
-        if (imu_every > 0 && i % imu_every == 0) {
-          double* r = imu + (j * imu_stride + imu_row0 + i / imu_every) * 4;
-          r[0] = t0 + i * dt; r[1] = -x[5]; r[2] = xdot[3] - x[5] * x[4]; r[3] = xdot[4] + x[5] * x[3];
-        }
-        for (m = 0; m < 6; ++m) if (!isfinite(out[m])) { *bad = j; return i; }
-        for (m = 0; m < 6; ++m) x[m] = out[m];
-        row[0] = row[0] + tau[0]; row[1] = row[1] + tau[1]; row[2] = row[2] + tau[2];
-        if (flags & 4) { row[3] = row[3] + S[8 * j + 6] * cd; row[4] = row[4] + S[8 * j + 6] * sd; }
-        else { row[3] = row[3] + 0.0; row[4] = row[4] + 0.0; }
-      }
-    }
-  }
-  for (j = 0; j < R; ++j) for (m = 0; m < 5; ++m) dist[(j * dist_stride + dist_row) * 5 + m] /= substeps;
-  return -1;
-}
-"""
 
 
 def interval_library(directory: Path | None = None) -> Path:
@@ -162,7 +48,7 @@ def interval_library(directory: Path | None = None) -> Path:
     from fieldkit.model.dynamics import casadi_plant_step
 
     fn = casadi_plant_step()
-    return compile_function(fn, directory, _FLAGS, extra_source=_SOURCE.replace("FK_STEP", fn.name()))
+    return compile_function(fn, directory, _FLAGS, extra_source=SOURCE.replace("FK_STEP", fn.name()))
 
 
 def diverged_message(t: float, run: int, runs: int, x: np.ndarray, fd: np.ndarray) -> str:
@@ -230,19 +116,77 @@ class CompiledInterval:
         self.process.unpack(self._S)
 
 
+class TableInterval:
+    """The plants of ``R`` runs in a :class:`~fieldkit.sim.water.TableDisturbance` (a force table in the
+    inertial frame and an optional current table, e.g. a replay's reconstructed water), advanced a control
+    interval per call in C (``FK_STEP_table``): the numpy path's expressions, in its order.
+
+    Arguments as :class:`CompiledInterval`'s, with the source ``dist``; the source's tables are read, not
+    stepped (it keeps no state).
+    """
+
+    def __init__(self, dist: Any, vec: np.ndarray, dt_plant: float, substeps: int, x: np.ndarray,
+                 dist_rows: np.ndarray, imu: np.ndarray | None, imu_every: int | None) -> None:
+        lib = ctypes.CDLL(str(interval_library()))
+        self._entry = lib.vessel_plant_step_table
+        self._entry.restype = ctypes.c_int
+        argtypes: list[Any] = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double]
+        self._entry.argtypes = argtypes + [ctypes.c_int] * 7 + [ctypes.c_void_p] * 8
+        R = vec.shape[0]
+        grid = dist.forces_grid()
+        self._grid = np.ascontiguousarray(grid if grid.ndim == 3 else grid[None], dtype=float)
+        cur = dist.current_grid()
+        self._cur = None if cur is None else np.ascontiguousarray(cur if cur.ndim == 3 else cur[None], dtype=float)
+        if self._grid.shape[0] != R or (self._cur is not None and self._cur.shape[0] != R):
+            raise ValueError(f"internal: a table of {self._grid.shape[0]} run(s) for {R} plant(s)")
+        self._P = np.ascontiguousarray(vec, dtype=float)
+        self._F = np.zeros((R, 4))
+        self._bad = ctypes.c_int(0)
+        self.x, self.dist_rows, self.imu, self.substeps, self.dt = x, dist_rows, imu, substeps, dt_plant
+        for a in (x, dist_rows) + (() if imu is None else (imu,)):
+            if not a.flags.c_contiguous or a.dtype != np.float64:
+                raise ValueError("internal: the loop's buffers must be C-contiguous float arrays")
+        self._every = imu_every or 0
+        self._per = 0 if imu is None else len(range(0, substeps, self._every))
+        self._ptrs = (self._P.ctypes.data, self._F.ctypes.data, x.ctypes.data, self._grid.ctypes.data,
+                      0 if self._cur is None else self._cur.ctypes.data, dist_rows.ctypes.data,
+                      0 if imu is None else imu.ctypes.data, ctypes.addressof(self._bad))
+
+    def advance(self, k: int, t: float, fd: np.ndarray) -> None:
+        """As :meth:`CompiledInterval.advance`."""
+        self._F[:] = fd
+        R, substeps, dt = self.x.shape[0], self.substeps, self.dt
+        if (k + 1) * substeps > self._grid.shape[2]:
+            raise SimulationError(f"the disturbance table covers {self._grid.shape[2]} plant steps; control "
+                                  f"interval {k} needs {(k + 1) * substeps}")
+        stride = 0 if self.imu is None else self.imu.shape[1]
+        step = self._entry(R, substeps, dt, t, self._every if self.imu is not None else 0, stride, k * self._per,
+                           self.dist_rows.shape[1], k, self._grid.shape[2], k * substeps, *self._ptrs)
+        if step >= 0:
+            j = self._bad.value
+            raise SimulationError(diverged_message(t + step * dt, j, R, self.x[j], self._F[j]))
+
+    def finish(self) -> None:
+        """Nothing to hand back: the tables are the source's."""
+
+
 def try_compiled_interval(dist: Any, vec: np.ndarray, dt_plant: float, substeps: int, x: np.ndarray,
                           dist_rows: np.ndarray, imu: np.ndarray | None, imu_every: int | None
-                          ) -> CompiledInterval | None:
-    """A :class:`CompiledInterval` for a generated disturbance source, or None (a table, or no compiler)."""
+                          ) -> CompiledInterval | TableInterval | None:
+    """A :class:`CompiledInterval` for a generated disturbance source, a :class:`TableInterval` for a
+    :class:`~fieldkit.sim.water.TableDisturbance`, or None (another source, or no compiler)."""
     from fieldkit.errors import CompileError
+    from fieldkit.sim.water import TableDisturbance
 
     process = getattr(dist, "process", None)
-    if not isinstance(process, DisturbanceProcess):
-        return None
     try:
-        return CompiledInterval(process, vec, dt_plant, substeps, x, dist_rows, imu, imu_every)
+        if isinstance(process, DisturbanceProcess):
+            return CompiledInterval(process, vec, dt_plant, substeps, x, dist_rows, imu, imu_every)
+        if isinstance(dist, TableDisturbance):
+            return TableInterval(dist, vec, dt_plant, substeps, x, dist_rows, imu, imu_every)
     except (CompileError, OSError):
         return None
+    return None
 
 
 class _BatchModel:
@@ -361,8 +305,9 @@ class NumpyInterval:
 
 def make_interval(dist: Any, vec: np.ndarray, dt_plant: float, substeps: int, x: np.ndarray,
                   dist_rows: np.ndarray, imu: np.ndarray | None, imu_every: int | None,
-                  plant_code: str = "auto") -> CompiledInterval | NumpyInterval:
-    """The compiled interval for a generated disturbance (``plant_code="auto"``) when it compiles, else numpy."""
+                  plant_code: str = "auto") -> CompiledInterval | TableInterval | NumpyInterval:
+    """The compiled interval for a generated or table disturbance (``plant_code="auto"``) when it compiles,
+    else numpy."""
     if plant_code not in ("auto", "numpy"):
         raise ConfigError(f"plant code must be 'auto' or 'numpy', got {plant_code!r}")
     if plant_code == "auto":

@@ -98,6 +98,14 @@ class TableDisturbance:
             self._current = cgrid if self.batch else cgrid[0]
             self._current_rows = [] if self.batch else cgrid[0].T.tolist()
 
+    def forces_grid(self) -> np.ndarray:
+        """The inertial ``X, Y, N`` at every plant step: ``(runs, 3, steps)``, or ``(3, steps)`` for one table."""
+        return self._grid
+
+    def current_grid(self) -> np.ndarray | None:
+        """The inertial current ``uc, vc`` at every plant step (shaped as :meth:`forces_grid`), or None."""
+        return self._current
+
     def step(self, k: int, dt: float, psi: Any, u: Any, v: Any) -> tuple[tuple, tuple]:
         if self.batch:
             X, Y, N = self._grid[:, 0, k], self._grid[:, 1, k], self._grid[:, 2, k]
