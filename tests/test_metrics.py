@@ -62,6 +62,51 @@ def test_cross_track_sign_and_distance():
         cross_track_error([0.0], [0.0], [1.0], [1.0])
 
 
+def _cross_track_brute_force(x, y, px, py):
+    """Every point against every segment (the textbook definition; the first of equally near segments)."""
+    keep = np.isfinite(px) & np.isfinite(py)
+    px, py = px[keep], py[keep]
+    idx = np.concatenate([[0], 1 + np.flatnonzero(np.hypot(np.diff(px), np.diff(py)) > 0)])
+    px, py = px[idx], py[idx]
+    ax, ay, dx, dy = px[:-1], py[:-1], np.diff(px), np.diff(py)
+    qx, qy = x[:, None] - ax, y[:, None] - ay
+    s = np.clip((qx * dx + qy * dy) / (dx * dx + dy * dy), 0.0, 1.0)
+    dist = np.hypot(qx - s * dx, qy - s * dy)
+    best = np.argmin(np.where(np.isfinite(dist), dist, np.inf), axis=1)
+    rows = np.arange(len(x))
+    sign = np.sign(dx[best] * qy[rows, best] - dy[best] * qx[rows, best])
+    return np.where(sign == 0, 1.0, sign) * dist[rows, best]
+
+
+def test_cross_track_error_equals_every_point_against_every_segment():
+    """The k-d tree only skips segments that cannot be nearest: the same numbers, bit for bit, on sines, random
+    walks, held (repeated) points, a NaN in the path, grid-aligned paths with points on vertices (ties), and
+    points that are not finite."""
+    rng = np.random.default_rng(51)
+    for trial in range(300):
+        m, n = int(rng.integers(2, 60)), int(rng.integers(1, 300))
+        if trial % 3 == 0:
+            px = np.cumsum(rng.uniform(0.0, 1.0, m))
+            py = np.sin(px)
+        else:
+            px, py = rng.normal(size=m).cumsum(), rng.normal(size=m).cumsum()
+        x, y = rng.normal(size=n) * 3.0, rng.normal(size=n) * 3.0
+        if trial % 7 == 0:
+            px, py = np.repeat(px, 2), np.repeat(py, 2)
+        if trial % 11 == 0:
+            px, py, x, y = np.round(px), np.round(py), np.round(x), np.round(y)
+        if trial % 5 == 0:
+            px[rng.integers(0, len(px))] = np.nan
+        if trial % 4 == 0:
+            x[rng.integers(0, n)] = np.inf if trial % 8 else np.nan
+        if np.isfinite(px).sum() < 2:
+            continue
+        with np.errstate(invalid="ignore"):
+            want = _cross_track_brute_force(x, y, px, py)
+            got = cross_track_error(x, y, px, py)
+        assert np.array_equal(got, want, equal_nan=True), trial
+
+
 def test_run_metrics_window_tube_and_saturation_by_hand():
     # 10 samples at 10 Hz along y = 0; the boat sits at y = e_k with e = 0,0,0.1,0.3,-0.3,0.25,0,0,0,0
     e = np.array([0, 0, 0.1, 0.3, -0.3, 0.25, 0, 0, 0, 0])

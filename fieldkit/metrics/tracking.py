@@ -52,15 +52,22 @@ def thruster_effort(thrust: Any) -> tuple[float, ...]:
     return tuple(float(v) for v in np.sqrt(np.sum(thrust ** 2, axis=0)))
 
 
-def cross_track_error(x: Any, y: Any, path_x: Any, path_y: Any, chunk: int = 512) -> np.ndarray:
+def cross_track_error(x: Any, y: Any, path_x: Any, path_y: Any) -> np.ndarray:
     """Signed distance of each point (x, y) to the polyline through (path_x, path_y) [m].
 
-    The distance is to the nearest point of the nearest segment. The sign is
+    The distance is to the nearest point of the nearest segment (the first of equally near ones). The sign is
     that of the 2-D cross product of the segment's direction and the offset:
     positive on the +y side of a path running along +x (starboard in the
     internal frame), the sign of the CBF residual h = y − sin(x) of the
-    paper's sine. Points are processed in chunks so long runs stay in memory.
+    paper's sine. A point that is not finite gets an infinite distance (NaN for a NaN).
+
+    Exact, without measuring every point against every segment: a k-d tree of the segments' midpoints
+    gives each point the segment of the nearest midpoint, whose distance U bounds the answer; a segment of
+    half-length at most H can only be nearer if its midpoint lies within U + H, so those are the only ones
+    measured. The distances are the brute-force formula's, term for term.
     """
+    from scipy.spatial import cKDTree
+
     px, py = np.asarray(path_x, float), np.asarray(path_y, float)
     keep = np.isfinite(px) & np.isfinite(py)
     px, py = px[keep], py[keep]
@@ -71,20 +78,48 @@ def cross_track_error(x: Any, y: Any, path_x: Any, path_y: Any, chunk: int = 512
     px, py = px[idx], py[idx]
     if px.size < 2:
         px, py = np.append(px, px[0] + 1e-9), np.append(py, py[0])
-    ax, ay, dx, dy = px[:-1], py[:-1], np.diff(px), np.diff(py)
-    seg2 = dx * dx + dy * dy
+    seg = _Segments(px[:-1], py[:-1], np.diff(px), np.diff(py))
     x, y = np.asarray(x, float), np.asarray(y, float)
-    out = np.full(x.shape, np.nan)
-    for lo in range(0, x.size, chunk):
-        qx, qy = x[lo:lo + chunk, None] - ax, y[lo:lo + chunk, None] - ay
-        s = np.clip((qx * dx + qy * dy) / seg2, 0.0, 1.0)
-        ex, ey = qx - s * dx, qy - s * dy
-        dist = np.hypot(ex, ey)
-        best = np.argmin(np.where(np.isfinite(dist), dist, np.inf), axis=1)
-        rows = np.arange(best.size)
-        sign = np.sign(dx[best] * qy[rows, best] - dy[best] * qx[rows, best])
-        out[lo:lo + chunk] = np.where(sign == 0, 1.0, sign) * dist[rows, best]
+    out = np.empty(x.shape)
+    finite = np.isfinite(x) & np.isfinite(y)
+    if not finite.all():  # as far from every segment: the first one's formula (inf, or NaN for a NaN)
+        dist, sign = seg.distance(x[~finite], y[~finite], np.zeros(int((~finite).sum()), dtype=np.int64))
+        out[~finite] = sign * dist
+    ok = np.flatnonzero(finite)
+    if not ok.size:
+        return out
+    qx, qy = x[ok], y[ok]
+    mids = np.c_[seg.ax + 0.5 * seg.dx, seg.ay + 0.5 * seg.dy]
+    tree = cKDTree(mids)
+    _, nearest = tree.query(np.c_[qx, qy])
+    bound, _ = seg.distance(qx, qy, nearest)
+    reach = bound + 0.5 * float(np.sqrt(seg.seg2.max())) + 1e-9 * (1.0 + bound)
+    lists = tree.query_ball_point(np.c_[qx, qy], reach)
+    counts = np.fromiter((len(c) for c in lists), dtype=np.int64, count=len(lists))
+    point = np.repeat(np.arange(ok.size), counts)
+    cand = np.fromiter((k for c in lists for k in c), dtype=np.int64, count=int(counts.sum()))
+    dist, sign = seg.distance(qx[point], qy[point], cand)
+    order = np.lexsort((cand, dist, point))  # by point, then distance, then segment: the first of the nearest
+    first = order[np.flatnonzero(np.r_[True, np.diff(point[order]) != 0])]
+    out[ok] = sign[first] * dist[first]
     return out
+
+
+class _Segments:
+    """The polyline's segments: start points ``ax, ay``, directions ``dx, dy`` and squared lengths."""
+
+    def __init__(self, ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> None:
+        self.ax, self.ay, self.dx, self.dy = ax, ay, dx, dy
+        self.seg2 = dx * dx + dy * dy
+
+    def distance(self, x: np.ndarray, y: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance of each point (x, y) to segment ``k`` (one per point), and its side (+1 or -1)."""
+        dx, dy = self.dx[k], self.dy[k]
+        qx, qy = x - self.ax[k], y - self.ay[k]
+        s = np.clip((qx * dx + qy * dy) / self.seg2[k], 0.0, 1.0)
+        dist = np.hypot(qx - s * dx, qy - s * dy)
+        sign = np.sign(dx * qy - dy * qx)
+        return dist, np.where(sign == 0, 1.0, sign)
 
 
 @dataclass(frozen=True)
