@@ -212,12 +212,18 @@ def _warm_up(_: Any) -> None:
     import rerun  # noqa: F401
     import rosbags.rosbag2  # noqa: F401
     import scipy.linalg.lapack  # noqa: F401  (the twin replays' zero-phase low-pass)
+    import scipy.spatial  # noqa: F401  (their metrics' cross-track error)
 
     import fieldkit.control.registry  # noqa: F401
     import fieldkit.io.writers.bags  # noqa: F401
+    import fieldkit.metrics  # noqa: F401
     import fieldkit.replay.current  # noqa: F401
+    import fieldkit.replay.filters  # noqa: F401
+    import fieldkit.replay.inertial  # noqa: F401
     import fieldkit.replay.lockstep  # noqa: F401
+    import fieldkit.replay.trust  # noqa: F401
     import fieldkit.replay.twin_truth  # noqa: F401
+    import fieldkit.replay.twins  # noqa: F401
     import fieldkit.report.recording_report  # noqa: F401
     import fieldkit.viz.rrd  # noqa: F401
 
