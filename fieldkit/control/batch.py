@@ -86,10 +86,19 @@ class _NMPCGroup:
         self.plan_u, self.plan_x = np.zeros((R, N, 4)), np.zeros((R, N + 1, 6))
         self.has_plan, self.plan_age = np.zeros(R, dtype=bool), np.zeros(R, dtype=int)
 
-    def step_batch(self, t: float, X: np.ndarray, ref: Any) -> tuple[np.ndarray, list[dict[str, Any]]]:
+    @property
+    def window(self) -> tuple[int, float]:
+        """The reference window the group's solves take: horizon and control period."""
+        return self.N, self.dt
+
+    def step_batch(self, t: float, X: np.ndarray, ref: Any, xref: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, list[dict[str, Any]]]:
+        """The group's thrusts and infos at ``t``; ``xref`` is the reference over its :attr:`window` when the
+        caller has it already (another group of the same window took it at the same ``t``)."""
         start = time.perf_counter()
         X = _check_states(X, self.R)
-        xref = reference_window(ref, float(t), self.N, self.dt)
+        if xref is None:
+            xref = reference_window(ref, float(t), self.N, self.dt)
         self.steps += 1
         U, Xp, infos = self.rti.solve(X, xref)
         ok = np.array([info["ok"] for info in infos])
@@ -151,13 +160,18 @@ class _CBFGroup:
                                                         self.f_out, self.out))
             self._entry = compiled[0].batch_entry()
 
-    def step_batch(self, t: float, X: np.ndarray, ref: Any) -> tuple[np.ndarray, list[dict[str, Any]]]:
+    @property
+    def window(self) -> tuple[int, float]:
+        return self.inner.window
+
+    def step_batch(self, t: float, X: np.ndarray, ref: Any, xref: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, list[dict[str, Any]]]:
         start = time.perf_counter()
         X = _check_states(X, self.R)
         if ref is not self._ref or any(f._ref is not ref for f in self.filters):
             self._prepare(ref)
         inner_start = time.perf_counter()
-        F_in, infos = self.inner.step_batch(t, X, ref)
+        F_in, infos = self.inner.step_batch(t, X, ref, xref)
         qp_start = time.perf_counter()
         F, outs = self._filter(t, X, ref, F_in)
         end, R = time.perf_counter(), self.R
@@ -249,8 +263,12 @@ class ControllerBatch:
         """The thrust ``(R, 4)`` of every run at time ``t`` for the states ``X`` ``(R, 6)``, and one info per run."""
         F = np.empty((len(self.controllers), 4))
         infos: list[dict[str, Any]] = [{} for _ in self.controllers]
+        windows: dict[tuple[int, float], np.ndarray] = {}  # one reference window per horizon and step
         for idx, group in self._groups:
-            F[idx], group_infos = group.step_batch(t, X[idx], ref)
+            key = group.window
+            if key not in windows:
+                windows[key] = reference_window(ref, float(t), *key)
+            F[idx], group_infos = group.step_batch(t, X[idx], ref, windows[key])
             for j, info in zip(idx.tolist(), group_infos):
                 infos[j] = info
         for j in self._alone:

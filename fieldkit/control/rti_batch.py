@@ -121,17 +121,19 @@ class BatchedRTI:
             if not pending.size:
                 break
             good = self._evaluate(pending)
-            qp_iter[pending] += 1
-            U, Xl = self.U[pending], self.X[pending, -1]
+            rows = self._rows(pending)  # every run (the common case): views instead of gathered copies
+            qp_iter[rows] += 1
+            U, Xl = self.U[rows], self.X[rows, -1]
             good &= np.isfinite(U).all(axis=(1, 2)) & np.isfinite(Xl.sum(axis=1))
-            rare.extend(int(j) for j in pending[~good])
-            pending = pending[good]
-            U = U[good]
-            trial = np.where((self.n_active[pending] > 0)[:, None, None], U - self.G[pending] * self._inv_r[pending],
-                             U)
-            hi, lo = trial > self._ub[pending] + _TOL, trial < self._lb[pending] - _TOL
-            settled = ((hi == (self.mhi[pending] > 0.5)).all(axis=(1, 2))
-                       & (lo == (self.mlo[pending] > 0.5)).all(axis=(1, 2)))
+            if not good.all():
+                rare.extend(int(j) for j in pending[~good])
+                pending = pending[good]
+                U = U[good]
+                rows = pending
+            trial = np.where((self.n_active[rows] > 0)[:, None, None], U - self.G[rows] * self._inv_r[rows], U)
+            hi, lo = trial > self._ub[rows] + _TOL, trial < self._lb[rows] - _TOL
+            settled = ((hi == (self.mhi[rows] > 0.5)).all(axis=(1, 2))
+                       & (lo == (self.mlo[rows] > 0.5)).all(axis=(1, 2)))
             done[pending[settled]] = True
             moving = pending[~settled]
             self.mhi[moving] = hi[~settled]
@@ -148,8 +150,13 @@ class BatchedRTI:
             infos[j] = self._solve_alone(j, xref)
         return self.U, self.X, infos
 
-    def _finish(self, d: np.ndarray) -> None:
+    def _rows(self, runs: np.ndarray) -> np.ndarray | slice:
+        """``runs`` (ascending, distinct) as an index: a slice when it is every run of the batch."""
+        return slice(None) if runs.size == self.R else runs
+
+    def _finish(self, runs: np.ndarray) -> None:
         """Clip the settled runs' thrusts and shift their warm start (primal and dual) by one step."""
+        d = self._rows(runs)
         self.U[d] = np.clip(self.U[d], self._lb[d], self._ub[d])
         self.Xb[d, :-1] = self.X[d, 1:]
         self.Xb[d, -1] = self.X[d, -1]
