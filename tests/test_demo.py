@@ -55,9 +55,14 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     assert html.count("data:image/png;base64,") == len(list((out / "report" / "figures").iterdir())) >= 8
     rerun = Path(sys.executable).with_name("rerun")
     assert subprocess.run([str(rerun), "rrd", "verify", str(out / "demo.rrd")], capture_output=True).returncode == 0
-    # the .rrd a helper process wrote beside the pages is the one the report of the folder writes
+    # the .rrd a helper process wrote beside the pages is the one the report of the folder writes, and so are the
+    # figures it drew (thrust, identification) and every number: byte for byte, value for value
     again = render_report(out, tmp_path / "again", rrd=tmp_path / "again.rrd", command=f"fieldkit demo --out {out}")
     pd.testing.assert_frame_equal(_rrd_frame(out / "demo.rrd"), _rrd_frame(again.rrd))
+    drawn = {p.name: p.read_bytes() for p in (out / "report" / "figures").iterdir()}
+    assert drawn == {p.name: p.read_bytes() for p in (again.folder / "figures").iterdir()}
+    assert {"replay_thrust.png", "replay_disturbance.png", "residuals.png"} <= set(drawn)
+    assert json.loads(again.json.read_text())["numbers"] == n
     assert (default_recordings_dir() / "paper_run").is_dir()
     # answer first: the headline before every other section, labelled against the closure replay
     assert [s["title"] for s in report["sections"]][:2] == ["Answer", "Trajectories"]

@@ -197,10 +197,11 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
     fitted_path = fitted if fitted and Path(fitted).exists() else None
     from fieldkit.study.beside import Beside, runs_elsewhere
 
-    identify_figures = thrust = None
+    identify_figures = late = None
     if runs_elsewhere(executor):  # handed over in the order this process needs them
         if "replay" in parts:
-            thrust = Beside(executor, _thrust_figure, [(parts["replay"], "replay_")])
+            # the thrust figure only: with the disturbance's too, this process would wait for the helper
+            late = Beside(executor, _run_figures, [(parts["replay"], "replay_", ("thrust",))])
         if "identify" in parts and fitted_path is not None:
             # the recording this process has open goes along (pickled in a millisecond, opened in 0.2-0.5 s)
             identify_figures = Beside(executor, _identify_figures,
@@ -218,7 +219,7 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
         sub = ReportBuilder("", "replay", str(folder))
         replay_result = ReplaySummary.load(folder)
         replay = res_.replay_sections(sub, folder, replay_result, tag="replay_",
-                                      thrust=None if thrust is None else (lambda: thrust.result()[0]))
+                                      drawn=None if late is None else {"thrust": lambda: late.result()[0]["thrust"]})
     if "identify" in parts:
         from fieldkit.config import read_toml
 
@@ -262,16 +263,19 @@ def _identify_figures(task: tuple[Path, Any]) -> tuple[tuple, tuple]:
     return tuple(tuple(replace(f, render=None) for f in group) for group in drawn)  # type: ignore[return-value]
 
 
-def _thrust_figure(task: tuple[Path, str]) -> Any:
-    """A helper's task: the thrust figure of a replay folder's runs (PNG only), as its report draws it."""
+def _run_figures(task: tuple[Path, str, tuple[str, ...]]) -> dict[str, Any]:
+    """A helper's task: figures of a replay folder's runs (the roles asked for, PNG only), as its report
+    draws them (:func:`~fieldkit.report.recording_report.run_figures`)."""
     from dataclasses import replace
 
-    from fieldkit.report.recording_report import thrust_figure
+    from fieldkit.report.recording_report import run_figures
+    from fieldkit.report.result_report import REPLAY_DISTURBANCE_FRAME
     from fieldkit.results.types import ReplaySummary
 
-    folder, tag = task
-    drawn = thrust_figure(_replay_runs(folder, ReplaySummary.load(folder))[0], tag)
-    return None if drawn is None else replace(drawn, render=None)
+    folder, tag, roles = task
+    runs, disturbance = _replay_runs(folder, ReplaySummary.load(folder))
+    drawn = run_figures(runs, disturbance, REPLAY_DISTURBANCE_FRAME, tag, roles)
+    return {role: None if f is None else replace(f, render=None) for role, f in drawn.items()}
 
 
 def _replay_runs(folder: Path, result: Any) -> tuple[dict[str, Any], pd.DataFrame | None]:

@@ -14,7 +14,7 @@ from fieldkit.report import figures as figs
 from fieldkit.report.document import Cell, ReportBuilder, Section, Table
 
 __all__ = ["read_import_dir", "import_sections", "identify_sections", "identify_figures", "run_sections",
-           "thrust_figure", "metrics_table",
+           "run_figures", "RUN_FIGURES", "metrics_table",
            "audit_section", "SEVERITY_ORDER", "FIELD_WINDOW_S", "VS_LABELS"]
 
 SEVERITY_ORDER = {"error": 0, "warning": 1, "info": 2}
@@ -145,10 +145,12 @@ def audit_section(b: ReportBuilder, audit: Mapping[str, Any], title: str = "Reco
 def run_sections(b: ReportBuilder, runs: Mapping[str, Recording], *, prefix: str, t_start_s: float,
                  c: float = 0.2, baselines: tuple[str, ...] = (), disturbance: Any = None,
                  disturbance_frame: str = "inertial frame", lead: tuple[Cell, ...] | None = None,
-                 tag: str = "", thrust: Callable[[], figs.Figure | None] | None = None) -> list[Section]:
+                 tag: str = "", drawn: Mapping[str, Callable[[], figs.Figure | None]] | None = None
+                 ) -> list[Section]:
     """Trajectories (the chart with the tube), errors (metrics and error over time), thrust per run and the
-    disturbance; sections without data are left out. ``thrust`` gives the thrust figure when it is drawn
-    elsewhere (:func:`thrust_figure` of the same runs and tag, e.g. in another process)."""
+    disturbance; sections without data are left out. ``drawn`` maps ``"thrust"`` or ``"disturbance"`` to a
+    function giving that figure when it is drawn elsewhere (:func:`run_figures` of the same arguments, e.g.
+    in another process); it is asked for after this process drew the others."""
     sections = [Section("Trajectories", paragraphs=(lead,) if lead else (),
                         figures=(figs.trajectory_figure(runs, c, name=f"{tag}trajectory.png"),), role="trajectories")]
     tables = []
@@ -160,22 +162,36 @@ def run_sections(b: ReportBuilder, runs: Mapping[str, Recording], *, prefix: str
     if tables or any(r.has("reference") for r in runs.values()):
         sections.append(Section("Errors", tables=tuple(tables),
                                 figures=(figs.error_figure(runs, t_start_s, name=f"{tag}error.png"),), role="errors"))
-    thrust_fig = thrust() if thrust is not None else thrust_figure(runs, tag)
-    if thrust_fig is not None:
-        sections.append(Section("Thrust", figures=(thrust_fig,), role="thrust"))
-    if disturbance is not None and len(disturbance):
-        sections.append(Section("Disturbance", figures=(figs.disturbance_figure(
-            disturbance, name=f"{tag}disturbance.png", frame=disturbance_frame),), role="disturbance"))
+    drawn = dict(drawn or {})
+    late = run_figures(runs, disturbance, disturbance_frame, tag, tuple(r for r in RUN_FIGURES if r not in drawn))
+    late.update({role: get() for role, get in drawn.items()})
+    for title, role in (("Thrust", "thrust"), ("Disturbance", "disturbance")):
+        fig = late.get(role)
+        if fig is not None:
+            sections.append(Section(title, figures=(fig,), role=role))
     return sections
 
 
-def thrust_figure(runs: Mapping[str, Recording], tag: str = "") -> figs.Figure | None:
-    """The thrust figure of :func:`run_sections` (None when no run has thrust), with the bounds of the
-    first run's parameters."""
-    if not any(r.has("thrust") for r in runs.values()):
-        return None
-    f_max = next((float(dict(r.meta.get("params") or {}).get("f_max", 6.0)) for r in runs.values()), 6.0)
-    return figs.thrust_figure(runs, f_max, name=f"{tag}thrust.png")
+#: The figures of :func:`run_sections` another process can draw (:func:`run_figures`).
+RUN_FIGURES = ("thrust", "disturbance")
+
+
+def run_figures(runs: Mapping[str, Recording], disturbance: Any = None, disturbance_frame: str = "inertial frame",
+                tag: str = "", roles: tuple[str, ...] = RUN_FIGURES) -> dict[str, figs.Figure | None]:
+    """The thrust and/or disturbance figures of :func:`run_sections` (``roles``; None where there is no
+    data): the thrust with the bounds of the first run's parameters."""
+    out: dict[str, figs.Figure | None] = {}
+    if "thrust" in roles:
+        out["thrust"] = None
+        if any(r.has("thrust") for r in runs.values()):
+            f_max = next((float(dict(r.meta.get("params") or {}).get("f_max", 6.0)) for r in runs.values()), 6.0)
+            out["thrust"] = figs.thrust_figure(runs, f_max, name=f"{tag}thrust.png")
+    if "disturbance" in roles:
+        out["disturbance"] = None
+        if disturbance is not None and len(disturbance):
+            out["disturbance"] = figs.disturbance_figure(disturbance, name=f"{tag}disturbance.png",
+                                                         frame=disturbance_frame)
+    return out
 
 
 def import_sections(b: ReportBuilder, path: Path, t_start_s: float, tag: str = "",

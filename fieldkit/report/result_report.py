@@ -64,10 +64,15 @@ def _provenance(b: ReportBuilder, result: ReplaySummary, mode: str) -> Section:
     return Section("Provenance", paragraphs=tuple(paras), role="provenance")
 
 
+#: How the report names the frame of a replay's disturbance (its reconstruction, stored in the inertial frame).
+REPLAY_DISTURBANCE_FRAME = "inertial frame (reconstructed τ̂ from the log)"
+
+
 def replay_sections(b: ReportBuilder, folder: Path, result: ReplaySummary, tag: str = "",
-                    thrust: Callable[[], figs.Figure | None] | None = None) -> list[Section]:
+                    drawn: Mapping[str, Callable[[], figs.Figure | None]] | None = None) -> list[Section]:
     """The replay's headline, provenance and run sections (open loop: its command differences instead);
-    ``thrust`` gives the thrust figure of the runs when it is drawn elsewhere (see :func:`run_sections`)."""
+    ``drawn`` gives the thrust and disturbance figures when they are drawn elsewhere (see
+    :func:`~fieldkit.report.recording_report.run_sections`)."""
     t_start = float(result.t_start_s or 0.0)
     names = ["logged", "closure", *list(result.controllers or [])]
     runs = load_runs(folder / "runs", names)
@@ -118,8 +123,7 @@ def replay_sections(b: ReportBuilder, folder: Path, result: ReplaySummary, tag: 
     metrics = _run_metric_rows(b, result)
     runs_s = run_sections(b, runs, prefix="runs", t_start_s=t_start,
                           baselines=tuple(n for n in ("closure", "logged") if n in runs), disturbance=dist,
-                          disturbance_frame="inertial frame (reconstructed τ̂ from the log)", tag=tag,
-                          thrust=thrust)
+                          disturbance_frame=REPLAY_DISTURBANCE_FRAME, tag=tag, drawn=drawn)
     if metrics is not None:
         runs_s = [Section(s.title, s.paragraphs, s.tables + (metrics,), s.figures, s.items, s.role)
                   if s.role == "errors" else s for s in runs_s]
