@@ -157,3 +157,25 @@ def test_setups_share_a_loop_only_with_the_same_barrier_kinds(logs):
                                                                      400).step(120, 0.01, 0.0, 0.0, 0.0)
     generated = ls.prepare(logs[0], ("baseline",), **{**kw, "disturbance": TrueWater(SCENARIO, 1)})
     assert generated.forces is None and generated.water() is generated.generated
+
+
+def test_one_reference_is_fitted_once_and_each_replay_gets_the_same_sine():
+    """reference_for with a memo of fits: equal samples give the same sine (on each recording's own table),
+    other samples their own fit; without the memo, the same results."""
+    from fieldkit.replay.logged import reference_for
+    from fieldkit.sim.reference import SinePathTable, TableReference
+
+    t = np.arange(0.0, 20.0, 0.1)
+    states = np.c_[0.5 * t, np.sin(0.5 * t + 0.3), np.zeros((t.size, 4))]
+    ref_a, ref_b = TableReference.from_arrays(t, states), TableReference.from_arrays(t, states.copy())
+    other = TableReference.from_arrays(t, np.c_[0.5 * t, 2.0 * np.sin(0.5 * t), np.zeros((t.size, 4))])
+    deployed = deployed_controllers(("mpc-cbf",), Recording({}, {}), None, None, "deployed", None).values()
+    fits: dict = {}
+    a, b, c = (reference_for(r, deployed, fits) for r in (ref_a, ref_b, other))
+    assert len(fits) == 2 and all(isinstance(x, SinePathTable) for x in (a, b, c))
+    assert a.table is ref_a and b.table is ref_b  # each replay keeps its own table
+    assert (a.amplitude, a.wavenumber, a.phase) == (b.amplitude, b.wavenumber, b.phase)
+    assert a.amplitude == pytest.approx(1.0, abs=1e-6) and c.amplitude == pytest.approx(2.0, abs=1e-6)
+    alone = reference_for(ref_b, deployed)
+    assert (alone.amplitude, alone.wavenumber, alone.phase, alone.offset) == (b.amplitude, b.wavenumber, b.phase,
+                                                                              b.offset)

@@ -92,8 +92,9 @@ class Setup:
 def prepare(rec: Recording, controllers: Sequence[str], parameters: ParameterFile | None,
              logged_controller: str | None, ensemble: int | None, seed: int, disturbance: Any, window_s: Any,
              solver: str | None, config: Any, dt_plant: float, dt_control: float, w_bar: str,
-             x0: Sequence[float] | None, current: str) -> Setup:
-    """Everything of :func:`replay_closed_loop` before its simulation (the arguments are its own)."""
+             x0: Sequence[float] | None, current: str, fits: dict[bytes, Any] | None = None) -> Setup:
+    """Everything of :func:`replay_closed_loop` before its simulation (the arguments are its own; ``fits``:
+    the sine fits of references prepared before, see :func:`~fieldkit.replay.logged.reference_for`)."""
     names, logged_name = _checked_names(rec, controllers, logged_controller, current, disturbance)
     pfile = parameters or ParameterFile(VesselParams())
     members: list[Member] = [Member(pfile.params, pfile.thrust_gains, {})]
@@ -107,7 +108,7 @@ def prepare(rec: Recording, controllers: Sequence[str], parameters: ParameterFil
     bound = observed_bound(taus[0], nominal)
     runs_per_member = tuple(dict.fromkeys((logged_name, *names)))
     deployed = deployed_controllers(runs_per_member, rec, config, solver, w_bar, bound)
-    reference = reference_for(logged_reference(rec, t0), deployed.values())
+    reference = reference_for(logged_reference(rec, t0), deployed.values(), fits)
     n = int(np.floor((tab.index[-1] - t0) / dt_control + 1e-9)) + 1
     forces = currents = generated = None
     if isinstance(disturbance, TrueWater):
@@ -153,9 +154,10 @@ def replay_lockstep(recs: Sequence[Recording], controllers: Sequence[str] = ("mp
     """
     say = progress or (lambda fraction: None)
     setups = []
+    fits: dict[bytes, Any] = {}  # the twin logs share one reference: its sine is fitted once
     for i, rec in enumerate(recs):  # the set-ups are the first fifth of the work, the loop most of the rest
         setups.append(prepare(rec, controllers, parameters, logged_controller, None, 0, disturbance, None, solver,
-                              config, dt_plant, dt_control, w_bar, None, current))
+                              config, dt_plant, dt_control, w_bar, None, current, fits))
         say((i + 1) / len(recs) * 0.2)
     if not setups:
         return []

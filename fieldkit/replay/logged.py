@@ -63,12 +63,25 @@ def failed_solves(rec: Recording) -> int:
     return int(failed.sum())
 
 
-def reference_for(ref: TableReference, deployed: Any) -> TableReference | SinePathTable:
-    """The logged reference, with its sine path function when a deployed CBF's barrier asks for one."""
+def reference_for(ref: TableReference, deployed: Any, fits: dict[bytes, Any] | None = None
+                  ) -> TableReference | SinePathTable:
+    """The logged reference, with its sine path function when a deployed CBF's barrier asks for one.
+
+    ``fits`` keeps the fits of the references seen before, by their samples: a replay of several
+    recordings with one reference (the twin logs of a calibration) fits the sine once."""
+    from dataclasses import replace
+
     kinds = {d.cbf.barrier for d in deployed if d.cbf is not None}
     if not kinds & {"auto", "sine-path"}:
         return ref
-    fitted = fit_sine_path(ref)
+    if fits is None:
+        fitted = fit_sine_path(ref)
+    else:  # the fit is a function of the samples alone
+        ts, cols, _ = ref._arrays
+        key = b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in (ts, cols[0], cols[1]))
+        if key not in fits:
+            fits[key] = fit_sine_path(ref)
+        fitted = None if fits[key] is None else replace(fits[key], table=ref)
     if fitted is None and "sine-path" in kinds:
         raise RecordingError("the deployed CBF's barrier is 'sine-path', but the logged reference is not a sine "
                              "(y = A sin(k x + phi) within 1 mm): set [cbf] barrier = \"cross-track\"")
