@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 	@echo "== make: compiling the demo's solvers once into the code cache (fieldkit compile: about 5 s on 2 cores)"
 	$(BIN)/python -m fieldkit compile
 	touch $(STAMP)
-	@echo "== make: installed; the demo itself takes about 11 s on two cores"
+	@echo "== make: installed; the demo itself takes about 6-8 s on two cores"
 
 DEMO := reports/demo
 REPRODUCE := build/reproduce
@@ -30,7 +30,7 @@ REPRODUCE := build/reproduce
 # The day after a trial on the bundled recordings: inspect and import the logged paper run, re-identify the
 # boat from the excitation run, replay the run with MPC and MPC-CBF (closure error), report and .rrd.
 demo: venv
-	@echo "== make: fieldkit demo (inspect, import, identify, replay with an 8-member ensemble and 8 calibration twins, report): about 11 s on two cores"
+	@echo "== make: fieldkit demo (inspect, import, identify, replay with an 8-member ensemble and 8 calibration twins, report): about 6-8 s on two cores"
 	$(BIN)/fieldkit demo --out $(DEMO)
 
 # The committed reproduction of the paper (reports/reproduce): Markdown + figures + JSON (+ the HTML page),
