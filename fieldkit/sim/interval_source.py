@@ -85,13 +85,33 @@ CASADI_SYMBOL_EXPORT int FK_STEP_batch(int R, double h, const double* X, const d
   return 0;
 }
 
-/* One control interval of R runs: returns -1, or the plant step that made run *bad's state non-finite. */
-CASADI_SYMBOL_EXPORT int FK_STEP_interval(int R, int substeps, double dt, double t0, int imu_every,
-    int imu_stride, int imu_row0, int dist_stride, int dist_row, const double* c, const double* P,
-    const double* Fd, double* X, double* S, const double* noise, double* dist, double* imu, int* bad) {
+/* The water of one run and plant step from tables (inertial X, Y, N and current uc, vc on the plant grid, at
+   g and q, n_grid apart; q NULL without a current), turned into the body frame of the simulated heading: the
+   numpy path's TableDisturbance, the same expressions in the same order. rec: the inertial current recorded. */
+static void fk_table_water(const double* g, const double* q, long n_grid, const double* x, double* nu, double* tau,
+                           double* rec) {
+  double c = cos(x[2]), sn = sin(x[2]), uc = 0.0, vc = 0.0;
+  tau[0] = c * g[0] + sn * g[n_grid]; tau[1] = -sn * g[0] + c * g[n_grid]; tau[2] = g[2 * n_grid];
+  nu[0] = nu[1] = nu[2] = 0.0;
+  if (q) {
+    uc = q[0]; vc = q[n_grid];
+    nu[0] = c * uc + sn * vc; nu[1] = -sn * uc + c * vc;
+  }
+  rec[0] = uc; rec[1] = vc;
+}
+
+/* One control interval of R runs in one of two waters: the disturbance process (c, S, noise: fk_water) or, when
+   grid is given, the tables (grid, cur, n_grid, from plant step s0 on: fk_table_water). Per plant step and run:
+   the water, casadi's plant step, the IMU row when one is due, the check, and the disturbance table's sum
+   (divided into the interval's mean at the end). Returns -1, or the plant step that made run *bad's state
+   non-finite. */
+static int fk_interval(int R, int substeps, double dt, double t0, int imu_every, int imu_stride, int imu_row0,
+    int dist_stride, int dist_row, const double* P, const double* Fd, double* X, double* dist, double* imu,
+    int* bad, const double* c, double* S, const double* noise, const double* grid, const double* cur,
+    long n_grid, long s0) {
   casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  int i, j, m, flags = (int)c[24];
-  double sq = sqrt(dt), h = dt, cd = cos(c[23]), sd = sin(c[23]);
+  int i, j, m, flags = grid ? 0 : (int)c[24];
+  double sq = sqrt(dt), h = dt, cd = grid ? 0.0 : cos(c[23]), sd = grid ? 0.0 : sin(c[23]);
   FK_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
   for (j = 0; j < R; ++j) for (m = 0; m < 5; ++m) dist[(j * dist_stride + dist_row) * 5 + m] = 0.0;
   {
@@ -99,12 +119,19 @@ CASADI_SYMBOL_EXPORT int FK_STEP_interval(int R, int substeps, double dt, double
     casadi_real* res[sz_res > 2 ? sz_res : 2];
     casadi_int iw[sz_iw > 1 ? sz_iw : 1];
     casadi_real w[sz_w > 1 ? sz_w : 1];
-    double nu[3], tau[3], out[6], xdot[6];
+    double nu[3], tau[3], out[6], xdot[6], rec[2];
     for (i = 0; i < substeps; ++i) {
       for (j = 0; j < R; ++j) {
         double* x = X + 6 * j;
         double* row = dist + (j * dist_stride + dist_row) * 5;
-        fk_water(c, flags, dt, sq, x, S + 8 * j, noise + (j * substeps + i) * 5, nu, tau);
+        if (grid) {
+          fk_table_water(grid + (long)j * 3 * n_grid + s0 + i, cur ? cur + (long)j * 2 * n_grid + s0 + i : 0,
+                         n_grid, x, nu, tau, rec);
+        } else {
+          fk_water(c, flags, dt, sq, x, S + 8 * j, noise + (j * substeps + i) * 5, nu, tau);
+          rec[0] = (flags & 4) ? S[8 * j + 6] * cd : 0.0;
+          rec[1] = (flags & 4) ? S[8 * j + 6] * sd : 0.0;
+        }
         arg[0] = x; arg[1] = Fd + 4 * j; arg[2] = P + 9 * j; arg[3] = nu; arg[4] = tau; arg[5] = &h;
         res[0] = out; res[1] = xdot;
         FK_STEP(arg, res, iw, w, 0);
@@ -115,8 +142,7 @@ CASADI_SYMBOL_EXPORT int FK_STEP_interval(int R, int substeps, double dt, double
         for (m = 0; m < 6; ++m) if (!isfinite(out[m])) { *bad = j; return i; }
         for (m = 0; m < 6; ++m) x[m] = out[m];
         row[0] = row[0] + tau[0]; row[1] = row[1] + tau[1]; row[2] = row[2] + tau[2];
-        if (flags & 4) { row[3] = row[3] + S[8 * j + 6] * cd; row[4] = row[4] + S[8 * j + 6] * sd; }
-        else { row[3] = row[3] + 0.0; row[4] = row[4] + 0.0; }
+        row[3] = row[3] + rec[0]; row[4] = row[4] + rec[1];
       }
     }
   }
@@ -124,53 +150,20 @@ CASADI_SYMBOL_EXPORT int FK_STEP_interval(int R, int substeps, double dt, double
   return -1;
 }
 
-/* One control interval of R runs in a water given as tables (inertial X, Y, N and current uc, vc on the plant
-   grid, (R, 3, n_grid) and (R, 2, n_grid) or NULL), turned into the body frame of the simulated heading: the
-   numpy path's TableDisturbance, the same expressions in the same order. Returns -1, or the plant step that
-   made run *bad's state non-finite. */
+/* One control interval of R runs in the disturbance process (see fk_interval). */
+CASADI_SYMBOL_EXPORT int FK_STEP_interval(int R, int substeps, double dt, double t0, int imu_every,
+    int imu_stride, int imu_row0, int dist_stride, int dist_row, const double* c, const double* P,
+    const double* Fd, double* X, double* S, const double* noise, double* dist, double* imu, int* bad) {
+  return fk_interval(R, substeps, dt, t0, imu_every, imu_stride, imu_row0, dist_stride, dist_row, P, Fd, X, dist,
+                     imu, bad, c, S, noise, 0, 0, 0, 0);
+}
+
+/* One control interval of R runs in a water given as tables ((R, 3, n_grid) forces and (R, 2, n_grid) currents
+   or NULL, from plant step s0 on; see fk_interval). */
 CASADI_SYMBOL_EXPORT int FK_STEP_table(int R, int substeps, double dt, double t0, int imu_every, int imu_stride,
     int imu_row0, int dist_stride, int dist_row, int n_grid, int s0, const double* P, const double* Fd, double* X,
     const double* grid, const double* cur, double* dist, double* imu, int* bad) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
-  int i, j, m;
-  double h = dt;
-  FK_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  for (j = 0; j < R; ++j) for (m = 0; m < 5; ++m) dist[(j * dist_stride + dist_row) * 5 + m] = 0.0;
-  {
-    const casadi_real* arg[sz_arg > 6 ? sz_arg : 6];
-    casadi_real* res[sz_res > 2 ? sz_res : 2];
-    casadi_int iw[sz_iw > 1 ? sz_iw : 1];
-    casadi_real w[sz_w > 1 ? sz_w : 1];
-    double nu[3], tau[3], out[6], xdot[6];
-    for (i = 0; i < substeps; ++i) {
-      long s = (long)s0 + i;
-      for (j = 0; j < R; ++j) {
-        double* x = X + 6 * j;
-        double* row = dist + (j * dist_stride + dist_row) * 5;
-        const double* g = grid + (long)j * 3 * n_grid + s;
-        double c = cos(x[2]), sn = sin(x[2]), uc = 0.0, vc = 0.0;
-        tau[0] = c * g[0] + sn * g[n_grid]; tau[1] = -sn * g[0] + c * g[n_grid]; tau[2] = g[2 * n_grid];
-        nu[0] = nu[1] = nu[2] = 0.0;
-        if (cur) {
-          const double* q = cur + (long)j * 2 * n_grid + s;
-          uc = q[0]; vc = q[n_grid];
-          nu[0] = c * uc + sn * vc; nu[1] = -sn * uc + c * vc;
-        }
-        arg[0] = x; arg[1] = Fd + 4 * j; arg[2] = P + 9 * j; arg[3] = nu; arg[4] = tau; arg[5] = &h;
-        res[0] = out; res[1] = xdot;
-        FK_STEP(arg, res, iw, w, 0);
-        if (imu_every > 0 && i % imu_every == 0) {
-          double* r = imu + (j * imu_stride + imu_row0 + i / imu_every) * 4;
-          r[0] = t0 + i * dt; r[1] = -x[5]; r[2] = xdot[3] - x[5] * x[4]; r[3] = xdot[4] + x[5] * x[3];
-        }
-        for (m = 0; m < 6; ++m) if (!isfinite(out[m])) { *bad = j; return i; }
-        for (m = 0; m < 6; ++m) x[m] = out[m];
-        row[0] = row[0] + tau[0]; row[1] = row[1] + tau[1]; row[2] = row[2] + tau[2];
-        row[3] = row[3] + uc; row[4] = row[4] + vc;
-      }
-    }
-  }
-  for (j = 0; j < R; ++j) for (m = 0; m < 5; ++m) dist[(j * dist_stride + dist_row) * 5 + m] /= substeps;
-  return -1;
+  return fk_interval(R, substeps, dt, t0, imu_every, imu_stride, imu_row0, dist_stride, dist_row, P, Fd, X, dist,
+                     imu, bad, 0, 0, 0, grid, cur, n_grid, s0);
 }
 """
