@@ -72,7 +72,8 @@ def build_report(path: str | Path, recording: Any = None, t_start_s: float | Non
         label: How the report names the result (default: ``path``), e.g. its final place when it is
             rendered from a folder that is still being built.
         executor: For a demo folder, an executor whose workers draw the replay's thrust figure and the
-            identification's figures (as PNG) while this process draws the rest (:mod:`fieldkit.study.beside`); None draws everything here.
+            identification's figures (as PNG) while this process draws the rest
+            (:mod:`fieldkit.study.beside`); None draws everything here.
 
     Raises:
         RecordingError: the path holds nothing fieldkit can report on, or its ``result.json`` /
@@ -133,8 +134,8 @@ def _build_report(path: str | Path, recording: Any = None, t_start_s: float | No
             runs = {"logged": rec}
             disturbance = rec.table("disturbance")[["X", "Y", "N"]] if rec.has("disturbance") else None
         case rt.ReplaySummary():
-            sections = res_.replay_sections(b, path, typed)
-            runs, disturbance = _replay_runs(path, typed)
+            runs, disturbance = res_.load_replay_runs(path, typed)
+            sections = res_.replay_sections(b, path, typed, loaded=(runs, disturbance))
         case rt.SweepSummary():
             sections = res_.sweep_sections(b, path, typed)
         case rt.ReproduceSummary():
@@ -184,6 +185,7 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
     figures are drawn there (from the files the result names) while this process draws the rest."""
     from fieldkit.report import recording_report as rr_
     from fieldkit.results.files import result_path
+    from fieldkit.study.beside import Beside, runs_elsewhere
 
     parts = {k: result_path(path, v, f"its {k} part") for k, v in dict(result.parts or {}).items()}
     if not {"import", "identify", "replay"} & set(parts):  # else an empty report with exit 0
@@ -195,8 +197,6 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
     done: list[tuple[Any, ...]] = [(f"{k}: ", str(v.relative_to(path))) for k, v in parts.items()]
     fitted = result.identify_recording
     fitted_path = fitted if fitted and Path(fitted).exists() else None
-    from fieldkit.study.beside import Beside, runs_elsewhere
-
     identify_figures = late = None
     if runs_elsewhere(executor):  # handed over in the order this process needs them
         if "replay" in parts:
@@ -218,7 +218,8 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
         folder = parts["replay"]
         sub = ReportBuilder("", "replay", str(folder))
         replay_result = ReplaySummary.load(folder)
-        replay = res_.replay_sections(sub, folder, replay_result, tag="replay_",
+        runs, disturbance = res_.load_replay_runs(folder, replay_result)
+        replay = res_.replay_sections(sub, folder, replay_result, tag="replay_", loaded=(runs, disturbance),
                                       drawn=None if late is None else {"thrust": lambda: late.result()[0]["thrust"]})
     if "identify" in parts:
         from fieldkit.config import read_toml
@@ -239,7 +240,6 @@ def _demo_sections(b: ReportBuilder, path: Path, result: DemoSummary, window: fl
                 s_ = Section(s_.title, s_.paragraphs, s_.tables, s_.figures, tuple(done) + s_.items, s_.role)
                 done = []
             sections.append(s_)
-        runs, disturbance = _replay_runs(folder, replay_result)
     if done:
         sections.append(Section("Provenance", items=tuple(done), role="provenance"))
     return sections, runs, disturbance
@@ -269,31 +269,13 @@ def _run_figures(task: tuple[Path, str, tuple[str, ...]]) -> dict[str, Any]:
     from dataclasses import replace
 
     from fieldkit.report.recording_report import run_figures
-    from fieldkit.report.result_report import REPLAY_DISTURBANCE_FRAME
+    from fieldkit.report.result_report import REPLAY_DISTURBANCE_FRAME, load_replay_runs
     from fieldkit.results.types import ReplaySummary
 
     folder, tag, roles = task
-    runs, disturbance = _replay_runs(folder, ReplaySummary.load(folder))
+    runs, disturbance = load_replay_runs(folder, ReplaySummary.load(folder))
     drawn = run_figures(runs, disturbance, REPLAY_DISTURBANCE_FRAME, tag, roles)
     return {role: None if f is None else replace(f, render=None) for role, f in drawn.items()}
-
-
-def _replay_runs(folder: Path, result: Any) -> tuple[dict[str, Any], pd.DataFrame | None]:
-    """The runs of a replay folder as the report and its ``.rrd`` show them (logged, closure, the
-    controllers), and its reconstructed disturbance (None without one)."""
-    from fieldkit.report import result_report as res_
-
-    runs = res_.load_runs(folder / "runs", ["logged", "closure", *list(result.controllers or [])])
-    path = folder / "disturbance.parquet"
-    return runs, (_disturbance(path) if path.is_file() else None)
-
-
-def _disturbance(path: Path) -> pd.DataFrame:
-    """A result's ``disturbance.parquet``, checked (row count, numeric X, Y, N) before anything plots it."""
-    from fieldkit.inputs import read_parquet
-    from fieldkit.report.result_report import DISTURBANCE_COLUMNS
-
-    return read_parquet(path, "disturbance table", DISTURBANCE_COLUMNS, numeric=True)
 
 
 def _prefix_cell(c: Any) -> Any:
@@ -362,7 +344,9 @@ def write_result_rrd(path: str | Path, rrd: str | Path, command: str | None = No
     if folder is None or typed is None:
         loaded = build_report(path)
         return _write_rrd(loaded.kind, loaded.runs, loaded.disturbance, rrd, command)
-    runs, disturbance = _replay_runs(folder, replay_result)
+    from fieldkit.report.result_report import load_replay_runs
+
+    runs, disturbance = load_replay_runs(folder, replay_result)
     return _write_rrd(typed.KIND, runs, disturbance, rrd, command)
 
 

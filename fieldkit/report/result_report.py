@@ -15,9 +15,12 @@ from fieldkit.report.headline import replay_answer, sweep_answer
 from fieldkit.report.recording_report import run_sections
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from fieldkit.results.types import ReplaySummary, ReproduceSummary, SweepSummary
 
-__all__ = ["replay_sections", "sweep_sections", "reproduce_sections", "load_runs", "DISTURBANCE_COLUMNS"]
+__all__ = ["replay_sections", "sweep_sections", "reproduce_sections", "load_runs", "load_replay_runs",
+           "DISTURBANCE_COLUMNS"]
 
 #: Columns a replay's ``disturbance.parquet`` must hold (the reconstructed τ̂ in the inertial frame).
 DISTURBANCE_COLUMNS: tuple[str, ...] = ("X", "Y", "N")
@@ -32,6 +35,17 @@ def load_runs(folder: Path, names: list[str] | None = None) -> dict[str, Recordi
     present = sorted(p.name for p in folder.iterdir() if (p / "meta.json").is_file())
     order = [n for n in (names or []) if n in present] + [n for n in present if n not in (names or [])]
     return {n: load_recording(folder / n) for n in order}
+
+
+def load_replay_runs(folder: Path, result: ReplaySummary) -> tuple[dict[str, Recording], pd.DataFrame | None]:
+    """The runs of a replay folder as its report and its ``.rrd`` show them (logged, closure, the
+    controllers), and its reconstructed disturbance, checked (row count, numeric X, Y, N) before anything
+    plots it (None without one)."""
+    runs = load_runs(folder / "runs", ["logged", "closure", *list(result.controllers or [])])
+    dist_file = folder / "disturbance.parquet"
+    dist = read_parquet(dist_file, "disturbance table", DISTURBANCE_COLUMNS, numeric=True) \
+        if dist_file.is_file() else None
+    return runs, dist
 
 
 def _run_metric_rows(b: ReportBuilder, result: ReplaySummary) -> Table | None:
@@ -69,13 +83,14 @@ REPLAY_DISTURBANCE_FRAME = "inertial frame (reconstructed τ̂ from the log)"
 
 
 def replay_sections(b: ReportBuilder, folder: Path, result: ReplaySummary, tag: str = "",
-                    drawn: Mapping[str, Callable[[], figs.Figure | None]] | None = None) -> list[Section]:
+                    drawn: Mapping[str, Callable[[], figs.Figure | None]] | None = None,
+                    loaded: tuple[dict[str, Recording], pd.DataFrame | None] | None = None) -> list[Section]:
     """The replay's headline, provenance and run sections (open loop: its command differences instead);
     ``drawn`` gives the thrust and disturbance figures when they are drawn elsewhere (see
-    :func:`~fieldkit.report.recording_report.run_sections`)."""
+    :func:`~fieldkit.report.recording_report.run_sections`); ``loaded`` is :func:`load_replay_runs` of the
+    folder when the caller has read it already."""
     t_start = float(result.t_start_s or 0.0)
-    names = ["logged", "closure", *list(result.controllers or [])]
-    runs = load_runs(folder / "runs", names)
+    runs, dist = loaded if loaded is not None else load_replay_runs(folder, result)
     if not runs:
         raise RecordingError(f"{folder} holds no stored runs (runs/<name>/): it is not a complete replay result")
     mode = str(result.mode or "closed-loop")
@@ -117,9 +132,6 @@ def replay_sections(b: ReportBuilder, folder: Path, result: ReplaySummary, tag: 
             " parameter sets drawn from the identification's covariance (figure: one dot per member)."),),
             answer.tables, answer.figures, role="answer")
     sections.insert(0, answer)
-    dist_file = folder / "disturbance.parquet"
-    dist = read_parquet(dist_file, "disturbance table", DISTURBANCE_COLUMNS, numeric=True) \
-        if dist_file.is_file() else None
     metrics = _run_metric_rows(b, result)
     runs_s = run_sections(b, runs, prefix="runs", t_start_s=t_start,
                           baselines=tuple(n for n in ("closure", "logged") if n in runs), disturbance=dist,
