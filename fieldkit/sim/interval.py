@@ -57,7 +57,43 @@ def diverged_message(t: float, run: int, runs: int, x: np.ndarray, fd: np.ndarra
             f"non-finite after a step from x={[round(v, 4) for v in x.tolist()]}, f={fd.tolist()}")
 
 
-class CompiledInterval:
+class _CInterval:
+    """What the compiled intervals share: the library entry, the loop's buffers and their check, the call
+    with its leading arguments (runs, plant steps, times, IMU and disturbance-table rows) and the error of a
+    run whose state became non-finite. A subclass sets ``_ptrs``, the entry's pointer arguments."""
+
+    def __init__(self, entry: str, extra_ints: int, pointers: int, vec: np.ndarray, dt_plant: float,
+                 substeps: int, x: np.ndarray, dist_rows: np.ndarray, imu: np.ndarray | None,
+                 imu_every: int | None) -> None:
+        self._entry = getattr(ctypes.CDLL(str(interval_library())), entry)
+        self._entry.restype = ctypes.c_int
+        argtypes: list[Any] = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double]
+        self._entry.argtypes = argtypes + [ctypes.c_int] * (5 + extra_ints) + [ctypes.c_void_p] * pointers
+        R = vec.shape[0]
+        self._P = np.ascontiguousarray(vec, dtype=float)
+        self._F = np.zeros((R, 4))
+        self._bad = ctypes.c_int(0)
+        self.x, self.dist_rows, self.imu, self.substeps, self.dt = x, dist_rows, imu, substeps, dt_plant
+        for a in (x, dist_rows) + (() if imu is None else (imu,)):
+            if not a.flags.c_contiguous or a.dtype != np.float64:
+                raise ValueError("internal: the loop's buffers must be C-contiguous float arrays")
+        self._every = imu_every or 0
+        self._per = 0 if imu is None else len(range(0, substeps, self._every))
+        self._ptrs: tuple[int, ...] = ()
+
+    def _run(self, k: int, t: float, fd: np.ndarray, *extra: int) -> None:
+        """Control interval ``k`` from ``t`` in C under the thrust ``fd``; a SimulationError on divergence."""
+        self._F[:] = fd
+        R, dt = self.x.shape[0], self.dt
+        stride = 0 if self.imu is None else self.imu.shape[1]
+        step = self._entry(R, self.substeps, dt, t, self._every if self.imu is not None else 0, stride,
+                           k * self._per, self.dist_rows.shape[1], k, *extra, *self._ptrs)
+        if step >= 0:
+            j = self._bad.value
+            raise SimulationError(diverged_message(t + step * dt, j, R, self.x[j], self._F[j]))
+
+
+class CompiledInterval(_CInterval):
     """The plants and the :class:`DisturbanceProcess` of ``R`` runs, advanced a control interval per call.
 
     Args:
@@ -70,29 +106,14 @@ class CompiledInterval:
 
     def __init__(self, process: DisturbanceProcess, vec: np.ndarray, dt_plant: float, substeps: int,
                  x: np.ndarray, dist_rows: np.ndarray, imu: np.ndarray | None, imu_every: int | None) -> None:
-        lib = ctypes.CDLL(str(interval_library()))
-        self._entry = lib.vessel_plant_step_interval
-        self._entry.restype = ctypes.c_int
-        argtypes: list[Any] = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double]
-        self._entry.argtypes = argtypes + [ctypes.c_int] * 5 + [ctypes.c_void_p] * 9
-        self.process, self.substeps, self.dt = process, substeps, dt_plant
+        super().__init__("vessel_plant_step_interval", 0, 9, vec, dt_plant, substeps, x, dist_rows, imu, imu_every)
+        self.process = process
         cfg, state = process.packed()
-        R = vec.shape[0]
         self._cfg, self._S = cfg, state
-        self._P = np.ascontiguousarray(vec, dtype=float)
-        self._F = np.zeros((R, 4))
-        self._noise = np.zeros((R, substeps, 5))
-        self._bad = ctypes.c_int(0)
-        self.x, self.dist_rows, self.imu = x, dist_rows, imu
-        for a in (x, dist_rows) + (() if imu is None else (imu,)):
-            if not a.flags.c_contiguous or a.dtype != np.float64:
-                raise ValueError("internal: the loop's buffers must be C-contiguous float arrays")
-        self._every = imu_every or 0
-        self._per = 0 if imu is None else len(range(0, substeps, self._every))
+        self._noise = np.zeros((vec.shape[0], substeps, 5))
         self._ptrs = (cfg.ctypes.data, self._P.ctypes.data, self._F.ctypes.data, x.ctypes.data, state.ctypes.data,
                       self._noise.ctypes.data, dist_rows.ctypes.data, 0 if imu is None else imu.ctypes.data,
                       ctypes.addressof(self._bad))
-        self._dims = (R, substeps, dt_plant)
 
     def advance(self, k: int, t: float, fd: np.ndarray) -> None:
         """Hold the delivered thrust ``fd`` (R, 4) over control interval ``k`` (starting at ``t``) for every run.
@@ -100,23 +121,15 @@ class CompiledInterval:
         Raises :class:`~fieldkit.errors.SimulationError` when a state became non-finite (the process's state
         is then that of the failed step).
         """
-        self._F[:] = fd
         self._noise[:] = self.process.take_noise(self.substeps)
-        R, substeps, dt = self._dims
-        n = self.dist_rows.shape[1]
-        stride = 0 if self.imu is None else self.imu.shape[1]
-        step = self._entry(R, substeps, dt, t, self._every if self.imu is not None else 0, stride, k * self._per, n, k,
-                           *self._ptrs)
-        if step >= 0:
-            j = self._bad.value
-            raise SimulationError(diverged_message(t + step * dt, j, R, self.x[j], self._F[j]))
+        self._run(k, t, fd)
 
     def finish(self) -> None:
         """Hand the process's state back to the :class:`DisturbanceProcess`."""
         self.process.unpack(self._S)
 
 
-class TableInterval:
+class TableInterval(_CInterval):
     """The plants of ``R`` runs in a :class:`~fieldkit.sim.water.TableDisturbance` (a force table in the
     inertial frame and an optional current table, e.g. a replay's reconstructed water), advanced a control
     interval per call in C (``FK_STEP_table``): the numpy path's expressions, in its order.
@@ -127,11 +140,7 @@ class TableInterval:
 
     def __init__(self, dist: Any, vec: np.ndarray, dt_plant: float, substeps: int, x: np.ndarray,
                  dist_rows: np.ndarray, imu: np.ndarray | None, imu_every: int | None) -> None:
-        lib = ctypes.CDLL(str(interval_library()))
-        self._entry = lib.vessel_plant_step_table
-        self._entry.restype = ctypes.c_int
-        argtypes: list[Any] = [ctypes.c_int, ctypes.c_int, ctypes.c_double, ctypes.c_double]
-        self._entry.argtypes = argtypes + [ctypes.c_int] * 7 + [ctypes.c_void_p] * 8
+        super().__init__("vessel_plant_step_table", 2, 8, vec, dt_plant, substeps, x, dist_rows, imu, imu_every)
         R = vec.shape[0]
         grid = dist.forces_grid()
         self._grid = np.ascontiguousarray(grid if grid.ndim == 3 else grid[None], dtype=float)
@@ -139,32 +148,17 @@ class TableInterval:
         self._cur = None if cur is None else np.ascontiguousarray(cur if cur.ndim == 3 else cur[None], dtype=float)
         if self._grid.shape[0] != R or (self._cur is not None and self._cur.shape[0] != R):
             raise ValueError(f"internal: a table of {self._grid.shape[0]} run(s) for {R} plant(s)")
-        self._P = np.ascontiguousarray(vec, dtype=float)
-        self._F = np.zeros((R, 4))
-        self._bad = ctypes.c_int(0)
-        self.x, self.dist_rows, self.imu, self.substeps, self.dt = x, dist_rows, imu, substeps, dt_plant
-        for a in (x, dist_rows) + (() if imu is None else (imu,)):
-            if not a.flags.c_contiguous or a.dtype != np.float64:
-                raise ValueError("internal: the loop's buffers must be C-contiguous float arrays")
-        self._every = imu_every or 0
-        self._per = 0 if imu is None else len(range(0, substeps, self._every))
         self._ptrs = (self._P.ctypes.data, self._F.ctypes.data, x.ctypes.data, self._grid.ctypes.data,
                       0 if self._cur is None else self._cur.ctypes.data, dist_rows.ctypes.data,
                       0 if imu is None else imu.ctypes.data, ctypes.addressof(self._bad))
 
     def advance(self, k: int, t: float, fd: np.ndarray) -> None:
         """As :meth:`CompiledInterval.advance`."""
-        self._F[:] = fd
-        R, substeps, dt = self.x.shape[0], self.substeps, self.dt
-        if (k + 1) * substeps > self._grid.shape[2]:
-            raise SimulationError(f"the disturbance table covers {self._grid.shape[2]} plant steps; control "
-                                  f"interval {k} needs {(k + 1) * substeps}")
-        stride = 0 if self.imu is None else self.imu.shape[1]
-        step = self._entry(R, substeps, dt, t, self._every if self.imu is not None else 0, stride, k * self._per,
-                           self.dist_rows.shape[1], k, self._grid.shape[2], k * substeps, *self._ptrs)
-        if step >= 0:
-            j = self._bad.value
-            raise SimulationError(diverged_message(t + step * dt, j, R, self.x[j], self._F[j]))
+        steps = self._grid.shape[2]
+        if (k + 1) * self.substeps > steps:
+            raise SimulationError(f"the disturbance table covers {steps} plant steps; control interval {k} needs "
+                                  f"{(k + 1) * self.substeps}")
+        self._run(k, t, fd, steps, k * self.substeps)
 
     def finish(self) -> None:
         """Nothing to hand back: the tables are the source's."""
